@@ -1,0 +1,495 @@
+"""Frequency-domain analysis of TFL, LTR and statistically linearized loops (python-control).
+
+Generic in the matrices of the paper (``N, B, C, G, H``); the frequency
+responses and singular values come from python-control (``control.ss``,
+``control.singular_values_response``), not from hand-written loops.
+
+* :func:`target_loop`: ``G_f(s) = C (sI - N)^{-1} H``, Eq. (7) (Fig. 5).
+* :func:`compensator`: ``K(s) = G (sI - N + BG + HC)^{-1} H``, Eq. (23).
+* :func:`plant`: ``P(s) = C (sI - N)^{-1} B`` (the design plant, Eq. 36/40).
+* :func:`loop`: ``T(s) = P(s) K(s)``, the loop broken at the plant output:
+  the recovered loop (Fig. 6, ``N_comp = N_plant``), the LQG/LTR compensator
+  with the statistically linearized plant at an operating point (Fig. 7), and
+  the QLQG/LTR compensator model with its own describing gain (Fig. 12).
+* :func:`sensitivity`, :func:`complementary_sensitivity`: ``S = (I + T)^{-1}``
+  and ``T (I + T)^{-1}``.
+* :func:`crossover_frequency` and :func:`check_specs`: the paper's
+  specifications 2-4 (section 3), each as a :class:`SpecResult` ready for
+  ``design.json`` ``"specs"``.
+
+Sign convention: the compensator of Eq. (37)-(38) gives ``u = K(s) (r - y)``
+(``z' = ... + H (y - Cz - r)``, ``u = -Gz``), a negative-feedback loop with
+loop transfer ``T = P K``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import control as ct
+import numpy as np
+
+from .errors import DesignError
+
+__all__ = [
+    "DEFAULT_OMEGA",
+    "plant",
+    "target_loop",
+    "compensator",
+    "loop",
+    "sensitivity",
+    "complementary_sensitivity",
+    "singular_values",
+    "singular_values_db",
+    "crossover_frequency",
+    "SpecResult",
+    "check_specs",
+    "specs_to_dict",
+]
+
+#: Default frequency grid [rad/s] (the paper's figures span about 1e-2..1e4).
+DEFAULT_OMEGA = np.logspace(-2.0, 4.0, 1201)
+
+
+# --------------------------------------------------------------------- checks
+def _square(name, A):
+    try:
+        A = np.asarray(A, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise DesignError(f"{name} must be a real matrix, got {A!r}") from exc
+    if A.ndim != 2 or A.shape[0] != A.shape[1] or A.shape[0] == 0:
+        raise DesignError(f"{name} must be a square matrix, got shape {A.shape}")
+    if not np.all(np.isfinite(A)):
+        raise DesignError(f"{name} must be finite, got {A.tolist()}")
+    return A
+
+
+def _matrix(name, M, rows=None, cols=None, vector_as=None):
+    """Validate a real finite matrix; a 1-D vector is read as a column or row."""
+    try:
+        M = np.asarray(M, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise DesignError(f"{name} must be a real matrix, got {M!r}") from exc
+    if M.ndim == 1 and vector_as == "column":
+        M = M.reshape(-1, 1)
+    elif M.ndim == 1 and vector_as == "row":
+        M = M.reshape(1, -1)
+    if M.ndim != 2 or (rows is not None and M.shape[0] != rows) or (cols is not None and M.shape[1] != cols):
+        want = f"({rows if rows is not None else '*'}, {cols if cols is not None else '*'})"
+        raise DesignError(f"{name} must have shape {want}, got shape {M.shape}")
+    if not np.all(np.isfinite(M)):
+        raise DesignError(f"{name} must be finite, got {M.tolist()}")
+    return M
+
+
+def _omega(omega):
+    if omega is None:
+        return DEFAULT_OMEGA
+    try:
+        w = np.asarray(omega, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise DesignError(f"omega must be positive frequencies, got {omega!r}") from exc
+    if w.size < 2 or not np.all(np.isfinite(w)) or np.any(w <= 0.0) or np.any(np.diff(w) <= 0.0):
+        raise DesignError("omega must hold >= 2 finite, positive, strictly increasing frequencies [rad/s]")
+    return w
+
+
+def _system(name, sys):
+    if not isinstance(sys, ct.LTI):
+        raise DesignError(f"{name} must be a python-control LTI system, got {type(sys).__name__}")
+    return sys
+
+
+# ------------------------------------------------------------------ transfers
+def plant(N, B, C):
+    """Design plant ``P(s) = C (sI - N)^{-1} B`` (Eq. 36; Eq. 40 for the linear plant).
+
+    Parameters
+    ----------
+    N : (n, n) array_like
+        Plant matrix (statistically linearized ``N(sigma_x)`` or linear ``A``).
+    B : (n, m) array_like
+        Input matrix (a 1-D array is a column).
+    C : (p, n) array_like
+        Output matrix (a 1-D array is a row).
+
+    Returns
+    -------
+    control.StateSpace
+
+    Raises
+    ------
+    DesignError
+        If a matrix has the wrong shape or non-finite entries.
+    """
+    N = _square("N", N)
+    n = N.shape[0]
+    B = _matrix("B", B, rows=n, vector_as="column")
+    C = _matrix("C", C, cols=n, vector_as="row")
+    return ct.ss(N, B, C, np.zeros((C.shape[0], B.shape[1])))
+
+
+def target_loop(N, C, H):
+    """Target filter loop ``G_f(s) = C (sI - N)^{-1} H``, Eq. (7) (paper Fig. 5).
+
+    Parameters
+    ----------
+    N : (n, n) array_like
+        Design plant matrix.
+    C : (p, n) array_like
+        Output matrix.
+    H : (n, p) array_like
+        Filter gain, Eq. (9) (a 1-D array is a column).
+
+    Returns
+    -------
+    control.StateSpace
+
+    Raises
+    ------
+    DesignError
+        If a matrix has the wrong shape or non-finite entries.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> Gf = target_loop([[0.0]], [[1.0]], [11.18])      # 11.18 / s
+    >>> round(crossover_frequency(Gf), 2)
+    11.18
+    """
+    N = _square("N", N)
+    n = N.shape[0]
+    C = _matrix("C", C, cols=n, vector_as="row")
+    H = _matrix("H", H, rows=n, cols=C.shape[0], vector_as="column")
+    return ct.ss(N, H, C, np.zeros((C.shape[0], C.shape[0])))
+
+
+def compensator(N, B, C, G, H):
+    """Model-based compensator ``K(s) = G (sI - N + BG + HC)^{-1} H``, Eq. (23).
+
+    With ``N`` the compensator's plant model: the linear ``A`` for the
+    LQG/LTR compensator, ``N(sigma_z)`` (the describing gain ``N_c`` of the
+    compensator's element) for the QLQG/LTR compensator at an operating point.
+
+    Parameters
+    ----------
+    N : (n, n) array_like
+        Compensator model matrix.
+    B : (n, m) array_like
+        Input matrix.
+    C : (p, n) array_like
+        Output matrix.
+    G : (m, n) array_like
+        Control gain, Eq. (15) (a 1-D array is a row).
+    H : (n, p) array_like
+        Filter gain, Eq. (9) (a 1-D array is a column).
+
+    Returns
+    -------
+    control.StateSpace
+        Input ``r - y`` (p), output ``u`` (m).
+
+    Raises
+    ------
+    DesignError
+        If a matrix has the wrong shape or non-finite entries.
+    """
+    N = _square("N", N)
+    n = N.shape[0]
+    B = _matrix("B", B, rows=n, vector_as="column")
+    C = _matrix("C", C, cols=n, vector_as="row")
+    G = _matrix("G", G, rows=B.shape[1], cols=n, vector_as="row")
+    H = _matrix("H", H, rows=n, cols=C.shape[0], vector_as="column")
+    return ct.ss(N - B @ G - H @ C, H, G, np.zeros((G.shape[0], C.shape[0])))
+
+
+def loop(N_plant, B, C, G, H, N_comp=None):
+    """Loop transfer at the plant output ``T(s) = P(s) K(s)`` (paper Fig. 6, 7, 12).
+
+    ``P(s) = C (sI - N_plant)^{-1} B`` and ``K(s)`` of Eq. (23) built on
+    ``N_comp``. As ``rho -> 0``, ``T(s) -> G_f(s)`` (Eq. 25, loop transfer
+    recovery).
+
+    Parameters
+    ----------
+    N_plant : (n, n) array_like
+        Plant matrix: ``A`` (Fig. 6) or the statistically linearized
+        ``N(sigma_x)`` at an operating point (Fig. 7, 12).
+    B, C, G, H : array_like
+        As in :func:`compensator`.
+    N_comp : (n, n) array_like, optional
+        Compensator model matrix; default ``N_plant`` (the recovered loop).
+        ``A`` for the LQG/LTR compensator (Fig. 7), ``N(sigma_z)`` for the
+        QLQG/LTR compensator (Fig. 12).
+
+    Returns
+    -------
+    control.StateSpace
+        2n states (plant, compensator).
+
+    Raises
+    ------
+    DesignError
+        If a matrix has the wrong shape or non-finite entries.
+    """
+    P = plant(N_plant, B, C)
+    K = compensator(N_plant if N_comp is None else N_comp, B, C, G, H)
+    return P * K
+
+
+def _identity(p):
+    return ct.ss(np.zeros((0, 0)), np.zeros((0, p)), np.zeros((p, 0)), np.eye(p))
+
+
+def sensitivity(T):
+    """Output sensitivity ``S(s) = (I + T(s))^{-1}`` of the loop ``T``.
+
+    Raises
+    ------
+    DesignError
+        If ``T`` is not a square python-control LTI system.
+    """
+    T = _system("T", T)
+    if T.ninputs != T.noutputs:
+        raise DesignError(f"the loop T must be square, got {T.noutputs}x{T.ninputs}")
+    return ct.feedback(_identity(T.noutputs), T)
+
+
+def complementary_sensitivity(T):
+    """Closed-loop (complementary sensitivity) ``T(s) (I + T(s))^{-1}``.
+
+    Raises
+    ------
+    DesignError
+        If ``T`` is not a square python-control LTI system.
+    """
+    T = _system("T", T)
+    if T.ninputs != T.noutputs:
+        raise DesignError(f"the loop T must be square, got {T.noutputs}x{T.ninputs}")
+    return ct.feedback(T, np.eye(T.noutputs))
+
+
+def singular_values(sys, omega=None):
+    """Singular values of ``sys(j omega)``, by ``control.singular_values_response``.
+
+    Parameters
+    ----------
+    sys : control.LTI
+    omega : array_like, optional
+        Frequencies [rad/s], positive, increasing; default :data:`DEFAULT_OMEGA`.
+
+    Returns
+    -------
+    sv : ndarray, shape (min(p, m), len(omega))
+        Descending along the first axis.
+
+    Raises
+    ------
+    DesignError
+        If ``sys`` is not an LTI system or ``omega`` is not admissible.
+    """
+    return _sv(_system("sys", sys), _omega(omega))
+
+
+def _sv(sys, w):
+    """Singular values of sys at the (already validated) frequencies w."""
+    w = np.asarray(w, dtype=float).reshape(-1)
+    resp = ct.singular_values_response(sys, w)
+    # (n_sv, 1, n_w) regardless of squeezing; 'fresp' is the pre-0.10.1 name
+    data = resp.frdata if hasattr(resp, "frdata") else resp.fresp
+    sv = np.abs(np.asarray(data)).reshape(-1, w.size)
+    if not np.all(np.isfinite(sv)):
+        raise DesignError("singular values are not finite (a pole on the imaginary axis at a grid frequency?)")
+    return sv
+
+
+def singular_values_db(sys, omega=None):
+    """Singular values of ``sys(j omega)`` in dB (``20 log10``), as plotted in Fig. 5-7, 12."""
+    return 20.0 * np.log10(singular_values(sys, omega))
+
+
+def crossover_frequency(T, omega=None):
+    """Gain crossover: the lowest frequency where ``sigma_max(T(j w))`` falls through 1.
+
+    Located on the grid, interpolated linearly in ``(log w, log sigma)``
+    (exact for a power-law loop such as ``11.18/s``), then refined by bisection
+    on the system's own frequency response.
+
+    Parameters
+    ----------
+    T : control.LTI
+        Loop transfer.
+    omega : array_like, optional
+        Search grid [rad/s]; default :data:`DEFAULT_OMEGA`.
+
+    Returns
+    -------
+    w_c : float
+        Crossover frequency [rad/s].
+
+    Raises
+    ------
+    DesignError
+        If the loop gain does not fall through 0 dB on the grid.
+    """
+    T = _system("T", T)
+    w = _omega(omega)
+    lg = np.log(singular_values(T, w)[0])
+    idx = np.nonzero((lg[:-1] > 0.0) & (lg[1:] <= 0.0))[0]
+    if idx.size == 0:
+        raise DesignError(
+            f"the loop gain does not cross 0 dB between {w[0]:g} and {w[-1]:g} rad/s "
+            f"(sigma_max from {math.exp(lg[0]):.3g} to {math.exp(lg[-1]):.3g})")
+    i = int(idx[0])
+    lw0, lw1 = math.log(w[i]), math.log(w[i + 1])
+    g0, g1 = lg[i], lg[i + 1]
+    # log-log interpolation, then a few secant/bisection (regula falsi) steps on T itself
+    for _ in range(30):
+        lw = lw0 - g0 * (lw1 - lw0) / (g1 - g0)
+        g = math.log(_sv(T, [math.exp(lw)])[0, 0])
+        if abs(g) < 1e-13 or lw1 - lw0 < 1e-14:
+            break
+        if g > 0.0:
+            lw0, g0 = lw, g
+        else:
+            lw1, g1 = lw, g
+    return math.exp(lw)
+
+
+# ---------------------------------------------------------------------- specs
+@dataclass(frozen=True)
+class SpecResult:
+    """One design specification checked on a loop.
+
+    Attributes
+    ----------
+    name : str
+    value : float
+        Measured value (in ``unit``).
+    bound : float or tuple of float
+        Upper bound, or ``(low, high)`` band.
+    passed : bool
+    margin : float
+        Distance to the bound in ``unit``, positive when passed.
+    unit : str
+    description : str
+    """
+
+    name: str
+    value: float
+    bound: float | tuple[float, float]
+    passed: bool
+    margin: float
+    unit: str
+    description: str = ""
+    extra: dict = field(default_factory=dict)
+
+    def to_dict(self):
+        """JSON-ready dict with the ``design.json`` keys value, bound, pass, margin."""
+        d = {"value": float(self.value),
+             "bound": list(map(float, self.bound)) if isinstance(self.bound, tuple) else float(self.bound),
+             "pass": bool(self.passed), "margin": float(self.margin), "unit": self.unit,
+             "description": self.description}
+        d.update(self.extra)
+        return d
+
+
+def _finite_positive(name, v):
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) \
+            or not math.isfinite(v) or v <= 0:
+        raise DesignError(f"{name} must be a finite number > 0, got {name}={v!r}")
+    return float(v)
+
+
+def _finite(name, v):
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(v):
+        raise DesignError(f"{name} must be a finite number, got {name}={v!r}")
+    return float(v)
+
+
+def check_specs(T, omega=None, *, crossover_target=10.0, crossover_factor=1.25,
+                s_bound_db=-20.0, s_band=1.0, t_bound_db=-20.0, t_band=100.0):
+    """The paper's specifications 2-4 (section 3) on a loop ``T(s)``, plus closed-loop stability.
+
+    * ``"closed_loop_stability"``: max real part of the poles of
+      ``T (I + T)^{-1}`` (bound 0; margin is its negative). Specs on ``S``
+      and ``T_cl`` only mean something for a stable closed loop.
+    * ``"crossover"`` (spec 2, "about 10 rad/s"): the gain crossover
+      :func:`crossover_frequency` within the band ``[target/factor,
+      target*factor]`` (default 10 rad/s within a factor 1.25: 8 to 12.5
+      rad/s, which holds the paper's TFL crossover 11.18 rad/s); margin in
+      rad/s to the nearer band edge.
+    * ``"sensitivity"`` (spec 3): ``max sigma_max(S(jw))`` in dB for
+      ``w <= s_band`` (1 rad/s) below ``s_bound_db`` (-20 dB); margin in dB.
+    * ``"complementary_sensitivity"`` (spec 4): ``max sigma_max(T_cl(jw))`` in
+      dB for ``w >= t_band`` (100 rad/s, up to the grid's end) below
+      ``t_bound_db`` (-20 dB); margin in dB.
+
+    The band edges are added to the grid, so the maxima include them.
+
+    Parameters
+    ----------
+    T : control.LTI
+        Loop transfer at the plant output (:func:`loop`).
+    omega : array_like, optional
+        Frequency grid [rad/s]; default :data:`DEFAULT_OMEGA` (1e-2..1e4).
+    crossover_target, crossover_factor, s_bound_db, s_band, t_bound_db, t_band : float
+        The specification values (see above); ``crossover_factor > 1``.
+
+    Returns
+    -------
+    dict of str to SpecResult
+
+    Raises
+    ------
+    DesignError
+        If an argument is not admissible or the loop gain has no crossover
+        on the grid.
+    """
+    T = _system("T", T)
+    w = _omega(omega)
+    crossover_target = _finite_positive("crossover_target", crossover_target)
+    crossover_factor = _finite_positive("crossover_factor", crossover_factor)
+    if crossover_factor <= 1.0:
+        raise DesignError(f"crossover_factor must be > 1, got crossover_factor={crossover_factor!r}")
+    s_band = _finite_positive("s_band", s_band)
+    t_band = _finite_positive("t_band", t_band)
+    s_bound_db = _finite("s_bound_db", s_bound_db)
+    t_bound_db = _finite("t_bound_db", t_bound_db)
+    if not (w[0] <= s_band <= w[-1] and w[0] <= t_band <= w[-1]):
+        raise DesignError(f"s_band={s_band:g} and t_band={t_band:g} must lie in the grid {w[0]:g}..{w[-1]:g} rad/s")
+
+    T_cl = complementary_sensitivity(T)
+    S = sensitivity(T)
+    out = {}
+
+    re_max = float(np.max(np.real(ct.poles(T_cl)))) if T_cl.nstates else -math.inf
+    out["closed_loop_stability"] = SpecResult(
+        "closed_loop_stability", re_max, 0.0, re_max < 0.0, -re_max, "1/s",
+        "max real part of the closed-loop poles (must be < 0)")
+
+    w_c = crossover_frequency(T, w)
+    lo, hi = crossover_target / crossover_factor, crossover_target * crossover_factor
+    out["crossover"] = SpecResult(
+        "crossover", w_c, (lo, hi), lo <= w_c <= hi, min(w_c - lo, hi - w_c), "rad/s",
+        f"spec 2: gain crossover about {crossover_target:g} rad/s (within a factor {crossover_factor:g})")
+
+    w_s = np.union1d(w[w <= s_band], [s_band])
+    s_db = float(np.max(singular_values_db(S, w_s)[0]))
+    out["sensitivity"] = SpecResult(
+        "sensitivity", s_db, s_bound_db, s_db < s_bound_db, s_bound_db - s_db, "dB",
+        f"spec 3: max singular value of S below {s_bound_db:g} dB for w < {s_band:g} rad/s",
+        {"band_rad_s": [float(w_s[0]), s_band]})
+
+    w_t = np.union1d(w[w >= t_band], [t_band])
+    t_db = float(np.max(singular_values_db(T_cl, w_t)[0]))
+    out["complementary_sensitivity"] = SpecResult(
+        "complementary_sensitivity", t_db, t_bound_db, t_db < t_bound_db, t_bound_db - t_db, "dB",
+        f"spec 4: max singular value of T/(1+T) below {t_bound_db:g} dB for w > {t_band:g} rad/s",
+        {"band_rad_s": [t_band, float(w_t[-1])]})
+    return out
+
+
+def specs_to_dict(specs):
+    """``{name: SpecResult}`` to the JSON-ready ``design.json`` ``"specs"`` mapping."""
+    return {name: r.to_dict() for name, r in specs.items()}
