@@ -1,0 +1,841 @@
+"""Sweeps of co-simulations on Dask: amplitudes x controllers x plant variations.
+
+Each case (see :mod:`cosim.cases`) is one co-simulation of the BUILT FMUs by
+the project's FMPy master (:mod:`cosim.master`), with the plant variation set
+through the plant FMU's parameters. Cases run as Dask tasks:
+
+- Engine: a :class:`distributed.LocalCluster` (processes, one worker per
+  core, one thread each, since a co-simulation is pure Python and holds the
+  GIL) by default, or an existing cluster given by its scheduler address.
+- FMU distribution: the FMU files travel as bytes through Dask (scattered once,
+  replicated to every worker), and each worker process writes them to its own
+  local directory once, cached by content hash. No shared file system is
+  assumed; the workers need only this package installed (they import the
+  sweep code and the master).
+- pythonfmu FMUs run their slave in the Python interpreter of the process
+  that loads them, here the Dask worker process (FMPy's ``FMU2Slave`` in a
+  worker thread); :func:`_probe_worker` checks each worker can do so before
+  the sweep starts.
+- Results: one CSV row per case, appended and flushed as cases finish, so an
+  interrupted sweep loses nothing; a re-run with the same output file skips
+  the cases already there (matched by their stable ``case_id``). A failed case
+  is a row with ``status = failed`` and its error, and the sweep goes on.
+"""
+from __future__ import annotations
+
+import contextlib
+import csv
+import hashlib
+import io
+import math
+import os
+import sys
+import tempfile
+import threading
+import time
+import uuid
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import cases as _cases
+from .cases import CONTROLLERS, PLANT_FMU, PLANT_PARAMETERS
+
+#: Columns of the result CSV, in order.
+RESULT_COLUMNS = (
+    "case_id", "controller", "amplitude_deg", "sample", *PLANT_PARAMETERS,
+    "stop_time", "step_size",
+    "overshoot_pct", "settling_time_s", "steady_state_error", "iae_s",
+    "status", "error", "wall_time_s", "fmus",
+)
+
+#: Metric columns (float; empty in the CSV for a failed case).
+METRIC_COLUMNS = ("overshoot_pct", "settling_time_s", "steady_state_error", "iae_s")
+
+_FLOAT_COLUMNS = ("amplitude_deg", *PLANT_PARAMETERS, "stop_time", "step_size",
+                  *METRIC_COLUMNS, "wall_time_s")
+
+#: At most this many Dask tasks per sweep: beyond it, cases are batched so a
+#: sweep of millions of cases does not put millions of tasks on the scheduler.
+MAX_TASKS = 2000
+
+
+class SweepError(RuntimeError):
+    """A sweep cannot start or go on (bad build directory, result file, cluster)."""
+
+
+# --------------------------------------------------------------------------------------
+# FMUs: loaded once on the client, shipped as bytes, written once per worker process
+# --------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class FmuBundle:
+    """The FMU files of a sweep, as bytes, with their content hashes.
+
+    Attributes
+    ----------
+    files : dict
+        File name (``Plant.fmu``, ``Controller.fmu``, ...) -> bytes.
+    sha256 : dict
+        File name -> SHA-256 hex digest of its bytes.
+    """
+
+    files: dict
+    sha256: dict = field(default_factory=dict)
+
+    @property
+    def key(self):
+        """Content hash of the whole bundle (names and bytes)."""
+        h = hashlib.sha256()
+        for name in sorted(self.sha256):
+            h.update(name.encode() + b"\0" + self.sha256[name].encode() + b"\0")
+        return h.hexdigest()
+
+    def case_hash(self, controller):
+        """16 hex digits identifying the FMUs a case of ``controller`` runs."""
+        fmu = CONTROLLERS[controller][1]
+        text = f"{PLANT_FMU}:{self.sha256[PLANT_FMU]};{fmu}:{self.sha256[fmu]}"
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def load_fmus(build_dir, controllers):
+    """Read the plant FMU and the controllers' FMUs from a ``qlqg build`` directory.
+
+    Parameters
+    ----------
+    build_dir : path-like
+        Directory with ``Plant.fmu``, ``Controller.fmu`` and/or ``ControllerLQG.fmu``.
+    controllers : sequence of str
+        Controller keys (see :data:`cosim.cases.CONTROLLERS`).
+
+    Returns
+    -------
+    FmuBundle
+
+    Raises
+    ------
+    SweepError
+        If the directory or an FMU is missing or an FMU is not a zip with a
+        ``modelDescription.xml``.
+    """
+    controllers = _cases.check_controllers(controllers)
+    build_dir = Path(build_dir)
+    if not build_dir.is_dir():
+        raise SweepError(f"build directory {str(build_dir)!r} does not exist; "
+                         f"run `qlqg build` first (or give --build DIR)")
+    names = [PLANT_FMU] + [CONTROLLERS[c][1] for c in controllers]
+    files, sha = {}, {}
+    for name in names:
+        path = build_dir / name
+        if not path.is_file():
+            raise SweepError(f"{str(path)!r} not found; run `qlqg build --out {build_dir}` first")
+        data = path.read_bytes()
+        try:
+            with zipfile.ZipFile(io.BytesIO(data)) as z:
+                z.getinfo("modelDescription.xml")
+        except (zipfile.BadZipFile, KeyError):
+            raise SweepError(f"{str(path)!r} is not an FMU (not a zip with a "
+                             f"modelDescription.xml)") from None
+        files[name] = data
+        sha[name] = hashlib.sha256(data).hexdigest()
+    return FmuBundle(files, sha)
+
+
+def plant_nominal(bundle):
+    """Nominal plant parameters: the start values of the plant FMU's parameters.
+
+    Returns
+    -------
+    dict
+        ``{name: start value}`` for each name in :data:`cosim.cases.PLANT_PARAMETERS`.
+
+    Raises
+    ------
+    SweepError
+        If the plant FMU lacks one of them or has no numeric start value.
+    """
+    import fmpy
+
+    with tempfile.TemporaryDirectory(prefix="qlqg-md-") as tmp:
+        path = os.path.join(tmp, PLANT_FMU)
+        with open(path, "wb") as f:
+            f.write(bundle.files[PLANT_FMU])
+        md = fmpy.read_model_description(path)
+    by_name = {v.name: v for v in md.modelVariables}
+    nominal = {}
+    for name in PLANT_PARAMETERS:
+        v = by_name.get(name)
+        if v is None or v.causality != "parameter" or v.start is None:
+            raise SweepError(f"{PLANT_FMU} has no parameter {name!r} with a start value; "
+                             f"a sweep varies {', '.join(PLANT_PARAMETERS)}")
+        nominal[name] = float(v.start)
+    return nominal
+
+
+_WORKER_FMUS = {}          # bundle key -> {file name: local path}; one per worker process
+_WORKER_LOCK = threading.Lock()
+
+
+def _worker_fmu_paths(bundle):
+    """Write the bundle's FMUs to this process's local directory, once per content hash.
+
+    In a Dask worker the directory is inside the worker's ``local_directory``,
+    which Dask removes when the worker closes; elsewhere a temporary directory.
+    """
+    key = bundle.key
+    with _WORKER_LOCK:
+        paths = _WORKER_FMUS.get(key)
+        if paths is not None and all(os.path.isfile(p) for p in paths.values()):
+            return paths
+        try:
+            from distributed import get_worker
+
+            base = get_worker().local_directory
+        except (ImportError, ValueError):
+            base = tempfile.gettempdir()
+        root = os.path.join(base, "qlqg-fmus", key[:16])
+        os.makedirs(root, exist_ok=True)
+        paths = {}
+        for name, data in bundle.files.items():
+            path = os.path.join(root, name)
+            if not (os.path.isfile(path) and _file_sha256(path) == bundle.sha256[name]):
+                tmp = f"{path}.{os.getpid()}.tmp"
+                with open(tmp, "wb") as f:
+                    f.write(data)
+                os.replace(tmp, path)   # never a half-written FMU under the final name
+            paths[name] = path
+        _WORKER_FMUS[key] = paths
+        return paths
+
+
+def _file_sha256(path):
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+# --------------------------------------------------------------------------------------
+# One case (runs in a worker)
+# --------------------------------------------------------------------------------------
+
+def simulate_case(case, fmu_paths):
+    """Run one case with the project's master and compute its step metrics.
+
+    The plant variation is set through the plant FMU's parameters
+    (``Plant.T_c`` etc.) before initialization; the command is a step of
+    ``amplitude_deg`` at t = 0.
+
+    Parameters
+    ----------
+    case : dict
+        :meth:`cosim.cases.Case.as_dict`.
+    fmu_paths : dict
+        FMU file name -> local path.
+
+    Returns
+    -------
+    dict
+        ``overshoot_pct``, ``settling_time_s``, ``steady_state_error``, ``iae_s``.
+
+    Raises
+    ------
+    cosim.master.CosimError
+        If the co-simulation fails (the caller records it as a failed case).
+    """
+    from . import master
+
+    controller_fmu = fmu_paths[CONTROLLERS[case["controller"]][1]]
+    res = master.simulate(controller=controller_fmu, plant=fmu_paths[PLANT_FMU],
+                          step_deg=float(case["amplitude_deg"]),
+                          stop_time=float(case["stop_time"]), step_size=float(case["step_size"]),
+                          parameters={f"Plant.{k}": float(v) for k, v in case["plant"].items()})
+    t, r, y = res["time"], res["r"], res["y"]
+    if not np.all(np.isfinite(y)):
+        raise FloatingPointError("the co-simulated output y is not finite")
+    metrics = step_metrics(t, r, y)
+    metrics["iae_s"] = iae_normalized(t, r, y)
+    return metrics
+
+
+def step_metrics(t, r, y):
+    """Overshoot [%], 2% settling time [s], steady-state error of a step response.
+
+    The definitions of :func:`cosim.experiments.step_metrics` (the report's),
+    except that a response not settled by the end of the run has settling time
+    ``inf`` (longer than the run) instead of NaN, so that NaN in a result
+    always means "no value" (a failed case).
+    """
+    from . import experiments
+
+    m = experiments.step_metrics(t, r, y)
+    settling = m["settling_time_s"]
+    return {
+        "overshoot_pct": float(m["overshoot_pct"]),
+        "settling_time_s": math.inf if math.isnan(settling) else float(settling),
+        "steady_state_error": float(m["steady_state_error"]),
+    }
+
+
+def iae_normalized(t, r, y):
+    """Integral of the absolute error of the normalized response, int |1 - y/r| dt [s].
+
+    Normalized by the step amplitude so that cases of different amplitudes
+    compare (a 0.5 deg and a 50 deg step with the same shape have the same IAE).
+    Trapezoidal rule on the communication grid.
+    """
+    t, r, y = (np.asarray(a, dtype=float) for a in (t, r, y))
+    amplitude = float(r[-1])
+    if amplitude == 0.0:
+        raise ValueError("IAE: the command r is 0 at the end; cannot normalize")
+    e = np.abs(r - y) / abs(amplitude)
+    return float(np.sum(0.5 * (e[1:] + e[:-1]) * np.diff(t)))
+
+
+def _row_of(case, status, error="", metrics=None, wall=float("nan")):
+    row = {
+        "case_id": case["case_id"], "controller": case["controller"],
+        "amplitude_deg": case["amplitude_deg"], "sample": case["sample"],
+        **{p: case["plant"].get(p, float("nan")) for p in PLANT_PARAMETERS},
+        "stop_time": case["stop_time"], "step_size": case["step_size"],
+        "status": status, "error": error, "wall_time_s": wall, "fmus": case.get("fmus", ""),
+    }
+    for m in METRIC_COLUMNS:
+        row[m] = (metrics or {}).get(m, float("nan"))
+    return row
+
+
+def _error_text(exc):
+    text = f"{type(exc).__name__}: {exc}"
+    return " ".join(text.split())[:2000]   # one CSV line, bounded
+
+
+def run_case(case, fmu_paths):
+    """One case as a result row; an exception becomes ``status = failed`` with its error."""
+    t0 = time.perf_counter()
+    try:
+        metrics = simulate_case(case, fmu_paths)
+        bad = [k for k, v in metrics.items() if not isinstance(v, float) or math.isnan(v)]
+        if bad:
+            raise FloatingPointError(f"metric(s) {', '.join(bad)} are NaN")
+        return _row_of(case, "ok", metrics=metrics, wall=time.perf_counter() - t0)
+    except Exception as exc:   # noqa: BLE001 - a failed case is data, not a crash
+        return _row_of(case, "failed", error=_error_text(exc), wall=time.perf_counter() - t0)
+
+
+def _run_batch(batch, bundle):
+    """Dask task: run a batch of cases on this worker; returns their result rows."""
+    paths = _worker_fmu_paths(bundle)
+    return [run_case(case, paths) for case in batch]
+
+
+def _probe_worker(bundle):
+    """Dask ``client.run`` probe: can this worker load and instantiate the FMUs?
+
+    Instantiating a pythonfmu FMU starts its slave in this process's Python,
+    which is what a case does; it fails here, before the sweep, if the
+    worker's environment cannot (e.g. no numpy, or no pythonfmu runtime).
+    """
+    import fmpy
+    from fmpy.fmi2 import FMU2Slave
+
+    paths = _worker_fmu_paths(bundle)
+    for name, path in sorted(paths.items()):
+        md = fmpy.read_model_description(path)
+        unzip = fmpy.extract(path)
+        try:
+            fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip,
+                            modelIdentifier=md.coSimulation.modelIdentifier,
+                            instanceName=f"probe_{name.split('.')[0]}")
+            fmu.instantiate()
+            fmu.freeInstance()
+        finally:
+            with contextlib.suppress(OSError):
+                import shutil
+
+                shutil.rmtree(unzip, ignore_errors=True)
+    return {"pid": os.getpid(), "python": sys.version.split()[0], "fmpy": fmpy.__version__}
+
+
+# --------------------------------------------------------------------------------------
+# The result file: appended and flushed per row, resumable
+# --------------------------------------------------------------------------------------
+
+class ResultFile:
+    """The sweep's CSV, opened for appending, locked against a second writer.
+
+    On opening, an existing file must have the sweep's header; a last line
+    without its newline (a write cut by a kill) is dropped, so the file stays
+    a valid CSV. The rows already there are indexed by ``case_id`` (the last
+    row of a case wins, so a retried case's new row replaces the old one).
+    """
+
+    def __init__(self, path):
+        self.path = Path(path)
+        if self.path.is_dir():
+            raise SweepError(f"output {str(self.path)!r} is a directory, expected a CSV file path")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._f = open(self.path, "a+", newline="", encoding="utf-8")
+        try:
+            self._lock()
+            self.done = self._load()
+        except BaseException:
+            self._f.close()
+            raise
+        self._writer = csv.writer(self._f, lineterminator="\n")
+        if not self.done and self._f.tell() == 0:
+            self._writer.writerow(RESULT_COLUMNS)
+            self._f.flush()
+
+    def _lock(self):
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - not POSIX: no lock, documented
+            return
+        try:
+            fcntl.flock(self._f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise SweepError(f"{str(self.path)!r} is being written by another sweep") from None
+
+    def _load(self):
+        f = self._f
+        f.seek(0)
+        text = f.read()
+        if not text:
+            return {}
+        if not text.endswith("\n"):
+            # A row cut by an interruption: drop it (its case runs again).
+            keep = text.rfind("\n") + 1
+            f.truncate(keep)
+            text = text[:keep]
+        f.seek(0, os.SEEK_END)
+        reader = csv.reader(io.StringIO(text))
+        header = next(reader, None)
+        if header is None:
+            return {}
+        if tuple(header) != RESULT_COLUMNS:
+            raise SweepError(f"{str(self.path)!r} exists and is not a result file of this "
+                             f"sweep (its header is {header[:4]}...); give another --out")
+        done = {}
+        for row in reader:
+            if len(row) != len(RESULT_COLUMNS):
+                raise SweepError(f"{str(self.path)!r}: line {reader.line_num} has {len(row)} "
+                                 f"fields, expected {len(RESULT_COLUMNS)}")
+            done[row[0]] = row[RESULT_COLUMNS.index("status")]
+        return done
+
+    def write(self, row):
+        """Append one result row and flush it to the OS."""
+        self._writer.writerow([_format(row[c]) for c in RESULT_COLUMNS])
+        self._f.flush()
+        self.done[row["case_id"]] = row["status"]
+
+    def close(self):
+        if not self._f.closed:
+            self._f.flush()
+            with contextlib.suppress(OSError):
+                os.fsync(self._f.fileno())
+            self._f.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _format(value):
+    if isinstance(value, float):
+        return "" if math.isnan(value) else repr(value)
+    return str(value)
+
+
+def read_results(path, case_ids=None):
+    """Read a sweep's result CSV as a NumPy structured array.
+
+    Parameters
+    ----------
+    path : path-like
+        The CSV written by :func:`run_sweep`.
+    case_ids : sequence of str, optional
+        Keep only these cases, in this order (missing ones are left out).
+
+    Returns
+    -------
+    numpy.ndarray
+        Structured array with the fields of :data:`RESULT_COLUMNS`: floats for
+        inputs and metrics (NaN where a failed case has no metric), ``sample``
+        as int, strings otherwise. One record per case; the last row of a
+        case wins.
+    """
+    path = Path(path)
+    with open(path, newline="", encoding="utf-8") as f:
+        reader = csv.reader(f)
+        header = next(reader, None)
+        if header is None or tuple(header) != RESULT_COLUMNS:
+            raise SweepError(f"{str(path)!r} is not a sweep result file (header {header})")
+        rows = {}
+        for row in reader:
+            if len(row) == len(RESULT_COLUMNS):
+                rows[row[0]] = row
+    order = list(rows) if case_ids is None else [c for c in case_ids if c in rows]
+    records = [rows[c] for c in order]
+    dtype = []
+    for i, col in enumerate(RESULT_COLUMNS):
+        if col in _FLOAT_COLUMNS:
+            dtype.append((col, "f8"))
+        elif col == "sample":
+            dtype.append((col, "i8"))
+        else:
+            width = max([1] + [len(r[i]) for r in records])
+            dtype.append((col, f"U{width}"))
+    out = np.zeros(len(records), dtype=dtype)
+    for i, col in enumerate(RESULT_COLUMNS):
+        values = [r[i] for r in records]
+        if col in _FLOAT_COLUMNS:
+            out[col] = [float(v) if v != "" else np.nan for v in values]
+        elif col == "sample":
+            out[col] = [int(v) for v in values]
+        else:
+            out[col] = values
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# Engine: LocalCluster or an existing scheduler; progress bar
+# --------------------------------------------------------------------------------------
+
+@contextlib.contextmanager
+def dask_client(scheduler=None, workers=None, timeout=30.0):
+    """A :class:`distributed.Client` on a new LocalCluster or an existing scheduler.
+
+    Parameters
+    ----------
+    scheduler : str, optional
+        Address of a running Dask scheduler (``tcp://host:port``). Default: a
+        new :class:`distributed.LocalCluster` for the duration of the context.
+    workers : int, optional
+        Number of local worker processes (one thread each); default: one per
+        CPU core. Only without ``scheduler``.
+    timeout : float
+        Seconds to wait for the scheduler and for a first worker.
+
+    Yields
+    ------
+    (distributed.Client, str)
+        The client and a one-line description of the engine.
+    """
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None and workers is not None:
+        raise ValueError("workers applies to the local cluster only; "
+                         "do not give it with a scheduler address")
+    if workers is not None and (not isinstance(workers, int) or isinstance(workers, bool)
+                                or workers < 1):
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    if scheduler is None:
+        n = workers or os.cpu_count() or 1
+        with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                          dashboard_address=None, host="127.0.0.1") as cluster, \
+                Client(cluster) as client:
+            yield client, f"LocalCluster, {n} worker process(es) x 1 thread"
+        return
+    if not isinstance(scheduler, str) or not scheduler.strip():
+        raise ValueError(f"scheduler must be an address like tcp://host:8786, got {scheduler!r}")
+    try:
+        client = Client(scheduler, timeout=timeout)
+    except (OSError, TimeoutError) as exc:
+        raise SweepError(f"cannot connect to the Dask scheduler at {scheduler!r}: {exc}") from None
+    try:
+        try:
+            client.wait_for_workers(1, timeout=timeout)
+        except TimeoutError:
+            raise SweepError(f"the Dask scheduler at {scheduler!r} has no worker "
+                             f"(waited {timeout:g} s)") from None
+        n = len(client.scheduler_info(n_workers=-1)["workers"])
+        yield client, f"Dask scheduler {scheduler}, {n} worker(s)"
+    finally:
+        client.close()
+
+
+_BAR_INTERVAL = 0.1   # s; the scheduler feeds the bar at this period
+
+
+def _make_progress_bar(futures, client, stream, unit="tasks"):
+    """A distributed TextProgressBar drawing to ``stream``, listening in the client's loop.
+
+    On a terminal it redraws in place; to a file or pipe it writes a line when
+    the count changes, at most every 2 s (and the last one), so logs stay short.
+    """
+    from distributed.diagnostics.progressbar import TextProgressBar
+
+    n_tasks = len(futures)
+    tty = bool(getattr(stream, "isatty", lambda: False)())
+
+    class _Bar(TextProgressBar):
+        _last_draw = (-1, -math.inf)
+
+        def _draw_bar(self, remaining, all, **kwargs):
+            # ``all`` also counts the tasks' dependencies (the scattered FMUs):
+            # count our tasks only.
+            done = max(0, n_tasks - remaining)
+            now = time.monotonic()
+            if not tty and (done == self._last_draw[0]
+                            or (done < n_tasks and now - self._last_draw[1] < 2.0)):
+                return
+            self._last_draw = (done, now)
+            frac = done / n_tasks if n_tasks else 1.0
+            bar = "#" * int(self.width * frac)
+            text = (f"[{bar:<{self.width}}] {done}/{n_tasks} {unit} | {int(100 * frac)}% "
+                    f"| {self.elapsed:.1f} s")
+            with contextlib.suppress(ValueError, OSError):
+                stream.write(("\r" + text) if tty else (text + "\n"))
+                stream.flush()
+
+        def _draw_stop(self, **kwargs):
+            if tty:
+                with contextlib.suppress(ValueError, OSError):
+                    stream.write("\n")
+                    stream.flush()
+
+    bar = _Bar(futures, scheduler=client.scheduler.address, loop=client.loop,
+               start=False, width=30, interval=_BAR_INTERVAL)
+    client.loop.add_callback(bar.listen)
+    # The scheduler-side Progress waits until it sees every key; wait for its
+    # first report before results are consumed and their keys released.
+    deadline = time.monotonic() + 10.0
+    while not hasattr(bar, "_last_response") and time.monotonic() < deadline:
+        time.sleep(0.02)
+    return bar
+
+
+def _stop_progress_bar(bar, wait=2.0):
+    """Let the bar draw its end, then close its feed (the scheduler sees the close
+    at its next write, one interval later, and ends the feed without an error)."""
+    deadline = time.monotonic() + wait
+    while getattr(bar, "status", None) not in ("finished", "error") and time.monotonic() < deadline:
+        time.sleep(0.02)
+    with contextlib.suppress(Exception):
+        bar.comm.abort()
+    time.sleep(2.5 * _BAR_INTERVAL)
+
+
+# --------------------------------------------------------------------------------------
+# The sweep
+# --------------------------------------------------------------------------------------
+
+@dataclass
+class SweepSummary:
+    """What :func:`run_sweep` did.
+
+    Attributes
+    ----------
+    out : Path
+        The result CSV.
+    table : numpy.ndarray
+        The results of this sweep's cases, in case order (see :func:`read_results`).
+    n_cases, n_skipped, n_run, n_failed : int
+        Cases of the sweep; already in the file; run now; failed (in ``table``).
+    wall_time_s : float
+        Wall time of the run (engine start-up included).
+    engine : str
+        Description of the Dask engine ("" if nothing had to run).
+    """
+
+    out: Path
+    table: np.ndarray
+    n_cases: int
+    n_skipped: int
+    n_run: int
+    n_failed: int
+    wall_time_s: float
+    engine: str = ""
+
+
+def build_cases(bundle, *, amplitudes_deg=None, controllers=("qlqg", "lqg"), samples=1,
+                bounds=None, seed=0, stop_time=2.0, step_size=1e-3):
+    """The cases of a sweep on the FMUs of ``bundle`` (see :func:`run_sweep`)."""
+    controllers = _cases.check_controllers(controllers)
+    amplitudes = (_cases.default_amplitudes_deg() if amplitudes_deg is None
+                  else _cases.check_amplitudes(amplitudes_deg))
+    if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
+        raise ValueError(f"samples must be an integer >= 1, got {samples!r}")
+    if bounds is None:
+        bounds = dict(_cases.DEFAULT_BOUNDS) if samples > 1 else {}
+    plants = _cases.sample_plants(plant_nominal(bundle), bounds, samples, seed)
+    return _cases.make_cases(amplitudes, controllers, plants, stop_time, step_size,
+                             fmu_hashes={c: bundle.case_hash(c) for c in controllers})
+
+
+def run_sweep(build_dir="build", out="build/sweep.csv", *, amplitudes_deg=None,
+              controllers=("qlqg", "lqg"), samples=1, bounds=None, seed=0,
+              stop_time=2.0, step_size=1e-3, scheduler=None, workers=None,
+              client=None, retry_failed=False, batch_size=None, progress=None,
+              log=None):
+    """Run a sweep of co-simulations on Dask, resumable through its result CSV.
+
+    Parameters
+    ----------
+    build_dir : path-like
+        ``qlqg build`` output with ``Plant.fmu``, ``Controller.fmu``, ``ControllerLQG.fmu``.
+    out : path-like
+        Result CSV, one row per case (see :data:`RESULT_COLUMNS`); appended to
+        if it exists, skipping the cases already in it.
+    amplitudes_deg : sequence of float, optional
+        Step amplitudes [deg]; default 20 log-spaced from 0.5 to 50.
+    controllers : sequence of str
+        ``"qlqg"`` (QLQG/LTR) and/or ``"lqg"`` (LQG/LTR).
+    samples : int
+        Plant samples including the nominal sample 0 (1 = nominal only).
+    bounds : mapping, optional
+        Relative bounds of ``T_c, J_L, K_G, B_m`` for the Monte Carlo samples;
+        default :data:`cosim.cases.DEFAULT_BOUNDS` when ``samples > 1``.
+    seed : int
+        Seed of the Monte Carlo samples.
+    stop_time, step_size : float
+        Simulated time per case and communication step h [s].
+    scheduler : str, optional
+        Address of an existing Dask scheduler; default: a new LocalCluster.
+    workers : int, optional
+        Local worker processes (default: one per core); not with ``scheduler``.
+    client : distributed.Client, optional
+        Use this client instead (neither ``scheduler`` nor ``workers``).
+    retry_failed : bool
+        Run again the cases whose recorded status is ``failed``.
+    batch_size : int, optional
+        Cases per Dask task; default 1, more when a sweep has more than
+        :data:`MAX_TASKS` cases.
+    progress : file-like or None or False
+        Where the progress bar is drawn; default ``sys.stderr``; False: none.
+    log : callable, optional
+        Called with one-line progress messages (default: none).
+
+    Returns
+    -------
+    SweepSummary
+
+    Raises
+    ------
+    ValueError
+        On a bad argument.
+    SweepError
+        If the FMUs, the output file or the Dask engine are not usable.
+    """
+    controllers = _cases.check_controllers(controllers)
+    bundle = load_fmus(build_dir, controllers)
+    cases = build_cases(bundle, amplitudes_deg=amplitudes_deg, controllers=controllers,
+                        samples=samples, bounds=bounds, seed=seed, stop_time=stop_time,
+                        step_size=step_size)
+    return run_cases(bundle, cases, out, scheduler=scheduler, workers=workers, client=client,
+                     retry_failed=retry_failed, batch_size=batch_size, progress=progress,
+                     log=log)
+
+
+def run_cases(bundle, cases, out, *, scheduler=None, workers=None, client=None,
+              retry_failed=False, batch_size=None, progress=None, log=None):
+    """Run given cases on Dask into a resumable result CSV (the engine of :func:`run_sweep`).
+
+    Parameters
+    ----------
+    bundle : FmuBundle
+        The FMUs (:func:`load_fmus`).
+    cases : sequence of cosim.cases.Case
+        The cases (e.g. :func:`build_cases`, or made by hand); ids must be unique.
+    out, scheduler, workers, client, retry_failed, batch_size, progress, log
+        As in :func:`run_sweep`.
+
+    Returns
+    -------
+    SweepSummary
+    """
+    t_start = time.perf_counter()
+    if not isinstance(bundle, FmuBundle):
+        raise ValueError(f"bundle must be an FmuBundle (see load_fmus), got {type(bundle).__name__}")
+    cases = list(cases)
+    if not all(isinstance(c, _cases.Case) for c in cases):
+        raise ValueError("cases must be cosim.cases.Case objects")
+    ids = [c.case_id for c in cases]
+    if len(set(ids)) != len(ids):
+        raise ValueError("cases have duplicate case ids")
+    for c in cases:
+        needed = (PLANT_FMU, CONTROLLERS[c.controller][1])
+        if any(name not in bundle.files for name in needed):
+            raise ValueError(f"case {c.case_id} needs {needed}, not all in the bundle")
+    if client is not None and (scheduler is not None or workers is not None):
+        raise ValueError("give either client, or scheduler/workers, not both")
+    if batch_size is not None and (isinstance(batch_size, bool) or not isinstance(batch_size, int)
+                                   or batch_size < 1):
+        raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
+    say = log or (lambda msg: None)
+    n_run = 0
+    engine = ""
+    with ResultFile(out) as results:
+        def is_done(case):
+            status = results.done.get(case.case_id)
+            return status is not None and not (retry_failed and status == "failed")
+
+        todo = [c for c in cases if not is_done(c)]
+        n_skipped = len(cases) - len(todo)
+        say(f"sweep: {len(cases)} cases, {n_skipped} already in {out}, {len(todo)} to run")
+        if todo:
+            if client is not None:
+                engine = "given Dask client"
+                n_run = _execute(client, bundle, todo, results, batch_size, progress)
+            else:
+                with dask_client(scheduler, workers) as (c, engine):
+                    say(f"sweep: engine {engine}")
+                    n_run = _execute(c, bundle, todo, results, batch_size, progress)
+    table = read_results(out, ids)
+    n_failed = int(np.count_nonzero(table["status"] != "ok"))
+    return SweepSummary(Path(out), table, len(cases), n_skipped, n_run, n_failed,
+                        time.perf_counter() - t_start, engine)
+
+
+def _execute(client, bundle, todo, results, batch_size, progress):
+    """Run ``todo`` on ``client``, writing each row as its task finishes; returns rows written."""
+    from distributed import as_completed
+
+    try:
+        client.run(_probe_worker, bundle)
+    except Exception as exc:   # noqa: BLE001 - any worker-side failure: say what and stop
+        raise SweepError(f"a Dask worker cannot run the FMUs ({_error_text(exc)}); the workers "
+                         f"need this package (qlqg-servo) and numpy installed") from None
+    [bundle_future] = client.scatter([bundle], broadcast=True, hash=False)
+    size = batch_size or max(1, math.ceil(len(todo) / MAX_TASKS))
+    batches = [[c.as_dict() for c in todo[i:i + size]] for i in range(0, len(todo), size)]
+    run = uuid.uuid4().hex[:8]
+    futures = {}
+    for batch in batches:
+        key = f"qlqg-case-{batch[0]['case_id']}-{run}"
+        futures[client.submit(_run_batch, batch, bundle_future, key=key, pure=False,
+                              retries=0)] = batch
+    stream = sys.stderr if progress is None else progress
+    unit = "cases" if size == 1 else f"batches of {size} cases"
+    bar = _make_progress_bar(list(futures), client, stream, unit) if stream else None
+    written = 0
+    try:
+        for fut in as_completed(list(futures)):
+            batch = futures.pop(fut)
+            try:
+                rows = fut.result()
+            except Exception as exc:   # noqa: BLE001
+                # The task itself failed (a worker died, e.g. an FMU crashed its process,
+                # and Dask gave up): record every case of the batch as failed and go on.
+                err = _error_text(exc)
+                rows = [_row_of(case, "failed", error=err) for case in batch]
+            for row in rows:
+                results.write(row)
+                written += 1
+            fut.release()
+    except BaseException:
+        client.cancel(list(futures))
+        raise
+    finally:
+        if bar is not None:
+            _stop_progress_bar(bar)
+        with contextlib.suppress(Exception):
+            client.cancel([bundle_future])
+    return written

@@ -1,0 +1,217 @@
+"""Figures of a sweep: step metrics against amplitude, and the Monte Carlo spread.
+
+Both read the result table of :func:`cosim.sweep.read_results` (a NumPy
+structured array, one record per case); failed cases are left out and
+counted in the title. Matplotlib's object API with the Agg canvas (no pyplot
+state, so safe in any thread), PNG written to a temporary name and moved into
+place.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .cases import CONTROLLERS
+
+#: (column, axis label, scale) of the four metric panels.
+PANELS = (
+    ("overshoot_pct", "overshoot [%]", 1.0),
+    ("settling_time_s", "2% settling time [s] (not settled: at T)", 1.0),
+    ("steady_state_error", "steady-state error 1 - y(T)/r [%]", 100.0),
+    ("iae_s", "IAE of y/r, int |1 - y/r| dt [s]", 1.0),
+)
+
+_COLORS = {"qlqg": "tab:blue", "lqg": "tab:red"}
+
+
+def _save(fig, path):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    FigureCanvasAgg(fig)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=120)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _check_table(table):
+    names = getattr(getattr(table, "dtype", None), "names", None) or ()
+    need = {"controller", "amplitude_deg", "sample", "status", *(p[0] for p in PANELS)}
+    missing = sorted(need - set(names))
+    if missing:
+        raise ValueError(f"table is not a sweep result table (missing fields {missing})")
+    return table
+
+
+def _controllers(table):
+    present = set(table["controller"].tolist())
+    return [c for c in CONTROLLERS if c in present]
+
+
+def _finite(x):
+    x = np.asarray(x, dtype=float)
+    return np.isfinite(x)
+
+
+def _values(sel, col, scale):
+    """Metric values to plot; a settling time of inf (not settled within the run
+    of length T) is drawn at T, so such cases stay visible."""
+    v = np.array(sel[col], dtype=float) * scale
+    if col == "settling_time_s":
+        unsettled = np.isposinf(v)
+        v[unsettled] = sel["stop_time"][unsettled]
+    return v
+
+
+def plot_metrics_vs_amplitude(table, path):
+    """Each metric against step amplitude for both controllers, nominal plant (sample 0).
+
+    This is the paper's claim over the whole range: QLQG/LTR keeps its step
+    response shape (settling, no overshoot, no steady-state error) for every
+    amplitude, LQG/LTR does not.
+
+    Parameters
+    ----------
+    table : numpy structured array
+        From :func:`cosim.sweep.read_results`.
+    path : path-like
+        PNG file to write.
+
+    Returns
+    -------
+    Path
+    """
+    from matplotlib.figure import Figure
+
+    table = _check_table(table)
+    nominal = table[table["sample"] == 0]
+    ok = nominal[nominal["status"] == "ok"]
+    n_failed = len(nominal) - len(ok)
+    fig = Figure(figsize=(10, 7.5), layout="constrained")
+    axes = fig.subplots(2, 2).ravel()
+    for ax, (col, label, scale) in zip(axes, PANELS):
+        for c in _controllers(ok):
+            sel = ok[ok["controller"] == c]
+            sel = sel[np.argsort(sel["amplitude_deg"])]
+            a = np.abs(sel["amplitude_deg"])
+            v = _values(sel, col, scale)
+            m = _finite(v)
+            ax.plot(a[m], v[m], "o-", ms=3.5, color=_COLORS.get(c), label=CONTROLLERS[c][0])
+            if col == "settling_time_s":
+                u = np.isposinf(sel[col])
+                if u.any():
+                    ax.plot(a[u], v[u], "x", ms=8, color=_COLORS.get(c),
+                            label=f"{CONTROLLERS[c][0]} not settled")
+        ax.set_xscale("log")
+        ax.set_xlabel("step amplitude [deg]")
+        ax.set_ylabel(label)
+        ax.grid(True, which="both", alpha=0.3)
+        if not len(ok):
+            ax.text(0.5, 0.5, "no successful cases", ha="center", va="center",
+                    transform=ax.transAxes)
+    for ax in axes:
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
+    title = "Step metrics against amplitude, nominal plant"
+    if n_failed:
+        title += f" ({n_failed} failed case(s) not shown)"
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def plot_monte_carlo_spread(table, path):
+    """Spread of each metric over the plant samples, against amplitude, per controller.
+
+    For each controller and amplitude: the median over the successful plant
+    samples (line), the min-max range (light band) and the 10-90 % range
+    (darker band), with the nominal plant dashed.
+
+    Parameters
+    ----------
+    table : numpy structured array
+        From :func:`cosim.sweep.read_results`, with more than one plant sample.
+    path : path-like
+        PNG file to write.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    ValueError
+        If the table has a single plant sample (no spread to show).
+    """
+    from matplotlib.figure import Figure
+
+    table = _check_table(table)
+    samples = np.unique(table["sample"])
+    if len(samples) < 2:
+        raise ValueError(f"the table has {len(samples)} plant sample(s); the Monte Carlo "
+                         f"spread needs at least 2 (give samples > 1)")
+    ok = table[table["status"] == "ok"]
+    n_failed = len(table) - len(ok)
+    fig = Figure(figsize=(10, 7.5), layout="constrained")
+    axes = fig.subplots(2, 2).ravel()
+    for ax, (col, label, scale) in zip(axes, PANELS):
+        for c in _controllers(ok):
+            sel = ok[ok["controller"] == c]
+            amps = np.unique(sel["amplitude_deg"])
+            stats = []
+            for a in amps:
+                v = _values(sel[sel["amplitude_deg"] == a], col, scale)
+                v = v[_finite(v)]
+                if len(v):
+                    stats.append((abs(a), *np.percentile(v, [0, 10, 50, 90, 100])))
+            if not stats:
+                continue
+            s = np.array(stats)
+            s = s[np.argsort(s[:, 0])]
+            color = _COLORS.get(c)
+            ax.fill_between(s[:, 0], s[:, 1], s[:, 5], color=color, alpha=0.15, lw=0)
+            ax.fill_between(s[:, 0], s[:, 2], s[:, 4], color=color, alpha=0.3, lw=0)
+            ax.plot(s[:, 0], s[:, 3], "-", color=color,
+                    label=f"{CONTROLLERS[c][0]} median (bands: 10-90 %, min-max)")
+            nom = sel[sel["sample"] == 0]
+            nom = nom[np.argsort(nom["amplitude_deg"])]
+            v = _values(nom, col, scale)
+            m = _finite(v)
+            if m.any():
+                ax.plot(np.abs(nom["amplitude_deg"])[m], v[m], "--", color=color, lw=1,
+                        label=f"{CONTROLLERS[c][0]} nominal plant")
+        ax.set_xscale("log")
+        ax.set_xlabel("step amplitude [deg]")
+        ax.set_ylabel(label)
+        ax.grid(True, which="both", alpha=0.3)
+    handles, labels = axes[0].get_legend_handles_labels()
+    if handles:
+        axes[0].legend(handles, labels, fontsize=8)
+    title = f"Monte Carlo spread over {len(samples)} plant samples (T_c, J_L, K_G, B_m varied)"
+    if n_failed:
+        title += f"; {n_failed} failed case(s) not shown"
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def plot_sweep(table, out_dir, prefix="sweep"):
+    """All sweep figures into ``out_dir``; returns the paths written.
+
+    ``<prefix>_metrics_vs_amplitude.png`` always; ``<prefix>_monte_carlo.png``
+    when the table has more than one plant sample.
+    """
+    table = _check_table(table)
+    out_dir = Path(out_dir)
+    paths = [plot_metrics_vs_amplitude(table, out_dir / f"{prefix}_metrics_vs_amplitude.png")]
+    if len(np.unique(table["sample"])) > 1:
+        paths.append(plot_monte_carlo_spread(table, out_dir / f"{prefix}_monte_carlo.png"))
+    return paths
