@@ -15,7 +15,8 @@ responses and singular values come from python-control (``control.ss``,
   and ``T (I + T)^{-1}``.
 * :func:`crossover_frequency` and :func:`check_specs`: the paper's
   specifications 2-4 (section 3), each as a :class:`SpecResult` ready for
-  ``design.json`` ``"specs"``.
+  ``design.json`` ``"specs"``; :func:`design_specs` applies them to a
+  complete design over all operating points (Fig. 12; Fig. 7 optionally).
 
 Sign convention: the compensator of Eq. (37)-(38) gives ``u = K(s) (r - y)``
 (``z' = ... + H (y - Cz - r)``, ``u = -Gz``), a negative-feedback loop with
@@ -45,10 +46,14 @@ __all__ = [
     "SpecResult",
     "check_specs",
     "specs_to_dict",
+    "operating_point_specs",
+    "design_specs",
 ]
 
-#: Default frequency grid [rad/s] (the paper's figures span about 1e-2..1e4).
-DEFAULT_OMEGA = np.logspace(-2.0, 4.0, 1201)
+#: Default frequency grid [rad/s]: the paper's figures span about 1e-2..1e4;
+#: 100 points per decade (python-control evaluates a state-space response
+#: one frequency at a time, so the grid size is the cost of an analysis).
+DEFAULT_OMEGA = np.logspace(-2.0, 4.0, 601)
 
 
 # --------------------------------------------------------------------- checks
@@ -334,7 +339,12 @@ def crossover_frequency(T, omega=None):
     """
     T = _system("T", T)
     w = _omega(omega)
-    lg = np.log(singular_values(T, w)[0])
+    return _crossover(T, w, singular_values(T, w)[0])
+
+
+def _crossover(T, w, sv_max):
+    """Crossover from sigma_max on the grid w, refined on the state-space system T."""
+    lg = np.log(sv_max)
     idx = np.nonzero((lg[:-1] > 0.0) & (lg[1:] <= 0.0))[0]
     if idx.size == 0:
         raise DesignError(
@@ -459,30 +469,40 @@ def check_specs(T, omega=None, *, crossover_target=10.0, crossover_factor=1.25,
     if not (w[0] <= s_band <= w[-1] and w[0] <= t_band <= w[-1]):
         raise DesignError(f"s_band={s_band:g} and t_band={t_band:g} must lie in the grid {w[0]:g}..{w[-1]:g} rad/s")
 
-    T_cl = complementary_sensitivity(T)
-    S = sensitivity(T)
+    if not isinstance(T, ct.StateSpace):
+        T = ct.ss(T)
+    if T.ninputs != T.noutputs:
+        raise DesignError(f"the loop T must be square, got {T.noutputs}x{T.ninputs}")
+    # One frequency response of the loop; S and T_cl follow from it by
+    # python-control's FRD feedback algebra (no further state-space sweeps).
+    w_all = np.union1d(w, [s_band, t_band])
+    T_frd = ct.frequency_response(T, w_all)
+    eye = np.eye(T.noutputs)
+    S_frd = ct.feedback(eye, T_frd)
+    Tcl_frd = ct.feedback(T_frd, eye)
     out = {}
 
+    T_cl = complementary_sensitivity(T)
     re_max = float(np.max(np.real(ct.poles(T_cl)))) if T_cl.nstates else -math.inf
     out["closed_loop_stability"] = SpecResult(
         "closed_loop_stability", re_max, 0.0, re_max < 0.0, -re_max, "1/s",
         "max real part of the closed-loop poles (must be < 0)")
 
-    w_c = crossover_frequency(T, w)
+    w_c = _crossover(T, w_all, _sv(T_frd, w_all)[0])
     lo, hi = crossover_target / crossover_factor, crossover_target * crossover_factor
     out["crossover"] = SpecResult(
         "crossover", w_c, (lo, hi), lo <= w_c <= hi, min(w_c - lo, hi - w_c), "rad/s",
         f"spec 2: gain crossover about {crossover_target:g} rad/s (within a factor {crossover_factor:g})")
 
-    w_s = np.union1d(w[w <= s_band], [s_band])
-    s_db = float(np.max(singular_values_db(S, w_s)[0]))
+    w_s = w_all[w_all <= s_band]
+    s_db = float(np.max(20.0 * np.log10(_sv(S_frd, w_s)[0])))
     out["sensitivity"] = SpecResult(
         "sensitivity", s_db, s_bound_db, s_db < s_bound_db, s_bound_db - s_db, "dB",
         f"spec 3: max singular value of S below {s_bound_db:g} dB for w < {s_band:g} rad/s",
         {"band_rad_s": [float(w_s[0]), s_band]})
 
-    w_t = np.union1d(w[w >= t_band], [t_band])
-    t_db = float(np.max(singular_values_db(T_cl, w_t)[0]))
+    w_t = w_all[w_all >= t_band]
+    t_db = float(np.max(20.0 * np.log10(_sv(Tcl_frd, w_t)[0])))
     out["complementary_sensitivity"] = SpecResult(
         "complementary_sensitivity", t_db, t_bound_db, t_db < t_bound_db, t_bound_db - t_db, "dB",
         f"spec 4: max singular value of T/(1+T) below {t_bound_db:g} dB for w > {t_band:g} rad/s",
@@ -493,3 +513,120 @@ def check_specs(T, omega=None, *, crossover_target=10.0, crossover_factor=1.25,
 def specs_to_dict(specs):
     """``{name: SpecResult}`` to the JSON-ready ``design.json`` ``"specs"`` mapping."""
     return {name: r.to_dict() for name, r in specs.items()}
+
+
+# ------------------------------------------------------- design-level specs
+def _R_value(R):
+    a = np.asarray(R, dtype=float).reshape(-1)
+    return float(a[0]) if a.size == 1 else a.tolist()
+
+
+def operating_point_specs(plant, H, G, points, *, compensator_gains="operating_point",
+                          omega=None, **spec_options):
+    """Specs 2-4 on the statistically linearized loop at each operating point, worst case.
+
+    At operating point ``i`` the loop is :func:`loop` with ``N_plant =
+    plant.N(points[i].gains_plant)`` and the compensator model ``N_comp``:
+
+    * ``compensator_gains="operating_point"``: ``plant.N(points[i].gains_compensator)``,
+      the QLQG/LTR compensator with its describing gain ``N_c(sigma_z)``
+      (paper Fig. 12);
+    * a number or per-element array: ``plant.N(that)``, e.g. the linear gain
+      1 of the LQG/LTR compensator (paper Fig. 7).
+
+    Parameters
+    ----------
+    plant : design.plant.Plant
+        Uses ``plant.N(gains)``, ``plant.B``, ``plant.C``.
+    H : (n, p) array_like
+        Filter gain, Eq. (9).
+    G : (m, n) array_like
+        Control gain used at every point (the final constant G, or the LQG/LTR G).
+    points : sequence of design.iteration.OperatingPoint
+        Uses ``R``, ``gains_plant`` and ``gains_compensator``.
+    compensator_gains : "operating_point" or float or array_like
+    omega : array_like, optional
+        Frequency grid; default :data:`DEFAULT_OMEGA`.
+    **spec_options
+        Passed to :func:`check_specs` (bounds, bands, crossover tolerance).
+
+    Returns
+    -------
+    dict
+        ``{name: {"value", "bound", "pass", "margin", "unit", "description",
+        "worst_R", "per_operating_point": [{"R", "value", "pass", "margin"}, ...]}}``
+        where value/margin are those of the worst operating point (smallest
+        margin) and ``pass`` holds when every point passes.
+
+    Raises
+    ------
+    DesignError
+        If ``points`` is empty or a loop cannot be analysed (no crossover).
+    """
+    points = list(points)
+    if not points:
+        raise DesignError("points must hold at least one operating point")
+    per = []
+    for op in points:
+        gc = op.gains_compensator if isinstance(compensator_gains, str) and \
+            compensator_gains == "operating_point" else compensator_gains
+        T = loop(plant.N(op.gains_plant), plant.B, plant.C, G, H, N_comp=plant.N(gc))
+        try:
+            per.append((op, check_specs(T, omega, **spec_options)))
+        except DesignError as exc:
+            raise DesignError(f"spec check at operating point R={_R_value(op.R)!r} failed: {exc}") from exc
+    out = {}
+    for name in per[0][1]:
+        rows = [{"R": _R_value(op.R), "value": float(r[name].value), "pass": bool(r[name].passed),
+                 "margin": float(r[name].margin)} for op, r in per]
+        k = int(np.argmin([row["margin"] for row in rows]))
+        d = per[k][1][name].to_dict()
+        d["pass"] = all(row["pass"] for row in rows)
+        d["worst_R"] = rows[k]["R"]
+        d["per_operating_point"] = rows
+        out[name] = d
+    return out
+
+
+def design_specs(plant, tfl, lqg, points, G, *, omega=None, include_lqg_ltr=False, **spec_options):
+    """The design's specs 2-4 (section 3) for ``design.json`` ``"specs"``.
+
+    The QLQG/LTR control system (final constant ``G``, filter gain
+    ``tfl.H``) with the statistically linearized plant and compensator at
+    every operating point (paper Fig. 12), worst case over the points; see
+    :func:`operating_point_specs`. With ``include_lqg_ltr=True`` the LQG/LTR
+    comparison is added under names prefixed ``"lqg_ltr."``: the same specs
+    with the linear compensator (``lqg.G``, describing gain
+    ``lqg.linear_gain``) at every operating point (Fig. 7), which the paper
+    reports failing for small inputs.
+
+    Parameters
+    ----------
+    plant : design.plant.Plant
+    tfl : design.tfl.TFL
+        Uses ``tfl.H``.
+    lqg : design.qlqg.LQGLTR
+        Uses ``lqg.G`` and ``lqg.linear_gain`` (only with ``include_lqg_ltr``).
+    points : sequence of design.iteration.OperatingPoint
+    G : (m, n) array_like
+        Final constant control gain of the QLQG/LTR compensator.
+    omega : array_like, optional
+    include_lqg_ltr : bool, optional
+    **spec_options
+        Passed to :func:`check_specs`.
+
+    Returns
+    -------
+    dict of str to dict
+        JSON-ready, each with ``value``, ``bound``, ``pass``, ``margin``.
+    """
+    out = operating_point_specs(plant, tfl.H, G, points, omega=omega, **spec_options)
+    for d in out.values():
+        d["loop"] = "QLQG/LTR compensator, statistically linearized plant and compensator (Fig. 12)"
+    if include_lqg_ltr:
+        lq = operating_point_specs(plant, tfl.H, lqg.G, points, compensator_gains=lqg.linear_gain,
+                                   omega=omega, **spec_options)
+        for name, d in lq.items():
+            d["loop"] = "LQG/LTR compensator, statistically linearized plant (Fig. 7)"
+            out["lqg_ltr." + name] = d
+    return out

@@ -185,3 +185,53 @@ def test_argument_errors_named():
         an.check_specs(an.target_loop(A, C, H), crossover_factor=0.9)
     with pytest.raises(DesignError, match="does not cross 0 dB"):
         an.crossover_frequency(an.target_loop(A, C, 1e-6 * H))
+
+
+class _Plant:
+    """The servo as the small interface operating_point_specs uses: N(gains), B, C."""
+
+    def __init__(self):
+        self.A0, self.B, self.C, self.c_f, self.e_f = _servo()
+
+    def N(self, gains):
+        return self.A0 - float(np.ravel(gains)[0]) * np.outer(self.e_f, self.c_f)
+
+
+class _Point:
+    def __init__(self, R, gp, gc):
+        self.R, self.gains_plant, self.gains_compensator = R, np.array([gp]), np.array([gc])
+
+
+def test_operating_point_specs_worst_case_and_per_point():
+    plant = _Plant()
+    H, G = _gains()
+    points = [_Point(1e-1, 0.01, 0.02), _Point(1e-7, 5.0, 4.0)]
+    # LQG/LTR compensator (linear gain 1) at both points, Fig. 7
+    out = an.operating_point_specs(plant, H, G, points, compensator_gains=1.0)
+    single = an.check_specs(an.loop(_N(5.0), plant.B, plant.C, G, H, N_comp=_N(1.0)))
+    sens = out["sensitivity"]
+    assert sens["pass"] is False and sens["worst_R"] == 1e-7
+    assert sens["value"] == pytest.approx(single["sensitivity"].value, rel=1e-12)
+    assert [r["R"] for r in sens["per_operating_point"]] == [1e-1, 1e-7]
+    assert sens["per_operating_point"][0]["pass"] is True
+    # QLQG/LTR-style: each point's own compensator gain, Fig. 12
+    q = an.operating_point_specs(plant, H, G, points)
+    single_q = an.check_specs(an.loop(_N(5.0), plant.B, plant.C, G, H, N_comp=_N(4.0)))
+    assert q["crossover"]["per_operating_point"][1]["value"] == pytest.approx(single_q["crossover"].value,
+                                                                              rel=1e-12)
+    with pytest.raises(DesignError, match="at least one operating point"):
+        an.operating_point_specs(plant, H, G, [])
+
+
+def test_design_specs_names_and_lqg_comparison():
+    plant = _Plant()
+    H, G = _gains()
+    tfl = type("TFL", (), {"H": H})()
+    lqg = type("LQG", (), {"G": G, "linear_gain": 1.0})()
+    points = [_Point(1e-1, 0.01, 0.02), _Point(1e-7, 5.0, 4.0)]
+    d = an.design_specs(plant, tfl, lqg, points, G, include_lqg_ltr=True)
+    base = {"closed_loop_stability", "crossover", "sensitivity", "complementary_sensitivity"}
+    assert set(d) == base | {"lqg_ltr." + n for n in base}
+    assert "Fig. 12" in d["crossover"]["loop"] and "Fig. 7" in d["lqg_ltr.crossover"]["loop"]
+    import json
+    json.dumps(d)   # JSON-ready
