@@ -1,0 +1,707 @@
+"""A fixed-step FMI 2.0 co-simulation master on FMPy's ``FMU2Slave``.
+
+The master couples the FMU components of a :class:`cosim.ssp.SystemDescription`
+(from FMU paths or from an ``.ssp`` archive) on an exact communication grid
+``t_k = t_0 + k*h`` (computed from the integer ``k``, never as a running sum,
+so the last point is ``t_stop`` to the last bit).
+
+Coupling schemes
+----------------
+At every communication point the master exchanges values: it reads every
+component's outputs, evaluates the system inputs (functions of time), and sets
+every component's inputs from what they are connected to.
+
+*Dependencies.* An output whose ``<ModelStructure><Outputs><Unknown
+dependencies="...">`` lists inputs has *direct feedthrough*: its value changes
+when those inputs are set, so the master must set those inputs and read that
+output again before passing it on. The master orders this at-the-instant
+propagation topologically; a cycle of feedthrough dependencies is an algebraic
+loop, which a fixed-step explicit master cannot solve, and is reported as an
+error before the simulation starts. An output without a ``dependencies``
+attribute depends on all inputs (FMI 2.0, section 2.2.8); ``dependencies=""``
+declares no feedthrough. The servo's plant and compensator declare no
+feedthrough, so with either scheme every step is explicit.
+
+``jacobi`` (default)
+    All components step ``[t_k, t_k + h]`` with inputs exchanged at ``t_k``;
+    outputs at ``t_{k+1}`` are exchanged only after all have stepped. The
+    order of components does not matter.
+``gauss-seidel``
+    Components step one after another in the system's order (for the servo:
+    Plant, then Controller). Before a component steps, its inputs are set from
+    the *latest* outputs: those of components already stepped in this round are
+    at ``t_{k+1}`` (freshly computed), the others still at ``t_k``. System
+    inputs are held at their ``t_k`` value over the step.
+
+Results
+-------
+A :class:`CosimResult` with a NumPy structured array: ``time``, the system
+inputs (``r``), the system outputs (``y``, ``u``), then every output of every
+component as ``<Component>.<name>``; optionally written as CSV with a JSON
+sidecar (``<name>.meta.json``) holding ``complete``, the error and the run
+settings. Row ``k`` holds the values exchanged at ``t_k``: ``r(t_k)`` and the
+outputs at ``t_k``.
+
+Failures
+--------
+A missing or corrupt FMU, a failing instantiation or an FMI call returning
+``fmi2Discard``/``fmi2Error``/``fmi2Fatal`` raise :class:`CosimError`, which
+names the component, the simulation time, the FMI function and status and the
+FMU's logged messages (captured through the FMI logger callback). The rows
+computed so far are kept in ``error.result`` (``complete=False``) and written
+to the CSV if one was requested. Instances are always terminated and freed
+(after ``fmi2Fatal`` only ``fmi2FreeInstance`` is called, since FMI 2.0 forbids
+further calls into a fatally failed instance), and extracted files removed.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import tempfile
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Mapping, Sequence
+
+import numpy as np
+
+from .ssp import Connection, SSPError, SystemDescription, read_ssp, servo_system
+
+__all__ = [
+    "CosimError",
+    "CosimResult",
+    "StepInput",
+    "run_system",
+    "simulate",
+    "write_csv",
+    "ALGORITHMS",
+]
+
+ALGORITHMS = ("jacobi", "gauss-seidel")
+_STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
+
+
+class CosimError(RuntimeError):
+    """A co-simulation failed; names component, time, FMI status and the FMU's log.
+
+    Attributes
+    ----------
+    component : str or None
+        The failing component (``None`` for a system-level problem).
+    time : float or None
+        Simulation time of the failing call (``None`` before the first step).
+    function : str or None
+        The FMI function, e.g. ``"fmi2DoStep"``.
+    status : str or None
+        ``"Discard"``, ``"Error"`` or ``"Fatal"`` for a failing FMI call.
+    messages : list of str
+        The FMU's logged messages (most recent last).
+    result : CosimResult or None
+        The results up to the failure, ``complete=False``.
+    """
+
+    def __init__(self, message, component=None, time=None, function=None, status=None,
+                 messages=(), result=None):
+        super().__init__(message)
+        self.component = component
+        self.time = time
+        self.function = function
+        self.status = status
+        self.messages = list(messages)
+        self.result = result
+
+
+@dataclass
+class CosimResult:
+    """Results of one co-simulation run.
+
+    Attributes
+    ----------
+    data : numpy structured array
+        ``time, <inputs>, <outputs>, <Component>.<output>...``, SI units.
+    complete : bool
+        False if the run stopped early (then ``error`` says why).
+    error : str or None
+    algorithm : str
+    step_size : float
+    system : str
+        The system's name.
+    messages : dict of str to list of str
+        Logged FMU messages per component (warnings and worse).
+    """
+
+    data: np.ndarray
+    complete: bool
+    error: str | None
+    algorithm: str
+    step_size: float
+    system: str
+    messages: dict[str, list[str]] = field(default_factory=dict)
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.data["time"]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.data[name]
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return self.data.dtype.names
+
+    def meta(self) -> dict:
+        """The sidecar metadata (what :func:`write_csv` writes as JSON)."""
+        return {
+            "complete": self.complete,
+            "error": self.error,
+            "system": self.system,
+            "algorithm": self.algorithm,
+            "step_size": self.step_size,
+            "rows": int(len(self.data)),
+            "columns": list(self.names),
+            "units": "SI (angles in rad, torque in N.m, time in s)",
+        }
+
+    def to_csv(self, path: str | os.PathLike) -> Path:
+        """Write ``data`` as CSV and the metadata sidecar; see :func:`write_csv`."""
+        return write_csv(self, path)
+
+
+def _sidecar(path: Path) -> Path:
+    return path.with_name(path.stem + ".meta.json")
+
+
+def write_csv(result: CosimResult, path: str | os.PathLike) -> Path:
+    """Write a result as CSV (header ``time,r,y,u,...``) plus ``<stem>.meta.json``.
+
+    Both files are written to temporary names and moved into place. The sidecar
+    carries ``"complete": false`` and the error for a run that stopped early.
+
+    Returns
+    -------
+    Path
+        The CSV path.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    names = result.names
+    with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{path.name}.", suffix=".tmp",
+                                     delete=False, newline="") as fh:
+        tmp_csv = fh.name
+        fh.write(",".join(names) + "\n")
+        if len(result.data):
+            arr = np.column_stack([result.data[n].astype(float) for n in names])
+            np.savetxt(fh, arr, delimiter=",", fmt="%.17g")
+    side = _sidecar(path)
+    with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{side.name}.", suffix=".tmp",
+                                     delete=False) as fh:
+        tmp_meta = fh.name
+        json.dump(result.meta(), fh, indent=2)
+        fh.write("\n")
+    os.replace(tmp_csv, path)
+    os.replace(tmp_meta, side)
+    return path
+
+
+@dataclass(frozen=True)
+class StepInput:
+    """A step command: ``amplitude`` for ``t >= t_step``, else ``initial``."""
+
+    amplitude: float
+    t_step: float = 0.0
+    initial: float = 0.0
+
+    def __post_init__(self):
+        for k in ("amplitude", "t_step", "initial"):
+            v = getattr(self, k)
+            if not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"{k} must be a finite number, got {v!r}")
+
+    def __call__(self, t: float) -> float:
+        return float(self.amplitude) if t >= self.t_step else float(self.initial)
+
+
+# --------------------------------------------------------------------------- FMI plumbing
+
+class _LogSink:
+    """Collects FMU log messages per instance through one FMI 2.0 callback struct."""
+
+    def __init__(self, maxlen: int = 200):
+        from ctypes import byref
+        from fmpy import calloc, free
+        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+        self.messages: dict[str, deque] = {}
+        self._maxlen = maxlen
+
+        def logger(env, instance, status, category, message):
+            try:
+                name = instance.decode("utf-8", "replace") if instance else "?"
+                label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+                cat = category.decode("utf-8", "replace") if category else ""
+                text = message.decode("utf-8", "replace") if message else ""
+                self.messages.setdefault(name, deque(maxlen=self._maxlen)).append(
+                    (int(status), f"[{label}{'/' + cat if cat else ''}] {text}"))
+            except Exception:  # never raise into C
+                pass
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(logger)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        try:  # formats printf-style varargs in C before calling back into Python
+            from fmpy.logging import addLoggerProxy
+            addLoggerProxy(byref(cb))
+        except Exception:
+            pass
+        self._logger = logger  # keep the Python callable alive as long as the struct
+        self.callbacks = cb
+
+    def of(self, name: str, min_status: int = 0) -> list[str]:
+        return [m for s, m in self.messages.get(name, ()) if s >= min_status]
+
+
+class _Component:
+    """One FMU instance: model description, value references, FMU2Slave, status."""
+
+    def __init__(self, name: str, fmu_path: Path, workdir: Path):
+        self.name = name
+        self.path = Path(fmu_path)
+        self.slave = None
+        self.instantiated = False
+        self.fatal = False
+        self.failed = False
+        from fmpy import extract, read_model_description
+
+        if not self.path.is_file():
+            raise CosimError(f"component {name!r}: FMU file {str(self.path)!r} does not exist",
+                             component=name)
+        try:
+            self.md = read_model_description(str(self.path), validate=False)
+            self.unzipdir = extract(str(self.path), unzipdir=str(workdir / name))
+        except Exception as exc:
+            raise CosimError(f"component {name!r}: cannot read FMU {str(self.path)!r} "
+                             f"(missing or corrupt): {exc}", component=name) from exc
+        if self.md.fmiVersion != "2.0" or self.md.coSimulation is None:
+            raise CosimError(f"component {name!r}: {str(self.path)!r} is not an FMI 2.0 "
+                             f"co-simulation FMU (fmiVersion {self.md.fmiVersion!r})", component=name)
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self.outputs = [u.variable for u in self.md.outputs] or \
+            [v for v in self.md.modelVariables if v.causality == "output"]
+        for v in self.outputs:
+            if v.type != "Real":
+                raise CosimError(f"component {name!r}: output {v.name!r} is {v.type}; only Real "
+                                 f"outputs are supported", component=name)
+        self.out_names = [v.name for v in self.outputs]
+        self.out_vr = [v.valueReference for v in self.outputs]
+        # direct feedthrough: output -> set of input names it depends on
+        inputs = {v.name for v in self.md.modelVariables if v.causality == "input"}
+        self.feedthrough: dict[str, set[str]] = {}
+        for u in self.md.outputs:
+            if u.dependencies is None:  # attribute absent: depends on all knowns (FMI 2.0 2.2.8)
+                deps = set(inputs)
+            else:
+                deps = {d.name for d in u.dependencies if d.name in inputs}
+            self.feedthrough[u.variable.name] = deps
+
+    def var(self, name: str, causality: str):
+        v = self.vars.get(name)
+        if v is None:
+            raise CosimError(f"component {self.name!r}: FMU {str(self.path)!r} has no variable "
+                             f"{name!r}", component=self.name)
+        if v.causality != causality:
+            raise CosimError(f"component {self.name!r}: variable {name!r} has causality "
+                             f"{v.causality!r}, expected {causality!r}", component=self.name)
+        if v.type != "Real":
+            raise CosimError(f"component {self.name!r}: variable {name!r} is {v.type}; only Real is "
+                             f"supported", component=self.name)
+        return v
+
+    def instantiate(self, logs: _LogSink):
+        from fmpy.fmi2 import FMU2Slave
+
+        self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzipdir,
+                               modelIdentifier=self.md.coSimulation.modelIdentifier,
+                               instanceName=self.name)
+        # loggingOn=True: pythonfmu forwards messages to the logger only with logging enabled
+        self.slave.instantiate(callbacks=logs.callbacks, loggingOn=True)
+        self.instantiated = True
+
+    def release(self):
+        """Terminate (unless fatally failed) and free; never raises."""
+        if self.slave is None:
+            return
+        if self.instantiated:
+            if not self.fatal:
+                try:
+                    self.slave.terminate()
+                except Exception:
+                    pass
+            try:
+                self.slave.freeInstance()
+            except Exception:
+                pass
+        else:
+            try:
+                self.slave.freeLibrary()
+            except Exception:
+                pass
+        self.slave = None
+
+
+# --------------------------------------------------------------------------- the master
+
+def _grid(start_time: float, stop_time: float, step_size: float) -> int:
+    for name, v in (("start_time", start_time), ("stop_time", stop_time), ("step_size", step_size)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ValueError(f"{name} must be a finite number, got {v!r}")
+    if step_size <= 0:
+        raise ValueError(f"step_size must be > 0, got {step_size!r}")
+    if stop_time <= start_time:
+        raise ValueError(f"stop_time must be > start_time, got stop_time={stop_time!r}, "
+                         f"start_time={start_time!r}")
+    n = round((stop_time - start_time) / step_size)
+    if n < 1 or abs(start_time + n * step_size - stop_time) > 1e-9 * max(1.0, abs(stop_time)):
+        raise ValueError(f"stop_time - start_time = {stop_time - start_time!r} is not an integer "
+                         f"multiple of step_size={step_size!r}")
+    if n > 50_000_000:
+        raise ValueError(f"{n} steps requested (step_size={step_size!r}); at most 5e7 allowed")
+    return int(n)
+
+
+def _exchange_order(comps: dict[str, _Component], sources: dict[tuple[str, str], tuple[str | None, str]]):
+    """Topological order of components for at-the-instant propagation (feedthrough).
+
+    Edge A -> B if an output of A with direct feedthrough feeds B (B must be
+    set after A has been set and re-read). A cycle is an algebraic loop.
+    """
+    ft_comps = {n for n, c in comps.items() if any(c.feedthrough.values())}
+    edges = {n: set() for n in comps}
+    for (dst_c, _dst_v), (src_c, src_v) in sources.items():
+        if src_c is not None and src_c in ft_comps and comps[src_c].feedthrough.get(src_v):
+            edges[src_c].add(dst_c)
+    order, state = [], {}
+
+    def visit(n, stack):
+        if state.get(n) == 2:
+            return
+        if state.get(n) == 1:
+            cyc = " -> ".join(stack[stack.index(n):] + [n])
+            raise CosimError(f"algebraic loop through outputs with direct feedthrough: {cyc}. "
+                             f"Declare the outputs' dependencies in the FMUs' ModelStructure "
+                             f"(dependencies=\"\" for no feedthrough).")
+        state[n] = 1
+        for m in sorted(edges[n]):
+            visit(m, stack + [n])
+        state[n] = 2
+        order.append(n)
+
+    for n in comps:
+        visit(n, [])
+    order.reverse()
+    return order, ft_comps
+
+
+def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float], float]] | None = None,
+               *, start_time: float = 0.0, stop_time: float = 2.0, step_size: float = 1e-3,
+               algorithm: str = "jacobi", parameters: Mapping[str, float] | None = None,
+               out: str | os.PathLike | None = None) -> CosimResult:
+    """Co-simulate a system of FMI 2.0 co-simulation FMUs on a fixed grid.
+
+    Parameters
+    ----------
+    system : SystemDescription
+        Components (FMU files), connections, system inputs and outputs.
+    inputs : mapping of str to callable, optional
+        System input name -> function of time ``f(t) -> float``; missing inputs are 0.
+    start_time, stop_time : float
+        ``stop_time - start_time`` must be an integer multiple of ``step_size``.
+    step_size : float
+        The communication step h > 0; communication points ``t_k = t_0 + k*h``.
+    algorithm : {"jacobi", "gauss-seidel"}
+        The coupling scheme (see the module docstring).
+    parameters : mapping of str to float, optional
+        Start values ``"<Component>.<variable>" -> value`` set before initialization.
+    out : path-like, optional
+        Write the result as CSV (and the ``.meta.json`` sidecar), also on failure.
+
+    Returns
+    -------
+    CosimResult
+
+    Raises
+    ------
+    ValueError
+        For bad arguments (named with their value).
+    CosimError
+        For failing FMUs; ``error.result`` holds the rows so far.
+    """
+    if not isinstance(system, SystemDescription):
+        raise TypeError(f"system must be a SystemDescription, got {type(system).__name__}")
+    if algorithm not in ALGORITHMS:
+        raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
+    n_steps = _grid(start_time, stop_time, step_size)
+    inputs = dict(inputs or {})
+    for name, f in inputs.items():
+        if name not in system.inputs:
+            raise ValueError(f"inputs: {name!r} is not a system input (system inputs: {system.inputs!r})")
+        if not callable(f):
+            raise ValueError(f"inputs[{name!r}] must be a function of time, got {f!r}")
+    parameters = dict(parameters or {})
+    try:
+        system.check()
+    except SSPError as exc:
+        raise CosimError(f"system {system.name!r}: {exc}") from exc
+
+    workdir = Path(tempfile.mkdtemp(prefix="qlqg-cosim-"))
+    comps: dict[str, _Component] = {}
+    logs = None
+    rows = None
+    filled = 0
+    columns: list[str] = ["time", *system.inputs, *system.outputs]
+    t_now = None
+    try:
+        for cname, path in system.components.items():
+            comps[cname] = _Component(cname, Path(path), workdir)
+        for c in comps.values():
+            columns += [f"{c.name}.{o}" for o in c.out_names]
+
+        # who drives what: component input -> (source component | None for system input, name)
+        sources: dict[tuple[str, str], tuple[str | None, str]] = {}
+        sys_out_src: dict[str, tuple[str, str]] = {}
+        for conn in system.connections:
+            if conn.start_element is not None:
+                comps[conn.start_element].var(conn.start_connector, "output")
+            if conn.end_element is None:
+                sys_out_src[conn.end_connector] = (conn.start_element, conn.start_connector)
+                continue
+            comps[conn.end_element].var(conn.end_connector, "input")
+            sources[(conn.end_element, conn.end_connector)] = (conn.start_element, conn.start_connector)
+        for key in sys_out_src.values():
+            if key[0] is None:
+                raise CosimError(f"system {system.name!r}: a system input is connected straight to a "
+                                 f"system output; not supported")
+        order, ft_comps = _exchange_order(comps, sources)
+        in_vr = {cn: [] for cn in comps}
+        in_src = {cn: [] for cn in comps}
+        for (dc, dv), src in sources.items():
+            in_vr[dc].append(comps[dc].vars[dv].valueReference)
+            in_src[dc].append(src)
+        param_set = []
+        for key, value in parameters.items():
+            cname, _, vname = key.partition(".")
+            if cname not in comps or not vname:
+                raise ValueError(f"parameters: {key!r} is not '<Component>.<variable>' of this system")
+            v = comps[cname].vars.get(vname)
+            if v is None or v.causality not in ("parameter", "input") or v.type != "Real":
+                raise ValueError(f"parameters: {key!r} is not a Real parameter or input")
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"parameters[{key!r}] must be a finite number, got {value!r}")
+            param_set.append((cname, v.valueReference, float(value)))
+
+        dtype = [(c, np.float64) for c in columns]
+        rows = np.zeros(n_steps + 1, dtype=dtype)
+        outvals: dict[str, dict[str, float]] = {cn: {} for cn in comps}
+        sysin: dict[str, float] = {}
+        logs = _LogSink()
+
+        def call(comp: _Component, fname: str, fn, *args):
+            try:
+                return fn(*args)
+            except Exception as exc:
+                st = getattr(exc, "status", None)
+                label = _STATUS[st] if isinstance(st, int) and 0 <= st < len(_STATUS) else None
+                if st == 4:
+                    comp.fatal = True
+                comp.failed = True
+                msgs = logs.of(comp.name) if logs else []
+                where = "before the first step" if t_now is None else f"at t = {t_now:.9g} s"
+                text = (f"component {comp.name!r}: {fname} failed {where}"
+                        + (f" with status fmi2{label}" if label else f": {exc}"))
+                if msgs:
+                    text += "; FMU log: " + " | ".join(msgs[-5:])
+                raise CosimError(text, component=comp.name, time=t_now, function=fname,
+                                 status=label, messages=msgs) from exc
+
+        def eval_inputs(t: float):
+            for name in system.inputs:
+                f = inputs.get(name)
+                v = 0.0 if f is None else f(t)
+                try:
+                    v = float(v)
+                except (TypeError, ValueError):
+                    raise CosimError(f"system input {name!r} returned {v!r} at t = {t!r}, not a number",
+                                     time=t) from None
+                if not math.isfinite(v):
+                    raise CosimError(f"system input {name!r} returned {v!r} at t = {t!r}", time=t)
+                sysin[name] = v
+
+        def value_of(src):
+            sc, sv = src
+            return sysin[sv] if sc is None else outvals[sc][sv]
+
+        def read_outputs(comp: _Component):
+            if comp.out_vr:
+                vals = call(comp, "fmi2GetReal", comp.slave.getReal, comp.out_vr)
+                outvals[comp.name] = dict(zip(comp.out_names, vals))
+
+        def set_inputs(comp: _Component):
+            if in_vr[comp.name]:
+                vals = [float(value_of(s)) for s in in_src[comp.name]]
+                call(comp, "fmi2SetReal", comp.slave.setReal, in_vr[comp.name], vals)
+
+        def exchange(t: float, read_all: bool = True):
+            """Values at the instant t: outputs -> inputs, feedthrough in topological order."""
+            eval_inputs(t)
+            if read_all:
+                for c in comps.values():
+                    read_outputs(c)
+            for cn in order:
+                set_inputs(comps[cn])
+                if cn in ft_comps:
+                    read_outputs(comps[cn])
+
+        def record(k: int, t: float):
+            nonlocal filled
+            row = rows[k]
+            row["time"] = t
+            for name in system.inputs:
+                row[name] = sysin[name]
+            for name, (sc, sv) in sys_out_src.items():
+                row[name] = outvals[sc][sv]
+            for c in comps.values():
+                for o in c.out_names:
+                    row[f"{c.name}.{o}"] = outvals[c.name][o]
+            filled = k + 1
+
+        # ---- instantiate and initialize
+        for c in comps.values():
+            try:
+                c.instantiate(logs)
+            except Exception as exc:
+                msgs = logs.of(c.name)
+                raise CosimError(f"component {c.name!r}: fmi2Instantiate failed ({exc})"
+                                 + ("; FMU log: " + " | ".join(msgs[-5:]) if msgs else ""),
+                                 component=c.name, function="fmi2Instantiate", messages=msgs) from exc
+        for c in comps.values():
+            call(c, "fmi2SetupExperiment", c.slave.setupExperiment, None, float(start_time), float(stop_time))
+        for cname, vr, value in param_set:
+            c = comps[cname]
+            call(c, "fmi2SetReal", c.slave.setReal, [vr], [value])
+        for c in comps.values():
+            call(c, "fmi2EnterInitializationMode", c.slave.enterInitializationMode)
+        exchange(start_time)  # values exchanged at initialization
+        for c in comps.values():
+            call(c, "fmi2ExitInitializationMode", c.slave.exitInitializationMode)
+        exchange(start_time)  # outputs may be recomputed on leaving initialization
+        t_now = float(start_time)
+        record(0, t_now)
+
+        # ---- fixed-step loop on the exact grid t_k = t_0 + k*h
+        comp_list = list(comps.values())
+        for k in range(n_steps):
+            t_now = start_time + k * step_size
+            if algorithm == "jacobi":
+                for c in comp_list:
+                    call(c, "fmi2DoStep", c.slave.doStep, t_now, step_size)
+            else:  # gauss-seidel: fresh outputs of earlier components feed later ones
+                for i, c in enumerate(comp_list):
+                    if i > 0:
+                        set_inputs(c)
+                    call(c, "fmi2DoStep", c.slave.doStep, t_now, step_size)
+                    read_outputs(c)
+            t_next = start_time + (k + 1) * step_size
+            if k + 1 == n_steps:
+                t_next = float(stop_time)
+            t_now = t_next
+            exchange(t_next, read_all=(algorithm == "jacobi"))
+            record(k + 1, t_next)
+
+        result = CosimResult(data=rows, complete=True, error=None, algorithm=algorithm,
+                             step_size=float(step_size), system=system.name,
+                             messages={cn: logs.of(cn, 1) for cn in comps})
+        if out is not None:
+            write_csv(result, out)
+        return result
+    except CosimError as exc:
+        if rows is None:
+            rows = np.zeros(0, dtype=[(c, np.float64) for c in columns])
+        partial = CosimResult(data=rows[:filled].copy(), complete=False, error=str(exc),
+                              algorithm=algorithm, step_size=float(step_size), system=system.name,
+                              messages={cn: logs.of(cn, 1) for cn in comps} if logs else {})
+        exc.result = partial
+        if out is not None:
+            write_csv(partial, out)
+        raise
+    finally:
+        for c in comps.values():
+            c.release()
+        shutil.rmtree(workdir, ignore_errors=True)
+
+
+def simulate(ssp: str | os.PathLike | None = None, *, controller: str | os.PathLike | None = None,
+             plant: str | os.PathLike | None = None, step_deg: float = 5.0,
+             r: Callable[[float], float] | None = None, start_time: float = 0.0,
+             stop_time: float = 2.0, step_size: float = 1e-3, algorithm: str = "jacobi",
+             parameters: Mapping[str, float] | None = None,
+             out: str | os.PathLike | None = None) -> CosimResult:
+    """Co-simulate the servo loop, from ``ServoLoop.ssp`` or from two FMU files.
+
+    Parameters
+    ----------
+    ssp : path-like, optional
+        An SSP archive written by :func:`cosim.ssp.write_ssp` (or any flat SSP
+        with a system input ``r``). Give either ``ssp`` or both ``controller``
+        and ``plant``.
+    controller, plant : path-like, optional
+        The compensator FMU and the plant FMU, coupled as :func:`cosim.ssp.servo_system`.
+    step_deg : float
+        Step command amplitude in degrees (the paper: 0.5, 5, 50), applied at
+        ``t = start_time``; converted to rad. Ignored if ``r`` is given.
+    r : callable, optional
+        Command r(t) in rad instead of the step.
+    start_time, stop_time, step_size, algorithm, parameters, out
+        As in :func:`run_system`.
+
+    Returns
+    -------
+    CosimResult
+        Columns ``time, r, y, u`` (rad, rad, N.m) then every FMU output.
+
+    Examples
+    --------
+    >>> res = simulate("build/ServoLoop.ssp", step_deg=5.0)   # doctest: +SKIP
+    >>> res["y"][-1] / res["r"][-1]                            # doctest: +SKIP
+    """
+    if (ssp is None) == (controller is None and plant is None):
+        raise ValueError("give either ssp=... or both controller=... and plant=..., "
+                         f"got ssp={ssp!r}, controller={controller!r}, plant={plant!r}")
+    if ssp is None and (controller is None or plant is None):
+        raise ValueError(f"controller and plant must both be given, got controller={controller!r}, "
+                         f"plant={plant!r}")
+    if r is None:
+        if isinstance(step_deg, bool) or not isinstance(step_deg, (int, float)) or not math.isfinite(step_deg):
+            raise ValueError(f"step_deg must be a finite number of degrees, got {step_deg!r}")
+        r = StepInput(math.radians(step_deg), t_step=start_time)
+    elif not callable(r):
+        raise ValueError(f"r must be a function of time, got {r!r}")
+    tmp = None
+    try:
+        if ssp is not None:
+            tmp = tempfile.mkdtemp(prefix="qlqg-ssp-")
+            try:
+                system = read_ssp(ssp, tmp)
+            except SSPError as exc:
+                raise CosimError(str(exc)) from exc
+            if "r" not in system.inputs:
+                raise CosimError(f"{str(ssp)!r}: the system has no input 'r' (inputs {system.inputs!r})")
+        else:
+            system = servo_system(controller, plant)
+        return run_system(system, {"r": r}, start_time=start_time, stop_time=stop_time,
+                          step_size=step_size, algorithm=algorithm, parameters=parameters, out=out)
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)

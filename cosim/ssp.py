@@ -1,0 +1,541 @@
+"""The coupled servo loop as a system description and as an SSP 1.0 file.
+
+A :class:`SystemDescription` is the in-memory picture of a co-simulation
+system: named FMU components, connections between their connectors and the
+system's own connectors (inputs such as the command ``r``, outputs such as the
+measured angle ``y``). The master (:mod:`cosim.master`) runs one, and this
+module writes and reads it as an SSP 1.0 archive (``SystemStructure.ssd`` plus
+``resources/*.fmu``), the format SSP tools (FMPy's ``fmpy.ssp``,
+fmu-manipulation-toolbox's ``fmucontainer``, ...) load.
+
+The servo loop of the paper (Fig. 4 and Fig. 11)::
+
+             r  +-------------+  u   +---------+  theta_L
+    r ---------->|  Controller |----->|  Plant  |---------+---> y
+                 | (Eq. 37-38) |      | (Fig.3) |         |
+            +--->|  y          |      +---------+         |
+            |    +-------------+            u ----------------> u
+            +-----------------------------------------------+
+
+Connections: ``Controller.u -> Plant.u``, ``Plant.theta_L -> Controller.y``,
+system input ``r -> Controller.r``, system outputs ``Plant.theta_L -> y`` and
+``Controller.u -> u``.
+
+The SSD is validated against the SSP 1.0 XML schema that FMPy ships before it
+is written, and the archive is written to a temporary name and moved into
+place, so a failed write never leaves a half-written ``.ssp``.
+"""
+from __future__ import annotations
+
+import datetime
+import os
+import tempfile
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable, Mapping
+from xml.etree import ElementTree as ET
+
+__all__ = [
+    "Connection",
+    "SystemDescription",
+    "SSPError",
+    "servo_system",
+    "write_ssp",
+    "write_servo_ssp",
+    "read_ssp",
+    "validate_ssd",
+    "SSD_NAME",
+]
+
+#: Name of the system structure description inside an SSP archive (SSP 1.0, section 3).
+SSD_NAME = "SystemStructure.ssd"
+
+_NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+}
+_FMU_MIME = "application/x-fmu-sharedlibrary"
+
+
+class SSPError(ValueError):
+    """An SSP file or system description is invalid (names the file and the problem)."""
+
+
+@dataclass(frozen=True)
+class Connection:
+    """One connection of a system, as in an SSD ``<Connection>``.
+
+    ``start_element``/``end_element`` is ``None`` for a connector of the system
+    itself (a system input is a start connector, a system output an end
+    connector).
+    """
+
+    start_element: str | None
+    start_connector: str
+    end_element: str | None
+    end_connector: str
+
+    def __str__(self) -> str:
+        a = self.start_connector if self.start_element is None else f"{self.start_element}.{self.start_connector}"
+        b = self.end_connector if self.end_element is None else f"{self.end_element}.{self.end_connector}"
+        return f"{a} -> {b}"
+
+
+@dataclass
+class SystemDescription:
+    """A co-simulation system: FMU components, connections, system connectors.
+
+    Attributes
+    ----------
+    name : str
+        System name (also the SSD's name).
+    components : dict of str to Path
+        Component name -> FMU file, in the order a Gauss-Seidel master steps them.
+    connections : list of Connection
+    inputs : list of str
+        System input connectors (driven by the master's input functions).
+    outputs : list of str
+        System output connectors (recorded after the inputs).
+    units : dict of str to str
+        Optional unit of each system connector (e.g. ``{"r": "rad"}``); by
+        default the unit of the FMU variable it is connected to.
+    description : str
+    """
+
+    name: str
+    components: dict[str, Path]
+    connections: list[Connection]
+    inputs: list[str] = field(default_factory=list)
+    outputs: list[str] = field(default_factory=list)
+    units: dict[str, str] = field(default_factory=dict)
+    description: str = ""
+
+    def check(self) -> None:
+        """Check the topology: names exist, every component input is driven once.
+
+        Raises
+        ------
+        SSPError
+            Naming the offending connection or connector.
+        """
+        if not self.components:
+            raise SSPError(f"system {self.name!r} has no components")
+        sys_conns = set(self.inputs) | set(self.outputs)
+        if len(sys_conns) != len(self.inputs) + len(self.outputs):
+            raise SSPError(f"system {self.name!r}: system connector names must be unique, "
+                           f"got inputs={self.inputs!r} outputs={self.outputs!r}")
+        driven: dict[tuple[str | None, str], Connection] = {}
+        for c in self.connections:
+            for elem, conn in ((c.start_element, c.start_connector), (c.end_element, c.end_connector)):
+                if elem is None and conn not in sys_conns:
+                    raise SSPError(f"connection {c}: {conn!r} is not a system connector "
+                                   f"(inputs {self.inputs!r}, outputs {self.outputs!r})")
+                if elem is not None and elem not in self.components:
+                    raise SSPError(f"connection {c}: unknown component {elem!r} "
+                                   f"(components {list(self.components)!r})")
+            if c.start_element is None and c.start_connector not in self.inputs:
+                raise SSPError(f"connection {c}: a system connector that starts a connection must be an input")
+            if c.end_element is None and c.end_connector not in self.outputs:
+                raise SSPError(f"connection {c}: a system connector that ends a connection must be an output")
+            key = (c.end_element, c.end_connector)
+            if key in driven:
+                raise SSPError(f"connections {driven[key]} and {c} drive the same connector")
+            driven[key] = c
+        for out in self.outputs:
+            if (None, out) not in driven:
+                raise SSPError(f"system output {out!r} is not connected")
+
+
+def servo_system(controller: str | os.PathLike, plant: str | os.PathLike,
+                 name: str = "ServoLoop", description: str | None = None) -> SystemDescription:
+    """The paper's servo loop (Fig. 4 / Fig. 11) around two FMU files.
+
+    Parameters
+    ----------
+    controller : path-like
+        The compensator FMU (inputs ``y``, ``r``; output ``u``), Eq. (37-38).
+    plant : path-like
+        The friction plant FMU (input ``u``; output ``theta_L``), Fig. 3.
+    name : str
+        System name, e.g. ``"ServoLoop"`` or ``"ServoLoopLQG"``.
+
+    Returns
+    -------
+    SystemDescription
+        Components in the order Plant, Controller (the Gauss-Seidel order: the
+        plant steps first, then the compensator uses the fresh measurement).
+    """
+    if not isinstance(name, str) or not name.isidentifier():
+        raise SSPError(f"name must be an identifier, got {name!r}")
+    return SystemDescription(
+        name=name,
+        components={"Plant": Path(plant), "Controller": Path(controller)},
+        connections=[
+            Connection(None, "r", "Controller", "r"),
+            Connection("Controller", "u", "Plant", "u"),
+            Connection("Plant", "theta_L", "Controller", "y"),
+            Connection("Plant", "theta_L", None, "y"),
+            Connection("Controller", "u", None, "u"),
+        ],
+        inputs=["r"],
+        outputs=["y", "u"],
+        description=description or "Position servo with Coulomb friction (plant) and its compensator "
+                                   "(QLQG/LTR or LQG/LTR); command r and measured load angle y in rad, "
+                                   "motor torque u in N.m.",
+    )
+
+
+# --------------------------------------------------------------------------- writing
+
+def _q(prefix: str, tag: str) -> str:
+    return f"{{{_NS[prefix]}}}{tag}"
+
+
+def _fmu_interface(fmu_path: Path):
+    """Variables (by name) and unit definitions (by name) of an FMU, via FMPy."""
+    from fmpy import read_model_description
+
+    try:
+        md = read_model_description(str(fmu_path), validate=False)
+    except Exception as exc:  # FMPy raises plain Exceptions for bad zips/XML
+        raise SSPError(f"cannot read FMU {str(fmu_path)!r}: {exc}") from exc
+    variables = {v.name: v for v in md.modelVariables}
+    units = {u.name: u for u in md.unitDefinitions}
+    return md, variables, units
+
+
+def _var_unit(variable) -> str | None:
+    if variable.unit:
+        return variable.unit
+    if variable.declaredType is not None and getattr(variable.declaredType, "unit", None):
+        return variable.declaredType.unit
+    return None
+
+
+def _connector(parent: ET.Element, name: str, kind: str, unit: str | None) -> None:
+    el = ET.SubElement(parent, _q("ssd", "Connector"), {"name": name, "kind": kind})
+    real = ET.SubElement(el, _q("ssc", "Real"))
+    if unit:
+        real.set("unit", unit)
+
+
+def build_ssd(system: SystemDescription, sources: Mapping[str, str],
+              start_time: float = 0.0, stop_time: float | None = None) -> bytes:
+    """The ``SystemStructure.ssd`` XML of ``system`` (SSP 1.0).
+
+    Component connectors are declared only for connected variables, with the
+    kind from the FMU variable's causality and the type and unit from the FMU;
+    the unit definitions used are copied from the FMUs' ``UnitDefinitions``.
+
+    Parameters
+    ----------
+    system : SystemDescription
+    sources : mapping of str to str
+        Component name -> path of its FMU inside the archive (``resources/X.fmu``).
+    start_time, stop_time : float
+        ``DefaultExperiment`` of the SSD.
+
+    Returns
+    -------
+    bytes
+        UTF-8 XML, validated against FMPy's SSP 1.0 schema.
+
+    Raises
+    ------
+    SSPError
+        If a connector does not exist in its FMU, is not a Real, has the wrong
+        causality, or the XML fails schema validation.
+    """
+    system.check()
+    for prefix, uri in _NS.items():
+        ET.register_namespace(prefix, uri)
+
+    used_units: dict[str, object] = {}
+    iface = {}
+    for comp, path in system.components.items():
+        iface[comp] = _fmu_interface(Path(path))
+
+    # connectors each component needs, with their kind
+    needed: dict[str, dict[str, str]] = {c: {} for c in system.components}
+    for c in system.connections:
+        if c.start_element is not None:
+            needed[c.start_element][c.start_connector] = "output"
+        if c.end_element is not None:
+            needed[c.end_element][c.end_connector] = "input"
+
+    sys_units = dict(system.units)
+    root = ET.Element(_q("ssd", "SystemStructureDescription"), {
+        "version": "1.0",
+        "name": system.name,
+        "generationTool": "qlqg-servo (cosim.ssp)",
+        "generationDateAndTime": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+    })
+    sys_el = ET.SubElement(root, _q("ssd", "System"), {"name": system.name})
+    if system.description:
+        sys_el.set("description", system.description)
+
+    comp_elements = []
+    for comp, path in system.components.items():
+        md, variables, units = iface[comp]
+        if md.coSimulation is None:
+            raise SSPError(f"component {comp!r}: FMU {str(path)!r} does not support co-simulation")
+        el = ET.Element(_q("ssd", "Component"), {"name": comp, "type": _FMU_MIME, "source": sources[comp]})
+        conns = ET.SubElement(el, _q("ssd", "Connectors"))
+        for var_name, kind in needed[comp].items():
+            v = variables.get(var_name)
+            if v is None:
+                raise SSPError(f"component {comp!r}: FMU {str(path)!r} has no variable {var_name!r} "
+                               f"(variables: {sorted(variables)!r})")
+            if v.causality != kind:
+                raise SSPError(f"component {comp!r}: variable {var_name!r} has causality "
+                               f"{v.causality!r}, the connection needs {kind!r}")
+            if v.type != "Real":
+                raise SSPError(f"component {comp!r}: variable {var_name!r} is {v.type}, only Real is supported")
+            unit = _var_unit(v)
+            if unit:
+                if unit not in units:
+                    raise SSPError(f"component {comp!r}: unit {unit!r} of {var_name!r} is not in the "
+                                   f"FMU's UnitDefinitions")
+                used_units.setdefault(unit, units[unit])
+            _connector(conns, var_name, kind, unit)
+        comp_elements.append(el)
+
+    # system connectors: unit given, or taken from what they are connected to
+    for c in system.connections:
+        if c.start_element is None and c.start_connector not in sys_units:
+            v = iface[c.end_element][1][c.end_connector]
+            if _var_unit(v):
+                sys_units[c.start_connector] = _var_unit(v)
+        if c.end_element is None and c.end_connector not in sys_units:
+            v = iface[c.start_element][1][c.start_connector]
+            if _var_unit(v):
+                sys_units[c.end_connector] = _var_unit(v)
+    for unit in sys_units.values():
+        if unit not in used_units:
+            for _, _, units in iface.values():
+                if unit in units:
+                    used_units[unit] = units[unit]
+                    break
+            else:
+                raise SSPError(f"system connector unit {unit!r} is not defined by any component FMU")
+
+    sys_conns = ET.SubElement(sys_el, _q("ssd", "Connectors"))
+    for name in system.inputs:
+        _connector(sys_conns, name, "input", sys_units.get(name))
+    for name in system.outputs:
+        _connector(sys_conns, name, "output", sys_units.get(name))
+    elements = ET.SubElement(sys_el, _q("ssd", "Elements"))
+    elements.extend(comp_elements)
+    connections = ET.SubElement(sys_el, _q("ssd", "Connections"))
+    for c in system.connections:
+        attrs = {}
+        if c.start_element is not None:
+            attrs["startElement"] = c.start_element
+        attrs["startConnector"] = c.start_connector
+        if c.end_element is not None:
+            attrs["endElement"] = c.end_element
+        attrs["endConnector"] = c.end_connector
+        ET.SubElement(connections, _q("ssd", "Connection"), attrs)
+
+    if used_units:
+        units_el = ET.SubElement(root, _q("ssd", "Units"))
+        for name, unit in used_units.items():
+            u_el = ET.SubElement(units_el, _q("ssc", "Unit"), {"name": name})
+            b = unit.baseUnit
+            attrs = {}
+            if b is not None:
+                for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad"):
+                    if getattr(b, k):
+                        attrs[k] = str(int(getattr(b, k)))
+                if b.factor != 1.0:
+                    attrs["factor"] = repr(float(b.factor))
+                if b.offset != 0.0:
+                    attrs["offset"] = repr(float(b.offset))
+            ET.SubElement(u_el, _q("ssc", "BaseUnit"), attrs)
+    exp = {"startTime": repr(float(start_time))}
+    if stop_time is not None:
+        exp["stopTime"] = repr(float(stop_time))
+    ET.SubElement(root, _q("ssd", "DefaultExperiment"), exp)
+
+    ET.indent(root)
+    xml = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+    validate_ssd(xml)
+    return xml
+
+
+def validate_ssd(xml: bytes | str | os.PathLike) -> None:
+    """Validate an SSD against the SSP 1.0 schema shipped with FMPy.
+
+    Parameters
+    ----------
+    xml : bytes or path-like
+        The SSD XML itself (bytes), or an ``.ssd`` file, or an ``.ssp`` archive.
+
+    Raises
+    ------
+    SSPError
+        Listing the schema violations (line, column, message).
+    """
+    from lxml import etree
+    from fmpy.ssp import ssd as fmpy_ssd
+
+    try:
+        if isinstance(xml, bytes):
+            root = etree.fromstring(xml)
+        else:
+            p = Path(xml)
+            if zipfile.is_zipfile(p):
+                with zipfile.ZipFile(p) as zf:
+                    root = etree.fromstring(zf.read(SSD_NAME))
+            else:
+                root = etree.parse(str(p)).getroot()
+    except (OSError, KeyError, etree.XMLSyntaxError) as exc:
+        raise SSPError(f"cannot read the SSD: {exc}") from exc
+    try:
+        fmpy_ssd.validate_tree(root, "SystemStructureDescription.xsd")
+    except Exception as exc:  # FMPy raises a bare Exception listing the problems
+        raise SSPError(str(exc)) from exc
+
+
+def _atomic_zip(path: Path, members: Iterable[tuple[str, bytes | Path]]) -> Path:
+    """Write a zip to a temporary file in the target directory, then rename it into place."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            for arcname, data in members:
+                if isinstance(data, Path):
+                    zf.write(data, arcname)
+                else:
+                    zf.writestr(arcname, data)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return path
+
+
+def write_ssp(path: str | os.PathLike, system: SystemDescription,
+              start_time: float = 0.0, stop_time: float | None = None) -> Path:
+    """Write ``system`` as an SSP 1.0 archive (SSD + ``resources/<Component>.fmu``).
+
+    The FMUs are copied into the archive under their component's name.
+
+    Parameters
+    ----------
+    path : path-like
+        Target ``.ssp`` file; written to a temporary name, then moved into place.
+    system : SystemDescription
+    start_time, stop_time : float
+        The SSD's ``DefaultExperiment``.
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    SSPError
+        For a missing FMU, a connector that does not match its FMU, or an SSD
+        that fails schema validation (nothing is written then).
+    """
+    path = Path(path)
+    if path.suffix != ".ssp":
+        raise SSPError(f"path must end in .ssp, got {str(path)!r}")
+    for comp, fmu in system.components.items():
+        if not Path(fmu).is_file():
+            raise SSPError(f"component {comp!r}: FMU file {str(fmu)!r} does not exist")
+    sources = {comp: f"resources/{comp}.fmu" for comp in system.components}
+    xml = build_ssd(system, sources, start_time=start_time, stop_time=stop_time)
+    members: list[tuple[str, bytes | Path]] = [(SSD_NAME, xml)]
+    members += [(sources[c], Path(f)) for c, f in system.components.items()]
+    return _atomic_zip(path, members)
+
+
+def write_servo_ssp(path: str | os.PathLike, controller: str | os.PathLike, plant: str | os.PathLike,
+                    name: str | None = None, stop_time: float = 2.0) -> Path:
+    """Write the servo loop (:func:`servo_system`) as ``ServoLoop.ssp``-style archive.
+
+    Parameters
+    ----------
+    path : path-like
+        Target file, e.g. ``build/ServoLoop.ssp``.
+    controller, plant : path-like
+        The compensator and plant FMUs.
+    name : str, optional
+        System name; defaults to the file's stem.
+    stop_time : float
+        ``DefaultExperiment`` stop time (the paper's step responses last 2 s).
+    """
+    path = Path(path)
+    system = servo_system(controller, plant, name=name or path.stem)
+    return write_ssp(path, system, start_time=0.0, stop_time=stop_time)
+
+
+# --------------------------------------------------------------------------- reading
+
+def read_ssp(path: str | os.PathLike, extract_dir: str | os.PathLike) -> SystemDescription:
+    """Read an SSP archive into a :class:`SystemDescription` with extracted FMUs.
+
+    The SSD is validated against the SSP 1.0 schema and parsed with FMPy's
+    ``fmpy.ssp.ssd.read_ssd``. Only flat systems (components directly in the
+    top-level system) are supported, which is what :func:`write_ssp` writes.
+
+    Parameters
+    ----------
+    path : path-like
+        The ``.ssp`` file.
+    extract_dir : path-like
+        Directory the component FMUs are extracted to (the caller owns and
+        removes it).
+
+    Raises
+    ------
+    SSPError
+        If the file is missing, not a zip, has no valid SSD, or references an
+        FMU that is not in the archive.
+    """
+    from fmpy.ssp.ssd import read_ssd, Component
+
+    path = Path(path)
+    if not path.is_file():
+        raise SSPError(f"SSP file {str(path)!r} does not exist")
+    if not zipfile.is_zipfile(path):
+        raise SSPError(f"{str(path)!r} is not an SSP archive (not a zip file)")
+    validate_ssd(path)
+    try:
+        ssd = read_ssd(str(path), validate=False)
+    except Exception as exc:
+        raise SSPError(f"cannot parse the SSD of {str(path)!r}: {exc}") from exc
+    sys_obj = ssd.system
+    components: dict[str, Path] = {}
+    extract_dir = Path(extract_dir)
+    with zipfile.ZipFile(path) as zf:
+        names = set(zf.namelist())
+        for el in sys_obj.elements:
+            if not isinstance(el, Component):
+                raise SSPError(f"{str(path)!r}: element {el.name!r} is not a component; "
+                               f"only flat systems of FMUs are supported")
+            if el.type not in (None, _FMU_MIME):
+                raise SSPError(f"{str(path)!r}: component {el.name!r} has type {el.type!r}, not an FMU")
+            src = el.source
+            if src not in names:
+                raise SSPError(f"{str(path)!r}: component {el.name!r} references {src!r}, "
+                               f"which is not in the archive")
+            target = extract_dir / f"{el.name}.fmu"
+            target.write_bytes(zf.read(src))
+            components[el.name] = target
+    connections = [Connection(c.startElement, c.startConnector, c.endElement, c.endConnector)
+                   for c in sys_obj.connections]
+    inputs = [c.name for c in sys_obj.connectors if c.kind == "input"]
+    outputs = [c.name for c in sys_obj.connectors if c.kind == "output"]
+    system = SystemDescription(name=sys_obj.name, components=components, connections=connections,
+                               inputs=inputs, outputs=outputs, description=sys_obj.description or "")
+    system.check()
+    return system
