@@ -1,0 +1,40 @@
+"""QLQG/LTR design library (paper: "Nonlinear position servo design using the QLQG/LTR method").
+
+NumPy/SciPy only, no FMI. Stages (paper sections 2-4):
+
+* :mod:`design.plant`: plant description (linear part + nonlinear elements), the servo;
+* :mod:`design.ridf`, :mod:`design.iridf`: random-input describing functions and their inverse;
+* :mod:`design.tfl`: target filter loop, Eq. (41), (9), (10);
+* :mod:`design.ltr`: loop transfer recovery, Eq. (15)-(16);
+* :mod:`design.statistics`: compensated-plant Lyapunov equation, Eq. (35);
+* :mod:`design.iteration`: describing-gain iteration, procedure steps 6-11;
+* :mod:`design.qlqg`: the whole design (operating points, final gain, IRIDF);
+* :mod:`design.io`: design.json.
+
+Example
+-------
+>>> import design
+>>> d = design.design(specs=False)                     # doctest: +SKIP
+>>> design.write_design(d, "build/design.json")       # doctest: +SKIP
+"""
+from .errors import ConvergenceError, DesignError
+from .io import SCHEMA, design_from_dict, design_to_dict, load_plant_file, read_design, write_design
+from .iteration import OperatingPoint, solve_operating_point
+from .ltr import control_gain
+from .plant import Element, Plant, plant_from_dict, servo_plant
+from .qlqg import (DEFAULT_GAIN_RULE, DEFAULT_R, LQGLTR, Design, DesignOptions, describing_relation,
+                   design, lqg_ltr_design, operating_points, select_gain)
+from .statistics import Statistics, compensated_plant_matrix, driving_intensity, stationary_statistics
+from .tfl import TFL, design_tfl, filter_gain, loop_shaping_L, mu_for_crossover, zero_polynomial_matrix
+
+__all__ = [
+    "ConvergenceError", "DesignError",
+    "SCHEMA", "design_from_dict", "design_to_dict", "load_plant_file", "read_design", "write_design",
+    "OperatingPoint", "solve_operating_point",
+    "control_gain",
+    "Element", "Plant", "plant_from_dict", "servo_plant",
+    "DEFAULT_GAIN_RULE", "DEFAULT_R", "LQGLTR", "Design", "DesignOptions", "describing_relation",
+    "design", "lqg_ltr_design", "operating_points", "select_gain",
+    "Statistics", "compensated_plant_matrix", "driving_intensity", "stationary_statistics",
+    "TFL", "design_tfl", "filter_gain", "loop_shaping_L", "mu_for_crossover", "zero_polynomial_matrix",
+]

@@ -1,0 +1,246 @@
+"""Benchmarks (``qlqg bench``): a list of named measurements, each the minimum of repeats.
+
+A measurement is a :class:`Measurement` (name, callable, optional bar in
+seconds, description) in :data:`MEASUREMENTS`; add one with
+:func:`register`. :func:`run_benchmarks` times each (``time.perf_counter``,
+minimum over ``repeat`` runs after one untimed warm-up) and returns a list of
+result dictionaries, which ``qlqg bench`` prints as a table and writes as
+JSON (``--json PATH``). Bars are reported, never asserted: speed is a
+benchmark's business, not a test's.
+"""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+__all__ = ["Measurement", "MEASUREMENTS", "register", "run_benchmarks", "format_table", "add_bench"]
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One named benchmark.
+
+    Attributes
+    ----------
+    name : str
+        Dotted name, e.g. ``"design.full_7"``.
+    func : callable
+        ``func() -> dict | None``: the timed work; an optional dict of details
+        (e.g. iteration counts) is reported with the timing.
+    bar_s : float or None
+        Target time in seconds (reported as ok / over, not asserted).
+    description : str
+    """
+
+    name: str
+    func: object
+    bar_s: float | None = None
+    description: str = ""
+
+
+#: The registered measurements, in report order.
+MEASUREMENTS: list[Measurement] = []
+
+
+def register(name, bar_s=None, description=""):
+    """Decorator adding ``func`` to :data:`MEASUREMENTS` under ``name``."""
+    def deco(func):
+        if any(m.name == name for m in MEASUREMENTS):
+            raise ValueError(f"benchmark {name!r} is already registered")
+        MEASUREMENTS.append(Measurement(name, func, bar_s, description))
+        return func
+    return deco
+
+
+# ------------------------------------------------------------------ design-time
+def _design_points(n_points, full):
+    import numpy as np
+
+    import design
+    R = design.DEFAULT_R if n_points == 7 else tuple(np.logspace(-1, -7, n_points))
+    if full:
+        d = design.design(R=R)
+        points = d.operating_points
+    else:
+        plant = design.servo_plant()
+        options = design.DesignOptions(R=R, specs=False)
+        tfl, lqg = design.lqg_ltr_design(plant, options)
+        points = design.operating_points(plant, options, tfl, lqg)
+    return {"operating_points": len(points),
+            "evaluations": int(sum(op.iterations for op in points))}
+
+
+@register("design.sweep_7", bar_s=0.2,
+          description="LQG/LTR design + 7 operating points (Table 1), no IRIDF/specs")
+def _sweep_7():
+    return _design_points(7, full=False)
+
+
+@register("design.full_7", bar_s=0.2,
+          description="qlqg design: servo, 7 operating points, final G, IRIDF table, specs")
+def _full_7():
+    return _design_points(7, full=True)
+
+
+@register("design.sweep_100", bar_s=1.0,
+          description="LQG/LTR design + 100 operating points (1e-1..1e-7), no IRIDF/specs")
+def _sweep_100():
+    return _design_points(100, full=False)
+
+
+@register("design.full_100", bar_s=1.0,
+          description="full design with 100 operating points, IRIDF table, specs")
+def _full_100():
+    return _design_points(100, full=True)
+
+
+def _solver_case():
+    import design
+    plant = design.servo_plant()
+    tfl, lqg = design.lqg_ltr_design(plant)
+    op = design.solve_operating_point(plant, 1e-4, tfl.H, 0.01)
+    return plant, tfl, op
+
+
+@register("design.evaluation", description="one evaluation of steps 7-10 near a fixed point "
+                                           "(warm CARE by Newton-Kleinman + Lyapunov Eq. (35))")
+def _evaluation():
+    import design
+    plant, tfl, op = _CASE
+    N = plant.N(op.gains_plant * (1 + 1e-6))
+    G, _ = design.control_gain(N, plant.B, plant.C, 0.01, S0=op.S)
+    design.stationary_statistics(plant, op.gains_plant, op.gains_compensator, G, tfl.H, 1e-4)
+
+
+@register("design.care_cold", description="CARE Eq. (16) by SciPy solve_continuous_are (4 states)")
+def _care_cold():
+    import design
+    plant, _, op = _CASE
+    design.control_gain(plant.N(op.gains_plant), plant.B, plant.C, 0.01)
+
+
+@register("design.lyapunov_35", description="Lyapunov equation (35), 8 states, with residual check")
+def _lyap():
+    import design
+    plant, tfl, op = _CASE
+    design.stationary_statistics(plant, op.gains_plant, op.gains_compensator, op.G, tfl.H, 1e-4)
+
+
+@register("design.write_read_json", description="write build/design.json and read it back")
+def _io():
+    import design
+    with tempfile.TemporaryDirectory() as tmp:
+        path = design.write_design(_DESIGN, Path(tmp) / "design.json")
+        design.read_design(path)
+
+
+_CASE = None
+_DESIGN = None
+
+
+def _setup(names):
+    """Shared fixtures for the solver and I/O measurements (not timed)."""
+    global _CASE, _DESIGN
+    if any(n.startswith("design.") for n in names):
+        import design
+        _CASE = _solver_case()
+        if "design.write_read_json" in names:
+            _DESIGN = design.design()
+
+
+# ------------------------------------------------------------------------ runner
+def run_benchmarks(names=None, repeat=5):
+    """Time the selected measurements; minimum of ``repeat`` runs each.
+
+    Parameters
+    ----------
+    names : sequence of str, optional
+        Names or name prefixes (``"design."``) to run; default all.
+    repeat : int
+        Timed runs per measurement (>= 1), after one untimed warm-up run.
+
+    Returns
+    -------
+    list of dict
+        ``name, description, seconds (min), mean_s, repeats, bar_s, within_bar, details``.
+    """
+    if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 1:
+        raise ValueError(f"repeat must be an integer >= 1, got repeat={repeat!r}")
+    selected = [m for m in MEASUREMENTS
+                if not names or any(m.name == n or (n.endswith(".") and m.name.startswith(n))
+                                    for n in names)]
+    if names and not selected:
+        raise ValueError(f"no benchmark matches {list(names)}; known: {[m.name for m in MEASUREMENTS]}")
+    _setup([m.name for m in selected])
+    results = []
+    for m in selected:
+        details = m.func()                       # warm-up (imports, caches)
+        times = []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            details = m.func()
+            times.append(time.perf_counter() - t0)
+        best = min(times)
+        results.append({
+            "name": m.name, "description": m.description, "seconds": best,
+            "mean_s": sum(times) / len(times), "repeats": repeat, "bar_s": m.bar_s,
+            "within_bar": None if m.bar_s is None else best <= m.bar_s,
+            "details": details or {},
+        })
+    return results
+
+
+def format_table(results):
+    """Plain-text table of :func:`run_benchmarks` results."""
+    rows = [("benchmark", "min [ms]", "mean [ms]", "bar [ms]", "", "details")]
+    for r in results:
+        bar = "" if r["bar_s"] is None else f"{1e3 * r['bar_s']:.0f}"
+        ok = "" if r["within_bar"] is None else ("ok" if r["within_bar"] else "OVER")
+        det = ", ".join(f"{k}={v}" for k, v in r["details"].items())
+        rows.append((r["name"], f"{1e3 * r['seconds']:.3f}", f"{1e3 * r['mean_s']:.3f}", bar, ok, det))
+    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
+    lines = ["  ".join(c.ljust(w) if i in (0, 5) else c.rjust(w)
+                       for i, (c, w) in enumerate(zip(row, widths))).rstrip() for row in rows]
+    lines.insert(1, "-" * len(lines[0]))
+    return "\n".join(lines)
+
+
+def add_bench(subparsers):
+    """``qlqg bench [--json PATH] [--repeat N] [--only NAME ...]``."""
+    p = subparsers.add_parser(
+        "bench", help="time the stages and print a table",
+        description="Time named measurements (minimum of repeats) and print a table; "
+                    "bars are targets, reported but not enforced.")
+    p.add_argument("--json", metavar="PATH", type=Path, help="also write the results as JSON")
+    p.add_argument("--repeat", metavar="N", type=int, default=5, help="timed runs each (default 5)")
+    p.add_argument("--only", metavar="NAME", nargs="+",
+                   help="run only these measurements (a name, or a prefix ending in '.')")
+    p.set_defaults(func=run_bench)
+    return p
+
+
+def run_bench(args):
+    """Run, print, and optionally write JSON."""
+    from .cli import CommandError
+    if args.repeat < 1:
+        raise CommandError(f"--repeat must be >= 1, got {args.repeat}")
+    try:
+        results = run_benchmarks(args.only, repeat=args.repeat)
+    except ValueError as exc:
+        raise CommandError(str(exc)) from exc
+    print(format_table(results))
+    if args.json is not None:
+        payload = {"python": sys.version.split()[0], "platform": platform.platform(),
+                   "cpu_count": os.cpu_count(), "measurements": results}
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        tmp = args.json.with_name(args.json.name + ".tmp")
+        tmp.write_text(json.dumps(payload, indent=1) + "\n", encoding="utf-8")
+        os.replace(tmp, args.json)
+        print(f"wrote {args.json}")
+    return 0

@@ -1,0 +1,281 @@
+"""The describing-gain iteration for one operating point, procedure steps 6-11.
+
+At an operating point (command intensity ``R``) the QLQG/LTR design needs
+describing gains that are consistent with the statistics they produce:
+
+6.  estimate the DF gains (plant ``N_x``, compensator ``N_z``);
+7.  TFL: filter gain ``H`` (held fixed, or redesigned from ``N(N_x)``);
+8.  LTR: ``G`` from the CARE of ``N(N_x)``, Eq. (15)-(16) (the plant's QLQR);
+9.  Lyapunov equation (35) of the compensated plant -> ``sigma_x``, ``sigma_z``;
+10. DF gains from the statistics: ``N_x = N(sigma(c . x))``, ``N_z = N(sigma(c . z))``;
+11. compare with the estimate and repeat until they agree.
+
+The unknowns are the logarithms ``s`` of the standard deviations of the
+elements' inputs in the plant and in the compensator (always > 0, for any
+element kind; for Coulomb friction ``log N_c = const - log sigma``, so this
+is iterating on the log DF gains). Steps 7-10 are a map ``F``; the iteration
+is the damped fixed point::
+
+    s_{k+1} = s_k + D_k (F(s_k) - s_k).
+
+``damping`` a number ``a`` in (0, 1] gives ``D = a I`` (``a = 1``: plain
+substitution; ``a = 1/2``: geometric mean of estimate and computed gain).
+``damping="secant"`` (the default) chooses ``D_k = (I - J_k)^{-1}`` with ``J_k``
+a secant (Broyden) estimate of the Jacobian of ``F``, started at ``J = 0``
+(plain substitution) and reset to it whenever the residual does not decrease:
+the damping that removes the linear part of the map's contraction, which
+converges superlinearly near the fixed point. Convergence is declared when
+``max |F(s) - s| <= tol``, i.e. estimated and computed standard deviations
+(and, for Coulomb friction, DF gains) agree to a relative ``tol``.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import ConvergenceError, DesignError
+from .ltr import control_gain
+from .statistics import Statistics, _stats, compensated_plant_matrix, driving_intensity
+from .solvers import lyap
+
+__all__ = ["OperatingPoint", "solve_operating_point"]
+
+#: Largest step of one iteration in log sigma (a factor e^2 ~ 7.4).
+_MAX_STEP = 2.0
+
+
+@dataclass(frozen=True, eq=False)
+class OperatingPoint:
+    """Result of the describing-gain iteration at one operating point.
+
+    Attributes
+    ----------
+    R : float or ndarray
+        Command intensity.
+    G : (m, n) ndarray
+        Control gain at the fixed point, Eq. (15).
+    H : (n, p) ndarray
+        Filter gain used, Eq. (9).
+    gains_plant : (k,) ndarray
+        Describing gains of the elements in the plant (from ``sigma_x``).
+    gains_compensator : (k,) ndarray
+        Describing gains in the compensator (from ``sigma_z``).
+    statistics : design.statistics.Statistics
+        Stationary statistics, Eq. (35), at the fixed point.
+    iterations : int
+        Number of evaluations of steps 7-10 (Riccati + Lyapunov solves).
+    residual : float
+        ``max |F(s) - s|`` reached (<= tol).
+    record : list of dict
+        The iterates: ``iteration``, ``sigma_plant``, ``sigma_compensator``,
+        ``gains_plant``, ``gains_compensator``, ``residual``.
+    S : (n, n) ndarray
+        CARE solution at the fixed point (a warm start for the next point).
+    jacobian : (2k, 2k) ndarray
+        Final secant estimate of the map's Jacobian (a warm start).
+    """
+
+    R: object
+    G: np.ndarray
+    H: np.ndarray
+    gains_plant: np.ndarray
+    gains_compensator: np.ndarray
+    statistics: Statistics
+    iterations: int
+    residual: float
+    record: list = field(repr=False)
+    S: np.ndarray = field(repr=False)
+    jacobian: np.ndarray = field(repr=False)
+
+
+def _check_damping(damping):
+    if isinstance(damping, str):
+        if damping != "secant":
+            raise DesignError(f"damping must be 'secant' or a number in (0, 1], got {damping!r}")
+        return damping
+    if isinstance(damping, bool) or not isinstance(damping, (int, float)) \
+            or not math.isfinite(damping) or not 0.0 < damping <= 1.0:
+        raise DesignError(f"damping must be 'secant' or a number in (0, 1], got {damping!r}")
+    return float(damping)
+
+
+def solve_operating_point(plant, R, H, rho, *, W=0.0, V=0.0, Gamma=None,
+                          sigma0=None, gains0=None, tol=1e-11, max_iter=100,
+                          damping="secant", jacobian0=None, S0=None):
+    """Steps 6-11 of the QLQG/LTR procedure at one operating point ``R``.
+
+    Parameters
+    ----------
+    plant : design.plant.Plant
+        Design plant.
+    R : float or (p, p) array_like
+        Command white-noise intensity (> 0) defining the operating point.
+    H : (n, p) array_like or callable
+        Filter gain, Eq. (9); or a callable ``H(N)`` returning it for the plant
+        matrix ``N(N_x)`` (step 7 redone at every iterate).
+    rho : float
+        Control weighting parameter of the LTR, Eq. (15).
+    W, V : float or matrix, optional
+        Process- and measurement-noise intensities of Eq. (35) (default 0).
+    Gamma : (n, q) array_like, optional
+        Process-noise input matrix (default identity).
+    sigma0 : (2k,) array_like, optional
+        Initial standard deviations of the elements' inputs, plant then
+        compensator (step 6 estimate).
+    gains0 : float or (2k,) array_like, optional
+        Initial describing gains instead (default: 1.0, the section 4.1
+        linear plant); used when ``sigma0`` is not given.
+    tol : float, optional
+        Convergence tolerance on ``max |log sigma_new - log sigma|``.
+    max_iter : int, optional
+        Largest number of evaluations of steps 7-10.
+    damping : {"secant"} or float, optional
+        See the module docstring.
+    jacobian0 : (2k, 2k) array_like, optional
+        Initial Jacobian estimate for ``damping="secant"`` (default 0).
+    S0 : (n, n) array_like, optional
+        Warm start for the CARE.
+
+    Returns
+    -------
+    OperatingPoint
+
+    Raises
+    ------
+    ConvergenceError
+        If the tolerance is not reached in ``max_iter`` evaluations; the
+        message states the residual and gains reached, ``.record`` holds the
+        iterates.
+    DesignError
+        For bad arguments, or if the compensated plant is unstable at the
+        start point.
+    """
+    k = plant.n_elements
+    n = plant.n
+    if k == 0:
+        raise DesignError("the plant has no nonlinear elements: there is no describing gain to iterate")
+    if isinstance(R, bool) or np.any(~np.isfinite(np.asarray(R, dtype=float))) \
+            or np.any(np.linalg.eigvalsh(np.atleast_2d(np.asarray(R, dtype=float))) <= 0):
+        raise DesignError(f"R must be a positive (definite) intensity, got R={R!r}")
+    damping = _check_damping(damping)
+    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not math.isfinite(tol) or tol <= 0:
+        raise DesignError(f"tol must be a finite number > 0, got tol={tol!r}")
+    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
+        raise DesignError(f"max_iter must be an integer >= 1, got max_iter={max_iter!r}")
+
+    H_of_N = H if callable(H) else None
+    if H_of_N is None:
+        H = np.asarray(H, dtype=float).reshape(n, plant.p)
+        if not np.all(np.isfinite(H)):
+            raise DesignError(f"H must be finite, got {H.tolist()}")
+    # Q_t depends on H only; build it once for a fixed H (checks R, W, V too).
+    Q_t = None if H_of_N else driving_intensity(H, R, W, V, Gamma)
+    rows = plant.input_rows()
+    B, C = plant.B, plant.C
+    state = {"S": None if S0 is None else np.asarray(S0, dtype=float)}
+
+    def evaluate(gx, gz):
+        """Steps 7-10 for given DF gains: returns (log sigma, G, H, Statistics)."""
+        N_x = plant.N(gx)
+        G, S = control_gain(N_x, B, C, rho, S0=state["S"])
+        state["S"] = S
+        H_k = H if H_of_N is None else np.asarray(H_of_N(N_x), dtype=float).reshape(n, plant.p)
+        Q = Q_t if Q_t is not None else driving_intensity(H_k, R, W, V, Gamma)
+        N_t = compensated_plant_matrix(N_x, plant.N(gz), B, C, G, H_k)
+        X_t = lyap(N_t, Q, what=f"Lyapunov equation (35) at R={R!r}")
+        st = _stats(X_t, n, rows)
+        sig = np.concatenate([st.sigma_plant_inputs, st.sigma_compensator_inputs])
+        if not np.all(sig > 0):
+            raise DesignError(f"at R={R!r} an element's input has zero variance "
+                              f"(sigma = {sig.tolist()}): its describing gain is undefined")
+        return np.log(sig), G, H_k, st
+
+    def gains_of(s):
+        sig = np.exp(s)
+        return plant.describing_gains(sig[:k]), plant.describing_gains(sig[k:])
+
+    # Step 6: the estimate.
+    record = []
+    if sigma0 is not None:
+        s = np.log(np.asarray(sigma0, dtype=float).reshape(-1))
+        if s.size != 2 * k or not np.all(np.isfinite(s)):
+            raise DesignError(f"sigma0 must be {2 * k} positive finite numbers, got {sigma0!r}")
+        evals = 0
+    else:
+        g0 = np.asarray(1.0 if gains0 is None else gains0, dtype=float).reshape(-1)
+        if g0.size == 1:
+            g0 = np.full(2 * k, float(g0[0]))
+        if g0.size != 2 * k or not np.all(np.isfinite(g0)):
+            raise DesignError(f"gains0 must be 1 or {2 * k} finite numbers, got {gains0!r}")
+        s, *_ = evaluate(g0[:k], g0[k:])
+        evals = 1
+    gx, gz = gains_of(s)
+    try:
+        Fs, G, H_k, st = evaluate(gx, gz)
+    except DesignError as exc:
+        raise DesignError(f"describing-gain iteration at R={R!r}: the start point (plant gains "
+                          f"{gx.tolist()}, compensator gains {gz.tolist()}) is not admissible: {exc}") from exc
+    evals += 1
+    g = Fs - s
+    res = float(np.max(np.abs(g)))
+
+    def note(it):
+        record.append({"iteration": it, "sigma_plant": np.exp(s[:k]).tolist(),
+                       "sigma_compensator": np.exp(s[k:]).tolist(), "gains_plant": gx.tolist(),
+                       "gains_compensator": gz.tolist(), "residual": res})
+
+    note(evals)
+    J = np.zeros((2 * k, 2 * k)) if jacobian0 is None else np.array(jacobian0, dtype=float)
+    eye = np.eye(2 * k)
+    while res > tol:
+        if evals >= max_iter:
+            raise ConvergenceError(
+                f"describing-gain iteration at R={R!r} did not converge in {max_iter} evaluations: "
+                f"residual max|log sigma_new - log sigma| = {res:.3g} > tol = {tol:g}; reached "
+                f"plant gains {gx.tolist()}, compensator gains {gz.tolist()}", record)
+        if damping == "secant":
+            try:
+                step = np.linalg.solve(eye - J, g)
+            except np.linalg.LinAlgError:
+                step = g
+                J = np.zeros_like(J)
+        else:
+            step = damping * g
+        big = float(np.max(np.abs(step)))
+        if big > _MAX_STEP:
+            step *= _MAX_STEP / big
+        # Take the step; halve it if the compensated plant becomes unstable there.
+        for _ in range(6):
+            s_new = s + step
+            try:
+                gx_new, gz_new = gains_of(s_new)
+                Fs_new, G_new, H_new, st_new = evaluate(gx_new, gz_new)
+                break
+            except DesignError as exc:
+                last_exc = exc
+                evals += 1
+                step = 0.5 * step
+                J = np.zeros_like(J)
+        else:
+            raise ConvergenceError(
+                f"describing-gain iteration at R={R!r} failed near plant gains {gx.tolist()}, "
+                f"compensator gains {gz.tolist()}: {last_exc}", record) from last_exc
+        evals += 1
+        g_new = Fs_new - s_new
+        res_new = float(np.max(np.abs(g_new)))
+        if damping == "secant":
+            ds = s_new - s
+            dF = Fs_new - Fs
+            if res_new >= res:
+                J = np.zeros_like(J)          # not decreasing: back to plain substitution
+            else:
+                # Broyden's (good) update of the Jacobian of F along the step.
+                J = J + np.outer(dF - J @ ds, ds) / float(ds @ ds)
+        s, Fs, g, res = s_new, Fs_new, g_new, res_new
+        gx, gz, G, H_k, st = gx_new, gz_new, G_new, H_new, st_new
+        note(evals)
+    return OperatingPoint(R=R, G=G, H=H_k, gains_plant=gx, gains_compensator=gz, statistics=st,
+                          iterations=evals, residual=res, record=record, S=state["S"], jacobian=J)

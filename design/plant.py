@@ -1,0 +1,413 @@
+"""Plant description: a linear part plus symmetric single-valued nonlinear elements.
+
+The design plant of the paper, Eq. (1)-(3) and (36)::
+
+    x' = A0 x + sum_k e_k tau_k + B u,   tau_k = -phi_k(c_k . x),   y = C x
+
+Each element ``k`` is a symmetric (odd), single-valued function ``phi_k`` of the
+linear combination ``c_k . x`` of the states (its *input row* ``c_k``); its
+output enters the state equation through the *output column* ``e_k``.
+Statistical linearization replaces ``phi_k(v)`` by ``N_k v`` with the
+random-input describing gain ``N_k(sigma_k)`` (:mod:`design.ridf`), which gives
+the statistically linearized plant matrix of Eq. (2)::
+
+    N(sigma) = A0 - sum_k N_k(sigma_k) outer(e_k, c_k).
+
+For the paper's servo (section 3) the only element is the Coulomb friction
+``T_c sgn(x2)`` with ``c = [0, 1, 0, 0]`` and ``e = [0, 1/J_L, 0, 0]``, so that
+``N`` is the matrix of Eq. (36). The servo's linear physics is taken from
+:func:`plant_fmu.model.servo_matrices`, never retyped.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from plant_fmu.model import SERVO_DEFAULTS, servo_matrices
+
+from . import ridf
+from .errors import DesignError
+
+__all__ = [
+    "DesignError",
+    "Element",
+    "Plant",
+    "servo_plant",
+    "plant_from_dict",
+    "SERVO_PARAMETERS",
+]
+
+#: Names of the servo's physical parameters (section 3), all > 0.
+SERVO_PARAMETERS = tuple(SERVO_DEFAULTS)
+
+
+def _matrix(name, value, shape=None):
+    """Return value as a finite 2-D float array; DesignError naming it otherwise."""
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise DesignError(f"{name} must be a numeric matrix, got {value!r}") from exc
+    if a.ndim != 2:
+        raise DesignError(f"{name} must be a 2-D matrix, got an array of shape {a.shape}")
+    if shape is not None:
+        for axis, (got, want) in enumerate(zip(a.shape, shape)):
+            if want is not None and got != want:
+                raise DesignError(f"{name} must have shape {tuple('n' if w is None else w for w in shape)} "
+                                  f"= {shape}, got {a.shape}")
+    if a.size == 0:
+        raise DesignError(f"{name} must not be empty, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise DesignError(f"{name} must be finite, got {a.tolist()}")
+    return a
+
+
+def _vector(name, value, n):
+    """Return value as a finite float vector of length n; DesignError otherwise."""
+    try:
+        v = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise DesignError(f"{name} must be a numeric vector, got {value!r}") from exc
+    if v.ndim == 2 and 1 in v.shape:
+        v = v.reshape(-1)
+    if v.ndim != 1 or v.size != n:
+        raise DesignError(f"{name} must be a vector of length n = {n}, got shape {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise DesignError(f"{name} must be finite, got {v.tolist()}")
+    if not np.any(v):
+        raise DesignError(f"{name} must not be all zeros")
+    return v
+
+
+def _positive(name, value):
+    """Return a physical parameter as a float > 0; DesignError naming it otherwise."""
+    if isinstance(value, bool):
+        raise DesignError(f"plant parameter {name} must be a number, got {value!r}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        raise DesignError(f"plant parameter {name} must be a number, got {value!r}") from exc
+    if not math.isfinite(v) or v <= 0.0:
+        raise DesignError(f"plant parameter {name} must be a finite number > 0, got {name}={value!r}")
+    return v
+
+
+@dataclass(frozen=True, eq=False)
+class Element:
+    """One symmetric single-valued nonlinear element of the plant.
+
+    Parameters
+    ----------
+    kind : str
+        Element kind known to :func:`design.ridf.ridf_gain` (``"coulomb"``,
+        ``"saturation"``, ``"dead_zone"``, ``"linear"``).
+    params : mapping
+        Its parameters, e.g. ``{"T_c": 0.1}`` for Coulomb friction.
+    input_row : (n,) array_like
+        ``c``: the element's input is ``c . x``.
+    output_col : (n,) array_like
+        ``e``: the element's output ``tau = -phi(c . x)`` enters as ``x' += e tau``.
+    """
+
+    kind: str
+    params: dict
+    input_row: np.ndarray
+    output_col: np.ndarray
+
+    def gain(self, sigma):
+        """Random-input describing gain ``N(sigma)`` of this element (design.ridf)."""
+        try:
+            return ridf.ridf_gain(self.kind, self.params, sigma)
+        except ValueError as exc:
+            raise DesignError(f"element {self.kind!r}: {exc}") from exc
+
+    def to_dict(self):
+        """JSON-ready dictionary (``design.json`` ``model.elements[*]``)."""
+        return {"kind": self.kind, "params": dict(self.params),
+                "input_row": self.input_row.tolist(), "output_col": self.output_col.tolist()}
+
+
+@dataclass(frozen=True, eq=False)
+class Plant:
+    """Design plant: linear part (A0, B, C) and nonlinear elements, Eq. (1)-(3).
+
+    Construct with :func:`servo_plant` (the paper's servo), :func:`plant_from_dict`
+    or directly; the constructor validates shapes and finiteness, and that the
+    linearized plant with every element replaced by a unit gain (the LQG/LTR
+    plant of section 4.1) is stabilizable and detectable.
+
+    Parameters
+    ----------
+    A0 : (n, n) array_like
+        Linear part of the state matrix (elements taken out).
+    B : (n, m) array_like
+        Input matrix.
+    C : (p, n) array_like
+        Output matrix.
+    elements : sequence of Element or mapping
+        The nonlinear elements (mappings as in ``design.json``).
+    parameters : mapping, optional
+        Physical parameters the matrices were built from (recorded in
+        ``design.json`` ``"plant"``); ``None`` for a plant given by matrices.
+    check_gains : float or sequence of float, optional
+        Describing gains at which stabilizability and detectability are
+        checked on construction (default 1.0 for every element).
+
+    Raises
+    ------
+    DesignError
+        Naming the bad shape, value or the failing property.
+    """
+
+    A0: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    elements: tuple = ()
+    parameters: dict | None = None
+    check_gains: object = field(default=1.0, repr=False)
+
+    def __post_init__(self):
+        A0 = _matrix("A0", self.A0)
+        n = A0.shape[0]
+        if A0.shape != (n, n):
+            raise DesignError(f"A0 must be square, got shape {A0.shape}")
+        B = _matrix("B", self.B)
+        if B.ndim == 2 and B.shape[0] != n:
+            raise DesignError(f"B must have n = {n} rows (as A0), got shape {B.shape}")
+        C = _matrix("C", self.C)
+        if C.shape[1] != n:
+            raise DesignError(f"C must have n = {n} columns (as A0), got shape {C.shape}")
+        if isinstance(self.elements, (str, bytes)) or not isinstance(self.elements, Sequence):
+            raise DesignError(f"elements must be a sequence of elements, got {self.elements!r}")
+        elements = tuple(self._element(i, e, n) for i, e in enumerate(self.elements))
+        params = None if self.parameters is None else dict(self.parameters)
+        for name, value in (("A0", A0), ("B", B), ("C", C), ("elements", elements),
+                            ("parameters", params)):
+            object.__setattr__(self, name, value)
+        for a in (A0, B, C):
+            a.setflags(write=False)
+        gains = self._gains("check_gains", self.check_gains)
+        self.check_linearized(gains, what="the linearized plant (unit describing gains, section 4.1)")
+
+    @staticmethod
+    def _element(i, e, n):
+        if isinstance(e, Mapping):
+            unknown = sorted(set(e) - {"kind", "params", "input_row", "output_col"})
+            if unknown:
+                raise DesignError(f"element {i}: unknown key(s) {unknown}")
+            missing = [k for k in ("kind", "input_row", "output_col") if k not in e]
+            if missing:
+                raise DesignError(f"element {i}: missing key(s) {missing}")
+            e = Element(e["kind"], e.get("params", {}), e["input_row"], e["output_col"])
+        if not isinstance(e, Element):
+            raise DesignError(f"element {i} must be an Element or a mapping, got {e!r}")
+        if not isinstance(e.params, Mapping):
+            raise DesignError(f"element {i}: params must be a mapping, got {e.params!r}")
+        el = Element(e.kind, dict(e.params), _vector(f"element {i} input_row", e.input_row, n),
+                     _vector(f"element {i} output_col", e.output_col, n))
+        try:   # validates kind and parameters (names, values) in one place
+            ridf.ridf_gain(el.kind, el.params, 1.0)
+        except ValueError as exc:
+            raise DesignError(f"element {i}: {exc}") from exc
+        el.input_row.setflags(write=False)
+        el.output_col.setflags(write=False)
+        return el
+
+    # ----------------------------------------------------------------- sizes
+    @property
+    def n(self):
+        """Number of states."""
+        return self.A0.shape[0]
+
+    @property
+    def m(self):
+        """Number of inputs."""
+        return self.B.shape[1]
+
+    @property
+    def p(self):
+        """Number of outputs."""
+        return self.C.shape[0]
+
+    @property
+    def n_elements(self):
+        """Number of nonlinear elements."""
+        return len(self.elements)
+
+    def _gains(self, name, gains):
+        g = np.array(gains, dtype=float).reshape(-1)
+        if g.size == 1:
+            g = np.full(self.n_elements, float(g[0]))
+        if g.size != self.n_elements:
+            raise DesignError(f"{name} must have one gain per element ({self.n_elements}), got {gains!r}")
+        if not np.all(np.isfinite(g)):
+            raise DesignError(f"{name} must be finite, got {gains!r}")
+        return g
+
+    # --------------------------------------------------------------- physics
+    def N(self, gains):
+        """Statistically linearized plant matrix, Eq. (2) / (36).
+
+        ``N = A0 - sum_k N_k outer(e_k, c_k)`` with the describing gains ``N_k``.
+
+        Parameters
+        ----------
+        gains : float or (n_elements,) array_like
+            Describing gains ``N_k`` (a scalar is used for every element).
+
+        Returns
+        -------
+        N : (n, n) ndarray
+        """
+        g = self._gains("gains", gains)
+        N = np.array(self.A0)
+        for gk, el in zip(g, self.elements):
+            N -= gk * np.outer(el.output_col, el.input_row)
+        return N
+
+    def input_rows(self):
+        """``(n_elements, n)`` matrix whose rows are the elements' input rows ``c_k``."""
+        return np.array([el.input_row for el in self.elements]).reshape(self.n_elements, self.n)
+
+    def describing_gains(self, sigma):
+        """Describing gains ``N_k(sigma_k)`` of all elements (Eq. (2), step 10)."""
+        s = np.asarray(sigma, dtype=float).reshape(-1)
+        if s.size != self.n_elements:
+            raise DesignError(f"sigma must have one value per element ({self.n_elements}), got {sigma!r}")
+        return np.array([el.gain(float(sk)) for sk, el in zip(s, self.elements)])
+
+    def check_linearized(self, gains, what=None):
+        """Check that [N, B] is stabilizable and [N, C] detectable (PBH test).
+
+        Section 2.2: "[N, B] must be stabilizable and [N, C] must be detectable".
+
+        Parameters
+        ----------
+        gains : float or (n_elements,) array_like
+            Describing gains at which ``N`` is formed.
+        what : str, optional
+            Description used in the error message.
+
+        Raises
+        ------
+        DesignError
+            Naming the unstable mode that is not controllable or not observable.
+        """
+        g = self._gains("gains", gains)
+        N = self.N(g)
+        what = what or f"the linearized plant at describing gains {g.tolist()}"
+        scale = max(1.0, float(np.linalg.norm(N, 1)))
+        lam = np.linalg.eigvals(N)
+        for lk in lam[lam.real >= -1e-9 * scale]:
+            M = lk * np.eye(self.n) - N
+            for label, K in (("stabilizable", np.hstack([M, self.B])),
+                             ("detectable", np.vstack([M, self.C]))):
+                s = np.linalg.svd(K, compute_uv=False)
+                if s[-1] <= 1e-10 * s[0]:
+                    noun = "controllable from u" if label == "stabilizable" else "observable from y"
+                    raise DesignError(
+                        f"{what} is not {label}: its mode at s = {complex(lk):.6g} (Re >= 0) "
+                        f"is not {noun}")
+
+    # ------------------------------------------------------------------- I/O
+    def to_dict(self):
+        """``design.json`` ``"model"`` dictionary (A0, B, C, elements)."""
+        return {"A0": self.A0.tolist(), "B": self.B.tolist(), "C": self.C.tolist(),
+                "elements": [el.to_dict() for el in self.elements]}
+
+    def __eq__(self, other):
+        if not isinstance(other, Plant):
+            return NotImplemented
+        return (self.to_dict() == other.to_dict()) and (self.parameters == other.parameters)
+
+    __hash__ = None
+
+
+def servo_plant(**parameters):
+    """The paper's position servo with Coulomb friction (section 3, Eq. (36)).
+
+    Parameters
+    ----------
+    **parameters : float
+        Any of ``J_m, B_m, N_G, K_G, J_L, T_c`` (SI units, each > 0); the
+        others default to :data:`plant_fmu.model.SERVO_DEFAULTS`.
+
+    Returns
+    -------
+    Plant
+        Linear part from :func:`plant_fmu.model.servo_matrices` and one
+        ``"coulomb"`` element with ``T_c`` acting on ``x2`` through ``1/J_L``.
+
+    Raises
+    ------
+    DesignError
+        For an unknown parameter name or a value that is not a finite number > 0.
+
+    Examples
+    --------
+    >>> p = servo_plant(T_c=0.2)
+    >>> p.elements[0].params
+    {'T_c': 0.2}
+    """
+    unknown = sorted(set(parameters) - set(SERVO_PARAMETERS))
+    if unknown:
+        raise DesignError(f"unknown servo parameter(s) {unknown}; known: {list(SERVO_PARAMETERS)}")
+    values = dict(SERVO_DEFAULTS)
+    values.update(parameters)
+    values = {k: _positive(k, values[k]) for k in SERVO_PARAMETERS}
+    A0, B, C, c_f, e_f = servo_matrices(values["J_m"], values["B_m"], values["N_G"],
+                                        values["K_G"], values["J_L"])
+    coulomb = Element("coulomb", {"T_c": values["T_c"]}, c_f, e_f)
+    return Plant(A0, B, C, (coulomb,), parameters=values)
+
+
+def plant_from_dict(data):
+    """Build a plant from a mapping (a plant file's content or design.json parts).
+
+    Accepted forms:
+
+    * servo parameters, flat (``{"T_c": 0.2}``) or under ``"plant"``
+      (``{"plant": {"J_L": 0.05}}``): :func:`servo_plant`;
+    * a numeric model under ``"model"`` (``A0``, ``B``, ``C``, ``elements`` as
+      in ``design.json``), optionally with the parameters it came from under
+      ``"plant"``.
+
+    Other top-level keys than ``plant``, ``model`` and ``design`` (design
+    options, read by :func:`design.qlqg.DesignOptions.from_dict`) are errors.
+
+    Raises
+    ------
+    DesignError
+        Naming the unknown key or the bad value.
+    """
+    if not isinstance(data, Mapping):
+        raise DesignError(f"plant description must be a mapping, got {type(data).__name__}")
+    data = dict(data)
+    data.pop("design", None)
+    if "model" in data:
+        unknown = sorted(set(data) - {"model", "plant", "schema"})
+        if unknown:
+            raise DesignError(f"unknown plant-file key(s) {unknown} beside 'model'")
+        model = data["model"]
+        if not isinstance(model, Mapping):
+            raise DesignError(f"'model' must be a mapping, got {model!r}")
+        unknown = sorted(set(model) - {"A0", "B", "C", "elements"})
+        missing = [k for k in ("A0", "B", "C") if k not in model]
+        if unknown or missing:
+            raise DesignError(f"'model' has unknown key(s) {unknown} / misses key(s) {missing}")
+        params = data.get("plant")
+        if params is not None and not isinstance(params, Mapping):
+            raise DesignError(f"'plant' must be a mapping of parameters, got {params!r}")
+        return Plant(model["A0"], model["B"], model["C"], tuple(model.get("elements", ())),
+                     parameters=None if params is None else dict(params))
+    if "plant" in data:
+        unknown = sorted(set(data) - {"plant"})
+        if unknown:
+            raise DesignError(f"unknown plant-file key(s) {unknown} beside 'plant'")
+        params = data["plant"]
+        if not isinstance(params, Mapping):
+            raise DesignError(f"'plant' must be a mapping of servo parameters, got {params!r}")
+        return servo_plant(**params)
+    return servo_plant(**data)

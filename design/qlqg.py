@@ -1,0 +1,474 @@
+"""The QLQG/LTR design, paper section 2 (procedure steps 1-15) and section 4.
+
+:func:`design` runs the whole method on a plant:
+
+1. the LQG/LTR design of section 4.1 (every element replaced by the linear
+   gain ``linear_gain``): the TFL (Eq. (41), (9), (10)) and ``G`` (Eq. (15));
+2. steps 5-13 for every operating point ``R`` (:func:`design.iteration.solve_operating_point`),
+   warm-started from the previous point (see :func:`operating_points`);
+3. step 14: the final constant ``G`` by a documented rule (:func:`select_gain`)
+   and the relation ``N_c(sigma_z2)`` of the compensator's element (Fig. 9);
+4. step 15: the IRIDF synthesis of the compensator's nonlinear function
+   (Fig. 10, :func:`design.iridf.synthesize`);
+5. the frequency-domain checks of specs 2-4 (:mod:`design.analysis`), when available.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, fields, replace
+
+import numpy as np
+
+from .errors import DesignError
+from .iteration import OperatingPoint, solve_operating_point
+from .ltr import control_gain
+from .plant import Plant, servo_plant
+from .tfl import TFL, design_tfl
+
+__all__ = [
+    "DesignOptions",
+    "LQGLTR",
+    "Design",
+    "design",
+    "lqg_ltr_design",
+    "operating_points",
+    "select_gain",
+    "describing_relation",
+    "DEFAULT_R",
+    "DEFAULT_GAIN_RULE",
+]
+
+#: The paper's fictitious measurement-noise intensity (section 4.1).
+PAPER_MU = 0.008
+
+#: Operating points of section 4.2: one per decade, 1e-1 ... 1e-7.
+DEFAULT_R = tuple(10.0 ** -k for k in range(1, 8))
+
+#: The paper's choice: G at the log-middle operating point R = 1e-4, whose
+#: gains [10, .0295, 9.553, .00146] round to the printed [10, 0.03, 9.55, 0.0015].
+DEFAULT_GAIN_RULE = {"rule": "operating_point", "R": 1e-4}
+
+
+def _number(name, value, *, positive=False, nonnegative=False, allow_none=False):
+    if value is None and allow_none:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise DesignError(f"{name} must be a number, got {name}={value!r}")
+    v = float(value)
+    if not math.isfinite(v) or (positive and v <= 0) or (nonnegative and v < 0):
+        cond = "> 0" if positive else ">= 0" if nonnegative else "finite"
+        raise DesignError(f"{name} must be a finite number {cond}, got {name}={value!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class DesignOptions:
+    """Options of :func:`design` (all keywords; the defaults are the paper's).
+
+    Attributes
+    ----------
+    mu : float or None
+        Fictitious measurement-noise intensity of the TFL; ``None`` (default)
+        means the paper's 0.008 unless ``crossover_rad_s`` is given.
+    crossover_rad_s : float or None
+        Requested TFL crossover instead of ``mu`` (then ``mu`` is searched by
+        :func:`design.tfl.mu_for_crossover`); give at most one of the two.
+    rho : float
+        LTR control weight (paper: 0.01).
+    linear_gain : float
+        Gain replacing each element in the LQG/LTR design (section 4.1: 1).
+    R : tuple of float
+        Command intensities of the operating points (paper: 1e-1 ... 1e-7).
+    W, V : float
+        Process- and measurement-noise intensities in Eq. (35) (paper: 0).
+    tol : float
+        Tolerance of the describing-gain iteration (relative, on sigma).
+    max_iter : int
+        Iteration limit per operating point.
+    damping : "secant" or float
+        Damping of the fixed point (:mod:`design.iteration`).
+    filter : {"fixed", "per_iteration"}
+        ``"fixed"``: the LQG/LTR filter gain ``H`` at every operating point
+        (the paper: "The filter gains have the same values as the LQG/LTR
+        case"); ``"per_iteration"``: step 7 redone at every iterate (Eq. (41),
+        (9), (10) on ``N(N_x)`` with the same ``mu``).
+    warm_start : bool
+        Start each operating point from the previous one (see
+        :func:`operating_points`); the result agrees to ``tol`` either way.
+    gain_rule : mapping
+        Rule for the final constant ``G`` (:func:`select_gain`).
+    iridf : mapping
+        Keyword options for :func:`design.iridf.synthesize`.
+    specs : bool
+        Evaluate specs 2-4 with :mod:`design.analysis`.
+    """
+
+    mu: float | None = None
+    crossover_rad_s: float | None = None
+    rho: float = 0.01
+    linear_gain: float = 1.0
+    R: tuple = DEFAULT_R
+    W: float = 0.0
+    V: float = 0.0
+    tol: float = 1e-11
+    max_iter: int = 100
+    damping: object = "secant"
+    filter: str = "fixed"
+    warm_start: bool = True
+    gain_rule: Mapping = field(default_factory=lambda: dict(DEFAULT_GAIN_RULE))
+    iridf: Mapping = field(default_factory=dict)
+    specs: bool = True
+
+    def __post_init__(self):
+        if self.mu is None and self.crossover_rad_s is None:
+            object.__setattr__(self, "mu", PAPER_MU)
+        elif self.mu is not None and self.crossover_rad_s is not None:
+            raise DesignError("give mu or crossover_rad_s, not both: "
+                              f"got mu={self.mu!r}, crossover_rad_s={self.crossover_rad_s!r}")
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
+        set_("mu", _number("mu", self.mu, positive=True, allow_none=True))
+        set_("crossover_rad_s", _number("crossover_rad_s", self.crossover_rad_s, positive=True,
+                                        allow_none=True))
+        set_("rho", _number("rho", self.rho, positive=True))
+        set_("linear_gain", _number("linear_gain", self.linear_gain))
+        if isinstance(self.R, (str, bytes)) or not isinstance(self.R, (Sequence, np.ndarray)):
+            R = (self.R,)
+        else:
+            R = tuple(self.R)
+        if not R:
+            raise DesignError("R must list at least one operating point")
+        R = tuple(_number(f"R[{i}]", r, positive=True) for i, r in enumerate(R))
+        if len(set(R)) != len(R):
+            raise DesignError(f"R must not repeat an operating point, got R={list(R)}")
+        set_("R", R)
+        set_("W", _number("W", self.W, nonnegative=True))
+        set_("V", _number("V", self.V, nonnegative=True))
+        set_("tol", _number("tol", self.tol, positive=True))
+        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, (int, np.integer)) \
+                or self.max_iter < 1:
+            raise DesignError(f"max_iter must be an integer >= 1, got max_iter={self.max_iter!r}")
+        if not (self.damping == "secant" or (not isinstance(self.damping, (bool, str))
+                                             and isinstance(self.damping, (int, float))
+                                             and 0 < self.damping <= 1)):
+            raise DesignError(f"damping must be 'secant' or a number in (0, 1], got {self.damping!r}")
+        if self.filter not in ("fixed", "per_iteration"):
+            raise DesignError(f"filter must be 'fixed' or 'per_iteration', got filter={self.filter!r}")
+        if not isinstance(self.warm_start, bool) or not isinstance(self.specs, bool):
+            raise DesignError("warm_start and specs must be true or false")
+        if not isinstance(self.gain_rule, Mapping) or "rule" not in self.gain_rule:
+            raise DesignError(f"gain_rule must be a mapping with a 'rule', got {self.gain_rule!r}")
+        set_("gain_rule", dict(self.gain_rule))
+        if not isinstance(self.iridf, Mapping):
+            raise DesignError(f"iridf must be a mapping of synthesize() options, got {self.iridf!r}")
+        set_("iridf", dict(self.iridf))
+
+    def to_dict(self):
+        """JSON-ready dictionary of the options."""
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        d["R"] = list(self.R)
+        return d
+
+    @classmethod
+    def from_dict(cls, data):
+        """Options from a mapping (a plant file's ``design`` table); unknown keys are errors."""
+        if not isinstance(data, Mapping):
+            raise DesignError(f"design options must be a mapping, got {data!r}")
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise DesignError(f"unknown design option(s) {unknown}; known: {sorted(names)}")
+        return cls(**dict(data))
+
+
+@dataclass(frozen=True, eq=False)
+class LQGLTR:
+    """The LQG/LTR design of section 4.1 (elements replaced by ``linear_gain``).
+
+    Attributes
+    ----------
+    rho : float
+    linear_gain : float
+    G : (m, n) ndarray
+        Control gain, Eq. (15).
+    S : (n, n) ndarray or None
+        CARE solution (not stored in design.json).
+    """
+
+    rho: float
+    linear_gain: float
+    G: np.ndarray
+    S: np.ndarray | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class Design:
+    """A complete QLQG/LTR design (what ``design.json`` holds).
+
+    Equality compares the ``design.json`` content (:func:`design.io.design_to_dict`).
+
+    Attributes
+    ----------
+    plant : Plant
+    options : DesignOptions
+    tfl : TFL
+        Target filter loop; ``tfl.H`` is the filter gain, Eq. (9).
+    lqg_ltr : LQGLTR
+    operating_points : tuple of OperatingPoint
+    gain_rule : dict
+    G : (m, n) ndarray
+        Final constant control gain of the QLQG/LTR compensator.
+    relation : list of dict
+        Per element: ``{"sigma_z2": ..., "N_c": ...}`` at the operating points,
+        ascending in sigma (Fig. 9).
+    nonlinearity : list of (x, f) or None
+        Per element: IRIDF table (Fig. 10); None if not synthesized.
+    specs : dict
+        Specs 2-4 (value, bound, pass, margin), empty if not evaluated.
+    """
+
+    plant: Plant
+    options: DesignOptions
+    tfl: TFL
+    lqg_ltr: LQGLTR
+    operating_points: tuple
+    gain_rule: dict
+    G: np.ndarray
+    relation: list
+    nonlinearity: list | None
+    specs: dict
+
+    @property
+    def H(self):
+        """Filter gain ``H`` (Eq. (9)), shared by the LQG/LTR and QLQG/LTR compensators."""
+        return self.tfl.H
+
+    def to_dict(self):
+        """The ``design.json`` dictionary (schema ``qlqg-design/1``)."""
+        from .io import design_to_dict
+        return design_to_dict(self)
+
+    def __eq__(self, other):
+        if not isinstance(other, Design):
+            return NotImplemented
+        return self.to_dict() == other.to_dict()
+
+    __hash__ = None
+
+
+def lqg_ltr_design(plant, options=None):
+    """The LQG/LTR design of section 4.1: TFL and ``G`` for the linearized plant.
+
+    Every element is replaced by ``options.linear_gain`` (the paper replaces
+    ``T_c sgn(x)`` by ``x``), the TFL is designed by Eq. (41), (9), (10) and
+    the LTR gain by Eq. (15).
+
+    Returns
+    -------
+    tfl : TFL
+    lqg : LQGLTR
+    """
+    options = options or DesignOptions()
+    N_lin = plant.N(options.linear_gain)
+    plant.check_linearized(options.linear_gain,
+                           what=f"the LQG/LTR plant (linear_gain={options.linear_gain:g})")
+    tfl = design_tfl(N_lin, plant.C, mu=options.mu, crossover_rad_s=options.crossover_rad_s)
+    G, S = control_gain(N_lin, plant.B, plant.C, options.rho)
+    return tfl, LQGLTR(rho=options.rho, linear_gain=options.linear_gain, G=G, S=S)
+
+
+def _filter(plant, options, tfl):
+    """H for the iteration: fixed, or step 7 redone on N(N_x) with the same mu."""
+    if options.filter == "fixed":
+        return tfl.H
+    return lambda N: design_tfl(N, plant.C, mu=tfl.mu).H
+
+
+def operating_points(plant, options, tfl, lqg=None):
+    """Steps 5-13: the describing-gain iteration at every operating point ``R``.
+
+    Warm start (``options.warm_start``): the first point starts from the DF
+    gains ``linear_gain`` (step 6 estimate of the linear design); each next
+    point starts from standard deviations extrapolated from the previous
+    points in ``log sigma`` versus ``log R`` (one previous point: the linear
+    law ``sigma ~ sqrt(R)``; two or more: the secant through the last two),
+    and reuses the previous CARE solution and secant Jacobian. The result is
+    the same fixed point to the tolerance; only the number of iterations drops.
+
+    Returns
+    -------
+    tuple of OperatingPoint
+        In the order of ``options.R``.
+    """
+    H = _filter(plant, options, tfl)
+    points = []
+    for R in options.R:
+        kw = {}
+        if options.warm_start and points:
+            prev = points[-1]
+            logs = np.log(np.concatenate([prev.statistics.sigma_plant_inputs,
+                                          prev.statistics.sigma_compensator_inputs]))
+            if len(points) >= 2:
+                pp = points[-2]
+                logs_pp = np.log(np.concatenate([pp.statistics.sigma_plant_inputs,
+                                                 pp.statistics.sigma_compensator_inputs]))
+                slope = (logs - logs_pp) / (math.log(prev.R) - math.log(pp.R))
+            else:
+                slope = 0.5
+            kw = {"sigma0": np.exp(logs + slope * (math.log(R) - math.log(prev.R))),
+                  "S0": prev.S, "jacobian0": prev.jacobian}
+        elif lqg is not None and lqg.S is not None:
+            kw = {"gains0": options.linear_gain, "S0": lqg.S}
+        else:
+            kw = {"gains0": options.linear_gain}
+        points.append(solve_operating_point(
+            plant, R, H, options.rho, W=options.W, V=options.V, tol=options.tol,
+            max_iter=options.max_iter, damping=options.damping, **kw))
+    return tuple(points)
+
+
+def select_gain(points, rule=None):
+    """Step 14: the final constant control gain ``G`` by a documented rule.
+
+    Rules (``rule["rule"]``):
+
+    * ``"operating_point"`` with ``"R"``: ``G`` of the operating point whose
+      ``R`` is nearest in ``log R`` (default ``R = 1e-4``, the log-middle of
+      1e-1 ... 1e-7: the paper's ``[10, 0.03, 9.55, 0.0015]`` is that point's
+      gain rounded);
+    * ``"mean"``: the element-wise mean over the operating points;
+    * ``"median"``: the element-wise median;
+    * ``"given"`` with ``"G"``: a user-given gain (e.g. the paper's printed one).
+
+    Parameters
+    ----------
+    points : sequence of OperatingPoint
+    rule : mapping, optional
+        Default :data:`DEFAULT_GAIN_RULE`.
+
+    Returns
+    -------
+    G : (m, n) ndarray
+
+    Raises
+    ------
+    DesignError
+        For an unknown rule or bad rule parameters.
+    """
+    rule = dict(DEFAULT_GAIN_RULE if rule is None else rule)
+    if not points:
+        raise DesignError("no operating points to select a control gain from")
+    Gs = np.array([op.G for op in points])
+    kind = rule.get("rule")
+    allowed = {"operating_point": {"rule", "R"}, "mean": {"rule"}, "median": {"rule"},
+               "given": {"rule", "G"}}
+    if kind not in allowed:
+        raise DesignError(f"unknown gain rule {kind!r}; known: {sorted(allowed)}")
+    extra = sorted(set(rule) - allowed[kind])
+    if extra:
+        raise DesignError(f"gain rule {kind!r} takes no key(s) {extra}")
+    if kind == "operating_point":
+        R = _number("gain_rule R", rule.get("R"), positive=True)
+        i = int(np.argmin([abs(math.log(op.R) - math.log(R)) for op in points]))
+        return np.array(points[i].G)
+    if kind == "mean":
+        return Gs.mean(axis=0)
+    if kind == "median":
+        return np.median(Gs, axis=0)
+    G = np.asarray(rule.get("G"), dtype=float) if rule.get("G") is not None else None
+    if G is None or G.size != Gs[0].size or not np.all(np.isfinite(G)):
+        raise DesignError(f"gain rule 'given' needs G with {Gs[0].size} finite numbers, got {rule.get('G')!r}")
+    return G.reshape(Gs[0].shape)
+
+
+def describing_relation(points):
+    """Step 14: ``N_c(sigma_z2)`` of each element at the operating points (Fig. 9).
+
+    Returns
+    -------
+    list of dict
+        Per element ``{"sigma_z2": ndarray, "N_c": ndarray}``: the standard
+        deviation of the compensator element's input (``z2`` for the servo)
+        and the compensator's describing gain, sorted by ascending sigma.
+    """
+    sig = np.array([op.statistics.sigma_compensator_inputs for op in points])
+    gain = np.array([op.gains_compensator for op in points])
+    out = []
+    for k in range(sig.shape[1]):
+        order = np.argsort(sig[:, k])
+        out.append({"sigma_z2": sig[order, k], "N_c": gain[order, k]})
+    return out
+
+
+def _synthesize(relation, options):
+    from . import iridf
+    tables = []
+    for k, rel in enumerate(relation):
+        s, N = rel["sigma_z2"], rel["N_c"]
+        if s.size < 2:
+            return None          # one operating point: no relation to synthesize
+        try:
+            x, f = iridf.synthesize(s, N, **options.iridf)
+        except (ValueError, TypeError) as exc:
+            raise DesignError(f"IRIDF synthesis of element {k} failed: {exc}") from exc
+        tables.append((np.asarray(x, dtype=float), np.asarray(f, dtype=float)))
+    return tables
+
+
+def _specs(plant, tfl, lqg, points, G):
+    from . import analysis
+    return analysis.design_specs(plant, tfl, lqg, points, G)
+
+
+def design(plant=None, options=None, **overrides):
+    """Run the QLQG/LTR design (paper sections 2 and 4).
+
+    Parameters
+    ----------
+    plant : Plant, optional
+        Default: the paper's servo (:func:`design.plant.servo_plant`).
+    options : DesignOptions, optional
+        Default: the paper's choices.
+    **overrides
+        Options given as keywords (e.g. ``rho=0.02``), applied on ``options``.
+
+    Returns
+    -------
+    Design
+
+    Raises
+    ------
+    DesignError
+        Naming the stage and the problem (bad plant, unstable loop,
+        non-convergence, failed synthesis).
+
+    Examples
+    --------
+    >>> d = design(specs=False, iridf={"n_points": 24})
+    >>> [round(float(g), 2) for g in d.G[0]]
+    [10.0, 0.03, 9.55, 0.0]
+    """
+    plant = servo_plant() if plant is None else plant
+    if not isinstance(plant, Plant):
+        raise DesignError(f"plant must be a design.plant.Plant, got {type(plant).__name__}")
+    if options is None:
+        options = DesignOptions.from_dict(overrides) if overrides else DesignOptions()
+    elif overrides:
+        d = options.to_dict()
+        if "crossover_rad_s" in overrides and "mu" not in overrides:
+            d["mu"] = None       # a requested crossover replaces the default mu
+        d.update(overrides)
+        options = DesignOptions.from_dict(d)
+    if not isinstance(options, DesignOptions):
+        raise DesignError(f"options must be DesignOptions, got {type(options).__name__}")
+    tfl, lqg = lqg_ltr_design(plant, options)
+    points = operating_points(plant, options, tfl, lqg)
+    for op in points:
+        plant.check_linearized(op.gains_plant, what=f"the statistically linearized plant at R={op.R:g}")
+    G = select_gain(points, options.gain_rule)
+    relation = describing_relation(points)
+    nonlinearity = _synthesize(relation, options)
+    specs = _specs(plant, tfl, lqg, points, G) if options.specs else {}
+    return Design(plant=plant, options=options, tfl=tfl, lqg_ltr=lqg, operating_points=points,
+                  gain_rule=dict(options.gain_rule), G=G, relation=relation,
+                  nonlinearity=nonlinearity, specs=specs)

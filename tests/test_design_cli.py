@@ -1,0 +1,77 @@
+"""qlqg design / qlqg bench (cosim.cli, cosim.bench): files, exit codes, messages."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+import design
+from cosim import bench
+from cosim.cli import main
+
+
+def test_qlqg_design_writes_a_loadable_design(tmp_path, capsys):
+    out = tmp_path / "build" / "design.json"
+    assert main(["design", "--out", str(out)]) == 0
+    assert "wrote" in capsys.readouterr().out
+    d = design.read_design(out)
+    # Loading gives back an equal design; and it is the paper's design.
+    assert d == design.design()
+    assert [round(float(g), 2) for g in d.G[0][:3]] == [10.0, 0.03, 9.55]
+
+
+def test_default_output_is_build_design_json(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["design"]) == 0
+    assert (tmp_path / "build" / "design.json").is_file()
+
+
+def test_plant_file_sets_parameters(tmp_path):
+    plant = tmp_path / "servo.toml"
+    plant.write_text('[plant]\nT_c = 0.2\n\n[design]\nR = [1e-3, 1e-5]\n')
+    out = tmp_path / "d.json"
+    assert main(["design", "--plant", str(plant), "--out", str(out)]) == 0
+    j = json.loads(out.read_text())
+    assert j["plant"]["T_c"] == 0.2 and j["model"]["elements"][0]["params"]["T_c"] == 0.2
+    assert [op["R"] for op in j["qlqg_ltr"]["operating_points"]] == [1e-3, 1e-5]
+
+
+def test_bad_plant_exits_1_with_the_message_and_no_traceback(tmp_path):
+    plant = tmp_path / "bad.json"
+    plant.write_text('{"J_m": -1.0}')
+    out = tmp_path / "d.json"
+    r = subprocess.run([sys.executable, "-m", "cosim.cli", "design", "--plant", str(plant),
+                        "--out", str(out)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1
+    assert "J_m" in r.stderr and "> 0" in r.stderr
+    assert "Traceback" not in r.stderr
+    assert not out.exists()
+
+
+def test_usage_error_exits_2(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["design", "--bogus"])
+    assert exc.value.code == 2
+
+
+def test_bench_writes_named_measurements(tmp_path, capsys):
+    path = tmp_path / "bench.json"
+    assert main(["bench", "--only", "design.sweep_7", "design.care_cold", "--repeat", "1",
+                 "--json", str(path)]) == 0
+    table = capsys.readouterr().out
+    assert "design.sweep_7" in table
+    data = json.loads(path.read_text())
+    names = [m["name"] for m in data["measurements"]]
+    assert names == ["design.sweep_7", "design.care_cold"]
+    m = data["measurements"][0]
+    assert m["seconds"] > 0 and m["bar_s"] == 0.2 and m["details"]["operating_points"] == 7
+
+
+def test_bench_unknown_name_exits_1(capsys):
+    assert main(["bench", "--only", "nope"]) == 1
+    assert "no benchmark matches" in capsys.readouterr().err
+
+
+def test_bench_registry_rejects_duplicates():
+    with pytest.raises(ValueError, match="already registered"):
+        bench.register("design.sweep_7")(lambda: None)
