@@ -108,6 +108,21 @@ def _solver_case():
     return plant, tfl, op
 
 
+@register("design.iridf_7", description="IRIDF synthesis of the 7-point N_c(sigma_z2) (design.iridf)")
+def _iridf_7():
+    from design import iridf
+    rel = _SWEEP["relation"]
+    x, _ = iridf.synthesize(rel["sigma_z2"], rel["N_c"])
+    return {"table_points": int(len(x))}
+
+
+@register("design.specs_7", description="specs 2-4 at the 7 operating points (design.analysis)")
+def _specs_7():
+    from design import analysis
+    s = _SWEEP
+    analysis.design_specs(s["plant"], s["tfl"], s["lqg"], s["points"], s["points"][3].G)
+
+
 @register("design.evaluation", description="one evaluation of steps 7-10 near a fixed point "
                                            "(warm CARE by Newton-Kleinman + Lyapunov Eq. (35))")
 def _evaluation():
@@ -142,14 +157,21 @@ def _io():
 
 _CASE = None
 _DESIGN = None
+_SWEEP = None
 
 
 def _setup(names):
     """Shared fixtures for the solver and I/O measurements (not timed)."""
-    global _CASE, _DESIGN
+    global _CASE, _DESIGN, _SWEEP
     if any(n.startswith("design.") for n in names):
         import design
         _CASE = _solver_case()
+        plant = design.servo_plant()
+        options = design.DesignOptions(specs=False)
+        tfl, lqg = design.lqg_ltr_design(plant, options)
+        points = design.operating_points(plant, options, tfl, lqg)
+        _SWEEP = {"plant": plant, "tfl": tfl, "lqg": lqg, "points": points,
+                  "relation": design.describing_relation(points)[0]}
         if "design.write_read_json" in names:
             _DESIGN = design.design()
 

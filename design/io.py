@@ -20,7 +20,6 @@ lists with one entry per element.
 from __future__ import annotations
 
 import json
-import math
 import os
 import tempfile
 from collections.abc import Mapping
@@ -30,7 +29,7 @@ import numpy as np
 
 from .errors import DesignError
 from .iteration import OperatingPoint
-from .plant import Plant, plant_from_dict
+from .plant import plant_from_dict
 from .qlqg import LQGLTR, Design, DesignOptions
 from .statistics import _stats
 from .tfl import TFL

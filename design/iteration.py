@@ -31,7 +31,6 @@ converges superlinearly near the fixed point. Convergence is declared when
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -235,7 +234,8 @@ def solve_operating_point(plant, R, H, rho, *, W=0.0, V=0.0, Gamma=None,
             raise ConvergenceError(
                 f"describing-gain iteration at R={R!r} did not converge in {max_iter} evaluations: "
                 f"residual max|log sigma_new - log sigma| = {res:.3g} > tol = {tol:g}; reached "
-                f"plant gains {gx.tolist()}, compensator gains {gz.tolist()}", record)
+                f"plant gains {gx.tolist()}, compensator gains {gz.tolist()} "
+                f"(started from {record[0]['gains_plant']}, {record[0]['gains_compensator']})", record)
         if damping == "secant":
             try:
                 step = np.linalg.solve(eye - J, g)
@@ -262,7 +262,9 @@ def solve_operating_point(plant, R, H, rho, *, W=0.0, V=0.0, Gamma=None,
         else:
             raise ConvergenceError(
                 f"describing-gain iteration at R={R!r} failed near plant gains {gx.tolist()}, "
-                f"compensator gains {gz.tolist()}: {last_exc}", record) from last_exc
+                f"compensator gains {gz.tolist()} (started from {record[0]['gains_plant']}, "
+                f"{record[0]['gains_compensator']}; a describing gain running away means there may "
+                f"be no fixed point at this R): {last_exc}", record) from last_exc
         evals += 1
         g_new = Fs_new - s_new
         res_new = float(np.max(np.abs(g_new)))

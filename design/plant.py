@@ -44,7 +44,7 @@ __all__ = [
 SERVO_PARAMETERS = tuple(SERVO_DEFAULTS)
 
 
-def _matrix(name, value, shape=None):
+def _matrix(name, value):
     """Return value as a finite 2-D float array; DesignError naming it otherwise."""
     try:
         a = np.array(value, dtype=float)
@@ -52,11 +52,6 @@ def _matrix(name, value, shape=None):
         raise DesignError(f"{name} must be a numeric matrix, got {value!r}") from exc
     if a.ndim != 2:
         raise DesignError(f"{name} must be a 2-D matrix, got an array of shape {a.shape}")
-    if shape is not None:
-        for axis, (got, want) in enumerate(zip(a.shape, shape)):
-            if want is not None and got != want:
-                raise DesignError(f"{name} must have shape {tuple('n' if w is None else w for w in shape)} "
-                                  f"= {shape}, got {a.shape}")
     if a.size == 0:
         raise DesignError(f"{name} must not be empty, got shape {a.shape}")
     if not np.all(np.isfinite(a)):
@@ -174,7 +169,7 @@ class Plant:
         if A0.shape != (n, n):
             raise DesignError(f"A0 must be square, got shape {A0.shape}")
         B = _matrix("B", self.B)
-        if B.ndim == 2 and B.shape[0] != n:
+        if B.shape[0] != n:
             raise DesignError(f"B must have n = {n} rows (as A0), got shape {B.shape}")
         C = _matrix("C", self.C)
         if C.shape[1] != n:

@@ -16,12 +16,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
 from .errors import DesignError
-from .iteration import OperatingPoint, solve_operating_point
+from .iteration import solve_operating_point
 from .ltr import control_gain
 from .plant import Plant, servo_plant
 from .tfl import TFL, design_tfl

@@ -17,7 +17,6 @@ the compensator's from ``sigma_z`` (its states ``z``), separately.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
