@@ -61,8 +61,10 @@ def run_design(args):
     print(f"  operating points      {len(d.operating_points)} ({its} Riccati/Lyapunov evaluations)")
     for name, spec in (d.specs or {}).items():
         if isinstance(spec, dict) and "pass" in spec:
-            print(f"  spec {name:<18}{'pass' if spec['pass'] else 'FAIL'}  value {spec.get('value')!r}, "
-                  f"bound {spec.get('bound')!r}")
+            value, bound = spec.get("value"), spec.get("bound")
+            shown = f"{value:.4g}" if isinstance(value, float) else repr(value)
+            print(f"  spec {name:<26} {'pass' if spec['pass'] else 'FAIL'}  value {shown} "
+                  f"{spec.get('unit', '')}, bound {bound!r}")
     return 0
 
 
