@@ -60,7 +60,7 @@ class _CompensatorSlave(FmiSlaveBase):
 
     kind = None
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=2.0, step_size=1e-3)
-    state_schema = "qlqg-controller-state/1"
+    state_schema = None                       # per kind: a state of one is refused by the other
     version = "0.1.0"
     unit_definitions = _UNITS
 
@@ -179,10 +179,16 @@ class _CompensatorSlave(FmiSlaveBase):
         if not (isinstance(z, list) and len(z) == 4 and all(
                 isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in z)):
             raise ValueError(f"controller model state z must be 4 finite numbers, got {z!r}")
-        try:
-            model = self._new_model(values)
-        except ValueError as exc:
-            raise ValueError(f"FMU state parameters: {exc}") from None
+        model = self._model
+        plant = {name: values[name] for name, *_ in _PARAMETERS}
+        G = [values[f"G[{i + 1}]"] for i in range(4)]
+        H = [values[f"H[{i + 1}]"] for i in range(4)]
+        if model is None or plant != {name: self.value(name) for name, *_ in _PARAMETERS} \
+                or G != model.G.tolist() or H != model.H.tolist():
+            try:                                   # otherwise keep the model and its caches
+                model = self._new_model(values)
+            except ValueError as exc:
+                raise ValueError(f"FMU state parameters: {exc}") from None
         z = np.array(z, dtype=float)
 
         def commit():
@@ -201,6 +207,7 @@ class Controller(_CompensatorSlave):
     """The nonlinear QLQG/LTR compensator (paper section 4.2, Fig. 11, Eq. (37)-(38))."""
 
     kind = "qlqg"
+    state_schema = "qlqg-controller-state/1 (QLQG/LTR)"
     description = (
         "Nonlinear QLQG/LTR compensator of Kim & Beaman's position servo (Fig. 11, Eq. 37-38): "
         "z' = N(z) z + B u + H (y - C z - r), u = -G z, where the friction row carries the IRIDF "
@@ -215,6 +222,7 @@ class ControllerLQG(_CompensatorSlave):
     """The linear LQG/LTR baseline compensator (paper section 4.1, Fig. 4)."""
 
     kind = "lqg"
+    state_schema = "qlqg-controller-state/1 (LQG/LTR)"
     description = (
         "Linear LQG/LTR compensator of Kim & Beaman's position servo (section 4.1, Fig. 4): "
         "z' = A z + B u + H (y - C z - r), u = -G z, with the Coulomb friction modelled as the "

@@ -289,7 +289,9 @@ def test_state_save_restore_replay(built, units, ident):
     state = unit.fmu.getFMUstate()
     blob = unit.fmu.serializeFMUstate(state)
     data = json.loads(bytes(blob).decode())                  # a data-only JSON blob
-    assert data["schema"] == "qlqg-controller-state/1" and len(data["model"]["z"]) == 4
+    assert data["schema"].startswith("qlqg-controller-state/1") and len(data["model"]["z"]) == 4
+    assert set(data["values"]) == {"r", "y", "J_m", "B_m", "N_G", "K_G", "J_L"} | {
+        f"{g}[{i}]" for g in "GH" for i in range(1, 5)}
     first, zf = _drive(unit, R[50:], Y[50:], [1e-3] * 50)
     unit.fmu.setFMUstate(state)
     t0 = 50 * 1e-3
@@ -311,6 +313,18 @@ def test_state_save_restore_replay(built, units, ident):
         other.set(r=R[k], y=Y[k])
         other.step(t0 + (k - 50) * 1e-3, 1e-3)
         assert other.get("u")[0] == first[k - 50]
+
+
+def test_state_of_the_other_kind_is_refused(built, units):
+    q = units(built["Controller"], "q").init()
+    lqg = units(built["ControllerLQG"], "l").init()
+    _drive(lqg, [0.01] * 5, [0.0] * 5, [1e-3] * 5)
+    blob = lqg.fmu.serializeFMUstate(lqg.fmu.getFMUstate())
+    st = q.fmu.deSerializeFMUstate(blob)
+    q.fmu.setFMUstate(st)
+    q.fmu.freeFMUstate(st)
+    _discarded(q, 0.0)
+    assert "schema" in units.logs.text("q", min_status=3)
 
 
 def test_instances_independent(built, units):
