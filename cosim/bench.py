@@ -36,24 +36,28 @@ class Measurement:
     bar_s : float or None
         Target time in seconds (reported as ok / over, not asserted).
     description : str
+    max_repeat : int or None
+        At most this many timed runs, whatever ``repeat`` asks (for long
+        measurements such as a sweep of 40 co-simulations).
     """
 
     name: str
     func: object
     bar_s: float | None = None
     description: str = ""
+    max_repeat: int | None = None
 
 
 #: The registered measurements, in report order.
 MEASUREMENTS: list[Measurement] = []
 
 
-def register(name, bar_s=None, description=""):
+def register(name, bar_s=None, description="", max_repeat=None):
     """Decorator adding ``func`` to :data:`MEASUREMENTS` under ``name``."""
     def deco(func):
         if any(m.name == name for m in MEASUREMENTS):
             raise ValueError(f"benchmark {name!r} is already registered")
-        MEASUREMENTS.append(Measurement(name, func, bar_s, description))
+        MEASUREMENTS.append(Measurement(name, func, bar_s, description, max_repeat))
         return func
     return deco
 
@@ -204,14 +208,15 @@ def run_benchmarks(names=None, repeat=5):
     for m in selected:
         details = m.func()                       # warm-up (imports, caches)
         times = []
-        for _ in range(repeat):
+        n = repeat if m.max_repeat is None else min(repeat, m.max_repeat)
+        for _ in range(n):
             t0 = time.perf_counter()
             details = m.func()
             times.append(time.perf_counter() - t0)
         best = min(times)
         results.append({
             "name": m.name, "description": m.description, "seconds": best,
-            "mean_s": sum(times) / len(times), "repeats": repeat, "bar_s": m.bar_s,
+            "mean_s": sum(times) / len(times), "repeats": n, "bar_s": m.bar_s,
             "within_bar": None if m.bar_s is None else best <= m.bar_s,
             "details": details or {},
         })
@@ -266,3 +271,7 @@ def run_bench(args):
         os.replace(tmp, args.json)
         print(f"wrote {args.json}")
     return 0
+
+
+# The FMU, co-simulation and sweep measurements (fmu.*, cosim.*, sweep.*) register themselves.
+from . import bench_cosim as _bench_cosim  # noqa: E402,F401
