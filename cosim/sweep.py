@@ -29,6 +29,7 @@ import hashlib
 import io
 import math
 import os
+import socket
 import sys
 import tempfile
 import threading
@@ -43,12 +44,25 @@ import numpy as np
 from . import cases as _cases
 from .cases import CONTROLLERS, PLANT_FMU, PLANT_PARAMETERS
 
-#: Columns of the result CSV, in order.
+#: Columns of the result CSV, in order:
+#:
+#: - inputs: ``case_id`` (stable, see :func:`cosim.cases.case_id`), ``controller``
+#:   (``qlqg``/``lqg``), ``amplitude_deg`` [deg], ``sample`` (0 = nominal plant),
+#:   the plant parameters ``T_c`` [N.m], ``J_L`` [kg.m2], ``K_G`` [N.m/rad],
+#:   ``B_m`` [N.m.s/rad] set on the plant FMU, ``stop_time`` and ``step_size`` [s];
+#: - metrics of the normalized response y/r (definitions of
+#:   :func:`cosim.experiments.step_metrics`): ``overshoot_pct`` [%],
+#:   ``settling_time_s`` (2 % band; ``inf`` = not settled by ``stop_time``),
+#:   ``steady_state_error`` (1 - y(stop_time)/r), ``iae_s`` (:func:`iae_normalized`);
+#:   empty for a failed case;
+#: - ``status`` (``ok`` or ``failed``), ``error`` (the failure, one line),
+#:   ``wall_time_s`` of the case, ``worker`` (``host:pid`` that ran it), ``fmus``
+#:   (content hash of the FMUs it ran).
 RESULT_COLUMNS = (
     "case_id", "controller", "amplitude_deg", "sample", *PLANT_PARAMETERS,
     "stop_time", "step_size",
     "overshoot_pct", "settling_time_s", "steady_state_error", "iae_s",
-    "status", "error", "wall_time_s", "fmus",
+    "status", "error", "wall_time_s", "worker", "fmus",
 )
 
 #: Metric columns (float; empty in the CSV for a failed case).
@@ -174,6 +188,7 @@ def plant_nominal(bundle):
     return nominal
 
 
+_WORKER_ID = f"{socket.gethostname()}:{os.getpid()}"   # the process that ran a case
 _WORKER_FMUS = {}          # bundle key -> {file name: local path}; one per worker process
 _WORKER_LOCK = threading.Lock()
 
@@ -295,13 +310,14 @@ def iae_normalized(t, r, y):
     return float(np.sum(0.5 * (e[1:] + e[:-1]) * np.diff(t)))
 
 
-def _row_of(case, status, error="", metrics=None, wall=float("nan")):
+def _row_of(case, status, error="", metrics=None, wall=float("nan"), worker=""):
     row = {
         "case_id": case["case_id"], "controller": case["controller"],
         "amplitude_deg": case["amplitude_deg"], "sample": case["sample"],
         **{p: case["plant"].get(p, float("nan")) for p in PLANT_PARAMETERS},
         "stop_time": case["stop_time"], "step_size": case["step_size"],
-        "status": status, "error": error, "wall_time_s": wall, "fmus": case.get("fmus", ""),
+        "status": status, "error": error, "wall_time_s": wall, "worker": worker,
+        "fmus": case.get("fmus", ""),
     }
     for m in METRIC_COLUMNS:
         row[m] = (metrics or {}).get(m, float("nan"))
@@ -321,9 +337,11 @@ def run_case(case, fmu_paths):
         bad = [k for k, v in metrics.items() if not isinstance(v, float) or math.isnan(v)]
         if bad:
             raise FloatingPointError(f"metric(s) {', '.join(bad)} are NaN")
-        return _row_of(case, "ok", metrics=metrics, wall=time.perf_counter() - t0)
+        return _row_of(case, "ok", metrics=metrics, wall=time.perf_counter() - t0,
+                       worker=_WORKER_ID)
     except Exception as exc:   # noqa: BLE001 - a failed case is data, not a crash
-        return _row_of(case, "failed", error=_error_text(exc), wall=time.perf_counter() - t0)
+        return _row_of(case, "failed", error=_error_text(exc), wall=time.perf_counter() - t0,
+                       worker=_WORKER_ID)
 
 
 def _run_batch(batch, bundle):
@@ -342,6 +360,11 @@ def _probe_worker(bundle):
     import fmpy
     from fmpy.fmi2 import FMU2Slave
 
+    # Import what a case needs once here, not inside the first case's wall time
+    # (python-control, used by the step metrics, takes seconds to import).
+    import control  # noqa: F401
+
+    from . import experiments, master  # noqa: F401
     paths = _worker_fmu_paths(bundle)
     for name, path in sorted(paths.items()):
         md = fmpy.read_model_description(path)
@@ -674,7 +697,7 @@ def run_sweep(build_dir="build", out="build/sweep.csv", *, amplitudes_deg=None,
               controllers=("qlqg", "lqg"), samples=1, bounds=None, seed=0,
               stop_time=2.0, step_size=1e-3, scheduler=None, workers=None,
               client=None, retry_failed=False, batch_size=None, progress=None,
-              log=None):
+              log=None, connect_timeout=30.0):
     """Run a sweep of co-simulations on Dask, resumable through its result CSV.
 
     Parameters
@@ -712,6 +735,8 @@ def run_sweep(build_dir="build", out="build/sweep.csv", *, amplitudes_deg=None,
         Where the progress bar is drawn; default ``sys.stderr``; False: none.
     log : callable, optional
         Called with one-line progress messages (default: none).
+    connect_timeout : float
+        Seconds to wait for the scheduler (and for a first worker) with ``scheduler``.
 
     Returns
     -------
@@ -731,11 +756,12 @@ def run_sweep(build_dir="build", out="build/sweep.csv", *, amplitudes_deg=None,
                         step_size=step_size)
     return run_cases(bundle, cases, out, scheduler=scheduler, workers=workers, client=client,
                      retry_failed=retry_failed, batch_size=batch_size, progress=progress,
-                     log=log)
+                     log=log, connect_timeout=connect_timeout)
 
 
 def run_cases(bundle, cases, out, *, scheduler=None, workers=None, client=None,
-              retry_failed=False, batch_size=None, progress=None, log=None):
+              retry_failed=False, batch_size=None, progress=None, log=None,
+              connect_timeout=30.0):
     """Run given cases on Dask into a resumable result CSV (the engine of :func:`run_sweep`).
 
     Parameters
@@ -744,7 +770,7 @@ def run_cases(bundle, cases, out, *, scheduler=None, workers=None, client=None,
         The FMUs (:func:`load_fmus`).
     cases : sequence of cosim.cases.Case
         The cases (e.g. :func:`build_cases`, or made by hand); ids must be unique.
-    out, scheduler, workers, client, retry_failed, batch_size, progress, log
+    out, scheduler, workers, client, retry_failed, batch_size, progress, log, connect_timeout
         As in :func:`run_sweep`.
 
     Returns
@@ -785,7 +811,7 @@ def run_cases(bundle, cases, out, *, scheduler=None, workers=None, client=None,
                 engine = "given Dask client"
                 n_run = _execute(client, bundle, todo, results, batch_size, progress)
             else:
-                with dask_client(scheduler, workers) as (c, engine):
+                with dask_client(scheduler, workers, connect_timeout) as (c, engine):
                     say(f"sweep: engine {engine}")
                     n_run = _execute(c, bundle, todo, results, batch_size, progress)
     table = read_results(out, ids)

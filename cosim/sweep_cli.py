@@ -12,24 +12,66 @@ from pathlib import Path
 from . import cases as _cases
 
 
-def _positive_int(text):
+def _int(name, text, minimum):
     try:
         n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be an integer, got {text!r}") from None
+    if n < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {n}")
     return n
 
 
-def _parsed(fn):
-    def parse(text):
+def _float(name, text):
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {text!r}") from None
+
+
+def parse_args_values(args):
+    """The sweep's options from the command line strings, validated.
+
+    Values are parsed here rather than by argparse so that a bad value is a
+    one-line error with exit code 1, like every other failure of the command.
+
+    Returns
+    -------
+    dict
+        Keyword arguments of :func:`cosim.sweep.run_sweep` (without paths).
+
+    Raises
+    ------
+    ValueError
+        Naming the option and the bad value.
+    """
+    def opt(name, fn, text):
         try:
             return fn(text)
         except ValueError as exc:
-            raise argparse.ArgumentTypeError(str(exc)) from None
-    parse.__name__ = fn.__name__
-    return parse
+            msg = str(exc)
+            for word in ("bounds: ", "amplitudes: ", "controllers: "):
+                msg = msg.removeprefix(word)
+            raise ValueError(f"{name}: {msg}") from None
+
+    kw = {
+        "amplitudes_deg": None if args.amplitudes_deg is None
+        else opt("--amplitudes-deg", _cases.parse_amplitudes, args.amplitudes_deg),
+        "controllers": opt("--controllers", _cases.parse_controllers, args.controllers),
+        "samples": _int("--samples", args.samples, 1),
+        "bounds": None if args.bounds is None else opt("--bounds", _cases.parse_bounds, args.bounds),
+        "seed": _int("--seed", args.seed, 0),
+        "stop_time": _float("--stop-time", args.stop_time),
+        "step_size": _float("--step-size", args.step_size),
+        "workers": None if args.workers is None else _int("--workers", args.workers, 1),
+        "scheduler": args.scheduler,
+        "connect_timeout": _float("--connect-timeout", args.connect_timeout),
+    }
+    if not kw["connect_timeout"] > 0:
+        raise ValueError(f"--connect-timeout must be > 0, got {args.connect_timeout!r}")
+    if kw["scheduler"] is not None and kw["workers"] is not None:
+        raise ValueError("--workers applies to the local cluster; do not give it with --scheduler")
+    return kw
 
 
 def add_parser(subparsers):
@@ -45,36 +87,38 @@ def add_parser(subparsers):
             "cases finish; running the same command again skips the cases already there. "
             "Figures of the metrics against amplitude (and the Monte Carlo spread) are written "
             "next to it."),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("--build", metavar="DIR", default="build",
-                   help="directory with Plant.fmu, Controller.fmu, ControllerLQG.fmu (qlqg build)")
-    p.add_argument("--amplitudes-deg", metavar="LIST", type=_parsed(_cases.parse_amplitudes),
-                   default=None,
+                   help="directory with Plant.fmu, Controller.fmu, ControllerLQG.fmu written by "
+                        "`qlqg build` (default: build)")
+    p.add_argument("--amplitudes-deg", metavar="LIST", default=None,
                    help="comma-separated step amplitudes in degrees "
                         "(default: 20 log-spaced from 0.5 to 50)")
-    p.add_argument("--samples", metavar="N", type=_positive_int, default=1,
-                   help="plant samples including the nominal one (1 = nominal plant only)")
-    p.add_argument("--bounds", metavar="NAME=REL,...", type=_parsed(_cases.parse_bounds),
-                   default=None,
+    p.add_argument("--samples", metavar="N", default="1",
+                   help="plant samples including the nominal sample 0 (default: 1, the nominal "
+                        "plant only)")
+    p.add_argument("--bounds", metavar="NAME=REL,...", default=None,
                    help="relative bounds of the Monte Carlo plant samples, e.g. "
                         "T_c=0.2,J_L=0.1 (default with --samples > 1: "
                         + ",".join(f"{k}={v:g}" for k, v in _cases.DEFAULT_BOUNDS.items()) + ")")
-    p.add_argument("--seed", metavar="S", type=int, default=0,
-                   help="seed of the Monte Carlo plant samples")
-    p.add_argument("--controllers", metavar="LIST", type=_parsed(_cases.parse_controllers),
-                   default=("qlqg", "lqg"), help="comma-separated: qlqg (QLQG/LTR), lqg (LQG/LTR)")
-    p.add_argument("--stop-time", metavar="S", type=float, default=2.0,
-                   help="simulated time per case [s]")
-    p.add_argument("--step-size", metavar="H", type=float, default=1e-3,
-                   help="communication step size h [s]")
+    p.add_argument("--seed", metavar="S", default="0",
+                   help="seed of the Monte Carlo plant samples (default: 0)")
+    p.add_argument("--controllers", metavar="LIST", default="qlqg,lqg", help="comma-separated: qlqg (QLQG/LTR), lqg (LQG/LTR) (default: qlqg,lqg)")
+    p.add_argument("--stop-time", metavar="S", default="2.0",
+                   help="simulated time per case [s] (default: 2)")
+    p.add_argument("--step-size", metavar="H", default="1e-3",
+                   help="communication step size h [s] (default: 1e-3)")
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="address of an existing Dask scheduler (e.g. tcp://10.0.0.5:8786); "
                         "default: start a local cluster")
-    p.add_argument("--workers", metavar="N", type=_positive_int, default=None,
+    p.add_argument("--connect-timeout", metavar="S", default="30",
+                   help="seconds to wait for the scheduler given by --scheduler and a first "
+                        "worker (default: 30)")
+    p.add_argument("--workers", metavar="N", default=None,
                    help="worker processes of the local cluster (default: one per CPU core)")
     p.add_argument("--out", metavar="PATH", default="build/sweep.csv",
-                   help="result CSV (appended to; cases already in it are skipped)")
+                   help="result CSV, appended to; cases already in it are skipped "
+                        "(default: build/sweep.csv)")
     p.add_argument("--figures", metavar="DIR", default=None,
                    help="directory of the figures <out stem>_*.png (default: figures/ next to --out)")
     p.add_argument("--no-figures", action="store_true", help="do not write figures")
@@ -94,21 +138,13 @@ def run(args):
     """
     from .sweep import SweepError, run_sweep
 
-    if args.scheduler is not None and args.workers is not None:
-        print("qlqg sweep: error: --workers applies to the local cluster; "
-              "do not give it with --scheduler", file=sys.stderr)
-        return 1
-
     def log(msg):
         print(msg, flush=True)
 
     try:
-        summary = run_sweep(
-            args.build, args.out, amplitudes_deg=args.amplitudes_deg,
-            controllers=args.controllers, samples=args.samples, bounds=args.bounds,
-            seed=args.seed, stop_time=args.stop_time, step_size=args.step_size,
-            scheduler=args.scheduler, workers=args.workers, retry_failed=args.retry_failed,
-            progress=False if args.no_progress else None, log=log)
+        kw = parse_args_values(args)
+        summary = run_sweep(args.build, args.out, retry_failed=args.retry_failed,
+                            progress=False if args.no_progress else None, log=log, **kw)
     except KeyboardInterrupt:
         print(f"\nqlqg sweep: interrupted; finished cases are in {args.out}; "
               f"run the same command again to resume", file=sys.stderr)

@@ -196,11 +196,30 @@ def plot_monte_carlo_spread(table, path):
     handles, labels = axes[0].get_legend_handles_labels()
     if handles:
         axes[0].legend(handles, labels, fontsize=8)
-    title = f"Monte Carlo spread over {len(samples)} plant samples (T_c, J_L, K_G, B_m varied)"
+    title = f"Monte Carlo spread over {len(samples)} plant samples"
+    spread = _observed_spread(table)
+    if spread:
+        title += " (" + ", ".join(f"{n} ±{100 * v:.3g} %" for n, v in spread.items()) + ")"
     if n_failed:
         title += f"; {n_failed} failed case(s) not shown"
     fig.suptitle(title)
     return _save(fig, path)
+
+
+def _observed_spread(table):
+    """Largest relative deviation of each plant parameter from the nominal sample 0."""
+    from .cases import PLANT_PARAMETERS
+
+    nominal = table[table["sample"] == 0]
+    out = {}
+    for name in PLANT_PARAMETERS:
+        if name not in table.dtype.names or not len(nominal):
+            continue
+        p0 = float(nominal[name][0])
+        dev = float(np.nanmax(np.abs(table[name] / p0 - 1.0))) if p0 else 0.0
+        if dev > 0:
+            out[name] = dev
+    return out
 
 
 def plot_sweep(table, out_dir, prefix="sweep"):
