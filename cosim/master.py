@@ -37,7 +37,8 @@ Results
 -------
 A :class:`CosimResult` with a NumPy structured array: ``time``, the system
 inputs (``r``), the system outputs (``y``, ``u``), then every output of every
-component as ``<Component>.<name>``; optionally written as CSV with a JSON
+component as ``<Component>.<name>`` (Real outputs are exchanged; Integer and
+Boolean outputs are recorded as numbers, a Boolean as 0/1); optionally written as CSV with a JSON
 sidecar (``<name>.meta.json``) holding ``complete``, the error and the run
 settings. Row ``k`` holds the values exchanged at ``t_k``: ``r(t_k)`` and the
 outputs at ``t_k``.
@@ -55,11 +56,13 @@ further calls into a fatally failed instance), and extracted files removed.
 """
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
 import shutil
 import tempfile
+import threading
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -200,6 +203,9 @@ def write_csv(result: CosimResult, path: str | os.PathLike) -> Path:
         tmp_meta = fh.name
         json.dump(result.meta(), fh, indent=2)
         fh.write("\n")
+    from .ssp import _default_mode
+    for tmp in (tmp_csv, tmp_meta):
+        os.chmod(tmp, _default_mode())
     os.replace(tmp_csv, path)
     os.replace(tmp_meta, side)
     return path
@@ -225,40 +231,81 @@ class StepInput:
 
 # --------------------------------------------------------------------------- FMI plumbing
 
+# FMPy formats the printf-style arguments of FMU log messages in a small C
+# proxy (fmpy.logging.addLoggerProxy) that keeps ONE process-wide pointer to
+# the Python logger it forwards to, the one of the last struct registered.
+# A per-run Python callback would leave that pointer dangling once the run's
+# callback object is garbage-collected, and the next FMU that logs through
+# FMPy's default callbacks would crash the process. So there is one permanent
+# dispatcher: messages are routed by the componentEnvironment each run puts in
+# its callback struct; messages of other FMPy users (environment unknown) are
+# printed exactly as FMPy's default logger prints them.
+_SINKS: dict = {}
+_SINK_IDS = itertools.count(1)
+_SINK_LOCK = threading.Lock()
+
+
+def _dispatch(env, instance, status, category, message):
+    try:
+        sink = _SINKS.get(env or 0)
+        if sink is None:
+            from fmpy.fmi1 import printLogMessage
+            printLogMessage(env, instance, status, category, message)
+            return
+        sink.add(instance, status, category, message)
+    except Exception:  # never raise into C
+        pass
+
+
+_DISPATCHER = None
+
+
+def _dispatcher():
+    global _DISPATCHER
+    if _DISPATCHER is None:
+        from fmpy.fmi2 import fmi2CallbackLoggerTYPE
+        _DISPATCHER = fmi2CallbackLoggerTYPE(_dispatch)   # module-global: never freed
+    return _DISPATCHER
+
+
 class _LogSink:
-    """Collects FMU log messages per instance through one FMI 2.0 callback struct."""
+    """Collects the FMU log messages of one run, per instance, via the permanent dispatcher."""
 
     def __init__(self, maxlen: int = 200):
-        from ctypes import byref
+        from ctypes import byref, c_void_p
         from fmpy import calloc, free
         from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+                               fmi2CallbackFunctions)
 
         self.messages: dict[str, deque] = {}
         self._maxlen = maxlen
-
-        def logger(env, instance, status, category, message):
-            try:
-                name = instance.decode("utf-8", "replace") if instance else "?"
-                label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
-                cat = category.decode("utf-8", "replace") if category else ""
-                text = message.decode("utf-8", "replace") if message else ""
-                self.messages.setdefault(name, deque(maxlen=self._maxlen)).append(
-                    (int(status), f"[{label}{'/' + cat if cat else ''}] {text}"))
-            except Exception:  # never raise into C
-                pass
-
+        with _SINK_LOCK:
+            self.id = next(_SINK_IDS)
+            _SINKS[self.id] = self
         cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
+        cb.logger = _dispatcher()
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:  # formats printf-style varargs in C before calling back into Python
+        cb.componentEnvironment = c_void_p(self.id)
+        try:  # formats printf-style varargs in C, then calls the dispatcher
             from fmpy.logging import addLoggerProxy
             addLoggerProxy(byref(cb))
         except Exception:
             pass
-        self._logger = logger  # keep the Python callable alive as long as the struct
         self.callbacks = cb
+
+    def add(self, instance, status, category, message):
+        name = instance.decode("utf-8", "replace") if instance else "?"
+        label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+        cat = category.decode("utf-8", "replace") if category else ""
+        text = message.decode("utf-8", "replace") if message else ""
+        self.messages.setdefault(name, deque(maxlen=self._maxlen)).append(
+            (int(status), f"[{label}{'/' + cat if cat else ''}] {text}"))
+
+    def close(self):
+        """Stop routing messages here (after the instances are freed)."""
+        with _SINK_LOCK:
+            _SINKS.pop(self.id, None)
 
     def of(self, name: str, min_status: int = 0) -> list[str]:
         return [m for s, m in self.messages.get(name, ()) if s >= min_status]
@@ -292,11 +339,17 @@ class _Component:
         self.outputs = [u.variable for u in self.md.outputs] or \
             [v for v in self.md.modelVariables if v.causality == "output"]
         for v in self.outputs:
-            if v.type != "Real":
-                raise CosimError(f"component {name!r}: output {v.name!r} is {v.type}; only Real "
-                                 f"outputs are supported", component=name)
-        self.out_names = [v.name for v in self.outputs]
-        self.out_vr = [v.valueReference for v in self.outputs]
+            if v.type not in ("Real", "Integer", "Enumeration", "Boolean"):
+                raise CosimError(f"component {name!r}: output {v.name!r} is {v.type}; only Real, "
+                                 f"Integer, Enumeration and Boolean outputs are supported", component=name)
+        # Real outputs are exchanged; the others are recorded (as numbers) only
+        self.out_names = [v.name for v in self.outputs if v.type == "Real"]
+        self.out_vr = [v.valueReference for v in self.outputs if v.type == "Real"]
+        self.int_names = [v.name for v in self.outputs if v.type in ("Integer", "Enumeration")]
+        self.int_vr = [v.valueReference for v in self.outputs if v.type in ("Integer", "Enumeration")]
+        self.bool_names = [v.name for v in self.outputs if v.type == "Boolean"]
+        self.bool_vr = [v.valueReference for v in self.outputs if v.type == "Boolean"]
+        self.all_out_names = self.out_names + self.int_names + self.bool_names
         # direct feedthrough: output -> set of input names it depends on
         inputs = {v.name for v in self.md.modelVariables if v.causality == "input"}
         self.feedthrough: dict[str, set[str]] = {}
@@ -467,7 +520,7 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
         for cname, path in system.components.items():
             comps[cname] = _Component(cname, Path(path), workdir)
         for c in comps.values():
-            columns += [f"{c.name}.{o}" for o in c.out_names]
+            columns += [f"{c.name}.{o}" for o in c.all_out_names]
 
         # who drives what: component input -> (source component | None for system input, name)
         sources: dict[tuple[str, str], tuple[str | None, str]] = {}
@@ -544,9 +597,16 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
             return sysin[sv] if sc is None else outvals[sc][sv]
 
         def read_outputs(comp: _Component):
+            vals = outvals[comp.name]
             if comp.out_vr:
-                vals = call(comp, "fmi2GetReal", comp.slave.getReal, comp.out_vr)
-                outvals[comp.name] = dict(zip(comp.out_names, vals))
+                vals.update(zip(comp.out_names, call(comp, "fmi2GetReal", comp.slave.getReal, comp.out_vr)))
+            if comp.int_vr:
+                vals.update(zip(comp.int_names,
+                                call(comp, "fmi2GetInteger", comp.slave.getInteger, comp.int_vr)))
+            if comp.bool_vr:
+                vals.update(zip(comp.bool_names,
+                                (bool(b) for b in call(comp, "fmi2GetBoolean", comp.slave.getBoolean,
+                                                       comp.bool_vr))))
 
         def set_inputs(comp: _Component):
             if in_vr[comp.name]:
@@ -573,7 +633,7 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
             for name, (sc, sv) in sys_out_src.items():
                 row[name] = outvals[sc][sv]
             for c in comps.values():
-                for o in c.out_names:
+                for o in c.all_out_names:
                     row[f"{c.name}.{o}"] = outvals[c.name][o]
             filled = k + 1
 
@@ -639,6 +699,8 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
     finally:
         for c in comps.values():
             c.release()
+        if logs is not None:
+            logs.close()
         shutil.rmtree(workdir, ignore_errors=True)
 
 

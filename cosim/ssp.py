@@ -398,11 +398,19 @@ def validate_ssd(xml: bytes | str | os.PathLike) -> None:
         raise SSPError(str(exc)) from exc
 
 
+def _default_mode() -> int:
+    """File mode a plain ``open(path, "w")`` would give (0666 minus the umask)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def _atomic_zip(path: Path, members: Iterable[tuple[str, bytes | Path]]) -> Path:
     """Write a zip to a temporary file in the target directory, then rename it into place."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
+    os.chmod(tmp, _default_mode())      # mkstemp creates 0600; give it the usual umask mode
     try:
         with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
             for arcname, data in members:
