@@ -188,7 +188,6 @@ def plant_nominal(bundle):
     return nominal
 
 
-_WORKER_ID = f"{socket.gethostname()}:{os.getpid()}"   # the process that ran a case
 _WORKER_FMUS = {}          # bundle key -> {file name: local path}; one per worker process
 _WORKER_LOCK = threading.Lock()
 
@@ -338,10 +337,15 @@ def run_case(case, fmu_paths):
         if bad:
             raise FloatingPointError(f"metric(s) {', '.join(bad)} are NaN")
         return _row_of(case, "ok", metrics=metrics, wall=time.perf_counter() - t0,
-                       worker=_WORKER_ID)
+                       worker=_worker_id())
     except Exception as exc:   # noqa: BLE001 - a failed case is data, not a crash
         return _row_of(case, "failed", error=_error_text(exc), wall=time.perf_counter() - t0,
-                       worker=_WORKER_ID)
+                       worker=_worker_id())
+
+
+def _worker_id():
+    """``host:pid`` of the process running a case (recorded in the ``worker`` column)."""
+    return f"{socket.gethostname()}:{os.getpid()}"
 
 
 def _run_batch(batch, bundle):
@@ -570,8 +574,10 @@ def dask_client(scheduler=None, workers=None, timeout=30.0):
         raise ValueError(f"scheduler must be an address like tcp://host:8786, got {scheduler!r}")
     try:
         client = Client(scheduler, timeout=timeout)
-    except (OSError, TimeoutError) as exc:
-        raise SweepError(f"cannot connect to the Dask scheduler at {scheduler!r}: {exc}") from None
+    except (OSError, TimeoutError, ValueError, AssertionError) as exc:
+        # (distributed answers a malformed address with ValueError or AssertionError)
+        reason = str(exc) or f"not a Dask scheduler address ({type(exc).__name__})"
+        raise SweepError(f"cannot connect to the Dask scheduler at {scheduler!r}: {reason}") from None
     try:
         try:
             client.wait_for_workers(1, timeout=timeout)

@@ -184,3 +184,237 @@ def test_result_file_refuses_other_files_and_a_second_writer(tmp_path):
             ResultFile(path)
     with pytest.raises(SweepError, match="is a directory"):
         ResultFile(tmp_path)
+
+
+# ------------------------------------------------------------------------------ real sweeps
+# Short runs (1 s simulated) keep the Dask tests fast; the engine does not
+# depend on the length of a case.
+
+STOP = 1.0
+VENV_BIN = Path(sys.executable).parent
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    """A design and the FMUs built from it, as ``qlqg build`` writes them."""
+    import design
+    from cosim.pipeline import build_all
+
+    out = tmp_path_factory.mktemp("sweep_build")
+    path = design.write_design(design.design(), out / "design.json")
+    build_all(path, out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def dask_cli_cluster(tmp_path_factory):
+    """A scheduler and one worker started as separate processes with the ``dask`` CLI."""
+    tmp = tmp_path_factory.mktemp("dask_cli")
+    sched_file = tmp / "scheduler.json"
+    logs = [open(tmp / "scheduler.log", "w"), open(tmp / "worker.log", "w")]
+    procs = []
+    try:
+        procs.append(subprocess.Popen(
+            [str(VENV_BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", "0",
+             "--no-dashboard", "--scheduler-file", str(sched_file)],
+            stdout=logs[0], stderr=subprocess.STDOUT, cwd=tmp))
+        deadline = time.monotonic() + 30
+        while not sched_file.exists() or not sched_file.read_text().strip():
+            assert procs[0].poll() is None, (tmp / "scheduler.log").read_text()
+            assert time.monotonic() < deadline, "dask scheduler did not start"
+            time.sleep(0.05)
+        address = json.loads(sched_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        procs.append(subprocess.Popen(
+            [str(VENV_BIN / "dask"), "worker", address, "--nworkers", "1", "--nthreads", "1",
+             "--no-dashboard", "--local-directory", str(tmp / "worker")],
+            stdout=logs[1], stderr=subprocess.STDOUT, cwd=tmp))
+        yield address
+    finally:
+        for p in reversed(procs):          # the worker first, then the scheduler
+            p.terminate()
+            try:
+                p.wait(15)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(5)
+        for f in logs:
+            f.close()
+
+
+def _plant_start_values(path):
+    import fmpy
+
+    md = fmpy.read_model_description(str(path))
+    return {v.name: float(v.start) for v in md.modelVariables if v.name in C.PLANT_PARAMETERS}
+
+
+def _csv_rows(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_sweep_on_a_local_cluster_of_two_workers(built, tmp_path):
+    import io
+
+    from cosim import experiments, master
+    from cosim.sweep import run_sweep
+
+    out = tmp_path / "sweep.csv"
+    bar = io.StringIO()
+    s = run_sweep(built, out, amplitudes_deg=[0.5, 50.0], controllers=("qlqg", "lqg"),
+                  samples=2, bounds={"T_c": 0.3, "J_L": 0.1}, seed=1, stop_time=STOP,
+                  workers=2, progress=bar)
+    assert (s.n_cases, s.n_run, s.n_skipped, s.n_failed) == (8, 8, 0, 0)
+    assert s.engine.startswith("LocalCluster, 2 worker")
+    assert "8/8 cases" in bar.getvalue()              # distributed's progress bar drew the end
+
+    t = s.table
+    assert len(t) == 8 and set(t["status"]) == {"ok"}
+    assert sorted(zip(t["controller"], t["amplitude_deg"], t["sample"])) == sorted(
+        (c, a, k) for c in ("qlqg", "lqg") for a in (0.5, 50.0) for k in (0, 1))
+    assert len(set(t["worker"])) == 2                  # both worker processes ran cases
+    # inputs: sample 0 is the plant FMU's own start values, sample 1 varies the bounded ones
+    nominal = _plant_start_values(built / "Plant.fmu")
+    for row in t:
+        p = {n: row[n] for n in C.PLANT_PARAMETERS}
+        if row["sample"] == 0:
+            assert p == nominal
+        else:
+            assert p["T_c"] != nominal["T_c"] and abs(p["T_c"] / nominal["T_c"] - 1) <= 0.3
+            assert abs(p["J_L"] / nominal["J_L"] - 1) <= 0.1
+            assert p["K_G"] == nominal["K_G"] and p["B_m"] == nominal["B_m"]
+    # the file holds the same rows, one per case, with the documented header
+    rows = _csv_rows(out)
+    assert tuple(rows[0].keys()) == RESULT_COLUMNS and len(rows) == 8
+    assert {r["case_id"] for r in rows} == set(t["case_id"])
+
+    # each row is what the master gives for that case, run here in this process
+    row = t[(t["controller"] == "qlqg") & (t["amplitude_deg"] == 50.0) & (t["sample"] == 1)][0]
+    res = master.simulate(controller=built / "Controller.fmu", plant=built / "Plant.fmu",
+                          step_deg=50.0, stop_time=STOP,
+                          parameters={f"Plant.{n}": float(row[n]) for n in C.PLANT_PARAMETERS})
+    m = experiments.step_metrics(res["time"], res["r"], res["y"])
+    assert row["overshoot_pct"] == pytest.approx(m["overshoot_pct"], rel=1e-9, abs=1e-12)
+    assert row["steady_state_error"] == pytest.approx(m["steady_state_error"], rel=1e-9)
+    settling = math.inf if math.isnan(m["settling_time_s"]) else m["settling_time_s"]
+    assert row["settling_time_s"] == settling
+    e = np.abs(res["r"] - res["y"]) / math.radians(50.0)
+    assert row["iae_s"] == pytest.approx(np.trapezoid(e, res["time"]), rel=1e-9)
+    # and the plant variation reached the plant FMU: the nominal case differs
+    nom = t[(t["controller"] == "qlqg") & (t["amplitude_deg"] == 50.0) & (t["sample"] == 0)][0]
+    assert nom["steady_state_error"] != row["steady_state_error"]
+
+
+def test_a_failed_case_is_recorded_and_the_sweep_goes_on(built, tmp_path, dask_cli_cluster):
+    from cosim.sweep import load_fmus, run_cases
+
+    bundle = load_fmus(built, ["qlqg"])
+    nominal = _plant_start_values(built / "Plant.fmu")
+    good = C.Case("qlqg", 5.0, 0, tuple(sorted(nominal.items())), STOP, 1e-3,
+                  bundle.case_hash("qlqg"))
+    bad_plant = {**nominal, "J_L": -1.0}              # the plant FMU rejects a negative inertia
+    bad = C.Case("qlqg", 5.0, 1, tuple(sorted(bad_plant.items())), STOP, 1e-3,
+                 bundle.case_hash("qlqg"))
+    out = tmp_path / "r.csv"
+    s = run_cases(bundle, [bad, good], out, scheduler=dask_cli_cluster, progress=False)
+    assert (s.n_run, s.n_failed) == (2, 1)
+    by_id = {r["case_id"]: r for r in s.table}
+    assert by_id[good.case_id]["status"] == "ok"
+    assert by_id[bad.case_id]["status"] == "failed"
+    err = by_id[bad.case_id]["error"]
+    assert "Plant" in err and "J_L" in err and "rejected" in err        # the FMU's own message
+    assert math.isnan(by_id[bad.case_id]["overshoot_pct"])
+    # a re-run skips both; --retry-failed runs the failed one again (and only it)
+    s2 = run_cases(bundle, [bad, good], out, scheduler=dask_cli_cluster, progress=False)
+    assert (s2.n_run, s2.n_skipped) == (0, 2)
+    s3 = run_cases(bundle, [bad, good], out, scheduler=dask_cli_cluster, progress=False,
+                   retry_failed=True)
+    assert (s3.n_run, s3.n_skipped, s3.n_failed) == (1, 1, 1)
+    assert [r["case_id"] for r in _csv_rows(out)].count(bad.case_id) == 2
+
+
+def test_an_interrupted_sweep_resumes_without_redoing_finished_cases(built, tmp_path,
+                                                                      dask_cli_cluster):
+    from cosim.sweep import run_sweep
+
+    out = tmp_path / "sweep.csv"
+    kw = dict(controllers=("qlqg", "lqg"), stop_time=STOP, scheduler=dask_cli_cluster,
+              progress=False)
+    first = run_sweep(built, out, amplitudes_deg=[0.5, 5.0], **kw)
+    assert first.n_run == 4
+    before = out.read_text()
+    # a kill in the middle of writing the last row leaves it cut short
+    lines = before.splitlines(keepends=True)
+    cut = "".join(lines[:-1]) + lines[-1][:25]
+    out.write_text(cut)
+    lost = lines[-1].split(",")[0]
+
+    full = run_sweep(built, out, amplitudes_deg=[0.5, 5.0, 50.0], **kw)
+    # co-simulations executed: the 2 new cases of 50 deg and the one whose row was cut
+    assert (full.n_cases, full.n_skipped, full.n_run, full.n_failed) == (6, 3, 3, 0)
+    after = out.read_text()
+    assert after.startswith("".join(lines[:-1]))       # finished rows untouched, not redone
+    ids = [r["case_id"] for r in _csv_rows(out)]
+    assert len(ids) == 6 and len(set(ids)) == 6 and lost in ids
+    assert set(ids) == set(full.table["case_id"])
+    # once more: nothing left to do, nothing run
+    again = run_sweep(built, out, amplitudes_deg=[0.5, 5.0, 50.0], **kw)
+    assert (again.n_run, again.n_skipped) == (0, 6) and out.read_text() == after
+
+
+def test_qlqg_sweep_cli_on_a_separately_started_scheduler(built, tmp_path, dask_cli_cluster,
+                                                          capsys):
+    from cosim.cli import main
+
+    out = tmp_path / "cli" / "sweep.csv"
+    argv = ["sweep", "--build", str(built), "--scheduler", dask_cli_cluster,
+            "--amplitudes-deg", "0.5,5", "--controllers", "qlqg", "--stop-time", str(STOP),
+            "--samples", "2", "--bounds", "T_c=0.2", "--out", str(out), "--no-progress"]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "4 cases" in text and "0 failed" in text
+    t = read_results(out)
+    assert len(t) == 4 and set(t["status"]) == {"ok"} and set(t["controller"]) == {"qlqg"}
+    assert sorted(t["sample"]) == [0, 0, 1, 1]
+    figures = sorted((out.parent / "figures").glob("sweep_*.png"))
+    assert [f.name for f in figures] == ["sweep_metrics_vs_amplitude.png", "sweep_monte_carlo.png"]
+    assert all(f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for f in figures)
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--bounds", "N_G=0.1"], "unknown plant parameter 'N_G'"),
+    (["--amplitudes-deg", "1,x"], "'x' is not a number"),
+    (["--samples", "0"], "--samples must be >= 1"),
+    (["--controllers", "pid"], "unknown controller 'pid'"),
+    (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "--workers applies to the local"),
+])
+def test_qlqg_sweep_cli_bad_values_exit_1_with_a_message(extra, message, tmp_path, capsys):
+    from cosim.cli import main
+
+    out = tmp_path / "s.csv"
+    assert main(["sweep", "--build", str(tmp_path), "--out", str(out), *extra]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("qlqg sweep: error:") and message in err
+    assert not out.exists()
+
+
+def test_qlqg_sweep_cli_missing_build_and_unreachable_scheduler(built, tmp_path, capsys):
+    from cosim.cli import main
+
+    assert main(["sweep", "--build", str(tmp_path / "nope"), "--out", str(tmp_path / "a.csv")]) == 1
+    assert "run `qlqg build` first" in capsys.readouterr().err
+    port = _free_port()
+    code = main(["sweep", "--build", str(built), "--scheduler", f"tcp://127.0.0.1:{port}",
+                 "--out", str(tmp_path / "b.csv"), "--amplitudes-deg", "5", "--no-figures",
+                 "--connect-timeout", "1"])
+    assert code == 1
+    assert "cannot connect to the Dask scheduler" in capsys.readouterr().err
+
+
+def _free_port():
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
