@@ -11,7 +11,6 @@ import shutil
 import subprocess
 import sys
 import zipfile
-from ctypes import byref
 from pathlib import Path
 from xml.etree import ElementTree
 
@@ -22,10 +21,10 @@ from scipy.signal import cont2discrete
 import design
 from controller_fmu.model import compensator_from_design
 from cosim.build import build_controllers, build_plant
-from fmpy import calloc, extract, free, read_model_description
+from cosim.master import _LogSink
+from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
 
 KIND = {"Controller": "qlqg", "ControllerLQG": "lqg"}
@@ -43,33 +42,21 @@ def built(tmp_path_factory):
 
 
 class Logs:
-    """FMI logger callbacks collecting (instance, status, message)."""
+    """FMU log messages per instance, through the master's permanent FMI logger dispatcher.
+
+    (FMPy's C logging proxy keeps one process-wide pointer to the last registered
+    Python logger; a per-test callback would leave it dangling after the test.)
+    """
 
     def __init__(self):
-        self.messages = []
+        self._sink = _LogSink(maxlen=1000)
+        self.callbacks = self._sink.callbacks
 
-        def logger(env, instance, status, category, message):
-            try:
-                self.messages.append((instance.decode() if instance else "", int(status),
-                                      message.decode("utf-8", "replace") if message else ""))
-            except Exception:
-                pass
+    def text(self, instance, min_status=0):
+        return "\n".join(self._sink.of(instance, min_status))
 
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:
-            from fmpy.logging import addLoggerProxy
-            addLoggerProxy(byref(cb))
-        except Exception:
-            pass
-        self._keep = logger
-        self.callbacks = cb
-
-    def text(self, instance=None, min_status=0):
-        return "\n".join(m for i, s, m in self.messages
-                         if s >= min_status and (instance is None or i == instance))
+    def close(self):
+        self._sink.close()
 
 
 class Unit:
@@ -129,6 +116,7 @@ def units(tmp_path):
     yield make
     for u in made:
         u.close()
+    logs.close()
 
 
 def _drive(unit, R, Y, hs):
