@@ -196,14 +196,10 @@ VENV_BIN = Path(sys.executable).parent
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
-    """A design and the FMUs built from it, as ``qlqg build`` writes them."""
-    import design
-    from cosim.pipeline import build_all
+    """A design and the FMUs built from it by ``cosim.pipeline.build_all`` (shared per session)."""
+    import cosim_support
 
-    out = tmp_path_factory.mktemp("sweep_build")
-    path = design.write_design(design.design(), out / "design.json")
-    build_all(path, out)
-    return out
+    return cosim_support.built(tmp_path_factory)
 
 
 @pytest.fixture(scope="module")
