@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import atexit
 import math
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -130,6 +131,8 @@ atexit.register(_close_cluster)
 
 
 def _sweep(n_workers):
+    import numpy as np
+
     from .sweep import build_cases, load_fmus, run_cases
 
     build = _build()
@@ -146,13 +149,18 @@ def _sweep(n_workers):
         _STATE[key] = None
         return {"cases": n_workers, "note": "warm-up"}
     out = tmp / f"sweep{n_workers}_{time.monotonic_ns()}.csv"
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
     t0 = time.perf_counter()
     s = run_cases(bundle, cases, out, client=client, progress=False)
     wall = time.perf_counter() - t0
     rate = len(cases) / wall
     _STATE[key] = rate
+    # busy: share of the workers' wall time spent inside cases (the rest is the
+    # engine: scheduling, transfers, result writing); with busy close to 1, a
+    # speed-up below the worker count means the cores were not free (see load).
+    busy = float(np.nansum(s.table["wall_time_s"])) / (wall * n_workers)
     details = {"cases": len(cases), "workers": n_workers, "cases_per_s": round(rate, 2),
-               "failed": s.n_failed}
+               "failed": s.n_failed, "busy": round(busy, 2), "loadavg_before": round(load, 2)}
     one = _STATE.get("swept_1")
     if n_workers > 1 and one:
         speedup = rate / one
