@@ -186,6 +186,29 @@ def test_result_file_refuses_other_files_and_a_second_writer(tmp_path):
         ResultFile(tmp_path)
 
 
+def test_sweep_figures_from_a_result_table(tmp_path):
+    from cosim.sweep_figures import plot_monte_carlo_spread, plot_sweep
+
+    path = tmp_path / "r.csv"
+    with ResultFile(path) as f:
+        for k in range(3):
+            for c in ("qlqg", "lqg"):
+                for a in (0.5, 5.0, 50.0):
+                    f.write(_row(f"{k}{c}{a}", controller=c, amplitude_deg=a, sample=k,
+                                 T_c=0.1 * (1 + 0.1 * k), settling_time_s=math.inf if a == 0.5 else 0.4,
+                                 stop_time=2.0))
+        f.write(_row("bad", status="failed", error="x", sample=1, overshoot_pct=float("nan")))
+    t = read_results(path)
+    paths = plot_sweep(t, tmp_path / "fig", prefix="s")
+    assert [p.name for p in paths] == ["s_metrics_vs_amplitude.png", "s_monte_carlo.png"]
+    assert all(p.read_bytes()[:4] == b"\x89PNG" for p in paths)
+    assert not list((tmp_path / "fig").glob(".*"))         # no temporary file left behind
+    with pytest.raises(ValueError, match="at least 2"):
+        plot_monte_carlo_spread(t[t["sample"] == 0], tmp_path / "x.png")
+    with pytest.raises(ValueError, match="not a sweep result table"):
+        plot_sweep(np.zeros(2, dtype=[("a", "f8")]), tmp_path)
+
+
 # ------------------------------------------------------------------------------ real sweeps
 # Short runs (1 s simulated) keep the Dask tests fast; the engine does not
 # depend on the length of a case.
