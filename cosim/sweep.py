@@ -29,6 +29,7 @@ import hashlib
 import io
 import math
 import os
+import shutil
 import socket
 import sys
 import tempfile
@@ -380,10 +381,7 @@ def _probe_worker(bundle):
             fmu.instantiate()
             fmu.freeInstance()
         finally:
-            with contextlib.suppress(OSError):
-                import shutil
-
-                shutil.rmtree(unzip, ignore_errors=True)
+            shutil.rmtree(unzip, ignore_errors=True)
     return {"pid": os.getpid(), "python": sys.version.split()[0], "fmpy": fmpy.__version__}
 
 
