@@ -200,35 +200,71 @@ def _declare_no_feedthrough(fmu):
     shutil.move(tmp, fmu)
 
 
-@pytest.mark.parametrize("cls,fail,status", [
-    ("FailDiscard", "return False", "Discard"),
-    ("FailRaise", "raise RuntimeError('boom')", "Fatal"),
-])
-def test_failure_mid_run_keeps_partial_results(build_dir, tmp_path, cls, fail, status):
+def _failing_fmu(tmp_path, cls, fail):
     from cosim.build import build_fmu
 
     script = tmp_path / f"{cls.lower()}_slave.py"
     script.write_text(textwrap.dedent(_FAILING.format(cls=cls, fail=fail)))
     fmu = build_fmu(script, tmp_path, documentation=False)
     _declare_no_feedthrough(fmu)
+    return fmu
+
+
+def test_failure_mid_run_keeps_partial_results(build_dir, tmp_path):
+    """A plant that answers fmi2Discard with a logged error at t = 0.05 s."""
+    fmu = _failing_fmu(tmp_path, "FailDiscard", "return False")
     out = tmp_path / "fail.csv"
     with pytest.raises(CosimError) as ei:
         simulate(controller=build_dir / "Controller.fmu", plant=fmu, step_deg=5.0, out=out)
     e = ei.value
-    assert e.component == "Plant" and e.function == "fmi2DoStep" and e.status == status
+    assert e.component == "Plant" and e.function == "fmi2DoStep" and e.status == "Discard"
     assert e.time == pytest.approx(0.05, abs=1e-12)
-    assert "t = 0.05" in str(e) and f"fmi2{status}" in str(e)
-    assert any("deliberate test failure" in m for m in e.messages) or status == "Fatal"
+    assert "t = 0.05" in str(e) and "fmi2Discard" in str(e) and "deliberate test failure" in str(e)
+    assert any("deliberate test failure at t = 0.050000" in m for m in e.messages)
     part = e.result
     assert not part.complete and len(part.data) == 51             # t = 0 ... 0.05
     assert part["time"][-1] == pytest.approx(0.05)
     back = np.genfromtxt(out, delimiter=",", names=True, deletechars="")
     assert len(back) == 51
+    np.testing.assert_array_equal(back["y"], part["y"])
     meta = json.loads((tmp_path / "fail.meta.json").read_text())
-    assert meta["complete"] is False and "Plant" in meta["error"]
-    # the process is fine and the FMUs were freed: the next run works
+    assert meta["complete"] is False and "Plant" in meta["error"] and meta["rows"] == 51
+    # the FMUs were freed and the process is fine: the next run works
     ok = simulate(build_dir / "ServoLoop.ssp", step_deg=5.0, stop_time=0.05)
     assert ok.complete
+
+
+_FATAL_RUN = """
+import json, os, sys
+from cosim.master import CosimError, simulate
+try:
+    simulate(controller=sys.argv[1], plant=sys.argv[2], step_deg=5.0, out=sys.argv[3])
+    print(json.dumps({"raised": False}))
+except CosimError as e:
+    print(json.dumps({"raised": True, "component": e.component, "status": e.status,
+                      "time": e.time, "text": str(e), "rows": len(e.result.data)}))
+sys.stdout.flush()
+os._exit(0)
+"""
+
+
+def test_fatal_failure_is_reported(build_dir, tmp_path):
+    """A slave that raises: pythonfmu answers fmi2Fatal. Run in a child process, because
+    pythonfmu's exception path leaves the embedded interpreter corrupted (a later garbage
+    collection may crash the process); the master must still report and not hang."""
+    import subprocess
+    import sys
+
+    fmu = _failing_fmu(tmp_path, "FailRaise", "raise RuntimeError('boom')")
+    out = tmp_path / "fatal.csv"
+    p = subprocess.run([sys.executable, "-c", _FATAL_RUN, str(build_dir / "Controller.fmu"), str(fmu),
+                        str(out)], capture_output=True, text=True, timeout=120)
+    line = [ln for ln in p.stdout.splitlines() if ln.startswith("{")]
+    assert line, p.stdout + p.stderr
+    r = json.loads(line[-1])
+    assert r["raised"] and r["component"] == "Plant" and r["status"] == "Fatal"
+    assert r["time"] == pytest.approx(0.05) and r["rows"] == 51 and "fmi2Fatal" in r["text"]
+    assert json.loads((tmp_path / "fatal.meta.json").read_text())["complete"] is False
 
 
 def test_algebraic_loop_is_reported(build_dir, tmp_path):
