@@ -2,7 +2,10 @@
 
 Generic in the matrices of the paper (``N, B, C, G, H``); the frequency
 responses and singular values come from python-control (``control.ss``,
-``control.singular_values_response``), not from hand-written loops.
+``control.singular_values_response``, the systems' own ``T(s)`` evaluation),
+not from hand-written loops. The spec checks evaluate a loop only near where
+their results lie (coarse to fine, :func:`check_specs`), since python-control
+evaluates a state-space response one frequency at a time.
 
 * :func:`target_loop`: ``G_f(s) = C (sI - N)^{-1} H``, Eq. (7) (Fig. 5).
 * :func:`compensator`: ``K(s) = G (sI - N + BG + HC)^{-1} H``, Eq. (23).
@@ -34,6 +37,7 @@ from .errors import DesignError
 
 __all__ = [
     "DEFAULT_OMEGA",
+    "DEFAULT_COARSE_PER_DECADE",
     "plant",
     "target_loop",
     "compensator",
@@ -54,6 +58,11 @@ __all__ = [
 #: 100 points per decade (python-control evaluates a state-space response
 #: one frequency at a time, so the grid size is the cost of an analysis).
 DEFAULT_OMEGA = np.logspace(-2.0, 4.0, 601)
+
+#: :func:`check_specs` evaluates the loop first on about this many grid points
+#: per decade (every 10th point of :data:`DEFAULT_OMEGA`), then on every grid
+#: point next to where a result lies.
+DEFAULT_COARSE_PER_DECADE = 10.0
 
 
 # --------------------------------------------------------------------- checks
@@ -351,12 +360,16 @@ def _crossover(T, w, sv_max):
             f"the loop gain does not cross 0 dB between {w[0]:g} and {w[-1]:g} rad/s "
             f"(sigma_max from {math.exp(lg[0]):.3g} to {math.exp(lg[-1]):.3g})")
     i = int(idx[0])
-    lw0, lw1 = math.log(w[i]), math.log(w[i + 1])
-    g0, g1 = lg[i], lg[i + 1]
+    return _refine_crossover(T, w[i], w[i + 1], lg[i], lg[i + 1])
+
+
+def _refine_crossover(T, w0, w1, g0, g1):
+    """Root of log sigma_max(T(jw)) in the bracket [w0, w1] (g0 > 0 >= g1: the logs there)."""
+    lw0, lw1 = math.log(w0), math.log(w1)
     # log-log interpolation, then a few secant/bisection (regula falsi) steps on T itself
     for _ in range(30):
         lw = lw0 - g0 * (lw1 - lw0) / (g1 - g0)
-        g = math.log(_sv(T, [math.exp(lw)])[0, 0])
+        g = math.log(_sigma_max(_response(T, [math.exp(lw)]))[0])
         if abs(g) < 1e-13 or lw1 - lw0 < 1e-14:
             break
         if g > 0.0:
@@ -364,6 +377,75 @@ def _crossover(T, w, sv_max):
         else:
             lw1, g1 = lw, g
     return math.exp(lw)
+
+
+def _response(T, w):
+    """``T(j w)`` by python-control (``LTI.__call__``), stacked as (len(w), p, m)."""
+    w = np.asarray(w, dtype=float).reshape(-1)
+    return np.moveaxis(np.asarray(T(1j * w, squeeze=False)).reshape(T.noutputs, T.ninputs, w.size), 2, 0)
+
+
+def _sigma_max(resp):
+    """Largest singular value of each (p, m) matrix of a stacked response (as
+    ``control.singular_values_response`` computes it); finite, or a DesignError."""
+    sv = np.linalg.svd(resp, compute_uv=False)[:, 0]
+    if not np.all(np.isfinite(sv)):
+        raise DesignError("singular values are not finite (a pole on the imaginary axis at a grid frequency?)")
+    return sv
+
+
+class _SpecResponse:
+    """``sigma_max`` of the loop ``T``, of ``S`` and of ``T_cl`` on a fixed grid, evaluated on demand.
+
+    Each grid frequency is evaluated once, by python-control, whichever
+    quantity needs it; ``S = (I + T)^{-1}`` and ``T_cl = T (I + T)^{-1}`` come
+    from the loop response by the same algebra as python-control's FRD
+    ``feedback`` (``S = feedback(I, T)``, ``T_cl = feedback(T, I)``).
+    """
+
+    def __init__(self, T, w):
+        self.T, self.w = T, w
+        self.sv = np.full((3, w.size), np.nan)      # rows: T, S, T_cl
+        self.done = np.zeros(w.size, dtype=bool)
+
+    def evaluate(self, idx):
+        """Evaluate the grid points ``idx`` not yet evaluated."""
+        todo = np.unique(np.asarray(idx, dtype=int))
+        todo = todo[~self.done[todo]]
+        if todo.size:
+            L = _response(self.T, self.w[todo])
+            try:
+                inv = np.linalg.inv(np.eye(L.shape[1])[np.newaxis] + L)
+            except np.linalg.LinAlgError as exc:
+                raise DesignError("I + T(jw) is singular at a grid frequency "
+                                  "(a closed-loop pole on the imaginary axis)") from exc
+            self.sv[:, todo] = _sigma_max(np.concatenate([L, inv, L @ inv])).reshape(3, -1)
+            self.done[todo] = True
+
+
+def _windows(idx, values, kind):
+    """Grid points between the neighbours of the local maxima (``kind="max"``)
+    or of all local extrema (``"extrema"``, interior points only) of
+    ``values`` sampled at the ascending grid points ``idx``."""
+    out = []
+    if idx.size < 3:
+        return out
+    if kind == "max":
+        left = np.concatenate(([-np.inf], values[:-1]))
+        right = np.concatenate((values[1:], [-np.inf]))
+        marks = np.nonzero((values >= left) & (values >= right))[0]
+    else:
+        marks = 1 + np.nonzero(np.diff(values)[:-1] * np.diff(values)[1:] <= 0.0)[0]
+    for j in marks:
+        out.append(np.arange(idx[max(j - 1, 0)], idx[min(j + 1, idx.size - 1)] + 1))
+    return out
+
+
+def _first_bracket(idx, lg):
+    """First ``i`` with ``lg[i] > 0 >= lg[i+1]`` at neighbouring grid points ``idx[i], idx[i]+1``."""
+    ok = (np.diff(idx) == 1) & (lg[:-1] > 0.0) & (lg[1:] <= 0.0)
+    hits = np.nonzero(ok)[0]
+    return int(hits[0]) if hits.size else None
 
 
 # ---------------------------------------------------------------------- specs
@@ -418,7 +500,8 @@ def _finite(name, v):
 
 
 def check_specs(T, omega=None, *, crossover_target=10.0, crossover_factor=1.25,
-                s_bound_db=-20.0, s_band=1.0, t_bound_db=-20.0, t_band=100.0):
+                s_bound_db=-20.0, s_band=1.0, t_bound_db=-20.0, t_band=100.0,
+                coarse_per_decade=DEFAULT_COARSE_PER_DECADE):
     """The paper's specifications 2-4 (section 3) on a loop ``T(s)``, plus closed-loop stability.
 
     * ``"closed_loop_stability"``: max real part of the poles of
@@ -437,6 +520,20 @@ def check_specs(T, omega=None, *, crossover_target=10.0, crossover_factor=1.25,
 
     The band edges are added to the grid, so the maxima include them.
 
+    The maxima and the crossover are those of the whole grid, found coarse to
+    fine (python-control evaluates a state-space response one frequency at a
+    time, so evaluating 600 frequencies per loop would dominate a design):
+    the loop response first on every k-th grid point (about
+    ``coarse_per_decade`` per decade, plus the grid ends and band edges), then
+    on every grid point between the coarse neighbours of each coarse local
+    maximum of ``sigma_max(S)`` and ``sigma_max(T_cl)`` in their bands (band
+    edges included), of the first coarse bracket of the crossover and of the
+    gain's coarse extrema below it. This gives the whole grid's result unless
+    a peak narrower than the coarse spacing hides between two coarse samples
+    without making a coarse local maximum there (a resonance does make one:
+    its skirts raise the nearest samples); ``coarse_per_decade=None``
+    evaluates every grid point.
+
     Parameters
     ----------
     T : control.LTI
@@ -445,6 +542,10 @@ def check_specs(T, omega=None, *, crossover_target=10.0, crossover_factor=1.25,
         Frequency grid [rad/s]; default :data:`DEFAULT_OMEGA` (1e-2..1e4).
     crossover_target, crossover_factor, s_bound_db, s_band, t_bound_db, t_band : float
         The specification values (see above); ``crossover_factor > 1``.
+    coarse_per_decade : float or None, optional
+        Density of the first, coarse pass (> 0), default
+        :data:`DEFAULT_COARSE_PER_DECADE`; None evaluates every grid point
+        (as does a grid no denser than it).
 
     Returns
     -------
@@ -466,6 +567,8 @@ def check_specs(T, omega=None, *, crossover_target=10.0, crossover_factor=1.25,
     t_band = _finite_positive("t_band", t_band)
     s_bound_db = _finite("s_bound_db", s_bound_db)
     t_bound_db = _finite("t_bound_db", t_bound_db)
+    if coarse_per_decade is not None:
+        coarse_per_decade = _finite_positive("coarse_per_decade", coarse_per_decade)
     if not (w[0] <= s_band <= w[-1] and w[0] <= t_band <= w[-1]):
         raise DesignError(f"s_band={s_band:g} and t_band={t_band:g} must lie in the grid {w[0]:g}..{w[-1]:g} rad/s")
 
@@ -473,13 +576,36 @@ def check_specs(T, omega=None, *, crossover_target=10.0, crossover_factor=1.25,
         T = ct.ss(T)
     if T.ninputs != T.noutputs:
         raise DesignError(f"the loop T must be square, got {T.noutputs}x{T.ninputs}")
-    # One frequency response of the loop; S and T_cl follow from it by
-    # python-control's FRD feedback algebra (no further state-space sweeps).
+    # The loop response is evaluated only where the results lie (coarse to
+    # fine, see the docstring): python-control evaluates a state-space
+    # response one frequency at a time.
     w_all = np.union1d(w, [s_band, t_band])
-    T_frd = ct.frequency_response(T, w_all)
-    eye = np.eye(T.noutputs)
-    S_frd = ct.feedback(eye, T_frd)
-    Tcl_frd = ct.feedback(T_frd, eye)
+    n = w_all.size
+    s_idx = np.nonzero(w_all <= s_band)[0]
+    t_idx = np.nonzero(w_all >= t_band)[0]
+    resp = _SpecResponse(T, w_all)
+    if coarse_per_decade is None:
+        coarse_stride = 1
+    else:          # grid points per decade over the coarse density (rounding spared)
+        coarse_stride = max(1, int((n - 1) / math.log10(w_all[-1] / w_all[0]) / coarse_per_decade + 1e-9))
+    # pass 1: every coarse_stride-th grid point, the grid ends and the band edges
+    coarse = np.unique(np.concatenate([np.arange(0, n, coarse_stride), [n - 1, s_idx[-1], t_idx[0]]]))
+    resp.evaluate(coarse)
+    # pass 2: every grid point next to where a result lies on the coarse samples
+    if coarse_stride > 1:
+        lg = np.log(resp.sv[0, coarse])
+        down = np.nonzero((lg[:-1] > 0.0) & (lg[1:] <= 0.0))[0]
+        if down.size == 0:
+            fine = [np.arange(n)]            # no coarse crossover: search the whole grid
+        else:
+            k = int(down[0])
+            # the first coarse bracket, and the gain's coarse extrema below it
+            # (a dip or bump through 0 dB could hide between two samples there)
+            fine = [np.arange(coarse[k], coarse[k + 1] + 1)] + _windows(coarse[:k + 2], lg[:k + 2], "extrema")
+        cs, ct_ = coarse[coarse <= s_idx[-1]], coarse[coarse >= t_idx[0]]
+        fine += _windows(cs, resp.sv[1, cs], "max") + _windows(ct_, resp.sv[2, ct_], "max")
+        resp.evaluate(np.concatenate(fine))
+    done = np.nonzero(resp.done)[0]
     out = {}
 
     T_cl = complementary_sensitivity(T)
@@ -488,25 +614,28 @@ def check_specs(T, omega=None, *, crossover_target=10.0, crossover_factor=1.25,
         "closed_loop_stability", re_max, 0.0, re_max < 0.0, -re_max, "1/s",
         "max real part of the closed-loop poles (must be < 0)")
 
-    w_c = _crossover(T, w_all, _sv(T_frd, w_all)[0])
+    lg = np.log(resp.sv[0, done])
+    i = _first_bracket(done, lg)
+    if i is None:      # then the whole grid is evaluated: raises naming the gain range
+        w_c = _crossover(T, w_all, resp.sv[0])
+    else:
+        w_c = _refine_crossover(T, w_all[done[i]], w_all[done[i + 1]], lg[i], lg[i + 1])
     lo, hi = crossover_target / crossover_factor, crossover_target * crossover_factor
     out["crossover"] = SpecResult(
         "crossover", w_c, (lo, hi), lo <= w_c <= hi, min(w_c - lo, hi - w_c), "rad/s",
         f"spec 2: gain crossover about {crossover_target:g} rad/s (within a factor {crossover_factor:g})")
 
-    w_s = w_all[w_all <= s_band]
-    s_db = float(np.max(20.0 * np.log10(_sv(S_frd, w_s)[0])))
+    s_db = float(20.0 * np.log10(np.max(resp.sv[1, s_idx[resp.done[s_idx]]])))
     out["sensitivity"] = SpecResult(
         "sensitivity", s_db, s_bound_db, s_db < s_bound_db, s_bound_db - s_db, "dB",
         f"spec 3: max singular value of S below {s_bound_db:g} dB for w < {s_band:g} rad/s",
-        {"band_rad_s": [float(w_s[0]), s_band]})
+        {"band_rad_s": [float(w_all[0]), s_band]})
 
-    w_t = w_all[w_all >= t_band]
-    t_db = float(np.max(20.0 * np.log10(_sv(Tcl_frd, w_t)[0])))
+    t_db = float(20.0 * np.log10(np.max(resp.sv[2, t_idx[resp.done[t_idx]]])))
     out["complementary_sensitivity"] = SpecResult(
         "complementary_sensitivity", t_db, t_bound_db, t_db < t_bound_db, t_bound_db - t_db, "dB",
         f"spec 4: max singular value of T/(1+T) below {t_bound_db:g} dB for w > {t_band:g} rad/s",
-        {"band_rad_s": [t_band, float(w_t[-1])]})
+        {"band_rad_s": [t_band, float(w_all[-1])]})
     return out
 
 
