@@ -150,15 +150,30 @@ def _check_sigma(sigma, name="sigma"):
     return s
 
 
-def _pdiff(a, A, B):
-    """P(a, B) - P(a, A) for 0 <= A <= B (regularized lower incomplete gamma).
+def _pdiff(a, t):
+    """``P(a, t[:, k+1]) - P(a, t[:, k])`` for rows ``t`` ascending from ``t[:, 0] >= 0``.
 
-    Taken from the lower function where A is small and from the upper one
-    (Q(a, A) - Q(a, B)) in the far tail, so neither end loses digits.
+    ``P`` is the regularized lower incomplete gamma function. A segment
+    starting below 1 takes the difference of the lower function, a segment in
+    the far tail that of the upper one (``Q(a, t_k) - Q(a, t_k+1)``), so
+    neither end loses digits. Each node value is computed once and shared by
+    the two segments that meet there (the special functions are the cost of
+    an IRIDF synthesis).
     """
     from scipy.special import gammainc, gammaincc
 
-    return np.where(A < 1.0, gammainc(a, B) - gammainc(a, A), gammaincc(a, A) - gammaincc(a, B))
+    lower = t[:, :-1] < 1.0                       # segments taken from P
+    need_p = np.zeros(t.shape, dtype=bool)
+    need_p[:, :-1] |= lower
+    need_p[:, 1:] |= lower
+    need_q = np.zeros(t.shape, dtype=bool)
+    need_q[:, :-1] |= ~lower
+    need_q[:, 1:] |= ~lower
+    P = np.zeros(t.shape)
+    Q = np.zeros(t.shape)
+    P[need_p] = gammainc(a, t[need_p])
+    Q[need_q] = gammaincc(a, t[need_q])
+    return np.where(lower, P[:, 1:] - P[:, :-1], Q[:, :-1] - Q[:, 1:])
 
 
 def ridf_matrix(x, sigma):
@@ -199,10 +214,9 @@ def ridf_matrix(x, sigma):
     sf = s.reshape(-1, 1)
     a, b = xa[:-1], xa[1:]
     h = b - a
-    A = a * a / (2.0 * sf * sf)
-    B = b * b / (2.0 * sf * sf)
-    J1 = sf**2 * _pdiff(1.0, A, B)
-    J2 = math.sqrt(2.0) * sf**3 * _GAMMA_3_2 * _pdiff(1.5, A, B)
+    t = xa * xa / (2.0 * sf * sf)         # A = a^2/(2 sigma^2) = t[:, :-1], B = t[:, 1:]
+    J1 = sf**2 * _pdiff(1.0, t)
+    J2 = math.sqrt(2.0) * sf**3 * _GAMMA_3_2 * _pdiff(1.5, t)
     # f on [a, b] = f_left (b - x)/h + f_right (x - a)/h
     left = (b * J1 - J2) / h
     right = (J2 - a * J1) / h
