@@ -1,0 +1,209 @@
+"""Monolithic reference simulation of the servo loop, with (nearly) continuous coupling.
+
+The same model modules as the FMUs, no FMI and no second copy of the
+equations: the plant is :class:`plant_fmu.model.StickSlipServo` (exact
+stick-slip stepping, events located), the compensator
+:class:`controller_fmu.model.Compensator` (Eq. 37-38, exact piecewise-affine
+stepping). Both are advanced together in one loop on a fine internal step
+``delta`` (default 1e-4 s, ten times finer than the co-simulation's h), and
+the signals that couple them, ``u = -G z`` and ``y = x1``, are coupled at
+second order (Heun / trapezoidal):
+
+1. predictor: plant over ``[t, t + delta]`` with ``u(t)``, compensator with
+   ``y(t)``; this gives ``u~(t + delta)``, ``y~(t + delta)``;
+2. corrector: both again from the state at ``t`` with the averages
+   ``(u(t) + u~(t + delta))/2`` and ``(y(t) + y~(t + delta))/2`` held.
+
+For inputs that are linear over the step, holding their mean is exact to
+``O(delta^3)`` per step for a linear flow, so the coupling error is
+``O(delta^2)`` globally, against ``O(h)`` of a co-simulation's zero-order
+hold. The friction events stay exact inside each model step. The command
+``r`` is evaluated at the middle of each internal step (a step command jumps
+on the grid). ``test_reference`` checks that halving ``delta`` changes the
+result far less than the co-simulation gap.
+
+Results are sampled on a recording grid ``t_k = k * record_step`` (default
+1e-3 s, the co-simulation grid), as a NumPy structured array with the
+co-simulation's column names ``time, r, y, u`` plus the states
+``x1..x4, z1..z4`` and ``plant_mode``.
+"""
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+from typing import Callable, Mapping
+
+import numpy as np
+
+__all__ = ["compensator_from_design", "plant_from_design", "simulate_reference", "ReferenceResult"]
+
+
+def _design_dict(design) -> dict:
+    """design.json content as a dict from a path, a dict or a :class:`design.Design`."""
+    import json
+    import os
+
+    if isinstance(design, dict):
+        return design
+    if isinstance(design, (str, os.PathLike)):
+        with open(design, "r", encoding="utf-8") as fh:
+            return json.load(fh)
+    to_dict = getattr(design, "to_dict", None)
+    if callable(to_dict):
+        return to_dict()
+    raise TypeError(f"design must be a design.json path, its dict or a design.Design, "
+                    f"got {type(design).__name__}")
+
+
+def compensator_from_design(design, controller: str = "qlqg"):
+    """The compensator of Eq. (37)-(38) as the controller FMUs build it from design.json.
+
+    Parameters
+    ----------
+    design : path-like, dict or design.Design
+    controller : {"qlqg", "lqg"}
+        ``"qlqg"``: phi = the IRIDF table ``qlqg_ltr.nonlinearity``,
+        G = ``qlqg_ltr.control_gain``; ``"lqg"``: phi(v) = ``lqg_ltr.linear_gain * v``,
+        G = ``lqg_ltr.control_gain``. H = ``filter_gain`` for both.
+
+    Returns
+    -------
+    controller_fmu.model.Compensator
+    """
+    from controller_fmu.model import Compensator, OddPiecewiseLinear
+
+    d = _design_dict(design)
+    if controller not in ("qlqg", "lqg"):
+        raise ValueError(f"controller must be 'qlqg' or 'lqg', got {controller!r}")
+    model = d["model"]
+    elements = model["elements"]
+    if len(elements) != 1:
+        raise ValueError(f"the compensator supports one nonlinear element, the design has {len(elements)}")
+    el = elements[0]
+    if controller == "qlqg":
+        nl = d["qlqg_ltr"]["nonlinearity"]
+        if isinstance(nl, list):
+            nl = nl[0]
+        phi = OddPiecewiseLinear.from_table(nl["x"], nl["f"])
+        G = d["qlqg_ltr"]["control_gain"]
+    else:
+        phi = OddPiecewiseLinear.linear(d["lqg_ltr"]["linear_gain"])
+        G = d["lqg_ltr"]["control_gain"]
+    return Compensator(model["A0"], model["B"], model["C"], el["input_row"], el["output_col"],
+                       np.ravel(G), np.ravel(d["filter_gain"]), phi)
+
+
+def plant_from_design(design=None, parameters: Mapping[str, float] | None = None):
+    """The stick-slip plant; the Plant FMU's defaults (section 3) unless ``parameters`` say otherwise.
+
+    Parameters
+    ----------
+    design : ignored for the physics (the Plant FMU is built with
+        :data:`plant_fmu.model.SERVO_DEFAULTS`); kept for symmetry.
+    parameters : mapping, optional
+        Overrides of ``J_m, B_m, N_G, K_G, J_L, T_c`` (as set on the Plant FMU).
+    """
+    from plant_fmu.model import SERVO_DEFAULTS, StickSlipServo
+
+    p = dict(SERVO_DEFAULTS)
+    for k, v in dict(parameters or {}).items():
+        if k not in p:
+            raise ValueError(f"unknown plant parameter {k!r}; known: {sorted(p)}")
+        p[k] = v
+    return StickSlipServo(**p)
+
+
+@dataclass
+class ReferenceResult:
+    """Result of :func:`simulate_reference`: ``data`` has ``time, r, y, u, x1..x4, z1..z4, plant_mode``."""
+
+    data: np.ndarray
+    delta: float
+    record_step: float
+    controller: str
+
+    def __getitem__(self, name):
+        return self.data[name]
+
+
+def simulate_reference(design, controller: str = "qlqg", *, step_deg: float = 5.0,
+                       r: Callable[[float], float] | None = None, stop_time: float = 2.0,
+                       delta: float = 1e-4, record_step: float = 1e-3,
+                       plant_parameters: Mapping[str, float] | None = None) -> ReferenceResult:
+    """Simulate the closed loop monolithically (see the module docstring).
+
+    Parameters
+    ----------
+    design : path-like, dict or design.Design
+        The design (``design.json``) the compensator is built from.
+    controller : {"qlqg", "lqg"}
+    step_deg : float
+        Step command [deg] applied at t = 0 (ignored if ``r`` is given).
+    r : callable, optional
+        Command r(t) [rad].
+    stop_time : float
+        End time [s]; a multiple of ``record_step``.
+    delta : float
+        Internal coupling step [s]; ``record_step`` must be a multiple of it.
+    record_step : float
+        Output grid [s].
+    plant_parameters : mapping, optional
+        Plant parameter overrides (as set on the Plant FMU).
+
+    Returns
+    -------
+    ReferenceResult
+    """
+    for name, v in (("stop_time", stop_time), ("delta", delta), ("record_step", record_step)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            raise ValueError(f"{name} must be a positive number, got {v!r}")
+    n_rec = round(stop_time / record_step)
+    if abs(n_rec * record_step - stop_time) > 1e-9 * stop_time:
+        raise ValueError(f"stop_time={stop_time!r} is not a multiple of record_step={record_step!r}")
+    m = round(record_step / delta)
+    if m < 1 or abs(m * delta - record_step) > 1e-9 * record_step:
+        raise ValueError(f"record_step={record_step!r} is not a multiple of delta={delta!r}")
+    if r is None:
+        if isinstance(step_deg, bool) or not isinstance(step_deg, (int, float)) or not math.isfinite(step_deg):
+            raise ValueError(f"step_deg must be a finite number, got {step_deg!r}")
+        amp = math.radians(step_deg)
+        r = lambda t: amp if t >= 0.0 else 0.0  # noqa: E731
+    elif not callable(r):
+        raise ValueError(f"r must be a function of time, got {r!r}")
+
+    comp = compensator_from_design(design, controller)
+    plant = plant_from_design(design, plant_parameters)
+    n_sub = n_rec * m
+    dt = stop_time / n_sub                          # = delta up to rounding; exact grid below
+    z = np.zeros(comp.n)
+    plant.reset((0.0, 0.0, 0.0, 0.0), comp.output(z), 0.0)
+
+    names = ["time", "r", "y", "u", "x1", "x2", "x3", "x4", "z1", "z2", "z3", "z4", "plant_mode"]
+    out = np.zeros(n_rec + 1, dtype=[(n, np.float64) for n in names])
+
+    def record(k, t, rv):
+        x = plant.x
+        out[k] = (t, rv, x[0], comp.output(z), *x, *z.tolist(), float(plant.mode))
+
+    record(0, 0.0, float(r(0.0)))
+    for j in range(n_sub):
+        t0 = j * dt
+        rv = float(r(t0 + 0.5 * dt))
+        u0 = comp.output(z)
+        y0 = plant.x[0]
+        # predictor: zero-order hold of the coupling signals at t0, on a copy of the
+        # plant (a shallow copy is independent: a step replaces the state, it does
+        # not mutate it; the shared members are read-only flows and their caches)
+        probe = copy.copy(plant)
+        probe.step(u0, 0.0, dt)
+        _z_p, u1 = comp.step(z, rv, y0, dt)
+        y1 = probe.x[0]
+        # corrector: their trapezoidal means held over the step
+        plant.step(0.5 * (u0 + u1), 0.0, dt)
+        z, _u = comp.step(z, rv, 0.5 * (y0 + y1), dt)
+        if (j + 1) % m == 0:
+            k = (j + 1) // m
+            t = k * record_step if k < n_rec else float(stop_time)
+            record(k, t, float(r(t)))
+    return ReferenceResult(data=out, delta=float(dt), record_step=float(record_step), controller=controller)
