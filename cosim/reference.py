@@ -57,7 +57,10 @@ def _design_dict(design) -> dict:
 
 
 def compensator_from_design(design, controller: str = "qlqg"):
-    """The compensator of Eq. (37)-(38) as the controller FMUs build it from design.json.
+    """The compensator of Eq. (37)-(38), built exactly as the controller FMUs build it.
+
+    Delegates to :func:`controller_fmu.model.compensator_from_design` (the
+    function the controller FMUs call at instantiation).
 
     Parameters
     ----------
@@ -71,27 +74,11 @@ def compensator_from_design(design, controller: str = "qlqg"):
     -------
     controller_fmu.model.Compensator
     """
-    from controller_fmu.model import Compensator, OddPiecewiseLinear
+    from controller_fmu.model import compensator_from_design as _build
 
-    d = _design_dict(design)
     if controller not in ("qlqg", "lqg"):
         raise ValueError(f"controller must be 'qlqg' or 'lqg', got {controller!r}")
-    model = d["model"]
-    elements = model["elements"]
-    if len(elements) != 1:
-        raise ValueError(f"the compensator supports one nonlinear element, the design has {len(elements)}")
-    el = elements[0]
-    if controller == "qlqg":
-        nl = d["qlqg_ltr"]["nonlinearity"]
-        if isinstance(nl, list):
-            nl = nl[0]
-        phi = OddPiecewiseLinear.from_table(nl["x"], nl["f"])
-        G = d["qlqg_ltr"]["control_gain"]
-    else:
-        phi = OddPiecewiseLinear.linear(d["lqg_ltr"]["linear_gain"])
-        G = d["lqg_ltr"]["control_gain"]
-    return Compensator(model["A0"], model["B"], model["C"], el["input_row"], el["output_col"],
-                       np.ravel(G), np.ravel(d["filter_gain"]), phi)
+    return _build(_design_dict(design), controller)
 
 
 def plant_from_design(design=None, parameters: Mapping[str, float] | None = None):
