@@ -1,0 +1,114 @@
+"""Step metrics (against closed-form responses) and the paper's six experiments on the built FMUs."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from cosim.experiments import AMPLITUDES_DEG, run_experiments, step_metrics
+
+from cosim_support import built
+
+
+@pytest.fixture(scope="module")
+def build_dir(tmp_path_factory):
+    return built(tmp_path_factory)
+
+
+T = np.linspace(0.0, 2.0, 20001)      # 0.1 ms grid: metrics resolved to 1e-4 s
+
+
+def test_first_order_response():
+    tau = 0.1
+    m = step_metrics(T, 2.0, 2.0 * (1.0 - np.exp(-T / tau)))
+    assert m["overshoot_pct"] == 0.0
+    assert m["settling_time_s"] == pytest.approx(tau * math.log(50.0), abs=2e-4)    # |y/r - 1| = 2 %
+    assert m["rise_time_s"] == pytest.approx(tau * math.log(9.0), abs=2e-4)        # 10 % -> 90 %
+    assert m["steady_state_error"] == pytest.approx(math.exp(-2.0 / tau), abs=1e-12)
+
+
+def test_second_order_overshoot_and_settling():
+    zeta, wn = 0.3, 20.0
+    wd = wn * math.sqrt(1 - zeta ** 2)
+    phi = math.acos(zeta)
+    y = 1.0 - np.exp(-zeta * wn * T) * np.sin(wd * T + phi) / math.sqrt(1 - zeta ** 2)
+    m = step_metrics(T, 1.0, y)
+    assert m["overshoot_pct"] == pytest.approx(100 * math.exp(-zeta * math.pi / math.sqrt(1 - zeta ** 2)),
+                                               rel=1e-4)
+    # settled: the last time the envelope-bounded error leaves the 2 % band is before 4.6/(zeta wn)
+    assert 0.3 < m["settling_time_s"] < 4.6 / (zeta * wn)
+    after = T >= m["settling_time_s"]
+    assert np.all(np.abs(y[after] - 1.0) < 0.02) and abs(y[np.flatnonzero(after)[0] - 1] - 1.0) >= 0.02
+
+
+def test_steady_state_error_means_not_settled():
+    y = 0.8 * (1.0 - np.exp(-T / 0.05))
+    m = step_metrics(T, 1.0, y)
+    assert m["steady_state_error"] == pytest.approx(0.2, abs=1e-12)
+    assert math.isnan(m["settling_time_s"])          # never within 2 % of the command
+    assert math.isnan(m["rise_time_s"])              # never reaches 90 % of the command
+    assert m["settling_time_own_s"] == pytest.approx(0.05 * math.log(50.0), abs=2e-4)
+    assert m["overshoot_pct"] == 0.0
+
+
+def test_negative_step_is_normalized():
+    m = step_metrics(T, -0.5, -0.5 * (1.0 - np.exp(-T / 0.1)))
+    assert m["overshoot_pct"] == 0.0 and m["steady_state_error"] < 1e-8
+    assert m["settling_time_s"] == pytest.approx(0.1 * math.log(50.0), abs=2e-4)
+
+
+@pytest.mark.parametrize("args,match", [
+    ((T, 0.0, T), "0 at the end"),
+    ((T, 1.0, T[:-1]), "same length"),
+    ((T, 1.0, np.where(T > 1, np.nan, T)), "finite"),
+    ((T[::-1], 1.0, T), "increasing"),
+])
+def test_bad_metric_inputs(args, match):
+    with pytest.raises(ValueError, match=match):
+        step_metrics(*args)
+
+
+@pytest.fixture(scope="module")
+def experiments(build_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("experiments")
+    lines = []
+    ex = run_experiments(build_dir, out_dir=out, progress=lines.append)
+    return ex, out, lines
+
+
+def test_six_experiments_written(experiments):
+    ex, out, lines = experiments
+    assert [(e.controller, e.amplitude_deg) for e in ex] == \
+        [(c, a) for c in ("lqg", "qlqg") for a in AMPLITUDES_DEG]
+    assert len(lines) == 6 and all("deg" in ln for ln in lines)
+    for e in ex:
+        assert e.csv.is_file()
+        meta = json.loads(e.csv.with_name(e.csv.stem + ".meta.json").read_text())
+        assert meta["complete"] and meta["rows"] == 2001
+        back = np.genfromtxt(e.csv, delimiter=",", names=True, deletechars="")
+        # the metrics are those of the written data
+        assert step_metrics(back["time"], back["r"], back["y"]) == pytest.approx(e.metrics, nan_ok=True)
+        assert e.r[-1] == pytest.approx(math.radians(e.amplitude_deg))
+
+
+def test_lqg_small_step_sticks_and_qlqg_does_not(experiments):
+    """The physics the paper's comparison rests on: the linear compensator (no integrator)
+    leaves the load stuck short of a small command (Coulomb friction holds it), the
+    QLQG/LTR compensator, whose model carries the friction, brings it much closer."""
+    ex, _, _ = experiments
+    m = {(e.controller, e.amplitude_deg): e.metrics for e in ex}
+    assert m[("lqg", 0.5)]["steady_state_error"] > 0.1
+    assert abs(m[("qlqg", 0.5)]["steady_state_error"]) < 0.5 * m[("lqg", 0.5)]["steady_state_error"]
+    for a in AMPLITUDES_DEG:
+        assert m[("qlqg", a)]["overshoot_pct"] < m[("lqg", a)]["overshoot_pct"] + 1e-9
+
+
+def test_bad_experiment_arguments(build_dir):
+    from cosim.experiments import run_experiment
+
+    with pytest.raises(ValueError, match="controller"):
+        run_experiment(build_dir, "pid", 5.0)
+    with pytest.raises(ValueError, match="amplitude_deg"):
+        run_experiment(build_dir, "qlqg", -5.0)
