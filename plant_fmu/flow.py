@@ -1,0 +1,690 @@
+"""Exact propagation of linear systems with piecewise-constant inputs, and event location.
+
+NumPy and the standard library only: this module ships inside the FMUs' ``resources/``.
+
+Between switching events, both the friction plant (slip / stuck) and the
+piecewise-affine QLQG compensator are linear time-invariant systems driven by
+inputs held constant over a communication step,
+
+    x' = M x + G v,   v constant on [0, t],
+
+whose exact solution is x(t) = Phi(t) x0 + Gamma(t) v with
+
+    [Phi(t)  Gamma(t)]  =  expm( [[M, G], [0, 0]] * t )[:n, :]     (augmented matrix).
+
+Public API
+----------
+expm(A)
+    Matrix exponential, scaling and squaring with Pade approximants (Higham 2005).
+AffineFlow(M, G=None)
+    The exact flow above; ``transition(t)`` returns (Phi, Gamma) and caches it
+    per t (a master steps with a constant h, so Phi(h) is computed once);
+    ``propagate(x0, t, v)``; ``rate(x, v)``; ``signal_map(a)`` for events.
+SignalMap / ModalSignal
+    A scalar output g(t) = a.x(t) + d of the flow written in modal form
+    (sum of exponentials), with rigorous interval bounds and ``first_root``:
+    the FIRST time in (0, t_end] at which g reaches 0, located to ~1e-15 relative
+    in time by branch-and-bound plus safeguarded Newton.
+
+Example
+-------
+>>> import numpy as np
+>>> flow = AffineFlow([[0.0, 1.0], [-4.0, -0.4]], [[0.0], [1.0]])
+>>> x1 = flow.propagate([1.0, 0.0], 0.5, [0.0])
+>>> sig = flow.signal_map([1.0, 0.0]).signal([1.0, 0.0], [0.0])   # g = x1
+>>> t0 = sig.first_root(2.0)          # first zero crossing of x1
+>>> bool(abs(flow.propagate([1.0, 0.0], t0, [0.0])[0]) < 1e-12)
+True
+"""
+from __future__ import annotations
+
+import cmath
+import math
+from operator import mul as _mul
+
+import numpy as np
+
+__all__ = ["expm", "AffineFlow", "SignalMap", "ModalSignal", "ModalError"]
+
+_EPS = np.finfo(float).eps
+_TWO_PI = 2.0 * math.pi
+
+# Pade [13/13] coefficients b_k and the 1-norm threshold theta_13 of Higham (2005), Table 2.3.
+_B13 = (64764752532480000.0, 32382376266240000.0, 7771770303897600.0,
+        1187353796428800.0, 129060195264000.0, 10559470521600.0, 670442572800.0,
+        33522128640.0, 1323241920.0, 40840800.0, 960960.0, 16380.0, 182.0, 1.0)
+_THETA13 = 5.371920351148152e0
+
+
+class ModalError(ValueError):
+    """The modal (eigenvector) form of a flow is not available or not trustworthy."""
+
+
+def expm(A):
+    """Matrix exponential exp(A) by scaling and squaring with Pade approximants.
+
+    N. J. Higham, "The scaling and squaring method for the matrix exponential
+    revisited", SIAM J. Matrix Anal. Appl. 26 (2005), Algorithm 2.3 with the
+    degree fixed at m = 13: A is scaled by 2^-s so that ||A||_1 <= theta_13,
+    r_13 is evaluated, then squared s times. Higham's lower degrees (3..9) are
+    backward stable in norm but lose elementwise relative accuracy in the tiny
+    entries of badly scaled matrices such as the servo's (1e-9 measured at
+    degree 3); transitions are cached, so the extra cost does not matter.
+
+    Parameters
+    ----------
+    A : (n, n) array_like of float
+        Finite square matrix.
+
+    Returns
+    -------
+    (n, n) ndarray
+        exp(A).
+
+    Raises
+    ------
+    ValueError
+        If A is not square or not finite.
+    """
+    A = np.array(A, dtype=float)
+    if A.ndim != 2 or A.shape[0] != A.shape[1]:
+        raise ValueError(f"expm: A must be a square matrix, got shape {A.shape}")
+    if not np.all(np.isfinite(A)):
+        raise ValueError("expm: A must be finite (found NaN or inf)")
+    n = A.shape[0]
+    ident = np.eye(n)
+    if n == 0:
+        return ident
+    norm = float(np.max(np.sum(np.abs(A), axis=0)))
+    s = max(0, int(math.ceil(math.log2(norm / _THETA13)))) if norm > 0 else 0
+    X = _pade13(A / (2.0 ** s), ident)
+    for _ in range(s):
+        X = X @ X
+    return X
+
+
+def _pade13(A, ident):
+    """[13/13] Pade approximant r_13(A) = q_13(A)^-1 p_13(A) (Higham 2005, eq. 2.2 and Sec. 2)."""
+    b = _B13
+    A2 = A @ A
+    A4 = A2 @ A2
+    A6 = A4 @ A2
+    U = A @ (A6 @ (b[13] * A6 + b[11] * A4 + b[9] * A2)
+             + b[7] * A6 + b[5] * A4 + b[3] * A2 + b[1] * ident)
+    V = (A6 @ (b[12] * A6 + b[10] * A4 + b[8] * A2)
+         + b[6] * A6 + b[4] * A4 + b[2] * A2 + b[0] * ident)
+    return np.linalg.solve(V - U, V + U)
+
+
+def _balance(A, iterations=20):
+    """Diagonal scaling d (powers of 2, so exact) making D^-1 A D better balanced.
+
+    Parlett-Reinsch iteration as in LAPACK's xGEBAL (scaling only, no permutation):
+    balancing the badly scaled servo matrices (entries from 1 to 4e6) keeps the
+    Pade approximant accurate in relative terms; D^-1 expm(A) D is exact in
+    floating point because D holds powers of two.
+    """
+    n = A.shape[0]
+    d = np.ones(n)
+    B = np.abs(A.copy())
+    np.fill_diagonal(B, 0.0)
+    for _ in range(iterations):
+        changed = False
+        for i in range(n):
+            c = float(np.sum(B[:, i]))
+            r = float(np.sum(B[i, :]))
+            if c == 0.0 or r == 0.0:
+                continue
+            f = 1.0
+            # powers of 2 only: exact scaling
+            while c < r / 2.0:
+                c *= 2.0
+                r /= 2.0
+                f *= 2.0
+            while c >= r * 2.0:
+                c /= 2.0
+                r *= 2.0
+                f /= 2.0
+            if f != 1.0:
+                d[i] *= f
+                B[:, i] *= f
+                B[i, :] /= f
+                changed = True
+        if not changed:
+            break
+    return d
+
+
+class AffineFlow:
+    """Exact flow of x' = M x + G v with the input v held constant.
+
+    Parameters
+    ----------
+    M : (n, n) array_like
+        System matrix (finite).
+    G : None, (n,) or (n, m) array_like, optional
+        Input matrix. A 1-D G is a constant affine term b (then ``v`` may be
+        omitted and defaults to [1.0]); None means no input (m = 0).
+    cache_size : int, optional
+        Number of step lengths whose transition matrices are kept (default 16).
+
+    Notes
+    -----
+    ``transition(t)`` evaluates expm of the augmented matrix [[M, G], [0, 0]] t
+    after an exact power-of-two balancing; results for a given t are cached,
+    so repeated fixed-size steps cost one matrix-vector product each.
+    """
+
+    def __init__(self, M, G=None, *, cache_size=16):
+        M = np.array(M, dtype=float)
+        if M.ndim != 2 or M.shape[0] != M.shape[1]:
+            raise ValueError(f"AffineFlow: M must be square, got shape {M.shape}")
+        n = M.shape[0]
+        self._affine = False
+        if G is None:
+            G = np.zeros((n, 0))
+        else:
+            G = np.array(G, dtype=float)
+            if G.ndim == 1:
+                G = G.reshape(n, 1) if G.size == n else G
+                self._affine = True
+            if G.ndim != 2 or G.shape[0] != n:
+                raise ValueError(f"AffineFlow: G must have {n} rows, got shape {G.shape}")
+        if not (np.all(np.isfinite(M)) and np.all(np.isfinite(G))):
+            raise ValueError("AffineFlow: M and G must be finite (found NaN or inf)")
+        if not (isinstance(cache_size, int) and cache_size >= 0):
+            raise ValueError(f"AffineFlow: cache_size must be a non-negative int, got {cache_size!r}")
+        self.n = n
+        self.m = G.shape[1]
+        self.M = M
+        self.G = G
+        self.M.setflags(write=False)
+        self.G.setflags(write=False)
+        aug = np.zeros((n + self.m, n + self.m))
+        aug[:n, :n] = M
+        aug[:n, n:] = G
+        self._aug = aug
+        self._dscale = _balance(aug)
+        self._cache = {}
+        self._cache_size = cache_size
+        self._modal = None
+
+    # ------------------------------------------------------------------ stepping
+    def transition(self, t, *, cache=True):
+        """Transition matrices of the step length t.
+
+        Parameters
+        ----------
+        t : float
+            Step length (finite, >= 0; negative t propagates backwards).
+        cache : bool
+            Keep the result for later calls with the same t (default True).
+            Event-located partial steps pass False so they do not evict Phi(h).
+
+        Returns
+        -------
+        Phi : (n, n) ndarray (read-only)
+        Gamma : (n, m) ndarray (read-only)
+            x(t) = Phi x0 + Gamma v.
+        """
+        hit = self._cache.get(t)
+        if hit is not None:
+            return hit
+        t = float(t)
+        if not math.isfinite(t):
+            raise ValueError(f"AffineFlow.transition: t must be finite, got {t!r}")
+        d = self._dscale
+        # exp(D^-1 A D t) = D^-1 exp(A t) D, D = diag(d) with powers of two: exact.
+        Ab = self._aug * (d[None, :] / d[:, None]) * t
+        E = expm(Ab) * (d[:, None] / d[None, :])
+        Phi = E[:self.n, :self.n].copy()
+        Gam = E[:self.n, self.n:].copy()
+        Phi.setflags(write=False)
+        Gam.setflags(write=False)
+        out = (Phi, Gam)
+        if cache and self._cache_size:
+            if len(self._cache) >= self._cache_size:
+                self._cache.pop(next(iter(self._cache)))   # FIFO eviction
+            self._cache[t] = out
+        return out
+
+    def phi(self, t):
+        """Phi(t) = expm(M t) (cached; see ``transition``)."""
+        return self.transition(t)[0]
+
+    def _v(self, v):
+        if v is None:
+            if self.m == 0:
+                return np.zeros(0)
+            if self._affine:
+                return np.ones(1)
+            raise ValueError(f"AffineFlow: an input v of length {self.m} is required")
+        v = np.asarray(v, dtype=float).reshape(-1)
+        if v.size != self.m:
+            raise ValueError(f"AffineFlow: v must have length {self.m}, got {v.size}")
+        return v
+
+    def propagate(self, x0, t, v=None, *, cache=True):
+        """Exact state x(t) from x(0) = x0 with v held constant.
+
+        Parameters
+        ----------
+        x0 : (n,) array_like
+        t : float
+        v : (m,) array_like, optional (see class docstring)
+        cache : bool, optional
+            Passed to ``transition``.
+
+        Returns
+        -------
+        (n,) ndarray
+        """
+        x0 = np.asarray(x0, dtype=float).reshape(-1)
+        if x0.size != self.n:
+            raise ValueError(f"AffineFlow.propagate: x0 must have length {self.n}, got {x0.size}")
+        Phi, Gam = self.transition(t, cache=cache)
+        return Phi @ x0 + Gam @ self._v(v)
+
+    def rate(self, x, v=None):
+        """Right-hand side M x + G v."""
+        x = np.asarray(x, dtype=float).reshape(-1)
+        return self.M @ x + self.G @ self._v(v)
+
+    # -------------------------------------------------------------- modal form
+    def modal(self, max_cond=1e6):
+        """Eigen-decomposition M = V diag(lam) W (W = V^-1), computed on the balanced M.
+
+        Raises
+        ------
+        ModalError
+            If the eigenvector matrix is ill-conditioned (cond > max_cond), i.e.
+            M is (nearly) defective, e.g. exactly critically damped.
+        """
+        if self._modal is None:
+            d = self._dscale[:self.n]
+            Mb = self.M * (d[None, :] / d[:, None])
+            lam, Vb = np.linalg.eig(Mb)
+            cond = np.linalg.cond(Vb)
+            if not np.isfinite(cond) or cond > max_cond:
+                raise ModalError(
+                    f"modal form unavailable: eigenvector condition number {cond:.3g} > {max_cond:.3g} "
+                    f"(eigenvalues {np.array2string(lam, precision=6)}); the system is (nearly) defective")
+            Wb = np.linalg.inv(Vb)
+            V = Vb * d[:, None]
+            W = Wb / d[None, :]
+            self._modal = (lam, V, W)
+        return self._modal
+
+    def signal_map(self, a):
+        """The map (x0, v, d) -> ModalSignal of g(t) = a . x(t) + d (see ``SignalMap``)."""
+        return SignalMap(self, a)
+
+
+class SignalMap:
+    """Modal form of the scalar output g(t) = a . x(t) + d of an ``AffineFlow``.
+
+    With M = V diag(lam) W and modal coordinates z = W x, each mode obeys
+    z_k' = lam_k z_k + b_k (b = W G v), hence
+
+        real lam_k:    z_k(t) = z_k(0) e^{lam t} + b_k (e^{lam t} - 1) / lam   (= b_k t if lam = 0)
+        complex pair:  2 Re[ (z_k(0) + b_k / lam) e^{lam t} ] - 2 Re[b_k / lam]
+
+    so g(t) = p0 + sum_k Re(c_k e^{lam_k t}) + sum_j q_j phi1(lam_j, t): a
+    ``ModalSignal``. Zero or tiny real eigenvalues (integrators, B_m = 0) are exact
+    through the phi1 terms. Built once per (flow, a); ``signal`` is pure Python
+    and cheap enough for a per-step check.
+    """
+
+    def __init__(self, flow, a):
+        a = np.asarray(a, dtype=float).reshape(-1)
+        if a.size != flow.n or not np.all(np.isfinite(a)):
+            raise ValueError(f"SignalMap: a must be a finite vector of length {flow.n}")
+        lam, V, W = flow.modal()
+        G = flow.G
+        n, m = flow.n, flow.m
+        # rows over z = (x0, v): g's modal coefficients are dot products with z
+        real_lam, real_cx, real_q = [], [], []
+        cplx_lam, cplx_c = [], []
+        p_row = np.zeros(n + m)
+        for k in range(n):
+            lk = lam[k]
+            alpha = complex(a @ V[:, k])
+            if lk.imag == 0.0:
+                w = np.real(W[k]) * alpha.real
+                real_lam.append(float(lk.real))
+                real_cx.append(tuple(float(x) for x in np.concatenate([w, np.zeros(m)])))
+                real_q.append(tuple(float(x) for x in np.concatenate([np.zeros(n), w @ G])))
+            elif lk.imag > 0.0:
+                w = W[k]
+                cv = 2.0 * alpha * (w @ G) / lk
+                p_row[n:] -= np.real(cv)
+                cplx_lam.append(complex(lk))
+                cplx_c.append(tuple(complex(x) for x in np.concatenate([2.0 * alpha * w, cv])))
+        self._real_lam = tuple(real_lam)
+        self._real_cx = tuple(real_cx)
+        self._real_q = tuple(real_q)
+        self._cplx_lam = tuple(cplx_lam)
+        self._cplx_c = tuple(cplx_c)
+        self._p_row = tuple(float(x) for x in p_row)
+        self._tfactors = {}
+        self.n = n
+        self.m = m
+
+    def _factors(self, t):
+        f = self._tfactors.get(t)
+        if f is None:
+            f = (tuple((math.exp(lk * t), _phi1(lk, t)) for lk in self._real_lam),
+                 tuple(max(1.0, math.exp(lk.real * t)) for lk in self._cplx_lam))
+            if len(self._tfactors) >= 8:
+                self._tfactors.pop(next(iter(self._tfactors)))
+            self._tfactors[t] = f
+        return f
+
+    def quick_rows(self, t):
+        """The data of ``quick_bounds`` for step length t, for hand-unrolled hot paths.
+
+        Returns
+        -------
+        p_row : tuple of floats
+            g's constant part is d + p_row . z, with z = (x0, v).
+        real : tuple of (E, P, c_row, q_row)
+            Per real mode: E = e^{lam t}, P = phi1(lam, t); exp coefficient
+            c = c_row . z, phi1 coefficient q = q_row . z.
+        cplx : tuple of (A, c_row)
+            Per complex pair: A = max(1, e^{Re(lam) t}); coefficient c = c_row . z (complex).
+
+        The bounds are then lo = const + sum(min(c, cE) + min(0, qP)) - sum(|c| A)
+        and hi = const + sum(max(c, cE) + max(0, qP)) + sum(|c| A).
+        """
+        fr, fc = self._factors(t)
+        real = tuple((E, P, cx, qr) for (E, P), cx, qr in zip(fr, self._real_cx, self._real_q))
+        cplx = tuple((A, cz) for A, cz in zip(fc, self._cplx_c))
+        return self._p_row, real, cplx
+
+    def quick_bounds(self, x0, v, d, t):
+        """Cheap (lo, hi) bounds of g on [0, t], without building the signal.
+
+        Valid but coarser than ``ModalSignal.bounds``: oscillatory modes count
+        with their full amplitude. Meant as the per-step test "no event in this
+        step" (lo > 0), falling back to ``signal(...).first_root`` otherwise.
+        Factors depending on t are cached (a master steps with a constant h).
+
+        Parameters
+        ----------
+        x0 : tuple of n floats
+        v : tuple of m floats
+        d : float
+        t : float
+        """
+        fr, fc = self._factors(t)
+        z = tuple(x0) + tuple(v)
+        lo = d + sum(map(_mul, self._p_row, z))
+        hi = lo
+        for cx, qr, (E, P) in zip(self._real_cx, self._real_q, fr):
+            c = sum(map(_mul, cx, z))
+            q = sum(map(_mul, qr, z))
+            if c * E < c:
+                lo += c * E
+                hi += c
+            else:
+                lo += c
+                hi += c * E
+            if q * P < 0.0:
+                lo += q * P
+            else:
+                hi += q * P
+        for cz, A in zip(self._cplx_c, fc):
+            r = abs(sum(map(_mul, cz, z))) * A
+            lo -= r
+            hi += r
+        return lo, hi
+
+    def signal(self, x0, v=(), d=0.0):
+        """ModalSignal of g(t) = a . x(t) + d for x(0) = x0 and the held input v.
+
+        Parameters
+        ----------
+        x0 : sequence of n floats
+        v : sequence of m floats
+        d : float
+        """
+        z = tuple(x0) + tuple(v)
+        p0 = d + sum(map(_mul, self._p_row, z))
+        ex = []
+        ph = []
+        for lk, cx, qr in zip(self._real_lam, self._real_cx, self._real_q):
+            c = sum(map(_mul, cx, z))
+            q = sum(map(_mul, qr, z))
+            if c != 0.0:
+                ex.append((lk, c))
+            if q != 0.0:
+                ph.append((lk, q))
+        for lk, cz in zip(self._cplx_lam, self._cplx_c):
+            c = sum(map(_mul, cz, z))
+            if c != 0j:
+                ex.append((lk, c))
+        return ModalSignal(p0, ex, ph)
+
+
+def _phi1(lam, t):
+    """(e^{lam t} - 1) / lam, = t for lam = 0, without cancellation."""
+    x = lam * t
+    if x == 0.0:
+        return t
+    return math.expm1(x) / lam
+
+
+def _cos_range(p, q):
+    """(min, max) of cos over [p, q], q >= p."""
+    if q - p >= _TWO_PI:
+        return -1.0, 1.0
+    cp = math.cos(p)
+    cq = math.cos(q)
+    lo, hi = (cp, cq) if cp <= cq else (cq, cp)
+    if _TWO_PI * math.ceil(p / _TWO_PI) <= q:
+        hi = 1.0
+    if _TWO_PI * math.ceil((p - math.pi) / _TWO_PI) + math.pi <= q:
+        lo = -1.0
+    return lo, hi
+
+
+class ModalSignal:
+    """g(t) = p0 + sum Re(c_k e^{lam_k t}) + sum q_j phi1(lam_j, t), t >= 0.
+
+    ``ex`` holds (lam, c) pairs (lam real with real c, or complex, one per
+    conjugate pair with the factor 2 included); ``ph`` holds (lam, q) with real
+    lam, phi1(lam, t) = (e^{lam t} - 1)/lam. Used to locate switching events of
+    piecewise-affine systems exactly.
+    """
+
+    __slots__ = ("p0", "ex", "ph", "_d1")
+
+    def __init__(self, p0, ex, ph):
+        self.p0 = float(p0)
+        self.ex = ex
+        self.ph = ph
+        self._d1 = None
+
+    def __call__(self, t):
+        return self.value(t)
+
+    def value(self, t):
+        """g(t)."""
+        g = self.p0
+        for lk, c in self.ex:
+            if isinstance(lk, complex):
+                g += (c * cmath.exp(lk * t)).real
+            else:
+                g += c * math.exp(lk * t)
+        for lk, q in self.ph:
+            g += q * _phi1(lk, t)
+        return g
+
+    def scaled(self, k, offset=0.0):
+        """The signal k * g(t) + offset."""
+        return ModalSignal(k * self.p0 + offset, [(lk, k * c) for lk, c in self.ex],
+                           [(lk, k * q) for lk, q in self.ph])
+
+    def derivative(self):
+        """The signal g'(t) (cached)."""
+        if self._d1 is None:
+            ex = [(lk, c * lk) for lk, c in self.ex if lk != 0]
+            ex += [(lk, q) for lk, q in self.ph]
+            self._d1 = ModalSignal(0.0, ex, [])
+        return self._d1
+
+    def scale(self):
+        """Magnitude scale |p0| + sum |c| + sum |q| t-free (for relative tolerances)."""
+        s = abs(self.p0)
+        for _, c in self.ex:
+            s += abs(c)
+        for lk, q in self.ph:
+            s += abs(q) / max(abs(lk), 1.0)
+        return s
+
+    def bounds(self, a, b):
+        """Rigorous (up to rounding) lower and upper bounds of g on [a, b], 0 <= a <= b."""
+        lo = hi = self.p0
+        for lk, c in self.ex:
+            if isinstance(lk, complex):
+                r = abs(c)
+                sig = lk.real
+                om = lk.imag
+                ph = cmath.phase(c)
+                if om < 0.0:        # cos(-x) = cos(x)
+                    om = -om
+                    ph = -ph
+                clo, chi = _cos_range(om * a + ph, om * b + ph)
+                ea = math.exp(sig * a)
+                eb = math.exp(sig * b)
+                emin, emax = (ea, eb) if ea <= eb else (eb, ea)
+                lo += r * clo * (emax if clo < 0.0 else emin)
+                hi += r * chi * (emin if chi < 0.0 else emax)
+            else:
+                ya = c * math.exp(lk * a)
+                yb = c * math.exp(lk * b)
+                if ya <= yb:
+                    lo += ya
+                    hi += yb
+                else:
+                    lo += yb
+                    hi += ya
+        for lk, q in self.ph:        # monotone in t
+            ya = q * _phi1(lk, a)
+            yb = q * _phi1(lk, b)
+            if ya <= yb:
+                lo += ya
+                hi += yb
+            else:
+                lo += yb
+                hi += ya
+        return lo, hi
+
+    def lower_bound(self, a, b):
+        """Lower bound of g on [a, b]."""
+        return self.bounds(a, b)[0]
+
+    def first_root(self, t_end, start_order=None, *, rtol=4.0 * _EPS):
+        """First t in (0, t_end] where g reaches 0 (g(t) <= 0), or None.
+
+        Parameters
+        ----------
+        t_end : float
+            End of the search interval (> 0).
+        start_order : None, 1, 2 or "force"
+            None: g(0) is expected > 0; if g(0) <= 0 the answer is 0.0.
+            k = 1 or 2: the caller asserts that g starts on the boundary
+            (g(0) = 0 up to rounding) and moves away with its k-th derivative
+            positive (a friction mode just decided at zero speed). The search then
+            skips the initial window on which the k-th derivative is provably
+            positive, so the same event is not found twice.
+            "force": degenerate start; skip a tiny window (1e-9 t_end).
+        rtol : float
+            Relative time resolution of the located root.
+
+        Returns
+        -------
+        float or None
+            The first root located to about ``rtol * t_end``, as the right end
+            of a bracket (so g(t) <= 0 there up to rounding), or None if g > 0 on
+            (0, t_end].
+
+        Notes
+        -----
+        Branch-and-bound, left to right: an interval is discarded when the lower
+        bound of g on it is positive, or when g' has a constant sign there and g
+        stays positive at its ends; an interval with g' < 0 and g(b) <= 0 holds
+        exactly one root, refined by safeguarded Newton. Since every interval to
+        the left of a root has been discarded, the root returned is the first one.
+        """
+        if not t_end > 0.0:
+            return None
+        a = 0.0
+        if start_order is None:
+            if self.value(0.0) <= 0.0:
+                return 0.0
+        else:
+            w_min = 1e-9 * t_end
+            if start_order == "force":
+                a = w_min
+            else:
+                dk = self.derivative()
+                if start_order == 2:
+                    dk = dk.derivative()
+                w = t_end
+                while w > w_min and dk.lower_bound(0.0, w) <= 0.0:
+                    w *= 0.5
+                a = max(w, w_min)
+                if a >= t_end:
+                    return None
+            if self.value(a) <= 0.0:
+                return a
+        # whole-interval exclusion first: the common, cheap case
+        if self.lower_bound(a, t_end) > 0.0:
+            return None
+        d1 = self.derivative()
+        min_width = 8.0 * _EPS * t_end
+        stack = [(a, t_end)]
+        while stack:
+            lo, hi = stack.pop()
+            if self.lower_bound(lo, hi) > 0.0:
+                continue
+            g_hi = self.value(hi)
+            dlo, dhi = d1.bounds(lo, hi)
+            if dlo > 0.0:            # increasing from g(lo) > 0: no root
+                continue
+            if dhi < 0.0:            # decreasing: one root iff g(hi) <= 0
+                if g_hi > 0.0:
+                    continue
+                return self._refine(d1, lo, hi, g_hi, rtol)
+            if hi - lo <= min_width:
+                if g_hi <= 0.0:
+                    return hi
+                continue             # grazing below resolution: no crossing
+            mid = 0.5 * (lo + hi)
+            stack.append((mid, hi))
+            stack.append((lo, mid))
+        return None
+
+    def _refine(self, d1, lo, hi, g_hi, rtol):
+        """Root of a decreasing g with g(lo) > 0 >= g(hi): Newton safeguarded by bisection."""
+        g_lo = self.value(lo)
+        t = hi - g_hi * (hi - lo) / (g_hi - g_lo) if g_hi != g_lo else 0.5 * (lo + hi)
+        for _ in range(200):
+            if not lo < t < hi:
+                t = 0.5 * (lo + hi)
+            gt = self.value(t)
+            if gt > 0.0:
+                lo = t
+            else:
+                hi = t
+            tol = rtol * hi
+            if hi - lo <= tol:
+                break
+            dt = d1.value(t)
+            tn = t - gt / dt if dt < 0.0 else 0.5 * (lo + hi)
+            if abs(tn - t) < 0.5 * tol:
+                # Newton has converged from one side: close the bracket with one probe
+                tn = t + tol if gt > 0.0 else t - tol
+            t = tn
+        return hi
