@@ -74,8 +74,28 @@ def _add_bench(subparsers):
     return bench.add_bench(subparsers)
 
 
+def _add_build(subparsers):
+    from . import commands
+    return commands.add_build(subparsers)
+
+
+def _add_cosim(subparsers):
+    from . import commands
+    return commands.add_cosim(subparsers)
+
+
+def _add_run(subparsers):
+    from . import commands
+    return commands.add_run(subparsers)
+
+
+def _add_sweep(subparsers):
+    from . import sweep_cli
+    return sweep_cli.add_parser(subparsers)
+
+
 #: Subcommand adders, in the order ``qlqg --help`` lists them.
-SUBCOMMANDS = [add_design, _add_bench]
+SUBCOMMANDS = [add_design, _add_build, _add_cosim, _add_run, _add_sweep, _add_bench]
 
 
 def build_parser():
@@ -107,4 +127,7 @@ def main(argv=None):
 
 
 if __name__ == "__main__":      # python -m cosim.cli
-    sys.exit(main())
+    # run the package module's main, so that subcommand modules raising
+    # cosim.cli.CommandError are caught (this file runs as __main__ here)
+    from cosim.cli import main as _main
+    sys.exit(_main())

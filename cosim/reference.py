@@ -36,7 +36,8 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-__all__ = ["compensator_from_design", "plant_from_design", "simulate_reference", "ReferenceResult"]
+__all__ = ["compensator_from_design", "plant_from_design", "simulate_reference", "ReferenceResult",
+           "gap_to_reference"]
 
 
 def _design_dict(design) -> dict:
@@ -194,3 +195,41 @@ def simulate_reference(design, controller: str = "qlqg", *, step_deg: float = 5.
             t = k * record_step if k < n_rec else float(stop_time)
             record(k, t, float(r(t)))
     return ReferenceResult(data=out, delta=float(dt), record_step=float(record_step), controller=controller)
+
+
+def gap_to_reference(design, controller: str, time, y, amplitude_rad: float, *,
+                     step_deg: float | None = None, delta: float = 1e-4) -> float:
+    """``max_t |y(t) - y_ref(t)| / |amplitude|`` of a co-simulation against the reference.
+
+    Parameters
+    ----------
+    design : path-like, dict or design.Design
+    controller : {"qlqg", "lqg"}
+    time, y : array_like
+        The co-simulation's time grid [s] and output [rad] (a step at t = 0).
+    amplitude_rad : float
+        The step amplitude [rad] (non-zero).
+    step_deg : float, optional
+        The step in degrees (default: from ``amplitude_rad``).
+    delta : float
+        The reference's internal step.
+
+    Returns
+    -------
+    float
+        The gap on the time points the two grids share (the reference records
+        every 1 ms; a coarser co-simulation grid must be a multiple of it).
+    """
+    t = np.asarray(time, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if amplitude_rad == 0 or not math.isfinite(amplitude_rad):
+        raise ValueError(f"amplitude_rad must be finite and non-zero, got {amplitude_rad!r}")
+    stop = float(t[-1])
+    rec = 1e-3
+    ref = simulate_reference(design, controller, step_deg=math.degrees(amplitude_rad) if step_deg is None
+                             else step_deg, stop_time=round(stop / rec) * rec, delta=delta, record_step=rec)
+    k = np.round(t / rec).astype(int)
+    on = (np.abs(t - k * rec) < 1e-9) & (k < len(ref["time"]))
+    if not np.any(on):
+        raise ValueError("the co-simulation grid shares no time points with the reference's 1 ms grid")
+    return float(np.max(np.abs(y[on] - ref["y"][k[on]]))) / abs(amplitude_rad)

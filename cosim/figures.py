@@ -1,0 +1,312 @@
+"""The paper's figures (section 4, Fig. 5-10, 12, 13) from this project's numbers.
+
+PNG files written with matplotlib's Agg backend (no display needed):
+
+========  ==========================================================================
+Fig. 5    singular value of the target filter loop ``G_f(s) = C (sI - A)^{-1} H`` (Eq. 7)
+Fig. 6    the recovered loop ``T(s) = P(s) K(s)`` (LQG/LTR, Eq. 23-25) beside ``G_f``
+Fig. 7    the LQG/LTR compensator with the statistically linearized plant at
+          R = 1e-1, 1e-4, 1e-7 (the plant's describing gain from the LQG/LTR loop's
+          own stationary statistics, Eq. (35))
+Fig. 8    normalized step responses y/r of the LQG/LTR loop (co-simulation)
+Fig. 9    quasi-linear gain ``N_c`` versus ``sigma_z2`` (procedure step 14)
+Fig. 10   the IRIDF function f of the compensator beside ``T_c sgn(x)`` (step 15)
+Fig. 12   the QLQG/LTR loop at every operating point (plant and compensator
+          statistically linearized, final constant G)
+Fig. 13   normalized step responses y/r of the QLQG/LTR loop (co-simulation)
+========  ==========================================================================
+
+The frequency-domain figures use :mod:`design.analysis` (python-control); the
+time responses are the co-simulation results of :mod:`cosim.experiments`.
+"""
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+__all__ = ["FIGURES", "make_figures", "lqg_operating_gains"]
+
+#: Figure number -> file name.
+FIGURES = {
+    5: "fig05_target_filter_loop.png",
+    6: "fig06_recovered_loop.png",
+    7: "fig07_lqg_ltr_nonlinear_plant.png",
+    8: "fig08_lqg_ltr_steps.png",
+    9: "fig09_describing_gain.png",
+    10: "fig10_iridf_nonlinearity.png",
+    12: "fig12_qlqg_ltr_loops.png",
+    13: "fig13_qlqg_ltr_steps.png",
+}
+
+#: The paper's large, medium and small command intensities of Fig. 7.
+FIG7_R = (1e-1, 1e-4, 1e-7)
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _as_design(d):
+    from design import Design, read_design
+
+    if isinstance(d, Design):
+        return d
+    return read_design(d)
+
+
+def lqg_operating_gains(design, R, tol: float = 1e-12, max_iter: int = 200) -> np.ndarray:
+    """Describing gains of the plant's elements in the LQG/LTR loop at command intensity R.
+
+    The LQG/LTR compensator is linear (its element replaced by ``linear_gain``,
+    section 4.1); the plant's Coulomb friction is statistically linearized with
+    the standard deviation of its input from the compensated plant's Lyapunov
+    equation, Eq. (35), with the LQG/LTR gain G. The fixed point
+    ``N_x = N(sigma_x(N_x))`` is found by bisection on ``log N_x`` (one
+    element) or by damped iteration in ``log`` (several).
+
+    Parameters
+    ----------
+    design : design.Design
+    R : float
+        Command intensity (> 0).
+
+    Returns
+    -------
+    ndarray, (k,)
+    """
+    from design import stationary_statistics
+
+    if not (isinstance(R, (int, float)) and math.isfinite(R) and R > 0):
+        raise ValueError(f"R must be a positive number, got {R!r}")
+    plant, lqg, H = design.plant, design.lqg_ltr, design.H
+    k = plant.n_elements
+
+    def F(logg):
+        g = np.exp(logg)
+        st = stationary_statistics(plant, g, lqg.linear_gain, lqg.G, H, R)
+        return np.log(plant.describing_gains(st.sigma_plant_inputs)) - logg
+
+    if k == 1:
+        from scipy.optimize import brentq
+
+        f = lambda s: float(F(np.array([s]))[0])  # noqa: E731
+        lo, hi = math.log(1e-6), math.log(1e6)  # N_c -> 0 makes the loop marginally stable
+        if f(lo) * f(hi) > 0:
+            raise ValueError(f"no describing-gain fixed point of the LQG/LTR loop at R={R!r}")
+        return np.exp([brentq(f, lo, hi, xtol=tol)])
+    logg = np.zeros(k)
+    for _ in range(max_iter):
+        step = F(logg)
+        logg = logg + 0.5 * step
+        if np.max(np.abs(step)) < tol:
+            return np.exp(logg)
+    raise ValueError(f"the LQG/LTR describing-gain iteration did not converge at R={R!r}")
+
+
+def _sv_axes(ax, title):
+    ax.set_xscale("log")
+    ax.axhline(0.0, color="0.6", lw=0.8)
+    ax.set_xlabel("frequency $\\omega$ [rad/s]")
+    ax.set_ylabel("singular value [dB]")
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+
+
+def _linear_N(design):
+    return design.plant.N(design.lqg_ltr.linear_gain)
+
+
+def fig05(design, path, omega):
+    from design import analysis as an
+
+    plt = _plt()
+    A = _linear_N(design)
+    Gf = an.target_loop(A, design.plant.C, design.H)
+    wc = an.crossover_frequency(Gf)
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    ax.plot(omega, an.singular_values_db(Gf, omega)[0], label="$G_f(s)=C(sI-A)^{-1}H$")
+    ax.axvline(wc, color="C3", ls="--", lw=0.8, label=f"crossover {wc:.2f} rad/s")
+    _sv_axes(ax, f"Fig. 5: target filter loop ($\\mu$ = {design.tfl.mu:g})")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def fig06(design, path, omega):
+    from design import analysis as an
+
+    plt = _plt()
+    A = _linear_N(design)
+    p = design.plant
+    Gf = an.target_loop(A, p.C, design.H)
+    T = an.loop(A, p.B, p.C, design.lqg_ltr.G, design.H)
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    ax.plot(omega, an.singular_values_db(Gf, omega)[0], "--", label="target $G_f(s)$")
+    ax.plot(omega, an.singular_values_db(T, omega)[0],
+            label=f"recovered $P(s)K(s)$, $\\rho$ = {design.lqg_ltr.rho:g}")
+    _sv_axes(ax, "Fig. 6: recovered open-loop TF (LQG/LTR)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def fig07(design, path, omega, R_values=FIG7_R):
+    from design import analysis as an
+
+    plt = _plt()
+    p = design.plant
+    A = _linear_N(design)
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for R in R_values:
+        g = lqg_operating_gains(design, R)
+        T = an.loop(p.N(g), p.B, p.C, design.lqg_ltr.G, design.H, N_comp=A)
+        ax.plot(omega, an.singular_values_db(T, omega)[0],
+                label=f"R = {R:.0e} ($N_c$ = {float(g[0]):.3g} N.m.s/rad)")
+    _sv_axes(ax, "Fig. 7: LQG/LTR compensator, statistically linearized plant")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _steps(experiments, controller, title, path):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    found = False
+    for e in experiments:
+        if e.controller != controller:
+            continue
+        found = True
+        ax.plot(e.time, e.y / e.r[-1], label=f"r = {e.amplitude_deg:g} deg")
+    if not found:
+        plt.close(fig)
+        raise ValueError(f"no experiment of controller {controller!r} to plot")
+    ax.axhline(1.0, color="0.6", lw=0.8)
+    ax.axhspan(0.98, 1.02, color="0.85", alpha=0.5, label="2 % band")
+    ax.set_xlabel("time t [s]")
+    ax.set_ylabel("normalized output $y/r$ [-]")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def fig09(design, path):
+    plt = _plt()
+    from design import ridf
+
+    rel = design.relation[0]
+    s, N = np.asarray(rel["sigma_z2"]), np.asarray(rel["N_c"])
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    ax.loglog(s, N, "o-", label="designed $N_c(\\sigma_{z2})$ (operating points)")
+    el = design.plant.elements[0]
+    if el.kind == "coulomb":
+        ss = np.logspace(np.log10(s.min()) - 0.5, np.log10(s.max()) + 0.5, 200)
+        ax.loglog(ss, ridf.coulomb(ss, el.params["T_c"]), ":",
+                  label="RIDF of $T_c$ sgn, $\\sqrt{2/\\pi}\\,T_c/\\sigma$")
+    if design.nonlinearity:
+        from design import iridf
+
+        x, f = design.nonlinearity[0]
+        ss = np.logspace(np.log10(s.min()) - 0.5, np.log10(s.max()) + 0.5, 200)
+        ax.loglog(ss, iridf.table_ridf(x, f, ss), "--", label="RIDF of the synthesized f (check)")
+    ax.set_xlabel("$\\sigma_{z2}$ [rad/s]")
+    ax.set_ylabel("$N_c$ [N.m/(rad/s)]")
+    ax.set_title("Fig. 9: quasi-linear gain $N_c$ versus $\\sigma_{z2}$")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def fig10(design, path):
+    plt = _plt()
+    if not design.nonlinearity:
+        raise ValueError("the design has no synthesized nonlinearity (IRIDF table) to plot")
+    from design import iridf
+
+    x, f = (np.asarray(a, dtype=float) for a in design.nonlinearity[0])
+    el = design.plant.elements[0]
+    T_c = el.params.get("T_c") if el.kind == "coulomb" else None
+    rel = design.relation[0]
+    xmax = 3.0 * float(np.max(rel["sigma_z2"]))
+    fig, axes = plt.subplots(1, 2, figsize=(9.6, 4.0))
+    for ax, span, title in ((axes[0], xmax, "operating range"),
+                            (axes[1], max(4.0 * x[1], 1e-9) if x.size > 2 else xmax / 100, "near zero")):
+        v = np.linspace(-span, span, 2001)
+        ax.plot(v, iridf.table_eval(x, f, v), label="synthesized f(x) (IRIDF)")
+        if T_c is not None:
+            ax.plot(v, T_c * np.sign(v), ":", label="$T_c$ sgn(x)")
+        ax.set_xlabel("x = $z_2$ [rad/s]")
+        ax.set_ylabel("f(x) [N.m]")
+        ax.set_title(title)
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="lower right")
+    fig.suptitle("Fig. 10: desired nonlinear function for the Coulomb friction")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def fig12(design, path, omega):
+    from design import analysis as an
+
+    plt = _plt()
+    p = design.plant
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for op in design.operating_points:
+        T = an.loop(p.N(op.gains_plant), p.B, p.C, design.G, design.H, N_comp=p.N(op.gains_compensator))
+        ax.plot(omega, an.singular_values_db(T, omega)[0], lw=1.0, label=f"R = {float(np.ravel(op.R)[0]):.0e}")
+    _sv_axes(ax, "Fig. 12: QLQG/LTR loop at the operating points")
+    ax.legend(fontsize=8, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def make_figures(design, experiments: Sequence, out_dir: str | os.PathLike,
+                 omega: np.ndarray | None = None) -> dict[int, Path]:
+    """Write Fig. 5, 6, 7, 8, 9, 10, 12 and 13 as PNG files into ``out_dir``.
+
+    Parameters
+    ----------
+    design : design.Design or path-like
+        The design (or its ``design.json``).
+    experiments : sequence of cosim.experiments.Experiment
+        The step experiments (both controllers) for Fig. 8 and 13.
+    out_dir : path-like
+        Target directory (created).
+    omega : ndarray, optional
+        Frequency grid [rad/s]; default 1e-2 ... 1e4.
+
+    Returns
+    -------
+    dict
+        Figure number -> path.
+    """
+    d = _as_design(design)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    w = np.logspace(-2, 4, 600) if omega is None else np.asarray(omega, dtype=float)
+    paths = {k: out / v for k, v in FIGURES.items()}
+    fig05(d, paths[5], w)
+    fig06(d, paths[6], w)
+    fig07(d, paths[7], w)
+    _steps(experiments, "lqg", "Fig. 8: step responses, LQG/LTR (co-simulation)", paths[8])
+    fig09(d, paths[9])
+    fig10(d, paths[10])
+    fig12(d, paths[12], w)
+    _steps(experiments, "qlqg", "Fig. 13: step responses, QLQG/LTR (co-simulation)", paths[13])
+    return paths

@@ -1,0 +1,207 @@
+"""The ``build`` stage (all shippable artefacts) and the whole ``run`` (design to report).
+
+``build_all`` turns a ``design.json`` into
+
+* ``Plant.fmu``: the friction plant (paper Fig. 3);
+* ``Controller.fmu``: the QLQG/LTR compensator (Eq. 37-38, Fig. 11);
+* ``ControllerLQG.fmu``: the LQG/LTR compensator (section 4.1);
+* ``ServoLoop.ssp`` / ``ServoLoopLQG.ssp``: the coupled loops as SSP 1.0.
+
+Everything is first built in a private staging directory next to the
+targets; each artefact is then moved into place with :func:`os.replace`
+(atomic on one file system), so a failed build leaves no half-written file
+and the previous artefacts untouched.
+
+``run`` is the README's main command: design, build, the paper's six step
+experiments, figures and the report, printing one progress line per stage.
+"""
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+__all__ = ["ARTEFACTS", "BuildError", "build_all", "run", "RunSummary"]
+
+#: File names written by :func:`build_all`, in build order.
+ARTEFACTS = ("Plant.fmu", "Controller.fmu", "ControllerLQG.fmu", "ServoLoop.ssp", "ServoLoopLQG.ssp")
+
+
+class BuildError(RuntimeError):
+    """The build stage failed (names the artefact and the cause); nothing was replaced."""
+
+
+def _say(progress, text):
+    if progress is not None:
+        progress(text)
+
+
+def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
+              out_dir: str | os.PathLike = Path("build"),
+              progress: Callable[[str], None] | None = None) -> dict[str, Path]:
+    """Build the FMUs and the SSP systems of a design (``qlqg build``).
+
+    Parameters
+    ----------
+    design_path : path-like
+        The ``design.json`` (schema ``qlqg-design/1``).
+    out_dir : path-like
+        Target directory (created if missing).
+    progress : callable, optional
+        Receives one line per built artefact.
+
+    Returns
+    -------
+    dict
+        Artefact file name -> final path (see :data:`ARTEFACTS`).
+
+    Raises
+    ------
+    BuildError
+        If the design cannot be read or an artefact cannot be built; the
+        message names the artefact. No target file is changed then.
+    """
+    from .build import build_controllers, build_plant
+    from .ssp import SSPError, write_servo_ssp
+
+    design_path = Path(design_path)
+    out_dir = Path(out_dir)
+    if not design_path.is_file():
+        raise BuildError(f"design file {str(design_path)!r} does not exist (run `qlqg design` first)")
+    try:
+        import design as _design
+        _design.read_design(design_path)        # a clear error for a bad design.json
+    except Exception as exc:
+        raise BuildError(f"cannot read design {str(design_path)!r}: {exc}") from exc
+    out_dir.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=".qlqg-build-", dir=out_dir))
+    try:
+        t0 = time.perf_counter()
+        try:
+            build_plant(staging)
+        except Exception as exc:
+            raise BuildError(f"building Plant.fmu failed: {exc}") from exc
+        _say(progress, f"  built Plant.fmu ({time.perf_counter() - t0:.1f} s)")
+        t0 = time.perf_counter()
+        try:
+            build_controllers(design_path, staging)
+        except Exception as exc:
+            raise BuildError(f"building Controller.fmu / ControllerLQG.fmu failed: {exc}") from exc
+        _say(progress, f"  built Controller.fmu, ControllerLQG.fmu ({time.perf_counter() - t0:.1f} s)")
+        for name in ARTEFACTS[:3]:
+            if not (staging / name).is_file():
+                raise BuildError(f"the build did not produce {name}")
+        for ssp, ctrl in (("ServoLoop.ssp", "Controller.fmu"), ("ServoLoopLQG.ssp", "ControllerLQG.fmu")):
+            try:
+                write_servo_ssp(staging / ssp, staging / ctrl, staging / "Plant.fmu")
+            except SSPError as exc:
+                raise BuildError(f"writing {ssp} failed: {exc}") from exc
+        _say(progress, "  wrote ServoLoop.ssp, ServoLoopLQG.ssp (SSD valid against the SSP 1.0 schema)")
+        out = {}
+        for name in ARTEFACTS:
+            os.replace(staging / name, out_dir / name)
+            out[name] = out_dir / name
+        return out
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+@dataclass
+class RunSummary:
+    """What :func:`run` produced, with the wall time of each stage [s]."""
+
+    out_dir: Path
+    design_path: Path
+    artefacts: dict[str, Path]
+    experiments: list
+    figures: dict[int, Path]
+    report: Path
+    reference: dict[str, float] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+def run(out_dir: str | os.PathLike = Path("build"), *,
+        progress: Callable[[str], None] | None = print,
+        step_size: float = 1e-3, stop_time: float = 2.0, algorithm: str = "jacobi") -> RunSummary:
+    """Design, build, the six experiments, figures and report (``qlqg run``).
+
+    Parameters
+    ----------
+    out_dir : path-like
+        Everything goes here: ``design.json``, the FMUs and SSPs,
+        ``experiments/*.csv``, ``figures/*.png``, ``report.md``.
+    progress : callable or None
+        Receives the progress lines (default: ``print``).
+    step_size, stop_time, algorithm
+        Co-simulation settings of the experiments (paper: 2 s).
+
+    Returns
+    -------
+    RunSummary
+    """
+    import design as _design
+
+    from .experiments import run_experiments
+    from .figures import make_figures
+    from .report import write_report
+
+    out_dir = Path(out_dir)
+    timings: dict[str, float] = {}
+    t_all = time.perf_counter()
+
+    _say(progress, "[1/6] design: QLQG/LTR (TFL, LTR, 7 operating points, IRIDF, specs)")
+    t0 = time.perf_counter()
+    d = _design.design()
+    design_path = _design.write_design(d, out_dir / "design.json")
+    timings["design"] = time.perf_counter() - t0
+    _say(progress, f"      wrote {design_path} ({timings['design']:.1f} s)")
+
+    _say(progress, "[2/6] build: Plant.fmu, Controller.fmu, ControllerLQG.fmu, ServoLoop*.ssp")
+    t0 = time.perf_counter()
+    artefacts = build_all(design_path, out_dir, progress=progress)
+    timings["build"] = time.perf_counter() - t0
+    _say(progress, f"      built {len(artefacts)} artefacts in {out_dir} ({timings['build']:.1f} s)")
+
+    _say(progress, f"[3/6] co-simulate: steps of 0.5, 5, 50 deg x (LQG/LTR, QLQG/LTR), {stop_time:g} s, "
+                   f"h = {step_size:g} s, {algorithm}")
+    t0 = time.perf_counter()
+    experiments = run_experiments(out_dir, stop_time=stop_time, step_size=step_size, algorithm=algorithm,
+                                  out_dir=out_dir / "experiments",
+                                  progress=(lambda s: _say(progress, "      " + s)))
+    timings["cosim"] = time.perf_counter() - t0
+
+    _say(progress, "[4/6] check: each co-simulation against the monolithic reference (cosim.reference)")
+    t0 = time.perf_counter()
+    from .reference import gap_to_reference
+    reference = {}
+    for e in experiments:
+        gap = gap_to_reference(d, e.controller, e.time, e.y, float(e.r[-1]), step_deg=e.amplitude_deg)
+        reference[f"{e.label} {e.amplitude_deg:g} deg"] = gap
+    timings["reference"] = time.perf_counter() - t0
+    _say(progress, f"      max gap {100 * max(reference.values()):.3g} % of the step "
+                   f"({timings['reference']:.1f} s)")
+
+    _say(progress, "[5/6] figures: Fig. 5, 6, 7, 8, 9, 10, 12, 13")
+    t0 = time.perf_counter()
+    figures = make_figures(d, experiments, out_dir / "figures")
+    timings["figures"] = time.perf_counter() - t0
+    _say(progress, f"      wrote {len(figures)} PNG files to {out_dir / 'figures'} ({timings['figures']:.1f} s)")
+
+    _say(progress, "[6/6] report")
+    t0 = time.perf_counter()
+    timings["total_before_report"] = time.perf_counter() - t_all
+    report = write_report(d, experiments, out_dir / "report.md", figures=figures, timings=timings,
+                          settings={"step_size": step_size, "stop_time": stop_time, "algorithm": algorithm},
+                          reference=reference)
+    timings["report"] = time.perf_counter() - t0
+    timings["total"] = time.perf_counter() - t_all
+    _say(progress, f"      wrote {report}")
+    _say(progress, f"done in {timings['total']:.1f} s")
+    return RunSummary(out_dir=out_dir, design_path=Path(design_path), artefacts=artefacts,
+                      experiments=experiments, figures=figures, report=report, reference=reference,
+                      timings=timings)

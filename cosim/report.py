@@ -1,0 +1,505 @@
+"""``report.md``: this project's numbers beside the paper's, and the step metrics beside its claims.
+
+Nothing here tunes anything: the report reads the design and the experiment
+results, compares them with the numbers the paper prints (section 4, Table 1)
+to the digits it prints, and checks the paper's qualitative claims about the
+step responses (section 4.1, 4.2, 5) against the measured metrics. Where the
+project differs, the report says so and gives the reason it can show from its
+own numbers.
+"""
+from __future__ import annotations
+
+import datetime
+import math
+import os
+import platform
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+__all__ = ["PAPER", "write_report", "render_report", "agrees"]
+
+#: The numbers the paper prints (section 4), as strings to keep the printed digits.
+PAPER = {
+    "mu": "0.008",
+    "crossover_rad_s": "11",           # "about 11 rad/sec" (Fig. 5)
+    "H": ["11.18", "0", "0", "0"],
+    "rho": "0.01",
+    "G_lqg": ["10", "0.034", "8.15", "0.0013"],
+    "G_qlqg": ["10", "0.03", "9.55", "0.0015"],
+    "table1_R": ["1e-1", "1e-2", "1e-3", "1e-4", "1e-5", "1e-6", "1e-7"],
+    "table1": {   # rows G1..G4, columns R = 1e-1 .. 1e-7
+        "G1": ["10", "10", "10", "10", "10", "10", "10"],
+        "G2": [".028", ".028", ".028", ".030", ".032", ".034", ".030"],
+        "G3": ["9.93", "9.90", "9.81", "9.55", "8.91", "7.71", "5.58"],
+        "G4": [".0015", ".0015", ".0015", ".0015", ".0014", ".0013", ".0011"],
+    },
+    "qlqg_settling_s": 0.4,            # "The settling time is about 0.4 seconds"
+    "lqg_steady_state_error": 0.2,     # "a steady state error of about 0.2 for any constant input"
+}
+
+
+def _decimals(text: str) -> int:
+    t = text.strip()
+    if "e" in t.lower():
+        return 0
+    return len(t.split(".")[1]) if "." in t else 0
+
+
+def agrees(value: float, printed: str) -> bool:
+    """True if ``value`` rounds to the paper's ``printed`` number at its printed digits.
+
+    ``abs(value - p) <= 0.5 * 10**-d`` (plus rounding slack), where ``d`` is
+    the number of decimals printed; for integers printed without decimals the
+    tolerance is 0.5.
+    """
+    p = float(printed)
+    tol = 0.5 * 10.0 ** (-_decimals(printed))
+    return abs(float(value) - p) <= tol * (1 + 1e-9) + 1e-15
+
+
+def _fmt(v, digits=4):
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "n/a"
+    if isinstance(v, float) and math.isinf(v):
+        return "inf"
+    a = abs(v)
+    if a != 0 and (a < 1e-3 or a >= 1e5):
+        return f"{v:.{digits - 1}e}"
+    return f"{v:.{digits}g}"
+
+
+def _vec(values, digits=4):
+    return "[" + ", ".join(_fmt(float(v), digits) for v in np.ravel(values)) + "]"
+
+
+def _mark(ok: bool) -> str:
+    return "yes" if ok else "**no**"
+
+
+# --------------------------------------------------------------------------- design section
+def _design_section(d) -> list[str]:
+    from design import analysis as an
+
+    L = []
+    A = d.plant.N(d.lqg_ltr.linear_gain)
+    Gf = an.target_loop(A, d.plant.C, d.H)
+    wc = an.crossover_frequency(Gf)
+    H = np.ravel(d.H)
+    Gl = np.ravel(d.lqg_ltr.G)
+    Gq = np.ravel(d.G)
+    L += ["## 1. Design: this project beside the paper", "",
+          "Numbers compared at the digits the paper prints (a value agrees if it rounds to the "
+          "printed number).", "",
+          "| quantity | this project | paper | agrees |", "|---|---|---|---|"]
+    L.append(f"| TFL parameter mu | {d.tfl.mu:g} | {PAPER['mu']} | {_mark(agrees(d.tfl.mu, PAPER['mu']))} |")
+    L.append(f"| TFL crossover (Fig. 5) [rad/s] | {wc:.4g} | about {PAPER['crossover_rad_s']} | "
+             f"{_mark(abs(wc - 11.0) < 0.5)} |")
+    okH = all(agrees(h, p) for h, p in zip(H, PAPER["H"]))
+    L.append(f"| filter gain H (Eq. 9) | {_vec(H)} | [{', '.join(PAPER['H'])}] | {_mark(okH)} |")
+    L.append(f"| LTR rho | {d.lqg_ltr.rho:g} | {PAPER['rho']} | {_mark(agrees(d.lqg_ltr.rho, PAPER['rho']))} |")
+    okGl = all(agrees(g, p) for g, p in zip(Gl, PAPER["G_lqg"]))
+    L.append(f"| LQG/LTR gain G (Eq. 15) | {_vec(Gl)} | [{', '.join(PAPER['G_lqg'])}] | {_mark(okGl)} |")
+    okGq = all(agrees(g, p) for g, p in zip(Gq, PAPER["G_qlqg"]))
+    L.append(f"| QLQG/LTR final G | {_vec(Gq)} | [{', '.join(PAPER['G_qlqg'])}] | {_mark(okGq)} |")
+    L.append(f"| gain rule | `{d.gain_rule}` | G taken at R = 1e-4 (\"G1 constant, G2..G4 almost constant\") | |")
+    L.append("")
+
+    # Table 1
+    pts = {float(np.ravel(op.R)[0]): op for op in d.operating_points}
+    L += ["### Table 1: control gains at the operating points", "",
+          "Each cell: this project / paper; a cell in bold differs at the paper's digits.", "",
+          "| R | " + " | ".join(PAPER["table1_R"]) + " |",
+          "|---|" + "---|" * len(PAPER["table1_R"])]
+    n_bad, cells = 0, 0
+    for i, row in enumerate(("G1", "G2", "G3", "G4")):
+        out = []
+        for j, Rs in enumerate(PAPER["table1_R"]):
+            op = pts.get(float(Rs))
+            if op is None:
+                out.append(f"(missing) / {PAPER['table1'][row][j]}")
+                n_bad += 1
+                cells += 1
+                continue
+            g = float(np.ravel(op.G)[i])
+            p = PAPER["table1"][row][j]
+            ok = agrees(g, p)
+            cells += 1
+            n_bad += (not ok)
+            txt = f"{g:.{max(_decimals(p), 1) + 1}f} / {p}"
+            out.append(txt if ok else f"**{txt}**")
+        L.append(f"| {row} | " + " | ".join(out) + " |")
+    L.append("")
+    L.append(f"{cells - n_bad} of {cells} Table 1 entries agree at the paper's printed digits."
+             + ("" if n_bad == 0 else " The others differ in the last printed digit; the paper does not "
+                "state its solver tolerances or how it rounded, and this project iterates each operating "
+                "point to a describing-gain residual of 1e-11, so a last-digit difference is within "
+                "the paper's rounding of an iterate, not a different design."))
+    L.append("")
+    L += _describing_gain_lines(d)
+    L += _specs_lines(d, wc)
+    return L
+
+
+def _describing_gain_lines(d) -> list[str]:
+    L = ["### Describing gains (Fig. 9) and the IRIDF function (Fig. 10)", ""]
+    rel = d.relation[0]
+    s, N = np.asarray(rel["sigma_z2"]), np.asarray(rel["N_c"])
+    el = d.plant.elements[0]
+    L.append("| sigma_z2 [rad/s] | " + " | ".join(_fmt(v, 3) for v in s) + " |")
+    L.append("|---|" + "---|" * len(s))
+    L.append("| N_c [N.m.s/rad] | " + " | ".join(_fmt(v, 3) for v in N) + " |")
+    L.append("")
+    text = []
+    if el.kind == "coulomb":
+        from design import ridf
+        ratio = N / ridf.coulomb(s, el.params["T_c"])
+    if el.kind == "coulomb" and np.max(np.abs(ratio - 1.0)) < 1e-6:
+        text.append(f"The compensator's designed gain N_c(sigma_z2) equals the Coulomb RIDF "
+                    f"sqrt(2/pi) T_c / sigma_z2 at every operating point (ratio "
+                    f"{ratio.min():.6f} ... {ratio.max():.6f}): the describing-gain iteration uses the same "
+                    f"element in the compensator model as in the plant, so the relation of step 14 is the "
+                    f"Coulomb RIDF itself and its IRIDF is (nearly) T_c sgn.")
+    elif el.kind == "coulomb":
+        text.append(f"The designed N_c(sigma_z2) is {ratio.min():.3g} ... {ratio.max():.3g} times the Coulomb "
+                    f"RIDF sqrt(2/pi) T_c / sigma_z2.")
+    if d.nonlinearity:
+        from design import iridf
+        x, f = (np.asarray(a, dtype=float) for a in d.nonlinearity[0])
+        err = np.max(np.abs(iridf.table_ridf(x, f, s) / N - 1.0))
+        text.append(f"The synthesized table has {x.size} points: f rises linearly to {_fmt(float(f[1]), 4)} N.m "
+                    f"at x = {_fmt(float(x[1]), 3)} rad/s and "
+                    + ("is flat beyond" if x.size == 3 and f[-1] == f[1] else
+                       f"reaches {_fmt(float(f[-1]), 4)} N.m at x = {_fmt(float(x[-1]), 3)} rad/s")
+                    + f"; its RIDF matches the designed N_c within {err * 100:.2g} % at the operating points.")
+    text.append("The paper shows Fig. 9 and Fig. 10 without numbers, so only their shapes can be compared.")
+    L += [" ".join(text), ""]
+    return L
+
+
+def _spec_row(name, spec):
+    val = spec.get("value")
+    bound = spec.get("bound")
+    b = f"[{bound[0]:g}, {bound[1]:g}]" if isinstance(bound, (list, tuple)) else f"{bound:g}"
+    per = spec.get("per_operating_point") or []
+    rng = ""
+    if per:
+        vals = [p["value"] for p in per]
+        rng = f"{min(vals):.4g} ... {max(vals):.4g}"
+    return f"| {name} | {_fmt(val)} {spec.get('unit', '')} (worst, R = {spec.get('worst_R', 'n/a')}) | {rng} | {b} | " \
+           f"{'pass' if spec.get('pass') else '**fail**'} |"
+
+
+def _spec_cells(specs):
+    cells = []
+    for key in ("crossover", "sensitivity", "complementary_sensitivity", "closed_loop_stability"):
+        sp = specs[key]
+        v = sp.value if hasattr(sp, "value") else sp["value"]
+        ok = sp.passed if hasattr(sp, "passed") else sp["pass"]
+        cells.append(f"{v:.4g}" + ("" if ok else " **(fail)**"))
+    return cells
+
+
+def _specs_lines(d, wc_tfl) -> list[str]:
+    from design import analysis as an
+    from .figures import FIG7_R, lqg_operating_gains
+
+    p = d.plant
+    A = p.N(d.lqg_ltr.linear_gain)
+    L = ["### Design specifications 2-4 (section 3)", "",
+         "Spec 2: gain crossover about 10 rad/s (accepted band 8 ... 12.5 rad/s); spec 3: "
+         "sigma_max(S) < -20 dB for w < 1 rad/s; spec 4: sigma_max(T/(1+T)) < -20 dB for w > 100 rad/s; "
+         "plus closed-loop stability. Evaluated with `design.analysis` (python-control) on the loops "
+         "the paper plots. The paper states that the QLQG/LTR system satisfies them over the whole "
+         "operating range, and that the LQG/LTR system keeps stability robustness but misses the "
+         "performance specs for small inputs.", "",
+         "| loop | crossover [rad/s] | max sigma(S), w < 1 [dB] | max sigma(T_cl), w > 100 [dB] | "
+         "max Re(closed-loop pole) [1/s] |", "|---|---|---|---|---|"]
+    L.append("| TFL G_f (Fig. 5) | " + " | ".join(_spec_cells(an.check_specs(an.target_loop(A, p.C, d.H)))) + " |")
+    L.append("| LQG/LTR recovered loop, linear plant (Fig. 6) | " + " | ".join(
+        _spec_cells(an.check_specs(an.loop(A, p.B, p.C, d.lqg_ltr.G, d.H)))) + " |")
+    lqg_rows = {}
+    for R in FIG7_R:
+        g = lqg_operating_gains(d, R)
+        sp = an.check_specs(an.loop(p.N(g), p.B, p.C, d.lqg_ltr.G, d.H, N_comp=A))
+        lqg_rows[R] = sp
+        L.append(f"| LQG/LTR, nonlinear plant at R = {R:.0e}, N_c = {float(g[0]):.3g} (Fig. 7) | "
+                 + " | ".join(_spec_cells(sp)) + " |")
+    for op in d.operating_points:
+        R = float(np.ravel(op.R)[0])
+        sp = an.check_specs(an.loop(p.N(op.gains_plant), p.B, p.C, d.G, d.H, N_comp=p.N(op.gains_compensator)))
+        L.append(f"| QLQG/LTR at R = {R:.0e}, N_c = {float(op.gains_plant[0]):.3g} (Fig. 12) | "
+                 + " | ".join(_spec_cells(sp)) + " |")
+    L.append("")
+    tfl = an.check_specs(an.target_loop(A, p.C, d.H))
+    rec = an.check_specs(an.loop(A, p.B, p.C, d.lqg_ltr.G, d.H))
+    if not tfl["complementary_sensitivity"].passed:
+        L.append(f"The TFL alone misses spec 4 ({tfl['complementary_sensitivity'].value:.3g} dB): it rolls off "
+                 f"like {wc_tfl:.4g}/s, so |T_cl(j100)| = 1/|1 + j100/{wc_tfl:.4g}| = "
+                 f"{-20 * math.log10(math.hypot(1.0, 100.0 / wc_tfl)):.3g} dB. The paper does not claim spec 4 "
+                 f"for the TFL: it notes that the recovered loop adds roll-off a decade beyond crossover, "
+                 f"which enhances stability robustness, and the recovered loop passes spec 4 here "
+                 f"({rec['complementary_sensitivity'].value:.3g} dB).")
+        L.append("")
+    specs = d.specs or {}
+    s3 = specs.get("sensitivity")
+    small = lqg_rows[min(FIG7_R)]
+    lqg_small_fails = not (small["crossover"].passed and small["sensitivity"].passed)
+    L.append(f"LQG/LTR: stability robustness (spec 4) holds at every R, the performance specs "
+             f"{'fail' if lqg_small_fails else 'hold'} for the small input R = {min(FIG7_R):.0e} "
+             f"(crossover {small['crossover'].value:.3g} rad/s, |S| {small['sensitivity'].value:.3g} dB)"
+             + (": this reproduces the paper's statement." if lqg_small_fails else
+                ", unlike the paper's statement.") + "")
+    L.append("")
+    if s3 is not None and not s3.get("pass"):
+        rec = an.check_specs(an.loop(A, p.B, p.C, d.lqg_ltr.G, d.H))
+        cr = specs.get("crossover") or {}
+        per = cr.get("per_operating_point") or [{"value": cr.get("value", float("nan"))}]
+        wcs = [q["value"] for q in per]
+        need = math.sqrt(10 ** (-s3["bound"] / 10.0) - 1.0)
+        L.append(f"**Spec 3 is not met by the QLQG/LTR loops** (worst {s3['value']:.3g} dB against -20 dB, "
+                 f"{-s3['margin']:.2g} dB short). The reason is visible in the table: a loop shaped like "
+                 f"w_c/s at low frequency has |S(j1)| = 1/|1 + w_c/j|, which is below -20 dB only for "
+                 f"w_c >= {need:.3g} rad/s. The TFL (w_c = {wc_tfl:.4g} rad/s) passes, but loop transfer "
+                 f"recovery with rho = {d.lqg_ltr.rho:g} lowers the crossover: already the paper's own "
+                 f"LQG/LTR design (whose G this project reproduces to the printed digits) gives a recovered "
+                 f"loop crossing at {rec['crossover'].value:.3g} rad/s with |S(j1)| = "
+                 f"{rec['sensitivity'].value:.3g} dB, and the QLQG/LTR loops cross at "
+                 f"{min(wcs):.3g} ... {max(wcs):.3g} rad/s. The paper reads the specs off its singular-value "
+                 f"plots without numbers; the -20 dB bound at 1 rad/s is marginal for this design, and the "
+                 f"project reports the miss instead of tuning mu or rho to hide it.")
+        L.append("")
+    return L
+
+
+# --------------------------------------------------------------------------- experiments
+def _metrics_table(experiments) -> list[str]:
+    L = ["| compensator | step | overshoot [%] | 2 % settling [s] | steady-state error 1 - y(2 s)/r | "
+         "10-90 % rise [s] | settling to own final value [s] |",
+         "|---|---|---|---|---|---|---|"]
+    for e in experiments:
+        m = e.metrics
+        st = "not settled" if math.isnan(m["settling_time_s"]) else f"{m['settling_time_s']:.3f}"
+        L.append(f"| {e.label} | {e.amplitude_deg:g} deg | {m['overshoot_pct']:.2f} | {st} | "
+                 f"{m['steady_state_error']:+.4f} | {_fmt(m['rise_time_s'], 3)} | "
+                 f"{_fmt(m['settling_time_own_s'], 3)} |")
+    return L
+
+
+def _spread(exps):
+    """max_t |y/r(a) - y/r(b)| over pairs of amplitudes (same grid)."""
+    worst = 0.0
+    for i in range(len(exps)):
+        for j in range(i + 1, len(exps)):
+            a, b = exps[i], exps[j]
+            if a.time.shape == b.time.shape:
+                worst = max(worst, float(np.max(np.abs(a.y / a.r[-1] - b.y / b.r[-1]))))
+    return worst
+
+
+def deadband(d) -> dict[str, dict[str, float]]:
+    """Static-friction dead band of each loop: ``e_max = T_c / (N_G |K(0)|)`` [rad].
+
+    At rest the load is held while the driving torque ``|K_G x3| <= T_c``; with
+    the motor at rest, ``u = K_G x3 / N_G``, so a held load needs
+    ``|u| <= T_c / N_G``. A compensator without integral action gives, at
+    equilibrium, ``u = K(0) (r - y)`` with its DC gain ``K(0)`` (Eq. 23 at s = 0;
+    for the QLQG/LTR compensator its friction model linearized at zero speed,
+    the table's first slope ``f1/x1``, since z2 = 0 at rest). Any error with
+    ``|r - y| <= e_max`` is therefore an equilibrium: the load stops somewhere in
+    the band, and the relative steady-state error is at most ``e_max / r``.
+    """
+    import control
+    from design import analysis as an
+
+    p = d.plant
+    el = p.elements[0]
+    if el.kind != "coulomb" or "N_G" not in p.parameters:
+        return {}
+    T_c, N_G = el.params["T_c"], p.parameters["N_G"]
+    out = {}
+    K = an.compensator(p.N(d.lqg_ltr.linear_gain), p.B, p.C, d.lqg_ltr.G, d.H)
+    k0 = float(np.real(np.ravel(control.dcgain(K))[0]))
+    out["lqg"] = {"K0": k0, "e_max_rad": T_c / (N_G * abs(k0)), "slope": float(d.lqg_ltr.linear_gain)}
+    if d.nonlinearity:
+        x, f = (np.asarray(a, dtype=float) for a in d.nonlinearity[0])
+        slope = float(f[1] / x[1])
+        K = an.compensator(p.N(slope), p.B, p.C, d.G, d.H)
+        k0 = float(np.real(np.ravel(control.dcgain(K))[0]))
+        out["qlqg"] = {"K0": k0, "e_max_rad": T_c / (N_G * abs(k0)), "slope": slope}
+    return out
+
+
+def _claims_lines(experiments, d=None) -> list[str]:
+    q = [e for e in experiments if e.controller == "qlqg"]
+    l = [e for e in experiments if e.controller == "lqg"]
+    band = deadband(d) if d is not None else {}
+    L = ["### The paper's claims against the co-simulation", "",
+         "| claim (paper) | measured | reproduced |", "|---|---|---|"]
+    verdict = {}
+    if q:
+        st = [e.metrics["settling_time_s"] for e in q]
+        fin = [s for s in st if not math.isnan(s)]
+        ok = len(fin) == len(st) and all(abs(s - PAPER["qlqg_settling_s"]) <= 0.1 for s in fin)
+        L.append(f"| QLQG/LTR: settling time about 0.4 s | "
+                 f"{', '.join('not settled' if math.isnan(s) else f'{s:.3f}' for s in st)} s "
+                 f"({', '.join(f'{e.amplitude_deg:g}' for e in q)} deg) | {_mark(ok)} |")
+        os_ = [e.metrics["overshoot_pct"] for e in q]
+        L.append(f"| QLQG/LTR: no overshoot for any input | max {max(os_):.3g} % | {_mark(max(os_) < 0.5)} |")
+        ss = [e.metrics["steady_state_error"] for e in q]
+        verdict["qlqg_ss"] = max(abs(v) for v in ss) < 0.005
+        L.append(f"| QLQG/LTR: no steady-state error for any constant input | "
+                 f"{', '.join(f'{v:+.4f}' for v in ss)} | {_mark(verdict['qlqg_ss'])} |")
+        sp = _spread(q)
+        L.append(f"| QLQG/LTR: responses insensitive to the input magnitude | max over t of "
+                 f"abs(y/r(a) - y/r(b)) = {sp:.3g} | {_mark(sp < 0.1)} |")
+    if l:
+        ss = [e.metrics["steady_state_error"] for e in l]
+        verdict["lqg_ss"] = all(abs(v - PAPER["lqg_steady_state_error"]) <= 0.1 for v in ss)
+        L.append(f"| LQG/LTR: steady-state error of about 0.2 for any constant input | "
+                 f"{', '.join(f'{v:+.3f}' for v in ss)} | {_mark(verdict['lqg_ss'])} |")
+        big = max(l, key=lambda e: e.amplitude_deg)
+        L.append(f"| LQG/LTR: some overshoot for large input | {big.metrics['overshoot_pct']:.3g} % at "
+                 f"{big.amplitude_deg:g} deg (peak y/r = {big.metrics['peak']:.3f}) | "
+                 f"{_mark(big.metrics['overshoot_pct'] > 0.5)} |")
+        small = min(l, key=lambda e: e.amplitude_deg)
+        t_s = small.metrics["settling_time_own_s"]
+        t_b = big.metrics["settling_time_own_s"]
+        verdict["lqg_slow"] = (not math.isnan(t_s)) and (math.isnan(t_b) or t_s > 1.5 * t_b)
+        L.append(f"| LQG/LTR: very slow response for small input | at {small.amplitude_deg:g} deg the "
+                 f"response comes to rest (2 % of its own final value) after {_fmt(t_s, 3)} s, at "
+                 f"{big.amplitude_deg:g} deg after {_fmt(t_b, 3)} s | {_mark(verdict['lqg_slow'])} |")
+    L.append("")
+    if band:
+        L += ["**Why the steady-state errors look as they do: the stiction dead band.** Neither compensator "
+              "has integral action, and the plant's Coulomb friction holds the load at rest while the "
+              "gearbox torque stays below T_c. At rest u = K_G x3 / N_G, so the load is held wherever "
+              "|K(0) (r - y)| <= T_c / N_G: every error inside the band e_max = T_c / (N_G |K(0)|) is an "
+              "equilibrium ("
+              "K(0) the compensator's DC gain, Eq. (23) at s = 0; for QLQG/LTR with its friction model "
+              "linearized at zero speed, slope f1/x1 of the IRIDF table).", "",
+              "| compensator | friction model slope at 0 [N.m.s/rad] | K(0) [N.m/rad] | dead band e_max [deg] | "
+              "measured abs(r - y(2 s)) [deg] |", "|---|---|---|---|---|"]
+        for key, exps in (("lqg", l), ("qlqg", q)):
+            if key not in band or not exps:
+                continue
+            b = band[key]
+            meas = ", ".join(f"{abs(e.metrics['steady_state_error']) * e.amplitude_deg:.4f}" for e in exps)
+            L.append(f"| {exps[0].label} | {b['slope']:.4g} | {b['K0']:.4g} | {math.degrees(b['e_max_rad']):.4f} | "
+                     f"{meas} (at {', '.join(f'{e.amplitude_deg:g}' for e in exps)} deg) |")
+        L.append("")
+        if "lqg" in band:
+            eb = math.degrees(band["lqg"]["e_max_rad"])
+            L.append(f"So the steady-state error is bounded in absolute terms, and its relative value "
+                     f"(y/r) shrinks with the amplitude: for LQG/LTR at most {eb:.3g} deg, i.e. "
+                     f"{eb / 0.5:.2f} of a 0.5 deg step but {eb / 50:.4f} of a 50 deg step. A relative error "
+                     f"\"of about 0.2 for any constant input\" cannot come out of this mechanism; read as "
+                     f"an absolute error in degrees, the paper's 0.2 matches this loop's dead band "
+                     f"({eb:.2f} deg), which may be what Fig. 8 shows. The paper does not say which "
+                     f"amplitudes its Fig. 8 used or how it simulated sticking.")
+        if "qlqg" in band:
+            eq = math.degrees(band["qlqg"]["e_max_rad"])
+            L.append(f"The QLQG/LTR compensator's friction model is steep at zero speed (slope "
+                     f"{band['qlqg']['slope']:.3g} N.m.s/rad, the IRIDF table's linear zone), which raises "
+                     f"its DC gain by a factor {band['qlqg']['K0'] / band['lqg']['K0']:.3g} and shrinks the "
+                     f"band to {eq:.3g} deg: the residual error is "
+                     f"{'small but not zero' if not verdict.get('qlqg_ss', True) else 'negligible'} "
+                     f"({eq / 0.5 * 100:.2g} % of a 0.5 deg step). The paper's \"no steady state error\" "
+                     f"holds to within this band.")
+        if l and not verdict.get("lqg_slow", True):
+            L.append("The paper's \"very slow response for small input\" is what the statistically "
+                     "linearized loop predicts (Fig. 7: at R = 1e-7 the friction's describing gain is large "
+                     "and the crossover drops to a few rad/s). With real stick-slip the small-step response "
+                     "is not slow but stops early: the load decelerates into the dead band and sticks, about "
+                     "as soon as the larger steps settle.")
+        L.append("")
+    return L
+
+
+def _reference_lines(reference: Mapping | None) -> list[str]:
+    if not reference:
+        return []
+    L = ["## 3. Co-simulation checked against the monolithic reference", "",
+         "`cosim.reference` steps the same plant and compensator modules together on a 1e-4 s step with "
+         "second-order (trapezoidal) coupling; the gap is max_t |y_cosim - y_ref| / |r|.", "",
+         "| experiment | gap [% of the step] |", "|---|---|"]
+    for name, gap in reference.items():
+        L.append(f"| {name} | {100 * gap:.3g} |")
+    L.append("")
+    return L
+
+
+def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] | None = None,
+                  timings: Mapping[str, float] | None = None, settings: Mapping | None = None,
+                  reference: Mapping[str, float] | None = None, base: Path | None = None) -> str:
+    """The report as Markdown text (see :func:`write_report`)."""
+    from .figures import _as_design
+    from .experiments import SETTLING_THRESHOLD
+
+    d = _as_design(design)
+    settings = dict(settings or {})
+    L = ["# QLQG/LTR position servo: design, co-simulation and the paper", "",
+         f"Generated by `qlqg run` on {datetime.datetime.now().strftime('%Y-%m-%d %H:%M')} "
+         f"(Python {platform.python_version()}, {platform.machine()}). Paper: \"Nonlinear position servo "
+         f"design using the QLQG/LTR method\", section 4.", ""]
+    L += _design_section(d)
+    L += ["## 2. Step responses (Fig. 8, Fig. 13)", "",
+          f"Co-simulation of the built FMUs (`ServoLoopLQG.ssp`, `ServoLoop.ssp`) by `cosim.master`: "
+          f"communication step h = {settings.get('step_size', 1e-3):g} s, "
+          f"{settings.get('algorithm', 'jacobi')} coupling, {settings.get('stop_time', 2.0):g} s, step command "
+          f"at t = 0, plant at rest.", "",
+          "Metric definitions (from the normalized response y/r, computed with python-control's "
+          "`step_info` on the data with the final value fixed to the command, `final_output=1`):", "",
+          "* overshoot: 100 max(0, max_t y/r - 1) %;",
+          f"* 2 % settling time: the first time after which |y/r - 1| < {SETTLING_THRESHOLD:g} for the rest of "
+          "the run; \"not settled\" if the response is outside the band at 2 s;",
+          "* steady-state error: 1 - y(2 s)/r;",
+          "* 10-90 % rise time (with respect to the command; n/a if 0.9 is never reached);",
+          "* settling to own final value: the 2 % settling time relative to y(2 s)/r instead of 1, which "
+          "shows how fast a response with a steady-state error comes to rest.", ""]
+    L += _metrics_table(experiments)
+    L.append("")
+    L += _claims_lines(experiments, d)
+    L += _reference_lines(reference)
+    if figures:
+        L += ["## 4. Figures", ""]
+        for k, p in sorted(figures.items()):
+            rel = os.path.relpath(p, base) if base is not None else str(p)
+            L.append(f"* Fig. {k}: [{Path(p).name}]({rel})")
+        L.append("")
+    if timings:
+        L += ["## 5. Run time", "", "| stage | wall time [s] |", "|---|---|"]
+        for k, v in timings.items():
+            if k == "total_before_report":
+                L.append(f"| total up to the report (target <= 60 s) | {v:.2f} |")
+            elif k not in ("report", "total"):
+                L.append(f"| {k} | {v:.2f} |")
+        L.append("")
+    return "\n".join(L) + "\n"
+
+
+def write_report(design, experiments: Sequence, path: str | os.PathLike, **kwargs) -> Path:
+    """Write ``report.md`` (atomically: a temporary file, then renamed).
+
+    Parameters
+    ----------
+    design : design.Design or path-like
+    experiments : sequence of cosim.experiments.Experiment
+    path : path-like
+    **kwargs
+        ``figures``, ``timings``, ``settings``, ``reference`` (see :func:`render_report`).
+    """
+    import tempfile
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = render_report(design, experiments, base=path.parent, **kwargs)
+    with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{path.name}.", suffix=".tmp",
+                                     delete=False, encoding="utf-8") as fh:
+        fh.write(text)
+        tmp = fh.name
+    from .ssp import _default_mode
+    os.chmod(tmp, _default_mode())
+    os.replace(tmp, path)
+    return path

@@ -1,0 +1,102 @@
+"""End to end: ``qlqg run --out DIR`` in a child process, plus the build / cosim / run CLI errors."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim_support import built
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def qlqg(*args, cwd=None, timeout=300):
+    """Run the CLI as a user would (``python -m cosim.cli`` = the ``qlqg`` console script)."""
+    env = dict(os.environ, MPLBACKEND="Agg")
+    return subprocess.run([sys.executable, "-m", "cosim.cli", *map(str, args)], cwd=cwd or ROOT,
+                          capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def test_qlqg_run_end_to_end(tmp_path):
+    out = tmp_path / "out"
+    p = qlqg("run", "--out", out)
+    assert p.returncode == 0, p.stdout + p.stderr
+    # progress lines, one per stage
+    for stage in ("[1/6] design", "[2/6] build", "[3/6] co-simulate", "[4/6] check", "[5/6] figures",
+                  "[6/6] report", "done in"):
+        assert stage in p.stdout
+    for name in ("design.json", "Plant.fmu", "Controller.fmu", "ControllerLQG.fmu", "ServoLoop.ssp",
+                 "ServoLoopLQG.ssp", "report.md"):
+        assert (out / name).is_file(), name
+    csvs = sorted((out / "experiments").glob("*.csv"))
+    assert [c.name for c in csvs] == sorted(f"{c}_{a}deg.csv" for c in ("lqg", "qlqg") for a in ("0.5", "5", "50"))
+    for c in csvs:
+        assert json.loads(c.with_name(c.stem + ".meta.json").read_text())["complete"] is True
+    pngs = sorted(p.name for p in (out / "figures").glob("*.png"))
+    assert [n[:5] for n in pngs] == ["fig05", "fig06", "fig07", "fig08", "fig09", "fig10", "fig12", "fig13"]
+    for png in (out / "figures").glob("*.png"):
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+    report = (out / "report.md").read_text()
+    for heading in ("Table 1", "Design specifications 2-4", "Step responses", "paper's claims",
+                    "monolithic reference", "Figures", "Run time"):
+        assert heading in report
+    # the report's numbers are the run's numbers: the 0.5 deg LQG/LTR steady-state error from its CSV
+    d = np.genfromtxt(out / "experiments" / "lqg_0.5deg.csv", delimiter=",", names=True, deletechars="")
+    sse = 1.0 - d["y"][-1] / d["r"][-1]
+    assert f"{sse:+.4f}" in report
+    assert "(target <= 60 s)" in report
+    # no temporary files left behind
+    assert not [f for f in out.rglob(".*") if f.is_file()]
+
+
+def test_help_of_each_subcommand():
+    for cmd in ("build", "cosim", "run"):
+        p = qlqg(cmd, "--help")
+        assert p.returncode == 0 and "usage: qlqg " + cmd in p.stdout
+
+
+def test_build_errors(tmp_path):
+    p = qlqg("build", "--design", tmp_path / "missing.json", "--out", tmp_path / "b")
+    assert p.returncode == 1 and "error:" in p.stderr and "missing.json" in p.stderr
+    assert "Traceback" not in p.stderr
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    p = qlqg("build", "--design", bad, "--out", tmp_path / "b")
+    assert p.returncode == 1 and "bad.json" in p.stderr and "Traceback" not in p.stderr
+    assert not (tmp_path / "b" / "Plant.fmu").exists()
+
+
+def test_cosim_cli(tmp_path_factory, tmp_path):
+    b = built(tmp_path_factory)
+    out = tmp_path / "c.csv"
+    p = qlqg("cosim", "--ssp", b / "ServoLoop.ssp", "--step-deg", "5", "--stop-time", "0.5",
+             "--step-size", "1e-3", "--algorithm", "gauss-seidel", "--out", out)
+    assert p.returncode == 0, p.stderr
+    assert "wrote" in p.stdout and "overshoot" in p.stdout
+    d = np.genfromtxt(out, delimiter=",", names=True, deletechars="")
+    assert d.dtype.names[:4] == ("time", "r", "y", "u") and len(d) == 501
+    assert json.loads((tmp_path / "c.meta.json").read_text())["algorithm"] == "gauss-seidel"
+    p = qlqg("cosim", "--controller", b / "ControllerLQG.fmu", "--plant", b / "Plant.fmu",
+             "--stop-time", "0.1", "--out", tmp_path / "d.csv")
+    assert p.returncode == 0, p.stderr
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--ssp", "nope.ssp"], "nope.ssp"),
+    (["--controller", "x.fmu"], "--plant"),
+    ([], "--ssp"),
+    (["--ssp", "{b}/ServoLoop.ssp", "--plant", "{b}/Plant.fmu"], "not both"),
+    (["--ssp", "{b}/ServoLoop.ssp", "--stop-time", "1.0005"], "multiple"),
+    (["--controller", "{b}/Plant.fmu", "--plant", "{b}/Plant.fmu"], "Controller"),
+])
+def test_cosim_cli_errors(tmp_path_factory, tmp_path, args, needle):
+    b = built(tmp_path_factory)
+    args = [a.format(b=b) for a in args]
+    p = qlqg("cosim", *args, "--out", tmp_path / "e.csv")
+    assert p.returncode == 1, p.stdout + p.stderr
+    assert needle in p.stderr and "Traceback" not in p.stderr
