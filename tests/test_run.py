@@ -100,3 +100,44 @@ def test_cosim_cli_errors(tmp_path_factory, tmp_path, args, needle):
     p = qlqg("cosim", *args, "--out", tmp_path / "e.csv")
     assert p.returncode == 1, p.stdout + p.stderr
     assert needle in p.stderr and "Traceback" not in p.stderr
+
+
+def test_failed_build_replaces_nothing(tmp_path_factory, tmp_path):
+    """A design that cannot be built leaves the previous artefacts byte for byte and no temporaries."""
+    import shutil
+
+    from cosim.pipeline import ARTEFACTS, BuildError, build_all
+
+    b = built(tmp_path_factory)
+    out = tmp_path / "out"
+    out.mkdir()
+    for name in ARTEFACTS:
+        shutil.copy(b / name, out / name)
+    before = {name: (out / name).read_bytes() for name in ARTEFACTS}
+    bad = tmp_path / "design.json"
+    data = json.loads((b / "design.json").read_text())
+    del data["qlqg_ltr"]["nonlinearity"]
+    bad.write_text(json.dumps(data))
+    with pytest.raises(BuildError, match="design"):
+        build_all(bad, out)
+    assert {name: (out / name).read_bytes() for name in ARTEFACTS} == before
+    assert sorted(p.name for p in out.iterdir()) == sorted(ARTEFACTS)
+    # a design that reads but fails in the controller build, after Plant.fmu was built (staged)
+    data = json.loads((b / "design.json").read_text())
+    data["model"]["A0"][1][2] *= 2.0        # no longer the servo of its plant parameters
+    bad.write_text(json.dumps(data))
+    with pytest.raises(BuildError, match="Controller"):
+        build_all(bad, out)
+    assert {name: (out / name).read_bytes() for name in ARTEFACTS} == before
+    assert sorted(p.name for p in out.iterdir()) == sorted(ARTEFACTS)
+
+
+def test_build_all_writes_every_artefact(tmp_path_factory, tmp_path):
+    from cosim.pipeline import ARTEFACTS, build_all
+
+    b = built(tmp_path_factory)
+    lines = []
+    out = build_all(b / "design.json", tmp_path / "new", progress=lines.append)
+    assert list(out) == list(ARTEFACTS)
+    assert sorted(p.name for p in (tmp_path / "new").iterdir()) == sorted(ARTEFACTS)   # no staging left
+    assert any("SSP 1.0 schema" in ln for ln in lines)
