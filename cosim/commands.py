@@ -7,7 +7,6 @@ CLI prints as ``qlqg <cmd>: error: ...`` with exit code 1 and no traceback.
 """
 from __future__ import annotations
 
-import argparse
 import math
 from pathlib import Path
 
@@ -52,23 +51,14 @@ def run_build(args):
 
 
 # ------------------------------------------------------------------------ cosim
-def _positive_float(text):
+def _number(name, text, positive=False):
+    """Parse a numeric option here rather than in argparse, so a bad value is exit code 1."""
     try:
         v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(v) or v <= 0:
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
-    return v
-
-
-def _finite_float(text):
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+    except (TypeError, ValueError):
+        raise _error(f"{name} must be a number, got {text!r}") from None
+    if not math.isfinite(v) or (positive and v <= 0):
+        raise _error(f"{name} must be a finite number{' > 0' if positive else ''}, got {text!r}")
     return v
 
 
@@ -84,14 +74,15 @@ def add_cosim(subparsers):
     src.add_argument("--ssp", metavar="PATH", type=Path, help="an SSP file, e.g. build/ServoLoop.ssp")
     src.add_argument("--controller", metavar="PATH", type=Path, help="compensator FMU, e.g. build/Controller.fmu")
     src.add_argument("--plant", metavar="PATH", type=Path, help="plant FMU, e.g. build/Plant.fmu")
-    p.add_argument("--step-deg", metavar="DEG", type=_finite_float, default=5.0,
+    p.add_argument("--step-deg", metavar="DEG", default="5",
                    help="step command amplitude in degrees (default: 5)")
-    p.add_argument("--stop-time", metavar="S", type=_positive_float, default=2.0,
+    p.add_argument("--stop-time", metavar="S", default="2",
                    help="stop time in s (default: 2)")
-    p.add_argument("--step-size", metavar="H", type=_positive_float, default=1e-3,
+    p.add_argument("--step-size", metavar="H", default="1e-3",
                    help="communication step size in s (default: 1e-3)")
-    p.add_argument("--algorithm", choices=("jacobi", "gauss-seidel"), default="jacobi",
-                   help="coupling scheme (default: jacobi)")
+    p.add_argument("--algorithm", metavar="{jacobi,gauss-seidel}", default="jacobi",
+                   help="coupling scheme: jacobi (all FMUs step with the values at t_k) or gauss-seidel "
+                        "(the controller steps with the plant's fresh output); default: jacobi")
     p.add_argument("--out", metavar="CSV", type=Path, default=None,
                    help="result CSV (default: build/cosim_<step>deg.csv)")
     p.set_defaults(func=run_cosim)
@@ -102,18 +93,23 @@ def run_cosim(args):
     from .experiments import step_metrics
     from .master import CosimError, simulate
 
+    step_deg = _number("--step-deg", args.step_deg)
+    stop_time = _number("--stop-time", args.stop_time, positive=True)
+    step_size = _number("--step-size", args.step_size, positive=True)
+    if args.algorithm not in ("jacobi", "gauss-seidel"):
+        raise _error(f"--algorithm must be jacobi or gauss-seidel, got {args.algorithm!r}")
     if args.ssp is not None and (args.controller is not None or args.plant is not None):
         raise _error("give either --ssp or --controller and --plant, not both")
     if args.ssp is None and (args.controller is None or args.plant is None):
         raise _error("give --ssp PATH, or both --controller PATH and --plant PATH")
-    out = args.out or _DEFAULT_OUT / f"cosim_{args.step_deg:g}deg.csv"
+    out = args.out or _DEFAULT_OUT / f"cosim_{step_deg:g}deg.csv"
     try:
         if args.ssp is not None:
-            res = simulate(args.ssp, step_deg=args.step_deg, stop_time=args.stop_time,
-                           step_size=args.step_size, algorithm=args.algorithm, out=out)
+            res = simulate(args.ssp, step_deg=step_deg, stop_time=stop_time,
+                           step_size=step_size, algorithm=args.algorithm, out=out)
         else:
-            res = simulate(controller=args.controller, plant=args.plant, step_deg=args.step_deg,
-                           stop_time=args.stop_time, step_size=args.step_size,
+            res = simulate(controller=args.controller, plant=args.plant, step_deg=step_deg,
+                           stop_time=stop_time, step_size=step_size,
                            algorithm=args.algorithm, out=out)
     except CosimError as exc:
         if exc.result is not None and len(exc.result.data):
@@ -121,8 +117,8 @@ def run_cosim(args):
         raise _error(exc) from exc
     except ValueError as exc:
         raise _error(exc) from exc
-    print(f"wrote {out} ({len(res.data)} rows, h = {args.step_size:g} s, {args.algorithm})")
-    if args.step_deg != 0:
+    print(f"wrote {out} ({len(res.data)} rows, h = {step_size:g} s, {args.algorithm})")
+    if step_deg != 0:
         m = step_metrics(res["time"], res["r"], res["y"])
         st = "not settled" if math.isnan(m["settling_time_s"]) else f"{m['settling_time_s']:.3f} s"
         print(f"  y(end)/r = {m['final']:.4f}, overshoot {m['overshoot_pct']:.2f} %, 2 % settling {st}, "

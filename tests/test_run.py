@@ -93,6 +93,10 @@ def test_cosim_cli(tmp_path_factory, tmp_path):
     (["--ssp", "{b}/ServoLoop.ssp", "--plant", "{b}/Plant.fmu"], "not both"),
     (["--ssp", "{b}/ServoLoop.ssp", "--stop-time", "1.0005"], "multiple"),
     (["--controller", "{b}/Plant.fmu", "--plant", "{b}/Plant.fmu"], "Controller"),
+    (["--ssp", "{b}/ServoLoop.ssp", "--step-size", "abc"], "--step-size"),
+    (["--ssp", "{b}/ServoLoop.ssp", "--step-size=-1e-3"], "> 0"),
+    (["--ssp", "{b}/ServoLoop.ssp", "--step-deg", "nan"], "--step-deg"),
+    (["--ssp", "{b}/ServoLoop.ssp", "--algorithm", "euler"], "gauss-seidel"),
 ])
 def test_cosim_cli_errors(tmp_path_factory, tmp_path, args, needle):
     b = built(tmp_path_factory)
