@@ -66,11 +66,11 @@ import threading
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Mapping, Sequence
+from typing import Callable, Mapping
 
 import numpy as np
 
-from .ssp import Connection, SSPError, SystemDescription, read_ssp, servo_system
+from .ssp import SSPError, SystemDescription, read_ssp, servo_system
 
 __all__ = [
     "CosimError",

@@ -17,7 +17,6 @@ experiments, figures and the report, printing one progress line per stage.
 """
 from __future__ import annotations
 
-import math
 import os
 import shutil
 import tempfile

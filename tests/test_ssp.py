@@ -4,7 +4,6 @@ agreeing with cosim.master."""
 from __future__ import annotations
 
 import math
-import os
 import shutil
 import subprocess
 import sys
@@ -15,7 +14,7 @@ import numpy as np
 import pytest
 
 from cosim.master import StepInput, simulate
-from cosim.ssp import SSPError, SystemDescription, Connection, read_ssp, servo_system, write_servo_ssp, write_ssp
+from cosim.ssp import Connection, SSPError, read_ssp, servo_system, write_servo_ssp, write_ssp
 
 from cosim_support import built
 
