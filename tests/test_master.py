@@ -296,3 +296,16 @@ def test_servo_system_topology(build_dir):
     assert got == {"r -> Controller.r", "Controller.u -> Plant.u", "Plant.theta_L -> Controller.y",
                    "Plant.theta_L -> y", "Controller.u -> u"}
     assert list(s.components) == ["Plant", "Controller"]
+
+
+def test_values_are_exchanged_at_initialization(build_dir):
+    """Plant starting at theta_L = r: the compensator must see y(0) = r before its first step
+    (innovation y - Cz - r = 0, z stays 0, u stays 0, the load stays put). Without the
+    exchange at initialization it would see y = 0 and drive the load away."""
+    r0 = 0.1
+    res = simulate(build_dir / "ServoLoop.ssp", r=lambda t: r0, stop_time=0.2,
+                   parameters={"Plant.theta_L_start": r0})
+    assert res["y"][0] == r0
+    assert np.max(np.abs(res["y"] - r0)) < 1e-12 and np.max(np.abs(res["u"])) < 1e-12
+    moved = simulate(build_dir / "ServoLoop.ssp", r=lambda t: r0, stop_time=0.2)
+    assert np.max(np.abs(moved["u"])) > 1e-3          # the same command from y = 0 does move it
