@@ -398,6 +398,7 @@ def _claims_lines(experiments, d=None) -> list[str]:
                      f"an absolute error in degrees, the paper's 0.2 matches this loop's dead band "
                      f"({eb:.2f} deg), which may be what Fig. 8 shows. The paper does not say which "
                      f"amplitudes its Fig. 8 used or how it simulated sticking.")
+            L.append("")
         if "qlqg" in band:
             eq = math.degrees(band["qlqg"]["e_max_rad"])
             L.append(f"The QLQG/LTR compensator's friction model is steep at zero speed (slope "
@@ -407,13 +408,17 @@ def _claims_lines(experiments, d=None) -> list[str]:
                      f"{'small but not zero' if not verdict.get('qlqg_ss', True) else 'negligible'} "
                      f"({eq / 0.5 * 100:.2g} % of a 0.5 deg step). The paper's \"no steady state error\" "
                      f"holds to within this band.")
+            L.append("")
         if l and not verdict.get("lqg_slow", True):
-            L.append("The paper's \"very slow response for small input\" is what the statistically "
-                     "linearized loop predicts (Fig. 7: at R = 1e-7 the friction's describing gain is large "
-                     "and the crossover drops to a few rad/s). With real stick-slip the small-step response "
-                     "is not slow but stops early: the load decelerates into the dead band and sticks, about "
-                     "as soon as the larger steps settle.")
-        L.append("")
+            small = min(l, key=lambda e: e.amplitude_deg)
+            big = max(l, key=lambda e: e.amplitude_deg)
+            L.append(f"The paper's \"very slow response for small input\" is what the statistically "
+                     f"linearized loop predicts (Fig. 7: at R = 1e-7 the friction's describing gain is large "
+                     f"and the crossover drops to a few rad/s). With real stick-slip the small-step response "
+                     f"is not slow but stops early: the load decelerates into the dead band and sticks, at "
+                     f"rest after {small.metrics['settling_time_own_s']:.3g} s for {small.amplitude_deg:g} deg "
+                     f"against {big.metrics['settling_time_own_s']:.3g} s for {big.amplitude_deg:g} deg.")
+            L.append("")
     return L
 
 
@@ -448,7 +453,9 @@ def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] 
           f"Co-simulation of the built FMUs (`ServoLoopLQG.ssp`, `ServoLoop.ssp`) by `cosim.master`: "
           f"communication step h = {settings.get('step_size', 1e-3):g} s, "
           f"{settings.get('algorithm', 'jacobi')} coupling, {settings.get('stop_time', 2.0):g} s, step command "
-          f"at t = 0, plant at rest.", "",
+          f"at t = 0, plant at rest. The paper does not state the step amplitudes of Fig. 8 and 13; the "
+          f"experiments use 0.5, 5 and 50 deg, the ends and the middle of its operating range "
+          f"0.5 deg < r < 50 deg (section 5).", "",
           "Metric definitions (from the normalized response y/r, computed with python-control's "
           "`step_info` on the data with the final value fixed to the command, `final_output=1`):", "",
           "* overshoot: 100 max(0, max_t y/r - 1) %;",
