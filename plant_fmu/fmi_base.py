@@ -274,7 +274,8 @@ class FmiSlaveBase(Fmi2Slave):
 
     # ------------------------------------------------------------ messages
     def _fail(self, msg):
-        self.log(msg, Fmi2Status.error)
+        # the FMI logger's message is a printf format string: escape '%'
+        self.log(msg.replace("%", "%%"), Fmi2Status.error)
 
     def _describe_invalid(self):
         return "; ".join(self._invalid.values())

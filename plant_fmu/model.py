@@ -358,32 +358,37 @@ class StickSlipServo:
         self._x, self._mode, self._u, self._tau_d = s["x"], s["mode"], s["u"], s["tau_d"]
 
     # ------------------------------------------------------------- stepping
+    def _edge_tol(self, x3, tau_d):
+        """Rounding allowance of |F| against T_c at zero speed (see ``_EDGE_RTOL``)."""
+        return _EDGE_RTOL * (self.T_c + abs(tau_d) + self.K_G * abs(x3))
+
     def _decide(self, x3, x4, u, tau_d):
         """Friction mode at zero load speed, and how the new mode leaves the edge.
 
-        Returns (mode, start) where start tells the event search of the next
-        segment how the new mode's event function starts (see
-        ``ModalSignal.first_root``): slip s with start 1 (|F| > T_c, the load
-        accelerates at once) or 2 (|F| = T_c and rising: break-away on the edge);
-        stuck with None (strictly inside the band) or (s, 1) / (s, "force") for
-        the edge side s of the band.
+        With F = K_G x3 + tau_d and tol = ``_edge_tol``: slip in the direction s
+        of F when |F| > T_c + tol (start order 1: the load accelerates at once), or
+        when |F| is within tol of T_c and rising (dF/dt = K_G x4/N_G while stuck;
+        start order 2: break-away on the edge); otherwise stuck. A stuck segment
+        watches the band |F| <= T_c + 2 tol (``_next_event``), so a stuck decision
+        is never undone at the same instant and a break-away found on that edge is
+        a clear slip decision: no chattering between the two at one time.
+
+        Returns
+        -------
+        (mode, start)
+            start is the ``first_root`` start order of the new slip segment, or
+            None for stuck.
         """
         T_c = self.T_c
         F = self.K_G * x3 + tau_d
         aF = abs(F)
-        tol = _EDGE_RTOL * (T_c + abs(tau_d) + self.K_G * abs(x3))
+        tol = self._edge_tol(x3, tau_d)
         s = SLIP_POS if F > 0.0 else SLIP_NEG
         if aF > T_c + tol:
             return s, 1
-        if aF < T_c - tol:
-            return STUCK, None
-        dF = self.K_G * x4 / self.N_G          # dF/dt while stuck (x3' = x4/N_G)
-        tol_d = tol * self._w_stuck
-        if s * dF > tol_d:
+        if aF >= T_c - tol and s * self.K_G * x4 / self.N_G > tol * self._w_stuck:
             return s, 2
-        if s * dF < -tol_d:
-            return STUCK, (s, 1)
-        return STUCK, (s, "force")
+        return STUCK, None
 
     def _fast_tables(self, h):
         """Per-h data of the hot path: flattened transitions and event-bound rows (cached)."""
@@ -425,18 +430,15 @@ class StickSlipServo:
     def _next_event(self, mode, start, x, u, tau_d, t_end):
         """Time of the first friction event in (0, t_end] of the current mode, or None."""
         if mode == STUCK:
-            T_c = self.T_c
+            edge = self.T_c + 2.0 * self._edge_tol(x[2], tau_d)
             Fsig = self._F_map.signal((x[2], x[3]), (u,), tau_d)     # F(t)
-            if start is None:
-                lo, hi = Fsig.bounds(0.0, t_end)
-                if hi < T_c and lo > -T_c:
-                    return None
-            side, order = start if start is not None else (0, None)
+            lo, hi = Fsig.bounds(0.0, t_end)
+            if hi < edge and lo > -edge:
+                return None
             t_best = None
-            for s in (SLIP_POS, SLIP_NEG):
-                # g_s(t) = T_c - s F(t) >= 0 inside the band
-                g = Fsig.scaled(-float(s), T_c)
-                t = g.first_root(t_end, order if s == side else None)
+            for s in (1.0, -1.0):
+                # g_s(t) = edge - s F(t) > 0 inside the band
+                t = Fsig.scaled(-s, edge).first_root(t_end)
                 if t is not None and (t_best is None or t < t_best):
                     t_best = t
                     t_end = t                   # only an earlier root matters now
@@ -507,15 +509,18 @@ class StickSlipServo:
                 return ()
         # General path: locate the events of this step one by one.
         start = None
+        events = ()
         if x[1] == 0.0:                           # at rest: the new inputs decide
             mode, start = self._decide(x[2], x[3], u, tau_d)
-        events = ()
+            if mode != self._mode:
+                events = ((0.0, self._mode, mode),)
+        n_located = 0
         tau = 0.0
         while True:
-            rem = h - tau if events else h
+            rem = h - tau if n_located else h
             t_ev = self._next_event(mode, start, x, u, tau_d, rem)
             if t_ev is None:
-                x = self._propagate(mode, x, rem, u, tau_d, None if events else tab)
+                x = self._propagate(mode, x, rem, u, tau_d, None if n_located else tab)
                 break
             x = self._propagate(mode, x, t_ev, u, tau_d, None)
             x[1] = 0.0                            # zero speed, exactly
@@ -523,7 +528,8 @@ class StickSlipServo:
             old = mode
             mode, start = self._decide(x[2], x[3], u, tau_d)
             events += ((float(tau), old, mode),)
-            if len(events) > MAX_EVENTS_PER_STEP:
+            n_located += 1
+            if n_located > MAX_EVENTS_PER_STEP:
                 raise StepError(f"more than {MAX_EVENTS_PER_STEP} friction events in one step of "
                                 f"h = {h!r} (chattering); state unchanged")
             if t_ev >= rem:

@@ -1,0 +1,43 @@
+"""Shared test fixtures: the plant FMU built once per session, and an FMI log sink.
+
+The log sink is one ctypes logger callback that lives as long as the process
+(an FMU keeps a pointer to its callbacks; a per-test callback could be freed
+while an instance still logs). It does not use FMPy's C logging proxy, which
+keeps a single process-wide pointer to the last registered Python logger.
+Messages are collected per instance name; give each instance a unique name.
+"""
+from collections import defaultdict
+
+import pytest
+from fmpy import calloc, free
+from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+_MESSAGES = defaultdict(list)
+
+
+def _on_log(env, instance, status, category, message):
+    name = instance.decode("utf-8", "replace") if instance else ""
+    text = message.decode("utf-8", "replace") if message else ""
+    # the message is a printf format string (pythonfmu passes no arguments)
+    _MESSAGES[name].append((int(status), (category or b"").decode(), text.replace("%%", "%")))
+
+
+_LOGGER = fmi2CallbackLoggerTYPE(_on_log)
+CALLBACKS = fmi2CallbackFunctions()
+CALLBACKS.logger = _LOGGER
+CALLBACKS.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+CALLBACKS.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+
+
+def fmu_messages(instance_name):
+    """(status, category, message) tuples logged so far by an FMU instance."""
+    return _MESSAGES[instance_name]
+
+
+@pytest.fixture(scope="session")
+def plant_fmu_path(tmp_path_factory):
+    """``Plant.fmu`` built by ``cosim.build.build_plant`` into a session temp dir."""
+    from cosim.build import build_plant
+
+    return build_plant(tmp_path_factory.mktemp("plant_fmu"))
