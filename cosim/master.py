@@ -756,10 +756,16 @@ def simulate(ssp: str | os.PathLike | None = None, *, controller: str | os.PathL
             tmp = tempfile.mkdtemp(prefix="qlqg-ssp-")
             try:
                 system = read_ssp(ssp, tmp)
+                if "r" not in system.inputs:
+                    raise SSPError(f"{str(ssp)!r}: the system has no input 'r' (inputs {system.inputs!r})")
             except SSPError as exc:
-                raise CosimError(str(exc)) from exc
-            if "r" not in system.inputs:
-                raise CosimError(f"{str(ssp)!r}: the system has no input 'r' (inputs {system.inputs!r})")
+                err = CosimError(str(exc))
+                err.result = CosimResult(data=np.zeros(0, dtype=[(c, np.float64) for c in ("time", "r", "y", "u")]),
+                                         complete=False, error=str(exc), algorithm=algorithm,
+                                         step_size=float(step_size), system=Path(ssp).stem)
+                if out is not None:
+                    write_csv(err.result, out)
+                raise err from exc
         else:
             system = servo_system(controller, plant)
         return run_system(system, {"r": r}, start_time=start_time, stop_time=stop_time,

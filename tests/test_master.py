@@ -136,6 +136,10 @@ def test_missing_fmu(build_dir, tmp_path):
     assert ei.value.component == "Plant"
     meta = json.loads((tmp_path / "m.meta.json").read_text())
     assert meta["complete"] is False and "does not exist" in meta["error"]
+    with pytest.raises(CosimError, match="does not exist"):
+        simulate(tmp_path / "nope.ssp", out=tmp_path / "s.csv")
+    assert json.loads((tmp_path / "s.meta.json").read_text())["complete"] is False
+    assert (tmp_path / "s.csv").read_text().splitlines() == ["time,r,y,u"]
 
 
 def test_corrupt_fmu(build_dir, tmp_path):
