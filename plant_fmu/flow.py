@@ -22,9 +22,11 @@ AffineFlow(M, G=None)
     ``propagate(x0, t, v)``; ``rate(x, v)``; ``signal_map(a)`` for events.
 SignalMap / ModalSignal
     A scalar output g(t) = a.x(t) + d of the flow written in modal form
-    (sum of exponentials), with rigorous interval bounds and ``first_root``:
-    the FIRST time in (0, t_end] at which g reaches 0, located to ~1e-15 relative
-    in time by branch-and-bound plus safeguarded Newton.
+    (sum of exponentials), with interval bounds (rigorous up to rounding) and
+    ``first_root``: the FIRST time in (0, t_end] at which g reaches 0, located
+    to ~1e-15 relative in time by branch-and-bound plus safeguarded Newton.
+    ``SignalMap.quick_bounds`` / ``quick_rows`` give coarser bounds over a
+    whole step without building the signal, for a per-step "no event" test.
 
 Example
 -------
@@ -533,15 +535,6 @@ class ModalSignal:
             self._d1 = ModalSignal(0.0, ex, [])
         return self._d1
 
-    def scale(self):
-        """Magnitude scale |p0| + sum |c| + sum |q| t-free (for relative tolerances)."""
-        s = abs(self.p0)
-        for _, c in self.ex:
-            s += abs(c)
-        for lk, q in self.ph:
-            s += abs(q) / max(abs(lk), 1.0)
-        return s
-
     def bounds(self, a, b):
         """Rigorous (up to rounding) lower and upper bounds of g on [a, b], 0 <= a <= b."""
         lo = hi = self.p0
@@ -591,14 +584,13 @@ class ModalSignal:
         ----------
         t_end : float
             End of the search interval (> 0).
-        start_order : None, 1, 2 or "force"
+        start_order : None, 1 or 2
             None: g(0) is expected > 0; if g(0) <= 0 the answer is 0.0.
             k = 1 or 2: the caller asserts that g starts on the boundary
             (g(0) = 0 up to rounding) and moves away with its k-th derivative
             positive (a friction mode just decided at zero speed). The search then
             skips the initial window on which the k-th derivative is provably
-            positive, so the same event is not found twice.
-            "force": degenerate start; skip a tiny window (1e-9 t_end).
+            positive (at least 1e-9 t_end), so the same event is not found twice.
         rtol : float
             Relative time resolution of the located root.
 
@@ -624,19 +616,18 @@ class ModalSignal:
             if self.value(0.0) <= 0.0:
                 return 0.0
         else:
+            if start_order not in (1, 2):
+                raise ValueError(f"first_root: start_order must be None, 1 or 2, got {start_order!r}")
             w_min = 1e-9 * t_end
-            if start_order == "force":
-                a = w_min
-            else:
-                dk = self.derivative()
-                if start_order == 2:
-                    dk = dk.derivative()
-                w = t_end
-                while w > w_min and dk.lower_bound(0.0, w) <= 0.0:
-                    w *= 0.5
-                a = max(w, w_min)
-                if a >= t_end:
-                    return None
+            dk = self.derivative()
+            if start_order == 2:
+                dk = dk.derivative()
+            w = t_end
+            while w > w_min and dk.lower_bound(0.0, w) <= 0.0:
+                w *= 0.5
+            a = max(w, w_min)
+            if a >= t_end:
+                return None
             if self.value(a) <= 0.0:
                 return a
         # whole-interval exclusion first: the common, cheap case

@@ -121,9 +121,15 @@ def _finite(name, value):
     return f
 
 
-def _flat_quick(rows):
-    """``SignalMap.quick_rows`` flattened to floats (complex rows split into re, im)."""
+def _flat_quick(rows, n):
+    """``SignalMap.quick_rows`` flattened to floats (complex rows split into re, im).
+
+    The unrolled bounds below skip the entries that are zero by construction (the
+    first n entries of z are the state, the rest the input): checked here.
+    """
     p_row, real, cplx = rows
+    if any(p_row[:n]) or any(any(c[n:]) or any(q[:n]) for _E, _P, c, q in real):
+        raise RuntimeError("unexpected structure of SignalMap.quick_rows")
     real = tuple((E, P) + tuple(c) + tuple(q) for E, P, c, q in real)
     cplx = tuple((A,) + tuple(c.real for c in cz) + tuple(c.imag for c in cz) for A, cz in cplx)
     return tuple(p_row), real, cplx
@@ -304,14 +310,14 @@ class StickSlipServo:
         """Friction torque acting on the load now [N.m] (with the inputs held over the last step)."""
         if self._mode == STUCK:
             return 0.0 - (self.K_G * self._x[2] + self._tau_d)
-        return -self._mode * self.T_c
+        return 0.0 - self._mode * self.T_c
 
     def outputs(self):
         """(theta_L, omega_L, twist, omega_m, tau_f, stuck) now."""
         x1, x2, x3, x4 = self._x
         if self._mode == STUCK:
             return x1, x2, x3, x4, 0.0 - (self.K_G * x3 + self._tau_d), True
-        return x1, x2, x3, x4, -self._mode * self.T_c, False
+        return x1, x2, x3, x4, 0.0 - self._mode * self.T_c, False
 
     def get_state(self):
         """The full dynamic state as JSON-able data (floats, ints): x, mode, held inputs."""
@@ -398,7 +404,7 @@ class StickSlipServo:
             Ps, Gs = self._stuck.transition(h, cache=False)
             tab = (tuple(P.ravel().tolist()), tuple(G.ravel().tolist()),
                    tuple(Ps.ravel().tolist()), tuple(Gs.ravel().tolist()),
-                   _flat_quick(self._x2_pos.quick_rows(h)), _flat_quick(self._F_map.quick_rows(h)))
+                   _flat_quick(self._x2_pos.quick_rows(h), 3), _flat_quick(self._F_map.quick_rows(h), 2))
             if len(self._fast) >= 8:
                 self._fast.pop(next(iter(self._fast)))
             self._fast[h] = tab
