@@ -33,6 +33,10 @@ Facts about pythonfmu (0.7) that shape this code
 * The builder instantiates the class once at build time to write the model
   description: ``__init__`` and ``declare`` must stay cheap and free of side
   effects; models are built in ``exit_initialization_mode``.
+* Each ``fmi2Instantiate`` re-executes the slave script's top level in its
+  module namespace and releases that namespace once too often: every slave
+  script calls ``pin_slave_module(globals())`` at its top level.
+* The logger's message is a printf format string: ``%`` is escaped.
 
 Runtime requirements: a CPython with NumPy matching the one the FMU was built
 with; see the FMU's ``documentation/index.html``.
