@@ -12,8 +12,17 @@ unreadable file; the message is printed without a traceback), 2 usage errors
 """
 from __future__ import annotations
 
-import argparse
-import sys
+import os
+
+# Every matrix of the method is tiny (<= 8x8; the IRIDF least squares a few
+# hundred entries): a second BLAS thread only waits for a busy core and
+# stalls the design several-fold on a loaded machine. Set before NumPy loads;
+# a user's own setting wins.
+for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
 from pathlib import Path
 
 __all__ = ["main", "build_parser", "CommandError", "SUBCOMMANDS", "DEFAULT_DESIGN_PATH"]
