@@ -1,6 +1,7 @@
 """The paper's figures (section 4, Fig. 5-10, 12, 13) from this project's numbers.
 
-PNG files written with matplotlib's Agg backend (no display needed):
+PNG files written with matplotlib's Agg backend (no display needed), each to a
+temporary name and then moved into place:
 
 ========  ==========================================================================
 Fig. 5    singular value of the target filter loop ``G_f(s) = C (sI - A)^{-1} H`` (Eq. 7)
@@ -51,6 +52,18 @@ def _plt():
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
     return plt
+
+
+def _save(fig, path):
+    """Lay out ``fig``, write it as PNG atomically (:func:`design.io.atomic_path`), close it."""
+    from design.io import atomic_path
+
+    try:
+        fig.tight_layout()
+        with atomic_path(path, suffix=".png") as tmp:   # savefig picks the format from the suffix
+            fig.savefig(tmp, dpi=120)
+    finally:
+        _plt().close(fig)
 
 
 def _as_design(d):
@@ -135,9 +148,7 @@ def fig05(design, path, omega):
     ax.axvline(wc, color="C3", ls="--", lw=0.8, label=f"crossover {wc:.2f} rad/s")
     _sv_axes(ax, f"Fig. 5: target filter loop ($\\mu$ = {design.tfl.mu:g})")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def fig06(design, path, omega):
@@ -154,9 +165,7 @@ def fig06(design, path, omega):
             label=f"recovered $P(s)K(s)$, $\\rho$ = {design.lqg_ltr.rho:g}")
     _sv_axes(ax, "Fig. 6: recovered open-loop TF (LQG/LTR)")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def fig07(design, path, omega, R_values=FIG7_R):
@@ -173,9 +182,7 @@ def fig07(design, path, omega, R_values=FIG7_R):
                 label=f"R = {R:.0e} ($N_c$ = {float(g[0]):.3g} N.m.s/rad)")
     _sv_axes(ax, "Fig. 7: LQG/LTR compensator, statistically linearized plant")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _steps(experiments, controller, title, path):
@@ -197,9 +204,7 @@ def _steps(experiments, controller, title, path):
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend(loc="lower right")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def fig09(design, path):
@@ -226,9 +231,7 @@ def fig09(design, path):
     ax.set_title("Fig. 9: quasi-linear gain $N_c$ versus $\\sigma_{z2}$")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def fig10(design, path):
@@ -255,9 +258,7 @@ def fig10(design, path):
         ax.grid(True, alpha=0.3)
     axes[0].legend(loc="lower right")
     fig.suptitle("Fig. 10: desired nonlinear function for the Coulomb friction")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def fig12(design, path, omega):
@@ -271,9 +272,7 @@ def fig12(design, path, omega):
         ax.plot(omega, an.singular_values_db(T, omega)[0], lw=1.0, label=f"R = {float(np.ravel(op.R)[0]):.0e}")
     _sv_axes(ax, "Fig. 12: QLQG/LTR loop at the operating points")
     ax.legend(fontsize=8, ncol=2)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def make_figures(design, experiments: Sequence, out_dir: str | os.PathLike,

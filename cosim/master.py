@@ -70,6 +70,11 @@ from typing import Callable, Mapping
 
 import numpy as np
 
+# Imported with the module, not lazily in write_csv: write_csv runs on the failure path,
+# and an import there (numpy/scipy allocations, a garbage collection) while a fatally
+# failed pythonfmu instance is still alive can crash the process when it is freed.
+from design.io import atomic_path
+
 from .ssp import SSPError, SystemDescription, read_ssp, servo_system
 
 __all__ = [
@@ -188,26 +193,19 @@ def write_csv(result: CosimResult, path: str | os.PathLike) -> Path:
         The CSV path.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    names = result.names
-    with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{path.name}.", suffix=".tmp",
-                                     delete=False, newline="") as fh:
-        tmp_csv = fh.name
-        fh.write(",".join(names) + "\n")
-        if len(result.data):
-            arr = np.column_stack([result.data[n].astype(float) for n in names])
-            np.savetxt(fh, arr, delimiter=",", fmt="%.17g")
     side = _sidecar(path)
-    with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{side.name}.", suffix=".tmp",
-                                     delete=False) as fh:
-        tmp_meta = fh.name
-        json.dump(result.meta(), fh, indent=2)
-        fh.write("\n")
-    from .ssp import _default_mode
-    for tmp in (tmp_csv, tmp_meta):
-        os.chmod(tmp, _default_mode())
-    os.replace(tmp_csv, path)
-    os.replace(tmp_meta, side)
+    names = result.names
+    # Both temporaries are complete before either is moved into place: the CSV
+    # first (the inner block ends first), then its sidecar.
+    with atomic_path(side) as tmp_meta, atomic_path(path) as tmp_csv:
+        with open(tmp_csv, "w", newline="") as fh:
+            fh.write(",".join(names) + "\n")
+            if len(result.data):
+                arr = np.column_stack([result.data[n].astype(float) for n in names])
+                np.savetxt(fh, arr, delimiter=",", fmt="%.17g")
+        with open(tmp_meta, "w") as fh:
+            json.dump(result.meta(), fh, indent=2)
+            fh.write("\n")
     return path
 
 

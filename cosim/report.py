@@ -497,16 +497,11 @@ def write_report(design, experiments: Sequence, path: str | os.PathLike, **kwarg
     **kwargs
         ``figures``, ``timings``, ``settings``, ``reference`` (see :func:`render_report`).
     """
-    import tempfile
+    from design.io import atomic_path
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     text = render_report(design, experiments, base=path.parent, **kwargs)
-    with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{path.name}.", suffix=".tmp",
-                                     delete=False, encoding="utf-8") as fh:
-        fh.write(text)
-        tmp = fh.name
-    from .ssp import _default_mode
-    os.chmod(tmp, _default_mode())
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
     return path

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import datetime
 import os
-import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -398,33 +397,16 @@ def validate_ssd(xml: bytes | str | os.PathLike) -> None:
         raise SSPError(str(exc)) from exc
 
 
-def _default_mode() -> int:
-    """File mode a plain ``open(path, "w")`` would give (0666 minus the umask)."""
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
-
-
 def _atomic_zip(path: Path, members: Iterable[tuple[str, bytes | Path]]) -> Path:
     """Write a zip to a temporary file in the target directory, then rename it into place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    os.chmod(tmp, _default_mode())      # mkstemp creates 0600; give it the usual umask mode
-    try:
-        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-            for arcname, data in members:
-                if isinstance(data, Path):
-                    zf.write(data, arcname)
-                else:
-                    zf.writestr(arcname, data)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    from design.io import atomic_path
+
+    with atomic_path(path) as tmp, zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for arcname, data in members:
+            if isinstance(data, Path):
+                zf.write(data, arcname)
+            else:
+                zf.writestr(arcname, data)
     return path
 
 

@@ -6,6 +6,8 @@
   (a temporary file in the target directory, then :func:`os.replace`), so a
   reader never sees a half-written design.
 * :func:`load_plant_file`: a plant file (JSON or TOML) -> plant and options.
+* :func:`atomic_path`: the atomic-write step itself, shared by every writer of
+  the project (design.json, CSV, JSON, PNG, report, SSP, FMU files).
 
 Layout of design.json (see ``notes/DESIGN_JSON.md``): ``schema``, ``plant``
 (physical parameters), ``model`` (A0, B, C, elements), ``filter_gain`` (H,
@@ -21,8 +23,9 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
+import secrets
 from collections.abc import Mapping
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +44,7 @@ __all__ = [
     "write_design",
     "read_design",
     "load_plant_file",
+    "atomic_path",
 ]
 
 SCHEMA = "qlqg-design/1"
@@ -190,29 +194,77 @@ def design_from_dict(data):
         raise DesignError(f"design.json is malformed: {exc}") from exc
 
 
+def _new_temp(path, suffix):
+    """Create an empty ``.<name>.<random><suffix>`` beside ``path``, mode 0666 minus the umask."""
+    for _ in range(100):
+        tmp = path.with_name(f".{path.name}.{secrets.token_hex(6)}{suffix}")
+        try:
+            # O_EXCL: never an existing file; 0o666: the kernel applies the umask, as for a
+            # plain open(path, "w") (mkstemp would give 0600, reading the umask is not thread-safe).
+            os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+        except FileExistsError:
+            continue
+        return tmp
+    raise FileExistsError(f"no free temporary name beside {str(path)!r}")
+
+
+@contextmanager
+def atomic_path(path, *, suffix=".tmp"):
+    """Write a file atomically: yield a temporary path that replaces ``path`` on success.
+
+    The parent directory of ``path`` is created if missing, and an empty
+    temporary file ``.<name>.<random><suffix>`` is created in it (same file
+    system, so the final :func:`os.replace` is a rename; mode 0666 minus the
+    umask, as a plain ``open(path, "w")`` gives). The caller writes the
+    temporary file by name (``open``, ``zipfile``, ``savefig``, ...). When the
+    block ends normally the file is moved over ``path``; on any exception
+    (``KeyboardInterrupt`` too) it is removed and the exception propagates, so
+    ``path`` holds either its previous content or the complete new one.
+
+    Parameters
+    ----------
+    path : path-like
+        The target file.
+    suffix : str
+        End of the temporary name (e.g. ``".png"`` for writers that pick the
+        format from the extension).
+
+    Yields
+    ------
+    Path
+        The temporary file.
+
+    Examples
+    --------
+    >>> with atomic_path("build/out.json") as tmp:      # doctest: +SKIP
+    ...     tmp.write_text("{}", encoding="utf-8")
+    """
+    path = Path(path)
+    if not path.name:
+        raise ValueError(f"atomic_path: path must name a file, got {str(path)!r}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _new_temp(path, suffix)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
 def write_design(d, path):
     """Write ``design.json`` atomically; returns the path written.
 
     The JSON text is produced first (so a design that cannot be represented
-    leaves no file), written to a temporary file in the target directory and
-    moved over the target with :func:`os.replace`.
+    leaves no file), written to a temporary file in the target directory,
+    flushed to disk and moved over the target (:func:`atomic_path`).
     """
     path = Path(path)
     text = json.dumps(design_to_dict(d), indent=1, allow_nan=False) + "\n"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8") as fh:
+        fh.write(text)
+        fh.flush()
+        os.fsync(fh.fileno())
     return path
 
 
