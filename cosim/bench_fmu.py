@@ -124,6 +124,30 @@ def time_dostep(fmu_path, inputs, n=2000, *, outputs=None, h=1e-3, repeats=5, wa
         loop.close()
 
 
+def _against_gain(fmu, inputs, gain, n, repeats):
+    """Seconds per step of ``fmu`` (all Real outputs read) and of the gain FMU (u = 1, y read).
+
+    Both are loaded in this process, warmed up by 200 steps, and timed in
+    ``repeats`` alternating runs of ``n`` steps (gain first); the fastest run
+    of each is returned, as ``(t_fmu, t_gain)``.
+    """
+    g = _Loop(gain, {"u": 1.0}, ["y"], 1e-3)
+    try:
+        x = _Loop(fmu, inputs, None, 1e-3)
+        try:
+            g.run(200)
+            x.run(200)
+            t_gain = t_fmu = math.inf
+            for _ in range(repeats):
+                t_gain = min(t_gain, g.run(n))
+                t_fmu = min(t_fmu, x.run(n))
+        finally:
+            x.close()
+    finally:
+        g.close()
+    return t_fmu, t_gain
+
+
 def plant_ratio(n=500, *, build_dir=None, plant_fmu=None, gain_fmu=None, repeats=20):
     """Ratio (Plant doStep cost) / (Gain doStep cost), both through FMPy in the same loop.
 
@@ -157,20 +181,7 @@ def plant_ratio(n=500, *, build_dir=None, plant_fmu=None, gain_fmu=None, repeats
         out = Path(build_dir) if build_dir is not None else Path(tmp)
         plant = Path(plant_fmu) if plant_fmu is not None else build_plant(out)
         gain = Path(gain_fmu) if gain_fmu is not None else build_gain(out)
-        g = _Loop(gain, {"u": 1.0}, ["y"], 1e-3)
-        try:
-            p = _Loop(plant, {"u": 0.02, "tau_d": 0.0}, None, 1e-3)
-            try:
-                g.run(200)
-                p.run(200)
-                t_gain = t_plant = math.inf
-                for _ in range(repeats):
-                    t_gain = min(t_gain, g.run(n))
-                    t_plant = min(t_plant, p.run(n))
-            finally:
-                p.close()
-        finally:
-            g.close()
+        t_plant, t_gain = _against_gain(plant, {"u": 0.02, "tau_d": 0.0}, gain, n, repeats)
     return {"ratio": t_plant / t_gain, "plant_s": t_plant, "gain_s": t_gain}
 
 
@@ -218,18 +229,5 @@ def controller_ratio(n=500, *, design_path=None, build_dir=None, controller_fmu=
         else:
             controller = Path(controller_fmu)
         gain = Path(gain_fmu) if gain_fmu is not None else build_gain(out)
-        g = _Loop(gain, {"u": 1.0}, ["y"], 1e-3)
-        try:
-            c = _Loop(controller, {"r": 0.01, "y": 0.0}, None, 1e-3)
-            try:
-                g.run(200)
-                c.run(200)
-                t_gain = t_ctrl = math.inf
-                for _ in range(repeats):
-                    t_gain = min(t_gain, g.run(n))
-                    t_ctrl = min(t_ctrl, c.run(n))
-            finally:
-                c.close()
-        finally:
-            g.close()
+        t_ctrl, t_gain = _against_gain(controller, {"r": 0.01, "y": 0.0}, gain, n, repeats)
     return {"ratio": t_ctrl / t_gain, "controller_s": t_ctrl, "gain_s": t_gain}

@@ -20,6 +20,12 @@ def _error(exc):
     return CommandError(str(exc))
 
 
+def _add_out_dir(p):
+    """The ``--out DIR`` option of ``qlqg build`` and ``qlqg run`` (default ``build/``)."""
+    p.add_argument("--out", metavar="DIR", type=Path, default=_DEFAULT_OUT,
+                   help="output directory (default: build/)")
+
+
 # ------------------------------------------------------------------------ build
 def add_build(subparsers):
     """``qlqg build [--design PATH] [--out DIR]``."""
@@ -31,8 +37,7 @@ def add_build(subparsers):
                     "written to a temporary name and moved into place.")
     p.add_argument("--design", metavar="PATH", type=Path, default=_DEFAULT_OUT / "design.json",
                    help="design.json written by `qlqg design` (default: build/design.json)")
-    p.add_argument("--out", metavar="DIR", type=Path, default=_DEFAULT_OUT,
-                   help="output directory (default: build/)")
+    _add_out_dir(p)
     p.set_defaults(func=run_build)
     return p
 
@@ -135,8 +140,7 @@ def add_run(subparsers):
                     "co-simulation of steps of 0.5, 5 and 50 deg with the LQG/LTR and QLQG/LTR "
                     "compensators (2 s), the paper's Fig. 5-10, 12, 13 (figures/*.png) and report.md "
                     "comparing this project's numbers with the paper's.")
-    p.add_argument("--out", metavar="DIR", type=Path, default=_DEFAULT_OUT,
-                   help="output directory (default: build/)")
+    _add_out_dir(p)
     p.set_defaults(func=run_run)
     return p
 

@@ -56,6 +56,22 @@ def _finite(x):
     return np.isfinite(x)
 
 
+def _panels():
+    """A figure with the 2 x 2 metric panels (one per entry of :data:`PANELS`)."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10, 7.5), layout="constrained")
+    return fig, fig.subplots(2, 2).ravel()
+
+
+def _amplitude_axes(ax, label):
+    """A metric panel's axes: log step amplitude against the metric ``label``."""
+    ax.set_xscale("log")
+    ax.set_xlabel("step amplitude [deg]")
+    ax.set_ylabel(label)
+    ax.grid(True, which="both", alpha=0.3)
+
+
 def _values(sel, col, scale):
     """Metric values to plot; a settling time of inf (not settled within the run
     of length T) is drawn at T, so such cases stay visible."""
@@ -84,14 +100,11 @@ def plot_metrics_vs_amplitude(table, path):
     -------
     Path
     """
-    from matplotlib.figure import Figure
-
     table = _check_table(table)
     nominal = table[table["sample"] == 0]
     ok = nominal[nominal["status"] == "ok"]
     n_failed = len(nominal) - len(ok)
-    fig = Figure(figsize=(10, 7.5), layout="constrained")
-    axes = fig.subplots(2, 2).ravel()
+    fig, axes = _panels()
     for ax, (col, label, scale) in zip(axes, PANELS):
         for c in _controllers(ok):
             sel = ok[ok["controller"] == c]
@@ -105,10 +118,7 @@ def plot_metrics_vs_amplitude(table, path):
                 if u.any():
                     ax.plot(a[u], v[u], "x", ms=8, color=_COLORS.get(c),
                             label=f"{CONTROLLERS[c][0]} not settled")
-        ax.set_xscale("log")
-        ax.set_xlabel("step amplitude [deg]")
-        ax.set_ylabel(label)
-        ax.grid(True, which="both", alpha=0.3)
+        _amplitude_axes(ax, label)
         if not len(ok):
             ax.text(0.5, 0.5, "no successful cases", ha="center", va="center",
                     transform=ax.transAxes)
@@ -145,8 +155,6 @@ def plot_monte_carlo_spread(table, path):
     ValueError
         If the table has a single plant sample (no spread to show).
     """
-    from matplotlib.figure import Figure
-
     table = _check_table(table)
     samples = np.unique(table["sample"])
     if len(samples) < 2:
@@ -154,8 +162,7 @@ def plot_monte_carlo_spread(table, path):
                          f"spread needs at least 2 (give samples > 1)")
     ok = table[table["status"] == "ok"]
     n_failed = len(table) - len(ok)
-    fig = Figure(figsize=(10, 7.5), layout="constrained")
-    axes = fig.subplots(2, 2).ravel()
+    fig, axes = _panels()
     for ax, (col, label, scale) in zip(axes, PANELS):
         for c in _controllers(ok):
             sel = ok[ok["controller"] == c]
@@ -182,10 +189,7 @@ def plot_monte_carlo_spread(table, path):
             if m.any():
                 ax.plot(np.abs(nom["amplitude_deg"])[m], v[m], "--", color=color, lw=1,
                         label=f"{CONTROLLERS[c][0]} nominal plant")
-        ax.set_xscale("log")
-        ax.set_xlabel("step amplitude [deg]")
-        ax.set_ylabel(label)
-        ax.grid(True, which="both", alpha=0.3)
+        _amplitude_axes(ax, label)
     handles, labels = axes[0].get_legend_handles_labels()
     if handles:
         axes[0].legend(handles, labels, fontsize=8)

@@ -108,6 +108,15 @@ def _omega(omega):
     return w
 
 
+def _plant_matrices(N, B, C):
+    """``N`` square, ``B`` with n rows (a vector is a column), ``C`` with n columns (a vector is a row)."""
+    N = _square("N", N)
+    n = N.shape[0]
+    B = _matrix("B", B, rows=n, vector_as="column")
+    C = _matrix("C", C, cols=n, vector_as="row")
+    return N, B, C
+
+
 def _system(name, sys):
     if not isinstance(sys, ct.LTI):
         raise DesignError(f"{name} must be a python-control LTI system, got {type(sys).__name__}")
@@ -136,10 +145,7 @@ def plant(N, B, C):
     DesignError
         If a matrix has the wrong shape or non-finite entries.
     """
-    N = _square("N", N)
-    n = N.shape[0]
-    B = _matrix("B", B, rows=n, vector_as="column")
-    C = _matrix("C", C, cols=n, vector_as="row")
+    N, B, C = _plant_matrices(N, B, C)
     return ct.ss(N, B, C, np.zeros((C.shape[0], B.shape[1])))
 
 
@@ -208,10 +214,8 @@ def compensator(N, B, C, G, H):
     DesignError
         If a matrix has the wrong shape or non-finite entries.
     """
-    N = _square("N", N)
+    N, B, C = _plant_matrices(N, B, C)
     n = N.shape[0]
-    B = _matrix("B", B, rows=n, vector_as="column")
-    C = _matrix("C", C, cols=n, vector_as="row")
     G = _matrix("G", G, rows=B.shape[1], cols=n, vector_as="row")
     H = _matrix("H", H, rows=n, cols=C.shape[0], vector_as="column")
     return ct.ss(N - B @ G - H @ C, H, G, np.zeros((G.shape[0], C.shape[0])))
@@ -251,6 +255,13 @@ def loop(N_plant, B, C, G, H, N_comp=None):
     return P * K
 
 
+def _square_loop(T):
+    """``T`` after checking that the loop is square (as many outputs as inputs)."""
+    if T.ninputs != T.noutputs:
+        raise DesignError(f"the loop T must be square, got {T.noutputs}x{T.ninputs}")
+    return T
+
+
 def _identity(p):
     return ct.ss(np.zeros((0, 0)), np.zeros((0, p)), np.zeros((p, 0)), np.eye(p))
 
@@ -263,9 +274,7 @@ def sensitivity(T):
     DesignError
         If ``T`` is not a square python-control LTI system.
     """
-    T = _system("T", T)
-    if T.ninputs != T.noutputs:
-        raise DesignError(f"the loop T must be square, got {T.noutputs}x{T.ninputs}")
+    T = _square_loop(_system("T", T))
     return ct.feedback(_identity(T.noutputs), T)
 
 
@@ -277,9 +286,7 @@ def complementary_sensitivity(T):
     DesignError
         If ``T`` is not a square python-control LTI system.
     """
-    T = _system("T", T)
-    if T.ninputs != T.noutputs:
-        raise DesignError(f"the loop T must be square, got {T.noutputs}x{T.ninputs}")
+    T = _square_loop(_system("T", T))
     return ct.feedback(T, np.eye(T.noutputs))
 
 
@@ -574,8 +581,7 @@ def check_specs(T, omega=None, *, crossover_target=10.0, crossover_factor=1.25,
 
     if not isinstance(T, ct.StateSpace):
         T = ct.ss(T)
-    if T.ninputs != T.noutputs:
-        raise DesignError(f"the loop T must be square, got {T.noutputs}x{T.ninputs}")
+    _square_loop(T)
     # The loop response is evaluated only where the results lie (coarse to
     # fine, see the docstring): python-control evaluates a state-space
     # response one frequency at a time.
