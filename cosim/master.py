@@ -70,11 +70,6 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-# Imported with the module, not lazily in write_csv: write_csv runs on the failure path,
-# and an import there (numpy/scipy allocations, a garbage collection) while a fatally
-# failed pythonfmu instance is still alive can crash the process when it is freed.
-from design.io import atomic_path
-
 from .ssp import SSPError, SystemDescription, read_ssp, servo_system
 
 __all__ = [
@@ -177,6 +172,13 @@ class CosimResult:
         return write_csv(self, path)
 
 
+def _default_mode() -> int:
+    """File mode a plain ``open(path, "w")`` would give (0666 minus the umask)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def _sidecar(path: Path) -> Path:
     return path.with_name(path.stem + ".meta.json")
 
@@ -192,20 +194,30 @@ def write_csv(result: CosimResult, path: str | os.PathLike) -> Path:
     Path
         The CSV path.
     """
+    # Not design.io.atomic_path: with the design package (scipy, plant_fmu) loaded, the
+    # child process of tests/test_master.py::test_fatal_failure_is_reported segfaulted in
+    # fmi2FreeInstance of the fatally failed pythonfmu instance in 8 of 40 runs (0 of 40
+    # without), so the co-simulation master stays free of it and writes its files itself.
     path = Path(path)
-    side = _sidecar(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     names = result.names
-    # Both temporaries are complete before either is moved into place: the CSV
-    # first (the inner block ends first), then its sidecar.
-    with atomic_path(side) as tmp_meta, atomic_path(path) as tmp_csv:
-        with open(tmp_csv, "w", newline="") as fh:
-            fh.write(",".join(names) + "\n")
-            if len(result.data):
-                arr = np.column_stack([result.data[n].astype(float) for n in names])
-                np.savetxt(fh, arr, delimiter=",", fmt="%.17g")
-        with open(tmp_meta, "w") as fh:
-            json.dump(result.meta(), fh, indent=2)
-            fh.write("\n")
+    with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{path.name}.", suffix=".tmp",
+                                     delete=False, newline="") as fh:
+        tmp_csv = fh.name
+        fh.write(",".join(names) + "\n")
+        if len(result.data):
+            arr = np.column_stack([result.data[n].astype(float) for n in names])
+            np.savetxt(fh, arr, delimiter=",", fmt="%.17g")
+    side = _sidecar(path)
+    with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{side.name}.", suffix=".tmp",
+                                     delete=False) as fh:
+        tmp_meta = fh.name
+        json.dump(result.meta(), fh, indent=2)
+        fh.write("\n")
+    for tmp in (tmp_csv, tmp_meta):
+        os.chmod(tmp, _default_mode())
+    os.replace(tmp_csv, path)
+    os.replace(tmp_meta, side)
     return path
 
 

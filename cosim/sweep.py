@@ -199,8 +199,6 @@ def _worker_fmu_paths(bundle):
     In a Dask worker the directory is inside the worker's ``local_directory``,
     which Dask removes when the worker closes; elsewhere a temporary directory.
     """
-    from design.io import atomic_path
-
     key = bundle.key
     with _WORKER_LOCK:
         paths = _WORKER_FMUS.get(key)
@@ -218,8 +216,13 @@ def _worker_fmu_paths(bundle):
         for name, data in bundle.files.items():
             path = os.path.join(root, name)
             if not (os.path.isfile(path) and _file_sha256(path) == bundle.sha256[name]):
-                with atomic_path(path) as tmp:   # never a half-written FMU under the final name
-                    tmp.write_bytes(data)
+                # Written here, not by design.io.atomic_path: a worker runs FMUs, and the
+                # design package (scipy, plant_fmu) loaded beside them makes a fatally failed
+                # pythonfmu instance crash the process now and then (see cosim.master.write_csv).
+                tmp = f"{path}.{os.getpid()}.tmp"
+                with open(tmp, "wb") as f:
+                    f.write(data)
+                os.replace(tmp, path)   # never a half-written FMU under the final name
             paths[name] = path
         _WORKER_FMUS[key] = paths
         return paths
