@@ -29,6 +29,10 @@ deliberately small and explicit so that it can later be generated as C from
    is propagated exactly to the crossing and the step continues in the neighbouring
    segment. Crossings are located, never rounded to the step.
 
+The work of a step is bounded for every finite input (``MAX_CROSSINGS_PER_STEP``,
+``MAX_SEARCH_NODES_PER_STEP``); a step that would exceed a bound, or whose state would
+overflow, raises :class:`SteppingError` and changes nothing.
+
 Runtime module of the controller FMU: imports only the standard library, numpy and
 the project's own model modules.
 """
@@ -41,7 +45,7 @@ from collections import OrderedDict
 
 import numpy as np
 
-from plant_fmu.flow import AffineFlow, ModalError
+from plant_fmu.flow import AffineFlow, ModalError, RootSearchError
 from plant_fmu.model import servo_matrices
 
 __all__ = [
@@ -49,6 +53,8 @@ __all__ = [
     "OddPiecewiseLinear",
     "Compensator",
     "SteppingError",
+    "MAX_CROSSINGS_PER_STEP",
+    "MAX_SEARCH_NODES_PER_STEP",
     "KINDS",
     "MODEL_PARAMETERS",
     "design_parts",
@@ -67,13 +73,25 @@ _GROWTH = 0.25
 _THETA_OSC = math.pi / 8.0
 #: Per-segment, per-step-size sample stacks kept (variable step sizes must not grow memory).
 _STACK_CACHE = 8
-#: Boundary crossings allowed inside one step before giving up (a continuous phi gives a
-#: Lipschitz vector field, so many crossings mean an ill-posed table or step).
-_MAX_CROSSINGS = 10_000
+#: Work bounds of one :meth:`Compensator.step` (a host must get an answer in bounded
+#: time for any finite input). Boundary crossings inside one step: a continuous phi gives
+#: a Lipschitz vector field, so crossings come from the trajectory itself, a few per
+#: period of its oscillation (measured: at most 6 per step for h = 1e-2 s, 12 for
+#: h = 10 s with the paper's design); more means a step far too long for the table.
+MAX_CROSSINGS_PER_STEP = 1000
+#: Intervals examined by the exit searches (``ModalSignal.first_root``) over one step,
+#: summed over its crossings (measured: at most 27 per search, h up to 10 s, inputs
+#: from 1e-4 to 1e300 rad). Reached only by a signal drowned in rounding noise.
+MAX_SEARCH_NODES_PER_STEP = 10_000
+#: Iterations of the grid locator's refinements (bisection for an extremum, safeguarded
+#: Newton for a root). A bracket of width <= h around a time s reaches the resolution
+#: 4 eps s in log2(h / (4 eps s)) halvings: 200 covers s down to 1e-45 h; a refinement
+#: that runs out answers the bracket end, which is still on the correct side.
+_MAX_REFINE = 200
 
 
 class SteppingError(RuntimeError):
-    """The exact stepping could not complete a step (e.g. endless boundary crossings)."""
+    """The exact stepping could not complete a step (overflow, or a work bound reached)."""
 
 
 # --------------------------------------------------------------------------- table
@@ -328,7 +346,7 @@ class _Segment:
         return s, P, Q
 
     # ------------------------------------------------------------ exits
-    def exit(self, z0, e, T, h, entry):
+    def exit(self, z0, e, T, h, entry, budget):
         """First time in ``(0, T]`` at which ``v`` leaves ``[lo, hi]``: ``(s, side)`` or None.
 
         ``side`` is +1 for the upper, -1 for the lower boundary; ``entry`` (+1, -1 or
@@ -336,6 +354,10 @@ class _Segment:
         signals of :class:`plant_fmu.flow.SignalMap` (rigorous interval bounds, first
         root by branch-and-bound and safeguarded Newton); if the segment's matrix is
         (nearly) defective, falls back to bracketing on the sample grid.
+
+        ``budget`` is a one-element list: the search intervals still allowed in this
+        step, decremented by the intervals used (``plant_fmu.flow.RootSearchError``
+        when it runs out).
         """
         if self._maps is None:
             try:
@@ -350,7 +372,11 @@ class _Segment:
             if math.isinf(d):
                 continue
             # g = hi - v (side +1) or v - lo (side -1): > 0 inside, first root = exit
-            t = amap.signal(x0, vin, d).first_root(T, 1 if entry == side else None)
+            sig = amap.signal(x0, vin, d)
+            try:
+                t = sig.first_root(T, 1 if entry == side else None, max_nodes=budget[0])
+            finally:
+                budget[0] -= sig.nodes
             if t is not None and (best is None or t < best[0]):
                 best = (t, side)
         return best
@@ -386,15 +412,16 @@ class _Segment:
 
     def _extremum(self, z0, e, a, c, da):
         """Root of ``v'`` in ``(a, c)`` where ``v'`` changes sign, by bisection: ``(s, v(s))``."""
-        while True:
+        for _ in range(_MAX_REFINE):
             mid = 0.5 * (a + c)
             vm, dm = self.eval(z0, e, mid)
             if dm == 0.0 or c - a <= 4 * _EPS * c:
-                return mid, vm
+                break
             if (dm > 0.0) == (da > 0.0):
                 a, da = mid, dm
             else:
                 c = mid
+        return mid, vm
 
     def _root(self, z0, e, a, c, va, vc, beta, side):
         """``s`` in ``(a, c]`` with ``v(s) = beta``, ``side * (v - beta)`` turning > 0.
@@ -404,7 +431,7 @@ class _Segment:
         """
         ga, gc = side * (va - beta), side * (vc - beta)    # ga <= 0 < gc
         s = a + (c - a) * ga / (ga - gc) if ga < 0.0 else a
-        for _ in range(200):
+        for _ in range(_MAX_REFINE):
             vs, dvs = self.eval(z0, e, s)
             g, dg = side * (vs - beta), side * dvs
             if g > 0.0:
@@ -425,6 +452,11 @@ class _Segment:
 
 
 # --------------------------------------------------------------------------- compensator
+def _context(zl, r, y, h):
+    """The inputs of a step, for error messages (the host logs them)."""
+    return f"r = {r!r}, y = {y!r}, h = {h!r}, z = {zl!r}"
+
+
 def _vec(name, value, n):
     try:
         a = np.array(value, dtype=float).reshape(-1)
@@ -492,6 +524,7 @@ class Compensator:
         self._bounds = phi.boundaries.tolist()
         self._c_f = self.c_f.tolist()
         self.last_crossings = 0
+        self.last_search_nodes = 0
         self.G = self.H = None
         self.set_gains(G, H)
 
@@ -555,14 +588,17 @@ class Compensator:
             State at the end of the step (a new array; ``z`` is not modified).
         u_next : float
             ``-G z_next``. ``self.last_crossings`` tells how many segment boundaries of
-            ``phi`` were crossed (each located on the exact solution).
+            ``phi`` were crossed (each located on the exact solution), and
+            ``self.last_search_nodes`` how many intervals their searches examined.
 
         Raises
         ------
         ValueError
             If ``z``, ``r``, ``y`` are not finite or ``h`` is not a positive finite number.
         SteppingError
-            If the solution overflows or the boundary crossings do not terminate.
+            If ``y - r`` or the solution overflows, or the step would need more than
+            ``MAX_CROSSINGS_PER_STEP`` boundary crossings or ``MAX_SEARCH_NODES_PER_STEP``
+            search intervals; the message names ``r``, ``y``, ``h`` and ``z``.
         """
         z = np.asarray(z, dtype=float)
         if z.shape != (self.n,):
@@ -573,9 +609,8 @@ class Compensator:
         e = y - r                                          # innovation input H (y - r)
         zl = z.tolist()
         if not (math.isfinite(e) and math.isfinite(sum(zl))):
-            raise ValueError(f"state and inputs must be finite, got z = {zl!r}, "
-                             f"r = {r!r}, y = {y!r}")
-        self.last_crossings = 0
+            self._check_finite(zl, r, y, h)
+        self.last_crossings = self.last_search_nodes = 0
         X = np.array(zl + [e, 1.0])
         n = self.n
         k = self._hint
@@ -583,30 +618,54 @@ class Compensator:
         s, P, _ = seg.stack(h)
         out = P @ X                                        # test rows, z(h), u(h)
         lst = out.tolist()
+        if not math.isfinite(sum(lst)):
+            raise SteppingError(f"the compensator state overflows in this step ({_context(zl, r, y, h)})")
         m2 = 2 * len(s)
-        if m2:
-            test = lst[:m2]
-            # v(s_j) +- ds_j v'(s_j) all inside (lo, hi): no crossing in this step
-            if not (max(test) < seg.hi and min(test) > seg.lo):
-                v0 = sum(map(operator.mul, self._c_f, zl))
-                k, entry = (k, None) if seg.lo < v0 < seg.hi else self._locate(v0, z, e)
-                with np.errstate(over="ignore", invalid="ignore"):
-                    z_next, k = self._step_crossing(self._segment(k), k, entry, z, e, h)
-                self._hint = k
-                out = lst = None
-                u_next = self.output(z_next)
-        if out is not None:
-            z_next, u_next = out[m2:m2 + n], lst[m2 + n]
+        # no crossing if v(s_j) +- ds_j v'(s_j) are all inside (lo, hi) (always in the
+        # single segment of a linear phi: m2 = 0)
+        if not m2 or (max(lst[:m2]) < seg.hi and min(lst[:m2]) > seg.lo):
+            return out[m2:m2 + n], lst[m2 + n]
+        v0 = sum(map(operator.mul, self._c_f, zl))
+        k, entry = (k, None) if seg.lo < v0 < seg.hi else self._locate(v0, z, e)
+        try:
+            with np.errstate(over="ignore", invalid="ignore"):
+                z_next, k = self._step_crossing(self._segment(k), k, entry, z, e, h)
+        except SteppingError as exc:
+            raise SteppingError(f"{exc} ({_context(zl, r, y, h)})") from None
+        except RootSearchError as exc:
+            raise SteppingError(f"a boundary crossing of this step could not be located: "
+                                f"{exc} ({_context(zl, r, y, h)})") from None
+        u_next = self.output(z_next)
         if not math.isfinite(sum(z_next.tolist()) + u_next):
-            raise SteppingError(f"the compensator state overflowed in a step of h = {h!r} "
-                                f"from z = {zl!r}")
+            raise SteppingError(f"the compensator state overflows in this step ({_context(zl, r, y, h)})")
+        self._hint = k
         return z_next, u_next
 
+    @staticmethod
+    def _check_finite(zl, r, y, h):
+        """Raise the error for a non-finite ``z``, ``r`` or ``y``, or an overflowing ``y - r``."""
+        for name, value in (("r", r), ("y", y)):
+            if not math.isfinite(value):
+                raise ValueError(f"input {name} must be finite, got {value!r}")
+        bad = [i for i, v in enumerate(zl) if not math.isfinite(v)]
+        if bad:
+            raise ValueError(f"state z[{bad[0] + 1}] must be finite, got {zl[bad[0]]!r} (z = {zl!r})")
+        raise SteppingError(f"the innovation input y - r overflows ({_context(zl, r, y, h)})")
+
     def _step_crossing(self, seg, k, entry, z, e, h):
-        """A step that may cross boundaries: locate each exit exactly, continue from it."""
+        """A step that may cross boundaries: locate each exit exactly, continue from it.
+
+        At most ``MAX_CROSSINGS_PER_STEP`` crossings and ``MAX_SEARCH_NODES_PER_STEP``
+        search intervals; beyond either, :class:`SteppingError` (or
+        ``plant_fmu.flow.RootSearchError``) is raised.
+        """
         t = 0.0                                            # time done within the step
-        for _ in range(_MAX_CROSSINGS):
-            hit = seg.exit(z, e, h - t, h, entry)
+        budget = [MAX_SEARCH_NODES_PER_STEP]
+        for _ in range(MAX_CROSSINGS_PER_STEP):
+            try:
+                hit = seg.exit(z, e, h - t, h, entry, budget)
+            finally:
+                self.last_search_nodes = MAX_SEARCH_NODES_PER_STEP - budget[0]
             if hit is None:
                 return seg.propagate(z, h - t, e, cache=(t == 0.0)), k
             s, side = hit
@@ -618,8 +677,9 @@ class Compensator:
             seg = self._segment(k)
             if t >= h:
                 return z, k
-        raise SteppingError(f"more than {_MAX_CROSSINGS} crossings of the nonlinearity's "
-                            f"segment boundaries in one step of h = {h!r}")
+        raise SteppingError(f"more than {MAX_CROSSINGS_PER_STEP} crossings of the nonlinearity's "
+                            "segment boundaries in one step (MAX_CROSSINGS_PER_STEP); a shorter "
+                            "step may succeed")
 
     def _locate(self, v, z, e):
         """Segment of ``z`` (``v = c_f . z``) and the boundary it lies on, if any.

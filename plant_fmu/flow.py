@@ -24,7 +24,9 @@ SignalMap / ModalSignal
     A scalar output g(t) = a.x(t) + d of the flow written in modal form
     (sum of exponentials), with interval bounds (rigorous up to rounding) and
     ``first_root``: the FIRST time in (0, t_end] at which g reaches 0, located
-    to ~1e-15 relative in time by branch-and-bound plus safeguarded Newton.
+    to ~1e-15 relative in time by branch-and-bound plus safeguarded Newton
+    (modal bounds, refined by Taylor bounds where the modal terms cancel), with
+    a bounded amount of work (``max_nodes``, ``RootSearchError``).
     ``SignalMap.quick_bounds`` / ``quick_rows`` give coarser bounds over a
     whole step without building the signal, for a per-step "no event" test.
 
@@ -46,7 +48,8 @@ from operator import mul as _mul
 
 import numpy as np
 
-__all__ = ["expm", "AffineFlow", "SignalMap", "ModalSignal", "ModalError"]
+__all__ = ["expm", "AffineFlow", "SignalMap", "ModalSignal", "ModalError", "RootSearchError",
+           "MAX_ROOT_NODES"]
 
 _EPS = np.finfo(float).eps
 _TWO_PI = 2.0 * math.pi
@@ -58,8 +61,19 @@ _B13 = (64764752532480000.0, 32382376266240000.0, 7771770303897600.0,
 _THETA13 = 5.371920351148152e0
 
 
+#: Default work bound of ``ModalSignal.first_root``: intervals its branch-and-bound may
+#: examine. Ordinary searches need a few to a few hundred (the Taylor bounds keep the
+#: count from growing with the signal's magnitude); the bound makes the worst case finite
+#: (a signal drowned in its own rounding noise, e.g. from inputs of 1e10 and more).
+MAX_ROOT_NODES = 5000
+
+
 class ModalError(ValueError):
     """The modal (eigenvector) form of a flow is not available or not trustworthy."""
+
+
+class RootSearchError(RuntimeError):
+    """``ModalSignal.first_root`` gave up: its work bound was reached or the signal is not finite."""
 
 
 def expm(A):
@@ -499,13 +513,14 @@ class ModalSignal:
     piecewise-affine systems exactly.
     """
 
-    __slots__ = ("p0", "ex", "ph", "_d1")
+    __slots__ = ("p0", "ex", "ph", "_d1", "nodes")
 
     def __init__(self, p0, ex, ph):
         self.p0 = float(p0)
         self.ex = ex
         self.ph = ph
         self._d1 = None
+        self.nodes = 0          # intervals examined by the last first_root
 
     def __call__(self, t):
         return self.value(t)
@@ -577,7 +592,56 @@ class ModalSignal:
         """Lower bound of g on [a, b]."""
         return self.bounds(a, b)[0]
 
-    def first_root(self, t_end, start_order=None, *, rtol=4.0 * _EPS):
+    def taylor_bounds(self, a, b):
+        """Bounds of g on [a, b] from its Taylor expansion at a, rigorous up to rounding.
+
+        g(a + s) = g(a) + g'(a) s + g''(a) s^2 / 2 + g'''(xi) s^3 / 6 with xi in [a, b]
+        (Lagrange remainder), g''' bounded by ``bounds``. Tight where ``bounds`` is
+        loose: when the modal terms nearly cancel, i.e. g is small against the state
+        and input it is made of (just after the start of a step from rest they cancel
+        in every order below the relative degree). The term-wise modal bounds then
+        need intervals of width ~ |g| / sum |c_k lam_k|, which shrinks as the state
+        grows; the Taylor bounds need ~ (|g| / |g'''|)^(1/3).
+        """
+        d1 = self.derivative()
+        d2 = d1.derivative()
+        g0, g1, g2 = self.value(a), d1.value(a), d2.value(a)
+        r_lo, r_hi = d2.derivative().bounds(a, b)
+        w = b - a
+        gw = g0 + w * (g1 + 0.5 * w * g2)
+        lo, hi = (g0, gw) if g0 <= gw else (gw, g0)
+        if (0.0 < -g1 < w * g2) if g2 > 0.0 else (0.0 < g1 < -w * g2):
+            gv = g0 - 0.5 * g1 * g1 / g2                   # the quadratic's vertex, inside
+            lo, hi = min(lo, gv), max(hi, gv)
+        c = w * w * w / 6.0
+        return lo + min(r_lo, 0.0) * c, hi + max(r_hi, 0.0) * c
+
+    def _finite(self, order):
+        """True if g and its first ``order`` derivatives have finite coefficients only.
+
+        The k-th derivative has the coefficients c lam^k and q lam^(k-1); products by
+        multiplication (which overflows to inf, where ** raises), without building them.
+        """
+        if not abs(self.p0) < math.inf:
+            return False
+        for terms, k in ((self.ex, order), (self.ph, order - 1)):
+            for lk, c in terms:
+                x = abs(c)
+                m = abs(lk)
+                for _ in range(k):
+                    x *= m if m > 1.0 else 1.0
+                if not x < math.inf:
+                    return False
+        return True
+
+    def _tight_lower(self, a, b):
+        """Lower bound of g on [a, b]: the modal bound, else the Taylor bound if better."""
+        lo = self.bounds(a, b)[0]
+        if lo > 0.0:
+            return lo
+        return max(lo, self.taylor_bounds(a, b)[0])
+
+    def first_root(self, t_end, start_order=None, *, rtol=4.0 * _EPS, max_nodes=MAX_ROOT_NODES):
         """First t in (0, t_end] where g reaches 0 (g(t) <= 0), or None.
 
         Parameters
@@ -593,6 +657,9 @@ class ModalSignal:
             positive (at least 1e-9 t_end), so the same event is not found twice.
         rtol : float
             Relative time resolution of the located root.
+        max_nodes : int
+            Work bound: at most this many intervals are examined by the
+            branch-and-bound (``self.nodes`` tells how many were).
 
         Returns
         -------
@@ -601,6 +668,13 @@ class ModalSignal:
             of a bracket (so g(t) <= 0 there up to rounding), or None if g > 0 on
             (0, t_end].
 
+        Raises
+        ------
+        RootSearchError
+            If g(0) or the bounds of g are not finite (an overflowed signal), or
+            if more than ``max_nodes`` intervals would be needed (a signal drowned
+            in its rounding noise: huge states or inputs against a small offset).
+
         Notes
         -----
         Branch-and-bound, left to right: an interval is discarded when the lower
@@ -608,12 +682,21 @@ class ModalSignal:
         stays positive at its ends; an interval with g' < 0 and g(b) <= 0 holds
         exactly one root, refined by safeguarded Newton. Since every interval to
         the left of a root has been discarded, the root returned is the first one.
+        Where the modal bounds (``bounds``) decide neither, the Taylor bounds
+        (``taylor_bounds``) of g and g' are tried before the interval is split.
+        The work is bounded: at most ``max_nodes`` intervals, about 31 window
+        halvings (start_order) and 200 refinement iterations.
         """
+        self.nodes = 0
         if not t_end > 0.0:
             return None
+        g0 = self.value(0.0)
+        if not (math.isfinite(g0) and self._finite(5)):
+            raise RootSearchError(f"first_root: the signal overflows (g(0) = {g0!r}; a coefficient "
+                                  "of g or of one of its first 5 derivatives is not finite)")
         a = 0.0
         if start_order is None:
-            if self.value(0.0) <= 0.0:
+            if g0 <= 0.0:
                 return 0.0
         else:
             if start_order not in (1, 2):
@@ -623,7 +706,7 @@ class ModalSignal:
             if start_order == 2:
                 dk = dk.derivative()
             w = t_end
-            while w > w_min and dk.lower_bound(0.0, w) <= 0.0:
+            while w > w_min and not dk._tight_lower(0.0, w) > 0.0:
                 w *= 0.5
             a = max(w, w_min)
             if a >= t_end:
@@ -631,17 +714,34 @@ class ModalSignal:
             if self.value(a) <= 0.0:
                 return a
         # whole-interval exclusion first: the common, cheap case
-        if self.lower_bound(a, t_end) > 0.0:
+        g_lo = self.lower_bound(a, t_end)
+        if g_lo > 0.0:
             return None
+        if not math.isfinite(g_lo):
+            raise RootSearchError(f"first_root: the bounds of the signal are not finite "
+                                  f"(g(0) = {g0!r}, lower bound {g_lo!r})")
         d1 = self.derivative()
         min_width = 8.0 * _EPS * t_end
         stack = [(a, t_end)]
+        nodes = 0
         while stack:
             lo, hi = stack.pop()
+            nodes += 1
+            self.nodes = nodes
+            if nodes > max_nodes:
+                raise RootSearchError(f"first_root: undecided after {max_nodes} intervals of "
+                                      f"(0, {t_end!r}] (g(0) = {g0!r}; rounding noise of a "
+                                      "signal far smaller than its modal terms)")
             if self.lower_bound(lo, hi) > 0.0:
                 continue
             g_hi = self.value(hi)
             dlo, dhi = d1.bounds(lo, hi)
+            if not (dlo > 0.0 or dhi < 0.0):
+                # modal bounds inconclusive: the Taylor bounds of g, then of g'
+                if self.taylor_bounds(lo, hi)[0] > 0.0:
+                    continue
+                tlo, thi = d1.taylor_bounds(lo, hi)
+                dlo, dhi = max(dlo, tlo), min(dhi, thi)
             if dlo > 0.0:            # increasing from g(lo) > 0: no root
                 continue
             if dhi < 0.0:            # decreasing: one root iff g(hi) <= 0

@@ -7,6 +7,7 @@ is checked against solve_ivp in test_controller_model.py).
 """
 import json
 import math
+import os
 import shutil
 import subprocess
 import sys
@@ -381,6 +382,99 @@ def test_bad_value_is_refused_and_recoverable(built, units, name, value):
     unit.step(10e-3, 1e-3)
     assert unit.get("u")[0] == pytest.approx(u, rel=1e-12)
     unit.fmu.freeFMUstate(state)
+
+
+_HUGE_CHILD = """
+import json, sys
+sys.path = [p for p in sys.path if p not in ("", {repo!r}) and "__editable__" not in p]
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+md = read_model_description({fmu!r})
+vr = {{v.name: v.valueReference for v in md.modelVariables}}
+unzip = extract({fmu!r})
+out = {{}}
+for r in (1e4, 1e6, 1e10):
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip, instanceName="huge",
+                    modelIdentifier=md.coSimulation.modelIdentifier)
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    fmu.setReal([vr["r"], vr["y"]], [r, 0.0])
+    rows = []
+    for k in range(3):
+        fmu.doStep(currentCommunicationPoint=k * 1e-3, communicationStepSize=1e-3)
+        rows.append(fmu.getReal([vr["u"], vr["z[1]"], vr["z[2]"], vr["z[3]"], vr["z[4]"]]))
+    out[repr(r)] = rows
+    fmu.terminate()
+    fmu.freeInstance()
+mod = sys.modules["controller_fmu.model"]
+assert {repo!r} not in mod.__file__, mod.__file__
+print(json.dumps(out))
+"""
+
+
+def test_huge_commands_answer_and_match_model(built, tmp_path):
+    """Regression: doStep with r = 1e10 never returned (r = 1e4: 0.5 s per step, 1e6: 7 s).
+
+    Run by the shipped FMU from its own resources in a fresh process (the timeout turns a
+    hang into a failure); each step must equal the model's, with finite outputs."""
+    repo = str(Path(__file__).resolve().parent.parent)
+    code = _HUGE_CHILD.format(repo=repo, fmu=str(built["Controller"]))
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path,
+                         env=env, timeout=120)
+    assert res.returncode == 0, res.stdout + res.stderr
+    got = json.loads(res.stdout.splitlines()[-1])
+    model = compensator_from_design(built["design"], "qlqg")
+    for r in (1e4, 1e6, 1e10):
+        rows = np.array(got[repr(r)])
+        z = np.zeros(4)
+        for k in range(3):
+            z, u = model.step(z, r, 0.0, 1e-3)
+            assert rows[k, 0] == pytest.approx(u, rel=1e-12)
+            np.testing.assert_allclose(rows[k, 1:], z, rtol=1e-12, atol=0.0)
+        assert np.all(np.isfinite(rows)) and abs(rows[-1, 0]) > 1e-3 * r
+
+
+@pytest.mark.parametrize("ident, r, y, message", [
+    ("Controller", 1e300, 0.0, "overflows"),
+    ("ControllerLQG", 1.7e308, 0.0, "overflows"),
+    ("Controller", 1.7e308, -1.7e308, "y - r overflows"),
+])
+def test_overflowing_command_is_discarded(built, units, ident, r, y, message):
+    """Finite inputs whose arithmetic overflows: fmi2Discard naming them, state unchanged."""
+    unit = units(built[ident], "ovf").init()
+    _drive(unit, [0.01] * 3, [0.0] * 3, [1e-3] * 3)
+    z, u = unit.z(), unit.get("u")[0]
+    unit.set(r=r, y=y)
+    _discarded(unit, 3e-3)
+    assert np.array_equal(unit.z(), z) and unit.get("u")[0] == u
+    log = units.logs.text("ovf", min_status=3)
+    assert message in log and f"r = {r!r}, y = {y!r}, h = 0.001" in log and "t = 0.003" in log
+    unit.set(r=0.01, y=0.0)
+    unit.step(3e-3, 1e-3)                                    # usable right away
+    assert np.all(np.isfinite(unit.z()))
+
+
+def test_too_many_crossings_is_discarded(built, units, tmp_path):
+    """A fine table (2400 breakpoints) swept in one step: more than MAX_CROSSINGS_PER_STEP
+    crossings -> fmi2Discard with the step named; shorter steps of the same sweep succeed."""
+    unzip = extract(str(built["Controller"]), unzipdir=str(tmp_path / "fine"))
+    res = Path(unzip) / "resources" / "design.json"
+    data = json.loads(res.read_text())
+    x = np.linspace(0.0, 1e-2, 1201)
+    data["qlqg_ltr"]["nonlinearity"] = {"x": x.tolist(), "f": (0.1 * np.sqrt(x / 1e-2)).tolist()}
+    res.write_text(json.dumps(data))
+    unit = units(built["Controller"], "fine", unzipdir=unzip).init()
+    unit.set(r=100.0, y=0.0)
+    _discarded(unit, 0.0)
+    assert np.array_equal(unit.z(), np.zeros(4))
+    log = units.logs.text("fine", min_status=3)
+    assert "more than 1000 crossings" in log and "r = 100.0, y = 0.0, h = 0.001" in log
+    for k in range(10):
+        unit.step(k * 1e-4, 1e-4)
+    assert np.all(np.isfinite(unit.z())) and unit.z()[1] > 1e-2   # the sweep is done
 
 
 @pytest.mark.parametrize("h", [0.0, -1e-3, math.nan, math.inf])

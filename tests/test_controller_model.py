@@ -278,6 +278,93 @@ def test_overflow_is_a_stepping_error():
         comp.step(np.ones(4), 0.0, 0.0, 1e3)
 
 
+# ------------------------------------------------------------------ huge inputs: bounded work
+def _design_compensator(design_json, **options):
+    """The design's QLQG/LTR compensator built from the servo matrices of this module."""
+    parts = design_parts(design_json, "qlqg")
+    nl = design_json["qlqg_ltr"]["nonlinearity"]
+    G, H = np.array(parts["G"]), np.array(parts["H"])
+    return Compensator(A0, B, C, C_F, E_F, G, H, OddPiecewiseLinear.from_table(nl["x"], nl["f"]),
+                       **options), G, H, nl
+
+
+@pytest.mark.parametrize("r", [1e4, 1e6, 1e10])
+def test_huge_command_bounded_work_and_exact(r, design_json):
+    """Regression: from rest, the exit search of a step with r = 1e4 examined ~1.9e5
+    intervals (0.5 s), ~4.7e6 at r = 1e6, and never ended at r = 1e10: the modal
+    interval bounds of z2 - x1 cancel, the signal (~ the breakpoint x1) being tiny against
+    its modal terms (~ r). Now a handful of intervals, and the result is still exact."""
+    comp, G, H, nl = _design_compensator(design_json)
+    R, Y, hin = [r] * 4, [0.0] * 4, 1e-3
+    z, out, nodes, crossings = np.zeros(4), [np.zeros(4)], [], 0
+    for rk, yk in zip(R, Y):
+        z, u = comp.step(z, rk, yk, hin)
+        nodes.append(comp.last_search_nodes)
+        crossings += comp.last_crossings
+        out.append(z)
+    assert crossings >= 1                                        # the breakpoint is crossed
+    assert max(nodes) <= 50, nodes
+    ref = _reference(G, H, nl["x"], nl["f"], R, Y, hin, rtol=1e-13)
+    coarse = _reference(G, H, nl["x"], nl["f"], R, Y, hin, rtol=1e-11)
+    scale = np.abs(ref).max(axis=0)
+    assert np.max(np.abs(coarse - ref) / scale) < 1e-8          # the reference has converged
+    err = np.max(np.abs(np.array(out) - ref) / scale)
+    assert err <= 1e-8, f"r = {r}: relative error {err:.3g}"
+
+
+def test_search_bound_is_a_stepping_error(design_json, monkeypatch):
+    """The per-step bound on the exit searches: SteppingError naming the step, nothing changed.
+
+    No finite input reaches MAX_SEARCH_NODES_PER_STEP now (see the test above), so the
+    bound is lowered here to reach its code path."""
+    comp, *_ = _design_compensator(design_json)
+    z = np.zeros(4)
+    want = comp.step(z, 1e4, 0.0, 1e-3)
+    assert comp.last_search_nodes >= 1
+    monkeypatch.setattr(model, "MAX_SEARCH_NODES_PER_STEP", 0)
+    with pytest.raises(SteppingError, match=r"could not be located.*r = 10000\.0, y = 0\.0, h = 0\.001, z = \["):
+        comp.step(z, 1e4, 0.0, 1e-3)
+    monkeypatch.undo()
+    got = comp.step(z, 1e4, 0.0, 1e-3)                           # the failed step changed nothing
+    np.testing.assert_array_equal(got[0], want[0])
+    assert got[1] == want[1]
+
+
+def test_crossing_bound_is_a_stepping_error(design_json):
+    """A fine table (2400 breakpoints) swept in one step: more than MAX_CROSSINGS_PER_STEP
+    genuine crossings -> SteppingError; a shorter step does the same sweep in pieces."""
+    x = np.linspace(0.0, 1e-2, 1201)
+    f = 0.1 * np.sqrt(x / 1e-2)                                  # every segment its own slope
+    G, H = _test_gains()
+    comp = Compensator(A0, B, C, C_F, E_F, G, H, OddPiecewiseLinear.from_table(x, f))
+    assert comp.phi.n_segments == 2401
+    with pytest.raises(SteppingError, match=r"more than 1000 crossings.*shorter.*r = 100\.0, y = 0\.0, h = 0\.001"):
+        comp.step(np.zeros(4), 100.0, 0.0, 1e-3)
+    assert model.MAX_CROSSINGS_PER_STEP == 1000
+    z, total = np.zeros(4), 0
+    for _ in range(10):
+        z, _u = comp.step(z, 100.0, 0.0, 1e-4)
+        total += comp.last_crossings
+    assert total > 1000 and np.all(np.isfinite(z))
+
+
+@pytest.mark.parametrize("kind, r, y, message", [
+    ("qlqg", 1e300, 0.0, "overflows"),
+    ("qlqg", -1e300, 0.0, "overflows"),
+    ("lqg", 1.7e308, 0.0, "overflows"),
+    ("lqg", 0.0, 1.7e308, "overflows"),
+    ("qlqg", 1.7e308, -1.7e308, "y - r overflows"),
+])
+def test_overflowing_inputs_are_stepping_errors(design_json, kind, r, y, message):
+    """Finite inputs whose arithmetic overflows: SteppingError naming them, never inf/NaN."""
+    comp = compensator_from_design(design_json, kind)
+    with pytest.raises(SteppingError, match=message) as info:
+        comp.step(np.zeros(4), r, y, 1e-3)
+    assert f"r = {r!r}, y = {y!r}, h = 0.001" in str(info.value)
+    z, u = comp.step(np.zeros(4), 0.01, 0.0, 1e-3)              # usable right away
+    assert np.all(np.isfinite(z)) and math.isfinite(u)
+
+
 # ------------------------------------------------------------------ design.json
 def test_from_design(design_json):
     q = compensator_from_design(design_json, "qlqg")

@@ -16,7 +16,7 @@ import scipy.linalg as sla
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from plant_fmu.flow import AffineFlow, ModalError, ModalSignal, expm
+from plant_fmu.flow import MAX_ROOT_NODES, AffineFlow, ModalError, ModalSignal, RootSearchError, expm
 from plant_fmu.model import (SERVO_DEFAULTS, SLIP_NEG, SLIP_POS, STUCK, StepError, StickSlipServo,
                              servo_matrices, validate_servo_parameters)
 
@@ -195,6 +195,65 @@ def test_modal_signal_values_bounds_and_first_root(seed):
             exact = brentq(lambda s: a @ flow.propagate(x0, s, v, cache=False) + d, ts[k - 1], ts[k],
                            xtol=1e-16, rtol=1e-15)
             assert t == pytest.approx(exact, rel=1e-12, abs=1e-15)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_taylor_bounds_enclose_the_signal(seed):
+    """taylor_bounds of g and g' contain the exact (expm-propagated) values on subintervals."""
+    rng = np.random.default_rng(seed)
+    M = np.array([[0.0, 1.0, 0.0], [-400.0, -2.0, 30.0], [0.0, -3.0, -8.0]])
+    G = rng.normal(size=(3, 2))
+    flow = AffineFlow(M, G)
+    x0, v, a, d = rng.normal(size=3), rng.normal(size=2), np.array([1.0, 0.0, 0.0]), 0.05
+    sig = flow.signal_map(a).signal(x0, v, d)
+    ts, g = _sampled(flow, x0, v, a, d, 0.5)
+    dg = np.array([M[0] @ flow.propagate(x0, t, v, cache=False) + G[0] @ v for t in ts])   # g' = x1'
+    for lo_i, hi_i in [(0, 4000), (0, 40), (100, 180), (2000, 2001), (3990, 4000)]:
+        for s, vals in ((sig, g), (sig.derivative(), dg)):
+            lo, hi = s.taylor_bounds(ts[lo_i], ts[hi_i])
+            seg = vals[lo_i:hi_i + 1]
+            tol = 1e-10 * max(1.0, np.abs(vals).max())
+            assert lo <= seg.min() + tol and seg.max() <= hi + tol
+
+
+def _cancelling_signal(scale):
+    """g = d - x1(t) from rest with the input scaled: g(0) = d = 1e-3 while its modal
+    terms are ~ scale (they cancel at t = 0 in every order below the relative degree 2)."""
+    M = np.array([[0.0, 1.0, 0.0], [-400.0, -2.0, 30.0], [0.0, -3.0, -8.0]])
+    G = np.array([[0.0], [1.0], [0.5]])
+    flow = AffineFlow(M, G)
+    a = np.array([-1.0, 0.0, 0.0])
+    return flow, a, flow.signal_map(a).signal([0.0] * 3, [scale], 1e-3)
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e4, 1e8, 1e12])
+def test_first_root_work_does_not_grow_with_magnitude(scale):
+    """Regression: the term-wise modal bounds alone needed ~ scale^0.6 intervals for such a
+    signal (and did not end for the controller at r = 1e10); with the Taylor bounds the
+    work stays small, and the root is the first one to the accuracy the modal form's
+    rounding allows (relative noise eps * sum|terms| / g(0): 1e-15 at scale 1, 1e-3 at 1e12)."""
+    flow, a, sig = _cancelling_signal(scale)
+    t = sig.first_root(0.5)
+    assert sig.nodes <= 60, sig.nodes
+    exact = brentq(lambda s: a @ flow.propagate(np.zeros(3), s, [scale], cache=False) + 1e-3,
+                   1e-12, t * 1.5, xtol=1e-300, rtol=1e-15)
+    terms = abs(sig.p0) + sum(abs(c) for _lk, c in sig.ex) + sum(abs(q) * t for _lk, q in sig.ph)
+    noise = np.finfo(float).eps * terms / 1e-3
+    assert t == pytest.approx(exact, rel=1e-13 + 10.0 * noise)
+
+
+def test_first_root_work_bound_and_overflow():
+    _flow, _a, sig = _cancelling_signal(1e4)
+    with pytest.raises(RootSearchError, match="undecided after 2 intervals"):
+        sig.first_root(0.5, max_nodes=2)
+    assert sig.nodes == 3
+    assert sig.first_root(0.5) is not None                       # the default bound suffices
+    assert MAX_ROOT_NODES >= 1000
+    huge = ModalSignal(0.0, [(-1e200, 1e200)], [])              # its derivatives overflow
+    with pytest.raises(RootSearchError, match="overflows"):
+        huge.first_root(1.0)
+    with pytest.raises(RootSearchError, match="overflows"):
+        ModalSignal(math.nan, [], []).first_root(1.0)
 
 
 def test_modal_signal_with_integrator_and_start_orders():
