@@ -8,7 +8,8 @@ is in the function's details.
 - ``fmu.<Name>_doStep_ratio``: one master step (setReal + doStep + getReal)
   of the Plant, Controller (QLQG/LTR) and ControllerLQG FMUs through FMPy,
   as a ratio to the trivial pythonfmu Gain FMU in the same loop
-  (:func:`cosim.bench_fmu.time_dostep`, best of 3 interleaved runs per call).
+  (:func:`cosim.bench_fmu.against_gain`, best of 3 alternating runs per call).
+  Targets: Plant <= 2x, Controller and ControllerLQG <= 3x.
 - ``cosim.loop_2s``: one co-simulation of the built FMUs by the project's
   master, 2 s at h = 1e-3 (FMU extraction, instantiation and freeing
   included). Target: <= 0.2 s, i.e. 0.1 s of wall time per simulated second.
@@ -36,6 +37,8 @@ from .bench import register
 #: Targets of the issue.
 COSIM_BAR_S = 0.2         # 2 s simulated at h = 1e-3
 SPEEDUP_TARGET = 1.7      # 2 workers over 1, >= 40 cases
+#: doStep cost through FMPy over the trivial Gain FMU's (issues 3 and 4).
+RATIO_TARGETS = {"Plant": 2.0, "Controller": 3.0, "ControllerLQG": 3.0}
 
 _STATE = {}
 
@@ -70,23 +73,21 @@ _DOSTEP_INPUTS = {
 
 
 def _dostep_ratio(name, n=1000, repeats=3):
-    from .bench_fmu import time_dostep
+    from .bench_fmu import against_gain
 
     build = _build()
-    t_gain = t_fmu = math.inf
-    for _ in range(repeats):   # interleaved, so that load changes hit both alike
-        t_gain = min(t_gain, time_dostep(build / "Gain.fmu", {"u": 1.0}, n, outputs=["y"],
-                                         repeats=1))
-        t_fmu = min(t_fmu, time_dostep(build / f"{name}.fmu", _DOSTEP_INPUTS[name], n,
-                                       repeats=1))
-    return {"ratio": round(t_fmu / t_gain, 2), "step_us": round(1e6 * t_fmu, 1),
-            "gain_step_us": round(1e6 * t_gain, 1)}
+    t_fmu, t_gain = against_gain(build / f"{name}.fmu", _DOSTEP_INPUTS[name], build / "Gain.fmu",
+                                 n, repeats)
+    ratio = t_fmu / t_gain
+    return {"ratio": round(ratio, 2), "target": RATIO_TARGETS[name],
+            "meets_target": bool(ratio <= RATIO_TARGETS[name]),
+            "step_us": round(1e6 * t_fmu, 1), "gain_step_us": round(1e6 * t_gain, 1)}
 
 
 for _name in ("Plant", "Controller", "ControllerLQG"):
     register(f"fmu.{_name}_doStep_ratio",
              description=f"{_name}.fmu master step (setReal+doStep+getReal) via FMPy / Gain.fmu's, "
-                         f"1000 steps x 3")(lambda _n=_name: _dostep_ratio(_n))
+                         f"best of 3 alternating runs of 1000 steps")(lambda _n=_name: _dostep_ratio(_n))
 
 
 # ------------------------------------------------------------------ co-simulation

@@ -124,7 +124,7 @@ def time_dostep(fmu_path, inputs, n=2000, *, outputs=None, h=1e-3, repeats=5, wa
         loop.close()
 
 
-def _against_gain(fmu, inputs, gain, n, repeats):
+def against_gain(fmu, inputs, gain, n, repeats):
     """Seconds per step of ``fmu`` (all Real outputs read) and of the gain FMU (u = 1, y read).
 
     Both are loaded in this process, warmed up by 200 steps, and timed in
@@ -181,7 +181,7 @@ def plant_ratio(n=500, *, build_dir=None, plant_fmu=None, gain_fmu=None, repeats
         out = Path(build_dir) if build_dir is not None else Path(tmp)
         plant = Path(plant_fmu) if plant_fmu is not None else build_plant(out)
         gain = Path(gain_fmu) if gain_fmu is not None else build_gain(out)
-        t_plant, t_gain = _against_gain(plant, {"u": 0.02, "tau_d": 0.0}, gain, n, repeats)
+        t_plant, t_gain = against_gain(plant, {"u": 0.02, "tau_d": 0.0}, gain, n, repeats)
     return {"ratio": t_plant / t_gain, "plant_s": t_plant, "gain_s": t_gain}
 
 
@@ -229,5 +229,5 @@ def controller_ratio(n=500, *, design_path=None, build_dir=None, controller_fmu=
         else:
             controller = Path(controller_fmu)
         gain = Path(gain_fmu) if gain_fmu is not None else build_gain(out)
-        t_ctrl, t_gain = _against_gain(controller, {"r": 0.01, "y": 0.0}, gain, n, repeats)
+        t_ctrl, t_gain = against_gain(controller, {"r": 0.01, "y": 0.0}, gain, n, repeats)
     return {"ratio": t_ctrl / t_gain, "controller_s": t_ctrl, "gain_s": t_gain}
