@@ -209,7 +209,7 @@ class Controller(_CompensatorSlave):
     kind = "qlqg"
     state_schema = "qlqg-controller-state/1 (QLQG/LTR)"
     description = (
-        "Nonlinear QLQG/LTR compensator of Kim & Beaman's position servo (Fig. 11, Eq. 37-38): "
+        "Nonlinear QLQG/LTR compensator of the QLQG/LTR paper's position servo (Fig. 11, Eq. 37-38): "
         "z' = N(z) z + B u + H (y - C z - r), u = -G z, where the friction row carries the IRIDF "
         "function f(z2) (odd, piecewise linear, constant beyond the table) in place of N_c*z2. "
         "The table and the design's start values are read at instantiation from "
@@ -224,7 +224,7 @@ class ControllerLQG(_CompensatorSlave):
     kind = "lqg"
     state_schema = "qlqg-controller-state/1 (LQG/LTR)"
     description = (
-        "Linear LQG/LTR compensator of Kim & Beaman's position servo (section 4.1, Fig. 4): "
+        "Linear LQG/LTR compensator of the QLQG/LTR paper's position servo (section 4.1, Fig. 4): "
         "z' = A z + B u + H (y - C z - r), u = -G z, with the Coulomb friction modelled as the "
         "linear term linear_gain*z2. Gains and plant parameters are read at instantiation from "
         "resources/design.json (the design.json the FMU was built from). Exact zero-order-hold "

@@ -33,7 +33,7 @@ class Plant(FmiSlaveBase):
     """Geared position servo with Coulomb stick-slip on the load (paper section 3, Fig. 3)."""
 
     description = (
-        "Geared position servo of Kim & Beaman's QLQG/LTR paper (section 3, Fig. 3) with real "
+        "Geared position servo of the QLQG/LTR paper (section 3, Fig. 3) with real "
         "Coulomb stick-slip friction on the load: Eq. (36) with T_c*sgn(x2) in place of N_c*x2. "
         "Exact piecewise-linear stepping with located friction events; outputs have no direct "
         "feedthrough. Runs on CPython with NumPy (see documentation/index.html).")
