@@ -491,8 +491,8 @@ def _phi1(lam, t):
 
 
 def _cos_range(p, q):
-    """(min, max) of cos over [p, q], q >= p."""
-    if q - p >= _TWO_PI:
+    """(min, max) of cos over [p, q], q >= p (the full range for a non-finite p or q)."""
+    if not q - p < _TWO_PI:
         return -1.0, 1.0
     cp = math.cos(p)
     cq = math.cos(q)

@@ -9,7 +9,7 @@ import math as _math
 
 import numpy as np
 
-from .flow import AffineFlow, ModalError
+from .flow import AffineFlow, ModalError, RootSearchError
 
 #: Section 3 parameters of the paper (SI units).
 SERVO_DEFAULTS = {
@@ -65,8 +65,17 @@ STUCK, SLIP_POS, SLIP_NEG = 0, 1, -1
 #: 1e-12 separates rounding from a real excess.
 _EDGE_RTOL = 1e-12
 
+#: Resolution of the modal driving torque F(t) on which break-away is located, in units
+#: of eps * (sum of its terms' magnitudes): the rounding of a sum of a few terms of the
+#: size of the steady state (~ N_G u), which leaves T_c far behind for large inputs.
+_NOISE = 2.0
+_EPS = float(np.finfo(float).eps)
+
 #: Events in one step beyond which the step fails (Zeno-like chattering guard).
 MAX_EVENTS_PER_STEP = 200
+#: Intervals the event searches (``ModalSignal.first_root``) may examine in one step,
+#: summed over its events; bounds the work of a step for every finite input.
+MAX_SEARCH_NODES_PER_STEP = 10_000
 
 
 class StepError(RuntimeError):
@@ -109,6 +118,14 @@ def validate_servo_parameters(J_m, B_m, N_G, K_G, J_L, T_c):
             raise ValueError(f"parameter {name} must be > 0, got {f!r}")
         out[name] = f
     return out
+
+
+_isfinite = _math.isfinite
+
+
+def _context(u, tau_d, h, x):
+    """The inputs of a step, for error messages (the host logs them)."""
+    return f"u = {u!r}, tau_d = {tau_d!r}, h = {h!r}, x = {list(x)!r}"
 
 
 def _finite(name, value):
@@ -212,12 +229,17 @@ class StickSlipServo:
     slipping (root of the exact x2(t)), and break-away |F(t)| = T_c while stuck.
     At zero speed the load sticks if |F| <= T_c, otherwise it slips in the
     direction of F (on the band edge, the sign of dF/dt decides). No smoothing.
+    The work of a step is bounded for every finite input (``MAX_EVENTS_PER_STEP``,
+    ``MAX_SEARCH_NODES_PER_STEP``); a step that would exceed a bound or overflow
+    raises ``StepError`` and changes nothing. The state after a step always passes
+    ``check_state`` (mode * x2 >= 0), so ``set_state(get_state())`` round-trips.
 
     Parameters
     ----------
     J_m, B_m, N_G, K_G, J_L, T_c : float
         Section 3 parameters (defaults ``SERVO_DEFAULTS``); see
-        ``validate_servo_parameters``. With T_c = 0 the plant is linear.
+        ``validate_servo_parameters``. With T_c = 0 the plant is linear (never
+        stuck; the slip sign ``mode`` just follows the sign of x2).
     x0 : sequence of 4 floats
         Initial state (default zeros).
     u0, tau_d0 : float
@@ -364,9 +386,25 @@ class StickSlipServo:
         self._x, self._mode, self._u, self._tau_d = s["x"], s["mode"], s["u"], s["tau_d"]
 
     # ------------------------------------------------------------- stepping
-    def _edge_tol(self, x3, tau_d):
-        """Rounding allowance of |F| against T_c at zero speed (see ``_EDGE_RTOL``)."""
-        return _EDGE_RTOL * (self.T_c + abs(tau_d) + self.K_G * abs(x3))
+    def _edge_tol(self, x3, x4, u, tau_d, Fsig=None):
+        """Rounding allowance of |F| against T_c at zero speed.
+
+        The larger of the rounding of F = K_G x3 + tau_d itself (``_EDGE_RTOL``) and
+        the resolution of the modal signal F(t) of the stuck segment starting here
+        (``_NOISE``; ``Fsig``, built if None), on which break-away is located. The
+        latter is of the size of the steady state's rounding (eps N_G |u|) and exceeds
+        the former once |u| is large against T_c (5e-9 N.m at u = 1e6 N.m, where the
+        decision said "stuck" while the stuck segment's search saw F past the edge at
+        once: 200 events at one instant, refused as chattering). The friction band is
+        thus resolved to the rounding of the driving torque; break-away times carry a
+        relative error of about tol / T_c (1e-12 for |u| <= 1 N.m, 1e-8 at 1e4 N.m).
+        """
+        if Fsig is None:
+            Fsig = self._F_map.signal((x3, x4), (u,), tau_d)
+        terms = abs(Fsig.p0)
+        for _lk, c in Fsig.ex:
+            terms += abs(c)
+        return max(_EDGE_RTOL * (self.T_c + abs(tau_d) + self.K_G * abs(x3)), _NOISE * _EPS * terms)
 
     def _decide(self, x3, x4, u, tau_d):
         """Friction mode at zero load speed, and how the new mode leaves the edge.
@@ -388,7 +426,7 @@ class StickSlipServo:
         T_c = self.T_c
         F = self.K_G * x3 + tau_d
         aF = abs(F)
-        tol = self._edge_tol(x3, tau_d)
+        tol = self._edge_tol(x3, x4, u, tau_d)
         s = SLIP_POS if F > 0.0 else SLIP_NEG
         if aF > T_c + tol:
             return s, 1
@@ -433,25 +471,36 @@ class StickSlipServo:
                 P[8] * x1 + P[9] * x2 + P[10] * x3 + P[11] * x4 + Gm[4] * u + Gm[5] * w,
                 P[12] * x1 + P[13] * x2 + P[14] * x3 + P[15] * x4 + Gm[6] * u + Gm[7] * w]
 
-    def _next_event(self, mode, start, x, u, tau_d, t_end):
-        """Time of the first friction event in (0, t_end] of the current mode, or None."""
+    def _next_event(self, mode, start, x, u, tau_d, t_end, budget):
+        """Time of the first friction event in (0, t_end] of the current mode, or None.
+
+        ``budget`` is a one-element list: the search intervals still allowed in this
+        step, decremented by those used (``RootSearchError`` when it runs out).
+        """
         if mode == STUCK:
-            edge = self.T_c + 2.0 * self._edge_tol(x[2], tau_d)
             Fsig = self._F_map.signal((x[2], x[3]), (u,), tau_d)     # F(t)
+            edge = self.T_c + 2.0 * self._edge_tol(x[2], x[3], u, tau_d, Fsig)
             lo, hi = Fsig.bounds(0.0, t_end)
             if hi < edge and lo > -edge:
                 return None
             t_best = None
             for s in (1.0, -1.0):
                 # g_s(t) = edge - s F(t) > 0 inside the band
-                t = Fsig.scaled(-s, edge).first_root(t_end)
+                g = Fsig.scaled(-s, edge)
+                try:
+                    t = g.first_root(t_end, max_nodes=budget[0])
+                finally:
+                    budget[0] -= g.nodes
                 if t is not None and (t_best is None or t < t_best):
                     t_best = t
                     t_end = t                   # only an earlier root matters now
             return t_best
         smap = self._x2_pos if mode == SLIP_POS else self._x2_neg
-        return smap.signal((x[1], x[2], x[3]), (u, tau_d - mode * self.T_c), 0.0).first_root(
-            t_end, start)
+        g = smap.signal((x[1], x[2], x[3]), (u, tau_d - mode * self.T_c), 0.0)
+        try:
+            return g.first_root(t_end, start, max_nodes=budget[0])
+        finally:
+            budget[0] -= g.nodes
 
     def step(self, u, tau_d, h):
         """Advance the plant exactly over [t, t + h] with u and tau_d held.
@@ -476,7 +525,10 @@ class StickSlipServo:
         ValueError
             A non-finite input or a step length that is not > 0; state unchanged.
         StepError
-            More than ``MAX_EVENTS_PER_STEP`` events (chattering); state unchanged.
+            More than ``MAX_EVENTS_PER_STEP`` events (chattering), an event that
+            cannot be located within ``MAX_SEARCH_NODES_PER_STEP`` search intervals,
+            or a state that overflows; the message names u, tau_d, h and x; state
+            unchanged.
         """
         tab = self._fast.get(h)          # only validated step sizes are ever cached
         if tab is None:
@@ -495,7 +547,12 @@ class StickSlipServo:
         mode = self._mode
         T_c = self.T_c
         if T_c == 0.0:                            # linear plant: no events
-            self._x = self._propagate(mode, x, h, u, tau_d, tab)
+            xn = self._propagate(mode, x, h, u, tau_d, tab)
+            if not _isfinite(xn[0] + xn[1] + xn[2] + xn[3]):
+                raise StepError(self._overflow(u, tau_d, h, x))
+            if mode * xn[1] < 0.0:                # no friction, no event: the slip sign follows
+                self._mode = -mode                # x2, so that the state stays consistent
+            self._x = xn
             self._u, self._tau_d = u, tau_d
             return ()
         # Hot path: a step without friction event, proven by cheap modal bounds.
@@ -503,28 +560,66 @@ class StickSlipServo:
             w = tau_d - mode * T_c
             lo, hi = _slip_x2_bounds(tab[4], x[1], x[2], x[3], u, w)
             if (lo if mode > 0 else -hi) > 0.0:
-                self._x = self._propagate(mode, x, h, u, tau_d, tab)
+                xn = self._propagate(mode, x, h, u, tau_d, tab)
+                if not _isfinite(xn[0] + xn[1] + xn[2] + xn[3]):
+                    raise StepError(self._overflow(u, tau_d, h, x))
+                if mode * xn[1] < 0.0:            # x2(h) within rounding of 0, past it:
+                    xn[1] = 0.0                   # at rest, the next step decides
+                self._x = xn
                 self._u, self._tau_d = u, tau_d
                 return ()
         elif abs(self.K_G * x[2] + tau_d) < T_c:  # stuck, strictly inside the band
             lo, hi = _stuck_F_bounds(tab[5], x[2], x[3], u, tau_d)
             if -T_c < lo and hi < T_c:
-                self._x = self._propagate(STUCK, x, h, u, tau_d, tab)
+                xn = self._propagate(STUCK, x, h, u, tau_d, tab)
+                if not _isfinite(xn[0] + xn[2] + xn[3]):
+                    raise StepError(self._overflow(u, tau_d, h, x))
+                self._x = xn
                 self._mode = STUCK
                 self._u, self._tau_d = u, tau_d
                 return ()
-        # General path: locate the events of this step one by one.
+        try:
+            mode, x, events = self._general_step(mode, x, u, tau_d, h, tab)
+        except RootSearchError as exc:
+            raise StepError(f"a friction event of this step could not be located: {exc} "
+                            f"({_context(u, tau_d, h, self._x)}); state unchanged") from None
+        if not _isfinite(x[0] + x[1] + x[2] + x[3]):
+            raise StepError(self._overflow(u, tau_d, h, self._x))
+        if mode != STUCK and mode * x[1] < 0.0:
+            x[1] = 0.0                            # as in the hot path
+        self._x = x
+        self._mode = mode
+        self._u, self._tau_d = u, tau_d
+        return events
+
+    @staticmethod
+    def _overflow(u, tau_d, h, x):
+        return f"the plant state overflows in this step ({_context(u, tau_d, h, x)}); state unchanged"
+
+    def _general_step(self, mode, x, u, tau_d, h, tab):
+        """The step with friction events, located one by one: ``(mode, x, events)`` at h.
+
+        Raises
+        ------
+        StepError
+            More than ``MAX_EVENTS_PER_STEP`` events.
+        plant_fmu.flow.RootSearchError
+            The searches needed more than ``MAX_SEARCH_NODES_PER_STEP`` intervals, or a
+            signal overflows.
+        """
+        x_start = x
         start = None
         events = ()
         if x[1] == 0.0:                           # at rest: the new inputs decide
             mode, start = self._decide(x[2], x[3], u, tau_d)
             if mode != self._mode:
                 events = ((0.0, self._mode, mode),)
+        budget = [MAX_SEARCH_NODES_PER_STEP]
         n_located = 0
         tau = 0.0
         while True:
             rem = h - tau if n_located else h
-            t_ev = self._next_event(mode, start, x, u, tau_d, rem)
+            t_ev = self._next_event(mode, start, x, u, tau_d, rem, budget)
             if t_ev is None:
                 x = self._propagate(mode, x, rem, u, tau_d, None if n_located else tab)
                 break
@@ -536,11 +631,8 @@ class StickSlipServo:
             events += ((float(tau), old, mode),)
             n_located += 1
             if n_located > MAX_EVENTS_PER_STEP:
-                raise StepError(f"more than {MAX_EVENTS_PER_STEP} friction events in one step of "
-                                f"h = {h!r} (chattering); state unchanged")
+                raise StepError(f"more than {MAX_EVENTS_PER_STEP} friction events in one step "
+                                f"(chattering) ({_context(u, tau_d, h, x_start)}); state unchanged")
             if t_ev >= rem:
                 break
-        self._x = x
-        self._mode = mode
-        self._u, self._tau_d = u, tau_d
-        return events
+        return mode, x, events

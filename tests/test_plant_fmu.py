@@ -260,6 +260,58 @@ def test_state_save_restore_replays_bit_for_bit(plant, md, unzipped):
     assert not p.errors() and not q.errors()
 
 
+def test_linear_plant_state_round_trip(plant):
+    """Regression: with T_c = 0, once omega_L < 0 the saved FMU state was refused on restore
+    ("slip mode 1 contradicts x2"); now it restores and replays bit for bit, also serialized."""
+    p = plant(T_c=0.0, omega_L_start=1.0)
+    for _ in range(40):
+        p.step(1e-3, u=-0.01)
+    assert p.out()[1] < 0.0                                # the load runs backwards now
+    state = p.fmu.getFMUstate()
+    blob = p.fmu.serializeFMUstate(state)
+    run = [p.step(1e-3, u=0.02) for _ in range(60)]
+    p.fmu.setFMUstate(state)
+    p.k = 40
+    assert [p.step(1e-3, u=0.02) for _ in range(60)] == run
+    q = plant(T_c=0.0)
+    q.fmu.setFMUstate(q.fmu.deSerializeFMUstate(blob))
+    q.k = 40
+    assert [q.step(1e-3, u=0.02) for _ in range(60)] == run
+    assert not p.errors() and not q.errors()
+    p.fmu.freeFMUstate(state)
+
+
+def test_huge_torque_is_stepped_like_the_model(plant):
+    """Regression: u >= 1e6 N.m from rest was discarded as "chattering"; now u = 1e10 breaks
+    away once and the outputs equal the model's, finite."""
+    from plant_fmu.model import StickSlipServo
+    p, m = plant(), StickSlipServo()
+    for k in range(5):
+        out = p.step(1e-3, u=1e10)
+        m.step(1e10, 0.0, 1e-3)
+        assert out == m.outputs()
+    assert all(math.isfinite(v) for v in out[:5]) and out[1] > 1e9 and not out[5]
+    assert not p.errors()
+
+
+@pytest.mark.parametrize("name, value", [("u", 1e300), ("u", -1e300), ("tau_d", 1e300)])
+def test_overflowing_input_discards_and_keeps_state(plant, name, value):
+    """Finite inputs whose arithmetic overflows: fmi2Discard naming them and the step, the
+    state unchanged, no inf/NaN; a normal input continues."""
+    p, ref = plant(), plant()
+    for _ in range(20):
+        p.step(1e-3, u=0.02)
+        ref.step(1e-3, u=0.02)
+    before = p.out()
+    p.set(**{name: value})
+    assert _discarded(p.fmu.doStep, p.k * 1e-3, 1e-3) == DISCARD
+    msg = p.errors()[-1]
+    assert "overflow" in msg and f"{name} = {value!r}" in msg and "h = 0.001" in msg and "t = 0.02" in msg
+    assert p.out() == before
+    p.set(u=0.02, tau_d=0.0)
+    assert p.step(1e-3) == ref.step(1e-3, u=0.02)
+
+
 def test_reset_returns_to_start_values(plant):
     p = plant(omega_L_start=0.5)
     first = [p.step(1e-3, u=0.01) for _ in range(100)]

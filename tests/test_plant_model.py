@@ -320,6 +320,27 @@ def test_state_round_trip_replays_bit_for_bit():
     assert first == again
 
 
+@pytest.mark.parametrize("params", [{}, {"T_c": 0.0}, {"T_c": 0.0, "B_m": 0.0}, {"B_m": 0.0},
+                                    {"T_c": 2.0}], ids=str)
+def test_state_round_trips_for_every_parameter_set(params):
+    """Regression: with T_c = 0 the slip sign stayed +1 once x2 < 0, so set_state refused
+    get_state(). The state is checked after every step of a run with speed reversals
+    (sticking too when T_c > 0), and a restored state replays bit for bit."""
+    m = StickSlipServo(x0=(0.0, 2.0, 0.0, 0.0), **params)
+    twin = StickSlipServo(**params)
+    signs = set()
+    for k in range(400):
+        m.step(0.03 * math.sin(k / 25.0), -0.02 if k % 100 < 50 else 0.04, 1e-3)
+        state = json.loads(json.dumps(m.get_state()))
+        assert m.mode * m.x[1] >= 0.0 and (m.mode != STUCK or m.x[1] == 0.0)
+        twin.set_state(state)                                # accepted, every time
+        assert twin.get_state() == state
+        signs.add(math.copysign(1.0, m.x[1]) if m.x[1] else 0.0)
+    assert {-1.0, 1.0} <= signs                              # the load speed did reverse
+    again = [(twin.step(0.01, 0.0, 1e-3), twin.x, twin.mode) for _ in range(50)]
+    assert again == [(m.step(0.01, 0.0, 1e-3), m.x, m.mode) for _ in range(50)]
+
+
 @pytest.mark.parametrize("change,match", [
     ({"mode": 0}, "stuck mode needs x2 == 0"), ({"mode": -1}, "contradicts"), ({"mode": True}, "mode must be"),
     ({"x": [0.0, 1.0, math.nan, 0.0]}, "x3 must be finite"), ({"u": math.inf}, "u must be finite"),
@@ -470,3 +491,66 @@ def test_chattering_guard_raises_and_keeps_state(monkeypatch):
     monkeypatch.setattr(model, "MAX_EVENTS_PER_STEP", 200)
     (tau, old, new), = m.step(0.1, 0.0, 1e-3)
     assert 0.0 < tau < 1e-3 and (old, new) == (STUCK, SLIP_POS)
+
+
+# ------------------------------------------------------------------ huge inputs: bounded, exact or refused
+@pytest.mark.parametrize("u", [1e4, 1e6, 1e10, -1e15])
+def test_huge_torque_breaks_away_once_and_matches_reference(u):
+    """Regression: from rest, u >= 1e6 N.m was refused as "more than 200 friction events"
+    (the break-away located on the modal F(t) puts F on the edge only to ~5e-8 relative at
+    1e6; the decision at 1e-12 saw "stuck", the next search "past the edge" at once).
+    Now: one break-away, then slip, as the event-located solve_ivp reference; the friction
+    band is resolved to the rounding of the driving torque (~ eps N_G |u|), so the
+    break-away time to about that relative to T_c, and the state to 1e-8."""
+    inputs = [(u, 0.0)] * 3
+    X, events = _run_model(inputs, 1e-3, 1e-3)
+    s = SLIP_POS if u > 0 else SLIP_NEG
+    assert [(old, new) for _t, old, new in events] == [(STUCK, s)]
+    ref, ref_events = _reference(inputs, 1e-3)
+    assert [(old, new) for _t, old, new in ref_events] == [(STUCK, s)]
+    resolution = 1e-14 * P["N_G"] * abs(u) / P["T_c"]          # measured: 9e-16 times that
+    assert events[0][0] == pytest.approx(ref_events[0][0], rel=1e-10 + resolution)
+    scale = np.abs(ref).max(axis=0)
+    assert np.max(np.abs(X - ref) / scale) <= 1e-8
+
+
+@pytest.mark.parametrize("u, tau_d, params", [
+    (1e300, 0.0, {}), (-1e300, 0.0, {}), (0.0, 1e300, {}), (1.7e308, 0.0, {"T_c": 0.0})])
+def test_overflowing_inputs_are_step_errors(u, tau_d, params):
+    """Finite inputs whose arithmetic overflows: StepError naming them, the state unchanged
+    (before, T_c = 0 stored an infinite state silently)."""
+    m = StickSlipServo(**params)
+    m.step(0.01, 0.0, 1e-3)
+    before = m.get_state()
+    with pytest.raises(StepError, match="overflow") as info:
+        m.step(u, tau_d, 1e-3)
+    assert f"u = {u!r}, tau_d = {tau_d!r}, h = 0.001, x = [" in str(info.value)
+    assert m.get_state() == before
+    m.step(0.01, 0.0, 1e-3)                                  # usable right away
+    assert all(math.isfinite(v) for v in m.x)
+
+
+def test_overflowing_state_is_a_step_error():
+    """A finite start state that overflows within the step (hot slip path): refused."""
+    m = StickSlipServo(x0=(1.797e308, 1e307, 0.0, 0.0))
+    with pytest.raises(StepError, match="overflow"):
+        m.step(0.0, 0.0, 1e-3)
+    assert m.x == (1.797e308, 1e307, 0.0, 0.0)
+
+
+def test_search_bound_is_a_step_error(monkeypatch):
+    """The per-step bound on the event searches: StepError naming the step, state unchanged.
+
+    No finite input reaches MAX_SEARCH_NODES_PER_STEP (see the tests above), so it is
+    lowered here to reach its code path."""
+    import plant_fmu.model as model
+    m = StickSlipServo()
+    before = m.get_state()
+    monkeypatch.setattr(model, "MAX_SEARCH_NODES_PER_STEP", 0)
+    with pytest.raises(StepError, match=r"could not be located.*u = 0\.1, tau_d = 0\.0, h = 0\.001"):
+        m.step(0.1, 0.0, 1e-3)                               # a break-away to locate
+    assert m.get_state() == before
+    monkeypatch.undo()
+    (tau, old, new), = m.step(0.1, 0.0, 1e-3)
+    assert (old, new) == (STUCK, SLIP_POS)
+
