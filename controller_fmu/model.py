@@ -55,6 +55,7 @@ __all__ = [
     "SteppingError",
     "MAX_CROSSINGS_PER_STEP",
     "MAX_SEARCH_NODES_PER_STEP",
+    "MAX_STEP_SIZE",
     "KINDS",
     "MODEL_PARAMETERS",
     "design_parts",
@@ -73,6 +74,12 @@ _GROWTH = 0.25
 _THETA_OSC = math.pi / 8.0
 #: Per-segment, per-step-size sample stacks kept (variable step sizes must not grow memory).
 _STACK_CACHE = 8
+#: Most samples of a segment's grid (one matrix exponential each, built once per step
+#: size): about 0.2 s of the paper's design at 16 samples per period of its fastest
+#: oscillation. A longer step skips the sample test and goes straight to the exact exit
+#: search, whose work is bounded by MAX_SEARCH_NODES_PER_STEP (the grid alone grew as
+#: h: 5 s to build for h = 100 s, ~10 min for 1e4 s, without end for h = 1e300 s).
+_MAX_SAMPLES = 256
 #: Work bounds of one :meth:`Compensator.step` (a host must get an answer in bounded
 #: time for any finite input). Boundary crossings inside one step: a continuous phi gives
 #: a Lipschitz vector field, so crossings come from the trajectory itself, a few per
@@ -83,6 +90,11 @@ MAX_CROSSINGS_PER_STEP = 1000
 #: summed over its crossings (measured: at most 27 per search, h up to 10 s, inputs
 #: from 1e-4 to 1e300 rad). Reached only by a signal drowned in rounding noise.
 MAX_SEARCH_NODES_PER_STEP = 10_000
+#: Longest step [s]: the matrix exponentials' rounding grows as ||M|| h eps (measured on
+#: the LQG/LTR compensator against scipy: 2e-12 relative at h = 100 s, 2e-10 at 1e4 s,
+#: 2e-6 at 1e8 s), and a search interval far longer than the dynamics costs search
+#: intervals; a longer step is refused rather than answered wrongly.
+MAX_STEP_SIZE = 1e5
 #: Iterations of the grid locator's refinements (bisection for an extremum, safeguarded
 #: Newton for a root). A bracket of width <= h around a time s reaches the resolution
 #: 4 eps s in log2(h / (4 eps s)) halvings: 200 covers s down to 1e-45 h; a refinement
@@ -296,7 +308,8 @@ class _Segment:
         Spacing ``max(ds0, GROWTH * s)`` capped at ``ds_max``: fine where the fast modes
         excited at the start of a step live, never coarser than 1/16 of the period of
         the fastest oscillation, so that ``v`` has at most one extremum between two
-        samples except in contrived cases.
+        samples except in contrived cases. None if that takes more than
+        ``_MAX_SAMPLES`` samples.
         """
         s = [0.0]
         while True:
@@ -304,17 +317,21 @@ class _Segment:
             if s[-1] + ds >= h * (1.0 - 1e-9):
                 break
             s.append(s[-1] + ds)
+            if len(s) >= _MAX_SAMPLES:
+                return None                                # too long a step for a grid
         s.append(h)
         return s
 
     def stack(self, h):
-        """``(s, P, Q)`` for the step size ``h``: the sample grid and two row stacks.
+        """``(s, P, Q, untested)`` for the step size ``h``: the sample grid, two row stacks.
 
         With ``X = [z0, e, 1]``, ``m = len(s)`` and ``ds_j`` the larger grid spacing
         next to ``s_j``: ``(P @ X)[:2m]`` are ``v(s_j) +- ds_j v'(s_j)`` (the no-crossing
         test: all inside ``(lo, hi)``), ``[2m:2m+n]`` is ``z(h)`` and ``[2m+n]`` is
         ``u(h) = -G z(h)``; ``(Q @ X)`` are ``v(s_j)`` then ``v'(s_j)``. All exact.
-        The unbounded (single, linear) segment has no samples: ``m = 0``.
+        The unbounded (single, linear) segment has no samples: ``m = 0``. ``untested``
+        is True for a bounded segment whose grid would be too long (``m = 0`` too):
+        crossings must then be searched for on the exact solution.
         """
         st = self._stacks.get(h)
         if st is not None:
@@ -328,6 +345,9 @@ class _Segment:
 
     def _build_stack(self, h):
         s = self.grid(h) if (self.lo > -math.inf or self.hi < math.inf) else []
+        untested = s is None
+        if untested:
+            s = []
         m, n = len(s), self.n
         Q = np.empty((2 * m, n + 2))
         for j, sj in enumerate(s):
@@ -343,7 +363,7 @@ class _Segment:
             gaps = np.diff(s)
             ds[:, 0] = np.maximum(np.append(gaps, 0.0), np.append(0.0, gaps))
         P = np.vstack([Q[:m] + ds * Q[m:], Q[:m] - ds * Q[m:], PG, -(self.G @ PG)])
-        return s, P, Q
+        return s, P, Q, untested
 
     # ------------------------------------------------------------ exits
     def exit(self, z0, e, T, h, entry, budget):
@@ -388,7 +408,11 @@ class _Segment:
         whose bound ``|v - chord| <= ds (|v'_j| + |v'_j+1|) / 2`` reaches a boundary is
         located on the exact solution (root of ``v'``) and checked.
         """
-        s, _, Q = self.stack(h)
+        s, _, Q, untested = self.stack(h)
+        if untested:
+            raise SteppingError(f"the grid locator (for a nearly defective segment matrix) needs "
+                                f"more than {_MAX_SAMPLES} samples for a step of h = {h!r}; a "
+                                "shorter step may succeed")
         m = len(s)
         vd = (Q @ np.append(z0, (e, 1.0))).tolist()
         s, v, d = list(s), vd[:m], vd[m:]
@@ -594,7 +618,7 @@ class Compensator:
         Raises
         ------
         ValueError
-            If ``z``, ``r``, ``y`` are not finite or ``h`` is not a positive finite number.
+            If ``z``, ``r``, ``y`` are not finite or ``h`` is not in ``(0, MAX_STEP_SIZE]``.
         SteppingError
             If ``y - r`` or the solution overflows, or the step would need more than
             ``MAX_CROSSINGS_PER_STEP`` boundary crossings or ``MAX_SEARCH_NODES_PER_STEP``
@@ -604,8 +628,10 @@ class Compensator:
         if z.shape != (self.n,):
             raise ValueError(f"z must have shape ({self.n},), got {z.shape}")
         r, y, h = float(r), float(y), float(h)
-        if not 0.0 < h < math.inf:
-            raise ValueError(f"step size h must be finite and > 0, got {h!r}")
+        if not 0.0 < h <= MAX_STEP_SIZE:
+            raise ValueError(f"step size h must be finite and > 0, got {h!r}" if not 0.0 < h < math.inf
+                             else f"step size h must be <= MAX_STEP_SIZE = {MAX_STEP_SIZE!r} s, got {h!r}; "
+                             "use shorter steps")
         e = y - r                                          # innovation input H (y - r)
         zl = z.tolist()
         if not (math.isfinite(e) and math.isfinite(sum(zl))):
@@ -615,15 +641,18 @@ class Compensator:
         n = self.n
         k = self._hint
         seg = self._segments[k] or self._segment(k)
-        s, P, _ = seg.stack(h)
+        s, P, _, untested = seg.stack(h)
         out = P @ X                                        # test rows, z(h), u(h)
         lst = out.tolist()
         if not math.isfinite(sum(lst)):
             raise SteppingError(f"the compensator state overflows in this step ({_context(zl, r, y, h)})")
         m2 = 2 * len(s)
         # no crossing if v(s_j) +- ds_j v'(s_j) are all inside (lo, hi) (always in the
-        # single segment of a linear phi: m2 = 0)
-        if not m2 or (max(lst[:m2]) < seg.hi and min(lst[:m2]) > seg.lo):
+        # single segment of a linear phi: m2 = 0, not untested)
+        if m2:
+            if max(lst[:m2]) < seg.hi and min(lst[:m2]) > seg.lo:
+                return out[m2:m2 + n], lst[m2 + n]
+        elif not untested:
             return out[m2:m2 + n], lst[m2 + n]
         v0 = sum(map(operator.mul, self._c_f, zl))
         k, entry = (k, None) if seg.lo < v0 < seg.hi else self._locate(v0, z, e)

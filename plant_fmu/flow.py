@@ -634,6 +634,15 @@ class ModalSignal:
                     return False
         return True
 
+    def _time_scale(self):
+        """1 / max |lam| over the modes of g (inf if g has none but integrators)."""
+        m = 0.0
+        for lk, _c in self.ex:
+            m = max(m, abs(lk))
+        for lk, _q in self.ph:
+            m = max(m, abs(lk))
+        return 1.0 / m if m > 0.0 else math.inf
+
     def _tight_lower(self, a, b):
         """Lower bound of g on [a, b]: the modal bound, else the Taylor bound if better."""
         lo = self.bounds(a, b)[0]
@@ -654,9 +663,11 @@ class ModalSignal:
             (g(0) = 0 up to rounding) and moves away with its k-th derivative
             positive (a friction mode just decided at zero speed). The search then
             skips the initial window on which the k-th derivative is provably
-            positive (at least 1e-9 t_end), so the same event is not found twice.
+            positive (at least 1e-9 times the smaller of t_end and the time scale
+            1 / max |lam| of g), so the same event is not found twice.
         rtol : float
-            Relative time resolution of the located root.
+            Relative time resolution of the located root (relative to the root,
+            not to t_end: a long search interval does not blur an early root).
         max_nodes : int
             Work bound: at most this many intervals are examined by the
             branch-and-bound (``self.nodes`` tells how many were).
@@ -695,13 +706,17 @@ class ModalSignal:
             raise RootSearchError(f"first_root: the signal overflows (g(0) = {g0!r}; a coefficient "
                                   "of g or of one of its first 5 derivatives is not finite)")
         a = 0.0
+        # time resolution: relative to the root, not to t_end (a long search interval
+        # must not blur an early root), floored on the signal's own time scale
+        scale = self._time_scale()
+        floor = 8.0 * _EPS * min(t_end, scale)
         if start_order is None:
             if g0 <= 0.0:
                 return 0.0
         else:
             if start_order not in (1, 2):
                 raise ValueError(f"first_root: start_order must be None, 1 or 2, got {start_order!r}")
-            w_min = 1e-9 * t_end
+            w_min = 1e-9 * min(t_end, scale)
             dk = self.derivative()
             if start_order == 2:
                 dk = dk.derivative()
@@ -721,7 +736,6 @@ class ModalSignal:
             raise RootSearchError(f"first_root: the bounds of the signal are not finite "
                                   f"(g(0) = {g0!r}, lower bound {g_lo!r})")
         d1 = self.derivative()
-        min_width = 8.0 * _EPS * t_end
         stack = [(a, t_end)]
         nodes = 0
         while stack:
@@ -748,7 +762,7 @@ class ModalSignal:
                 if g_hi > 0.0:
                     continue
                 return self._refine(d1, lo, hi, g_hi, rtol)
-            if hi - lo <= min_width:
+            if hi - lo <= max(8.0 * _EPS * hi, floor):
                 if g_hi <= 0.0:
                     return hi
                 continue             # grazing below resolution: no crossing

@@ -71,6 +71,12 @@ _EDGE_RTOL = 1e-12
 _NOISE = 2.0
 _EPS = float(np.finfo(float).eps)
 
+#: Longest step [s]. The exact flow is a matrix exponential by scaling and squaring, whose
+#: rounding grows as h (the load angle's coefficient, exactly 1: off by 2e-12 at h = 100 s,
+#: 1e-10 at 1e4 s, 1e-4 at 1e10 s, and 0 beyond ~1e15 s); at 1e5 s the state is within
+#: 2e-9 of the exact steady slip; a longer step is refused rather than answered wrongly.
+MAX_STEP_SIZE = 1e5
+
 #: Events in one step beyond which the step fails (Zeno-like chattering guard).
 MAX_EVENTS_PER_STEP = 200
 #: Intervals the event searches (``ModalSignal.first_root``) may examine in one step,
@@ -523,7 +529,8 @@ class StickSlipServo:
         Raises
         ------
         ValueError
-            A non-finite input or a step length that is not > 0; state unchanged.
+            A non-finite input or a step length that is not in (0, ``MAX_STEP_SIZE``];
+            state unchanged.
         StepError
             More than ``MAX_EVENTS_PER_STEP`` events (chattering), an event that
             cannot be located within ``MAX_SEARCH_NODES_PER_STEP`` search intervals,
@@ -535,6 +542,9 @@ class StickSlipServo:
             h = _finite("step size h", h)
             if not h > 0.0:
                 raise ValueError(f"step size h must be > 0, got {h!r}")
+            if h > MAX_STEP_SIZE:
+                raise ValueError(f"step size h must be <= MAX_STEP_SIZE = {MAX_STEP_SIZE!r} s (the exact "
+                                 f"propagation loses accuracy beyond), got {h!r}; use shorter steps")
             tab = self._fast_tables(h)
         try:
             ok = -_math.inf < u < _math.inf and -_math.inf < tau_d < _math.inf

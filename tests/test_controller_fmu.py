@@ -408,14 +408,30 @@ for r in (1e4, 1e6, 1e10):
     out[repr(r)] = rows
     fmu.terminate()
     fmu.freeInstance()
+fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip, instanceName="long",
+                modelIdentifier=md.coSimulation.modelIdentifier)
+fmu.instantiate()
+fmu.setupExperiment(startTime=0.0)
+fmu.enterInitializationMode()
+fmu.exitInitializationMode()
+fmu.setReal([vr["r"], vr["y"]], [0.01, 0.0])
+rows, t = [], 0.0
+for h in (100.0, 1e4):                   # long steps: the sample grid grew as h
+    fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+    t += h
+    rows.append(fmu.getReal([vr["u"], vr["z[1]"], vr["z[2]"], vr["z[3]"], vr["z[4]"]]))
+out["long"] = rows
+fmu.terminate()
+fmu.freeInstance()
 mod = sys.modules["controller_fmu.model"]
 assert {repo!r} not in mod.__file__, mod.__file__
 print(json.dumps(out))
 """
 
 
-def test_huge_commands_answer_and_match_model(built, tmp_path):
-    """Regression: doStep with r = 1e10 never returned (r = 1e4: 0.5 s per step, 1e6: 7 s).
+def test_huge_commands_and_steps_answer_and_match_model(built, tmp_path):
+    """Regression: doStep with r = 1e10 never returned (r = 1e4: 0.5 s per step, 1e6: 7 s),
+    nor with a long step (a sample grid that grew as h: 5 s at h = 100 s, ~10 min at 1e4 s).
 
     Run by the shipped FMU from its own resources in a fresh process (the timeout turns a
     hang into a failure); each step must equal the model's, with finite outputs."""
@@ -435,6 +451,12 @@ def test_huge_commands_answer_and_match_model(built, tmp_path):
             assert rows[k, 0] == pytest.approx(u, rel=1e-12)
             np.testing.assert_allclose(rows[k, 1:], z, rtol=1e-12, atol=0.0)
         assert np.all(np.isfinite(rows)) and abs(rows[-1, 0]) > 1e-3 * r
+    rows, z = np.array(got["long"]), np.zeros(4)
+    for k, h in enumerate((100.0, 1e4)):
+        z, u = model.step(z, 0.01, 0.0, h)
+        assert rows[k, 0] == pytest.approx(u, rel=1e-12)
+        np.testing.assert_allclose(rows[k, 1:], z, rtol=1e-12, atol=0.0)
+    assert np.all(np.isfinite(rows)) and rows[-1, 0] != 0.0
 
 
 @pytest.mark.parametrize("ident, r, y, message", [
@@ -475,6 +497,19 @@ def test_too_many_crossings_is_discarded(built, units, tmp_path):
     for k in range(10):
         unit.step(k * 1e-4, 1e-4)
     assert np.all(np.isfinite(unit.z())) and unit.z()[1] > 1e-2   # the sweep is done
+
+
+@pytest.mark.parametrize("h", [2e5, 1e300])
+def test_too_long_step_is_discarded(built, units, h):
+    """Beyond MAX_STEP_SIZE = 1e5 s the exact propagation loses accuracy: discarded, named."""
+    unit = units(built["Controller"], "long").init()
+    _drive(unit, [0.01] * 3, [0.0] * 3, [1e-3] * 3)
+    z = unit.z()
+    _discarded(unit, 3e-3, h)
+    assert np.array_equal(unit.z(), z)
+    assert f"MAX_STEP_SIZE = 100000.0 s, got {h!r}" in units.logs.text("long", min_status=3)
+    unit.step(3e-3, 1e5)                                     # the longest step is fine
+    assert np.all(np.isfinite(unit.z()))
 
 
 @pytest.mark.parametrize("h", [0.0, -1e-3, math.nan, math.inf])

@@ -348,6 +348,39 @@ def test_crossing_bound_is_a_stepping_error(design_json):
     assert total > 1000 and np.all(np.isfinite(z))
 
 
+@pytest.mark.parametrize("h", [0.3, 10.0])
+def test_long_step_equals_many_short_ones(h, design_json):
+    """Regression: a long step built a sample grid growing as h (5 s for h = 100 s, no end
+    for h = 1e300). Beyond 256 samples the crossings are now searched for on the exact
+    solution directly: one step of h equals h / 1e-3 steps, crossing for crossing."""
+    comp, *_ = _design_compensator(design_json)
+    z0 = np.array([0.01, 0.5, 1e-4, 50.0])
+    z_long, _u = comp.step(z0, 0.0, 0.0, h)
+    n_long = comp.last_crossings
+    z, n = z0, 0
+    for _ in range(int(round(h / 1e-3))):
+        z, _u = comp.step(z, 0.0, 0.0, 1e-3)
+        n += comp.last_crossings
+    assert n_long == n >= 20
+    np.testing.assert_allclose(z_long, z, rtol=1e-11, atol=1e-13 * np.abs(z0).max())
+
+
+def test_longest_step_reaches_the_steady_state_and_longer_is_refused(design_json):
+    """h = MAX_STEP_SIZE = 1e5 s ends on the steady state of the tail segment (phi = f_n),
+    solved here; a longer step is refused (the exponentials' rounding grows as h)."""
+    comp, G, H, nl = _design_compensator(design_json)
+    r = 0.01
+    z, u = comp.step(np.zeros(4), r, 0.0, 1e5)
+    M = A0 - np.outer(B[:, 0], G) - np.outer(H, C[0])            # Eq. (37) with u = -G z
+    z_ss = np.linalg.solve(M, E_F * nl["f"][-1] + H * r)         # 0 = M z - e_f f_n + H (0 - r)
+    assert z_ss[1] > nl["x"][1]                                  # indeed in the tail segment
+    np.testing.assert_allclose(z, z_ss, rtol=1e-8)
+    assert model.MAX_STEP_SIZE == 1e5
+    for h in (2e5, 1e300):
+        with pytest.raises(ValueError, match=r"MAX_STEP_SIZE = 100000\.0 s"):
+            comp.step(z, r, 0.0, h)
+
+
 @pytest.mark.parametrize("kind, r, y, message", [
     ("qlqg", 1e300, 0.0, "overflows"),
     ("qlqg", -1e300, 0.0, "overflows"),

@@ -399,6 +399,18 @@ def test_bad_step_size_discards_and_keeps_state(plant, h):
     assert p.step(1e-3, u=0.02) == twin.step(1e-3, u=0.02)   # the next good step proceeds
 
 
+@pytest.mark.parametrize("h", [2e5, 1e100])
+def test_too_long_step_discards_and_keeps_state(plant, h):
+    """Regression: h = 1e100 answered x = 0 (the exponential's rounding); now refused."""
+    p = plant(omega_L_start=1.0)
+    before = p.out()
+    assert _discarded(p.fmu.doStep, 0.0, h) == DISCARD
+    assert f"MAX_STEP_SIZE = 100000.0 s" in p.errors()[-1] and f"got {h!r}" in p.errors()[-1]
+    assert p.out() == before
+    out = p.step(1e5, u=0.02)                                # the longest step is answered
+    assert out[1] == pytest.approx(0.95, rel=1e-8) and not out[5]
+
+
 def test_do_step_before_initialization_is_refused(plant):
     p = plant(init=False)
     assert _discarded(p.fmu.doStep, 0.0, 1e-3) == DISCARD

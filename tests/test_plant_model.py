@@ -8,6 +8,7 @@ Independent references:
 * closed forms: energy and momentum balances, the exact ZOH map of the linear plant.
 """
 import json
+import re
 import math
 
 import numpy as np
@@ -554,3 +555,21 @@ def test_search_bound_is_a_step_error(monkeypatch):
     (tau, old, new), = m.step(0.1, 0.0, 1e-3)
     assert (old, new) == (STUCK, SLIP_POS)
 
+
+def test_too_long_step_is_refused():
+    """Beyond MAX_STEP_SIZE the matrix exponential's rounding (~ ||A|| h eps) takes over:
+    at h = 1e100 the load angle's coefficient came out 0 instead of 1 (x = 0, silently)."""
+    import plant_fmu.model as model
+    assert model.MAX_STEP_SIZE == 1e5
+    m = StickSlipServo(x0=(0.0, 1.0, 0.0, 0.0))
+    before = m.get_state()
+    for h in (2e5, 1e100, 1e300):
+        with pytest.raises(ValueError, match=re.escape(f"MAX_STEP_SIZE = 100000.0 s")) as info:
+            m.step(0.02, 0.0, h)
+        assert f"got {h!r}" in str(info.value)
+        assert m.get_state() == before
+    m.step(0.02, 0.0, 1e5)                      # the longest step ends in the steady slip:
+    x1, x2, x3, x4 = m.x                        # K_G x3 = T_c, x4 = N_G x2 = (u - T_c / N_G) / B_m
+    assert x4 == pytest.approx((0.02 - P["T_c"] / P["N_G"]) / P["B_m"], rel=1e-8)   # measured 1.9e-9
+    assert x2 == pytest.approx(x4 / P["N_G"], rel=1e-8) and P["K_G"] * x3 == pytest.approx(P["T_c"], rel=1e-8)
+    assert x1 == pytest.approx(x2 * 1e5, rel=1e-3)
