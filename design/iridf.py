@@ -26,14 +26,20 @@ penalty on the second differences of ``f`` picks a smooth solution among the
 near-equivalent ones. The result is always checked by computing the RIDF of
 the table again (:func:`table_ridf`).
 
-``validate_table`` and ``table_eval`` use numpy only (scipy is imported
-lazily by the functions that need it), so FMU code may reuse their logic.
+``validate_table`` is the controller FMU's own check
+(:func:`controller_fmu.model.validate_table`, numpy only), so a table this
+module accepts is one the compensator accepts; scipy is imported lazily by the
+functions that need it.
 """
 from __future__ import annotations
 
 import math
 
 import numpy as np
+
+# The table format is the compensator's: one check, the numpy-only one the
+# controller FMU runs at instantiation.
+from controller_fmu.model import validate_table
 
 __all__ = [
     "validate_table",
@@ -52,59 +58,6 @@ _GAMMA_3_2 = math.sqrt(math.pi) / 2.0
 
 
 # ------------------------------------------------------------------------ tables
-def validate_table(x, f):
-    """Check an odd-extended, monotone table ``(x, f)``; return it as float arrays.
-
-    Parameters
-    ----------
-    x, f : array_like, shape (n+1,)
-        Abscissae ``x[0] = 0 < x[1] < ... < x[n]`` and values ``f[0] = 0 <=
-        f[1] <= ... <= f[n]`` (``n >= 1``), all finite.
-
-    Returns
-    -------
-    x, f : ndarray of float
-
-    Raises
-    ------
-    ValueError
-        Naming the offending index and value: wrong shape or length, a
-        non-finite entry, ``x[0] != 0``, ``x`` not strictly ascending,
-        ``f[0] != 0``, or ``f`` decreasing.
-    """
-    try:
-        xa = np.asarray(x, dtype=float)
-        fa = np.asarray(f, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"table x and f must be arrays of numbers: {exc}") from exc
-    if xa.ndim != 1 or fa.ndim != 1:
-        raise ValueError(f"table x and f must be 1-D, got shapes {xa.shape} and {fa.shape}")
-    if xa.size < 2:
-        raise ValueError(f"table needs at least 2 points, got len(x)={xa.size}")
-    if fa.size != xa.size:
-        raise ValueError(f"table x and f must have equal length, got {xa.size} and {fa.size}")
-    for name, a in (("x", xa), ("f", fa)):
-        bad = ~np.isfinite(a)
-        if np.any(bad):
-            i = int(np.argmax(bad))
-            raise ValueError(f"table {name}[{i}] = {a[i]!r} is not finite")
-    if xa[0] != 0.0:
-        raise ValueError(f"table x[0] must be 0, got x[0] = {xa[0]!r}")
-    dx = np.diff(xa)
-    if np.any(dx <= 0.0):
-        i = int(np.argmax(dx <= 0.0)) + 1
-        raise ValueError(
-            f"table x must be strictly ascending: x[{i}] = {xa[i]!r} <= x[{i - 1}] = {xa[i - 1]!r}")
-    if fa[0] != 0.0:
-        raise ValueError(f"table f[0] must be 0 (odd function), got f[0] = {fa[0]!r}")
-    df = np.diff(fa)
-    if np.any(df < 0.0):
-        i = int(np.argmax(df < 0.0)) + 1
-        raise ValueError(
-            f"table f must be non-decreasing: f[{i}] = {fa[i]!r} < f[{i - 1}] = {fa[i - 1]!r}")
-    return xa, fa
-
-
 def table_eval(x, f, v):
     """Evaluate the table function: odd, linear interpolation, constant beyond.
 

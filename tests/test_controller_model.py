@@ -109,19 +109,9 @@ def test_validate_table_rejects(x, f, message):
         validate_table(x, f)
 
 
-@pytest.mark.parametrize("x, f", [
-    ([0.0, 1.0], [0.0, 1.0]), (RELAY_X, RELAY_F), ([0.0, 1.0, 2.0], [0.0, 1.0, 1.0]),
-    ([0.1, 1.0], [0.0, 1.0]), ([0.0, 1.0, 2.0], [0.0, 1.0, 0.5]), ([0.0, 1.0], [0.5, 1.0]),
-])
-def test_validate_table_agrees_with_design_library(x, f):
-    """The runtime's own check (no scipy, no design import) accepts what design accepts."""
-    def accepted(check):
-        try:
-            check(x, f)
-            return True
-        except ValueError:
-            return False
-    assert accepted(validate_table) == accepted(iridf.validate_table)
+def test_design_library_uses_the_runtime_table_check():
+    """One table check: the design library's is the compensator's numpy-only one."""
+    assert iridf.validate_table is validate_table
 
 
 def test_odd_piecewise_linear_matches_interp():
