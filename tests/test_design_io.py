@@ -79,3 +79,30 @@ def test_bad_design_files(tmp_path, text, word):
     f.write_text(text)
     with pytest.raises(DesignError, match=word):
         read_design(f)
+
+
+def test_atomic_path_replaces_on_success_and_keeps_the_old_file_on_failure(tmp_path):
+    import os
+    import stat
+
+    from design.io import atomic_path
+
+    target = tmp_path / "sub" / "out.txt"
+    with atomic_path(target) as tmp:
+        assert tmp.parent == target.parent and tmp.exists() and not target.exists()
+        tmp.write_text("one", encoding="utf-8")
+    assert target.read_text(encoding="utf-8") == "one"
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(target.stat().st_mode) == 0o666 & ~umask
+
+    with pytest.raises(RuntimeError, match="boom"):
+        with atomic_path(target) as tmp:
+            tmp.write_text("half", encoding="utf-8")
+            raise RuntimeError("boom")
+    assert target.read_text(encoding="utf-8") == "one"
+    assert sorted(p.name for p in target.parent.iterdir()) == ["out.txt"]   # no temp left
+
+    with pytest.raises(ValueError, match="must name a file"):
+        with atomic_path(""):
+            pass
