@@ -170,8 +170,8 @@ def _sampled(flow, x0, v, a, d, t_end, n=4001):
     return ts, np.array([a @ flow.propagate(x0, t, v, cache=False) + d for t in ts])
 
 
-@pytest.mark.parametrize("seed", range(4))
-def test_modal_signal_values_bounds_and_first_root(seed):
+def _random_signal(seed):
+    """A seeded oscillatory 3-state affine flow, its signal g = x1 + d and g sampled over 0.5 s."""
     rng = np.random.default_rng(seed)
     M = np.array([[0.0, 1.0, 0.0], [-400.0, -2.0, 30.0], [0.0, -3.0, -8.0]])
     G = rng.normal(size=(3, 2))
@@ -179,6 +179,12 @@ def test_modal_signal_values_bounds_and_first_root(seed):
     x0, v, a, d = rng.normal(size=3), rng.normal(size=2), np.array([1.0, 0.0, 0.0]), 0.05
     sig = flow.signal_map(a).signal(x0, v, d)
     ts, g = _sampled(flow, x0, v, a, d, 0.5)
+    return M, G, flow, x0, v, a, d, sig, ts, g
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_modal_signal_values_bounds_and_first_root(seed):
+    M, G, flow, x0, v, a, d, sig, ts, g = _random_signal(seed)
     assert np.allclose([sig.value(t) for t in ts[::200]], g[::200], rtol=1e-10, atol=1e-12)
     for lo_i, hi_i in [(0, 4000), (100, 180), (2000, 2001)]:
         lo, hi = sig.bounds(ts[lo_i], ts[hi_i])
@@ -201,13 +207,7 @@ def test_modal_signal_values_bounds_and_first_root(seed):
 @pytest.mark.parametrize("seed", range(4))
 def test_taylor_bounds_enclose_the_signal(seed):
     """taylor_bounds of g and g' contain the exact (expm-propagated) values on subintervals."""
-    rng = np.random.default_rng(seed)
-    M = np.array([[0.0, 1.0, 0.0], [-400.0, -2.0, 30.0], [0.0, -3.0, -8.0]])
-    G = rng.normal(size=(3, 2))
-    flow = AffineFlow(M, G)
-    x0, v, a, d = rng.normal(size=3), rng.normal(size=2), np.array([1.0, 0.0, 0.0]), 0.05
-    sig = flow.signal_map(a).signal(x0, v, d)
-    ts, g = _sampled(flow, x0, v, a, d, 0.5)
+    M, G, flow, x0, v, a, d, sig, ts, g = _random_signal(seed)
     dg = np.array([M[0] @ flow.propagate(x0, t, v, cache=False) + G[0] @ v for t in ts])   # g' = x1'
     for lo_i, hi_i in [(0, 4000), (0, 40), (100, 180), (2000, 2001), (3990, 4000)]:
         for s, vals in ((sig, g), (sig.derivative(), dg)):
