@@ -282,6 +282,28 @@ def _prune(x, f, rtol=1e-9):
     return x[keep], f[keep]
 
 
+def _zero_table(sigma, N, x_max):
+    """The table of the zero function if every designed gain is exactly 0, else None.
+
+    A linear plant (``T_c = 0``) has the describing gain 0 at every sigma, and
+    so has the compensator's element; the zero function ``f = 0`` is the only
+    odd function whose RIDF is 0 everywhere (``E[x f(x)] = 0`` for every
+    Gaussian with ``f`` monotone forces ``f = 0``), so no fit is needed.
+    """
+    s = _check_sigma(sigma)
+    try:
+        n_c = np.asarray(N, dtype=float)
+    except (TypeError, ValueError):
+        return None                     # _target names the bad value
+    if n_c.shape != s.shape or s.ndim != 1 or s.size < 2 or np.any(n_c != 0.0):
+        return None
+    x_hi = 3.0 * float(np.max(s)) if x_max is None else x_max
+    if not (isinstance(x_hi, (int, float, np.floating)) and math.isfinite(x_hi) and x_hi > 0.0):
+        raise ValueError(f"x_max must be a finite number > 0, got x_max={x_hi!r}")
+    x, f = validate_table([0.0, float(x_hi)], [0.0, 0.0])
+    return x, f
+
+
 def synthesize(sigma, N, *, n_points: int = 48, reg: float = 1e-6, tol: float = DEFAULT_TOL,
                x_min: float | None = None, x_max: float | None = None, n_fit: int = 240,
                n_check: int = 801, prune: bool = True):
@@ -314,7 +336,9 @@ def synthesize(sigma, N, *, n_points: int = 48, reg: float = 1e-6, tol: float = 
         Standard deviations of the element's input at the design points (> 0,
         distinct, m >= 2), e.g. ``sigma_z2`` of the operating points (Fig. 9).
     N : array_like, shape (m,)
-        Designed describing gains ``N_c`` at those points (> 0).
+        Designed describing gains ``N_c`` at those points (> 0), or all
+        exactly 0 (a linear plant, ``T_c = 0``): then the table is the zero
+        function ``x = [0, x_max]``, ``f = [0, 0]``, whose RIDF is 0 exactly.
     n_points : int, optional
         Table length including ``x = 0`` (3..400), default 48.
     reg : float, optional
@@ -354,6 +378,9 @@ def synthesize(sigma, N, *, n_points: int = 48, reg: float = 1e-6, tol: float = 
     """
     from scipy.optimize import lsq_linear
 
+    zero = _zero_table(sigma, N, x_max)
+    if zero is not None:
+        return zero
     s_pts, n_pts, target = _target(sigma, N)
     if isinstance(n_points, bool) or not isinstance(n_points, (int, np.integer)) or not 3 <= n_points <= 400:
         raise ValueError(f"n_points must be an integer in 3..400, got n_points={n_points!r}")

@@ -76,15 +76,24 @@ def _vector(name, value, n):
     return v
 
 
-def _positive(name, value):
-    """Return a physical parameter as a float > 0; DesignError naming it otherwise."""
-    if isinstance(value, bool):
-        raise DesignError(f"plant parameter {name} must be a number, got {value!r}")
-    try:
-        v = float(value)
-    except (TypeError, ValueError) as exc:
-        raise DesignError(f"plant parameter {name} must be a number, got {value!r}") from exc
-    if not math.isfinite(v) or v <= 0.0:
+#: Servo parameters that may be 0, as in :func:`plant_fmu.model.validate_servo_parameters`:
+#: ``T_c = 0`` is the linear plant (section 4.1's LQG/LTR case), ``B_m = 0`` an undamped motor.
+_NONNEGATIVE = ("B_m", "T_c")
+
+
+def _parameter(name, value):
+    """Return a physical parameter as a float (> 0, or >= 0 for B_m, T_c); DesignError otherwise.
+
+    Only numbers are accepted: a bool (``J_L = true``) or a string
+    (``T_c = "0.2"`` in TOML) is refused, never converted.
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise DesignError(f"plant parameter {name} must be a number, got {name}={value!r}")
+    v = float(value)
+    if name in _NONNEGATIVE:
+        if not math.isfinite(v) or v < 0.0:
+            raise DesignError(f"plant parameter {name} must be a finite number >= 0, got {name}={value!r}")
+    elif not math.isfinite(v) or v <= 0.0:
         raise DesignError(f"plant parameter {name} must be a finite number > 0, got {name}={value!r}")
     return v
 
@@ -326,8 +335,11 @@ def servo_plant(**parameters):
     Parameters
     ----------
     **parameters : float
-        Any of ``J_m, B_m, N_G, K_G, J_L, T_c`` (SI units, each > 0); the
-        others default to :data:`plant_fmu.model.SERVO_DEFAULTS`.
+        Any of ``J_m, B_m, N_G, K_G, J_L, T_c`` (SI units, numbers: each > 0,
+        ``B_m`` and ``T_c`` >= 0); the others default to
+        :data:`plant_fmu.model.SERVO_DEFAULTS`. ``T_c = 0`` is the linear
+        plant: the describing gain of its friction element is 0 at every
+        sigma, and the QLQG/LTR design degenerates to LQG/LTR.
 
     Returns
     -------
@@ -338,7 +350,8 @@ def servo_plant(**parameters):
     Raises
     ------
     DesignError
-        For an unknown parameter name or a value that is not a finite number > 0.
+        For an unknown parameter name, a value that is not a number (a bool or
+        a string is refused), or a value out of range.
 
     Examples
     --------
@@ -351,7 +364,7 @@ def servo_plant(**parameters):
         raise DesignError(f"unknown servo parameter(s) {unknown}; known: {list(SERVO_PARAMETERS)}")
     values = dict(SERVO_DEFAULTS)
     values.update(parameters)
-    values = {k: _positive(k, values[k]) for k in SERVO_PARAMETERS}
+    values = {k: _parameter(k, values[k]) for k in SERVO_PARAMETERS}
     A0, B, C, c_f, e_f = servo_matrices(values["J_m"], values["B_m"], values["N_G"],
                                         values["K_G"], values["J_L"])
     coulomb = Element("coulomb", {"T_c": values["T_c"]}, c_f, e_f)

@@ -69,12 +69,13 @@ def _check_sigma(sigma):
 
 def _check_param(name, value, *, positive=False, nonnegative=False):
     """Return a parameter as float; raise ValueError naming it if not admissible."""
-    if isinstance(value, bool):
-        raise ValueError(f"parameter {name} must be a number, got {value!r}")
+    # Numbers only: a bool or a string ("0.2" from a plant file) is refused, never converted.
+    if isinstance(value, (bool, str, bytes)):
+        raise ValueError(f"parameter {name} must be a number, got {name}={value!r}")
     try:
         v = float(value)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"parameter {name} must be a number, got {value!r}") from exc
+        raise ValueError(f"parameter {name} must be a number, got {name}={value!r}") from exc
     if not math.isfinite(v):
         raise ValueError(f"parameter {name} must be finite, got {name}={v!r}")
     if positive and v <= 0.0:

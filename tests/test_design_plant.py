@@ -114,7 +114,7 @@ def test_plant_file_round_trips_the_numeric_model(tmp_path):
 
 
 @pytest.mark.parametrize("name, text, words", [
-    ("bad.toml", "T_c = -0.1\n", ["T_c", "> 0"]),
+    ("bad.toml", "T_c = -0.1\n", ["T_c", ">= 0"]),
     ("bad.json", '{"plant": {"J_mm": 1}}', ["J_mm"]),
     ("bad.json", "{not json", ["cannot be parsed"]),
     ("bad.yaml", "T_c: 1", [".json or .toml"]),
