@@ -133,13 +133,20 @@ def run_cosim(args):
 
 # ------------------------------------------------------------------------ run
 def add_run(subparsers):
-    """``qlqg run [--out DIR]``."""
+    """``qlqg run [--plant FILE | --design FILE] [--out DIR]``."""
     p = subparsers.add_parser(
         "run", help="design, build, the paper's six step experiments, figures and report",
         description="The whole chain: QLQG/LTR design (design.json), build (FMUs and SSPs), "
                     "co-simulation of steps of 0.5, 5 and 50 deg with the LQG/LTR and QLQG/LTR "
                     "compensators (2 s), the paper's Fig. 5-10, 12, 13 (figures/*.png) and report.md "
-                    "comparing this project's numbers with the paper's.")
+                    "comparing this project's numbers with the paper's. With --plant or --design the "
+                    "chain runs for that servo, and the report states its parameters and which of the "
+                    "paper's claims hold for it.")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--plant", metavar="FILE", type=Path,
+                     help="plant file (.toml or .json, as for `qlqg design --plant`): design for this servo")
+    src.add_argument("--design", metavar="FILE", type=Path,
+                     help="start from an existing design.json (skips the design stage)")
     _add_out_dir(p)
     p.set_defaults(func=run_run)
     return p
@@ -151,7 +158,7 @@ def run_run(args):
     from .ssp import SSPError
 
     try:
-        run(args.out, progress=lambda s: print(s, flush=True))
+        run(args.out, progress=lambda s: print(s, flush=True), plant=args.plant, design_file=args.design)
     except (BuildError, CosimError, SSPError) as exc:
         raise _error(exc) from exc
     return 0

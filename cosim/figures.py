@@ -100,6 +100,8 @@ def lqg_operating_gains(design, R, tol: float = 1e-12, max_iter: int = 200) -> n
         raise ValueError(f"R must be a positive number, got {R!r}")
     plant, lqg, H = design.plant, design.lqg_ltr, design.H
     k = plant.n_elements
+    if all(np.all(plant.describing_gains(np.full(k, s)) == 0.0) for s in (1e-3, 1.0, 1e3)):
+        return np.zeros(k)          # a linear plant (T_c = 0): N_x = 0 at every sigma
 
     def F(logg):
         g = np.exp(logg)
@@ -214,6 +216,16 @@ def fig09(design, path):
     rel = design.relation[0]
     s, N = np.asarray(rel["sigma_z2"]), np.asarray(rel["N_c"])
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    if np.all(N == 0.0):           # a linear plant (T_c = 0): N_c = 0, no log axis for it
+        ax.semilogx(s, N, "o-", label="designed $N_c(\\sigma_{z2})$ = 0 (linear plant, $T_c$ = 0)")
+        ax.set_ylim(-1.0, 1.0)
+        ax.set_xlabel("$\\sigma_{z2}$ [rad/s]")
+        ax.set_ylabel("$N_c$ [N.m/(rad/s)]")
+        ax.set_title("Fig. 9: quasi-linear gain $N_c$ versus $\\sigma_{z2}$")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend()
+        _save(fig, path)
+        return
     ax.loglog(s, N, "o-", label="designed $N_c(\\sigma_{z2})$ (operating points)")
     el = design.plant.elements[0]
     if el.kind == "coulomb":

@@ -124,9 +124,35 @@ class RunSummary:
     timings: dict[str, float] = field(default_factory=dict)
 
 
+def _start_design(plant, design_file, progress):
+    """Stage 1 of :func:`run`: the design of the paper's servo, of a plant file, or an existing one.
+
+    Returns the design and the sentence the report uses for its origin. The
+    design is (re)written to ``out_dir/design.json`` so that the build and the
+    report read the very file that sits beside the artefacts.
+    """
+    import design as _design
+
+    if plant is not None and design_file is not None:
+        raise _design.DesignError("give a plant file or a design file, not both")
+    if design_file is not None:
+        _say(progress, f"[1/6] design: read {design_file} (no new design)")
+        d = _design.read_design(design_file)
+        return d, f"the existing design `{design_file}`"
+    if plant is not None:
+        _say(progress, f"[1/6] design: QLQG/LTR for the plant file {plant} (TFL, LTR, operating points, "
+                       f"IRIDF, specs)")
+        p, options = _design.load_plant_file(plant)
+        return _design.design(p, options), f"the plant file `{plant}`"
+    _say(progress, "[1/6] design: QLQG/LTR (TFL, LTR, 7 operating points, IRIDF, specs)")
+    return _design.design(), "the paper's servo (section 3)"
+
+
 def run(out_dir: str | os.PathLike = Path("build"), *,
         progress: Callable[[str], None] | None = print,
-        step_size: float = 1e-3, stop_time: float = 2.0, algorithm: str = "jacobi") -> RunSummary:
+        step_size: float = 1e-3, stop_time: float = 2.0, algorithm: str = "jacobi",
+        plant: str | os.PathLike | None = None,
+        design_file: str | os.PathLike | None = None) -> RunSummary:
     """Design, build, the six experiments, figures and report (``qlqg run``).
 
     Parameters
@@ -134,6 +160,12 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
     out_dir : path-like
         Everything goes here: ``design.json``, the FMUs and SSPs,
         ``experiments/*.csv``, ``figures/*.png``, ``report.md``.
+    plant : path-like, optional
+        A plant file (``qlqg design --plant``): design for that servo instead of
+        the paper's.
+    design_file : path-like, optional
+        An existing ``design.json`` to start from (no design stage); give at
+        most one of ``plant`` and ``design_file``.
     progress : callable or None
         Receives the progress lines (default: ``print``).
     step_size, stop_time, algorithm
@@ -153,9 +185,8 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
     timings: dict[str, float] = {}
     t_all = time.perf_counter()
 
-    _say(progress, "[1/6] design: QLQG/LTR (TFL, LTR, 7 operating points, IRIDF, specs)")
     t0 = time.perf_counter()
-    d = _design.design()
+    d, source = _start_design(plant, design_file, progress)
     design_path = _design.write_design(d, out_dir / "design.json")
     timings["design"] = time.perf_counter() - t0
     _say(progress, f"      wrote {design_path} ({timings['design']:.1f} s)")
@@ -179,7 +210,8 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
     from .reference import gap_to_reference
     reference = {}
     for e in experiments:
-        gap = gap_to_reference(d, e.controller, e.time, e.y, float(e.r[-1]), step_deg=e.amplitude_deg)
+        gap = gap_to_reference(d, e.controller, e.time, e.y, float(e.r[-1]), step_deg=e.amplitude_deg,
+                               plant_parameters=d.plant.parameters)
         reference[f"{e.label} {e.amplitude_deg:g} deg"] = gap
     timings["reference"] = time.perf_counter() - t0
     _say(progress, f"      max gap {100 * max(reference.values()):.3g} % of the step "
@@ -195,7 +227,8 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
     t0 = time.perf_counter()
     timings["total_before_report"] = time.perf_counter() - t_all
     report = write_report(d, experiments, out_dir / "report.md", figures=figures, timings=timings,
-                          settings={"step_size": step_size, "stop_time": stop_time, "algorithm": algorithm},
+                          settings={"step_size": step_size, "stop_time": stop_time, "algorithm": algorithm,
+                                    "source": source, "plant_fmu": artefacts.get("Plant.fmu")},
                           reference=reference)
     timings["report"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all

@@ -198,7 +198,8 @@ def simulate_reference(design, controller: str = "qlqg", *, step_deg: float = 5.
 
 
 def gap_to_reference(design, controller: str, time, y, amplitude_rad: float, *,
-                     step_deg: float | None = None, delta: float = 1e-4) -> float:
+                     step_deg: float | None = None, delta: float = 1e-4,
+                     plant_parameters: Mapping[str, float] | None = None) -> float:
     """``max_t |y(t) - y_ref(t)| / |amplitude|`` of a co-simulation against the reference.
 
     Parameters
@@ -213,6 +214,9 @@ def gap_to_reference(design, controller: str, time, y, amplitude_rad: float, *,
         The step in degrees (default: from ``amplitude_rad``).
     delta : float
         The reference's internal step.
+    plant_parameters : mapping, optional
+        The plant the co-simulation ran (as in :func:`simulate_reference`),
+        e.g. ``design.plant.parameters`` for a design of another servo.
 
     Returns
     -------
@@ -227,7 +231,8 @@ def gap_to_reference(design, controller: str, time, y, amplitude_rad: float, *,
     stop = float(t[-1])
     rec = 1e-3
     ref = simulate_reference(design, controller, step_deg=math.degrees(amplitude_rad) if step_deg is None
-                             else step_deg, stop_time=round(stop / rec) * rec, delta=delta, record_step=rec)
+                             else step_deg, stop_time=round(stop / rec) * rec, delta=delta, record_step=rec,
+                             plant_parameters=plant_parameters)
     k = np.round(t / rec).astype(int)
     on = (np.abs(t - k * rec) < 1e-9) & (k < len(ref["time"]))
     if not np.any(on):

@@ -145,3 +145,59 @@ def test_build_all_writes_every_artefact(tmp_path_factory, tmp_path):
     assert list(out) == list(ARTEFACTS)
     assert sorted(p.name for p in (tmp_path / "new").iterdir()) == sorted(ARTEFACTS)   # no staging left
     assert any("SSP 1.0 schema" in ln for ln in lines)
+
+
+def test_qlqg_run_for_another_servo_end_to_end(tmp_path):
+    """``qlqg run --plant FILE``: the whole chain and a report for that servo; then ``--design``."""
+    from fmpy import read_model_description
+
+    import design
+
+    plant = tmp_path / "servo.toml"
+    plant.write_text("[plant]\nT_c = 0.2\nJ_L = 0.08\n\n[design]\nR = [1e-2, 1e-4, 1e-6]\n")
+    out = tmp_path / "alt"
+    p = qlqg("run", "--plant", plant, "--out", out)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert f"[1/6] design: QLQG/LTR for the plant file {plant}" in p.stdout and "done in" in p.stdout
+    d = design.read_design(out / "design.json")
+    assert d == design.design(design.servo_plant(T_c=0.2, J_L=0.08), d.options)
+    assert [op.R for op in d.operating_points] == [1e-2, 1e-4, 1e-6]
+    report = (out / "report.md").read_text()
+    assert f"Design from the plant file `{plant}`." in report
+    assert "| J_L | load and output shaft inertia | kg.m2 | 0.08 | 0.0426 (differs) |" in report
+    assert "| T_c | load Coulomb friction magnitude | N.m | 0.2 | 0.1 (differs) |" in report
+    assert "| K_G | gearbox stiffness at the output | N.m/rad | 6000 | 6000 |" in report
+    assert "This is not the paper's servo" in report
+    # no comparison with the paper's printed numbers, the claims judged on this servo's results
+    assert "Table 1: control gains at the operating points" not in report
+    assert "The paper's claims for this servo" in report
+    assert "not judged (0.4 s is the paper's servo's)" in report
+    os_ = max(float(np.max(np.genfromtxt(out / "experiments" / f"qlqg_{a}deg.csv", delimiter=",",
+                                         names=True, deletechars="")["y"])) / np.radians(a) - 1.0
+              for a in (0.5, 5, 50))
+    assert f"| QLQG/LTR: no overshoot for any input | max {max(0.0, 100 * os_):.3g} %" in report
+    # the report says truthfully whether Plant.fmu carries the designed plant
+    start = {v.name: float(v.start) for v in read_model_description(str(out / "Plant.fmu")).modelVariables
+             if v.causality == "parameter"}
+    carries = all(start[k] == v for k, v in d.plant.parameters.items())
+    assert ("`Plant.fmu` carries this plant" in report) == carries
+    assert ("**`Plant.fmu` does not carry this plant**" in report) == (not carries)
+    assert not [f for f in out.rglob(".*") if f.is_file()]
+
+    # start from the existing design: no design stage, the same design.json beside the artefacts
+    out2 = tmp_path / "again"
+    p = qlqg("run", "--design", out / "design.json", "--out", out2)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert f"[1/6] design: read {out / 'design.json'} (no new design)" in p.stdout
+    assert design.read_design(out2 / "design.json") == d
+    assert f"Design from the existing design `{out / 'design.json'}`." in (out2 / "report.md").read_text()
+
+
+def test_run_refuses_plant_and_design_together_and_a_bad_plant_file(tmp_path):
+    p = qlqg("run", "--plant", "a.toml", "--design", "b.json", "--out", tmp_path / "x")
+    assert p.returncode == 2 and "not allowed with" in p.stderr
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[plant]\nT_c = "0.2"\n')
+    p = qlqg("run", "--plant", bad, "--out", tmp_path / "y")
+    assert p.returncode == 1 and "T_c" in p.stderr and "'0.2'" in p.stderr and "Traceback" not in p.stderr
+    assert not (tmp_path / "y" / "design.json").exists()

@@ -1,0 +1,229 @@
+"""Report sections for the servo of a run: its parameters, and the paper's claims for another plant.
+
+:mod:`cosim.report` compares a design of the paper's servo with the numbers the
+paper prints. For another servo (``qlqg run --plant FILE`` / ``--design FILE``)
+those numbers do not apply: this module states the plant that was designed
+for (and checks that Plant.fmu carries it), shows the design without a paper
+column, and judges the paper's *qualitative* claims against the plant's own
+results (its own dead band, its own specs), saying where a claim is a number
+of the paper's servo that cannot be judged for another plant.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["is_paper_servo", "is_linear", "plant_lines", "design_lines", "claims_lines"]
+
+#: Meaning and unit of the servo parameters (section 3), for the report's table.
+PARAMETER_TEXT = {
+    "J_m": ("motor and gearbox input inertia", "kg.m2"),
+    "B_m": ("motor and gearbox input shaft damping", "N.m.s/rad"),
+    "N_G": ("gear ratio", "-"),
+    "K_G": ("gearbox stiffness at the output", "N.m/rad"),
+    "J_L": ("load and output shaft inertia", "kg.m2"),
+    "T_c": ("load Coulomb friction magnitude", "N.m"),
+}
+
+
+def _mark(ok):
+    return "yes" if ok else "**no**"
+
+
+def _vec(values):
+    return "[" + ", ".join(f"{float(v):.4g}" for v in np.ravel(values)) + "]"
+
+
+def is_paper_servo(d) -> bool:
+    """True if the design's plant is the paper's servo (section 3) exactly."""
+    from design import servo_plant
+
+    return d.plant == servo_plant()
+
+
+def is_linear(d) -> bool:
+    """True if every element's describing gain is 0 at every operating point (e.g. ``T_c = 0``).
+
+    Then ``N(sigma) = A0`` (Eq. (2)) whatever sigma is, and the QLQG/LTR
+    iteration (steps 6-11) is the LQG/LTR design of the plant itself.
+    """
+    return bool(d.operating_points) and all(
+        np.all(np.asarray(op.gains_plant) == 0.0) and np.all(np.asarray(op.gains_compensator) == 0.0)
+        for op in d.operating_points)
+
+
+def _plant_fmu_check(d, plant_fmu) -> list[str]:
+    """Compare Plant.fmu's start values with the designed plant's parameters."""
+    if plant_fmu is None or d.plant.parameters is None or not Path(plant_fmu).is_file():
+        return []
+    from fmpy import read_model_description
+
+    start = {v.name: v.start for v in read_model_description(str(plant_fmu)).modelVariables
+             if v.causality == "parameter"}
+    diff = []
+    for k, v in d.plant.parameters.items():
+        s = start.get(k)
+        if s is None or not math.isclose(float(s), float(v), rel_tol=1e-12, abs_tol=0.0):
+            diff.append(f"{k} = {s} (designed: {v:g})")
+    if not diff:
+        return [f"`{Path(plant_fmu).name}` carries this plant: its start values of "
+                f"{', '.join(d.plant.parameters)} are the designed ones.", ""]
+    return [f"**`{Path(plant_fmu).name}` does not carry this plant**: its start values differ in "
+            f"{'; '.join(diff)}. The co-simulations below ran that FMU, so they show the compensator "
+            f"designed for this plant against another servo; the reference check (section 3) runs the "
+            f"designed plant and measures the difference.", ""]
+
+
+def plant_lines(d, *, source=None, plant_fmu=None) -> list[str]:
+    """``## 0. The servo of this run``: where the design came from and the plant's parameters."""
+    from plant_fmu.model import SERVO_DEFAULTS
+
+    p = d.plant
+    L = ["## 0. The servo of this run", ""]
+    if source:
+        L += [f"Design from {source}.", ""]
+    if p.parameters is not None:
+        L += ["| parameter | meaning | unit | this servo | paper (section 3) |", "|---|---|---|---|---|"]
+        for k, v in p.parameters.items():
+            text, unit = PARAMETER_TEXT.get(k, ("", ""))
+            paper = SERVO_DEFAULTS.get(k)
+            same = paper is not None and float(v) == float(paper)
+            L.append(f"| {k} | {text} | {unit} | {float(v):g} | {paper:g}{'' if same else ' (differs)'} |"
+                     if paper is not None else f"| {k} | {text} | {unit} | {float(v):g} | - |")
+        L.append("")
+    else:
+        L += ["The plant is given by its matrices (`[model]`): A0 = " + str(np.asarray(p.A0).tolist())
+              + f", B = {np.asarray(p.B).tolist()}, C = {np.asarray(p.C).tolist()}, elements "
+              + ", ".join(f"{e.kind} {e.params}" for e in p.elements) + ".", ""]
+    if is_paper_servo(d):
+        L += ["This is the paper's servo: section 1 compares the design with the numbers the paper prints.", ""]
+    else:
+        L += ["This is not the paper's servo: the paper's printed numbers (Table 1, H, G, the settling time "
+              "of 0.4 s, the steady-state error of 0.2) belong to its plant and are not compared; the "
+              "design is shown on its own, and the paper's qualitative claims are judged against this "
+              "plant's own results.", ""]
+    L += _plant_fmu_check(d, plant_fmu)
+    if is_linear(d):
+        L += linear_lines(d)
+    return L
+
+
+def linear_lines(d) -> list[str]:
+    """What a linear plant (zero describing gains) makes of the QLQG/LTR method."""
+    from design.ltr import control_gain
+
+    p = d.plant
+    G0, _ = control_gain(p.N(0.0), p.B, p.C, d.options.rho)
+    Gs = np.array([np.ravel(op.G) for op in d.operating_points])
+    dev = float(np.max(np.abs(Gs - np.ravel(G0)) / np.maximum(np.abs(np.ravel(G0)), 1e-300)))
+    return [f"**A linear plant.** Every nonlinear element of this plant has the describing gain 0 at every "
+            f"operating point (T_c = 0: sqrt(2/pi) T_c / sigma = 0), so N(sigma) = A0 (Eq. 2) whatever sigma "
+            f"is: the quasi-linear iteration (steps 6-11) degenerates to the LQG/LTR design of the plant "
+            f"itself. The control gains of all {len(Gs)} operating points equal the LTR gain of N = A0 "
+            f"(Eq. 15), G = {_vec(G0)}, to a relative {dev:.1e}; the compensator's nonlinear function "
+            f"(Fig. 10) is the zero function, so the QLQG/LTR compensator is linear. The LQG/LTR "
+            f"comparison compensator keeps section 4.1's linear_gain = {d.lqg_ltr.linear_gain:g} (unit "
+            f"viscous friction in place of T_c sgn), i.e. it models friction this plant does not have.", ""]
+
+
+def design_lines(d) -> list[str]:
+    """``## 1. Design`` for another servo: the design's numbers, no paper column."""
+    from . import report as rp
+
+    L = ["## 1. Design of this servo", "",
+         "| quantity | value |", "|---|---|",
+         f"| TFL parameter mu | {d.tfl.mu:g} |",
+         f"| TFL crossover (Fig. 5) [rad/s] | {d.tfl.crossover_rad_s:.4g} |",
+         f"| filter gain H (Eq. 9) | {_vec(d.H)} |",
+         f"| LTR rho | {d.lqg_ltr.rho:g} |",
+         f"| LQG/LTR gain G (Eq. 15) | {_vec(d.lqg_ltr.G)} |",
+         f"| QLQG/LTR final G | {_vec(d.G)} |",
+         f"| gain rule | `{d.gain_rule}` |", "",
+         "### Control gains at the operating points (the paper's Table 1 for this servo)", "",
+         "| R | G | describing gain of the plant's element | sigma of the compensator's element input |",
+         "|---|---|---|---|"]
+    for op in d.operating_points:
+        L.append(f"| {float(op.R):.0e} | {_vec(op.G)} | {_vec(op.gains_plant)} | "
+                 f"{_vec(op.statistics.sigma_compensator_inputs)} |")
+    L.append("")
+    L += rp._describing_gain_lines(d)
+    L += ["### Design specifications 2-4 (section 3), for this servo", "",
+          "| spec | value | bound | pass | worst operating point |", "|---|---|---|---|---|"]
+    for name, s in (d.specs or {}).items():
+        if isinstance(s, dict) and "pass" in s:
+            L.append(f"| {name} ({s.get('description', '')}) | {s['value']:.4g} {s.get('unit', '')} | "
+                     f"{s.get('bound')} | {_mark(s['pass'])} | R = {s.get('worst_R', float('nan')):g} |")
+    if not d.specs:
+        L.append("| (not evaluated: `[design] specs = false`) | | | | |")
+    L.append("")
+    return L
+
+
+def claims_lines(d, experiments) -> list[str]:
+    """The paper's claims, judged against this servo's own co-simulations and design.
+
+    A claim that is a number of the paper's servo (settling about 0.4 s, steady-state
+    error about 0.2) is shown with the measured value and marked as not judged.
+    """
+    from .report import _spread, deadband
+
+    q = [e for e in experiments if e.controller == "qlqg"]
+    l = [e for e in experiments if e.controller == "lqg"]
+    band = deadband(d)
+    amps = lambda es: ", ".join(f"{e.amplitude_deg:g}" for e in es)  # noqa: E731
+    L = ["### The paper's claims for this servo", "",
+         "Judged against this servo's own results: its co-simulations, its own stiction dead band "
+         "e_max = T_c / (N_G |K(0)|) and its own specs. A claim that is a number of the paper's servo "
+         "is shown with this servo's value and marked *not judged*.", "",
+         "| claim (paper) | measured on this servo | holds |", "|---|---|---|"]
+    if q:
+        os_ = [e.metrics["overshoot_pct"] for e in q]
+        L.append(f"| QLQG/LTR: no overshoot for any input | max {max(os_):.3g} % ({amps(q)} deg) | "
+                 f"{_mark(max(os_) < 0.5)} |")
+        ss = [e.metrics["steady_state_error"] for e in q]
+        e_q = band.get("qlqg", {}).get("e_max_rad")
+        within = "" if e_q is None else (
+            f"; abs(r - y) {'within' if all(abs(v) * math.radians(e.amplitude_deg) <= e_q * 1.01 + 1e-12 for v, e in zip(ss, q)) else 'beyond'}"
+            f" the dead band {math.degrees(e_q):.3g} deg")
+        L.append(f"| QLQG/LTR: no steady-state error for any constant input | "
+                 f"{', '.join(f'{v:+.4f}' for v in ss)}{within} | {_mark(max(abs(v) for v in ss) < 0.005)} |")
+        sp = _spread(q)
+        L.append(f"| QLQG/LTR: responses insensitive to the input magnitude | max over t of abs(y/r(a) - "
+                 f"y/r(b)) = {sp:.3g} | {_mark(sp < 0.1)} |")
+        st = [e.metrics["settling_time_s"] for e in q]
+        L.append(f"| QLQG/LTR: settling time about 0.4 s | "
+                 f"{', '.join('not settled' if math.isnan(s) else f'{s:.3f}' for s in st)} s | not judged "
+                 f"(0.4 s is the paper's servo's) |")
+    if l:
+        ss = [e.metrics["steady_state_error"] for e in l]
+        L.append(f"| LQG/LTR: a steady-state error for constant inputs | {', '.join(f'{v:+.3f}' for v in ss)} | "
+                 f"{_mark(max(abs(v) for v in ss) >= 0.005)} (its size, about 0.2 in the paper, is not judged) |")
+        big = max(l, key=lambda e: e.amplitude_deg)
+        L.append(f"| LQG/LTR: some overshoot for large input | {big.metrics['overshoot_pct']:.3g} % at "
+                 f"{big.amplitude_deg:g} deg | {_mark(big.metrics['overshoot_pct'] > 0.5)} |")
+        small = min(l, key=lambda e: e.amplitude_deg)
+        t_s, t_b = small.metrics["settling_time_own_s"], big.metrics["settling_time_own_s"]
+        slow = (not math.isnan(t_s)) and (math.isnan(t_b) or t_s > 1.5 * t_b)
+        L.append(f"| LQG/LTR: very slow response for small input | at rest after {t_s:.3g} s at "
+                 f"{small.amplitude_deg:g} deg, {t_b:.3g} s at {big.amplitude_deg:g} deg | {_mark(slow)} |")
+    if q and l:
+        sq = min(q, key=lambda e: e.amplitude_deg)
+        sl = min(l, key=lambda e: e.amplitude_deg)
+        eq, el = abs(sq.metrics["steady_state_error"]), abs(sl.metrics["steady_state_error"])
+        L.append(f"| QLQG/LTR keeps the performance where LQG/LTR loses it (small input) | steady-state "
+                 f"error at {sq.amplitude_deg:g} deg: QLQG/LTR {eq:.4f}, LQG/LTR {el:.4f} | "
+                 f"{_mark(eq < el or (eq < 0.005 and el < 0.005))} |")
+    specs = {k: s for k, s in (d.specs or {}).items() if isinstance(s, dict) and "pass" in s}
+    if specs:
+        failed = [k for k, s in specs.items() if not s["pass"]]
+        L.append(f"| QLQG/LTR meets specs 2-4 over the whole operating range | "
+                 f"{'all pass' if not failed else 'misses ' + ', '.join(failed)} | {_mark(not failed)} |")
+    L.append("")
+    if is_linear(d):
+        L += ["For a linear plant the friction claims reduce to linear facts: the QLQG/LTR loop is linear, "
+              "so y/r cannot depend on the amplitude, and without stiction there is no dead band "
+              "(e_max = 0): whatever steady-state error remains at 2 s is a response still moving, not "
+              "a load held by friction.", ""]
+    return L
