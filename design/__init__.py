@@ -9,7 +9,8 @@ NumPy/SciPy only, no FMI. Stages (paper sections 2-4):
 * :mod:`design.statistics`: compensated-plant Lyapunov equation, Eq. (35);
 * :mod:`design.iteration`: describing-gain iteration, procedure steps 6-11;
 * :mod:`design.qlqg`: the whole design (operating points, final gain, IRIDF);
-* :mod:`design.io`: design.json.
+* :mod:`design.io`: design.json;
+* :mod:`design.export`: the compensator K(s) as ``control.StateSpace`` (Eq. 23) and its export data.
 
 Example
 -------
@@ -18,6 +19,7 @@ Example
 >>> design.write_design(d, "build/design.json")       # doctest: +SKIP
 """
 from .errors import ConvergenceError, DesignError
+from .export import compensator_ss, export_data
 from .io import SCHEMA, design_from_dict, design_to_dict, load_plant_file, read_design, write_design
 from .iteration import OperatingPoint, solve_operating_point
 from .ltr import control_gain
@@ -29,6 +31,7 @@ from .tfl import TFL, design_tfl, filter_gain, loop_shaping_L, mu_for_crossover,
 
 __all__ = [
     "ConvergenceError", "DesignError",
+    "compensator_ss", "export_data",
     "SCHEMA", "design_from_dict", "design_to_dict", "load_plant_file", "read_design", "write_design",
     "OperatingPoint", "solve_operating_point",
     "control_gain",
