@@ -1,0 +1,47 @@
+"""The README's plant-file reference lists every option the code accepts; build/README.md names real paths."""
+from __future__ import annotations
+
+import re
+from dataclasses import fields
+from pathlib import Path
+
+from design import DesignOptions
+from design.plant import SERVO_PARAMETERS
+from design.ridf import KINDS
+from plant_fmu.model import SERVO_DEFAULTS
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _section(text, heading):
+    start = text.index(heading)
+    end = text.find("\n## ", start + 1)
+    return text[start:end if end > 0 else None]
+
+
+def _table_keys(block):
+    """First-column keys (`key`) of the Markdown table rows in a block."""
+    return {k for row in re.findall(r"^\| (`[^|]+`) \|", block, re.M) for k in re.findall(r"`([^`]+)`", row)}
+
+
+def test_readme_lists_every_plant_design_and_model_option():
+    ref = _section((ROOT / "README.md").read_text(), "### Plant file reference")
+    plant = ref[ref.index("`[plant]`"):ref.index("`[model]`:")]
+    model = ref[ref.index("`[model]`:"):ref.index("`[design]`:")]
+    options = ref[ref.index("`[design]`:"):]
+    assert _table_keys(plant) == set(SERVO_PARAMETERS)
+    # each servo parameter's default is the Plant FMU's, as printed
+    for name, value in SERVO_DEFAULTS.items():
+        row = re.search(rf"^\| `{name}` \|(.*)$", plant, re.M).group(1).split("|")
+        assert float(row[2]) == value, (name, row)       # columns: meaning, unit, default, ...
+    assert _table_keys(model) >= {"A0", "B", "C", "elements"}
+    for kind in KINDS:
+        assert f'`"{kind}"`' in model, kind
+    assert _table_keys(options) == {f.name for f in fields(DesignOptions)}
+
+
+def test_build_readme_names_the_folders_the_commands_write():
+    text = (ROOT / "build" / "README.md").read_text()
+    assert "results/" not in text
+    for path in ("experiments/", "figures/", "report.md", "design.json", "compensator.mat", "sweep.csv"):
+        assert path in text
