@@ -55,7 +55,7 @@ def test_qlqg_run_end_to_end(tmp_path):
 
 
 def test_help_of_each_subcommand():
-    for cmd in ("build", "cosim", "run"):
+    for cmd in ("build", "cosim", "run", "export"):
         p = qlqg(cmd, "--help")
         assert p.returncode == 0 and "usage: qlqg " + cmd in p.stdout
 
@@ -201,3 +201,6 @@ def test_run_refuses_plant_and_design_together_and_a_bad_plant_file(tmp_path):
     p = qlqg("run", "--plant", bad, "--out", tmp_path / "y")
     assert p.returncode == 1 and "T_c" in p.stderr and "'0.2'" in p.stderr and "Traceback" not in p.stderr
     assert not (tmp_path / "y" / "design.json").exists()
+    p = qlqg("run", "--design", tmp_path / "missing.json", "--out", tmp_path / "z")
+    assert p.returncode == 1 and "missing.json" in p.stderr and "Traceback" not in p.stderr
+    assert not (tmp_path / "z").exists()
