@@ -68,6 +68,10 @@ def run_design(args):
     print(f"  LQG/LTR gain G        {fmt(d.lqg_ltr.G)}  (rho = {d.lqg_ltr.rho:g})")
     print(f"  QLQG/LTR gain G       {fmt(d.G)}  (rule {d.gain_rule})")
     print(f"  operating points      {len(d.operating_points)} ({its} Riccati/Lyapunov evaluations)")
+    from .report_plant import is_linear
+    if is_linear(d):
+        print("  linear plant          describing gains 0 at every operating point: the QLQG/LTR design "
+              "is the LQG/LTR design of N = A0, its nonlinear function the zero function")
     for name, spec in (d.specs or {}).items():
         if isinstance(spec, dict) and "pass" in spec:
             value, bound = spec.get("value"), spec.get("bound")

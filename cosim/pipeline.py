@@ -145,7 +145,7 @@ def _start_design(plant, design_file, progress):
         p, options = _design.load_plant_file(plant)
         return _design.design(p, options), f"the plant file `{plant}`"
     _say(progress, "[1/6] design: QLQG/LTR (TFL, LTR, 7 operating points, IRIDF, specs)")
-    return _design.design(), "the paper's servo (section 3)"
+    return _design.design(), "the paper's servo parameters (section 3)"
 
 
 def run(out_dir: str | os.PathLike = Path("build"), *,

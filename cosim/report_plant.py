@@ -167,7 +167,7 @@ def claims_lines(d, experiments) -> list[str]:
     A claim that is a number of the paper's servo (settling about 0.4 s, steady-state
     error about 0.2) is shown with the measured value and marked as not judged.
     """
-    from .report import _spread, deadband
+    from .report import _fmt, _spread, deadband
 
     q = [e for e in experiments if e.controller == "qlqg"]
     l = [e for e in experiments if e.controller == "lqg"]
@@ -206,8 +206,8 @@ def claims_lines(d, experiments) -> list[str]:
         small = min(l, key=lambda e: e.amplitude_deg)
         t_s, t_b = small.metrics["settling_time_own_s"], big.metrics["settling_time_own_s"]
         slow = (not math.isnan(t_s)) and (math.isnan(t_b) or t_s > 1.5 * t_b)
-        L.append(f"| LQG/LTR: very slow response for small input | at rest after {t_s:.3g} s at "
-                 f"{small.amplitude_deg:g} deg, {t_b:.3g} s at {big.amplitude_deg:g} deg | {_mark(slow)} |")
+        L.append(f"| LQG/LTR: very slow response for small input | at rest after {_fmt(t_s, 3)} s at "
+                 f"{small.amplitude_deg:g} deg, {_fmt(t_b, 3)} s at {big.amplitude_deg:g} deg | {_mark(slow)} |")
     if q and l:
         sq = min(q, key=lambda e: e.amplitude_deg)
         sl = min(l, key=lambda e: e.amplitude_deg)

@@ -49,12 +49,13 @@ def test_zero_relation_gives_the_zero_table_and_a_mixed_one_is_refused():
         iridf.synthesize([0.1, 1.0], [0.0, 0.5])
 
 
-def test_cli_designs_a_linear_plant(tmp_path):
+def test_cli_designs_a_linear_plant(tmp_path, capsys):
     plant = tmp_path / "linear.toml"
     plant.write_text("[plant]\nT_c = 0\n")
     out = tmp_path / "d.json"
     assert main(["design", "--plant", str(plant), "--out", str(out)]) == 0
     assert design.read_design(out).plant.elements[0].params["T_c"] == 0.0
+    assert "linear plant" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("text, words", [
