@@ -127,8 +127,8 @@ class RunSummary:
 def _start_design(plant, design_file, progress):
     """Stage 1 of :func:`run`: the design of the paper's servo, of a plant file, or an existing one.
 
-    Returns the design and the sentence the report uses for its origin. The
-    design is (re)written to ``out_dir/design.json`` so that the build and the
+    Returns the design and the phrase the report uses for its origin; :func:`run`
+    then (re)writes it to ``out_dir/design.json``, so that the build and the
     report read the very file that sits beside the artefacts.
     """
     import design as _design
