@@ -198,11 +198,46 @@ def _html(text):
     return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
 
 
-def build_plant(out_dir):
-    """Build ``Plant.fmu`` (the stick-slip servo) into ``out_dir``; return its path."""
+def build_plant(out_dir, parameters=None):
+    """Build ``Plant.fmu`` (the stick-slip servo) into ``out_dir``; return its path.
+
+    Parameters
+    ----------
+    out_dir : path-like
+        Output directory (created if needed).
+    parameters : mapping of str to float, optional
+        The servo the FMU is built for (``J_m, B_m, N_G, K_G, J_L, T_c``, paper
+        section 3): shipped as ``resources/plant.json`` and so the start values of
+        the FMU's parameters. Default: the paper's (``SERVO_DEFAULTS``).
+
+    Raises
+    ------
+    ValueError
+        A missing, unknown or non-physical parameter (checked by the plant model's
+        own ``validate_servo_parameters`` before anything is built).
+    """
+    import json
+
+    from plant_fmu.model import SERVO_DEFAULTS, validate_servo_parameters
+
+    if parameters is None:
+        parameters = SERVO_DEFAULTS
+    parameters = dict(parameters)
+    missing = sorted(set(SERVO_DEFAULTS) - set(parameters))
+    unknown = sorted(set(parameters) - set(SERVO_DEFAULTS))
+    if missing or unknown:
+        raise ValueError(f"build_plant: parameters must be exactly {sorted(SERVO_DEFAULTS)}; "
+                         f"missing {missing}, unknown {unknown}")
+    for name, v in parameters.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ValueError(f"build_plant: {name} must be a number, got {v!r}")
+    validate_servo_parameters(**{k: float(v) for k, v in parameters.items()})
     with tempfile.TemporaryDirectory(prefix="qlqg-plant-stage-") as stage:
         pkg = stage_package(PLANT_SCRIPT.parent, PLANT_RUNTIME_FILES, stage)
-        return build_fmu(PLANT_SCRIPT, out_dir, [pkg], model_identifier="Plant")
+        resource = Path(stage) / "plant.json"
+        resource.write_text(json.dumps({k: float(parameters[k]) for k in SERVO_DEFAULTS}, indent=2) + "\n",
+                            encoding="utf-8")
+        return build_fmu(PLANT_SCRIPT, out_dir, [pkg, resource], model_identifier="Plant")
 
 
 def build_gain(out_dir):

@@ -70,7 +70,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-from .ssp import SSPError, SystemDescription, read_ssp, servo_system
+from .ssp import COMMAND, Connection, SSPError, SystemDescription, read_ssp, servo_system, servo_view
 
 __all__ = [
     "CosimError",
@@ -373,8 +373,10 @@ class _Component:
     def var(self, name: str, causality: str):
         v = self.vars.get(name)
         if v is None:
+            ports = sorted(x.name for x in self.md.modelVariables if x.causality == causality)
             raise CosimError(f"component {self.name!r}: FMU {str(self.path)!r} has no variable "
-                             f"{name!r}", component=self.name)
+                             f"{name!r}; its {causality}s: {', '.join(ports) or 'none'}",
+                             component=self.name)
         if v.causality != causality:
             raise CosimError(f"component {self.name!r}: variable {name!r} has causality "
                              f"{v.causality!r}, expected {causality!r}", component=self.name)
@@ -487,7 +489,9 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
     algorithm : {"jacobi", "gauss-seidel"}
         The coupling scheme (see the module docstring).
     parameters : mapping of str to float, optional
-        Start values ``"<Component>.<variable>" -> value`` set before initialization.
+        Start values ``"<Component>.<variable>" -> value`` set before initialization,
+        after the system's own (``system.parameters``, an SSP's parameter bindings),
+        so they override those.
     out : path-like, optional
         Write the result as CSV (and the ``.meta.json`` sidecar), also on failure.
 
@@ -513,7 +517,7 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
             raise ValueError(f"inputs: {name!r} is not a system input (system inputs: {system.inputs!r})")
         if not callable(f):
             raise ValueError(f"inputs[{name!r}] must be a function of time, got {f!r}")
-    parameters = dict(parameters or {})
+    parameters = {**system.parameters, **dict(parameters or {})}
     try:
         system.check()
     except SSPError as exc:
@@ -560,7 +564,10 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
                 raise ValueError(f"parameters: {key!r} is not '<Component>.<variable>' of this system")
             v = comps[cname].vars.get(vname)
             if v is None or v.causality not in ("parameter", "input") or v.type != "Real":
-                raise ValueError(f"parameters: {key!r} is not a Real parameter or input")
+                raise ValueError(f"parameters: {key!r} is not a Real parameter or input of "
+                                 f"{str(comps[cname].path)!r}")
+            if (cname, vname) in sources:
+                raise ValueError(f"parameters: {key!r} is an input driven by a connection")
             if not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"parameters[{key!r}] must be a finite number, got {value!r}")
             param_set.append((cname, v.valueReference, float(value)))
@@ -715,33 +722,43 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
 
 
 def simulate(ssp: str | os.PathLike | None = None, *, controller: str | os.PathLike | None = None,
-             plant: str | os.PathLike | None = None, step_deg: float = 5.0,
-             r: Callable[[float], float] | None = None, start_time: float = 0.0,
-             stop_time: float = 2.0, step_size: float = 1e-3, algorithm: str = "jacobi",
-             parameters: Mapping[str, float] | None = None,
+             plant: str | os.PathLike | None = None, step_deg: float | None = None,
+             r: Callable[[float], float] | None = None, tau_d: Callable[[float], float] | None = None,
+             start_time: float = 0.0, stop_time: float = 2.0, step_size: float = 1e-3,
+             algorithm: str = "jacobi", parameters: Mapping[str, float] | None = None,
+             ports: Mapping[str, str] | None = None,
              out: str | os.PathLike | None = None) -> CosimResult:
     """Co-simulate the servo loop, from ``ServoLoop.ssp`` or from two FMU files.
 
     Parameters
     ----------
     ssp : path-like, optional
-        An SSP archive written by :func:`cosim.ssp.write_ssp` (or any flat SSP
-        with a system input ``r``). Give either ``ssp`` or both ``controller``
-        and ``plant``.
+        An SSP archive written by :func:`cosim.ssp.write_ssp` (the loop of
+        :func:`cosim.ssp.servo_system`, or any flat SSP with a system input
+        ``r``); its parameter bindings are applied. Give either ``ssp`` or both
+        ``controller`` and ``plant``.
     controller, plant : path-like, optional
         The compensator FMU and the plant FMU, coupled as :func:`cosim.ssp.servo_system`.
-    step_deg : float
+    step_deg : float, optional
         Step command amplitude in degrees (the paper: 0.5, 5, 50), applied at
-        ``t = start_time``; converted to rad. Ignored if ``r`` is given.
+        ``t = start_time``; converted to rad. Default: the SSP's bound command
+        ``Controller.r`` (what other SSP engines run), else 5 deg. Ignored if
+        ``r`` is given.
     r : callable, optional
-        Command r(t) in rad instead of the step.
+        Command r(t) in rad instead of the step (drives ``Controller.r``).
+    tau_d : callable, optional
+        Disturbance torque on the load tau_d(t) in N.m (drives the plant's input
+        ``tau_d``, or the port ``ports["tau_d"]``); default: the plant's own value.
     start_time, stop_time, step_size, algorithm, parameters, out
         As in :func:`run_system`.
+    ports : mapping of str to str, optional
+        The plant's port names (``{"u": "MotorTorque", "theta_L": "LoadAngle",
+        "tau_d": ...}``) for a plant FMU of another tool; see :data:`cosim.ssp.LOOP_PORTS`.
 
     Returns
     -------
     CosimResult
-        Columns ``time, r, y, u`` (rad, rad, N.m) then every FMU output.
+        Columns ``time, r, [tau_d,] y, u`` (rad, [N.m,] rad, N.m) then every FMU output.
 
     Examples
     --------
@@ -754,20 +771,23 @@ def simulate(ssp: str | os.PathLike | None = None, *, controller: str | os.PathL
     if ssp is None and (controller is None or plant is None):
         raise ValueError(f"controller and plant must both be given, got controller={controller!r}, "
                          f"plant={plant!r}")
-    if r is None:
+    if step_deg is not None and r is None:
         if isinstance(step_deg, bool) or not isinstance(step_deg, (int, float)) or not math.isfinite(step_deg):
             raise ValueError(f"step_deg must be a finite number of degrees, got {step_deg!r}")
-        r = StepInput(math.radians(step_deg), t_step=start_time)
-    elif not callable(r):
+    if r is not None and not callable(r):
         raise ValueError(f"r must be a function of time, got {r!r}")
+    if tau_d is not None and not callable(tau_d):
+        raise ValueError(f"tau_d must be a function of time, got {tau_d!r}")
+    ports = dict(ports or {})
     tmp = None
     try:
         if ssp is not None:
             tmp = tempfile.mkdtemp(prefix="qlqg-ssp-")
             try:
                 system = read_ssp(ssp, tmp)
-                if "r" not in system.inputs:
-                    raise SSPError(f"{str(ssp)!r}: the system has no input 'r' (inputs {system.inputs!r})")
+                bound = system.parameters.get(COMMAND)
+                system = servo_view(system)
+                system = _with_disturbance(system, tau_d, ports)
             except SSPError as exc:
                 err = CosimError(str(exc))
                 err.result = CosimResult(data=np.zeros(0, dtype=[(c, np.float64) for c in ("time", "r", "y", "u")]),
@@ -777,9 +797,36 @@ def simulate(ssp: str | os.PathLike | None = None, *, controller: str | os.PathL
                     write_csv(err.result, out)
                 raise err from exc
         else:
-            system = servo_system(controller, plant)
-        return run_system(system, {"r": r}, start_time=start_time, stop_time=stop_time,
+            bound = None
+            system = servo_view(servo_system(controller, plant, ports={k: v for k, v in ports.items()
+                                                                       if k != "tau_d"}))
+            system = _with_disturbance(system, tau_d, ports)
+        if r is None:
+            amplitude = math.radians(step_deg) if step_deg is not None else \
+                (bound if bound is not None else math.radians(5.0))
+            r = StepInput(amplitude, t_step=start_time)
+        inputs = {"r": r}
+        if tau_d is not None:
+            inputs["tau_d"] = tau_d
+        return run_system(system, inputs, start_time=start_time, stop_time=stop_time,
                           step_size=step_size, algorithm=algorithm, parameters=parameters, out=out)
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _with_disturbance(system: SystemDescription, tau_d, ports) -> SystemDescription:
+    """``system`` with a system input ``tau_d`` driving the plant's disturbance port (if tau_d is given)."""
+    if tau_d is None:
+        return system
+    port = ports.get("tau_d", "tau_d")
+    if "Plant" not in system.components:
+        raise SSPError(f"system {system.name!r} has no component 'Plant' to apply tau_d to")
+    if "tau_d" in system.inputs:
+        return system
+    return SystemDescription(
+        name=system.name, components=dict(system.components),
+        connections=[*system.connections, Connection(None, "tau_d", "Plant", port)],
+        inputs=[*system.inputs, "tau_d"], outputs=list(system.outputs), units=dict(system.units),
+        description=system.description,
+        parameters={k: v for k, v in system.parameters.items() if k != f"Plant.{port}"})

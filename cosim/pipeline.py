@@ -7,6 +7,10 @@
 * ``ControllerLQG.fmu``: the LQG/LTR compensator (section 4.1);
 * ``ServoLoop.ssp`` / ``ServoLoopLQG.ssp``: the coupled loops as SSP 1.0.
 
+The design's plant reaches every artefact: it is the start values of
+``Plant.fmu``'s parameters and the SSPs' parameter bindings of ``Plant``; the
+SSPs bind the command ``Controller.r`` to a :data:`SSP_COMMAND_DEG` step.
+
 Everything is first built in a private staging directory next to the
 targets; each artefact is then moved into place with :func:`os.replace`
 (atomic on one file system), so a failed build leaves no half-written file
@@ -17,6 +21,7 @@ experiments, figures and the report, printing one progress line per stage.
 """
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import tempfile
@@ -29,6 +34,10 @@ __all__ = ["ARTEFACTS", "BuildError", "build_all", "run", "RunSummary"]
 
 #: File names written by :func:`build_all`, in build order.
 ARTEFACTS = ("Plant.fmu", "Controller.fmu", "ControllerLQG.fmu", "ServoLoop.ssp", "ServoLoopLQG.ssp")
+
+
+#: The step command bound in the built SSPs (``Controller.r``), deg: the paper's middle step.
+SSP_COMMAND_DEG = 5.0
 
 
 class BuildError(RuntimeError):
@@ -74,15 +83,21 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
         raise BuildError(f"design file {str(design_path)!r} does not exist (run `qlqg design` first)")
     try:
         import design as _design
-        _design.read_design(design_path)        # a clear error for a bad design.json
+        d = _design.read_design(design_path)        # a clear error for a bad design.json
     except Exception as exc:
         raise BuildError(f"cannot read design {str(design_path)!r}: {exc}") from exc
+    plant = d.plant.parameters
+    if plant is None:
+        raise BuildError(f"design {str(design_path)!r} is for a numeric [model], not the geared servo "
+                         f"Plant.fmu models; couple your own plant FMU with `qlqg ssp` / "
+                         f"`qlqg cosim --plant P.fmu --map ...`")
+    plant = {k: float(v) for k, v in plant.items()}
     out_dir.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".qlqg-build-", dir=out_dir))
     try:
         t0 = time.perf_counter()
         try:
-            build_plant(staging)
+            build_plant(staging, plant)             # the design's servo, as start values
         except Exception as exc:
             raise BuildError(f"building Plant.fmu failed: {exc}") from exc
         _say(progress, f"  built Plant.fmu ({time.perf_counter() - t0:.1f} s)")
@@ -97,7 +112,8 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
                 raise BuildError(f"the build did not produce {name}")
         for ssp, ctrl in (("ServoLoop.ssp", "Controller.fmu"), ("ServoLoopLQG.ssp", "ControllerLQG.fmu")):
             try:
-                write_servo_ssp(staging / ssp, staging / ctrl, staging / "Plant.fmu")
+                write_servo_ssp(staging / ssp, staging / ctrl, staging / "Plant.fmu",
+                                command=math.radians(SSP_COMMAND_DEG), plant_parameters=plant)
             except SSPError as exc:
                 raise BuildError(f"writing {ssp} failed: {exc}") from exc
         _say(progress, "  wrote ServoLoop.ssp, ServoLoopLQG.ssp (SSD valid against the SSP 1.0 schema)")

@@ -83,18 +83,23 @@ def compensator_from_design(design, controller: str = "qlqg"):
 
 
 def plant_from_design(design=None, parameters: Mapping[str, float] | None = None):
-    """The stick-slip plant; the Plant FMU's defaults (section 3) unless ``parameters`` say otherwise.
+    """The stick-slip plant the design was made for (as in the built Plant.fmu), with overrides.
 
     Parameters
     ----------
-    design : ignored for the physics (the Plant FMU is built with
-        :data:`plant_fmu.model.SERVO_DEFAULTS`); kept for symmetry.
+    design : path-like, dict or design.Design, optional
+        Its ``plant`` (the servo parameters of section 3) is the base, as
+        ``qlqg build`` makes it Plant.fmu's start values; without a design, or for
+        a numeric ``model`` with no servo parameters, the paper's
+        (:data:`plant_fmu.model.SERVO_DEFAULTS`).
     parameters : mapping, optional
         Overrides of ``J_m, B_m, N_G, K_G, J_L, T_c`` (as set on the Plant FMU).
     """
     from plant_fmu.model import SERVO_DEFAULTS, StickSlipServo
 
     p = dict(SERVO_DEFAULTS)
+    if design is not None:
+        p.update({k: float(v) for k, v in (_design_dict(design).get("plant") or {}).items() if k in p})
     for k, v in dict(parameters or {}).items():
         if k not in p:
             raise ValueError(f"unknown plant parameter {k!r}; known: {sorted(p)}")

@@ -1,25 +1,34 @@
 """The coupled servo loop as a system description and as an SSP 1.0 file.
 
 A :class:`SystemDescription` is the in-memory picture of a co-simulation
-system: named FMU components, connections between their connectors and the
+system: named FMU components, connections between their connectors,
+parameter values (``"<Component>.<variable>" -> value``) and, optionally, the
 system's own connectors (inputs such as the command ``r``, outputs such as the
 measured angle ``y``). The master (:mod:`cosim.master`) runs one, and this
 module writes and reads it as an SSP 1.0 archive (``SystemStructure.ssd`` plus
-``resources/*.fmu``), the format SSP tools (FMPy's ``fmpy.ssp``,
-fmu-manipulation-toolbox's ``fmucontainer``, ...) load.
+``resources/*.fmu``), the format SSP tools (FMPy's ``fmpy.ssp``, libcosim,
+ecos, fmu-manipulation-toolbox's ``fmucontainer``, ...) load.
 
 The servo loop of the paper (Fig. 4 and Fig. 11)::
 
-             r  +-------------+  u   +---------+  theta_L
-    r ---------->|  Controller |----->|  Plant  |---------+---> y
-                 | (Eq. 37-38) |      | (Fig.3) |         |
+                 +-------------+  u   +---------+  theta_L
+    Controller.r |  Controller |----->|  Plant  |---------+
+    (parameter)->| (Eq. 37-38) |      | (Fig.3) |         |
             +--->|  y          |      +---------+         |
-            |    +-------------+            u ----------------> u
-            +-----------------------------------------------+
+            |    +-------------+                          |
+            +---------------------------------------------+
 
-Connections: ``Controller.u -> Plant.u``, ``Plant.theta_L -> Controller.y``,
-system input ``r -> Controller.r``, system outputs ``Plant.theta_L -> y`` and
-``Controller.u -> u``.
+Connections: ``Controller.u -> Plant.u`` and ``Plant.theta_L -> Controller.y``
+(the plant's port names are free, see :func:`servo_system`). Everything else
+is a parameter binding (SSP 1.0 section 5.6, inline ``ssd:ParameterValues``
+holding an SSV ``ssv:ParameterSet`` named :data:`PARAMETER_SET`): the plant's
+parameters (the servo the compensator was designed for) and the command
+``Controller.r`` (a constant, i.e. a step at the start time). That is the form
+every SSP reader tried here accepts: libcosim and ecos refuse connections to
+system-level connectors, FMPy's ``simulate_ssp`` overwrites every declared
+input connector each step (so ``Controller.r`` is bound, not declared). The
+project's master still drives ``Controller.r`` with any r(t)
+(:func:`servo_view`).
 
 The SSD is validated against the SSP 1.0 XML schema that FMPy ships before it
 is written, and the archive is written to a temporary name and moved into
@@ -28,6 +37,7 @@ place, so a failed write never leaves a half-written ``.ssp``.
 from __future__ import annotations
 
 import datetime
+import math
 import os
 import zipfile
 from dataclasses import dataclass, field
@@ -40,6 +50,10 @@ __all__ = [
     "SystemDescription",
     "SSPError",
     "servo_system",
+    "servo_view",
+    "fmpy_parameter_set",
+    "PARAMETER_SET",
+    "LOOP_PORTS",
     "write_ssp",
     "write_servo_ssp",
     "read_ssp",
@@ -55,6 +69,16 @@ _NS = {
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
 }
 _FMU_MIME = "application/x-fmu-sharedlibrary"
+_NS["ssv"] = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+
+#: Name of the SSV parameter set of every binding written here (ecos applies a set by name).
+PARAMETER_SET = "default"
+
+#: The ports the servo loop needs of a plant FMU: loop role -> (causality, unit, meaning).
+LOOP_PORTS = {
+    "u": ("input", "N.m", "motor torque T_m (the compensator's output u)"),
+    "theta_L": ("output", "rad", "load angle theta_L (the measurement y = C x, Eq. 36)"),
+}
 
 
 class SSPError(ValueError):
@@ -100,6 +124,9 @@ class SystemDescription:
         Optional unit of each system connector (e.g. ``{"r": "rad"}``); by
         default the unit of the FMU variable it is connected to.
     description : str
+    parameters : dict of str to float
+        ``"<Component>.<variable>" -> value``: start values applied before
+        initialization (SSP parameter bindings), parameters or unconnected inputs.
     """
 
     name: str
@@ -109,6 +136,7 @@ class SystemDescription:
     outputs: list[str] = field(default_factory=list)
     units: dict[str, str] = field(default_factory=dict)
     description: str = ""
+    parameters: dict[str, float] = field(default_factory=dict)
 
     def check(self) -> None:
         """Check the topology: names exist, every component input is driven once.
@@ -144,10 +172,22 @@ class SystemDescription:
         for out in self.outputs:
             if (None, out) not in driven:
                 raise SSPError(f"system output {out!r} is not connected")
+        for key, value in self.parameters.items():
+            comp, _, var = str(key).partition(".")
+            if comp not in self.components or not var:
+                raise SSPError(f"parameter {key!r}: not '<Component>.<variable>' of a component "
+                               f"(components {list(self.components)!r})")
+            if (comp, var) in driven:
+                raise SSPError(f"parameter {key!r}: the variable is driven by connection "
+                               f"{driven[(comp, var)]}")
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise SSPError(f"parameter {key!r} must be a finite number, got {value!r}")
 
 
 def servo_system(controller: str | os.PathLike, plant: str | os.PathLike,
-                 name: str = "ServoLoop", description: str | None = None) -> SystemDescription:
+                 name: str = "ServoLoop", description: str | None = None, *,
+                 command: float = 0.0, plant_parameters: Mapping[str, float] | None = None,
+                 ports: Mapping[str, str] | None = None) -> SystemDescription:
     """The paper's servo loop (Fig. 4 / Fig. 11) around two FMU files.
 
     Parameters
@@ -155,34 +195,93 @@ def servo_system(controller: str | os.PathLike, plant: str | os.PathLike,
     controller : path-like
         The compensator FMU (inputs ``y``, ``r``; output ``u``), Eq. (37-38).
     plant : path-like
-        The friction plant FMU (input ``u``; output ``theta_L``), Fig. 3.
+        The plant FMU: this project's ``Plant.fmu`` (input ``u``, output
+        ``theta_L``, Fig. 3) or another tool's with other port names (``ports``).
     name : str
         System name, e.g. ``"ServoLoop"`` or ``"ServoLoopLQG"``.
+    command : float
+        The command r in rad, bound to ``Controller.r`` (a step at the start
+        time; the project's master can drive r(t) instead, see :func:`servo_view`).
+    plant_parameters : mapping of str to float, optional
+        Plant parameters to bind (``{"J_L": 0.08, ...}``): the servo the
+        compensator was designed for. Default: none bound.
+    ports : mapping of str to str, optional
+        The plant's port for each loop role of :data:`LOOP_PORTS`
+        (``{"u": "MotorTorque", "theta_L": "LoadAngle"}``); default the role names.
 
     Returns
     -------
     SystemDescription
         Components in the order Plant, Controller (the Gauss-Seidel order: the
-        plant steps first, then the compensator uses the fresh measurement).
+        plant steps first, then the compensator uses the fresh measurement);
+        connections ``Controller.u -> Plant.<u>``, ``Plant.<theta_L> -> Controller.y``;
+        no system connectors.
     """
     if not isinstance(name, str) or not name.isidentifier():
         raise SSPError(f"name must be an identifier, got {name!r}")
+    ports = dict(ports or {})
+    unknown = sorted(set(ports) - set(LOOP_PORTS))
+    if unknown:
+        raise SSPError(f"ports: {unknown} are not loop roles; the roles are {sorted(LOOP_PORTS)}")
+    u_port, y_port = ports.get("u", "u"), ports.get("theta_L", "theta_L")
+    parameters = {f"Plant.{k}": v for k, v in (plant_parameters or {}).items()}
+    parameters[COMMAND] = command
     return SystemDescription(
         name=name,
         components={"Plant": Path(plant), "Controller": Path(controller)},
         connections=[
-            Connection(None, "r", "Controller", "r"),
-            Connection("Controller", "u", "Plant", "u"),
-            Connection("Plant", "theta_L", "Controller", "y"),
-            Connection("Plant", "theta_L", None, "y"),
-            Connection("Controller", "u", None, "u"),
+            Connection("Controller", "u", "Plant", u_port),
+            Connection("Plant", y_port, "Controller", "y"),
         ],
-        inputs=["r"],
-        outputs=["y", "u"],
+        parameters=parameters,
         description=description or "Position servo with Coulomb friction (plant) and its compensator "
-                                   "(QLQG/LTR or LQG/LTR); command r and measured load angle y in rad, "
-                                   "motor torque u in N.m.",
+                                   "(QLQG/LTR or LQG/LTR); command r (parameter Controller.r) and "
+                                   "measured load angle y in rad, motor torque u in N.m.",
     )
+
+
+#: The compensator's command input, bound as a parameter in the SSP and driven by the master.
+COMMAND = "Controller.r"
+
+
+def servo_view(system: SystemDescription) -> SystemDescription:
+    """The servo loop with the system connectors the master records: input r, outputs y, u.
+
+    A loop written by :func:`servo_system` (or read from its SSP) has no system
+    connectors; this adds input ``r -> Controller.r`` (the binding of
+    ``Controller.r`` is dropped: the master's r(t) drives it), output ``y``
+    (what drives ``Controller.y``) and output ``u`` (``Controller.u``). A system
+    that already has an input ``r`` is returned unchanged.
+
+    Raises
+    ------
+    SSPError
+        If the system has no component ``Controller`` with ``y`` driven by a
+        component, or ``Controller.r`` is connected.
+    """
+    if "r" in system.inputs:
+        return system
+    if "Controller" not in system.components:
+        raise SSPError(f"system {system.name!r} has neither a system input 'r' nor a component "
+                       f"'Controller' (components {list(system.components)!r})")
+    y_src = [c for c in system.connections if (c.end_element, c.end_connector) == ("Controller", "y")]
+    if not y_src or y_src[0].start_element is None:
+        raise SSPError(f"system {system.name!r}: Controller.y is not driven by a component output")
+    if any((c.end_element, c.end_connector) == ("Controller", "r") for c in system.connections):
+        raise SSPError(f"system {system.name!r}: Controller.r is connected; it must be free (the command)")
+    taken = set(system.inputs) | set(system.outputs)
+    if taken & {"y", "u"}:
+        raise SSPError(f"system {system.name!r}: system connectors {sorted(taken & {'y', 'u'})} exist "
+                       f"but no input 'r'")
+    src = y_src[0]
+    return SystemDescription(
+        name=system.name, components=dict(system.components),
+        connections=[*system.connections, Connection(None, "r", "Controller", "r"),
+                     Connection(src.start_element, src.start_connector, None, "y"),
+                     Connection("Controller", "u", None, "u")],
+        inputs=[*system.inputs, "r"], outputs=[*system.outputs, "y", "u"],
+        units={**system.units, "r": "rad", "y": "rad", "u": "N.m"}, description=system.description,
+        parameters={k: v for k, v in system.parameters.items() if k != COMMAND})
 
 
 # --------------------------------------------------------------------------- writing
@@ -217,6 +316,28 @@ def _connector(parent: ET.Element, name: str, kind: str, unit: str | None) -> No
     real = ET.SubElement(el, _q("ssc", "Real"))
     if unit:
         real.set("unit", unit)
+
+
+def _parameter_binding(el: ET.Element, comp: str, path: str, variables, values: Mapping[str, float]) -> None:
+    """Inline SSV parameter binding of one component (SSP 1.0 5.6.1; names relative to it)."""
+    if not values:
+        return
+    for var, value in values.items():
+        v = variables.get(var)
+        if v is None:
+            raise SSPError(f"parameter {comp}.{var}: FMU {path!r} has no variable {var!r} "
+                           f"(variables: {sorted(variables)!r})")
+        if v.causality not in ("parameter", "input") or v.type != "Real":
+            raise SSPError(f"parameter {comp}.{var}: a binding needs a Real parameter or input, "
+                           f"the FMU's is a {v.type} {v.causality}")
+    bindings = ET.SubElement(el, _q("ssd", "ParameterBindings"))
+    binding = ET.SubElement(bindings, _q("ssd", "ParameterBinding"))
+    pv = ET.SubElement(binding, _q("ssd", "ParameterValues"))
+    pset = ET.SubElement(pv, _q("ssv", "ParameterSet"), {"version": "1.0", "name": PARAMETER_SET})
+    params = ET.SubElement(pset, _q("ssv", "Parameters"))
+    for var, value in values.items():
+        p = ET.SubElement(params, _q("ssv", "Parameter"), {"name": var})
+        ET.SubElement(p, _q("ssv", "Real"), {"value": repr(float(value))})
 
 
 def build_ssd(system: SystemDescription, sources: Mapping[str, str],
@@ -274,6 +395,10 @@ def build_ssd(system: SystemDescription, sources: Mapping[str, str],
     if system.description:
         sys_el.set("description", system.description)
 
+    bound: dict[str, dict[str, float]] = {}
+    for key, value in system.parameters.items():
+        comp, _, var = key.partition(".")
+        bound.setdefault(comp, {})[var] = float(value)
     comp_elements = []
     for comp, path in system.components.items():
         md, variables, units = iface[comp]
@@ -298,6 +423,9 @@ def build_ssd(system: SystemDescription, sources: Mapping[str, str],
                                    f"FMU's UnitDefinitions")
                 used_units.setdefault(unit, units[unit])
             _connector(conns, var_name, kind, unit)
+        if not len(conns):
+            el.remove(conns)
+        _parameter_binding(el, comp, str(path), variables, bound.get(comp, {}))
         comp_elements.append(el)
 
     # system connectors: unit given, or taken from what they are connected to
@@ -319,14 +447,15 @@ def build_ssd(system: SystemDescription, sources: Mapping[str, str],
             else:
                 raise SSPError(f"system connector unit {unit!r} is not defined by any component FMU")
 
-    sys_conns = ET.SubElement(sys_el, _q("ssd", "Connectors"))
-    for name in system.inputs:
-        _connector(sys_conns, name, "input", sys_units.get(name))
-    for name in system.outputs:
-        _connector(sys_conns, name, "output", sys_units.get(name))
+    if system.inputs or system.outputs:
+        sys_conns = ET.SubElement(sys_el, _q("ssd", "Connectors"))
+        for name in system.inputs:
+            _connector(sys_conns, name, "input", sys_units.get(name))
+        for name in system.outputs:
+            _connector(sys_conns, name, "output", sys_units.get(name))
     elements = ET.SubElement(sys_el, _q("ssd", "Elements"))
     elements.extend(comp_elements)
-    connections = ET.SubElement(sys_el, _q("ssd", "Connections"))
+    connections = ET.SubElement(sys_el, _q("ssd", "Connections")) if system.connections else None
     for c in system.connections:
         attrs = {}
         if c.start_element is not None:
@@ -449,7 +578,9 @@ def write_ssp(path: str | os.PathLike, system: SystemDescription,
 
 
 def write_servo_ssp(path: str | os.PathLike, controller: str | os.PathLike, plant: str | os.PathLike,
-                    name: str | None = None, stop_time: float = 2.0) -> Path:
+                    name: str | None = None, stop_time: float = 2.0, *, command: float = 0.0,
+                    plant_parameters: Mapping[str, float] | None = None,
+                    ports: Mapping[str, str] | None = None) -> Path:
     """Write the servo loop (:func:`servo_system`) as ``ServoLoop.ssp``-style archive.
 
     Parameters
@@ -462,9 +593,13 @@ def write_servo_ssp(path: str | os.PathLike, controller: str | os.PathLike, plan
         System name; defaults to the file's stem.
     stop_time : float
         ``DefaultExperiment`` stop time (the paper's step responses last 2 s).
+    command, plant_parameters, ports
+        As in :func:`servo_system`: the bound command r [rad], the plant's bound
+        parameters, the plant's port names.
     """
     path = Path(path)
-    system = servo_system(controller, plant, name=name or path.stem)
+    system = servo_system(controller, plant, name=name or path.stem, command=command,
+                          plant_parameters=plant_parameters, ports=ports)
     return write_ssp(path, system, start_time=0.0, stop_time=stop_time)
 
 
@@ -521,11 +656,63 @@ def read_ssp(path: str | os.PathLike, extract_dir: str | os.PathLike) -> SystemD
             target = extract_dir / f"{el.name}.fmu"
             target.write_bytes(zf.read(src))
             components[el.name] = target
+    parameters = {}
+    for el in sys_obj.elements:
+        for key, value in _bound_values(path, el).items():
+            parameters[f"{el.name}.{key}"] = value
     connections = [Connection(c.startElement, c.startConnector, c.endElement, c.endConnector)
                    for c in sys_obj.connections]
     inputs = [c.name for c in sys_obj.connectors if c.kind == "input"]
     outputs = [c.name for c in sys_obj.connectors if c.kind == "output"]
     system = SystemDescription(name=sys_obj.name, components=components, connections=connections,
-                               inputs=inputs, outputs=outputs, description=sys_obj.description or "")
-    system.check()
+                               inputs=inputs, outputs=outputs, description=sys_obj.description or "",
+                               parameters=parameters)
+    try:
+        system.check()
+    except SSPError as exc:
+        raise SSPError(f"{str(path)!r}: {exc}") from None
     return system
+
+
+def _bound_values(path, element) -> dict[str, float]:
+    """Real values of an FMPy-parsed element's inline parameter bindings (name -> value)."""
+    out = {}
+    for b in element.parameterBindings:
+        prefix = b.prefix or ""
+        for pset in b.parameterValues:
+            for p in pset.parameters:
+                if p.type != "Real":
+                    raise SSPError(f"{str(path)!r}: component {element.name!r}: parameter {p.name!r} is "
+                                   f"{p.type}; only Real parameter values are supported")
+                try:
+                    value = float(p.value)
+                except (TypeError, ValueError):
+                    raise SSPError(f"{str(path)!r}: component {element.name!r}: parameter {p.name!r} "
+                                   f"has value {p.value!r}, not a number") from None
+                out[prefix + p.name] = value
+    return out
+
+
+def fmpy_parameter_set(path: str | os.PathLike):
+    """The SSP's parameter bindings as the ``parameter_set`` of ``fmpy.ssp.simulate_ssp``.
+
+    ``simulate_ssp`` does not read the bindings of the SSD itself; it applies a
+    ``ParameterSet`` whose names are ``<Component>.<variable>``. This is that set,
+    built from the archive's inline bindings (read by FMPy's ``read_ssd``).
+
+    Examples
+    --------
+    >>> from fmpy.ssp.simulation import simulate_ssp            # doctest: +SKIP
+    >>> simulate_ssp("build/ServoLoop.ssp", stop_time=2.0, step_size=1e-3,
+    ...              parameter_set=fmpy_parameter_set("build/ServoLoop.ssp"))  # doctest: +SKIP
+    """
+    from fmpy.ssp.ssd import Parameter, ParameterSet, read_ssd
+
+    ssd = read_ssd(str(path), validate=True)
+    pset = ParameterSet(name=PARAMETER_SET)
+    for el in ssd.system.elements:
+        for key, value in _bound_values(path, el).items():
+            p = Parameter(name=f"{el.name}.{key}")
+            p.type, p.value = "Real", repr(value)
+            pset.parameters.append(p)
+    return pset

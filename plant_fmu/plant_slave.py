@@ -5,7 +5,19 @@ machinery is ``plant_fmu.fmi_base.FmiSlaveBase``. Packaged by
 ``cosim.build.build_plant``; the module name is distinct from the controller's
 (``controller_slave``) because pythonfmu imports slave scripts by name into one
 process.
+
+The start values of the servo parameters are the plant the FMU was built for:
+``cosim.build.build_plant`` ships them as ``resources/plant.json`` (read when the
+slave is instantiated, also by pythonfmu's builder, so the modelDescription's
+start values and the instance's defaults are the same numbers); without that
+file the paper's section 3 values (``SERVO_DEFAULTS``) are used.
 """
+import json
+import math
+import os
+
+from pythonfmu.enums import Fmi2Status
+
 from plant_fmu.fmi_base import DefaultExperiment, FmiSlaveBase, nonnegative, pin_slave_module, positive
 from plant_fmu.model import SERVO_DEFAULTS, StepError, StickSlipServo
 
@@ -20,6 +32,9 @@ _PARAMETERS = (
     ("J_L", "kg.m2", positive, "Load and gearbox output shaft inertia J_L (> 0)"),
     ("T_c", "N.m", nonnegative, "Magnitude of the load Coulomb friction T_c (>= 0; 0: linear plant)"),
 )
+#: File name of the built-for plant parameters inside the FMU's ``resources/``.
+PLANT_RESOURCE = "plant.json"
+
 _STATES = (
     # output, start parameter, unit, description
     ("theta_L", "theta_L_start", "rad", "Load angle theta_L (state x1)"),
@@ -57,11 +72,38 @@ class Plant(FmiSlaveBase):
         self._vr_stuck = self.add_output(
             "stuck", False, None, "True while the load is held by static friction (omega_L = 0 exactly)",
             type_="Boolean")
+        start = self._built_for()
         for name, unit, check, desc in _PARAMETERS:
-            self.add_parameter(name, SERVO_DEFAULTS[name], unit, desc, check)
+            self.add_parameter(name, start[name], unit, desc, check)
         for name, start, unit, desc in _STATES:
             self.add_parameter(start, 0.0, unit, "Start value of " + desc[0].lower() + desc[1:])
         self._model = None
+
+    def _built_for(self):
+        """Start values of the servo parameters: ``resources/plant.json``, else the paper's.
+
+        A resource that is present but unusable is an error of the FMU (logged now,
+        and initialization fails), never a silent fall-back to another servo.
+        """
+        start = dict(SERVO_DEFAULTS)
+        self._resource_error = None
+        path = os.path.join(str(self.resources or ""), PLANT_RESOURCE)
+        if not os.path.isfile(path):
+            return start
+        try:
+            with open(path, encoding="utf-8") as fh:
+                data = json.load(fh)
+            for name, *_ in _PARAMETERS:
+                value = data[name]
+                if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                    raise ValueError(f"{name} = {value!r} is not a finite number")
+                start[name] = float(value)
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            self._resource_error = (f"the plant resource {path} is not usable: {exc}; "
+                                    "the FMU cannot be initialized (rebuild it)")
+            self.log(self._resource_error.replace("%", "%%"), Fmi2Status.error)
+            return dict(SERVO_DEFAULTS)
+        return start
 
     # ----------------------------------------------------------------- hooks
     def _new_model(self):
@@ -82,6 +124,8 @@ class Plant(FmiSlaveBase):
             pass      # invalid values were already reported when set; keep the last outputs
 
     def initialize(self):
+        if self._resource_error:
+            return self._resource_error
         try:
             self._model = self._new_model()
         except ValueError as exc:

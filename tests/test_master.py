@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from cosim.master import CosimError, StepInput, run_system, simulate
-from cosim.ssp import Connection, SystemDescription, servo_system
+from cosim.ssp import Connection, SystemDescription, servo_system, servo_view
 
 from cosim_support import built, design_dict
 
@@ -295,11 +295,17 @@ def test_algebraic_loop_is_reported(build_dir, tmp_path):
 
 
 def test_servo_system_topology(build_dir):
-    s = servo_system(build_dir / "Controller.fmu", build_dir / "Plant.fmu")
-    got = {str(c) for c in s.connections}
-    assert got == {"r -> Controller.r", "Controller.u -> Plant.u", "Plant.theta_L -> Controller.y",
-                   "Plant.theta_L -> y", "Controller.u -> u"}
-    assert list(s.components) == ["Plant", "Controller"]
+    s = servo_system(build_dir / "Controller.fmu", build_dir / "Plant.fmu", command=0.1,
+                     plant_parameters={"J_L": 0.08})
+    assert {str(c) for c in s.connections} == {"Controller.u -> Plant.u", "Plant.theta_L -> Controller.y"}
+    assert s.inputs == [] and s.outputs == [] and list(s.components) == ["Plant", "Controller"]
+    assert s.parameters == {"Controller.r": 0.1, "Plant.J_L": 0.08}
+    # the master's view: r drives Controller.r (its binding dropped), y and u are recorded
+    v = servo_view(s)
+    assert {str(c) for c in v.connections} == {"r -> Controller.r", "Controller.u -> Plant.u",
+                                               "Plant.theta_L -> Controller.y", "Plant.theta_L -> y",
+                                               "Controller.u -> u"}
+    assert v.inputs == ["r"] and v.outputs == ["y", "u"] and v.parameters == {"Plant.J_L": 0.08}
 
 
 def test_values_are_exchanged_at_initialization(build_dir):

@@ -1,0 +1,90 @@
+"""Run an SSP in a third-party co-simulation engine (libcosim, ecos): a script, not a test module.
+
+    python tests/third_party_engines.py {libcosim,ecos} SYSTEM.ssp H N OUT.npz
+
+loads ``SYSTEM.ssp`` unmodified, steps it ``N`` times with the fixed step ``H``
+and saves ``time``, ``Plant.theta_L`` and ``Controller.u`` after every step
+(row k holds the values at t = (k + 1) H) to ``OUT.npz``. The tests run it in a
+subprocess: ecos needs ``libtbb.so.12`` (PyPI's ``tbb``) on ``LD_LIBRARY_PATH``,
+which must be set before the process starts (:func:`engine_env`), and a crash of
+an engine then cannot take the test process down.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+SIGNALS = ("Plant.theta_L", "Controller.u")
+
+
+def tbb_lib_dir() -> Path:
+    """The folder holding PyPI ``tbb``'s ``libtbb.so.12`` (found from the installed files)."""
+    from importlib.metadata import files
+
+    for f in files("tbb") or ():
+        if f.name.startswith("libtbb.so.12"):
+            return Path(f.locate()).resolve().parent
+    raise FileNotFoundError("the tbb package does not provide libtbb.so.12")
+
+
+def engine_env() -> dict:
+    """The environment of the engine subprocess (tbb on LD_LIBRARY_PATH)."""
+    env = dict(os.environ)
+    env["LD_LIBRARY_PATH"] = os.pathsep.join(
+        p for p in (str(tbb_lib_dir()), env.get("LD_LIBRARY_PATH", "")) if p)
+    return env
+
+
+def run_libcosim(ssp: str, h: float, n: int):
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimObserver import CosimObserver
+
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+
+    log_output_level(CosimLogLevel.WARNING)
+    ns = round(h * 1e9)
+    ex = CosimExecution.from_ssp_file(ssp_path=ssp, step_size=ns)
+    obs = CosimObserver.create_last_value()
+    ex.add_observer(obs)
+    refs = []
+    for name in SIGNALS:
+        comp, var = name.split(".")
+        idx = ex.slave_index_from_instance_name(comp)
+        vr = [v.reference for v in ex.slave_variables(idx) if v.name.decode() == var]
+        refs.append((idx, vr[0]))
+    rows = []
+    for k in range(n):
+        if not ex.step():
+            raise RuntimeError(f"libcosim: step {k} failed")
+        rows.append([(k + 1) * h] + [obs.last_real_values(i, [vr])[0] for i, vr in refs])
+    return rows
+
+
+def run_ecos(ssp: str, h: float, n: int, parameter_set: str | None = "default"):
+    from ecospy.EcosSimulation import EcosSimulation
+
+    ids = [name.replace(".", "::") for name in SIGNALS]
+    with EcosSimulation(ssp_path=ssp, step_size=h) as sim:
+        sim.init(parameter_set=parameter_set)   # ecos applies a binding's parameter set by its name
+        rows = []
+        for k in range(n):
+            sim.step()
+            rows.append([(k + 1) * h] + [sim.get_real(i) for i in ids])
+        sim.terminate()
+    return rows
+
+
+def main(argv):
+    import numpy as np
+
+    engine, ssp, h, n, out = argv[:5]
+    run = {"libcosim": run_libcosim, "ecos": run_ecos, "ecos-unnamed":
+           lambda *a: run_ecos(*a, parameter_set=None)}[engine]
+    rows = np.array(run(str(Path(ssp).resolve()), float(h), int(n)), dtype=float)
+    np.savez(out, time=rows[:, 0], **{name: rows[:, i + 1] for i, name in enumerate(SIGNALS)})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
