@@ -8,6 +8,7 @@ CLI prints as ``qlqg <cmd>: error: ...`` with exit code 1 and no traceback.
 from __future__ import annotations
 
 import math
+import tempfile
 from pathlib import Path
 
 __all__ = ["add_build", "add_cosim", "add_run", "run_build", "run_cosim", "run_run"]
@@ -68,19 +69,40 @@ def _number(name, text, positive=False):
 
 
 def add_cosim(subparsers):
-    """``qlqg cosim [--ssp PATH | --controller PATH --plant PATH] ...``."""
+    """``qlqg cosim [--ssp PATH | --controller PATH --plant PATH [--map ROLE=PORT]...] ...``."""
     p = subparsers.add_parser(
-        "cosim", help="co-simulate the servo loop (SSP or two FMUs) with a step command",
+        "cosim", help="co-simulate the servo loop (SSP or two FMUs) with a step or any command",
         description="Co-simulate the servo loop with the project's FMPy master: a step command of "
-                    "--step-deg degrees at t = 0, fixed communication step on the exact grid t_k = k*h. "
-                    "Writes a CSV with columns time, r, y, u (SI units, rad) and then every FMU output "
-                    "as <Component>.<name>, plus <name>.meta.json (complete flag, settings, error).")
+                    "--step-deg degrees at t = 0 (default: the SSP's bound command Controller.r, else "
+                    "5 deg) or the command of --reference, optionally a disturbance torque tau_d on the "
+                    "load; fixed communication step on the exact grid t_k = k*h. An SSP's parameter "
+                    "bindings are applied, then --param. Writes a CSV with columns time, r, [tau_d,] y, u "
+                    "(SI units, rad) and then every FMU output as <Component>.<name>, plus "
+                    "<name>.meta.json (complete flag, what was run: files and sha256, command, "
+                    "parameters, settings, metrics, error). Bad options are refused before the run, "
+                    "with nothing written.")
     src = p.add_argument_group("system (give --ssp, or --controller and --plant)")
     src.add_argument("--ssp", metavar="PATH", type=Path, help="an SSP file, e.g. build/ServoLoop.ssp")
     src.add_argument("--controller", metavar="PATH", type=Path, help="compensator FMU, e.g. build/Controller.fmu")
-    src.add_argument("--plant", metavar="PATH", type=Path, help="plant FMU, e.g. build/Plant.fmu")
-    p.add_argument("--step-deg", metavar="DEG", default="5",
-                   help="step command amplitude in degrees (default: 5)")
+    src.add_argument("--plant", metavar="PATH", type=Path,
+                     help="plant FMU, e.g. build/Plant.fmu, or another tool's (see --map)")
+    src.add_argument("--map", metavar="ROLE=PORT", action="append", default=[],
+                     help="the plant FMU's port for a loop role (repeatable): u=<its torque input>, "
+                          "theta_L=<its load-angle output>, tau_d=<its disturbance input>; "
+                          "default: the role names (Plant.fmu's ports)")
+    cmd = p.add_argument_group("command, disturbance, parameters")
+    cmd.add_argument("--step-deg", metavar="DEG", default=None,
+                     help="step command amplitude in degrees (default: the SSP's bound command, else 5)")
+    cmd.add_argument("--reference", metavar="CSV", type=Path, default=None,
+                     help="command r(t) in rad from a CSV with header columns time, r (linear between "
+                          "samples, held outside; a time given twice is a jump); instead of --step-deg")
+    cmd.add_argument("--tau-d", metavar="N.M", default=None,
+                     help="disturbance torque on the load tau_d in N.m (constant, or from --tau-d-time on)")
+    cmd.add_argument("--tau-d-time", metavar="S", default=None,
+                     help="time in s at which the --tau-d step starts (default: at the start, constant)")
+    cmd.add_argument("--param", metavar="COMPONENT.NAME=VALUE", action="append", default=[],
+                     help="set a parameter or free input before initialization, e.g. Plant.T_c=0.15 "
+                          "(repeatable; overrides the SSP's binding)")
     p.add_argument("--stop-time", metavar="S", default="2",
                    help="stop time in s (default: 2)")
     p.add_argument("--step-size", metavar="H", default="1e-3",
@@ -89,16 +111,35 @@ def add_cosim(subparsers):
                    help="coupling scheme: jacobi (all FMUs step with the values at t_k) or gauss-seidel "
                         "(the controller steps with the plant's fresh output); default: jacobi")
     p.add_argument("--out", metavar="CSV", type=Path, default=None,
-                   help="result CSV (default: build/cosim_<step>deg.csv)")
+                   help="result CSV (default: build/cosim_<step>deg.csv, build/cosim_reference.csv)")
+    p.add_argument("--metrics-json", metavar="PATH", type=Path, default=None,
+                   help="write the step metrics (overshoot, settling, steady-state error, ...; for a "
+                        "--reference the tracking error) as JSON")
     p.set_defaults(func=run_cosim)
     return p
 
 
-def run_cosim(args):
-    from .experiments import step_metrics
-    from .master import CosimError, simulate
+def _command_metrics(res, reference):
+    """Step metrics of a step run, tracking-error metrics of a --reference run (rad)."""
+    import numpy as np
 
-    step_deg = _number("--step-deg", args.step_deg)
+    from .experiments import step_metrics
+
+    t, r, y = res["time"], res["r"], res["y"]
+    if reference is None:
+        if r[-1] == 0:
+            return {}
+        return {k: float(v) for k, v in step_metrics(t, r, y).items()}
+    e = y - r
+    return {"max_abs_error_rad": float(np.max(np.abs(e))), "rms_error_rad": float(np.sqrt(np.mean(e * e))),
+            "final_error_rad": float(e[-1])}
+
+
+def run_cosim(args):
+    from . import cosim_options as opt
+    from .master import CosimError, StepInput, simulate, write_csv
+    from .ssp import COMMAND, DISTURBANCE_PORT, LOOP_PORTS, SSPError, read_ssp, servo_system, servo_view
+
     stop_time = _number("--stop-time", args.stop_time, positive=True)
     step_size = _number("--step-size", args.step_size, positive=True)
     if args.algorithm not in ("jacobi", "gauss-seidel"):
@@ -107,28 +148,145 @@ def run_cosim(args):
         raise _error("give either --ssp or --controller and --plant, not both")
     if args.ssp is None and (args.controller is None or args.plant is None):
         raise _error("give --ssp PATH, or both --controller PATH and --plant PATH")
-    out = args.out or _DEFAULT_OUT / f"cosim_{step_deg:g}deg.csv"
+    if args.reference is not None and args.step_deg is not None:
+        raise _error("give either --step-deg or --reference, not both")
+    if args.map and args.ssp is not None:
+        raise _error("--map is for --controller/--plant; an SSP's connections name the plant's ports")
+    step_deg = None if args.step_deg is None else _number("--step-deg", args.step_deg)
+    tau_d = None
+    if args.tau_d is not None:
+        t_d = 0.0 if args.tau_d_time is None else _number("--tau-d-time", args.tau_d_time)
+        tau_d = StepInput(_number("--tau-d", args.tau_d), t_step=t_d)
+    elif args.tau_d_time is not None:
+        raise _error("--tau-d-time needs --tau-d")
     try:
-        if args.ssp is not None:
-            res = simulate(args.ssp, step_deg=step_deg, stop_time=stop_time,
-                           step_size=step_size, algorithm=args.algorithm, out=out)
-        else:
-            res = simulate(controller=args.controller, plant=args.plant, step_deg=step_deg,
-                           stop_time=stop_time, step_size=step_size,
-                           algorithm=args.algorithm, out=out)
+        params = opt.parse_assignments("--param", args.param, numeric=True)
+        ports = opt.parse_assignments("--map", args.map, numeric=False)
+        reference = None if args.reference is None else opt.TableSignal.from_csv(args.reference)
+    except opt.OptionError as exc:
+        raise _error(exc) from None
+
+    # the system as the master will run it, to check every name before anything runs
+    with tempfile.TemporaryDirectory(prefix="qlqg-cosim-check-") as tmp:
+        try:
+            if args.ssp is not None:
+                system = read_ssp(args.ssp, tmp)
+                bound = system.parameters.get(COMMAND)
+                bindings = {k: v for k, v in system.parameters.items() if k != COMMAND}
+                source = {"ssp": str(args.ssp), "sha256": opt.file_sha256(args.ssp)}
+            else:
+                for role_file in (args.controller, args.plant):
+                    if not Path(role_file).is_file():
+                        raise _error(f"FMU file {str(role_file)!r} does not exist")
+                roles = {**LOOP_PORTS, **(DISTURBANCE_PORT if tau_d is not None or "tau_d" in ports else {})}
+                opt.check_ports(args.plant, ports, roles)
+                system = servo_system(args.controller, args.plant,
+                                      ports={k: v for k, v in ports.items() if k != "tau_d"})
+                bound, bindings = None, {}
+                source = {"controller": {"path": str(args.controller), "sha256": opt.file_sha256(args.controller)},
+                          "plant": {"path": str(args.plant), "sha256": opt.file_sha256(args.plant)},
+                          "ports": {role: ports.get(role, role) for role in roles}}
+            view = servo_view(system)
+            if tau_d is not None:
+                from .ssp import Connection
+                view.connections.append(Connection(None, "tau_d", "Plant", ports.get("tau_d", "tau_d")))
+                if args.ssp is not None:
+                    opt.check_ports(system.components["Plant"], {"tau_d": ports.get("tau_d", "tau_d")},
+                                    DISTURBANCE_PORT)
+            opt.check_parameters(view, params)
+        except (SSPError, opt.OptionError) as exc:
+            raise _error(exc) from None
+
+    if reference is not None:
+        command = {"kind": "reference", "path": str(args.reference), "sha256": opt.file_sha256(args.reference),
+                   "samples": int(len(reference.t))}
+        label = "reference"
+    else:
+        if step_deg is None:
+            step_deg = math.degrees(bound) if bound is not None else 5.0
+        command = {"kind": "step", "amplitude_deg": step_deg, "amplitude_rad": math.radians(step_deg),
+                   "t_step": 0.0}
+        label = f"{step_deg:g}deg"
+    out = args.out or _DEFAULT_OUT / f"cosim_{label}.csv"
+    info = {"source": source, "command": command, "stop_time": stop_time,
+            "disturbance": None if tau_d is None else {"tau_d_N_m": tau_d.amplitude, "t_step": tau_d.t_step},
+            "bindings": bindings, "parameters": params}
+    kwargs = dict(step_deg=None if reference is not None else step_deg, r=reference, tau_d=tau_d,
+                  stop_time=stop_time, step_size=step_size, algorithm=args.algorithm,
+                  parameters=params or None, ports=ports)
+    run = (lambda **kw: simulate(args.ssp, **kw)) if args.ssp is not None else \
+        (lambda **kw: simulate(controller=args.controller, plant=args.plant, **kw))
+    if params:
+        # the FMUs' own checks (a negative inertia) answer at initialization or the first
+        # step: try one step first, so a refused value writes nothing
+        try:
+            run(**{**kwargs, "stop_time": step_size})
+        except CosimError as exc:
+            named = [k for k in params if k.partition(".")[2] in str(exc)] or list(params)
+            given = " ".join(f"{k}={params[k]:g}" for k in named)
+            logged = [m.split("] ", 1)[-1] for m in exc.messages]
+            why = logged[0] if logged else str(exc)
+            raise _error(f"--param {given}: refused by {exc.component or 'the system'}: {why}") from None
+        except ValueError as exc:
+            raise _error(exc) from exc
+    try:
+        res = run(**kwargs)
     except CosimError as exc:
-        if exc.result is not None and len(exc.result.data):
-            print(f"partial results ({len(exc.result.data)} rows, marked incomplete) written to {out}")
-        raise _error(exc) from exc
+        part = exc.result
+        if part is not None and len(part.data):
+            part.info = info
+            write_csv(part, out)
+            print(f"partial results ({len(part.data)} rows, marked incomplete) written to {out}")
+        raise _error(str(exc).replace("\n", " ")) from exc
     except ValueError as exc:
         raise _error(exc) from exc
+    metrics = _command_metrics(res, reference)
+    res.info = _finite_or_null({**info, "metrics": metrics})
+    if args.metrics_json is not None:
+        _write_json(args.metrics_json, {"command": command, "metrics": metrics})
+    write_csv(res, out)
     print(f"wrote {out} ({len(res.data)} rows, h = {step_size:g} s, {args.algorithm})")
-    if step_deg != 0:
-        m = step_metrics(res["time"], res["r"], res["y"])
+    if args.metrics_json is not None:
+        print(f"wrote {args.metrics_json}")
+    if reference is None and metrics:
+        m = metrics
         st = "not settled" if math.isnan(m["settling_time_s"]) else f"{m['settling_time_s']:.3f} s"
         print(f"  y(end)/r = {m['final']:.4f}, overshoot {m['overshoot_pct']:.2f} %, 2 % settling {st}, "
               f"steady-state error {m['steady_state_error']:+.4f}")
+    elif reference is not None:
+        print(f"  tracking error: max {metrics['max_abs_error_rad']:.4g} rad, "
+              f"rms {metrics['rms_error_rad']:.4g} rad")
     return 0
+
+
+def _finite_or_null(v):
+    """NaN/inf (e.g. the settling time of a loop that does not settle) as JSON null."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, dict):
+        return {k: _finite_or_null(x) for k, x in v.items()}
+    return v
+
+
+def _write_json(path, data):
+    """JSON to a temporary file beside ``path``, then moved into place (NaN written as null)."""
+    import json
+    import os
+
+    from .master import _default_mode
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{path.name}.", suffix=".tmp",
+                                     delete=False) as fh:
+        json.dump(_finite_or_null(data), fh, indent=2, allow_nan=False)
+        fh.write("\n")
+    try:
+        os.chmod(fh.name, _default_mode())
+        os.replace(fh.name, path)
+    except BaseException:
+        os.unlink(fh.name)
+        raise
 
 
 # ------------------------------------------------------------------------ run

@@ -133,6 +133,9 @@ class CosimResult:
         The system's name.
     messages : dict of str to list of str
         Logged FMU messages per component (warnings and worse).
+    info : dict
+        What was run, added by the caller (sources and their sha256, command,
+        parameters, metrics, ...); written into the sidecar beside the settings.
     """
 
     data: np.ndarray
@@ -142,6 +145,7 @@ class CosimResult:
     step_size: float
     system: str
     messages: dict[str, list[str]] = field(default_factory=dict)
+    info: dict = field(default_factory=dict)
 
     @property
     def time(self) -> np.ndarray:
@@ -165,6 +169,7 @@ class CosimResult:
             "rows": int(len(self.data)),
             "columns": list(self.names),
             "units": "SI (angles in rad, torque in N.m, time in s)",
+            **{k: v for k, v in self.info.items() if k not in ("complete", "error", "rows", "columns")},
         }
 
     def to_csv(self, path: str | os.PathLike) -> Path:

@@ -54,6 +54,7 @@ __all__ = [
     "fmpy_parameter_set",
     "PARAMETER_SET",
     "LOOP_PORTS",
+    "DISTURBANCE_PORT",
     "write_ssp",
     "write_servo_ssp",
     "read_ssp",
@@ -79,6 +80,8 @@ LOOP_PORTS = {
     "u": ("input", "N.m", "motor torque T_m (the compensator's output u)"),
     "theta_L": ("output", "rad", "load angle theta_L (the measurement y = C x, Eq. 36)"),
 }
+#: The plant's optional disturbance input (needed only when a disturbance is applied).
+DISTURBANCE_PORT = {"tau_d": ("input", "N.m", "disturbance torque on the load")}
 
 
 class SSPError(ValueError):

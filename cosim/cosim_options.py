@@ -1,0 +1,213 @@
+"""What ``qlqg cosim`` adds to the master's Python API: parameters, command and disturbance
+signals, plant port maps, checked before anything runs or is written.
+
+* :func:`parse_assignments`: ``--param Component.name=VALUE`` and ``--map role=PORT``;
+* :class:`TableSignal`: a command r(t) read from a CSV with columns ``time, r``;
+* :class:`StepSignal` via :class:`cosim.master.StepInput`: the disturbance ``tau_d``;
+* :func:`check_parameters` / :func:`check_ports`: every name against the FMUs'
+  model descriptions (unknown component, unknown variable, wrong causality,
+  non-finite value), the message naming the FMU and listing what it has;
+* :func:`file_sha256`: what ``meta.json`` records of the files run.
+
+Values an FMU rejects as non-physical (a negative inertia) are found by the FMU's
+own checks at initialization, before the first step (see ``commands.run_cosim``).
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+from pathlib import Path
+from typing import Iterable, Mapping
+
+import numpy as np
+
+__all__ = ["OptionError", "parse_assignments", "TableSignal", "check_parameters", "check_ports",
+           "file_sha256"]
+
+
+class OptionError(ValueError):
+    """A bad command-line value; the message names the option and the value."""
+
+
+def parse_assignments(option: str, items: Iterable[str] | None, *, numeric: bool) -> dict:
+    """``["A.b=1", ...]`` -> ``{"A.b": 1.0}`` (``numeric``) or ``{"u": "MotorTorque"}``.
+
+    Raises
+    ------
+    OptionError
+        For an item without ``=``, an empty name, a repeated name, or (``numeric``)
+        a value that is not a finite number.
+    """
+    out: dict = {}
+    for item in items or ():
+        name, sep, value = str(item).partition("=")
+        name, value = name.strip(), value.strip()
+        if not sep or not name or not value:
+            raise OptionError(f"{option} {item!r}: expected NAME=VALUE")
+        if name in out:
+            raise OptionError(f"{option} {name} is given twice")
+        if numeric:
+            try:
+                v = float(value)
+            except ValueError:
+                raise OptionError(f"{option} {name}={value}: the value is not a number") from None
+            if not math.isfinite(v):
+                raise OptionError(f"{option} {name}={value}: the value must be finite")
+            out[name] = v
+        else:
+            out[name] = value
+    return out
+
+
+class TableSignal:
+    """A signal given by samples ``(t_i, v_i)``: linear between samples, held outside them.
+
+    A time given twice is a jump: the second value holds from that time on
+    (right-continuous, as a command sampled at communication points is).
+
+    Parameters
+    ----------
+    time, value : array_like
+        Non-decreasing, finite times [s] (a time at most twice) and finite values.
+    """
+
+    def __init__(self, time, value, name="r"):
+        t = np.asarray(time, dtype=float)
+        v = np.asarray(value, dtype=float)
+        if t.ndim != 1 or t.size < 1 or v.shape != t.shape:
+            raise OptionError(f"{name}: time and {name} must be two columns of the same length >= 1")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(v))):
+            bad = int(np.flatnonzero(~(np.isfinite(t) & np.isfinite(v)))[0])
+            raise OptionError(f"{name}: row {bad + 1} is not finite (time {t[bad]!r}, {name} {v[bad]!r})")
+        d = np.diff(t)
+        if np.any(d < 0):
+            k = int(np.flatnonzero(d < 0)[0])
+            raise OptionError(f"{name}: time must not decrease (row {k + 2}: {t[k + 1]!r} after {t[k]!r})")
+        if np.any((d[1:] == 0) & (d[:-1] == 0)):
+            raise OptionError(f"{name}: a time may appear at most twice (a jump)")
+        self.t, self.v, self.name = t, v, name
+
+    @classmethod
+    def from_csv(cls, path, column="r"):
+        """Read a CSV with a header naming ``time`` and ``column`` (other columns ignored)."""
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise OptionError(f"--reference {str(path)!r}: {exc.strerror or exc}") from None
+        lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+        if not lines:
+            raise OptionError(f"--reference {str(path)!r}: the file is empty")
+        header = [h.strip() for h in lines[0].split(",")]
+        if "time" not in header or column not in header:
+            raise OptionError(f"--reference {str(path)!r}: the header must name columns 'time' and "
+                              f"{column!r}, got {header!r}")
+        it, ic = header.index("time"), header.index(column)
+        t, v = [], []
+        for n, ln in enumerate(lines[1:], start=2):
+            cells = [c.strip() for c in ln.split(",")]
+            try:
+                t.append(float(cells[it]))
+                v.append(float(cells[ic]))
+            except (IndexError, ValueError):
+                raise OptionError(f"--reference {str(path)!r}: line {n} ({ln.strip()!r}) is not two "
+                                  f"numbers in columns 'time' and {column!r}") from None
+        try:
+            return cls(t, v, name=f"--reference {str(path)!r}")
+        except OptionError as exc:
+            raise OptionError(str(exc)) from None
+
+    def __call__(self, t: float) -> float:
+        i = int(np.searchsorted(self.t, t, side="right")) - 1
+        if i < 0:
+            return float(self.v[0])
+        if i >= len(self.t) - 1:
+            return float(self.v[-1])
+        t0, t1 = self.t[i], self.t[i + 1]
+        return float(self.v[i] + (self.v[i + 1] - self.v[i]) * (t - t0) / (t1 - t0))
+
+
+def _model_description(fmu):
+    from fmpy import read_model_description
+
+    try:
+        return read_model_description(str(fmu), validate=False)
+    except Exception as exc:      # FMPy raises plain Exceptions for a bad zip / XML
+        raise OptionError(f"cannot read FMU {str(fmu)!r}: {exc}") from None
+
+
+def check_parameters(system, parameters: Mapping[str, float], option: str = "--param") -> None:
+    """Each ``Component.variable`` names a Real parameter or free input of the system's FMUs.
+
+    Raises
+    ------
+    OptionError
+        Naming the assignment and, for an unknown name, listing what exists.
+    """
+    driven = {(c.end_element, c.end_connector) for c in system.connections}
+    for key, value in parameters.items():
+        comp, _, var = key.partition(".")
+        if comp not in system.components or not var:
+            raise OptionError(f"{option} {key}={value:g}: unknown component {comp!r}; "
+                              f"the system's components: {', '.join(system.components)}")
+        md = _model_description(system.components[comp])
+        variables = {v.name: v for v in md.modelVariables}
+        v = variables.get(var)
+        settable = sorted(n for n, x in variables.items()
+                          if x.type == "Real" and x.causality in ("parameter", "input")
+                          and (comp, n) not in driven)
+        if v is None:
+            raise OptionError(f"{option} {key}={value:g}: {comp} has no variable {var!r}; "
+                              f"its settable variables: {', '.join(settable)}")
+        if v.type != "Real" or v.causality not in ("parameter", "input"):
+            raise OptionError(f"{option} {key}={value:g}: {comp}.{var} is a {v.type} {v.causality}, "
+                              f"not a Real parameter or input; settable: {', '.join(settable)}")
+        if (comp, var) in driven:
+            raise OptionError(f"{option} {key}={value:g}: {comp}.{var} is driven by a connection"
+                              + (" (the command: use --step-deg or --reference)" if key == "Controller.r" else ""))
+
+
+def check_ports(fmu, ports: Mapping[str, str], roles: Mapping[str, tuple]) -> None:
+    """Each mapped port exists in ``fmu`` with the causality its loop role needs.
+
+    Parameters
+    ----------
+    fmu : path-like
+        The plant FMU.
+    ports : mapping
+        Loop role -> port name (``{"u": "MotorTorque"}``).
+    roles : mapping
+        Loop role -> ``(causality, unit, meaning)``: :data:`cosim.ssp.LOOP_PORTS`,
+        plus :data:`cosim.ssp.DISTURBANCE_PORT` when a disturbance is applied.
+
+    Raises
+    ------
+    OptionError
+        Naming the role, the FMU and listing its ports of the needed causality.
+    """
+    unknown = sorted(set(ports) - set(roles))
+    if unknown:
+        raise OptionError(f"--map {unknown[0]}=...: {unknown[0]!r} is not a loop role; the roles are "
+                          f"{', '.join(roles)}")
+    md = _model_description(fmu)
+    variables = {v.name: v for v in md.modelVariables}
+    for role, (causality, _unit, meaning) in roles.items():
+        port = ports.get(role, role)
+        v = variables.get(port)
+        if v is not None and v.causality == causality and v.type == "Real":
+            continue
+        have = sorted(n for n, x in variables.items() if x.causality == causality and x.type == "Real")
+        what = f"has no Real {causality} {port!r}" if v is None or v.type != "Real" else \
+            f"has {port!r} as a {v.causality}, not an {causality}"
+        raise OptionError(f"--map {role}={port}: the plant FMU {str(fmu)!r} {what} (the loop's {role}: "
+                          f"{meaning}); its Real {causality}s: {', '.join(have) or 'none'}")
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """Hex SHA-256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
