@@ -98,13 +98,18 @@ def _add_run(subparsers):
     return commands.add_run(subparsers)
 
 
+def _add_ssp(subparsers):
+    from . import ssp_cli
+    return ssp_cli.add_parser(subparsers)
+
+
 def _add_sweep(subparsers):
     from . import sweep_cli
     return sweep_cli.add_parser(subparsers)
 
 
 #: Subcommand adders, in the order ``qlqg --help`` lists them.
-SUBCOMMANDS = [add_design, _add_build, _add_cosim, _add_run, _add_sweep, _add_bench]
+SUBCOMMANDS = [add_design, _add_build, _add_cosim, _add_ssp, _add_run, _add_sweep, _add_bench]
 
 
 def build_parser():

@@ -200,8 +200,10 @@ def check_ports(fmu, ports: Mapping[str, str], roles: Mapping[str, tuple]) -> No
         have = sorted(n for n, x in variables.items() if x.causality == causality and x.type == "Real")
         what = f"has no Real {causality} {port!r}" if v is None or v.type != "Real" else \
             f"has {port!r} as a {v.causality}, not an {causality}"
-        raise OptionError(f"--map {role}={port}: the plant FMU {str(fmu)!r} {what} (the loop's {role}: "
-                          f"{meaning}); its Real {causality}s: {', '.join(have) or 'none'}")
+        given = f"--map {role}={port}: " if role in ports else ""
+        hint = "" if role in ports else f"; name it with --map {role}=PORT"
+        raise OptionError(f"{given}the plant FMU {str(fmu)!r} {what} (the loop's {role}: {meaning}); "
+                          f"its Real {causality}s: {', '.join(have) or 'none'}{hint}")
 
 
 def file_sha256(path: str | os.PathLike) -> str:

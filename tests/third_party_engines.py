@@ -1,9 +1,9 @@
 """Run an SSP in a third-party co-simulation engine (libcosim, ecos): a script, not a test module.
 
-    python tests/third_party_engines.py {libcosim,ecos} SYSTEM.ssp H N OUT.npz
+    python tests/third_party_engines.py {libcosim,ecos} SYSTEM.ssp H N OUT.npz [SIGNAL...]
 
 loads ``SYSTEM.ssp`` unmodified, steps it ``N`` times with the fixed step ``H``
-and saves ``time``, ``Plant.theta_L`` and ``Controller.u`` after every step
+and saves ``time`` and the signals (default ``Plant.theta_L``, ``Controller.u``) after every step
 (row k holds the values at t = (k + 1) H) to ``OUT.npz``. The tests run it in a
 subprocess: ecos needs ``libtbb.so.12`` (PyPI's ``tbb``) on ``LD_LIBRARY_PATH``,
 which must be set before the process starts (:func:`engine_env`), and a crash of
@@ -36,7 +36,7 @@ def engine_env() -> dict:
     return env
 
 
-def run_libcosim(ssp: str, h: float, n: int):
+def run_libcosim(ssp: str, h: float, n: int, signals=SIGNALS):
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimObserver import CosimObserver
 
@@ -48,8 +48,8 @@ def run_libcosim(ssp: str, h: float, n: int):
     obs = CosimObserver.create_last_value()
     ex.add_observer(obs)
     refs = []
-    for name in SIGNALS:
-        comp, var = name.split(".")
+    for name in signals:
+        comp, var = name.split(".", 1)
         idx = ex.slave_index_from_instance_name(comp)
         vr = [v.reference for v in ex.slave_variables(idx) if v.name.decode() == var]
         refs.append((idx, vr[0]))
@@ -61,10 +61,10 @@ def run_libcosim(ssp: str, h: float, n: int):
     return rows
 
 
-def run_ecos(ssp: str, h: float, n: int, parameter_set: str | None = "default"):
+def run_ecos(ssp: str, h: float, n: int, signals=SIGNALS, parameter_set: str | None = "default"):
     from ecospy.EcosSimulation import EcosSimulation
 
-    ids = [name.replace(".", "::") for name in SIGNALS]
+    ids = [name.replace(".", "::", 1) for name in signals]
     with EcosSimulation(ssp_path=ssp, step_size=h) as sim:
         sim.init(parameter_set=parameter_set)   # ecos applies a binding's parameter set by its name
         rows = []
@@ -79,10 +79,11 @@ def main(argv):
     import numpy as np
 
     engine, ssp, h, n, out = argv[:5]
+    signals = tuple(argv[5:]) or SIGNALS
     run = {"libcosim": run_libcosim, "ecos": run_ecos, "ecos-unnamed":
            lambda *a: run_ecos(*a, parameter_set=None)}[engine]
-    rows = np.array(run(str(Path(ssp).resolve()), float(h), int(n)), dtype=float)
-    np.savez(out, time=rows[:, 0], **{name: rows[:, i + 1] for i, name in enumerate(SIGNALS)})
+    rows = np.array(run(str(Path(ssp).resolve()), float(h), int(n), signals), dtype=float)
+    np.savez(out, time=rows[:, 0], **{name: rows[:, i + 1] for i, name in enumerate(signals)})
     return 0
 
 

@@ -1,0 +1,146 @@
+"""A plant FMU from another tool, with its own port names, in the servo loop: `qlqg cosim
+--map`, `qlqg ssp --map`, and the refusal of a port the FMU does not have (issue 9, item 5).
+
+The stand-in for the other tool's FMU is a plain pythonfmu slave (no model-structure
+dependencies, other variable names) that steps this project's plant model, so the loop
+it closes must be the loop of Plant.fmu to the last bit."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from cosim_support import built
+
+_OTHER_TOOL = '''
+from pythonfmu import Fmi2Causality, Fmi2Slave, Real
+
+from plant_fmu.model import StickSlipServo
+
+
+class OtherToolServo(Fmi2Slave):
+    """The paper's servo, as another tool would export it: ports MotorTorque, LoadTorque, LoadAngle."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.MotorTorque = 0.0
+        self.LoadTorque = 0.0
+        self.LoadAngle = 0.0
+        self.register_variable(Real("MotorTorque", causality=Fmi2Causality.input))
+        self.register_variable(Real("LoadTorque", causality=Fmi2Causality.input))
+        self.register_variable(Real("LoadAngle", causality=Fmi2Causality.output))
+        self._model = None
+
+    def exit_initialization_mode(self):
+        self._model = StickSlipServo(u0=self.MotorTorque, tau_d0=self.LoadTorque)
+
+    def do_step(self, t, h):
+        self._model.step(self.MotorTorque, self.LoadTorque, h)
+        self.LoadAngle = float(self._model.x[0])
+        return True
+'''
+
+
+@pytest.fixture(scope="module")
+def b(tmp_path_factory):
+    return built(tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def other_fmu(tmp_path_factory):
+    from cosim.build import PLANT_RUNTIME_FILES, PLANT_SCRIPT, build_fmu, stage_package
+
+    d = tmp_path_factory.mktemp("other-tool")
+    script = d / "other_tool_servo.py"
+    script.write_text(textwrap.dedent(_OTHER_TOOL))
+    pkg = stage_package(PLANT_SCRIPT.parent, PLANT_RUNTIME_FILES, d / "stage")
+    return build_fmu(script, d / "fmu", [pkg], documentation=False)
+
+
+def qlqg(*args):
+    return subprocess.run([sys.executable, "-m", "cosim.cli", *map(str, args)], capture_output=True,
+                          text=True, timeout=300)
+
+
+def _csv(path):
+    return np.genfromtxt(path, delimiter=",", names=True, deletechars="")
+
+
+MAP = ["--map", "u=MotorTorque", "--map", "theta_L=LoadAngle"]
+
+
+def test_cosim_with_mapped_ports_is_the_loop_of_plant_fmu(b, other_fmu, tmp_path):
+    p = qlqg("cosim", "--controller", b / "Controller.fmu", "--plant", other_fmu, *MAP,
+             "--step-deg", "50", "--out", tmp_path / "other.csv")
+    assert p.returncode == 0, p.stderr
+    p = qlqg("cosim", "--controller", b / "Controller.fmu", "--plant", b / "Plant.fmu",
+             "--step-deg", "50", "--out", tmp_path / "ours.csv")
+    assert p.returncode == 0, p.stderr
+    other, ours = _csv(tmp_path / "other.csv"), _csv(tmp_path / "ours.csv")
+    np.testing.assert_array_equal(other["y"], ours["y"])
+    np.testing.assert_array_equal(other["u"], ours["u"])
+    np.testing.assert_array_equal(other["Plant.LoadAngle"], ours["Plant.theta_L"])
+    assert abs(ours["y"][-1]) > 0.5 * np.radians(50)
+    meta = json.loads((tmp_path / "other.meta.json").read_text())
+    assert meta["source"]["ports"] == {"u": "MotorTorque", "theta_L": "LoadAngle"}
+    # the disturbance through a mapped port
+    p = qlqg("cosim", "--controller", b / "Controller.fmu", "--plant", other_fmu, *MAP,
+             "--map", "tau_d=LoadTorque", "--tau-d", "0.05", "--tau-d-time", "1",
+             "--out", tmp_path / "dist.csv")
+    assert p.returncode == 0, p.stderr
+    p = qlqg("cosim", "--controller", b / "Controller.fmu", "--plant", b / "Plant.fmu",
+             "--tau-d", "0.05", "--tau-d-time", "1", "--out", tmp_path / "dist_ours.csv")
+    assert p.returncode == 0, p.stderr
+    np.testing.assert_array_equal(_csv(tmp_path / "dist.csv")["y"], _csv(tmp_path / "dist_ours.csv")["y"])
+
+
+def test_ssp_for_the_other_plant(b, other_fmu, tmp_path):
+    """`qlqg ssp --map` writes an SSP that the master and libcosim run as the mapped loop."""
+    ssp = tmp_path / "OtherLoop.ssp"
+    p = qlqg("ssp", "--controller", b / "Controller.fmu", "--plant", other_fmu, *MAP,
+             "--step-deg", "5", "--out", ssp)
+    assert p.returncode == 0, p.stderr
+    from fmpy.ssp.ssd import read_ssd
+    conns = {(c.startElement, c.startConnector, c.endElement, c.endConnector)
+             for c in read_ssd(str(ssp)).system.connections}
+    assert conns == {("Controller", "u", "Plant", "MotorTorque"), ("Plant", "LoadAngle", "Controller", "y")}
+    p = qlqg("cosim", "--ssp", ssp, "--out", tmp_path / "s.csv")
+    assert p.returncode == 0, p.stderr
+    p = qlqg("cosim", "--ssp", b / "ServoLoop.ssp", "--out", tmp_path / "ref.csv")
+    assert p.returncode == 0, p.stderr
+    got, ref = _csv(tmp_path / "s.csv"), _csv(tmp_path / "ref.csv")
+    np.testing.assert_array_equal(got["y"], ref["y"])
+    # a third-party engine loads it unmodified
+    from third_party_engines import engine_env
+    from pathlib import Path
+    out = tmp_path / "lc.npz"
+    runner = Path(__file__).with_name("third_party_engines.py")
+    p = subprocess.run([sys.executable, str(runner), "libcosim", str(ssp), "0.001", "2000", str(out),
+                        "Plant.LoadAngle"], env=engine_env(), capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-3000:]
+    lc = np.load(out)
+    assert np.max(np.abs(lc["Plant.LoadAngle"] - ref["y"][1:])) <= 1e-12
+
+
+@pytest.mark.parametrize("cmd", ["cosim", "ssp"])
+@pytest.mark.parametrize("maps,needle", [
+    (["--map", "u=Torque", "--map", "theta_L=LoadAngle"], "u=Torque"),
+    (["--map", "u=MotorTorque", "--map", "theta_L=LoadTorque"], "theta_L=LoadTorque"),
+    (["--map", "u=MotorTorque"], "no Real output 'theta_L'"),
+    ([], "no Real input 'u'"),
+    (["--map", "speed=MotorTorque"], "not a loop role"),
+])
+def test_a_port_the_fmu_lacks_is_refused_before_the_run(b, other_fmu, tmp_path, cmd, maps, needle):
+    out = tmp_path / "o" / ("x.ssp" if cmd == "ssp" else "x.csv")
+    p = qlqg(cmd, "--controller", b / "Controller.fmu", "--plant", other_fmu, *maps, "--out", out)
+    assert p.returncode == 1, p.stdout + p.stderr
+    line = p.stderr.strip()
+    assert len(line.splitlines()) == 1 and needle in line, line
+    if "loop role" not in needle:
+        assert str(other_fmu) in line                         # names the FMU...
+        assert "LoadAngle" in line or "MotorTorque" in line   # ...and lists its ports
+    assert not (tmp_path / "o").exists()
