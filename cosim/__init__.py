@@ -8,7 +8,7 @@ matplotlib; the first use of a name imports its module):
 * :func:`build_all` (:mod:`cosim.pipeline`): ``qlqg build``, all artefacts of a
   design; :func:`run`: ``qlqg run``, design to report;
 * :func:`write_ssp`, :func:`write_servo_ssp`, :func:`read_ssp`,
-  :func:`servo_system` (:mod:`cosim.ssp`);
+  :func:`servo_system`, :func:`servo_view`, :func:`fmpy_parameter_set` (:mod:`cosim.ssp`);
 * :func:`simulate_reference` (:mod:`cosim.reference`): the monolithic loop;
 * :func:`run_experiments`, :func:`step_metrics` (:mod:`cosim.experiments`);
 * :func:`make_figures` (:mod:`cosim.figures`), :func:`write_report` (:mod:`cosim.report`).
@@ -29,7 +29,7 @@ _LAZY = {
     "StepInput": "master", "write_csv": "master",
     "build_all": "pipeline", "run": "pipeline", "BuildError": "pipeline", "ARTEFACTS": "pipeline",
     "write_ssp": "ssp", "write_servo_ssp": "ssp", "read_ssp": "ssp", "servo_system": "ssp",
-    "validate_ssd": "ssp", "SystemDescription": "ssp", "Connection": "ssp", "SSPError": "ssp",
+    "validate_ssd": "ssp", "servo_view": "ssp", "fmpy_parameter_set": "ssp", "SystemDescription": "ssp", "Connection": "ssp", "SSPError": "ssp",
     "simulate_reference": "reference", "gap_to_reference": "reference",
     "run_experiments": "experiments", "run_experiment": "experiments", "step_metrics": "experiments",
     "make_figures": "figures",

@@ -33,6 +33,14 @@ feedthrough, so with either scheme every step is explicit.
     at ``t_{k+1}`` (freshly computed), the others still at ``t_k``. System
     inputs are held at their ``t_k`` value over the step.
 
+Parameters
+----------
+Before initialization the master sets the system's own parameter values
+(``SystemDescription.parameters``: an SSP's parameter bindings), then the
+caller's ``parameters``, which override them. :func:`simulate` drives the
+servo's command ``Controller.r`` with r(t) (:func:`cosim.ssp.servo_view`),
+which replaces its bound value.
+
 Results
 -------
 A :class:`CosimResult` with a NumPy structured array: ``time``, the system

@@ -350,6 +350,11 @@ def build_ssd(system: SystemDescription, sources: Mapping[str, str],
     Component connectors are declared only for connected variables, with the
     kind from the FMU variable's causality and the type and unit from the FMU;
     the unit definitions used are copied from the FMUs' ``UnitDefinitions``.
+    ``system.parameters`` become one inline parameter binding per component
+    (``ssd:ParameterValues`` / ``ssv:ParameterSet`` named :data:`PARAMETER_SET`,
+    names relative to the component, as libcosim, ecos and FMPy read them).
+    System connectors and connections to them are written only if the system
+    has them (libcosim and ecos refuse those; :func:`servo_system` has none).
 
     Parameters
     ----------
@@ -368,7 +373,8 @@ def build_ssd(system: SystemDescription, sources: Mapping[str, str],
     ------
     SSPError
         If a connector does not exist in its FMU, is not a Real, has the wrong
-        causality, or the XML fails schema validation.
+        causality, a bound variable is not a Real parameter or input of its
+        FMU, or the XML fails schema validation.
     """
     system.check()
     for prefix, uri in _NS.items():

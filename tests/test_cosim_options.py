@@ -123,16 +123,20 @@ def test_reference_csv_drives_the_command(b, tmp_path):
     (["--tau-d-time", "1"], "--tau-d"),
     (["--tau-d", "x"], "--tau-d"),
 ])
-def test_bad_input_is_one_line_exit_1_nothing_written(b, tmp_path, args, needle):
+def test_bad_input_is_one_line_exit_1_nothing_written(b, tmp_path, capsys, args, needle):
+    """In-process (cosim.cli.main) for speed; the subprocess path is covered above."""
+    from cosim.cli import main
+
     (tmp_path / "bad_ref.csv").write_text("time,r\n0,0\n1,0.1\n0.5,0.1\n")
     (tmp_path / "no_r.csv").write_text("time,command\n0,0\n1,0.1\n")
     args = [a.format(tmp=tmp_path) for a in args]
     out, mj = tmp_path / "out" / "e.csv", tmp_path / "out" / "e.json"
-    p = qlqg("cosim", "--ssp", b / "ServoLoop.ssp", *args, "--stop-time", "0.2", "--out", out,
-             "--metrics-json", mj)
-    assert p.returncode == 1, p.stdout + p.stderr
-    lines = p.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("qlqg cosim: error: ") and needle in lines[0], p.stderr
+    rc = main(["cosim", "--ssp", str(b / "ServoLoop.ssp"), *args, "--stop-time", "0.2", "--out", str(out),
+               "--metrics-json", str(mj)])
+    err = capsys.readouterr().err
+    assert rc == 1, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("qlqg cosim: error: ") and needle in lines[0], err
     assert not (tmp_path / "out").exists()
 
 

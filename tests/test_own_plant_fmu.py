@@ -14,6 +14,8 @@ import textwrap
 import numpy as np
 import pytest
 
+from cosim.master import StepInput, simulate
+
 from cosim_support import built
 
 _OTHER_TOOL = '''
@@ -77,10 +79,8 @@ def test_cosim_with_mapped_ports_is_the_loop_of_plant_fmu(b, other_fmu, tmp_path
     p = qlqg("cosim", "--controller", b / "Controller.fmu", "--plant", other_fmu, *MAP,
              "--step-deg", "50", "--out", tmp_path / "other.csv")
     assert p.returncode == 0, p.stderr
-    p = qlqg("cosim", "--controller", b / "Controller.fmu", "--plant", b / "Plant.fmu",
-             "--step-deg", "50", "--out", tmp_path / "ours.csv")
-    assert p.returncode == 0, p.stderr
-    other, ours = _csv(tmp_path / "other.csv"), _csv(tmp_path / "ours.csv")
+    ours = simulate(controller=b / "Controller.fmu", plant=b / "Plant.fmu", step_deg=50.0)
+    other = _csv(tmp_path / "other.csv")
     np.testing.assert_array_equal(other["y"], ours["y"])
     np.testing.assert_array_equal(other["u"], ours["u"])
     np.testing.assert_array_equal(other["Plant.LoadAngle"], ours["Plant.theta_L"])
@@ -92,10 +92,10 @@ def test_cosim_with_mapped_ports_is_the_loop_of_plant_fmu(b, other_fmu, tmp_path
              "--map", "tau_d=LoadTorque", "--tau-d", "0.05", "--tau-d-time", "1",
              "--out", tmp_path / "dist.csv")
     assert p.returncode == 0, p.stderr
-    p = qlqg("cosim", "--controller", b / "Controller.fmu", "--plant", b / "Plant.fmu",
-             "--tau-d", "0.05", "--tau-d-time", "1", "--out", tmp_path / "dist_ours.csv")
-    assert p.returncode == 0, p.stderr
-    np.testing.assert_array_equal(_csv(tmp_path / "dist.csv")["y"], _csv(tmp_path / "dist_ours.csv")["y"])
+    dist_ours = simulate(controller=b / "Controller.fmu", plant=b / "Plant.fmu", tau_d=StepInput(0.05, 1.0))
+    np.testing.assert_array_equal(_csv(tmp_path / "dist.csv")["y"], dist_ours["y"])
+    assert np.max(np.abs(dist_ours["y"] - simulate(controller=b / "Controller.fmu",
+                                                   plant=b / "Plant.fmu")["y"])) > 1e-4
 
 
 def test_ssp_for_the_other_plant(b, other_fmu, tmp_path):
@@ -110,9 +110,7 @@ def test_ssp_for_the_other_plant(b, other_fmu, tmp_path):
     assert conns == {("Controller", "u", "Plant", "MotorTorque"), ("Plant", "LoadAngle", "Controller", "y")}
     p = qlqg("cosim", "--ssp", ssp, "--out", tmp_path / "s.csv")
     assert p.returncode == 0, p.stderr
-    p = qlqg("cosim", "--ssp", b / "ServoLoop.ssp", "--out", tmp_path / "ref.csv")
-    assert p.returncode == 0, p.stderr
-    got, ref = _csv(tmp_path / "s.csv"), _csv(tmp_path / "ref.csv")
+    got, ref = _csv(tmp_path / "s.csv"), simulate(b / "ServoLoop.ssp")
     np.testing.assert_array_equal(got["y"], ref["y"])
     # a third-party engine loads it unmodified
     from third_party_engines import engine_env
@@ -134,11 +132,14 @@ def test_ssp_for_the_other_plant(b, other_fmu, tmp_path):
     ([], "no Real input 'u'"),
     (["--map", "speed=MotorTorque"], "not a loop role"),
 ])
-def test_a_port_the_fmu_lacks_is_refused_before_the_run(b, other_fmu, tmp_path, cmd, maps, needle):
+def test_a_port_the_fmu_lacks_is_refused_before_the_run(b, other_fmu, tmp_path, capsys, cmd, maps, needle):
+    from cosim.cli import main
+
     out = tmp_path / "o" / ("x.ssp" if cmd == "ssp" else "x.csv")
-    p = qlqg(cmd, "--controller", b / "Controller.fmu", "--plant", other_fmu, *maps, "--out", out)
-    assert p.returncode == 1, p.stdout + p.stderr
-    line = p.stderr.strip()
+    rc = main([cmd, "--controller", str(b / "Controller.fmu"), "--plant", str(other_fmu), *maps,
+               "--out", str(out)])
+    line = capsys.readouterr().err.strip()
+    assert rc == 1, line
     assert len(line.splitlines()) == 1 and needle in line, line
     if "loop role" not in needle:
         assert str(other_fmu) in line                         # names the FMU...
