@@ -131,3 +131,28 @@ def test_build_plant_refuses_a_bad_servo_and_writes_nothing(tmp_path):
     with pytest.raises(ValueError, match="unknown"):
         build_plant(tmp_path, {**SERVO_DEFAULTS, "K": 1.0})
     assert list(tmp_path.iterdir()) == []
+
+
+def test_an_unusable_plant_resource_fails_initialization(tmp_path):
+    """A Plant.fmu whose resources/plant.json is broken (edited by hand) refuses to initialize,
+    naming the resource, instead of running the paper's servo in its place."""
+    import zipfile
+
+    from cosim.build import build_plant
+    from cosim.master import CosimError, run_system
+    from cosim.ssp import SystemDescription
+
+    good = build_plant(tmp_path / "good", {"J_m": 1.42e-5, "B_m": 2e-4, "N_G": 100.0, "K_G": 6000.0,
+                                           "J_L": 0.08, "T_c": 0.2})
+    bad = tmp_path / "Plant.fmu"
+    with zipfile.ZipFile(good) as zin, zipfile.ZipFile(bad, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "resources/plant.json":
+                data = data.replace(b'"J_L": 0.08', b'"J_L": "heavy"')
+            zout.writestr(item, data)
+    system = SystemDescription("Open", {"Plant": bad}, [], inputs=[], outputs=[])
+    with pytest.raises(CosimError, match="plant.json") as ei:
+        run_system(system, stop_time=0.01)
+    assert "J_L" in str(ei.value)
+    assert run_system(SystemDescription("Open", {"Plant": good}, []), stop_time=0.01).complete
