@@ -100,7 +100,8 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
             build_plant(staging, plant)             # the design's servo, as start values
         except Exception as exc:
             raise BuildError(f"building Plant.fmu failed: {exc}") from exc
-        _say(progress, f"  built Plant.fmu ({time.perf_counter() - t0:.1f} s)")
+        _say(progress, f"  built Plant.fmu ({time.perf_counter() - t0:.1f} s) for the design's plant: "
+                       + ", ".join(f"{k} = {v:g}" for k, v in plant.items()))
         t0 = time.perf_counter()
         try:
             build_controllers(design_path, staging)
@@ -116,7 +117,8 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
                                 command=math.radians(SSP_COMMAND_DEG), plant_parameters=plant)
             except SSPError as exc:
                 raise BuildError(f"writing {ssp} failed: {exc}") from exc
-        _say(progress, "  wrote ServoLoop.ssp, ServoLoopLQG.ssp (SSD valid against the SSP 1.0 schema)")
+        _say(progress, "  wrote ServoLoop.ssp, ServoLoopLQG.ssp (SSD valid against the SSP 1.0 schema; "
+                       f"the plant and a {SSP_COMMAND_DEG:g} deg command Controller.r bound as parameters)")
         out = {}
         for name in ARTEFACTS:
             os.replace(staging / name, out_dir / name)
