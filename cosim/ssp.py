@@ -587,7 +587,8 @@ def write_ssp(path: str | os.PathLike, system: SystemDescription,
 
 
 def write_servo_ssp(path: str | os.PathLike, controller: str | os.PathLike, plant: str | os.PathLike,
-                    name: str | None = None, stop_time: float = 2.0, *, command: float = 0.0,
+                    name: str | None = None, stop_time: float = 2.0, *,
+                    command: float = math.radians(5.0),
                     plant_parameters: Mapping[str, float] | None = None,
                     ports: Mapping[str, str] | None = None) -> Path:
     """Write the servo loop (:func:`servo_system`) as ``ServoLoop.ssp``-style archive.
@@ -603,8 +604,9 @@ def write_servo_ssp(path: str | os.PathLike, controller: str | os.PathLike, plan
     stop_time : float
         ``DefaultExperiment`` stop time (the paper's step responses last 2 s).
     command, plant_parameters, ports
-        As in :func:`servo_system`: the bound command r [rad], the plant's bound
-        parameters, the plant's port names.
+        As in :func:`servo_system`: the bound command r [rad] (default a 5 deg
+        step, the paper's middle experiment), the plant's bound parameters (give
+        the design's: ``design.json``'s ``plant``), the plant's port names.
     """
     path = Path(path)
     system = servo_system(controller, plant, name=name or path.stem, command=command,
