@@ -145,3 +145,13 @@ def test_a_port_the_fmu_lacks_is_refused_before_the_run(b, other_fmu, tmp_path, 
         assert str(other_fmu) in line                         # names the FMU...
         assert "LoadAngle" in line or "MotorTorque" in line   # ...and lists its ports
     assert not (tmp_path / "o").exists()
+
+
+def test_ssp_help_names_the_roles(capsys):
+    from cosim.cli import main
+
+    with pytest.raises(SystemExit) as ei:
+        main(["ssp", "--help"])
+    assert ei.value.code == 0
+    text = capsys.readouterr().out
+    assert "usage: qlqg ssp" in text and "theta_L" in text and "--map" in text
