@@ -113,14 +113,8 @@ def test_ssp_for_the_other_plant(b, other_fmu, tmp_path):
     got, ref = _csv(tmp_path / "s.csv"), simulate(b / "ServoLoop.ssp")
     np.testing.assert_array_equal(got["y"], ref["y"])
     # a third-party engine loads it unmodified
-    from third_party_engines import engine_env
-    from pathlib import Path
-    out = tmp_path / "lc.npz"
-    runner = Path(__file__).with_name("third_party_engines.py")
-    p = subprocess.run([sys.executable, str(runner), "libcosim", str(ssp), "0.001", "2000", str(out),
-                        "Plant.LoadAngle"], env=engine_env(), capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stderr[-3000:]
-    lc = np.load(out)
+    from third_party_engines import run_engine
+    lc = run_engine("libcosim", ssp, tmp_path / "lc.npz", signals=("Plant.LoadAngle",))
     assert np.max(np.abs(lc["Plant.LoadAngle"] - ref["y"][1:])) <= 1e-12
 
 

@@ -126,19 +126,14 @@ def test_unvalid_ssd_is_rejected(tmp_path):
 # ----------------------------------------------------------------------- independent masters
 H = 1e-3
 N = 2000
-ENGINES = Path(__file__).with_name("third_party_engines.py")
 
 
 def _engine(engine, ssp, tmp_path):
     """Run an SSP in libcosim or ecos (tests/third_party_engines.py, in a subprocess with
     libtbb on LD_LIBRARY_PATH); returns the values after each step (row k: t = (k + 1) h)."""
-    from third_party_engines import engine_env
+    from third_party_engines import run_engine
 
-    out = tmp_path / f"{engine}-{Path(ssp).stem}.npz"
-    p = subprocess.run([sys.executable, str(ENGINES), engine, str(ssp), repr(H), str(N), str(out)],
-                       env=engine_env(), capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-4000:]
-    return np.load(out)
+    return run_engine(engine, ssp, tmp_path / f"{engine}-{Path(ssp).stem}.npz", h=H, n=N)
 
 
 def _fmpy(ssp):

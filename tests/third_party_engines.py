@@ -4,7 +4,8 @@
 
 loads ``SYSTEM.ssp`` unmodified, steps it ``N`` times with the fixed step ``H``
 and saves ``time`` and the signals (default ``Plant.theta_L``, ``Controller.u``) after every step
-(row k holds the values at t = (k + 1) H) to ``OUT.npz``. The tests run it in a
+(row k holds the values at t = (k + 1) H) to ``OUT.npz``, before the engine is torn down
+(then it prints :data:`SAVED` to stderr). The tests run it in a
 subprocess: ecos needs ``libtbb.so.12`` (PyPI's ``tbb``) on ``LD_LIBRARY_PATH``,
 which must be set before the process starts (:func:`engine_env`), and a crash of
 an engine then cannot take the test process down.
@@ -36,11 +37,35 @@ def engine_env() -> dict:
     return env
 
 
-def run_libcosim(ssp: str, h: float, n: int, signals=SIGNALS):
-    from libcosimpy.CosimExecution import CosimExecution
-    from libcosimpy.CosimObserver import CosimObserver
+def run_engine(engine: str, ssp, out, h: float = 1e-3, n: int = 2000, signals=SIGNALS, timeout=300):
+    """Run this script in a subprocess (:func:`engine_env`) and return the saved results.
 
+    A crash of the engine's teardown *after* the results were saved (rare, in the
+    host's freeing of pythonfmu instances) is reported as a warning naming the exit
+    status; any failure before the results are saved fails the caller's test.
+    """
+    import subprocess
+    import warnings
+
+    import numpy as np
+
+    p = subprocess.run([sys.executable, str(Path(__file__).resolve()), engine, str(ssp), repr(float(h)),
+                        str(int(n)), str(out), *signals], env=engine_env(), capture_output=True,
+                       text=True, timeout=timeout)
+    saved = f"[third_party_engines] {SAVED}" in p.stderr and Path(out).is_file()
+    if p.returncode != 0:
+        if not saved:
+            raise AssertionError(f"{engine} failed on {ssp} (exit status {p.returncode}): "
+                                 f"{p.stdout[-2000:]}{p.stderr[-4000:]}")
+        warnings.warn(f"{engine} crashed (exit status {p.returncode}) in its teardown after a "
+                      f"complete run of {ssp}; the saved results are used. stderr: {p.stderr[-500:]}")
+    return np.load(out)
+
+
+def run_libcosim(ssp: str, h: float, n: int, signals, save):
+    from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
 
     log_output_level(CosimLogLevel.WARNING)
     ns = round(h * 1e9)
@@ -58,10 +83,12 @@ def run_libcosim(ssp: str, h: float, n: int, signals=SIGNALS):
         if not ex.step():
             raise RuntimeError(f"libcosim: step {k} failed")
         rows.append([(k + 1) * h] + [obs.last_real_values(i, [vr])[0] for i, vr in refs])
-    return rows
+    save(rows)
+    del obs, ex
+    _mark("freed")
 
 
-def run_ecos(ssp: str, h: float, n: int, signals=SIGNALS, parameter_set: str | None = "default"):
+def run_ecos(ssp: str, h: float, n: int, signals, save, parameter_set: str | None = "default"):
     from ecospy.EcosSimulation import EcosSimulation
 
     ids = [name.replace(".", "::", 1) for name in signals]
@@ -71,8 +98,13 @@ def run_ecos(ssp: str, h: float, n: int, signals=SIGNALS, parameter_set: str | N
         for k in range(n):
             sim.step()
             rows.append([(k + 1) * h] + [sim.get_real(i) for i in ids])
+        save(rows)
         sim.terminate()
-    return rows
+    _mark("freed")
+
+
+def _mark(text):
+    print(f"[third_party_engines] {text}", file=sys.stderr, flush=True)
 
 
 def main(argv):
@@ -82,10 +114,23 @@ def main(argv):
     signals = tuple(argv[5:]) or SIGNALS
     run = {"libcosim": run_libcosim, "ecos": run_ecos, "ecos-unnamed":
            lambda *a: run_ecos(*a, parameter_set=None)}[engine]
-    rows = np.array(run(str(Path(ssp).resolve()), float(h), int(n), signals), dtype=float)
-    np.savez(out, time=rows[:, 0], **{name: rows[:, i + 1] for i, name in enumerate(signals)})
+
+    def save(rows):
+        rows = np.array(rows, dtype=float)
+        np.savez(out, time=rows[:, 0], **{name: rows[:, i + 1] for i, name in enumerate(signals)})
+        _mark(SAVED)
+
+    run(str(Path(ssp).resolve()), float(h), int(n), signals, save)
     return 0
 
 
+#: Printed once the results are saved, before the engine's teardown.
+SAVED = "results saved"
+
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    code = main(sys.argv[1:])
+    sys.stdout.flush()
+    sys.stderr.flush()
+    # Skip the interpreter's own teardown: with pythonfmu FMUs loaded into a C++ host,
+    # finalizing CPython crashed the process after a complete run in 1 of 60 ecos runs.
+    os._exit(code)
