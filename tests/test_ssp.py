@@ -1,10 +1,10 @@
-"""ServoLoop.ssp: SSP 1.0 schema validity, topology, atomic writing, and two independent masters
-(FMPy's fmpy.ssp.simulate_ssp and an fmu-manipulation-toolbox container run by fmpy.simulate_fmu)
-agreeing with cosim.master."""
+"""ServoLoop.ssp: SSP 1.0 schema validity, topology and parameter bindings, atomic writing, and
+independent engines loading it unmodified (FMPy's fmpy.ssp.simulate_ssp, libcosim through
+libcosimpy, ecos through ecospy; plus an fmu-manipulation-toolbox container of the loop run by
+fmpy.simulate_fmu) agreeing with cosim.master."""
 from __future__ import annotations
 
 import math
-import shutil
 import subprocess
 import sys
 import zipfile
