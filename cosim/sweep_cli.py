@@ -94,8 +94,9 @@ def add_parser(subparsers):
                    help="comma-separated step amplitudes in degrees "
                         "(default: 20 log-spaced from 0.5 to 50)")
     p.add_argument("--samples", metavar="N", default="1",
-                   help="plant samples including the nominal sample 0 (default: 1, the nominal "
-                        "plant only)")
+                   help="plant samples including the nominal sample 0, the plant of the build's "
+                        "design (Plant.fmu's start values); the others are drawn around it "
+                        "(default: 1, the nominal plant only)")
     p.add_argument("--bounds", metavar="NAME=REL,...", default=None,
                    help="relative bounds of the Monte Carlo plant samples, e.g. "
                         "T_c=0.2,J_L=0.1 (default with --samples > 1: "
