@@ -6,9 +6,15 @@ Each subcommand is a pair of functions in its own module (or here): an
 one line there. Heavy imports (SciPy, FMPy) happen inside the ``run``
 functions, so ``qlqg --help`` stays fast.
 
+Every subcommand has ``--quiet`` (stdout silenced; errors and warnings still go
+to stderr) and ``--verbose`` (debug logging, a traceback with an error), given
+by the subcommands' parser class, so a new command needs no code for them; a
+Python argument name in an error message (``step_size=``) is shown as the
+command's flag (``--step-size``), and a path error names the flag that gave it.
+
 Exit codes: 0 success, 1 a user-facing error (bad plant, failed design,
 unreadable file; the message is printed without a traceback), 2 usage errors
-(argparse).
+(argparse), 130 interrupted, 141 stdout closed by its reader (``| head``).
 """
 from __future__ import annotations
 
@@ -22,10 +28,11 @@ for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import re  # noqa: E402
 import sys  # noqa: E402
-from pathlib import Path
+from pathlib import Path  # noqa: E402
 
-__all__ = ["main", "build_parser", "CommandError", "SUBCOMMANDS", "DEFAULT_DESIGN_PATH"]
+__all__ = ["main", "build_parser", "flag_names", "CommandError", "SUBCOMMANDS", "DEFAULT_DESIGN_PATH"]
 
 #: Where ``qlqg design`` writes by default (relative to the working directory).
 DEFAULT_DESIGN_PATH = Path("build") / "design.json"
@@ -107,28 +114,164 @@ def _add_sweep(subparsers):
 SUBCOMMANDS = [add_design, _add_build, _add_cosim, _add_run, _add_sweep, _add_bench]
 
 
+def _version():
+    """The installed distribution's version (``pyproject.toml``), or the source tree's."""
+    from importlib import metadata
+    try:
+        return metadata.version("qlqg-servo")
+    except metadata.PackageNotFoundError:
+        return "0.1.0 (source tree)"
+
+
+class _CommandParser(argparse.ArgumentParser):
+    """The parser of every subcommand: adds ``--quiet`` and ``--verbose``.
+
+    It is the ``parser_class`` of the subparsers, so a command registered in
+    :data:`SUBCOMMANDS` gets both options without declaring them.
+    """
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        if kwargs.get("add_help", True):     # the real subcommand parsers, not helpers
+            g = self.add_mutually_exclusive_group()
+            g.add_argument("-q", "--quiet", action="store_true",
+                           help="print only errors (and warnings); exit codes are unchanged")
+            g.add_argument("-v", "--verbose", action="store_true",
+                           help="more detail: debug logging and a traceback with an error")
+
+
 def build_parser():
     """The ``qlqg`` argument parser with all registered subcommands."""
     parser = argparse.ArgumentParser(
         prog="qlqg", description="QLQG/LTR servo design, FMU build and co-simulation.")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    parser.add_argument("--version", action="version", version=f"qlqg {_version()}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True,
+                                parser_class=_CommandParser)
     for add in SUBCOMMANDS:
         add(sub)
     return parser
+
+
+# ------------------------------------------------------------ flags in messages
+def _flags(parser, command):
+    """``dest -> option string`` of a subcommand's options (``step_size -> --step-size``)."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            sub = action.choices.get(command)
+            if sub is not None:
+                return {a.dest: a.option_strings[-1] for a in sub._actions
+                        if a.option_strings and a.dest not in ("help", "quiet", "verbose")}
+    return {}
+
+
+def flag_names(message, flags):
+    """Rewrite Python API argument names in an error message as the command's flags.
+
+    Only names with an underscore are rewritten (``step_size=10.0`` becomes
+    ``--step-size 10.0``), since a one-word name (``out``, ``plant``) is also a
+    word of prose; the API's messages name their arguments exactly so.
+    """
+    for dest, flag in flags.items():
+        if "_" not in dest:
+            continue
+        message = re.sub(rf"(?<![\w-]){re.escape(dest)}=", flag + " ", message)
+        message = re.sub(rf"(?<![\w-]){re.escape(dest)}\b", flag, message)
+    return message
+
+
+def _path_flag(filename, args, flags):
+    """The flag whose path value is ``filename`` (or contains it), else ``None``."""
+    if not filename:
+        return None
+    target = os.path.abspath(os.fspath(filename))
+    for dest, flag in flags.items():
+        value = getattr(args, dest, None)
+        if isinstance(value, (str, Path)) and str(value):
+            mine = os.path.abspath(os.fspath(value))
+            if target == mine or target.startswith(mine.rstrip(os.sep) + os.sep):
+                return flag, value
+    return None
+
+
+def _check_paths(parser, args):
+    """Refuse a directory given where a file belongs, and a file where a directory belongs.
+
+    Generic over the commands: an option with ``metavar`` ``DIR`` must not name an
+    existing non-directory; an ``--out`` that is not a ``DIR`` must not name an
+    existing directory. Returns the message or ``None``.
+    """
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            sub = action.choices.get(args.command)
+            break
+    else:
+        return None
+    for a in sub._actions:
+        value = getattr(args, a.dest, None)
+        if not a.option_strings or not isinstance(value, (str, Path)) or not str(value):
+            continue
+        flag, path = a.option_strings[-1], Path(value)
+        if a.metavar == "DIR" and path.exists() and not path.is_dir():
+            return f"{flag} {value}: is a file, but {flag} names a directory"
+        if a.dest == "out" and a.metavar != "DIR" and path.is_dir():
+            return f"{flag} {value}: is a directory, but {flag} names a file"
+    return None
+
+
+def _quiet_stdout():
+    """A context in which stdout goes nowhere (``--quiet``); stderr is kept."""
+    import contextlib
+    return contextlib.redirect_stdout(open(os.devnull, "w"))
+
+
+def _broken_pipe():
+    """The reader of stdout went away (``qlqg design | head``): end quietly, as ``cat`` does."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())       # the interpreter's final flush must not fail
+    except (OSError, ValueError):
+        pass
+    return 141                                      # 128 + SIGPIPE, the shell's code for it
 
 
 def main(argv=None):
     """Entry point: parse ``argv`` and run the subcommand; returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)      # exits 2 on usage errors
+    flags = _flags(parser, args.command)
+    prefix = f"qlqg {args.command}: error:"
+    verbose, quiet = getattr(args, "verbose", False), getattr(args, "quiet", False)
+    if verbose:
+        import logging
+        logging.basicConfig(level=logging.DEBUG, format="%(name)s: %(message)s")
+    bad_path = _check_paths(parser, args)
+    if bad_path:
+        print(f"{prefix} {bad_path}", file=sys.stderr)
+        return 1
     from design.errors import DesignError
+    import contextlib
     try:
-        return int(args.func(args) or 0)
+        with (_quiet_stdout() if quiet else contextlib.nullcontext()):
+            code = int(args.func(args) or 0)
+        sys.stdout.flush()
+        return code
+    except BrokenPipeError:
+        return _broken_pipe()
     except (DesignError, CommandError) as exc:
-        print(f"qlqg {args.command}: error: {exc}", file=sys.stderr)
+        if verbose:
+            import traceback
+            traceback.print_exc()
+        print(f"{prefix} {flag_names(str(exc), flags)}", file=sys.stderr)
         return 1
     except OSError as exc:
-        print(f"qlqg {args.command}: error: {exc}", file=sys.stderr)
+        if verbose:
+            import traceback
+            traceback.print_exc()
+        where = _path_flag(exc.filename, args, flags)
+        text = f"{exc.strerror or exc}: {exc.filename}" if exc.filename else str(exc)
+        if where is not None:
+            text = f"{where[0]} {where[1]}: {text}"
+        print(f"{prefix} {flag_names(text, flags)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print(f"qlqg {args.command}: interrupted", file=sys.stderr)

@@ -58,13 +58,11 @@ def run_build(args):
 # ------------------------------------------------------------------------ cosim
 def _number(name, text, positive=False):
     """Parse a numeric option here rather than in argparse, so a bad value is exit code 1."""
+    from .options import number
     try:
-        v = float(text)
-    except (TypeError, ValueError):
-        raise _error(f"{name} must be a number, got {text!r}") from None
-    if not math.isfinite(v) or (positive and v <= 0):
-        raise _error(f"{name} must be a finite number{' > 0' if positive else ''}, got {text!r}")
-    return v
+        return number(name, text, positive)
+    except ValueError as exc:
+        raise _error(exc) from None
 
 
 def add_cosim(subparsers):
@@ -98,11 +96,13 @@ def run_cosim(args):
     from .experiments import step_metrics
     from .master import CosimError, simulate
 
+    from .options import check_run_options
+
     step_deg = _number("--step-deg", args.step_deg)
-    stop_time = _number("--stop-time", args.stop_time, positive=True)
-    step_size = _number("--step-size", args.step_size, positive=True)
-    if args.algorithm not in ("jacobi", "gauss-seidel"):
-        raise _error(f"--algorithm must be jacobi or gauss-seidel, got {args.algorithm!r}")
+    try:    # the validator qlqg sweep uses too
+        stop_time, step_size, _ = check_run_options(args.stop_time, args.step_size, args.algorithm)
+    except ValueError as exc:
+        raise _error(exc) from None
     if args.ssp is not None and (args.controller is not None or args.plant is not None):
         raise _error("give either --ssp or --controller and --plant, not both")
     if args.ssp is None and (args.controller is None or args.plant is None):

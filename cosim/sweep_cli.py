@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from . import cases as _cases
+from .options import check_run_options
 
 
 def _int(name, text, minimum):
@@ -60,8 +61,8 @@ def parse_args_values(args):
         "samples": _int("--samples", args.samples, 1),
         "bounds": None if args.bounds is None else opt("--bounds", _cases.parse_bounds, args.bounds),
         "seed": _int("--seed", args.seed, 0),
-        "stop_time": _float("--stop-time", args.stop_time),
-        "step_size": _float("--step-size", args.step_size),
+        # the validator of qlqg cosim, so a value cosim refuses is refused here before any case runs
+        **dict(zip(("stop_time", "step_size"), check_run_options(args.stop_time, args.step_size)[:2])),
         "workers": None if args.workers is None else _int("--workers", args.workers, 1),
         "scheduler": args.scheduler,
         "connect_timeout": _float("--connect-timeout", args.connect_timeout),

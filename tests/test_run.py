@@ -91,7 +91,7 @@ def test_cosim_cli(tmp_path_factory, tmp_path):
     (["--controller", "x.fmu"], "--plant"),
     ([], "--ssp"),
     (["--ssp", "{b}/ServoLoop.ssp", "--plant", "{b}/Plant.fmu"], "not both"),
-    (["--ssp", "{b}/ServoLoop.ssp", "--stop-time", "1.0005"], "multiple"),
+    (["--ssp", "{b}/ServoLoop.ssp", "--stop-time", "1.0005"], "does not divide --stop-time"),
     (["--controller", "{b}/Plant.fmu", "--plant", "{b}/Plant.fmu"], "Controller"),
     (["--ssp", "{b}/ServoLoop.ssp", "--step-size", "abc"], "--step-size"),
     (["--ssp", "{b}/ServoLoop.ssp", "--step-size=-1e-3"], "> 0"),

@@ -1,0 +1,121 @@
+"""The command line as a user meets it: --version, --quiet/--verbose on every command,
+flags (not Python argument names) in messages, paths of the wrong kind, a closed pipe,
+and one validator of the run options for ``qlqg cosim`` and ``qlqg sweep``."""
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from cosim_support import built
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def qlqg(*args, timeout=300, **kw):
+    env = dict(os.environ, MPLBACKEND="Agg")
+    return subprocess.run([sys.executable, "-m", "cosim.cli", *map(str, args)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=timeout, env=env, **kw)
+
+
+def _subparsers():
+    from cosim.cli import build_parser
+
+    parser = build_parser()
+    action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return action.choices
+
+
+def test_version():
+    p = qlqg("--version")
+    assert p.returncode == 0 and p.stdout.startswith("qlqg ") and p.stdout.split()[1][0].isdigit()
+
+
+def test_quiet_and_verbose_on_every_subcommand():
+    subs = _subparsers()
+    assert {"design", "build", "cosim", "run", "sweep", "bench"} <= set(subs)
+    for name, sub in subs.items():
+        flags = {s for a in sub._actions for s in a.option_strings}
+        assert {"--quiet", "-q", "--verbose", "-v"} <= flags, name
+        assert sub.parse_args(["--quiet"]).quiet and sub.parse_args(["--verbose"]).verbose
+        with pytest.raises(SystemExit):        # one or the other
+            sub.parse_args(["-q", "-v"])
+
+
+def test_quiet_prints_nothing_and_verbose_shows_the_traceback(tmp_path):
+    p = qlqg("design", "--quiet", "--out", tmp_path / "d.json")
+    assert p.returncode == 0 and p.stdout == "" and (tmp_path / "d.json").is_file()
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"J_L": -1}')
+    p = qlqg("design", "--plant", bad, "--out", tmp_path / "e.json")
+    assert p.returncode == 1 and "Traceback" not in p.stderr
+    p = qlqg("design", "--verbose", "--plant", bad, "--out", tmp_path / "e.json")
+    assert p.returncode == 1 and "Traceback" in p.stderr and "J_L" in p.stderr
+
+
+def test_flag_names_rewrites_api_arguments():
+    from cosim.cli import flag_names
+
+    flags = {"step_size": "--step-size", "stop_time": "--stop-time", "out": "--out"}
+    assert (flag_names("not a multiple of step_size=10.0 (stop_time 2)", flags)
+            == "not a multiple of --step-size 10.0 (--stop-time 2)")
+    assert flag_names("timed out", flags) == "timed out"          # one-word names stay prose
+    assert flag_names("my_step_size=1", flags) == "my_step_size=1"
+
+
+@pytest.mark.parametrize("h,needle", [("10", "--step-size 10 is longer than --stop-time 2"),
+                                      ("0.003", "--step-size 0.003 does not divide --stop-time 2")])
+def test_cosim_errors_name_the_flag(tmp_path_factory, tmp_path, h, needle):
+    b = built(tmp_path_factory)
+    p = qlqg("cosim", "--ssp", b / "ServoLoop.ssp", "--step-size", h, "--out", tmp_path / "c.csv")
+    assert p.returncode == 1 and needle in p.stderr, p.stderr
+    assert "step_size" not in p.stderr and "stop_time" not in p.stderr
+
+
+def test_sweep_uses_the_validator_of_cosim(tmp_path_factory, tmp_path, capsys):
+    from cosim.cli import main
+
+    b = built(tmp_path_factory)
+    msgs = []
+    for cmd in (["cosim", "--ssp", str(b / "ServoLoop.ssp"), "--out", str(tmp_path / "c.csv")],
+                ["sweep", "--build", str(b), "--out", str(tmp_path / "s.csv")]):
+        assert main([*cmd, "--step-size", "0.003"]) == 1
+        msgs.append(capsys.readouterr().err.split("error:", 1)[1])
+    assert msgs[0] == msgs[1] and "--step-size 0.003" in msgs[0]
+    assert not (tmp_path / "s.csv").exists() and not (tmp_path / "figures").exists()
+
+
+def test_out_of_the_wrong_kind_names_the_flag(tmp_path):
+    from cosim.cli import main
+
+    a_file = tmp_path / "f.txt"
+    a_file.write_text("keep")
+    for argv, needle in ((["design", "--out", str(tmp_path)], "is a directory"),
+                         (["cosim", "--ssp", "x.ssp", "--out", str(tmp_path)], "is a directory"),
+                         (["build", "--out", str(a_file)], "is a file"),
+                         (["run", "--out", str(a_file)], "is a file"),
+                         (["sweep", "--build", str(a_file)], "is a file")):
+        p = qlqg(*argv)
+        assert p.returncode == 1, argv
+        line = p.stderr.strip()
+        assert "\n" not in line and needle in line, line
+        flag = next(a for a in argv if a.startswith("--") and argv[argv.index(a) + 1] in
+                    (str(tmp_path), str(a_file)))
+        assert flag in line, line
+    assert a_file.read_text() == "keep"
+
+
+def test_closed_stdout_is_not_an_error(tmp_path):
+    """``qlqg design ... | head -1``: no 'Broken pipe' message when the reader has gone."""
+    env = dict(os.environ, MPLBACKEND="Agg")
+    p = subprocess.Popen([sys.executable, "-m", "cosim.cli", "design", "--out", str(tmp_path / "d.json")],
+                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    p.stdout.close()                      # the reader goes away before the summary is printed
+    err = p.stderr.read().decode()
+    code = p.wait(timeout=300)
+    assert "Broken pipe" not in err and "Traceback" not in err and "Exception ignored" not in err, err
+    assert code == 141 and (tmp_path / "d.json").is_file()
