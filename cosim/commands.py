@@ -8,6 +8,7 @@ CLI prints as ``qlqg <cmd>: error: ...`` with exit code 1 and no traceback.
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 
 __all__ = ["add_build", "add_cosim", "add_run", "run_build", "run_cosim", "run_run"]
@@ -72,7 +73,8 @@ def add_cosim(subparsers):
         description="Co-simulate the servo loop with the project's FMPy master: a step command of "
                     "--step-deg degrees at t = 0, fixed communication step on the exact grid t_k = k*h. "
                     "Writes a CSV with columns time, r, y, u (SI units, rad) and then every FMU output "
-                    "as <Component>.<name>, plus <name>.meta.json (complete flag, settings, error).")
+                    "as <Component>.<name>, plus <name>.meta.json (settings). A failed run leaves an earlier "
+                    "result in place and writes <name>.partial.csv / .partial.meta.json (error, rows so far).")
     src = p.add_argument_group("system (give --ssp, or --controller and --plant)")
     src.add_argument("--ssp", metavar="PATH", type=Path, help="an SSP file, e.g. build/ServoLoop.ssp")
     src.add_argument("--controller", metavar="PATH", type=Path, help="compensator FMU, e.g. build/Controller.fmu")
@@ -117,8 +119,11 @@ def run_cosim(args):
                            stop_time=stop_time, step_size=step_size,
                            algorithm=args.algorithm, out=out)
     except CosimError as exc:
+        from .master import partial_path
         if exc.result is not None and len(exc.result.data):
-            print(f"partial results ({len(exc.result.data)} rows, marked incomplete) written to {out}")
+            kept = f"; the earlier result {out} is kept" if Path(out).exists() else ""
+            print(f"partial results ({len(exc.result.data)} rows, incomplete) written to "
+                  f"{partial_path(out)}{kept}", file=sys.stderr)
         raise _error(exc) from exc
     except ValueError as exc:
         raise _error(exc) from exc

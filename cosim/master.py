@@ -49,8 +49,9 @@ A missing or corrupt FMU, a failing instantiation or an FMI call returning
 ``fmi2Discard``/``fmi2Error``/``fmi2Fatal`` raise :class:`CosimError`, which
 names the component, the simulation time, the FMI function and status and the
 FMU's logged messages (captured through the FMI logger callback). The rows
-computed so far are kept in ``error.result`` (``complete=False``) and written
-to the CSV if one was requested. Instances are always terminated and freed
+computed so far are kept in ``error.result`` (``complete=False``) and, if a CSV
+was requested, written beside it as ``<stem>.partial.csv`` (an earlier complete
+result at the requested path is kept; see :func:`write_csv`). Instances are always terminated and freed
 (after ``fmi2Fatal`` only ``fmi2FreeInstance`` is called, since FMI 2.0 forbids
 further calls into a fatally failed instance), and extracted files removed.
 """
@@ -79,6 +80,7 @@ __all__ = [
     "run_system",
     "simulate",
     "write_csv",
+    "partial_path",
     "ALGORITHMS",
 ]
 
@@ -183,16 +185,42 @@ def _sidecar(path: Path) -> Path:
     return path.with_name(path.stem + ".meta.json")
 
 
-def write_csv(result: CosimResult, path: str | os.PathLike) -> Path:
+def partial_path(path: str | os.PathLike) -> Path:
+    """Where the rows of a failed run go: ``<stem>.partial<suffix>`` beside ``path``."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}.partial{path.suffix}")
+
+
+def _write_atomic(path: Path, write) -> str:
+    """``write(fh)`` into a temporary file beside ``path``; returns its name (not yet moved)."""
+    with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{path.name}.", suffix=".tmp",
+                                     delete=False, newline="") as fh:
+        try:
+            write(fh)
+        except BaseException:
+            fh.close()
+            os.unlink(fh.name)
+            raise
+    os.chmod(fh.name, _default_mode())
+    return fh.name
+
+
+def write_csv(result: CosimResult, path: str | os.PathLike) -> Path | None:
     """Write a result as CSV (header ``time,r,y,u,...``) plus ``<stem>.meta.json``.
 
-    Both files are written to temporary names and moved into place. The sidecar
-    carries ``"complete": false`` and the error for a run that stopped early.
+    A complete result replaces ``path`` and its sidecar (both written to
+    temporary names and moved into place) and removes a stale
+    ``<stem>.partial.*`` pair of an earlier failed run. A failed run
+    (``complete=False``) never touches ``path``: an earlier good result stays.
+    Its sidecar goes to ``<stem>.partial.meta.json`` (``"complete": false``
+    and the error), its rows, if any, to ``<stem>.partial.csv``
+    (:func:`partial_path`).
 
     Returns
     -------
-    Path
-        The CSV path.
+    Path or None
+        The CSV written: ``path``, the partial CSV, or ``None`` for a failed run
+        without rows (only its sidecar is written).
     """
     # Not design.io.atomic_path: with the design package (scipy, plant_fmu) loaded, the
     # child process of tests/test_master.py::test_fatal_failure_is_reported segfaulted in
@@ -200,25 +228,37 @@ def write_csv(result: CosimResult, path: str | os.PathLike) -> Path:
     # without), so the co-simulation master stays free of it and writes its files itself.
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    target = path if result.complete else partial_path(path)
     names = result.names
-    with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{path.name}.", suffix=".tmp",
-                                     delete=False, newline="") as fh:
-        tmp_csv = fh.name
+
+    def csv(fh):
         fh.write(",".join(names) + "\n")
         if len(result.data):
             arr = np.column_stack([result.data[n].astype(float) for n in names])
             np.savetxt(fh, arr, delimiter=",", fmt="%.17g")
-    side = _sidecar(path)
-    with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{side.name}.", suffix=".tmp",
-                                     delete=False) as fh:
-        tmp_meta = fh.name
+
+    def meta(fh):
         json.dump(result.meta(), fh, indent=2)
         fh.write("\n")
-    for tmp in (tmp_csv, tmp_meta):
-        os.chmod(tmp, _default_mode())
-    os.replace(tmp_csv, path)
-    os.replace(tmp_meta, side)
-    return path
+
+    rows = result.complete or len(result.data) > 0
+    tmp_csv = _write_atomic(target, csv) if rows else None
+    try:
+        tmp_meta = _write_atomic(_sidecar(target), meta)
+    except BaseException:
+        if tmp_csv:
+            os.unlink(tmp_csv)
+        raise
+    if tmp_csv:
+        os.replace(tmp_csv, target)
+    else:       # a stale partial CSV of an earlier failure would not match this sidecar
+        target.unlink(missing_ok=True)
+    os.replace(tmp_meta, _sidecar(target))
+    if result.complete:
+        stale = partial_path(path)
+        stale.unlink(missing_ok=True)
+        _sidecar(stale).unlink(missing_ok=True)
+    return target if rows else None
 
 
 @dataclass(frozen=True)

@@ -119,3 +119,16 @@ def test_closed_stdout_is_not_an_error(tmp_path):
     code = p.wait(timeout=300)
     assert "Broken pipe" not in err and "Traceback" not in err and "Exception ignored" not in err, err
     assert code == 141 and (tmp_path / "d.json").is_file()
+
+
+def test_failed_cosim_keeps_the_earlier_result(tmp_path_factory, tmp_path):
+    b = built(tmp_path_factory)
+    out = tmp_path / "c.csv"
+    assert qlqg("cosim", "--ssp", b / "ServoLoop.ssp", "--stop-time", "0.2", "--out", out).returncode == 0
+    before = out.read_bytes(), (tmp_path / "c.meta.json").read_bytes()
+    for bad in (["--ssp", tmp_path / "missing.ssp"],
+                ["--controller", b / "Plant.fmu", "--plant", b / "Controller.fmu"]):
+        p = qlqg("cosim", *bad, "--stop-time", "0.2", "--out", out)
+        assert p.returncode == 1 and "Traceback" not in p.stderr
+        assert (out.read_bytes(), (tmp_path / "c.meta.json").read_bytes()) == before
+        assert (tmp_path / "c.partial.meta.json").is_file()

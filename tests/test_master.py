@@ -134,12 +134,13 @@ def test_missing_fmu(build_dir, tmp_path):
     with pytest.raises(CosimError, match=r"component 'Plant'.*does not exist") as ei:
         simulate(controller=build_dir / "Controller.fmu", plant=tmp_path / "nope.fmu", out=tmp_path / "m.csv")
     assert ei.value.component == "Plant"
-    meta = json.loads((tmp_path / "m.meta.json").read_text())
+    meta = json.loads((tmp_path / "m.partial.meta.json").read_text())
     assert meta["complete"] is False and "does not exist" in meta["error"]
+    assert not (tmp_path / "m.csv").exists() and not (tmp_path / "m.partial.csv").exists()
     with pytest.raises(CosimError, match="does not exist"):
         simulate(tmp_path / "nope.ssp", out=tmp_path / "s.csv")
-    assert json.loads((tmp_path / "s.meta.json").read_text())["complete"] is False
-    assert (tmp_path / "s.csv").read_text().splitlines() == ["time,r,y,u"]
+    assert json.loads((tmp_path / "s.partial.meta.json").read_text())["complete"] is False
+    assert not (tmp_path / "s.csv").exists() and not (tmp_path / "s.meta.json").exists()
 
 
 def test_corrupt_fmu(build_dir, tmp_path):
@@ -164,7 +165,7 @@ def test_rejected_parameter_names_component_and_fmu_message(build_dir, tmp_path)
     assert e.component == "Plant" and e.status in ("Discard", "Error", "Fatal")
     assert "J_m" in str(e) and any("J_m" in m for m in e.messages)      # the FMU's own message
     assert e.result is not None and not e.result.complete
-    assert json.loads((tmp_path / "p.meta.json").read_text())["complete"] is False
+    assert json.loads((tmp_path / "p.partial.meta.json").read_text())["complete"] is False
 
 
 _FAILING = '''
@@ -228,10 +229,11 @@ def test_failure_mid_run_keeps_partial_results(build_dir, tmp_path):
     part = e.result
     assert not part.complete and len(part.data) == 51             # t = 0 ... 0.05
     assert part["time"][-1] == pytest.approx(0.05)
-    back = np.genfromtxt(out, delimiter=",", names=True, deletechars="")
+    assert not out.exists()
+    back = np.genfromtxt(tmp_path / "fail.partial.csv", delimiter=",", names=True, deletechars="")
     assert len(back) == 51
     np.testing.assert_array_equal(back["y"], part["y"])
-    meta = json.loads((tmp_path / "fail.meta.json").read_text())
+    meta = json.loads((tmp_path / "fail.partial.meta.json").read_text())
     assert meta["complete"] is False and "Plant" in meta["error"] and meta["rows"] == 51
     # the FMUs were freed and the process is fine: the next run works
     ok = simulate(build_dir / "ServoLoop.ssp", step_deg=5.0, stop_time=0.05)
@@ -268,7 +270,7 @@ def test_fatal_failure_is_reported(build_dir, tmp_path):
     r = json.loads(line[-1])
     assert r["raised"] and r["component"] == "Plant" and r["status"] == "Fatal"
     assert r["time"] == pytest.approx(0.05) and r["rows"] == 51 and "fmi2Fatal" in r["text"]
-    assert json.loads((tmp_path / "fatal.meta.json").read_text())["complete"] is False
+    assert json.loads((tmp_path / "fatal.partial.meta.json").read_text())["complete"] is False
 
 
 def test_algebraic_loop_is_reported(build_dir, tmp_path):
@@ -313,3 +315,26 @@ def test_values_are_exchanged_at_initialization(build_dir):
     assert np.max(np.abs(res["y"] - r0)) < 1e-12 and np.max(np.abs(res["u"])) < 1e-12
     moved = simulate(build_dir / "ServoLoop.ssp", r=lambda t: r0, stop_time=0.2)
     assert np.max(np.abs(moved["u"])) > 1e-3          # the same command from y = 0 does move it
+
+
+def test_a_failed_run_keeps_the_earlier_result(build_dir, tmp_path):
+    """A good CSV and sidecar survive a later failed run byte for byte; the failure's rows go to
+    ``<stem>.partial.csv`` and its sidecar says why; the next good run removes the stale pair."""
+    out = tmp_path / "keep.csv"
+    simulate(build_dir / "ServoLoop.ssp", step_deg=5.0, stop_time=0.2, out=out)
+    side = tmp_path / "keep.meta.json"
+    before = out.read_bytes(), side.read_bytes()
+    failing = _failing_fmu(tmp_path, "FailKeep", "return False")
+    for kwargs in ({"ssp": tmp_path / "missing.ssp"},
+                   {"controller": build_dir / "Plant.fmu", "plant": build_dir / "Controller.fmu"},
+                   {"controller": build_dir / "Controller.fmu", "plant": failing}):
+        with pytest.raises(CosimError):
+            simulate(**kwargs, step_deg=5.0, stop_time=0.2, out=out)
+        assert (out.read_bytes(), side.read_bytes()) == before, kwargs
+        meta = json.loads((tmp_path / "keep.partial.meta.json").read_text())
+        assert meta["complete"] is False and meta["error"]
+    assert len(np.genfromtxt(tmp_path / "keep.partial.csv", delimiter=",", names=True)) == 51
+    simulate(build_dir / "ServoLoop.ssp", step_deg=5.0, stop_time=0.1, out=out)
+    assert not (tmp_path / "keep.partial.csv").exists()
+    assert not (tmp_path / "keep.partial.meta.json").exists()
+    assert not [f for f in tmp_path.glob(".*")]      # no temporaries
