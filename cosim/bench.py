@@ -4,8 +4,9 @@ A measurement is a :class:`Measurement` (name, callable, optional bar in
 seconds, description) in :data:`MEASUREMENTS`; add one with
 :func:`register`. :func:`run_benchmarks` times each (``time.perf_counter``,
 minimum over ``repeat`` runs after one untimed warm-up) and returns a list of
-result dictionaries, which ``qlqg bench`` prints as a table and writes as
-JSON (``--json PATH``). Bars are reported, never asserted: speed is a
+result dictionaries; ``qlqg bench`` prints each as it completes (with a
+progress line on stderr while it measures), then a table, and writes JSON
+(``--json PATH``). A missed bar is printed as missed with the load average. Bars are reported, never asserted: speed is a
 benchmark's business, not a test's.
 """
 from __future__ import annotations
@@ -19,7 +20,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["Measurement", "MEASUREMENTS", "register", "run_benchmarks", "format_table", "add_bench"]
+__all__ = ["Measurement", "MEASUREMENTS", "register", "run_benchmarks", "format_table",
+           "format_line", "verdict", "add_bench"]
 
 
 @dataclass(frozen=True)
@@ -181,7 +183,13 @@ def _setup(names):
 
 
 # ------------------------------------------------------------------------ runner
-def run_benchmarks(names=None, repeat=5):
+def _loadavg():
+    """The 1-minute load average (NaN where the OS has none): a missed bar on a busy
+    machine is a different finding from one on an idle machine."""
+    return round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else float("nan")
+
+
+def run_benchmarks(names=None, repeat=5, *, on_result=None, on_progress=None):
     """Time the selected measurements; minimum of ``repeat`` runs each.
 
     Parameters
@@ -190,11 +198,17 @@ def run_benchmarks(names=None, repeat=5):
         Names or name prefixes (``"design."``) to run; default all.
     repeat : int
         Timed runs per measurement (>= 1), after one untimed warm-up run.
+    on_result : callable, optional
+        Called with each result dict as soon as its measurement completes.
+    on_progress : callable, optional
+        Called as ``on_progress(index, total, name, stage)`` before each run
+        (``stage`` is ``"setup"``, ``"warm-up"`` or ``"run i/n"``).
 
     Returns
     -------
     list of dict
-        ``name, description, seconds (min), mean_s, repeats, bar_s, within_bar, details``.
+        ``name, description, seconds (min), mean_s, repeats, bar_s, within_bar,
+        loadavg`` (1-minute load average when the measurement ended), ``details``.
     """
     if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 1:
         raise ValueError(f"repeat must be an integer >= 1, got repeat={repeat!r}")
@@ -203,13 +217,17 @@ def run_benchmarks(names=None, repeat=5):
                                     for n in names)]
     if names and not selected:
         raise ValueError(f"no benchmark matches {list(names)}; known: {[m.name for m in MEASUREMENTS]}")
+    say = on_progress or (lambda *a: None)
+    say(0, len(selected), "fixtures", "setup")
     _setup([m.name for m in selected])
     results = []
-    for m in selected:
+    for i, m in enumerate(selected, 1):
+        say(i, len(selected), m.name, "warm-up")
         details = m.func()                       # warm-up (imports, caches)
         times = []
         n = repeat if m.max_repeat is None else min(repeat, m.max_repeat)
-        for _ in range(n):
+        for k in range(n):
+            say(i, len(selected), m.name, f"run {k + 1}/{n}")
             t0 = time.perf_counter()
             details = m.func()
             times.append(time.perf_counter() - t0)
@@ -218,9 +236,29 @@ def run_benchmarks(names=None, repeat=5):
             "name": m.name, "description": m.description, "seconds": best,
             "mean_s": sum(times) / len(times), "repeats": n, "bar_s": m.bar_s,
             "within_bar": None if m.bar_s is None else best <= m.bar_s,
+            "loadavg": _loadavg(),
             "details": details or {},
         })
+        if on_result is not None:
+            on_result(results[-1])
     return results
+
+
+def verdict(r):
+    """``ok``, ``MISSED (load average L on N cores)`` or ``""`` (no bar) for a result."""
+    if r["within_bar"] is None:
+        return ""
+    if r["within_bar"]:
+        return "ok"
+    return f"MISSED (load average {r.get('loadavg', float('nan')):.2f} on {os.cpu_count()} cores)"
+
+
+def format_line(r):
+    """One result as a line, printed as soon as the measurement completes."""
+    bar = "" if r["bar_s"] is None else f", bar {1e3 * r['bar_s']:.0f} ms {verdict(r)}"
+    det = ", ".join(f"{k}={v}" for k, v in r["details"].items())
+    return (f"{r['name']}: min {1e3 * r['seconds']:.3f} ms, mean {1e3 * r['mean_s']:.3f} ms "
+            f"({r['repeats']} runs){bar}" + (f"  [{det}]" if det else ""))
 
 
 def format_table(results):
@@ -228,14 +266,38 @@ def format_table(results):
     rows = [("benchmark", "min [ms]", "mean [ms]", "bar [ms]", "", "details")]
     for r in results:
         bar = "" if r["bar_s"] is None else f"{1e3 * r['bar_s']:.0f}"
-        ok = "" if r["within_bar"] is None else ("ok" if r["within_bar"] else "OVER")
         det = ", ".join(f"{k}={v}" for k, v in r["details"].items())
-        rows.append((r["name"], f"{1e3 * r['seconds']:.3f}", f"{1e3 * r['mean_s']:.3f}", bar, ok, det))
+        rows.append((r["name"], f"{1e3 * r['seconds']:.3f}", f"{1e3 * r['mean_s']:.3f}", bar,
+                     verdict(r), det))
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
-    lines = ["  ".join(c.ljust(w) if i in (0, 5) else c.rjust(w)
+    lines = ["  ".join(c.ljust(w) if i in (0, 4, 5) else c.rjust(w)
                        for i, (c, w) in enumerate(zip(row, widths))).rstrip() for row in rows]
     lines.insert(1, "-" * len(lines[0]))
     return "\n".join(lines)
+
+
+class _ProgressLine:
+    """``bench [3/27] design.full_7: run 2/5`` on stderr: redrawn in place on a terminal,
+    a line per measurement otherwise (so a log stays short)."""
+
+    def __init__(self, stream):
+        self.stream, self.tty = stream, bool(getattr(stream, "isatty", lambda: False)())
+        self.shown = 0
+
+    def __call__(self, i, n, name, stage):
+        text = f"bench [{i}/{n}] {name}: {stage}"
+        if self.tty:
+            self.stream.write("\r" + text.ljust(self.shown))
+            self.shown = len(text)
+        elif stage in ("setup", "warm-up"):
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def clear(self):
+        if self.tty and self.shown:
+            self.stream.write("\r" + " " * self.shown + "\r")
+            self.stream.flush()
+            self.shown = 0
 
 
 def add_bench(subparsers):
@@ -257,10 +319,19 @@ def run_bench(args):
     from .cli import CommandError
     if args.repeat < 1:
         raise CommandError(f"--repeat must be >= 1, got {args.repeat}")
+    line = _ProgressLine(sys.stderr)
+
+    def done(r):
+        line.clear()
+        print(format_line(r), flush=True)
+
     try:
-        results = run_benchmarks(args.only, repeat=args.repeat)
+        results = run_benchmarks(args.only, repeat=args.repeat, on_result=done, on_progress=line)
     except ValueError as exc:
         raise CommandError(str(exc)) from exc
+    finally:
+        line.clear()
+    print()
     print(format_table(results))
     if args.json is not None:
         payload = {"python": sys.version.split()[0], "platform": platform.platform(),

@@ -75,3 +75,24 @@ def test_bench_unknown_name_exits_1(capsys):
 def test_bench_registry_rejects_duplicates():
     with pytest.raises(ValueError, match="already registered"):
         bench.register("design.sweep_7")(lambda: None)
+
+
+def test_bench_prints_each_measurement_as_it_completes_and_marks_a_missed_bar(monkeypatch, capsys):
+    import time
+
+    seen = []
+
+    def slow():
+        seen.append(capsys.readouterr())      # what was printed before this measurement ran
+        time.sleep(0.002)
+
+    monkeypatch.setattr(bench, "MEASUREMENTS", [
+        bench.Measurement("t.fast", lambda: None, bar_s=10.0, description="within its bar"),
+        bench.Measurement("t.slow", slow, bar_s=1e-6, description="misses its bar", max_repeat=1)])
+    assert main(["bench", "--repeat", "2"]) == 0
+    out, err = capsys.readouterr()
+    # t.fast's line was on stdout before t.slow started; a progress line named it on stderr
+    assert seen[0].out.startswith("t.fast: min ") and "bar 10000 ms ok" in seen[0].out
+    assert "bench [1/2] t.fast: warm-up" in seen[0].err and "bench [2/2] t.slow: warm-up" in seen[0].err
+    assert "MISSED (load average " in out and "t.slow" in out
+    assert out.count("MISSED") == 2          # its line and its table row
