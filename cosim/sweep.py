@@ -537,6 +537,27 @@ def read_results(path, case_ids=None):
 # --------------------------------------------------------------------------------------
 
 @contextlib.contextmanager
+def _workers_ignore_sigint():
+    """Start worker processes with SIGINT ignored (inherited through fork and exec).
+
+    Ctrl-C in a terminal signals the whole foreground process group: without this
+    every worker process prints its own KeyboardInterrupt traceback. The workers
+    are stopped by the cluster's shutdown in the main process instead, which
+    handles the interrupt once.
+    """
+    import signal
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@contextlib.contextmanager
 def dask_client(scheduler=None, workers=None, timeout=30.0):
     """A :class:`distributed.Client` on a new LocalCluster or an existing scheduler.
 
@@ -566,9 +587,12 @@ def dask_client(scheduler=None, workers=None, timeout=30.0):
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     if scheduler is None:
         n = workers or os.cpu_count() or 1
-        with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                          dashboard_address=None, host="127.0.0.1") as cluster, \
-                Client(cluster) as client:
+        # the scheduler's HTTP server (health, metrics) on a free local port: the default
+        # 8787 taken by another cluster would be a warning on every run
+        with _workers_ignore_sigint():
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   dashboard_address="127.0.0.1:0", host="127.0.0.1")
+        with cluster, Client(cluster) as client:
             yield client, f"LocalCluster, {n} worker process(es) x 1 thread"
         return
     if not isinstance(scheduler, str) or not scheduler.strip():
@@ -827,6 +851,13 @@ def run_cases(bundle, cases, out, *, scheduler=None, workers=None, client=None,
                         time.perf_counter() - t_start, engine)
 
 
+def _quiet_worker_logs():
+    """On a local worker being shut down after an interrupt: only errors from distributed."""
+    import logging
+
+    logging.getLogger("distributed").setLevel(logging.ERROR)
+
+
 def _execute(client, bundle, todo, results, batch_size, progress):
     """Run ``todo`` on ``client``, writing each row as its task finishes; returns rows written."""
     from distributed import as_completed
@@ -863,8 +894,15 @@ def _execute(client, bundle, todo, results, batch_size, progress):
                 results.write(row)
                 written += 1
             fut.release()
-    except BaseException:
-        client.cancel(list(futures))
+    except BaseException as exc:
+        # On an interrupt, a local cluster is closed next, which stops its workers;
+        # cancelling first only makes each worker log a warning about the cancelled task.
+        if isinstance(exc, KeyboardInterrupt) and getattr(client, "cluster", None) is not None:
+            # their stderr is the user's terminal: the stop of a running case is no news there
+            with contextlib.suppress(Exception):
+                client.run(_quiet_worker_logs)
+        else:
+            client.cancel(list(futures))
         raise
     finally:
         if bar is not None:

@@ -5,7 +5,10 @@
 """
 from __future__ import annotations
 
+import contextlib
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from . import cases as _cases
@@ -129,12 +132,50 @@ def add_parser(subparsers):
     return p
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, turned into an exception so that the cluster shuts down as after Ctrl-C."""
+
+
+def _silence_dask_logs():
+    import logging
+
+    for name in ("distributed", "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+
+
+@contextlib.contextmanager
+def _interruptible():
+    """Ctrl-C and SIGTERM end the sweep with one line and nothing left behind.
+
+    SIGTERM becomes an exception (:class:`_Terminated`) so that the Dask cluster is
+    shut down as after Ctrl-C (no worker process or semaphore left behind). Either
+    signal first silences distributed's logging in this process: the shutdown of a
+    cluster whose work was cut short is logged at length (lost workers, restarts)
+    and is no news to the user who stopped it.
+    """
+    def on_signal(signum, frame):
+        _silence_dask_logs()
+        for sig in handled:      # a second signal must not cut the shutdown short
+            signal.signal(sig, signal.SIG_IGN)
+        raise _Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+    handled = (signal.SIGINT, signal.SIGTERM)
+    main = threading.current_thread() is threading.main_thread()
+    previous = {sig: signal.signal(sig, on_signal) for sig in handled} if main else {}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
 def run(args):
     """Run ``qlqg sweep`` from parsed arguments; returns the exit code.
 
-    0 when every case ran (failed cases are data: they are in the CSV and
-    counted in the summary), 1 with a one-line message on bad input or an
-    unusable build directory, output file or cluster, 130 when interrupted.
+    0 when every case ran and none failed; 1 with a one-line message on bad
+    input, an unusable build directory, output file or cluster, or when any
+    case failed (failed cases are rows of the CSV, and the line says how many
+    and why); 130 on Ctrl-C and 143 on SIGTERM, after one line.
     """
     from .sweep import SweepError, run_sweep
 
@@ -143,12 +184,14 @@ def run(args):
 
     try:
         kw = parse_args_values(args)
-        summary = run_sweep(args.build, args.out, retry_failed=args.retry_failed,
-                            progress=False if args.no_progress else None, log=log, **kw)
-    except KeyboardInterrupt:
-        print(f"\nqlqg sweep: interrupted; finished cases are in {args.out}; "
-              f"run the same command again to resume", file=sys.stderr)
-        return 130
+        with _interruptible():
+            summary = run_sweep(args.build, args.out, retry_failed=args.retry_failed,
+                                progress=False if args.no_progress else None, log=log, **kw)
+    except KeyboardInterrupt as exc:
+        print(f"\nqlqg sweep: {'terminated' if isinstance(exc, _Terminated) else 'interrupted'}; "
+              f"finished cases are in {args.out}; run the same command again to resume",
+              file=sys.stderr)
+        return 143 if isinstance(exc, _Terminated) else 130
     except (SweepError, ValueError, OSError) as exc:
         print(f"qlqg sweep: error: {exc}", file=sys.stderr)
         return 1
@@ -170,4 +213,26 @@ def run(args):
         except (ValueError, OSError) as exc:
             print(f"qlqg sweep: error: figures: {exc}", file=sys.stderr)
             return 1
+    if summary.n_failed:        # failed cases are data in the CSV, and a failure of the command
+        print(f"qlqg sweep: error: {failure_summary(summary.table)}", file=sys.stderr)
+        return 1
     return 0
+
+
+def failure_summary(table):
+    """One line: how many cases failed and why (the most frequent reason first).
+
+    Parameters
+    ----------
+    table : numpy structured array
+        Result rows (:func:`cosim.sweep.read_results`).
+    """
+    from collections import Counter
+
+    failed = table[table["status"] != "ok"]
+    reasons = Counter(str(e) for e in failed["error"])
+    (top, n_top), = reasons.most_common(1)
+    others = len(reasons) - 1
+    more = f"; {others} other reason{'s' if others > 1 else ''} in the CSV" if others else ""
+    return (f"{len(failed)} of {len(table)} cases failed ({n_top} with: "
+            f"{top[:300]}{'...' if len(top) > 300 else ''}){more}")

@@ -437,3 +437,68 @@ def _free_port():
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def test_qlqg_sweep_cli_exits_1_when_a_case_failed(built, tmp_path, dask_cli_cluster, capsys):
+    """Every case fails (a step longer than the compensator's MAX_STEP_SIZE): the figures
+    of nothing are not drawn as a success; exit 1 with one line saying how many and why."""
+    from cosim.cli import main
+
+    out = tmp_path / "f.csv"
+    argv = ["sweep", "--build", str(built), "--scheduler", dask_cli_cluster, "--amplitudes-deg",
+            "5", "--stop-time", "2e5", "--step-size", "2e5", "--out", str(out), "--no-progress"]
+    assert main(argv) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("qlqg sweep: error: 2 of 2 cases failed (2 with: ")
+    assert "step" in err[0]
+    assert len(read_results(out)) == 2            # the failures are rows of the CSV
+    assert main(argv) == 1                         # and a resumed run still reports them
+    assert "2 of 2 cases failed" in capsys.readouterr().err
+
+
+def _interrupt_sweep(tmp_path, sig, to_group):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "i.csv"
+    argv = [sys.executable, "-m", "cosim.cli", "sweep", "--build", str(_BUILT[0]), "--workers", "2",
+            "--amplitudes-deg", ",".join(str(a) for a in range(1, 13)), "--out", str(out),
+            "--no-figures", "--no-progress"]
+    env = dict(os.environ, MPLBACKEND="Agg")
+    p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True, env=env)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and p.poll() is None:
+        if out.exists() and len(out.read_text().splitlines()) >= 2:      # a case finished
+            break
+        time.sleep(0.05)
+    assert p.poll() is None, "the sweep ended before it could be interrupted"
+    (os.killpg if to_group else os.kill)(p.pid, sig)   # Ctrl-C in a terminal signals the group
+    _, err = p.communicate(timeout=120)
+    return p.returncode, err, out, argv, env
+
+
+_BUILT = []
+
+
+@pytest.mark.parametrize("sig_name, to_group, code", [("SIGINT", True, 130), ("SIGTERM", False, 143),
+                                                       ("SIGTERM", True, 143)])
+def test_interrupting_qlqg_sweep_prints_one_line_and_leaves_nothing(built, tmp_path, sig_name,
+                                                                    to_group, code):
+    import signal
+    import subprocess
+
+    _BUILT[:] = [built]
+    rc, err, out, argv, env = _interrupt_sweep(tmp_path, getattr(signal, sig_name), to_group)
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert rc == code, err
+    assert len(lines) == 1 and "finished cases are in" in lines[0], err     # no tracebacks
+    assert "leaked" not in err and "Traceback" not in err
+    # resuming runs only the rest
+    n_done = len(read_results(out))
+    p = subprocess.run(argv, capture_output=True, text=True, env=env, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert f"{n_done} already done" in p.stdout and len(read_results(out)) == 24
