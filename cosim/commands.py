@@ -110,6 +110,9 @@ def run_cosim(args):
     if args.ssp is None and (args.controller is None or args.plant is None):
         raise _error("give --ssp PATH, or both --controller PATH and --plant PATH")
     out = args.out or _DEFAULT_OUT / f"cosim_{step_deg:g}deg.csv"
+    check = _step_check(args, step_size, args.algorithm)
+    if check is not None and not check.ok:
+        print(f"qlqg cosim: warning: {check.message()}", file=sys.stderr, flush=True)
     try:
         if args.ssp is not None:
             res = simulate(args.ssp, step_deg=step_deg, stop_time=stop_time,
@@ -132,8 +135,35 @@ def run_cosim(args):
         m = step_metrics(res["time"], res["r"], res["y"])
         st = "not settled" if math.isnan(m["settling_time_s"]) else f"{m['settling_time_s']:.3f} s"
         print(f"  y(end)/r = {m['final']:.4f}, overshoot {m['overshoot_pct']:.2f} %, 2 % settling {st}, "
-              f"steady-state error {m['steady_state_error']:+.4f}")
+              f"steady-state error {100 * m['steady_state_error']:+.2f} % of the step")
+    from .stability import diverged
+    if diverged(res["r"], res["y"]):
+        print(f"qlqg cosim: warning: DIVERGED: y(t) grows away from r (max |y| = "
+              f"{max(abs(res['y'])):.3g} rad); the result is not a servo response "
+              f"(meta.json: diverged = true)"
+              + (f"; {check.message()}" if check is not None and not check.stable else ""),
+              file=sys.stderr)
     return 0
+
+
+def _step_check(args, step_size, algorithm):
+    """The linearized loop's verdict on h (:mod:`cosim.stability`), or None if it cannot be made
+    (the system does not load, or it has no compensator of this project: the run says why)."""
+    import shutil
+    import tempfile
+
+    from .ssp import SSPError, read_ssp, servo_system
+    from .stability import check_step, loop_from_system
+
+    tmp = tempfile.mkdtemp(prefix="qlqg-check-")
+    try:
+        system = read_ssp(args.ssp, tmp) if args.ssp is not None else servo_system(args.controller, args.plant)
+        loop, plant_first = loop_from_system(system)
+        return None if loop is None else check_step(loop, step_size, algorithm, plant_first)
+    except (SSPError, OSError, ValueError):
+        return None
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 # ------------------------------------------------------------------------ run

@@ -238,7 +238,11 @@ def write_csv(result: CosimResult, path: str | os.PathLike) -> Path | None:
             np.savetxt(fh, arr, delimiter=",", fmt="%.17g")
 
     def meta(fh):
-        json.dump(result.meta(), fh, indent=2)
+        data = result.meta()
+        if "r" in names and "y" in names:   # a servo response that grew without bound is flagged
+            from .stability import diverged
+            data["diverged"] = diverged(result.data["r"], result.data["y"])
+        json.dump(data, fh, indent=2)
         fh.write("\n")
 
     rows = result.complete or len(result.data) > 0

@@ -1,0 +1,312 @@
+"""Stability of the discrete coupled servo loop at a communication step h.
+
+A fixed-step master holds each FMU's inputs over a step, so the loop the master
+actually runs is a *sampled* loop, and a step size that is fine for each FMU
+alone can make the coupled loop unstable ("overshoot 768 %" at h = 0.5 s). This
+module predicts that before a run, from the design the controller FMU carries
+(``resources/design.json``), linearized. Both friction elements are replaced
+by a gain: the plant's Coulomb friction (Eq. 36) by ``s_p`` and the
+compensator's nonlinearity (Eq. 37-38) by ``s_c``::
+
+    x' = (A0 - s_p e_f c_f) x + B u,                     y = C x
+    z' = (A0 - B G - H C - s_c e_f c_f) z + H (y - r),   u = -G z
+
+``s_c`` runs over the slopes of the compensator's function (QLQG/LTR: the
+IRIDF table's segments, 0 beyond it; LQG/LTR: its linear gain) and ``s_p``
+over ``0`` (sliding: the friction torque is constant) and the same slopes
+(the describing gain the design matched). Pairs whose continuous loop is
+unstable are not operating points the loop can stay at and are left out; the
+verdict is the worst case of the rest.
+
+Both FMUs integrate exactly with their input held over ``[t_k, t_k + h]``, so
+each is its zero-order-hold discretization ``(Phi, Gamma)`` (matrix exponential
+of the augmented matrix), and the master's coupling gives the loop matrix:
+
+``jacobi``
+    ``x+ = Phi_p x - Gamma_p G z``, ``z+ = Phi_c z + Gamma_c C x``
+``gauss-seidel``, plant first (the servo's order)
+    ``x+ = Phi_p x - Gamma_p G z``, ``z+ = Phi_c z + Gamma_c C x+``
+``gauss-seidel``, controller first
+    ``z+ = Phi_c z + Gamma_c C x``, ``x+ = Phi_p x - Gamma_p G z+``
+
+The loop is stable at h when the spectral radius of that matrix is below 1;
+:func:`largest_stable_step` finds the stability limit (the largest h below
+which every step is stable) by a grid and bisection. A stable h within a
+factor :data:`MARGIN` of the limit is reported as badly under-resolved: the
+sampled loop has lost most of its damping there. NumPy only (the
+co-simulation process keeps SciPy out, see :func:`cosim.master.write_csv`).
+"""
+from __future__ import annotations
+
+import json
+import math
+import zipfile
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["LinearLoop", "StepCheck", "loop_from_fmu", "loop_from_system", "check_step",
+           "largest_stable_step", "diverged", "MARGIN"]
+
+#: A stable h closer than this factor to the stability limit is "badly under-resolved".
+MARGIN = 2.0
+
+#: Kinds of the compensator FMUs by their model name.
+_KINDS = {"Controller": "qlqg", "ControllerLQG": "lqg"}
+
+
+@dataclass(frozen=True)
+class LinearLoop:
+    """The servo loop's linear parts and the compensator's slopes.
+
+    Attributes
+    ----------
+    A0, B, C : ndarray
+        The plant's linear part (Eq. 36): (4, 4), (4, 1), (1, 4).
+    c_f, e_f : ndarray
+        Friction input row (1, 4) and output column (4, 1).
+    G, H : ndarray
+        Control gain (1, 4) and filter gain (4, 1).
+    kind : str
+        ``"qlqg"`` or ``"lqg"``.
+    slopes : tuple of float
+        The distinct slopes of the compensator's function phi.
+    """
+
+    A0: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    c_f: np.ndarray
+    e_f: np.ndarray
+    G: np.ndarray
+    H: np.ndarray
+    kind: str
+    slopes: tuple
+
+    def pairs(self):
+        """The ``(s_c, s_p)`` linearizations whose continuous loop is stable."""
+        out = []
+        for s_c in self.slopes:
+            for s_p in sorted({0.0, *self.slopes}):
+                if max(np.linalg.eigvals(self.continuous(s_c, s_p)).real) < 0:
+                    out.append((s_c, s_p))
+        return out
+
+    def _parts(self, s_c, s_p):
+        Ap = self.A0 - s_p * self.e_f @ self.c_f
+        M = self.A0 - self.B @ self.G - self.H @ self.C - s_c * self.e_f @ self.c_f
+        return Ap, M
+
+    def continuous(self, s_c, s_p):
+        """The continuous closed loop's matrix (states ``x, z``)."""
+        Ap, M = self._parts(s_c, s_p)
+        return np.block([[Ap, -self.B @ self.G], [self.H @ self.C, M]])
+
+    def discrete(self, h, s_c, s_p, algorithm="jacobi", plant_first=True):
+        """The loop matrix of the master's coupling at step ``h`` (see the module docstring)."""
+        Ap, M = self._parts(s_c, s_p)
+        Pp, Gp = _zoh(Ap, self.B, h)
+        Pc, Gc = _zoh(M, self.H, h)
+        n, m = len(Ap), len(M)
+        Jx = np.hstack([Pp, -Gp @ self.G])                 # x+ from (x, z)
+        Jz = np.hstack([Gc @ self.C, Pc])                  # z+ from (x, z)
+        if algorithm == "jacobi":
+            return np.vstack([Jx, Jz])
+        if algorithm != "gauss-seidel":
+            raise ValueError(f"algorithm must be jacobi or gauss-seidel, got {algorithm!r}")
+        if plant_first:   # z+ = Pc z + Gc C x+
+            return np.vstack([Jx, np.hstack([np.zeros((m, n)), Pc]) + Gc @ self.C @ Jx])
+        return np.vstack([np.hstack([Pp, np.zeros((n, m))]) - Gp @ self.G @ Jz, Jz])
+
+    def spectral_radius(self, h, s_c, s_p, algorithm="jacobi", plant_first=True):
+        return float(max(abs(np.linalg.eigvals(self.discrete(h, s_c, s_p, algorithm, plant_first)))))
+
+
+def _zoh(A, B, h):
+    """Zero-order-hold discretization ``(e^{A h}, int_0^h e^{A s} ds B)``."""
+    from plant_fmu.flow import expm      # numpy-only Pade(13), the FMUs' own
+
+    n, m = A.shape[0], B.shape[1]
+    aug = np.zeros((n + m, n + m))
+    aug[:n, :n], aug[:n, n:] = A * h, B * h
+    E = expm(aug)
+    return E[:n, :n], E[:n, n:]
+
+
+def loop_from_fmu(path):
+    """The linearized loop of a compensator FMU's ``resources/design.json``.
+
+    Parameters
+    ----------
+    path : path-like
+        ``Controller.fmu`` (QLQG/LTR) or ``ControllerLQG.fmu`` (LQG/LTR).
+
+    Returns
+    -------
+    LinearLoop or None
+        ``None`` if the FMU is not one of this project's compensators (no
+        design resource): then nothing can be predicted.
+
+    Raises
+    ------
+    ValueError
+        A design resource that is there but not a valid design.
+    """
+    from controller_fmu.model import design_parts
+    from plant_fmu.model import servo_matrices
+
+    try:
+        with zipfile.ZipFile(path) as zf:
+            kind = _KINDS.get(ET.fromstring(zf.read("modelDescription.xml")).get("modelName"))
+            if kind is None or "resources/design.json" not in zf.namelist():
+                return None
+            data = json.loads(zf.read("resources/design.json"))
+    except (OSError, zipfile.BadZipFile, KeyError, ET.ParseError):
+        return None
+    parts = design_parts(data, kind)
+    A0, B, C, c_f, e_f = (np.asarray(a, dtype=float) for a in servo_matrices(**parts["plant"]))
+    slopes = tuple(sorted({float(k) for k in parts["phi"].slopes}))
+    return LinearLoop(A0, B.reshape(-1, 1), C.reshape(1, -1), c_f.reshape(1, -1),
+                      e_f.reshape(-1, 1), np.asarray(parts["G"], float).reshape(1, -1),
+                      np.asarray(parts["H"], float).reshape(-1, 1), kind, slopes)
+
+
+def loop_from_system(system):
+    """``(LinearLoop, plant_first)`` of a :class:`cosim.ssp.SystemDescription`, or ``(None, True)``.
+
+    The compensator is the component whose FMU carries a design; ``plant_first``
+    is whether it comes after the plant in the system's (Gauss-Seidel) order.
+    """
+    names = list(system.components)
+    for i, name in enumerate(names):
+        loop = loop_from_fmu(system.components[name])
+        if loop is not None:
+            return loop, i > 0
+    return None, True
+
+
+@dataclass(frozen=True)
+class StepCheck:
+    """The verdict on a step size h (see :func:`check_step`); worst case over the linearizations."""
+
+    h: float
+    algorithm: str
+    kind: str
+    spectral_radius: float
+    stable: bool
+    h_stable_max: float
+    gains: tuple          # (s_c, s_p) of the worst case
+
+    @property
+    def under_resolved(self):
+        return self.stable and self.h * MARGIN > self.h_stable_max
+
+    @property
+    def ok(self):
+        return self.stable and not self.under_resolved
+
+    def message(self):
+        """One line for the user (empty when h is fine)."""
+        if self.ok:
+            return ""
+        limit = f"the largest stable step is h = {self.h_stable_max:.3g} s"
+        where = (f"{'QLQG/LTR' if self.kind == 'qlqg' else 'LQG/LTR'}, {self.algorithm}, "
+                 f"linearized with friction gains s_c = {self.gains[0]:.4g}, s_p = {self.gains[1]:.4g}")
+        if not self.stable:
+            return (f"the coupled loop is unstable at h = {self.h:g} s ({where}: spectral radius "
+                    f"{self.spectral_radius:.3g} > 1); {limit}")
+        return (f"h = {self.h:g} s badly under-resolves the coupled loop ({where}: spectral radius "
+                f"{self.spectral_radius:.3g}, within a factor {MARGIN:g} of instability); {limit}")
+
+    def as_dict(self):
+        return {"h": self.h, "algorithm": self.algorithm, "compensator": self.kind,
+                "spectral_radius": self.spectral_radius, "stable": self.stable,
+                "largest_stable_h": self.h_stable_max, "under_resolved": self.under_resolved,
+                "friction_gains": {"s_c": self.gains[0], "s_p": self.gains[1]}}
+
+
+def _limit(loop, s_c, s_p, algorithm, plant_first, h_max):
+    lam = np.linalg.eigvals(loop.continuous(s_c, s_p))
+    start = 1e-2 / max(abs(lam))
+    unstable = lambda h: loop.spectral_radius(h, s_c, s_p, algorithm, plant_first) >= 1.0  # noqa: E731
+    prev = start
+    for h in np.geomspace(start, h_max, int(20 * math.log10(h_max / start)) + 2):
+        if unstable(h):
+            lo, hi = prev, h
+            while hi / lo > 1 + 1e-6:
+                mid = math.sqrt(lo * hi)
+                lo, hi = (lo, mid) if unstable(mid) else (mid, hi)
+            return lo
+        prev = h
+    return h_max
+
+
+def largest_stable_step(loop, algorithm="jacobi", plant_first=True, h_max=10.0):
+    """The stability limit: the largest h such that every step in ``(0, h]`` is stable,
+    for every linearization of :meth:`LinearLoop.pairs` (``h_max`` if none is found below it).
+
+    A log grid of 20 points per decade from ``0.01 / |lambda|_max`` finds the first
+    unstable step; bisection locates the boundary to a relative 1e-6.
+
+    Returns
+    -------
+    (float, tuple)
+        The limit and the ``(s_c, s_p)`` that sets it.
+    """
+    pairs = loop.pairs()
+    if not pairs:
+        raise ValueError("no linearization of the loop is stable in continuous time")
+    return min((_limit(loop, s_c, s_p, algorithm, plant_first, h_max), (s_c, s_p))
+               for s_c, s_p in pairs)
+
+
+def check_step(loop, h, algorithm="jacobi", plant_first=True):
+    """Stability and resolution of the sampled loop at step ``h``, worst case over the
+    linearizations (:meth:`LinearLoop.pairs`).
+
+    Parameters
+    ----------
+    loop : LinearLoop
+    h : float
+        Communication step size [s], > 0.
+    algorithm : {"jacobi", "gauss-seidel"}
+    plant_first : bool
+        Gauss-Seidel order (the servo: plant first).
+
+    Returns
+    -------
+    StepCheck
+    """
+    if isinstance(h, bool) or not isinstance(h, (int, float)) or not (math.isfinite(h) and h > 0):
+        raise ValueError(f"h must be a finite number > 0, got {h!r}")
+    rho, worst = max((loop.spectral_radius(h, s_c, s_p, algorithm, plant_first), (s_c, s_p))
+                     for s_c, s_p in loop.pairs())
+    h_max, at = largest_stable_step(loop, algorithm, plant_first, h_max=max(10.0, 2 * h))
+    return StepCheck(float(h), algorithm, loop.kind, rho, rho < 1.0, h_max,
+                     worst if rho >= 1.0 else at)
+
+
+def diverged(r, y, factor=10.0):
+    """Whether a step response diverged: non-finite, ``|y|`` beyond ``factor * max|r|``, or
+    an error ``|y - r|`` above ``max|r|`` that grew more than twofold over the run's last half.
+
+    Parameters
+    ----------
+    r, y : array_like
+        Command and output of a co-simulation.
+    """
+    r, y = np.asarray(r, float), np.asarray(y, float)
+    if len(y) == 0:
+        return False
+    if not np.all(np.isfinite(y)):
+        return True
+    scale = max(float(np.max(np.abs(r))), 1e-12)
+    if float(np.max(np.abs(y))) > factor * scale:
+        return True
+    e = np.abs(y - r)
+    half = len(e) // 2
+    if half < 2:
+        return False
+    early, late = float(np.max(e[half // 2:half])), float(np.max(e[half:]))
+    return bool(late > scale and late > 2.0 * early)
