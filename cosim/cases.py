@@ -237,6 +237,10 @@ class Case:
         Content hash of the FMUs the case runs (controller and plant); part
         of the id, so a rebuilt FMU makes new cases instead of reusing
         results of the old one.
+    design : str
+        Hash of the design the controller FMU carries (16 hex digits of the
+        SHA-256 of its ``resources/design.json``); recorded in each result row
+        so that figures use only the rows of one design.
     case_id : str
         Stable id, see :func:`case_id`.
     """
@@ -248,6 +252,7 @@ class Case:
     stop_time: float
     step_size: float
     fmus: str = ""
+    design: str = field(default="", compare=False)     # implied by fmus; not part of the id
     case_id: str = field(init=False, compare=False)
 
     def __post_init__(self):
@@ -265,7 +270,7 @@ class Case:
         return {"case_id": self.case_id, "controller": self.controller,
                 "amplitude_deg": self.amplitude_deg, "sample": self.sample,
                 "plant": dict(self.plant), "stop_time": self.stop_time,
-                "step_size": self.step_size, "fmus": self.fmus}
+                "step_size": self.step_size, "fmus": self.fmus, "design": self.design}
 
 
 def case_id(controller, amplitude_deg, plant, stop_time, step_size, fmus=""):
@@ -289,7 +294,7 @@ def case_id(controller, amplitude_deg, plant, stop_time, step_size, fmus=""):
 
 
 def make_cases(amplitudes_deg, controllers, plant_samples, stop_time=2.0, step_size=1e-3,
-               fmu_hashes=None):
+               fmu_hashes=None, design_hashes=None):
     """All cases of a sweep: plant samples x controllers x amplitudes.
 
     Parameters
@@ -307,6 +312,8 @@ def make_cases(amplitudes_deg, controllers, plant_samples, stop_time=2.0, step_s
     fmu_hashes : mapping, optional
         Controller key -> content hash of the FMUs its cases run (see
         :attr:`Case.fmus`); default: empty hashes.
+    design_hashes : mapping, optional
+        Controller key -> hash of the design its FMU carries (:attr:`Case.design`).
 
     Returns
     -------
@@ -330,13 +337,14 @@ def make_cases(amplitudes_deg, controllers, plant_samples, stop_time=2.0, step_s
     if isinstance(plant_samples, Mapping) or not isinstance(plant_samples, Sequence) or not plant_samples:
         raise ValueError(f"plant_samples must be a non-empty list of dicts, got {plant_samples!r}")
     fmu_hashes = dict(fmu_hashes or {})
+    design_hashes = dict(design_hashes or {})
     cases = []
     for k, plant in enumerate(plant_samples):
         items = tuple(sorted((str(n), float(v)) for n, v in dict(plant).items()))
         for c in ctrls:
             for a in amplitudes:
                 cases.append(Case(c, a, k, items, stop_time, step_size,
-                                  str(fmu_hashes.get(c, ""))))
+                                  str(fmu_hashes.get(c, "")), str(design_hashes.get(c, ""))))
     ids = [c.case_id for c in cases]
     if len(set(ids)) != len(ids):
         raise ValueError("two cases are identical (same controller, amplitude and plant "

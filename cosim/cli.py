@@ -73,14 +73,16 @@ def run_design(args):
     print(f"wrote {path}")
     print(f"  filter gain H         {fmt(d.H)}  (mu = {d.tfl.mu:g}, crossover {d.tfl.crossover_rad_s:.4g} rad/s)")
     print(f"  LQG/LTR gain G        {fmt(d.lqg_ltr.G)}  (rho = {d.lqg_ltr.rho:g})")
-    print(f"  QLQG/LTR gain G       {fmt(d.G)}  (rule {d.gain_rule})")
+    from design.qlqg import describe_gain_rule
+    print(f"  QLQG/LTR gain G       {fmt(d.G)}  ({describe_gain_rule(d.gain_rule)})")
     print(f"  operating points      {len(d.operating_points)} ({its} Riccati/Lyapunov evaluations)")
     for name, spec in (d.specs or {}).items():
         if isinstance(spec, dict) and "pass" in spec:
             value, bound = spec.get("value"), spec.get("bound")
-            shown = f"{value:.4g}" if isinstance(value, float) else repr(value)
-            print(f"  spec {name:<26} {'pass' if spec['pass'] else 'FAIL'}  value {shown} "
-                  f"{spec.get('unit', '')}, bound {bound!r}")
+            num = lambda v: f"{v:.4g}" if isinstance(v, (int, float)) else str(v)  # noqa: E731
+            shown = (" ... ".join(map(num, bound)) if isinstance(bound, (list, tuple)) else num(bound))
+            print(f"  spec {name:<26} {'pass' if spec['pass'] else 'FAIL'}  value {num(value)} "
+                  f"{spec.get('unit', '')}, bound {shown}")
     return 0
 
 

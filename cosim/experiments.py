@@ -225,6 +225,6 @@ def run_experiments(build_dir: str | os.PathLike, *, amplitudes_deg: Sequence[fl
                 m = e.metrics
                 st = "not settled" if math.isnan(m["settling_time_s"]) else f"{m['settling_time_s']:.3f} s"
                 progress(f"{e.label:8s} {a:5g} deg: overshoot {m['overshoot_pct']:.2f} %, "
-                         f"settling {st}, steady-state error {m['steady_state_error']:+.4f} "
+                         f"settling {st}, steady-state error {100 * m['steady_state_error']:+.2f} % "
                          f"({e.wall_time_s:.2f} s)")
     return out

@@ -15,7 +15,12 @@ Fig. 10   the IRIDF function f of the compensator beside ``T_c sgn(x)`` (step 15
 Fig. 12   the QLQG/LTR loop at every operating point (plant and compensator
           statistically linearized, final constant G)
 Fig. 13   normalized step responses y/r of the QLQG/LTR loop (co-simulation)
+specs     sigma_max of S and of T_cl = T (I + T)^-1 of both compensators' loops with
+          the bounds of spec 3 (-20 dB for w < 1 rad/s) and spec 4 (-20 dB for
+          w > 100 rad/s) drawn
 ========  ==========================================================================
+
+The step figures show the control signal u(t) beside y(t)/r.
 
 The frequency-domain figures use :mod:`design.analysis` (python-control); the
 time responses are the co-simulation results of :mod:`cosim.experiments`.
@@ -29,7 +34,7 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["FIGURES", "make_figures", "lqg_operating_gains"]
+__all__ = ["FIGURES", "EXTRA_FIGURES", "make_figures", "lqg_operating_gains", "coinciding"]
 
 #: Figure number -> file name.
 FIGURES = {
@@ -43,6 +48,15 @@ FIGURES = {
     13: "fig13_qlqg_ltr_steps.png",
 }
 
+#: Figures of this project beyond the paper's: name -> file name.
+EXTRA_FIGURES = {
+    "specs": "specs_sensitivity_bounds.png",
+}
+
+#: Two singular-value curves closer than this everywhere [dB] coincide to the eye (a line width
+#: spans about 1 dB on a 100 dB axis); the caption says so.
+COINCIDE_DB = 2.0
+
 #: The paper's large, medium and small command intensities of Fig. 7.
 FIG7_R = (1e-1, 1e-4, 1e-7)
 
@@ -54,12 +68,17 @@ def _plt():
     return plt
 
 
-def _save(fig, path):
-    """Lay out ``fig``, write it as PNG atomically (:func:`design.io.atomic_path`), close it."""
+def _save(fig, path, rect=None, layout=True):
+    """Lay out ``fig``, write it as PNG atomically (:func:`design.io.atomic_path`), close it.
+
+    ``rect`` keeps a margin for a caption (figure coordinates); ``layout=False`` for a
+    figure with a colorbar spanning axes (placed by matplotlib's own layout).
+    """
     from design.io import atomic_path
 
     try:
-        fig.tight_layout()
+        if layout:
+            fig.tight_layout(rect=rect)
         with atomic_path(path, suffix=".png") as tmp:   # savefig picks the format from the suffix
             fig.savefig(tmp, dpi=120)
     finally:
@@ -168,32 +187,62 @@ def fig06(design, path, omega):
     _save(fig, path)
 
 
+def coinciding(curves, tol_db=COINCIDE_DB):
+    """Pairs ``(i, j, max |difference| [dB])`` of curves that agree within ``tol_db`` everywhere."""
+    out = []
+    for i in range(len(curves)):
+        for j in range(i + 1, len(curves)):
+            gap = float(np.max(np.abs(np.asarray(curves[i]) - np.asarray(curves[j]))))
+            if gap < tol_db:
+                out.append((i, j, gap))
+    return out
+
+
+_STYLES = ("-", "--", ":", "-.")
+_MARKERS = ("o", "s", "^", "D", "v", "x", "+")
+
+
 def fig07(design, path, omega, R_values=FIG7_R):
     from design import analysis as an
 
     plt = _plt()
     p = design.plant
     A = _linear_N(design)
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    for R in R_values:
+    fig, ax = plt.subplots(figsize=(6.4, 4.6))
+    curves, labels = [], []
+    for k, R in enumerate(R_values):
         g = lqg_operating_gains(design, R)
         T = an.loop(p.N(g), p.B, p.C, design.lqg_ltr.G, design.H, N_comp=A)
-        ax.plot(omega, an.singular_values_db(T, omega)[0],
-                label=f"R = {R:.0e} ($N_c$ = {float(g[0]):.3g} N.m.s/rad)")
+        sv = an.singular_values_db(T, omega)[0]
+        labels.append(f"R = {R:.0e}")
+        curves.append(sv)
+        # distinct style and sparse markers: curves that coincide stay visible
+        ax.plot(omega, sv, ls=_STYLES[k % 4], marker=_MARKERS[k % 7], markevery=(k * 13, 40 + 7 * k),
+                ms=5, mfc="none", lw=1.4 + 0.6 * (len(R_values) - 1 - k) / max(1, len(R_values) - 1),
+                label=f"{labels[-1]} ($N_c$ = {float(g[0]):.3g} N.m.s/rad)")
+    same = coinciding(curves)
     _sv_axes(ax, "Fig. 7: LQG/LTR compensator, statistically linearized plant")
     ax.legend()
-    _save(fig, path)
+    if same:
+        note = "; ".join(f"{labels[i]} and {labels[j]} coincide to the eye (max difference {gap:.2g} dB)"
+                         for i, j, gap in same)
+        fig.text(0.5, 0.01, note, ha="center", va="bottom", fontsize=8)
+        fig.subplots_adjust(bottom=0.2)
+    _save(fig, path, rect=(0, 0.05, 1, 1) if same else None)
+    return fig
 
 
 def _steps(experiments, controller, title, path):
+    """y(t)/r and, beside it, the control signal u(t) of each step experiment."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    fig, (ax, axu) = plt.subplots(1, 2, figsize=(10.4, 4.2))
     found = False
-    for e in experiments:
+    for k, e in enumerate(experiments):
         if e.controller != controller:
             continue
         found = True
-        ax.plot(e.time, e.y / e.r[-1], label=f"r = {e.amplitude_deg:g} deg")
+        line, = ax.plot(e.time, e.y / e.r[-1], label=f"r = {e.amplitude_deg:g} deg")
+        axu.plot(e.time, e.u, color=line.get_color(), label=f"r = {e.amplitude_deg:g} deg")
     if not found:
         plt.close(fig)
         raise ValueError(f"no experiment of controller {controller!r} to plot")
@@ -201,10 +250,18 @@ def _steps(experiments, controller, title, path):
     ax.axhspan(0.98, 1.02, color="0.85", alpha=0.5, label="2 % band")
     ax.set_xlabel("time t [s]")
     ax.set_ylabel("normalized output $y/r$ [-]")
-    ax.set_title(title)
+    ax.set_title("output")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="lower right")
+    axu.set_yscale("symlog", linthresh=1e-3)      # 0.5 and 50 deg differ by 100x in u
+    axu.set_xlabel("time t [s]")
+    axu.set_ylabel("control signal u [N.m]")
+    axu.set_title("control signal (symmetric log scale)")
+    axu.grid(True, which="both", alpha=0.3)
+    axu.legend(loc="upper right")
+    fig.suptitle(title)
     _save(fig, path)
+    return fig
 
 
 def fig09(design, path):
@@ -245,7 +302,9 @@ def fig10(design, path):
     T_c = el.params.get("T_c") if el.kind == "coulomb" else None
     rel = design.relation[0]
     xmax = 3.0 * float(np.max(rel["sigma_z2"]))
-    fig, axes = plt.subplots(1, 2, figsize=(9.6, 4.0))
+    from matplotlib.ticker import MaxNLocator
+
+    fig, axes = plt.subplots(1, 2, figsize=(10.4, 4.2))
     for ax, span, title in ((axes[0], xmax, "operating range"),
                             (axes[1], max(4.0 * x[1], 1e-9) if x.size > 2 else xmax / 100, "near zero")):
         v = np.linspace(-span, span, 2001)
@@ -256,28 +315,129 @@ def fig10(design, path):
         ax.set_ylabel("f(x) [N.m]")
         ax.set_title(title)
         ax.grid(True, alpha=0.3)
-    axes[0].legend(loc="lower right")
+        # few ticks, the power of ten once at the axis end: labels like 0.0008 do not run together
+        ax.xaxis.set_major_locator(MaxNLocator(5, symmetric=True))
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(-2, 3))
+    # upper left is empty for an odd, increasing f (f < 0 there): the step at x = 0 stays visible
+    axes[0].legend(loc="upper left")
     fig.suptitle("Fig. 10: desired nonlinear function for the Coulomb friction")
     _save(fig, path)
+    return fig
+
+
+def _groups(pairs, n):
+    """Connected groups (size > 1) of indices from coinciding pairs."""
+    parent = list(range(n))
+
+    def root(i):
+        while parent[i] != i:
+            i = parent[i]
+        return i
+    for i, j, _ in pairs:
+        parent[root(j)] = root(i)
+    groups = {}
+    for i in range(n):
+        groups.setdefault(root(i), []).append(i)
+    return [g for g in groups.values() if len(g) > 1]
 
 
 def fig12(design, path, omega):
+    """The QLQG/LTR loops, colored by R on a sequential colormap (with a colorbar), the target
+    loop overlaid, and a second panel near crossover showing each loop's deviation from the
+    target loop, where the operating points differ. Returns the groups of R whose curves
+    coincide there (within 0.05 dB) in its title. Returns the (closed) figure."""
     from design import analysis as an
+    import matplotlib as mpl
+    from matplotlib.ticker import FormatStrFormatter, LogLocator, NullFormatter
 
     plt = _plt()
     p = design.plant
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    for op in design.operating_points:
+    fig, (ax, axz) = plt.subplots(1, 2, figsize=(11.0, 4.6), layout="constrained",
+                                  gridspec_kw={"width_ratios": [1.3, 1]})
+    Rs = [float(np.ravel(op.R)[0]) for op in design.operating_points]
+    norm = mpl.colors.LogNorm(vmin=min(Rs), vmax=max(Rs))
+    cmap = mpl.colormaps["viridis"]
+    Gf = an.target_loop(_linear_N(design), p.C, design.H)
+    gf = an.singular_values_db(Gf, omega)[0]
+    wz = np.logspace(0.0, 2.0, 200)                 # 1 ... 100 rad/s around the ~10 rad/s crossover
+    gfz = an.singular_values_db(Gf, wz)[0]
+    devs = []
+    for k, (op, R) in enumerate(zip(design.operating_points, Rs)):
         T = an.loop(p.N(op.gains_plant), p.B, p.C, design.G, design.H, N_comp=p.N(op.gains_compensator))
-        ax.plot(omega, an.singular_values_db(T, omega)[0], lw=1.0, label=f"R = {float(np.ravel(op.R)[0]):.0e}")
-    _sv_axes(ax, "Fig. 12: QLQG/LTR loop at the operating points")
-    ax.legend(fontsize=8, ncol=2)
-    _save(fig, path)
+        style = dict(color=cmap(norm(R)), ls=_STYLES[k % 4], lw=1.4)
+        ax.plot(omega, an.singular_values_db(T, omega)[0], **style)
+        devs.append(an.singular_values_db(T, wz)[0] - gfz)
+        axz.plot(wz, devs[-1], label=f"R = {R:.0e}", **style)
+    ax.plot(omega, gf, "k--", lw=1.0, label="target loop $G_f$")
+    _sv_axes(ax, "all frequencies")
+    ax.legend(loc="upper right")
+    axz.axhline(0.0, color="k", ls="--", lw=1.0, label="target loop $G_f$")
+    axz.set_xscale("log")
+    axz.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+    axz.xaxis.set_major_formatter(FormatStrFormatter("%g"))
+    axz.xaxis.set_minor_formatter(NullFormatter())
+    axz.set_xlabel("frequency $\\omega$ [rad/s]")
+    axz.set_ylabel("$\\sigma(T) - \\sigma(G_f)$ [dB]")
+    axz.set_title("near crossover: deviation from the target loop")
+    axz.grid(True, which="both", alpha=0.3)
+    axz.legend(fontsize=7, ncol=2, loc="lower left")
+    cb = fig.colorbar(mpl.cm.ScalarMappable(norm=norm, cmap=cmap), ax=[ax, axz], pad=0.01)
+    cb.set_label("command intensity R (operating point)")
+    groups = _groups(coinciding(devs, tol_db=0.05), len(devs))
+    title = f"Fig. 12: QLQG/LTR loop at the operating points R = {min(Rs):.0e} ... {max(Rs):.0e}"
+    if groups:
+        title += "\n" + "; ".join(
+            f"R = {', '.join(f'{Rs[i]:.0e}' for i in g)} coincide within 0.05 dB" for g in groups)
+    fig.suptitle(title, fontsize=10)
+    _save(fig, path, layout=False)
+    return fig
+
+
+def fig_specs(design, path, omega):
+    """sigma_max(S) and sigma_max(T_cl) of the LQG/LTR loop (Fig. 7's R) and the QLQG/LTR
+    loops (Fig. 12's R) with the bounds of spec 3 and spec 4 that the report checks."""
+    from design import analysis as an
+    import matplotlib as mpl
+
+    plt = _plt()
+    p = design.plant
+    A = _linear_N(design)
+    fig, (axS, axT) = plt.subplots(1, 2, figsize=(11.0, 4.6), layout="constrained")
+    Rs = [float(np.ravel(op.R)[0]) for op in design.operating_points]
+    norm = mpl.colors.LogNorm(vmin=min(Rs), vmax=max(Rs))
+    cmap = mpl.colormaps["viridis"]
+    loops = []
+    for op, R in zip(design.operating_points, Rs):
+        loops.append((an.loop(p.N(op.gains_plant), p.B, p.C, design.G, design.H,
+                              N_comp=p.N(op.gains_compensator)),
+                      dict(color=cmap(norm(R)), lw=1.2), None))
+    for k, R in enumerate(FIG7_R):
+        g = lqg_operating_gains(design, R)
+        loops.append((an.loop(p.N(g), p.B, p.C, design.lqg_ltr.G, design.H, N_comp=A),
+                      dict(color="C3", ls=_STYLES[(k + 1) % 4], lw=1.0), f"LQG/LTR, R = {R:.0e}"))
+    for T, style, label in loops:
+        axS.plot(omega, an.singular_values_db(an.sensitivity(T), omega)[0], label=label, **style)
+        axT.plot(omega, an.singular_values_db(an.complementary_sensitivity(T), omega)[0], label=label, **style)
+    wl, wr = omega[0], omega[-1]
+    axS.plot([wl, 1.0], [-20.0, -20.0], color="k", lw=2.5, label="spec 3: < -20 dB for $\\omega$ < 1 rad/s")
+    axT.plot([100.0, wr], [-20.0, -20.0], color="k", lw=2.5, label="spec 4: < -20 dB for $\\omega$ > 100 rad/s")
+    for a, title in ((axS, "sensitivity $\\sigma_{max}(S)$, $S = (I + T)^{-1}$"),
+                     (axT, "closed loop $\\sigma_{max}(T (I + T)^{-1})$")):
+        _sv_axes(a, title)
+        a.set_ylim(-80, 15)
+        a.legend(loc="lower right" if a is axS else "lower left", fontsize=8)
+    sm = mpl.cm.ScalarMappable(norm=norm, cmap=cmap)
+    cb = fig.colorbar(sm, ax=[axS, axT], pad=0.02)
+    cb.set_label("QLQG/LTR operating point R")
+    fig.suptitle("Specs 3 and 4: sensitivity and closed loop with their bounds (QLQG/LTR colored by R, "
+                 "LQG/LTR red)")
+    _save(fig, path, layout=False)
+    return fig
 
 
 def make_figures(design, experiments: Sequence, out_dir: str | os.PathLike,
                  omega: np.ndarray | None = None) -> dict[int, Path]:
-    """Write Fig. 5, 6, 7, 8, 9, 10, 12 and 13 as PNG files into ``out_dir``.
+    """Write Fig. 5, 6, 7, 8, 9, 10, 12, 13 and the specs figure as PNG files into ``out_dir``.
 
     Parameters
     ----------
@@ -293,13 +453,14 @@ def make_figures(design, experiments: Sequence, out_dir: str | os.PathLike,
     Returns
     -------
     dict
-        Figure number -> path.
+        Figure number (or :data:`EXTRA_FIGURES` name) -> path.
     """
     d = _as_design(design)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     w = np.logspace(-2, 4, 600) if omega is None else np.asarray(omega, dtype=float)
     paths = {k: out / v for k, v in FIGURES.items()}
+    paths.update({k: out / v for k, v in EXTRA_FIGURES.items()})
     fig05(d, paths[5], w)
     fig06(d, paths[6], w)
     fig07(d, paths[7], w)
@@ -308,4 +469,5 @@ def make_figures(design, experiments: Sequence, out_dir: str | os.PathLike,
     fig10(d, paths[10])
     fig12(d, paths[12], w)
     _steps(experiments, "qlqg", "Fig. 13: step responses, QLQG/LTR (co-simulation)", paths[13])
+    fig_specs(d, paths["specs"], w)
     return paths

@@ -185,7 +185,7 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
     _say(progress, f"      max gap {100 * max(reference.values()):.3g} % of the step "
                    f"({timings['reference']:.1f} s)")
 
-    _say(progress, "[5/6] figures: Fig. 5, 6, 7, 8, 9, 10, 12, 13")
+    _say(progress, "[5/6] figures: Fig. 5, 6, 7, 8, 9, 10, 12, 13 and the specs 3-4 bounds")
     t0 = time.perf_counter()
     figures = make_figures(d, experiments, out_dir / "figures")
     timings["figures"] = time.perf_counter() - t0

@@ -40,6 +40,29 @@ PAPER = {
 }
 
 
+#: What the paper's figures show, from its text (section 4); the plots carry no numbers.
+PAPER_FIGURES = {
+    5: "Singular value of the TFL G_f: a single loop crossing 0 dB at about 11 rad/s (mu = 0.008), "
+       "specified 10 rad/s \"with some safety margin in the recovery phase\".",
+    6: "The recovered open loop beside the TFL: \"good up to a decade beyond crossover\", then extra "
+       "roll-off, which enhances stability robustness.",
+    7: "The LQG/LTR loop with the statistically linearized plant at R = 1e-1, 1e-4, 1e-7 (large, medium, "
+       "small input): stability robustness for any input, performance specs missed for small inputs "
+       "(lower crossover).",
+    8: "Normalized LQG/LTR step responses: a steady-state error \"of about 0.2\" for any constant input, "
+       "some overshoot for large input, very slow response for small input.",
+    9: "N_c versus sigma_z2 at the operating points; the text gives no values or shape (the Coulomb "
+       "RIDF it linearizes falls as 1/sigma_z2).",
+    10: "\"The final result of the desired nonlinear function\" of the IRIDF, reached iteratively \"until "
+        "the desired level of accuracy\"; the text gives no values or shape.",
+    12: "The QLQG/LTR loops at the operating points: responses \"desirable in both the frequency domain "
+        "and the time domain\"; performance and stability robustness for the entire operating range.",
+    13: "Normalized QLQG/LTR step responses: settling time about 0.4 s, no overshoot, no steady-state "
+        "error, insensitive to the input magnitude.",
+    "specs": "not in the paper: its text states specs 3 and 4 (section 3) as bounds that this figure draws.",
+}
+
+
 def _decimals(text: str) -> int:
     t = text.strip()
     if "e" in t.lower():
@@ -81,6 +104,7 @@ def _mark(ok: bool) -> str:
 # --------------------------------------------------------------------------- design section
 def _design_section(d) -> list[str]:
     from design import analysis as an
+    from design.qlqg import describe_gain_rule
 
     L = []
     A = d.plant.N(d.lqg_ltr.linear_gain)
@@ -91,7 +115,8 @@ def _design_section(d) -> list[str]:
     Gq = np.ravel(d.G)
     L += ["## 1. Design: this project beside the paper", "",
           "Numbers compared at the digits the paper prints (a value agrees if it rounds to the "
-          "printed number).", "",
+          "printed number: tolerance half a unit of the last printed digit, e.g. +-0.005 for 11.18; "
+          "the crossover \"about 11 rad/s\" within +-0.5 rad/s).", "",
           "| quantity | this project | paper | agrees |", "|---|---|---|---|"]
     L.append(f"| TFL parameter mu | {d.tfl.mu:g} | {PAPER['mu']} | {_mark(agrees(d.tfl.mu, PAPER['mu']))} |")
     L.append(f"| TFL crossover (Fig. 5) [rad/s] | {wc:.4g} | about {PAPER['crossover_rad_s']} | "
@@ -103,7 +128,7 @@ def _design_section(d) -> list[str]:
     L.append(f"| LQG/LTR gain G (Eq. 15) | {_vec(Gl)} | [{', '.join(PAPER['G_lqg'])}] | {_mark(okGl)} |")
     okGq = all(agrees(g, p) for g, p in zip(Gq, PAPER["G_qlqg"]))
     L.append(f"| QLQG/LTR final G | {_vec(Gq)} | [{', '.join(PAPER['G_qlqg'])}] | {_mark(okGq)} |")
-    L.append(f"| gain rule | `{d.gain_rule}` | G taken at R = 1e-4 (\"G1 constant, G2..G4 almost constant\") | |")
+    L.append(f"| gain rule | {describe_gain_rule(d.gain_rule)} | G taken at R = 1e-4 (\"G1 constant, G2..G4 almost constant\") | |")
     L.append("")
 
     # Table 1
@@ -147,9 +172,13 @@ def _describing_gain_lines(d) -> list[str]:
     rel = d.relation[0]
     s, N = np.asarray(rel["sigma_z2"]), np.asarray(rel["N_c"])
     el = d.plant.elements[0]
-    L.append("| sigma_z2 [rad/s] | " + " | ".join(_fmt(v, 3) for v in s) + " |")
-    L.append("|---|" + "---|" * len(s))
-    L.append("| N_c [N.m.s/rad] | " + " | ".join(_fmt(v, 3) for v in N) + " |")
+    # one column per operating point, in Table 1's order (R = 1e-1 ... 1e-7)
+    ops = sorted(d.operating_points, key=lambda op: -float(np.ravel(op.R)[0]))
+    L.append("| R | " + " | ".join(f"{float(np.ravel(op.R)[0]):.0e}" for op in ops) + " |")
+    L.append("|---|" + "---|" * len(ops))
+    L.append("| sigma_z2 [rad/s] | " + " | ".join(
+        _fmt(float(op.statistics.sigma_compensator_inputs[0]), 3) for op in ops) + " |")
+    L.append("| N_c [N.m.s/rad] | " + " | ".join(_fmt(float(op.gains_compensator[0]), 3) for op in ops) + " |")
     L.append("")
     text = []
     if el.kind == "coulomb":
@@ -275,14 +304,14 @@ def _specs_lines(d, wc_tfl) -> list[str]:
 
 # --------------------------------------------------------------------------- experiments
 def _metrics_table(experiments) -> list[str]:
-    L = ["| compensator | step | overshoot [%] | 2 % settling [s] | steady-state error 1 - y(2 s)/r | "
+    L = ["| compensator | step | overshoot [%] | 2 % settling [s] | steady-state error 1 - y(2 s)/r [%] | "
          "10-90 % rise [s] | settling to own final value [s] |",
          "|---|---|---|---|---|---|---|"]
     for e in experiments:
         m = e.metrics
         st = "not settled" if math.isnan(m["settling_time_s"]) else f"{m['settling_time_s']:.3f}"
         L.append(f"| {e.label} | {e.amplitude_deg:g} deg | {m['overshoot_pct']:.2f} | {st} | "
-                 f"{m['steady_state_error']:+.4f} | {_fmt(m['rise_time_s'], 3)} | "
+                 f"{100 * m['steady_state_error']:+.2f} | {_fmt(m['rise_time_s'], 3)} | "
                  f"{_fmt(m['settling_time_own_s'], 3)} |")
     return L
 
@@ -336,7 +365,7 @@ def _claims_lines(experiments, d=None) -> list[str]:
     l = [e for e in experiments if e.controller == "lqg"]
     band = deadband(d) if d is not None else {}
     L = ["### The paper's claims against the co-simulation", "",
-         "| claim (paper) | measured | reproduced |", "|---|---|---|"]
+         "| claim (paper) | measured | tolerance of the verdict | reproduced |", "|---|---|---|---|"]
     verdict = {}
     if q:
         st = [e.metrics["settling_time_s"] for e in q]
@@ -344,24 +373,29 @@ def _claims_lines(experiments, d=None) -> list[str]:
         ok = len(fin) == len(st) and all(abs(s - PAPER["qlqg_settling_s"]) <= 0.1 for s in fin)
         L.append(f"| QLQG/LTR: settling time about 0.4 s | "
                  f"{', '.join('not settled' if math.isnan(s) else f'{s:.3f}' for s in st)} s "
-                 f"({', '.join(f'{e.amplitude_deg:g}' for e in q)} deg) | {_mark(ok)} |")
+                 f"({', '.join(f'{e.amplitude_deg:g}' for e in q)} deg) | every step settled, "
+                 f"abs(t_s - {PAPER['qlqg_settling_s']:g} s) <= 0.1 s | {_mark(ok)} |")
         os_ = [e.metrics["overshoot_pct"] for e in q]
-        L.append(f"| QLQG/LTR: no overshoot for any input | max {max(os_):.3g} % | {_mark(max(os_) < 0.5)} |")
+        L.append(f"| QLQG/LTR: no overshoot for any input | max {max(os_):.3g} % | overshoot < 0.5 % | "
+                 f"{_mark(max(os_) < 0.5)} |")
         ss = [e.metrics["steady_state_error"] for e in q]
         verdict["qlqg_ss"] = max(abs(v) for v in ss) < 0.005
         L.append(f"| QLQG/LTR: no steady-state error for any constant input | "
-                 f"{', '.join(f'{v:+.4f}' for v in ss)} | {_mark(verdict['qlqg_ss'])} |")
+                 f"{', '.join(f'{100 * v:+.2f} %' for v in ss)} | abs(1 - y(2 s)/r) < 0.5 % | "
+                 f"{_mark(verdict['qlqg_ss'])} |")
         sp = _spread(q)
         L.append(f"| QLQG/LTR: responses insensitive to the input magnitude | max over t of "
-                 f"abs(y/r(a) - y/r(b)) = {sp:.3g} | {_mark(sp < 0.1)} |")
+                 f"abs(y/r(a) - y/r(b)) = {sp:.3g} | < 0.1 | {_mark(sp < 0.1)} |")
     if l:
         ss = [e.metrics["steady_state_error"] for e in l]
         verdict["lqg_ss"] = all(abs(v - PAPER["lqg_steady_state_error"]) <= 0.1 for v in ss)
         L.append(f"| LQG/LTR: steady-state error of about 0.2 for any constant input | "
-                 f"{', '.join(f'{v:+.3f}' for v in ss)} | {_mark(verdict['lqg_ss'])} |")
+                 f"{', '.join(f'{v:+.3f} ({100 * v:+.0f} %)' for v in ss)} | abs(1 - y(2 s)/r - 0.2) <= 0.1 "
+                 f"at every step | "
+                 f"{_mark(verdict['lqg_ss'])} |")
         big = max(l, key=lambda e: e.amplitude_deg)
         L.append(f"| LQG/LTR: some overshoot for large input | {big.metrics['overshoot_pct']:.3g} % at "
-                 f"{big.amplitude_deg:g} deg (peak y/r = {big.metrics['peak']:.3f}) | "
+                 f"{big.amplitude_deg:g} deg (peak y/r = {big.metrics['peak']:.3f}) | overshoot > 0.5 % | "
                  f"{_mark(big.metrics['overshoot_pct'] > 0.5)} |")
         small = min(l, key=lambda e: e.amplitude_deg)
         t_s = small.metrics["settling_time_own_s"]
@@ -369,7 +403,8 @@ def _claims_lines(experiments, d=None) -> list[str]:
         verdict["lqg_slow"] = (not math.isnan(t_s)) and (math.isnan(t_b) or t_s > 1.5 * t_b)
         L.append(f"| LQG/LTR: very slow response for small input | at {small.amplitude_deg:g} deg the "
                  f"response comes to rest (2 % of its own final value) after {_fmt(t_s, 3)} s, at "
-                 f"{big.amplitude_deg:g} deg after {_fmt(t_b, 3)} s | {_mark(verdict['lqg_slow'])} |")
+                 f"{big.amplitude_deg:g} deg after {_fmt(t_b, 3)} s | small step at rest more than 1.5 x "
+                 f"later than the large one | {_mark(verdict['lqg_slow'])} |")
     L.append("")
     if band:
         L += ["**Why the steady-state errors look as they do: the stiction dead band.** Neither compensator "
@@ -379,6 +414,10 @@ def _claims_lines(experiments, d=None) -> list[str]:
               "equilibrium ("
               "K(0) the compensator's DC gain, Eq. (23) at s = 0; for QLQG/LTR with its friction model "
               "linearized at zero speed, slope f1/x1 of the IRIDF table).", "",
+              "The friction model slope is the gain by which the compensator's model replaces the "
+              "friction: for LQG/LTR the unit describing gain N_c = 1 N.m.s/rad of section 4.1 (friction "
+              "modeled as a linear viscous torque 1 x z2, whatever the input); for QLQG/LTR the slope of "
+              "its IRIDF function f at zero speed.", "",
               "| compensator | friction model slope at 0 [N.m.s/rad] | K(0) [N.m/rad] | dead band e_max [deg] | "
               "measured abs(r - y(2 s)) [deg] |", "|---|---|---|---|---|"]
         for key, exps in (("lqg", l), ("qlqg", q)):
@@ -470,10 +509,16 @@ def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] 
     L += _claims_lines(experiments, d)
     L += _reference_lines(reference)
     if figures:
-        L += ["## 4. Figures", ""]
-        for k, p in sorted(figures.items()):
+        L += ["## 4. Figures", "",
+              "Each figure of this project beside what the paper shows. The paper's figures are not in "
+              "its text (the plots carry no printed numbers), so the description is the paper's own words "
+              "about the curve and the values its text states; the check rests on those and on the "
+              "numbers in sections 1-3.", "",
+              "| figure | this project | the paper's curve |", "|---|---|---|"]
+        for k, p in sorted(figures.items(), key=lambda kv: (isinstance(kv[0], str), str(kv[0]).zfill(3))):
             rel = os.path.relpath(p, base) if base is not None else str(p)
-            L.append(f"* Fig. {k}: [{Path(p).name}]({rel})")
+            name = f"Fig. {k}" if isinstance(k, int) else str(k)
+            L.append(f"| {name} | ![{name}]({rel}) [{Path(p).name}]({rel}) | {PAPER_FIGURES.get(k, 'not in the paper')} |")
         L.append("")
     if timings:
         L += ["## 5. Run time", "", "| stage | wall time [s] |", "|---|---|"]

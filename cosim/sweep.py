@@ -58,12 +58,13 @@ from .cases import CONTROLLERS, PLANT_FMU, PLANT_PARAMETERS
 #:   empty for a failed case;
 #: - ``status`` (``ok`` or ``failed``), ``error`` (the failure, one line),
 #:   ``wall_time_s`` of the case, ``worker`` (``host:pid`` that ran it), ``fmus``
-#:   (content hash of the FMUs it ran).
+#:   (content hash of the FMUs it ran), ``design`` (hash of the design the
+#:   controller FMU carries: figures use the rows of one design only).
 RESULT_COLUMNS = (
     "case_id", "controller", "amplitude_deg", "sample", *PLANT_PARAMETERS,
     "stop_time", "step_size",
     "overshoot_pct", "settling_time_s", "steady_state_error", "iae_s",
-    "status", "error", "wall_time_s", "worker", "fmus",
+    "status", "error", "wall_time_s", "worker", "fmus", "design",
 )
 
 #: Metric columns (float; empty in the CSV for a failed case).
@@ -107,6 +108,16 @@ class FmuBundle:
         for name in sorted(self.sha256):
             h.update(name.encode() + b"\0" + self.sha256[name].encode() + b"\0")
         return h.hexdigest()
+
+    def design_hash(self, controller):
+        """16 hex digits of the SHA-256 of the ``resources/design.json`` in the controller's FMU
+        (``""`` if it carries none)."""
+        fmu = CONTROLLERS[controller][1]
+        try:
+            with zipfile.ZipFile(io.BytesIO(self.files[fmu])) as zf:
+                return hashlib.sha256(zf.read("resources/design.json")).hexdigest()[:16]
+        except (KeyError, zipfile.BadZipFile):
+            return ""
 
     def case_hash(self, controller):
         """16 hex digits identifying the FMUs a case of ``controller`` runs."""
@@ -320,7 +331,7 @@ def _row_of(case, status, error="", metrics=None, wall=float("nan"), worker=""):
         **{p: case["plant"].get(p, float("nan")) for p in PLANT_PARAMETERS},
         "stop_time": case["stop_time"], "step_size": case["step_size"],
         "status": status, "error": error, "wall_time_s": wall, "worker": worker,
-        "fmus": case.get("fmus", ""),
+        "fmus": case.get("fmus", ""), "design": case.get("design", ""),
     }
     for m in METRIC_COLUMNS:
         row[m] = (metrics or {}).get(m, float("nan"))
@@ -721,7 +732,8 @@ def build_cases(bundle, *, amplitudes_deg=None, controllers=("qlqg", "lqg"), sam
         bounds = dict(_cases.DEFAULT_BOUNDS) if samples > 1 else {}
     plants = _cases.sample_plants(plant_nominal(bundle), bounds, samples, seed)
     return _cases.make_cases(amplitudes, controllers, plants, stop_time, step_size,
-                             fmu_hashes={c: bundle.case_hash(c) for c in controllers})
+                             fmu_hashes={c: bundle.case_hash(c) for c in controllers},
+                             design_hashes={c: bundle.design_hash(c) for c in controllers})
 
 
 def run_sweep(build_dir="build", out="build/sweep.csv", *, amplitudes_deg=None,

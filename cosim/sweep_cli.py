@@ -208,7 +208,9 @@ def run(args):
 
         fig_dir = Path(args.figures) if args.figures else Path(args.out).parent / "figures"
         try:
-            for path in plot_sweep(summary.table, fig_dir, prefix=Path(args.out).stem):
+            asked = kw["bounds"] if kw["bounds"] is not None else (
+                _cases.DEFAULT_BOUNDS if kw["samples"] > 1 else None)
+            for path in plot_sweep(summary.table, fig_dir, prefix=Path(args.out).stem, bounds=asked):
                 print(f"sweep: figure {path}")
         except (ValueError, OSError) as exc:
             print(f"qlqg sweep: error: figures: {exc}", file=sys.stderr)

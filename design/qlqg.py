@@ -327,6 +327,25 @@ def operating_points(plant, options, tfl, lqg=None):
     return tuple(points)
 
 
+def describe_gain_rule(rule):
+    """The gain rule of :func:`select_gain` in words, e.g. ``"G of the operating point R = 1e-4"``.
+
+    Parameters
+    ----------
+    rule : mapping
+        ``{"rule": ..., ...}`` as in :func:`select_gain`.
+    """
+    rule = dict(rule)
+    kind = rule.get("rule")
+    if kind == "operating_point":
+        return f"G of the operating point R = {float(rule.get('R', DEFAULT_GAIN_RULE['R'])):g}"
+    if kind in ("mean", "median"):
+        return f"element-wise {kind} of the operating points' G"
+    if kind == "given":
+        return "given G = [" + ", ".join(f"{float(g):.6g}" for g in rule.get("G", ())) + "]"
+    return f"rule {kind}"
+
+
 def select_gain(points, rule=None):
     """Step 14: the final constant control gain ``G`` by a documented rule.
 

@@ -38,7 +38,8 @@ def test_qlqg_run_end_to_end(tmp_path):
     for c in csvs:
         assert json.loads(c.with_name(c.stem + ".meta.json").read_text())["complete"] is True
     pngs = sorted(p.name for p in (out / "figures").glob("*.png"))
-    assert [n[:5] for n in pngs] == ["fig05", "fig06", "fig07", "fig08", "fig09", "fig10", "fig12", "fig13"]
+    assert [n[:5] for n in pngs] == ["fig05", "fig06", "fig07", "fig08", "fig09", "fig10", "fig12", "fig13",
+                                     "specs"]
     for png in (out / "figures").glob("*.png"):
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
     report = (out / "report.md").read_text()
@@ -48,7 +49,7 @@ def test_qlqg_run_end_to_end(tmp_path):
     # the report's numbers are the run's numbers: the 0.5 deg LQG/LTR steady-state error from its CSV
     d = np.genfromtxt(out / "experiments" / "lqg_0.5deg.csv", delimiter=",", names=True, deletechars="")
     sse = 1.0 - d["y"][-1] / d["r"][-1]
-    assert f"{sse:+.4f}" in report
+    assert f"{100 * sse:+.2f}" in report
     assert "(target <= 60 s)" in report
     # no temporary files left behind
     assert not [f for f in out.rglob(".*") if f.is_file()]

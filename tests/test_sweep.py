@@ -133,7 +133,8 @@ def test_make_cases_counts_and_rejects_duplicates():
 
 def _row(case_id, status="ok", **kw):
     row = {c: 1.0 for c in RESULT_COLUMNS}
-    row.update(case_id=case_id, controller="qlqg", sample=0, status=status, error="", fmus="f")
+    row.update(case_id=case_id, controller="qlqg", sample=0, status=status, error="", fmus="f",
+               design="d0")
     row.update(kw)
     return row
 
@@ -502,3 +503,65 @@ def test_interrupting_qlqg_sweep_prints_one_line_and_leaves_nothing(built, tmp_p
     p = subprocess.run(argv, capture_output=True, text=True, env=env, timeout=300)
     assert p.returncode == 0, p.stderr
     assert f"{n_done} already done" in p.stdout and len(read_results(out)) == 24
+
+
+def _mc_table(tmp_path, n_samples, designs=("d0",)):
+    path = tmp_path / f"mc{n_samples}.csv"
+    with ResultFile(path) as f:
+        for d in designs:
+            for k in range(n_samples):
+                for c in ("qlqg", "lqg"):
+                    for a in (0.5, 5.0, 50.0):
+                        f.write(_row(f"{d}{k}{c}{a}", controller=c, amplitude_deg=a, sample=k,
+                                     T_c=0.1 * (1 + 0.15 * math.sin(k + 1)), J_L=1.0,
+                                     overshoot_pct=(1.0 if d == "d0" else 500.0) + k,
+                                     stop_time=2.0, design=d))
+    return read_results(path)
+
+
+def test_sweep_figures_state_bounds_spread_and_use_one_design(tmp_path):
+    from cosim.sweep_figures import draw_metrics_vs_amplitude, draw_monte_carlo_spread, plot_sweep
+
+    t = _mc_table(tmp_path, 3, designs=("old", "d0"))
+    fig = draw_monte_carlo_spread(t, bounds={"T_c": 0.2, "J_L": 0.1})
+    title = fig._suptitle.get_text()
+    assert "asked: T_c ±20 %, J_L ±10 %" in title
+    tc = [1 + 0.15 * math.sin(k + 1) for k in range(3)]
+    drawn = 100 * max(abs(v / tc[0] - 1) for v in tc)
+    assert f"drawn (largest deviation from nominal): T_c ±{drawn:.3g} %" in title
+    assert "18 row(s) of other designs not shown" in title and "design d0" in title
+    labels = fig.axes[0].get_legend_handles_labels()[1]
+    # 3 samples per amplitude: no median, no 10-90 % band; the samples and their range
+    assert not any("median" in s or "10-90" in s for s in labels)
+    assert "QLQG/LTR samples (< 10 per amplitude: no bands)" in labels
+    assert "QLQG/LTR min-max" in labels and "QLQG/LTR nominal plant" in labels
+    # only rows of design d0 are drawn (overshoot 1..3 %, the old design's 500 % is not)
+    ys = np.concatenate([ln.get_ydata() for ln in fig.axes[0].get_lines()])
+    assert ys.max() < 100
+    # readable amplitude ticks: plain numbers, no powers of ten
+    fig.canvas.draw()
+    ticks = [tl.get_text() for tl in fig.axes[0].get_xticklabels() if tl.get_text()]
+    assert {"1", "5", "10"} <= set(ticks) and not any("10^" in s or "$" in s for s in ticks)
+    # with 10 samples per amplitude: median and 10-90 % band
+    many = draw_monte_carlo_spread(_mc_table(tmp_path, 10))
+    labels = many.axes[0].get_legend_handles_labels()[1]
+    assert "QLQG/LTR median" in labels and "QLQG/LTR 10-90 %" in labels
+    # the amplitude figure and plot_sweep also keep to one design
+    fig = draw_metrics_vs_amplitude(t)
+    ys = np.concatenate([ln.get_ydata() for ln in fig.axes[0].get_lines()])
+    assert ys.max() < 100 and "other designs not shown" in fig._suptitle.get_text()
+    assert len(plot_sweep(t, tmp_path / "f", bounds={"T_c": 0.2})) == 2
+
+
+def test_each_row_records_the_design_the_controller_fmu_carries(built):
+    import hashlib
+    import zipfile
+
+    from cosim.sweep import build_cases, load_fmus
+
+    bundle = load_fmus(built, ["qlqg", "lqg"])
+    with zipfile.ZipFile(built / "Controller.fmu") as zf:
+        expect = hashlib.sha256(zf.read("resources/design.json")).hexdigest()[:16]
+    cases = build_cases(bundle, amplitudes_deg=[5.0])
+    assert {c.as_dict()["design"] for c in cases} == {expect}
+    assert "design" in RESULT_COLUMNS

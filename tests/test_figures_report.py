@@ -1,0 +1,120 @@
+"""The figures hold what an engineer needs to read them (named artists, bound lines, captions),
+and the report states R beside sigma_z2, the tolerance of every verdict and the paper's curves."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cosim_support import built
+
+
+@pytest.fixture(scope="module")
+def made(tmp_path_factory):
+    import design
+    from cosim.experiments import run_experiments
+
+    b = built(tmp_path_factory)
+    d = design.read_design(b / "design.json")
+    exps = run_experiments(b, out_dir=tmp_path_factory.mktemp("exps"))
+    return d, exps, tmp_path_factory.mktemp("figs")
+
+
+W = np.logspace(-2, 4, 600)
+
+
+def test_fig07_styles_and_the_caption_on_coinciding_curves(made):
+    from cosim import figures as F
+
+    d, _, out = made
+    fig = F.fig07(d, out / "f7.png", W)
+    lines = [ln for ln in fig.axes[0].get_lines() if ln.get_label().startswith("R = ")]
+    assert len(lines) == 3
+    assert len({ln.get_linestyle() for ln in lines}) == 3 and len({ln.get_marker() for ln in lines}) == 3
+    caption = " ".join(t.get_text() for t in fig.texts)
+    assert "R = 1e-01 and R = 1e-04 coincide to the eye" in caption
+    assert (out / "f7.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_fig12_colormap_colorbar_target_and_crossover_panel(made):
+    from cosim import figures as F
+
+    d, _, out = made
+    fig = F.fig12(d, out / "f12.png", W)
+    main, zoom, cbar = fig.axes
+    assert cbar.get_ylabel() == "command intensity R (operating point)"
+    assert "target loop $G_f$" in main.get_legend_handles_labels()[1]
+    assert zoom.get_title().startswith("near crossover")
+    r_lines = [ln for ln in zoom.get_lines() if ln.get_label().startswith("R = ")]
+    assert len(r_lines) == len(d.operating_points)
+    colors = [tuple(ln.get_color()) for ln in r_lines]
+    assert len(set(colors)) == len(colors)                      # one color per R
+    assert "coincide within 0.05 dB" in fig._suptitle.get_text()
+
+
+def test_fig10_legend_off_the_step_and_readable_ticks(made):
+    from cosim import figures as F
+
+    d, _, out = made
+    fig = F.fig10(d, out / "f10.png")
+    assert fig.axes[0].get_legend()._loc == 2                  # upper left: f < 0 there
+    fig.canvas.draw()
+    labels = [t.get_text() for t in fig.axes[1].get_xticklabels() if t.get_text()]
+    assert len(labels) <= 7 and max(len(s) for s in labels) <= 5, labels
+
+
+def test_specs_figure_draws_the_bounds_of_specs_3_and_4(made):
+    from cosim import figures as F
+
+    d, _, out = made
+    fig = F.fig_specs(d, out / "fs.png", W)
+    axS, axT = fig.axes[:2]
+    s3 = [ln for ln in axS.get_lines() if ln.get_label().startswith("spec 3")]
+    s4 = [ln for ln in axT.get_lines() if ln.get_label().startswith("spec 4")]
+    assert len(s3) == len(s4) == 1
+    assert list(s3[0].get_ydata()) == [-20.0, -20.0] and s3[0].get_xdata()[-1] == 1.0
+    assert list(s4[0].get_ydata()) == [-20.0, -20.0] and s4[0].get_xdata()[0] == 100.0
+    n_loops = len(d.operating_points) + 3
+    # the loops, the bound and the 0 dB line
+    assert len(axS.get_lines()) == n_loops + 2 and len(axT.get_lines()) == n_loops + 2
+    assert {"LQG/LTR, R = 1e-01", "LQG/LTR, R = 1e-07"} <= set(axS.get_legend_handles_labels()[1])
+
+
+def test_step_figures_show_u_beside_y(made):
+    from cosim import figures as F
+
+    d, exps, out = made
+    fig = F._steps(exps, "qlqg", "Fig. 13", out / "f13.png")
+    ay, au = fig.axes
+    assert au.get_ylabel() == "control signal u [N.m]"
+    q = [e for e in exps if e.controller == "qlqg"]
+    assert len(au.get_lines()) == len(q) == 3
+    for e, ln in zip(q, au.get_lines()):
+        np.testing.assert_array_equal(ln.get_ydata(), e.u)
+
+
+def test_make_figures_writes_the_specs_figure_and_the_report_reads_right(made):
+    from cosim.figures import make_figures
+    from cosim.report import PAPER_FIGURES, render_report
+
+    d, exps, out = made
+    figs = make_figures(d, exps, out / "all")
+    assert figs["specs"].name == "specs_sensitivity_bounds.png" and figs["specs"].is_file()
+    text = render_report(d, exps, figures=figs, base=out / "all")
+    assert "{'" not in text and "'rule'" not in text                 # no raw Python dict
+    assert "G of the operating point R = 0.0001" in text
+    # describing gains: R beside sigma_z2, in Table 1's order
+    rows = [ln for ln in text.splitlines() if ln.startswith("| R | 1e-01")]
+    assert rows and rows[-1].split("|")[2:9] == [f" {r} " for r in
+                                                  ("1e-01", "1e-02", "1e-03", "1e-04", "1e-05", "1e-06", "1e-07")]
+    assert "| sigma_z2 [rad/s] |" in text.split(rows[-1])[1].splitlines()[2]
+    # every verdict of the claims table states its tolerance
+    claims = text.split("### The paper's claims against the co-simulation")[1].split("\n\n")[1]
+    lines = claims.splitlines()
+    assert lines[0] == "| claim (paper) | measured | tolerance of the verdict | reproduced |"
+    for ln in lines[2:]:
+        assert ln.count("|") == 5 and ln.split("|")[3].strip(), ln
+    assert "abs(t_s - 0.4 s) <= 0.1 s" in claims
+    assert "unit describing gain" in text
+    # figures next to the paper's description
+    for k in (5, 7, 12, 13, "specs"):
+        assert PAPER_FIGURES[k] in text
