@@ -29,7 +29,15 @@ Facts about pythonfmu (0.7) that shape this code
 * ``fmi2Reset`` re-creates the Python instance (``__init__`` runs again), so a
   reset returns every variable to its start value and clears all errors.
 * Log messages reach the importer only when it enables logging
-  (``loggingOn`` at instantiation or ``fmi2SetDebugLogging``).
+  (``loggingOn`` at instantiation or ``fmi2SetDebugLogging``): pythonfmu's C
+  layer drops them otherwise, also at fmi2Error status. So an error is also
+  written once to the host process's stderr (``_mirror``; off with
+  ``QLQG_FMU_STDERR=0``). What remains under FMPy's default use (``fmpy
+  simulate X.fmu --start-values J_L -1``, ``simulate_fmu(start_values=...)``):
+  the run still ends with exit code 0 and the rows up to the refused step,
+  because FMPy reads fmi2Discard with ``fmi2Terminated`` as a normal early end;
+  the only stronger answer, an exception (fmi2Fatal), kills the instance and
+  can corrupt the embedded interpreter.
 * The builder instantiates the class once at build time to write the model
   description: ``__init__`` and ``declare`` must stay cheap and free of side
   effects; models are built in ``exit_initialization_mode``.
@@ -63,6 +71,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import sys
 from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu.default_experiment import DefaultExperiment
@@ -280,6 +290,31 @@ class FmiSlaveBase(Fmi2Slave):
     def _fail(self, msg):
         # the FMI logger's message is a printf format string: escape '%'
         self.log(msg.replace("%", "%%"), Fmi2Status.error)
+        self._mirror(msg)
+
+    def _mirror(self, msg):
+        """Also write an error to the host process's stderr, once per message and instance.
+
+        pythonfmu drops every log message of an instance made with ``loggingOn =
+        fmi2False`` (FMPy's default), and the only non-fatal failure status it can
+        answer is fmi2Discard, which FMPy's ``simulate_fmu`` reads as a normal early
+        end (exit 0, two rows). The slave runs in the host's process, so its stderr
+        is the user's terminal: the reason reaches a user who did not turn logging
+        on. A host that shows the FMU's log itself sets ``QLQG_FMU_STDERR=0``
+        (:mod:`cosim.master` does).
+        """
+        if os.environ.get("QLQG_FMU_STDERR", "1") == "0":
+            return
+        seen = self.__dict__.setdefault("_mirrored", set())
+        if msg in seen or len(seen) > 100:
+            return
+        seen.add(msg)
+        try:
+            stream = sys.__stderr__ or sys.stderr
+            stream.write(f"{self.instance_name}: error: {msg}\n")
+            stream.flush()
+        except Exception:       # no stderr (a GUI host): the logger is all there is
+            pass
 
     def _describe_invalid(self):
         return "; ".join(self._invalid.values())
