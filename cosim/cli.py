@@ -7,7 +7,7 @@ one line there. Heavy imports (SciPy, FMPy) happen inside the ``run``
 functions, so ``qlqg --help`` stays fast.
 
 Every subcommand has ``--quiet`` (stdout silenced; errors and warnings still go
-to stderr) and ``--verbose`` (debug logging, a traceback with an error), given
+to stderr) and ``--verbose`` (INFO logging, a traceback with an error), given
 by the subcommands' parser class, so a new command needs no code for them; a
 Python argument name in an error message (``step_size=``) is shown as the
 command's flag (``--step-size``), and a path error names the flag that gave it.
@@ -139,7 +139,7 @@ class _CommandParser(argparse.ArgumentParser):
             g.add_argument("-q", "--quiet", action="store_true",
                            help="print only errors (and warnings); exit codes are unchanged")
             g.add_argument("-v", "--verbose", action="store_true",
-                           help="more detail: debug logging and a traceback with an error")
+                           help="more detail: logging (INFO) and a traceback with an error")
 
 
 def build_parser():
@@ -243,9 +243,11 @@ def main(argv=None):
     flags = _flags(parser, args.command)
     prefix = f"qlqg {args.command}: error:"
     verbose, quiet = getattr(args, "verbose", False), getattr(args, "quiet", False)
-    if verbose:
+    if verbose:     # libraries' INFO (Dask's cluster life cycle, ...), the project's DEBUG
         import logging
-        logging.basicConfig(level=logging.DEBUG, format="%(name)s: %(message)s")
+        logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
+        for name in ("design", "cosim", "plant_fmu", "controller_fmu"):
+            logging.getLogger(name).setLevel(logging.DEBUG)
     bad_path = _check_paths(parser, args)
     if bad_path:
         print(f"{prefix} {bad_path}", file=sys.stderr)

@@ -13,7 +13,10 @@ from cosim.cli import main
 def test_qlqg_design_writes_a_loadable_design(tmp_path, capsys):
     out = tmp_path / "build" / "design.json"
     assert main(["design", "--out", str(out)]) == 0
-    assert "wrote" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "wrote" in text and "(G of the operating point R = 0.0001)" in text
+    assert "{" not in text                 # no raw Python dict in the summary
+    assert "bound 8 ... 12.5" in text      # a band as a band, not a list
     d = design.read_design(out)
     # Loading gives back an equal design; and it is the paper's design.
     assert d == design.design()

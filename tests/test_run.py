@@ -30,6 +30,9 @@ def test_qlqg_run_end_to_end(tmp_path):
     for stage in ("[1/6] design", "[2/6] build", "[3/6] co-simulate", "[4/6] check", "[5/6] figures",
                   "[6/6] report", "done in"):
         assert stage in p.stdout
+    import re
+    # steady-state errors with their unit, e.g. "+33.97 %" (not "+0.3397")
+    assert len(re.findall(r"steady-state error [+-]\d+\.\d\d % ", p.stdout)) == 6, p.stdout
     for name in ("design.json", "Plant.fmu", "Controller.fmu", "ControllerLQG.fmu", "ServoLoop.ssp",
                  "ServoLoopLQG.ssp", "report.md"):
         assert (out / name).is_file(), name
