@@ -319,7 +319,7 @@ def run_bench(args):
     from .cli import CommandError
     if args.repeat < 1:
         raise CommandError(f"--repeat must be >= 1, got {args.repeat}")
-    line = _ProgressLine(sys.stderr)
+    line = _ProgressLine(open(os.devnull, "w") if getattr(args, "quiet", False) else sys.stderr)
 
     def done(r):
         line.clear()

@@ -184,9 +184,10 @@ def run(args):
 
     try:
         kw = parse_args_values(args)
+        bar = None if not (args.no_progress or getattr(args, "quiet", False)) else False
         with _interruptible():
             summary = run_sweep(args.build, args.out, retry_failed=args.retry_failed,
-                                progress=False if args.no_progress else None, log=log, **kw)
+                                progress=bar, log=log, **kw)
     except KeyboardInterrupt as exc:
         print(f"\nqlqg sweep: {'terminated' if isinstance(exc, _Terminated) else 'interrupted'}; "
               f"finished cases are in {args.out}; run the same command again to resume",
