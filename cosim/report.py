@@ -390,7 +390,7 @@ def _claims_lines(experiments, d=None) -> list[str]:
         ss = [e.metrics["steady_state_error"] for e in l]
         verdict["lqg_ss"] = all(abs(v - PAPER["lqg_steady_state_error"]) <= 0.1 for v in ss)
         L.append(f"| LQG/LTR: steady-state error of about 0.2 for any constant input | "
-                 f"{', '.join(f'{v:+.3f} ({100 * v:+.0f} %)' for v in ss)} | abs(1 - y(2 s)/r - 0.2) <= 0.1 "
+                 f"{', '.join(f'{v:+.3f} ({100 * v:+.1f} %)' for v in ss)} | abs(1 - y(2 s)/r - 0.2) <= 0.1 "
                  f"at every step | "
                  f"{_mark(verdict['lqg_ss'])} |")
         big = max(l, key=lambda e: e.amplitude_deg)

@@ -184,6 +184,7 @@ def run(args):
 
     try:
         kw = parse_args_values(args)
+        _warn_step_size(args.build, kw["controllers"], kw["step_size"])
         bar = None if not (args.no_progress or getattr(args, "quiet", False)) else False
         with _interruptible():
             summary = run_sweep(args.build, args.out, retry_failed=args.retry_failed,
@@ -220,6 +221,21 @@ def run(args):
         print(f"qlqg sweep: error: {failure_summary(summary.table)}", file=sys.stderr)
         return 1
     return 0
+
+
+def _warn_step_size(build, controllers, h):
+    """The step-size check of ``qlqg cosim`` (:mod:`cosim.stability`) for each compensator of
+    the sweep (Jacobi coupling, the sweep's), as a warning before any case runs."""
+    from .stability import check_step, loop_from_fmu
+
+    for c in controllers:
+        try:
+            loop = loop_from_fmu(Path(build) / _cases.CONTROLLERS[c][1])
+            check = None if loop is None else check_step(loop, h, "jacobi")
+        except (OSError, ValueError):
+            continue            # an unusable build is reported by the sweep itself
+        if check is not None and not check.ok:
+            print(f"qlqg sweep: warning: {check.message()}", file=sys.stderr, flush=True)
 
 
 def failure_summary(table):

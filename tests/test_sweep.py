@@ -565,3 +565,18 @@ def test_each_row_records_the_design_the_controller_fmu_carries(built):
     cases = build_cases(bundle, amplitudes_deg=[5.0])
     assert {c.as_dict()["design"] for c in cases} == {expect}
     assert "design" in RESULT_COLUMNS
+
+
+def test_qlqg_sweep_warns_of_a_step_size_that_makes_the_loop_unstable(built, tmp_path,
+                                                                       dask_cli_cluster, capsys):
+    from cosim.cli import main
+
+    argv = ["sweep", "--build", str(built), "--scheduler", dask_cli_cluster, "--amplitudes-deg", "5",
+            "--controllers", "lqg", "--stop-time", "2", "--step-size", "0.5",
+            "--out", str(tmp_path / "w.csv"), "--no-progress", "--no-figures"]
+    main(argv)
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("qlqg sweep: warning: the coupled loop is unstable at h = 0.5 s (LQG/LTR")
+    main([*argv[:-6], "--step-size", "1e-3", "--stop-time", "0.1", "--out", str(tmp_path / "v.csv"),
+          "--no-progress", "--no-figures"])
+    assert "warning" not in capsys.readouterr().err
