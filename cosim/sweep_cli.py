@@ -195,8 +195,9 @@ def run(args):
               file=sys.stderr)
         return 143 if isinstance(exc, _Terminated) else 130
     except (SweepError, ValueError, OSError) as exc:
-        print(f"qlqg sweep: error: {exc}", file=sys.stderr)
-        return 1
+        from .cli import CommandError
+        # through the CLI's error path: API argument names shown as this command's flags
+        raise CommandError(str(exc)) from None
     print(f"sweep: {summary.n_cases} cases in {summary.out}: {summary.n_run} run now, "
           f"{summary.n_skipped} already done, {summary.n_failed} failed "
           f"({summary.wall_time_s:.1f} s)")
