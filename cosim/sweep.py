@@ -569,6 +569,30 @@ def _workers_ignore_sigint():
 
 
 @contextlib.contextmanager
+def _local_dask_logs():
+    """Errors only from distributed while a local cluster runs the sweep (unless the root logger
+    asks for more, ``qlqg --verbose``): its workers share the user's terminal, and warnings such
+    as "Event loop was unresponsive" on a loaded machine say nothing about the sweep. Yields a
+    function that quiets the workers of a client the same way (or does nothing)."""
+    import logging
+
+    if logging.getLogger().getEffectiveLevel() <= logging.INFO:
+        yield lambda client: None
+        return
+    log = logging.getLogger("distributed")
+    level = log.level
+    log.setLevel(logging.ERROR)
+
+    def quiet(client):
+        with contextlib.suppress(Exception):
+            client.run(_quiet_worker_logs)
+    try:
+        yield quiet
+    finally:
+        log.setLevel(level)
+
+
+@contextlib.contextmanager
 def dask_client(scheduler=None, workers=None, timeout=30.0):
     """A :class:`distributed.Client` on a new LocalCluster or an existing scheduler.
 
@@ -600,11 +624,13 @@ def dask_client(scheduler=None, workers=None, timeout=30.0):
         n = workers or os.cpu_count() or 1
         # the scheduler's HTTP server (health, metrics) on a free local port: the default
         # 8787 taken by another cluster would be a warning on every run
-        with _workers_ignore_sigint():
-            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                   dashboard_address="127.0.0.1:0", host="127.0.0.1")
-        with cluster, Client(cluster) as client:
-            yield client, f"LocalCluster, {n} worker process(es) x 1 thread"
+        with _local_dask_logs() as quiet:
+            with _workers_ignore_sigint():
+                cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                       dashboard_address="127.0.0.1:0", host="127.0.0.1")
+            with cluster, Client(cluster) as client:
+                quiet(client)
+                yield client, f"LocalCluster, {n} worker process(es) x 1 thread"
         return
     if not isinstance(scheduler, str) or not scheduler.strip():
         raise ValueError(f"scheduler must be an address like tcp://host:8786, got {scheduler!r}")
