@@ -195,12 +195,17 @@ def _path_flag(filename, args, flags):
     return None
 
 
+#: Metavars of options that name a file (``DIR`` names a directory).
+_FILE_METAVARS = ("PATH", "FILE", "CSV")
+
+
 def _check_paths(parser, args):
     """Refuse a directory given where a file belongs, and a file where a directory belongs.
 
-    Generic over the commands: an option with ``metavar`` ``DIR`` must not name an
-    existing non-directory; an ``--out`` that is not a ``DIR`` must not name an
-    existing directory. Returns the message or ``None``.
+    Generic over the commands, by the option's ``metavar`` (the convention of every
+    command here): ``DIR`` must not name an existing non-directory; ``PATH``,
+    ``FILE`` and ``CSV`` name files and must not name an existing directory.
+    Returns the message or ``None``.
     """
     for action in parser._actions:
         if isinstance(action, argparse._SubParsersAction):
@@ -215,7 +220,7 @@ def _check_paths(parser, args):
         flag, path = a.option_strings[-1], Path(value)
         if a.metavar == "DIR" and path.exists() and not path.is_dir():
             return f"{flag} {value}: is a file, but {flag} names a directory"
-        if a.dest == "out" and a.metavar != "DIR" and path.is_dir():
+        if a.metavar in _FILE_METAVARS and path.is_dir():
             return f"{flag} {value}: is a directory, but {flag} names a file"
     return None
 

@@ -98,7 +98,10 @@ def test_out_of_the_wrong_kind_names_the_flag(tmp_path):
                          (["cosim", "--ssp", "x.ssp", "--out", str(tmp_path)], "is a directory"),
                          (["build", "--out", str(a_file)], "is a file"),
                          (["run", "--out", str(a_file)], "is a file"),
-                         (["sweep", "--build", str(a_file)], "is a file")):
+                         (["sweep", "--build", str(a_file)], "is a file"),
+                         (["build", "--design", str(tmp_path)], "is a directory"),
+                         (["cosim", "--ssp", str(tmp_path)], "is a directory"),
+                         (["bench", "--json", str(tmp_path)], "is a directory")):
         p = qlqg(*argv)
         assert p.returncode == 1, argv
         line = p.stderr.strip()
