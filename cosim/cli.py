@@ -225,6 +225,58 @@ def _check_paths(parser, args):
     return None
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM as an exception: ``finally`` blocks run (FMU instances freed, temporary files
+    and directories removed) as after Ctrl-C, instead of the process just ending."""
+
+
+def _in_fmu_code(frame):
+    """Whether ``frame`` runs Python called back from C under an FMPy call: the code of an
+    in-process (pythonfmu) FMU, or a logger callback. An exception raised there would be
+    caught by pythonfmu (fmi2Fatal, a corrupted interpreter) or by ctypes, not reach the CLI."""
+    def fmpy(f):
+        return f"{os.sep}fmpy{os.sep}" in f.f_code.co_filename
+    if frame is None or fmpy(frame):
+        return False
+    f = frame.f_back
+    while f is not None:
+        if fmpy(f):
+            return True
+        f = f.f_back
+    return False
+
+
+def _sigterm_as_interrupt():
+    """Ctrl-C and SIGTERM raise :class:`KeyboardInterrupt` / :class:`Terminated` in the CLI's
+    own code only: a signal that arrives while an in-process FMU runs is delivered again a
+    few milliseconds later, when control is back in Python outside the FMU."""
+    import contextlib
+    import signal
+    import threading
+
+    @contextlib.contextmanager
+    def handler():
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+
+        def on_signal(signum, frame):
+            if _in_fmu_code(frame):
+                threading.Timer(0.005, os.kill, (os.getpid(), signum)).start()
+                return
+            for sig in handled:          # a second signal must not cut the clean-up short
+                signal.signal(sig, signal.SIG_IGN)
+            raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+        handled = (signal.SIGINT, signal.SIGTERM)
+        previous = {sig: signal.signal(sig, on_signal) for sig in handled}
+        try:
+            yield
+        finally:
+            for sig, prev in previous.items():
+                signal.signal(sig, prev)
+    return handler()
+
+
 def _quiet_stdout():
     """A context in which stdout goes nowhere (``--quiet``); stderr is kept."""
     import contextlib
@@ -260,7 +312,7 @@ def main(argv=None):
     from design.errors import DesignError
     import contextlib
     try:
-        with (_quiet_stdout() if quiet else contextlib.nullcontext()):
+        with _sigterm_as_interrupt(), (_quiet_stdout() if quiet else contextlib.nullcontext()):
             code = int(args.func(args) or 0)
         sys.stdout.flush()
         return code
@@ -282,9 +334,10 @@ def main(argv=None):
             text = f"{where[0]} {where[1]}: {text}"
         print(f"{prefix} {flag_names(text, flags)}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print(f"qlqg {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        term = isinstance(exc, Terminated)
+        print(f"qlqg {args.command}: {'terminated' if term else 'interrupted'}", file=sys.stderr)
+        return 143 if term else 130
 
 
 if __name__ == "__main__":      # python -m cosim.cli

@@ -132,10 +132,6 @@ def add_parser(subparsers):
     return p
 
 
-class _Terminated(KeyboardInterrupt):
-    """SIGTERM, turned into an exception so that the cluster shuts down as after Ctrl-C."""
-
-
 def _silence_dask_logs():
     import logging
 
@@ -147,7 +143,7 @@ def _silence_dask_logs():
 def _interruptible():
     """Ctrl-C and SIGTERM end the sweep with one line and nothing left behind.
 
-    SIGTERM becomes an exception (:class:`_Terminated`) so that the Dask cluster is
+    SIGTERM becomes an exception (:class:`cosim.cli.Terminated`) so that the Dask cluster is
     shut down as after Ctrl-C (no worker process or semaphore left behind). Either
     signal first silences distributed's logging in this process: the shutdown of a
     cluster whose work was cut short is logged at length (lost workers, restarts)
@@ -157,7 +153,8 @@ def _interruptible():
         _silence_dask_logs()
         for sig in handled:      # a second signal must not cut the shutdown short
             signal.signal(sig, signal.SIG_IGN)
-        raise _Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+        from .cli import Terminated
+        raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
 
     handled = (signal.SIGINT, signal.SIGTERM)
     main = threading.current_thread() is threading.main_thread()
@@ -190,10 +187,12 @@ def run(args):
             summary = run_sweep(args.build, args.out, retry_failed=args.retry_failed,
                                 progress=bar, log=log, **kw)
     except KeyboardInterrupt as exc:
-        print(f"\nqlqg sweep: {'terminated' if isinstance(exc, _Terminated) else 'interrupted'}; "
+        from .cli import Terminated
+        term = isinstance(exc, Terminated)
+        print(f"\nqlqg sweep: {'terminated' if term else 'interrupted'}; "
               f"finished cases are in {args.out}; run the same command again to resume",
               file=sys.stderr)
-        return 143 if isinstance(exc, _Terminated) else 130
+        return 143 if term else 130
     except (SweepError, ValueError, OSError) as exc:
         from .cli import CommandError
         # through the CLI's error path: API argument names shown as this command's flags

@@ -135,3 +135,32 @@ def test_failed_cosim_keeps_the_earlier_result(tmp_path_factory, tmp_path):
         assert p.returncode == 1 and "Traceback" not in p.stderr
         assert (out.read_bytes(), (tmp_path / "c.meta.json").read_bytes()) == before
         assert (tmp_path / "c.partial.meta.json").is_file()
+
+
+@pytest.mark.parametrize("sig_name, code, word", [("SIGTERM", 143, "terminated"),
+                                                   ("SIGINT", 130, "interrupted")])
+def test_a_signal_ends_a_command_cleanly(tmp_path_factory, tmp_path, sig_name, code, word):
+    """SIGTERM or Ctrl-C in the middle of a co-simulation (in-process pythonfmu FMUs): one line,
+    the FMUs' extracted files and the temporaries removed (the finally blocks ran, no
+    crash), an earlier result kept."""
+    import signal
+    import time
+
+    b = built(tmp_path_factory)
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    out = tmp_path / "c.csv"
+    out.write_text("earlier result\n")
+    env = dict(os.environ, MPLBACKEND="Agg", TMPDIR=str(tmp))
+    p = subprocess.Popen([sys.executable, "-m", "cosim.cli", "cosim", "--ssp", str(b / "ServoLoop.ssp"),
+                          "--stop-time", "200", "--out", str(out)], cwd=ROOT, env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not list(tmp.glob("qlqg-cosim-*")):
+        time.sleep(0.05)                      # the run has started: its FMUs are extracted
+    time.sleep(0.5)
+    p.send_signal(getattr(signal, sig_name))
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == code, err
+    assert err.strip() == f"qlqg cosim: {word}", err
+    assert list(tmp.iterdir()) == [] and out.read_text() == "earlier result\n"
