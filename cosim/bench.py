@@ -245,17 +245,25 @@ def run_benchmarks(names=None, repeat=5, *, on_result=None, on_progress=None):
 
 
 def verdict(r):
-    """``ok``, ``MISSED (load average L on N cores)`` or ``""`` (no bar) for a result."""
-    if r["within_bar"] is None:
+    """``ok``, ``MISSED (load average L on N cores)`` or ``""`` (no bar) for a result.
+
+    A bar is the time bar ``bar_s`` or a measurement's own target (``details["meets_target"]``,
+    e.g. the doStep cost ratios of :mod:`cosim.bench_fmu`).
+    """
+    checks = [r["within_bar"], r.get("details", {}).get("meets_target")]
+    checks = [c for c in checks if c is not None]
+    if not checks:
         return ""
-    if r["within_bar"]:
+    if all(checks):
         return "ok"
     return f"MISSED (load average {r.get('loadavg', float('nan')):.2f} on {os.cpu_count()} cores)"
 
 
 def format_line(r):
     """One result as a line, printed as soon as the measurement completes."""
-    bar = "" if r["bar_s"] is None else f", bar {1e3 * r['bar_s']:.0f} ms {verdict(r)}"
+    bar = "" if r["bar_s"] is None else f", bar {1e3 * r['bar_s']:.0f} ms"
+    v = verdict(r)
+    bar += f" {v}" if v else ""
     det = ", ".join(f"{k}={v}" for k, v in r["details"].items())
     return (f"{r['name']}: min {1e3 * r['seconds']:.3f} ms, mean {1e3 * r['mean_s']:.3f} ms "
             f"({r['repeats']} runs){bar}" + (f"  [{det}]" if det else ""))

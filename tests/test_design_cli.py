@@ -99,3 +99,14 @@ def test_bench_prints_each_measurement_as_it_completes_and_marks_a_missed_bar(mo
     assert "bench [1/2] t.fast: warm-up" in seen[0].err and "bench [2/2] t.slow: warm-up" in seen[0].err
     assert "MISSED (load average " in out and "t.slow" in out
     assert out.count("MISSED") == 2          # its line and its table row
+
+
+def test_bench_a_missed_target_of_a_measurement_is_missed(monkeypatch, capsys):
+    monkeypatch.setattr(bench, "MEASUREMENTS", [
+        bench.Measurement("t.ratio", lambda: {"ratio": 9.0, "meets_target": False}),
+        bench.Measurement("t.fine", lambda: {"ratio": 1.0, "meets_target": True})])
+    assert main(["bench", "--repeat", "1"]) == 0
+    out = capsys.readouterr().out
+    line = next(ln for ln in out.splitlines() if ln.startswith("t.ratio:"))
+    assert "MISSED (load average" in line
+    assert "MISSED" not in next(ln for ln in out.splitlines() if ln.startswith("t.fine:"))
