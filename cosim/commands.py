@@ -97,7 +97,6 @@ def add_cosim(subparsers):
 def run_cosim(args):
     from .experiments import step_metrics
     from .master import CosimError, simulate
-
     from .options import check_run_options
 
     step_deg = _number("--step-deg", args.step_deg)

@@ -450,8 +450,10 @@ def test_qlqg_sweep_cli_exits_1_when_a_case_failed(built, tmp_path, dask_cli_clu
             "5", "--stop-time", "2e5", "--step-size", "2e5", "--out", str(out), "--no-progress"]
     assert main(argv) == 1
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("qlqg sweep: error: 2 of 2 cases failed (2 with: ")
-    assert "step" in err[0]
+    # (before the run, the step-size warning of each compensator)
+    assert all(ln.startswith("qlqg sweep: warning: ") for ln in err[:-1])
+    assert err[-1].startswith("qlqg sweep: error: 2 of 2 cases failed (2 with: ")
+    assert "step" in err[-1]
     assert len(read_results(out)) == 2            # the failures are rows of the CSV
     assert main(argv) == 1                         # and a resumed run still reports them
     assert "2 of 2 cases failed" in capsys.readouterr().err
