@@ -58,12 +58,13 @@ from .cases import CONTROLLERS, PLANT_FMU, PLANT_PARAMETERS
 #:   empty for a failed case;
 #: - ``status`` (``ok`` or ``failed``), ``error`` (the failure, one line),
 #:   ``wall_time_s`` of the case, ``worker`` (``host:pid`` that ran it), ``fmus``
-#:   (content hash of the FMUs it ran).
+#:   (content hash of the FMUs it ran), ``design`` (hash of the design the
+#:   controller FMU carries: figures use the rows of one design only).
 RESULT_COLUMNS = (
     "case_id", "controller", "amplitude_deg", "sample", *PLANT_PARAMETERS,
     "stop_time", "step_size",
     "overshoot_pct", "settling_time_s", "steady_state_error", "iae_s",
-    "status", "error", "wall_time_s", "worker", "fmus",
+    "status", "error", "wall_time_s", "worker", "fmus", "design",
 )
 
 #: Metric columns (float; empty in the CSV for a failed case).
@@ -107,6 +108,16 @@ class FmuBundle:
         for name in sorted(self.sha256):
             h.update(name.encode() + b"\0" + self.sha256[name].encode() + b"\0")
         return h.hexdigest()
+
+    def design_hash(self, controller):
+        """16 hex digits of the SHA-256 of the ``resources/design.json`` in the controller's FMU
+        (``""`` if it carries none)."""
+        fmu = CONTROLLERS[controller][1]
+        try:
+            with zipfile.ZipFile(io.BytesIO(self.files[fmu])) as zf:
+                return hashlib.sha256(zf.read("resources/design.json")).hexdigest()[:16]
+        except (KeyError, zipfile.BadZipFile):
+            return ""
 
     def case_hash(self, controller):
         """16 hex digits identifying the FMUs a case of ``controller`` runs."""
@@ -320,7 +331,7 @@ def _row_of(case, status, error="", metrics=None, wall=float("nan"), worker=""):
         **{p: case["plant"].get(p, float("nan")) for p in PLANT_PARAMETERS},
         "stop_time": case["stop_time"], "step_size": case["step_size"],
         "status": status, "error": error, "wall_time_s": wall, "worker": worker,
-        "fmus": case.get("fmus", ""),
+        "fmus": case.get("fmus", ""), "design": case.get("design", ""),
     }
     for m in METRIC_COLUMNS:
         row[m] = (metrics or {}).get(m, float("nan"))
@@ -537,6 +548,51 @@ def read_results(path, case_ids=None):
 # --------------------------------------------------------------------------------------
 
 @contextlib.contextmanager
+def _workers_ignore_sigint():
+    """Start worker processes with SIGINT ignored (inherited through fork and exec).
+
+    Ctrl-C in a terminal signals the whole foreground process group: without this
+    every worker process prints its own KeyboardInterrupt traceback. The workers
+    are stopped by the cluster's shutdown in the main process instead, which
+    handles the interrupt once.
+    """
+    import signal
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@contextlib.contextmanager
+def _local_dask_logs():
+    """Errors only from distributed while a local cluster runs the sweep (unless the root logger
+    asks for more, ``qlqg --verbose``): its workers share the user's terminal, and warnings such
+    as "Event loop was unresponsive" on a loaded machine say nothing about the sweep. Yields a
+    function that quiets the workers of a client the same way (or does nothing)."""
+    import logging
+
+    if logging.getLogger().getEffectiveLevel() <= logging.INFO:
+        yield lambda client: None
+        return
+    log = logging.getLogger("distributed")
+    level = log.level
+    log.setLevel(logging.ERROR)
+
+    def quiet(client):
+        with contextlib.suppress(Exception):
+            client.run(_quiet_worker_logs)
+    try:
+        yield quiet
+    finally:
+        log.setLevel(level)
+
+
+@contextlib.contextmanager
 def dask_client(scheduler=None, workers=None, timeout=30.0):
     """A :class:`distributed.Client` on a new LocalCluster or an existing scheduler.
 
@@ -566,10 +622,15 @@ def dask_client(scheduler=None, workers=None, timeout=30.0):
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     if scheduler is None:
         n = workers or os.cpu_count() or 1
-        with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                          dashboard_address=None, host="127.0.0.1") as cluster, \
-                Client(cluster) as client:
-            yield client, f"LocalCluster, {n} worker process(es) x 1 thread"
+        # the scheduler's HTTP server (health, metrics) on a free local port: the default
+        # 8787 taken by another cluster would be a warning on every run
+        with _local_dask_logs() as quiet:
+            with _workers_ignore_sigint():
+                cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                       dashboard_address="127.0.0.1:0", host="127.0.0.1")
+            with cluster, Client(cluster) as client:
+                quiet(client)
+                yield client, f"LocalCluster, {n} worker process(es) x 1 thread"
         return
     if not isinstance(scheduler, str) or not scheduler.strip():
         raise ValueError(f"scheduler must be an address like tcp://host:8786, got {scheduler!r}")
@@ -697,7 +758,8 @@ def build_cases(bundle, *, amplitudes_deg=None, controllers=("qlqg", "lqg"), sam
         bounds = dict(_cases.DEFAULT_BOUNDS) if samples > 1 else {}
     plants = _cases.sample_plants(plant_nominal(bundle), bounds, samples, seed)
     return _cases.make_cases(amplitudes, controllers, plants, stop_time, step_size,
-                             fmu_hashes={c: bundle.case_hash(c) for c in controllers})
+                             fmu_hashes={c: bundle.case_hash(c) for c in controllers},
+                             design_hashes={c: bundle.design_hash(c) for c in controllers})
 
 
 def run_sweep(build_dir="build", out="build/sweep.csv", *, amplitudes_deg=None,
@@ -827,6 +889,13 @@ def run_cases(bundle, cases, out, *, scheduler=None, workers=None, client=None,
                         time.perf_counter() - t_start, engine)
 
 
+def _quiet_worker_logs():
+    """On a local worker being shut down after an interrupt: only errors from distributed."""
+    import logging
+
+    logging.getLogger("distributed").setLevel(logging.ERROR)
+
+
 def _execute(client, bundle, todo, results, batch_size, progress):
     """Run ``todo`` on ``client``, writing each row as its task finishes; returns rows written."""
     from distributed import as_completed
@@ -863,8 +932,15 @@ def _execute(client, bundle, todo, results, batch_size, progress):
                 results.write(row)
                 written += 1
             fut.release()
-    except BaseException:
-        client.cancel(list(futures))
+    except BaseException as exc:
+        # On an interrupt, a local cluster is closed next, which stops its workers;
+        # cancelling first only makes each worker log a warning about the cancelled task.
+        if isinstance(exc, KeyboardInterrupt) and getattr(client, "cluster", None) is not None:
+            # their stderr is the user's terminal: the stop of a running case is no news there
+            with contextlib.suppress(Exception):
+                client.run(_quiet_worker_logs)
+        else:
+            client.cancel(list(futures))
         raise
     finally:
         if bar is not None:

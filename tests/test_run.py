@@ -30,6 +30,9 @@ def test_qlqg_run_end_to_end(tmp_path):
     for stage in ("[1/6] design", "[2/6] build", "[3/6] co-simulate", "[4/6] check", "[5/6] figures",
                   "[6/6] report", "done in"):
         assert stage in p.stdout
+    import re
+    # steady-state errors with their unit, e.g. "+33.97 %" (not "+0.3397")
+    assert len(re.findall(r"steady-state error [+-]\d+\.\d\d % ", p.stdout)) == 6, p.stdout
     for name in ("design.json", "Plant.fmu", "Controller.fmu", "ControllerLQG.fmu", "ServoLoop.ssp",
                  "ServoLoopLQG.ssp", "report.md"):
         assert (out / name).is_file(), name
@@ -38,7 +41,8 @@ def test_qlqg_run_end_to_end(tmp_path):
     for c in csvs:
         assert json.loads(c.with_name(c.stem + ".meta.json").read_text())["complete"] is True
     pngs = sorted(p.name for p in (out / "figures").glob("*.png"))
-    assert [n[:5] for n in pngs] == ["fig05", "fig06", "fig07", "fig08", "fig09", "fig10", "fig12", "fig13"]
+    assert [n[:5] for n in pngs] == ["fig05", "fig06", "fig07", "fig08", "fig09", "fig10", "fig12", "fig13",
+                                     "specs"]
     for png in (out / "figures").glob("*.png"):
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
     report = (out / "report.md").read_text()
@@ -48,7 +52,7 @@ def test_qlqg_run_end_to_end(tmp_path):
     # the report's numbers are the run's numbers: the 0.5 deg LQG/LTR steady-state error from its CSV
     d = np.genfromtxt(out / "experiments" / "lqg_0.5deg.csv", delimiter=",", names=True, deletechars="")
     sse = 1.0 - d["y"][-1] / d["r"][-1]
-    assert f"{sse:+.4f}" in report
+    assert f"{100 * sse:+.2f}" in report
     assert "(target <= 60 s)" in report
     # no temporary files left behind
     assert not [f for f in out.rglob(".*") if f.is_file()]
@@ -91,7 +95,7 @@ def test_cosim_cli(tmp_path_factory, tmp_path):
     (["--controller", "x.fmu"], "--plant"),
     ([], "--ssp"),
     (["--ssp", "{b}/ServoLoop.ssp", "--plant", "{b}/Plant.fmu"], "not both"),
-    (["--ssp", "{b}/ServoLoop.ssp", "--stop-time", "1.0005"], "multiple"),
+    (["--ssp", "{b}/ServoLoop.ssp", "--stop-time", "1.0005"], "does not divide --stop-time"),
     (["--controller", "{b}/Plant.fmu", "--plant", "{b}/Plant.fmu"], "Controller"),
     (["--ssp", "{b}/ServoLoop.ssp", "--step-size", "abc"], "--step-size"),
     (["--ssp", "{b}/ServoLoop.ssp", "--step-size=-1e-3"], "> 0"),
