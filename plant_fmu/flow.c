@@ -1,0 +1,668 @@
+/* Exact flow of x' = M x + G v and event location: the C twin of plant_fmu/flow.py.
+ *
+ * Each function names the flow.py function it ports; the algorithms are the same
+ * (Pade 13 scaling and squaring on the balanced augmented matrix, modal signals,
+ * branch-and-bound first root with modal and Taylor bounds, safeguarded Newton).
+ * The eigen-decomposition of the (at most 3 x 3) modal systems is computed from the
+ * characteristic polynomial (numpy's LAPACK call in Python): the modal coefficients
+ * do not depend on how the eigenvectors are scaled, so both agree to rounding.
+ */
+#include "flow.h"
+
+#include <complex.h>
+#include <float.h>
+#include <math.h>
+#include <string.h>
+
+#define EPS DBL_EPSILON
+#define TWO_PI (2.0 * 3.14159265358979323846)
+#define PI 3.14159265358979323846
+
+static const double B13[14] = {
+    64764752532480000.0, 32382376266240000.0, 7771770303897600.0,
+    1187353796428800.0, 129060195264000.0, 10559470521600.0, 670442572800.0,
+    33522128640.0, 1323241920.0, 40840800.0, 960960.0, 16380.0, 182.0, 1.0};
+static const double THETA13 = 5.371920351148152e0;
+
+static void matmul(int n, const double *A, const double *B, double *C)
+{
+    double T[FLOW_MAXN * FLOW_MAXN];
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++) {
+            double s = 0.0;
+            for (int k = 0; k < n; k++) s += A[i * n + k] * B[k * n + j];
+            T[i * n + j] = s;
+        }
+    memcpy(C, T, sizeof(double) * n * n);
+}
+
+/* Solve A X = B (n x n each) by LU with partial pivoting (np.linalg.solve). */
+static int solve(int n, double *A, double *B)
+{
+    for (int k = 0; k < n; k++) {
+        int p = k;
+        for (int i = k + 1; i < n; i++)
+            if (fabs(A[i * n + k]) > fabs(A[p * n + k])) p = i;
+        if (A[p * n + k] == 0.0) return -1;
+        if (p != k)
+            for (int j = 0; j < n; j++) {
+                double t = A[k * n + j]; A[k * n + j] = A[p * n + j]; A[p * n + j] = t;
+                t = B[k * n + j]; B[k * n + j] = B[p * n + j]; B[p * n + j] = t;
+            }
+        for (int i = k + 1; i < n; i++) {
+            double l = A[i * n + k] / A[k * n + k];
+            for (int j = k; j < n; j++) A[i * n + j] -= l * A[k * n + j];
+            for (int j = 0; j < n; j++) B[i * n + j] -= l * B[k * n + j];
+        }
+    }
+    for (int j = 0; j < n; j++)
+        for (int i = n - 1; i >= 0; i--) {
+            double s = B[i * n + j];
+            for (int k = i + 1; k < n; k++) s -= A[i * n + k] * B[k * n + j];
+            B[i * n + j] = s / A[i * n + i];
+        }
+    return 0;
+}
+
+/* flow.expm / flow._pade13 */
+int flow_expm(int n, const double *A0, double *E)
+{
+    double A[FLOW_MAXN * FLOW_MAXN] = {0}, A2[FLOW_MAXN * FLOW_MAXN], A4[FLOW_MAXN * FLOW_MAXN];
+    double A6[FLOW_MAXN * FLOW_MAXN], U[FLOW_MAXN * FLOW_MAXN], V[FLOW_MAXN * FLOW_MAXN];
+    double T[FLOW_MAXN * FLOW_MAXN] = {0}, P[FLOW_MAXN * FLOW_MAXN], Q[FLOW_MAXN * FLOW_MAXN];
+    int nn = n * n;
+    double norm = 0.0;
+    for (int i = 0; i < nn; i++)
+        if (!isfinite(A0[i])) return -1;
+    for (int j = 0; j < n; j++) {
+        double c = 0.0;
+        for (int i = 0; i < n; i++) c += fabs(A0[i * n + j]);
+        if (c > norm) norm = c;
+    }
+    int s = 0;
+    if (norm > 0.0) {
+        double e = ceil(log2(norm / THETA13));
+        s = e > 0.0 ? (int)e : 0;
+    }
+    double scale = ldexp(1.0, s);   /* 2**s, exact */
+    for (int i = 0; i < nn; i++) A[i] = A0[i] / scale;
+    const double *b = B13;
+    matmul(n, A, A, A2);
+    matmul(n, A2, A2, A4);
+    matmul(n, A4, A2, A6);
+    for (int i = 0; i < nn; i++) T[i] = b[13] * A6[i] + b[11] * A4[i] + b[9] * A2[i];
+    matmul(n, A6, T, U);
+    for (int i = 0; i < nn; i++) U[i] += b[7] * A6[i] + b[5] * A4[i] + b[3] * A2[i];
+    for (int i = 0; i < n; i++) U[i * n + i] += b[1];
+    matmul(n, A, U, U);
+    for (int i = 0; i < nn; i++) T[i] = b[12] * A6[i] + b[10] * A4[i] + b[8] * A2[i];
+    matmul(n, A6, T, V);
+    for (int i = 0; i < nn; i++) V[i] += b[6] * A6[i] + b[4] * A4[i] + b[2] * A2[i];
+    for (int i = 0; i < n; i++) V[i * n + i] += b[0];
+    for (int i = 0; i < nn; i++) { Q[i] = V[i] - U[i]; P[i] = V[i] + U[i]; }
+    if (solve(n, Q, P)) return -1;
+    for (int k = 0; k < s; k++) matmul(n, P, P, P);
+    memcpy(E, P, sizeof(double) * nn);
+    return 0;
+}
+
+/* flow._balance */
+void flow_balance(int n, const double *A, double *d)
+{
+    double B[FLOW_MAXN * FLOW_MAXN];
+    for (int i = 0; i < n; i++) {
+        d[i] = 1.0;
+        for (int j = 0; j < n; j++) B[i * n + j] = i == j ? 0.0 : fabs(A[i * n + j]);
+    }
+    for (int it = 0; it < 20; it++) {
+        int changed = 0;
+        for (int i = 0; i < n; i++) {
+            double c = 0.0, r = 0.0;
+            for (int k = 0; k < n; k++) { c += B[k * n + i]; r += B[i * n + k]; }
+            if (c == 0.0 || r == 0.0) continue;
+            double f = 1.0;
+            while (c < r / 2.0) { c *= 2.0; r /= 2.0; f *= 2.0; }
+            while (c >= r * 2.0) { c /= 2.0; r *= 2.0; f /= 2.0; }
+            if (f != 1.0) {
+                d[i] *= f;
+                for (int k = 0; k < n; k++) { B[k * n + i] *= f; B[i * n + k] /= f; }
+                changed = 1;
+            }
+        }
+        if (!changed) break;
+    }
+}
+
+int flow_affine_init(flow_affine *f, int n, int m, const double *M, const double *G)
+{
+    if (n < 1 || n > FLOW_MAXS || m < 0 || n + m > FLOW_MAXN) return -1;
+    memset(f, 0, sizeof *f);
+    f->n = n;
+    f->m = m;
+    int N = n + m;
+    for (int i = 0; i < n; i++) {
+        for (int j = 0; j < n; j++) {
+            if (!isfinite(M[i * n + j])) return -1;
+            f->M[i * n + j] = M[i * n + j];
+            f->aug[i * N + j] = M[i * n + j];
+        }
+        for (int j = 0; j < m; j++) {
+            if (!isfinite(G[i * m + j])) return -1;
+            f->G[i * m + j] = G[i * m + j];
+            f->aug[i * N + n + j] = G[i * m + j];
+        }
+    }
+    flow_balance(N, f->aug, f->d);
+    return 0;
+}
+
+/* AffineFlow.transition */
+int flow_transition(const flow_affine *f, double t, double *Phi, double *Gam)
+{
+    int n = f->n, m = f->m, N = n + m;
+    double Ab[FLOW_MAXN * FLOW_MAXN] = {0}, E[FLOW_MAXN * FLOW_MAXN];
+    if (!isfinite(t)) return -1;
+    const double *d = f->d;
+    for (int i = 0; i < N; i++)
+        for (int j = 0; j < N; j++) Ab[i * N + j] = f->aug[i * N + j] * (d[j] / d[i]) * t;
+    if (flow_expm(N, Ab, E)) return -1;
+    for (int i = 0; i < N; i++)
+        for (int j = 0; j < N; j++) E[i * N + j] *= d[i] / d[j];
+    for (int i = 0; i < n; i++) {
+        for (int j = 0; j < n; j++) Phi[i * n + j] = E[i * N + j];
+        for (int j = 0; j < m; j++) Gam[i * m + j] = E[i * N + n + j];
+    }
+    return 0;
+}
+
+/* ------------------------------------------------------------------ modal form */
+
+/* Eigenvalues of a real n x n (n <= 4) matrix: roots of its characteristic polynomial
+ * (Faddeev-LeVerrier coefficients, Durand-Kerner iteration, Newton polish). */
+static void eigvals(int n, const double *M, double complex *lam)
+{
+    double c[5] = {1.0, 0, 0, 0, 0};   /* lambda^n + c1 lambda^(n-1) + ... + cn */
+    double Mk[16], T[16];
+    memcpy(Mk, M, sizeof(double) * n * n);
+    for (int k = 1; k <= n; k++) {
+        double tr = 0.0;
+        for (int i = 0; i < n; i++) tr += Mk[i * n + i];
+        c[k] = -tr / k;
+        /* Mk <- M (Mk + c_k I) */
+        for (int i = 0; i < n; i++) Mk[i * n + i] += c[k];
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++) {
+                double s = 0.0;
+                for (int l = 0; l < n; l++) s += M[i * n + l] * Mk[l * n + j];
+                T[i * n + j] = s;
+            }
+        memcpy(Mk, T, sizeof(double) * n * n);
+    }
+    double R = 0.0;                     /* root radius bound */
+    for (int k = 1; k <= n; k++) {
+        double r = pow(fabs(c[k]), 1.0 / k);
+        if (r > R) R = r;
+    }
+    if (R == 0.0) { for (int i = 0; i < n; i++) lam[i] = 0.0; return; }
+    for (int i = 0; i < n; i++) lam[i] = R * cexp(I * (0.4 + TWO_PI * i / n));
+    for (int it = 0; it < 500; it++) {
+        double change = 0.0;
+        for (int i = 0; i < n; i++) {
+            double complex p = 1.0, den = 1.0;
+            for (int k = 1; k <= n; k++) p = p * lam[i] + c[k];
+            for (int j = 0; j < n; j++)
+                if (j != i) den *= lam[i] - lam[j];
+            if (den == 0.0) den = EPS * R;
+            double complex dl = p / den;
+            lam[i] -= dl;
+            double a = cabs(dl) / (cabs(lam[i]) + EPS * R);
+            if (a > change) change = a;
+        }
+        if (change < 1e-15) break;
+    }
+    for (int i = 0; i < n; i++) {       /* Newton polish on the polynomial */
+        for (int it = 0; it < 3; it++) {
+            double complex p = 1.0, dp = 0.0;
+            for (int k = 1; k <= n; k++) { dp = dp * lam[i] + p; p = p * lam[i] + c[k]; }
+            if (dp != 0.0) lam[i] -= p / dp;
+        }
+        if (fabs(cimag(lam[i])) <= 1e-12 * cabs(lam[i])) lam[i] = creal(lam[i]);
+    }
+}
+
+double flow_spectral(int n, const double *M, double *rho, double *omega)
+{
+    double complex lam[4];
+    eigvals(n, M, lam);
+    *rho = 0.0;
+    *omega = 0.0;
+    for (int i = 0; i < n; i++) {
+        if (cabs(lam[i]) > *rho) *rho = cabs(lam[i]);
+        if (fabs(cimag(lam[i])) > *omega) *omega = fabs(cimag(lam[i]));
+    }
+    return *rho;
+}
+
+/* Null vector of (M - lam I), n <= 3. */
+static void null_vector(int n, const double *M, double complex lam, double complex *v)
+{
+    double complex A[9];
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++) A[i * n + j] = M[i * n + j] - (i == j ? lam : 0.0);
+    if (n == 1) { v[0] = 1.0; return; }
+    if (n == 2) {
+        double complex a[2] = {A[1], -A[0]}, b[2] = {-A[3], A[2]};
+        double na = cabs(a[0]) + cabs(a[1]), nb = cabs(b[0]) + cabs(b[1]);
+        const double complex *w = na >= nb ? a : b;
+        if (na == 0.0 && nb == 0.0) { v[0] = 1.0; v[1] = 0.0; return; }
+        v[0] = w[0]; v[1] = w[1];
+        return;
+    }
+    double best = -1.0;
+    for (int p = 0; p < 3; p++)
+        for (int q = p + 1; q < 3; q++) {
+            const double complex *r = A + 3 * p, *s = A + 3 * q;
+            double complex w[3] = {r[1] * s[2] - r[2] * s[1], r[2] * s[0] - r[0] * s[2],
+                                   r[0] * s[1] - r[1] * s[0]};
+            double nw = cabs(w[0]) + cabs(w[1]) + cabs(w[2]);
+            if (nw > best) { best = nw; v[0] = w[0]; v[1] = w[1]; v[2] = w[2]; }
+        }
+}
+
+/* Complex Gauss-Jordan inverse, n <= 3; -1 if singular. */
+static int cinv(int n, const double complex *A0, double complex *X)
+{
+    double complex A[9];
+    memcpy(A, A0, sizeof(double complex) * n * n);
+    for (int i = 0; i < n * n; i++) X[i] = 0.0;
+    for (int i = 0; i < n; i++) X[i * n + i] = 1.0;
+    for (int k = 0; k < n; k++) {
+        int p = k;
+        for (int i = k + 1; i < n; i++)
+            if (cabs(A[i * n + k]) > cabs(A[p * n + k])) p = i;
+        if (A[p * n + k] == 0.0) return -1;
+        for (int j = 0; j < n; j++) {
+            double complex t = A[k * n + j]; A[k * n + j] = A[p * n + j]; A[p * n + j] = t;
+            t = X[k * n + j]; X[k * n + j] = X[p * n + j]; X[p * n + j] = t;
+        }
+        double complex piv = A[k * n + k];
+        for (int j = 0; j < n; j++) { A[k * n + j] /= piv; X[k * n + j] /= piv; }
+        for (int i = 0; i < n; i++)
+            if (i != k) {
+                double complex l = A[i * n + k];
+                for (int j = 0; j < n; j++) { A[i * n + j] -= l * A[k * n + j]; X[i * n + j] -= l * X[k * n + j]; }
+            }
+    }
+    return 0;
+}
+
+/* AffineFlow.modal + SignalMap.__init__ */
+int flow_map_init(flow_map *s, const flow_affine *f, const double *a)
+{
+    int n = f->n, m = f->m;
+    double complex lam[4], V[9], W[9], Vb[9], Wb[9];
+    if (n < 1 || n > 3) return -1;
+    memset(s, 0, sizeof *s);
+    s->n = n;
+    s->m = m;
+    /* eigenvalues on the balanced M (as AffineFlow.modal) */
+    double Mb[9];
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++) Mb[i * n + j] = f->M[i * n + j] * (f->d[j] / f->d[i]);
+    eigvals(n, Mb, lam);
+    for (int k = 0; k < n; k++) {
+        double complex v[3];
+        null_vector(n, Mb, lam[k], v);
+        double nv = 0.0;
+        for (int i = 0; i < n; i++) nv += creal(v[i] * conj(v[i]));
+        nv = sqrt(nv);
+        if (!(nv > 0.0)) return -1;
+        for (int i = 0; i < n; i++) Vb[i * n + k] = v[i] / nv;
+    }
+    if (cinv(n, Vb, Wb)) return -1;
+    double fv = 0.0, fw = 0.0;           /* Frobenius condition number, >= the 2-norm one */
+    for (int i = 0; i < n * n; i++) { fv += creal(Vb[i] * conj(Vb[i])); fw += creal(Wb[i] * conj(Wb[i])); }
+    double cond = sqrt(fv) * sqrt(fw);
+    if (!isfinite(cond) || cond > 1e6) return -1;
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++) {
+            V[i * n + j] = Vb[i * n + j] * f->d[i];
+            W[i * n + j] = Wb[i * n + j] / f->d[j];
+        }
+    for (int k = 0; k < n; k++) {
+        double complex lk = lam[k], alpha = 0.0;
+        for (int i = 0; i < n; i++) alpha += a[i] * V[i * n + k];
+        if (cimag(lk) == 0.0) {
+            int r = s->nreal++;
+            s->real_lam[r] = creal(lk);
+            for (int j = 0; j < n; j++) s->real_cx[r][j] = creal(W[k * n + j]) * creal(alpha);
+            for (int j = 0; j < m; j++) {
+                double q = 0.0;
+                for (int i = 0; i < n; i++) q += creal(W[k * n + i]) * creal(alpha) * f->G[i * m + j];
+                s->real_q[r][n + j] = q;
+            }
+        } else if (cimag(lk) > 0.0) {
+            int r = s->ncplx++;
+            s->cplx_lr[r] = creal(lk);
+            s->cplx_li[r] = cimag(lk);
+            for (int j = 0; j < n; j++) {
+                double complex c = 2.0 * alpha * W[k * n + j];
+                s->cplx_cr[r][j] = creal(c);
+                s->cplx_ci[r][j] = cimag(c);
+            }
+            for (int j = 0; j < m; j++) {
+                double complex wg = 0.0;
+                for (int i = 0; i < n; i++) wg += W[k * n + i] * f->G[i * m + j];
+                double complex cv = 2.0 * alpha * wg / lk;
+                s->p_row[n + j] -= creal(cv);
+                s->cplx_cr[r][n + j] = creal(cv);
+                s->cplx_ci[r][n + j] = cimag(cv);
+            }
+        }
+    }
+    return 0;
+}
+
+void flow_map_signal(const flow_map *s, const double *x0, const double *v, double d, flow_signal *g)
+{
+    double z[FLOW_MAXN];
+    int n = s->n, N = s->n + s->m;
+    for (int i = 0; i < n; i++) z[i] = x0[i];
+    for (int i = 0; i < s->m; i++) z[n + i] = v[i];
+    double p0 = d;
+    for (int i = 0; i < N; i++) p0 += s->p_row[i] * z[i];
+    g->p0 = p0;
+    g->nex = g->nph = 0;
+    for (int k = 0; k < s->nreal; k++) {
+        double c = 0.0, q = 0.0;
+        for (int i = 0; i < N; i++) { c += s->real_cx[k][i] * z[i]; q += s->real_q[k][i] * z[i]; }
+        if (c != 0.0) {
+            flow_term *t = &g->ex[g->nex++];
+            t->lr = s->real_lam[k]; t->li = 0.0; t->cr = c; t->ci = 0.0; t->cplx = 0;
+        }
+        if (q != 0.0) { g->ph_l[g->nph] = s->real_lam[k]; g->ph_q[g->nph++] = q; }
+    }
+    for (int k = 0; k < s->ncplx; k++) {
+        double cr = 0.0, ci = 0.0;
+        for (int i = 0; i < N; i++) { cr += s->cplx_cr[k][i] * z[i]; ci += s->cplx_ci[k][i] * z[i]; }
+        if (cr != 0.0 || ci != 0.0) {
+            flow_term *t = &g->ex[g->nex++];
+            t->lr = s->cplx_lr[k]; t->li = s->cplx_li[k]; t->cr = cr; t->ci = ci; t->cplx = 1;
+        }
+    }
+}
+
+double flow_phi1(double lam, double t)
+{
+    double x = lam * t;
+    if (x == 0.0) return t;
+    return expm1(x) / lam;
+}
+
+void flow_map_quick_bounds(const flow_map *s, const double *x0, const double *v, double d,
+                           double t, double *plo, double *phi)
+{
+    double z[FLOW_MAXN];
+    int n = s->n, N = s->n + s->m;
+    for (int i = 0; i < n; i++) z[i] = x0[i];
+    for (int i = 0; i < s->m; i++) z[n + i] = v[i];
+    double lo = d;
+    for (int i = 0; i < N; i++) lo += s->p_row[i] * z[i];
+    double hi = lo;
+    for (int k = 0; k < s->nreal; k++) {
+        double E = exp(s->real_lam[k] * t), P = flow_phi1(s->real_lam[k], t);
+        double c = 0.0, q = 0.0;
+        for (int i = 0; i < N; i++) { c += s->real_cx[k][i] * z[i]; q += s->real_q[k][i] * z[i]; }
+        if (c * E < c) { lo += c * E; hi += c; } else { lo += c; hi += c * E; }
+        if (q * P < 0.0) lo += q * P; else hi += q * P;
+    }
+    for (int k = 0; k < s->ncplx; k++) {
+        double A = exp(s->cplx_lr[k] * t);
+        if (A < 1.0) A = 1.0;
+        double cr = 0.0, ci = 0.0;
+        for (int i = 0; i < N; i++) { cr += s->cplx_cr[k][i] * z[i]; ci += s->cplx_ci[k][i] * z[i]; }
+        double r = hypot(cr, ci) * A;
+        lo -= r;
+        hi += r;
+    }
+    *plo = lo;
+    *phi = hi;
+}
+
+/* ------------------------------------------------------------------ ModalSignal */
+
+double flow_value(const flow_signal *g, double t)
+{
+    double v = g->p0;
+    for (int k = 0; k < g->nex; k++) {
+        const flow_term *e = &g->ex[k];
+        if (e->cplx) {
+            double ea = exp(e->lr * t);
+            double wr = ea * cos(e->li * t), wi = ea * sin(e->li * t);
+            v += e->cr * wr - e->ci * wi;
+        } else {
+            v += e->cr * exp(e->lr * t);
+        }
+    }
+    for (int k = 0; k < g->nph; k++) v += g->ph_q[k] * flow_phi1(g->ph_l[k], t);
+    return v;
+}
+
+void flow_scaled(const flow_signal *g, double k, double offset, flow_signal *out)
+{
+    *out = *g;
+    out->p0 = k * g->p0 + offset;
+    for (int i = 0; i < g->nex; i++) { out->ex[i].cr = k * g->ex[i].cr; out->ex[i].ci = k * g->ex[i].ci; }
+    for (int i = 0; i < g->nph; i++) out->ph_q[i] = k * g->ph_q[i];
+}
+
+void flow_derivative(const flow_signal *g, flow_signal *out)
+{
+    flow_signal d;
+    d.p0 = 0.0;
+    d.nex = d.nph = 0;
+    for (int i = 0; i < g->nex; i++) {
+        const flow_term *e = &g->ex[i];
+        if (e->lr == 0.0 && e->li == 0.0) continue;
+        flow_term *t = &d.ex[d.nex++];
+        *t = *e;
+        if (e->cplx) {
+            t->cr = e->cr * e->lr - e->ci * e->li;
+            t->ci = e->cr * e->li + e->ci * e->lr;
+        } else {
+            t->cr = e->cr * e->lr;
+        }
+    }
+    for (int i = 0; i < g->nph && d.nex < FLOW_MAXT; i++) {
+        flow_term *t = &d.ex[d.nex++];
+        t->lr = g->ph_l[i]; t->li = 0.0; t->cr = g->ph_q[i]; t->ci = 0.0; t->cplx = 0;
+    }
+    *out = d;
+}
+
+/* flow._cos_range */
+static void cos_range(double p, double q, double *lo, double *hi)
+{
+    if (!(q - p < TWO_PI)) { *lo = -1.0; *hi = 1.0; return; }
+    double cp = cos(p), cq = cos(q);
+    if (cp <= cq) { *lo = cp; *hi = cq; } else { *lo = cq; *hi = cp; }
+    if (TWO_PI * ceil(p / TWO_PI) <= q) *hi = 1.0;
+    if (TWO_PI * ceil((p - PI) / TWO_PI) + PI <= q) *lo = -1.0;
+}
+
+/* ModalSignal.bounds */
+void flow_bounds(const flow_signal *g, double a, double b, double *plo, double *phi)
+{
+    double lo = g->p0, hi = g->p0;
+    for (int k = 0; k < g->nex; k++) {
+        const flow_term *e = &g->ex[k];
+        if (e->cplx) {
+            double r = hypot(e->cr, e->ci), sig = e->lr, om = e->li, ph = atan2(e->ci, e->cr);
+            if (om < 0.0) { om = -om; ph = -ph; }
+            double clo, chi;
+            cos_range(om * a + ph, om * b + ph, &clo, &chi);
+            double ea = exp(sig * a), eb = exp(sig * b);
+            double emin = ea <= eb ? ea : eb, emax = ea <= eb ? eb : ea;
+            lo += r * clo * (clo < 0.0 ? emax : emin);
+            hi += r * chi * (chi < 0.0 ? emin : emax);
+        } else {
+            double ya = e->cr * exp(e->lr * a), yb = e->cr * exp(e->lr * b);
+            if (ya <= yb) { lo += ya; hi += yb; } else { lo += yb; hi += ya; }
+        }
+    }
+    for (int k = 0; k < g->nph; k++) {
+        double ya = g->ph_q[k] * flow_phi1(g->ph_l[k], a), yb = g->ph_q[k] * flow_phi1(g->ph_l[k], b);
+        if (ya <= yb) { lo += ya; hi += yb; } else { lo += yb; hi += ya; }
+    }
+    *plo = lo;
+    *phi = hi;
+}
+
+void flow_chain_build(flow_chain *c)
+{
+    for (int k = 1; k < 6; k++) flow_derivative(&c->d[k - 1], &c->d[k]);
+}
+
+/* ModalSignal.taylor_bounds of c->d[o] (needs d[o+1..o+3]) */
+static void taylor_bounds(const flow_chain *c, int o, double a, double b, double *plo, double *phi)
+{
+    double g0 = flow_value(&c->d[o], a), g1 = flow_value(&c->d[o + 1], a), g2 = flow_value(&c->d[o + 2], a);
+    double r_lo, r_hi;
+    flow_bounds(&c->d[o + 3], a, b, &r_lo, &r_hi);
+    double w = b - a;
+    double gw = g0 + w * (g1 + 0.5 * w * g2);
+    double lo = g0 <= gw ? g0 : gw, hi = g0 <= gw ? gw : g0;
+    int inside = g2 > 0.0 ? (0.0 < -g1 && -g1 < w * g2) : (0.0 < g1 && g1 < -w * g2);
+    if (inside) {
+        double gv = g0 - 0.5 * g1 * g1 / g2;
+        if (gv < lo) lo = gv;
+        if (gv > hi) hi = gv;
+    }
+    double cc = w * w * w / 6.0;
+    *plo = lo + (r_lo < 0.0 ? r_lo : 0.0) * cc;
+    *phi = hi + (r_hi > 0.0 ? r_hi : 0.0) * cc;
+}
+
+/* ModalSignal._finite */
+static int sig_finite(const flow_signal *g, int order)
+{
+    if (!(fabs(g->p0) < INFINITY)) return 0;
+    for (int i = 0; i < g->nex; i++) {
+        double x = hypot(g->ex[i].cr, g->ex[i].ci), m = hypot(g->ex[i].lr, g->ex[i].li);
+        for (int k = 0; k < order; k++) x *= m > 1.0 ? m : 1.0;
+        if (!(x < INFINITY)) return 0;
+    }
+    for (int i = 0; i < g->nph; i++) {
+        double x = fabs(g->ph_q[i]), m = fabs(g->ph_l[i]);
+        for (int k = 0; k < order - 1; k++) x *= m > 1.0 ? m : 1.0;
+        if (!(x < INFINITY)) return 0;
+    }
+    return 1;
+}
+
+static double time_scale(const flow_signal *g)
+{
+    double m = 0.0;
+    for (int i = 0; i < g->nex; i++) { double a = hypot(g->ex[i].lr, g->ex[i].li); if (a > m) m = a; }
+    for (int i = 0; i < g->nph; i++) { double a = fabs(g->ph_l[i]); if (a > m) m = a; }
+    return m > 0.0 ? 1.0 / m : INFINITY;
+}
+
+static double tight_lower(const flow_chain *c, int o, double a, double b)
+{
+    double lo, hi, tlo, thi;
+    flow_bounds(&c->d[o], a, b, &lo, &hi);
+    if (lo > 0.0) return lo;
+    taylor_bounds(c, o, a, b, &tlo, &thi);
+    return lo > tlo ? lo : tlo;
+}
+
+/* ModalSignal._refine */
+static double refine(const flow_chain *c, double lo, double hi, double g_hi, double rtol)
+{
+    const flow_signal *g = &c->d[0], *d1 = &c->d[1];
+    double g_lo = flow_value(g, lo);
+    double t = g_hi != g_lo ? hi - g_hi * (hi - lo) / (g_hi - g_lo) : 0.5 * (lo + hi);
+    for (int it = 0; it < 200; it++) {
+        if (!(lo < t && t < hi)) t = 0.5 * (lo + hi);
+        double gt = flow_value(g, t);
+        if (gt > 0.0) lo = t; else hi = t;
+        double tol = rtol * hi;
+        if (hi - lo <= tol) break;
+        double dt = flow_value(d1, t);
+        double tn = dt < 0.0 ? t - gt / dt : 0.5 * (lo + hi);
+        if (fabs(tn - t) < 0.5 * tol) tn = gt > 0.0 ? t + tol : t - tol;
+        t = tn;
+    }
+    return hi;
+}
+
+/* ModalSignal.first_root */
+int flow_first_root(flow_chain *c, double t_end, int start_order, int max_nodes, int *found, double *root)
+{
+    const flow_signal *g = &c->d[0];
+    const double rtol = 4.0 * EPS;
+    double stk_lo[256], stk_hi[256];
+    c->nodes = 0;
+    *found = 0;
+    if (!(t_end > 0.0)) return 0;
+    double g0 = flow_value(g, 0.0);
+    if (!(isfinite(g0) && sig_finite(g, 5))) return -1;
+    double a = 0.0;
+    double scale = time_scale(g);
+    double floor_ = 8.0 * EPS * (t_end < scale ? t_end : scale);
+    if (start_order == 0) {
+        if (g0 <= 0.0) { *found = 1; *root = 0.0; return 0; }
+    } else {
+        double w_min = 1e-9 * (t_end < scale ? t_end : scale);
+        double w = t_end;
+        while (w > w_min && !(tight_lower(c, start_order, 0.0, w) > 0.0)) w *= 0.5;
+        a = w > w_min ? w : w_min;
+        if (a >= t_end) return 0;
+        if (flow_value(g, a) <= 0.0) { *found = 1; *root = a; return 0; }
+    }
+    double g_lo, g_hi0;
+    flow_bounds(g, a, t_end, &g_lo, &g_hi0);
+    if (g_lo > 0.0) return 0;
+    if (!isfinite(g_lo)) return -1;
+    int sp = 0, nodes = 0;
+    stk_lo[sp] = a; stk_hi[sp++] = t_end;
+    while (sp) {
+        sp--;
+        double lo = stk_lo[sp], hi = stk_hi[sp];
+        nodes++;
+        c->nodes = nodes;
+        if (nodes > max_nodes) return -1;
+        double blo, bhi;
+        flow_bounds(g, lo, hi, &blo, &bhi);
+        if (blo > 0.0) continue;
+        double g_hi = flow_value(g, hi);
+        double dlo, dhi;
+        flow_bounds(&c->d[1], lo, hi, &dlo, &dhi);
+        if (!(dlo > 0.0 || dhi < 0.0)) {
+            double tlo, thi;
+            taylor_bounds(c, 0, lo, hi, &tlo, &thi);
+            if (tlo > 0.0) continue;
+            taylor_bounds(c, 1, lo, hi, &tlo, &thi);
+            if (tlo > dlo) dlo = tlo;
+            if (thi < dhi) dhi = thi;
+        }
+        if (dlo > 0.0) continue;
+        if (dhi < 0.0) {
+            if (g_hi > 0.0) continue;
+            *found = 1;
+            *root = refine(c, lo, hi, g_hi, rtol);
+            return 0;
+        }
+        double res = 8.0 * EPS * hi;
+        if (hi - lo <= (res > floor_ ? res : floor_)) {
+            if (g_hi <= 0.0) { *found = 1; *root = hi; return 0; }
+            continue;
+        }
+        if (sp + 2 > 256) return -1;    /* depth beyond any resolvable bisection */
+        double mid = 0.5 * (lo + hi);
+        stk_lo[sp] = mid; stk_hi[sp++] = hi;
+        stk_lo[sp] = lo; stk_hi[sp++] = mid;
+    }
+    return 0;
+}

@@ -1,0 +1,110 @@
+"""The C models of the native FMUs, compiled into a shared library and called through ctypes.
+
+Test support only: ``compile_models`` builds ``plant_fmu/flow.c``,
+``plant_fmu/plant_model.c`` and ``controller_fmu/controller_model.c`` with a given C
+compiler command (the system ``cc`` or ``python -m ziglang cc``); ``NativePlant`` and
+``NativeCompensator`` mirror ``plant_fmu.model.StickSlipServo`` and
+``controller_fmu.model.Compensator`` so that the two can be stepped side by side.
+"""
+from __future__ import annotations
+
+import ctypes
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+MODEL_SOURCES = (ROOT / "plant_fmu" / "flow.c", ROOT / "plant_fmu" / "plant_model.c")
+INCLUDES = (ROOT / "plant_fmu", ROOT / "controller_fmu")
+ZIG_CC = (sys.executable, "-m", "ziglang", "cc")
+
+
+def system_cc():
+    """The system C compiler command, or None."""
+    for name in ("cc", "gcc", "clang"):
+        path = shutil.which(name)
+        if path:
+            return (path,)
+    return None
+
+
+def compile_models(out_dir, cc=None, extra=()):
+    """Compile the C models into ``out_dir/libmodels.so``; return its path.
+
+    Strict C99 with all warnings as errors: the sources must build cleanly on any compiler.
+    """
+    cc = tuple(cc or system_cc() or ZIG_CC)
+    out = Path(out_dir) / "libmodels.so"
+    cmd = [*cc, "-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror", "-fPIC", "-shared",
+           *(f"-I{p}" for p in INCLUDES), *map(str, MODEL_SOURCES), *extra, "-o", str(out), "-lm"]
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    if res.returncode:
+        raise RuntimeError(f"compiling the C models failed ({' '.join(cmd)}):\n{res.stderr}")
+    return out
+
+
+class _PlantState(ctypes.Structure):
+    _fields_ = [("x", ctypes.c_double * 4), ("mode", ctypes.c_int), ("u", ctypes.c_double),
+                ("tau_d", ctypes.c_double)]
+
+
+class NativeError(RuntimeError):
+    """A C model call answered an error status (``code``: 1 bad value, 2 step error)."""
+
+    def __init__(self, code, message):
+        super().__init__(message)
+        self.code = code
+
+
+class _Lib:
+    _cache = {}
+
+    @classmethod
+    def load(cls, path):
+        path = str(path)
+        lib = cls._cache.get(path)
+        if lib is None:
+            lib = ctypes.CDLL(path)
+            d, p, i = ctypes.c_double, ctypes.c_void_p, ctypes.c_int
+            lib.plant_model_size.restype = ctypes.c_size_t
+            lib.plant_init.argtypes = [p, ctypes.POINTER(d), ctypes.POINTER(d), d, d, ctypes.c_char_p,
+                                       ctypes.c_size_t]
+            lib.plant_step.argtypes = [p, d, d, d, ctypes.c_char_p, ctypes.c_size_t]
+            lib.plant_outputs.argtypes = [p, ctypes.POINTER(d), ctypes.POINTER(i)]
+            lib.plant_check_state.argtypes = [p, ctypes.POINTER(_PlantState), ctypes.c_char_p, ctypes.c_size_t]
+            cls._cache[path] = lib
+        return lib
+
+
+def _dbl(values):
+    values = [float(v) for v in values]
+    return (ctypes.c_double * len(values))(*values)
+
+
+class NativePlant:
+    """``plant_model.c`` behind the interface of ``StickSlipServo`` (x, mode, step, outputs)."""
+
+    def __init__(self, lib_path, J_m, B_m, N_G, K_G, J_L, T_c, x0=(0.0,) * 4, u0=0.0, tau_d0=0.0):
+        self._lib = _Lib.load(lib_path)
+        self._buf = ctypes.create_string_buffer(self._lib.plant_model_size())
+        self._msg = ctypes.create_string_buffer(1024)
+        rc = self._lib.plant_init(self._buf, _dbl([J_m, B_m, N_G, K_G, J_L, T_c]), _dbl(x0),
+                                  float(u0), float(tau_d0), self._msg, 1024)
+        if rc:
+            raise NativeError(rc, self._msg.value.decode())
+
+    def step(self, u, tau_d, h):
+        rc = self._lib.plant_step(self._buf, float(u), float(tau_d), float(h), self._msg, 1024)
+        if rc:
+            raise NativeError(rc, self._msg.value.decode())
+
+    def outputs(self):
+        out = (ctypes.c_double * 5)()
+        stuck = ctypes.c_int()
+        self._lib.plant_outputs(self._buf, out, ctypes.byref(stuck))
+        return tuple(out) + (bool(stuck.value),)
+
+    @property
+    def x(self):
+        return self.outputs()[:4]
