@@ -15,7 +15,8 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-MODEL_SOURCES = (ROOT / "plant_fmu" / "flow.c", ROOT / "plant_fmu" / "plant_model.c")
+MODEL_SOURCES = (ROOT / "plant_fmu" / "flow.c", ROOT / "plant_fmu" / "plant_model.c",
+                 ROOT / "controller_fmu" / "controller_model.c")
 INCLUDES = (ROOT / "plant_fmu", ROOT / "controller_fmu")
 ZIG_CC = (sys.executable, "-m", "ziglang", "cc")
 
@@ -73,6 +74,15 @@ class _Lib:
             lib.plant_step.argtypes = [p, d, d, d, ctypes.c_char_p, ctypes.c_size_t]
             lib.plant_outputs.argtypes = [p, ctypes.POINTER(d), ctypes.POINTER(i)]
             lib.plant_check_state.argtypes = [p, ctypes.POINTER(_PlantState), ctypes.c_char_p, ctypes.c_size_t]
+            lib.ctrl_model_size.restype = ctypes.c_size_t
+            lib.ctrl_init.argtypes = [p, ctypes.POINTER(d), ctypes.POINTER(d), ctypes.POINTER(d), i,
+                                      ctypes.POINTER(d), ctypes.POINTER(d), d, ctypes.c_char_p, ctypes.c_size_t]
+            lib.ctrl_set_gains.argtypes = [p, ctypes.POINTER(d), ctypes.POINTER(d), ctypes.c_char_p,
+                                           ctypes.c_size_t]
+            lib.ctrl_step.argtypes = [p, d, d, d, ctypes.POINTER(d), ctypes.c_char_p, ctypes.c_size_t]
+            lib.ctrl_phi.argtypes = [p, d]
+            lib.ctrl_phi.restype = d
+            lib.ctrl_get_z.argtypes = [p, ctypes.POINTER(d)]
             cls._cache[path] = lib
         return lib
 
@@ -108,3 +118,43 @@ class NativePlant:
     @property
     def x(self):
         return self.outputs()[:4]
+
+
+class NativeCompensator:
+    """``controller_model.c`` with its own state z (``step(r, y, h)`` returns ``u``).
+
+    Built from the same data as ``controller_fmu.model.design_parts``: the plant's five
+    model parameters, G, H and either the IRIDF table (x, f) or the linear gain.
+    """
+
+    def __init__(self, lib_path, plant, G, H, table=None, linear_gain=0.0):
+        self._lib = _Lib.load(lib_path)
+        self._buf = ctypes.create_string_buffer(self._lib.ctrl_model_size())
+        self._msg = ctypes.create_string_buffer(1024)
+        par = [plant[k] for k in ("J_m", "B_m", "N_G", "K_G", "J_L")]
+        x, f = table if table is not None else ((), ())
+        rc = self._lib.ctrl_init(self._buf, _dbl(par), _dbl(G), _dbl(H), len(x), _dbl(x), _dbl(f),
+                                 float(linear_gain), self._msg, 1024)
+        if rc:
+            raise NativeError(rc, self._msg.value.decode())
+
+    @property
+    def z(self):
+        out = (ctypes.c_double * 4)()
+        self._lib.ctrl_get_z(self._buf, out)
+        return tuple(out)
+
+    def step(self, r, y, h):
+        u = ctypes.c_double()
+        rc = self._lib.ctrl_step(self._buf, float(r), float(y), float(h), ctypes.byref(u), self._msg, 1024)
+        if rc:
+            raise NativeError(rc, self._msg.value.decode())
+        return u.value
+
+    def set_gains(self, G, H):
+        rc = self._lib.ctrl_set_gains(self._buf, _dbl(G), _dbl(H), self._msg, 1024)
+        if rc:
+            raise NativeError(rc, self._msg.value.decode())
+
+    def phi(self, v):
+        return self._lib.ctrl_phi(self._buf, float(v))

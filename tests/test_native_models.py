@@ -5,12 +5,15 @@
 the same inputs, the same step sizes, compared after every step within 1e-9 of each
 signal's peak; stick and slip events included (the stuck flag must agree exactly).
 """
+import json
 import math
 
 import numpy as np
 import pytest
 
-from native_support import ZIG_CC, NativeError, NativePlant, compile_models, system_cc
+import design
+from controller_fmu.model import SteppingError, compensator_from_design, design_parts
+from native_support import ZIG_CC, NativeCompensator, NativeError, NativePlant, compile_models, system_cc
 from plant_fmu.model import SERVO_DEFAULTS, StepError, StickSlipServo
 
 P = SERVO_DEFAULTS
@@ -20,6 +23,23 @@ RTOL_PEAK = 1e-9
 @pytest.fixture(scope="module")
 def lib(tmp_path_factory):
     return compile_models(tmp_path_factory.mktemp("native_models"))
+
+
+@pytest.fixture(scope="module")
+def design_json(tmp_path_factory):
+    """A real design.json written by the design library, read back as JSON."""
+    path = tmp_path_factory.mktemp("design") / "design.json"
+    design.write_design(design.design(specs=False), path)
+    return json.loads(path.read_text())
+
+
+def native_compensator(lib, d, kind):
+    """The C compensator of a design, from the data the controller FMUs carry."""
+    parts = design_parts(d, kind)
+    nl = d["qlqg_ltr"]["nonlinearity"]
+    table = (nl["x"], nl["f"]) if kind == "qlqg" else None
+    return NativeCompensator(lib, parts["plant"], parts["G"], parts["H"], table,
+                             d["lqg_ltr"]["linear_gain"])
 
 
 def _compare(rows_py, rows_c, what):
@@ -109,6 +129,92 @@ def test_plant_overflow_refused(lib):
     with pytest.raises(NativeError) as info:
         c.step(1e305, 0.0, 1.0)
     assert info.value.code == 2 and c.x == (0.0,) * 4
+
+
+# ------------------------------------------------------------------ compensator
+@pytest.mark.parametrize("kind", ["qlqg", "lqg"])
+def test_compensator_random_inputs(lib, design_json, kind):
+    """Random (r, y) sequences, h = 1e-3 then 1e-2: the table's breakpoints are crossed."""
+    py = compensator_from_design(design_json, kind)
+    c = native_compensator(lib, design_json, kind)
+    phi = py.phi
+    for v in (-1.0, -1e-3, 0.0, 2e-4, 1e-3, 100.0):
+        assert c.phi(v) == pytest.approx(phi(v), rel=1e-15, abs=1e-300)
+    rng = np.random.default_rng(1)
+    z = np.zeros(4)
+    rows_py, rows_c, crossings = [], [], 0
+    for k in range(3000):
+        r = 0.01 * rng.normal() if k % 300 < 200 else 0.0
+        y = 0.01 * rng.normal()
+        h = 1e-3 if k < 2000 else 1e-2
+        z, u = py.step(z, r, y, h)
+        crossings += py.last_crossings
+        u_c = c.step(r, y, h)
+        rows_py.append(list(z) + [u])
+        rows_c.append(list(c.z) + [u_c])
+    assert crossings > 100 if kind == "qlqg" else crossings == 0
+    _compare(rows_py, rows_c, f"compensator {kind}")
+
+
+def _loop(plant, comp, r, steps=2000, h=1e-3, python=True):
+    """The master's zero-order-hold Jacobi coupling of plant and compensator, at model level."""
+    z, u, rows = np.zeros(4), 0.0, []
+    for _ in range(steps):
+        y = plant.x[0]
+        plant.step(u, 0.0, h)
+        if python:
+            z, u = comp.step(z, r, y, h)
+        else:
+            u = comp.step(r, y, h)
+            z = comp.z
+        rows.append(list(plant.outputs()[:5]) + list(z) + [u])
+    return rows
+
+
+@pytest.mark.parametrize("kind", ["qlqg", "lqg"])
+@pytest.mark.parametrize("amplitude_deg", [0.5, 5.0, 50.0])
+def test_six_step_experiments(lib, design_json, kind, amplitude_deg):
+    """The paper's six step responses (2 s, h = 1e-3) with C models against Python models."""
+    r = math.radians(amplitude_deg)
+    rows_py = _loop(StickSlipServo(**P), compensator_from_design(design_json, kind), r)
+    rows_c = _loop(NativePlant(lib, **P), native_compensator(lib, design_json, kind), r, python=False)
+    _compare(rows_py, rows_c, f"step {kind} {amplitude_deg} deg")
+
+
+def test_compensator_gains_and_bad_values(lib, design_json):
+    py = compensator_from_design(design_json, "qlqg")
+    c = native_compensator(lib, design_json, "qlqg")
+    G, H = list(py.G * 1.1), list(py.H * 0.9)
+    py.set_gains(G, H)
+    c.set_gains(G, H)
+    z = np.zeros(4)
+    for k in range(200):
+        z, u = py.step(z, 0.01, 0.0, 1e-3)
+        assert c.step(0.01, 0.0, 1e-3) == pytest.approx(u, rel=1e-9, abs=1e-12)
+    before = c.z
+    for r, y, h, match in ((math.nan, 0.0, 1e-3, "input r must be finite"),
+                           (0.0, math.inf, 1e-3, "input y must be finite"),
+                           (0.0, 0.0, 0.0, "h must be finite and > 0"),
+                           (0.0, 0.0, 1e6, "MAX_STEP_SIZE")):
+        with pytest.raises(ValueError, match=match):
+            py.step(z, r, y, h)
+        with pytest.raises(NativeError, match=match):
+            c.step(r, y, h)
+        assert c.z == before
+    with pytest.raises(SteppingError):
+        py.step(z, -1e308, 1e308, 1e-3)
+    with pytest.raises(NativeError, match="overflows") as info:
+        c.step(-1e308, 1e308, 1e-3)
+    assert info.value.code == 2 and c.z == before
+    with pytest.raises(NativeError, match="G must be finite"):
+        c.set_gains([math.nan, 0, 0, 0], H)
+    parts = design_parts(design_json, "qlqg")
+    with pytest.raises(NativeError, match="J_L must be finite and > 0"):
+        NativeCompensator(lib, dict(parts["plant"], J_L=0.0), parts["G"], parts["H"], ([0, 1], [0, 1]))
+    for table, match in ((([0.0, 1.0], [0.0, -1.0]), "monotone"), (([0.0, 0.0], [0.0, 1.0]), "ascending"),
+                         (([0.1, 1.0], [0.0, 1.0]), "x\\[0\\] must be 0")):
+        with pytest.raises(NativeError, match=match):
+            NativeCompensator(lib, parts["plant"], parts["G"], parts["H"], table)
 
 
 def test_models_compile_with_zig_and_system_cc(tmp_path):

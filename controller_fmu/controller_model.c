@@ -1,0 +1,528 @@
+/* The compensator of Eq. (37)-(38) (Fig. 11), stepped exactly: the C twin of
+ * controller_fmu/model.py, function by function.
+ *
+ * phi is piecewise affine in v = c_f . z, so on each segment the compensator is the affine
+ * ODE z' = M_k z + [H, bias_k] (e, 1), e = y - r, propagated exactly. A step first tests
+ * v +- ds v' on the segment's sample grid (one product with a cached matrix); only if a
+ * sample leaves the segment is the first exit located on the exact solution (bracketing
+ * on the grid and safeguarded Newton: model._Segment._grid_exit, the locator that
+ * model.py also uses for (nearly) defective segment matrices), the state propagated to
+ * it, and the step continued in the neighbouring segment.
+ */
+#include "controller_model.h"
+
+#include <float.h>
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+#define EPS DBL_EPSILON
+#define THETA0 0.25
+#define GROWTH 0.25
+#define THETA_OSC (3.14159265358979323846 / 8.0)
+
+const char *const ctrl_parameter_names[5] = {"J_m", "B_m", "N_G", "K_G", "J_L"};
+
+static void context(char *buf, size_t len, const double *z, double r, double y, double h)
+{
+    snprintf(buf, len, "r = %.17g, y = %.17g, h = %.17g, z = [%.17g, %.17g, %.17g, %.17g]",
+             r, y, h, z[0], z[1], z[2], z[3]);
+}
+
+/* validate_table + OddPiecewiseLinear.from_table */
+static int phi_from_table(ctrl_model *c, int n1, const double *x, const double *f, char *msg, size_t len)
+{
+    if (n1 < 2) { snprintf(msg, len, "table needs at least 2 points, got len(x) = %d", n1); return CTRL_BAD_VALUE; }
+    if (n1 > CTRL_MAX_POINTS) {
+        snprintf(msg, len, "table has %d points, the C model holds at most %d (CTRL_MAX_POINTS)", n1, CTRL_MAX_POINTS);
+        return CTRL_BAD_VALUE;
+    }
+    for (int i = 0; i < n1; i++) {
+        if (!isfinite(x[i])) { snprintf(msg, len, "table x[%d] = %.17g is not finite", i, x[i]); return CTRL_BAD_VALUE; }
+        if (!isfinite(f[i])) { snprintf(msg, len, "table f[%d] = %.17g is not finite", i, f[i]); return CTRL_BAD_VALUE; }
+    }
+    if (x[0] != 0.0) { snprintf(msg, len, "table x[0] must be 0 (odd extension from the origin), got %.17g", x[0]); return CTRL_BAD_VALUE; }
+    if (f[0] != 0.0) { snprintf(msg, len, "table f[0] must be 0 (an odd function), got %.17g", f[0]); return CTRL_BAD_VALUE; }
+    for (int i = 1; i < n1; i++) {
+        if (!(x[i] > x[i - 1])) {
+            snprintf(msg, len, "table x must be strictly ascending, got x[%d] = %.17g after x[%d] = %.17g", i, x[i], i - 1, x[i - 1]);
+            return CTRL_BAD_VALUE;
+        }
+        if (f[i] < f[i - 1]) {
+            snprintf(msg, len, "table f must be monotone (non-decreasing), got f[%d] = %.17g after f[%d] = %.17g", i, f[i], i - 1, f[i - 1]);
+            return CTRL_BAD_VALUE;
+        }
+    }
+    int n = n1 - 1;
+    double rs[CTRL_MAX_POINTS], rc[CTRL_MAX_POINTS];
+    for (int i = 0; i < n; i++) {
+        double s = (f[i + 1] - f[i]) / (x[i + 1] - x[i]);
+        rs[i] = s;
+        rc[i] = f[i] - s * x[i];
+    }
+    rs[n] = 0.0;
+    rc[n] = f[n];
+    /* odd extension: slopes = rs[n..1] + rs[0..n], icepts = -rc[n..1] + rc[0..n],
+     * bounds = -x[n..1] + x[1..n]; neighbours that are one affine piece are merged */
+    double sl[2 * CTRL_MAX_POINTS], ic[2 * CTRL_MAX_POINTS], bd[2 * CTRL_MAX_POINTS];
+    int ns = 0, nb = 0;
+    for (int i = n; i >= 1; i--) { sl[ns] = rs[i]; ic[ns++] = -rc[i]; }
+    for (int i = 0; i <= n; i++) { sl[ns] = rs[i]; ic[ns++] = rc[i]; }
+    for (int i = n; i >= 1; i--) bd[nb++] = -x[i];
+    for (int i = 1; i <= n; i++) bd[nb++] = x[i];
+    c->nseg = 1;
+    c->slope[0] = sl[0];
+    c->icept[0] = ic[0];
+    for (int i = 0; i < nb; i++) {
+        if (sl[i + 1] == c->slope[c->nseg - 1] && ic[i + 1] == c->icept[c->nseg - 1]) continue;
+        c->bnd[c->nseg - 1] = bd[i];
+        c->slope[c->nseg] = sl[i + 1];
+        c->icept[c->nseg] = ic[i + 1];
+        c->nseg++;
+    }
+    return CTRL_OK;
+}
+
+/* searchsorted(boundaries, v, side="left") */
+static int segment_of(const ctrl_model *c, double v)
+{
+    int k = 0;
+    while (k < c->nseg - 1 && c->bnd[k] < v) k++;
+    return k;
+}
+
+double ctrl_phi(const ctrl_model *c, double v)
+{
+    int k = segment_of(c, v);
+    return c->slope[k] * v + c->icept[k];
+}
+
+int ctrl_set_gains(ctrl_model *c, const double G[4], const double H[4], char *msg, size_t len)
+{
+    for (int i = 0; i < 4; i++) {
+        if (!isfinite(G[i])) { snprintf(msg, len, "G must be finite, got G[%d] = %.17g", i + 1, G[i]); return CTRL_BAD_VALUE; }
+        if (!isfinite(H[i])) { snprintf(msg, len, "H must be finite, got H[%d] = %.17g", i + 1, H[i]); return CTRL_BAD_VALUE; }
+    }
+    memcpy(c->G, G, sizeof c->G);
+    memcpy(c->H, H, sizeof c->H);
+    for (int i = 0; i < 4; i++)
+        for (int j = 0; j < 4; j++) c->M[4 * i + j] = c->A0[4 * i + j] - c->B[i] * G[j] - H[i] * c->C[j];
+    for (int k = 0; k < c->nseg; k++) c->seg[k].ready = 0;
+    c->s.hint = segment_of(c, 0.0);
+    return CTRL_OK;
+}
+
+/* Compensator._segment / _Segment.__init__ */
+static ctrl_segment *segment(ctrl_model *c, int k)
+{
+    ctrl_segment *sg = &c->seg[k];
+    if (sg->ready) return sg;
+    double a = c->slope[k], ci = c->icept[k];
+    double Mk[16], Gin[8];
+    for (int i = 0; i < 4; i++) {
+        for (int j = 0; j < 4; j++) Mk[4 * i + j] = c->M[4 * i + j] - a * c->e_f[i] * c->c_f[j];
+        Gin[2 * i] = c->H[i];
+        Gin[2 * i + 1] = -ci * c->e_f[i];
+    }
+    sg->lo = k > 0 ? c->bnd[k - 1] : -INFINITY;
+    sg->hi = k < c->nseg - 1 ? c->bnd[k] : INFINITY;
+    flow_affine_init(&sg->flow, 4, 2, Mk, Gin);   /* finite by the checks of init/set_gains */
+    for (int j = 0; j < 4; j++) {
+        double s = 0.0;
+        for (int i = 0; i < 4; i++) s += c->c_f[i] * Mk[4 * i + j];
+        sg->cM[j] = s;
+    }
+    for (int j = 0; j < 2; j++) {
+        double s = 0.0;
+        for (int i = 0; i < 4; i++) s += c->c_f[i] * Gin[2 * i + j];
+        sg->cG[j] = s;
+    }
+    double rho, omega;
+    flow_spectral(4, Mk, &rho, &omega);
+    sg->ds0 = rho > 0.0 ? THETA0 / rho : INFINITY;
+    sg->ds_max = omega > 0.0 ? THETA_OSC / omega : INFINITY;
+    sg->h = NAN;
+    sg->ready = 1;
+    return sg;
+}
+
+/* z(t) = Phi z0 + Gam (e, 1) (_Segment.propagate) */
+static int seg_propagate(const ctrl_segment *sg, const double *z0, double t, double e, double *z)
+{
+    double Phi[16], Gam[8];
+    if (flow_transition(&sg->flow, t, Phi, Gam)) return -1;
+    for (int i = 0; i < 4; i++) {
+        double a = 0.0, b = 0.0;
+        for (int j = 0; j < 4; j++) a += Phi[4 * i + j] * z0[j];
+        b = Gam[2 * i] * e + Gam[2 * i + 1];
+        z[i] = a + b;
+    }
+    return 0;
+}
+
+/* (v(t), v'(t)) (_Segment.eval) */
+static void seg_eval(const ctrl_model *c, const ctrl_segment *sg, const double *z0, double e, double t,
+                     double *v, double *dv)
+{
+    double z[4];
+    seg_propagate(sg, z0, t, e, z);
+    double a = 0.0, b = 0.0;
+    for (int i = 0; i < 4; i++) { a += c->c_f[i] * z[i]; b += sg->cM[i] * z[i]; }
+    *v = a;
+    *dv = b + (sg->cG[0] * e + sg->cG[1]);
+}
+
+/* _Segment.grid: the sample times, or -1 (more than CTRL_MAX_SAMPLES) */
+static int seg_grid(const ctrl_segment *sg, double h, double *s)
+{
+    int m = 1;
+    s[0] = 0.0;
+    for (;;) {
+        double ds = GROWTH * s[m - 1];
+        if (sg->ds0 > ds) ds = sg->ds0;
+        if (sg->ds_max < ds) ds = sg->ds_max;
+        if (s[m - 1] + ds >= h * (1.0 - 1e-9)) break;
+        s[m] = s[m - 1] + ds;
+        m++;
+        if (m >= CTRL_MAX_SAMPLES) return -1;
+    }
+    s[m++] = h;
+    return m;
+}
+
+/* _Segment.stack / _build_stack for the step size h */
+static void seg_stack(const ctrl_model *c, ctrl_segment *sg, double h)
+{
+    if (sg->h == h) return;
+    double Phi[16], Gam[8], PG[4][6];
+    int m = 0;
+    sg->untested = 0;
+    if (sg->lo > -INFINITY || sg->hi < INFINITY) {
+        m = seg_grid(sg, h, sg->s);
+        if (m < 0) { m = 0; sg->untested = 1; }
+    }
+    sg->m = m;
+    for (int j = 0; j < m; j++) {
+        flow_transition(&sg->flow, sg->s[j], Phi, Gam);
+        for (int i = 0; i < 4; i++) {
+            for (int l = 0; l < 4; l++) PG[i][l] = Phi[4 * i + l];
+            PG[i][4] = Gam[2 * i];
+            PG[i][5] = Gam[2 * i + 1];
+        }
+        for (int l = 0; l < 6; l++) {
+            double a = 0.0, b = 0.0;
+            for (int i = 0; i < 4; i++) { a += c->c_f[i] * PG[i][l]; b += sg->cM[i] * PG[i][l]; }
+            sg->Q[j][l] = a;
+            sg->Q[m + j][l] = b + (l >= 4 ? sg->cG[l - 4] : 0.0);
+        }
+    }
+    flow_transition(&sg->flow, h, Phi, Gam);
+    for (int i = 0; i < 4; i++) {
+        for (int l = 0; l < 4; l++) sg->PG[i][l] = Phi[4 * i + l];
+        sg->PG[i][4] = Gam[2 * i];
+        sg->PG[i][5] = Gam[2 * i + 1];
+    }
+    for (int l = 0; l < 6; l++) {
+        double a = 0.0;
+        for (int i = 0; i < 4; i++) a += c->G[i] * sg->PG[i][l];
+        sg->PG[4][l] = -a;
+    }
+    sg->h = h;
+}
+
+static double dot6(const double *row, const double *X)
+{
+    double s = 0.0;
+    for (int l = 0; l < 6; l++) s += row[l] * X[l];
+    return s;
+}
+
+/* _Segment._extremum: root of v' in (a, b) by bisection; returns s, *ve = v(s) */
+static double seg_extremum(const ctrl_model *c, const ctrl_segment *sg, const double *z0, double e,
+                           double a, double b, double da, double *ve)
+{
+    double mid = 0.5 * (a + b), vm = 0.0, dm;
+    for (int it = 0; it < CTRL_MAX_REFINE; it++) {
+        mid = 0.5 * (a + b);
+        seg_eval(c, sg, z0, e, mid, &vm, &dm);
+        if (dm == 0.0 || b - a <= 4 * EPS * b) break;
+        if ((dm > 0.0) == (da > 0.0)) { a = mid; da = dm; } else b = mid;
+    }
+    *ve = vm;
+    return mid;
+}
+
+/* _Segment._root: s in (a, b] with v(s) = beta, side (v - beta) turning > 0 */
+static double seg_root(const ctrl_model *c, const ctrl_segment *sg, const double *z0, double e,
+                       double a, double b, double va, double vb, double beta, int side)
+{
+    double ga = side * (va - beta), gb = side * (vb - beta);
+    double s = ga < 0.0 ? a + (b - a) * ga / (ga - gb) : a;
+    for (int it = 0; it < CTRL_MAX_REFINE; it++) {
+        double vs, dvs;
+        seg_eval(c, sg, z0, e, s, &vs, &dvs);
+        double g = side * (vs - beta), dg = side * dvs;
+        if (g > 0.0) b = s;
+        else if (g < 0.0) a = s;
+        else return s;
+        double s_new = dg != 0.0 ? s - g / dg : NAN;
+        if (!(a <= s_new && s_new <= b)) s_new = 0.5 * (a + b);
+        if (b - a <= 4 * EPS * b) return b;
+        if (fabs(s_new - s) <= 4 * EPS * s) return s_new;
+        s = s_new;
+    }
+    return b;
+}
+
+/* _Segment._grid_exit: 1 with (*s_exit, *side), 0 for none, -1 grid too long */
+static int seg_exit(const ctrl_model *c, ctrl_segment *sg, const double *z0, double e, double T, double h,
+                    int entry, double *s_exit, int *side_out)
+{
+    seg_stack(c, sg, h);
+    if (sg->untested) return -1;
+    int m = sg->m;
+    double X[6] = {z0[0], z0[1], z0[2], z0[3], e, 1.0};
+    double s[CTRL_MAX_SAMPLES], v[CTRL_MAX_SAMPLES], d[CTRL_MAX_SAMPLES];
+    int ms = m;
+    for (int j = 0; j < m; j++) {
+        s[j] = sg->s[j];
+        v[j] = dot6(sg->Q[j], X);
+        d[j] = dot6(sg->Q[m + j], X);
+    }
+    if (T < h) {                            /* the rest of a step: bisect_left(s, T) */
+        int j = 0;
+        while (j < m && s[j] < T) j++;
+        double vT, dT;
+        seg_eval(c, sg, z0, e, T, &vT, &dT);
+        s[j] = T; v[j] = vT; d[j] = dT;
+        ms = j + 1;
+    }
+    for (int j = 0; j < ms - 1; j++) {
+        double a = s[j], b = s[j + 1];
+        double slack = 0.5 * (b - a) * (fabs(d[j]) + fabs(d[j + 1]));
+        for (int q = 0; q < 2; q++) {
+            int side = q == 0 ? 1 : -1;
+            double beta = q == 0 ? sg->hi : sg->lo;
+            if (side * (v[j + 1] - beta) > 0.0) {
+                *s_exit = seg_root(c, sg, z0, e, a, b, v[j], v[j + 1], beta, side);
+                *side_out = side;
+                return 1;
+            }
+            double pa = side * v[j], pb = side * v[j + 1];
+            double peak = (pa > pb ? pa : pb) + slack;
+            if (side * d[j] > 0.0 && 0.0 > side * d[j + 1] && peak > side * beta && !(j == 0 && entry == side)) {
+                double ve, se = seg_extremum(c, sg, z0, e, a, b, d[j], &ve);
+                if (side * (ve - beta) > 0.0) {
+                    *s_exit = seg_root(c, sg, z0, e, a, se, v[j], ve, beta, side);
+                    *side_out = side;
+                    return 1;
+                }
+            }
+        }
+    }
+    return 0;
+}
+
+double ctrl_output(const ctrl_model *c, const double z[4])
+{
+    double s = 0.0;
+    for (int i = 0; i < 4; i++) s += c->G[i] * z[i];
+    return -s;
+}
+
+/* Compensator._locate: segment of z (v = c_f . z) and the boundary it lies on (0: none) */
+static int locate(ctrl_model *c, double v, const double *z, double e, int *entry)
+{
+    int k = segment_of(c, v);
+    int nb = c->nseg - 1;
+    for (int i = k - 1; i <= k; i++) {
+        if (i < 0 || i >= nb) continue;
+        double bi = c->bnd[i], sc = fabs(v) > fabs(bi) ? fabs(v) : fabs(bi);
+        if (fabs(v - bi) <= 8 * EPS * sc) {
+            ctrl_segment *up = segment(c, i + 1);
+            double dv = 0.0;
+            for (int j = 0; j < 4; j++) dv += up->cM[j] * z[j];
+            dv += up->cG[0] * e + up->cG[1];
+            if (dv == 0.0) {                  /* tangent: decide by v'' */
+                double rate[4];
+                for (int r = 0; r < 4; r++) {
+                    double a = 0.0;
+                    for (int j = 0; j < 4; j++) a += up->flow.M[4 * r + j] * z[j];
+                    rate[r] = a + up->flow.G[2 * r] * e + up->flow.G[2 * r + 1];
+                }
+                dv = 0.0;
+                for (int j = 0; j < 4; j++) dv += up->cM[j] * rate[j];
+            }
+            if (dv > 0.0) { *entry = -1; return i + 1; }
+            *entry = 1;
+            return i;
+        }
+    }
+    *entry = 0;
+    return k;
+}
+
+int ctrl_step(ctrl_model *c, double r, double y, double h, double *u, char *msg, size_t len)
+{
+    const double *z = c->s.z;
+    char ctx[400];
+    if (!(0.0 < h && h <= CTRL_MAX_STEP_SIZE)) {
+        if (!(0.0 < h && h < INFINITY)) snprintf(msg, len, "step size h must be finite and > 0, got %.17g", h);
+        else snprintf(msg, len, "step size h must be <= MAX_STEP_SIZE = %g s, got %.17g; use shorter steps",
+                      CTRL_MAX_STEP_SIZE, h);
+        return CTRL_BAD_VALUE;
+    }
+    double e = y - r;
+    if (!(isfinite(e) && isfinite(z[0] + z[1] + z[2] + z[3]))) {
+        if (!isfinite(r)) { snprintf(msg, len, "input r must be finite, got %.17g", r); return CTRL_BAD_VALUE; }
+        if (!isfinite(y)) { snprintf(msg, len, "input y must be finite, got %.17g", y); return CTRL_BAD_VALUE; }
+        for (int i = 0; i < 4; i++)
+            if (!isfinite(z[i])) { snprintf(msg, len, "state z[%d] must be finite, got %.17g", i + 1, z[i]); return CTRL_BAD_VALUE; }
+        context(ctx, sizeof ctx, z, r, y, h);
+        snprintf(msg, len, "the innovation input y - r overflows (%s)", ctx);
+        return CTRL_STEP_ERROR;
+    }
+    c->last_crossings = 0;
+    double X[6] = {z[0], z[1], z[2], z[3], e, 1.0};
+    int k = c->s.hint;
+    ctrl_segment *sg = segment(c, k);
+    seg_stack(c, sg, h);
+    int m = sg->m;
+    double zn[4], un, tmax = -INFINITY, tmin = INFINITY, sum = 0.0;
+    for (int j = 0; j < m; j++) {
+        double vj = dot6(sg->Q[j], X), dj = dot6(sg->Q[m + j], X);
+        double gap = j + 1 < m ? sg->s[j + 1] - sg->s[j] : 0.0, gprev = j > 0 ? sg->s[j] - sg->s[j - 1] : 0.0;
+        double ds = gap > gprev ? gap : gprev;
+        double p1 = vj + ds * dj, p2 = vj - ds * dj;
+        sum += p1 + p2;
+        if (p1 > tmax) tmax = p1;
+        if (p2 > tmax) tmax = p2;
+        if (p1 < tmin) tmin = p1;
+        if (p2 < tmin) tmin = p2;
+    }
+    for (int i = 0; i < 4; i++) { zn[i] = dot6(sg->PG[i], X); sum += zn[i]; }
+    un = dot6(sg->PG[4], X);
+    sum += un;
+    if (!isfinite(sum)) {
+        context(ctx, sizeof ctx, z, r, y, h);
+        snprintf(msg, len, "the compensator state overflows in this step (%s)", ctx);
+        return CTRL_STEP_ERROR;
+    }
+    if ((m && tmax < sg->hi && tmin > sg->lo) || (!m && !sg->untested)) {
+        memcpy(c->s.z, zn, sizeof zn);
+        *u = un;
+        return CTRL_OK;
+    }
+    /* a crossing is possible: locate the exits one by one (Compensator._step_crossing) */
+    double v0 = 0.0;
+    for (int i = 0; i < 4; i++) v0 += c->c_f[i] * z[i];
+    int entry = 0;
+    if (!(sg->lo < v0 && v0 < sg->hi)) k = locate(c, v0, z, e, &entry);
+    double zc[4], t = 0.0;
+    memcpy(zc, z, sizeof zc);
+    sg = segment(c, k);
+    int done = 0;
+    for (int it = 0; it < CTRL_MAX_CROSSINGS_PER_STEP; it++) {
+        double s_exit;
+        int side;
+        int hit = seg_exit(c, sg, zc, e, h - t, h, entry, &s_exit, &side);
+        if (hit < 0) {
+            context(ctx, sizeof ctx, z, r, y, h);
+            snprintf(msg, len, "the grid locator needs more than %d samples for a step of h = %.17g; "
+                     "a shorter step may succeed (%s)", CTRL_MAX_SAMPLES, h, ctx);
+            return CTRL_STEP_ERROR;
+        }
+        if (!hit) {
+            if (t == 0.0) {                   /* the cached Phi(h) of the stack */
+                for (int i = 0; i < 4; i++) {
+                    double a = 0.0;
+                    for (int j = 0; j < 4; j++) a += sg->PG[i][j] * zc[j];
+                    zn[i] = a + (sg->PG[i][4] * e + sg->PG[i][5]);
+                }
+            } else {
+                seg_propagate(sg, zc, h - t, e, zn);
+            }
+            done = 1;
+            break;
+        }
+        seg_propagate(sg, zc, s_exit, e, zn);
+        memcpy(zc, zn, sizeof zn);
+        t += s_exit;
+        c->last_crossings++;
+        k += side;
+        entry = -side;
+        sg = segment(c, k);
+        if (t >= h) { done = 1; break; }
+    }
+    if (!done) {
+        context(ctx, sizeof ctx, z, r, y, h);
+        snprintf(msg, len, "more than %d crossings of the nonlinearity's segment boundaries in one step "
+                 "(MAX_CROSSINGS_PER_STEP); a shorter step may succeed (%s)", CTRL_MAX_CROSSINGS_PER_STEP, ctx);
+        return CTRL_STEP_ERROR;
+    }
+    un = ctrl_output(c, zn);
+    if (!isfinite(zn[0] + zn[1] + zn[2] + zn[3] + un)) {
+        context(ctx, sizeof ctx, z, r, y, h);
+        snprintf(msg, len, "the compensator state overflows in this step (%s)", ctx);
+        return CTRL_STEP_ERROR;
+    }
+    memcpy(c->s.z, zn, sizeof zn);
+    c->s.hint = k;
+    *u = un;
+    return CTRL_OK;
+}
+
+int ctrl_init(ctrl_model *c, const double par[5], const double G[4], const double H[4],
+              int table_n, const double *x, const double *f, double linear_gain, char *msg, size_t len)
+{
+    memset(c, 0, sizeof *c);
+    for (int i = 0; i < 5; i++) {
+        int nonneg = i == 1;
+        double v = par[i];
+        if (!(isfinite(v) && (nonneg ? v >= 0.0 : v > 0.0))) {
+            snprintf(msg, len, "plant parameter %s must be finite and %s, got %.17g", ctrl_parameter_names[i],
+                     nonneg ? ">= 0" : "> 0", v);
+            return CTRL_BAD_VALUE;
+        }
+    }
+    double J_m = par[0], B_m = par[1], N_G = par[2], K_G = par[3], J_L = par[4];
+    double A0[16] = {0.0, 1.0, 0.0, 0.0,
+                     0.0, 0.0, K_G / J_L, 0.0,
+                     0.0, -1.0, 0.0, 1.0 / N_G,
+                     0.0, 0.0, -K_G / (J_m * N_G), -B_m / J_m};
+    for (int i = 0; i < 16; i++)
+        if (!isfinite(A0[i])) { snprintf(msg, len, "plant parameters overflow the model matrix A0"); return CTRL_BAD_VALUE; }
+    memcpy(c->A0, A0, sizeof A0);
+    c->B[3] = 1.0 / J_m;
+    c->C[0] = 1.0;
+    c->c_f[1] = 1.0;
+    c->e_f[1] = 1.0 / J_L;
+    if (table_n > 0) {
+        int rc = phi_from_table(c, table_n, x, f, msg, len);
+        if (rc) return rc;
+    } else {
+        if (!isfinite(linear_gain)) { snprintf(msg, len, "linear_gain must be finite, got %.17g", linear_gain); return CTRL_BAD_VALUE; }
+        c->nseg = 1;
+        c->slope[0] = linear_gain;
+        c->icept[0] = 0.0;
+    }
+    return ctrl_set_gains(c, G, H, msg, len);
+}
+
+int ctrl_check_state(const ctrl_model *c, const ctrl_state *s, char *msg, size_t len)
+{
+    for (int i = 0; i < 4; i++)
+        if (!isfinite(s->z[i])) {
+            snprintf(msg, len, "controller state z[%d] must be finite, got %.17g", i + 1, s->z[i]);
+            return CTRL_BAD_VALUE;
+        }
+    if (s->hint < 0 || s->hint >= c->nseg) {
+        snprintf(msg, len, "controller state segment %d is not one of the %d segments of phi", s->hint, c->nseg);
+        return CTRL_BAD_VALUE;
+    }
+    return CTRL_OK;
+}
+
+size_t ctrl_model_size(void) { return sizeof(ctrl_model); }
+
+void ctrl_get_z(const ctrl_model *c, double z[4]) { memcpy(z, c->s.z, sizeof c->s.z); }
