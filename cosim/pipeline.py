@@ -29,6 +29,9 @@ __all__ = ["ARTEFACTS", "BuildError", "build_all", "run", "RunSummary"]
 
 #: File names written by :func:`build_all`, in build order.
 ARTEFACTS = ("Plant.fmu", "Controller.fmu", "ControllerLQG.fmu", "ServoLoop.ssp", "ServoLoopLQG.ssp")
+#: The native twins (C99, no Python at run time; ``cosim.native``), in ``native/``.
+NATIVE_ARTEFACTS = tuple(f"native/{name}" for name in ARTEFACTS)
+ARTEFACTS = ARTEFACTS + NATIVE_ARTEFACTS
 
 
 class BuildError(RuntimeError):
@@ -101,13 +104,38 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
             except SSPError as exc:
                 raise BuildError(f"writing {ssp} failed: {exc}") from exc
         _say(progress, "  wrote ServoLoop.ssp, ServoLoopLQG.ssp (SSD valid against the SSP 1.0 schema)")
+        _build_native(design_path, staging, progress)
         out = {}
+        (out_dir / "native").mkdir(exist_ok=True)
         for name in ARTEFACTS:
             os.replace(staging / name, out_dir / name)
             out[name] = out_dir / name
         return out
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+
+
+def _build_native(design_path, staging, progress):
+    """native/: the C99 twins of the three FMUs (cosim.native) and their two SSPs."""
+    import json
+
+    from .native import build_native
+    from .ssp import SSPError, write_servo_ssp
+
+    t0 = time.perf_counter()
+    native = staging / "native"
+    try:
+        build_native([staging / name for name in ARTEFACTS[:3]], native,
+                     json.loads(Path(design_path).read_text(encoding="utf-8")))
+    except Exception as exc:
+        raise BuildError(f"building the native FMUs failed: {exc}") from exc
+    for ssp, ctrl in (("ServoLoop.ssp", "Controller.fmu"), ("ServoLoopLQG.ssp", "ControllerLQG.fmu")):
+        try:
+            write_servo_ssp(native / ssp, native / ctrl, native / "Plant.fmu")
+        except SSPError as exc:
+            raise BuildError(f"writing native/{ssp} failed: {exc}") from exc
+    _say(progress, f"  built native/ Plant.fmu, Controller.fmu, ControllerLQG.fmu (linux64, win64, darwin64) "
+                   f"and ServoLoop.ssp, ServoLoopLQG.ssp ({time.perf_counter() - t0:.1f} s)")
 
 
 @dataclass

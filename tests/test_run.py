@@ -106,6 +106,11 @@ def test_cosim_cli_errors(tmp_path_factory, tmp_path, args, needle):
     assert needle in p.stderr and "Traceback" not in p.stderr
 
 
+def _tree(path):
+    """Files below path, relative, sorted (native/ holds the native twins)."""
+    return sorted(p.relative_to(path).as_posix() for p in path.rglob("*") if p.is_file())
+
+
 def test_failed_build_replaces_nothing(tmp_path_factory, tmp_path):
     """A design that cannot be built leaves the previous artefacts byte for byte and no temporaries."""
     import shutil
@@ -115,6 +120,7 @@ def test_failed_build_replaces_nothing(tmp_path_factory, tmp_path):
     b = built(tmp_path_factory)
     out = tmp_path / "out"
     out.mkdir()
+    (out / "native").mkdir()
     for name in ARTEFACTS:
         shutil.copy(b / name, out / name)
     before = {name: (out / name).read_bytes() for name in ARTEFACTS}
@@ -125,7 +131,7 @@ def test_failed_build_replaces_nothing(tmp_path_factory, tmp_path):
     with pytest.raises(BuildError, match="design"):
         build_all(bad, out)
     assert {name: (out / name).read_bytes() for name in ARTEFACTS} == before
-    assert sorted(p.name for p in out.iterdir()) == sorted(ARTEFACTS)
+    assert _tree(out) == sorted(ARTEFACTS)
     # a design that reads but fails in the controller build, after Plant.fmu was built (staged)
     data = json.loads((b / "design.json").read_text())
     data["model"]["A0"][1][2] *= 2.0        # no longer the servo of its plant parameters
@@ -133,7 +139,7 @@ def test_failed_build_replaces_nothing(tmp_path_factory, tmp_path):
     with pytest.raises(BuildError, match="Controller"):
         build_all(bad, out)
     assert {name: (out / name).read_bytes() for name in ARTEFACTS} == before
-    assert sorted(p.name for p in out.iterdir()) == sorted(ARTEFACTS)
+    assert _tree(out) == sorted(ARTEFACTS)
 
 
 def test_build_all_writes_every_artefact(tmp_path_factory, tmp_path):
@@ -143,5 +149,5 @@ def test_build_all_writes_every_artefact(tmp_path_factory, tmp_path):
     lines = []
     out = build_all(b / "design.json", tmp_path / "new", progress=lines.append)
     assert list(out) == list(ARTEFACTS)
-    assert sorted(p.name for p in (tmp_path / "new").iterdir()) == sorted(ARTEFACTS)   # no staging left
+    assert _tree(tmp_path / "new") == sorted(ARTEFACTS)   # no staging left
     assert any("SSP 1.0 schema" in ln for ln in lines)

@@ -1,0 +1,121 @@
+/* Controller.fmu and ControllerLQG.fmu (native): bind the compensator's C model
+ * (controller_model.c) to the shared FMI 2.0 layer (fmi_common/fmi2_slave.c). Variables as
+ * in controller_fmu/controller_slave.py; the variable table, GUID and start values (gains
+ * and model parameters of the design) and the design's nonlinearity (the IRIDF table, or
+ * the linear gain of the LQG/LTR design) come from the generated fmu_data.h. */
+#include <math.h>
+#include <stdio.h>
+
+#include "controller_model.h"
+#include "fmi2_model.h"
+#include "fmu_data.h"
+
+static const fmi_variable variables[] = FMU_VARIABLES;
+#define N_VARS (sizeof variables / sizeof variables[0])
+
+#if DESIGN_TABLE_N > 0
+static const double table_x[DESIGN_TABLE_N] = DESIGN_TABLE_X;
+static const double table_f[DESIGN_TABLE_N] = DESIGN_TABLE_F;
+#else
+static const double table_x[1] = {0.0}, table_f[1] = {0.0};
+#endif
+
+typedef struct {
+    ctrl_model m;
+    double u;                                     /* the output u of the last step */
+    size_t r, y, vu, z[4], G[4], H[4], par[5];    /* value references */
+} ctrl_fmu;
+
+const char *model_identifier(void) { return FMU_MODEL_IDENTIFIER; }
+const char *model_guid(void) { return FMU_GUID; }
+const fmi_variable *model_variables(size_t *n) { *n = N_VARS; return variables; }
+size_t model_size(void) { return sizeof(ctrl_fmu); }
+
+static int bind(size_t *slot, const char *name, char *msg, size_t len)
+{
+    *slot = fmi_find(variables, N_VARS, name);
+    if (*slot == N_VARS) { snprintf(msg, len, "the FMU declares no variable %s", name); return MODEL_ERROR; }
+    return MODEL_OK;
+}
+
+static void gains(const ctrl_fmu *f, const double *vals, double *G, double *H)
+{
+    for (int i = 0; i < 4; i++) { G[i] = vals[f->G[i]]; H[i] = vals[f->H[i]]; }
+}
+
+int model_init(void *model, const double *vals, char *msg, size_t len)
+{
+    ctrl_fmu *f = (ctrl_fmu *)model;
+    char name[8];
+    int rc = bind(&f->r, "r", msg, len) | bind(&f->y, "y", msg, len) | bind(&f->vu, "u", msg, len);
+    for (int i = 0; i < 4; i++) {
+        snprintf(name, sizeof name, "z[%d]", i + 1);
+        rc |= bind(&f->z[i], name, msg, len);
+        snprintf(name, sizeof name, "G[%d]", i + 1);
+        rc |= bind(&f->G[i], name, msg, len);
+        snprintf(name, sizeof name, "H[%d]", i + 1);
+        rc |= bind(&f->H[i], name, msg, len);
+    }
+    for (int i = 0; i < 5; i++) rc |= bind(&f->par[i], ctrl_parameter_names[i], msg, len);
+    if (rc) return MODEL_ERROR;
+    double p[5], G[4], H[4];
+    for (int i = 0; i < 5; i++) p[i] = vals[f->par[i]];
+    gains(f, vals, G, H);
+    if (ctrl_init(&f->m, p, G, H, DESIGN_TABLE_N, table_x, table_f, DESIGN_LINEAR_GAIN, msg, len) != CTRL_OK)
+        return MODEL_ERROR;                       /* (ctrl_init clears f->m only, not the bindings) */
+    f->u = 0.0;
+    return MODEL_OK;
+}
+
+void model_publish(const void *model, double *vals)
+{
+    const ctrl_fmu *f = (const ctrl_fmu *)model;
+    double z[4];
+    ctrl_get_z(&f->m, z);
+    vals[f->vu] = f->u;
+    for (int i = 0; i < 4; i++) vals[f->z[i]] = z[i];
+}
+
+int model_step(void *model, const double *vals, double h, char *msg, size_t len)
+{
+    ctrl_fmu *f = (ctrl_fmu *)model;
+    double u;
+    int rc = ctrl_step(&f->m, vals[f->r], vals[f->y], h, &u, msg, len);
+    if (rc == CTRL_OK) f->u = u;
+    return rc == CTRL_OK ? MODEL_OK : rc == CTRL_STEP_ERROR ? MODEL_DISCARD : MODEL_ERROR;
+}
+
+int model_tunable(void *model, const double *vals, char *msg, size_t len)
+{
+    ctrl_fmu *f = (ctrl_fmu *)model;
+    double G[4], H[4], z[4];
+    gains(f, vals, G, H);
+    if (ctrl_set_gains(&f->m, G, H, msg, len) != CTRL_OK) return MODEL_ERROR;
+    ctrl_get_z(&f->m, z);
+    f->u = ctrl_output(&f->m, z);                 /* u = -G z with the new G */
+    return MODEL_OK;
+}
+
+size_t model_state_size(void) { return 4 * 8 + 4 + 8; }
+
+void model_save(const void *model, unsigned char *buf)
+{
+    const ctrl_fmu *f = (const ctrl_fmu *)model;
+    for (int i = 0; i < 4; i++) fmi_put_f64(&buf, f->m.s.z[i]);
+    fmi_put_i32(&buf, f->m.s.hint);
+    fmi_put_f64(&buf, f->u);
+}
+
+int model_load(void *model, const unsigned char *buf, char *msg, size_t len)
+{
+    ctrl_fmu *f = (ctrl_fmu *)model;
+    ctrl_state s;
+    for (int i = 0; i < 4; i++) s.z[i] = fmi_get_f64(&buf);
+    s.hint = fmi_get_i32(&buf);
+    double u = fmi_get_f64(&buf);
+    if (ctrl_check_state(&f->m, &s, msg, len) != CTRL_OK) return MODEL_ERROR;
+    if (!isfinite(u)) { snprintf(msg, len, "controller state u must be finite, got %.17g", u); return MODEL_ERROR; }
+    f->m.s = s;
+    f->u = u;
+    return MODEL_OK;
+}
