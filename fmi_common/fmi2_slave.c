@@ -95,6 +95,21 @@ static const char *state_name(int s)
     }
 }
 
+/* The logger's message is a printf format: pass the text with % escaped and no arguments
+ * (hosts whose logger does not format, e.g. through ctypes, then show the text as is). */
+static void emit(fmi2CallbackLogger logger, fmi2ComponentEnvironment env, const char *name, fmi2Status status,
+                 const char *category, const char *text)
+{
+    char esc[2800];
+    size_t j = 0;
+    for (size_t i = 0; text[i] && j + 2 < sizeof esc; i++) {
+        if (text[i] == '%') esc[j++] = '%';
+        esc[j++] = text[i];
+    }
+    esc[j] = 0;
+    logger(env, name, status, category, esc);
+}
+
 static void log_message(Instance *S, fmi2Status status, const char *category, const char *fmt, ...)
 {
     char buf[1400];
@@ -104,8 +119,7 @@ static void log_message(Instance *S, fmi2Status status, const char *category, co
     va_start(ap, fmt);
     vsnprintf(buf, sizeof buf, fmt, ap);
     va_end(ap);
-    /* the logger's message is a format string: pass the text as an argument */
-    S->logger(S->env, S->name, status, category, "%s", buf);
+    emit(S->logger, S->env, S->name, status, category, buf);
 }
 
 #define LOG_ERROR(S, ...) log_message((S), fmi2Error, "logStatusError", __VA_ARGS__)
@@ -185,15 +199,16 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     fmi2CallbackLogger logger = functions ? functions->logger : NULL;
     fmi2ComponentEnvironment env = functions ? functions->componentEnvironment : NULL;
     const char *name = instanceName ? instanceName : "";
+    char text[512];
     if (fmuType != fmi2CoSimulation) {
-        if (logger) logger(env, name, fmi2Error, "logStatusError",
-                           "fmi2Instantiate: %s supports co-simulation only", model_identifier());
+        snprintf(text, sizeof text, "fmi2Instantiate: %s supports co-simulation only", model_identifier());
+        if (logger) emit(logger, env, name, fmi2Error, "logStatusError", text);
         return NULL;
     }
     if (!fmuGUID || strcmp(fmuGUID, model_guid()) != 0) {
-        if (logger) logger(env, name, fmi2Error, "logStatusError",
-                           "fmi2Instantiate: GUID %s does not match this FMU's %s", fmuGUID ? fmuGUID : "(null)",
-                           model_guid());
+        snprintf(text, sizeof text, "fmi2Instantiate: GUID %s does not match this FMU's %s",
+                 fmuGUID ? fmuGUID : "(null)", model_guid());
+        if (logger) emit(logger, env, name, fmi2Error, "logStatusError", text);
         return NULL;
     }
     Instance *S = (Instance *)calloc(1, sizeof(Instance));
@@ -208,7 +223,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     S->model = calloc(1, model_size());
     S->spare = calloc(1, model_size());
     if (!S->name || !S->vals || !S->tmp || !S->model || !S->spare) {
-        if (logger) logger(env, name, fmi2Fatal, "logStatusFatal", "fmi2Instantiate: out of memory");
+        if (logger) emit(logger, env, name, fmi2Fatal, "logStatusFatal", "fmi2Instantiate: out of memory");
         free_instance(S);
         return NULL;
     }
