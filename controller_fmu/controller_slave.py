@@ -170,15 +170,23 @@ class _CompensatorSlave(FmiSlaveBase):
         return None
 
     def model_state(self):
-        return {"z": self._z.tolist()}
+        # the segment tried first and the published u too: the step's arithmetic depends on
+        # the segment (the cached product of that segment, or the crossing path), and u is
+        # the step's own value (not -G z recomputed), so a replay is bitwise identical
+        return {"z": self._z.tolist(), "segment": self._model._hint, "u": self._vals[self._vr_u]}
 
     def restore_model(self, data, values):
-        if set(data) != {"z"}:
-            raise ValueError(f"controller model state fields must be ['z'], got {sorted(data)}")
-        z = data["z"]
+        if set(data) != {"z", "segment", "u"}:
+            raise ValueError(f"controller model state fields must be ['segment', 'u', 'z'], got {sorted(data)}")
+        z, seg, u = data["z"], data["segment"], data["u"]
         if not (isinstance(z, list) and len(z) == 4 and all(
                 isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in z)):
             raise ValueError(f"controller model state z must be 4 finite numbers, got {z!r}")
+        if isinstance(u, bool) or not isinstance(u, (int, float)) or not math.isfinite(u):
+            raise ValueError(f"controller model state u must be a finite number, got {u!r}")
+        if isinstance(seg, bool) or not isinstance(seg, int) or not 0 <= seg < self._phi.n_segments:
+            raise ValueError(f"controller model state segment must be an int in [0, "
+                             f"{self._phi.n_segments}), got {seg!r}")
         model = self._model
         plant = {name: values[name] for name, *_ in _PARAMETERS}
         G = [values[f"G[{i + 1}]"] for i in range(4)]
@@ -193,8 +201,9 @@ class _CompensatorSlave(FmiSlaveBase):
 
         def commit():
             self._model = model
+            model._hint = seg
             self._z = z
-            self._publish(z, model.output(z))
+            self._publish(z, float(u))
 
         return commit
 
@@ -207,7 +216,7 @@ class Controller(_CompensatorSlave):
     """The nonlinear QLQG/LTR compensator (paper section 4.2, Fig. 11, Eq. (37)-(38))."""
 
     kind = "qlqg"
-    state_schema = "qlqg-controller-state/1 (QLQG/LTR)"
+    state_schema = "qlqg-controller-state/2 (QLQG/LTR)"
     description = (
         "Nonlinear QLQG/LTR compensator of the QLQG/LTR paper's position servo (Fig. 11, Eq. 37-38): "
         "z' = N(z) z + B u + H (y - C z - r), u = -G z, where the friction row carries the IRIDF "
@@ -222,7 +231,7 @@ class ControllerLQG(_CompensatorSlave):
     """The linear LQG/LTR baseline compensator (paper section 4.1, Fig. 4)."""
 
     kind = "lqg"
-    state_schema = "qlqg-controller-state/1 (LQG/LTR)"
+    state_schema = "qlqg-controller-state/2 (LQG/LTR)"
     description = (
         "Linear LQG/LTR compensator of the QLQG/LTR paper's position servo (section 4.1, Fig. 4): "
         "z' = A z + B u + H (y - C z - r), u = -G z, with the Coulomb friction modelled as the "

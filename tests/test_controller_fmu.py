@@ -270,6 +270,35 @@ def test_tunable_gains(built, units):
         assert us[k] == pytest.approx(-G2 @ zs[k], rel=1e-12, abs=1e-15)
 
 
+def test_replay_in_a_fresh_instance_is_bitwise_identical_after_crossings(built, units):
+    """The state carries the segment the compensator is in and its last u: a fresh instance
+    restored from it replays bit for bit, also after crossings of the table's breakpoints
+    (with z alone, the restored u was -G z recomputed, 2 ulp off the step's own u, and the
+    fresh instance started its next step from the middle segment)."""
+    a = units(built["Controller"], "a").init()
+    R, Y = _inputs(500, seed=2, amp=0.01)
+    _drive(a, R[:300], Y[:300], [1e-3] * 300)
+    blob = a.fmu.serializeFMUstate(a.fmu.getFMUstate())
+    segment = json.loads(bytes(blob).decode())["model"]["segment"]
+    u_saved = a.get("u")[0]
+    first_u, first_z = [], []
+    for k in range(300, 500):
+        a.set(r=R[k], y=Y[k])
+        a.step(k * 1e-3, 1e-3)
+        first_u.append(a.get("u")[0])
+        first_z.append(a.z())
+    b = units(built["Controller"], "b").init()
+    st = b.fmu.deSerializeFMUstate(blob)
+    b.fmu.setFMUstate(st)
+    b.fmu.freeFMUstate(st)
+    assert b.get("u")[0] == u_saved
+    for i, k in enumerate(range(300, 500)):
+        b.set(r=R[k], y=Y[k])
+        b.step(k * 1e-3, 1e-3)
+        assert b.get("u")[0] == first_u[i] and np.array_equal(b.z(), first_z[i]), k
+    assert segment != 1        # saved outside the middle segment [-x1, x1], where a fresh instance starts
+
+
 @pytest.mark.parametrize("ident", ["Controller", "ControllerLQG"])
 def test_state_save_restore_replay(built, units, ident):
     unit = units(built[ident], "a").init()
@@ -278,7 +307,7 @@ def test_state_save_restore_replay(built, units, ident):
     state = unit.fmu.getFMUstate()
     blob = unit.fmu.serializeFMUstate(state)
     data = json.loads(bytes(blob).decode())                  # a data-only JSON blob
-    assert data["schema"].startswith("qlqg-controller-state/1") and len(data["model"]["z"]) == 4
+    assert data["schema"].startswith("qlqg-controller-state/2") and len(data["model"]["z"]) == 4
     assert set(data["values"]) == {"r", "y", "J_m", "B_m", "N_G", "K_G", "J_L"} | {
         f"{g}[{i}]" for g in "GH" for i in range(1, 5)}
     first, zf = _drive(unit, R[50:], Y[50:], [1e-3] * 50)
