@@ -672,6 +672,19 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
 
         # ---- fixed-step loop on the exact grid t_k = t_0 + k*h
         comp_list = list(comps.values())
+        if algorithm == "jacobi" and not ft_comps:
+            def fail(c, fname, st, t):
+                nonlocal t_now
+                t_now = t
+                call(c, fname, _raise_status, st)
+
+            progress = [filled]
+            try:
+                _lean_jacobi(comp_list, fail, progress, rows, columns, system, sysin, sys_out_src, in_vr,
+                             in_src, start_time, stop_time, step_size, n_steps, eval_inputs)
+            finally:
+                filled = progress[0]
+            n_steps = 0                     # done; the general loop below is skipped
         for k in range(n_steps):
             t_now = start_time + k * step_size
             if algorithm == "jacobi":
@@ -712,6 +725,104 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
         if logs is not None:
             logs.close()
         shutil.rmtree(workdir, ignore_errors=True)
+
+
+class _StatusError(Exception):
+    """A non-OK status of a raw FMI call, raised into ``run_system``'s ``call`` for its message."""
+
+    def __init__(self, status):
+        super().__init__(f"status {status}")
+        self.status = status
+
+
+def _raise_status(status):
+    raise _StatusError(status)
+
+
+def _lean_jacobi(comp_list, fail, progress, rows, columns, system, sysin, sys_out_src, in_vr, in_src,
+                 start_time, stop_time, step_size, n_steps, eval_inputs):
+    """The Jacobi stepping loop without feedthrough, lean; ``progress[0]``: rows filled.
+
+    Everything a step needs is prepared once: the raw FMI functions and instance handles,
+    ctypes arrays of value references and values, NumPy views of the output buffers, the
+    row as a float view of the structured result. A step then makes only the FMI calls
+    (doStep of every component, getReal/getInteger/getBoolean of its outputs, setReal of
+    its inputs) and copies values; a status above fmi2Warning goes to ``fail(component,
+    function, status, t)``, which raises the general loop's CosimError.
+    """
+    import ctypes
+
+    D, VR = ctypes.c_double, ctypes.c_uint
+    table = rows.view(np.float64).reshape(len(rows), len(columns))
+    col = {name: j for j, name in enumerate(columns)}
+    plan = []
+    where = {}                                     # (component, output) -> (buffer, index)
+    for c in comp_list:
+        fn = c.slave._functions
+        nr, ni, nb = len(c.out_vr), len(c.int_vr), len(c.bool_vr)
+        rbuf, ibuf, bbuf = (D * max(nr, 1))(), (ctypes.c_int * max(ni, 1))(), (ctypes.c_int * max(nb, 1))()
+        for i, name in enumerate(c.out_names):
+            where[c.name, name] = (rbuf, i)
+        for i, name in enumerate(c.int_names):
+            where[c.name, name] = (ibuf, i)
+        for i, name in enumerate(c.bool_names):
+            where[c.name, name] = (bbuf, i)
+        first = col[f"{c.name}.{c.all_out_names[0]}"] if c.all_out_names else 0
+        plan.append((c, fn["fmi2DoStep"], fn["fmi2GetReal"], fn["fmi2GetInteger"], fn["fmi2GetBoolean"],
+                     c.slave.component, (VR * max(nr, 1))(*c.out_vr), nr, rbuf,
+                     np.ctypeslib.as_array(rbuf)[:nr], (VR * max(ni, 1))(*c.int_vr), ni, ibuf,
+                     (VR * max(nb, 1))(*c.bool_vr), nb, bbuf, first))
+    setters = []                                   # (component, fmi2SetReal, handle, vrs, n, values, sources)
+    for c in comp_list:
+        if in_vr[c.name]:
+            srcs = [(None, sv) if sc is None else where[sc, sv] for sc, sv in in_src[c.name]]
+            n = len(srcs)
+            setters.append((c, c.slave._functions["fmi2SetReal"], c.slave.component,
+                            (VR * n)(*in_vr[c.name]), n, (D * n)(), srcs))
+    sys_in = [(col[name], name) for name in system.inputs]
+    sys_out = [(col[name], where[sc, sv]) for name, (sc, sv) in sys_out_src.items()]
+    h = float(step_size)
+    for k in range(n_steps):
+        progress[0] = k + 1
+        t = start_time + k * step_size
+        for c, do, *_ in plan:
+            st = do(c.slave.component, t, h, 1)
+            if st > 1:
+                fail(c, "fmi2DoStep", st, t)
+        t_next = float(stop_time) if k + 1 == n_steps else start_time + (k + 1) * step_size
+        eval_inputs(t_next)
+        row = table[k + 1]
+        row[0] = t_next
+        for j, name in sys_in:
+            row[j] = sysin[name]
+        for (c, _do, get_r, get_i, get_b, inst, rvr, nr, rbuf, rview, ivr, ni, ibuf, bvr, nb, bbuf,
+             first) in plan:
+            if nr:
+                st = get_r(inst, rvr, nr, rbuf)
+                if st > 1:
+                    fail(c, "fmi2GetReal", st, t_next)
+                row[first:first + nr] = rview
+            if ni:
+                st = get_i(inst, ivr, ni, ibuf)
+                if st > 1:
+                    fail(c, "fmi2GetInteger", st, t_next)
+                for i in range(ni):
+                    row[first + nr + i] = ibuf[i]
+            if nb:
+                st = get_b(inst, bvr, nb, bbuf)
+                if st > 1:
+                    fail(c, "fmi2GetBoolean", st, t_next)
+                for i in range(nb):
+                    row[first + nr + ni + i] = 1.0 if bbuf[i] else 0.0
+        for j, (buf, i) in sys_out:
+            row[j] = buf[i]
+        for c, set_r, inst, vrs, n, vals, srcs in setters:
+            for i, (buf, idx) in enumerate(srcs):
+                vals[i] = sysin[idx] if buf is None else buf[idx]
+            st = set_r(inst, vrs, n, vals)
+            if st > 1:
+                fail(c, "fmi2SetReal", st, t_next)
+        progress[0] = k + 2
 
 
 def simulate(ssp: str | os.PathLike | None = None, *, controller: str | os.PathLike | None = None,
