@@ -276,3 +276,4 @@ def run_bench(args):
 # The FMU, co-simulation and sweep measurements (fmu.*, cosim.*, sweep.*) register themselves.
 from . import bench_cosim as _bench_cosim  # noqa: E402,F401
 from . import bench_run as _bench_run  # noqa: E402,F401
+from . import bench_native as _bench_native  # noqa: E402,F401
