@@ -180,10 +180,14 @@ def native_model_description(twin_xml, identifier, sources, guid):
 
 
 def compile_binary(src_dir, out_path, target, cc=ZIG_CC, extra=()):
-    """Compile the ``.c`` files of ``src_dir`` into a shared library for a zig target."""
+    """The command compiling the ``.c`` files of ``src_dir`` into a stripped shared library.
+
+    ``target`` is a zig target (``PLATFORMS``), or None for the compiler's own platform
+    (a system ``cc``).
+    """
     src_dir = Path(src_dir)
     sources = sorted(str(p) for p in src_dir.glob("*.c"))
-    cmd = [*cc, *(("-target", target) if target else ()), *CFLAGS, "-shared", f"-I{src_dir}", *sources,
+    cmd = [*cc, *(("-target", target) if target else ()), *CFLAGS, "-shared", "-s", f"-I{src_dir}", *sources,
            "-o", str(out_path), *extra]
     if target is None or "windows" not in target:
         cmd += ["-fPIC", "-lm"]
