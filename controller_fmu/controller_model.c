@@ -4,10 +4,11 @@
  * phi is piecewise affine in v = c_f . z, so on each segment the compensator is the affine
  * ODE z' = M_k z + [H, bias_k] (e, 1), e = y - r, propagated exactly. A step first tests
  * v +- ds v' on the segment's sample grid (one product with a cached matrix); only if a
- * sample leaves the segment is the first exit located on the exact solution (bracketing
- * on the grid and safeguarded Newton: model._Segment._grid_exit, the locator that
- * model.py also uses for (nearly) defective segment matrices), the state propagated to
- * it, and the step continued in the neighbouring segment.
+ * sample leaves the segment (or the step is too long for a grid) is the first exit
+ * located on the exact solution: the first root of the modal signals hi - v and v - lo
+ * (plant_fmu/flow.c, model._Segment.exit), or, for a (nearly) defective segment matrix,
+ * bracketing on the grid and safeguarded Newton (model._Segment._grid_exit); the state
+ * is propagated to it and the step continued in the neighbouring segment.
  */
 #include "controller_model.h"
 
@@ -142,6 +143,7 @@ static ctrl_segment *segment(ctrl_model *c, int k)
     sg->ds0 = rho > 0.0 ? THETA0 / rho : INFINITY;
     sg->ds_max = omega > 0.0 ? THETA_OSC / omega : INFINITY;
     sg->h = NAN;
+    sg->maps = c->grid_only ? 0 : -1;
     sg->ready = 1;
     return sg;
 }
@@ -323,6 +325,42 @@ static int seg_exit(const ctrl_model *c, ctrl_segment *sg, const double *z0, dou
     return 0;
 }
 
+/* _Segment.exit: the first exit by the modal first-root search. 1 hit, 0 none, -1 the
+ * search failed (RootSearchError), -2 modal form unavailable (use the grid). */
+static int seg_exit_modal(const ctrl_model *c, ctrl_segment *sg, const double *z0, double e, double T,
+                          int entry, int *budget, double *s_exit, int *side_out)
+{
+    if (sg->maps < 0) {
+        double a_neg[4], a_pos[4];
+        for (int i = 0; i < 4; i++) { a_neg[i] = -c->c_f[i]; a_pos[i] = c->c_f[i]; }
+        sg->maps = flow_map_init(&sg->map_neg, &sg->flow, a_neg) == 0
+                   && flow_map_init(&sg->map_pos, &sg->flow, a_pos) == 0;
+    }
+    if (!sg->maps) return -2;
+    double vin[2] = {e, 1.0};
+    int found_any = 0;
+    flow_chain ch;
+    for (int q = 0; q < 2; q++) {
+        int side = q == 0 ? 1 : -1;
+        double d = q == 0 ? sg->hi : -sg->lo;
+        if (isinf(d)) continue;
+        /* g = hi - v (side +1) or v - lo (side -1): > 0 inside, its first root is the exit */
+        flow_map_signal(q == 0 ? &sg->map_neg : &sg->map_pos, z0, vin, d, &ch.d[0]);
+        flow_chain_build(&ch);
+        int found;
+        double t;
+        int rc = flow_first_root(&ch, T, entry == side ? 1 : 0, *budget, &found, &t);
+        *budget -= ch.nodes;
+        if (rc) return -1;
+        if (found && (!found_any || t < *s_exit)) {
+            found_any = 1;
+            *s_exit = t;
+            *side_out = side;
+        }
+    }
+    return found_any;
+}
+
 double ctrl_output(const ctrl_model *c, const double z[4])
 {
     double s = 0.0;
@@ -421,11 +459,18 @@ int ctrl_step(ctrl_model *c, double r, double y, double h, double *u, char *msg,
     double zc[4], t = 0.0;
     memcpy(zc, z, sizeof zc);
     sg = segment(c, k);
-    int done = 0;
+    int done = 0, budget = CTRL_MAX_SEARCH_NODES_PER_STEP;
     for (int it = 0; it < CTRL_MAX_CROSSINGS_PER_STEP; it++) {
-        double s_exit;
-        int side;
-        int hit = seg_exit(c, sg, zc, e, h - t, h, entry, &s_exit, &side);
+        double s_exit = 0.0;
+        int side = 0;
+        int hit = seg_exit_modal(c, sg, zc, e, h - t, entry, &budget, &s_exit, &side);
+        if (hit == -1) {
+            context(ctx, sizeof ctx, z, r, y, h);
+            snprintf(msg, len, "a boundary crossing of this step could not be located (search budget of %d "
+                     "intervals exhausted or the signal overflows) (%s)", CTRL_MAX_SEARCH_NODES_PER_STEP, ctx);
+            return CTRL_STEP_ERROR;
+        }
+        if (hit == -2) hit = seg_exit(c, sg, zc, e, h - t, h, entry, &s_exit, &side);
         if (hit < 0) {
             context(ctx, sizeof ctx, z, r, y, h);
             snprintf(msg, len, "the grid locator needs more than %d samples for a step of h = %.17g; "
@@ -524,5 +569,11 @@ int ctrl_check_state(const ctrl_model *c, const ctrl_state *s, char *msg, size_t
 }
 
 size_t ctrl_model_size(void) { return sizeof(ctrl_model); }
+
+void ctrl_set_locator(ctrl_model *c, int grid_only)
+{
+    c->grid_only = grid_only ? 1 : 0;
+    for (int k = 0; k < c->nseg; k++) c->seg[k].ready = 0;
+}
 
 void ctrl_get_z(const ctrl_model *c, double z[4]) { memcpy(z, c->s.z, sizeof c->s.z); }

@@ -18,6 +18,7 @@
 #define CTRL_MAX_CROSSINGS_PER_STEP 1000
 #define CTRL_MAX_STEP_SIZE 1e5
 #define CTRL_MAX_REFINE 200
+#define CTRL_MAX_SEARCH_NODES_PER_STEP 10000
 
 #define CTRL_OK 0
 #define CTRL_BAD_VALUE 1    /* ValueError */
@@ -33,6 +34,8 @@ typedef struct {
     double cM[4], cG[2];
     double ds0, ds_max;
     int ready;                 /* flow and spacing built for the current gains */
+    int maps;                  /* modal maps of hi - v and v - lo: -1 not built, 0 unavailable, 1 ok */
+    flow_map map_neg, map_pos; /* g = -c_f . z + d and g = c_f . z + d */
     double h;                  /* step size of the stack below (NaN: none) */
     int m, untested;
     double s[CTRL_MAX_SAMPLES];
@@ -54,6 +57,7 @@ typedef struct {
     ctrl_segment seg[CTRL_MAX_SEG];
     ctrl_state s;
     int last_crossings;
+    int grid_only;             /* locator "grid" of model.Compensator: no modal search */
 } ctrl_model;
 
 /* Build the compensator (servo_compensator + OddPiecewiseLinear.from_table / .linear).
@@ -66,6 +70,8 @@ int ctrl_init(ctrl_model *c, const double par[5], const double G[4], const doubl
 int ctrl_set_gains(ctrl_model *c, const double G[4], const double H[4], char *msg, size_t len);
 /* Compensator.step on the state c->s: z <- z(h), *u = -G z(h). State unchanged on error. */
 int ctrl_step(ctrl_model *c, double r, double y, double h, double *u, char *msg, size_t len);
+/* locator: 0 "modal" (default; the grid for (nearly) defective segments), 1 "grid". */
+void ctrl_set_locator(ctrl_model *c, int grid_only);
 /* u = -G z (Eq. 38) */
 double ctrl_output(const ctrl_model *c, const double z[4]);
 /* 0 if the state fits (finite z, hint a segment), else CTRL_BAD_VALUE. */

@@ -243,10 +243,43 @@ double flow_spectral(int n, const double *M, double *rho, double *omega)
     return *rho;
 }
 
-/* Null vector of (M - lam I), n <= 3. */
+/* Null vector of (M - lam I), n = 4: Gaussian elimination with complete pivoting of
+ * n - 1 pivots, the last unknown set to 1, back substitution. */
+static void null_vector4(const double *M, double complex lam, double complex *v)
+{
+    const int n = 4;
+    double complex A[16], x[4];
+    int col[4] = {0, 1, 2, 3};
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++) A[i * n + j] = M[i * n + j] - (i == j ? lam : 0.0);
+    for (int k = 0; k < n - 1; k++) {
+        int p = k, q = k;
+        for (int i = k; i < n; i++)
+            for (int j = k; j < n; j++)
+                if (cabs(A[i * n + j]) > cabs(A[p * n + q])) { p = i; q = j; }
+        for (int j = 0; j < n; j++) { double complex t = A[k * n + j]; A[k * n + j] = A[p * n + j]; A[p * n + j] = t; }
+        for (int i = 0; i < n; i++) { double complex t = A[i * n + k]; A[i * n + k] = A[i * n + q]; A[i * n + q] = t; }
+        int t = col[k]; col[k] = col[q]; col[q] = t;
+        if (A[k * n + k] == 0.0) continue;
+        for (int i = k + 1; i < n; i++) {
+            double complex l = A[i * n + k] / A[k * n + k];
+            for (int j = k; j < n; j++) A[i * n + j] -= l * A[k * n + j];
+        }
+    }
+    x[n - 1] = 1.0;
+    for (int k = n - 2; k >= 0; k--) {
+        double complex s = 0.0;
+        for (int j = k + 1; j < n; j++) s += A[k * n + j] * x[j];
+        x[k] = A[k * n + k] != 0.0 ? -s / A[k * n + k] : 0.0;
+    }
+    for (int k = 0; k < n; k++) v[col[k]] = x[k];
+}
+
+/* Null vector of (M - lam I), n <= 4. */
 static void null_vector(int n, const double *M, double complex lam, double complex *v)
 {
     double complex A[9];
+    if (n == 4) { null_vector4(M, lam, v); return; }
     for (int i = 0; i < n; i++)
         for (int j = 0; j < n; j++) A[i * n + j] = M[i * n + j] - (i == j ? lam : 0.0);
     if (n == 1) { v[0] = 1.0; return; }
@@ -269,10 +302,10 @@ static void null_vector(int n, const double *M, double complex lam, double compl
         }
 }
 
-/* Complex Gauss-Jordan inverse, n <= 3; -1 if singular. */
+/* Complex Gauss-Jordan inverse, n <= 4; -1 if singular. */
 static int cinv(int n, const double complex *A0, double complex *X)
 {
-    double complex A[9];
+    double complex A[16];
     memcpy(A, A0, sizeof(double complex) * n * n);
     for (int i = 0; i < n * n; i++) X[i] = 0.0;
     for (int i = 0; i < n; i++) X[i * n + i] = 1.0;
@@ -300,18 +333,18 @@ static int cinv(int n, const double complex *A0, double complex *X)
 int flow_map_init(flow_map *s, const flow_affine *f, const double *a)
 {
     int n = f->n, m = f->m;
-    double complex lam[4], V[9], W[9], Vb[9], Wb[9];
-    if (n < 1 || n > 3) return -1;
+    double complex lam[4], V[16], W[16], Vb[16], Wb[16];
+    if (n < 1 || n > 4) return -1;
     memset(s, 0, sizeof *s);
     s->n = n;
     s->m = m;
     /* eigenvalues on the balanced M (as AffineFlow.modal) */
-    double Mb[9];
+    double Mb[16];
     for (int i = 0; i < n; i++)
         for (int j = 0; j < n; j++) Mb[i * n + j] = f->M[i * n + j] * (f->d[j] / f->d[i]);
     eigvals(n, Mb, lam);
     for (int k = 0; k < n; k++) {
-        double complex v[3];
+        double complex v[4];
         null_vector(n, Mb, lam[k], v);
         double nv = 0.0;
         for (int i = 0; i < n; i++) nv += creal(v[i] * conj(v[i]));

@@ -65,7 +65,7 @@ typedef struct {
 } flow_map;
 
 /* Build the map; returns 0, or -1 if the modal form is unavailable (ModalError:
- * eigenvector condition > 1e6, or n outside 1..3). */
+ * eigenvector condition > 1e6, or n outside 1..4). */
 int flow_map_init(flow_map *s, const flow_affine *f, const double *a);
 /* The signal of x0 (n), v (m), offset d (SignalMap.signal). */
 void flow_map_signal(const flow_map *s, const double *x0, const double *v, double d,

@@ -83,6 +83,7 @@ class _Lib:
             lib.ctrl_phi.argtypes = [p, d]
             lib.ctrl_phi.restype = d
             lib.ctrl_get_z.argtypes = [p, ctypes.POINTER(d)]
+            lib.ctrl_set_locator.argtypes = [p, i]
             cls._cache[path] = lib
         return lib
 
@@ -127,7 +128,7 @@ class NativeCompensator:
     model parameters, G, H and either the IRIDF table (x, f) or the linear gain.
     """
 
-    def __init__(self, lib_path, plant, G, H, table=None, linear_gain=0.0):
+    def __init__(self, lib_path, plant, G, H, table=None, linear_gain=0.0, locator="modal"):
         self._lib = _Lib.load(lib_path)
         self._buf = ctypes.create_string_buffer(self._lib.ctrl_model_size())
         self._msg = ctypes.create_string_buffer(1024)
@@ -137,6 +138,9 @@ class NativeCompensator:
                                  float(linear_gain), self._msg, 1024)
         if rc:
             raise NativeError(rc, self._msg.value.decode())
+        if locator not in ("modal", "grid"):
+            raise ValueError(f"locator must be 'modal' or 'grid', got {locator!r}")
+        self._lib.ctrl_set_locator(self._buf, locator == "grid")
 
     @property
     def z(self):

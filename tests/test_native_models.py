@@ -33,13 +33,13 @@ def design_json(tmp_path_factory):
     return json.loads(path.read_text())
 
 
-def native_compensator(lib, d, kind):
+def native_compensator(lib, d, kind, locator="modal"):
     """The C compensator of a design, from the data the controller FMUs carry."""
     parts = design_parts(d, kind)
     nl = d["qlqg_ltr"]["nonlinearity"]
     table = (nl["x"], nl["f"]) if kind == "qlqg" else None
     return NativeCompensator(lib, parts["plant"], parts["G"], parts["H"], table,
-                             d["lqg_ltr"]["linear_gain"])
+                             d["lqg_ltr"]["linear_gain"], locator)
 
 
 def _compare(rows_py, rows_c, what):
@@ -132,11 +132,13 @@ def test_plant_overflow_refused(lib):
 
 
 # ------------------------------------------------------------------ compensator
+@pytest.mark.parametrize("locator", ["modal", "grid"])
 @pytest.mark.parametrize("kind", ["qlqg", "lqg"])
-def test_compensator_random_inputs(lib, design_json, kind):
-    """Random (r, y) sequences, h = 1e-3 then 1e-2: the table's breakpoints are crossed."""
-    py = compensator_from_design(design_json, kind)
-    c = native_compensator(lib, design_json, kind)
+def test_compensator_random_inputs(lib, design_json, kind, locator):
+    """Random (r, y) sequences, h = 1e-3 then 1e-2: the table's breakpoints are crossed.
+    Both exit locators (the modal search, and the grid one for defective segments)."""
+    py = compensator_from_design(design_json, kind, locator=locator)
+    c = native_compensator(lib, design_json, kind, locator)
     phi = py.phi
     for v in (-1.0, -1e-3, 0.0, 2e-4, 1e-3, 100.0):
         assert c.phi(v) == pytest.approx(phi(v), rel=1e-15, abs=1e-300)
@@ -154,6 +156,24 @@ def test_compensator_random_inputs(lib, design_json, kind):
         rows_c.append(list(c.z) + [u_c])
     assert crossings > 100 if kind == "qlqg" else crossings == 0
     _compare(rows_py, rows_c, f"compensator {kind}")
+
+
+@pytest.mark.parametrize("kind", ["qlqg", "lqg"])
+def test_compensator_long_steps(lib, design_json, kind):
+    """Steps too long for a sample grid (0.3 s to 10 s): exits found by the modal search alone."""
+    py = compensator_from_design(design_json, kind)
+    c = native_compensator(lib, design_json, kind)
+    rng = np.random.default_rng(3)
+    z = np.zeros(4)
+    rows_py, rows_c = [], []
+    for k in range(60):
+        h = (0.3, 1.0, 10.0, 1e-3)[k % 4]
+        r, y = 0.01 * rng.normal(), 0.01 * rng.normal()
+        z, u = py.step(z, r, y, h)
+        u_c = c.step(r, y, h)
+        rows_py.append(list(z) + [u])
+        rows_c.append(list(c.z) + [u_c])
+    _compare(rows_py, rows_c, f"long steps {kind}")
 
 
 def _loop(plant, comp, r, steps=2000, h=1e-3, python=True):
