@@ -212,7 +212,7 @@ def _twin_description(twin_fmu):
         return zf.read("modelDescription.xml")
 
 
-def build_native_fmu(twin_fmu, dest_dir, design=None, platforms=tuple(PLATFORMS)):
+def build_native_fmu(twin_fmu, dest_dir, design=None, platforms=None):
     """Build the native twin of a pythonfmu FMU into ``dest_dir``; return its path.
 
     Parameters
@@ -224,14 +224,18 @@ def build_native_fmu(twin_fmu, dest_dir, design=None, platforms=tuple(PLATFORMS)
         Output directory (created if needed).
     design : dict, optional
         The parsed design.json; required for the compensators (their nonlinearity).
-    platforms : iterable of str
-        FMI platform folders to compile for (default all of ``PLATFORMS``).
+    platforms : iterable of str, optional
+        FMI platform folders to compile for (default: all of ``PLATFORMS``).
 
     Raises
     ------
     NativeBuildError
         A compiler failure, an unknown model or a missing design; nothing is written then.
     """
+    platforms = tuple(PLATFORMS) if platforms is None else tuple(platforms)
+    unknown = [p for p in platforms if p not in PLATFORMS]
+    if unknown:
+        raise NativeBuildError(f"unknown platform(s) {unknown}; known: {sorted(PLATFORMS)}")
     xml = _twin_description(twin_fmu)
     ident = ET.fromstring(xml).find("CoSimulation").get("modelIdentifier")
     if ident not in MODELS:

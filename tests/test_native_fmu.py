@@ -487,3 +487,80 @@ def test_fmu_sources_build_a_working_binary(build_dir, unzipped, tmp_path, compi
     finally:
         mine.free()
         ref.free()
+
+
+def test_binaries_are_x86_64_for_their_platforms(build_dir):
+    """ELF x86-64, PE32+ x86-64 (a DLL) and Mach-O 64-bit x86-64, read from their headers."""
+    import struct
+
+    for name in NAMES:
+        with zipfile.ZipFile(build_dir / "native" / f"{name}.fmu") as zf:
+            elf = zf.read(f"binaries/linux64/{name}.so")
+            pe = zf.read(f"binaries/win64/{name}.dll")
+            macho = zf.read(f"binaries/darwin64/{name}.dylib")
+        assert elf[:4] == b"\x7fELF" and elf[4] == 2 and struct.unpack_from("<H", elf, 18)[0] == 0x3E
+        off = struct.unpack_from("<I", pe, 0x3C)[0]
+        machine, _, _, _, _, _, chars = struct.unpack_from("<HHIIIHH", pe, off + 4)
+        assert pe[off:off + 4] == b"PE\0\0" and machine == 0x8664 and chars & 0x2000   # IMAGE_FILE_DLL
+        magic, cputype, _sub, filetype = struct.unpack_from("<IiiI", macho, 0)
+        assert magic == 0xFEEDFACF and cputype == 0x01000007 and filetype == 6          # MH_DYLIB
+
+
+_LIBCOSIM = """
+import sys
+from libcosimpy.CosimExecution import CosimExecution
+from libcosimpy.CosimSlave import CosimLocalSlave
+from libcosimpy.CosimObserver import CosimObserver
+from libcosimpy.CosimManipulator import CosimManipulator
+ex = CosimExecution.from_step_size(step_size=1000000)            # 1 ms in ns
+i = ex.add_local_slave(CosimLocalSlave(fmu_path=sys.argv[1], instance_name="plant"))
+obs = CosimObserver.create_last_value()
+ex.add_observer(obs)
+man = CosimManipulator.create_override()
+ex.add_manipulator(man)
+man.slave_real_values(i, [int(sys.argv[2])], [0.02])
+assert ex.simulate_until(500000000)
+print("RESULT", *[repr(v) for v in obs.last_real_values(i, [int(v) for v in sys.argv[3:]])])
+"""
+
+
+def test_libcosim_runs_the_native_plant(unzipped, build_dir, tmp_path):
+    """A third-party C++ engine (libcosim, through libcosimpy) runs native/Plant.fmu: no Python
+    is involved in the FMU; the numbers equal FMPy's."""
+    pytest.importorskip("libcosimpy")
+    md, _ = unzipped["native", "Plant"]
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    outs = ("theta_L", "omega_L", "omega_m")
+    script = tmp_path / "run_libcosim.py"
+    script.write_text(_LIBCOSIM)
+    res = subprocess.run([sys.executable, str(script), str(build_dir / "native" / "Plant.fmu"), str(vr["u"]),
+                          *[str(vr[o]) for o in outs]], capture_output=True, text=True, timeout=120)
+    line = [ln for ln in res.stdout.splitlines() if ln.startswith("RESULT")]
+    assert res.returncode == 0 and line, res.stdout[-2000:] + res.stderr[-2000:]
+    got = [float(v) for v in line[0].split()[1:]]
+    s = Slave(unzipped, "native", "Plant")
+    try:
+        for _ in range(500):
+            s.step(u=0.02)
+        expected = s.get(*outs)
+    finally:
+        s.free()
+    assert got == pytest.approx(expected, rel=1e-12, abs=1e-15)
+    assert got[1] > 0.5                                   # the load slips: a real run
+
+
+def test_failed_native_build_writes_nothing(build_dir, tmp_path, monkeypatch):
+    """A compiler failure (here: an unknown target) leaves the destination as it was."""
+    import json
+
+    from cosim import native
+
+    dest = tmp_path / "native"
+    dest.mkdir()
+    (dest / "Plant.fmu").write_bytes(b"previous")
+    monkeypatch.setitem(native.PLATFORMS, "bogus64", ("x86_64-nosuchos-gnu", ".so"))
+    design = json.loads((build_dir / "design.json").read_text())
+    with pytest.raises(native.NativeBuildError, match="compiling the native FMU failed"):
+        native.build_native([build_dir / "Plant.fmu"], dest, design)
+    assert sorted(p.name for p in dest.iterdir()) == ["Plant.fmu"]
+    assert (dest / "Plant.fmu").read_bytes() == b"previous"
