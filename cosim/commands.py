@@ -33,8 +33,10 @@ def add_build(subparsers):
         "build", help="build Plant.fmu, Controller.fmu, ControllerLQG.fmu and the SSP systems",
         description="Build the FMI 2.0 co-simulation FMUs of a design (Plant.fmu: the friction plant; "
                     "Controller.fmu: the QLQG/LTR compensator; ControllerLQG.fmu: the LQG/LTR compensator) "
-                    "and the coupled loops ServoLoop.ssp / ServoLoopLQG.ssp (SSP 1.0). Each file is "
-                    "written to a temporary name and moved into place.")
+                    "and the coupled loops ServoLoop.ssp / ServoLoopLQG.ssp (SSP 1.0), then their native "
+                    "twins in native/ (C99, no Python at run time; linux64, win64 and darwin64 binaries "
+                    "cross-compiled with zig, C sources inside). Everything is built in a staging "
+                    "directory and moved into place only when all of it succeeded.")
     p.add_argument("--design", metavar="PATH", type=Path, default=_DEFAULT_OUT / "design.json",
                    help="design.json written by `qlqg design` (default: build/design.json)")
     _add_out_dir(p)
