@@ -478,7 +478,8 @@ int ctrl_step(ctrl_model *c, double r, double y, double h, double *u, char *msg,
             return CTRL_STEP_ERROR;
         }
         if (!hit) {
-            if (t == 0.0) {                   /* the cached Phi(h) of the stack */
+            if (t == 0.0) {                   /* Phi(h) of this segment's stack (built if needed) */
+                seg_stack(c, sg, h);
                 for (int i = 0; i < 4; i++) {
                     double a = 0.0;
                     for (int j = 0; j < 4; j++) a += sg->PG[i][j] * zc[j];

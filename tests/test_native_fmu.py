@@ -169,6 +169,9 @@ def test_random_inputs_equal_pythonfmu(unzipped, name):
         rows_n, rows_p, stuck = [], [], 0
         for k in range(1200):
             inputs = _inputs(name, rng, k)
+            if name != "Plant" and k == 600:          # a tunable gain changed mid-run, in both
+                for s in (n, p):
+                    s.set(**{"G[1]": 1.2 * s.get("G[1]")[0], "H[1]": 0.8 * s.get("H[1]")[0]})
             n.step(**inputs)
             p.step(**inputs)
             rows_n.append(n.get(*OUTPUTS[name]))

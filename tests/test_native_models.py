@@ -201,6 +201,28 @@ def test_six_step_experiments(lib, design_json, kind, amplitude_deg):
     _compare(rows_py, rows_c, f"step {kind} {amplitude_deg} deg")
 
 
+@pytest.mark.parametrize("kind", ["qlqg", "lqg"])
+def test_compensator_gains_changed_mid_run(lib, design_json, kind):
+    """New G and H while the state sits outside the middle segment: the step after the
+    change starts from a rebuilt segment (a case that once used a stale transition)."""
+    py = compensator_from_design(design_json, kind)
+    c = native_compensator(lib, design_json, kind)
+    rng = np.random.default_rng(7)
+    z, rows_py, rows_c = np.zeros(4), [], []
+    for k in range(900):
+        r = 0.01 * rng.normal() if k % 300 < 200 else 0.0
+        y = 0.01 * rng.normal()
+        if k in (300, 600):
+            G, H = list(py.G * (1.2, 1.0, 1.0, 1.1)), list(py.H * (0.8, 1.0, 1.0, 1.0))
+            py.set_gains(G, H)
+            c.set_gains(G, H)
+        z, u = py.step(z, r, y, 1e-3)
+        u_c = c.step(r, y, 1e-3)
+        rows_py.append(list(z) + [u])
+        rows_c.append(list(c.z) + [u_c])
+    _compare(rows_py, rows_c, f"gains changed mid-run {kind}")
+
+
 def test_compensator_gains_and_bad_values(lib, design_json):
     py = compensator_from_design(design_json, "qlqg")
     c = native_compensator(lib, design_json, "qlqg")
