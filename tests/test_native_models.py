@@ -76,6 +76,22 @@ def test_plant_random_inputs_with_stick_slip(lib, seed):
     _compare(rows_py, rows_c, f"plant seed {seed}")
 
 
+def test_plant_variable_and_long_steps(lib):
+    """Step sizes changing every step, up to 10 s (many events inside one step)."""
+    rng = np.random.default_rng(11)
+    py, c = StickSlipServo(**P), NativePlant(lib, **P)
+    rows_py, rows_c = [], []
+    for k in range(400):
+        h = (1e-3, 3e-3, 0.05, 1e-3, 1.0, 10.0)[k % 6]
+        u, td = 0.1 * rng.normal(), 0.05 * rng.normal()
+        py.step(u, td, h)
+        c.step(u, td, h)
+        assert py.outputs()[5] == c.outputs()[5], k
+        rows_py.append(py.outputs()[:5])
+        rows_c.append(c.outputs()[:5])
+    _compare(rows_py, rows_c, "plant variable steps")
+
+
 def test_plant_linear_and_initial_modes(lib):
     for params, x0, u0 in ((dict(P, T_c=0.0), (0.0, -1.0, 0.0, 0.0), 0.0),
                            (dict(P), (0.0, 0.0, 2e-5, 0.0), 0.0),      # F = 0.12 > T_c: slips
