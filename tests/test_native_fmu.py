@@ -507,6 +507,7 @@ def test_binaries_are_x86_64_for_their_platforms(build_dir):
         assert pe[off:off + 4] == b"PE\0\0" and machine == 0x8664 and chars & 0x2000   # IMAGE_FILE_DLL
         magic, cputype, _sub, filetype = struct.unpack_from("<IiiI", macho, 0)
         assert magic == 0xFEEDFACF and cputype == 0x01000007 and filetype == 6          # MH_DYLIB
+        assert b"_fmi2DoStep\0" in macho and b"_fmi2Instantiate\0" in macho             # unprefixed
 
 
 _LIBCOSIM = """
