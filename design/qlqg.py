@@ -102,6 +102,10 @@ class DesignOptions:
         Keyword options for :func:`design.iridf.synthesize`.
     specs : bool
         Evaluate specs 2-4 with :mod:`design.analysis`.
+    psi : bool
+        Exact QLQR: keep the correction term Psi of Eq. (16)-(17) and solve
+        the modified CARE and Eq. (35) together at every operating point
+        (:func:`design.psi.solve_exact`); default False, the paper's choice.
     """
 
     mu: float | None = None
@@ -119,6 +123,7 @@ class DesignOptions:
     gain_rule: Mapping = field(default_factory=lambda: dict(DEFAULT_GAIN_RULE))
     iridf: Mapping = field(default_factory=dict)
     specs: bool = True
+    psi: bool = False
 
     def __post_init__(self):
         if self.mu is None and self.crossover_rad_s is None:
@@ -156,6 +161,8 @@ class DesignOptions:
             raise DesignError(f"filter must be 'fixed' or 'per_iteration', got filter={self.filter!r}")
         if not isinstance(self.warm_start, bool) or not isinstance(self.specs, bool):
             raise DesignError("warm_start and specs must be true or false")
+        if not isinstance(self.psi, bool):
+            raise DesignError(f"psi must be true or false, got psi={self.psi!r}")
         if not isinstance(self.gain_rule, Mapping) or "rule" not in self.gain_rule:
             raise DesignError(f"gain_rule must be a mapping with a 'rule', got {self.gain_rule!r}")
         set_("gain_rule", dict(self.gain_rule))
@@ -321,9 +328,14 @@ def operating_points(plant, options, tfl, lqg=None):
             kw = {"gains0": options.linear_gain, "S0": lqg.S}
         else:
             kw = {"gains0": options.linear_gain}
-        points.append(solve_operating_point(
+        op = solve_operating_point(
             plant, R, H, options.rho, W=options.W, V=options.V, tol=options.tol,
-            max_iter=options.max_iter, damping=options.damping, **kw))
+            max_iter=options.max_iter, damping=options.damping, **kw)
+        if options.psi:      # exact QLQR, Eq. (16)-(17) with (35), started from the Psi = 0 point
+            from .psi import solve_exact
+            exact = solve_exact(plant, op, H, options.rho, W=options.W, V=options.V)
+            op = exact.operating_point(H(plant.N(exact.gains_plant)) if callable(H) else H)
+        points.append(op)
     return tuple(points)
 
 
