@@ -72,17 +72,17 @@ def test_same_seed_reproduces_bitwise_and_another_seed_differs(built):
 
 
 def test_ci_of_the_cosimulated_sigma_shrinks_as_one_over_sqrt_time(built):
-    """Batches of 2 s (long against the loop's correlation times): 1 seed x 16 s against
+    """Batches of 0.5 s (ten integrated correlation times of x2^2, ~0.05 s): 1 seed x 16 s against
     4 seeds x 16 s; the standard error (CI half-width / t quantile) halves."""
     from scipy.stats import t as student
 
-    runs = [run_once(_spec(duration=16.0, batches=8, seed=s), *_fmus(built)) for s in (11, 12, 13, 14)]
+    runs = [run_once(_spec(duration=16.0, batches=32, seed=s), *_fmus(built)) for s in (11, 12, 13, 14)]
     se = []
     for group in (runs[:1], runs):
         est = summarize(group)
         lo, hi = est["sigma_x2"]["ci95"]
         se.append((hi - lo) / 2 / student.ppf(0.975, est["batches"] - 1))
-    assert 1.3 < se[0] / se[1] < 3.2, se                # 1/sqrt(time): 2
+    assert 1.4 < se[0] / se[1] < 2.8, se                # 1/sqrt(time): 2
 
 
 def _ar1(rng, n, a=0.9):
