@@ -1,0 +1,419 @@
+"""``qlqg validate``: the statistical linearization against Monte Carlo co-simulation, on Dask.
+
+For each compensator (QLQG/LTR with its final constant ``G`` and IRIDF
+function, LQG/LTR) and each operating point ``R`` of the design (Table 1):
+
+* the *prediction*: the statistically linearized loop of that compensator
+  (:func:`design.prediction.predict_loop`, the design library's Eq. (35));
+* the *simulation*: seeded runs of the built FMUs (the real stick-slip plant)
+  driven by white noise of intensity ``R`` (:mod:`cosim.montecarlo`), each a
+  Dask task, with batch-means 95 % confidence intervals pooled over seeds.
+
+Runs are appended to ``runs.jsonl`` in the output directory as they finish
+(one JSON line per run, keyed by a hash of everything that defines it), so an
+interrupted validation resumes where it stopped. The result is
+``validation.json`` (shape documented in :func:`write_validation`) with the
+Psi table of :func:`design.psi.psi_study`, and two figures
+(:mod:`cosim.validation_figures`).
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import sys
+import time
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import montecarlo as mc
+
+__all__ = ["DEFAULTS", "SHORT", "ValidationError", "ValidationSummary", "make_specs", "run_validation",
+           "RunStore"]
+
+#: Settings of ``qlqg validate``: 4 seeds x 40 s after a 2 s warm-up, batches of 2 s
+#: (x2^2 decorrelates in ~0.05 s, the slowest loop mode decays in < 0.6 s).
+DEFAULTS = {"seeds": 4, "duration": 40.0, "warmup": 2.0, "step_size": 1e-3, "batches": 20}
+#: The short version inside ``qlqg run`` (a few seconds, in-process).
+SHORT = {"seeds": 2, "duration": 2.0, "warmup": 0.5, "step_size": 1e-3, "batches": 4,
+         "R": (1e-1, 1e-4, 1e-7)}
+
+_CONTROLLERS = ("qlqg", "lqg")
+
+
+class ValidationError(RuntimeError):
+    """The validation cannot start (design, FMUs, output) or its runs failed."""
+
+
+# ------------------------------------------------------------------ predictions, specs
+def _compensator(d, controller):
+    if controller == "qlqg":
+        return d.G, ("table", *[np.asarray(a).tolist() for a in d.nonlinearity[0]])
+    return d.lqg_ltr.G, ("linear", float(d.lqg_ltr.linear_gain))
+
+
+def predictions(d, R, controllers=_CONTROLLERS, step_size=None):
+    """Quasi-linear predictions ``{(controller, R): dict}`` of the shipped compensators."""
+    from design.prediction import compensator_gain_function, predict_loop, sampled_loop_covariance
+
+    out = {}
+    for c in controllers:
+        G, _ = _compensator(d, c)
+        gain = compensator_gain_function(d, c)
+        prev = None
+        for r in R:
+            p = predict_loop(d.plant, G, d.H, r, gain, W=d.options.W, V=d.options.V, sigma0=prev)
+            prev = np.r_[p.statistics.sigma_plant_inputs, p.statistics.sigma_compensator_inputs]
+            row = {"sigma_x2": p.sigma_x2, "sigma_z2": p.sigma_z2, "describing_gain": p.describing_gain,
+                   "describing_gain_compensator": p.describing_gain_compensator}
+            if step_size is not None:
+                P = sampled_loop_covariance(d.plant, p.gains_plant, p.gains_compensator, G, d.H, r, step_size)
+                rows = d.plant.input_rows()
+                n = d.plant.n
+                row["sigma_x2_sampled"] = float(np.sqrt(rows[0] @ P[:n, :n] @ rows[0]))
+                row["sigma_z2_sampled"] = float(np.sqrt(rows[0] @ P[n:, n:] @ rows[0]))
+            out[(c, float(r))] = row
+    return out
+
+
+def make_specs(d, preds, *, controllers=_CONTROLLERS, R=None, seeds=4, duration=40.0, warmup=2.0,
+               step_size=1e-3, batches=20):
+    """The runs of a validation: controllers x R x seeds (:class:`cosim.montecarlo.RunSpec`)."""
+    R = tuple(op.R for op in d.operating_points) if R is None else tuple(R)
+    specs = []
+    for c in controllers:
+        _, phi = _compensator(d, c)
+        for r in R:
+            for s in range(seeds):
+                specs.append(mc.RunSpec(controller=c, R=float(r), seed=s, duration=float(duration),
+                                        warmup=float(warmup), step_size=float(step_size), batches=int(batches),
+                                        sigma_ref=float(preds[(c, float(r))]["sigma_x2"]), phi=phi))
+    return specs
+
+
+# -------------------------------------------------------------------------- the run store
+class RunStore:
+    """``runs.jsonl``: one line per finished run ``{"key", "spec", "result" | "error"}``.
+
+    Lines are flushed and synced as written; a last line cut by a kill is
+    dropped on opening, so the file always parses. The last line of a key wins.
+    """
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.done = {}
+        if self.path.exists():
+            text = self.path.read_text(encoding="utf-8")
+            lines = text.split("\n")
+            if not text.endswith("\n"):
+                lines = lines[:-1]          # a line cut by a kill: dropped, the run is redone
+            good = []
+            for ln in lines:
+                if not ln.strip():
+                    continue
+                try:
+                    rec = json.loads(ln)
+                    self.done[rec["key"]] = rec
+                    good.append(ln)
+                except (ValueError, KeyError):
+                    raise ValidationError(f"{str(self.path)!r} has a malformed line; remove it or "
+                                          f"choose another --out") from None
+            if not text.endswith("\n"):
+                with open(self.path, "w", encoding="utf-8") as f:
+                    f.write("".join(g + "\n" for g in good))
+        self._f = open(self.path, "a", encoding="utf-8")
+
+    def write(self, rec):
+        self._f.write(json.dumps(rec, allow_nan=False) + "\n")
+        self._f.flush()
+        os.fsync(self._f.fileno())
+        self.done[rec["key"]] = rec
+
+    def close(self):
+        self._f.close()
+
+
+def _task(spec_dicts, bundle):
+    """Dask task (and the serial path): run specs on this process; returns records."""
+    from .sweep import _error_text, _worker_fmu_paths, _worker_id
+
+    paths = _worker_fmu_paths(bundle)
+    out = []
+    for sd in spec_dicts:
+        spec = mc.RunSpec.from_dict(sd)
+        ctrl = paths["Controller.fmu" if spec.controller == "qlqg" else "ControllerLQG.fmu"]
+        t0 = time.perf_counter()
+        rec = {"key": spec.key(), "spec": sd, "worker": _worker_id()}
+        try:
+            rec["result"] = mc.run_once(spec, ctrl, paths["Plant.fmu"])
+        except Exception as exc:   # noqa: BLE001 - a failed run is data
+            rec["error"] = _error_text(exc)
+        rec["wall_time_s"] = time.perf_counter() - t0
+        out.append(rec)
+    return out
+
+
+def _check_fmus_match(d, bundle):
+    """The controller FMUs must carry the design's gains (start values of G[i], H[i])."""
+    import tempfile
+
+    import fmpy
+
+    for name, G in (("Controller.fmu", d.G), ("ControllerLQG.fmu", d.lqg_ltr.G)):
+        if name not in bundle.files:
+            continue
+        with tempfile.TemporaryDirectory(prefix="qlqg-md-") as tmp:
+            path = os.path.join(tmp, name)
+            with open(path, "wb") as f:
+                f.write(bundle.files[name])
+            md = fmpy.read_model_description(path)
+        start = {v.name: v.start for v in md.modelVariables}
+        got = [float(start.get(f"G[{i + 1}]", "nan")) for i in range(G.size)]
+        if not np.allclose(got, np.ravel(G), rtol=1e-12, atol=0):
+            raise ValidationError(f"{name} was not built from this design (its G = {got}, the design's "
+                                  f"{np.ravel(G).tolist()}); run `qlqg build` on the design first")
+
+
+@dataclass
+class ValidationSummary:
+    """What :func:`run_validation` did."""
+
+    out_dir: Path
+    json_path: Path
+    figures: dict
+    data: dict
+    n_runs: int
+    n_skipped: int
+    n_failed: int
+    wall_time_s: float
+    engine: str
+
+
+def _stats_of(points_runs, preds, specs_by_point):
+    points = []
+    for (c, r), runs in points_runs.items():
+        pred = preds[(c, r)]
+        sim = mc.summarize(runs)
+        pt = {"controller": c, "R": r, "predicted": pred,
+              "simulated": {k: sim[k] for k in ("sigma_x2", "sigma_z2", "describing_gain",
+                                                 "describing_gain_compensator")},
+              "zero_fraction": sim["zero_fraction"], "batches": sim["batches"],
+              "seeds": sorted(s.seed for s in specs_by_point[(c, r)]),
+              "simulated_time_s": float(sum(run["simulated_time_s"] for run in runs)),
+              "hist": {"edges_over_sigma_pred": mc.HIST_EDGES.tolist(),
+                       "counts_nonzero": sim["hist"], "zero_fraction": sim["zero_fraction"]}}
+        pt["rel_error"] = {k: pt["simulated"][k]["mean"] / pred[k] - 1.0
+                           for k in ("sigma_x2", "sigma_z2", "describing_gain", "describing_gain_compensator")}
+        pt["within_ci"] = {k: bool(pt["simulated"][k]["ci95"][0] <= pred[k] <= pt["simulated"][k]["ci95"][1])
+                           for k in ("sigma_x2", "sigma_z2", "describing_gain", "describing_gain_compensator")}
+        points.append(pt)
+    points.sort(key=lambda p: (_CONTROLLERS.index(p["controller"]), -p["R"]))
+    return points
+
+
+def run_validation(design_path="build/design.json", build_dir="build", out_dir="build/validation", *,
+                   controllers=_CONTROLLERS, R=None, seeds=DEFAULTS["seeds"], duration=DEFAULTS["duration"],
+                   warmup=DEFAULTS["warmup"], step_size=DEFAULTS["step_size"], batches=DEFAULTS["batches"],
+                   scheduler=None, workers=None, client=None, serial=False, psi=True, figures=True,
+                   progress=None, log=None, connect_timeout=30.0):
+    """Run the validation (resumable) and write ``validation.json`` and its figures.
+
+    Parameters
+    ----------
+    design_path : path-like
+        ``design.json`` the FMUs were built from.
+    build_dir : path-like
+        ``qlqg build`` output (``Plant.fmu``, ``Controller.fmu``, ``ControllerLQG.fmu``).
+    out_dir : path-like
+        Gets ``runs.jsonl`` (resumable record of the runs), ``validation.json`` and
+        ``validation_sigma.png``, ``validation_hist.png``.
+    controllers : sequence of {"qlqg", "lqg"}
+    R : sequence of float, optional
+        Operating points; default the design's (Table 1).
+    seeds, duration, warmup, step_size, batches
+        Per point: ``seeds`` runs of ``warmup + duration`` seconds, step ``h``,
+        ``batches`` batches of the measured time each (see :data:`DEFAULTS`).
+    scheduler, workers, client, connect_timeout
+        Dask engine as in :func:`cosim.sweep.run_sweep` (default: a LocalCluster).
+    serial : bool
+        Run in this process instead (no Dask; the short version of ``qlqg run``).
+    psi : bool
+        Add the Psi table (:func:`design.psi.psi_study`) to ``validation.json``.
+    figures : bool
+        Write the figures.
+    progress : file-like or None or False
+        Progress bar stream (default ``sys.stderr``; False: none).
+    log : callable, optional
+        One-line messages.
+
+    Returns
+    -------
+    ValidationSummary
+
+    Raises
+    ------
+    ValidationError, ValueError
+        Bad inputs, FMUs not built from the design, or failed runs (after
+        everything else was written).
+    """
+    import design as _design
+
+    from . import sweep
+
+    t_start = time.perf_counter()
+    say = log or (lambda m: None)
+    for name, v in (("seeds", seeds), ("batches", batches)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+    controllers = tuple(controllers)
+    bad = [c for c in controllers if c not in _CONTROLLERS]
+    if bad or not controllers:
+        raise ValueError(f"controllers must be among {_CONTROLLERS}, got {list(controllers)}")
+    if client is not None and (scheduler is not None or workers is not None):
+        raise ValueError("give either client, or scheduler/workers, not both")
+    design_path, out_dir = Path(design_path), Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ValidationError(f"--out {str(out_dir)!r} exists and is not a directory")
+    try:
+        d = _design.read_design(design_path)
+    except _design.DesignError as exc:
+        raise ValidationError(str(exc)) from None
+    if d.nonlinearity is None and "qlqg" in controllers:
+        raise ValidationError("the design has no IRIDF table (one operating point): no QLQG/LTR compensator")
+    try:
+        bundle = sweep.load_fmus(build_dir, controllers)
+    except sweep.SweepError as exc:
+        raise ValidationError(str(exc)) from None
+    _check_fmus_match(d, bundle)
+    R = tuple(float(op.R) for op in d.operating_points) if R is None else tuple(float(r) for r in R)
+    preds = predictions(d, R, controllers, step_size=step_size)
+    specs = make_specs(d, preds, controllers=controllers, R=R, seeds=seeds, duration=duration,
+                       warmup=warmup, step_size=step_size, batches=batches)
+    store = RunStore(out_dir / "runs.jsonl")
+    engine = ""
+    try:
+        todo = [s for s in specs if s.key() not in store.done or "error" in store.done[s.key()]]
+        n_skipped = len(specs) - len(todo)
+        say(f"validate: {len(specs)} runs, {n_skipped} already in {store.path}, {len(todo)} to run")
+        if todo and serial:
+            engine = "in-process (serial)"
+            for s in todo:
+                for rec in _task([s.as_dict()], bundle):
+                    store.write(rec)
+        elif todo and client is not None:
+            engine = "given Dask client"
+            _execute(client, bundle, todo, store, progress)
+        elif todo:
+            with sweep.dask_client(scheduler, workers, connect_timeout) as (c, engine):
+                say(f"validate: engine {engine}")
+                _execute(c, bundle, todo, store, progress)
+    finally:
+        store.close()
+    by_point, failed = {}, []
+    specs_by_point = {}
+    for s in specs:
+        rec = store.done.get(s.key())
+        specs_by_point.setdefault((s.controller, s.R), []).append(s)
+        if rec is None or "error" in rec:
+            failed.append((s, None if rec is None else rec["error"]))
+            continue
+        by_point.setdefault((s.controller, s.R), []).append(rec["result"])
+    complete = {k: v for k, v in by_point.items() if len(v) == len(specs_by_point[k])}
+    points = _stats_of(complete, preds, specs_by_point)
+    data = {"schema": "qlqg-validation/1", "design": str(design_path),
+            "fmus": dict(sorted(bundle.sha256.items())),
+            "settings": {"seeds": seeds, "duration_s": duration, "warmup_s": warmup, "step_size_s": step_size,
+                         "batches_per_run": batches, "command": "zero-order-held N(0, R/h) sequence, "
+                         "numpy default_rng(SeedSequence([seed, bits of R]))", "engine": engine},
+            "points": points,
+            "failed": [{"controller": s.controller, "R": s.R, "seed": s.seed, "error": e} for s, e in failed]}
+    if psi:
+        from design.psi import psi_study
+        data["psi"] = [{k: r[k] for k in ("rho", "R", "psi_ratio", "dG_rel", "dsigma_rel", "G_psi0", "G_exact")}
+                       for r in psi_study(d.plant, R=R, options=d.options)]
+    json_path = write_validation(data, out_dir / "validation.json")
+    figs = {}
+    if figures and points:
+        from .validation_figures import make_validation_figures
+        figs = make_validation_figures(data, out_dir)
+    summary = ValidationSummary(out_dir, json_path, figs, data, len(specs), n_skipped, len(failed),
+                                time.perf_counter() - t_start, engine)
+    if failed:
+        s, e = failed[0]
+        raise ValidationError(f"{len(failed)} of {len(specs)} runs failed (first: {s.controller} R={s.R:g} "
+                              f"seed {s.seed}: {e}); the others are in {json_path}; run again to retry")
+    return summary
+
+
+def _execute(client, bundle, todo, store, progress):
+    from distributed import as_completed
+
+    from .sweep import _error_text, _make_progress_bar, _probe_worker, _stop_progress_bar
+
+    try:
+        client.run(_probe_worker, bundle)
+    except Exception as exc:   # noqa: BLE001
+        raise ValidationError(f"a Dask worker cannot run the FMUs ({_error_text(exc)})") from None
+    [bfut] = client.scatter([bundle], broadcast=True, hash=False)
+    run = uuid.uuid4().hex[:8]
+    futures = {client.submit(_task, [s.as_dict()], bfut, key=f"qlqg-validate-{s.key()}-{run}", pure=False,
+                             retries=0): s for s in todo}
+    stream = sys.stderr if progress is None else progress
+    bar = _make_progress_bar(list(futures), client, stream, "runs") if stream else None
+    try:
+        for fut in as_completed(list(futures)):
+            s = futures.pop(fut)
+            try:
+                recs = fut.result()
+            except Exception as exc:   # noqa: BLE001 - the worker died: record and go on
+                recs = [{"key": s.key(), "spec": s.as_dict(), "error": _error_text(exc)}]
+            for rec in recs:
+                store.write(rec)
+            fut.release()
+    except BaseException:
+        client.cancel(list(futures))
+        raise
+    finally:
+        if bar is not None:
+            _stop_progress_bar(bar)
+        with contextlib.suppress(Exception):
+            client.cancel([bfut])
+
+
+def write_validation(data, path):
+    """Write ``validation.json`` atomically.
+
+    Shape: ``{"schema", "design", "fmus", "settings", "points": [{"controller": "qlqg" | "lqg",
+    "R", "predicted": {"sigma_x2", "sigma_z2", "describing_gain", "describing_gain_compensator",
+    "sigma_x2_sampled", "sigma_z2_sampled"}, "simulated": {"sigma_x2": {"mean", "ci95": [lo, hi]},
+    "sigma_z2": {...}, "describing_gain": {...}, "describing_gain_compensator": {...}},
+    "rel_error", "within_ci", "zero_fraction", "batches", "seeds", "simulated_time_s", "hist"}, ...],
+    "failed": [...], "psi": [{"rho", "R", "psi_ratio", "dG_rel", "dsigma_rel", "G_psi0", "G_exact"}, ...]}``.
+    ``describing_gain`` is the plant friction's (``E[-x2 tau_f]/E[x2^2]`` simulated, ``N_c(sigma_x2)``
+    predicted); ``sampled`` predictions are for the co-simulation's sampled loop (step ``h``).
+    """
+    from design.io import atomic_path
+
+    text = json.dumps(data, indent=1, allow_nan=False) + "\n"
+    with atomic_path(path) as tmp:
+        Path(tmp).write_text(text, encoding="utf-8")
+    return Path(path)
+
+
+def verdict(points, tol=0.1):
+    """One line per point: predicted vs simulated sigma_x2, and whether it holds within ``tol``."""
+    lines = []
+    for p in points:
+        e = p["rel_error"]["sigma_x2"]
+        ok = p["within_ci"]["sigma_x2"] or abs(e) <= tol
+        lines.append((p, ok))
+    return lines
+
+
+def _fmt(x):
+    return f"{x:.4g}" if isinstance(x, float) and math.isfinite(x) else str(x)

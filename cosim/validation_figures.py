@@ -1,0 +1,97 @@
+"""Figures of ``qlqg validate`` (from ``validation.json`` data).
+
+* ``validation_sigma.png``: predicted (lines) against simulated (points with
+  95 % CI bars) sigma_x2, sigma_z2 and the plant friction's describing gain
+  over R, log axes, both compensators;
+* ``validation_hist.png``: the simulated distribution of x2 (in units of the
+  predicted sigma_x2) against the Gaussian the statistical linearization
+  assumes, per R and compensator, with the stuck share P(x2 = 0).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .figures import _plt, _save
+
+__all__ = ["make_validation_figures"]
+
+_STYLE = {"qlqg": ("QLQG/LTR", "C0", "o"), "lqg": ("LQG/LTR", "C3", "s")}
+
+
+def _sigma_figure(points, path):
+    plt = _plt()
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4.2))
+    for ax, key, label in zip(axes, ("sigma_x2", "sigma_z2", "describing_gain"),
+                              ("sigma_x2 (load speed) [rad/s]", "sigma_z2 (compensator element input) [rad/s]",
+                               "plant friction describing gain N_c [N.m.s/rad]")):
+        for c, (name, color, marker) in _STYLE.items():
+            pts = [p for p in points if p["controller"] == c]
+            if not pts:
+                continue
+            R = np.array([p["R"] for p in pts])
+            o = np.argsort(R)
+            pred = np.array([p["predicted"][key] for p in pts])
+            m = np.array([p["simulated"][key]["mean"] for p in pts])
+            lo = np.array([p["simulated"][key]["ci95"][0] for p in pts])
+            hi = np.array([p["simulated"][key]["ci95"][1] for p in pts])
+            ax.plot(R[o], pred[o], "-", color=color, lw=1.2, label=f"{name} predicted (Eq. 35)")
+            ax.errorbar(R[o], m[o], yerr=[np.maximum(m - lo, 0)[o], np.maximum(hi - m, 0)[o]], fmt=marker,
+                        color=color, ms=4, capsize=3, mfc="none", label=f"{name} co-simulated, 95 % CI")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("command intensity R [rad^2 s]")
+        ax.set_title(label, fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle("Statistical linearization against Monte Carlo co-simulation of the built FMUs", fontsize=10)
+    _save(fig, path)
+
+
+def _hist_figure(points, path):
+    plt = _plt()
+    Rs = sorted({p["R"] for p in points}, reverse=True)
+    ctrls = [c for c in _STYLE if any(p["controller"] == c for p in points)]
+    fig, axes = plt.subplots(len(ctrls), len(Rs), figsize=(2.1 * len(Rs) + 1, 2.3 * len(ctrls) + 0.6),
+                             squeeze=False, sharex=True)
+    for i, c in enumerate(ctrls):
+        for j, R in enumerate(Rs):
+            ax = axes[i, j]
+            p = next((q for q in points if q["controller"] == c and q["R"] == R), None)
+            if p is None:
+                ax.set_visible(False)
+                continue
+            h = p["hist"]
+            edges = np.asarray(h["edges_over_sigma_pred"])
+            counts = np.asarray(h["counts_nonzero"][1:-1], dtype=float)
+            total = sum(h["counts_nonzero"]) / max(1e-300, 1 - h["zero_fraction"])
+            dens = counts / (total * np.diff(edges))        # density of the continuous part
+            ax.stairs(dens, edges, fill=True, alpha=0.45, color=_STYLE[c][1], label="co-simulated")
+            x = np.linspace(edges[0], edges[-1], 400)
+            ax.plot(x, np.exp(-x * x / 2) / np.sqrt(2 * np.pi), "k-", lw=1.0, label="Gaussian, predicted sigma")
+            ratio = p["simulated"]["sigma_x2"]["mean"] / p["predicted"]["sigma_x2"]
+            ax.set_title(f"{_STYLE[c][0]}, R = {R:.0e}", fontsize=8)
+            ax.text(0.02, 0.97, f"P(x2 = 0) = {100 * h['zero_fraction']:.0f} %\nsim/pred sigma = {ratio:.2f}",
+                    transform=ax.transAxes, va="top", fontsize=7)
+            ax.set_yscale("log")
+            ax.set_ylim(1e-4, 10)
+            if i == len(ctrls) - 1:
+                ax.set_xlabel("x2 / predicted sigma_x2", fontsize=8)
+            ax.tick_params(labelsize=7)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=7, loc="lower center", ncol=2)
+    fig.suptitle("Distribution of the load speed x2 (nonzero part) against the Gaussian of the "
+                 "statistical linearization", fontsize=10)
+    fig.subplots_adjust(bottom=0.15)
+    _save(fig, path)
+
+
+def make_validation_figures(data, out_dir):
+    """Write both figures into ``out_dir``; returns ``{name: path}``."""
+    out_dir = Path(out_dir)
+    points = data["points"]
+    figs = {"sigma": out_dir / "validation_sigma.png", "hist": out_dir / "validation_hist.png"}
+    _sigma_figure(points, figs["sigma"])
+    _hist_figure(points, figs["hist"])
+    return figs
