@@ -103,8 +103,13 @@ def _add_sweep(subparsers):
     return sweep_cli.add_parser(subparsers)
 
 
+def _add_validate(subparsers):
+    from . import validate_cli
+    return validate_cli.add_parser(subparsers)
+
+
 #: Subcommand adders, in the order ``qlqg --help`` lists them.
-SUBCOMMANDS = [add_design, _add_build, _add_cosim, _add_run, _add_sweep, _add_bench]
+SUBCOMMANDS = [add_design, _add_build, _add_cosim, _add_run, _add_sweep, _add_validate, _add_bench]
 
 
 def build_parser():

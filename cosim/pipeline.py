@@ -174,7 +174,8 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
                                   progress=(lambda s: _say(progress, "      " + s)))
     timings["cosim"] = time.perf_counter() - t0
 
-    _say(progress, "[4/6] check: each co-simulation against the monolithic reference (cosim.reference)")
+    _say(progress, "[4/6] check: each co-simulation against the monolithic reference (cosim.reference); "
+                   "the method: Psi, Monte Carlo (short), rho trade (cosim.report_method)")
     t0 = time.perf_counter()
     from .reference import gap_to_reference
     reference = {}
@@ -184,6 +185,10 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
     timings["reference"] = time.perf_counter() - t0
     _say(progress, f"      max gap {100 * max(reference.values()):.3g} % of the step "
                    f"({timings['reference']:.1f} s)")
+    t0 = time.perf_counter()
+    from .report_method import method_study
+    method = method_study(d, out_dir, out_dir, progress=(lambda s: _say(progress, "      " + s)))
+    timings["method"] = time.perf_counter() - t0
 
     _say(progress, "[5/6] figures: Fig. 5, 6, 7, 8, 9, 10, 12, 13")
     t0 = time.perf_counter()
@@ -196,7 +201,7 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
     timings["total_before_report"] = time.perf_counter() - t_all
     report = write_report(d, experiments, out_dir / "report.md", figures=figures, timings=timings,
                           settings={"step_size": step_size, "stop_time": stop_time, "algorithm": algorithm},
-                          reference=reference)
+                          reference=reference, method=method)
     timings["report"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     _say(progress, f"      wrote {report}")

@@ -437,7 +437,8 @@ def _reference_lines(reference: Mapping | None) -> list[str]:
 
 def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] | None = None,
                   timings: Mapping[str, float] | None = None, settings: Mapping | None = None,
-                  reference: Mapping[str, float] | None = None, base: Path | None = None) -> str:
+                  reference: Mapping[str, float] | None = None, base: Path | None = None,
+                  method: Mapping | None = None) -> str:
     """The report as Markdown text (see :func:`write_report`)."""
     from .figures import _as_design
     from .experiments import SETTLING_THRESHOLD
@@ -483,6 +484,9 @@ def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] 
             elif k not in ("report", "total"):
                 L.append(f"| {k} | {v:.2f} |")
         L.append("")
+    if method:
+        from .report_method import method_lines
+        L += method_lines(method, base)
     return "\n".join(L) + "\n"
 
 
@@ -495,7 +499,8 @@ def write_report(design, experiments: Sequence, path: str | os.PathLike, **kwarg
     experiments : sequence of cosim.experiments.Experiment
     path : path-like
     **kwargs
-        ``figures``, ``timings``, ``settings``, ``reference`` (see :func:`render_report`).
+        ``figures``, ``timings``, ``settings``, ``reference``, ``method`` (see :func:`render_report`;
+        ``method`` from :func:`cosim.report_method.method_study`).
     """
     from design.io import atomic_path
 

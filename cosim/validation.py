@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import os
 import sys
 import time
@@ -138,6 +137,11 @@ class RunStore:
         self._f.close()
 
 
+def _key(spec, bundle):
+    """Record key: the run's own hash and the hash of the FMUs it runs."""
+    return f"{spec.key()}-{bundle.case_hash(spec.controller)}"
+
+
 def _task(spec_dicts, bundle):
     """Dask task (and the serial path): run specs on this process; returns records."""
     from .sweep import _error_text, _worker_fmu_paths, _worker_id
@@ -148,7 +152,7 @@ def _task(spec_dicts, bundle):
         spec = mc.RunSpec.from_dict(sd)
         ctrl = paths["Controller.fmu" if spec.controller == "qlqg" else "ControllerLQG.fmu"]
         t0 = time.perf_counter()
-        rec = {"key": spec.key(), "spec": sd, "worker": _worker_id()}
+        rec = {"key": _key(spec, bundle), "spec": sd, "worker": _worker_id()}
         try:
             rec["result"] = mc.run_once(spec, ctrl, paths["Plant.fmu"])
         except Exception as exc:   # noqa: BLE001 - a failed run is data
@@ -297,7 +301,7 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
     store = RunStore(out_dir / "runs.jsonl")
     engine = ""
     try:
-        todo = [s for s in specs if s.key() not in store.done or "error" in store.done[s.key()]]
+        todo = [s for s in specs if _key(s, bundle) not in store.done or "error" in store.done[_key(s, bundle)]]
         n_skipped = len(specs) - len(todo)
         say(f"validate: {len(specs)} runs, {n_skipped} already in {store.path}, {len(todo)} to run")
         if todo and serial:
@@ -317,7 +321,7 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
     by_point, failed = {}, []
     specs_by_point = {}
     for s in specs:
-        rec = store.done.get(s.key())
+        rec = store.done.get(_key(s, bundle))
         specs_by_point.setdefault((s.controller, s.R), []).append(s)
         if rec is None or "error" in rec:
             failed.append((s, None if rec is None else rec["error"]))
@@ -361,7 +365,7 @@ def _execute(client, bundle, todo, store, progress):
         raise ValidationError(f"a Dask worker cannot run the FMUs ({_error_text(exc)})") from None
     [bfut] = client.scatter([bundle], broadcast=True, hash=False)
     run = uuid.uuid4().hex[:8]
-    futures = {client.submit(_task, [s.as_dict()], bfut, key=f"qlqg-validate-{s.key()}-{run}", pure=False,
+    futures = {client.submit(_task, [s.as_dict()], bfut, key=f"qlqg-validate-{_key(s, bundle)}-{run}", pure=False,
                              retries=0): s for s in todo}
     stream = sys.stderr if progress is None else progress
     bar = _make_progress_bar(list(futures), client, stream, "runs") if stream else None
@@ -371,7 +375,7 @@ def _execute(client, bundle, todo, store, progress):
             try:
                 recs = fut.result()
             except Exception as exc:   # noqa: BLE001 - the worker died: record and go on
-                recs = [{"key": s.key(), "spec": s.as_dict(), "error": _error_text(exc)}]
+                recs = [{"key": _key(s, bundle), "spec": s.as_dict(), "error": _error_text(exc)}]
             for rec in recs:
                 store.write(rec)
             fut.release()
@@ -403,17 +407,3 @@ def write_validation(data, path):
     with atomic_path(path) as tmp:
         Path(tmp).write_text(text, encoding="utf-8")
     return Path(path)
-
-
-def verdict(points, tol=0.1):
-    """One line per point: predicted vs simulated sigma_x2, and whether it holds within ``tol``."""
-    lines = []
-    for p in points:
-        e = p["rel_error"]["sigma_x2"]
-        ok = p["within_ci"]["sigma_x2"] or abs(e) <= tol
-        lines.append((p, ok))
-    return lines
-
-
-def _fmt(x):
-    return f"{x:.4g}" if isinstance(x, float) and math.isfinite(x) else str(x)

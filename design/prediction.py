@@ -32,7 +32,7 @@ import scipy.linalg as sla
 from scipy.optimize import root
 
 from .errors import ConvergenceError, DesignError
-from .statistics import Statistics, compensated_plant_matrix, stationary_statistics
+from .statistics import Statistics, stationary_statistics
 
 __all__ = ["TOL", "Prediction", "compensator_gain_function", "predict_loop", "sampled_loop_covariance"]
 

@@ -1,0 +1,83 @@
+"""The rho trade of the LTR (issue 12, item 4): recovery against control effort.
+
+For each control weight ``rho`` the LTR gain ``G = B^T S / rho`` (Eq. (15),
+CARE on the section 4.1 plant, ``H`` of the design's TFL fixed) gives
+
+* the recovered loop ``T(s) = P(s) K(s)`` (Fig. 6) and its specs from the
+  design library (:func:`design.analysis.check_specs`): the crossover
+  (spec 2), ``max |S|`` for ``w <= 1 rad/s`` (spec 3) and ``max |T|`` for
+  ``w >= 100 rad/s`` (spec 4);
+* the peak motor torque ``max |u|`` of a 50 deg step, co-simulated with the
+  built LQG/LTR compensator FMU (``ControllerLQG.fmu``, its tunable ``G[i]``
+  set to that ``rho``'s gain) and the stick-slip plant FMU.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["RHOS", "rho_trade", "spec_thresholds"]
+
+#: The rho values of the trade.
+RHOS = (1e-1, 1e-2, 1e-3, 1e-4)
+
+
+def rho_trade(d, build_dir, rhos=RHOS, *, step_deg=50.0, stop_time=2.0, step_size=1e-3):
+    """Rows ``{"rho", "G", "crossover_rad_s", "S_1_db", "T_100_db", "spec3_pass", "spec4_pass",
+    "peak_u_Nm", "overshoot_pct"}`` for each ``rho`` (see the module docstring)."""
+    from design import analysis, control_gain
+
+    from . import master
+
+    build_dir = Path(build_dir)
+    p = d.plant
+    g = d.lqg_ltr.linear_gain
+    N1 = p.N(g)
+    rows = []
+    for rho in rhos:
+        G, _ = control_gain(N1, p.B, p.C, float(rho))
+        specs = analysis.check_specs(analysis.loop(N1, p.B, p.C, G, d.H))
+        res = master.simulate(controller=build_dir / "ControllerLQG.fmu", plant=build_dir / "Plant.fmu",
+                              step_deg=step_deg, stop_time=stop_time, step_size=step_size,
+                              parameters={f"Controller.G[{i + 1}]": float(v) for i, v in enumerate(G.ravel())})
+        y, r = res["y"], res["r"]
+        rows.append({"rho": float(rho), "G": G.ravel().tolist(),
+                     "crossover_rad_s": float(specs["crossover"].value),
+                     "S_1_db": float(specs["sensitivity"].value), "spec3_pass": bool(specs["sensitivity"].passed),
+                     "T_100_db": float(specs["complementary_sensitivity"].value),
+                     "spec4_pass": bool(specs["complementary_sensitivity"].passed),
+                     "peak_u_Nm": float(np.max(np.abs(res["u"]))),
+                     "overshoot_pct": float(100 * max(0.0, np.max(y / r[-1]) - 1.0))})
+    return rows
+
+
+def spec_thresholds(d, lo=1e-5, hi=1e-1):
+    """The ``rho`` at which spec 3 and spec 4 of the recovered loop reach their -20 dB bounds.
+
+    Returns ``{"spec3_rho_max": rho below which max |S|(w <= 1) < -20 dB,
+    "spec4_rho_min": rho above which max |T|(w >= 100) < -20 dB}`` (``None``
+    where the bound is not crossed in ``[lo, hi]``), by Brent's method in ``log rho``.
+    """
+    import math
+
+    from scipy.optimize import brentq
+
+    from design import analysis, control_gain
+
+    p = d.plant
+    N1 = p.N(d.lqg_ltr.linear_gain)
+
+    def margin(name):
+        def f(lr):
+            G, _ = control_gain(N1, p.B, p.C, math.exp(lr))
+            return float(analysis.check_specs(analysis.loop(N1, p.B, p.C, G, d.H))[name].margin)
+        return f
+
+    out = {}
+    for key, name in (("spec3_rho_max", "sensitivity"), ("spec4_rho_min", "complementary_sensitivity")):
+        f = margin(name)
+        a, b = math.log(lo), math.log(hi)
+        fa, fb = f(a), f(b)
+        out[key] = math.exp(brentq(f, a, b, xtol=1e-4)) if fa * fb < 0 else None
+    return out

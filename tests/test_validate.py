@@ -1,0 +1,86 @@
+"""``qlqg validate`` (cosim.validation) on a real Dask LocalCluster, with short runs."""
+import json
+
+import pytest
+
+from cosim.cli import main
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    import cosim_support
+
+    return cosim_support.built(tmp_path_factory)
+
+
+def _args(built, out, *extra):
+    return ["validate", "--design", str(built / "design.json"), "--build", str(built), "--out", str(out),
+            "--workers", "2", "--seeds", "2", "--duration", "0.4", "--warmup", "0.1", "--batches", "4",
+            "--R", "1e-2,1e-6", "--no-progress", *extra]
+
+
+def test_validate_runs_on_a_local_cluster_writes_json_and_figures_and_resumes(built, tmp_path, capsys):
+    out = tmp_path / "val"
+    assert main(_args(built, out)) == 0
+    text = capsys.readouterr().out
+    assert "LocalCluster, 2 worker process(es)" in text
+    data = json.loads((out / "validation.json").read_text())
+    assert len(data["points"]) == 4                       # 2 controllers x 2 R
+    for p in data["points"]:
+        assert p["controller"] in ("qlqg", "lqg") and p["R"] in (1e-2, 1e-6)
+        assert set(p["predicted"]) >= {"sigma_x2", "sigma_z2", "describing_gain"}
+        for k in ("sigma_x2", "sigma_z2", "describing_gain"):
+            lo, hi = p["simulated"][k]["ci95"]
+            assert lo <= p["simulated"][k]["mean"] <= hi
+        assert p["seeds"] == [0, 1]
+        assert p["simulated_time_s"] == pytest.approx(2 * 0.5)
+        # The prediction is the right order of magnitude (it differs by far more at small R
+        # only in the stuck fraction; a factor 2 means a broken estimator or prediction).
+        assert 0.5 < p["simulated"]["sigma_x2"]["mean"] / p["predicted"]["sigma_x2"] < 2.0
+    assert {(r["rho"], r["R"]) for r in data["psi"]} == {(rho, R) for rho in (1e-1, 1e-2, 1e-3, 1e-4)
+                                                         for R in (1e-2, 1e-6)}
+    assert {"psi_ratio", "dG_rel", "dsigma_rel"} <= set(data["psi"][0])
+    for name in ("validation_sigma.png", "validation_hist.png"):
+        assert (out / name).stat().st_size > 10_000
+    lines = (out / "runs.jsonl").read_text().splitlines()
+    assert len(lines) == 8 and all("result" in json.loads(ln) for ln in lines)
+    # Resumed: nothing to run, same numbers (no Dask needed, no new lines).
+    assert main(_args(built, out, "--no-psi")) == 0
+    assert "8 already in" in capsys.readouterr().out
+    assert len((out / "runs.jsonl").read_text().splitlines()) == 8
+    again = json.loads((out / "validation.json").read_text())
+    assert [p["simulated"] for p in again["points"]] == [p["simulated"] for p in data["points"]]
+
+
+def test_validate_cut_line_is_dropped_and_rerun(built, tmp_path, capsys):
+    out = tmp_path / "val"
+    args = _args(built, out, "--no-psi", "--controllers", "lqg", "--R", "1e-3")
+    assert main(args) == 0
+    path = out / "runs.jsonl"
+    text = path.read_text()
+    path.write_text(text + text.splitlines()[0][:40])    # a line cut by a kill
+    capsys.readouterr()
+    assert main(args) == 0
+    assert "2 already in" in capsys.readouterr().out
+    assert path.read_text() == text
+
+
+def test_validate_bad_input_exits_1_with_the_value(built, tmp_path, capsys):
+    assert main(_args(built, tmp_path / "v", "--seeds", "0")) == 1
+    assert "--seeds must be >= 1" in capsys.readouterr().err
+    assert main(_args(built, tmp_path / "v", "--controllers", "pid")) == 1
+    assert "'pid'" in capsys.readouterr().err
+    assert main(["validate", "--design", str(tmp_path / "none.json"), "--build", str(built),
+                 "--out", str(tmp_path / "v")]) == 1
+    assert "none.json" in capsys.readouterr().err
+    assert not (tmp_path / "v" / "validation.json").exists()
+
+
+def test_validate_refuses_fmus_not_built_from_the_design(built, tmp_path, capsys):
+    import design
+
+    d = design.design(rho=0.02, specs=False, iridf={"n_points": 24})
+    design.write_design(d, tmp_path / "other.json")
+    assert main(["validate", "--design", str(tmp_path / "other.json"), "--build", str(built),
+                 "--out", str(tmp_path / "v")]) == 1
+    assert "was not built from this design" in capsys.readouterr().err
