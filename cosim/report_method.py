@@ -79,9 +79,14 @@ def _psi_lines(rows):
           f"(at most {max(r['psi_ratio'] for r in rows):.1e}), but it acts on the x2 direction, "
           f"which CᵀC does not weight, so its effect on G is not small at small R:"]
     if worst is not None:
+        at = sorted((r for r in rows if r["rho"] == 0.01), key=lambda r: -r["R"])
+        fall0 = at[0]["G_psi0"][2] - at[-1]["G_psi0"][2]
+        fall1 = at[0]["G_exact"][2] - at[-1]["G_exact"][2]
         L += [f"at the paper's rho = 0.01 the largest change is ΔG/G = {100 * worst['dG_rel']:.1f} % at "
               f"R = {worst['R']:.0e} (G_3 {worst['G_psi0'][2]:.3g} with Psi = 0, {worst['G_exact'][2]:.3g} "
-              f"exact); neglecting Psi is what makes G_3 of Table 1 fall at small R."]
+              f"exact). From R = {at[0]['R']:.0e} to {at[-1]['R']:.0e}, G_3 falls by {fall0:.3g} with Psi = 0 "
+              f"(Table 1) and by {fall1:.3g} with Psi: {100 * (1 - fall1 / fall0):.0f} % of Table 1's fall of G_3 "
+              f"at small R comes from neglecting Psi."]
     return L + [""]
 
 
@@ -137,6 +142,7 @@ def _trade_lines(rows, thr):
                  f"| {r['peak_u_Nm']:.3g} | {r['overshoot_pct']:.1f} |")
     a, b = thr.get("spec3_rho_max"), thr.get("spec4_rho_min")
     ref = next((r for r in rows if r["rho"] == 0.01), rows[0])
+    meet = next((r for r in rows if r["spec3_pass"]), None)
     L.append("")
     if a is not None and b is not None:
         both = a >= b
@@ -144,9 +150,10 @@ def _trade_lines(rows, thr):
                  + (f"(Brent's method on the specs' margins): both hold only for rho in [{b:.4g}, {a:.4g}], a window "
                     f"{100 * (a / b - 1):.2f} % wide in rho with both margins near 0 dB: no rho meets both with "
                     f"a margin. " if both else "(Brent's method on the specs' margins): no rho meets both. ")
-                 + f"Meeting spec 3 costs roll-off: at rho = 1e-4 spec 3 passes but spec 4 fails, and the peak torque of "
-                   f"a 50 deg step is {rows[-1]['peak_u_Nm'] / ref['peak_u_Nm']:.1f} times that of rho = 0.01 "
-                   f"({rows[-1]['peak_u_Nm']:.3g} against {ref['peak_u_Nm']:.3g} N.m).")
+                 + (f"Meeting spec 3 costs roll-off and torque: at rho = {meet['rho']:g} spec 3 passes, spec 4 "
+                    f"{'passes' if meet['spec4_pass'] else 'fails'} ({meet['T_100_db']:.2f} dB), and the peak torque "
+                    f"of a 50 deg step is {meet['peak_u_Nm'] / ref['peak_u_Nm']:.1f} times that of rho = {ref['rho']:g} "
+                    f"({meet['peak_u_Nm']:.3g} against {ref['peak_u_Nm']:.3g} N.m)." if meet else ""))
     return L + [""]
 
 
@@ -167,9 +174,9 @@ def method_lines(m, base=None):
     L += _mc_table(v["points"]) + [""]
     L += _mc_verdict(v["points"]) + [""]
     full = m.get("full")
-    if full and full.get("points") and full.get("fmus") != v.get("fmus"):
-        L += ["A `validation/validation.json` in this directory was made with other FMUs than this run's; "
-              "it is not shown (run `qlqg validate` again).", ""]
+    if full and full.get("points") and full.get("design_sha256") != v.get("design_sha256"):
+        L += ["A `validation/validation.json` in this directory was made for another design.json than this "
+              "run's; it is not shown (run `qlqg validate` again).", ""]
     elif full and full.get("points"):
         fs = full["settings"]
         L += [f"Full `qlqg validate` found in this directory ({fs['seeds']} seeds x {fs['duration_s']:g} s per "

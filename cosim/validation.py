@@ -38,7 +38,7 @@ __all__ = ["DEFAULTS", "SHORT", "ValidationError", "ValidationSummary", "make_sp
 #: (x2^2 decorrelates in ~0.05 s, the slowest loop mode decays in < 0.6 s).
 DEFAULTS = {"seeds": 4, "duration": 40.0, "warmup": 2.0, "step_size": 1e-3, "batches": 20}
 #: The short version inside ``qlqg run`` (a few seconds, in-process).
-SHORT = {"seeds": 2, "duration": 2.0, "warmup": 0.5, "step_size": 1e-3, "batches": 4,
+SHORT = {"seeds": 2, "duration": 1.0, "warmup": 0.5, "step_size": 1e-3, "batches": 4,
          "R": (1e-1, 1e-4, 1e-7)}
 
 _CONTROLLERS = ("qlqg", "lqg")
@@ -329,7 +329,9 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
         by_point.setdefault((s.controller, s.R), []).append(rec["result"])
     complete = {k: v for k, v in by_point.items() if len(v) == len(specs_by_point[k])}
     points = _stats_of(complete, preds, specs_by_point)
+    import hashlib
     data = {"schema": "qlqg-validation/1", "design": str(design_path),
+            "design_sha256": hashlib.sha256(design_path.read_bytes()).hexdigest(),
             "fmus": dict(sorted(bundle.sha256.items())),
             "settings": {"seeds": seeds, "duration_s": duration, "warmup_s": warmup, "step_size_s": step_size,
                          "batches_per_run": batches, "command": "zero-order-held N(0, R/h) sequence, "
@@ -397,7 +399,7 @@ def write_validation(data, path):
     "sigma_x2_sampled", "sigma_z2_sampled"}, "simulated": {"sigma_x2": {"mean", "ci95": [lo, hi]},
     "sigma_z2": {...}, "describing_gain": {...}, "describing_gain_compensator": {...}},
     "rel_error", "within_ci", "zero_fraction", "batches", "seeds", "simulated_time_s", "hist"}, ...],
-    "failed": [...], "psi": [{"rho", "R", "psi_ratio", "dG_rel", "dsigma_rel", "G_psi0", "G_exact"}, ...]}``.
+    "failed": [...], "design_sha256", "psi": [{"rho", "R", "psi_ratio", "dG_rel", "dsigma_rel", "G_psi0", "G_exact"}, ...]}``.
     ``describing_gain`` is the plant friction's (``E[-x2 tau_f]/E[x2^2]`` simulated, ``N_c(sigma_x2)``
     predicted); ``sampled`` predictions are for the co-simulation's sampled loop (step ``h``).
     """

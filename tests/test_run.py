@@ -50,6 +50,13 @@ def test_qlqg_run_end_to_end(tmp_path):
     sse = 1.0 - d["y"][-1] / d["r"][-1]
     assert f"{sse:+.4f}" in report
     assert "(target <= 60 s)" in report
+    # the method section (issue 12): Psi table, short Monte Carlo against the prediction, rho trade
+    for heading in ("The method, validated", "Exact QLQR", "against Monte Carlo", "The rho trade"):
+        assert heading in report
+    val = json.loads((out / "validation_short" / "validation.json").read_text())
+    assert {p["controller"] for p in val["points"]} == {"qlqg", "lqg"} and val["psi"]
+    p0 = val["points"][0]
+    assert f"{p0['simulated']['sigma_x2']['mean']:.4g} [" in report
     # no temporary files left behind
     assert not [f for f in out.rglob(".*") if f.is_file()]
 
