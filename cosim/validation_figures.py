@@ -79,11 +79,8 @@ def _hist_figure(points, path):
             if i == len(ctrls) - 1:
                 ax.set_xlabel("x2 / predicted sigma_x2", fontsize=8)
             ax.tick_params(labelsize=7)
-    handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, fontsize=7, loc="lower center", ncol=2)
-    fig.suptitle("Distribution of the load speed x2 (nonzero part) against the Gaussian of the "
-                 "statistical linearization", fontsize=10)
-    fig.subplots_adjust(bottom=0.15)
+    fig.suptitle("Load speed x2: co-simulated density of its nonzero part (bars) against the Gaussian\n"
+                 "of the statistical linearization with the predicted sigma_x2 (black line)", fontsize=9)
     _save(fig, path)
 
 
