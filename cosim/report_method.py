@@ -31,10 +31,11 @@ def method_study(d, build_dir, out_dir, *, progress=None):
     t0 = time.perf_counter()
     kw = {k: v for k, v in SHORT.items()}
     s = run_validation(Path(out_dir) / "design.json", build_dir, Path(out_dir) / "validation_short",
-                       serial=True, progress=False, **kw)
+                       serial=True, progress=False, psi_R=[op.R for op in d.operating_points], **kw)
     timings["validation"] = time.perf_counter() - t0
     say(f"method: Monte Carlo (short: {kw['seeds']} seeds x {kw['duration']:g} s at R = "
-        f"{', '.join(f'{r:g}' for r in kw['R'])}) and the Psi table ({timings['validation']:.1f} s)")
+        f"{', '.join(f'{r:g}' for r in kw['R'])}) and the Psi table at every operating point "
+        f"({timings['validation']:.1f} s)")
     t0 = time.perf_counter()
     trade = rho_trade(d, build_dir)
     thresholds = spec_thresholds(d)

@@ -223,7 +223,7 @@ def _stats_of(points_runs, preds, specs_by_point):
 def run_validation(design_path="build/design.json", build_dir="build", out_dir="build/validation", *,
                    controllers=_CONTROLLERS, R=None, seeds=DEFAULTS["seeds"], duration=DEFAULTS["duration"],
                    warmup=DEFAULTS["warmup"], step_size=DEFAULTS["step_size"], batches=DEFAULTS["batches"],
-                   scheduler=None, workers=None, client=None, serial=False, psi=True, figures=True,
+                   scheduler=None, workers=None, client=None, serial=False, psi=True, psi_R=None, figures=True,
                    progress=None, log=None, connect_timeout=30.0):
     """Run the validation (resumable) and write ``validation.json`` and its figures.
 
@@ -248,6 +248,8 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
         Run in this process instead (no Dask; the short version of ``qlqg run``).
     psi : bool
         Add the Psi table (:func:`design.psi.psi_study`) to ``validation.json``.
+    psi_R : sequence of float, optional
+        Operating points of the Psi table (default: ``R``).
     figures : bool
         Write the figures.
     progress : file-like or None or False
@@ -341,7 +343,7 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
     if psi:
         from design.psi import psi_study
         data["psi"] = [{k: r[k] for k in ("rho", "R", "psi_ratio", "dG_rel", "dsigma_rel", "G_psi0", "G_exact")}
-                       for r in psi_study(d.plant, R=R, options=d.options)]
+                       for r in psi_study(d.plant, R=R if psi_R is None else tuple(psi_R), options=d.options)]
     json_path = write_validation(data, out_dir / "validation.json")
     figs = {}
     if figures and points:
