@@ -118,14 +118,15 @@ def _mc_verdict(points):
                  f"and of the friction's describing gain within {100 * eN:.1f} % ({insideN} of {len(free)} "
                  f"inside the CI).")
     if stick:
-        worst = max(stick, key=lambda p: abs(p["rel_error"]["describing_gain"]))
-        L.append(f"Where the load sticks ({len(stick)} points, P(x2 = 0) up to "
-                 f"{100 * max(p['zero_fraction'] for p in stick):.0f} %), the prediction fails: the worst is "
-                 f"{'QLQG/LTR' if worst['controller'] == 'qlqg' else 'LQG/LTR'} at R = {worst['R']:.0e}, "
-                 f"sigma_x2 off by {100 * worst['rel_error']['sigma_x2']:+.0f} % and the describing gain by "
-                 f"{100 * worst['rel_error']['describing_gain']:+.0f} % (the Gaussian RIDF "
-                 f"sqrt(2/pi) T_c/sigma assumes a speed that never rests; the measured x2 has an atom at 0 and "
-                 f"heavier tails, see the histograms).")
+        per = "; ".join(
+            f"{'QLQG/LTR' if p['controller'] == 'qlqg' else 'LQG/LTR'} R = {p['R']:.0e}, P(x2 = 0) = "
+            f"{100 * p['zero_fraction']:.0f} %: sigma_x2 {100 * p['rel_error']['sigma_x2']:+.1f} %"
+            f"{'' if p['within_ci']['sigma_x2'] else ' (outside CI)'}, describing gain "
+            f"{100 * p['rel_error']['describing_gain']:+.0f} %"
+            for p in sorted(stick, key=lambda q: q["zero_fraction"]))
+        L.append(f"Where the load sticks (P(x2 = 0) >= 1 %, {len(stick)} points) the prediction degrades with the "
+                 f"stuck share, the describing gain first: {per}. The Gaussian RIDF sqrt(2/pi) T_c/sigma assumes "
+                 f"a speed that never rests; the measured x2 has an atom at 0 and heavier tails (histograms).")
     return L
 
 
@@ -183,9 +184,13 @@ def method_lines(m, base=None):
         L += [f"Full `qlqg validate` found in this directory ({fs['seeds']} seeds x {fs['duration_s']:g} s per "
               f"point, {fs['batches_per_run']} batches per run):", ""]
         L += _mc_table(full["points"]) + [""] + _mc_verdict(full["points"]) + [""]
+        for name in ("validation_sigma.png", "validation_hist.png"):
+            fp = Path(m["validation_dir"]).parent / "validation" / name
+            if fp.is_file():
+                L.append(f"* figure (full): [{name}]({'validation/' + name})")
     for name, p in (m.get("figures") or {}).items():
         rel = p if base is None else Path(p).relative_to(base) if Path(p).is_relative_to(base) else p
-        L.append(f"* figure: [{Path(p).name}]({rel})")
+        L.append(f"* figure (short): [{Path(p).name}]({rel})")
     L.append("")
     L += _trade_lines(m["rho_trade"], m["thresholds"])
     return L
