@@ -2,7 +2,7 @@
 
 * ``validation_sigma.png``: predicted (lines) against simulated (points with
   95 % CI bars) sigma_x2, sigma_z2 and the plant friction's describing gain
-  over R, log axes, both compensators;
+  over R, log axes, both compensators; below, the ratio simulated/predicted;
 * ``validation_hist.png``: the simulated distribution of x2 (in units of the
   predicted sigma_x2) against the Gaussian the statistical linearization
   assumes, per R and compensator, with the stuck share P(x2 = 0).
@@ -22,29 +22,37 @@ _STYLE = {"qlqg": ("QLQG/LTR", "C0", "o"), "lqg": ("LQG/LTR", "C3", "s")}
 
 def _sigma_figure(points, path):
     plt = _plt()
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4.2))
-    for ax, key, label in zip(axes, ("sigma_x2", "sigma_z2", "describing_gain"),
-                              ("sigma_x2 (load speed) [rad/s]", "sigma_z2 (compensator element input) [rad/s]",
-                               "plant friction describing gain N_c [N.m.s/rad]")):
+    fig, axes = plt.subplots(2, 3, figsize=(13, 7.2), sharex=True, gridspec_kw={"height_ratios": [3, 2]})
+    for j, (key, label) in enumerate(zip(
+            ("sigma_x2", "sigma_z2", "describing_gain"),
+            ("sigma_x2 (load speed) [rad/s]", "sigma_z2 (compensator element input) [rad/s]",
+             "plant friction describing gain N_c [N.m.s/rad]"))):
+        ax, rx = axes[0, j], axes[1, j]
         for c, (name, color, marker) in _STYLE.items():
-            pts = [p for p in points if p["controller"] == c]
+            pts = sorted((p for p in points if p["controller"] == c), key=lambda p: p["R"])
             if not pts:
                 continue
             R = np.array([p["R"] for p in pts])
-            o = np.argsort(R)
             pred = np.array([p["predicted"][key] for p in pts])
             m = np.array([p["simulated"][key]["mean"] for p in pts])
             lo = np.array([p["simulated"][key]["ci95"][0] for p in pts])
             hi = np.array([p["simulated"][key]["ci95"][1] for p in pts])
-            ax.plot(R[o], pred[o], "-", color=color, lw=1.2, label=f"{name} predicted (Eq. 35)")
-            ax.errorbar(R[o], m[o], yerr=[np.maximum(m - lo, 0)[o], np.maximum(hi - m, 0)[o]], fmt=marker,
-                        color=color, ms=4, capsize=3, mfc="none", label=f"{name} co-simulated, 95 % CI")
-        ax.set_xscale("log")
+            err = [np.maximum(m - lo, 0), np.maximum(hi - m, 0)]
+            ax.plot(R, pred, "-", color=color, lw=1.2, label=f"{name} predicted (Eq. 35)")
+            ax.errorbar(R, m, yerr=err, fmt=marker, color=color, ms=4, capsize=3, mfc="none",
+                        label=f"{name} co-simulated, 95 % CI")
+            shift = 1.08 if c == "lqg" else 1 / 1.08        # side by side, not on top of each other
+            rx.errorbar(R * shift, m / pred, yerr=[e / pred for e in err], fmt=marker, color=color, ms=4,
+                        capsize=3, mfc="none")
         ax.set_yscale("log")
-        ax.set_xlabel("command intensity R [rad^2 s]")
         ax.set_title(label, fontsize=9)
-        ax.grid(True, which="both", alpha=0.3)
-    axes[0].legend(fontsize=7)
+        rx.axhline(1.0, color="k", lw=0.8)
+        rx.set_ylabel("co-simulated / predicted", fontsize=8)
+        rx.set_xlabel("command intensity R [rad^2 s]")
+        for a in (ax, rx):
+            a.set_xscale("log")
+            a.grid(True, which="both", alpha=0.3)
+    axes[0, 0].legend(fontsize=7)
     fig.suptitle("Statistical linearization against Monte Carlo co-simulation of the built FMUs", fontsize=10)
     _save(fig, path)
 
