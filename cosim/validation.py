@@ -315,9 +315,12 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
             engine = "given Dask client"
             _execute(client, bundle, todo, store, progress)
         elif todo:
-            with sweep.dask_client(scheduler, workers, connect_timeout) as (c, engine):
-                say(f"validate: engine {engine}")
-                _execute(c, bundle, todo, store, progress)
+            try:
+                with sweep.dask_client(scheduler, workers, connect_timeout) as (c, engine):
+                    say(f"validate: engine {engine}")
+                    _execute(c, bundle, todo, store, progress)
+            except sweep.SweepError as exc:     # no scheduler, no worker: the runs so far are kept
+                raise ValidationError(str(exc)) from None
     finally:
         store.close()
     by_point, failed = {}, []

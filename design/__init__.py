@@ -6,8 +6,10 @@ NumPy/SciPy only, no FMI. Stages (paper sections 2-4):
 * :mod:`design.ridf`, :mod:`design.iridf`: random-input describing functions and their inverse;
 * :mod:`design.tfl`: target filter loop, Eq. (41), (9), (10);
 * :mod:`design.ltr`: loop transfer recovery, Eq. (15)-(16);
+* :mod:`design.psi`: exact QLQR, Eq. (16) with Psi of Eq. (17) coupled to Eq. (35);
 * :mod:`design.statistics`: compensated-plant Lyapunov equation, Eq. (35);
 * :mod:`design.iteration`: describing-gain iteration, procedure steps 6-11;
+* :mod:`design.prediction`: the quasi-linear statistics of a fixed (shipped) compensator;
 * :mod:`design.qlqg`: the whole design (operating points, final gain, IRIDF);
 * :mod:`design.io`: design.json.
 

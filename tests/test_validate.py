@@ -84,3 +84,24 @@ def test_validate_refuses_fmus_not_built_from_the_design(built, tmp_path, capsys
     assert main(["validate", "--design", str(tmp_path / "other.json"), "--build", str(built),
                  "--out", str(tmp_path / "v")]) == 1
     assert "was not built from this design" in capsys.readouterr().err
+
+
+def test_validate_unreachable_scheduler_exits_1(built, tmp_path, capsys):
+    args = ["validate", "--design", str(built / "design.json"), "--build", str(built), "--out",
+            str(tmp_path / "v"), "--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", "2",
+            "--R", "1e-3", "--no-psi", "--no-progress"]
+    assert main(args) == 1
+    assert "cannot connect to the Dask scheduler at 'tcp://127.0.0.1:9'" in capsys.readouterr().err
+    assert not (tmp_path / "v" / "validation.json").exists()
+
+
+def test_a_failing_run_is_recorded_with_its_error_not_raised(built):
+    from cosim import montecarlo as mc
+    from cosim.sweep import load_fmus
+    from cosim.validation import _task
+
+    bundle = load_fmus(built, ("lqg",))
+    bad = mc.RunSpec(controller="lqg", R=1e-4, seed=0, duration=0.2, warmup=0.0, step_size=1e-3, batches=2,
+                     sigma_ref=0.7, phi=("linear", 1.0), plant={"J_L": -1.0})
+    [rec] = _task([bad.as_dict()], bundle)
+    assert "result" not in rec and "J_L" in rec["error"]
