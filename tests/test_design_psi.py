@@ -133,3 +133,26 @@ def test_psi_study_on_the_servo_table():
     for R in (1e-1, 1e-4):
         assert by[(1e-3, R)]["dG_rel"] < by[(1e-2, R)]["dG_rel"]
         assert by[(1e-3, R)]["psi_ratio"] < by[(1e-2, R)]["psi_ratio"]
+
+
+def test_newton_agrees_with_an_independent_damped_fixed_point():
+    """Another algorithm on the same equations: Psi lagged into the CARE's weight, Eq. (35)
+    re-solved, both halved toward the new iterate (Picard), from the Psi = 0 point."""
+    from design.solvers import care, lyap
+
+    p = design.servo_plant()
+    rho, R = 0.01, 1e-5
+    tfl, op = _point(p, R, rho)
+    ex = solve_exact(p, op, tfl.H, rho)
+    X_t, S = op.statistics.X_t.copy(), op.S.copy()
+    Q, Qt = p.C.T @ p.C, driving_intensity(tfl.H, R)
+    for _ in range(300):
+        X = X_t[:4, :4]
+        N = p.N(p.describing_gains([np.sqrt(X[1, 1])]))
+        S = 0.5 * S + 0.5 * care(N, p.B, Q + psi(p, S, X), rho, S0=S)
+        G = p.B.T @ S / rho
+        N_t = compensated_plant_matrix(N, p.N(p.describing_gains([np.sqrt(X_t[5, 5])])), p.B, p.C, G, tfl.H)
+        X_t = 0.5 * X_t + 0.5 * lyap(N_t, Qt)
+    np.testing.assert_allclose(G, ex.G, rtol=1e-9)
+    np.testing.assert_allclose(X_t, ex.statistics.X_t, rtol=1e-8, atol=1e-12 * np.abs(X_t).max())
+    assert not np.allclose(op.G, ex.G, rtol=1e-3)          # and it is not the Psi = 0 point
