@@ -110,7 +110,8 @@ def _mc_verdict(points):
     L = []
     if free:
         e = max(abs(p["rel_error"]["sigma_x2"]) for p in free)
-        eN = max(abs(p["rel_error"]["describing_gain"]) for p in free)
+        eN = max((abs(p["rel_error"]["describing_gain"]) for p in free
+                  if p["rel_error"]["describing_gain"] is not None), default=0.0)
         inside = sum(p["within_ci"]["sigma_x2"] for p in free)
         insideN = sum(p["within_ci"]["describing_gain"] for p in free)
         L.append(f"Where the load (almost) never rests (P(x2 = 0) < 1 %, {len(free)} points), the prediction "
@@ -122,7 +123,8 @@ def _mc_verdict(points):
             f"{'QLQG/LTR' if p['controller'] == 'qlqg' else 'LQG/LTR'} R = {p['R']:.0e}, P(x2 = 0) = "
             f"{100 * p['zero_fraction']:.0f} %: sigma_x2 {100 * p['rel_error']['sigma_x2']:+.1f} %"
             f"{'' if p['within_ci']['sigma_x2'] else ' (outside CI)'}, describing gain "
-            f"{100 * p['rel_error']['describing_gain']:+.0f} %"
+            + (f"{100 * p['rel_error']['describing_gain']:+.0f} %"
+               if p["rel_error"]["describing_gain"] is not None else "n/a")
             for p in sorted(stick, key=lambda q: q["zero_fraction"]))
         L.append(f"Where the load sticks (P(x2 = 0) >= 1 %, {len(stick)} points) the prediction degrades with the "
                  f"stuck share, the describing gain first: {per}. The Gaussian RIDF sqrt(2/pi) T_c/sigma assumes "

@@ -211,7 +211,8 @@ def _stats_of(points_runs, preds, specs_by_point):
               "simulated_time_s": float(sum(run["simulated_time_s"] for run in runs)),
               "hist": {"edges_over_sigma_pred": mc.HIST_EDGES.tolist(),
                        "counts_nonzero": sim["hist"], "zero_fraction": sim["zero_fraction"]}}
-        pt["rel_error"] = {k: pt["simulated"][k]["mean"] / pred[k] - 1.0
+        # None where the prediction is 0 (no friction, T_c = 0): no relative error to give
+        pt["rel_error"] = {k: pt["simulated"][k]["mean"] / pred[k] - 1.0 if pred[k] != 0 else None
                            for k in ("sigma_x2", "sigma_z2", "describing_gain", "describing_gain_compensator")}
         pt["within_ci"] = {k: bool(pt["simulated"][k]["ci95"][0] <= pred[k] <= pt["simulated"][k]["ci95"][1])
                            for k in ("sigma_x2", "sigma_z2", "describing_gain", "describing_gain_compensator")}
