@@ -68,6 +68,10 @@ def run_design(args):
     print(f"  LQG/LTR gain G        {fmt(d.lqg_ltr.G)}  (rho = {d.lqg_ltr.rho:g})")
     print(f"  QLQG/LTR gain G       {fmt(d.G)}  (rule {d.gain_rule})")
     print(f"  operating points      {len(d.operating_points)} ({its} Riccati/Lyapunov evaluations)")
+    from .report_plant import is_linear
+    if is_linear(d):
+        print("  linear plant          describing gains 0 at every operating point: the QLQG/LTR design "
+              "is the LQG/LTR design of N = A0, its nonlinear function the zero function")
     for name, spec in (d.specs or {}).items():
         if isinstance(spec, dict) and "pass" in spec:
             value, bound = spec.get("value"), spec.get("bound")
@@ -98,6 +102,11 @@ def _add_run(subparsers):
     return commands.add_run(subparsers)
 
 
+def _add_export(subparsers):
+    from . import export
+    return export.add_export(subparsers)
+
+
 def _add_sweep(subparsers):
     from . import sweep_cli
     return sweep_cli.add_parser(subparsers)
@@ -109,7 +118,8 @@ def _add_validate(subparsers):
 
 
 #: Subcommand adders, in the order ``qlqg --help`` lists them.
-SUBCOMMANDS = [add_design, _add_build, _add_cosim, _add_run, _add_sweep, _add_validate, _add_bench]
+SUBCOMMANDS = [add_design, _add_build, _add_cosim, _add_run, _add_export, _add_sweep, _add_validate,
+               _add_bench]
 
 
 def build_parser():
