@@ -24,9 +24,14 @@ def method_study(d, build_dir, out_dir, *, progress=None):
     if a full ``qlqg validate`` left one there, "timings"}``.
     """
     from .rho_trade import rho_trade, spec_thresholds
-    from .validation import SHORT, run_validation
+    from .validation import SHORT, ValidationError, plant_parameters, run_validation
 
     say = progress or (lambda m: None)
+    try:
+        plant_parameters(d)
+    except ValidationError as exc:
+        say(f"method: no Monte Carlo validation or rho trade: {exc}")
+        return {"unavailable": str(exc)}
     timings = {}
     t0 = time.perf_counter()
     kw = {k: v for k, v in SHORT.items()}
@@ -68,6 +73,10 @@ def _psi_lines(rows):
     for r in rows:
         L.append(f"| {r['rho']:g} | {r['R']:.0e} | {r['psi_ratio']:.2e} | {r['dG_rel']:.2e} | "
                  f"{r['dsigma_rel']:+.2e} |")
+    if rows and all(r["psi_ratio"] == 0.0 for r in rows):
+        return L + ["", "Psi = 0 exactly at every point: N does not depend on X (no element's describing gain "
+                    "depends on sigma, e.g. T_c = 0), so the exact QLQR is the paper's CARE "
+                    f"(largest ΔG/G {max(r['dG_rel'] for r in rows):.1e}).", ""]
     rhos = sorted({r["rho"] for r in rows}, reverse=True)
     Rs = sorted({r["R"] for r in rows}, reverse=True)
     by = {(r["rho"], r["R"]): r for r in rows}
@@ -110,14 +119,15 @@ def _mc_verdict(points):
     L = []
     if free:
         e = max(abs(p["rel_error"]["sigma_x2"]) for p in free)
-        eN = max((abs(p["rel_error"]["describing_gain"]) for p in free
-                  if p["rel_error"]["describing_gain"] is not None), default=0.0)
+        errN = [abs(p["rel_error"]["describing_gain"]) for p in free if p["rel_error"]["describing_gain"] is not None]
         inside = sum(p["within_ci"]["sigma_x2"] for p in free)
         insideN = sum(p["within_ci"]["describing_gain"] for p in free)
+        gain = (f"of the friction's describing gain within {100 * max(errN):.1f} % ({insideN} of {len(free)} "
+                f"inside the CI)" if errN else
+                f"the friction's describing gain is 0 as predicted ({insideN} of {len(free)} inside the CI)")
         L.append(f"Where the load (almost) never rests (P(x2 = 0) < 1 %, {len(free)} points), the prediction "
                  f"of sigma_x2 is within {100 * e:.1f} % ({inside} of {len(free)} predictions inside the 95 % CI) "
-                 f"and of the friction's describing gain within {100 * eN:.1f} % ({insideN} of {len(free)} "
-                 f"inside the CI).")
+                 f"and {gain}.")
     if stick:
         per = "; ".join(
             f"{'QLQG/LTR' if p['controller'] == 'qlqg' else 'LQG/LTR'} R = {p['R']:.0e}, P(x2 = 0) = "
@@ -163,9 +173,11 @@ def _trade_lines(rows, thr):
 
 def method_lines(m, base=None):
     """Markdown lines of the method section (``m`` from :func:`method_study`)."""
+    L = ["## 6. The method, validated (issue 12)", ""]
+    if "unavailable" in m:
+        return L + [f"Not run for this design: {m['unavailable']}.", ""]
     v = m["validation"]
     st = v["settings"]
-    L = ["## 6. The method, validated (issue 12)", ""]
     L += _psi_lines(v.get("psi", []))
     L += ["### 6.2 Statistical linearization against Monte Carlo", "",
           f"The built FMUs (stick-slip plant, QLQG/LTR compensator with its final G and IRIDF function; "

@@ -9,7 +9,8 @@ CARE on the section 4.1 plant, ``H`` of the design's TFL fixed) gives
   ``w >= 100 rad/s`` (spec 4);
 * the peak motor torque ``max |u|`` of a 50 deg step, co-simulated with the
   built LQG/LTR compensator FMU (``ControllerLQG.fmu``, its tunable ``G[i]``
-  set to that ``rho``'s gain) and the stick-slip plant FMU.
+  set to that ``rho``'s gain) and the stick-slip plant FMU (its parameters set
+  to the design's plant).
 """
 from __future__ import annotations
 
@@ -30,8 +31,11 @@ def rho_trade(d, build_dir, rhos=RHOS, *, step_deg=50.0, stop_time=2.0, step_siz
 
     from . import master
 
+    from .validation import plant_parameters
+
     build_dir = Path(build_dir)
     p = d.plant
+    plant = {f"Plant.{k}": v for k, v in plant_parameters(d).items()}   # the designed plant, not the FMU's
     g = d.lqg_ltr.linear_gain
     N1 = p.N(g)
     rows = []
@@ -40,7 +44,8 @@ def rho_trade(d, build_dir, rhos=RHOS, *, step_deg=50.0, stop_time=2.0, step_siz
         specs = analysis.check_specs(analysis.loop(N1, p.B, p.C, G, d.H))
         res = master.simulate(controller=build_dir / "ControllerLQG.fmu", plant=build_dir / "Plant.fmu",
                               step_deg=step_deg, stop_time=stop_time, step_size=step_size,
-                              parameters={f"Controller.G[{i + 1}]": float(v) for i, v in enumerate(G.ravel())})
+                              parameters={**plant, **{f"Controller.G[{i + 1}]": float(v)
+                                                      for i, v in enumerate(G.ravel())}})
         y, r = res["y"], res["r"]
         rows.append({"rho": float(rho), "G": G.ravel().tolist(),
                      "crossover_rad_s": float(specs["crossover"].value),

@@ -79,10 +79,31 @@ def predictions(d, R, controllers=_CONTROLLERS, step_size=None):
     return out
 
 
+def plant_parameters(d):
+    """The design's servo parameters, set on the plant FMU of every run.
+
+    The simulation must run the plant the prediction is for, whatever start
+    values the plant FMU was built with.
+
+    Raises
+    ------
+    ValidationError
+        For a plant given by matrices (the plant FMU models the servo of section 3 only).
+    """
+    from plant_fmu.model import SERVO_DEFAULTS
+
+    params = d.plant.parameters
+    if not params or not set(SERVO_DEFAULTS) <= set(params):
+        raise ValidationError("the design's plant is not a servo given by its parameters "
+                              f"({', '.join(SERVO_DEFAULTS)}): Plant.fmu cannot run it")
+    return {k: float(params[k]) for k in SERVO_DEFAULTS}
+
+
 def make_specs(d, preds, *, controllers=_CONTROLLERS, R=None, seeds=4, duration=40.0, warmup=2.0,
                step_size=1e-3, batches=20):
     """The runs of a validation: controllers x R x seeds (:class:`cosim.montecarlo.RunSpec`)."""
     R = tuple(op.R for op in d.operating_points) if R is None else tuple(R)
+    plant = plant_parameters(d)
     specs = []
     for c in controllers:
         _, phi = _compensator(d, c)
@@ -90,7 +111,8 @@ def make_specs(d, preds, *, controllers=_CONTROLLERS, R=None, seeds=4, duration=
             for s in range(seeds):
                 specs.append(mc.RunSpec(controller=c, R=float(r), seed=s, duration=float(duration),
                                         warmup=float(warmup), step_size=float(step_size), batches=int(batches),
-                                        sigma_ref=float(preds[(c, float(r))]["sigma_x2"]), phi=phi))
+                                        sigma_ref=float(preds[(c, float(r))]["sigma_x2"]), phi=phi,
+                                        plant=dict(plant)))
     return specs
 
 
@@ -297,6 +319,7 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
     except sweep.SweepError as exc:
         raise ValidationError(str(exc)) from None
     _check_fmus_match(d, bundle)
+    plant_parameters(d)                     # before any work: can Plant.fmu run this plant?
     R = tuple(float(op.R) for op in d.operating_points) if R is None else tuple(float(r) for r in R)
     preds = predictions(d, R, controllers, step_size=step_size)
     specs = make_specs(d, preds, controllers=controllers, R=R, seeds=seeds, duration=duration,
@@ -339,6 +362,7 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
     data = {"schema": "qlqg-validation/1", "design": str(design_path),
             "design_sha256": hashlib.sha256(design_path.read_bytes()).hexdigest(),
             "fmus": dict(sorted(bundle.sha256.items())),
+            "plant": plant_parameters(d),
             "settings": {"seeds": seeds, "duration_s": duration, "warmup_s": warmup, "step_size_s": step_size,
                          "batches_per_run": batches, "command": "zero-order-held N(0, R/h) sequence, "
                          "numpy default_rng(SeedSequence([seed, bits of R]))", "engine": engine},
@@ -400,7 +424,7 @@ def _execute(client, bundle, todo, store, progress):
 def write_validation(data, path):
     """Write ``validation.json`` atomically.
 
-    Shape: ``{"schema", "design", "fmus", "settings", "points": [{"controller": "qlqg" | "lqg",
+    Shape: ``{"schema", "design", "fmus", "plant" (the parameters set on Plant.fmu), "settings", "points": [{"controller": "qlqg" | "lqg",
     "R", "predicted": {"sigma_x2", "sigma_z2", "describing_gain", "describing_gain_compensator",
     "sigma_x2_sampled", "sigma_z2_sampled"}, "simulated": {"sigma_x2": {"mean", "ci95": [lo, hi]},
     "sigma_z2": {...}, "describing_gain": {...}, "describing_gain_compensator": {...}},

@@ -37,6 +37,10 @@ def _sigma_figure(points, path):
             m = np.array([p["simulated"][key]["mean"] for p in pts])
             lo = np.array([p["simulated"][key]["ci95"][0] for p in pts])
             hi = np.array([p["simulated"][key]["ci95"][1] for p in pts])
+            ok = pred > 0              # a describing gain of 0 (T_c = 0) has no log or ratio
+            if not np.any(ok):
+                continue
+            R, pred, m, lo, hi = R[ok], pred[ok], m[ok], lo[ok], hi[ok]
             err = [np.maximum(m - lo, 0), np.maximum(hi - m, 0)]
             ax.plot(R, pred, "-", color=color, lw=1.2, label=f"{name} predicted (Eq. 35)")
             ax.errorbar(R, m, yerr=err, fmt=marker, color=color, ms=4, capsize=3, mfc="none",

@@ -105,3 +105,23 @@ def test_a_failing_run_is_recorded_with_its_error_not_raised(built):
                      sigma_ref=0.7, phi=("linear", 1.0), plant={"J_L": -1.0})
     [rec] = _task([bad.as_dict()], bundle)
     assert "result" not in rec and "J_L" in rec["error"]
+
+
+def test_a_linear_plant_design_runs_its_own_plant_and_matches(tmp_path):
+    """A T_c = 0 design: every run sets the design's plant on Plant.fmu (whatever its start
+    values), so the load never sticks, the friction's gain is 0, and sigma is predicted."""
+    import design
+    from cosim.pipeline import build_all
+    from cosim.validation import run_validation
+
+    d = design.design(design.servo_plant(T_c=0.0), R=(1e-2, 1e-5), specs=False)
+    design.write_design(d, tmp_path / "design.json")
+    build_all(tmp_path / "design.json", tmp_path)
+    s = run_validation(tmp_path / "design.json", tmp_path, tmp_path / "val", serial=True, psi=False,
+                       figures=False, seeds=2, duration=4.0, warmup=1.0, batches=8)
+    assert s.data["plant"]["T_c"] == 0.0
+    for p in s.data["points"]:
+        assert p["zero_fraction"] == 0.0
+        assert p["simulated"]["describing_gain"]["mean"] == 0.0 and p["rel_error"]["describing_gain"] is None
+        lo, hi = p["simulated"]["sigma_x2"]["ci95"]
+        assert lo <= p["predicted"]["sigma_x2_sampled"] <= hi, p
