@@ -56,7 +56,11 @@ def _compensator(d, controller):
 
 
 def predictions(d, R, controllers=_CONTROLLERS, step_size=None):
-    """Quasi-linear predictions ``{(controller, R): dict}`` of the shipped compensators."""
+    """Quasi-linear predictions ``{(controller, R): dict}`` of the shipped compensators.
+
+    With ``W = V = 0`` whatever the design's options: the co-simulated loop is driven
+    by the command only (no process or measurement noise), and so is the prediction.
+    """
     from design.prediction import compensator_gain_function, predict_loop, sampled_loop_covariance
 
     out = {}
@@ -65,7 +69,7 @@ def predictions(d, R, controllers=_CONTROLLERS, step_size=None):
         gain = compensator_gain_function(d, c)
         prev = None
         for r in R:
-            p = predict_loop(d.plant, G, d.H, r, gain, W=d.options.W, V=d.options.V, sigma0=prev)
+            p = predict_loop(d.plant, G, d.H, r, gain, W=0.0, V=0.0, sigma0=prev)
             prev = np.r_[p.statistics.sigma_plant_inputs, p.statistics.sigma_compensator_inputs]
             row = {"sigma_x2": p.sigma_x2, "sigma_z2": p.sigma_z2, "describing_gain": p.describing_gain,
                    "describing_gain_compensator": p.describing_gain_compensator}
@@ -128,6 +132,22 @@ class RunStore:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.done = {}
+        self._lockf = open(self.path.with_name(self.path.name + ".lock"), "a")
+        try:
+            import fcntl
+            fcntl.flock(self._lockf.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except ImportError:  # pragma: no cover - not POSIX: no lock
+            pass
+        except OSError:
+            self._lockf.close()
+            raise ValidationError(f"{str(self.path)!r} is being written by another qlqg validate") from None
+        try:
+            self._open()
+        except BaseException:
+            self._lockf.close()
+            raise
+
+    def _open(self):
         if self.path.exists():
             text = self.path.read_text(encoding="utf-8")
             lines = text.split("\n")
@@ -157,6 +177,7 @@ class RunStore:
 
     def close(self):
         self._f.close()
+        self._lockf.close()
 
 
 def _key(spec, bundle):
@@ -199,10 +220,11 @@ def _check_fmus_match(d, bundle):
                 f.write(bundle.files[name])
             md = fmpy.read_model_description(path)
         start = {v.name: v.start for v in md.modelVariables}
-        got = [float(start.get(f"G[{i + 1}]", "nan")) for i in range(G.size)]
-        if not np.allclose(got, np.ravel(G), rtol=1e-12, atol=0):
-            raise ValidationError(f"{name} was not built from this design (its G = {got}, the design's "
-                                  f"{np.ravel(G).tolist()}); run `qlqg build` on the design first")
+        for sym, M in (("G", G), ("H", d.H)):
+            got = [float(start.get(f"{sym}[{i + 1}]", "nan")) for i in range(M.size)]
+            if not np.allclose(got, np.ravel(M), rtol=1e-12, atol=0):
+                raise ValidationError(f"{name} was not built from this design (its {sym} = {got}, the "
+                                      f"design's {np.ravel(M).tolist()}); run `qlqg build` on the design first")
 
 
 @dataclass

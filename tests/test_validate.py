@@ -125,3 +125,15 @@ def test_a_linear_plant_design_runs_its_own_plant_and_matches(tmp_path):
         assert p["simulated"]["describing_gain"]["mean"] == 0.0 and p["rel_error"]["describing_gain"] is None
         lo, hi = p["simulated"]["sigma_x2"]["ci95"]
         assert lo <= p["predicted"]["sigma_x2_sampled"] <= hi, p
+
+
+def test_run_store_is_locked_against_a_second_writer(tmp_path):
+    from cosim.validation import RunStore, ValidationError
+
+    a = RunStore(tmp_path / "runs.jsonl")
+    try:
+        with pytest.raises(ValidationError, match="another qlqg validate"):
+            RunStore(tmp_path / "runs.jsonl")
+    finally:
+        a.close()
+    RunStore(tmp_path / "runs.jsonl").close()       # free again
