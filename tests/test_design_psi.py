@@ -156,3 +156,17 @@ def test_newton_agrees_with_an_independent_damped_fixed_point():
     np.testing.assert_allclose(G, ex.G, rtol=1e-9)
     np.testing.assert_allclose(X_t, ex.statistics.X_t, rtol=1e-8, atol=1e-12 * np.abs(X_t).max())
     assert not np.allclose(op.G, ex.G, rtol=1e-3)          # and it is not the Psi = 0 point
+
+
+def test_exact_qlqr_with_the_filter_redone_per_iterate():
+    """filter = "per_iteration": H(N(N_x)) inside the coupled system; Eq. (16) and (35) still hold."""
+    d = design.design(psi=True, filter="per_iteration", R=(1e-3,), specs=False)
+    op = d.operating_points[0]
+    p = d.plant
+    X_t = op.statistics.X_t
+    assert modified_care_residual(p, op.S, X_t[:4, :4], 0.01) <= 1e-10
+    N = p.N(op.gains_plant)
+    H = design_tfl(N, p.C, mu=d.tfl.mu).H                   # step 7 on the plant's N at the solution
+    np.testing.assert_allclose(op.H, H, rtol=1e-9, atol=1e-12)
+    N_t = compensated_plant_matrix(N, p.N(op.gains_compensator), p.B, p.C, op.G, H)
+    assert lyap_residual(N_t, X_t, driving_intensity(H, 1e-3)) <= 1e-9
