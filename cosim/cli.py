@@ -250,17 +250,32 @@ class Terminated(KeyboardInterrupt):
     and directories removed) as after Ctrl-C, instead of the process just ending."""
 
 
+#: Python files of the project's pythonfmu FMUs (dev copies or extracted from resources/).
+_FMU_FILES = ("fmi_base.py", "plant_slave.py", "controller_slave.py", "gain_slave.py")
+
+
 def _in_fmu_code(frame):
-    """Whether ``frame`` runs Python called back from C under an FMPy call: the code of an
-    in-process (pythonfmu) FMU, or a logger callback. An exception raised there would be
-    caught by pythonfmu (fmi2Fatal, a corrupted interpreter) or by ctypes, not reach the CLI."""
+    """Whether ``frame`` runs Python called back from C under an FMI call: the code of an
+    in-process (pythonfmu) FMU, or the master's logger callback. An exception raised there
+    would be caught by pythonfmu (fmi2Fatal, a corrupted interpreter) or by ctypes, not reach
+    the CLI. The master calls the FMI functions both through FMPy's wrappers and directly
+    (its lean stepping loop), so the FMU side of the call is recognised, not only FMPy's."""
     def fmpy(f):
         return f"{os.sep}fmpy{os.sep}" in f.f_code.co_filename
-    if frame is None or fmpy(frame):
+
+    def fmu_side(f):
+        name = f.f_code.co_filename
+        return (f"{os.sep}pythonfmu{os.sep}" in name or os.path.basename(name) in _FMU_FILES
+                or (name.endswith(f"cosim{os.sep}master.py") and f.f_code.co_name == "_dispatch"))
+    if frame is None:
+        return False
+    if fmu_side(frame):
+        return True
+    if fmpy(frame):
         return False
     f = frame.f_back
     while f is not None:
-        if fmpy(f):
+        if fmpy(f) or fmu_side(f):
             return True
         f = f.f_back
     return False
