@@ -8,10 +8,11 @@ package this project's FMUs on top of it.
 
 What goes into an FMU's ``resources/`` (pythonfmu's runtime imports it there):
 the slave script, pythonfmu's own Python files (added by pythonfmu), and the
-runtime packages staged by ``stage_package``: for the plant, ``plant_fmu`` with
-only ``__init__.py``, ``model.py``, ``flow.py`` and ``fmi_base.py`` (the
-standard library and NumPy are all they import). Every FMU that ships
-``plant_fmu`` ships these same bytes, because pythonfmu imports modules by name
+runtime packages staged by ``stage_package``: ``fmi_common`` with only
+``__init__.py`` and ``fmi_base.py`` (the shared FMI plumbing), and for the plant
+``plant_fmu`` with only ``__init__.py``, ``model.py`` and ``flow.py`` (the
+standard library and NumPy are all they import). Every FMU that ships one of
+these packages ships the same bytes, because pythonfmu imports modules by name
 into one process shared by all FMUs.
 """
 from __future__ import annotations
@@ -33,8 +34,11 @@ _ROOT = Path(__file__).resolve().parent.parent
 PLANT_SCRIPT = _ROOT / "plant_fmu" / "plant_slave.py"
 #: Slave script of the benchmark gain FMU.
 GAIN_SCRIPT = _ROOT / "cosim" / "gain_slave.py"
-#: The runtime part of ``plant_fmu`` (shared FMI plumbing and the servo model).
-PLANT_RUNTIME_FILES = ("__init__.py", "model.py", "flow.py", "fmi_base.py")
+#: The runtime part of ``plant_fmu`` (the servo model and its exact flows).
+PLANT_RUNTIME_FILES = ("__init__.py", "model.py", "flow.py")
+#: The shared FMI plumbing of every pythonfmu FMU of the project (``fmi_common``).
+FMI_COMMON_DIR = _ROOT / "fmi_common"
+FMI_RUNTIME_FILES = ("__init__.py", "fmi_base.py")
 
 _DOC = """<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>{name}</title></head>
@@ -233,11 +237,12 @@ def build_plant(out_dir, parameters=None):
             raise ValueError(f"build_plant: {name} must be a number, got {v!r}")
     validate_servo_parameters(**{k: float(v) for k, v in parameters.items()})
     with tempfile.TemporaryDirectory(prefix="qlqg-plant-stage-") as stage:
-        pkg = stage_package(PLANT_SCRIPT.parent, PLANT_RUNTIME_FILES, stage)
+        pkgs = [stage_package(FMI_COMMON_DIR, FMI_RUNTIME_FILES, stage),
+                stage_package(PLANT_SCRIPT.parent, PLANT_RUNTIME_FILES, stage)]
         resource = Path(stage) / "plant.json"
         resource.write_text(json.dumps({k: float(parameters[k]) for k in SERVO_DEFAULTS}, indent=2) + "\n",
                             encoding="utf-8")
-        return build_fmu(PLANT_SCRIPT, out_dir, [pkg, resource], model_identifier="Plant")
+        return build_fmu(PLANT_SCRIPT, out_dir, [*pkgs, resource], model_identifier="Plant")
 
 
 def build_gain(out_dir):
@@ -258,8 +263,9 @@ def build_controllers(design_path, out_dir):
     """Build ``Controller.fmu`` (QLQG/LTR) and ``ControllerLQG.fmu`` (LQG/LTR) from a design.
 
     Each FMU carries the design as ``resources/design.json`` (read at instantiation),
-    the runtime packages ``controller_fmu`` (model and slaves) and ``plant_fmu``
-    (the servo physics, exact flows, FMI plumbing; the same bytes as in ``Plant.fmu``),
+    the runtime packages ``controller_fmu`` (model and slaves), ``plant_fmu`` (the servo
+    physics and exact flows) and ``fmi_common`` (the FMI plumbing; both the same bytes as
+    in ``Plant.fmu``),
     and a one-line slave script of its own, ``controller_qlqg_slave.py`` /
     ``controller_lqg_slave.py``, importing its class from
     ``controller_fmu.controller_slave``: pythonfmu's runtime picks the slave class by
@@ -310,14 +316,15 @@ def build_controllers(design_path, out_dir):
     with tempfile.TemporaryDirectory(prefix="qlqg-controller-stage-") as stage, \
             tempfile.TemporaryDirectory(prefix=".controllers-", dir=out_dir) as fresh:
         stage = Path(stage)
-        pkgs = [stage_package(PLANT_SCRIPT.parent, PLANT_RUNTIME_FILES, stage / "pkg"),
+        pkgs = [stage_package(FMI_COMMON_DIR, FMI_RUNTIME_FILES, stage / "pkg"),
+                stage_package(PLANT_SCRIPT.parent, PLANT_RUNTIME_FILES, stage / "pkg"),
                 stage_package(CONTROLLER_MODULE.parent, CONTROLLER_RUNTIME_FILES, stage / "pkg")]
         resource = stage / "design.json"
         shutil.copyfile(design_path, resource)
         for ident, (_kind, module) in CONTROLLERS.items():
             script = stage / f"{module}.py"
             script.write_text(f'"""Slave script of {ident}.fmu (see controller_fmu.controller_slave)."""\n'
-                              f"from plant_fmu.fmi_base import pin_slave_module\n"
+                              f"from fmi_common.fmi_base import pin_slave_module\n"
                               f"from controller_fmu.controller_slave import {ident}\n\n"
                               f"pin_slave_module(globals())\n",
                               encoding="utf-8")

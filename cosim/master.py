@@ -94,7 +94,7 @@ __all__ = [
 
 ALGORITHMS = ("jacobi", "gauss-seidel")
 # The master shows the FMUs' logged messages in its errors (through the FMI logger), so the
-# project's FMUs need not also write them to stderr (plant_fmu.fmi_base.FmiSlaveBase._mirror).
+# project's FMUs need not also write them to stderr (fmi_common.fmi_base.FmiSlaveBase._mirror).
 os.environ.setdefault("QLQG_FMU_STDERR", "0")
 _STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
 

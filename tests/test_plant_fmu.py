@@ -147,9 +147,13 @@ def test_resources_ship_exactly_the_runtime_package(plant_fmu_path):
     with zipfile.ZipFile(plant_fmu_path) as zf:
         names = set(zf.namelist())
         pkg = {n for n in names if n.startswith("resources/plant_fmu/")}
-        assert pkg == {f"resources/plant_fmu/{f}" for f in ("__init__.py", "model.py", "flow.py", "fmi_base.py")}
+        assert pkg == {f"resources/plant_fmu/{f}" for f in ("__init__.py", "model.py", "flow.py")}
         for n in pkg:                                       # byte-identical to the sources
             assert zf.read(n) == (REPO / "plant_fmu" / n.split("/")[-1]).read_bytes()
+        common = {n for n in names if n.startswith("resources/fmi_common/")}
+        assert common == {"resources/fmi_common/__init__.py", "resources/fmi_common/fmi_base.py"}
+        for n in common:                                    # the shared plumbing, no C sources
+            assert zf.read(n) == (REPO / "fmi_common" / n.split("/")[-1]).read_bytes()
         assert "resources/plant_slave.py" in names and "documentation/index.html" in names
         assert zf.read("resources/slavemodule.txt").decode().strip() == "plant_slave"
 

@@ -1,7 +1,7 @@
 """Shared FMI 2.0 co-simulation plumbing over pythonfmu (one place for both FMUs).
 
 Both the plant FMU and the controller FMUs ship this file, byte-identical, in
-``resources/plant_fmu/``. A slave subclasses ``FmiSlaveBase``, declares its
+``resources/fmi_common/``. A slave subclasses ``FmiSlaveBase``, declares its
 variables in ``declare()`` and binds them to its model through four hooks;
 everything else is here:
 
