@@ -5,7 +5,9 @@ For a plant FMU from another tool, ``--map`` names its ports for the loop's role
 plant parameters of the built SSPs) and ``--step-deg`` the command ``Controller.r``.
 The result loads in the project's master (``qlqg cosim --ssp``), FMPy's
 ``fmpy.ssp``, libcosim and ecos like ``build/ServoLoop.ssp``. Every name is checked
-against the FMUs before anything is written; the file is written atomically.
+against the FMUs, and every ``--param`` value by one communication step of the FMUs
+(their own checks refuse a non-physical value), before anything is written; the
+file is written atomically.
 """
 from __future__ import annotations
 
@@ -62,6 +64,8 @@ def run(args):
         system = servo_system(args.controller, args.plant, name=name, command=math.radians(step_deg),
                               ports=ports)
         opt.check_parameters(servo_view(system), params)
+        if params:
+            _refused_by_the_fmus(args, ports, params, step_deg)
         system.parameters.update(params)
         write_ssp(args.out, system, stop_time=stop_time)
     except (opt.OptionError, SSPError) as exc:
@@ -70,3 +74,26 @@ def run(args):
           f"Plant.{ports.get('theta_L', 'theta_L')} -> Controller.y; bound: Controller.r = {step_deg:g} deg"
           + "".join(f", {k} = {v:g}" for k, v in params.items()) + ")")
     return 0
+
+
+def _refused_by_the_fmus(args, ports, params, step_deg) -> None:
+    """One communication step of the loop with ``params`` set, so that a value the FMUs'
+    own checks reject (a negative inertia) is refused before the SSP is written.
+
+    Raises
+    ------
+    OptionError
+        Naming the assignment, the FMU that refused it and its logged reason.
+    """
+    from .cosim_options import OptionError
+    from .master import CosimError, simulate
+
+    try:
+        simulate(controller=args.controller, plant=args.plant, ports=ports, parameters=params,
+                 step_deg=step_deg, stop_time=1e-3, step_size=1e-3)
+    except CosimError as exc:
+        named = [k for k in params if k.partition(".")[2] in str(exc)] or list(params)
+        given = " ".join(f"{k}={params[k]:g}" for k in named)
+        logged = [m.split("] ", 1)[-1] for m in exc.messages]
+        raise OptionError(f"--param {given}: refused by {exc.component or 'the system'}: "
+                          f"{logged[0] if logged else exc}") from None

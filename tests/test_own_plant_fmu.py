@@ -149,3 +149,41 @@ def test_ssp_help_names_the_roles(capsys):
     assert ei.value.code == 0
     text = capsys.readouterr().out
     assert "usage: qlqg ssp" in text and "theta_L" in text and "--map" in text
+
+
+@pytest.mark.parametrize("param,needle", [("Plant.J_L=-1", "J_L"), ("Plant.T_c=-0.1", "T_c"),
+                                          ("Controller.J_L=0", "J_L")])
+def test_ssp_refuses_a_non_physical_param_and_keeps_the_earlier_file(b, tmp_path, capsys, param, needle):
+    """`qlqg ssp --param` with a value the FMU rejects: one line naming it, exit 1, the old SSP kept."""
+    from cosim.cli import main
+
+    out = tmp_path / "Loop.ssp"
+    assert main(["ssp", "--controller", str(b / "Controller.fmu"), "--plant", str(b / "Plant.fmu"),
+                 "--out", str(out)]) == 0
+    before = out.read_bytes()
+    capsys.readouterr()
+    rc = main(["ssp", "--controller", str(b / "Controller.fmu"), "--plant", str(b / "Plant.fmu"),
+               "--param", param, "--out", str(out)])
+    line = capsys.readouterr().err.strip()
+    assert rc == 1, line
+    assert len(line.splitlines()) == 1 and param.split("=")[0] in line and needle in line, line
+    assert out.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["Loop.ssp"]
+
+
+def test_cosim_ssp_disturbance_without_the_port_names_the_ssp(b, other_fmu, tmp_path, capsys):
+    """--tau-d on an SSP whose plant has no input tau_d: the message names the SSP's Plant and its
+    inputs, not a temporary file, and does not suggest --map (refused with --ssp)."""
+    from cosim.cli import main
+
+    ssp = tmp_path / "Other.ssp"
+    assert main(["ssp", "--controller", str(b / "Controller.fmu"), "--plant", str(other_fmu), *MAP,
+                 "--out", str(ssp)]) == 0
+    capsys.readouterr()
+    rc = main(["cosim", "--ssp", str(ssp), "--tau-d", "0.05", "--out", str(tmp_path / "o" / "x.csv")])
+    line = capsys.readouterr().err.strip()
+    assert rc == 1, line
+    assert len(line.splitlines()) == 1, line
+    assert str(ssp) in line and "Plant" in line and "LoadTorque" in line and "tau_d" in line, line
+    assert "qlqg-cosim-check" not in line and "--map" not in line, line
+    assert not (tmp_path / "o").exists()
