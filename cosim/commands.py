@@ -191,8 +191,8 @@ def run_cosim(args):
                 from .ssp import Connection
                 view.connections.append(Connection(None, "tau_d", "Plant", ports.get("tau_d", "tau_d")))
                 if args.ssp is not None:
-                    opt.check_ports(system.components["Plant"], {"tau_d": ports.get("tau_d", "tau_d")},
-                                    DISTURBANCE_PORT)
+                    opt.check_ports(system.components["Plant"], {}, DISTURBANCE_PORT, mappable=False,
+                                    label=f"the plant FMU of {str(args.ssp)!r} (component Plant)")
             opt.check_parameters(view, params)
         except (SSPError, opt.OptionError) as exc:
             raise _error(exc) from None

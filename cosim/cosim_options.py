@@ -168,7 +168,8 @@ def check_parameters(system, parameters: Mapping[str, float], option: str = "--p
                               + (" (the command: use --step-deg or --reference)" if key == "Controller.r" else ""))
 
 
-def check_ports(fmu, ports: Mapping[str, str], roles: Mapping[str, tuple]) -> None:
+def check_ports(fmu, ports: Mapping[str, str], roles: Mapping[str, tuple], *,
+                label: str | None = None, mappable: bool = True) -> None:
     """Each mapped port exists in ``fmu`` with the causality its loop role needs.
 
     Parameters
@@ -180,6 +181,11 @@ def check_ports(fmu, ports: Mapping[str, str], roles: Mapping[str, tuple]) -> No
     roles : mapping
         Loop role -> ``(causality, unit, meaning)``: :data:`cosim.ssp.LOOP_PORTS`,
         plus :data:`cosim.ssp.DISTURBANCE_PORT` when a disturbance is applied.
+    label : str, optional
+        How the message names the FMU (default: ``the plant FMU '<fmu>'``), e.g. the
+        component of an SSP whose FMU is an extracted temporary file.
+    mappable : bool
+        Whether the message may suggest ``--map`` (not for an SSP's plant).
 
     Raises
     ------
@@ -201,8 +207,9 @@ def check_ports(fmu, ports: Mapping[str, str], roles: Mapping[str, tuple]) -> No
         what = f"has no Real {causality} {port!r}" if v is None or v.type != "Real" else \
             f"has {port!r} as a {v.causality}, not an {causality}"
         given = f"--map {role}={port}: " if role in ports else ""
-        hint = "" if role in ports else f"; name it with --map {role}=PORT"
-        raise OptionError(f"{given}the plant FMU {str(fmu)!r} {what} (the loop's {role}: {meaning}); "
+        hint = "" if role in ports or not mappable else f"; name it with --map {role}=PORT"
+        who = label or f"the plant FMU {str(fmu)!r}"
+        raise OptionError(f"{given}{who} {what} (the loop's {role}: {meaning}); "
                           f"its Real {causality}s: {', '.join(have) or 'none'}{hint}")
 
 
