@@ -184,9 +184,13 @@ def claims_lines(d, experiments) -> list[str]:
                  f"{_mark(max(os_) < 0.5)} |")
         ss = [e.metrics["steady_state_error"] for e in q]
         e_q = band.get("qlqg", {}).get("e_max_rad")
-        within = "" if e_q is None else (
-            f"; abs(r - y) {'within' if all(abs(v) * math.radians(e.amplitude_deg) <= e_q * 1.01 + 1e-12 for v, e in zip(ss, q)) else 'beyond'}"
-            f" the dead band {math.degrees(e_q):.3g} deg")
+        if e_q is None:
+            within = ""
+        elif e_q == 0.0:          # T_c = 0: no load is held by friction, nothing to be within
+            within = "; no stiction dead band (T_c = 0)"
+        else:
+            within = (f"; abs(r - y) {'within' if all(abs(v) * math.radians(e.amplitude_deg) <= e_q * 1.01 + 1e-12 for v, e in zip(ss, q)) else 'beyond'}"
+                      f" the dead band {math.degrees(e_q):.3g} deg")
         L.append(f"| QLQG/LTR: no steady-state error for any constant input | "
                  f"{', '.join(f'{v:+.4f}' for v in ss)}{within} | {_mark(max(abs(v) for v in ss) < 0.005)} |")
         sp = _spread(q)
@@ -212,9 +216,11 @@ def claims_lines(d, experiments) -> list[str]:
         sq = min(q, key=lambda e: e.amplitude_deg)
         sl = min(l, key=lambda e: e.amplitude_deg)
         eq, el = abs(sq.metrics["steady_state_error"]), abs(sl.metrics["steady_state_error"])
+        # the claim contrasts the two loops: where LQG/LTR loses nothing there is nothing to keep
+        verdict = "not judged (LQG/LTR loses no performance at small input on this servo)" \
+            if el < 0.005 else _mark(eq < el)
         L.append(f"| QLQG/LTR keeps the performance where LQG/LTR loses it (small input) | steady-state "
-                 f"error at {sq.amplitude_deg:g} deg: QLQG/LTR {eq:.4f}, LQG/LTR {el:.4f} | "
-                 f"{_mark(eq < el or (eq < 0.005 and el < 0.005))} |")
+                 f"error at {sq.amplitude_deg:g} deg: QLQG/LTR {eq:.4f}, LQG/LTR {el:.4f} | {verdict} |")
     specs = {k: s for k, s in (d.specs or {}).items() if isinstance(s, dict) and "pass" in s}
     if specs:
         failed = [k for k, s in specs.items() if not s["pass"]]

@@ -111,3 +111,44 @@ def test_linear_compensators_build_and_run(linear_design, plant_fmu_path, tmp_pa
                                  plant_parameters={"T_c": 0.0})
         assert np.max(np.abs(ys[0.5] - ref["y"] / math.radians(5.0))) <= 0.01
         assert abs(ys[0.5][-1] - 1.0) < 0.05          # the plant's integrator: no steady-state error
+
+
+def _experiment(controller, deg, ss, overshoot=0.0, settle=0.4):
+    from types import SimpleNamespace
+
+    t = np.linspace(0.0, 2.0, 2001)
+    r = np.full_like(t, math.radians(deg))
+    y = r * (1.0 - ss) * (1.0 - np.exp(-t / 0.1))
+    return SimpleNamespace(controller=controller, amplitude_deg=deg, time=t, r=r, y=y,
+                           metrics={"overshoot_pct": overshoot, "steady_state_error": ss,
+                                    "settling_time_s": settle, "settling_time_own_s": settle})
+
+
+def _claim(lines, start):
+    row, = [ln for ln in lines if ln.startswith(f"| {start}")]
+    return row
+
+
+def test_claims_for_a_linear_plant_say_what_its_responses_show(linear_design):
+    """The claims table of `qlqg run --plant` for T_c = 0 (no stiction, both loops settle).
+
+    Without a dead band the steady-state error row does not call an error of 1e-6 "beyond
+    the dead band 0 deg", and "QLQG/LTR keeps the performance where LQG/LTR loses it" is not
+    counted as holding when the LQG/LTR loop loses nothing at small input."""
+    from cosim.report_plant import claims_lines
+
+    exps = [_experiment("qlqg", a, 1e-6) for a in (0.5, 5, 50)] + \
+        [_experiment("lqg", a, -2e-6, overshoot=5.0) for a in (0.5, 5, 50)]
+    lines = claims_lines(linear_design, exps)
+    ss = _claim(lines, "QLQG/LTR: no steady-state error")
+    assert "beyond" not in ss and "within" not in ss and ss.endswith("| yes |"), ss
+    assert "no stiction dead band" in ss, ss
+    keeps = _claim(lines, "QLQG/LTR keeps the performance")
+    assert "| yes |" not in keeps and "**no**" not in keeps and "not judged" in keeps, keeps
+    # with friction: the dead band is stated, and a loop that loses performance is judged
+    d = design.design(design.servo_plant(T_c=0.2, J_L=0.08), design.DesignOptions(R=(1e-2, 1e-4, 1e-6)))
+    exps = [_experiment("qlqg", a, 1e-4) for a in (0.5, 5, 50)] + \
+        [_experiment("lqg", a, e) for a, e in ((0.5, 0.6), (5, 0.02), (50, 0.001))]
+    lines = claims_lines(d, exps)
+    assert "within the dead band" in _claim(lines, "QLQG/LTR: no steady-state error")
+    assert _claim(lines, "QLQG/LTR keeps the performance").endswith("| yes |")
