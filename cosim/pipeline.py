@@ -88,9 +88,7 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
         raise BuildError(f"cannot read design {str(design_path)!r}: {exc}") from exc
     plant = d.plant.parameters
     if plant is None:
-        raise BuildError(f"design {str(design_path)!r} is for a numeric [model], not the geared servo "
-                         f"Plant.fmu models; couple your own plant FMU with `qlqg ssp` / "
-                         f"`qlqg cosim --plant P.fmu --map ...`")
+        raise BuildError(f"design {str(design_path)!r} {_NOT_A_SERVO}")
     plant = {k: float(v) for k, v in plant.items()}
     out_dir.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".qlqg-build-", dir=out_dir))
@@ -156,14 +154,24 @@ def _start_design(plant, design_file, progress):
     if design_file is not None:
         _say(progress, f"[1/6] design: read {design_file} (no new design)")
         d = _design.read_design(design_file)
+        if d.plant.parameters is None:
+            raise _design.DesignError(f"design {str(design_file)!r} {_NOT_A_SERVO}")
         return d, f"the existing design `{design_file}`"
     if plant is not None:
         _say(progress, f"[1/6] design: QLQG/LTR for the plant file {plant} (TFL, LTR, operating points, "
                        f"IRIDF, specs)")
         p, options = _design.load_plant_file(plant)
+        if p.parameters is None:            # refused before anything in out_dir is replaced
+            raise _design.DesignError(f"plant file {str(plant)!r} {_NOT_A_SERVO}")
         return _design.design(p, options), f"the plant file `{plant}`"
     _say(progress, "[1/6] design: QLQG/LTR (TFL, LTR, 7 operating points, IRIDF, specs)")
     return _design.design(), "the paper's servo parameters (section 3)"
+
+
+#: Why a design of a numeric ``[model]`` has no FMUs, and what can be done with it.
+_NOT_A_SERVO = ("is for a numeric [model], not the geared servo that Plant.fmu and the compensator FMUs "
+                "model, so `qlqg build` and `qlqg run` need a servo [plant]; design and export a [model] "
+                "with `qlqg design --plant FILE` and `qlqg export`")
 
 
 def run(out_dir: str | os.PathLike = Path("build"), *,

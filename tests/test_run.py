@@ -204,3 +204,24 @@ def test_run_refuses_plant_and_design_together_and_a_bad_plant_file(tmp_path):
     p = qlqg("run", "--design", tmp_path / "missing.json", "--out", tmp_path / "z")
     assert p.returncode == 1 and "missing.json" in p.stderr and "Traceback" not in p.stderr
     assert not (tmp_path / "z").exists()
+
+
+def test_run_refuses_a_numeric_model_before_writing_anything(tmp_path, capsys):
+    """`qlqg run --plant` with a [model] plant file (no servo: no FMUs for it) is refused before
+    the design stage, so an earlier run's design.json in --out is not replaced by the model's."""
+    from cosim.cli import main
+
+    model = tmp_path / "model.toml"
+    model.write_text('[model]\nA0 = [[0, 1], [0, -1]]\nB = [[0], [1]]\nC = [[1, 0]]\n'
+                     'elements = [{kind = "coulomb", params = {T_c = 0.1}, input_row = [0, 1], '
+                     'output_col = [0, 1]}]\n\n[design]\nR = [1e-1, 1e-2]\n')
+    out = tmp_path / "earlier"
+    out.mkdir()
+    (out / "design.json").write_text("an earlier run's design\n")
+    rc = main(["run", "--plant", str(model), "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 1, err
+    assert len(err.splitlines()) == 1 and str(model) in err and "[model]" in err, err
+    assert "qlqg export" in err and "--map" not in err, err     # what can be done with it
+    assert (out / "design.json").read_text() == "an earlier run's design\n"
+    assert sorted(p.name for p in out.iterdir()) == ["design.json"]
