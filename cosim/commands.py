@@ -179,7 +179,7 @@ def run_cosim(args):
                     if not Path(role_file).is_file():
                         raise _error(f"FMU file {str(role_file)!r} does not exist")
                 roles = {**LOOP_PORTS, **(DISTURBANCE_PORT if tau_d is not None or "tau_d" in ports else {})}
-                opt.check_ports(args.plant, ports, roles)
+                opt.check_ports(args.plant, ports, roles, all_roles=[*LOOP_PORTS, *DISTURBANCE_PORT])
                 system = servo_system(args.controller, args.plant,
                                       ports={k: v for k, v in ports.items() if k != "tau_d"})
                 bound, bindings = None, {}

@@ -137,8 +137,12 @@ def _model_description(fmu):
         raise OptionError(f"cannot read FMU {str(fmu)!r}: {exc}") from None
 
 
-def check_parameters(system, parameters: Mapping[str, float], option: str = "--param") -> None:
+def check_parameters(system, parameters: Mapping[str, float], option: str = "--param", *,
+                     command_options: str = "--step-deg or --reference") -> None:
     """Each ``Component.variable`` names a Real parameter or free input of the system's FMUs.
+
+    ``command_options`` names the options that set the command ``Controller.r`` (which
+    ``--param`` may not set) in the message.
 
     Raises
     ------
@@ -165,11 +169,12 @@ def check_parameters(system, parameters: Mapping[str, float], option: str = "--p
                               f"not a Real parameter or input; settable: {', '.join(settable)}")
         if (comp, var) in driven:
             raise OptionError(f"{option} {key}={value:g}: {comp}.{var} is driven by a connection"
-                              + (" (the command: use --step-deg or --reference)" if key == "Controller.r" else ""))
+                              + (f" (the command: use {command_options})" if key == "Controller.r" else ""))
 
 
 def check_ports(fmu, ports: Mapping[str, str], roles: Mapping[str, tuple], *,
-                label: str | None = None, mappable: bool = True) -> None:
+                label: str | None = None, mappable: bool = True,
+                all_roles: Iterable[str] | None = None) -> None:
     """Each mapped port exists in ``fmu`` with the causality its loop role needs.
 
     Parameters
@@ -186,16 +191,20 @@ def check_ports(fmu, ports: Mapping[str, str], roles: Mapping[str, tuple], *,
         component of an SSP whose FMU is an extracted temporary file.
     mappable : bool
         Whether the message may suggest ``--map`` (not for an SSP's plant).
+    all_roles : iterable of str, optional
+        Every role the command accepts in ``--map`` (default: ``roles``), e.g. also
+        ``tau_d`` when no disturbance is applied.
 
     Raises
     ------
     OptionError
         Naming the role, the FMU and listing its ports of the needed causality.
     """
-    unknown = sorted(set(ports) - set(roles))
+    known = list(roles) + [r for r in (all_roles or ()) if r not in roles]
+    unknown = sorted(set(ports) - set(known))
     if unknown:
         raise OptionError(f"--map {unknown[0]}=...: {unknown[0]!r} is not a loop role; the roles are "
-                          f"{', '.join(roles)}")
+                          f"{', '.join(known)}")
     md = _model_description(fmu)
     variables = {v.name: v for v in md.modelVariables}
     for role, (causality, _unit, meaning) in roles.items():
@@ -205,7 +214,7 @@ def check_ports(fmu, ports: Mapping[str, str], roles: Mapping[str, tuple], *,
             continue
         have = sorted(n for n, x in variables.items() if x.causality == causality and x.type == "Real")
         what = f"has no Real {causality} {port!r}" if v is None or v.type != "Real" else \
-            f"has {port!r} as a {v.causality}, not an {causality}"
+            f"has {port!r} as {'an' if v.causality[0] in 'aeiou' else 'a'} {v.causality}, not an {causality}"
         given = f"--map {role}={port}: " if role in ports else ""
         hint = "" if role in ports or not mappable else f"; name it with --map {role}=PORT"
         who = label or f"the plant FMU {str(fmu)!r}"

@@ -63,7 +63,7 @@ def run(args):
         opt.check_ports(args.plant, ports, LOOP_PORTS)
         system = servo_system(args.controller, args.plant, name=name, command=math.radians(step_deg),
                               ports=ports)
-        opt.check_parameters(servo_view(system), params)
+        opt.check_parameters(servo_view(system), params, command_options="--step-deg")
         if params:
             _refused_by_the_fmus(args, ports, params, step_deg)
         system.parameters.update(params)

@@ -187,3 +187,28 @@ def test_cosim_ssp_disturbance_without_the_port_names_the_ssp(b, other_fmu, tmp_
     assert str(ssp) in line and "Plant" in line and "LoadTorque" in line and "tau_d" in line, line
     assert "qlqg-cosim-check" not in line and "--map" not in line, line
     assert not (tmp_path / "o").exists()
+
+
+def test_messages_name_what_each_command_accepts(b, other_fmu, tmp_path, capsys):
+    """An unknown --map role lists the roles of that command (cosim: also tau_d), and
+    --param Controller.r points to the options that set the command in that command."""
+    from cosim.cli import main
+
+    fmus = ["--controller", str(b / "Controller.fmu"), "--plant", str(other_fmu)]
+    assert main(["cosim", *fmus, "--map", "speed=X", "--out", str(tmp_path / "x.csv")]) == 1
+    line = capsys.readouterr().err.strip()
+    assert "the roles are u, theta_L, tau_d" in line, line
+    assert main(["ssp", *fmus, "--map", "speed=X", "--out", str(tmp_path / "x.ssp")]) == 1
+    line = capsys.readouterr().err.strip()
+    assert "the roles are u, theta_L" in line and "tau_d" not in line, line
+    assert main(["ssp", *fmus, *MAP, "--param", "Controller.r=0.1", "--out", str(tmp_path / "x.ssp")]) == 1
+    line = capsys.readouterr().err.strip()
+    assert "--step-deg" in line and "--reference" not in line, line
+    assert main(["cosim", *fmus, *MAP, "--param", "Controller.r=0.1", "--out", str(tmp_path / "x.csv")]) == 1
+    line = capsys.readouterr().err.strip()
+    assert "--step-deg" in line and "--reference" in line, line
+    assert main(["cosim", *fmus, "--map", "u=LoadAngle", "--map", "theta_L=LoadAngle",
+                 "--out", str(tmp_path / "x.csv")]) == 1
+    line = capsys.readouterr().err.strip()
+    assert "has 'LoadAngle' as an output, not an input" in line, line
+    assert not list(tmp_path.iterdir())
