@@ -45,3 +45,25 @@ def test_build_readme_names_the_folders_the_commands_write():
     assert "results/" not in text
     for path in ("experiments/", "figures/", "report.md", "design.json", "compensator.mat", "sweep.csv"):
         assert path in text
+
+
+def test_build_readme_names_what_qlqg_cosim_writes_by_default(tmp_path_factory, tmp_path):
+    """Each file `qlqg cosim` writes into build/ without --out (a step and a --reference) is named."""
+    import subprocess
+    import sys
+
+    from cosim_support import built
+
+    b = built(tmp_path_factory)
+    (tmp_path / "r.csv").write_text("time,r\n0,0\n0.05,0.01\n")
+    for extra in (["--step-deg", "2"], ["--reference", "r.csv"]):
+        p = subprocess.run([sys.executable, "-m", "cosim.cli", "cosim", "--ssp", str(b / "ServoLoop.ssp"),
+                            "--stop-time", "0.05", *extra], cwd=tmp_path, capture_output=True, text=True,
+                           timeout=300)
+        assert p.returncode == 0, p.stderr
+    written = sorted(f.name for f in (tmp_path / "build").iterdir())
+    assert written == ["cosim_2deg.csv", "cosim_2deg.meta.json", "cosim_reference.csv",
+                       "cosim_reference.meta.json"]
+    text = (ROOT / "build" / "README.md").read_text()
+    assert "`cosim_<step>deg.csv` and `cosim_<step>deg.meta.json`" in text
+    assert "`cosim_reference.csv` and `cosim_reference.meta.json`" in text
