@@ -70,22 +70,27 @@ class TableSignal:
     ----------
     time, value : array_like
         Non-decreasing, finite times [s] (a time at most twice) and finite values.
+    name : str
+        The signal's column name (``r``).
+    label : str, optional
+        How error messages name the signal, e.g. ``--reference 'cmd.csv'`` (default: ``name``).
     """
 
-    def __init__(self, time, value, name="r"):
+    def __init__(self, time, value, name="r", label=None):
+        label = label or name          # how messages name the signal (e.g. the CSV file)
         t = np.asarray(time, dtype=float)
         v = np.asarray(value, dtype=float)
         if t.ndim != 1 or t.size < 1 or v.shape != t.shape:
-            raise OptionError(f"{name}: time and {name} must be two columns of the same length >= 1")
+            raise OptionError(f"{label}: time and {name} must be two columns of the same length >= 1")
         if not (np.all(np.isfinite(t)) and np.all(np.isfinite(v))):
             bad = int(np.flatnonzero(~(np.isfinite(t) & np.isfinite(v)))[0])
-            raise OptionError(f"{name}: row {bad + 1} is not finite (time {t[bad]!r}, {name} {v[bad]!r})")
+            raise OptionError(f"{label}: row {bad + 1} is not finite (time {t[bad]:g}, {name} {v[bad]:g})")
         d = np.diff(t)
         if np.any(d < 0):
             k = int(np.flatnonzero(d < 0)[0])
-            raise OptionError(f"{name}: time must not decrease (row {k + 2}: {t[k + 1]!r} after {t[k]!r})")
+            raise OptionError(f"{label}: time must not decrease (row {k + 2}: {t[k + 1]:g} after {t[k]:g})")
         if np.any((d[1:] == 0) & (d[:-1] == 0)):
-            raise OptionError(f"{name}: a time may appear at most twice (a jump)")
+            raise OptionError(f"{label}: a time may appear at most twice (a jump)")
         self.t, self.v, self.name = t, v, name
 
     @classmethod
@@ -114,7 +119,7 @@ class TableSignal:
                 raise OptionError(f"--reference {str(path)!r}: line {n} ({ln.strip()!r}) is not two "
                                   f"numbers in columns 'time' and {column!r}") from None
         try:
-            return cls(t, v, name=f"--reference {str(path)!r}")
+            return cls(t, v, name=column, label=f"--reference {str(path)!r}")
         except OptionError as exc:
             raise OptionError(str(exc)) from None
 

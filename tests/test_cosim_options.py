@@ -116,7 +116,8 @@ def test_reference_csv_drives_the_command(b, tmp_path):
     (["--param", "Plant.J_L=-1"], "J_L"),                 # non-physical: the FMU's own check
     (["--param", "Plant.T_c=-0.1"], "T_c"),
     (["--param", "Controller.r=0.1"], "Controller.r"),
-    (["--reference", "{tmp}/bad_ref.csv"], "time must not decrease"),
+    (["--reference", "{tmp}/bad_ref.csv"], "time must not decrease (row 3: 0.5 after 1)"),
+    (["--reference", "{tmp}/nan_ref.csv"], "row 2 is not finite (time 1, r nan)"),
     (["--reference", "{tmp}/no_r.csv"], "'r'"),
     (["--reference", "{tmp}/missing.csv"], "missing.csv"),
     (["--step-deg", "1", "--reference", "{tmp}/bad_ref.csv"], "not both"),
@@ -129,6 +130,7 @@ def test_bad_input_is_one_line_exit_1_nothing_written(b, tmp_path, capsys, args,
 
     (tmp_path / "bad_ref.csv").write_text("time,r\n0,0\n1,0.1\n0.5,0.1\n")
     (tmp_path / "no_r.csv").write_text("time,command\n0,0\n1,0.1\n")
+    (tmp_path / "nan_ref.csv").write_text("time,r\n0,0\n1,nan\n")
     args = [a.format(tmp=tmp_path) for a in args]
     out, mj = tmp_path / "out" / "e.csv", tmp_path / "out" / "e.json"
     rc = main(["cosim", "--ssp", str(b / "ServoLoop.ssp"), *args, "--stop-time", "0.2", "--out", str(out),
