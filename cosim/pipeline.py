@@ -86,7 +86,7 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
         d = _design.read_design(design_path)        # a clear error for a bad design.json
     except Exception as exc:
         raise BuildError(f"cannot read design {str(design_path)!r}: {exc}") from exc
-    plant = d.plant.parameters
+    plant = _servo_parameters(d.plant)
     if plant is None:
         raise BuildError(f"design {str(design_path)!r} {_NOT_A_SERVO}")
     plant = {k: float(v) for k, v in plant.items()}
@@ -154,18 +154,44 @@ def _start_design(plant, design_file, progress):
     if design_file is not None:
         _say(progress, f"[1/6] design: read {design_file} (no new design)")
         d = _design.read_design(design_file)
-        if d.plant.parameters is None:
+        if _servo_parameters(d.plant) is None:
             raise _design.DesignError(f"design {str(design_file)!r} {_NOT_A_SERVO}")
         return d, f"the existing design `{design_file}`"
     if plant is not None:
         _say(progress, f"[1/6] design: QLQG/LTR for the plant file {plant} (TFL, LTR, operating points, "
                        f"IRIDF, specs)")
         p, options = _design.load_plant_file(plant)
-        if p.parameters is None:            # refused before anything in out_dir is replaced
+        if _servo_parameters(p) is None:    # refused before anything in out_dir is replaced
             raise _design.DesignError(f"plant file {str(plant)!r} {_NOT_A_SERVO}")
         return _design.design(p, options), f"the plant file `{plant}`"
     _say(progress, "[1/6] design: QLQG/LTR (TFL, LTR, 7 operating points, IRIDF, specs)")
     return _design.design(), "the paper's servo parameters (section 3)"
+
+
+def _servo_parameters(plant):
+    """The servo parameters of ``plant`` if it is the geared servo the FMUs model, else None.
+
+    A numeric ``[model]`` may record a ``[plant]`` table (all or some parameters) beside
+    its matrices; it is the servo only if its matrices are the servo's of those parameters.
+    """
+    import design as _design
+    from design.plant import SERVO_PARAMETERS
+
+    params = plant.parameters
+    if params is None or set(params) != set(SERVO_PARAMETERS):
+        return None
+    try:
+        servo = _design.servo_plant(**params)
+    except _design.DesignError:
+        return None
+    import numpy as np
+
+    ours, theirs = servo.to_dict(), plant.to_dict()
+    # the tolerance of the compensator FMU's own check (controller_fmu.model.design_parts)
+    same = ours["elements"] == theirs["elements"] and all(
+        np.shape(ours[k]) == np.shape(theirs[k]) and np.allclose(theirs[k], ours[k], rtol=1e-9, atol=0.0)
+        for k in ("A0", "B", "C"))
+    return dict(params) if same else None
 
 
 #: Why a design of a numeric ``[model]`` has no FMUs, and what can be done with it.

@@ -126,9 +126,16 @@ def test_failed_build_replaces_nothing(tmp_path_factory, tmp_path):
         build_all(bad, out)
     assert {name: (out / name).read_bytes() for name in ARTEFACTS} == before
     assert sorted(p.name for p in out.iterdir()) == sorted(ARTEFACTS)
+    # a model that is not the servo of its plant parameters: refused before anything is built
+    data = json.loads((b / "design.json").read_text())
+    data["model"]["A0"][1][2] *= 2.0
+    bad.write_text(json.dumps(data))
+    with pytest.raises(BuildError, match=r"numeric \[model\]"):
+        build_all(bad, out)
+    assert {name: (out / name).read_bytes() for name in ARTEFACTS} == before
     # a design that reads but fails in the controller build, after Plant.fmu was built (staged)
     data = json.loads((b / "design.json").read_text())
-    data["model"]["A0"][1][2] *= 2.0        # no longer the servo of its plant parameters
+    data["qlqg_ltr"]["nonlinearity"].update(x=[-1.0, 1.0], f=[0.0, 0.1])   # not an odd table from 0
     bad.write_text(json.dumps(data))
     with pytest.raises(BuildError, match="Controller"):
         build_all(bad, out)
@@ -206,15 +213,21 @@ def test_run_refuses_plant_and_design_together_and_a_bad_plant_file(tmp_path):
     assert not (tmp_path / "z").exists()
 
 
-def test_run_refuses_a_numeric_model_before_writing_anything(tmp_path, capsys):
+@pytest.mark.parametrize("plant_table", [
+    "",                                                                  # a [model] only
+    "[plant]\nT_c = 0.3\n",                                              # recorded beside it
+    "[plant]\nJ_m = 1.42e-5\nB_m = 2e-4\nN_G = 100\nK_G = 6000\nJ_L = 0.0426\nT_c = 0.3\n",
+])
+def test_run_refuses_a_numeric_model_before_writing_anything(tmp_path, capsys, plant_table):
     """`qlqg run --plant` with a [model] plant file (no servo: no FMUs for it) is refused before
-    the design stage, so an earlier run's design.json in --out is not replaced by the model's."""
+    the design stage, so an earlier run's design.json in --out is not replaced by the model's;
+    also when a [plant] table (only recorded, README) stands beside the [model]."""
     from cosim.cli import main
 
     model = tmp_path / "model.toml"
     model.write_text('[model]\nA0 = [[0, 1], [0, -1]]\nB = [[0], [1]]\nC = [[1, 0]]\n'
                      'elements = [{kind = "coulomb", params = {T_c = 0.1}, input_row = [0, 1], '
-                     'output_col = [0, 1]}]\n\n[design]\nR = [1e-1, 1e-2]\n')
+                     'output_col = [0, 1]}]\n\n[design]\nR = [1e-1, 1e-2]\n\n' + plant_table)
     out = tmp_path / "earlier"
     out.mkdir()
     (out / "design.json").write_text("an earlier run's design\n")
@@ -225,3 +238,10 @@ def test_run_refuses_a_numeric_model_before_writing_anything(tmp_path, capsys):
     assert "qlqg export" in err and "--map" not in err, err     # what can be done with it
     assert (out / "design.json").read_text() == "an earlier run's design\n"
     assert sorted(p.name for p in out.iterdir()) == ["design.json"]
+    # qlqg build of such a design: the same one line, no FMU written
+    assert main(["design", "--plant", str(model), "--out", str(tmp_path / "m" / "design.json")]) == 0
+    capsys.readouterr()
+    assert main(["build", "--design", str(tmp_path / "m" / "design.json"), "--out", str(tmp_path / "m")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines()[-1].startswith("qlqg build: error: ") and "[model]" in err, err
+    assert sorted(p.name for p in (tmp_path / "m").iterdir()) == ["design.json"]
