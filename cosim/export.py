@@ -87,7 +87,8 @@ def add_export(subparsers):
                    help="design.json (default: build/design.json)")
     p.add_argument("--format", choices=FORMATS, required=True, help="mat (MATLAB, scipy.io.savemat) or json")
     p.add_argument("--out", metavar="PATH", type=Path, default=None,
-                   help="output file (default: compensator.<format> beside the design)")
+                   help="output file, ending in .mat or .json as --format (default: "
+                        "compensator.<format> beside the design)")
     p.set_defaults(func=run_export)
     return p
 
@@ -95,6 +96,10 @@ def add_export(subparsers):
 def run_export(args):
     import design
 
+    from .commands import _error
+
+    if args.out is not None and args.out.suffix != f".{args.format}":
+        raise _error(f"--out {str(args.out)!r} must end in .{args.format} for --format {args.format}")
     d = design.read_design(args.design)
     out = args.out or args.design.with_name(f"compensator.{args.format}")
     write_export(d, out, args.format)

@@ -194,3 +194,17 @@ def test_export_of_a_linear_plant(tmp_path):
     assert np.all(e["qlqg"]["N_c"] == 0.0) and np.all(e["iridf"][0]["f"] == 0.0)
     # every operating point gives the same compensator (the LQG/LTR design of N = A0)
     np.testing.assert_array_equal(e["qlqg"]["A"][..., 0], e["qlqg"]["A"][..., 1])
+
+
+@pytest.mark.parametrize("fmt,name", [("mat", "K.json"), ("json", "K.mat"), ("mat", "K")])
+def test_qlqg_export_refuses_an_out_of_the_other_format(build_dir, tmp_path, capsys, fmt, name):
+    """`--format mat --out K.json` would put a MAT file under a .json name (replacing an earlier
+    JSON export): refused, naming both, nothing written."""
+    out = tmp_path / name
+    out.write_text("an earlier export\n")
+    rc = main(["export", "--design", str(build_dir / "design.json"), "--format", fmt, "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 1, err
+    assert len(err.splitlines()) == 1 and f".{fmt}" in err and str(out) in err, err
+    assert out.read_text() == "an earlier export\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [name]
