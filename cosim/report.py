@@ -456,7 +456,7 @@ def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] 
          f"(Python {platform.python_version()}, {platform.machine()}). Paper: \"Nonlinear position servo "
          f"design using the QLQG/LTR method\", section 4.", ""]
     from . import report_plant
-    paper_servo = report_plant.is_paper_servo(d)
+    paper_servo = report_plant.is_paper_design(d)
     L += report_plant.plant_lines(d, source=settings.get("source"), plant_fmu=settings.get("plant_fmu"))
     L += _design_section(d) if paper_servo else report_plant.design_lines(d)
     L += ["## 2. Step responses (Fig. 8, Fig. 13)", "",

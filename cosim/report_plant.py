@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["is_paper_servo", "is_linear", "plant_lines", "design_lines", "claims_lines"]
+__all__ = ["is_paper_servo", "is_paper_design", "other_options", "is_linear", "plant_lines", "design_lines", "claims_lines"]
 
 #: Meaning and unit of the servo parameters (section 3), for the report's table.
 PARAMETER_TEXT = {
@@ -41,6 +41,28 @@ def is_paper_servo(d) -> bool:
     from design import servo_plant
 
     return d.plant == servo_plant()
+
+
+#: Design options that change the numbers the paper prints (H, G, Table 1); the paper's
+#: are the defaults of ``design.DesignOptions``. The others (tol, damping, ...) only change
+#: how the same fixed points are found, or what is checked.
+METHOD_OPTIONS = ("mu", "crossover_rad_s", "rho", "linear_gain", "R", "W", "V", "filter", "gain_rule")
+
+
+def other_options(d) -> list[str]:
+    """``["rho = 0.02 (paper: 0.01)", ...]``: the method options in which ``d`` is not the paper's."""
+    from design import DesignOptions
+
+    paper = DesignOptions()
+    show = lambda v: list(v) if isinstance(v, tuple) else v  # noqa: E731
+    return [f"{k} = {show(getattr(d.options, k))} (paper: {show(getattr(paper, k))})"
+            for k in METHOD_OPTIONS if getattr(d.options, k) != getattr(paper, k)]
+
+
+def is_paper_design(d) -> bool:
+    """True if ``d`` is the paper's servo designed with the paper's method options: only
+    then are the paper's printed numbers this design's to compare."""
+    return is_paper_servo(d) and not other_options(d)
 
 
 def is_linear(d) -> bool:
@@ -97,8 +119,13 @@ def plant_lines(d, *, source=None, plant_fmu=None) -> list[str]:
         L += ["The plant is given by its matrices (`[model]`): A0 = " + str(np.asarray(p.A0).tolist())
               + f", B = {np.asarray(p.B).tolist()}, C = {np.asarray(p.C).tolist()}, elements "
               + ", ".join(f"{e.kind} {e.params}" for e in p.elements) + ".", ""]
-    if is_paper_servo(d):
+    if is_paper_design(d):
         L += ["This is the paper's servo: section 1 compares the design with the numbers the paper prints.", ""]
+    elif is_paper_servo(d):
+        L += ["This is the paper's servo, designed with other method options than the paper's ("
+              + "; ".join(other_options(d)) + "): the paper's printed numbers (Table 1, H, G) belong to its "
+              "options and are not compared; the design is shown on its own, and the paper's qualitative "
+              "claims are judged against this design's own results.", ""]
     else:
         L += ["This is not the paper's servo: the paper's printed numbers (Table 1, H, G, the settling time "
               "of 0.4 s, the steady-state error of 0.2) belong to its plant and are not compared; the "
