@@ -67,3 +67,11 @@ def test_build_readme_names_what_qlqg_cosim_writes_by_default(tmp_path_factory, 
     text = (ROOT / "build" / "README.md").read_text()
     assert "`cosim_<step>deg.csv` and `cosim_<step>deg.meta.json`" in text
     assert "`cosim_reference.csv` and `cosim_reference.meta.json`" in text
+    # the README's columns, with the disturbance's column between r and y
+    p = subprocess.run([sys.executable, "-m", "cosim.cli", "cosim", "--ssp", str(b / "ServoLoop.ssp"),
+                        "--stop-time", "0.05", "--tau-d", "0.01", "--out", "d.csv"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    header = (tmp_path / "d.csv").read_text().splitlines()[0].split(",")
+    assert header[:5] == ["time", "r", "tau_d", "y", "u"]
+    assert "a CSV (`time, r, [tau_d,] y, u, <Component>.<name>...`)" in (ROOT / "README.md").read_text()
