@@ -44,8 +44,33 @@ __all__ = [
 SERVO_PARAMETERS = tuple(SERVO_DEFAULTS)
 
 
+def non_number(value):
+    """``(entry,)`` for the first entry of a (nested) sequence that is not a real number, else None.
+
+    A string (``"0.2"``) or a boolean (``true``) is not a number, although
+    ``np.array(..., dtype=float)`` would read it as one.
+    """
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind in "iuf":
+            return None
+        value = value.tolist()
+    if isinstance(value, (list, tuple)):
+        for v in value:
+            bad = non_number(v)
+            if bad is not None:
+                return bad
+        return None
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        return (value,)
+    return None
+
+
 def _matrix(name, value):
     """Return value as a finite 2-D float array; DesignError naming it otherwise."""
+    bad = non_number(value)
+    if bad is not None:
+        raise DesignError(f"{name} must be a numeric matrix, got the entry {bad[0]!r} (not a number) in "
+                          f"{name} = {value!r}")
     try:
         a = np.array(value, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -61,6 +86,10 @@ def _matrix(name, value):
 
 def _vector(name, value, n):
     """Return value as a finite float vector of length n; DesignError otherwise."""
+    bad = non_number(value)
+    if bad is not None:
+        raise DesignError(f"{name} must be a numeric vector, got the entry {bad[0]!r} (not a number) in "
+                          f"{name} = {value!r}")
     try:
         v = np.array(value, dtype=float)
     except (TypeError, ValueError) as exc:

@@ -375,6 +375,11 @@ def select_gain(points, rule=None):
         return Gs.mean(axis=0)
     if kind == "median":
         return np.median(Gs, axis=0)
+    from .plant import non_number
+
+    if rule.get("G") is not None and non_number(rule["G"]) is not None:
+        raise DesignError(f"gain rule 'given' needs G with {Gs[0].size} numbers, got the entry "
+                          f"{non_number(rule['G'])[0]!r} (not a number) in G = {rule['G']!r}")
     G = np.asarray(rule.get("G"), dtype=float) if rule.get("G") is not None else None
     if G is None or G.size != Gs[0].size or not np.all(np.isfinite(G)):
         raise DesignError(f"gain rule 'given' needs G with {Gs[0].size} finite numbers, got {rule.get('G')!r}")

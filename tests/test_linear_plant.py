@@ -152,3 +152,33 @@ def test_claims_for_a_linear_plant_say_what_its_responses_show(linear_design):
     lines = claims_lines(d, exps)
     assert "within the dead band" in _claim(lines, "QLQG/LTR: no steady-state error")
     assert _claim(lines, "QLQG/LTR keeps the performance").endswith("| yes |")
+
+
+@pytest.mark.parametrize("model,words", [
+    ('A0 = [["0", 1], [0, -1]]\nB = [[0], [1]]\nC = [[1, 0]]\n', ["A0", "'0'"]),
+    ('A0 = [[true, 1], [0, -1]]\nB = [[0], [1]]\nC = [[1, 0]]\n', ["A0", "True"]),
+    ('A0 = [[0, 1], [0, -1]]\nB = [[0], ["1"]]\nC = [[1, 0]]\n', ["B", "'1'"]),
+    ('A0 = [[0, 1], [0, -1]]\nB = [[0], [1]]\nC = [[1, false]]\n', ["C", "False"]),
+    ('A0 = [[0, 1], [0, -1]]\nB = [[0], [1]]\nC = [[1, 0]]\nelements = [{kind = "coulomb", '
+     'params = {T_c = 0.1}, input_row = ["0", 1], output_col = [0, 1]}]\n', ["input_row", "'0'"]),
+])
+def test_string_or_boolean_in_a_model_matrix_is_refused(tmp_path, capsys, model, words):
+    """A TOML string or boolean where a number of [model] belongs is refused naming it (was read
+    as the number: "0" -> 0, true -> 1), before the design runs; nothing is written."""
+    f = tmp_path / "m.toml"
+    f.write_text("[model]\n" + model)
+    out = tmp_path / "o" / "d.json"
+    assert main(["design", "--plant", str(f), "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and all(w in err for w in words) and "number" in err, err
+    assert not out.parent.exists()
+
+
+def test_string_in_a_given_gain_is_refused(tmp_path, capsys):
+    f = tmp_path / "g.toml"
+    f.write_text('[design]\nR = [1e-2, 1e-4]\ngain_rule = {rule = "given", G = [10, "0.03", 9.5, 0.0015]}\n')
+    out = tmp_path / "o" / "d.json"
+    assert main(["design", "--plant", str(f), "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "G" in err and "'0.03'" in err and "number" in err, err
+    assert not out.parent.exists()
