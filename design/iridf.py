@@ -387,10 +387,12 @@ def synthesize(sigma, N, *, n_points: int = 48, reg: float = 1e-6, tol: float = 
     for name, val in (("n_fit", n_fit), ("n_check", n_check)):
         if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < 2:
             raise ValueError(f"{name} must be an integer >= 2, got {name}={val!r}")
-    if not (isinstance(reg, (int, float)) and math.isfinite(reg) and reg >= 0.0):
+    if isinstance(reg, bool) or not (isinstance(reg, (int, float)) and math.isfinite(reg) and reg >= 0.0):
         raise ValueError(f"reg must be a finite number >= 0, got reg={reg!r}")
-    if not (isinstance(tol, (int, float)) and math.isfinite(tol) and tol > 0.0):
+    if isinstance(tol, bool) or not (isinstance(tol, (int, float)) and math.isfinite(tol) and tol > 0.0):
         raise ValueError(f"tol must be a finite number > 0, got tol={tol!r}")
+    if not isinstance(prune, (bool, np.bool_)):
+        raise ValueError(f"prune must be true or false, got prune={prune!r}")
     s_lo, s_hi = float(s_pts[0]), float(s_pts[-1])
     x_lo = s_lo / 20.0 if x_min is None else x_min
     x_hi = 3.0 * s_hi if x_max is None else x_max

@@ -150,3 +150,14 @@ def test_infeasible_relation_reports_error_reached():
 def test_synthesize_argument_errors(kw, match):
     with pytest.raises(ValueError, match=match):
         iridf.synthesize(kw.pop("sigma"), kw.pop("N"), **kw)
+
+
+@pytest.mark.parametrize("kw,name", [({"prune": "no"}, "prune"), ({"prune": 1}, "prune"),
+                                     ({"reg": True}, "reg"), ({"tol": True}, "tol")])
+def test_synthesize_refuses_a_non_boolean_prune_and_boolean_numbers(kw, name):
+    """[design] iridf = {prune = "no"} pruned (a non-empty string is true); reg = true read as 1."""
+    from design.iridf import synthesize
+
+    s = np.geomspace(0.02, 20.0, 7)
+    with pytest.raises(ValueError, match=name):
+        synthesize(s, np.sqrt(2 / np.pi) * 0.1 / s, **kw)
