@@ -8,6 +8,7 @@ CLI prints as ``qlqg <cmd>: error: ...`` with exit code 1 and no traceback.
 from __future__ import annotations
 
 import math
+import sys
 import tempfile
 from pathlib import Path
 
@@ -34,8 +35,10 @@ def add_build(subparsers):
         "build", help="build Plant.fmu, Controller.fmu, ControllerLQG.fmu and the SSP systems",
         description="Build the FMI 2.0 co-simulation FMUs of a design (Plant.fmu: the friction plant; "
                     "Controller.fmu: the QLQG/LTR compensator; ControllerLQG.fmu: the LQG/LTR compensator) "
-                    "and the coupled loops ServoLoop.ssp / ServoLoopLQG.ssp (SSP 1.0). Each file is "
-                    "written to a temporary name and moved into place.")
+                    "and the coupled loops ServoLoop.ssp / ServoLoopLQG.ssp (SSP 1.0), then their native "
+                    "twins in native/ (C99, no Python at run time; linux64, win64 and darwin64 binaries "
+                    "cross-compiled with zig, C sources inside). Everything is built in a staging "
+                    "directory and moved into place only when all of it succeeded.")
     p.add_argument("--design", metavar="PATH", type=Path, default=_DEFAULT_OUT / "design.json",
                    help="design.json written by `qlqg design` (default: build/design.json)")
     _add_out_dir(p)
@@ -59,13 +62,11 @@ def run_build(args):
 # ------------------------------------------------------------------------ cosim
 def _number(name, text, positive=False):
     """Parse a numeric option here rather than in argparse, so a bad value is exit code 1."""
+    from .options import number
     try:
-        v = float(text)
-    except (TypeError, ValueError):
-        raise _error(f"{name} must be a number, got {text!r}") from None
-    if not math.isfinite(v) or (positive and v <= 0):
-        raise _error(f"{name} must be a finite number{' > 0' if positive else ''}, got {text!r}")
-    return v
+        return number(name, text, positive)
+    except ValueError as exc:
+        raise _error(exc) from None
 
 
 def add_cosim(subparsers):
@@ -80,7 +81,8 @@ def add_cosim(subparsers):
                     "(SI units, rad) and then every FMU output as <Component>.<name>, plus "
                     "<name>.meta.json (complete flag, what was run: files and sha256, command, "
                     "parameters, settings, metrics, error). Bad options are refused before the run, "
-                    "with nothing written.")
+                    "with nothing written. A failed run leaves an earlier "
+                    "result in place and writes <name>.partial.csv / .partial.meta.json (error, rows so far).")
     src = p.add_argument_group("system (give --ssp, or --controller and --plant)")
     src.add_argument("--ssp", metavar="PATH", type=Path, help="an SSP file, e.g. build/ServoLoop.ssp")
     src.add_argument("--controller", metavar="PATH", type=Path, help="compensator FMU, e.g. build/Controller.fmu")
@@ -140,10 +142,12 @@ def run_cosim(args):
     from .master import CosimError, StepInput, simulate, write_csv
     from .ssp import COMMAND, DISTURBANCE_PORT, LOOP_PORTS, SSPError, read_ssp, servo_system, servo_view
 
-    stop_time = _number("--stop-time", args.stop_time, positive=True)
-    step_size = _number("--step-size", args.step_size, positive=True)
-    if args.algorithm not in ("jacobi", "gauss-seidel"):
-        raise _error(f"--algorithm must be jacobi or gauss-seidel, got {args.algorithm!r}")
+    from .options import check_run_options
+
+    try:    # the validator qlqg sweep uses too
+        stop_time, step_size, _ = check_run_options(args.stop_time, args.step_size, args.algorithm)
+    except ValueError as exc:
+        raise _error(exc) from None
     if args.ssp is not None and (args.controller is not None or args.plant is not None):
         raise _error("give either --ssp or --controller and --plant, not both")
     if args.ssp is None and (args.controller is None or args.plant is None):
@@ -196,6 +200,9 @@ def run_cosim(args):
             opt.check_parameters(view, params)
         except (SSPError, opt.OptionError) as exc:
             raise _error(exc) from None
+        check = _step_check(system, step_size, args.algorithm)
+    if check is not None and not check.ok:
+        print(f"qlqg cosim: warning: {check.message()}", file=sys.stderr, flush=True)
 
     if reference is not None:
         command = {"kind": "reference", "path": str(args.reference), "sha256": opt.file_sha256(args.reference),
@@ -233,10 +240,13 @@ def run_cosim(args):
         res = run(**kwargs)
     except CosimError as exc:
         part = exc.result
-        if part is not None and len(part.data):
+        if part is not None:
             part.info = info
-            write_csv(part, out)
-            print(f"partial results ({len(part.data)} rows, marked incomplete) written to {out}")
+            written = write_csv(part, out)      # never over an earlier good result: <stem>.partial.*
+            if written is not None:
+                kept = f"; the earlier result {out} is kept" if Path(out).exists() else ""
+                print(f"partial results ({len(part.data)} rows, incomplete) written to {written}{kept}",
+                      file=sys.stderr)
         raise _error(str(exc).replace("\n", " ")) from exc
     except ValueError as exc:
         raise _error(exc) from exc
@@ -252,10 +262,17 @@ def run_cosim(args):
         m = metrics
         st = "not settled" if math.isnan(m["settling_time_s"]) else f"{m['settling_time_s']:.3f} s"
         print(f"  y(end)/r = {m['final']:.4f}, overshoot {m['overshoot_pct']:.2f} %, 2 % settling {st}, "
-              f"steady-state error {m['steady_state_error']:+.4f}")
+              f"steady-state error {100 * m['steady_state_error']:+.2f} % of the step")
     elif reference is not None:
         print(f"  tracking error: max {metrics['max_abs_error_rad']:.4g} rad, "
               f"rms {metrics['rms_error_rad']:.4g} rad")
+    from .stability import diverged
+    if diverged(res["r"], res["y"]):
+        print(f"qlqg cosim: warning: DIVERGED: y(t) grows away from r (max |y| = "
+              f"{max(abs(res['y'])):.3g} rad); the result is not a servo response "
+              f"(meta.json: diverged = true)"
+              + (f"; {check.message()}" if check is not None and not check.stable else ""),
+              file=sys.stderr)
     return 0
 
 
@@ -287,6 +304,19 @@ def _write_json(path, data):
     except BaseException:
         os.unlink(fh.name)
         raise
+
+
+def _step_check(system, step_size, algorithm):
+    """The linearized loop's verdict on h (:mod:`cosim.stability`), or None if it cannot be made
+    (the system has no compensator of this project, or it does not load: the run says why)."""
+    from .ssp import SSPError
+    from .stability import check_step, loop_from_system
+
+    try:
+        loop, plant_first = loop_from_system(system)
+        return None if loop is None else check_step(loop, step_size, algorithm, plant_first)
+    except (SSPError, OSError, ValueError):
+        return None
 
 
 # ------------------------------------------------------------------------ run

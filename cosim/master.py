@@ -57,8 +57,9 @@ A missing or corrupt FMU, a failing instantiation or an FMI call returning
 ``fmi2Discard``/``fmi2Error``/``fmi2Fatal`` raise :class:`CosimError`, which
 names the component, the simulation time, the FMI function and status and the
 FMU's logged messages (captured through the FMI logger callback). The rows
-computed so far are kept in ``error.result`` (``complete=False``) and written
-to the CSV if one was requested. Instances are always terminated and freed
+computed so far are kept in ``error.result`` (``complete=False``) and, if a CSV
+was requested, written beside it as ``<stem>.partial.csv`` (an earlier complete
+result at the requested path is kept; see :func:`write_csv`). Instances are always terminated and freed
 (after ``fmi2Fatal`` only ``fmi2FreeInstance`` is called, since FMI 2.0 forbids
 further calls into a fatally failed instance), and extracted files removed.
 """
@@ -87,10 +88,14 @@ __all__ = [
     "run_system",
     "simulate",
     "write_csv",
+    "partial_path",
     "ALGORITHMS",
 ]
 
 ALGORITHMS = ("jacobi", "gauss-seidel")
+# The master shows the FMUs' logged messages in its errors (through the FMI logger), so the
+# project's FMUs need not also write them to stderr (plant_fmu.fmi_base.FmiSlaveBase._mirror).
+os.environ.setdefault("QLQG_FMU_STDERR", "0")
 _STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
 
 
@@ -196,16 +201,42 @@ def _sidecar(path: Path) -> Path:
     return path.with_name(path.stem + ".meta.json")
 
 
-def write_csv(result: CosimResult, path: str | os.PathLike) -> Path:
+def partial_path(path: str | os.PathLike) -> Path:
+    """Where the rows of a failed run go: ``<stem>.partial<suffix>`` beside ``path``."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}.partial{path.suffix}")
+
+
+def _write_atomic(path: Path, write) -> str:
+    """``write(fh)`` into a temporary file beside ``path``; returns its name (not yet moved)."""
+    with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{path.name}.", suffix=".tmp",
+                                     delete=False, newline="") as fh:
+        try:
+            write(fh)
+        except BaseException:
+            fh.close()
+            os.unlink(fh.name)
+            raise
+    os.chmod(fh.name, _default_mode())
+    return fh.name
+
+
+def write_csv(result: CosimResult, path: str | os.PathLike) -> Path | None:
     """Write a result as CSV (header ``time,r,y,u,...``) plus ``<stem>.meta.json``.
 
-    Both files are written to temporary names and moved into place. The sidecar
-    carries ``"complete": false`` and the error for a run that stopped early.
+    A complete result replaces ``path`` and its sidecar (both written to
+    temporary names and moved into place) and removes a stale
+    ``<stem>.partial.*`` pair of an earlier failed run. A failed run
+    (``complete=False``) never touches ``path``: an earlier good result stays.
+    Its sidecar goes to ``<stem>.partial.meta.json`` (``"complete": false``
+    and the error), its rows, if any, to ``<stem>.partial.csv``
+    (:func:`partial_path`).
 
     Returns
     -------
-    Path
-        The CSV path.
+    Path or None
+        The CSV written: ``path``, the partial CSV, or ``None`` for a failed run
+        without rows (only its sidecar is written).
     """
     # Not design.io.atomic_path: with the design package (scipy, plant_fmu) loaded, the
     # child process of tests/test_master.py::test_fatal_failure_is_reported segfaulted in
@@ -213,25 +244,41 @@ def write_csv(result: CosimResult, path: str | os.PathLike) -> Path:
     # without), so the co-simulation master stays free of it and writes its files itself.
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    target = path if result.complete else partial_path(path)
     names = result.names
-    with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{path.name}.", suffix=".tmp",
-                                     delete=False, newline="") as fh:
-        tmp_csv = fh.name
+
+    def csv(fh):
         fh.write(",".join(names) + "\n")
         if len(result.data):
             arr = np.column_stack([result.data[n].astype(float) for n in names])
             np.savetxt(fh, arr, delimiter=",", fmt="%.17g")
-    side = _sidecar(path)
-    with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{side.name}.", suffix=".tmp",
-                                     delete=False) as fh:
-        tmp_meta = fh.name
-        json.dump(result.meta(), fh, indent=2)
+
+    def meta(fh):
+        data = result.meta()
+        if "r" in names and "y" in names:   # a servo response that grew without bound is flagged
+            from .stability import diverged
+            data["diverged"] = diverged(result.data["r"], result.data["y"])
+        json.dump(data, fh, indent=2)
         fh.write("\n")
-    for tmp in (tmp_csv, tmp_meta):
-        os.chmod(tmp, _default_mode())
-    os.replace(tmp_csv, path)
-    os.replace(tmp_meta, side)
-    return path
+
+    rows = result.complete or len(result.data) > 0
+    tmp_csv = _write_atomic(target, csv) if rows else None
+    try:
+        tmp_meta = _write_atomic(_sidecar(target), meta)
+    except BaseException:
+        if tmp_csv:
+            os.unlink(tmp_csv)
+        raise
+    if tmp_csv:
+        os.replace(tmp_csv, target)
+    else:       # a stale partial CSV of an earlier failure would not match this sidecar
+        target.unlink(missing_ok=True)
+    os.replace(tmp_meta, _sidecar(target))
+    if result.complete:
+        stale = partial_path(path)
+        stale.unlink(missing_ok=True)
+        _sidecar(stale).unlink(missing_ok=True)
+    return target if rows else None
 
 
 @dataclass(frozen=True)
@@ -692,6 +739,19 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
 
         # ---- fixed-step loop on the exact grid t_k = t_0 + k*h
         comp_list = list(comps.values())
+        if algorithm == "jacobi" and not ft_comps:
+            def fail(c, fname, st, t):
+                nonlocal t_now
+                t_now = t
+                call(c, fname, _raise_status, st)
+
+            progress = [filled]
+            try:
+                _lean_jacobi(comp_list, fail, progress, rows, columns, system, sysin, sys_out_src, in_vr,
+                             in_src, start_time, stop_time, step_size, n_steps, eval_inputs)
+            finally:
+                filled = progress[0]
+            n_steps = 0                     # done; the general loop below is skipped
         for k in range(n_steps):
             t_now = start_time + k * step_size
             if algorithm == "jacobi":
@@ -732,6 +792,104 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
         if logs is not None:
             logs.close()
         shutil.rmtree(workdir, ignore_errors=True)
+
+
+class _StatusError(Exception):
+    """A non-OK status of a raw FMI call, raised into ``run_system``'s ``call`` for its message."""
+
+    def __init__(self, status):
+        super().__init__(f"status {status}")
+        self.status = status
+
+
+def _raise_status(status):
+    raise _StatusError(status)
+
+
+def _lean_jacobi(comp_list, fail, progress, rows, columns, system, sysin, sys_out_src, in_vr, in_src,
+                 start_time, stop_time, step_size, n_steps, eval_inputs):
+    """The Jacobi stepping loop without feedthrough, lean; ``progress[0]``: rows filled.
+
+    Everything a step needs is prepared once: the raw FMI functions and instance handles,
+    ctypes arrays of value references and values, NumPy views of the output buffers, the
+    row as a float view of the structured result. A step then makes only the FMI calls
+    (doStep of every component, getReal/getInteger/getBoolean of its outputs, setReal of
+    its inputs) and copies values; a status above fmi2Warning goes to ``fail(component,
+    function, status, t)``, which raises the general loop's CosimError.
+    """
+    import ctypes
+
+    D, VR = ctypes.c_double, ctypes.c_uint
+    table = rows.view(np.float64).reshape(len(rows), len(columns))
+    col = {name: j for j, name in enumerate(columns)}
+    plan = []
+    where = {}                                     # (component, output) -> (buffer, index)
+    for c in comp_list:
+        fn = c.slave._functions
+        nr, ni, nb = len(c.out_vr), len(c.int_vr), len(c.bool_vr)
+        rbuf, ibuf, bbuf = (D * max(nr, 1))(), (ctypes.c_int * max(ni, 1))(), (ctypes.c_int * max(nb, 1))()
+        for i, name in enumerate(c.out_names):
+            where[c.name, name] = (rbuf, i)
+        for i, name in enumerate(c.int_names):
+            where[c.name, name] = (ibuf, i)
+        for i, name in enumerate(c.bool_names):
+            where[c.name, name] = (bbuf, i)
+        first = col[f"{c.name}.{c.all_out_names[0]}"] if c.all_out_names else 0
+        plan.append((c, fn["fmi2DoStep"], fn["fmi2GetReal"], fn["fmi2GetInteger"], fn["fmi2GetBoolean"],
+                     c.slave.component, (VR * max(nr, 1))(*c.out_vr), nr, rbuf,
+                     np.ctypeslib.as_array(rbuf)[:nr], (VR * max(ni, 1))(*c.int_vr), ni, ibuf,
+                     (VR * max(nb, 1))(*c.bool_vr), nb, bbuf, first))
+    setters = []                                   # (component, fmi2SetReal, handle, vrs, n, values, sources)
+    for c in comp_list:
+        if in_vr[c.name]:
+            srcs = [(None, sv) if sc is None else where[sc, sv] for sc, sv in in_src[c.name]]
+            n = len(srcs)
+            setters.append((c, c.slave._functions["fmi2SetReal"], c.slave.component,
+                            (VR * n)(*in_vr[c.name]), n, (D * n)(), srcs))
+    sys_in = [(col[name], name) for name in system.inputs]
+    sys_out = [(col[name], where[sc, sv]) for name, (sc, sv) in sys_out_src.items()]
+    h = float(step_size)
+    for k in range(n_steps):
+        progress[0] = k + 1
+        t = start_time + k * step_size
+        for c, do, *_ in plan:
+            st = do(c.slave.component, t, h, 1)
+            if st > 1:
+                fail(c, "fmi2DoStep", st, t)
+        t_next = float(stop_time) if k + 1 == n_steps else start_time + (k + 1) * step_size
+        eval_inputs(t_next)
+        row = table[k + 1]
+        row[0] = t_next
+        for j, name in sys_in:
+            row[j] = sysin[name]
+        for (c, _do, get_r, get_i, get_b, inst, rvr, nr, rbuf, rview, ivr, ni, ibuf, bvr, nb, bbuf,
+             first) in plan:
+            if nr:
+                st = get_r(inst, rvr, nr, rbuf)
+                if st > 1:
+                    fail(c, "fmi2GetReal", st, t_next)
+                row[first:first + nr] = rview
+            if ni:
+                st = get_i(inst, ivr, ni, ibuf)
+                if st > 1:
+                    fail(c, "fmi2GetInteger", st, t_next)
+                for i in range(ni):
+                    row[first + nr + i] = ibuf[i]
+            if nb:
+                st = get_b(inst, bvr, nb, bbuf)
+                if st > 1:
+                    fail(c, "fmi2GetBoolean", st, t_next)
+                for i in range(nb):
+                    row[first + nr + ni + i] = 1.0 if bbuf[i] else 0.0
+        for j, (buf, i) in sys_out:
+            row[j] = buf[i]
+        for c, set_r, inst, vrs, n, vals, srcs in setters:
+            for i, (buf, idx) in enumerate(srcs):
+                vals[i] = sysin[idx] if buf is None else buf[idx]
+            st = set_r(inst, vrs, n, vals)
+            if st > 1:
+                fail(c, "fmi2SetReal", st, t_next)
+        progress[0] = k + 2
 
 
 def simulate(ssp: str | os.PathLike | None = None, *, controller: str | os.PathLike | None = None,

@@ -34,6 +34,9 @@ __all__ = ["ARTEFACTS", "BuildError", "build_all", "run", "RunSummary"]
 
 #: File names written by :func:`build_all`, in build order.
 ARTEFACTS = ("Plant.fmu", "Controller.fmu", "ControllerLQG.fmu", "ServoLoop.ssp", "ServoLoopLQG.ssp")
+#: The native twins (C99, no Python at run time; ``cosim.native``), in ``native/``.
+NATIVE_ARTEFACTS = tuple(f"native/{name}" for name in ARTEFACTS)
+ARTEFACTS = ARTEFACTS + NATIVE_ARTEFACTS
 
 
 #: The step command bound in the built SSPs (``Controller.r``), deg: the paper's middle step.
@@ -117,13 +120,39 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
                 raise BuildError(f"writing {ssp} failed: {exc}") from exc
         _say(progress, "  wrote ServoLoop.ssp, ServoLoopLQG.ssp (SSD valid against the SSP 1.0 schema; "
                        f"the plant and a {SSP_COMMAND_DEG:g} deg command Controller.r bound as parameters)")
+        _build_native(design_path, staging, plant, progress)
         out = {}
+        (out_dir / "native").mkdir(exist_ok=True)
         for name in ARTEFACTS:
             os.replace(staging / name, out_dir / name)
             out[name] = out_dir / name
         return out
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+
+
+def _build_native(design_path, staging, plant, progress):
+    """native/: the C99 twins of the three FMUs (cosim.native) and their two SSPs."""
+    import json
+
+    from .native import build_native
+    from .ssp import SSPError, write_servo_ssp
+
+    t0 = time.perf_counter()
+    native = staging / "native"
+    try:
+        build_native([staging / name for name in ARTEFACTS[:3]], native,
+                     json.loads(Path(design_path).read_text(encoding="utf-8")))
+    except Exception as exc:
+        raise BuildError(f"building the native FMUs failed: {exc}") from exc
+    for ssp, ctrl in (("ServoLoop.ssp", "Controller.fmu"), ("ServoLoopLQG.ssp", "ControllerLQG.fmu")):
+        try:
+            write_servo_ssp(native / ssp, native / ctrl, native / "Plant.fmu",
+                            command=math.radians(SSP_COMMAND_DEG), plant_parameters=plant)
+        except SSPError as exc:
+            raise BuildError(f"writing native/{ssp} failed: {exc}") from exc
+    _say(progress, f"  built native/ Plant.fmu, Controller.fmu, ControllerLQG.fmu (linux64, win64, darwin64) "
+                   f"and ServoLoop.ssp, ServoLoopLQG.ssp ({time.perf_counter() - t0:.1f} s)")
 
 
 @dataclass
@@ -257,7 +286,8 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
                                   progress=(lambda s: _say(progress, "      " + s)))
     timings["cosim"] = time.perf_counter() - t0
 
-    _say(progress, "[4/6] check: each co-simulation against the monolithic reference (cosim.reference)")
+    _say(progress, "[4/6] check: each co-simulation against the monolithic reference (cosim.reference); "
+                   "the method: Psi, Monte Carlo (short), rho trade (cosim.report_method)")
     t0 = time.perf_counter()
     from .reference import gap_to_reference
     reference = {}
@@ -268,8 +298,12 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
     timings["reference"] = time.perf_counter() - t0
     _say(progress, f"      max gap {100 * max(reference.values()):.3g} % of the step "
                    f"({timings['reference']:.1f} s)")
+    t0 = time.perf_counter()
+    from .report_method import method_study
+    method = method_study(d, out_dir, out_dir, progress=(lambda s: _say(progress, "      " + s)))
+    timings["method"] = time.perf_counter() - t0
 
-    _say(progress, "[5/6] figures: Fig. 5, 6, 7, 8, 9, 10, 12, 13")
+    _say(progress, "[5/6] figures: Fig. 5, 6, 7, 8, 9, 10, 12, 13 and the specs 3-4 bounds")
     t0 = time.perf_counter()
     figures = make_figures(d, experiments, out_dir / "figures")
     timings["figures"] = time.perf_counter() - t0
@@ -281,7 +315,7 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
     report = write_report(d, experiments, out_dir / "report.md", figures=figures, timings=timings,
                           settings={"step_size": step_size, "stop_time": stop_time, "algorithm": algorithm,
                                     "source": source, "plant_fmu": artefacts.get("Plant.fmu")},
-                          reference=reference)
+                          reference=reference, method=method)
     timings["report"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     _say(progress, f"      wrote {report}")

@@ -5,10 +5,14 @@
 """
 from __future__ import annotations
 
+import contextlib
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from . import cases as _cases
+from .options import check_run_options
 
 
 def _int(name, text, minimum):
@@ -60,8 +64,8 @@ def parse_args_values(args):
         "samples": _int("--samples", args.samples, 1),
         "bounds": None if args.bounds is None else opt("--bounds", _cases.parse_bounds, args.bounds),
         "seed": _int("--seed", args.seed, 0),
-        "stop_time": _float("--stop-time", args.stop_time),
-        "step_size": _float("--step-size", args.step_size),
+        # the validator of qlqg cosim, so a value cosim refuses is refused here before any case runs
+        **dict(zip(("stop_time", "step_size"), check_run_options(args.stop_time, args.step_size)[:2])),
         "workers": None if args.workers is None else _int("--workers", args.workers, 1),
         "scheduler": args.scheduler,
         "connect_timeout": _float("--connect-timeout", args.connect_timeout),
@@ -129,12 +133,47 @@ def add_parser(subparsers):
     return p
 
 
+def _silence_dask_logs():
+    import logging
+
+    for name in ("distributed", "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+
+
+@contextlib.contextmanager
+def _interruptible():
+    """Ctrl-C and SIGTERM end the sweep with one line and nothing left behind.
+
+    SIGTERM becomes an exception (:class:`cosim.cli.Terminated`) so that the Dask cluster is
+    shut down as after Ctrl-C (no worker process or semaphore left behind). Either
+    signal first silences distributed's logging in this process: the shutdown of a
+    cluster whose work was cut short is logged at length (lost workers, restarts)
+    and is no news to the user who stopped it.
+    """
+    def on_signal(signum, frame):
+        _silence_dask_logs()
+        for sig in handled:      # a second signal must not cut the shutdown short
+            signal.signal(sig, signal.SIG_IGN)
+        from .cli import Terminated
+        raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+    handled = (signal.SIGINT, signal.SIGTERM)
+    main = threading.current_thread() is threading.main_thread()
+    previous = {sig: signal.signal(sig, on_signal) for sig in handled} if main else {}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
 def run(args):
     """Run ``qlqg sweep`` from parsed arguments; returns the exit code.
 
-    0 when every case ran (failed cases are data: they are in the CSV and
-    counted in the summary), 1 with a one-line message on bad input or an
-    unusable build directory, output file or cluster, 130 when interrupted.
+    0 when every case ran and none failed; 1 with a one-line message on bad
+    input, an unusable build directory, output file or cluster, or when any
+    case failed (failed cases are rows of the CSV, and the line says how many
+    and why); 130 on Ctrl-C and 143 on SIGTERM, after one line.
     """
     from .sweep import SweepError, run_sweep
 
@@ -143,15 +182,22 @@ def run(args):
 
     try:
         kw = parse_args_values(args)
-        summary = run_sweep(args.build, args.out, retry_failed=args.retry_failed,
-                            progress=False if args.no_progress else None, log=log, **kw)
-    except KeyboardInterrupt:
-        print(f"\nqlqg sweep: interrupted; finished cases are in {args.out}; "
-              f"run the same command again to resume", file=sys.stderr)
-        return 130
+        _warn_step_size(args.build, kw["controllers"], kw["step_size"])
+        bar = None if not (args.no_progress or getattr(args, "quiet", False)) else False
+        with _interruptible():
+            summary = run_sweep(args.build, args.out, retry_failed=args.retry_failed,
+                                progress=bar, log=log, **kw)
+    except KeyboardInterrupt as exc:
+        from .cli import Terminated
+        term = isinstance(exc, Terminated)
+        print(f"\nqlqg sweep: {'terminated' if term else 'interrupted'}; "
+              f"finished cases are in {args.out}; run the same command again to resume",
+              file=sys.stderr)
+        return 143 if term else 130
     except (SweepError, ValueError, OSError) as exc:
-        print(f"qlqg sweep: error: {exc}", file=sys.stderr)
-        return 1
+        from .cli import CommandError
+        # through the CLI's error path: API argument names shown as this command's flags
+        raise CommandError(str(exc)) from None
     print(f"sweep: {summary.n_cases} cases in {summary.out}: {summary.n_run} run now, "
           f"{summary.n_skipped} already done, {summary.n_failed} failed "
           f"({summary.wall_time_s:.1f} s)")
@@ -165,9 +211,48 @@ def run(args):
 
         fig_dir = Path(args.figures) if args.figures else Path(args.out).parent / "figures"
         try:
-            for path in plot_sweep(summary.table, fig_dir, prefix=Path(args.out).stem):
+            asked = kw["bounds"] if kw["bounds"] is not None else (
+                _cases.DEFAULT_BOUNDS if kw["samples"] > 1 else None)
+            for path in plot_sweep(summary.table, fig_dir, prefix=Path(args.out).stem, bounds=asked):
                 print(f"sweep: figure {path}")
         except (ValueError, OSError) as exc:
             print(f"qlqg sweep: error: figures: {exc}", file=sys.stderr)
             return 1
+    if summary.n_failed:        # failed cases are data in the CSV, and a failure of the command
+        print(f"qlqg sweep: error: {failure_summary(summary.table)}", file=sys.stderr)
+        return 1
     return 0
+
+
+def _warn_step_size(build, controllers, h):
+    """The step-size check of ``qlqg cosim`` (:mod:`cosim.stability`) for each compensator of
+    the sweep (Jacobi coupling, the sweep's), as a warning before any case runs."""
+    from .stability import check_step, loop_from_fmu
+
+    for c in controllers:
+        try:
+            loop = loop_from_fmu(Path(build) / _cases.CONTROLLERS[c][1])
+            check = None if loop is None else check_step(loop, h, "jacobi")
+        except (OSError, ValueError):
+            continue            # an unusable build is reported by the sweep itself
+        if check is not None and not check.ok:
+            print(f"qlqg sweep: warning: {check.message()}", file=sys.stderr, flush=True)
+
+
+def failure_summary(table):
+    """One line: how many cases failed and why (the most frequent reason first).
+
+    Parameters
+    ----------
+    table : numpy structured array
+        Result rows (:func:`cosim.sweep.read_results`).
+    """
+    from collections import Counter
+
+    failed = table[table["status"] != "ok"]
+    reasons = Counter(str(e) for e in failed["error"])
+    (top, n_top), = reasons.most_common(1)
+    others = len(reasons) - 1
+    more = f"; {others} other reason{'s' if others > 1 else ''} in the CSV" if others else ""
+    return (f"{len(failed)} of {len(table)} cases failed ({n_top} with: "
+            f"{top[:300]}{'...' if len(top) > 300 else ''}){more}")

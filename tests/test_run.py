@@ -30,6 +30,9 @@ def test_qlqg_run_end_to_end(tmp_path):
     for stage in ("[1/6] design", "[2/6] build", "[3/6] co-simulate", "[4/6] check", "[5/6] figures",
                   "[6/6] report", "done in"):
         assert stage in p.stdout
+    import re
+    # steady-state errors with their unit, e.g. "+33.97 %" (not "+0.3397")
+    assert len(re.findall(r"steady-state error [+-]\d+\.\d\d % ", p.stdout)) == 6, p.stdout
     for name in ("design.json", "Plant.fmu", "Controller.fmu", "ControllerLQG.fmu", "ServoLoop.ssp",
                  "ServoLoopLQG.ssp", "report.md"):
         assert (out / name).is_file(), name
@@ -38,7 +41,8 @@ def test_qlqg_run_end_to_end(tmp_path):
     for c in csvs:
         assert json.loads(c.with_name(c.stem + ".meta.json").read_text())["complete"] is True
     pngs = sorted(p.name for p in (out / "figures").glob("*.png"))
-    assert [n[:5] for n in pngs] == ["fig05", "fig06", "fig07", "fig08", "fig09", "fig10", "fig12", "fig13"]
+    assert [n[:5] for n in pngs] == ["fig05", "fig06", "fig07", "fig08", "fig09", "fig10", "fig12", "fig13",
+                                     "specs"]
     for png in (out / "figures").glob("*.png"):
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
     report = (out / "report.md").read_text()
@@ -48,8 +52,15 @@ def test_qlqg_run_end_to_end(tmp_path):
     # the report's numbers are the run's numbers: the 0.5 deg LQG/LTR steady-state error from its CSV
     d = np.genfromtxt(out / "experiments" / "lqg_0.5deg.csv", delimiter=",", names=True, deletechars="")
     sse = 1.0 - d["y"][-1] / d["r"][-1]
-    assert f"{sse:+.4f}" in report
+    assert f"{100 * sse:+.2f}" in report
     assert "(target <= 60 s)" in report
+    # the method section (issue 12): Psi table, short Monte Carlo against the prediction, rho trade
+    for heading in ("The method, validated", "Exact QLQR", "against Monte Carlo", "The rho trade"):
+        assert heading in report
+    val = json.loads((out / "validation_short" / "validation.json").read_text())
+    assert {p["controller"] for p in val["points"]} == {"qlqg", "lqg"} and val["psi"]
+    p0 = val["points"][0]
+    assert f"{p0['simulated']['sigma_x2']['mean']:.4g} [" in report
     # no temporary files left behind
     assert not [f for f in out.rglob(".*") if f.is_file()]
 
@@ -91,7 +102,7 @@ def test_cosim_cli(tmp_path_factory, tmp_path):
     (["--controller", "x.fmu"], "--plant"),
     ([], "--ssp"),
     (["--ssp", "{b}/ServoLoop.ssp", "--plant", "{b}/Plant.fmu"], "not both"),
-    (["--ssp", "{b}/ServoLoop.ssp", "--stop-time", "1.0005"], "multiple"),
+    (["--ssp", "{b}/ServoLoop.ssp", "--stop-time", "1.0005"], "does not divide --stop-time"),
     (["--controller", "{b}/Plant.fmu", "--plant", "{b}/Plant.fmu"], "Controller"),
     (["--ssp", "{b}/ServoLoop.ssp", "--step-size", "abc"], "--step-size"),
     (["--ssp", "{b}/ServoLoop.ssp", "--step-size=-1e-3"], "> 0"),
@@ -106,6 +117,11 @@ def test_cosim_cli_errors(tmp_path_factory, tmp_path, args, needle):
     assert needle in p.stderr and "Traceback" not in p.stderr
 
 
+def _tree(path):
+    """Files below path, relative, sorted (native/ holds the native twins)."""
+    return sorted(p.relative_to(path).as_posix() for p in path.rglob("*") if p.is_file())
+
+
 def test_failed_build_replaces_nothing(tmp_path_factory, tmp_path):
     """A design that cannot be built leaves the previous artefacts byte for byte and no temporaries."""
     import shutil
@@ -115,6 +131,7 @@ def test_failed_build_replaces_nothing(tmp_path_factory, tmp_path):
     b = built(tmp_path_factory)
     out = tmp_path / "out"
     out.mkdir()
+    (out / "native").mkdir()
     for name in ARTEFACTS:
         shutil.copy(b / name, out / name)
     before = {name: (out / name).read_bytes() for name in ARTEFACTS}
@@ -125,7 +142,7 @@ def test_failed_build_replaces_nothing(tmp_path_factory, tmp_path):
     with pytest.raises(BuildError, match="design"):
         build_all(bad, out)
     assert {name: (out / name).read_bytes() for name in ARTEFACTS} == before
-    assert sorted(p.name for p in out.iterdir()) == sorted(ARTEFACTS)
+    assert _tree(out) == sorted(ARTEFACTS)
     # a model that is not the servo of its plant parameters: refused before anything is built
     data = json.loads((b / "design.json").read_text())
     data["model"]["A0"][1][2] *= 2.0
@@ -140,7 +157,7 @@ def test_failed_build_replaces_nothing(tmp_path_factory, tmp_path):
     with pytest.raises(BuildError, match="Controller"):
         build_all(bad, out)
     assert {name: (out / name).read_bytes() for name in ARTEFACTS} == before
-    assert sorted(p.name for p in out.iterdir()) == sorted(ARTEFACTS)
+    assert _tree(out) == sorted(ARTEFACTS)
 
 
 def test_build_all_writes_every_artefact(tmp_path_factory, tmp_path):
@@ -150,7 +167,7 @@ def test_build_all_writes_every_artefact(tmp_path_factory, tmp_path):
     lines = []
     out = build_all(b / "design.json", tmp_path / "new", progress=lines.append)
     assert list(out) == list(ARTEFACTS)
-    assert sorted(p.name for p in (tmp_path / "new").iterdir()) == sorted(ARTEFACTS)   # no staging left
+    assert _tree(tmp_path / "new") == sorted(ARTEFACTS)   # no staging left
     assert any("SSP 1.0 schema" in ln for ln in lines)
 
 

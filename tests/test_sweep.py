@@ -133,7 +133,8 @@ def test_make_cases_counts_and_rejects_duplicates():
 
 def _row(case_id, status="ok", **kw):
     row = {c: 1.0 for c in RESULT_COLUMNS}
-    row.update(case_id=case_id, controller="qlqg", sample=0, status=status, error="", fmus="f")
+    row.update(case_id=case_id, controller="qlqg", sample=0, status=status, error="", fmus="f",
+               design="d0")
     row.update(kw)
     return row
 
@@ -437,3 +438,147 @@ def _free_port():
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def test_qlqg_sweep_cli_exits_1_when_a_case_failed(built, tmp_path, dask_cli_cluster, capsys):
+    """Every case fails (a step longer than the compensator's MAX_STEP_SIZE): the figures
+    of nothing are not drawn as a success; exit 1 with one line saying how many and why."""
+    from cosim.cli import main
+
+    out = tmp_path / "f.csv"
+    argv = ["sweep", "--build", str(built), "--scheduler", dask_cli_cluster, "--amplitudes-deg",
+            "5", "--stop-time", "2e5", "--step-size", "2e5", "--out", str(out), "--no-progress"]
+    assert main(argv) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    # (before the run, the step-size warning of each compensator)
+    assert all(ln.startswith("qlqg sweep: warning: ") for ln in err[:-1])
+    assert err[-1].startswith("qlqg sweep: error: 2 of 2 cases failed (2 with: ")
+    assert "step" in err[-1]
+    assert len(read_results(out)) == 2            # the failures are rows of the CSV
+    assert main(argv) == 1                         # and a resumed run still reports them
+    assert "2 of 2 cases failed" in capsys.readouterr().err
+
+
+def _interrupt_sweep(tmp_path, sig, to_group):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "i.csv"
+    argv = [sys.executable, "-m", "cosim.cli", "sweep", "--build", str(_BUILT[0]), "--workers", "2",
+            "--amplitudes-deg", ",".join(str(a) for a in range(1, 13)), "--out", str(out),
+            "--no-figures", "--no-progress"]
+    env = dict(os.environ, MPLBACKEND="Agg")
+    p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True, env=env)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and p.poll() is None:
+        if out.exists() and len(out.read_text().splitlines()) >= 2:      # a case finished
+            break
+        time.sleep(0.05)
+    assert p.poll() is None, "the sweep ended before it could be interrupted"
+    (os.killpg if to_group else os.kill)(p.pid, sig)   # Ctrl-C in a terminal signals the group
+    _, err = p.communicate(timeout=120)
+    return p.returncode, err, out, argv, env
+
+
+_BUILT = []
+
+
+@pytest.mark.parametrize("sig_name, to_group, code", [("SIGINT", True, 130), ("SIGTERM", False, 143),
+                                                       ("SIGTERM", True, 143)])
+def test_interrupting_qlqg_sweep_prints_one_line_and_leaves_nothing(built, tmp_path, sig_name,
+                                                                    to_group, code):
+    import signal
+    import subprocess
+
+    _BUILT[:] = [built]
+    rc, err, out, argv, env = _interrupt_sweep(tmp_path, getattr(signal, sig_name), to_group)
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert rc == code, err
+    assert len(lines) == 1 and "finished cases are in" in lines[0], err     # no tracebacks
+    assert "leaked" not in err and "Traceback" not in err
+    # resuming runs only the rest
+    n_done = len(read_results(out))
+    p = subprocess.run(argv, capture_output=True, text=True, env=env, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert f"{n_done} already done" in p.stdout and len(read_results(out)) == 24
+
+
+def _mc_table(tmp_path, n_samples, designs=("d0",)):
+    path = tmp_path / f"mc{n_samples}.csv"
+    with ResultFile(path) as f:
+        for d in designs:
+            for k in range(n_samples):
+                for c in ("qlqg", "lqg"):
+                    for a in (0.5, 5.0, 50.0):
+                        f.write(_row(f"{d}{k}{c}{a}", controller=c, amplitude_deg=a, sample=k,
+                                     T_c=0.1 * (1 + 0.15 * math.sin(k + 1)), J_L=1.0,
+                                     overshoot_pct=(1.0 if d == "d0" else 500.0) + k,
+                                     stop_time=2.0, design=d))
+    return read_results(path)
+
+
+def test_sweep_figures_state_bounds_spread_and_use_one_design(tmp_path):
+    from cosim.sweep_figures import draw_metrics_vs_amplitude, draw_monte_carlo_spread, plot_sweep
+
+    t = _mc_table(tmp_path, 3, designs=("old", "d0"))
+    fig = draw_monte_carlo_spread(t, bounds={"T_c": 0.2, "J_L": 0.1})
+    title = fig._suptitle.get_text()
+    assert "asked: T_c ±20 %, J_L ±10 %" in title
+    tc = [1 + 0.15 * math.sin(k + 1) for k in range(3)]
+    drawn = 100 * max(abs(v / tc[0] - 1) for v in tc)
+    assert f"drawn (largest deviation from nominal): T_c ±{drawn:.3g} %" in title
+    assert "18 row(s) of other designs not shown" in title and "design d0" in title
+    labels = fig.axes[0].get_legend_handles_labels()[1]
+    # 3 samples per amplitude: no median, no 10-90 % band; the samples and their range
+    assert not any("median" in s or "10-90" in s for s in labels)
+    assert "QLQG/LTR samples (< 10 per amplitude: no bands)" in labels
+    assert "QLQG/LTR min-max" in labels and "QLQG/LTR nominal plant" in labels
+    # only rows of design d0 are drawn (overshoot 1..3 %, the old design's 500 % is not)
+    ys = np.concatenate([ln.get_ydata() for ln in fig.axes[0].get_lines()])
+    assert ys.max() < 100
+    # readable amplitude ticks: plain numbers, no powers of ten
+    fig.canvas.draw()
+    ticks = [tl.get_text() for tl in fig.axes[0].get_xticklabels() if tl.get_text()]
+    assert {"1", "5", "10"} <= set(ticks) and not any("10^" in s or "$" in s for s in ticks)
+    # with 10 samples per amplitude: median and 10-90 % band
+    many = draw_monte_carlo_spread(_mc_table(tmp_path, 10))
+    labels = many.axes[0].get_legend_handles_labels()[1]
+    assert "QLQG/LTR median" in labels and "QLQG/LTR 10-90 %" in labels
+    # the amplitude figure and plot_sweep also keep to one design
+    fig = draw_metrics_vs_amplitude(t)
+    ys = np.concatenate([ln.get_ydata() for ln in fig.axes[0].get_lines()])
+    assert ys.max() < 100 and "other designs not shown" in fig._suptitle.get_text()
+    assert len(plot_sweep(t, tmp_path / "f", bounds={"T_c": 0.2})) == 2
+
+
+def test_each_row_records_the_design_the_controller_fmu_carries(built):
+    import hashlib
+    import zipfile
+
+    from cosim.sweep import build_cases, load_fmus
+
+    bundle = load_fmus(built, ["qlqg", "lqg"])
+    with zipfile.ZipFile(built / "Controller.fmu") as zf:
+        expect = hashlib.sha256(zf.read("resources/design.json")).hexdigest()[:16]
+    cases = build_cases(bundle, amplitudes_deg=[5.0])
+    assert {c.as_dict()["design"] for c in cases} == {expect}
+    assert "design" in RESULT_COLUMNS
+
+
+def test_qlqg_sweep_warns_of_a_step_size_that_makes_the_loop_unstable(built, tmp_path,
+                                                                       dask_cli_cluster, capsys):
+    from cosim.cli import main
+
+    argv = ["sweep", "--build", str(built), "--scheduler", dask_cli_cluster, "--amplitudes-deg", "5",
+            "--controllers", "lqg", "--stop-time", "2", "--step-size", "0.5",
+            "--out", str(tmp_path / "w.csv"), "--no-progress", "--no-figures"]
+    main(argv)
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("qlqg sweep: warning: the coupled loop is unstable at h = 0.5 s (LQG/LTR")
+    main([*argv[:-6], "--step-size", "1e-3", "--stop-time", "0.1", "--out", str(tmp_path / "v.csv"),
+          "--no-progress", "--no-figures"])
+    assert "warning" not in capsys.readouterr().err
