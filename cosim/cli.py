@@ -191,13 +191,17 @@ def flag_names(message, flags):
 
     Only names with an underscore are rewritten (``step_size=10.0`` becomes
     ``--step-size 10.0``), since a one-word name (``out``, ``plant``) is also a
-    word of prose; the API's messages name their arguments exactly so.
+    word of prose; the API's messages name their arguments exactly so. A quoted
+    name and the role of ``--map ROLE=PORT`` are values (the loop role ``tau_d``
+    is also the dest of ``--tau-d``) and stay as they are.
     """
     for dest, flag in flags.items():
         if "_" not in dest:
             continue
-        message = re.sub(rf"(?<![\w-]){re.escape(dest)}=", flag + " ", message)
-        message = re.sub(rf"(?<![\w-]){re.escape(dest)}\b", flag, message)
+        # a quoted name ('tau_d') or a --map ROLE is a value (a port, a loop role), not an argument
+        keep = r"(?<![\w'-])(?<!--map )"
+        message = re.sub(rf"{keep}{re.escape(dest)}=", flag + " ", message)
+        message = re.sub(rf"{keep}{re.escape(dest)}\b(?!')", flag, message)
     return message
 
 

@@ -209,7 +209,7 @@ def check_ports(fmu, ports: Mapping[str, str], roles: Mapping[str, tuple], *,
     unknown = sorted(set(ports) - set(known))
     if unknown:
         raise OptionError(f"--map {unknown[0]}=...: {unknown[0]!r} is not a loop role; the roles are "
-                          f"{', '.join(known)}")
+                          f"{', '.join(map(repr, known))}")
     md = _model_description(fmu)
     variables = {v.name: v for v in md.modelVariables}
     for role, (causality, _unit, meaning) in roles.items():
@@ -223,7 +223,7 @@ def check_ports(fmu, ports: Mapping[str, str], roles: Mapping[str, tuple], *,
         given = f"--map {role}={port}: " if role in ports else ""
         hint = "" if role in ports or not mappable else f"; name it with --map {role}=PORT"
         who = label or f"the plant FMU {str(fmu)!r}"
-        raise OptionError(f"{given}{who} {what} (the loop's {role}: {meaning}); "
+        raise OptionError(f"{given}{who} {what} (the loop's role {role!r}: {meaning}); "
                           f"its Real {causality}s: {', '.join(have) or 'none'}{hint}")
 
 

@@ -197,10 +197,19 @@ def test_messages_name_what_each_command_accepts(b, other_fmu, tmp_path, capsys)
     fmus = ["--controller", str(b / "Controller.fmu"), "--plant", str(other_fmu)]
     assert main(["cosim", *fmus, "--map", "speed=X", "--out", str(tmp_path / "x.csv")]) == 1
     line = capsys.readouterr().err.strip()
-    assert "the roles are u, theta_L, tau_d" in line, line
+    assert "the roles are 'u', 'theta_L', 'tau_d'" in line, line
     assert main(["ssp", *fmus, "--map", "speed=X", "--out", str(tmp_path / "x.ssp")]) == 1
     line = capsys.readouterr().err.strip()
-    assert "the roles are u, theta_L" in line and "tau_d" not in line, line
+    assert "the roles are 'u', 'theta_L'" in line and "tau_d" not in line, line
+    # the loop role tau_d is not rewritten as the flag --tau-d (cosim.cli.flag_names)
+    assert main(["cosim", *fmus, *MAP, "--tau-d", "0.05", "--out", str(tmp_path / "x.csv")]) == 1
+    line = capsys.readouterr().err.strip()
+    assert "has no Real input 'tau_d'" in line and "the loop's role 'tau_d'" in line, line
+    assert line.endswith("name it with --map tau_d=PORT"), line
+    assert main(["cosim", *fmus, *MAP, "--map", "tau_d=Nope", "--tau-d", "0.05",
+                 "--out", str(tmp_path / "x.csv")]) == 1
+    line = capsys.readouterr().err.strip()
+    assert line.startswith("qlqg cosim: error: --map tau_d=Nope: "), line
     assert main(["ssp", *fmus, *MAP, "--param", "Controller.r=0.1", "--out", str(tmp_path / "x.ssp")]) == 1
     line = capsys.readouterr().err.strip()
     assert "--step-deg" in line and "--reference" not in line, line
