@@ -192,9 +192,11 @@ def flag_names(message, flags):
     Only names with an underscore are rewritten (``step_size=10.0`` becomes
     ``--step-size 10.0``), since a one-word name (``out``, ``plant``) is also a
     word of prose; the API's messages name their arguments exactly so. A quoted
-    name and the role of ``--map ROLE=PORT`` are values (the loop role ``tau_d``
-    is also the dest of ``--tau-d``) and stay as they are.
+    name, the role of ``--map ROLE=PORT`` and an FMU's log (after ``; FMU log: ``)
+    are values (the loop role and Plant input ``tau_d`` is also the dest of
+    ``--tau-d``) and stay as they are.
     """
+    message, log_sep, fmu_log = message.partition("; FMU log: ")   # the FMU's own words stay
     for dest, flag in flags.items():
         if "_" not in dest:
             continue
@@ -202,7 +204,7 @@ def flag_names(message, flags):
         keep = r"(?<![\w'-])(?<!--map )"
         message = re.sub(rf"{keep}{re.escape(dest)}=", flag + " ", message)
         message = re.sub(rf"{keep}{re.escape(dest)}\b(?!')", flag, message)
-    return message
+    return message + log_sep + fmu_log
 
 
 def _path_flag(filename, args, flags):

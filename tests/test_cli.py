@@ -72,6 +72,19 @@ def test_flag_names_rewrites_api_arguments():
     assert flag_names("my_step_size=1", flags) == "my_step_size=1"
 
 
+def test_flag_names_keeps_port_names_and_the_fmus_own_words():
+    """The loop role / Plant input tau_d is also the dest of --tau-d: a quoted port, the ROLE of
+    --map ROLE=PORT and the FMU's log (its variables, not the API's arguments) keep it."""
+    from cosim.cli import flag_names
+
+    flags = {"tau_d": "--tau-d", "step_size": "--step-size"}
+    assert flag_names("has no Real input 'tau_d'; name it with --map tau_d=PORT", flags) == \
+        "has no Real input 'tau_d'; name it with --map tau_d=PORT"
+    assert flag_names("tau_d must be finite, got tau_d=nan; FMU log: [Error] (u = 0.0, tau_d = 0.0, "
+                      "h = 0.001)", flags) == \
+        "--tau-d must be finite, got --tau-d nan; FMU log: [Error] (u = 0.0, tau_d = 0.0, h = 0.001)"
+
+
 @pytest.mark.parametrize("h,needle", [("10", "--step-size 10 is longer than --stop-time 2"),
                                       ("0.003", "--step-size 0.003 does not divide --stop-time 2")])
 def test_cosim_errors_name_the_flag(tmp_path_factory, tmp_path, h, needle):
