@@ -219,7 +219,7 @@ def claims_lines(d, experiments) -> list[str]:
             within = (f"; abs(r - y) {'within' if all(abs(v) * math.radians(e.amplitude_deg) <= e_q * 1.01 + 1e-12 for v, e in zip(ss, q)) else 'beyond'}"
                       f" the dead band {math.degrees(e_q):.3g} deg")
         L.append(f"| QLQG/LTR: no steady-state error for any constant input | "
-                 f"{', '.join(f'{v:+.4f}' for v in ss)}{within} | {_mark(max(abs(v) for v in ss) < 0.005)} |")
+                 f"{', '.join(f'{100 * v:+.2f} %' for v in ss)}{within} | {_mark(max(abs(v) for v in ss) < 0.005)} |")
         sp = _spread(q)
         L.append(f"| QLQG/LTR: responses insensitive to the input magnitude | max over t of abs(y/r(a) - "
                  f"y/r(b)) = {sp:.3g} | {_mark(sp < 0.1)} |")
@@ -229,7 +229,7 @@ def claims_lines(d, experiments) -> list[str]:
                  f"(0.4 s is the paper's servo's) |")
     if l:
         ss = [e.metrics["steady_state_error"] for e in l]
-        L.append(f"| LQG/LTR: a steady-state error for constant inputs | {', '.join(f'{v:+.3f}' for v in ss)} | "
+        L.append(f"| LQG/LTR: a steady-state error for constant inputs | {', '.join(f'{100 * v:+.2f} %' for v in ss)} | "
                  f"{_mark(max(abs(v) for v in ss) >= 0.005)} (its size, about 0.2 in the paper, is not judged) |")
         big = max(l, key=lambda e: e.amplitude_deg)
         L.append(f"| LQG/LTR: some overshoot for large input | {big.metrics['overshoot_pct']:.3g} % at "
@@ -247,7 +247,7 @@ def claims_lines(d, experiments) -> list[str]:
         verdict = "not judged (LQG/LTR loses no performance at small input on this servo)" \
             if el < 0.005 else _mark(eq < el)
         L.append(f"| QLQG/LTR keeps the performance where LQG/LTR loses it (small input) | steady-state "
-                 f"error at {sq.amplitude_deg:g} deg: QLQG/LTR {eq:.4f}, LQG/LTR {el:.4f} | {verdict} |")
+                 f"error at {sq.amplitude_deg:g} deg: QLQG/LTR {100 * eq:.2f} %, LQG/LTR {100 * el:.2f} % | {verdict} |")
     specs = {k: s for k, s in (d.specs or {}).items() if isinstance(s, dict) and "pass" in s}
     if specs:
         failed = [k for k, s in specs.items() if not s["pass"]]

@@ -152,6 +152,10 @@ def test_claims_for_a_linear_plant_say_what_its_responses_show(linear_design):
     lines = claims_lines(d, exps)
     assert "within the dead band" in _claim(lines, "QLQG/LTR: no steady-state error")
     assert _claim(lines, "QLQG/LTR keeps the performance").endswith("| yes |")
+    # in percent, as the metrics table above it (issue 10's unit)
+    assert "| +0.01 %, +0.01 %, +0.01 %;" in _claim(lines, "QLQG/LTR: no steady-state error")
+    assert "| +60.00 %, +2.00 %, +0.10 % |" in _claim(lines, "LQG/LTR: a steady-state error")
+    assert "QLQG/LTR 0.01 %, LQG/LTR 60.00 %" in _claim(lines, "QLQG/LTR keeps the performance")
 
 
 @pytest.mark.parametrize("model,words", [
