@@ -191,14 +191,20 @@ def flag_names(message, flags):
 
     Only names with an underscore are rewritten (``step_size=10.0`` becomes
     ``--step-size 10.0``), since a one-word name (``out``, ``plant``) is also a
-    word of prose; the API's messages name their arguments exactly so.
+    word of prose; the API's messages name their arguments exactly so. A quoted
+    name, the role of ``--map ROLE=PORT`` and an FMU's log (after ``; FMU log: ``)
+    are values (the loop role and Plant input ``tau_d`` is also the dest of
+    ``--tau-d``) and stay as they are.
     """
+    message, log_sep, fmu_log = message.partition("; FMU log: ")   # the FMU's own words stay
     for dest, flag in flags.items():
         if "_" not in dest:
             continue
-        message = re.sub(rf"(?<![\w-]){re.escape(dest)}=", flag + " ", message)
-        message = re.sub(rf"(?<![\w-]){re.escape(dest)}\b", flag, message)
-    return message
+        # a quoted name ('tau_d') or a --map ROLE is a value (a port, a loop role), not an argument
+        keep = r"(?<![\w'-])(?<!--map )"
+        message = re.sub(rf"{keep}{re.escape(dest)}=", flag + " ", message)
+        message = re.sub(rf"{keep}{re.escape(dest)}\b(?!')", flag, message)
+    return message + log_sep + fmu_log
 
 
 def _path_flag(filename, args, flags):

@@ -183,7 +183,7 @@ def run_cosim(args):
                     if not Path(role_file).is_file():
                         raise _error(f"FMU file {str(role_file)!r} does not exist")
                 roles = {**LOOP_PORTS, **(DISTURBANCE_PORT if tau_d is not None or "tau_d" in ports else {})}
-                opt.check_ports(args.plant, ports, roles)
+                opt.check_ports(args.plant, ports, roles, all_roles=[*LOOP_PORTS, *DISTURBANCE_PORT])
                 system = servo_system(args.controller, args.plant,
                                       ports={k: v for k, v in ports.items() if k != "tau_d"})
                 bound, bindings = None, {}
@@ -195,8 +195,8 @@ def run_cosim(args):
                 from .ssp import Connection
                 view.connections.append(Connection(None, "tau_d", "Plant", ports.get("tau_d", "tau_d")))
                 if args.ssp is not None:
-                    opt.check_ports(system.components["Plant"], {"tau_d": ports.get("tau_d", "tau_d")},
-                                    DISTURBANCE_PORT)
+                    opt.check_ports(system.components["Plant"], {}, DISTURBANCE_PORT, mappable=False,
+                                    label=f"the plant FMU of {str(args.ssp)!r} (component Plant)")
             opt.check_parameters(view, params)
         except (SSPError, opt.OptionError) as exc:
             raise _error(exc) from None

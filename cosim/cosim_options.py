@@ -70,22 +70,27 @@ class TableSignal:
     ----------
     time, value : array_like
         Non-decreasing, finite times [s] (a time at most twice) and finite values.
+    name : str
+        The signal's column name (``r``).
+    label : str, optional
+        How error messages name the signal, e.g. ``--reference 'cmd.csv'`` (default: ``name``).
     """
 
-    def __init__(self, time, value, name="r"):
+    def __init__(self, time, value, name="r", label=None):
+        label = label or name          # how messages name the signal (e.g. the CSV file)
         t = np.asarray(time, dtype=float)
         v = np.asarray(value, dtype=float)
         if t.ndim != 1 or t.size < 1 or v.shape != t.shape:
-            raise OptionError(f"{name}: time and {name} must be two columns of the same length >= 1")
+            raise OptionError(f"{label}: time and {name} must be two columns of the same length >= 1")
         if not (np.all(np.isfinite(t)) and np.all(np.isfinite(v))):
             bad = int(np.flatnonzero(~(np.isfinite(t) & np.isfinite(v)))[0])
-            raise OptionError(f"{name}: row {bad + 1} is not finite (time {t[bad]!r}, {name} {v[bad]!r})")
+            raise OptionError(f"{label}: row {bad + 1} is not finite (time {t[bad]:g}, {name} {v[bad]:g})")
         d = np.diff(t)
         if np.any(d < 0):
             k = int(np.flatnonzero(d < 0)[0])
-            raise OptionError(f"{name}: time must not decrease (row {k + 2}: {t[k + 1]!r} after {t[k]!r})")
+            raise OptionError(f"{label}: time must not decrease (row {k + 2}: {t[k + 1]:g} after {t[k]:g})")
         if np.any((d[1:] == 0) & (d[:-1] == 0)):
-            raise OptionError(f"{name}: a time may appear at most twice (a jump)")
+            raise OptionError(f"{label}: a time may appear at most twice (a jump)")
         self.t, self.v, self.name = t, v, name
 
     @classmethod
@@ -114,7 +119,7 @@ class TableSignal:
                 raise OptionError(f"--reference {str(path)!r}: line {n} ({ln.strip()!r}) is not two "
                                   f"numbers in columns 'time' and {column!r}") from None
         try:
-            return cls(t, v, name=f"--reference {str(path)!r}")
+            return cls(t, v, name=column, label=f"--reference {str(path)!r}")
         except OptionError as exc:
             raise OptionError(str(exc)) from None
 
@@ -137,8 +142,12 @@ def _model_description(fmu):
         raise OptionError(f"cannot read FMU {str(fmu)!r}: {exc}") from None
 
 
-def check_parameters(system, parameters: Mapping[str, float], option: str = "--param") -> None:
+def check_parameters(system, parameters: Mapping[str, float], option: str = "--param", *,
+                     command_options: str = "--step-deg or --reference") -> None:
     """Each ``Component.variable`` names a Real parameter or free input of the system's FMUs.
+
+    ``command_options`` names the options that set the command ``Controller.r`` (which
+    ``--param`` may not set) in the message.
 
     Raises
     ------
@@ -165,10 +174,12 @@ def check_parameters(system, parameters: Mapping[str, float], option: str = "--p
                               f"not a Real parameter or input; settable: {', '.join(settable)}")
         if (comp, var) in driven:
             raise OptionError(f"{option} {key}={value:g}: {comp}.{var} is driven by a connection"
-                              + (" (the command: use --step-deg or --reference)" if key == "Controller.r" else ""))
+                              + (f" (the command: use {command_options})" if key == "Controller.r" else ""))
 
 
-def check_ports(fmu, ports: Mapping[str, str], roles: Mapping[str, tuple]) -> None:
+def check_ports(fmu, ports: Mapping[str, str], roles: Mapping[str, tuple], *,
+                label: str | None = None, mappable: bool = True,
+                all_roles: Iterable[str] | None = None) -> None:
     """Each mapped port exists in ``fmu`` with the causality its loop role needs.
 
     Parameters
@@ -180,16 +191,25 @@ def check_ports(fmu, ports: Mapping[str, str], roles: Mapping[str, tuple]) -> No
     roles : mapping
         Loop role -> ``(causality, unit, meaning)``: :data:`cosim.ssp.LOOP_PORTS`,
         plus :data:`cosim.ssp.DISTURBANCE_PORT` when a disturbance is applied.
+    label : str, optional
+        How the message names the FMU (default: ``the plant FMU '<fmu>'``), e.g. the
+        component of an SSP whose FMU is an extracted temporary file.
+    mappable : bool
+        Whether the message may suggest ``--map`` (not for an SSP's plant).
+    all_roles : iterable of str, optional
+        Every role the command accepts in ``--map`` (default: ``roles``), e.g. also
+        ``tau_d`` when no disturbance is applied.
 
     Raises
     ------
     OptionError
         Naming the role, the FMU and listing its ports of the needed causality.
     """
-    unknown = sorted(set(ports) - set(roles))
+    known = list(roles) + [r for r in (all_roles or ()) if r not in roles]
+    unknown = sorted(set(ports) - set(known))
     if unknown:
         raise OptionError(f"--map {unknown[0]}=...: {unknown[0]!r} is not a loop role; the roles are "
-                          f"{', '.join(roles)}")
+                          f"{', '.join(map(repr, known))}")
     md = _model_description(fmu)
     variables = {v.name: v for v in md.modelVariables}
     for role, (causality, _unit, meaning) in roles.items():
@@ -199,10 +219,11 @@ def check_ports(fmu, ports: Mapping[str, str], roles: Mapping[str, tuple]) -> No
             continue
         have = sorted(n for n, x in variables.items() if x.causality == causality and x.type == "Real")
         what = f"has no Real {causality} {port!r}" if v is None or v.type != "Real" else \
-            f"has {port!r} as a {v.causality}, not an {causality}"
+            f"has {port!r} as {'an' if v.causality[0] in 'aeiou' else 'a'} {v.causality}, not an {causality}"
         given = f"--map {role}={port}: " if role in ports else ""
-        hint = "" if role in ports else f"; name it with --map {role}=PORT"
-        raise OptionError(f"{given}the plant FMU {str(fmu)!r} {what} (the loop's {role}: {meaning}); "
+        hint = "" if role in ports or not mappable else f"; name it with --map {role}=PORT"
+        who = label or f"the plant FMU {str(fmu)!r}"
+        raise OptionError(f"{given}{who} {what} (the loop's role {role!r}: {meaning}); "
                           f"its Real {causality}s: {', '.join(have) or 'none'}{hint}")
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["is_paper_servo", "is_linear", "plant_lines", "design_lines", "claims_lines"]
+__all__ = ["is_paper_servo", "is_paper_design", "other_options", "is_linear", "plant_lines", "design_lines", "claims_lines"]
 
 #: Meaning and unit of the servo parameters (section 3), for the report's table.
 PARAMETER_TEXT = {
@@ -41,6 +41,28 @@ def is_paper_servo(d) -> bool:
     from design import servo_plant
 
     return d.plant == servo_plant()
+
+
+#: Design options that change the numbers the paper prints (H, G, Table 1); the paper's
+#: are the defaults of ``design.DesignOptions``. The others (tol, damping, ...) only change
+#: how the same fixed points are found, or what is checked.
+METHOD_OPTIONS = ("mu", "crossover_rad_s", "rho", "linear_gain", "R", "W", "V", "filter", "gain_rule")
+
+
+def other_options(d) -> list[str]:
+    """``["rho = 0.02 (paper: 0.01)", ...]``: the method options in which ``d`` is not the paper's."""
+    from design import DesignOptions
+
+    paper = DesignOptions()
+    show = lambda v: list(v) if isinstance(v, tuple) else v  # noqa: E731
+    return [f"{k} = {show(getattr(d.options, k))} (paper: {show(getattr(paper, k))})"
+            for k in METHOD_OPTIONS if getattr(d.options, k) != getattr(paper, k)]
+
+
+def is_paper_design(d) -> bool:
+    """True if ``d`` is the paper's servo designed with the paper's method options: only
+    then are the paper's printed numbers this design's to compare."""
+    return is_paper_servo(d) and not other_options(d)
 
 
 def is_linear(d) -> bool:
@@ -97,8 +119,13 @@ def plant_lines(d, *, source=None, plant_fmu=None) -> list[str]:
         L += ["The plant is given by its matrices (`[model]`): A0 = " + str(np.asarray(p.A0).tolist())
               + f", B = {np.asarray(p.B).tolist()}, C = {np.asarray(p.C).tolist()}, elements "
               + ", ".join(f"{e.kind} {e.params}" for e in p.elements) + ".", ""]
-    if is_paper_servo(d):
+    if is_paper_design(d):
         L += ["This is the paper's servo: section 1 compares the design with the numbers the paper prints.", ""]
+    elif is_paper_servo(d):
+        L += ["This is the paper's servo, designed with other method options than the paper's ("
+              + "; ".join(other_options(d)) + "): the paper's printed numbers (Table 1, H, G) belong to its "
+              "options and are not compared; the design is shown on its own, and the paper's qualitative "
+              "claims are judged against this design's own results.", ""]
     else:
         L += ["This is not the paper's servo: the paper's printed numbers (Table 1, H, G, the settling time "
               "of 0.4 s, the steady-state error of 0.2) belong to its plant and are not compared; the "
@@ -184,11 +211,15 @@ def claims_lines(d, experiments) -> list[str]:
                  f"{_mark(max(os_) < 0.5)} |")
         ss = [e.metrics["steady_state_error"] for e in q]
         e_q = band.get("qlqg", {}).get("e_max_rad")
-        within = "" if e_q is None else (
-            f"; abs(r - y) {'within' if all(abs(v) * math.radians(e.amplitude_deg) <= e_q * 1.01 + 1e-12 for v, e in zip(ss, q)) else 'beyond'}"
-            f" the dead band {math.degrees(e_q):.3g} deg")
+        if e_q is None:
+            within = ""
+        elif e_q == 0.0:          # T_c = 0: no load is held by friction, nothing to be within
+            within = "; no stiction dead band (T_c = 0)"
+        else:
+            within = (f"; abs(r - y) {'within' if all(abs(v) * math.radians(e.amplitude_deg) <= e_q * 1.01 + 1e-12 for v, e in zip(ss, q)) else 'beyond'}"
+                      f" the dead band {math.degrees(e_q):.3g} deg")
         L.append(f"| QLQG/LTR: no steady-state error for any constant input | "
-                 f"{', '.join(f'{v:+.4f}' for v in ss)}{within} | {_mark(max(abs(v) for v in ss) < 0.005)} |")
+                 f"{', '.join(f'{100 * v:+.2f} %' for v in ss)}{within} | {_mark(max(abs(v) for v in ss) < 0.005)} |")
         sp = _spread(q)
         L.append(f"| QLQG/LTR: responses insensitive to the input magnitude | max over t of abs(y/r(a) - "
                  f"y/r(b)) = {sp:.3g} | {_mark(sp < 0.1)} |")
@@ -198,7 +229,7 @@ def claims_lines(d, experiments) -> list[str]:
                  f"(0.4 s is the paper's servo's) |")
     if l:
         ss = [e.metrics["steady_state_error"] for e in l]
-        L.append(f"| LQG/LTR: a steady-state error for constant inputs | {', '.join(f'{v:+.3f}' for v in ss)} | "
+        L.append(f"| LQG/LTR: a steady-state error for constant inputs | {', '.join(f'{100 * v:+.2f} %' for v in ss)} | "
                  f"{_mark(max(abs(v) for v in ss) >= 0.005)} (its size, about 0.2 in the paper, is not judged) |")
         big = max(l, key=lambda e: e.amplitude_deg)
         L.append(f"| LQG/LTR: some overshoot for large input | {big.metrics['overshoot_pct']:.3g} % at "
@@ -212,9 +243,11 @@ def claims_lines(d, experiments) -> list[str]:
         sq = min(q, key=lambda e: e.amplitude_deg)
         sl = min(l, key=lambda e: e.amplitude_deg)
         eq, el = abs(sq.metrics["steady_state_error"]), abs(sl.metrics["steady_state_error"])
+        # the claim contrasts the two loops: where LQG/LTR loses nothing there is nothing to keep
+        verdict = "not judged (LQG/LTR loses no performance at small input on this servo)" \
+            if el < 0.005 else _mark(eq < el)
         L.append(f"| QLQG/LTR keeps the performance where LQG/LTR loses it (small input) | steady-state "
-                 f"error at {sq.amplitude_deg:g} deg: QLQG/LTR {eq:.4f}, LQG/LTR {el:.4f} | "
-                 f"{_mark(eq < el or (eq < 0.005 and el < 0.005))} |")
+                 f"error at {sq.amplitude_deg:g} deg: QLQG/LTR {100 * eq:.2f} %, LQG/LTR {100 * el:.2f} % | {verdict} |")
     specs = {k: s for k, s in (d.specs or {}).items() if isinstance(s, dict) and "pass" in s}
     if specs:
         failed = [k for k, s in specs.items() if not s["pass"]]

@@ -149,3 +149,75 @@ def test_ssp_help_names_the_roles(capsys):
     assert ei.value.code == 0
     text = capsys.readouterr().out
     assert "usage: qlqg ssp" in text and "theta_L" in text and "--map" in text
+
+
+@pytest.mark.parametrize("param,needle", [("Plant.J_L=-1", "J_L"), ("Plant.T_c=-0.1", "T_c"),
+                                          ("Controller.J_L=0", "J_L")])
+def test_ssp_refuses_a_non_physical_param_and_keeps_the_earlier_file(b, tmp_path, capsys, param, needle):
+    """`qlqg ssp --param` with a value the FMU rejects: one line naming it, exit 1, the old SSP kept."""
+    from cosim.cli import main
+
+    out = tmp_path / "Loop.ssp"
+    assert main(["ssp", "--controller", str(b / "Controller.fmu"), "--plant", str(b / "Plant.fmu"),
+                 "--out", str(out)]) == 0
+    before = out.read_bytes()
+    capsys.readouterr()
+    rc = main(["ssp", "--controller", str(b / "Controller.fmu"), "--plant", str(b / "Plant.fmu"),
+               "--param", param, "--out", str(out)])
+    line = capsys.readouterr().err.strip()
+    assert rc == 1, line
+    assert len(line.splitlines()) == 1 and param.split("=")[0] in line and needle in line, line
+    assert out.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["Loop.ssp"]
+
+
+def test_cosim_ssp_disturbance_without_the_port_names_the_ssp(b, other_fmu, tmp_path, capsys):
+    """--tau-d on an SSP whose plant has no input tau_d: the message names the SSP's Plant and its
+    inputs, not a temporary file, and does not suggest --map (refused with --ssp)."""
+    from cosim.cli import main
+
+    ssp = tmp_path / "Other.ssp"
+    assert main(["ssp", "--controller", str(b / "Controller.fmu"), "--plant", str(other_fmu), *MAP,
+                 "--out", str(ssp)]) == 0
+    capsys.readouterr()
+    rc = main(["cosim", "--ssp", str(ssp), "--tau-d", "0.05", "--out", str(tmp_path / "o" / "x.csv")])
+    line = capsys.readouterr().err.strip()
+    assert rc == 1, line
+    assert len(line.splitlines()) == 1, line
+    assert str(ssp) in line and "Plant" in line and "LoadTorque" in line and "tau_d" in line, line
+    assert "qlqg-cosim-check" not in line and "--map" not in line, line
+    assert not (tmp_path / "o").exists()
+
+
+def test_messages_name_what_each_command_accepts(b, other_fmu, tmp_path, capsys):
+    """An unknown --map role lists the roles of that command (cosim: also tau_d), and
+    --param Controller.r points to the options that set the command in that command."""
+    from cosim.cli import main
+
+    fmus = ["--controller", str(b / "Controller.fmu"), "--plant", str(other_fmu)]
+    assert main(["cosim", *fmus, "--map", "speed=X", "--out", str(tmp_path / "x.csv")]) == 1
+    line = capsys.readouterr().err.strip()
+    assert "the roles are 'u', 'theta_L', 'tau_d'" in line, line
+    assert main(["ssp", *fmus, "--map", "speed=X", "--out", str(tmp_path / "x.ssp")]) == 1
+    line = capsys.readouterr().err.strip()
+    assert "the roles are 'u', 'theta_L'" in line and "tau_d" not in line, line
+    # the loop role tau_d is not rewritten as the flag --tau-d (cosim.cli.flag_names)
+    assert main(["cosim", *fmus, *MAP, "--tau-d", "0.05", "--out", str(tmp_path / "x.csv")]) == 1
+    line = capsys.readouterr().err.strip()
+    assert "has no Real input 'tau_d'" in line and "the loop's role 'tau_d'" in line, line
+    assert line.endswith("name it with --map tau_d=PORT"), line
+    assert main(["cosim", *fmus, *MAP, "--map", "tau_d=Nope", "--tau-d", "0.05",
+                 "--out", str(tmp_path / "x.csv")]) == 1
+    line = capsys.readouterr().err.strip()
+    assert line.startswith("qlqg cosim: error: --map tau_d=Nope: "), line
+    assert main(["ssp", *fmus, *MAP, "--param", "Controller.r=0.1", "--out", str(tmp_path / "x.ssp")]) == 1
+    line = capsys.readouterr().err.strip()
+    assert "--step-deg" in line and "--reference" not in line, line
+    assert main(["cosim", *fmus, *MAP, "--param", "Controller.r=0.1", "--out", str(tmp_path / "x.csv")]) == 1
+    line = capsys.readouterr().err.strip()
+    assert "--step-deg" in line and "--reference" in line, line
+    assert main(["cosim", *fmus, "--map", "u=LoadAngle", "--map", "theta_L=LoadAngle",
+                 "--out", str(tmp_path / "x.csv")]) == 1
+    line = capsys.readouterr().err.strip()
+    assert "has 'LoadAngle' as an output, not an input" in line, line
+    assert not list(tmp_path.iterdir())
