@@ -330,10 +330,11 @@ def fig10(design, path):
         # few ticks, the power of ten once at the axis end: labels like 0.0008 do not run together
         ax.xaxis.set_major_locator(MaxNLocator(5, symmetric=True))
         ax.ticklabel_format(axis="x", style="sci", scilimits=(-2, 3))
-    # upper left is empty for an odd, increasing f (f < 0 there): the step at x = 0 stays visible
-    axes[0].legend(loc="upper left")
+    # one legend below both panels: inside a panel, a legend wider than half of it covers
+    # the step of f at x = 0 wherever it is placed
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=2)
     fig.suptitle("Fig. 10: desired nonlinear function for the Coulomb friction")
-    _save(fig, path)
+    _save(fig, path, rect=(0, 0.07, 1, 1))
     return fig
 
 

@@ -56,8 +56,22 @@ def test_fig10_legend_off_the_step_and_readable_ticks(made):
 
     d, _, out = made
     fig = F.fig10(d, out / "f10.png")
-    assert fig.axes[0].get_legend()._loc == 2                  # upper left: f < 0 there
     fig.canvas.draw()
+    # no legend covers a curve: no drawn point of any line lies inside any legend's box
+    # (the step at x = 0 was hidden under a legend wider than half the panel)
+    legends = [leg for leg in [*fig.legends, *(a.get_legend() for a in fig.axes)] if leg is not None]
+    assert legends
+    for ax in fig.axes:
+        for ln in ax.get_lines():
+            x, y = (np.asarray(v, dtype=float) for v in ln.get_data())
+            x, y = np.interp(np.linspace(0, x.size - 1, 20 * x.size), np.arange(x.size), x), \
+                np.interp(np.linspace(0, x.size - 1, 20 * x.size), np.arange(x.size), y)
+            pts = ax.transData.transform(np.column_stack([x, y]))
+            for leg in legends:
+                box = leg.get_window_extent()
+                inside = ((pts[:, 0] > box.x0) & (pts[:, 0] < box.x1)
+                          & (pts[:, 1] > box.y0) & (pts[:, 1] < box.y1))
+                assert not inside.any(), (ln.get_label(), pts[inside][:3])
     labels = [t.get_text() for t in fig.axes[1].get_xticklabels() if t.get_text()]
     assert len(labels) <= 7 and max(len(s) for s in labels) <= 5, labels
 
