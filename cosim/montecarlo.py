@@ -39,6 +39,30 @@ __all__ = ["RunSpec", "command_sequence", "HeldSequence", "run_once", "batch_ci"
 HIST_EDGES = np.linspace(-5.0, 5.0, 81)
 
 
+def check_grid(duration, warmup, batches, step_size, *, flags=False):
+    """Check that a run's times lie on its grid, naming the API arguments or the CLI flags.
+
+    ``duration`` must be a whole multiple (>= 2) of ``batches * step_size`` (equal batches of
+    whole steps) and ``warmup`` a whole multiple of ``step_size``.
+
+    Raises
+    ------
+    ValueError
+        Naming each value as ``duration=0.001`` or, with ``flags=True``, as ``--duration 0.001``.
+    """
+    def name(key, v):
+        return f"--{key.replace('_', '-')} {v:g}" if flags else f"{key}={v!r}"
+
+    n = duration / (batches * step_size)
+    if abs(n - round(n)) > 1e-6 or round(n) < 2:
+        raise ValueError(f"{name('duration', duration)} must be a multiple (>= 2) of "
+                         f"{name('batches', batches)} x {name('step_size', step_size)} = "
+                         f"{batches * step_size:g} s")
+    w = warmup / step_size
+    if abs(w - round(w)) > 1e-6:
+        raise ValueError(f"{name('warmup', warmup)} must be a multiple of {name('step_size', step_size)}")
+
+
 @dataclass(frozen=True)
 class RunSpec:
     """One Monte Carlo run.
@@ -93,13 +117,7 @@ class RunSpec:
                                  f"got {name}={v!r}")
         if self.controller not in ("qlqg", "lqg"):
             raise ValueError(f"controller must be 'qlqg' or 'lqg', got {self.controller!r}")
-        n = self.duration / (self.batches * self.step_size)
-        if abs(n - round(n)) > 1e-6 or round(n) < 2:
-            raise ValueError(f"duration={self.duration!r} must be a multiple (>= 2) of batches * step_size "
-                             f"= {self.batches * self.step_size!r}")
-        w = self.warmup / self.step_size
-        if abs(w - round(w)) > 1e-6:
-            raise ValueError(f"warmup={self.warmup!r} must be a multiple of step_size={self.step_size!r}")
+        check_grid(self.duration, self.warmup, self.batches, self.step_size)
 
     @property
     def n_warm(self):

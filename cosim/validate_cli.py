@@ -73,6 +73,7 @@ def add_parser(subparsers):
 def run(args):
     """Run ``qlqg validate``; exit 0 when every run succeeded, 1 otherwise, 130 if interrupted."""
     from .validation import ValidationError, run_validation
+    from .montecarlo import check_grid
 
     try:
         kw = {
@@ -89,6 +90,7 @@ def run(args):
         }
         if not kw["warmup"] >= 0:
             raise ValueError(f"--warmup must be >= 0, got {args.warmup!r}")
+        check_grid(kw["duration"], kw["warmup"], kw["batches"], kw["step_size"], flags=True)
         if kw["scheduler"] is not None and kw["workers"] is not None:
             raise ValueError("--workers applies to the local cluster; do not give it with --scheduler")
         s = run_validation(args.design, args.build, args.out, psi=not args.no_psi,

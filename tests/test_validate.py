@@ -76,6 +76,22 @@ def test_validate_bad_input_exits_1_with_the_value(built, tmp_path, capsys):
     assert not (tmp_path / "v" / "validation.json").exists()
 
 
+def test_validate_grid_errors_name_the_flags(built, tmp_path, capsys):
+    # a duration or warm-up off the grid of --batches x --step-size is refused naming the flags,
+    # not the Python API's arguments ("duration=0.001 must be ..."), before anything is written
+    assert main(_args(built, tmp_path / "v", "--duration", "0.001")) == 1
+    err = capsys.readouterr().err
+    assert "--duration 0.001" in err and "--batches 4" in err and "--step-size 0.001" in err, err
+    assert "duration=" not in err and "step_size" not in err
+    assert main(_args(built, tmp_path / "v", "--step-size", "0.003")) == 1
+    err = capsys.readouterr().err
+    assert "--step-size 0.003" in err and "duration=" not in err, err
+    assert main(_args(built, tmp_path / "v", "--warmup", "0.0005")) == 1
+    err = capsys.readouterr().err
+    assert "--warmup 0.0005" in err and "--step-size 0.001" in err and "warmup=" not in err, err
+    assert not (tmp_path / "v").exists()
+
+
 def test_validate_refuses_fmus_not_built_from_the_design(built, tmp_path, capsys):
     import design
 
