@@ -216,7 +216,8 @@ def run_benchmarks(names=None, repeat=5, *, on_result=None, on_progress=None):
                 if not names or any(m.name == n or (n.endswith(".") and m.name.startswith(n))
                                     for n in names)]
     if names and not selected:
-        raise ValueError(f"no benchmark matches {list(names)}; known: {[m.name for m in MEASUREMENTS]}")
+        raise ValueError(f"no benchmark matches {', '.join(names)}; "
+                         f"known: {', '.join(m.name for m in MEASUREMENTS)}")
     say = on_progress or (lambda *a: None)
     say(0, len(selected), "fixtures", "setup")
     _setup([m.name for m in selected])
@@ -317,7 +318,8 @@ def add_bench(subparsers):
     p.add_argument("--json", metavar="PATH", type=Path, help="also write the results as JSON")
     p.add_argument("--repeat", metavar="N", type=int, default=5, help="timed runs each (default 5)")
     p.add_argument("--only", metavar="NAME", nargs="+",
-                   help="run only these measurements (a name, or a prefix ending in '.')")
+                   help="run only these measurements (a name, or a prefix ending in '.'): "
+                        + ", ".join(m.name for m in MEASUREMENTS))
     p.set_defaults(func=run_bench)
     return p
 

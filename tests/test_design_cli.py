@@ -72,7 +72,18 @@ def test_bench_writes_named_measurements(tmp_path, capsys):
 
 def test_bench_unknown_name_exits_1(capsys):
     assert main(["bench", "--only", "nope"]) == 1
-    assert "no benchmark matches" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "no benchmark matches nope;" in err and "known: design.sweep_7, design.full_7," in err
+    assert "['" not in err                                        # no raw Python list
+
+
+def test_bench_help_lists_the_measurement_names(capsys):
+    from cosim.bench import MEASUREMENTS
+
+    with pytest.raises(SystemExit):
+        main(["bench", "--help"])
+    out = " ".join(capsys.readouterr().out.split())               # argparse wraps the help
+    assert MEASUREMENTS and all(m.name in out for m in MEASUREMENTS)
 
 
 def test_bench_registry_rejects_duplicates():
