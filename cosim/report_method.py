@@ -173,7 +173,7 @@ def _trade_lines(rows, thr):
 
 def method_lines(m, base=None):
     """Markdown lines of the method section (``m`` from :func:`method_study`)."""
-    L = ["## 6. The method, validated (issue 12)", ""]
+    L = ["## 6. The method, validated", ""]
     if "unavailable" in m:
         return L + [f"Not run for this design: {m['unavailable']}.", ""]
     v = m["validation"]

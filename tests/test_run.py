@@ -57,6 +57,7 @@ def test_qlqg_run_end_to_end(tmp_path):
     # the method section (issue 12): Psi table, short Monte Carlo against the prediction, rho trade
     for heading in ("The method, validated", "Exact QLQR", "against Monte Carlo", "The rho trade"):
         assert heading in report
+    assert "issue 1" not in report                     # the project's tracker means nothing to a reader
     val = json.loads((out / "validation_short" / "validation.json").read_text())
     assert {p["controller"] for p in val["points"]} == {"qlqg", "lqg"} and val["psi"]
     p0 = val["points"][0]
