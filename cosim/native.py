@@ -207,9 +207,19 @@ def _run_all(cmds):
         raise NativeBuildError("compiling the native FMU failed:\n" + "\n".join(errors))
 
 
+#: The design a compensator was built from, as in its pythonfmu twin (``cosim.stability`` reads it).
+DESIGN_RESOURCE = "resources/design.json"
+
+
 def _twin_description(twin_fmu):
     with zipfile.ZipFile(twin_fmu) as zf:
         return zf.read("modelDescription.xml")
+
+
+def _twin_design(twin_fmu):
+    """The twin's ``resources/design.json`` (bytes), or None (the plant has none)."""
+    with zipfile.ZipFile(twin_fmu) as zf:
+        return zf.read(DESIGN_RESOURCE) if DESIGN_RESOURCE in zf.namelist() else None
 
 
 def build_native_fmu(twin_fmu, dest_dir, design=None, platforms=None):
@@ -237,6 +247,7 @@ def build_native_fmu(twin_fmu, dest_dir, design=None, platforms=None):
     if unknown:
         raise NativeBuildError(f"unknown platform(s) {unknown}; known: {sorted(PLATFORMS)}")
     xml = _twin_description(twin_fmu)
+    twin_design = _twin_design(twin_fmu)
     ident = ET.fromstring(xml).find("CoSimulation").get("modelIdentifier")
     if ident not in MODELS:
         raise NativeBuildError(f"no native model for FMU {ident!r} (known: {sorted(MODELS)})")
@@ -287,6 +298,8 @@ def build_native_fmu(twin_fmu, dest_dir, design=None, platforms=None):
                 zf.write(p, f"sources/{p.name}")
             for out in outs:
                 zf.write(out, f"binaries/{out.parent.name}/{out.name}")
+            if twin_design is not None:     # data only, not read at run time: for tools (the step check)
+                zf.writestr(DESIGN_RESOURCE, twin_design)
         with zipfile.ZipFile(zpath) as zf:
             if zf.testzip() is not None:
                 raise NativeBuildError(f"{zpath} is corrupt")

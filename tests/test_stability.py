@@ -117,3 +117,20 @@ def test_cosim_warns_before_a_large_step_and_flags_the_divergence(build_dir, tmp
                        text=True, env=env, timeout=300)
     assert p.returncode == 0 and "warning" not in p.stderr and "% of the step" in p.stdout
     assert json.loads((tmp_path / "big.meta.json").read_text())["diverged"] is False
+
+
+def test_native_compensators_carry_the_design_so_the_step_check_runs(build_dir, tmp_path):
+    # native/ServoLoop.ssp at an unstable h was run without a word: the native FMUs held no
+    # design resource, so the check had nothing to linearize
+    from cosim.stability import largest_stable_step, loop_from_fmu
+
+    for fmu in ("Controller.fmu", "ControllerLQG.fmu"):
+        native, python = loop_from_fmu(build_dir / "native" / fmu), loop_from_fmu(build_dir / fmu)
+        assert native is not None and native.kind == python.kind
+        assert largest_stable_step(native, "jacobi") == largest_stable_step(python, "jacobi")
+    p = subprocess.run([sys.executable, "-m", "cosim.cli", "cosim", "--ssp", build_dir / "native" / "ServoLoop.ssp",
+                        "--step-size", "0.5", "--out", tmp_path / "n.csv"], cwd=ROOT, capture_output=True,
+                       text=True, env=dict(os.environ, MPLBACKEND="Agg"), timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert p.stderr.startswith("qlqg cosim: warning: the coupled loop is unstable at h = 0.5 s"), p.stderr
+    assert json.loads((tmp_path / "n.meta.json").read_text())["diverged"] is True
