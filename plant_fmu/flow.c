@@ -18,6 +18,12 @@
 #define TWO_PI (2.0 * 3.14159265358979323846)
 #define PI 3.14159265358979323846
 
+/* |z| and e^(i t) from hypot, cos and sin: the win64 binary then imports no C99 complex
+ * function from ucrtbase.dll, which not every Windows runtime implements (wine 8 aborts
+ * at cexp). */
+static double cmag(double complex z) { return hypot(creal(z), cimag(z)); }
+static double complex cis(double t) { return cos(t) + sin(t) * I; }
+
 static const double B13[14] = {
     64764752532480000.0, 32382376266240000.0, 7771770303897600.0,
     1187353796428800.0, 129060195264000.0, 10559470521600.0, 670442572800.0,
@@ -204,7 +210,7 @@ static void eigvals(int n, const double *M, double complex *lam)
         if (r > R) R = r;
     }
     if (R == 0.0) { for (int i = 0; i < n; i++) lam[i] = 0.0; return; }
-    for (int i = 0; i < n; i++) lam[i] = R * cexp(I * (0.4 + TWO_PI * i / n));
+    for (int i = 0; i < n; i++) lam[i] = R * cis(0.4 + TWO_PI * i / n);
     for (int it = 0; it < 500; it++) {
         double change = 0.0;
         for (int i = 0; i < n; i++) {
@@ -215,7 +221,7 @@ static void eigvals(int n, const double *M, double complex *lam)
             if (den == 0.0) den = EPS * R;
             double complex dl = p / den;
             lam[i] -= dl;
-            double a = cabs(dl) / (cabs(lam[i]) + EPS * R);
+            double a = cmag(dl) / (cmag(lam[i]) + EPS * R);
             if (a > change) change = a;
         }
         if (change < 1e-15) break;
@@ -226,7 +232,7 @@ static void eigvals(int n, const double *M, double complex *lam)
             for (int k = 1; k <= n; k++) { dp = dp * lam[i] + p; p = p * lam[i] + c[k]; }
             if (dp != 0.0) lam[i] -= p / dp;
         }
-        if (fabs(cimag(lam[i])) <= 1e-12 * cabs(lam[i])) lam[i] = creal(lam[i]);
+        if (fabs(cimag(lam[i])) <= 1e-12 * cmag(lam[i])) lam[i] = creal(lam[i]);
     }
 }
 
@@ -237,7 +243,7 @@ double flow_spectral(int n, const double *M, double *rho, double *omega)
     *rho = 0.0;
     *omega = 0.0;
     for (int i = 0; i < n; i++) {
-        if (cabs(lam[i]) > *rho) *rho = cabs(lam[i]);
+        if (cmag(lam[i]) > *rho) *rho = cmag(lam[i]);
         if (fabs(cimag(lam[i])) > *omega) *omega = fabs(cimag(lam[i]));
     }
     return *rho;
@@ -256,7 +262,7 @@ static void null_vector4(const double *M, double complex lam, double complex *v)
         int p = k, q = k;
         for (int i = k; i < n; i++)
             for (int j = k; j < n; j++)
-                if (cabs(A[i * n + j]) > cabs(A[p * n + q])) { p = i; q = j; }
+                if (cmag(A[i * n + j]) > cmag(A[p * n + q])) { p = i; q = j; }
         for (int j = 0; j < n; j++) { double complex t = A[k * n + j]; A[k * n + j] = A[p * n + j]; A[p * n + j] = t; }
         for (int i = 0; i < n; i++) { double complex t = A[i * n + k]; A[i * n + k] = A[i * n + q]; A[i * n + q] = t; }
         int t = col[k]; col[k] = col[q]; col[q] = t;
@@ -285,7 +291,7 @@ static void null_vector(int n, const double *M, double complex lam, double compl
     if (n == 1) { v[0] = 1.0; return; }
     if (n == 2) {
         double complex a[2] = {A[1], -A[0]}, b[2] = {-A[3], A[2]};
-        double na = cabs(a[0]) + cabs(a[1]), nb = cabs(b[0]) + cabs(b[1]);
+        double na = cmag(a[0]) + cmag(a[1]), nb = cmag(b[0]) + cmag(b[1]);
         const double complex *w = na >= nb ? a : b;
         if (na == 0.0 && nb == 0.0) { v[0] = 1.0; v[1] = 0.0; return; }
         v[0] = w[0]; v[1] = w[1];
@@ -297,7 +303,7 @@ static void null_vector(int n, const double *M, double complex lam, double compl
             const double complex *r = A + 3 * p, *s = A + 3 * q;
             double complex w[3] = {r[1] * s[2] - r[2] * s[1], r[2] * s[0] - r[0] * s[2],
                                    r[0] * s[1] - r[1] * s[0]};
-            double nw = cabs(w[0]) + cabs(w[1]) + cabs(w[2]);
+            double nw = cmag(w[0]) + cmag(w[1]) + cmag(w[2]);
             if (nw > best) { best = nw; v[0] = w[0]; v[1] = w[1]; v[2] = w[2]; }
         }
 }
@@ -312,7 +318,7 @@ static int cinv(int n, const double complex *A0, double complex *X)
     for (int k = 0; k < n; k++) {
         int p = k;
         for (int i = k + 1; i < n; i++)
-            if (cabs(A[i * n + k]) > cabs(A[p * n + k])) p = i;
+            if (cmag(A[i * n + k]) > cmag(A[p * n + k])) p = i;
         if (A[p * n + k] == 0.0) return -1;
         for (int j = 0; j < n; j++) {
             double complex t = A[k * n + j]; A[k * n + j] = A[p * n + j]; A[p * n + j] = t;
