@@ -94,7 +94,7 @@ def run(args):
         if kw["scheduler"] is not None and kw["workers"] is not None:
             raise ValueError("--workers applies to the local cluster; do not give it with --scheduler")
         s = run_validation(args.design, args.build, args.out, psi=not args.no_psi,
-                           progress=False if args.no_progress else None,
+                           progress=False if args.no_progress or getattr(args, "quiet", False) else None,
                            log=lambda m: print(m, flush=True), **kw)
     except KeyboardInterrupt:
         print(f"\nqlqg validate: interrupted; finished runs are in {args.out}/runs.jsonl; run the same "

@@ -76,6 +76,16 @@ def test_validate_bad_input_exits_1_with_the_value(built, tmp_path, capsys):
     assert not (tmp_path / "v" / "validation.json").exists()
 
 
+def test_validate_quiet_prints_no_progress_bar(built, tmp_path, capsys):
+    # --quiet: errors and warnings only, as every command; the bar (stderr) was still drawn
+    args = [a for a in _args(built, tmp_path / "q", "-q", "--seeds", "1", "--R", "1e-2", "--controllers", "qlqg",
+                             "--workers", "1", "--no-psi") if a != "--no-progress"]
+    assert main(args) == 0
+    cap = capsys.readouterr()
+    assert cap.out == "" and "runs |" not in cap.err and cap.err == "", cap.err
+    assert (tmp_path / "q" / "validation.json").is_file()
+
+
 def test_validate_grid_errors_name_the_flags(built, tmp_path, capsys):
     # a duration or warm-up off the grid of --batches x --step-size is refused naming the flags,
     # not the Python API's arguments ("duration=0.001 must be ..."), before anything is written
