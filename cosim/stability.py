@@ -212,7 +212,8 @@ class StepCheck:
             return ""
         limit = f"the largest stable step is h = {self.h_stable_max:.3g} s"
         where = (f"{'QLQG/LTR' if self.kind == 'qlqg' else 'LQG/LTR'}, {self.algorithm}, "
-                 f"linearized with friction gains s_c = {self.gains[0]:.4g}, s_p = {self.gains[1]:.4g}")
+                 f"linearized with friction slopes [N.m.s/rad]: the compensator's s_c = {self.gains[0]:.4g}, "
+                 f"the plant's s_p = {self.gains[1]:.4g}")
         if not self.stable:
             return (f"the coupled loop is unstable at h = {self.h:g} s ({where}: spectral radius "
                     f"{self.spectral_radius:.3g} > 1); {limit}")

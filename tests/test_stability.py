@@ -134,3 +134,11 @@ def test_native_compensators_carry_the_design_so_the_step_check_runs(build_dir, 
     assert p.returncode == 0, p.stderr
     assert p.stderr.startswith("qlqg cosim: warning: the coupled loop is unstable at h = 0.5 s"), p.stderr
     assert json.loads((tmp_path / "n.meta.json").read_text())["diverged"] is True
+
+
+def test_the_step_warning_says_what_its_friction_gains_are(build_dir):
+    # "linearized with friction gains s_c = 0, s_p = 0" named two symbols a user never met
+    from cosim.stability import check_step, loop_from_fmu
+
+    msg = check_step(loop_from_fmu(build_dir / "Controller.fmu"), 0.5, "jacobi").message()
+    assert "friction slopes [N.m.s/rad]: the compensator's s_c = " in msg and ", the plant's s_p = " in msg, msg
