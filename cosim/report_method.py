@@ -83,9 +83,19 @@ def _psi_lines(rows):
     sl_psi = [_slope(rhos, [by[(q, R)]["psi_ratio"] for q in rhos]) for R in Rs]
     sl_G = [_slope(rhos, [by[(q, R)]["dG_rel"] for q in rhos]) for R in Rs]
     worst = max((r for r in rows if r["rho"] == 0.01), key=lambda r: r["dG_rel"], default=None)
-    L += ["", f"Psi does vanish as rho -> 0: ‖Psi‖/‖CᵀC‖ falls as rho^{min(sl_psi):.2f} ... rho^{max(sl_psi):.2f} "
-          f"and ΔG/G as rho^{min(sl_G):.2f} ... rho^{max(sl_G):.2f} over rho = {rhos[0]:g} ... {rhos[-1]:g} "
-          f"(least-squares slopes, per R). Psi itself is small against CᵀC everywhere "
+    # a verdict per quantity: a slope <= 0 at some R means it does not vanish there
+    psi_verdict = ("Psi does vanish as rho -> 0: ‖Psi‖/‖CᵀC‖ falls" if min(sl_psi) > 0
+                   else "‖Psi‖/‖CᵀC‖ does not fall with rho at every R: it goes")
+    falls = [s for s in sl_G if s > 0]
+    dG = [f"ΔG/G as rho^{min(falls):.2f} ... rho^{max(falls):.2f}" if falls else "ΔG/G at no R", ""]
+    if len(falls) < len(sl_G):
+        flat = [R for R, s in zip(Rs, sl_G) if s <= 0]
+        dG[1] = "; but ΔG/G does not fall with rho at " + "; ".join(
+            f"R = {R:.0e} ({100 * by[(rhos[0], R)]['dG_rel']:.1f} % at rho = {rhos[0]:g}, "
+            f"{100 * by[(rhos[-1], R)]['dG_rel']:.1f} % at rho = {rhos[-1]:g})" for R in flat)
+    L += ["", f"{psi_verdict} as rho^{min(sl_psi):.2f} ... rho^{max(sl_psi):.2f} "
+          f"and {dG[0]} over rho = {rhos[0]:g} ... {rhos[-1]:g} "
+          f"(least-squares slopes, per R){dG[1]}. Psi itself is small against CᵀC everywhere "
           f"(at most {max(r['psi_ratio'] for r in rows):.1e}), but it acts on the x2 direction, "
           f"which CᵀC does not weight, so its effect on G is not small at small R:"]
     if worst is not None:

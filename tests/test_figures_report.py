@@ -132,3 +132,29 @@ def test_make_figures_writes_the_specs_figure_and_the_report_reads_right(made):
     # figures next to the paper's description
     for k in (5, 7, 12, 13, "specs"):
         assert PAPER_FIGURES[k] in text
+
+
+def _psi_rows(dG):
+    """Psi table rows over rho = 0.1 ... 1e-4 at R = 1e-1 and 1e-7 with ΔG/G = dG[R](rho)."""
+    rows = []
+    for R in (1e-1, 1e-7):
+        for q in (1e-1, 1e-2, 1e-3, 1e-4):
+            rows.append({"rho": q, "R": R, "psi_ratio": 1e-3 * q ** 0.8, "dG_rel": dG[R](q), "dsigma_rel": -0.01,
+                         "G_psi0": [10.0, 0.03, 9.9 if R > 1e-3 else 5.6, 0.001],
+                         "G_exact": [10.0, 0.03, 9.9 if R > 1e-3 else 8.4, 0.001]})
+    return rows
+
+
+def test_psi_verdict_does_not_claim_that_dG_falls_where_it_does_not():
+    # T_c = 0.2: ΔG/G at R = 1e-7 is 0.118, 0.271, 0.237, 0.163 over rho = 0.1 ... 1e-4 (slope -0.04),
+    # yet the report read "Psi does vanish as rho -> 0: ... and ΔG/G as rho^-0.04 ... rho^0.51"
+    from cosim.report_method import _psi_lines
+
+    falls = {1e-1: lambda q: 0.03 * q ** 0.5}
+    text = " ".join(_psi_lines(_psi_rows({**falls, 1e-7: {1e-1: 0.118, 1e-2: 0.271, 1e-3: 0.237,
+                                                             1e-4: 0.163}.get})))
+    assert "rho^-0.04" not in text
+    assert "does not fall with rho at R = 1e-07" in text and "11.8 % at rho = 0.1" in text, text
+    assert "16.3 % at rho = 0.0001" in text
+    text = " ".join(_psi_lines(_psi_rows({**falls, 1e-7: lambda q: 0.2 * q ** 0.2})))
+    assert "ΔG/G as rho^0.20 ... rho^0.50" in text and "does not fall" not in text, text
