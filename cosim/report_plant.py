@@ -130,6 +130,8 @@ def linear_lines(d) -> list[str]:
 
 def design_lines(d) -> list[str]:
     """``## 1. Design`` for another servo: the design's numbers, no paper column."""
+    from design.qlqg import describe_gain_rule
+
     from . import report as rp
 
     L = ["## 1. Design of this servo", "",
@@ -140,7 +142,7 @@ def design_lines(d) -> list[str]:
          f"| LTR rho | {d.lqg_ltr.rho:g} |",
          f"| LQG/LTR gain G (Eq. 15) | {_vec(d.lqg_ltr.G)} |",
          f"| QLQG/LTR final G | {_vec(d.G)} |",
-         f"| gain rule | `{d.gain_rule}` |", "",
+         f"| gain rule | {describe_gain_rule(d.gain_rule)} |", "",
          "### Control gains at the operating points (the paper's Table 1 for this servo)", "",
          "| R | G | describing gain of the plant's element | sigma of the compensator's element input |",
          "|---|---|---|---|"]
@@ -177,49 +179,54 @@ def claims_lines(d, experiments) -> list[str]:
          "Judged against this servo's own results: its co-simulations, its own stiction dead band "
          "e_max = T_c / (N_G |K(0)|) and its own specs. A claim that is a number of the paper's servo "
          "is shown with this servo's value and marked *not judged*.", "",
-         "| claim (paper) | measured on this servo | holds |", "|---|---|---|"]
+         "| claim (paper) | measured on this servo | tolerance of the verdict | holds |", "|---|---|---|---|"]
+    pct = lambda vs: ", ".join(f"{100 * v:+.2f} %" for v in vs)  # noqa: E731
     if q:
         os_ = [e.metrics["overshoot_pct"] for e in q]
         L.append(f"| QLQG/LTR: no overshoot for any input | max {max(os_):.3g} % ({amps(q)} deg) | "
-                 f"{_mark(max(os_) < 0.5)} |")
+                 f"overshoot < 0.5 % | {_mark(max(os_) < 0.5)} |")
         ss = [e.metrics["steady_state_error"] for e in q]
         e_q = band.get("qlqg", {}).get("e_max_rad")
         within = "" if e_q is None else (
             f"; abs(r - y) {'within' if all(abs(v) * math.radians(e.amplitude_deg) <= e_q * 1.01 + 1e-12 for v, e in zip(ss, q)) else 'beyond'}"
             f" the dead band {math.degrees(e_q):.3g} deg")
         L.append(f"| QLQG/LTR: no steady-state error for any constant input | "
-                 f"{', '.join(f'{v:+.4f}' for v in ss)}{within} | {_mark(max(abs(v) for v in ss) < 0.005)} |")
+                 f"{pct(ss)}{within} | abs(1 - y(2 s)/r) < 0.5 % at every step | "
+                 f"{_mark(max(abs(v) for v in ss) < 0.005)} |")
         sp = _spread(q)
         L.append(f"| QLQG/LTR: responses insensitive to the input magnitude | max over t of abs(y/r(a) - "
-                 f"y/r(b)) = {sp:.3g} | {_mark(sp < 0.1)} |")
+                 f"y/r(b)) = {sp:.3g} | < 0.1 | {_mark(sp < 0.1)} |")
         st = [e.metrics["settling_time_s"] for e in q]
         L.append(f"| QLQG/LTR: settling time about 0.4 s | "
-                 f"{', '.join('not settled' if math.isnan(s) else f'{s:.3f}' for s in st)} s | not judged "
+                 f"{', '.join('not settled' if math.isnan(s) else f'{s:.3f}' for s in st)} s | - | not judged "
                  f"(0.4 s is the paper's servo's) |")
     if l:
         ss = [e.metrics["steady_state_error"] for e in l]
-        L.append(f"| LQG/LTR: a steady-state error for constant inputs | {', '.join(f'{v:+.3f}' for v in ss)} | "
+        L.append(f"| LQG/LTR: a steady-state error for constant inputs | {pct(ss)} | "
+                 f"abs(1 - y(2 s)/r) >= 0.5 % at some step | "
                  f"{_mark(max(abs(v) for v in ss) >= 0.005)} (its size, about 0.2 in the paper, is not judged) |")
         big = max(l, key=lambda e: e.amplitude_deg)
         L.append(f"| LQG/LTR: some overshoot for large input | {big.metrics['overshoot_pct']:.3g} % at "
-                 f"{big.amplitude_deg:g} deg | {_mark(big.metrics['overshoot_pct'] > 0.5)} |")
+                 f"{big.amplitude_deg:g} deg | overshoot > 0.5 % | {_mark(big.metrics['overshoot_pct'] > 0.5)} |")
         small = min(l, key=lambda e: e.amplitude_deg)
         t_s, t_b = small.metrics["settling_time_own_s"], big.metrics["settling_time_own_s"]
         slow = (not math.isnan(t_s)) and (math.isnan(t_b) or t_s > 1.5 * t_b)
         L.append(f"| LQG/LTR: very slow response for small input | at rest after {_fmt(t_s, 3)} s at "
-                 f"{small.amplitude_deg:g} deg, {_fmt(t_b, 3)} s at {big.amplitude_deg:g} deg | {_mark(slow)} |")
+                 f"{small.amplitude_deg:g} deg, {_fmt(t_b, 3)} s at {big.amplitude_deg:g} deg | small step at "
+                 f"rest more than 1.5 x later than the large one | {_mark(slow)} |")
     if q and l:
         sq = min(q, key=lambda e: e.amplitude_deg)
         sl = min(l, key=lambda e: e.amplitude_deg)
         eq, el = abs(sq.metrics["steady_state_error"]), abs(sl.metrics["steady_state_error"])
         L.append(f"| QLQG/LTR keeps the performance where LQG/LTR loses it (small input) | steady-state "
-                 f"error at {sq.amplitude_deg:g} deg: QLQG/LTR {eq:.4f}, LQG/LTR {el:.4f} | "
-                 f"{_mark(eq < el or (eq < 0.005 and el < 0.005))} |")
+                 f"error at {sq.amplitude_deg:g} deg: QLQG/LTR {100 * eq:.2f} %, LQG/LTR {100 * el:.2f} % | "
+                 f"QLQG/LTR's smaller, or both < 0.5 % | {_mark(eq < el or (eq < 0.005 and el < 0.005))} |")
     specs = {k: s for k, s in (d.specs or {}).items() if isinstance(s, dict) and "pass" in s}
     if specs:
         failed = [k for k, s in specs.items() if not s["pass"]]
         L.append(f"| QLQG/LTR meets specs 2-4 over the whole operating range | "
-                 f"{'all pass' if not failed else 'misses ' + ', '.join(failed)} | {_mark(not failed)} |")
+                 f"{'all pass' if not failed else 'misses ' + ', '.join(failed)} | the bounds of section 3 at "
+                 f"every operating point | {_mark(not failed)} |")
     L.append("")
     if is_linear(d):
         L += ["For a linear plant the friction claims reduce to linear facts: the QLQG/LTR loop is linear, "

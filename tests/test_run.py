@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -190,6 +191,15 @@ def test_qlqg_run_for_another_servo_end_to_end(tmp_path):
     assert "Table 1: control gains at the operating points" not in report
     assert "The paper's claims for this servo" in report
     assert "not judged (0.4 s is the paper's servo's)" in report
+    # as for the paper's servo: no raw Python dict, every verdict with its tolerance, errors in %
+    assert "{'" not in report and "'rule'" not in report
+    assert "| gain rule | G of the operating point R = 0.0001 |" in report
+    claims = report.split("### The paper's claims for this servo")[1].split("\n\n")[2].splitlines()
+    assert claims[0] == "| claim (paper) | measured on this servo | tolerance of the verdict | holds |"
+    for ln in claims[2:]:
+        assert ln.count("|") == 5 and ln.split("|")[3].strip(), ln
+    ss = [ln for ln in claims if ln.startswith("| QLQG/LTR: no steady-state error")][0]
+    assert re.search(r"\| [+-]\d+\.\d\d %, ", ss) and "abs(1 - y(2 s)/r) < 0.5 % at every step" in ss, ss
     os_ = max(float(np.max(np.genfromtxt(out / "experiments" / f"qlqg_{a}deg.csv", delimiter=",",
                                          names=True, deletechars="")["y"])) / np.radians(a) - 1.0
               for a in (0.5, 5, 50))
