@@ -22,6 +22,7 @@ _STYLE = {"qlqg": ("QLQG/LTR", "C0", "o"), "lqg": ("LQG/LTR", "C3", "s")}
 
 def _sigma_figure(points, path):
     plt = _plt()
+    from matplotlib.ticker import NullFormatter
     fig, axes = plt.subplots(2, 3, figsize=(13, 7.2), sharex=True, gridspec_kw={"height_ratios": [3, 2]})
     for j, (key, label) in enumerate(zip(
             ("sigma_x2", "sigma_z2", "describing_gain"),
@@ -42,7 +43,8 @@ def _sigma_figure(points, path):
                 continue
             R, pred, m, lo, hi = R[ok], pred[ok], m[ok], lo[ok], hi[ok]
             err = [np.maximum(m - lo, 0), np.maximum(hi - m, 0)]
-            ax.plot(R, pred, "-", color=color, lw=1.2, label=f"{name} predicted (Eq. 35)")
+            # a dash at each R: one operating point alone is visible too
+            ax.plot(R, pred, "-", marker="_", ms=10, color=color, lw=1.2, label=f"{name} predicted (Eq. 35)")
             ax.errorbar(R, m, yerr=err, fmt=marker, color=color, ms=4, capsize=3, mfc="none",
                         label=f"{name} co-simulated, 95 % CI")
             shift = 1.08 if c == "lqg" else 1 / 1.08        # side by side, not on top of each other
@@ -55,10 +57,16 @@ def _sigma_figure(points, path):
         rx.set_xlabel("command intensity R [rad^2 s]")
         for a in (ax, rx):
             a.set_xscale("log")
+            a.xaxis.set_minor_formatter(NullFormatter())
             a.grid(True, which="both", alpha=0.3)
-    axes[0, 0].legend(fontsize=7)
+    Rs = [p["R"] for p in points]
+    if Rs:      # more than a decade around the points: log ticks at powers of ten only, never crowded
+        axes[0, 0].set_xlim(min(Rs) / 5, max(Rs) * 5)
+    # one legend below the panels: inside one, it covered a lone operating point's bar
+    fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="lower center", ncol=4, fontsize=8)
     fig.suptitle("Statistical linearization against Monte Carlo co-simulation of the built FMUs", fontsize=10)
-    _save(fig, path)
+    _save(fig, path, rect=(0, 0.05, 1, 1))
+    return fig
 
 
 def _hist_figure(points, path):

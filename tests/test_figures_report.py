@@ -158,3 +158,41 @@ def test_psi_verdict_does_not_claim_that_dG_falls_where_it_does_not():
     assert "16.3 % at rho = 0.0001" in text
     text = " ".join(_psi_lines(_psi_rows({**falls, 1e-7: lambda q: 0.2 * q ** 0.2})))
     assert "ΔG/G as rho^0.20 ... rho^0.50" in text and "does not fall" not in text, text
+
+
+def _vpoint(controller, R, pred, sim):
+    q = lambda v: {"mean": v, "ci95": [0.8 * v, 1.2 * v]}  # noqa: E731
+    return {"controller": controller, "R": R,
+            "predicted": {"sigma_x2": pred, "sigma_z2": pred, "describing_gain": 0.1 / pred},
+            "simulated": {"sigma_x2": q(sim), "sigma_z2": q(sim), "describing_gain": q(0.1 / sim)}}
+
+
+@pytest.mark.parametrize("Rs", [(1e-3,), (1e-1, 1e-4, 1e-7)])
+def test_validation_sigma_figure_is_readable_for_one_R_too(tmp_path, Rs):
+    # `qlqg validate --R 1e-3`: the R axis spanned 1e-3 ... 1.08e-3, its minor tick labels ran
+    # together, the top and bottom panels put the point at opposite edges, the prediction was invisible
+    from cosim.validation_figures import _sigma_figure
+
+    pts = [_vpoint(c, R, 60 * R ** 0.5, 63 * R ** 0.5) for c in ("qlqg", "lqg") for R in Rs]   # as sigma_x2
+    fig = _sigma_figure(pts, tmp_path / "s.png")
+    fig.canvas.draw()
+    for ax in fig.axes:
+        lo, hi = ax.get_xlim()
+        assert lo < min(Rs) / 1.5 and hi > max(Rs) * 1.5 and np.log10(hi / lo) > 1.0, (lo, hi)
+        boxes = [t.get_window_extent() for t in ax.get_xticklabels(which="both")
+                 if t.get_text() and t.get_visible()]
+        boxes = [b for b in boxes if b.width > 0]
+        for i, a in enumerate(boxes):
+            for b in boxes[i + 1:]:
+                assert not a.overlaps(b), [t.get_text() for t in ax.get_xticklabels(which="both")]
+    top = fig.axes[0]
+    legends = [leg for leg in [*fig.legends, *(a.get_legend() for a in fig.axes)] if leg is not None]
+    assert len(legends) == 1 and len(legends[0].get_texts()) == 4      # predicted, co-simulated x 2
+    box = legends[0].get_window_extent()                # the legend covers no point or bar
+    for seg in [*top.get_lines(), *top.collections]:
+        xy = seg.get_xydata() if hasattr(seg, "get_xydata") else np.concatenate([p.vertices for p in seg.get_paths()])
+        pts = top.transData.transform(np.asarray(xy, dtype=float))
+        assert not ((pts[:, 0] > box.x0) & (pts[:, 0] < box.x1) & (pts[:, 1] > box.y0) & (pts[:, 1] < box.y1)).any()
+    pred = [ln for ln in top.get_lines() if ln.get_label().endswith("predicted (Eq. 35)")]
+    assert len(pred) == 2 and all(ln.get_marker() not in (None, "None", "", " ") for ln in pred)
+    assert (tmp_path / "s.png").read_bytes()[:4] == b"\x89PNG"
