@@ -73,7 +73,8 @@ def _hist_figure(points, path):
     plt = _plt()
     Rs = sorted({p["R"] for p in points}, reverse=True)
     ctrls = [c for c in _STYLE if any(p["controller"] == c for p in points)]
-    fig, axes = plt.subplots(len(ctrls), len(Rs), figsize=(2.1 * len(Rs) + 1, 2.3 * len(ctrls) + 0.6),
+    # at least 6.5 in wide: the two-line title does not fit above one or two panels
+    fig, axes = plt.subplots(len(ctrls), len(Rs), figsize=(max(2.1 * len(Rs) + 1, 6.5), 2.3 * len(ctrls) + 0.6),
                              squeeze=False, sharex=True)
     for i, c in enumerate(ctrls):
         for j, R in enumerate(Rs):
@@ -102,6 +103,7 @@ def _hist_figure(points, path):
     fig.suptitle("Load speed x2: co-simulated density of its nonzero part (bars) against the Gaussian\n"
                  "of the statistical linearization with the predicted sigma_x2 (black line)", fontsize=9)
     _save(fig, path)
+    return fig
 
 
 def make_validation_figures(data, out_dir):

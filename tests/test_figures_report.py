@@ -196,3 +196,17 @@ def test_validation_sigma_figure_is_readable_for_one_R_too(tmp_path, Rs):
     pred = [ln for ln in top.get_lines() if ln.get_label().endswith("predicted (Eq. 35)")]
     assert len(pred) == 2 and all(ln.get_marker() not in (None, "None", "", " ") for ln in pred)
     assert (tmp_path / "s.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_validation_hist_figure_title_fits_for_one_panel(tmp_path):
+    # one R and one compensator: the two-line title was cut at both sides of a 3.1 inch figure
+    from cosim.validation_figures import _hist_figure
+
+    p = _vpoint("lqg", 1e-3, 2.0, 2.1)
+    edges = np.linspace(-5, 5, 81)
+    p["hist"] = {"edges_over_sigma_pred": list(edges), "zero_fraction": 0.0,
+                 "counts_nonzero": [0, *np.round(1e4 * np.exp(-0.5 * (0.5 * (edges[1:] + edges[:-1])) ** 2)), 0]}
+    fig = _hist_figure([p], tmp_path / "h.png")
+    fig.canvas.draw()
+    box, page = fig._suptitle.get_window_extent(), fig.bbox
+    assert box.x0 >= page.x0 and box.x1 <= page.x1, (box, page)
