@@ -56,8 +56,22 @@ def test_fig10_legend_off_the_step_and_readable_ticks(made):
 
     d, _, out = made
     fig = F.fig10(d, out / "f10.png")
-    assert fig.axes[0].get_legend()._loc == 2                  # upper left: f < 0 there
     fig.canvas.draw()
+    # no legend covers a curve: no drawn point of any line lies inside any legend's box
+    # (the step at x = 0 was hidden under a legend wider than half the panel)
+    legends = [leg for leg in [*fig.legends, *(a.get_legend() for a in fig.axes)] if leg is not None]
+    assert legends
+    for ax in fig.axes:
+        for ln in ax.get_lines():
+            x, y = (np.asarray(v, dtype=float) for v in ln.get_data())
+            x, y = np.interp(np.linspace(0, x.size - 1, 20 * x.size), np.arange(x.size), x), \
+                np.interp(np.linspace(0, x.size - 1, 20 * x.size), np.arange(x.size), y)
+            pts = ax.transData.transform(np.column_stack([x, y]))
+            for leg in legends:
+                box = leg.get_window_extent()
+                inside = ((pts[:, 0] > box.x0) & (pts[:, 0] < box.x1)
+                          & (pts[:, 1] > box.y0) & (pts[:, 1] < box.y1))
+                assert not inside.any(), (ln.get_label(), pts[inside][:3])
     labels = [t.get_text() for t in fig.axes[1].get_xticklabels() if t.get_text()]
     assert len(labels) <= 7 and max(len(s) for s in labels) <= 5, labels
 
@@ -118,3 +132,81 @@ def test_make_figures_writes_the_specs_figure_and_the_report_reads_right(made):
     # figures next to the paper's description
     for k in (5, 7, 12, 13, "specs"):
         assert PAPER_FIGURES[k] in text
+
+
+def _psi_rows(dG):
+    """Psi table rows over rho = 0.1 ... 1e-4 at R = 1e-1 and 1e-7 with ΔG/G = dG[R](rho)."""
+    rows = []
+    for R in (1e-1, 1e-7):
+        for q in (1e-1, 1e-2, 1e-3, 1e-4):
+            rows.append({"rho": q, "R": R, "psi_ratio": 1e-3 * q ** 0.8, "dG_rel": dG[R](q), "dsigma_rel": -0.01,
+                         "G_psi0": [10.0, 0.03, 9.9 if R > 1e-3 else 5.6, 0.001],
+                         "G_exact": [10.0, 0.03, 9.9 if R > 1e-3 else 8.4, 0.001]})
+    return rows
+
+
+def test_psi_verdict_does_not_claim_that_dG_falls_where_it_does_not():
+    # T_c = 0.2: ΔG/G at R = 1e-7 is 0.118, 0.271, 0.237, 0.163 over rho = 0.1 ... 1e-4 (slope -0.04),
+    # yet the report read "Psi does vanish as rho -> 0: ... and ΔG/G as rho^-0.04 ... rho^0.51"
+    from cosim.report_method import _psi_lines
+
+    falls = {1e-1: lambda q: 0.03 * q ** 0.5}
+    text = " ".join(_psi_lines(_psi_rows({**falls, 1e-7: {1e-1: 0.118, 1e-2: 0.271, 1e-3: 0.237,
+                                                             1e-4: 0.163}.get})))
+    assert "rho^-0.04" not in text
+    assert "does not fall with rho at R = 1e-07" in text and "11.8 % at rho = 0.1" in text, text
+    assert "16.3 % at rho = 0.0001" in text
+    text = " ".join(_psi_lines(_psi_rows({**falls, 1e-7: lambda q: 0.2 * q ** 0.2})))
+    assert "ΔG/G as rho^0.20 ... rho^0.50" in text and "does not fall" not in text, text
+
+
+def _vpoint(controller, R, pred, sim):
+    q = lambda v: {"mean": v, "ci95": [0.8 * v, 1.2 * v]}  # noqa: E731
+    return {"controller": controller, "R": R,
+            "predicted": {"sigma_x2": pred, "sigma_z2": pred, "describing_gain": 0.1 / pred},
+            "simulated": {"sigma_x2": q(sim), "sigma_z2": q(sim), "describing_gain": q(0.1 / sim)}}
+
+
+@pytest.mark.parametrize("Rs", [(1e-3,), (1e-1, 1e-4, 1e-7)])
+def test_validation_sigma_figure_is_readable_for_one_R_too(tmp_path, Rs):
+    # `qlqg validate --R 1e-3`: the R axis spanned 1e-3 ... 1.08e-3, its minor tick labels ran
+    # together, the top and bottom panels put the point at opposite edges, the prediction was invisible
+    from cosim.validation_figures import _sigma_figure
+
+    pts = [_vpoint(c, R, 60 * R ** 0.5, 63 * R ** 0.5) for c in ("qlqg", "lqg") for R in Rs]   # as sigma_x2
+    fig = _sigma_figure(pts, tmp_path / "s.png")
+    fig.canvas.draw()
+    for ax in fig.axes:
+        lo, hi = ax.get_xlim()
+        assert lo < min(Rs) / 1.5 and hi > max(Rs) * 1.5 and np.log10(hi / lo) > 1.0, (lo, hi)
+        boxes = [t.get_window_extent() for t in ax.get_xticklabels(which="both")
+                 if t.get_text() and t.get_visible()]
+        boxes = [b for b in boxes if b.width > 0]
+        for i, a in enumerate(boxes):
+            for b in boxes[i + 1:]:
+                assert not a.overlaps(b), [t.get_text() for t in ax.get_xticklabels(which="both")]
+    top = fig.axes[0]
+    legends = [leg for leg in [*fig.legends, *(a.get_legend() for a in fig.axes)] if leg is not None]
+    assert len(legends) == 1 and len(legends[0].get_texts()) == 4      # predicted, co-simulated x 2
+    box = legends[0].get_window_extent()                # the legend covers no point or bar
+    for seg in [*top.get_lines(), *top.collections]:
+        xy = seg.get_xydata() if hasattr(seg, "get_xydata") else np.concatenate([p.vertices for p in seg.get_paths()])
+        pts = top.transData.transform(np.asarray(xy, dtype=float))
+        assert not ((pts[:, 0] > box.x0) & (pts[:, 0] < box.x1) & (pts[:, 1] > box.y0) & (pts[:, 1] < box.y1)).any()
+    pred = [ln for ln in top.get_lines() if ln.get_label().endswith("predicted (Eq. 35)")]
+    assert len(pred) == 2 and all(ln.get_marker() not in (None, "None", "", " ") for ln in pred)
+    assert (tmp_path / "s.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_validation_hist_figure_title_fits_for_one_panel(tmp_path):
+    # one R and one compensator: the two-line title was cut at both sides of a 3.1 inch figure
+    from cosim.validation_figures import _hist_figure
+
+    p = _vpoint("lqg", 1e-3, 2.0, 2.1)
+    edges = np.linspace(-5, 5, 81)
+    p["hist"] = {"edges_over_sigma_pred": list(edges), "zero_fraction": 0.0,
+                 "counts_nonzero": [0, *np.round(1e4 * np.exp(-0.5 * (0.5 * (edges[1:] + edges[:-1])) ** 2)), 0]}
+    fig = _hist_figure([p], tmp_path / "h.png")
+    fig.canvas.draw()
+    box, page = fig._suptitle.get_window_extent(), fig.bbox
+    assert box.x0 >= page.x0 and box.x1 <= page.x1, (box, page)
