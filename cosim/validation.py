@@ -132,7 +132,9 @@ class RunStore:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.done = {}
-        self._lockf = open(self.path.with_name(self.path.name + ".lock"), "a")
+        self._existed = self.path.exists()
+        self._lock_path = self.path.with_name(self.path.name + ".lock")
+        self._lockf = open(self._lock_path, "a")
         try:
             import fcntl
             fcntl.flock(self._lockf.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -176,7 +178,12 @@ class RunStore:
         self.done[rec["key"]] = rec
 
     def close(self):
+        """Close; leave no lock file behind, and no empty ``runs.jsonl`` this store created
+        (a run that failed before its first record, e.g. no scheduler)."""
         self._f.close()
+        if not self._existed and self.path.stat().st_size == 0:
+            self.path.unlink()
+        self._lock_path.unlink(missing_ok=True)     # while still held: a later store makes a new one
         self._lockf.close()
 
 
@@ -390,6 +397,7 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
                          "numpy default_rng(SeedSequence([seed, bits of R]))", "engine": engine},
             "points": points,
             "failed": [{"controller": s.controller, "R": s.R, "seed": s.seed, "error": e} for s, e in failed]}
+    data["psi"] = []                        # --no-psi: the table's list, empty
     if psi:
         from design.psi import psi_study
         data["psi"] = [{k: r[k] for k in ("rho", "R", "psi_ratio", "dG_rel", "dsigma_rel", "G_psi0", "G_exact")}

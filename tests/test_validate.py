@@ -48,7 +48,9 @@ def test_validate_runs_on_a_local_cluster_writes_json_and_figures_and_resumes(bu
     assert main(_args(built, out, "--no-psi")) == 0
     assert "8 already in" in capsys.readouterr().out
     assert len((out / "runs.jsonl").read_text().splitlines()) == 8
+    assert not (out / "runs.jsonl.lock").exists()           # no lock left behind
     again = json.loads((out / "validation.json").read_text())
+    assert again["psi"] == []                                # --no-psi: the list, empty
     assert [p["simulated"] for p in again["points"]] == [p["simulated"] for p in data["points"]]
 
 
@@ -119,6 +121,7 @@ def test_validate_unreachable_scheduler_exits_1(built, tmp_path, capsys):
     assert main(args) == 1
     assert "cannot connect to the Dask scheduler at 'tcp://127.0.0.1:9'" in capsys.readouterr().err
     assert not (tmp_path / "v" / "validation.json").exists()
+    assert list((tmp_path / "v").iterdir()) == []          # no empty runs.jsonl, no lock file
 
 
 def test_a_failing_run_is_recorded_with_its_error_not_raised(built):
