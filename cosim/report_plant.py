@@ -258,6 +258,10 @@ def claims_lines(d, experiments) -> list[str]:
     specs = {k: s for k, s in (d.specs or {}).items() if isinstance(s, dict) and "pass" in s}
     if specs:
         failed = [k for k, s in specs.items() if not s["pass"]]
+        words = {"crossover": "spec 2 (crossover)", "sensitivity": "spec 3 (sigma(S) for w < 1 rad/s)",
+                 "complementary_sensitivity": "spec 4 (sigma(T_cl) for w > 100 rad/s)",
+                 "closed_loop_stability": "closed-loop stability"}
+        failed = [words.get(k, k.replace("_", " ")) for k in failed]
         L.append(f"| QLQG/LTR meets specs 2-4 over the whole operating range | "
                  f"{'all pass' if not failed else 'misses ' + ', '.join(failed)} | the bounds of section 3 at "
                  f"every operating point | {_mark(not failed)} |")

@@ -29,3 +29,17 @@ def test_paper_design_is_compared_with_the_paper():
     text = render_report(design.design(), [])
     assert "This is the paper's servo: section 1 compares" in text
     assert "28 of 28 Table 1 entries agree" in text
+
+
+def test_failed_specs_are_named_in_words_not_by_internal_key(other_options):
+    """The claims table of another servo names a missed spec as the paper does ('spec 3'), not by
+    design.specs' key ('sensitivity'); rho = 0.02 misses spec 3 after recovery."""
+    from cosim.report_plant import claims_lines
+
+    missed = [k for k, s in other_options.specs.items() if isinstance(s, dict) and not s.get("pass", True)]
+    assert missed                                         # the case shows the wording at all
+    row = next(ln for ln in claims_lines(other_options, []) if "meets specs 2-4" in ln)
+    assert "misses spec" in row or "misses closed-loop stability" in row
+    for key in ("complementary_sensitivity", "closed_loop_stability", "| misses sensitivity"):
+        assert key not in row
+    assert row.count("|") == 5                            # four cells: no '|' inside one
