@@ -285,22 +285,30 @@ def fig09(design, path):
         return
     ax.loglog(s, N, "o-", label="designed $N_c(\\sigma_{z2})$ (operating points)")
     el = design.plant.elements[0]
+    gaps = []                       # max relative gap of each other curve to N_c at the points
     if el.kind == "coulomb":
         ss = np.logspace(np.log10(s.min()) - 0.5, np.log10(s.max()) + 0.5, 200)
         ax.loglog(ss, ridf.coulomb(ss, el.params["T_c"]), ":",
                   label="RIDF of $T_c$ sgn, $\\sqrt{2/\\pi}\\,T_c/\\sigma$")
+        gaps.append(("the Coulomb RIDF", float(np.max(np.abs(ridf.coulomb(s, el.params["T_c"]) / N - 1)))))
     if design.nonlinearity:
         from design import iridf
 
         x, f = design.nonlinearity[0]
         ss = np.logspace(np.log10(s.min()) - 0.5, np.log10(s.max()) + 0.5, 200)
         ax.loglog(ss, iridf.table_ridf(x, f, ss), "--", label="RIDF of the synthesized f (check)")
+        gaps.append(("the synthesized f's RIDF", float(np.max(np.abs(iridf.table_ridf(x, f, s) / N - 1)))))
     ax.set_xlabel("$\\sigma_{z2}$ [rad/s]")
     ax.set_ylabel("$N_c$ [N.m/(rad/s)]")
     ax.set_title("Fig. 9: quasi-linear gain $N_c$ versus $\\sigma_{z2}$")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
-    _save(fig, path)
+    same = [(name, g) for name, g in gaps if g < 0.01]     # 1 %: closer than a line width here
+    if same:
+        fig.text(0.5, 0.01, "The curves coincide at the operating points:\nN_c equals " + " and ".join(
+            f"{name} within {100 * g:.2g} %" for name, g in same), ha="center", va="bottom", fontsize=8)
+    _save(fig, path, rect=(0, 0.08, 1, 1) if same else None)
+    return fig
 
 
 def fig10(design, path):

@@ -35,6 +35,21 @@ def test_fig07_styles_and_the_caption_on_coinciding_curves(made):
     assert (out / "f7.png").read_bytes()[:4] == b"\x89PNG"
 
 
+def test_fig09_says_when_its_curves_coincide(made):
+    """The designed N_c, the Coulomb RIDF and the synthesized f's RIDF lie on one line for the
+    paper's design (the report: ratio 1.000000): the figure says so rather than showing one curve."""
+    from cosim import figures as F
+
+    d, _, out = made
+    fig = F.fig09(d, out / "f9.png")
+    assert {ln.get_label() for ln in fig.axes[0].get_lines()} >= {
+        "designed $N_c(\\sigma_{z2})$ (operating points)", "RIDF of the synthesized f (check)"}
+    caption = " ".join(t.get_text() for t in fig.texts)
+    assert "The curves coincide" in caption and "the Coulomb RIDF within" in caption
+    assert "the synthesized f's RIDF within" in caption
+    assert (out / "f9.png").read_bytes()[:4] == b"\x89PNG"
+
+
 def test_fig12_colormap_colorbar_target_and_crossover_panel(made):
     from cosim import figures as F
 
