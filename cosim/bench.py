@@ -260,12 +260,24 @@ def verdict(r):
     return f"MISSED (load average {r.get('loadavg', float('nan')):.2f} on {os.cpu_count()} cores)"
 
 
+def format_details(details, prefix=""):
+    """``key=value, ...`` of a measurement's details; a nested dict as ``key.sub=value`` (no raw
+    Python dict in what a user reads)."""
+    parts = []
+    for k, v in details.items():
+        if isinstance(v, dict):
+            parts.append(format_details(v, f"{prefix}{k}."))
+        else:
+            parts.append(f"{prefix}{k}={v}")
+    return ", ".join(p for p in parts if p)
+
+
 def format_line(r):
     """One result as a line, printed as soon as the measurement completes."""
     bar = "" if r["bar_s"] is None else f", bar {1e3 * r['bar_s']:.0f} ms"
     v = verdict(r)
     bar += f" {v}" if v else ""
-    det = ", ".join(f"{k}={v}" for k, v in r["details"].items())
+    det = format_details(r["details"])
     return (f"{r['name']}: min {1e3 * r['seconds']:.3f} ms, mean {1e3 * r['mean_s']:.3f} ms "
             f"({r['repeats']} runs){bar}" + (f"  [{det}]" if det else ""))
 
@@ -275,7 +287,7 @@ def format_table(results):
     rows = [("benchmark", "min [ms]", "mean [ms]", "bar [ms]", "", "details")]
     for r in results:
         bar = "" if r["bar_s"] is None else f"{1e3 * r['bar_s']:.0f}"
-        det = ", ".join(f"{k}={v}" for k, v in r["details"].items())
+        det = format_details(r["details"])
         rows.append((r["name"], f"{1e3 * r['seconds']:.3f}", f"{1e3 * r['mean_s']:.3f}", bar,
                      verdict(r), det))
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]

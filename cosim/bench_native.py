@@ -67,7 +67,7 @@ def _native_loop_ratio():
     stepping = {k: whole[k] - setup[k] for k in runs}
     ratio = whole["native"] / whole["pythonfmu"]
     return {"native_s": round(whole["native"], 4), "pythonfmu_s": round(whole["pythonfmu"], 4),
-            "ratio": round(ratio, 3), "bar": NATIVE_LOOP_BAR, "meets_bar": bool(ratio <= NATIVE_LOOP_BAR),
+            "ratio": round(ratio, 3), "bar": NATIVE_LOOP_BAR, "meets_target": bool(ratio <= NATIVE_LOOP_BAR),
             "setup_s": {k: round(v, 4) for k, v in setup.items()},
             "stepping_ratio": round(stepping["native"] / stepping["pythonfmu"], 3),
             "stepping_us_per_step": {k: round(1e6 * v / 1999, 1) for k, v in stepping.items()}}

@@ -121,3 +121,15 @@ def test_bench_a_missed_target_of_a_measurement_is_missed(monkeypatch, capsys):
     line = next(ln for ln in out.splitlines() if ln.startswith("t.ratio:"))
     assert "MISSED (load average" in line
     assert "MISSED" not in next(ln for ln in out.splitlines() if ln.startswith("t.fine:"))
+
+
+def test_bench_details_print_no_raw_dict(monkeypatch, capsys):
+    """Nested details (the native loop's setup times per FMU kind) print as key.sub=value."""
+    monkeypatch.setattr(bench, "MEASUREMENTS", [
+        bench.Measurement("t.nested", lambda: {"ratio": 0.4, "setup_s": {"native": 0.02, "pythonfmu": 0.03},
+                                               "meets_target": False})])
+    assert main(["bench", "--repeat", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "{" not in out and "setup_s.native=0.02" in out and "setup_s.pythonfmu=0.03" in out
+    assert "MISSED" in next(ln for ln in out.splitlines() if ln.startswith("t.nested:"))
+
