@@ -78,7 +78,6 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
         message names the artefact. No target file is changed then.
     """
     from .build import build_controllers, build_plant
-    from .ssp import SSPError, write_servo_ssp
 
     design_path = Path(design_path)
     out_dir = Path(out_dir)
@@ -112,12 +111,7 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
         for name in ARTEFACTS[:3]:
             if not (staging / name).is_file():
                 raise BuildError(f"the build did not produce {name}")
-        for ssp, ctrl in (("ServoLoop.ssp", "Controller.fmu"), ("ServoLoopLQG.ssp", "ControllerLQG.fmu")):
-            try:
-                write_servo_ssp(staging / ssp, staging / ctrl, staging / "Plant.fmu",
-                                command=math.radians(SSP_COMMAND_DEG), plant_parameters=plant)
-            except SSPError as exc:
-                raise BuildError(f"writing {ssp} failed: {exc}") from exc
+        _write_ssps(staging, plant)
         _say(progress, "  wrote ServoLoop.ssp, ServoLoopLQG.ssp (SSD valid against the SSP 1.0 schema; "
                        f"the plant and a {SSP_COMMAND_DEG:g} deg command Controller.r bound as parameters)")
         _build_native(design_path, staging, plant, progress)
@@ -131,12 +125,24 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
         shutil.rmtree(staging, ignore_errors=True)
 
 
+def _write_ssps(fmu_dir, plant, label=""):
+    """``ServoLoop.ssp`` and ``ServoLoopLQG.ssp`` beside the FMUs in ``fmu_dir``: the loop with the
+    design's plant and the step command bound as parameters (SSV), for any SSP engine."""
+    from .ssp import SSPError, write_servo_ssp
+
+    for ssp, ctrl in (("ServoLoop.ssp", "Controller.fmu"), ("ServoLoopLQG.ssp", "ControllerLQG.fmu")):
+        try:
+            write_servo_ssp(fmu_dir / ssp, fmu_dir / ctrl, fmu_dir / "Plant.fmu",
+                            command=math.radians(SSP_COMMAND_DEG), plant_parameters=plant)
+        except SSPError as exc:
+            raise BuildError(f"writing {label}{ssp} failed: {exc}") from exc
+
+
 def _build_native(design_path, staging, plant, progress):
     """native/: the C99 twins of the three FMUs (cosim.native) and their two SSPs."""
     import json
 
     from .native import build_native
-    from .ssp import SSPError, write_servo_ssp
 
     t0 = time.perf_counter()
     native = staging / "native"
@@ -145,12 +151,7 @@ def _build_native(design_path, staging, plant, progress):
                      json.loads(Path(design_path).read_text(encoding="utf-8")))
     except Exception as exc:
         raise BuildError(f"building the native FMUs failed: {exc}") from exc
-    for ssp, ctrl in (("ServoLoop.ssp", "Controller.fmu"), ("ServoLoopLQG.ssp", "ControllerLQG.fmu")):
-        try:
-            write_servo_ssp(native / ssp, native / ctrl, native / "Plant.fmu",
-                            command=math.radians(SSP_COMMAND_DEG), plant_parameters=plant)
-        except SSPError as exc:
-            raise BuildError(f"writing native/{ssp} failed: {exc}") from exc
+    _write_ssps(native, plant, "native/")
     _say(progress, f"  built native/ Plant.fmu, Controller.fmu, ControllerLQG.fmu (linux64, win64, darwin64) "
                    f"and ServoLoop.ssp, ServoLoopLQG.ssp ({time.perf_counter() - t0:.1f} s)")
 
