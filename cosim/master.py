@@ -381,6 +381,21 @@ class _LogSink:
         return [m for s, m in self.messages.get(name, ()) if s >= min_status]
 
 
+def _extract_runtime(fmu_path: Path, dest: Path) -> str:
+    """Extract what running the FMU here needs: ``modelDescription.xml``, ``resources/`` and
+    this platform's ``binaries/`` (not the other platforms' binaries, ``sources/`` or
+    ``documentation/``, which made up most of the bytes and of the set-up time of a run)."""
+    import zipfile
+
+    from fmpy import platform
+
+    with zipfile.ZipFile(fmu_path) as zf:
+        names = [n for n in zf.namelist() if n == "modelDescription.xml" or n.startswith("resources/")
+                 or n.startswith(f"binaries/{platform}/")]
+        zf.extractall(dest, members=names)     # zipfile keeps every member inside dest
+    return str(dest)
+
+
 class _Component:
     """One FMU instance: model description, value references, FMU2Slave, status."""
 
@@ -391,14 +406,14 @@ class _Component:
         self.instantiated = False
         self.fatal = False
         self.failed = False
-        from fmpy import extract, read_model_description
+        from fmpy import read_model_description
 
         if not self.path.is_file():
             raise CosimError(f"component {name!r}: FMU file {str(self.path)!r} does not exist",
                              component=name)
         try:
             self.md = read_model_description(str(self.path), validate=False)
-            self.unzipdir = extract(str(self.path), unzipdir=str(workdir / name))
+            self.unzipdir = _extract_runtime(self.path, workdir / name)
         except Exception as exc:
             raise CosimError(f"component {name!r}: cannot read FMU {str(self.path)!r} "
                              f"(missing or corrupt): {exc}", component=name) from exc
