@@ -542,7 +542,10 @@ def _atomic_zip(path: Path, members: Iterable[tuple[str, bytes | Path]]) -> Path
     with atomic_path(path) as tmp, zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
         for arcname, data in members:
             if isinstance(data, Path):
-                zf.write(data, arcname)
+                # an FMU is a zip already: stored, not deflated again (no gain, and every
+                # reader of the SSP would decompress it before unzipping it)
+                stored = arcname.endswith(".fmu")
+                zf.write(data, arcname, compress_type=zipfile.ZIP_STORED if stored else None)
             else:
                 zf.writestr(arcname, data)
     return path
