@@ -356,3 +356,4 @@ def run_bench(args):
 from . import bench_cosim as _bench_cosim  # noqa: E402,F401
 from . import bench_run as _bench_run  # noqa: E402,F401
 from . import bench_native as _bench_native  # noqa: E402,F401
+from . import bench_sweep as _bench_sweep  # noqa: E402,F401

@@ -475,6 +475,58 @@ class _Component:
             except Exception:
                 pass
         self.slave = None
+        self.instantiated = False
+
+
+class InstancePool:
+    """FMU instances kept across runs of :func:`run_system` (a sweep worker's cases).
+
+    Each FMU file is read and extracted once and instantiated once; a later run of
+    the same component resets the instance (``fmi2Reset``, FMI 2.0 section 2.1.6)
+    and sets its parameters again, instead of extracting and instantiating anew.
+    An instance whose run failed is freed; the next run instantiates a fresh one,
+    so a case never inherits an instance left in an error state.
+
+    Use as a context manager, or call :meth:`close` (frees every instance and
+    removes the extracted files).
+    """
+
+    def __init__(self):
+        self._workdir = Path(tempfile.mkdtemp(prefix="qlqg-pool-"))
+        self._comps: dict[tuple[str, str], _Component] = {}
+        self._busy = False
+        self.logs = None
+
+    def component(self, name: str, fmu_path) -> _Component:
+        """The pooled component ``name`` for the FMU file ``fmu_path`` (extracted once)."""
+        key = (name, str(Path(fmu_path).resolve()))
+        comp = self._comps.get(key)
+        if comp is None:
+            comp = _Component(name, Path(fmu_path), self._workdir / f"{len(self._comps)}")
+            self._comps[key] = comp
+        return comp
+
+    def _sink(self) -> "_LogSink":
+        if self.logs is None:
+            self.logs = _LogSink()
+        self.logs.messages.clear()              # each run reports its own messages
+        return self.logs
+
+    def close(self):
+        """Free every instance and remove the extracted FMUs; never raises."""
+        for c in self._comps.values():
+            c.release()
+        self._comps.clear()
+        if self.logs is not None:
+            self.logs.close()
+            self.logs = None
+        shutil.rmtree(self._workdir, ignore_errors=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
 
 
 # --------------------------------------------------------------------------- the master
@@ -533,7 +585,7 @@ def _exchange_order(comps: dict[str, _Component], sources: dict[tuple[str, str],
 def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float], float]] | None = None,
                *, start_time: float = 0.0, stop_time: float = 2.0, step_size: float = 1e-3,
                algorithm: str = "jacobi", parameters: Mapping[str, float] | None = None,
-               out: str | os.PathLike | None = None) -> CosimResult:
+               out: str | os.PathLike | None = None, pool: InstancePool | None = None) -> CosimResult:
     """Co-simulate a system of FMI 2.0 co-simulation FMUs on a fixed grid.
 
     Parameters
@@ -554,6 +606,10 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
         so they override those.
     out : path-like, optional
         Write the result as CSV (and the ``.meta.json`` sidecar), also on failure.
+    pool : InstancePool, optional
+        Take the FMU instances from this pool and leave them there (reset at the
+        start of the next run) instead of extracting and instantiating them for
+        this run only. The result is bitwise the same.
 
     Returns
     -------
@@ -566,6 +622,8 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
     CosimError
         For failing FMUs; ``error.result`` holds the rows so far.
     """
+    if pool is not None and not isinstance(pool, InstancePool):
+        raise TypeError(f"pool must be an InstancePool, got {type(pool).__name__}")
     if not isinstance(system, SystemDescription):
         raise TypeError(f"system must be a SystemDescription, got {type(system).__name__}")
     if algorithm not in ALGORITHMS:
@@ -583,7 +641,7 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
     except SSPError as exc:
         raise CosimError(f"system {system.name!r}: {exc}") from exc
 
-    workdir = Path(tempfile.mkdtemp(prefix="qlqg-cosim-"))
+    workdir = None if pool is not None else Path(tempfile.mkdtemp(prefix="qlqg-cosim-"))
     comps: dict[str, _Component] = {}
     logs = None
     rows = None
@@ -592,7 +650,8 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
     t_now = None
     try:
         for cname, path in system.components.items():
-            comps[cname] = _Component(cname, Path(path), workdir)
+            comps[cname] = (pool.component(cname, path) if pool is not None
+                            else _Component(cname, Path(path), workdir))
         for c in comps.values():
             columns += [f"{c.name}.{o}" for o in c.all_out_names]
 
@@ -636,7 +695,7 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
         rows = np.zeros(n_steps + 1, dtype=dtype)
         outvals: dict[str, dict[str, float]] = {cn: {} for cn in comps}
         sysin: dict[str, float] = {}
-        logs = _LogSink()
+        logs = pool._sink() if pool is not None else _LogSink()
 
         def call(comp: _Component, fname: str, fn, *args):
             try:
@@ -716,6 +775,10 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
 
         # ---- instantiate and initialize
         for c in comps.values():
+            c.failed = c.fatal = False
+            if c.slave is not None:          # pooled and used before: back to Instantiated
+                call(c, "fmi2Reset", c.slave.reset)
+                continue
             try:
                 c.instantiate(logs)
             except Exception as exc:
@@ -787,11 +850,18 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
             write_csv(partial, out)
         raise
     finally:
-        for c in comps.values():
-            c.release()
-        if logs is not None:
-            logs.close()
-        shutil.rmtree(workdir, ignore_errors=True)
+        if pool is None:
+            for c in comps.values():
+                c.release()
+            if logs is not None:
+                logs.close()
+            shutil.rmtree(workdir, ignore_errors=True)
+        else:
+            for c in comps.values():
+                if c.failed and c.slave is not None:
+                    c.release()              # never reuse an instance that failed
+                elif c.slave is not None and not c.instantiated:
+                    c.release()
 
 
 class _StatusError(Exception):
@@ -810,86 +880,100 @@ def _lean_jacobi(comp_list, fail, progress, rows, columns, system, sysin, sys_ou
                  start_time, stop_time, step_size, n_steps, eval_inputs):
     """The Jacobi stepping loop without feedthrough, lean; ``progress[0]``: rows filled.
 
-    Everything a step needs is prepared once: the raw FMI functions and instance handles,
-    ctypes arrays of value references and values, NumPy views of the output buffers, the
-    row as a float view of the structured result. A step then makes only the FMI calls
-    (doStep of every component, getReal/getInteger/getBoolean of its outputs, setReal of
-    its inputs) and copies values; a status above fmi2Warning goes to ``fail(component,
-    function, status, t)``, which raises the general loop's CosimError.
+    Everything a step needs is prepared once: the FMI functions as raw C function
+    pointers taking plain addresses, the instance handles, the value references. The
+    result table is the exchange buffer: ``fmi2GetReal`` writes a component's Real
+    outputs straight into their columns of the step's row, and each ``fmi2SetReal``
+    reads its value straight from the column of its source (a system input or a Real
+    output), so a step makes only the FMI calls and no Python-level copies of values.
+    A status above fmi2Warning goes to ``fail(component, function, status, t)``, which
+    raises the general loop's CosimError.
     """
     import ctypes
 
-    D, VR = ctypes.c_double, ctypes.c_uint
+    VP, D, SZ, INT = ctypes.c_void_p, ctypes.c_double, ctypes.c_size_t, ctypes.c_int
+    do_proto = ctypes.CFUNCTYPE(INT, VP, D, D, INT)
+    get_proto = ctypes.CFUNCTYPE(INT, VP, VP, SZ, VP)     # fmi2Get/SetReal, GetBoolean, ...
+
+    def raw(c, name, proto):
+        return proto(ctypes.cast(c.slave._functions[name], VP).value)
+
     table = rows.view(np.float64).reshape(len(rows), len(columns))
+    if not table.flags.c_contiguous:
+        raise RuntimeError("internal: result table is not contiguous")
+    ncol = len(columns)
+    base = table.ctypes.data
+    row_bytes = 8 * ncol
+    flat = table.reshape(-1)
     col = {name: j for j, name in enumerate(columns)}
-    plan = []
-    where = {}                                     # (component, output) -> (buffer, index)
+    keep = []                                      # ctypes objects referenced by address
+    real_col = {}                                  # (component, Real output) -> column
+    steps, gets, bools, sets = [], [], [], []
     for c in comp_list:
-        fn = c.slave._functions
-        nr, ni, nb = len(c.out_vr), len(c.int_vr), len(c.bool_vr)
-        rbuf, ibuf, bbuf = (D * max(nr, 1))(), (ctypes.c_int * max(ni, 1))(), (ctypes.c_int * max(nb, 1))()
-        for i, name in enumerate(c.out_names):
-            where[c.name, name] = (rbuf, i)
-        for i, name in enumerate(c.int_names):
-            where[c.name, name] = (ibuf, i)
-        for i, name in enumerate(c.bool_names):
-            where[c.name, name] = (bbuf, i)
+        inst = c.slave.component
+        steps.append((c, raw(c, "fmi2DoStep", do_proto), inst))
         first = col[f"{c.name}.{c.all_out_names[0]}"] if c.all_out_names else 0
-        plan.append((c, fn["fmi2DoStep"], fn["fmi2GetReal"], fn["fmi2GetInteger"], fn["fmi2GetBoolean"],
-                     c.slave.component, (VR * max(nr, 1))(*c.out_vr), nr, rbuf,
-                     np.ctypeslib.as_array(rbuf)[:nr], (VR * max(ni, 1))(*c.int_vr), ni, ibuf,
-                     (VR * max(nb, 1))(*c.bool_vr), nb, bbuf, first))
-    setters = []                                   # (component, fmi2SetReal, handle, vrs, n, values, sources)
+        for i, name in enumerate(c.out_names):
+            real_col[c.name, name] = first + i
+        if c.out_vr:
+            vr = (ctypes.c_uint * len(c.out_vr))(*c.out_vr)
+            keep.append(vr)
+            gets.append((c, raw(c, "fmi2GetReal", get_proto), inst, ctypes.addressof(vr),
+                         len(c.out_vr), 8 * first))
+        for kind, vrs, off in (("fmi2GetInteger", c.int_vr, len(c.out_vr)),
+                               ("fmi2GetBoolean", c.bool_vr, len(c.out_vr) + len(c.int_vr))):
+            if vrs:
+                vr = (ctypes.c_uint * len(vrs))(*vrs)
+                buf = (ctypes.c_int * len(vrs))()
+                keep += [vr, buf]
+                bools.append((c, kind, raw(c, kind, get_proto), inst, ctypes.addressof(vr), len(vrs),
+                              ctypes.addressof(buf), buf, first + off, kind == "fmi2GetBoolean"))
     for c in comp_list:
-        if in_vr[c.name]:
-            srcs = [(None, sv) if sc is None else where[sc, sv] for sc, sv in in_src[c.name]]
-            n = len(srcs)
-            setters.append((c, c.slave._functions["fmi2SetReal"], c.slave.component,
-                            (VR * n)(*in_vr[c.name]), n, (D * n)(), srcs))
+        if not in_vr[c.name]:
+            continue
+        set_r = raw(c, "fmi2SetReal", get_proto)
+        for vr_value, (sc, sv) in zip(in_vr[c.name], in_src[c.name]):
+            src = col[sv] if sc is None else real_col.get((sc, sv))
+            if src is None:
+                raise RuntimeError(f"internal: input of {c.name!r} from a non-Real output {sc}.{sv}")
+            vr = (ctypes.c_uint * 1)(vr_value)
+            keep.append(vr)
+            sets.append((c, set_r, c.slave.component, ctypes.addressof(vr), 8 * src))
     sys_in = [(col[name], name) for name in system.inputs]
-    sys_out = [(col[name], where[sc, sv]) for name, (sc, sv) in sys_out_src.items()]
+    sys_out = [(col[name], real_col[sc, sv]) for name, (sc, sv) in sys_out_src.items()]
     h = float(step_size)
     for k in range(n_steps):
         progress[0] = k + 1
         t = start_time + k * step_size
-        for c, do, *_ in plan:
-            st = do(c.slave.component, t, h, 1)
+        for c, do, inst in steps:
+            st = do(inst, t, h, 1)
             if st > 1:
                 fail(c, "fmi2DoStep", st, t)
         t_next = float(stop_time) if k + 1 == n_steps else start_time + (k + 1) * step_size
         eval_inputs(t_next)
-        row = table[k + 1]
-        row[0] = t_next
+        at = (k + 1) * ncol
+        row = base + (k + 1) * row_bytes
+        flat[at] = t_next
         for j, name in sys_in:
-            row[j] = sysin[name]
-        for (c, _do, get_r, get_i, get_b, inst, rvr, nr, rbuf, rview, ivr, ni, ibuf, bvr, nb, bbuf,
-             first) in plan:
-            if nr:
-                st = get_r(inst, rvr, nr, rbuf)
-                if st > 1:
-                    fail(c, "fmi2GetReal", st, t_next)
-                row[first:first + nr] = rview
-            if ni:
-                st = get_i(inst, ivr, ni, ibuf)
-                if st > 1:
-                    fail(c, "fmi2GetInteger", st, t_next)
-                for i in range(ni):
-                    row[first + nr + i] = ibuf[i]
-            if nb:
-                st = get_b(inst, bvr, nb, bbuf)
-                if st > 1:
-                    fail(c, "fmi2GetBoolean", st, t_next)
-                for i in range(nb):
-                    row[first + nr + ni + i] = 1.0 if bbuf[i] else 0.0
-        for j, (buf, i) in sys_out:
-            row[j] = buf[i]
-        for c, set_r, inst, vrs, n, vals, srcs in setters:
-            for i, (buf, idx) in enumerate(srcs):
-                vals[i] = sysin[idx] if buf is None else buf[idx]
-            st = set_r(inst, vrs, n, vals)
+            flat[at + j] = sysin[name]
+        for c, get_r, inst, vr, n, off in gets:
+            st = get_r(inst, vr, n, row + off)
+            if st > 1:
+                fail(c, "fmi2GetReal", st, t_next)
+        for c, kind, get, inst, vr, n, buf_addr, buf, j, is_bool in bools:
+            st = get(inst, vr, n, buf_addr)
+            if st > 1:
+                fail(c, kind, st, t_next)
+            for i in range(n):
+                flat[at + j + i] = (1.0 if buf[i] else 0.0) if is_bool else buf[i]
+        for j, src in sys_out:
+            flat[at + j] = flat[at + src]
+        for c, set_r, inst, vr, off in sets:
+            st = set_r(inst, vr, 1, row + off)
             if st > 1:
                 fail(c, "fmi2SetReal", st, t_next)
         progress[0] = k + 2
+    del keep
 
 
 def simulate(ssp: str | os.PathLike | None = None, *, controller: str | os.PathLike | None = None,
@@ -898,7 +982,7 @@ def simulate(ssp: str | os.PathLike | None = None, *, controller: str | os.PathL
              start_time: float = 0.0, stop_time: float = 2.0, step_size: float = 1e-3,
              algorithm: str = "jacobi", parameters: Mapping[str, float] | None = None,
              ports: Mapping[str, str] | None = None,
-             out: str | os.PathLike | None = None) -> CosimResult:
+             out: str | os.PathLike | None = None, pool: InstancePool | None = None) -> CosimResult:
     """Co-simulate the servo loop, from ``ServoLoop.ssp`` or from two FMU files.
 
     Parameters
@@ -920,7 +1004,7 @@ def simulate(ssp: str | os.PathLike | None = None, *, controller: str | os.PathL
     tau_d : callable, optional
         Disturbance torque on the load tau_d(t) in N.m (drives the plant's input
         ``tau_d``, or the port ``ports["tau_d"]``); default: the plant's own value.
-    start_time, stop_time, step_size, algorithm, parameters, out
+    start_time, stop_time, step_size, algorithm, parameters, out, pool
         As in :func:`run_system`.
     ports : mapping of str to str, optional
         The plant's port names (``{"u": "MotorTorque", "theta_L": "LoadAngle",
@@ -980,7 +1064,8 @@ def simulate(ssp: str | os.PathLike | None = None, *, controller: str | os.PathL
         if tau_d is not None:
             inputs["tau_d"] = tau_d
         return run_system(system, inputs, start_time=start_time, stop_time=stop_time,
-                          step_size=step_size, algorithm=algorithm, parameters=parameters, out=out)
+                          step_size=step_size, algorithm=algorithm, parameters=parameters, out=out,
+                          pool=pool)
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)

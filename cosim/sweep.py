@@ -70,6 +70,11 @@ RESULT_COLUMNS = (
 #: Metric columns (float; empty in the CSV for a failed case).
 METRIC_COLUMNS = ("overshoot_pct", "settling_time_s", "steady_state_error", "iae_s")
 
+#: Columns of a Parquet result only: the SHA-256 of the plant FMU and of the controller FMU a
+#: case ran, and with ``save_traces`` every N-th sample of t [s], y [rad] and u [N.m].
+FMU_SHA_COLUMNS = ("plant_sha256", "controller_sha256")
+TRACE_COLUMNS = ("trace_t", "trace_y", "trace_u")
+
 _FLOAT_COLUMNS = ("amplitude_deg", *PLANT_PARAMETERS, "stop_time", "step_size",
                   *METRIC_COLUMNS, "wall_time_s")
 
@@ -100,6 +105,7 @@ class FmuBundle:
 
     files: dict
     sha256: dict = field(default_factory=dict)
+    kind: str = "python"
 
     @property
     def key(self):
@@ -126,15 +132,23 @@ class FmuBundle:
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def load_fmus(build_dir, controllers):
+#: FMU kinds of a ``qlqg build`` directory -> their sub-directory: the pythonfmu FMUs at its
+#: top, their native C twins (:mod:`cosim.native`, no Python at run time) in ``native/``.
+FMU_KINDS = {"native": "native", "python": ""}
+
+
+def load_fmus(build_dir, controllers, fmus="python"):
     """Read the plant FMU and the controllers' FMUs from a ``qlqg build`` directory.
 
     Parameters
     ----------
     build_dir : path-like
-        Directory with ``Plant.fmu``, ``Controller.fmu`` and/or ``ControllerLQG.fmu``.
+        Directory with ``Plant.fmu``, ``Controller.fmu`` and/or ``ControllerLQG.fmu``
+        (and their native twins in ``native/``).
     controllers : sequence of str
         Controller keys (see :data:`cosim.cases.CONTROLLERS`).
+    fmus : {"python", "native"}
+        Which FMUs: the pythonfmu ones, or the native twins in ``build_dir/native``.
 
     Returns
     -------
@@ -147,16 +161,20 @@ def load_fmus(build_dir, controllers):
         ``modelDescription.xml``.
     """
     controllers = _cases.check_controllers(controllers)
-    build_dir = Path(build_dir)
-    if not build_dir.is_dir():
-        raise SweepError(f"build directory {str(build_dir)!r} does not exist; "
+    if fmus not in FMU_KINDS:
+        raise ValueError(f"fmus must be one of {', '.join(FMU_KINDS)}, got {fmus!r}")
+    top = Path(build_dir)
+    if not top.is_dir():
+        raise SweepError(f"build directory {str(top)!r} does not exist; "
                          f"run `qlqg build` first (or give --build DIR)")
+    build_dir = top / FMU_KINDS[fmus]
     names = [PLANT_FMU] + [CONTROLLERS[c][1] for c in controllers]
     files, sha = {}, {}
     for name in names:
         path = build_dir / name
         if not path.is_file():
-            raise SweepError(f"{str(path)!r} not found; run `qlqg build --out {build_dir}` first")
+            raise SweepError(f"{str(path)!r} not found; run `qlqg build --out {top}` first"
+                             + (" (it builds the native FMUs in native/)" if fmus == "native" else ""))
         data = path.read_bytes()
         try:
             with zipfile.ZipFile(io.BytesIO(data)) as z:
@@ -166,7 +184,7 @@ def load_fmus(build_dir, controllers):
                              f"modelDescription.xml)") from None
         files[name] = data
         sha[name] = hashlib.sha256(data).hexdigest()
-    return FmuBundle(files, sha)
+    return FmuBundle(files, sha, fmus)
 
 
 def plant_nominal(bundle):
@@ -251,7 +269,7 @@ def _file_sha256(path):
 # One case (runs in a worker)
 # --------------------------------------------------------------------------------------
 
-def simulate_case(case, fmu_paths):
+def simulate_case(case, fmu_paths, pool=None, save_traces=0):
     """Run one case with the project's master and compute its step metrics.
 
     The plant variation is set through the plant FMU's parameters
@@ -264,11 +282,16 @@ def simulate_case(case, fmu_paths):
         :meth:`cosim.cases.Case.as_dict`.
     fmu_paths : dict
         FMU file name -> local path.
+    pool : cosim.master.InstancePool, optional
+        Reuse the FMU instances of this pool (reset between cases).
+    save_traces : int
+        If > 0, also return every ``save_traces``-th sample of t, y and u.
 
     Returns
     -------
     dict
-        ``overshoot_pct``, ``settling_time_s``, ``steady_state_error``, ``iae_s``.
+        ``overshoot_pct``, ``settling_time_s``, ``steady_state_error``, ``iae_s``
+        (and ``trace_t``, ``trace_y``, ``trace_u`` as float arrays with ``save_traces``).
 
     Raises
     ------
@@ -281,12 +304,16 @@ def simulate_case(case, fmu_paths):
     res = master.simulate(controller=controller_fmu, plant=fmu_paths[PLANT_FMU],
                           step_deg=float(case["amplitude_deg"]),
                           stop_time=float(case["stop_time"]), step_size=float(case["step_size"]),
-                          parameters={f"Plant.{k}": float(v) for k, v in case["plant"].items()})
+                          parameters={f"Plant.{k}": float(v) for k, v in case["plant"].items()},
+                          pool=pool)
     t, r, y = res["time"], res["r"], res["y"]
     if not np.all(np.isfinite(y)):
         raise FloatingPointError("the co-simulated output y is not finite")
     metrics = step_metrics(t, r, y)
     metrics["iae_s"] = iae_normalized(t, r, y)
+    if save_traces:
+        every = slice(None, None, int(save_traces))
+        metrics.update(trace_t=t[every].copy(), trace_y=y[every].copy(), trace_u=res["u"][every].copy())
     return metrics
 
 
@@ -332,6 +359,8 @@ def _row_of(case, status, error="", metrics=None, wall=float("nan"), worker=""):
         "stop_time": case["stop_time"], "step_size": case["step_size"],
         "status": status, "error": error, "wall_time_s": wall, "worker": worker,
         "fmus": case.get("fmus", ""), "design": case.get("design", ""),
+        "plant_sha256": case.get("plant_sha256", ""),
+        "controller_sha256": case.get("controller_sha256", ""),
     }
     for m in METRIC_COLUMNS:
         row[m] = (metrics or {}).get(m, float("nan"))
@@ -343,16 +372,24 @@ def _error_text(exc):
     return " ".join(text.split())[:2000]   # one CSV line, bounded
 
 
-def run_case(case, fmu_paths):
-    """One case as a result row; an exception becomes ``status = failed`` with its error."""
+def run_case(case, fmu_paths, pool=None, save_traces=0):
+    """One case as a result row; an exception becomes ``status = failed`` with its error.
+
+    ``pool`` and ``save_traces`` as in :func:`simulate_case`; the traces go into the
+    row as ``trace_t``, ``trace_y``, ``trace_u`` (written by a Parquet result only).
+    """
     t0 = time.perf_counter()
     try:
-        metrics = simulate_case(case, fmu_paths)
-        bad = [k for k, v in metrics.items() if not isinstance(v, float) or math.isnan(v)]
+        metrics = simulate_case(case, fmu_paths, pool=pool, save_traces=save_traces)
+        bad = [k for k in METRIC_COLUMNS if not isinstance(metrics[k], float) or math.isnan(metrics[k])]
         if bad:
             raise FloatingPointError(f"metric(s) {', '.join(bad)} are NaN")
-        return _row_of(case, "ok", metrics=metrics, wall=time.perf_counter() - t0,
-                       worker=_worker_id())
+        row = _row_of(case, "ok", metrics=metrics, wall=time.perf_counter() - t0,
+                      worker=_worker_id())
+        for k in TRACE_COLUMNS:
+            if k in metrics:
+                row[k] = metrics[k]
+        return row
     except Exception as exc:   # noqa: BLE001 - a failed case is data, not a crash
         return _row_of(case, "failed", error=_error_text(exc), wall=time.perf_counter() - t0,
                        worker=_worker_id())
@@ -363,10 +400,32 @@ def _worker_id():
     return f"{socket.gethostname()}:{os.getpid()}"
 
 
-def _run_batch(batch, bundle):
-    """Dask task: run a batch of cases on this worker; returns their result rows."""
+_WORKER_RUNNER = {}       # the case process of this worker process (cosim.case_runner)
+
+
+def _worker_runner(timeout):
+    from .case_runner import CaseRunner
+
+    with _WORKER_LOCK:
+        runner = _WORKER_RUNNER.get("runner")
+        if runner is None:
+            runner = _WORKER_RUNNER["runner"] = CaseRunner(timeout)
+        runner.timeout = float(timeout)
+        return runner
+
+
+def _run_batch(batch, bundle, options=None):
+    """Dask task: run a batch of cases in this worker's case process; returns their rows.
+
+    ``options``: ``case_timeout`` [s] (a case that takes longer is killed and recorded as
+    failed) and ``save_traces`` (see :func:`simulate_case`).
+    """
+    from .case_runner import DEFAULT_TIMEOUT
+
+    options = options or {}
     paths = _worker_fmu_paths(bundle)
-    return [run_case(case, paths) for case in batch]
+    runner = _worker_runner(options.get("case_timeout", DEFAULT_TIMEOUT))
+    return [runner.run(case, paths, options.get("save_traces", 0)) for case in batch]
 
 
 def _probe_worker(bundle):
@@ -498,7 +557,7 @@ def read_results(path, case_ids=None):
     Parameters
     ----------
     path : path-like
-        The CSV written by :func:`run_sweep`.
+        The CSV (or Parquet dataset) written by :func:`run_sweep`.
     case_ids : sequence of str, optional
         Keep only these cases, in this order (missing ones are left out).
 
@@ -510,6 +569,10 @@ def read_results(path, case_ids=None):
         as int, strings otherwise. One record per case; the last row of a
         case wins.
     """
+    from .sweep_parquet import is_parquet, read_results as read_parquet
+
+    if is_parquet(path):
+        return read_parquet(path, case_ids)
     path = Path(path)
     with open(path, newline="", encoding="utf-8") as f:
         reader = csv.reader(f)
@@ -766,16 +829,18 @@ def run_sweep(build_dir="build", out="build/sweep.csv", *, amplitudes_deg=None,
               controllers=("qlqg", "lqg"), samples=1, bounds=None, seed=0,
               stop_time=2.0, step_size=1e-3, scheduler=None, workers=None,
               client=None, retry_failed=False, batch_size=None, progress=None,
-              log=None, connect_timeout=30.0):
-    """Run a sweep of co-simulations on Dask, resumable through its result CSV.
+              log=None, connect_timeout=30.0, fmus="native", case_timeout=None,
+              save_traces=0):
+    """Run a sweep of co-simulations on Dask, resumable through its result file.
 
     Parameters
     ----------
     build_dir : path-like
         ``qlqg build`` output with ``Plant.fmu``, ``Controller.fmu``, ``ControllerLQG.fmu``.
     out : path-like
-        Result CSV, one row per case (see :data:`RESULT_COLUMNS`); appended to
-        if it exists, skipping the cases already in it.
+        Result CSV, one row per case (see :data:`RESULT_COLUMNS`), or, ending in
+        ``.parquet``, a Parquet dataset (:mod:`cosim.sweep_parquet`); added to if it
+        exists, skipping the cases already in it.
     amplitudes_deg : sequence of float, optional
         Step amplitudes [deg]; default 20 log-spaced from 0.5 to 50.
     controllers : sequence of str
@@ -806,6 +871,14 @@ def run_sweep(build_dir="build", out="build/sweep.csv", *, amplitudes_deg=None,
         Called with one-line progress messages (default: none).
     connect_timeout : float
         Seconds to wait for the scheduler (and for a first worker) with ``scheduler``.
+    fmus : {"native", "python"}
+        Run the native FMUs of ``build_dir/native`` (default) or the pythonfmu ones.
+    case_timeout : float, optional
+        Seconds a case may take (default :data:`cosim.case_runner.DEFAULT_TIMEOUT`); a case
+        that takes longer is killed and recorded as failed.
+    save_traces : int
+        With a Parquet ``out``: keep every ``save_traces``-th sample of y(t) and u(t) per
+        case (0: none).
 
     Returns
     -------
@@ -819,19 +892,43 @@ def run_sweep(build_dir="build", out="build/sweep.csv", *, amplitudes_deg=None,
         If the FMUs, the output file or the Dask engine are not usable.
     """
     controllers = _cases.check_controllers(controllers)
-    bundle = load_fmus(build_dir, controllers)
+    _check_out_options(out, case_timeout, save_traces)
+    bundle = load_fmus(build_dir, controllers, fmus)
     cases = build_cases(bundle, amplitudes_deg=amplitudes_deg, controllers=controllers,
                         samples=samples, bounds=bounds, seed=seed, stop_time=stop_time,
                         step_size=step_size)
     return run_cases(bundle, cases, out, scheduler=scheduler, workers=workers, client=client,
                      retry_failed=retry_failed, batch_size=batch_size, progress=progress,
-                     log=log, connect_timeout=connect_timeout)
+                     log=log, connect_timeout=connect_timeout, case_timeout=case_timeout,
+                     save_traces=save_traces)
+
+
+def _check_out_options(out, case_timeout, save_traces):
+    from .sweep_parquet import is_parquet
+
+    if case_timeout is not None and (isinstance(case_timeout, bool)
+                                     or not isinstance(case_timeout, (int, float))
+                                     or not case_timeout > 0 or not math.isfinite(case_timeout)):
+        raise ValueError(f"case_timeout must be a number of seconds > 0, got {case_timeout!r}")
+    if isinstance(save_traces, bool) or not isinstance(save_traces, int) or save_traces < 0:
+        raise ValueError(f"save_traces must be an integer >= 0, got {save_traces!r}")
+    if save_traces and not is_parquet(out):
+        raise ValueError(f"save_traces needs a Parquet result (an out ending in .parquet), "
+                         f"got out={str(out)!r}")
+
+
+def open_results(out, save_traces=0):
+    """The result file of a sweep: a :class:`ResultFile` (CSV) or, for a path ending in
+    ``.parquet``, a :class:`cosim.sweep_parquet.ParquetResults` dataset."""
+    from .sweep_parquet import ParquetResults, is_parquet
+
+    return ParquetResults(out, save_traces) if is_parquet(out) else ResultFile(out)
 
 
 def run_cases(bundle, cases, out, *, scheduler=None, workers=None, client=None,
               retry_failed=False, batch_size=None, progress=None, log=None,
-              connect_timeout=30.0):
-    """Run given cases on Dask into a resumable result CSV (the engine of :func:`run_sweep`).
+              connect_timeout=30.0, case_timeout=None, save_traces=0):
+    """Run given cases on Dask into a resumable result file (the engine of :func:`run_sweep`).
 
     Parameters
     ----------
@@ -840,6 +937,7 @@ def run_cases(bundle, cases, out, *, scheduler=None, workers=None, client=None,
     cases : sequence of cosim.cases.Case
         The cases (e.g. :func:`build_cases`, or made by hand); ids must be unique.
     out, scheduler, workers, client, retry_failed, batch_size, progress, log, connect_timeout
+    case_timeout, save_traces
         As in :func:`run_sweep`.
 
     Returns
@@ -847,6 +945,7 @@ def run_cases(bundle, cases, out, *, scheduler=None, workers=None, client=None,
     SweepSummary
     """
     t_start = time.perf_counter()
+    _check_out_options(out, case_timeout, save_traces)
     if not isinstance(bundle, FmuBundle):
         raise ValueError(f"bundle must be an FmuBundle (see load_fmus), got {type(bundle).__name__}")
     cases = list(cases)
@@ -867,7 +966,10 @@ def run_cases(bundle, cases, out, *, scheduler=None, workers=None, client=None,
     say = log or (lambda msg: None)
     n_run = 0
     engine = ""
-    with ResultFile(out) as results:
+    options = {"save_traces": save_traces}
+    if case_timeout is not None:
+        options["case_timeout"] = float(case_timeout)
+    with open_results(out, save_traces) as results:
         def is_done(case):
             status = results.done.get(case.case_id)
             return status is not None and not (retry_failed and status == "failed")
@@ -878,11 +980,11 @@ def run_cases(bundle, cases, out, *, scheduler=None, workers=None, client=None,
         if todo:
             if client is not None:
                 engine = "given Dask client"
-                n_run = _execute(client, bundle, todo, results, batch_size, progress)
+                n_run = _execute(client, bundle, todo, results, batch_size, progress, options)
             else:
                 with dask_client(scheduler, workers, connect_timeout) as (c, engine):
                     say(f"sweep: engine {engine}")
-                    n_run = _execute(c, bundle, todo, results, batch_size, progress)
+                    n_run = _execute(c, bundle, todo, results, batch_size, progress, options)
     table = read_results(out, ids)
     n_failed = int(np.count_nonzero(table["status"] != "ok"))
     return SweepSummary(Path(out), table, len(cases), n_skipped, n_run, n_failed,
@@ -896,7 +998,20 @@ def _quiet_worker_logs():
     logging.getLogger("distributed").setLevel(logging.ERROR)
 
 
-def _execute(client, bundle, todo, results, batch_size, progress):
+def _the_bundle(bundle):
+    """Dask task: the sweep's FMUs (see :func:`_execute`)."""
+    return bundle
+
+
+def _case_dict(bundle, case):
+    """What a worker gets of a case: its plain data and the SHA-256 of its two FMUs."""
+    d = case.as_dict()
+    d["plant_sha256"] = bundle.sha256[PLANT_FMU]
+    d["controller_sha256"] = bundle.sha256[CONTROLLERS[case.controller][1]]
+    return d
+
+
+def _execute(client, bundle, todo, results, batch_size, progress, options=None):
     """Run ``todo`` on ``client``, writing each row as its task finishes; returns rows written."""
     from distributed import as_completed
 
@@ -905,14 +1020,18 @@ def _execute(client, bundle, todo, results, batch_size, progress):
     except Exception as exc:   # noqa: BLE001 - any worker-side failure: say what and stop
         raise SweepError(f"a Dask worker cannot run the FMUs ({_error_text(exc)}); the workers "
                          f"need this package (qlqg-servo) and numpy installed") from None
-    [bundle_future] = client.scatter([bundle], broadcast=True, hash=False)
-    size = batch_size or max(1, math.ceil(len(todo) / MAX_TASKS))
-    batches = [[c.as_dict() for c in todo[i:i + size]] for i in range(0, len(todo), size)]
+    # The FMUs as the result of a task, not scattered data: a scattered value lost with the
+    # worker(s) holding it cannot be recovered (the rest of the sweep would fail), a task's
+    # result is computed again from its task spec on the scheduler.
     run = uuid.uuid4().hex[:8]
+    bundle_future = client.submit(_the_bundle, bundle, key=f"qlqg-fmus-{bundle.key[:16]}-{run}",
+                                  pure=False)
+    size = batch_size or max(1, math.ceil(len(todo) / MAX_TASKS))
+    batches = [[_case_dict(bundle, c) for c in todo[i:i + size]] for i in range(0, len(todo), size)]
     futures = {}
     for batch in batches:
         key = f"qlqg-case-{batch[0]['case_id']}-{run}"
-        futures[client.submit(_run_batch, batch, bundle_future, key=key, pure=False,
+        futures[client.submit(_run_batch, batch, bundle_future, options, key=key, pure=False,
                               retries=0)] = batch
     stream = sys.stderr if progress is None else progress
     unit = "cases" if size == 1 else f"batches of {size} cases"

@@ -69,7 +69,15 @@ def parse_args_values(args):
         "workers": None if args.workers is None else _int("--workers", args.workers, 1),
         "scheduler": args.scheduler,
         "connect_timeout": _float("--connect-timeout", args.connect_timeout),
+        "fmus": args.fmus,
+        "case_timeout": _float("--case-timeout", args.case_timeout),
+        "save_traces": _int("--save-traces", args.save_traces, 0),
     }
+    if not (kw["case_timeout"] > 0 and kw["case_timeout"] < float("inf")):
+        raise ValueError(f"--case-timeout must be a number of seconds > 0, got {args.case_timeout!r}")
+    if kw["save_traces"] and not str(args.out).endswith(".parquet"):
+        raise ValueError(f"--save-traces needs a Parquet result: an --out ending in .parquet, "
+                         f"got {args.out!r}")
     if not kw["connect_timeout"] > 0:
         raise ValueError(f"--connect-timeout must be > 0, got {args.connect_timeout!r}")
     if kw["scheduler"] is not None and kw["workers"] is not None:
@@ -121,8 +129,19 @@ def add_parser(subparsers):
     p.add_argument("--workers", metavar="N", default=None,
                    help="worker processes of the local cluster (default: one per CPU core)")
     p.add_argument("--out", metavar="PATH", default="build/sweep.csv",
-                   help="result CSV, appended to; cases already in it are skipped "
-                        "(default: build/sweep.csv)")
+                   help="result CSV, appended to; cases already in it are skipped; a PATH "
+                        "ending in .parquet is a Parquet dataset (a directory of parts written "
+                        "as cases finish, resumable the same way) (default: build/sweep.csv)")
+    p.add_argument("--fmus", choices=("native", "python"), default="native",
+                   help="which FMUs the workers run: the native C twins in <build>/native "
+                        "(default; no Python at run time, several times faster) or the "
+                        "pythonfmu FMUs of <build>")
+    p.add_argument("--case-timeout", metavar="S", default="300",
+                   help="seconds a case may take; a case that takes longer (an FMU that hangs) "
+                        "is killed and recorded as failed, and the sweep goes on (default: 300)")
+    p.add_argument("--save-traces", metavar="N", default="0",
+                   help="with a .parquet --out: keep every N-th sample of y(t) and u(t) of each "
+                        "case, and draw percentile bands of the trajectories (default: 0, none)")
     p.add_argument("--figures", metavar="DIR", default=None,
                    help="directory of the figures <out stem>_*.png (default: figures/ next to --out)")
     p.add_argument("--no-figures", action="store_true", help="do not write figures")
@@ -215,7 +234,14 @@ def run(args):
                 _cases.DEFAULT_BOUNDS if kw["samples"] > 1 else None)
             for path in plot_sweep(summary.table, fig_dir, prefix=Path(args.out).stem, bounds=asked):
                 print(f"sweep: figure {path}")
-        except (ValueError, OSError) as exc:
+            if kw["save_traces"] and (summary.table["status"] == "ok").any():
+                from .sweep_parquet import read_traces
+                from .trace_figures import plot_trajectory_bands
+
+                path = plot_trajectory_bands(summary.table, read_traces(args.out, summary.table["case_id"]),
+                                             fig_dir / f"{Path(args.out).stem}_trajectories.png")
+                print(f"sweep: figure {path}")
+        except (ValueError, OSError, SweepError) as exc:
             print(f"qlqg sweep: error: figures: {exc}", file=sys.stderr)
             return 1
     if summary.n_failed:        # failed cases are data in the CSV, and a failure of the command

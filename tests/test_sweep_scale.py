@@ -1,0 +1,285 @@
+"""Sweeps at scale: native FMUs in the workers, reused instances, timeouts, Parquet results.
+
+Real FMUs built from the project's design (pythonfmu and native), a real Dask
+LocalCluster, real case processes; short cases keep it fast.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import signal
+import textwrap
+import threading
+import time
+import zipfile
+
+import numpy as np
+import pytest
+
+from cosim import cases as C
+from cosim.sweep import read_results
+
+STOP = 0.5
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    import cosim_support
+
+    d = cosim_support.built(tmp_path_factory)
+    if not (d / "native" / "Plant.fmu").is_file():
+        pytest.skip("the build has no native FMUs")
+    return d
+
+
+@pytest.fixture(scope="module")
+def client():
+    from cosim.sweep import dask_client
+
+    with dask_client(workers=1) as (c, _):
+        yield c
+
+
+def _key(row):
+    return (str(row["controller"]), float(row["amplitude_deg"]), int(row["sample"]))
+
+
+def test_native_and_pythonfmu_sweeps_give_the_same_metrics(built, tmp_path, client):
+    from cosim.sweep import build_cases, load_fmus, run_cases
+
+    tables = {}
+    for kind in ("native", "python"):
+        bundle = load_fmus(built, ("qlqg", "lqg"), kind)
+        cases = build_cases(bundle, amplitudes_deg=[0.5, 50.0], controllers=("qlqg", "lqg"),
+                            samples=2, bounds={"T_c": 0.3, "J_L": 0.1}, seed=3, stop_time=STOP)
+        s = run_cases(bundle, cases, tmp_path / f"{kind}.csv", client=client, progress=False)
+        assert (s.n_run, s.n_failed) == (8, 0)
+        tables[kind] = {_key(r): r for r in s.table}
+        # the native sweep really ran the native FMUs: the case ids name their hashes
+        assert {r["fmus"] for r in s.table} == {bundle.case_hash("qlqg"), bundle.case_hash("lqg")}
+    assert tables["native"].keys() == tables["python"].keys()
+    assert set(tables["native"]) and not (set(r["case_id"] for r in tables["native"].values())
+                                          & set(r["case_id"] for r in tables["python"].values()))
+    for k, n in tables["native"].items():
+        p = tables["python"][k]
+        for m in ("overshoot_pct", "steady_state_error", "iae_s"):
+            assert n[m] == pytest.approx(p[m], rel=1e-9, abs=1e-12), (k, m)
+        assert (n["settling_time_s"] == p["settling_time_s"]
+                or n["settling_time_s"] == pytest.approx(p["settling_time_s"], rel=1e-9))
+
+
+@pytest.mark.parametrize("kind", ["native", "python"])
+def test_a_reused_instance_gives_bitwise_the_result_of_a_fresh_one(built, kind):
+    from cosim import master
+
+    d = built / ("native" if kind == "native" else "")
+    ctrl, plant = d / "Controller.fmu", d / "Plant.fmu"
+    case = dict(step_deg=5.0, stop_time=STOP, parameters={"Plant.T_c": 0.13, "Plant.J_L": 0.05})
+    fresh = master.simulate(controller=ctrl, plant=plant, **case)
+    with master.InstancePool() as pool:
+        other = master.simulate(controller=ctrl, plant=plant, step_deg=50.0, stop_time=STOP,
+                                parameters={"Plant.T_c": 0.3}, pool=pool)
+        comps = list(pool._comps.values())
+        slaves = [c.slave for c in comps]
+        again = master.simulate(controller=ctrl, plant=plant, **case, pool=pool)
+        assert [c.slave for c in comps] == slaves            # the same instances, reset
+        # a failed case frees its instances; the next case gets fresh ones, same result
+        with pytest.raises(master.CosimError, match="J_L"):
+            master.simulate(controller=ctrl, plant=plant, step_deg=5.0, stop_time=STOP,
+                            parameters={"Plant.J_L": -1.0}, pool=pool)
+        after_failure = master.simulate(controller=ctrl, plant=plant, **case, pool=pool)
+    assert other.data.tobytes() != fresh.data.tobytes()
+    assert again.data.tobytes() == fresh.data.tobytes()
+    assert after_failure.data.tobytes() == fresh.data.tobytes()
+
+
+# ------------------------------------------------------------------------------ faults
+
+_HANGING = '''
+import time
+
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+
+
+class HangingPlant(Fmi2Slave):
+    """Test stand-in for the plant: theta_L integrates u; with J_L > 1 doStep never returns."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.u = 0.0
+        self.theta_L = 0.0
+        self.T_c, self.J_L, self.K_G, self.B_m = 0.1, 0.0426, 6000.0, 2e-4
+        self.register_variable(Real("u", causality=Fmi2Causality.input))
+        self.register_variable(Real("theta_L", causality=Fmi2Causality.output))
+        for name in ("T_c", "J_L", "K_G", "B_m"):
+            self.register_variable(Real(name, causality=Fmi2Causality.parameter,
+                                        variability=Fmi2Variability.tunable))
+
+    def do_step(self, t, h):
+        if self.J_L > 1.0:
+            time.sleep(3600.0)
+        self.theta_L += 1e-3 * h * self.u
+        return True
+'''
+
+
+@pytest.fixture(scope="module")
+def hanging_bundle(built, tmp_path_factory):
+    import shutil
+
+    from cosim.build import build_fmu
+    from cosim.sweep import FmuBundle
+
+    tmp = tmp_path_factory.mktemp("hang")
+    script = tmp / "hanging_plant_slave.py"
+    script.write_text(textwrap.dedent(_HANGING))
+    fmu = build_fmu(script, tmp, documentation=False)
+    # no direct feedthrough of theta_L (pythonfmu declares none): the master's lean loop
+    fixed = fmu.with_suffix(".tmp")
+    with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(fixed, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                data = data.replace(b'<Unknown index="2"/>', b'<Unknown index="2" dependencies=""/>')
+            zout.writestr(item, data)
+    shutil.move(fixed, fmu)
+    files = {"Plant.fmu": fmu.read_bytes(), "Controller.fmu": (built / "Controller.fmu").read_bytes()}
+    return FmuBundle(files, {k: hashlib.sha256(v).hexdigest() for k, v in files.items()})
+
+
+def _hang_cases(bundle, n_good):
+    good = [C.Case("qlqg", 5.0, k, (("J_L", 0.04 + 0.001 * k),), 0.2, 1e-3, bundle.case_hash("qlqg"))
+            for k in range(n_good)]
+    hang = C.Case("qlqg", 5.0, 99, (("J_L", 5.0),), 0.2, 1e-3, bundle.case_hash("qlqg"))
+    return good, hang
+
+
+def test_a_hanging_case_is_timed_out_and_recorded_while_the_others_finish(hanging_bundle,
+                                                                          tmp_path, client):
+    from cosim.sweep import run_cases
+
+    good, hang = _hang_cases(hanging_bundle, 3)
+    cases = [good[0], hang, *good[1:]]
+    t0 = time.monotonic()
+    s = run_cases(hanging_bundle, cases, tmp_path / "r.csv", client=client, progress=False,
+                  case_timeout=8.0)
+    wall = time.monotonic() - t0
+    by_id = {r["case_id"]: r for r in s.table}
+    assert (s.n_run, s.n_failed) == (4, 1)
+    assert all(by_id[c.case_id]["status"] == "ok" for c in good)
+    row = by_id[hang.case_id]
+    assert row["status"] == "failed" and "TimeoutError" in row["error"] and "8 s" in row["error"]
+    assert 8.0 <= row["wall_time_s"] < 60.0 and wall < 300.0
+    assert math.isnan(row["overshoot_pct"])
+
+
+def test_a_killed_case_process_fails_only_its_case(built):
+    from cosim.case_runner import CaseRunner
+    from cosim.sweep import _case_dict, build_cases, load_fmus
+
+    bundle = load_fmus(built, ("qlqg",), "native")
+    cases = build_cases(bundle, amplitudes_deg=[5.0, 50.0], controllers=("qlqg",), stop_time=60.0)
+    paths = {n: str(built / "native" / n) for n in bundle.files}
+    with CaseRunner(timeout=120.0) as runner:
+        runner._kill()
+        runner._start()
+        pid = runner.proc.pid
+        threading.Timer(0.5, os.kill, (pid, signal.SIGKILL)).start()   # mid-case (60 s simulated)
+        row = runner.run(_case_dict(bundle, cases[0]), paths)
+        assert row["status"] == "failed" and "killed by signal 9" in row["error"], row["error"]
+        short = build_cases(bundle, amplitudes_deg=[5.0], controllers=("qlqg",), stop_time=STOP)[0]
+        row = runner.run(_case_dict(bundle, short), paths)
+        assert row["status"] == "ok" and runner.started == 2 and runner.proc.pid != pid
+
+
+def test_a_dask_worker_killed_mid_sweep_costs_nothing(built, tmp_path):
+    """The killed worker's task is run again by the restarted worker; every case once, ok."""
+    from cosim.sweep import dask_client, run_sweep
+
+    out = tmp_path / "k.csv"
+    with dask_client(workers=1) as (c, _):
+        box = {}
+        job = threading.Thread(target=lambda: box.setdefault("s", run_sweep(
+            built, out, amplitudes_deg=[0.5, 5.0, 50.0], controllers=("qlqg", "lqg"),
+            stop_time=1.0, fmus="python", client=c, progress=False)))
+        job.start()
+        deadline = time.monotonic() + 120
+        while not (out.exists() and len(out.read_text().splitlines()) >= 2):
+            assert time.monotonic() < deadline and job.is_alive()
+            time.sleep(0.02)
+        [pid] = c.run(os.getpid).values()
+        os.kill(pid, signal.SIGKILL)
+        job.join(300)
+        assert not job.is_alive()
+    s = box["s"]
+    assert (s.n_cases, s.n_failed) == (6, 0)
+    ids = list(read_results(out)["case_id"])
+    assert len(ids) == len(set(ids)) == 6
+    assert len(set(s.table["worker"])) == 2          # the restarted worker ran the rest
+
+
+# ------------------------------------------------------------------------------ Parquet
+
+def test_a_parquet_sweep_interrupted_and_resumed_holds_each_case_once(built, tmp_path, client):
+    import pyarrow.parquet as pq
+
+    from cosim.sweep import build_cases, load_fmus, run_cases
+    from cosim.sweep_parquet import ParquetResults, read_table, read_traces
+
+    bundle = load_fmus(built, ("qlqg", "lqg"), "native")
+    cases = build_cases(bundle, amplitudes_deg=[0.5, 5.0, 50.0], controllers=("qlqg", "lqg"),
+                        samples=2, stop_time=STOP)
+    out = tmp_path / "r.parquet"
+    first = run_cases(bundle, cases[:5], out, client=client, progress=False, save_traces=10)
+    assert first.n_run == 5
+    # an interruption: a part cut short (never renamed into place), rows not yet written lost
+    (out / ".part-part-000001.1234.tmp").write_bytes(b"PAR1 cut short")
+    full = run_cases(bundle, cases, out, client=client, progress=False, save_traces=10)
+    assert (full.n_cases, full.n_skipped, full.n_run, full.n_failed) == (12, 5, 7, 0)
+    assert not list(out.glob(".part-*.tmp"))
+    ids = read_table(out).column("case_id").to_pylist()
+    raw = [i for p in sorted(out.glob("part-*.parquet"))
+           for i in pq.read_table(p, columns=["case_id"]).column("case_id").to_pylist()]
+    assert sorted(raw) == sorted(ids) == sorted(c.case_id for c in cases)     # each case once
+    again = run_cases(bundle, cases, out, client=client, progress=False, save_traces=10)
+    assert (again.n_run, again.n_skipped) == (0, 12)
+    # rows carry the design's hash and both FMUs' SHA-256; traces every 10th sample
+    t = read_table(out)
+    plant_sha = hashlib.sha256((built / "native" / "Plant.fmu").read_bytes()).hexdigest()
+    assert set(t.column("plant_sha256").to_pylist()) == {plant_sha}
+    ctrl = {hashlib.sha256((built / "native" / n).read_bytes()).hexdigest()
+            for n in ("Controller.fmu", "ControllerLQG.fmu")}
+    assert set(t.column("controller_sha256").to_pylist()) == ctrl
+    assert set(t.column("design").to_pylist()) == {bundle.design_hash("qlqg")}
+    traces = read_traces(out)
+    tt, y, u = traces[cases[0].case_id]
+    assert len(tt) == len(y) == len(u) == int(STOP / 1e-3) // 10 + 1
+    np.testing.assert_allclose(np.diff(tt), 0.01, rtol=1e-9)
+    # the same table through read_results as the CSV gives it
+    tab = read_results(out, [c.case_id for c in cases])
+    assert list(tab["case_id"]) == [c.case_id for c in cases] and set(tab["status"]) == {"ok"}
+    # --retry-failed style rewrite: a case written again replaces its old row
+    row = {name: tab[0][name] for name in tab.dtype.names}
+    row = {k: (v.item() if hasattr(v, "item") else v) for k, v in row.items()}
+    with ParquetResults(out, save_traces=10) as res:
+        res.write({**row, "status": "failed", "error": "x"})
+    ids = read_table(out).column("case_id").to_pylist()
+    assert ids.count(cases[0].case_id) == 1 and len(ids) == 12
+    assert read_results(out, [cases[0].case_id])["status"][0] == "failed"
+
+
+def test_parquet_options_are_checked(built, tmp_path):
+    from cosim.sweep import SweepError, run_sweep
+    from cosim.sweep_parquet import ParquetResults
+
+    with pytest.raises(ValueError, match="save_traces needs a Parquet result"):
+        run_sweep(built, tmp_path / "r.csv", save_traces=5)
+    with pytest.raises(ValueError, match="case_timeout"):
+        run_sweep(built, tmp_path / "r.csv", case_timeout=0)
+    with ParquetResults(tmp_path / "a.parquet"):
+        with pytest.raises(SweepError, match="another sweep"):
+            ParquetResults(tmp_path / "a.parquet")
+    (tmp_path / "f.parquet").write_text("x")
+    with pytest.raises(SweepError, match="not a Parquet dataset directory"):
+        ParquetResults(tmp_path / "f.parquet")
