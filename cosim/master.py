@@ -811,7 +811,7 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
             progress = [filled]
             try:
                 _lean_jacobi(comp_list, fail, progress, rows, columns, system, sysin, sys_out_src, in_vr,
-                             in_src, start_time, stop_time, step_size, n_steps, eval_inputs)
+                             in_src, start_time, stop_time, step_size, n_steps, eval_inputs, inputs)
             finally:
                 filled = progress[0]
             n_steps = 0                     # done; the general loop below is skipped
@@ -877,7 +877,7 @@ def _raise_status(status):
 
 
 def _lean_jacobi(comp_list, fail, progress, rows, columns, system, sysin, sys_out_src, in_vr, in_src,
-                 start_time, stop_time, step_size, n_steps, eval_inputs):
+                 start_time, stop_time, step_size, n_steps, eval_inputs, inputs=None):
     """The Jacobi stepping loop without feedthrough, lean; ``progress[0]``: rows filled.
 
     Everything a step needs is prepared once: the FMI functions as raw C function
@@ -888,8 +888,30 @@ def _lean_jacobi(comp_list, fail, progress, rows, columns, system, sysin, sys_ou
     output), so a step makes only the FMI calls and no Python-level copies of values.
     A status above fmi2Warning goes to ``fail(component, function, status, t)``, which
     raises the general loop's CosimError.
+
+    Where the C twin of this loop is available (:mod:`cosim.lean_loop`) and the system
+    inputs are steps (or absent), the C loop runs the steps instead: the same calls with
+    the same doubles, so bitwise the same result.
     """
     import ctypes
+
+    from . import lean_loop
+
+    lib = lean_loop.library() if inputs is not None and n_steps > 0 else None
+    if lib is not None:
+        t_next = start_time + np.arange(1, n_steps + 1, dtype=np.float64) * step_size
+        t_next[-1] = float(stop_time)
+        values = lean_loop.input_values(inputs, system.inputs, t_next)
+        if values is not None:
+            table = rows.view(np.float64).reshape(len(rows), len(columns))
+            done = lean_loop.run(lib, comp_list, table, {n: j for j, n in enumerate(columns)}, system,
+                                 sys_out_src, in_vr, in_src, values, start_time, stop_time,
+                                 step_size, n_steps)
+            if done is not None:
+                progress[0], failure = done
+                if failure is not None:
+                    fail(*failure)
+                return
 
     VP, D, SZ, INT = ctypes.c_void_p, ctypes.c_double, ctypes.c_size_t, ctypes.c_int
     do_proto = ctypes.CFUNCTYPE(INT, VP, D, D, INT)

@@ -863,8 +863,7 @@ def run_sweep(build_dir="build", out="build/sweep.csv", *, amplitudes_deg=None,
     retry_failed : bool
         Run again the cases whose recorded status is ``failed``.
     batch_size : int, optional
-        Cases per Dask task; default 1, more when a sweep has more than
-        :data:`MAX_TASKS` cases.
+        Cases per Dask task; default :func:`default_batch_size` (1 for a small sweep).
     progress : file-like or None or False
         Where the progress bar is drawn; default ``sys.stderr``; False: none.
     log : callable, optional
@@ -998,6 +997,20 @@ def _quiet_worker_logs():
     logging.getLogger("distributed").setLevel(logging.ERROR)
 
 
+#: Without --batch-size, a worker thread gets at least this many tasks of a sweep (so the
+#: load stays balanced) and a task at most :data:`MAX_BATCH` cases.
+TASKS_PER_THREAD = 20
+MAX_BATCH = 50
+
+
+def default_batch_size(n_cases, n_threads):
+    """Cases per Dask task: 1 for small sweeps; more when there are many cases per worker
+    thread (a native case takes a few ms, about what Dask spends on a task) and always
+    enough that a sweep has at most :data:`MAX_TASKS` tasks."""
+    per_thread = math.ceil(n_cases / (max(1, n_threads) * TASKS_PER_THREAD))
+    return max(1, min(MAX_BATCH, per_thread), math.ceil(n_cases / MAX_TASKS))
+
+
 def _the_bundle(bundle):
     """Dask task: the sweep's FMUs (see :func:`_execute`)."""
     return bundle
@@ -1026,7 +1039,7 @@ def _execute(client, bundle, todo, results, batch_size, progress, options=None):
     run = uuid.uuid4().hex[:8]
     bundle_future = client.submit(_the_bundle, bundle, key=f"qlqg-fmus-{bundle.key[:16]}-{run}",
                                   pure=False)
-    size = batch_size or max(1, math.ceil(len(todo) / MAX_TASKS))
+    size = batch_size or default_batch_size(len(todo), sum(client.nthreads().values()))
     batches = [[_case_dict(bundle, c) for c in todo[i:i + size]] for i in range(0, len(todo), size)]
     futures = {}
     for batch in batches:

@@ -283,3 +283,27 @@ def test_parquet_options_are_checked(built, tmp_path):
     (tmp_path / "f.parquet").write_text("x")
     with pytest.raises(SweepError, match="not a Parquet dataset directory"):
         ParquetResults(tmp_path / "f.parquet")
+
+
+@pytest.mark.parametrize("kind", ["native", "python"])
+def test_the_c_loop_gives_bitwise_the_python_loop(built, kind, monkeypatch):
+    from cosim import lean_loop, master
+
+    if lean_loop.library() is None:
+        pytest.skip("the C loop is not available here (not Linux x86_64, or zig could not compile)")
+    d = built / ("native" if kind == "native" else "")
+    run = dict(controller=d / "Controller.fmu", plant=d / "Plant.fmu", step_deg=50.0, stop_time=STOP,
+               parameters={"Plant.T_c": 0.2})
+    c_loop = master.simulate(**run)
+    monkeypatch.setitem(lean_loop._LIB, "lib", None)            # the Python loop
+    py_loop = master.simulate(**run)
+    assert c_loop.data.tobytes() == py_loop.data.tobytes()
+    assert np.ptp(c_loop["y"]) > 0.5                             # a real response, not zeros
+
+
+def test_default_batch_size():
+    from cosim.sweep import MAX_TASKS, default_batch_size
+
+    assert default_batch_size(8, 2) == 1 and default_batch_size(40, 1) == 2
+    assert default_batch_size(200, 1) == 10 and default_batch_size(10**6, 100) == 500
+    assert math.ceil(10**6 / default_batch_size(10**6, 100)) <= MAX_TASKS
