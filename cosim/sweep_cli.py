@@ -128,7 +128,7 @@ def add_parser(subparsers):
                         "worker (default: 30)")
     p.add_argument("--workers", metavar="N", default=None,
                    help="worker processes of the local cluster (default: one per CPU core)")
-    p.add_argument("--out", metavar="PATH", default="build/sweep.csv",
+    p.add_argument("--out", metavar="X.csv|X.parquet", default="build/sweep.csv",
                    help="result CSV, appended to; cases already in it are skipped; a PATH "
                         "ending in .parquet is a Parquet dataset (a directory of parts written "
                         "as cases finish, resumable the same way) (default: build/sweep.csv)")

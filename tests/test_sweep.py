@@ -408,6 +408,10 @@ def test_qlqg_sweep_cli_on_a_separately_started_scheduler(built, tmp_path, dask_
     (["--samples", "0"], "--samples must be >= 1"),
     (["--controllers", "pid"], "unknown controller 'pid'"),
     (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "--workers applies to the local"),
+    (["--case-timeout", "0"], "--case-timeout must be a number of seconds > 0, got '0'"),
+    (["--case-timeout", "soon"], "--case-timeout must be a number, got 'soon'"),
+    (["--save-traces", "-1"], "--save-traces must be >= 0"),
+    (["--save-traces", "10"], "--save-traces needs a Parquet result"),
 ])
 def test_qlqg_sweep_cli_bad_values_exit_1_with_a_message(extra, message, tmp_path, capsys):
     from cosim.cli import main

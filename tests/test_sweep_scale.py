@@ -307,3 +307,23 @@ def test_default_batch_size():
     assert default_batch_size(8, 2) == 1 and default_batch_size(40, 1) == 2
     assert default_batch_size(200, 1) == 10 and default_batch_size(10**6, 100) == 500
     assert math.ceil(10**6 / default_batch_size(10**6, 100)) <= MAX_TASKS
+
+
+def test_qlqg_sweep_cli_writes_parquet_with_traces_and_their_figure(built, tmp_path, capsys):
+    from cosim.cli import main
+    from cosim.sweep_parquet import read_traces
+
+    out = tmp_path / "s.parquet"
+    argv = ["sweep", "--build", str(built), "--amplitudes-deg", "0.5,50", "--controllers", "qlqg",
+            "--samples", "3", "--stop-time", str(STOP), "--workers", "1", "--out", str(out),
+            "--save-traces", "25", "--no-progress"]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "6 cases" in text and "0 failed" in text
+    assert set(read_results(out)["status"]) == {"ok"} and len(read_traces(out)) == 6
+    figure = out.parent / "figures" / "s_trajectories.png"
+    assert f"figure {figure}" in text and figure.read_bytes()[:4] == b"\x89PNG"
+    # the same command again: nothing to run, the dataset unchanged
+    parts = sorted(p.name for p in out.glob("part-*.parquet"))
+    assert main(argv) == 0 and "6 already done" in capsys.readouterr().out
+    assert sorted(p.name for p in out.glob("part-*.parquet")) == parts
