@@ -7,19 +7,24 @@ through the plant FMU's parameters. Cases run as Dask tasks:
 - Engine: a :class:`distributed.LocalCluster` (processes, one worker per
   core, one thread each, since a co-simulation is pure Python and holds the
   GIL) by default, or an existing cluster given by its scheduler address.
-- FMU distribution: the FMU files travel as bytes through Dask (scattered once,
-  replicated to every worker), and each worker process writes them to its own
+- FMU distribution: the FMU files travel as bytes through Dask (the result of
+  one task, fetched by each worker), and each worker process writes them to its own
   local directory once, cached by content hash. No shared file system is
   assumed; the workers need only this package installed (they import the
   sweep code and the master).
-- pythonfmu FMUs run their slave in the Python interpreter of the process
-  that loads them, here the Dask worker process (FMPy's ``FMU2Slave`` in a
-  worker thread); :func:`_probe_worker` checks each worker can do so before
-  the sweep starts.
+- FMUs: the native twins of ``build/native`` by default (``fmus="python"``: the
+  pythonfmu ones). A worker runs its cases in one case process of its own
+  (:mod:`cosim.case_runner`), which extracts and instantiates each FMU once and
+  resets it between cases (:class:`cosim.master.InstancePool`); a case longer
+  than ``case_timeout`` is killed with that process and recorded as failed.
+  pythonfmu FMUs run their slave in the Python of the process that loads them;
+  :func:`_probe_worker` checks each worker can load them before the sweep starts.
 - Results: one CSV row per case, appended and flushed as cases finish, so an
   interrupted sweep loses nothing; a re-run with the same output file skips
   the cases already there (matched by their stable ``case_id``). A failed case
-  is a row with ``status = failed`` and its error, and the sweep goes on.
+  is a row with ``status = failed`` and its error, and the sweep goes on. An
+  output ending in ``.parquet`` is a Parquet dataset (:mod:`cosim.sweep_parquet`)
+  with the same rows, the FMUs' SHA-256 and, optionally, sampled trajectories.
 """
 from __future__ import annotations
 
