@@ -492,7 +492,8 @@ class InstancePool:
     """
 
     def __init__(self):
-        self._workdir = Path(tempfile.mkdtemp(prefix="qlqg-pool-"))
+        # the pid in the name: whoever kills this process can remove what it extracted
+        self._workdir = Path(tempfile.mkdtemp(prefix=f"qlqg-pool-{os.getpid()}-"))
         self._comps: dict[tuple[str, str], _Component] = {}
         self._busy = False
         self.logs = None

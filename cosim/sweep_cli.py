@@ -129,13 +129,13 @@ def add_parser(subparsers):
     p.add_argument("--workers", metavar="N", default=None,
                    help="worker processes of the local cluster (default: one per CPU core)")
     p.add_argument("--out", metavar="X.csv|X.parquet", default="build/sweep.csv",
-                   help="result CSV, appended to; cases already in it are skipped; a PATH "
+                   help="result CSV, appended to; cases already in it are skipped; a path "
                         "ending in .parquet is a Parquet dataset (a directory of parts written "
                         "as cases finish, resumable the same way) (default: build/sweep.csv)")
     p.add_argument("--fmus", choices=("native", "python"), default="native",
                    help="which FMUs the workers run: the native C twins in <build>/native "
-                        "(default; no Python at run time, several times faster) or the "
-                        "pythonfmu FMUs of <build>")
+                        "(default; no Python at run time; about 18x the cases/s of the pythonfmu "
+                        "ones in `qlqg bench` here) or the pythonfmu FMUs of <build>")
     p.add_argument("--case-timeout", metavar="S", default="300",
                    help="seconds a case may take; a case that takes longer (an FMU that hangs) "
                         "is killed and recorded as failed, and the sweep goes on (default: 300)")

@@ -473,7 +473,7 @@ def _interrupt_sweep(tmp_path, sig, to_group):
     out = tmp_path / "i.csv"
     argv = [sys.executable, "-m", "cosim.cli", "sweep", "--build", str(_BUILT[0]), "--workers", "2",
             "--amplitudes-deg", ",".join(str(a) for a in range(1, 13)), "--out", str(out),
-            "--no-figures", "--no-progress"]
+            "--no-figures", "--no-progress", "--fmus", "python"]     # native: over too soon
     env = dict(os.environ, MPLBACKEND="Agg")
     p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          start_new_session=True, env=env)

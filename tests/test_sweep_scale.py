@@ -188,6 +188,9 @@ def test_a_killed_case_process_fails_only_its_case(built):
         threading.Timer(0.5, os.kill, (pid, signal.SIGKILL)).start()   # mid-case (60 s simulated)
         row = runner.run(_case_dict(bundle, cases[0]), paths)
         assert row["status"] == "failed" and "killed by signal 9" in row["error"], row["error"]
+        import glob
+        import tempfile
+        assert not glob.glob(os.path.join(tempfile.gettempdir(), f"qlqg-pool-{pid}-*"))  # cleaned up
         short = build_cases(bundle, amplitudes_deg=[5.0], controllers=("qlqg",), stop_time=STOP)[0]
         row = runner.run(_case_dict(bundle, short), paths)
         assert row["status"] == "ok" and runner.started == 2 and runner.proc.pid != pid
@@ -327,3 +330,37 @@ def test_qlqg_sweep_cli_writes_parquet_with_traces_and_their_figure(built, tmp_p
     parts = sorted(p.name for p in out.glob("part-*.parquet"))
     assert main(argv) == 0 and "6 already done" in capsys.readouterr().out
     assert sorted(p.name for p in out.glob("part-*.parquet")) == parts
+
+
+def test_a_parquet_sweep_terminated_mid_run_resumes_with_each_case_once(built, tmp_path):
+    """SIGTERM to a running ``qlqg sweep --out X.parquet``: the rows it had are written as a part,
+    and the same command again runs only the rest; every case is in the dataset once."""
+    import subprocess
+    import sys
+
+    from cosim.sweep_parquet import read_table
+
+    out = tmp_path / "t.parquet"
+    argv = [sys.executable, "-m", "cosim.cli", "sweep", "--build", str(built), "--workers", "1",
+            "--amplitudes-deg", ",".join(str(a) for a in range(1, 13)), "--samples", "3",
+            "--out", str(out), "--no-figures", "--no-progress", "--fmus", "python"]
+    env = dict(os.environ, MPLBACKEND="Agg")
+    p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    deadline = time.monotonic() + 120
+    while not (out / ".lock").exists():
+        assert p.poll() is None and time.monotonic() < deadline, p.communicate()
+        time.sleep(0.05)
+    time.sleep(5.0)                                     # cluster up, cases running
+    assert p.poll() is None, "the sweep ended before it could be interrupted"
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 143, err
+    n_done = read_table(out).num_rows if list(out.glob("part-*.parquet")) else 0
+    assert n_done < 72
+    done = subprocess.run(argv, capture_output=True, text=True, env=env, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert f"{n_done} already done" in done.stdout
+    import pyarrow.parquet as pq
+    raw = [i for part in sorted(out.glob("part-*.parquet"))
+           for i in pq.read_table(part, columns=["case_id"]).column("case_id").to_pylist()]
+    assert len(raw) == len(set(raw)) == 72
