@@ -254,8 +254,11 @@ def _in_fmu_code(frame):
     """Whether ``frame`` runs Python called back from C under an FMPy call: the code of an
     in-process (pythonfmu) FMU, or a logger callback. An exception raised there would be
     caught by pythonfmu (fmi2Fatal, a corrupted interpreter) or by ctypes, not reach the CLI."""
+    master = sys.modules.get(f"{__package__}.master")
+    callers = getattr(master, "FMU_CALLERS", ())     # the master's raw FMI calls (lean loop)
+
     def fmpy(f):
-        return f"{os.sep}fmpy{os.sep}" in f.f_code.co_filename
+        return f"{os.sep}fmpy{os.sep}" in f.f_code.co_filename or f.f_code in callers
     if frame is None or fmpy(frame):
         return False
     f = frame.f_back

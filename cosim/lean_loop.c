@@ -52,16 +52,17 @@ enum { F_DO_STEP = 0, F_GET_REAL = 1, F_GET_INTEGER = 2, F_GET_BOOLEAN = 3, F_SE
 #define LEAN_EXPORT __attribute__((visibility("default")))
 #endif
 
-/* Returns the number of rows filled: n_steps + 1 when all went well, else the rows before the
- * failing step's (as the Python loop counts them). */
+/* Steps k_begin <= k < k_end of n_steps (the caller runs the loop in chunks, so that Python
+ * handles signals in between). Returns the number of rows filled: k_end + 1 when all went
+ * well, else the rows before the failing step's (as the Python loop counts them). */
 LEAN_EXPORT int lean_jacobi(const lean_comp *comps, int n_comp, const lean_input *inputs, int n_inputs,
                             const int *sys_in_col, int n_sys_in, const double *sys_in,
                             const int *sys_out_col, const int *sys_out_src, int n_sys_out,
-                            double *table, int ncol, int n_steps, double t0, double h,
-                            double t_stop, int *fail)
+                            double *table, int ncol, int n_steps, int k_begin, int k_end,
+                            double t0, double h, double t_stop, int *fail)
 {
     int buf[LEAN_MAX_DISCRETE];
-    for (int k = 0; k < n_steps; k++) {
+    for (int k = k_begin; k < k_end; k++) {
         double t = t0 + (double)k * h;
         for (int c = 0; c < n_comp; c++) {
             int st = comps[c].do_step(comps[c].inst, t, h, 1);
@@ -101,5 +102,5 @@ LEAN_EXPORT int lean_jacobi(const lean_comp *comps, int n_comp, const lean_input
             if (st > 1) { fail[0] = k; fail[1] = q->comp; fail[2] = F_SET_REAL; fail[3] = st; return k + 1; }
         }
     }
-    return n_steps + 1;
+    return k_end + 1;
 }

@@ -11,8 +11,10 @@ The library is compiled at first use by the zig C compiler from PyPI (the ``zigl
 runtime dependency) for Linux x86_64 into a per-user cache directory
 (``$XDG_CACHE_HOME/qlqg-servo``, default ``~/.cache/qlqg-servo``), named by the hash of
 the source, atomically; every later process loads it. Where it cannot be compiled or
-loaded (another platform, no writable cache, ``QLQG_LEAN_LOOP=python``), the master runs
-its Python loop; nothing else changes.
+loaded (another platform, no writable cache, ``QLQG_LEAN_LOOP=python``), and for FMUs that
+run Python (pythonfmu: a signal must be able to reach the master's own Python between FMU
+calls, see :data:`cosim.master.FMU_CALLERS`), the master runs its Python loop; nothing
+else changes.
 """
 from __future__ import annotations
 
@@ -30,6 +32,8 @@ import numpy as np
 _SOURCE = Path(__file__).with_name("lean_loop.c")
 _LOCK = threading.Lock()
 _LIB = {}
+#: Steps per call of the C loop (about 10 ms of two native FMUs).
+CHUNK = 5000
 FUNCTIONS = ("fmi2DoStep", "fmi2GetReal", "fmi2GetInteger", "fmi2GetBoolean", "fmi2SetReal")
 
 
@@ -68,7 +72,7 @@ def _load():
     if sys.platform != "linux" or platform.machine() not in ("x86_64", "AMD64"):
         return None
     src = _SOURCE.read_bytes()
-    digest = hashlib.sha256(src + b"v1").hexdigest()[:16]
+    digest = hashlib.sha256(src + b"v2").hexdigest()[:16]
     path = _cache_dir() / f"lean_loop-{digest}.so"
     try:
         if not path.is_file():
@@ -91,8 +95,8 @@ def _load():
     fn.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, ctypes.c_int,
                    ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p,
                    ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int,
-                   ctypes.c_void_p, ctypes.c_int, ctypes.c_int, ctypes.c_double, ctypes.c_double,
-                   ctypes.c_double, ctypes.c_void_p]
+                   ctypes.c_void_p, ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_int,
+                   ctypes.c_double, ctypes.c_double, ctypes.c_double, ctypes.c_void_p]
     return lib
 
 
@@ -159,11 +163,16 @@ def run(lib, comp_list, table, col, system, sys_out_src, in_vr, in_src, sys_in_v
     sys_out_srcs = arr(ctypes.c_int, [real_col[s] for _, s in outs])
     sys_in = np.ascontiguousarray(sys_in_values, dtype=np.float64)
     fail = (ctypes.c_int * 4)(-1, -1, -1, 0)
-    filled = lib.lean_jacobi(ctypes.addressof(comps), len(comp_list), ctypes.addressof(ins), len(inputs),
-                             sys_in_col, len(system.inputs), sys_in.ctypes.data,
-                             sys_out_col, sys_out_srcs, len(outs),
-                             table.ctypes.data, table.shape[1], n_steps, float(start_time),
-                             float(step_size), float(stop_time), ctypes.addressof(fail))
+    filled = 1
+    for k0 in range(0, n_steps, CHUNK):       # back in Python between chunks: signals are handled
+        k1 = min(n_steps, k0 + CHUNK)
+        filled = lib.lean_jacobi(ctypes.addressof(comps), len(comp_list), ctypes.addressof(ins),
+                                 len(inputs), sys_in_col, len(system.inputs), sys_in.ctypes.data,
+                                 sys_out_col, sys_out_srcs, len(outs), table.ctypes.data,
+                                 table.shape[1], n_steps, k0, k1, float(start_time), float(step_size),
+                                 float(stop_time), ctypes.addressof(fail))
+        if fail[1] >= 0:
+            break
     del keep
     if fail[1] < 0:
         return filled, None

@@ -898,7 +898,11 @@ def _lean_jacobi(comp_list, fail, progress, rows, columns, system, sysin, sys_ou
 
     from . import lean_loop
 
-    lib = lean_loop.library() if inputs is not None and n_steps > 0 else None
+    # Only FMUs that run no Python: a Python slave (pythonfmu) called from C would run all
+    # the Python of the loop, where a signal handler must not raise (cosim.cli), so Ctrl-C
+    # would wait for the end of the run; its own cost dominates a step anyway.
+    native = all(not (Path(c.unzipdir) / "resources" / "pythonfmu").is_dir() for c in comp_list)
+    lib = lean_loop.library() if inputs is not None and n_steps > 0 and native else None
     if lib is not None:
         t_next = start_time + np.arange(1, n_steps + 1, dtype=np.float64) * step_size
         t_next[-1] = float(stop_time)
@@ -997,6 +1001,18 @@ def _lean_jacobi(comp_list, fail, progress, rows, columns, system, sysin, sys_ou
                 fail(c, "fmi2SetReal", st, t_next)
         progress[0] = k + 2
     del keep
+
+
+def _fmu_callers():
+    from . import lean_loop
+
+    return frozenset({_lean_jacobi.__code__, lean_loop.run.__code__})
+
+
+#: Code of the functions that call FMI functions as raw C pointers (not through FMPy's Python
+#: methods): a Python frame above one of them is FMU code (a pythonfmu slave), into which a
+#: signal handler must not raise (see cosim.cli).
+FMU_CALLERS = _fmu_callers()
 
 
 def simulate(ssp: str | os.PathLike | None = None, *, controller: str | os.PathLike | None = None,

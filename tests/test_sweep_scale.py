@@ -288,7 +288,7 @@ def test_parquet_options_are_checked(built, tmp_path):
         ParquetResults(tmp_path / "f.parquet")
 
 
-@pytest.mark.parametrize("kind", ["native", "python"])
+@pytest.mark.parametrize("kind", ["native"])   # (pythonfmu FMUs always run the Python loop)
 def test_the_c_loop_gives_bitwise_the_python_loop(built, kind, monkeypatch):
     from cosim import lean_loop, master
 
@@ -297,7 +297,11 @@ def test_the_c_loop_gives_bitwise_the_python_loop(built, kind, monkeypatch):
     d = built / ("native" if kind == "native" else "")
     run = dict(controller=d / "Controller.fmu", plant=d / "Plant.fmu", step_deg=50.0, stop_time=STOP,
                parameters={"Plant.T_c": 0.2})
+    calls = []
+    real_run = lean_loop.run
+    monkeypatch.setattr(lean_loop, "run", lambda *a: calls.append(1) or real_run(*a))
     c_loop = master.simulate(**run)
+    assert calls                                                  # the C loop ran
     monkeypatch.setitem(lean_loop._LIB, "lib", None)            # the Python loop
     py_loop = master.simulate(**run)
     assert c_loop.data.tobytes() == py_loop.data.tobytes()
