@@ -178,9 +178,9 @@ def test_a_killed_case_process_fails_only_its_case(built):
     from cosim.case_runner import CaseRunner
     from cosim.sweep import _case_dict, build_cases, load_fmus
 
-    bundle = load_fmus(built, ("qlqg",), "native")
+    bundle = load_fmus(built, ("qlqg",), "python")     # a 60 s case lasts seconds (native: ~0.1 s)
     cases = build_cases(bundle, amplitudes_deg=[5.0, 50.0], controllers=("qlqg",), stop_time=60.0)
-    paths = {n: str(built / "native" / n) for n in bundle.files}
+    paths = {n: str(built / n) for n in bundle.files}
     with CaseRunner(timeout=120.0) as runner:
         runner._kill()
         runner._start()
