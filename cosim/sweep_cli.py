@@ -134,7 +134,7 @@ def add_parser(subparsers):
                         "as cases finish, resumable the same way) (default: build/sweep.csv)")
     p.add_argument("--fmus", choices=("native", "python"), default="native",
                    help="which FMUs the workers run: the native C twins in <build>/native "
-                        "(default; no Python at run time; about 18x the cases/s of the pythonfmu "
+                        "(default; no Python at run time; about 20x the cases/s of the pythonfmu "
                         "ones in `qlqg bench` here) or the pythonfmu FMUs of <build>")
     p.add_argument("--case-timeout", metavar="S", default="300",
                    help="seconds a case may take; a case that takes longer (an FMU that hangs) "
