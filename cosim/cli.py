@@ -265,11 +265,14 @@ def _in_fmu_code(frame):
     in-process (pythonfmu) FMU, or the master's logger callback. An exception raised there
     would be caught by pythonfmu (fmi2Fatal, a corrupted interpreter) or by ctypes, not reach
     the CLI. The master calls the FMI functions both through FMPy's wrappers and directly
-    (its lean stepping loop), so the FMU side of the call is recognised, not only FMPy's."""
-    def fmpy(f):
-        return f"{os.sep}fmpy{os.sep}" in f.f_code.co_filename
+    (its lean loop, ``cosim.master.FMU_CALLERS``); the FMU side of a call is recognised too."""
+    master = sys.modules.get(f"{__package__}.master")
+    callers = getattr(master, "FMU_CALLERS", ())
 
-    def fmu_side(f):
+    def fmpy(f):        # a frame that calls into an FMU
+        return f"{os.sep}fmpy{os.sep}" in f.f_code.co_filename or f.f_code in callers
+
+    def fmu_side(f):    # the FMU's own Python, or the master's logger callback
         name = f.f_code.co_filename
         return (f"{os.sep}pythonfmu{os.sep}" in name or os.path.basename(name) in _FMU_FILES
                 or (name.endswith(f"cosim{os.sep}master.py") and f.f_code.co_name == "_dispatch"))
