@@ -23,19 +23,21 @@ import hashlib
 import json
 import os
 import subprocess
-import sys
 import tempfile
 import uuid
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from . import zig_cc
+
 __all__ = ["PLATFORMS", "ZIG_CC", "NativeBuildError", "build_native_fmu", "build_native", "fmu_data_header",
            "native_model_description", "compile_binary"]
 
 _ROOT = Path(__file__).resolve().parent.parent
-#: The zig C compiler of the ``ziglang`` package.
-ZIG_CC = (sys.executable, "-m", "ziglang", "cc")
+#: The zig C compiler of the ``ziglang`` package, with a cache of this environment's own
+#: (:mod:`cosim.zig_cc`).
+ZIG_CC = zig_cc.CC
 #: FMI 2.0 platform folder -> (zig target, shared-library suffix).
 PLATFORMS = {
     "linux64": ("x86_64-linux-gnu.2.17", ".so"),

@@ -11,14 +11,15 @@ from __future__ import annotations
 import ctypes
 import shutil
 import subprocess
-import sys
 from pathlib import Path
+
+from cosim import zig_cc
 
 ROOT = Path(__file__).resolve().parent.parent
 MODEL_SOURCES = (ROOT / "plant_fmu" / "flow.c", ROOT / "plant_fmu" / "plant_model.c",
                  ROOT / "controller_fmu" / "controller_model.c")
 INCLUDES = (ROOT / "plant_fmu", ROOT / "controller_fmu")
-ZIG_CC = (sys.executable, "-m", "ziglang", "cc")
+ZIG_CC = zig_cc.CC          # zig, with this environment's own cache
 
 
 def system_cc():
