@@ -137,5 +137,11 @@ def _master_overhead():
     ssp = build / "native" / "ServoLoop.ssp"
     loop = (min(_loop(ssp) for _ in range(3)) - min(_loop(ssp, 1e-3) for _ in range(3))) / 1999
     bare = min(_bare_loop(build, 2000) for _ in range(3))
-    return {"master_step_us": round(1e6 * loop, 2), "bare_fmi_calls_us": round(1e6 * bare, 2),
+    from .lean_loop import library
+    if library() is not None:
+        # the master steps these FMUs in C (cosim.lean_loop): its whole step, FMI calls included,
+        # costs less than the same calls made from Python, so "master minus bare" is no overhead
+        return {"loop": "C (cosim/lean_loop.c)", "master_step_us": round(1e6 * loop, 2),
+                "bare_python_fmi_calls_us": round(1e6 * bare, 2)}
+    return {"loop": "Python", "master_step_us": round(1e6 * loop, 2), "bare_fmi_calls_us": round(1e6 * bare, 2),
             "master_overhead_us": round(1e6 * (loop - bare), 2)}
