@@ -13,7 +13,7 @@ from collections import Counter
 import numpy as np
 
 from .cases import CONTROLLERS
-from .sweep_figures import _COLORS, _check_table, _design_note, _save, one_design
+from .sweep_figures import MIN_SAMPLES_FOR_BANDS, _COLORS, _check_table, _design_note, _save, one_design
 
 #: Percentiles of the bands: min-max (light) and 10-90 % (darker), median line.
 BANDS = ((0, 100, 0.15), (10, 90, 0.3))
@@ -75,13 +75,17 @@ def draw_trajectory_bands(table, traces, design=None, amplitudes=None, max_ampli
             color, name = _COLORS.get(c), CONTROLLERS[c][0]
             for ax, data in ((axes[i, 0], np.array([y / r for _, y, _ in tr])),
                              (axes[i, 1], np.array([u for _, _, u in tr]))):
-                for lo, hi, alpha in BANDS:
-                    if len(tr) >= 2:
+                if len(tr) >= MIN_SAMPLES_FOR_BANDS:     # as the metric figures: bands need samples
+                    for lo, hi, alpha in BANDS:
                         ax.fill_between(t, np.percentile(data, lo, axis=0), np.percentile(data, hi, axis=0),
                                         color=color, alpha=alpha, lw=0,
                                         label=f"{name} {'min-max' if lo == 0 else f'{lo}-{hi} %'}")
-                ax.plot(t, np.median(data, axis=0), "-", color=color, lw=1.2,
-                        label=f"{name} median ({len(tr)} samples)")
+                    ax.plot(t, np.median(data, axis=0), "-", color=color, lw=1.2,
+                            label=f"{name} median ({len(tr)} samples)")
+                else:                                    # few samples: each one, no percentiles
+                    for k, row in enumerate(data):
+                        ax.plot(t, row, "-", color=color, lw=0.9, alpha=0.8,
+                                label=f"{name}, each of {len(tr)} samples" if k == 0 else None)
         axes[i, 0].axhline(1.0, color="0.5", lw=0.7, ls=":")
         axes[i, 0].set_ylabel(f"y/r, step {a:g} deg")
         axes[i, 1].set_ylabel(f"u [N.m], step {a:g} deg")
@@ -90,7 +94,9 @@ def draw_trajectory_bands(table, traces, design=None, amplitudes=None, max_ampli
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
     axes[0, 0].legend(fontsize=7, loc="lower right")
-    title = f"Trajectories over {n_samples} plant sample(s): median, 10-90 % and min-max bands"
+    title = (f"Trajectories over {n_samples} plant sample(s): median, 10-90 % and min-max bands"
+             if n_samples >= MIN_SAMPLES_FOR_BANDS else
+             f"Trajectories of each of {n_samples} plant sample(s) (bands from {MIN_SAMPLES_FOR_BANDS} samples on)")
     note = _design_note(table, n_other)
     fig.suptitle(title + (f"\n{note}" if note else ""))
     return fig

@@ -586,3 +586,25 @@ def test_qlqg_sweep_warns_of_a_step_size_that_makes_the_loop_unstable(built, tmp
     main([*argv[:-6], "--step-size", "1e-3", "--stop-time", "0.1", "--out", str(tmp_path / "v.csv"),
           "--no-progress", "--no-figures"])
     assert "warning" not in capsys.readouterr().err
+
+
+def test_trajectory_figure_draws_percentile_bands_only_from_10_samples(tmp_path):
+    """As the metric figures: with 3 samples each trajectory is drawn (no median, no 10-90 %
+    band of three curves); with 10, the median and the bands."""
+    from cosim.trace_figures import draw_trajectory_bands
+
+    t = np.linspace(0.0, 0.5, 21)
+    for n, banded in ((3, False), (10, True)):
+        table = _mc_table(tmp_path, n)
+        traces = {cid: (t, np.radians(a) * (1 - np.exp(-t / (0.05 + 0.001 * k))), 0.01 * np.exp(-t))
+                  for cid, a, k in zip(table["case_id"], table["amplitude_deg"], table["sample"])}
+        fig = draw_trajectory_bands(table, traces)
+        labels = fig.axes[0].get_legend_handles_labels()[1]
+        title = fig._suptitle.get_text()
+        if banded:
+            assert "QLQG/LTR median (10 samples)" in labels and "QLQG/LTR 10-90 %" in labels
+            assert "median, 10-90 % and min-max bands" in title
+        else:
+            assert not any("median" in s or "10-90" in s or "min-max" in s for s in labels)
+            assert "QLQG/LTR, each of 3 samples" in labels and "bands from 10 samples on" in title
+            assert len([ln for ln in fig.axes[0].get_lines() if ln.get_color() != "0.5"]) == 2 * 3
