@@ -419,14 +419,16 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
 def _execute(client, bundle, todo, store, progress):
     from distributed import as_completed
 
-    from .sweep import _error_text, _make_progress_bar, _probe_worker, _stop_progress_bar
+    from .sweep import _error_text, _make_progress_bar, _probe_worker, _stop_progress_bar, _the_bundle
 
     try:
         client.run(_probe_worker, bundle)
     except Exception as exc:   # noqa: BLE001
         raise ValidationError(f"a Dask worker cannot run the FMUs ({_error_text(exc)})") from None
-    [bfut] = client.scatter([bundle], broadcast=True, hash=False)
     run = uuid.uuid4().hex[:8]
+    # the FMUs as a task's result, as in the sweep: scattered data lost with a worker is gone
+    # (every later run would fail), a task's result Dask computes again
+    bfut = client.submit(_the_bundle, bundle, key=f"qlqg-validate-fmus-{run}", pure=False)
     futures = {client.submit(_task, [s.as_dict()], bfut, key=f"qlqg-validate-{_key(s, bundle)}-{run}", pure=False,
                              retries=0): s for s in todo}
     stream = sys.stderr if progress is None else progress
