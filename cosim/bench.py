@@ -212,11 +212,13 @@ def run_benchmarks(names=None, repeat=5, *, on_result=None, on_progress=None):
     """
     if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 1:
         raise ValueError(f"repeat must be an integer >= 1, got repeat={repeat!r}")
-    selected = [m for m in MEASUREMENTS
-                if not names or any(m.name == n or (n.endswith(".") and m.name.startswith(n))
-                                    for n in names)]
-    if names and not selected:
-        raise ValueError(f"no benchmark matches {', '.join(names)}; "
+    def matches(m, n):
+        return m.name == n or (n.endswith(".") and m.name.startswith(n))
+
+    selected = [m for m in MEASUREMENTS if not names or any(matches(m, n) for n in names)]
+    unmatched = [n for n in names or () if not any(matches(m, n) for m in MEASUREMENTS)]
+    if unmatched:       # each name: a typo among good names must not be dropped silently
+        raise ValueError(f"no benchmark matches {', '.join(unmatched)}; "
                          f"known: {', '.join(m.name for m in MEASUREMENTS)}")
     say = on_progress or (lambda *a: None)
     say(0, len(selected), "fixtures", "setup")

@@ -75,6 +75,10 @@ def test_bench_unknown_name_exits_1(capsys):
     err = capsys.readouterr().err
     assert "no benchmark matches nope;" in err and "known: design.sweep_7, design.full_7," in err
     assert "['" not in err                                        # no raw Python list
+    # a bad name beside a good one is not dropped silently (nothing runs)
+    assert main(["bench", "--only", "design.care_cold", "fmu.native_"]) == 1
+    out, err = capsys.readouterr()
+    assert "no benchmark matches fmu.native_;" in err and "care_cold:" not in out + err
 
 
 def test_bench_help_lists_the_measurement_names(capsys):
