@@ -8,12 +8,16 @@
   alternating runs each. Bar: native <= 0.15 of the pythonfmu loop's time.
   The fixed costs of ``simulate`` (reading the SSP, extracting and instantiating the FMUs,
   removing the work directories) are reported apart (``setup_s``: a 1-step run), and the
-  stepping alone (``stepping_ratio``): with ~0.05 to 0.09 s of setup on this machine for
-  either loop, the whole-run ratio cannot reach 0.15 whatever the FMUs cost.
+  stepping alone (``stepping_ratio``). The native run is mostly that set-up (~6 ms here,
+  against ~1 ms of stepping), which is why the set-up is made lean: only this platform's
+  binaries are unzipped, straight from the SSP, and stored uncompressed in the native
+  FMUs; FMPy's function table is built once (:mod:`cosim.fmu_runtime`); the SSD schema
+  is compiled once.
 - ``cosim.master_overhead_per_step``: what the master adds per communication step on
-  top of its FMUs: the native loop's stepping time per step (2 s run minus 1-step run)
-  minus that of a bare loop making the same FMI calls (two doStep, two getReal, two
-  setReal of the same variables) through the raw ctypes functions with prepared arrays.
+  top of its FMUs: the native loop's stepping time per step (a 20 s run minus a 1-step
+  run: long enough that the set-up's jitter does not swamp it) minus that of a bare loop
+  making the same FMI calls (two doStep, two getReal, two setReal of the same variables)
+  through the raw ctypes functions with prepared arrays.
 
 Timings are taken on a shared machine: indicative only, never asserted.
 """
@@ -130,12 +134,12 @@ def _bare_loop(build, n):
 
 
 @register("cosim.master_overhead_per_step", max_repeat=1,
-          description="master.simulate of native/ServoLoop.ssp per step, minus a bare ctypes loop of the "
-                      "same FMI calls on the same FMUs (us)")
+          description="master.simulate of native/ServoLoop.ssp per step (20 s run minus 1-step run), minus a "
+                      "bare ctypes loop of the same FMI calls on the same FMUs (us)")
 def _master_overhead():
     build = _build()
     ssp = build / "native" / "ServoLoop.ssp"
-    loop = (min(_loop(ssp) for _ in range(3)) - min(_loop(ssp, 1e-3) for _ in range(3))) / 1999
+    loop = (min(_loop(ssp, 20.0) for _ in range(3)) - min(_loop(ssp, 1e-3) for _ in range(3))) / 19999
     bare = min(_bare_loop(build, 2000) for _ in range(3))
     from .lean_loop import library
     if library() is not None:

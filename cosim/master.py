@@ -79,6 +79,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 
+from .fmu_runtime import extract_runtime
 from .ssp import COMMAND, Connection, SSPError, SystemDescription, read_ssp, servo_system, servo_view
 
 __all__ = [
@@ -381,23 +382,12 @@ class _LogSink:
         return [m for s, m in self.messages.get(name, ()) if s >= min_status]
 
 
-def _extract_runtime(fmu_path: Path, dest: Path) -> str:
-    """Extract what running the FMU here needs: ``modelDescription.xml``, ``resources/`` and
-    this platform's ``binaries/`` (not the other platforms' binaries, ``sources/`` or
-    ``documentation/``, which made up most of the bytes and of the set-up time of a run)."""
-    import zipfile
-
-    from fmpy import platform
-
-    with zipfile.ZipFile(fmu_path) as zf:
-        names = [n for n in zf.namelist() if n == "modelDescription.xml" or n.startswith("resources/")
-                 or n.startswith(f"binaries/{platform}/")]
-        zf.extractall(dest, members=names)     # zipfile keeps every member inside dest
-    return str(dest)
-
-
 class _Component:
-    """One FMU instance: model description, value references, FMU2Slave, status."""
+    """One FMU instance: model description, value references, FMU2Slave, status.
+
+    ``fmu_path`` is an ``.fmu`` file (extracted into ``workdir``) or the directory of an
+    extracted FMU (run where it is, as FMPy runs one).
+    """
 
     def __init__(self, name: str, fmu_path: Path, workdir: Path):
         self.name = name
@@ -408,12 +398,14 @@ class _Component:
         self.failed = False
         from fmpy import read_model_description
 
-        if not self.path.is_file():
+        extracted = self.path.is_dir()
+        if not extracted and not self.path.is_file():
             raise CosimError(f"component {name!r}: FMU file {str(self.path)!r} does not exist",
                              component=name)
         try:
-            self.md = read_model_description(str(self.path), validate=False)
-            self.unzipdir = _extract_runtime(self.path, workdir / name)
+            self.unzipdir = str(self.path) if extracted else extract_runtime(self.path, workdir / name)
+            # from the extracted file: the zip's directory is not read twice
+            self.md = read_model_description(self.unzipdir, validate=False)
         except Exception as exc:
             raise CosimError(f"component {name!r}: cannot read FMU {str(self.path)!r} "
                              f"(missing or corrupt): {exc}", component=name) from exc
@@ -461,9 +453,9 @@ class _Component:
         return v
 
     def instantiate(self, logs: _LogSink):
-        from fmpy.fmi2 import FMU2Slave
+        from .fmu_runtime import FMU2LeanSlave
 
-        self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzipdir,
+        self.slave = FMU2LeanSlave(guid=self.md.guid, unzipDirectory=self.unzipdir,
                                modelIdentifier=self.md.coSimulation.modelIdentifier,
                                instanceName=self.name)
         # loggingOn=True: pythonfmu forwards messages to the logger only with logging enabled
@@ -657,7 +649,9 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
     except SSPError as exc:
         raise CosimError(f"system {system.name!r}: {exc}") from exc
 
-    workdir = None if pool is not None else Path(tempfile.mkdtemp(prefix="qlqg-cosim-"))
+    # a directory to extract FMU files into (none for extracted FMUs: an SSP's, see simulate)
+    workdir = None if pool is not None or all(Path(p).is_dir() for p in system.components.values()) \
+        else Path(tempfile.mkdtemp(prefix="qlqg-cosim-"))
     comps: dict[str, _Component] = {}
     logs = None
     rows = None
@@ -871,7 +865,8 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
                 c.release()
             if logs is not None:
                 logs.close()
-            shutil.rmtree(workdir, ignore_errors=True)
+            if workdir is not None:
+                shutil.rmtree(workdir, ignore_errors=True)
         else:
             for c in comps.values():
                 if c.failed and c.slave is not None:
@@ -1093,7 +1088,8 @@ def simulate(ssp: str | os.PathLike | None = None, *, controller: str | os.PathL
         if ssp is not None:
             tmp = tempfile.mkdtemp(prefix="qlqg-ssp-")
             try:
-                system = read_ssp(ssp, tmp)
+                # a pooled instance outlives tmp: it gets FMU files, which the pool extracts itself
+                system = read_ssp(ssp, tmp, unpack=pool is None)
                 bound = system.parameters.get(COMMAND)
                 system = servo_view(system)
                 system = _with_disturbance(system, tau_d, ports)

@@ -298,8 +298,9 @@ def build_native_fmu(twin_fmu, dest_dir, design=None, platforms=None):
                         b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8"))
             for p in sorted(src.iterdir()):
                 zf.write(p, f"sources/{p.name}")
-            for out in outs:
-                zf.write(out, f"binaries/{out.parent.name}/{out.name}")
+            for out in outs:   # stored, not deflated: a host unzips the binary at every load, and
+                # inflating it took a tenth of the set-up of a native run (for ~150 KB more .fmu)
+                zf.write(out, f"binaries/{out.parent.name}/{out.name}", compress_type=zipfile.ZIP_STORED)
             if twin_design is not None:     # data only, not read at run time: for tools (the step check)
                 zf.writestr(DESIGN_RESOURCE, twin_design)
         with zipfile.ZipFile(zpath) as zf:

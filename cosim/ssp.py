@@ -37,8 +37,11 @@ place, so a failed write never leaves a half-written ``.ssp``.
 from __future__ import annotations
 
 import datetime
+import functools
+import io
 import math
 import os
+import threading
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -515,7 +518,6 @@ def validate_ssd(xml: bytes | str | os.PathLike) -> None:
         Listing the schema violations (line, column, message).
     """
     from lxml import etree
-    from fmpy.ssp import ssd as fmpy_ssd
 
     try:
         if isinstance(xml, bytes):
@@ -529,10 +531,27 @@ def validate_ssd(xml: bytes | str | os.PathLike) -> None:
                 root = etree.parse(str(p)).getroot()
     except (OSError, KeyError, etree.XMLSyntaxError) as exc:
         raise SSPError(f"cannot read the SSD: {exc}") from exc
-    try:
-        fmpy_ssd.validate_tree(root, "SystemStructureDescription.xsd")
-    except Exception as exc:  # FMPy raises a bare Exception listing the problems
-        raise SSPError(str(exc)) from exc
+    schema = _ssd_schema()
+    with _SCHEMA_LOCK:                      # an lxml schema is not for concurrent use
+        if schema.validate(root):
+            return
+        problems = [f"{e.level_name} (line {e.line}, column {e.column}): {e.message}"
+                    for e in schema.error_log]
+    raise SSPError("\n".join(["Failed to validate SystemStructure.ssd:", *problems]))
+
+
+_SCHEMA_LOCK = threading.Lock()
+
+
+@functools.lru_cache(maxsize=1)
+def _ssd_schema():
+    """FMPy's SSP 1.0 SSD schema, compiled once per process (compiling it took most of a
+    validation: ~1 ms, a tenth of a native 2 s run)."""
+    from lxml import etree
+    from fmpy.ssp import ssd as fmpy_ssd
+
+    return etree.XMLSchema(file=os.path.join(os.path.dirname(fmpy_ssd.__file__), "schema",
+                                             "SystemStructureDescription.xsd"))
 
 
 def _atomic_zip(path: Path, members: Iterable[tuple[str, bytes | Path]]) -> Path:
@@ -619,7 +638,8 @@ def write_servo_ssp(path: str | os.PathLike, controller: str | os.PathLike, plan
 
 # --------------------------------------------------------------------------- reading
 
-def read_ssp(path: str | os.PathLike, extract_dir: str | os.PathLike) -> SystemDescription:
+def read_ssp(path: str | os.PathLike, extract_dir: str | os.PathLike, *,
+             unpack: bool = False) -> SystemDescription:
     """Read an SSP archive into a :class:`SystemDescription` with extracted FMUs.
 
     The SSD is validated against the SSP 1.0 schema and parsed with FMPy's
@@ -633,6 +653,12 @@ def read_ssp(path: str | os.PathLike, extract_dir: str | os.PathLike) -> SystemD
     extract_dir : path-like
         Directory the component FMUs are extracted to (the caller owns and
         removes it).
+    unpack : bool
+        False: each component is its ``.fmu`` file, ``<extract_dir>/<Component>.fmu``.
+        True: each component is the directory ``<extract_dir>/<Component>/`` of its FMU,
+        unzipped for running on this platform (``modelDescription.xml``, ``resources/``,
+        this platform's ``binaries/``), as :func:`cosim.master.run_system` runs it,
+        without writing the ``.fmu`` files first.
 
     Raises
     ------
@@ -655,6 +681,7 @@ def read_ssp(path: str | os.PathLike, extract_dir: str | os.PathLike) -> SystemD
     sys_obj = ssd.system
     components: dict[str, Path] = {}
     extract_dir = Path(extract_dir)
+    extract_dir.mkdir(parents=True, exist_ok=True)
     with zipfile.ZipFile(path) as zf:
         names = set(zf.namelist())
         for el in sys_obj.elements:
@@ -667,8 +694,18 @@ def read_ssp(path: str | os.PathLike, extract_dir: str | os.PathLike) -> SystemD
             if src not in names:
                 raise SSPError(f"{str(path)!r}: component {el.name!r} references {src!r}, "
                                f"which is not in the archive")
-            target = extract_dir / f"{el.name}.fmu"
-            target.write_bytes(zf.read(src))
+            if unpack:
+                from .fmu_runtime import extract_runtime
+
+                target = extract_dir / el.name
+                try:     # from memory: a zip member is not seekable cheaply
+                    extract_runtime(zipfile.ZipFile(io.BytesIO(zf.read(src))), target)
+                except zipfile.BadZipFile as exc:
+                    raise SSPError(f"{str(path)!r}: component {el.name!r}: {src!r} is not an FMU "
+                                   f"(not a zip file): {exc}") from None
+            else:
+                target = extract_dir / f"{el.name}.fmu"
+                target.write_bytes(zf.read(src))
             components[el.name] = target
     parameters = {}
     for el in sys_obj.elements:
