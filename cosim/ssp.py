@@ -660,6 +660,9 @@ def read_ssp(path: str | os.PathLike, extract_dir: str | os.PathLike, *,
         this platform's ``binaries/``), as :func:`cosim.master.run_system` runs it,
         without writing the ``.fmu`` files first.
 
+    A component whose name is not a plain file name (``../x``, ``a/b``, ``C:``) is
+    written as ``component-<index>`` instead, inside ``extract_dir``.
+
     Raises
     ------
     SSPError
@@ -694,18 +697,28 @@ def read_ssp(path: str | os.PathLike, extract_dir: str | os.PathLike, *,
             if src not in names:
                 raise SSPError(f"{str(path)!r}: component {el.name!r} references {src!r}, "
                                f"which is not in the archive")
-            if unpack:
-                from .fmu_runtime import extract_runtime
+            where = f"{str(path)!r}: component {el.name!r}"
+            try:
+                data = zf.read(src)
+            except Exception as exc:    # a bad CRC, damaged deflate data, a truncated archive
+                raise SSPError(f"{where}: cannot read {src!r} from the archive (corrupt): {exc}") from None
+            target = extract_dir / (_local_name(el.name, len(components)) + ("" if unpack else ".fmu"))
+            if target.exists():
+                raise SSPError(f"{where}: another component has the same name or file {target.name!r}")
+            try:
+                if unpack:    # from memory: a zip member is not seekable cheaply
+                    from .fmu_runtime import extract_runtime
 
-                target = extract_dir / el.name
-                try:     # from memory: a zip member is not seekable cheaply
-                    extract_runtime(zipfile.ZipFile(io.BytesIO(zf.read(src))), target)
-                except zipfile.BadZipFile as exc:
-                    raise SSPError(f"{str(path)!r}: component {el.name!r}: {src!r} is not an FMU "
-                                   f"(not a zip file): {exc}") from None
-            else:
-                target = extract_dir / f"{el.name}.fmu"
-                target.write_bytes(zf.read(src))
+                    extract_runtime(zipfile.ZipFile(io.BytesIO(data)), target)
+                else:
+                    target.write_bytes(data)
+            except OSError as exc:
+                raise SSPError(f"{where}: cannot write {str(target)!r}: {exc}") from None
+            except Exception as exc:    # not a zip, a bad CRC or compression method inside the FMU
+                raise SSPError(f"{where}: {src!r} is not a readable FMU (a corrupt zip): "
+                               f"{type(exc).__name__}: {exc}") from None
+            if unpack and not (target / "modelDescription.xml").is_file():
+                raise SSPError(f"{where}: {src!r} is not an FMU: it has no modelDescription.xml")
             components[el.name] = target
     parameters = {}
     for el in sys_obj.elements:
@@ -723,6 +736,14 @@ def read_ssp(path: str | os.PathLike, extract_dir: str | os.PathLike, *,
     except SSPError as exc:
         raise SSPError(f"{str(path)!r}: {exc}") from None
     return system
+
+
+def _local_name(name: str, index: int) -> str:
+    """The file name for a component inside the extract directory: its own name where that is
+    a plain file name, else one by its index (a name such as ``../x`` or ``C:`` must not
+    write outside the directory)."""
+    plain = name not in ("", ".", "..") and not any(c in name for c in '/\\:\0')
+    return name if plain else f"component-{index}"
 
 
 def _bound_values(path, element) -> dict[str, float]:

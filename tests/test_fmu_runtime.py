@@ -6,9 +6,12 @@ into directories runs bitwise as its FMU files do and leaves no temporary files;
 SSD schema compiled once still refuses what it refused.
 """
 import glob
+import io
+import json
 import os
 import tempfile
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -106,9 +109,9 @@ def test_ssp_with_a_component_that_is_not_a_zip_is_refused(build_dir, tmp_path):
     with zipfile.ZipFile(build_dir / "native" / "ServoLoop.ssp") as src, zipfile.ZipFile(bad, "w") as dst:
         for n in src.namelist():
             dst.writestr(n, b"not a zip" if n == "resources/Plant.fmu" else src.read(n))
-    with pytest.raises(SSPError, match=r"component 'Plant'.*not an FMU"):
+    with pytest.raises(SSPError, match=r"component 'Plant'.*not a readable FMU \(a corrupt zip\): BadZipFile: File is not a zip"):
         read_ssp(bad, tmp_path / "x", unpack=True)
-    with pytest.raises(CosimError, match=r"component 'Plant'.*not an FMU"):
+    with pytest.raises(CosimError, match=r"component 'Plant'.*not a readable FMU \(a corrupt zip\): BadZipFile: File is not a zip"):
         simulate(bad, stop_time=0.01)
 
 
@@ -131,3 +134,66 @@ def test_cached_schema_still_refuses_a_bad_ssd(build_dir):
     with pytest.raises(SSPError, match=r"Failed to validate SystemStructure.ssd:\nERROR \(line \d+, column \d+\)"):
         validate_ssd(bad)
     validate_ssd(xml)                                       # and accepts the good one again
+
+
+def _copy_ssp(src, dst, fmu=None, ssd=None):
+    """``src`` with its plant FMU's bytes and its SSD text passed through the given functions."""
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
+        for n in zin.namelist():
+            data = zin.read(n)
+            if n == "resources/Plant.fmu" and fmu:
+                data = fmu(data)
+            if n == "SystemStructure.ssd" and ssd:
+                data = ssd(data)
+            zout.writestr(n, data)
+    return dst
+
+
+def _bad_crc(fmu_bytes):
+    so = zipfile.ZipFile(io.BytesIO(fmu_bytes)).read(f"binaries/{platform}/Plant.so")
+    at = fmu_bytes.find(so[4000:4064]) + 10           # stored: the binary's bytes are in the zip as is
+    return fmu_bytes[:at] + bytes([fmu_bytes[at] ^ 0xFF]) + fmu_bytes[at + 1:]
+
+
+def _only_sources(fmu_bytes):
+    out = io.BytesIO()
+    with zipfile.ZipFile(io.BytesIO(fmu_bytes)) as zin, zipfile.ZipFile(out, "w") as zout:
+        for n in zin.namelist():
+            if n.startswith("sources/"):
+                zout.writestr(n, zin.read(n))
+    return out.getvalue()
+
+
+@pytest.mark.parametrize("case, match", [
+    ("bad_crc", r"component 'Plant': 'resources/Plant.fmu' is not a readable FMU \(a corrupt zip\): "
+                r"BadZipFile: Bad CRC-32 for file 'binaries/"),
+    ("only_sources", r"component 'Plant': 'resources/Plant.fmu' is not an FMU: it has no modelDescription.xml"),
+])
+def test_corrupt_component_fmu_is_a_clear_error(build_dir, tmp_path, case, match):
+    bad = _copy_ssp(build_dir / "native" / "ServoLoop.ssp", tmp_path / "Bad.ssp",
+                    fmu={"bad_crc": _bad_crc, "only_sources": _only_sources}[case])
+    with pytest.raises(SSPError, match=match):
+        read_ssp(bad, tmp_path / "x", unpack=True)
+    out = tmp_path / "run.csv"
+    with pytest.raises(CosimError, match=match) as err:
+        simulate(bad, stop_time=0.01, out=out)
+    assert err.value.result is not None and not err.value.result.complete
+    meta = json.loads((tmp_path / "run.partial.meta.json").read_text())   # the failure is on record
+    assert not meta["complete"] and "resources/Plant.fmu" in meta["error"] and not out.exists()
+
+
+@pytest.mark.parametrize("unpack", [True, False])
+def test_component_name_cannot_write_outside_the_directory(build_dir, tmp_path, unpack):
+    escaped = tmp_path / "escaped"
+    bad = _copy_ssp(build_dir / "native" / "ServoLoop.ssp", tmp_path / "Bad.ssp",
+                    ssd=lambda x: x.replace(b'"Plant"', b'"../escaped"'))
+    assert b"../escaped" in zipfile.ZipFile(bad).read("SystemStructure.ssd")
+    (tmp_path / "x").mkdir()
+    try:
+        s = read_ssp(bad, tmp_path / "x", unpack=unpack)
+    except SSPError:
+        pass                                              # refused is fine; writing outside is not
+    else:
+        assert all(tmp_path / "x" in Path(p).parents for p in s.components.values())
+    assert not escaped.exists() and not (tmp_path / "escaped.fmu").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["Bad.ssp", "x"]
