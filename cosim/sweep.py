@@ -467,6 +467,21 @@ def _probe_worker(bundle):
 # The result file: appended and flushed per row, resumable
 # --------------------------------------------------------------------------------------
 
+def try_lock(f) -> bool:
+    """Lock the open file ``f`` for this process alone, without waiting (POSIX ``flock``, held
+    until ``f`` is closed): False if another process holds it. Where there is no ``fcntl``
+    (not POSIX) there is no lock, as documented: True."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        return True
+    try:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return False
+    return True
+
+
 class ResultFile:
     """The sweep's CSV, opened for appending, locked against a second writer.
 
@@ -494,14 +509,8 @@ class ResultFile:
             self._f.flush()
 
     def _lock(self):
-        try:
-            import fcntl
-        except ImportError:  # pragma: no cover - not POSIX: no lock, documented
-            return
-        try:
-            fcntl.flock(self._f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            raise SweepError(f"{str(self.path)!r} is being written by another sweep") from None
+        if not try_lock(self._f):
+            raise SweepError(f"{str(self.path)!r} is being written by another sweep")
 
     def _load(self):
         f = self._f

@@ -113,16 +113,10 @@ class ParquetResults:
         self._next = (int(_PART.match(parts[-1].name).group(1)) + 1) if parts else 0
 
     def _lock(self):
-        from .sweep import SweepError
+        from .sweep import SweepError, try_lock
 
-        try:
-            import fcntl
-        except ImportError:  # pragma: no cover - not POSIX: no lock, documented
-            return
-        try:
-            fcntl.flock(self._lockf.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            raise SweepError(f"{str(self.path)!r} is being written by another sweep") from None
+        if not try_lock(self._lockf):
+            raise SweepError(f"{str(self.path)!r} is being written by another sweep")
 
     def _load(self):
         import pyarrow.parquet as pq

@@ -135,14 +135,11 @@ class RunStore:
         self._existed = self.path.exists()
         self._lock_path = self.path.with_name(self.path.name + ".lock")
         self._lockf = open(self._lock_path, "a")
-        try:
-            import fcntl
-            fcntl.flock(self._lockf.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except ImportError:  # pragma: no cover - not POSIX: no lock
-            pass
-        except OSError:
+        from .sweep import try_lock
+
+        if not try_lock(self._lockf):
             self._lockf.close()
-            raise ValidationError(f"{str(self.path)!r} is being written by another qlqg validate") from None
+            raise ValidationError(f"{str(self.path)!r} is being written by another qlqg validate")
         try:
             self._open()
         except BaseException:
