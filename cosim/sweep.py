@@ -1040,8 +1040,6 @@ def _case_dict(bundle, case):
 
 def _execute(client, bundle, todo, results, batch_size, progress, options=None):
     """Run ``todo`` on ``client``, writing each row as its task finishes; returns rows written."""
-    from distributed import as_completed
-
     try:
         client.run(_probe_worker, bundle)
     except Exception as exc:   # noqa: BLE001 - any worker-side failure: say what and stop
@@ -1063,19 +1061,33 @@ def _execute(client, bundle, todo, results, batch_size, progress, options=None):
     stream = sys.stderr if progress is None else progress
     unit = "cases" if size == 1 else f"batches of {size} cases"
     bar = _make_progress_bar(list(futures), client, stream, unit) if stream else None
+    # a batch whose task failed: every case of it is recorded as failed
+    return collect(client, futures, bundle_future, bar, results.write,
+                   lambda batch, err: [_row_of(case, "failed", error=err) for case in batch])
+
+
+def collect(client, futures, bundle_future, bar, write, on_failure):
+    """Pass each finished task's items to ``write``, as the tasks finish; returns how many.
+
+    ``futures`` maps each task's future to its work. A task that itself failed (a worker
+    died, e.g. an FMU crashed its process, and Dask gave up) gives the items
+    ``on_failure(work, error_text)`` instead, and the rest goes on. On an error or an
+    interrupt the tasks left are cancelled; the progress bar ``bar`` (or None) is
+    stopped and the FMUs' task ``bundle_future`` cancelled in any case. The sweep's
+    and ``qlqg validate``'s loop.
+    """
+    from distributed import as_completed
+
     written = 0
     try:
         for fut in as_completed(list(futures)):
-            batch = futures.pop(fut)
+            work = futures.pop(fut)
             try:
-                rows = fut.result()
-            except Exception as exc:   # noqa: BLE001
-                # The task itself failed (a worker died, e.g. an FMU crashed its process,
-                # and Dask gave up): record every case of the batch as failed and go on.
-                err = _error_text(exc)
-                rows = [_row_of(case, "failed", error=err) for case in batch]
-            for row in rows:
-                results.write(row)
+                items = fut.result()
+            except Exception as exc:   # noqa: BLE001 - the task failed: record its work, go on
+                items = on_failure(work, _error_text(exc))
+            for item in items:
+                write(item)
                 written += 1
             fut.release()
     except BaseException as exc:

@@ -18,7 +18,6 @@ Psi table of :func:`design.psi.psi_study`, and two figures
 """
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import sys
@@ -414,9 +413,7 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
 
 
 def _execute(client, bundle, todo, store, progress):
-    from distributed import as_completed
-
-    from .sweep import _error_text, _make_progress_bar, _probe_worker, _stop_progress_bar, _the_bundle
+    from .sweep import _error_text, _make_progress_bar, _probe_worker, _the_bundle, collect
 
     try:
         client.run(_probe_worker, bundle)
@@ -430,24 +427,8 @@ def _execute(client, bundle, todo, store, progress):
                              retries=0): s for s in todo}
     stream = sys.stderr if progress is None else progress
     bar = _make_progress_bar(list(futures), client, stream, "runs") if stream else None
-    try:
-        for fut in as_completed(list(futures)):
-            s = futures.pop(fut)
-            try:
-                recs = fut.result()
-            except Exception as exc:   # noqa: BLE001 - the worker died: record and go on
-                recs = [{"key": _key(s, bundle), "spec": s.as_dict(), "error": _error_text(exc)}]
-            for rec in recs:
-                store.write(rec)
-            fut.release()
-    except BaseException:
-        client.cancel(list(futures))
-        raise
-    finally:
-        if bar is not None:
-            _stop_progress_bar(bar)
-        with contextlib.suppress(Exception):
-            client.cancel([bfut])
+    collect(client, futures, bfut, bar, store.write,
+            lambda s, err: [{"key": _key(s, bundle), "spec": s.as_dict(), "error": err}])
 
 
 def write_validation(data, path):
