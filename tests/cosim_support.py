@@ -31,3 +31,35 @@ def design_dict(build_dir: Path) -> dict:
     import json
 
     return json.loads((Path(build_dir) / "design.json").read_text())
+
+
+def assert_validators_clean(fmu) -> None:
+    """FMPy's validator and fmu-manipulation-toolbox's ``fmutool -check`` find nothing in ``fmu``."""
+    import subprocess
+    import sys
+
+    from fmpy.validation import validate_fmu
+
+    assert validate_fmu(str(fmu)) == []
+    res = subprocess.run([str(Path(sys.executable).parent / "fmutool"), "-input", str(fmu), "-check"],
+                         capture_output=True, text=True, timeout=120)
+    report = res.stdout + res.stderr
+    assert res.returncode == 0, report
+    assert "compliant with FMI-2.0" in report and "No semantic error" in report, report
+    assert "ERROR" not in report and "WARNING" not in report, report
+
+
+def declare_no_feedthrough(fmu) -> None:
+    """pythonfmu declares no output dependencies; add ``dependencies=""`` to the output of
+    index 2 of the test FMU ``fmu`` (rewritten in place), so that it has no feedthrough."""
+    import shutil
+    import zipfile
+
+    tmp = Path(fmu).with_suffix(".tmp")
+    with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                data = data.replace(b'<Unknown index="2"/>', b'<Unknown index="2" dependencies=""/>')
+            zout.writestr(item, data)
+    shutil.move(tmp, fmu)

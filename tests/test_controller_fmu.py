@@ -26,7 +26,7 @@ from cosim.master import _LogSink
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
-from fmpy.validation import validate_fmu
+from cosim_support import assert_validators_clean
 
 KIND = {"Controller": "qlqg", "ControllerLQG": "lqg"}
 
@@ -140,15 +140,7 @@ def _inputs(n, seed, amp=0.02):
 # ------------------------------------------------------------------ model description
 @pytest.mark.parametrize("ident", ["Controller", "ControllerLQG"])
 def test_validation_clean(built, ident):
-    path = built[ident]
-    assert validate_fmu(str(path)) == []
-    fmutool = Path(sys.executable).with_name("fmutool")
-    res = subprocess.run([str(fmutool), "-input", str(path), "-check"],
-                         capture_output=True, text=True, timeout=120)
-    out = res.stdout + res.stderr
-    assert res.returncode == 0, out
-    assert "No semantic error" in out and "compliant with FMI-2.0" in out, out
-    assert "ERROR" not in out and "WARNING" not in out, out
+    assert_validators_clean(built[ident])
 
 
 @pytest.mark.parametrize("ident", ["Controller", "ControllerLQG"])

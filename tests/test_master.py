@@ -12,7 +12,7 @@ import pytest
 from cosim.master import CosimError, StepInput, run_system, simulate
 from cosim.ssp import Connection, SystemDescription, servo_system, servo_view
 
-from cosim_support import built, design_dict
+from cosim_support import built, declare_no_feedthrough, design_dict
 
 
 @pytest.fixture(scope="module")
@@ -192,26 +192,13 @@ class {cls}(Fmi2Slave):
 '''
 
 
-def _declare_no_feedthrough(fmu):
-    """pythonfmu declares no output dependencies; add dependencies="" (test FMU only)."""
-    import shutil
-    tmp = fmu.with_suffix(".tmp")
-    with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
-        for item in zin.infolist():
-            data = zin.read(item.filename)
-            if item.filename == "modelDescription.xml":
-                data = data.replace(b'<Unknown index="2"/>', b'<Unknown index="2" dependencies=""/>')
-            zout.writestr(item, data)
-    shutil.move(tmp, fmu)
-
-
 def _failing_fmu(tmp_path, cls, fail):
     from cosim.build import build_fmu
 
     script = tmp_path / f"{cls.lower()}_slave.py"
     script.write_text(textwrap.dedent(_FAILING.format(cls=cls, fail=fail)))
     fmu = build_fmu(script, tmp_path, documentation=False)
-    _declare_no_feedthrough(fmu)
+    declare_no_feedthrough(fmu)
     return fmu
 
 

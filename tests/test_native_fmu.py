@@ -21,10 +21,9 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
-from fmpy.validation import validate_fmu
 
 from conftest import CALLBACKS, fmu_messages
-from cosim_support import built
+from cosim_support import assert_validators_clean, built
 from native_support import ZIG_CC, system_cc
 
 NAMES = ("Plant", "Controller", "ControllerLQG")
@@ -97,14 +96,7 @@ def _inputs(name, rng, k):
 # ------------------------------------------------------------------ the artefacts
 @pytest.mark.parametrize("name", NAMES)
 def test_validators_clean(build_dir, name):
-    fmu = build_dir / "native" / f"{name}.fmu"
-    assert validate_fmu(str(fmu)) == []
-    res = subprocess.run([str(Path(sys.executable).parent / "fmutool"), "-input", str(fmu), "-check"],
-                         capture_output=True, text=True, timeout=120)
-    report = res.stdout + res.stderr
-    assert res.returncode == 0, report
-    assert "compliant with FMI-2.0" in report and "No semantic error" in report, report
-    assert "ERROR" not in report and "WARNING" not in report, report
+    assert_validators_clean(build_dir / "native" / f"{name}.fmu")
 
 
 def _variables(md):

@@ -21,10 +21,10 @@ import scipy.linalg as sla
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
-from fmpy.validation import validate_fmu
 from scipy.optimize import brentq
 
 from conftest import CALLBACKS, fmu_messages
+from cosim_support import assert_validators_clean
 from plant_fmu.model import SERVO_DEFAULTS, servo_matrices
 
 REPO = Path(__file__).resolve().parent.parent
@@ -105,13 +105,7 @@ def _discarded(fn, *args):
 
 # ------------------------------------------------------------------ the artefact
 def test_validation_clean(plant_fmu_path):
-    assert validate_fmu(str(plant_fmu_path)) == []
-    res = subprocess.run([str(Path(sys.executable).parent / "fmutool"), "-input", str(plant_fmu_path), "-check"],
-                         capture_output=True, text=True, timeout=120)
-    report = res.stdout + res.stderr
-    assert res.returncode == 0, report
-    assert "compliant with FMI-2.0" in report and "No semantic error" in report, report
-    assert "ERROR" not in report and "WARNING" not in report, report
+    assert_validators_clean(plant_fmu_path)
 
 
 def test_model_description_is_complete(plant_fmu_path, md):

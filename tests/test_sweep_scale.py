@@ -12,7 +12,6 @@ import signal
 import textwrap
 import threading
 import time
-import zipfile
 
 import numpy as np
 import pytest
@@ -126,24 +125,16 @@ class HangingPlant(Fmi2Slave):
 
 @pytest.fixture(scope="module")
 def hanging_bundle(built, tmp_path_factory):
-    import shutil
-
     from cosim.build import build_fmu
     from cosim.sweep import FmuBundle
+    from cosim_support import declare_no_feedthrough
 
     tmp = tmp_path_factory.mktemp("hang")
     script = tmp / "hanging_plant_slave.py"
     script.write_text(textwrap.dedent(_HANGING))
     fmu = build_fmu(script, tmp, documentation=False)
     # no direct feedthrough of theta_L (pythonfmu declares none): the master's lean loop
-    fixed = fmu.with_suffix(".tmp")
-    with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(fixed, "w", zipfile.ZIP_DEFLATED) as zout:
-        for item in zin.infolist():
-            data = zin.read(item.filename)
-            if item.filename == "modelDescription.xml":
-                data = data.replace(b'<Unknown index="2"/>', b'<Unknown index="2" dependencies=""/>')
-            zout.writestr(item, data)
-    shutil.move(fixed, fmu)
+    declare_no_feedthrough(fmu)
     files = {"Plant.fmu": fmu.read_bytes(), "Controller.fmu": (built / "Controller.fmu").read_bytes()}
     return FmuBundle(files, {k: hashlib.sha256(v).hexdigest() for k, v in files.items()})
 
