@@ -49,17 +49,25 @@ def assert_validators_clean(fmu) -> None:
     assert "ERROR" not in report and "WARNING" not in report, report
 
 
+def replace_in_member(src, dst, member: str, old: bytes, new: bytes) -> None:
+    """Write the zip ``src`` (an FMU) to ``dst`` (may be ``src``) with ``old`` replaced by ``new``
+    in its member ``member``; ``old`` must be there."""
+    import os
+    import zipfile
+
+    tmp = Path(dst).with_suffix(".tmp")
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == member:
+                assert old in data, (member, old)
+                data = data.replace(old, new)
+            zout.writestr(item, data)
+    os.replace(tmp, dst)
+
+
 def declare_no_feedthrough(fmu) -> None:
     """pythonfmu declares no output dependencies; add ``dependencies=""`` to the output of
     index 2 of the test FMU ``fmu`` (rewritten in place), so that it has no feedthrough."""
-    import shutil
-    import zipfile
-
-    tmp = Path(fmu).with_suffix(".tmp")
-    with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
-        for item in zin.infolist():
-            data = zin.read(item.filename)
-            if item.filename == "modelDescription.xml":
-                data = data.replace(b'<Unknown index="2"/>', b'<Unknown index="2" dependencies=""/>')
-            zout.writestr(item, data)
-    shutil.move(tmp, fmu)
+    replace_in_member(fmu, fmu, "modelDescription.xml", b'<Unknown index="2"/>',
+                      b'<Unknown index="2" dependencies=""/>')

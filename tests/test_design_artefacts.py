@@ -136,7 +136,7 @@ def test_build_plant_refuses_a_bad_servo_and_writes_nothing(tmp_path):
 def test_an_unusable_plant_resource_fails_initialization(tmp_path):
     """A Plant.fmu whose resources/plant.json is broken (edited by hand) refuses to initialize,
     naming the resource, instead of running the paper's servo in its place."""
-    import zipfile
+    from cosim_support import replace_in_member
 
     from cosim.build import build_plant
     from cosim.master import CosimError, run_system
@@ -145,12 +145,7 @@ def test_an_unusable_plant_resource_fails_initialization(tmp_path):
     good = build_plant(tmp_path / "good", {"J_m": 1.42e-5, "B_m": 2e-4, "N_G": 100.0, "K_G": 6000.0,
                                            "J_L": 0.08, "T_c": 0.2})
     bad = tmp_path / "Plant.fmu"
-    with zipfile.ZipFile(good) as zin, zipfile.ZipFile(bad, "w", zipfile.ZIP_DEFLATED) as zout:
-        for item in zin.infolist():
-            data = zin.read(item.filename)
-            if item.filename == "resources/plant.json":
-                data = data.replace(b'"J_L": 0.08', b'"J_L": "heavy"')
-            zout.writestr(item, data)
+    replace_in_member(good, bad, "resources/plant.json", b'"J_L": 0.08', b'"J_L": "heavy"')
     system = SystemDescription("Open", {"Plant": bad}, [], inputs=[], outputs=[])
     with pytest.raises(CosimError, match="plant.json") as ei:
         run_system(system, stop_time=0.01)
