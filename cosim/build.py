@@ -17,6 +17,7 @@ into one process shared by all FMUs.
 """
 from __future__ import annotations
 
+import contextlib
 import importlib
 import os
 import shutil
@@ -108,6 +109,8 @@ def _check_fmu(path, model_identifier):
         names = set(zf.namelist())
         if "modelDescription.xml" not in names:
             raise RuntimeError(f"built FMU {path} has no modelDescription.xml")
+        if not any(n.startswith("binaries/") for n in names):
+            raise RuntimeError(f"built FMU {path} has no binaries (pythonfmu's builder found none)")
         root = ElementTree.fromstring(zf.read("modelDescription.xml"))
     cs = root.find("CoSimulation")
     if cs is None or cs.get("modelIdentifier") != model_identifier:
@@ -143,6 +146,37 @@ def build_fmu(script, dest_dir, project_files=(), *, model_identifier=None, docu
     RuntimeError
         The builder failed or produced a malformed FMU; nothing is written then.
     """
+    with _installed_pythonfmu_files():
+        return _build_fmu(script, dest_dir, project_files, model_identifier, documentation)
+
+
+@contextlib.contextmanager
+def _installed_pythonfmu_files():
+    """pythonfmu's builder copying the installed pythonfmu's files, whatever module it is.
+
+    A pythonfmu FMU run in this process (through FMPy or the master) before pythonfmu was
+    imported here imports the copy of pythonfmu in its own ``resources/`` and leaves it in
+    ``sys.modules``. The builder takes the files it puts in every FMU (its Python files,
+    ``binaries/``) from its own folder (``pythonfmu.builder.HERE``): from that copy, which
+    has no binaries and is deleted after the run, it built FMUs without binaries.
+    """
+    from importlib import metadata
+
+    from pythonfmu import builder
+
+    installed = Path(metadata.distribution("pythonfmu").locate_file("pythonfmu"))
+    here = builder.HERE
+    if Path(here).resolve() == installed.resolve():
+        yield
+        return
+    builder.HERE = installed
+    try:
+        yield
+    finally:
+        builder.HERE = here
+
+
+def _build_fmu(script, dest_dir, project_files, model_identifier, documentation):
     from pythonfmu.builder import FmuBuilder, get_model_class
 
     script = Path(script).resolve()

@@ -173,6 +173,32 @@ print(mod.__file__, r['theta_L'][-1])
     assert "resources" in path and 0.0 < float(theta) < 0.2
 
 
+def test_a_build_after_a_pythonfmu_fmu_ran_in_the_process_is_complete(plant_fmu_path, tmp_path):
+    """A pythonfmu FMU run first (pythonfmu not yet imported) leaves its resources' copy of
+    pythonfmu in sys.modules, without binaries; an FMU built next must still be whole and run."""
+    code = f"""
+import sys, zipfile
+from cosim.master import run_system
+from cosim.ssp import SystemDescription
+assert "pythonfmu" not in sys.modules
+run_system(SystemDescription("Open", {{"Plant": {str(plant_fmu_path)!r}}}, []), stop_time=0.01)
+assert "resources" in sys.modules["pythonfmu"].__file__, sys.modules["pythonfmu"].__file__
+from cosim.build import build_plant
+fmu = build_plant({str(tmp_path / "again")!r})
+names = zipfile.ZipFile(fmu).namelist()
+print(sum(n.startswith("binaries/") for n in names), sum(n.startswith("resources/pythonfmu/") for n in names))
+print(run_system(SystemDescription("Open", {{"Plant": fmu}}, []), stop_time=0.01).complete)
+"""
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    counts, complete = res.stdout.split("\n")[:2]
+    with zipfile.ZipFile(plant_fmu_path) as zf:
+        want = (sum(n.startswith("binaries/") for n in zf.namelist()),
+                sum(n.startswith("resources/pythonfmu/") for n in zf.namelist()))
+    assert tuple(int(x) for x in counts.split()) == want and want[0] > 0
+    assert complete == "True"
+
+
 # ------------------------------------------------------------------ physics through the FMU
 def test_stuck_load_stays_stuck_below_break_away(plant):
     p = plant()
