@@ -12,7 +12,8 @@
 Layout of design.json (see ``notes/DESIGN_JSON.md``): ``schema``, ``plant``
 (physical parameters), ``model`` (A0, B, C, elements), ``filter_gain`` (H,
 Eq. (9)), ``tfl`` (L, mu, crossover_rad_s, P), ``lqg_ltr`` (rho, linear_gain,
-control_gain), ``qlqg_ltr`` (W, V, operating_points, gain_rule, control_gain,
+control_gain), ``qlqg_ltr`` (W, V, operating_points, dropped_operating_points
+(R without a fixed point, with the reason; absent in older files), gain_rule, control_gain,
 describing_relation, nonlinearity), ``specs`` and ``options``.
 
 For a plant with one element (the servo) the per-element entries are
@@ -108,6 +109,7 @@ def design_to_dict(d):
         "qlqg_ltr": {
             "W": float(d.options.W), "V": float(d.options.V),
             "operating_points": [_point_to_dict(op, plant.n, k) for op in d.operating_points],
+            "dropped_operating_points": [{"R": float(x["R"]), "reason": str(x["reason"])} for x in d.dropped],
             "gain_rule": dict(d.gain_rule),
             "control_gain": _flat(d.G),
             "describing_relation": _one_or_list(
@@ -187,7 +189,10 @@ def design_from_dict(data):
         return Design(plant=plant, options=options, tfl=tfl, lqg_ltr=lqg,
                       operating_points=tuple(points), gain_rule=dict(_get(q, "gain_rule", "qlqg_ltr")),
                       G=np.array(_get(q, "control_gain", "qlqg_ltr"), dtype=float).reshape(m, n),
-                      relation=relation, nonlinearity=tables, specs=dict(data.get("specs") or {}))
+                      relation=relation, nonlinearity=tables, specs=dict(data.get("specs") or {}),
+                      dropped=tuple({"R": float(_get(x, "R", "dropped_operating_points")),
+                                     "reason": str(_get(x, "reason", "dropped_operating_points"))}
+                                    for x in q.get("dropped_operating_points") or ()))
     except (TypeError, ValueError) as exc:
         if isinstance(exc, DesignError):
             raise

@@ -25,8 +25,18 @@ a secant (Broyden) estimate of the Jacobian of ``F``, started at ``J = 0``
 (plain substitution) and reset to it whenever the residual does not decrease:
 the damping that removes the linear part of the map's contraction, which
 converges superlinearly near the fixed point. Convergence is declared when
-``max |F(s) - s| <= tol``, i.e. estimated and computed standard deviations
-(and, for Coulomb friction, DF gains) agree to a relative ``tol``.
+``max |F(s) - s| <= max(tol, noise)``, i.e. estimated and computed standard
+deviations (and, for Coulomb friction, DF gains) agree to a relative ``tol``,
+or as well as the computation of ``F`` can tell: when the residual stops
+falling, ``noise`` is measured as the difference of two evaluations of ``F`` at
+the same point whose Riccati solves start from different warm starts (both
+solutions meet the solver's backward-error bound; on an ill-conditioned CARE,
+e.g. a stiff, nearly stuck load, they differ by its condition number times
+the round-off, and so does ``F``). A fixed point is no better defined than that.
+
+Where the iteration fails after the describing gains ran away monotonically
+(by orders of magnitude), there is no fixed point at that ``R``:
+:class:`~design.errors.NoFixedPointError`.
 """
 from __future__ import annotations
 
@@ -35,7 +45,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import ConvergenceError, DesignError
+from .errors import ConvergenceError, DesignError, NoFixedPointError
 from .ltr import control_gain
 from .statistics import Statistics, _stats, compensated_plant_matrix, driving_intensity
 from .solvers import lyap
@@ -44,6 +54,19 @@ __all__ = ["OperatingPoint", "solve_operating_point"]
 
 #: Largest step of one iteration in log sigma (a factor e^2 ~ 7.4).
 _MAX_STEP = 2.0
+
+#: A failed iteration whose standard deviations moved monotonically (the last
+#: _RUN_STEPS steps in one direction) by more than a factor 10 from the start,
+#: while its residual |F(s) - s| did not fall below half its value at the start
+#: of that run, has no fixed point at this R (NoFixedPointError): F(s) - s no
+#: longer depends on s, so no further step can close the gap (for Coulomb
+#: friction N_c sigma_x2 has saturated below sqrt(2/pi) T_c).
+_RUNAWAY = math.log(10.0)
+_RUN_STEPS = 3
+
+#: Evaluations without a new smallest residual after which the rounding floor of
+#: the map is measured (see ``noise`` in :func:`solve_operating_point`).
+_STALL = 4
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,7 +90,8 @@ class OperatingPoint:
     iterations : int
         Number of evaluations of steps 7-10 (Riccati + Lyapunov solves).
     residual : float
-        ``max |F(s) - s|`` reached (<= tol).
+        ``max |F(s) - s|`` reached (<= tol, or <= the map's measured rounding floor
+        where the residual stopped falling above tol; see the module docstring).
     record : list of dict
         The iterates: ``iteration``, ``sigma_plant``, ``sigma_compensator``,
         ``gains_plant``, ``gains_compensator``, ``residual``.
@@ -176,11 +200,12 @@ def solve_operating_point(plant, R, H, rho, *, W=0.0, V=0.0, Gamma=None,
     B, C = plant.B, plant.C
     state = {"S": None if S0 is None else np.asarray(S0, dtype=float)}
 
-    def evaluate(gx, gz):
+    def evaluate(gx, gz, S0=None, keep=True):
         """Steps 7-10 for given DF gains: returns (log sigma, G, H, Statistics)."""
         N_x = plant.N(gx)
-        G, S = control_gain(N_x, B, C, rho, S0=state["S"])
-        state["S"] = S
+        G, S = control_gain(N_x, B, C, rho, S0=state["S"] if S0 is None else S0)
+        if keep:
+            state["S"] = S
         H_k = H if H_of_N is None else np.asarray(H_of_N(N_x), dtype=float).reshape(n, plant.p)
         Q = Q_t if Q_t is not None else driving_intensity(H_k, R, W, V, Gamma)
         N_t = compensated_plant_matrix(N_x, plant.N(gz), B, C, G, H_k)
@@ -227,15 +252,52 @@ def solve_operating_point(plant, R, H, rho, *, W=0.0, V=0.0, Gamma=None,
                        "gains_compensator": gz.tolist(), "residual": res})
 
     note(evals)
+    s_start = s.copy()
+    S_start = state["S"]
     J = np.zeros((2 * k, 2 * k)) if jacobian0 is None else np.array(jacobian0, dtype=float)
     eye = np.eye(2 * k)
-    while res > tol:
+    noise, probed, best, stall, moves = 0.0, False, res, 0, []
+
+    def failure(text, cause=None):
+        """NoFixedPointError if the gains ran away monotonically, else ConvergenceError."""
+        drift = float(np.max(np.abs(s - s_start)))
+        last = moves[-_RUN_STEPS:]
+        monotone = len(last) == _RUN_STEPS and (all(m > 0 for m in last) or all(m < 0 for m in last))
+        run = [r["residual"] for r in record[-_RUN_STEPS - 1:]]
+        monotone = monotone and min(run) >= 0.5 * run[0]
+        start = f"(started from {record[0]['gains_plant']}, {record[0]['gains_compensator']})"
+        if drift > _RUNAWAY and monotone:
+            way = "fell" if float(np.max(s - s_start)) < -float(np.min(s - s_start)) else "rose"
+            return NoFixedPointError(
+                f"describing-gain iteration at R={R!r}: no fixed point; the standard deviations of the "
+                f"elements' inputs {way} monotonically by a factor {math.exp(drift):.3g}, the describing "
+                f"gains went {start} to plant gains {gx.tolist()}, "
+                f"compensator gains {gz.tolist()} without meeting the statistics they produce ({text}). "
+                "For Coulomb friction: a command this weak does not keep the load moving against T_c in the "
+                "statistically linearized loop (the load sticks); drop this R or raise the smallest R", record,
+                drift)
+        return ConvergenceError(f"describing-gain iteration at R={R!r} {text}; reached plant gains "
+                                f"{gx.tolist()}, compensator gains {gz.tolist()} {start}", record)
+
+    while res > max(tol, noise):
         if evals >= max_iter:
-            raise ConvergenceError(
-                f"describing-gain iteration at R={R!r} did not converge in {max_iter} evaluations: "
-                f"residual max|log sigma_new - log sigma| = {res:.3g} > tol = {tol:g}; reached "
-                f"plant gains {gx.tolist()}, compensator gains {gz.tolist()} "
-                f"(started from {record[0]['gains_plant']}, {record[0]['gains_compensator']})", record)
+            raise failure(f"did not converge in {max_iter} evaluations: residual max|log sigma_new - "
+                          f"log sigma| = {res:.3g} > tol = {tol:g}"
+                          + (f" and the rounding floor of the map, {noise:.3g}" if probed else "")
+                          + " (raise max_iter, or tol)")
+        if stall >= _STALL and not probed:
+            # The residual stopped falling: measure the map's rounding floor here, from a
+            # Riccati solve started elsewhere (both meet the solver's backward-error bound).
+            probed = True
+            if S_start is not None:
+                try:
+                    Fs2 = evaluate(gx, gz, S0=S_start, keep=False)[0]
+                    evals += 1
+                    noise = 2.0 * float(np.max(np.abs(Fs2 - Fs)))
+                except DesignError:
+                    pass
+            if res <= noise:
+                break
         if damping == "secant":
             try:
                 step = np.linalg.solve(eye - J, g)
@@ -260,11 +322,7 @@ def solve_operating_point(plant, R, H, rho, *, W=0.0, V=0.0, Gamma=None,
                 step = 0.5 * step
                 J = np.zeros_like(J)
         else:
-            raise ConvergenceError(
-                f"describing-gain iteration at R={R!r} failed near plant gains {gx.tolist()}, "
-                f"compensator gains {gz.tolist()} (started from {record[0]['gains_plant']}, "
-                f"{record[0]['gains_compensator']}; a describing gain running away means there may "
-                f"be no fixed point at this R): {last_exc}", record) from last_exc
+            raise failure(f"failed: {last_exc}") from last_exc
         evals += 1
         g_new = Fs_new - s_new
         res_new = float(np.max(np.abs(g_new)))
@@ -276,8 +334,14 @@ def solve_operating_point(plant, R, H, rho, *, W=0.0, V=0.0, Gamma=None,
             else:
                 # Broyden's (good) update of the Jacobian of F along the step.
                 J = J + np.outer(dF - J @ ds, ds) / float(ds @ ds)
+        i_big = int(np.argmax(np.abs(s_new - s)))
+        moves.append(float((s_new - s)[i_big]))
         s, Fs, g, res = s_new, Fs_new, g_new, res_new
         gx, gz, G, H_k, st = gx_new, gz_new, G_new, H_new, st_new
+        if res < best:
+            best, stall = res, 0
+        else:
+            stall += 1
         note(evals)
     return OperatingPoint(R=R, G=G, H=H_k, gains_plant=gx, gains_compensator=gz, statistics=st,
                           iterations=evals, residual=res, record=record, S=state["S"], jacobian=J)

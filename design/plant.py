@@ -127,6 +127,64 @@ def _parameter(name, value):
     return v
 
 
+#: What a user can do about a PBH defect, by the property that fails.
+_PBH_WAY_OUT = {
+    "stabilizable": ("The input u does not reach it, so no compensator can move it (section 2.2): check B and "
+                     "the couplings of A0 that lead from u to this mode (for the servo: the motor inertia J_m "
+                     "and the gear stiffness K_G connect the torque to the load)."),
+    "detectable": ("The measurement y does not see it, so no filter can estimate it (section 2.2): check C and "
+                   "the couplings of A0 that lead from this mode to y (for the servo: the gear stiffness K_G "
+                   "couples the motor to the measured load angle)."),
+}
+
+
+def pbh_defects(N, B, C):
+    """Modes of ``N`` with Re >= 0 that are not controllable from B or not observable from C (PBH test).
+
+    The test runs on the scaled system (:func:`design.scaling.state_scaling`),
+    where the matrix entries are comparable, with tolerances from the
+    computation: an eigenvalue ``lambda`` of the scaled ``N_s`` is uncertain by
+    ``delta = 8 n u kappa(lambda) ||N_s||_2`` (``kappa`` its condition number,
+    ``u`` the unit round-off); a mode is unstable or marginal if
+    ``Re lambda >= -delta``, and not controllable if the smallest singular
+    value of ``[lambda I - N_s, B_s]`` is at most ``delta`` plus the rounding
+    of that matrix, ``8 n u ||[lambda I - N_s, B_s]||_2`` (the same for
+    ``[lambda I - N_s; C_s]``).
+
+    Returns
+    -------
+    list of (complex, str)
+        ``(lambda, "stabilizable" | "detectable")`` for each defect, the
+        eigenvalue of the unscaled ``N``.
+    """
+    import scipy.linalg as sla
+
+    from .scaling import state_scaling
+
+    N = np.asarray(N, dtype=float)
+    B = np.asarray(B, dtype=float)
+    C = np.atleast_2d(np.asarray(C, dtype=float))
+    n = N.shape[0]
+    d = state_scaling(N, B, C)
+    Ns, Bs, Cs = N / d[:, None] * d[None, :], B / d[:, None], C * d[None, :]
+    lam, W, V = sla.eig(Ns, left=True, right=True)
+    eps = float(np.finfo(float).eps)
+    norm_N = float(np.linalg.norm(Ns, 2))
+    out = []
+    for i, lk in enumerate(lam):
+        w, v = W[:, i], V[:, i]
+        kappa = float(np.linalg.norm(w) * np.linalg.norm(v) / max(abs(np.vdot(w, v)), eps))
+        delta = 8.0 * n * eps * kappa * norm_N
+        if lk.real < -delta:
+            continue
+        M = lk * np.eye(n) - Ns
+        for label, K in (("stabilizable", np.hstack([M, Bs])), ("detectable", np.vstack([M, Cs]))):
+            s = np.linalg.svd(K, compute_uv=False)
+            if s[-1] <= delta + 8.0 * n * eps * s[0]:
+                out.append((complex(lk), label))
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class Element:
     """One symmetric single-valued nonlinear element of the plant.
@@ -329,20 +387,12 @@ class Plant:
             Naming the unstable mode that is not controllable or not observable.
         """
         g = self._gains("gains", gains)
-        N = self.N(g)
         what = what or f"the linearized plant at describing gains {g.tolist()}"
-        scale = max(1.0, float(np.linalg.norm(N, 1)))
-        lam = np.linalg.eigvals(N)
-        for lk in lam[lam.real >= -1e-9 * scale]:
-            M = lk * np.eye(self.n) - N
-            for label, K in (("stabilizable", np.hstack([M, self.B])),
-                             ("detectable", np.vstack([M, self.C]))):
-                s = np.linalg.svd(K, compute_uv=False)
-                if s[-1] <= 1e-10 * s[0]:
-                    noun = "controllable from u" if label == "stabilizable" else "observable from y"
-                    raise DesignError(
-                        f"{what} is not {label}: its mode at s = {complex(lk):.6g} (Re >= 0) "
-                        f"is not {noun}")
+        for lk, label in pbh_defects(self.N(g), self.B, self.C):
+            noun = "controllable from u" if label == "stabilizable" else "observable from y"
+            raise DesignError(
+                f"{what} is not {label}: its mode at s = {complex(lk):.6g} (Re >= 0) is not {noun}. "
+                + _PBH_WAY_OUT[label])
 
     # ------------------------------------------------------------------- I/O
     def to_dict(self):

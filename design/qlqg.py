@@ -20,7 +20,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from .errors import DesignError
+from .errors import DesignError, NoFixedPointError
 from .iteration import solve_operating_point
 from .ltr import control_gain
 from .plant import Plant, servo_plant
@@ -232,6 +232,10 @@ class Design:
         Per element: IRIDF table (Fig. 10); None if not synthesized.
     specs : dict
         Specs 2-4 (value, bound, pass, margin), empty if not evaluated.
+    dropped : tuple of dict
+        Operating points of ``options.R`` without a fixed point of the
+        describing-gain iteration, ``{"R": ..., "reason": ...}``, left out of
+        ``operating_points`` (see :func:`operating_points`).
     """
 
     plant: Plant
@@ -244,6 +248,7 @@ class Design:
     relation: list
     nonlinearity: list | None
     specs: dict
+    dropped: tuple = ()
 
     @property
     def H(self):
@@ -291,7 +296,69 @@ def _filter(plant, options, tfl):
     return lambda N: design_tfl(N, plant.C, mu=tfl.mu).H
 
 
-def operating_points(plant, options, tfl, lqg=None):
+def _log_sigma(op):
+    return np.log(np.concatenate([op.statistics.sigma_plant_inputs, op.statistics.sigma_compensator_inputs]))
+
+
+def _starts(points, R, options, lqg):
+    """Start points of the iteration at ``R``, best first (see :func:`operating_points`)."""
+    cold = {"gains0": options.linear_gain}
+    if lqg is not None and lqg.S is not None:
+        cold["S0"] = lqg.S
+    if not (options.warm_start and points):
+        return [cold]
+    prev = points[-1]
+    logs = _log_sigma(prev)
+    if len(points) >= 2:
+        pp = points[-2]
+        slope = (logs - _log_sigma(pp)) / (math.log(prev.R) - math.log(pp.R))
+    else:
+        slope = 0.5
+    warm = {"S0": prev.S, "jacobian0": prev.jacobian}
+    return [dict(warm, sigma0=np.exp(logs + slope * (math.log(R) - math.log(prev.R)))),
+            dict(warm, sigma0=np.exp(logs)), cold]
+
+
+def _gains_text(g):
+    return "[" + ", ".join(f"{float(x):.4g}" for x in np.ravel(g)) + "]"
+
+
+def _defect_text(plant, gains):
+    """``"its mode at s = ... is not controllable from u"`` for a PBH defect at ``gains``, or None."""
+    from .plant import pbh_defects
+
+    defects = pbh_defects(plant.N(gains), plant.B, plant.C)
+    if not defects:
+        return None
+    lam, label = defects[0]
+    noun = "controllable from u" if label == "stabilizable" else "observable from y"
+    return f"the linearized plant's mode at s = {complex(lam):.3g} is not {noun} to working precision"
+
+
+#: Why an element's huge describing gain makes an operating point useless, in the servo's words.
+_STUCK = "the element's describing gain dominates the plant (for Coulomb friction: the load is as good as stuck)"
+
+
+def _stuck(plant, failures):
+    """Why every failed iteration ended where the plant is not admissible (PBH), or None.
+
+    An iteration that fails where [N, B] is not stabilizable (or [N, C] not
+    detectable) to working precision failed because the linearized element
+    dominates the plant there, not for want of iterations.
+    """
+    text = None
+    for exc in failures:
+        record = getattr(exc, "record", None)
+        if not record:
+            return None
+        defect = _defect_text(plant, record[-1]["gains_plant"])
+        if defect is None:
+            return None
+        text = f"it failed at plant describing gains {_gains_text(record[-1]['gains_plant'])}, where {defect}"
+    return text
+
+
+def operating_points(plant, options, tfl, lqg=None, dropped=None):
     """Steps 5-13: the describing-gain iteration at every operating point ``R``.
 
     Warm start (``options.warm_start``): the first point starts from the DF
@@ -301,41 +368,75 @@ def operating_points(plant, options, tfl, lqg=None):
     law ``sigma ~ sqrt(R)``; two or more: the secant through the last two),
     and reuses the previous CARE solution and secant Jacobian. The result is
     the same fixed point to the tolerance; only the number of iterations drops.
+    If the iteration fails from that start, it is tried again from the
+    previous point's standard deviations, then from the linear design's gains.
+
+    An ``R`` at which the iteration runs away (:class:`~design.errors.NoFixedPointError`:
+    no fixed point exists there, e.g. a command too weak to keep the load
+    moving against its friction), or whose fixed point fails section 2.2's
+    condition ([N, B] stabilizable, [N, C] detectable, to working precision),
+    is left out; it is appended to ``dropped`` as ``{"R": R, "reason": message}``.
+    Any other failure is raised.
 
     Returns
     -------
     tuple of OperatingPoint
-        In the order of ``options.R``.
+        In the order of ``options.R``, without the dropped ones.
+
+    Raises
+    ------
+    DesignError
+        If no ``R`` has a fixed point, or the iteration fails at an ``R`` for
+        another reason (the message says which start points were tried).
     """
     H = _filter(plant, options, tfl)
     points = []
+    dropped = [] if dropped is None else dropped
     for R in options.R:
-        kw = {}
-        if options.warm_start and points:
-            prev = points[-1]
-            logs = np.log(np.concatenate([prev.statistics.sigma_plant_inputs,
-                                          prev.statistics.sigma_compensator_inputs]))
-            if len(points) >= 2:
-                pp = points[-2]
-                logs_pp = np.log(np.concatenate([pp.statistics.sigma_plant_inputs,
-                                                 pp.statistics.sigma_compensator_inputs]))
-                slope = (logs - logs_pp) / (math.log(prev.R) - math.log(pp.R))
-            else:
-                slope = 0.5
-            kw = {"sigma0": np.exp(logs + slope * (math.log(R) - math.log(prev.R))),
-                  "S0": prev.S, "jacobian0": prev.jacobian}
-        elif lqg is not None and lqg.S is not None:
-            kw = {"gains0": options.linear_gain, "S0": lqg.S}
-        else:
-            kw = {"gains0": options.linear_gain}
-        op = solve_operating_point(
-            plant, R, H, options.rho, W=options.W, V=options.V, tol=options.tol,
-            max_iter=options.max_iter, damping=options.damping, **kw)
+        failures, op = [], None
+        for kw in _starts(points, R, options, lqg):
+            try:
+                op = solve_operating_point(
+                    plant, R, H, options.rho, W=options.W, V=options.V, tol=options.tol,
+                    max_iter=options.max_iter, damping=options.damping, **kw)
+                break
+            except DesignError as exc:   # ConvergenceError, NoFixedPointError, a bad start point
+                failures.append(exc)
+        if op is None:
+            runaway = [e for e in failures if isinstance(e, NoFixedPointError)]
+            if runaway:
+                e = runaway[0]
+                dropped.append({"R": float(R), "reason": (
+                    f"no fixed point: the describing gains ran away, plant {_gains_text(e.record[0]['gains_plant'])}"
+                    f" -> {_gains_text(e.record[-1]['gains_plant'])} (the elements' input sigma moved by a factor "
+                    f"{math.exp(e.drift):.3g}), without meeting the statistics they produce; the command is too "
+                    "weak to keep the element's input moving (for Coulomb friction: the load sticks)")})
+                continue
+            stuck = _stuck(plant, failures)
+            if stuck is not None:
+                dropped.append({"R": float(R), "reason": f"no admissible fixed point: {stuck}; {_STUCK}"})
+                continue
+            others = [R2 for R2 in options.R if R2 != R]
+            raise DesignError(
+                f"operating point R = {R:g}: the describing-gain iteration failed from each of its "
+                f"{len(failures)} start points; the last: {failures[-1]}. Leave R = {R:g} out of [design] R "
+                f"(e.g. R = [{', '.join(f'{x:g}' for x in others)}]), or raise max_iter") from failures[-1]
         if options.psi:      # exact QLQR, Eq. (16)-(17) with (35), started from the Psi = 0 point
             from .psi import solve_exact
             exact = solve_exact(plant, op, H, options.rho, W=options.W, V=options.V)
             op = exact.operating_point(H(plant.N(exact.gains_plant)) if callable(H) else H)
+        defect = _defect_text(plant, op.gains_plant)    # section 2.2 at the fixed point (PBH)
+        if defect is not None:
+            dropped.append({"R": float(R), "reason": (
+                f"the fixed point (plant describing gains {_gains_text(op.gains_plant)}) is not admissible: "
+                f"{defect}; {_STUCK}")})
+            continue
         points.append(op)
+    if not points:
+        raise DesignError(
+            f"no operating point of R = [{', '.join(f'{x:g}' for x in options.R)}] has a fixed point of the "
+            f"describing-gain iteration (the first: {dropped[0]['reason']}); choose larger command "
+            "intensities R in [design] R")
     return tuple(points)
 
 
@@ -498,13 +599,12 @@ def design(plant=None, options=None, **overrides):
     if not isinstance(options, DesignOptions):
         raise DesignError(f"options must be DesignOptions, got {type(options).__name__}")
     tfl, lqg = lqg_ltr_design(plant, options)
-    points = operating_points(plant, options, tfl, lqg)
-    for op in points:
-        plant.check_linearized(op.gains_plant, what=f"the statistically linearized plant at R={op.R:g}")
+    dropped = []
+    points = operating_points(plant, options, tfl, lqg, dropped=dropped)
     G = select_gain(points, options.gain_rule)
     relation = describing_relation(points)
     nonlinearity = _synthesize(relation, options)
     specs = _specs(plant, tfl, lqg, points, G) if options.specs else {}
     return Design(plant=plant, options=options, tfl=tfl, lqg_ltr=lqg, operating_points=points,
                   gain_rule=dict(options.gain_rule), G=G, relation=relation,
-                  nonlinearity=nonlinearity, specs=specs)
+                  nonlinearity=nonlinearity, specs=specs, dropped=tuple(dropped))

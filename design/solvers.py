@@ -1,53 +1,82 @@
-"""Riccati and Lyapunov solvers (SciPy) with residual checks.
+"""Riccati and Lyapunov solvers (SciPy) on the scaled system, with residual checks.
 
-Every solution is checked by its relative residual before it is returned, so a
-bad solve raises :class:`~design.errors.DesignError` instead of propagating a
-wrong or NaN result. Relative residuals are the Frobenius norm of the residual
-divided by the sum of the norms of the terms of the equation.
+Every equation is solved in scaled states ``x = D x_s`` (:func:`design.scaling.state_scaling`:
+a diagonal ``D`` of powers of two, exact in floating point) and mapped back.
+Every solution is checked before it is returned, so a bad solve raises
+:class:`~design.errors.DesignError` instead of propagating a wrong or NaN result.
+
+The check is the solution's normwise backward error in the scaled states,
+e.g. for the Lyapunov equation ``A X + X A^T + Q = 0``::
+
+    eta = ||A X + X A^T + Q||_F / (2 ||A||_F ||X||_F + ||Q||_F),
+
+the relative size of the smallest perturbation of the data for which the
+computed ``X`` is exact. It is judged against what the computation can
+reach, not a fixed number: a backward-stable solve (Bartels-Stewart, or a
+Newton-refined Riccati solution, whose last step is such a solve) meets
+``eta <= c n^2 u`` with ``u`` the unit round-off (Higham, *Accuracy and
+Stability of Numerical Algorithms*, 2nd ed., section 16.2, the residual bound
+of the Sylvester equation with its dimension-dependent constant). The
+conditioning of the problem then decides how far the solution may be from the
+exact one (its forward error is at most ``eta`` times the condition number),
+which an error message states: an ill-conditioned problem is not refused for
+a residual that its conditioning explains.
 """
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import scipy.linalg as sla
 
 from .errors import DesignError
+from .scaling import state_scaling
 
 __all__ = [
     "care",
     "care_residual",
     "lyap",
     "lyap_residual",
+    "backward_error_bound",
     "is_hurwitz",
-    "RESIDUAL_TOL",
+    "condition_estimate",
 ]
 
-#: Largest relative residual accepted from any solve.
-RESIDUAL_TOL = 1e-9
+#: The unit round-off of IEEE double precision.
+EPS = float(np.finfo(float).eps)
+
+#: The constant ``c`` of the bound ``c n^2 u`` (section 16.2 of Higham's book leaves it
+#: "modest"; 64 covers the Schur reductions, the triangular solve and the back transformation).
+_C = 64.0
+
+
+def backward_error_bound(n):
+    """The largest normwise backward error accepted from a solve with ``n`` states: ``64 n^2 u``."""
+    return _C * n * n * EPS
 
 
 def care_residual(A, B, Q, r, S):
-    """Relative residual of ``Q + S A + A^T S - S B B^T S / r = 0``.
+    """Normwise backward error of ``Q + S A + A^T S - S B B^T S / r = 0``.
 
-    Returns ``||res||_F / (||Q||_F + 2 ||S A||_F + ||S B B^T S||_F / r)``.
+    Returns ``||res||_F / (||Q||_F + 2 ||A||_F ||S||_F + ||B^T S||_F^2 / r)``.
     """
     SA = S @ A
     SB = S @ B
     SBBS = SB @ SB.T / r
     res = Q + SA + SA.T - SBBS
-    den = np.linalg.norm(Q) + 2.0 * np.linalg.norm(SA) + np.linalg.norm(SBBS)
+    den = np.linalg.norm(Q) + 2.0 * np.linalg.norm(A) * np.linalg.norm(S) + np.linalg.norm(SB) ** 2 / r
     return float(np.linalg.norm(res) / den) if den > 0 else float(np.linalg.norm(res))
 
 
 def lyap_residual(A, X, Q):
-    """Relative residual of ``A X + X A^T + Q = 0``.
+    """Normwise backward error of ``A X + X A^T + Q = 0``.
 
-    Returns ``||res||_F / (2 ||A X||_F + ||Q||_F)``.
+    Returns ``||res||_F / (2 ||A||_F ||X||_F + ||Q||_F)``.
     """
     AX = A @ X
     res = AX + AX.T + Q
-    den = 2.0 * np.linalg.norm(AX) + np.linalg.norm(Q)
+    den = 2.0 * np.linalg.norm(A) * np.linalg.norm(X) + np.linalg.norm(Q)
     return float(np.linalg.norm(res) / den) if den > 0 else float(np.linalg.norm(res))
 
 
@@ -56,24 +85,43 @@ def is_hurwitz(A):
     return bool(np.all(np.linalg.eigvals(A).real < 0.0))
 
 
-def _solve_lyap(A, Q):
-    """``A X + X A^T + Q = 0`` by Bartels-Stewart on the balanced ``A``.
+def condition_estimate(A):
+    """``||A||_F / (2 min |Re lambda(A)|)``: a lower bound of the condition of ``X -> A X + X A^T``.
 
-    The servo's states differ in scale by orders of magnitude; a diagonal
-    similarity ``D^{-1} A D`` with powers of two (exact in floating point,
-    :func:`scipy.linalg.matrix_balance`) makes the SciPy solve accurate to
-    working precision in the residual of the original equation.
+    The Lyapunov operator of a stable ``A`` has the smallest singular value at
+    most ``2 min |Re lambda|`` and its norm is at least ``||A||``; the forward
+    error of a Lyapunov (or Newton-Riccati) solution is up to this times its
+    backward error.
     """
-    _, (d, _) = sla.matrix_balance(A, permute=False, separate=True)
-    Ab = A * (1.0 / d)[:, None] * d[None, :]
-    Qb = Q * (1.0 / d)[:, None] * (1.0 / d)[None, :]
-    Xb = sla.solve_continuous_lyapunov(Ab, -Qb)
-    X = Xb * d[:, None] * d[None, :]
-    return 0.5 * (X + X.T)
+    lam = np.linalg.eigvals(A)
+    m = float(np.min(np.abs(lam.real))) if lam.size else 0.0
+    return math.inf if m == 0.0 else float(np.linalg.norm(A)) / (2.0 * m)
+
+
+def _scaled(A, d):
+    return A / d[:, None] * d[None, :]
+
+
+def _solve_lyap_scaled(As, Qs):
+    # SciPy warns (and perturbs) when lambda_i + lambda_j ~ 0; the caller's backward-error
+    # check judges the result, so the warning would only repeat what it reports.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        Xs = sla.solve_continuous_lyapunov(As, -Qs)
+    return 0.5 * (Xs + Xs.T)
+
+
+def _check(what, eta, n, A_cl):
+    bound = backward_error_bound(n)
+    if not eta <= bound:
+        raise DesignError(
+            f"{what}: backward error {eta:.3g} of the solution exceeds {bound:.3g} (64 n^2 u for n = {n}: "
+            f"what a backward-stable solve reaches); the problem's condition estimate is "
+            f"{condition_estimate(A_cl):.3g}")
 
 
 def lyap(A, Q, what="Lyapunov equation"):
-    """Solve ``A X + X A^T + Q = 0`` for a Hurwitz ``A`` (balanced Bartels-Stewart, SciPy).
+    """Solve ``A X + X A^T + Q = 0`` for a Hurwitz ``A`` (Bartels-Stewart on the scaled ``A``, SciPy).
 
     Parameters
     ----------
@@ -92,53 +140,73 @@ def lyap(A, Q, what="Lyapunov equation"):
     Raises
     ------
     DesignError
-        If ``A`` is not Hurwitz (no stationary solution) or the residual
-        exceeds :data:`RESIDUAL_TOL`.
+        If ``A`` is not Hurwitz (no stationary solution) or the backward error
+        of the solution in the scaled states exceeds :func:`backward_error_bound`.
     """
+    A = np.asarray(A, dtype=float)
+    Q = np.asarray(Q, dtype=float)
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(Q))):
+        raise DesignError(f"{what}: the equation's data are not finite")
     lam = np.linalg.eigvals(A)
     if not np.all(lam.real < 0.0):
         worst = lam[np.argmax(lam.real)]
         raise DesignError(f"{what}: the system matrix is not stable (eigenvalue {complex(worst):.6g}), "
                           "so there is no stationary covariance")
-    X = _solve_lyap(A, Q)
-    r = lyap_residual(A, X, Q)
-    if not r <= RESIDUAL_TOL:
-        raise DesignError(f"{what}: relative residual {r:.3g} exceeds {RESIDUAL_TOL:g}")
-    return X
+    d = state_scaling(A)
+    As = _scaled(A, d)
+    Qs = Q / d[:, None] / d[None, :]            # X = D X_s D, so Q_s = D^-1 Q D^-1
+    Xs = _solve_lyap_scaled(As, Qs)
+    _check(what, lyap_residual(As, Xs, Qs), A.shape[0], As)
+    return Xs * d[:, None] * d[None, :]
 
 
-def _newton_kleinman(A, B, Q, r, S, max_steps=8, tol=1e-12):
-    """Kleinman's Newton iteration for the CARE from a stabilizing guess ``S``.
+def _newton_kleinman(A, B, Q, r, S, max_steps=8, tol=0.0):
+    """Kleinman's Newton iteration for the CARE from a stabilizing guess ``S`` (scaled data).
 
     Each step solves ``(A - B K)^T S + S (A - B K) + Q + r K^T K = 0`` with
     ``K = B^T S_prev / r``. From a stabilizing ``K`` every iterate is
     stabilizing and the iterates converge quadratically to the stabilizing
-    solution (Kleinman 1968), so only the first gain is checked. Stops when
-    the relative residual is <= ``tol``; returns ``(S, residual)`` or
-    ``(None, inf)`` if the guess does not stabilize or the steps run out.
+    solution (Kleinman 1968), so only the first gain is checked. Stops when the
+    backward error is <= ``tol`` or stops falling; returns ``(S, eta)`` of the
+    best iterate, or ``(None, inf)`` if the guess does not stabilize.
     """
     K = B.T @ S / r
     if not is_hurwitz(A - B @ K):
         return None, math.inf
+    best, best_eta = None, math.inf
     for _ in range(max_steps):
-        S = _solve_lyap((A - B @ K).T, Q + r * (K.T @ K))
-        res = care_residual(A, B, Q, r, S)
-        if res <= tol:
-            return S, res
+        if best is not None and not is_hurwitz(A - B @ K):
+            break                         # rounding broke Kleinman's guarantee: keep the best iterate
+        S = _solve_lyap_scaled((A - B @ K).T, Q + r * (K.T @ K))
+        eta = care_residual(A, B, Q, r, S)
+        if not eta < best_eta:            # rounding floor reached (or NaN)
+            break
+        best, best_eta = S, eta
+        if eta <= tol:
+            break
         K = B.T @ S / r
-    return None, math.inf
+    return best, best_eta
+
+
+def _factor(Q):
+    """Rows ``F`` with ``Q = F^T F`` for a symmetric PSD ``Q`` (eigen-decomposition)."""
+    w, V = np.linalg.eigh(0.5 * (Q + Q.T))
+    keep = w > 0
+    return (np.sqrt(w[keep])[:, None] * V[:, keep].T) if np.any(keep) else np.zeros((0, Q.shape[0]))
 
 
 def care(A, B, Q, r, S0=None, what="CARE"):
     """Stabilizing solution of ``Q + S A + A^T S - S B B^T S / r = 0``.
 
-    Without ``S0`` SciPy's :func:`scipy.linalg.solve_continuous_are` (balanced
-    Schur method) is used. With a guess ``S0`` whose gain ``B^T S0 / r``
-    stabilizes ``A`` (e.g. the solution for a nearby ``A``, as in the
-    describing-gain iteration) Kleinman's Newton iteration is run from it, each
-    step a SciPy Lyapunov solve; it falls back to the Schur method if the guess
-    does not stabilize or the residual is not met. The result is polished by
-    one Newton step if its residual exceeds the tolerance.
+    Solved in scaled states (module docstring): ``A_s = D^-1 A D``,
+    ``B_s = D^-1 B``, ``Q_s = D Q D``, ``S = D^-1 S_s D^-1``. Without ``S0``
+    SciPy's :func:`scipy.linalg.solve_continuous_are` (balanced Schur method)
+    is used. With a guess ``S0`` whose gain ``B^T S0 / r`` stabilizes ``A``
+    (e.g. the solution for a nearby ``A``, as in the describing-gain
+    iteration) Kleinman's Newton iteration is run from it, each step a SciPy
+    Lyapunov solve; it falls back to the Schur method if the guess does not
+    stabilize or the bound is not met. A Schur solution is refined by Newton
+    steps until its backward error stops falling.
 
     Parameters
     ----------
@@ -161,25 +229,38 @@ def care(A, B, Q, r, S0=None, what="CARE"):
     Raises
     ------
     DesignError
-        If no stabilizing solution with relative residual <= :data:`RESIDUAL_TOL`
-        is found.
+        If no stabilizing solution with a backward error within
+        :func:`backward_error_bound` is found (the message gives the
+        problem's condition estimate).
     """
-    S = None
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    Q = np.asarray(Q, dtype=float)
+    n = A.shape[0]
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B)) and np.all(np.isfinite(Q))):
+        raise DesignError(f"{what}: the equation's data are not finite")
+    d = state_scaling(A, B, _factor(Q))
+    As, Bs, Qs = _scaled(A, d), B / d[:, None], Q * d[:, None] * d[None, :]
+    bound = backward_error_bound(n)
+    Ss, eta = None, math.inf
     if S0 is not None:
-        S, res = _newton_kleinman(A, B, Q, r, np.asarray(S0, dtype=float))
-    if S is None:
+        S0s = np.asarray(S0, dtype=float) * d[:, None] * d[None, :]
+        Ss, eta = _newton_kleinman(As, Bs, Qs, r, S0s, tol=bound)
+    if Ss is None or not eta <= bound:
         try:
-            S = sla.solve_continuous_are(A, B, Q, r * np.eye(B.shape[1]))
+            Sch = sla.solve_continuous_are(As, Bs, Qs, r * np.eye(Bs.shape[1]))
         except (np.linalg.LinAlgError, ValueError) as exc:
             raise DesignError(f"{what}: no stabilizing solution ({exc})") from exc
-        S = 0.5 * (S + S.T)
-        res = care_residual(A, B, Q, r, S)
-        if not res <= 1e-12:            # polish by Newton steps from the Schur solution
-            S_polished, res_polished = _newton_kleinman(A, B, Q, r, S, max_steps=3)
-            if S_polished is not None and res_polished < res:
-                S, res = S_polished, res_polished
-    if not res <= RESIDUAL_TOL:
-        raise DesignError(f"{what}: relative residual {res:.3g} exceeds {RESIDUAL_TOL:g}")
-    if not is_hurwitz(A - B @ (B.T @ S) / r):
+        Sch = 0.5 * (Sch + Sch.T)
+        eta_sch = care_residual(As, Bs, Qs, r, Sch)
+        if eta_sch < eta:
+            Ss, eta = Sch, eta_sch
+        if not eta <= bound:                # refine by Newton steps from the Schur solution
+            Sn, eta_n = _newton_kleinman(As, Bs, Qs, r, Sch, tol=bound)
+            if Sn is not None and eta_n < eta:
+                Ss, eta = Sn, eta_n
+    A_cl = As - Bs @ (Bs.T @ Ss) / r
+    if not is_hurwitz(A_cl):
         raise DesignError(f"{what}: the solution found does not stabilize A - B B^T S / r")
-    return S
+    _check(what, eta, n, A_cl)
+    return Ss / d[:, None] / d[None, :]

@@ -16,7 +16,11 @@ import numpy as np
 from scipy.optimize import brentq
 
 from .errors import DesignError
+from .scaling import state_scaling
 from .solvers import care
+
+#: The unit round-off of IEEE double precision.
+_EPS = float(np.finfo(float).eps)
 
 __all__ = [
     "TFL",
@@ -132,21 +136,35 @@ def loop_shaping_L(A, C, z_d=None):
     """
     A = _square("A", A)
     n = A.shape[0]
-    Z_c = zero_polynomial_matrix(A, C)
+    C = _output("C", C, n)
+    # Scaled states x = D x_s (design.scaling): Z_c(A, C) = Z_c(A_s, C_s) D^-1, so L = D L_s.
+    d = state_scaling(A, None, C)
+    As, Cs = A / d[:, None] * d[None, :], C * d[None, :]
+    Z_s = zero_polynomial_matrix(As, Cs)
     if z_d is None:
-        lam = np.linalg.eigvals(A)
-        if np.min(np.abs(lam)) > 1e-9 * max(1.0, np.linalg.norm(A, 1)):
+        lam = np.linalg.eigvals(As)
+        # an eigenvalue is exact to about n u ||A_s|| (a simple one; the free integrator is)
+        if np.min(np.abs(lam)) > 8 * n * _EPS * np.linalg.norm(As, 2):
             raise DesignError("the default z_d = det(sI - N)/s needs a free integrator (a pole at s = 0); "
                               f"the plant's poles are {np.round(lam, 6).tolist()}: give z_d or L")
         # det(sI - A) = s * z_d(s): drop the (zero) constant coefficient.
-        z_d = characteristic_coefficients(A)[:n]
+        z_d = characteristic_coefficients(As)[:n]
     else:
         z_d = np.asarray(z_d, dtype=float).reshape(-1)
         if z_d.size != n or not np.all(np.isfinite(z_d)):
             raise DesignError(f"z_d must be {n} finite polynomial coefficients, got {z_d.tolist()}")
-    if np.linalg.matrix_rank(Z_c) < n:
-        raise DesignError("Z_c of Eq. (41) is singular: the plant is not observable from y")
-    return np.linalg.solve(Z_c, z_d)
+    # The rows of Z_c are coefficients of different powers of s: equilibrate rows and columns
+    # (powers of two) before the rank test, which is then the numerical rank n u sigma_max.
+    r = 2.0 ** -np.round(np.log2(np.maximum(np.linalg.norm(Z_s, axis=1), np.finfo(float).tiny)))
+    Z_e = Z_s * r[:, None]
+    c = 2.0 ** -np.round(np.log2(np.maximum(np.linalg.norm(Z_e, axis=0), np.finfo(float).tiny)))
+    Z_e = Z_e * c[None, :]
+    sv = np.linalg.svd(Z_e, compute_uv=False)
+    if not sv[-1] > n * _EPS * sv[0]:
+        raise DesignError("Z_c of Eq. (41) is singular: the plant is not observable from y (the measurement "
+                          "does not see every state, so no L shapes the target loop; check C and the couplings "
+                          "of A0 to the measured state)")
+    return d * (c * np.linalg.solve(Z_e, r * z_d))
 
 
 def filter_gain(N, C, L, mu):
