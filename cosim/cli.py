@@ -76,6 +76,8 @@ def run_design(args):
     from design.qlqg import describe_gain_rule
     print(f"  QLQG/LTR gain G       {fmt(d.G)}  ({describe_gain_rule(d.gain_rule)})")
     print(f"  operating points      {len(d.operating_points)} ({its} Riccati/Lyapunov evaluations)")
+    for x in d.dropped:
+        print(f"  dropped R = {x['R']:g}       {x['reason']}")
     from .report_plant import is_linear
     if is_linear(d):
         print("  linear plant          describing gains 0 at every operating point: the QLQG/LTR design "
@@ -353,8 +355,18 @@ def main(argv=None):
     if bad_path:
         print(f"{prefix} {bad_path}", file=sys.stderr)
         return 1
-    from design.errors import DesignError
+    from design.errors import DesignError, DesignWarning
     import contextlib
+    import warnings
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, DesignWarning):     # the design's own words, as the CLI's warnings
+            print(f"qlqg {args.command}: warning: {message}", file=sys.stderr, flush=True)
+        else:
+            _show_warning(message, category, filename, lineno, file, line)
+
+    _show_warning = warnings.showwarning
+    warnings.showwarning = show
     try:
         with _sigterm_as_interrupt(), (_quiet_stdout() if quiet else contextlib.nullcontext()):
             code = int(args.func(args) or 0)
@@ -382,6 +394,8 @@ def main(argv=None):
         term = isinstance(exc, Terminated)
         print(f"qlqg {args.command}: {'terminated' if term else 'interrupted'}", file=sys.stderr)
         return 143 if term else 130
+    finally:
+        warnings.showwarning = _show_warning
 
 
 if __name__ == "__main__":      # python -m cosim.cli

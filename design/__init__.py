@@ -20,7 +20,7 @@ Example
 >>> d = design.design(specs=False)                     # doctest: +SKIP
 >>> design.write_design(d, "build/design.json")       # doctest: +SKIP
 """
-from .errors import ConvergenceError, DesignError
+from .errors import ConvergenceError, DesignError, DesignWarning, NoFixedPointError
 from .export import compensator_ss, export_data
 from .io import SCHEMA, design_from_dict, design_to_dict, load_plant_file, read_design, write_design
 from .iteration import OperatingPoint, solve_operating_point
@@ -32,7 +32,7 @@ from .statistics import Statistics, compensated_plant_matrix, driving_intensity,
 from .tfl import TFL, design_tfl, filter_gain, loop_shaping_L, mu_for_crossover, zero_polynomial_matrix
 
 __all__ = [
-    "ConvergenceError", "DesignError",
+    "ConvergenceError", "DesignError", "DesignWarning", "NoFixedPointError",
     "compensator_ss", "export_data",
     "SCHEMA", "design_from_dict", "design_to_dict", "load_plant_file", "read_design", "write_design",
     "OperatingPoint", "solve_operating_point",

@@ -363,6 +363,18 @@ def _crossover(T, w, sv_max):
     lg = np.log(sv_max)
     idx = np.nonzero((lg[:-1] > 0.0) & (lg[1:] <= 0.0))[0]
     if idx.size == 0:
+        # A loop of the servo crosses outside the grid when a describing gain far from the
+        # linear one (a nearly stuck load) moves it by decades: search beyond, a decade at a time.
+        for k in range(1, 13):
+            if lg[0] <= 0.0:
+                w0, w1 = w[0] * 10.0 ** -k, w[0] * 10.0 ** (1 - k)
+            elif lg[-1] > 0.0:
+                w0, w1 = w[-1] * 10.0 ** (k - 1), w[-1] * 10.0 ** k
+            else:
+                break
+            g0, g1 = (math.log(v) for v in _sigma_max(_response(T, [w0, w1])))
+            if g0 > 0.0 >= g1:
+                return _refine_crossover(T, w0, w1, g0, g1)
         raise DesignError(
             f"the loop gain does not cross 0 dB between {w[0]:g} and {w[-1]:g} rad/s "
             f"(sigma_max from {math.exp(lg[0]):.3g} to {math.exp(lg[-1]):.3g})")

@@ -1,7 +1,7 @@
 """Errors of the design library."""
 from __future__ import annotations
 
-__all__ = ["DesignError", "ConvergenceError", "NoFixedPointError"]
+__all__ = ["DesignError", "ConvergenceError", "NoFixedPointError", "DesignWarning"]
 
 
 class DesignError(ValueError):
@@ -47,3 +47,8 @@ class NoFixedPointError(ConvergenceError):
     def __init__(self, message, record=None, drift=0.0):
         super().__init__(message, record)
         self.drift = float(drift)
+
+
+class DesignWarning(UserWarning):
+    """A design input the library accepts but has not been shown to handle (e.g. a servo
+    outside :data:`design.plant.SERVO_BOX`); the design still runs."""

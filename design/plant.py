@@ -21,6 +21,7 @@ For the paper's servo (section 3) the only element is the Coulomb friction
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -29,7 +30,7 @@ import numpy as np
 from plant_fmu.model import SERVO_DEFAULTS, servo_matrices
 
 from . import ridf
-from .errors import DesignError
+from .errors import DesignError, DesignWarning
 
 __all__ = [
     "DesignError",
@@ -38,10 +39,43 @@ __all__ = [
     "servo_plant",
     "plant_from_dict",
     "SERVO_PARAMETERS",
+    "SERVO_BOX",
+    "outside_box",
+    "pbh_defects",
 ]
 
 #: Names of the servo's physical parameters (section 3), all > 0.
 SERVO_PARAMETERS = tuple(SERVO_DEFAULTS)
+
+#: The servo box: the ranges of plausible position servos (SI units) over which
+#: the design and ``qlqg run`` are tested (tests/test_servo_box.py: a seeded,
+#: log-uniform corpus). The paper's servo (section 3) lies inside. A servo
+#: outside it is designed all the same, with a :class:`~design.errors.DesignWarning`.
+SERVO_BOX = {"J_m": (1e-6, 1e-3), "B_m": (0.0, 1e-2), "N_G": (5.0, 300.0), "K_G": (5e2, 1e7),
+             "J_L": (1e-3, 10.0), "T_c": (0.0, 10.0)}
+
+#: Units of the servo parameters, for messages.
+SERVO_UNITS = {"J_m": "kg.m2", "B_m": "N.m.s/rad", "N_G": "", "K_G": "N.m/rad", "J_L": "kg.m2", "T_c": "N.m"}
+
+
+def outside_box(parameters):
+    """Messages for the servo parameters outside :data:`SERVO_BOX` (empty if all are inside).
+
+    Examples
+    --------
+    >>> outside_box({"J_L": 50.0})
+    ['J_L = 50 kg.m2 is outside the servo box 0.001 ... 10 kg.m2 over which the design is tested']
+    """
+    out = []
+    for name, value in parameters.items():
+        if name not in SERVO_BOX:
+            continue
+        lo, hi = SERVO_BOX[name]
+        if not lo <= float(value) <= hi:
+            unit = f" {SERVO_UNITS[name]}" if SERVO_UNITS[name] else ""
+            out.append(f"{name} = {float(value):g}{unit} is outside the servo box {lo:g} ... {hi:g}{unit} "
+                       "over which the design is tested")
+    return out
 
 
 def non_number(value):
@@ -444,6 +478,8 @@ def servo_plant(**parameters):
     values = dict(SERVO_DEFAULTS)
     values.update(parameters)
     values = {k: _parameter(k, values[k]) for k in SERVO_PARAMETERS}
+    for message in outside_box(values):
+        warnings.warn(message + "; it is designed all the same", DesignWarning, stacklevel=2)
     A0, B, C, c_f, e_f = servo_matrices(values["J_m"], values["B_m"], values["N_G"],
                                         values["K_G"], values["J_L"])
     coulomb = Element("coulomb", {"T_c": values["T_c"]}, c_f, e_f)
