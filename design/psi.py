@@ -28,9 +28,10 @@ counts them. They are found by Newton's method on the symmetric parts of both
 equations, in variables scaled by the magnitudes of the start point (the
 ``Psi = 0`` operating point of :func:`design.iteration.solve_operating_point`),
 with a forward-difference Jacobian and a backtracking line search. Stop rule:
-the relative residuals of Eq. (16) (with ``Psi``) and of Eq. (35), each in the
-norm of :func:`design.solvers.care_residual` / :func:`lyap_residual`, are both
-``<= tol`` (default :data:`TOL` = 1e-10).
+the normwise backward errors of Eq. (16) (with ``Psi``) and of Eq. (35), each
+as :func:`design.solvers.care_residual` / :func:`lyap_residual` measure them and
+in the scaled states of :mod:`design.scaling`, are both ``<= tol`` (default
+:data:`TOL` = 1e-10).
 """
 from __future__ import annotations
 
@@ -41,6 +42,7 @@ import numpy as np
 
 from .errors import ConvergenceError, DesignError
 from .iteration import OperatingPoint
+from .scaling import state_scaling
 from .solvers import is_hurwitz
 from .statistics import _stats, compensated_plant_matrix, driving_intensity
 
@@ -112,10 +114,29 @@ def psi(plant, S, X):
     return out
 
 
-def modified_care_residual(plant, S, X, rho, N=None):
-    """Relative residual of Eq. (16) with ``Psi`` and ``Q = C^T C``.
+def _care_backward_error(F1, terms, N, d):
+    """``||D F1 D|| / (||D Q D|| + 2 ||D S D|| ||D^-1 N D|| + ||D S B B^T S D|| / rho + ||D Psi D||)``:
+    the normwise backward error of Eq. (16) in the scaled states ``x = D x_s`` (design.scaling)."""
+    Q, S, SBBS, P = terms
+    dd = np.outer(d, d)
+    q = lambda M: np.linalg.norm(M * dd)          # noqa: E731 (a quadratic form of x: D M D)
+    return float(q(F1) / (q(Q) + 2 * q(S) * np.linalg.norm(N / d[:, None] * d[None, :]) + q(SBBS) + q(P)))
 
-    ``||res||_F / (||Q||_F + 2 ||S N||_F + ||S B B^T S||_F / rho + ||Psi||_F)``,
+
+def _lyap_backward_error(F2, N_t, X_t, Q_t, d2):
+    """The normwise backward error of Eq. (35) in the scaled states (covariances: D^-1 X D^-1)."""
+    dt = np.outer(d2, d2)
+    c = lambda M: np.linalg.norm(M / dt)          # noqa: E731
+    return float(c(F2) / (2 * np.linalg.norm(N_t / d2[:, None] * d2[None, :]) * c(X_t) + c(Q_t)))
+
+
+def modified_care_residual(plant, S, X, rho, N=None):
+    """Normwise backward error of Eq. (16) with ``Psi`` and ``Q = C^T C``, in the scaled states.
+
+    The residual ``Q + S N + N^T S - S B B^T S / rho + Psi`` and each term are
+    taken to the scaled states ``x = D x_s`` of :func:`design.scaling.state_scaling`
+    (of ``N``, ``B``, ``C``), as :mod:`design.solvers` measures its solutions:
+    ``||res_s||_F / (||Q_s|| + 2 ||S_s|| ||N_s|| + ||S_s B_s B_s^T S_s|| / rho + ||Psi_s||)``;
     ``N = plant.N(N_k(sigma_k(X)))`` unless given.
     """
     S = np.asarray(S, dtype=float)
@@ -127,9 +148,8 @@ def modified_care_residual(plant, S, X, rho, N=None):
     SB = S @ plant.B
     SBBS = SB @ SB.T / rho
     P = psi(plant, S, X)
-    res = Q + SN + SN.T - SBBS + P
-    den = np.linalg.norm(Q) + 2 * np.linalg.norm(SN) + np.linalg.norm(SBBS) + np.linalg.norm(P)
-    return float(np.linalg.norm(res) / den)
+    return _care_backward_error(Q + SN + SN.T - SBBS + P, (Q, S, SBBS, P), N,
+                                state_scaling(N, plant.B, plant.C))
 
 
 @dataclass(frozen=True, eq=False)
@@ -186,6 +206,14 @@ class ExactPoint:
                               iterations=b.iterations + self.iterations,
                               residual=max(self.residual_care, self.residual_lyap), record=rec,
                               S=self.S, jacobian=b.jacobian)
+
+
+def _rounding_floor(N_t, d2):
+    """The residual floor that rounding explains: ``64 (2n)^2 u`` (the solvers' backward-error
+    bound) times the condition estimate of the scaled compensated plant, ``||N_t|| / (2 min |Re lambda|)``."""
+    from .solvers import backward_error_bound, condition_estimate
+
+    return backward_error_bound(N_t.shape[0]) * condition_estimate(N_t / d2[:, None] * d2[None, :])
 
 
 def _sym_index(n):
@@ -277,10 +305,10 @@ def solve_exact(plant, base, H, rho, *, W=0.0, V=0.0, Gamma=None, tol=TOL, max_i
         Nt = compensated_plant_matrix(N, plant.N(gz), B, C, G, H_k)
         NX = Nt @ X_t
         F2 = NX + NX.T + Qt
-        r1 = np.linalg.norm(F1) / (np.linalg.norm(Q) + 2 * np.linalg.norm(SN) + np.linalg.norm(SBBS)
-                                   + np.linalg.norm(P))
-        r2 = np.linalg.norm(F2) / (2 * np.linalg.norm(NX) + np.linalg.norm(Qt))
-        return dict(F1=F1, F2=F2, r1=float(r1), r2=float(r2), gx=gx, gz=gz, N=N, G=G, Psi=P,
+        d = state_scaling(N, B, C)
+        r1 = _care_backward_error(F1, (Q, S, SBBS, P), N, d)
+        r2 = _lyap_backward_error(F2, Nt, X_t, Qt, np.r_[d, d])
+        return dict(d=d, F1=F1, F2=F2, r1=float(r1), r2=float(r2), gx=gx, gz=gz, N=N, G=G, Psi=P,
                     Nt=Nt, SN=SN, SBBS=SBBS, NX=NX, Qt=Qt)
 
     p0 = parts(S0, X0)
@@ -299,10 +327,14 @@ def solve_exact(plant, base, H, rho, *, W=0.0, V=0.0, Gamma=None, tol=TOL, max_i
     it = 0
     while not (pr["r1"] <= tol and pr["r2"] <= tol):
         if it >= max_iter:
+            floor = _rounding_floor(pr["Nt"], np.r_[pr["d"], pr["d"]])
+            if pr["r1"] <= floor and pr["r2"] <= floor:
+                break                 # as good as rounding allows (see the no-decrease exit)
             raise ConvergenceError(
                 f"exact QLQR (Eq. (16)-(17) with (35)) at R={base.R!r}, rho={rho!r} did not converge "
                 f"in {max_iter} Newton steps: residuals {pr['r1']:.3g} (Eq. 16), {pr['r2']:.3g} (Eq. 35) "
-                f"> tol = {tol:g}", record)
+                f"> tol = {tol:g} and > the rounding floor {floor:.3g} that the loop's conditioning "
+                "explains", record)
         J = np.empty((f.size, u.size))
         for j in range(u.size):
             du = 1e-7 * max(1.0, abs(u[j]))
@@ -321,9 +353,15 @@ def solve_exact(plant, base, H, rho, *, W=0.0, V=0.0, Gamma=None, tol=TOL, max_i
                 pass
             lam *= 0.5
         else:
+            # No decrease: the residuals have reached the floor of their own rounding. Accept it
+            # where that floor is what the conditioning of the linearized loop explains.
+            floor = _rounding_floor(pr["Nt"], np.r_[pr["d"], pr["d"]])
+            if pr["r1"] <= floor and pr["r2"] <= floor:
+                break
             raise ConvergenceError(
                 f"exact QLQR at R={base.R!r}, rho={rho!r}: no decrease along the Newton step "
-                f"(residuals {pr['r1']:.3g}, {pr['r2']:.3g})", record)
+                f"(residuals {pr['r1']:.3g}, {pr['r2']:.3g}, above tol = {tol:g} and above the rounding "
+                f"floor {floor:.3g} that the loop's conditioning explains)", record)
         u, f, pr = u + lam * step, f_new, pr_new
         it += 1
         record.append({"iteration": it, "residual_care": pr["r1"], "residual_lyap": pr["r2"],
