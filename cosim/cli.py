@@ -80,14 +80,57 @@ def run_design(args):
     if is_linear(d):
         print("  linear plant          describing gains 0 at every operating point: the QLQG/LTR design "
               "is the LQG/LTR design of N = A0, its nonlinear function the zero function")
-    for name, spec in (d.specs or {}).items():
-        if isinstance(spec, dict) and "pass" in spec:
-            value, bound = spec.get("value"), spec.get("bound")
-            num = lambda v: f"{v:.4g}" if isinstance(v, (int, float)) else str(v)  # noqa: E731
-            shown = (" ... ".join(map(num, bound)) if isinstance(bound, (list, tuple)) else num(bound))
-            print(f"  spec {name:<26} {'pass' if spec['pass'] else 'FAIL'}  value {num(value)} "
-                  f"{spec.get('unit', '')}, bound {shown}")
+    for line in spec_lines(d):
+        print(line)
     return 0
+
+
+def _gain_point_R(d):
+    """R of the operating point whose G is the design's final G (rule ``operating_point``), else None."""
+    import math
+
+    rule = dict(d.gain_rule or {})
+    if rule.get("rule") != "operating_point" or not d.operating_points:
+        return None
+    target = math.log(float(rule.get("R", 1e-4)))
+    return min((float(op.R) for op in d.operating_points), key=lambda R: abs(math.log(R) - target))
+
+
+def spec_lines(d):
+    """The console lines of a design's specs: pass/FAIL, the value at the operating point of the
+    final G, the worst operating point with its R, the failing operating points, the bound.
+
+    A spec of ``design.json`` is a worst case over the operating points
+    (:func:`design.analysis.operating_point_specs`); its value alone does not say where it
+    lies, so each line names the R of the worst point and of the chosen G's point.
+    """
+    num = lambda v: f"{v:.4g}" if isinstance(v, (int, float)) else str(v)  # noqa: E731
+    R_g = _gain_point_R(d)
+    lines = []
+    for name, spec in (d.specs or {}).items():
+        if not (isinstance(spec, dict) and "pass" in spec):
+            continue
+        unit = spec.get("unit", "")
+        bound = spec.get("bound")
+        shown = (" ... ".join(map(num, bound)) if isinstance(bound, (list, tuple)) else num(bound))
+        per = spec.get("per_operating_point") or []
+        parts = []
+        at_g = next((row for row in per if R_g is not None and float(row["R"]) == R_g), None)
+        if at_g is not None:
+            parts.append(f"at R = {R_g:g} (the operating point of G): {num(at_g['value'])} {unit} "
+                         f"{'pass' if at_g['pass'] else 'FAIL'}")
+        if per:
+            parts.append(f"worst at R = {float(spec['worst_R']):g}: {num(spec['value'])} {unit}")
+            failed = [float(row["R"]) for row in per if not row["pass"]]
+            if failed and len(failed) < len(per):
+                parts.append("fails at R = " + ", ".join(f"{R:g}" for R in failed))
+            elif failed:
+                parts.append("fails at every operating point")
+        else:
+            parts.append(f"value {num(spec.get('value'))} {unit}")
+        parts.append(f"bound {shown} {unit}".rstrip())
+        lines.append(f"  spec {name:<26} {'pass' if spec['pass'] else 'FAIL'}  " + "; ".join(parts))
+    return lines
 
 
 # ------------------------------------------------------------------- registry

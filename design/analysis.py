@@ -506,19 +506,23 @@ def _finite(name, v):
     return float(v)
 
 
-def check_specs(T, omega=None, *, crossover_target=10.0, crossover_factor=1.25,
-                s_bound_db=-20.0, s_band=1.0, t_bound_db=-20.0, t_band=100.0,
+def check_specs(T, omega=None, *, bounds=None, crossover_target=10.0, crossover_factor=1.25,
+                crossover_band=None, s_bound_db=-20.0, s_band=1.0, t_bound_db=-20.0, t_band=100.0,
                 coarse_per_decade=DEFAULT_COARSE_PER_DECADE):
-    """The paper's specifications 2-4 (section 3) on a loop ``T(s)``, plus closed-loop stability.
+    """The specifications 2-4 (section 3) on a loop ``T(s)``, plus closed-loop stability.
+
+    The bounds are the paper's unless ``bounds`` (a
+    :class:`design.specs.SpecBounds`, e.g. a plant file's ``[specs]``) or the
+    individual keywords give others.
 
     * ``"closed_loop_stability"``: max real part of the poles of
       ``T (I + T)^{-1}`` (bound 0; margin is its negative). Specs on ``S``
       and ``T_cl`` only mean something for a stable closed loop.
     * ``"crossover"`` (spec 2, "about 10 rad/s"): the gain crossover
-      :func:`crossover_frequency` within the band ``[target/factor,
-      target*factor]`` (default 10 rad/s within a factor 1.25: 8 to 12.5
-      rad/s, which holds the paper's TFL crossover 11.18 rad/s); margin in
-      rad/s to the nearer band edge.
+      :func:`crossover_frequency` within the band ``crossover_band`` =
+      ``(low, high)``, by default ``[target/factor, target*factor]`` (10 rad/s
+      within a factor 1.25: 8 to 12.5 rad/s, which holds the paper's TFL
+      crossover 11.18 rad/s); margin in rad/s to the nearer band edge.
     * ``"sensitivity"`` (spec 3): ``max sigma_max(S(jw))`` in dB for
       ``w <= s_band`` (1 rad/s) below ``s_bound_db`` (-20 dB); margin in dB.
     * ``"complementary_sensitivity"`` (spec 4): ``max sigma_max(T_cl(jw))`` in
@@ -547,8 +551,14 @@ def check_specs(T, omega=None, *, crossover_target=10.0, crossover_factor=1.25,
         Loop transfer at the plant output (:func:`loop`).
     omega : array_like, optional
         Frequency grid [rad/s]; default :data:`DEFAULT_OMEGA` (1e-2..1e4).
+    bounds : design.specs.SpecBounds or mapping, optional
+        All the specification values at once (its ``check_options()``); it
+        replaces the individual keywords below.
     crossover_target, crossover_factor, s_bound_db, s_band, t_bound_db, t_band : float
         The specification values (see above); ``crossover_factor > 1``.
+    crossover_band : (float, float), optional
+        The crossover band ``(low, high)`` [rad/s], ``0 < low < high``; replaces
+        ``crossover_target`` and ``crossover_factor``.
     coarse_per_decade : float or None, optional
         Density of the first, coarse pass (> 0), default
         :data:`DEFAULT_COARSE_PER_DECADE`; None evaluates every grid point
@@ -566,10 +576,27 @@ def check_specs(T, omega=None, *, crossover_target=10.0, crossover_factor=1.25,
     """
     T = _system("T", T)
     w = _omega(omega)
-    crossover_target = _finite_positive("crossover_target", crossover_target)
-    crossover_factor = _finite_positive("crossover_factor", crossover_factor)
-    if crossover_factor <= 1.0:
-        raise DesignError(f"crossover_factor must be > 1, got crossover_factor={crossover_factor!r}")
+    if bounds is not None:
+        from .specs import SpecBounds
+        opts = SpecBounds.from_dict(bounds).check_options()
+        crossover_band, s_bound_db, s_band = opts["crossover_band"], opts["s_bound_db"], opts["s_band"]
+        t_bound_db, t_band = opts["t_bound_db"], opts["t_band"]
+    if crossover_band is None:
+        crossover_target = _finite_positive("crossover_target", crossover_target)
+        crossover_factor = _finite_positive("crossover_factor", crossover_factor)
+        if crossover_factor <= 1.0:
+            raise DesignError(f"crossover_factor must be > 1, got crossover_factor={crossover_factor!r}")
+        lo, hi = crossover_target / crossover_factor, crossover_target * crossover_factor
+        crossover_text = f"gain crossover about {crossover_target:g} rad/s (within a factor {crossover_factor:g})"
+    else:
+        try:
+            lo, hi = crossover_band
+        except (TypeError, ValueError) as exc:
+            raise DesignError(f"crossover_band must be (low, high), got {crossover_band!r}") from exc
+        lo, hi = _finite_positive("crossover_band low", lo), _finite_positive("crossover_band high", hi)
+        if lo >= hi:
+            raise DesignError(f"crossover_band must have low < high, got crossover_band={crossover_band!r}")
+        crossover_text = f"gain crossover in {lo:g} ... {hi:g} rad/s"
     s_band = _finite_positive("s_band", s_band)
     t_band = _finite_positive("t_band", t_band)
     s_bound_db = _finite("s_bound_db", s_bound_db)
@@ -626,21 +653,20 @@ def check_specs(T, omega=None, *, crossover_target=10.0, crossover_factor=1.25,
         w_c = _crossover(T, w_all, resp.sv[0])
     else:
         w_c = _refine_crossover(T, w_all[done[i]], w_all[done[i + 1]], lg[i], lg[i + 1])
-    lo, hi = crossover_target / crossover_factor, crossover_target * crossover_factor
     out["crossover"] = SpecResult(
         "crossover", w_c, (lo, hi), lo <= w_c <= hi, min(w_c - lo, hi - w_c), "rad/s",
-        f"spec 2: gain crossover about {crossover_target:g} rad/s (within a factor {crossover_factor:g})")
+        f"spec 2: {crossover_text}")
 
     s_db = float(20.0 * np.log10(np.max(resp.sv[1, s_idx[resp.done[s_idx]]])))
     out["sensitivity"] = SpecResult(
         "sensitivity", s_db, s_bound_db, s_db < s_bound_db, s_bound_db - s_db, "dB",
-        f"spec 3: max singular value of S below {s_bound_db:g} dB for w < {s_band:g} rad/s",
+        f"spec 3: max singular value of S below {s_bound_db:g} dB for w <= {s_band:g} rad/s",
         {"band_rad_s": [float(w_all[0]), s_band]})
 
     t_db = float(20.0 * np.log10(np.max(resp.sv[2, t_idx[resp.done[t_idx]]])))
     out["complementary_sensitivity"] = SpecResult(
         "complementary_sensitivity", t_db, t_bound_db, t_db < t_bound_db, t_bound_db - t_db, "dB",
-        f"spec 4: max singular value of T/(1+T) below {t_bound_db:g} dB for w > {t_band:g} rad/s",
+        f"spec 4: max singular value of T/(1+T) below {t_bound_db:g} dB for w >= {t_band:g} rad/s",
         {"band_rad_s": [t_band, float(w_all[-1])]})
     return out
 

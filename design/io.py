@@ -34,6 +34,7 @@ from .errors import DesignError
 from .iteration import OperatingPoint
 from .plant import plant_from_dict
 from .qlqg import LQGLTR, Design, DesignOptions
+from .specs import SpecBounds
 from .statistics import _stats
 from .tfl import TFL
 
@@ -292,12 +293,30 @@ def _reject_constant(name):
     raise ValueError(f"non-finite number {name} is not allowed")
 
 
+def _plant_file_options(data):
+    """The options of a plant file's ``[design]`` and ``[specs]`` tables, or None without either."""
+    if "design" not in data and "specs" not in data:
+        return None
+    table = data.get("design", {})
+    if not isinstance(table, Mapping):
+        raise DesignError(f"[design] must be a table of design options, got {table!r}")
+    if "spec_bounds" in table:
+        raise DesignError("[design] spec_bounds: give the spec bounds in their own [specs] table "
+                          f"(keys {SpecBounds.keys()})")
+    table = dict(table)
+    if "specs" in data:
+        table["spec_bounds"] = SpecBounds.from_dict(data["specs"])
+    return DesignOptions.from_dict(table)
+
+
 def load_plant_file(path):
     """Read a plant file (JSON ``.json`` or TOML ``.toml``).
 
     The file holds servo parameters (flat or in a ``plant`` table), or a
     numeric ``model`` (see :func:`design.plant.plant_from_dict`), and
-    optionally a ``design`` table of :class:`~design.qlqg.DesignOptions`.
+    optionally a ``design`` table of :class:`~design.qlqg.DesignOptions` and a
+    ``specs`` table of the bounds of specs 2-4 (:class:`~design.specs.SpecBounds`;
+    missing keys take the paper's values).
 
     Example (TOML)::
 
@@ -308,11 +327,17 @@ def load_plant_file(path):
         [design]
         rho = 0.02
 
+        [specs]
+        crossover_min_rad_s = 6
+        crossover_max_rad_s = 15
+        sensitivity_bound_dB = -15       # max |S| for w <= sensitivity_up_to_rad_s
+
     Returns
     -------
     plant : Plant
     options : DesignOptions or None
-        ``None`` if the file has no ``design`` table.
+        ``None`` if the file has neither a ``design`` nor a ``specs`` table;
+        the ``specs`` table is its ``spec_bounds``.
 
     Raises
     ------
@@ -340,8 +365,8 @@ def load_plant_file(path):
     if not isinstance(data, Mapping):
         raise DesignError(f"plant file {str(path)!r} must hold an object/table at the top level")
     try:
-        plant = plant_from_dict(data)
-        options = DesignOptions.from_dict(data["design"]) if "design" in data else None
+        plant = plant_from_dict({k: v for k, v in data.items() if k != "specs"})
+        options = _plant_file_options(data)
     except DesignError as exc:
         raise DesignError(f"plant file {str(path)!r}: {exc}") from exc
     except TypeError as exc:

@@ -24,6 +24,7 @@ from .errors import DesignError
 from .iteration import solve_operating_point
 from .ltr import control_gain
 from .plant import Plant, servo_plant
+from .specs import PAPER_SPEC_BOUNDS, SpecBounds
 from .tfl import TFL, design_tfl
 
 __all__ = [
@@ -102,6 +103,9 @@ class DesignOptions:
         Keyword options for :func:`design.iridf.synthesize`.
     specs : bool
         Evaluate specs 2-4 with :mod:`design.analysis`.
+    spec_bounds : design.specs.SpecBounds
+        The bounds of specs 2-4 (a plant file's ``[specs]`` table, a mapping
+        of its keys is accepted); default the paper's (section 3).
     psi : bool
         Exact QLQR: keep the correction term Psi of Eq. (16)-(17) and solve
         the modified CARE and Eq. (35) together at every operating point
@@ -124,6 +128,7 @@ class DesignOptions:
     iridf: Mapping = field(default_factory=dict)
     specs: bool = True
     psi: bool = False
+    spec_bounds: SpecBounds = PAPER_SPEC_BOUNDS
 
     def __post_init__(self):
         if self.mu is None and self.crossover_rad_s is None:
@@ -169,11 +174,13 @@ class DesignOptions:
         if not isinstance(self.iridf, Mapping):
             raise DesignError(f"iridf must be a mapping of synthesize() options, got {self.iridf!r}")
         set_("iridf", dict(self.iridf))
+        set_("spec_bounds", SpecBounds.from_dict(self.spec_bounds))
 
     def to_dict(self):
         """JSON-ready dictionary of the options."""
         d = {f.name: getattr(self, f.name) for f in fields(self)}
         d["R"] = list(self.R)
+        d["spec_bounds"] = self.spec_bounds.to_dict()
         return d
 
     @classmethod
@@ -451,9 +458,9 @@ def _synthesize(relation, options):
     return tables
 
 
-def _specs(plant, tfl, lqg, points, G):
+def _specs(plant, tfl, lqg, points, G, bounds=None):
     from . import analysis
-    return analysis.design_specs(plant, tfl, lqg, points, G)
+    return analysis.design_specs(plant, tfl, lqg, points, G, bounds=bounds)
 
 
 def design(plant=None, options=None, **overrides):
@@ -504,7 +511,7 @@ def design(plant=None, options=None, **overrides):
     G = select_gain(points, options.gain_rule)
     relation = describing_relation(points)
     nonlinearity = _synthesize(relation, options)
-    specs = _specs(plant, tfl, lqg, points, G) if options.specs else {}
+    specs = _specs(plant, tfl, lqg, points, G, options.spec_bounds) if options.specs else {}
     return Design(plant=plant, options=options, tfl=tfl, lqg_ltr=lqg, operating_points=points,
                   gain_rule=dict(options.gain_rule), G=G, relation=relation,
                   nonlinearity=nonlinearity, specs=specs)
