@@ -29,7 +29,7 @@ from pythonfmu.enums import Fmi2Status
 from controller_fmu.model import (MODEL_PARAMETERS, SteppingError, design_parts,
                                   servo_compensator)
 from fmi_common.fmi_base import DefaultExperiment, FmiSlaveBase, nonnegative, positive
-from plant_fmu.model import SERVO_DEFAULTS
+from plant_fmu.model import SERVO_DEFAULTS, describe_servo
 
 __all__ = ["Controller", "ControllerLQG", "DESIGN_RESOURCE"]
 
@@ -44,12 +44,19 @@ _PARAMETERS = (
     ("K_G", "N.m/rad", positive, "Compensator model: gearbox stiffness at the output K_G (> 0)"),
     ("J_L", "kg.m2", positive, "Compensator model: load and gearbox output shaft inertia J_L (> 0)"),
 )
-#: Units of the gains: u = -G z with z = (theta_L, omega_L, twist, omega_m) estimates, and
-#: z' = ... + H (y - C z - r) with y, r in rad.
+#: Units of the gains: u = -G z with z the estimates of (theta_L - r, omega_L, twist, omega_m),
+#: and z' = ... + H (y - C z - r) with y, r in rad.
 _G_UNITS = ("N.m/rad", "N.m.s/rad", "N.m/rad", "N.m.s/rad")
 _H_UNITS = ("1/s", "1/s2", "1/s", "1/s2")
-_Z = (("z[1]", "rad", "theta_L"), ("z[2]", "rad/s", "omega_L"), ("z[3]", "rad", "the gearbox twist"),
-      ("z[4]", "rad/s", "omega_m"))
+#: The compensator states. The compensator is driven by y - r (Eq. 37: H (y - C z - r), i.e. by
+#: e = r - y), not by y: it is an observer of the servo's state with the load angle taken
+#: relative to the command (the servo's dynamics do not depend on theta_L itself, only the
+#: output does), so z[1] tracks y - r in closed loop, 0 with the load at the command.
+_Z = (("z[1]", "rad", "the load angle relative to the command, theta_L - r: in closed loop it tracks "
+                      "y - r (the negated control error; 0 with the load at the command), not theta_L"),
+      ("z[2]", "rad/s", "the load speed omega_L (state x2)"),
+      ("z[3]", "rad", "the gearbox twist theta_delta (state x3)"),
+      ("z[4]", "rad/s", "the motor speed omega_m (state x4)"))
 
 _UNITS = dict(FmiSlaveBase.unit_definitions)
 _UNITS.setdefault("1/s2", {"s": -2})
@@ -73,6 +80,7 @@ class _CompensatorSlave(FmiSlaveBase):
         self._phi = parts["phi"] if parts else None
         if self._design_error:
             self.log(self._design_error, Fmi2Status.error)
+        self._servo = parts["servo"] if parts else None
         self._vr_r = self.add_input("r", 0.0, "rad", "Command r: the desired load angle, held over a step")
         self._vr_y = self.add_input("y", 0.0, "rad",
                                     "Measured output y = theta_L (load angle), held over a step")
@@ -80,8 +88,8 @@ class _CompensatorSlave(FmiSlaveBase):
             "u", 0.0, "N.m", "Motor torque command u = -G z (Eq. 38) at the end of the last step "
             "(no direct feedthrough)", initial_depends=())
         self._vr_z = tuple(
-            self.add_output(name, 0.0, unit, f"Compensator state {name}: estimate of {what} "
-                            "(Eq. 37) at the end of the last step", initial_depends=())
+            self.add_output(name, 0.0, unit, f"Compensator state {name} (Eq. 37) at the end of the last "
+                            f"step: model estimate of {what}", initial_depends=())
             for name, unit, what in _Z)
         self._vr_G = tuple(
             self.add_parameter(f"G[{i + 1}]", G[i], _G_UNITS[i],
@@ -104,10 +112,18 @@ class _CompensatorSlave(FmiSlaveBase):
         try:
             with open(path, encoding="utf-8") as fh:
                 data = json.load(fh, parse_constant=_no_constant)
-            return design_parts(data, self.kind), None
+            parts = design_parts(data, self.kind)
+            servo = data.get("plant") if isinstance(data.get("plant"), dict) else parts["plant"]
+            return {**parts, "servo": dict(servo)}, None
         except (OSError, ValueError) as exc:
             return None, (f"the design resource {path} is not usable: {exc}; "
                           "the FMU cannot be initialized (rebuild it from a valid design.json)")
+
+    def describe(self):
+        """The class's description with the servo of the design it carries."""
+        if not self._servo:
+            return type(self).description
+        return f"{type(self).description} Designed for the servo {describe_servo(self._servo)}."
 
     # ----------------------------------------------------------------- model
     def _gains(self, replace=None):
@@ -218,7 +234,8 @@ class Controller(_CompensatorSlave):
     kind = "qlqg"
     state_schema = "qlqg-controller-state/2 (QLQG/LTR)"
     description = (
-        "Nonlinear QLQG/LTR compensator of the QLQG/LTR paper's position servo (Fig. 11, Eq. 37-38): "
+        "Nonlinear QLQG/LTR compensator of a geared position servo with Coulomb friction on the load "
+        "(the QLQG/LTR method, Fig. 11, Eq. 37-38): "
         "z' = N(z) z + B u + H (y - C z - r), u = -G z, where the friction row carries the IRIDF "
         "function f(z2) (odd, piecewise linear, constant beyond the table) in place of N_c*z2. "
         "The table and the design's start values are read at instantiation from "
@@ -233,7 +250,8 @@ class ControllerLQG(_CompensatorSlave):
     kind = "lqg"
     state_schema = "qlqg-controller-state/2 (LQG/LTR)"
     description = (
-        "Linear LQG/LTR compensator of the QLQG/LTR paper's position servo (section 4.1, Fig. 4): "
+        "Linear LQG/LTR compensator of a geared position servo with Coulomb friction on the load "
+        "(the QLQG/LTR method's baseline, section 4.1, Fig. 4): "
         "z' = A z + B u + H (y - C z - r), u = -G z, with the Coulomb friction modelled as the "
         "linear term linear_gain*z2. Gains and plant parameters are read at instantiation from "
         "resources/design.json (the design.json the FMU was built from). Exact zero-order-hold "

@@ -16,9 +16,13 @@ Fig. 12   the QLQG/LTR loop at every operating point (plant and compensator
           statistically linearized, final constant G)
 Fig. 13   normalized step responses y/r of the QLQG/LTR loop (co-simulation)
 specs     sigma_max of S and of T_cl = T (I + T)^-1 of both compensators' loops with
-          the bounds of spec 3 (-20 dB for w < 1 rad/s) and spec 4 (-20 dB for
-          w > 100 rad/s) drawn
+          the bounds of spec 3 (paper: -20 dB for w <= 1 rad/s) and spec 4 (paper:
+          -20 dB for w >= 100 rad/s) drawn
 ========  ==========================================================================
+
+The spec bounds drawn are the design's own (``design.options.spec_bounds``, a plant
+file's ``[specs]``; the paper's by default): the specs figure draws those of specs 3
+and 4, Fig. 5, 7 and 12 shade the crossover band of spec 2.
 
 The step figures show the control signal u(t) beside y(t)/r.
 
@@ -157,6 +161,20 @@ def _linear_N(design):
     return design.plant.N(design.lqg_ltr.linear_gain)
 
 
+def _bounds(design):
+    """The design's spec bounds (``options.spec_bounds``; the paper's by default)."""
+    from design.specs import SpecBounds
+
+    return SpecBounds.from_dict(getattr(design.options, "spec_bounds", None))
+
+
+def _crossover_band(ax, design):
+    """Shade spec 2's crossover band of the design on a frequency axis."""
+    lo, hi = _bounds(design).crossover_band
+    ax.axvspan(lo, hi, color="C2", alpha=0.12, lw=0,
+               label=f"spec 2: crossover in {lo:g} ... {hi:g} rad/s")
+
+
 def fig05(design, path, omega):
     from design import analysis as an
 
@@ -167,9 +185,11 @@ def fig05(design, path, omega):
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     ax.plot(omega, an.singular_values_db(Gf, omega)[0], label="$G_f(s)=C(sI-A)^{-1}H$")
     ax.axvline(wc, color="C3", ls="--", lw=0.8, label=f"crossover {wc:.2f} rad/s")
+    _crossover_band(ax, design)
     _sv_axes(ax, f"Fig. 5: target filter loop ($\\mu$ = {design.tfl.mu:g})")
     ax.legend()
     _save(fig, path)
+    return fig
 
 
 def fig06(design, path, omega):
@@ -223,6 +243,7 @@ def fig07(design, path, omega, R_values=FIG7_R):
                 ms=5, mfc="none", lw=1.4 + 0.6 * (len(R_values) - 1 - k) / max(1, len(R_values) - 1),
                 label=f"{labels[-1]} ($N_c$ = {float(g[0]):.3g} N.m.s/rad)")
     same = coinciding(curves)
+    _crossover_band(ax, design)
     _sv_axes(ax, "Fig. 7: LQG/LTR compensator, statistically linearized plant")
     ax.legend()
     if same:
@@ -380,7 +401,8 @@ def fig12(design, path, omega):
     cmap = mpl.colormaps["viridis"]
     Gf = an.target_loop(_linear_N(design), p.C, design.H)
     gf = an.singular_values_db(Gf, omega)[0]
-    wz = np.logspace(0.0, 2.0, 200)                 # 1 ... 100 rad/s around the ~10 rad/s crossover
+    lo, hi = _bounds(design).crossover_band        # 1 ... 100 rad/s around the paper's band, wider
+    wz = np.logspace(math.log10(min(1.0, lo / 3.0)), math.log10(max(100.0, 3.0 * hi)), 200)  # for another
     gfz = an.singular_values_db(Gf, wz)[0]
     devs = []
     for k, (op, R) in enumerate(zip(design.operating_points, Rs)):
@@ -390,6 +412,8 @@ def fig12(design, path, omega):
         devs.append(an.singular_values_db(T, wz)[0] - gfz)
         axz.plot(wz, devs[-1], label=f"R = {R:.0e}", **style)
     ax.plot(omega, gf, "k--", lw=1.0, label="target loop $G_f$")
+    _crossover_band(ax, design)
+    _crossover_band(axz, design)
     _sv_axes(ax, "all frequencies")
     ax.legend(loc="upper right")
     axz.axhline(0.0, color="k", ls="--", lw=1.0, label="target loop $G_f$")
@@ -416,7 +440,8 @@ def fig12(design, path, omega):
 
 def fig_specs(design, path, omega):
     """sigma_max(S) and sigma_max(T_cl) of the LQG/LTR loop (Fig. 7's R) and the QLQG/LTR
-    loops (Fig. 12's R) with the bounds of spec 3 and spec 4 that the report checks."""
+    loops (Fig. 12's R) with the bounds of spec 3 and spec 4 that the design and the report
+    check (the design's ``options.spec_bounds``). Returns the (closed) figure."""
     from design import analysis as an
     import matplotlib as mpl
 
@@ -440,18 +465,23 @@ def fig_specs(design, path, omega):
         axS.plot(omega, an.singular_values_db(an.sensitivity(T), omega)[0], label=label, **style)
         axT.plot(omega, an.singular_values_db(an.complementary_sensitivity(T), omega)[0], label=label, **style)
     wl, wr = omega[0], omega[-1]
-    axS.plot([wl, 1.0], [-20.0, -20.0], color="k", lw=2.5, label="spec 3: < -20 dB for $\\omega$ < 1 rad/s")
-    axT.plot([100.0, wr], [-20.0, -20.0], color="k", lw=2.5, label="spec 4: < -20 dB for $\\omega$ > 100 rad/s")
+    b = _bounds(design)
+    ws, bs = b.sensitivity_up_to_rad_s, b.sensitivity_bound_dB
+    wt, bt = b.complementary_sensitivity_from_rad_s, b.complementary_sensitivity_bound_dB
+    axS.plot([wl, ws], [bs, bs], color="k", lw=2.5,
+             label=f"spec 3: < {bs:g} dB for $\\omega$ <= {ws:g} rad/s")
+    axT.plot([wt, wr], [bt, bt], color="k", lw=2.5,
+             label=f"spec 4: < {bt:g} dB for $\\omega$ >= {wt:g} rad/s")
     for a, title in ((axS, "sensitivity $\\sigma_{max}(S)$, $S = (I + T)^{-1}$"),
                      (axT, "closed loop $\\sigma_{max}(T (I + T)^{-1})$")):
         _sv_axes(a, title)
-        a.set_ylim(-80, 15)
+        a.set_ylim(min(-80.0, bs - 20.0, bt - 20.0), 15)
         a.legend(loc="lower right" if a is axS else "lower left", fontsize=8)
     sm = mpl.cm.ScalarMappable(norm=norm, cmap=cmap)
     cb = fig.colorbar(sm, ax=[axS, axT], pad=0.02)
     cb.set_label("QLQG/LTR operating point R")
     fig.suptitle("Specs 3 and 4: sensitivity and closed loop with their bounds (QLQG/LTR colored by R, "
-                 "LQG/LTR red)")
+                 "LQG/LTR red)" + ("" if b.is_paper() else "\nthe design's own bounds ([specs]), not the paper's"))
     _save(fig, path, layout=False)
     return fig
 

@@ -51,16 +51,19 @@ CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fvisibility=hidden", "-Wall"
 _COMMON = ("fmi_common/fmi2_slave.c", "fmi_common/fmi2_model.h", "fmi_common/fmi2Functions.h",
            "fmi_common/fmi2FunctionTypes.h", "fmi_common/fmi2TypesPlatform.h",
            "plant_fmu/flow.c", "plant_fmu/flow.h")
-#: Model identifier -> (sources besides the common ones, description).
+#: Model identifier -> (sources besides the common ones, description). The description is
+#: completed by the servo the FMU carries (:func:`native_model_description`).
 MODELS = {
     "Plant": (("plant_fmu/plant_model.c", "plant_fmu/plant_model.h", "plant_fmu/plant_fmi.c"),
-              "Geared position servo of the QLQG/LTR paper (section 3, Fig. 3) with real Coulomb "
+              "Geared position servo (motor, compliant gearbox, load: the structure of the QLQG/LTR "
+              "paper's section 3, Fig. 3) with real Coulomb "
               "stick-slip friction on the load: Eq. (36) with T_c*sgn(x2) in place of N_c*x2. Exact "
               "piecewise-linear stepping with located friction events; outputs have no direct "
               "feedthrough. Native build (C99 + libm, no Python at run time); C sources in sources/."),
     "Controller": (("controller_fmu/controller_model.c", "controller_fmu/controller_model.h",
                     "controller_fmu/controller_fmi.c"),
-                   "Nonlinear QLQG/LTR compensator of the QLQG/LTR paper's position servo (Fig. 11, "
+                   "Nonlinear QLQG/LTR compensator of a geared position servo with Coulomb friction on "
+                   "the load (the QLQG/LTR method, Fig. 11, "
                    "Eq. 37-38): z' = N(z) z + B u + H (y - C z - r), u = -G z, where the friction row "
                    "carries the IRIDF function f(z2) (odd, piecewise linear, constant beyond the table) "
                    "in place of N_c*z2. The design's table, gains and model parameters are built in "
@@ -68,7 +71,8 @@ MODELS = {
                    "breakpoints; no direct feedthrough. Native build (C99 + libm, no Python at run time)."),
     "ControllerLQG": (("controller_fmu/controller_model.c", "controller_fmu/controller_model.h",
                        "controller_fmu/controller_fmi.c"),
-                      "Linear LQG/LTR compensator of the QLQG/LTR paper's position servo (section 4.1, "
+                      "Linear LQG/LTR compensator of a geared position servo with Coulomb friction on the "
+                      "load (the QLQG/LTR method's baseline, section 4.1, "
                       "Fig. 4): z' = A z + B u + H (y - C z - r), u = -G z, with the Coulomb friction "
                       "modelled as the linear term linear_gain*z2. The design's gains and model parameters "
                       "are built in (sources/fmu_data.h). Exact zero-order-hold stepping; no direct "
@@ -157,15 +161,34 @@ def fmu_data_header(root, identifier, guid, design=None):
     return "\n".join(lines)
 
 
-def native_model_description(twin_xml, identifier, sources, guid):
-    """The native FMU's description: its twin's with the native flags, GUID and SourceFiles."""
+def _start_values(root):
+    """``{name: start}`` of the twin's Real parameters."""
+    out = {}
+    for sv in root.find("ModelVariables"):
+        real = sv.find("Real")
+        if sv.get("causality") == "parameter" and real is not None and real.get("start") is not None:
+            out[sv.get("name")] = float(real.get("start"))
+    return out
+
+
+def native_model_description(twin_xml, identifier, sources, guid, servo=None):
+    """The native FMU's description: its twin's with the native flags, GUID and SourceFiles.
+
+    The FMU's ``description`` is :data:`MODELS`' text and the servo it carries: ``servo``
+    (the design's ``plant`` parameters, for a compensator), else the twin's parameter start
+    values (the plant's six; a compensator's five model parameters).
+    """
+    from plant_fmu.model import describe_servo
+
     root = ET.fromstring(twin_xml)
     cs = root.find("CoSimulation")
     if cs is None or cs.get("modelIdentifier") != identifier:
         raise NativeBuildError(f"the twin FMU is not a co-simulation FMU {identifier!r}")
     root.set("guid", guid)
     root.set("generationTool", "qlqg-servo cosim.native (C99, zig cc)")
-    root.set("description", MODELS[identifier][1])
+    servo_text = describe_servo(_start_values(root) if servo is None else servo)
+    which = "Start values: the servo" if identifier == "Plant" else "Designed for the servo"
+    root.set("description", MODELS[identifier][1] + (f" {which} {servo_text}." if servo_text else ""))
     for key, value in (("needsExecutionTool", "false"), ("canHandleVariableCommunicationStepSize", "true"),
                        ("canInterpolateInputs", "false"), ("canBeInstantiatedOnlyOncePerProcess", "false"),
                        ("canGetAndSetFMUstate", "true"), ("canSerializeFMUstate", "true"),
@@ -269,7 +292,9 @@ def build_native_fmu(twin_fmu, dest_dir, design=None, platforms=None):
     for f in files:
         h.update((_ROOT / f).read_bytes())
     guid = "{" + str(uuid.UUID(h.hexdigest()[:32])) + "}"
-    root = native_model_description(xml, ident, names, guid)
+    servo = (design or {}).get("plant") if ident != "Plant" else None
+    servo = servo if isinstance(servo, dict) else None
+    root = native_model_description(xml, ident, names, guid, servo=servo)
     header = fmu_data_header(root, ident, guid, data)
     dest_dir = Path(dest_dir)
     dest_dir.mkdir(parents=True, exist_ok=True)

@@ -237,79 +237,133 @@ def _spec_cells(specs):
     return cells
 
 
+def spec_bounds_text(b) -> str:
+    """The bounds of specs 2-4 in words, and whose they are (the paper's or a ``[specs]`` table)."""
+    lo, hi = b.crossover_band
+    whose = ("the paper's (section 3; spec 2's \"about 10 rad/s\" read as 8 ... 12.5 rad/s)" if b.is_paper()
+             else "this design's own (`[specs]` of its plant file), not the paper's (crossover 8 ... 12.5 "
+                  "rad/s, -20 dB for w <= 1 rad/s, -20 dB for w >= 100 rad/s)")
+    return (f"Spec 2: gain crossover in {lo:g} ... {hi:g} rad/s; spec 3: sigma_max(S) < "
+            f"{b.sensitivity_bound_dB:g} dB for w <= {b.sensitivity_up_to_rad_s:g} rad/s; spec 4: "
+            f"sigma_max(T/(1+T)) < {b.complementary_sensitivity_bound_dB:g} dB for w >= "
+            f"{b.complementary_sensitivity_from_rad_s:g} rad/s; plus closed-loop stability. "
+            f"The bounds are {whose}.")
+
+
 def _specs_lines(d, wc_tfl) -> list[str]:
     from design import analysis as an
+    from design.specs import SpecBounds
     from .figures import FIG7_R, lqg_operating_gains
 
     p = d.plant
     A = p.N(d.lqg_ltr.linear_gain)
+    b = SpecBounds.from_dict(d.options.spec_bounds)
+    check = lambda T: an.check_specs(T, bounds=b)  # noqa: E731
+    ws, wt = b.sensitivity_up_to_rad_s, b.complementary_sensitivity_from_rad_s
     L = ["### Design specifications 2-4 (section 3)", "",
-         "Spec 2: gain crossover about 10 rad/s (accepted band 8 ... 12.5 rad/s); spec 3: "
-         "sigma_max(S) < -20 dB for w < 1 rad/s; spec 4: sigma_max(T/(1+T)) < -20 dB for w > 100 rad/s; "
-         "plus closed-loop stability. Evaluated with `design.analysis` (python-control) on the loops "
+         spec_bounds_text(b) + " Evaluated with `design.analysis` (python-control) on the loops "
          "the paper plots. The paper states that the QLQG/LTR system satisfies them over the whole "
          "operating range, and that the LQG/LTR system keeps stability robustness but misses the "
          "performance specs for small inputs.", "",
-         "| loop | crossover [rad/s] | max sigma(S), w < 1 [dB] | max sigma(T_cl), w > 100 [dB] | "
+         f"| loop | crossover [rad/s] | max sigma(S), w <= {ws:g} [dB] | max sigma(T_cl), w >= {wt:g} [dB] | "
          "max Re(closed-loop pole) [1/s] |", "|---|---|---|---|---|"]
-    L.append("| TFL G_f (Fig. 5) | " + " | ".join(_spec_cells(an.check_specs(an.target_loop(A, p.C, d.H)))) + " |")
-    L.append("| LQG/LTR recovered loop, linear plant (Fig. 6) | " + " | ".join(
-        _spec_cells(an.check_specs(an.loop(A, p.B, p.C, d.lqg_ltr.G, d.H)))) + " |")
+    tfl = check(an.target_loop(A, p.C, d.H))
+    rec = check(an.loop(A, p.B, p.C, d.lqg_ltr.G, d.H))
+    L.append("| TFL G_f (Fig. 5) | " + " | ".join(_spec_cells(tfl)) + " |")
+    L.append("| LQG/LTR recovered loop, linear plant (Fig. 6) | " + " | ".join(_spec_cells(rec)) + " |")
     lqg_rows = {}
     for R in FIG7_R:
         g = lqg_operating_gains(d, R)
-        sp = an.check_specs(an.loop(p.N(g), p.B, p.C, d.lqg_ltr.G, d.H, N_comp=A))
+        sp = check(an.loop(p.N(g), p.B, p.C, d.lqg_ltr.G, d.H, N_comp=A))
         lqg_rows[R] = sp
         L.append(f"| LQG/LTR, nonlinear plant at R = {R:.0e}, N_c = {float(g[0]):.3g} (Fig. 7) | "
                  + " | ".join(_spec_cells(sp)) + " |")
     for op in d.operating_points:
         R = float(np.ravel(op.R)[0])
-        sp = an.check_specs(an.loop(p.N(op.gains_plant), p.B, p.C, d.G, d.H, N_comp=p.N(op.gains_compensator)))
+        sp = check(an.loop(p.N(op.gains_plant), p.B, p.C, d.G, d.H, N_comp=p.N(op.gains_compensator)))
         L.append(f"| QLQG/LTR at R = {R:.0e}, N_c = {float(op.gains_plant[0]):.3g} (Fig. 12) | "
                  + " | ".join(_spec_cells(sp)) + " |")
     L.append("")
-    tfl = an.check_specs(an.target_loop(A, p.C, d.H))
-    rec = an.check_specs(an.loop(A, p.B, p.C, d.lqg_ltr.G, d.H))
-    if not tfl["complementary_sensitivity"].passed:
-        L.append(f"The TFL alone misses spec 4 ({tfl['complementary_sensitivity'].value:.3g} dB): it rolls off "
-                 f"like {wc_tfl:.4g}/s, so |T_cl(j100)| = 1/|1 + j100/{wc_tfl:.4g}| = "
-                 f"{-20 * math.log10(math.hypot(1.0, 100.0 / wc_tfl)):.3g} dB. The paper does not claim spec 4 "
+    t_tfl = tfl["complementary_sensitivity"]
+    if not t_tfl.passed:
+        # a loop w_c/s has |T_cl(j w)| = 1/|1 + j w/w_c|
+        L.append(f"The TFL alone misses spec 4 ({t_tfl.value:.3g} dB): it rolls off "
+                 f"like {wc_tfl:.4g}/s, so |T_cl(j{wt:g})| = 1/|1 + j{wt:g}/{wc_tfl:.4g}| = "
+                 f"{-20 * math.log10(math.hypot(1.0, wt / wc_tfl)):.3g} dB. The paper does not claim spec 4 "
                  f"for the TFL: it notes that the recovered loop adds roll-off a decade beyond crossover, "
-                 f"which enhances stability robustness, and the recovered loop passes spec 4 here "
-                 f"({rec['complementary_sensitivity'].value:.3g} dB).")
+                 f"which enhances stability robustness; the recovered loop "
+                 + (f"passes spec 4 here ({rec['complementary_sensitivity'].value:.3g} dB)."
+                    if rec["complementary_sensitivity"].passed else
+                    f"misses spec 4 here as well ({rec['complementary_sensitivity'].value:.3g} dB)."))
         L.append("")
     specs = d.specs or {}
     s3 = specs.get("sensitivity")
     small = lqg_rows[min(FIG7_R)]
     lqg_small_fails = not (small["crossover"].passed and small["sensitivity"].passed)
-    L.append(f"LQG/LTR: stability robustness (spec 4) holds at every R, the performance specs "
+    t_fail = [R for R, sp in lqg_rows.items() if not sp["complementary_sensitivity"].passed]
+    robust = ("holds at every R" if not t_fail else
+              "fails at R = " + ", ".join(f"{R:.0e}" for R in t_fail))
+    L.append(f"LQG/LTR: stability robustness (spec 4) {robust} of Fig. 7, the performance specs "
              f"{'fail' if lqg_small_fails else 'hold'} for the small input R = {min(FIG7_R):.0e} "
              f"(crossover {small['crossover'].value:.3g} rad/s, |S| {small['sensitivity'].value:.3g} dB)"
-             + (": this reproduces the paper's statement." if lqg_small_fails else
-                ", unlike the paper's statement.") + "")
+             + (": this reproduces the paper's statement." if lqg_small_fails and not t_fail else
+                ", unlike the paper's statement."))
     L.append("")
     if s3 is not None and not s3.get("pass"):
-        rec = an.check_specs(an.loop(A, p.B, p.C, d.lqg_ltr.G, d.H))
         cr = specs.get("crossover") or {}
         per = cr.get("per_operating_point") or [{"value": cr.get("value", float("nan"))}]
         wcs = [q["value"] for q in per]
-        need = math.sqrt(10 ** (-s3["bound"] / 10.0) - 1.0)
-        L.append(f"**Spec 3 is not met by the QLQG/LTR loops** (worst {s3['value']:.3g} dB against -20 dB, "
-                 f"{-s3['margin']:.2g} dB short). The reason is visible in the table: a loop shaped like "
-                 f"w_c/s at low frequency has |S(j1)| = 1/|1 + w_c/j|, which is below -20 dB only for "
-                 f"w_c >= {need:.3g} rad/s. The TFL (w_c = {wc_tfl:.4g} rad/s) passes, but loop transfer "
-                 f"recovery with rho = {d.lqg_ltr.rho:g} lowers the crossover: already the paper's own "
-                 f"LQG/LTR design (whose G this project reproduces to the printed digits) gives a recovered "
-                 f"loop crossing at {rec['crossover'].value:.3g} rad/s with |S(j1)| = "
+        # a loop w_c/s at low frequency: |S(j ws)| = 1/|1 + w_c/(j ws)| <= 10^(bound/20)
+        need = ws * math.sqrt(10 ** (-s3["bound"] / 10.0) - 1.0)
+        tfl_s = tfl["sensitivity"]
+        L.append(f"**Spec 3 is not met by the QLQG/LTR loops** (worst {s3['value']:.3g} dB against "
+                 f"{s3['bound']:g} dB, {-s3['margin']:.2g} dB short). The reason is visible in the table: a "
+                 f"loop shaped like w_c/s at low frequency has |S(j{ws:g})| = 1/|1 + w_c/(j{ws:g})|, which is "
+                 f"below {s3['bound']:g} dB only for w_c >= {need:.3g} rad/s. The TFL (w_c = {wc_tfl:.4g} "
+                 f"rad/s) {'passes' if tfl_s.passed else 'misses it too'} ({tfl_s.value:.3g} dB), and loop "
+                 f"transfer recovery with rho = {d.lqg_ltr.rho:g} lowers the crossover: already the paper's "
+                 f"own LQG/LTR design (whose G this project reproduces to the printed digits) gives a "
+                 f"recovered loop crossing at {rec['crossover'].value:.3g} rad/s with |S(j{ws:g})| = "
                  f"{rec['sensitivity'].value:.3g} dB, and the QLQG/LTR loops cross at "
                  f"{min(wcs):.3g} ... {max(wcs):.3g} rad/s. The paper reads the specs off its singular-value "
-                 f"plots without numbers; the -20 dB bound at 1 rad/s is marginal for this design, and the "
-                 f"project reports the miss instead of tuning mu or rho to hide it.")
+                 f"plots without numbers; the bound is marginal for this design, and the project reports "
+                 f"the miss instead of tuning mu or rho to hide it.")
         L.append("")
     return L
 
 
 # --------------------------------------------------------------------------- experiments
+def never_moves(e, threshold=None) -> bool:
+    """True if the response never leaves zero: ``max_t |y/r| < threshold`` (the 2 % settling band).
+
+    The step metrics judge a response by bands of ``threshold`` times the command; a response
+    that never gets that far from its start is at rest by every one of them, so its "settling
+    to its own final value" measures nothing and a verdict on its speed or overshoot would be
+    computed from a response that is not there. Such a load is stuck (held by the friction).
+    """
+    from .experiments import SETTLING_THRESHOLD
+
+    threshold = SETTLING_THRESHOLD if threshold is None else threshold
+    y, r = np.asarray(e.y, dtype=float), float(np.ravel(e.r)[-1])
+    return bool(np.max(np.abs(y / r)) < threshold)
+
+
+def stuck_text(e, band=None) -> str:
+    """``"the load never moves: stuck, 99.96 % error"`` and why, for a :func:`never_moves` response.
+
+    ``band`` is the loop's stiction dead band e_max [rad] (:func:`deadband`), if known: a
+    command inside it makes the rest position an equilibrium of the loop.
+    """
+    y, r = np.asarray(e.y, dtype=float), float(np.ravel(e.r)[-1])
+    text = (f"the load never moves: stuck, {100 * e.metrics['steady_state_error']:.2f} % error "
+            f"(max abs(y/r) = {100 * float(np.max(np.abs(y / r))):.2g} %)")
+    if band is not None and band > 0.0:
+        inside = abs(r) <= band
+        text += (f"; the command {e.amplitude_deg:g} deg lies {'within' if inside else 'beyond'} the "
+                 f"dead band {math.degrees(band):.3g} deg" + (", so rest is an equilibrium" if inside else ""))
+    return text
+
+
 def _metrics_table(experiments) -> list[str]:
     L = ["| compensator | step | overshoot [%] | 2 % settling [s] | steady-state error 1 - y(2 s)/r [%] | "
          "10-90 % rise [s] | settling to own final value [s] |",
@@ -317,9 +371,9 @@ def _metrics_table(experiments) -> list[str]:
     for e in experiments:
         m = e.metrics
         st = "not settled" if math.isnan(m["settling_time_s"]) else f"{m['settling_time_s']:.3f}"
+        own = "stuck: never moves" if never_moves(e) else _fmt(m['settling_time_own_s'], 3)
         L.append(f"| {e.label} | {e.amplitude_deg:g} deg | {m['overshoot_pct']:.2f} | {st} | "
-                 f"{100 * m['steady_state_error']:+.2f} | {_fmt(m['rise_time_s'], 3)} | "
-                 f"{_fmt(m['settling_time_own_s'], 3)} |")
+                 f"{100 * m['steady_state_error']:+.2f} | {_fmt(m['rise_time_s'], 3)} | {own} |")
     return L
 
 
@@ -367,6 +421,69 @@ def deadband(d) -> dict[str, dict[str, float]]:
     return out
 
 
+#: Relative slack of "within the dead band": the measured error is a simulated number and
+#: e_max a computed one; both carry the co-simulation's rounding, far below this.
+_BAND_RTOL = 0.01
+
+
+def overshoot_row(claim, exps, band=None) -> str:
+    """``| claim | measured | tolerance | verdict |`` for "no overshoot for any input".
+
+    A step whose load never moves (:func:`never_moves`) has no overshoot to judge: it is
+    named, and the verdict rests on the steps that move (none moving: not judged).
+    """
+    moving = [e for e in exps if not never_moves(e)]
+    stuck = [e for e in exps if never_moves(e)]
+    os_ = [e.metrics["overshoot_pct"] for e in moving]
+    measured = (f"max {max(os_):.3g} % ({', '.join(f'{e.amplitude_deg:g}' for e in moving)} deg)"
+                if moving else "no step moves")
+    if stuck:
+        measured += "; " + "; ".join(f"at {e.amplitude_deg:g} deg {stuck_text(e, band)}" for e in stuck)
+    verdict = _mark(max(os_) < 0.5) if moving else "not judged (every step is stuck)"
+    if moving and stuck:
+        verdict += " for the steps that move"
+    return f"| {claim} | {measured} | overshoot < 0.5 % | {verdict} |"
+
+
+def large_overshoot_row(exps, band=None) -> str:
+    """The row of "LQG/LTR: some overshoot for large input" (a stuck large step: no overshoot to see)."""
+    big = max(exps, key=lambda e: e.amplitude_deg)
+    if never_moves(big):
+        return (f"| LQG/LTR: some overshoot for large input | at {big.amplitude_deg:g} deg "
+                f"{stuck_text(big, band)} | overshoot > 0.5 % | **no** (stuck: the large step never moves) |")
+    return (f"| LQG/LTR: some overshoot for large input | {big.metrics['overshoot_pct']:.3g} % at "
+            f"{big.amplitude_deg:g} deg (peak y/r = {big.metrics['peak']:.3f}) | overshoot > 0.5 % | "
+            f"{_mark(big.metrics['overshoot_pct'] > 0.5)} |")
+
+
+def slow_small_row(exps, band=None):
+    """``(row, verdict)`` of "LQG/LTR: very slow response for small input".
+
+    The verdict compares when the small and the large step come to rest at their own final
+    values; a small step whose load never moves gets the verdict "stuck" (it did not
+    respond at all, which is neither a slow nor a fast response), and a stuck large step
+    leaves nothing to compare with. ``verdict`` is True/False, or None for those.
+    """
+    small = min(exps, key=lambda e: e.amplitude_deg)
+    big = max(exps, key=lambda e: e.amplitude_deg)
+    tol = "small step at rest more than 1.5 x later than the large one"
+    if never_moves(small):
+        return (f"| LQG/LTR: very slow response for small input | at {small.amplitude_deg:g} deg "
+                f"{stuck_text(small, band)} | {tol} | **stuck**: the small step never moves, "
+                f"{100 * small.metrics['steady_state_error']:.2f} % error (no response, not a slow one) |",
+                None)
+    t_s = small.metrics["settling_time_own_s"]
+    t_b = big.metrics["settling_time_own_s"]
+    if never_moves(big):
+        return (f"| LQG/LTR: very slow response for small input | at {small.amplitude_deg:g} deg at rest "
+                f"after {_fmt(t_s, 3)} s; at {big.amplitude_deg:g} deg {stuck_text(big, band)} | {tol} | "
+                f"not judged (the large step never moves) |", None)
+    slow = (not math.isnan(t_s)) and (math.isnan(t_b) or t_s > 1.5 * t_b)
+    return (f"| LQG/LTR: very slow response for small input | at {small.amplitude_deg:g} deg the "
+            f"response comes to rest (2 % of its own final value) after {_fmt(t_s, 3)} s, at "
+            f"{big.amplitude_deg:g} deg after {_fmt(t_b, 3)} s | {tol} | {_mark(slow)} |", slow)
+
+
 def _claims_lines(experiments, d=None) -> list[str]:
     q = [e for e in experiments if e.controller == "qlqg"]
     l = [e for e in experiments if e.controller == "lqg"]
@@ -382,9 +499,7 @@ def _claims_lines(experiments, d=None) -> list[str]:
                  f"{', '.join('not settled' if math.isnan(s) else f'{s:.3f}' for s in st)} s "
                  f"({', '.join(f'{e.amplitude_deg:g}' for e in q)} deg) | every step settled, "
                  f"abs(t_s - {PAPER['qlqg_settling_s']:g} s) <= 0.1 s | {_mark(ok)} |")
-        os_ = [e.metrics["overshoot_pct"] for e in q]
-        L.append(f"| QLQG/LTR: no overshoot for any input | max {max(os_):.3g} % | overshoot < 0.5 % | "
-                 f"{_mark(max(os_) < 0.5)} |")
+        L.append(overshoot_row("QLQG/LTR: no overshoot for any input", q, band.get("qlqg", {}).get("e_max_rad")))
         ss = [e.metrics["steady_state_error"] for e in q]
         verdict["qlqg_ss"] = max(abs(v) for v in ss) < 0.005
         L.append(f"| QLQG/LTR: no steady-state error for any constant input | "
@@ -400,18 +515,10 @@ def _claims_lines(experiments, d=None) -> list[str]:
                  f"{', '.join(f'{v:+.3f} ({100 * v:+.1f} %)' for v in ss)} | abs(1 - y(2 s)/r - 0.2) <= 0.1 "
                  f"at every step | "
                  f"{_mark(verdict['lqg_ss'])} |")
-        big = max(l, key=lambda e: e.amplitude_deg)
-        L.append(f"| LQG/LTR: some overshoot for large input | {big.metrics['overshoot_pct']:.3g} % at "
-                 f"{big.amplitude_deg:g} deg (peak y/r = {big.metrics['peak']:.3f}) | overshoot > 0.5 % | "
-                 f"{_mark(big.metrics['overshoot_pct'] > 0.5)} |")
-        small = min(l, key=lambda e: e.amplitude_deg)
-        t_s = small.metrics["settling_time_own_s"]
-        t_b = big.metrics["settling_time_own_s"]
-        verdict["lqg_slow"] = (not math.isnan(t_s)) and (math.isnan(t_b) or t_s > 1.5 * t_b)
-        L.append(f"| LQG/LTR: very slow response for small input | at {small.amplitude_deg:g} deg the "
-                 f"response comes to rest (2 % of its own final value) after {_fmt(t_s, 3)} s, at "
-                 f"{big.amplitude_deg:g} deg after {_fmt(t_b, 3)} s | small step at rest more than 1.5 x "
-                 f"later than the large one | {_mark(verdict['lqg_slow'])} |")
+        e_l = band.get("lqg", {}).get("e_max_rad")
+        L.append(large_overshoot_row(l, e_l))
+        row, verdict["lqg_slow"] = slow_small_row(l, e_l)
+        L.append(row)
     L.append("")
     if band:
         L += ["**Why the steady-state errors look as they do: the stiction dead band.** Neither compensator "
@@ -446,16 +553,26 @@ def _claims_lines(experiments, d=None) -> list[str]:
                      f"amplitudes its Fig. 8 used or how it simulated sticking.")
             L.append("")
         if "qlqg" in band:
-            eq = math.degrees(band["qlqg"]["e_max_rad"])
+            eq_rad = band["qlqg"]["e_max_rad"]
+            eq = math.degrees(eq_rad)
+            inside = [abs(e.metrics["steady_state_error"]) * math.radians(e.amplitude_deg)
+                      <= eq_rad * (1 + _BAND_RTOL) for e in q]
+            beyond = [f"{e.amplitude_deg:g}" for e, ok in zip(q, inside) if not ok]
+            if not q:
+                held = "cannot be judged without a QLQG/LTR step"
+            elif not beyond:
+                held = "holds to within this band"
+            else:
+                held = f"does not hold to within this band: the errors at {', '.join(beyond)} deg lie beyond it"
             L.append(f"The QLQG/LTR compensator's friction model is steep at zero speed (slope "
                      f"{band['qlqg']['slope']:.3g} N.m.s/rad, the IRIDF table's linear zone), which raises "
                      f"its DC gain by a factor {band['qlqg']['K0'] / band['lqg']['K0']:.3g} and shrinks the "
                      f"band to {eq:.3g} deg: the residual error is "
                      f"{'small but not zero' if not verdict.get('qlqg_ss', True) else 'negligible'} "
                      f"({eq / 0.5 * 100:.2g} % of a 0.5 deg step). The paper's \"no steady state error\" "
-                     f"holds to within this band.")
+                     f"{held}.")
             L.append("")
-        if l and not verdict.get("lqg_slow", True):
+        if l and verdict.get("lqg_slow") is False:
             small = min(l, key=lambda e: e.amplitude_deg)
             big = max(l, key=lambda e: e.amplitude_deg)
             L.append(f"The paper's \"very slow response for small input\" is what the statistically "
@@ -464,6 +581,13 @@ def _claims_lines(experiments, d=None) -> list[str]:
                      f"is not slow but stops early: the load decelerates into the dead band and sticks, at "
                      f"rest after {small.metrics['settling_time_own_s']:.3g} s for {small.amplitude_deg:g} deg "
                      f"against {big.metrics['settling_time_own_s']:.3g} s for {big.amplitude_deg:g} deg.")
+            L.append("")
+        stuck = [e for e in l + q if never_moves(e)]
+        if stuck:
+            L.append("Stuck steps: " + "; ".join(
+                f"{e.label} at {e.amplitude_deg:g} deg: "
+                + stuck_text(e, band.get(e.controller, {}).get("e_max_rad")) for e in stuck)
+                + ". No verdict on speed or overshoot is drawn from them.")
             L.append("")
     return L
 
@@ -514,7 +638,10 @@ def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] 
           "* steady-state error: 1 - y(2 s)/r;",
           "* 10-90 % rise time (with respect to the command; n/a if 0.9 is never reached);",
           "* settling to own final value: the 2 % settling time relative to y(2 s)/r instead of 1, which "
-          "shows how fast a response with a steady-state error comes to rest.", ""]
+          "shows how fast a response with a steady-state error comes to rest;",
+          f"* stuck: a response that never leaves zero (max_t |y/r| < {SETTLING_THRESHOLD:g}, inside the "
+          "settling band around its start): the load never moves, and no verdict on its speed or "
+          "overshoot is drawn from it.", ""]
     L += _metrics_table(experiments)
     L.append("")
     L += _claims_lines(experiments, d) if paper_servo else report_plant.claims_lines(d, experiments)
@@ -529,7 +656,10 @@ def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] 
         for k, p in sorted(figures.items(), key=lambda kv: (isinstance(kv[0], str), str(kv[0]).zfill(3))):
             rel = os.path.relpath(p, base) if base is not None else str(p)
             name = f"Fig. {k}" if isinstance(k, int) else str(k)
-            L.append(f"| {name} | ![{name}]({rel}) [{Path(p).name}]({rel}) | {PAPER_FIGURES.get(k, 'not in the paper')} |")
+            paper_text = PAPER_FIGURES.get(k, "not in the paper")
+            if k == "specs" and not d.options.spec_bounds.is_paper():
+                paper_text += " Drawn here: this design's own bounds (`[specs]`), not the paper's."
+            L.append(f"| {name} | ![{name}]({rel}) [{Path(p).name}]({rel}) | {paper_text} |")
         L.append("")
     if timings:
         L += ["## 5. Run time", "", "| stage | wall time [s] |", "|---|---|"]

@@ -36,6 +36,13 @@ def _vec(values):
     return "[" + ", ".join(f"{float(v):.4g}" for v in np.ravel(values)) + "]"
 
 
+def _bounds(d):
+    """The design's spec bounds (``options.spec_bounds``; the paper's by default)."""
+    from design.specs import SpecBounds
+
+    return SpecBounds.from_dict(getattr(d.options, "spec_bounds", None))
+
+
 def is_paper_servo(d) -> bool:
     """True if the design's plant is the paper's servo (section 3) exactly."""
     from design import servo_plant
@@ -179,13 +186,22 @@ def design_lines(d) -> list[str]:
     L.append("")
     L += rp._describing_gain_lines(d)
     L += ["### Design specifications 2-4 (section 3), for this servo", "",
-          "| spec | value | bound | pass | worst operating point |", "|---|---|---|---|---|"]
+          rp.spec_bounds_text(_bounds(d)) + " Each value is the worst over the operating points "
+          "(the smallest margin), at the R named.", "",
+          "| spec | value (worst) | bound | pass | worst operating point | failing operating points |",
+          "|---|---|---|---|---|---|"]
     for name, s in (d.specs or {}).items():
         if isinstance(s, dict) and "pass" in s:
+            bound = s.get("bound")
+            shown = (" ... ".join(f"{float(v):g}" for v in bound) if isinstance(bound, (list, tuple))
+                     else f"{float(bound):g}")
+            failing = [float(r["R"]) for r in s.get("per_operating_point") or [] if not r["pass"]]
             L.append(f"| {name} ({s.get('description', '')}) | {s['value']:.4g} {s.get('unit', '')} | "
-                     f"{s.get('bound')} | {_mark(s['pass'])} | R = {s.get('worst_R', float('nan')):g} |")
+                     f"{shown} {s.get('unit', '')} | {_mark(s['pass'])} | "
+                     f"R = {s.get('worst_R', float('nan')):g} | "
+                     f"{', '.join(f'R = {R:g}' for R in failing) if failing else 'none'} |")
     if not d.specs:
-        L.append("| (not evaluated: `[design] specs = false`) | | | | |")
+        L.append("| (not evaluated: `[design] specs = false`) | | | | | |")
     L.append("")
     return L
 
@@ -196,24 +212,23 @@ def claims_lines(d, experiments) -> list[str]:
     A claim that is a number of the paper's servo (settling about 0.4 s, steady-state
     error about 0.2) is shown with the measured value and marked as not judged.
     """
-    from .report import _fmt, _spread, deadband
+    from .report import (_spread, deadband, large_overshoot_row, never_moves, overshoot_row,
+                         slow_small_row, stuck_text)
 
     q = [e for e in experiments if e.controller == "qlqg"]
     l = [e for e in experiments if e.controller == "lqg"]
     band = deadband(d)
-    amps = lambda es: ", ".join(f"{e.amplitude_deg:g}" for e in es)  # noqa: E731
     L = ["### The paper's claims for this servo", "",
          "Judged against this servo's own results: its co-simulations, its own stiction dead band "
          "e_max = T_c / (N_G |K(0)|) and its own specs. A claim that is a number of the paper's servo "
          "is shown with this servo's value and marked *not judged*.", "",
          "| claim (paper) | measured on this servo | tolerance of the verdict | holds |", "|---|---|---|---|"]
     pct = lambda vs: ", ".join(f"{100 * v:+.2f} %" for v in vs)  # noqa: E731
+    e_q = band.get("qlqg", {}).get("e_max_rad")
+    e_l = band.get("lqg", {}).get("e_max_rad")
     if q:
-        os_ = [e.metrics["overshoot_pct"] for e in q]
-        L.append(f"| QLQG/LTR: no overshoot for any input | max {max(os_):.3g} % ({amps(q)} deg) | "
-                 f"overshoot < 0.5 % | {_mark(max(os_) < 0.5)} |")
+        L.append(overshoot_row("QLQG/LTR: no overshoot for any input", q, e_q))
         ss = [e.metrics["steady_state_error"] for e in q]
-        e_q = band.get("qlqg", {}).get("e_max_rad")
         if e_q is None:
             within = ""
         elif e_q == 0.0:          # T_c = 0: no load is held by friction, nothing to be within
@@ -236,34 +251,36 @@ def claims_lines(d, experiments) -> list[str]:
         L.append(f"| LQG/LTR: a steady-state error for constant inputs | {pct(ss)} | "
                  f"abs(1 - y(2 s)/r) >= 0.5 % at some step | "
                  f"{_mark(max(abs(v) for v in ss) >= 0.005)} (its size, about 0.2 in the paper, is not judged) |")
-        big = max(l, key=lambda e: e.amplitude_deg)
-        L.append(f"| LQG/LTR: some overshoot for large input | {big.metrics['overshoot_pct']:.3g} % at "
-                 f"{big.amplitude_deg:g} deg | overshoot > 0.5 % | {_mark(big.metrics['overshoot_pct'] > 0.5)} |")
-        small = min(l, key=lambda e: e.amplitude_deg)
-        t_s, t_b = small.metrics["settling_time_own_s"], big.metrics["settling_time_own_s"]
-        slow = (not math.isnan(t_s)) and (math.isnan(t_b) or t_s > 1.5 * t_b)
-        L.append(f"| LQG/LTR: very slow response for small input | at rest after {_fmt(t_s, 3)} s at "
-                 f"{small.amplitude_deg:g} deg, {_fmt(t_b, 3)} s at {big.amplitude_deg:g} deg | small step at "
-                 f"rest more than 1.5 x later than the large one | {_mark(slow)} |")
+        L.append(large_overshoot_row(l, e_l))
+        L.append(slow_small_row(l, e_l)[0])
     if q and l:
         sq = min(q, key=lambda e: e.amplitude_deg)
         sl = min(l, key=lambda e: e.amplitude_deg)
         eq, el = abs(sq.metrics["steady_state_error"]), abs(sl.metrics["steady_state_error"])
-        # the claim contrasts the two loops: where LQG/LTR loses nothing there is nothing to keep
-        verdict = "not judged (LQG/LTR loses no performance at small input on this servo)" \
-            if el < 0.005 else _mark(eq < el)
+        # the claim contrasts the two loops: where LQG/LTR loses nothing there is nothing to keep,
+        # and a QLQG/LTR load that never moves keeps nothing, however its error compares
+        if never_moves(sq):
+            verdict = f"**no** (QLQG/LTR at {sq.amplitude_deg:g} deg: {stuck_text(sq, e_q)})"
+        elif el < 0.005:
+            verdict = "not judged (LQG/LTR loses no performance at small input on this servo)"
+        else:
+            verdict = _mark(eq < el)
         L.append(f"| QLQG/LTR keeps the performance where LQG/LTR loses it (small input) | steady-state "
                  f"error at {sq.amplitude_deg:g} deg: QLQG/LTR {100 * eq:.2f} %, LQG/LTR {100 * el:.2f} % | "
                  f"QLQG/LTR's smaller | {verdict} |")
     specs = {k: s for k, s in (d.specs or {}).items() if isinstance(s, dict) and "pass" in s}
     if specs:
         failed = [k for k, s in specs.items() if not s["pass"]]
-        words = {"crossover": "spec 2 (crossover)", "sensitivity": "spec 3 (sigma(S) for w < 1 rad/s)",
-                 "complementary_sensitivity": "spec 4 (sigma(T_cl) for w > 100 rad/s)",
+        b = _bounds(d)
+        words = {"crossover": "spec 2 (crossover)",
+                 "sensitivity": f"spec 3 (sigma(S) for w <= {b.sensitivity_up_to_rad_s:g} rad/s)",
+                 "complementary_sensitivity":
+                     f"spec 4 (sigma(T_cl) for w >= {b.complementary_sensitivity_from_rad_s:g} rad/s)",
                  "closed_loop_stability": "closed-loop stability"}
         failed = [words.get(k, k.replace("_", " ")) for k in failed]
+        whose = "the bounds of section 3" if b.is_paper() else "this design's own bounds (`[specs]`)"
         L.append(f"| QLQG/LTR meets specs 2-4 over the whole operating range | "
-                 f"{'all pass' if not failed else 'misses ' + ', '.join(failed)} | the bounds of section 3 at "
+                 f"{'all pass' if not failed else 'misses ' + ', '.join(failed)} | {whose} at "
                  f"every operating point | {_mark(not failed)} |")
     L.append("")
     if is_linear(d):

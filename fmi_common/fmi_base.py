@@ -641,6 +641,11 @@ class FmiSlaveBase(Fmi2Slave):
             return {"invalid": f"serialized FMU state is not valid: {type(exc).__name__}: {exc}"}
 
     # ------------------------------------------------------------ description
+    def describe(self):
+        """The modelDescription's ``description``: the class's ``description`` unless a slave
+        describes its instance (e.g. the servo it was built for) by overriding this."""
+        return type(self).description
+
     def to_xml(self, model_options=None):
         """pythonfmu's model description, completed to pass FMI checkers.
 
@@ -649,6 +654,9 @@ class FmiSlaveBase(Fmi2Slave):
         DefaultExperiment.
         """
         root = super().to_xml(dict(model_options or {}))
+        text = self.describe()
+        if text:                       # pythonfmu reads only the class attribute
+            root.set("description", text)
         cs = root.find("CoSimulation")
         cs.set("needsExecutionTool", "false")
         cs.set("canHandleVariableCommunicationStepSize", "true")

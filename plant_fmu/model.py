@@ -22,6 +22,25 @@ SERVO_DEFAULTS = {
 }
 
 
+#: Units of the servo parameters, as the FMUs declare them.
+SERVO_UNITS = {"J_m": "kg.m2", "B_m": "N.m.s/rad", "N_G": "", "K_G": "N.m/rad", "J_L": "kg.m2", "T_c": "N.m"}
+
+
+def describe_servo(parameters):
+    """The servo in words for an FMU description: ``"J_m = 3e-05 kg.m2, ..., T_c = 0.5 N.m"``.
+
+    Followed by ``" (the QLQG/LTR paper's servo, section 3)"`` only when all six parameters
+    are given and equal the paper's (:data:`SERVO_DEFAULTS`), so that no FMU of another servo
+    claims to be the paper's.
+    """
+    params = {k: float(v) for k, v in dict(parameters).items() if k in SERVO_DEFAULTS}
+    text = ", ".join(f"{k} = {v:g}" + (f" {SERVO_UNITS[k]}" if SERVO_UNITS[k] else "")
+                     for k, v in params.items())
+    if params and set(params) == set(SERVO_DEFAULTS) and all(params[k] == SERVO_DEFAULTS[k] for k in params):
+        text += " (the QLQG/LTR paper's servo, section 3)"
+    return text
+
+
 def servo_matrices(J_m, B_m, N_G, K_G, J_L):
     """Linear part of the servo, Eq. (36) with the friction term taken out.
 

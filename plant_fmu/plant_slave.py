@@ -19,7 +19,7 @@ import os
 from pythonfmu.enums import Fmi2Status
 
 from fmi_common.fmi_base import DefaultExperiment, FmiSlaveBase, nonnegative, pin_slave_module, positive
-from plant_fmu.model import SERVO_DEFAULTS, StepError, StickSlipServo
+from plant_fmu.model import SERVO_DEFAULTS, StepError, StickSlipServo, describe_servo
 
 pin_slave_module(globals())     # balances pythonfmu's release of this module's dict per instance
 
@@ -48,7 +48,8 @@ class Plant(FmiSlaveBase):
     """Geared position servo with Coulomb stick-slip on the load (paper section 3, Fig. 3)."""
 
     description = (
-        "Geared position servo of the QLQG/LTR paper (section 3, Fig. 3) with real "
+        "Geared position servo (motor, compliant gearbox, load: the structure of the QLQG/LTR "
+        "paper's section 3, Fig. 3) with real "
         "Coulomb stick-slip friction on the load: Eq. (36) with T_c*sgn(x2) in place of N_c*x2. "
         "Exact piecewise-linear stepping with located friction events; outputs have no direct "
         "feedthrough. Runs on CPython with NumPy (see documentation/index.html).")
@@ -73,11 +74,18 @@ class Plant(FmiSlaveBase):
             "stuck", False, None, "True while the load is held by static friction (omega_L = 0 exactly)",
             type_="Boolean")
         start = self._built_for()
+        self._start = dict(start)
         for name, unit, check, desc in _PARAMETERS:
             self.add_parameter(name, start[name], unit, desc, check)
         for name, start, unit, desc in _STATES:
             self.add_parameter(start, 0.0, unit, "Start value of " + desc[0].lower() + desc[1:])
         self._model = None
+
+    def describe(self):
+        """The class's description with the servo of the parameters' start values."""
+        if self._resource_error:
+            return f"{type(self).description} Its plant resource is not usable: it cannot be initialized."
+        return f"{type(self).description} Start values: the servo {describe_servo(self._start)}."
 
     def _built_for(self):
         """Start values of the servo parameters: ``resources/plant.json``, else the paper's.
