@@ -8,6 +8,7 @@ from pathlib import Path
 from design import DesignOptions
 from design.plant import SERVO_PARAMETERS
 from design.ridf import KINDS
+from design.specs import SpecBounds
 from plant_fmu.model import SERVO_DEFAULTS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -28,7 +29,8 @@ def test_readme_lists_every_plant_design_and_model_option():
     ref = _section((ROOT / "README.md").read_text(), "### Plant file reference")
     plant = ref[ref.index("`[plant]`"):ref.index("`[model]`:")]
     model = ref[ref.index("`[model]`:"):ref.index("`[design]`:")]
-    options = ref[ref.index("`[design]`:"):]
+    options = ref[ref.index("`[design]`:"):ref.index("`[specs]`:")]
+    specs = ref[ref.index("`[specs]`:"):]
     assert _table_keys(plant) == set(SERVO_PARAMETERS)
     # each servo parameter's default is the Plant FMU's, as printed
     for name, value in SERVO_DEFAULTS.items():
@@ -37,7 +39,12 @@ def test_readme_lists_every_plant_design_and_model_option():
     assert _table_keys(model) >= {"A0", "B", "C", "elements"}
     for kind in KINDS:
         assert f'`"{kind}"`' in model, kind
-    assert _table_keys(options) == {f.name for f in fields(DesignOptions)}
+    # spec_bounds is the [specs] table, not a [design] key
+    assert _table_keys(options) == {f.name for f in fields(DesignOptions)} - {"spec_bounds"}
+    assert _table_keys(specs) == set(SpecBounds.keys())
+    for name, value in SpecBounds().to_dict().items():     # defaults as printed
+        row = re.search(rf"^\| `{name}` \|(.*)$", specs, re.M).group(1).split("|")
+        assert float(row[2]) == value, (name, row)
 
 
 def test_build_readme_names_the_folders_the_commands_write():

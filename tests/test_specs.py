@@ -168,3 +168,65 @@ def test_console_refuses_bad_specs_naming_the_key(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "sensitivity_bound_dB" in err and "Traceback" not in err
     assert not (tmp_path / "d.json").exists()
+
+
+# ------------------------------------------------------------------ figures and report
+OWN = SpecBounds(crossover_min_rad_s=5.0, crossover_max_rad_s=30.0, sensitivity_bound_dB=-12.0,
+                 sensitivity_up_to_rad_s=0.5, complementary_sensitivity_bound_dB=-30.0,
+                 complementary_sensitivity_from_rad_s=300.0)
+
+
+@pytest.fixture(scope="module")
+def own():
+    return design.design(R=R3, spec_bounds=OWN)
+
+
+def test_figures_draw_the_designs_own_bounds(own, tmp_path):
+    import numpy as np
+
+    from cosim import figures as F
+
+    w = np.logspace(-2, 4, 200)
+    fig = F.fig_specs(own, tmp_path / "s.png", w)
+    axS, axT = fig.axes[:2]
+    s3 = next(ln for ln in axS.get_lines() if ln.get_label().startswith("spec 3"))
+    s4 = next(ln for ln in axT.get_lines() if ln.get_label().startswith("spec 4"))
+    assert list(s3.get_ydata()) == [-12.0, -12.0] and s3.get_xdata()[-1] == 0.5
+    assert list(s4.get_ydata()) == [-30.0, -30.0] and s4.get_xdata()[0] == 300.0
+    assert "own bounds" in fig._suptitle.get_text()
+    for fig in (F.fig05(own, tmp_path / "5.png", w), F.fig12(own, tmp_path / "12.png", w)):
+        bands = [p for p in fig.axes[0].patches if p.get_label().startswith("spec 2")]
+        assert len(bands) == 1
+        b = bands[0]          # a Rectangle (matplotlib >= 3.9) or a Polygon
+        x = [b.get_x(), b.get_x() + b.get_width()] if hasattr(b, "get_width") else np.asarray(b.get_xy())[:, 0]
+        assert min(x) == 5.0 and max(x) == 30.0
+    paper_fig = F.fig_specs(design.design(R=(1e-4,)), tmp_path / "p.png", w)
+    assert "own bounds" not in paper_fig._suptitle.get_text()
+
+
+def test_report_states_and_uses_the_own_bounds():
+    """The paper's servo and method with own bounds: section 1 compares with the paper, and its
+    spec table checks the own bounds."""
+    from cosim.report import render_report
+
+    text = render_report(design.design(spec_bounds=OWN), [])
+    assert "This is the paper's servo: section 1 compares" in text
+    assert "this design's own (`[specs]` of its plant file), not the paper's" in text
+    assert "Spec 2: gain crossover in 5 ... 30 rad/s" in text
+    assert "| max sigma(S), w <= 0.5 [dB] | max sigma(T_cl), w >= 300 [dB] |" in text
+    paper = render_report(design.design(R=R3), [])
+    assert "The bounds are the paper's (section 3" in paper and "own (`[specs]`" not in paper
+
+
+def test_report_of_another_servo_names_the_failing_operating_points(tmp_path):
+    from cosim.report import render_report
+
+    d = design.design(design.servo_plant(T_c=0.2, J_L=0.08), R=R3)
+    text = render_report(d, [])
+    head = "| spec | value (worst) | bound | pass | worst operating point | failing operating points |"
+    assert head in text
+    rows = text.split(head)[1].split("\n\n")[0].splitlines()[2:]
+    for name, s in d.specs.items():
+        row = next(r for r in rows if r.startswith(f"| {name} ("))
+        failing = [float(p["R"]) for p in s["per_operating_point"] if not p["pass"]]
+        assert row.rstrip().endswith((", ".join(f"R = {R:g}" for R in failing) or "none") + " |"), row
