@@ -51,7 +51,8 @@ def add_design(subparsers):
                     "R = 1e-1 ... 1e-7, final gain, IRIDF table, specs) and write design.json.")
     p.add_argument("--plant", metavar="FILE", type=Path,
                    help="plant file (.json or .toml): servo parameters (J_m, B_m, N_G, K_G, J_L, T_c), "
-                        "flat or in a [plant] table, or a numeric [model]; optional [design] options")
+                        "flat or in a [plant] table, or a numeric [model]; optional [design] options and "
+                        "[specs] bounds of specs 2-4 (default: the paper's)")
     p.add_argument("--out", metavar="PATH", type=Path, default=DEFAULT_DESIGN_PATH,
                    help=f"output file (default: {DEFAULT_DESIGN_PATH})")
     p.set_defaults(func=run_design)

@@ -548,9 +548,11 @@ def _claims_lines(experiments, d=None) -> list[str]:
                      f"(y/r) shrinks with the amplitude: for LQG/LTR at most {eb:.3g} deg, i.e. "
                      f"{eb / 0.5:.2f} of a 0.5 deg step but {eb / 50:.4f} of a 50 deg step. A relative error "
                      f"\"of about 0.2 for any constant input\" cannot come out of this mechanism; read as "
-                     f"an absolute error in degrees, the paper's 0.2 matches this loop's dead band "
-                     f"({eb:.2f} deg), which may be what Fig. 8 shows. The paper does not say which "
-                     f"amplitudes its Fig. 8 used or how it simulated sticking.")
+                     f"an absolute error in degrees, the paper's 0.2 "
+                     + (f"matches this loop's dead band ({eb:.2f} deg), which may be what Fig. 8 shows."
+                        if agrees(eb, "0.2") else
+                        f"does not match this loop's dead band either ({eb:.2f} deg).")
+                     + " The paper does not say which amplitudes its Fig. 8 used or how it simulated sticking.")
             L.append("")
         if "qlqg" in band:
             eq_rad = band["qlqg"]["e_max_rad"]

@@ -11,6 +11,7 @@ NumPy/SciPy only, no FMI. Stages (paper sections 2-4):
 * :mod:`design.iteration`: describing-gain iteration, procedure steps 6-11;
 * :mod:`design.prediction`: the quasi-linear statistics of a fixed (shipped) compensator;
 * :mod:`design.qlqg`: the whole design (operating points, final gain, IRIDF);
+* :mod:`design.specs`: the bounds of specs 2-4 (the paper's, or a plant file's ``[specs]``);
 * :mod:`design.io`: design.json;
 * :mod:`design.export`: the compensator K(s) as ``control.StateSpace`` (Eq. 23) and its export data.
 
@@ -28,6 +29,7 @@ from .ltr import control_gain
 from .plant import Element, Plant, plant_from_dict, servo_plant
 from .qlqg import (DEFAULT_GAIN_RULE, DEFAULT_R, LQGLTR, Design, DesignOptions, describing_relation,
                    design, lqg_ltr_design, operating_points, select_gain)
+from .specs import PAPER_SPEC_BOUNDS, SpecBounds
 from .statistics import Statistics, compensated_plant_matrix, driving_intensity, stationary_statistics
 from .tfl import TFL, design_tfl, filter_gain, loop_shaping_L, mu_for_crossover, zero_polynomial_matrix
 
@@ -40,6 +42,7 @@ __all__ = [
     "Element", "Plant", "plant_from_dict", "servo_plant",
     "DEFAULT_GAIN_RULE", "DEFAULT_R", "LQGLTR", "Design", "DesignOptions", "describing_relation",
     "design", "lqg_ltr_design", "operating_points", "select_gain",
+    "PAPER_SPEC_BOUNDS", "SpecBounds",
     "Statistics", "compensated_plant_matrix", "driving_intensity", "stationary_statistics",
     "TFL", "design_tfl", "filter_gain", "loop_shaping_L", "mu_for_crossover", "zero_polynomial_matrix",
 ]
