@@ -183,8 +183,11 @@ def test_argument_errors_named():
         an.singular_values("not a system")
     with pytest.raises(DesignError, match="crossover_factor"):
         an.check_specs(an.target_loop(A, C, H), crossover_factor=0.9)
-    with pytest.raises(DesignError, match="does not cross 0 dB"):
-        an.crossover_frequency(an.target_loop(A, C, 1e-6 * H))
+    with pytest.raises(DesignError, match="does not cross 0 dB"):      # 0.5 / (s + 1) stays below 1
+        an.crossover_frequency(an.target_loop([[-1.0]], [[1.0]], [0.5]))
+    # 1e-6 of the loop crosses five decades lower, below the grid: searched beyond it
+    w_c = an.crossover_frequency(an.target_loop(A, C, H))
+    assert an.crossover_frequency(an.target_loop(A, C, 1e-6 * H)) < 1e-2 < w_c
 
 
 class _Plant:
