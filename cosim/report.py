@@ -607,6 +607,20 @@ def _reference_lines(reference: Mapping | None) -> list[str]:
     return L
 
 
+def dropped_lines(d) -> list[str]:
+    """The operating points of ``[design] R`` the design left out, each with its reason (none: [])."""
+    if not d.dropped:
+        return []
+    kept = ", ".join(f"{float(np.ravel(op.R)[0]):g}" for op in d.operating_points)
+    L = ["### Operating points dropped", "",
+         f"The design keeps R = {kept}; it dropped {len(d.dropped)} of the {len(d.options.R)} operating points "
+         "asked for, where the describing-gain iteration has no (admissible) fixed point. The figures, the "
+         "final G and the IRIDF table use only the points kept.", "",
+         "| R | why |", "|---|---|"]
+    L += [f"| {x['R']:g} | {x['reason']} |" for x in d.dropped]
+    return L + [""]
+
+
 def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] | None = None,
                   timings: Mapping[str, float] | None = None, settings: Mapping | None = None,
                   reference: Mapping[str, float] | None = None, base: Path | None = None,
@@ -625,6 +639,7 @@ def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] 
     paper_servo = report_plant.is_paper_design(d)
     L += report_plant.plant_lines(d, source=settings.get("source"), plant_fmu=settings.get("plant_fmu"))
     L += _design_section(d) if paper_servo else report_plant.design_lines(d)
+    L += dropped_lines(d)
     L += ["## 2. Step responses (Fig. 8, Fig. 13)", "",
           f"Co-simulation of the built FMUs (`ServoLoopLQG.ssp`, `ServoLoop.ssp`) by `cosim.master`: "
           f"communication step h = {settings.get('step_size', 1e-3):g} s, "

@@ -171,6 +171,10 @@ def test_an_R_without_a_fixed_point_is_dropped_and_said(tmp_path, capsys):
     assert "dropped R = 1e-07" in printed and "no fixed point" in printed
     d = design.read_design(out)
     assert d.dropped == tuple(dropped) and [op.R for op in d.operating_points] == [10.0 ** -k for k in range(1, 7)]
+    # the report says it too
+    from cosim.report import dropped_lines
+    text = "\n".join(dropped_lines(d))
+    assert "| 1e-07 | no fixed point" in text and "keeps R = 0.1, 0.01, 0.001, 0.0001, 1e-05, 1e-06" in text
     # the iteration itself names the cause
     with pytest.raises(design.NoFixedPointError, match="no fixed point"):
         design.solve_operating_point(d.plant, 1e-7, d.H, 0.01, sigma0=[1e-4, 1e-4])
