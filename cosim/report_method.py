@@ -1,60 +1,202 @@
-"""The report's section on the method itself (issue 12): Psi, Monte Carlo, the rho trade.
+"""The report's section on the method itself: Psi, Monte Carlo, the rho trade.
 
 :func:`method_study` computes it inside ``qlqg run`` (a short Monte Carlo
 version, in-process); :func:`method_lines` renders it as Markdown for
 :mod:`cosim.report`. Every sentence that judges a result is computed from the
 numbers it judges.
+
+The three studies (:data:`STUDIES`) run at the design's own rho and operating
+points; where one goes beyond them on purpose (the Psi table's and the rho
+trade's other rho values, for their slope and trade), those rows are marked
+as extrapolated beyond the design's rho in the data and the text. A study
+that fails is a result, not the end of the run: :func:`method_study` records
+its error (``studies``), the report names it (:func:`status_lines`), and
+``qlqg run`` still writes everything and exits 1. ``skip`` turns studies off.
 """
 from __future__ import annotations
 
+import hashlib
 import json
+import math
 import time
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["method_study", "method_lines"]
+__all__ = ["STUDIES", "STUDY_TITLES", "method_study", "method_lines", "status_lines", "failed_studies"]
+
+#: The side studies of ``qlqg run`` (the names of ``--skip``).
+STUDIES = ("psi", "montecarlo", "rho-trade")
+#: What the report and the console call each study.
+STUDY_TITLES = {"psi": "the Psi table (exact QLQR, section 6.1)",
+                "montecarlo": "the short Monte Carlo (section 6.2)",
+                "rho-trade": "the rho trade (section 6.3)"}
 
 
-def method_study(d, build_dir, out_dir, *, progress=None):
+def _error_text(exc):
+    from .validation import _error_text as text
+    return text(exc)
+
+
+def method_study(d, build_dir, out_dir, *, skip=(), full_validation=None, design_label=None, progress=None):
     """The short validation, the Psi table and the rho trade of a built design.
 
-    Returns a dict ``{"validation": validation.json data, "validation_dir", "figures",
-    "rho_trade": rows, "thresholds": {...}, "full": data of OUT/validation/validation.json
-    if a full ``qlqg validate`` left one there, "timings"}``.
+    Parameters
+    ----------
+    d : design.Design
+        The design (its ``design.json`` is ``out_dir/design.json``).
+    build_dir : path-like
+        Where its FMUs are.
+    out_dir : path-like
+        Holds ``design.json``; gets ``validation_short/``.
+    skip : iterable of str
+        Studies to leave out (:data:`STUDIES`).
+    full_validation : path-like, optional
+        A full ``qlqg validate`` result to show beside the short one (default
+        ``out_dir/validation/validation.json``), if it is there and for this design.
+    design_label : str, optional
+        The design's name recorded in ``validation_short/validation.json``.
+    progress : callable, optional
+        One line per study.
+
+    Returns
+    -------
+    dict
+        ``{"studies": {name: {"status": "done" | "failed" | "skipped", "error"}},
+        "validation": validation.json data or None, "validation_dir", "figures",
+        "psi": rows or None, "psi_study": its meta, "rho_trade": rows or None,
+        "thresholds", "full": data of the full validation.json or None,
+        "design_rho", "design_R", "timings"}``; or ``{"unavailable": reason}`` for a design
+        whose plant the plant FMU cannot run. Never raises for a failed study.
     """
     from .rho_trade import rho_trade, spec_thresholds
-    from .validation import SHORT, ValidationError, plant_parameters, run_validation
+    from .validation import (SHORT, PsiTableError, ValidationError, design_R, plant_parameters, psi_table,
+                             run_validation, short_R)
 
     say = progress or (lambda m: None)
+    skip = set(skip)
+    unknown = skip - set(STUDIES)
+    if unknown:
+        raise ValueError(f"unknown studies to skip: {sorted(unknown)}; known: {', '.join(STUDIES)}")
     try:
         plant_parameters(d)
     except ValidationError as exc:
         say(f"method: no Monte Carlo validation or rho trade: {exc}")
         return {"unavailable": str(exc)}
-    timings = {}
-    t0 = time.perf_counter()
-    kw = {k: v for k, v in SHORT.items()}
-    s = run_validation(Path(out_dir) / "design.json", build_dir, Path(out_dir) / "validation_short",
-                       serial=True, progress=False, psi_R=[op.R for op in d.operating_points], **kw)
-    timings["validation"] = time.perf_counter() - t0
-    say(f"method: Monte Carlo (short: {kw['seeds']} seeds x {kw['duration']:g} s at R = "
-        f"{', '.join(f'{r:g}' for r in kw['R'])}) and the Psi table at every operating point "
-        f"({timings['validation']:.1f} s)")
-    t0 = time.perf_counter()
-    trade = rho_trade(d, build_dir)
-    thresholds = spec_thresholds(d)
-    timings["rho_trade"] = time.perf_counter() - t0
-    say(f"method: rho trade, rho = 1e-1 ... 1e-4 ({timings['rho_trade']:.1f} s)")
-    full = None
-    fp = Path(out_dir) / "validation" / "validation.json"
+    out_dir = Path(out_dir)
+    studies = {name: {"status": "skipped", "error": None} for name in STUDIES if name in skip}
+    m = {"studies": studies, "validation": None, "validation_dir": None, "figures": {}, "psi": None,
+         "psi_study": None, "rho_trade": None, "thresholds": None, "full": None,
+         "design_rho": float(d.options.rho), "design_R": design_R(d), "timings": {}}
+    timings = m["timings"]
+
+    def failed(name, text):
+        studies[name] = {"status": "failed", "error": text}
+        say(f"method: {STUDY_TITLES[name]} FAILED: {text}")
+
+    for name in STUDIES:
+        if name in skip:
+            say(f"method: {STUDY_TITLES[name]} skipped (--skip {name})")
+
+    want_psi = "psi" not in skip
+    if "montecarlo" not in skip:
+        t0 = time.perf_counter()
+        Rs = short_R(d)
+        summary = None
+        try:
+            summary = run_validation(out_dir / "design.json", build_dir, out_dir / "validation_short",
+                                     serial=True, progress=False, R=Rs, psi=want_psi, psi_R=design_R(d),
+                                     design_label=design_label, **SHORT)
+            studies["montecarlo"] = {"status": "done", "error": None}
+        except PsiTableError as exc:                # the Monte Carlo is whole, only the table failed
+            summary = exc.summary
+            studies["montecarlo"] = {"status": "done", "error": None}
+        except ValidationError as exc:
+            summary = exc.summary                   # failed runs: the others are there
+            failed("montecarlo", str(exc))
+        except Exception as exc:   # noqa: BLE001 - a side study never sinks the run
+            failed("montecarlo", _error_text(exc))
+        timings["validation"] = time.perf_counter() - t0
+        if summary is not None:
+            m.update(validation=summary.data, validation_dir=summary.out_dir, figures=summary.figures)
+            if want_psi:
+                m["psi"], m["psi_study"] = summary.data["psi"], summary.data["psi_study"]
+        if studies["montecarlo"]["status"] == "done":
+            say(f"method: Monte Carlo (short: {SHORT['seeds']} seeds x {SHORT['duration']:g} s at the design's "
+                f"R = {', '.join(f'{r:g}' for r in Rs)})"
+                + (" and the Psi table at every operating point" if want_psi else "")
+                + f" ({timings['validation']:.1f} s)")
+    if want_psi and m["psi_study"] is None:         # no Monte Carlo (skipped, failed early): the table alone
+        t0 = time.perf_counter()
+        try:
+            m["psi"], m["psi_study"] = psi_table(d)
+        except Exception as exc:   # noqa: BLE001
+            m["psi_study"] = {"status": "failed", "error": _error_text(exc), "design_rho": float(d.options.rho)}
+        timings["psi"] = time.perf_counter() - t0
+    if want_psi:
+        if m["psi_study"]["status"] == "failed":
+            failed("psi", m["psi_study"]["error"])
+        else:
+            studies["psi"] = {"status": "done", "error": None}
+            for f in m["psi_study"].get("failed_rhos", []):
+                say(f"method: Psi table: rho = {f['rho']:g} (beyond the design's rho = {d.options.rho:g}) "
+                    f"left out: {f['error']}")
+
+    if "rho-trade" not in skip:
+        t0 = time.perf_counter()
+        try:
+            m["rho_trade"] = rho_trade(d, build_dir)
+            studies["rho-trade"] = {"status": "done", "error": None}
+        except Exception as exc:   # noqa: BLE001
+            failed("rho-trade", _error_text(exc))
+        if m["rho_trade"] is not None:
+            try:
+                m["thresholds"] = spec_thresholds(d)
+            except Exception as exc:   # noqa: BLE001
+                m["thresholds"] = {"error": _error_text(exc)}
+                failed("rho-trade", f"the rho thresholds of specs 3 and 4: {_error_text(exc)}")
+        timings["rho_trade"] = time.perf_counter() - t0
+        if m["rho_trade"] is not None:
+            rhos = [r["rho"] for r in m["rho_trade"]]
+            say(f"method: rho trade, rho = {', '.join(f'{q:g}' for q in rhos)} (the design's {d.options.rho:g}; "
+                f"the others extrapolated beyond it) ({timings['rho_trade']:.1f} s)")
+            for r in m["rho_trade"]:
+                if "error" in r:
+                    say(f"method: rho trade: rho = {r['rho']:g} (beyond the design's rho) left out: {r['error']}")
+
+    fp = out_dir / "validation" / "validation.json" if full_validation is None else Path(full_validation)
+    m["full_dir"] = fp.parent
     if fp.is_file():
         try:
-            full = json.loads(fp.read_text(encoding="utf-8"))
+            m["full"] = json.loads(fp.read_text(encoding="utf-8"))
         except ValueError:
-            full = None
-    return {"validation": s.data, "validation_dir": s.out_dir, "figures": s.figures, "rho_trade": trade,
-            "thresholds": thresholds, "full": full, "timings": timings}
+            m["full"] = None
+    dj = out_dir / "design.json"
+    m["design_sha256"] = hashlib.sha256(dj.read_bytes()).hexdigest() if dj.is_file() else None
+    return m
+
+
+def failed_studies(m):
+    """``[(name, error)]`` of the studies of ``m`` (from :func:`method_study`) that failed."""
+    return [(k, v["error"]) for k, v in (m or {}).get("studies", {}).items() if v["status"] == "failed"]
+
+
+def skipped_studies(m):
+    """The names of the studies of ``m`` that were skipped."""
+    return [k for k, v in (m or {}).get("studies", {}).items() if v["status"] == "skipped"]
+
+
+def status_lines(m):
+    """Markdown lines naming the failed and the skipped studies (none if all ran); for the top of
+    the report and for section 6."""
+    L = []
+    for name, err in failed_studies(m):
+        L.append(f"**Study failed: {STUDY_TITLES[name]}** (`{name}`): {err}. The design, FMUs, experiments "
+                 f"and figures are complete; `qlqg run` exits with 1.")
+    skipped = skipped_studies(m)
+    if skipped:
+        L.append("Skipped (`--skip`): " + "; ".join(f"{STUDY_TITLES[k]} (`{k}`)" for k in skipped) + ".")
+    return L + [""] if L else []
 
 
 def _slope(x, y):
@@ -63,50 +205,77 @@ def _slope(x, y):
     return float(np.polyfit(x, y, 1)[0])
 
 
-def _psi_lines(rows):
+def _beyond(marks, design_rho):
+    """The table cell saying what of a row is beyond the design ("" for the design's own point)."""
+    if not marks:
+        return "design's"
+    what = {"rho": "rho", "R": "operating points"}
+    return "extrapolated beyond the design's " + " and ".join(what[k] for k in marks)
+
+
+def _psi_lines(rows, design_rho=0.01, meta=None):
+    """Section 6.1 from the Psi table ``rows`` (:func:`cosim.validation.psi_table`) of a design of
+    control weight ``design_rho``; ``meta`` its record (failed rho values)."""
+    meta = meta or {}
     L = ["### 6.1 Exact QLQR: the correction term Psi (Eq. 16-17)", "",
          "Eq. (16) with Psi from Eq. (17) (for the Coulomb RIDF, Psi has one entry, "
          "Psi_22 = (X S)_22 N_c / (J_L sigma_x2^2)), solved together with Eq. (35) by Newton's method "
          "(`design.psi`, relative residuals <= 1e-10; `[design] psi = true` selects it). "
-         "||Psi|| / ||C^T C||, the relative change of G and of sigma_x2 against the paper's Psi = 0:", "",
-         "| rho | R | ‖Psi‖/‖CᵀC‖ | ΔG/G | Δsigma_x2/sigma_x2 |", "|---|---|---|---|---|"]
+         "||Psi|| / ||C^T C||, the relative change of G and of sigma_x2 against the paper's Psi = 0, "
+         f"at the design's operating points and its rho = {design_rho:g}; the rows at other rho values "
+         "(for the slope over rho) are extrapolated beyond the design's rho: the LTR and the operating points "
+         "redesigned at that rho, which the shipped compensator does not use:", "",
+         "| rho | R | ‖Psi‖/‖CᵀC‖ | ΔG/G | Δsigma_x2/sigma_x2 | point |", "|---|---|---|---|---|---|"]
     for r in rows:
         L.append(f"| {r['rho']:g} | {r['R']:.0e} | {r['psi_ratio']:.2e} | {r['dG_rel']:.2e} | "
-                 f"{r['dsigma_rel']:+.2e} |")
-    if rows and all(r["psi_ratio"] == 0.0 for r in rows):
+                 f"{r['dsigma_rel']:+.2e} | {_beyond(r.get('extrapolated', []), design_rho)} |")
+    for f in meta.get("failed_rhos", []):
+        L += ["", f"At rho = {f['rho']:g} (extrapolated beyond the design's rho = {design_rho:g}) the table "
+                  f"has no rows: {f['error']}."]
+    if not rows:
+        return L + [""]
+    if all(r["psi_ratio"] == 0.0 for r in rows):
         return L + ["", "Psi = 0 exactly at every point: N does not depend on X (no element's describing gain "
                     "depends on sigma, e.g. T_c = 0), so the exact QLQR is the paper's CARE "
                     f"(largest ΔG/G {max(r['dG_rel'] for r in rows):.1e}).", ""]
     rhos = sorted({r["rho"] for r in rows}, reverse=True)
     Rs = sorted({r["R"] for r in rows}, reverse=True)
     by = {(r["rho"], r["R"]): r for r in rows}
-    sl_psi = [_slope(rhos, [by[(q, R)]["psi_ratio"] for q in rhos]) for R in Rs]
-    sl_G = [_slope(rhos, [by[(q, R)]["dG_rel"] for q in rhos]) for R in Rs]
-    worst = max((r for r in rows if r["rho"] == 0.01), key=lambda r: r["dG_rel"], default=None)
-    # a verdict per quantity: a slope <= 0 at some R means it does not vanish there
-    psi_verdict = ("Psi does vanish as rho -> 0: ‖Psi‖/‖CᵀC‖ falls" if min(sl_psi) > 0
-                   else "‖Psi‖/‖CᵀC‖ does not fall with rho at every R: it goes")
-    falls = [s for s in sl_G if s > 0]
-    dG = [f"ΔG/G as rho^{min(falls):.2f} ... rho^{max(falls):.2f}" if falls else "ΔG/G at no R", ""]
-    if len(falls) < len(sl_G):
-        flat = [R for R, s in zip(Rs, sl_G) if s <= 0]
-        dG[1] = "; but ΔG/G does not fall with rho at " + "; ".join(
-            f"R = {R:.0e} ({100 * by[(rhos[0], R)]['dG_rel']:.1f} % at rho = {rhos[0]:g}, "
-            f"{100 * by[(rhos[-1], R)]['dG_rel']:.1f} % at rho = {rhos[-1]:g})" for R in flat)
-    L += ["", f"{psi_verdict} as rho^{min(sl_psi):.2f} ... rho^{max(sl_psi):.2f} "
-          f"and {dG[0]} over rho = {rhos[0]:g} ... {rhos[-1]:g} "
-          f"(least-squares slopes, per R){dG[1]}. Psi itself is small against CᵀC everywhere "
-          f"(at most {max(r['psi_ratio'] for r in rows):.1e}), but it acts on the x2 direction, "
-          f"which CᵀC does not weight, so its effect on G is not small at small R:"]
+    own = [r for r in rows if math.isclose(r["rho"], design_rho, rel_tol=1e-12)]
+    worst = max(own, key=lambda r: r["dG_rel"], default=None)
+    if len(rhos) >= 2 and all((q, R) in by for q in rhos for R in Rs):
+        sl_psi = [_slope(rhos, [by[(q, R)]["psi_ratio"] for q in rhos]) for R in Rs]
+        sl_G = [_slope(rhos, [by[(q, R)]["dG_rel"] for q in rhos]) for R in Rs]
+        # a verdict per quantity: a slope <= 0 at some R means it does not vanish there
+        psi_verdict = ("Psi does vanish as rho -> 0: ‖Psi‖/‖CᵀC‖ falls" if min(sl_psi) > 0
+                       else "‖Psi‖/‖CᵀC‖ does not fall with rho at every R: it goes")
+        falls = [s for s in sl_G if s > 0]
+        dG = [f"ΔG/G as rho^{min(falls):.2f} ... rho^{max(falls):.2f}" if falls else "ΔG/G at no R", ""]
+        if len(falls) < len(sl_G):
+            flat = [R for R, s in zip(Rs, sl_G) if s <= 0]
+            dG[1] = "; but ΔG/G does not fall with rho at " + "; ".join(
+                f"R = {R:.0e} ({100 * by[(rhos[0], R)]['dG_rel']:.1f} % at rho = {rhos[0]:g}, "
+                f"{100 * by[(rhos[-1], R)]['dG_rel']:.1f} % at rho = {rhos[-1]:g})" for R in flat)
+        L += ["", f"{psi_verdict} as rho^{min(sl_psi):.2f} ... rho^{max(sl_psi):.2f} "
+              f"and {dG[0]} over rho = {rhos[0]:g} ... {rhos[-1]:g} "
+              f"(least-squares slopes, per R; extrapolated beyond the design's rho = {design_rho:g}){dG[1]}. "
+              f"Psi itself is small against CᵀC everywhere "
+              f"(at most {max(r['psi_ratio'] for r in rows):.1e}), but it acts on the x2 direction, "
+              f"which CᵀC does not weight, so its effect on G is not small at small R:"]
+    else:
+        L += ["", f"Psi is at most {max(r['psi_ratio'] for r in rows):.1e} of CᵀC (no slope over rho: the table "
+                  f"has one rho only)."]
     if worst is not None:
-        at = sorted((r for r in rows if r["rho"] == 0.01), key=lambda r: -r["R"])
+        at = sorted(own, key=lambda r: -r["R"])
         fall0 = at[0]["G_psi0"][2] - at[-1]["G_psi0"][2]
         fall1 = at[0]["G_exact"][2] - at[-1]["G_exact"][2]
-        L += [f"at the paper's rho = 0.01 the largest change is ΔG/G = {100 * worst['dG_rel']:.1f} % at "
+        L += [f"at the design's rho = {design_rho:g} the largest change is ΔG/G = {100 * worst['dG_rel']:.1f} % at "
               f"R = {worst['R']:.0e} (G_3 {worst['G_psi0'][2]:.3g} with Psi = 0, {worst['G_exact'][2]:.3g} "
-              f"exact). From R = {at[0]['R']:.0e} to {at[-1]['R']:.0e}, G_3 falls by {fall0:.3g} with Psi = 0 "
-              f"(Table 1) and by {fall1:.3g} with Psi: {100 * (1 - fall1 / fall0):.0f} % of Table 1's fall of G_3 "
-              f"at small R comes from neglecting Psi."]
+              f"exact)."]
+        if len(at) >= 2 and fall0 != 0:
+            L[-1] += (f" From R = {at[0]['R']:.0e} to {at[-1]['R']:.0e}, G_3 falls by {fall0:.3g} with Psi = 0 "
+                      f"(the design's gains, Table 1) and by {fall1:.3g} with Psi: {100 * (1 - fall1 / fall0):.0f} % "
+                      f"of that fall of G_3 at small R comes from neglecting Psi.")
     return L + [""]
 
 
@@ -116,7 +285,8 @@ def _mc_table(points):
     for p in points:
         s, n = p["simulated"]["sigma_x2"], p["simulated"]["describing_gain"]
         mark = "" if p["within_ci"]["sigma_x2"] else " (outside CI)"
-        L.append(f"| {'QLQG/LTR' if p['controller'] == 'qlqg' else 'LQG/LTR'} | {p['R']:.0e} | "
+        beyond = " (extrapolated beyond the design's operating points)" if p.get("extrapolated") else ""
+        L.append(f"| {'QLQG/LTR' if p['controller'] == 'qlqg' else 'LQG/LTR'} | {p['R']:.0e}{beyond} | "
                  f"{p['predicted']['sigma_x2']:.4g} | {s['mean']:.4g} [{s['ci95'][0]:.4g}, {s['ci95'][1]:.4g}] | "
                  f"{100 * p['rel_error']['sigma_x2']:+.1f} %{mark} | {p['predicted']['describing_gain']:.4g} | "
                  f"{n['mean']:.4g} [{n['ci95'][0]:.4g}, {n['ci95'][1]:.4g}] | {100 * p['zero_fraction']:.1f} % |")
@@ -152,33 +322,105 @@ def _mc_verdict(points):
     return L
 
 
-def _trade_lines(rows, thr):
+def _trade_lines(rows, thr, design_rho=0.01):
+    thr = thr or {}
     L = ["### 6.3 The rho trade (spec 3 after recovery)", "",
          "The LTR gain at each rho (CARE on the section 4.1 plant, the design's H), the recovered loop "
          "(Fig. 6) from the design library, and the peak torque of a 50 deg step co-simulated with the "
-         "built LQG/LTR compensator FMU (its tunable G set to that rho's gain) and the stick-slip plant:", "",
+         "built LQG/LTR compensator FMU (its tunable G set to that rho's gain) and the stick-slip plant. "
+         f"The design's rho is {design_rho:g}; the other rows are extrapolated beyond the design's rho "
+         "(the shipped compensators keep the design's gain):", "",
          "| rho | G | crossover [rad/s] | max\\|S\\| (w <= 1) [dB] (spec 3 < -20) | max\\|T\\| (w >= 100) [dB] "
          "(spec 4 < -20) | peak \\|u\\| 50 deg [N.m] | overshoot [%] |", "|---|---|---|---|---|---|---|"]
     for r in rows:
+        label = f"{r['rho']:g}" + (" (extrapolated)" if r.get("extrapolated") else " (the design's)")
+        if "error" in r:
+            L.append(f"| {label} | failed: {r['error']} | | | | | |")
+            continue
         G = ", ".join(f"{g:.4g}" for g in r["G"])
-        L.append(f"| {r['rho']:g} | [{G}] | {r['crossover_rad_s']:.3g} | {r['S_1_db']:.2f} "
+        L.append(f"| {label} | [{G}] | {r['crossover_rad_s']:.3g} | {r['S_1_db']:.2f} "
                  f"{'pass' if r['spec3_pass'] else 'FAIL'} | {r['T_100_db']:.2f} {'pass' if r['spec4_pass'] else 'FAIL'} "
                  f"| {r['peak_u_Nm']:.3g} | {r['overshoot_pct']:.1f} |")
+    ok = [r for r in rows if "error" not in r]
     a, b = thr.get("spec3_rho_max"), thr.get("spec4_rho_min")
-    ref = next((r for r in rows if r["rho"] == 0.01), rows[0])
-    meet = next((r for r in rows if r["spec3_pass"]), None)
+    ref = next((r for r in ok if not r.get("extrapolated")), ok[0] if ok else None)
+    meet = next((r for r in ok if r["spec3_pass"]), None)
     L.append("")
-    if a is not None and b is not None:
+    where = (f" (Brent's method on the specs' margins over rho = {thr['lo']:g} ... {thr['hi']:g}, extrapolated "
+             f"beyond the design's rho = {design_rho:g})" if "lo" in thr else " (Brent's method on the specs' margins)")
+    if "error" in thr:
+        L.append(f"The rho bounds of specs 3 and 4 could not be found: {thr['error']}.")
+    elif a is not None and b is not None:
         both = a >= b
-        L.append(f"Spec 3 holds after recovery for rho <= {a:.4g}, spec 4 for rho >= {b:.4g} "
-                 + (f"(Brent's method on the specs' margins): both hold only for rho in [{b:.4g}, {a:.4g}], a window "
+        L.append(f"Spec 3 holds after recovery for rho <= {a:.4g}, spec 4 for rho >= {b:.4g}{where}"
+                 + (f": both hold only for rho in [{b:.4g}, {a:.4g}], a window "
                     f"{100 * (a / b - 1):.2f} % wide in rho with both margins near 0 dB: no rho meets both with "
-                    f"a margin. " if both else "(Brent's method on the specs' margins): no rho meets both. ")
+                    f"a margin. " if both else ": no rho meets both. ")
                  + (f"Meeting spec 3 costs roll-off and torque: at rho = {meet['rho']:g} spec 3 passes, spec 4 "
                     f"{'passes' if meet['spec4_pass'] else 'fails'} ({meet['T_100_db']:.2f} dB), and the peak torque "
                     f"of a 50 deg step is {meet['peak_u_Nm'] / ref['peak_u_Nm']:.1f} times that of rho = {ref['rho']:g} "
-                    f"({meet['peak_u_Nm']:.3g} against {ref['peak_u_Nm']:.3g} N.m)." if meet else ""))
+                    f"({meet['peak_u_Nm']:.3g} against {ref['peak_u_Nm']:.3g} N.m)." if meet and ref else ""))
+    else:
+        def bound(v, spec, side):
+            return f"spec {spec} for rho {side} {v:.4g}" if v is not None else f"spec {spec}'s bound is not crossed"
+        L.append(f"Over rho = {thr.get('lo', 0):g} ... {thr.get('hi', 0):g} (extrapolated beyond the design's rho = "
+                 f"{design_rho:g}): {bound(a, 3, '<=')}, {bound(b, 4, '>=')}.")
     return L + [""]
+
+
+def _not_run(m, name, heading):
+    """The heading and one line for a study that was skipped or failed, else None."""
+    st = m.get("studies", {}).get(name, {"status": "done"})
+    if st["status"] == "skipped":
+        return [heading, "", f"Skipped (`qlqg run --skip {name}`).", ""]
+    if st["status"] == "failed":
+        return [heading, "", f"**This study failed**: {st['error']}.", ""]
+    return None
+
+
+def _mc_lines(m, base):
+    v = m["validation"]
+    st = v["settings"]
+    L = ["### 6.2 Statistical linearization against Monte Carlo", ""]
+    status = m.get("studies", {}).get("montecarlo", {"status": "done"})
+    if status["status"] == "failed":
+        L += [f"**This study failed**: {status['error']}. The runs that finished:", ""]
+    Rs = sorted({p["R"] for p in v["points"]}, reverse=True)
+    own = all(not p.get("extrapolated") for p in v["points"])
+    L += [f"The built FMUs (stick-slip plant, QLQG/LTR compensator with its final G and IRIDF function; "
+          f"LQG/LTR compensator) driven by white noise of intensity R: {st['command']}, h = "
+          f"{st['step_size_s']:g} s, at R = {', '.join(f'{r:.0e}' for r in Rs)}"
+          + (" (the design's largest, middle and smallest operating points)" if own else "")
+          + ". Predicted: the statistically linearized loop of the same compensator "
+          f"(`design.prediction`, Eq. 35). Simulated: batch means with 95 % CIs (Student t). "
+          f"This is the short version inside `qlqg run` ({st['seeds']} seeds x {st['duration_s']:g} s after "
+          f"{st['warmup_s']:g} s warm-up, {st['batches_per_run']} batches per run): its CIs are wide; "
+          f"`qlqg validate` runs the full study on Dask.", ""]
+    L += _mc_table(v["points"]) + [""]
+    L += _mc_verdict(v["points"]) + [""]
+    for name, p in (m.get("figures") or {}).items():
+        rel = p if base is None else Path(p).relative_to(base) if Path(p).is_relative_to(base) else p
+        L.append(f"* figure (short): [{Path(p).name}]({rel})")
+    return L + [""]
+
+
+def _full_lines(m):
+    full = m.get("full")
+    sha = m.get("design_sha256") or (m.get("validation") or {}).get("design_sha256")
+    if not (full and full.get("points")):
+        return []
+    if full.get("design_sha256") != sha:
+        return ["A `validation/validation.json` in this directory was made for another design.json than this "
+                "run's; it is not shown (run `qlqg validate` again).", ""]
+    fs = full["settings"]
+    L = [f"Full `qlqg validate` found in this directory ({fs['seeds']} seeds x {fs['duration_s']:g} s per "
+         f"point, {fs['batches_per_run']} batches per run):", ""]
+    L += _mc_table(full["points"]) + [""] + _mc_verdict(full["points"]) + [""]
+    for name in ("validation_sigma.png", "validation_hist.png"):
+        fp = Path(m.get("full_dir") or "validation") / name
+        if fp.is_file():
+            L.append(f"* figure (full): [{name}]({'validation/' + name})")
+    return L + ([""] if L[-1] else [])
 
 
 def method_lines(m, base=None):
@@ -186,35 +428,21 @@ def method_lines(m, base=None):
     L = ["## 6. The method, validated", ""]
     if "unavailable" in m:
         return L + [f"Not run for this design: {m['unavailable']}.", ""]
-    v = m["validation"]
-    st = v["settings"]
-    L += _psi_lines(v.get("psi", []))
-    L += ["### 6.2 Statistical linearization against Monte Carlo", "",
-          f"The built FMUs (stick-slip plant, QLQG/LTR compensator with its final G and IRIDF function; "
-          f"LQG/LTR compensator) driven by white noise of intensity R: {st['command']}, h = "
-          f"{st['step_size_s']:g} s. Predicted: the statistically linearized loop of the same compensator "
-          f"(`design.prediction`, Eq. 35). Simulated: batch means with 95 % CIs (Student t). "
-          f"This is the short version inside `qlqg run` ({st['seeds']} seeds x {st['duration_s']:g} s after "
-          f"{st['warmup_s']:g} s warm-up, {st['batches_per_run']} batches per run): its CIs are wide; "
-          f"`qlqg validate` runs the full study on Dask.", ""]
-    L += _mc_table(v["points"]) + [""]
-    L += _mc_verdict(v["points"]) + [""]
-    full = m.get("full")
-    if full and full.get("points") and full.get("design_sha256") != v.get("design_sha256"):
-        L += ["A `validation/validation.json` in this directory was made for another design.json than this "
-              "run's; it is not shown (run `qlqg validate` again).", ""]
-    elif full and full.get("points"):
-        fs = full["settings"]
-        L += [f"Full `qlqg validate` found in this directory ({fs['seeds']} seeds x {fs['duration_s']:g} s per "
-              f"point, {fs['batches_per_run']} batches per run):", ""]
-        L += _mc_table(full["points"]) + [""] + _mc_verdict(full["points"]) + [""]
-        for name in ("validation_sigma.png", "validation_hist.png"):
-            fp = Path(m["validation_dir"]).parent / "validation" / name
-            if fp.is_file():
-                L.append(f"* figure (full): [{name}]({'validation/' + name})")
-    for name, p in (m.get("figures") or {}).items():
-        rel = p if base is None else Path(p).relative_to(base) if Path(p).is_relative_to(base) else p
-        L.append(f"* figure (short): [{Path(p).name}]({rel})")
-    L.append("")
-    L += _trade_lines(m["rho_trade"], m["thresholds"])
+    L += status_lines(m)
+    rho0 = m.get("design_rho", 0.01)
+    h61 = "### 6.1 Exact QLQR: the correction term Psi (Eq. 16-17)"
+    L += _not_run(m, "psi", h61) or _psi_lines(m.get("psi") or [], rho0, m.get("psi_study"))
+    if m.get("validation") is not None:
+        L += _mc_lines(m, base)
+    else:
+        L += _not_run(m, "montecarlo", "### 6.2 Statistical linearization against Monte Carlo") or []
+    L += _full_lines(m)
+    h63 = "### 6.3 The rho trade (spec 3 after recovery)"
+    if m.get("rho_trade") is not None:
+        st = m.get("studies", {}).get("rho-trade", {"status": "done"})
+        L += _trade_lines(m["rho_trade"], m.get("thresholds"), rho0)
+        if st["status"] == "failed":
+            L += [f"**This study failed**: {st['error']}.", ""]
+    else:
+        L += _not_run(m, "rho-trade", h63) or []
     return L

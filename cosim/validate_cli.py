@@ -39,8 +39,13 @@ def add_parser(subparsers):
             "confidence intervals from batch means) with the prediction of the statistically "
             "linearized loop (Eq. 35). Runs on a local Dask cluster or on --scheduler; finished "
             "runs are kept in OUT/runs.jsonl, so running the command again resumes. Writes "
-            "OUT/validation.json (with the Psi table of the exact QLQR), "
-            "OUT/validation_sigma.png and OUT/validation_hist.png."))
+            "OUT/validation.json (with the Psi table of the exact QLQR at the design's rho and "
+            "operating points, plus 10 rho, rho/10 and rho/100 for its slope, those rows marked as "
+            "extrapolated beyond the design's rho; a --R value that is not one of the design's "
+            "operating points is marked too), OUT/validation_sigma.png and OUT/validation_hist.png. "
+            "If the Psi table fails after the runs, the Monte Carlo results are still written, "
+            "validation.json records the failure, the message names it and the exit code is 1 "
+            "(--skip psi leaves the table out)."))
     p.add_argument("--design", metavar="D", default="build/design.json",
                    help="design.json the FMUs were built from (default: build/design.json)")
     p.add_argument("--build", metavar="DIR", default="build",
@@ -64,7 +69,10 @@ def add_parser(subparsers):
                    help="comma-separated command intensities (default: the design's operating points)")
     p.add_argument("--controllers", metavar="LIST", default="qlqg,lqg",
                    help="comma-separated: qlqg, lqg (default: qlqg,lqg)")
-    p.add_argument("--no-psi", action="store_true", help="leave out the Psi table (exact QLQR)")
+    p.add_argument("--skip", metavar="STUDY", action="append", default=[], choices=("psi",),
+                   help="leave out a side study: psi (the Psi table of the exact QLQR); validation.json "
+                        "then records it as skipped")
+    p.add_argument("--no-psi", action="store_true", help="the same as --skip psi")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
     return p
@@ -72,7 +80,7 @@ def add_parser(subparsers):
 
 def run(args):
     """Run ``qlqg validate``; exit 0 when every run succeeded, 1 otherwise, 130 if interrupted."""
-    from .validation import ValidationError, run_validation
+    from .validation import PsiTableError, ValidationError, run_validation
     from .montecarlo import check_grid
 
     try:
@@ -93,16 +101,27 @@ def run(args):
         check_grid(kw["duration"], kw["warmup"], kw["batches"], kw["step_size"], flags=True)
         if kw["scheduler"] is not None and kw["workers"] is not None:
             raise ValueError("--workers applies to the local cluster; do not give it with --scheduler")
-        s = run_validation(args.design, args.build, args.out, psi=not args.no_psi,
+        no_psi = args.no_psi or "psi" in args.skip
+        s = run_validation(args.design, args.build, args.out, psi=not no_psi,
                            progress=False if args.no_progress or getattr(args, "quiet", False) else None,
                            log=lambda m: print(m, flush=True), **kw)
     except KeyboardInterrupt:
         print(f"\nqlqg validate: interrupted; finished runs are in {args.out}/runs.jsonl; run the same "
               "command again to resume", file=sys.stderr)
         return 130
+    except PsiTableError as exc:                 # the Monte Carlo is whole: show it, then the failure
+        _print_summary(exc.summary)
+        print(f"qlqg validate: error: {exc}", file=sys.stderr)
+        return 1
     except (ValidationError, ValueError, OSError) as exc:
         print(f"qlqg validate: error: {exc}", file=sys.stderr)
         return 1
+    _print_summary(s)
+    return 0
+
+
+def _print_summary(s):
+    """The console summary of a written validation (:class:`cosim.validation.ValidationSummary`)."""
     print(f"validate: {s.n_runs} runs ({s.n_runs - s.n_skipped} now, {s.n_skipped} already done), "
           f"{s.wall_time_s:.1f} s; wrote {s.json_path}")
     for path in s.figures.values():
@@ -113,5 +132,15 @@ def run(args):
         sim = p["simulated"]["sigma_x2"]
         ci = f"{sim['mean']:.4g} [{sim['ci95'][0]:.4g}, {sim['ci95'][1]:.4g}]"
         print(f"  {p['controller']:<10} {p['R']:>7.0e}  {p['predicted']['sigma_x2']:>18.4g}  {ci:<32} "
-              f"{100 * p['rel_error']['sigma_x2']:>+6.1f}%  {100 * p['zero_fraction']:>8.1f}%")
-    return 0
+              f"{100 * p['rel_error']['sigma_x2']:>+6.1f}%  {100 * p['zero_fraction']:>8.1f}%"
+              + ("  (R beyond the design's operating points)" if p.get("extrapolated") else ""))
+    psi = s.data.get("psi_study", {})
+    if psi.get("status") == "done":
+        marked = sum(1 for r in s.data["psi"] if r.get("extrapolated"))
+        print(f"validate: Psi table, {len(s.data['psi'])} rows at rho = "
+              + ", ".join(f"{q:g}" for q in psi["rhos"]) + f" ({marked} extrapolated beyond the design's "
+              f"rho = {psi['design_rho']:g} or its operating points)")
+        for f in psi.get("failed_rhos", []):
+            print(f"validate: Psi table: rho = {f['rho']:g} (beyond the design's rho) left out: {f['error']}")
+    elif psi.get("status") == "skipped":
+        print("validate: Psi table skipped")

@@ -13,8 +13,12 @@ Runs are appended to ``runs.jsonl`` in the output directory as they finish
 (one JSON line per run, keyed by a hash of everything that defines it), so an
 interrupted validation resumes where it stopped. The result is
 ``validation.json`` (shape documented in :func:`write_validation`) with the
-Psi table of :func:`design.psi.psi_study`, and two figures
-(:mod:`cosim.validation_figures`).
+Psi table of :func:`design.psi.psi_study` (:func:`psi_table`: at the
+design's own rho, plus the rho values of the slope, each row marked where it
+goes beyond the design's rho or operating points), and two figures
+(:mod:`cosim.validation_figures`). A failing Psi table does not cost the Monte
+Carlo results: they are written, the failure is recorded in
+``validation.json`` (``psi_study``), and :class:`PsiTableError` says why.
 """
 from __future__ import annotations
 
@@ -30,21 +34,126 @@ import numpy as np
 
 from . import montecarlo as mc
 
-__all__ = ["DEFAULTS", "SHORT", "ValidationError", "ValidationSummary", "make_specs", "run_validation",
-           "RunStore"]
+__all__ = ["DEFAULTS", "SHORT", "ValidationError", "PsiTableError", "ValidationSummary", "make_specs",
+           "run_validation", "RunStore", "short_R", "psi_rhos", "psi_table", "design_R", "among"]
 
 #: Settings of ``qlqg validate``: 4 seeds x 40 s after a 2 s warm-up, batches of 2 s
 #: (x2^2 decorrelates in ~0.05 s, the slowest loop mode decays in < 0.6 s).
 DEFAULTS = {"seeds": 4, "duration": 40.0, "warmup": 2.0, "step_size": 1e-3, "batches": 20}
-#: The short version inside ``qlqg run`` (a few seconds, in-process).
-SHORT = {"seeds": 2, "duration": 1.0, "warmup": 0.5, "step_size": 1e-3, "batches": 4,
-         "R": (1e-1, 1e-4, 1e-7)}
+#: The short version inside ``qlqg run`` (a few seconds, in-process), at the operating
+#: points :func:`short_R` picks from the design.
+SHORT = {"seeds": 2, "duration": 1.0, "warmup": 0.5, "step_size": 1e-3, "batches": 4}
 
 _CONTROLLERS = ("qlqg", "lqg")
 
 
 class ValidationError(RuntimeError):
-    """The validation cannot start (design, FMUs, output) or its runs failed."""
+    """The validation cannot start (design, FMUs, output) or its runs failed.
+
+    ``summary`` is the :class:`ValidationSummary` when the error comes after
+    ``validation.json`` was written (failed runs, a failed Psi table), else None.
+    """
+
+    def __init__(self, message, summary=None):
+        super().__init__(message)
+        self.summary = summary
+
+
+class PsiTableError(ValidationError):
+    """The Psi table failed after the Monte Carlo runs; their results were written
+    (``summary``), with the failure recorded in ``validation.json`` (``psi_study``)."""
+
+
+# ------------------------------------------------------------------ the design's own points
+def design_R(d):
+    """The command intensities R of the design's operating points (Table 1), in its order."""
+    return [float(op.R) for op in d.operating_points]
+
+
+def among(value, values, rel=1e-12):
+    """Whether ``value`` is one of ``values`` (to rounding: a float read back from JSON text)."""
+    import math
+
+    return any(math.isclose(float(value), float(v), rel_tol=rel, abs_tol=0.0) for v in values)
+
+
+def short_R(d):
+    """The operating points of the short Monte Carlo in ``qlqg run``: the design's largest, middle
+    and smallest R (1e-1, 1e-4, 1e-7 for the paper's Table 1), never an R the design has not."""
+    Rs = sorted(design_R(d), reverse=True)
+    picks = [Rs[0], Rs[len(Rs) // 2], Rs[-1]]
+    return tuple(dict.fromkeys(picks))          # one or two points for a design with fewer
+
+
+def psi_rhos(rho):
+    """The rho values of the Psi table for a design of control weight ``rho``: 10 rho, rho,
+    rho/10, rho/100 (the paper's 1e-1 ... 1e-4 for rho = 0.01). The design's own rho is kept
+    exactly; the others go beyond it (the table's slope over rho) and are marked so."""
+    rho = float(rho)
+    return tuple(rho if f == 1.0 else float(f"{rho * f:.12g}") for f in (10.0, 1.0, 0.1, 0.01))
+
+
+def _error_text(exc):
+    text = " ".join(f"{type(exc).__name__}: {exc}".split())
+    return text[:2000]
+
+
+#: The keys of a Psi table row as ``validation.json`` records it.
+PSI_KEYS = ("rho", "R", "psi_ratio", "dG_rel", "dsigma_rel", "G_psi0", "G_exact")
+
+
+def psi_table(d, R=None, rhos=None):
+    """The Psi table (:func:`design.psi.psi_study`) of the design ``d`` at its own rho and operating points.
+
+    Parameters
+    ----------
+    d : design.Design
+    R : sequence of float, optional
+        Operating points (default: the design's, :func:`design_R`).
+    rhos : sequence of float, optional
+        Control weights (default :func:`psi_rhos` of the design's rho); the design's
+        rho is added if missing.
+
+    Returns
+    -------
+    rows, meta
+        ``rows``: ``{"rho", "R", "psi_ratio", "dG_rel", "dsigma_rel", "G_psi0", "G_exact",
+        "extrapolated"}`` where ``extrapolated`` lists what of the row is beyond the design
+        (``"rho"``: another rho than the design's; ``"R"``: not one of its operating points),
+        empty for the design's own points. ``meta``: ``{"status": "done", "design_rho",
+        "design_R", "rhos", "R", "failed_rhos": [{"rho", "error"}], "error": None}``; a rho
+        other than the design's whose redesign fails is recorded in ``failed_rhos``
+        and left out of the rows (the design's own rho must succeed).
+
+    Raises
+    ------
+    Exception
+        Whatever the Psi solution at the design's own rho raises.
+    """
+    from design.psi import psi_study
+
+    rho0 = float(d.options.rho)
+    own_R = design_R(d)
+    R = own_R if R is None else [float(r) for r in R]
+    rhos = psi_rhos(rho0) if rhos is None else tuple(float(q) for q in rhos)
+    if not among(rho0, rhos):
+        rhos = (rho0, *rhos)
+    rows, failed = [], []
+    for rho in rhos:
+        try:
+            got = psi_study(d.plant, rhos=(rho,), R=R, options=d.options)
+        except Exception as exc:   # noqa: BLE001 - beyond the design: recorded, the others go on
+            if among(rho, [rho0]):
+                raise
+            failed.append({"rho": rho, "error": _error_text(exc)})
+            continue
+        for r in got:
+            beyond = [name for name, own in (("rho", among(r["rho"], [rho0])), ("R", among(r["R"], own_R)))
+                      if not own]
+            rows.append({**{k: r[k] for k in PSI_KEYS}, "extrapolated": beyond})
+    meta = {"status": "done", "design_rho": rho0, "design_R": own_R, "rhos": list(rhos), "R": list(R),
+            "failed_rhos": failed, "error": None}
+    return rows, meta
 
 
 # ------------------------------------------------------------------ predictions, specs
@@ -272,7 +381,7 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
                    controllers=_CONTROLLERS, R=None, seeds=DEFAULTS["seeds"], duration=DEFAULTS["duration"],
                    warmup=DEFAULTS["warmup"], step_size=DEFAULTS["step_size"], batches=DEFAULTS["batches"],
                    scheduler=None, workers=None, client=None, serial=False, psi=True, psi_R=None, figures=True,
-                   progress=None, log=None, connect_timeout=30.0):
+                   progress=None, log=None, connect_timeout=30.0, design_label=None):
     """Run the validation (resumable) and write ``validation.json`` and its figures.
 
     Parameters
@@ -286,7 +395,8 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
         ``validation_sigma.png``, ``validation_hist.png``.
     controllers : sequence of {"qlqg", "lqg"}
     R : sequence of float, optional
-        Operating points; default the design's (Table 1).
+        Command intensities; default the design's operating points (Table 1). A point
+        whose R is not among them is marked ``"extrapolated": ["R"]`` in ``validation.json``.
     seeds, duration, warmup, step_size, batches
         Per point: ``seeds`` runs of ``warmup + duration`` seconds, step ``h``,
         ``batches`` batches of the measured time each (see :data:`DEFAULTS`).
@@ -295,9 +405,13 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
     serial : bool
         Run in this process instead (no Dask; the short version of ``qlqg run``).
     psi : bool
-        Add the Psi table (:func:`design.psi.psi_study`) to ``validation.json``.
+        Add the Psi table (:func:`psi_table`: the design's rho and the rho values of its
+        slope) to ``validation.json``; its outcome is ``psi_study`` there (``"status"``:
+        ``"done"``, ``"failed"`` with the ``"error"``, or ``"skipped"``).
     psi_R : sequence of float, optional
         Operating points of the Psi table (default: ``R``).
+    design_label : str, optional
+        The design's name recorded in ``validation.json`` (default: ``design_path``).
     figures : bool
         Write the figures.
     progress : file-like or None or False
@@ -313,7 +427,9 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
     ------
     ValidationError, ValueError
         Bad inputs, FMUs not built from the design, or failed runs (after
-        everything else was written).
+        everything else was written: ``summary`` holds it).
+    PsiTableError
+        The Psi table failed (after the Monte Carlo results were written, ``summary``).
     """
     import design as _design
 
@@ -384,7 +500,10 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
     complete = {k: v for k, v in by_point.items() if len(v) == len(specs_by_point[k])}
     points = _stats_of(complete, preds, specs_by_point)
     import hashlib
-    data = {"schema": "qlqg-validation/1", "design": str(design_path),
+    own_R = design_R(d)
+    for p in points:
+        p["extrapolated"] = [] if among(p["R"], own_R) else ["R"]
+    data = {"schema": "qlqg-validation/1", "design": str(design_path) if design_label is None else design_label,
             "design_sha256": hashlib.sha256(design_path.read_bytes()).hexdigest(),
             "fmus": dict(sorted(bundle.sha256.items())),
             "plant": plant_parameters(d),
@@ -393,11 +512,17 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
                          "numpy default_rng(SeedSequence([seed, bits of R]))", "engine": engine},
             "points": points,
             "failed": [{"controller": s.controller, "R": s.R, "seed": s.seed, "error": e} for s, e in failed]}
+    data["operating_points_R"] = own_R
     data["psi"] = []                        # --no-psi: the table's list, empty
+    data["psi_study"] = {"status": "skipped", "error": None}
     if psi:
-        from design.psi import psi_study
-        data["psi"] = [{k: r[k] for k in ("rho", "R", "psi_ratio", "dG_rel", "dsigma_rel", "G_psi0", "G_exact")}
-                       for r in psi_study(d.plant, R=R if psi_R is None else tuple(psi_R), options=d.options)]
+        say("validate: the Psi table (exact QLQR) at rho = " + ", ".join(
+            f"{q:g}" + (" (the design's)" if among(q, [d.options.rho]) else "") for q in psi_rhos(d.options.rho)))
+        try:
+            data["psi"], data["psi_study"] = psi_table(d, R if psi_R is None else tuple(psi_R))
+        except Exception as exc:   # noqa: BLE001 - a failed side study is data; the Monte Carlo stays
+            data["psi_study"] = {"status": "failed", "error": _error_text(exc),
+                                 "design_rho": float(d.options.rho)}
     json_path = write_validation(data, out_dir / "validation.json")
     figs = {}
     if figures and points:
@@ -405,10 +530,17 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
         figs = make_validation_figures(data, out_dir)
     summary = ValidationSummary(out_dir, json_path, figs, data, len(specs), n_skipped, len(failed),
                                 time.perf_counter() - t_start, engine)
+    psi_failed = data["psi_study"]["status"] == "failed"
+    psi_text = (f"the Psi table (exact QLQR, design.psi) failed at the design's rho = {float(d.options.rho):g}: "
+                f"{data['psi_study']['error']}") if psi_failed else ""
     if failed:
         s, e = failed[0]
         raise ValidationError(f"{len(failed)} of {len(specs)} runs failed (first: {s.controller} R={s.R:g} "
-                              f"seed {s.seed}: {e}); the others are in {json_path}; run again to retry")
+                              f"seed {s.seed}: {e}); the others are in {json_path}; run again to retry"
+                              + (f"; and {psi_text}" if psi_failed else ""), summary)
+    if psi_failed:
+        raise PsiTableError(f"{psi_text}; the Monte Carlo results of all {len(specs)} runs are written to "
+                            f"{json_path} (skip the table with --skip psi)", summary)
     return summary
 
 
@@ -439,7 +571,12 @@ def write_validation(data, path):
     "sigma_x2_sampled", "sigma_z2_sampled"}, "simulated": {"sigma_x2": {"mean", "ci95": [lo, hi]},
     "sigma_z2": {...}, "describing_gain": {...}, "describing_gain_compensator": {...}},
     "rel_error", "within_ci", "zero_fraction", "batches", "seeds", "simulated_time_s", "hist"}, ...],
-    "failed": [...], "design_sha256", "psi": [{"rho", "R", "psi_ratio", "dG_rel", "dsigma_rel", "G_psi0", "G_exact"}, ...]}``.
+    "extrapolated": [] or ["R"] (R not among the design's operating points)}, ...],
+    "failed": [...], "design_sha256", "operating_points_R" (the design's R),
+    "psi": [{"rho", "R", "psi_ratio", "dG_rel", "dsigma_rel", "G_psi0", "G_exact",
+    "extrapolated": [] or a list of "rho", "R" (beyond the design's)}, ...],
+    "psi_study": {"status": "done" | "failed" | "skipped", "error", "design_rho", "rhos", "R",
+    "failed_rhos": [{"rho", "error"}]}}``.
     ``describing_gain`` is the plant friction's (``E[-x2 tau_f]/E[x2^2]`` simulated, ``N_c(sigma_x2)``
     predicted); ``sampled`` predictions are for the co-simulation's sampled loop (step ``h``).
     """

@@ -166,3 +166,46 @@ def test_run_store_is_locked_against_a_second_writer(tmp_path):
     finally:
         a.close()
     RunStore(tmp_path / "runs.jsonl").close()       # free again
+
+
+def test_a_failing_psi_table_keeps_the_monte_carlo_and_says_why(built, tmp_path, capsys, monkeypatch):
+    """The Psi table fails after all the runs (as for the issue's servo): the Monte Carlo results are
+    written, validation.json records the failure, the message names the table and its error, exit 1;
+    --skip psi then gives exit 0 from the same runs."""
+    import design.psi
+
+    def psi_study(plant=None, rhos=(), R=None, options=None):
+        raise design.DesignError("CARE Eq. (16) (Psi neglected): relative residual 5.11e-08 exceeds 1e-09 "
+                                 "(injected by the test)")
+
+    monkeypatch.setattr(design.psi, "psi_study", psi_study)
+    out = tmp_path / "val"
+    args = ["validate", "--design", str(built / "design.json"), "--build", str(built), "--out", str(out),
+            "--workers", "1", "--seeds", "2", "--duration", "0.2", "--warmup", "0", "--batches", "2",
+            "--controllers", "lqg", "--R", "1e-2", "--no-progress"]
+    assert main(args) == 1
+    text = capsys.readouterr()
+    assert "the Psi table (exact QLQR, design.psi) failed at the design's rho = 0.01" in text.err, text.err
+    assert "injected by the test" in text.err and "Monte Carlo results of all 2 runs" in text.err, text.err
+    assert "--skip psi" in text.err
+    assert "lqg" in text.out and "wrote" in text.out                     # the runs' summary is printed
+    data = json.loads((out / "validation.json").read_text())
+    assert len(data["points"]) == 1 and data["points"][0]["extrapolated"] == []
+    assert data["psi"] == [] and data["psi_study"]["status"] == "failed"
+    assert "injected by the test" in data["psi_study"]["error"]
+    assert main([*args, "--skip", "psi"]) == 0
+    assert "2 already in" in capsys.readouterr().out
+    assert json.loads((out / "validation.json").read_text())["psi_study"] == {"status": "skipped", "error": None}
+
+
+def test_an_R_beyond_the_designs_operating_points_is_marked(built, tmp_path, capsys):
+    from cosim.validation import run_validation
+
+    d = tmp_path / "val"
+    s = run_validation(built / "design.json", built, d, serial=True, psi=False, figures=False,
+                       controllers=("lqg",), R=(1e-2, 3e-3), seeds=1, duration=0.2, warmup=0.0, batches=2,
+                       progress=False)
+    assert [(p["R"], p["extrapolated"]) for p in s.data["points"]] == [(1e-2, []), (3e-3, ["R"])]
+    from cosim.report_method import _mc_table
+    assert "| LQG/LTR | 3e-03 (extrapolated beyond the design's operating points) |" in "\n".join(
+        _mc_table(s.data["points"]))
