@@ -320,33 +320,53 @@ def _step_check(system, step_size, algorithm):
 
 
 # ------------------------------------------------------------------------ run
+#: ``qlqg run --skip`` choices (cosim.report_method.STUDIES, here without importing it).
+_STUDIES = ("psi", "montecarlo", "rho-trade")
+
+
 def add_run(subparsers):
-    """``qlqg run [--plant FILE | --design FILE] [--out DIR]``."""
+    """``qlqg run [--plant FILE | --design FILE] [--out DIR] [--skip STUDY]...``."""
     p = subparsers.add_parser(
         "run", help="design, build, the paper's six step experiments, figures and report",
         description="The whole chain: QLQG/LTR design (design.json), build (FMUs and SSPs), "
                     "co-simulation of steps of 0.5, 5 and 50 deg with the LQG/LTR and QLQG/LTR "
                     "compensators (2 s), the paper's Fig. 5-10, 12, 13 (figures/*.png) and report.md "
-                    "comparing this project's numbers with the paper's. With --plant or --design the "
+                    "comparing this project's numbers with the paper's, with a section on the method "
+                    "itself: three side studies at the design's own rho and operating points (psi: the "
+                    "Psi table of the exact QLQR; montecarlo: a short Monte Carlo check in "
+                    "validation_short/; rho-trade: the LTR's rho trade; rows at other rho values are "
+                    "marked as extrapolated beyond the design's rho). With --plant or --design the "
                     "chain runs for that servo, and the report states its parameters and which of the "
-                    "paper's claims hold for it.")
+                    "paper's claims hold for it. Everything is made in a staging directory inside --out "
+                    "and replaces the earlier run's outputs together at the end: a run that fails "
+                    "(design, build, co-simulation) leaves --out as it was. A side study that fails does "
+                    "not stop the run: everything is written, the report and the console name the study "
+                    "and its error, and the exit code is 1.")
     src = p.add_mutually_exclusive_group()
     src.add_argument("--plant", metavar="FILE", type=Path,
                      help="plant file (.toml or .json, as for `qlqg design --plant`): design for this servo")
     src.add_argument("--design", metavar="FILE", type=Path,
                      help="start from an existing design.json (skips the design stage)")
     _add_out_dir(p)
+    p.add_argument("--skip", metavar="STUDY", action="append", default=[], choices=_STUDIES,
+                   help="leave out a side study of the report's section 6 (repeatable): psi, montecarlo "
+                        "or rho-trade; the report says which were skipped")
     p.set_defaults(func=run_run)
     return p
 
 
 def run_run(args):
+    """Run ``qlqg run``; exit 0, or 1 when a side study failed (after everything was written)."""
     from .master import CosimError
     from .pipeline import BuildError, run
     from .ssp import SSPError
 
     try:
-        run(args.out, progress=lambda s: print(s, flush=True), plant=args.plant, design_file=args.design)
+        s = run(args.out, progress=lambda s: print(s, flush=True), plant=args.plant, design_file=args.design,
+                skip=tuple(dict.fromkeys(args.skip)))
     except (BuildError, CosimError, SSPError) as exc:
         raise _error(exc) from exc
-    return 0
+    for name, err in s.failed_studies:
+        print(f"qlqg run: error: side study {name} failed: {err}; the design, FMUs, experiments, figures and "
+              f"{s.report} are written", file=sys.stderr)
+    return 1 if s.failed_studies else 0

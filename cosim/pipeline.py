@@ -18,6 +18,13 @@ and the previous artefacts untouched.
 
 ``run`` is the README's main command: design, build, the paper's six step
 experiments, figures and the report, printing one progress line per stage.
+It writes all of that into a staging directory inside ``out_dir`` too, and
+moves its outputs (:data:`RUN_OUTPUTS`) into place only when the run got to
+its report, so a failed run leaves the earlier run's folder as it was. A
+failed side study (the Psi table, the short Monte Carlo, the rho trade;
+:mod:`cosim.report_method`) is not a failed run: everything is written, the
+report names the study and its error, and :attr:`RunSummary.failed_studies`
+lists it (``qlqg run`` then exits 1).
 """
 from __future__ import annotations
 
@@ -30,7 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-__all__ = ["ARTEFACTS", "BuildError", "build_all", "run", "RunSummary"]
+__all__ = ["ARTEFACTS", "RUN_OUTPUTS", "BuildError", "build_all", "run", "RunSummary"]
 
 #: File names written by :func:`build_all`, in build order.
 ARTEFACTS = ("Plant.fmu", "Controller.fmu", "ControllerLQG.fmu", "ServoLoop.ssp", "ServoLoopLQG.ssp")
@@ -168,6 +175,52 @@ class RunSummary:
     report: Path
     reference: dict[str, float] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
+    #: ``[(study, error)]`` of the side studies that failed (the run itself is complete).
+    failed_studies: list = field(default_factory=list)
+    #: The side studies left out (``skip``).
+    skipped_studies: list = field(default_factory=list)
+
+
+#: What ``qlqg run`` writes into its ``out_dir``, replaced together: files, each
+#: replaced on its own (another command's files beside them in ``native/`` or
+#: ``figures/``, e.g. ``qlqg sweep``'s figures, stay), and folders replaced whole.
+#: The rest of ``out_dir`` (``validation/`` of ``qlqg validate``, ``compensator.*``
+#: of ``qlqg export``, ``sweep.csv``, ...) is not the run's and stays.
+RUN_OUTPUTS = {"files": ("design.json", *ARTEFACTS, "report.md"),
+               "file_dirs": ("experiments", "figures"),
+               "dirs": ("validation_short",)}
+
+
+def _commit(staging: Path, out_dir: Path) -> None:
+    """Move the run's outputs from ``staging`` into ``out_dir``: all of them or, if a move fails,
+    none (the earlier ones are moved back). A run output the staging does not have (the short
+    Monte Carlo's folder of a run that skipped it) is removed from ``out_dir``: it would be the
+    earlier run's, beside this run's files."""
+    new = [Path(n) for n in RUN_OUTPUTS["files"]]
+    for folder in RUN_OUTPUTS["file_dirs"]:
+        new += sorted(p.relative_to(staging) for p in (staging / folder).rglob("*") if p.is_file())
+    targets = new + [Path(n) for n in RUN_OUTPUTS["dirs"]]
+    old = staging / ".earlier"
+    moved_old, placed = [], []
+    try:
+        for rel in targets:
+            dst, src = out_dir / rel, staging / rel
+            if dst.exists() or dst.is_symlink():
+                (old / rel).parent.mkdir(parents=True, exist_ok=True)
+                os.replace(dst, old / rel)
+                moved_old.append(rel)
+            if src.exists():
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(src, dst)
+                placed.append(rel)
+    except BaseException:
+        for src, dst in [*((out_dir / rel, staging / rel) for rel in reversed(placed)),
+                         *((old / rel, out_dir / rel) for rel in reversed(moved_old))]:
+            try:                                # back as it was, as far as the file system lets us
+                os.replace(src, dst)
+            except OSError:
+                pass
+        raise
 
 
 def _start_design(plant, design_file, progress):
@@ -234,14 +287,18 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
         progress: Callable[[str], None] | None = print,
         step_size: float = 1e-3, stop_time: float = 2.0, algorithm: str = "jacobi",
         plant: str | os.PathLike | None = None,
-        design_file: str | os.PathLike | None = None) -> RunSummary:
+        design_file: str | os.PathLike | None = None,
+        skip: tuple[str, ...] | list[str] = ()) -> RunSummary:
     """Design, build, the six experiments, figures and report (``qlqg run``).
 
     Parameters
     ----------
     out_dir : path-like
         Everything goes here: ``design.json``, the FMUs and SSPs,
-        ``experiments/*.csv``, ``figures/*.png``, ``report.md``.
+        ``experiments/*.csv``, ``figures/*.png``, ``report.md``,
+        ``validation_short/`` (:data:`RUN_OUTPUTS`). They are made in a staging
+        directory inside ``out_dir`` and replace the earlier ones together at the
+        end; a run that fails before its report changes nothing in ``out_dir``.
     plant : path-like, optional
         A plant file (``qlqg design --plant``): design for that servo instead of
         the paper's.
@@ -252,38 +309,83 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
         Receives the progress lines (default: ``print``).
     step_size, stop_time, algorithm
         Co-simulation settings of the experiments (paper: 2 s).
+    skip : sequence of str
+        Side studies to leave out of section 6 of the report: ``"psi"``, ``"montecarlo"``,
+        ``"rho-trade"`` (:data:`cosim.report_method.STUDIES`).
 
     Returns
     -------
     RunSummary
+        ``failed_studies`` lists the side studies that failed (named in the report too).
+
+    Raises
+    ------
+    design.DesignError, BuildError, cosim.master.CosimError, ...
+        If the design, the build, a co-simulation, the figures or the report fail;
+        ``out_dir`` is then as before the run (no staging directory left).
     """
+    import design as _design
+
+    from .report_method import STUDIES
+
+    bad = [k for k in skip if k not in STUDIES]
+    if bad:
+        raise ValueError(f"unknown study to skip: {', '.join(map(repr, bad))}; known: {', '.join(STUDIES)}")
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise BuildError(f"--out {str(out_dir)!r} exists and is not a directory")
+    t_all = time.perf_counter()
+    t0 = time.perf_counter()
+    d, source = _start_design(plant, design_file, progress)     # nothing written yet
+    created = not out_dir.exists()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=".qlqg-run-", dir=out_dir))
+    try:
+        summary = _run_staged(d, source, out_dir, staging, t_all, t0, progress=progress, step_size=step_size,
+                              stop_time=stop_time, algorithm=algorithm, skip=tuple(skip))
+        _commit(staging, out_dir)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+        if created and not any(out_dir.iterdir()):
+            out_dir.rmdir()                     # a failed run into a new folder leaves no folder
+    failed = summary.failed_studies
+    _say(progress, f"done in {time.perf_counter() - t_all:.1f} s: the outputs are in {out_dir}"
+         + (f"; {len(failed)} side stud{'y' if len(failed) == 1 else 'ies'} failed: "
+            + "; ".join(f"{name}: {err}" for name, err in failed) + " (see the report's section 6)"
+            if failed else ""))
+    return summary
+
+
+def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, stop_time, algorithm, skip):
+    """Stages 1 (writing) to 6 of :func:`run`, into ``staging``; the summary names the final paths."""
     import design as _design
 
     from .experiments import run_experiments
     from .figures import make_figures
     from .report import write_report
+    from .report_method import method_study
 
-    out_dir = Path(out_dir)
     timings: dict[str, float] = {}
-    t_all = time.perf_counter()
 
-    t0 = time.perf_counter()
-    d, source = _start_design(plant, design_file, progress)
-    design_path = _design.write_design(d, out_dir / "design.json")
+    def at_out(p):
+        """The path a staged file will have in ``out_dir``."""
+        return out_dir / Path(p).relative_to(staging)
+
+    design_path = _design.write_design(d, staging / "design.json")
     timings["design"] = time.perf_counter() - t0
-    _say(progress, f"      wrote {design_path} ({timings['design']:.1f} s)")
+    _say(progress, f"      wrote {out_dir / 'design.json'} ({timings['design']:.1f} s)")
 
     _say(progress, "[2/6] build: Plant.fmu, Controller.fmu, ControllerLQG.fmu, ServoLoop*.ssp")
     t0 = time.perf_counter()
-    artefacts = build_all(design_path, out_dir, progress=progress)
+    artefacts = build_all(design_path, staging, progress=progress)
     timings["build"] = time.perf_counter() - t0
-    _say(progress, f"      built {len(artefacts)} artefacts in {out_dir} ({timings['build']:.1f} s)")
+    _say(progress, f"      built {len(artefacts)} artefacts for {out_dir} ({timings['build']:.1f} s)")
 
     _say(progress, f"[3/6] co-simulate: steps of 0.5, 5, 50 deg x (LQG/LTR, QLQG/LTR), {stop_time:g} s, "
                    f"h = {step_size:g} s, {algorithm}")
     t0 = time.perf_counter()
-    experiments = run_experiments(out_dir, stop_time=stop_time, step_size=step_size, algorithm=algorithm,
-                                  out_dir=out_dir / "experiments",
+    experiments = run_experiments(staging, stop_time=stop_time, step_size=step_size, algorithm=algorithm,
+                                  out_dir=staging / "experiments",
                                   progress=(lambda s: _say(progress, "      " + s)))
     timings["cosim"] = time.perf_counter() - t0
 
@@ -300,27 +402,34 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
     _say(progress, f"      max gap {100 * max(reference.values()):.3g} % of the step "
                    f"({timings['reference']:.1f} s)")
     t0 = time.perf_counter()
-    from .report_method import method_study
-    method = method_study(d, out_dir, out_dir, progress=(lambda s: _say(progress, "      " + s)))
+    method = method_study(d, staging, staging, skip=skip, progress=(lambda s: _say(progress, "      " + s)),
+                          full_validation=out_dir / "validation" / "validation.json",
+                          design_label=str(out_dir / "design.json"))
     timings["method"] = time.perf_counter() - t0
+    from .report_method import failed_studies, skipped_studies
 
     _say(progress, "[5/6] figures: Fig. 5, 6, 7, 8, 9, 10, 12, 13 and the specs 3-4 bounds")
     t0 = time.perf_counter()
-    figures = make_figures(d, experiments, out_dir / "figures")
+    figures = make_figures(d, experiments, staging / "figures")
     timings["figures"] = time.perf_counter() - t0
-    _say(progress, f"      wrote {len(figures)} PNG files to {out_dir / 'figures'} ({timings['figures']:.1f} s)")
+    _say(progress, f"      wrote {len(figures)} PNG files for {out_dir / 'figures'} ({timings['figures']:.1f} s)")
 
     _say(progress, "[6/6] report")
     t0 = time.perf_counter()
     timings["total_before_report"] = time.perf_counter() - t_all
-    report = write_report(d, experiments, out_dir / "report.md", figures=figures, timings=timings,
+    report = write_report(d, experiments, staging / "report.md", figures=figures, timings=timings,
                           settings={"step_size": step_size, "stop_time": stop_time, "algorithm": algorithm,
                                     "source": source, "plant_fmu": artefacts.get("Plant.fmu")},
                           reference=reference, method=method)
     timings["report"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
-    _say(progress, f"      wrote {report}")
-    _say(progress, f"done in {timings['total']:.1f} s")
-    return RunSummary(out_dir=out_dir, design_path=Path(design_path), artefacts=artefacts,
-                      experiments=experiments, figures=figures, report=report, reference=reference,
-                      timings=timings)
+    _say(progress, f"      wrote {at_out(report)}")
+    failed = failed_studies(method)
+    for e in experiments:
+        if e.csv is not None:
+            e.csv = at_out(e.csv)
+    return RunSummary(out_dir=out_dir, design_path=at_out(design_path),
+                      artefacts={k: at_out(v) for k, v in artefacts.items()},
+                      experiments=experiments, figures={k: at_out(v) for k, v in figures.items()},
+                      report=at_out(report), reference=reference, timings=timings,
+                      failed_studies=failed, skipped_studies=skipped_studies(method))
