@@ -273,3 +273,36 @@ def test_a_failing_rho_beyond_the_designs_is_left_out_not_a_failed_study(own_des
     assert sorted({r["rho"] for r in rows}) == [0.0002, 0.002, 0.02]
     text = " ".join(_psi_lines(rows, 0.02, meta))
     assert "At rho = 0.2 (extrapolated beyond the design's rho = 0.02) the table has no rows: DesignError" in text
+
+
+def test_each_study_fails_on_its_own_and_the_text_names_it(own_design, tmp_path, monkeypatch):
+    """The Monte Carlo and the rho trade raising (the project's own study functions replaced):
+    both are recorded with their errors, nothing is raised, the Psi table still runs alone."""
+    import design.psi
+
+    from cosim import rho_trade, validation
+    from cosim.report_method import failed_studies, method_lines, method_study
+
+    d, out = own_design
+    real = design.psi.psi_study
+
+    def boom(name):
+        def f(*a, **k):
+            raise RuntimeError(f"{name} broke (injected by the test)")
+        return f
+
+    monkeypatch.setattr(validation, "run_validation", boom("the Monte Carlo"))
+    monkeypatch.setattr(rho_trade, "rho_trade", boom("the trade"))
+    monkeypatch.setattr(design.psi, "psi_study",
+                        lambda plant=None, rhos=(), R=None, options=None: real(plant, rhos=rhos, R=R[:1],
+                                                                              options=options))
+    m = method_study(d, out, tmp_path)
+    assert failed_studies(m) == [("montecarlo", "RuntimeError: the Monte Carlo broke (injected by the test)"),
+                                 ("rho-trade", "RuntimeError: the trade broke (injected by the test)")]
+    assert m["studies"]["psi"]["status"] == "done" and {r["R"] for r in m["psi"]} == {1e-1}
+    text = "\n".join(method_lines(m, tmp_path))
+    sec = text.split("### 6.2")[1]
+    assert "**This study failed**: RuntimeError: the Monte Carlo broke" in sec.split("### 6.3")[0]
+    assert "**This study failed**: RuntimeError: the trade broke" in sec.split("### 6.3")[1]
+    assert "**Study failed: the short Monte Carlo (section 6.2)** (`montecarlo`)" in text
+    assert not (tmp_path / "validation_short").exists()
