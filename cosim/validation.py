@@ -94,8 +94,9 @@ def psi_rhos(rho):
 
 
 def _error_text(exc):
-    text = " ".join(f"{type(exc).__name__}: {exc}".split())
-    return text[:2000]
+    """``Type: message`` on one line, bounded (the sweep's form of a failed case's error)."""
+    from .sweep import _error_text as text
+    return text(exc)
 
 
 #: The keys of a Psi table row as ``validation.json`` records it.
