@@ -61,8 +61,6 @@ EXTRA_FIGURES = {
 #: spans about 1 dB on a 100 dB axis); the caption says so.
 COINCIDE_DB = 2.0
 
-#: The paper's large, medium and small command intensities of Fig. 7.
-FIG7_R = (1e-1, 1e-4, 1e-7)
 
 
 def _plt():
@@ -224,7 +222,7 @@ _STYLES = ("-", "--", ":", "-.")
 _MARKERS = ("o", "s", "^", "D", "v", "x", "+")
 
 
-def fig07(design, path, omega, R_values=FIG7_R):
+def fig07(design, path, omega, R_values=None):
     from design import analysis as an
 
     plt = _plt()
@@ -232,6 +230,7 @@ def fig07(design, path, omega, R_values=FIG7_R):
     A = _linear_N(design)
     fig, ax = plt.subplots(figsize=(6.4, 4.6))
     curves, labels = [], []
+    R_values = design.span_R() if R_values is None else R_values
     for k, R in enumerate(R_values):
         g = lqg_operating_gains(design, R)
         T = an.loop(p.N(g), p.B, p.C, design.lqg_ltr.G, design.H, N_comp=A)
@@ -457,7 +456,7 @@ def fig_specs(design, path, omega):
         loops.append((an.loop(p.N(op.gains_plant), p.B, p.C, design.G, design.H,
                               N_comp=p.N(op.gains_compensator)),
                       dict(color=cmap(norm(R)), lw=1.2), None))
-    for k, R in enumerate(FIG7_R):
+    for k, R in enumerate(design.span_R()):
         g = lqg_operating_gains(design, R)
         loops.append((an.loop(p.N(g), p.B, p.C, design.lqg_ltr.G, design.H, N_comp=A),
                       dict(color="C3", ls=_STYLES[(k + 1) % 4], lw=1.0), f"LQG/LTR, R = {R:.0e}"))

@@ -253,7 +253,7 @@ def spec_bounds_text(b) -> str:
 def _specs_lines(d, wc_tfl) -> list[str]:
     from design import analysis as an
     from design.specs import SpecBounds
-    from .figures import FIG7_R, lqg_operating_gains
+    from .figures import lqg_operating_gains
 
     p = d.plant
     A = p.N(d.lqg_ltr.linear_gain)
@@ -272,7 +272,8 @@ def _specs_lines(d, wc_tfl) -> list[str]:
     L.append("| TFL G_f (Fig. 5) | " + " | ".join(_spec_cells(tfl)) + " |")
     L.append("| LQG/LTR recovered loop, linear plant (Fig. 6) | " + " | ".join(_spec_cells(rec)) + " |")
     lqg_rows = {}
-    for R in FIG7_R:
+    span = d.span_R()
+    for R in span:
         g = lqg_operating_gains(d, R)
         sp = check(an.loop(p.N(g), p.B, p.C, d.lqg_ltr.G, d.H, N_comp=A))
         lqg_rows[R] = sp
@@ -298,13 +299,13 @@ def _specs_lines(d, wc_tfl) -> list[str]:
         L.append("")
     specs = d.specs or {}
     s3 = specs.get("sensitivity")
-    small = lqg_rows[min(FIG7_R)]
+    small = lqg_rows[min(span)]
     lqg_small_fails = not (small["crossover"].passed and small["sensitivity"].passed)
     t_fail = [R for R, sp in lqg_rows.items() if not sp["complementary_sensitivity"].passed]
     robust = ("holds at every R" if not t_fail else
               "fails at R = " + ", ".join(f"{R:.0e}" for R in t_fail))
     L.append(f"LQG/LTR: stability robustness (spec 4) {robust} of Fig. 7, the performance specs "
-             f"{'fail' if lqg_small_fails else 'hold'} for the small input R = {min(FIG7_R):.0e} "
+             f"{'fail' if lqg_small_fails else 'hold'} for the small input R = {min(span):.0e} "
              f"(crossover {small['crossover'].value:.3g} rad/s, |S| {small['sensitivity'].value:.3g} dB)"
              + (": this reproduces the paper's statement." if lqg_small_fails and not t_fail else
                 ", unlike the paper's statement."))

@@ -87,7 +87,8 @@ def method_study(d, build_dir, out_dir, *, skip=(), full_validation=None, design
     studies = {name: {"status": "skipped", "error": None} for name in STUDIES if name in skip}
     m = {"studies": studies, "validation": None, "validation_dir": None, "figures": {}, "psi": None,
          "psi_study": None, "rho_trade": None, "thresholds": None, "full": None,
-         "design_rho": float(d.options.rho), "design_R": design_R(d), "timings": {}}
+         "design_rho": float(d.options.rho), "design_R": design_R(d), "timings": {},
+         "spec_bounds": d.options.spec_bounds.to_dict()}
     timings = m["timings"]
 
     def failed(name, text):
@@ -322,7 +323,10 @@ def _mc_verdict(points):
     return L
 
 
-def _trade_lines(rows, thr, design_rho=0.01):
+def _trade_lines(rows, thr, design_rho=0.01, bounds=None):
+    from design.specs import SpecBounds
+
+    b = SpecBounds.from_dict(bounds) if bounds is not None else SpecBounds()
     thr = thr or {}
     L = ["### 6.3 The rho trade (spec 3 after recovery)", "",
          "The LTR gain at each rho (CARE on the section 4.1 plant, the design's H), the recovered loop "
@@ -330,8 +334,10 @@ def _trade_lines(rows, thr, design_rho=0.01):
          "built LQG/LTR compensator FMU (its tunable G set to that rho's gain) and the stick-slip plant. "
          f"The design's rho is {design_rho:g}; the other rows are extrapolated beyond the design's rho "
          "(the shipped compensators keep the design's gain):", "",
-         "| rho | G | crossover [rad/s] | max\\|S\\| (w <= 1) [dB] (spec 3 < -20) | max\\|T\\| (w >= 100) [dB] "
-         "(spec 4 < -20) | peak \\|u\\| 50 deg [N.m] | overshoot [%] |", "|---|---|---|---|---|---|---|"]
+         f"| rho | G | crossover [rad/s] | max\\|S\\| (w <= {b.sensitivity_up_to_rad_s:g}) [dB] (spec 3 < "
+         f"{b.sensitivity_bound_dB:g}) | max\\|T\\| (w >= {b.complementary_sensitivity_from_rad_s:g}) [dB] "
+         f"(spec 4 < {b.complementary_sensitivity_bound_dB:g}) | peak \\|u\\| 50 deg [N.m] | overshoot [%] |",
+         "|---|---|---|---|---|---|---|"]
     for r in rows:
         label = f"{r['rho']:g}" + (" (extrapolated)" if r.get("extrapolated") else " (the design's)")
         if "error" in r:
@@ -440,7 +446,7 @@ def method_lines(m, base=None):
     h63 = "### 6.3 The rho trade (spec 3 after recovery)"
     if m.get("rho_trade") is not None:
         st = m.get("studies", {}).get("rho-trade", {"status": "done"})
-        L += _trade_lines(m["rho_trade"], m.get("thresholds"), rho0)
+        L += _trade_lines(m["rho_trade"], m.get("thresholds"), rho0, m.get("spec_bounds"))
         if st["status"] == "failed":
             L += [f"**This study failed**: {st['error']}.", ""]
     else:

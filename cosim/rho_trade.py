@@ -78,7 +78,7 @@ def _trade_row(d, build_dir, rho, step_deg, stop_time, step_size):
     g = d.lqg_ltr.linear_gain
     N1 = p.N(g)
     G, _ = control_gain(N1, p.B, p.C, float(rho))
-    specs = analysis.check_specs(analysis.loop(N1, p.B, p.C, G, d.H))
+    specs = analysis.check_specs(analysis.loop(N1, p.B, p.C, G, d.H), bounds=_bounds(d))
     res = master.simulate(controller=build_dir / "ControllerLQG.fmu", plant=build_dir / "Plant.fmu",
                           step_deg=step_deg, stop_time=stop_time, step_size=step_size,
                           parameters={**plant, **{f"Controller.G[{i + 1}]": float(v)
@@ -93,11 +93,18 @@ def _trade_row(d, build_dir, rho, step_deg, stop_time, step_size):
             "overshoot_pct": float(100 * max(0.0, np.max(y / r[-1]) - 1.0))}
 
 
-def spec_thresholds(d, lo=None, hi=None):
-    """The ``rho`` at which spec 3 and spec 4 of the recovered loop reach their -20 dB bounds.
+def _bounds(d):
+    """The design's own spec bounds (``[specs]``; the paper's by default)."""
+    from design.specs import SpecBounds
 
-    Returns ``{"spec3_rho_max": rho below which max |S|(w <= 1) < -20 dB,
-    "spec4_rho_min": rho above which max |T|(w >= 100) < -20 dB, "lo", "hi"}`` (``None``
+    return SpecBounds.from_dict(d.options.spec_bounds)
+
+
+def spec_thresholds(d, lo=None, hi=None):
+    """The ``rho`` at which spec 3 and spec 4 of the recovered loop reach the design's bounds.
+
+    Returns ``{"spec3_rho_max": rho below which spec 3 (paper: max |S|(w <= 1) < -20 dB) holds,
+    "spec4_rho_min": rho above which spec 4 (paper: max |T|(w >= 100) < -20 dB) holds, "lo", "hi"}`` (``None``
     where the bound is not crossed in ``[lo, hi]``), by Brent's method in ``log rho``.
     The search goes beyond the design's rho: ``[lo, hi]`` defaults to ``[rho/1000, 10 rho]``
     (1e-5 ... 1e-1 for the paper's rho = 0.01).
@@ -117,7 +124,7 @@ def spec_thresholds(d, lo=None, hi=None):
     def margin(name):
         def f(lr):
             G, _ = control_gain(N1, p.B, p.C, math.exp(lr))
-            return float(analysis.check_specs(analysis.loop(N1, p.B, p.C, G, d.H))[name].margin)
+            return float(analysis.check_specs(analysis.loop(N1, p.B, p.C, G, d.H), bounds=_bounds(d))[name].margin)
         return f
 
     out = {"lo": lo, "hi": hi}

@@ -124,14 +124,17 @@ class LinearLoop:
 
 
 def _zoh(A, B, h):
-    """Zero-order-hold discretization ``(e^{A h}, int_0^h e^{A s} ds B)``."""
-    from plant_fmu.flow import expm      # numpy-only Pade(13), the FMUs' own
+    """Zero-order-hold discretization ``(e^{A h}, int_0^h e^{A s} ds B)``.
 
-    n, m = A.shape[0], B.shape[1]
-    aug = np.zeros((n + m, n + m))
-    aug[:n, :n], aug[:n, n:] = A * h, B * h
-    E = expm(aug)
-    return E[:n, :n], E[:n, n:]
+    By the FMUs' own transition (:class:`plant_fmu.flow.AffineFlow`): the
+    exponential of the power-of-two balanced augmented matrix, so the small
+    entries of a stiff servo's ``e^{A h}`` are as accurate as its large ones
+    (an unbalanced exponential is off by ~1e-7 in them, kernel-dependent).
+    """
+    from plant_fmu.flow import AffineFlow
+
+    Phi, Gamma = AffineFlow(A, np.asarray(B, dtype=float).reshape(A.shape[0], -1)).transition(h, cache=False)
+    return np.array(Phi), np.array(Gamma)
 
 
 def loop_from_fmu(path):

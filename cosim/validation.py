@@ -80,9 +80,7 @@ def among(value, values, rel=1e-12):
 def short_R(d):
     """The operating points of the short Monte Carlo in ``qlqg run``: the design's largest, middle
     and smallest R (1e-1, 1e-4, 1e-7 for the paper's Table 1), never an R the design has not."""
-    Rs = sorted(design_R(d), reverse=True)
-    picks = [Rs[0], Rs[len(Rs) // 2], Rs[-1]]
-    return tuple(dict.fromkeys(picks))          # one or two points for a design with fewer
+    return d.span_R()                           # one or two points for a design with fewer
 
 
 def psi_rhos(rho):

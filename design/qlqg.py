@@ -257,6 +257,12 @@ class Design:
     specs: dict
     dropped: tuple = ()
 
+    def span_R(self):
+        """The largest, middle and smallest R of the operating points kept (1e-1, 1e-4, 1e-7 for
+        Table 1): the operating points that figures and short studies show, never one the design has not."""
+        Rs = sorted((float(np.ravel(op.R)[0]) for op in self.operating_points), reverse=True)
+        return tuple(dict.fromkeys([Rs[0], Rs[len(Rs) // 2], Rs[-1]])) if Rs else ()
+
     @property
     def H(self):
         """Filter gain ``H`` (Eq. (9)), shared by the LQG/LTR and QLQG/LTR compensators."""

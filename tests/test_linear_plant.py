@@ -119,9 +119,11 @@ def _experiment(controller, deg, ss, overshoot=0.0, settle=0.4):
     t = np.linspace(0.0, 2.0, 2001)
     r = np.full_like(t, math.radians(deg))
     y = r * (1.0 - ss) * (1.0 - np.exp(-t / 0.1))
+    # the metrics cosim.experiments computes, as the report reads them (peak: max y/r)
     return SimpleNamespace(controller=controller, amplitude_deg=deg, time=t, r=r, y=y,
                            metrics={"overshoot_pct": overshoot, "steady_state_error": ss,
-                                    "settling_time_s": settle, "settling_time_own_s": settle})
+                                    "settling_time_s": settle, "settling_time_own_s": settle,
+                                    "peak": max(1.0 + overshoot / 100.0, float(np.max(y / r)))})
 
 
 def _claim(lines, start):
