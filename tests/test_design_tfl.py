@@ -24,9 +24,51 @@ def test_Zc_columns_are_zero_polynomials(plant):
         direct = (C @ np.linalg.solve(s * np.eye(4) - A, L))[0] * np.linalg.det(s * np.eye(4) - A)
         poly = np.polyval(Zc @ L, s)
         assert abs(poly - direct) <= 1e-9 * abs(direct)
-    ref = np.poly(A)
-    np.testing.assert_allclose(characteristic_coefficients(A), ref, rtol=1e-9,
-                               atol=1e-12 * np.abs(ref).max())
+    # Reference: det(sI - A) of the float entries of A, in exact rational arithmetic. Bound:
+    # Faddeev-LeVerrier forms M_k = A M_(k-1) + c_k I, c_k = -tr(A M_(k-1))/k; a float product
+    # errs by <= gamma_n |A| |M| (gamma_n ~ n u, u = eps/2), and an induction on k gives, to
+    # first order, |dc_k| <= k (2n + 1) u cbar_k, where cbar_k is the same recursion run on |A|
+    # (no cancellation). Here A = N(1) has entries from 1e-2 to 4e6 and det A = 0 exactly, so
+    # c_4 is pure rounding (~1e-6) that a relative tolerance on np.poly could not bound.
+    n = A.shape[0]
+    cbar, Mbar = [1.0], np.eye(n)
+    for k in range(1, n + 1):
+        P = np.abs(A) @ Mbar
+        cbar.append(np.trace(P) / k)
+        Mbar = P + cbar[-1] * np.eye(n)
+    bound = np.arange(n + 1) * (2 * n + 1) * (np.finfo(float).eps / 2) * np.array(cbar)
+    err = np.abs(characteristic_coefficients(A) - _exact_characteristic_coefficients(A))
+    assert np.all(err <= bound), (err, bound)
+
+
+def _exact_characteristic_coefficients(A):
+    """det(sI - A) for the float entries of A, exactly: Fraction determinants at s = 0..n,
+    interpolated (an exact Vandermonde solve)."""
+    from fractions import Fraction
+
+    def eliminate(M, rhs=None):
+        """Gaussian elimination in Fractions: det(M), or the solution of M x = rhs."""
+        m = len(M)
+        M = [list(r) + ([rhs[i]] if rhs is not None else []) for i, r in enumerate(M)]
+        d = Fraction(1)
+        for i in range(m):
+            p = next((r for r in range(i, m) if M[r][i] != 0), None)
+            if p is None:
+                return Fraction(0)
+            if p != i:
+                M[i], M[p], d = M[p], M[i], -d
+            d *= M[i][i]
+            for r in range(m):
+                if r != i and (rhs is not None or r > i) and M[r][i] != 0:
+                    f = M[r][i] / M[i][i]
+                    M[r] = [a - f * b for a, b in zip(M[r], M[i])]
+        return d if rhs is None else [M[i][m] / M[i][i] for i in range(m)]
+
+    n = A.shape[0]
+    Af = [[Fraction(float(x)) for x in row] for row in A]
+    pts = [Fraction(s) for s in range(n + 1)]
+    vals = [eliminate([[(s if i == j else 0) - Af[i][j] for j in range(n)] for i in range(n)]) for s in pts]
+    return np.array([float(c) for c in eliminate([[s ** (n - j) for j in range(n + 1)] for s in pts], vals)])
 
 
 @pytest.mark.parametrize("Nc", [1.0, 0.0042649, 4.87])
