@@ -22,30 +22,80 @@ def build_dir(tmp_path_factory):
 
 
 @pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel"])
-def test_the_discrete_loop_is_the_masters_coupling(build_dir, algorithm):
+def test_the_discrete_loop_is_the_masters_coupling(build_dir, algorithm, monkeypatch):
     """With T_c = 0 the plant is linear and the LQG/LTR compensator is linear: the master's
-    rows are the loop matrix's recursion (r held over each step), to rounding."""
-    from cosim.master import simulate
-    from cosim.stability import _zoh, loop_from_fmu
+    rows are the loop matrix's recursion (r held over each step), to rounding.
 
-    loop = loop_from_fmu(build_dir / "ControllerLQG.fmu")
+    The loop matrix is built by ``LinearLoop.discrete`` from the FMUs' own zero-order holds
+    (``AffineFlow.transition``: Pade(13) on the balanced augmented matrix), so that both sides
+    step the same transitions and differ by rounding alone. ``cosim.stability._zoh`` takes the
+    exponential of the unbalanced matrix (||A_p h||_1 ~ 4e4): its small entries are only good
+    to ~1e-7 relative, and which 1e-7 depends on the BLAS kernel (this test failed at rtol=1e-7
+    under OPENBLAS_CORETYPE=Haswell/Zen); that is the stability check's business, not the
+    coupling's, whose spectral radius it only needs.
+    """
+    from cosim import stability
+    from cosim.master import simulate
+    from plant_fmu.flow import AffineFlow
+
+    def fmu_zoh(A, B, h):
+        return AffineFlow(A, B).transition(h, cache=False)
+
+    loop = stability.loop_from_fmu(build_dir / "ControllerLQG.fmu")
     assert loop.kind == "lqg" and loop.slopes == (1.0,)
     h, n, amp = 0.01, 60, math.radians(5.0)
     res = simulate(controller=build_dir / "ControllerLQG.fmu", plant=build_dir / "Plant.fmu",
                    step_deg=5.0, stop_time=n * h, step_size=h, algorithm=algorithm,
                    parameters={"Plant.T_c": 0.0})
+    monkeypatch.setattr(stability, "_zoh", fmu_zoh)
+    A_cl = loop.continuous(1.0, 0.0)
     A = loop.discrete(h, 1.0, 0.0, algorithm)
     # the command's input column: r enters the compensator as -H r through Gamma_c
-    _, Gc = _zoh(loop.continuous(1.0, 0.0)[4:, 4:], loop.H, h)
+    _, Gc = fmu_zoh(A_cl[4:, 4:], loop.H, h)
     b = np.concatenate([np.zeros(4), -Gc[:, 0] * amp])          # jacobi and plant-first gauss-seidel alike
-    w = np.zeros(8)
-    ys = [0.0]
+    W = [np.zeros(8)]
     for _ in range(n):
-        w = A @ w + b
-        ys.append(w[0])
-    np.testing.assert_allclose(res["y"], ys, rtol=1e-7, atol=1e-12 * amp)
-    z = np.column_stack([res[f"Controller.z[{i}]"] for i in range(1, 5)])
-    assert np.allclose(z[-1], w[4:], rtol=1e-7, atol=1e-12)
+        W.append(A @ W[-1] + b)
+    W = np.array(W)
+    bound = _propagated_rounding_bound(A, b, W, [AffineFlow(A_cl[:4, :4], loop.B), AffineFlow(A_cl[4:, 4:], loop.H)], h)
+    x = np.column_stack([res[f"Plant.{v}"] for v in ("theta_L", "omega_L", "twist", "omega_m")]
+                        + [res[f"Controller.z[{i}]"] for i in range(1, 5)])
+    assert np.array_equal(res["y"], x[:, 0])
+    err = np.abs(x - W)
+    assert np.all(err <= bound), np.max(err / np.where(bound > 0, bound, np.inf), axis=0)
+
+
+def _propagated_rounding_bound(A, b, W, flows, h):
+    """Componentwise first-order bound on |master - recursion| at each step k of w+ = A w + b.
+
+    Both sides step the same transitions e^(X h) (X: plant, compensator), each computed by
+    Pade(13) scaling and squaring of the balanced augmented matrix X_b h, and the master
+    applies them to its states as the recursion does with A. The exponential errs, relative to
+    its own entries, by about u kappa_exp ~ u ||X_b h||_1 (u = eps/2; Van Loan's estimate of
+    its condition; ||X_b h||_1 ~ 7 here against ~4e4 unbalanced), and each side forms and
+    applies it once: one step's map differs by |dA| <~ eta |A|, with
+    eta = 2 u sum over the flows of ||X_b h||_1 (the n-term products' own rounding, n u with
+    n <= 8, is inside it). A step's perturbation d_k = dA w_k + db is then
+    <= eta (|A| |w_k| + |b|) componentwise, and it propagates through the loop as
+    e_k = sum_j A^j d_(k-1-j), so |e_k| <= eta sum_j |A^j| (|A| |w_(k-1-j)| + |b|).
+    |A^j| (not |A|^j: rho(|A|) > 1 here) carries the transient growth and the decay of this
+    badly scaled loop (cond(A) ~ 2e8). The bound is ~1e-13 of |w| at most; a wrong coupling or
+    matrix errs by O(|w|) and fails.
+    """
+    u = np.finfo(float).eps / 2
+    eta = 0.0
+    for f in flows:
+        d = f._dscale
+        eta += 2.0 * u * float(np.max(np.sum(np.abs(f._aug * (d[None, :] / d[:, None]) * h), axis=0)))
+    n = len(W) - 1
+    powers = [np.eye(len(A))]
+    for _ in range(n - 1):
+        powers.append(A @ powers[-1])
+    d = np.abs(A) @ np.abs(W[:-1]).T + np.abs(b)[:, None]             # d[:, k]: step k's scale
+    bound = np.zeros_like(W)
+    for k in range(1, n + 1):
+        bound[k] = eta * sum(np.abs(powers[j]) @ d[:, k - 1 - j] for j in range(k))
+    return bound
 
 
 @pytest.mark.parametrize("fmu, algorithm", [("ControllerLQG.fmu", "jacobi"),
