@@ -18,6 +18,7 @@ from plant_fmu.model import SERVO_DEFAULTS, servo_matrices
 from controller_fmu import model
 from controller_fmu.model import (Compensator, OddPiecewiseLinear, SteppingError,
                                   compensator_from_design, design_parts, validate_table)
+from numerics_support import eta, expm_reference
 
 PLANT = {k: SERVO_DEFAULTS[k] for k in ("J_m", "B_m", "N_G", "K_G", "J_L")}
 A0, B, C, C_F, E_F = servo_matrices(**PLANT)
@@ -166,12 +167,18 @@ def test_lqg_step_is_exact_zoh():
         aug[:4, :4] = Ac
         aug[:4, 4] = H                                       # input y
         aug[:4, 5] = -H                                      # input r
-        E = sla.expm(aug * h)
+        # reference: the balanced exponential in long double (scipy's expm of the unbalanced
+        # aug h, ||.||_1 up to 1.5e6, erred 80 times the bound below at h = 0.3); the step
+        # exponentiates the balanced aug h in double: eta = u (||(aug h)_b||_1 + 6), per entry
+        # of |E| |v| (numerics_support)
+        E = expm_reference(aug * h)
         z = rng.normal(size=4) * [0.01, 0.05, 1e-5, 5.0]
         r, y = rng.normal(size=2) * 0.01
         z_next, u_next = comp.step(z, r, y, h)
-        ref = E[:4, :4] @ z + E[:4, 4] * y + E[:4, 5] * r
-        np.testing.assert_allclose(z_next, ref, rtol=1e-11, atol=1e-12 * np.abs(ref).max())
+        v = np.concatenate([z, [y, r]])
+        ref = E[:4] @ v
+        bound = eta(aug * h, 6) * (np.abs(E[:4]) @ np.abs(v))
+        assert np.all(np.abs(z_next - ref) <= bound), (h, np.abs(z_next - ref) / bound)
         assert u_next == pytest.approx(-G @ ref, rel=1e-10)
 
 

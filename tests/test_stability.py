@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from cosim_support import built as _built
+from numerics_support import eta
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -57,7 +58,11 @@ def test_the_discrete_loop_is_the_masters_coupling(build_dir, algorithm, monkeyp
     for _ in range(n):
         W.append(A @ W[-1] + b)
     W = np.array(W)
-    bound = _propagated_rounding_bound(A, b, W, [AffineFlow(A_cl[:4, :4], loop.B), AffineFlow(A_cl[4:, 4:], loop.H)], h)
+    # both sides form and apply e^(X h) of the plant's and the compensator's augmented X
+    # (numerics_support.eta: ||X_b h||_1 ~ 7 against ~4e4 unbalanced)
+    aug = [np.block([[X, G], [np.zeros((G.shape[1], len(X) + G.shape[1]))]])
+           for X, G in ((A_cl[:4, :4], loop.B), (A_cl[4:, 4:], loop.H))]
+    bound = _propagated_rounding_bound(A, b, W, sum(2.0 * eta(X * h, len(A)) for X in aug))
     x = np.column_stack([res[f"Plant.{v}"] for v in ("theta_L", "omega_L", "twist", "omega_m")]
                         + [res[f"Controller.z[{i}]"] for i in range(1, 5)])
     assert np.array_equal(res["y"], x[:, 0])
@@ -65,28 +70,18 @@ def test_the_discrete_loop_is_the_masters_coupling(build_dir, algorithm, monkeyp
     assert np.all(err <= bound), np.max(err / np.where(bound > 0, bound, np.inf), axis=0)
 
 
-def _propagated_rounding_bound(A, b, W, flows, h):
+def _propagated_rounding_bound(A, b, W, level):
     """Componentwise first-order bound on |master - recursion| at each step k of w+ = A w + b.
 
-    Both sides step the same transitions e^(X h) (X: plant, compensator), each computed by
-    Pade(13) scaling and squaring of the balanced augmented matrix X_b h, and the master
-    applies them to its states as the recursion does with A. The exponential errs, relative to
-    its own entries, by about u kappa_exp ~ u ||X_b h||_1 (u = eps/2; Van Loan's estimate of
-    its condition; ||X_b h||_1 ~ 7 here against ~4e4 unbalanced), and each side forms and
-    applies it once: one step's map differs by |dA| <~ eta |A|, with
-    eta = 2 u sum over the flows of ||X_b h||_1 (the n-term products' own rounding, n u with
-    n <= 8, is inside it). A step's perturbation d_k = dA w_k + db is then
-    <= eta (|A| |w_k| + |b|) componentwise, and it propagates through the loop as
-    e_k = sum_j A^j d_(k-1-j), so |e_k| <= eta sum_j |A^j| (|A| |w_(k-1-j)| + |b|).
+    Both sides step the same transitions, and one step's maps differ by |dA| <= level |A|,
+    |db| <= level |b| (``level``: the rounding of forming and applying the exponentials on each
+    side, numerics_support). A step's perturbation d_k = dA w_k + db is then
+    <= level (|A| |w_k| + |b|) componentwise, and it propagates through the loop as
+    e_k = sum_j A^j d_(k-1-j), so |e_k| <= level sum_j |A^j| (|A| |w_(k-1-j)| + |b|).
     |A^j| (not |A|^j: rho(|A|) > 1 here) carries the transient growth and the decay of this
     badly scaled loop (cond(A) ~ 2e8). The bound is ~1e-13 of |w| at most; a wrong coupling or
-    matrix errs by O(|w|) and fails.
+    matrix errs by O(|w|) and fails (so does a 1e-9 change of one entry of A or of b).
     """
-    u = np.finfo(float).eps / 2
-    eta = 0.0
-    for f in flows:
-        d = f._dscale
-        eta += 2.0 * u * float(np.max(np.sum(np.abs(f._aug * (d[None, :] / d[:, None]) * h), axis=0)))
     n = len(W) - 1
     powers = [np.eye(len(A))]
     for _ in range(n - 1):
@@ -94,7 +89,7 @@ def _propagated_rounding_bound(A, b, W, flows, h):
     d = np.abs(A) @ np.abs(W[:-1]).T + np.abs(b)[:, None]             # d[:, k]: step k's scale
     bound = np.zeros_like(W)
     for k in range(1, n + 1):
-        bound[k] = eta * sum(np.abs(powers[j]) @ d[:, k - 1 - j] for j in range(k))
+        bound[k] = level * sum(np.abs(powers[j]) @ d[:, k - 1 - j] for j in range(k))
     return bound
 
 
