@@ -18,14 +18,27 @@ def build_dir(tmp_path_factory):
 
 
 T = np.linspace(0.0, 2.0, 20001)      # 0.1 ms grid: metrics resolved to 1e-4 s
+DT = T[1] - T[0]
+
+
+def _first_sample_after(value, exact):
+    """A time that control.step_info reads off the grid (the first sample at or past the
+    crossing, e.g. settling: the sample after the last one outside the band) lies in
+    [exact, exact + DT): one grid spacing late at most, never early."""
+    return 0.0 <= value - exact < DT
+
+
+def _difference_of_samples(value, exact):
+    """A difference of two such times (the rise time, 10 % -> 90 %): within one spacing."""
+    return abs(value - exact) < DT
 
 
 def test_first_order_response():
     tau = 0.1
     m = step_metrics(T, 2.0, 2.0 * (1.0 - np.exp(-T / tau)))
     assert m["overshoot_pct"] == 0.0
-    assert m["settling_time_s"] == pytest.approx(tau * math.log(50.0), abs=2e-4)    # |y/r - 1| = 2 %
-    assert m["rise_time_s"] == pytest.approx(tau * math.log(9.0), abs=2e-4)        # 10 % -> 90 %
+    assert _first_sample_after(m["settling_time_s"], tau * math.log(50.0))          # |y/r - 1| = 2 %
+    assert _difference_of_samples(m["rise_time_s"], tau * math.log(9.0))           # 10 % -> 90 %
     assert m["steady_state_error"] == pytest.approx(math.exp(-2.0 / tau), abs=1e-12)
 
 
@@ -49,14 +62,14 @@ def test_steady_state_error_means_not_settled():
     assert m["steady_state_error"] == pytest.approx(0.2, abs=1e-12)
     assert math.isnan(m["settling_time_s"])          # never within 2 % of the command
     assert math.isnan(m["rise_time_s"])              # never reaches 90 % of the command
-    assert m["settling_time_own_s"] == pytest.approx(0.05 * math.log(50.0), abs=2e-4)
+    assert _first_sample_after(m["settling_time_own_s"], 0.05 * math.log(50.0))
     assert m["overshoot_pct"] == 0.0
 
 
 def test_negative_step_is_normalized():
     m = step_metrics(T, -0.5, -0.5 * (1.0 - np.exp(-T / 0.1)))
     assert m["overshoot_pct"] == 0.0 and m["steady_state_error"] < 1e-8
-    assert m["settling_time_s"] == pytest.approx(0.1 * math.log(50.0), abs=2e-4)
+    assert _first_sample_after(m["settling_time_s"], 0.1 * math.log(50.0))
 
 
 @pytest.mark.parametrize("args,match", [
