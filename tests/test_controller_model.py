@@ -18,7 +18,7 @@ from plant_fmu.model import SERVO_DEFAULTS, servo_matrices
 from controller_fmu import model
 from controller_fmu.model import (Compensator, OddPiecewiseLinear, SteppingError,
                                   compensator_from_design, design_parts, validate_table)
-from numerics_support import eta, expm_reference
+from numerics_support import U, balance, eta, expm_reference
 
 PLANT = {k: SERVO_DEFAULTS[k] for k in ("J_m", "B_m", "N_G", "K_G", "J_L")}
 A0, B, C, C_F, E_F = servo_matrices(**PLANT)
@@ -369,9 +369,15 @@ def test_longest_step_reaches_the_steady_state_and_longer_is_refused(design_json
     r = 0.01
     z, u = comp.step(np.zeros(4), r, 0.0, 1e5)
     M = A0 - np.outer(B[:, 0], G) - np.outer(H, C[0])            # Eq. (37) with u = -G z
-    z_ss = np.linalg.solve(M, E_F * nl["f"][-1] + H * r)         # 0 = M z - e_f f_n + H (0 - r)
+    # 0 = M z - e_f f_n + H (0 - r), solved on the balanced M (cond ~ 14, against ~6e8 as it is)
+    Mb, d = balance(M)
+    z_ss = np.linalg.solve(Mb, (E_F * nl["f"][-1] + H * r) / d) * d
     assert z_ss[1] > nl["x"][1]                                  # indeed in the tail segment
-    np.testing.assert_allclose(z, z_ss, rtol=1e-8)
+    # the step: one exponential of the balanced [M, e_f, H] h, eta = u (||X_b h||_1 + 6) ~ 8e-9
+    # at h = 1e5 (its 2^s ~ ||X_b h|| squarings); the solve: n u cond(M_b) ~ 1e-14
+    aug = np.zeros((6, 6))
+    aug[:4, :4], aug[:4, 4], aug[:4, 5] = M, E_F, H
+    np.testing.assert_allclose(z, z_ss, rtol=eta(aug * 1e5, 6) + 4 * U * np.linalg.cond(Mb, 1))
     assert model.MAX_STEP_SIZE == 1e5
     for h in (2e5, 1e300):
         with pytest.raises(ValueError, match=r"MAX_STEP_SIZE = 100000\.0 s"):

@@ -20,6 +20,7 @@ from scipy.optimize import brentq
 from plant_fmu.flow import MAX_ROOT_NODES, AffineFlow, ModalError, ModalSignal, RootSearchError, expm
 from plant_fmu.model import (SERVO_DEFAULTS, SLIP_NEG, SLIP_POS, STUCK, StepError, StickSlipServo,
                              servo_matrices, validate_servo_parameters)
+from numerics_support import eta
 
 P = SERVO_DEFAULTS
 A0, B, _C, _cf, EJ = servo_matrices(P["J_m"], P["B_m"], P["N_G"], P["K_G"], P["J_L"])
@@ -570,6 +571,13 @@ def test_too_long_step_is_refused():
         assert m.get_state() == before
     m.step(0.02, 0.0, 1e5)                      # the longest step ends in the steady slip:
     x1, x2, x3, x4 = m.x                        # K_G x3 = T_c, x4 = N_G x2 = (u - T_c / N_G) / B_m
-    assert x4 == pytest.approx((0.02 - P["T_c"] / P["N_G"]) / P["B_m"], rel=1e-8)   # measured 1.9e-9
-    assert x2 == pytest.approx(x4 / P["N_G"], rel=1e-8) and P["K_G"] * x3 == pytest.approx(P["T_c"], rel=1e-8)
+    # the step is one exponential of the balanced [A0, B, e_J] h: relative rounding
+    # eta = u (||X_b h||_1 + 6) ~ 6e-9 at h = 1e5 (numerics_support), on x4 magnified by the
+    # cancellation (|u| + T_c/N_G) / |u - T_c/N_G| of its two inputs; twice that where two
+    # computed states are compared (x2 against x4)
+    aug = np.zeros((6, 6))
+    aug[:4, :4], aug[:4, 4], aug[:4, 5] = A0, B[:, 0], EJ
+    rel = eta(aug * 1e5, 6) * (0.02 + P["T_c"] / P["N_G"]) / abs(0.02 - P["T_c"] / P["N_G"])
+    assert x4 == pytest.approx((0.02 - P["T_c"] / P["N_G"]) / P["B_m"], rel=rel)
+    assert x2 == pytest.approx(x4 / P["N_G"], rel=2 * rel) and P["K_G"] * x3 == pytest.approx(P["T_c"], rel=rel)
     assert x1 == pytest.approx(x2 * 1e5, rel=1e-3)
