@@ -113,11 +113,12 @@ def test_specs_of_the_target_loop_and_the_lqg_ltr_loop():
     H, G = _gains()
     sg = an.check_specs(an.target_loop(A, C, H))
     # 11.18/s: |S(j1)| = 1/sqrt(1 + 125) -> -21.00 dB; |T_cl(j100)| = 11.18/sqrt(1e4 + 125) -> -19.08 dB
-    assert sg["crossover"].passed and sg["crossover"].value == pytest.approx(11.1803, abs=1e-4)
-    assert sg["sensitivity"].value == pytest.approx(-21.004, abs=1e-3) and sg["sensitivity"].passed
-    assert sg["complementary_sensitivity"].value == pytest.approx(-19.085, abs=1e-3)
+    # (the printed digits are rounded: each tolerance is half a unit in its last digit)
+    assert sg["crossover"].passed and sg["crossover"].value == pytest.approx(11.1803, abs=0.5e-4)
+    assert sg["sensitivity"].value == pytest.approx(-21.004, abs=0.5e-3) and sg["sensitivity"].passed
+    assert sg["complementary_sensitivity"].value == pytest.approx(-19.085, abs=0.5e-3)
     assert not sg["complementary_sensitivity"].passed                  # the target has no roll-off
-    assert sg["complementary_sensitivity"].margin == pytest.approx(-0.915, abs=1e-3)
+    assert sg["complementary_sensitivity"].margin == pytest.approx(-0.915, abs=0.5e-3)
 
     s = an.check_specs(an.loop(A, B, C, G, H))
     assert s["closed_loop_stability"].passed

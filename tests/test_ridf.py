@@ -27,9 +27,11 @@ def _quad_ridf(f, sigma, points=()):
 
 
 def test_coulomb_matches_paper_formula_digits():
-    # N_c = sqrt(2/pi) T_c / sigma: 0.7978845608 * 0.1 / 1
-    assert ridf.coulomb(1.0, 0.1) == pytest.approx(0.07978845608, rel=1e-10)
-    assert ridf.coulomb(0.5, 0.1) == pytest.approx(0.1595769122, rel=1e-9)
+    # N_c = sqrt(2/pi) T_c / sigma: 0.7978845608 * 0.1 / 1; the digits are rounded, so the
+    # tolerance is half a unit in the last printed digit (the formula's own rounding, ~1e-17,
+    # is far below it)
+    assert ridf.coulomb(1.0, 0.1) == pytest.approx(0.07978845608, abs=0.5e-11)
+    assert ridf.coulomb(0.5, 0.1) == pytest.approx(0.1595769122, abs=0.5e-10)
 
 
 @pytest.mark.parametrize("sigma", SIGMAS)
