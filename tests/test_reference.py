@@ -64,7 +64,12 @@ def test_reference_matches_python_control_for_the_linear_loop(dd):
     t = ref["time"]
     resp = control.forced_response(control.ss(Acl, Bcl, Ccl, 0.0), T=t, U=np.full_like(t, amp))
     y_lti = np.ravel(resp.outputs)
-    assert np.max(np.abs(ref["y"] - y_lti)) / amp < 2e-5
+    # the LTI response is exact to rounding; the reference's coupling error is O(delta^2), so it
+    # is the sum of the changes of the halvings to come: with each change smaller by a factor
+    # q >= 2.5 (test_reference_converges_at_second_order), at most q / (q - 1) = 5/3 of the
+    # change from delta = 1e-4 to 5e-5
+    half = simulate_reference(dd, "lqg", step_deg=5.0, stop_time=1.0, delta=5e-5, plant_parameters={"T_c": 0.0})
+    assert np.max(np.abs(ref["y"] - y_lti)) <= 5.0 / 3.0 * np.max(np.abs(ref["y"] - half["y"]))
     # and it is not trivially zero: the loop tracks the step
     assert abs(ref["y"][-1] / amp - 1.0) < 0.05
 
