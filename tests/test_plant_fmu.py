@@ -25,6 +25,7 @@ from scipy.optimize import brentq
 
 from conftest import CALLBACKS, fmu_messages
 from cosim_support import assert_validators_clean
+from numerics_support import eta
 from plant_fmu.model import SERVO_DEFAULTS, servo_matrices
 
 REPO = Path(__file__).resolve().parent.parent
@@ -432,7 +433,14 @@ def test_too_long_step_discards_and_keeps_state(plant, h):
     assert f"MAX_STEP_SIZE = 100000.0 s" in p.errors()[-1] and f"got {h!r}" in p.errors()[-1]
     assert p.out() == before
     out = p.step(1e5, u=0.02)                                # the longest step is answered
-    assert out[1] == pytest.approx(0.95, rel=1e-8) and not out[5]
+    # steady slip omega_L = (u - T_c/N_G) / (B_m N_G) = 0.95, from one exponential of the balanced
+    # [A0, B, e_J] h: eta = u (||X_b h||_1 + 6) ~ 6e-9 at h = 1e5 (numerics_support), times the
+    # cancellation (|u| + T_c/N_G) / |u - T_c/N_G| of the two inputs
+    A0, B, _, _, e_J = servo_matrices(P["J_m"], P["B_m"], P["N_G"], P["K_G"], P["J_L"])
+    aug = np.zeros((6, 6))
+    aug[:4, :4], aug[:4, 4], aug[:4, 5] = A0, B[:, 0], e_J
+    rel = eta(aug * 1e5, 6) * (0.02 + P["T_c"] / P["N_G"]) / abs(0.02 - P["T_c"] / P["N_G"])
+    assert out[1] == pytest.approx(0.95, rel=rel) and not out[5]
 
 
 def test_do_step_before_initialization_is_refused(plant):
