@@ -199,3 +199,30 @@ def test_a_crossover_outside_the_grid_is_found(k):
     from design.analysis import crossover_frequency, target_loop
 
     assert crossover_frequency(target_loop([[0.0]], [[1.0]], [k])) == pytest.approx(k, rel=1e-12)
+
+
+#: The servos of the issue that first failed `qlqg run --plant`: a user's own servo, a large
+#: friction (an R without a fixed point) and a stiff gearbox (once called not stabilizable).
+RUN_SERVOS = {
+    "user": {"J_m": 3e-5, "B_m": 1e-4, "N_G": 50, "K_G": 2e4, "J_L": 0.2, "T_c": 0.5},
+    "T_c=2": {"T_c": 2.0},
+    "K_G=1e6": {"K_G": 1e6},
+}
+
+
+@pytest.mark.parametrize("name", list(RUN_SERVOS))
+def test_qlqg_run_completes_for_servos_of_the_box(name, tmp_path, capsys):
+    plant = tmp_path / "plant.json"
+    plant.write_text(json.dumps({"plant": RUN_SERVOS[name]}), encoding="utf-8")
+    out = tmp_path / "run"
+    assert main(["run", "--plant", str(plant), "--out", str(out), "--quiet"]) == 0, capsys.readouterr().err
+    report = (out / "report.md").read_text(encoding="utf-8")
+    d = design.read_design(out / "design.json")
+    assert d.plant.parameters == {**design.plant.SERVO_DEFAULTS, **RUN_SERVOS[name]}
+    assert len(list((out / "experiments").glob("*.csv"))) == 6
+    assert len(list((out / "figures").glob("*.png"))) >= 8
+    assert "failed" not in report.split("## 1.")[0]          # no study failed (named at the top)
+    for x in d.dropped:
+        assert f"| {x['R']:g} | " in report
+    if name == "T_c=2":
+        assert [x["R"] for x in d.dropped] == [1e-7]
