@@ -205,10 +205,19 @@ def _build_fmu(script, dest_dir, project_files, model_identifier, documentation)
             ident = model_identifier or get_model_class(script).__name__
             doc_dir = None
             if documentation:
-                cls = get_model_class(script)
+                # the instance's own description (a slave names the servo it was built for in
+                # describe()), as the builder writes it into modelDescription.xml: build once to read it
+                probe = tmp / "probe"
+                probe.mkdir()
+                try:
+                    probed = Path(FmuBuilder.build_FMU(script, dest=probe, project_files=project_files))
+                    with zipfile.ZipFile(probed) as zf:
+                        desc = ElementTree.fromstring(zf.read("modelDescription.xml")).get("description")
+                except Exception as exc:
+                    raise RuntimeError(f"building {script.name} failed: {type(exc).__name__}: {exc}") from exc
                 doc_dir = tmp / "doc"
                 doc_dir.mkdir()
-                desc = getattr(cls, "description", None) or ident
+                desc = desc or getattr(get_model_class(script), "description", None) or ident
                 py = f"{sys.version_info.major}.{sys.version_info.minor}"
                 (doc_dir / "index.html").write_text(
                     _DOC.format(name=ident, description=_html(desc), py=py), encoding="utf-8")

@@ -74,8 +74,7 @@ def run_design(args):
     print(f"wrote {path}")
     print(f"  filter gain H         {fmt(d.H)}  (mu = {d.tfl.mu:g}, crossover {d.tfl.crossover_rad_s:.4g} rad/s)")
     print(f"  LQG/LTR gain G        {fmt(d.lqg_ltr.G)}  (rho = {d.lqg_ltr.rho:g})")
-    from design.qlqg import describe_gain_rule
-    print(f"  QLQG/LTR gain G       {fmt(d.G)}  ({describe_gain_rule(d.gain_rule)})")
+    print(f"  QLQG/LTR gain G       {fmt(d.G)}  ({d.describe_gain()})")
     print(f"  operating points      {len(d.operating_points)} ({its} Riccati/Lyapunov evaluations)")
     for x in d.dropped:
         print(f"  dropped R = {x['R']:g}       {x['reason']}")
@@ -88,17 +87,6 @@ def run_design(args):
     return 0
 
 
-def _gain_point_R(d):
-    """R of the operating point whose G is the design's final G (rule ``operating_point``), else None."""
-    import math
-
-    rule = dict(d.gain_rule or {})
-    if rule.get("rule") != "operating_point" or not d.operating_points:
-        return None
-    target = math.log(float(rule.get("R", 1e-4)))
-    return min((float(op.R) for op in d.operating_points), key=lambda R: abs(math.log(R) - target))
-
-
 def spec_lines(d):
     """The console lines of a design's specs: pass/FAIL, the value at the operating point of the
     final G, the worst operating point with its R, the failing operating points, the bound.
@@ -108,7 +96,7 @@ def spec_lines(d):
     lies, so each line names the R of the worst point and of the chosen G's point.
     """
     num = lambda v: f"{v:.4g}" if isinstance(v, (int, float)) else str(v)  # noqa: E731
-    R_g = _gain_point_R(d)
+    R_g = d.gain_point_R()
     lines = []
     for name, spec in (d.specs or {}).items():
         if not (isinstance(spec, dict) and "pass" in spec):
@@ -403,9 +391,13 @@ def main(argv=None):
     import contextlib
     import warnings
 
+    shown = set()
+
     def show(message, category, filename, lineno, file=None, line=None):
         if issubclass(category, DesignWarning):     # the design's own words, as the CLI's warnings
-            print(f"qlqg {args.command}: warning: {message}", file=sys.stderr, flush=True)
+            if str(message) not in shown:           # once per command, however often the plant is read
+                shown.add(str(message))
+                print(f"qlqg {args.command}: warning: {message}", file=sys.stderr, flush=True)
         else:
             _show_warning(message, category, filename, lineno, file, line)
 

@@ -132,10 +132,23 @@ def lqg_operating_gains(design, R, tol: float = 1e-12, max_iter: int = 200) -> n
     if k == 1:
         from scipy.optimize import brentq
 
+        from design import DesignError, NoFixedPointError
+
         f = lambda s: float(F(np.array([s]))[0])  # noqa: E731
-        lo, hi = math.log(1e-6), math.log(1e6)  # N_c -> 0 makes the loop marginally stable
-        if f(lo) * f(hi) > 0:
-            raise ValueError(f"no describing-gain fixed point of the LQG/LTR loop at R={R!r}")
+        lo, hi = math.log(1e-6), math.log(1e12)  # N_c -> 0 makes the loop marginally stable
+        f_hi = None
+        while f_hi is None:       # a gain too large for the Lyapunov solve: come down a decade
+            try:
+                f_hi = f(hi)
+            except DesignError:
+                hi -= math.log(10.0)
+                if hi <= math.log(1e6):
+                    raise
+        if f(lo) * f_hi > 0:
+            raise NoFixedPointError(
+                f"the LQG/LTR loop has no describing-gain fixed point at R = {R:g} for N_c in "
+                f"{math.exp(lo):.0e} ... {math.exp(hi):.0e} (its command is too weak to keep the load moving: "
+                "the load sticks)")
         return np.exp([brentq(f, lo, hi, xtol=tol)])
     logg = np.zeros(k)
     for _ in range(max_iter):
@@ -143,7 +156,33 @@ def lqg_operating_gains(design, R, tol: float = 1e-12, max_iter: int = 200) -> n
         logg = logg + 0.5 * step
         if np.max(np.abs(step)) < tol:
             return np.exp(logg)
-    raise ValueError(f"the LQG/LTR describing-gain iteration did not converge at R={R!r}")
+    from design import ConvergenceError
+
+    raise ConvergenceError(f"the LQG/LTR describing-gain iteration did not converge at R={R!r}")
+
+
+def lqg_span(design):
+    """``[(R, gains or None, why)]`` of the LQG/LTR loop at the design's :meth:`~design.Design.span_R`:
+    the describing gains of its fixed point, or None and the reason where it has none."""
+    from design import DesignError
+
+    out = []
+    for R in design.span_R():
+        try:
+            out.append((R, lqg_operating_gains(design, R), None))
+        except DesignError as exc:
+            out.append((R, None, str(exc)))
+    return out
+
+
+def _no_fixed_point_note(fig, span, bottom=0.01):
+    """A line under a figure naming the R of Fig. 7's set where the LQG/LTR loop has no fixed point."""
+    missing = [R for R, g, _ in span if g is None]
+    if missing:
+        fig.text(0.5, bottom, "LQG/LTR loop: no describing-gain fixed point at R = "
+                 + ", ".join(f"{R:.0e}" for R in missing) + " (the load sticks): not drawn",
+                 ha="center", va="bottom", fontsize=8)
+    return bool(missing)
 
 
 def _sv_axes(ax, title):
@@ -230,9 +269,10 @@ def fig07(design, path, omega, R_values=None):
     A = _linear_N(design)
     fig, ax = plt.subplots(figsize=(6.4, 4.6))
     curves, labels = [], []
-    R_values = design.span_R() if R_values is None else R_values
-    for k, R in enumerate(R_values):
-        g = lqg_operating_gains(design, R)
+    span = lqg_span(design) if R_values is None else [(R, lqg_operating_gains(design, R), None)
+                                                       for R in R_values]
+    R_values = [R for R, g, _ in span if g is not None]
+    for k, (R, g) in enumerate((R, g) for R, g, _ in span if g is not None):
         T = an.loop(p.N(g), p.B, p.C, design.lqg_ltr.G, design.H, N_comp=A)
         sv = an.singular_values_db(T, omega)[0]
         labels.append(f"R = {R:.0e}")
@@ -249,8 +289,10 @@ def fig07(design, path, omega, R_values=None):
         note = "; ".join(f"{labels[i]} and {labels[j]} coincide to the eye (max difference {gap:.2g} dB)"
                          for i, j, gap in same)
         fig.text(0.5, 0.01, note, ha="center", va="bottom", fontsize=8)
+    missing = _no_fixed_point_note(fig, span, bottom=0.04 if same else 0.01)
+    if same or missing:
         fig.subplots_adjust(bottom=0.2)
-    _save(fig, path, rect=(0, 0.05, 1, 1) if same else None)
+    _save(fig, path, rect=(0, 0.05, 1, 1) if (same or missing) else None)
     return fig
 
 
@@ -456,8 +498,8 @@ def fig_specs(design, path, omega):
         loops.append((an.loop(p.N(op.gains_plant), p.B, p.C, design.G, design.H,
                               N_comp=p.N(op.gains_compensator)),
                       dict(color=cmap(norm(R)), lw=1.2), None))
-    for k, R in enumerate(design.span_R()):
-        g = lqg_operating_gains(design, R)
+    span = lqg_span(design)
+    for k, (R, g) in enumerate((R, g) for R, g, _ in span if g is not None):
         loops.append((an.loop(p.N(g), p.B, p.C, design.lqg_ltr.G, design.H, N_comp=A),
                       dict(color="C3", ls=_STYLES[(k + 1) % 4], lw=1.0), f"LQG/LTR, R = {R:.0e}"))
     for T, style, label in loops:
@@ -481,6 +523,7 @@ def fig_specs(design, path, omega):
     cb.set_label("QLQG/LTR operating point R")
     fig.suptitle("Specs 3 and 4: sensitivity and closed loop with their bounds (QLQG/LTR colored by R, "
                  "LQG/LTR red)" + ("" if b.is_paper() else "\nthe design's own bounds ([specs]), not the paper's"))
+    _no_fixed_point_note(fig, span)
     _save(fig, path, layout=False)
     return fig
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import signal
 import subprocess
 import tempfile
 import uuid
@@ -221,13 +222,28 @@ def compile_binary(src_dir, out_path, target, cc=ZIG_CC, extra=()):
 
 def _run_all(cmds):
     """Run compiler commands in parallel; raise NativeBuildError naming the first failure."""
-    procs = [(cmd, subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
-             for cmd in cmds]
+    procs = []
     errors = []
-    for cmd, p in procs:
-        out, err = p.communicate()
-        if p.returncode:
-            errors.append(f"{' '.join(cmd)}\n{err or out}")
+    try:
+        for cmd in cmds:
+            # a session of its own: the compiler's own children (zig's clang) are ended with it
+            procs.append((cmd, subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                                start_new_session=True)))
+        for cmd, p in procs:
+            out, err = p.communicate()
+            if p.returncode:
+                errors.append(f"{' '.join(cmd)}\n{err or out}")
+    except BaseException:
+        # Ctrl-C or SIGTERM: end the compilers before the caller removes the folder they write to
+        # (a compiler still running would write into it after its removal, leaving it behind).
+        for _, p in procs:
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+        for _, p in procs:
+            p.wait()
+        raise
     if errors:
         raise NativeBuildError("compiling the native FMU failed:\n" + "\n".join(errors))
 

@@ -363,7 +363,7 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
     from .experiments import run_experiments
     from .figures import make_figures
     from .report import write_report
-    from .report_method import method_study
+    from .report_method import STUDIES, method_study
 
     timings: dict[str, float] = {}
 
@@ -373,7 +373,11 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
 
     design_path = _design.write_design(d, staging / "design.json")
     timings["design"] = time.perf_counter() - t0
-    _say(progress, f"      wrote {out_dir / 'design.json'} ({timings['design']:.1f} s)")
+    _say(progress, f"      designed ({timings['design']:.1f} s): {len(d.operating_points)} operating points, "
+                   f"final G: {d.describe_gain()}; {out_dir / 'design.json'} is written with the other "
+                   "outputs at the end")
+    for x in d.dropped:
+        _say(progress, f"      dropped R = {x['R']:g}: {x['reason']}")
 
     _say(progress, "[2/6] build: Plant.fmu, Controller.fmu, ControllerLQG.fmu, ServoLoop*.ssp")
     t0 = time.perf_counter()
@@ -389,8 +393,11 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
                                   progress=(lambda s: _say(progress, "      " + s)))
     timings["cosim"] = time.perf_counter() - t0
 
+    names = {"psi": "Psi", "montecarlo": "Monte Carlo (short)", "rho-trade": "rho trade"}
+    todo = [names.get(k, k) for k in STUDIES if k not in skip]
     _say(progress, "[4/6] check: each co-simulation against the monolithic reference (cosim.reference); "
-                   "the method: Psi, Monte Carlo (short), rho trade (cosim.report_method)")
+                   + (f"the method: {', '.join(todo)} (cosim.report_method)" if todo else
+                      "the method's side studies all skipped"))
     t0 = time.perf_counter()
     from .reference import gap_to_reference
     reference = {}

@@ -104,7 +104,6 @@ def _mark(ok: bool) -> str:
 # --------------------------------------------------------------------------- design section
 def _design_section(d) -> list[str]:
     from design import analysis as an
-    from design.qlqg import describe_gain_rule
 
     L = []
     A = d.plant.N(d.lqg_ltr.linear_gain)
@@ -128,7 +127,7 @@ def _design_section(d) -> list[str]:
     L.append(f"| LQG/LTR gain G (Eq. 15) | {_vec(Gl)} | [{', '.join(PAPER['G_lqg'])}] | {_mark(okGl)} |")
     okGq = all(agrees(g, p) for g, p in zip(Gq, PAPER["G_qlqg"]))
     L.append(f"| QLQG/LTR final G | {_vec(Gq)} | [{', '.join(PAPER['G_qlqg'])}] | {_mark(okGq)} |")
-    L.append(f"| gain rule | {describe_gain_rule(d.gain_rule)} | G taken at R = 1e-4 (\"G1 constant, G2..G4 almost constant\") | |")
+    L.append(f"| gain rule | {d.describe_gain()} | G taken at R = 1e-4 (\"G1 constant, G2..G4 almost constant\") | |")
     L.append("")
 
     # Table 1
@@ -253,7 +252,7 @@ def spec_bounds_text(b) -> str:
 def _specs_lines(d, wc_tfl) -> list[str]:
     from design import analysis as an
     from design.specs import SpecBounds
-    from .figures import lqg_operating_gains
+    from .figures import lqg_span
 
     p = d.plant
     A = p.N(d.lqg_ltr.linear_gain)
@@ -272,9 +271,10 @@ def _specs_lines(d, wc_tfl) -> list[str]:
     L.append("| TFL G_f (Fig. 5) | " + " | ".join(_spec_cells(tfl)) + " |")
     L.append("| LQG/LTR recovered loop, linear plant (Fig. 6) | " + " | ".join(_spec_cells(rec)) + " |")
     lqg_rows = {}
-    span = d.span_R()
-    for R in span:
-        g = lqg_operating_gains(d, R)
+    for R, g, why in lqg_span(d):
+        if g is None:
+            L.append(f"| LQG/LTR, nonlinear plant at R = {R:.0e} (Fig. 7) | {why} | | | |")
+            continue
         sp = check(an.loop(p.N(g), p.B, p.C, d.lqg_ltr.G, d.H, N_comp=A))
         lqg_rows[R] = sp
         L.append(f"| LQG/LTR, nonlinear plant at R = {R:.0e}, N_c = {float(g[0]):.3g} (Fig. 7) | "
@@ -299,17 +299,18 @@ def _specs_lines(d, wc_tfl) -> list[str]:
         L.append("")
     specs = d.specs or {}
     s3 = specs.get("sensitivity")
-    small = lqg_rows[min(span)]
-    lqg_small_fails = not (small["crossover"].passed and small["sensitivity"].passed)
-    t_fail = [R for R, sp in lqg_rows.items() if not sp["complementary_sensitivity"].passed]
-    robust = ("holds at every R" if not t_fail else
-              "fails at R = " + ", ".join(f"{R:.0e}" for R in t_fail))
-    L.append(f"LQG/LTR: stability robustness (spec 4) {robust} of Fig. 7, the performance specs "
-             f"{'fail' if lqg_small_fails else 'hold'} for the small input R = {min(span):.0e} "
-             f"(crossover {small['crossover'].value:.3g} rad/s, |S| {small['sensitivity'].value:.3g} dB)"
-             + (": this reproduces the paper's statement." if lqg_small_fails and not t_fail else
-                ", unlike the paper's statement."))
-    L.append("")
+    if lqg_rows:
+        small = lqg_rows[min(lqg_rows)]
+        lqg_small_fails = not (small["crossover"].passed and small["sensitivity"].passed)
+        t_fail = [R for R, sp in lqg_rows.items() if not sp["complementary_sensitivity"].passed]
+        robust = ("holds at every R" if not t_fail else
+                  "fails at R = " + ", ".join(f"{R:.0e}" for R in t_fail))
+        L.append(f"LQG/LTR: stability robustness (spec 4) {robust} of Fig. 7, the performance specs "
+                 f"{'fail' if lqg_small_fails else 'hold'} for the small input R = {min(lqg_rows):.0e} "
+                 f"(crossover {small['crossover'].value:.3g} rad/s, |S| {small['sensitivity'].value:.3g} dB)"
+                 + (": this reproduces the paper's statement." if lqg_small_fails and not t_fail else
+                    ", unlike the paper's statement."))
+        L.append("")
     if s3 is not None and not s3.get("pass"):
         cr = specs.get("crossover") or {}
         per = cr.get("per_operating_point") or [{"value": cr.get("value", float("nan"))}]

@@ -221,7 +221,8 @@ def _psi_lines(rows, design_rho=0.01, meta=None):
     L = ["### 6.1 Exact QLQR: the correction term Psi (Eq. 16-17)", "",
          "Eq. (16) with Psi from Eq. (17) (for the Coulomb RIDF, Psi has one entry, "
          "Psi_22 = (X S)_22 N_c / (J_L sigma_x2^2)), solved together with Eq. (35) by Newton's method "
-         "(`design.psi`, relative residuals <= 1e-10; `[design] psi = true` selects it). "
+         "(`design.psi`, backward errors <= 1e-10 in the scaled states, or the rounding floor the loop's "
+         "conditioning explains; `[design] psi = true` selects it). "
          "||Psi|| / ||C^T C||, the relative change of G and of sigma_x2 against the paper's Psi = 0, "
          f"at the design's operating points and its rho = {design_rho:g}; the rows at other rho values "
          "(for the slope over rho) are extrapolated beyond the design's rho: the LTR and the operating points "
@@ -244,7 +245,13 @@ def _psi_lines(rows, design_rho=0.01, meta=None):
     by = {(r["rho"], r["R"]): r for r in rows}
     own = [r for r in rows if math.isclose(r["rho"], design_rho, rel_tol=1e-12)]
     worst = max(own, key=lambda r: r["dG_rel"], default=None)
-    if len(rhos) >= 2 and all((q, R) in by for q in rhos for R in Rs):
+    missing = [(q, R) for q in rhos for R in Rs if (q, R) not in by]
+    if missing:
+        L += ["", "No row at " + "; ".join(f"rho = {q:g}, R = {R:.0e}" for q, R in missing)
+              + ": the redesign at that rho has no (admissible) fixed point there, or its exact solve failed; "
+              "the slopes below use the R that every rho has."]
+    Rs = [R for R in Rs if all((q, R) in by for q in rhos)]
+    if len(rhos) >= 2 and Rs:
         sl_psi = [_slope(rhos, [by[(q, R)]["psi_ratio"] for q in rhos]) for R in Rs]
         sl_G = [_slope(rhos, [by[(q, R)]["dG_rel"] for q in rhos]) for R in Rs]
         # a verdict per quantity: a slope <= 0 at some R means it does not vanish there
@@ -264,13 +271,13 @@ def _psi_lines(rows, design_rho=0.01, meta=None):
               f"(at most {max(r['psi_ratio'] for r in rows):.1e}), but it acts on the x2 direction, "
               f"which CᵀC does not weight, so its effect on G is not small at small R:"]
     else:
-        L += ["", f"Psi is at most {max(r['psi_ratio'] for r in rows):.1e} of CᵀC (no slope over rho: the table "
-                  f"has one rho only)."]
+        why = "the table has one rho only" if len(rhos) < 2 else "no R has a row at every rho"
+        L += ["", f"Psi is at most {max(r['psi_ratio'] for r in rows):.1e} of CᵀC (no slope over rho: {why})."]
     if worst is not None:
         at = sorted(own, key=lambda r: -r["R"])
         fall0 = at[0]["G_psi0"][2] - at[-1]["G_psi0"][2]
         fall1 = at[0]["G_exact"][2] - at[-1]["G_exact"][2]
-        L += [f"at the design's rho = {design_rho:g} the largest change is ΔG/G = {100 * worst['dG_rel']:.1f} % at "
+        L += [f"At the design's rho = {design_rho:g} the largest change is ΔG/G = {100 * worst['dG_rel']:.1f} % at "
               f"R = {worst['R']:.0e} (G_3 {worst['G_psi0'][2]:.3g} with Psi = 0, {worst['G_exact'][2]:.3g} "
               f"exact)."]
         if len(at) >= 2 and fall0 != 0:
@@ -286,7 +293,7 @@ def _mc_table(points):
     for p in points:
         s, n = p["simulated"]["sigma_x2"], p["simulated"]["describing_gain"]
         mark = "" if p["within_ci"]["sigma_x2"] else " (outside CI)"
-        beyond = " (extrapolated beyond the design's operating points)" if p.get("extrapolated") else ""
+        beyond = " (not one of the design's operating points)" if p.get("extrapolated") else ""
         L.append(f"| {'QLQG/LTR' if p['controller'] == 'qlqg' else 'LQG/LTR'} | {p['R']:.0e}{beyond} | "
                  f"{p['predicted']['sigma_x2']:.4g} | {s['mean']:.4g} [{s['ci95'][0]:.4g}, {s['ci95'][1]:.4g}] | "
                  f"{100 * p['rel_error']['sigma_x2']:+.1f} %{mark} | {p['predicted']['describing_gain']:.4g} | "
@@ -335,7 +342,7 @@ def _trade_lines(rows, thr, design_rho=0.01, bounds=None):
          f"The design's rho is {design_rho:g}; the other rows are extrapolated beyond the design's rho "
          "(the shipped compensators keep the design's gain):", "",
          f"| rho | G | crossover [rad/s] | max\\|S\\| (w <= {b.sensitivity_up_to_rad_s:g}) [dB] (spec 3 < "
-         f"{b.sensitivity_bound_dB:g}) | max\\|T\\| (w >= {b.complementary_sensitivity_from_rad_s:g}) [dB] "
+         f"{b.sensitivity_bound_dB:g}) | max\\|T/(1+T)\\| (w >= {b.complementary_sensitivity_from_rad_s:g}) [dB] "
          f"(spec 4 < {b.complementary_sensitivity_bound_dB:g}) | peak \\|u\\| 50 deg [N.m] | overshoot [%] |",
          "|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -369,7 +376,8 @@ def _trade_lines(rows, thr, design_rho=0.01, bounds=None):
     else:
         def bound(v, spec, side):
             return f"spec {spec} for rho {side} {v:.4g}" if v is not None else f"spec {spec}'s bound is not crossed"
-        L.append(f"Over rho = {thr.get('lo', 0):g} ... {thr.get('hi', 0):g} (extrapolated beyond the design's rho = "
+        L.append(f"Searched by Brent's method on the specs' margins over rho = {thr.get('lo', 0):g} ... "
+                 f"{thr.get('hi', 0):g}, a wider range than the table's (extrapolated beyond the design's rho = "
                  f"{design_rho:g}): {bound(a, 3, '<=')}, {bound(b, 4, '>=')}.")
     return L + [""]
 

@@ -138,6 +138,13 @@ def plant_lines(d, *, source=None, plant_fmu=None) -> list[str]:
               "of 0.4 s, the steady-state error of 0.2) belong to its plant and are not compared; the "
               "design is shown on its own, and the paper's qualitative claims are judged against this "
               "plant's own results.", ""]
+    from design.plant import outside_box
+
+    out = outside_box(p.parameters or {})
+    if out:
+        L += ["**Outside the servo box** (`design.plant.SERVO_BOX`, the servos over which the design is "
+              "tested): " + "; ".join(out) + ". It was designed all the same; check its results with "
+              "more care.", ""]
     L += _plant_fmu_check(d, plant_fmu)
     if is_linear(d):
         L += linear_lines(d)
@@ -164,7 +171,6 @@ def linear_lines(d) -> list[str]:
 
 def design_lines(d) -> list[str]:
     """``## 1. Design`` for another servo: the design's numbers, no paper column."""
-    from design.qlqg import describe_gain_rule
 
     from . import report as rp
 
@@ -176,7 +182,7 @@ def design_lines(d) -> list[str]:
          f"| LTR rho | {d.lqg_ltr.rho:g} |",
          f"| LQG/LTR gain G (Eq. 15) | {_vec(d.lqg_ltr.G)} |",
          f"| QLQG/LTR final G | {_vec(d.G)} |",
-         f"| gain rule | {describe_gain_rule(d.gain_rule)} |", "",
+         f"| gain rule | {d.describe_gain()} |", "",
          "### Control gains at the operating points (the paper's Table 1 for this servo)", "",
          "| R | G | describing gain of the plant's element | sigma of the compensator's element input |",
          "|---|---|---|---|"]
@@ -204,6 +210,22 @@ def design_lines(d) -> list[str]:
         L.append("| (not evaluated: `[design] specs = false`) | | | | | |")
     L.append("")
     return L
+
+
+def still_moving(experiments, share=0.9):
+    """Which of the step responses are still moving at the end of the run, in words ("" if none).
+
+    A response is at rest when it has come within the 2 % band of its own final value before
+    ``share`` of the run: its "steady-state error" at the end is then an error, not a snapshot
+    of a slow response (a servo whose crossover lies well below 1/(run length)).
+    """
+    out = []
+    for e in experiments:
+        t_own = e.metrics.get("settling_time_own_s", float("nan"))
+        t_end = float(e.time[-1]) if getattr(e, "time", None) is not None and len(e.time) else 2.0
+        if math.isnan(t_own) or t_own > share * t_end:
+            out.append(f"{'QLQG/LTR' if e.controller == 'qlqg' else 'LQG/LTR'} {e.amplitude_deg:g} deg")
+    return (", ".join(out) + f" still moving at {t_end:g} s, not at rest") if out else ""
 
 
 def claims_lines(d, experiments) -> list[str]:
@@ -236,21 +258,24 @@ def claims_lines(d, experiments) -> list[str]:
         else:
             within = (f"; abs(r - y) {'within' if all(abs(v) * math.radians(e.amplitude_deg) <= e_q * 1.01 + 1e-12 for v, e in zip(ss, q)) else 'beyond'}"
                       f" the dead band {math.degrees(e_q):.3g} deg")
+        moving = still_moving(q)
         L.append(f"| QLQG/LTR: no steady-state error for any constant input | "
                  f"{pct(ss)}{within} | abs(1 - y(2 s)/r) < 0.5 % at every step | "
-                 f"{_mark(max(abs(v) for v in ss) < 0.005)} |")
+                 + (f"not judged ({moving}) |" if moving else f"{_mark(max(abs(v) for v in ss) < 0.005)} |"))
         sp = _spread(q)
         L.append(f"| QLQG/LTR: responses insensitive to the input magnitude | max over t of abs(y/r(a) - "
                  f"y/r(b)) = {sp:.3g} | < 0.1 | {_mark(sp < 0.1)} |")
         st = [e.metrics["settling_time_s"] for e in q]
         L.append(f"| QLQG/LTR: settling time about 0.4 s | "
-                 f"{', '.join('not settled' if math.isnan(s) else f'{s:.3f}' for s in st)} s | - | not judged "
+                 f"{', '.join('not settled' if math.isnan(s) else f'{s:.3f} s' for s in st)} | - | not judged "
                  f"(0.4 s is the paper's servo's) |")
     if l:
         ss = [e.metrics["steady_state_error"] for e in l]
+        rest = [v for v, e in zip(ss, l) if not still_moving([e])]     # an error of a load at rest
         L.append(f"| LQG/LTR: a steady-state error for constant inputs | {pct(ss)} | "
-                 f"abs(1 - y(2 s)/r) >= 0.5 % at some step | "
-                 f"{_mark(max(abs(v) for v in ss) >= 0.005)} (its size, about 0.2 in the paper, is not judged) |")
+                 f"abs(1 - y(2 s)/r) >= 0.5 % at some step at rest | "
+                 + (f"{_mark(max(abs(v) for v in rest) >= 0.005)} (its size, about 0.2 in the paper, is not judged)"
+                    if rest else f"not judged ({still_moving(l)})") + " |")
         L.append(large_overshoot_row(l, e_l))
         L.append(slow_small_row(l, e_l)[0])
     if q and l:
@@ -261,6 +286,8 @@ def claims_lines(d, experiments) -> list[str]:
         # and a QLQG/LTR load that never moves keeps nothing, however its error compares
         if never_moves(sq):
             verdict = f"**no** (QLQG/LTR at {sq.amplitude_deg:g} deg: {stuck_text(sq, e_q)})"
+        elif still_moving([sq, sl]):
+            verdict = f"not judged ({still_moving([sq, sl])})"
         elif el < 0.005:
             verdict = "not judged (LQG/LTR loses no performance at small input on this servo)"
         else:

@@ -133,7 +133,7 @@ def _print_summary(s):
         ci = f"{sim['mean']:.4g} [{sim['ci95'][0]:.4g}, {sim['ci95'][1]:.4g}]"
         print(f"  {p['controller']:<10} {p['R']:>7.0e}  {p['predicted']['sigma_x2']:>18.4g}  {ci:<32} "
               f"{100 * p['rel_error']['sigma_x2']:>+6.1f}%  {100 * p['zero_fraction']:>8.1f}%"
-              + ("  (R beyond the design's operating points)" if p.get("extrapolated") else ""))
+              + ("  (R not one of the design's operating points)" if p.get("extrapolated") else ""))
     psi = s.data.get("psi_study", {})
     if psi.get("status") == "done":
         marked = sum(1 for r in s.data["psi"] if r.get("extrapolated"))

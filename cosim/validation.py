@@ -461,6 +461,10 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
     _check_fmus_match(d, bundle)
     plant_parameters(d)                     # before any work: can Plant.fmu run this plant?
     R = tuple(float(op.R) for op in d.operating_points) if R is None else tuple(float(r) for r in R)
+    for x in d.dropped:              # the design found no (admissible) fixed point there
+        if among(x["R"], R):
+            raise ValidationError(f"R = {x['R']:g} was dropped by the design ({x['reason']}); there is no "
+                                  "quasi-linear prediction to validate: leave it out of --R")
     preds = predictions(d, R, controllers, step_size=step_size)
     specs = make_specs(d, preds, controllers=controllers, R=R, seeds=seeds, duration=duration,
                        warmup=warmup, step_size=step_size, batches=batches)

@@ -113,6 +113,7 @@ def design_to_dict(d):
             "dropped_operating_points": [{"R": float(x["R"]), "reason": str(x["reason"])} for x in d.dropped],
             "gain_rule": dict(d.gain_rule),
             "control_gain": _flat(d.G),
+            "gain_from_R": d.gain_point_R(),     # the kept point whose G it is (None: not one point's)
             "describing_relation": _one_or_list(
                 [{"sigma_z2": _flat(r["sigma_z2"]), "N_c": _flat(r["N_c"])} for r in d.relation], k),
             "nonlinearity": None if d.nonlinearity is None else _one_or_list(

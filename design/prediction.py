@@ -139,9 +139,11 @@ def predict_loop(plant, G, H, R, compensator_gains, *, W=0.0, V=0.0, sigma0=None
         s0 = np.log(np.asarray(sigma0, dtype=float).reshape(-1))
     sol = root(F, s0, method="hybr", options={"xtol": 1e-14})
     res = float(np.max(np.abs(F(sol.x)))) if np.all(np.isfinite(sol.x)) else math.inf
-    if not res <= tol:
-        raise ConvergenceError(f"quasi-linear prediction at R={R!r}: no fixed point "
-                               f"(residual {res:.3g} > {tol:g}; {sol.message})", [])
+    floor = _rounding_floor(plant, sol.x, compensator_gains, G, H) if math.isfinite(res) else 0.0
+    if not res <= max(tol, floor):
+        raise ConvergenceError(f"quasi-linear prediction at R={R!r}: no fixed point found (residual "
+                               f"{res:.3g} > tol = {tol:g} and > the rounding floor {floor:.3g} that the loop's "
+                               f"conditioning explains; the root finder: {sol.message})", [])
     st = stats(sol.x)
     sig = np.exp(sol.x)
     gx = plant.describing_gains(sig[:k])
@@ -150,6 +152,21 @@ def predict_loop(plant, G, H, R, compensator_gains, *, W=0.0, V=0.0, sigma0=None
                       sigma_z2=float(st.sigma_compensator_inputs[0]), describing_gain=float(gx[0]),
                       describing_gain_compensator=float(gz[0]), gains_plant=gx, gains_compensator=gz,
                       statistics=st)
+
+
+def _rounding_floor(plant, s, compensator_gains, G, H):
+    """What rounding explains of ``|F(s)|`` at ``s``: the solvers' backward-error bound times the
+    condition estimate of the scaled compensated plant (as :mod:`design.psi` judges its Newton)."""
+    from .scaling import state_scaling
+    from .solvers import backward_error_bound, condition_estimate
+    from .statistics import compensated_plant_matrix
+
+    k = plant.n_elements
+    sig = np.exp(s)
+    N_t = compensated_plant_matrix(plant.N(plant.describing_gains(sig[:k])),
+                                   plant.N(compensator_gains(sig[k:])), plant.B, plant.C, G, H)
+    d = state_scaling(N_t)
+    return backward_error_bound(N_t.shape[0]) * condition_estimate(N_t / d[:, None] * d[None, :])
 
 
 def sampled_loop_covariance(plant, gains_plant, gains_compensator, G, H, R, h):

@@ -257,6 +257,24 @@ class Design:
     specs: dict
     dropped: tuple = ()
 
+    def gain_point_R(self):
+        """R of the operating point whose G is the final G (rule ``"operating_point"``: the kept
+        point nearest in log R to the rule's R, which may have been dropped), else None."""
+        rule = dict(self.gain_rule or {})
+        if rule.get("rule") != "operating_point" or not self.operating_points:
+            return None
+        target = math.log(float(rule.get("R", DEFAULT_GAIN_RULE["R"])))
+        return min((float(np.ravel(op.R)[0]) for op in self.operating_points),
+                   key=lambda R: abs(math.log(R) - target))
+
+    def describe_gain(self):
+        """The final G's origin in words, naming a substitute for a dropped rule point."""
+        text = describe_gain_rule(self.gain_rule, used_R=self.gain_point_R())
+        R = dict(self.gain_rule or {}).get("R")
+        if R is not None and any(math.isclose(float(x["R"]), float(R), rel_tol=1e-9) for x in self.dropped):
+            text = text.replace("(not an operating point of this design)", "(dropped: no admissible fixed point)")
+        return text
+
     def span_R(self):
         """The largest, middle and smallest R of the operating points kept (1e-1, 1e-4, 1e-7 for
         Table 1): the operating points that figures and short studies show, never one the design has not."""
@@ -421,7 +439,8 @@ def operating_points(plant, options, tfl, lqg=None, dropped=None):
                 e = runaway[0]
                 dropped.append({"R": float(R), "reason": (
                     f"no fixed point: the describing gains ran away, plant {_gains_text(e.record[0]['gains_plant'])}"
-                    f" -> {_gains_text(e.record[-1]['gains_plant'])} (the elements' input sigma moved by a factor "
+                    f" -> {_gains_text(e.record[-1]['gains_plant'])} (the standard deviations of the elements' "
+                    f"inputs, in plant and compensator, moved monotonically by up to a factor "
                     f"{math.exp(e.drift):.3g}), without meeting the statistics they produce; the command is too "
                     "weak to keep the element's input moving (for Coulomb friction: the load sticks)")})
                 continue
@@ -432,8 +451,9 @@ def operating_points(plant, options, tfl, lqg=None, dropped=None):
             others = [R2 for R2 in options.R if R2 != R]
             raise DesignError(
                 f"operating point R = {R:g}: the describing-gain iteration failed from each of its "
-                f"{len(failures)} start points; the last: {failures[-1]}. Leave R = {R:g} out of [design] R "
-                f"(e.g. R = [{', '.join(f'{x:g}' for x in others)}]), or raise max_iter") from failures[-1]
+                f"{len(failures)} start points; the last: {failures[-1]}. Raise max_iter (now "
+                f"{options.max_iter}), or leave R = {R:g} out of [design] R "
+                f"(e.g. R = [{', '.join(f'{x:g}' for x in others)}])") from failures[-1]
         if options.psi:      # exact QLQR, Eq. (16)-(17) with (35), started from the Psi = 0 point
             from .psi import solve_exact
             exact = solve_exact(plant, op, H, options.rho, W=options.W, V=options.V)
@@ -453,18 +473,25 @@ def operating_points(plant, options, tfl, lqg=None, dropped=None):
     return tuple(points)
 
 
-def describe_gain_rule(rule):
+def describe_gain_rule(rule, used_R=None):
     """The gain rule of :func:`select_gain` in words, e.g. ``"G of the operating point R = 1e-4"``.
 
     Parameters
     ----------
     rule : mapping
         ``{"rule": ..., ...}`` as in :func:`select_gain`.
+    used_R : float, optional
+        R of the operating point actually taken (:meth:`Design.gain_point_R`); said when it is
+        not the rule's own R (that point was dropped, or is not among the design's R).
     """
     rule = dict(rule)
     kind = rule.get("rule")
     if kind == "operating_point":
-        return f"G of the operating point R = {float(rule.get('R', DEFAULT_GAIN_RULE['R'])):g}"
+        R = float(rule.get("R", DEFAULT_GAIN_RULE["R"]))
+        if used_R is not None and not math.isclose(used_R, R, rel_tol=1e-9):
+            return (f"G of the operating point R = {used_R:g}, the kept point nearest to the rule's "
+                    f"R = {R:g} (not an operating point of this design)")
+        return f"G of the operating point R = {R:g}"
     if kind in ("mean", "median"):
         return f"element-wise {kind} of the operating points' G"
     if kind == "given":

@@ -142,7 +142,9 @@ def _stats(X_t, n, rows):
     Z = X_t[n:, n:]
     d = np.diag(X_t)
     if np.any(d < 0) or not np.all(np.isfinite(d)):
-        raise DesignError(f"Eq. (35) gave a covariance with negative or non-finite variances {d.tolist()}")
+        raise DesignError("Eq. (35) gave a covariance with negative or non-finite variances "
+                          f"({', '.join(f'{v:.3g}' for v in d)}): the compensated plant is too ill-conditioned "
+                          "at these describing gains for its small variances to be resolved (a nearly stuck load)")
     sp = np.sqrt(np.maximum(np.einsum("ki,ij,kj->k", rows, X, rows), 0.0))
     sc = np.sqrt(np.maximum(np.einsum("ki,ij,kj->k", rows, Z, rows), 0.0))
     return Statistics(X_t=X_t, sigma_x=np.sqrt(d[:n]), sigma_z=np.sqrt(d[n:]),

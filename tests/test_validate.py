@@ -207,5 +207,5 @@ def test_an_R_beyond_the_designs_operating_points_is_marked(built, tmp_path, cap
                        progress=False)
     assert [(p["R"], p["extrapolated"]) for p in s.data["points"]] == [(1e-2, []), (3e-3, ["R"])]
     from cosim.report_method import _mc_table
-    assert "| LQG/LTR | 3e-03 (extrapolated beyond the design's operating points) |" in "\n".join(
+    assert "| LQG/LTR | 3e-03 (not one of the design's operating points) |" in "\n".join(
         _mc_table(s.data["points"]))
