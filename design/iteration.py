@@ -209,7 +209,7 @@ def solve_operating_point(plant, R, H, rho, *, W=0.0, V=0.0, Gamma=None,
         H_k = H if H_of_N is None else np.asarray(H_of_N(N_x), dtype=float).reshape(n, plant.p)
         Q = Q_t if Q_t is not None else driving_intensity(H_k, R, W, V, Gamma)
         N_t = compensated_plant_matrix(N_x, plant.N(gz), B, C, G, H_k)
-        X_t = lyap(N_t, Q, what=f"Lyapunov equation (35) at R={R!r}")
+        X_t = lyap(N_t, Q, what=f"Lyapunov equation (35) at R={R!r}", covariance=True)
         st = _stats(X_t, n, rows)
         sig = np.concatenate([st.sigma_plant_inputs, st.sigma_compensator_inputs])
         if not np.all(sig > 0):

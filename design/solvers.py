@@ -120,7 +120,7 @@ def _check(what, eta, n, A_cl):
             f"{condition_estimate(A_cl):.3g}")
 
 
-def lyap(A, Q, what="Lyapunov equation"):
+def lyap(A, Q, what="Lyapunov equation", covariance=False):
     """Solve ``A X + X A^T + Q = 0`` for a Hurwitz ``A`` (Bartels-Stewart on the scaled ``A``, SciPy).
 
     Parameters
@@ -131,6 +131,12 @@ def lyap(A, Q, what="Lyapunov equation"):
         Symmetric right-hand side.
     what : str
         Name used in error messages.
+    covariance : bool
+        ``X`` is a covariance (``Q`` positive semi-definite): a diagonal entry
+        below zero by no more than the solve's forward-error bound (the
+        condition estimate times :func:`backward_error_bound`, relative to
+        ``||X||`` in the scaled states) is a zero variance and set to 0; one
+        further below is an error.
 
     Returns
     -------
@@ -157,6 +163,12 @@ def lyap(A, Q, what="Lyapunov equation"):
     Qs = Q / d[:, None] / d[None, :]            # X = D X_s D, so Q_s = D^-1 Q D^-1
     Xs = _solve_lyap_scaled(As, Qs)
     _check(what, lyap_residual(As, Xs, Qs), A.shape[0], As)
+    if covariance:
+        floor = condition_estimate(As) * backward_error_bound(A.shape[0]) * float(np.linalg.norm(Xs))
+        diag = np.diag(Xs).copy()
+        tiny = (diag < 0.0) & (diag >= -floor)
+        if np.any(tiny):                  # zero variances that rounding put just below zero
+            Xs[np.diag_indices_from(Xs)] = np.where(tiny, 0.0, diag)
     return Xs * d[:, None] * d[None, :]
 
 

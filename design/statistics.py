@@ -201,5 +201,5 @@ def stationary_statistics(plant, gains_plant, gains_compensator, G, H, R, W=0.0,
     N_t = compensated_plant_matrix(plant.N(gains_plant), plant.N(gains_compensator),
                                    plant.B, plant.C, G, H)
     Q_t = driving_intensity(H, R, W, V, Gamma)
-    X_t = lyap(N_t, Q_t, what="Lyapunov equation (35) of the compensated plant")
+    X_t = lyap(N_t, Q_t, what="Lyapunov equation (35) of the compensated plant", covariance=True)
     return _stats(X_t, n, plant.input_rows())

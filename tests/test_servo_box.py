@@ -226,3 +226,22 @@ def test_qlqg_run_completes_for_servos_of_the_box(name, tmp_path, capsys):
         assert f"| {x['R']:g} | " in report
     if name == "T_c=2":
         assert [x["R"] for x in d.dropped] == [1e-7]
+
+
+def test_a_zero_variance_rounded_below_zero_is_zero_but_a_negative_one_is_not():
+    """lyap(covariance=True): a variance below zero by no more than the solve's forward-error
+    bound is a zero variance (a stuck load's position); a clearly negative one stays an error."""
+    from design.solvers import lyap
+
+    X = lyap(np.diag([-1.0, -2.0]), np.diag([1.0, -1.0]), covariance=True)     # Q not PSD: X_22 < 0
+    assert X[1, 1] == pytest.approx(-0.25, rel=1e-12)
+    # A servo of the corpus (K_G = 8.9e6, J_L = 6.7, T_c = 8.9) whose quasi-linear prediction at
+    # R = 1e-4 has a load-angle variance of -1.3e-11 beside 25.1: rounding, not a negative variance.
+    p = design.servo_plant(J_m=1.3707761813977308e-05, B_m=6.671725567840982e-07, N_G=15.332271943037227,
+                           K_G=8909125.664966684, J_L=6.717763852279394, T_c=8.906266194019295)
+    d = design.design(p, specs=False)
+    from cosim.validation import predictions
+
+    preds = predictions(d, d.span_R(), ("qlqg", "lqg"), step_size=1e-3)
+    assert len(preds) == 2 * len(d.span_R())
+    assert all(row["sigma_x2"] > 0 and math.isfinite(row["sigma_x2"]) for row in preds.values())
