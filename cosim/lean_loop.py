@@ -1,7 +1,6 @@
-"""The master's lean Jacobi loop in C (``lean_loop.c``), compiled once per machine, with a
-Python fallback.
+"""The master's lean Jacobi loop in C (``lean_loop.c``): compiled once per machine, loaded by ctypes.
 
-:func:`run` steps a coupled system exactly as :func:`cosim.master._lean_jacobi`'s Python
+:func:`run` steps a coupled system exactly as :func:`cosim.stepping._lean_jacobi`'s Python
 loop does (same FMI calls, order and doubles: the results are bitwise equal, tested),
 without the Python interpreter between the calls: a step of two native FMUs then costs
 about the FMUs' own work, which is what makes a native sweep case several times cheaper
@@ -13,7 +12,7 @@ runtime dependency) for Linux x86_64 into a per-user cache directory
 the source, atomically; every later process loads it. Where it cannot be compiled or
 loaded (another platform, no writable cache, ``QLQG_LEAN_LOOP=python``), and for FMUs that
 run Python (pythonfmu: a signal must be able to reach the master's own Python between FMU
-calls, see :data:`cosim.master.FMU_CALLERS`), the master runs its Python loop; nothing
+calls, see :data:`cosim.stepping.FMU_CALLERS`), the master runs its Python loop; nothing
 else changes.
 """
 from __future__ import annotations
@@ -76,7 +75,7 @@ def _load():
     path = _cache_dir() / f"lean_loop-{digest}.so"
     try:
         if not path.is_file():
-            from .native import ZIG_CC
+            from .zig_cc import CC as ZIG_CC
 
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
@@ -108,9 +107,9 @@ def input_values(inputs, names, t_next):
     """The system inputs at every ``t_next`` as an (n, len(names)) array, or None.
 
     Only for inputs the C loop can take without calling Python per step: absent (0) or a
-    :class:`cosim.master.StepInput` (the same doubles as its ``__call__``).
+    :class:`cosim.step_input.StepInput` (the same doubles as its ``__call__``).
     """
-    from .master import StepInput
+    from .step_input import StepInput
 
     out = np.zeros((len(t_next), len(names)))
     for j, name in enumerate(names):

@@ -3,7 +3,7 @@
 Both commands take ``--stop-time`` and ``--step-size`` (and cosim ``--step-deg``,
 ``--algorithm``); a value one refuses the other must refuse too, with the same
 message, before any work starts. The grid rule itself is the master's
-(:func:`cosim.master._grid`: ``stop_time`` an integer multiple of ``h``, at most
+(:func:`cosim.stepping._grid`: ``stop_time`` an integer multiple of ``h``, at most
 5e7 steps); this module only parses the strings and names the flags.
 """
 from __future__ import annotations
@@ -46,7 +46,7 @@ def check_run_options(stop_time, step_size, algorithm="jacobi"):
     """
     stop = number("--stop-time", stop_time, positive=True)
     h = number("--step-size", step_size, positive=True)
-    from .master import ALGORITHMS, _grid     # the master's own rules: the two never disagree
+    from .stepping import ALGORITHMS, _grid   # the master's own rules: the two never disagree
     if algorithm not in ALGORITHMS:
         raise ValueError(f"--algorithm must be one of {', '.join(ALGORITHMS)}, got {algorithm!r}")
     n = stop / h

@@ -1,18 +1,32 @@
 """QLQG/LTR design library (paper: "Nonlinear position servo design using the QLQG/LTR method").
 
-NumPy/SciPy only, no FMI. Stages (paper sections 2-4):
+NumPy/SciPy only, no FMI. This module is the public face: the names below are
+imported from here (``design.design()``, ``design.compensator_ss(...)``), so a
+module behind it may move without breaking a user's import. The room, by
+stage (paper sections 2-4), each module importing only modules listed above it:
 
-* :mod:`design.plant`: plant description (linear part + nonlinear elements), the servo;
+* :mod:`design.errors`: the errors and warnings of the package;
 * :mod:`design.ridf`, :mod:`design.iridf`: random-input describing functions and their inverse;
+* :mod:`design.scaling`, :mod:`design.solvers`: state scaling, the checked CARE and Lyapunov solvers;
+* :mod:`design.plant`: plant description (linear part + nonlinear elements), the servo;
 * :mod:`design.tfl`: target filter loop, Eq. (41), (9), (10);
 * :mod:`design.ltr`: loop transfer recovery, Eq. (15)-(16);
-* :mod:`design.psi`: exact QLQR, Eq. (16) with Psi of Eq. (17) coupled to Eq. (35);
 * :mod:`design.statistics`: compensated-plant Lyapunov equation, Eq. (35);
 * :mod:`design.iteration`: describing-gain iteration, procedure steps 6-11;
-* :mod:`design.prediction`: the quasi-linear statistics of a fixed (shipped) compensator;
-* :mod:`design.qlqg`: the whole design (operating points, final gain, IRIDF);
+* :mod:`design.exact_qlqr`: exact QLQR at one operating point, Eq. (16) with Psi of Eq. (17)
+  coupled to Eq. (35);
 * :mod:`design.specs`: the bounds of specs 2-4 (the paper's, or a plant file's ``[specs]``);
-* :mod:`design.io`: design.json;
+* :mod:`design.loops`: the loops (``G_f``, ``K``, ``P K``, ``S``, ``T``) and their frequency
+  responses (singular values, crossover);
+* :mod:`design.spec_checks`: specs 2-4 checked on a loop, at the operating points, for a design;
+* :mod:`design.record`: the design as data (``DesignOptions``, ``LQGLTR``, ``Design``) and
+  its design.json dictionary;
+* :mod:`design.qlqg`: the whole design (operating points, final gain, IRIDF);
+* :mod:`design.psi`: the effect of Psi over rho (the Psi table, which runs :mod:`design.qlqg`),
+  and the names of :mod:`design.exact_qlqr`;
+* :mod:`design.analysis`: the names of :mod:`design.loops` and :mod:`design.spec_checks` in one place;
+* :mod:`design.prediction`: the quasi-linear statistics of a fixed (shipped) compensator;
+* :mod:`design.io`: design.json and plant files on disk (atomic writes);
 * :mod:`design.export`: the compensator K(s) as ``control.StateSpace`` (Eq. 23) and its export data.
 
 Example

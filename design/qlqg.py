@@ -10,22 +10,26 @@
    and the relation ``N_c(sigma_z2)`` of the compensator's element (Fig. 9);
 4. step 15: the IRIDF synthesis of the compensator's nonlinear function
    (Fig. 10, :func:`design.iridf.synthesize`);
-5. the frequency-domain checks of specs 2-4 (:mod:`design.analysis`), when available.
+5. the frequency-domain checks of specs 2-4 (:mod:`design.spec_checks`), when asked for.
+
+The data it makes (:class:`~design.record.DesignOptions`, :class:`~design.record.LQGLTR`,
+:class:`~design.record.Design`) are :mod:`design.record`'s, named here too.
 """
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, fields
 
 import numpy as np
 
 from .errors import DesignError, NoFixedPointError
+from .exact_qlqr import solve_exact
 from .iteration import solve_operating_point
 from .ltr import control_gain
 from .plant import Plant, servo_plant
-from .specs import PAPER_SPEC_BOUNDS, SpecBounds
-from .tfl import TFL, design_tfl
+# The design's data classes live in design.record (what design.io reads and writes); named here too.
+from .record import (DEFAULT_GAIN_RULE, DEFAULT_R, LQGLTR, PAPER_MU, Design, DesignOptions,  # noqa: F401
+                     _number, describe_gain_rule)
+from .tfl import design_tfl
 
 __all__ = [
     "DesignOptions",
@@ -39,264 +43,6 @@ __all__ = [
     "DEFAULT_R",
     "DEFAULT_GAIN_RULE",
 ]
-
-#: The paper's fictitious measurement-noise intensity (section 4.1).
-PAPER_MU = 0.008
-
-#: Operating points of section 4.2: one per decade, 1e-1 ... 1e-7.
-DEFAULT_R = tuple(10.0 ** -k for k in range(1, 8))
-
-#: The paper's choice: G at the log-middle operating point R = 1e-4, whose
-#: gains [10, .0295, 9.553, .00146] round to the printed [10, 0.03, 9.55, 0.0015].
-DEFAULT_GAIN_RULE = {"rule": "operating_point", "R": 1e-4}
-
-
-def _number(name, value, *, positive=False, nonnegative=False, allow_none=False):
-    if value is None and allow_none:
-        return None
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise DesignError(f"{name} must be a number, got {name}={value!r}")
-    v = float(value)
-    if not math.isfinite(v) or (positive and v <= 0) or (nonnegative and v < 0):
-        cond = "> 0" if positive else ">= 0" if nonnegative else "finite"
-        raise DesignError(f"{name} must be a finite number {cond}, got {name}={value!r}")
-    return v
-
-
-@dataclass(frozen=True)
-class DesignOptions:
-    """Options of :func:`design` (all keywords; the defaults are the paper's).
-
-    Attributes
-    ----------
-    mu : float or None
-        Fictitious measurement-noise intensity of the TFL; ``None`` (default)
-        means the paper's 0.008 unless ``crossover_rad_s`` is given.
-    crossover_rad_s : float or None
-        Requested TFL crossover instead of ``mu`` (then ``mu`` is searched by
-        :func:`design.tfl.mu_for_crossover`); give at most one of the two.
-    rho : float
-        LTR control weight (paper: 0.01).
-    linear_gain : float
-        Gain replacing each element in the LQG/LTR design (section 4.1: 1).
-    R : tuple of float
-        Command intensities of the operating points (paper: 1e-1 ... 1e-7).
-    W, V : float
-        Process- and measurement-noise intensities in Eq. (35) (paper: 0).
-    tol : float
-        Tolerance of the describing-gain iteration (relative, on sigma).
-    max_iter : int
-        Iteration limit per operating point.
-    damping : "secant" or float
-        Damping of the fixed point (:mod:`design.iteration`).
-    filter : {"fixed", "per_iteration"}
-        ``"fixed"``: the LQG/LTR filter gain ``H`` at every operating point
-        (the paper: "The filter gains have the same values as the LQG/LTR
-        case"); ``"per_iteration"``: step 7 redone at every iterate (Eq. (41),
-        (9), (10) on ``N(N_x)`` with the same ``mu``).
-    warm_start : bool
-        Start each operating point from the previous one (see
-        :func:`operating_points`); the result agrees to ``tol`` either way.
-    gain_rule : mapping
-        Rule for the final constant ``G`` (:func:`select_gain`).
-    iridf : mapping
-        Keyword options for :func:`design.iridf.synthesize`.
-    specs : bool
-        Evaluate specs 2-4 with :mod:`design.analysis`.
-    spec_bounds : design.specs.SpecBounds
-        The bounds of specs 2-4 (a plant file's ``[specs]`` table, a mapping
-        of its keys is accepted); default the paper's (section 3).
-    psi : bool
-        Exact QLQR: keep the correction term Psi of Eq. (16)-(17) and solve
-        the modified CARE and Eq. (35) together at every operating point
-        (:func:`design.psi.solve_exact`); default False, the paper's choice.
-    """
-
-    mu: float | None = None
-    crossover_rad_s: float | None = None
-    rho: float = 0.01
-    linear_gain: float = 1.0
-    R: tuple = DEFAULT_R
-    W: float = 0.0
-    V: float = 0.0
-    tol: float = 1e-11
-    max_iter: int = 100
-    damping: object = "secant"
-    filter: str = "fixed"
-    warm_start: bool = True
-    gain_rule: Mapping = field(default_factory=lambda: dict(DEFAULT_GAIN_RULE))
-    iridf: Mapping = field(default_factory=dict)
-    specs: bool = True
-    psi: bool = False
-    spec_bounds: SpecBounds = PAPER_SPEC_BOUNDS
-
-    def __post_init__(self):
-        if self.mu is None and self.crossover_rad_s is None:
-            object.__setattr__(self, "mu", PAPER_MU)
-        elif self.mu is not None and self.crossover_rad_s is not None:
-            raise DesignError("give mu or crossover_rad_s, not both: "
-                              f"got mu={self.mu!r}, crossover_rad_s={self.crossover_rad_s!r}")
-        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
-        set_("mu", _number("mu", self.mu, positive=True, allow_none=True))
-        set_("crossover_rad_s", _number("crossover_rad_s", self.crossover_rad_s, positive=True,
-                                        allow_none=True))
-        set_("rho", _number("rho", self.rho, positive=True))
-        set_("linear_gain", _number("linear_gain", self.linear_gain))
-        if isinstance(self.R, (str, bytes)) or not isinstance(self.R, (Sequence, np.ndarray)):
-            R = (self.R,)
-        else:
-            R = tuple(self.R)
-        if not R:
-            raise DesignError("R must list at least one operating point")
-        R = tuple(_number(f"R[{i}]", r, positive=True) for i, r in enumerate(R))
-        if len(set(R)) != len(R):
-            raise DesignError(f"R must not repeat an operating point, got R={list(R)}")
-        set_("R", R)
-        set_("W", _number("W", self.W, nonnegative=True))
-        set_("V", _number("V", self.V, nonnegative=True))
-        set_("tol", _number("tol", self.tol, positive=True))
-        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, (int, np.integer)) \
-                or self.max_iter < 1:
-            raise DesignError(f"max_iter must be an integer >= 1, got max_iter={self.max_iter!r}")
-        if not (self.damping == "secant" or (not isinstance(self.damping, (bool, str))
-                                             and isinstance(self.damping, (int, float))
-                                             and 0 < self.damping <= 1)):
-            raise DesignError(f"damping must be 'secant' or a number in (0, 1], got {self.damping!r}")
-        if self.filter not in ("fixed", "per_iteration"):
-            raise DesignError(f"filter must be 'fixed' or 'per_iteration', got filter={self.filter!r}")
-        if not isinstance(self.warm_start, bool) or not isinstance(self.specs, bool):
-            raise DesignError("warm_start and specs must be true or false")
-        if not isinstance(self.psi, bool):
-            raise DesignError(f"psi must be true or false, got psi={self.psi!r}")
-        if not isinstance(self.gain_rule, Mapping) or "rule" not in self.gain_rule:
-            raise DesignError(f"gain_rule must be a mapping with a 'rule', got {self.gain_rule!r}")
-        set_("gain_rule", dict(self.gain_rule))
-        if not isinstance(self.iridf, Mapping):
-            raise DesignError(f"iridf must be a mapping of synthesize() options, got {self.iridf!r}")
-        set_("iridf", dict(self.iridf))
-        set_("spec_bounds", SpecBounds.from_dict(self.spec_bounds))
-
-    def to_dict(self):
-        """JSON-ready dictionary of the options."""
-        d = {f.name: getattr(self, f.name) for f in fields(self)}
-        d["R"] = list(self.R)
-        d["spec_bounds"] = self.spec_bounds.to_dict()
-        return d
-
-    @classmethod
-    def from_dict(cls, data):
-        """Options from a mapping (a plant file's ``design`` table); unknown keys are errors."""
-        if not isinstance(data, Mapping):
-            raise DesignError(f"design options must be a mapping, got {data!r}")
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise DesignError(f"unknown design option(s) {unknown}; known: {sorted(names)}")
-        return cls(**dict(data))
-
-
-@dataclass(frozen=True, eq=False)
-class LQGLTR:
-    """The LQG/LTR design of section 4.1 (elements replaced by ``linear_gain``).
-
-    Attributes
-    ----------
-    rho : float
-    linear_gain : float
-    G : (m, n) ndarray
-        Control gain, Eq. (15).
-    S : (n, n) ndarray or None
-        CARE solution (not stored in design.json).
-    """
-
-    rho: float
-    linear_gain: float
-    G: np.ndarray
-    S: np.ndarray | None = None
-
-
-@dataclass(frozen=True, eq=False)
-class Design:
-    """A complete QLQG/LTR design (what ``design.json`` holds).
-
-    Equality compares the ``design.json`` content (:func:`design.io.design_to_dict`).
-
-    Attributes
-    ----------
-    plant : Plant
-    options : DesignOptions
-    tfl : TFL
-        Target filter loop; ``tfl.H`` is the filter gain, Eq. (9).
-    lqg_ltr : LQGLTR
-    operating_points : tuple of OperatingPoint
-    gain_rule : dict
-    G : (m, n) ndarray
-        Final constant control gain of the QLQG/LTR compensator.
-    relation : list of dict
-        Per element: ``{"sigma_z2": ..., "N_c": ...}`` at the operating points,
-        ascending in sigma (Fig. 9).
-    nonlinearity : list of (x, f) or None
-        Per element: IRIDF table (Fig. 10); None if not synthesized.
-    specs : dict
-        Specs 2-4 (value, bound, pass, margin), empty if not evaluated.
-    dropped : tuple of dict
-        Operating points of ``options.R`` without a fixed point of the
-        describing-gain iteration, ``{"R": ..., "reason": ...}``, left out of
-        ``operating_points`` (see :func:`operating_points`).
-    """
-
-    plant: Plant
-    options: DesignOptions
-    tfl: TFL
-    lqg_ltr: LQGLTR
-    operating_points: tuple
-    gain_rule: dict
-    G: np.ndarray
-    relation: list
-    nonlinearity: list | None
-    specs: dict
-    dropped: tuple = ()
-
-    def gain_point_R(self):
-        """R of the operating point whose G is the final G (rule ``"operating_point"``: the kept
-        point nearest in log R to the rule's R, which may have been dropped), else None."""
-        rule = dict(self.gain_rule or {})
-        if rule.get("rule") != "operating_point" or not self.operating_points:
-            return None
-        target = math.log(float(rule.get("R", DEFAULT_GAIN_RULE["R"])))
-        return min((float(np.ravel(op.R)[0]) for op in self.operating_points),
-                   key=lambda R: abs(math.log(R) - target))
-
-    def describe_gain(self):
-        """The final G's origin in words, naming a substitute for a dropped rule point."""
-        text = describe_gain_rule(self.gain_rule, used_R=self.gain_point_R())
-        R = dict(self.gain_rule or {}).get("R")
-        if R is not None and any(math.isclose(float(x["R"]), float(R), rel_tol=1e-9) for x in self.dropped):
-            text = text.replace("(not an operating point of this design)", "(dropped: no admissible fixed point)")
-        return text
-
-    def span_R(self):
-        """The largest, middle and smallest R of the operating points kept (1e-1, 1e-4, 1e-7 for
-        Table 1): the operating points that figures and short studies show, never one the design has not."""
-        Rs = sorted((float(np.ravel(op.R)[0]) for op in self.operating_points), reverse=True)
-        return tuple(dict.fromkeys([Rs[0], Rs[len(Rs) // 2], Rs[-1]])) if Rs else ()
-
-    @property
-    def H(self):
-        """Filter gain ``H`` (Eq. (9)), shared by the LQG/LTR and QLQG/LTR compensators."""
-        return self.tfl.H
-
-    def to_dict(self):
-        """The ``design.json`` dictionary (schema ``qlqg-design/1``)."""
-        from .io import design_to_dict
-        return design_to_dict(self)
-
-    def __eq__(self, other):
-        if not isinstance(other, Design):
-            return NotImplemented
-        return self.to_dict() == other.to_dict()
-
-    __hash__ = None
 
 
 def lqg_ltr_design(plant, options=None):
@@ -455,7 +201,6 @@ def operating_points(plant, options, tfl, lqg=None, dropped=None):
                 f"{options.max_iter}), or leave R = {R:g} out of [design] R "
                 f"(e.g. R = [{', '.join(f'{x:g}' for x in others)}])") from failures[-1]
         if options.psi:      # exact QLQR, Eq. (16)-(17) with (35), started from the Psi = 0 point
-            from .psi import solve_exact
             exact = solve_exact(plant, op, H, options.rho, W=options.W, V=options.V)
             op = exact.operating_point(H(plant.N(exact.gains_plant)) if callable(H) else H)
         defect = _defect_text(plant, op.gains_plant)    # section 2.2 at the fixed point (PBH)
@@ -472,31 +217,6 @@ def operating_points(plant, options, tfl, lqg=None, dropped=None):
             "intensities R in [design] R")
     return tuple(points)
 
-
-def describe_gain_rule(rule, used_R=None):
-    """The gain rule of :func:`select_gain` in words, e.g. ``"G of the operating point R = 1e-4"``.
-
-    Parameters
-    ----------
-    rule : mapping
-        ``{"rule": ..., ...}`` as in :func:`select_gain`.
-    used_R : float, optional
-        R of the operating point actually taken (:meth:`Design.gain_point_R`); said when it is
-        not the rule's own R (that point was dropped, or is not among the design's R).
-    """
-    rule = dict(rule)
-    kind = rule.get("rule")
-    if kind == "operating_point":
-        R = float(rule.get("R", DEFAULT_GAIN_RULE["R"]))
-        if used_R is not None and not math.isclose(used_R, R, rel_tol=1e-9):
-            return (f"G of the operating point R = {used_R:g}, the kept point nearest to the rule's "
-                    f"R = {R:g} (not an operating point of this design)")
-        return f"G of the operating point R = {R:g}"
-    if kind in ("mean", "median"):
-        return f"element-wise {kind} of the operating points' G"
-    if kind == "given":
-        return "given G = [" + ", ".join(f"{float(g):.6g}" for g in rule.get("G", ())) + "]"
-    return f"rule {kind}"
 
 
 def select_gain(points, rule=None):
@@ -593,8 +313,8 @@ def _synthesize(relation, options):
 
 
 def _specs(plant, tfl, lqg, points, G, bounds=None):
-    from . import analysis
-    return analysis.design_specs(plant, tfl, lqg, points, G, bounds=bounds)
+    from .spec_checks import design_specs      # python-control is imported only when specs are checked
+    return design_specs(plant, tfl, lqg, points, G, bounds=bounds)
 
 
 def design(plant=None, options=None, **overrides):

@@ -1,6 +1,6 @@
 """Shared, built-once artefacts for the co-simulation tests (not a test module).
 
-``built(tmp_path_factory)`` runs the paper's design and ``cosim.pipeline.build_all``
+``built(tmp_path_factory)`` runs the paper's design and ``artefacts.pipeline.build_all``
 once per pytest process and returns the directory holding ``design.json``,
 ``Plant.fmu``, ``Controller.fmu``, ``ControllerLQG.fmu``, ``ServoLoop.ssp`` and
 ``ServoLoopLQG.ssp``. Test modules wrap it in a fixture; the module-level cache
@@ -17,7 +17,7 @@ def built(tmp_path_factory) -> Path:
     if "dir" not in _CACHE:
         import design
 
-        from cosim.pipeline import build_all
+        from artefacts.pipeline import build_all
 
         out = tmp_path_factory.mktemp("qlqg-build")
         d = design.design()

@@ -19,12 +19,12 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def qlqg(*args, timeout=300, **kw):
     env = dict(os.environ, MPLBACKEND="Agg")
-    return subprocess.run([sys.executable, "-m", "cosim.cli", *map(str, args)], cwd=ROOT,
+    return subprocess.run([sys.executable, "-m", "qlqg.cli", *map(str, args)], cwd=ROOT,
                           capture_output=True, text=True, timeout=timeout, env=env, **kw)
 
 
 def _subparsers():
-    from cosim.cli import build_parser
+    from qlqg.cli import build_parser
 
     parser = build_parser()
     action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
@@ -63,7 +63,7 @@ def test_quiet_prints_nothing_and_verbose_shows_the_traceback(tmp_path):
 
 
 def test_flag_names_rewrites_api_arguments():
-    from cosim.cli import flag_names
+    from qlqg.cli import flag_names
 
     flags = {"step_size": "--step-size", "stop_time": "--stop-time", "out": "--out"}
     assert (flag_names("not a multiple of step_size=10.0 (stop_time 2)", flags)
@@ -75,7 +75,7 @@ def test_flag_names_rewrites_api_arguments():
 def test_flag_names_keeps_port_names_and_the_fmus_own_words():
     """The loop role / Plant input tau_d is also the dest of --tau-d: a quoted port, the ROLE of
     --map ROLE=PORT and the FMU's log (its variables, not the API's arguments) keep it."""
-    from cosim.cli import flag_names
+    from qlqg.cli import flag_names
 
     flags = {"tau_d": "--tau-d", "step_size": "--step-size"}
     assert flag_names("has no Real input 'tau_d'; name it with --map tau_d=PORT", flags) == \
@@ -95,7 +95,7 @@ def test_cosim_errors_name_the_flag(tmp_path_factory, tmp_path, h, needle):
 
 
 def test_sweep_uses_the_validator_of_cosim(tmp_path_factory, tmp_path, capsys):
-    from cosim.cli import main
+    from qlqg.cli import main
 
     b = built(tmp_path_factory)
     msgs = []
@@ -108,7 +108,7 @@ def test_sweep_uses_the_validator_of_cosim(tmp_path_factory, tmp_path, capsys):
 
 
 def test_out_of_the_wrong_kind_names_the_flag(tmp_path):
-    from cosim.cli import main
+    from qlqg.cli import main
 
     a_file = tmp_path / "f.txt"
     a_file.write_text("keep")
@@ -133,7 +133,7 @@ def test_out_of_the_wrong_kind_names_the_flag(tmp_path):
 def test_closed_stdout_is_not_an_error(tmp_path):
     """``qlqg design ... | head -1``: no 'Broken pipe' message when the reader has gone."""
     env = dict(os.environ, MPLBACKEND="Agg")
-    p = subprocess.Popen([sys.executable, "-m", "cosim.cli", "design", "--out", str(tmp_path / "d.json")],
+    p = subprocess.Popen([sys.executable, "-m", "qlqg.cli", "design", "--out", str(tmp_path / "d.json")],
                          cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
     p.stdout.close()                      # the reader goes away before the summary is printed
     err = p.stderr.read().decode()
@@ -182,7 +182,7 @@ def test_a_signal_ends_a_command_cleanly(tmp_path_factory, tmp_path, sig_name, c
     out = tmp_path / "c.csv"
     out.write_text("earlier result\n")
     env = dict(os.environ, MPLBACKEND="Agg", TMPDIR=str(tmp))
-    p = subprocess.Popen([sys.executable, "-m", "cosim.cli", "cosim", "--ssp", str(b / "ServoLoop.ssp"),
+    p = subprocess.Popen([sys.executable, "-m", "qlqg.cli", "cosim", "--ssp", str(b / "ServoLoop.ssp"),
                           "--stop-time", "200", "--out", str(out)], cwd=ROOT, env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60

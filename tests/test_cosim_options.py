@@ -23,7 +23,7 @@ def b(tmp_path_factory):
 
 
 def qlqg(*args):
-    return subprocess.run([sys.executable, "-m", "cosim.cli", *map(str, args)], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "qlqg.cli", *map(str, args)], capture_output=True,
                           text=True, timeout=300)
 
 
@@ -62,7 +62,7 @@ def test_params_disturbance_step_metrics_and_meta(b, tmp_path):
     assert meta["parameters"] == {"Plant.T_c": 0.15, "Controller.G[1]": 1.5}
     assert meta["disturbance"] == {"tau_d_N_m": 0.05, "t_step": 1.0}
     assert meta["bindings"]["Plant.J_L"] == 0.0426
-    from cosim.experiments import step_metrics
+    from cosim.metrics import step_metrics
     expected = step_metrics(d["time"], d["r"], d["y"])
     metrics = json.loads(mj.read_text())["metrics"]
     assert set(metrics) == set(expected)
@@ -125,8 +125,8 @@ def test_reference_csv_drives_the_command(b, tmp_path):
     (["--tau-d", "x"], "--tau-d"),
 ])
 def test_bad_input_is_one_line_exit_1_nothing_written(b, tmp_path, capsys, args, needle):
-    """In-process (cosim.cli.main) for speed; the subprocess path is covered above."""
-    from cosim.cli import main
+    """In-process (qlqg.cli.main) for speed; the subprocess path is covered above."""
+    from qlqg.cli import main
 
     (tmp_path / "bad_ref.csv").write_text("time,r\n0,0\n1,0.1\n0.5,0.1\n")
     (tmp_path / "no_r.csv").write_text("time,command\n0,0\n1,0.1\n")

@@ -19,7 +19,7 @@ OTHER = {"T_c": 0.2, "J_L": 0.08}
 
 
 def _qlqg(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "cosim.cli", *map(str, args)], cwd=cwd,
+    return subprocess.run([sys.executable, "-m", "qlqg.cli", *map(str, args)], cwd=cwd,
                           capture_output=True, text=True, timeout=600)
 
 
@@ -102,8 +102,8 @@ def test_cosim_of_the_other_servo_is_its_reference_loop(other, ssp, controller):
 
 
 def test_sweep_nominal_sample_is_the_designs_plant(other):
-    from cosim.cases import PLANT_PARAMETERS
-    from cosim.sweep import build_cases, load_fmus, plant_nominal
+    from studies.sweep.cases import PLANT_PARAMETERS
+    from studies.sweep.sweep import build_cases, load_fmus, plant_nominal
 
     designed = json.loads((other / "alt" / "design.json").read_text())["plant"]
     plant = {k: designed[k] for k in PLANT_PARAMETERS}      # what a sweep varies
@@ -116,14 +116,14 @@ def test_sweep_nominal_sample_is_the_designs_plant(other):
     drawn = [c.parameters for c in cases if c.sample > 0]
     assert drawn and all(d != plant for d in drawn)
     # drawn around the designed load, within the default bounds (not around the paper's 0.0426)
-    from cosim.cases import DEFAULT_BOUNDS
+    from studies.sweep.cases import DEFAULT_BOUNDS
     for d in drawn:
         for name, b in DEFAULT_BOUNDS.items():
             assert abs(d[name] / plant[name] - 1.0) <= b + 1e-12
 
 
 def test_build_plant_refuses_a_bad_servo_and_writes_nothing(tmp_path):
-    from cosim.build import build_plant
+    from artefacts.build import build_plant
     from plant_fmu.model import SERVO_DEFAULTS
 
     with pytest.raises(ValueError, match="J_L"):
@@ -138,7 +138,7 @@ def test_an_unusable_plant_resource_fails_initialization(tmp_path):
     naming the resource, instead of running the paper's servo in its place."""
     from cosim_support import replace_in_member
 
-    from cosim.build import build_plant
+    from artefacts.build import build_plant
     from cosim.master import CosimError, run_system
     from cosim.ssp import SystemDescription
 

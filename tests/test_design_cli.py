@@ -1,4 +1,4 @@
-"""qlqg design / qlqg bench (cosim.cli, cosim.bench): files, exit codes, messages."""
+"""qlqg design / qlqg bench (qlqg.cli, qlqg.bench.command): files, exit codes, messages."""
 import json
 import subprocess
 import sys
@@ -6,8 +6,8 @@ import sys
 import pytest
 
 import design
-from cosim import bench
-from cosim.cli import main
+from qlqg.bench import command as bench
+from qlqg.cli import main
 
 
 def test_qlqg_design_writes_a_loadable_design(tmp_path, capsys):
@@ -43,7 +43,7 @@ def test_bad_plant_exits_1_with_the_message_and_no_traceback(tmp_path):
     plant = tmp_path / "bad.json"
     plant.write_text('{"J_m": -1.0}')
     out = tmp_path / "d.json"
-    r = subprocess.run([sys.executable, "-m", "cosim.cli", "design", "--plant", str(plant),
+    r = subprocess.run([sys.executable, "-m", "qlqg.cli", "design", "--plant", str(plant),
                         "--out", str(out)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 1
     assert "J_m" in r.stderr and "> 0" in r.stderr
@@ -82,7 +82,7 @@ def test_bench_unknown_name_exits_1(capsys):
 
 
 def test_bench_help_lists_the_measurement_names(capsys):
-    from cosim.bench import MEASUREMENTS
+    from qlqg.bench.command import MEASUREMENTS
 
     with pytest.raises(SystemExit):
         main(["bench", "--help"])

@@ -64,7 +64,7 @@ def test_build_readme_names_what_qlqg_cosim_writes_by_default(tmp_path_factory, 
     b = built(tmp_path_factory)
     (tmp_path / "r.csv").write_text("time,r\n0,0\n0.05,0.01\n")
     for extra in (["--step-deg", "2"], ["--reference", "r.csv"]):
-        p = subprocess.run([sys.executable, "-m", "cosim.cli", "cosim", "--ssp", str(b / "ServoLoop.ssp"),
+        p = subprocess.run([sys.executable, "-m", "qlqg.cli", "cosim", "--ssp", str(b / "ServoLoop.ssp"),
                             "--stop-time", "0.05", *extra], cwd=tmp_path, capture_output=True, text=True,
                            timeout=300)
         assert p.returncode == 0, p.stderr
@@ -75,7 +75,7 @@ def test_build_readme_names_what_qlqg_cosim_writes_by_default(tmp_path_factory, 
     assert "`cosim_<step>deg.csv` and `cosim_<step>deg.meta.json`" in text
     assert "`cosim_reference.csv` and `cosim_reference.meta.json`" in text
     # the README's columns, with the disturbance's column between r and y
-    p = subprocess.run([sys.executable, "-m", "cosim.cli", "cosim", "--ssp", str(b / "ServoLoop.ssp"),
+    p = subprocess.run([sys.executable, "-m", "qlqg.cli", "cosim", "--ssp", str(b / "ServoLoop.ssp"),
                         "--stop-time", "0.05", "--tau-d", "0.01", "--out", "d.csv"], cwd=tmp_path,
                        capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr

@@ -17,7 +17,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
 import design
-from cosim.cli import main
+from qlqg.cli import main
 from design import analysis as an
 from design.export import compensator_ss, export_data
 

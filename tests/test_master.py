@@ -193,7 +193,7 @@ class {cls}(Fmi2Slave):
 
 
 def _failing_fmu(tmp_path, cls, fail):
-    from cosim.build import build_fmu
+    from artefacts.build import build_fmu
 
     script = tmp_path / f"{cls.lower()}_slave.py"
     script.write_text(textwrap.dedent(_FAILING.format(cls=cls, fail=fail)))
@@ -263,7 +263,7 @@ def test_fatal_failure_is_reported(build_dir, tmp_path):
 def test_algebraic_loop_is_reported(build_dir, tmp_path):
     """Outputs without a dependencies attribute depend on all inputs (FMI 2.0): a loop of them
     is an algebraic loop, which an explicit fixed-step master must refuse."""
-    from cosim.build import build_fmu
+    from artefacts.build import build_fmu
 
     script = tmp_path / "loopy_slave.py"
     script.write_text(textwrap.dedent(_FAILING.format(cls="Loopy", fail="return False")))

@@ -54,7 +54,7 @@ def b(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def other_fmu(tmp_path_factory):
-    from cosim.build import PLANT_RUNTIME_FILES, PLANT_SCRIPT, build_fmu, stage_package
+    from artefacts.build import PLANT_RUNTIME_FILES, PLANT_SCRIPT, build_fmu, stage_package
 
     d = tmp_path_factory.mktemp("other-tool")
     script = d / "other_tool_servo.py"
@@ -64,7 +64,7 @@ def other_fmu(tmp_path_factory):
 
 
 def qlqg(*args):
-    return subprocess.run([sys.executable, "-m", "cosim.cli", *map(str, args)], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "qlqg.cli", *map(str, args)], capture_output=True,
                           text=True, timeout=300)
 
 
@@ -127,7 +127,7 @@ def test_ssp_for_the_other_plant(b, other_fmu, tmp_path):
     (["--map", "speed=MotorTorque"], "not a loop role"),
 ])
 def test_a_port_the_fmu_lacks_is_refused_before_the_run(b, other_fmu, tmp_path, capsys, cmd, maps, needle):
-    from cosim.cli import main
+    from qlqg.cli import main
 
     out = tmp_path / "o" / ("x.ssp" if cmd == "ssp" else "x.csv")
     rc = main([cmd, "--controller", str(b / "Controller.fmu"), "--plant", str(other_fmu), *maps,
@@ -142,7 +142,7 @@ def test_a_port_the_fmu_lacks_is_refused_before_the_run(b, other_fmu, tmp_path, 
 
 
 def test_ssp_help_names_the_roles(capsys):
-    from cosim.cli import main
+    from qlqg.cli import main
 
     with pytest.raises(SystemExit) as ei:
         main(["ssp", "--help"])
@@ -155,7 +155,7 @@ def test_ssp_help_names_the_roles(capsys):
                                           ("Controller.J_L=0", "J_L")])
 def test_ssp_refuses_a_non_physical_param_and_keeps_the_earlier_file(b, tmp_path, capsys, param, needle):
     """`qlqg ssp --param` with a value the FMU rejects: one line naming it, exit 1, the old SSP kept."""
-    from cosim.cli import main
+    from qlqg.cli import main
 
     out = tmp_path / "Loop.ssp"
     assert main(["ssp", "--controller", str(b / "Controller.fmu"), "--plant", str(b / "Plant.fmu"),
@@ -174,7 +174,7 @@ def test_ssp_refuses_a_non_physical_param_and_keeps_the_earlier_file(b, tmp_path
 def test_cosim_ssp_disturbance_without_the_port_names_the_ssp(b, other_fmu, tmp_path, capsys):
     """--tau-d on an SSP whose plant has no input tau_d: the message names the SSP's Plant and its
     inputs, not a temporary file, and does not suggest --map (refused with --ssp)."""
-    from cosim.cli import main
+    from qlqg.cli import main
 
     ssp = tmp_path / "Other.ssp"
     assert main(["ssp", "--controller", str(b / "Controller.fmu"), "--plant", str(other_fmu), *MAP,
@@ -192,7 +192,7 @@ def test_cosim_ssp_disturbance_without_the_port_names_the_ssp(b, other_fmu, tmp_
 def test_messages_name_what_each_command_accepts(b, other_fmu, tmp_path, capsys):
     """An unknown --map role lists the roles of that command (cosim: also tau_d), and
     --param Controller.r points to the options that set the command in that command."""
-    from cosim.cli import main
+    from qlqg.cli import main
 
     fmus = ["--controller", str(b / "Controller.fmu"), "--plant", str(other_fmu)]
     assert main(["cosim", *fmus, "--map", "speed=X", "--out", str(tmp_path / "x.csv")]) == 1
@@ -201,7 +201,7 @@ def test_messages_name_what_each_command_accepts(b, other_fmu, tmp_path, capsys)
     assert main(["ssp", *fmus, "--map", "speed=X", "--out", str(tmp_path / "x.ssp")]) == 1
     line = capsys.readouterr().err.strip()
     assert "the roles are 'u', 'theta_L'" in line and "tau_d" not in line, line
-    # the loop role tau_d is not rewritten as the flag --tau-d (cosim.cli.flag_names)
+    # the loop role tau_d is not rewritten as the flag --tau-d (qlqg.cli.flag_names)
     assert main(["cosim", *fmus, *MAP, "--tau-d", "0.05", "--out", str(tmp_path / "x.csv")]) == 1
     line = capsys.readouterr().err.strip()
     assert "has no Real input 'tau_d'" in line and "the loop's role 'tau_d'" in line, line

@@ -1,4 +1,4 @@
-"""Plant.fmu, really built by cosim.build.build_plant, driven through FMPy's FMU2Slave.
+"""Plant.fmu, really built by artefacts.build.build_plant, driven through FMPy's FMU2Slave.
 
 Physics references are independent of the FMU: scipy's expm/brentq for the stuck
 motor side and the slip that follows a break-away, conservation laws, and the FMU
@@ -142,11 +142,13 @@ def test_resources_ship_exactly_the_runtime_package(plant_fmu_path):
     with zipfile.ZipFile(plant_fmu_path) as zf:
         names = set(zf.namelist())
         pkg = {n for n in names if n.startswith("resources/plant_fmu/")}
-        assert pkg == {f"resources/plant_fmu/{f}" for f in ("__init__.py", "model.py", "flow.py")}
+        assert pkg == {f"resources/plant_fmu/{f}" for f in ("__init__.py", "model.py", "flow.py",
+                                                            "modal_signal.py")}
         for n in pkg:                                       # byte-identical to the sources
             assert zf.read(n) == (REPO / "plant_fmu" / n.split("/")[-1]).read_bytes()
         common = {n for n in names if n.startswith("resources/fmi_common/")}
-        assert common == {"resources/fmi_common/__init__.py", "resources/fmi_common/fmi_base.py"}
+        assert common == {"resources/fmi_common/__init__.py", "resources/fmi_common/fmi_base.py",
+                          "resources/fmi_common/model_description.py"}
         for n in common:                                    # the shared plumbing, no C sources
             assert zf.read(n) == (REPO / "fmi_common" / n.split("/")[-1]).read_bytes()
         assert "resources/plant_slave.py" in names and "documentation/index.html" in names
@@ -184,7 +186,7 @@ from cosim.ssp import SystemDescription
 assert "pythonfmu" not in sys.modules
 run_system(SystemDescription("Open", {{"Plant": {str(plant_fmu_path)!r}}}, []), stop_time=0.01)
 assert "resources" in sys.modules["pythonfmu"].__file__, sys.modules["pythonfmu"].__file__
-from cosim.build import build_plant
+from artefacts.build import build_plant
 fmu = build_plant({str(tmp_path / "again")!r})
 names = zipfile.ZipFile(fmu).namelist()
 print(sum(n.startswith("binaries/") for n in names), sum(n.startswith("resources/pythonfmu/") for n in names))
@@ -489,8 +491,8 @@ def test_garbage_state_bytes_do_not_kill_the_instance(plant):
 
 # ------------------------------------------------------------------ benchmark plumbing (no timing asserts)
 def test_dostep_benchmark_runs(plant_fmu_path, tmp_path):
-    from cosim.bench_fmu import plant_ratio, time_dostep
-    from cosim.build import build_gain
+    from qlqg.bench.bench_fmu import plant_ratio, time_dostep
+    from qlqg.bench.bench_fmu import build_gain
 
     gain = build_gain(tmp_path)
     res = plant_ratio(n=20, repeats=2, plant_fmu=plant_fmu_path, gain_fmu=gain)
@@ -502,7 +504,7 @@ def test_dostep_benchmark_runs(plant_fmu_path, tmp_path):
 
 # ------------------------------------------------------------------ build
 def test_failed_build_leaves_no_half_written_file(tmp_path):
-    from cosim.build import build_fmu
+    from artefacts.build import build_fmu
 
     script = tmp_path / "src" / "broken_slave.py"
     script.parent.mkdir()

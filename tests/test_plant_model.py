@@ -20,7 +20,7 @@ from scipy.optimize import brentq
 from plant_fmu.flow import MAX_ROOT_NODES, AffineFlow, ModalError, ModalSignal, RootSearchError, expm
 from plant_fmu.model import (SERVO_DEFAULTS, SLIP_NEG, SLIP_POS, STUCK, StepError, StickSlipServo,
                              servo_matrices, validate_servo_parameters)
-from numerics_support import eta
+from numerics_support import eta, expm_reference
 
 P = SERVO_DEFAULTS
 A0, B, _C, _cf, EJ = servo_matrices(P["J_m"], P["B_m"], P["N_G"], P["K_G"], P["J_L"])
@@ -29,19 +29,8 @@ SCALE = np.array([1e-2, 1.0, 1e-5, 100.0])     # typical magnitudes of x1..x4
 
 # ------------------------------------------------------------------ references
 def _expm_longdouble(A):
-    """exp(A) by a 30-term Taylor series in long double with scaling and squaring."""
-    A = np.array(A, dtype=np.longdouble)
-    norm = float(np.max(np.sum(np.abs(A), axis=0)))
-    s = max(0, int(np.ceil(np.log2(max(norm, 1e-300) / 0.05))))
-    X = A / np.longdouble(2) ** s
-    E = np.eye(A.shape[0], dtype=np.longdouble)
-    T = E.copy()
-    for k in range(1, 30):
-        T = T @ X / np.longdouble(k)
-        E = E + T
-    for _ in range(s):
-        E = E @ E
-    return E.astype(float)
+    """exp(A) far below double rounding (numerics_support.expm_reference: balanced, long double)."""
+    return expm_reference(A)
 
 
 def _reference(inputs, dt, x0=(0.0, 0.0, 0.0, 0.0), params=None, rtol=1e-13):

@@ -17,9 +17,9 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def qlqg(*args, cwd=None, timeout=300):
-    """Run the CLI as a user would (``python -m cosim.cli`` = the ``qlqg`` console script)."""
+    """Run the CLI as a user would (``python -m qlqg.cli`` = the ``qlqg`` console script)."""
     env = dict(os.environ, MPLBACKEND="Agg")
-    return subprocess.run([sys.executable, "-m", "cosim.cli", *map(str, args)], cwd=cwd or ROOT,
+    return subprocess.run([sys.executable, "-m", "qlqg.cli", *map(str, args)], cwd=cwd or ROOT,
                           capture_output=True, text=True, timeout=timeout, env=env)
 
 
@@ -128,7 +128,7 @@ def test_failed_build_replaces_nothing(tmp_path_factory, tmp_path):
     """A design that cannot be built leaves the previous artefacts byte for byte and no temporaries."""
     import shutil
 
-    from cosim.pipeline import ARTEFACTS, BuildError, build_all
+    from artefacts.pipeline import ARTEFACTS, BuildError, build_all
 
     b = built(tmp_path_factory)
     out = tmp_path / "out"
@@ -163,7 +163,7 @@ def test_failed_build_replaces_nothing(tmp_path_factory, tmp_path):
 
 
 def test_build_all_writes_every_artefact(tmp_path_factory, tmp_path):
-    from cosim.pipeline import ARTEFACTS, build_all
+    from artefacts.pipeline import ARTEFACTS, build_all
 
     b = built(tmp_path_factory)
     lines = []
@@ -250,7 +250,7 @@ def test_run_refuses_a_numeric_model_before_writing_anything(tmp_path, capsys, p
     """`qlqg run --plant` with a [model] plant file (no servo: no FMUs for it) is refused before
     the design stage, so an earlier run's design.json in --out is not replaced by the model's;
     also when a [plant] table (only recorded, README) stands beside the [model]."""
-    from cosim.cli import main
+    from qlqg.cli import main
 
     model = tmp_path / "model.toml"
     model.write_text('[model]\nA0 = [[0, 1], [0, -1]]\nB = [[0], [1]]\nC = [[1, 0]]\n'

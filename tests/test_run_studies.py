@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim.cli import main
+from qlqg.cli import main
 
 
 def _hashes(root: Path) -> dict[str, str]:
@@ -62,8 +62,8 @@ def failed_psi_run(tmp_path_factory):
 
 
 def test_a_failed_study_leaves_a_complete_run_with_the_failure_in_the_report(failed_psi_run):
-    from cosim.figures import EXTRA_FIGURES, FIGURES
-    from cosim.pipeline import ARTEFACTS
+    from report.figures import EXTRA_FIGURES, FIGURES
+    from artefacts.pipeline import ARTEFACTS
 
     out, rc, stdout, stderr = failed_psi_run
     assert rc == 1, stdout + stderr
@@ -127,13 +127,13 @@ def test_skip_is_documented_and_checked():
     import subprocess
     import sys
 
-    p = subprocess.run([sys.executable, "-m", "cosim.cli", "run", "--help"], capture_output=True, text=True,
+    p = subprocess.run([sys.executable, "-m", "qlqg.cli", "run", "--help"], capture_output=True, text=True,
                        timeout=60)
     assert p.returncode == 0 and "--skip STUDY" in p.stdout and "rho-trade" in p.stdout, p.stdout
-    p = subprocess.run([sys.executable, "-m", "cosim.cli", "run", "--skip", "figures"], capture_output=True,
+    p = subprocess.run([sys.executable, "-m", "qlqg.cli", "run", "--skip", "figures"], capture_output=True,
                        text=True, timeout=60)
     assert p.returncode == 2 and "invalid choice: 'figures'" in p.stderr, p.stderr
-    p = subprocess.run([sys.executable, "-m", "cosim.cli", "validate", "--help"], capture_output=True,
+    p = subprocess.run([sys.executable, "-m", "qlqg.cli", "validate", "--help"], capture_output=True,
                        text=True, timeout=60)
     assert p.returncode == 0 and "--skip STUDY" in p.stdout and "--no-psi" in p.stdout, p.stdout
 
@@ -169,7 +169,7 @@ def test_commit_moves_all_or_none(tmp_path, monkeypatch):
     """The last step of a run: if one move fails, the earlier outputs are all back in place."""
     import os
 
-    from cosim import pipeline
+    from qlqg import run as pipeline
 
     out, staging = tmp_path / "out", tmp_path / "out" / ".qlqg-run-test"
     for root, tag in ((out, "old"), (staging, "new")):
@@ -203,7 +203,7 @@ def test_commit_moves_all_or_none(tmp_path, monkeypatch):
 def own_design(tmp_path_factory):
     """A design at rho = 0.02 with operating points R = 1e-1 ... 1e-5, and its pythonfmu FMUs."""
     import design
-    from cosim.build import build_controllers, build_plant
+    from artefacts.build import build_controllers, build_plant
 
     out = tmp_path_factory.mktemp("own-design")
     d = design.design(design.servo_plant(), design.DesignOptions(rho=0.02, R=(1e-1, 1e-2, 1e-3, 1e-4, 1e-5)))
@@ -214,7 +214,8 @@ def own_design(tmp_path_factory):
 
 
 def test_studies_run_at_the_designs_rho_and_operating_points(own_design):
-    from cosim.report_method import method_lines, method_study
+    from report.method import method_lines
+    from studies.method import method_study
 
     d, out = own_design
     R = [1e-1, 1e-2, 1e-3, 1e-4, 1e-5]
@@ -242,7 +243,7 @@ def test_studies_run_at_the_designs_rho_and_operating_points(own_design):
     assert m["thresholds"]["lo"] == pytest.approx(2e-5) and m["thresholds"]["hi"] == pytest.approx(0.2)
     # the report's text says so, and names no R the design does not have
     text = "\n".join(method_lines(m, out))
-    assert "at the design's rho = 0.02 the largest change" in text
+    assert "At the design's rho = 0.02 the largest change" in text
     assert "| 0.02 (the design's) |" in text and "| 0.2 (extrapolated) |" in text
     assert text.count("extrapolated beyond the design's rho") >= 3 * len(R) + 2     # rows and texts
     assert "(the design's largest, middle and smallest operating points)" in text
@@ -254,8 +255,8 @@ def test_a_failing_rho_beyond_the_designs_is_left_out_not_a_failed_study(own_des
     """The issue's servo: the Psi table's redesign at 10 rho fails; the design's rho stands."""
     import design.psi
 
-    from cosim.report_method import _psi_lines
-    from cosim.validation import psi_table
+    from report.method import _psi_lines
+    from studies.validation import psi_table
 
     d, _ = own_design
     real = design.psi.psi_study
@@ -280,8 +281,10 @@ def test_each_study_fails_on_its_own_and_the_text_names_it(own_design, tmp_path,
     both are recorded with their errors, nothing is raised, the Psi table still runs alone."""
     import design.psi
 
-    from cosim import rho_trade, validation
-    from cosim.report_method import failed_studies, method_lines, method_study
+    from studies import rho_trade
+    from studies import validation
+    from report.method import method_lines
+    from studies.method import failed_studies, method_study
 
     d, out = own_design
     real = design.psi.psi_study

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import design
-from cosim.cli import main
+from qlqg.cli import main
 from design.plant import SERVO_BOX, pbh_defects
 from design.solvers import backward_error_bound, condition_estimate, lyap_residual
 from design.statistics import compensated_plant_matrix, driving_intensity
@@ -172,7 +172,7 @@ def test_an_R_without_a_fixed_point_is_dropped_and_said(tmp_path, capsys):
     d = design.read_design(out)
     assert d.dropped == tuple(dropped) and [op.R for op in d.operating_points] == [10.0 ** -k for k in range(1, 7)]
     # the report says it too
-    from cosim.report import dropped_lines
+    from report.markdown import dropped_lines
     text = "\n".join(dropped_lines(d))
     assert "| 1e-07 | no fixed point" in text and "keeps R = 0.1, 0.01, 0.001, 0.0001, 1e-05, 1e-06" in text
     # the iteration itself names the cause
@@ -240,7 +240,7 @@ def test_a_zero_variance_rounded_below_zero_is_zero_but_a_negative_one_is_not():
     p = design.servo_plant(J_m=1.3707761813977308e-05, B_m=6.671725567840982e-07, N_G=15.332271943037227,
                            K_G=8909125.664966684, J_L=6.717763852279394, T_c=8.906266194019295)
     d = design.design(p, specs=False)
-    from cosim.validation import predictions
+    from studies.validation import predictions
 
     preds = predictions(d, d.span_R(), ("qlqg", "lqg"), step_size=1e-3)
     assert len(preds) == 2 * len(d.span_R())

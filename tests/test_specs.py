@@ -12,7 +12,7 @@ import math
 import pytest
 
 import design
-from cosim.cli import main
+from qlqg.cli import main
 from design import DesignError
 from design.io import design_from_dict, design_to_dict, load_plant_file, read_design, write_design
 from design.specs import PAPER_SPEC_BOUNDS, SpecBounds
@@ -184,7 +184,7 @@ def own():
 def test_figures_draw_the_designs_own_bounds(own, tmp_path):
     import numpy as np
 
-    from cosim import figures as F
+    from report import figures as F
 
     w = np.logspace(-2, 4, 200)
     fig = F.fig_specs(own, tmp_path / "s.png", w)
@@ -207,7 +207,7 @@ def test_figures_draw_the_designs_own_bounds(own, tmp_path):
 def test_report_states_and_uses_the_own_bounds():
     """The paper's servo and method with own bounds: section 1 compares with the paper, and its
     spec table checks the own bounds."""
-    from cosim.report import render_report
+    from report.markdown import render_report
 
     text = render_report(design.design(spec_bounds=OWN), [])
     assert "This is the paper's servo: section 1 compares" in text
@@ -219,7 +219,7 @@ def test_report_states_and_uses_the_own_bounds():
 
 
 def test_report_of_another_servo_names_the_failing_operating_points(tmp_path):
-    from cosim.report import render_report
+    from report.markdown import render_report
 
     d = design.design(design.servo_plant(T_c=0.2, J_L=0.08), R=R3)
     text = render_report(d, [])

@@ -145,7 +145,7 @@ def test_diverged():
 def test_cosim_warns_before_a_large_step_and_flags_the_divergence(build_dir, tmp_path):
     env = dict(os.environ, MPLBACKEND="Agg")
     out = tmp_path / "big.csv"
-    p = subprocess.run([sys.executable, "-m", "cosim.cli", "cosim", "--ssp", build_dir / "ServoLoop.ssp",
+    p = subprocess.run([sys.executable, "-m", "qlqg.cli", "cosim", "--ssp", build_dir / "ServoLoop.ssp",
                         "--step-size", "0.5", "--out", out], cwd=ROOT, capture_output=True,
                        text=True, env=env, timeout=300)
     assert p.returncode == 0, p.stderr
@@ -157,7 +157,7 @@ def test_cosim_warns_before_a_large_step_and_flags_the_divergence(build_dir, tmp
     assert f"largest stable step is h = {limit:.3g} s" in warn
     assert any("DIVERGED" in ln for ln in rest)
     assert json.loads((tmp_path / "big.meta.json").read_text())["diverged"] is True
-    p = subprocess.run([sys.executable, "-m", "cosim.cli", "cosim", "--ssp", build_dir / "ServoLoop.ssp",
+    p = subprocess.run([sys.executable, "-m", "qlqg.cli", "cosim", "--ssp", build_dir / "ServoLoop.ssp",
                         "--stop-time", "0.5", "--out", out], cwd=ROOT, capture_output=True,
                        text=True, env=env, timeout=300)
     assert p.returncode == 0 and "warning" not in p.stderr and "% of the step" in p.stdout
@@ -173,7 +173,7 @@ def test_native_compensators_carry_the_design_so_the_step_check_runs(build_dir, 
         native, python = loop_from_fmu(build_dir / "native" / fmu), loop_from_fmu(build_dir / fmu)
         assert native is not None and native.kind == python.kind
         assert largest_stable_step(native, "jacobi") == largest_stable_step(python, "jacobi")
-    p = subprocess.run([sys.executable, "-m", "cosim.cli", "cosim", "--ssp", build_dir / "native" / "ServoLoop.ssp",
+    p = subprocess.run([sys.executable, "-m", "qlqg.cli", "cosim", "--ssp", build_dir / "native" / "ServoLoop.ssp",
                         "--step-size", "0.5", "--out", tmp_path / "n.csv"], cwd=ROOT, capture_output=True,
                        text=True, env=dict(os.environ, MPLBACKEND="Agg"), timeout=300)
     assert p.returncode == 0, p.stderr

@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim import cases as C
-from cosim.sweep import RESULT_COLUMNS, ResultFile, SweepError, read_results
+from studies.sweep import cases as C
+from studies.sweep.sweep import RESULT_COLUMNS, ResultFile, SweepError, read_results
 
 NOMINAL = {"T_c": 0.1, "J_L": 0.0426, "K_G": 6000.0, "B_m": 2e-4}
 
@@ -91,7 +91,7 @@ def test_plant_samples_reject_bad_arguments():
 
 
 def _ids_in_subprocess(seed_env):
-    code = ("from cosim.cases import make_cases, sample_plants;"
+    code = ("from studies.sweep.cases import make_cases, sample_plants;"
             f"p = sample_plants({NOMINAL!r}, {{'T_c': 0.2}}, 3, seed=7);"
             "print(','.join(c.case_id for c in make_cases([0.5, 5.0], ['qlqg', 'lqg'], p, fmu_hashes={'qlqg': 'a', 'lqg': 'b'})))")
     env = {**os.environ, "PYTHONHASHSEED": seed_env}
@@ -188,7 +188,7 @@ def test_result_file_refuses_other_files_and_a_second_writer(tmp_path):
 
 
 def test_sweep_figures_from_a_result_table(tmp_path):
-    from cosim.sweep_figures import plot_monte_carlo_spread, plot_sweep
+    from report.sweep_figures import plot_monte_carlo_spread, plot_sweep
 
     path = tmp_path / "r.csv"
     with ResultFile(path) as f:
@@ -220,7 +220,7 @@ VENV_BIN = Path(sys.executable).parent
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
-    """A design and the FMUs built from it by ``cosim.pipeline.build_all`` (shared per session)."""
+    """A design and the FMUs built from it by ``artefacts.pipeline.build_all`` (shared per session)."""
     import cosim_support
 
     return cosim_support.built(tmp_path_factory)
@@ -277,8 +277,9 @@ def _csv_rows(path):
 def test_sweep_on_a_local_cluster_of_two_workers(built, tmp_path):
     import io
 
-    from cosim import experiments, master
-    from cosim.sweep import run_sweep
+    from cosim import master
+    from studies import experiments
+    from studies.sweep.sweep import run_sweep
 
     out = tmp_path / "sweep.csv"
     bar = io.StringIO()
@@ -327,7 +328,7 @@ def test_sweep_on_a_local_cluster_of_two_workers(built, tmp_path):
 
 
 def test_a_failed_case_is_recorded_and_the_sweep_goes_on(built, tmp_path, dask_cli_cluster):
-    from cosim.sweep import load_fmus, run_cases
+    from studies.sweep.sweep import load_fmus, run_cases
 
     bundle = load_fmus(built, ["qlqg"])
     nominal = _plant_start_values(built / "Plant.fmu")
@@ -356,7 +357,7 @@ def test_a_failed_case_is_recorded_and_the_sweep_goes_on(built, tmp_path, dask_c
 
 def test_an_interrupted_sweep_resumes_without_redoing_finished_cases(built, tmp_path,
                                                                       dask_cli_cluster):
-    from cosim.sweep import run_sweep
+    from studies.sweep.sweep import run_sweep
 
     out = tmp_path / "sweep.csv"
     kw = dict(controllers=("qlqg", "lqg"), stop_time=STOP, scheduler=dask_cli_cluster,
@@ -385,7 +386,7 @@ def test_an_interrupted_sweep_resumes_without_redoing_finished_cases(built, tmp_
 
 def test_qlqg_sweep_cli_on_a_separately_started_scheduler(built, tmp_path, dask_cli_cluster,
                                                           capsys):
-    from cosim.cli import main
+    from qlqg.cli import main
 
     out = tmp_path / "cli" / "sweep.csv"
     argv = ["sweep", "--build", str(built), "--scheduler", dask_cli_cluster,
@@ -414,7 +415,7 @@ def test_qlqg_sweep_cli_on_a_separately_started_scheduler(built, tmp_path, dask_
     (["--save-traces", "10"], "--save-traces needs a Parquet result"),
 ])
 def test_qlqg_sweep_cli_bad_values_exit_1_with_a_message(extra, message, tmp_path, capsys):
-    from cosim.cli import main
+    from qlqg.cli import main
 
     out = tmp_path / "s.csv"
     assert main(["sweep", "--build", str(tmp_path), "--out", str(out), *extra]) == 1
@@ -424,7 +425,7 @@ def test_qlqg_sweep_cli_bad_values_exit_1_with_a_message(extra, message, tmp_pat
 
 
 def test_qlqg_sweep_cli_missing_build_and_unreachable_scheduler(built, tmp_path, capsys):
-    from cosim.cli import main
+    from qlqg.cli import main
 
     assert main(["sweep", "--build", str(tmp_path / "nope"), "--out", str(tmp_path / "a.csv")]) == 1
     assert "run `qlqg build` first" in capsys.readouterr().err
@@ -447,7 +448,7 @@ def _free_port():
 def test_qlqg_sweep_cli_exits_1_when_a_case_failed(built, tmp_path, dask_cli_cluster, capsys):
     """Every case fails (a step longer than the compensator's MAX_STEP_SIZE): the figures
     of nothing are not drawn as a success; exit 1 with one line saying how many and why."""
-    from cosim.cli import main
+    from qlqg.cli import main
 
     out = tmp_path / "f.csv"
     argv = ["sweep", "--build", str(built), "--scheduler", dask_cli_cluster, "--amplitudes-deg",
@@ -471,7 +472,7 @@ def _interrupt_sweep(tmp_path, sig, to_group):
     import time
 
     out = tmp_path / "i.csv"
-    argv = [sys.executable, "-m", "cosim.cli", "sweep", "--build", str(_BUILT[0]), "--workers", "2",
+    argv = [sys.executable, "-m", "qlqg.cli", "sweep", "--build", str(_BUILT[0]), "--workers", "2",
             "--amplitudes-deg", ",".join(str(a) for a in range(1, 13)), "--out", str(out),
             "--no-figures", "--no-progress", "--fmus", "python"]     # native: over too soon
     env = dict(os.environ, MPLBACKEND="Agg")
@@ -526,7 +527,7 @@ def _mc_table(tmp_path, n_samples, designs=("d0",)):
 
 
 def test_sweep_figures_state_bounds_spread_and_use_one_design(tmp_path):
-    from cosim.sweep_figures import draw_metrics_vs_amplitude, draw_monte_carlo_spread, plot_sweep
+    from report.sweep_figures import draw_metrics_vs_amplitude, draw_monte_carlo_spread, plot_sweep
 
     t = _mc_table(tmp_path, 3, designs=("old", "d0"))
     fig = draw_monte_carlo_spread(t, bounds={"T_c": 0.2, "J_L": 0.1})
@@ -563,7 +564,7 @@ def test_each_row_records_the_design_the_controller_fmu_carries(built):
     import hashlib
     import zipfile
 
-    from cosim.sweep import build_cases, load_fmus
+    from studies.sweep.sweep import build_cases, load_fmus
 
     bundle = load_fmus(built, ["qlqg", "lqg"])
     with zipfile.ZipFile(built / "Controller.fmu") as zf:
@@ -575,7 +576,7 @@ def test_each_row_records_the_design_the_controller_fmu_carries(built):
 
 def test_qlqg_sweep_warns_of_a_step_size_that_makes_the_loop_unstable(built, tmp_path,
                                                                        dask_cli_cluster, capsys):
-    from cosim.cli import main
+    from qlqg.cli import main
 
     argv = ["sweep", "--build", str(built), "--scheduler", dask_cli_cluster, "--amplitudes-deg", "5",
             "--controllers", "lqg", "--stop-time", "2", "--step-size", "0.5",
@@ -591,7 +592,7 @@ def test_qlqg_sweep_warns_of_a_step_size_that_makes_the_loop_unstable(built, tmp
 def test_trajectory_figure_draws_percentile_bands_only_from_10_samples(tmp_path):
     """As the metric figures: with 3 samples each trajectory is drawn (no median, no 10-90 %
     band of three curves); with 10, the median and the bands."""
-    from cosim.trace_figures import draw_trajectory_bands
+    from report.trace_figures import draw_trajectory_bands
 
     t = np.linspace(0.0, 0.5, 21)
     for n, banded in ((3, False), (10, True)):

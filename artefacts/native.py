@@ -1,0 +1,370 @@
+"""Build the native FMUs: C99 + libm, no Python at run time, cross-compiled with zig.
+
+Each native FMU is the twin of a pythonfmu FMU built from the same data: its
+``modelDescription.xml`` is the twin's (variable names, value references, causality,
+variability, units, start values, model structure) with the native capability flags, a
+GUID of its own and the list of its C sources; the generated ``sources/fmu_data.h`` is
+the variable table of that same description, plus, for a compensator, the design's
+nonlinearity (the IRIDF table, or the LQG/LTR linear gain). The C is
+
+* ``fmi_common/fmi2_slave.c``: the FMI 2.0 co-simulation layer shared by all models;
+* ``plant_fmu/plant_model.c`` or ``controller_fmu/controller_model.c``: the model's
+  equations (the C twin of its ``model.py``), with ``plant_fmu/flow.c`` (exact flows);
+* ``plant_fmu/plant_fmi.c`` or ``controller_fmu/controller_fmi.c``: the binding.
+
+Binaries for the FMI 2.0 platforms ``linux64`` (glibc 2.17 and later), ``win64`` and
+``darwin64`` are compiled by the zig C compiler from PyPI (``python -m ziglang cc``).
+A build is atomic: the FMU is zipped to a temporary name beside the target and moved
+into place only when complete.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import tempfile
+import uuid
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+from cosim import zig_cc
+
+__all__ = ["PLATFORMS", "ZIG_CC", "NativeBuildError", "build_native_fmu", "build_native", "fmu_data_header",
+           "native_model_description", "compile_binary"]
+
+_ROOT = Path(__file__).resolve().parent.parent
+#: The zig C compiler of the ``ziglang`` package, with a cache of this environment's own
+#: (:mod:`cosim.zig_cc`).
+ZIG_CC = zig_cc.CC
+#: FMI 2.0 platform folder -> (zig target, shared-library suffix).
+PLATFORMS = {
+    "linux64": ("x86_64-linux-gnu.2.17", ".so"),
+    "win64": ("x86_64-windows-gnu", ".dll"),
+    "darwin64": ("x86_64-macos", ".dylib"),
+}
+#: Flags of every build: strict C99, no FP contraction (the same numbers on every target),
+#: only the fmi2 functions exported.
+CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fvisibility=hidden", "-Wall", "-Wextra", "-pedantic")
+
+_COMMON = ("fmi_common/fmi2_slave.c", "fmi_common/fmi2_model.h", "fmi_common/fmi2Functions.h",
+           "fmi_common/fmi2FunctionTypes.h", "fmi_common/fmi2TypesPlatform.h",
+           "plant_fmu/flow.c", "plant_fmu/flow.h")
+#: Model identifier -> (sources besides the common ones, description). The description is
+#: completed by the servo the FMU carries (:func:`native_model_description`).
+MODELS = {
+    "Plant": (("plant_fmu/plant_model.c", "plant_fmu/plant_model.h", "plant_fmu/plant_fmi.c"),
+              "Geared position servo (motor, compliant gearbox, load: the structure of the QLQG/LTR "
+              "paper's section 3, Fig. 3) with real Coulomb "
+              "stick-slip friction on the load: Eq. (36) with T_c*sgn(x2) in place of N_c*x2. Exact "
+              "piecewise-linear stepping with located friction events; outputs have no direct "
+              "feedthrough. Native build (C99 + libm, no Python at run time); C sources in sources/."),
+    "Controller": (("controller_fmu/controller_model.c", "controller_fmu/controller_model.h",
+                    "controller_fmu/controller_fmi.c"),
+                   "Nonlinear QLQG/LTR compensator of a geared position servo with Coulomb friction on "
+                   "the load (the QLQG/LTR method, Fig. 11, "
+                   "Eq. 37-38): z' = N(z) z + B u + H (y - C z - r), u = -G z, where the friction row "
+                   "carries the IRIDF function f(z2) (odd, piecewise linear, constant beyond the table) "
+                   "in place of N_c*z2. The design's table, gains and model parameters are built in "
+                   "(sources/fmu_data.h). Exact stepping with located crossings of the table's "
+                   "breakpoints; no direct feedthrough. Native build (C99 + libm, no Python at run time)."),
+    "ControllerLQG": (("controller_fmu/controller_model.c", "controller_fmu/controller_model.h",
+                       "controller_fmu/controller_fmi.c"),
+                      "Linear LQG/LTR compensator of a geared position servo with Coulomb friction on the "
+                      "load (the QLQG/LTR method's baseline, section 4.1, "
+                      "Fig. 4): z' = A z + B u + H (y - C z - r), u = -G z, with the Coulomb friction "
+                      "modelled as the linear term linear_gain*z2. The design's gains and model parameters "
+                      "are built in (sources/fmu_data.h). Exact zero-order-hold stepping; no direct "
+                      "feedthrough. Native build (C99 + libm, no Python at run time)."),
+}
+
+
+class NativeBuildError(RuntimeError):
+    """A native FMU could not be built (compiler failure, bad twin or design); nothing is written."""
+
+
+def _c_double(x):
+    r = repr(float(x))
+    if r in ("inf", "-inf", "nan"):
+        raise NativeBuildError(f"non-finite number {r} in the FMU data")
+    return r if any(ch in r for ch in ".e") else r + ".0"
+
+
+def _c_string(s):
+    return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _variables(root):
+    """(name, vr, type, causality, variability, start) of a model description, by value reference."""
+    out = []
+    for i, sv in enumerate(root.find("ModelVariables")):
+        vr = int(sv.get("valueReference"))
+        if vr != i:
+            raise NativeBuildError(f"variable {sv.get('name')}: value reference {vr} is not its index {i}")
+        typ = sv[0]
+        if typ.tag == "Real":
+            start = float(typ.get("start", "0"))
+        elif typ.tag == "Boolean":
+            start = 1.0 if typ.get("start", "false") in ("true", "1") else 0.0
+        else:
+            raise NativeBuildError(f"variable {sv.get('name')}: type {typ.tag} is not supported by the C layer")
+        causality = sv.get("causality", "local")
+        variability = sv.get("variability", "continuous")
+        if causality not in ("parameter", "input", "output"):
+            raise NativeBuildError(f"variable {sv.get('name')}: causality {causality} not supported")
+        out.append((sv.get("name"), vr, typ.tag, causality, variability, start))
+    return out
+
+
+def fmu_data_header(root, identifier, guid, design=None):
+    """The text of ``sources/fmu_data.h`` for a model description (and a compensator's design).
+
+    Parameters
+    ----------
+    root : xml.etree.ElementTree.Element
+        The native model description.
+    identifier, guid : str
+    design : dict, optional
+        ``{"table": (x, f)}`` (QLQG/LTR) or ``{"linear_gain": g}`` (LQG/LTR).
+    """
+    kinds = {"Real": "FMI_REAL", "Boolean": "FMI_BOOLEAN"}
+    caus = {"parameter": "FMI_PARAMETER", "input": "FMI_INPUT", "output": "FMI_OUTPUT"}
+    var = {"fixed": "FMI_FIXED", "tunable": "FMI_TUNABLE", "continuous": "FMI_CONTINUOUS",
+           "discrete": "FMI_DISCRETE"}
+    lines = ["/* Generated by cosim/native.py from this FMU's modelDescription.xml (the variables of its",
+             " * pythonfmu twin) and, for a compensator, its design.json. Do not edit. */",
+             "#ifndef FMU_DATA_H", "#define FMU_DATA_H", "",
+             f"#define FMU_MODEL_IDENTIFIER {_c_string(identifier)}",
+             f"#define FMU_GUID {_c_string(guid)}", "",
+             "/* name, value reference, type, causality, variability, start */",
+             "#define FMU_VARIABLES { \\"]
+    for name, vr, typ, c, v, start in _variables(root):
+        if v not in var:
+            raise NativeBuildError(f"variable {name}: variability {v} not supported")
+        lines.append(f"    {{{_c_string(name)}, {vr}u, {kinds[typ]}, {caus[c]}, {var[v]}, {_c_double(start)}}}, \\")
+    lines.append("}")
+    if design is not None:
+        lines.append("")
+        if "table" in design:
+            x, f = design["table"]
+            lines += ["/* the IRIDF table of the QLQG/LTR design (design.json qlqg_ltr.nonlinearity) */",
+                      f"#define DESIGN_TABLE_N {len(x)}",
+                      "#define DESIGN_TABLE_X {" + ", ".join(map(_c_double, x)) + "}",
+                      "#define DESIGN_TABLE_F {" + ", ".join(map(_c_double, f)) + "}",
+                      "#define DESIGN_LINEAR_GAIN 0.0"]
+        else:
+            lines += ["/* the LQG/LTR design's linear friction model (design.json lqg_ltr.linear_gain) */",
+                      "#define DESIGN_TABLE_N 0",
+                      f"#define DESIGN_LINEAR_GAIN {_c_double(design['linear_gain'])}"]
+    lines += ["", "#endif", ""]
+    return "\n".join(lines)
+
+
+def _start_values(root):
+    """``{name: start}`` of the twin's Real parameters."""
+    out = {}
+    for sv in root.find("ModelVariables"):
+        real = sv.find("Real")
+        if sv.get("causality") == "parameter" and real is not None and real.get("start") is not None:
+            out[sv.get("name")] = float(real.get("start"))
+    return out
+
+
+def native_model_description(twin_xml, identifier, sources, guid, servo=None):
+    """The native FMU's description: its twin's with the native flags, GUID and SourceFiles.
+
+    The FMU's ``description`` is :data:`MODELS`' text and the servo it carries: ``servo``
+    (the design's ``plant`` parameters, for a compensator), else the twin's parameter start
+    values (the plant's six; a compensator's five model parameters).
+    """
+    from plant_fmu.model import describe_servo
+
+    root = ET.fromstring(twin_xml)
+    cs = root.find("CoSimulation")
+    if cs is None or cs.get("modelIdentifier") != identifier:
+        raise NativeBuildError(f"the twin FMU is not a co-simulation FMU {identifier!r}")
+    root.set("guid", guid)
+    root.set("generationTool", "qlqg-servo artefacts.native (C99, zig cc)")
+    servo_text = describe_servo(_start_values(root) if servo is None else servo)
+    which = "Start values: the servo" if identifier == "Plant" else "Designed for the servo"
+    root.set("description", MODELS[identifier][1] + (f" {which} {servo_text}." if servo_text else ""))
+    for key, value in (("needsExecutionTool", "false"), ("canHandleVariableCommunicationStepSize", "true"),
+                       ("canInterpolateInputs", "false"), ("canBeInstantiatedOnlyOncePerProcess", "false"),
+                       ("canGetAndSetFMUstate", "true"), ("canSerializeFMUstate", "true"),
+                       ("canNotUseMemoryManagementFunctions", "true")):
+        cs.set(key, value)
+    for old in cs.findall("SourceFiles"):
+        cs.remove(old)
+    files = ET.SubElement(cs, "SourceFiles")
+    for name in sources:
+        if name.endswith(".c"):
+            ET.SubElement(files, "File", name=name)
+    ET.indent(root, space="\t")
+    return root
+
+
+def compile_binary(src_dir, out_path, target, cc=ZIG_CC, extra=()):
+    """The command compiling the ``.c`` files of ``src_dir`` into a stripped shared library.
+
+    ``target`` is a zig target (``PLATFORMS``), or None for the compiler's own platform
+    (a system ``cc``).
+    """
+    src_dir = Path(src_dir)
+    sources = sorted(str(p) for p in src_dir.glob("*.c"))
+    cmd = [*cc, *(("-target", target) if target else ()), *CFLAGS, "-shared", "-s", f"-I{src_dir}", *sources,
+           "-o", str(out_path), *extra]
+    if target is None or "windows" not in target:
+        cmd += ["-fPIC", "-lm"]
+    return cmd
+
+
+def _run_all(cmds):
+    """Run compiler commands in parallel; raise NativeBuildError naming the first failure."""
+    procs = []
+    errors = []
+    try:
+        for cmd in cmds:
+            # a session of its own: the compiler's own children (zig's clang) are ended with it
+            procs.append((cmd, subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                                start_new_session=True)))
+        for cmd, p in procs:
+            out, err = p.communicate()
+            if p.returncode:
+                errors.append(f"{' '.join(cmd)}\n{err or out}")
+    except BaseException:
+        # Ctrl-C or SIGTERM: end the compilers before the caller removes the folder they write to
+        # (a compiler still running would write into it after its removal, leaving it behind).
+        for _, p in procs:
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+        for _, p in procs:
+            p.wait()
+        raise
+    if errors:
+        raise NativeBuildError("compiling the native FMU failed:\n" + "\n".join(errors))
+
+
+#: The design a compensator was built from, as in its pythonfmu twin (``cosim.stability`` reads it).
+DESIGN_RESOURCE = "resources/design.json"
+
+
+def _twin_description(twin_fmu):
+    with zipfile.ZipFile(twin_fmu) as zf:
+        return zf.read("modelDescription.xml")
+
+
+def _twin_design(twin_fmu):
+    """The twin's ``resources/design.json`` (bytes), or None (the plant has none)."""
+    with zipfile.ZipFile(twin_fmu) as zf:
+        return zf.read(DESIGN_RESOURCE) if DESIGN_RESOURCE in zf.namelist() else None
+
+
+def build_native_fmu(twin_fmu, dest_dir, design=None, platforms=None):
+    """Build the native twin of a pythonfmu FMU into ``dest_dir``; return its path.
+
+    Parameters
+    ----------
+    twin_fmu : path-like
+        The pythonfmu FMU (``Plant.fmu``, ``Controller.fmu`` or ``ControllerLQG.fmu``) whose
+        interface the native FMU takes over.
+    dest_dir : path-like
+        Output directory (created if needed).
+    design : dict, optional
+        The parsed design.json; required for the compensators (their nonlinearity).
+    platforms : iterable of str, optional
+        FMI platform folders to compile for (default: all of ``PLATFORMS``).
+
+    Raises
+    ------
+    NativeBuildError
+        A compiler failure, an unknown model or a missing design; nothing is written then.
+    """
+    platforms = tuple(PLATFORMS) if platforms is None else tuple(platforms)
+    unknown = [p for p in platforms if p not in PLATFORMS]
+    if unknown:
+        raise NativeBuildError(f"unknown platform(s) {unknown}; known: {sorted(PLATFORMS)}")
+    xml = _twin_description(twin_fmu)
+    twin_design = _twin_design(twin_fmu)
+    ident = ET.fromstring(xml).find("CoSimulation").get("modelIdentifier")
+    if ident not in MODELS:
+        raise NativeBuildError(f"no native model for FMU {ident!r} (known: {sorted(MODELS)})")
+    files = _COMMON + MODELS[ident][0]
+    data = None
+    if ident != "Plant":
+        if design is None:
+            raise NativeBuildError(f"{ident}: the design is needed (its nonlinearity is built in)")
+        if ident == "Controller":
+            nl = design["qlqg_ltr"]["nonlinearity"]
+            data = {"table": (list(nl["x"]), list(nl["f"]))}
+        else:
+            data = {"linear_gain": float(design["lqg_ltr"]["linear_gain"])}
+    names = [Path(f).name for f in files] + ["fmu_data.h"]
+    # the GUID names the interface, the data and the sources: a new build of other data differs
+    h = hashlib.sha256(xml + json.dumps(data, sort_keys=True).encode())
+    for f in files:
+        h.update((_ROOT / f).read_bytes())
+    guid = "{" + str(uuid.UUID(h.hexdigest()[:32])) + "}"
+    servo = (design or {}).get("plant") if ident != "Plant" else None
+    servo = servo if isinstance(servo, dict) else None
+    root = native_model_description(xml, ident, names, guid, servo=servo)
+    header = fmu_data_header(root, ident, guid, data)
+    dest_dir = Path(dest_dir)
+    dest_dir.mkdir(parents=True, exist_ok=True)
+    target = dest_dir / f"{ident}.fmu"
+    with tempfile.TemporaryDirectory(prefix=f".native-{ident}-", dir=dest_dir) as tmp:
+        tmp = Path(tmp)
+        src = tmp / "sources"
+        src.mkdir()
+        for f in files:
+            (src / Path(f).name).write_bytes((_ROOT / f).read_bytes())
+        (src / "fmu_data.h").write_text(header, encoding="utf-8")
+        cmds, outs = [], []
+        for plat in platforms:
+            zig_target, suffix = PLATFORMS[plat]
+            out = tmp / "binaries" / plat / f"{ident}{suffix}"
+            out.parent.mkdir(parents=True)
+            cmds.append(compile_binary(src, out, zig_target) + ["-Werror"])
+            outs.append(out)
+        _run_all(cmds)
+        for out in list(tmp.glob("binaries/*/*")):     # zig leaves import libs / pdbs beside dlls
+            if out not in outs:
+                out.unlink()
+        zpath = tmp / f"{ident}.fmu"
+        with zipfile.ZipFile(zpath, "w", zipfile.ZIP_DEFLATED) as zf:
+            zf.writestr("modelDescription.xml",
+                        b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8"))
+            for p in sorted(src.iterdir()):
+                zf.write(p, f"sources/{p.name}")
+            for out in outs:   # stored, not deflated: a host unzips the binary at every load, and
+                # inflating it took a tenth of the set-up of a native run (for ~150 KB more .fmu)
+                zf.write(out, f"binaries/{out.parent.name}/{out.name}", compress_type=zipfile.ZIP_STORED)
+            if twin_design is not None:     # data only, not read at run time: for tools (the step check)
+                zf.writestr(DESIGN_RESOURCE, twin_design)
+        with zipfile.ZipFile(zpath) as zf:
+            if zf.testzip() is not None:
+                raise NativeBuildError(f"{zpath} is corrupt")
+        os.replace(zpath, target)
+    return target
+
+
+def build_native(twins, dest_dir, design):
+    """Build the native twins of the FMUs ``twins`` (paths) into ``dest_dir``; all or nothing.
+
+    Returns
+    -------
+    dict
+        model identifier -> path of the native FMU.
+    """
+    dest_dir = Path(dest_dir)
+    dest_dir.mkdir(parents=True, exist_ok=True)
+    out = {}
+    with tempfile.TemporaryDirectory(prefix=".native-", dir=dest_dir) as fresh:
+        built = [build_native_fmu(t, fresh, design) for t in twins]
+        for p in built:                     # all built: move them into place
+            out[p.stem] = dest_dir / p.name
+            os.replace(p, out[p.stem])
+    return out

@@ -1,0 +1,186 @@
+"""The ``build`` stage: every shippable artefact of a design (FMUs, native twins, SSPs), replaced together.
+
+``build_all`` turns a ``design.json`` into
+
+* ``Plant.fmu``: the friction plant (paper Fig. 3);
+* ``Controller.fmu``: the QLQG/LTR compensator (Eq. 37-38, Fig. 11);
+* ``ControllerLQG.fmu``: the LQG/LTR compensator (section 4.1);
+* ``ServoLoop.ssp`` / ``ServoLoopLQG.ssp``: the coupled loops as SSP 1.0.
+
+The design's plant reaches every artefact: it is the start values of
+``Plant.fmu``'s parameters and the SSPs' parameter bindings of ``Plant``; the
+SSPs bind the command ``Controller.r`` to a :data:`SSP_COMMAND_DEG` step.
+
+Everything is first built in a private staging directory next to the
+targets; each artefact is then moved into place with :func:`os.replace`
+(atomic on one file system), so a failed build leaves no half-written file
+and the previous artefacts untouched.
+
+``qlqg run`` (the whole main job) lives in :mod:`qlqg.run`.
+"""
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+from typing import Callable
+
+__all__ = ["ARTEFACTS", "BuildError", "build_all"]
+
+#: File names written by :func:`build_all`, in build order.
+ARTEFACTS = ("Plant.fmu", "Controller.fmu", "ControllerLQG.fmu", "ServoLoop.ssp", "ServoLoopLQG.ssp")
+#: The native twins (C99, no Python at run time; ``artefacts.native``), in ``native/``.
+NATIVE_ARTEFACTS = tuple(f"native/{name}" for name in ARTEFACTS)
+ARTEFACTS = ARTEFACTS + NATIVE_ARTEFACTS
+
+
+#: The step command bound in the built SSPs (``Controller.r``), deg: the paper's middle step.
+SSP_COMMAND_DEG = 5.0
+
+
+class BuildError(RuntimeError):
+    """The build stage failed (names the artefact and the cause); nothing was replaced."""
+
+
+def _say(progress, text):
+    if progress is not None:
+        progress(text)
+
+
+def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
+              out_dir: str | os.PathLike = Path("build"),
+              progress: Callable[[str], None] | None = None) -> dict[str, Path]:
+    """Build the FMUs and the SSP systems of a design (``qlqg build``).
+
+    Parameters
+    ----------
+    design_path : path-like
+        The ``design.json`` (schema ``qlqg-design/1``).
+    out_dir : path-like
+        Target directory (created if missing).
+    progress : callable, optional
+        Receives one line per built artefact.
+
+    Returns
+    -------
+    dict
+        Artefact file name -> final path (see :data:`ARTEFACTS`).
+
+    Raises
+    ------
+    BuildError
+        If the design cannot be read or an artefact cannot be built; the
+        message names the artefact. No target file is changed then.
+    """
+    from artefacts.build import build_controllers, build_plant
+
+    design_path = Path(design_path)
+    out_dir = Path(out_dir)
+    if not design_path.is_file():
+        raise BuildError(f"design file {str(design_path)!r} does not exist (run `qlqg design` first)")
+    try:
+        import design as _design
+        d = _design.read_design(design_path)        # a clear error for a bad design.json
+    except Exception as exc:
+        raise BuildError(f"cannot read design {str(design_path)!r}: {exc}") from exc
+    plant = _servo_parameters(d.plant)
+    if plant is None:
+        raise BuildError(f"design {str(design_path)!r} {_NOT_A_SERVO}")
+    plant = {k: float(v) for k, v in plant.items()}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=".qlqg-build-", dir=out_dir))
+    try:
+        t0 = time.perf_counter()
+        try:
+            build_plant(staging, plant)             # the design's servo, as start values
+        except Exception as exc:
+            raise BuildError(f"building Plant.fmu failed: {exc}") from exc
+        _say(progress, f"  built Plant.fmu ({time.perf_counter() - t0:.1f} s) for the design's plant: "
+                       + ", ".join(f"{k} = {v:g}" for k, v in plant.items()))
+        t0 = time.perf_counter()
+        try:
+            build_controllers(design_path, staging)
+        except Exception as exc:
+            raise BuildError(f"building Controller.fmu / ControllerLQG.fmu failed: {exc}") from exc
+        _say(progress, f"  built Controller.fmu, ControllerLQG.fmu ({time.perf_counter() - t0:.1f} s)")
+        for name in ARTEFACTS[:3]:
+            if not (staging / name).is_file():
+                raise BuildError(f"the build did not produce {name}")
+        _write_ssps(staging, plant)
+        _say(progress, "  wrote ServoLoop.ssp, ServoLoopLQG.ssp (SSD valid against the SSP 1.0 schema; "
+                       f"the plant and a {SSP_COMMAND_DEG:g} deg command Controller.r bound as parameters)")
+        _build_native(design_path, staging, plant, progress)
+        out = {}
+        (out_dir / "native").mkdir(exist_ok=True)
+        for name in ARTEFACTS:
+            os.replace(staging / name, out_dir / name)
+            out[name] = out_dir / name
+        return out
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def _write_ssps(fmu_dir, plant, label=""):
+    """``ServoLoop.ssp`` and ``ServoLoopLQG.ssp`` beside the FMUs in ``fmu_dir``: the loop with the
+    design's plant and the step command bound as parameters (SSV), for any SSP engine."""
+    from cosim.ssp import SSPError, write_servo_ssp
+
+    for ssp, ctrl in (("ServoLoop.ssp", "Controller.fmu"), ("ServoLoopLQG.ssp", "ControllerLQG.fmu")):
+        try:
+            write_servo_ssp(fmu_dir / ssp, fmu_dir / ctrl, fmu_dir / "Plant.fmu",
+                            command=math.radians(SSP_COMMAND_DEG), plant_parameters=plant)
+        except SSPError as exc:
+            raise BuildError(f"writing {label}{ssp} failed: {exc}") from exc
+
+
+def _build_native(design_path, staging, plant, progress):
+    """native/: the C99 twins of the three FMUs (artefacts.native) and their two SSPs."""
+    import json
+
+    from artefacts.native import build_native
+
+    t0 = time.perf_counter()
+    native = staging / "native"
+    try:
+        build_native([staging / name for name in ARTEFACTS[:3]], native,
+                     json.loads(Path(design_path).read_text(encoding="utf-8")))
+    except Exception as exc:
+        raise BuildError(f"building the native FMUs failed: {exc}") from exc
+    _write_ssps(native, plant, "native/")
+    _say(progress, f"  built native/ Plant.fmu, Controller.fmu, ControllerLQG.fmu (linux64, win64, darwin64) "
+                   f"and ServoLoop.ssp, ServoLoopLQG.ssp ({time.perf_counter() - t0:.1f} s)")
+
+
+def _servo_parameters(plant):
+    """The servo parameters of ``plant`` if it is the geared servo the FMUs model, else None.
+
+    A numeric ``[model]`` may record a ``[plant]`` table (all or some parameters) beside
+    its matrices; it is the servo only if its matrices are the servo's of those parameters.
+    """
+    import design as _design
+    from design.plant import SERVO_PARAMETERS
+
+    params = plant.parameters
+    if params is None or set(params) != set(SERVO_PARAMETERS):
+        return None
+    try:
+        servo = _design.servo_plant(**params)
+    except _design.DesignError:
+        return None
+    import numpy as np
+
+    ours, theirs = servo.to_dict(), plant.to_dict()
+    # the tolerance of the compensator FMU's own check (controller_fmu.model.design_parts)
+    same = ours["elements"] == theirs["elements"] and all(
+        np.shape(ours[k]) == np.shape(theirs[k]) and np.allclose(theirs[k], ours[k], rtol=1e-9, atol=0.0)
+        for k in ("A0", "B", "C"))
+    return dict(params) if same else None
+
+
+#: Why a design of a numeric ``[model]`` has no FMUs, and what can be done with it.
+_NOT_A_SERVO = ("is for a numeric [model], not the geared servo that Plant.fmu and the compensator FMUs "
+                "model, so `qlqg build` and `qlqg run` need a servo [plant]; design and export a [model] "
+                "with `qlqg design --plant FILE` and `qlqg export`")

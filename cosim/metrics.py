@@ -1,0 +1,104 @@
+"""Step-response metrics of a co-simulated step (overshoot, settling, steady-state error, rise).
+
+The metrics are computed from the normalized response
+y(t)/r with python-control's ``step_info`` on the data, with the final value
+fixed to the command (``final_output=1``), so that a steady-state error shows:
+
+overshoot [%]
+    ``100 * max(0, max_t y/r - 1)``.
+2% settling time [s]
+    The first time after which ``|y/r - 1| < 0.02`` for the rest of the run;
+    NaN ("not settled") if the response is still outside the band at 2 s.
+steady-state error [-]
+    ``1 - y(t_end)/r`` at the end of the run (t_end = 2 s).
+10-90% rise time [s]
+    From ``step_info`` with the same final value (NaN if 0.9 is never reached).
+settling time to own final value [s]
+    The 2% settling time relative to ``y(t_end)/r`` instead of 1, which
+    measures how fast a response with a steady-state error comes to rest.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["SETTLING_THRESHOLD", "step_metrics"]
+
+#: Band of the settling time (2 %).
+SETTLING_THRESHOLD = 0.02
+
+
+def step_metrics(t, r, y, threshold: float = SETTLING_THRESHOLD) -> dict[str, float]:
+    """Step-response metrics of the normalized response y/r (definitions in the module doc).
+
+    Parameters
+    ----------
+    t : array_like
+        Time [s], strictly increasing.
+    r : array_like or float
+        The step command [rad]; its final value normalizes y (must be non-zero).
+    y : array_like
+        The response [rad], same length as ``t``.
+    threshold : float
+        Settling band, relative (default 0.02).
+
+    Returns
+    -------
+    dict
+        ``overshoot_pct``, ``settling_time_s`` (NaN if not settled),
+        ``steady_state_error``, ``rise_time_s``, ``settling_time_own_s``,
+        ``peak`` (max y/r), ``final`` (y(t_end)/r).
+
+    Raises
+    ------
+    ValueError
+        For mismatched lengths, non-finite data, a zero command or a bad threshold.
+    """
+    import control
+
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    r_arr = np.broadcast_to(np.asarray(r, dtype=float), t.shape) if np.ndim(r) == 0 else np.asarray(r, float)
+    if t.ndim != 1 or t.size < 2:
+        raise ValueError(f"t must be a 1-D array of at least 2 samples, got shape {t.shape}")
+    if y.shape != t.shape or r_arr.shape != t.shape:
+        raise ValueError(f"t, r and y must have the same length, got {t.shape}, {r_arr.shape}, {y.shape}")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(y)) and np.all(np.isfinite(r_arr))):
+        raise ValueError("t, r and y must be finite (the response contains NaN or inf)")
+    if np.any(np.diff(t) <= 0):
+        raise ValueError("t must be strictly increasing")
+    if not (0 < threshold < 1):
+        raise ValueError(f"threshold must be in (0, 1), got {threshold!r}")
+    amplitude = float(r_arr[-1])
+    if amplitude == 0.0:
+        raise ValueError("the command r is 0 at the end of the run; cannot normalize y/r")
+    yn = y / amplitude
+    final = float(yn[-1])
+
+    def info(yfinal):
+        # step_info locates the 10 % and 90 % rise points first and fails if the
+        # data never reach them (a response with a large steady-state error);
+        # the rise limits do not enter overshoot or settling time, so fall back
+        # to limits that exist and report the rise time as NaN.
+        peak = float(np.max(yn / yfinal))
+        limits = (0.1, 0.9) if peak >= 0.9 and np.max(yn[:1] / yfinal) < 0.1 else (0.0, 0.0)
+        if np.max(yn / yfinal) < 0.0:
+            return {"Overshoot": 0.0, "SettlingTime": math.nan, "RiseTime": math.nan}
+        d = control.step_info(yn, timepts=t, final_output=yfinal, SettlingTimeThreshold=threshold,
+                              RiseTimeLimits=limits)
+        if limits == (0.0, 0.0):
+            d["RiseTime"] = math.nan
+        return d
+
+    cmd = info(1.0)
+    own = info(final) if final > 0 else {"SettlingTime": math.nan}
+    return {
+        "overshoot_pct": float(cmd["Overshoot"]),
+        "settling_time_s": float(cmd["SettlingTime"]),
+        "steady_state_error": 1.0 - final,
+        "rise_time_s": float(cmd["RiseTime"]),
+        "settling_time_own_s": float(own["SettlingTime"]),
+        "peak": float(np.max(yn)),
+        "final": final,
+    }

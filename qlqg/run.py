@@ -1,0 +1,275 @@
+"""``qlqg run``: the whole main job, design to report, with its outputs replaced together.
+
+:func:`run` designs, builds (:func:`artefacts.pipeline.build_all`), co-simulates
+the paper's six step experiments (:mod:`studies.experiments`), checks them
+against the monolithic reference, runs the side studies (:mod:`studies.method`),
+draws the figures and writes the report (:mod:`report`), printing one progress
+line per stage. Everything is made in a staging directory inside ``--out`` and
+moved into place at the end, all outputs or none (:func:`_commit`).
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from artefacts.pipeline import ARTEFACTS, BuildError, _NOT_A_SERVO, _servo_parameters, build_all
+
+__all__ = ["RUN_OUTPUTS", "RunSummary", "run"]
+
+
+def _say(progress, text):
+    if progress is not None:
+        progress(text)
+
+
+@dataclass
+class RunSummary:
+    """What :func:`run` produced, with the wall time of each stage [s]."""
+
+    out_dir: Path
+    design_path: Path
+    artefacts: dict[str, Path]
+    experiments: list
+    figures: dict[int, Path]
+    report: Path
+    reference: dict[str, float] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+    #: ``[(study, error)]`` of the side studies that failed (the run itself is complete).
+    failed_studies: list = field(default_factory=list)
+    #: The side studies left out (``skip``).
+    skipped_studies: list = field(default_factory=list)
+
+
+#: What ``qlqg run`` writes into its ``out_dir``, replaced together: files, each
+#: replaced on its own (another command's files beside them in ``native/`` or
+#: ``figures/``, e.g. ``qlqg sweep``'s figures, stay), and folders replaced whole.
+#: The rest of ``out_dir`` (``validation/`` of ``qlqg validate``, ``compensator.*``
+#: of ``qlqg export``, ``sweep.csv``, ...) is not the run's and stays.
+RUN_OUTPUTS = {"files": ("design.json", *ARTEFACTS, "report.md"),
+               "file_dirs": ("experiments", "figures"),
+               "dirs": ("validation_short",)}
+
+
+def _commit(staging: Path, out_dir: Path) -> None:
+    """Move the run's outputs from ``staging`` into ``out_dir``: all of them or, if a move fails,
+    none (the earlier ones are moved back). A run output the staging does not have (the short
+    Monte Carlo's folder of a run that skipped it) is removed from ``out_dir``: it would be the
+    earlier run's, beside this run's files."""
+    new = [Path(n) for n in RUN_OUTPUTS["files"]]
+    for folder in RUN_OUTPUTS["file_dirs"]:
+        new += sorted(p.relative_to(staging) for p in (staging / folder).rglob("*") if p.is_file())
+    targets = new + [Path(n) for n in RUN_OUTPUTS["dirs"]]
+    old = staging / ".earlier"
+    moved_old, placed = [], []
+    try:
+        for rel in targets:
+            dst, src = out_dir / rel, staging / rel
+            if dst.exists() or dst.is_symlink():
+                (old / rel).parent.mkdir(parents=True, exist_ok=True)
+                os.replace(dst, old / rel)
+                moved_old.append(rel)
+            if src.exists():
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(src, dst)
+                placed.append(rel)
+    except BaseException:
+        for src, dst in [*((out_dir / rel, staging / rel) for rel in reversed(placed)),
+                         *((old / rel, out_dir / rel) for rel in reversed(moved_old))]:
+            try:                                # back as it was, as far as the file system lets us
+                os.replace(src, dst)
+            except OSError:
+                pass
+        raise
+
+
+def _start_design(plant, design_file, progress):
+    """Stage 1 of :func:`run`: the design of the paper's servo, of a plant file, or an existing one.
+
+    Returns the design and the phrase the report uses for its origin; :func:`run`
+    then (re)writes it to ``out_dir/design.json``, so that the build and the
+    report read the very file that sits beside the artefacts.
+    """
+    import design as _design
+
+    if plant is not None and design_file is not None:
+        raise _design.DesignError("give a plant file or a design file, not both")
+    if design_file is not None:
+        _say(progress, f"[1/6] design: read {design_file} (no new design)")
+        d = _design.read_design(design_file)
+        if _servo_parameters(d.plant) is None:
+            raise _design.DesignError(f"design {str(design_file)!r} {_NOT_A_SERVO}")
+        return d, f"the existing design `{design_file}`"
+    if plant is not None:
+        _say(progress, f"[1/6] design: QLQG/LTR for the plant file {plant} (TFL, LTR, operating points, "
+                       f"IRIDF, specs)")
+        p, options = _design.load_plant_file(plant)
+        if _servo_parameters(p) is None:    # refused before anything in out_dir is replaced
+            raise _design.DesignError(f"plant file {str(plant)!r} {_NOT_A_SERVO}")
+        return _design.design(p, options), f"the plant file `{plant}`"
+    _say(progress, "[1/6] design: QLQG/LTR (TFL, LTR, 7 operating points, IRIDF, specs)")
+    return _design.design(), "the paper's servo parameters (section 3)"
+
+
+def run(out_dir: str | os.PathLike = Path("build"), *,
+        progress: Callable[[str], None] | None = print,
+        step_size: float = 1e-3, stop_time: float = 2.0, algorithm: str = "jacobi",
+        plant: str | os.PathLike | None = None,
+        design_file: str | os.PathLike | None = None,
+        skip: tuple[str, ...] | list[str] = ()) -> RunSummary:
+    """Design, build, the six experiments, figures and report (``qlqg run``).
+
+    Parameters
+    ----------
+    out_dir : path-like
+        Everything goes here: ``design.json``, the FMUs and SSPs,
+        ``experiments/*.csv``, ``figures/*.png``, ``report.md``,
+        ``validation_short/`` (:data:`RUN_OUTPUTS`). They are made in a staging
+        directory inside ``out_dir`` and replace the earlier ones together at the
+        end; a run that fails before its report changes nothing in ``out_dir``.
+    plant : path-like, optional
+        A plant file (``qlqg design --plant``): design for that servo instead of
+        the paper's.
+    design_file : path-like, optional
+        An existing ``design.json`` to start from (no design stage); give at
+        most one of ``plant`` and ``design_file``.
+    progress : callable or None
+        Receives the progress lines (default: ``print``).
+    step_size, stop_time, algorithm
+        Co-simulation settings of the experiments (paper: 2 s).
+    skip : sequence of str
+        Side studies to leave out of section 6 of the report: ``"psi"``, ``"montecarlo"``,
+        ``"rho-trade"`` (:data:`studies.method.STUDIES`).
+
+    Returns
+    -------
+    RunSummary
+        ``failed_studies`` lists the side studies that failed (named in the report too).
+
+    Raises
+    ------
+    design.DesignError, BuildError, cosim.master.CosimError, ...
+        If the design, the build, a co-simulation, the figures or the report fail;
+        ``out_dir`` is then as before the run (no staging directory left).
+    """
+    import design as _design
+
+    from studies.method import STUDIES
+
+    bad = [k for k in skip if k not in STUDIES]
+    if bad:
+        raise ValueError(f"unknown study to skip: {', '.join(map(repr, bad))}; known: {', '.join(STUDIES)}")
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise BuildError(f"--out {str(out_dir)!r} exists and is not a directory")
+    t_all = time.perf_counter()
+    t0 = time.perf_counter()
+    d, source = _start_design(plant, design_file, progress)     # nothing written yet
+    created = not out_dir.exists()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=".qlqg-run-", dir=out_dir))
+    try:
+        summary = _run_staged(d, source, out_dir, staging, t_all, t0, progress=progress, step_size=step_size,
+                              stop_time=stop_time, algorithm=algorithm, skip=tuple(skip))
+        _commit(staging, out_dir)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+        if created and not any(out_dir.iterdir()):
+            out_dir.rmdir()                     # a failed run into a new folder leaves no folder
+    failed = summary.failed_studies
+    _say(progress, f"done in {time.perf_counter() - t_all:.1f} s: the outputs are in {out_dir}"
+         + (f"; {len(failed)} side stud{'y' if len(failed) == 1 else 'ies'} failed: "
+            + "; ".join(f"{name}: {err}" for name, err in failed) + " (see the report's section 6)"
+            if failed else ""))
+    return summary
+
+
+def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, stop_time, algorithm, skip):
+    """Stages 1 (writing) to 6 of :func:`run`, into ``staging``; the summary names the final paths."""
+    import design as _design
+
+    from studies.experiments import run_experiments
+    from report.figures import make_figures
+    from report.markdown import write_report
+    from report.validation_figures import make_validation_figures
+    from studies.method import STUDIES, method_study
+
+    timings: dict[str, float] = {}
+
+    def at_out(p):
+        """The path a staged file will have in ``out_dir``."""
+        return out_dir / Path(p).relative_to(staging)
+
+    design_path = _design.write_design(d, staging / "design.json")
+    timings["design"] = time.perf_counter() - t0
+    _say(progress, f"      designed ({timings['design']:.1f} s): {len(d.operating_points)} operating points, "
+                   f"final G: {d.describe_gain()}; {out_dir / 'design.json'} is written with the other "
+                   "outputs at the end")
+    for x in d.dropped:
+        _say(progress, f"      dropped R = {x['R']:g}: {x['reason']}")
+
+    _say(progress, "[2/6] build: Plant.fmu, Controller.fmu, ControllerLQG.fmu, ServoLoop*.ssp")
+    t0 = time.perf_counter()
+    artefacts = build_all(design_path, staging, progress=progress)
+    timings["build"] = time.perf_counter() - t0
+    _say(progress, f"      built {len(artefacts)} artefacts for {out_dir} ({timings['build']:.1f} s)")
+
+    _say(progress, f"[3/6] co-simulate: steps of 0.5, 5, 50 deg x (LQG/LTR, QLQG/LTR), {stop_time:g} s, "
+                   f"h = {step_size:g} s, {algorithm}")
+    t0 = time.perf_counter()
+    experiments = run_experiments(staging, stop_time=stop_time, step_size=step_size, algorithm=algorithm,
+                                  out_dir=staging / "experiments",
+                                  progress=(lambda s: _say(progress, "      " + s)))
+    timings["cosim"] = time.perf_counter() - t0
+
+    names = {"psi": "Psi", "montecarlo": "Monte Carlo (short)", "rho-trade": "rho trade"}
+    todo = [names.get(k, k) for k in STUDIES if k not in skip]
+    _say(progress, "[4/6] check: each co-simulation against the monolithic reference (cosim.reference); "
+                   + (f"the method: {', '.join(todo)} (studies.method)" if todo else
+                      "the method's side studies all skipped"))
+    t0 = time.perf_counter()
+    from cosim.reference import gap_to_reference
+    reference = {}
+    for e in experiments:
+        gap = gap_to_reference(d, e.controller, e.time, e.y, float(e.r[-1]), step_deg=e.amplitude_deg,
+                               plant_parameters=d.plant.parameters)
+        reference[f"{e.label} {e.amplitude_deg:g} deg"] = gap
+    timings["reference"] = time.perf_counter() - t0
+    _say(progress, f"      max gap {100 * max(reference.values()):.3g} % of the step "
+                   f"({timings['reference']:.1f} s)")
+    t0 = time.perf_counter()
+    method = method_study(d, staging, staging, skip=skip, progress=(lambda s: _say(progress, "      " + s)),
+                          full_validation=out_dir / "validation" / "validation.json",
+                          design_label=str(out_dir / "design.json"), figures=make_validation_figures)
+    timings["method"] = time.perf_counter() - t0
+    from studies.method import failed_studies, skipped_studies
+
+    _say(progress, "[5/6] figures: Fig. 5, 6, 7, 8, 9, 10, 12, 13 and the specs 3-4 bounds")
+    t0 = time.perf_counter()
+    figures = make_figures(d, experiments, staging / "figures")
+    timings["figures"] = time.perf_counter() - t0
+    _say(progress, f"      wrote {len(figures)} PNG files for {out_dir / 'figures'} ({timings['figures']:.1f} s)")
+
+    _say(progress, "[6/6] report")
+    t0 = time.perf_counter()
+    timings["total_before_report"] = time.perf_counter() - t_all
+    report = write_report(d, experiments, staging / "report.md", figures=figures, timings=timings,
+                          settings={"step_size": step_size, "stop_time": stop_time, "algorithm": algorithm,
+                                    "source": source, "plant_fmu": artefacts.get("Plant.fmu")},
+                          reference=reference, method=method)
+    timings["report"] = time.perf_counter() - t0
+    timings["total"] = time.perf_counter() - t_all
+    _say(progress, f"      wrote {at_out(report)}")
+    failed = failed_studies(method)
+    for e in experiments:
+        if e.csv is not None:
+            e.csv = at_out(e.csv)
+    return RunSummary(out_dir=out_dir, design_path=at_out(design_path),
+                      artefacts={k: at_out(v) for k, v in artefacts.items()},
+                      experiments=experiments, figures={k: at_out(v) for k, v in figures.items()},
+                      report=at_out(report), reference=reference, timings=timings,
+                      failed_studies=failed, skipped_studies=skipped_studies(method))

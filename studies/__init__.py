@@ -1,0 +1,14 @@
+"""The studies: what is run on the built artefacts and measured.
+
+One floor of the house (see :mod:`cosim` for the whole map): above the
+artefacts and the engine; beside :mod:`report`, which it never imports (the
+command line hands a study's data to the report, or a drawing function to the
+study).
+
+* :mod:`studies.experiments`: the paper's six step experiments (Fig. 8, 13);
+* :mod:`studies.montecarlo`: white-noise runs of the FMUs against the prediction of Eq. (35);
+* :mod:`studies.validation`: ``qlqg validate``, the Monte Carlo validation on Dask, and the Psi table;
+* :mod:`studies.rho_trade`: recovery against control effort over rho;
+* :mod:`studies.method`: the side studies of ``qlqg run`` (Psi, short Monte Carlo, rho trade);
+* :mod:`studies.sweep`: sweeps of amplitudes x controllers x plants on Dask.
+"""

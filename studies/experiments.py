@@ -1,0 +1,136 @@
+"""The paper's time-domain experiments (section 4, Fig. 8 and Fig. 13) and step metrics.
+
+Six experiments: steps of 0.5, 5 and 50 degrees (the paper's operating range
+0.5 deg < r < 50 deg, section 5) with each compensator, LQG/LTR
+(``ServoLoopLQG.ssp``) and QLQG/LTR (``ServoLoop.ssp``), 2 s each,
+co-simulated by :mod:`cosim.master` on the built artefacts.
+
+Step metrics: :mod:`cosim.metrics` (:func:`cosim.metrics.step_metrics`).
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+from artefacts.names import COMPENSATORS
+from cosim.metrics import SETTLING_THRESHOLD, step_metrics
+
+__all__ = [
+    "AMPLITUDES_DEG",
+    "CONTROLLERS",
+    "Experiment",
+    "step_metrics",
+    "run_experiment",
+    "run_experiments",
+    "SETTLING_THRESHOLD",
+]
+
+#: Step amplitudes [deg]: small, medium and large input of the paper's range.
+AMPLITUDES_DEG = (0.5, 5.0, 50.0)
+
+#: Controller key -> (label, compensator FMU, SSP system) as written by ``qlqg build``, LQG/LTR first.
+CONTROLLERS = {key: COMPENSATORS[key] for key in ("lqg", "qlqg")}
+
+@dataclass
+class Experiment:
+    """One step experiment: which loop, which amplitude, the result and its metrics."""
+
+    controller: str
+    amplitude_deg: float
+    time: np.ndarray
+    r: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    metrics: dict[str, float]
+    csv: Path | None = None
+    wall_time_s: float = math.nan
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def label(self) -> str:
+        return CONTROLLERS[self.controller][0]
+
+    @property
+    def name(self) -> str:
+        return f"{self.controller}_{self.amplitude_deg:g}deg"
+
+
+def run_experiment(build_dir: str | os.PathLike, controller: str, amplitude_deg: float, *,
+                   stop_time: float = 2.0, step_size: float = 1e-3, algorithm: str = "jacobi",
+                   out_dir: str | os.PathLike | None = None) -> Experiment:
+    """Co-simulate one step experiment on the built SSP of ``controller``.
+
+    Parameters
+    ----------
+    build_dir : path-like
+        Directory written by ``qlqg build`` (holds ``ServoLoop.ssp``, ``ServoLoopLQG.ssp``).
+    controller : {"lqg", "qlqg"}
+    amplitude_deg : float
+        Step amplitude [deg] (> 0).
+    stop_time, step_size, algorithm
+        As in :func:`cosim.master.simulate`.
+    out_dir : path-like, optional
+        Write the co-simulation CSV as ``<out_dir>/<controller>_<A>deg.csv``.
+    """
+    import time as _time
+    from cosim.master import simulate
+
+    if controller not in CONTROLLERS:
+        raise ValueError(f"controller must be one of {sorted(CONTROLLERS)}, got {controller!r}")
+    if isinstance(amplitude_deg, bool) or not isinstance(amplitude_deg, (int, float)) \
+            or not math.isfinite(amplitude_deg) or amplitude_deg <= 0:
+        raise ValueError(f"amplitude_deg must be a positive number, got {amplitude_deg!r}")
+    ssp = Path(build_dir) / CONTROLLERS[controller][2]
+    csv = None if out_dir is None else Path(out_dir) / f"{controller}_{amplitude_deg:g}deg.csv"
+    t0 = _time.perf_counter()
+    res = simulate(ssp, step_deg=float(amplitude_deg), stop_time=stop_time, step_size=step_size,
+                   algorithm=algorithm, out=csv)
+    wall = _time.perf_counter() - t0
+    metrics = step_metrics(res["time"], res["r"], res["y"])
+    return Experiment(controller=controller, amplitude_deg=float(amplitude_deg), time=res["time"].copy(),
+                      r=res["r"].copy(), y=res["y"].copy(), u=res["u"].copy(), metrics=metrics,
+                      csv=csv, wall_time_s=wall)
+
+
+def run_experiments(build_dir: str | os.PathLike, *, amplitudes_deg: Sequence[float] = AMPLITUDES_DEG,
+                    controllers: Sequence[str] = ("lqg", "qlqg"), stop_time: float = 2.0,
+                    step_size: float = 1e-3, algorithm: str = "jacobi",
+                    out_dir: str | os.PathLike | None = None,
+                    progress: Callable[[str], None] | None = None) -> list[Experiment]:
+    """Run the paper's six step experiments (amplitudes x controllers).
+
+    Parameters
+    ----------
+    build_dir : path-like
+        Directory written by ``qlqg build``.
+    amplitudes_deg : sequence of float
+        Default: 0.5, 5, 50 deg.
+    controllers : sequence of {"lqg", "qlqg"}
+    out_dir : path-like, optional
+        Where the per-experiment CSVs go.
+    progress : callable, optional
+        Called with one line of text per finished experiment.
+
+    Returns
+    -------
+    list of Experiment
+        In the order controllers x amplitudes.
+    """
+    out = []
+    for c in controllers:
+        for a in amplitudes_deg:
+            e = run_experiment(build_dir, c, a, stop_time=stop_time, step_size=step_size,
+                               algorithm=algorithm, out_dir=out_dir)
+            out.append(e)
+            if progress is not None:
+                m = e.metrics
+                st = "not settled" if math.isnan(m["settling_time_s"]) else f"{m['settling_time_s']:.3f} s"
+                progress(f"{e.label:8s} {a:5g} deg: overshoot {m['overshoot_pct']:.2f} %, "
+                         f"settling {st}, steady-state error {100 * m['steady_state_error']:+.2f} % "
+                         f"({e.wall_time_s:.2f} s)")
+    return out
