@@ -43,7 +43,7 @@ import numpy as np
 from .errors import ConvergenceError, DesignError
 from .iteration import OperatingPoint
 from .scaling import state_scaling
-from .solvers import is_hurwitz
+from .solvers import is_hurwitz, rounding_floor
 from .statistics import _stats, compensated_plant_matrix, driving_intensity
 
 __all__ = ["TOL", "psi", "gain_slopes", "modified_care_residual", "ExactPoint", "solve_exact"]
@@ -207,14 +207,6 @@ class ExactPoint:
                               S=self.S, jacobian=b.jacobian)
 
 
-def _rounding_floor(N_t, d2):
-    """The residual floor that rounding explains: ``64 (2n)^2 u`` (the solvers' backward-error
-    bound) times the condition estimate of the scaled compensated plant, ``||N_t|| / (2 min |Re lambda|)``."""
-    from .solvers import backward_error_bound, condition_estimate
-
-    return backward_error_bound(N_t.shape[0]) * condition_estimate(N_t / d2[:, None] * d2[None, :])
-
-
 def _sym_index(n):
     return np.triu_indices(n)
 
@@ -326,7 +318,7 @@ def solve_exact(plant, base, H, rho, *, W=0.0, V=0.0, Gamma=None, tol=TOL, max_i
     it = 0
     while not (pr["r1"] <= tol and pr["r2"] <= tol):
         if it >= max_iter:
-            floor = _rounding_floor(pr["Nt"], np.r_[pr["d"], pr["d"]])
+            floor = rounding_floor(pr["Nt"], np.r_[pr["d"], pr["d"]])
             if pr["r1"] <= floor and pr["r2"] <= floor:
                 break                 # as good as rounding allows (see the no-decrease exit)
             raise ConvergenceError(
@@ -354,7 +346,7 @@ def solve_exact(plant, base, H, rho, *, W=0.0, V=0.0, Gamma=None, tol=TOL, max_i
         else:
             # No decrease: the residuals have reached the floor of their own rounding. Accept it
             # where that floor is what the conditioning of the linearized loop explains.
-            floor = _rounding_floor(pr["Nt"], np.r_[pr["d"], pr["d"]])
+            floor = rounding_floor(pr["Nt"], np.r_[pr["d"], pr["d"]])
             if pr["r1"] <= floor and pr["r2"] <= floor:
                 break
             raise ConvergenceError(

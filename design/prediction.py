@@ -157,16 +157,14 @@ def predict_loop(plant, G, H, R, compensator_gains, *, W=0.0, V=0.0, sigma0=None
 def _rounding_floor(plant, s, compensator_gains, G, H):
     """What rounding explains of ``|F(s)|`` at ``s``: the solvers' backward-error bound times the
     condition estimate of the scaled compensated plant (as :mod:`design.psi` judges its Newton)."""
-    from .scaling import state_scaling
-    from .solvers import backward_error_bound, condition_estimate
+    from .solvers import rounding_floor
     from .statistics import compensated_plant_matrix
 
     k = plant.n_elements
     sig = np.exp(s)
     N_t = compensated_plant_matrix(plant.N(plant.describing_gains(sig[:k])),
                                    plant.N(compensator_gains(sig[k:])), plant.B, plant.C, G, H)
-    d = state_scaling(N_t)
-    return backward_error_bound(N_t.shape[0]) * condition_estimate(N_t / d[:, None] * d[None, :])
+    return rounding_floor(N_t)
 
 
 def sampled_loop_covariance(plant, gains_plant, gains_compensator, G, H, R, h):

@@ -41,6 +41,7 @@ __all__ = [
     "backward_error_bound",
     "is_hurwitz",
     "condition_estimate",
+    "rounding_floor",
 ]
 
 #: The unit round-off of IEEE double precision.
@@ -96,6 +97,16 @@ def condition_estimate(A):
     lam = np.linalg.eigvals(A)
     m = float(np.min(np.abs(lam.real))) if lam.size else 0.0
     return math.inf if m == 0.0 else float(np.linalg.norm(A)) / (2.0 * m)
+
+
+def rounding_floor(A, d=None):
+    """What rounding explains of a solve with the matrix ``A``: :func:`backward_error_bound` times
+    :func:`condition_estimate` of ``A`` in the scaled states ``x = D x_s`` (``d``, default
+    :func:`design.scaling.state_scaling` of ``A``): the relative forward-error bound of the solution,
+    and the floor below which a residual built from such solves cannot be pushed."""
+    A = np.asarray(A, dtype=float)
+    d = state_scaling(A) if d is None else np.asarray(d, dtype=float)
+    return backward_error_bound(A.shape[0]) * condition_estimate(_scaled(A, d))
 
 
 def _scaled(A, d):
@@ -164,7 +175,7 @@ def lyap(A, Q, what="Lyapunov equation", covariance=False):
     Xs = _solve_lyap_scaled(As, Qs)
     _check(what, lyap_residual(As, Xs, Qs), A.shape[0], As)
     if covariance:
-        floor = condition_estimate(As) * backward_error_bound(A.shape[0]) * float(np.linalg.norm(Xs))
+        floor = rounding_floor(A, d) * float(np.linalg.norm(Xs))
         diag = np.diag(Xs).copy()
         tiny = (diag < 0.0) & (diag >= -floor)
         if np.any(tiny):                  # zero variances that rounding put just below zero
