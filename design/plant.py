@@ -179,7 +179,8 @@ def pbh_defects(N, B, C):
     where the matrix entries are comparable, with tolerances from the
     computation: an eigenvalue ``lambda`` of the scaled ``N_s`` is uncertain by
     ``delta = 8 n u kappa(lambda) ||N_s||_2`` (``kappa`` its condition number,
-    ``u`` the unit round-off); a mode is unstable or marginal if
+    ``u`` the unit round-off), and by no more than ``||N_s||_2 (8 n u)^(1/m)``
+    when it is one of ``m`` clustered eigenvalues (a Jordan block); a mode is unstable or marginal if
     ``Re lambda >= -delta``, and not controllable if the smallest singular
     value of ``[lambda I - N_s, B_s]`` is at most ``delta`` plus the rounding
     of that matrix, ``8 n u ||[lambda I - N_s, B_s]||_2`` (the same for
@@ -205,10 +206,17 @@ def pbh_defects(N, B, C):
     eps = float(np.finfo(float).eps)
     norm_N = float(np.linalg.norm(Ns, 2))
     out = []
+    u8 = 8.0 * n * eps
     for i, lk in enumerate(lam):
         w, v = W[:, i], V[:, i]
         kappa = float(np.linalg.norm(w) * np.linalg.norm(v) / max(abs(np.vdot(w, v)), eps))
-        delta = 8.0 * n * eps * kappa * norm_N
+        delta = u8 * kappa * norm_N
+        # A defective eigenvalue (a Jordan block of size m: the plant's own integrator in
+        # series with the integral design's, both at s = 0) has kappa ~ 1/u, but moves
+        # only by ||N|| (8 n u)^(1/m) under the rounding (Lidskii): m counts the
+        # eigenvalues as close as the widest such split.
+        m = int(np.sum(np.abs(lam - lk) <= norm_N * u8 ** (1.0 / n)))
+        delta = min(delta, norm_N * u8 ** (1.0 / m))
         if lk.real < -delta:
             continue
         M = lk * np.eye(n) - Ns
