@@ -26,8 +26,8 @@ import os
 import numpy as np
 from pythonfmu.enums import Fmi2Status
 
-from controller_fmu.model import (MODEL_PARAMETERS, SteppingError, design_parts,
-                                  servo_compensator)
+from controller_fmu.model import (INTEGRAL_STATES, MODEL_PARAMETERS, SteppingError, design_parts,
+                                  friction_scale, servo_compensator)
 from fmi_common.fmi_base import DefaultExperiment, FmiSlaveBase, nonnegative, positive
 from plant_fmu.model import SERVO_DEFAULTS, describe_servo
 
@@ -58,8 +58,19 @@ _Z = (("z[1]", "rad", "the load angle relative to the command, theta_L - r: in c
       ("z[3]", "rad", "the gearbox twist theta_delta (state x3)"),
       ("z[4]", "rad/s", "the motor speed omega_m (state x4)"))
 
+#: The integral design's model (design.integral): the servo's states, then the estimate of the
+#: integral x_e of the prefiltered error, which is its measured output (H enters through x_e).
+_G_UNITS_INTEGRAL = _G_UNITS + ("N.m/(rad.s)",)
+_H_UNITS_INTEGRAL = ("1/s2", "1/s3", "1/s2", "1/s3", "1/s")
+_Z_INTEGRAL = ((("z[1]", "rad", "the load angle relative to the prefiltered command, theta_L - r_f"),)
+               + _Z[1:] + (("z[5]", "rad.s", "the integral x_e of the prefiltered tracking error (the "
+                                              "integral design's measured output)"),)
+               + tuple((f"z[{6 + i}]", unit, what) for i, (_, unit, what) in enumerate(INTEGRAL_STATES)))
+
 _UNITS = dict(FmiSlaveBase.unit_definitions)
-_UNITS.setdefault("1/s2", {"s": -2})
+for _u, _dims in (("1/s2", {"s": -2}), ("1/s3", {"s": -3}), ("rad.s", {"s": 1}), ("N.m/(rad.s)",
+                  {"kg": 1, "m": 2, "s": -3})):
+    _UNITS.setdefault(_u, _dims)
 
 
 class _CompensatorSlave(FmiSlaveBase):
@@ -81,6 +92,12 @@ class _CompensatorSlave(FmiSlaveBase):
         if self._design_error:
             self.log(self._design_error, Fmi2Status.error)
         self._servo = parts["servo"] if parts else None
+        self._prefilter = parts["prefilter"] if parts else None
+        self._T_c = parts["T_c"] if parts else None
+        integral = self._prefilter is not None
+        self._nm = len(G)                                   # the model's states
+        z_vars = _Z_INTEGRAL if integral else _Z
+        g_units, h_units = (_G_UNITS_INTEGRAL, _H_UNITS_INTEGRAL) if integral else (_G_UNITS, _H_UNITS)
         self._vr_r = self.add_input("r", 0.0, "rad", "Command r: the desired load angle, held over a step")
         self._vr_y = self.add_input("y", 0.0, "rad",
                                     "Measured output y = theta_L (load angle), held over a step")
@@ -88,21 +105,33 @@ class _CompensatorSlave(FmiSlaveBase):
             "u", 0.0, "N.m", "Motor torque command u = -G z (Eq. 38) at the end of the last step "
             "(no direct feedthrough)", initial_depends=())
         self._vr_z = tuple(
-            self.add_output(name, 0.0, unit, f"Compensator state {name} (Eq. 37) at the end of the last "
-                            f"step: model estimate of {what}", initial_depends=())
-            for name, unit, what in _Z)
+            self.add_output(name, 0.0, unit, (f"Compensator state {name} (Eq. 37) at the end of the last "
+                                              f"step: model estimate of {what}") if i < self._nm else
+                            f"Compensator state {name} at the end of the last step: {what}",
+                            initial_depends=())
+            for i, (name, unit, what) in enumerate(z_vars))
         self._vr_G = tuple(
-            self.add_parameter(f"G[{i + 1}]", G[i], _G_UNITS[i],
+            self.add_parameter(f"G[{i + 1}]", G[i], g_units[i],
                                f"Control gain G{i + 1} of u = -G z (Eq. 38); start value from the design",
                                tunable=True)
-            for i in range(4))
+            for i in range(self._nm))
         self._vr_H = tuple(
-            self.add_parameter(f"H[{i + 1}]", H[i], _H_UNITS[i],
+            self.add_parameter(f"H[{i + 1}]", H[i], h_units[i],
                                f"Filter gain H{i + 1} of Eq. (37), (9); start value from the design",
                                tunable=True)
-            for i in range(4))
+            for i in range(self._nm))
         for name, unit, check, desc in _PARAMETERS:
             self.add_parameter(name, plant[name], unit, desc + "; start value from the design", check)
+        T_c_model = parts["T_c_model"] if parts and parts["T_c_model"] is not None else (self._T_c or 0.0)
+        self._vr_T_c_model = self.add_parameter(
+            "T_c_model", float(T_c_model), "N.m",
+            f"Friction-model level: the compensator's friction model ({'the IRIDF table' if self.kind == 'qlqg' else 'linear_gain*z2'}) "
+            f"is scaled by T_c_model / T_c with the design's T_c = {self._T_c if self._T_c is not None else 0.0:g} N.m "
+            "(>= 0; 0 turns the friction model off); start value from the design", nonnegative, tunable=True)
+        if integral:
+            self.add_parameter("prefilter", float(self._prefilter), "rad/s",
+                               "Pole p of the command prefilter r_f' = p (r - r_f) of the integral design "
+                               "(> 0); start value from the design", positive)
         self._model = None
         self._z = None
 
@@ -130,7 +159,7 @@ class _CompensatorSlave(FmiSlaveBase):
         vals = self._vals
         G = [vals[vr] for vr in self._vr_G]
         H = [vals[vr] for vr in self._vr_H]
-        if replace is not None:
+        if replace is not None and replace[0][:2] in ("G[", "H["):
             name, value = replace
             idx = int(name[2:-1]) - 1
             (G if name[0] == "G" else H)[idx] = value
@@ -141,18 +170,27 @@ class _CompensatorSlave(FmiSlaveBase):
             raise ValueError(self._design_error)
         if values is None:
             values = {name: self.value(name) for name, *_ in _PARAMETERS}
+            values["T_c_model"] = self.value("T_c_model")
+            if self._prefilter is not None:
+                values["prefilter"] = self.value("prefilter")
             G, H = self._gains()
         else:
-            G = [values[f"G[{i + 1}]"] for i in range(4)]
-            H = [values[f"H[{i + 1}]"] for i in range(4)]
+            G = [values[f"G[{i + 1}]"] for i in range(self._nm)]
+            H = [values[f"H[{i + 1}]"] for i in range(self._nm)]
         plant = {name: values[name] for name, *_ in _PARAMETERS}
-        return servo_compensator(plant, G, H, self._phi)
+        model = servo_compensator(plant, G, H, self._phi,
+                                  prefilter=None if self._prefilter is None else values["prefilter"])
+        scale = friction_scale(self._T_c, values["T_c_model"])
+        if scale != 1.0:
+            model.set_friction_scale(scale)
+        return model
 
     def _publish(self, z, u):
         vals = self._vals
         vz = self._vr_z
         vals[self._vr_u] = u
-        vals[vz[0]], vals[vz[1]], vals[vz[2]], vals[vz[3]] = z.tolist()
+        for vr, value in zip(vz, z.tolist()):
+            vals[vr] = value
 
     # ----------------------------------------------------------------- hooks
     def initialize(self):
@@ -160,7 +198,7 @@ class _CompensatorSlave(FmiSlaveBase):
             self._model = self._new_model()
         except ValueError as exc:
             return str(exc)
-        self._z = np.zeros(4)
+        self._z = np.zeros(self._model.n)
         self._publish(self._z, 0.0)
         return None
 
@@ -177,9 +215,12 @@ class _CompensatorSlave(FmiSlaveBase):
     def apply_tunable(self, name, value):
         if self._model is None:                    # initialization failed: nothing to update
             return None
-        G, H = self._gains((name, value))
         try:
-            self._model.set_gains(G, H)
+            if name == "T_c_model":
+                self._model.set_friction_scale(friction_scale(self._T_c, value))
+            else:
+                G, H = self._gains((name, value))
+                self._model.set_gains(G, H)
         except ValueError as exc:
             return str(exc)
         self._vals[self._vr_u] = self._model.output(self._z)   # u = -G z with the new G
@@ -195,24 +236,27 @@ class _CompensatorSlave(FmiSlaveBase):
         if set(data) != {"z", "segment", "u"}:
             raise ValueError(f"controller model state fields must be ['segment', 'u', 'z'], got {sorted(data)}")
         z, seg, u = data["z"], data["segment"], data["u"]
-        if not (isinstance(z, list) and len(z) == 4 and all(
+        nz = self._nm + (2 if self._prefilter is not None else 0)
+        if not (isinstance(z, list) and len(z) == nz and all(
                 isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in z)):
-            raise ValueError(f"controller model state z must be 4 finite numbers, got {z!r}")
+            raise ValueError(f"controller model state z must be {nz} finite numbers, got {z!r}")
         if isinstance(u, bool) or not isinstance(u, (int, float)) or not math.isfinite(u):
             raise ValueError(f"controller model state u must be a finite number, got {u!r}")
-        if isinstance(seg, bool) or not isinstance(seg, int) or not 0 <= seg < self._phi.n_segments:
-            raise ValueError(f"controller model state segment must be an int in [0, "
-                             f"{self._phi.n_segments}), got {seg!r}")
         model = self._model
         plant = {name: values[name] for name, *_ in _PARAMETERS}
-        G = [values[f"G[{i + 1}]"] for i in range(4)]
-        H = [values[f"H[{i + 1}]"] for i in range(4)]
+        G = [values[f"G[{i + 1}]"] for i in range(self._nm)]
+        H = [values[f"H[{i + 1}]"] for i in range(self._nm)]
+        fixed = [n for n in ("T_c_model", "prefilter") if n in values]
         if model is None or plant != {name: self.value(name) for name, *_ in _PARAMETERS} \
-                or G != model.G.tolist() or H != model.H.tolist():
+                or G != model.G.tolist() or H != model.H.tolist() \
+                or any(values[n] != self.value(n) for n in fixed):
             try:                                   # otherwise keep the model and its caches
                 model = self._new_model(values)
             except ValueError as exc:
                 raise ValueError(f"FMU state parameters: {exc}") from None
+        if isinstance(seg, bool) or not isinstance(seg, int) or not 0 <= seg < model.phi.n_segments:
+            raise ValueError(f"controller model state segment must be an int in [0, "
+                             f"{model.phi.n_segments}), got {seg!r}")
         z = np.array(z, dtype=float)
 
         def commit():

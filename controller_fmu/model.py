@@ -68,6 +68,9 @@ __all__ = [
     "design_parts",
     "servo_compensator",
     "compensator_from_design",
+    "integral_matrices",
+    "INTEGRAL_STATES",
+    "friction_scale",
 ]
 
 _EPS = np.finfo(float).eps
@@ -142,7 +145,7 @@ class Compensator:
     and a segment hint only), so a caller can validate, step, and then commit.
     """
 
-    def __init__(self, A0, B, C, c_f, e_f, G, H, phi, *, locator="modal"):
+    def __init__(self, A0, B, C, c_f, e_f, G, H, phi, *, locator="modal", prefilter=None):
         if locator not in ("modal", "grid"):
             raise ValueError(f"locator must be 'modal' or 'grid', got {locator!r}")
         self.locator = locator
@@ -150,7 +153,7 @@ class Compensator:
         if A0.ndim != 2 or A0.shape[0] != A0.shape[1] or not np.all(np.isfinite(A0)):
             raise ValueError(f"A0 must be a finite square matrix, got shape {A0.shape}")
         n = A0.shape[0]
-        self.n = n
+        self.n_model = n
         self.A0 = A0
         self.B = _vec("B", B, n)
         self.C = _vec("C", C, n)
@@ -158,13 +161,29 @@ class Compensator:
         self.e_f = _vec("e_f", e_f, n)
         if not isinstance(phi, OddPiecewiseLinear):
             raise ValueError(f"phi must be an OddPiecewiseLinear, got {type(phi).__name__}")
-        self.phi = phi
-        self._bounds = phi.boundaries.tolist()
-        self._c_f = self.c_f.tolist()
+        if prefilter is not None:
+            prefilter = float(prefilter)
+            if not (math.isfinite(prefilter) and prefilter > 0.0):
+                raise ValueError(f"prefilter must be a finite pole > 0 [rad/s], got {prefilter!r}")
+        self.prefilter = prefilter
+        # The integral compensator (prefilter given) carries two more states than its model:
+        # the integral x_e of the prefiltered error and the prefilter's state r_f (INTEGRAL_STATES).
+        self.n = n + (2 if prefilter is not None else 0)
+        pad = np.zeros(self.n - n)
+        self.c_el = np.concatenate([self.c_f, pad])       # the element's input row, on the state
+        self.e_el = np.concatenate([self.e_f, pad])       # ... and its output column
+        self.phi_base = phi
+        self.friction_scale = 1.0
         self.last_crossings = 0
         self.last_search_nodes = 0
         self.G = self.H = None
+        self._set_phi(phi)
         self.set_gains(G, H)
+
+    def _set_phi(self, phi):
+        self.phi = phi
+        self._bounds = phi.boundaries.tolist()
+        self._c_el = self.c_el.tolist()
 
     # ---------------------------------------------------------------- gains
     def set_gains(self, G=None, H=None):
@@ -175,13 +194,47 @@ class Compensator:
         ValueError
             If a gain has the wrong size or a non-finite entry (nothing changes then).
         """
-        G = self.G if G is None else _vec("G", G, self.n)
-        H = self.H if H is None else _vec("H", H, self.n)
+        n = self.n_model
+        G = self.G if G is None else _vec("G", G, n)
+        H = self.H if H is None else _vec("H", H, n)
         self.G, self.H = G, H
         # Eq. (37) with u = -G z inside: the compensator's own closed-loop matrix
-        self.M = self.A0 - np.outer(self.B, G) - np.outer(H, self.C)
+        M = self.A0 - np.outer(self.B, G) - np.outer(H, self.C)
+        if self.prefilter is None:
+            self.M, self.h_in, self.g_out = M, H, G
+        else:
+            # the model's measurement is x_e = int (y - r_f) dt (its C picks that state), so
+            # H enters through x_e; x_e' = e - q with e = y - r and q = r_f - r (q' = -p q)
+            W = np.zeros((self.n, self.n))
+            W[:n, :n] = M
+            W[:n, n] = H
+            W[n, n + 1] = -1.0
+            W[n + 1, n + 1] = -self.prefilter
+            self.M = W
+            self.h_in = np.zeros(self.n)
+            self.h_in[n] = 1.0
+            self.g_out = np.concatenate([G, [0.0, 0.0]])
         self._segments = [None] * self.phi.n_segments
         self._hint = self.phi.segment(0.0)
+
+    def set_friction_scale(self, scale):
+        """Scale the friction model: ``phi`` becomes ``scale * phi_base`` (``T_c_model / T_c``).
+
+        The breakpoints stay; slopes and intercepts are scaled (``scale = 0``: no friction
+        model). Raises ValueError for a scale that is not finite and >= 0 (nothing changes).
+        """
+        k = float(scale)
+        if not (math.isfinite(k) and k >= 0.0):
+            raise ValueError(f"the friction-model scale must be finite and >= 0, got {scale!r}")
+        base = self.phi_base
+        phi = (OddPiecewiseLinear.linear(0.0) if k == 0.0 else
+               OddPiecewiseLinear(base.boundaries, k * base.slopes, k * base.intercepts))
+        if not (np.all(np.isfinite(phi.slopes)) and np.all(np.isfinite(phi.intercepts))):
+            raise ValueError(f"the friction-model scale {scale!r} overflows the friction model")
+        self.friction_scale = k
+        self._set_phi(phi)
+        self._segments = [None] * phi.n_segments
+        self._hint = phi.segment(0.0)
 
     def _segment(self, k):
         seg = self._segments[k]
@@ -189,21 +242,21 @@ class Compensator:
             a, c = self.phi.slopes[k], self.phi.intercepts[k]
             lo, hi = self.phi.bounds(k)
             # -e_f phi(v) = -a e_f (c_f . z) - c e_f on segment k
-            seg = Segment(self.M - a * np.outer(self.e_f, self.c_f), self.H, -c * self.e_f,
-                          self.c_f, self.G, lo, hi, modal=(self.locator == "modal"))
+            seg = Segment(self.M - a * np.outer(self.e_el, self.c_el), self.h_in, -c * self.e_el,
+                          self.c_el, self.g_out, lo, hi, modal=(self.locator == "modal"))
             self._segments[k] = seg
         return seg
 
     # ---------------------------------------------------------------- equations
     def output(self, z):
-        """Control law, Eq. (38): ``u = -G z``."""
-        return -float(self.G @ z)
+        """Control law, Eq. (38): ``u = -G z`` (of the model's states)."""
+        return -float(self.g_out @ z)
 
     def derivative(self, z, r, y):
-        """Right-hand side of Eq. (37) with ``u = -G z``: ``z'``."""
+        """Right-hand side of Eq. (37) with ``u = -G z``: ``z'`` (the integral states in q form)."""
         z = np.asarray(z, dtype=float)
-        return (self.M @ z - self.e_f * self.phi(float(self.c_f @ z))
-                + self.H * (float(y) - float(r)))
+        return (self.M @ z - self.e_el * self.phi(float(self.c_el @ z))
+                + self.h_in * (float(y) - float(r)))
 
     # ---------------------------------------------------------------- stepping
     def step(self, z, r, y, h):
@@ -248,6 +301,11 @@ class Compensator:
         zl = z.tolist()
         if not (math.isfinite(e) and math.isfinite(sum(zl))):
             self._check_finite(zl, r, y, h)
+        if self.prefilter is not None:                     # the prefilter's state relative to r
+            zl[-1] -= r
+            if not math.isfinite(zl[-1]):
+                raise SteppingError(f"the prefilter state r_f - r overflows ({_context(z.tolist(), r, y, h)})")
+            z = np.array(zl)
         self.last_crossings = self.last_search_nodes = 0
         X = np.array(zl + [e, 1.0])
         n = self.n
@@ -263,10 +321,10 @@ class Compensator:
         # single segment of a linear phi: m2 = 0, not untested)
         if m2:
             if max(lst[:m2]) < seg.hi and min(lst[:m2]) > seg.lo:
-                return out[m2:m2 + n], lst[m2 + n]
+                return self._absolute(out[m2:m2 + n], r), lst[m2 + n]
         elif not untested:
-            return out[m2:m2 + n], lst[m2 + n]
-        v0 = sum(map(operator.mul, self._c_f, zl))
+            return self._absolute(out[m2:m2 + n], r), lst[m2 + n]
+        v0 = sum(map(operator.mul, self._c_el, zl))
         k, entry = (k, None) if seg.lo < v0 < seg.hi else self._locate(v0, z, e)
         try:
             with np.errstate(over="ignore", invalid="ignore"):
@@ -280,7 +338,15 @@ class Compensator:
         if not math.isfinite(sum(z_next.tolist()) + u_next):
             raise SteppingError(f"the compensator state overflows in this step ({_context(zl, r, y, h)})")
         self._hint = k
-        return z_next, u_next
+        return self._absolute(z_next, r), u_next
+
+    def _absolute(self, z, r):
+        """The state as stored: the prefilter's ``q = r_f - r`` back to ``r_f``."""
+        if self.prefilter is not None:
+            z[-1] += r
+            if not math.isfinite(z[-1]):
+                raise SteppingError(f"the prefilter state r_f overflows (r = {r!r})")
+        return z
 
     @staticmethod
     def _check_finite(zl, r, y, h):
@@ -342,6 +408,40 @@ class Compensator:
         return k, None
 
 
+# --------------------------------------------------------------------------- integral action
+#: The integral compensator's states beyond its model's: the integral of the prefiltered
+#: tracking error and the command prefilter's state (FMU variables z[n+1], z[n+2]).
+INTEGRAL_STATES = (("x_e", "rad.s", "the integral of the prefiltered tracking error, int (y - r_f) dt: "
+                                    "the integral design's measured output"),
+                   ("r_f", "rad", "the prefiltered command r_f, r_f' = p (r - r_f)"))
+
+
+def integral_matrices(A0, B, C, c_f, e_f):
+    """The design plant with an integrator of its measured output: integral action.
+
+    ``x_a = [x, x_e]`` with ``x_e' = C x``; the augmented plant's measured output is
+    ``x_e`` (``C_a = [0, ..., 0, 1]``), its input and elements those of the plant::
+
+        A_a = [[A0, 0], [C, 0]],  B_a = [B; 0],  C_a = [0, 1],  c_a = [c_f, 0],  e_a = [e_f, 0]
+
+    The compensator designed for it (Eq. (37)-(38) on ``x_a``) is driven by the integral
+    of the tracking error, so at rest the error itself is zero: the integrator sits on
+    the error side of the friction model, which holds no false equilibrium there (on the
+    input side, the compensator's relay-like friction model balances the integrator off
+    target: measured -20 % at a 0.5 deg step of the paper's servo).
+    """
+    A0 = np.asarray(A0, dtype=float)
+    n = A0.shape[0]
+    A = np.zeros((n + 1, n + 1))
+    A[:n, :n] = A0
+    A[n, :n] = np.asarray(C, dtype=float).reshape(-1)
+    Ba = np.concatenate([np.asarray(B, dtype=float).reshape(-1), [0.0]]).reshape(n + 1, 1)
+    Ca = np.zeros((1, n + 1))
+    Ca[0, n] = 1.0
+    return (A, Ba, Ca, np.concatenate([np.asarray(c_f, dtype=float).reshape(-1), [0.0]]),
+            np.concatenate([np.asarray(e_f, dtype=float).reshape(-1), [0.0]]))
+
+
 # --------------------------------------------------------------------------- design.json
 #: Compensator kinds of a design: QLQG/LTR (IRIDF table) and the LQG/LTR baseline.
 KINDS = ("qlqg", "lqg")
@@ -394,7 +494,11 @@ def design_parts(design, kind="qlqg"):
     for name, value in plant.items():
         if not isinstance(value, (int, float)) or not math.isfinite(value):
             raise ValueError(f"design.json plant.{name} must be a finite number, got {value!r}")
+    integral = _integral_part(design)
     A0, B, C, c_f, e_f = servo_matrices(**plant)
+    if integral is not None:
+        A0, B, C, c_f, e_f = integral_matrices(A0, B, C, c_f, e_f)
+    n = A0.shape[0]
     # the design's model must be this servo (the compensator rebuilds it from the parameters)
     model = _key(design, "model")
     elements = _key(design, "model.elements")
@@ -412,24 +516,44 @@ def design_parts(design, kind="qlqg"):
         if not np.allclose(theirs, ours, rtol=1e-9, atol=0.0):
             raise ValueError(f"design.json model.{name} is not the servo of its plant parameters "
                              f"{plant!r}: {theirs.tolist()!r} != {ours.tolist()!r}")
-    H = _vec("filter_gain", _key(design, "filter_gain"), 4).tolist()
+    H = _vec("filter_gain", _key(design, "filter_gain"), n).tolist()
     if kind == "qlqg":
-        G = _vec("qlqg_ltr.control_gain", _key(design, "qlqg_ltr.control_gain"), 4).tolist()
+        G = _vec("qlqg_ltr.control_gain", _key(design, "qlqg_ltr.control_gain"), n).tolist()
         table = _key(design, "qlqg_ltr.nonlinearity")
         try:
             phi = OddPiecewiseLinear.from_table(_key(table, "x"), _key(table, "f"))
         except ValueError as exc:
             raise ValueError(f"design.json qlqg_ltr.nonlinearity: {exc}") from None
     else:
-        G = _vec("lqg_ltr.control_gain", _key(design, "lqg_ltr.control_gain"), 4).tolist()
+        G = _vec("lqg_ltr.control_gain", _key(design, "lqg_ltr.control_gain"), n).tolist()
         try:
             phi = OddPiecewiseLinear.linear(_key(design, "lqg_ltr.linear_gain"))
         except (TypeError, ValueError) as exc:
             raise ValueError(f"design.json lqg_ltr.linear_gain: {exc}") from None
-    return {"plant": plant, "G": G, "H": H, "phi": phi}
+    T_c = design.get("plant", {}).get("T_c")
+    T_c = float(T_c) if isinstance(T_c, (int, float)) and not isinstance(T_c, bool) and math.isfinite(T_c) \
+        and T_c >= 0 else None
+    T_c_model = design.get("T_c_model", T_c)
+    return {"plant": plant, "G": G, "H": H, "phi": phi,
+            "prefilter": None if integral is None else integral["prefilter_rad_s"],
+            "T_c": T_c, "T_c_model": T_c_model}
 
 
-def servo_compensator(plant, G, H, phi, **options):
+def _integral_part(design):
+    """``design.json`` ``integral`` (``None``: no integral action), checked."""
+    part = design.get("integral")
+    if part is None:
+        return None
+    if not isinstance(part, dict):
+        raise ValueError(f"design.json integral must be an object or null, got {part!r}")
+    for key in ("zero_rad_s", "prefilter_rad_s"):
+        v = part.get(key)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+            raise ValueError(f"design.json integral.{key} must be a finite number > 0, got {v!r}")
+    return part
+
+
+def servo_compensator(plant, G, H, phi, prefilter=None, **options):
     """The compensator of Eq. (37)-(38) for the servo with the given model parameters.
 
     Parameters
@@ -437,8 +561,12 @@ def servo_compensator(plant, G, H, phi, **options):
     plant : mapping
         ``J_m, B_m, N_G, K_G, J_L`` (finite; > 0 except ``B_m >= 0``). The internal
         model matrices come from :func:`plant_fmu.model.servo_matrices`.
-    G, H : array_like, (4,)
+    G, H : array_like, (4,), or (5,) with ``prefilter``
     phi : OddPiecewiseLinear
+    prefilter : float, optional
+        The integral design's command-prefilter pole [rad/s]; given, the model is the
+        servo with an integrator of its output (:func:`integral_matrices`) and the
+        compensator carries the two :data:`INTEGRAL_STATES`.
     **options
         Passed to :class:`Compensator` (``locator``).
 
@@ -460,7 +588,9 @@ def servo_compensator(plant, G, H, phi, **options):
             bound = ">= 0" if name == "B_m" else "> 0"
             raise ValueError(f"plant parameter {name} must be finite and {bound}, got {values[name]!r}")
     A0, B, C, c_f, e_f = servo_matrices(**values)
-    return Compensator(A0, B, C, c_f, e_f, G, H, phi, **options)
+    if prefilter is not None:
+        A0, B, C, c_f, e_f = integral_matrices(A0, B, C, c_f, e_f)
+    return Compensator(A0, B, C, c_f, e_f, G, H, phi, prefilter=prefilter, **options)
 
 
 def compensator_from_design(design, kind="qlqg", plant=None, **options):
@@ -479,4 +609,28 @@ def compensator_from_design(design, kind="qlqg", plant=None, **options):
     """
     parts = design_parts(design, kind)
     params = dict(parts["plant"], **(plant or {}))
-    return servo_compensator(params, parts["G"], parts["H"], parts["phi"], **options)
+    comp = servo_compensator(params, parts["G"], parts["H"], parts["phi"], prefilter=parts["prefilter"],
+                             **options)
+    scale = friction_scale(parts["T_c"], parts["T_c_model"])
+    if scale != 1.0:
+        comp.set_friction_scale(scale)
+    return comp
+
+
+def friction_scale(T_c, T_c_model):
+    """``T_c_model / T_c``: how far the compensator's friction model is scaled (1 if equal).
+
+    Raises ValueError for a ``T_c_model`` that is not a finite number >= 0, or a
+    ``T_c_model > 0`` with ``T_c = 0`` (a design without friction has no table to scale).
+    """
+    if T_c_model is None or T_c is None:
+        return 1.0
+    if isinstance(T_c_model, bool) or not isinstance(T_c_model, (int, float)) \
+            or not (math.isfinite(T_c_model) and T_c_model >= 0):
+        raise ValueError(f"T_c_model must be a finite number >= 0 [N.m], got {T_c_model!r}")
+    if T_c == 0.0:
+        if T_c_model != 0.0:
+            raise ValueError(f"T_c_model = {T_c_model!r} N.m: the design has T_c = 0, so its friction "
+                             "model has no level to scale; T_c_model must be 0")
+        return 1.0
+    return float(T_c_model) / float(T_c)

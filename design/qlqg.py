@@ -45,12 +45,20 @@ __all__ = [
 ]
 
 
-def lqg_ltr_design(plant, options=None):
+def lqg_ltr_design(plant, options=None, integral=None):
     """The LQG/LTR design of section 4.1: TFL and ``G`` for the linearized plant.
 
     Every element is replaced by ``options.linear_gain`` (the paper replaces
     ``T_c sgn(x)`` by ``x``), the TFL is designed by Eq. (41), (9), (10) and
     the LTR gain by Eq. (15).
+
+    Parameters
+    ----------
+    plant : Plant
+    options : DesignOptions, optional
+    integral : dict, optional
+        For the integral design (``plant`` augmented, :mod:`design.integral`):
+        ``zero_rad_s`` and ``crossover_rad_s`` of the target loop ``(s + w_I)/s^2``.
 
     Returns
     -------
@@ -61,16 +69,58 @@ def lqg_ltr_design(plant, options=None):
     N_lin = plant.N(options.linear_gain)
     plant.check_linearized(options.linear_gain,
                            what=f"the LQG/LTR plant (linear_gain={options.linear_gain:g})")
-    tfl = design_tfl(N_lin, plant.C, mu=options.mu, crossover_rad_s=options.crossover_rad_s)
+    if integral is None:
+        tfl = design_tfl(N_lin, plant.C, mu=options.mu, crossover_rad_s=options.crossover_rad_s)
+    else:
+        from .integral import integral_z_d
+        tfl = design_tfl(N_lin, plant.C, crossover_rad_s=integral["crossover_rad_s"],
+                         z_d=integral_z_d(N_lin, integral["zero_rad_s"]))
     G, S = control_gain(N_lin, plant.B, plant.C, options.rho)
     return tfl, LQGLTR(rho=options.rho, linear_gain=options.linear_gain, G=G, S=S)
 
 
-def _filter(plant, options, tfl):
+def _filter(plant, options, tfl, integral=None):
     """H for the iteration: fixed, or step 7 redone on N(N_x) with the same mu."""
     if options.filter == "fixed":
         return tfl.H
+    if integral is not None:
+        from .integral import integral_z_d
+        return lambda N: design_tfl(N, plant.C, mu=tfl.mu, z_d=integral_z_d(N, integral["zero_rad_s"])).H
     return lambda N: design_tfl(N, plant.C, mu=tfl.mu).H
+
+
+def _friction_range(plant, options):
+    """The design plant of a friction range: its Coulomb elements at the range's middle."""
+    if options.T_c_min is None:
+        return plant, None
+    coulomb = [el for el in plant.elements if el.kind == "coulomb"]
+    if not coulomb:
+        raise DesignError(f"a friction range (T_c_min={options.T_c_min:g}, T_c_max={options.T_c_max:g}) "
+                          "needs a plant with a Coulomb friction element")
+    T_c = 0.5 * (options.T_c_min + options.T_c_max)
+    elements = tuple({"kind": el.kind, "params": ({**el.params, "T_c": T_c} if el.kind == "coulomb"
+                                                  else dict(el.params)),
+                      "input_row": el.input_row.tolist(), "output_col": el.output_col.tolist()}
+                     for el in plant.elements)
+    params = None if plant.parameters is None else {**plant.parameters, "T_c": T_c}
+    return Plant(plant.A0, plant.B, plant.C, elements, parameters=params), options.T_c_min
+
+
+def _integral(plant, options):
+    """``(augmented plant, integral dict)`` for ``options.integral``, else ``(plant, None)``."""
+    if not options.integral:
+        return plant, None
+    from .integral import (INTEGRAL_CROSSOVER_FACTOR, INTEGRAL_ZERO_RATIO, PREFILTER_RATIO,
+                           integral_plant)
+    augmented = integral_plant(plant)
+    if options.crossover_rad_s is not None:
+        base = options.crossover_rad_s
+    else:        # the crossover the options' mu gives the paper's TFL on the plant itself
+        base = design_tfl(plant.N(options.linear_gain), plant.C, mu=options.mu).crossover_rad_s
+    w_c = INTEGRAL_CROSSOVER_FACTOR * base
+    w_I = INTEGRAL_ZERO_RATIO * w_c
+    return augmented, {"zero_rad_s": w_I, "prefilter_rad_s": PREFILTER_RATIO * w_I,
+                       "base_crossover_rad_s": base, "crossover_rad_s": w_c}
 
 
 def _log_sigma(op):
@@ -135,7 +185,7 @@ def _stuck(plant, failures):
     return text
 
 
-def operating_points(plant, options, tfl, lqg=None, dropped=None):
+def operating_points(plant, options, tfl, lqg=None, dropped=None, integral=None):
     """Steps 5-13: the describing-gain iteration at every operating point ``R``.
 
     Warm start (``options.warm_start``): the first point starts from the DF
@@ -166,7 +216,7 @@ def operating_points(plant, options, tfl, lqg=None, dropped=None):
         If no ``R`` has a fixed point, or the iteration fails at an ``R`` for
         another reason (the message says which start points were tried).
     """
-    H = _filter(plant, options, tfl)
+    H = _filter(plant, options, tfl, integral)
     points = []
     dropped = [] if dropped is None else dropped
     for R in options.R:
@@ -354,17 +404,24 @@ def design(plant=None, options=None, **overrides):
         d = options.to_dict()
         if "crossover_rad_s" in overrides and "mu" not in overrides:
             d["mu"] = None       # a requested crossover replaces the default mu
+        if "integral" in overrides and "rho" not in overrides:
+            d["rho"] = None      # the default rho of the integral design or of the paper's
         d.update(overrides)
         options = DesignOptions.from_dict(d)
     if not isinstance(options, DesignOptions):
         raise DesignError(f"options must be DesignOptions, got {type(options).__name__}")
-    tfl, lqg = lqg_ltr_design(plant, options)
+    plant, T_c_model = _friction_range(plant, options)
+    plant, integral = _integral(plant, options)
+    tfl, lqg = lqg_ltr_design(plant, options, integral)
     dropped = []
-    points = operating_points(plant, options, tfl, lqg, dropped=dropped)
+    points = operating_points(plant, options, tfl, lqg, dropped=dropped, integral=integral)
     G = select_gain(points, options.gain_rule)
     relation = describing_relation(points)
     nonlinearity = _synthesize(relation, options)
     specs = _specs(plant, tfl, lqg, points, G, options.spec_bounds) if options.specs else {}
     return Design(plant=plant, options=options, tfl=tfl, lqg_ltr=lqg, operating_points=points,
                   gain_rule=dict(options.gain_rule), G=G, relation=relation,
-                  nonlinearity=nonlinearity, specs=specs, dropped=tuple(dropped))
+                  nonlinearity=nonlinearity, specs=specs, dropped=tuple(dropped),
+                  integral=None if integral is None else {k: v for k, v in integral.items()
+                                                          if k != "crossover_rad_s"},
+                  T_c_model=T_c_model)

@@ -51,6 +51,8 @@ __all__ = [
 
 #: The paper's fictitious measurement-noise intensity (section 4.1).
 PAPER_MU = 0.008
+#: The paper's LTR control weight (section 4.1).
+PAPER_RHO = 0.01
 
 #: Operating points of section 4.2: one per decade, 1e-1 ... 1e-7.
 DEFAULT_R = tuple(10.0 ** -k for k in range(1, 8))
@@ -84,8 +86,8 @@ class DesignOptions:
     crossover_rad_s : float or None
         Requested TFL crossover instead of ``mu`` (then ``mu`` is searched by
         :func:`design.tfl.mu_for_crossover`); give at most one of the two.
-    rho : float
-        LTR control weight (paper: 0.01).
+    rho : float or None
+        LTR control weight (paper: 0.01; see below for ``None``).
     linear_gain : float
         Gain replacing each element in the LQG/LTR design (section 4.1: 1).
     R : tuple of float
@@ -119,11 +121,24 @@ class DesignOptions:
         Exact QLQR: keep the correction term Psi of Eq. (16)-(17) and solve
         the modified CARE and Eq. (35) together at every operating point
         (:func:`design.exact_qlqr.solve_exact`); default False, the paper's choice.
+    integral : bool
+        Integral action (:mod:`design.integral`): design on the plant with an
+        integrator of its measured output; default False, the paper's design.
+    T_c_min, T_c_max : float or None
+        A friction range instead of the plant's one ``T_c`` (give both, N.m,
+        ``0 <= T_c_min <= T_c_max``): the design plant's friction is the range's
+        middle, and the compensator's friction model is set to the range's lower
+        end, ``T_c_model = T_c_min`` (a model with more friction than the plant has
+        pushes the load past the target; one with less leaves the rest to the
+        integrator). ``None``: the plant's ``T_c``.
+
+    ``rho`` defaults to the paper's 0.01, or :data:`design.integral.INTEGRAL_RHO`
+    with ``integral = true``.
     """
 
     mu: float | None = None
     crossover_rad_s: float | None = None
-    rho: float = 0.01
+    rho: float | None = None
     linear_gain: float = 1.0
     R: tuple = DEFAULT_R
     W: float = 0.0
@@ -138,6 +153,9 @@ class DesignOptions:
     specs: bool = True
     psi: bool = False
     spec_bounds: SpecBounds = PAPER_SPEC_BOUNDS
+    integral: bool = False
+    T_c_min: float | None = None
+    T_c_max: float | None = None
 
     def __post_init__(self):
         if self.mu is None and self.crossover_rad_s is None:
@@ -149,7 +167,24 @@ class DesignOptions:
         set_("mu", _number("mu", self.mu, positive=True, allow_none=True))
         set_("crossover_rad_s", _number("crossover_rad_s", self.crossover_rad_s, positive=True,
                                         allow_none=True))
+        if not isinstance(self.integral, bool):
+            raise DesignError(f"integral must be true or false, got integral={self.integral!r}")
+        if self.rho is None:
+            from .integral import INTEGRAL_RHO
+            set_("rho", INTEGRAL_RHO if self.integral else PAPER_RHO)
         set_("rho", _number("rho", self.rho, positive=True))
+        if (self.T_c_min is None) != (self.T_c_max is None):
+            given = "T_c_min" if self.T_c_max is None else "T_c_max"
+            raise DesignError(f"a friction range needs both T_c_min and T_c_max, got only {given}="
+                              f"{getattr(self, given)!r}")
+        if self.T_c_min is not None:
+            lo = _number("T_c_min", self.T_c_min, nonnegative=True)
+            hi = _number("T_c_max", self.T_c_max, nonnegative=True)
+            if lo > hi:
+                raise DesignError(f"T_c_min must not exceed T_c_max, got T_c_min={self.T_c_min!r} > "
+                                  f"T_c_max={self.T_c_max!r}")
+            set_("T_c_min", lo)
+            set_("T_c_max", hi)
         set_("linear_gain", _number("linear_gain", self.linear_gain))
         if isinstance(self.R, (str, bytes)) or not isinstance(self.R, (Sequence, np.ndarray)):
             R = (self.R,)
@@ -252,6 +287,13 @@ class Design:
         Operating points of ``options.R`` without a fixed point of the
         describing-gain iteration, ``{"R": ..., "reason": ...}``, left out of
         ``operating_points`` (see :func:`~design.qlqg.operating_points`).
+    integral : dict or None
+        With integral action (:mod:`design.integral`): ``zero_rad_s`` (w_I),
+        ``prefilter_rad_s`` (p) and ``base_crossover_rad_s``; ``plant`` is then
+        the augmented plant. None: the paper's design.
+    T_c_model : float or None
+        The compensator's friction-model level (the controller FMUs' ``T_c_model``);
+        None: the plant's ``T_c``.
     """
 
     plant: Plant
@@ -265,6 +307,8 @@ class Design:
     nonlinearity: list | None
     specs: dict
     dropped: tuple = ()
+    integral: dict | None = None
+    T_c_model: float | None = None
 
     def gain_point_R(self):
         """R of the operating point whose G is the final G (rule ``"operating_point"``: the kept
@@ -406,7 +450,10 @@ def design_to_dict(d):
         },
         "specs": d.specs,
         "options": d.options.to_dict(),
+        "integral": None if d.integral is None else {k: float(v) for k, v in d.integral.items()},
     }
+    if d.T_c_model is not None:
+        out["T_c_model"] = float(d.T_c_model)
     try:
         json.dumps(out, allow_nan=False)
     except ValueError as exc:
@@ -479,7 +526,10 @@ def design_from_dict(data):
                       relation=relation, nonlinearity=tables, specs=dict(data.get("specs") or {}),
                       dropped=tuple({"R": float(_get(x, "R", "dropped_operating_points")),
                                      "reason": str(_get(x, "reason", "dropped_operating_points"))}
-                                    for x in q.get("dropped_operating_points") or ()))
+                                    for x in q.get("dropped_operating_points") or ()),
+                      integral=None if data.get("integral") is None else {
+                          k: float(v) for k, v in dict(data["integral"]).items()},
+                      T_c_model=None if data.get("T_c_model") is None else float(data["T_c_model"]))
     except (TypeError, ValueError) as exc:
         if isinstance(exc, DesignError):
             raise

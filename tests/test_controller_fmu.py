@@ -300,7 +300,7 @@ def test_state_save_restore_replay(built, units, ident):
     blob = unit.fmu.serializeFMUstate(state)
     data = json.loads(bytes(blob).decode())                  # a data-only JSON blob
     assert data["schema"].startswith("qlqg-controller-state/2") and len(data["model"]["z"]) == 4
-    assert set(data["values"]) == {"r", "y", "J_m", "B_m", "N_G", "K_G", "J_L"} | {
+    assert set(data["values"]) == {"r", "y", "J_m", "B_m", "N_G", "K_G", "J_L", "T_c_model"} | {
         f"{g}[{i}]" for g in "GH" for i in range(1, 5)}
     first, zf = _drive(unit, R[50:], Y[50:], [1e-3] * 50)
     unit.fmu.setFMUstate(state)
