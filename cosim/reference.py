@@ -25,7 +25,7 @@ result far less than the co-simulation gap.
 Results are sampled on a recording grid ``t_k = k * record_step`` (default
 1e-3 s, the co-simulation grid), as a NumPy structured array with the
 co-simulation's column names ``time, r, y, u`` plus the states
-``x1..x4, z1..z4`` and ``plant_mode``.
+``x1..x4, z1..zn`` and ``plant_mode``.
 """
 from __future__ import annotations
 
@@ -109,7 +109,8 @@ def plant_from_design(design=None, parameters: Mapping[str, float] | None = None
 
 @dataclass
 class ReferenceResult:
-    """Result of :func:`simulate_reference`: ``data`` has ``time, r, y, u, x1..x4, z1..z4, plant_mode``."""
+    """Result of :func:`simulate_reference`: ``data`` has ``time, r, y, u, x1..x4, z1..zn, plant_mode``
+    (``n = 4``, or 7 for an integral design)."""
 
     data: np.ndarray
     delta: float
@@ -172,7 +173,8 @@ def simulate_reference(design, controller: str = "qlqg", *, step_deg: float = 5.
     z = np.zeros(comp.n)
     plant.reset((0.0, 0.0, 0.0, 0.0), comp.output(z), 0.0)
 
-    names = ["time", "r", "y", "u", "x1", "x2", "x3", "x4", "z1", "z2", "z3", "z4", "plant_mode"]
+    names = (["time", "r", "y", "u", "x1", "x2", "x3", "x4"] + [f"z{i + 1}" for i in range(comp.n)]
+             + ["plant_mode"])
     out = np.zeros(n_rec + 1, dtype=[(n, np.float64) for n in names])
 
     def record(k, t, rv):

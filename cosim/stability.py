@@ -72,6 +72,10 @@ class LinearLoop:
         ``"qlqg"`` or ``"lqg"``.
     slopes : tuple of float
         The distinct slopes of the compensator's function phi.
+    M_c, H_c, G_c, c_c, e_c : ndarray, optional
+        The compensator in the general form of :class:`controller_fmu.model.Compensator`:
+        ``z' = (M_c - s_c e_c c_c) z + H_c (y - r)``, ``u = -G_c z`` (an integral design's
+        seven states); default the form above, from ``A0, B, C, G, H``.
     """
 
     A0: np.ndarray
@@ -83,6 +87,18 @@ class LinearLoop:
     H: np.ndarray
     kind: str
     slopes: tuple
+    M_c: np.ndarray | None = None
+    H_c: np.ndarray | None = None
+    G_c: np.ndarray | None = None
+    c_c: np.ndarray | None = None
+    e_c: np.ndarray | None = None
+
+    def __post_init__(self):
+        defaults = {"M_c": lambda: self.A0 - self.B @ self.G - self.H @ self.C, "H_c": lambda: self.H,
+                    "G_c": lambda: self.G, "c_c": lambda: self.c_f, "e_c": lambda: self.e_f}
+        for name, make in defaults.items():
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, make())
 
     def pairs(self):
         """The ``(s_c, s_p)`` linearizations whose continuous loop is stable."""
@@ -95,21 +111,21 @@ class LinearLoop:
 
     def _parts(self, s_c, s_p):
         Ap = self.A0 - s_p * self.e_f @ self.c_f
-        M = self.A0 - self.B @ self.G - self.H @ self.C - s_c * self.e_f @ self.c_f
+        M = self.M_c - s_c * self.e_c @ self.c_c
         return Ap, M
 
     def continuous(self, s_c, s_p):
         """The continuous closed loop's matrix (states ``x, z``)."""
         Ap, M = self._parts(s_c, s_p)
-        return np.block([[Ap, -self.B @ self.G], [self.H @ self.C, M]])
+        return np.block([[Ap, -self.B @ self.G_c], [self.H_c @ self.C, M]])
 
     def discrete(self, h, s_c, s_p, algorithm="jacobi", plant_first=True):
         """The loop matrix of the master's coupling at step ``h`` (see the module docstring)."""
         Ap, M = self._parts(s_c, s_p)
         Pp, Gp = _zoh(Ap, self.B, h)
-        Pc, Gc = _zoh(M, self.H, h)
+        Pc, Gc = _zoh(M, self.H_c, h)
         n, m = len(Ap), len(M)
-        Jx = np.hstack([Pp, -Gp @ self.G])                 # x+ from (x, z)
+        Jx = np.hstack([Pp, -Gp @ self.G_c])               # x+ from (x, z)
         Jz = np.hstack([Gc @ self.C, Pc])                  # z+ from (x, z)
         if algorithm == "jacobi":
             return np.vstack([Jx, Jz])
@@ -117,7 +133,7 @@ class LinearLoop:
             raise ValueError(f"algorithm must be jacobi or gauss-seidel, got {algorithm!r}")
         if plant_first:   # z+ = Pc z + Gc C x+
             return np.vstack([Jx, np.hstack([np.zeros((m, n)), Pc]) + Gc @ self.C @ Jx])
-        return np.vstack([np.hstack([Pp, np.zeros((n, m))]) - Gp @ self.G @ Jz, Jz])
+        return np.vstack([np.hstack([Pp, np.zeros((n, m))]) - Gp @ self.G_c @ Jz, Jz])
 
     def spectral_radius(self, h, s_c, s_p, algorithm="jacobi", plant_first=True):
         return float(max(abs(np.linalg.eigvals(self.discrete(h, s_c, s_p, algorithm, plant_first)))))
@@ -156,7 +172,7 @@ def loop_from_fmu(path):
     ValueError
         A design resource that is there but not a valid design.
     """
-    from controller_fmu.model import design_parts
+    from controller_fmu.model import compensator_from_design, design_parts
     from plant_fmu.model import servo_matrices
 
     try:
@@ -169,10 +185,16 @@ def loop_from_fmu(path):
         return None
     parts = design_parts(data, kind)
     A0, B, C, c_f, e_f = (np.asarray(a, dtype=float) for a in servo_matrices(**parts["plant"]))
-    slopes = tuple(sorted({float(k) for k in parts["phi"].slopes}))
-    return LinearLoop(A0, B.reshape(-1, 1), C.reshape(1, -1), c_f.reshape(1, -1),
-                      e_f.reshape(-1, 1), np.asarray(parts["G"], float).reshape(1, -1),
-                      np.asarray(parts["H"], float).reshape(-1, 1), kind, slopes)
+    comp = compensator_from_design(data, kind)             # the FMU's own compensator (T_c_model too)
+    slopes = tuple(sorted({float(k) for k in comp.phi.slopes}))
+    G, H = np.asarray(parts["G"], float), np.asarray(parts["H"], float)
+    if parts["prefilter"] is None:
+        return LinearLoop(A0, B.reshape(-1, 1), C.reshape(1, -1), c_f.reshape(1, -1),
+                          e_f.reshape(-1, 1), G.reshape(1, -1), H.reshape(-1, 1), kind, slopes)
+    return LinearLoop(A0, B.reshape(-1, 1), C.reshape(1, -1), c_f.reshape(1, -1), e_f.reshape(-1, 1),
+                      G.reshape(1, -1), H.reshape(-1, 1), kind, slopes, M_c=np.array(comp.M),
+                      H_c=comp.h_in.reshape(-1, 1), G_c=comp.g_out.reshape(1, -1),
+                      c_c=comp.c_el.reshape(1, -1), e_c=comp.e_el.reshape(-1, 1))
 
 
 def loop_from_system(system):

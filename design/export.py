@@ -28,12 +28,18 @@ import numpy as np
 
 from .errors import DesignError
 
-__all__ = ["CONVENTION", "compensator_ss", "export_data"]
+__all__ = ["CONVENTION", "INTEGRAL_CONVENTION", "compensator_ss", "export_data"]
 
 #: The sign convention, as written into exported files.
 CONVENTION = ("u = K(s) (r - y), K(s) = G (sI - N + B G + H C)^-1 H (Eq. 23); "
               "realization z' = (N - B G - H C) z - H (r - y), u = -G z with z the compensator "
               "FMU's states z[1..n]; the FMU's input y - r maps to u through -K(s).")
+
+
+#: The integral design's convention, beside :data:`CONVENTION`.
+INTEGRAL_CONVENTION = ("integral design: u = K(s) (r_f - y) with the command prefilter r_f = p/(s + p) r; "
+                       "K(s) has the states z1..zn of the augmented model and x_e = int (y - r_f) dt "
+                       "(the FMU's z[1..n+1]), and a pole at s = 0")
 
 
 def _element_gain(d, controller, R, sigma, N_c):
@@ -131,8 +137,16 @@ def compensator_ss(d, controller="lqg", *, R=None, sigma=None, N_c=None):
     names = {"states": [f"z{i + 1}" for i in range(p.n)],
              "inputs": ["e"] if p.p == 1 else [f"e{i + 1}" for i in range(p.p)],
              "outputs": ["u"] if p.m == 1 else [f"u{i + 1}" for i in range(p.m)]}
-    return ct.ss(A, -H, -G, np.zeros((p.m, p.p)), **names,
-                 name="K_lqg" if controller == "lqg" else "K_qlqg")
+    name = "K_lqg" if controller == "lqg" else "K_qlqg"
+    if d.integral is not None:
+        # the design's measurement is x_e = int (y - r_f) dt, so x_e' = -e and H enters through x_e
+        # (controller_fmu.model.Compensator with a prefilter; e = r_f - y)
+        A = np.block([[A, H], [np.zeros((1, p.n + 1))]])
+        Bk = np.zeros((p.n + 1, 1))
+        Bk[p.n, 0] = -1.0
+        names["states"] = names["states"] + ["x_e"]
+        return ct.ss(A, Bk, np.hstack([-G, np.zeros((p.m, 1))]), np.zeros((p.m, 1)), **names, name=name)
+    return ct.ss(A, -H, -G, np.zeros((p.m, p.p)), **names, name=name)
 
 
 def export_data(d):
@@ -166,6 +180,10 @@ def export_data(d):
         "N_c": np.array([np.ravel(op.gains_compensator) for op in d.operating_points]),
         **{k: np.stack([q[k] for q in pts], axis=-1) for k in ("A", "B", "C", "D")},
     }
+    if d.integral is not None:
+        out["integral"] = {"prefilter_rad_s": float(d.integral["prefilter_rad_s"]),
+                           "zero_rad_s": float(d.integral["zero_rad_s"]),
+                           "convention": INTEGRAL_CONVENTION}
     out["iridf"] = [] if d.nonlinearity is None else [
         {"x": np.asarray(x, dtype=float), "f": np.asarray(f, dtype=float)} for x, f in d.nonlinearity]
     return out

@@ -21,8 +21,11 @@ Every stage runs on the augmented plant, as on any plant:
   ``z_d = (s + w_I) det(sI - N_a) / s^2``; the zero ``w_I = INTEGRAL_ZERO_RATIO * w_c``
   keeps the phase margin of the type-2 target loop (63 deg at ``w_c``);
 * its crossover ``w_c = INTEGRAL_CROSSOVER_FACTOR`` times the one the options ask for
-  (``mu`` or ``crossover_rad_s``): the prefiltered type-2 loop is slower than ``1/s``, and
-  this factor restores a 2 % settling within 1 s for 0.5 to 50 deg steps (measured);
+  (``mu`` or ``crossover_rad_s``): the prefiltered type-2 loop is slower than ``1/s``. The
+  factor 1.35 is the smallest (in steps of 0.05) at which 0.5, 5 and 50 deg steps settle to
+  2 % within 1 s on the paper's servo and on one with T_c = 0.25, J_L = 0.08 (measured, worst
+  of the six: 1.2 -> 1.07 s, 1.3 -> 0.97 s, 1.35 -> 0.93 s), and the loop's crossover stays in
+  the paper's band of 8 ... 12.5 rad/s (12.3 rad/s; sqrt(2) gives 12.8);
 * the LTR (Eq. (15)) with ``rho = INTEGRAL_RHO`` unless ``rho`` is given: the augmented
   output ``x_e`` is an angle times seconds, and the paper's 0.01 leaves the loop
   unrecovered at that scale (measured: 44 % overshoot at 50 deg with 0.01, 1 % with 1e-6);
@@ -54,7 +57,9 @@ __all__ = [
     "INTEGRAL_RHO",
     "PREFILTER_RATIO",
     "integral_plant",
+    "base_plant",
     "integral_z_d",
+    "MONTE_CARLO_NOT_APPLICABLE",
     "check_integrable",
 ]
 
@@ -62,7 +67,7 @@ __all__ = [
 #: phase -180 + atan(w_c / w_I) = -117 deg at w_c (63 deg of margin).
 INTEGRAL_ZERO_RATIO = 0.5
 #: The integral design's crossover over the one the options ask for (see the module text).
-INTEGRAL_CROSSOVER_FACTOR = math.sqrt(2.0)
+INTEGRAL_CROSSOVER_FACTOR = 1.35
 #: The LTR control weight of the integral design, unless [design] rho is given.
 INTEGRAL_RHO = 1e-6
 #: The command prefilter's pole as a fraction of w_I.
@@ -144,3 +149,21 @@ def integral_z_d(N_a, w_I):
     c = characteristic_coefficients(N_a)
     n = N_a.shape[0]
     return np.convolve(c[:n - 1], [1.0, float(w_I)])
+
+
+def base_plant(plant_a):
+    """The plant an integral design was augmented from (the inverse of :func:`integral_plant`)."""
+    n = plant_a.n - 1
+    A = np.asarray(plant_a.A0, dtype=float)
+    if n < 1 or np.any(A[:n, n] != 0.0) or np.any(np.asarray(plant_a.C)[0, :n] != 0.0):
+        raise DesignError("not an integral design's plant: its last state is not the integral of the output")
+    elements = tuple({"kind": el.kind, "params": dict(el.params), "input_row": el.input_row[:n].tolist(),
+                      "output_col": el.output_col[:n].tolist()} for el in plant_a.elements)
+    return Plant(A[:n, :n], np.asarray(plant_a.B)[:n], A[n:, :n], elements, parameters=plant_a.parameters)
+
+
+#: Why the short Monte Carlo (section 6.2) does not check an integral design.
+MONTE_CARLO_NOT_APPLICABLE = (
+    "not applicable to an integral design: its Eq. (35) takes the command as white noise on the integrated "
+    "channel (the augmented plant's measurement is int (y - r_f) dt, so the command is the derivative of white "
+    "noise), which no command through the FMU's input r can reproduce")

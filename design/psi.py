@@ -17,7 +17,7 @@ import numpy as np
 
 from .exact_qlqr import TOL, ExactPoint, gain_slopes, modified_care_residual, psi, solve_exact
 from .plant import servo_plant
-from .qlqg import lqg_ltr_design, operating_points
+from .qlqg import lqg_ltr_design, operating_points, prepare
 from .record import DesignOptions
 
 __all__ = ["TOL", "STUDY_RHO", "psi", "gain_slopes", "modified_care_residual", "ExactPoint", "solve_exact",
@@ -36,7 +36,8 @@ def psi_study(plant=None, rhos=STUDY_RHO, R=None, options=None):
     Parameters
     ----------
     plant : design.plant.Plant, optional
-        Default: the paper's servo.
+        Default: the paper's servo. For ``options.integral`` the plant before the
+        augmentation (:func:`design.integral.base_plant` of a design's plant).
     rhos : sequence of float
         Control weights (default :data:`STUDY_RHO`).
     R : sequence of float, optional
@@ -60,9 +61,10 @@ def psi_study(plant=None, rhos=STUDY_RHO, R=None, options=None):
         if R is not None:
             d["R"] = list(R)
         o = DesignOptions.from_dict(d)
-        tfl, lqg = lqg_ltr_design(plant, o)
-        for op in operating_points(plant, o, tfl, lqg):
-            ex = solve_exact(plant, op, tfl.H, o.rho, W=o.W, V=o.V)
+        p, _, integral = prepare(plant, o)
+        tfl, lqg = lqg_ltr_design(p, o, integral)
+        for op in operating_points(p, o, tfl, lqg, integral=integral):
+            ex = solve_exact(p, op, tfl.H, o.rho, W=o.W, V=o.V)
             s0 = float(op.statistics.sigma_plant_inputs[0])
             s1 = float(ex.statistics.sigma_plant_inputs[0])
             rows.append({"rho": o.rho, "R": float(op.R), "psi_ratio": ex.psi_ratio,

@@ -106,6 +106,17 @@ def _friction_range(plant, options):
     return Plant(plant.A0, plant.B, plant.C, elements, parameters=params), options.T_c_min
 
 
+def prepare(plant, options):
+    """The plant the stages run on and the integral design's data: ``(plant, T_c_model, integral)``.
+
+    A friction range sets the plant's friction to its middle; ``integral = true``
+    augments the plant (:mod:`design.integral`); ``integral`` is None otherwise.
+    """
+    plant, T_c_model = _friction_range(plant, options)
+    plant, integral = _integral(plant, options)
+    return plant, T_c_model, integral
+
+
 def _integral(plant, options):
     """``(augmented plant, integral dict)`` for ``options.integral``, else ``(plant, None)``."""
     if not options.integral:
@@ -410,8 +421,7 @@ def design(plant=None, options=None, **overrides):
         options = DesignOptions.from_dict(d)
     if not isinstance(options, DesignOptions):
         raise DesignError(f"options must be DesignOptions, got {type(options).__name__}")
-    plant, T_c_model = _friction_range(plant, options)
-    plant, integral = _integral(plant, options)
+    plant, T_c_model, integral = prepare(plant, options)
     tfl, lqg = lqg_ltr_design(plant, options, integral)
     dropped = []
     points = operating_points(plant, options, tfl, lqg, dropped=dropped, integral=integral)

@@ -101,7 +101,7 @@ def _start_design(plant, design_file, progress):
     if design_file is not None:
         _say(progress, f"[1/6] design: read {design_file} (no new design)")
         d = _design.read_design(design_file)
-        if _servo_parameters(d.plant) is None:
+        if _servo_parameters(d.plant, d.integral is not None) is None:
             raise _design.DesignError(f"design {str(design_file)!r} {_NOT_A_SERVO}")
         return d, f"the existing design `{design_file}`"
     if plant is not None:

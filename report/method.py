@@ -26,13 +26,17 @@ def status_lines(m):
                      f"and figures are complete; `qlqg run` exits with 1.")
     skipped = [(k, v) for k, v in studies.items() if v["status"] == "skipped"]
     if skipped:
-        L.append("Skipped (`--skip`): " + "; ".join(f"{v['title']} (`{k}`)" for k, v in skipped) + ".")
+        L.append("Skipped: " + "; ".join(f"{v['title']} (" + (v["reason"] if v.get("reason") else f"`--skip {k}`")
+                                          + ")" for k, v in skipped) + ".")
     return L + [""] if L else []
 
 
 def _slope(x, y):
-    """Least-squares slope of log y against log x."""
-    x, y = np.log(np.asarray(x, dtype=float)), np.log(np.abs(np.asarray(y, dtype=float)))
+    """Least-squares slope of log y against log x (0 where a y is 0: nothing falls there)."""
+    y = np.abs(np.asarray(y, dtype=float))
+    if np.any(y == 0.0):
+        return 0.0
+    x, y = np.log(np.asarray(x, dtype=float)), np.log(y)
     return float(np.polyfit(x, y, 1)[0])
 
 
@@ -89,7 +93,11 @@ def _psi_lines(rows, design_rho=0.01, meta=None):
                        else "‖Psi‖/‖CᵀC‖ does not fall with rho at every R: it goes")
         falls = [s for s in sl_G if s > 0]
         dG = [f"ΔG/G as rho^{min(falls):.2f} ... rho^{max(falls):.2f}" if falls else "ΔG/G at no R", ""]
-        if len(falls) < len(sl_G):
+        dG_max = max(r["dG_rel"] for r in rows)
+        if dG_max < 1e-6:
+            dG = ["ΔG/G stays below 1e-6 at every R and rho (Psi moves G by less than the design's tolerances)",
+                  ""]
+        elif len(falls) < len(sl_G):
             flat = [R for R, s in zip(Rs, sl_G) if s <= 0]
             dG[1] = "; but ΔG/G does not fall with rho at " + "; ".join(
                 f"R = {R:.0e} ({100 * by[(rhos[0], R)]['dG_rel']:.1f} % at rho = {rhos[0]:g}, "
@@ -98,8 +106,10 @@ def _psi_lines(rows, design_rho=0.01, meta=None):
               f"and {dG[0]} over rho = {rhos[0]:g} ... {rhos[-1]:g} "
               f"(least-squares slopes, per R; extrapolated beyond the design's rho = {design_rho:g}){dG[1]}. "
               f"Psi itself is small against CᵀC everywhere "
-              f"(at most {max(r['psi_ratio'] for r in rows):.1e}), but it acts on the x2 direction, "
-              f"which CᵀC does not weight, so its effect on G is not small at small R:"]
+              f"(at most {max(r['psi_ratio'] for r in rows):.1e})"
+              + (", but it acts on the x2 direction, which CᵀC does not weight, so its effect on G is not small "
+                 "at small R:" if dG_max >= 1e-3 else
+                 f", and so is its effect on G (ΔG/G at most {dG_max:.1e}).")]
     else:
         why = "the table has one rho only" if len(rhos) < 2 else "no R has a row at every rho"
         L += ["", f"Psi is at most {max(r['psi_ratio'] for r in rows):.1e} of CᵀC (no slope over rho: {why})."]
@@ -216,6 +226,8 @@ def _not_run(m, name, heading):
     """The heading and one line for a study that was skipped or failed, else None."""
     st = m.get("studies", {}).get(name, {"status": "done"})
     if st["status"] == "skipped":
+        if st.get("reason"):
+            return [heading, "", f"Skipped: {st['reason']}.", ""]
         return [heading, "", f"Skipped (`qlqg run --skip {name}`).", ""]
     if st["status"] == "failed":
         return [heading, "", f"**This study failed**: {st['error']}.", ""]

@@ -99,6 +99,11 @@ def method_study(d, build_dir, out_dir, *, skip=(), full_validation=None, design
             say(f"method: {STUDY_TITLES[name]} skipped (--skip {name})")
 
     want_psi = "psi" not in skip
+    if d.integral is not None and "montecarlo" not in skip:
+        from design.integral import MONTE_CARLO_NOT_APPLICABLE
+        studies["montecarlo"] = {"status": "skipped", "error": None, "reason": MONTE_CARLO_NOT_APPLICABLE}
+        say(f"method: {STUDY_TITLES['montecarlo']} skipped: {MONTE_CARLO_NOT_APPLICABLE}")
+        skip.add("montecarlo")
     if "montecarlo" not in skip:
         t0 = time.perf_counter()
         Rs = short_R(d)

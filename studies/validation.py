@@ -138,9 +138,14 @@ def psi_table(d, R=None, rhos=None):
     if not among(rho0, rhos):
         rhos = (rho0, *rhos)
     rows, failed = [], []
+    if d.integral is not None:              # the study augments the plant itself, as the design did
+        from design.integral import base_plant
+        base = base_plant(d.plant)
+    else:
+        base = d.plant
     for rho in rhos:
         try:
-            got = psi_study(d.plant, rhos=(rho,), R=R, options=d.options)
+            got = psi_study(base, rhos=(rho,), R=R, options=d.options)
         except Exception as exc:   # noqa: BLE001 - beyond the design: recorded, the others go on
             if among(rho, [rho0]):
                 raise

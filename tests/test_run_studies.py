@@ -84,7 +84,7 @@ def test_a_failed_study_leaves_a_complete_run_with_the_failure_in_the_report(fai
     assert "**This study failed**: DesignError: describing-gain iteration at R=1e-07" in sec6
     # the other studies: the Monte Carlo ran, the rho trade is named as skipped
     assert "| QLQG/LTR | 1e-01 |" in sec6 and "| LQG/LTR | 1e-07 |" in sec6
-    assert "Skipped (`--skip`): the rho trade (section 6.3) (`rho-trade`)." in head
+    assert "Skipped: the rho trade (section 6.3) (`--skip rho-trade`)." in head
     assert "Skipped (`qlqg run --skip rho-trade`)." in sec6
     # the short Monte Carlo's validation.json keeps its results and records the failure
     val = json.loads((out / "validation_short" / "validation.json").read_text())
@@ -116,8 +116,8 @@ def test_a_second_run_replaces_the_runs_outputs_and_keeps_the_rest(failed_psi_ru
     assert (out / "experiments" / "lqg_5deg.csv").read_text().startswith("time,")
     _no_staging(out)
     report = (out / "report.md").read_text()
-    assert ("Skipped (`--skip`): the Psi table (exact QLQR, section 6.1) (`psi`); the short Monte Carlo "
-            "(section 6.2) (`montecarlo`); the rho trade (section 6.3) (`rho-trade`).") in report
+    assert ("Skipped: the Psi table (exact QLQR, section 6.1) (`--skip psi`); the short Monte Carlo "
+            "(section 6.2) (`--skip montecarlo`); the rho trade (section 6.3) (`--skip rho-trade`).") in report
     assert "Study failed" not in report and "This study failed" not in report
     for name in ("psi", "montecarlo", "rho-trade"):
         assert f"Skipped (`qlqg run --skip {name}`)." in report
