@@ -321,7 +321,7 @@ def _step_check(system, step_size, algorithm):
 
 # ------------------------------------------------------------------------ run
 #: ``qlqg run --skip`` choices (studies.method.STUDIES, here without importing it).
-_STUDIES = ("psi", "montecarlo", "rho-trade")
+_STUDIES = ("psi", "montecarlo", "rho-trade", "compare")
 
 
 def add_run(subparsers):
@@ -335,7 +335,10 @@ def add_run(subparsers):
                     "itself: three side studies at the design's own rho and operating points (psi: the "
                     "Psi table of the exact QLQR; montecarlo: a short Monte Carlo check in "
                     "validation_short/; rho-trade: the LTR's rho trade; rows at other rho values are "
-                    "marked as extrapolated beyond the design's rho). With --plant or --design the "
+                    "marked as extrapolated beyond the design's rho), and section 7 (compare): the "
+                    "design with and without integral action and a PID with Coulomb feed-forward on the "
+                    "same plant, in steps, a load-disturbance step, a slow sine and a friction mismatch "
+                    "of -30 % and +30 %, with a hunting prediction. With --plant or --design the "
                     "chain runs for that servo, and the report states its parameters and which of the "
                     "paper's claims hold for it. Everything is made in a staging directory inside --out "
                     "and replaces the earlier run's outputs together at the end: a run that fails "
@@ -349,8 +352,8 @@ def add_run(subparsers):
                      help="start from an existing design.json (skips the design stage)")
     _add_out_dir(p)
     p.add_argument("--skip", metavar="STUDY", action="append", default=[], choices=_STUDIES,
-                   help="leave out a side study of the report's section 6 (repeatable): psi, montecarlo "
-                        "or rho-trade; the report says which were skipped")
+                   help="leave out a side study (repeatable): psi, montecarlo or rho-trade (section 6), "
+                        "compare (section 7); the report says which were skipped")
     p.set_defaults(func=run_run)
     return p
 

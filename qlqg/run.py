@@ -183,9 +183,43 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
     failed = summary.failed_studies
     _say(progress, f"done in {time.perf_counter() - t_all:.1f} s: the outputs are in {out_dir}"
          + (f"; {len(failed)} side stud{'y' if len(failed) == 1 else 'ies'} failed: "
-            + "; ".join(f"{name}: {err}" for name, err in failed) + " (see the report's section 6)"
+            + "; ".join(f"{name}: {err}" for name, err in failed) + " (see the report)"
             if failed else ""))
     return summary
+
+
+def _compare(d, staging, progress):
+    """Section 7: the design with and without integral action and the PID baseline, compared.
+
+    Returns ``(data, figures)`` (:func:`studies.comparison.comparison_study`,
+    :func:`report.comparison.comparison_figures`); the counterpart design (with integral action
+    for a design without, and the other way round) is made here with the design's own options.
+    """
+    import design as _design
+    from design.pid import pid_baseline
+
+    from report.comparison import comparison_figures
+    from studies.comparison import comparison_study
+    from studies.limit_cycle import limit_cycle_study
+
+    if d.integral is None:
+        base, plain = d.plant, d
+    else:
+        from design.integral import base_plant
+        base, plain = base_plant(d.plant), None
+    other = dict(d.options.to_dict(), integral=d.integral is None, rho=None, specs=d.integral is not None)
+    counterpart = _design.design(base, _design.DesignOptions.from_dict(other))
+    plain, integral = (plain, counterpart) if plain is not None else (counterpart, d)
+    crossover = plain.specs.get("crossover", {}).get("value") if plain.specs else None
+    w_c = float(crossover) if crossover else float(plain.tfl.crossover_rad_s)
+    tuning = pid_baseline(base, w_c)
+    _say(progress, f"      compare: {'with' if d.integral is None else 'without'} integral action designed, "
+                   f"PID baseline tuned to the QLQG/LTR loop's crossover {w_c:.4g} rad/s")
+    data = comparison_study(plain, integral, tuning, progress=lambda m: _say(progress, "      " + m))
+    data["pid"] = tuning.to_dict()
+    data["limit_cycle"] = limit_cycle_study(plain, integral, tuning)
+    figures = comparison_figures(data, staging / "figures")
+    return data, figures
 
 
 def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, stop_time, algorithm, skip):
@@ -196,7 +230,7 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
     from report.figures import make_figures
     from report.markdown import write_report
     from report.validation_figures import make_validation_figures
-    from studies.method import STUDIES, method_study
+    from studies.method import STUDIES, STUDY_TITLES, method_study
 
     timings: dict[str, float] = {}
 
@@ -248,6 +282,22 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
     timings["method"] = time.perf_counter() - t0
     from studies.method import failed_studies, skipped_studies
 
+    t0 = time.perf_counter()
+    comparison, comparison_figures = None, {}
+    if "compare" in skip:
+        _say(progress, "      compare: skipped (--skip compare)")
+    elif "unavailable" not in method:
+        try:
+            comparison, comparison_figures = _compare(d, staging, progress)
+            method["studies"]["compare"] = {"status": "done", "error": None}
+        except Exception as exc:   # noqa: BLE001 - a side study never sinks the run
+            from studies.validation import _error_text
+            comparison = {"error": _error_text(exc)}
+            method["studies"]["compare"] = {"status": "failed", "error": comparison["error"]}
+            _say(progress, f"      compare: FAILED: {comparison['error']}")
+        method["studies"]["compare"]["title"] = STUDY_TITLES["compare"]
+    timings["comparison"] = time.perf_counter() - t0
+
     _say(progress, "[5/6] figures: Fig. 5, 6, 7, 8, 9, 10, 12, 13 and the specs 3-4 bounds")
     t0 = time.perf_counter()
     figures = make_figures(d, experiments, staging / "figures")
@@ -260,7 +310,8 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
     report = write_report(d, experiments, staging / "report.md", figures=figures, timings=timings,
                           settings={"step_size": step_size, "stop_time": stop_time, "algorithm": algorithm,
                                     "source": source, "plant_fmu": artefacts.get("Plant.fmu")},
-                          reference=reference, method=method)
+                          reference=reference, method=method, comparison=comparison,
+                          comparison_figures=comparison_figures)
     timings["report"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     _say(progress, f"      wrote {at_out(report)}")

@@ -414,7 +414,8 @@ def dropped_lines(d) -> list[str]:
 def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] | None = None,
                   timings: Mapping[str, float] | None = None, settings: Mapping | None = None,
                   reference: Mapping[str, float] | None = None, base: Path | None = None,
-                  method: Mapping | None = None) -> str:
+                  method: Mapping | None = None, comparison: Mapping | None = None,
+                  comparison_figures: Mapping | None = None) -> str:
     """The report as Markdown text (see :func:`write_report`)."""
     from report.figures import _as_design
     from cosim.metrics import SETTLING_THRESHOLD
@@ -482,6 +483,10 @@ def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] 
     if method:
         from report.method import method_lines
         L += method_lines(method, base)
+    if comparison:
+        from report.comparison import comparison_lines, limit_cycle_lines
+        L += comparison_lines(comparison, comparison_figures, base,
+                              limit_cycle=limit_cycle_lines(comparison.get("limit_cycle")))
     return "\n".join(L) + "\n"
 
 
@@ -494,8 +499,10 @@ def write_report(design, experiments: Sequence, path: str | os.PathLike, **kwarg
     experiments : sequence of studies.experiments.Experiment
     path : path-like
     **kwargs
-        ``figures``, ``timings``, ``settings``, ``reference``, ``method`` (see :func:`render_report`;
-        ``method`` from :func:`studies.method.method_study`).
+        ``figures``, ``timings``, ``settings``, ``reference``, ``method``, ``comparison`` and
+        ``comparison_figures`` (see :func:`render_report`; ``method`` from
+        :func:`studies.method.method_study`, ``comparison`` from
+        :func:`studies.comparison.comparison_study`).
     """
     from design.io import atomic_path
 

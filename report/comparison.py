@@ -1,0 +1,219 @@
+"""Section 7 of the report: integral action, friction you do not know, the practitioner's baseline.
+
+Renders the data of :func:`studies.comparison.comparison_study` (and the limit-cycle
+prediction beside the co-simulated check): one table and one figure per experiment, and
+the paper's "no steady-state error" claim judged again for the integral design.
+"""
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["comparison_figures", "comparison_lines", "SSE_BAR_PCT"]
+
+#: The claim "no steady-state error" holds for a design whose |steady-state error| stays within
+#: this at every step (issue 19's bar for the integral design).
+SSE_BAR_PCT = 0.2
+_ORDER = ("lqg", "qlqg", "qlqg_integral", "pid")
+_STYLE = {"lqg": ("tab:blue", "--"), "qlqg": ("tab:orange", "-"), "qlqg_integral": ("tab:green", "-"),
+          "pid": ("tab:red", ":")}
+
+
+def _keys(data):
+    return [k for k in _ORDER if k in data["steps"]]
+
+
+def comparison_figures(data, out_dir):
+    """One PNG per experiment: ``{"compare_steps": path, ...}`` (written atomically)."""
+    from report.figures import _plt, _save
+
+    plt = _plt()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    labels, traces, keys = data["controllers"], data["traces"], _keys(data)
+    paths = {}
+
+    def plot(ax, key, res, scale_y=1.0, what="y"):
+        color, ls = _STYLE[key]
+        ax.plot(res.t, np.degrees(getattr(res, what)) * scale_y, color=color, ls=ls, lw=1.2, label=labels[key])
+
+    degs = sorted({float(k.split("_")[1]) for k in traces[keys[0]] if k.startswith("step_")})
+    fig, axes = plt.subplots(2, len(degs), figsize=(4.2 * len(degs), 6.2), squeeze=False)
+    for j, deg in enumerate(degs):
+        for key in keys:
+            res = traces[key][f"step_{deg:g}"]
+            color, ls = _STYLE[key]
+            axes[0, j].plot(res.t, res.y / math.radians(deg), color=color, ls=ls, lw=1.2, label=labels[key])
+            axes[1, j].plot(res.t, res.u, color=color, ls=ls, lw=1.0)
+        axes[0, j].axhspan(0.98, 1.02, color="0.9", zorder=0)
+        axes[0, j].set_title(f"{deg:g} deg step")
+        axes[0, j].set_ylabel("y / r")
+        axes[1, j].set_ylabel("u [N.m]")
+        axes[1, j].set_xlabel("t [s]")
+        axes[0, j].grid(True, alpha=0.3)
+        axes[1, j].grid(True, alpha=0.3)
+    axes[0, 0].legend(fontsize=8, loc="lower right")
+    fig.suptitle("Steps: the four controllers on the same stick-slip plant (grey: the 2 % band)")
+    _save(fig, out_dir / "compare_steps.png")
+    paths["compare_steps"] = out_dir / "compare_steps.png"
+
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    st = data["settings"]["disturbance"]
+    for key in keys:
+        res = traces[key]["disturbance"]
+        color, ls = _STYLE[key]
+        ax.plot(res.t, np.degrees(res.y - res.r), color=color, ls=ls, lw=1.2, label=labels[key])
+    ax.axvline(st["t_s"], color="0.5", lw=0.8)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("y - r [deg]")
+    ax.set_title(f"Load disturbance: tau_d = {st['tau_d_Nm']:g} N.m from t = {st['t_s']:g} s, "
+                 f"load at {st['deg']:g} deg")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    _save(fig, out_dir / "compare_disturbance.png")
+    paths["compare_disturbance"] = out_dir / "compare_disturbance.png"
+
+    fig, axes = plt.subplots(2, 1, figsize=(7.5, 6.0), sharex=True)
+    for key in keys:
+        res = traces[key]["sine"]
+        color, ls = _STYLE[key]
+        axes[0].plot(res.t, np.degrees(res.y), color=color, ls=ls, lw=1.2, label=labels[key])
+        axes[1].plot(res.t, np.degrees(res.r - res.y), color=color, ls=ls, lw=1.2)
+    res = traces[keys[0]]["sine"]
+    axes[0].plot(res.t, np.degrees(res.r), color="k", lw=0.8, label="command r")
+    for rev in data["sine"][keys[0]]["reversals"]:
+        for ax in axes:
+            ax.axvline(rev["t_s"], color="0.6", lw=0.6)
+    axes[0].set_ylabel("y [deg]")
+    axes[1].set_ylabel("r - y [deg]")
+    axes[1].set_xlabel("t [s] (grey: the command's velocity reversals)")
+    axes[0].legend(fontsize=8, loc="lower left")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    s = data["settings"]["sine"]
+    fig.suptitle(f"Slow sine: {s['deg']:g} deg at {s['hz']:g} Hz")
+    _save(fig, out_dir / "compare_sine.png")
+    paths["compare_sine"] = out_dir / "compare_sine.png"
+
+    scales = data["settings"]["mismatch"]
+    fig, axes = plt.subplots(len(scales), len(degs), figsize=(4.2 * len(degs), 3.1 * len(scales)),
+                             squeeze=False)
+    for i, sc in enumerate(scales):
+        for j, deg in enumerate(degs):
+            for key in keys:
+                res = traces[key][f"mismatch_{sc:g}_{deg:g}"]
+                color, ls = _STYLE[key]
+                axes[i, j].plot(res.t, res.y / math.radians(deg), color=color, ls=ls, lw=1.2, label=labels[key])
+            axes[i, j].axhspan(0.98, 1.02, color="0.9", zorder=0)
+            axes[i, j].set_title(f"plant T_c x {sc:g}, {deg:g} deg")
+            axes[i, j].grid(True, alpha=0.3)
+            axes[i, j].set_ylabel("y / r")
+    for j in range(len(degs)):
+        axes[-1, j].set_xlabel("t [s]")
+    axes[0, 0].legend(fontsize=8, loc="lower right")
+    fig.suptitle("Friction mismatch: the plant's T_c 30 % below and above the designed one")
+    _save(fig, out_dir / "compare_mismatch.png")
+    paths["compare_mismatch"] = out_dir / "compare_mismatch.png"
+    plt.close("all")
+    return paths
+
+
+def _f(x, spec=".2f"):
+    return "not settled" if isinstance(x, float) and math.isnan(x) else format(x, spec)
+
+
+def _rel(p, base):
+    return os.path.relpath(p, base) if base is not None else str(p)
+
+
+def comparison_lines(data, figures=None, base=None, limit_cycle=None):
+    """The report's section 7 (Markdown lines)."""
+    if "error" in data:
+        return ["## 7. Beyond the paper: integral action, unknown friction, and the practitioner's baseline",
+                "", f"**This study failed**: {data['error']}. `qlqg run` exits with 1.", ""]
+    labels, keys = data["controllers"], _keys(data)
+    fig = dict(figures or {})
+    st = data["settings"]
+    L = ["## 7. Beyond the paper: integral action, unknown friction, and the practitioner's baseline", "",
+         "Four controllers of the same servo on the same stick-slip plant: the paper's LQG/LTR and QLQG/LTR "
+         "compensators, QLQG/LTR with integral action (`[design] integral = true`, `design.integral`: the "
+         "plant augmented with an integrator of its measured output, the TFL's target loop (s + w_I)/s^2, "
+         "a command prefilter), and the practitioner's PID with Coulomb friction feed-forward "
+         "(`design.pid`, tuned to the QLQG/LTR loop's crossover). "
+         "Each loop couples the controller's and the plant's own models (the code the pythonfmu FMUs run) "
+         f"as the master couples the FMUs: Jacobi, inputs held over h = {st['h_s']:g} s.", "",
+         "Where the integrator goes: on the tracking-error side. LQG/LTR practice puts it at the plant "
+         "input, but there the compensator's own friction model (the IRIDF function, nearly a relay) holds "
+         "the integrator in a false equilibrium with the load off target; on the error side the "
+         "integrator's rest is y = r itself.", ""]
+    # steps
+    L += [f"### 7.1 Steps ({st['step_time_s']:g} s)", "",
+          "| controller | step | steady-state error | overshoot | 2 % settling | peak torque | hunting: "
+          "max abs(y/r - 1), last 1 s | load reversals, last 1 s |", "|---|---|---|---|---|---|---|---|"]
+    for key in keys:
+        for deg, m in data["steps"][key].items():
+            L.append(f"| {labels[key]} | {float(deg):g} deg | {m['steady_state_error_pct']:+.3f} % | "
+                     f"{m['overshoot_pct']:.2f} % | {_f(m['settling_time_s'], '.3f')} s | "
+                     f"{m['peak_torque_Nm']:.4g} N.m | {m['hunting_pct']:.3f} % | {m['reversals_last_s']} |")
+    L.append("")
+    if "compare_steps" in fig:
+        L += [f"![steps]({_rel(fig['compare_steps'], base)})", ""]
+    # the claim
+    if "qlqg_integral" in data["steps"]:
+        ss = [m["steady_state_error_pct"] for m in data["steps"]["qlqg_integral"].values()]
+        ss_q = [m["steady_state_error_pct"] for m in data["steps"].get("qlqg", {}).values()]
+        ok = max(abs(v) for v in ss) <= SSE_BAR_PCT
+        L += ["The paper's claim \"no steady-state error for any constant input\", judged again: QLQG/LTR "
+              f"without integral action leaves {', '.join(f'{v:+.3f} %' for v in ss_q)}; with integral action "
+              f"{', '.join(f'{v:+.3f} %' for v in ss)} at 0.5, 5 and 50 deg after {st['step_time_s']:g} s. "
+              f"With the bar abs(error) <= {SSE_BAR_PCT:g} %: "
+              + ("**reproduced by the integral design**." if ok else "**not reproduced, even with integral "
+                                                                     "action**."), ""]
+    # disturbance
+    d = st["disturbance"]
+    L += [f"### 7.2 Load disturbance (tau_d = {d['tau_d_Nm']:g} N.m = 2 T_c from t = {d['t_s']:g} s, load "
+          f"held at {d['deg']:g} deg)", "",
+          "| controller | error before | peak deviation after | error at the end |", "|---|---|---|---|"]
+    for key in keys:
+        m = data["disturbance"][key]
+        L.append(f"| {labels[key]} | {m['error_before_deg']:+.4f} deg | {m['peak_deviation_deg']:.4f} deg | "
+                 f"{m['final_error_deg']:+.4f} deg |")
+    L.append("")
+    if "compare_disturbance" in fig:
+        L += [f"![disturbance]({_rel(fig['compare_disturbance'], base)})", ""]
+    # sine
+    s = st["sine"]
+    revs = data["sine"][keys[0]]["reversals"]
+    L += [f"### 7.3 Slow sine through velocity reversals ({s['deg']:g} deg at {s['hz']:g} Hz)", "",
+          "Peak abs(r - y) in the quarter period after each reversal of the command's velocity.", "",
+          "| controller | " + " | ".join(f"reversal at {r['t_s']:g} s" for r in revs) + " |",
+          "|---|" + "---|" * len(revs)]
+    for key in keys:
+        L.append(f"| {labels[key]} | " + " | ".join(f"{r['peak_error_deg']:.3f} deg"
+                                                  for r in data["sine"][key]["reversals"]) + " |")
+    L.append("")
+    if "qlqg_integral" in data["sine"]:
+        L += ["The integral design's command prefilter lags a sine (its pole p against the sine's "
+              "2 pi f): that lag, not friction, is most of its tracking error here; the prefilter is there "
+              "for steps, where it removes the overshoot of the integrator's zero.", ""]
+    if "compare_sine" in fig:
+        L += [f"![sine]({_rel(fig['compare_sine'], base)})", ""]
+    # mismatch
+    L += ["### 7.4 Friction mismatch (plant T_c x " + " and x ".join(f"{x:g}" for x in st["mismatch"]) + ")", "",
+          "| controller | plant T_c | step | steady-state error | overshoot | hunting (last 1 s) |",
+          "|---|---|---|---|---|---|"]
+    for key in keys:
+        for sc, row in data["mismatch"][key].items():
+            for deg, m in row.items():
+                L.append(f"| {labels[key]} | x {float(sc):g} | {float(deg):g} deg | "
+                         f"{m['steady_state_error_pct']:+.3f} % | {m['overshoot_pct']:.2f} % | "
+                         f"{m['hunting_pct']:.3f} % |")
+    L.append("")
+    if "compare_mismatch" in fig:
+        L += [f"![mismatch]({_rel(fig['compare_mismatch'], base)})", ""]
+    if limit_cycle:
+        L += limit_cycle
+    return L

@@ -1,0 +1,233 @@
+"""The comparison of issue 19: four controllers of the same servo, four experiments.
+
+Controllers (:func:`controllers`):
+
+* ``lqg``: the LQG/LTR compensator (section 4.1), the paper's baseline;
+* ``qlqg``: the QLQG/LTR compensator (Fig. 11), the paper's design;
+* ``qlqg_integral``: QLQG/LTR with integral action (:mod:`design.integral`);
+* ``pid``: the practitioner's PID with Coulomb friction feed-forward (:mod:`design.pid`),
+  tuned to the QLQG/LTR loop's crossover.
+
+Experiments (:func:`comparison_study`), all on the design's stick-slip plant
+(:class:`plant_fmu.model.StickSlipServo`):
+
+* steps of 0.5, 5 and 50 deg for 3 s: steady-state error, overshoot, 2 % settling, peak
+  torque and hunting (``|y/r - 1|`` over the last second, and the load's velocity
+  reversals in it: a stick-slip limit cycle reverses, a load at rest does not);
+* a step of load disturbance ``tau_d = 2 T_c`` at 1.5 s with the load held at 5 deg: the
+  peak deviation and the error left at 3.5 s;
+* a slow sine, 1 deg at 0.1 Hz for 15 s, through three velocity reversals: the peak
+  tracking error in the quarter period after each reversal (where friction makes the load
+  stick). Slow and small, so that friction, not the loop's lag (which grows with amplitude
+  times frequency), makes most of the error;
+* friction mismatch: the steps with the plant's ``T_c`` at 0.7 and 1.3 times the designed one.
+
+The loops are the controllers' and the plant's own models (the code that the pythonfmu
+FMUs run), coupled as the co-simulation master couples the FMUs: Jacobi, both inputs held
+over each communication step ``h = 1e-3 s`` on the exact grid ``t_k = k h``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["STEPS_DEG", "MISMATCH", "H_STEP", "CONTROLLER_LABELS", "LoopResult", "controllers",
+           "simulate_loop", "comparison_study", "reversal_errors"]
+
+#: The step amplitudes [deg] and the duration of a step run [s].
+STEPS_DEG = (0.5, 5.0, 50.0)
+STEP_TIME = 3.0
+#: Plant friction over the designed one in the mismatch runs.
+MISMATCH = (0.7, 1.3)
+#: The communication step of the loops [s] (the co-simulation's).
+H_STEP = 1e-3
+#: The disturbance run: load held at this angle, tau_d = DIST_FACTOR * T_c from DIST_TIME.
+DIST_DEG, DIST_FACTOR, DIST_TIME, DIST_STOP = 5.0, 2.0, 1.5, 3.5
+#: The slow sine: amplitude [deg], frequency [Hz], duration [s].
+SINE_DEG, SINE_HZ, SINE_STOP = 1.0, 0.1, 15.0
+
+CONTROLLER_LABELS = {"lqg": "LQG/LTR", "qlqg": "QLQG/LTR", "qlqg_integral": "QLQG/LTR + integral",
+                     "pid": "PID + Coulomb feed-forward"}
+
+
+@dataclass
+class LoopResult:
+    """One run: the grid ``t``, command ``r``, load angle ``y``, torque ``u``, load speed ``x2``."""
+
+    t: np.ndarray
+    r: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    x2: np.ndarray
+
+
+class _Compensator:
+    """A :class:`controller_fmu.model.Compensator` as ``step(state, r, y, h) -> (state, u)``."""
+
+    def __init__(self, comp):
+        self.comp = comp
+
+    def initial(self):
+        return np.zeros(self.comp.n)
+
+    def step(self, state, r, y, h):
+        return self.comp.step(state, r, y, h)
+
+
+class _PID:
+    """A :class:`controller_fmu.pid.PID` as ``step(state, r, y, h) -> (state, u)``."""
+
+    def __init__(self, pid):
+        self.pid = pid
+
+    def initial(self):
+        return (0.0, 0.0, 0.0)
+
+    def step(self, state, r, y, h):
+        state, out = self.pid.step(state, r, y, h)
+        return state, out[0]
+
+
+def controllers(d, d_integral, pid_tuning):
+    """The four controllers of the comparison, ``{key: controller}``.
+
+    Parameters
+    ----------
+    d, d_integral : design.Design
+        The design without and with integral action (the same plant and options).
+    pid_tuning : design.pid.PIDTuning
+        The baseline's tuning.
+    """
+    from controller_fmu.model import compensator_from_design
+    from controller_fmu.pid import pid_from_tuning
+
+    data, data_i = d.to_dict(), d_integral.to_dict()
+    return {"lqg": _Compensator(compensator_from_design(data, "lqg")),
+            "qlqg": _Compensator(compensator_from_design(data, "qlqg")),
+            "qlqg_integral": _Compensator(compensator_from_design(data_i, "qlqg")),
+            "pid": _PID(pid_from_tuning(pid_tuning))}
+
+
+def simulate_loop(controller, plant_parameters, r, stop_time, *, tau_d=None, h=H_STEP):
+    """The loop of ``controller`` and the stick-slip plant, Jacobi-coupled at ``h``.
+
+    Parameters
+    ----------
+    controller : object
+        ``initial()`` and ``step(state, r, y, h) -> (state, u)`` (see :func:`controllers`).
+    plant_parameters : mapping
+        The servo's ``J_m, B_m, N_G, K_G, J_L, T_c``.
+    r, tau_d : callable
+        Command [rad] and load disturbance [N.m] at the communication points ``t_k``, held
+        over ``[t_k, t_k + h]`` (``tau_d`` default 0).
+    stop_time : float
+
+    Returns
+    -------
+    LoopResult
+    """
+    from plant_fmu.model import StickSlipServo
+
+    plant = StickSlipServo(**plant_parameters)
+    n = int(round(stop_time / h))
+    t = h * np.arange(n + 1)
+    out = {k: np.zeros(n + 1) for k in ("r", "y", "u", "x2")}
+    state, u = controller.initial(), 0.0
+    for k in range(n + 1):
+        x = plant.x
+        rk = float(r(t[k]))
+        out["r"][k], out["y"][k], out["u"][k], out["x2"][k] = rk, x[0], u, x[1]
+        if k == n:
+            break
+        dk = 0.0 if tau_d is None else float(tau_d(t[k]))
+        plant.step(u, dk, h)                  # both with the values at t_k (Jacobi)
+        state, u = controller.step(state, rk, x[0], h)
+    return LoopResult(t=t, **out)
+
+
+def _step_metrics(res, amp):
+    from cosim.metrics import step_metrics
+
+    m = step_metrics(res.t, amp, res.y)
+    last = res.t >= res.t[-1] - 1.0
+    x2 = res.x2[last]
+    moving = x2[x2 != 0.0]
+    return {"steady_state_error_pct": 100.0 * (res.y[-1] / amp - 1.0),
+            "overshoot_pct": float(m["overshoot_pct"]), "settling_time_s": float(m["settling_time_s"]),
+            "peak_torque_Nm": float(np.max(np.abs(res.u))),
+            "hunting_pct": 100.0 * float(np.max(np.abs(res.y[last] / amp - 1.0))),
+            "reversals_last_s": int(np.count_nonzero(np.diff(np.sign(moving)) != 0)) if moving.size else 0}
+
+
+def reversal_errors(res, amp, freq):
+    """The peak ``|r - y|`` [deg] in the quarter period after each reversal of the sine's velocity."""
+    period = 1.0 / freq
+    out = []
+    k = 0
+    while True:
+        t_rev = (0.25 + 0.5 * k) * period          # r = A sin(w t): r' = 0 there
+        if t_rev + period / 4.0 > res.t[-1] + 1e-12:
+            break
+        w = (res.t >= t_rev) & (res.t <= t_rev + period / 4.0)
+        out.append({"t_s": t_rev, "peak_error_deg": math.degrees(float(np.max(np.abs(res.r[w] - res.y[w]))))})
+        k += 1
+    return out
+
+
+def comparison_study(d, d_integral, pid_tuning, *, progress=None):
+    """Run the four experiments for the four controllers (see the module docstring).
+
+    Returns
+    -------
+    dict
+        ``"controllers"`` (key -> label), ``"plant"`` (the servo), ``"steps"``,
+        ``"disturbance"``, ``"sine"``, ``"mismatch"`` (key -> results, JSON-ready), and
+        ``"traces"`` (key -> experiment -> :class:`LoopResult`, for the figures).
+    """
+    say = progress or (lambda m: None)
+    params = dict(d.plant.parameters)
+    ctrl = controllers(d, d_integral, pid_tuning)
+    T_c = params["T_c"]
+    out = {"controllers": dict(CONTROLLER_LABELS), "plant": params, "steps": {}, "disturbance": {},
+           "sine": {}, "mismatch": {}, "traces": {},
+           "settings": {"h_s": H_STEP, "step_time_s": STEP_TIME, "disturbance": {
+               "deg": DIST_DEG, "tau_d_Nm": DIST_FACTOR * T_c, "t_s": DIST_TIME, "stop_s": DIST_STOP},
+               "sine": {"deg": SINE_DEG, "hz": SINE_HZ, "stop_s": SINE_STOP}, "mismatch": list(MISMATCH)}}
+    for key, c in ctrl.items():
+        traces = out["traces"][key] = {}
+        steps = out["steps"][key] = {}
+        for deg in STEPS_DEG:
+            amp = math.radians(deg)
+            res = simulate_loop(c, params, lambda t, a=amp: a, STEP_TIME)
+            steps[str(deg)] = _step_metrics(res, amp)
+            traces[f"step_{deg:g}"] = res
+        amp = math.radians(DIST_DEG)
+        tau = DIST_FACTOR * T_c
+        res = simulate_loop(c, params, lambda t: amp, DIST_STOP, tau_d=lambda t: tau if t >= DIST_TIME else 0.0)
+        after = res.t >= DIST_TIME
+        out["disturbance"][key] = {
+            "peak_deviation_deg": math.degrees(float(np.max(np.abs(res.y[after] - amp)))),
+            "final_error_deg": math.degrees(float(res.y[-1] - amp)),
+            "error_before_deg": math.degrees(float(res.y[np.searchsorted(res.t, DIST_TIME)] - amp))}
+        traces["disturbance"] = res
+        amp = math.radians(SINE_DEG)
+        w = 2.0 * math.pi * SINE_HZ
+        res = simulate_loop(c, params, lambda t: amp * math.sin(w * t), SINE_STOP)
+        rev = reversal_errors(res, amp, SINE_HZ)
+        out["sine"][key] = {"reversals": rev, "max_peak_error_deg": max(r["peak_error_deg"] for r in rev)}
+        traces["sine"] = res
+        mis = out["mismatch"][key] = {}
+        for scale in MISMATCH:
+            p = dict(params, T_c=T_c * scale)
+            row = mis[str(scale)] = {}
+            for deg in STEPS_DEG:
+                a = math.radians(deg)
+                res = simulate_loop(c, p, lambda t, a=a: a, STEP_TIME)
+                m = _step_metrics(res, a)
+                row[str(deg)] = {k: m[k] for k in ("steady_state_error_pct", "overshoot_pct", "hunting_pct",
+                                                   "settling_time_s")}
+                traces[f"mismatch_{scale:g}_{deg:g}"] = res
+        say(f"compare: {CONTROLLER_LABELS[key]} done")
+    return out
