@@ -27,7 +27,9 @@ stage (paper sections 2-4), each module importing only modules listed above it:
 * :mod:`design.analysis`: the names of :mod:`design.loops` and :mod:`design.spec_checks` in one place;
 * :mod:`design.prediction`: the quasi-linear statistics of a fixed (shipped) compensator;
 * :mod:`design.io`: design.json and plant files on disk (atomic writes);
-* :mod:`design.export`: the compensator K(s) as ``control.StateSpace`` (Eq. 23) and its export data.
+* :mod:`design.export`: the compensator K(s) as ``control.StateSpace`` (Eq. 23) and its export data;
+* :mod:`design.limit_cycle`: hunting predicted by harmonic balance (sinusoidal describing functions of
+  the friction and of the compensator's nonlinearity), for any compensator of the piecewise-affine form.
 
 Example
 -------
@@ -39,6 +41,7 @@ from .errors import ConvergenceError, DesignError, DesignWarning, NoFixedPointEr
 from .export import compensator_ss, export_data
 from .io import SCHEMA, design_from_dict, design_to_dict, load_plant_file, read_design, write_design
 from .iteration import OperatingPoint, solve_operating_point
+from .limit_cycle import LimitCycle, LimitCyclePrediction, predict_limit_cycles
 from .ltr import control_gain
 from .plant import Element, Plant, plant_from_dict, servo_plant
 from .qlqg import (DEFAULT_GAIN_RULE, DEFAULT_R, LQGLTR, Design, DesignOptions, describing_relation,
@@ -52,6 +55,7 @@ __all__ = [
     "compensator_ss", "export_data",
     "SCHEMA", "design_from_dict", "design_to_dict", "load_plant_file", "read_design", "write_design",
     "OperatingPoint", "solve_operating_point",
+    "LimitCycle", "LimitCyclePrediction", "predict_limit_cycles",
     "control_gain",
     "Element", "Plant", "plant_from_dict", "servo_plant",
     "DEFAULT_GAIN_RULE", "DEFAULT_R", "LQGLTR", "Design", "DesignOptions", "describing_relation",

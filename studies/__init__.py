@@ -10,5 +10,7 @@ study).
 * :mod:`studies.validation`: ``qlqg validate``, the Monte Carlo validation on Dask, and the Psi table;
 * :mod:`studies.rho_trade`: recovery against control effort over rho;
 * :mod:`studies.method`: the side studies of ``qlqg run`` (Psi, short Monte Carlo, rho trade);
-* :mod:`studies.sweep`: sweeps of amplitudes x controllers x plants on Dask.
+* :mod:`studies.sweep`: sweeps of amplitudes x controllers x plants on Dask;
+* :mod:`studies.hunting`: the servo loop with any piecewise-affine compensator run long with exact
+  stick-slip, and the limit cycle (hunting) measured, the check of :mod:`design.limit_cycle`.
 """

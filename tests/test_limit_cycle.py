@@ -1,0 +1,210 @@
+"""Hunting predicted by the describing-function method (design.limit_cycle), checked by exact stick-slip runs.
+
+The simulations are studies.hunting.simulate_loop: StickSlipServo (exact stick-slip) with the
+Compensator at h = 1e-3 s, the coupling as cosim.reference's. Agreement measured on the paper's
+servo (T_c = 0.1 N.m), predicted / simulated:
+
+* PID A (K_p 0.18, K_i 5.5, K_d 0.11, T_f 0.05; load stuck 0.8 % of the cycle): frequency 1.002,
+  x1 fundamental 1.13, x1 half peak-to-peak 1.07, x2 fundamental 1.13;
+* PID B (K_p 0.18, K_i 0.9, K_d 0.074, T_f 0.2; stuck 21 %): frequency 0.923, x1 fundamental
+  0.754, x1 half peak-to-peak 0.849, x2 fundamental 0.70.
+
+A scan of 23 filtered PIDs that the method says hunt gave, wherever the load is stuck for less
+than 30 % of the cycle, frequencies within 8 % and x1 fundamentals within a factor 0.75 ... 1.17.
+The tolerances below (frequency 15 %, amplitude a factor 1.5) bound that with margin. Where the
+load is stuck for most of the cycle the sinusoid does not describe x2 and the method over-predicts
+(x1 by factors 3 ... 13, the frequency by 1.4 ... 3.8 in that scan): the tests assert the stuck
+fraction, the method's condition of validity, along with the agreement.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import quad
+
+import design
+from controller_fmu.model import compensator_from_design
+from controller_fmu.piecewise import OddPiecewiseLinear
+from design.limit_cycle import (LimitCyclePrediction, compensator_parts, coulomb_df, friction_loop,
+                                pid_compensator, predict_limit_cycles, quasi_linear_matrix, sinusoidal_df)
+from plant_fmu.model import SERVO_DEFAULTS, servo_matrices
+from studies.hunting import measure_limit_cycle, simulate_loop
+
+STEP = math.radians(1.0)
+
+
+@pytest.fixture(scope="module")
+def design_dict():
+    return design.design_to_dict(design.design(specs=False))
+
+
+def _with_integrator(comp, k_i):
+    """A 5-state integral compensator: the 4-state one with xi' = y - r and u = -G z - k_i xi."""
+    _A0, B, _C, _c, _e = servo_matrices(**{k: SERVO_DEFAULTS[k] for k in ("J_m", "B_m", "N_G", "K_G", "J_L")})
+    M = np.zeros((5, 5))
+    M[:4, :4] = comp.M
+    M[:4, 4] = -B[:, 0] * k_i
+    return (M, np.append(comp.H, 1.0), np.append(comp.c_f, 0.0), np.append(comp.e_f, 0.0),
+            np.append(comp.G, k_i), comp.phi)
+
+
+# --------------------------------------------------------------------------- describing functions
+def test_sinusoidal_df_is_exact_for_a_piecewise_linear_phi(design_dict):
+    phi = compensator_from_design(design_dict, "qlqg").phi          # the IRIDF table, relay-like
+    x_max = float(phi.boundaries[-1])
+    b = np.array([0.3, 0.99, 1.0, 1.01, 2.0, 10.0, 1e3]) * x_max
+    for bk, N in zip(b, sinusoidal_df(phi, b)):
+        ref = 4.0 / (math.pi * bk) * quad(lambda t: phi(bk * math.sin(t)) * math.sin(t), 0.0, math.pi / 2,
+                                          points=[math.asin(min(1.0, x / bk)) for x in phi.boundaries if x > 0],
+                                          epsabs=0.0, epsrel=1e-13)[0]
+        assert N == pytest.approx(ref, rel=1e-11)
+    assert sinusoidal_df(phi, 0.5 * x_max) == pytest.approx(float(phi.slopes[phi.segment(0.0)]), rel=1e-13)
+    relay_height = float(phi(2 * x_max))
+    assert sinusoidal_df(phi, 1e6 * x_max) == pytest.approx(4 * relay_height / (math.pi * 1e6 * x_max), rel=1e-6)
+    assert sinusoidal_df(OddPiecewiseLinear.linear(2.5), 0.7) == pytest.approx(2.5, rel=1e-14)
+    assert coulomb_df(0.2, 0.1) == pytest.approx(4 * 0.1 / (math.pi * 0.2), rel=1e-15)
+
+
+def test_pid_compensator_is_the_filtered_pid():
+    K_p, K_i, K_d, T_f = 0.18, 5.5, 0.11, 0.05
+    c = pid_compensator(K_p, K_i, K_d, T_f)
+    for w in (0.3, 6.0, 200.0):
+        s = 1j * w
+        K = c.G_out @ np.linalg.solve(s * np.eye(3) - c.M, c.H_in)    # u = -K(s) (y - r)
+        assert K == pytest.approx((K_d * s ** 2 + K_p * s + K_i) / (s * (T_f * s + 1) ** 2), rel=1e-12)
+
+
+# --------------------------------------------------------------------------- (1) built to hunt
+@pytest.mark.parametrize("gains, stuck_max", [((0.18, 5.5, 0.11, 0.05), 0.05), ((0.18, 0.9, 0.074, 0.2), 0.3)],
+                         ids=["PID-A", "PID-B"])
+def test_a_pid_with_high_integral_gain_hunts_as_predicted(gains, stuck_max):
+    comp = pid_compensator(*gains)
+    pred = predict_limit_cycles(comp)
+    assert pred.hunting and pred.reason.startswith("hunting")
+    (cycle,) = pred.stable_cycles
+    assert cycle.growth_rate < 0.0 and cycle.others_max_real < 0.0
+    # harmonic balance holds: the quasi-linear loop has the pair +-j omega
+    lam = np.linalg.eigvals(quasi_linear_matrix(comp, cycle.N_p, cycle.N_c))
+    assert np.min(np.abs(lam - 1j * cycle.omega)) < 1e-8 * cycle.omega
+    G_f, _ratio = friction_loop(comp, cycle.omega, N_c=cycle.N_c)
+    assert 1.0 + cycle.N_p * G_f[0] == pytest.approx(0.0, abs=1e-9)
+    assert cycle.amplitude_x1 == pytest.approx(cycle.amplitude_x2 / cycle.omega, rel=1e-15)
+
+    run = simulate_loop(comp, r=STEP, stop_time=60.0)
+    m = measure_limit_cycle(run, window=30.0)
+    assert m.hunting and m.n_periods >= 10 and m.period_spread < 0.01       # a steady cycle
+    assert m.stuck_fraction < stuck_max                                      # mostly sliding
+    assert m.mean_x1 == pytest.approx(STEP, rel=0.02)                        # around the target
+    assert cycle.omega / m.omega == pytest.approx(1.0, abs=0.15)
+    assert 1 / 1.5 < cycle.amplitude_x1 / m.fundamental_x1 < 1.5
+    assert 1 / 1.5 < cycle.amplitude_x1 / m.amplitude_x1 < 1.5
+    assert 1 / 1.5 < cycle.amplitude_x2 / m.fundamental_x2 < 1.5
+
+
+def test_an_unstable_cycle_is_the_threshold_between_settling_and_divergence(design_dict):
+    """LQG/LTR with a too-high integral gain: Loeb's criterion says the one cycle is unstable."""
+    comp = _with_integrator(compensator_from_design(design_dict, "lqg"), 1000.0)
+    pred = predict_limit_cycles(comp)
+    assert not pred.hunting and pred.reason.startswith("none stable")
+    (cycle,) = pred.cycles
+    assert not cycle.stable and cycle.growth_rate > 0.0
+    # a rigid motion of the load below the threshold speed settles; above it, the loop diverges
+    below, above = 0.3 * cycle.amplitude_x2, 3.0 * cycle.amplitude_x2
+    run = simulate_loop(comp, x0=(0.0, below, 0.0, 100.0 * below), stop_time=3.0)
+    assert np.max(np.abs(run["x1"][-500:])) < 1e-9
+    run = simulate_loop(comp, x0=(0.0, above, 0.0, 100.0 * above), stop_time=3.0)
+    assert np.max(np.abs(run["x2"][-500:])) > 100.0 * above
+
+
+# --------------------------------------------------------------------------- (2) no limit cycle
+@pytest.mark.parametrize("k_i", [None, 30.0], ids=["LQG/LTR", "LQG/LTR+integrator"])
+def test_a_loop_predicted_not_to_hunt_settles(design_dict, k_i):
+    comp = compensator_from_design(design_dict, "lqg")
+    if k_i is not None:
+        comp = _with_integrator(comp, k_i)
+    pred = predict_limit_cycles(comp)
+    assert isinstance(pred, LimitCyclePrediction)
+    assert pred.cycles == () and not pred.hunting
+    assert "never reaches -180 deg" in pred.reason and "stable at every amplitude" in pred.reason
+    run = simulate_loop(comp, r=STEP, stop_time=15.0)
+    m = measure_limit_cycle(run, window=5.0)
+    assert not m.hunting and m.amplitude_x1 < 1e-9
+    if k_i is None:                                       # stuck for good inside the dead band
+        assert m.stuck_fraction == 1.0
+    else:                                                 # integral action: at the target (creeping
+        assert abs(run["x1"][-1] - STEP) < 1e-9           # by rounding-level slips)
+
+
+def test_the_nonlinear_path_agrees_with_the_linear_one(design_dict):
+    """A phi with three segments of one slope takes the quadratic-in-N_c path; same cycle."""
+    M, H, c_c, e_c, G, _phi = _with_integrator(compensator_from_design(design_dict, "lqg"), 1000.0)
+    lin = predict_limit_cycles((M, H, c_c, e_c, G, OddPiecewiseLinear.linear(1.0)))
+    seg = predict_limit_cycles((M, H, c_c, e_c, G, OddPiecewiseLinear([-1e-3, 1e-3], [1.0] * 3, [0.0] * 3)))
+    (a,), (b,) = lin.cycles, seg.cycles
+    assert b.omega == pytest.approx(a.omega, rel=1e-9) and b.amplitude_x2 == pytest.approx(a.amplitude_x2, rel=1e-9)
+    assert b.amplitude_v == pytest.approx(a.amplitude_v, rel=1e-9) and b.stable == a.stable
+
+
+def test_the_qlqg_compensators_are_accepted(design_dict):
+    for comp in (compensator_from_design(design_dict, "qlqg"),
+                 _with_integrator(compensator_from_design(design_dict, "qlqg"), 30.0)):
+        pred = predict_limit_cycles(comp)
+        assert pred.reason.startswith("none") and pred.T_c == SERVO_DEFAULTS["T_c"]
+
+
+def test_no_friction_no_cycle():
+    pred = predict_limit_cycles(pid_compensator(0.18, 5.5, 0.11, 0.05), {"T_c": 0.0})
+    assert pred.cycles == () and "no friction" in pred.reason
+
+
+# --------------------------------------------------------------------------- (3) bad input
+def test_bad_input_is_refused_naming_it():
+    good = pid_compensator(0.18, 5.5, 0.11, 0.05)
+    M, H, c_c, e_c, G, phi = good.M, good.H_in, good.c_c, good.e_c, good.G_out, good.phi
+    with pytest.raises(ValueError, match="G_out must have 3 entries"):
+        compensator_parts((M, H, c_c, e_c, np.ones(4), phi))
+    with pytest.raises(ValueError, match="M must be a square matrix"):
+        compensator_parts((np.ones((3, 2)), H, c_c, e_c, G, phi))
+    with pytest.raises(ValueError, match="H_in must be finite"):
+        compensator_parts((M, [0.0, np.nan, 1.0], c_c, e_c, G, phi))
+    with pytest.raises(ValueError, match="phi must be odd"):
+        compensator_parts((M, H, c_c, e_c, G, OddPiecewiseLinear([0.5], [1.0, 0.0], [0.0, 0.5])))
+    with pytest.raises(ValueError, match="phi must be a controller_fmu"):
+        compensator_parts((M, H, c_c, e_c, G, lambda v: v))
+    with pytest.raises(ValueError, match="six items"):
+        compensator_parts((M, H, c_c))
+    with pytest.raises(ValueError, match="T_f must be finite and > 0"):
+        pid_compensator(0.18, 5.5, 0.11, 0.0)
+    with pytest.raises(ValueError, match="K_i must be finite and >= 0"):
+        pid_compensator(0.18, -1.0, 0.11, 0.05)
+    with pytest.raises(ValueError, match="parameter J_L must be > 0"):
+        predict_limit_cycles(good, {"J_L": -1.0})
+    with pytest.raises(ValueError, match="unknown plant parameter 'T_s'"):
+        predict_limit_cycles(good, {"T_s": 0.2})
+    with pytest.raises(ValueError, match="omega_range"):
+        predict_limit_cycles(good, omega_range=(10.0, 1.0))
+    with pytest.raises(ValueError, match="points_per_decade"):
+        predict_limit_cycles(good, points_per_decade=3)
+    with pytest.raises(ValueError, match="amplitude a must be finite and > 0"):
+        coulomb_df(0.0, 0.1)
+    with pytest.raises(ValueError, match="T_c must be finite and >= 0"):
+        coulomb_df(1.0, -0.1)
+    with pytest.raises(ValueError, match="amplitude b must be finite and > 0"):
+        sinusoidal_df(phi, [1.0, -2.0])
+    with pytest.raises(ValueError, match="omega must be finite frequencies > 0"):
+        friction_loop(good, [1.0, 0.0])
+    with pytest.raises(ValueError, match="N_p must be a finite number"):
+        quasi_linear_matrix(good, math.inf, 0.0)
+    with pytest.raises(ValueError, match="h must be a positive finite number"):
+        simulate_loop(good, h=0.0)
+    with pytest.raises(ValueError, match="multiple of h"):
+        simulate_loop(good, stop_time=1.0005, h=1e-3)
+    run = simulate_loop(good, r=STEP, stop_time=0.5)
+    with pytest.raises(ValueError, match="window=1.0 s is longer than the run"):
+        measure_limit_cycle(run, window=1.0)
+    with pytest.raises(ValueError, match="min_periods must be an integer >= 1"):
+        measure_limit_cycle(run, window=0.2, min_periods=0)
+    with pytest.raises(ValueError, match="structured array with fields"):
+        measure_limit_cycle(np.zeros(10), window=0.2)
