@@ -619,11 +619,12 @@ def predict_limit_cycles(compensator, plant=None, *, omega_range=OMEGA_RANGE,
     The method assumes x2 and ``c_c . w`` nearly sinusoidal. Measured against the exact
     stick-slip simulation on the paper's servo (``tests/test_limit_cycle.py``): where the
     load slides for most of the cycle (stuck < 30 % of it), frequency within 8 % and the x1
-    fundamental within a factor 0.75 ... 1.17. A hunt that is stuck for most of the cycle
-    is over-predicted (x1 by factors 3 ... 13, frequency 1.4 ... 3.8 times), and a
-    stick-dominated hunt can exist where none is predicted: the QLQG/LTR compensator with
-    an integrator (``k_i`` >= 300) hunts with an x1 amplitude of about 7e-6 rad, stuck
-    over 90 % of the time, while harmonic balance finds no cycle.
+    fundamental within a factor 0.75 ... 1.8 (the worst on a barely stable linear loop). A
+    hunt that is stuck for most of the cycle is over-predicted (x1 by factors up to 13,
+    frequency up to 3.8 times), and a stick-dominated hunt can exist where none is
+    predicted: the QLQG/LTR compensator with an integrator added by hand
+    (``u = -G z - k_i xi``, ``k_i >= 300``) hunts with an x1 amplitude of about 7e-6 rad,
+    stuck over 90 % of the time, while harmonic balance finds no cycle.
 
     Examples
     --------

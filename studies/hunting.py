@@ -10,9 +10,10 @@ trapezoidal means (a predictor step, then the corrector), so that the coupling e
 ``O(h^2)`` against a zero-order hold's ``O(h)``.
 
 :func:`measure_limit_cycle` reads the cycle's amplitude and period from the last seconds
-of a run: up-crossings of the load speed x2 (stuck intervals skipped), half the
-peak-to-peak of x1 and x2 over whole periods, and their fundamental (the amplitude a
-describing function predicts).
+of a run: upward crossings of the load angle x1 through the middle of its range (with a
+hysteresis, so that the stops and wiggles of a stick-slip cycle are not counted as
+periods), half the peak-to-peak of x1 and x2 over whole periods, and their fundamental
+(the amplitude a describing function predicts).
 """
 from __future__ import annotations
 
@@ -121,10 +122,11 @@ class MeasuredCycle:
     Attributes
     ----------
     hunting : bool
-        At least ``min_periods`` whole periods of x2 in the window, with an x1 amplitude
+        At least ``min_periods`` whole periods of x1 in the window, with an x1 amplitude
         above ``tol_x1``.
     period : float
-        Mean time between up-crossings of x2 [s] (NaN if not hunting).
+        Mean time between the upward crossings of x1 through the middle of its range, with a
+        hysteresis of half its amplitude [s] (NaN if not hunting).
     omega : float
         ``2 pi / period`` [rad/s].
     period_spread : float
@@ -193,19 +195,40 @@ def measure_limit_cycle(data, *, window=10.0, min_periods=3, tol_x1=1e-9):
     m = t >= t[-1] - window
     t, x1, x2, mode = t[m], x1[m], x2[m], mode[m]
     stuck = float(np.mean(mode == 0.0))
-    moving = np.flatnonzero(x2 != 0.0)
-    s = np.sign(x2[moving])
-    up = moving[1:][(s[:-1] < 0.0) & (s[1:] > 0.0)]           # first positive sample after a negative
     half = lambda v: 0.5 * float(np.max(v) - np.min(v))  # noqa: E731
-    if up.size < min_periods + 1 or half(x1) <= tol_x1:
+    centre = 0.5 * float(np.max(x1) + np.min(x1))
+    ups = _up_crossings(t, x1, centre, 0.5 * half(x1)) if half(x1) > tol_x1 else []
+    if len(ups) < min_periods + 1:
         return MeasuredCycle(False, math.nan, math.nan, math.nan, half(x1), half(x2), math.nan, math.nan,
-                             float(np.mean(x1)), stuck, max(int(up.size) - 1, 0))
-    periods = np.diff(t[up])
+                             float(np.mean(x1)), stuck, max(len(ups) - 1, 0))
+    times = np.array([tc for tc, _i in ups])
+    periods = np.diff(times)
     period = float(np.mean(periods))
     omega = 2.0 * math.pi / period
-    k = slice(up[0], up[-1])                                   # whole periods
+    k = slice(ups[0][1], ups[-1][1])                           # whole periods (to a sample)
     tk = t[k]
     basis = np.exp(-1j * omega * (tk - tk[0]))
     fund = lambda v: 2.0 * abs(np.mean((v - np.mean(v)) * basis))  # noqa: E731
     return MeasuredCycle(True, period, omega, float(np.ptp(periods) / period), half(x1[k]), half(x2[k]),
                          fund(x1[k]), fund(x2[k]), float(np.mean(x1[k])), stuck, int(periods.size))
+
+
+def _up_crossings(t, x, level, band):
+    """Upward crossings of ``level`` by ``x`` with hysteresis ``band``: (interpolated time, index).
+
+    A crossing counts only after ``x`` has been below ``level - band`` since the last one, so
+    the wiggles of a stick-slip cycle near its centre are not taken for periods.
+    """
+    out = []
+    armed = False
+    below = x < level - band
+    cross = np.flatnonzero((x[:-1] < level) & (x[1:] >= level))
+    last = 0
+    for i in cross:
+        armed = armed or bool(np.any(below[last:i + 1]))
+        if armed:
+            f = (level - x[i]) / (x[i + 1] - x[i])
+            out.append((float(t[i] + f * (t[i + 1] - t[i])), int(i + 1)))
+            armed = False
+            last = i + 1
+    return out

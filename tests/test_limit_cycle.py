@@ -1,20 +1,26 @@
 """Hunting predicted by the describing-function method (design.limit_cycle), checked by exact stick-slip runs.
 
 The simulations are studies.hunting.simulate_loop: StickSlipServo (exact stick-slip) with the
-Compensator at h = 1e-3 s, the coupling as cosim.reference's. Agreement measured on the paper's
-servo (T_c = 0.1 N.m), predicted / simulated:
+Compensator at h = 1e-3 s, the coupling as cosim.reference's; 60 s from a 1 deg step, the last
+30 s measured. Agreement on the paper's servo (T_c = 0.1 N.m), predicted / simulated:
 
-* PID A (K_p 0.18, K_i 5.5, K_d 0.11, T_f 0.05; load stuck 0.8 % of the cycle): frequency 1.002,
+* PID A (K_p 0.18, K_i 5.5, K_d 0.11, T_f 0.05; load stuck 0.8 % of the time): frequency 1.002,
   x1 fundamental 1.13, x1 half peak-to-peak 1.07, x2 fundamental 1.13;
 * PID B (K_p 0.18, K_i 0.9, K_d 0.074, T_f 0.2; stuck 21 %): frequency 0.923, x1 fundamental
-  0.754, x1 half peak-to-peak 0.849, x2 fundamental 0.70.
+  0.754, x1 half peak-to-peak 0.849, x2 fundamental 0.70;
+* PID A with a saturating phi in the compensator (two nonlinearities; stuck 1.8 %): frequency
+  1.016, x1 fundamental 1.25, x1 half peak-to-peak 0.99, x2 fundamental 1.27.
 
-A scan of 23 filtered PIDs that the method says hunt gave, wherever the load is stuck for less
-than 30 % of the cycle, frequencies within 8 % and x1 fundamentals within a factor 0.75 ... 1.17.
-The tolerances below (frequency 15 %, amplitude a factor 1.5) bound that with margin. Where the
-load is stuck for most of the cycle the sinusoid does not describe x2 and the method over-predicts
-(x1 by factors 3 ... 13, the frequency by 1.4 ... 3.8 in that scan): the tests assert the stuck
-fraction, the method's condition of validity, along with the agreement.
+A scan of 23 filtered PIDs (crossover 5 and 10 rad/s, T_f 0.05 ... 0.2 s, K_i at 1.5 ... 3 times
+K_p / (2 T_f), where the low-frequency proportional gain turns negative) that the method says hunt:
+where the load is stuck less than 30 % of the time (6 cases), frequency within 8 % and x1
+fundamental within a factor 0.75 ... 1.79 (the 1.79 on a loop whose linear part is barely stable,
+largest real part -0.02 1/s, so that G_f grazes the negative real axis). The tolerances below
+(frequency 15 %, amplitudes a factor 1.5) bound the three cases tested with margin. Where the load
+is stuck for most of the cycle the sinusoid does not describe x2 and the method over-predicts (11
+cases stuck 30 ... 80 %: x1 by factors 1.2 ... 13, frequency 1.0 ... 3.8 times; 6 cases stuck over
+80 % showed fewer than 3 periods in 30 s): the tests assert the stuck fraction, the method's
+condition of validity, along with the agreement.
 """
 from __future__ import annotations
 
@@ -101,6 +107,35 @@ def test_a_pid_with_high_integral_gain_hunts_as_predicted(gains, stuck_max):
     assert 1 / 1.5 < cycle.amplitude_x1 / m.fundamental_x1 < 1.5
     assert 1 / 1.5 < cycle.amplitude_x1 / m.amplitude_x1 < 1.5
     assert 1 / 1.5 < cycle.amplitude_x2 / m.fundamental_x2 < 1.5
+
+
+def _pid_through_phi(beta):
+    """PID A with its filter's w2 term moved into phi, saturated beyond |w2| = beta (nonlinear phi)."""
+    A = pid_compensator(0.18, 5.5, 0.11, 0.05)
+    a1 = -A.M[2, 1]
+    M = A.M.copy()
+    M[2, 1] = 0.0
+    phi = OddPiecewiseLinear.from_table([0.0, beta], [0.0, a1 * beta])
+    return (M, A.H_in, np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), A.G_out, phi)
+
+
+def test_a_nonlinear_phi_moves_the_cycle_as_predicted():
+    """Harmonic balance with two nonlinearities: the friction and a saturating phi in the compensator."""
+    unsaturated = predict_limit_cycles(_pid_through_phi(1e-3)).stable_cycles[0]     # b << 1e-3: linear
+    plain = predict_limit_cycles(pid_compensator(0.18, 5.5, 0.11, 0.05)).stable_cycles[0]
+    assert unsaturated.omega == pytest.approx(plain.omega, rel=1e-9)
+    assert unsaturated.amplitude_x2 == pytest.approx(plain.amplitude_x2, rel=1e-9)
+    comp = _pid_through_phi(3e-5)                                                  # b ~ 2 beta
+    (cycle,) = predict_limit_cycles(comp).stable_cycles
+    assert cycle.amplitude_v > 1.5 * 3e-5 and cycle.N_c == pytest.approx(sinusoidal_df(comp[5], cycle.amplitude_v))
+    assert cycle.amplitude_x1 < 0.5 * plain.amplitude_x1                           # the saturation shrinks it
+    run = simulate_loop(comp, r=STEP, stop_time=60.0)
+    m = measure_limit_cycle(run, window=30.0)
+    assert m.hunting and m.n_periods >= 10 and m.stuck_fraction < 0.05
+    assert cycle.omega / m.omega == pytest.approx(1.0, abs=0.15)
+    assert 1 / 1.5 < cycle.amplitude_x1 / m.fundamental_x1 < 1.5
+    w_v = run["w_v"][run["time"] >= 30.0]
+    assert 1 / 1.5 < cycle.amplitude_v / (0.5 * np.ptp(w_v)) < 1.5
 
 
 def test_an_unstable_cycle_is_the_threshold_between_settling_and_divergence(design_dict):
