@@ -136,7 +136,11 @@ def compensator_parts(compensator):
     """
     if isinstance(compensator, LoopCompensator):
         return compensator
-    if all(hasattr(compensator, k) for k in ("M", "H", "c_f", "e_f", "G", "phi")):
+    if all(hasattr(compensator, k) for k in ("M", "h_in", "c_el", "e_el", "g_out", "phi")):
+        # the general form (an integral compensator's seven states, or the servo's four)
+        items = (compensator.M, compensator.h_in, compensator.c_el, compensator.e_el, compensator.g_out,
+                 compensator.phi)
+    elif all(hasattr(compensator, k) for k in ("M", "H", "c_f", "e_f", "G", "phi")):
         items = (compensator.M, compensator.H, compensator.c_f, compensator.e_f, compensator.G,
                  compensator.phi)
     elif isinstance(compensator, (tuple, list)) and len(compensator) == 6:

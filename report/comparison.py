@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["comparison_figures", "comparison_lines", "SSE_BAR_PCT"]
+__all__ = ["comparison_figures", "comparison_lines", "limit_cycle_lines", "SSE_BAR_PCT"]
 
 #: The claim "no steady-state error" holds for a design whose |steady-state error| stays within
-#: this at every step (issue 19's bar for the integral design).
+#: this at every step (the bar the integral design is held to).
 SSE_BAR_PCT = 0.2
 _ORDER = ("lqg", "qlqg", "qlqg_integral", "pid")
 _STYLE = {"lqg": ("tab:blue", "--"), "qlqg": ("tab:orange", "-"), "qlqg_integral": ("tab:green", "-"),
@@ -216,4 +216,41 @@ def comparison_lines(data, figures=None, base=None, limit_cycle=None):
         L += [f"![mismatch]({_rel(fig['compare_mismatch'], base)})", ""]
     if limit_cycle:
         L += limit_cycle
+    return L
+
+
+def limit_cycle_lines(lc, labels=None):
+    """Section 7.5: hunting predicted (harmonic balance) beside the simulated check."""
+    if not lc:
+        return []
+    labels = labels or {"lqg": "LQG/LTR", "qlqg": "QLQG/LTR", "qlqg_integral": "QLQG/LTR + integral",
+                        "pid": "PID + Coulomb feed-forward"}
+    st = lc["settings"]
+    L = ["### 7.5 Hunting: predicted by the describing-function method, checked by simulation", "",
+         "Harmonic balance (`design.limit_cycle`): the sinusoidal-input describing functions of the plant's "
+         "Coulomb friction (4 T_c / (pi a) at a load-speed amplitude a) and of the compensator's own "
+         "nonlinearity, in the loop with the compensator, give the amplitude and frequency of every limit "
+         "cycle, or show there is none; Loeb's criterion says which cycles the loop settles into. The "
+         f"check: the loop with exact stick-slip from a {st['step_deg']:g} deg step for {st['stop_time_s']:g} s, "
+         f"its last {st['window_s']:g} s measured (`studies.hunting`). The method assumes a load that "
+         "slides most of the cycle; a cycle in which the load sticks most of the time is outside it.", "",
+         "| controller | predicted | simulated |", "|---|---|---|"]
+    for key in _ORDER:
+        if key not in lc:
+            continue
+        p, s = lc[key]["predicted"], lc[key]["simulated"]
+        stable = [c for c in p["cycles"] if c["stable"]]
+        if stable:
+            pred = "hunting: " + "; ".join(f"x1 amplitude {c['amplitude_x1_rad']:.3g} rad at {c['omega_rad_s']:.3g} "
+                                          f"rad/s (period {c['period_s']:.3g} s)" for c in stable)
+        else:
+            pred = "no hunting (" + p["reason"].split(";")[0].replace("none: ", "") + ")"
+        if s["hunting"]:
+            sim = (f"hunting: x1 fundamental {s['fundamental_x1_rad']:.3g} rad, period {s['period_s']:.3g} s "
+                   f"(stuck {100 * s['stuck_fraction']:.0f} % of the time)")
+        else:
+            sim = f"no hunting (x1 moves by {s['amplitude_x1_rad']:.2g} rad in the window)"
+        agree = "agrees" if bool(stable) == s["hunting"] else "**disagrees**"
+        L.append(f"| {labels[key]} | {pred} | {sim}; {agree} |")
+    L.append("")
     return L

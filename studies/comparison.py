@@ -1,4 +1,4 @@
-"""The comparison of issue 19: four controllers of the same servo, four experiments.
+"""Beyond the paper: four controllers of the same servo in four experiments.
 
 Controllers (:func:`controllers`):
 
