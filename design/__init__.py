@@ -27,7 +27,8 @@ stage (paper sections 2-4), each module importing only modules listed above it:
 * :mod:`design.analysis`: the names of :mod:`design.loops` and :mod:`design.spec_checks` in one place;
 * :mod:`design.prediction`: the quasi-linear statistics of a fixed (shipped) compensator;
 * :mod:`design.io`: design.json and plant files on disk (atomic writes);
-* :mod:`design.export`: the compensator K(s) as ``control.StateSpace`` (Eq. 23) and its export data.
+* :mod:`design.export`: the compensator K(s) as ``control.StateSpace`` (Eq. 23) and its export data;
+* :mod:`design.pid`: the practitioner's baseline, a PID with Coulomb feed-forward tuned to a crossover.
 
 Example
 -------
@@ -40,6 +41,7 @@ from .export import compensator_ss, export_data
 from .io import SCHEMA, design_from_dict, design_to_dict, load_plant_file, read_design, write_design
 from .iteration import OperatingPoint, solve_operating_point
 from .ltr import control_gain
+from .pid import PIDTuning, pid_baseline
 from .plant import Element, Plant, plant_from_dict, servo_plant
 from .qlqg import (DEFAULT_GAIN_RULE, DEFAULT_R, LQGLTR, Design, DesignOptions, describing_relation,
                    design, lqg_ltr_design, operating_points, select_gain)
@@ -53,6 +55,7 @@ __all__ = [
     "SCHEMA", "design_from_dict", "design_to_dict", "load_plant_file", "read_design", "write_design",
     "OperatingPoint", "solve_operating_point",
     "control_gain",
+    "PIDTuning", "pid_baseline",
     "Element", "Plant", "plant_from_dict", "servo_plant",
     "DEFAULT_GAIN_RULE", "DEFAULT_R", "LQGLTR", "Design", "DesignOptions", "describing_relation",
     "design", "lqg_ltr_design", "operating_points", "select_gain",
