@@ -7,6 +7,7 @@ what it builds.
 
 * :mod:`artefacts.pipeline`: :func:`build_all`, every artefact of a design, replaced together;
 * :mod:`artefacts.build`: the pythonfmu FMUs (Plant, Controller, ControllerLQG) and what they carry;
+* :mod:`artefacts.pid_build`: the PID baseline's FMU, its native twin and its SSPs (one call of the pipeline);
 * :mod:`artefacts.native`: their native twins (C99, no Python at run time), cross-compiled by zig;
 * :mod:`artefacts.names`: the names of the built files (each compensator's FMU and SSP, the plant's).
 """

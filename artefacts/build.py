@@ -290,7 +290,9 @@ def build_plant(out_dir, parameters=None):
 # ---------------------------------------------------------------- controllers
 #: The compensator slaves' module (both classes) and its runtime package files.
 CONTROLLER_MODULE = _ROOT / "controller_fmu" / "controller_slave.py"
-CONTROLLER_RUNTIME_FILES = ("__init__.py", "model.py", "piecewise.py", "controller_slave.py")
+#: Shipped whole in every controller FMU (the compensators' and the PID's): one process shares the package.
+CONTROLLER_RUNTIME_FILES = ("__init__.py", "model.py", "piecewise.py", "controller_slave.py", "pid.py",
+                            "pid_slave.py")
 #: FMU model identifier -> (compensator kind, generated slave-script module name).
 CONTROLLERS = {"Controller": ("qlqg", "controller_qlqg_slave"),
                "ControllerLQG": ("lqg", "controller_lqg_slave")}

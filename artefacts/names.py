@@ -11,6 +11,7 @@ __all__ = ["COMPENSATORS", "PLANT_FMU", "PLANT_PARAMETERS"]
 COMPENSATORS = {
     "qlqg": ("QLQG/LTR", "Controller.fmu", "ServoLoop.ssp"),
     "lqg": ("LQG/LTR", "ControllerLQG.fmu", "ServoLoopLQG.ssp"),
+    "pid": ("PID + Coulomb FF", "ControllerPID.fmu", "ServoLoopPID.ssp"),
 }
 
 #: File name of the plant FMU.

@@ -78,6 +78,12 @@ MODELS = {
                       "modelled as the linear term linear_gain*z2. The design's gains and model parameters "
                       "are built in (sources/fmu_data.h). Exact zero-order-hold stepping; no direct "
                       "feedthrough. Native build (C99 + libm, no Python at run time)."),
+    "ControllerPID": (("controller_fmu/pid_model.c", "controller_fmu/pid_model.h", "controller_fmu/pid_fmi.c"),
+                      "PID position controller with Coulomb-friction feed-forward for a geared position servo "
+                      "(the practitioner's baseline, design.pid): u = (Kp + Ki/s + Kd s/(T_f s + 1)) (r - y) + "
+                      "T_ff sat(v_r/v_ff), with v_r the velocity of the filtered command r/(T_r s + 1) (the "
+                      "reference's velocity). The tuning is the parameters' start values. Exact stepping with "
+                      "r and y held; no direct feedthrough. Native build (C99 + libm, no Python at run time)."),
 }
 
 
@@ -263,6 +269,15 @@ def _twin_design(twin_fmu):
         return zf.read(DESIGN_RESOURCE) if DESIGN_RESOURCE in zf.namelist() else None
 
 
+def _twin_pid_plant(twin_fmu):
+    """The servo the PID twin was tuned for (its ``resources/pid.json`` ``plant``), or None."""
+    with zipfile.ZipFile(twin_fmu) as zf:
+        if "resources/pid.json" not in zf.namelist():
+            return None
+        plant = json.loads(zf.read("resources/pid.json")).get("plant")
+    return plant if isinstance(plant, dict) else None
+
+
 def build_native_fmu(twin_fmu, dest_dir, design=None, platforms=None):
     """Build the native twin of a pythonfmu FMU into ``dest_dir``; return its path.
 
@@ -294,7 +309,7 @@ def build_native_fmu(twin_fmu, dest_dir, design=None, platforms=None):
         raise NativeBuildError(f"no native model for FMU {ident!r} (known: {sorted(MODELS)})")
     files = _COMMON + MODELS[ident][0]
     data = None
-    if ident != "Plant":
+    if ident not in ("Plant", "ControllerPID"):     # the PID's tuning is its start values
         if design is None:
             raise NativeBuildError(f"{ident}: the design is needed (its nonlinearity is built in)")
         if ident == "Controller":
@@ -309,6 +324,8 @@ def build_native_fmu(twin_fmu, dest_dir, design=None, platforms=None):
         h.update((_ROOT / f).read_bytes())
     guid = "{" + str(uuid.UUID(h.hexdigest()[:32])) + "}"
     servo = (design or {}).get("plant") if ident != "Plant" else None
+    if ident == "ControllerPID":
+        servo = _twin_pid_plant(twin_fmu)
     servo = servo if isinstance(servo, dict) else None
     root = native_model_description(xml, ident, names, guid, servo=servo)
     header = fmu_data_header(root, ident, guid, data)

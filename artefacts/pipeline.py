@@ -5,7 +5,8 @@
 * ``Plant.fmu``: the friction plant (paper Fig. 3);
 * ``Controller.fmu``: the QLQG/LTR compensator (Eq. 37-38, Fig. 11);
 * ``ControllerLQG.fmu``: the LQG/LTR compensator (section 4.1);
-* ``ServoLoop.ssp`` / ``ServoLoopLQG.ssp``: the coupled loops as SSP 1.0.
+* ``ServoLoop.ssp`` / ``ServoLoopLQG.ssp``: the coupled loops as SSP 1.0;
+* ``ControllerPID.fmu``, ``ServoLoopPID.ssp``: the PID baseline (:mod:`artefacts.pid_build`).
 
 The design's plant reaches every artefact: it is the start values of
 ``Plant.fmu``'s parameters and the SSPs' parameter bindings of ``Plant``; the
@@ -28,10 +29,13 @@ import time
 from pathlib import Path
 from typing import Callable
 
+from artefacts.pid_build import PID_ARTEFACTS, build_pid_artefacts
+
 __all__ = ["ARTEFACTS", "BuildError", "build_all"]
 
 #: File names written by :func:`build_all`, in build order.
-ARTEFACTS = ("Plant.fmu", "Controller.fmu", "ControllerLQG.fmu", "ServoLoop.ssp", "ServoLoopLQG.ssp")
+ARTEFACTS = ("Plant.fmu", "Controller.fmu", "ControllerLQG.fmu", "ServoLoop.ssp", "ServoLoopLQG.ssp",
+             *PID_ARTEFACTS)
 #: The native twins (C99, no Python at run time; ``artefacts.native``), in ``native/``.
 NATIVE_ARTEFACTS = tuple(f"native/{name}" for name in ARTEFACTS)
 ARTEFACTS = ARTEFACTS + NATIVE_ARTEFACTS
@@ -113,6 +117,10 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
         _say(progress, "  wrote ServoLoop.ssp, ServoLoopLQG.ssp (SSD valid against the SSP 1.0 schema; "
                        f"the plant and a {SSP_COMMAND_DEG:g} deg command Controller.r bound as parameters)")
         _build_native(design_path, staging, plant, progress)
+        try:                                        # the PID baseline (artefacts.pid_build)
+            build_pid_artefacts(design_path, staging, plant, SSP_COMMAND_DEG, progress)
+        except Exception as exc:
+            raise BuildError(str(exc)) from exc
         out = {}
         (out_dir / "native").mkdir(exist_ok=True)
         for name in ARTEFACTS:
