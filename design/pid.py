@@ -285,15 +285,15 @@ def _check_loop(L, w_c, pm, wgc, pm_meas):
     """The rule's loop measured: one crossover, at w_c, with the margin; a stable closed loop."""
     import control
 
-    if not (math.isfinite(wgc) and abs(wgc - w_c) <= 1e-6 * w_c and abs(pm_meas - pm) <= 1e-6):
-        raise DesignError(f"the tuned loop measures crossover {wgc:.6g} rad/s and phase margin "
-                          f"{pm_meas:.6g} deg, not the rule's {w_c:g} rad/s and {pm:g} deg")
     w = np.logspace(math.log10(w_c) + 1e-3, math.log10(w_c) + 5, 4000)
     mag = np.abs(np.asarray(control.frequency_response(L, w).complex).ravel())
     if np.any(mag >= 1.0):
         k = int(np.argmax(mag))
         raise DesignError(f"the tuned loop crosses 0 dB again above w_c: |L| = {mag[k]:.3g} at "
                           f"{w[k]:.4g} rad/s (a plant resonance); lower derivative_ratio")
+    if not (math.isfinite(wgc) and abs(wgc - w_c) <= 1e-6 * w_c and abs(pm_meas - pm) <= 1e-6):
+        raise DesignError(f"the tuned loop measures crossover {wgc:.6g} rad/s and phase margin "
+                          f"{pm_meas:.6g} deg, not the rule's {w_c:g} rad/s and {pm:g} deg")
     poles = control.feedback(L, 1).poles()
     if not np.all(poles.real < 0.0):
         raise DesignError(f"the tuned closed loop is unstable: poles {np.array2string(poles, precision=4)}")
