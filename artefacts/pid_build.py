@@ -34,7 +34,8 @@ PID_SLAVE_MODULE = "controller_pid_slave"
 
 
 def pid_resource(d):
-    """The ``pid.json`` dictionary of a design: the tuning of its plant at its crossover.
+    """The ``pid.json`` dictionary of a design: the tuning of its plant at its crossover
+    (:meth:`design.pid.PIDTuning.to_dict`, the parameters rounded to 16 significant digits).
 
     Parameters
     ----------
@@ -45,11 +46,17 @@ def pid_resource(d):
     design.DesignError
         The rule fails for this plant (the message says why).
     """
+    from controller_fmu.pid import PARAMETERS as PID_PARAMETERS
     from controller_fmu.pid_slave import PID_SCHEMA
     from design.pid import pid_baseline
 
-    tuning = pid_baseline(d.plant, d.tfl.crossover_rad_s)
-    return {"schema": PID_SCHEMA, "tuning": tuning.to_dict(),
+    tuning = pid_baseline(d.plant, d.tfl.crossover_rad_s).to_dict()
+    # the parameters to 16 significant digits, what a modelDescription.xml start value holds
+    # (pythonfmu writes %.16g): the declared start values, the pythonfmu FMU's run-time values
+    # (read from pid.json) and the native FMU's (its start values) are then the same floats
+    for name in PID_PARAMETERS:
+        tuning[name] = float(f"{tuning[name]:.16g}")
+    return {"schema": PID_SCHEMA, "tuning": tuning,
             "plant": None if d.plant.parameters is None else dict(d.plant.parameters)}
 
 
