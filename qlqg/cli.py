@@ -284,7 +284,7 @@ def _check_paths(parser, args):
 
 
 #: Python files of the project's pythonfmu FMUs (dev copies or extracted from resources/).
-_FMU_FILES = ("fmi_base.py", "plant_slave.py", "controller_slave.py", "gain_slave.py")
+_FMU_FILES = ("fmi_base.py", "plant_slave.py", "controller_slave.py", "pid_slave.py", "gain_slave.py")
 
 
 def _in_fmu_code(frame):
