@@ -30,6 +30,7 @@ stage (paper sections 2-4), each module importing only modules listed above it:
 * :mod:`design.export`: the compensator K(s) as ``control.StateSpace`` (Eq. 23) and its export data;
 * :mod:`design.limit_cycle`: hunting predicted by harmonic balance (sinusoidal describing functions of
   the friction and of the compensator's nonlinearity), for any compensator of the piecewise-affine form.
+* :mod:`design.pid`: the practitioner's baseline, a PID with Coulomb feed-forward tuned to a crossover.
 
 Example
 -------
@@ -43,6 +44,7 @@ from .io import SCHEMA, design_from_dict, design_to_dict, load_plant_file, read_
 from .iteration import OperatingPoint, solve_operating_point
 from .limit_cycle import LimitCycle, LimitCyclePrediction, predict_limit_cycles
 from .ltr import control_gain
+from .pid import PIDTuning, pid_baseline
 from .plant import Element, Plant, plant_from_dict, servo_plant
 from .qlqg import (DEFAULT_GAIN_RULE, DEFAULT_R, LQGLTR, Design, DesignOptions, describing_relation,
                    design, lqg_ltr_design, operating_points, select_gain)
@@ -57,6 +59,7 @@ __all__ = [
     "OperatingPoint", "solve_operating_point",
     "LimitCycle", "LimitCyclePrediction", "predict_limit_cycles",
     "control_gain",
+    "PIDTuning", "pid_baseline",
     "Element", "Plant", "plant_from_dict", "servo_plant",
     "DEFAULT_GAIN_RULE", "DEFAULT_R", "LQGLTR", "Design", "DesignOptions", "describing_relation",
     "design", "lqg_ltr_design", "operating_points", "select_gain",
