@@ -2,7 +2,7 @@
 
 :func:`build_pid_artefacts` is the one call :func:`artefacts.pipeline.build_all` makes for
 the baseline: it tunes the PID with :func:`design.pid.pid_baseline` for the design's plant
-and the QLQG/LTR design's crossover (``Design.tfl.crossover_rad_s``), writes the tuning as
+and the crossover of the design's QLQG/LTR loop (:func:`design.pid.loop_crossover`), writes the tuning as
 ``resources/pid.json`` (schema ``qlqg-pid/1``; the parameters' start values), and builds,
 into the build's staging directory:
 
@@ -48,9 +48,9 @@ def pid_resource(d):
     """
     from controller_fmu.pid import PARAMETERS as PID_PARAMETERS
     from controller_fmu.pid_slave import PID_SCHEMA
-    from design.pid import pid_baseline
+    from design.pid import pid_for_design
 
-    tuning = pid_baseline(d.plant, d.tfl.crossover_rad_s).to_dict()
+    tuning = pid_for_design(d).to_dict()
     # the parameters to 16 significant digits, what a modelDescription.xml start value holds
     # (pythonfmu writes %.16g): the declared start values, the pythonfmu FMU's run-time values
     # (read from pid.json) and the native FMU's (its start values) are then the same floats

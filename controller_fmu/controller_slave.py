@@ -68,8 +68,8 @@ _Z_INTEGRAL = ((("z[1]", "rad", "the load angle relative to the prefiltered comm
                + tuple((f"z[{6 + i}]", unit, what) for i, (_, unit, what) in enumerate(INTEGRAL_STATES)))
 
 _UNITS = dict(FmiSlaveBase.unit_definitions)
-for _u, _dims in (("1/s2", {"s": -2}), ("1/s3", {"s": -3}), ("rad.s", {"s": 1}), ("N.m/(rad.s)",
-                  {"kg": 1, "m": 2, "s": -3})):
+for _u, _dims in (("1/s2", {"s": -2}), ("1/s3", {"s": -3}), ("rad.s", {"rad": 1, "s": 1}),
+                  ("N.m/(rad.s)", {"kg": 1, "m": 2, "s": -3, "rad": -1})):
     _UNITS.setdefault(_u, _dims)
 
 

@@ -4,10 +4,11 @@ The controller of :mod:`design.pid` (SI units: u in N.m, r and y in rad)::
 
     r_f' = (r - r_f) / T_r                      command filter (its velocity: v_r = r_f')
     x_i' = e,            e = r - y               integral of the error
-    x_d' = (e - x_d) / T_f                       derivative filter (x_d: the low-passed error)
-    u    = Kp e + Ki x_i + (Kd / T_f) (e - x_d) + T_ff sat(v_r / v_ff)
+    x_d' = (e_b - x_d) / T_f,  e_b = b r - y     derivative filter (x_d: the low-passed e_b)
+    u    = Kp e_b + Ki x_i + (Kd / T_f) (e_b - x_d) + T_ff sat(v_r / v_ff)
 
-that is ``u = (Kp + Ki/s + Kd s/(T_f s + 1)) (r - y) + u_ff``. State ``x = (r_f, x_i, x_d)``.
+that is ``u = (b Kp + Ki/s + b Kd s/(T_f s + 1)) r - (Kp + Ki/s + Kd s/(T_f s + 1)) y + u_ff``
+with the setpoint weight ``b`` (:mod:`design.pid`). State ``x = (r_f, x_i, x_d)``.
 
 Stepping (:meth:`PID.step`) over a communication step h with ``r`` and ``y`` held: the
 three states are decoupled first-order systems with constant input, so their flow is
@@ -16,7 +17,7 @@ or quadrature)::
 
     r_f(h) = r_f + (r - r_f) a_r,   a_r = 1 - exp(-h / T_r) = -expm1(-h / T_r)
     x_i(h) = x_i + h e
-    x_d(h) = x_d + (e - x_d) a_d,   a_d = -expm1(-h / T_f)
+    x_d(h) = x_d + (e_b - x_d) a_d,   a_d = -expm1(-h / T_f)
 
 The output is the one at the end of the step, from ``x(h)`` and the held inputs (as the
 compensators' ``u = -G z(h)``): the FMU has no direct feedthrough, it is a sampled PID
@@ -41,9 +42,12 @@ import math
 __all__ = ["PID", "PARAMETERS", "CHECKS", "check_parameters", "pid_from_tuning"]
 
 #: The controller's parameters (the FMU's tunable parameters), in order.
-PARAMETERS = ("Kp", "Ki", "Kd", "T_f", "T_ff", "T_r", "v_ff")
+PARAMETERS = ("Kp", "Ki", "Kd", "T_f", "T_ff", "T_r", "v_ff", "b")
 #: name -> (must be > 0: True, >= 0: False).
-CHECKS = {"Kp": False, "Ki": False, "Kd": False, "T_f": True, "T_ff": False, "T_r": True, "v_ff": True}
+CHECKS = {"Kp": False, "Ki": False, "Kd": False, "T_f": True, "T_ff": False, "T_r": True, "v_ff": True,
+          "b": False}
+#: Parameters with an upper bound (the setpoint weight is a fraction of the command).
+UPPER = {"b": 1.0}
 
 
 def check_parameters(values):
@@ -60,6 +64,8 @@ def check_parameters(values):
             raise ValueError(f"PID parameter {name} = {v!r} must be finite")
         if (v <= 0.0) if CHECKS[name] else (v < 0.0):
             raise ValueError(f"PID parameter {name} = {v!r} must be {'> 0' if CHECKS[name] else '>= 0'}")
+        if name in UPPER and v > UPPER[name]:
+            raise ValueError(f"PID parameter {name} = {v!r} must be <= {UPPER[name]:g}")
         out[name] = v
     unknown = sorted(set(values) - set(PARAMETERS))
     if unknown:
@@ -91,7 +97,7 @@ class PID:
         p = check_parameters(parameters)
         self.p = p
         self.Kp, self.Ki, self.T_ff, self.v_ff = p["Kp"], p["Ki"], p["T_ff"], p["v_ff"]
-        self.T_f, self.T_r = p["T_f"], p["T_r"]
+        self.T_f, self.T_r, self.b = p["T_f"], p["T_r"], p["b"]
         self.kdf = p["Kd"] / p["T_f"]
         self._coef = {}
 
@@ -105,12 +111,12 @@ class PID:
     def output(self, x, r, y):
         """``(u, u_ff, v_r)`` of the state ``x = (r_f, x_i, x_d)`` with the inputs ``r``, ``y``."""
         r_f, x_i, x_d = x
-        e = r - y
+        e_b = self.b * r - y
         v_r = (r - r_f) / self.T_r
         s = v_r / self.v_ff
         s = 1.0 if s > 1.0 else (-1.0 if s < -1.0 else s)
         u_ff = self.T_ff * s
-        u = self.Kp * e + self.Ki * x_i + self.kdf * (e - x_d) + u_ff
+        u = self.Kp * e_b + self.Ki * x_i + self.kdf * (e_b - x_d) + u_ff
         return u, u_ff, v_r
 
     def step(self, x, r, y, h):
@@ -137,9 +143,10 @@ class PID:
         r_f, x_i, x_d = x
         a_r, a_d = self._coefficients(h)
         e = r - y
+        e_b = self.b * r - y
         r_f = r_f + (r - r_f) * a_r
         x_i = x_i + h * e
-        x_d = x_d + (e - x_d) * a_d
+        x_d = x_d + (e_b - x_d) * a_d
         new = (r_f, x_i, x_d)
         out = self.output(new, r, y)
         if not all(math.isfinite(v) for v in (*new, *out)):

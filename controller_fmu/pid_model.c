@@ -5,9 +5,10 @@
 #include <math.h>
 #include <stdio.h>
 
-const char *const pid_parameter_names[PID_N_PARAMETERS] = {"Kp", "Ki", "Kd", "T_f", "T_ff", "T_r", "v_ff"};
+const char *const pid_parameter_names[PID_N_PARAMETERS] = {"Kp", "Ki", "Kd", "T_f", "T_ff", "T_r", "v_ff", "b"};
 /* 1: must be > 0, 0: must be >= 0 (pid.CHECKS) */
-static const int strictly_positive[PID_N_PARAMETERS] = {0, 0, 0, 1, 0, 1, 1};
+static const int strictly_positive[PID_N_PARAMETERS] = {0, 0, 0, 1, 0, 1, 1, 0};
+#define B_INDEX 7   /* the setpoint weight, also <= 1 (pid.UPPER) */
 
 static int check(const double par[PID_N_PARAMETERS], char *msg, size_t len)
 {
@@ -23,6 +24,10 @@ static int check(const double par[PID_N_PARAMETERS], char *msg, size_t len)
             return PID_BAD_VALUE;
         }
     }
+    if (par[B_INDEX] > 1.0) {
+        snprintf(msg, len, "PID parameter b = %.17g must be <= 1", par[B_INDEX]);
+        return PID_BAD_VALUE;
+    }
     return PID_OK;
 }
 
@@ -36,6 +41,7 @@ int pid_set_parameters(pid_model *m, const double par[PID_N_PARAMETERS], char *m
     m->T_ff = par[4];
     m->T_r = par[5];
     m->v_ff = par[6];
+    m->b = par[7];
     m->h = 0.0;                                   /* coefficients of the new time constants */
     return PID_OK;
 }
@@ -51,12 +57,12 @@ int pid_init(pid_model *m, const double par[PID_N_PARAMETERS], char *msg, size_t
 
 void pid_output(const pid_model *m, const double x[3], double r, double y, double out[3])
 {
-    double e = r - y;
+    double e_b = m->b * r - y;
     double v_r = (r - x[0]) / m->T_r;
     double s = v_r / m->v_ff;
     s = s > 1.0 ? 1.0 : (s < -1.0 ? -1.0 : s);
     double u_ff = m->T_ff * s;
-    double u = m->Kp * e + m->Ki * x[1] + m->kdf * (e - x[2]) + u_ff;
+    double u = m->Kp * e_b + m->Ki * x[1] + m->kdf * (e_b - x[2]) + u_ff;
     out[0] = u;
     out[1] = u_ff;
     out[2] = v_r;
@@ -82,10 +88,11 @@ int pid_step(pid_model *m, double r, double y, double h, char *msg, size_t len)
     }
     const double *x = m->s.x;
     double e = r - y;
+    double e_b = m->b * r - y;
     double nx[3], out[3];
     nx[0] = x[0] + (r - x[0]) * a_r;
     nx[1] = x[1] + h * e;
-    nx[2] = x[2] + (e - x[2]) * a_d;
+    nx[2] = x[2] + (e_b - x[2]) * a_d;
     pid_output(m, nx, r, y, out);
     for (int i = 0; i < 3; i++)
         if (!isfinite(nx[i]) || !isfinite(out[i])) {

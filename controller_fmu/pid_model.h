@@ -1,8 +1,8 @@
 /* The PID baseline with Coulomb-friction feed-forward: the C twin of controller_fmu/pid.py.
  * C99 + libm, no allocation.
  *
- *   r_f' = (r - r_f) / T_r,  x_i' = e,  x_d' = (e - x_d) / T_f,   e = r - y (r, y held)
- *   u = Kp e + Ki x_i + (Kd / T_f) (e - x_d) + T_ff sat(v_r / v_ff),   v_r = (r - r_f) / T_r
+ *   r_f' = (r - r_f) / T_r,  x_i' = e,  x_d' = (e_b - x_d) / T_f,   e = r - y, e_b = b r - y
+ *   u = Kp e_b + Ki x_i + (Kd / T_f) (e_b - x_d) + T_ff sat(v_r / v_ff),   v_r = (r - r_f) / T_r
  *
  * Stepped exactly in closed form (expm1), the output at the end of the step; the same
  * operations in the same order as pid.py, so the numbers agree to the bit on one libm. */
@@ -14,8 +14,8 @@
 #define PID_OK 0
 #define PID_BAD_VALUE 1
 
-/* Parameter order: Kp, Ki, Kd, T_f, T_ff, T_r, v_ff (pid.PARAMETERS). */
-#define PID_N_PARAMETERS 7
+/* Parameter order: Kp, Ki, Kd, T_f, T_ff, T_r, v_ff, b (pid.PARAMETERS). */
+#define PID_N_PARAMETERS 8
 extern const char *const pid_parameter_names[PID_N_PARAMETERS];
 
 /* The dynamic state saved by get/set FMU state: x = (r_f, x_i, x_d) and the inputs held
@@ -26,7 +26,7 @@ typedef struct {
 } pid_state;
 
 typedef struct {
-    double Kp, Ki, kdf, T_f, T_ff, T_r, v_ff;
+    double Kp, Ki, kdf, T_f, T_ff, T_r, v_ff, b;
     double h, a_r, a_d;        /* coefficients of the last step size (h = 0: none yet) */
     pid_state s;
 } pid_model;

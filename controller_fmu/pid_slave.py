@@ -31,7 +31,8 @@ PID_RESOURCE = "pid.json"
 PID_SCHEMA = "qlqg-pid/1"
 
 _PARAMETERS = {
-    "Kp": ("N.m/rad", "Proportional gain Kp of u = (Kp + Ki/s + Kd s/(T_f s + 1)) (r - y) + u_ff (>= 0)"),
+    "Kp": ("N.m/rad", "Proportional gain Kp of u = Kp e_b + Ki int(r - y) + Kd s/(T_f s + 1) e_b + u_ff, "
+                      "e_b = b r - y (>= 0)"),
     "Ki": ("N.m/(rad.s)", "Integral gain Ki (>= 0)"),
     "Kd": ("N.m.s/rad", "Derivative gain Kd of the filtered derivative Kd s/(T_f s + 1) (>= 0)"),
     "T_f": ("s", "Derivative filter time constant T_f (> 0)"),
@@ -39,21 +40,24 @@ _PARAMETERS = {
     "T_r": ("s", "Time constant T_r of the command filter r_f = r/(T_r s + 1) whose velocity v_r "
                  "sets the feed-forward's sign (> 0)"),
     "v_ff": ("rad/s", "Velocity band v_ff of the feed-forward's smooth sign sat(v_r/v_ff) (> 0)"),
+    "b": ("1", "Setpoint weight b of the P and D terms, e_b = b r - y (0 <= b <= 1; 0: the command acts "
+                "through the integral alone, no overshoot from the integral's zero; 1: the PID on r - y)"),
 }
 _OUTPUTS = (
-    ("u", "N.m", "Motor torque command u = PID(r - y) + u_ff at the end of the last step, with r and y "
+    ("u", "N.m", "Motor torque command u = PID(r, y) + u_ff at the end of the last step, with r and y "
                  "held over it (no direct feedthrough)"),
     ("u_ff", "N.m", "Coulomb feed-forward u_ff = T_ff sat(v_r/v_ff) at the end of the last step"),
     ("v_r", "rad/s", "Velocity of the filtered command v_r = (r - r_f)/T_r at the end of the last step "
                      "(the feed-forward's velocity: the reference's, not the measured one)"),
     ("r_f", "rad", "Filtered command r_f = r/(T_r s + 1) (state) at the end of the last step"),
     ("x_i", "rad.s", "Integral of the control error r - y (state) at the end of the last step"),
-    ("x_d", "rad", "Derivative filter state: the error low-passed by 1/(T_f s + 1), at the end of the last step"),
+    ("x_d", "rad", "Derivative filter state: e_b = b r - y low-passed by 1/(T_f s + 1), at the end of the last step"),
 )
 
 _UNITS = dict(FmiSlaveBase.unit_definitions)
 _UNITS.setdefault("N.m/(rad.s)", {"kg": 1, "m": 2, "s": -3, "rad": -1})
 _UNITS.setdefault("rad.s", {"rad": 1, "s": 1})
+_UNITS.setdefault("1", {})            # dimensionless (the setpoint weight)
 
 
 def _no_constant(name):

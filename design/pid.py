@@ -8,15 +8,20 @@ comparison with the model-based compensators compares loops of the same bandwidt
 
 The controller (SI units: u in N.m, r and y in rad)::
 
-    e    = r - y
-    u_fb = Kp e + Ki int(e) + Kd s/(T_f s + 1) e                    (1-DOF PID on the error)
+    e    = r - y,   e_b = b r - y                                  (setpoint weight b, 0 <= b <= 1)
+    u_fb = Kp e_b + Ki int(e) + Kd s/(T_f s + 1) e_b                (PID, P and D on e_b)
     r_f  = r / (T_r s + 1),   v_r = d r_f/dt = (r - r_f) / T_r      (command filter)
     u_ff = T_ff sat(v_r / v_ff),   T_ff = T_c / N_G                 (Coulomb feed-forward)
     u    = u_fb + u_ff
 
-It has the structure of the model-based compensators, ``u = K(s) (r - y)``
-(:func:`design.compensator_ss`), so the loops compare at equal crossover; the command
-filter only gives the feed-forward a velocity.
+Its feedback part, from y, is ``C(s) = Kp + Ki/s + Kd s/(T_f s + 1)`` whatever ``b``: the loop
+has the structure of the model-based compensators' (:func:`design.compensator_ss`), so the
+loops compare at equal crossover. The setpoint weight is the drive engineer's way to a step
+without the overshoot of the integral's zero: with ``b = 0`` (the default, "I-PD") the
+command acts through the integral alone, ``Ki/s``, which is the PID with a prefilter whose
+poles cancel its zeros (as the integral QLQG/LTR design's prefilter does); ``b = 1`` is the
+1-DOF PID on the error, which overshoots (measured on the linear plant: 22.7 % for a 5 deg
+step). The command filter gives the feed-forward a velocity.
 
 The tuning rule (:func:`pid_baseline`)
 --------------------------------------
@@ -73,14 +78,15 @@ import numpy as np
 
 from .errors import DesignError
 
-__all__ = ["PIDTuning", "pid_baseline", "pid_tf", "linear_plant_ss", "VELOCITY_SOURCE", "RULE"]
+__all__ = ["PIDTuning", "pid_baseline", "pid_for_design", "loop_crossover", "pid_tf", "pid_reference_tf", "linear_plant_ss", "VELOCITY_SOURCE", "RULE"]
 
 #: Which velocity sets the sign of the feed-forward (see the module docstring).
 VELOCITY_SOURCE = "reference"
 #: The tuning rule, in one line (recorded with the tuning).
 RULE = ("loop shaping on the linear plant (T_c = 0): |L(j w_c)| = 1 and arg L(j w_c) = -180 deg + "
         "phase margin, Ki = Kp w_c / integral_ratio, T_f = 1 / (derivative_ratio w_c); "
-        "feed-forward T_c / N_G sat(v_r / v_ff) with v_r the velocity of r / (T_r s + 1)")
+        "feed-forward T_c / N_G sat(v_r / v_ff) with v_r the velocity of r / (T_r s + 1); "
+        "P and D on b r - y (b = 0 by default)")
 
 
 @dataclass(frozen=True)
@@ -111,6 +117,8 @@ class PIDTuning:
         The rule's ratios (w_c / integral corner, derivative filter corner / w_c).
     measured_crossover_rad_s, measured_phase_margin_deg, measured_gain_margin : float
         ``control.margin`` of the loop on the linear plant (gain margin ``inf`` if none).
+    b : float
+        Setpoint weight of the P and D terms, ``0 <= b <= 1`` (default 0: "I-PD").
     """
 
     Kp: float
@@ -128,9 +136,10 @@ class PIDTuning:
     measured_crossover_rad_s: float
     measured_phase_margin_deg: float
     measured_gain_margin: float
+    b: float = 0.0
 
     #: The controller's parameters (the FMU's tunable parameters), in order.
-    PARAMETERS = ("Kp", "Ki", "Kd", "T_f", "T_ff", "T_r", "v_ff")
+    PARAMETERS = ("Kp", "Ki", "Kd", "T_f", "T_ff", "T_r", "v_ff", "b")
 
     def gains(self):
         """``{name: value}`` of :attr:`PARAMETERS`."""
@@ -190,6 +199,15 @@ def pid_tf(tuning):
     return control.tf([Kd + Kp * Tf, Kp + Ki * Tf, Ki], [Tf, 1.0, 0.0])
 
 
+def pid_reference_tf(tuning):
+    """The command's path ``C_r(s) = b Kp + Ki/s + b Kd s/(T_f s + 1)``: ``u_fb = C_r r - C y``."""
+    import control
+
+    b = tuning.b
+    Kp, Ki, Kd, Tf = tuning.Kp, tuning.Ki, tuning.Kd, tuning.T_f
+    return control.tf([b * (Kd + Kp * Tf), b * Kp + Ki * Tf, Ki], [Tf, 1.0, 0.0])
+
+
 def _servo_feedforward(plant):
     params = getattr(plant, "parameters", None)
     if not params or "T_c" not in params or "N_G" not in params:
@@ -201,7 +219,7 @@ def _servo_feedforward(plant):
 
 
 def pid_baseline(plant, crossover_rad_s, *, phase_margin_deg=60.0, integral_ratio=4.0,
-                 derivative_ratio=10.0, command_filter_s=None, velocity_band_rad_s=1e-3):
+                 derivative_ratio=10.0, command_filter_s=None, velocity_band_rad_s=1e-3, setpoint_weight=0.0):
     """Tune the PID with Coulomb feed-forward to a crossover (the rule of :mod:`design.pid`).
 
     Parameters
@@ -223,6 +241,9 @@ def pid_baseline(plant, crossover_rad_s, *, phase_margin_deg=60.0, integral_rati
         (default ``1 / w_c``).
     velocity_band_rad_s : float, optional
         ``v_ff`` of the smooth sign ``sat(v_r / v_ff)`` [rad/s], > 0 (default 1e-3).
+    setpoint_weight : float, optional
+        ``b`` of the P and D terms, in [0, 1] (default 0: the command acts through the
+        integral only; 1: the 1-DOF PID on the error).
 
     Returns
     -------
@@ -252,6 +273,9 @@ def pid_baseline(plant, crossover_rad_s, *, phase_margin_deg=60.0, integral_rati
     b = _number("derivative_ratio", derivative_ratio, low=1.0)
     T_r = 1.0 / w_c if command_filter_s is None else _number("command_filter_s", command_filter_s, low=0.0)
     v_ff = _number("velocity_band_rad_s", velocity_band_rad_s, low=0.0)
+    weight = _number("setpoint_weight", setpoint_weight, low=0.0, low_open=False)
+    if weight > 1.0:
+        raise DesignError(f"setpoint_weight must be <= 1, got setpoint_weight={setpoint_weight!r}")
     T_ff = _servo_feedforward(plant)
     P = linear_plant_ss(plant)
 
@@ -278,7 +302,7 @@ def pid_baseline(plant, crossover_rad_s, *, phase_margin_deg=60.0, integral_rati
     gm, pm_meas, _wpc, wgc = control.margin(L)
     _check_loop(L, w_c, pm, float(wgc), float(pm_meas))
     return PIDTuning(Kp, Ki, Kd, T_f, T_ff, T_r, v_ff, VELOCITY_SOURCE, w_c, pm, a, b,
-                     float(wgc), float(pm_meas), float(gm))
+                     float(wgc), float(pm_meas), float(gm), weight)
 
 
 def _check_loop(L, w_c, pm, wgc, pm_meas):
@@ -297,3 +321,28 @@ def _check_loop(L, w_c, pm, wgc, pm_meas):
     poles = control.feedback(L, 1).poles()
     if not np.all(poles.real < 0.0):
         raise DesignError(f"the tuned closed loop is unstable: poles {np.array2string(poles, precision=4)}")
+
+
+def loop_crossover(d):
+    """The gain crossover of a design's QLQG/LTR loop at the operating point of its G [rad/s].
+
+    Spec 2's value there (the statistically linearized loop of Fig. 12: 9.16 rad/s for the
+    paper's servo, whose TFL crosses at 11.18); the TFL's crossover for a design without
+    specs, or whose G is no one operating point's.
+    """
+    spec = (d.specs or {}).get("crossover") or {}
+    R = d.gain_point_R()
+    for row in spec.get("per_operating_point", ()):
+        if R is not None and math.isclose(float(row["R"]), R, rel_tol=1e-9) and math.isfinite(row["value"]):
+            return float(row["value"])
+    return float(d.tfl.crossover_rad_s)
+
+
+def pid_for_design(d, **options):
+    """The baseline of a design: its servo (before an integral design's augmentation) tuned by
+    :func:`pid_baseline` to :func:`loop_crossover` of the design; ``options`` go to it."""
+    plant = d.plant
+    if d.integral is not None:
+        from .integral import base_plant
+        plant = base_plant(plant)
+    return pid_baseline(plant, loop_crossover(d), **options)

@@ -196,7 +196,7 @@ def _compare(d, staging, progress):
     for a design without, and the other way round) is made here with the design's own options.
     """
     import design as _design
-    from design.pid import pid_baseline
+    from design.pid import pid_for_design
 
     from report.comparison import comparison_figures
     from studies.comparison import comparison_study
@@ -210,11 +210,10 @@ def _compare(d, staging, progress):
     other = dict(d.options.to_dict(), integral=d.integral is None, rho=None, specs=d.integral is not None)
     counterpart = _design.design(base, _design.DesignOptions.from_dict(other))
     plain, integral = (plain, counterpart) if plain is not None else (counterpart, d)
-    crossover = plain.specs.get("crossover", {}).get("value") if plain.specs else None
-    w_c = float(crossover) if crossover else float(plain.tfl.crossover_rad_s)
-    tuning = pid_baseline(base, w_c)
+    tuning = pid_for_design(d)         # the PID FMU's own (artefacts.pid_build)
+    w_c = tuning.crossover_rad_s
     _say(progress, f"      compare: {'with' if d.integral is None else 'without'} integral action designed, "
-                   f"PID baseline tuned to the QLQG/LTR loop's crossover {w_c:.4g} rad/s")
+                   f"PID baseline tuned to the QLQG/LTR loop's crossover {w_c:.4g} rad/s (as ControllerPID.fmu)")
     data = comparison_study(plain, integral, tuning, progress=lambda m: _say(progress, "      " + m))
     data["pid"] = tuning.to_dict()
     data["limit_cycle"] = limit_cycle_study(plain, integral, tuning)

@@ -109,7 +109,7 @@ def test_a_numeric_model_without_the_servos_parameters_is_refused(servo):
 
 # ---------------------------------------------------------------- the model
 def test_the_model_steps_its_equations_exactly():
-    pid = PID(Kp=0.3, Ki=0.8, Kd=0.015, T_f=0.009, T_ff=1e-3, T_r=0.09, v_ff=1e-3)
+    pid = PID(Kp=0.3, Ki=0.8, Kd=0.015, T_f=0.009, T_ff=1e-3, T_r=0.09, v_ff=1e-3, b=1.0)
     x0, r, y, h = (0.01, -0.002, 0.003), 0.05, 0.02, 0.013
     x, (u, u_ff, v_r) = pid.step(x0, r, y, h)
     e = r - y
@@ -182,7 +182,7 @@ def sampled_loop(tuning, P, h, r_delays):
 def test_step_on_the_linear_plant_against_the_hand_calculation(servo, tuning):
     """5 deg step, plant T_c = 0, feed-forward off (T_ff = T_c / N_G = 0 for the linear plant)."""
     A = math.radians(5.0)
-    t, y = cosimulate(tuning, lambda _t: A, 3.0, T_ff=0.0)
+    t, y = cosimulate(tuning, lambda _t: A, 3.0, T_ff=0.0, b=1.0)       # the 1-DOF PID on r - y
     P = linear_plant_ss(servo)
     _, y_cont = ct.step_response(ct.feedback(pid_tf(tuning) * P, 1), t)
     from_r, _ = sampled_loop(tuning, P, H, (0.5, 1.0))
@@ -206,7 +206,7 @@ def test_sine_through_reversals_on_the_linear_plant_against_the_hand_calculation
     velocity reversals equals the hand calculation's within the bound of the module doc."""
     A, f, stop = math.radians(10.0), 0.25, 8.0
     w = 2 * math.pi * f
-    t, y = cosimulate(tuning, lambda s: A * math.sin(w * s), stop)
+    t, y = cosimulate(tuning, lambda s: A * math.sin(w * s), stop, b=1.0)
     r = A * np.sin(w * t)
     P = linear_plant_ss(servo)
     # the feed-forward of the continuous command: v_r = s/(T_r s + 1) r, u_ff = T_ff sat(v_r / v_ff)
@@ -240,6 +240,39 @@ def test_sine_through_reversals_on_the_linear_plant_against_the_hand_calculation
     # without friction included)
     assert all(math.degrees(p) == pytest.approx(math.degrees(peaks[-1][0]), abs=0.05) for p, _ in peaks[1:])
     assert 0.05 < math.degrees(peaks[-1][0]) < 1.0
+
+
+def test_setpoint_weight_zero_step_against_the_hand_calculation(servo, tuning):
+    """The default b = 0: the command acts through Ki/s alone (no feedthrough, so only the output
+    hold: a delay h/2 on a held step), the loop as before; the same bound as the 1-DOF step."""
+    from design.pid import pid_reference_tf
+
+    assert tuning.b == 0.0
+    A = math.radians(5.0)
+    t, y = cosimulate(tuning, lambda _t: A, 3.0, T_ff=0.0)
+    P = linear_plant_ss(servo)
+    C, C_r = pid_tf(tuning), pid_reference_tf(tuning)
+    w = np.logspace(-2, 4, 7)            # C_r = Ki (T_f s + 1) / (s (T_f s + 1)) = Ki / s
+    assert np.allclose(np.asarray(ct.frequency_response(C_r, w).complex).ravel(), tuning.Ki / (1j * w),
+                       rtol=1e-12, atol=0)
+    _, y_cont = ct.step_response(ct.series(C_r, ct.feedback(P, C)), t)
+    _, closed = sampled_loop(tuning, P, H, (0.5, 1.0))
+    _, y_model = ct.step_response(ct.series(ct.ss(C_r), _pade(0.5 * H), closed), t)
+    yn = y / A
+    first_order = np.max(np.abs(y_model - y_cont))
+    residual = np.max(np.abs(yn - y_model))
+    assert residual <= 0.05 * first_order, (residual, first_order)
+    m, m_model = step_metrics(t, A, y), step_metrics(t, 1.0, y_model)
+    assert abs(m["overshoot_pct"] - m_model["overshoot_pct"]) <= 100 * residual
+    # the integral's zero is out of the command's path: the 22.7 % of b = 1 is gone
+    assert m["overshoot_pct"] < 5.0 and abs(m["steady_state_error"]) < 1e-4
+
+
+def test_setpoint_weight_out_of_range_is_refused(servo, tuning):
+    with pytest.raises(ValueError, match=r"PID parameter b = 1.5 must be <= 1"):
+        PID(**{**tuning.gains(), "b": 1.5})
+    with pytest.raises(design.DesignError, match=r"setpoint_weight must be <= 1, got setpoint_weight=2"):
+        pid_baseline(servo, W_C, setpoint_weight=2)
 
 
 def test_parameters_are_the_fmus(tuning):

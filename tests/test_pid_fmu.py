@@ -26,7 +26,7 @@ from design.pid import PIDTuning, pid_baseline
 from test_pid_baseline import cosimulate
 
 OUTPUTS = ("u", "u_ff", "v_r", "r_f", "x_i", "x_d")
-PARAMS = ("Kp", "Ki", "Kd", "T_f", "T_ff", "T_r", "v_ff")
+PARAMS = ("Kp", "Ki", "Kd", "T_f", "T_ff", "T_r", "v_ff", "b")
 
 
 @pytest.fixture(scope="module")
@@ -100,8 +100,10 @@ def test_validators_clean(build_dir, kind):
 
 def test_the_fmus_carry_the_rules_tuning_for_the_designs_plant_and_crossover(build_dir, unzipped):
     d = design.read_design(build_dir / "design.json")
-    assert d.tfl.crossover_rad_s == pytest.approx(11.18, abs=0.01)
-    expected = pid_baseline(d.plant, d.tfl.crossover_rad_s)
+    # the QLQG/LTR loop's crossover at the operating point of G (spec 2), not the TFL's 11.18 rad/s
+    w_c = next(r["value"] for r in d.specs["crossover"]["per_operating_point"] if r["R"] == d.gain_point_R())
+    assert w_c == pytest.approx(9.16, abs=0.01)
+    expected = pid_baseline(d.plant, w_c)
     with zipfile.ZipFile(build_dir / "ControllerPID.fmu") as zf:
         data = json.loads(zf.read("resources/pid.json"))
     assert data["schema"] == "qlqg-pid/1" and data["plant"] == d.plant.parameters
@@ -158,7 +160,7 @@ def test_ssp_loop_equals_the_python_model_with_the_plant_model(build_dir, ssp):
     tol = 0.0 if "native" not in ssp else 1e-9 * np.max(np.abs(y))
     assert np.max(np.abs(res["y"] - y)) <= tol
     m = cosim.step_metrics(res["time"], res["r"], res["y"])
-    assert m["overshoot_pct"] == pytest.approx(25.9, abs=0.1)    # the feed-forward on a plant without friction
+    assert m["overshoot_pct"] < 5.0        # b = 0: the integral's zero is out of the command's path (b = 1: 25.9 %)
 
 
 def test_the_pid_and_the_compensators_share_one_process(build_dir):
