@@ -5,7 +5,9 @@ Each native FMU is the twin of a pythonfmu FMU built from the same data: its
 variability, units, start values, model structure) with the native capability flags, a
 GUID of its own and the list of its C sources; the generated ``sources/fmu_data.h`` is
 the variable table of that same description, plus, for a compensator, the design's
-nonlinearity (the IRIDF table, or the LQG/LTR linear gain). The C is
+nonlinearity (the IRIDF table, or the LQG/LTR linear gain), its friction level ``T_c``
+(what the tunable ``T_c_model`` is relative to) and whether it has integral action
+(``design.json`` ``integral``: 5 gains, 7 states, the prefilter). The C is
 
 * ``fmi_common/fmi2_slave.c``: the FMI 2.0 co-simulation layer shared by all models;
 * ``plant_fmu/plant_model.c`` or ``controller_fmu/controller_model.c``: the model's
@@ -127,7 +129,9 @@ def fmu_data_header(root, identifier, guid, design=None):
         The native model description.
     identifier, guid : str
     design : dict, optional
-        ``{"table": (x, f)}`` (QLQG/LTR) or ``{"linear_gain": g}`` (LQG/LTR).
+        ``{"table": (x, f)}`` (QLQG/LTR) or ``{"linear_gain": g}`` (LQG/LTR), with
+        ``"T_c"`` (the design's friction level, None if unknown: ``T_c_model`` then scales
+        nothing) and ``"integral"`` (bool).
     """
     kinds = {"Real": "FMI_REAL", "Boolean": "FMI_BOOLEAN"}
     caus = {"parameter": "FMI_PARAMETER", "input": "FMI_INPUT", "output": "FMI_OUTPUT"}
@@ -158,6 +162,13 @@ def fmu_data_header(root, identifier, guid, design=None):
             lines += ["/* the LQG/LTR design's linear friction model (design.json lqg_ltr.linear_gain) */",
                       "#define DESIGN_TABLE_N 0",
                       f"#define DESIGN_LINEAR_GAIN {_c_double(design['linear_gain'])}"]
+        T_c = design.get("T_c")
+        lines += ["/* the design's plant.T_c [N.m]: the friction model is scaled by T_c_model / T_c "
+                  "(-1: unknown, no scaling) */",
+                  f"#define DESIGN_T_C {_c_double(-1.0 if T_c is None else T_c)}",
+                  "/* integral action (design.json integral): G, H of 5 entries, states z[1..7], "
+                  "the parameter prefilter */",
+                  f"#define DESIGN_INTEGRAL {1 if design.get('integral') else 0}"]
     lines += ["", "#endif", ""]
     return "\n".join(lines)
 
@@ -297,11 +308,18 @@ def build_native_fmu(twin_fmu, dest_dir, design=None, platforms=None):
     if ident != "Plant":
         if design is None:
             raise NativeBuildError(f"{ident}: the design is needed (its nonlinearity is built in)")
+        from controller_fmu.model import design_parts
+
+        try:
+            parts = design_parts(design, "qlqg" if ident == "Controller" else "lqg")
+        except ValueError as exc:
+            raise NativeBuildError(f"{ident}: {exc}") from None
         if ident == "Controller":
             nl = design["qlqg_ltr"]["nonlinearity"]
             data = {"table": (list(nl["x"]), list(nl["f"]))}
         else:
             data = {"linear_gain": float(design["lqg_ltr"]["linear_gain"])}
+        data.update(T_c=parts["T_c"], integral=parts["prefilter"] is not None)
     names = [Path(f).name for f in files] + ["fmu_data.h"]
     # the GUID names the interface, the data and the sources: a new build of other data differs
     h = hashlib.sha256(xml + json.dumps(data, sort_keys=True).encode())

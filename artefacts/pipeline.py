@@ -86,7 +86,7 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
         d = _design.read_design(design_path)        # a clear error for a bad design.json
     except Exception as exc:
         raise BuildError(f"cannot read design {str(design_path)!r}: {exc}") from exc
-    plant = _servo_parameters(d.plant)
+    plant = _servo_parameters(d.plant, integral=d.integral is not None)
     if plant is None:
         raise BuildError(f"design {str(design_path)!r} {_NOT_A_SERVO}")
     plant = {k: float(v) for k, v in plant.items()}
@@ -154,11 +154,13 @@ def _build_native(design_path, staging, plant, progress):
                    f"and ServoLoop.ssp, ServoLoopLQG.ssp ({time.perf_counter() - t0:.1f} s)")
 
 
-def _servo_parameters(plant):
+def _servo_parameters(plant, integral=False):
     """The servo parameters of ``plant`` if it is the geared servo the FMUs model, else None.
 
     A numeric ``[model]`` may record a ``[plant]`` table (all or some parameters) beside
     its matrices; it is the servo only if its matrices are the servo's of those parameters.
+    An integral design's model (``integral``) is the servo with an integrator of its
+    output (:func:`design.integral.integral_plant`), the model the compensator FMUs rebuild.
     """
     import design as _design
     from design.plant import SERVO_PARAMETERS
@@ -168,6 +170,10 @@ def _servo_parameters(plant):
         return None
     try:
         servo = _design.servo_plant(**params)
+        if integral:
+            from design.integral import integral_plant
+
+            servo = integral_plant(servo)
     except _design.DesignError:
         return None
     import numpy as np

@@ -9,6 +9,9 @@
  * (plant_fmu/flow.c, model._Segment.exit), or, for a (nearly) defective segment matrix,
  * bracketing on the grid and safeguarded Newton (model._Segment._grid_exit); the state
  * is propagated to it and the step continued in the neighbouring segment.
+ *
+ * The integral design (prefilter p > 0) steps 7 states: the last, r_f, as q = r_f - r
+ * inside a step (q' = -p q with r held), back to r_f at its end (Compensator._absolute).
  */
 #include "controller_model.h"
 
@@ -24,10 +27,12 @@
 
 const char *const ctrl_parameter_names[5] = {"J_m", "B_m", "N_G", "K_G", "J_L"};
 
-static void context(char *buf, size_t len, const double *z, double r, double y, double h)
+static void context(char *buf, size_t len, int n, const double *z, double r, double y, double h)
 {
-    snprintf(buf, len, "r = %.17g, y = %.17g, h = %.17g, z = [%.17g, %.17g, %.17g, %.17g]",
-             r, y, h, z[0], z[1], z[2], z[3]);
+    int w = snprintf(buf, len, "r = %.17g, y = %.17g, h = %.17g, z = [", r, y, h);
+    for (int i = 0; i < n && w > 0 && (size_t)w < len; i++)
+        w += snprintf(buf + w, len - (size_t)w, i ? ", %.17g" : "%.17g", z[i]);
+    if (w > 0 && (size_t)w < len) snprintf(buf + w, len - (size_t)w, "]");
 }
 
 /* validate_table + OddPiecewiseLinear.from_table */
@@ -71,15 +76,16 @@ static int phi_from_table(ctrl_model *c, int n1, const double *x, const double *
     for (int i = 0; i <= n; i++) { sl[ns] = rs[i]; ic[ns++] = rc[i]; }
     for (int i = n; i >= 1; i--) bd[nb++] = -x[i];
     for (int i = 1; i <= n; i++) bd[nb++] = x[i];
-    c->nseg = 1;
-    c->slope[0] = sl[0];
-    c->icept[0] = ic[0];
+    c->nseg_base = 1;
+    c->base_slope[0] = sl[0];
+    c->base_icept[0] = ic[0];
     for (int i = 0; i < nb; i++) {
-        if (sl[i + 1] == c->slope[c->nseg - 1] && ic[i + 1] == c->icept[c->nseg - 1]) continue;
-        c->bnd[c->nseg - 1] = bd[i];
-        c->slope[c->nseg] = sl[i + 1];
-        c->icept[c->nseg] = ic[i + 1];
-        c->nseg++;
+        int k = c->nseg_base;
+        if (sl[i + 1] == c->base_slope[k - 1] && ic[i + 1] == c->base_icept[k - 1]) continue;
+        c->base_bnd[k - 1] = bd[i];
+        c->base_slope[k] = sl[i + 1];
+        c->base_icept[k] = ic[i + 1];
+        c->nseg_base++;
     }
     return CTRL_OK;
 }
@@ -98,18 +104,95 @@ double ctrl_phi(const ctrl_model *c, double v)
     return c->slope[k] * v + c->icept[k];
 }
 
-int ctrl_set_gains(ctrl_model *c, const double G[4], const double H[4], char *msg, size_t len)
+/* every segment and stack to be rebuilt (new gains, friction scale or locator) */
+static void invalidate(ctrl_model *c)
 {
-    for (int i = 0; i < 4; i++) {
+    for (int k = 0; k < CTRL_MAX_SEG; k++) c->seg[k].ready = 0;
+    for (int i = 0; i < CTRL_STACKS; i++) c->stack[i].seg = -1;
+}
+
+int ctrl_set_gains(ctrl_model *c, const double *G, const double *H, char *msg, size_t len)
+{
+    const int nm = c->nm, n = c->n;
+    for (int i = 0; i < nm; i++) {
         if (!isfinite(G[i])) { snprintf(msg, len, "G must be finite, got G[%d] = %.17g", i + 1, G[i]); return CTRL_BAD_VALUE; }
         if (!isfinite(H[i])) { snprintf(msg, len, "H must be finite, got H[%d] = %.17g", i + 1, H[i]); return CTRL_BAD_VALUE; }
     }
-    memcpy(c->G, G, sizeof c->G);
-    memcpy(c->H, H, sizeof c->H);
-    for (int i = 0; i < 4; i++)
-        for (int j = 0; j < 4; j++) c->M[4 * i + j] = c->A0[4 * i + j] - c->B[i] * G[j] - H[i] * c->C[j];
-    for (int k = 0; k < c->nseg; k++) c->seg[k].ready = 0;
+    memcpy(c->G, G, sizeof(double) * nm);
+    memcpy(c->H, H, sizeof(double) * nm);
+    /* Eq. (37) with u = -G z inside: the model's own closed-loop matrix */
+    for (int i = 0; i < n * n; i++) c->M[i] = 0.0;
+    for (int i = 0; i < n; i++) c->h_in[i] = c->g_out[i] = 0.0;
+    for (int i = 0; i < nm; i++)
+        for (int j = 0; j < nm; j++) c->M[n * i + j] = c->A0[nm * i + j] - c->B[i] * G[j] - H[i] * c->C[j];
+    if (c->prefilter > 0.0) {
+        /* the model's measurement is x_e = int (y - r_f) dt, so H enters through x_e;
+         * x_e' = e - q with e = y - r and q = r_f - r (q' = -p q) */
+        for (int i = 0; i < nm; i++) c->M[n * i + nm] = H[i];
+        c->M[n * nm + nm + 1] = -1.0;
+        c->M[n * (nm + 1) + nm + 1] = -c->prefilter;
+        c->h_in[nm] = 1.0;
+    } else {
+        memcpy(c->h_in, H, sizeof(double) * nm);
+    }
+    memcpy(c->g_out, G, sizeof(double) * nm);
+    invalidate(c);
     c->s.hint = segment_of(c, 0.0);
+    return CTRL_OK;
+}
+
+int ctrl_check_friction_scale(const ctrl_model *c, double k, char *msg, size_t len)
+{
+    if (!(isfinite(k) && k >= 0.0)) {
+        snprintf(msg, len, "the friction-model scale must be finite and >= 0, got %.17g", k);
+        return CTRL_BAD_VALUE;
+    }
+    for (int i = 0; i < c->nseg_base; i++)
+        if (!(isfinite(k * c->base_slope[i]) && isfinite(k * c->base_icept[i]))) {
+            snprintf(msg, len, "the friction-model scale %.17g overflows the friction model", k);
+            return CTRL_BAD_VALUE;
+        }
+    return CTRL_OK;
+}
+
+int ctrl_set_friction_scale(ctrl_model *c, double k, char *msg, size_t len)
+{
+    if (ctrl_check_friction_scale(c, k, msg, len) != CTRL_OK) return CTRL_BAD_VALUE;
+    c->friction_scale = k;
+    if (k == 0.0) {                                  /* OddPiecewiseLinear.linear(0.0) */
+        c->nseg = 1;
+        c->slope[0] = 0.0;
+        c->icept[0] = 0.0;
+    } else {                                         /* the breakpoints stay */
+        c->nseg = c->nseg_base;
+        for (int i = 0; i < c->nseg_base; i++) {
+            c->slope[i] = k * c->base_slope[i];
+            c->icept[i] = k * c->base_icept[i];
+            if (i < c->nseg_base - 1) c->bnd[i] = c->base_bnd[i];
+        }
+    }
+    invalidate(c);
+    c->s.hint = segment_of(c, 0.0);
+    return CTRL_OK;
+}
+
+int ctrl_friction_scale(double T_c, double T_c_model, double *k, char *msg, size_t len)
+{
+    *k = 1.0;
+    if (T_c < 0.0) return CTRL_OK;                   /* the design's T_c unknown: no scaling */
+    if (!(isfinite(T_c_model) && T_c_model >= 0.0)) {
+        snprintf(msg, len, "T_c_model must be a finite number >= 0 [N.m], got %.17g", T_c_model);
+        return CTRL_BAD_VALUE;
+    }
+    if (T_c == 0.0) {
+        if (T_c_model != 0.0) {
+            snprintf(msg, len, "T_c_model = %.17g N.m: the design has T_c = 0, so its friction model has no "
+                     "level to scale; T_c_model must be 0", T_c_model);
+            return CTRL_BAD_VALUE;
+        }
+        return CTRL_OK;
+    }
+    *k = T_c_model / T_c;
     return CTRL_OK;
 }
 
@@ -118,31 +201,31 @@ static ctrl_segment *segment(ctrl_model *c, int k)
 {
     ctrl_segment *sg = &c->seg[k];
     if (sg->ready) return sg;
+    const int n = c->n;
     double a = c->slope[k], ci = c->icept[k];
-    double Mk[16], Gin[8];
-    for (int i = 0; i < 4; i++) {
-        for (int j = 0; j < 4; j++) Mk[4 * i + j] = c->M[4 * i + j] - a * c->e_f[i] * c->c_f[j];
-        Gin[2 * i] = c->H[i];
-        Gin[2 * i + 1] = -ci * c->e_f[i];
+    double Mk[CTRL_MAXZ * CTRL_MAXZ], Gin[2 * CTRL_MAXZ];
+    for (int i = 0; i < n; i++) {
+        for (int j = 0; j < n; j++) Mk[n * i + j] = c->M[n * i + j] - a * c->e_el[i] * c->c_el[j];
+        Gin[2 * i] = c->h_in[i];
+        Gin[2 * i + 1] = -ci * c->e_el[i];
     }
     sg->lo = k > 0 ? c->bnd[k - 1] : -INFINITY;
     sg->hi = k < c->nseg - 1 ? c->bnd[k] : INFINITY;
-    flow_affine_init(&sg->flow, 4, 2, Mk, Gin);   /* finite by the checks of init/set_gains */
-    for (int j = 0; j < 4; j++) {
+    flow_affine_init(&sg->flow, n, 2, Mk, Gin);   /* finite by the checks of init/set_gains */
+    for (int j = 0; j < n; j++) {
         double s = 0.0;
-        for (int i = 0; i < 4; i++) s += c->c_f[i] * Mk[4 * i + j];
+        for (int i = 0; i < n; i++) s += c->c_el[i] * Mk[n * i + j];
         sg->cM[j] = s;
     }
     for (int j = 0; j < 2; j++) {
         double s = 0.0;
-        for (int i = 0; i < 4; i++) s += c->c_f[i] * Gin[2 * i + j];
+        for (int i = 0; i < n; i++) s += c->c_el[i] * Gin[2 * i + j];
         sg->cG[j] = s;
     }
     double rho, omega;
-    flow_spectral(4, Mk, &rho, &omega);
+    flow_spectral(n, Mk, &rho, &omega);
     sg->ds0 = rho > 0.0 ? THETA0 / rho : INFINITY;
     sg->ds_max = omega > 0.0 ? THETA_OSC / omega : INFINITY;
-    sg->h = NAN;
     sg->maps = c->grid_only ? 0 : -1;
     sg->ready = 1;
     return sg;
@@ -151,11 +234,12 @@ static ctrl_segment *segment(ctrl_model *c, int k)
 /* z(t) = Phi z0 + Gam (e, 1) (_Segment.propagate) */
 static int seg_propagate(const ctrl_segment *sg, const double *z0, double t, double e, double *z)
 {
-    double Phi[16], Gam[8];
+    const int n = sg->flow.n;
+    double Phi[CTRL_MAXZ * CTRL_MAXZ], Gam[2 * CTRL_MAXZ];
     if (flow_transition(&sg->flow, t, Phi, Gam)) return -1;
-    for (int i = 0; i < 4; i++) {
+    for (int i = 0; i < n; i++) {
         double a = 0.0, b = 0.0;
-        for (int j = 0; j < 4; j++) a += Phi[4 * i + j] * z0[j];
+        for (int j = 0; j < n; j++) a += Phi[n * i + j] * z0[j];
         b = Gam[2 * i] * e + Gam[2 * i + 1];
         z[i] = a + b;
     }
@@ -166,10 +250,10 @@ static int seg_propagate(const ctrl_segment *sg, const double *z0, double t, dou
 static void seg_eval(const ctrl_model *c, const ctrl_segment *sg, const double *z0, double e, double t,
                      double *v, double *dv)
 {
-    double z[4];
+    double z[CTRL_MAXZ];
     seg_propagate(sg, z0, t, e, z);
     double a = 0.0, b = 0.0;
-    for (int i = 0; i < 4; i++) { a += c->c_f[i] * z[i]; b += sg->cM[i] * z[i]; }
+    for (int i = 0; i < c->n; i++) { a += c->c_el[i] * z[i]; b += sg->cM[i] * z[i]; }
     *v = a;
     *dv = b + (sg->cG[0] * e + sg->cG[1]);
 }
@@ -192,50 +276,62 @@ static int seg_grid(const ctrl_segment *sg, double h, double *s)
     return m;
 }
 
-/* _Segment.stack / _build_stack for the step size h */
-static void seg_stack(const ctrl_model *c, ctrl_segment *sg, double h)
+/* _Segment.stack / _build_stack: the stack of segment k for the step size h, from the pool
+ * (built into the least recently used slot if not there). */
+static ctrl_stack *seg_stack(ctrl_model *c, int k, double h)
 {
-    if (sg->h == h) return;
-    double Phi[16], Gam[8], PG[4][6];
+    const int n = c->n, nx = n + 2;
+    ctrl_stack *st = NULL;
+    c->clock++;
+    for (int i = 0; i < CTRL_STACKS; i++)
+        if (c->stack[i].seg == k && c->stack[i].h == h) { st = &c->stack[i]; st->used = c->clock; return st; }
+    st = &c->stack[0];                    /* a free slot, else the least recently used */
+    for (int i = 1; i < CTRL_STACKS && st->seg >= 0; i++)
+        if (c->stack[i].seg < 0 || c->stack[i].used < st->used) st = &c->stack[i];
+    ctrl_segment *sg = segment(c, k);
+    double Phi[CTRL_MAXZ * CTRL_MAXZ], Gam[2 * CTRL_MAXZ], PG[CTRL_MAXZ][CTRL_MAXX];
     int m = 0;
-    sg->untested = 0;
+    st->untested = 0;
     if (sg->lo > -INFINITY || sg->hi < INFINITY) {
-        m = seg_grid(sg, h, sg->s);
-        if (m < 0) { m = 0; sg->untested = 1; }
+        m = seg_grid(sg, h, st->s);
+        if (m < 0) { m = 0; st->untested = 1; }
     }
-    sg->m = m;
+    st->m = m;
     for (int j = 0; j < m; j++) {
-        flow_transition(&sg->flow, sg->s[j], Phi, Gam);
-        for (int i = 0; i < 4; i++) {
-            for (int l = 0; l < 4; l++) PG[i][l] = Phi[4 * i + l];
-            PG[i][4] = Gam[2 * i];
-            PG[i][5] = Gam[2 * i + 1];
+        flow_transition(&sg->flow, st->s[j], Phi, Gam);
+        for (int i = 0; i < n; i++) {
+            for (int l = 0; l < n; l++) PG[i][l] = Phi[n * i + l];
+            PG[i][n] = Gam[2 * i];
+            PG[i][n + 1] = Gam[2 * i + 1];
         }
-        for (int l = 0; l < 6; l++) {
+        for (int l = 0; l < nx; l++) {
             double a = 0.0, b = 0.0;
-            for (int i = 0; i < 4; i++) { a += c->c_f[i] * PG[i][l]; b += sg->cM[i] * PG[i][l]; }
-            sg->Q[j][l] = a;
-            sg->Q[m + j][l] = b + (l >= 4 ? sg->cG[l - 4] : 0.0);
+            for (int i = 0; i < n; i++) { a += c->c_el[i] * PG[i][l]; b += sg->cM[i] * PG[i][l]; }
+            st->Q[j][l] = a;
+            st->Q[m + j][l] = b + (l >= n ? sg->cG[l - n] : 0.0);
         }
     }
     flow_transition(&sg->flow, h, Phi, Gam);
-    for (int i = 0; i < 4; i++) {
-        for (int l = 0; l < 4; l++) sg->PG[i][l] = Phi[4 * i + l];
-        sg->PG[i][4] = Gam[2 * i];
-        sg->PG[i][5] = Gam[2 * i + 1];
+    for (int i = 0; i < n; i++) {
+        for (int l = 0; l < n; l++) st->PG[i][l] = Phi[n * i + l];
+        st->PG[i][n] = Gam[2 * i];
+        st->PG[i][n + 1] = Gam[2 * i + 1];
     }
-    for (int l = 0; l < 6; l++) {
+    for (int l = 0; l < nx; l++) {
         double a = 0.0;
-        for (int i = 0; i < 4; i++) a += c->G[i] * sg->PG[i][l];
-        sg->PG[4][l] = -a;
+        for (int i = 0; i < n; i++) a += c->g_out[i] * st->PG[i][l];
+        st->PG[n][l] = -a;
     }
-    sg->h = h;
+    st->seg = k;
+    st->h = h;
+    st->used = c->clock;
+    return st;
 }
 
-static double dot6(const double *row, const double *X)
+static double dotx(int nx, const double *row, const double *X)
 {
     double s = 0.0;
-    for (int l = 0; l < 6; l++) s += row[l] * X[l];
+    for (int l = 0; l < nx; l++) s += row[l] * X[l];
     return s;
 }
 
@@ -277,19 +373,23 @@ static double seg_root(const ctrl_model *c, const ctrl_segment *sg, const double
 }
 
 /* _Segment._grid_exit: 1 with (*s_exit, *side), 0 for none, -1 grid too long */
-static int seg_exit(const ctrl_model *c, ctrl_segment *sg, const double *z0, double e, double T, double h,
+static int seg_exit(ctrl_model *c, int k, const double *z0, double e, double T, double h,
                     int entry, double *s_exit, int *side_out)
 {
-    seg_stack(c, sg, h);
-    if (sg->untested) return -1;
-    int m = sg->m;
-    double X[6] = {z0[0], z0[1], z0[2], z0[3], e, 1.0};
+    const ctrl_stack *st = seg_stack(c, k, h);
+    const ctrl_segment *sg = segment(c, k);
+    if (st->untested) return -1;
+    int m = st->m, n = c->n;
+    double X[CTRL_MAXX];
+    for (int i = 0; i < n; i++) X[i] = z0[i];
+    X[n] = e;
+    X[n + 1] = 1.0;
     double s[CTRL_MAX_SAMPLES], v[CTRL_MAX_SAMPLES], d[CTRL_MAX_SAMPLES];
     int ms = m;
     for (int j = 0; j < m; j++) {
-        s[j] = sg->s[j];
-        v[j] = dot6(sg->Q[j], X);
-        d[j] = dot6(sg->Q[m + j], X);
+        s[j] = st->s[j];
+        v[j] = dotx(n + 2, st->Q[j], X);
+        d[j] = dotx(n + 2, st->Q[m + j], X);
     }
     if (T < h) {                            /* the rest of a step: bisect_left(s, T) */
         int j = 0;
@@ -331,8 +431,8 @@ static int seg_exit_modal(const ctrl_model *c, ctrl_segment *sg, const double *z
                           int entry, int *budget, double *s_exit, int *side_out)
 {
     if (sg->maps < 0) {
-        double a_neg[4], a_pos[4];
-        for (int i = 0; i < 4; i++) { a_neg[i] = -c->c_f[i]; a_pos[i] = c->c_f[i]; }
+        double a_neg[CTRL_MAXZ], a_pos[CTRL_MAXZ];
+        for (int i = 0; i < c->n; i++) { a_neg[i] = -c->c_el[i]; a_pos[i] = c->c_el[i]; }
         sg->maps = flow_map_init(&sg->map_neg, &sg->flow, a_neg) == 0
                    && flow_map_init(&sg->map_pos, &sg->flow, a_pos) == 0;
     }
@@ -361,10 +461,10 @@ static int seg_exit_modal(const ctrl_model *c, ctrl_segment *sg, const double *z
     return found_any;
 }
 
-double ctrl_output(const ctrl_model *c, const double z[4])
+double ctrl_output(const ctrl_model *c, const double *z)
 {
     double s = 0.0;
-    for (int i = 0; i < 4; i++) s += c->G[i] * z[i];
+    for (int i = 0; i < c->n; i++) s += c->g_out[i] * z[i];
     return -s;
 }
 
@@ -378,18 +478,19 @@ static int locate(ctrl_model *c, double v, const double *z, double e, int *entry
         double bi = c->bnd[i], sc = fabs(v) > fabs(bi) ? fabs(v) : fabs(bi);
         if (fabs(v - bi) <= 8 * EPS * sc) {
             ctrl_segment *up = segment(c, i + 1);
+            const int n = c->n;
             double dv = 0.0;
-            for (int j = 0; j < 4; j++) dv += up->cM[j] * z[j];
+            for (int j = 0; j < n; j++) dv += up->cM[j] * z[j];
             dv += up->cG[0] * e + up->cG[1];
             if (dv == 0.0) {                  /* tangent: decide by v'' */
-                double rate[4];
-                for (int r = 0; r < 4; r++) {
+                double rate[CTRL_MAXZ];
+                for (int r = 0; r < n; r++) {
                     double a = 0.0;
-                    for (int j = 0; j < 4; j++) a += up->flow.M[4 * r + j] * z[j];
+                    for (int j = 0; j < n; j++) a += up->flow.M[n * r + j] * z[j];
                     rate[r] = a + up->flow.G[2 * r] * e + up->flow.G[2 * r + 1];
                 }
                 dv = 0.0;
-                for (int j = 0; j < 4; j++) dv += up->cM[j] * rate[j];
+                for (int j = 0; j < n; j++) dv += up->cM[j] * rate[j];
             }
             if (dv > 0.0) { *entry = -1; return i + 1; }
             *entry = 1;
@@ -402,34 +503,49 @@ static int locate(ctrl_model *c, double v, const double *z, double e, int *entry
 
 int ctrl_step(ctrl_model *c, double r, double y, double h, double *u, char *msg, size_t len)
 {
+    const int n = c->n, nx = n + 2;
     const double *z = c->s.z;
-    char ctx[400];
+    char ctx[640];
     if (!(0.0 < h && h <= CTRL_MAX_STEP_SIZE)) {
         if (!(0.0 < h && h < INFINITY)) snprintf(msg, len, "step size h must be finite and > 0, got %.17g", h);
         else snprintf(msg, len, "step size h must be <= MAX_STEP_SIZE = %g s, got %.17g; use shorter steps",
                       CTRL_MAX_STEP_SIZE, h);
         return CTRL_BAD_VALUE;
     }
-    double e = y - r;
-    if (!(isfinite(e) && isfinite(z[0] + z[1] + z[2] + z[3]))) {
+    double e = y - r, zsum = 0.0;
+    for (int i = 0; i < n; i++) zsum += z[i];
+    if (!(isfinite(e) && isfinite(zsum))) {
         if (!isfinite(r)) { snprintf(msg, len, "input r must be finite, got %.17g", r); return CTRL_BAD_VALUE; }
         if (!isfinite(y)) { snprintf(msg, len, "input y must be finite, got %.17g", y); return CTRL_BAD_VALUE; }
-        for (int i = 0; i < 4; i++)
+        for (int i = 0; i < n; i++)
             if (!isfinite(z[i])) { snprintf(msg, len, "state z[%d] must be finite, got %.17g", i + 1, z[i]); return CTRL_BAD_VALUE; }
-        context(ctx, sizeof ctx, z, r, y, h);
+        context(ctx, sizeof ctx, n, z, r, y, h);
         snprintf(msg, len, "the innovation input y - r overflows (%s)", ctx);
         return CTRL_STEP_ERROR;
     }
+    double zq[CTRL_MAXZ];                 /* the state as stepped: the prefilter's r_f - r */
+    memcpy(zq, z, sizeof(double) * n);
+    if (c->prefilter > 0.0) {
+        zq[n - 1] -= r;
+        if (!isfinite(zq[n - 1])) {
+            context(ctx, sizeof ctx, n, z, r, y, h);
+            snprintf(msg, len, "the prefilter state r_f - r overflows (%s)", ctx);
+            return CTRL_STEP_ERROR;
+        }
+    }
     c->last_crossings = 0;
-    double X[6] = {z[0], z[1], z[2], z[3], e, 1.0};
+    double X[CTRL_MAXX];
+    for (int i = 0; i < n; i++) X[i] = zq[i];
+    X[n] = e;
+    X[n + 1] = 1.0;
     int k = c->s.hint;
     ctrl_segment *sg = segment(c, k);
-    seg_stack(c, sg, h);
-    int m = sg->m;
-    double zn[4], un, tmax = -INFINITY, tmin = INFINITY, sum = 0.0;
+    const ctrl_stack *st = seg_stack(c, k, h);
+    int m = st->m;
+    double zn[CTRL_MAXZ], un, tmax = -INFINITY, tmin = INFINITY, sum = 0.0;
     for (int j = 0; j < m; j++) {
-        double vj = dot6(sg->Q[j], X), dj = dot6(sg->Q[m + j], X);
-        double gap = j + 1 < m ? sg->s[j + 1] - sg->s[j] : 0.0, gprev = j > 0 ? sg->s[j] - sg->s[j - 1] : 0.0;
+        double vj = dotx(nx, st->Q[j], X), dj = dotx(nx, st->Q[m + j], X);
+        double gap = j + 1 < m ? st->s[j + 1] - st->s[j] : 0.0, gprev = j > 0 ? st->s[j] - st->s[j - 1] : 0.0;
         double ds = gap > gprev ? gap : gprev;
         double p1 = vj + ds * dj, p2 = vj - ds * dj;
         sum += p1 + p2;
@@ -438,88 +554,96 @@ int ctrl_step(ctrl_model *c, double r, double y, double h, double *u, char *msg,
         if (p1 < tmin) tmin = p1;
         if (p2 < tmin) tmin = p2;
     }
-    for (int i = 0; i < 4; i++) { zn[i] = dot6(sg->PG[i], X); sum += zn[i]; }
-    un = dot6(sg->PG[4], X);
+    for (int i = 0; i < n; i++) { zn[i] = dotx(nx, st->PG[i], X); sum += zn[i]; }
+    un = dotx(nx, st->PG[n], X);
     sum += un;
     if (!isfinite(sum)) {
-        context(ctx, sizeof ctx, z, r, y, h);
+        context(ctx, sizeof ctx, n, z, r, y, h);
         snprintf(msg, len, "the compensator state overflows in this step (%s)", ctx);
         return CTRL_STEP_ERROR;
     }
-    if ((m && tmax < sg->hi && tmin > sg->lo) || (!m && !sg->untested)) {
-        memcpy(c->s.z, zn, sizeof zn);
-        *u = un;
-        return CTRL_OK;
-    }
-    /* a crossing is possible: locate the exits one by one (Compensator._step_crossing) */
-    double v0 = 0.0;
-    for (int i = 0; i < 4; i++) v0 += c->c_f[i] * z[i];
-    int entry = 0;
-    if (!(sg->lo < v0 && v0 < sg->hi)) k = locate(c, v0, z, e, &entry);
-    double zc[4], t = 0.0;
-    memcpy(zc, z, sizeof zc);
-    sg = segment(c, k);
-    int done = 0, budget = CTRL_MAX_SEARCH_NODES_PER_STEP;
-    for (int it = 0; it < CTRL_MAX_CROSSINGS_PER_STEP; it++) {
-        double s_exit = 0.0;
-        int side = 0;
-        int hit = seg_exit_modal(c, sg, zc, e, h - t, entry, &budget, &s_exit, &side);
-        if (hit == -1) {
-            context(ctx, sizeof ctx, z, r, y, h);
-            snprintf(msg, len, "a boundary crossing of this step could not be located (search budget of %d "
-                     "intervals exhausted or the signal overflows) (%s)", CTRL_MAX_SEARCH_NODES_PER_STEP, ctx);
-            return CTRL_STEP_ERROR;
-        }
-        if (hit == -2) hit = seg_exit(c, sg, zc, e, h - t, h, entry, &s_exit, &side);
-        if (hit < 0) {
-            context(ctx, sizeof ctx, z, r, y, h);
-            snprintf(msg, len, "the grid locator needs more than %d samples for a step of h = %.17g; "
-                     "a shorter step may succeed (%s)", CTRL_MAX_SAMPLES, h, ctx);
-            return CTRL_STEP_ERROR;
-        }
-        if (!hit) {
-            if (t == 0.0) {                   /* Phi(h) of this segment's stack (built if needed) */
-                seg_stack(c, sg, h);
-                for (int i = 0; i < 4; i++) {
-                    double a = 0.0;
-                    for (int j = 0; j < 4; j++) a += sg->PG[i][j] * zc[j];
-                    zn[i] = a + (sg->PG[i][4] * e + sg->PG[i][5]);
-                }
-            } else {
-                seg_propagate(sg, zc, h - t, e, zn);
-            }
-            done = 1;
-            break;
-        }
-        seg_propagate(sg, zc, s_exit, e, zn);
-        memcpy(zc, zn, sizeof zn);
-        t += s_exit;
-        c->last_crossings++;
-        k += side;
-        entry = -side;
+    int crossing = !((m && tmax < sg->hi && tmin > sg->lo) || (!m && !st->untested));
+    if (crossing) {
+        /* a crossing is possible: locate the exits one by one (Compensator._step_crossing) */
+        double v0 = 0.0;
+        for (int i = 0; i < n; i++) v0 += c->c_el[i] * zq[i];
+        int entry = 0;
+        if (!(sg->lo < v0 && v0 < sg->hi)) k = locate(c, v0, zq, e, &entry);
+        double zc[CTRL_MAXZ], t = 0.0;
+        memcpy(zc, zq, sizeof(double) * n);
         sg = segment(c, k);
-        if (t >= h) { done = 1; break; }
+        int done = 0, budget = CTRL_MAX_SEARCH_NODES_PER_STEP;
+        for (int it = 0; it < CTRL_MAX_CROSSINGS_PER_STEP; it++) {
+            double s_exit = 0.0;
+            int side = 0;
+            int hit = seg_exit_modal(c, sg, zc, e, h - t, entry, &budget, &s_exit, &side);
+            if (hit == -1) {
+                context(ctx, sizeof ctx, n, z, r, y, h);
+                snprintf(msg, len, "a boundary crossing of this step could not be located (search budget of %d "
+                         "intervals exhausted or the signal overflows) (%s)", CTRL_MAX_SEARCH_NODES_PER_STEP, ctx);
+                return CTRL_STEP_ERROR;
+            }
+            if (hit == -2) hit = seg_exit(c, k, zc, e, h - t, h, entry, &s_exit, &side);
+            if (hit < 0) {
+                context(ctx, sizeof ctx, n, z, r, y, h);
+                snprintf(msg, len, "the grid locator needs more than %d samples for a step of h = %.17g; "
+                         "a shorter step may succeed (%s)", CTRL_MAX_SAMPLES, h, ctx);
+                return CTRL_STEP_ERROR;
+            }
+            if (!hit) {
+                if (t == 0.0) {               /* Phi(h) of this segment's stack (built if needed) */
+                    st = seg_stack(c, k, h);
+                    for (int i = 0; i < n; i++) {
+                        double a = 0.0;
+                        for (int j = 0; j < n; j++) a += st->PG[i][j] * zc[j];
+                        zn[i] = a + (st->PG[i][n] * e + st->PG[i][n + 1]);
+                    }
+                } else {
+                    seg_propagate(sg, zc, h - t, e, zn);
+                }
+                done = 1;
+                break;
+            }
+            seg_propagate(sg, zc, s_exit, e, zn);
+            memcpy(zc, zn, sizeof(double) * n);
+            t += s_exit;
+            c->last_crossings++;
+            k += side;
+            entry = -side;
+            sg = segment(c, k);
+            if (t >= h) { done = 1; break; }
+        }
+        if (!done) {
+            context(ctx, sizeof ctx, n, z, r, y, h);
+            snprintf(msg, len, "more than %d crossings of the nonlinearity's segment boundaries in one step "
+                     "(MAX_CROSSINGS_PER_STEP); a shorter step may succeed (%s)", CTRL_MAX_CROSSINGS_PER_STEP, ctx);
+            return CTRL_STEP_ERROR;
+        }
+        un = ctrl_output(c, zn);
+        sum = un;
+        for (int i = 0; i < n; i++) sum += zn[i];
+        if (!isfinite(sum)) {
+            context(ctx, sizeof ctx, n, z, r, y, h);
+            snprintf(msg, len, "the compensator state overflows in this step (%s)", ctx);
+            return CTRL_STEP_ERROR;
+        }
     }
-    if (!done) {
-        context(ctx, sizeof ctx, z, r, y, h);
-        snprintf(msg, len, "more than %d crossings of the nonlinearity's segment boundaries in one step "
-                 "(MAX_CROSSINGS_PER_STEP); a shorter step may succeed (%s)", CTRL_MAX_CROSSINGS_PER_STEP, ctx);
-        return CTRL_STEP_ERROR;
+    if (c->prefilter > 0.0) {             /* Compensator._absolute: q back to r_f */
+        zn[n - 1] += r;
+        if (!isfinite(zn[n - 1])) {
+            snprintf(msg, len, "the prefilter state r_f overflows (r = %.17g)", r);
+            return CTRL_STEP_ERROR;
+        }
     }
-    un = ctrl_output(c, zn);
-    if (!isfinite(zn[0] + zn[1] + zn[2] + zn[3] + un)) {
-        context(ctx, sizeof ctx, z, r, y, h);
-        snprintf(msg, len, "the compensator state overflows in this step (%s)", ctx);
-        return CTRL_STEP_ERROR;
-    }
-    memcpy(c->s.z, zn, sizeof zn);
-    c->s.hint = k;
+    memcpy(c->s.z, zn, sizeof(double) * n);
+    if (crossing) c->s.hint = k;
     *u = un;
     return CTRL_OK;
 }
 
-int ctrl_init(ctrl_model *c, const double par[5], const double G[4], const double H[4],
-              int table_n, const double *x, const double *f, double linear_gain, char *msg, size_t len)
+int ctrl_init(ctrl_model *c, const double par[5], int integral, double prefilter, const double *G,
+              const double *H, int table_n, const double *x, const double *f, double linear_gain,
+              char *msg, size_t len)
 {
     memset(c, 0, sizeof *c);
     for (int i = 0; i < 5; i++) {
@@ -531,6 +655,10 @@ int ctrl_init(ctrl_model *c, const double par[5], const double G[4], const doubl
             return CTRL_BAD_VALUE;
         }
     }
+    if (integral && !(isfinite(prefilter) && prefilter > 0.0)) {
+        snprintf(msg, len, "prefilter must be a finite pole > 0 [rad/s], got %.17g", prefilter);
+        return CTRL_BAD_VALUE;
+    }
     double J_m = par[0], B_m = par[1], N_G = par[2], K_G = par[3], J_L = par[4];
     double A0[16] = {0.0, 1.0, 0.0, 0.0,
                      0.0, 0.0, K_G / J_L, 0.0,
@@ -538,26 +666,44 @@ int ctrl_init(ctrl_model *c, const double par[5], const double G[4], const doubl
                      0.0, 0.0, -K_G / (J_m * N_G), -B_m / J_m};
     for (int i = 0; i < 16; i++)
         if (!isfinite(A0[i])) { snprintf(msg, len, "plant parameters overflow the model matrix A0"); return CTRL_BAD_VALUE; }
-    memcpy(c->A0, A0, sizeof A0);
+    /* servo_matrices, and integral_matrices for the integral design:
+     * A_a = [[A0, 0], [C, 0]], B_a = [B; 0], C_a = [0, 1], c_a = [c_f, 0], e_a = [e_f, 0] */
+    int nm = integral ? 5 : 4;
+    c->nm = nm;
+    c->n = integral ? 7 : 4;
+    c->prefilter = integral ? prefilter : 0.0;
+    for (int i = 0; i < 4; i++)
+        for (int j = 0; j < 4; j++) c->A0[nm * i + j] = A0[4 * i + j];
     c->B[3] = 1.0 / J_m;
-    c->C[0] = 1.0;
     c->c_f[1] = 1.0;
     c->e_f[1] = 1.0 / J_L;
+    if (integral) {
+        c->A0[nm * 4 + 0] = 1.0;          /* x_e' = C x = theta_L */
+        c->C[4] = 1.0;
+    } else {
+        c->C[0] = 1.0;
+    }
+    for (int i = 0; i < nm; i++) { c->c_el[i] = c->c_f[i]; c->e_el[i] = c->e_f[i]; }
     if (table_n > 0) {
         int rc = phi_from_table(c, table_n, x, f, msg, len);
         if (rc) return rc;
     } else {
         if (!isfinite(linear_gain)) { snprintf(msg, len, "linear_gain must be finite, got %.17g", linear_gain); return CTRL_BAD_VALUE; }
-        c->nseg = 1;
-        c->slope[0] = linear_gain;
-        c->icept[0] = 0.0;
+        c->nseg_base = 1;
+        c->base_slope[0] = linear_gain;
+        c->base_icept[0] = 0.0;
     }
+    c->nseg = c->nseg_base;                   /* phi = phi_base (scale 1) */
+    memcpy(c->bnd, c->base_bnd, sizeof c->bnd);
+    memcpy(c->slope, c->base_slope, sizeof c->slope);
+    memcpy(c->icept, c->base_icept, sizeof c->icept);
+    c->friction_scale = 1.0;
     return ctrl_set_gains(c, G, H, msg, len);
 }
 
 int ctrl_check_state(const ctrl_model *c, const ctrl_state *s, char *msg, size_t len)
 {
-    for (int i = 0; i < 4; i++)
+    for (int i = 0; i < c->n; i++)
         if (!isfinite(s->z[i])) {
             snprintf(msg, len, "controller state z[%d] must be finite, got %.17g", i + 1, s->z[i]);
             return CTRL_BAD_VALUE;
@@ -574,7 +720,13 @@ size_t ctrl_model_size(void) { return sizeof(ctrl_model); }
 void ctrl_set_locator(ctrl_model *c, int grid_only)
 {
     c->grid_only = grid_only ? 1 : 0;
-    for (int k = 0; k < c->nseg; k++) c->seg[k].ready = 0;
+    invalidate(c);
 }
 
-void ctrl_get_z(const ctrl_model *c, double z[4]) { memcpy(z, c->s.z, sizeof c->s.z); }
+void ctrl_get_z(const ctrl_model *c, double *z) { memcpy(z, c->s.z, sizeof(double) * c->n); }
+
+int ctrl_n(const ctrl_model *c) { return c->n; }
+
+int ctrl_nm(const ctrl_model *c) { return c->nm; }
+
+int ctrl_last_crossings(const ctrl_model *c) { return c->last_crossings; }

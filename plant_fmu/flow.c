@@ -3,9 +3,14 @@
  * Each function names the flow.py function it ports; the algorithms are the same
  * (Pade 13 scaling and squaring on the balanced augmented matrix, modal signals,
  * branch-and-bound first root with modal and Taylor bounds, safeguarded Newton).
- * The eigen-decomposition of the (at most 3 x 3) modal systems is computed from the
- * characteristic polynomial (numpy's LAPACK call in Python): the modal coefficients
- * do not depend on how the eigenvectors are scaled, so both agree to rounding.
+ * The eigenvalues of the modal systems (numpy's LAPACK call in Python) are the roots of
+ * the characteristic polynomial for n <= 4 (the plant's 2 x 2 and 3 x 3 maps, the 4-state
+ * compensator), and for n >= 5 (the integral compensator's 7 states) come from the
+ * Hessenberg QR algorithm: the polynomial's Faddeev-LeVerrier coefficients lose the small
+ * eigenvalues of a 7 x 7 segment to 3e-11 absolute (its integrator and prefilter pole;
+ * measured against numpy on the integral design), the QR iteration is backward stable.
+ * Eigenvectors are null vectors of M - lam I; the modal coefficients do not depend on how
+ * the eigenvectors are scaled, so C and Python agree to rounding.
  */
 #include "flow.h"
 
@@ -139,7 +144,7 @@ void flow_balance(int n, const double *A, double *d)
 
 int flow_affine_init(flow_affine *f, int n, int m, const double *M, const double *G)
 {
-    if (n < 1 || n > FLOW_MAXS || m < 0 || n + m > FLOW_MAXN) return -1;
+    if (n < 1 || n > FLOW_MAXS || m < 0 || n + m > FLOW_MAXN || n * m > FLOW_MAXNM) return -1;
     memset(f, 0, sizeof *f);
     f->n = n;
     f->m = m;
@@ -183,10 +188,10 @@ int flow_transition(const flow_affine *f, double t, double *Phi, double *Gam)
 
 /* Eigenvalues of a real n x n (n <= 4) matrix: roots of its characteristic polynomial
  * (Faddeev-LeVerrier coefficients, Durand-Kerner iteration, Newton polish). */
-static void eigvals(int n, const double *M, double complex *lam)
+static void eigvals_poly(int n, const double *M, double complex *lam)
 {
-    double c[5] = {1.0, 0, 0, 0, 0};   /* lambda^n + c1 lambda^(n-1) + ... + cn */
-    double Mk[16], T[16];
+    double c[FLOW_MAXS + 1] = {1.0};   /* lambda^n + c1 lambda^(n-1) + ... + cn */
+    double Mk[FLOW_MAXS * FLOW_MAXS], T[FLOW_MAXS * FLOW_MAXS];
     memcpy(Mk, M, sizeof(double) * n * n);
     for (int k = 1; k <= n; k++) {
         double tr = 0.0;
@@ -237,12 +242,210 @@ static void eigvals(int n, const double *M, double complex *lam)
     }
 }
 
+/* Householder reduction of a (row-major n x n) to upper Hessenberg form, in place
+ * (EISPACK orthes); the entries below the subdiagonal are set to 0. */
+static void hessenberg(int n, double *a)
+{
+    double ort[FLOW_MAXS];
+    for (int m = 1; m < n - 1; m++) {
+        double scale = 0.0;
+        for (int i = m; i < n; i++) scale += fabs(a[i * n + m - 1]);
+        if (scale == 0.0) continue;
+        double h = 0.0;
+        for (int i = n - 1; i >= m; i--) {
+            ort[i] = a[i * n + m - 1] / scale;
+            h += ort[i] * ort[i];
+        }
+        double g = sqrt(h);
+        if (ort[m] > 0.0) g = -g;
+        h -= ort[m] * g;
+        ort[m] -= g;
+        for (int j = m; j < n; j++) {           /* (I - u u'/h) A */
+            double f = 0.0;
+            for (int i = n - 1; i >= m; i--) f += ort[i] * a[i * n + j];
+            f /= h;
+            for (int i = m; i < n; i++) a[i * n + j] -= f * ort[i];
+        }
+        for (int i = 0; i < n; i++) {           /* A (I - u u'/h) */
+            double f = 0.0;
+            for (int j = n - 1; j >= m; j--) f += ort[j] * a[i * n + j];
+            f /= h;
+            for (int j = m; j < n; j++) a[i * n + j] -= f * ort[j];
+        }
+        a[m * n + m - 1] = scale * g;
+        for (int i = m + 1; i < n; i++) a[i * n + m - 1] = 0.0;
+    }
+}
+
+/* Eigenvalues of an upper Hessenberg matrix by the shifted (Francis double-shift) QR
+ * algorithm (EISPACK hqr; a is overwritten). Real eigenvalues have an imaginary part of
+ * exactly 0, complex ones come in conjugate pairs. 0, or -1 without convergence. */
+static int hqr(int n, double *a, double complex *lam)
+{
+#define A(i, j) a[((i) - 1) * n + (j) - 1]      /* 1-based, as EISPACK writes it */
+    double wr[FLOW_MAXS + 1], wi[FLOW_MAXS + 1];
+    double p = 0.0, q = 0.0, r = 0.0, s, t = 0.0, u, v, w, x, y, z;
+    double anorm = 0.0;
+    int nn = n, its, l, m;
+    for (int i = 1; i <= n; i++)
+        for (int j = i > 1 ? i - 1 : 1; j <= n; j++) anorm += fabs(A(i, j));
+    while (nn >= 1) {
+        its = 0;
+        do {
+            for (l = nn; l >= 2; l--) {          /* a small subdiagonal element splits */
+                s = fabs(A(l - 1, l - 1)) + fabs(A(l, l));
+                if (s == 0.0) s = anorm;
+                if (fabs(A(l, l - 1)) <= EPS * s) {
+                    A(l, l - 1) = 0.0;
+                    break;
+                }
+            }
+            x = A(nn, nn);
+            if (l == nn) {                        /* one root found */
+                wr[nn] = x + t;
+                wi[nn--] = 0.0;
+            } else {
+                y = A(nn - 1, nn - 1);
+                w = A(nn, nn - 1) * A(nn - 1, nn);
+                if (l == nn - 1) {                /* two roots found */
+                    p = 0.5 * (y - x);
+                    q = p * p + w;
+                    z = sqrt(fabs(q));
+                    x += t;
+                    if (q >= 0.0) {
+                        z = p + (p >= 0.0 ? fabs(z) : -fabs(z));
+                        wr[nn - 1] = wr[nn] = x + z;
+                        if (z != 0.0) wr[nn] = x - w / z;
+                        wi[nn - 1] = wi[nn] = 0.0;
+                    } else {
+                        wr[nn - 1] = wr[nn] = x + p;
+                        wi[nn] = z;
+                        wi[nn - 1] = -z;
+                    }
+                    nn -= 2;
+                } else {
+                    if (its == 60) return -1;
+                    if (its == 10 || its == 20 || its == 40) {   /* exceptional shift */
+                        t += x;
+                        for (int i = 1; i <= nn; i++) A(i, i) -= x;
+                        s = fabs(A(nn, nn - 1)) + fabs(A(nn - 1, nn - 2));
+                        y = x = 0.75 * s;
+                        w = -0.4375 * s * s;
+                    }
+                    ++its;
+                    for (m = nn - 2; m >= l; m--) {  /* two consecutive small subdiagonals */
+                        z = A(m, m);
+                        r = x - z;
+                        s = y - z;
+                        p = (r * s - w) / A(m + 1, m) + A(m, m + 1);
+                        q = A(m + 1, m + 1) - z - r - s;
+                        r = A(m + 2, m + 1);
+                        s = fabs(p) + fabs(q) + fabs(r);
+                        p /= s;
+                        q /= s;
+                        r /= s;
+                        if (m == l) break;
+                        u = fabs(A(m, m - 1)) * (fabs(q) + fabs(r));
+                        v = fabs(p) * (fabs(A(m - 1, m - 1)) + fabs(z) + fabs(A(m + 1, m + 1)));
+                        if (u <= EPS * v) break;
+                    }
+                    for (int i = m + 2; i <= nn; i++) {
+                        A(i, i - 2) = 0.0;
+                        if (i != m + 2) A(i, i - 3) = 0.0;
+                    }
+                    for (int k = m; k <= nn - 1; k++) {   /* double QR step on rows l..nn */
+                        if (k != m) {
+                            p = A(k, k - 1);
+                            q = A(k + 1, k - 1);
+                            r = 0.0;
+                            if (k != nn - 1) r = A(k + 2, k - 1);
+                            if ((x = fabs(p) + fabs(q) + fabs(r)) != 0.0) {
+                                p /= x;
+                                q /= x;
+                                r /= x;
+                            }
+                        }
+                        s = sqrt(p * p + q * q + r * r);
+                        if (p < 0.0) s = -s;
+                        if (s != 0.0) {
+                            if (k == m) {
+                                if (l != m) A(k, k - 1) = -A(k, k - 1);
+                            } else {
+                                A(k, k - 1) = -s * x;
+                            }
+                            p += s;
+                            x = p / s;
+                            y = q / s;
+                            z = r / s;
+                            q /= p;
+                            r /= p;
+                            for (int j = k; j <= nn; j++) {
+                                p = A(k, j) + q * A(k + 1, j);
+                                if (k != nn - 1) {
+                                    p += r * A(k + 2, j);
+                                    A(k + 2, j) -= p * z;
+                                }
+                                A(k + 1, j) -= p * y;
+                                A(k, j) -= p * x;
+                            }
+                            int mmin = nn < k + 3 ? nn : k + 3;
+                            for (int i = l; i <= mmin; i++) {
+                                p = x * A(i, k) + y * A(i, k + 1);
+                                if (k != nn - 1) {
+                                    p += z * A(i, k + 2);
+                                    A(i, k + 2) -= p * r;
+                                }
+                                A(i, k + 1) -= p * q;
+                                A(i, k) -= p;
+                            }
+                        }
+                    }
+                }
+            }
+        } while (l < nn - 1);
+    }
+#undef A
+    for (int i = 0; i < n; i++) lam[i] = wr[i + 1] + I * wi[i + 1];
+    for (int i = 0; i < n; i++)
+        if (!(isfinite(wr[i + 1]) && isfinite(wi[i + 1]))) return -1;
+    return 0;
+}
+
+/* Eigenvalues of a real n x n matrix, n <= FLOW_MAXS: 0, or -1 (no convergence). */
+static int eigvals(int n, const double *M, double complex *lam)
+{
+    if (n <= 4) {
+        eigvals_poly(n, M, lam);
+        return 0;
+    }
+    double H[FLOW_MAXS * FLOW_MAXS];
+    memcpy(H, M, sizeof(double) * n * n);
+    hessenberg(n, H);
+    return hqr(n, H, lam);
+}
+
 double flow_spectral(int n, const double *M, double *rho, double *omega)
 {
-    double complex lam[4];
-    eigvals(n, M, lam);
+    double complex lam[FLOW_MAXS];
     *rho = 0.0;
     *omega = 0.0;
+    if (n >= 5) {                       /* balanced (exact similarity), then QR */
+        double d[FLOW_MAXS], Mb[FLOW_MAXS * FLOW_MAXS];
+        flow_balance(n, M, d);
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++) Mb[i * n + j] = M[i * n + j] * (d[j] / d[i]);
+        if (eigvals(n, Mb, lam)) {      /* no convergence: |lambda| <= ||M||_inf */
+            for (int i = 0; i < n; i++) {
+                double s = 0.0;
+                for (int j = 0; j < n; j++) s += fabs(M[i * n + j]);
+                if (s > *rho) *rho = s;
+            }
+            *omega = *rho;
+            return *rho;
+        }
+    } else {
+        eigvals(n, M, lam);
+    }
     for (int i = 0; i < n; i++) {
         if (c_abs(lam[i]) > *rho) *rho = c_abs(lam[i]);
         if (fabs(cimag(lam[i])) > *omega) *omega = fabs(cimag(lam[i]));
@@ -250,13 +453,13 @@ double flow_spectral(int n, const double *M, double *rho, double *omega)
     return *rho;
 }
 
-/* Null vector of (M - lam I), n = 4: Gaussian elimination with complete pivoting of
+/* Null vector of (M - lam I), any n >= 2: Gaussian elimination with complete pivoting of
  * n - 1 pivots, the last unknown set to 1, back substitution. */
-static void null_vector4(const double *M, double complex lam, double complex *v)
+static void null_vector_pivoting(int n, const double *M, double complex lam, double complex *v)
 {
-    const int n = 4;
-    double complex A[16], x[4];
-    int col[4] = {0, 1, 2, 3};
+    double complex A[FLOW_MAXS * FLOW_MAXS], x[FLOW_MAXS];
+    int col[FLOW_MAXS];
+    for (int j = 0; j < n; j++) col[j] = j;
     for (int i = 0; i < n; i++)
         for (int j = 0; j < n; j++) A[i * n + j] = M[i * n + j] - (i == j ? lam : 0.0);
     for (int k = 0; k < n - 1; k++) {
@@ -282,11 +485,13 @@ static void null_vector4(const double *M, double complex lam, double complex *v)
     for (int k = 0; k < n; k++) v[col[k]] = x[k];
 }
 
-/* Null vector of (M - lam I), n <= 4. */
+/* Null vector of (M - lam I), n <= FLOW_MAXS: closed forms for n <= 3 (the plant's maps),
+ * complete pivoting from n = 4 on. v = 0 if none is found (a non-finite matrix). */
 static void null_vector(int n, const double *M, double complex lam, double complex *v)
 {
     double complex A[9];
-    if (n == 4) { null_vector4(M, lam, v); return; }
+    for (int i = 0; i < n; i++) v[i] = 0.0;
+    if (n >= 4) { null_vector_pivoting(n, M, lam, v); return; }
     for (int i = 0; i < n; i++)
         for (int j = 0; j < n; j++) A[i * n + j] = M[i * n + j] - (i == j ? lam : 0.0);
     if (n == 1) { v[0] = 1.0; return; }
@@ -309,10 +514,10 @@ static void null_vector(int n, const double *M, double complex lam, double compl
         }
 }
 
-/* Complex Gauss-Jordan inverse, n <= 4; -1 if singular. */
+/* Complex Gauss-Jordan inverse, n <= FLOW_MAXS; -1 if singular. */
 static int cinv(int n, const double complex *A0, double complex *X)
 {
-    double complex A[16];
+    double complex A[FLOW_MAXS * FLOW_MAXS];
     memcpy(A, A0, sizeof(double complex) * n * n);
     for (int i = 0; i < n * n; i++) X[i] = 0.0;
     for (int i = 0; i < n; i++) X[i * n + i] = 1.0;
@@ -340,18 +545,19 @@ static int cinv(int n, const double complex *A0, double complex *X)
 int flow_map_init(flow_map *s, const flow_affine *f, const double *a)
 {
     int n = f->n, m = f->m;
-    double complex lam[4], V[16], W[16], Vb[16], Wb[16];
-    if (n < 1 || n > 4) return -1;
+    double complex lam[FLOW_MAXS], V[FLOW_MAXS * FLOW_MAXS], W[FLOW_MAXS * FLOW_MAXS];
+    double complex Vb[FLOW_MAXS * FLOW_MAXS], Wb[FLOW_MAXS * FLOW_MAXS];
+    if (n < 1 || n > FLOW_MAXS) return -1;
     memset(s, 0, sizeof *s);
     s->n = n;
     s->m = m;
     /* eigenvalues on the balanced M (as AffineFlow.modal) */
-    double Mb[16];
+    double Mb[FLOW_MAXS * FLOW_MAXS];
     for (int i = 0; i < n; i++)
         for (int j = 0; j < n; j++) Mb[i * n + j] = f->M[i * n + j] * (f->d[j] / f->d[i]);
-    eigvals(n, Mb, lam);
+    if (eigvals(n, Mb, lam)) return -1;
     for (int k = 0; k < n; k++) {
-        double complex v[4];
+        double complex v[FLOW_MAXS];
         null_vector(n, Mb, lam[k], v);
         double nv = 0.0;
         for (int i = 0; i < n; i++) nv += creal(v[i] * conj(v[i]));

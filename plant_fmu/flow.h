@@ -7,9 +7,10 @@
 #ifndef QLQG_FLOW_H
 #define QLQG_FLOW_H
 
-#define FLOW_MAXN 8   /* largest augmented matrix (states + inputs) */
-#define FLOW_MAXS 4   /* largest system of a signal map */
-#define FLOW_MAXT 16  /* terms of a modal signal (and of its derivatives) */
+#define FLOW_MAXN 9   /* largest augmented matrix (states + inputs): 7 + 2 (the integral compensator) */
+#define FLOW_MAXS 7   /* most states of a flow and of a signal map */
+#define FLOW_MAXNM 20 /* largest n * m of an input matrix with n + m <= FLOW_MAXN */
+#define FLOW_MAXT 16  /* terms of a modal signal (and of its derivatives): <= 2 FLOW_MAXS */
 #define FLOW_MAX_ROOT_NODES 5000
 
 /* expm(A) of an n x n row-major A into E (Higham 2005, Pade 13, as flow.expm).
@@ -23,12 +24,13 @@ void flow_balance(int n, const double *A, double *d);
 typedef struct {
     int n, m;
     double M[FLOW_MAXS * FLOW_MAXS];
-    double G[FLOW_MAXS * FLOW_MAXS];
+    double G[FLOW_MAXNM];
     double aug[FLOW_MAXN * FLOW_MAXN];
     double d[FLOW_MAXN];
 } flow_affine;
 
-/* M: n x n, G: n x m (row-major). Returns 0, or -1 for bad sizes / non-finite data. */
+/* M: n x n, G: n x m (row-major), 1 <= n <= FLOW_MAXS, n + m <= FLOW_MAXN. Returns 0, or -1
+ * for bad sizes / non-finite data. */
 int flow_affine_init(flow_affine *f, int n, int m, const double *M, const double *G);
 /* Phi(t) (n x n) and Gamma(t) (n x m), row-major (AffineFlow.transition). 0 or -1. */
 int flow_transition(const flow_affine *f, double t, double *Phi, double *Gam);
@@ -65,7 +67,8 @@ typedef struct {
 } flow_map;
 
 /* Build the map; returns 0, or -1 if the modal form is unavailable (ModalError:
- * eigenvector condition > 1e6, or n outside 1..4). */
+ * eigenvector condition > 1e6, the eigenvalue iteration did not converge, or n outside
+ * 1..FLOW_MAXS). */
 int flow_map_init(flow_map *s, const flow_affine *f, const double *a);
 /* The signal of x0 (n), v (m), offset d (SignalMap.signal). */
 void flow_map_signal(const flow_map *s, const double *x0, const double *v, double d,
@@ -85,7 +88,9 @@ void flow_bounds(const flow_signal *g, double a, double b, double *lo, double *h
 int flow_first_root(flow_chain *c, double t_end, int start_order, int max_nodes,
                     int *found, double *root);
 /* Spectral radius and largest |imaginary part| of the eigenvalues of a real n x n
- * matrix, n <= 4 (numpy.linalg.eigvals); returns rho. */
+ * matrix, n <= FLOW_MAXS (numpy.linalg.eigvals); returns rho. Should the eigenvalue
+ * iteration of n >= 5 not converge, both are bounded by the matrix's infinity norm
+ * (a finer sample grid, never a coarser one). */
 double flow_spectral(int n, const double *M, double *rho, double *omega);
 
 /* Fill c->d[1..5] from c->d[0]. */

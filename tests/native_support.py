@@ -76,8 +76,11 @@ class _Lib:
             lib.plant_outputs.argtypes = [p, ctypes.POINTER(d), ctypes.POINTER(i)]
             lib.plant_check_state.argtypes = [p, ctypes.POINTER(_PlantState), ctypes.c_char_p, ctypes.c_size_t]
             lib.ctrl_model_size.restype = ctypes.c_size_t
-            lib.ctrl_init.argtypes = [p, ctypes.POINTER(d), ctypes.POINTER(d), ctypes.POINTER(d), i,
+            lib.ctrl_init.argtypes = [p, ctypes.POINTER(d), i, d, ctypes.POINTER(d), ctypes.POINTER(d), i,
                                       ctypes.POINTER(d), ctypes.POINTER(d), d, ctypes.c_char_p, ctypes.c_size_t]
+            lib.ctrl_set_friction_scale.argtypes = [p, d, ctypes.c_char_p, ctypes.c_size_t]
+            lib.ctrl_n.argtypes = [p]
+            lib.ctrl_last_crossings.argtypes = [p]
             lib.ctrl_set_gains.argtypes = [p, ctypes.POINTER(d), ctypes.POINTER(d), ctypes.c_char_p,
                                            ctypes.c_size_t]
             lib.ctrl_step.argtypes = [p, d, d, d, ctypes.POINTER(d), ctypes.c_char_p, ctypes.c_size_t]
@@ -126,17 +129,20 @@ class NativeCompensator:
     """``controller_model.c`` with its own state z (``step(r, y, h)`` returns ``u``).
 
     Built from the same data as ``controller_fmu.model.design_parts``: the plant's five
-    model parameters, G, H and either the IRIDF table (x, f) or the linear gain.
+    model parameters, G, H and either the IRIDF table (x, f) or the linear gain; with
+    ``prefilter`` (the integral design's pole, design_parts' ``"prefilter"``) G and H have
+    5 entries and the state 7.
     """
 
-    def __init__(self, lib_path, plant, G, H, table=None, linear_gain=0.0, locator="modal"):
+    def __init__(self, lib_path, plant, G, H, table=None, linear_gain=0.0, locator="modal", prefilter=None):
         self._lib = _Lib.load(lib_path)
         self._buf = ctypes.create_string_buffer(self._lib.ctrl_model_size())
         self._msg = ctypes.create_string_buffer(1024)
         par = [plant[k] for k in ("J_m", "B_m", "N_G", "K_G", "J_L")]
         x, f = table if table is not None else ((), ())
-        rc = self._lib.ctrl_init(self._buf, _dbl(par), _dbl(G), _dbl(H), len(x), _dbl(x), _dbl(f),
-                                 float(linear_gain), self._msg, 1024)
+        rc = self._lib.ctrl_init(self._buf, _dbl(par), prefilter is not None,
+                                 0.0 if prefilter is None else float(prefilter), _dbl(G), _dbl(H), len(x),
+                                 _dbl(x), _dbl(f), float(linear_gain), self._msg, 1024)
         if rc:
             raise NativeError(rc, self._msg.value.decode())
         if locator not in ("modal", "grid"):
@@ -144,10 +150,23 @@ class NativeCompensator:
         self._lib.ctrl_set_locator(self._buf, locator == "grid")
 
     @property
+    def n(self):
+        return self._lib.ctrl_n(self._buf)
+
+    @property
     def z(self):
-        out = (ctypes.c_double * 4)()
+        out = (ctypes.c_double * self.n)()
         self._lib.ctrl_get_z(self._buf, out)
         return tuple(out)
+
+    @property
+    def last_crossings(self):
+        return self._lib.ctrl_last_crossings(self._buf)
+
+    def set_friction_scale(self, k):
+        rc = self._lib.ctrl_set_friction_scale(self._buf, float(k), self._msg, 1024)
+        if rc:
+            raise NativeError(rc, self._msg.value.decode())
 
     def step(self, r, y, h):
         u = ctypes.c_double()
