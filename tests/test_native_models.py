@@ -284,3 +284,133 @@ def test_models_compile_with_zig_and_system_cc(tmp_path):
         pytest.skip("no system C compiler (cc, gcc, clang) on PATH")
     (tmp_path / "cc").mkdir()
     assert compile_models(tmp_path / "cc", cc).is_file()
+
+
+# ------------------------------------------------------------------ integral action, friction scale
+@pytest.fixture(scope="module")
+def integral_json(tmp_path_factory):
+    """An integral design (design.integral): 5 model states, a 7-state compensator."""
+    path = tmp_path_factory.mktemp("design_integral") / "design.json"
+    design.write_design(design.design(integral=True, specs=False), path)
+    return json.loads(path.read_text())
+
+
+def native_integral(lib, d, kind, locator="modal"):
+    parts = design_parts(d, kind)
+    assert parts["prefilter"] is not None and len(parts["G"]) == 5
+    nl = d["qlqg_ltr"]["nonlinearity"]
+    table = (nl["x"], nl["f"]) if kind == "qlqg" else None
+    return NativeCompensator(lib, parts["plant"], parts["G"], parts["H"], table, d["lqg_ltr"]["linear_gain"],
+                             locator, prefilter=parts["prefilter"])
+
+
+@pytest.mark.parametrize("locator", ["modal", "grid"])
+@pytest.mark.parametrize("kind", ["qlqg", "lqg"])
+def test_integral_compensator_random_inputs(lib, integral_json, kind, locator):
+    """The 7-state compensator: random (r, y) with table crossings, then steps of r held
+    for long stretches (the experiments' kind), h = 1e-3, 1e-2 and long steps."""
+    py = compensator_from_design(integral_json, kind, locator=locator)
+    c = native_integral(lib, integral_json, kind, locator)
+    assert py.n == c.n == 7
+    rng = np.random.default_rng(5)
+    z = np.zeros(7)
+    rows_py, rows_c, crossings = [], [], 0
+    for k in range(3200):
+        if k < 2000:
+            r, y, h = (0.05 * rng.normal() if k % 300 < 200 else 0.0), 0.05 * rng.normal(), (1e-3, 1e-2)[k % 2]
+        elif k < 3000:                      # steps of r of 0.5, 5, 50 deg, y settling toward it
+            r = math.radians((0.5, 5.0, 50.0, -5.0)[(k - 2000) // 250])
+            y = r * (1.0 - math.exp(-((k - 2000) % 250) / 40.0)) + 1e-4 * rng.normal()
+            h = 1e-3 if k % 2 else 1e-2
+        else:
+            # long steps (no sample grid) for the modal search; the grid locator refuses them
+            r, y, h = 0.01 * rng.normal(), 0.01 * rng.normal(), (0.3, 1.0, 1e-3)[k % 3] if locator == "modal" else 1e-2
+        z, u = py.step(z, r, y, h)
+        crossings += py.last_crossings
+        u_c = c.step(r, y, h)
+        rows_py.append(list(z) + [u])
+        rows_c.append(list(c.z) + [u_c])
+    assert crossings > 100 if kind == "qlqg" else crossings == 0
+    _compare(rows_py, rows_c, f"integral compensator {kind} {locator}")
+
+
+@pytest.mark.parametrize("kind", ["qlqg", "lqg"])
+@pytest.mark.parametrize("amplitude_deg", [0.5, 5.0, 50.0])
+def test_integral_step_experiments(lib, integral_json, kind, amplitude_deg):
+    """The step experiments (3 s, h = 1e-3) of the integral loop, C models against Python."""
+    r = math.radians(amplitude_deg)
+    rows = []
+    for python in (True, False):
+        plant = StickSlipServo(**P) if python else NativePlant(lib, **P)
+        comp = compensator_from_design(integral_json, kind) if python else native_integral(lib, integral_json, kind)
+        z, u, out = np.zeros(7), 0.0, []
+        for _ in range(3000):
+            y = plant.x[0]
+            plant.step(u, 0.0, 1e-3)
+            if python:
+                z, u = comp.step(z, r, y, 1e-3)
+            else:
+                u = comp.step(r, y, 1e-3)
+                z = comp.z
+            out.append(list(plant.outputs()[:5]) + list(z) + [u])
+        rows.append(out)
+    _compare(rows[0], rows[1], f"integral step {kind} {amplitude_deg} deg")
+    assert abs(rows[0][-1][0] / r - 1.0) < 2e-3           # integral action: no stop short
+
+
+@pytest.mark.parametrize("scale", [0.7, 1.3, 0.0])
+@pytest.mark.parametrize("which", ["plain", "integral"])
+def test_friction_scale(lib, design_json, integral_json, which, scale):
+    """set_friction_scale (T_c_model / T_c) in C as in Python, set before and during a run."""
+    d = design_json if which == "plain" else integral_json
+    py = compensator_from_design(d, "qlqg")
+    c = native_compensator(lib, d, "qlqg") if which == "plain" else native_integral(lib, d, "qlqg")
+    rng = np.random.default_rng(9)
+    z = np.zeros(py.n)
+    rows_py, rows_c = [], []
+    for k in range(1500):
+        if k in (0, 700):
+            s = scale if k == 0 else 1.0 / 0.9
+            py.set_friction_scale(s)
+            c.set_friction_scale(s)
+            for v in (-1.0, -1e-3, 0.0, 2e-4, 0.05, 100.0):
+                assert c.phi(v) == py.phi(v)
+        r = 0.01 * rng.normal() if k % 300 < 200 else 0.0
+        y = 0.01 * rng.normal()
+        z, u = py.step(z, r, y, 1e-3)
+        rows_py.append(list(z) + [u])
+        u_c = c.step(r, y, 1e-3)
+        rows_c.append(list(c.z) + [u_c])
+    _compare(rows_py, rows_c, f"friction scale {scale} {which}")
+    before = c.z
+    for bad in (math.nan, -1.0, math.inf):
+        with pytest.raises(ValueError, match="finite and >= 0"):
+            py.set_friction_scale(bad)
+        with pytest.raises(NativeError, match="finite and >= 0"):
+            c.set_friction_scale(bad)
+        assert c.z == before and c.phi(0.05) == py.phi(0.05)
+    big = float(np.max(np.abs(np.concatenate([py.phi_base.slopes, py.phi_base.intercepts]))))
+    if big > 1.0:                                  # a finite k for which k * phi_base overflows
+        huge = 1.7e308 / big * 2.0
+        with pytest.raises(ValueError, match="finite|overflows"):
+            py.set_friction_scale(huge)
+        with pytest.raises(NativeError, match="overflows the friction model"):
+            c.set_friction_scale(huge)
+        assert c.z == before and c.phi(0.05) == py.phi(0.05)
+
+
+def test_integral_bad_prefilter_and_prefilter_overflow(lib, integral_json):
+    parts = design_parts(integral_json, "qlqg")
+    nl = integral_json["qlqg_ltr"]["nonlinearity"]
+    for p in (0.0, -1.0, math.nan, math.inf):
+        with pytest.raises(NativeError, match="prefilter must be a finite pole > 0"):
+            NativeCompensator(lib, parts["plant"], parts["G"], parts["H"], (nl["x"], nl["f"]), prefilter=p)
+    c = native_integral(lib, integral_json, "qlqg")
+    py = compensator_from_design(integral_json, "qlqg")
+    c.step(0.01, 0.0, 1e-3)
+    before = c.z
+    with pytest.raises(SteppingError, match="overflows"):
+        py.step(np.array(before), -1.7e308, -1.7e308, 1e-3)
+    with pytest.raises(NativeError, match="overflows") as info:
+        c.step(-1.7e308, -1.7e308, 1e-3)
+    assert info.value.code == 2 and c.z == before
