@@ -126,7 +126,7 @@ def test_same_interface_as_the_pythonfmu_twin(unzipped, build_dir, name):
     cs = md_n.coSimulation
     assert cs.needsExecutionTool is False and cs.canGetAndSetFMUstate and cs.canSerializeFMUstate
     tunable = {v.name for v in md_n.modelVariables if v.variability == "tunable"}
-    assert tunable == ({f"{g}[{i}]" for g in "GH" for i in range(1, 5)} if name != "Plant" else set())
+    assert tunable == ({f"{g}[{i}]" for g in "GH" for i in range(1, 5)} | {"T_c_model"} if name != "Plant" else set())
     with zipfile.ZipFile(build_dir / "native" / f"{name}.fmu") as zf:
         files = set(zf.namelist())
         root = ElementTree.fromstring(zf.read("modelDescription.xml"))
