@@ -17,11 +17,13 @@ The controller (SI units: u in N.m, r and y in rad)::
 Its feedback part, from y, is ``C(s) = Kp + Ki/s + Kd s/(T_f s + 1)`` whatever ``b``: the loop
 has the structure of the model-based compensators' (:func:`design.compensator_ss`), so the
 loops compare at equal crossover. The setpoint weight is the drive engineer's way to a step
-without the overshoot of the integral's zero: with ``b = 0`` (the default, "I-PD") the
-command acts through the integral alone, ``Ki/s``, which is the PID with a prefilter whose
-poles cancel its zeros (as the integral QLQG/LTR design's prefilter does); ``b = 1`` is the
-1-DOF PID on the error, which overshoots (measured on the linear plant: 22.7 % for a 5 deg
-step). The command filter gives the feed-forward a velocity.
+without the overshoot of the integral's zero: with ``b = 0`` ("I-PD") the command acts
+through the integral alone, ``Ki/s``, which is the PID with a prefilter whose poles cancel
+its zeros (as the integral QLQG/LTR design's prefilter does), and is slow; ``b = 1`` is the
+1-DOF PID on the error, which overshoots (22.7 % for a 5 deg step on the linear plant of the
+paper's servo). The rule takes the largest ``b`` whose step on the linear plant overshoots
+by at most 5 % (0.77 for the paper's servo at 9.16 rad/s). The command filter gives the feed-forward a
+velocity.
 
 The tuning rule (:func:`pid_baseline`)
 --------------------------------------
@@ -80,13 +82,15 @@ from .errors import DesignError
 
 __all__ = ["PIDTuning", "pid_baseline", "pid_for_design", "loop_crossover", "pid_tf", "pid_reference_tf", "linear_plant_ss", "VELOCITY_SOURCE", "RULE"]
 
+#: The setpoint weight's rule: the largest b whose step on the linear plant overshoots by no more.
+OVERSHOOT_BAR_PCT = 5.0
 #: Which velocity sets the sign of the feed-forward (see the module docstring).
 VELOCITY_SOURCE = "reference"
 #: The tuning rule, in one line (recorded with the tuning).
 RULE = ("loop shaping on the linear plant (T_c = 0): |L(j w_c)| = 1 and arg L(j w_c) = -180 deg + "
         "phase margin, Ki = Kp w_c / integral_ratio, T_f = 1 / (derivative_ratio w_c); "
         "feed-forward T_c / N_G sat(v_r / v_ff) with v_r the velocity of r / (T_r s + 1); "
-        "P and D on b r - y (b = 0 by default)")
+        "P and D on b r - y, b the largest in [0, 1] whose linear step overshoots <= 5 %")
 
 
 @dataclass(frozen=True)
@@ -118,7 +122,7 @@ class PIDTuning:
     measured_crossover_rad_s, measured_phase_margin_deg, measured_gain_margin : float
         ``control.margin`` of the loop on the linear plant (gain margin ``inf`` if none).
     b : float
-        Setpoint weight of the P and D terms, ``0 <= b <= 1`` (default 0: "I-PD").
+        Setpoint weight of the P and D terms, ``0 <= b <= 1`` (the rule's: see :func:`pid_baseline`).
     """
 
     Kp: float
@@ -219,7 +223,7 @@ def _servo_feedforward(plant):
 
 
 def pid_baseline(plant, crossover_rad_s, *, phase_margin_deg=60.0, integral_ratio=4.0,
-                 derivative_ratio=10.0, command_filter_s=None, velocity_band_rad_s=1e-3, setpoint_weight=0.0):
+                 derivative_ratio=10.0, command_filter_s=None, velocity_band_rad_s=1e-3, setpoint_weight=None):
     """Tune the PID with Coulomb feed-forward to a crossover (the rule of :mod:`design.pid`).
 
     Parameters
@@ -242,8 +246,9 @@ def pid_baseline(plant, crossover_rad_s, *, phase_margin_deg=60.0, integral_rati
     velocity_band_rad_s : float, optional
         ``v_ff`` of the smooth sign ``sat(v_r / v_ff)`` [rad/s], > 0 (default 1e-3).
     setpoint_weight : float, optional
-        ``b`` of the P and D terms, in [0, 1] (default 0: the command acts through the
-        integral only; 1: the 1-DOF PID on the error).
+        ``b`` of the P and D terms, in [0, 1] (0: the command acts through the integral
+        only; 1: the 1-DOF PID on the error). Default: the rule's, the largest ``b`` (to
+        0.01) whose step on the linear plant overshoots by at most 5 %.
 
     Returns
     -------
@@ -273,9 +278,10 @@ def pid_baseline(plant, crossover_rad_s, *, phase_margin_deg=60.0, integral_rati
     b = _number("derivative_ratio", derivative_ratio, low=1.0)
     T_r = 1.0 / w_c if command_filter_s is None else _number("command_filter_s", command_filter_s, low=0.0)
     v_ff = _number("velocity_band_rad_s", velocity_band_rad_s, low=0.0)
-    weight = _number("setpoint_weight", setpoint_weight, low=0.0, low_open=False)
-    if weight > 1.0:
-        raise DesignError(f"setpoint_weight must be <= 1, got setpoint_weight={setpoint_weight!r}")
+    if setpoint_weight is not None:
+        weight = _number("setpoint_weight", setpoint_weight, low=0.0, low_open=False)
+        if weight > 1.0:
+            raise DesignError(f"setpoint_weight must be <= 1, got setpoint_weight={setpoint_weight!r}")
     T_ff = _servo_feedforward(plant)
     P = linear_plant_ss(plant)
 
@@ -301,8 +307,39 @@ def pid_baseline(plant, crossover_rad_s, *, phase_margin_deg=60.0, integral_rati
     L = pid_tf(partial) * P
     gm, pm_meas, _wpc, wgc = control.margin(L)
     _check_loop(L, w_c, pm, float(wgc), float(pm_meas))
-    return PIDTuning(Kp, Ki, Kd, T_f, T_ff, T_r, v_ff, VELOCITY_SOURCE, w_c, pm, a, b,
-                     float(wgc), float(pm_meas), float(gm), weight)
+    tuned = PIDTuning(Kp, Ki, Kd, T_f, T_ff, T_r, v_ff, VELOCITY_SOURCE, w_c, pm, a, b,
+                      float(wgc), float(pm_meas), float(gm), 0.0)
+    if setpoint_weight is None:
+        weight = _setpoint_weight(tuned, P)
+    from dataclasses import replace
+    return replace(tuned, b=weight)
+
+
+def _overshoot(tuning, P, w_c):
+    """Overshoot [%] of the linear loop's step response (continuous, from r through C_r)."""
+    import control
+
+    t = np.linspace(0.0, 40.0 / w_c, 1601)
+    _, y = control.step_response(control.feedback(P, pid_tf(tuning)) * pid_reference_tf(tuning), t)
+    return 100.0 * max(0.0, float(np.max(np.asarray(y).ravel())) - 1.0)
+
+
+def _setpoint_weight(tuning, P):
+    """The rule's b: the largest weight in [0, 1] (to 0.01) whose step on the linear plant
+    overshoots by at most :data:`OVERSHOOT_BAR_PCT` (b = 0 removes the integral's zero from
+    the command's path; more b is a faster step with more overshoot)."""
+    from dataclasses import replace
+
+    w_c = tuning.crossover_rad_s
+    if _overshoot(replace(tuning, b=1.0), P, w_c) <= OVERSHOOT_BAR_PCT:
+        return 1.0
+    lo, hi = 0.0, 1.0
+    if _overshoot(tuning, P, w_c) > OVERSHOOT_BAR_PCT:
+        return 0.0
+    while hi - lo > 0.01:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _overshoot(replace(tuning, b=mid), P, w_c) <= OVERSHOOT_BAR_PCT else (lo, mid)
+    return math.floor(lo * 100.0) / 100.0      # down: the bar holds at the weight returned
 
 
 def _check_loop(L, w_c, pm, wgc, pm_meas):

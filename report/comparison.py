@@ -151,13 +151,16 @@ def comparison_lines(data, figures=None, base=None, limit_cycle=None):
          "integrator's rest is y = r itself.", ""]
     # steps
     L += [f"### 7.1 Steps ({st['step_time_s']:g} s)", "",
-          "| controller | step | steady-state error | overshoot | 2 % settling | peak torque | hunting: "
-          "max abs(y/r - 1), last 1 s | load reversals, last 1 s |", "|---|---|---|---|---|---|---|---|"]
+          "Steady-state error 1 - y(3 s)/r (the sign of section 2); hunting shows as reversals of the load's "
+          "velocity in the last second (a stick-slip cycle reverses; a load still creeping to rest does not, "
+          "but leaves max abs(y/r - 1) large).", "",
+          "| controller | step | steady-state error | overshoot | 2 % settling | peak torque | "
+          "max abs(y/r - 1), last 1 s | hunting: load reversals, last 1 s |", "|---|---|---|---|---|---|---|---|"]
     for key in keys:
         for deg, m in data["steps"][key].items():
             L.append(f"| {labels[key]} | {float(deg):g} deg | {m['steady_state_error_pct']:+.3f} % | "
                      f"{m['overshoot_pct']:.2f} % | {_f(m['settling_time_s'], '.3f')} s | "
-                     f"{m['peak_torque_Nm']:.4g} N.m | {m['hunting_pct']:.3f} % | {m['reversals_last_s']} |")
+                     f"{m['peak_torque_Nm']:.4g} N.m | {m['last_second_pct']:.3f} % | {m['reversals_last_s']} |")
     L.append("")
     if "compare_steps" in fig:
         L += [f"![steps]({_rel(fig['compare_steps'], base)})", ""]
@@ -203,14 +206,14 @@ def comparison_lines(data, figures=None, base=None, limit_cycle=None):
         L += [f"![sine]({_rel(fig['compare_sine'], base)})", ""]
     # mismatch
     L += ["### 7.4 Friction mismatch (plant T_c x " + " and x ".join(f"{x:g}" for x in st["mismatch"]) + ")", "",
-          "| controller | plant T_c | step | steady-state error | overshoot | hunting (last 1 s) |",
+          "| controller | plant T_c | step | steady-state error | overshoot | max abs(y/r - 1), last 1 s |",
           "|---|---|---|---|---|---|"]
     for key in keys:
         for sc, row in data["mismatch"][key].items():
             for deg, m in row.items():
                 L.append(f"| {labels[key]} | x {float(sc):g} | {float(deg):g} deg | "
                          f"{m['steady_state_error_pct']:+.3f} % | {m['overshoot_pct']:.2f} % | "
-                         f"{m['hunting_pct']:.3f} % |")
+                         f"{m['last_second_pct']:.3f} % |")
     L.append("")
     if "compare_mismatch" in fig:
         L += [f"![mismatch]({_rel(fig['compare_mismatch'], base)})", ""]

@@ -11,9 +11,10 @@ Controllers (:func:`controllers`):
 Experiments (:func:`comparison_study`), all on the design's stick-slip plant
 (:class:`plant_fmu.model.StickSlipServo`):
 
-* steps of 0.5, 5 and 50 deg for 3 s: steady-state error, overshoot, 2 % settling, peak
-  torque and hunting (``|y/r - 1|`` over the last second, and the load's velocity
-  reversals in it: a stick-slip limit cycle reverses, a load at rest does not);
+* steps of 0.5, 5 and 50 deg for 3 s: steady-state error ``1 - y(3 s)/r``, overshoot, 2 %
+  settling, peak torque, ``max |y/r - 1|`` over the last second, and hunting: the load's
+  velocity reversals in the last second (a stick-slip limit cycle reverses, a load that
+  creeps to rest does not);
 * a step of load disturbance ``tau_d = 2 T_c`` at 1.5 s with the load held at 5 deg: the
   peak deviation and the error left at 3.5 s;
 * a slow sine, 1 deg at 0.1 Hz for 15 s, through three velocity reversals: the peak
@@ -154,10 +155,10 @@ def _step_metrics(res, amp):
     last = res.t >= res.t[-1] - 1.0
     x2 = res.x2[last]
     moving = x2[x2 != 0.0]
-    return {"steady_state_error_pct": 100.0 * (res.y[-1] / amp - 1.0),
+    return {"steady_state_error_pct": 100.0 * float(m["steady_state_error"]),     # 1 - y(t_end)/r
             "overshoot_pct": float(m["overshoot_pct"]), "settling_time_s": float(m["settling_time_s"]),
             "peak_torque_Nm": float(np.max(np.abs(res.u))),
-            "hunting_pct": 100.0 * float(np.max(np.abs(res.y[last] / amp - 1.0))),
+            "last_second_pct": 100.0 * float(np.max(np.abs(res.y[last] / amp - 1.0))),
             "reversals_last_s": int(np.count_nonzero(np.diff(np.sign(moving)) != 0)) if moving.size else 0}
 
 
@@ -226,7 +227,7 @@ def comparison_study(d, d_integral, pid_tuning, *, progress=None):
                 a = math.radians(deg)
                 res = simulate_loop(c, p, lambda t, a=a: a, STEP_TIME)
                 m = _step_metrics(res, a)
-                row[str(deg)] = {k: m[k] for k in ("steady_state_error_pct", "overshoot_pct", "hunting_pct",
+                row[str(deg)] = {k: m[k] for k in ("steady_state_error_pct", "overshoot_pct", "last_second_pct",
                                                    "settling_time_s")}
                 traces[f"mismatch_{scale:g}_{deg:g}"] = res
         say(f"compare: {CONTROLLER_LABELS[key]} done")

@@ -214,3 +214,43 @@ def test_native_integral_loop_meets_the_step_numbers(build_dir, amplitude_deg):
     assert m["overshoot_pct"] <= 5.0, m
     assert m["settling_time_s"] <= 1.0, m
     assert np.max(np.abs(y[last] / r[last] - 1.0)) <= 5e-3
+
+
+@pytest.fixture(scope="module")
+def other_build_dir(tmp_path_factory):
+    """The second servo of issue 19's numbers: T_c = 0.25, J_L = 0.08."""
+    import design
+
+    from artefacts.pipeline import build_all
+
+    out = tmp_path_factory.mktemp("qlqg-build-integral-other")
+    design.write_design(design.design(design.servo_plant(T_c=0.25, J_L=0.08), integral=True), out / "design.json")
+    build_all(out / "design.json", out)
+    return out
+
+
+@pytest.mark.parametrize("servo", ["paper", "other"])
+@pytest.mark.parametrize("scale", [1.0, 0.7, 1.3])
+def test_native_ssp_numbers_for_both_servos_and_the_friction_mismatch(build_dir, other_build_dir, servo, scale):
+    """Issue 19's numbers on the native SSP, 3 s at 0.5, 5 and 50 deg, for the paper's servo and
+    T_c = 0.25, J_L = 0.08; with the plant's T_c at 0.7 and 1.3 times the designed value
+    (Plant.T_c, as `--param` sets it): overshoot <= 10 % and |error| <= 0.5 %."""
+    from cosim.master import simulate
+    from cosim.metrics import step_metrics
+
+    b = build_dir if servo == "paper" else other_build_dir
+    T_c = design_dict(b)["plant"]["T_c"]
+    for deg in (0.5, 5.0, 50.0):
+        res = simulate(b / "native" / "ServoLoop.ssp", step_deg=deg, stop_time=3.0,
+                       parameters={"Plant.T_c": scale * T_c})
+        assert res.complete
+        t, r, y = res["time"], res["r"], res["y"]
+        m = step_metrics(t, r, y)
+        where = f"{servo}, plant T_c x {scale}, {deg} deg: {m}"
+        if scale == 1.0:
+            last = t >= t[-1] - 1.0
+            assert abs(m["steady_state_error"]) <= 2e-3, where
+            assert m["overshoot_pct"] <= 5.0 and m["settling_time_s"] <= 1.0, where
+            assert np.max(np.abs(y[last] / r[last] - 1.0)) <= 5e-3, where
+        else:
+            assert m["overshoot_pct"] <= 10.0 and abs(m["steady_state_error"]) <= 5e-3, where

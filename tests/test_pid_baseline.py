@@ -247,7 +247,9 @@ def test_setpoint_weight_zero_step_against_the_hand_calculation(servo, tuning):
     hold: a delay h/2 on a held step), the loop as before; the same bound as the 1-DOF step."""
     from design.pid import pid_reference_tf
 
-    assert tuning.b == 0.0
+    from dataclasses import replace
+
+    tuning = replace(tuning, b=0.0)
     A = math.radians(5.0)
     t, y = cosimulate(tuning, lambda _t: A, 3.0, T_ff=0.0)
     P = linear_plant_ss(servo)
@@ -266,6 +268,16 @@ def test_setpoint_weight_zero_step_against_the_hand_calculation(servo, tuning):
     assert abs(m["overshoot_pct"] - m_model["overshoot_pct"]) <= 100 * residual
     # the integral's zero is out of the command's path: the 22.7 % of b = 1 is gone
     assert m["overshoot_pct"] < 5.0 and abs(m["steady_state_error"]) < 1e-4
+
+
+def test_setpoint_weight_rule(servo, tuning):
+    """The largest b (to 0.01) whose linear step overshoots by at most 5 %: measured on both sides."""
+    from dataclasses import replace
+    from design.pid import OVERSHOOT_BAR_PCT, _overshoot
+
+    P = linear_plant_ss(servo)
+    assert 0.0 < tuning.b < 1.0
+    assert _overshoot(tuning, P, W_C) <= OVERSHOOT_BAR_PCT < _overshoot(replace(tuning, b=tuning.b + 0.02), P, W_C)
 
 
 def test_setpoint_weight_out_of_range_is_refused(servo, tuning):
