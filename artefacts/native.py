@@ -82,8 +82,8 @@ MODELS = {
                       "feedthrough. Native build (C99 + libm, no Python at run time)."),
     "ControllerPID": (("controller_fmu/pid_model.c", "controller_fmu/pid_model.h", "controller_fmu/pid_fmi.c"),
                       "PID position controller with Coulomb-friction feed-forward for a geared position servo "
-                      "(the practitioner's baseline, design.pid): u = (Kp + Ki/s + Kd s/(T_f s + 1)) (r - y) + "
-                      "T_ff sat(v_r/v_ff), with v_r the velocity of the filtered command r/(T_r s + 1) (the "
+                      "(the practitioner's baseline, design.pid): u = Kp e_b + Ki/s (r - y) + Kd s/(T_f s + 1) e_b + "
+                      "T_ff sat(v_r/v_ff), e_b = b r - y (setpoint weight b), with v_r the velocity of the filtered command r/(T_r s + 1) (the "
                       "reference's velocity). The tuning is the parameters' start values. Exact stepping with "
                       "r and y held; no direct feedthrough. Native build (C99 + libm, no Python at run time)."),
 }

@@ -82,10 +82,12 @@ class ControllerPID(FmiSlaveBase):
 
     description = (
         "PID position controller with Coulomb-friction feed-forward for a geared position servo "
-        "(the practitioner's baseline): u = (Kp + Ki/s + Kd s/(T_f s + 1)) (r - y) + T_ff sat(v_r/v_ff), "
+        "(the practitioner's baseline): u = Kp e_b + Ki/s (r - y) + Kd s/(T_f s + 1) e_b + T_ff sat(v_r/v_ff), "
+        "e_b = b r - y (setpoint weight b), "
         "with v_r the velocity of the filtered command r/(T_r s + 1) (the reference's velocity: zero at "
         "rest, so the feed-forward cannot make the load hunt). Tuned by loop shaping on the linear plant "
-        "for a 60 deg phase margin at the QLQG/LTR design's crossover (resources/pid.json). Exact "
+        "for a 60 deg phase margin at the QLQG/LTR loop's crossover, b the largest with at most 5 % "
+        "overshoot there (resources/pid.json). Exact "
         "stepping with r and y held; no direct feedthrough. Runs on CPython (see documentation/index.html).")
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=2.0, step_size=1e-3)
     state_schema = "qlqg-pid-state/1"

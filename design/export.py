@@ -163,7 +163,9 @@ def export_data(d):
         ``A, B, C, D`` stacked along the last axis (``A[:, :, i]`` at ``R[i]``,
         MATLAB's layout); ``iridf``: the table ``x``, ``f`` of each element
         (for the servo one table, odd extension, linear interpolation,
-        constant beyond ``x[-1]``).
+        constant beyond ``x[-1]``); ``friction_model``: the servo's ``T_c_Nm`` and the
+        compensators' ``T_c_model_Nm`` (the table is scaled by their ratio); ``integral``
+        (an integral design): the prefilter pole and the target loop's zero [rad/s].
     """
     def abcd(K):
         return {"A": np.asarray(K.A), "B": np.asarray(K.B), "C": np.asarray(K.C), "D": np.asarray(K.D)}
@@ -180,6 +182,10 @@ def export_data(d):
         "N_c": np.array([np.ravel(op.gains_compensator) for op in d.operating_points]),
         **{k: np.stack([q[k] for q in pts], axis=-1) for k in ("A", "B", "C", "D")},
     }
+    T_c = (d.plant.parameters or {}).get("T_c")
+    if T_c is not None:       # the compensator FMUs' T_c_model scales the IRIDF table by T_c_model / T_c
+        out["friction_model"] = {"T_c_Nm": float(T_c),
+                                 "T_c_model_Nm": float(T_c if d.T_c_model is None else d.T_c_model)}
     if d.integral is not None:
         out["integral"] = {"prefilter_rad_s": float(d.integral["prefilter_rad_s"]),
                            "zero_rad_s": float(d.integral["zero_rad_s"]),

@@ -20,9 +20,9 @@ loops compare at equal crossover. The setpoint weight is the drive engineer's wa
 without the overshoot of the integral's zero: with ``b = 0`` ("I-PD") the command acts
 through the integral alone, ``Ki/s``, which is the PID with a prefilter whose poles cancel
 its zeros (as the integral QLQG/LTR design's prefilter does), and is slow; ``b = 1`` is the
-1-DOF PID on the error, which overshoots (22.7 % for a 5 deg step on the linear plant of the
-paper's servo). The rule takes the largest ``b`` whose step on the linear plant overshoots
-by at most 5 % (0.77 for the paper's servo at 9.16 rad/s). The command filter gives the feed-forward a
+1-DOF PID on the error, which overshoots (20.7 % on the linear plant of the paper's servo,
+continuous, at its loop's 9.16 rad/s). The rule takes the largest ``b`` whose step on the linear plant overshoots
+by at most 5 % (0.76 for the paper's servo at 9.16 rad/s). The command filter gives the feed-forward a
 velocity.
 
 The tuning rule (:func:`pid_baseline`)
@@ -45,8 +45,10 @@ The result is then measured, not trusted: ``control.margin`` of ``L = C P`` must
 gain crossover w_c and the phase margin (to 1e-6 relative and 1e-6 deg), ``|L(jw)| < 1``
 for every w above w_c on a dense grid (a second crossing, e.g. at the gearbox resonance
 when the derivative filter is too far up, is refused), and the closed loop must be stable.
-For the paper's servo at w_c = 11.18 rad/s: Kp = 0.293 N.m/rad, Ki = 0.818 N.m/(rad.s),
-Kd = 0.0146 N.m.s/rad, T_f = 8.94 ms, gain margin 5.47 (14.8 dB, at the gear resonance).
+For the paper's servo at the QLQG/LTR loop's w_c = 9.16 rad/s (:func:`loop_crossover`):
+Kp = 0.226 N.m/rad, Ki = 0.518 N.m/(rad.s), Kd = 0.0109 N.m.s/rad, T_f = 10.9 ms, gain
+margin 10.2 (at the gear resonance), b = 0.76; at the TFL's 11.18 rad/s the gain margin
+is 5.47.
 
 The feed-forward: the reference's velocity, not the measured one
 ----------------------------------------------------------------
@@ -232,8 +234,8 @@ def pid_baseline(plant, crossover_rad_s, *, phase_margin_deg=60.0, integral_rati
         The servo (:func:`design.servo_plant`, ``Design.plant``): its linear part is the
         rule's plant, its ``T_c`` and ``N_G`` the feed-forward level ``T_c / N_G``.
     crossover_rad_s : float
-        The gain crossover w_c of the loop [rad/s], > 0; the QLQG/LTR design's is
-        ``Design.tfl.crossover_rad_s`` (11.18 rad/s for the paper's servo).
+        The gain crossover w_c of the loop [rad/s], > 0; the QLQG/LTR design's loop's is
+        :func:`loop_crossover` (9.16 rad/s for the paper's servo, :func:`pid_for_design`).
     phase_margin_deg : float, optional
         Phase margin at w_c, in (0, 90) deg (default 60).
     integral_ratio : float, optional

@@ -90,7 +90,8 @@ def _filter(plant, options, tfl, integral=None):
 
 
 def _friction_range(plant, options):
-    """The design plant of a friction range: its Coulomb elements at the range's middle."""
+    """The design plant of a friction range: its Coulomb elements at the range's middle, and the
+    compensator's friction-model level ``T_c_model``, the same middle (see DesignOptions)."""
     if options.T_c_min is None:
         return plant, None
     coulomb = [el for el in plant.elements if el.kind == "coulomb"]
@@ -98,12 +99,20 @@ def _friction_range(plant, options):
         raise DesignError(f"a friction range (T_c_min={options.T_c_min:g}, T_c_max={options.T_c_max:g}) "
                           "needs a plant with a Coulomb friction element")
     T_c = 0.5 * (options.T_c_min + options.T_c_max)
+    given = [float(el.params["T_c"]) for el in coulomb if float(el.params["T_c"]) != T_c]
+    if given:
+        import warnings
+
+        from .errors import DesignWarning
+        warnings.warn(f"the plant's T_c = {given[0]:g} N.m is replaced by the middle of the friction range "
+                      f"T_c_min = {options.T_c_min:g} ... T_c_max = {options.T_c_max:g} N.m: T_c = {T_c:g} N.m",
+                      DesignWarning, stacklevel=3)
     elements = tuple({"kind": el.kind, "params": ({**el.params, "T_c": T_c} if el.kind == "coulomb"
                                                   else dict(el.params)),
                       "input_row": el.input_row.tolist(), "output_col": el.output_col.tolist()}
                      for el in plant.elements)
     params = None if plant.parameters is None else {**plant.parameters, "T_c": T_c}
-    return Plant(plant.A0, plant.B, plant.C, elements, parameters=params), options.T_c_min
+    return Plant(plant.A0, plant.B, plant.C, elements, parameters=params), T_c
 
 
 def prepare(plant, options):

@@ -126,11 +126,15 @@ class DesignOptions:
         integrator of its measured output; default False, the paper's design.
     T_c_min, T_c_max : float or None
         A friction range instead of the plant's one ``T_c`` (give both, N.m,
-        ``0 <= T_c_min <= T_c_max``): the design plant's friction is the range's
-        middle, and the compensator's friction model is set to the range's lower
-        end, ``T_c_model = T_c_min`` (a model with more friction than the plant has
-        pushes the load past the target; one with less leaves the rest to the
-        integrator). ``None``: the plant's ``T_c``.
+        ``0 <= T_c_min <= T_c_max``; a plant ``T_c`` elsewhere is replaced, with a
+        DesignWarning): the design plant's friction and the compensator's friction
+        model ``T_c_model`` are the range's middle, the level whose largest distance
+        to any friction of the range is smallest. Both ends cost: a model with more
+        friction than the plant has pushes the load past the target, one with less
+        leaves the integrator to build the missing torque, slowly (measured with
+        ``T_c_model = T_c_min``: -0.41 % left after 3 s at 5 deg with the plant at the
+        range's top, for T_c = 0.15 ... 0.35 on a servo with J_L = 0.08; -0.01 % with the
+        middle). ``None``: the plant's ``T_c``.
 
     ``rho`` defaults to the paper's 0.01, or :data:`design.integral.INTEGRAL_RHO`
     with ``integral = true``.

@@ -32,10 +32,13 @@ def _add_out_dir(p):
 def add_build(subparsers):
     """``qlqg build [--design PATH] [--out DIR]``."""
     p = subparsers.add_parser(
-        "build", help="build Plant.fmu, Controller.fmu, ControllerLQG.fmu and the SSP systems",
+        "build", help="build Plant.fmu, Controller.fmu, ControllerLQG.fmu, ControllerPID.fmu and the SSP systems",
         description="Build the FMI 2.0 co-simulation FMUs of a design (Plant.fmu: the friction plant; "
-                    "Controller.fmu: the QLQG/LTR compensator; ControllerLQG.fmu: the LQG/LTR compensator) "
-                    "and the coupled loops ServoLoop.ssp / ServoLoopLQG.ssp (SSP 1.0), then their native "
+                    "Controller.fmu: the QLQG/LTR compensator; ControllerLQG.fmu: the LQG/LTR compensator; "
+                    "ControllerPID.fmu: the PID baseline with Coulomb feed-forward, tuned to the QLQG/LTR "
+                    "loop's crossover; an integral design's compensators carry its integral action) "
+                    "and the coupled loops ServoLoop.ssp / ServoLoopLQG.ssp / ServoLoopPID.ssp (SSP 1.0), "
+                    "then their native "
                     "twins in native/ (C99, no Python at run time; linux64, win64 and darwin64 binaries "
                     "cross-compiled with zig, C sources inside). Everything is built in a staging "
                     "directory and moved into place only when all of it succeeded.")

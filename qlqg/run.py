@@ -297,11 +297,13 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
         method["studies"]["compare"]["title"] = STUDY_TITLES["compare"]
     timings["comparison"] = time.perf_counter() - t0
 
-    _say(progress, "[5/6] figures: Fig. 5, 6, 7, 8, 9, 10, 12, 13 and the specs 3-4 bounds")
+    _say(progress, "[5/6] figures: Fig. 5, 6, 7, 8, 9, 10, 12, 13, the specs 3-4 bounds"
+                   + (" (and section 7's four, written with it)" if comparison_figures else ""))
     t0 = time.perf_counter()
     figures = make_figures(d, experiments, staging / "figures")
     timings["figures"] = time.perf_counter() - t0
-    _say(progress, f"      wrote {len(figures)} PNG files for {out_dir / 'figures'} ({timings['figures']:.1f} s)")
+    _say(progress, f"      wrote {len(figures) + len(comparison_figures)} PNG files for {out_dir / 'figures'} "
+                   f"({timings['figures']:.1f} s)")
 
     _say(progress, "[6/6] report")
     t0 = time.perf_counter()

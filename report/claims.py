@@ -68,6 +68,8 @@ def deadband(d) -> dict[str, dict[str, float]]:
     from design import analysis as an
 
     p = d.plant
+    if getattr(d, "integral", None) is not None:
+        return {}                 # integral action: K(0) is infinite, no error is an equilibrium
     el = p.elements[0]
     if el.kind != "coulomb" or "N_G" not in p.parameters:
         return {}

@@ -12,7 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["comparison_figures", "comparison_lines", "limit_cycle_lines", "SSE_BAR_PCT"]
+__all__ = ["COMPARISON_FIGURES", "comparison_figures", "comparison_lines", "limit_cycle_lines", "SSE_BAR_PCT"]
+
+#: The figures of section 7, by name: their files in figures/.
+COMPARISON_FIGURES = {name: f"{name}.png" for name in ("compare_steps", "compare_disturbance", "compare_sine",
+                                                        "compare_mismatch")}
 
 #: The claim "no steady-state error" holds for a design whose |steady-state error| stays within
 #: this at every step (the bar the integral design is held to).
@@ -60,19 +64,21 @@ def comparison_figures(data, out_dir):
     _save(fig, out_dir / "compare_steps.png")
     paths["compare_steps"] = out_dir / "compare_steps.png"
 
-    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
     st = data["settings"]["disturbance"]
-    for key in keys:
-        res = traces[key]["disturbance"]
-        color, ls = _STYLE[key]
-        ax.plot(res.t, np.degrees(res.y - res.r), color=color, ls=ls, lw=1.2, label=labels[key])
-    ax.axvline(st["t_s"], color="0.5", lw=0.8)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("y - r [deg]")
-    ax.set_title(f"Load disturbance: tau_d = {st['tau_d_Nm']:g} N.m from t = {st['t_s']:g} s, "
-                 f"load at {st['deg']:g} deg")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+    for ax, (name, sign) in zip(axes, (("plus", "+"), ("minus", "-"))):
+        for key in keys:
+            res = traces[key][f"disturbance_{name}"]
+            color, ls = _STYLE[key]
+            w = res.t >= st["t_s"] - 0.5              # the load at rest at the command, then the torque
+            ax.plot(res.t[w], np.degrees(res.r[w] - res.y[w]), color=color, ls=ls, lw=1.2, label=labels[key])
+        ax.axvline(st["t_s"], color="0.5", lw=0.8)
+        ax.set_xlabel("t [s]")
+        ax.set_title(f"tau_d = {sign}{st['tau_d_Nm']:g} N.m from t = {st['t_s']:g} s")
+        ax.grid(True, alpha=0.3)
+    axes[0].set_ylabel("r - y [deg]")
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"Load disturbance, load held at {st['deg']:g} deg")
     _save(fig, out_dir / "compare_disturbance.png")
     paths["compare_disturbance"] = out_dir / "compare_disturbance.png"
 
@@ -121,8 +127,8 @@ def comparison_figures(data, out_dir):
     return paths
 
 
-def _f(x, spec=".2f"):
-    return "not settled" if isinstance(x, float) and math.isnan(x) else format(x, spec)
+def _f(x, spec=".2f", unit=""):
+    return "not settled" if isinstance(x, float) and math.isnan(x) else format(x, spec) + unit
 
 
 def _rel(p, base):
@@ -159,7 +165,7 @@ def comparison_lines(data, figures=None, base=None, limit_cycle=None):
     for key in keys:
         for deg, m in data["steps"][key].items():
             L.append(f"| {labels[key]} | {float(deg):g} deg | {m['steady_state_error_pct']:+.3f} % | "
-                     f"{m['overshoot_pct']:.2f} % | {_f(m['settling_time_s'], '.3f')} s | "
+                     f"{m['overshoot_pct']:.2f} % | {_f(m['settling_time_s'], '.3f', ' s')} | "
                      f"{m['peak_torque_Nm']:.4g} N.m | {m['last_second_pct']:.3f} % | {m['reversals_last_s']} |")
     L.append("")
     if "compare_steps" in fig:
@@ -177,13 +183,17 @@ def comparison_lines(data, figures=None, base=None, limit_cycle=None):
                                                                      "action**."), ""]
     # disturbance
     d = st["disturbance"]
-    L += [f"### 7.2 Load disturbance (tau_d = {d['tau_d_Nm']:g} N.m = 2 T_c from t = {d['t_s']:g} s, load "
+    L += [f"### 7.2 Load disturbance (tau_d = +-{d['tau_d_Nm']:g} N.m = 2 T_c from t = {d['t_s']:g} s, load "
           f"held at {d['deg']:g} deg)", "",
-          "| controller | error before | peak deviation after | error at the end |", "|---|---|---|---|"]
+          "Both signs: a controller whose integrator has wound up against the stuck load before the torque "
+          "comes meets one sign with the torque it already holds, the other against it. Errors r - y.", "",
+          "| controller | tau_d | error before | peak abs(r - y) after | error at the end |",
+          "|---|---|---|---|---|"]
     for key in keys:
-        m = data["disturbance"][key]
-        L.append(f"| {labels[key]} | {m['error_before_deg']:+.4f} deg | {m['peak_deviation_deg']:.4f} deg | "
-                 f"{m['final_error_deg']:+.4f} deg |")
+        for name in ("plus", "minus"):
+            m = data["disturbance"][key][name]
+            L.append(f"| {labels[key]} | {m['tau_d_Nm']:+g} N.m | {m['error_before_deg']:+.4f} deg | "
+                     f"{m['peak_deviation_deg']:.4f} deg | {m['final_error_deg']:+.4f} deg |")
     L.append("")
     if "compare_disturbance" in fig:
         L += [f"![disturbance]({_rel(fig['compare_disturbance'], base)})", ""]
@@ -247,7 +257,8 @@ def limit_cycle_lines(lc, labels=None):
             pred = "hunting: " + "; ".join(f"x1 amplitude {c['amplitude_x1_rad']:.3g} rad at {c['omega_rad_s']:.3g} "
                                           f"rad/s (period {c['period_s']:.3g} s)" for c in stable)
         else:
-            pred = "no hunting (" + p["reason"].split(";")[0].replace("none: ", "") + ")"
+            reason = p["reason"][len("none: "):] if p["reason"].startswith("none: ") else p["reason"]
+            pred = f"no hunting ({reason})"
         if s["hunting"]:
             sim = (f"hunting: x1 fundamental {s['fundamental_x1_rad']:.3g} rad, period {s['period_s']:.3g} s "
                    f"(stuck {100 * s['stuck_fraction']:.0f} % of the time)")

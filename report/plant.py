@@ -38,9 +38,13 @@ def _bounds(d):
 
 
 def is_paper_servo(d) -> bool:
-    """True if the design's plant is the paper's servo (section 3) exactly."""
+    """True if the design's plant is the paper's servo (section 3) exactly (an integral design's:
+    before its augmentation with the integrator)."""
     from design import servo_plant
 
+    if getattr(d, "integral", None) is not None:
+        from design.integral import base_plant
+        return base_plant(d.plant) == servo_plant()
     return d.plant == servo_plant()
 
 
@@ -56,8 +60,15 @@ def other_options(d) -> list[str]:
 
     paper = DesignOptions()
     show = lambda v: list(v) if isinstance(v, tuple) else v  # noqa: E731
-    return [f"{k} = {show(getattr(d.options, k))} (paper: {show(getattr(paper, k))})"
-            for k in METHOD_OPTIONS if getattr(d.options, k) != getattr(paper, k)]
+    out = [f"{k} = {show(getattr(d.options, k))} (paper: {show(getattr(paper, k))})"
+           for k in METHOD_OPTIONS if getattr(d.options, k) != getattr(paper, k)]
+    if getattr(d, "integral", None) is not None:
+        out.insert(0, "integral = true: the compensators have integral action (section 7; the paper's have "
+                      "none), so sections 2-3 show the integral LQG/LTR and QLQG/LTR compensators")
+    if getattr(d.options, "T_c_min", None) is not None:
+        out.append(f"a friction range T_c = {d.options.T_c_min:g} ... {d.options.T_c_max:g} N.m (designed at "
+                   f"its middle, {d.plant.parameters['T_c']:g} N.m)")
+    return out
 
 
 def is_paper_design(d) -> bool:
@@ -183,6 +194,18 @@ def design_lines(d) -> list[str]:
         L.append(f"| {float(op.R):.0e} | {_vec(op.G)} | {_vec(op.gains_plant)} | "
                  f"{_vec(op.statistics.sigma_compensator_inputs)} |")
     L.append("")
+    if getattr(d, "integral", None) is not None:
+        w = d.integral
+        L += ["**Integral action** (`design.integral`): every stage ran on the servo with an integrator of its "
+              "measured output, x_e' = y, whose output is x_e. The TFL's target loop is (s + w_I)/s^2 with "
+              f"w_I = {w['zero_rad_s']:.4g} rad/s, crossing over at {d.tfl.crossover_rad_s:.4g} rad/s (1.35 times "
+              f"the {w['base_crossover_rad_s']:.4g} rad/s that the options' mu = {d.options.mu:g} gives the "
+              f"plain TFL; the mu above is the integral TFL's own); the command prefilter's pole is "
+              f"p = {w['prefilter_rad_s']:.4g} rad/s. The operating points take the command as white noise on "
+              "the integrated channel, so the compensator's element sees a derivative of white noise: its "
+              "sigma is large and its describing gain small at every R, G barely moves over R, and the "
+              "quasi-linearization matters little for this design (the IRIDF table still gives its "
+              "compensator's friction model).", ""]
     L += describing_gain_lines(d)
     L += ["### Design specifications 2-4 (section 3), for this servo", "",
           spec_bounds_text(_bounds(d)) + " Each value is the worst over the operating points "

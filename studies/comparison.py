@@ -15,8 +15,9 @@ Experiments (:func:`comparison_study`), all on the design's stick-slip plant
   settling, peak torque, ``max |y/r - 1|`` over the last second, and hunting: the load's
   velocity reversals in the last second (a stick-slip limit cycle reverses, a load that
   creeps to rest does not);
-* a step of load disturbance ``tau_d = 2 T_c`` at 1.5 s with the load held at 5 deg: the
-  peak deviation and the error left at 3.5 s;
+* a step of load disturbance ``tau_d = +-2 T_c`` at 1.5 s with the load held at 5 deg, both
+  signs (an integrator wound up against the stuck load meets one sign with the torque it
+  already holds, the other with the opposite): the peak deviation and the error left at 3.5 s;
 * a slow sine, 1 deg at 0.1 Hz for 15 s, through three velocity reversals: the peak
   tracking error in the quarter period after each reversal (where friction makes the load
   stick). Slow and small, so that friction, not the loop's lag (which grows with amplitude
@@ -205,14 +206,18 @@ def comparison_study(d, d_integral, pid_tuning, *, progress=None):
             steps[str(deg)] = _step_metrics(res, amp)
             traces[f"step_{deg:g}"] = res
         amp = math.radians(DIST_DEG)
-        tau = DIST_FACTOR * T_c
-        res = simulate_loop(c, params, lambda t: amp, DIST_STOP, tau_d=lambda t: tau if t >= DIST_TIME else 0.0)
-        after = res.t >= DIST_TIME
-        out["disturbance"][key] = {
-            "peak_deviation_deg": math.degrees(float(np.max(np.abs(res.y[after] - amp)))),
-            "final_error_deg": math.degrees(float(res.y[-1] - amp)),
-            "error_before_deg": math.degrees(float(res.y[np.searchsorted(res.t, DIST_TIME)] - amp))}
-        traces["disturbance"] = res
+        dist = out["disturbance"][key] = {}
+        for sign, name in ((1.0, "plus"), (-1.0, "minus")):
+            tau = sign * DIST_FACTOR * T_c
+            res = simulate_loop(c, params, lambda t: amp, DIST_STOP,
+                                tau_d=lambda t, tau=tau: tau if t >= DIST_TIME else 0.0)
+            after = res.t >= DIST_TIME
+            dist[name] = {                           # errors r - y, as in the steps
+                "tau_d_Nm": tau,
+                "peak_deviation_deg": math.degrees(float(np.max(np.abs(res.r[after] - res.y[after])))),
+                "final_error_deg": math.degrees(float(res.r[-1] - res.y[-1])),
+                "error_before_deg": math.degrees(float(amp - res.y[np.searchsorted(res.t, DIST_TIME)]))}
+            traces[f"disturbance_{name}"] = res
         amp = math.radians(SINE_DEG)
         w = 2.0 * math.pi * SINE_HZ
         res = simulate_loop(c, params, lambda t: amp * math.sin(w * t), SINE_STOP)

@@ -60,8 +60,10 @@ def test_integral_action_removes_what_friction_leaves(study):
         assert abs(data["steps"]["qlqg_integral"][str(deg)]["steady_state_error_pct"]) <= 0.2
     assert abs(data["steps"]["qlqg"]["0.5"]["steady_state_error_pct"]) > 1.0       # +1.97 %, issue 19
     # a constant load torque: the integrators (QLQG/LTR + integral, PID) take it off, the others do not
-    assert abs(data["disturbance"]["qlqg_integral"]["final_error_deg"]) < 0.01
-    assert abs(data["disturbance"]["lqg"]["final_error_deg"]) > 0.1
+    for sign in ("plus", "minus"):
+        assert abs(data["disturbance"]["qlqg_integral"][sign]["final_error_deg"]) < 0.01
+        assert abs(data["disturbance"]["lqg"][sign]["final_error_deg"]) > 0.1
+    assert data["disturbance"]["lqg"]["minus"]["tau_d_Nm"] == -data["disturbance"]["lqg"]["plus"]["tau_d_Nm"]
 
 
 def test_the_reversal_windows_follow_the_sine():

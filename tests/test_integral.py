@@ -114,13 +114,22 @@ def test_bad_options_are_refused_naming_the_key(options, match):
         design.DesignOptions(**options)
 
 
-def test_friction_range_sets_the_plant_middle_and_the_model_low_end():
-    d = design.design(T_c_min=0.07, T_c_max=0.13, integral=True, specs=False)
-    assert d.plant.parameters["T_c"] == pytest.approx(0.1, rel=1e-15)
-    assert d.plant.elements[0].params["T_c"] == pytest.approx(0.1, rel=1e-15)
-    assert d.T_c_model == 0.07
-    data = d.to_dict()
-    assert data["T_c_model"] == 0.07
+def test_friction_range_sets_the_plant_and_the_model_to_its_middle():
+    with pytest.warns(design.DesignWarning, match=r"the plant's T_c = 0.1 N.m is replaced by the middle of the "
+                                                  r"friction range T_c_min = 0.15 ... T_c_max = 0.35 N.m: T_c = 0.25"):
+        d = design.design(T_c_min=0.15, T_c_max=0.35, integral=True, specs=False)
+    assert d.plant.parameters["T_c"] == d.plant.elements[0].params["T_c"] == d.T_c_model == 0.25
+    assert d.to_dict()["T_c_model"] == 0.25
+    assert compensator_from_design(d.to_dict(), "qlqg").friction_scale == 1.0
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                    # the plant's T_c at the middle: no warning
+        design.design(T_c_min=0.07, T_c_max=0.13, specs=False, iridf={"n_points": 12})
+
+
+def test_T_c_model_scales_the_table():
+    d = design.design(integral=True, specs=False)
+    data = dict(d.to_dict(), T_c_model=0.07)
     comp = compensator_from_design(data, "qlqg")
     assert comp.friction_scale == pytest.approx(0.7, rel=1e-15)
     x, f = d.nonlinearity[0]
@@ -134,3 +143,28 @@ def test_friction_scale_refusals():
         friction_scale(0.1, -1.0)
     with pytest.raises(ValueError, match="the design has T_c = 0"):
         friction_scale(0.0, 0.1)
+
+
+def test_export_carries_the_integrator(integral_designs):
+    """qlqg export's K(s) of an integral design: the FMU's states z[1..5] and x_e, a pole at s = 0,
+    and with the servo the loop crosses over where spec 2 of the design says."""
+    import control as ct
+
+    from design.export import compensator_ss, export_data
+
+    d, _, params = integral_designs["paper"]
+    K = compensator_ss(d, "lqg")
+    assert K.nstates == 6 and list(K.state_labels)[-1] == "x_e"
+    # the integrator: A's last row is zero, so s = 0 is a pole of K (exactly, not to rounding)
+    assert np.all(np.asarray(K.A)[-1] == 0.0)
+    plant = servo_plant()
+    L = ct.ss(plant.N(d.lqg_ltr.linear_gain), plant.B, plant.C, 0) * K
+    _gm, pm, _wg, w_c = ct.margin(L)
+    # the same loop, formed the design's way: the augmented plant with the augmented compensator
+    from design import analysis
+    p = d.plant
+    N1 = p.N(d.lqg_ltr.linear_gain)
+    specs = analysis.check_specs(analysis.loop(N1, p.B, p.C, d.lqg_ltr.G, d.H))
+    assert w_c == pytest.approx(specs["crossover"].value, rel=1e-6) and pm > 45.0
+    data = export_data(d)
+    assert data["integral"]["prefilter_rad_s"] == d.integral["prefilter_rad_s"]

@@ -42,8 +42,8 @@ def test_qlqg_run_end_to_end(tmp_path):
     for c in csvs:
         assert json.loads(c.with_name(c.stem + ".meta.json").read_text())["complete"] is True
     pngs = sorted(p.name for p in (out / "figures").glob("*.png"))
-    assert [n[:5] for n in pngs] == ["fig05", "fig06", "fig07", "fig08", "fig09", "fig10", "fig12", "fig13",
-                                     "specs"]
+    assert [n[:5] for n in pngs] == ["compa"] * 4 + ["fig05", "fig06", "fig07", "fig08", "fig09", "fig10",
+                                                     "fig12", "fig13", "specs"]
     for png in (out / "figures").glob("*.png"):
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
     report = (out / "report.md").read_text()

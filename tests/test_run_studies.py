@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 
 from qlqg.cli import main
+from report.comparison import COMPARISON_FIGURES
 
 
 def _hashes(root: Path) -> dict[str, str]:
@@ -74,7 +75,8 @@ def test_a_failed_study_leaves_a_complete_run_with_the_failure_in_the_report(fai
     for name in ("design.json", *ARTEFACTS, "report.md", "validation_short/validation.json"):
         assert (out / name).is_file(), name
     assert len(list((out / "experiments").glob("*.csv"))) == 6
-    assert sorted(p.name for p in (out / "figures").iterdir()) == sorted([*FIGURES.values(), *EXTRA_FIGURES.values()])
+    assert sorted(p.name for p in (out / "figures").iterdir()) == sorted(
+        [*FIGURES.values(), *EXTRA_FIGURES.values(), *COMPARISON_FIGURES.values()])
     _no_staging(out)
     report = (out / "report.md").read_text()
     head = report.split("## 0.")[0]

@@ -30,8 +30,9 @@ from artefacts.names import COMPENSATORS, PLANT_FMU, PLANT_PARAMETERS
 #: Relative bounds used when Monte Carlo samples are requested without bounds.
 DEFAULT_BOUNDS = {"T_c": 0.2, "J_L": 0.1, "K_G": 0.1, "B_m": 0.2}
 
-#: Controller keys -> (label, FMU file name written by ``qlqg build``).
-CONTROLLERS = {key: (label, fmu) for key, (label, fmu, _ssp) in COMPENSATORS.items()}
+#: Controller keys -> (label, FMU file name written by ``qlqg build``): the two compensators of the
+#: design (the PID baseline is compared in ``qlqg run``'s report, not swept).
+CONTROLLERS = {key: (label, fmu) for key, (label, fmu, _ssp) in COMPENSATORS.items() if key in ("qlqg", "lqg")}
 
 
 def default_amplitudes_deg(n=20, low=0.5, high=50.0):
