@@ -182,7 +182,8 @@ def test_qlqg_run_for_another_servo_end_to_end(tmp_path):
     plant = tmp_path / "servo.toml"
     plant.write_text("[plant]\nT_c = 0.2\nJ_L = 0.08\n\n[design]\nR = [1e-2, 1e-4, 1e-6]\n")
     out = tmp_path / "alt"
-    p = qlqg("run", "--plant", plant, "--out", out)
+    # the side studies are the servo box's business (tests/test_servo_box.py runs them for other servos)
+    p = qlqg("run", "--plant", plant, "--out", out, "--skip", "psi", "--skip", "montecarlo", "--skip", "compare")
     assert p.returncode == 0, p.stdout + p.stderr
     assert f"[1/6] design: QLQG/LTR for the plant file {plant}" in p.stdout and "done in" in p.stdout
     d = design.read_design(out / "design.json")
@@ -221,7 +222,8 @@ def test_qlqg_run_for_another_servo_end_to_end(tmp_path):
 
     # start from the existing design: no design stage, the same design.json beside the artefacts
     out2 = tmp_path / "again"
-    p = qlqg("run", "--design", out / "design.json", "--out", out2)
+    p = qlqg("run", "--design", out / "design.json", "--out", out2, "--skip", "psi", "--skip", "montecarlo",
+             "--skip", "rho-trade", "--skip", "compare")
     assert p.returncode == 0, p.stdout + p.stderr
     assert f"[1/6] design: read {out / 'design.json'} (no new design)" in p.stdout
     assert design.read_design(out2 / "design.json") == d

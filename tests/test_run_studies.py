@@ -109,7 +109,7 @@ def test_a_second_run_replaces_the_runs_outputs_and_keeps_the_rest(failed_psi_ru
     keep = {k: v for k, v in _hashes(out).items()
             if k in ("validation/validation.json", "figures/sweep_overshoot.png", "compensator.mat")}
     rc = main(["run", "--design", str(src / "design.json"), "--out", str(out),
-               "--skip", "psi", "--skip", "montecarlo", "--skip", "rho-trade"])
+               "--skip", "psi", "--skip", "montecarlo", "--skip", "rho-trade", "--skip", "compare"])
     text = capsys.readouterr()
     assert rc == 0, text.out + text.err
     after = _hashes(out)
@@ -119,7 +119,8 @@ def test_a_second_run_replaces_the_runs_outputs_and_keeps_the_rest(failed_psi_ru
     _no_staging(out)
     report = (out / "report.md").read_text()
     assert ("Skipped: the Psi table (exact QLQR, section 6.1) (`--skip psi`); the short Monte Carlo "
-            "(section 6.2) (`--skip montecarlo`); the rho trade (section 6.3) (`--skip rho-trade`).") in report
+            "(section 6.2) (`--skip montecarlo`); the rho trade (section 6.3) (`--skip rho-trade`); the "
+            "comparison with integral action and the PID baseline (section 7) (`--skip compare`).") in report
     assert "Study failed" not in report and "This study failed" not in report
     for name in ("psi", "montecarlo", "rho-trade"):
         assert f"Skipped (`qlqg run --skip {name}`)." in report
