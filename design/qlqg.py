@@ -98,7 +98,7 @@ def _friction_range(plant, options):
     if not coulomb:
         raise DesignError(f"a friction range (T_c_min={options.T_c_min:g}, T_c_max={options.T_c_max:g}) "
                           "needs a plant with a Coulomb friction element")
-    T_c = 0.5 * (options.T_c_min + options.T_c_max)
+    T_c = float(f"{0.5 * (options.T_c_min + options.T_c_max):.16g}")      # as an FMU start value holds it
     given = [float(el.params["T_c"]) for el in coulomb if float(el.params["T_c"]) != T_c]
     if given:
         import warnings
@@ -139,7 +139,9 @@ def _integral(plant, options):
         base = design_tfl(plant.N(options.linear_gain), plant.C, mu=options.mu).crossover_rad_s
     w_c = INTEGRAL_CROSSOVER_FACTOR * base
     w_I = INTEGRAL_ZERO_RATIO * w_c
-    return augmented, {"zero_rad_s": w_I, "prefilter_rad_s": PREFILTER_RATIO * w_I,
+    # the prefilter pole to 16 significant digits: what an FMU's start value holds (%.16g), so that
+    # the FMUs' start value, the pythonfmu FMU's run-time value and the native FMU's are one float
+    return augmented, {"zero_rad_s": w_I, "prefilter_rad_s": float(f"{PREFILTER_RATIO * w_I:.16g}"),
                        "base_crossover_rad_s": base, "crossover_rad_s": w_c}
 
 

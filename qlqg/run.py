@@ -245,7 +245,7 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
     for x in d.dropped:
         _say(progress, f"      dropped R = {x['R']:g}: {x['reason']}")
 
-    _say(progress, "[2/6] build: Plant.fmu, Controller.fmu, ControllerLQG.fmu, ServoLoop*.ssp")
+    _say(progress, "[2/6] build: Plant.fmu, Controller.fmu, ControllerLQG.fmu, ControllerPID.fmu, ServoLoop*.ssp")
     t0 = time.perf_counter()
     artefacts = build_all(design_path, staging, progress=progress)
     timings["build"] = time.perf_counter() - t0

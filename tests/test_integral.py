@@ -57,7 +57,9 @@ def test_integral_design_is_the_augmented_plant(integral_designs):
     # the TFL crosses where it was asked to (mu_for_crossover solves to 1e-13 in log mu)
     assert d.tfl.crossover_rad_s == pytest.approx(w_c, rel=1e-9)
     assert d.integral["zero_rad_s"] == pytest.approx(INTEGRAL_ZERO_RATIO * w_c, rel=1e-12)
+    # (rounded to 16 significant digits, what an FMU's start value holds: 5e-16 relative)
     assert d.integral["prefilter_rad_s"] == pytest.approx(PREFILTER_RATIO * d.integral["zero_rad_s"], rel=1e-12)
+    assert d.integral["prefilter_rad_s"] == float(f"{d.integral['prefilter_rad_s']:.16g}")
     assert d.options.rho == 1e-6
     # the target loop is (s + w_I)/s^2: |G_f(j w)| w^2 / |j w + w_I| -> 1/sqrt(mu) ... checked as a
     # shape: at low frequency the TFL rises with two integrators (slope -40 dB/decade)
