@@ -30,12 +30,21 @@ from third_party_engines import tbb_lib_dir
 
 H = 1e-3
 N = 500
-SSPS = ("ServoLoop.ssp", "ServoLoopLQG.ssp")
+#: (build, SSP): the paper's design's three loops, and the integral design's QLQG/LTR loop (7 states).
+SSPS = (("paper", "ServoLoop.ssp"), ("paper", "ServoLoopLQG.ssp"), ("paper", "ServoLoopPID.ssp"),
+        ("integral", "ServoLoop.ssp"))
 
 
 @pytest.fixture(scope="module")
-def native_dir(tmp_path_factory):
-    return built(tmp_path_factory) / "native"
+def native_dirs(tmp_path_factory):
+    import design
+
+    from artefacts.pipeline import build_all
+
+    out = tmp_path_factory.mktemp("qlqg-build-integral-engines")
+    design.write_design(design.design(integral=True), out / "design.json")
+    build_all(out / "design.json", out)
+    return {"paper": built(tmp_path_factory) / "native", "integral": out / "native"}
 
 
 def _master(ssp):
@@ -56,9 +65,9 @@ def _ecos_binary(tmp_path):
     return exe
 
 
-@pytest.mark.parametrize("which", SSPS)
-def test_ecos_program_runs_the_native_loop_without_python(native_dir, tmp_path, which):
-    ssp = native_dir / which
+@pytest.mark.parametrize("build, which", SSPS)
+def test_ecos_program_runs_the_native_loop_without_python(native_dirs, tmp_path, build, which):
+    ssp = native_dirs[build] / which
     exe = _ecos_binary(tmp_path)
     env = {"LD_LIBRARY_PATH": str(tbb_lib_dir())}          # nothing else: no PYTHONHOME, PYTHONPATH, PATH
     p = subprocess.run([str(exe), "simulate", "--path", str(ssp), "--stopTime", repr(N * H),
@@ -98,11 +107,11 @@ e.run_libcosim(ssp, h, n, e.SIGNALS, save)
 """
 
 
-@pytest.mark.parametrize("which", SSPS)
-def test_libcosim_runs_the_native_loop_with_no_python_package_for_the_fmus(native_dir, tmp_path, which):
+@pytest.mark.parametrize("build, which", SSPS)
+def test_libcosim_runs_the_native_loop_with_no_python_package_for_the_fmus(native_dirs, tmp_path, build, which):
     import libcosimpy
 
-    ssp = native_dir / which
+    ssp = native_dirs[build] / which
     only = tmp_path / "path"
     only.mkdir()
     (only / "libcosimpy").symlink_to(Path(libcosimpy.__file__).parent, target_is_directory=True)
