@@ -28,7 +28,7 @@ import numpy as np
 
 from .errors import DesignError
 
-__all__ = ["CONVENTION", "INTEGRAL_CONVENTION", "compensator_ss", "export_data"]
+__all__ = ["CONVENTION", "INTEGRAL_CONVENTION", "MODEL_EQUATIONS", "compensator_ss", "export_data"]
 
 #: The sign convention, as written into exported files.
 CONVENTION = ("u = K(s) (r - y), K(s) = G (sI - N + B G + H C)^-1 H (Eq. 23); "
@@ -36,6 +36,10 @@ CONVENTION = ("u = K(s) (r - y), K(s) = G (sI - N + B G + H C)^-1 H (Eq. 23); "
               "FMU's states z[1..n]; the FMU's input y - r maps to u through -K(s).")
 
 
+#: How ``export_data(d)["model"]`` rebuilds the nonlinear compensator.
+MODEL_EQUATIONS = ("z' = A0 z - sum_k output_col[k] phi_k(input_row[k] . z) + B u + H (y - C z - r), u = -G z; "
+                   "phi = the IRIDF table (iridf: x, f; odd, linear between points, constant beyond x[-1]) "
+                   "scaled by T_c_model / T_c for QLQG/LTR (G_qlqg), linear_gain * v for LQG/LTR (G_lqg)")
 #: The integral design's convention, beside :data:`CONVENTION`.
 INTEGRAL_CONVENTION = ("integral design: u = K(s) (r_f - y) with the command prefilter r_f = p/(s + p) r; "
                        "K(s) has the states z1..zn of the augmented model and x_e = int (y - r_f) dt "
@@ -163,7 +167,10 @@ def export_data(d):
         ``A, B, C, D`` stacked along the last axis (``A[:, :, i]`` at ``R[i]``,
         MATLAB's layout); ``iridf``: the table ``x``, ``f`` of each element
         (for the servo one table, odd extension, linear interpolation,
-        constant beyond ``x[-1]``); ``friction_model``: the servo's ``T_c_Nm`` and the
+        constant beyond ``x[-1]``); ``model``: what rebuilds the nonlinear compensator
+        (``A0`` without the elements, ``B``, ``C``, the elements' ``input_row`` and
+        ``output_col``, ``G_qlqg``, ``G_lqg``, ``H``, ``linear_gain``, and the ``equations``
+        in words); ``friction_model``: the servo's ``T_c_Nm`` and the
         compensators' ``T_c_model_Nm`` (the table is scaled by their ratio); ``integral``
         (an integral design): the prefilter pole and the target loop's zero [rad/s].
     """
@@ -182,6 +189,17 @@ def export_data(d):
         "N_c": np.array([np.ravel(op.gains_compensator) for op in d.operating_points]),
         **{k: np.stack([q[k] for q in pts], axis=-1) for k in ("A", "B", "C", "D")},
     }
+    p = d.plant
+    # what rebuilds the nonlinear compensator (Eq. 37-38) in Simulink: the plant's matrix without
+    # its elements, each element's input row c and output column e (z' = A0 z - e phi(c . z) + B u
+    # + H (y - C z - r), u = -G z, phi the IRIDF table, odd, constant beyond it)
+    out["model"] = {"A0": np.asarray(p.A0, dtype=float), "B": np.asarray(p.B, dtype=float),
+                    "C": np.asarray(p.C, dtype=float),
+                    "input_row": np.array([el.input_row for el in p.elements], dtype=float).reshape(-1, p.n),
+                    "output_col": np.array([el.output_col for el in p.elements], dtype=float).reshape(-1, p.n),
+                    "G_qlqg": np.asarray(d.G, dtype=float), "G_lqg": np.asarray(d.lqg_ltr.G, dtype=float),
+                    "H": np.asarray(d.H, dtype=float), "linear_gain": float(d.lqg_ltr.linear_gain),
+                    "equations": MODEL_EQUATIONS}
     T_c = (d.plant.parameters or {}).get("T_c")
     if T_c is not None:       # the compensator FMUs' T_c_model scales the IRIDF table by T_c_model / T_c
         out["friction_model"] = {"T_c_Nm": float(T_c),

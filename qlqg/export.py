@@ -21,6 +21,8 @@ import numpy as np
 __all__ = ["FORMATS", "write_export", "add_export", "run_export"]
 
 FORMATS = ("mat", "json")
+#: ``--format c``: the freestanding C of :mod:`artefacts.c_export` (a directory, two files).
+C_FORMAT = "c"
 
 
 def _jsonable(v):
@@ -85,10 +87,21 @@ def add_export(subparsers):
                     "scipy.io.savemat (structs lqg, qlqg, iridf; qlqg.A(:,:,i) at qlqg.R(i)).")
     p.add_argument("--design", metavar="PATH", type=Path, default=Path("build") / "design.json",
                    help="design.json (default: build/design.json)")
-    p.add_argument("--format", choices=FORMATS, required=True, help="mat (MATLAB, scipy.io.savemat) or json")
+    p.add_argument("--format", choices=(*FORMATS, C_FORMAT), required=True,
+                   help="mat (MATLAB, scipy.io.savemat), json, or c: the compensator as freestanding C99 "
+                        "for a drive's control loop at --sample-time (qlqg_compensator.h/.c)")
     p.add_argument("--out", metavar="PATH", type=Path, default=None,
                    help="output file, ending in .mat or .json as --format (default: "
-                        "compensator.<format> beside the design)")
+                        "compensator.<format> beside the design); for --format c a directory (default: c/ "
+                        "beside the design)")
+    c = p.add_argument_group("--format c")
+    c.add_argument("--sample-time", metavar="TS", type=float, default=None,
+                   help="the control loop's sample time in s, in (0, 0.1] (required for --format c): every "
+                        "number of the C is computed for it")
+    c.add_argument("--controller", choices=("qlqg", "lqg"), default="qlqg",
+                   help="the compensator: qlqg (QLQG/LTR, default) or lqg (LQG/LTR)")
+    c.add_argument("--precision", choices=("double", "float"), default="double",
+                   help="qlqg_real: double (default) or float (a single-precision FPU, e.g. a Cortex-M4F)")
     p.set_defaults(func=run_export)
     return p
 
@@ -98,6 +111,11 @@ def run_export(args):
 
     from qlqg.commands import _error
 
+    if args.format == C_FORMAT:
+        return _run_c(args)
+    if args.sample_time is not None:
+        raise _error(f"--sample-time {args.sample_time!r} is for --format c only (a .{args.format} file "
+                     "holds the continuous compensator)")
     if args.out is not None and args.out.suffix != f".{args.format}":
         raise _error(f"--out {str(args.out)!r} must end in .{args.format} for --format {args.format}")
     d = design.read_design(args.design)
@@ -105,4 +123,32 @@ def run_export(args):
     write_export(d, out, args.format)
     print(f"wrote {out} (LQG/LTR and {len(d.operating_points)} QLQG/LTR operating points; "
           f"u = K(s) (r - y))")
+    return 0
+
+
+def _run_c(args):
+    """``qlqg export --format c --sample-time TS``: qlqg_compensator.h/.c into --out."""
+    import math
+
+    import design
+    from artefacts.c_export import write_c
+
+    from qlqg.commands import _error
+
+    TS = args.sample_time
+    if TS is None:
+        raise _error("--format c needs --sample-time TS, the control loop's sample time in s (e.g. 5e-4 "
+                     "for a 2 kHz interrupt)")
+    if not (math.isfinite(TS) and 0.0 < TS <= 0.1):
+        raise _error(f"--sample-time must be a number of seconds in (0, 0.1], got {TS!r}")
+    d = design.read_design(args.design)
+    out = args.out if args.out is not None else args.design.with_name("c")
+    if out.exists() and not out.is_dir():
+        raise _error(f"--out {str(out)!r} is a file; --format c writes a directory")
+    try:
+        h, c = write_c(d.to_dict(), args.controller, TS, out, precision=args.precision)
+    except ValueError as exc:
+        raise _error(str(exc)) from None
+    print(f"wrote {h} and {c} ({'QLQG/LTR' if args.controller == 'qlqg' else 'LQG/LTR'}, "
+          f"TS = {TS:g} s, {args.precision})")
     return 0

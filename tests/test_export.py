@@ -208,3 +208,25 @@ def test_qlqg_export_refuses_an_out_of_the_other_format(build_dir, tmp_path, cap
     assert len(err.splitlines()) == 1 and f".{fmt}" in err and str(out) in err, err
     assert out.read_text() == "an earlier export\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == [name]
+
+
+def test_export_rebuilds_the_nonlinear_compensator(tmp_path):
+    """``model`` of the export: A0 without the elements, c, e, B, C, G, H and the table rebuild the
+    compensator's right-hand side, Eq. (37)-(38), as the FMU's model computes it."""
+    import design
+    from controller_fmu.model import OddPiecewiseLinear, compensator_from_design
+    from design.export import export_data
+
+    d = design.design(specs=False)
+    m = export_data(d)["model"]
+    x, f = (np.asarray(a) for a in d.nonlinearity[0])
+    phi = OddPiecewiseLinear.from_table(x, f)
+    comp = compensator_from_design(d.to_dict(), "qlqg")
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        z, r, y = rng.normal(size=4) * [1e-2, 1.0, 1e-4, 10.0], 0.1 * rng.normal(), 0.1 * rng.normal()
+        u = -float(m["G_qlqg"][0] @ z)
+        rhs = (m["A0"] @ z - m["output_col"][0] * phi(float(m["input_row"][0] @ z)) + m["B"][:, 0] * u
+               + m["H"][:, 0] * (y - float(m["C"][0] @ z) - r))
+        ref = comp.derivative(z, r, y)
+        assert np.allclose(rhs, ref, rtol=1e-12, atol=1e-12 * np.max(np.abs(ref)))
