@@ -54,9 +54,10 @@ class SampledCompensator:
         The last state is the integral design's ``r_f``.
     """
 
-    def __init__(self, comp, TS):
+    def __init__(self, comp, TS, u_max=None):
         self.TS = float(TS)
         self.n = comp.n
+        self.u_max = None if u_max is None else float(u_max)
         self.bounds = np.array(comp.phi.boundaries, dtype=float)
         self.c = np.array(comp.c_el, dtype=float)
         self.g_out = np.array(comp.g_out, dtype=float)
@@ -67,6 +68,18 @@ class SampledCompensator:
         for k in range(nseg):
             Phi, Gam = comp._segment(k).flow.transition(self.TS, cache=False)
             self.Phi[k], self.Gamma[k] = Phi, Gam
+        if self.u_max is not None:
+            # saturated modes (u = +-u_max held over the sample): the observer's model takes the torque
+            # the plant gets, and the integral design's integrator holds (anti-windup)
+            self.Phi = np.concatenate([self.Phi, np.zeros((2 * nseg, self.n, self.n))])
+            self.Gamma = np.concatenate([self.Gamma, np.zeros((2 * nseg, self.n, 2))])
+            for m, sign in ((1, 1.0), (2, -1.0)):
+                for k in range(nseg):
+                    M, g_in = _saturated(comp, k, sign * self.u_max)
+                    from plant_fmu.flow import AffineFlow
+                    Phi, Gam = AffineFlow(M, g_in).transition(self.TS, cache=False)
+                    self.Phi[m * nseg + k], self.Gamma[m * nseg + k] = Phi, Gam
+        self.nseg = nseg
         if not (np.all(np.isfinite(self.Phi)) and np.all(np.isfinite(self.Gamma))):
             raise ValueError(f"the compensator's exact map over TS = {TS!r} s overflows; choose a shorter TS")
         self._c, self._g, self._bounds = self.c.tolist(), self.g_out.tolist(), self.bounds.tolist()
@@ -85,6 +98,11 @@ class SampledCompensator:
         for i in range(n):
             v += self._c[i] * z[i]
         k = sum(1 for b in self._bounds if v > b)
+        if self.u_max is not None:                  # the mode of the torque the plant gets now
+            ul = 0.0
+            for i in range(n):
+                ul -= self._g[i] * z[i]
+            k += self.nseg * (1 if ul > self.u_max else 2 if ul < -self.u_max else 0)
         Phi, Gam = self._Phi[k], self._Gam[k]
         zn = []
         for i in range(n):
@@ -97,17 +115,40 @@ class SampledCompensator:
         u = 0.0
         for i in range(n):
             u -= self._g[i] * zn[i]
+        if self.u_max is not None:
+            u = self.u_max if u > self.u_max else -self.u_max if u < -self.u_max else u
         return np.array(zn), u
 
 
-def sampled_compensator(design, kind, TS):
-    """:class:`SampledCompensator` of a design (``design.json`` dict) for the sample time TS [s]."""
+def _saturated(comp, k, u_sat):
+    """``(M, [h_in, bias])`` of segment ``k`` with the torque held at ``u_sat``: the model's
+    ``B u`` is ``B u_sat`` (not ``-B G z``), and an integral design's x_e holds."""
+    n = comp.n_model
+    a, c = comp.phi.slopes[k], comp.phi.intercepts[k]
+    M = np.array(comp.M, dtype=float)
+    M[:n, :n] += np.outer(comp.B, comp.G)                 # u no longer -G z
+    h_in = np.array(comp.h_in, dtype=float)
+    bias = np.zeros(comp.n)
+    bias[:n] += comp.B * u_sat
+    if comp.prefilter is not None:                        # x_e' = e - q frozen: the integrator holds
+        M[n, :] = 0.0
+        h_in[n] = 0.0
+    M -= a * np.outer(comp.e_el, comp.c_el)
+    bias -= c * comp.e_el
+    return M, np.column_stack([h_in, bias])
+
+
+def sampled_compensator(design, kind, TS, u_max=None):
+    """:class:`SampledCompensator` of a design (``design.json`` dict) for the sample time TS [s],
+    with a torque limit ``u_max`` [N.m] and anti-windup if given."""
     from controller_fmu.model import compensator_from_design
 
     TS = float(TS)
     if not (math.isfinite(TS) and 0.0 < TS <= 0.1):
         raise ValueError(f"the sample time must be in (0, 0.1] s, got {TS!r}")
-    return SampledCompensator(compensator_from_design(design, kind), TS)
+    if u_max is not None and not (math.isfinite(float(u_max)) and float(u_max) > 0.0):
+        raise ValueError(f"the torque limit u_max must be a finite number > 0 [N.m], got {u_max!r}")
+    return SampledCompensator(compensator_from_design(design, kind), TS, u_max)
 
 
 def _lit(x, precision):
@@ -130,15 +171,24 @@ def c_sources(sc, *, precision="double", label=""):
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     n, nb = sc.n, sc.bounds.size
     nseg = nb + 1
-    ops = {"compare": nb, "multiply": n + n * (n + 1) + n, "add": 1 + (n - 1) + n * (n + 1) + (n - 1)
-           + (2 if sc.prefilter else 0)}
+    lim = sc.u_max is not None
+    ops = {"compare": nb + (4 if lim else 0), "multiply": n + n * (n + 1) + n + (n if lim else 0),
+           "add": 1 + (n - 1) + n * (n + 1) + (n - 1) + (2 if sc.prefilter else 0) + ((n - 1) if lim else 0)}
+    nmaps = sc.Phi.shape[0]
+    limit_text = limit_macro = ""
+    if lim:
+        limit_text = ("\n * Torque limit QLQG_U_MAX with anti-windup: while the torque of the state is beyond it,"
+                      "\n * the step uses the segment's map with u held at the limit, so the observer's model takes"
+                      "\n * the torque the motor gets"
+                      + (" and the integral design's integrator holds." if sc.prefilter else "."))
+        limit_macro = f"\n#define QLQG_U_MAX {_lit(sc.u_max, precision)}"
     header = f"""/* {HEADER}: the compensator {label} as freestanding C99, sampled at
  * QLQG_SAMPLE_TIME, generated by `qlqg export --format c`. Every number is const data of
  * {SOURCE}; no libm, no heap, no I/O, no recursion; re-entrant (the caller owns the state).
  *
  * Discretization: the exact piecewise-affine flow of each segment of the friction model,
  * precomputed for the sample time; the segment is the one of v = c . z at the start of the
- * sample (artefacts/c_export.py).
+ * sample (artefacts/c_export.py).{limit_text}
  *
  * Work per step, constant: {ops['compare']} comparisons, {ops['multiply']} multiplications,
  * {ops['add']} additions ({precision}).
@@ -167,6 +217,7 @@ typedef {precision} qlqg_real;
 #define QLQG_N {n}
 #define QLQG_SEGMENTS {nseg}
 #define QLQG_BOUNDS {nb}
+#define QLQG_MAPS {nmaps}{limit_macro}
 #define QLQG_OPS_COMPARE {ops['compare']}
 #define QLQG_OPS_MULTIPLY {ops['multiply']}
 #define QLQG_OPS_ADD {ops['add']}
@@ -195,8 +246,8 @@ static const {t} BOUND[QLQG_BOUNDS] = {_array(sc.bounds if nb else [0.0], precis
 #endif
 static const {t} C_EL[QLQG_N] = {_array(sc.c, precision)};
 static const {t} G_OUT[QLQG_N] = {_array(sc.g_out, precision)};
-static const {t} PHI[QLQG_SEGMENTS][QLQG_N][QLQG_N] = {_array(sc.Phi, precision)};
-static const {t} GAM[QLQG_SEGMENTS][QLQG_N][2] = {_array(sc.Gamma, precision)};
+static const {t} PHI[QLQG_MAPS][QLQG_N][QLQG_N] = {_array(sc.Phi, precision)};
+static const {t} GAM[QLQG_MAPS][QLQG_N][2] = {_array(sc.Gamma, precision)};
 
 void qlqg_init(qlqg_state *s)
 {{
@@ -224,6 +275,11 @@ static bool finite(qlqg_real x)
 #else
     (void)v;
 #endif
+#ifdef QLQG_U_MAX
+    {t} ul = 0;                                  /* the torque of the state: its mode */
+    for (size_t i = 0; i < QLQG_N; i++) ul -= G_OUT[i] * z[i];
+    k += QLQG_SEGMENTS * (size_t)(ul > QLQG_U_MAX ? 1 : (ul < -QLQG_U_MAX ? 2 : 0));
+#endif
     for (size_t i = 0; i < QLQG_N; i++) {{
         {t} a = GAM[k][i][0] * e + GAM[k][i][1];
         for (size_t j = 0; j < QLQG_N; j++) a += PHI[k][i][j] * z[j];
@@ -233,6 +289,9 @@ static bool finite(qlqg_real x)
     {t} u = 0;
     for (size_t i = 0; i < QLQG_N; i++) u -= G_OUT[i] * zn[i];
     if (!finite(u)) return s->u;                 /* an overflow changes nothing */
+#ifdef QLQG_U_MAX
+    u = u > QLQG_U_MAX ? QLQG_U_MAX : (u < -QLQG_U_MAX ? -QLQG_U_MAX : u);
+#endif
     for (size_t i = 0; i < QLQG_N; i++) s->z[i] = zn[i];
     s->u = u;
     return u;
@@ -241,14 +300,14 @@ static bool finite(qlqg_real x)
     return header, source
 
 
-def write_c(design, kind, TS, out_dir, *, precision="double"):
+def write_c(design, kind, TS, out_dir, *, precision="double", u_max=None):
     """Write the two files for ``kind`` ("qlqg" or "lqg") of a design dict into ``out_dir``, atomically.
 
     Returns ``(header_path, source_path)``.
     """
     from design.io import atomic_path
 
-    sc = sampled_compensator(design, kind, TS)
+    sc = sampled_compensator(design, kind, TS, u_max)
     label = {"qlqg": "QLQG/LTR", "lqg": "LQG/LTR"}[kind] + (" with integral action" if sc.prefilter else "")
     h, c = c_sources(sc, precision=precision, label=label)
     out = Path(out_dir)

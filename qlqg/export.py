@@ -102,6 +102,9 @@ def add_export(subparsers):
                    help="the compensator: qlqg (QLQG/LTR, default) or lqg (LQG/LTR)")
     c.add_argument("--precision", choices=("double", "float"), default="double",
                    help="qlqg_real: double (default) or float (a single-precision FPU, e.g. a Cortex-M4F)")
+    c.add_argument("--u-max", metavar="N.M", type=float, default=None,
+                   help="torque limit |u| <= N.M with anti-windup: the observer takes the limited torque, "
+                        "and an integral design's integrator holds while it is reached")
     p.set_defaults(func=run_export)
     return p
 
@@ -146,9 +149,10 @@ def _run_c(args):
     if out.exists() and not out.is_dir():
         raise _error(f"--out {str(out)!r} is a file; --format c writes a directory")
     try:
-        h, c = write_c(d.to_dict(), args.controller, TS, out, precision=args.precision)
+        h, c = write_c(d.to_dict(), args.controller, TS, out, precision=args.precision, u_max=args.u_max)
     except ValueError as exc:
         raise _error(str(exc)) from None
     print(f"wrote {h} and {c} ({'QLQG/LTR' if args.controller == 'qlqg' else 'LQG/LTR'}, "
-          f"TS = {TS:g} s, {args.precision})")
+          f"TS = {TS:g} s, {args.precision}" + (f", |u| <= {args.u_max:g} N.m" if args.u_max is not None else "")
+          + ")")
     return 0

@@ -35,19 +35,19 @@ def build_dir(tmp_path_factory):
 _LIBS = {}
 
 
-def _load(d, kind, TS, precision, tmp_path_factory, compiler=ZIG):
+def _load(d, kind, TS, precision, tmp_path_factory, compiler=ZIG, u_max=None):
     """The exported C as a shared library: (lib, state struct, n)."""
-    key = (json.dumps(d["filter_gain"]), kind, TS, precision, compiler[0])
+    key = (json.dumps(d["filter_gain"]), kind, TS, precision, compiler[0], u_max)
     if key in _LIBS:
         return _LIBS[key]
     out = tmp_path_factory.mktemp(f"c-{kind}-{precision}")      # a path of its own: dlopen caches by path
-    write_c(d, kind, TS, out, precision=precision)
+    write_c(d, kind, TS, out, precision=precision, u_max=u_max)
     so = out / "libqlqg.so"
     subprocess.run([*compiler, *FLAGS, "-shared", "-fPIC", str(out / SOURCE), "-o", str(so)], check=True,
                    capture_output=True)
     lib = ctypes.CDLL(str(so))
     real = ctypes.c_double if precision == "double" else ctypes.c_float
-    n = sampled_compensator(d, kind, TS).n
+    n = sampled_compensator(d, kind, TS, u_max).n
 
     class State(ctypes.Structure):
         _fields_ = [("z", real * n), ("u", real)]
@@ -220,3 +220,41 @@ def test_cli_writes_the_two_files_and_refuses_bad_options(build_dir, tmp_path, c
         assert main(["export", "--design", str(build_dir / "design.json"), *extra, "--out", str(tmp_path / "x")]) == 1
         assert message in capsys.readouterr().err
         assert not (tmp_path / "x").exists()
+
+
+def test_torque_limit_with_anti_windup(tmp_path_factory):
+    """A 50 deg step of the integral design with --u-max below its unsaturated peak (0.11 N.m):
+    with anti-windup (the observer takes the limited torque, the integrator holds) it settles
+    without the overshoot of a windup, which a torque clamped after the compensator shows."""
+    import design
+    from plant_fmu.model import SERVO_DEFAULTS, StickSlipServo
+
+    d = design.design(integral=True, specs=False).to_dict()
+    TS, u_max, r = 5e-4, 0.03, math.radians(50.0)
+    aw = sampled_compensator(d, "qlqg", TS, u_max)
+    lib, State, n = _load(d, "qlqg", TS, "double", tmp_path_factory, u_max=u_max)
+    free = sampled_compensator(d, "qlqg", TS)
+    runs = {}
+    for name in ("anti-windup", "clamped"):
+        plant = StickSlipServo(**SERVO_DEFAULTS)
+        z, u, ys, us = np.zeros(n), 0.0, [], []
+        st = State()
+        lib.qlqg_init(ctypes.byref(st))
+        for k in range(6000):
+            y = plant.x[0]
+            plant.step(u, 0.0, TS)
+            if name == "anti-windup":
+                z, u = aw.step(z, r, y)
+                assert lib.qlqg_step(ctypes.byref(st), r, y) == u and list(st.z) == z.tolist()   # the C, bitwise
+            else:
+                z, u = free.step(z, r, y)
+                u = max(-u_max, min(u_max, u))            # a limit outside the compensator: it winds up
+            ys.append(plant.x[0])
+            us.append(u)
+        ys = np.array(ys)
+        runs[name] = (100 * max(0.0, ys.max() / r - 1.0), abs(ys[-1] / r - 1.0), max(abs(x) for x in us))
+    (os_aw, err_aw, peak_aw), (os_cl, _err, _peak) = runs["anti-windup"], runs["clamped"]
+    assert peak_aw <= u_max and err_aw <= 2e-3
+    assert os_aw <= 0.25 * os_cl and os_cl > 20.0, runs         # measured: 6.9 % against 41 %
+    with pytest.raises(ValueError, match=r"the torque limit u_max must be a finite number > 0 \[N.m\], got -1"):
+        sampled_compensator(d, "qlqg", TS, -1)
