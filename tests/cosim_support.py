@@ -27,6 +27,20 @@ def built(tmp_path_factory) -> Path:
     return _CACHE["dir"]
 
 
+def built_integral(tmp_path_factory) -> Path:
+    """The paper's servo designed with integral action (``design(integral=True)``) and built, once."""
+    if "integral" not in _CACHE:
+        import design
+
+        from artefacts.pipeline import build_all
+
+        out = tmp_path_factory.mktemp("qlqg-build-integral")
+        design.write_design(design.design(integral=True), out / "design.json")
+        build_all(out / "design.json", out)
+        _CACHE["integral"] = out
+    return _CACHE["integral"]
+
+
 def design_dict(build_dir: Path) -> dict:
     import json
 

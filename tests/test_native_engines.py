@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 
 from cosim.master import simulate
-from cosim_support import built
+from cosim_support import built, built_integral
 from third_party_engines import tbb_lib_dir
 
 H = 1e-3
@@ -37,14 +37,7 @@ SSPS = (("paper", "ServoLoop.ssp"), ("paper", "ServoLoopLQG.ssp"), ("paper", "Se
 
 @pytest.fixture(scope="module")
 def native_dirs(tmp_path_factory):
-    import design
-
-    from artefacts.pipeline import build_all
-
-    out = tmp_path_factory.mktemp("qlqg-build-integral-engines")
-    design.write_design(design.design(integral=True), out / "design.json")
-    build_all(out / "design.json", out)
-    return {"paper": built(tmp_path_factory) / "native", "integral": out / "native"}
+    return {"paper": built(tmp_path_factory) / "native", "integral": built_integral(tmp_path_factory) / "native"}
 
 
 def _master(ssp):

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 
-from cosim_support import assert_validators_clean, design_dict
+from cosim_support import assert_validators_clean, built_integral, design_dict
 from test_native_fmu import Slave, _status
 
 NAMES = ("Controller", "ControllerLQG")
@@ -25,14 +25,7 @@ OUT = ("u",) + tuple(f"z[{i}]" for i in range(1, 8))
 
 @pytest.fixture(scope="module")
 def build_dir(tmp_path_factory):
-    import design
-
-    from artefacts.pipeline import build_all
-
-    out = tmp_path_factory.mktemp("qlqg-build-integral")
-    design.write_design(design.design(integral=True), out / "design.json")
-    build_all(out / "design.json", out)
-    return out
+    return built_integral(tmp_path_factory)
 
 
 @pytest.fixture(scope="module")

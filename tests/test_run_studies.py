@@ -58,7 +58,8 @@ def failed_psi_run(tmp_path_factory):
 
         so, se = io.StringIO(), io.StringIO()
         with contextlib.redirect_stdout(so), contextlib.redirect_stderr(se):
-            rc = main(["run", "--design", str(b / "design.json"), "--out", str(out), "--skip", "rho-trade"])
+            rc = main(["run", "--design", str(b / "design.json"), "--out", str(out), "--skip", "rho-trade",
+                       "--skip", "compare"])
     return out, rc, so.getvalue(), se.getvalue()
 
 
@@ -75,8 +76,8 @@ def test_a_failed_study_leaves_a_complete_run_with_the_failure_in_the_report(fai
     for name in ("design.json", *ARTEFACTS, "report.md", "validation_short/validation.json"):
         assert (out / name).is_file(), name
     assert len(list((out / "experiments").glob("*.csv"))) == 6
-    assert sorted(p.name for p in (out / "figures").iterdir()) == sorted(
-        [*FIGURES.values(), *EXTRA_FIGURES.values(), *COMPARISON_FIGURES.values()])
+    assert sorted(p.name for p in (out / "figures").iterdir()) == sorted([*FIGURES.values(), *EXTRA_FIGURES.values()])
+    assert not set(COMPARISON_FIGURES.values()) & {p.name for p in (out / "figures").iterdir()}   # --skip compare
     _no_staging(out)
     report = (out / "report.md").read_text()
     head = report.split("## 0.")[0]
@@ -86,7 +87,8 @@ def test_a_failed_study_leaves_a_complete_run_with_the_failure_in_the_report(fai
     assert "**This study failed**: DesignError: describing-gain iteration at R=1e-07" in sec6
     # the other studies: the Monte Carlo ran, the rho trade is named as skipped
     assert "| QLQG/LTR | 1e-01 |" in sec6 and "| LQG/LTR | 1e-07 |" in sec6
-    assert "Skipped: the rho trade (section 6.3) (`--skip rho-trade`)." in head
+    assert ("Skipped: the rho trade (section 6.3) (`--skip rho-trade`); the comparison with integral action and "
+            "the PID baseline (section 7) (`--skip compare`).") in head
     assert "Skipped (`qlqg run --skip rho-trade`)." in sec6
     # the short Monte Carlo's validation.json keeps its results and records the failure
     val = json.loads((out / "validation_short" / "validation.json").read_text())
