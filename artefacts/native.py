@@ -24,6 +24,8 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
+import shutil
 import signal
 import subprocess
 import tempfile
@@ -237,6 +239,34 @@ def compile_binary(src_dir, out_path, target, cc=ZIG_CC, extra=()):
     return cmd
 
 
+def _cached_binary(src_dir, zig_target, suffix):
+    """Where the binary of these sources for ``zig_target`` is kept (it may not be there yet).
+
+    The key is everything the binary depends on: the bytes of every source (the generated
+    ``fmu_data.h`` with the design's numbers included), the target, the flags and the
+    compiler's version; so a rebuild of the same design costs a copy, not a compile (a
+    ``qlqg run`` after ``qlqg build`` of the same design.json).
+    """
+    from importlib.metadata import version
+
+    h = hashlib.sha256(json.dumps([zig_target, suffix, list(CFLAGS), "-Werror", version("ziglang")]).encode())
+    for p in sorted(Path(src_dir).iterdir()):
+        h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
+    return zig_cc.cache_dir() / "fmu-binaries" / h.hexdigest() / f"binary{suffix}"
+
+
+def _store_binary(out, cached):
+    """Keep a compiled binary for :func:`_cached_binary` (atomically; a failure only costs the cache)."""
+    try:
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=cached.parent, prefix=".binary-")
+        os.close(fd)
+        shutil.copyfile(out, tmp)
+        os.replace(tmp, cached)
+    except OSError:
+        pass
+
+
 def _run_all(cmds):
     """Run compiler commands in parallel; raise NativeBuildError naming the first failure."""
     procs = []
@@ -337,7 +367,11 @@ def build_native_fmu(twin_fmu, dest_dir, design=None, platforms=None):
         data.update(T_c=parts["T_c"], integral=parts["prefilter"] is not None)
     names = [Path(f).name for f in files] + ["fmu_data.h"]
     # the GUID names the interface, the data and the sources: a new build of other data differs
-    h = hashlib.sha256(xml + json.dumps(data, sort_keys=True).encode())
+    # the GUID names the interface and the numbers, not the build: the twin's own GUID and its
+    # build time are left out, so a rebuild of the same design has the same GUID and binaries
+    # (and takes them from the cache, _cached_binary)
+    h = hashlib.sha256(re.sub(rb'\s(guid|generationDateAndTime)="[^"]*"', b"", xml)
+                       + json.dumps(data, sort_keys=True).encode())
     for f in files:
         h.update((_ROOT / f).read_bytes())
     guid = "{" + str(uuid.UUID(h.hexdigest()[:32])) + "}"
@@ -357,14 +391,21 @@ def build_native_fmu(twin_fmu, dest_dir, design=None, platforms=None):
         for f in files:
             (src / Path(f).name).write_bytes((_ROOT / f).read_bytes())
         (src / "fmu_data.h").write_text(header, encoding="utf-8")
-        cmds, outs = [], []
+        cmds, outs, keep = [], [], []
         for plat in platforms:
             zig_target, suffix = PLATFORMS[plat]
             out = tmp / "binaries" / plat / f"{ident}{suffix}"
             out.parent.mkdir(parents=True)
-            cmds.append(compile_binary(src, out, zig_target) + ["-Werror"])
             outs.append(out)
+            cached = _cached_binary(src, zig_target, suffix)
+            if cached.is_file():                   # the same sources, flags and compiler: the same binary
+                shutil.copyfile(cached, out)
+                continue
+            cmds.append(compile_binary(src, out, zig_target) + ["-Werror"])
+            keep.append((out, cached))
         _run_all(cmds)
+        for out, cached in keep:
+            _store_binary(out, cached)
         for out in list(tmp.glob("binaries/*/*")):     # zig leaves import libs / pdbs beside dlls
             if out not in outs:
                 out.unlink()
