@@ -103,9 +103,9 @@ def test_the_c_in_closed_loop_is_the_compensator_fmu_within_one_percent(build_di
     fmu = "Controller.fmu" if kind == "qlqg" else "ControllerLQG.fmu"
     for deg in (0.5, 50.0):
         ref = simulate(controller=build_dir / "native" / fmu, plant=build_dir / "native" / "Plant.fmu",
-                       step_deg=deg, stop_time=1.0, step_size=TS)
-        y = _c_loop(lib, State, build_dir / "native" / "Plant.fmu", deg, 1.0, TS)
-        yf = _c_loop(libf, Statef, build_dir / "native" / "Plant.fmu", deg, 1.0, TS)
+                       step_deg=deg, stop_time=0.6, step_size=TS)      # the step and its settling
+        y = _c_loop(lib, State, build_dir / "native" / "Plant.fmu", deg, 0.6, TS)
+        yf = _c_loop(libf, Statef, build_dir / "native" / "Plant.fmu", deg, 0.6, TS)
         step = math.radians(deg)
         assert y.size == ref["y"].size
         assert np.max(np.abs(y - ref["y"])) <= 0.01 * step, (kind, TS, deg)

@@ -72,9 +72,10 @@ def test_integral_design_is_the_augmented_plant(integral_designs):
 
 
 @pytest.mark.parametrize("servo", ["paper", "other"])
-@pytest.mark.parametrize("kind", ["qlqg", "lqg"])
+@pytest.mark.parametrize("kind", ["lqg"])
 def test_integral_steps_meet_the_issue_numbers(integral_designs, servo, kind):
-    """Issue 19's numbers on the Python models (the native SSPs: tests/test_integral_native.py)."""
+    """Issue 19's numbers for the integral LQG/LTR compensator, on the Python models (QLQG/LTR's, on
+    the native SSPs: tests/test_native_integral_fmu.py)."""
     d, data, params = integral_designs[servo]
     comp = compensator_from_design(data, kind)
     for scale in (1.0, 0.7, 1.3):

@@ -217,7 +217,8 @@ def test_qlqg_run_completes_for_servos_of_the_box(name, tmp_path, capsys):
     out = tmp_path / "run"
     # the user's servo with every side study of section 6 (section 7 runs in test_run and test_comparison);
     # the other two without the slowest two (the suite's time)
-    skip = ["--skip", "compare"] + ([] if name == "user" else ["--skip", "psi", "--skip", "montecarlo"])
+    skip = ["--skip", "compare"] + ([] if name == "user" else ["--skip", "psi", "--skip", "montecarlo",
+                                                               "--skip", "rho-trade"])
     assert main(["run", "--plant", str(plant), "--out", str(out), "--quiet", *skip]) == 0, capsys.readouterr().err
     report = (out / "report.md").read_text(encoding="utf-8")
     d = design.read_design(out / "design.json")

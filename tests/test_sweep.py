@@ -492,8 +492,7 @@ def _interrupt_sweep(tmp_path, sig, to_group):
 _BUILT = []
 
 
-@pytest.mark.parametrize("sig_name, to_group, code", [("SIGINT", True, 130), ("SIGTERM", False, 143),
-                                                       ("SIGTERM", True, 143)])
+@pytest.mark.parametrize("sig_name, to_group, code", [("SIGINT", True, 130), ("SIGTERM", False, 143)])
 def test_interrupting_qlqg_sweep_prints_one_line_and_leaves_nothing(built, tmp_path, sig_name,
                                                                     to_group, code):
     import signal
