@@ -22,7 +22,7 @@ from pathlib import Path
 
 from artefacts.names import COMPENSATORS
 
-__all__ = ["PID_FMU", "PID_SSP", "PID_ARTEFACTS", "PIDBuildError", "pid_resource", "build_pid_fmu",
+__all__ = ["PID_FMU", "PID_SSP", "PID_ARTEFACTS", "PIDBuildError", "pid_resource", "fmu_tuning", "build_pid_fmu",
            "build_pid_artefacts"]
 
 #: The baseline's FMU and SSP file names (:data:`artefacts.names.COMPENSATORS` ``"pid"``).
@@ -58,6 +58,23 @@ def pid_resource(d):
         tuning[name] = float(f"{tuning[name]:.16g}")
     return {"schema": PID_SCHEMA, "tuning": tuning,
             "plant": None if d.plant.parameters is None else dict(d.plant.parameters)}
+
+
+def fmu_tuning(fmu):
+    """The :class:`design.pid.PIDTuning` a built ``ControllerPID.fmu`` carries (its ``resources/pid.json``)."""
+    import json
+    import math
+    import zipfile
+
+    from controller_fmu.pid_slave import PID_RESOURCE
+    from design.pid import PIDTuning
+
+    with zipfile.ZipFile(fmu) as zf:
+        tuning = dict(json.loads(zf.read(f"resources/{PID_RESOURCE}"))["tuning"])
+    tuning.pop("rule", None)
+    if tuning.get("measured_gain_margin") is None:       # to_dict writes an infinite margin as null
+        tuning["measured_gain_margin"] = math.inf
+    return PIDTuning(**tuning)
 
 
 def build_pid_fmu(design_path, out_dir):

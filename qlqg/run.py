@@ -196,21 +196,21 @@ def _compare(d, staging, progress):
     for a design without, and the other way round) is made here with the design's own options.
     """
     import design as _design
-    from design.pid import pid_for_design
 
+    from artefacts.pid_build import PID_FMU, fmu_tuning
     from report.comparison import comparison_figures
     from studies.comparison import comparison_study
     from studies.limit_cycle import limit_cycle_study
 
     if d.integral is None:
-        base, plain = d.plant, d
+        base = d.plant
     else:
         from design.integral import base_plant
-        base, plain = base_plant(d.plant), None
+        base = base_plant(d.plant)
     other = dict(d.options.to_dict(), integral=d.integral is None, rho=None, specs=d.integral is not None)
     counterpart = _design.design(base, _design.DesignOptions.from_dict(other))
-    plain, integral = (plain, counterpart) if plain is not None else (counterpart, d)
-    tuning = pid_for_design(d)         # the PID FMU's own (artefacts.pid_build)
+    plain, integral = (d, counterpart) if d.integral is None else (counterpart, d)
+    tuning = fmu_tuning(staging / PID_FMU)          # the built ControllerPID.fmu's own, not tuned again
     w_c = tuning.crossover_rad_s
     _say(progress, f"      compare: {'with' if d.integral is None else 'without'} integral action designed, "
                    f"PID baseline tuned to the QLQG/LTR loop's crossover {w_c:.4g} rad/s (as ControllerPID.fmu)")
