@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Callable
 
 from artefacts.pid_build import PID_ARTEFACTS, build_pid_artefacts
+from artefacts.sampled import SAMPLED, SAMPLED_DIR
 
 __all__ = ["ARTEFACTS", "BuildError", "build_all"]
 
@@ -39,6 +40,8 @@ ARTEFACTS = ("Plant.fmu", "Controller.fmu", "ControllerLQG.fmu", "ServoLoop.ssp"
 #: The native twins (C99, no Python at run time; ``artefacts.native``), in ``native/``.
 NATIVE_ARTEFACTS = tuple(f"native/{name}" for name in ARTEFACTS)
 ARTEFACTS = ARTEFACTS + NATIVE_ARTEFACTS
+#: The firmware FMUs (``qlqg build --sample-time TS``; ``artefacts.sampled``), in ``sampled/``.
+SAMPLED_ARTEFACTS = tuple(f"{SAMPLED_DIR}/{ident}.fmu" for ident, _, _ in SAMPLED.values())
 
 
 #: The step command bound in the built SSPs (``Controller.r``), deg: the paper's middle step.
@@ -56,7 +59,8 @@ def _say(progress, text):
 
 def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
               out_dir: str | os.PathLike = Path("build"),
-              progress: Callable[[str], None] | None = None) -> dict[str, Path]:
+              progress: Callable[[str], None] | None = None, sample_time: float | None = None,
+              u_max: float | None = None) -> dict[str, Path]:
     """Build the FMUs and the SSP systems of a design (``qlqg build``).
 
     Parameters
@@ -67,6 +71,11 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
         Target directory (created if missing).
     progress : callable, optional
         Receives one line per built artefact.
+    sample_time : float, optional
+        Also build the firmware FMUs sampled at this TS [s] into ``sampled/``
+        (:mod:`artefacts.sampled`; :data:`SAMPLED_ARTEFACTS`), with the torque limit ``u_max``
+        [N.m] if given. Without it, the ``sampled/`` FMUs of an earlier build are removed:
+        they would be of another design than the build's.
 
     Returns
     -------
@@ -94,6 +103,14 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
     if plant is None:
         raise BuildError(f"design {str(design_path)!r} {_NOT_A_SERVO}")
     plant = {k: float(v) for k, v in plant.items()}
+    if sample_time is None and u_max is not None:
+        raise BuildError(f"a torque limit u_max = {u_max!r} is for the sampled FMUs: give the sample time too")
+    if sample_time is not None:
+        from artefacts.c_export import sampled_compensator
+        try:                                        # a bad TS or u_max before anything is built
+            sampled_compensator(_design_dict(design_path), "lqg", sample_time, u_max)
+        except ValueError as exc:
+            raise BuildError(f"the sampled FMUs: {exc}") from None
     out_dir.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".qlqg-build-", dir=out_dir))
     try:
@@ -121,11 +138,24 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
             build_pid_artefacts(design_path, staging, plant, SSP_COMMAND_DEG, progress)
         except Exception as exc:
             raise BuildError(str(exc)) from exc
+        names = ARTEFACTS
+        if sample_time is not None:
+            _build_sampled(design_path, staging, sample_time, u_max, progress)
+            names = ARTEFACTS + SAMPLED_ARTEFACTS
         out = {}
         (out_dir / "native").mkdir(exist_ok=True)
-        for name in ARTEFACTS:
+        if sample_time is not None:
+            (out_dir / SAMPLED_DIR).mkdir(exist_ok=True)
+        for name in names:
             os.replace(staging / name, out_dir / name)
             out[name] = out_dir / name
+        if sample_time is None:
+            stale = [p for p in (out_dir / n for n in SAMPLED_ARTEFACTS) if p.is_file()]
+            for p in stale:
+                p.unlink()
+            if stale:
+                _say(progress, f"  removed {', '.join(str(p) for p in stale)}: of an earlier build, not of this "
+                               "design (build with --sample-time TS to have them)")
         return out
     finally:
         shutil.rmtree(staging, ignore_errors=True)
@@ -160,6 +190,26 @@ def _build_native(design_path, staging, plant, progress):
     _write_ssps(native, plant, "native/")
     _say(progress, f"  built native/ Plant.fmu, Controller.fmu, ControllerLQG.fmu (linux64, win64, darwin64) "
                    f"and ServoLoop.ssp, ServoLoopLQG.ssp ({time.perf_counter() - t0:.1f} s)")
+
+
+def _design_dict(design_path):
+    import json
+    return json.loads(Path(design_path).read_text(encoding="utf-8"))
+
+
+def _build_sampled(design_path, staging, sample_time, u_max, progress):
+    """sampled/: the firmware FMUs of both compensators at ``sample_time`` (artefacts.sampled)."""
+    from artefacts.sampled import build_sampled
+
+    t0 = time.perf_counter()
+    try:
+        build_sampled(_design_dict(design_path), sample_time,
+                      {kind: staging / twin for kind, (_, twin, _) in SAMPLED.items()}, staging / SAMPLED_DIR, u_max)
+    except Exception as exc:
+        raise BuildError(f"building the sampled FMUs failed: {exc}") from exc
+    _say(progress, f"  built {SAMPLED_DIR}/ {', '.join(n.split('/')[1] for n in SAMPLED_ARTEFACTS)}: the firmware "
+                   f"at TS = {sample_time:g} s{'' if u_max is None else f', u_max = {u_max:g} N.m'} "
+                   f"({time.perf_counter() - t0:.1f} s)")
 
 
 def _servo_parameters(plant, integral=False):

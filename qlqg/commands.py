@@ -40,10 +40,17 @@ def add_build(subparsers):
                     "and the coupled loops ServoLoop.ssp / ServoLoopLQG.ssp / ServoLoopPID.ssp (SSP 1.0), "
                     "then their native "
                     "twins in native/ (C99, no Python at run time; linux64, win64 and darwin64 binaries "
-                    "cross-compiled with zig, C sources inside). Everything is built in a staging "
+                    "cross-compiled with zig, C sources inside); with --sample-time TS, also the drive's firmware (the "
+                    "sampled compensators of `qlqg export --format c`) as FMUs in sampled/. Everything is built in a staging "
                     "directory and moved into place only when all of it succeeded.")
     p.add_argument("--design", metavar="PATH", type=Path, default=_DEFAULT_OUT / "design.json",
                    help="design.json written by `qlqg design` (default: build/design.json)")
+    p.add_argument("--sample-time", metavar="TS", default=None,
+                   help="also build the drive's firmware as FMUs in sampled/ (ControllerSampled.fmu, "
+                        "ControllerLQGSampled.fmu: the C of `qlqg export --format c` at this sample time in s, "
+                        "in (0, 0.1]; a communication step must be a whole multiple of TS)")
+    p.add_argument("--u-max", metavar="N.M", default=None,
+                   help="with --sample-time: the firmware's torque limit in N.m, with anti-windup")
     _add_out_dir(p)
     p.set_defaults(func=run_build)
     return p
@@ -52,9 +59,13 @@ def add_build(subparsers):
 def run_build(args):
     from artefacts.pipeline import BuildError, build_all
 
+    TS = None if args.sample_time is None else _number("--sample-time", args.sample_time, positive=True)
+    u_max = None if args.u_max is None else _number("--u-max", args.u_max, positive=True)
+    if u_max is not None and TS is None:
+        raise _error(f"--u-max {args.u_max} is the sampled firmware's torque limit: it needs --sample-time TS")
     print(f"building from {args.design} into {args.out}/")
     try:
-        out = build_all(args.design, args.out, progress=print)
+        out = build_all(args.design, args.out, progress=print, sample_time=TS, u_max=u_max)
     except BuildError as exc:
         raise _error(exc) from exc
     for name, path in out.items():

@@ -3,7 +3,7 @@
 ``built(tmp_path_factory)`` runs the paper's design and ``artefacts.pipeline.build_all``
 once per pytest process and returns the directory holding ``design.json``,
 ``Plant.fmu``, ``Controller.fmu``, ``ControllerLQG.fmu``, ``ServoLoop.ssp`` and
-``ServoLoopLQG.ssp``. Test modules wrap it in a fixture; the module-level cache
+``ServoLoopLQG.ssp`` (and ``sampled/`` at :data:`SAMPLE_TIME`). Test modules wrap it in a fixture; the module-level cache
 makes every module of one session reuse the same real build.
 """
 from __future__ import annotations
@@ -11,6 +11,8 @@ from __future__ import annotations
 from pathlib import Path
 
 _CACHE: dict[str, Path] = {}
+#: The sample time of the shared build's firmware FMUs (``sampled/``), s.
+SAMPLE_TIME = 1e-3
 
 
 def built(tmp_path_factory) -> Path:
@@ -22,7 +24,7 @@ def built(tmp_path_factory) -> Path:
         out = tmp_path_factory.mktemp("qlqg-build")
         d = design.design()
         design.write_design(d, out / "design.json")
-        build_all(out / "design.json", out)
+        build_all(out / "design.json", out, sample_time=SAMPLE_TIME)
         _CACHE["dir"] = out
     return _CACHE["dir"]
 

@@ -10,86 +10,23 @@ and cross-compiled for a Cortex-M4F.
 from __future__ import annotations
 
 import ctypes
-import json
 import math
 import re
 import shutil
 import subprocess
-import sys
 
 import numpy as np
 import pytest
 
 from artefacts.c_export import HEADER, SOURCE, sampled_compensator, write_c
+from c_export_support import FLAGS, ZIG, c_loop as _c_loop, load_c
 from cosim_support import built, design_dict
 
-FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-ffp-contract=off")
-ZIG = (sys.executable, "-m", "ziglang", "cc")
 
 
 @pytest.fixture(scope="module")
 def build_dir(tmp_path_factory):
     return built(tmp_path_factory)
-
-
-_LIBS = {}
-
-
-def _load(d, kind, TS, precision, tmp_path_factory, compiler=ZIG, u_max=None):
-    """The exported C as a shared library: (lib, state struct, n)."""
-    key = (json.dumps(d["filter_gain"]), kind, TS, precision, compiler[0], u_max)
-    if key in _LIBS:
-        return _LIBS[key]
-    out = tmp_path_factory.mktemp(f"c-{kind}-{precision}")      # a path of its own: dlopen caches by path
-    write_c(d, kind, TS, out, precision=precision, u_max=u_max)
-    so = out / "libqlqg.so"
-    subprocess.run([*compiler, *FLAGS, "-shared", "-fPIC", str(out / SOURCE), "-o", str(so)], check=True,
-                   capture_output=True)
-    lib = ctypes.CDLL(str(so))
-    real = ctypes.c_double if precision == "double" else ctypes.c_float
-    n = sampled_compensator(d, kind, TS, u_max).n
-
-    class State(ctypes.Structure):
-        _fields_ = [("z", real * n), ("u", real)]
-
-    lib.qlqg_step.restype = real
-    lib.qlqg_step.argtypes = [ctypes.POINTER(State), real, real]
-    lib.qlqg_init.argtypes = [ctypes.POINTER(State)]
-    _LIBS[key] = (lib, State, n)
-    return _LIBS[key]
-
-
-def _c_loop(lib, State, plant_fmu, deg, stop, TS):
-    """The C compensator and the native Plant.fmu (FMPy), Jacobi at h = TS: y(t_k)."""
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave
-
-    md = read_model_description(str(plant_fmu))
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    unz = extract(str(plant_fmu))
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unz, modelIdentifier=md.coSimulation.modelIdentifier,
-                    instanceName="plant")
-    fmu.instantiate()
-    try:
-        fmu.setupExperiment(startTime=0.0)
-        fmu.enterInitializationMode()
-        fmu.exitInitializationMode()
-        st = State()
-        lib.qlqg_init(ctypes.byref(st))
-        r, u = math.radians(deg), 0.0
-        n = int(round(stop / TS))
-        y = np.zeros(n + 1)
-        for k in range(n):
-            y[k] = fmu.getReal([vr["theta_L"]])[0]
-            fmu.setReal([vr["u"]], [u])
-            fmu.doStep(k * TS, TS)
-            u = lib.qlqg_step(ctypes.byref(st), r, y[k])
-        y[n] = fmu.getReal([vr["theta_L"]])[0]
-        return y
-    finally:
-        fmu.terminate()
-        fmu.freeInstance()
-        shutil.rmtree(unz, ignore_errors=True)
 
 
 @pytest.mark.parametrize("kind", ["qlqg", "lqg"])
@@ -98,8 +35,8 @@ def test_the_c_in_closed_loop_is_the_compensator_fmu_within_one_percent(build_di
     from cosim.master import simulate
 
     d = design_dict(build_dir)
-    lib, State, _ = _load(d, kind, TS, "double", tmp_path_factory)
-    libf, Statef, _ = _load(d, kind, TS, "float", tmp_path_factory)
+    lib, State, _ = load_c(d, kind, TS, "double", tmp_path_factory)
+    libf, Statef, _ = load_c(d, kind, TS, "float", tmp_path_factory)
     fmu = "Controller.fmu" if kind == "qlqg" else "ControllerLQG.fmu"
     for deg in (0.5, 50.0):
         ref = simulate(controller=build_dir / "native" / fmu, plant=build_dir / "native" / "Plant.fmu",
@@ -120,7 +57,7 @@ def test_the_c_is_its_python_twin_bit_for_bit(build_dir, tmp_path_factory):
     cases = [design_dict(build_dir), design.design(integral=True, specs=False).to_dict()]
     for d in cases:
         sc = sampled_compensator(d, "qlqg", 1e-3)
-        lib, State, n = _load(d, "qlqg", 1e-3, "double", tmp_path_factory)
+        lib, State, n = load_c(d, "qlqg", 1e-3, "double", tmp_path_factory)
         st = State()
         lib.qlqg_init(ctypes.byref(st))
         z = np.zeros(n)
@@ -145,7 +82,7 @@ def test_no_ripple_at_rest_at_2_khz(tmp_path_factory):
         d = design.design(design.servo_plant(**params), specs=False).to_dict()
         p = dict(SERVO_DEFAULTS, **params)
         for kind in ("qlqg", "lqg"):
-            lib, State, _ = _load(d, kind, 5e-4, "double", tmp_path_factory)
+            lib, State, _ = load_c(d, kind, 5e-4, "double", tmp_path_factory)
             st = State()
             lib.qlqg_init(ctypes.byref(st))
             plant = StickSlipServo(**p)
@@ -232,7 +169,7 @@ def test_torque_limit_with_anti_windup(tmp_path_factory):
     d = design.design(integral=True, specs=False).to_dict()
     TS, u_max, r = 5e-4, 0.03, math.radians(50.0)
     aw = sampled_compensator(d, "qlqg", TS, u_max)
-    lib, State, n = _load(d, "qlqg", TS, "double", tmp_path_factory, u_max=u_max)
+    lib, State, n = load_c(d, "qlqg", TS, "double", tmp_path_factory, u_max=u_max)
     free = sampled_compensator(d, "qlqg", TS)
     runs = {}
     for name in ("anti-windup", "clamped"):

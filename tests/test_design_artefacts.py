@@ -30,8 +30,12 @@ def other(tmp_path_factory):
     (work / "plant.toml").write_text("[plant]\nT_c = 0.2\nJ_L = 0.08\n")
     p = _qlqg("design", "--plant", "plant.toml", "--out", "alt/design.json", cwd=work)
     assert p.returncode == 0, p.stderr
+    stale = work / "alt" / "sampled" / "ControllerSampled.fmu"      # of an earlier build, another design
+    stale.parent.mkdir(parents=True)
+    stale.write_bytes(b"PK")
     p = _qlqg("build", "--design", "alt/design.json", "--out", "alt", cwd=work)
     assert p.returncode == 0, p.stderr
+    assert not stale.exists() and f"removed {Path('alt') / 'sampled' / 'ControllerSampled.fmu'}" in p.stdout
     return work
 
 
