@@ -15,7 +15,11 @@ nonlinearity (the IRIDF table, or the LQG/LTR linear gain), its friction level `
 * ``plant_fmu/plant_fmi.c`` or ``controller_fmu/controller_fmi.c``: the binding.
 
 Binaries for the FMI 2.0 platforms ``linux64`` (glibc 2.17 and later), ``win64`` and
-``darwin64`` are compiled by the zig C compiler from PyPI (``python -m ziglang cc``).
+``darwin64`` are compiled by the zig C compiler from PyPI (``python -m ziglang cc``); the
+``darwin64`` one is universal: zig's x86_64-macos and aarch64-macos slices merged into one
+fat Mach-O by :mod:`artefacts.macho` (zig does not merge them), so an arm64 host loads it.
+:func:`compile_targets` compiles any list of (folder, zig target(s), suffix), e.g.
+``aarch64-linux-gnu.2.17``, and is what every FMI version's build calls.
 A build is atomic: the FMU is zipped to a temporary name beside the target and moved
 into place only when complete.
 """
@@ -37,17 +41,18 @@ from xml.etree import ElementTree as ET
 from cosim import zig_cc
 
 __all__ = ["PLATFORMS", "ZIG_CC", "NativeBuildError", "build_native_fmu", "build_native", "fmu_data_header",
-           "native_model_description", "compile_binary"]
+           "native_model_description", "compile_binary", "compile_targets", "zig_targets", "macho_arch"]
 
 _ROOT = Path(__file__).resolve().parent.parent
 #: The zig C compiler of the ``ziglang`` package, with a cache of this environment's own
 #: (:mod:`cosim.zig_cc`).
 ZIG_CC = zig_cc.CC
-#: FMI 2.0 platform folder -> (zig target, shared-library suffix).
+#: FMI 2.0 platform folder -> (zig target, or a tuple of macOS targets merged into one
+#: universal Mach-O; shared-library suffix). FMI 2.0 has no aarch64 Linux folder.
 PLATFORMS = {
     "linux64": ("x86_64-linux-gnu.2.17", ".so"),
     "win64": ("x86_64-windows-gnu", ".dll"),
-    "darwin64": ("x86_64-macos", ".dylib"),
+    "darwin64": (("x86_64-macos", "aarch64-macos"), ".dylib"),
 }
 #: Flags of every build: strict C99, no FP contraction (the same numbers on every target),
 #: only the fmi2 functions exported.
@@ -236,10 +241,16 @@ def compile_binary(src_dir, out_path, target, cc=ZIG_CC, extra=()):
            "-o", str(out_path), *extra]
     if target is None or "windows" not in target:
         cmd += ["-fPIC", "-lm"]
-    return cmd
+    return cmd + _link_flags(target, Path(out_path).name)
 
 
-def _cached_binary(src_dir, zig_target, suffix):
+def _link_flags(target, name):
+    """Linker flags of a target: a macOS dylib's install name is ``@rpath/<name>``, not the
+    (temporary) path it was linked at, so the binary does not carry the build's folder."""
+    return [f"-Wl,-install_name,@rpath/{name}"] if target and "-macos" in target else []
+
+
+def _cached_binary(src_dir, zig_target, suffix, extra=()):
     """Where the binary of these sources for ``zig_target`` is kept (it may not be there yet).
 
     The key is everything the binary depends on: the bytes of every source (the generated
@@ -249,7 +260,9 @@ def _cached_binary(src_dir, zig_target, suffix):
     """
     from importlib.metadata import version
 
-    h = hashlib.sha256(json.dumps([zig_target, suffix, list(CFLAGS), "-Werror", version("ziglang")]).encode())
+    key = [zig_target, suffix, list(CFLAGS), "-Werror", version("ziglang")] + ([list(extra)] if extra else [])
+    key += _link_flags(zig_target, "NAME")
+    h = hashlib.sha256(json.dumps(key).encode())
     for p in sorted(Path(src_dir).iterdir()):
         h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
     return zig_cc.cache_dir() / "fmu-binaries" / h.hexdigest() / f"binary{suffix}"
@@ -293,6 +306,112 @@ def _run_all(cmds):
         raise
     if errors:
         raise NativeBuildError("compiling the native FMU failed:\n" + "\n".join(errors))
+
+
+def zig_targets(spec):
+    """The zig targets of a platform entry's first field: a target or a tuple of them."""
+    targets = (spec,) if isinstance(spec, str) else tuple(spec) if isinstance(spec, (tuple, list)) else ()
+    if not targets or not all(isinstance(t, str) and t for t in targets):
+        raise NativeBuildError(f"bad zig target(s) {spec!r}: a target name or a non-empty tuple of them")
+    return targets
+
+
+def macho_arch(zig_target):
+    """The Mach-O architecture (:data:`artefacts.macho.CPU_TYPES`) of a macOS zig target."""
+    from artefacts.macho import CPU_TYPES
+
+    cpu, _, os_name = zig_target.partition("-")
+    arch = {"x86_64": "x86_64", "aarch64": "arm64"}.get(cpu)
+    if not os_name.startswith("macos") or arch not in CPU_TYPES:
+        raise NativeBuildError(f"zig target {zig_target!r} is not x86_64-macos or aarch64-macos: only macOS "
+                               f"slices merge into one universal binary")
+    return arch
+
+
+def compile_targets(src_dir, out_dir, ident, targets, cc=ZIG_CC, extra=()):
+    """Compile the C sources of ``src_dir`` for each platform of ``targets``; return the binaries.
+
+    Parameters
+    ----------
+    src_dir : path-like
+        The FMU's ``sources/`` (every ``.c`` file in it is compiled).
+    out_dir : path-like
+        Where the platform folders go: ``out_dir/<folder>/<ident><suffix>``.
+    ident : str
+        The model identifier (the binary's name).
+    targets : iterable of (folder, zig target or tuple of macOS zig targets, suffix)
+        E.g. ``[(f, *PLATFORMS[f]) for f in PLATFORMS]``, or FMI 3.0 entries such as
+        ``("aarch64-linux", "aarch64-linux-gnu.2.17", ".so")``. A folder of several targets
+        gets one universal Mach-O of their slices (:func:`artefacts.macho.fat_macho`).
+    cc : sequence of str
+        The compiler command (zig's by default).
+    extra : sequence of str
+        Flags added to every compile (and to the cache key).
+
+    Every (target, sources) binary is kept in the cache (:func:`_cached_binary`), a slice
+    of a universal binary too, so a rebuild of the same sources costs copies and a merge;
+    the compiles that remain run in parallel. Nothing but the binaries is left in
+    ``out_dir`` (zig's import libraries and pdbs are dropped).
+
+    Returns
+    -------
+    dict
+        folder -> path of its binary.
+
+    Raises
+    ------
+    NativeBuildError
+        A compiler failure (naming the command), a bad target entry, a folder given twice,
+        or slices that do not merge (:class:`artefacts.macho.MachOError`'s message).
+    """
+    from artefacts.macho import MachOError, fat_macho
+
+    src_dir, out_dir = Path(src_dir), Path(out_dir)
+    plan = []
+    for entry in targets:
+        try:
+            folder, spec, suffix = entry
+        except (TypeError, ValueError):
+            raise NativeBuildError(f"bad platform entry {entry!r}: expected (folder, zig target(s), suffix)") from None
+        if any(folder == f for f, _, _ in plan):
+            raise NativeBuildError(f"platform folder {folder!r} given twice")
+        ts = zig_targets(spec)
+        for t in ts if len(ts) > 1 else ():
+            macho_arch(t)                          # only macOS slices merge: refuse before compiling
+        plan.append((folder, ts, suffix))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    result = {}
+    with tempfile.TemporaryDirectory(prefix=".slices-", dir=out_dir) as scratch:
+        scratch = Path(scratch)
+        cmds, keep, slices = [], [], {}
+        for folder, ts, suffix in plan:
+            for t in ts:
+                if (t, suffix) in slices:
+                    continue
+                out = scratch / f"{len(slices)}-{t}" / f"{ident}{suffix}"
+                out.parent.mkdir()
+                slices[t, suffix] = out
+                cached = _cached_binary(src_dir, t, suffix, extra)
+                if cached.is_file():               # the same sources, flags and compiler: the same binary
+                    shutil.copyfile(cached, out)
+                    continue
+                cmds.append(compile_binary(src_dir, out, t, cc=cc, extra=extra) + ["-Werror"])
+                keep.append((out, cached))
+        _run_all(cmds)
+        for out, cached in keep:
+            _store_binary(out, cached)
+        for folder, ts, suffix in plan:
+            final = out_dir / folder / f"{ident}{suffix}"
+            final.parent.mkdir(parents=True, exist_ok=True)
+            if len(ts) == 1:
+                shutil.copyfile(slices[ts[0], suffix], final)
+            else:
+                try:
+                    final.write_bytes(fat_macho([(macho_arch(t), slices[t, suffix].read_bytes()) for t in ts]))
+                except MachOError as exc:
+                    raise NativeBuildError(f"{folder}: merging the slices of {', '.join(ts)}: {exc}") from None
+            result[folder] = final
+    return result
 
 
 #: The design a compensator was built from, as in its pythonfmu twin (``cosim.stability`` reads it).
@@ -391,24 +510,8 @@ def build_native_fmu(twin_fmu, dest_dir, design=None, platforms=None):
         for f in files:
             (src / Path(f).name).write_bytes((_ROOT / f).read_bytes())
         (src / "fmu_data.h").write_text(header, encoding="utf-8")
-        cmds, outs, keep = [], [], []
-        for plat in platforms:
-            zig_target, suffix = PLATFORMS[plat]
-            out = tmp / "binaries" / plat / f"{ident}{suffix}"
-            out.parent.mkdir(parents=True)
-            outs.append(out)
-            cached = _cached_binary(src, zig_target, suffix)
-            if cached.is_file():                   # the same sources, flags and compiler: the same binary
-                shutil.copyfile(cached, out)
-                continue
-            cmds.append(compile_binary(src, out, zig_target) + ["-Werror"])
-            keep.append((out, cached))
-        _run_all(cmds)
-        for out, cached in keep:
-            _store_binary(out, cached)
-        for out in list(tmp.glob("binaries/*/*")):     # zig leaves import libs / pdbs beside dlls
-            if out not in outs:
-                out.unlink()
+        binaries = compile_targets(src, tmp / "binaries", ident, [(p, *PLATFORMS[p]) for p in platforms])
+        outs = [binaries[p] for p in platforms]
         zpath = tmp / f"{ident}.fmu"
         with zipfile.ZipFile(zpath, "w", zipfile.ZIP_DEFLATED) as zf:
             zf.writestr("modelDescription.xml",

@@ -158,7 +158,7 @@ def _build_native(design_path, staging, plant, progress):
     except Exception as exc:
         raise BuildError(f"building the native FMUs failed: {exc}") from exc
     _write_ssps(native, plant, "native/")
-    _say(progress, f"  built native/ Plant.fmu, Controller.fmu, ControllerLQG.fmu (linux64, win64, darwin64) "
+    _say(progress, f"  built native/ Plant.fmu, Controller.fmu, ControllerLQG.fmu (linux64, win64, universal darwin64) "
                    f"and ServoLoop.ssp, ServoLoopLQG.ssp ({time.perf_counter() - t0:.1f} s)")
 
 

@@ -39,8 +39,8 @@ def add_build(subparsers):
                     "loop's crossover; an integral design's compensators carry its integral action) "
                     "and the coupled loops ServoLoop.ssp / ServoLoopLQG.ssp / ServoLoopPID.ssp (SSP 1.0), "
                     "then their native "
-                    "twins in native/ (C99, no Python at run time; linux64, win64 and darwin64 binaries "
-                    "cross-compiled with zig, C sources inside). Everything is built in a staging "
+                    "twins in native/ (C99, no Python at run time; linux64, win64 and universal (x86_64 + arm64) "
+                    "darwin64 binaries cross-compiled with zig, C sources inside). Everything is built in a staging "
                     "directory and moved into place only when all of it succeeded.")
     p.add_argument("--design", metavar="PATH", type=Path, default=_DEFAULT_OUT / "design.json",
                    help="design.json written by `qlqg design` (default: build/design.json)")

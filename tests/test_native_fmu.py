@@ -425,36 +425,6 @@ def test_wine_runs_the_win64_binary(build_dir, unzipped, tmp_path):
     assert float(res.stdout.strip().splitlines()[-1]) == pytest.approx(expected, rel=1e-12)
 
 
-def test_win64_binary_exports_unprefixed_fmi2_functions(build_dir, tmp_path):
-    """The DLL's export table names fmi2DoStep etc. without a model prefix (PE parsed here)."""
-    import struct
-
-    lib, _ = _native_binary(build_dir, "Controller", "win64", tmp_path)
-    data = lib.read_bytes()
-    pe = struct.unpack_from("<I", data, 0x3C)[0]
-    assert data[pe:pe + 4] == b"PE\0\0"
-    n_sections = struct.unpack_from("<H", data, pe + 6)[0]
-    opt = pe + 24
-    export_rva = struct.unpack_from("<I", data, opt + 112)[0]
-    sections = [struct.unpack_from("<8sIIII", data, opt + struct.unpack_from("<H", data, pe + 20)[0] + 40 * i)
-                for i in range(n_sections)]
-
-    def off(rva):
-        for _name, vsize, vaddr, rsize, raw in sections:
-            if vaddr <= rva < vaddr + max(vsize, rsize):
-                return rva - vaddr + raw
-        raise AssertionError(f"rva {rva:#x} in no section")
-
-    e = off(export_rva)
-    n_names, _funcs, names_rva = struct.unpack_from("<I", data, e + 24)[0], 0, struct.unpack_from("<I", data, e + 32)[0]
-    names = []
-    for i in range(n_names):
-        p = off(struct.unpack_from("<I", data, off(names_rva) + 4 * i)[0])
-        names.append(data[p:data.index(b"\0", p)].decode())
-    assert {"fmi2Instantiate", "fmi2DoStep", "fmi2GetFMUstate", "fmi2DeSerializeFMUstate"} <= set(names)
-    assert all(n.startswith("fmi2") for n in names), names
-
-
 @pytest.mark.parametrize("compiler", ["zig", "system"])
 def test_fmu_sources_build_a_working_binary(build_dir, unzipped, tmp_path, compiler):
     """sources/ alone (as listed in SourceFiles) compiles with zig and the system cc into a
@@ -484,22 +454,8 @@ def test_fmu_sources_build_a_working_binary(build_dir, unzipped, tmp_path, compi
         ref.free()
 
 
-def test_binaries_are_x86_64_for_their_platforms(build_dir):
-    """ELF x86-64, PE32+ x86-64 (a DLL) and Mach-O 64-bit x86-64, read from their headers."""
-    import struct
-
-    for name in NAMES:
-        with zipfile.ZipFile(build_dir / "native" / f"{name}.fmu") as zf:
-            elf = zf.read(f"binaries/linux64/{name}.so")
-            pe = zf.read(f"binaries/win64/{name}.dll")
-            macho = zf.read(f"binaries/darwin64/{name}.dylib")
-        assert elf[:4] == b"\x7fELF" and elf[4] == 2 and struct.unpack_from("<H", elf, 18)[0] == 0x3E
-        off = struct.unpack_from("<I", pe, 0x3C)[0]
-        machine, _, _, _, _, _, chars = struct.unpack_from("<HHIIIHH", pe, off + 4)
-        assert pe[off:off + 4] == b"PE\0\0" and machine == 0x8664 and chars & 0x2000   # IMAGE_FILE_DLL
-        magic, cputype, _sub, filetype = struct.unpack_from("<IiiI", macho, 0)
-        assert magic == 0xFEEDFACF and cputype == 0x01000007 and filetype == 6          # MH_DYLIB
-        assert b"_fmi2DoStep\0" in macho and b"_fmi2Instantiate\0" in macho             # unprefixed
+# The binaries as files (formats, architectures, the universal darwin64 Mach-O, exact
+# exports, aarch64 Linux under qemu): tests/test_binaries.py.
 
 
 _LIBCOSIM = """
