@@ -19,7 +19,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import shutil
 import tempfile
 import uuid
 import xml.etree.ElementTree as ET
@@ -155,24 +154,9 @@ def build_sampled_fmu(design, kind, TS, twin_fmu, dest_dir, u_max=None, platform
         (src / HEADER).write_text(header, encoding="utf-8")
         (src / SOURCE).write_text(source, encoding="utf-8")
         (src / "fmu_data.h").write_text(data, encoding="utf-8")
-        cmds, outs, keep = [], [], []
-        for plat in platforms:
-            zig_target, suffix = native.PLATFORMS[plat]
-            out = tmp / "binaries" / plat / f"{ident}{suffix}"
-            out.parent.mkdir(parents=True)
-            outs.append(out)
-            cached = native._cached_binary(src, zig_target, suffix)
-            if cached.is_file():
-                shutil.copyfile(cached, out)
-                continue
-            cmds.append(native.compile_binary(src, out, zig_target) + ["-Werror"])
-            keep.append((out, cached))
-        native._run_all(cmds)
-        for out, cached in keep:
-            native._store_binary(out, cached)
-        for extra in list(tmp.glob("binaries/*/*")):     # zig's import libs / pdbs beside dlls
-            if extra not in outs:
-                extra.unlink()
+        binaries = native.compile_targets(src, tmp / "binaries", ident,
+                                          [(p, *native.PLATFORMS[p]) for p in platforms])
+        outs = [binaries[p] for p in platforms]
         zpath = tmp / f"{ident}.fmu"
         with zipfile.ZipFile(zpath, "w", zipfile.ZIP_DEFLATED) as zf:
             zf.writestr("modelDescription.xml",
