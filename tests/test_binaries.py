@@ -113,8 +113,8 @@ def build_dir(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def native_fmus(build_dir):
-    fmus = sorted((build_dir / "native").glob("*.fmu"))
-    assert {"Plant", "Controller", "ControllerLQG"} <= {p.stem for p in fmus}
+    fmus = sorted((build_dir / "native").glob("*.fmu")) + sorted((build_dir / "sampled").glob("*.fmu"))
+    assert {"Plant", "Controller", "ControllerLQG", "ControllerSampled"} <= {p.stem for p in fmus}
     return fmus
 
 
