@@ -183,3 +183,27 @@ def test_build_refuses_bad_sample_times_and_writes_nothing(build_dir, tmp_path):
                             "--out", str(out), *args], capture_output=True, text=True, timeout=300)
         assert p.returncode == 1 and match in p.stderr, (args, p.stderr)
         assert sorted(f.name for f in out.iterdir()) == ["design.json"], args
+
+
+def test_the_integral_designs_firmware_fmu(tmp_path, tmp_path_factory):
+    """An integral design's firmware (7 states: the prefilter's r_f inside) as an FMU: the C, bit
+    for bit, through a step of 50 deg and back."""
+    from cosim_support import built_integral
+
+    b = built_integral(tmp_path_factory)
+    d = design_dict(b)
+    fmu = build_sampled_fmu(d, "qlqg", SAMPLE_TIME, b / "Controller.fmu", tmp_path, platforms=("linux64",))
+    lib, State, n = load_c(d, "qlqg", SAMPLE_TIME, "double", tmp_path_factory)
+    st = State()
+    lib.qlqg_init(ctypes.byref(st))
+    s = _Slave(fmu).init()
+    try:
+        assert s.n == n == 7
+        for j in range(200):
+            r, y = math.radians(50.0 if j < 100 else 0.0), math.radians(0.4 * (j % 100))
+            s.fmu.setReal([s.vr["r"], s.vr["y"]], [r, y])
+            s.fmu.doStep(j * SAMPLE_TIME, SAMPLE_TIME)
+            u, z = s.get()
+            assert u == lib.qlqg_step(ctypes.byref(st), r, y) and z == list(st.z), j
+    finally:
+        s.close()
