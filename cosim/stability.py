@@ -46,7 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LinearLoop", "StepCheck", "loop_from_fmu", "loop_from_system", "check_step",
+__all__ = ["LinearLoop", "StepCheck", "loop_from_design", "loop_from_fmu", "loop_from_system", "check_step",
            "largest_stable_step", "diverged", "MARGIN"]
 
 #: A stable h closer than this factor to the stability limit is "badly under-resolved".
@@ -119,6 +119,10 @@ class LinearLoop:
         Ap, M = self._parts(s_c, s_p)
         return np.block([[Ap, -self.B @ self.G_c], [self.H_c @ self.C, M]])
 
+    def plant_map(self, h, s_p):
+        """The plant's zero-order-hold map ``(Phi_p, Gamma_p)`` over ``h`` with friction slope ``s_p``."""
+        return _zoh(self.A0 - s_p * self.e_f @ self.c_f, self.B, h)
+
     def discrete(self, h, s_c, s_p, algorithm="jacobi", plant_first=True):
         """The loop matrix of the master's coupling at step ``h`` (see the module docstring)."""
         Ap, M = self._parts(s_c, s_p)
@@ -172,9 +176,6 @@ def loop_from_fmu(path):
     ValueError
         A design resource that is there but not a valid design.
     """
-    from controller_fmu.model import compensator_from_design, design_parts
-    from plant_fmu.model import servo_matrices
-
     try:
         with zipfile.ZipFile(path) as zf:
             kind = _KINDS.get(ET.fromstring(zf.read("modelDescription.xml")).get("modelName"))
@@ -183,6 +184,20 @@ def loop_from_fmu(path):
             data = json.loads(zf.read("resources/design.json"))
     except (OSError, zipfile.BadZipFile, KeyError, ET.ParseError):
         return None
+    return loop_from_design(data, kind)
+
+
+def loop_from_design(data, kind):
+    """The linearized loop of a ``design.json`` dict's compensator ``kind`` ("qlqg" or "lqg").
+
+    Raises
+    ------
+    ValueError
+        Not a valid design.
+    """
+    from controller_fmu.model import compensator_from_design, design_parts
+    from plant_fmu.model import servo_matrices
+
     parts = design_parts(data, kind)
     A0, B, C, c_f, e_f = (np.asarray(a, dtype=float) for a in servo_matrices(**parts["plant"]))
     comp = compensator_from_design(data, kind)             # the FMU's own compensator (T_c_model too)
