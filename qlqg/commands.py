@@ -7,6 +7,7 @@ CLI prints as ``qlqg <cmd>: error: ...`` with exit code 1 and no traceback.
 """
 from __future__ import annotations
 
+import argparse
 import math
 import sys
 import tempfile
@@ -324,7 +325,7 @@ def _step_check(system, step_size, algorithm):
 
 # ------------------------------------------------------------------------ run
 #: ``qlqg run --skip`` choices (studies.method.STUDIES, here without importing it).
-_STUDIES = ("psi", "montecarlo", "rho-trade", "compare")
+_STUDIES = ("psi", "montecarlo", "rho-trade", "compare", "sampled")
 
 
 def add_run(subparsers):
@@ -341,7 +342,9 @@ def add_run(subparsers):
                     "marked as extrapolated beyond the design's rho), and section 7 (compare): the "
                     "design with and without integral action and a PID with Coulomb feed-forward on the "
                     "same plant, in steps, a load-disturbance step, a slow sine and a friction mismatch "
-                    "of -30 % and +30 %, with a hunting prediction. With --plant or --design the "
+                    "of -30 % and +30 %, with a hunting prediction, and section 8 (sampled): the exported C "
+                    "compensator as a drive runs it, at 20 kHz down to 500 Hz, with and without one sample "
+                    "of computation delay (and an encoder with --encoder-counts). With --plant or --design the "
                     "chain runs for that servo, and the report states its parameters and which of the "
                     "paper's claims hold for it. Everything is made in a staging directory inside --out "
                     "and replaces the earlier run's outputs together at the end: a run that fails "
@@ -356,9 +359,23 @@ def add_run(subparsers):
     _add_out_dir(p)
     p.add_argument("--skip", metavar="STUDY", action="append", default=[], choices=_STUDIES,
                    help="leave out a side study (repeatable): psi, montecarlo or rho-trade (section 6), "
-                        "compare (section 7); the report says which were skipped")
+                        "compare (section 7), sampled (section 8); the report says which were skipped")
+    p.add_argument("--encoder-counts", metavar="N", type=_encoder_counts, default=None,
+                   help="section 8 also runs every sample rate with an encoder of N counts per load "
+                        "revolution (y rounded to 2 pi / N); an integer >= 4")
     p.set_defaults(func=run_run)
     return p
+
+
+def _encoder_counts(text):
+    """``--encoder-counts N``: an integer >= 4 (argparse names the option and the value)."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 4 (counts per load revolution), got {text!r}")
+    if n < 4:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 4 (counts per load revolution), got {text!r}")
+    return n
 
 
 def run_run(args):
@@ -368,9 +385,13 @@ def run_run(args):
     from qlqg.run import run
     from cosim.ssp import SSPError
 
+    if args.encoder_counts is not None and "sampled" in args.skip:
+        print(f"qlqg run: error: --encoder-counts {args.encoder_counts} is for the sampled study (section 8), "
+              "which --skip sampled leaves out", file=sys.stderr)
+        return 2
     try:
         s = run(args.out, progress=lambda s: print(s, flush=True), plant=args.plant, design_file=args.design,
-                skip=tuple(dict.fromkeys(args.skip)))
+                skip=tuple(dict.fromkeys(args.skip)), encoder_counts=args.encoder_counts)
     except (BuildError, CosimError, SSPError) as exc:
         raise _error(exc) from exc
     for name, err in s.failed_studies:

@@ -120,7 +120,7 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
         step_size: float = 1e-3, stop_time: float = 2.0, algorithm: str = "jacobi",
         plant: str | os.PathLike | None = None,
         design_file: str | os.PathLike | None = None,
-        skip: tuple[str, ...] | list[str] = ()) -> RunSummary:
+        skip: tuple[str, ...] | list[str] = (), encoder_counts: int | None = None) -> RunSummary:
     """Design, build, the six experiments, figures and report (``qlqg run``).
 
     Parameters
@@ -143,7 +143,10 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
         Co-simulation settings of the experiments (paper: 2 s).
     skip : sequence of str
         Side studies to leave out of section 6 of the report: ``"psi"``, ``"montecarlo"``,
-        ``"rho-trade"`` (:data:`studies.method.STUDIES`).
+        ``"rho-trade"``, and ``"compare"`` (section 7), ``"sampled"`` (section 8)
+        (:data:`studies.method.STUDIES`).
+    encoder_counts : int, optional
+        Section 8 also runs with an encoder of this many counts per load revolution (>= 4).
 
     Returns
     -------
@@ -160,6 +163,9 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
 
     from studies.method import STUDIES
 
+    if encoder_counts is not None:
+        from studies.sampled import check_encoder_counts
+        encoder_counts = check_encoder_counts(encoder_counts)      # refused before anything runs
     bad = [k for k in skip if k not in STUDIES]
     if bad:
         raise ValueError(f"unknown study to skip: {', '.join(map(repr, bad))}; known: {', '.join(STUDIES)}")
@@ -174,7 +180,8 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
     staging = Path(tempfile.mkdtemp(prefix=".qlqg-run-", dir=out_dir))
     try:
         summary = _run_staged(d, source, out_dir, staging, t_all, t0, progress=progress, step_size=step_size,
-                              stop_time=stop_time, algorithm=algorithm, skip=tuple(skip))
+                              stop_time=stop_time, algorithm=algorithm, skip=tuple(skip),
+                              encoder_counts=encoder_counts)
         _commit(staging, out_dir)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
@@ -221,7 +228,28 @@ def _compare(d, staging, progress):
     return data, figures
 
 
-def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, stop_time, algorithm, skip):
+def _sampled(d, staging, encoder_counts, progress):
+    """Section 8: the exported sampled C in closed loop (:func:`studies.sampled.sampled_study`).
+
+    Returns ``(data, figure)``; the data also goes to ``experiments/sampled_analysis.json``.
+    """
+    import json
+
+    from design.io import atomic_path
+    from report.sampled import sampled_figure
+    from studies.sampled import sampled_study
+
+    data = sampled_study(d.to_dict(), staging, encoder_counts=encoder_counts,
+                         progress=lambda m: _say(progress, "      " + m))
+    path = staging / "experiments" / "sampled_analysis.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path, suffix=".json") as tmp:
+        tmp.write_text(json.dumps(data, indent=1), encoding="utf-8")
+    return data, sampled_figure(data, staging / "figures")
+
+
+def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, stop_time, algorithm, skip,
+                encoder_counts=None):
     """Stages 1 (writing) to 6 of :func:`run`, into ``staging``; the summary names the final paths."""
     import design as _design
 
@@ -297,12 +325,31 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
         method["studies"]["compare"]["title"] = STUDY_TITLES["compare"]
     timings["comparison"] = time.perf_counter() - t0
 
+    t0 = time.perf_counter()
+    sampled, sampled_figure = None, None
+    if "sampled" in skip:
+        _say(progress, "      sampled: skipped (--skip sampled)")
+    elif "unavailable" not in method:
+        try:
+            sampled, sampled_figure = _sampled(d, staging, encoder_counts, progress)
+            method["studies"]["sampled"] = {"status": "done", "error": None}
+        except Exception as exc:   # noqa: BLE001 - a side study never sinks the run
+            from studies.validation import _error_text
+            sampled = {"error": _error_text(exc)}
+            method["studies"]["sampled"] = {"status": "failed", "error": sampled["error"]}
+            _say(progress, f"      sampled: FAILED: {sampled['error']}")
+        method["studies"]["sampled"]["title"] = STUDY_TITLES["sampled"]
+    timings["sampled"] = time.perf_counter() - t0
+    if sampled_figure is not None:
+        _say(progress, f"      sampled: {len(sampled['cases'])} cases, {at_out(staging / 'experiments')}"
+                       f"/sampled_analysis.json ({timings['sampled']:.1f} s)")
+
     _say(progress, "[5/6] figures: Fig. 5, 6, 7, 8, 9, 10, 12, 13, the specs 3-4 bounds"
                    + (" (and section 7's four, written with it)" if comparison_figures else ""))
     t0 = time.perf_counter()
     figures = make_figures(d, experiments, staging / "figures")
     timings["figures"] = time.perf_counter() - t0
-    _say(progress, f"      wrote {len(figures) + len(comparison_figures)} PNG files for {out_dir / 'figures'} "
+    _say(progress, f"      wrote {len(figures) + len(comparison_figures) + (sampled_figure is not None)} PNG files for {out_dir / 'figures'} "
                    f"({timings['figures']:.1f} s)")
 
     _say(progress, "[6/6] report")
@@ -312,7 +359,7 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
                           settings={"step_size": step_size, "stop_time": stop_time, "algorithm": algorithm,
                                     "source": source, "plant_fmu": artefacts.get("Plant.fmu")},
                           reference=reference, method=method, comparison=comparison,
-                          comparison_figures=comparison_figures)
+                          comparison_figures=comparison_figures, sampled=sampled, sampled_figure=sampled_figure)
     timings["report"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     _say(progress, f"      wrote {at_out(report)}")

@@ -415,7 +415,8 @@ def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] 
                   timings: Mapping[str, float] | None = None, settings: Mapping | None = None,
                   reference: Mapping[str, float] | None = None, base: Path | None = None,
                   method: Mapping | None = None, comparison: Mapping | None = None,
-                  comparison_figures: Mapping | None = None) -> str:
+                  comparison_figures: Mapping | None = None, sampled: Mapping | None = None,
+                  sampled_figure: Path | None = None) -> str:
     """The report as Markdown text (see :func:`write_report`)."""
     from report.figures import _as_design
     from cosim.metrics import SETTLING_THRESHOLD
@@ -487,6 +488,9 @@ def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] 
         from report.comparison import comparison_lines, limit_cycle_lines
         L += comparison_lines(comparison, comparison_figures, base,
                               limit_cycle=limit_cycle_lines(comparison.get("limit_cycle")))
+    if sampled:
+        from report.sampled import sampled_lines
+        L += sampled_lines(sampled, sampled_figure, base)
     return "\n".join(L) + "\n"
 
 
@@ -499,10 +503,10 @@ def write_report(design, experiments: Sequence, path: str | os.PathLike, **kwarg
     experiments : sequence of studies.experiments.Experiment
     path : path-like
     **kwargs
-        ``figures``, ``timings``, ``settings``, ``reference``, ``method``, ``comparison`` and
-        ``comparison_figures`` (see :func:`render_report`; ``method`` from
-        :func:`studies.method.method_study`, ``comparison`` from
-        :func:`studies.comparison.comparison_study`).
+        ``figures``, ``timings``, ``settings``, ``reference``, ``method``, ``comparison``,
+        ``comparison_figures``, ``sampled`` and ``sampled_figure`` (see :func:`render_report`;
+        ``method`` from :func:`studies.method.method_study`, ``comparison`` from
+        :func:`studies.comparison.comparison_study`, ``sampled`` from :func:`studies.sampled.sampled_study`).
     """
     from design.io import atomic_path
 

@@ -21,13 +21,14 @@ from pathlib import Path
 __all__ = ["STUDIES", "STUDY_TITLES", "method_study", "failed_studies", "skipped_studies"]
 
 #: The side studies of ``qlqg run`` (the names of ``--skip``).
-STUDIES = ("psi", "montecarlo", "rho-trade", "compare")
+STUDIES = ("psi", "montecarlo", "rho-trade", "compare", "sampled")
 #: What the report and the console call each study.
 STUDY_TITLES = {"psi": "the Psi table (exact QLQR, section 6.1)",
                 "montecarlo": "the short Monte Carlo (section 6.2)",
                 "rho-trade": "the rho trade (section 6.3)",
                 # run by qlqg.run (it needs the counterpart designs), recorded here with the others
-                "compare": "the comparison with integral action and the PID baseline (section 7)"}
+                "compare": "the comparison with integral action and the PID baseline (section 7)",
+                "sampled": "the sampled-data loop of the exported C at 20 kHz to 500 Hz (section 8)"}
 
 
 def _error_text(exc):

@@ -1,0 +1,158 @@
+"""The sampled-data analysis (studies.sampled, studies.sampled_loop, report.sampled): the engine
+against the exported C with the native Plant.fmu through FMPy, the radius against cosim.stability,
+the study's data and its report section, and ``--encoder-counts``.
+"""
+from __future__ import annotations
+
+import ctypes
+import math
+import shutil
+
+import numpy as np
+import pytest
+
+from cosim_support import built, design_dict
+
+
+@pytest.fixture(scope="module")
+def build_dir(tmp_path_factory):
+    return built(tmp_path_factory)
+
+
+def _fmpy_loop(step, plant_fmu, deg, n, TS, delay, quantum):
+    """The compensator's C step (a ctypes function) with the native Plant.fmu through FMPy: y(t_k)."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    md = read_model_description(str(plant_fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    unz = extract(str(plant_fmu))
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unz, modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName="plant")
+    fmu.instantiate()
+    try:
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        state = (ctypes.c_double * 64)()
+        r, held, y = math.radians(deg), 0.0, np.zeros(n + 1)
+        for k in range(n):
+            y[k] = fmu.getReal([vr["theta_L"]])[0]
+            ym = quantum * math.floor(y[k] / quantum + 0.5) if quantum else y[k]
+            u = step(ctypes.byref(state), r, ym)
+            fmu.setReal([vr["u"]], [held if delay else u])
+            fmu.doStep(k * TS, TS)
+            held = u
+        y[n] = fmu.getReal([vr["theta_L"]])[0]
+        return y
+    finally:
+        fmu.terminate()
+        fmu.freeInstance()
+        shutil.rmtree(unz, ignore_errors=True)
+
+
+@pytest.mark.parametrize("delay,counts", [(1, None), (0, None), (0, 1024)])
+def test_the_engine_is_the_exported_c_with_the_native_plant_fmu_bit_for_bit(build_dir, delay, counts):
+    """The C loop against the same compiled step called from Python with Plant.fmu stepped by FMPy;
+    with delay 1 that is tests/test_c_export.py's loop (Jacobi at h = TS)."""
+    from plant_fmu.model import SERVO_DEFAULTS
+    from studies.sampled_loop import compile_compensators, loop_run
+
+    d = design_dict(build_dir)
+    TS, n = 1e-3, 400
+    lib = compile_compensators([(d, "qlqg", TS), (d, "lqg", TS)])
+    par = [dict(SERVO_DEFAULTS, **d["plant"])[k] for k in ("J_m", "B_m", "N_G", "K_G", "J_L", "T_c")]
+    q = 0.0 if counts is None else 2 * math.pi / counts
+    for i, kind in enumerate(("qlqg", "lqg")):
+        init, step_addr = lib.functions(i)
+        step = ctypes.CFUNCTYPE(ctypes.c_double, ctypes.c_void_p, ctypes.c_double, ctypes.c_double)(step_addr)
+        ctypes.CFUNCTYPE(None, ctypes.c_void_p)(init)
+        for deg in (0.5, 50.0):
+            y, u = loop_run(par, (init, step_addr), TS, n, math.radians(deg), delay=delay, quantum=q)
+            ref = _fmpy_loop(step, build_dir / "native" / "Plant.fmu", deg, n, TS, delay, q)
+            assert np.array_equal(y, ref), (kind, deg, float(np.max(np.abs(y - ref))))
+            assert np.max(np.abs(y)) > 0.5 * math.radians(deg)           # it moved: a real step
+
+
+def test_the_radius_with_delay_is_the_coupled_loops_jacobi_radius(build_dir):
+    """With one sample of delay the sampled loop is the master's Jacobi loop (u_{k-1} = -g z_k), so
+    its radius is cosim.stability's, up to the rounding of two matrix exponentials of the same
+    segment: bounded by Bauer-Fike, cond(V) * ||J_ours - J_stability||_2, plus the extra zero
+    eigenvalue the held torque's state brings (checked by the radius itself)."""
+    from artefacts.c_export import SampledCompensator
+    from controller_fmu.model import compensator_from_design
+    from cosim.stability import loop_from_design
+    from studies.sampled import spectral_radius
+
+    d = design_dict(build_dir)
+    for kind in ("qlqg", "lqg"):
+        comp = compensator_from_design(d, kind)
+        loop = loop_from_design(d, kind)
+        for TS in (1e-3, 2e-3):
+            sc = SampledCompensator(comp, TS)
+            rho1, (s_c, s_p) = spectral_radius(loop, sc, comp.phi.slopes, TS, 1)
+            k = [float(a) for a in comp.phi.slopes].index(s_c)
+            Pp, Gp = loop.plant_map(TS, s_p)
+            ours = np.block([[Pp, -Gp @ sc.g_out.reshape(1, -1)], [sc.Gamma[k][:, :1] @ loop.C, sc.Phi[k]]])
+            theirs = loop.discrete(TS, s_c, s_p, "jacobi")
+            lam, V = np.linalg.eig(theirs)
+            bound = np.linalg.cond(V) * (np.linalg.norm(ours - theirs, 2) + np.finfo(float).eps * np.linalg.norm(theirs, 2))
+            assert abs(rho1 - float(max(abs(lam)))) <= bound, (kind, TS)
+            worst = max(loop.spectral_radius(TS, a, b, "jacobi") for a, b in loop.pairs())
+            assert abs(rho1 - worst) <= bound + 1e-15 * worst, (kind, TS)
+            assert rho1 < 1.0
+
+
+def test_the_study_its_claims_and_its_report_section(build_dir, tmp_path):
+    from report.sampled import SAMPLED_FIGURE, sampled_figure, sampled_lines
+    from studies.sampled import CLAIMS, sampled_study
+
+    d = design_dict(build_dir)
+    data = sampled_study(d, build_dir, rates_hz=(2000.0, 500.0), encoder_counts=1024)
+    assert len(data["cases"]) == 2 * 2 * 2 * 2               # kinds x rates x delays x sensors
+    for c in data["cases"]:
+        assert 0.0 < c["spectral_radius"] < 1.0
+        judged = [k for k, v in data["continuous"][c["controller"]]["claims"].items() if v]
+        assert c["keeps"] == all(c["claims"][k] for k in judged)
+        assert set(c["claims"]) == set(CLAIMS[c["controller"]])
+    at_2k = [c for c in data["cases"] if c["rate_hz"] == 2000.0 and not c["encoder"]]
+    assert all(c["ripple"] <= 1e-3 for c in at_2k)            # issue 20: <= 0.1 % of T_c / N_G at 2 kHz
+    # the paper's QLQG/LTR claims its continuous loop reproduces hold at 2 kHz, with and without delay
+    assert data["continuous"]["qlqg"]["claims"]["no_overshoot"]
+    assert all(c["keeps"] for c in at_2k if c["controller"] == "qlqg")
+    for kind, lt in data["largest_TS"].items():               # the grid: the first case lost ends it
+        for key, ts in lt.items():
+            rows = sorted((c for c in data["cases"] if c["controller"] == kind
+                           and f"delay {c['delay']}" + (" encoder" if c["encoder"] else "") == key),
+                          key=lambda c: c["TS"])
+            kept = [c["TS"] for c in rows if c["keeps"]]
+            assert ts is None or ts in kept and all(c["keeps"] for c in rows if c["TS"] <= ts)
+            assert ts is not None or not rows[0]["keeps"]
+    fig = sampled_figure(data, tmp_path)
+    assert fig.name == SAMPLED_FIGURE and fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    text = "\n".join(sampled_lines(data, fig, tmp_path))
+    assert "## 8. The compensator on the drive" in text and f"]({SAMPLED_FIGURE})" in text
+    assert "| 2 kHz | 1 | encoder |" in text and "1024 counts" in text
+    assert "largest TS of the grid" in text
+
+
+@pytest.mark.parametrize("bad", [3, 0, -8, 4.0, True, "64"])
+def test_bad_encoder_counts_are_refused_naming_the_value(bad):
+    from studies.sampled import check_encoder_counts
+
+    with pytest.raises(ValueError, match=r"an integer >= 4, got " + repr(bad).replace(".", r"\.")):
+        check_encoder_counts(bad)
+
+
+def test_cli_refuses_bad_encoder_counts_before_anything_runs(tmp_path, capsys):
+    from qlqg.cli import main
+
+    for bad in ("3", "x4"):
+        with pytest.raises(SystemExit) as exc:
+            main(["run", "--out", str(tmp_path / "out"), "--encoder-counts", bad])
+        assert exc.value.code != 0
+        assert f"--encoder-counts: must be an integer >= 4 (counts per load revolution), got {bad!r}" \
+               in capsys.readouterr().err
+    assert main(["run", "--out", str(tmp_path / "out"), "--encoder-counts", "64", "--skip", "sampled"]) != 0
+    assert "--encoder-counts 64 is for the sampled study" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
