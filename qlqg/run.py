@@ -349,7 +349,8 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
     t0 = time.perf_counter()
     figures = make_figures(d, experiments, staging / "figures")
     timings["figures"] = time.perf_counter() - t0
-    _say(progress, f"      wrote {len(figures) + len(comparison_figures) + (sampled_figure is not None)} PNG files for {out_dir / 'figures'} "
+    n_png = len(figures) + len(comparison_figures) + (sampled_figure is not None)
+    _say(progress, f"      wrote {n_png} PNG files for {out_dir / 'figures'} "
                    f"({timings['figures']:.1f} s)")
 
     _say(progress, "[6/6] report")

@@ -107,11 +107,11 @@ def sampled_lines(data, figure=None, base=None):
     for kind, cont in data["continuous"].items():
         judged = [c for c, v in cont["claims"].items() if v]
         names = data["claims"][kind]
+        not_judged = ", ".join(f"\"{names[c]}\"" for c, v in cont["claims"].items() if not v) or "none"
         L += [f"### 8.{list(data['continuous']).index(kind) + 1} {_LABELS[kind]}", "",
               f"The paper's step claims this loop reproduces in continuous time, and so are judged here: "
               + (", ".join(f"\"{names[c]}\"" for c in judged) if judged else "none") + ". Not reproduced by "
-              "the continuous loop, so not judged: " + (", ".join(f"\"{names[c]}\"" for c, v in cont["claims"].items() if not v)
-                                         or "none") + ".", "",
+              f"the continuous loop, so not judged: {not_judged}.", "",
               "| rate | delay | sensor | spectral radius | "
               + " | ".join(f"{a} deg: overshoot % / settling s / error %" for a in amps)
               + " | ripple at rest [% T_c/N_G] | claims kept |",

@@ -43,12 +43,12 @@ def test_qlqg_run_end_to_end(tmp_path):
         assert json.loads(c.with_name(c.stem + ".meta.json").read_text())["complete"] is True
     pngs = sorted(p.name for p in (out / "figures").glob("*.png"))
     assert [n[:5] for n in pngs] == ["compa"] * 4 + ["fig05", "fig06", "fig07", "fig08", "fig09", "fig10",
-                                                     "fig12", "fig13", "specs"]
+                                                     "fig12", "fig13", "sampl", "specs"]
     for png in (out / "figures").glob("*.png"):
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
     report = (out / "report.md").read_text()
     for heading in ("Table 1", "Design specifications 2-4", "Step responses", "paper's claims",
-                    "monolithic reference", "Figures", "Run time"):
+                    "monolithic reference", "Figures", "Run time", "The compensator on the drive"):
         assert heading in report
     # the report's numbers are the run's numbers: the 0.5 deg LQG/LTR steady-state error from its CSV
     d = np.genfromtxt(out / "experiments" / "lqg_0.5deg.csv", delimiter=",", names=True, deletechars="")
@@ -63,6 +63,9 @@ def test_qlqg_run_end_to_end(tmp_path):
     assert {p["controller"] for p in val["points"]} == {"qlqg", "lqg"} and val["psi"]
     p0 = val["points"][0]
     assert f"{p0['simulated']['sigma_x2']['mean']:.4g} [" in report
+    # section 8: the sampled-data study's data beside the experiments
+    sampled = json.loads((out / "experiments" / "sampled_analysis.json").read_text())
+    assert len(sampled["cases"]) == 2 * 6 * 2 and sampled["encoder_counts"] is None
     # no temporary files left behind
     assert not [f for f in out.rglob(".*") if f.is_file()]
 

@@ -96,7 +96,8 @@ def test_the_radius_with_delay_is_the_coupled_loops_jacobi_radius(build_dir):
             ours = np.block([[Pp, -Gp @ sc.g_out.reshape(1, -1)], [sc.Gamma[k][:, :1] @ loop.C, sc.Phi[k]]])
             theirs = loop.discrete(TS, s_c, s_p, "jacobi")
             lam, V = np.linalg.eig(theirs)
-            bound = np.linalg.cond(V) * (np.linalg.norm(ours - theirs, 2) + np.finfo(float).eps * np.linalg.norm(theirs, 2))
+            eps = np.finfo(float).eps
+            bound = np.linalg.cond(V) * (np.linalg.norm(ours - theirs, 2) + eps * np.linalg.norm(theirs, 2))
             assert abs(rho1 - float(max(abs(lam)))) <= bound, (kind, TS)
             worst = max(loop.spectral_radius(TS, a, b, "jacobi") for a, b in loop.pairs())
             assert abs(rho1 - worst) <= bound + 1e-15 * worst, (kind, TS)
