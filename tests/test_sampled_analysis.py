@@ -11,7 +11,7 @@ import shutil
 import numpy as np
 import pytest
 
-from cosim_support import built, design_dict
+from cosim_support import built, built_integral, design_dict
 
 
 @pytest.fixture(scope="module")
@@ -135,6 +135,18 @@ def test_the_study_its_claims_and_its_report_section(build_dir, tmp_path):
     assert "## 8. The compensator on the drive" in text and f"]({SAMPLED_FIGURE})" in text
     assert "| 2 kHz | 1 | encoder |" in text and "1024 counts" in text
     assert "largest TS of the grid" in text
+
+
+def test_an_integral_design_runs_the_same_way(tmp_path_factory):
+    """The integral design's seven-state compensator (its prefilter inside the step) in the same loop:
+    its continuous loop reproduces "no steady-state error", and so does the sampled one at 2 kHz."""
+    from studies.sampled import sampled_study
+
+    b = built_integral(tmp_path_factory)
+    data = sampled_study(design_dict(b), b, rates_hz=(2000.0,), kinds=("qlqg",))
+    assert data["continuous"]["qlqg"]["claims"]["no_sse"]
+    assert [c["claims"]["no_sse"] and c["keeps"] for c in data["cases"]] == [True, True]   # delay 0, 1
+    assert data["largest_TS"]["qlqg"] == {"delay 0": 5e-4, "delay 1": 5e-4}
 
 
 @pytest.mark.parametrize("bad", [3, 0, -8, 4.0, True, "64"])
