@@ -76,6 +76,13 @@ def _fmt(x, spec):
     return "not settled" if isinstance(x, float) and math.isnan(x) else format(x, spec)
 
 
+def _limit(v):
+    if v["friction_gains"] is None:
+        return f"TS >= {v['TS'] * 1e3:g} ms (no unstable TS up to the export's largest)"
+    g = v["friction_gains"]
+    return f"TS = {v['TS'] * 1e3:.3g} ms (set by the slopes s_c = {g['s_c']:.4g}, s_p = {g['s_p']:.4g} N.m.s/rad)"
+
+
 def _ts(x):
     return "none of the grid" if x is None else f"{x * 1e3:g} ms ({1.0 / x:g} Hz)"
 
@@ -97,7 +104,9 @@ def sampled_lines(data, figure=None, base=None):
             f"({360.0 / enc:.4g} deg)" if enc else "")
          + ". The stability margin is the spectral radius of the sampled loop linearized as `cosim.stability` "
          "linearizes the coupled loop (the plant's friction by a slope s_p, the compensator's segment by its "
-         "own, its exact map over TS; with delay the held torque is a state), worst case over the slopes. "
+         "own, its exact map over TS; with delay the held torque is a state), worst case over the slopes, "
+         "and the factor by which TS could grow before that loop turns unstable (its stability limit, by a "
+         "log grid and bisection). "
          f"The continuous compensator is its FMU co-simulated at h = {data['continuous_step']:g} s. The "
          f"ripple is the standard deviation of u over the last second of a 3 s run at rest at {amps[0]} deg, "
          f"in % of the holding torque T_c / N_G = {hold:.3g} N.m.", ""]
@@ -112,12 +121,12 @@ def sampled_lines(data, figure=None, base=None):
               f"The paper's step claims this loop reproduces in continuous time, and so are judged here: "
               + (", ".join(f"\"{names[c]}\"" for c in judged) if judged else "none") + ". Not reproduced by "
               f"the continuous loop, so not judged: {not_judged}.", "",
-              "| rate | delay | sensor | spectral radius | "
+              "| rate | delay | sensor | spectral radius | stable up to TS x | "
               + " | ".join(f"{a} deg: overshoot % / settling s / error %" for a in amps)
               + " | ripple at rest [% T_c/N_G] | claims kept |",
-              "|---|---|---|---|" + "---|" * len(amps) + "---|---|"]
+              "|---|---|---|---|---|" + "---|" * len(amps) + "---|---|"]
         cm = cont["metrics"]
-        L.append("| continuous | - | exact | - | " + " | ".join(
+        L.append("| continuous | - | exact | - | - | " + " | ".join(
             f"{cm[a]['overshoot_pct']:.2f} / {_fmt(cm[a]['settling_time_s'], '.3f')} / "
             f"{100 * cm[a]['steady_state_error']:+.2f}" for a in amps) + " | - | "
             + ("all" if judged else "-") + " |")
@@ -133,6 +142,7 @@ def sampled_lines(data, figure=None, base=None):
                     lost = [names[k] for k in judged if not c["claims"][k]]
                     L.append(f"| {c['rate_hz'] / 1e3:g} kHz | {c['delay']} | "
                              f"{'encoder' if c['encoder'] else 'exact'} | {c['spectral_radius']:.6f} | "
+                             f"{c['margin']:.4g} | "
                              + " | ".join(cells) + f" | {100 * c['ripple']:.3g} | "
                              + ("yes" if c["keeps"] else "**no**: " + ", ".join(lost) if lost else "**no**")
                              + " |")
@@ -143,6 +153,13 @@ def sampled_lines(data, figure=None, base=None):
                      f"edge of the 2 % settling band, so its settling verdict turns on a few hundredths of a "
                      f"percent of final error, not on the transient.")
             L.append("")
+        lim = data["stability_limit"][kind]
+        L.append("The linearized sampled loop is stable up to "
+                 + "; ".join(f"{_limit(v)} {'with one sample of delay' if k == 'delay 1' else 'without delay'}"
+                             for k, v in lim.items())
+                 + ": far beyond the grid, so where a claim is lost below, the linear loop's stability is "
+                 "not the cause.")
+        L.append("")
         lt = data["largest_TS"][kind]
         words = {"delay 0": "no delay", "delay 1": "one sample of delay"}
         L.append("The largest TS of the grid (the rates above, not a bisection) up to which every TS keeps "
@@ -175,7 +192,11 @@ def _costs(data):
                      f"{fast['rate_hz'] / 1e3:g} kHz: ripple at rest {100 * fast['ripple']:.3g} % of the holding "
                      f"torque (exact y: {100 * d0[0]['ripple']:.3g} %), steady-state error at {small} deg "
                      f"{100 * _m(fast, small, 'steady_state_error'):+.2f} % (exact y: "
-                     f"{100 * _m(d0[0], small, 'steady_state_error'):+.2f} %).")
+                     f"{100 * _m(d0[0], small, 'steady_state_error'):+.2f} %); at rest the load moves by "
+                     f"{fast['rest_peak_to_peak'] * data['encoder_counts'] / (2 * math.pi):.3g} counts peak to peak "
+                     f"(exact y: {d0[0]['rest_peak_to_peak'] * data['encoder_counts'] / (2 * math.pi):.3g}): "
+                     + ("it rests at a count's edge, and the torque follows the count back and forth."
+                        if fast["ripple"] > 1e-3 else "the count does not move the torque."))
     worst = max(c["spectral_radius"] for c in data["cases"])
     L += ["", f"Every case is stable (largest spectral radius {worst:.6f} < 1)."
           if worst < 1 else f"Some cases are unstable (largest spectral radius {worst:.6f} >= 1).", ""]

@@ -12,7 +12,8 @@ spectral radius
     (the plant's friction by a slope ``s_p``, the compensator's segment by its own, the pairs of
     :meth:`cosim.stability.LinearLoop.pairs`), worst case over the pairs. The plant is its
     zero-order hold at TS, the compensator the segment's exact map ``(Phi_k, Gamma_k)`` of the
-    exported C (``u_k = -g . z_{k+1}``). With delay the loop's state gains the held torque.
+    exported C (``u_k = -g . z_{k+1}``). With delay the loop's state gains the held torque. The
+    margin: the stability limit, the largest TS below which every TS is stable (:func:`stability_limit`).
 step metrics
     :func:`cosim.metrics.step_metrics` of ``y(t_k)`` over 2 s at 0.5, 5 and 50 deg, beside the
     continuous compensator's: the compensator FMU (native) co-simulated at h = 1e-4 s.
@@ -33,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["RATES_HZ", "DELAYS", "AMPLITUDES_DEG", "CONTINUOUS_STEP", "sampled_study", "spectral_radius",
-           "claims", "check_encoder_counts"]
+           "stability_limit", "claims", "check_encoder_counts"]
 
 #: The sample rates of the study [Hz].
 RATES_HZ = (20000.0, 10000.0, 5000.0, 2000.0, 1000.0, 500.0)
@@ -90,6 +91,33 @@ def spectral_radius(loop, sc, slopes, TS, delay):
         rho = float(max(abs(np.linalg.eigvals(A))))
         worst = max(worst, (rho, (s_c, s_p)))
     return worst
+
+
+def stability_limit(loop, comp, delay, ts_max=0.1):
+    """The largest TS such that the sampled loop is stable at every TS in ``(0, TS]``, worst case over
+    the linearizations: ``(TS_limit, (s_c, s_p))`` at the limit, or ``(ts_max, None)`` if none is found.
+
+    As :func:`cosim.stability.largest_stable_step`: a log grid of 20 points per decade from 1e-5 s
+    finds the first unstable TS, bisection locates the boundary to a relative 1e-6.
+    """
+    from artefacts.c_export import SampledCompensator
+
+    def radius(TS):
+        try:
+            return spectral_radius(loop, SampledCompensator(comp, TS), comp.phi.slopes, TS, delay)
+        except ValueError:                       # the exact map overflows: far beyond the limit
+            return math.inf, None
+
+    prev = 1e-5
+    for TS in np.geomspace(1e-5, ts_max, int(20 * math.log10(ts_max / 1e-5)) + 1):
+        if radius(TS)[0] >= 1.0:
+            lo, hi = prev, float(TS)
+            while hi / lo > 1 + 1e-6:
+                mid = math.sqrt(lo * hi)
+                lo, hi = (lo, mid) if radius(mid)[0] >= 1.0 else (mid, hi)
+            return lo, radius(hi)[1]
+        prev = float(TS)
+    return ts_max, None
 
 
 def _moves(m):
@@ -189,6 +217,11 @@ def sampled_study(design, build_dir, *, rates_hz=RATES_HZ, delays=DELAYS, amplit
         loop = loop_from_design(design, kind)
         # the continuous loop's slowest decay: its sampled image e^(alpha TS) is what a radius near 1 is
         alpha = max(float(max(np.linalg.eigvals(loop.continuous(*pair)).real)) for pair in loop.pairs())
+        data.setdefault("stability_limit", {})[kind] = {}
+        for delay in delays:
+            lim, at = stability_limit(loop, comp, delay)
+            data["stability_limit"][kind][f"delay {delay}"] = {
+                "TS": lim, "friction_gains": None if at is None else {"s_c": at[0], "s_p": at[1]}}
         for f in rates:
             TS = 1.0 / f
             sc = SampledCompensator(comp, TS)
@@ -196,7 +229,7 @@ def sampled_study(design, build_dir, *, rates_hz=RATES_HZ, delays=DELAYS, amplit
             for delay in delays:
                 rho, gains = spectral_radius(loop, sc, comp.phi.slopes, TS, delay)
                 for q in sensors:
-                    metrics, traces, ripple = {}, {}, math.nan
+                    metrics, traces, ripple, rest_pp = {}, {}, math.nan, math.nan
                     for a in amplitudes_deg:
                         stop = _REST[1] if a == min(amplitudes_deg) else _STOP
                         n = round(stop / TS)
@@ -210,14 +243,18 @@ def sampled_study(design, build_dir, *, rates_hz=RATES_HZ, delays=DELAYS, amplit
                         traces[a] = y[:k2 + 1] / math.radians(a)
                         if a == min(amplitudes_deg):
                             ripple = float(np.std(u[round(_REST[0] / TS):])) / hold
+                            rest = y[round(_REST[0] / TS):]
+                            rest_pp = float(np.max(rest) - np.min(rest))      # the load hunting at rest [rad]
                     ok = all(v is not None for v in metrics.values())
                     verdicts = claims(kind, metrics, traces) if ok else {c: False for c in CLAIMS[kind]}
                     judged = [c for c, v in data["continuous"][kind]["claims"].items() if v]
                     data["cases"].append({
                         "controller": kind, "rate_hz": f, "TS": TS, "delay": delay, "encoder": q > 0.0,
                         "spectral_radius": rho, "continuous_radius": math.exp(alpha * TS),
+                        "margin": data["stability_limit"][kind][f"delay {delay}"]["TS"] / TS,
                         "friction_gains": {"s_c": gains[0], "s_p": gains[1]},
                         "metrics": {f"{a:g}": v for a, v in metrics.items()}, "ripple": ripple,
+                        "rest_peak_to_peak": rest_pp,
                         "claims": verdicts, "keeps": ok and all(verdicts[c] for c in judged)})
         say(f"sampled: {kind} at {', '.join(f'{f / 1e3:g}' for f in rates)} kHz done")
     for kind in kinds:

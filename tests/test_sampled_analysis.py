@@ -104,6 +104,44 @@ def test_the_radius_with_delay_is_the_coupled_loops_jacobi_radius(build_dir):
             assert rho1 < 1.0
 
 
+def test_the_stability_limit_with_delay_is_the_coupled_loops(build_dir):
+    """With one sample of delay the limit is cosim.stability.largest_stable_step's of the Jacobi loop:
+    both bisect to a relative 1e-6, so they agree to 2e-6; the radius crosses 1 there."""
+    from artefacts.c_export import SampledCompensator
+    from controller_fmu.model import compensator_from_design
+    from cosim.stability import largest_stable_step, loop_from_design
+    from studies.sampled import spectral_radius, stability_limit
+
+    d = design_dict(build_dir)
+    for kind in ("qlqg", "lqg"):
+        comp, loop = compensator_from_design(d, kind), loop_from_design(d, kind)
+        lim, at = stability_limit(loop, comp, 1)
+        ref, ref_at = largest_stable_step(loop, "jacobi", h_max=0.1)
+        assert abs(lim - ref) <= 2e-6 * ref and at == ref_at, (kind, lim, ref)
+        below = spectral_radius(loop, SampledCompensator(comp, lim), comp.phi.slopes, lim, 1)[0]
+        above = spectral_radius(loop, SampledCompensator(comp, lim * (1 + 2e-6)), comp.phi.slopes,
+                                lim * (1 + 2e-6), 1)[0]
+        assert below < 1.0 <= above, (kind, below, above)
+
+
+def test_the_claims_are_section_2s_verdicts(build_dir):
+    """studies.sampled.claims on section 2's own co-simulations gives the report's verdicts."""
+    from report.markdown import _claims_lines
+    from studies.experiments import run_experiments
+    from studies.sampled import CLAIMS, claims
+
+    import design
+
+    exps = run_experiments(build_dir)
+    rows = {line.split(" | ")[0][2:]: line.rstrip(" |").rsplit("| ", 1)[1]
+            for line in _claims_lines(exps, design.read_design(build_dir / "design.json")) if line.startswith("| ")}
+    for kind, label in (("qlqg", "QLQG/LTR"), ("lqg", "LQG/LTR")):
+        es = {e.amplitude_deg: e for e in exps if e.controller == kind}
+        ours = claims(kind, {a: e.metrics for a, e in es.items()}, {a: e.y / e.r[-1] for a, e in es.items()})
+        for key, text in CLAIMS[kind].items():
+            assert rows[f"{label}: {text}"].startswith("yes") == ours[key], (kind, key, rows[f"{label}: {text}"])
+
+
 def test_the_study_its_claims_and_its_report_section(build_dir, tmp_path):
     from report.sampled import SAMPLED_FIGURE, sampled_figure, sampled_lines
     from studies.sampled import CLAIMS, sampled_study
@@ -112,7 +150,7 @@ def test_the_study_its_claims_and_its_report_section(build_dir, tmp_path):
     data = sampled_study(d, build_dir, rates_hz=(2000.0, 500.0), encoder_counts=1024)
     assert len(data["cases"]) == 2 * 2 * 2 * 2               # kinds x rates x delays x sensors
     for c in data["cases"]:
-        assert 0.0 < c["spectral_radius"] < 1.0
+        assert 0.0 < c["spectral_radius"] < 1.0 and c["margin"] > 1.0    # stable, and up to a longer TS
         judged = [k for k, v in data["continuous"][c["controller"]]["claims"].items() if v]
         assert c["keeps"] == all(c["claims"][k] for k in judged)
         assert set(c["claims"]) == set(CLAIMS[c["controller"]])
