@@ -228,6 +228,17 @@ def _compare(d, staging, progress):
     return data, figures
 
 
+def _null_nan(v):
+    """NaN (a settling time of a step that does not settle) as JSON null, in dicts and lists."""
+    if isinstance(v, float) and v != v:
+        return None
+    if isinstance(v, dict):
+        return {k: _null_nan(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_null_nan(x) for x in v]
+    return v
+
+
 def _sampled(d, staging, encoder_counts, progress):
     """Section 8: the exported sampled C in closed loop (:func:`studies.sampled.sampled_study`).
 
@@ -244,7 +255,7 @@ def _sampled(d, staging, encoder_counts, progress):
     path = staging / "experiments" / "sampled_analysis.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path, suffix=".json") as tmp:
-        tmp.write_text(json.dumps(data, indent=1), encoding="utf-8")
+        tmp.write_text(json.dumps(_null_nan(data), indent=1, allow_nan=False) + "\n", encoding="utf-8")
     return data, sampled_figure(data, staging / "figures")
 
 

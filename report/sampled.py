@@ -78,9 +78,9 @@ def _fmt(x, spec):
 
 def _limit(v):
     if v["friction_gains"] is None:
-        return f"TS >= {v['TS'] * 1e3:g} ms (no unstable TS up to the export's largest)"
+        return f"at every TS up to the export's largest ({v['TS'] * 1e3:g} ms)"
     g = v["friction_gains"]
-    return f"TS = {v['TS'] * 1e3:.3g} ms (set by the slopes s_c = {g['s_c']:.4g}, s_p = {g['s_p']:.4g} N.m.s/rad)"
+    return f"at every TS below {v['TS'] * 1e3:.3g} ms (the limit, set by the slopes s_c = {g['s_c']:.4g}, s_p = {g['s_p']:.4g} N.m.s/rad)"
 
 
 def _ts(x):
@@ -154,8 +154,8 @@ def sampled_lines(data, figure=None, base=None):
                      f"percent of final error, not on the transient.")
             L.append("")
         lim = data["stability_limit"][kind]
-        L.append("The linearized sampled loop is stable up to "
-                 + "; ".join(f"{_limit(v)} {'with one sample of delay' if k == 'delay 1' else 'without delay'}"
+        L.append("The linearized sampled loop is stable, "
+                 + "; ".join(f"{'with one sample of delay' if k == 'delay 1' else 'without delay'}, {_limit(v)}"
                              for k, v in lim.items())
                  + ": far beyond the grid, so where a claim is lost below, the linear loop's stability is "
                  "not the cause.")

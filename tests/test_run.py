@@ -64,7 +64,8 @@ def test_qlqg_run_end_to_end(tmp_path):
     p0 = val["points"][0]
     assert f"{p0['simulated']['sigma_x2']['mean']:.4g} [" in report
     # section 8: the sampled-data study's data beside the experiments
-    sampled = json.loads((out / "experiments" / "sampled_analysis.json").read_text())
+    sampled = json.loads((out / "experiments" / "sampled_analysis.json").read_text(),
+                         parse_constant=lambda c: pytest.fail(f"{c} in sampled_analysis.json"))
     assert len(sampled["cases"]) == 2 * 6 * 2 and sampled["encoder_counts"] is None
     # no temporary files left behind
     assert not [f for f in out.rglob(".*") if f.is_file()]
