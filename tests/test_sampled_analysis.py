@@ -173,6 +173,8 @@ def test_the_study_its_claims_and_its_report_section(build_dir, tmp_path):
     assert "## 8. The compensator on the drive" in text and f"]({SAMPLED_FIGURE})" in text
     assert "| 2 kHz | 1 | encoder |" in text and "1024 counts" in text
     assert "largest TS of the grid" in text
+    failed = "\n".join(sampled_lines({"error": "SampledLoopError: zig could not compile"}))
+    assert "**This study failed**: SampledLoopError: zig could not compile" in failed
 
 
 def test_an_integral_design_runs_the_same_way(tmp_path_factory):
