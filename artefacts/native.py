@@ -36,7 +36,7 @@ from xml.etree import ElementTree as ET
 
 from cosim import zig_cc
 
-__all__ = ["PLATFORMS", "ZIG_CC", "NativeBuildError", "build_native_fmu", "build_native", "fmu_data_header",
+__all__ = ["PLATFORMS", "PLATFORMS_FMI3", "ZIG_CC", "NativeBuildError", "build_native_fmu", "build_native", "fmu_data_header",
            "native_model_description", "compile_binary"]
 
 _ROOT = Path(__file__).resolve().parent.parent
@@ -48,6 +48,13 @@ PLATFORMS = {
     "linux64": ("x86_64-linux-gnu.2.17", ".so"),
     "win64": ("x86_64-windows-gnu", ".dll"),
     "darwin64": ("x86_64-macos", ".dylib"),
+}
+#: FMI 3.0 platform tuple -> (zig target, shared-library suffix): the binaries of the FMI 3.0
+#: FMUs (:mod:`artefacts.native_fmi3`).
+PLATFORMS_FMI3 = {
+    "x86_64-linux": ("x86_64-linux-gnu.2.17", ".so"),
+    "x86_64-windows": ("x86_64-windows-gnu", ".dll"),
+    "x86_64-darwin": ("x86_64-macos", ".dylib"),
 }
 #: Flags of every build: strict C99, no FP contraction (the same numbers on every target),
 #: only the fmi2 functions exported.

@@ -1,4 +1,4 @@
-"""The ``build`` stage: every shippable artefact of a design (FMUs, native twins, SSPs), replaced together.
+"""The ``build`` stage: every shippable artefact of a design (FMUs, native twins, FMI 3.0 FMUs, SSPs), replaced together.
 
 ``build_all`` turns a ``design.json`` into
 
@@ -6,7 +6,10 @@
 * ``Controller.fmu``: the QLQG/LTR compensator (Eq. 37-38, Fig. 11);
 * ``ControllerLQG.fmu``: the LQG/LTR compensator (section 4.1);
 * ``ServoLoop.ssp`` / ``ServoLoopLQG.ssp``: the coupled loops as SSP 1.0;
-* ``ControllerPID.fmu``, ``ServoLoopPID.ssp``: the PID baseline (:mod:`artefacts.pid_build`).
+* ``ControllerPID.fmu``, ``ServoLoopPID.ssp``: the PID baseline (:mod:`artefacts.pid_build`);
+* ``native/``: the C99 twins of the FMUs and their SSPs (FMI 2.0, :mod:`artefacts.native`);
+* ``fmi3/Plant.fmu``, ``fmi3/Controller.fmu``, ``fmi3/ControllerLQG.fmu``: the same C models as
+  FMI 3.0 co-simulation FMUs (:mod:`artefacts.native_fmi3`; the SSPs stay FMI 2.0 / SSP 1.0).
 
 The design's plant reaches every artefact: it is the start values of
 ``Plant.fmu``'s parameters and the SSPs' parameter bindings of ``Plant``; the
@@ -38,7 +41,9 @@ ARTEFACTS = ("Plant.fmu", "Controller.fmu", "ControllerLQG.fmu", "ServoLoop.ssp"
              *PID_ARTEFACTS)
 #: The native twins (C99, no Python at run time; ``artefacts.native``), in ``native/``.
 NATIVE_ARTEFACTS = tuple(f"native/{name}" for name in ARTEFACTS)
-ARTEFACTS = ARTEFACTS + NATIVE_ARTEFACTS
+#: The FMI 3.0 FMUs of the same C models (``artefacts.native_fmi3``), in ``fmi3/``.
+FMI3_ARTEFACTS = ("fmi3/Plant.fmu", "fmi3/Controller.fmu", "fmi3/ControllerLQG.fmu")
+ARTEFACTS = ARTEFACTS + NATIVE_ARTEFACTS + FMI3_ARTEFACTS
 
 
 #: The step command bound in the built SSPs (``Controller.r``), deg: the paper's middle step.
@@ -117,12 +122,14 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
         _say(progress, "  wrote ServoLoop.ssp, ServoLoopLQG.ssp (SSD valid against the SSP 1.0 schema; "
                        f"the plant and a {SSP_COMMAND_DEG:g} deg command Controller.r bound as parameters)")
         _build_native(design_path, staging, plant, progress)
+        _build_fmi3(staging, progress)
         try:                                        # the PID baseline (artefacts.pid_build)
             build_pid_artefacts(design_path, staging, plant, SSP_COMMAND_DEG, progress)
         except Exception as exc:
             raise BuildError(str(exc)) from exc
         out = {}
         (out_dir / "native").mkdir(exist_ok=True)
+        (out_dir / "fmi3").mkdir(exist_ok=True)
         for name in ARTEFACTS:
             os.replace(staging / name, out_dir / name)
             out[name] = out_dir / name
@@ -160,6 +167,20 @@ def _build_native(design_path, staging, plant, progress):
     _write_ssps(native, plant, "native/")
     _say(progress, f"  built native/ Plant.fmu, Controller.fmu, ControllerLQG.fmu (linux64, win64, darwin64) "
                    f"and ServoLoop.ssp, ServoLoopLQG.ssp ({time.perf_counter() - t0:.1f} s)")
+
+
+def _build_fmi3(staging, progress):
+    """fmi3/: the FMI 3.0 FMUs of the native twins (artefacts.native_fmi3)."""
+    from artefacts.native import PLATFORMS_FMI3
+    from artefacts.native_fmi3 import build_fmi3
+
+    t0 = time.perf_counter()
+    try:
+        build_fmi3([staging / "native" / name for name in ARTEFACTS[:3]], staging / "fmi3")
+    except Exception as exc:
+        raise BuildError(f"building the FMI 3.0 FMUs failed: {exc}") from exc
+    _say(progress, f"  built fmi3/ Plant.fmu, Controller.fmu, ControllerLQG.fmu (FMI 3.0: "
+                   f"{', '.join(PLATFORMS_FMI3)}) ({time.perf_counter() - t0:.1f} s)")
 
 
 def _servo_parameters(plant, integral=False):

@@ -40,7 +40,9 @@ def add_build(subparsers):
                     "and the coupled loops ServoLoop.ssp / ServoLoopLQG.ssp / ServoLoopPID.ssp (SSP 1.0), "
                     "then their native "
                     "twins in native/ (C99, no Python at run time; linux64, win64 and darwin64 binaries "
-                    "cross-compiled with zig, C sources inside). Everything is built in a staging "
+                    "cross-compiled with zig, C sources inside) and, from the same C models, FMI 3.0 "
+                    "co-simulation FMUs in fmi3/ (x86_64-linux, x86_64-windows, x86_64-darwin; the SSPs "
+                    "stay FMI 2.0 / SSP 1.0). Everything is built in a staging "
                     "directory and moved into place only when all of it succeeded.")
     p.add_argument("--design", metavar="PATH", type=Path, default=_DEFAULT_OUT / "design.json",
                    help="design.json written by `qlqg design` (default: build/design.json)")
