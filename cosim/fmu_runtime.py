@@ -22,16 +22,18 @@ from fmpy.fmi2 import FMU2Slave
 
 def extract_runtime(fmu, dest: Path) -> str:
     """Extract what running the FMU here needs: ``modelDescription.xml``, ``resources/`` and
-    this platform's ``binaries/`` (not the other platforms' binaries, ``sources/`` or
+    this platform's ``binaries/`` (FMI 2.0's folder, e.g. ``linux64``, and FMI 3.0's, e.g.
+    ``x86_64-linux``; not the other platforms' binaries, ``sources/`` or
     ``documentation/``, which made up most of the bytes and of the set-up time of a run).
 
     ``fmu`` is the FMU's path or an open :class:`zipfile.ZipFile` of it.
     """
-    from fmpy import platform
+    from fmpy import platform, platform_tuple
 
+    folders = (f"binaries/{platform}/", f"binaries/{platform_tuple}/")
     with (zipfile.ZipFile(fmu) if not isinstance(fmu, zipfile.ZipFile) else fmu) as zf:
         names = [n for n in zf.namelist() if n == "modelDescription.xml" or n.startswith("resources/")
-                 or n.startswith(f"binaries/{platform}/")]
+                 or n.startswith(folders)]
         zf.extractall(dest, members=names)     # zipfile keeps every member inside dest
     return str(dest)
 

@@ -4,7 +4,8 @@
   FMI logger callback (:func:`_dispatch`), so a :class:`~cosim.result.CosimError`
   can quote what the FMU said;
 * :class:`_Component` is one FMU instance: its model description, value
-  references, feedthrough dependencies, ``FMU2Slave`` and status; it is
+  references, feedthrough dependencies, ``FMU2Slave`` (an FMI 3.0 FMU:
+  :class:`cosim.fmi3_runtime.FMU3Unit` on its scalar view) and status; it is
   terminated and freed by :meth:`_Component.release` (after ``fmi2Fatal`` only
   ``fmi2FreeInstance`` is called, since FMI 2.0 forbids further calls into a
   fatally failed instance);
@@ -20,6 +21,7 @@ import threading
 from collections import deque
 from pathlib import Path
 
+from .fmi3_runtime import scalar_view
 from .fmu_runtime import extract_runtime
 from .result import CosimError
 
@@ -134,12 +136,15 @@ class _Component:
         try:
             self.unzipdir = str(self.path) if extracted else extract_runtime(self.path, workdir / name)
             # from the extracted file: the zip's directory is not read twice
-            self.md = read_model_description(self.unzipdir, validate=False)
+            md = read_model_description(self.unzipdir, validate=False)
+            # an FMI 3.0 FMU as FMI 2.0-shaped scalars (array elements z[1], ..., Float64 as Real)
+            self.md, self.flat = scalar_view(md)
         except Exception as exc:
             raise CosimError(f"component {name!r}: cannot read FMU {str(self.path)!r} "
                              f"(missing or corrupt): {exc}", component=name) from exc
-        if self.md.fmiVersion != "2.0" or self.md.coSimulation is None:
-            raise CosimError(f"component {name!r}: {str(self.path)!r} is not an FMI 2.0 "
+        self.fmi3 = self.flat is not None
+        if self.md.fmiVersion not in ("2.0", "3.0") or self.md.coSimulation is None:
+            raise CosimError(f"component {name!r}: {str(self.path)!r} is not an FMI 2.0 or 3.0 "
                              f"co-simulation FMU (fmiVersion {self.md.fmiVersion!r})", component=name)
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.outputs = [u.variable for u in self.md.outputs] or \
@@ -181,9 +186,25 @@ class _Component:
                              f"supported", component=self.name)
         return v
 
+    def fmi_name(self, fname: str) -> str:
+        """The name of the FMI function behind the master's call ``fname`` (an fmi2 name)."""
+        if not self.fmi3:
+            return fname
+        from .fmi3_runtime import FMI3_NAMES
+        return FMI3_NAMES.get(fname, fname.replace("fmi2", "fmi3", 1))
+
     def instantiate(self, logs: _LogSink):
         from .fmu_runtime import FMU2LeanSlave
 
+        if self.fmi3:
+            from .fmi3_runtime import FMU3Unit
+
+            self.slave = FMU3Unit(self.flat, guid=self.md.guid, unzipDirectory=self.unzipdir,
+                                  modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name)
+            who = self.name.encode("utf-8")
+            self.slave.instantiate(sink=lambda st, cat, text: logs.add(who, st, cat, text), loggingOn=True)
+            self.instantiated = True
+            return
         self.slave = FMU2LeanSlave(guid=self.md.guid, unzipDirectory=self.unzipdir,
                                modelIdentifier=self.md.coSimulation.modelIdentifier,
                                instanceName=self.name)

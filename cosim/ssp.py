@@ -78,10 +78,10 @@ def _q(prefix: str, tag: str) -> str:
 
 def _fmu_interface(fmu_path: Path):
     """Variables (by name) and unit definitions (by name) of an FMU, via FMPy."""
-    from fmpy import read_model_description
+    from .fmi3_runtime import read_scalar_description
 
-    try:
-        md = read_model_description(str(fmu_path), validate=False)
+    try:       # an FMI 3.0 FMU as FMI 2.0-shaped scalars (its arrays' elements z[1], ...)
+        md = read_scalar_description(fmu_path)[0]
     except Exception as exc:  # FMPy raises plain Exceptions for bad zips/XML
         raise SSPError(f"cannot read FMU {str(fmu_path)!r}: {exc}") from exc
     variables = {v.name: v for v in md.modelVariables}

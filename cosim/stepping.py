@@ -235,6 +235,7 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
         logs = pool._sink() if pool is not None else _LogSink()
 
         def call(comp: _Component, fname: str, fn, *args):
+            fname = comp.fmi_name(fname)
             try:
                 return fn(*args)
             except Exception as exc:
@@ -246,7 +247,7 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
                 msgs = logs.of(comp.name) if logs else []
                 where = "before the first step" if t_now is None else f"at t = {t_now:.9g} s"
                 text = (f"component {comp.name!r}: {fname} failed {where}"
-                        + (f" with status fmi2{label}" if label else f": {exc}"))
+                        + (f" with status {fname[:4]}{label}" if label else f": {exc}"))
                 if msgs:
                     text += "; FMU log: " + " | ".join(msgs[-5:])
                 raise CosimError(text, component=comp.name, time=t_now, function=fname,
@@ -320,9 +321,10 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
                 c.instantiate(logs)
             except Exception as exc:
                 msgs = logs.of(c.name)
-                raise CosimError(f"component {c.name!r}: fmi2Instantiate failed ({exc})"
+                fname = c.fmi_name("fmi2Instantiate")
+                raise CosimError(f"component {c.name!r}: {fname} failed ({exc})"
                                  + ("; FMU log: " + " | ".join(msgs[-5:]) if msgs else ""),
-                                 component=c.name, function="fmi2Instantiate", messages=msgs) from exc
+                                 component=c.name, function=fname, messages=msgs) from exc
         for c in comps.values():
             call(c, "fmi2SetupExperiment", c.slave.setupExperiment, None, float(start_time), float(stop_time))
         for cname, vr, value in param_set:
@@ -339,7 +341,8 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
 
         # ---- fixed-step loop on the exact grid t_k = t_0 + k*h
         comp_list = list(comps.values())
-        if algorithm == "jacobi" and not ft_comps:
+        # the lean loop calls fmi2 functions by address: FMI 3.0 units step in the loop below
+        if algorithm == "jacobi" and not ft_comps and not any(c.fmi3 for c in comp_list):
             def fail(c, fname, st, t):
                 nonlocal t_now
                 t_now = t

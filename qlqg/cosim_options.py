@@ -134,10 +134,11 @@ class TableSignal:
 
 
 def _model_description(fmu):
-    from fmpy import read_model_description
+    """The FMU's description as FMI 2.0-shaped scalars (an FMI 3.0 FMU's arrays as ``z[1]``, ...)."""
+    from cosim.fmi3_runtime import read_scalar_description
 
     try:
-        return read_model_description(str(fmu), validate=False)
+        return read_scalar_description(fmu)[0]
     except Exception as exc:      # FMPy raises plain Exceptions for a bad zip / XML
         raise OptionError(f"cannot read FMU {str(fmu)!r}: {exc}") from None
 
