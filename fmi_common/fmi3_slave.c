@@ -73,6 +73,7 @@ enum {
 typedef struct {
     size_t first, count;   /* scalars vals[first .. first + count - 1] */
     int array;             /* declared with a Dimension */
+    int type;              /* FMI_REAL or FMI_BOOLEAN (the scalars') */
 } Group;
 
 typedef struct {
@@ -186,6 +187,7 @@ static size_t make_groups(const fmi_variable *vars, size_t n, Group *out)
             out[ng].first = i;
             out[ng].count = j - i;
             out[ng].array = blen && k == 1;
+            out[ng].type = vars[i].type;
         }
         ng++;
         i = j;
@@ -394,33 +396,58 @@ fmi3Status fmi3Reset(fmi3Instance instance)
 }
 
 /* ------------------------------------------------------------ getting and setting values */
+/* One pass: check each value reference and copy its values, never past nValues. */
+#define GET_VALUES(fn, T, TYPE, CONVERT, with_time)                                                        \
+    BEGIN_MASK(#fn, MASK_fmi3Get)                                                                          \
+    size_t j = 0;                                                                                          \
+    if (nValueReferences && (!valueReferences || !values))                                                 \
+        return fail(S, #fn, "valueReferences and values must not be NULL");                                \
+    for (size_t i = 0; i < nValueReferences; i++) {                                                        \
+        fmi3ValueReference vr = valueReferences[i];                                                        \
+        if (vr - 1u < S->ngroups && S->groups[vr - 1].count == 1 && S->groups[vr - 1].type == TYPE           \
+            && j < nValues) {                                      /* a scalar: the common case */         \
+            values[j++] = CONVERT(S->vals[S->groups[vr - 1].first]);                                       \
+            continue;                                                                                      \
+        }                                                                                                  \
+        if (vr == 0 && with_time) {                                                                        \
+            if (j + 1 > nValues) { j++; break; }                                                           \
+            values[j++] = (T)S->time;                                                                      \
+            continue;                                                                                      \
+        }                                                                                                  \
+        if (vr == 0 || vr > S->ngroups)                                                                    \
+            return fail(S, #fn, "value reference %u is no variable of this type", (unsigned)vr);          \
+        const Group *g = &S->groups[vr - 1];                                                               \
+        if (g->type != TYPE)                                                                               \
+            return fail(S, #fn, "value reference %u (%s) is not of this type", (unsigned)vr,               \
+                        S->vars[g->first].name);                                                           \
+        if (j + g->count > nValues) { j += g->count; break; }                                              \
+        for (size_t e = 0; e < g->count; e++) values[j++] = CONVERT(S->vals[g->first + e]);               \
+    }                                                                                                      \
+    if (j != nValues) {                                                                                    \
+        size_t total = 0;                                                                                  \
+        for (size_t i = 0; i < nValueReferences; i++) {                                                    \
+            fmi3ValueReference vr = valueReferences[i];                                                    \
+            total += vr == 0 ? 1 : vr <= S->ngroups ? S->groups[vr - 1].count : 0;                          \
+        }                                                                                                  \
+        if (total != nValues)                                                                              \
+            return fail(S, #fn, "nValues is %lu, the value references address %lu values",                \
+                        (unsigned long)nValues, (unsigned long)total);                                     \
+    }                                                                                                      \
+    return fmi3OK;
+
+#define AS_DOUBLE(x) (x)
+#define AS_BOOLEAN(x) ((x) != 0.0 ? fmi3True : fmi3False)
+
 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, fmi3Float64 values[], size_t nValues)
 {
-    BEGIN_MASK("fmi3GetFloat64", MASK_fmi3Get)
-    if (check_vrs(S, "fmi3GetFloat64", valueReferences, nValueReferences, values, nValues, FMI_REAL, 1) != fmi3OK)
-        return fmi3Error;
-    size_t j = 0;
-    for (size_t i = 0; i < nValueReferences; i++) {
-        if (valueReferences[i] == 0) { values[j++] = S->time; continue; }
-        const Group *g = &S->groups[valueReferences[i] - 1];
-        for (size_t e = 0; e < g->count; e++) values[j++] = S->vals[g->first + e];
-    }
-    return fmi3OK;
+    GET_VALUES(fmi3GetFloat64, fmi3Float64, FMI_REAL, AS_DOUBLE, 1)
 }
 
 fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, fmi3Boolean values[], size_t nValues)
 {
-    BEGIN_MASK("fmi3GetBoolean", MASK_fmi3Get)
-    if (check_vrs(S, "fmi3GetBoolean", valueReferences, nValueReferences, values, nValues, FMI_BOOLEAN, 0) != fmi3OK)
-        return fmi3Error;
-    size_t j = 0;
-    for (size_t i = 0; i < nValueReferences; i++) {
-        const Group *g = &S->groups[valueReferences[i] - 1];
-        for (size_t e = 0; e < g->count; e++) values[j++] = S->vals[g->first + e] != 0.0 ? fmi3True : fmi3False;
-    }
-    return fmi3OK;
+    GET_VALUES(fmi3GetBoolean, fmi3Boolean, FMI_BOOLEAN, AS_BOOLEAN, 0)
 }
 
 /* May scalar i be set now? NULL if yes, else the reason. */
@@ -438,11 +465,19 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
 {
     BEGIN_MASK("fmi3SetFloat64", MASK_fmi3Set)
     const char *fn = "fmi3SetFloat64";
-    if (check_vrs(S, fn, valueReferences, nValueReferences, values, nValues, FMI_REAL, 0) != fmi3OK) return fmi3Error;
     int tunable = 0;
     size_t j = 0;
-    for (size_t i = 0; i < nValueReferences; i++) {
-        const Group *g = &S->groups[valueReferences[i] - 1];
+    if (nValueReferences && (!valueReferences || !values))
+        return fail(S, fn, "valueReferences and values must not be NULL");
+    for (size_t i = 0; i < nValueReferences; i++) {          /* check everything before any change */
+        fmi3ValueReference vr = valueReferences[i];
+        if (vr == 0) return fail(S, fn, "value reference 0 (time) cannot be set");
+        if (vr > S->ngroups) return fail(S, fn, "value reference %u is no variable of this type", (unsigned)vr);
+        const Group *g = &S->groups[vr - 1];
+        if (g->type != FMI_REAL)
+            return fail(S, fn, "value reference %u (%s) is not of this type", (unsigned)vr, S->vars[g->first].name);
+        if (j + g->count > nValues) return fail(S, fn, "nValues is %lu, the value references address more values",
+                                                (unsigned long)nValues);
         for (size_t e = 0; e < g->count; e++, j++) {
             const fmi_variable *v = &S->vars[g->first + e];
             const char *why = settable(S, g->first + e);
@@ -452,21 +487,30 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
             tunable |= v->causality == FMI_PARAMETER;
         }
     }
-    memcpy(S->tmp, S->vals, S->n * sizeof(double));
+    if (j != nValues)
+        return fail(S, fn, "nValues is %lu, the value references address %lu values", (unsigned long)nValues,
+                    (unsigned long)j);
+    if (!(S->state == StepMode && tunable)) {   /* all checked: nothing can fail now */
+        j = 0;
+        for (size_t i = 0; i < nValueReferences; i++) {
+            const Group *g = &S->groups[valueReferences[i] - 1];
+            for (size_t e = 0; e < g->count; e++) S->vals[g->first + e] = values[j++];
+        }
+        if (S->state != StepMode) preview(S);
+        return fmi3OK;
+    }
+    memcpy(S->tmp, S->vals, S->n * sizeof(double));   /* tunable parameters: the model checks them all */
     j = 0;
     for (size_t i = 0; i < nValueReferences; i++) {
         const Group *g = &S->groups[valueReferences[i] - 1];
         for (size_t e = 0; e < g->count; e++) S->tmp[g->first + e] = values[j++];
     }
-    if (S->state == StepMode && tunable) {
+    {
         if (model_tunable(S->model, S->tmp, S->msg, sizeof S->msg) != MODEL_OK) return fail(S, fn, "%s", S->msg);
         memcpy(S->vals, S->tmp, S->n * sizeof(double));
         model_publish(S->model, S->vals);
         return fmi3OK;
     }
-    memcpy(S->vals, S->tmp, S->n * sizeof(double));
-    if (S->state != StepMode) preview(S);
-    return fmi3OK;
 }
 
 fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
