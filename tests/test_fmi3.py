@@ -204,7 +204,7 @@ def test_interface_is_the_fmi2_twins(build_dir, unzipped, name):
             assert (v.unit, v.description) == (typ.get("unit"), sv.get("description")), sname
     assert arrays == (set() if name == "Plant" else {"z", "G", "H"})
     assert [d.start for v in md3.modelVariables if v.name in ("G", "H") for d in v.dimensions] == \
-        ([] if name == "Plant" else ["4", "4"])
+        ([] if name == "Plant" else [4, 4])
     units = {kind: [(u.get("name"), sorted(u[0].attrib.items())) for u in r.find("UnitDefinitions")]
              for kind, r in (("2", root2), ("3", root3))}
     assert units["2"] == units["3"] and units["3"]
@@ -362,17 +362,19 @@ def test_mixed_fmi3_and_fmi2_system_equals_all_fmi2(build_dir, kinds):
     assert np.max(np.abs(base["u"].astype(float) - two["u"].astype(float))) > 1e-6   # the parameters acted
 
 
-def test_qlqg_cosim_runs_fmi3_fmus(build_dir, tmp_path):
-    """The CLI: qlqg cosim --controller fmi3/Controller.fmu --plant fmi3/Plant.fmu."""
-    out = tmp_path / "run.csv"
-    res = subprocess.run([sys.executable, "-m", "qlqg", "cosim", "--controller", str(build_dir / "fmi3" / "Controller.fmu"),
-                          "--plant", str(build_dir / "fmi3" / "Plant.fmu"), "--step-deg", "5", "--out", str(out)],
-                         capture_output=True, text=True, timeout=120, cwd=ROOT)
-    assert res.returncode == 0, res.stdout + res.stderr
-    header = out.read_text().splitlines()[0].split(",")
-    assert "Controller.z[4]" in header and "Plant.theta_L" in header
-    meta = json.loads(out.with_suffix(".meta.json").read_text())
-    assert meta["complete"] is True
+def test_qlqg_cosim_runs_fmi3_fmus(build_dir, tmp_path, capsys):
+    """The CLI: qlqg cosim --controller fmi3/Controller.fmu --plant fmi3/Plant.fmu, and a mixed pair."""
+    from qlqg.cli import main
+
+    for plant in ("fmi3", "native"):
+        out = tmp_path / f"run-{plant}.csv"
+        rc = main(["cosim", "--controller", str(build_dir / "fmi3" / "Controller.fmu"),
+                   "--plant", str(build_dir / plant / "Plant.fmu"), "--step-deg", "5", "--out", str(out)])
+        assert rc == 0, capsys.readouterr()
+        header = out.read_text().splitlines()[0].split(",")
+        assert "Controller.z[4]" in header and "Plant.theta_L" in header
+        assert json.loads(out.with_suffix(".meta.json").read_text())["complete"] is True
+    assert (tmp_path / "run-fmi3.csv").read_text() == (tmp_path / "run-native.csv").read_text()
 
 
 # ------------------------------------------------------------------ statuses
