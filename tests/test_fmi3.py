@@ -30,7 +30,7 @@ from fmpy.fmi3 import FMU3Slave
 from fmpy.model_description import read_build_description
 
 from conftest import CALLBACKS
-from cosim_support import built
+from cosim_support import built, built_integral
 
 NAMES = ("Plant", "Controller", "ControllerLQG")
 ROOT = Path(__file__).resolve().parents[1]
@@ -377,6 +377,26 @@ def test_qlqg_cosim_runs_fmi3_fmus(build_dir, tmp_path, capsys):
     assert (tmp_path / "run-fmi3.csv").read_text() == (tmp_path / "run-native.csv").read_text()
 
 
+def test_integral_design_fmi3_equals_fmi2(tmp_path_factory):
+    """An integral design (cosim_support.built_integral, shared with the native integral tests):
+    G and H of 5 entries and z of 7 as arrays, validation clean, the 5 deg step equal to FMI 2.0's."""
+    from fmpy.validation import validate_fmu
+
+    from cosim.master import simulate
+
+    b = built_integral(tmp_path_factory)
+    for name in ("Controller", "ControllerLQG"):
+        fmu = b / "fmi3" / f"{name}.fmu"
+        assert validate_fmu(str(fmu)) == []
+        dims = {v.name: int(v.dimensions[0].start) for v in read_model_description(str(fmu)).modelVariables
+                if v.dimensions}
+        assert dims == {"z": 7, "G": 5, "H": 5}
+    two = simulate(controller=b / "native" / "Controller.fmu", plant=b / "native" / "Plant.fmu", step_deg=5.0)
+    three = simulate(controller=b / "fmi3" / "Controller.fmu", plant=b / "fmi3" / "Plant.fmu", step_deg=5.0)
+    _assert_same(two, three)
+    assert "Controller.z[7]" in three.names
+
+
 # ------------------------------------------------------------------ statuses
 @pytest.mark.parametrize("name,param,value,match", [
     ("Plant", "J_m", -1.0, "parameter J_m must be > 0, got -1"),
@@ -648,3 +668,50 @@ def test_bench_case_measures_both_versions(build_dir):
     details = fmi3_dostep_ratio("Controller", build=build_dir, n=50, repeats=1)
     assert details["fmi3_step_us"] > 0 and details["fmi2_step_us"] > 0 and details["bar"] == RATIO_BAR
     assert details["ratio"] == pytest.approx(details["fmi3_step_us"] / details["fmi2_step_us"], rel=0.05)
+
+
+# ------------------------------------------------------------------ C hosts: no Python, and wine
+def _host(src_dir, out, target):
+    from native_support import ZIG_CC
+
+    cmd = [*ZIG_CC, "-target", target, "-std=c99", "-O1", f"-I{src_dir}", str(Path(__file__).parent / "fmi3_host.c"),
+           "-o", str(out)] + ([] if "windows" in target else ["-ldl", "-lm"])
+    subprocess.run(cmd, check=True, capture_output=True, text=True)
+    return out
+
+
+def _fmpy_reference(unzipped, steps=1000):
+    s = Slave3(unzipped, "Plant")
+    try:
+        for k in range(steps):
+            s.step(u=0.2 * math.sin(0.01 * k))
+        return s.get("theta_L")[0]
+    finally:
+        s.free()
+
+
+@pytest.mark.parametrize("platform", ["x86_64-linux", "x86_64-windows"])
+def test_c_host_runs_the_binary(unzipped, tmp_path, platform):
+    """tests/fmi3_host.c (zig) runs the Plant binary: the same bits as FMPy on Linux; under wine
+    the x86_64-windows DLL within 1e-12 (its libm); the host's refusals (wrong state, h = 0, a
+    wrong token) hold."""
+    md, path = unzipped["fmi3", "Plant"]
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    if platform == "x86_64-windows":
+        wine = shutil.which("wine") or shutil.which("wine64")
+        if wine is None:
+            pytest.skip("wine is not installed: the x86_64-windows binary is built and export-checked only")
+        host = _host(Path(path) / "sources", tmp_path / "host.exe", "x86_64-windows-gnu")
+        cmd = [wine, str(host), str(Path(path) / "binaries" / platform / "Plant.dll")]
+    else:
+        host = _host(Path(path) / "sources", tmp_path / "host", "x86_64-linux-gnu")
+        cmd = [str(host), str(Path(path) / "binaries" / platform / "Plant.so")]
+    res = subprocess.run([*cmd, md.guid, str(vr["u"]), str(vr["theta_L"]), "1000"], capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    got = float(res.stdout.strip().splitlines()[-1])
+    expected = _fmpy_reference(unzipped)
+    assert got == expected if platform == "x86_64-linux" else got == pytest.approx(expected, rel=1e-12)
+    assert "instantiationToken {wrong} does not match" in res.stderr
+    assert "fmi3DoStep must not be called in state Instantiated" in res.stderr
+    assert "step size h must be finite and > 0" in res.stderr
