@@ -4,7 +4,8 @@
   of the inputs, fmi3DoStep, fmi3GetFloat64 of the outputs) over the same step of
   ``native/<Name>.fmu`` (fmi2SetReal, fmi2DoStep, fmi2GetReal), with the same inputs on the
   same grid, both timed in C by ``qlqg/bench/step_host.c`` (built with zig for this
-  machine; best of ``repeats`` runs of ``n`` steps, the two versions alternating): the
+  machine; the best of 10 runs of ``n`` steps in each of ``repeats`` host processes, the two
+  versions alternating): the
   FMUs' own cost, which a Python loop would bury under ctypes' (~1 us per call). Bar:
   ratio <= :data:`RATIO_BAR`. The same step through FMPy's high-level methods
   (``FMU3Slave.doStep`` builds four ctypes out-arguments per call) is reported as ``fmpy_*``.
@@ -116,10 +117,11 @@ def _step_host():
 
 
 def _time_in_c(host, unit, n):
-    """Seconds per master step of ``unit``'s binary, timed by the C host (best of 3 runs of ``n``)."""
+    """Seconds per master step of ``unit``'s binary, timed by the C host (best of 10 runs of ``n``: the
+    minimum of short runs is the least disturbed by the other load of a shared machine)."""
     import subprocess
 
-    res = subprocess.run([str(host), "3" if unit.v3 else "2", str(unit.lib), unit.token, str(n), "3",
+    res = subprocess.run([str(host), "3" if unit.v3 else "2", str(unit.lib), unit.token, str(n), "10",
                           ",".join(str(v) for v in unit.vr_in), ",".join(repr(float(x)) for x in unit.val_in),
                           ",".join(str(v) for v in unit.out_vrs), str(unit.n_out)],
                          capture_output=True, text=True, timeout=120)
@@ -128,7 +130,7 @@ def _time_in_c(host, unit, n):
     return float(res.stdout)
 
 
-def fmi3_dostep_ratio(name, build=None, n=2000, repeats=3):
+def fmi3_dostep_ratio(name, build=None, n=2000, repeats=5):
     """The ``fmu.fmi3_<name>_doStep_ratio`` details: FMI 3.0 / FMI 2.0 master-step cost (see the module).
 
     Parameters
@@ -171,5 +173,5 @@ def fmi3_dostep_ratio(name, build=None, n=2000, repeats=3):
 for _name in ("Plant", "Controller", "ControllerLQG"):
     register(f"fmu.fmi3_{_name}_doStep_ratio", max_repeat=1,
              description=f"fmi3/{_name}.fmu master step (SetFloat64+DoStep+GetFloat64, timed in C) over "
-                         f"native/{_name}.fmu's FMI 2.0 step, best of 3 alternating runs of 2000; "
+                         f"native/{_name}.fmu's FMI 2.0 step, best of 5 x 10 alternating runs of 2000; "
                          f"bar {RATIO_BAR}")(lambda _n=_name: fmi3_dostep_ratio(_n))
