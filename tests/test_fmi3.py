@@ -670,6 +670,40 @@ def test_bench_case_measures_both_versions(build_dir):
     assert details["ratio"] == pytest.approx(details["fmi3_step_us"] / details["fmi2_step_us"], rel=0.05)
 
 
+# ------------------------------------------------------------------ sources/: a source FMU
+@pytest.mark.parametrize("compiler", ["zig", "system"])
+def test_sources_build_a_working_binary(unzipped, tmp_path, compiler):
+    """The files buildDescription.xml lists, compiled from sources/ alone (-Werror, zig and the system
+    cc), make a binary that FMPy runs with the numbers of the shipped one."""
+    from artefacts.native import compile_binary
+    from native_support import ZIG_CC, system_cc
+
+    cc = ZIG_CC if compiler == "zig" else system_cc()
+    if cc is None:
+        pytest.skip("no system C compiler (cc, gcc, clang) on PATH")
+    md, path = unzipped["fmi3", "Controller"]
+    work = tmp_path / "fmu"
+    shutil.copytree(path, work)
+    (config,) = read_build_description(str(work))
+    listed = sorted(config.sourceFileSets[0].sourceFiles)
+    assert listed == sorted(p.name for p in (work / "sources").glob("*.c"))
+    lib = work / "binaries" / "x86_64-linux" / "Controller.so"
+    lib.unlink()
+    cmd = compile_binary(work / "sources", lib, "x86_64-linux-gnu" if compiler == "zig" else None, cc=cc)
+    res = subprocess.run(cmd + ["-Werror"], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    mine = Slave3({("fmi3", "Controller"): (md, str(work))}, "Controller")
+    ref = Slave3(unzipped, "Controller")
+    try:
+        for k in range(300):
+            mine.step(r=0.01, y=0.001 * math.sin(k * 0.05))
+            ref.step(r=0.01, y=0.001 * math.sin(k * 0.05))
+        assert mine.get(*OUTPUTS["Controller"]) == pytest.approx(ref.get(*OUTPUTS["Controller"]), rel=1e-12)
+    finally:
+        mine.free()
+        ref.free()
+
+
 # ------------------------------------------------------------------ C hosts: no Python, and wine
 def _host(src_dir, out, target):
     from native_support import ZIG_CC
