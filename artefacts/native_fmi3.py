@@ -128,6 +128,9 @@ def fmi3_model_description(twin, token):
         old = twin.find(tag)
         if old is not None:
             root.append(old)
+    for cat in root.iter("Category"):          # "messages with fmi2Error status" -> fmi3Error
+        if cat.get("description"):
+            cat.set("description", cat.get("description").replace("fmi2", "fmi3"))
     if twin.find("TypeDefinitions") is not None:
         raise native.NativeBuildError("TypeDefinitions are not translated to FMI 3.0")
     variables = list(twin.find("ModelVariables"))

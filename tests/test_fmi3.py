@@ -362,6 +362,23 @@ def test_mixed_fmi3_and_fmi2_system_equals_all_fmi2(build_dir, kinds):
     assert np.max(np.abs(base["u"].astype(float) - two["u"].astype(float))) > 1e-6   # the parameters acted
 
 
+def test_pooled_fmi3_instances_reset_and_recover(build_dir):
+    """An InstancePool (a sweep worker's) reuses FMI 3.0 instances through fmi3Reset, and replaces one
+    whose run failed: each run equals the FMI 2.0 loop's."""
+    from cosim.instances import InstancePool
+    from cosim.master import simulate
+    from cosim.result import CosimError
+
+    fmus = {k: dict(controller=build_dir / k / "Controller.fmu", plant=build_dir / k / "Plant.fmu")
+            for k in ("native", "fmi3")}
+    with InstancePool() as pool:
+        for deg in (5.0, 50.0):
+            _assert_same(simulate(**fmus["native"], step_deg=deg), simulate(**fmus["fmi3"], step_deg=deg, pool=pool))
+        with pytest.raises(CosimError, match="fmi3ExitInitializationMode"):
+            simulate(**fmus["fmi3"], step_deg=5.0, pool=pool, parameters={"Plant.J_L": -1.0})
+        _assert_same(simulate(**fmus["native"], step_deg=5.0), simulate(**fmus["fmi3"], step_deg=5.0, pool=pool))
+
+
 def test_qlqg_cosim_runs_fmi3_fmus(build_dir, tmp_path, capsys):
     """The CLI: qlqg cosim --controller fmi3/Controller.fmu --plant fmi3/Plant.fmu, and a mixed pair."""
     from qlqg.cli import main
