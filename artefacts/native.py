@@ -36,8 +36,8 @@ from xml.etree import ElementTree as ET
 
 from cosim import zig_cc
 
-__all__ = ["PLATFORMS", "PLATFORMS_FMI3", "ZIG_CC", "NativeBuildError", "build_native_fmu", "build_native", "fmu_data_header",
-           "native_model_description", "compile_binary"]
+__all__ = ["PLATFORMS", "PLATFORMS_FMI3", "ZIG_CC", "NativeBuildError", "build_native_fmu", "build_native",
+           "fmu_data_header", "native_model_description", "compile_binary"]
 
 _ROOT = Path(__file__).resolve().parent.parent
 #: The zig C compiler of the ``ziglang`` package, with a cache of this environment's own

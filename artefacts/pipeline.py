@@ -1,4 +1,4 @@
-"""The ``build`` stage: every shippable artefact of a design (FMUs, native twins, FMI 3.0 FMUs, SSPs), replaced together.
+"""The ``build`` stage: every shippable artefact of a design (FMUs, native and FMI 3.0 twins, SSPs), replaced together.
 
 ``build_all`` turns a ``design.json`` into
 
