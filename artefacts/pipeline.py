@@ -1,4 +1,4 @@
-"""The ``build`` stage: every shippable artefact of a design (FMUs, native twins, SSPs), replaced together.
+"""The ``build`` stage: every shippable artefact of a design (FMUs, native and FMI 3.0 twins, SSPs), replaced together.
 
 ``build_all`` turns a ``design.json`` into
 
@@ -6,7 +6,10 @@
 * ``Controller.fmu``: the QLQG/LTR compensator (Eq. 37-38, Fig. 11);
 * ``ControllerLQG.fmu``: the LQG/LTR compensator (section 4.1);
 * ``ServoLoop.ssp`` / ``ServoLoopLQG.ssp``: the coupled loops as SSP 1.0;
-* ``ControllerPID.fmu``, ``ServoLoopPID.ssp``: the PID baseline (:mod:`artefacts.pid_build`).
+* ``ControllerPID.fmu``, ``ServoLoopPID.ssp``: the PID baseline (:mod:`artefacts.pid_build`);
+* ``native/``: the C99 twins of the FMUs and their SSPs (FMI 2.0, :mod:`artefacts.native`);
+* ``fmi3/Plant.fmu``, ``fmi3/Controller.fmu``, ``fmi3/ControllerLQG.fmu``: the same C models as
+  FMI 3.0 co-simulation FMUs (:mod:`artefacts.native_fmi3`; the SSPs stay FMI 2.0 / SSP 1.0).
 
 The design's plant reaches every artefact: it is the start values of
 ``Plant.fmu``'s parameters and the SSPs' parameter bindings of ``Plant``; the
@@ -39,7 +42,9 @@ ARTEFACTS = ("Plant.fmu", "Controller.fmu", "ControllerLQG.fmu", "ServoLoop.ssp"
              *PID_ARTEFACTS)
 #: The native twins (C99, no Python at run time; ``artefacts.native``), in ``native/``.
 NATIVE_ARTEFACTS = tuple(f"native/{name}" for name in ARTEFACTS)
-ARTEFACTS = ARTEFACTS + NATIVE_ARTEFACTS
+#: The FMI 3.0 FMUs of the same C models (``artefacts.native_fmi3``), in ``fmi3/``.
+FMI3_ARTEFACTS = ("fmi3/Plant.fmu", "fmi3/Controller.fmu", "fmi3/ControllerLQG.fmu")
+ARTEFACTS = ARTEFACTS + NATIVE_ARTEFACTS + FMI3_ARTEFACTS
 #: The firmware FMUs (``qlqg build --sample-time TS``; ``artefacts.sampled``), in ``sampled/``.
 SAMPLED_ARTEFACTS = tuple(f"{SAMPLED_DIR}/{ident}.fmu" for ident, _, _ in SAMPLED.values())
 
@@ -134,6 +139,7 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
         _say(progress, "  wrote ServoLoop.ssp, ServoLoopLQG.ssp (SSD valid against the SSP 1.0 schema; "
                        f"the plant and a {SSP_COMMAND_DEG:g} deg command Controller.r bound as parameters)")
         _build_native(design_path, staging, plant, progress)
+        _build_fmi3(staging, progress)
         try:                                        # the PID baseline (artefacts.pid_build)
             build_pid_artefacts(design_path, staging, plant, SSP_COMMAND_DEG, progress)
         except Exception as exc:
@@ -144,6 +150,7 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
             names = ARTEFACTS + SAMPLED_ARTEFACTS
         out = {}
         (out_dir / "native").mkdir(exist_ok=True)
+        (out_dir / "fmi3").mkdir(exist_ok=True)
         if sample_time is not None:
             (out_dir / SAMPLED_DIR).mkdir(exist_ok=True)
         for name in names:
@@ -210,6 +217,20 @@ def _build_sampled(design_path, staging, sample_time, u_max, progress):
     _say(progress, f"  built {SAMPLED_DIR}/ {', '.join(n.split('/')[1] for n in SAMPLED_ARTEFACTS)}: the firmware "
                    f"at TS = {sample_time:g} s{'' if u_max is None else f', u_max = {u_max:g} N.m'} "
                    f"({time.perf_counter() - t0:.1f} s)")
+
+
+def _build_fmi3(staging, progress):
+    """fmi3/: the FMI 3.0 FMUs of the native twins (artefacts.native_fmi3)."""
+    from artefacts.native import PLATFORMS_FMI3
+    from artefacts.native_fmi3 import build_fmi3
+
+    t0 = time.perf_counter()
+    try:
+        build_fmi3([staging / "native" / name for name in ARTEFACTS[:3]], staging / "fmi3")
+    except Exception as exc:
+        raise BuildError(f"building the FMI 3.0 FMUs failed: {exc}") from exc
+    _say(progress, f"  built fmi3/ Plant.fmu, Controller.fmu, ControllerLQG.fmu (FMI 3.0: "
+                   f"{', '.join(PLATFORMS_FMI3)}) ({time.perf_counter() - t0:.1f} s)")
 
 
 def _servo_parameters(plant, integral=False):

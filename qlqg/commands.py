@@ -41,7 +41,8 @@ def add_build(subparsers):
                     "and the coupled loops ServoLoop.ssp / ServoLoopLQG.ssp / ServoLoopPID.ssp (SSP 1.0), "
                     "then their native "
                     "twins in native/ (C99, no Python at run time; linux64, win64 and universal (x86_64 + arm64) "
-                    "darwin64 binaries cross-compiled with zig, C sources inside); with --sample-time TS, also the "
+                    "darwin64 binaries cross-compiled with zig, C sources inside) and, from the same C models, FMI 3.0 "
+                    "co-simulation FMUs in fmi3/ (the SSPs stay FMI 2.0 / SSP 1.0); with --sample-time TS, also the "
                     "drive's firmware (the sampled compensators of `qlqg export --format c`) as FMUs in sampled/. "
                     "Everything is built in a staging "
                     "directory and moved into place only when all of it succeeded.")
