@@ -306,3 +306,90 @@ def test_aarch64_linux_binary_runs_under_qemu_like_x86_64(aarch64_builds, native
     assert y_arm == pytest.approx(y_x86, rel=1e-9, abs=1e-12), (y_arm, y_x86)
     assert "must not be called in state Instantiated" in arm.stderr        # the state machine, on aarch64
     assert "step size h must be finite and > 0" in arm.stderr
+
+
+# ------------------------------------------------------------------ FMI 3.0
+def fmi3_functions():
+    """The functions ``fmi_common/fmi3Functions.h`` declares (FMI 3.0: 75, ME, CS and SE together)."""
+    text = (ROOT / "fmi_common" / "fmi3Functions.h").read_text()
+    return set(re.findall(r"FMI3_Export\s+fmi3\w+TYPE\s+(fmi3\w+)\s*;", text))
+
+
+#: FMI 3.0 platform -> (reader, machine): every binary of fmi3/*.fmu.
+FMI3_MACHINES = {"x86_64-linux": ("elf", "X86_64"), "aarch64-linux": ("elf", "AARCH64"),
+                 "x86_64-windows": ("pe", None), "x86_64-darwin": ("macho", "X86_64"),
+                 "aarch64-darwin": ("macho", "ARM64")}
+
+
+@pytest.fixture(scope="module")
+def fmi3_fmus(build_dir):
+    fmus = sorted((build_dir / "fmi3").glob("*.fmu"))
+    assert {p.stem for p in fmus} == {"Plant", "Controller", "ControllerLQG"}
+    return fmus
+
+
+def test_every_fmi3_binary_is_for_its_platform_and_exports_exactly_the_fmi3_functions(fmi3_fmus):
+    """The five platforms of FMI 3.0 in every FMI 3.0 FMU; each binary exports the 75 functions
+    and nothing else (Mach-O: and zig's two image symbols); aarch64-linux needs glibc <= 2.17."""
+    want = fmi3_functions()
+    assert len(want) == 75
+    for fmu in fmi3_fmus:
+        with zipfile.ZipFile(fmu) as zf:
+            bins = {n.split("/")[1]: zf.read(n) for n in zf.namelist()
+                    if n.startswith("binaries/") and not n.endswith("/")}
+        assert set(bins) == set(FMI3_MACHINES), (fmu.name, sorted(bins))
+        for plat, (kind, machine) in FMI3_MACHINES.items():
+            data = bins[plat]
+            if kind == "elf":
+                b = lief.ELF.parse(list(data))
+                assert b.header.machine_type == getattr(lief.ELF.ARCH, machine), (fmu.name, plat)
+                assert elf_exports(data) == want, (fmu.name, plat)
+                versions = {aux.name for req in b.symbols_version_requirement for aux in req.get_auxiliary_symbols()}
+                glibc = {tuple(int(x) for x in v[len("GLIBC_"):].split(".")) for v in versions
+                         if v.startswith("GLIBC_")}
+                assert glibc and max(glibc) <= (2, 17), (fmu.name, plat, sorted(versions))
+            elif kind == "pe":
+                assert pe_exports(data) == want, (fmu.name, plat)
+            else:
+                (cpu, _sub, b), = macho_slices(data)             # thin: FMI 3.0 has a folder per arch
+                assert cpu == machine, (fmu.name, plat, cpu)
+                assert macho_exports(b) - MACHO_LINKER_SYMBOLS == want, (fmu.name, plat)
+
+
+def _fmi3_host(target, src_dir, out):
+    cmd = [*ZIG_CC, "-target", target, "-std=c99", "-O1", "-ffp-contract=off", f"-I{src_dir}",
+           str(HERE / "fmi3_host.c"), "-o", str(out), "-ldl", "-lm"]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    return out
+
+
+@pytest.mark.parametrize("name, vin, vout", RUNS)
+def test_fmi3_aarch64_linux_binary_runs_under_qemu_like_x86_64(fmi3_fmus, tmp_path, name, vin, vout):
+    """The shipped FMI 3.0 aarch64-linux binary under qemu-aarch64, driven by tests/fmi3_host.c built
+    for aarch64: 2000 steps give the x86_64-linux binary's output within 1e-9 (both built with
+    -ffp-contract=off: no FMA contraction on either), and the state machine's refusals hold."""
+    qemu = shutil.which("qemu-aarch64")
+    if qemu is None:
+        pytest.skip("qemu-aarch64 is not installed (Debian: qemu-user): the aarch64 binary is only inspected")
+    if not (AARCH64_SYSROOT / "lib" / "ld-linux-aarch64.so.1").is_file():
+        pytest.skip(f"no aarch64 glibc in {AARCH64_SYSROOT} (Debian: libc6-arm64-cross)")
+    fmu = next(f for f in fmi3_fmus if f.stem == name)
+    with zipfile.ZipFile(fmu) as zf:
+        root = ElementTree.fromstring(zf.read("modelDescription.xml"))
+        zf.extractall(tmp_path)
+    vr = {v.get("name"): v.get("valueReference") for v in root.find("ModelVariables")}
+    args = [root.get("instantiationToken"), vr[vin], vr[vout], "2000"]
+    arm_host = _fmi3_host("aarch64-linux-gnu", tmp_path / "sources", tmp_path / "host-aarch64")
+    x86_host = _fmi3_host("x86_64-linux-gnu", tmp_path / "sources", tmp_path / "host-x86_64")
+    arm = subprocess.run([qemu, "-L", str(AARCH64_SYSROOT), str(arm_host),
+                          str(tmp_path / "binaries" / "aarch64-linux" / f"{name}.so"), *args],
+                         capture_output=True, text=True, timeout=300)
+    x86 = subprocess.run([str(x86_host), str(tmp_path / "binaries" / "x86_64-linux" / f"{name}.so"), *args],
+                         capture_output=True, text=True, timeout=120)
+    assert arm.returncode == 0, arm.stderr
+    assert x86.returncode == 0, x86.stderr
+    y_arm, y_x86 = float(arm.stdout.strip().splitlines()[-1]), float(x86.stdout.strip().splitlines()[-1])
+    assert y_x86 != 0.0
+    assert y_arm == pytest.approx(y_x86, rel=1e-9, abs=1e-12), (y_arm, y_x86)
+    assert "fmi3DoStep must not be called in state Instantiated" in arm.stderr

@@ -173,7 +173,7 @@ def test_the_torque_limit_is_built_in(build_dir, tmp_path, tmp_path_factory, cap
 
 def test_build_refuses_bad_sample_times_and_writes_nothing(build_dir, tmp_path):
     out = tmp_path / "b"
-    shutil.copytree(build_dir, out, ignore=shutil.ignore_patterns("sampled", "native", "*.ssp", "*.fmu"))
+    shutil.copytree(build_dir, out, ignore=shutil.ignore_patterns("sampled", "native", "fmi3", "*.ssp", "*.fmu"))
     for args, match in ((["--sample-time", "0.5"], "the sample time must be in (0, 0.1] s, got 0.5"),
                         (["--sample-time=-1e-3"], "--sample-time must be a finite number > 0, got '-1e-3'"),
                         (["--sample-time", "1e-3", "--u-max", "inf"], "--u-max must be a finite number > 0"),
