@@ -96,12 +96,15 @@ def test_ssp_run_from_directories_equals_run_from_fmu_files(build_dir, tmp_path)
         np.testing.assert_array_equal(a[name], b[name])
 
 
-def test_ssp_run_leaves_no_temporary_files(build_dir):
+def test_ssp_run_leaves_no_temporary_files(build_dir, tmp_path, monkeypatch):
+    # a temp folder of the test's own: other processes (pytest-xdist's other worker) make qlqg-* too
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
     pattern = os.path.join(tempfile.gettempdir(), "qlqg-*")
-    before = set(glob.glob(pattern))
     simulate(build_dir / "native" / "ServoLoop.ssp", step_deg=5.0, stop_time=0.01)
     simulate(build_dir / "ServoLoop.ssp", step_deg=5.0, stop_time=0.01)
-    assert set(glob.glob(pattern)) - before == set()
+    assert tempfile.gettempdir() == str(tmp_path) and glob.glob(pattern) == []
+    assert glob.glob(os.path.join(str(tmp_path), "*")) == [], "nothing else either"
 
 
 def test_ssp_with_a_component_that_is_not_a_zip_is_refused(build_dir, tmp_path):
