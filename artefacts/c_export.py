@@ -32,6 +32,8 @@ import numpy as np
 __all__ = ["PRECISIONS", "SampledCompensator", "sampled_compensator", "c_sources", "write_c"]
 
 PRECISIONS = ("double", "float")
+#: The sample times a drive's loop can have [s]: 1 MHz to 10 Hz.
+TS_MIN, TS_MAX = 1e-6, 0.1
 HEADER = "qlqg_compensator.h"
 SOURCE = "qlqg_compensator.c"
 
@@ -144,8 +146,8 @@ def sampled_compensator(design, kind, TS, u_max=None):
     from controller_fmu.model import compensator_from_design
 
     TS = float(TS)
-    if not (math.isfinite(TS) and 0.0 < TS <= 0.1):
-        raise ValueError(f"the sample time must be in (0, 0.1] s, got {TS!r}")
+    if not (math.isfinite(TS) and TS_MIN <= TS <= TS_MAX):
+        raise ValueError(f"the sample time must be in [{TS_MIN:g}, {TS_MAX:g}] s (1 MHz to 10 Hz), got {TS!r}")
     if u_max is not None and not (math.isfinite(float(u_max)) and float(u_max) > 0.0):
         raise ValueError(f"the torque limit u_max must be a finite number > 0 [N.m], got {u_max!r}")
     return SampledCompensator(compensator_from_design(design, kind), TS, u_max)
@@ -196,12 +198,17 @@ def c_sources(sc, *, precision="double", label=""):
  * Usage, in a timer interrupt at 1 / QLQG_SAMPLE_TIME:
  *
  *     static qlqg_state state;               // qlqg_init(&state) once, motor off
+ *     static volatile qlqg_real command_rad; // the load angle to go to, set by the application
  *     void control_isr(void)
  *     {{
  *         qlqg_real y = encoder_angle_rad();  // the load angle, sampled now
  *         qlqg_real u = qlqg_step(&state, command_rad, y);
  *         set_motor_torque(u);               // held until the next interrupt
  *     }}
+ *
+ * The state at rest (qlqg_init) is the loop at rest at its command: enable the drive with
+ * command_rad = the load's angle, then move the command. Angles are relative to any zero
+ * that both use. Do not compile with -ffast-math: it removes the NaN guard (x == x).
  */
 #ifndef QLQG_COMPENSATOR_H
 #define QLQG_COMPENSATOR_H
@@ -210,6 +217,10 @@ def c_sources(sc, *, precision="double", label=""):
 #include <stdbool.h>
 #include <stddef.h>
 #include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {{
+#endif
 
 typedef {precision} qlqg_real;
 
@@ -234,6 +245,10 @@ void qlqg_init(qlqg_state *s);
  * state as it is and returns the last torque. */
 qlqg_real qlqg_step(qlqg_state *s, qlqg_real r, qlqg_real y);
 
+#ifdef __cplusplus
+}}
+#endif
+
 #endif
 """
     t = "qlqg_real"
@@ -255,14 +270,14 @@ void qlqg_init(qlqg_state *s)
     s->u = 0;
 }}
 
-static bool finite(qlqg_real x)
+static bool qlqg_finite(qlqg_real x)   /* not finite(): gcc's GNU modes have a built-in of that name */
 {{
     return x == x && x <= {"FLT_MAX" if precision == "float" else "DBL_MAX"} && x >= -{"FLT_MAX" if precision == "float" else "DBL_MAX"};
 }}
 
 {t} qlqg_step(qlqg_state *s, {t} r, {t} y)
 {{
-    if (!finite(r) || !finite(y)) return s->u;
+    if (!qlqg_finite(r) || !qlqg_finite(y)) return s->u;
     {t} e = y - r;
     {t} z[QLQG_N], zn[QLQG_N];
     for (size_t i = 0; i < QLQG_N; i++) z[i] = s->z[i];
@@ -288,7 +303,7 @@ static bool finite(qlqg_real x)
 {"    zn[QLQG_N - 1] += r;" if pre else ""}
     {t} u = 0;
     for (size_t i = 0; i < QLQG_N; i++) u -= G_OUT[i] * zn[i];
-    if (!finite(u)) return s->u;                 /* an overflow changes nothing */
+    if (!qlqg_finite(u)) return s->u;                 /* an overflow changes nothing */
 #ifdef QLQG_U_MAX
     u = u > QLQG_U_MAX ? QLQG_U_MAX : (u < -QLQG_U_MAX ? -QLQG_U_MAX : u);
 #endif

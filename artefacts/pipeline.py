@@ -161,8 +161,12 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
             for p in stale:
                 p.unlink()
             if stale:
-                _say(progress, f"  removed {', '.join(str(p) for p in stale)}: of an earlier build, not of this "
-                               "design (build with --sample-time TS to have them)")
+                _say(progress, f"  removed {', '.join(str(p) for p in stale)}: of an earlier build, which need not "
+                               "match this one (build with --sample-time TS to have them)")
+            try:
+                (out_dir / SAMPLED_DIR).rmdir()     # only if empty: nothing of the user's goes
+            except OSError:
+                pass
         return out
     finally:
         shutil.rmtree(staging, ignore_errors=True)

@@ -165,6 +165,9 @@ def build_sampled_fmu(design, kind, TS, twin_fmu, dest_dir, u_max=None, platform
                 zf.write(p, f"sources/{p.name}")
             for out in outs:
                 zf.write(out, f"binaries/{out.parent.name}/{out.name}", compress_type=zipfile.ZIP_STORED)
+            design_json = native._twin_design(twin_fmu)
+            if design_json is not None:     # data for tools (the master's step check), not read at run time
+                zf.writestr(native.DESIGN_RESOURCE, design_json)
         os.replace(zpath, target)
     return target
 

@@ -41,16 +41,21 @@ static int bind(size_t *slot, const char *name, char *msg, size_t len)
 
 /* The firmware's numbers are const data for its sample time (and torque limit): the
  * parameters only show them, and another value is refused rather than ignored. */
-static int built_in(double value, double built, const char *name, char *msg, size_t len)
+/* x as the shortest of %.15g .. %.17g that reads back as x (0.0005, not 0.00050000000000000001) */
+static const char *shortest(char *buf, size_t len, double x)
+{
+    int p = 15;
+    do snprintf(buf, len, "%.*g", p, x); while (strtod(buf, NULL) != x && ++p <= 17);
+    return buf;
+}
+
+static int built_in(double value, double built, const char *name, const char *option, char *msg, size_t len)
 {
     if (value == built) return MODEL_OK;
     char a[32], b[32];
-    int p = 15;                           /* the shortest of %.15g .. %.17g that reads back as the value */
-    do snprintf(a, sizeof a, "%.*g", p, value); while (strtod(a, NULL) != value && ++p <= 17);
-    p = 15;
-    do snprintf(b, sizeof b, "%.*g", p, built); while (strtod(b, NULL) != built && ++p <= 17);
     snprintf(msg, len, "%s = %s: the firmware is built for %s = %s (its tables are computed for it); "
-             "export it again for another value (qlqg build --sample-time TS)", name, a, name, b);
+             "build it again for another value (qlqg build --sample-time TS%s)", name, shortest(a, sizeof a, value),
+             name, shortest(b, sizeof b, built), option);
     return MODEL_ERROR;
 }
 
@@ -65,9 +70,9 @@ int model_init(void *model, const double *vals, char *msg, size_t len)
         rc |= bind(&f->z[i], name, msg, len);
     }
     if (rc) return MODEL_ERROR;
-    if (built_in(vals[f->TS], QLQG_SAMPLE_TIME, "sample_time", msg, len)) return MODEL_ERROR;
+    if (built_in(vals[f->TS], QLQG_SAMPLE_TIME, "sample_time", "", msg, len)) return MODEL_ERROR;
 #ifdef QLQG_U_MAX
-    if (bind(&f->umax, "u_max", msg, len) || built_in(vals[f->umax], QLQG_U_MAX, "u_max", msg, len))
+    if (bind(&f->umax, "u_max", msg, len) || built_in(vals[f->umax], QLQG_U_MAX, "u_max", " --u-max N.M", msg, len))
         return MODEL_ERROR;
 #else
     f->umax = N_VARS;
@@ -88,9 +93,10 @@ int model_step(void *model, const double *vals, double h, char *msg, size_t len)
     sampled_fmu *f = (sampled_fmu *)model;
     double k = floor(h / QLQG_SAMPLE_TIME + 0.5);
     if (!(k >= 1.0) || fabs(h - k * QLQG_SAMPLE_TIME) > MULTIPLE_TOL * QLQG_SAMPLE_TIME) {
-        snprintf(msg, len, "the communication step h = %.17g s is not a whole multiple of the firmware's sample "
-                 "time %.17g s (h / TS = %.9g): step with h = k * %.17g", h, QLQG_SAMPLE_TIME,
-                 h / QLQG_SAMPLE_TIME, QLQG_SAMPLE_TIME);
+        char a[32], b[32];
+        snprintf(msg, len, "the communication step h = %s s is not a whole multiple of the firmware's sample "
+                 "time %s s (h / TS = %.9g): step with h = k * %s", shortest(a, sizeof a, h),
+                 shortest(b, sizeof b, QLQG_SAMPLE_TIME), h / QLQG_SAMPLE_TIME, b);
         return MODEL_ERROR;
     }
     if (k > MAX_SAMPLES) {

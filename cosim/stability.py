@@ -53,7 +53,9 @@ __all__ = ["LinearLoop", "StepCheck", "loop_from_design", "loop_from_fmu", "loop
 MARGIN = 2.0
 
 #: Kinds of the compensator FMUs by their model name.
-_KINDS = {"Controller": "qlqg", "ControllerLQG": "lqg"}
+#: The firmware FMUs (``artefacts.sampled``) too: at h = k TS their k exact segment maps with the
+#: input held are the compensator's exact flow over h, the same linearized loop.
+_KINDS = {"Controller": "qlqg", "ControllerLQG": "lqg", "ControllerSampled": "qlqg", "ControllerLQGSampled": "lqg"}
 
 
 @dataclass(frozen=True)

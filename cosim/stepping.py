@@ -117,6 +117,22 @@ def _exchange_order(comps: dict[str, _Component], sources: dict[tuple[str, str],
     return order, ft_comps
 
 
+def _check_sample_time(comp, h):
+    """A firmware FMU (``artefacts.sampled``) steps by whole samples only: refuse another h before
+    the run (ValueError) rather than at its first fmi2DoStep."""
+    md = comp.md
+    if not (md.generationTool or "").startswith("qlqg-servo artefacts.sampled"):
+        return
+    ts = next((float(v.start) for v in md.modelVariables if v.name == "sample_time" and v.start is not None), None)
+    if ts is None or not ts > 0.0:
+        return
+    k = round(h / ts)
+    if k < 1 or abs(h - k * ts) > 1e-6 * ts:       # the FMU's own tolerance (controller_fmu/sampled_fmi.c)
+        # a bad option (ValueError, as for the grid), not a failed run: nothing is run or written
+        raise ValueError(f"component {comp.name!r} is firmware sampled at TS = {ts:g} s: the step size "
+                         f"h = {h:g} s must be a whole multiple of it (e.g. h = {max(1, k) * ts:g} s)")
+
+
 def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float], float]] | None = None,
                *, start_time: float = 0.0, stop_time: float = 2.0, step_size: float = 1e-3,
                algorithm: str = "jacobi", parameters: Mapping[str, float] | None = None,
@@ -191,6 +207,7 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
                             else _Component(cname, Path(path), workdir))
         for c in comps.values():
             columns += [f"{c.name}.{o}" for o in c.all_out_names]
+            _check_sample_time(c, step_size)
 
         # who drives what: component input -> (source component | None for system input, name)
         sources: dict[tuple[str, str], tuple[str | None, str]] = {}

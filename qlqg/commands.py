@@ -51,7 +51,7 @@ def add_build(subparsers):
     p.add_argument("--sample-time", metavar="TS", default=None,
                    help="also build the drive's firmware as FMUs in sampled/ (ControllerSampled.fmu, "
                         "ControllerLQGSampled.fmu: the C of `qlqg export --format c` at this sample time in s, "
-                        "in (0, 0.1]; a communication step must be a whole multiple of TS)")
+                        "in [1e-6, 0.1]; a communication step must be a whole multiple of TS)")
     p.add_argument("--u-max", metavar="N.M", default=None,
                    help="with --sample-time: the firmware's torque limit in N.m, with anti-windup")
     _add_out_dir(p)

@@ -96,11 +96,11 @@ def add_export(subparsers):
                         "beside the design)")
     c = p.add_argument_group("--format c")
     c.add_argument("--sample-time", metavar="TS", type=float, default=None,
-                   help="the control loop's sample time in s, in (0, 0.1] (required for --format c): every "
+                   help="the control loop's sample time in s, in [1e-6, 0.1] (required for --format c): every "
                         "number of the C is computed for it")
-    c.add_argument("--controller", choices=("qlqg", "lqg"), default="qlqg",
+    c.add_argument("--controller", choices=("qlqg", "lqg"), default=None,
                    help="the compensator: qlqg (QLQG/LTR, default) or lqg (LQG/LTR)")
-    c.add_argument("--precision", choices=("double", "float"), default="double",
+    c.add_argument("--precision", choices=("double", "float"), default=None,
                    help="qlqg_real: double (default) or float (a single-precision FPU, e.g. a Cortex-M4F)")
     c.add_argument("--u-max", metavar="N.M", type=float, default=None,
                    help="torque limit |u| <= N.M with anti-windup: the observer takes the limited torque, "
@@ -116,9 +116,11 @@ def run_export(args):
 
     if args.format == C_FORMAT:
         return _run_c(args)
-    if args.sample_time is not None:
-        raise _error(f"--sample-time {args.sample_time!r} is for --format c only (a .{args.format} file "
-                     "holds the continuous compensator)")
+    for flag, value in (("--sample-time", args.sample_time), ("--controller", args.controller),
+                        ("--precision", args.precision), ("--u-max", args.u_max)):
+        if value is not None:       # not silently ignored: a user would think it is in the file
+            raise _error(f"{flag} {value!r} is for --format c only (a .{args.format} file holds the continuous "
+                         "compensators, both, without a torque limit)")
     if args.out is not None and args.out.suffix != f".{args.format}":
         raise _error(f"--out {str(args.out)!r} must end in .{args.format} for --format {args.format}")
     d = design.read_design(args.design)
@@ -134,7 +136,7 @@ def _run_c(args):
     import math
 
     import design
-    from artefacts.c_export import write_c
+    from artefacts.c_export import TS_MAX, TS_MIN, write_c
 
     from qlqg.commands import _error
 
@@ -142,12 +144,17 @@ def _run_c(args):
     if TS is None:
         raise _error("--format c needs --sample-time TS, the control loop's sample time in s (e.g. 5e-4 "
                      "for a 2 kHz interrupt)")
-    if not (math.isfinite(TS) and 0.0 < TS <= 0.1):
-        raise _error(f"--sample-time must be a number of seconds in (0, 0.1], got {TS!r}")
-    d = design.read_design(args.design)
+    if not (math.isfinite(TS) and TS_MIN <= TS <= TS_MAX):
+        raise _error(f"--sample-time must be a number of seconds in [{TS_MIN:g}, {TS_MAX:g}], got {TS!r}")
+    args.controller = args.controller or "qlqg"
+    args.precision = args.precision or "double"
     out = args.out if args.out is not None else args.design.with_name("c")
     if out.exists() and not out.is_dir():
         raise _error(f"--out {str(out)!r} is a file; --format c writes a directory")
+    if out.suffix in (".c", ".h"):
+        raise _error(f"--out {str(out)!r} names a C file; --format c writes a directory "
+                     "(qlqg_compensator.h and .c in it)")
+    d = design.read_design(args.design)
     try:
         h, c = write_c(d.to_dict(), args.controller, TS, out, precision=args.precision, u_max=args.u_max)
     except ValueError as exc:

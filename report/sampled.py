@@ -92,6 +92,7 @@ def sampled_lines(data, figure=None, base=None):
     if "error" in data:
         return [_TITLE, "", f"**This study failed**: {data['error']}. `qlqg run` exits with 1.", ""]
     amps = [f"{a:g}" for a in data["amplitudes_deg"]]
+    amps_f = [float(a) for a in data["amplitudes_deg"]]
     hold = data["holding_torque"]
     enc = data["encoder_counts"]
     L = [_TITLE, "",
@@ -130,6 +131,7 @@ def sampled_lines(data, figure=None, base=None):
             f"{cm[a]['overshoot_pct']:.2f} / {_fmt(cm[a]['settling_time_s'], '.3f')} / "
             f"{100 * cm[a]['steady_state_error']:+.2f}" for a in amps) + " | - | "
             + ("all" if judged else "-") + " |")
+        lim_d = data["stability_limit"][kind]      # ">=": no unstable TS up to the export's largest
         for enc_rows in sorted({c["encoder"] for c in data["cases"]}):
             for delay in data["delays"]:
                 for c in _rows(data, kind, delay, enc_rows):
@@ -142,7 +144,8 @@ def sampled_lines(data, figure=None, base=None):
                     lost = [names[k] for k in judged if not c["claims"][k]]
                     L.append(f"| {c['rate_hz'] / 1e3:g} kHz | {c['delay']} | "
                              f"{'encoder' if c['encoder'] else 'exact'} | {c['spectral_radius']:.6f} | "
-                             f"{c['margin']:.4g} | "
+                             + (">= " if lim_d[f"delay {c['delay']}"]["friction_gains"] is None else "")
+                             + f"{c['margin']:.4g} | "
                              + " | ".join(cells) + f" | {100 * c['ripple']:.3g} | "
                              + ("yes" if c["keeps"] else "**no**: " + ", ".join(lost) if lost else "**no**")
                              + " |")
@@ -153,6 +156,16 @@ def sampled_lines(data, figure=None, base=None):
                      f"edge of the 2 % settling band, so its settling verdict turns on a few hundredths of a "
                      f"percent of final error, not on the transient.")
             L.append("")
+        enc = data["encoder_counts"]
+        if enc and "settling" in judged:
+            count = 360.0 / enc
+            band = 0.02 * amps_f[0]
+            if band < count:
+                L.append(f"With the encoder, the 2 % settling band of the {amps[0]} deg step ({band:.3g} deg) is "
+                         f"narrower than one count ({count:.3g} deg): no loop closed on that encoder can show it, "
+                         "so the encoder rows' settling verdict at that step says more of the criterion than of "
+                         "the loop.")
+                L.append("")
         lim = data["stability_limit"][kind]
         L.append("The linearized sampled loop is stable, "
                  + "; ".join(f"{'with one sample of delay' if k == 'delay 1' else 'without delay'}, {_limit(v)}"

@@ -101,8 +101,10 @@ def test_freestanding_headers_and_bad_input(build_dir, tmp_path):
     includes = set(re.findall(r"#include <([^>]+)>", h.read_text() + c.read_text()))
     assert includes <= {"stdint.h", "stddef.h", "float.h", "stdbool.h"}, includes
     assert "#define QLQG_SAMPLE_TIME 0.001" in h.read_text() and "void control_isr(void)" in h.read_text()
-    with pytest.raises(ValueError, match=r"the sample time must be in \(0, 0.1\] s, got 0.0"):
-        sampled_compensator(d, "qlqg", 0.0)
+    for TS in (0.0, 1e-9, 0.2):
+        with pytest.raises(ValueError, match=rf"the sample time must be in \[1e-06, 0.1\] s \(1 MHz to 10 Hz\), "
+                                             rf"got {TS!r}"):
+            sampled_compensator(d, "qlqg", TS)
 
 
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc is not installed (a system program)")
@@ -115,6 +117,14 @@ def test_gcc_compiles_it_with_the_strict_flags(build_dir, tmp_path):
             p = subprocess.run(["gcc", *FLAGS, "-Wdouble-promotion", "-c", str(out / SOURCE), "-o", str(out / "a.o")],
                                capture_output=True, text=True)
             assert p.returncode == 0, p.stderr
+            # gcc's own default (GNU) dialects, where firmware builds live: their built-ins (finite) too
+            for std in ("-std=gnu99", "-std=gnu11", None):
+                p = subprocess.run(["gcc", *([std] if std else []), "-Wall", "-Wextra", "-Werror", "-O2", "-c",
+                                    str(out / SOURCE), "-o", str(out / "b.o")], capture_output=True, text=True)
+                assert p.returncode == 0, (std, p.stderr)
+            p = subprocess.run(["g++", "-x", "c++", "-Wall", "-Werror", "-fsyntax-only", str(out / HEADER)],
+                               capture_output=True, text=True) if shutil.which("g++") else None
+            assert p is None or p.returncode == 0, p.stderr        # the header in C++ firmware
 
 
 @pytest.mark.skipif(shutil.which("nm") is None or shutil.which("size") is None,
@@ -152,11 +162,18 @@ def test_cli_writes_the_two_files_and_refuses_bad_options(build_dir, tmp_path, c
     assert "typedef float qlqg_real;" in (out / HEADER).read_text()
     for extra, message in ((["--format", "c"], "--format c needs --sample-time TS"),
                            (["--format", "c", "--sample-time", "-1"], "--sample-time must be a number of seconds"),
-                           (["--format", "json", "--sample-time", "1e-3"], "--sample-time 0.001 is for --format c only")):
+                           (["--format", "c", "--sample-time", "1e-9"], "in [1e-06, 0.1], got 1e-09"),
+                           (["--format", "json", "--sample-time", "1e-3"], "--sample-time 0.001 is for --format c only"),
+                           (["--format", "json", "--u-max", "0.05"], "--u-max 0.05 is for --format c only"),
+                           (["--format", "mat", "--precision", "float"], "--precision 'float' is for --format c only")):
         capsys.readouterr()
         assert main(["export", "--design", str(build_dir / "design.json"), *extra, "--out", str(tmp_path / "x")]) == 1
         assert message in capsys.readouterr().err
         assert not (tmp_path / "x").exists()
+    assert main(["export", "--design", str(build_dir / "design.json"), "--format", "c", "--sample-time", "1e-3",
+                 "--out", str(tmp_path / "y.c")]) == 1
+    assert "names a C file; --format c writes a directory" in capsys.readouterr().err
+    assert not (tmp_path / "y.c").exists()
 
 
 def test_torque_limit_with_anti_windup(tmp_path_factory):

@@ -35,7 +35,7 @@ def other(tmp_path_factory):
     stale.write_bytes(b"PK")
     p = _qlqg("build", "--design", "alt/design.json", "--out", "alt", cwd=work)
     assert p.returncode == 0, p.stderr
-    assert not stale.exists() and f"removed {Path('alt') / 'sampled' / 'ControllerSampled.fmu'}" in p.stdout
+    assert not stale.parent.exists() and f"removed {Path('alt') / 'sampled' / 'ControllerSampled.fmu'}" in p.stdout
     return work
 
 

@@ -138,6 +138,7 @@ def test_failed_build_replaces_nothing(tmp_path_factory, tmp_path):
     out = tmp_path / "out"
     out.mkdir()
     (out / "native").mkdir()
+    (out / "fmi3").mkdir()
     for name in ARTEFACTS:
         shutil.copy(b / name, out / name)
     before = {name: (out / name).read_bytes() for name in ARTEFACTS}

@@ -59,7 +59,7 @@ def failed_psi_run(tmp_path_factory):
         so, se = io.StringIO(), io.StringIO()
         with contextlib.redirect_stdout(so), contextlib.redirect_stderr(se):
             rc = main(["run", "--design", str(b / "design.json"), "--out", str(out), "--skip", "rho-trade",
-                       "--skip", "compare"])
+                       "--skip", "compare", "--skip", "sampled"])
     return out, rc, so.getvalue(), se.getvalue()
 
 
@@ -88,7 +88,7 @@ def test_a_failed_study_leaves_a_complete_run_with_the_failure_in_the_report(fai
     # the other studies: the Monte Carlo ran, the rho trade is named as skipped
     assert "| QLQG/LTR | 1e-01 |" in sec6 and "| LQG/LTR | 1e-07 |" in sec6
     assert ("Skipped: the rho trade (section 6.3) (`--skip rho-trade`); the comparison with integral action and "
-            "the PID baseline (section 7) (`--skip compare`).") in head
+            "the PID baseline (section 7) (`--skip compare`)") in head
     assert "Skipped (`qlqg run --skip rho-trade`)." in sec6
     # the short Monte Carlo's validation.json keeps its results and records the failure
     val = json.loads((out / "validation_short" / "validation.json").read_text())

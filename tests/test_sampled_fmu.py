@@ -166,7 +166,8 @@ def test_the_torque_limit_is_built_in(build_dir, tmp_path, tmp_path_factory, cap
     try:
         with pytest.raises(FMICallException):
             s.fmu.exitInitializationMode()
-        assert "u_max = 0.03: the firmware is built for u_max = 0.02" in capsys.readouterr().out
+        assert "u_max = 0.03: the firmware is built for u_max = 0.02 (its tables are computed for it); build it " \
+               "again for another value (qlqg build --sample-time TS --u-max N.M)" in capsys.readouterr().out
     finally:
         s.close()
 
@@ -174,7 +175,7 @@ def test_the_torque_limit_is_built_in(build_dir, tmp_path, tmp_path_factory, cap
 def test_build_refuses_bad_sample_times_and_writes_nothing(build_dir, tmp_path):
     out = tmp_path / "b"
     shutil.copytree(build_dir, out, ignore=shutil.ignore_patterns("sampled", "native", "fmi3", "*.ssp", "*.fmu"))
-    for args, match in ((["--sample-time", "0.5"], "the sample time must be in (0, 0.1] s, got 0.5"),
+    for args, match in ((["--sample-time", "0.5"], "the sample time must be in [1e-06, 0.1] s (1 MHz to 10 Hz), got 0.5"),
                         (["--sample-time=-1e-3"], "--sample-time must be a finite number > 0, got '-1e-3'"),
                         (["--sample-time", "1e-3", "--u-max", "inf"], "--u-max must be a finite number > 0"),
                         (["--u-max", "0.1"], "--u-max 0.1 is the sampled firmware's torque limit: it needs "
@@ -207,3 +208,33 @@ def test_the_integral_designs_firmware_fmu(tmp_path, tmp_path_factory):
             assert u == lib.qlqg_step(ctypes.byref(st), r, y) and z == list(st.z), j
     finally:
         s.close()
+
+
+def test_the_master_refuses_a_step_size_that_is_no_multiple_before_the_run(build_dir, tmp_path):
+    """Refused before any step (no partial result), naming the component, TS and a step that works;
+    ``qlqg cosim`` then writes nothing."""
+    from cosim.master import simulate
+
+    with pytest.raises(ValueError, match=r"component 'Controller' is firmware sampled at TS = 0.001 s: the step "
+                                         r"size h = 0.0005 s must be a whole multiple of it \(e.g. h = 0.001 s\)"):
+        simulate(controller=_path(build_dir, "qlqg"), plant=build_dir / "native" / "Plant.fmu", step_deg=5.0,
+                 stop_time=0.01, step_size=5e-4)
+    p = subprocess.run([sys.executable, "-m", "qlqg.cli", "cosim", "--controller", str(_path(build_dir, "lqg")),
+                        "--plant", str(build_dir / "native" / "Plant.fmu"), "--stop-time", "0.03", "--step-size",
+                        "1.5e-3", "--out", str(tmp_path / "c.csv")], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 1 and "must be a whole multiple of it (e.g. h = 0.002 s)" in p.stderr, p.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_step_check_warns_for_the_firmware_as_for_the_compensator(build_dir):
+    """The firmware FMU carries the design (resources/design.json): the master's step check sees the same
+    linearized loop as for the continuous compensator FMU (k exact segment maps = the flow over k TS)."""
+    from cosim.stability import check_step, loop_from_fmu
+
+    for kind, twin in (("qlqg", "Controller.fmu"), ("lqg", "ControllerLQG.fmu")):
+        firmware, compensator = loop_from_fmu(_path(build_dir, kind)), loop_from_fmu(build_dir / "native" / twin)
+        assert firmware is not None
+        for h in (1e-3, 0.05, 0.1):
+            a, b = check_step(firmware, h), check_step(compensator, h)
+            assert (a.stable, a.spectral_radius) == (b.stable, b.spectral_radius), (kind, h)
+        assert not check_step(firmware, 0.1).stable          # measured: unstable beyond 0.0843 s
