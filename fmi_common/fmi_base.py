@@ -48,6 +48,9 @@ Facts about pythonfmu (0.7) that shape this code
 * Each ``fmi2Instantiate`` re-executes the slave script's top level in its
   module namespace and releases that namespace once too often: every slave
   script calls ``pin_slave_module(globals())`` at its top level.
+* At the host's ``exit()`` the Linux binary frees its interpreter state and
+  then writes to the freed block (see ``guard_pythonfmu_exit``): every instance
+  registers the ordered shutdown once per loaded binary.
 * The logger's message is a printf format string: ``%`` is escaped.
 
 Runtime requirements: a CPython with NumPy matching the one the FMU was built
@@ -85,7 +88,7 @@ from pythonfmu.fmi2slave import Fmi2Slave
 from fmi_common.model_description import UNIT_DEFINITIONS, ModelDescriptionMixin, nonnegative, positive
 
 __all__ = ["FmiSlaveBase", "DefaultExperiment", "positive", "nonnegative", "UNIT_DEFINITIONS",
-           "pin_slave_module"]
+           "pin_slave_module", "guard_pythonfmu_exit"]
 
 # life-cycle phases
 INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED = (
@@ -97,6 +100,9 @@ _INF = math.inf
 
 #: References that keep slave-script module dicts alive (see ``pin_slave_module``).
 _PINNED_MODULE_DICTS = []
+
+#: Real paths of the FMU binaries whose exit is already guarded (see ``guard_pythonfmu_exit``).
+_EXIT_GUARDED = set()
 
 
 def pin_slave_module(module_globals):
@@ -111,6 +117,61 @@ def pin_slave_module(module_globals):
     the script, this adds one reference per execution, balancing each release.
     """
     _PINNED_MODULE_DICTS.append(module_globals)
+
+
+def guard_pythonfmu_exit(resources):
+    """Make the host's ``exit()`` shut the pythonfmu 0.7 runtime down in order (Linux).
+
+    The binary pythonfmu 0.7 ships for Linux keeps its interpreter state in a
+    static ``std::shared_ptr<PyState> pyState``, whose destructor is an exit
+    handler (``__cxa_atexit``), and resets it once more in an ELF destructor
+    (``onLibraryUnload`` -> ``finalizePythonInterpreter``: ``pyState = nullptr``).
+    The binary has ``STB_GNU_UNIQUE`` symbols, so ``dlclose`` never unloads it and
+    both run at the host's ``exit()``: first the exit handlers, which free the
+    shared state's 128-byte control block, then the ELF destructors, which
+    decrement a count inside the freed block. That corrupts glibc's free lists
+    (valgrind: "Invalid read of size 4 ... in finalizePythonInterpreter ... 8 bytes
+    inside a block of size 128 free'd"), and the next ``free`` of a host that
+    frees more memory at exit aborts (``free(): corrupted unsorted chunks``; the
+    FMU Compliance Checker in about a third of its runs).
+
+    The workaround registers the binary's own ``finalizePythonInterpreter`` as an
+    exit handler after the static one (exit handlers run last-registered first),
+    so it resets ``pyState`` (and, when pythonfmu started the interpreter,
+    finalizes it) while the state is alive; the static destructor and the ELF
+    destructor then find an empty pointer and do nothing. The binary is marked
+    ``RTLD_NODELETE`` (it is never unloaded anyway) so the handler stays mapped.
+    Done once per loaded binary; it never raises (an instance must not fail for
+    it), and does nothing off Linux (the Windows binary resets ``pyState`` in
+    ``DllMain`` before the runtime's destructors) or outside an FMU (no
+    ``resources``, or the binary is not loaded, e.g. at build time).
+    """
+    if not sys.platform.startswith("linux") or not resources:
+        return False
+    try:
+        import ctypes
+        from pathlib import Path
+        binaries = Path(str(resources)).parent / "binaries" / "linux64"
+        guarded = False
+        for lib in sorted(binaries.glob("*.so")):
+            key = os.path.realpath(lib)
+            if key in _EXIT_GUARDED:
+                guarded = True
+                continue
+            try:
+                handle = ctypes.CDLL(key, mode=os.RTLD_NOW | os.RTLD_NOLOAD | os.RTLD_NODELETE)
+                finalize = handle.finalizePythonInterpreter
+            except (OSError, AttributeError):
+                continue        # not loaded in this process, or not a pythonfmu binary
+            cxa_atexit = ctypes.CDLL(None).__cxa_atexit
+            cxa_atexit.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+            cxa_atexit.restype = ctypes.c_int
+            if cxa_atexit(ctypes.cast(finalize, ctypes.c_void_p), None, None) == 0:
+                _EXIT_GUARDED.add(key)
+                guarded = True
+        return guarded
+    except Exception:       # noqa: BLE001 - a workaround must never fail the instance
+        return False
 
 
 class FmiSlaveBase(ModelDescriptionMixin, Fmi2Slave):
@@ -129,6 +190,7 @@ class FmiSlaveBase(ModelDescriptionMixin, Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        guard_pythonfmu_exit(self.resources)
         self.modelName = type(self).__name__
         self._vars = {}              # name -> Declaration
         self._by_vr = []             # vr -> Declaration
