@@ -113,13 +113,23 @@ def run(args):
         return 130
     except PsiTableError as exc:                 # the Monte Carlo is whole: show it, then the failure
         _print_summary(exc.summary)
+        _traceback(args)
         print(f"qlqg validate: error: {exc}", file=sys.stderr)
         return 1
     except (ValidationError, ValueError, OSError) as exc:
+        _traceback(args)
         print(f"qlqg validate: error: {exc}", file=sys.stderr)
         return 1
     _print_summary(s)
     return 0
+
+
+def _traceback(args):
+    """With ``--verbose``, the traceback of the error being handled (to stderr), as every
+    command's error path in :func:`qlqg.cli.main` shows it."""
+    if getattr(args, "verbose", False):
+        import traceback
+        traceback.print_exc()
 
 
 def _print_summary(s):

@@ -23,6 +23,7 @@ Carlo results: they are written, the failure is recorded in
 from __future__ import annotations
 
 import json
+import logging
 import os
 import sys
 import time
@@ -33,6 +34,8 @@ from pathlib import Path
 import numpy as np
 
 from studies import montecarlo as mc
+
+_LOG = logging.getLogger(__name__)   # qlqg validate --verbose shows its DEBUG lines
 
 __all__ = ["DEFAULTS", "SHORT", "ValidationError", "PsiTableError", "ValidationSummary", "make_specs",
            "run_validation", "RunStore", "short_R", "psi_rhos", "psi_table", "design_R", "among"]
@@ -455,16 +458,21 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
     design_path, out_dir = Path(design_path), Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise ValidationError(f"--out {str(out_dir)!r} exists and is not a directory")
+    _LOG.debug("design %s, build %s, out %s; controllers %s", design_path, build_dir, out_dir,
+               ", ".join(controllers))
     try:
         d = _design.read_design(design_path)
     except _design.DesignError as exc:
-        raise ValidationError(str(exc)) from None
+        raise ValidationError(str(exc)) from exc
     if d.nonlinearity is None and "qlqg" in controllers:
         raise ValidationError("the design has no IRIDF table (one operating point): no QLQG/LTR compensator")
+    _LOG.debug("design read: %d operating points, R = %s", len(d.operating_points),
+               ", ".join(f"{op.R:g}" for op in d.operating_points))
     try:
         bundle = sweep.load_fmus(build_dir, controllers)
     except sweep.SweepError as exc:
-        raise ValidationError(str(exc)) from None
+        raise ValidationError(str(exc)) from exc
+    _LOG.debug("FMUs of %s: %s", build_dir, ", ".join(f"{k} (sha256 {v[:12]})" for k, v in sorted(bundle.sha256.items())))
     _check_fmus_match(d, bundle)
     plant_parameters(d)                     # before any work: can Plant.fmu run this plant?
     R = tuple(float(op.R) for op in d.operating_points) if R is None else tuple(float(r) for r in R)
@@ -531,6 +539,7 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
         try:
             data["psi"], data["psi_study"] = psi_table(d, R if psi_R is None else tuple(psi_R))
         except Exception as exc:   # noqa: BLE001 - a failed side study is data; the Monte Carlo stays
+            _LOG.debug("the Psi table failed", exc_info=True)
             data["psi_study"] = {"status": "failed", "error": _error_text(exc),
                                  "design_rho": float(d.options.rho)}
     json_path = write_validation(data, out_dir / "validation.json")
