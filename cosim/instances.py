@@ -176,7 +176,7 @@ class _Component:
         if v is None:
             ports = sorted(x.name for x in self.md.modelVariables if x.causality == causality)
             raise CosimError(f"component {self.name!r}: FMU {str(self.path)!r} has no variable "
-                             f"{name!r}; its {causality}s: {', '.join(ports) or 'none'}",
+                             f"{name!r}; its {causality}s: {', '.join(map(repr, ports)) or 'none'}",
                              component=self.name)
         if v.causality != causality:
             raise CosimError(f"component {self.name!r}: variable {name!r} has causality "

@@ -233,7 +233,8 @@ def flag_names(message, flags):
         if "_" not in dest:
             continue
         # a quoted name ('tau_d') or a --map ROLE is a value (a port, a loop role), not an argument
-        keep = r"(?<![\w'-])(?<!--map )"
+        # and so is a component's variable (Plant.tau_d)
+        keep = r"(?<![\w'.-])(?<!--map )"
         message = re.sub(rf"{keep}{re.escape(dest)}=", flag + " ", message)
         message = re.sub(rf"{keep}{re.escape(dest)}\b(?!')", flag, message)
     return message + log_sep + fmu_log

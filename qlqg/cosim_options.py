@@ -160,7 +160,7 @@ def check_parameters(system, parameters: Mapping[str, float], option: str = "--p
         comp, _, var = key.partition(".")
         if comp not in system.components or not var:
             raise OptionError(f"{option} {key}={value:g}: unknown component {comp!r}; "
-                              f"the system's components: {', '.join(system.components)}")
+                              f"the system's components: {', '.join(map(repr, system.components))}")
         md = _model_description(system.components[comp])
         variables = {v.name: v for v in md.modelVariables}
         v = variables.get(var)
@@ -169,10 +169,10 @@ def check_parameters(system, parameters: Mapping[str, float], option: str = "--p
                           and (comp, n) not in driven)
         if v is None:
             raise OptionError(f"{option} {key}={value:g}: {comp} has no variable {var!r}; "
-                              f"its settable variables: {', '.join(settable)}")
+                              f"its settable variables: {', '.join(map(repr, settable))}")
         if v.type != "Real" or v.causality not in ("parameter", "input"):
             raise OptionError(f"{option} {key}={value:g}: {comp}.{var} is a {v.type} {v.causality}, "
-                              f"not a Real parameter or input; settable: {', '.join(settable)}")
+                              f"not a Real parameter or input; settable: {', '.join(map(repr, settable))}")
         if (comp, var) in driven:
             raise OptionError(f"{option} {key}={value:g}: {comp}.{var} is driven by a connection"
                               + (f" (the command: use {command_options})" if key == "Controller.r" else ""))
@@ -225,7 +225,7 @@ def check_ports(fmu, ports: Mapping[str, str], roles: Mapping[str, tuple], *,
         hint = "" if role in ports or not mappable else f"; name it with --map {role}=PORT"
         who = label or f"the plant FMU {str(fmu)!r}"
         raise OptionError(f"{given}{who} {what} (the loop's role {role!r}: {meaning}); "
-                          f"its Real {causality}s: {', '.join(have) or 'none'}{hint}")
+                          f"its Real {causality}s: {', '.join(map(repr, have)) or 'none'}{hint}")
 
 
 def file_sha256(path: str | os.PathLike) -> str:
