@@ -218,6 +218,8 @@ def run_cosim(args):
         except (SSPError, opt.OptionError) as exc:
             raise _error(exc) from None
         check = _step_check(system, step_size, args.algorithm)
+        from cosim.operating_range import range_from_system
+        op_range = range_from_system(system)
     if check is not None and not check.ok:
         print(f"qlqg cosim: warning: {check.message()}", file=sys.stderr, flush=True)
 
@@ -235,6 +237,7 @@ def run_cosim(args):
     info = {"source": source, "command": command, "stop_time": stop_time,
             "disturbance": None if tau_d is None else {"tau_d_N_m": tau_d.amplitude, "t_step": tau_d.t_step},
             "bindings": bindings, "parameters": params}
+    info.update(_operating_range(op_range, step_deg, reference, args))
     kwargs = dict(step_deg=None if reference is not None else step_deg, r=reference, tau_d=tau_d,
                   stop_time=stop_time, step_size=step_size, algorithm=args.algorithm,
                   parameters=params or None, ports=ports)
@@ -291,6 +294,30 @@ def run_cosim(args):
               + (f"; {check.message()}" if check is not None and not check.stable else ""),
               file=sys.stderr)
     return 0
+
+
+def _operating_range(op_range, step_deg, reference, args):
+    """``meta.json``'s record of whether the command stays in the design's operating range
+    (:mod:`cosim.operating_range`), after a warning on stderr when it does not; ``{}`` when the
+    system carries no design to tell."""
+    from cosim.operating_range import check_amplitude
+
+    if reference is not None:
+        import numpy as np
+
+        amplitude = math.degrees(float(np.max(np.abs(reference.v))))
+        what = f"--reference {args.reference} (largest |r| {amplitude:.4g} deg)"
+    else:
+        amplitude = step_deg
+        what = (f"--step-deg {args.step_deg}" if args.step_deg is not None
+                else f"the bound step command of {step_deg:g} deg")
+    record, warning = check_amplitude(op_range, amplitude, what,
+                                      note="meta.json: beyond_operating_range = true")
+    if record is None:
+        return {}
+    if warning is not None:
+        print(f"qlqg cosim: warning: {warning}", file=sys.stderr, flush=True)
+    return {"beyond_operating_range": record["beyond_operating_range"], "operating_range": record}
 
 
 def _finite_or_null(v):

@@ -202,6 +202,7 @@ def run(args):
     try:
         kw = parse_args_values(args)
         _warn_step_size(args.build, kw["controllers"], kw["step_size"])
+        _warn_operating_range(args.build, kw["controllers"], kw["amplitudes_deg"])
         bar = None if not (args.no_progress or getattr(args, "quiet", False)) else False
         with _interruptible():
             summary = run_sweep(args.build, args.out, retry_failed=args.retry_failed,
@@ -263,6 +264,29 @@ def _warn_step_size(build, controllers, h):
             continue            # an unusable build is reported by the sweep itself
         if check is not None and not check.ok:
             print(f"qlqg sweep: warning: {check.message()}", file=sys.stderr, flush=True)
+
+
+def _warn_operating_range(build, controllers, amplitudes_deg):
+    """A warning before any case runs when given amplitudes leave the design's operating range
+    (:mod:`cosim.operating_range`, from the design the first compensator FMU carries)."""
+    if not amplitudes_deg:
+        return
+    from cosim.operating_range import range_from_fmu, range_warning
+
+    op_range = next((r for r in (range_from_fmu(Path(build) / _cases.CONTROLLERS[c][1]) for c in controllers)
+                     if r is not None), None)
+    if op_range is None:
+        return
+    lo, hi = op_range["amplitude_deg"]
+    above = [a for a in amplitudes_deg if abs(a) > hi]
+    below = [a for a in amplitudes_deg if abs(a) < lo]
+    beyond = [a for a in amplitudes_deg if a in above or a in below]
+    if beyond:
+        shown = ", ".join(f"{a:g}" for a in beyond[:5]) + (f" and {len(beyond) - 5} more" if len(beyond) > 5 else "")
+        side = "outside" if above and below else ("above" if above else "below")
+        print("qlqg sweep: warning: " + range_warning(
+            op_range, f"--amplitudes-deg: {len(beyond)} of {len(amplitudes_deg)} amplitudes ({shown}) are", side),
+            file=sys.stderr, flush=True)
 
 
 def failure_summary(table):
