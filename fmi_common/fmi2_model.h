@@ -23,6 +23,11 @@ typedef struct {
     double start;
 } fmi_variable;
 
+/* The longest communication step any model takes, s (controller_model.h CTRL_MAX_STEP_SIZE and
+ * plant_model.h PLANT_MAX_STEP_SIZE are this value): a longer fmi2DoStep / fmi3DoStep is answered
+ * by the layer with fmi2Discard / fmi3Discard before the model is called (a shorter step works). */
+#define FMI_MAX_STEP_SIZE 1e5
+
 /* model_* status */
 #define MODEL_OK 0
 #define MODEL_DISCARD 1   /* the step was not done (state unchanged); a shorter one may work */

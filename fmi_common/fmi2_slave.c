@@ -11,11 +11,18 @@
  * is answered with fmi2Error and a message through the logger naming it; the model is left
  * unchanged and the instance enters the Error state, from which fmi2SetFMUstate (a state
  * saved before), fmi2Reset or fmi2FreeInstance continue (FMI 2.0, section 2.1.3). A step
- * the model cannot complete (overflow, chattering) answers fmi2Discard, state unchanged.
+ * the model cannot complete (overflow, chattering) or longer than FMI_MAX_STEP_SIZE answers
+ * fmi2Discard, state unchanged (StepFailed: restore a state, or terminate). A step ending past
+ * a stopTime defined at fmi2SetupExperiment is an error (FMI 2.0, section 2.1.6).
+ *
+ * Time: currentCommunicationPoint must be the FMU's time up to the rounding of the master's own
+ * time arithmetic (time_tolerance: a few units in the last place of t, at most h / 1000).
  *
  * FMU state: one serialized form for fmi2GetFMUstate and fmi2SerializeFMUstate, tagged
  * with a format version, the model identifier and GUID, and an FNV-1a checksum; a blob
- * that is corrupt, of another FMU or of another format version is refused with fmi2Error.
+ * that is corrupt, of another FMU or of another format version is refused with fmi2Error. Its
+ * header (magic, format, identifier, GUID, layout) is checked field by field before anything
+ * behind it is read or written, so a smaller state object of another FMU is never overrun.
  * Restoring rebuilds the model from the blob's parameters into a second model object and
  * swaps it in only when everything checked out, so a replay is bitwise identical.
  */
@@ -56,14 +63,18 @@ enum {
 #define MASK_fmi2SetInteger MASK_fmi2SetReal
 #define MASK_fmi2SetBoolean MASK_fmi2SetReal
 #define MASK_fmi2SetString MASK_fmi2SetReal
-#define MASK_fmi2GetFMUstate (Instantiated | InitializationMode | StepComplete | StepFailed | Terminated)
+/* FMI 2.0 table (section 4.2.4): fmi2GetFMUstate in every state of an instance, Error included
+ * (footnote 7: the state is for debugging only; it cannot be restored, see restore()). */
+#define MASK_fmi2GetFMUstate ANY_INSTANCE
 #define MASK_fmi2SetFMUstate ANY_INSTANCE
 #define MASK_fmi2FreeFMUstate ANY_INSTANCE
 #define MASK_fmi2SerializedFMUstateSize ANY_INSTANCE
 #define MASK_fmi2SerializeFMUstate ANY_INSTANCE
 #define MASK_fmi2DeSerializeFMUstate ANY_INSTANCE
 #define MASK_fmi2DoStep StepComplete
-#define MASK_fmi2GetStatus (StepComplete | StepFailed | Terminated | Error)
+/* FMI 2.0 table: fmi2Get*Status in stepComplete, stepInProgress, stepFailed and terminated only
+ * (not in error: after fmi2Error there is no step whose status could be asked for). */
+#define MASK_fmi2GetStatus (StepComplete | StepFailed | Terminated)
 
 /* ------------------------------------------------------------ the instance */
 typedef struct {
@@ -73,6 +84,8 @@ typedef struct {
     int state;
     int logging;
     double time;            /* the current communication point */
+    int stop_defined;       /* fmi2SetupExperiment's stopTimeDefined */
+    double stop_time;       /* ... and its stopTime: no step may end past it */
     size_t n;               /* variables */
     const fmi_variable *vars;
     double *vals;           /* values by value reference */
@@ -170,6 +183,38 @@ static void set_start_values(Instance *S)
 {
     for (size_t i = 0; i < S->n; i++) S->vals[i] = S->vars[i].start;
     S->time = 0.0;
+    S->stop_defined = 0;
+    S->stop_time = INFINITY;
+}
+
+/* The distance from |x| to the next smaller double: the representable spacing at x (finite
+ * for every finite x, 0 at x = 0). */
+static double spacing(double x)
+{
+    x = fabs(x);
+    return x - nextafter(x, 0.0);
+}
+
+/* How far two times may differ and still be the same communication point: the master's own
+ * time arithmetic (t_k + h against t0 + (k+1) h, or a time grid read back) differs from the
+ * FMU's t_k + h by a few units in the last place of t, whatever the size of t; 64 of them,
+ * but at most h / 1000 so that no real part of a step can be skipped, and never fewer than 4
+ * (the rounding of t + h itself). An absolute or relative bound would let a master skip
+ * 0.5 s at t = 1e9 s, or 1e5 s at t = 1e15 s. */
+static double time_tolerance(double a, double b, double h)
+{
+    double ulp = spacing(fabs(a) > fabs(b) ? a : b);
+    double tol = 64.0 * ulp < 1e-3 * h ? 64.0 * ulp : 1e-3 * h;
+    return tol > 4.0 * ulp ? tol : 4.0 * ulp;
+}
+
+/* How far a step may end past a defined stopTime and still end at it: the rounding of the
+ * master's time (64 units in the last place of stopTime; more than time_tolerance allows, since
+ * a master adding h step by step accumulates it) or a thousandth of the step, whichever is more. */
+static double stop_tolerance(double stop, double h)
+{
+    double ulp = 64.0 * spacing(stop);
+    return ulp > 1e-3 * h ? ulp : 1e-3 * h;
 }
 
 /* Outputs before initialization: the model built from the current values, if valid. */
@@ -253,11 +298,12 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
     BEGIN(fmi2SetupExperiment)
     (void)toleranceDefined;
     (void)tolerance;
-    (void)stopTime;
     if (!isfinite(startTime)) return fail(S, "fmi2SetupExperiment", "startTime must be finite, got %.17g", startTime);
     if (stopTimeDefined && !(stopTime >= startTime))
         return fail(S, "fmi2SetupExperiment", "stopTime %.17g is before startTime %.17g", stopTime, startTime);
     S->time = startTime;
+    S->stop_defined = stopTimeDefined ? 1 : 0;
+    S->stop_time = stopTimeDefined ? stopTime : INFINITY;
     return fmi2OK;
 }
 
@@ -458,40 +504,72 @@ static void serialize(const Instance *S, unsigned char *buf)
     put_u64(&p, fnv1a(buf, (size_t)(p - buf)));
 }
 
-/* Check a blob completely; with commit, restore it (the model is swapped in only then). */
-static fmi2Status restore(Instance *S, const char *fn, const unsigned char *buf, size_t size, int commit)
+/* Read a NUL-padded ID_LEN field into id (always terminated). */
+static void get_str(const unsigned char **p, char *id)
+{
+    memcpy(id, *p, ID_LEN);
+    id[ID_LEN - 1] = 0;
+    *p += ID_LEN;
+}
+
+/* Is buf a state object of this very FMU (build and layout)? Checked field by field in the
+ * order of the layout, each only after the ones before it matched: the magic byte by byte (an
+ * object of an unrelated FMU is read no further than its first differing byte), then the format
+ * version, identifier, GUID, variable count and model state size, which every state of every
+ * qlqg-servo native FMU carries in its first 148 bytes. Only when they all match is the length
+ * known to be blob_size(S); nothing behind the header is read before. NULL if it is, else why not
+ * (in S->msg). */
+static const char *foreign(Instance *S, const unsigned char *buf)
 {
     const unsigned char *p = buf;
     char id[ID_LEN];
-    if (!buf) return fail(S, fn, "the FMU state is NULL");
-    if (size != blob_size(S))
-        return fail(S, fn, "the FMU state has %lu bytes, %lu expected: not a state of this FMU",
-                    (unsigned long)size, (unsigned long)blob_size(S));
-    if (memcmp(p, BLOB_MAGIC, 8) != 0) return fail(S, fn, "the FMU state is not a qlqg-servo native FMU state");
+    for (int i = 0; i < 8; i++)
+        if (buf[i] != (unsigned char)BLOB_MAGIC[i]) return "the FMU state is not a qlqg-servo native FMU state";
     p += 8;
     uint32_t format = get_u32(&p);
-    if (format != BLOB_FORMAT)
-        return fail(S, fn, "the FMU state has format version %u, this FMU reads version %u", (unsigned)format, BLOB_FORMAT);
+    if (format != BLOB_FORMAT) {
+        snprintf(S->msg, sizeof S->msg, "the FMU state has format version %u, this FMU reads version %u",
+                 (unsigned)format, BLOB_FORMAT);
+        return S->msg;
+    }
+    get_str(&p, id);
+    if (strcmp(id, model_identifier()) != 0) {
+        snprintf(S->msg, sizeof S->msg, "the FMU state belongs to FMU %s, not %s", id, model_identifier());
+        return S->msg;
+    }
+    get_str(&p, id);
+    if (strcmp(id, model_guid()) != 0) {
+        snprintf(S->msg, sizeof S->msg, "the FMU state belongs to another build of %s (GUID %s, this FMU %s)",
+                 model_identifier(), id, model_guid());
+        return S->msg;
+    }
+    if (get_u32(&p) != S->n || get_u32(&p) != model_state_size()) return "the FMU state's layout does not match this FMU";
+    return NULL;
+}
+
+/* Check a blob completely; with commit, restore it (the model is swapped in only then).
+ * size: the blob's length if the host gave it (fmi2DeSerializeFMUstate), 0 for a state object
+ * (fmi2SetFMUstate: its length is known only once its header says it is one of this FMU's). */
+static fmi2Status restore(Instance *S, const char *fn, const unsigned char *buf, size_t size, int commit)
+{
+    const unsigned char *p;
+    const char *why;
+    if (!buf) return fail(S, fn, "the FMU state is NULL");
+    if (size && size != blob_size(S))
+        return fail(S, fn, "the FMU state has %lu bytes, %lu expected: not a state of this FMU",
+                    (unsigned long)size, (unsigned long)blob_size(S));
+    if ((why = foreign(S, buf)) != NULL) return fail(S, fn, "%s", why);
+    size = blob_size(S);
     if (fnv1a(buf, size - 8) != (p = buf + size - 8, get_u64(&p)))
         return fail(S, fn, "the FMU state is corrupt (checksum mismatch)");
-    p = buf + 12;
-    memcpy(id, p, ID_LEN);
-    id[ID_LEN - 1] = 0;
-    p += ID_LEN;
-    if (strcmp(id, model_identifier()) != 0)
-        return fail(S, fn, "the FMU state belongs to FMU %s, not %s", id, model_identifier());
-    memcpy(id, p, ID_LEN);
-    id[ID_LEN - 1] = 0;
-    p += ID_LEN;
-    if (strcmp(id, model_guid()) != 0)
-        return fail(S, fn, "the FMU state belongs to another build of %s (GUID %s, this FMU %s)", model_identifier(), id,
-                    model_guid());
-    if (get_u32(&p) != S->n || get_u32(&p) != model_state_size())
-        return fail(S, fn, "the FMU state's layout does not match this FMU");
+    p = buf + 8 + 4 + 2 * ID_LEN + 4 + 4;
     int state = (int)get_u32(&p);
     double time = get_f64(&p);
+    if (state == Error && commit)    /* FMI 2.0, section 2.1.3: restart from a state saved before the error */
+        return fail(S, fn, "the FMU state was saved in the Error state: it is for debugging only (FMI 2.0 "
+                    "section 4.2.4), restore a state saved before the error");
     if (!(state == Instantiated || state == InitializationMode || state == StepComplete || state == StepFailed
-          || state == Terminated))
+          || state == Terminated || state == Error))
         return fail(S, fn, "the FMU state holds an invalid life-cycle state %d", state);
     if (!isfinite(time)) return fail(S, fn, "the FMU state's time %.17g is not finite", time);
     for (size_t i = 0; i < S->n; i++) {
@@ -521,7 +599,10 @@ static fmi2Status restore(Instance *S, const char *fn, const unsigned char *buf,
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
     BEGIN(fmi2GetFMUstate)
+    const char *why;
     if (!FMUstate) return fail(S, "fmi2GetFMUstate", "FMUstate must not be NULL");
+    if (*FMUstate && (why = foreign(S, (const unsigned char *)*FMUstate)) != NULL)   /* overwritten only if ours */
+        return fail(S, "fmi2GetFMUstate", "*FMUstate is not a state object of this FMU, it is not overwritten: %s", why);
     if (!*FMUstate) {
         *FMUstate = malloc(blob_size(S));
         if (!*FMUstate) return fail(S, "fmi2GetFMUstate", "out of memory");
@@ -533,7 +614,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
 {
     BEGIN(fmi2SetFMUstate)
-    return restore(S, "fmi2SetFMUstate", (const unsigned char *)FMUstate, FMUstate ? blob_size(S) : 0, 1);
+    return restore(S, "fmi2SetFMUstate", (const unsigned char *)FMUstate, 0, 1);
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
@@ -549,8 +630,10 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size)
 {
     BEGIN(fmi2SerializedFMUstateSize)
-    (void)FMUstate;
+    const char *why;
     if (!size) return fail(S, "fmi2SerializedFMUstateSize", "size must not be NULL");
+    if (!FMUstate) return fail(S, "fmi2SerializedFMUstateSize", "FMUstate must not be NULL");
+    if ((why = foreign(S, (const unsigned char *)FMUstate)) != NULL) return fail(S, "fmi2SerializedFMUstateSize", "%s", why);
     *size = blob_size(S);
     return fmi2OK;
 }
@@ -558,7 +641,9 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, si
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size)
 {
     BEGIN(fmi2SerializeFMUstate)
+    const char *why;
     if (!FMUstate || !serializedState) return fail(S, "fmi2SerializeFMUstate", "FMUstate and serializedState must not be NULL");
+    if ((why = foreign(S, (const unsigned char *)FMUstate)) != NULL) return fail(S, "fmi2SerializeFMUstate", "%s", why);
     if (size < blob_size(S))
         return fail(S, "fmi2SerializeFMUstate", "size %lu is smaller than the state's %lu bytes", (unsigned long)size,
                     (unsigned long)blob_size(S));
@@ -571,6 +656,11 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
 {
     BEGIN(fmi2DeSerializeFMUstate)
     if (!FMUstate) return fail(S, "fmi2DeSerializeFMUstate", "FMUstate must not be NULL");
+    if (size != blob_size(S))
+        return fail(S, "fmi2DeSerializeFMUstate", "the FMU state has %lu bytes, %lu expected: not a state of this FMU",
+                    (unsigned long)size, (unsigned long)blob_size(S));
+    if (*FMUstate && foreign(S, (const unsigned char *)*FMUstate))
+        return fail(S, "fmi2DeSerializeFMUstate", "*FMUstate is not a state object of this FMU, it is not overwritten");
     int saved = S->state;
     if (restore(S, "fmi2DeSerializeFMUstate", (const unsigned char *)serializedState, size, 0) != fmi2OK)
         return fmi2Error;
@@ -620,8 +710,21 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     double t = currentCommunicationPoint, h = communicationStepSize;
     if (!(h > 0.0) || !isfinite(h))
         return fail(S, "fmi2DoStep", "the step size h must be finite and > 0, got %.17g", h);
-    if (!isfinite(t) || fabs(t - S->time) > 1e-9 * (fabs(t) > 1.0 ? fabs(t) : 1.0))
-        return fail(S, "fmi2DoStep", "currentCommunicationPoint %.17g is not the FMU's time %.17g", t, S->time);
+    if (!isfinite(t) || fabs(t - S->time) > time_tolerance(t, S->time, h))
+        return fail(S, "fmi2DoStep", "currentCommunicationPoint %.17g is not the FMU's time %.17g (they differ by %.3g s, "
+                    "more than the rounding of a master's time, %.3g s)", t, S->time, t - S->time,
+                    time_tolerance(t, S->time, h));
+    if (S->stop_defined && t + h - S->stop_time > stop_tolerance(S->stop_time, h))
+        return fail(S, "fmi2DoStep", "the step from t = %.17g over h = %.17g ends at %.17g, past the stopTime %.17g of "
+                    "fmi2SetupExperiment (FMI 2.0: computing past a defined stopTime is an error)", t, h, t + h,
+                    S->stop_time);
+    if (h > FMI_MAX_STEP_SIZE) {     /* a shorter step will do: fmi2Discard, the instance lives on */
+        log_message(S, fmi2Discard, "logStatusDiscard", "fmi2DoStep at t = %.17g: the step size h = %.17g s is longer "
+                    "than this FMU's MAX_STEP_SIZE = %g s; nothing was computed, repeat with shorter steps", t, h,
+                    FMI_MAX_STEP_SIZE);
+        S->state = StepFailed;
+        return fmi2Discard;
+    }
     int rc = model_step(S->model, S->vals, h, S->msg, sizeof S->msg);
     if (rc == MODEL_DISCARD) {
         log_message(S, fmi2Discard, "logStatusDiscard", "fmi2DoStep at t = %.17g: %s", t, S->msg);
@@ -644,7 +747,7 @@ fmi2Status fmi2CancelStep(fmi2Component c)
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
 {
     BEGIN(fmi2GetStatus)
-    if (!value) return fmi2Error;
+    if (!value) return fail(S, "fmi2GetStatus", "value must not be NULL");
     if (s == fmi2DoStepStatus) {
         *value = S->state == StepFailed ? fmi2Discard : fmi2OK;
         return fmi2OK;
@@ -655,7 +758,7 @@ fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *va
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
 {
     BEGIN(fmi2GetStatus)
-    if (!value) return fmi2Error;
+    if (!value) return fail(S, "fmi2GetRealStatus", "value must not be NULL");
     if (s == fmi2LastSuccessfulTime) {
         *value = S->time;
         return fmi2OK;
@@ -674,7 +777,7 @@ fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Int
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
 {
     BEGIN(fmi2GetStatus)
-    if (!value) return fmi2Error;
+    if (!value) return fail(S, "fmi2GetBooleanStatus", "value must not be NULL");
     if (s == fmi2Terminated) {
         *value = fmi2False;
         return fmi2OK;
