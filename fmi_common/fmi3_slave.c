@@ -21,15 +21,20 @@
  * parameter at fmi3ExitInitializationMode) is answered with fmi3Error and a message
  * through logMessage naming it; the model is left unchanged and the instance enters the
  * Error state, from which fmi3SetFMUState (a state saved before), fmi3Reset or
- * fmi3FreeInstance continue (FMI 3.0, section 2.2.3). A step the model cannot complete
- * answers fmi3Discard (state unchanged, StepDiscarded). Co-simulation only, without event
+ * fmi3FreeInstance continue (FMI 3.0, section 2.2.3); this Error state is FMI 3.0's Terminated
+ * after an fmi3Error (section 2.3.1), so what Terminated allows is allowed in it. A step the
+ * model cannot complete, or longer than FMI_MAX_STEP_SIZE, answers fmi3Discard (state unchanged,
+ * StepDiscarded); a step ending past a stopTime defined at fmi3EnterInitializationMode is an
+ * error. currentCommunicationPoint must be the FMU's time up to the rounding of the importer's
+ * own time arithmetic (time_tolerance). Co-simulation only, without event
  * mode, early return or intermediate update: hosts asking for them at instantiation get
  * NULL and a message.
  *
  * FMU state: one serialized form for fmi3GetFMUState and fmi3SerializeFMUState, tagged with
  * a format version, the model identifier and instantiation token, and an FNV-1a checksum;
  * a blob that is corrupt, truncated, of another FMU or of another format is refused with
- * fmi3Error. Restoring builds the model from the blob into a second model object and swaps
+ * fmi3Error. Its header is checked field by field before anything behind it is read or written,
+ * so a smaller state object of another FMU is never overrun. Restoring builds the model from the blob into a second model object and swaps
  * it in only when everything checked out, so a replay is bitwise identical.
  */
 #include <math.h>
@@ -61,7 +66,10 @@ enum {
 #define MASK_fmi3Terminate (StepMode | StepDiscarded)
 #define MASK_fmi3Get (Instantiated | InitializationMode | StepMode | StepDiscarded | Terminated | Error)
 #define MASK_fmi3Set (Instantiated | InitializationMode | StepMode)
-#define MASK_fmi3GetFMUState (Instantiated | InitializationMode | StepMode | StepDiscarded | Terminated)
+/* FMI 3.0, section 2.3.1: fmi3GetFMUState in every state of super state FMU State Setable,
+ * Terminated included, which an fmi3Error leads to: so in Error too (such a state is for
+ * inspection only; restore() does not continue from it). */
+#define MASK_fmi3GetFMUState ANY_INSTANCE
 #define MASK_fmi3SetFMUState ANY_INSTANCE
 #define MASK_fmi3FreeFMUState ANY_INSTANCE
 #define MASK_fmi3SerializedFMUStateSize ANY_INSTANCE
@@ -83,6 +91,8 @@ typedef struct {
     int state;
     int logging;
     double time;            /* the current communication point */
+    int stop_defined;       /* fmi3EnterInitializationMode's stopTimeDefined */
+    double stop_time;       /* ... and its stopTime: no step may end past it */
     size_t n;               /* scalars of the binding's table */
     const fmi_variable *vars;
     double *vals;           /* values by FMI 2.0 value reference (the table's index) */
@@ -237,6 +247,36 @@ static void set_start_values(Instance *S)
 {
     for (size_t i = 0; i < S->n; i++) S->vals[i] = S->vars[i].start;
     S->time = 0.0;
+    S->stop_defined = 0;
+    S->stop_time = INFINITY;
+}
+
+/* The distance from |x| to the next smaller double: the representable spacing at x (finite
+ * for every finite x, 0 at x = 0). */
+static double spacing(double x)
+{
+    x = fabs(x);
+    return x - nextafter(x, 0.0);
+}
+
+/* How far two times may differ and still be the same communication point (as in the FMI 2.0
+ * layer): 64 units in the last place of t, the rounding of an importer's own time arithmetic,
+ * but at most h / 1000 so that no real part of a step can be skipped, and never fewer than 4
+ * (the rounding of t + h itself). */
+static double time_tolerance(double a, double b, double h)
+{
+    double ulp = spacing(fabs(a) > fabs(b) ? a : b);
+    double tol = 64.0 * ulp < 1e-3 * h ? 64.0 * ulp : 1e-3 * h;
+    return tol > 4.0 * ulp ? tol : 4.0 * ulp;
+}
+
+/* How far a step may end past a defined stopTime and still end at it: the rounding of the
+ * master's time (64 units in the last place of stopTime; more than time_tolerance allows, since
+ * a master adding h step by step accumulates it) or a thousandth of the step, whichever is more. */
+static double stop_tolerance(double stop, double h)
+{
+    double ulp = 64.0 * spacing(stop);
+    return ulp > 1e-3 * h ? ulp : 1e-3 * h;
 }
 
 /* Outputs before initialization: the model built from the current values, if valid. */
@@ -365,6 +405,8 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
     if (stopTimeDefined && !(stopTime >= startTime))
         return fail(S, "fmi3EnterInitializationMode", "stopTime %.17g is before startTime %.17g", stopTime, startTime);
     S->time = startTime;
+    S->stop_defined = stopTimeDefined ? 1 : 0;
+    S->stop_time = stopTimeDefined ? stopTime : INFINITY;
     S->state = InitializationMode;
     return fmi3OK;
 }
@@ -640,40 +682,71 @@ static void serialize(const Instance *S, unsigned char *buf)
     put_u64(&p, fnv1a(buf, (size_t)(p - buf)));
 }
 
-/* Check a blob completely; with commit, restore it (the model is swapped in only then). */
-static fmi3Status restore(Instance *S, const char *fn, const unsigned char *buf, size_t size, int commit)
+/* Read a NUL-padded ID_LEN field into id (always terminated). */
+static void get_str(const unsigned char **p, char *id)
+{
+    memcpy(id, *p, ID_LEN);
+    id[ID_LEN - 1] = 0;
+    *p += ID_LEN;
+}
+
+/* Is buf a state object of this very FMU (build and layout)? Checked field by field in the
+ * order of the layout, each only after the ones before it matched: the magic byte by byte (an
+ * object of an unrelated FMU is read no further than its first differing byte), then format,
+ * identifier, token, variable count and model state size, which every state of every
+ * qlqg-servo native FMI 3.0 FMU carries in its first 148 bytes. Only when they all match is
+ * its length known to be blob_size(S). NULL if it is, else why not (in S->msg). */
+static const char *foreign(Instance *S, const unsigned char *buf)
 {
     const unsigned char *p = buf;
     char id[ID_LEN];
-    if (!buf) return fail(S, fn, "the FMU state is NULL");
-    if (size != blob_size(S))
-        return fail(S, fn, "the FMU state has %lu bytes, %lu expected: not a state of this FMU",
-                    (unsigned long)size, (unsigned long)blob_size(S));
-    if (memcmp(p, BLOB_MAGIC, 8) != 0) return fail(S, fn, "the FMU state is not a qlqg-servo native FMI 3.0 FMU state");
+    for (int i = 0; i < 8; i++)
+        if (buf[i] != (unsigned char)BLOB_MAGIC[i]) return "the FMU state is not a qlqg-servo native FMI 3.0 FMU state";
     p += 8;
     uint32_t format = get_u32(&p);
-    if (format != BLOB_FORMAT)
-        return fail(S, fn, "the FMU state has format version %u, this FMU reads version %u", (unsigned)format, BLOB_FORMAT);
+    if (format != BLOB_FORMAT) {
+        snprintf(S->msg, sizeof S->msg, "the FMU state has format version %u, this FMU reads version %u",
+                 (unsigned)format, BLOB_FORMAT);
+        return S->msg;
+    }
+    get_str(&p, id);
+    if (strcmp(id, model_identifier()) != 0) {
+        snprintf(S->msg, sizeof S->msg, "the FMU state belongs to FMU %s, not %s", id, model_identifier());
+        return S->msg;
+    }
+    get_str(&p, id);
+    if (strcmp(id, model_guid()) != 0) {
+        snprintf(S->msg, sizeof S->msg, "the FMU state belongs to another build of %s (instantiationToken %s, "
+                 "this FMU %s)", model_identifier(), id, model_guid());
+        return S->msg;
+    }
+    if (get_u32(&p) != S->n || get_u32(&p) != model_state_size()) return "the FMU state's layout does not match this FMU";
+    return NULL;
+}
+
+/* Check a blob completely; with commit, restore it (the model is swapped in only then).
+ * size: the blob's length if the importer gave it (fmi3DeserializeFMUState), 0 for a state
+ * object (fmi3SetFMUState: its length is known only once its header says it is ours). */
+static fmi3Status restore(Instance *S, const char *fn, const unsigned char *buf, size_t size, int commit)
+{
+    const unsigned char *p;
+    const char *why;
+    if (!buf) return fail(S, fn, "the FMU state is NULL");
+    if (size && size != blob_size(S))
+        return fail(S, fn, "the FMU state has %lu bytes, %lu expected: not a state of this FMU",
+                    (unsigned long)size, (unsigned long)blob_size(S));
+    if ((why = foreign(S, buf)) != NULL) return fail(S, fn, "%s", why);
+    size = blob_size(S);
     if (fnv1a(buf, size - 8) != (p = buf + size - 8, get_u64(&p)))
         return fail(S, fn, "the FMU state is corrupt (checksum mismatch)");
-    p = buf + 12;
-    memcpy(id, p, ID_LEN);
-    id[ID_LEN - 1] = 0;
-    p += ID_LEN;
-    if (strcmp(id, model_identifier()) != 0)
-        return fail(S, fn, "the FMU state belongs to FMU %s, not %s", id, model_identifier());
-    memcpy(id, p, ID_LEN);
-    id[ID_LEN - 1] = 0;
-    p += ID_LEN;
-    if (strcmp(id, model_guid()) != 0)
-        return fail(S, fn, "the FMU state belongs to another build of %s (instantiationToken %s, this FMU %s)",
-                    model_identifier(), id, model_guid());
-    if (get_u32(&p) != S->n || get_u32(&p) != model_state_size())
-        return fail(S, fn, "the FMU state's layout does not match this FMU");
+    p = buf + 8 + 4 + 2 * ID_LEN + 4 + 4;
     int state = (int)get_u32(&p);
     double time = get_f64(&p);
+    if (state == Error && commit)
+        return fail(S, fn, "the FMU state was saved in the Error state: it is for inspection only, restore a state "
+                    "saved before the error");
     if (!(state == Instantiated || state == InitializationMode || state == StepMode || state == StepDiscarded
-          || state == Terminated))
+          || state == Terminated || state == Error))
         return fail(S, fn, "the FMU state holds an invalid life-cycle state %d", state);
     if (!isfinite(time)) return fail(S, fn, "the FMU state's time %.17g is not finite", time);
     for (size_t i = 0; i < S->n; i++) {
@@ -703,7 +776,10 @@ static fmi3Status restore(Instance *S, const char *fn, const unsigned char *buf,
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 {
     BEGIN(fmi3GetFMUState)
+    const char *why;
     if (!FMUState) return fail(S, "fmi3GetFMUState", "FMUState must not be NULL");
+    if (*FMUState && (why = foreign(S, (const unsigned char *)*FMUState)) != NULL)   /* overwritten only if ours */
+        return fail(S, "fmi3GetFMUState", "*FMUState is not a state object of this FMU, it is not overwritten: %s", why);
     if (!*FMUState) {
         *FMUState = malloc(blob_size(S));
         if (!*FMUState) return fail(S, "fmi3GetFMUState", "out of memory");
@@ -715,7 +791,7 @@ fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState)
 {
     BEGIN(fmi3SetFMUState)
-    return restore(S, "fmi3SetFMUState", (const unsigned char *)FMUState, FMUState ? blob_size(S) : 0, 1);
+    return restore(S, "fmi3SetFMUState", (const unsigned char *)FMUState, 0, 1);
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
@@ -731,8 +807,10 @@ fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size)
 {
     BEGIN(fmi3SerializedFMUStateSize)
-    (void)FMUState;
+    const char *why;
     if (!size) return fail(S, "fmi3SerializedFMUStateSize", "size must not be NULL");
+    if (!FMUState) return fail(S, "fmi3SerializedFMUStateSize", "FMUState must not be NULL");
+    if ((why = foreign(S, (const unsigned char *)FMUState)) != NULL) return fail(S, "fmi3SerializedFMUStateSize", "%s", why);
     *size = blob_size(S);
     return fmi3OK;
 }
@@ -740,8 +818,10 @@ fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUSta
 fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, fmi3Byte serializedState[], size_t size)
 {
     BEGIN(fmi3SerializeFMUState)
+    const char *why;
     if (!FMUState || !serializedState)
         return fail(S, "fmi3SerializeFMUState", "FMUState and serializedState must not be NULL");
+    if ((why = foreign(S, (const unsigned char *)FMUState)) != NULL) return fail(S, "fmi3SerializeFMUState", "%s", why);
     if (size < blob_size(S))
         return fail(S, "fmi3SerializeFMUState", "size %lu is smaller than the state's %lu bytes", (unsigned long)size,
                     (unsigned long)blob_size(S));
@@ -754,6 +834,11 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte seriali
 {
     BEGIN(fmi3DeserializeFMUState)
     if (!FMUState) return fail(S, "fmi3DeserializeFMUState", "FMUState must not be NULL");
+    if (size != blob_size(S))
+        return fail(S, "fmi3DeserializeFMUState", "the FMU state has %lu bytes, %lu expected: not a state of this FMU",
+                    (unsigned long)size, (unsigned long)blob_size(S));
+    if (*FMUState && foreign(S, (const unsigned char *)*FMUState))
+        return fail(S, "fmi3DeserializeFMUState", "*FMUState is not a state object of this FMU, it is not overwritten");
     int saved = S->state;
     if (restore(S, "fmi3DeserializeFMUState", (const unsigned char *)serializedState, size, 0) != fmi3OK)
         return fmi3Error;
@@ -783,8 +868,21 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     *earlyReturn = fmi3False;
     *lastSuccessfulTime = S->time;
     if (!(h > 0.0) || !isfinite(h)) return fail(S, fn, "the step size h must be finite and > 0, got %.17g", h);
-    if (!isfinite(t) || fabs(t - S->time) > 1e-9 * (fabs(t) > 1.0 ? fabs(t) : 1.0))
-        return fail(S, fn, "currentCommunicationPoint %.17g is not the FMU's time %.17g", t, S->time);
+    if (!isfinite(t) || fabs(t - S->time) > time_tolerance(t, S->time, h))
+        return fail(S, fn, "currentCommunicationPoint %.17g is not the FMU's time %.17g (they differ by %.3g s, more "
+                    "than the rounding of an importer's time, %.3g s)", t, S->time, t - S->time,
+                    time_tolerance(t, S->time, h));
+    if (S->stop_defined && t + h - S->stop_time > stop_tolerance(S->stop_time, h))
+        return fail(S, fn, "the step from t = %.17g over h = %.17g ends at %.17g, past the stopTime %.17g of "
+                    "fmi3EnterInitializationMode (FMI 3.0: computing past a defined stopTime is an error)", t, h, t + h,
+                    S->stop_time);
+    if (h > FMI_MAX_STEP_SIZE) {     /* a shorter step will do: fmi3Discard, the instance lives on */
+        log_message(S, fmi3Discard, "logStatusDiscard", "fmi3DoStep at t = %.17g: the step size h = %.17g s is longer "
+                    "than this FMU's MAX_STEP_SIZE = %g s; nothing was computed, repeat with shorter steps", t, h,
+                    FMI_MAX_STEP_SIZE);
+        S->state = StepDiscarded;
+        return fmi3Discard;
+    }
     int rc = model_step(S->model, S->vals, h, S->msg, sizeof S->msg);
     if (rc == MODEL_DISCARD) {
         log_message(S, fmi3Discard, "logStatusDiscard", "fmi3DoStep at t = %.17g: %s", t, S->msg);
