@@ -16,7 +16,7 @@
  * a stopTime defined at fmi2SetupExperiment is an error (FMI 2.0, section 2.1.6).
  *
  * Time: currentCommunicationPoint must be the FMU's time up to the rounding of the master's own
- * time arithmetic (time_tolerance: a few units in the last place of t, at most h / 1000).
+ * time arithmetic (time_tolerance: 16 units in the last place of t, or 1e-9 h).
  *
  * FMU state: one serialized form for fmi2GetFMUstate and fmi2SerializeFMUstate, tagged
  * with a format version, the model identifier and GUID, and an FNV-1a checksum; a blob
@@ -195,17 +195,16 @@ static double spacing(double x)
     return x - nextafter(x, 0.0);
 }
 
-/* How far two times may differ and still be the same communication point: the master's own
- * time arithmetic (t_k + h against t0 + (k+1) h, or a time grid read back) differs from the
- * FMU's t_k + h by a few units in the last place of t, whatever the size of t; 64 of them,
- * but at most h / 1000 so that no real part of a step can be skipped, and never fewer than 4
- * (the rounding of t + h itself). An absolute or relative bound would let a master skip
- * 0.5 s at t = 1e9 s, or 1e5 s at t = 1e15 s. */
+/* How far two times may differ and still be the same communication point: 16 units in the last
+ * place of t, the rounding of a master's own time arithmetic (t_k + h against t0 + (k+1) h, or
+ * a time grid read back: 2 ulps at most), or a billionth of the step, the rounding of a master's
+ * h (t_{k+1} - t_k computed apart from its grid), whichever is more. No real part of a step can
+ * be skipped: an absolute or relative-to-t bound (1e-9 max(1, |t|)) let a master skip 0.5 s at
+ * t = 1e9 s and 1e5 s at t = 1e15 s. */
 static double time_tolerance(double a, double b, double h)
 {
-    double ulp = spacing(fabs(a) > fabs(b) ? a : b);
-    double tol = 64.0 * ulp < 1e-3 * h ? 64.0 * ulp : 1e-3 * h;
-    return tol > 4.0 * ulp ? tol : 4.0 * ulp;
+    double ulp = 16.0 * spacing(fabs(a) > fabs(b) ? a : b);
+    return ulp > 1e-9 * h ? ulp : 1e-9 * h;
 }
 
 /* How far a step may end past a defined stopTime and still end at it: the rounding of the
@@ -656,6 +655,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
 {
     BEGIN(fmi2DeSerializeFMUstate)
     if (!FMUstate) return fail(S, "fmi2DeSerializeFMUstate", "FMUstate must not be NULL");
+    if (!serializedState) return fail(S, "fmi2DeSerializeFMUstate", "the FMU state is NULL");
     if (size != blob_size(S))
         return fail(S, "fmi2DeSerializeFMUstate", "the FMU state has %lu bytes, %lu expected: not a state of this FMU",
                     (unsigned long)size, (unsigned long)blob_size(S));

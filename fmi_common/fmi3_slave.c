@@ -259,15 +259,16 @@ static double spacing(double x)
     return x - nextafter(x, 0.0);
 }
 
-/* How far two times may differ and still be the same communication point (as in the FMI 2.0
- * layer): 64 units in the last place of t, the rounding of an importer's own time arithmetic,
- * but at most h / 1000 so that no real part of a step can be skipped, and never fewer than 4
- * (the rounding of t + h itself). */
+/* How far two times may differ and still be the same communication point: 16 units in the last
+ * place of t, the rounding of a master's own time arithmetic (t_k + h against t0 + (k+1) h, or
+ * a time grid read back: 2 ulps at most), or a billionth of the step, the rounding of a master's
+ * h (t_{k+1} - t_k computed apart from its grid), whichever is more. No real part of a step can
+ * be skipped: an absolute or relative-to-t bound (1e-9 max(1, |t|)) let a master skip 0.5 s at
+ * t = 1e9 s and 1e5 s at t = 1e15 s. */
 static double time_tolerance(double a, double b, double h)
 {
-    double ulp = spacing(fabs(a) > fabs(b) ? a : b);
-    double tol = 64.0 * ulp < 1e-3 * h ? 64.0 * ulp : 1e-3 * h;
-    return tol > 4.0 * ulp ? tol : 4.0 * ulp;
+    double ulp = 16.0 * spacing(fabs(a) > fabs(b) ? a : b);
+    return ulp > 1e-9 * h ? ulp : 1e-9 * h;
 }
 
 /* How far a step may end past a defined stopTime and still end at it: the rounding of the
@@ -834,6 +835,7 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte seriali
 {
     BEGIN(fmi3DeserializeFMUState)
     if (!FMUState) return fail(S, "fmi3DeserializeFMUState", "FMUState must not be NULL");
+    if (!serializedState) return fail(S, "fmi3DeserializeFMUState", "the FMU state is NULL");
     if (size != blob_size(S))
         return fail(S, "fmi3DeserializeFMUState", "the FMU state has %lu bytes, %lu expected: not a state of this FMU",
                     (unsigned long)size, (unsigned long)blob_size(S));

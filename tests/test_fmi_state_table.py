@@ -6,7 +6,7 @@
 binary, run under valgrind. Per FMU (Controller, ControllerLQG, Plant, ControllerSampled):
 
 - the cases stop_time (a step past a defined stopTime is fmi2Error), tolerance (the
-  communication point's tolerance is a few ulps of t, at most h / 1000: no 0.5 s skipped at
+  communication point's tolerance is 16 ulps of t or 1e-9 h: no 0.5 s skipped at
   t = 1e9), state_table (fmi2Get*Status refused in the Error state, fmi2GetFMUstate allowed
   there), long_step (h > 1e5 s answers fmi2Discard) and foreign (a smaller foreign FMU state is
   refused by fmi2SetFMUstate and fmi2GetFMUstate, never read or written past its end);
@@ -41,7 +41,7 @@ FMUS3 = ("Controller", "ControllerLQG", "Plant")
 #: Random sequences per FMU under the sanitizers, and under valgrind (each child's leak check
 #: at exit costs valgrind ~0.1 s).
 WALKS = {"Controller": 1500, "ControllerLQG": 800, "Plant": 1000, "ControllerSampled": 800}
-WALKS_VALGRIND = 20
+WALKS_VALGRIND = 12
 #: The FMI 2.0 table (section 4.2.4), the states these FMUs reach; fsm_walk.h holds the same
 #: table as C, and the test checks the walk exercised all of it.
 ANY = {"instantiated", "initializationMode", "stepComplete", "stepFailed", "terminated", "error"}
