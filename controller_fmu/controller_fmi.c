@@ -32,16 +32,22 @@ static const double table_x[1] = {0.0}, table_f[1] = {0.0};
 /* Layout version of model_save: 2 = (version, nz, z[nz], hint, u); 1 had no version field. */
 #define STATE_VERSION 2u
 
+/* The model object: this header, then the compensator's model in the storage sized to
+ * the design (ctrl_model_size of its table and integral action: its segments and sample
+ * stacks, not the C model's largest). */
 typedef struct {
-    ctrl_model m;
     double u;                                     /* the output u of the last step */
     size_t r, y, vu, z[NZ], G[NM], H[NM], par[5], T_c_model, prefilter;   /* value references */
 } ctrl_fmu;
 
+#define HEAD_BYTES ((sizeof(ctrl_fmu) + 15u) / 16u * 16u)   /* the model starts 16-byte aligned */
+#define CTRL(f) ((ctrl_model *)(void *)((unsigned char *)(f) + HEAD_BYTES))
+#define CTRL_C(f) ((const ctrl_model *)(const void *)((const unsigned char *)(f) + HEAD_BYTES))
+
 const char *model_identifier(void) { return FMU_MODEL_IDENTIFIER; }
 const char *model_guid(void) { return FMU_GUID; }
 const fmi_variable *model_variables(size_t *n) { *n = N_VARS; return variables; }
-size_t model_size(void) { return sizeof(ctrl_fmu); }
+size_t model_size(void) { return HEAD_BYTES + ctrl_model_size(DESIGN_TABLE_N, DESIGN_INTEGRAL); }
 
 static int bind(size_t *slot, const char *name, char *msg, size_t len)
 {
@@ -80,11 +86,11 @@ int model_init(void *model, const double *vals, char *msg, size_t len)
     for (int i = 0; i < 5; i++) p[i] = vals[f->par[i]];
     gains(f, vals, G, H);
     double prefilter = DESIGN_INTEGRAL ? vals[f->prefilter] : 0.0;
-    if (ctrl_init(&f->m, p, DESIGN_INTEGRAL, prefilter, G, H, DESIGN_TABLE_N, table_x, table_f,
+    if (ctrl_init(CTRL(f), p, DESIGN_INTEGRAL, prefilter, G, H, DESIGN_TABLE_N, table_x, table_f,
                   DESIGN_LINEAR_GAIN, msg, len) != CTRL_OK)
-        return MODEL_ERROR;                       /* (ctrl_init clears f->m only, not the bindings) */
+        return MODEL_ERROR;                       /* (ctrl_init clears the model only, not the bindings) */
     if (ctrl_friction_scale(DESIGN_T_C, vals[f->T_c_model], &k, msg, len) != CTRL_OK) return MODEL_ERROR;
-    if (k != 1.0 && ctrl_set_friction_scale(&f->m, k, msg, len) != CTRL_OK) return MODEL_ERROR;
+    if (k != 1.0 && ctrl_set_friction_scale(CTRL(f), k, msg, len) != CTRL_OK) return MODEL_ERROR;
     f->u = 0.0;
     return MODEL_OK;
 }
@@ -93,7 +99,7 @@ void model_publish(const void *model, double *vals)
 {
     const ctrl_fmu *f = (const ctrl_fmu *)model;
     double z[NZ];
-    ctrl_get_z(&f->m, z);
+    ctrl_get_z(CTRL_C(f), z);
     vals[f->vu] = f->u;
     for (int i = 0; i < NZ; i++) vals[f->z[i]] = z[i];
 }
@@ -102,7 +108,7 @@ int model_step(void *model, const double *vals, double h, char *msg, size_t len)
 {
     ctrl_fmu *f = (ctrl_fmu *)model;
     double u;
-    int rc = ctrl_step(&f->m, vals[f->r], vals[f->y], h, &u, msg, len);
+    int rc = ctrl_step(CTRL(f), vals[f->r], vals[f->y], h, &u, msg, len);
     if (rc == CTRL_OK) f->u = u;
     return rc == CTRL_OK ? MODEL_OK : rc == CTRL_STEP_ERROR ? MODEL_DISCARD : MODEL_ERROR;
 }
@@ -120,11 +126,11 @@ int model_tunable(void *model, const double *vals, char *msg, size_t len)
             return MODEL_ERROR;
         }
     if (ctrl_friction_scale(DESIGN_T_C, vals[f->T_c_model], &k, msg, len) != CTRL_OK) return MODEL_ERROR;
-    if (ctrl_check_friction_scale(&f->m, k, msg, len) != CTRL_OK) return MODEL_ERROR;
-    if (ctrl_set_gains(&f->m, G, H, msg, len) != CTRL_OK) return MODEL_ERROR;
-    if (k != f->m.friction_scale && ctrl_set_friction_scale(&f->m, k, msg, len) != CTRL_OK) return MODEL_ERROR;
-    ctrl_get_z(&f->m, z);
-    f->u = ctrl_output(&f->m, z);                 /* u = -G z with the new G */
+    if (ctrl_check_friction_scale(CTRL(f), k, msg, len) != CTRL_OK) return MODEL_ERROR;
+    if (ctrl_set_gains(CTRL(f), G, H, msg, len) != CTRL_OK) return MODEL_ERROR;
+    if (k != CTRL(f)->friction_scale && ctrl_set_friction_scale(CTRL(f), k, msg, len) != CTRL_OK) return MODEL_ERROR;
+    ctrl_get_z(CTRL(f), z);
+    f->u = ctrl_output(CTRL(f), z);                 /* u = -G z with the new G */
     return MODEL_OK;
 }
 
@@ -135,8 +141,8 @@ void model_save(const void *model, unsigned char *buf)
     const ctrl_fmu *f = (const ctrl_fmu *)model;
     fmi_put_i32(&buf, (int)STATE_VERSION);
     fmi_put_i32(&buf, NZ);
-    for (int i = 0; i < NZ; i++) fmi_put_f64(&buf, f->m.s.z[i]);
-    fmi_put_i32(&buf, f->m.s.hint);
+    for (int i = 0; i < NZ; i++) fmi_put_f64(&buf, CTRL_C(f)->s.z[i]);
+    fmi_put_i32(&buf, CTRL_C(f)->s.hint);
     fmi_put_f64(&buf, f->u);
 }
 
@@ -153,9 +159,9 @@ int model_load(void *model, const unsigned char *buf, char *msg, size_t len)
     for (int i = 0; i < NZ; i++) s.z[i] = fmi_get_f64(&buf);
     s.hint = fmi_get_i32(&buf);
     double u = fmi_get_f64(&buf);
-    if (ctrl_check_state(&f->m, &s, msg, len) != CTRL_OK) return MODEL_ERROR;
+    if (ctrl_check_state(CTRL(f), &s, msg, len) != CTRL_OK) return MODEL_ERROR;
     if (!isfinite(u)) { snprintf(msg, len, "controller state u must be finite, got %.17g", u); return MODEL_ERROR; }
-    f->m.s = s;
+    CTRL(f)->s = s;
     f->u = u;
     return MODEL_OK;
 }

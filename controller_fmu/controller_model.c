@@ -26,6 +26,10 @@
 #define THETA_OSC (3.14159265358979323846 / 8.0)
 
 const char *const ctrl_parameter_names[5] = {"J_m", "B_m", "N_G", "K_G", "J_L"};
+/* plant_fmu.model.SERVO_RANGES of the five (as plant_model.c) and their units */
+static const double range_lo[5] = {1e-9, 0.0, 1e-2, 1e-2, 1e-9};
+static const double range_hi[5] = {1e3, 1e3, 1e5, 1e12, 1e5};
+static const char *const units[5] = {" kg.m2", " N.m.s/rad", "", " N.m/rad", " kg.m2"};
 
 static void context(char *buf, size_t len, int n, const double *z, double r, double y, double h)
 {
@@ -104,11 +108,57 @@ double ctrl_phi(const ctrl_model *c, double v)
     return c->slope[k] * v + c->icept[k];
 }
 
+/* ------------------------------------------------ the storage sized to the design */
+
+static size_t doubles_of(size_t bytes) { return (bytes + sizeof(double) - 1) / sizeof(double); }
+
+/* segments of phi for a table of table_n points (odd extension), 1 for the linear model */
+static int seg_capacity(int table_n) { return table_n > 1 ? 2 * table_n - 1 : 1; }
+
+/* doubles of a stack of m samples: its sample times and 2 rows of n + 2 per sample */
+static size_t stack_doubles(int m, int n) { return (size_t)m * (1 + 2 * (size_t)(n + 2)); }
+
+size_t ctrl_model_size(int table_n, int integral)
+{
+    if (table_n < 0 || table_n > CTRL_MAX_POINTS) return sizeof(ctrl_model);   /* ctrl_init refuses it */
+    int nseg = seg_capacity(table_n), n = integral ? 7 : 4;
+    int samples = nseg > 1 ? CTRL_MAX_SAMPLES : 0;   /* one unbounded segment: no grid */
+    size_t d = doubles_of(nseg * sizeof(ctrl_segment)) + doubles_of(CTRL_STACKS * sizeof(ctrl_stack))
+               + stack_doubles(samples, n);        /* the arena: one stack of the longest grid */
+    return sizeof(ctrl_model) + d * sizeof(double);
+}
+
+static ctrl_segment *seg_at(ctrl_model *c, int k) { return (ctrl_segment *)(void *)c->mem + k; }
+
+static ctrl_stack *stack_at(ctrl_model *c, int i) { return (ctrl_stack *)(void *)(c->mem + c->stack_off) + i; }
+
+/* the m sample times of a stack in the arena, followed by its 2 m rows of n + 2 */
+static double *stack_s(ctrl_model *c, const ctrl_stack *st) { return c->mem + c->arena_off + st->off; }
+
+static double *stack_q(ctrl_model *c, const ctrl_stack *st) { return stack_s(c, st) + st->m; }
+
+/* room for m samples in the arena: the stacks' rows are placed one after the other; when
+ * the arena is full, every stack with rows is dropped (a pure function of (segment, h),
+ * rebuilt when next needed: no number changes) and the arena starts again. */
+static size_t arena_take(ctrl_model *c, int m)
+{
+    size_t need = stack_doubles(m, c->n);
+    if (c->arena_used + need > stack_doubles(c->samples, c->n)) {
+        for (int i = 0; i < CTRL_STACKS; i++)
+            if (stack_at(c, i)->m > 0) stack_at(c, i)->seg = -1;
+        c->arena_used = 0;
+    }
+    size_t off = c->arena_used;
+    c->arena_used += need;
+    return off;
+}
+
 /* every segment and stack to be rebuilt (new gains, friction scale or locator) */
 static void invalidate(ctrl_model *c)
 {
-    for (int k = 0; k < CTRL_MAX_SEG; k++) c->seg[k].ready = 0;
-    for (int i = 0; i < CTRL_STACKS; i++) c->stack[i].seg = -1;
+    for (int k = 0; k < c->seg_cap; k++) seg_at(c, k)->ready = 0;
+    for (int i = 0; i < CTRL_STACKS; i++) stack_at(c, i)->seg = -1;
+    c->arena_used = 0;
 }
 
 int ctrl_set_gains(ctrl_model *c, const double *G, const double *H, char *msg, size_t len)
@@ -196,10 +246,11 @@ int ctrl_friction_scale(double T_c, double T_c_model, double *k, char *msg, size
     return CTRL_OK;
 }
 
-/* Compensator._segment / _Segment.__init__ */
+/* Compensator._segment / _Segment.__init__: NULL if the segment's matrix or its rows
+ * overflow (gains so large that M_k = M - a e c^T is not finite) */
 static ctrl_segment *segment(ctrl_model *c, int k)
 {
-    ctrl_segment *sg = &c->seg[k];
+    ctrl_segment *sg = seg_at(c, k);
     if (sg->ready) return sg;
     const int n = c->n;
     double a = c->slope[k], ci = c->icept[k];
@@ -211,17 +262,21 @@ static ctrl_segment *segment(ctrl_model *c, int k)
     }
     sg->lo = k > 0 ? c->bnd[k - 1] : -INFINITY;
     sg->hi = k < c->nseg - 1 ? c->bnd[k] : INFINITY;
-    flow_affine_init(&sg->flow, n, 2, Mk, Gin);   /* finite by the checks of init/set_gains */
+    if (flow_affine_init(&sg->flow, n, 2, Mk, Gin)) return NULL;   /* M_k or its inputs overflow */
+    double check = 0.0;
     for (int j = 0; j < n; j++) {
         double s = 0.0;
         for (int i = 0; i < n; i++) s += c->c_el[i] * Mk[n * i + j];
         sg->cM[j] = s;
+        check += s;
     }
     for (int j = 0; j < 2; j++) {
         double s = 0.0;
         for (int i = 0; i < n; i++) s += c->c_el[i] * Gin[2 * i + j];
         sg->cG[j] = s;
+        check += s;
     }
+    if (!isfinite(check)) return NULL;
     double rho, omega;
     flow_spectral(n, Mk, &rho, &omega);
     sg->ds0 = rho > 0.0 ? THETA0 / rho : INFINITY;
@@ -246,12 +301,16 @@ static int seg_propagate(const ctrl_segment *sg, const double *z0, double t, dou
     return 0;
 }
 
-/* (v(t), v'(t)) (_Segment.eval) */
-static void seg_eval(const ctrl_model *c, const ctrl_segment *sg, const double *z0, double e, double t,
+/* (v(t), v'(t)) (_Segment.eval); a failed transition gives NaN and sets c->fault */
+static void seg_eval(ctrl_model *c, const ctrl_segment *sg, const double *z0, double e, double t,
                      double *v, double *dv)
 {
     double z[CTRL_MAXZ];
-    seg_propagate(sg, z0, t, e, z);
+    if (seg_propagate(sg, z0, t, e, z)) {
+        c->fault = 1;
+        *v = *dv = NAN;
+        return;
+    }
     double a = 0.0, b = 0.0;
     for (int i = 0; i < c->n; i++) { a += c->c_el[i] * z[i]; b += sg->cM[i] * z[i]; }
     *v = a;
@@ -277,28 +336,40 @@ static int seg_grid(const ctrl_segment *sg, double h, double *s)
 }
 
 /* _Segment.stack / _build_stack: the stack of segment k for the step size h, from the pool
- * (built into the least recently used slot if not there). */
+ * (built into the least recently used slot if not there). NULL if the segment or a
+ * transition of the grid overflows (M_k h not finite): nothing is cached then. */
 static ctrl_stack *seg_stack(ctrl_model *c, int k, double h)
 {
     const int n = c->n, nx = n + 2;
     ctrl_stack *st = NULL;
     c->clock++;
-    for (int i = 0; i < CTRL_STACKS; i++)
-        if (c->stack[i].seg == k && c->stack[i].h == h) { st = &c->stack[i]; st->used = c->clock; return st; }
-    st = &c->stack[0];                    /* a free slot, else the least recently used */
-    for (int i = 1; i < CTRL_STACKS && st->seg >= 0; i++)
-        if (c->stack[i].seg < 0 || c->stack[i].used < st->used) st = &c->stack[i];
+    for (int i = 0; i < CTRL_STACKS; i++) {
+        ctrl_stack *si = stack_at(c, i);
+        if (si->seg == k && si->h == h) { si->used = c->clock; return si; }
+    }
+    st = stack_at(c, 0);                  /* a free slot, else the least recently used */
+    for (int i = 1; i < CTRL_STACKS && st->seg >= 0; i++) {
+        ctrl_stack *si = stack_at(c, i);
+        if (si->seg < 0 || si->used < st->used) st = si;
+    }
     ctrl_segment *sg = segment(c, k);
+    if (!sg) return NULL;
+    st->seg = -1;                         /* rebuilt: free until complete */
+    double grid[CTRL_MAX_SAMPLES];
     double Phi[CTRL_MAXZ * CTRL_MAXZ], Gam[2 * CTRL_MAXZ], PG[CTRL_MAXZ][CTRL_MAXX];
     int m = 0;
     st->untested = 0;
     if (sg->lo > -INFINITY || sg->hi < INFINITY) {
-        m = seg_grid(sg, h, st->s);
+        m = c->samples > 0 ? seg_grid(sg, h, grid) : -1;
         if (m < 0) { m = 0; st->untested = 1; }
     }
+    st->m = 0;
+    st->off = arena_take(c, m);           /* (may drop the other stacks' rows, not st's header) */
     st->m = m;
+    double *s = stack_s(c, st), *Q = stack_q(c, st);
+    memcpy(s, grid, sizeof(double) * (size_t)m);
     for (int j = 0; j < m; j++) {
-        flow_transition(&sg->flow, st->s[j], Phi, Gam);
+        if (flow_transition(&sg->flow, s[j], Phi, Gam)) return NULL;
         for (int i = 0; i < n; i++) {
             for (int l = 0; l < n; l++) PG[i][l] = Phi[n * i + l];
             PG[i][n] = Gam[2 * i];
@@ -307,11 +378,11 @@ static ctrl_stack *seg_stack(ctrl_model *c, int k, double h)
         for (int l = 0; l < nx; l++) {
             double a = 0.0, b = 0.0;
             for (int i = 0; i < n; i++) { a += c->c_el[i] * PG[i][l]; b += sg->cM[i] * PG[i][l]; }
-            st->Q[j][l] = a;
-            st->Q[m + j][l] = b + (l >= n ? sg->cG[l - n] : 0.0);
+            Q[nx * j + l] = a;
+            Q[nx * (m + j) + l] = b + (l >= n ? sg->cG[l - n] : 0.0);
         }
     }
-    flow_transition(&sg->flow, h, Phi, Gam);
+    if (flow_transition(&sg->flow, h, Phi, Gam)) return NULL;
     for (int i = 0; i < n; i++) {
         for (int l = 0; l < n; l++) st->PG[i][l] = Phi[n * i + l];
         st->PG[i][n] = Gam[2 * i];
@@ -336,7 +407,7 @@ static double dotx(int nx, const double *row, const double *X)
 }
 
 /* _Segment._extremum: root of v' in (a, b) by bisection; returns s, *ve = v(s) */
-static double seg_extremum(const ctrl_model *c, const ctrl_segment *sg, const double *z0, double e,
+static double seg_extremum(ctrl_model *c, const ctrl_segment *sg, const double *z0, double e,
                            double a, double b, double da, double *ve)
 {
     double mid = 0.5 * (a + b), vm = 0.0, dm;
@@ -351,7 +422,7 @@ static double seg_extremum(const ctrl_model *c, const ctrl_segment *sg, const do
 }
 
 /* _Segment._root: s in (a, b] with v(s) = beta, side (v - beta) turning > 0 */
-static double seg_root(const ctrl_model *c, const ctrl_segment *sg, const double *z0, double e,
+static double seg_root(ctrl_model *c, const ctrl_segment *sg, const double *z0, double e,
                        double a, double b, double va, double vb, double beta, int side)
 {
     double ga = side * (va - beta), gb = side * (vb - beta);
@@ -372,14 +443,17 @@ static double seg_root(const ctrl_model *c, const ctrl_segment *sg, const double
     return b;
 }
 
-/* _Segment._grid_exit: 1 with (*s_exit, *side), 0 for none, -1 grid too long */
+/* _Segment._grid_exit: 1 with (*s_exit, *side), 0 for none, -1 grid too long, -3 an
+ * overflow of the segment's transitions */
 static int seg_exit(ctrl_model *c, int k, const double *z0, double e, double T, double h,
                     int entry, double *s_exit, int *side_out)
 {
     const ctrl_stack *st = seg_stack(c, k, h);
     const ctrl_segment *sg = segment(c, k);
+    if (!st || !sg) return -3;
     if (st->untested) return -1;
     int m = st->m, n = c->n;
+    const double *Q = stack_q(c, st), *st_s = stack_s(c, st);
     double X[CTRL_MAXX];
     for (int i = 0; i < n; i++) X[i] = z0[i];
     X[n] = e;
@@ -387,9 +461,9 @@ static int seg_exit(ctrl_model *c, int k, const double *z0, double e, double T, 
     double s[CTRL_MAX_SAMPLES], v[CTRL_MAX_SAMPLES], d[CTRL_MAX_SAMPLES];
     int ms = m;
     for (int j = 0; j < m; j++) {
-        s[j] = st->s[j];
-        v[j] = dotx(n + 2, st->Q[j], X);
-        d[j] = dotx(n + 2, st->Q[m + j], X);
+        s[j] = st_s[j];
+        v[j] = dotx(n + 2, Q + (n + 2) * j, X);
+        d[j] = dotx(n + 2, Q + (n + 2) * (m + j), X);
     }
     if (T < h) {                            /* the rest of a step: bisect_left(s, T) */
         int j = 0;
@@ -468,7 +542,8 @@ double ctrl_output(const ctrl_model *c, const double *z)
     return -s;
 }
 
-/* Compensator._locate: segment of z (v = c_f . z) and the boundary it lies on (0: none) */
+/* Compensator._locate: segment of z (v = c_f . z) and the boundary it lies on (0: none);
+ * -1 if the segment above a boundary overflows */
 static int locate(ctrl_model *c, double v, const double *z, double e, int *entry)
 {
     int k = segment_of(c, v);
@@ -478,6 +553,7 @@ static int locate(ctrl_model *c, double v, const double *z, double e, int *entry
         double bi = c->bnd[i], sc = fabs(v) > fabs(bi) ? fabs(v) : fabs(bi);
         if (fabs(v - bi) <= 8 * EPS * sc) {
             ctrl_segment *up = segment(c, i + 1);
+            if (!up) return -1;
             const int n = c->n;
             double dv = 0.0;
             for (int j = 0; j < n; j++) dv += up->cM[j] * z[j];
@@ -499,6 +575,22 @@ static int locate(ctrl_model *c, double v, const double *z, double e, int *entry
     }
     *entry = 0;
     return k;
+}
+
+/* The refusal of a step whose segment matrix (matrix = 1) or transitions overflow:
+ * CTRL_STEP_ERROR, state unchanged. */
+static int overflow(const ctrl_model *c, int matrix, int k, const double *z, double r, double y, double h,
+                    char *msg, size_t len)
+{
+    char ctx[640];
+    context(ctx, sizeof ctx, c->n, z, r, y, h);
+    if (matrix)
+        snprintf(msg, len, "the compensator's matrix M - a e_f c_f of segment %d overflows with these gains "
+                 "(G = [%.17g, ...], H = [%.17g, ...]) (%s)", k, c->G[0], c->H[0], ctx);
+    else
+        snprintf(msg, len, "the compensator's transition over this step overflows (M h not finite, or "
+                 "exp(M h) does not exist in floating point); a shorter step may succeed (%s)", ctx);
+    return CTRL_STEP_ERROR;
 }
 
 int ctrl_step(ctrl_model *c, double r, double y, double h, double *u, char *msg, size_t len)
@@ -534,18 +626,21 @@ int ctrl_step(ctrl_model *c, double r, double y, double h, double *u, char *msg,
         }
     }
     c->last_crossings = 0;
+    c->fault = 0;
     double X[CTRL_MAXX];
     for (int i = 0; i < n; i++) X[i] = zq[i];
     X[n] = e;
     X[n + 1] = 1.0;
     int k = c->s.hint;
     ctrl_segment *sg = segment(c, k);
-    const ctrl_stack *st = seg_stack(c, k, h);
+    const ctrl_stack *st = sg ? seg_stack(c, k, h) : NULL;
+    if (!st) return overflow(c, sg == NULL, k, z, r, y, h, msg, len);
     int m = st->m;
+    const double *Q = stack_q(c, st), *st_s = stack_s(c, st);
     double zn[CTRL_MAXZ], un, tmax = -INFINITY, tmin = INFINITY, sum = 0.0;
     for (int j = 0; j < m; j++) {
-        double vj = dotx(nx, st->Q[j], X), dj = dotx(nx, st->Q[m + j], X);
-        double gap = j + 1 < m ? st->s[j + 1] - st->s[j] : 0.0, gprev = j > 0 ? st->s[j] - st->s[j - 1] : 0.0;
+        double vj = dotx(nx, Q + nx * j, X), dj = dotx(nx, Q + nx * (m + j), X);
+        double gap = j + 1 < m ? st_s[j + 1] - st_s[j] : 0.0, gprev = j > 0 ? st_s[j] - st_s[j - 1] : 0.0;
         double ds = gap > gprev ? gap : gprev;
         double p1 = vj + ds * dj, p2 = vj - ds * dj;
         sum += p1 + p2;
@@ -568,10 +663,15 @@ int ctrl_step(ctrl_model *c, double r, double y, double h, double *u, char *msg,
         double v0 = 0.0;
         for (int i = 0; i < n; i++) v0 += c->c_el[i] * zq[i];
         int entry = 0;
-        if (!(sg->lo < v0 && v0 < sg->hi)) k = locate(c, v0, zq, e, &entry);
+        if (!(sg->lo < v0 && v0 < sg->hi)) {
+            int kl = locate(c, v0, zq, e, &entry);
+            if (kl < 0) return overflow(c, 1, segment_of(c, v0) + 1, z, r, y, h, msg, len);
+            k = kl;
+        }
         double zc[CTRL_MAXZ], t = 0.0;
         memcpy(zc, zq, sizeof(double) * n);
         sg = segment(c, k);
+        if (!sg) return overflow(c, 1, k, z, r, y, h, msg, len);
         int done = 0, budget = CTRL_MAX_SEARCH_NODES_PER_STEP;
         for (int it = 0; it < CTRL_MAX_CROSSINGS_PER_STEP; it++) {
             double s_exit = 0.0;
@@ -584,6 +684,7 @@ int ctrl_step(ctrl_model *c, double r, double y, double h, double *u, char *msg,
                 return CTRL_STEP_ERROR;
             }
             if (hit == -2) hit = seg_exit(c, k, zc, e, h - t, h, entry, &s_exit, &side);
+            if (hit == -3 || c->fault) return overflow(c, 0, k, z, r, y, h, msg, len);
             if (hit < 0) {
                 context(ctx, sizeof ctx, n, z, r, y, h);
                 snprintf(msg, len, "the grid locator needs more than %d samples for a step of h = %.17g; "
@@ -593,24 +694,26 @@ int ctrl_step(ctrl_model *c, double r, double y, double h, double *u, char *msg,
             if (!hit) {
                 if (t == 0.0) {               /* Phi(h) of this segment's stack (built if needed) */
                     st = seg_stack(c, k, h);
+                    if (!st) return overflow(c, 0, k, z, r, y, h, msg, len);
                     for (int i = 0; i < n; i++) {
                         double a = 0.0;
                         for (int j = 0; j < n; j++) a += st->PG[i][j] * zc[j];
                         zn[i] = a + (st->PG[i][n] * e + st->PG[i][n + 1]);
                     }
-                } else {
-                    seg_propagate(sg, zc, h - t, e, zn);
+                } else if (seg_propagate(sg, zc, h - t, e, zn)) {
+                    return overflow(c, 0, k, z, r, y, h, msg, len);
                 }
                 done = 1;
                 break;
             }
-            seg_propagate(sg, zc, s_exit, e, zn);
+            if (seg_propagate(sg, zc, s_exit, e, zn)) return overflow(c, 0, k, z, r, y, h, msg, len);
             memcpy(zc, zn, sizeof(double) * n);
             t += s_exit;
             c->last_crossings++;
             k += side;
             entry = -side;
             sg = segment(c, k);
+            if (!sg) return overflow(c, 1, k, z, r, y, h, msg, len);
             if (t >= h) { done = 1; break; }
         }
         if (!done) {
@@ -646,12 +749,31 @@ int ctrl_init(ctrl_model *c, const double par[5], int integral, double prefilter
               char *msg, size_t len)
 {
     memset(c, 0, sizeof *c);
+    if (table_n < 0 || table_n > CTRL_MAX_POINTS) {
+        snprintf(msg, len, "table has %d points, the C model holds 0 to %d (CTRL_MAX_POINTS)", table_n, CTRL_MAX_POINTS);
+        return CTRL_BAD_VALUE;
+    }
+    {                                          /* the storage of ctrl_model_size(table_n, integral) */
+        int n = integral ? 7 : 4;
+        c->n = n;
+        c->seg_cap = seg_capacity(table_n);
+        c->samples = c->seg_cap > 1 ? CTRL_MAX_SAMPLES : 0;
+        c->stack_off = doubles_of(c->seg_cap * sizeof(ctrl_segment));
+        c->arena_off = c->stack_off + doubles_of(CTRL_STACKS * sizeof(ctrl_stack));
+        memset(c->mem, 0, (c->arena_off + stack_doubles(c->samples, n)) * sizeof(double));
+        invalidate(c);
+    }
     for (int i = 0; i < 5; i++) {
         int nonneg = i == 1;
         double v = par[i];
         if (!(isfinite(v) && (nonneg ? v >= 0.0 : v > 0.0))) {
             snprintf(msg, len, "plant parameter %s must be finite and %s, got %.17g", ctrl_parameter_names[i],
                      nonneg ? ">= 0" : "> 0", v);
+            return CTRL_BAD_VALUE;
+        }
+        if (!(range_lo[i] <= v && v <= range_hi[i])) {   /* plant_fmu.model.check_range */
+            snprintf(msg, len, "plant parameter %s = %.17g is outside [%g, %g]%s, the range a servo parameter "
+                     "may take", ctrl_parameter_names[i], v, range_lo[i], range_hi[i], units[i]);
             return CTRL_BAD_VALUE;
         }
     }
@@ -714,8 +836,6 @@ int ctrl_check_state(const ctrl_model *c, const ctrl_state *s, char *msg, size_t
     }
     return CTRL_OK;
 }
-
-size_t ctrl_model_size(void) { return sizeof(ctrl_model); }
 
 void ctrl_set_locator(ctrl_model *c, int grid_only)
 {

@@ -53,14 +53,14 @@ typedef struct {
 
 /* The sample stack of one segment and step size (_Segment.stack). The few segments a
  * trajectory visits share a pool of CTRL_STACKS (least recently used one rebuilt): a
- * stack is a pure function of (segment, h), so which stacks are kept changes no number. */
+ * stack is a pure function of (segment, h), so which stacks are kept changes no number.
+ * Its sample times and rows live in the model's storage (sized to the design). */
 typedef struct {
     int seg;                   /* its segment (-1: free) */
     double h;
     unsigned long used;        /* last use, for the replacement */
     int m, untested;
-    double s[CTRL_MAX_SAMPLES];
-    double Q[2 * CTRL_MAX_SAMPLES][CTRL_MAXX];   /* v(s_j) rows, then v'(s_j) rows, over (z, e, 1) */
+    size_t off;                /* its m sample times and 2 m rows: at off in the model's arena */
     double PG[CTRL_MAXZ + 1][CTRL_MAXX];         /* z(h) rows and u(h) = -G z(h) */
 } ctrl_stack;
 
@@ -81,18 +81,30 @@ typedef struct {
     double bnd[CTRL_MAX_SEG], slope[CTRL_MAX_SEG], icept[CTRL_MAX_SEG];
     double base_bnd[CTRL_MAX_SEG], base_slope[CTRL_MAX_SEG], base_icept[CTRL_MAX_SEG];   /* phi_base */
     double friction_scale;     /* phi = friction_scale * phi_base */
-    ctrl_segment seg[CTRL_MAX_SEG];
-    ctrl_stack stack[CTRL_STACKS];
     unsigned long clock;
     ctrl_state s;
     int last_crossings;
     int grid_only;             /* locator "grid" of model.Compensator: no modal search */
+    int fault;                 /* a transition of this step failed (overflow): the step is refused */
+    /* the storage that follows, sized to the design by ctrl_model_size (offsets in doubles):
+     * seg_cap segments, CTRL_STACKS stack headers, and the arena of the stacks' sample
+     * times and rows (v(s_j) rows, then v'(s_j) rows, over (z, e, 1)): room for one grid
+     * of `samples` (CTRL_MAX_SAMPLES; 0 for one unbounded segment, which has no grid) */
+    int seg_cap, samples;
+    size_t stack_off, arena_off, arena_used;
+    double mem[];
 } ctrl_model;
+
+/* Bytes of a model for a design of table_n table points (0: the linear friction model)
+ * and integral action or not: what ctrl_init needs at c. 0 if table_n is outside
+ * 0..CTRL_MAX_POINTS. */
+size_t ctrl_model_size(int table_n, int integral);
 
 /* Build the compensator (servo_compensator + OddPiecewiseLinear.from_table / .linear).
  * integral = 0: G, H have 4 entries; integral = 1: the integral design with the prefilter
  * pole prefilter (finite, > 0) and G, H of 5 entries. table_n > 0: the QLQG/LTR table
  * x[0..table_n-1], f[...]; table_n == 0: phi(v) = gain v. Friction scale 1, state z = 0.
+ * c: ctrl_model_size(table_n, integral) bytes, suitably aligned (malloc'd).
  * 0, or CTRL_BAD_VALUE with the reason in msg. */
 int ctrl_init(ctrl_model *c, const double par[5], int integral, double prefilter, const double *G,
               const double *H, int table_n, const double *x, const double *f, double linear_gain,
@@ -107,7 +119,9 @@ int ctrl_check_friction_scale(const ctrl_model *c, double k, char *msg, size_t l
 /* model.friction_scale: T_c_model / T_c (1 for T_c < 0, i.e. unknown). 0 with *k, or
  * CTRL_BAD_VALUE (T_c_model not finite and >= 0, or > 0 with T_c = 0). */
 int ctrl_friction_scale(double T_c, double T_c_model, double *k, char *msg, size_t len);
-/* Compensator.step on the state c->s: z <- z(h), *u = -G z(h). State unchanged on error. */
+/* Compensator.step on the state c->s: z <- z(h), *u = -G z(h). State unchanged on error:
+ * CTRL_BAD_VALUE, or CTRL_STEP_ERROR when the step cannot be computed (an overflow of
+ * the segment matrices or of a transition, a crossing not located). */
 int ctrl_step(ctrl_model *c, double r, double y, double h, double *u, char *msg, size_t len);
 /* locator: 0 "modal" (default; the grid for (nearly) defective segments), 1 "grid". */
 void ctrl_set_locator(ctrl_model *c, int grid_only);
@@ -117,7 +131,6 @@ double ctrl_output(const ctrl_model *c, const double *z);
 int ctrl_check_state(const ctrl_model *c, const ctrl_state *s, char *msg, size_t len);
 /* phi(v) */
 double ctrl_phi(const ctrl_model *c, double v);
-size_t ctrl_model_size(void);
 /* The compensator's state dimension n (4 or 7) and the model's nm (4 or 5). */
 int ctrl_n(const ctrl_model *c);
 int ctrl_nm(const ctrl_model *c);

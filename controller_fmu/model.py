@@ -53,7 +53,7 @@ import numpy as np
 
 from controller_fmu.piecewise import OddPiecewiseLinear, Segment, SteppingError, validate_table
 from plant_fmu.modal_signal import RootSearchError
-from plant_fmu.model import servo_matrices
+from plant_fmu.model import check_range, servo_matrices
 
 __all__ = [
     "validate_table",
@@ -559,7 +559,8 @@ def servo_compensator(plant, G, H, phi, prefilter=None, **options):
     Parameters
     ----------
     plant : mapping
-        ``J_m, B_m, N_G, K_G, J_L`` (finite; > 0 except ``B_m >= 0``). The internal
+        ``J_m, B_m, N_G, K_G, J_L`` (finite; > 0 except ``B_m >= 0``; inside
+        :data:`plant_fmu.model.SERVO_RANGES`). The internal
         model matrices come from :func:`plant_fmu.model.servo_matrices`.
     G, H : array_like, (4,), or (5,) with ``prefilter``
     phi : OddPiecewiseLinear
@@ -587,6 +588,7 @@ def servo_compensator(plant, G, H, phi, prefilter=None, **options):
         if not (math.isfinite(values[name]) and ok):
             bound = ">= 0" if name == "B_m" else "> 0"
             raise ValueError(f"plant parameter {name} must be finite and {bound}, got {values[name]!r}")
+        check_range(name, values[name], "plant parameter")
     A0, B, C, c_f, e_f = servo_matrices(**values)
     if prefilter is not None:
         A0, B, C, c_f, e_f = integral_matrices(A0, B, C, c_f, e_f)

@@ -165,11 +165,13 @@ int flow_affine_init(flow_affine *f, int n, int m, const double *M, const double
     return 0;
 }
 
-/* AffineFlow.transition */
+/* AffineFlow.transition; on failure Phi and Gam are NaN (never left unset) */
 int flow_transition(const flow_affine *f, double t, double *Phi, double *Gam)
 {
     int n = f->n, m = f->m, N = n + m;
     double Ab[FLOW_MAXN * FLOW_MAXN] = {0}, E[FLOW_MAXN * FLOW_MAXN];
+    for (int i = 0; i < n * n; i++) Phi[i] = NAN;
+    for (int i = 0; i < n * m; i++) Gam[i] = NAN;
     if (!isfinite(t)) return -1;
     const double *d = f->d;
     for (int i = 0; i < N; i++)
@@ -485,9 +487,9 @@ static void null_vector_pivoting(int n, const double *M, double complex lam, dou
     for (int k = 0; k < n; k++) v[col[k]] = x[k];
 }
 
-/* Null vector of (M - lam I), n <= FLOW_MAXS: closed forms for n <= 3 (the plant's maps),
- * complete pivoting from n = 4 on. v = 0 if none is found (a non-finite matrix). */
-static void null_vector(int n, const double *M, double complex lam, double complex *v)
+/* The closed forms for n <= 3 (the plant's maps), complete pivoting from n = 4 on; v = 0
+ * where no candidate is finite */
+static void null_vector_closed(int n, const double *M, double complex lam, double complex *v)
 {
     double complex A[9];
     for (int i = 0; i < n; i++) v[i] = 0.0;
@@ -512,6 +514,19 @@ static void null_vector(int n, const double *M, double complex lam, double compl
             double nw = c_abs(w[0]) + c_abs(w[1]) + c_abs(w[2]);
             if (nw > best) { best = nw; v[0] = w[0]; v[1] = w[1]; v[2] = w[2]; }
         }
+}
+
+/* Null vector of (M - lam I), n <= FLOW_MAXS: closed forms for n <= 3 (the plant's maps),
+ * complete pivoting from n = 4 on. v is always set: 0 and -1 if no finite, non-zero
+ * vector is found (a non-finite matrix or eigenvalue: all cross products NaN). */
+static int null_vector(int n, const double *M, double complex lam, double complex *v)
+{
+    null_vector_closed(n, M, lam, v);
+    double nv = 0.0;
+    for (int i = 0; i < n; i++) nv += c_abs(v[i]);
+    if (isfinite(nv) && nv > 0.0) return 0;
+    for (int i = 0; i < n; i++) v[i] = 0.0;
+    return -1;
 }
 
 /* Complex Gauss-Jordan inverse, n <= FLOW_MAXS; -1 if singular. */
@@ -558,7 +573,7 @@ int flow_map_init(flow_map *s, const flow_affine *f, const double *a)
     if (eigvals(n, Mb, lam)) return -1;
     for (int k = 0; k < n; k++) {
         double complex v[FLOW_MAXS];
-        null_vector(n, Mb, lam[k], v);
+        if (null_vector(n, Mb, lam[k], v)) return -1;
         double nv = 0.0;
         for (int i = 0; i < n; i++) nv += creal(v[i] * conj(v[i]));
         nv = sqrt(nv);

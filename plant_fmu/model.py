@@ -26,6 +26,35 @@ SERVO_DEFAULTS = {
 SERVO_UNITS = {"J_m": "kg.m2", "B_m": "N.m.s/rad", "N_G": "", "K_G": "N.m/rad", "J_L": "kg.m2", "T_c": "N.m"}
 
 
+#: The ranges a servo parameter may take (SI units), wide around the servo box
+#: (``design.plant.SERVO_BOX``: three decades and more on each side): finite but absurd
+#: values (``J_m = 1e-300``, ``K_G = 1e300``) are refused here, naming the range, before
+#: they overflow the model's matrices. The C twins (plant_model.c, controller_model.c)
+#: hold the same ranges; tests/test_native_attack.py checks that both refuse the same.
+SERVO_RANGES = {
+    "J_m": (1e-9, 1e3),
+    "B_m": (0.0, 1e3),
+    "N_G": (1e-2, 1e5),
+    "K_G": (1e-2, 1e12),
+    "J_L": (1e-9, 1e5),
+    "T_c": (0.0, 1e5),
+}
+
+
+def check_range(name, value, what="parameter"):
+    """Refuse a servo parameter outside :data:`SERVO_RANGES`, naming the range.
+
+    ``check_range("J_m", 1e-300)`` raises ``ValueError("parameter J_m = 1e-300 is outside
+    [1e-09, 1000] kg.m2 ...")``; a value inside is returned unchanged.
+    """
+    lo, hi = SERVO_RANGES[name]
+    if not lo <= value <= hi:
+        unit = f" {SERVO_UNITS[name]}" if SERVO_UNITS[name] else ""
+        raise ValueError(f"{what} {name} = {value!r} is outside [{lo:g}, {hi:g}]{unit}, the range a "
+                         f"servo parameter may take")
+    return value
+
+
 def describe_servo(parameters):
     """The servo in words for an FMU description: ``"J_m = 3e-05 kg.m2, ..., T_c = 0.5 N.m"``.
 
@@ -115,7 +144,8 @@ def validate_servo_parameters(J_m, B_m, N_G, K_G, J_L, T_c):
     J_m, B_m, N_G, K_G, J_L, T_c : float
         Motor inertia [kg.m2] (> 0), motor damping [N.m.s/rad] (>= 0), gear ratio
         [-] (> 0), gearbox stiffness [N.m/rad] (> 0), load inertia [kg.m2] (> 0),
-        Coulomb friction magnitude [N.m] (>= 0); all finite.
+        Coulomb friction magnitude [N.m] (>= 0); all finite and inside
+        :data:`SERVO_RANGES`.
 
     Returns
     -------
@@ -141,7 +171,7 @@ def validate_servo_parameters(J_m, B_m, N_G, K_G, J_L, T_c):
                 raise ValueError(f"parameter {name} must be >= 0, got {f!r}")
         elif f <= 0.0:
             raise ValueError(f"parameter {name} must be > 0, got {f!r}")
-        out[name] = f
+        out[name] = check_range(name, f)
     return out
 
 

@@ -19,6 +19,11 @@
 
 const char *const plant_parameter_names[6] = {"J_m", "B_m", "N_G", "K_G", "J_L", "T_c"};
 
+/* model.SERVO_RANGES (in the order of plant_parameter_names) and SERVO_UNITS */
+static const double range_lo[6] = {1e-9, 0.0, 1e-2, 1e-2, 1e-9, 0.0};
+static const double range_hi[6] = {1e3, 1e3, 1e5, 1e12, 1e5, 1e5};
+static const char *const units[6] = {" kg.m2", " N.m.s/rad", "", " N.m/rad", " kg.m2", " N.m"};
+
 /* validate_servo_parameters */
 static int check_parameters(const double par[6], char *msg, size_t len)
 {
@@ -32,6 +37,11 @@ static int check_parameters(const double par[6], char *msg, size_t len)
         int nonneg = i == 1 || i == 5;
         if (nonneg ? f < 0.0 : f <= 0.0) {
             snprintf(msg, len, "parameter %s must be %s, got %.17g", name, nonneg ? ">= 0" : "> 0", f);
+            return PLANT_BAD_VALUE;
+        }
+        if (!(range_lo[i] <= f && f <= range_hi[i])) {   /* model.check_range */
+            snprintf(msg, len, "parameter %s = %.17g is outside [%g, %g]%s, the range a servo parameter may take",
+                     name, f, range_lo[i], range_hi[i], units[i]);
             return PLANT_BAD_VALUE;
         }
     }

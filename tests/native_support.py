@@ -76,6 +76,7 @@ class _Lib:
             lib.plant_outputs.argtypes = [p, ctypes.POINTER(d), ctypes.POINTER(i)]
             lib.plant_check_state.argtypes = [p, ctypes.POINTER(_PlantState), ctypes.c_char_p, ctypes.c_size_t]
             lib.ctrl_model_size.restype = ctypes.c_size_t
+            lib.ctrl_model_size.argtypes = [i, i]
             lib.ctrl_init.argtypes = [p, ctypes.POINTER(d), i, d, ctypes.POINTER(d), ctypes.POINTER(d), i,
                                       ctypes.POINTER(d), ctypes.POINTER(d), d, ctypes.c_char_p, ctypes.c_size_t]
             lib.ctrl_set_friction_scale.argtypes = [p, d, ctypes.c_char_p, ctypes.c_size_t]
@@ -136,10 +137,14 @@ class NativeCompensator:
 
     def __init__(self, lib_path, plant, G, H, table=None, linear_gain=0.0, locator="modal", prefilter=None):
         self._lib = _Lib.load(lib_path)
-        self._buf = ctypes.create_string_buffer(self._lib.ctrl_model_size())
-        self._msg = ctypes.create_string_buffer(1024)
         par = [plant[k] for k in ("J_m", "B_m", "N_G", "K_G", "J_L")]
         x, f = table if table is not None else ((), ())
+        # the storage sized to the design (ctrl_model_size), 16-byte aligned as malloc's
+        size = self._lib.ctrl_model_size(len(x), prefilter is not None)
+        self._raw = ctypes.create_string_buffer(size + 16)
+        self._buf = ctypes.c_void_p(ctypes.addressof(self._raw) + (-ctypes.addressof(self._raw)) % 16)
+        self.size = size
+        self._msg = ctypes.create_string_buffer(1024)
         rc = self._lib.ctrl_init(self._buf, _dbl(par), prefilter is not None,
                                  0.0 if prefilter is None else float(prefilter), _dbl(G), _dbl(H), len(x),
                                  _dbl(x), _dbl(f), float(linear_gain), self._msg, 1024)
