@@ -115,7 +115,7 @@ int flow_expm(int n, const double *A0, double *E)
     return 0;
 }
 
-/* flow._balance */
+/* flow._balance (rows or columns whose norm overflows are left unscaled) */
 void flow_balance(int n, const double *A, double *d)
 {
     double B[FLOW_MAXN * FLOW_MAXN];
@@ -129,6 +129,7 @@ void flow_balance(int n, const double *A, double *d)
             double c = 0.0, r = 0.0;
             for (int k = 0; k < n; k++) { c += B[k * n + i]; r += B[i * n + k]; }
             if (c == 0.0 || r == 0.0) continue;
+            if (!isfinite(c + r)) continue;   /* an overflowing norm: halving inf never ends */
             double f = 1.0;
             while (c < r / 2.0) { c *= 2.0; r /= 2.0; f *= 2.0; }
             while (c >= r * 2.0) { c /= 2.0; r *= 2.0; f /= 2.0; }

@@ -134,6 +134,8 @@ def _balance(A, iterations=20):
             r = float(np.sum(B[i, :]))
             if c == 0.0 or r == 0.0:
                 continue
+            if not np.isfinite(c + r):
+                continue                 # an overflowing norm: halving inf never ends
             f = 1.0
             # powers of 2 only: exact scaling
             while c < r / 2.0:
