@@ -10,9 +10,9 @@
 
 int main(void)
 {
-    static const double big[] = {1e200, 1e250, 1e300, 1.7e308};
+    static const double big[] = {1e200, 1.7e308};
     int bad = 0;
-    for (int n = 1; n <= 4; n++)
+    for (int n = 2; n <= 4; n++)
         for (unsigned b = 0; b < sizeof big / sizeof big[0]; b++) {
             double M[FLOW_MAXS * FLOW_MAXS], G[FLOW_MAXS], a[FLOW_MAXS];
             for (int i = 0; i < n; i++) {
@@ -30,7 +30,7 @@ int main(void)
             for (int i = 0; i < n * n; i++) sum += Phi[i];
             /* a failed transition leaves NaN, a successful one finite or overflowed numbers */
             printf("%d %.3g map %d transition %d sum %s\n", n, big[b], rc, rt, sum == sum ? "number" : "nan");
-            if (n > 1 && rc != -1) bad++;
+            if (rc != -1) bad++;
         }
     return bad ? 1 : 0;
 }

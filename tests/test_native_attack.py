@@ -77,7 +77,7 @@ def hosts(fmus, tmp_path_factory):
     libs = {}
     for name, f in fmus.items():
         libs[name] = out / f"{name}-san.so"
-        _gcc([*SAN, "-std=c99", "-g", "-O1", "-fPIC", "-shared", f"-I{f.sources}",
+        _gcc([*SAN, "-std=c99", "-g", "-O0", "-fPIC", "-shared", f"-I{f.sources}",
               *map(str, sorted(f.sources.glob("*.c"))), "-lm", "-o", str(libs[name])])
     return out / "host-san", libs, out / "host"
 
@@ -154,8 +154,9 @@ def test_gains_that_overflow_the_segment_matrix_are_discarded_with_the_reason(fm
 @needs_valgrind
 @pytest.mark.parametrize("name", ["ControllerLQG", "Controller"])
 def test_gains_whose_matrix_rows_overflow_the_balancing_end_the_step(fmus, hosts, name):
-    """G[4] = 2e303: M stays finite but its row norm is inf; the balancing halved inf for
-    ever (the step hung). Now the step ends: a finite answer or a discard with the reason."""
+    """G[4] = 2e303, just below where M overflows: the step ends with a finite answer or a
+    discard with the reason (the balancing's endless halving of an overflowing norm is
+    shown on flow.c itself, by test_flow_modal_form_and_balancing_...)."""
     run = attack(fmus, hosts, name, ["set", "G[4]", 2e303, "setup", 0, "enter", "exit", "set", "y", 0.1,
                                      "step", 0, 1e-3, "get", "u"])
     status = STATUS[run.status("step")]
@@ -278,3 +279,34 @@ def test_memory_per_instance_is_sized_to_the_design(fmus, hosts, lib, name):
     assert run.status("rss") == 0
     assert per <= 2 * model + 8192, f"{name}: {per:.0f} bytes per instance"
     assert per < BEFORE / 5 and math.isfinite(per)
+
+
+@pytest.mark.parametrize("name", ["Plant", "ControllerLQG"])
+def test_the_pythonfmu_slaves_refuse_the_absurd_values_as_the_native_ones(tmp_path_factory, name):
+    """The pythonfmu twins (their models hold the ranges) refuse J_m = 1e-300 when they
+    initialise, naming the same range as the native FMUs."""
+    import uuid
+
+    from fmpy import extract, read_model_description
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import FMU2Slave
+
+    from conftest import CALLBACKS, fmu_messages
+
+    fmu = built(tmp_path_factory) / f"{name}.fmu"
+    md = read_model_description(str(fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    inst = f"attack-{name}-{uuid.uuid4().hex[:8]}"
+    s = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu), unzipdir=str(tmp_path_factory.mktemp(name))),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName=inst)
+    s.instantiate(callbacks=CALLBACKS, loggingOn=True)
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.setReal([vr["J_m"]], [1e-300])
+    try:          # (the status of a failed initialization is the pythonfmu layer's matter)
+        s.exitInitializationMode()
+    except FMICallException:
+        pass
+    text = " ".join(m for _s, _c, m in fmu_messages(inst))
+    assert f"J_m = 1e-300 is outside {_range_text('J_m')} kg.m2" in text, text
+    s.freeInstance()
