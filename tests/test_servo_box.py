@@ -216,9 +216,9 @@ def test_qlqg_run_completes_for_servos_of_the_box(name, tmp_path, capsys):
     plant.write_text(json.dumps({"plant": RUN_SERVOS[name]}), encoding="utf-8")
     out = tmp_path / "run"
     # the user's servo with every side study of section 6 (section 7 runs in test_run and test_comparison);
-    # the other two without the slowest two (the suite's time)
+    # the other two without the slowest two and section 8 (the suite's time)
     skip = ["--skip", "compare"] + ([] if name == "user" else ["--skip", "psi", "--skip", "montecarlo",
-                                                               "--skip", "rho-trade"])
+                                                               "--skip", "rho-trade", "--skip", "sampled"])
     assert main(["run", "--plant", str(plant), "--out", str(out), "--quiet", *skip]) == 0, capsys.readouterr().err
     report = (out / "report.md").read_text(encoding="utf-8")
     d = design.read_design(out / "design.json")

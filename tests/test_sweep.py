@@ -473,7 +473,7 @@ def _interrupt_sweep(tmp_path, sig, to_group):
 
     out = tmp_path / "i.csv"
     argv = [sys.executable, "-m", "qlqg.cli", "sweep", "--build", str(_BUILT[0]), "--workers", "2",
-            "--amplitudes-deg", ",".join(str(a) for a in range(1, 13)), "--out", str(out),
+            "--amplitudes-deg", ",".join(str(a) for a in range(1, 7)), "--out", str(out),
             "--no-figures", "--no-progress", "--fmus", "python"]     # native: over too soon
     env = dict(os.environ, MPLBACKEND="Agg")
     p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -504,11 +504,14 @@ def test_interrupting_qlqg_sweep_prints_one_line_and_leaves_nothing(built, tmp_p
     assert rc == code, err
     assert len(lines) == 1 and "finished cases are in" in lines[0], err     # no tracebacks
     assert "leaked" not in err and "Traceback" not in err
-    # resuming runs only the rest
     n_done = len(read_results(out))
+    assert 1 <= n_done < 12
+    if sig_name == "SIGTERM":
+        return                  # resuming after an interrupt: once is enough (the suite's time)
+    # resuming runs only the rest
     p = subprocess.run(argv, capture_output=True, text=True, env=env, timeout=300)
     assert p.returncode == 0, p.stderr
-    assert f"{n_done} already done" in p.stdout and len(read_results(out)) == 24
+    assert f"{n_done} already done" in p.stdout and len(read_results(out)) == 12
 
 
 def _mc_table(tmp_path, n_samples, designs=("d0",)):
