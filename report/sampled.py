@@ -211,6 +211,8 @@ def _costs(data):
                      + ("it rests at a count's edge, and the torque follows the count back and forth."
                         if fast["ripple"] > 1e-3 else "the count does not move the torque."))
     worst = max(c["spectral_radius"] for c in data["cases"])
-    L += ["", f"Every case is stable (largest spectral radius {worst:.6f} < 1)."
+    # 1 - (1 - rho): a radius of 0.9999996 must not print as "1.000000 < 1"
+    shown = f"1 - {1.0 - worst:.2g}" if 0.9999 < worst < 1.0 else f"{worst:.6f}"
+    L += ["", f"Every case is stable (largest spectral radius {shown} < 1)."
           if worst < 1 else f"Some cases are unstable (largest spectral radius {worst:.6f} >= 1).", ""]
     return L

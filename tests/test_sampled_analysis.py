@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import re
 import shutil
 
 import numpy as np
@@ -173,6 +174,11 @@ def test_the_study_its_claims_and_its_report_section(build_dir, tmp_path):
     assert "## 8. The compensator on the drive" in text and f"]({SAMPLED_FIGURE})" in text
     assert "| 2 kHz | 1 | encoder |" in text and "1024 counts" in text
     assert "largest TS of the grid" in text
+    worst = max(c["spectral_radius"] for c in data["cases"])
+    stable = re.search(r"Every case is stable \(largest spectral radius (1 - ([0-9.e+-]+)|[0-9.]+) < 1\)", text)
+    assert stable and "1.000000 < 1" not in text, text[-300:]                 # a radius that reads as below 1
+    if stable.group(2):
+        assert float(stable.group(2)) == pytest.approx(1.0 - worst, rel=0.05)
     failed = "\n".join(sampled_lines({"error": "SampledLoopError: zig could not compile"}))
     assert "**This study failed**: SampledLoopError: zig could not compile" in failed
 
