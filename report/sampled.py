@@ -119,7 +119,7 @@ def sampled_lines(data, figure=None, base=None):
         names = data["claims"][kind]
         not_judged = ", ".join(f"\"{names[c]}\"" for c, v in cont["claims"].items() if not v) or "none"
         L += [f"### 8.{list(data['continuous']).index(kind) + 1} {_LABELS[kind]}", "",
-              f"The paper's step claims this loop reproduces in continuous time, and so are judged here: "
+              "The paper's step claims this loop reproduces in continuous time, and so are judged here: "
               + (", ".join(f"\"{names[c]}\"" for c in judged) if judged else "none") + ". Not reproduced by "
               f"the continuous loop, so not judged: {not_judged}.", "",
               "| rate | delay | sensor | spectral radius | stable up to TS x | "
