@@ -42,7 +42,7 @@ from cosim import zig_cc
 
 __all__ = ["PLATFORMS", "PLATFORMS_FMI3", "ZIG_CC", "NativeBuildError", "build_native_fmu", "build_native",
            "fmu_data_header", "native_model_description", "compile_binary", "compile_targets", "zig_targets",
-           "macho_arch"]
+           "macho_arch", "write_fmu"]
 
 _ROOT = Path(__file__).resolve().parent.parent
 #: The zig C compiler of the ``ziglang`` package, with a cache of this environment's own
@@ -448,6 +448,33 @@ def _twin_pid_plant(twin_fmu):
     return plant if isinstance(plant, dict) else None
 
 
+def write_fmu(target, root, src, binaries, design=None):
+    """Zip an FMU into ``target``, atomically: ``root`` as modelDescription.xml, the files of ``src``
+    as sources/, each binary (``.../<platform>/<file>``) under binaries/, and ``design`` (bytes, or
+    None) as resources/design.json; checked before it replaces ``target``.
+
+    The binaries are stored, not deflated: a host unzips the binary at every load, and inflating it
+    took a tenth of the set-up of a native run (for ~150 KB more .fmu). The design is data only, not
+    read at run time: for tools (the master's step check). Shared by the native FMI 2.0 and 3.0
+    builds and the firmware FMUs.
+    """
+    src, target = Path(src), Path(target)
+    zpath = src.parent / f".{target.name}.zip"
+    with zipfile.ZipFile(zpath, "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("modelDescription.xml",
+                    b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8"))
+        for p in sorted(src.iterdir()):
+            zf.write(p, f"sources/{p.name}")
+        for out in binaries:
+            zf.write(out, f"binaries/{out.parent.name}/{out.name}", compress_type=zipfile.ZIP_STORED)
+        if design is not None:
+            zf.writestr(DESIGN_RESOURCE, design)
+    with zipfile.ZipFile(zpath) as zf:
+        if zf.testzip() is not None:
+            raise NativeBuildError(f"{zpath} is corrupt")
+    os.replace(zpath, target)
+
+
 def build_native_fmu(twin_fmu, dest_dir, design=None, platforms=None):
     """Build the native twin of a pythonfmu FMU into ``dest_dir``; return its path.
 
@@ -522,21 +549,7 @@ def build_native_fmu(twin_fmu, dest_dir, design=None, platforms=None):
         (src / "fmu_data.h").write_text(header, encoding="utf-8")
         binaries = compile_targets(src, tmp / "binaries", ident, [(p, *PLATFORMS[p]) for p in platforms])
         outs = [binaries[p] for p in platforms]
-        zpath = tmp / f"{ident}.fmu"
-        with zipfile.ZipFile(zpath, "w", zipfile.ZIP_DEFLATED) as zf:
-            zf.writestr("modelDescription.xml",
-                        b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8"))
-            for p in sorted(src.iterdir()):
-                zf.write(p, f"sources/{p.name}")
-            for out in outs:   # stored, not deflated: a host unzips the binary at every load, and
-                # inflating it took a tenth of the set-up of a native run (for ~150 KB more .fmu)
-                zf.write(out, f"binaries/{out.parent.name}/{out.name}", compress_type=zipfile.ZIP_STORED)
-            if twin_design is not None:     # data only, not read at run time: for tools (the step check)
-                zf.writestr(DESIGN_RESOURCE, twin_design)
-        with zipfile.ZipFile(zpath) as zf:
-            if zf.testzip() is not None:
-                raise NativeBuildError(f"{zpath} is corrupt")
-        os.replace(zpath, target)
+        write_fmu(target, root, src, outs, twin_design)
     return target
 
 

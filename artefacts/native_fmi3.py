@@ -273,20 +273,7 @@ def build_fmi3_fmu(native_fmu, dest_dir, platforms=None):
         binaries = native.compile_targets(src, tmp / "binaries", ident, [(p, *table[p]) for p in platforms])
         outs = [binaries[p] for p in platforms]
         (src / "buildDescription.xml").write_bytes(build_description(ident, sorted(files)))
-        zpath = tmp / f"{ident}.fmu"
-        with zipfile.ZipFile(zpath, "w", zipfile.ZIP_DEFLATED) as zf:
-            zf.writestr("modelDescription.xml",
-                        b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8"))
-            for p in sorted(src.iterdir()):
-                zf.write(p, f"sources/{p.name}")
-            for out in outs:                      # stored: a host unzips the binary at every load
-                zf.write(out, f"binaries/{out.parent.name}/{out.name}", compress_type=zipfile.ZIP_STORED)
-            if design is not None:
-                zf.writestr(native.DESIGN_RESOURCE, design)
-        with zipfile.ZipFile(zpath) as zf:
-            if zf.testzip() is not None:
-                raise native.NativeBuildError(f"{zpath} is corrupt")
-        os.replace(zpath, target)
+        native.write_fmu(target, root, src, outs, design)
     return target
 
 

@@ -22,7 +22,6 @@ import os
 import tempfile
 import uuid
 import xml.etree.ElementTree as ET
-import zipfile
 from pathlib import Path
 
 from artefacts import native
@@ -157,18 +156,8 @@ def build_sampled_fmu(design, kind, TS, twin_fmu, dest_dir, u_max=None, platform
         binaries = native.compile_targets(src, tmp / "binaries", ident,
                                           [(p, *native.PLATFORMS[p]) for p in platforms])
         outs = [binaries[p] for p in platforms]
-        zpath = tmp / f"{ident}.fmu"
-        with zipfile.ZipFile(zpath, "w", zipfile.ZIP_DEFLATED) as zf:
-            zf.writestr("modelDescription.xml",
-                        b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8"))
-            for p in sorted(src.iterdir()):
-                zf.write(p, f"sources/{p.name}")
-            for out in outs:
-                zf.write(out, f"binaries/{out.parent.name}/{out.name}", compress_type=zipfile.ZIP_STORED)
-            design_json = native._twin_design(twin_fmu)
-            if design_json is not None:     # data for tools (the master's step check), not read at run time
-                zf.writestr(native.DESIGN_RESOURCE, design_json)
-        os.replace(zpath, target)
+        # the design: data for tools (the master's step check), not read at run time
+        native.write_fmu(target, root, src, outs, native._twin_design(twin_fmu))
     return target
 
 
