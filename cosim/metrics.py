@@ -16,6 +16,16 @@ steady-state error [-]
 settling time to own final value [s]
     The 2% settling time relative to ``y(t_end)/r`` instead of 1, which
     measures how fast a response with a steady-state error comes to rest.
+
+status
+    ``"ok"``, or ``"diverged"`` (:func:`diverged`: non-finite, or growing away
+    from the command): a diverged run is a result called "diverged", never data
+    for a verdict, so its numeric metrics are all NaN and every consumer that
+    turns metrics into words checks ``status`` first (:data:`DIVERGED`).
+
+"Not settled", one convention everywhere: a settling time of a step that does
+not settle (and any metric of a diverged run) is NaN in the Python API, ``null``
+in JSON and Parquet, and an empty cell in CSV.
 """
 from __future__ import annotations
 
@@ -23,10 +33,47 @@ import math
 
 import numpy as np
 
-__all__ = ["SETTLING_THRESHOLD", "step_metrics"]
+__all__ = ["SETTLING_THRESHOLD", "DIVERGED", "OK", "step_metrics", "diverged", "diverged_metrics"]
 
 #: Band of the settling time (2 %).
 SETTLING_THRESHOLD = 0.02
+
+#: The status of a run that finished as a servo response, and of one that diverged.
+OK, DIVERGED = "ok", "diverged"
+
+#: The numeric step metrics (all NaN for a diverged run).
+_NUMERIC = ("overshoot_pct", "settling_time_s", "steady_state_error", "rise_time_s", "settling_time_own_s",
+            "peak", "final")
+
+
+def diverged(r, y, factor=10.0):
+    """Whether a step response diverged: non-finite, ``|y|`` beyond ``factor * max|r|``, or
+    an error ``|y - r|`` above ``max|r|`` that grew more than twofold over the run's last half.
+
+    Parameters
+    ----------
+    r, y : array_like
+        Command and output of a co-simulation.
+    """
+    r, y = np.asarray(r, float), np.asarray(y, float)
+    if len(y) == 0:
+        return False
+    if not np.all(np.isfinite(y)):
+        return True
+    scale = max(float(np.max(np.abs(r))), 1e-12)
+    if float(np.max(np.abs(y))) > factor * scale:
+        return True
+    e = np.abs(y - r)
+    half = len(e) // 2
+    if half < 2:
+        return False
+    early, late = float(np.max(e[half // 2:half])), float(np.max(e[half:]))
+    return bool(late > scale and late > 2.0 * early)
+
+
+def diverged_metrics() -> dict:
+    """The metrics of a diverged run: ``status = "diverged"`` and every number NaN."""
+    return {**{k: math.nan for k in _NUMERIC}, "status": DIVERGED}
 
 
 def step_metrics(t, r, y, threshold: float = SETTLING_THRESHOLD) -> dict[str, float]:
@@ -48,12 +95,13 @@ def step_metrics(t, r, y, threshold: float = SETTLING_THRESHOLD) -> dict[str, fl
     dict
         ``overshoot_pct``, ``settling_time_s`` (NaN if not settled),
         ``steady_state_error``, ``rise_time_s``, ``settling_time_own_s``,
-        ``peak`` (max y/r), ``final`` (y(t_end)/r).
+        ``peak`` (max y/r), ``final`` (y(t_end)/r), and ``status``: ``"ok"``, or
+        ``"diverged"`` (:func:`diverged`) with every number NaN (:func:`diverged_metrics`).
 
     Raises
     ------
     ValueError
-        For mismatched lengths, non-finite data, a zero command or a bad threshold.
+        For mismatched lengths, non-finite time or command, a zero command or a bad threshold.
     """
     import control
 
@@ -64,8 +112,8 @@ def step_metrics(t, r, y, threshold: float = SETTLING_THRESHOLD) -> dict[str, fl
         raise ValueError(f"t must be a 1-D array of at least 2 samples, got shape {t.shape}")
     if y.shape != t.shape or r_arr.shape != t.shape:
         raise ValueError(f"t, r and y must have the same length, got {t.shape}, {r_arr.shape}, {y.shape}")
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(y)) and np.all(np.isfinite(r_arr))):
-        raise ValueError("t, r and y must be finite (the response contains NaN or inf)")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(r_arr))):
+        raise ValueError("t and r must be finite")
     if np.any(np.diff(t) <= 0):
         raise ValueError("t must be strictly increasing")
     if not (0 < threshold < 1):
@@ -73,6 +121,8 @@ def step_metrics(t, r, y, threshold: float = SETTLING_THRESHOLD) -> dict[str, fl
     amplitude = float(r_arr[-1])
     if amplitude == 0.0:
         raise ValueError("the command r is 0 at the end of the run; cannot normalize y/r")
+    if diverged(r_arr, y):
+        return diverged_metrics()
     yn = y / amplitude
     final = float(yn[-1])
 
@@ -101,4 +151,5 @@ def step_metrics(t, r, y, threshold: float = SETTLING_THRESHOLD) -> dict[str, fl
         "settling_time_own_s": float(own["SettlingTime"]),
         "peak": float(np.max(yn)),
         "final": final,
+        "status": OK,
     }

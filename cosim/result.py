@@ -189,8 +189,9 @@ def write_csv(result: CosimResult, path: str | os.PathLike) -> Path | None:
     def meta(fh):
         data = result.meta()
         if "r" in names and "y" in names:   # a servo response that grew without bound is flagged
-            from .stability import diverged
+            from .metrics import DIVERGED, OK, diverged
             data["diverged"] = diverged(result.data["r"], result.data["y"])
+            data["status"] = DIVERGED if data["diverged"] else OK
         json.dump(data, fh, indent=2)
         fh.write("\n")
 

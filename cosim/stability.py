@@ -46,6 +46,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .metrics import diverged  # noqa: F401  (named here too: the step check's other half)
+
 __all__ = ["LinearLoop", "StepCheck", "loop_from_design", "loop_from_fmu", "loop_from_system", "check_step",
            "largest_stable_step", "diverged", "MARGIN"]
 
@@ -328,28 +330,3 @@ def check_step(loop, h, algorithm="jacobi", plant_first=True):
     h_max, at = largest_stable_step(loop, algorithm, plant_first, h_max=max(10.0, 2 * h))
     return StepCheck(float(h), algorithm, loop.kind, rho, rho < 1.0, h_max,
                      worst if rho >= 1.0 else at)
-
-
-def diverged(r, y, factor=10.0):
-    """Whether a step response diverged: non-finite, ``|y|`` beyond ``factor * max|r|``, or
-    an error ``|y - r|`` above ``max|r|`` that grew more than twofold over the run's last half.
-
-    Parameters
-    ----------
-    r, y : array_like
-        Command and output of a co-simulation.
-    """
-    r, y = np.asarray(r, float), np.asarray(y, float)
-    if len(y) == 0:
-        return False
-    if not np.all(np.isfinite(y)):
-        return True
-    scale = max(float(np.max(np.abs(r))), 1e-12)
-    if float(np.max(np.abs(y))) > factor * scale:
-        return True
-    e = np.abs(y - r)
-    half = len(e) // 2
-    if half < 2:
-        return False
-    early, late = float(np.max(e[half // 2:half])), float(np.max(e[half:]))
-    return bool(late > scale and late > 2.0 * early)

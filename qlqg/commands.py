@@ -142,16 +142,19 @@ def _command_metrics(res, reference):
     """Step metrics of a step run, tracking-error metrics of a --reference run (rad)."""
     import numpy as np
 
-    from cosim.metrics import step_metrics
+    from cosim.metrics import DIVERGED, OK, diverged, step_metrics
 
     t, r, y = res["time"], res["r"], res["y"]
     if reference is None:
         if r[-1] == 0:
-            return {}
-        return {k: float(v) for k, v in step_metrics(t, r, y).items()}
+            return {"status": DIVERGED if diverged(r, y) else OK}
+        return {k: (v if isinstance(v, str) else float(v)) for k, v in step_metrics(t, r, y).items()}
+    if diverged(r, y):
+        return {"max_abs_error_rad": math.nan, "rms_error_rad": math.nan, "final_error_rad": math.nan,
+                "status": DIVERGED}
     e = y - r
     return {"max_abs_error_rad": float(np.max(np.abs(e))), "rms_error_rad": float(np.sqrt(np.mean(e * e))),
-            "final_error_rad": float(e[-1])}
+            "final_error_rad": float(e[-1]), "status": OK}
 
 
 def run_cosim(args):
@@ -278,7 +281,18 @@ def run_cosim(args):
     print(f"wrote {out} ({len(res.data)} rows, h = {step_size:g} s, {args.algorithm})")
     if args.metrics_json is not None:
         print(f"wrote {args.metrics_json}")
-    if reference is None and metrics:
+    if metrics.get("status") == "diverged":
+        import numpy as np
+
+        y = res["y"]
+        grown = (f"max |y| = {float(np.max(np.abs(y))):.3g} rad" if np.all(np.isfinite(y))
+                 else "y is not finite")
+        print(f"qlqg cosim: error: DIVERGED: y(t) grows away from r ({grown}); the result is not a servo "
+              f"response and has no metrics (meta.json: status = diverged)"
+              + (f"; {check.message()}" if check is not None and not check.stable else ""),
+              file=sys.stderr)
+        return 1
+    if reference is None and "settling_time_s" in metrics:
         m = metrics
         st = "not settled" if math.isnan(m["settling_time_s"]) else f"{m['settling_time_s']:.3f} s"
         print(f"  y(end)/r = {m['final']:.4f}, overshoot {m['overshoot_pct']:.2f} %, 2 % settling {st}, "
@@ -286,13 +300,6 @@ def run_cosim(args):
     elif reference is not None:
         print(f"  tracking error: max {metrics['max_abs_error_rad']:.4g} rad, "
               f"rms {metrics['rms_error_rad']:.4g} rad")
-    from cosim.stability import diverged
-    if diverged(res["r"], res["y"]):
-        print(f"qlqg cosim: warning: DIVERGED: y(t) grows away from r (max |y| = "
-              f"{max(abs(res['y'])):.3g} rad); the result is not a servo response "
-              f"(meta.json: diverged = true)"
-              + (f"; {check.message()}" if check is not None and not check.stable else ""),
-              file=sys.stderr)
     return 0
 
 

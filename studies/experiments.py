@@ -18,7 +18,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from artefacts.names import COMPENSATORS
-from cosim.metrics import SETTLING_THRESHOLD, step_metrics
+from cosim.metrics import DIVERGED, SETTLING_THRESHOLD, step_metrics
 
 __all__ = [
     "AMPLITUDES_DEG",
@@ -50,6 +50,15 @@ class Experiment:
     csv: Path | None = None
     wall_time_s: float = math.nan
     extra: dict = field(default_factory=dict)
+
+    @property
+    def status(self) -> str:
+        """``"ok"`` or ``"diverged"`` (:func:`cosim.metrics.diverged`): a diverged run has NaN metrics."""
+        return self.metrics.get("status", "ok")
+
+    @property
+    def diverged(self) -> bool:
+        return self.status == DIVERGED
 
     @property
     def label(self) -> str:
@@ -97,6 +106,14 @@ def run_experiment(build_dir: str | os.PathLike, controller: str, amplitude_deg:
                       csv=csv, wall_time_s=wall)
 
 
+def _growth_text(y):
+    """How a diverged response left the command: ``"max |y| = 3.1e+12 rad"`` or ``"y not finite"``."""
+    y = np.asarray(y, dtype=float)
+    if not np.all(np.isfinite(y)):
+        return "y not finite"
+    return f"max |y| = {float(np.max(np.abs(y))):.3g} rad"
+
+
 def run_experiments(build_dir: str | os.PathLike, *, amplitudes_deg: Sequence[float] = AMPLITUDES_DEG,
                     controllers: Sequence[str] = ("lqg", "qlqg"), stop_time: float = 2.0,
                     step_size: float = 1e-3, algorithm: str = "jacobi",
@@ -127,7 +144,10 @@ def run_experiments(build_dir: str | os.PathLike, *, amplitudes_deg: Sequence[fl
             e = run_experiment(build_dir, c, a, stop_time=stop_time, step_size=step_size,
                                algorithm=algorithm, out_dir=out_dir)
             out.append(e)
-            if progress is not None:
+            if progress is not None and e.diverged:
+                progress(f"{e.label:8s} {a:5g} deg: DIVERGED ({_growth_text(e.y)} for a {a:g} deg step): "
+                         f"no metrics ({e.wall_time_s:.2f} s)")
+            elif progress is not None:
                 m = e.metrics
                 st = "not settled" if math.isnan(m["settling_time_s"]) else f"{m['settling_time_s']:.3f} s"
                 progress(f"{e.label:8s} {a:5g} deg: overshoot {m['overshoot_pct']:.2f} %, "

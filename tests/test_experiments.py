@@ -72,10 +72,20 @@ def test_negative_step_is_normalized():
     assert _first_sample_after(m["settling_time_s"], 0.1 * math.log(50.0))
 
 
+def test_a_diverged_response_has_status_diverged_and_no_numbers():
+    # a response with NaN, or one that grows away from the command, is "diverged": no number of
+    # it may become a verdict (issue 27: overshoot 2.96e14 % printed and judged)
+    for y in (np.where(T > 1, np.nan, T), 0.1 * np.exp(5 * T)):
+        m = step_metrics(T, 1.0, y)
+        assert m["status"] == "diverged"
+        assert all(math.isnan(v) for k, v in m.items() if k != "status")
+    assert step_metrics(T, 1.0, 1.0 - np.exp(-T / 0.1))["status"] == "ok"
+
+
 @pytest.mark.parametrize("args,match", [
     ((T, 0.0, T), "0 at the end"),
     ((T, 1.0, T[:-1]), "same length"),
-    ((T, 1.0, np.where(T > 1, np.nan, T)), "finite"),
+    ((T, np.where(T > 1, np.nan, 1.0), T), "finite"),
     ((T[::-1], 1.0, T), "increasing"),
 ])
 def test_bad_metric_inputs(args, match):

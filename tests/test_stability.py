@@ -148,7 +148,7 @@ def test_cosim_warns_before_a_large_step_and_flags_the_divergence(build_dir, tmp
     p = subprocess.run([sys.executable, "-m", "qlqg.cli", "cosim", "--ssp", build_dir / "ServoLoop.ssp",
                         "--step-size", "0.5", "--out", out], cwd=ROOT, capture_output=True,
                        text=True, env=env, timeout=300)
-    assert p.returncode == 0, p.stderr
+    assert p.returncode == 1, p.stderr           # a diverged run is a failure, never exit 0
     warn, *rest = p.stderr.splitlines()
     assert warn.startswith("qlqg cosim: warning: the coupled loop is unstable at h = 0.5 s")
     from cosim.stability import largest_stable_step, loop_from_fmu
@@ -156,7 +156,9 @@ def test_cosim_warns_before_a_large_step_and_flags_the_divergence(build_dir, tmp
     limit, _ = largest_stable_step(loop_from_fmu(build_dir / "Controller.fmu"), "jacobi")
     assert f"largest stable step is h = {limit:.3g} s" in warn
     assert any("DIVERGED" in ln for ln in rest)
-    assert json.loads((tmp_path / "big.meta.json").read_text())["diverged"] is True
+    meta = json.loads((tmp_path / "big.meta.json").read_text())
+    assert meta["diverged"] is True and meta["status"] == "diverged"
+    assert not any("overshoot" in ln for ln in p.stdout.splitlines())     # no metric of a diverged run
     p = subprocess.run([sys.executable, "-m", "qlqg.cli", "cosim", "--ssp", build_dir / "ServoLoop.ssp",
                         "--stop-time", "0.5", "--out", out], cwd=ROOT, capture_output=True,
                        text=True, env=env, timeout=300)
@@ -176,7 +178,7 @@ def test_native_compensators_carry_the_design_so_the_step_check_runs(build_dir, 
     p = subprocess.run([sys.executable, "-m", "qlqg.cli", "cosim", "--ssp", build_dir / "native" / "ServoLoop.ssp",
                         "--step-size", "0.5", "--out", tmp_path / "n.csv"], cwd=ROOT, capture_output=True,
                        text=True, env=dict(os.environ, MPLBACKEND="Agg"), timeout=300)
-    assert p.returncode == 0, p.stderr
+    assert p.returncode == 1, p.stderr           # it diverges: a failure
     assert p.stderr.startswith("qlqg cosim: warning: the coupled loop is unstable at h = 0.5 s"), p.stderr
     assert json.loads((tmp_path / "n.meta.json").read_text())["diverged"] is True
 
