@@ -31,6 +31,9 @@ from .record import (DEFAULT_GAIN_RULE, DEFAULT_R, LQGLTR, PAPER_MU, Design, Des
                      _number, describe_gain_rule)
 from .tfl import design_tfl
 
+#: Section 4.1's gain replacing the element in the LQG/LTR design ("T_c sgn(x) assumed as x").
+PAPER_LINEAR_GAIN = 1.0
+
 __all__ = [
     "DesignOptions",
     "LQGLTR",
@@ -66,9 +69,9 @@ def lqg_ltr_design(plant, options=None, integral=None):
     lqg : LQGLTR
     """
     options = options or DesignOptions()
-    N_lin = plant.N(options.linear_gain)
-    plant.check_linearized(options.linear_gain,
-                           what=f"the LQG/LTR plant (linear_gain={options.linear_gain:g})")
+    gain = PAPER_LINEAR_GAIN if options.linear_gain is None else options.linear_gain
+    N_lin = plant.N(gain)
+    plant.check_linearized(gain, what=f"the LQG/LTR plant (linear_gain={gain:g})")
     if integral is None:
         tfl = design_tfl(N_lin, plant.C, mu=options.mu, crossover_rad_s=options.crossover_rad_s)
     else:
@@ -76,7 +79,8 @@ def lqg_ltr_design(plant, options=None, integral=None):
         tfl = design_tfl(N_lin, plant.C, crossover_rad_s=integral["crossover_rad_s"],
                          z_d=integral_z_d(N_lin, integral["zero_rad_s"]))
     G, S = control_gain(N_lin, plant.B, plant.C, options.rho)
-    return tfl, LQGLTR(rho=options.rho, linear_gain=options.linear_gain, G=G, S=S)
+    source = "paper" if options.linear_gain is None else "given"
+    return tfl, LQGLTR(rho=options.rho, linear_gain=gain, G=G, S=S, linear_gain_source=source)
 
 
 def _filter(plant, options, tfl, integral=None):
@@ -135,8 +139,10 @@ def _integral(plant, options):
     augmented = integral_plant(plant)
     if options.crossover_rad_s is not None:
         base = options.crossover_rad_s
-    else:        # the crossover the options' mu gives the paper's TFL on the plant itself
-        base = design_tfl(plant.N(options.linear_gain), plant.C, mu=options.mu).crossover_rad_s
+    else:        # the crossover the options' mu gives the paper's TFL on the plant itself (Eq. (41) shapes
+        # the loop to the target whatever the element's gain, so the paper's gain serves)
+        gain = PAPER_LINEAR_GAIN if options.linear_gain is None else options.linear_gain
+        base = design_tfl(plant.N(gain), plant.C, mu=options.mu).crossover_rad_s
     w_c = INTEGRAL_CROSSOVER_FACTOR * base
     w_I = INTEGRAL_ZERO_RATIO * w_c
     # the prefilter pole to 16 significant digits: what an FMU's start value holds (%.16g), so that
@@ -151,7 +157,8 @@ def _log_sigma(op):
 
 def _starts(points, R, options, lqg):
     """Start points of the iteration at ``R``, best first (see :func:`operating_points`)."""
-    cold = {"gains0": options.linear_gain}
+    cold = {"gains0": lqg.linear_gain if lqg is not None else
+            (PAPER_LINEAR_GAIN if options.linear_gain is None else options.linear_gain)}
     if lqg is not None and lqg.S is not None:
         cold["S0"] = lqg.S
     if not (options.warm_start and points):
@@ -384,6 +391,87 @@ def _synthesize(relation, options):
     return tables
 
 
+def _baseline_candidates(plant, points):
+    """Describing gains to scale ``linear_gain`` to: the plant's at the middle operating point,
+    then the others nearest to it in log R (single-element plants only)."""
+    if plant.n_elements != 1 or not points:
+        return []
+    Rs = [float(np.ravel(op.R)[0]) for op in points]
+    mid = math.log(sorted(Rs)[len(Rs) // 2])
+    order = sorted(range(len(points)), key=lambda i: abs(math.log(Rs[i]) - mid))
+    out = {}
+    for i in order:
+        g = float(np.ravel(points[i].gains_plant)[0])
+        if math.isfinite(g) and g > 0.0 and g not in out:
+            out[g] = Rs[i]
+    return list(out.items())
+
+
+def gate_baseline(plant, options, tfl, lqg, points, integral=None):
+    """The stability gate of the LQG/LTR baseline (:mod:`design.gate`), scaling ``linear_gain``.
+
+    Section 4.1 replaces the friction by the gain 1 ("T_c sgn(x) assumed as x"): for the
+    paper's servo a gain of the order of its describing gains, for a servo with a light
+    load a huge damping its compensator then assumes (J_L = 2e-3 kg.m2: the loop is
+    unstable while the load slides, +14 1/s). The method's intent is a gain of the
+    plant's own order, so where the paper's 1 fails the gate the design scales it to the
+    plant's describing gain at the middle operating point (then the others, nearest
+    first), and says so in ``lqg_ltr.note``. A ``linear_gain`` the user gave is kept, or
+    refused if it fails.
+
+    Returns
+    -------
+    tfl, lqg, gate : TFL, LQGLTR, GateResult
+
+    Raises
+    ------
+    DesignError
+        If the given ``linear_gain``, or every candidate, fails the gate (the message names
+        the regime and the gain).
+    """
+    from dataclasses import replace
+
+    from .gate import gate_model_compensator
+
+    def check(lq):
+        return gate_model_compensator(plant, lq.G, tfl.H, points, kind="lqg", linear_gain=lq.linear_gain)
+
+    gate = check(lqg)
+    if gate.ok:
+        return tfl, lqg, gate
+    if options.linear_gain is not None:
+        raise DesignError(f"[design] linear_gain = {options.linear_gain:g}: {gate.message()}; leave "
+                          "linear_gain out (the design then scales it to the plant's describing gain) "
+                          "or give one of the plant's order")
+    tried = [f"{lqg.linear_gain:g}"]
+    for g, R in _baseline_candidates(plant, points):
+        tfl_g, lqg_g = lqg_ltr_design(plant, replace(options, linear_gain=g), integral)
+        gate_g = check(lqg_g)
+        if gate_g.ok:
+            note = (f"linear_gain = {g:.4g}, the plant's describing gain at R = {R:g}, instead of "
+                    f"section 4.1's {lqg.linear_gain:g}, with which {gate.message()}")
+            return tfl_g, replace(lqg_g, linear_gain_source="scaled", note=note), gate_g
+        tried.append(f"{g:.4g}")
+    raise DesignError(f"the LQG/LTR baseline fails the stability gate for every linear_gain tried "
+                      f"({', '.join(tried)}): {gate.message()}; give [design] linear_gain")
+
+
+def gate_qlqg(plant, tfl, points, G, nonlinearity):
+    """The stability gate of the QLQG/LTR compensator (:mod:`design.gate`); raises if it fails."""
+    from .gate import gate_model_compensator
+
+    slope = 0.0
+    if nonlinearity:
+        x, f = (np.asarray(a, dtype=float) for a in nonlinearity[0])
+        slope = float(f[1] / x[1]) if x.size > 1 and x[1] > 0 else 0.0
+    gate = gate_model_compensator(plant, G, tfl.H, points, kind="qlqg", slope_at_rest=slope,
+                                  crossover_rad_s=tfl.crossover_rad_s)
+    if not gate.ok:
+        raise DesignError(f"{gate.message()}; the shipped compensator would diverge: change rho, mu "
+                          "(or crossover_rad_s) or the operating points R")
+    return gate
+
+
 def _specs(plant, tfl, lqg, points, G, bounds=None):
     from .spec_checks import design_specs      # python-control is imported only when specs are checked
     return design_specs(plant, tfl, lqg, points, G, bounds=bounds)
@@ -436,13 +524,16 @@ def design(plant=None, options=None, **overrides):
     tfl, lqg = lqg_ltr_design(plant, options, integral)
     dropped = []
     points = operating_points(plant, options, tfl, lqg, dropped=dropped, integral=integral)
+    tfl, lqg, gate_lqg = gate_baseline(plant, options, tfl, lqg, points, integral)
     G = select_gain(points, options.gain_rule)
     relation = describing_relation(points)
     nonlinearity = _synthesize(relation, options)
+    stability = {"lqg": gate_lqg.to_dict(),
+                 "qlqg": gate_qlqg(plant, tfl, points, G, nonlinearity).to_dict()}
     specs = _specs(plant, tfl, lqg, points, G, options.spec_bounds) if options.specs else {}
     return Design(plant=plant, options=options, tfl=tfl, lqg_ltr=lqg, operating_points=points,
                   gain_rule=dict(options.gain_rule), G=G, relation=relation,
                   nonlinearity=nonlinearity, specs=specs, dropped=tuple(dropped),
                   integral=None if integral is None else {k: v for k, v in integral.items()
                                                           if k != "crossover_rad_s"},
-                  T_c_model=T_c_model)
+                  T_c_model=T_c_model, stability=stability)

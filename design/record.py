@@ -88,8 +88,12 @@ class DesignOptions:
         :func:`design.tfl.mu_for_crossover`); give at most one of the two.
     rho : float or None
         LTR control weight (paper: 0.01; see below for ``None``).
-    linear_gain : float
-        Gain replacing each element in the LQG/LTR design (section 4.1: 1).
+    linear_gain : float or None
+        Gain replacing each element in the LQG/LTR design (section 4.1: 1). ``None``
+        (default): the paper's 1 where the LQG/LTR loop passes the stability gate on this
+        plant (:mod:`design.gate`), else the plant's describing gain at the middle
+        operating point (then the others, nearest first), the first that passes; a given
+        number that fails the gate is refused (:func:`~design.qlqg.design`).
     R : tuple of float
         Command intensities of the operating points (paper: 1e-1 ... 1e-7).
     W, V : float
@@ -143,7 +147,7 @@ class DesignOptions:
     mu: float | None = None
     crossover_rad_s: float | None = None
     rho: float | None = None
-    linear_gain: float = 1.0
+    linear_gain: float | None = None
     R: tuple = DEFAULT_R
     W: float = 0.0
     V: float = 0.0
@@ -189,7 +193,7 @@ class DesignOptions:
                                   f"T_c_max={self.T_c_max!r}")
             set_("T_c_min", lo)
             set_("T_c_max", hi)
-        set_("linear_gain", _number("linear_gain", self.linear_gain))
+        set_("linear_gain", _number("linear_gain", self.linear_gain, allow_none=True))
         if isinstance(self.R, (str, bytes)) or not isinstance(self.R, (Sequence, np.ndarray)):
             R = (self.R,)
         else:
@@ -255,12 +259,20 @@ class LQGLTR:
         Control gain, Eq. (15).
     S : (n, n) ndarray or None
         CARE solution (not stored in design.json).
+    linear_gain_source : str
+        Where ``linear_gain`` comes from: ``"paper"`` (section 4.1's 1), ``"given"``
+        (``[design] linear_gain``) or ``"scaled"`` (the plant's describing gain at an
+        operating point, because the paper's 1 failed the stability gate).
+    note : str or None
+        Why it was scaled, in words (the gate's finding with the paper's 1).
     """
 
     rho: float
     linear_gain: float
     G: np.ndarray
     S: np.ndarray | None = None
+    linear_gain_source: str = "given"
+    note: str | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -298,6 +310,9 @@ class Design:
     T_c_model : float or None
         The compensator's friction-model level (the controller FMUs' ``T_c_model``);
         None: the plant's ``T_c``.
+    stability : dict
+        The stability gate (:mod:`design.gate`) of each compensator, by key ``"lqg"``,
+        ``"qlqg"``: ``GateResult.to_dict()``; empty for a design.json written before it.
     """
 
     plant: Plant
@@ -313,6 +328,7 @@ class Design:
     dropped: tuple = ()
     integral: dict | None = None
     T_c_model: float | None = None
+    stability: dict = field(default_factory=dict)
 
     def gain_point_R(self):
         """R of the operating point whose G is the final G (rule ``"operating_point"``: the kept
@@ -439,7 +455,9 @@ def design_to_dict(d):
                 "crossover_rad_s": float(d.tfl.crossover_rad_s),
                 "P": np.asarray(d.tfl.P).tolist()},
         "lqg_ltr": {"rho": float(d.lqg_ltr.rho), "linear_gain": float(d.lqg_ltr.linear_gain),
-                    "control_gain": _flat(d.lqg_ltr.G)},
+                    "control_gain": _flat(d.lqg_ltr.G), "linear_gain_source": d.lqg_ltr.linear_gain_source,
+                    "note": d.lqg_ltr.note},
+        "stability_gate": dict(d.stability),
         "qlqg_ltr": {
             "W": float(d.options.W), "V": float(d.options.V),
             "operating_points": [_point_to_dict(op, plant.n, k) for op in d.operating_points],
@@ -499,7 +517,8 @@ def design_from_dict(data):
         lq = _get(data, "lqg_ltr", "the top level")
         lqg = LQGLTR(rho=float(_get(lq, "rho", "lqg_ltr")),
                      linear_gain=float(_get(lq, "linear_gain", "lqg_ltr")),
-                     G=np.array(_get(lq, "control_gain", "lqg_ltr"), dtype=float).reshape(m, n))
+                     G=np.array(_get(lq, "control_gain", "lqg_ltr"), dtype=float).reshape(m, n),
+                     linear_gain_source=str(lq.get("linear_gain_source", "given")), note=lq.get("note"))
         q = _get(data, "qlqg_ltr", "the top level")
         rows = plant.input_rows()
         points = []
@@ -533,7 +552,8 @@ def design_from_dict(data):
                                     for x in q.get("dropped_operating_points") or ()),
                       integral=None if data.get("integral") is None else {
                           k: float(v) for k, v in dict(data["integral"]).items()},
-                      T_c_model=None if data.get("T_c_model") is None else float(data["T_c_model"]))
+                      T_c_model=None if data.get("T_c_model") is None else float(data["T_c_model"]),
+                      stability=dict(data.get("stability_gate") or {}))
     except (TypeError, ValueError) as exc:
         if isinstance(exc, DesignError):
             raise

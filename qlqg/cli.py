@@ -71,7 +71,10 @@ def run_design(args):
     its = sum(op.iterations for op in d.operating_points)
     print(f"wrote {path}")
     print(f"  filter gain H         {fmt(d.H)}  (mu = {d.tfl.mu:g}, crossover {d.tfl.crossover_rad_s:.4g} rad/s)")
-    print(f"  LQG/LTR gain G        {fmt(d.lqg_ltr.G)}  (rho = {d.lqg_ltr.rho:g})")
+    print(f"  LQG/LTR gain G        {fmt(d.lqg_ltr.G)}  (rho = {d.lqg_ltr.rho:g}, linear_gain = "
+          f"{d.lqg_ltr.linear_gain:.4g}, {d.lqg_ltr.linear_gain_source})")
+    if d.lqg_ltr.note:
+        print(f"  LQG/LTR baseline      {d.lqg_ltr.note}")
     print(f"  QLQG/LTR gain G       {fmt(d.G)}  ({d.describe_gain()})")
     print(f"  operating points      {len(d.operating_points)} ({its} Riccati/Lyapunov evaluations)")
     for x in d.dropped:

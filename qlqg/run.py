@@ -283,6 +283,8 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
                    "outputs at the end")
     for x in d.dropped:
         _say(progress, f"      dropped R = {x['R']:g}: {x['reason']}")
+    if d.lqg_ltr.note:
+        _say(progress, f"      LQG/LTR baseline: {d.lqg_ltr.note}")
 
     _say(progress, "[2/6] build: Plant.fmu, Controller.fmu, ControllerLQG.fmu, ControllerPID.fmu, ServoLoop*.ssp")
     t0 = time.perf_counter()

@@ -95,6 +95,27 @@ def test_each_design_of_the_corpus_holds_its_equations(corpus):
         assert np.all(np.linalg.eigvals(N_lin - d.plant.B @ d.lqg_ltr.G).real < 0), params
 
 
+def test_every_baseline_of_the_corpus_is_stable_on_the_real_plant(corpus):
+    """Issue 27: the LQG/LTR baseline's loop with the plant sliding (friction slope 0) and at
+    every operating point, rebuilt here from the matrices: stable for every servo of the box
+    (section 4.1's linear_gain = 1 was unstable while sliding on four of them). Eigenvalues of
+    the balanced matrix (SciPy's ``matrix_balance``) are exact to 64 n^2 u of its norm: a largest
+    real part within that is a marginal mode, above it a growth."""
+    import scipy.linalg as sla
+
+    for params, _, d in corpus:
+        p, lq = d.plant, d.lqg_ltr
+        el = p.elements[0]
+        A_c = p.N(lq.linear_gain) - p.B @ lq.G - d.H @ p.C
+        for g in [0.0] + [float(op.gains_plant[0]) for op in d.operating_points]:
+            A = np.block([[p.A0 - g * np.outer(el.output_col, el.input_row), -p.B @ lq.G], [d.H @ p.C, A_c]])
+            A_b, _ = sla.matrix_balance(A, permute=False)
+            tol = backward_error_bound(2 * p.n) * np.linalg.norm(A_b)
+            assert max(np.linalg.eigvals(A_b).real) <= tol, (params, g)
+        assert d.stability["lqg"]["ok"] and d.stability["qlqg"]["ok"], params
+        assert (lq.linear_gain_source == "scaled") == (lq.note is not None)
+
+
 def test_the_corpus_covers_the_box(corpus):
     """The draw is what it says: each parameter spans most of its decades, zeros included."""
     for k, (lo, hi) in SERVO_BOX.items():
