@@ -35,7 +35,7 @@ from typing import Callable
 from artefacts.pid_build import PID_ARTEFACTS, build_pid_artefacts
 from artefacts.sampled import SAMPLED, SAMPLED_DIR
 
-__all__ = ["ARTEFACTS", "BuildError", "build_all"]
+__all__ = ["ARTEFACTS", "BuildError", "build_all", "pid_left_out", "PID_ALL"]
 
 #: File names written by :func:`build_all`, in build order.
 ARTEFACTS = ("Plant.fmu", "Controller.fmu", "ControllerLQG.fmu", "ServoLoop.ssp", "ServoLoopLQG.ssp",
@@ -45,6 +45,9 @@ NATIVE_ARTEFACTS = tuple(f"native/{name}" for name in ARTEFACTS)
 #: The FMI 3.0 FMUs of the same C models (``artefacts.native_fmi3``), in ``fmi3/``.
 FMI3_ARTEFACTS = ("fmi3/Plant.fmu", "fmi3/Controller.fmu", "fmi3/ControllerLQG.fmu")
 ARTEFACTS = ARTEFACTS + NATIVE_ARTEFACTS + FMI3_ARTEFACTS
+#: The PID baseline's artefacts, pythonfmu and native: left out of a build whose servo no PID of the
+#: rule fits (:func:`pid_left_out`).
+PID_ALL = (*PID_ARTEFACTS, *(f"native/{name}" for name in PID_ARTEFACTS))
 #: The firmware FMUs (``qlqg build --sample-time TS``; ``artefacts.sampled``), in ``sampled/``.
 SAMPLED_ARTEFACTS = tuple(f"{SAMPLED_DIR}/{ident}.fmu" for ident, _, _ in SAMPLED.values())
 
@@ -60,6 +63,19 @@ class BuildError(RuntimeError):
 def _say(progress, text):
     if progress is not None:
         progress(text)
+
+
+def pid_left_out(d):
+    """Why the PID baseline is left out of a design's build (no PID of the rule fits its servo:
+    :func:`design.pid.pid_for_design` refuses it), or None when it is built."""
+    from design import DesignError
+    from design.pid import pid_for_design
+
+    try:
+        pid_for_design(d)
+    except DesignError as exc:
+        return str(exc)
+    return None
 
 
 def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
@@ -85,7 +101,9 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
     Returns
     -------
     dict
-        Artefact file name -> final path (see :data:`ARTEFACTS`).
+        Artefact file name -> final path (see :data:`ARTEFACTS`); without the PID baseline's
+        (:data:`PID_ALL`) where no PID of the rule fits the servo (:func:`pid_left_out`, said
+        in one progress line; an earlier build's PID artefacts in ``out_dir`` are removed).
 
     Raises
     ------
@@ -140,11 +158,16 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
                        f"the plant and a {SSP_COMMAND_DEG:g} deg command Controller.r bound as parameters)")
         _build_native(design_path, staging, plant, progress)
         _build_fmi3(staging, progress)
-        try:                                        # the PID baseline (artefacts.pid_build)
-            build_pid_artefacts(design_path, staging, plant, SSP_COMMAND_DEG, progress)
-        except Exception as exc:
-            raise BuildError(str(exc)) from exc
+        left_out = pid_left_out(d)
         names = ARTEFACTS
+        if left_out is None:
+            try:                                    # the PID baseline (artefacts.pid_build)
+                build_pid_artefacts(design_path, staging, plant, SSP_COMMAND_DEG, progress)
+            except Exception as exc:
+                raise BuildError(str(exc)) from exc
+        else:                   # a baseline that does not fit is left out, in one named line
+            _say(progress, f"  PID baseline left out (ControllerPID.fmu, ServoLoopPID.ssp not built): {left_out}")
+            names = tuple(n for n in ARTEFACTS if n not in PID_ALL)
         if sample_time is not None:
             _build_sampled(design_path, staging, sample_time, u_max, progress)
             names = ARTEFACTS + SAMPLED_ARTEFACTS
@@ -156,6 +179,10 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
         for name in names:
             os.replace(staging / name, out_dir / name)
             out[name] = out_dir / name
+        if left_out is not None:            # an earlier build's PID would be of another design
+            for p in (out_dir / n for n in PID_ALL):
+                if p.is_file():
+                    p.unlink()
         if sample_time is None:
             stale = [p for p in (out_dir / n for n in SAMPLED_ARTEFACTS) if p.is_file()]
             for p in stale:

@@ -125,6 +125,9 @@ class PIDTuning:
         ``control.margin`` of the loop on the linear plant (gain margin ``inf`` if none).
     b : float
         Setpoint weight of the P and D terms, ``0 <= b <= 1`` (the rule's: see :func:`pid_baseline`).
+    fallback : str
+        ``""`` for the rule's defaults; else what :func:`pid_for_design` changed for this
+        plant (a lower derivative corner, a PI, a lower crossover) and why.
     """
 
     Kp: float
@@ -143,6 +146,8 @@ class PIDTuning:
     measured_phase_margin_deg: float
     measured_gain_margin: float
     b: float = 0.0
+    #: Where the rule had to depart from its defaults for this plant (:func:`pid_for_design`), or "".
+    fallback: str = ""
 
     #: The controller's parameters (the FMU's tunable parameters), in order.
     PARAMETERS = ("Kp", "Ki", "Kd", "T_f", "T_ff", "T_r", "v_ff", "b")
@@ -225,7 +230,8 @@ def _servo_feedforward(plant):
 
 
 def pid_baseline(plant, crossover_rad_s, *, phase_margin_deg=60.0, integral_ratio=4.0,
-                 derivative_ratio=10.0, command_filter_s=None, velocity_band_rad_s=1e-3, setpoint_weight=None):
+                 derivative_ratio=10.0, command_filter_s=None, velocity_band_rad_s=1e-3, setpoint_weight=None,
+                 derivative=True):
     """Tune the PID with Coulomb feed-forward to a crossover (the rule of :mod:`design.pid`).
 
     Parameters
@@ -251,6 +257,11 @@ def pid_baseline(plant, crossover_rad_s, *, phase_margin_deg=60.0, integral_rati
         ``b`` of the P and D terms, in [0, 1] (0: the command acts through the integral
         only; 1: the 1-DOF PID on the error). Default: the rule's, the largest ``b`` (to
         0.01) whose step on the linear plant overshoots by at most 5 %.
+    derivative : bool, optional
+        False: a PI (``Kd = 0``) whose integral corner gives the margin,
+        ``Kp (1 - j / integral_ratio) = C(j w_c)`` (``integral_ratio`` is then solved for,
+        not taken): for a plant whose phase at w_c is above ``phase_margin - 180`` deg
+        (a damped motor side), which a PID's lead cannot lower.
 
     Returns
     -------
@@ -295,8 +306,17 @@ def pid_baseline(plant, crossover_rad_s, *, phase_margin_deg=60.0, integral_rati
     target = np.exp(1j * math.radians(pm - 180.0)) / P_c       # C(j w_c) of the rule
     alpha = 1.0 - 1j / a                                        # Kp (1 + w_c / (a s)) at s = j w_c
     beta = s / (T_f * s + 1.0)                                  # Kd s / (T_f s + 1)
-    Kp, Kd = np.linalg.solve([[alpha.real, beta.real], [alpha.imag, beta.imag]], [target.real, target.imag])
-    Kp, Kd = float(Kp), float(Kd)
+    if derivative:
+        Kp, Kd = np.linalg.solve([[alpha.real, beta.real], [alpha.imag, beta.imag]], [target.real, target.imag])
+        Kp, Kd = float(Kp), float(Kd)
+    else:                   # PI: Kp (1 - j / a) = target, the lag of the integral gives the margin
+        Kp, Kd = float(target.real), 0.0
+        if not (Kp > 0.0 and target.imag < 0.0 and Kp / -target.imag > 1.0):
+            raise DesignError(
+                f"a PI cannot give phase_margin_deg={pm:g} at crossover_rad_s={w_c:g}: the plant's phase "
+                f"there is {math.degrees(np.angle(P_c)):.2f} deg, which an integral's lag of at most 45 deg "
+                "does not bring to the margin")
+        a = Kp / -float(target.imag)
     if not Kp > 0.0 or not Kd >= 0.0:
         raise DesignError(
             f"a PID cannot give phase_margin_deg={pm:g} at crossover_rad_s={w_c:g} with "
@@ -377,11 +397,72 @@ def loop_crossover(d):
     return float(d.tfl.crossover_rad_s)
 
 
+#: The rule's departures for a plant its defaults do not fit, tried in this order at each crossover
+#: (a derivative corner nearer w_c lowers the loop's gain at a gearbox resonance; a PI has the
+#: least gain there and needs no lead): ``(options of pid_baseline, what it is in words)``.
+FALLBACKS = (({}, ""),
+             ({"derivative_ratio": 5.0}, "derivative corner 5 w_c"),
+             ({"derivative_ratio": 3.0}, "derivative corner 3 w_c"),
+             ({"derivative_ratio": 2.0}, "derivative corner 2 w_c"),
+             ({"derivative": False}, "a PI (Kd = 0), its integral corner set for the margin"))
+#: Crossovers tried below the design's, as fractions of it (a resonance the loop must stay under).
+CROSSOVER_FRACTIONS = (1.0, 2.0 ** -0.5, 0.5, 2.0 ** -1.5, 0.25, 2.0 ** -2.5, 0.125)
+
+
+def pid_gate(plant, tuning, points):
+    """The stability gate (:mod:`design.gate`) of a tuned PID: its loop with the plant sliding,
+    stuck and at the describing gains of ``points``."""
+    import control
+
+    from .gate import gate_linear_compensator
+
+    K = control.ss(pid_tf(tuning))
+    A, B, C, D = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (K.A, K.B, K.C, K.D))
+    return gate_linear_compensator("PID", plant, (A, -B, C, -D), points)   # u = C(s) (r - y)
+
+
 def pid_for_design(d, **options):
     """The baseline of a design: its servo (before an integral design's augmentation) tuned by
-    :func:`pid_baseline` to :func:`loop_crossover` of the design; ``options`` go to it."""
+    :func:`pid_baseline` to :func:`loop_crossover` of the design.
+
+    With ``options`` they go to :func:`pid_baseline` as given. Without, the rule's defaults
+    first; where they do not fit the plant (a gearbox resonance the loop crosses again, a
+    phase the PID's lead cannot bring to the margin, a loop unstable at an operating point of
+    the design), the departures of :data:`FALLBACKS` at the design's crossover, then at lower
+    crossovers (:data:`CROSSOVER_FRACTIONS`): the first tuning that measures as the rule asks
+    and passes the stability gate (:func:`pid_gate`). The tuning's ``fallback`` says which.
+
+    Raises
+    ------
+    DesignError
+        If none fits: naming the rule's own failure at the design's crossover.
+    """
+    from dataclasses import replace
+
     plant = d.plant
     if d.integral is not None:
         from .integral import base_plant
         plant = base_plant(plant)
-    return pid_baseline(plant, loop_crossover(d), **options)
+    w_c = loop_crossover(d)
+    if options:
+        return pid_baseline(plant, w_c, **options)
+    first = None
+    for frac in CROSSOVER_FRACTIONS:
+        for kw, words in FALLBACKS:
+            try:
+                t = pid_baseline(plant, frac * w_c, **kw)
+            except DesignError as exc:
+                first = first or exc
+                continue
+            gate = pid_gate(plant, t, d.operating_points)
+            if not gate.ok:
+                first = first or DesignError(gate.message())
+                continue
+            if frac == 1.0 and not words:
+                return t
+            parts = [words] if words else []
+            if frac != 1.0:
+                parts.append(f"crossover {frac * w_c:.4g} rad/s ({frac:.3g} of the design's {w_c:.4g})")
+            return replace(t, fallback=f"{'; '.join(parts)}, because with the rule's defaults: {first}")
+    raise DesignError(f"no PID of the rule fits this plant (tried derivative corners 10, 5, 3, 2 w_c and a PI, "
+                      f"at crossovers {w_c:.4g} rad/s down to {w_c / 8:.4g}); with the defaults: {first}")

@@ -289,3 +289,43 @@ def test_setpoint_weight_out_of_range_is_refused(servo, tuning):
 
 def test_parameters_are_the_fmus(tuning):
     assert PARAMETERS == PIDTuning.PARAMETERS == tuple(tuning.gains())
+
+
+# --------------------------------------------------------------------------- the box (issue 27)
+#: Servos of the box (tests/test_servo_box.py's corpus) where the rule's defaults do not fit.
+DAMPED_MOTOR = dict(J_m=1.42e-5, B_m=5.95e-3, N_G=5.95, K_G=3.4e4, J_L=1.94e-3, T_c=1.75e-4)
+UNDAMPED_GEAR = dict(J_m=1.69e-4, B_m=0.0, N_G=136.0, K_G=1310.0, J_L=0.0124, T_c=0.026)
+
+
+def test_a_damped_motor_gets_a_pi_that_measures_as_the_rule_asks():
+    # the plant's phase at w_c is -96.7 deg: the PID's lead cannot lower it to -120, a PI's lag can
+    d = design.design(design.servo_plant(**DAMPED_MOTOR), specs=False)
+    with pytest.raises(design.DesignError, match="Kd >= 0"):
+        pid_baseline(d.plant, d.tfl.crossover_rad_s)
+    from design.pid import pid_for_design, pid_gate
+    t = pid_for_design(d)
+    assert t.Kd == 0.0 and t.fallback.startswith("a PI (Kd = 0)") and "Kd >= 0" in t.fallback
+    P = linear_plant_ss(d.plant)
+    gm, pm, _, wgc = ct.margin(pid_tf(t) * P)                 # measured independently of the rule
+    assert wgc == pytest.approx(d.tfl.crossover_rad_s, rel=1e-6) and pm == pytest.approx(60.0, abs=1e-6)
+    assert pid_gate(d.plant, t, d.operating_points).ok
+
+
+def test_a_baseline_no_pid_fits_is_left_out_in_one_named_line(tmp_path):
+    # an undamped gear (B_m = 0): every PID of the rule crosses 0 dB again at the resonance
+    from artefacts.pipeline import PID_ALL, build_all, pid_left_out
+    from design.pid import pid_for_design
+    d = design.design(design.servo_plant(**UNDAMPED_GEAR), specs=False)
+    with pytest.raises(design.DesignError, match="no PID of the rule fits this plant.*resonance"):
+        pid_for_design(d)
+    assert "no PID of the rule fits" in pid_left_out(d)
+    path = design.write_design(d, tmp_path / "design.json")
+    out = tmp_path / "b"
+    (out / "native").mkdir(parents=True)
+    (out / "ControllerPID.fmu").write_bytes(b"an earlier build's")
+    lines = []
+    built = build_all(path, out, progress=lines.append)
+    assert not any(n in built for n in PID_ALL) and "Controller.fmu" in built
+    assert [ln for ln in lines if "PID baseline left out" in ln] == [
+        ln for ln in lines if "PID" in ln and "left out" in ln] and len([ln for ln in lines if "left out" in ln]) == 1
+    assert not (out / "ControllerPID.fmu").exists()          # not an earlier build's, of another design
