@@ -178,6 +178,35 @@ def check_parameters(system, parameters: Mapping[str, float], option: str = "--p
                               + (f" (the command: use {command_options})" if key == "Controller.r" else ""))
 
 
+#: The SI base-unit exponents of the loop roles' units (FMI ``BaseUnit``: kg, m, s, rad).
+_ROLE_UNITS = {"N.m": {"kg": 1, "m": 2, "s": -2, "rad": 0}, "rad": {"kg": 0, "m": 0, "s": 0, "rad": 1},
+               "rad/s": {"kg": 0, "m": 0, "s": -1, "rad": 1}}
+
+
+def _port_unit(md, v):
+    """The unit a port declares (its own or its type's), or None."""
+    unit = getattr(v, "unit", None) or (getattr(v.declaredType, "unit", None) if v.declaredType else None)
+    return unit or None
+
+
+def _unit_mismatch(md, v, unit):
+    """Why port ``v``'s declared unit is not the role's ``unit``, or None (same unit, or none declared:
+    then nothing is known to contradict the role). By the FMU's ``BaseUnit`` where it defines one
+    (exponents, factor and offset), else by the name with ``.``, ``*`` and blanks taken out."""
+    declared = _port_unit(md, v)
+    if declared is None:
+        return None
+    base = next((u.baseUnit for u in md.unitDefinitions if u.name == declared and u.baseUnit), None)
+    if base is not None and unit in _ROLE_UNITS:
+        exps = {k: int(getattr(base, k)) for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad")}
+        want = {k: 0 for k in exps} | _ROLE_UNITS[unit]
+        if exps == want and float(base.factor) == 1.0 and float(base.offset) == 0.0:
+            return None
+        return f"has unit {declared!r}, not the role's {unit!r}"
+    norm = lambda t: "".join(ch for ch in t if ch not in ". *\u00b7")  # noqa: E731
+    return None if norm(declared) == norm(unit) else f"has unit {declared!r}, not the role's {unit!r}"
+
+
 def check_ports(fmu, ports: Mapping[str, str], roles: Mapping[str, tuple], *,
                 label: str | None = None, mappable: bool = True,
                 all_roles: Iterable[str] | None = None) -> None:
@@ -213,11 +242,16 @@ def check_ports(fmu, ports: Mapping[str, str], roles: Mapping[str, tuple], *,
                           f"{', '.join(map(repr, known))}")
     md = _model_description(fmu)
     variables = {v.name: v for v in md.modelVariables}
-    for role, (causality, _unit, meaning) in roles.items():
+    for role, (causality, unit, meaning) in roles.items():
         port = ports.get(role, role)
         v = variables.get(port)
         if v is not None and v.causality == causality and v.type == "Real":
-            continue
+            wrong = _unit_mismatch(md, v, unit)
+            if wrong is None:
+                continue
+            given = f"--map {role}={port}: " if role in ports else ""
+            who = label or f"the plant FMU {str(fmu)!r}"
+            raise OptionError(f"{given}{who}: its {causality} {port!r} {wrong} (the loop's role {role!r}: {meaning})")
         have = sorted(n for n, x in variables.items() if x.causality == causality and x.type == "Real")
         what = f"has no Real {causality} {port!r}" if v is None or v.type != "Real" else \
             f"has {port!r} as {'an' if v.causality[0] in 'aeiou' else 'a'} {v.causality}, not an {causality}"

@@ -221,3 +221,32 @@ def test_messages_name_what_each_command_accepts(b, other_fmu, tmp_path, capsys)
     line = capsys.readouterr().err.strip()
     assert "has 'LoadAngle' as an output, not an input" in line, line
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("cmd", ["cosim", "ssp"])
+@pytest.mark.parametrize("maps,needle", [
+    (["--map", "theta_L=omega_L"], "its output 'omega_L' has unit 'rad/s', not the role's 'rad'"),
+    (["--map", "u=tau_d", "--map", "theta_L=twist"], None),       # units right (N.m, rad): accepted
+    (["--map", "theta_L=tau_f"], "its output 'tau_f' has unit 'N.m', not the role's 'rad'"),
+])
+def test_a_port_of_another_unit_is_refused_before_the_run(b, tmp_path, capsys, cmd, maps, needle):
+    # issue 27 item 14: --map theta_L=omega_L (a rad/s port in the rad role) ran silently
+    from qlqg.cli import main
+
+    out = tmp_path / "o" / ("x.ssp" if cmd == "ssp" else "x.csv")
+    rc = main([cmd, "--controller", str(b / "Controller.fmu"), "--plant", str(b / "Plant.fmu"), *maps,
+               "--out", str(out), *(["--stop-time", "0.01"] if cmd == "cosim" else [])])
+    line = capsys.readouterr().err.strip()
+    if needle is None:
+        assert rc == 0, line
+        return
+    assert rc == 1 and len(line.splitlines()) == 1 and needle in line, line
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_port_without_a_unit_is_taken_as_the_roles(other_fmu):
+    # the other tool's FMU declares no units: nothing contradicts the role, so it is accepted
+    from qlqg.cosim_options import check_ports
+    from cosim.ssp import LOOP_PORTS
+
+    check_ports(other_fmu, {"u": "MotorTorque", "theta_L": "LoadAngle"}, LOOP_PORTS)
