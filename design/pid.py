@@ -326,7 +326,9 @@ def pid_baseline(plant, crossover_rad_s, *, phase_margin_deg=60.0, integral_rati
     Ki = Kp * w_c / a
     partial = PIDTuning(Kp, Ki, Kd, T_f, T_ff, T_r, v_ff, VELOCITY_SOURCE, w_c, pm, a, b,
                         math.nan, math.nan, math.nan)
-    L = pid_tf(partial) * P
+    # in state space: the loop's transfer function has coefficients over many decades (a stiff
+    # gear), whose polynomial roots SciPy warns about; the state-space poles are eigenvalues
+    L = control.ss(pid_tf(partial)) * P
     gm, pm_meas, _wpc, wgc = control.margin(L)
     _check_loop(L, w_c, pm, float(wgc), float(pm_meas))
     tuned = PIDTuning(Kp, Ki, Kd, T_f, T_ff, T_r, v_ff, VELOCITY_SOURCE, w_c, pm, a, b,
@@ -342,7 +344,8 @@ def _overshoot(tuning, P, w_c):
     import control
 
     t = np.linspace(0.0, 40.0 / w_c, 1601)
-    _, y = control.step_response(control.feedback(P, pid_tf(tuning)) * pid_reference_tf(tuning), t)
+    _, y = control.step_response(control.feedback(P, control.ss(pid_tf(tuning))) *
+                                 control.ss(pid_reference_tf(tuning)), t)
     return 100.0 * max(0.0, float(np.max(np.asarray(y).ravel())) - 1.0)
 
 

@@ -106,22 +106,25 @@ def spec_lines(d):
         bound = spec.get("bound")
         shown = (" ... ".join(map(num, bound)) if isinstance(bound, (list, tuple)) else num(bound))
         per = spec.get("per_operating_point") or []
+        failed = [float(row["R"]) for row in per if not row["pass"]]
+        if per:         # the verdict over the operating points first, then where it holds and where not
+            head = ("pass at every operating point" if not failed else
+                    f"FAIL at {'every operating point' if len(failed) == len(per) else f'{len(failed)} of {len(per)} operating points'}")
+        else:
+            head = "pass" if spec["pass"] else "FAIL"
         parts = []
         at_g = next((row for row in per if R_g is not None and float(row["R"]) == R_g), None)
         if at_g is not None:
-            parts.append(f"at R = {R_g:g} (the operating point of G): {num(at_g['value'])} {unit} "
-                         f"{'pass' if at_g['pass'] else 'FAIL'}")
+            parts.append(f"at the operating point of G, R = {R_g:g}: {num(at_g['value'])} {unit} "
+                         f"({'holds' if at_g['pass'] else 'fails'} there)")
         if per:
             parts.append(f"worst at R = {float(spec['worst_R']):g}: {num(spec['value'])} {unit}")
-            failed = [float(row["R"]) for row in per if not row["pass"]]
             if failed and len(failed) < len(per):
                 parts.append("fails at R = " + ", ".join(f"{R:g}" for R in failed))
-            elif failed:
-                parts.append("fails at every operating point")
         else:
             parts.append(f"value {num(spec.get('value'))} {unit}")
         parts.append(f"bound {shown} {unit}".rstrip())
-        lines.append(f"  spec {name:<26} {'pass' if spec['pass'] else 'FAIL'}  " + "; ".join(parts))
+        lines.append(f"  spec {name:<26} {head}: " + "; ".join(parts))
     return lines
 
 

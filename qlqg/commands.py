@@ -426,7 +426,8 @@ def _encoder_counts(text):
 
 
 def run_run(args):
-    """Run ``qlqg run``; exit 0, or 1 when a side study failed (after everything was written)."""
+    """Run ``qlqg run``; exit 0, or 1 when an experiment diverged or a side study failed (after everything
+    was written), said in one line."""
     from cosim.master import CosimError
     from artefacts.pipeline import BuildError
     from qlqg.run import run
@@ -441,7 +442,10 @@ def run_run(args):
                 skip=tuple(dict.fromkeys(args.skip)), encoder_counts=args.encoder_counts)
     except (BuildError, CosimError, SSPError) as exc:
         raise _error(exc) from exc
-    for name, err in s.failed_studies:
-        print(f"qlqg run: error: side study {name} failed: {err}; the design, FMUs, experiments, figures and "
-              f"{s.report} are written", file=sys.stderr)
-    return 1 if s.failed_studies else 0
+    problems = [f"{e.label} {e.amplitude_deg:g} deg diverged" for e in s.experiments if e.diverged]
+    problems += [f"side study {name} failed: {err}" for name, err in s.failed_studies]
+    if problems:            # one line, whatever the number (the report has each in full)
+        head = problems[0] if len(problems) == 1 else f"{len(problems)} problems: " + "; ".join(problems)
+        print(f"qlqg run: error: {head}; the design, FMUs, experiments, figures and {s.report} are written",
+              file=sys.stderr)
+    return 1 if problems else 0

@@ -145,3 +145,30 @@ def test_sweep_amplitudes_beyond_the_operating_range_warn_before_any_case(build,
                              "outside the design's operating range 0.0402 ... 122 deg"), err[0]
     _warn_operating_range(build, ["qlqg"], None)           # the default amplitudes: nothing to say
     assert capsys.readouterr().err == ""
+
+
+def test_qlqg_run_names_every_problem_in_one_error_line(monkeypatch, tmp_path, capsys):
+    # issue 27 item 17: two failed side studies printed two "qlqg run: error:" lines, and a
+    # diverged experiment none (exit 0); the summary is the run's own data class
+    import numpy as np
+
+    import qlqg.run
+    from qlqg.cli import main
+    from studies.experiments import Experiment
+
+    t = np.linspace(0, 2, 201)
+    bad = Experiment("lqg", 50.0, t, np.full_like(t, 0.87), 0.87 * np.exp(14 * t), 0 * t,
+                     {"status": "diverged"})
+    ok = Experiment("qlqg", 50.0, t, np.full_like(t, 0.87), np.full_like(t, 0.87), 0 * t, {"status": "ok"})
+
+    def fake_run(out, **kw):
+        return qlqg.run.RunSummary(out_dir=tmp_path, design_path=tmp_path / "design.json", artefacts={},
+                                   experiments=[bad, ok], figures={}, report=tmp_path / "report.md",
+                                   failed_studies=[("montecarlo", "DesignError: A"), ("psi", "ConvergenceError: B")])
+
+    monkeypatch.setattr(qlqg.run, "run", fake_run)
+    assert main(["run", "--out", str(tmp_path)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert err[0].startswith("qlqg run: error: 3 problems: LQG/LTR 50 deg diverged; side study montecarlo "
+                             "failed: DesignError: A; side study psi failed: ConvergenceError: B;"), err

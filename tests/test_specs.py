@@ -154,8 +154,11 @@ def test_console_names_the_operating_point_of_a_failing_spec(tmp_path, capsys, p
                   f"[specs]\ncrossover_min_rad_s = {lo!r}\ncrossover_max_rad_s = {2 * w_mid!r}\n")
     assert main(["design", "--plant", str(plant), "--out", str(tmp_path / "d.json")]) == 0
     line = next(ln for ln in capsys.readouterr().out.splitlines() if "spec crossover" in ln)
-    assert " FAIL " in line
-    assert f"at R = 0.0001 (the operating point of G): {w_mid:.4g} rad/s pass" in line
+    # the verdict over the operating points first, so that a pass at G's point does not read as
+    # a contradiction of the FAIL (issue 27 item 17)
+    assert " FAIL at 1 of 3 operating points: " in line
+    assert f"at the operating point of G, R = 0.0001: {w_mid:.4g} rad/s (holds there)" in line
+    assert " pass" not in line
     assert f"worst at R = 1e-07: {w_small:.4g} rad/s" in line
     assert "fails at R = 1e-07" in line and "fails at R = 0.0001" not in line
     assert f"bound {lo:.4g} ... {2 * w_mid:.4g} rad/s" in line
