@@ -329,3 +329,16 @@ def test_a_baseline_no_pid_fits_is_left_out_in_one_named_line(tmp_path):
     assert [ln for ln in lines if "PID baseline left out" in ln] == [
         ln for ln in lines if "PID" in ln and "left out" in ln] and len([ln for ln in lines if "left out" in ln]) == 1
     assert not (out / "ControllerPID.fmu").exists()          # not an earlier build's, of another design
+
+
+def test_the_stage_pid_tunes_without_a_scipy_warning():
+    # issue 27 item 17: SciPy's BadCoefficients leaked from the loop's transfer-function roots
+    import warnings
+
+    from scipy.signal import BadCoefficients
+
+    from design.pid import pid_for_design
+    d = design.design(design.servo_plant(J_m=2e-6, B_m=5e-6, N_G=8, K_G=1500, J_L=2e-3, T_c=0.02), specs=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", BadCoefficients)
+        pid_for_design(d)
