@@ -213,9 +213,17 @@ def pbh_defects(N, B, C):
         delta = u8 * kappa * norm_N
         # A defective eigenvalue (a Jordan block of size m: the plant's own integrator in
         # series with the integral design's, both at s = 0) has kappa ~ 1/u, but moves
-        # only by ||N|| (8 n u)^(1/m) under the rounding (Lidskii): m counts the
-        # eigenvalues as close as the widest such split.
-        m = int(np.sum(np.abs(lam - lk) <= norm_N * u8 ** (1.0 / n)))
+        # only by ||N|| (8 n u)^(1/m) under the rounding (Lidskii). m is the cluster's
+        # own size: the eigenvalues within the split of a block of the size counted so far,
+        # grown until it holds (the widest split, (8 n u)^(1/n), took in a real pole of a
+        # stiff servo's augmented plant beside the double integrator and made it "not
+        # stabilizable": ||N_s|| = 1.5e5 with the gear at 1.4e5 rad/s, the pole at -24).
+        m = 1
+        while True:
+            k = int(np.sum(np.abs(lam - lk) <= norm_N * u8 ** (1.0 / m)))
+            if k <= m:
+                break
+            m = k
         delta = min(delta, norm_N * u8 ** (1.0 / m))
         if lk.real < -delta:
             continue

@@ -402,7 +402,7 @@ def _baseline_candidates(plant, points):
     out = {}
     for i in order:
         g = float(np.ravel(points[i].gains_plant)[0])
-        if math.isfinite(g) and g > 0.0 and g not in out:
+        if math.isfinite(g) and g >= 0.0 and g not in out:     # 0: a linear plant (T_c = 0)
             out[g] = Rs[i]
     return list(out.items())
 

@@ -134,6 +134,20 @@ def test_a_stiff_gearbox_is_stabilizable(K_G):
     assert pbh_defects(p.N(1.0), p.B, p.C) == []
 
 
+def test_a_stiff_servo_augmented_with_an_integrator_is_stabilizable():
+    """The double integrator at s = 0 of an integral design's plant is one Jordan cluster of two;
+    the widest split counted a real pole at -24 into it (||N_s|| = 1.5e5 with the gear at
+    1.4e5 rad/s) and called the plant "not stabilizable" (issue 27: the comparison's
+    integral counterpart of box servos failed `qlqg run`)."""
+    from design.integral import integral_plant
+
+    p = design.servo_plant(J_m=1.07e-06, B_m=9.88e-07, N_G=16.6, K_G=5.71e6, J_L=0.0411, T_c=0.000811)
+    a = integral_plant(p)                              # raised "not stabilizable" before
+    assert pbh_defects(a.N(1.0), a.B, a.C) == []
+    d = design.design(p, specs=False, integral=True)
+    assert d.stability["lqg"]["ok"] and d.stability["qlqg"]["ok"]
+
+
 def test_a_hidden_uncontrollable_mode_of_a_stiff_servo_is_still_found():
     """The scaled test still fails where it must: a fifth, uncoupled integrator beside a stiff
     servo is neither controllable nor observable."""
