@@ -289,7 +289,7 @@ def run_cosim(args):
                  else "y is not finite")
         print(f"qlqg cosim: error: DIVERGED: y(t) grows away from r ({grown}); the result is not a servo "
               f"response and has no metrics (meta.json: status = diverged)"
-              + (f"; {check.message()}" if check is not None and not check.stable else ""),
+              + (f"; {check.message()}" if check is not None and not check.ok else ""),
               file=sys.stderr)
         return 1
     if reference is None and "settling_time_s" in metrics:

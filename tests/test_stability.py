@@ -189,3 +189,83 @@ def test_the_step_warning_says_what_its_friction_gains_are(build_dir):
 
     msg = check_step(loop_from_fmu(build_dir / "Controller.fmu"), 0.5, "jacobi").message()
     assert "friction slopes [N.m.s/rad]: the compensator's s_c = " in msg and ", the plant's s_p = " in msg, msg
+
+
+def test_the_step_message_is_computed_from_its_numbers():
+    """Issue 27, item 4: at h = 0.05 s, beyond its own "largest stable step is h = 0.0218 s", the
+    warning said "spectral radius 1, within a factor 2 of instability"."""
+    from cosim.stability import StepCheck
+
+    beyond = StepCheck(0.05, "jacobi", "qlqg", 0.9999906, True, 0.0218, (0.0, 0.0))
+    msg = beyond.message()
+    assert "within a factor" not in msg and "lies beyond the coupled loop's stability limit" in msg, msg
+    assert "spectral radius 1 - 9.4e-06 < 1" in msg and "largest stable step is h = 0.0218 s" in msg, msg
+    assert not beyond.ok and beyond.beyond_limit and not beyond.under_resolved
+    unstable = StepCheck(0.1, "jacobi", "qlqg", 1.0043, False, 0.0218, (0.0, 0.0))
+    assert "unstable at h = 0.1 s" in unstable.message() and "spectral radius 1 + 0.0043 > 1" in unstable.message()
+    close = StepCheck(0.012, "jacobi", "qlqg", 0.99, True, 0.0218, (0.0, 0.0))
+    assert close.under_resolved and "within a factor 2 of the stability limit" in close.message()
+    assert "spectral radius 0.99 < 1" in close.message()
+    fine = StepCheck(0.005, "jacobi", "qlqg", 0.9, True, 0.0218, (0.0, 0.0))
+    assert fine.ok and fine.message() == ""
+
+
+def _sliding_loop_matrix(d, gain):
+    """The continuous LQG/LTR loop with the plant sliding (friction slope 0), from the plant's
+    matrices and the design's gains, written out here (Eq. 36-38 with N = 0 in the plant)."""
+    from plant_fmu.model import servo_matrices
+
+    p = {k: d["plant"][k] for k in ("J_m", "B_m", "N_G", "K_G", "J_L")}
+    A0, B, C, c_f, e_f = servo_matrices(**p)
+    G = np.array(d["lqg_ltr"]["control_gain"]).reshape(1, -1)
+    H = np.array(d["filter_gain"]).reshape(-1, 1)
+    M = A0 - B @ G - H @ C - gain * np.outer(e_f, c_f)
+    return np.block([[A0, -B @ G], [H @ C, M]])
+
+
+def test_a_loop_unstable_while_the_load_slides_is_unstable_at_every_step(build_dir):
+    """Issue 27, item 2: a compensator whose continuous loop is unstable with the plant sliding
+    (s_p = 0) was left out of the pairs, so the stage's diverging LQG/LTR read "stable". A user's own
+    linear gain (here 300 N.m.s/rad on the paper's servo) makes the same regime, constructed."""
+    from cosim.stability import check_step, largest_stable_step, loop_from_design
+    from cosim_support import design_dict
+
+    d = design_dict(build_dir)
+    d["lqg_ltr"]["linear_gain"] = 300.0
+    alpha = float(max(np.linalg.eigvals(_sliding_loop_matrix(d, 300.0)).real))
+    assert alpha > 1.0
+    loop = loop_from_design(d, "lqg")
+    assert (300.0, 0.0) in loop.pairs()
+    assert largest_stable_step(loop, "jacobi")[0] == 0.0
+    c = check_step(loop, 1e-3, "jacobi")
+    msg = c.message()
+    assert msg.startswith("the coupled loop is unstable at h = 0.001 s") and "a smaller step does not help" in msg
+    assert f"its continuous loop is unstable while the load slides (largest real part {alpha:+.3g} 1/s)" in msg, msg
+    assert c.continuous_unstable and not c.stable and not c.ok and c.spectral_radius > 1.0
+    bad = loop.divergent()
+    assert bad is not None and (bad.s_c, bad.s_p) == (300.0, 0.0) and bad.alpha == pytest.approx(alpha, rel=1e-9)
+
+
+def test_the_linearizations_are_the_regimes_the_loop_meets(build_dir):
+    """Sliding (s_p = 0) on every segment of the compensator's table, and the design's operating
+    points with their describing gains; not the old cross pairs (s_p a slope of the compensator's
+    table). The steep middle segment is locally unstable on the paper's servo and left out of the
+    step check; the outer one (beyond the table, slope 0) decides boundedness and is stable."""
+    from cosim.stability import loop_from_design
+    from cosim_support import design_dict
+
+    d = design_dict(build_dir)
+    loop = loop_from_design(d, "qlqg")
+    lins = loop.linearizations()
+    sliding = [lin for lin in lins if lin.regime == "sliding"]
+    assert {lin.s_c for lin in sliding} == set(loop.slopes) and all(lin.s_p == 0.0 for lin in sliding)
+    assert [lin.s_c for lin in sliding if lin.outer] == [0.0]
+    ops = [(lin.R, lin.s_c, lin.s_p) for lin in lins if lin.regime == "operating point"]
+    assert ops == [(op["R"], op["describing_gain"]["compensator"], op["describing_gain"]["plant"])
+                   for op in d["qlqg_ltr"]["operating_points"]]
+    assert loop.divergent() is None
+    middle = max(loop.slopes)
+    assert [(lin.s_c, lin.s_p) for lin in loop.locally_unstable()] == [(middle, 0.0)]
+    assert (middle, 0.0) not in loop.pairs() and (0.0, 0.0) in loop.pairs()
+    assert not any(s_p == middle for _, s_p in loop.pairs())
+    assert all(lin.alpha < 0 for lin in lins if (lin.s_c, lin.s_p) in loop.pairs())
