@@ -140,9 +140,10 @@ def loop_run(par, functions, TS, n, r, *, delay=0, quantum=0.0):
     Returns
     -------
     y : (n + 1,) ndarray
-        The load angle at ``t_k = k TS``.
+        The load angle at ``t_k = k TS``; NaN from the sample after a diverging loop stopped
+        (``|y|`` beyond 1e3 times ``max(|r|, 1 rad)``, or a torque that is not finite).
     u : (n,) ndarray
-        The torque the plant got over ``[t_k, t_k + TS]``.
+        The torque the plant got over ``[t_k, t_k + TS]`` (NaN where y is).
     """
     if delay not in (0, 1):
         raise ValueError(f"delay must be 0 or 1 samples, got {delay!r}")

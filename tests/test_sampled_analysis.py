@@ -92,9 +92,12 @@ def test_the_radius_with_delay_is_the_coupled_loops_jacobi_radius(build_dir):
         for TS in (1e-3, 2e-3):
             sc = SampledCompensator(comp, TS)
             rho1, (s_c, s_p) = spectral_radius(loop, sc, comp.phi.slopes, TS, 1)
-            k = [float(a) for a in comp.phi.slopes].index(s_c)
+            slopes = [float(a) for a in comp.phi.slopes]
+            # a segment's exact map of the exported C, or the compensator's map at a describing gain
+            Pc, Ge = ((sc.Phi[slopes.index(s_c)], sc.Gamma[slopes.index(s_c)][:, :1]) if s_c in slopes
+                      else loop.compensator_map(TS, s_c))
             Pp, Gp = loop.plant_map(TS, s_p)
-            ours = np.block([[Pp, -Gp @ sc.g_out.reshape(1, -1)], [sc.Gamma[k][:, :1] @ loop.C, sc.Phi[k]]])
+            ours = np.block([[Pp, -Gp @ sc.g_out.reshape(1, -1)], [Ge @ loop.C, Pc]])
             theirs = loop.discrete(TS, s_c, s_p, "jacobi")
             lam, V = np.linalg.eig(theirs)
             eps = np.finfo(float).eps
@@ -168,6 +171,10 @@ def test_the_study_its_claims_and_its_report_section(build_dir, tmp_path):
             kept = [c["TS"] for c in rows if c["keeps"]]
             assert ts is None or ts in kept and all(c["keeps"] for c in rows if c["TS"] <= ts)
             assert ts is not None or not rows[0]["keeps"]
+            end = data["largest_TS_end"][kind][key]                # the first case not kept, or None
+            lost = [c for c in rows if not c["keeps"]]
+            assert end == (None if not lost else {"TS": lost[0]["TS"], "status": lost[0]["status"],
+                           "lost": [k for k in data["continuous"][kind]["judged"] if lost[0]["claims"][k] is False]})
     fig = sampled_figure(data, tmp_path)
     assert fig.name == SAMPLED_FIGURE and fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     text = "\n".join(sampled_lines(data, fig, tmp_path))
@@ -175,10 +182,11 @@ def test_the_study_its_claims_and_its_report_section(build_dir, tmp_path):
     assert "| 2 kHz | 1 | encoder |" in text and "1024 counts" in text
     assert "largest TS of the grid" in text
     worst = max(c["spectral_radius"] for c in data["cases"])
-    stable = re.search(r"Every case is stable \(largest spectral radius (1 - ([0-9.e+-]+)|[0-9.]+) < 1\)", text)
+    assert all(c["radius_rounding"] < 1.0 - worst for c in data["cases"])     # judged: far from 1 in rounding
+    stable = re.search(r"Every case is stable in the linearization \(largest spectral radius "
+                       r"(1 - ([0-9.e+-]+)|[0-9.]+) < 1\)", text)
     assert stable and "1.000000 < 1" not in text, text[-300:]                 # a radius that reads as below 1
-    if stable.group(2):
-        assert float(stable.group(2)) == pytest.approx(1.0 - worst, rel=0.05)
+    assert eval(stable.group(1)) == pytest.approx(worst, abs=max(1e-6, 0.05 * (1.0 - worst)))
     failed = "\n".join(sampled_lines({"error": "SampledLoopError: zig could not compile"}))
     assert "**This study failed**: SampledLoopError: zig could not compile" in failed
 
@@ -193,6 +201,34 @@ def test_an_integral_design_runs_the_same_way(tmp_path_factory):
     assert data["continuous"]["qlqg"]["claims"]["no_sse"]
     assert [c["claims"]["no_sse"] and c["keeps"] for c in data["cases"]] == [True, True]   # delay 0, 1
     assert data["largest_TS"]["qlqg"] == {"delay 0": 5e-4, "delay 1": 5e-4}
+
+
+def test_a_diverging_loop_is_a_result_not_a_failure(build_dir):
+    """A user's own LQG/LTR linear gain (300 N.m.s/rad: its continuous loop grows while the load slides)
+    diverges: the C loop stops once |y| passes 1e3 rad and leaves NaN, the runs are "diverged" with
+    every number NaN, and no claim is judged or kept from them (constructed, not the stage's baseline)."""
+    from cosim.metrics import DIVERGED
+    from plant_fmu.model import SERVO_DEFAULTS
+    from studies.sampled import CLAIMS, _case_runs, claims, keeps
+    from studies.sampled_loop import compile_compensators, loop_run
+
+    d = design_dict(build_dir)
+    d["lqg_ltr"]["linear_gain"] = 300.0
+    TS = 1e-3
+    fns = compile_compensators([(d, "lqg", TS)]).functions(0)
+    p = dict(SERVO_DEFAULTS, **d["plant"])
+    par = [p[k] for k in ("J_m", "B_m", "N_G", "K_G", "J_L", "T_c")]
+    r = math.radians(5.0)
+    y, u = loop_run(par, fns, TS, 3000, r)
+    stop = int(np.argmax(np.isnan(y)))
+    assert 0 < stop < 3000 and np.all(np.isnan(y[stop:])) and np.all(np.isnan(u[stop - 1:]))
+    assert abs(y[stop - 1]) > 1e3 and np.all(np.abs(y[:stop - 1]) <= 1e3)          # stopped at the bound
+    metrics, traces, ripple, rest = _case_runs(par, fns, TS, 0, 0.0, (0.5, 5.0, 50.0), p["T_c"] / p["N_G"])
+    assert all(m["status"] == DIVERGED for m in metrics.values())
+    assert all(math.isnan(v) for m in metrics.values() for k, v in m.items() if k != "status")
+    assert math.isnan(ripple) and math.isnan(rest) and traces == {}
+    verdicts = claims("lqg", metrics, traces)
+    assert verdicts == {c: None for c in CLAIMS["lqg"]} and keeps(verdicts, ["large_overshoot"]) is None
 
 
 @pytest.mark.parametrize("bad", [3, 0, -8, 4.0, True, "64"])
