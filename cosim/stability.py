@@ -485,7 +485,8 @@ class StepCheck:
             named = "" if self.limit_gains == self.gains else f"{_slopes(self.limit_gains)}: "
             cause = f"its continuous loop is unstable {self.where} ({named}largest real part {self.growth:+.3g} 1/s)"
             if not self.stable:
-                return f"the coupled loop is unstable at h = {self.h:g} s ({at_h}), and a smaller step does not help: {cause}"
+                return (f"the coupled loop is unstable at h = {self.h:g} s ({at_h}), and a smaller step does not "
+                        f"help: {cause}")
             return (f"at h = {self.h:g} s the coupled loop's {radius}, a window, not a margin ({at_h}): "
                     f"{cause}, and so is the sampled loop at small steps")
         limit = f"the largest stable step is h = {self.h_stable_max:.3g} s"

@@ -299,7 +299,8 @@ def largest_ts_sentence(data, kind):
     if any(_diverged(m) for m in cont["metrics"].values()):
         return head + "not judged (the continuous loop diverged, so no claim is judged)."
     if not any(cont["claims"].values()):
-        return head + "not judged (the continuous loop reproduces none of the paper's step claims, so there is none to keep)."
+        return head + ("not judged (the continuous loop reproduces none of the paper's step claims, so there is "
+                       "none to keep).")
     names = data["claims"][kind]
     words = {"delay 0": "no delay", "delay 1": "one sample of delay"}
     ends = data.get("largest_TS_end", {}).get(kind, {})
@@ -395,8 +396,9 @@ def delay_cost(data, kind):
     gone = [w for w, c in (("without delay", a), ("with the delay", b)) if _case_diverged(c)]
     if gone:
         return head + f"not judged: the loop diverged {' and '.join(gone)}; " + radius + "."
-    return (head + f"overshoot at {big} deg {_m(a, big, 'overshoot_pct'):.2f} % -> {_m(b, big, 'overshoot_pct'):.2f} %, "
-            f"settling {_fmt(_m(a, big, 'settling_time_s'), '.3f')} s -> {_fmt(_m(b, big, 'settling_time_s'), '.3f')} s, "
+    os_a, os_b = _m(a, big, "overshoot_pct"), _m(b, big, "overshoot_pct")
+    ts_a, ts_b = (_fmt(_m(c, big, "settling_time_s"), ".3f") for c in (a, b))
+    return (head + f"overshoot at {big} deg {os_a:.2f} % -> {os_b:.2f} %, settling {ts_a} s -> {ts_b} s, "
             + radius + ".")
 
 

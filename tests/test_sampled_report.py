@@ -126,7 +126,8 @@ def test_some_cases_diverged_end_the_largest_ts_and_say_so():
             c.update(_case("qlqg", 500.0, c["delay"], diverged=(50.0,), keeps=None,
                            claims={k: None for k in NAMES["qlqg"]}))
     data["largest_TS"]["qlqg"] = {"delay 0": 5e-4, "delay 1": 5e-4}           # as the study finds them
-    data["largest_TS_end"] = {"qlqg": {k: {"TS": 2e-3, "status": "diverged", "lost": []} for k in ("delay 0", "delay 1")}}
+    data["largest_TS_end"] = {"qlqg": {k: {"TS": 2e-3, "status": "diverged", "lost": []}
+                                       for k in ("delay 0", "delay 1")}}
     text = _text(data)
     _assert_no_number_of_a_diverged_run(text.replace("| yes |", "|"))
     slow = [[c.strip() for c in r.strip("|").split("|")] for r in _case_rows(text) if r.startswith("| 0.5 kHz")]
