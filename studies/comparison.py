@@ -20,13 +20,16 @@ Experiments (:func:`comparison_study`), all on the design's stick-slip plant
   already holds, the other with the opposite): the peak deviation and the error left at 3.5 s;
 * a slow sine, 1 deg at 0.1 Hz for 15 s, through three velocity reversals: the peak
   tracking error in the quarter period after each reversal (where friction makes the load
-  stick). Slow and small, so that friction, not the loop's lag (which grows with amplitude
-  times frequency), makes most of the error;
+  stick), how long the load sticks there, and for the integral design the lag of its
+  command prefilter in the same window (:func:`reversal_errors`). Slow and small, so that
+  friction rather than the loop's lag (which grows with amplitude times frequency) can show;
 * friction mismatch: the steps with the plant's ``T_c`` at 0.7 and 1.3 times the designed one.
 
 The loops are the controllers' and the plant's own models (the code that the pythonfmu
 FMUs run), coupled as the co-simulation master couples the FMUs: Jacobi, both inputs held
-over each communication step ``h = 1e-3 s`` on the exact grid ``t_k = k h``.
+over each communication step ``h = 1e-3 s`` on the exact grid ``t_k = k h``. Every run
+carries its ``status`` (:func:`cosim.metrics.diverged`): a diverged run is a result called
+"diverged", its numbers NaN, never data for a verdict.
 """
 from __future__ import annotations
 
@@ -149,10 +152,25 @@ def simulate_loop(controller, plant_parameters, r, stop_time, *, tau_d=None, h=H
     return LoopResult(t=t, **out)
 
 
+#: The numbers of a step run (all NaN for a diverged one, :func:`cosim.metrics.diverged_metrics`).
+_STEP_NUMBERS = ("steady_state_error_pct", "overshoot_pct", "settling_time_s", "peak_torque_Nm", "last_second_pct",
+                 "reversals_last_s")
+
+
+def _status(res):
+    """``"ok"`` or ``"diverged"`` of a run (:func:`cosim.metrics.diverged` of its command and load angle)."""
+    from cosim.metrics import DIVERGED, OK, diverged
+
+    return DIVERGED if diverged(res.r, res.y) else OK
+
+
 def _step_metrics(res, amp):
-    from cosim.metrics import step_metrics
+    """The step run's metrics and ``status``; a diverged run's numbers are all NaN."""
+    from cosim.metrics import OK, step_metrics
 
     m = step_metrics(res.t, amp, res.y)
+    if m["status"] != OK:
+        return {**{k: math.nan for k in _STEP_NUMBERS}, "status": m["status"]}
     last = res.t >= res.t[-1] - 1.0
     x2 = res.x2[last]
     moving = x2[x2 != 0.0]
@@ -160,22 +178,67 @@ def _step_metrics(res, amp):
             "overshoot_pct": float(m["overshoot_pct"]), "settling_time_s": float(m["settling_time_s"]),
             "peak_torque_Nm": float(np.max(np.abs(res.u))),
             "last_second_pct": 100.0 * float(np.max(np.abs(res.y[last] / amp - 1.0))),
-            "reversals_last_s": int(np.count_nonzero(np.diff(np.sign(moving)) != 0)) if moving.size else 0}
+            "reversals_last_s": int(np.count_nonzero(np.diff(np.sign(moving)) != 0)) if moving.size else 0,
+            "status": m["status"]}
 
 
-def reversal_errors(res, amp, freq):
-    """The peak ``|r - y|`` [deg] in the quarter period after each reversal of the sine's velocity."""
+def _disturbance_metrics(res, tau):
+    """Errors r - y of a disturbance run [deg] and its ``status`` (a diverged run's numbers NaN)."""
+    from cosim.metrics import OK
+
+    status = _status(res)
+    if status != OK:
+        return {"tau_d_Nm": tau, "peak_deviation_deg": math.nan, "final_error_deg": math.nan,
+                "error_before_deg": math.nan, "status": status}
+    after = res.t >= DIST_TIME
+    return {"tau_d_Nm": tau,
+            "peak_deviation_deg": math.degrees(float(np.max(np.abs(res.r[after] - res.y[after])))),
+            "final_error_deg": math.degrees(float(res.r[-1] - res.y[-1])),
+            "error_before_deg": math.degrees(float(res.r[0] - res.y[np.searchsorted(res.t, DIST_TIME)])),
+            "status": status}
+
+
+def reversal_errors(res, amp, freq, prefilter=None):
+    """Per reversal of the sine's velocity, in the quarter period after it: the peak ``|r - y|`` [deg],
+    the time the load is stuck [s] and, for an integral design's command prefilter ``p/(s + p)``
+    (``prefilter`` = p [rad/s]), the peak lag ``|r - r_f|`` of the prefiltered command [deg].
+
+    The prefilter's lag is exact for ``r = amp sin(w t)`` from rest: ``r_f = amp p (p sin wt -
+    w cos wt + w e^(-p t)) / (p^2 + w^2)``.
+    """
     period = 1.0 / freq
+    w = 2.0 * math.pi * freq
+    stuck = np.asarray(getattr(res, "x2", np.ones_like(res.t)), dtype=float) == 0.0
+    h = float(res.t[1] - res.t[0]) if len(res.t) > 1 else 0.0
     out = []
     k = 0
     while True:
         t_rev = (0.25 + 0.5 * k) * period          # r = A sin(w t): r' = 0 there
         if t_rev + period / 4.0 > res.t[-1] + 1e-12:
             break
-        w = (res.t >= t_rev) & (res.t <= t_rev + period / 4.0)
-        out.append({"t_s": t_rev, "peak_error_deg": math.degrees(float(np.max(np.abs(res.r[w] - res.y[w]))))})
+        win = (res.t >= t_rev) & (res.t <= t_rev + period / 4.0)
+        rev = {"t_s": t_rev, "peak_error_deg": math.degrees(float(np.max(np.abs(res.r[win] - res.y[win])))),
+               "stuck_s": h * float(np.count_nonzero(stuck[win]))}
+        if prefilter is not None:
+            p, t = float(prefilter), res.t[win]
+            r_f = amp * p * (p * np.sin(w * t) - w * np.cos(w * t) + w * np.exp(-p * t)) / (p * p + w * w)
+            rev["prefilter_lag_deg"] = math.degrees(float(np.max(np.abs(amp * np.sin(w * t) - r_f))))
+        out.append(rev)
         k += 1
     return out
+
+
+def _sine_metrics(res, amp, prefilter=None):
+    """The sine run's reversals (:func:`reversal_errors`) and ``status`` (a diverged run's errors NaN)."""
+    from cosim.metrics import OK
+
+    status = _status(res)
+    rev = reversal_errors(res, amp, SINE_HZ, prefilter)
+    if status != OK:
+        for r in rev:
+            r.update({k: math.nan for k in r if k != "t_s"})
+    return {"reversals": rev, "max_peak_error_deg": max(r["peak_error_deg"] for r in rev) if status == OK
+            else math.nan, "status": status}
 
 
 def comparison_study(d, d_integral, pid_tuning, *, progress=None):
@@ -185,15 +248,19 @@ def comparison_study(d, d_integral, pid_tuning, *, progress=None):
     -------
     dict
         ``"controllers"`` (key -> label), ``"plant"`` (the servo), ``"steps"``,
-        ``"disturbance"``, ``"sine"``, ``"mismatch"`` (key -> results, JSON-ready), and
-        ``"traces"`` (key -> experiment -> :class:`LoopResult`, for the figures).
+        ``"disturbance"``, ``"sine"``, ``"mismatch"`` (key -> results, JSON-ready; each run's
+        ``status`` is ``"ok"`` or ``"diverged"``, :mod:`cosim.metrics`, and a diverged run's
+        numbers are NaN), ``"integral"`` (the integral design's prefilter pole and target-loop
+        zero [rad/s]) and ``"traces"`` (key -> experiment -> :class:`LoopResult`, for the figures).
     """
     say = progress or (lambda m: None)
     params = dict(d.plant.parameters)
     ctrl = controllers(d, d_integral, pid_tuning)
     T_c = params["T_c"]
+    p_f = float(d_integral.integral["prefilter_rad_s"])
     out = {"controllers": dict(CONTROLLER_LABELS), "plant": params, "steps": {}, "disturbance": {},
            "sine": {}, "mismatch": {}, "traces": {},
+           "integral": {"prefilter_rad_s": p_f, "zero_rad_s": float(d_integral.integral["zero_rad_s"])},
            "settings": {"h_s": H_STEP, "step_time_s": STEP_TIME, "disturbance": {
                "deg": DIST_DEG, "tau_d_Nm": DIST_FACTOR * T_c, "t_s": DIST_TIME, "stop_s": DIST_STOP},
                "sine": {"deg": SINE_DEG, "hz": SINE_HZ, "stop_s": SINE_STOP}, "mismatch": list(MISMATCH)}}
@@ -211,18 +278,12 @@ def comparison_study(d, d_integral, pid_tuning, *, progress=None):
             tau = sign * DIST_FACTOR * T_c
             res = simulate_loop(c, params, lambda t: amp, DIST_STOP,
                                 tau_d=lambda t, tau=tau: tau if t >= DIST_TIME else 0.0)
-            after = res.t >= DIST_TIME
-            dist[name] = {                           # errors r - y, as in the steps
-                "tau_d_Nm": tau,
-                "peak_deviation_deg": math.degrees(float(np.max(np.abs(res.r[after] - res.y[after])))),
-                "final_error_deg": math.degrees(float(res.r[-1] - res.y[-1])),
-                "error_before_deg": math.degrees(float(amp - res.y[np.searchsorted(res.t, DIST_TIME)]))}
+            dist[name] = _disturbance_metrics(res, tau)        # errors r - y, as in the steps
             traces[f"disturbance_{name}"] = res
         amp = math.radians(SINE_DEG)
         w = 2.0 * math.pi * SINE_HZ
         res = simulate_loop(c, params, lambda t: amp * math.sin(w * t), SINE_STOP)
-        rev = reversal_errors(res, amp, SINE_HZ)
-        out["sine"][key] = {"reversals": rev, "max_peak_error_deg": max(r["peak_error_deg"] for r in rev)}
+        out["sine"][key] = _sine_metrics(res, amp, p_f if key == "qlqg_integral" else None)
         traces["sine"] = res
         mis = out["mismatch"][key] = {}
         for scale in MISMATCH:
@@ -233,7 +294,7 @@ def comparison_study(d, d_integral, pid_tuning, *, progress=None):
                 res = simulate_loop(c, p, lambda t, a=a: a, STEP_TIME)
                 m = _step_metrics(res, a)
                 row[str(deg)] = {k: m[k] for k in ("steady_state_error_pct", "overshoot_pct", "last_second_pct",
-                                                   "settling_time_s")}
+                                                   "settling_time_s", "status")}
                 traces[f"mismatch_{scale:g}_{deg:g}"] = res
         say(f"compare: {CONTROLLER_LABELS[key]} done")
     return out

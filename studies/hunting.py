@@ -142,6 +142,10 @@ class MeasuredCycle:
     stuck_fraction : float
         Fraction of the samples with the load stuck.
     n_periods : int
+    status : str
+        ``"ok"``, or ``"diverged"`` (:func:`cosim.metrics.diverged` of the command and x1 over
+        the whole run): then ``hunting`` is False and every number NaN, since a growing
+        response is neither a limit cycle nor a load at rest.
     """
 
     hunting: bool
@@ -155,6 +159,7 @@ class MeasuredCycle:
     mean_x1: float
     stuck_fraction: float
     n_periods: int
+    status: str = "ok"
 
 
 def measure_limit_cycle(data, *, window=10.0, min_periods=3, tol_x1=1e-9):
@@ -192,6 +197,11 @@ def measure_limit_cycle(data, *, window=10.0, min_periods=3, tol_x1=1e-9):
     tol_x1 = _number("tol_x1", tol_x1, positive=False)
     if tol_x1 < 0.0:
         raise ValueError(f"tol_x1 must be >= 0, got {tol_x1!r}")
+    if _diverged(data, x1):
+        from cosim.metrics import DIVERGED
+
+        nan = math.nan
+        return MeasuredCycle(False, nan, nan, nan, nan, nan, nan, nan, nan, nan, 0, DIVERGED)
     m = t >= t[-1] - window
     t, x1, x2, mode = t[m], x1[m], x2[m], mode[m]
     stuck = float(np.mean(mode == 0.0))
@@ -211,6 +221,27 @@ def measure_limit_cycle(data, *, window=10.0, min_periods=3, tol_x1=1e-9):
     fund = lambda v: 2.0 * abs(np.mean((v - np.mean(v)) * basis))  # noqa: E731
     return MeasuredCycle(True, period, omega, float(np.ptp(periods) / period), half(x1[k]), half(x2[k]),
                          fund(x1[k]), fund(x2[k]), float(np.mean(x1[k])), stuck, int(periods.size))
+
+
+def _diverged(data, x1):
+    """Whether the run diverged: :func:`cosim.metrics.diverged` of its command (field ``r``) and the
+    load angle x1. Without a command (r = 0 throughout, a run from an initial state) there is no
+    scale to leave: non-finite, or an envelope of x1 that grew more than twofold over the run's
+    last half (a limit cycle's saturates)."""
+    from cosim.metrics import diverged
+
+    x1 = np.asarray(x1, dtype=float)
+    names = getattr(getattr(data, "dtype", None), "names", None) or ()
+    r = np.asarray(data["r"], dtype=float) if "r" in names else np.zeros_like(x1)
+    if np.any(r != 0.0):
+        return diverged(r, x1)
+    if not np.all(np.isfinite(x1)):
+        return True
+    half = x1.size // 2
+    if half < 2:
+        return False
+    early, late = float(np.max(np.abs(x1[half // 2:half]))), float(np.max(np.abs(x1[half:])))
+    return bool(late > 2.0 * early > 0.0)
 
 
 def _up_crossings(t, x, level, band):

@@ -40,7 +40,8 @@ def limit_cycle_study(plain, integral, pid_tuning, *, stop_time=STOP_TIME, windo
         Per controller key: ``predicted`` (``hunting``, ``reason``, ``cycles``: amplitude of x1
         and x2, frequency, period, stability) and ``simulated`` (``hunting``, the measured
         period and fundamental amplitude of x1 when hunting, the amplitude of x1 in the window,
-        and the fraction of it with the load stuck).
+        the fraction of it with the load stuck, and ``status``: ``"ok"`` or ``"diverged"``,
+        :class:`studies.hunting.MeasuredCycle`).
     """
     from controller_fmu.model import compensator_from_design
     from design.limit_cycle import pid_compensator, predict_limit_cycles
@@ -59,7 +60,7 @@ def limit_cycle_study(plain, integral, pid_tuning, *, stop_time=STOP_TIME, windo
         out[key] = {
             "predicted": {"hunting": bool(pred.hunting), "reason": pred.reason,
                           "cycles": [_cycle(c) for c in pred.cycles]},
-            "simulated": {"hunting": bool(m.hunting), "period_s": float(m.period),
+            "simulated": {"hunting": bool(m.hunting), "status": m.status, "period_s": float(m.period),
                           "fundamental_x1_rad": float(m.fundamental_x1),
                           "amplitude_x1_rad": float(m.amplitude_x1), "stuck_fraction": float(m.stuck_fraction)}}
     return out
