@@ -1,11 +1,18 @@
-"""The report's formatting helpers: numbers, vectors, verdict marks and the spec bounds in words."""
+"""The report's formatting helpers: numbers, vectors, verdict marks, names and the spec bounds in words."""
 from __future__ import annotations
 
 import math
 
 import numpy as np
 
-__all__ = ["_fmt", "_vec", "_mark", "spec_bounds_text"]
+__all__ = ["_fmt", "_vec", "_mark", "spec_bounds_text", "and_list", "compensator_label", "DIVERGED_CELL",
+           "is_finite", "cell"]
+
+#: What a table cell of a diverged run says instead of a number.
+DIVERGED_CELL = "diverged"
+
+#: The compensators' names (section 2's keys); an integral design's carry "+ integral".
+_LABELS = {"lqg": "LQG/LTR", "qlqg": "QLQG/LTR"}
 
 
 def _fmt(v, digits=4):
@@ -25,6 +32,27 @@ def _vec(values, digits=4):
 
 def _mark(ok: bool) -> str:
     return "yes" if ok else "**no**"
+
+
+def and_list(items) -> str:
+    """``"a"``, ``"a and b"``, ``"a, b and c"``."""
+    items = [str(x) for x in items]
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1] if items else ""
+
+
+def compensator_label(controller: str, integral: bool = False) -> str:
+    """``"QLQG/LTR"``, ``"LQG/LTR"``, or with ``" + integral"`` for a design with integral action."""
+    return _LABELS.get(controller, controller) + (" + integral" if integral else "")
+
+
+def is_finite(v) -> bool:
+    """True for a finite real number (not None, NaN or inf)."""
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def cell(v, spec, unit="", nan="n/a") -> str:
+    """``format(v, spec) + unit``, or ``nan`` for None/NaN (a cell of a run that did not give the number)."""
+    return format(v, spec) + unit if is_finite(v) else nan
 
 
 def spec_bounds_text(b) -> str:

@@ -18,12 +18,13 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from report.claims import (_BAND_RTOL, _spread, deadband, large_overshoot_row, never_moves, overshoot_row,  # noqa: F401
-                           slow_small_row, stuck_text)
-from report.format import _fmt, _mark, _vec, spec_bounds_text  # noqa: F401
-from report.plant import describing_gain_lines
+from report.claims import (_BAND_RTOL, BAR, _diverged_row, _spread, deadband, diverged_text, is_diverged,  # noqa: F401
+                           large_overshoot_row, never_moves, overshoot_row, runs_text, slow_small_row, spread_row,
+                           stuck_text)
+from report.format import DIVERGED_CELL, _fmt, _mark, _vec, and_list, compensator_label, spec_bounds_text  # noqa: F401
+from report.plant import describing_gain_lines, recovery_lines
 
-__all__ = ["PAPER", "write_report", "render_report", "agrees"]
+__all__ = ["PAPER", "write_report", "render_report", "agrees", "gap_tolerance", "gap_row", "diverged_lines"]
 
 #: The numbers the paper prints (section 4), as strings to keep the printed digits.
 PAPER = {
@@ -147,6 +148,7 @@ def _design_section(d) -> list[str]:
                 "point to a describing-gain residual of 1e-11, so a last-digit difference is within "
                 "the paper's rounding of an iterate, not a different design."))
     L.append("")
+    L += recovery_lines(d)
     L += describing_gain_lines(d)
     L += _specs_lines(d, wc)
     return L
@@ -261,15 +263,20 @@ def _specs_lines(d, wc_tfl) -> list[str]:
 
 
 # --------------------------------------------------------------------------- experiments
-def _metrics_table(experiments) -> list[str]:
+def _metrics_table(experiments, integral=False) -> list[str]:
+    """Section 2's table of step metrics; a diverged run's cells say "diverged"."""
     L = ["| compensator | step | overshoot [%] | 2 % settling [s] | steady-state error 1 - y(2 s)/r [%] | "
          "10-90 % rise [s] | settling to own final value [s] |",
          "|---|---|---|---|---|---|---|"]
     for e in experiments:
         m = e.metrics
+        name = compensator_label(e.controller, integral)
+        if is_diverged(e):
+            L.append(f"| {name} | {e.amplitude_deg:g} deg |" + f" {DIVERGED_CELL} |" * 5)
+            continue
         st = "not settled" if math.isnan(m["settling_time_s"]) else f"{m['settling_time_s']:.3f}"
         own = "stuck: never moves" if never_moves(e) else _fmt(m['settling_time_own_s'], 3)
-        L.append(f"| {e.label} | {e.amplitude_deg:g} deg | {m['overshoot_pct']:.2f} | {st} | "
+        L.append(f"| {name} | {e.amplitude_deg:g} deg | {m['overshoot_pct']:.2f} | {st} | "
                  f"{100 * m['steady_state_error']:+.2f} | {_fmt(m['rise_time_s'], 3)} | {own} |")
     return L
 
@@ -282,119 +289,191 @@ def _claims_lines(experiments, d=None) -> list[str]:
          "| claim (paper) | measured | tolerance of the verdict | reproduced |", "|---|---|---|---|"]
     verdict = {}
     if q:
+        claim, tol = "QLQG/LTR: settling time about 0.4 s", (f"every step settled, abs(t_s - "
+                                                              f"{PAPER['qlqg_settling_s']:g} s) <= 0.1 s")
         st = [e.metrics["settling_time_s"] for e in q]
         fin = [s for s in st if not math.isnan(s)]
         ok = len(fin) == len(st) and all(abs(s - PAPER["qlqg_settling_s"]) <= 0.1 for s in fin)
-        L.append(f"| QLQG/LTR: settling time about 0.4 s | "
-                 f"{', '.join('not settled' if math.isnan(s) else f'{s:.3f}' for s in st)} s "
-                 f"({', '.join(f'{e.amplitude_deg:g}' for e in q)} deg) | every step settled, "
-                 f"abs(t_s - {PAPER['qlqg_settling_s']:g} s) <= 0.1 s | {_mark(ok)} |")
+        L.append(_diverged_row(claim, q, tol, False) or
+                 f"| {claim} | {', '.join('not settled' if math.isnan(s) else f'{s:.3f}' for s in st)} s "
+                 f"({', '.join(f'{e.amplitude_deg:g}' for e in q)} deg) | {tol} | {_mark(ok)} |")
         L.append(overshoot_row("QLQG/LTR: no overshoot for any input", q, band.get("qlqg", {}).get("e_max_rad")))
-        ss = [e.metrics["steady_state_error"] for e in q]
-        verdict["qlqg_ss"] = max(abs(v) for v in ss) < 0.005
-        L.append(f"| QLQG/LTR: no steady-state error for any constant input | "
-                 f"{', '.join(f'{100 * v:+.2f} %' for v in ss)} | abs(1 - y(2 s)/r) < 0.5 % | "
-                 f"{_mark(verdict['qlqg_ss'])} |")
-        sp = _spread(q)
-        L.append(f"| QLQG/LTR: responses insensitive to the input magnitude | max over t of "
-                 f"abs(y/r(a) - y/r(b)) = {sp:.3g} | < 0.1 | {_mark(sp < 0.1)} |")
+        claim, tol = "QLQG/LTR: no steady-state error for any constant input", f"abs(1 - y(2 s)/r) < {100 * BAR:g} %"
+        bad = _diverged_row(claim, q, tol, False)
+        if bad is None:
+            ss = [e.metrics["steady_state_error"] for e in q]
+            verdict["qlqg_ss"] = max(abs(v) for v in ss) < BAR
+        L.append(bad or f"| {claim} | {', '.join(f'{100 * v:+.2f} %' for v in ss)} | {tol} | "
+                        f"{_mark(verdict['qlqg_ss'])} |")
+        L.append(spread_row(q))
     if l:
-        ss = [e.metrics["steady_state_error"] for e in l]
-        verdict["lqg_ss"] = all(abs(v - PAPER["lqg_steady_state_error"]) <= 0.1 for v in ss)
-        L.append(f"| LQG/LTR: steady-state error of about 0.2 for any constant input | "
-                 f"{', '.join(f'{v:+.3f} ({100 * v:+.1f} %)' for v in ss)} | abs(1 - y(2 s)/r - 0.2) <= 0.1 "
-                 f"at every step | "
-                 f"{_mark(verdict['lqg_ss'])} |")
+        claim = "LQG/LTR: steady-state error of about 0.2 for any constant input"
+        tol = "abs(1 - y(2 s)/r - 0.2) <= 0.1 at every step"
+        bad = _diverged_row(claim, l, tol, False)
+        if bad is None:
+            ss = [e.metrics["steady_state_error"] for e in l]
+            verdict["lqg_ss"] = all(abs(v - PAPER["lqg_steady_state_error"]) <= 0.1 for v in ss)
+        L.append(bad or f"| {claim} | {', '.join(f'{v:+.3f} ({100 * v:+.1f} %)' for v in ss)} | {tol} | "
+                        f"{_mark(verdict['lqg_ss'])} |")
         e_l = band.get("lqg", {}).get("e_max_rad")
         L.append(large_overshoot_row(l, e_l))
         row, verdict["lqg_slow"] = slow_small_row(l, e_l)
         L.append(row)
     L.append("")
     if band:
-        L += ["**Why the steady-state errors look as they do: the stiction dead band.** Neither compensator "
-              "has integral action, and the plant's Coulomb friction holds the load at rest while the "
-              "gearbox torque stays below T_c. At rest u = K_G x3 / N_G, so the load is held wherever "
-              "|K(0) (r - y)| <= T_c / N_G: every error inside the band e_max = T_c / (N_G |K(0)|) is an "
-              "equilibrium ("
-              "K(0) the compensator's DC gain, Eq. (23) at s = 0; for QLQG/LTR with its friction model "
-              "linearized at zero speed, slope f1/x1 of the IRIDF table).", "",
-              "The friction model slope is the gain by which the compensator's model replaces the "
-              "friction: for LQG/LTR the unit describing gain N_c = 1 N.m.s/rad of section 4.1 (friction "
-              "modeled as a linear viscous torque 1 x z2, whatever the input); for QLQG/LTR the slope of "
-              "its IRIDF function f at zero speed.", "",
-              "| compensator | friction model slope at 0 [N.m.s/rad] | K(0) [N.m/rad] | dead band e_max [deg] | "
-              "measured abs(r - y(2 s)) [deg] |", "|---|---|---|---|---|"]
-        for key, exps in (("lqg", l), ("qlqg", q)):
-            if key not in band or not exps:
-                continue
-            b = band[key]
-            meas = ", ".join(f"{abs(e.metrics['steady_state_error']) * e.amplitude_deg:.4f}" for e in exps)
-            L.append(f"| {exps[0].label} | {b['slope']:.4g} | {b['K0']:.4g} | {math.degrees(b['e_max_rad']):.4f} | "
-                     f"{meas} (at {', '.join(f'{e.amplitude_deg:g}' for e in exps)} deg) |")
-        L.append("")
-        if "lqg" in band:
-            eb = math.degrees(band["lqg"]["e_max_rad"])
-            L.append(f"So the steady-state error is bounded in absolute terms, and its relative value "
-                     f"(y/r) shrinks with the amplitude: for LQG/LTR at most {eb:.3g} deg, i.e. "
-                     f"{eb / 0.5:.2f} of a 0.5 deg step but {eb / 50:.4f} of a 50 deg step. A relative error "
-                     f"\"of about 0.2 for any constant input\" cannot come out of this mechanism; read as "
-                     f"an absolute error in degrees, the paper's 0.2 "
-                     + (f"matches this loop's dead band ({eb:.2f} deg), which may be what Fig. 8 shows."
-                        if agrees(eb, "0.2") else
-                        f"does not match this loop's dead band either ({eb:.2f} deg).")
-                     + " The paper does not say which amplitudes its Fig. 8 used or how it simulated sticking.")
-            L.append("")
-        if "qlqg" in band:
-            eq_rad = band["qlqg"]["e_max_rad"]
-            eq = math.degrees(eq_rad)
-            inside = [abs(e.metrics["steady_state_error"]) * math.radians(e.amplitude_deg)
-                      <= eq_rad * (1 + _BAND_RTOL) for e in q]
-            beyond = [f"{e.amplitude_deg:g}" for e, ok in zip(q, inside) if not ok]
-            if not q:
-                held = "cannot be judged without a QLQG/LTR step"
-            elif not beyond:
-                held = "holds to within this band"
-            else:
-                held = f"does not hold to within this band: the errors at {', '.join(beyond)} deg lie beyond it"
-            L.append(f"The QLQG/LTR compensator's friction model is steep at zero speed (slope "
-                     f"{band['qlqg']['slope']:.3g} N.m.s/rad, the IRIDF table's linear zone), which raises "
-                     f"its DC gain by a factor {band['qlqg']['K0'] / band['lqg']['K0']:.3g} and shrinks the "
-                     f"band to {eq:.3g} deg: the residual error is "
-                     f"{'small but not zero' if not verdict.get('qlqg_ss', True) else 'negligible'} "
-                     f"({eq / 0.5 * 100:.2g} % of a 0.5 deg step). The paper's \"no steady state error\" "
-                     f"{held}.")
-            L.append("")
-        if l and verdict.get("lqg_slow") is False:
-            small = min(l, key=lambda e: e.amplitude_deg)
-            big = max(l, key=lambda e: e.amplitude_deg)
-            L.append(f"The paper's \"very slow response for small input\" is what the statistically "
-                     f"linearized loop predicts (Fig. 7: at R = 1e-7 the friction's describing gain is large "
-                     f"and the crossover drops to a few rad/s). With real stick-slip the small-step response "
-                     f"is not slow but stops early: the load decelerates into the dead band and sticks, at "
-                     f"rest after {small.metrics['settling_time_own_s']:.3g} s for {small.amplitude_deg:g} deg "
-                     f"against {big.metrics['settling_time_own_s']:.3g} s for {big.amplitude_deg:g} deg.")
-            L.append("")
-        stuck = [e for e in l + q if never_moves(e)]
-        if stuck:
-            L.append("Stuck steps: " + "; ".join(
-                f"{e.label} at {e.amplitude_deg:g} deg: "
-                + stuck_text(e, band.get(e.controller, {}).get("e_max_rad")) for e in stuck)
-                + ". No verdict on speed or overshoot is drawn from them.")
-            L.append("")
+        L += _deadband_lines(band, q, l, verdict)
     return L
 
 
-def _reference_lines(reference: Mapping | None) -> list[str]:
+def _deadband_lines(band, q, l, verdict) -> list[str]:
+    """Why the steady-state errors look as they do (the paper's servo): the stiction dead band."""
+    L = ["**Why the steady-state errors look as they do: the stiction dead band.** Neither compensator "
+         "has integral action, and the plant's Coulomb friction holds the load at rest while the "
+         "gearbox torque stays below T_c. At rest u = K_G x3 / N_G, so the load is held wherever "
+         "|K(0) (r - y)| <= T_c / N_G: every error inside the band e_max = T_c / (N_G |K(0)|) is an "
+         "equilibrium ("
+         "K(0) the compensator's DC gain, Eq. (23) at s = 0; for QLQG/LTR with its friction model "
+         "linearized at zero speed, slope f1/x1 of the IRIDF table).", "",
+         "The friction model slope is the gain by which the compensator's model replaces the "
+         "friction: for LQG/LTR the unit describing gain N_c = 1 N.m.s/rad of section 4.1 (friction "
+         "modeled as a linear viscous torque 1 x z2, whatever the input); for QLQG/LTR the slope of "
+         "its IRIDF function f at zero speed.", "",
+         "| compensator | friction model slope at 0 [N.m.s/rad] | K(0) [N.m/rad] | dead band e_max [deg] | "
+         "measured abs(r - y(2 s)) [deg] |", "|---|---|---|---|---|"]
+    for key, exps in (("lqg", l), ("qlqg", q)):
+        if key not in band or not exps:
+            continue
+        b = band[key]
+        meas = ", ".join(DIVERGED_CELL if is_diverged(e) else
+                         f"{abs(e.metrics['steady_state_error']) * e.amplitude_deg:.4f}" for e in exps)
+        L.append(f"| {compensator_label(key)} | {b['slope']:.4g} | {b['K0']:.4g} | "
+                 f"{math.degrees(b['e_max_rad']):.4f} | {meas} (at {', '.join(f'{e.amplitude_deg:g}' for e in exps)} "
+                 "deg) |")
+    L.append("")
+    if "lqg" in band:
+        eb = math.degrees(band["lqg"]["e_max_rad"])
+        L.append(f"So the steady-state error is bounded in absolute terms, and its relative value "
+                 f"(y/r) shrinks with the amplitude: for LQG/LTR at most {eb:.3g} deg, i.e. "
+                 f"{eb / 0.5:.2f} of a 0.5 deg step but {eb / 50:.4f} of a 50 deg step. A relative error "
+                 f"\"of about 0.2 for any constant input\" cannot come out of this mechanism; read as "
+                 f"an absolute error in degrees, the paper's 0.2 "
+                 + (f"matches this loop's dead band ({eb:.2f} deg), which may be what Fig. 8 shows."
+                    if agrees(eb, "0.2") else
+                    f"does not match this loop's dead band either ({eb:.2f} deg).")
+                 + " The paper does not say which amplitudes its Fig. 8 used or how it simulated sticking.")
+        L.append("")
+    if "qlqg" in band and "lqg" in band:
+        eq_rad = band["qlqg"]["e_max_rad"]
+        eq = math.degrees(eq_rad)
+        if not q:
+            held = "cannot be judged without a QLQG/LTR step"
+        elif diverged_text(q):
+            held = f"cannot be judged here ({diverged_text(q)})"
+        else:
+            beyond = [f"{e.amplitude_deg:g}" for e in q
+                      if abs(e.metrics["steady_state_error"]) * math.radians(e.amplitude_deg) > eq_rad * (1 + _BAND_RTOL)]
+            held = ("holds to within this band" if not beyond else
+                    f"does not hold to within this band: the errors at {', '.join(beyond)} deg lie beyond it")
+        residual = ("" if "qlqg_ss" not in verdict else
+                    f": the residual error is {'small but not zero' if not verdict['qlqg_ss'] else 'negligible'} "
+                    f"({eq / 0.5 * 100:.2g} % of a 0.5 deg step)")
+        L.append(f"The QLQG/LTR compensator's friction model is steep at zero speed (slope "
+                 f"{band['qlqg']['slope']:.3g} N.m.s/rad, the IRIDF table's linear zone), which raises "
+                 f"its DC gain by a factor {band['qlqg']['K0'] / band['lqg']['K0']:.3g} and shrinks the "
+                 f"band to {eq:.3g} deg{residual}. The paper's \"no steady state error\" {held}.")
+        L.append("")
+    if l and verdict.get("lqg_slow") is False:
+        small = min(l, key=lambda e: e.amplitude_deg)
+        big = max(l, key=lambda e: e.amplitude_deg)
+        L.append(f"The paper's \"very slow response for small input\" is what the statistically "
+                 f"linearized loop predicts (Fig. 7: at R = 1e-7 the friction's describing gain is large "
+                 f"and the crossover drops to a few rad/s). With real stick-slip the small-step response "
+                 f"is not slow but stops early: the load decelerates into the dead band and sticks, at "
+                 f"rest after {small.metrics['settling_time_own_s']:.3g} s for {small.amplitude_deg:g} deg "
+                 f"against {big.metrics['settling_time_own_s']:.3g} s for {big.amplitude_deg:g} deg.")
+        L.append("")
+    stuck = [e for e in l + q if never_moves(e)]
+    if stuck:
+        L.append("Stuck steps: " + "; ".join(
+            f"{compensator_label(e.controller)} at {e.amplitude_deg:g} deg: "
+            + stuck_text(e, band.get(e.controller, {}).get("e_max_rad")) for e in stuck)
+            + ". No verdict on speed or overshoot is drawn from them.")
+        L.append("")
+    return L
+
+
+def gap_tolerance(y, r) -> float:
+    """The gap (relative to ``|r|``) that the co-simulation's own coupling makes, to first order in h.
+
+    The master holds ``u`` and ``y`` over each communication step h (a zero-order hold: each
+    held signal lags its own by h/2 on average). To first order a lag tau of the plant's
+    input and of the measurement changes the loop's response by ``-tau (S - T) y'``
+    (``S``, ``T`` the loop's sensitivity and complementary sensitivity, ``S - T = 1 - 2T``),
+    which is at most ``tau (1 + 2 ||T||_1) max|y'|``. With ``tau = h/2``, ``||T||_1`` the
+    L1 norm of the loop's impulse response, which is the total variation of its step
+    response ``y/r``, and ``h max|y'|`` the largest change of ``y`` over one step::
+
+        tol = (1 + 2 TV(y/r)) max_k |y_{k+1} - y_k| / (2 |r|)
+
+    read off the co-simulated response itself. The reference's own coupling error (second
+    order in its step 1e-4 s, :mod:`cosim.reference`) is left out.
+    """
+    y = np.asarray(y, dtype=float)
+    a = abs(float(np.ravel(r)[-1]))
+    dy = np.abs(np.diff(y))
+    return float((1.0 + 2.0 * np.sum(dy) / a) * np.max(dy) / (2.0 * a)) if dy.size else 0.0
+
+
+def gap_row(name, gap, tol) -> str:
+    """``| experiment | gap | tolerance | within |`` of section 3 (``gap`` None: the run diverged)."""
+    if gap is None:
+        return f"| {name} | {DIVERGED_CELL} | - | not judged ({name} diverged) |"
+    return f"| {name} | {100 * gap:.3g} | {100 * tol:.3g} | {_mark(gap <= tol)} |"
+
+
+def _reference_lines(reference: Mapping | None, experiments=(), integral=False) -> list[str]:
+    """Section 3: each co-simulation's gap to the monolithic reference, with its tolerance and verdict."""
     if not reference:
         return []
     L = ["## 3. Co-simulation checked against the monolithic reference", "",
          "`cosim.reference` steps the same plant and compensator modules together on a 1e-4 s step with "
-         "second-order (trapezoidal) coupling; the gap is max_t |y_cosim - y_ref| / |r|.", "",
-         "| experiment | gap [% of the step] |", "|---|---|"]
-    for name, gap in reference.items():
-        L.append(f"| {name} | {100 * gap:.3g} |")
+         "second-order (trapezoidal) coupling; the gap is max_t |y_cosim - y_ref| / |r|. Its tolerance is the "
+         "gap the co-simulation's own coupling makes: the master holds u and y over each step h, so each lags "
+         "by h/2 on average, which to first order in h changes the response by (h/2) (S - T) y' (S, T the "
+         "loop's sensitivities), at most (1 + 2 TV(y/r)) max_k |y_{k+1} - y_k| / (2 |r|) with TV(y/r) the "
+         "total variation of the step response (the L1 norm of the loop's impulse response), read off each "
+         "co-simulation (`report.markdown.gap_tolerance`); the reference's own error, second order in its "
+         "1e-4 s step, is left out. A gap beyond its tolerance is more than that first-order error of the "
+         "hold explains (with stick-slip, a friction event the two runs place at different times can do "
+         "that).", "",
+         "| experiment | gap [% of the step] | tolerance [% of the step] | within |", "|---|---|---|---|"]
+    by_name = {f"{compensator_label(e.controller)} {e.amplitude_deg:g} deg": e for e in experiments}
+    for key, gap in reference.items():
+        e = by_name.get(key)
+        name = key if e is None else f"{compensator_label(e.controller, integral)} {e.amplitude_deg:g} deg"
+        if e is not None and is_diverged(e):
+            L.append(gap_row(name, None, None))
+        elif e is None:
+            L.append(f"| {name} | {100 * gap:.3g} | - | not judged (no co-simulation to read the tolerance off) |")
+        else:
+            L.append(gap_row(name, gap, gap_tolerance(e.y, e.r)))
     L.append("")
     return L
+
+
+def diverged_lines(experiments, comparison=None, integral=False) -> list[str]:
+    """The top of the report: which runs diverged (none: no line)."""
+    from report.comparison import diverged_runs
+
+    parts = []
+    bad = [e for e in experiments if is_diverged(e)]
+    if bad:
+        parts.append(f"section 2: {runs_text(bad, integral)}")
+    parts += diverged_runs(comparison or {})
+    if not parts:
+        return []
+    return [f"**Diverged**: {'; '.join(parts)}. A diverged run is a result called \"diverged\": no verdict, "
+            "ratio, table value or sentence below is computed from it.", ""]
 
 
 def dropped_lines(d) -> list[str]:
@@ -427,6 +506,8 @@ def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] 
          f"Generated by `qlqg run` on {datetime.datetime.now().strftime('%Y-%m-%d %H:%M')} "
          f"(Python {platform.python_version()}, {platform.machine()}). Paper: \"Nonlinear position servo "
          f"design using the QLQG/LTR method\", section 4.", ""]
+    integral = getattr(d, "integral", None) is not None
+    L += diverged_lines(experiments, comparison, integral)
     if method:      # a side study that failed or was skipped is named before anything else
         from report.method import status_lines
         L += status_lines(method)
@@ -454,10 +535,10 @@ def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] 
           f"* stuck: a response that never leaves zero (max_t |y/r| < {SETTLING_THRESHOLD:g}, inside the "
           "settling band around its start): the load never moves, and no verdict on its speed or "
           "overshoot is drawn from it.", ""]
-    L += _metrics_table(experiments)
+    L += _metrics_table(experiments, integral)
     L.append("")
     L += _claims_lines(experiments, d) if paper_servo else report_plant.claims_lines(d, experiments)
-    L += _reference_lines(reference)
+    L += _reference_lines(reference, experiments, integral)
     if figures:
         L += ["## 4. Figures", "",
               "Each figure of this project beside what the paper shows. The paper's figures are not in "

@@ -15,9 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from report.format import _fmt, _mark, _vec, spec_bounds_text
+from report.format import _fmt, _mark, _vec, compensator_label, spec_bounds_text
 
-__all__ = ["is_paper_servo", "is_paper_design", "other_options", "is_linear", "plant_lines", "design_lines", "claims_lines"]
+__all__ = ["is_paper_servo", "is_paper_design", "other_options", "is_linear", "plant_lines", "design_lines",
+           "claims_lines", "recovery_sentence", "recovery_lines", "integral_lines", "gain_spread"]
 
 #: Meaning and unit of the servo parameters (section 3), for the report's table.
 PARAMETER_TEXT = {
@@ -174,38 +175,102 @@ def linear_lines(d) -> list[str]:
             f"viscous friction in place of T_c sgn), i.e. it models friction this plant does not have.", ""]
 
 
+def recovery_sentence(wc_loop, wc_tfl, band, rho, integral=False) -> str:
+    """Whether loop transfer recovery (section 2.2, Fig. 6) recovered the TFL's crossover.
+
+    Parameters
+    ----------
+    wc_loop, wc_tfl : float
+        Crossover [rad/s] of the recovered LQG/LTR loop (linear plant) and of the TFL G_f.
+    band : (float, float)
+        Spec 2's crossover band: the tolerance is the factor ``sqrt(hi / lo)`` that the band
+        allows around its geometric centre (1.25 for the paper's 8 ... 12.5 rad/s).
+    rho : float
+        The LTR's control weight.
+    """
+    lo, hi = (float(v) for v in band)
+    factor = math.sqrt(hi / lo)
+    name = "LQG/LTR + integral" if integral else "LQG/LTR"
+    if not (math.isfinite(wc_loop) and math.isfinite(wc_tfl) and wc_tfl > 0):
+        return (f"Loop transfer recovery (Fig. 6): not judged (crossover of the recovered loop {wc_loop:.4g} "
+                f"rad/s, of the TFL {wc_tfl:.4g} rad/s).")
+    ratio = wc_loop / wc_tfl
+    ok = 1.0 / factor <= ratio <= factor
+    return (f"Loop transfer recovery (Fig. 6): the recovered {name} loop (linear plant) crosses over at "
+            f"{wc_loop:.4g} rad/s, the TFL at {wc_tfl:.4g} rad/s, a ratio of {ratio:.3g}; tolerance: within the "
+            f"factor {factor:.3g} that spec 2's band {lo:g} ... {hi:g} rad/s allows around its centre: "
+            + (f"recovered at rho = {rho:g}." if ok else
+               f"**not recovered** at rho = {rho:g} (the loop crosses {'below' if ratio < 1 else 'above'} the "
+               "target it was to recover; `[design] rho` sets the weight)."))
+
+
+def recovery_lines(d) -> list[str]:
+    """:func:`recovery_sentence` for the design ``d`` (its recovered loop from the design library)."""
+    from design import analysis as an
+
+    p = d.plant
+    rec = an.check_specs(an.loop(p.N(d.lqg_ltr.linear_gain), p.B, p.C, d.lqg_ltr.G, d.H), bounds=_bounds(d))
+    return [recovery_sentence(float(rec["crossover"].value), float(d.tfl.crossover_rad_s),
+                              _bounds(d).crossover_band, d.lqg_ltr.rho, d.integral is not None), ""]
+
+
+def gain_spread(ops, G) -> tuple[float, int, float, float]:
+    """How far the operating points' gains lie from the final ``G``: ``(largest relative change of
+    one component, its index, its smallest and largest value over the points)``."""
+    Gs = np.array([np.ravel(op.G) for op in ops], dtype=float)
+    G = np.ravel(np.asarray(G, dtype=float))
+    rel = np.abs(Gs - G) / np.maximum(np.abs(G), 1e-300)
+    i = int(np.unravel_index(np.argmax(rel), rel.shape)[1])
+    return float(np.max(rel)), i, float(Gs[:, i].min()), float(Gs[:, i].max())
+
+
+def integral_lines(d) -> list[str]:
+    """The integral design's paragraph of section 1: its target loop, prefilter and gains over R."""
+    w = d.integral
+    ops = d.operating_points
+    lines = ["**Integral action** (`design.integral`): every stage ran on the servo with an integrator of its "
+             "measured output, x_e' = y, whose output is x_e. The TFL's target loop is (s + w_I)/s^2 with "
+             f"w_I = {w['zero_rad_s']:.4g} rad/s, crossing over at {d.tfl.crossover_rad_s:.4g} rad/s "
+             f"({d.tfl.crossover_rad_s / w['base_crossover_rad_s']:.3g} times the {w['base_crossover_rad_s']:.4g} "
+             f"rad/s that the options' mu = {d.options.mu:g} gives the plain TFL; the mu above is the integral "
+             f"TFL's own); the command prefilter's pole is p = {w['prefilter_rad_s']:.4g} rad/s. The operating "
+             "points take the command as white noise on the integrated channel, so the compensator's element "
+             "sees a derivative of white noise"]
+    if ops:
+        s = [float(op.statistics.sigma_compensator_inputs[0]) for op in ops]
+        n = [float(np.ravel(op.gains_compensator)[0]) for op in ops]
+        rel, i, lo, hi = gain_spread(ops, d.G)
+        lines[0] += (f": sigma_z2 = {_fmt(min(s), 3)} ... {_fmt(max(s), 3)} rad/s, N_c = {_fmt(min(n), 3)} ... "
+                     f"{_fmt(max(n), 3)} N.m.s/rad over R = {float(ops[0].R):.0e} ... "
+                     f"{float(ops[-1].R):.0e}, and the constant G lies within {100 * rel:.2g} % of every "
+                     f"operating point's in each component (the most in G_{i + 1}: {lo:.4g} ... {hi:.4g})")
+    lines[0] += " (the IRIDF table still gives its compensator's friction model)."
+    return lines + [""]
+
+
 def design_lines(d) -> list[str]:
     """``## 1. Design`` for another servo: the design's numbers, no paper column."""
-
-
+    integral = getattr(d, "integral", None) is not None
+    lqg, qlqg = compensator_label("lqg", integral), compensator_label("qlqg", integral)
     L = ["## 1. Design of this servo", "",
          "| quantity | value |", "|---|---|",
          f"| TFL parameter mu | {d.tfl.mu:g} |",
          f"| TFL crossover (Fig. 5) [rad/s] | {d.tfl.crossover_rad_s:.4g} |",
          f"| filter gain H (Eq. 9) | {_vec(d.H)} |",
          f"| LTR rho | {d.lqg_ltr.rho:g} |",
-         f"| LQG/LTR gain G (Eq. 15) | {_vec(d.lqg_ltr.G)} |",
-         f"| QLQG/LTR final G | {_vec(d.G)} |",
-         f"| gain rule | {d.describe_gain()} |", "",
-         "### Control gains at the operating points (the paper's Table 1 for this servo)", "",
-         "| R | G | describing gain of the plant's element | sigma of the compensator's element input |",
-         "|---|---|---|---|"]
+         f"| {lqg} gain G (Eq. 15) | {_vec(d.lqg_ltr.G)} |",
+         f"| {qlqg} final G | {_vec(d.G)} |",
+         f"| gain rule | {d.describe_gain()} |", ""]
+    L += recovery_lines(d)
+    L += ["### Control gains at the operating points (the paper's Table 1 for this servo)", "",
+          "| R | G | describing gain of the plant's element | sigma of the compensator's element input |",
+          "|---|---|---|---|"]
     for op in d.operating_points:
         L.append(f"| {float(op.R):.0e} | {_vec(op.G)} | {_vec(op.gains_plant)} | "
                  f"{_vec(op.statistics.sigma_compensator_inputs)} |")
     L.append("")
-    if getattr(d, "integral", None) is not None:
-        w = d.integral
-        L += ["**Integral action** (`design.integral`): every stage ran on the servo with an integrator of its "
-              "measured output, x_e' = y, whose output is x_e. The TFL's target loop is (s + w_I)/s^2 with "
-              f"w_I = {w['zero_rad_s']:.4g} rad/s, crossing over at {d.tfl.crossover_rad_s:.4g} rad/s (1.35 times "
-              f"the {w['base_crossover_rad_s']:.4g} rad/s that the options' mu = {d.options.mu:g} gives the "
-              f"plain TFL; the mu above is the integral TFL's own); the command prefilter's pole is "
-              f"p = {w['prefilter_rad_s']:.4g} rad/s. The operating points take the command as white noise on "
-              "the integrated channel, so the compensator's element sees a derivative of white noise: its "
-              "sigma is large and its describing gain small at every R, G barely moves over R, and the "
-              "quasi-linearization matters little for this design (the IRIDF table still gives its "
-              "compensator's friction model).", ""]
+    if integral:
+        L += integral_lines(d)
     L += describing_gain_lines(d)
     L += ["### Design specifications 2-4 (section 3), for this servo", "",
           spec_bounds_text(_bounds(d)) + " Each value is the worst over the operating points "
@@ -228,103 +293,43 @@ def design_lines(d) -> list[str]:
     return L
 
 
-def still_moving(experiments, share=0.9):
-    """Which of the step responses are still moving at the end of the run, in words ("" if none).
-
-    A response is at rest when it has come within the 2 % band of its own final value before
-    ``share`` of the run: its "steady-state error" at the end is then an error, not a snapshot
-    of a slow response (a servo whose crossover lies well below 1/(run length)).
-    """
-    out = []
-    for e in experiments:
-        t_own = e.metrics.get("settling_time_own_s", float("nan"))
-        t_end = float(e.time[-1]) if getattr(e, "time", None) is not None and len(e.time) else 2.0
-        if math.isnan(t_own) or t_own > share * t_end:
-            out.append(f"{'QLQG/LTR' if e.controller == 'qlqg' else 'LQG/LTR'} {e.amplitude_deg:g} deg")
-    return (", ".join(out) + f" still moving at {t_end:g} s, not at rest") if out else ""
-
-
 def claims_lines(d, experiments) -> list[str]:
     """The paper's claims, judged against this servo's own co-simulations and design.
 
     A claim that is a number of the paper's servo (settling about 0.4 s, steady-state
-    error about 0.2) is shown with the measured value and marked as not judged.
+    error about 0.2) is shown with the measured value and marked as not judged; a claim that
+    needs a diverged run is not judged (:mod:`report.claims`).
     """
-    from report.claims import (_spread, deadband, large_overshoot_row, never_moves, overshoot_row,
-                         slow_small_row, stuck_text)
+    from report import claims as C
 
+    integral = getattr(d, "integral", None) is not None
     q = [e for e in experiments if e.controller == "qlqg"]
     l = [e for e in experiments if e.controller == "lqg"]
-    band = deadband(d)
+    band = C.deadband(d)
+    judged_on = (" The claims are the paper's, about its compensators; this design has integral action, so they "
+                 "are judged on its QLQG/LTR + integral and LQG/LTR + integral compensators." if integral else "")
     L = ["### The paper's claims for this servo", "",
          "Judged against this servo's own results: its co-simulations, its own stiction dead band "
          "e_max = T_c / (N_G |K(0)|) and its own specs. A claim that is a number of the paper's servo "
-         "is shown with this servo's value and marked *not judged*.", "",
+         "is shown with this servo's value and marked *not judged*; so is a claim that needs a diverged run."
+         + judged_on, "",
          "| claim (paper) | measured on this servo | tolerance of the verdict | holds |", "|---|---|---|---|"]
-    pct = lambda vs: ", ".join(f"{100 * v:+.2f} %" for v in vs)  # noqa: E731
     e_q = band.get("qlqg", {}).get("e_max_rad")
     e_l = band.get("lqg", {}).get("e_max_rad")
     if q:
-        L.append(overshoot_row("QLQG/LTR: no overshoot for any input", q, e_q))
-        ss = [e.metrics["steady_state_error"] for e in q]
-        if e_q is None:
-            within = ""
-        elif e_q == 0.0:          # T_c = 0: no load is held by friction, nothing to be within
-            within = "; no stiction dead band (T_c = 0)"
-        else:
-            within = (f"; abs(r - y) {'within' if all(abs(v) * math.radians(e.amplitude_deg) <= e_q * 1.01 + 1e-12 for v, e in zip(ss, q)) else 'beyond'}"
-                      f" the dead band {math.degrees(e_q):.3g} deg")
-        moving = still_moving(q)
-        L.append(f"| QLQG/LTR: no steady-state error for any constant input | "
-                 f"{pct(ss)}{within} | abs(1 - y(2 s)/r) < 0.5 % at every step | "
-                 + (f"not judged ({moving}) |" if moving else f"{_mark(max(abs(v) for v in ss) < 0.005)} |"))
-        sp = _spread(q)
-        L.append(f"| QLQG/LTR: responses insensitive to the input magnitude | max over t of abs(y/r(a) - "
-                 f"y/r(b)) = {sp:.3g} | < 0.1 | {_mark(sp < 0.1)} |")
-        st = [e.metrics["settling_time_s"] for e in q]
-        L.append(f"| QLQG/LTR: settling time about 0.4 s | "
-                 f"{', '.join('not settled' if math.isnan(s) else f'{s:.3f} s' for s in st)} | - | not judged "
-                 f"(0.4 s is the paper's servo's) |")
+        L.append(C.overshoot_row("QLQG/LTR: no overshoot for any input", q, e_q, integral))
+        L.append(C.steady_state_row(q, e_q, integral))
+        L.append(C.spread_row(q, integral))
+        L.append(C.settling_row(q, integral))
     if l:
-        ss = [e.metrics["steady_state_error"] for e in l]
-        rest = [v for v, e in zip(ss, l) if not still_moving([e])]     # an error of a load at rest
-        L.append(f"| LQG/LTR: a steady-state error for constant inputs | {pct(ss)} | "
-                 f"abs(1 - y(2 s)/r) >= 0.5 % at some step at rest | "
-                 + (f"{_mark(max(abs(v) for v in rest) >= 0.005)} (its size, about 0.2 in the paper, is not judged)"
-                    if rest else f"not judged ({still_moving(l)})") + " |")
-        L.append(large_overshoot_row(l, e_l))
-        L.append(slow_small_row(l, e_l)[0])
+        L.append(C.lqg_error_row(l, integral))
+        L.append(C.large_overshoot_row(l, e_l, integral))
+        L.append(C.slow_small_row(l, e_l, integral)[0])
     if q and l:
-        sq = min(q, key=lambda e: e.amplitude_deg)
-        sl = min(l, key=lambda e: e.amplitude_deg)
-        eq, el = abs(sq.metrics["steady_state_error"]), abs(sl.metrics["steady_state_error"])
-        # the claim contrasts the two loops: where LQG/LTR loses nothing there is nothing to keep,
-        # and a QLQG/LTR load that never moves keeps nothing, however its error compares
-        if never_moves(sq):
-            verdict = f"**no** (QLQG/LTR at {sq.amplitude_deg:g} deg: {stuck_text(sq, e_q)})"
-        elif still_moving([sq, sl]):
-            verdict = f"not judged ({still_moving([sq, sl])})"
-        elif el < 0.005:
-            verdict = "not judged (LQG/LTR loses no performance at small input on this servo)"
-        else:
-            verdict = _mark(eq < el)
-        L.append(f"| QLQG/LTR keeps the performance where LQG/LTR loses it (small input) | steady-state "
-                 f"error at {sq.amplitude_deg:g} deg: QLQG/LTR {100 * eq:.2f} %, LQG/LTR {100 * el:.2f} % | "
-                 f"QLQG/LTR's smaller | {verdict} |")
-    specs = {k: s for k, s in (d.specs or {}).items() if isinstance(s, dict) and "pass" in s}
-    if specs:
-        failed = [k for k, s in specs.items() if not s["pass"]]
-        b = _bounds(d)
-        words = {"crossover": "spec 2 (crossover)",
-                 "sensitivity": f"spec 3 (sigma(S) for w <= {b.sensitivity_up_to_rad_s:g} rad/s)",
-                 "complementary_sensitivity":
-                     f"spec 4 (sigma(T_cl) for w >= {b.complementary_sensitivity_from_rad_s:g} rad/s)",
-                 "closed_loop_stability": "closed-loop stability"}
-        failed = [words.get(k, k.replace("_", " ")) for k in failed]
-        whose = "the bounds of section 3" if b.is_paper() else "this design's own bounds (`[specs]`)"
-        L.append(f"| QLQG/LTR meets specs 2-4 over the whole operating range | "
-                 f"{'all pass' if not failed else 'misses ' + ', '.join(failed)} | {whose} at "
-                 f"every operating point | {_mark(not failed)} |")
+        L.append(C.keeps_row(q, l, e_q, integral))
+    row = C.specs_row(d)
+    if row:
+        L.append(row)
     L.append("")
     if is_linear(d):
         L += ["For a linear plant the friction claims reduce to linear facts: the QLQG/LTR loop is linear, "
