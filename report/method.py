@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["method_lines", "status_lines"]
+__all__ = ["method_lines", "status_lines", "DG_FLOOR", "SMALL", "fall_with_rho", "psi_trend_sentence",
+           "psi_size_sentence", "fall_sentence", "stuck_share_sentence", "spec3_cost_sentence", "trade_sentence"]
 
 def status_lines(m):
     """Markdown lines naming the failed and the skipped studies (none if all ran); for the top of
@@ -31,13 +32,125 @@ def status_lines(m):
     return L + [""] if L else []
 
 
+#: ΔG/G at or below this is zero to the design's tolerances (Psi moves G by less than the
+#: iterations resolve): no fall or rise with rho is read from such values.
+DG_FLOOR = 1e-6
+#: "Small" in section 6.1's verdicts: below 1 % (of CᵀC for Psi, of G or any of its components for ΔG).
+SMALL = 0.01
+
+
 def _slope(x, y):
-    """Least-squares slope of log y against log x (0 where a y is 0: nothing falls there)."""
-    y = np.abs(np.asarray(y, dtype=float))
-    if np.any(y == 0.0):
-        return 0.0
-    x, y = np.log(np.asarray(x, dtype=float)), np.log(y)
-    return float(np.polyfit(x, y, 1)[0])
+    """Least-squares slope of log y against log x (NaN with fewer than two positive y)."""
+    x, y = np.asarray(x, dtype=float), np.abs(np.asarray(y, dtype=float))
+    keep = y > 0.0
+    if np.count_nonzero(keep) < 2:
+        return math.nan
+    return float(np.polyfit(np.log(x[keep]), np.log(y[keep]), 1)[0])
+
+
+def fall_with_rho(rhos, values, floor=0.0):
+    """How ``values`` (at ``rhos``, descending) change as rho -> 0: ``(kind, slope)``.
+
+    ``kind`` is ``"falls"`` (the value at the smallest rho is below the one at the largest, and
+    the least-squares slope of log value over log rho through the values above ``floor`` is
+    positive; a value at or below ``floor`` counts as zero, so a fall to it is a fall),
+    ``"rises"`` (it does not fall), or ``"floor"`` (every value is at or below ``floor``:
+    nothing to read). ``slope`` is that least-squares exponent (NaN with fewer than two
+    values above the floor).
+    """
+    v = np.abs(np.asarray(values, dtype=float))
+    above = v > floor
+    if not np.any(above):
+        return "floor", math.nan
+    slope = _slope(np.asarray(rhos, dtype=float)[above], v[above])
+    first, last = v[0] if above[0] else 0.0, v[-1] if above[-1] else 0.0
+    falls = last < first and (math.isnan(slope) or slope > 0)
+    return ("falls" if falls else "rises"), slope
+
+
+def _exponents(slopes) -> str:
+    fin = [q for q in slopes if not math.isnan(q)]
+    if not fin:
+        return "rho^n (too few values above the floor for n)"
+    lo, hi = f"rho^{min(fin):.2f}", f"rho^{max(fin):.2f}"
+    return lo if lo == hi else f"{lo} ... {hi}"
+
+
+def psi_trend_sentence(rhos, by, Rs, design_rho) -> str:
+    """The slopes of ‖Psi‖/‖CᵀC‖ and ΔG/G over rho at each R, in words (``by[(rho, R)]`` a Psi row)."""
+    psi = {R: fall_with_rho(rhos, [by[(q, R)]["psi_ratio"] for q in rhos]) for R in Rs}
+    dG = {R: fall_with_rho(rhos, [by[(q, R)]["dG_rel"] for q in rhos], DG_FLOOR) for R in Rs}
+    where = lambda sel: ", ".join(f"{R:.0e}" for R in sel)  # noqa: E731
+    down = [R for R in Rs if psi[R][0] == "falls"]
+    text = ("Psi does vanish as rho -> 0: ‖Psi‖/‖CᵀC‖ falls at every R" if len(down) == len(Rs) else
+            f"‖Psi‖/‖CᵀC‖ does not fall with rho at R = {where([R for R in Rs if R not in down])}"
+            + (f"; it falls at R = {where(down)}" if down else ""))
+    if down:
+        text += f", as {_exponents([psi[R][1] for R in down])}"
+    parts = []
+    falls = [R for R in Rs if dG[R][0] == "falls"]
+    if falls:
+        parts.append(f"ΔG/G falls at R = {where(falls)} (as {_exponents([dG[R][1] for R in falls])}, fitted through "
+                     f"the values above {DG_FLOOR:g})")
+    rises = [R for R in Rs if dG[R][0] == "rises"]
+    if rises:
+        parts.append("ΔG/G does not fall with rho at " + "; ".join(
+            f"R = {R:.0e} ({100 * by[(rhos[0], R)]['dG_rel']:.3g} % at rho = {rhos[0]:g}, "
+            f"{100 * by[(rhos[-1], R)]['dG_rel']:.3g} % at rho = {rhos[-1]:g})" for R in rises))
+    flat = [R for R in Rs if dG[R][0] == "floor"]
+    if flat:
+        parts.append(f"ΔG/G is at most {DG_FLOOR:g} (zero to the design's tolerances) at every rho at R = {where(flat)}")
+    return (f"{text}; " + "; ".join(parts) + f" (over rho = {rhos[0]:g} ... {rhos[-1]:g}, least-squares slopes per R; "
+            f"extrapolated beyond the design's rho = {design_rho:g}).")
+
+
+def psi_size_sentence(rows, own) -> str:
+    """How large Psi and its effect on G are, judged against :data:`SMALL`.
+
+    ``rows``: every row of the Psi table; ``own``: those at the design's rho. The effect on G
+    is small only if ΔG/G and the largest relative change of one component of G stay below
+    :data:`SMALL` at the design's rho (a norm can hide a large change of a small component).
+    """
+    big = max(rows, key=lambda r: r["psi_ratio"])
+    text = f"Psi is at most {big['psi_ratio']:.1e} of CᵀC (at rho = {big['rho']:g}, R = {big['R']:.0e}"
+    if own and big not in own:
+        text += f"; at the design's rho at most {max(r['psi_ratio'] for r in own):.1e}"
+    text += "): " + ("small" if big["psi_ratio"] < SMALL else "not small") + f" (small: below {100 * SMALL:g} %)"
+    if not own:
+        return text + "."
+    worst = max(own, key=lambda r: r["dG_rel"])
+    comp = [(abs(e - g) / abs(g) if g != 0 else (0.0 if e == g else math.inf), i)
+            for i, (g, e) in enumerate(zip(worst["G_psi0"], worst["G_exact"]))]
+    c, i = max(comp)
+    small = worst["dG_rel"] < SMALL and c < SMALL
+    text += (f". At the design's rho the largest change is ΔG/G = {100 * worst['dG_rel']:.3g} % at R = "
+             f"{worst['R']:.0e}, and its largest in one component is G_{i + 1}'s: {worst['G_psi0'][i]:.3g} with "
+             f"Psi = 0, {worst['G_exact'][i]:.3g} exact ({100 * c:.3g} %): its effect on G is "
+             + ("small" if small else "not small") + f" (small: both below {100 * SMALL:g} %)")
+    if not small and big["psi_ratio"] < SMALL:
+        text += "; Psi acts on the x2 direction, which CᵀC does not weight"
+    return text + "."
+
+
+def fall_sentence(R_hi, R_lo, g0_hi, g0_lo, g1_hi, g1_lo, index=2) -> str:
+    """How much of the fall of G_i from ``R_hi`` to ``R_lo`` (Table 1's, Psi = 0) neglecting Psi makes.
+
+    ``g0_*`` with Psi = 0, ``g1_*`` exact. A fall with Psi = 0 that is a rise with Psi comes
+    from neglecting Psi entirely; a larger fall with Psi is one that Psi = 0 understates.
+    """
+    n = f"G_{index + 1}"
+    fall0, fall1 = g0_hi - g0_lo, g1_hi - g1_lo
+    moves = lambda f: f"falls by {f:.3g}" if f > 0 else f"rises by {-f:.3g}" if f < 0 else "does not change"  # noqa: E731
+    head = (f"From R = {R_hi:.0e} to {R_lo:.0e}, {n} {moves(fall0)} with Psi = 0 (the design's gains, Table 1) and "
+            f"{moves(fall1)} with Psi")
+    if fall0 <= 0:
+        return head + "."
+    if fall1 <= 0:
+        return head + f": the whole fall of {n} at small R comes from neglecting Psi."
+    share = 1.0 - fall1 / fall0
+    if share >= 0:
+        return head + f": {100 * share:.0f} % of that fall of {n} at small R comes from neglecting Psi."
+    return head + f": neglecting Psi understates the fall of {n} by {-100 * share:.0f} %."
 
 
 def _beyond(marks, design_rho):
@@ -78,7 +191,6 @@ def _psi_lines(rows, design_rho=0.01, meta=None):
     Rs = sorted({r["R"] for r in rows}, reverse=True)
     by = {(r["rho"], r["R"]): r for r in rows}
     own = [r for r in rows if math.isclose(r["rho"], design_rho, rel_tol=1e-12)]
-    worst = max(own, key=lambda r: r["dG_rel"], default=None)
     missing = [(q, R) for q in rhos for R in Rs if (q, R) not in by]
     if missing:
         L += ["", "No row at " + "; ".join(f"rho = {q:g}, R = {R:.0e}" for q, R in missing)
@@ -86,44 +198,14 @@ def _psi_lines(rows, design_rho=0.01, meta=None):
               "the slopes below use the R that every rho has."]
     Rs = [R for R in Rs if all((q, R) in by for q in rhos)]
     if len(rhos) >= 2 and Rs:
-        sl_psi = [_slope(rhos, [by[(q, R)]["psi_ratio"] for q in rhos]) for R in Rs]
-        sl_G = [_slope(rhos, [by[(q, R)]["dG_rel"] for q in rhos]) for R in Rs]
-        # a verdict per quantity: a slope <= 0 at some R means it does not vanish there
-        psi_verdict = ("Psi does vanish as rho -> 0: ‖Psi‖/‖CᵀC‖ falls" if min(sl_psi) > 0
-                       else "‖Psi‖/‖CᵀC‖ does not fall with rho at every R: it goes")
-        falls = [s for s in sl_G if s > 0]
-        dG = [f"ΔG/G as rho^{min(falls):.2f} ... rho^{max(falls):.2f}" if falls else "ΔG/G at no R", ""]
-        dG_max = max(r["dG_rel"] for r in rows)
-        if dG_max < 1e-6:
-            dG = ["ΔG/G stays below 1e-6 at every R and rho (Psi moves G by less than the design's tolerances)",
-                  ""]
-        elif len(falls) < len(sl_G):
-            flat = [R for R, s in zip(Rs, sl_G) if s <= 0]
-            dG[1] = "; but ΔG/G does not fall with rho at " + "; ".join(
-                f"R = {R:.0e} ({100 * by[(rhos[0], R)]['dG_rel']:.1f} % at rho = {rhos[0]:g}, "
-                f"{100 * by[(rhos[-1], R)]['dG_rel']:.1f} % at rho = {rhos[-1]:g})" for R in flat)
-        L += ["", f"{psi_verdict} as rho^{min(sl_psi):.2f} ... rho^{max(sl_psi):.2f} "
-              f"and {dG[0]} over rho = {rhos[0]:g} ... {rhos[-1]:g} "
-              f"(least-squares slopes, per R; extrapolated beyond the design's rho = {design_rho:g}){dG[1]}. "
-              f"Psi itself is small against CᵀC everywhere "
-              f"(at most {max(r['psi_ratio'] for r in rows):.1e})"
-              + (", but it acts on the x2 direction, which CᵀC does not weight, so its effect on G is not small "
-                 "at small R:" if dG_max >= 1e-3 else
-                 f", and so is its effect on G (ΔG/G at most {dG_max:.1e}).")]
+        L += ["", psi_trend_sentence(rhos, by, Rs, design_rho) + " " + psi_size_sentence(rows, own)]
     else:
         why = "the table has one rho only" if len(rhos) < 2 else "no R has a row at every rho"
-        L += ["", f"Psi is at most {max(r['psi_ratio'] for r in rows):.1e} of CᵀC (no slope over rho: {why})."]
-    if worst is not None:
+        L += ["", f"No slope over rho: {why}. " + psi_size_sentence(rows, own)]
+    if len(own) >= 2:
         at = sorted(own, key=lambda r: -r["R"])
-        fall0 = at[0]["G_psi0"][2] - at[-1]["G_psi0"][2]
-        fall1 = at[0]["G_exact"][2] - at[-1]["G_exact"][2]
-        L += [f"At the design's rho = {design_rho:g} the largest change is ΔG/G = {100 * worst['dG_rel']:.1f} % at "
-              f"R = {worst['R']:.0e} (G_3 {worst['G_psi0'][2]:.3g} with Psi = 0, {worst['G_exact'][2]:.3g} "
-              f"exact)."]
-        if len(at) >= 2 and fall0 != 0:
-            L[-1] += (f" From R = {at[0]['R']:.0e} to {at[-1]['R']:.0e}, G_3 falls by {fall0:.3g} with Psi = 0 "
-                      f"(the design's gains, Table 1) and by {fall1:.3g} with Psi: {100 * (1 - fall1 / fall0):.0f} % "
-                      f"of that fall of G_3 at small R comes from neglecting Psi.")
+        L[-1] += " " + fall_sentence(at[0]["R"], at[-1]["R"], at[0]["G_psi0"][2], at[-1]["G_psi0"][2],
+                                     at[0]["G_exact"][2], at[-1]["G_exact"][2])
     return L + [""]
 
 
@@ -141,33 +223,68 @@ def _mc_table(points):
     return L
 
 
+def _num(v) -> bool:
+    return v is not None and isinstance(v, (int, float)) and math.isfinite(v)
+
+
 def _mc_verdict(points):
+    """The sentences under the Monte Carlo table: how close the prediction is where the load slides,
+    and how it degrades where it sticks, each computed from the points it speaks of (a relative
+    error that is None or not finite, a failed or degenerate prediction, is left out and named)."""
     stick = [p for p in points if p["zero_fraction"] >= 0.01]
     free = [p for p in points if p["zero_fraction"] < 0.01]
+    name = lambda p: f"{'QLQG/LTR' if p['controller'] == 'qlqg' else 'LQG/LTR'} R = {p['R']:.0e}"  # noqa: E731
     L = []
     if free:
-        e = max(abs(p["rel_error"]["sigma_x2"]) for p in free)
-        errN = [abs(p["rel_error"]["describing_gain"]) for p in free if p["rel_error"]["describing_gain"] is not None]
-        inside = sum(p["within_ci"]["sigma_x2"] for p in free)
-        insideN = sum(p["within_ci"]["describing_gain"] for p in free)
+        errS = [abs(p["rel_error"]["sigma_x2"]) for p in free if _num(p["rel_error"]["sigma_x2"])]
+        errN = [abs(p["rel_error"]["describing_gain"]) for p in free if _num(p["rel_error"]["describing_gain"])]
+        inside = sum(bool(p["within_ci"]["sigma_x2"]) for p in free)
+        insideN = sum(bool(p["within_ci"]["describing_gain"]) for p in free)
+        sigma = (f"of sigma_x2 is within {100 * max(errS):.1f} % ({inside} of {len(free)} predictions inside the "
+                 f"95 % CI)" if errS else "of sigma_x2 has no finite error to show")
         gain = (f"of the friction's describing gain within {100 * max(errN):.1f} % ({insideN} of {len(free)} "
                 f"inside the CI)" if errN else
                 f"the friction's describing gain is 0 as predicted ({insideN} of {len(free)} inside the CI)")
         L.append(f"Where the load (almost) never rests (P(x2 = 0) < 1 %, {len(free)} points), the prediction "
-                 f"of sigma_x2 is within {100 * e:.1f} % ({inside} of {len(free)} predictions inside the 95 % CI) "
-                 f"and {gain}.")
+                 f"{sigma} and {gain}.")
     if stick:
+        pts = sorted(stick, key=lambda q: q["zero_fraction"])
         per = "; ".join(
-            f"{'QLQG/LTR' if p['controller'] == 'qlqg' else 'LQG/LTR'} R = {p['R']:.0e}, P(x2 = 0) = "
-            f"{100 * p['zero_fraction']:.0f} %: sigma_x2 {100 * p['rel_error']['sigma_x2']:+.1f} %"
-            f"{'' if p['within_ci']['sigma_x2'] else ' (outside CI)'}, describing gain "
-            + (f"{100 * p['rel_error']['describing_gain']:+.0f} %"
-               if p["rel_error"]["describing_gain"] is not None else "n/a")
-            for p in sorted(stick, key=lambda q: q["zero_fraction"]))
-        L.append(f"Where the load sticks (P(x2 = 0) >= 1 %, {len(stick)} points) the prediction degrades with the "
-                 f"stuck share, the describing gain first: {per}. The Gaussian RIDF sqrt(2/pi) T_c/sigma assumes "
-                 f"a speed that never rests; the measured x2 has an atom at 0 and heavier tails (histograms).")
+            f"{name(p)}, P(x2 = 0) = {100 * p['zero_fraction']:.0f} %: sigma_x2 "
+            + (f"{100 * p['rel_error']['sigma_x2']:+.1f} %" if _num(p["rel_error"]["sigma_x2"]) else "n/a")
+            + f"{'' if p['within_ci']['sigma_x2'] else ' (outside CI)'}, describing gain "
+            + (f"{100 * p['rel_error']['describing_gain']:+.0f} %" if _num(p["rel_error"]["describing_gain"])
+               else "n/a") for p in pts)
+        L.append(f"Where the load sticks (P(x2 = 0) >= 1 %, {len(stick)} points): {per}. "
+                 + stuck_share_sentence(pts) + " The Gaussian RIDF sqrt(2/pi) T_c/sigma assumes a speed that "
+                 f"never rests; the measured x2 has an atom at 0 (P(x2 = 0) = "
+                 f"{100 * pts[0]['zero_fraction']:.0f} ... {100 * pts[-1]['zero_fraction']:.0f} %).")
     return L
+
+
+def stuck_share_sentence(points) -> str:
+    """Whether the prediction's errors grow with the stuck share, and which degrades more.
+
+    ``points`` sorted by ``zero_fraction``; only the points with both errors finite speak.
+    "Grows with the stuck share": each |error| at least the one before it (more than two
+    points; with one there is no trend); "the describing gain first": its |error| the larger
+    at every point.
+    """
+    both = [p for p in points if _num(p["rel_error"]["sigma_x2"]) and _num(p["rel_error"]["describing_gain"])]
+    if not both:
+        return "The errors are not judged (no point has both a finite sigma_x2 and describing-gain error)."
+    eS = [abs(p["rel_error"]["sigma_x2"]) for p in both]
+    eN = [abs(p["rel_error"]["describing_gain"]) for p in both]
+    if len(both) < 2:
+        trend = "One point: no trend with the stuck share is judged"
+    elif all(b >= a for a, b in zip(eS, eS[1:])) and all(b >= a for a, b in zip(eN, eN[1:])):
+        trend = "Both errors grow with the stuck share"
+    else:
+        trend = "The errors do not grow monotonically with the stuck share"
+    first = ("the describing gain's is the larger at every point" if all(n > s for s, n in zip(eS, eN)) else
+             "sigma_x2's is the larger at every point" if all(s > n for s, n in zip(eS, eN)) else
+             "neither error is the larger at every point")
+    return f"{trend}; {first}."
 
 
 def _trade_lines(rows, thr, design_rho=0.01, bounds=None):
@@ -194,32 +311,64 @@ def _trade_lines(rows, thr, design_rho=0.01, bounds=None):
         L.append(f"| {label} | [{G}] | {r['crossover_rad_s']:.3g} | {r['S_1_db']:.2f} "
                  f"{'pass' if r['spec3_pass'] else 'FAIL'} | {r['T_100_db']:.2f} {'pass' if r['spec4_pass'] else 'FAIL'} "
                  f"| {r['peak_u_Nm']:.3g} | {r['overshoot_pct']:.1f} |")
+    L += ["", trade_sentence(rows, thr, design_rho), ""]
+    return L
+
+
+def _trade_diverged(r) -> bool:
+    """A rho-trade row whose 50 deg step diverged (its status, or a torque that is not a number)."""
+    return r.get("status") == "diverged" or not _num(r.get("peak_u_Nm")) or not _num(r.get("overshoot_pct"))
+
+
+def spec3_cost_sentence(meet, ref) -> str:
+    """What meeting spec 3 costs: ``meet`` the first row (largest rho) where spec 3 passes, ``ref``
+    the design's own row. Roll-off is lost if spec 4 passes at ``ref`` and fails at ``meet``;
+    torque costs if the peak torque at ``meet`` is the larger. A diverged step is no torque."""
+    if meet is ref:
+        return f"Spec 3 already holds at the design's rho = {ref['rho']:g}."
+    bad = [r for r in (meet, ref) if _trade_diverged(r)]
+    spec4 = (f"spec 4 {'passes' if meet['spec4_pass'] else 'fails'} there ({meet['T_100_db']:.2f} dB; "
+             f"{'passes' if ref['spec4_pass'] else 'fails'} at rho = {ref['rho']:g}, {ref['T_100_db']:.2f} dB)")
+    text = f"At rho = {meet['rho']:g} spec 3 passes and {spec4}"
+    lost = ref["spec4_pass"] and not meet["spec4_pass"]
+    if bad:
+        return (text + "; the torque it costs is not judged (the 50 deg step at rho = "
+                + " and ".join(f"{r['rho']:g}" for r in bad) + " diverged)"
+                + (": meeting spec 3 costs roll-off (spec 4)." if lost else "."))
+    ratio = meet["peak_u_Nm"] / ref["peak_u_Nm"]
+    text += (f"; the peak torque of a 50 deg step is {ratio:.3g} times that of rho = {ref['rho']:g} "
+             f"({meet['peak_u_Nm']:.3g} against {ref['peak_u_Nm']:.3g} N.m)")
+    costs = [c for c, yes in (("roll-off (spec 4)", lost), ("torque", ratio > 1.0)) if yes]
+    return text + (": meeting spec 3 costs " + " and ".join(costs) + "." if costs else
+                   ": meeting spec 3 costs neither roll-off nor torque here.")
+
+
+def trade_sentence(rows, thr, design_rho=0.01) -> str:
+    """The rho bounds of specs 3 and 4 (Brent's method) and what meeting spec 3 costs, in words."""
+    thr = thr or {}
     ok = [r for r in rows if "error" not in r]
     a, b = thr.get("spec3_rho_max"), thr.get("spec4_rho_min")
     ref = next((r for r in ok if not r.get("extrapolated")), ok[0] if ok else None)
     meet = next((r for r in ok if r["spec3_pass"]), None)
-    L.append("")
     where = (f" (Brent's method on the specs' margins over rho = {thr['lo']:g} ... {thr['hi']:g}, extrapolated "
              f"beyond the design's rho = {design_rho:g})" if "lo" in thr else " (Brent's method on the specs' margins)")
     if "error" in thr:
-        L.append(f"The rho bounds of specs 3 and 4 could not be found: {thr['error']}.")
-    elif a is not None and b is not None:
-        both = a >= b
-        L.append(f"Spec 3 holds after recovery for rho <= {a:.4g}, spec 4 for rho >= {b:.4g}{where}"
-                 + (f": both hold only for rho in [{b:.4g}, {a:.4g}], a window "
-                    f"{100 * (a / b - 1):.2f} % wide in rho with both margins near 0 dB: no rho meets both with "
-                    f"a margin. " if both else ": no rho meets both. ")
-                 + (f"Meeting spec 3 costs roll-off and torque: at rho = {meet['rho']:g} spec 3 passes, spec 4 "
-                    f"{'passes' if meet['spec4_pass'] else 'fails'} ({meet['T_100_db']:.2f} dB), and the peak torque "
-                    f"of a 50 deg step is {meet['peak_u_Nm'] / ref['peak_u_Nm']:.1f} times that of rho = {ref['rho']:g} "
-                    f"({meet['peak_u_Nm']:.3g} against {ref['peak_u_Nm']:.3g} N.m)." if meet and ref else ""))
-    else:
-        def bound(v, spec, side):
-            return f"spec {spec} for rho {side} {v:.4g}" if v is not None else f"spec {spec}'s bound is not crossed"
-        L.append(f"Searched by Brent's method on the specs' margins over rho = {thr.get('lo', 0):g} ... "
-                 f"{thr.get('hi', 0):g}, a wider range than the table's (extrapolated beyond the design's rho = "
-                 f"{design_rho:g}): {bound(a, 3, '<=')}, {bound(b, 4, '>=')}.")
-    return L + [""]
+        return f"The rho bounds of specs 3 and 4 could not be found: {thr['error']}."
+    if a is not None and b is not None:
+        text = (f"Spec 3 holds after recovery for rho <= {a:.4g}, spec 4 for rho >= {b:.4g}{where}"
+                + (f": both hold only for rho in [{b:.4g}, {a:.4g}], a factor {a / b:.3g} in rho." if a >= b else
+                   ": no rho meets both."))
+        return text + (" " + spec3_cost_sentence(meet, ref) if meet and ref else "")
+
+    def bound(v, spec, side, key):
+        if v is not None:
+            return f"spec {spec} holds for rho {side} {v:.4g}"
+        states = {bool(r[key]) for r in ok}
+        state = ("holds" if states == {True} else "fails" if states == {False} else "passes and fails")
+        return f"spec {spec} {state} at every rho of the table (its bound is not crossed in the range)"
+    return (f"Searched by Brent's method on the specs' margins over rho = {thr.get('lo', 0):g} ... "
+            f"{thr.get('hi', 0):g}, a wider range than the table's (extrapolated beyond the design's rho = "
+            f"{design_rho:g}): {bound(a, 3, '<=', 'spec3_pass')}, {bound(b, 4, '>=', 'spec4_pass')}.")
 
 
 def _not_run(m, name, heading):
