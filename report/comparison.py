@@ -12,7 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["COMPARISON_FIGURES", "comparison_figures", "comparison_lines", "limit_cycle_lines", "SSE_BAR_PCT"]
+__all__ = ["COMPARISON_FIGURES", "comparison_figures", "comparison_lines", "limit_cycle_lines", "SSE_BAR_PCT",
+           "diverged_runs", "integral_claim_sentence", "prefilter_lag_sentence", "prefilter_overshoot_sentence",
+           "hunting_cells"]
 
 #: The figures of section 7, by name: their files in figures/.
 COMPARISON_FIGURES = {name: f"{name}.png" for name in ("compare_steps", "compare_disturbance", "compare_sine",
@@ -135,6 +137,144 @@ def _rel(p, base):
     return os.path.relpath(p, base) if base is not None else str(p)
 
 
+def _diverged(m) -> bool:
+    """True for a run of the comparison whose ``status`` is "diverged" (:mod:`cosim.metrics`)."""
+    from cosim.metrics import DIVERGED
+
+    return (m or {}).get("status") == DIVERGED
+
+
+def _cells(m, cells):
+    """The table cells of one run: ``cells`` (formatted), or "diverged" in each for a diverged run."""
+    from report.format import DIVERGED_CELL
+
+    return [DIVERGED_CELL] * len(cells) if _diverged(m) else cells
+
+
+def _span(values, spec) -> str:
+    """``"7.93 ... 8.88"`` (one number if they print alike)."""
+    lo, hi = format(min(values), spec), format(max(values), spec)
+    return lo if lo == hi else f"{lo} ... {hi}"
+
+
+def _row(*cells) -> str:
+    return "| " + " | ".join(str(c) for c in cells) + " |"
+
+
+def diverged_runs(data) -> list[str]:
+    """``["section 7: LQG/LTR steps 0.5, 5 and 50 deg, ...", "section 7.5: ..."]``: the comparison's
+    diverged runs, for the top of the report (none: [])."""
+    from report.format import and_list
+
+    if not data or "error" in data:
+        return []
+    labels = data.get("controllers", {})
+    per = []
+    for key in _keys(data):
+        what = []
+        steps = [f"{float(deg):g}" for deg, m in data["steps"][key].items() if _diverged(m)]
+        if steps:
+            what.append(f"steps {and_list(steps)} deg")
+        dist = [f"{m['tau_d_Nm']:+g} N.m" for m in data.get("disturbance", {}).get(key, {}).values() if _diverged(m)]
+        if dist:
+            what.append(f"disturbance {and_list(dist)}")
+        if _diverged(data.get("sine", {}).get(key)):
+            what.append("slow sine")
+        for sc, row in data.get("mismatch", {}).get(key, {}).items():
+            bad = [f"{float(deg):g}" for deg, m in row.items() if _diverged(m)]
+            if bad:
+                what.append(f"T_c x {float(sc):g} at {and_list(bad)} deg")
+        if what:
+            per.append(f"{labels.get(key, key)} ({'; '.join(what)})")
+    out = [f"section 7: {', '.join(per)}"] if per else []
+    lc = data.get("limit_cycle") or {}
+    hunt = [labels.get(k, k) for k in _ORDER if k in lc and _diverged(lc[k].get("simulated"))]
+    if hunt:
+        out.append(f"section 7.5's hunting check: {and_list(hunt)}")
+    return out
+
+
+def integral_claim_sentence(integral_steps, plain_steps, t_end, bar=SSE_BAR_PCT) -> str:
+    """The paper's "no steady-state error for any constant input", judged again with integral action.
+
+    Parameters
+    ----------
+    integral_steps, plain_steps : dict
+        ``{deg: step metrics}`` of :mod:`studies.comparison` with and without integral action.
+    t_end : float
+        The run's length [s]: the error is ``1 - y(t_end)/r``.
+    bar : float
+        The bar of the verdict [%].
+    """
+    from report.format import and_list
+
+    def errors(steps):
+        return ", ".join("diverged" if _diverged(m) else f"{m['steady_state_error_pct']:+.3f} %" for m in steps.values())
+
+    degs = and_list([f"{float(deg):g}" for deg in integral_steps])
+    text = (f"The paper's claim \"no steady-state error for any constant input\", judged again: QLQG/LTR "
+            f"without integral action leaves {errors(plain_steps)}; with integral action {errors(integral_steps)} "
+            f"at {degs} deg after {t_end:g} s. With the bar abs(error) <= {bar:g} %: ")
+    bad = [f"{float(deg):g}" for deg, m in integral_steps.items() if _diverged(m)]
+    if bad:
+        return text + f"not judged (QLQG/LTR + integral {and_list(bad)} deg diverged)."
+    ok = max(abs(m["steady_state_error_pct"]) for m in integral_steps.values()) <= bar
+    late = [f"{float(deg):g}" for deg, m in integral_steps.items() if math.isnan(m["settling_time_s"])]
+    if ok:
+        return text + "**reproduced by the integral design**."
+    return (text + f"**not reproduced within {t_end:g} s, even with integral action**"
+            + (f" ({and_list(late)} deg not settled at {t_end:g} s)." if late else "."))
+
+
+def prefilter_lag_sentence(p, freq, reversals, share=0.5) -> str:
+    """Whether the integral design's command prefilter ``p/(s + p)``, not friction, makes most of its
+    tracking error on the slow sine.
+
+    Parameters
+    ----------
+    p : float
+        The prefilter's pole [rad/s].
+    freq : float
+        The sine's frequency [Hz].
+    reversals : list of dict
+        :func:`studies.comparison.reversal_errors` of the integral design: ``peak_error_deg``,
+        ``stuck_s`` and ``prefilter_lag_deg`` per reversal.
+    share : float
+        "Most": the lag is more than this share of the peak error at every reversal.
+    """
+    w = 2.0 * math.pi * freq
+    head = (f"The integral design's command prefilter p/(s + p) (p = {p:.4g} rad/s) lags the sine (2 pi f = "
+            f"{w:.3g} rad/s)")
+    if any(not math.isfinite(r.get("peak_error_deg", math.nan)) for r in reversals) or not reversals:
+        return head + ": not judged (its run diverged)."
+    lag = [r["prefilter_lag_deg"] for r in reversals]
+    peak = [r["peak_error_deg"] for r in reversals]
+    frac = [a / b if b > 0 else math.inf for a, b in zip(lag, peak)]
+    stuck = [r.get("stuck_s", 0.0) for r in reversals]
+    most = all(f > share for f in frac)
+    text = (f"{head} by up to {max(lag):.3g} deg in the quarter period after a reversal: "
+            f"{_span([100 * f for f in frac], '.0f')} % of its peak error there, "
+            f"{'more' if most else 'not more'} than {100 * share:.0f} % at every reversal")
+    if most:
+        text += ", so that lag, not friction, is most of its tracking error here"
+    else:
+        text += (f", so the lag is not most of its tracking error here; its load is stuck {_span(stuck, '.3g')} s "
+                 f"of the {0.25 / freq:g} s after each reversal")
+    return text + "."
+
+
+def prefilter_overshoot_sentence(integral_steps, bar_pct=0.5) -> str:
+    """What the prefilter is for (steps: taking off the overshoot of the integrator's zero), judged on
+    the integral design's steps (:mod:`studies.comparison` metrics) with the overshoot claim's bar."""
+    head = "The prefilter is there for steps, to take off the overshoot of the integrator's zero"
+    if any(_diverged(m) for m in integral_steps.values()):
+        return head + ": not judged (a step of the integral design diverged)."
+    os_ = [m["overshoot_pct"] for m in integral_steps.values()]
+    return (head + f": the integral design's steps overshoot by {_span(os_, '.2f')} % "
+            f"(section 7.1), so it " + ("does" if max(os_) < bar_pct else "does not")
+            + f" (bar: overshoot < {bar_pct:g} %).")
+
+
 def comparison_lines(data, figures=None, base=None, limit_cycle=None):
     """The report's section 7 (Markdown lines)."""
     if "error" in data:
@@ -150,86 +290,124 @@ def comparison_lines(data, figures=None, base=None, limit_cycle=None):
          "a command prefilter), and the practitioner's PID with Coulomb friction feed-forward "
          "(`design.pid`, tuned to the QLQG/LTR loop's crossover). "
          "Each loop couples the controller's and the plant's own models (the code the pythonfmu FMUs run) "
-         f"as the master couples the FMUs: Jacobi, inputs held over h = {st['h_s']:g} s.", "",
+         f"as the master couples the FMUs: Jacobi, inputs held over h = {st['h_s']:g} s. A run that diverged "
+         "(`cosim.metrics`) says \"diverged\" in every cell and sentence.", "",
          "Where the integrator goes: on the tracking-error side. LQG/LTR practice puts it at the plant "
          "input, but there the compensator's own friction model (the IRIDF function, nearly a relay) holds "
          "the integrator in a false equilibrium with the load off target; on the error side the "
          "integrator's rest is y = r itself.", ""]
-    # steps
-    L += [f"### 7.1 Steps ({st['step_time_s']:g} s)", "",
-          "Steady-state error 1 - y(3 s)/r (the sign of section 2); hunting shows as reversals of the load's "
-          "velocity in the last second (a stick-slip cycle reverses; a load still creeping to rest does not, "
-          "but leaves max abs(y/r - 1) large).", "",
-          "| controller | step | steady-state error | overshoot | 2 % settling | peak torque | "
-          "max abs(y/r - 1), last 1 s | hunting: load reversals, last 1 s |", "|---|---|---|---|---|---|---|---|"]
-    for key in keys:
-        for deg, m in data["steps"][key].items():
-            L.append(f"| {labels[key]} | {float(deg):g} deg | {m['steady_state_error_pct']:+.3f} % | "
-                     f"{m['overshoot_pct']:.2f} % | {_f(m['settling_time_s'], '.3f', ' s')} | "
-                     f"{m['peak_torque_Nm']:.4g} N.m | {m['last_second_pct']:.3f} % | {m['reversals_last_s']} |")
-    L.append("")
+    L += _steps_lines(data, labels, keys, st)
     if "compare_steps" in fig:
         L += [f"![steps]({_rel(fig['compare_steps'], base)})", ""]
-    # the claim
     if "qlqg_integral" in data["steps"]:
-        ss = [m["steady_state_error_pct"] for m in data["steps"]["qlqg_integral"].values()]
-        ss_q = [m["steady_state_error_pct"] for m in data["steps"].get("qlqg", {}).values()]
-        ok = max(abs(v) for v in ss) <= SSE_BAR_PCT
-        L += ["The paper's claim \"no steady-state error for any constant input\", judged again: QLQG/LTR "
-              f"without integral action leaves {', '.join(f'{v:+.3f} %' for v in ss_q)}; with integral action "
-              f"{', '.join(f'{v:+.3f} %' for v in ss)} at 0.5, 5 and 50 deg after {st['step_time_s']:g} s. "
-              f"With the bar abs(error) <= {SSE_BAR_PCT:g} %: "
-              + ("**reproduced by the integral design**." if ok else "**not reproduced, even with integral "
-                                                                     "action**."), ""]
-    # disturbance
-    d = st["disturbance"]
-    L += [f"### 7.2 Load disturbance (tau_d = +-{d['tau_d_Nm']:g} N.m = 2 T_c from t = {d['t_s']:g} s, load "
-          f"held at {d['deg']:g} deg)", "",
-          "Both signs: a controller whose integrator has wound up against the stuck load before the torque "
-          "comes meets one sign with the torque it already holds, the other against it. Errors r - y.", "",
-          "| controller | tau_d | error before | peak abs(r - y) after | error at the end |",
-          "|---|---|---|---|---|"]
-    for key in keys:
-        for name in ("plus", "minus"):
-            m = data["disturbance"][key][name]
-            L.append(f"| {labels[key]} | {m['tau_d_Nm']:+g} N.m | {m['error_before_deg']:+.4f} deg | "
-                     f"{m['peak_deviation_deg']:.4f} deg | {m['final_error_deg']:+.4f} deg |")
-    L.append("")
+        L += [integral_claim_sentence(data["steps"]["qlqg_integral"], data["steps"].get("qlqg", {}),
+                                      st["step_time_s"]), ""]
+    L += _disturbance_lines(data, labels, keys, st)
     if "compare_disturbance" in fig:
         L += [f"![disturbance]({_rel(fig['compare_disturbance'], base)})", ""]
-    # sine
-    s = st["sine"]
-    revs = data["sine"][keys[0]]["reversals"]
-    L += [f"### 7.3 Slow sine through velocity reversals ({s['deg']:g} deg at {s['hz']:g} Hz)", "",
-          "Peak abs(r - y) in the quarter period after each reversal of the command's velocity.", "",
-          "| controller | " + " | ".join(f"reversal at {r['t_s']:g} s" for r in revs) + " |",
-          "|---|" + "---|" * len(revs)]
-    for key in keys:
-        L.append(f"| {labels[key]} | " + " | ".join(f"{r['peak_error_deg']:.3f} deg"
-                                                  for r in data["sine"][key]["reversals"]) + " |")
-    L.append("")
-    if "qlqg_integral" in data["sine"]:
-        L += ["The integral design's command prefilter lags a sine (its pole p against the sine's "
-              "2 pi f): that lag, not friction, is most of its tracking error here; the prefilter is there "
-              "for steps, where it removes the overshoot of the integrator's zero.", ""]
+    L += _sine_lines(data, labels, keys, st)
     if "compare_sine" in fig:
         L += [f"![sine]({_rel(fig['compare_sine'], base)})", ""]
-    # mismatch
-    L += ["### 7.4 Friction mismatch (plant T_c x " + " and x ".join(f"{x:g}" for x in st["mismatch"]) + ")", "",
-          "| controller | plant T_c | step | steady-state error | overshoot | max abs(y/r - 1), last 1 s |",
-          "|---|---|---|---|---|---|"]
-    for key in keys:
-        for sc, row in data["mismatch"][key].items():
-            for deg, m in row.items():
-                L.append(f"| {labels[key]} | x {float(sc):g} | {float(deg):g} deg | "
-                         f"{m['steady_state_error_pct']:+.3f} % | {m['overshoot_pct']:.2f} % | "
-                         f"{m['last_second_pct']:.3f} % |")
-    L.append("")
+    L += _mismatch_lines(data, labels, keys, st)
     if "compare_mismatch" in fig:
         L += [f"![mismatch]({_rel(fig['compare_mismatch'], base)})", ""]
     if limit_cycle:
         L += limit_cycle
     return L
+
+
+def _steps_lines(data, labels, keys, st):
+    L = [f"### 7.1 Steps ({st['step_time_s']:g} s)", "",
+         f"Steady-state error 1 - y({st['step_time_s']:g} s)/r (the sign of section 2); hunting shows as reversals "
+         "of the load's velocity in the last second (a stick-slip cycle reverses; a load still creeping to rest "
+         "does not, but leaves max abs(y/r - 1) large).", "",
+         "| controller | step | steady-state error | overshoot | 2 % settling | peak torque | "
+         "max abs(y/r - 1), last 1 s | hunting: load reversals, last 1 s |", "|---|---|---|---|---|---|---|---|"]
+    for key in keys:
+        for deg, m in data["steps"][key].items():
+            cells = ([None] * 6 if _diverged(m) else
+                     [f"{m['steady_state_error_pct']:+.3f} %", f"{m['overshoot_pct']:.2f} %",
+                      _f(m['settling_time_s'], '.3f', ' s'), f"{m['peak_torque_Nm']:.4g} N.m",
+                      f"{m['last_second_pct']:.3f} %", m['reversals_last_s']])
+            L.append(_row(labels[key], f"{float(deg):g} deg", *_cells(m, cells)))
+    return L + [""]
+
+
+def _disturbance_lines(data, labels, keys, st):
+    d = st["disturbance"]
+    L = [f"### 7.2 Load disturbance (tau_d = +-{d['tau_d_Nm']:g} N.m = 2 T_c from t = {d['t_s']:g} s, load "
+         f"held at {d['deg']:g} deg)", "",
+         "Both signs: a controller whose integrator has wound up against the stuck load before the torque "
+         "comes meets one sign with the torque it already holds, the other against it. Errors r - y.", "",
+         "| controller | tau_d | error before | peak abs(r - y) after | error at the end |",
+         "|---|---|---|---|---|"]
+    for key in keys:
+        for name in ("plus", "minus"):
+            m = data["disturbance"][key][name]
+            cells = ([None] * 3 if _diverged(m) else
+                     [f"{m['error_before_deg']:+.4f} deg", f"{m['peak_deviation_deg']:.4f} deg",
+                      f"{m['final_error_deg']:+.4f} deg"])
+            L.append(_row(labels[key], f"{m['tau_d_Nm']:+g} N.m", *_cells(m, cells)))
+    return L + [""]
+
+
+def _sine_lines(data, labels, keys, st):
+    s = st["sine"]
+    revs = data["sine"][keys[0]]["reversals"]
+    L = [f"### 7.3 Slow sine through velocity reversals ({s['deg']:g} deg at {s['hz']:g} Hz)", "",
+         "Peak abs(r - y) in the quarter period after each reversal of the command's velocity, and how long "
+         "the load is stuck in it.", "",
+         "| controller | " + " | ".join(f"reversal at {r['t_s']:g} s" for r in revs) + " |",
+         "|---|" + "---|" * len(revs)]
+    for key in keys:
+        m = data["sine"][key]
+        cells = [f"{r['peak_error_deg']:.3f} deg (stuck {r['stuck_s']:.3g} s)" if "stuck_s" in r else
+                 f"{r['peak_error_deg']:.3f} deg" for r in m["reversals"]] if not _diverged(m) else [None] * len(revs)
+        L.append(_row(labels[key], *_cells(m, cells)))
+    L.append("")
+    if "qlqg_integral" in data["sine"] and "integral" in data:
+        ri = data["sine"]["qlqg_integral"]
+        L += [prefilter_lag_sentence(data["integral"]["prefilter_rad_s"], s["hz"],
+                                     [] if _diverged(ri) else ri["reversals"])
+              + " " + prefilter_overshoot_sentence(data["steps"]["qlqg_integral"]), ""]
+    return L
+
+
+def _mismatch_lines(data, labels, keys, st):
+    L = ["### 7.4 Friction mismatch (plant T_c x " + " and x ".join(f"{x:g}" for x in st["mismatch"]) + ")", "",
+         "| controller | plant T_c | step | steady-state error | overshoot | max abs(y/r - 1), last 1 s |",
+         "|---|---|---|---|---|---|"]
+    for key in keys:
+        for sc, row in data["mismatch"][key].items():
+            for deg, m in row.items():
+                cells = ([None] * 3 if _diverged(m) else
+                         [f"{m['steady_state_error_pct']:+.3f} %", f"{m['overshoot_pct']:.2f} %",
+                          f"{m['last_second_pct']:.3f} %"])
+                L.append(_row(labels[key], f"x {float(sc):g}", f"{float(deg):g} deg", *_cells(m, cells)))
+    return L + [""]
+
+
+def hunting_cells(predicted, simulated) -> tuple[str, str, str]:
+    """``(predicted, simulated, agreement)`` of one controller of section 7.5.
+
+    A diverged simulation is neither hunting nor at rest: it says "diverged" and the agreement
+    with the prediction is not judged.
+    """
+    stable = [c for c in predicted["cycles"] if c["stable"]]
+    if stable:
+        pred = "hunting: " + "; ".join(f"x1 amplitude {c['amplitude_x1_rad']:.3g} rad at {c['omega_rad_s']:.3g} "
+                                      f"rad/s (period {c['period_s']:.3g} s)" for c in stable)
+    else:
+        reason = predicted["reason"]
+        pred = f"no hunting ({reason[len('none: '):] if reason.startswith('none: ') else reason})"
+    if _diverged(simulated):
+        return pred, "diverged", "not judged (the simulation diverged)"
+    if simulated["hunting"]:
+        sim = (f"hunting: x1 fundamental {simulated['fundamental_x1_rad']:.3g} rad, period "
+               f"{simulated['period_s']:.3g} s (stuck {100 * simulated['stuck_fraction']:.0f} % of the time)")
+    else:
+        sim = f"no hunting (x1 moves by {simulated['amplitude_x1_rad']:.2g} rad in the window)"
+    return pred, sim, "agrees" if bool(stable) == simulated["hunting"] else "**disagrees**"
 
 
 def limit_cycle_lines(lc, labels=None):
@@ -251,20 +429,7 @@ def limit_cycle_lines(lc, labels=None):
     for key in _ORDER:
         if key not in lc:
             continue
-        p, s = lc[key]["predicted"], lc[key]["simulated"]
-        stable = [c for c in p["cycles"] if c["stable"]]
-        if stable:
-            pred = "hunting: " + "; ".join(f"x1 amplitude {c['amplitude_x1_rad']:.3g} rad at {c['omega_rad_s']:.3g} "
-                                          f"rad/s (period {c['period_s']:.3g} s)" for c in stable)
-        else:
-            reason = p["reason"][len("none: "):] if p["reason"].startswith("none: ") else p["reason"]
-            pred = f"no hunting ({reason})"
-        if s["hunting"]:
-            sim = (f"hunting: x1 fundamental {s['fundamental_x1_rad']:.3g} rad, period {s['period_s']:.3g} s "
-                   f"(stuck {100 * s['stuck_fraction']:.0f} % of the time)")
-        else:
-            sim = f"no hunting (x1 moves by {s['amplitude_x1_rad']:.2g} rad in the window)"
-        agree = "agrees" if bool(stable) == s["hunting"] else "**disagrees**"
+        pred, sim, agree = hunting_cells(lc[key]["predicted"], lc[key]["simulated"])
         L.append(f"| {labels[key]} | {pred} | {sim}; {agree} |")
     L.append("")
     return L
