@@ -172,7 +172,7 @@ def test_psi_verdict_does_not_claim_that_dG_falls_where_it_does_not():
     assert "does not fall with rho at R = 1e-07" in text and "11.8 % at rho = 0.1" in text, text
     assert "16.3 % at rho = 0.0001" in text
     text = " ".join(_psi_lines(_psi_rows({**falls, 1e-7: lambda q: 0.2 * q ** 0.2})))
-    assert "ΔG/G as rho^0.20 ... rho^0.50" in text and "does not fall" not in text, text
+    assert "ΔG/G falls at R = 1e-01, 1e-07 (as rho^0.20 ... rho^0.50" in text and "does not fall" not in text, text
 
 
 def _vpoint(controller, R, pred, sim):
