@@ -19,6 +19,14 @@ so ``u = K(s) (r - y)`` with ``K(s) = G (sI - N + BG + HC)^{-1} H`` of Eq. (23),
 python-control's negative-feedback convention: ``control.feedback(P * K)`` is the
 closed loop from r to y. For the FMU's own inputs (``y`` and ``r``, acting as
 ``y - r``), the transfer from ``y - r`` to ``u`` is ``-K(s)``.
+
+An integral design (:mod:`design.integral`) is different: its compensator integrates the
+error to the *prefiltered* command, so ``u = K(s) (r_f - y)`` with the command prefilter
+``r_f = p/(s + p) r`` (``r_f' = p (r - r_f)``, ``p`` = ``integral["prefilter_rad_s"]``).
+K(s) then has the augmented model's states and ``x_e = int (y - r_f) dt`` (the FMU's
+``z[1..n+1]``; the FMU's last state ``z[n+2]`` is ``r_f``), and ``u = K(s) (r - y)`` does
+not hold: :func:`export_data` writes :data:`INTEGRAL_CONVENTION` and the prefilter as a
+state space beside K(s) (``prefilter``), and :data:`INTEGRAL_MODEL_EQUATIONS`.
 """
 from __future__ import annotations
 
@@ -28,7 +36,8 @@ import numpy as np
 
 from .errors import DesignError
 
-__all__ = ["CONVENTION", "INTEGRAL_CONVENTION", "MODEL_EQUATIONS", "compensator_ss", "export_data"]
+__all__ = ["CONVENTION", "INTEGRAL_CONVENTION", "MODEL_EQUATIONS", "INTEGRAL_MODEL_EQUATIONS", "compensator_ss",
+           "prefilter_ss", "export_data"]
 
 #: The sign convention, as written into exported files.
 CONVENTION = ("u = K(s) (r - y), K(s) = G (sI - N + B G + H C)^-1 H (Eq. 23); "
@@ -40,10 +49,19 @@ CONVENTION = ("u = K(s) (r - y), K(s) = G (sI - N + B G + H C)^-1 H (Eq. 23); "
 MODEL_EQUATIONS = ("z' = A0 z - sum_k output_col[k] phi_k(input_row[k] . z) + B u + H (y - C z - r), u = -G z; "
                    "phi = the IRIDF table (iridf: x, f; odd, linear between points, constant beyond x[-1]) "
                    "scaled by T_c_model / T_c for QLQG/LTR (G_qlqg), linear_gain * v for LQG/LTR (G_lqg)")
-#: The integral design's convention, beside :data:`CONVENTION`.
-INTEGRAL_CONVENTION = ("integral design: u = K(s) (r_f - y) with the command prefilter r_f = p/(s + p) r; "
-                       "K(s) has the states z1..zn of the augmented model and x_e = int (y - r_f) dt "
-                       "(the FMU's z[1..n+1]), and a pole at s = 0")
+#: The integral design's convention, in place of :data:`CONVENTION`.
+INTEGRAL_CONVENTION = ("integral design: u = K(s) (r_f - y) with the command prefilter r_f = p/(s + p) r "
+                       "(r_f' = p (r - r_f), p = integral.prefilter_rad_s; the state space prefilter.A, B, C, D), "
+                       "not u = K(s) (r - y); K(s) = lqg / qlqg A, B, C, D has the states z1..zn of the augmented "
+                       "model and x_e = int (y - r_f) dt (the FMU's z[1..n+1]; its z[n+2] is r_f), input "
+                       "e = r_f - y, and a pole at s = 0")
+#: How ``export_data(d)["model"]`` rebuilds an integral design's compensator (the FMU's z[1..n+2]).
+INTEGRAL_MODEL_EQUATIONS = ("z' = A0 z - sum_k output_col[k] phi_k(input_row[k] . z) + B u + H (x_e - C z), "
+                            "x_e' = y - r_f, r_f' = p (r - r_f), u = -G z; A0, B, C the plant augmented with "
+                            "the integrator of its output (C picks its last state), p = prefilter_rad_s; "
+                            "phi = the IRIDF table (iridf: x, f; odd, linear between points, constant beyond "
+                            "x[-1]) scaled by T_c_model / T_c for QLQG/LTR (G_qlqg), linear_gain * v for "
+                            "LQG/LTR (G_lqg)")
 
 
 def _element_gain(d, controller, R, sigma, N_c):
@@ -114,6 +132,8 @@ def compensator_ss(d, controller="lqg", *, R=None, sigma=None, N_c=None):
         States ``z1..zn`` (the FMU's ``z``), input ``e = r - y``, output ``u``:
         ``A = N(N_c) - B G - H C``, ``B = -H``, ``C = -G``, ``D = 0``, so
         ``u = K(s) (r - y)`` (see the module docstring for the FMU's ``y - r``).
+        For an integral design: states ``z1..zn, x_e``, input ``e = r_f - y``, so
+        ``u = K(s) (r_f - y)`` with ``r_f`` from :func:`prefilter_ss`.
 
     Raises
     ------
@@ -153,13 +173,33 @@ def compensator_ss(d, controller="lqg", *, R=None, sigma=None, N_c=None):
     return ct.ss(A, -H, -G, np.zeros((p.m, p.p)), **names, name=name)
 
 
+def prefilter_ss(d):
+    """The integral design's command prefilter ``r_f = p/(s + p) r`` as a ``control.StateSpace``.
+
+    ``r_f' = p (r - r_f)`` with ``p = d.integral["prefilter_rad_s"]`` (the FMU's ``z[n+2]``):
+    the compensator of an integral design is ``u = K(s) (r_f - y)``, K from :func:`compensator_ss`.
+
+    Raises
+    ------
+    DesignError
+        For a design without integral action (it has no prefilter).
+    """
+    import control as ct
+
+    if d.integral is None:
+        raise DesignError("the design has no integral action, so no command prefilter: u = K(s) (r - y)")
+    p = float(d.integral["prefilter_rad_s"])
+    return ct.ss([[-p]], [[p]], [[1.0]], [[0.0]], states=["r_f"], inputs=["r"], outputs=["r_f"], name="prefilter")
+
+
 def export_data(d):
     """Everything ``qlqg export`` writes, as plain NumPy arrays and numbers.
 
     Returns
     -------
     dict
-        ``convention`` (str, :data:`CONVENTION`); ``H`` (n, p) the filter gain
+        ``convention`` (str, :data:`CONVENTION`; :data:`INTEGRAL_CONVENTION` for an integral
+        design, whose compensators take ``r_f - y``); ``H`` (n, p) the filter gain
         (Eq. 9); ``lqg``: ``A, B, C, D`` of :func:`compensator_ss` ``"lqg"``,
         ``G`` (Eq. 15) and ``linear_gain``; ``qlqg``: ``G`` (the final constant
         gain), per operating point ``R``, ``sigma_z2`` (the element input's
@@ -172,13 +212,16 @@ def export_data(d):
         ``output_col``, ``G_qlqg``, ``G_lqg``, ``H``, ``linear_gain``, and the ``equations``
         in words); ``friction_model``: the servo's ``T_c_Nm`` and the
         compensators' ``T_c_model_Nm`` (the table is scaled by their ratio); ``integral``
-        (an integral design): the prefilter pole and the target loop's zero [rad/s].
+        (an integral design): the prefilter pole and the target loop's zero [rad/s]; and
+        ``prefilter`` (an integral design): ``A, B, C, D`` of :func:`prefilter_ss` (its
+        ``model`` then has ``prefilter_rad_s`` and the equations :data:`INTEGRAL_MODEL_EQUATIONS`).
     """
     def abcd(K):
         return {"A": np.asarray(K.A), "B": np.asarray(K.B), "C": np.asarray(K.C), "D": np.asarray(K.D)}
 
     K = compensator_ss(d, "lqg")
-    out = {"convention": CONVENTION, "H": np.asarray(d.H, dtype=float),
+    integral = d.integral is not None
+    out = {"convention": INTEGRAL_CONVENTION if integral else CONVENTION, "H": np.asarray(d.H, dtype=float),
            "lqg": {**abcd(K), "G": np.asarray(d.lqg_ltr.G, dtype=float),
                    "linear_gain": float(d.lqg_ltr.linear_gain)}}
     pts = [abcd(compensator_ss(d, "qlqg", R=float(op.R))) for op in d.operating_points]
@@ -199,15 +242,17 @@ def export_data(d):
                     "output_col": np.array([el.output_col for el in p.elements], dtype=float).reshape(-1, p.n),
                     "G_qlqg": np.asarray(d.G, dtype=float), "G_lqg": np.asarray(d.lqg_ltr.G, dtype=float),
                     "H": np.asarray(d.H, dtype=float), "linear_gain": float(d.lqg_ltr.linear_gain),
-                    "equations": MODEL_EQUATIONS}
+                    "equations": INTEGRAL_MODEL_EQUATIONS if integral else MODEL_EQUATIONS}
     T_c = (d.plant.parameters or {}).get("T_c")
     if T_c is not None:       # the compensator FMUs' T_c_model scales the IRIDF table by T_c_model / T_c
         out["friction_model"] = {"T_c_Nm": float(T_c),
                                  "T_c_model_Nm": float(T_c if d.T_c_model is None else d.T_c_model)}
-    if d.integral is not None:
+    if integral:
         out["integral"] = {"prefilter_rad_s": float(d.integral["prefilter_rad_s"]),
                            "zero_rad_s": float(d.integral["zero_rad_s"]),
                            "convention": INTEGRAL_CONVENTION}
+        out["prefilter"] = abcd(prefilter_ss(d))
+        out["model"]["prefilter_rad_s"] = float(d.integral["prefilter_rad_s"])
     out["iridf"] = [] if d.nonlinearity is None else [
         {"x": np.asarray(x, dtype=float), "f": np.asarray(f, dtype=float)} for x, f in d.nonlinearity]
     return out

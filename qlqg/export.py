@@ -10,6 +10,11 @@ In MATLAB::
     s = load('compensator.mat');
     K = ss(s.lqg.A, s.lqg.B, s.lqg.C, s.lqg.D);          % u = K (r - y)
     Kq = ss(s.qlqg.A(:,:,4), s.qlqg.B(:,:,4), s.qlqg.C(:,:,4), s.qlqg.D(:,:,4));  % at s.qlqg.R(4)
+
+An integral design's compensators take the prefiltered command (``s.convention`` says so)::
+
+    F = ss(s.prefilter.A, s.prefilter.B, s.prefilter.C, s.prefilter.D);   % r_f = p/(s + p) r
+    % u = K (r_f - y) = K F r - K y: the whole compensator from [r; y] is [K*F, -K]
 """
 from __future__ import annotations
 
@@ -83,8 +88,12 @@ def add_export(subparsers):
                     "LQG/LTR compensator and of the QLQG/LTR compensator quasi-linearized at each operating "
                     "point (its element replaced by the describing gain N_c found there), the gains G and H "
                     "and the IRIDF table. Convention: u = K(s) (r - y), states = the compensator FMU's z "
-                    "(z' = (N - BG - HC) z - H (r - y), u = -G z). The .mat file is written with "
-                    "scipy.io.savemat (structs lqg, qlqg, iridf; qlqg.A(:,:,i) at qlqg.R(i)).")
+                    "(z' = (N - BG - HC) z - H (r - y), u = -G z). An integral design ([design] integral = "
+                    "true) differs: u = K(s) (r_f - y) with the command prefilter r_f = p/(s + p) r "
+                    "(r_f' = p (r - r_f), p = integral.prefilter_rad_s, exported as the struct prefilter), K's "
+                    "states the FMU's z[1..n+1] (the last one x_e = int (y - r_f) dt); the file's convention "
+                    "says which. The .mat file is written with scipy.io.savemat (structs lqg, qlqg, iridf, "
+                    "model; qlqg.A(:,:,i) at qlqg.R(i)).")
     p.add_argument("--design", metavar="PATH", type=Path, default=Path("build") / "design.json",
                    help="design.json (default: build/design.json)")
     p.add_argument("--format", choices=(*FORMATS, C_FORMAT), required=True,
@@ -126,8 +135,10 @@ def run_export(args):
     d = design.read_design(args.design)
     out = args.out or args.design.with_name(f"compensator.{args.format}")
     write_export(d, out, args.format)
-    print(f"wrote {out} (LQG/LTR and {len(d.operating_points)} QLQG/LTR operating points; "
-          f"u = K(s) (r - y))")
+    relation = ("u = K(s) (r - y)" if d.integral is None else
+                f"integral design: u = K(s) (r_f - y), r_f = p/(s + p) r with p = {d.integral['prefilter_rad_s']:.4g} "
+                "rad/s (prefilter)")
+    print(f"wrote {out} (LQG/LTR and {len(d.operating_points)} QLQG/LTR operating points; {relation})")
     return 0
 
 

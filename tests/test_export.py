@@ -230,3 +230,101 @@ def test_export_rebuilds_the_nonlinear_compensator(tmp_path):
                + m["H"][:, 0] * (y - float(m["C"][0] @ z) - r))
         ref = comp.derivative(z, r, y)
         assert np.allclose(rhs, ref, rtol=1e-12, atol=1e-12 * np.max(np.abs(ref)))
+
+
+# ------------------------------------------------------------------ an integral design (issue 27, item 13)
+@pytest.fixture(scope="module")
+def d_integral():
+    return design.design(integral=True, specs=False)
+
+
+def test_the_integral_export_states_u_of_r_f_minus_y(d_integral, tmp_path, capsys):
+    """The .mat, its equations and `qlqg export --help` said u = K(s) (r - y) for an integral design,
+    whose compensator integrates the error to the prefiltered command r_f = p/(s + p) r."""
+    from scipy.io import loadmat
+
+    e = export_data(d_integral)
+    p = d_integral.integral["prefilter_rad_s"]
+    assert "u = K(s) (r_f - y)" in e["convention"] and "r_f = p/(s + p) r" in e["convention"]
+    assert not e["convention"].startswith("u = K(s) (r - y)")
+    assert "r_f' = p (r - r_f)" in e["model"]["equations"] and "x_e' = y - r_f" in e["model"]["equations"]
+    assert e["model"]["prefilter_rad_s"] == p
+    np.testing.assert_array_equal(e["prefilter"]["A"], [[-p]])
+    np.testing.assert_array_equal(e["prefilter"]["B"], [[p]])
+    # the plain design keeps its own convention
+    assert export_data(design.design(specs=False))["convention"].startswith("u = K(s) (r - y)")
+    # what the user reads: the file, the command's line and its --help
+    design.write_design(d_integral, tmp_path / "design.json")
+    assert main(["export", "--design", str(tmp_path / "design.json"), "--format", "mat",
+                 "--out", str(tmp_path / "k.mat")]) == 0
+    assert "u = K(s) (r_f - y)" in capsys.readouterr().out
+    m = loadmat(tmp_path / "k.mat", squeeze_me=True, struct_as_record=False)
+    assert "u = K(s) (r_f - y)" in str(m["convention"]) and float(m["prefilter"].A) == -p
+    with pytest.raises(SystemExit):
+        main(["export", "--help"])
+    assert "u = K(s) (r_f - y)" in " ".join(capsys.readouterr().out.split())
+
+
+def test_the_exported_integral_compensator_is_the_model_the_fmu_runs(d_integral):
+    """A step of r (y = 0) through the exported prefilter and K(s) against controller_fmu.model's
+    compensator of the same design (its LQG/LTR one: linear, so K(s) is exact, not quasi-linear).
+
+    Both are exact solutions for inputs held over h (r is a step, y = 0), so they differ by
+    rounding only: per step at most eps times the conditioning of the compensator's modal
+    basis (cond(V) of its matrix) in the state, accumulated over the N steps (its pole at 0
+    does not damp it): tol = N eps cond(V) max|u|. Fed r - y instead, as the old text said,
+    K(s) is far off."""
+    from scipy.linalg import expm
+
+    from controller_fmu.model import compensator_from_design
+
+    e = export_data(d_integral)
+    A, B, C, _ = (np.asarray(e["lqg"][k], dtype=float) for k in "ABCD")
+    Af, Bf, Cf, _ = (np.asarray(e["prefilter"][k], dtype=float) for k in "ABCD")
+    n, h, N, r = A.shape[0], 1e-3, 2000, math.radians(1.0)
+
+    def held_step(Ae, Be, Ce):
+        """u_k of x' = Ae x + Be r (r held), u = Ce x, exactly (the augmented exponential)."""
+        m = Ae.shape[0]
+        M = expm(np.block([[Ae, Be], [np.zeros((1, m + 1))]]) * h)
+        x, u = np.concatenate([np.zeros(m), [r]]), []
+        for _ in range(N):
+            x = M @ x
+            u.append(float((Ce @ x[:m])[0]))
+        return np.array(u)
+
+    # u = K (r_f - y), y = 0: the series of the prefilter and K
+    u_export = held_step(np.block([[A, B @ Cf], [np.zeros((1, n)), Af]]), np.vstack([np.zeros((n, 1)), Bf]),
+                         np.hstack([C, np.zeros((1, 1))]))
+    comp = compensator_from_design(d_integral.to_dict(), "lqg")
+    z, u_model = np.zeros(comp.n), []
+    for _ in range(N):
+        z, u = comp.step(z, r, 0.0, h)
+        u_model.append(u)
+    u_model = np.array(u_model)
+    tol = N * np.finfo(float).eps * np.linalg.cond(np.linalg.eig(comp.M)[1]) * np.max(np.abs(u_model))
+    assert np.max(np.abs(u_export - u_model)) <= tol
+    u_naive = held_step(A, B, C)                          # u = K (r - y): the prefilter left out
+    assert np.max(np.abs(u_naive - u_model)) > 1e3 * tol
+
+
+def test_the_integral_model_equations_rebuild_its_compensator(d_integral):
+    """``model`` of an integral design with INTEGRAL_MODEL_EQUATIONS (x_e' = y - r_f, r_f' = p (r - r_f))
+    rebuilds the right-hand side of its compensator's seven states as the FMU's model computes it."""
+    from controller_fmu.model import OddPiecewiseLinear, compensator_from_design
+
+    m = export_data(d_integral)["model"]
+    x, f = (np.asarray(a) for a in d_integral.nonlinearity[0])
+    phi = OddPiecewiseLinear.from_table(x, f)
+    comp = compensator_from_design(d_integral.to_dict(), "qlqg")
+    p = m["prefilter_rad_s"]
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        z = rng.normal(size=5) * [1e-2, 1.0, 1e-4, 10.0, 1e-2]
+        x_e, r_f, r, y = rng.normal(size=4) * [1e-2, 0.1, 0.1, 0.1]
+        u = -float(m["G_qlqg"][0] @ z)
+        dz = (m["A0"] @ z - m["output_col"][0] * phi(float(m["input_row"][0] @ z)) + m["B"][:, 0] * u
+              + m["H"][:, 0] * (x_e - float(m["C"][0] @ z)))
+        rhs = np.concatenate([dz, [y - r_f, p * (r - r_f)]])
+        ref = comp.derivative(np.concatenate([z, [x_e, r_f - r]]), r, y)   # its last state as r_f - r
+        assert np.allclose(rhs, ref, rtol=1e-12, atol=1e-12 * np.max(np.abs(ref)))
