@@ -6,7 +6,8 @@ renders the plain data a study returns).
 
 * :mod:`report.markdown`: :func:`~report.markdown.write_report`, the whole report;
 * :mod:`report.plant`: the sections for a servo other than the paper's;
-* :mod:`report.claims`: the verdicts' building blocks (stuck steps, the dead band, overshoot, speed);
+* :mod:`report.claims`: the verdicts on the paper's claims, each a function of its runs (diverged,
+  stuck, at rest; the dead band, overshoot, speed);
 * :mod:`report.method`: section 6, the method's side studies;
 * :mod:`report.format`: numbers, vectors, marks, the spec bounds in words;
 * :mod:`report.figures`: the paper's figures; :mod:`report.sweep_figures`,

@@ -231,8 +231,8 @@ def slow_small_row(exps, band=None, integral=False):
     values; a small step whose load never moves gets the verdict "stuck" (it did not
     respond at all, which is neither a slow nor a fast response), and a stuck large step
     leaves nothing to compare with. A small step not at rest by the end of the run
-    (:func:`at_rest`) is slower than that time: slow if that is more than 1.5 x the large
-    step's: its rest comes no earlier than its own band's entry (or the end of the run).
+    (:func:`at_rest`) comes to rest no earlier than it enters its own band (or the run
+    ends): slow if that alone is more than 1.5 x the large step's time, else not judged.
     ``verdict`` is True/False, or None where the claim is not judged.
     """
     claim = "LQG/LTR: very slow response for small input"

@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["method_lines", "status_lines", "DG_FLOOR", "SMALL", "fall_with_rho", "psi_trend_sentence",
-           "psi_size_sentence", "fall_sentence", "stuck_share_sentence", "spec3_cost_sentence", "trade_sentence"]
+           "psi_size_sentence", "fall_sentence", "stuck_share_sentence", "spec3_cost_sentence", "trade_sentence",
+           "which_points_text"]
 
 def status_lines(m):
     """Markdown lines naming the failed and the skipped studies (none if all ran); for the top of
@@ -371,6 +372,18 @@ def trade_sentence(rows, thr, design_rho=0.01) -> str:
             f"{design_rho:g}): {bound(a, 3, '<=', 'spec3_pass')}, {bound(b, 4, '>=', 'spec4_pass')}.")
 
 
+def which_points_text(Rs, design_R) -> str:
+    """``" (the design's largest, middle and smallest operating points)"`` if ``Rs`` (descending) are
+    those of ``design_R``; else what they are among the design's points ("" without ``design_R``)."""
+    if not design_R:
+        return ""
+    dR = sorted((float(r) for r in design_R), reverse=True)
+    middle = {dR[(len(dR) - 1) // 2], dR[len(dR) // 2]}
+    if len(Rs) == 3 and Rs[0] == dR[0] and Rs[-1] == dR[-1] and Rs[1] in middle:
+        return " (the design's largest, middle and smallest operating points)"
+    return f" ({len(Rs)} of the design's {len(dR)} operating points)"
+
+
 def _not_run(m, name, heading):
     """The heading and one line for a study that was skipped or failed, else None."""
     st = m.get("studies", {}).get(name, {"status": "done"})
@@ -392,10 +405,11 @@ def _mc_lines(m, base):
         L += [f"**This study failed**: {status['error']}. The runs that finished:", ""]
     Rs = sorted({p["R"] for p in v["points"]}, reverse=True)
     own = all(not p.get("extrapolated") for p in v["points"])
+    which = which_points_text(Rs, m.get("design_R")) if own else ""
     L += [f"The built FMUs (stick-slip plant, QLQG/LTR compensator with its final G and IRIDF function; "
           f"LQG/LTR compensator) driven by white noise of intensity R: {st['command']}, h = "
           f"{st['step_size_s']:g} s, at R = {', '.join(f'{r:.0e}' for r in Rs)}"
-          + (" (the design's largest, middle and smallest operating points)" if own else "")
+          + which
           + ". Predicted: the statistically linearized loop of the same compensator "
           f"(`design.prediction`, Eq. 35). Simulated: batch means with 95 % CIs (Student t). "
           f"This is the short version inside `qlqg run` ({st['seeds']} seeds x {st['duration_s']:g} s after "

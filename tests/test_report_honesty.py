@@ -559,3 +559,13 @@ def test_an_integral_designs_compensators_are_labelled_so(robot_i):
                   "LQG/LTR + integral gain G", "QLQG/LTR + integral 5 deg |"):
         row(lines, start)
     assert not [ln for ln in lines if re.match(r"\| Q?LQG/LTR \| [\d.]+ deg", ln)]
+
+
+def test_the_monte_carlo_points_are_called_what_they_are():
+    """6.2 called its R "the design's largest, middle and smallest operating points" whatever they were."""
+    from report.method import which_points_text
+
+    robot = [1e-1, 1e-2, 1e-3, 1e-4, 1e-5, 1e-6]
+    assert which_points_text([1e-1, 1e-4, 1e-6], robot) == " (the design's largest, middle and smallest operating points)"
+    assert "largest" not in which_points_text([1e-1, 1e-2, 1e-3], robot)
+    assert which_points_text([1e-1, 1e-2, 1e-3], robot) == " (3 of the design's 6 operating points)"
