@@ -252,9 +252,11 @@ def prefilter_lag_sentence(p, freq, reversals, share=0.5) -> str:
     frac = [a / b if b > 0 else math.inf for a, b in zip(lag, peak)]
     stuck = [r.get("stuck_s", 0.0) for r in reversals]
     most = all(f > share for f in frac)
+    where = (f"more than {100 * share:.0f} % at every reversal" if most else
+             f"at most {100 * share:.0f} % at every reversal" if all(f <= share for f in frac) else
+             f"more than {100 * share:.0f} % at some reversals only")
     text = (f"{head} by up to {max(lag):.3g} deg in the quarter period after a reversal: "
-            f"{_span([100 * f for f in frac], '.0f')} % of its peak error there, "
-            f"{'more' if most else 'not more'} than {100 * share:.0f} % at every reversal")
+            f"{_span([100 * f for f in frac], '.0f')} % of its peak error there, {where}")
     if most:
         text += ", so that lag, not friction, is most of its tracking error here"
     else:

@@ -105,7 +105,7 @@ def psi_trend_sentence(rhos, by, Rs, design_rho) -> str:
             f"extrapolated beyond the design's rho = {design_rho:g}).")
 
 
-def psi_size_sentence(rows, own) -> str:
+def psi_size_sentence(rows, own, design_rho=0.01) -> str:
     """How large Psi and its effect on G are, judged against :data:`SMALL`.
 
     ``rows``: every row of the Psi table; ``own``: those at the design's rho. The effect on G
@@ -124,7 +124,7 @@ def psi_size_sentence(rows, own) -> str:
             for i, (g, e) in enumerate(zip(worst["G_psi0"], worst["G_exact"]))]
     c, i = max(comp)
     small = worst["dG_rel"] < SMALL and c < SMALL
-    text += (f". At the design's rho the largest change is ΔG/G = {100 * worst['dG_rel']:.3g} % at R = "
+    text += (f". At the design's rho = {design_rho:g} the largest change is ΔG/G = {100 * worst['dG_rel']:.3g} % at R = "
              f"{worst['R']:.0e}, and its largest in one component is G_{i + 1}'s: {worst['G_psi0'][i]:.3g} with "
              f"Psi = 0, {worst['G_exact'][i]:.3g} exact ({100 * c:.3g} %): its effect on G is "
              + ("small" if small else "not small") + f" (small: both below {100 * SMALL:g} %)")
@@ -199,10 +199,10 @@ def _psi_lines(rows, design_rho=0.01, meta=None):
               "the slopes below use the R that every rho has."]
     Rs = [R for R in Rs if all((q, R) in by for q in rhos)]
     if len(rhos) >= 2 and Rs:
-        L += ["", psi_trend_sentence(rhos, by, Rs, design_rho) + " " + psi_size_sentence(rows, own)]
+        L += ["", psi_trend_sentence(rhos, by, Rs, design_rho) + " " + psi_size_sentence(rows, own, design_rho)]
     else:
         why = "the table has one rho only" if len(rhos) < 2 else "no R has a row at every rho"
-        L += ["", f"No slope over rho: {why}. " + psi_size_sentence(rows, own)]
+        L += ["", f"No slope over rho: {why}. " + psi_size_sentence(rows, own, design_rho)]
     if len(own) >= 2:
         at = sorted(own, key=lambda r: -r["R"])
         L[-1] += " " + fall_sentence(at[0]["R"], at[-1]["R"], at[0]["G_psi0"][2], at[-1]["G_psi0"][2],
@@ -317,8 +317,16 @@ def _trade_lines(rows, thr, design_rho=0.01, bounds=None):
 
 
 def _trade_diverged(r) -> bool:
-    """A rho-trade row whose 50 deg step diverged (its status, or a torque that is not a number)."""
-    return r.get("status") == "diverged" or not _num(r.get("peak_u_Nm")) or not _num(r.get("overshoot_pct"))
+    """A rho-trade row whose 50 deg step diverged: its status, a torque or overshoot that is not a
+    number, or a peak y/r beyond the factor by which :func:`cosim.metrics.diverged` calls a step
+    diverged (its first criterion, ``|y| > factor max|r|``, read off the overshoot)."""
+    import inspect
+
+    from cosim.metrics import diverged
+
+    factor = inspect.signature(diverged).parameters["factor"].default
+    return (r.get("status") == "diverged" or not _num(r.get("peak_u_Nm")) or not _num(r.get("overshoot_pct"))
+            or r["overshoot_pct"] > 100.0 * (factor - 1.0))
 
 
 def spec3_cost_sentence(meet, ref) -> str:
