@@ -36,6 +36,8 @@ def status_lines(m):
 #: ΔG/G at or below this is zero to the design's tolerances (Psi moves G by less than the
 #: iterations resolve): no fall or rise with rho is read from such values.
 DG_FLOOR = 1e-6
+#: The floor as the text prints it ("1e-6": not to be read as an R such as 1e-06).
+_FLOOR_TEXT = f"{DG_FLOOR:.0e}".replace("e-0", "e-")
 #: "Small" in section 6.1's verdicts: below 1 % (of CᵀC for Psi, of G or any of its components for ΔG).
 SMALL = 0.01
 
@@ -92,7 +94,7 @@ def psi_trend_sentence(rhos, by, Rs, design_rho) -> str:
     falls = [R for R in Rs if dG[R][0] == "falls"]
     if falls:
         parts.append(f"ΔG/G falls at R = {where(falls)} (as {_exponents([dG[R][1] for R in falls])}, fitted through "
-                     f"the values above {DG_FLOOR:g})")
+                     f"the values above {_FLOOR_TEXT})")
     rises = [R for R in Rs if dG[R][0] == "rises"]
     if rises:
         parts.append("ΔG/G does not fall with rho at " + "; ".join(
@@ -100,7 +102,7 @@ def psi_trend_sentence(rhos, by, Rs, design_rho) -> str:
             f"{100 * by[(rhos[-1], R)]['dG_rel']:.3g} % at rho = {rhos[-1]:g})" for R in rises))
     flat = [R for R in Rs if dG[R][0] == "floor"]
     if flat:
-        parts.append(f"ΔG/G is at most {DG_FLOOR:g} (zero to the design's tolerances) at every rho at R = {where(flat)}")
+        parts.append(f"ΔG/G is at most {_FLOOR_TEXT} (zero to the design's tolerances) at every rho at R = {where(flat)}")
     return (f"{text}; " + "; ".join(parts) + f" (over rho = {rhos[0]:g} ... {rhos[-1]:g}, least-squares slopes per R; "
             f"extrapolated beyond the design's rho = {design_rho:g}).")
 
@@ -365,7 +367,8 @@ def trade_sentence(rows, thr, design_rho=0.01) -> str:
         return f"The rho bounds of specs 3 and 4 could not be found: {thr['error']}."
     if a is not None and b is not None:
         text = (f"Spec 3 holds after recovery for rho <= {a:.4g}, spec 4 for rho >= {b:.4g}{where}"
-                + (f": both hold only for rho in [{b:.4g}, {a:.4g}], a factor {a / b:.3g} in rho." if a >= b else
+                + (f": both hold only for rho in [{b:.4g}, {a:.4g}], a factor {a / b:.4g} in rho "
+                   f"({100 * (a / b - 1):.3g} % wide)." if a >= b else
                    ": no rho meets both."))
         return text + (" " + spec3_cost_sentence(meet, ref) if meet and ref else "")
 
