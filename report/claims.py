@@ -255,7 +255,8 @@ def slow_small_row(exps, band=None, integral=False):
     measured = (f"at {small.amplitude_deg:g} deg the response comes to rest (2 % of its own final value) "
                 f"after {_fmt(t_s, 3)} s, at {big.amplitude_deg:g} deg after {_fmt(t_b, 3)} s")
     if not at_rest(big):
-        return _row(claim, measured, tol, f"not judged (LQG/LTR's large step {not_at_rest_text([big], integral)})"), None
+        return (_row(claim, measured, tol, f"not judged (LQG/LTR's large step {not_at_rest_text([big], integral)})"),
+                None)
     if at_rest(small):
         slow = t_s > 1.5 * t_b
         return _row(claim, measured, tol, _mark(slow)), slow
@@ -374,7 +375,8 @@ def specs_row(d) -> str | None:
     b = SpecBounds.from_dict(getattr(d.options, "spec_bounds", None))
     words = {"crossover": "spec 2 (crossover)",
              "sensitivity": f"spec 3 (sigma(S) for w <= {b.sensitivity_up_to_rad_s:g} rad/s)",
-             "complementary_sensitivity": f"spec 4 (sigma(T_cl) for w >= {b.complementary_sensitivity_from_rad_s:g} rad/s)",
+             "complementary_sensitivity":
+                 f"spec 4 (sigma(T_cl) for w >= {b.complementary_sensitivity_from_rad_s:g} rad/s)",
              "closed_loop_stability": "closed-loop stability"}
     failed = [words.get(k, k.replace("_", " ")) for k, s in specs.items() if not s["pass"]]
     whose = "the bounds of section 3" if b.is_paper() else "this design's own bounds (`[specs]`)"

@@ -209,7 +209,8 @@ def integral_claim_sentence(integral_steps, plain_steps, t_end, bar=SSE_BAR_PCT)
     from report.format import and_list
 
     def errors(steps):
-        return ", ".join("diverged" if _diverged(m) else f"{m['steady_state_error_pct']:+.3f} %" for m in steps.values())
+        return ", ".join("diverged" if _diverged(m) else f"{m['steady_state_error_pct']:+.3f} %"
+                         for m in steps.values())
 
     degs = and_list([f"{float(deg):g}" for deg in integral_steps])
     text = (f"The paper's claim \"no steady-state error for any constant input\", judged again: QLQG/LTR "

@@ -370,8 +370,8 @@ def _deadband_lines(band, q, l, verdict) -> list[str]:
         elif diverged_text(q):
             held = f"cannot be judged here ({diverged_text(q)})"
         else:
-            beyond = [f"{e.amplitude_deg:g}" for e in q
-                      if abs(e.metrics["steady_state_error"]) * math.radians(e.amplitude_deg) > eq_rad * (1 + _BAND_RTOL)]
+            beyond = [f"{e.amplitude_deg:g}" for e in q if abs(e.metrics["steady_state_error"])
+                      * math.radians(e.amplitude_deg) > eq_rad * (1 + _BAND_RTOL)]
             held = ("holds to within this band" if not beyond else
                     f"does not hold to within this band: the errors at {', '.join(beyond)} deg lie beyond it")
         residual = ("" if "qlqg_ss" not in verdict else

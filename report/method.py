@@ -102,7 +102,8 @@ def psi_trend_sentence(rhos, by, Rs, design_rho) -> str:
             f"{100 * by[(rhos[-1], R)]['dG_rel']:.3g} % at rho = {rhos[-1]:g})" for R in rises))
     flat = [R for R in Rs if dG[R][0] == "floor"]
     if flat:
-        parts.append(f"ΔG/G is at most {_FLOOR_TEXT} (zero to the design's tolerances) at every rho at R = {where(flat)}")
+        parts.append(f"ΔG/G is at most {_FLOOR_TEXT} (zero to the design's tolerances) at every rho at "
+                     f"R = {where(flat)}")
     return (f"{text}; " + "; ".join(parts) + f" (over rho = {rhos[0]:g} ... {rhos[-1]:g}, least-squares slopes per R; "
             f"extrapolated beyond the design's rho = {design_rho:g}).")
 
@@ -126,8 +127,8 @@ def psi_size_sentence(rows, own, design_rho=0.01) -> str:
             for i, (g, e) in enumerate(zip(worst["G_psi0"], worst["G_exact"]))]
     c, i = max(comp)
     small = worst["dG_rel"] < SMALL and c < SMALL
-    text += (f". At the design's rho = {design_rho:g} the largest change is ΔG/G = {100 * worst['dG_rel']:.3g} % at R = "
-             f"{worst['R']:.0e}, and its largest in one component is G_{i + 1}'s: {worst['G_psi0'][i]:.3g} with "
+    text += (f". At the design's rho = {design_rho:g} the largest change is ΔG/G = {100 * worst['dG_rel']:.3g} % "
+             f"at R = {worst['R']:.0e}, and its largest in one component is G_{i + 1}'s: {worst['G_psi0'][i]:.3g} with "
              f"Psi = 0, {worst['G_exact'][i]:.3g} exact ({100 * c:.3g} %): its effect on G is "
              + ("small" if small else "not small") + f" (small: both below {100 * SMALL:g} %)")
     if not small and big["psi_ratio"] < SMALL:
@@ -143,7 +144,8 @@ def fall_sentence(R_hi, R_lo, g0_hi, g0_lo, g1_hi, g1_lo, index=2) -> str:
     """
     n = f"G_{index + 1}"
     fall0, fall1 = g0_hi - g0_lo, g1_hi - g1_lo
-    moves = lambda f: f"falls by {f:.3g}" if f > 0 else f"rises by {-f:.3g}" if f < 0 else "does not change"  # noqa: E731
+    def moves(f):
+        return f"falls by {f:.3g}" if f > 0 else f"rises by {-f:.3g}" if f < 0 else "does not change"
     head = (f"From R = {R_hi:.0e} to {R_lo:.0e}, {n} {moves(fall0)} with Psi = 0 (the design's gains, Table 1) and "
             f"{moves(fall1)} with Psi")
     if fall0 <= 0:
