@@ -215,14 +215,26 @@ def _compare(d, staging, progress):
         from design.integral import base_plant
         base = base_plant(d.plant)
     other = dict(d.options.to_dict(), integral=d.integral is None, rho=None, specs=d.integral is not None)
-    counterpart = _design.design(base, _design.DesignOptions.from_dict(other))
+    left_out = {}
+    try:            # the method may refuse the counterpart on this servo: it is then left out, said once
+        counterpart = _design.design(base, _design.DesignOptions.from_dict(other))
+    except _design.DesignError as exc:
+        counterpart = None
+        why = f"the {'integral' if d.integral is None else 'plain'} design is refused for this servo: {exc}"
+        for key in (("qlqg_integral",) if d.integral is None else ("lqg", "qlqg")):
+            left_out[key] = why
+        _say(progress, f"      compare: {why}")
     plain, integral = (d, counterpart) if d.integral is None else (counterpart, d)
-    tuning = fmu_tuning(staging / PID_FMU)          # the built ControllerPID.fmu's own, not tuned again
-    w_c = tuning.crossover_rad_s
-    _say(progress, f"      compare: {'with' if d.integral is None else 'without'} integral action designed, "
-                   f"PID baseline tuned to the QLQG/LTR loop's crossover {w_c:.4g} rad/s (as ControllerPID.fmu)")
-    data = comparison_study(plain, integral, tuning, progress=lambda m: _say(progress, "      " + m))
-    data["pid"] = tuning.to_dict()
+    tuning = fmu_tuning(staging / PID_FMU) if (staging / PID_FMU).is_file() else None   # the built one's own
+    if tuning is None:
+        from artefacts.pipeline import pid_left_out
+        left_out["pid"] = f"no PID baseline was built: {pid_left_out(d)}"
+    _say(progress, f"      compare: {'with' if d.integral is None else 'without'} integral action designed"
+                   + (f", PID baseline tuned to the QLQG/LTR loop's crossover {tuning.crossover_rad_s:.4g} rad/s "
+                      "(as ControllerPID.fmu)" if tuning is not None else ", the PID baseline left out"))
+    data = comparison_study(plain, integral, tuning, progress=lambda m: _say(progress, "      " + m),
+                            left_out=left_out)
+    data["pid"] = None if tuning is None else tuning.to_dict()
     data["limit_cycle"] = limit_cycle_study(plain, integral, tuning)
     figures = comparison_figures(data, staging / "figures")
     return data, figures

@@ -278,6 +278,17 @@ def prefilter_overshoot_sentence(integral_steps, bar_pct=0.5) -> str:
             + f" (bar: overshoot < {bar_pct:g} %).")
 
 
+def left_out_lines(data, labels=None):
+    """``**Left out** ...`` for the controllers the comparison could not run on this servo (the method
+    refuses the counterpart design, no PID of the rule fits), each with its reason; [] for none."""
+    labels = labels or data.get("controllers") or {}
+    out = data.get("left_out") or {}
+    if not out:
+        return []
+    return ["**Left out on this servo** (no row, curve or verdict of them below): "
+            + "; ".join(f"{labels.get(k, k)}: {why}" for k, why in out.items()) + ".", ""]
+
+
 def comparison_lines(data, figures=None, base=None, limit_cycle=None):
     """The report's section 7 (Markdown lines)."""
     if "error" in data:
@@ -287,9 +298,9 @@ def comparison_lines(data, figures=None, base=None, limit_cycle=None):
     fig = dict(figures or {})
     st = data["settings"]
     L = ["## 7. Beyond the paper: integral action, unknown friction, and the practitioner's baseline", "",
-         "Four controllers of the same servo on the same stick-slip plant: the paper's LQG/LTR and QLQG/LTR "
-         "compensators, QLQG/LTR with integral action (`[design] integral = true`, `design.integral`: the "
-         "plant augmented with an integrator of its measured output, the TFL's target loop (s + w_I)/s^2, "
+         "Up to four controllers of the same servo on the same stick-slip plant: the paper's LQG/LTR and "
+         "QLQG/LTR compensators, QLQG/LTR with integral action (`[design] integral = true`, `design.integral`: "
+         "the plant augmented with an integrator of its measured output, the TFL's target loop (s + w_I)/s^2, "
          "a command prefilter), and the practitioner's PID with Coulomb friction feed-forward "
          "(`design.pid`, tuned to the QLQG/LTR loop's crossover). "
          "Each loop couples the controller's and the plant's own models (the code the pythonfmu FMUs run) "
@@ -299,6 +310,7 @@ def comparison_lines(data, figures=None, base=None, limit_cycle=None):
          "input, but there the compensator's own friction model (the IRIDF function, nearly a relay) holds "
          "the integrator in a false equilibrium with the load off target; on the error side the "
          "integrator's rest is y = r itself.", ""]
+    L += left_out_lines(data, labels)
     L += _steps_lines(data, labels, keys, st)
     if "compare_steps" in fig:
         L += [f"![steps]({_rel(fig['compare_steps'], base)})", ""]

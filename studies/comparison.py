@@ -96,23 +96,29 @@ class _PID:
 
 
 def controllers(d, d_integral, pid_tuning):
-    """The four controllers of the comparison, ``{key: controller}``.
+    """The controllers of the comparison, ``{key: controller}``: the four, less those left out.
 
     Parameters
     ----------
-    d, d_integral : design.Design
-        The design without and with integral action (the same plant and options).
-    pid_tuning : design.pid.PIDTuning
-        The baseline's tuning.
+    d, d_integral : design.Design or None
+        The design without and with integral action (the same plant and options); None for
+        one the method refuses on this servo (left out, with its reason in the study's data).
+    pid_tuning : design.pid.PIDTuning or None
+        The baseline's tuning; None where no PID of the rule fits the servo.
     """
     from controller_fmu.model import compensator_from_design
     from controller_fmu.pid import pid_from_tuning
 
-    data, data_i = d.to_dict(), d_integral.to_dict()
-    return {"lqg": _Compensator(compensator_from_design(data, "lqg")),
-            "qlqg": _Compensator(compensator_from_design(data, "qlqg")),
-            "qlqg_integral": _Compensator(compensator_from_design(data_i, "qlqg")),
-            "pid": _PID(pid_from_tuning(pid_tuning))}
+    out = {}
+    if d is not None:
+        data = d.to_dict()
+        out["lqg"] = _Compensator(compensator_from_design(data, "lqg"))
+        out["qlqg"] = _Compensator(compensator_from_design(data, "qlqg"))
+    if d_integral is not None:
+        out["qlqg_integral"] = _Compensator(compensator_from_design(d_integral.to_dict(), "qlqg"))
+    if pid_tuning is not None:
+        out["pid"] = _PID(pid_from_tuning(pid_tuning))
+    return out
 
 
 def simulate_loop(controller, plant_parameters, r, stop_time, *, tau_d=None, h=H_STEP):
@@ -241,8 +247,11 @@ def _sine_metrics(res, amp, prefilter=None):
             else math.nan, "status": status}
 
 
-def comparison_study(d, d_integral, pid_tuning, *, progress=None):
+def comparison_study(d, d_integral, pid_tuning, *, progress=None, left_out=None):
     """Run the four experiments for the four controllers (see the module docstring).
+
+    A controller given as None (``d``, ``d_integral`` or ``pid_tuning``) is left out, with the
+    reason ``left_out[key]`` (``"lqg"`` and ``"qlqg"`` for ``d``) in the data's ``"left_out"``.
 
     Returns
     -------
@@ -254,16 +263,17 @@ def comparison_study(d, d_integral, pid_tuning, *, progress=None):
         zero [rad/s]) and ``"traces"`` (key -> experiment -> :class:`LoopResult`, for the figures).
     """
     say = progress or (lambda m: None)
-    params = dict(d.plant.parameters)
+    params = dict((d if d is not None else d_integral).plant.parameters)
     ctrl = controllers(d, d_integral, pid_tuning)
     T_c = params["T_c"]
-    p_f = float(d_integral.integral["prefilter_rad_s"])
+    p_f = None if d_integral is None else float(d_integral.integral["prefilter_rad_s"])
     out = {"controllers": dict(CONTROLLER_LABELS), "plant": params, "steps": {}, "disturbance": {},
-           "sine": {}, "mismatch": {}, "traces": {},
-           "integral": {"prefilter_rad_s": p_f, "zero_rad_s": float(d_integral.integral["zero_rad_s"])},
+           "sine": {}, "mismatch": {}, "traces": {}, "left_out": dict(left_out or {}),
            "settings": {"h_s": H_STEP, "step_time_s": STEP_TIME, "disturbance": {
                "deg": DIST_DEG, "tau_d_Nm": DIST_FACTOR * T_c, "t_s": DIST_TIME, "stop_s": DIST_STOP},
                "sine": {"deg": SINE_DEG, "hz": SINE_HZ, "stop_s": SINE_STOP}, "mismatch": list(MISMATCH)}}
+    if d_integral is not None:
+        out["integral"] = {"prefilter_rad_s": p_f, "zero_rad_s": float(d_integral.integral["zero_rad_s"])}
     for key, c in ctrl.items():
         traces = out["traces"][key] = {}
         steps = out["steps"][key] = {}

@@ -30,9 +30,9 @@ def limit_cycle_study(plain, integral, pid_tuning, *, stop_time=STOP_TIME, windo
 
     Parameters
     ----------
-    plain, integral : design.Design
-        The design without and with integral action.
-    pid_tuning : design.pid.PIDTuning
+    plain, integral : design.Design or None
+        The design without and with integral action (None: left out of the comparison).
+    pid_tuning : design.pid.PIDTuning or None
 
     Returns
     -------
@@ -47,11 +47,15 @@ def limit_cycle_study(plain, integral, pid_tuning, *, stop_time=STOP_TIME, windo
     from design.limit_cycle import pid_compensator, predict_limit_cycles
     from studies.hunting import measure_limit_cycle, simulate_loop
 
-    params = dict(plain.plant.parameters)
-    data, data_i = plain.to_dict(), integral.to_dict()
-    comps = {"lqg": compensator_from_design(data, "lqg"), "qlqg": compensator_from_design(data, "qlqg"),
-             "qlqg_integral": compensator_from_design(data_i, "qlqg"),
-             "pid": pid_compensator(pid_tuning.Kp, pid_tuning.Ki, pid_tuning.Kd, pid_tuning.T_f)}
+    params = dict((plain if plain is not None else integral).plant.parameters)
+    comps = {}                  # a controller left out of the comparison (None) is left out here too
+    if plain is not None:
+        data = plain.to_dict()
+        comps["lqg"], comps["qlqg"] = compensator_from_design(data, "lqg"), compensator_from_design(data, "qlqg")
+    if integral is not None:
+        comps["qlqg_integral"] = compensator_from_design(integral.to_dict(), "qlqg")
+    if pid_tuning is not None:
+        comps["pid"] = pid_compensator(pid_tuning.Kp, pid_tuning.Ki, pid_tuning.Kd, pid_tuning.T_f)
     out = {"settings": {"stop_time_s": stop_time, "window_s": window, "step_deg": 1.0}}
     for key, comp in comps.items():
         pred = predict_limit_cycles(comp, params)

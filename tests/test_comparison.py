@@ -98,3 +98,21 @@ def test_section_seven_and_its_figures(study, tmp_path):
         assert heading in text
     assert "**reproduced by the integral design**" in text
     assert "![steps](compare_steps.png)" in text
+
+
+def test_a_controller_left_out_on_a_servo_has_no_row_and_is_said_once(study, tmp_path):
+    # issue 27: on servos of the box the method refuses the integral counterpart, or no PID of the
+    # rule fits (an undamped gear); the comparison runs the others and names what it left out
+    d, _, _, _ = study
+    why = {"qlqg_integral": "the integral design is refused for this servo: (constructed)",
+           "pid": "no PID baseline was built: no PID of the rule fits this plant (constructed)"}
+    data = comparison_study(d, None, None, left_out=why)
+    assert set(data["steps"]) == {"lqg", "qlqg"} and "integral" not in data and data["left_out"] == why
+    data["limit_cycle"] = limit_cycle_study(d, None, None)
+    assert set(data["limit_cycle"]) == {"settings", "lqg", "qlqg"}
+    text = "\n".join(comparison_lines(data, None, limit_cycle=limit_cycle_lines(data["limit_cycle"])))
+    assert text.count("**Left out on this servo**") == 1
+    assert "QLQG/LTR + integral: the integral design is refused" in text and "PID + Coulomb feed-forward: no PID" in text
+    assert "| PID + Coulomb feed-forward |" not in text and "| QLQG/LTR + integral |" not in text
+    figs = comparison_figures(data, tmp_path)
+    assert figs and all(p.is_file() for p in figs.values())
