@@ -304,12 +304,13 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
     timings["build"] = time.perf_counter() - t0
     _say(progress, f"      built {len(artefacts)} artefacts for {out_dir} ({timings['build']:.1f} s)")
 
-    _say(progress, f"[3/6] co-simulate: steps of 0.5, 5, 50 deg x (LQG/LTR, QLQG/LTR), {stop_time:g} s, "
+    kinds = "LQG/LTR + integral, QLQG/LTR + integral" if d.integral is not None else "LQG/LTR, QLQG/LTR"
+    _say(progress, f"[3/6] co-simulate: steps of 0.5, 5, 50 deg x ({kinds}), {stop_time:g} s, "
                    f"h = {step_size:g} s, {algorithm}")
     t0 = time.perf_counter()
     experiments = run_experiments(staging, stop_time=stop_time, step_size=step_size, algorithm=algorithm,
                                   out_dir=staging / "experiments",
-                                  progress=(lambda s: _say(progress, "      " + s)))
+                                  progress=(lambda s: _say(progress, "      " + s)), integral=d.integral is not None)
     timings["cosim"] = time.perf_counter() - t0
 
     names = {"psi": "Psi", "montecarlo": "Monte Carlo (short)", "rho-trade": "rho trade"}

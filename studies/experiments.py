@@ -118,7 +118,7 @@ def run_experiments(build_dir: str | os.PathLike, *, amplitudes_deg: Sequence[fl
                     controllers: Sequence[str] = ("lqg", "qlqg"), stop_time: float = 2.0,
                     step_size: float = 1e-3, algorithm: str = "jacobi",
                     out_dir: str | os.PathLike | None = None,
-                    progress: Callable[[str], None] | None = None) -> list[Experiment]:
+                    progress: Callable[[str], None] | None = None, integral: bool = False) -> list[Experiment]:
     """Run the paper's six step experiments (amplitudes x controllers).
 
     Parameters
@@ -132,6 +132,8 @@ def run_experiments(build_dir: str | os.PathLike, *, amplitudes_deg: Sequence[fl
         Where the per-experiment CSVs go.
     progress : callable, optional
         Called with one line of text per finished experiment.
+    integral : bool
+        The build's design has integral action: its compensators are named "... + integral".
 
     Returns
     -------
@@ -139,18 +141,19 @@ def run_experiments(build_dir: str | os.PathLike, *, amplitudes_deg: Sequence[fl
         In the order controllers x amplitudes.
     """
     out = []
+    suffix = " + integral" if integral else ""
     for c in controllers:
         for a in amplitudes_deg:
             e = run_experiment(build_dir, c, a, stop_time=stop_time, step_size=step_size,
                                algorithm=algorithm, out_dir=out_dir)
             out.append(e)
             if progress is not None and e.diverged:
-                progress(f"{e.label:8s} {a:5g} deg: DIVERGED ({_growth_text(e.y)} for a {a:g} deg step): "
+                progress(f"{e.label + suffix:8s} {a:5g} deg: DIVERGED ({_growth_text(e.y)} for a {a:g} deg step): "
                          f"no metrics ({e.wall_time_s:.2f} s)")
             elif progress is not None:
                 m = e.metrics
                 st = "not settled" if math.isnan(m["settling_time_s"]) else f"{m['settling_time_s']:.3f} s"
-                progress(f"{e.label:8s} {a:5g} deg: overshoot {m['overshoot_pct']:.2f} %, "
+                progress(f"{e.label + suffix:8s} {a:5g} deg: overshoot {m['overshoot_pct']:.2f} %, "
                          f"settling {st}, steady-state error {100 * m['steady_state_error']:+.2f} % "
                          f"({e.wall_time_s:.2f} s)")
     return out
