@@ -23,15 +23,39 @@ solve, at one operating point ``R``:
   block of ``X_t`` and the describing gains of plant and compensator taken
   from ``X_t`` itself (the fixed point of steps 6-11 is part of the system).
 
-The unknowns are ``S`` (``n(n+1)/2``) and ``X_t`` (``n(2n+1)``), as the paper
-counts them. They are found by Newton's method on the symmetric parts of both
-equations, in variables scaled by the magnitudes of the start point (the
-``Psi = 0`` operating point of :func:`design.iteration.solve_operating_point`),
-with a forward-difference Jacobian and a backtracking line search. Stop rule:
-the normwise backward errors of Eq. (16) (with ``Psi``) and of Eq. (35), each
-as :func:`design.solvers.care_residual` / :func:`lyap_residual` measure them and
+The paper counts ``S`` (``n(n+1)/2``) and ``X_t`` (``n(2n+1)``) as the
+unknowns. Newton's method on all of them (46 for the servo, with a
+forward-difference Jacobian) is ill-conditioned where the loop's time scales
+are far apart: on a precision stage (J_L = 2e-3, K_G = 1500) its Jacobian has a
+condition number of 1e7-1e8, its steps point 15-300 scaled units away from a
+solution 1e-5 away, and it did not converge in 30 steps at R <= 1e-5. But the
+coupling runs through few numbers: ``N`` depends on ``X_t`` only through the
+``sigma_k``, and ``Psi`` only through ``sigma_k`` and the scalars
+``q_k = c_k^T X S e_k``. So the coupled problem is solved as a fixed point in
+``v = (log sigma_x, log sigma_z, q)`` (``3k`` numbers, 3 for the servo): given
+``v``, the CARE (16) with the weight ``C^T C + Psi(v)`` gives ``S`` and ``G``
+and the Lyapunov equation (35) gives ``X_t`` (each by the checked, backward-stable
+solvers of :mod:`design.solvers`), from which ``v`` is computed again
+(:func:`solve_exact`, SciPy's ``root``, ``hybr``).
+
+Start and continuation: at the ``Psi = 0`` operating point of
+:func:`design.iteration.solve_operating_point` the problem with ``Psi`` scaled
+by ``lambda = 0`` is solved exactly; the solver goes to ``lambda = 1`` in one
+step and, where that step does not reach the bound, by a continuation in
+``lambda`` (halving a step that fails, each step started from the solution of
+the last). ``lambda`` fits the problem better than ``rho`` or ``R`` as the
+continuation parameter: it keeps the plant, ``R``, ``rho`` and ``H`` of the
+point, it starts from a point that is exact rather than a neighbour that is
+not (another ``R`` moves the statistics by a factor ~3 per decade, another
+``rho`` needs its own LTR gain and ``Psi = 0`` point), and ``Psi`` is the one
+term that couples the two equations.
+
+Stop rule: the normwise backward errors of Eq. (16) (with ``Psi`` computed
+from the final ``S`` and ``X``) and of Eq. (35), each as
+:func:`design.solvers.care_residual` / :func:`lyap_residual` measure them and
 in the scaled states of :mod:`design.scaling`, are both ``<= tol`` (default
-:data:`TOL` = 1e-10).
+:data:`TOL` = 1e-10), or below the rounding floor the loop's conditioning
+explains.
 """
 from __future__ import annotations
 
@@ -39,11 +63,12 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.optimize import root
 
 from .errors import ConvergenceError, DesignError
 from .iteration import OperatingPoint
 from .scaling import state_scaling
-from .solvers import is_hurwitz, rounding_floor
+from .solvers import care, is_hurwitz, lyap, rounding_floor
 from .statistics import _stats, compensated_plant_matrix, driving_intensity
 
 __all__ = ["TOL", "psi", "gain_slopes", "modified_care_residual", "ExactPoint", "solve_exact"]
@@ -172,13 +197,14 @@ class ExactPoint:
     residual_care, residual_lyap : float
         Relative residuals of Eq. (16) and (35) reached (<= tol).
     iterations : int
-        Newton steps.
+        Evaluations of the reduced map (each a CARE and a Lyapunov solve).
     base : design.iteration.OperatingPoint
         The ``Psi = 0`` operating point it started from.
     psi_ratio : float
         ``||Psi||_F / ||C^T C||_F`` at the solution.
     record : list of dict
-        Per Newton step: ``iteration``, ``residual_care``, ``residual_lyap``, ``step``.
+        Per continuation step: ``iteration``, ``lambda`` (the size of Psi it went to), ``evaluations``
+        (so far), ``accepted``; the last also ``residual_care``, ``residual_lyap``.
     """
 
     R: float
@@ -207,12 +233,167 @@ class ExactPoint:
                               S=self.S, jacobian=b.jacobian)
 
 
-def _sym_index(n):
-    return np.triu_indices(n)
+#: Smallest step of the continuation in lambda (the size of Psi) before it gives up: six halvings.
+_MIN_STEP = 1.0 / 64
+
+#: Largest ``max |v' - v|`` of the reduced fixed point accepted at an intermediate lambda < 1, relative
+#: to ``sqrt(tol)``: half the digits of the final bound, for a start of the next step only (the map's
+#: own rounding noise reaches 1e-8 on a stiff loop; the point at lambda = 1 is judged by the
+#: backward errors of Eq. (16) and (35)).
+_STEP_DIGITS = 0.5
 
 
-def solve_exact(plant, base, H, rho, *, W=0.0, V=0.0, Gamma=None, tol=TOL, max_iter=30):
+class _Inadmissible(Exception):
+    """A trial ``v`` where the CARE (16) with Psi or Eq. (35) has no admissible solution."""
+
+
+class _Coupled:
+    """The coupled Eq. (16)-(17) and (35) of one operating point as the reduced map ``v -> v'``
+    of the module docstring, ``v = (log sigma_x, log sigma_z, q / q_0)``, with Psi scaled by lambda."""
+
+    def __init__(self, plant, base, H, rho, W, V, Gamma):
+        self.plant, self.base, self.rho = plant, base, float(rho)
+        self.W, self.V, self.Gamma = W, V, Gamma
+        n = plant.n
+        self.H_of_N = H if callable(H) else None
+        self.H = None if self.H_of_N else np.asarray(H, dtype=float).reshape(n, plant.p)
+        self.Q = plant.C.T @ plant.C
+        self.rows = plant.input_rows()
+        self.cols = np.array([el.output_col for el in plant.elements], dtype=float).reshape(-1, n)
+        self.S_warm = np.asarray(base.S, dtype=float)
+        X0 = np.asarray(base.statistics.X_t, dtype=float)
+        q0 = self._q(X0[:n, :n], self.S_warm)
+        # q in units of its start value (1 where it is 0): all of v is O(1) near the start
+        self.q_unit = np.where(q0 != 0.0, np.abs(q0), 1.0)
+        self.evaluations = 0
+
+    def _q(self, X, S):
+        """``q_k = c_k^T X S e_k``, the factor of Psi (Eq. (17)) that depends on S."""
+        return np.einsum("ki,ij,jl,kl->k", self.rows, X, S, self.cols)
+
+    def start(self):
+        """``v`` of the Psi = 0 operating point: the exact solution at lambda = 0."""
+        st, n = self.base.statistics, self.plant.n
+        q = self._q(np.asarray(st.X_t)[:n, :n], self.S_warm)
+        return np.concatenate([np.log(st.sigma_plant_inputs), np.log(st.sigma_compensator_inputs),
+                               q / self.q_unit])
+
+    def solve(self, v, lam):
+        """The CARE (16) with ``lam Psi(v)`` and Eq. (35) at ``v``: ``dict(S, X_t, G, H, Q_t, N_t, N)``."""
+        p, k, n = self.plant, self.plant.n_elements, self.plant.n
+        if not np.all(np.isfinite(v)):
+            raise _Inadmissible("a trial point is not finite")
+        sx, sz, q = np.exp(v[:k]), np.exp(v[k:2 * k]), v[2 * k:] * self.q_unit
+        N = p.N(p.describing_gains(sx))
+        slopes = gain_slopes(p, sx)
+        P = -lam * np.einsum("k,ki,kj->ij", q * slopes / sx, self.rows, self.rows)   # Eq. (17) in q
+        try:
+            S = care(N, p.B, self.Q + P, self.rho, S0=self.S_warm, what="the CARE (16) with Psi")
+            G = p.B.T @ S / self.rho
+            H = self.H if self.H_of_N is None else np.asarray(self.H_of_N(N), dtype=float).reshape(n, p.p)
+            Q_t = driving_intensity(H, self.base.R, self.W, self.V, self.Gamma)
+            N_t = compensated_plant_matrix(N, p.N(p.describing_gains(sz)), p.B, p.C, G, H)
+            X_t = lyap(N_t, Q_t, what="Lyapunov equation (35)", covariance=True)
+        except DesignError as exc:
+            raise _Inadmissible(str(exc)) from exc
+        self.evaluations += 1
+        return dict(S=S, X_t=X_t, G=G, H=H, Q_t=Q_t, N_t=N_t, N=N)
+
+    def image(self, v, lam):
+        """``v'``: the sigmas and q that the solution at ``v`` produces."""
+        n = self.plant.n
+        s = self.solve(v, lam)
+        X, Z = s["X_t"][:n, :n], s["X_t"][n:, n:]
+        sx2 = np.einsum("ki,ij,kj->k", self.rows, X, self.rows)
+        sz2 = np.einsum("ki,ij,kj->k", self.rows, Z, self.rows)
+        if np.any(sx2 <= 0) or np.any(sz2 <= 0):
+            raise _Inadmissible("an element's input variance is not positive")
+        return np.concatenate([0.5 * np.log(sx2), 0.5 * np.log(sz2), self._q(X, s["S"]) / self.q_unit])
+
+    def fixed_point(self, v0, lam, max_evaluations):
+        """Solve ``v' = v`` at ``lam`` from ``v0`` (SciPy ``root``, ``hybr``): ``(v, max |v' - v|)``."""
+        sol = root(lambda v: self.image(v, lam) - v, v0, method="hybr",
+                   options={"xtol": 1e-13, "maxfev": max(int(max_evaluations), 1)})
+        gap = float(np.max(np.abs(self.image(sol.x, lam) - sol.x)))
+        return sol.x, gap
+
+    def judge(self, v):
+        """Eq. (16) with Psi from the final ``S`` and ``X``, and Eq. (35) with the gains of ``X_t``
+        itself: their backward errors, the rounding floor, and the parts of the solution."""
+        p, n = self.plant, self.plant.n
+        s = self.solve(v, 1.0)
+        S, X_t = s["S"], s["X_t"]
+        X = X_t[:n, :n]
+        gx = p.describing_gains(np.sqrt(np.einsum("ki,ij,kj->k", self.rows, X, self.rows)))
+        gz = p.describing_gains(np.sqrt(np.einsum("ki,ij,kj->k", self.rows, X_t[n:, n:], self.rows)))
+        N = p.N(gx)
+        P = psi(p, S, X)
+        SN, SB = S @ N, S @ p.B
+        SBBS = SB @ SB.T / self.rho
+        d = state_scaling(N, p.B, p.C)
+        r1 = _care_backward_error(self.Q + SN + SN.T - SBBS + P, (self.Q, S, SBBS, P), N, d)
+        N_t = compensated_plant_matrix(N, p.N(gz), p.B, p.C, s["G"], s["H"])
+        NX = N_t @ X_t
+        r2 = _lyap_backward_error(NX + NX.T + s["Q_t"], N_t, X_t, s["Q_t"], np.r_[d, d])
+        return dict(s, r1=float(r1), r2=float(r2), floor=rounding_floor(N_t, np.r_[d, d]), gx=gx, gz=gz,
+                    N=N, N_t=N_t, Psi=P)
+
+
+def _advice(R, rho):
+    """What to change where the exact QLQR fails at ``R``, ``rho``."""
+    return (f"For the exact QLQR leave R = {R:g} out of [design] R, or lower rho below {rho:g} (Psi vanishes as "
+            f"rho -> 0); the paper's Psi = 0 point at R = {R:g} is not affected (`[design] psi = false`)")
+
+
+def _step(cp, v, target, tol, max_iter):
+    """One step of the continuation, to ``lambda = target`` from ``v``: ``(ok, v_new, why, judged)``.
+
+    A step to ``target < 1`` is a start for the next one (its fixed point to ``tol ** 0.5``); the step
+    to 1 is the solution, judged by the backward errors of Eq. (16) and (35) (:meth:`_Coupled.judge`).
+    """
+    try:
+        v_new, gap = cp.fixed_point(v, target, max_iter - cp.evaluations)
+        if target < 1.0:
+            return gap <= tol ** _STEP_DIGITS, v_new, f"the reduced fixed point stops {gap:.3g} short", None
+        j = cp.judge(v_new)
+    except _Inadmissible as exc:
+        return False, v, str(exc), None
+    bound = max(tol, j["floor"])
+    why = (f"the backward errors {j['r1']:.3g} (Eq. 16), {j['r2']:.3g} (Eq. 35) stay above tol = {tol:g} and "
+           f"the rounding floor {j['floor']:.3g} that the loop's conditioning explains")
+    return j["r1"] <= bound and j["r2"] <= bound, v_new, why, j
+
+
+def _continuation(cp, tol, max_iter, step0, where, advice):
+    """From ``lambda = 0`` (the Psi = 0 point, exact) to 1 in steps that double after a success and
+    halve after a failure: the judged solution at ``lambda = 1`` and the record of the steps."""
+    v, lam, step, record = cp.start(), 0.0, float(step0), []
+    while True:
+        target = min(1.0, lam + step)
+        ok, v_new, why, judged = _step(cp, v, target, tol, max_iter)
+        record.append({"iteration": len(record) + 1, "lambda": target, "evaluations": cp.evaluations,
+                       "accepted": ok})
+        if ok and target == 1.0:
+            record[-1].update(residual_care=judged["r1"], residual_lyap=judged["r2"])
+            return judged, record
+        if ok:
+            v, lam, step = v_new, target, 2.0 * step
+        elif cp.evaluations >= max_iter or step / 2.0 < _MIN_STEP:
+            spent = (f"{cp.evaluations} evaluations spend max_iter = {max_iter}: raise it, or"
+                     if cp.evaluations >= max_iter else f"the step is down to {step:.3g} ({cp.evaluations} "
+                     "evaluations):")
+            raise ConvergenceError(
+                f"{where}: the continuation in the size of Psi stalled at lambda = {lam:.3g} of 1 (the step to "
+                f"lambda = {target:.3g}: {why}; {spent} {advice[0].lower()}{advice[1:]}", record)
+        else:
+            step /= 2.0
+
+
+def solve_exact(plant, base, H, rho, *, W=0.0, V=0.0, Gamma=None, tol=TOL, max_iter=400, step0=1.0):
     """Solve the coupled Eq. (16)-(17) and (35) at one operating point (exact QLQR).
+
+    The reduced fixed point of the module docstring, from the ``Psi = 0`` point,
+    with a continuation in the size of ``Psi`` where one step does not reach the bound.
 
     Parameters
     ----------
@@ -229,7 +410,9 @@ def solve_exact(plant, base, H, rho, *, W=0.0, V=0.0, Gamma=None, tol=TOL, max_i
     tol : float
         Bound on both relative residuals (default 1e-10).
     max_iter : int
-        Largest number of Newton steps.
+        Largest number of evaluations of the reduced map (each a CARE and a Lyapunov solve), in all.
+    step0 : float
+        First step of the continuation in the size of Psi, in (0, 1] (default 1: all of Psi at once).
 
     Returns
     -------
@@ -238,8 +421,9 @@ def solve_exact(plant, base, H, rho, *, W=0.0, V=0.0, Gamma=None, tol=TOL, max_i
     Raises
     ------
     ConvergenceError
-        If the residuals do not reach ``tol`` in ``max_iter`` steps, or the
-        solution found is not stabilizing.
+        Naming ``R``, ``rho``, why (the continuation stalled at a size of Psi, with the step's reason:
+        the backward errors stay above ``tol`` and the rounding floor, or the CARE (16) or Eq. (35) has
+        no admissible solution there; or the solution is not stabilizing) and what to change.
     DesignError
         For bad arguments.
     """
@@ -247,122 +431,18 @@ def solve_exact(plant, base, H, rho, *, W=0.0, V=0.0, Gamma=None, tol=TOL, max_i
         raise DesignError(f"tol must be a finite number > 0, got tol={tol!r}")
     if isinstance(rho, bool) or not isinstance(rho, (int, float)) or not math.isfinite(rho) or rho <= 0:
         raise DesignError(f"rho must be a finite number > 0, got rho={rho!r}")
-    n = plant.n
-    B, C = plant.B, plant.C
-    Q = C.T @ C
-    rows = plant.input_rows()
-    H_of_N = H if callable(H) else None
-    H_fixed = None if H_of_N else np.asarray(H, dtype=float).reshape(n, plant.p)
-    Q_fixed = None if H_of_N else driving_intensity(H_fixed, base.R, W, V, Gamma)
-    iu_s, iu_x = _sym_index(n), _sym_index(2 * n)
-    S0, X0 = np.asarray(base.S, dtype=float), np.asarray(base.statistics.X_t, dtype=float)
-    # Balanced coordinates x = D x^, D = diag(sigma of x and z at the start): there
-    # X^ = D^-1 X D^-1 and S^ = D S D (x^T S x invariant) are O(1), and so are the
-    # equations written in them, D F1 D and D^-1 F2 D^-1 (entry-wise weights would
-    # blow up entries whose terms nearly cancel).
-    dx = np.sqrt(np.maximum(np.diag(X0), 1e-300))
-    Dp = np.outer(dx[:n], dx[:n])
-    Dx = np.outer(dx, dx)
-    cs = float(np.abs(S0 * Dp).max())
-    Ds = cs / Dp
-    def unpack(u):
-        S = np.zeros((n, n))
-        S[iu_s] = u[:iu_s[0].size]
-        S = S + np.triu(S, 1).T
-        X = np.zeros((2 * n, 2 * n))
-        X[iu_x] = u[iu_s[0].size:]
-        X = X + np.triu(X, 1).T
-        return S * Ds, X * Dx
-
-    def pack(S, X):
-        return np.concatenate([(S / Ds)[iu_s], (X / Dx)[iu_x]])
-
-    def parts(S, X_t):
-        Xp, Z = X_t[:n, :n], X_t[n:, n:]
-        sp2 = np.einsum("ki,ij,kj->k", rows, Xp, rows)
-        sz2 = np.einsum("ki,ij,kj->k", rows, Z, rows)
-        if np.any(sp2 <= 0) or np.any(sz2 <= 0) or not np.all(np.isfinite(np.r_[sp2, sz2])):
-            raise DesignError("an element's input variance is not positive")
-        gx = plant.describing_gains(np.sqrt(sp2))
-        gz = plant.describing_gains(np.sqrt(sz2))
-        N = plant.N(gx)
-        G = B.T @ S / rho
-        H_k = H_fixed if H_of_N is None else np.asarray(H_of_N(N), dtype=float).reshape(n, plant.p)
-        Qt = Q_fixed if Q_fixed is not None else driving_intensity(H_k, base.R, W, V, Gamma)
-        P = psi(plant, S, Xp)
-        SN, SB = S @ N, S @ B
-        SBBS = SB @ SB.T / rho
-        F1 = Q + SN + SN.T - SBBS + P
-        Nt = compensated_plant_matrix(N, plant.N(gz), B, C, G, H_k)
-        NX = Nt @ X_t
-        F2 = NX + NX.T + Qt
-        d = state_scaling(N, B, C)
-        r1 = _care_backward_error(F1, (Q, S, SBBS, P), N, d)
-        r2 = _lyap_backward_error(F2, Nt, X_t, Qt, np.r_[d, d])
-        return dict(d=d, F1=F1, F2=F2, r1=float(r1), r2=float(r2), gx=gx, gz=gz, N=N, G=G, Psi=P,
-                    Nt=Nt, SN=SN, SBBS=SBBS, NX=NX, Qt=Qt)
-
-    p0 = parts(S0, X0)
-    w1 = (np.linalg.norm(Q * Dp) + 2 * np.linalg.norm(p0["SN"] * Dp)
-          + np.linalg.norm(p0["SBBS"] * Dp)) / Dp
-    w2 = (2 * np.linalg.norm(p0["NX"] / Dx) + np.linalg.norm(p0["Qt"] / Dx)) * Dx
-
-    def F(u):
-        S, X = unpack(u)
-        pr = parts(S, X)
-        return np.concatenate([(pr["F1"] / w1)[iu_s], (pr["F2"] / w2)[iu_x]]), pr
-
-    u = pack(S0, X0)
-    f, pr = F(u)
-    record = []
-    it = 0
-    while not (pr["r1"] <= tol and pr["r2"] <= tol):
-        if it >= max_iter:
-            floor = rounding_floor(pr["Nt"], np.r_[pr["d"], pr["d"]])
-            if pr["r1"] <= floor and pr["r2"] <= floor:
-                break                 # as good as rounding allows (see the no-decrease exit)
-            raise ConvergenceError(
-                f"exact QLQR (Eq. (16)-(17) with (35)) at R={base.R!r}, rho={rho!r} did not converge "
-                f"in {max_iter} Newton steps: residuals {pr['r1']:.3g} (Eq. 16), {pr['r2']:.3g} (Eq. 35) "
-                f"> tol = {tol:g} and > the rounding floor {floor:.3g} that the loop's conditioning "
-                "explains", record)
-        J = np.empty((f.size, u.size))
-        for j in range(u.size):
-            du = 1e-7 * max(1.0, abs(u[j]))
-            up = u.copy()
-            up[j] += du
-            J[:, j] = (F(up)[0] - f) / du
-        step = np.linalg.lstsq(J, -f, rcond=None)[0]
-        norm0 = float(np.linalg.norm(f))
-        lam = 1.0
-        for _ in range(30):
-            try:
-                f_new, pr_new = F(u + lam * step)
-                if np.linalg.norm(f_new) < norm0 or norm0 == 0.0:
-                    break
-            except DesignError:
-                pass
-            lam *= 0.5
-        else:
-            # No decrease: the residuals have reached the floor of their own rounding. Accept it
-            # where that floor is what the conditioning of the linearized loop explains.
-            floor = rounding_floor(pr["Nt"], np.r_[pr["d"], pr["d"]])
-            if pr["r1"] <= floor and pr["r2"] <= floor:
-                break
-            raise ConvergenceError(
-                f"exact QLQR at R={base.R!r}, rho={rho!r}: no decrease along the Newton step "
-                f"(residuals {pr['r1']:.3g}, {pr['r2']:.3g}, above tol = {tol:g} and above the rounding "
-                f"floor {floor:.3g} that the loop's conditioning explains)", record)
-        u, f, pr = u + lam * step, f_new, pr_new
-        it += 1
-        record.append({"iteration": it, "residual_care": pr["r1"], "residual_lyap": pr["r2"],
-                       "step": float(lam * np.linalg.norm(step))})
-    S, X_t = unpack(u)
-    if not is_hurwitz(pr["N"] - B @ pr["G"]) or not is_hurwitz(pr["Nt"]):
-        raise ConvergenceError(f"exact QLQR at R={base.R!r}, rho={rho!r}: the solution found is not "
-                               "stabilizing", record)
-    st = _stats(X_t, n, rows)
-    return ExactPoint(R=base.R, rho=float(rho), G=pr["G"], S=S, Psi=pr["Psi"], statistics=st,
-                      gains_plant=pr["gx"], gains_compensator=pr["gz"], residual_care=pr["r1"],
-                      residual_lyap=pr["r2"], iterations=it, base=base,
-                      psi_ratio=float(np.linalg.norm(pr["Psi"]) / np.linalg.norm(Q)), record=record)
+    if isinstance(max_iter, bool) or not isinstance(max_iter, int) or max_iter < 1:
+        raise DesignError(f"max_iter must be an integer >= 1, got max_iter={max_iter!r}")
+    if isinstance(step0, bool) or not isinstance(step0, (int, float)) or not _MIN_STEP <= step0 <= 1:
+        raise DesignError(f"step0 must be a number in [{_MIN_STEP:g}, 1], got step0={step0!r}")
+    R = float(np.asarray(base.R, dtype=float).reshape(-1)[0])
+    where = f"exact QLQR (Eq. (16)-(17) with (35)) at R={R:g}, rho={rho:g}"
+    cp = _Coupled(plant, base, H, rho, W, V, Gamma)
+    j, record = _continuation(cp, tol, max_iter, step0, where, _advice(R, rho))
+    if not is_hurwitz(j["N"] - plant.B @ j["G"]) or not is_hurwitz(j["N_t"]):
+        raise ConvergenceError(f"{where}: the solution found is not stabilizing. {_advice(R, rho)}", record)
+    st = _stats(j["X_t"], plant.n, cp.rows)
+    return ExactPoint(R=base.R, rho=float(rho), G=j["G"], S=j["S"], Psi=j["Psi"], statistics=st,
+                      gains_plant=j["gx"], gains_compensator=j["gz"], residual_care=j["r1"],
+                      residual_lyap=j["r2"], iterations=cp.evaluations, base=base,
+                      psi_ratio=float(np.linalg.norm(j["Psi"]) / np.linalg.norm(cp.Q)), record=record)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import DesignError
 from .exact_qlqr import TOL, ExactPoint, gain_slopes, modified_care_residual, psi, solve_exact
 from .plant import servo_plant
 from .qlqg import lqg_ltr_design, operating_points, prepare
@@ -49,9 +50,17 @@ def psi_study(plant=None, rhos=STUDY_RHO, R=None, options=None):
     -------
     list of dict
         ``{"rho", "R", "psi_ratio", "dG_rel", "dsigma_rel", "G_psi0", "G_exact",
-        "sigma_x2_psi0", "sigma_x2_exact", "newton_steps", "residual_care", "residual_lyap"}``
+        "sigma_x2_psi0", "sigma_x2_exact", "evaluations", "residual_care", "residual_lyap"}``
         with ``psi_ratio = ||Psi||_F / ||C^T C||_F``, ``dG_rel = ||G_exact - G||_F / ||G||_F``
-        and ``dsigma_rel = sigma_exact / sigma - 1`` of the (first) element's input in the plant.
+        and ``dsigma_rel = sigma_exact / sigma - 1`` of the (first) element's input in the plant
+        (``evaluations``: those of :func:`solve_exact`'s reduced map). A point whose
+        exact solve fails is the row ``{"rho", "R", "error"}`` (the solver's message: why, and what
+        to change); the other rows are kept.
+
+    Raises
+    ------
+    DesignError
+        If the ``Psi = 0`` design at a ``rho`` fails (its TFL, LTR or operating points).
     """
     plant = servo_plant() if plant is None else plant
     base = (options or DesignOptions()).to_dict()
@@ -64,13 +73,17 @@ def psi_study(plant=None, rhos=STUDY_RHO, R=None, options=None):
         p, _, integral = prepare(plant, o)
         tfl, lqg = lqg_ltr_design(p, o, integral)
         for op in operating_points(p, o, tfl, lqg, integral=integral):
-            ex = solve_exact(p, op, tfl.H, o.rho, W=o.W, V=o.V)
+            try:
+                ex = solve_exact(p, op, tfl.H, o.rho, W=o.W, V=o.V)
+            except DesignError as exc:      # this point only: its row says why, the others are kept
+                rows.append({"rho": o.rho, "R": float(op.R), "error": str(exc)})
+                continue
             s0 = float(op.statistics.sigma_plant_inputs[0])
             s1 = float(ex.statistics.sigma_plant_inputs[0])
             rows.append({"rho": o.rho, "R": float(op.R), "psi_ratio": ex.psi_ratio,
                          "dG_rel": float(np.linalg.norm(ex.G - op.G) / np.linalg.norm(op.G)),
                          "dsigma_rel": s1 / s0 - 1.0, "G_psi0": op.G.reshape(-1).tolist(),
                          "G_exact": ex.G.reshape(-1).tolist(), "sigma_x2_psi0": s0,
-                         "sigma_x2_exact": s1, "newton_steps": ex.iterations,
+                         "sigma_x2_exact": s1, "evaluations": ex.iterations,
                          "residual_care": ex.residual_care, "residual_lyap": ex.residual_lyap})
     return rows

@@ -154,5 +154,7 @@ def _print_summary(s):
               f"rho = {psi['design_rho']:g} or its operating points)")
         for f in psi.get("failed_rhos", []):
             print(f"validate: Psi table: rho = {f['rho']:g} (beyond the design's rho) left out: {f['error']}")
+        for f in psi.get("failed_points", []):
+            print(f"validate: Psi table: no row at rho = {f['rho']:g}, R = {f['R']:g}: {f['error']}")
     elif psi.get("status") == "skipped":
         print("validate: Psi table skipped")

@@ -54,7 +54,8 @@ def _psi_lines(rows, design_rho=0.01, meta=None):
     meta = meta or {}
     L = ["### 6.1 Exact QLQR: the correction term Psi (Eq. 16-17)", "",
          "Eq. (16) with Psi from Eq. (17) (for the Coulomb RIDF, Psi has one entry, "
-         "Psi_22 = (X S)_22 N_c / (J_L sigma_x2^2)), solved together with Eq. (35) by Newton's method "
+         "Psi_22 = (X S)_22 N_c / (J_L sigma_x2^2)), solved together with Eq. (35) as a fixed point in the "
+         "sigmas and Psi's factor (X S)_22, with a continuation in the size of Psi "
          "(`design.psi`, backward errors <= 1e-10 in the scaled states, or the rounding floor the loop's "
          "conditioning explains; `[design] psi = true` selects it). "
          "||Psi|| / ||C^T C||, the relative change of G and of sigma_x2 against the paper's Psi = 0, "
@@ -68,6 +69,8 @@ def _psi_lines(rows, design_rho=0.01, meta=None):
     for f in meta.get("failed_rhos", []):
         L += ["", f"At rho = {f['rho']:g} (extrapolated beyond the design's rho = {design_rho:g}) the table "
                   f"has no rows: {f['error']}."]
+    for f in meta.get("failed_points", []):         # one point's exact solve failed; its row says why
+        L += ["", f"No row at rho = {f['rho']:g}, R = {f['R']:.0e}: {f['error']}."]
     if not rows:
         return L + [""]
     if all(r["psi_ratio"] == 0.0 for r in rows):

@@ -149,6 +149,8 @@ def method_study(d, build_dir, out_dir, *, skip=(), full_validation=None, design
             for f in m["psi_study"].get("failed_rhos", []):
                 say(f"method: Psi table: rho = {f['rho']:g} (beyond the design's rho = {d.options.rho:g}) "
                     f"left out: {f['error']}")
+            for f in m["psi_study"].get("failed_points", []):
+                say(f"method: Psi table: no row at rho = {f['rho']:g}, R = {f['R']:g}: {f['error']}")
 
     if "rho-trade" not in skip:
         t0 = time.perf_counter()

@@ -123,14 +123,16 @@ def psi_table(d, R=None, rhos=None):
         "extrapolated"}`` where ``extrapolated`` lists what of the row is beyond the design
         (``"rho"``: another rho than the design's; ``"R"``: not one of its operating points),
         empty for the design's own points. ``meta``: ``{"status": "done", "design_rho",
-        "design_R", "rhos", "R", "failed_rhos": [{"rho", "error"}], "error": None}``; a rho
-        other than the design's whose redesign fails is recorded in ``failed_rhos``
-        and left out of the rows (the design's own rho must succeed).
+        "design_R", "rhos", "R", "failed_rhos": [{"rho", "error"}], "failed_points":
+        [{"rho", "R", "error"}], "error": None}``; a rho other than the design's whose redesign
+        fails is recorded in ``failed_rhos`` and left out of the rows (the design's own rho must
+        succeed); a point whose exact solve fails, at any rho, is recorded in ``failed_points``
+        with the solver's reason and advice, and the other rows are kept.
 
     Raises
     ------
     Exception
-        Whatever the Psi solution at the design's own rho raises.
+        Whatever the ``Psi = 0`` redesign at the design's own rho raises.
     """
     from design.psi import psi_study
 
@@ -140,7 +142,7 @@ def psi_table(d, R=None, rhos=None):
     rhos = psi_rhos(rho0) if rhos is None else tuple(float(q) for q in rhos)
     if not among(rho0, rhos):
         rhos = (rho0, *rhos)
-    rows, failed = [], []
+    rows, failed, failed_points = [], [], []
     if d.integral is not None:              # the study augments the plant itself, as the design did
         from design.integral import base_plant
         base = base_plant(d.plant)
@@ -155,11 +157,14 @@ def psi_table(d, R=None, rhos=None):
             failed.append({"rho": rho, "error": _error_text(exc)})
             continue
         for r in got:
+            if "error" in r:                # this point's exact solve failed: said, the others kept
+                failed_points.append({"rho": float(r["rho"]), "R": float(r["R"]), "error": r["error"]})
+                continue
             beyond = [name for name, own in (("rho", among(r["rho"], [rho0])), ("R", among(r["R"], own_R)))
                       if not own]
             rows.append({**{k: r[k] for k in PSI_KEYS}, "extrapolated": beyond})
     meta = {"status": "done", "design_rho": rho0, "design_R": own_R, "rhos": list(rhos), "R": list(R),
-            "failed_rhos": failed, "error": None}
+            "failed_rhos": failed, "failed_points": failed_points, "error": None}
     return rows, meta
 
 

@@ -170,3 +170,75 @@ def test_exact_qlqr_with_the_filter_redone_per_iterate():
     np.testing.assert_allclose(op.H, H, rtol=1e-9, atol=1e-12)
     N_t = compensated_plant_matrix(N, p.N(op.gains_compensator), p.B, p.C, op.G, H)
     assert lyap_residual(N_t, X_t, driving_intensity(H, 1e-3)) <= 1e-9
+
+
+#: The issue's precision stage (issue 27): a light load (J_L = 2e-3) on a soft gear (K_G = 1500).
+STAGE = dict(J_m=2e-6, B_m=5e-6, N_G=8, K_G=1500, J_L=2e-3, T_c=0.02)
+
+
+def test_exact_qlqr_holds_at_every_operating_point_of_the_precision_stage():
+    """`[design] psi = true` on the stage: Newton on (S, X_t) did not converge at R <= 1e-5 (and a
+    longer run of it ended at an X_t that is not a covariance); every point now meets Eq. (16) with
+    Psi and Eq. (35), recomputed here from S and X_t, with X_t positive semi-definite."""
+    d = design.design(design.servo_plant(**STAGE), psi=True, specs=False)
+    p = d.plant
+    assert [op.R for op in d.operating_points] == list(design.DEFAULT_R)
+    for op in d.operating_points:
+        X_t = op.statistics.X_t
+        assert modified_care_residual(p, op.S, X_t[:4, :4], d.options.rho) <= 1e-10
+        gz = p.describing_gains([np.sqrt(X_t[5, 5])])
+        N_t = compensated_plant_matrix(p.N(op.gains_plant), p.N(gz), p.B, p.C, op.G, d.H)
+        assert lyap_residual(N_t, X_t, driving_intensity(d.H, op.R)) <= 1e-10
+        w = np.linalg.eigvalsh(X_t / np.sqrt(np.outer(np.diag(X_t), np.diag(X_t))))   # the correlations
+        assert w.min() >= -1e-10, (op.R, w.min())
+
+
+def test_the_continuation_in_psi_reaches_the_one_step_solution():
+    """From a quarter of Psi on (step0 = 0.25), the continuation goes 0.25 -> 0.75 -> 1 and ends
+    where the one step ends, to the forward error both solutions allow (backward error <= 1e-10
+    times the condition estimate of their Lyapunov operator)."""
+    from design.solvers import condition_estimate
+
+    p = design.servo_plant()
+    tfl, op = _point(p, 1e-7, 0.01)                  # the paper's largest change of G (24 %)
+    one = solve_exact(p, op, tfl.H, 0.01)
+    cont = solve_exact(p, op, tfl.H, 0.01, step0=0.25)
+    assert [r["lambda"] for r in one.record] == [1.0]
+    assert [r["lambda"] for r in cont.record] == [0.25, 0.75, 1.0]
+    N_t = compensated_plant_matrix(p.N(one.gains_plant), p.N(one.gains_compensator), p.B, p.C, one.G, tfl.H)
+    bound = 1e-10 * condition_estimate(N_t / np.sqrt(np.diag(one.statistics.X_t))[:, None]
+                                       * np.sqrt(np.diag(one.statistics.X_t))[None, :])
+    np.testing.assert_allclose(cont.G, one.G, rtol=bound)
+    assert not np.allclose(one.G, op.G, rtol=1e-2)          # and it is not the Psi = 0 point
+
+
+def test_a_failed_exact_solve_names_R_rho_and_what_to_change():
+    p = design.servo_plant()
+    tfl, op = _point(p, 1e-7, 0.01)
+    with pytest.raises(design.ConvergenceError) as e:
+        solve_exact(p, op, tfl.H, 0.01, max_iter=1)
+    text = str(e.value)
+    for part in ("R=1e-07, rho=0.01", "spend max_iter = 1: raise it", "leave R = 1e-07 out of [design] R",
+                 "lower rho below 0.01", "`[design] psi = false`"):
+        assert part in text, text
+
+
+def test_a_point_whose_exact_solve_fails_is_a_row_with_its_reason(monkeypatch):
+    """psi_study keeps the other rows; studies.validation.psi_table moves the failed one to
+    failed_points, with the solver's message."""
+    import design.psi as psi_mod
+    from studies.validation import psi_table
+
+    real = psi_mod.solve_exact
+
+    def failing_at_1e_3(plant, base, *a, **kw):
+        if base.R == 1e-3:
+            raise design.ConvergenceError("exact QLQR at R=0.001: leave R = 0.001 out of [design] R")
+        return real(plant, base, *a, **kw)
+
+    monkeypatch.setattr(psi_mod, "solve_exact", failing_at_1e_3)
+    d = design.design(R=(1e-1, 1e-3), specs=False, iridf={"n_points": 24})
+    rows, meta = psi_table(d, rhos=(0.01,))
+    assert [(r["rho"], r["R"]) for r in rows] == [(0.01, 0.1)]
+    [f] = meta["failed_points"]
+    assert (f["rho"], f["R"]) == (0.01, 1e-3) and "leave R = 0.001 out of [design] R" in f["error"]
