@@ -272,13 +272,20 @@ def sigma_ci(m2_batches):
 
 
 def ratio_ci(a_batches, c_batches):
-    """``E[a] / E[c]`` and its 95 % CI by the delta method over batch means."""
+    """``E[a] / E[c]`` and its 95 % CI by the delta method over batch means.
+
+    NaN for the ratio and both bounds where ``E[c]`` is 0 or not finite (e.g. ``c = x2^2`` of a load
+    that never moved, or ``z2^2`` of a compensator element whose input stays 0): no ratio exists.
+    """
     a = np.asarray(a_batches, dtype=float)
     c = np.asarray(c_batches, dtype=float)
     if a.size != c.size or a.size < 2:
         raise ValueError("need two equal series of at least 2 batches")
-    r = float(a.mean() / c.mean())
-    se = float(np.std(a - r * c, ddof=1)) / (math.sqrt(a.size) * abs(float(c.mean())))
+    cm = float(c.mean())
+    if cm == 0.0 or not math.isfinite(cm):
+        return math.nan, (math.nan, math.nan)
+    r = float(a.mean()) / cm
+    se = float(np.std(a - r * c, ddof=1)) / (math.sqrt(a.size) * abs(cm))
     half = _t975(a.size - 1) * se
     return r, (r - half, r + half)
 
@@ -290,7 +297,8 @@ def summarize(runs):
     -------
     dict
         ``sigma_x2``, ``sigma_z2``, ``describing_gain`` (plant friction, ``E[-x2 tau_f]/E[x2^2]``),
-        ``describing_gain_compensator`` (``E[z2 f(z2)]/E[z2^2]``): each ``{"mean", "ci95"}``;
+        ``describing_gain_compensator`` (``E[z2 f(z2)]/E[z2^2]``): each ``{"mean", "ci95"}`` (NaN where
+        the denominator's mean is 0: :func:`ratio_ci`);
         ``zero_fraction`` (mean over runs), ``hist`` (summed counts), ``batches``.
     """
     runs = list(runs)

@@ -127,3 +127,15 @@ def test_runspec_rejects_bad_values():
         _spec(controller="pid")
     s = _spec()
     assert RunSpec.from_dict(s.as_dict()) == s and s.key() == RunSpec.from_dict(s.as_dict()).key()
+
+
+def test_ratio_ci_over_a_zero_mean_is_nan_not_a_division_by_zero():
+    """z2 of a compensator element whose input stays 0 (the robot's integral design): the ratio
+    E[z2 f(z2)] / E[z2^2] has no value; it raised ZeroDivisionError after 28 runs (issue 27 item 6)."""
+    r, (lo, hi) = ratio_ci([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    assert math.isnan(r) and math.isnan(lo) and math.isnan(hi)
+    r, (lo, hi) = ratio_ci([1.0, 2.0], [1.0, -1.0])          # batch means that cancel: mean 0 as well
+    assert math.isnan(r) and math.isnan(lo) and math.isnan(hi)
+    est = summarize([{"m2_x2": [0.0, 0.0], "m2_z2": [1.0, 1.0], "a_plant": [0.0, 0.0], "a_comp": [0.5, 0.5],
+                      "zero_fraction": 1.0, "hist": [0] * 82}])
+    assert math.isnan(est["describing_gain"]["mean"]) and est["describing_gain_compensator"]["mean"] == 0.5
