@@ -45,7 +45,12 @@ def add_parser(subparsers):
             "operating points is marked too), OUT/validation_sigma.png and OUT/validation_hist.png. "
             "If the Psi table fails after the runs, the Monte Carlo results are still written, "
             "validation.json records the failure, the message names it and the exit code is 1 "
-            "(--skip psi leaves the table out)."))
+            "(--skip psi leaves the table out). The prediction at each R depends on that R alone; "
+            "where the linearized load sticks there is none, and the point is run and shown without "
+            "one. Refused before any run, with exit code 1 and one line: an integral design (its "
+            "Eq. 35 takes the command as white noise on the integrated channel, which no command "
+            "through r reproduces), and a compensator whose loop has no stationary prediction (e.g. "
+            "unstable when the load slides: the line names it and suggests --controllers or --R)."))
     p.add_argument("--design", metavar="D", default="build/design.json",
                    help="design.json the FMUs were built from (default: build/design.json)")
     p.add_argument("--build", metavar="DIR", default="build",
@@ -142,10 +147,14 @@ def _print_summary(s):
           f"{'error':>7}  {'P(x2 = 0)':>9}")
     for p in s.data["points"]:
         sim = p["simulated"]["sigma_x2"]
-        ci = f"{sim['mean']:.4g} [{sim['ci95'][0]:.4g}, {sim['ci95'][1]:.4g}]"
-        print(f"  {p['controller']:<10} {p['R']:>7.0e}  {p['predicted']['sigma_x2']:>18.4g}  {ci:<32} "
-              f"{100 * p['rel_error']['sigma_x2']:>+6.1f}%  {100 * p['zero_fraction']:>8.1f}%"
+        ci = f"{_g(sim['mean'])} [{_g(sim['ci95'][0])}, {_g(sim['ci95'][1])}]"
+        err = p["rel_error"]["sigma_x2"]
+        print(f"  {p['controller']:<10} {p['R']:>7.0e}  {_g(p['predicted']['sigma_x2']):>18}  {ci:<32} "
+              f"{'n/a' if err is None else f'{100 * err:+.1f}%':>7}  {100 * p['zero_fraction']:>8.1f}%"
               + ("  (R not one of the design's operating points)" if p.get("extrapolated") else ""))
+    for p in s.data["points"]:
+        if p.get("prediction", "ok") != "ok":        # said once, in full, not turned into a ratio
+            print(f"validate: {p['prediction_reason']}")
     psi = s.data.get("psi_study", {})
     if psi.get("status") == "done":
         marked = sum(1 for r in s.data["psi"] if r.get("extrapolated"))
@@ -158,3 +167,8 @@ def _print_summary(s):
             print(f"validate: Psi table: no row at rho = {f['rho']:g}, R = {f['R']:g}: {f['error']}")
     elif psi.get("status") == "skipped":
         print("validate: Psi table skipped")
+
+
+def _g(v):
+    """``v`` as ``.4g``, or ``none`` where it is missing (no prediction, no finite estimate)."""
+    return "none" if v is None else f"{v:.4g}"

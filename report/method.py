@@ -130,21 +130,47 @@ def _psi_lines(rows, design_rho=0.01, meta=None):
     return L + [""]
 
 
+def _v(x):
+    """A table value as ``.4g``, or ``none`` where it is missing (null in validation.json)."""
+    return "none" if x is None else f"{x:.4g}"
+
+
+def _ci(q):
+    return f"{_v(q['mean'])} [{_v(q['ci95'][0])}, {_v(q['ci95'][1])}]"
+
+
+def _error_cell(p):
+    """The error column: a number only where a prediction and a finite estimate both exist."""
+    if p.get("prediction", "ok") != "ok":
+        return "not judged (no stationary prediction)"
+    e = p["rel_error"]["sigma_x2"]
+    if e is None:
+        return "not judged"
+    return f"{100 * e:+.1f} %" + ("" if p["within_ci"]["sigma_x2"] else " (outside CI)")
+
+
 def _mc_table(points):
     L = ["| compensator | R | sigma_x2 predicted | simulated [95 % CI] | error | N_c predicted | "
          "N_c simulated [95 % CI] | P(x2 = 0) |", "|---|---|---|---|---|---|---|---|"]
     for p in points:
-        s, n = p["simulated"]["sigma_x2"], p["simulated"]["describing_gain"]
-        mark = "" if p["within_ci"]["sigma_x2"] else " (outside CI)"
         beyond = " (not one of the design's operating points)" if p.get("extrapolated") else ""
+        stuck = p.get("prediction", "ok") == "stuck"
+        pred = "none: the linearized load sticks" if stuck else _v(p["predicted"]["sigma_x2"])
         L.append(f"| {'QLQG/LTR' if p['controller'] == 'qlqg' else 'LQG/LTR'} | {p['R']:.0e}{beyond} | "
-                 f"{p['predicted']['sigma_x2']:.4g} | {s['mean']:.4g} [{s['ci95'][0]:.4g}, {s['ci95'][1]:.4g}] | "
-                 f"{100 * p['rel_error']['sigma_x2']:+.1f} %{mark} | {p['predicted']['describing_gain']:.4g} | "
-                 f"{n['mean']:.4g} [{n['ci95'][0]:.4g}, {n['ci95'][1]:.4g}] | {100 * p['zero_fraction']:.1f} % |")
+                 f"{pred} | {_ci(p['simulated']['sigma_x2'])} | {_error_cell(p)} | "
+                 f"{_v(p['predicted']['describing_gain'])} | {_ci(p['simulated']['describing_gain'])} | "
+                 f"{100 * p['zero_fraction']:.1f} % |")
+    for p in points:
+        if p.get("prediction", "ok") != "ok":
+            L += ["", f"No stationary prediction at R = {p['R']:.0e} ({'QLQG/LTR' if p['controller'] == 'qlqg' else 'LQG/LTR'}): "
+                      f"{p['prediction_reason']}; the row shows what the co-simulation does, and nothing is "
+                      "judged from it."]
     return L
 
 
 def _mc_verdict(points):
+    # only points with a prediction and finite estimates are judged (the table says why the others are not)
+    points = [p for p in points if p.get("prediction", "ok") == "ok" and p["rel_error"]["sigma_x2"] is not None]
     stick = [p for p in points if p["zero_fraction"] >= 0.01]
     free = [p for p in points if p["zero_fraction"] < 0.01]
     L = []
@@ -152,7 +178,7 @@ def _mc_verdict(points):
         e = max(abs(p["rel_error"]["sigma_x2"]) for p in free)
         errN = [abs(p["rel_error"]["describing_gain"]) for p in free if p["rel_error"]["describing_gain"] is not None]
         inside = sum(p["within_ci"]["sigma_x2"] for p in free)
-        insideN = sum(p["within_ci"]["describing_gain"] for p in free)
+        insideN = sum(bool(p["within_ci"]["describing_gain"]) for p in free)
         gain = (f"of the friction's describing gain within {100 * max(errN):.1f} % ({insideN} of {len(free)} "
                 f"inside the CI)" if errN else
                 f"the friction's describing gain is 0 as predicted ({insideN} of {len(free)} inside the CI)")
@@ -256,6 +282,9 @@ def _mc_lines(m, base):
           f"{st['warmup_s']:g} s warm-up, {st['batches_per_run']} batches per run): its CIs are wide; "
           f"`qlqg validate` runs the full study on Dask.", ""]
     L += _mc_table(v["points"]) + [""]
+    for x in v.get("left_out", []):                 # points not run: no stationary prediction to check
+        L += [f"Left out: {'QLQG/LTR' if x['controller'] == 'qlqg' else 'LQG/LTR'} at R = {x['R']:.0e}: "
+              f"{x['reason']}.", ""]
     L += _mc_verdict(v["points"]) + [""]
     for name, p in (m.get("figures") or {}).items():
         rel = p if base is None else Path(p).relative_to(base) if Path(p).is_relative_to(base) else p

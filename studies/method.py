@@ -114,7 +114,7 @@ def method_study(d, build_dir, out_dir, *, skip=(), full_validation=None, design
         try:
             summary = run_validation(out_dir / "design.json", build_dir, out_dir / "validation_short",
                                      serial=True, progress=False, R=Rs, psi=want_psi, psi_R=design_R(d),
-                                     design_label=design_label, figures=figures, **SHORT)
+                                     design_label=design_label, figures=figures, leave_out=True, **SHORT)
             studies["montecarlo"] = {"status": "done", "error": None}
         except PsiTableError as exc:                # the Monte Carlo is whole, only the table failed
             summary = exc.summary
@@ -134,6 +134,8 @@ def method_study(d, build_dir, out_dir, *, skip=(), full_validation=None, design
                 f"R = {', '.join(f'{r:g}' for r in Rs)})"
                 + (" and the Psi table at every operating point" if want_psi else "")
                 + f" ({timings['validation']:.1f} s)")
+        for x in (summary.data.get("left_out", []) if summary is not None else []):
+            say(f"method: Monte Carlo: {x['controller']} at R = {x['R']:g} left out: {x['reason']}")
     if want_psi and m["psi_study"] is None:         # no Monte Carlo (skipped, failed early): the table alone
         t0 = time.perf_counter()
         try:

@@ -34,6 +34,8 @@ from pathlib import Path
 import numpy as np
 
 from studies import montecarlo as mc
+from studies.psi_table import (PSI_KEYS, _error_text, among, design_R, psi_rhos,  # noqa: F401 - named here too
+                               psi_table)
 
 _LOG = logging.getLogger(__name__)   # qlqg validate --verbose shows its DEBUG lines
 
@@ -68,104 +70,10 @@ class PsiTableError(ValidationError):
 
 
 # ------------------------------------------------------------------ the design's own points
-def design_R(d):
-    """The command intensities R of the design's operating points (Table 1), in its order."""
-    return [float(op.R) for op in d.operating_points]
-
-
-def among(value, values, rel=1e-12):
-    """Whether ``value`` is one of ``values`` (to rounding: a float read back from JSON text)."""
-    import math
-
-    return any(math.isclose(float(value), float(v), rel_tol=rel, abs_tol=0.0) for v in values)
-
-
 def short_R(d):
     """The operating points of the short Monte Carlo in ``qlqg run``: the design's largest, middle
     and smallest R (1e-1, 1e-4, 1e-7 for the paper's Table 1), never an R the design has not."""
     return d.span_R()                           # one or two points for a design with fewer
-
-
-def psi_rhos(rho):
-    """The rho values of the Psi table for a design of control weight ``rho``: 10 rho, rho,
-    rho/10, rho/100 (the paper's 1e-1 ... 1e-4 for rho = 0.01). The design's own rho is kept
-    exactly; the others go beyond it (the table's slope over rho) and are marked so."""
-    rho = float(rho)
-    return tuple(rho if f == 1.0 else float(f"{rho * f:.12g}") for f in (10.0, 1.0, 0.1, 0.01))
-
-
-def _error_text(exc):
-    """``Type: message`` on one line, bounded (the sweep's form of a failed case's error)."""
-    from studies.sweep.sweep import _error_text as text
-    return text(exc)
-
-
-#: The keys of a Psi table row as ``validation.json`` records it.
-PSI_KEYS = ("rho", "R", "psi_ratio", "dG_rel", "dsigma_rel", "G_psi0", "G_exact")
-
-
-def psi_table(d, R=None, rhos=None):
-    """The Psi table (:func:`design.psi.psi_study`) of the design ``d`` at its own rho and operating points.
-
-    Parameters
-    ----------
-    d : design.Design
-    R : sequence of float, optional
-        Operating points (default: the design's, :func:`design_R`).
-    rhos : sequence of float, optional
-        Control weights (default :func:`psi_rhos` of the design's rho); the design's
-        rho is added if missing.
-
-    Returns
-    -------
-    rows, meta
-        ``rows``: ``{"rho", "R", "psi_ratio", "dG_rel", "dsigma_rel", "G_psi0", "G_exact",
-        "extrapolated"}`` where ``extrapolated`` lists what of the row is beyond the design
-        (``"rho"``: another rho than the design's; ``"R"``: not one of its operating points),
-        empty for the design's own points. ``meta``: ``{"status": "done", "design_rho",
-        "design_R", "rhos", "R", "failed_rhos": [{"rho", "error"}], "failed_points":
-        [{"rho", "R", "error"}], "error": None}``; a rho other than the design's whose redesign
-        fails is recorded in ``failed_rhos`` and left out of the rows (the design's own rho must
-        succeed); a point whose exact solve fails, at any rho, is recorded in ``failed_points``
-        with the solver's reason and advice, and the other rows are kept.
-
-    Raises
-    ------
-    Exception
-        Whatever the ``Psi = 0`` redesign at the design's own rho raises.
-    """
-    from design.psi import psi_study
-
-    rho0 = float(d.options.rho)
-    own_R = design_R(d)
-    R = own_R if R is None else [float(r) for r in R]
-    rhos = psi_rhos(rho0) if rhos is None else tuple(float(q) for q in rhos)
-    if not among(rho0, rhos):
-        rhos = (rho0, *rhos)
-    rows, failed, failed_points = [], [], []
-    if d.integral is not None:              # the study augments the plant itself, as the design did
-        from design.integral import base_plant
-        base = base_plant(d.plant)
-    else:
-        base = d.plant
-    for rho in rhos:
-        try:
-            got = psi_study(base, rhos=(rho,), R=R, options=d.options)
-        except Exception as exc:   # noqa: BLE001 - beyond the design: recorded, the others go on
-            if among(rho, [rho0]):
-                raise
-            failed.append({"rho": rho, "error": _error_text(exc)})
-            continue
-        for r in got:
-            if "error" in r:                # this point's exact solve failed: said, the others kept
-                failed_points.append({"rho": float(r["rho"]), "R": float(r["R"]), "error": r["error"]})
-                continue
-            beyond = [name for name, own in (("rho", among(r["rho"], [rho0])), ("R", among(r["R"], own_R)))
-                      if not own]
-            rows.append({**{k: r[k] for k in PSI_KEYS}, "extrapolated": beyond})
-    meta = {"status": "done", "design_rho": rho0, "design_R": own_R, "rhos": list(rhos), "R": list(R),
-            "failed_rhos": failed, "failed_points": failed_points, "error": None}
-    return rows, meta
 
 
 # ------------------------------------------------------------------ predictions, specs
@@ -175,32 +83,99 @@ def _compensator(d, controller):
     return d.lqg_ltr.G, ("linear", float(d.lqg_ltr.linear_gain))
 
 
-def predictions(d, R, controllers=_CONTROLLERS, step_size=None):
+#: What the report and the console call each compensator.
+LABELS = {"qlqg": "QLQG/LTR", "lqg": "LQG/LTR"}
+
+#: The predicted quantities of a point (None where the loop has no stationary prediction).
+PREDICTED = ("sigma_x2", "sigma_z2", "describing_gain", "describing_gain_compensator")
+
+
+def predictions(d, R, controllers=_CONTROLLERS, step_size=None, left_out=None):
     """Quasi-linear predictions ``{(controller, R): dict}`` of the shipped compensators.
 
     With ``W = V = 0`` whatever the design's options: the co-simulated loop is driven
     by the command only (no process or measurement noise), and so is the prediction.
-    """
-    from design.prediction import compensator_gain_function, predict_loop, sampled_loop_covariance
+    Each prediction depends on its own ``R`` alone (:func:`design.prediction.predict_loop`).
+    A row has ``"status"``: ``"ok"``, or ``"stuck"`` where the statistically linearized load
+    sticks (no fixed point with a moving load): then its predicted values are None, ``"reason"``
+    says why, and ``"hist_scale"`` (the x2 histogram's unit) is the design's own sigma_x2 there.
 
-    out = {}
+    With a list ``left_out``, such a point is appended to it as ``{"controller", "R", "reason"}``
+    and left out of the result instead (``qlqg run``'s short study validates what it can).
+
+    Raises
+    ------
+    ValidationError
+        Where a compensator's loop has no stationary prediction for another reason (unstable
+        where a fixed point would be, no fixed point): naming the compensator, the R and what to
+        change (``--controllers``, ``--R``), before any run; unless ``left_out`` is given.
+    """
+    from design.prediction import NoStationaryPrediction, compensator_gain_function, predict_loop
+
+    out, failed = {}, {}
     for c in controllers:
         G, _ = _compensator(d, c)
         gain = compensator_gain_function(d, c)
-        prev = None
         for r in R:
-            p = predict_loop(d.plant, G, d.H, r, gain, W=0.0, V=0.0, sigma0=prev)
-            prev = np.r_[p.statistics.sigma_plant_inputs, p.statistics.sigma_compensator_inputs]
-            row = {"sigma_x2": p.sigma_x2, "sigma_z2": p.sigma_z2, "describing_gain": p.describing_gain,
-                   "describing_gain_compensator": p.describing_gain_compensator}
-            if step_size is not None:
-                P = sampled_loop_covariance(d.plant, p.gains_plant, p.gains_compensator, G, d.H, r, step_size)
-                rows = d.plant.input_rows()
-                n = d.plant.n
-                row["sigma_x2_sampled"] = float(np.sqrt(rows[0] @ P[:n, :n] @ rows[0]))
-                row["sigma_z2_sampled"] = float(np.sqrt(rows[0] @ P[n:, n:] @ rows[0]))
-            out[(c, float(r))] = row
+            try:
+                p = predict_loop(d.plant, G, d.H, r, gain, W=0.0, V=0.0, loop=LABELS[c])
+            except NoStationaryPrediction as exc:
+                if exc.reason != "stuck":
+                    failed.setdefault(c, []).append(exc)
+                    continue
+                out[(c, float(r))] = {**{k: None for k in PREDICTED}, "status": "stuck", "reason": str(exc),
+                                      "hist_scale": _fallback_scale(d, G, r)}
+                continue
+            out[(c, float(r))] = {**_predicted(d, p, G, r, step_size), "status": "ok", "hist_scale": p.sigma_x2}
+    if failed and left_out is None:
+        raise ValidationError(_unpredictable_text(failed, controllers, R))
+    for c, excs in failed.items():
+        left_out += [{"controller": c, "R": e.R, "reason": str(e)} for e in excs]
     return out
+
+
+def _predicted(d, p, G, r, step_size):
+    """The predicted values of one point; with ``step_size``, also those of the sampled loop."""
+    from design.prediction import sampled_loop_covariance
+
+    row = {"sigma_x2": p.sigma_x2, "sigma_z2": p.sigma_z2, "describing_gain": p.describing_gain,
+           "describing_gain_compensator": p.describing_gain_compensator}
+    if step_size is not None:
+        P = sampled_loop_covariance(d.plant, p.gains_plant, p.gains_compensator, G, d.H, r, step_size)
+        rows, n = d.plant.input_rows(), d.plant.n
+        row["sigma_x2_sampled"] = float(np.sqrt(rows[0] @ P[:n, :n] @ rows[0]))
+        row["sigma_z2_sampled"] = float(np.sqrt(rows[0] @ P[n:, n:] @ rows[0]))
+    return row
+
+
+def _fallback_scale(d, G, r):
+    """The x2 histogram's unit where there is no prediction: sigma_x2 of the design's own operating
+    point at ``r`` (Eq. (35) with that point's G), else of the loop at unit describing gains, else 1."""
+    from design import DesignError, stationary_statistics
+
+    for op in d.operating_points:
+        if among(op.R, [r]):
+            return float(op.statistics.sigma_plant_inputs[0])
+    try:
+        return float(stationary_statistics(d.plant, 1.0, 1.0, G, d.H, r).sigma_plant_inputs[0]) or 1.0
+    except DesignError:
+        return 1.0
+
+
+def _unpredictable_text(failed, controllers, R):
+    """One line: the first compensator's first R without a stationary prediction, why, and what to
+    change: the other compensator alone where this one fails at every R, else those R left out."""
+    c, excs = next(iter(failed.items()))
+    bad = [e.R for e in excs]
+    if len(bad) == len(R):
+        others = [o for o in controllers if o not in failed] or [o for o in _CONTROLLERS if o not in failed]
+        advice = (f"the {LABELS[c]} compensator has no stationary prediction at any R of this validation: "
+                  + (f"validate the {LABELS[others[0]]} compensator alone with `--controllers {others[0]}`"
+                     if others else "neither compensator can be validated on this design"))
+    else:
+        keep = [r for r in R if not among(r, bad)]
+        advice = (f"leave R = {', '.join(f'{r:g}' for r in bad)} out (`--R {','.join(f'{r:g}' for r in keep)}`)")
+    return f"{excs[0]}; {advice}"
 
 
 def plant_parameters(d):
@@ -232,10 +207,12 @@ def make_specs(d, preds, *, controllers=_CONTROLLERS, R=None, seeds=4, duration=
     for c in controllers:
         _, phi = _compensator(d, c)
         for r in R:
+            if (c, float(r)) not in preds:          # left out: no stationary prediction there
+                continue
             for s in range(seeds):
                 specs.append(mc.RunSpec(controller=c, R=float(r), seed=s, duration=float(duration),
                                         warmup=float(warmup), step_size=float(step_size), batches=int(batches),
-                                        sigma_ref=float(preds[(c, float(r))]["sigma_x2"]), phi=phi,
+                                        sigma_ref=float(preds[(c, float(r))]["hist_scale"]), phi=phi,
                                         plant=dict(plant)))
     return specs
 
@@ -366,34 +343,87 @@ class ValidationSummary:
     engine: str
 
 
+def _what_to_validate(d, design_path, controllers, R, step_size, leave_out):
+    """``(R, predictions, left_out)`` of a validation of ``d``, or the one-line reason it does not apply.
+
+    Raises
+    ------
+    ValidationError
+        For an integral design (its Eq. (35) has no counterpart through the FMU's input r), a design
+        without the QLQG/LTR compensator asked for, a plant that Plant.fmu cannot run, an R that the
+        design dropped, or a loop without a stationary prediction (:func:`predictions`).
+    """
+    if d.integral is not None:
+        from design.integral import MONTE_CARLO_NOT_APPLICABLE
+        raise ValidationError(f"--design {str(design_path)!r} is an integral design ([design] integral = true): "
+                              f"the Monte Carlo validation is {MONTE_CARLO_NOT_APPLICABLE}")
+    if d.nonlinearity is None and "qlqg" in controllers:
+        raise ValidationError("the design has no IRIDF table (one operating point): no QLQG/LTR compensator")
+    plant_parameters(d)                     # can Plant.fmu run this plant?
+    R = tuple(float(op.R) for op in d.operating_points) if R is None else tuple(float(r) for r in R)
+    for x in d.dropped:              # the design found no (admissible) fixed point there
+        if among(x["R"], R):
+            raise ValidationError(f"R = {x['R']:g} was dropped by the design ({x['reason']}); there is no "
+                                  "quasi-linear prediction to validate: leave it out of --R")
+    left_out = [] if leave_out else None
+    return R, predictions(d, R, controllers, step_size=step_size, left_out=left_out), left_out
+
+
+def _judged(sim, pred):
+    """``(rel_error, within_ci)`` of one quantity: None where there is nothing to judge (no
+    prediction, a prediction of 0 as for T_c = 0, or no finite simulated value)."""
+    import math
+
+    m, (lo, hi) = sim["mean"], sim["ci95"]
+    if pred is None or m is None or not math.isfinite(m):
+        return None, None
+    within = bool(lo is not None and hi is not None and lo <= pred <= hi)
+    return (m / pred - 1.0 if pred != 0 else None), within
+
+
 def _stats_of(points_runs, preds, specs_by_point):
     points = []
     for (c, r), runs in points_runs.items():
         pred = preds[(c, r)]
-        sim = mc.summarize(runs)
-        pt = {"controller": c, "R": r, "predicted": pred,
-              "simulated": {k: sim[k] for k in ("sigma_x2", "sigma_z2", "describing_gain",
-                                                 "describing_gain_compensator")},
+        sim = _finite(mc.summarize(runs))
+        pt = {"controller": c, "R": r, "predicted": {k: v for k, v in pred.items()
+                                                     if k not in ("status", "reason", "hist_scale")},
+              "prediction": pred["status"], "prediction_reason": pred.get("reason"),
+              "simulated": {k: sim[k] for k in PREDICTED},
               "zero_fraction": sim["zero_fraction"], "batches": sim["batches"],
               "seeds": sorted(s.seed for s in specs_by_point[(c, r)]),
               "simulated_time_s": float(sum(run["simulated_time_s"] for run in runs)),
-              "hist": {"edges_over_sigma_pred": mc.HIST_EDGES.tolist(),
+              "hist": {"edges_over_sigma_pred": mc.HIST_EDGES.tolist(), "scale_sigma_x2": pred["hist_scale"],
+                       "scale": "the predicted sigma_x2" if pred["status"] == "ok" else
+                       "the design's own sigma_x2 at this R (no stationary prediction of this loop)",
                        "counts_nonzero": sim["hist"], "zero_fraction": sim["zero_fraction"]}}
-        # None where the prediction is 0 (no friction, T_c = 0): no relative error to give
-        pt["rel_error"] = {k: pt["simulated"][k]["mean"] / pred[k] - 1.0 if pred[k] != 0 else None
-                           for k in ("sigma_x2", "sigma_z2", "describing_gain", "describing_gain_compensator")}
-        pt["within_ci"] = {k: bool(pt["simulated"][k]["ci95"][0] <= pred[k] <= pt["simulated"][k]["ci95"][1])
-                           for k in ("sigma_x2", "sigma_z2", "describing_gain", "describing_gain_compensator")}
+        judged = {k: _judged(pt["simulated"][k], pt["predicted"][k]) for k in PREDICTED}
+        pt["rel_error"] = {k: v[0] for k, v in judged.items()}
+        pt["within_ci"] = {k: v[1] for k, v in judged.items()}
         points.append(pt)
     points.sort(key=lambda p: (_CONTROLLERS.index(p["controller"]), -p["R"]))
     return points
+
+
+def _finite(v):
+    """``v`` with every NaN or infinity (a ratio over a zero mean, :func:`studies.montecarlo.ratio_ci`)
+    as None: the form of "no value" in validation.json, and so in the data beside it."""
+    import math
+
+    if isinstance(v, dict):
+        return {k: _finite(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_finite(x) for x in v]
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
 
 
 def run_validation(design_path="build/design.json", build_dir="build", out_dir="build/validation", *,
                    controllers=_CONTROLLERS, R=None, seeds=DEFAULTS["seeds"], duration=DEFAULTS["duration"],
                    warmup=DEFAULTS["warmup"], step_size=DEFAULTS["step_size"], batches=DEFAULTS["batches"],
                    scheduler=None, workers=None, client=None, serial=False, psi=True, psi_R=None, figures=None,
-                   progress=None, log=None, connect_timeout=30.0, design_label=None):
+                   progress=None, log=None, connect_timeout=30.0, design_label=None, leave_out=False):
     """Run the validation (resumable) and write ``validation.json`` and its figures.
 
     Parameters
@@ -424,6 +454,11 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
         Operating points of the Psi table (default: ``R``).
     design_label : str, optional
         The design's name recorded in ``validation.json`` (default: ``design_path``).
+    leave_out : bool
+        Leave a point whose loop has no stationary prediction (unstable, no fixed point) out, recorded
+        in ``validation.json``'s ``left_out`` with the reason, instead of refusing the validation
+        (``qlqg run``'s short study); a point where the linearized load sticks is always run and
+        shown without a prediction.
     figures : callable, optional
         ``figures(data, out_dir) -> {name: path}`` draws the figures of ``validation.json``'s data
         (``qlqg validate`` passes :func:`report.validation_figures.make_validation_figures`: the
@@ -469,23 +504,18 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
         d = _design.read_design(design_path)
     except _design.DesignError as exc:
         raise ValidationError(str(exc)) from exc
-    if d.nonlinearity is None and "qlqg" in controllers:
-        raise ValidationError("the design has no IRIDF table (one operating point): no QLQG/LTR compensator")
     _LOG.debug("design read: %d operating points, R = %s", len(d.operating_points),
                ", ".join(f"{op.R:g}" for op in d.operating_points))
+    # before the FMUs and any run: does the study apply, and is there a prediction to check?
+    R, preds, left_out = _what_to_validate(d, design_path, controllers, R, step_size, leave_out)
+    for x in left_out or []:
+        say(f"validate: {LABELS[x['controller']]} at R = {x['R']:g} left out: {x['reason']}")
     try:
         bundle = sweep.load_fmus(build_dir, controllers)
     except sweep.SweepError as exc:
         raise ValidationError(str(exc)) from exc
     _LOG.debug("FMUs of %s: %s", build_dir, ", ".join(f"{k} (sha256 {v[:12]})" for k, v in sorted(bundle.sha256.items())))
     _check_fmus_match(d, bundle)
-    plant_parameters(d)                     # before any work: can Plant.fmu run this plant?
-    R = tuple(float(op.R) for op in d.operating_points) if R is None else tuple(float(r) for r in R)
-    for x in d.dropped:              # the design found no (admissible) fixed point there
-        if among(x["R"], R):
-            raise ValidationError(f"R = {x['R']:g} was dropped by the design ({x['reason']}); there is no "
-                                  "quasi-linear prediction to validate: leave it out of --R")
-    preds = predictions(d, R, controllers, step_size=step_size)
     specs = make_specs(d, preds, controllers=controllers, R=R, seeds=seeds, duration=duration,
                        warmup=warmup, step_size=step_size, batches=batches)
     store = RunStore(out_dir / "runs.jsonl")
@@ -536,6 +566,7 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
             "points": points,
             "failed": [{"controller": s.controller, "R": s.R, "seed": s.seed, "error": e} for s, e in failed]}
     data["operating_points_R"] = own_R
+    data["left_out"] = left_out or []
     data["psi"] = []                        # --no-psi: the table's list, empty
     data["psi_study"] = {"status": "skipped", "error": None}
     if psi:
@@ -548,7 +579,9 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
             data["psi_study"] = {"status": "failed", "error": _error_text(exc),
                                  "design_rho": float(d.options.rho)}
     json_path = write_validation(data, out_dir / "validation.json")
-    figs = figures(data, out_dir) if callable(figures) and points else {}
+    # the figures compare prediction and simulation: a point without a stationary prediction has no place
+    judged = [p for p in points if p["prediction"] == "ok"]
+    figs = figures({**data, "points": judged}, out_dir) if callable(figures) and judged else {}
     summary = ValidationSummary(out_dir, json_path, figs, data, len(specs), n_skipped, len(failed),
                                 time.perf_counter() - t_start, engine)
     psi_failed = data["psi_study"]["status"] == "failed"
@@ -588,18 +621,24 @@ def write_validation(data, path):
     """Write ``validation.json`` atomically.
 
     Shape: ``{"schema", "design", "fmus", "plant" (the parameters set on Plant.fmu), "settings", "points": [{"controller": "qlqg" | "lqg",
-    "R", "predicted": {"sigma_x2", "sigma_z2", "describing_gain", "describing_gain_compensator",
+    "R", "prediction": "ok" | "stuck", "prediction_reason" (None, or why there is no stationary
+    prediction), "predicted": {"sigma_x2", "sigma_z2", "describing_gain", "describing_gain_compensator",
     "sigma_x2_sampled", "sigma_z2_sampled"}, "simulated": {"sigma_x2": {"mean", "ci95": [lo, hi]},
     "sigma_z2": {...}, "describing_gain": {...}, "describing_gain_compensator": {...}},
-    "rel_error", "within_ci", "zero_fraction", "batches", "seeds", "simulated_time_s", "hist"}, ...],
+    "rel_error", "within_ci", "zero_fraction", "batches", "seeds", "simulated_time_s", "hist"
+    ({"edges_over_sigma_pred", "scale_sigma_x2", "scale", "counts_nonzero", "zero_fraction"}),
     "extrapolated": [] or ["R"] (R not among the design's operating points)}, ...],
-    "failed": [...], "design_sha256", "operating_points_R" (the design's R),
+    "failed": [...], "design_sha256", "operating_points_R" (the design's R), "left_out":
+    [{"controller", "R", "reason"}] (points without a stationary prediction, ``leave_out=True``),
     "psi": [{"rho", "R", "psi_ratio", "dG_rel", "dsigma_rel", "G_psi0", "G_exact",
     "extrapolated": [] or a list of "rho", "R" (beyond the design's)}, ...],
     "psi_study": {"status": "done" | "failed" | "skipped", "error", "design_rho", "rhos", "R",
-    "failed_rhos": [{"rho", "error"}]}}``.
+    "failed_rhos": [{"rho", "error"}], "failed_points": [{"rho", "R", "error"}]}}``.
     ``describing_gain`` is the plant friction's (``E[-x2 tau_f]/E[x2^2]`` simulated, ``N_c(sigma_x2)``
     predicted); ``sampled`` predictions are for the co-simulation's sampled loop (step ``h``).
+    No value is ``null``: a predicted value of a point without a stationary prediction, a simulated
+    ratio over a zero mean (a load that never moved), and ``rel_error`` / ``within_ci`` where either
+    side is missing (nothing is judged there).
     """
     from design.io import atomic_path
 
