@@ -222,11 +222,13 @@ def _trade_lines(rows, thr, design_rho=0.01, bounds=None):
         G = ", ".join(f"{g:.4g}" for g in r["G"])
         L.append(f"| {label} | [{G}] | {r['crossover_rad_s']:.3g} | {r['S_1_db']:.2f} "
                  f"{'pass' if r['spec3_pass'] else 'FAIL'} | {r['T_100_db']:.2f} {'pass' if r['spec4_pass'] else 'FAIL'} "
-                 f"| {r['peak_u_Nm']:.3g} | {r['overshoot_pct']:.1f} |")
+                 f"| {_step_cells(r)} |")
     ok = [r for r in rows if "error" not in r]
     a, b = thr.get("spec3_rho_max"), thr.get("spec4_rho_min")
     ref = next((r for r in ok if not r.get("extrapolated")), ok[0] if ok else None)
     meet = next((r for r in ok if r["spec3_pass"]), None)
+    if _diverged(meet) or _diverged(ref):
+        meet = None                         # no torque to compare with a diverged step's
     L.append("")
     where = (f" (Brent's method on the specs' margins over rho = {thr['lo']:g} ... {thr['hi']:g}, extrapolated "
              f"beyond the design's rho = {design_rho:g})" if "lo" in thr else " (Brent's method on the specs' margins)")
@@ -249,6 +251,20 @@ def _trade_lines(rows, thr, design_rho=0.01, bounds=None):
                  f"{thr.get('hi', 0):g}, a wider range than the table's (extrapolated beyond the design's rho = "
                  f"{design_rho:g}): {bound(a, 3, '<=')}, {bound(b, 4, '>=')}.")
     return L + [""]
+
+
+def _diverged(row):
+    return row is not None and row.get("status") == "diverged"
+
+
+def _step_cells(r):
+    """The peak-torque and overshoot cells of a rho-trade row: ``diverged`` (with the sliding plant's
+    largest real part, the reason) for a step that diverged, never its numbers."""
+    if _diverged(r):
+        s = r.get("sliding_max_real")
+        why = f" (the loop on the sliding plant: largest real part {s:+.3g} 1/s)" if s is not None and s > 0 else ""
+        return f"diverged{why} | diverged"
+    return f"{r['peak_u_Nm']:.3g} | {r['overshoot_pct']:.1f}"
 
 
 def _not_run(m, name, heading):

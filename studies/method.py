@@ -175,6 +175,10 @@ def method_study(d, build_dir, out_dir, *, skip=(), full_validation=None, design
             for r in m["rho_trade"]:
                 if "error" in r:
                     say(f"method: rho trade: rho = {r['rho']:g} (beyond the design's rho) left out: {r['error']}")
+                elif r["status"] != "ok":
+                    say(f"method: rho trade: rho = {r['rho']:g}: the co-simulated 50 deg step {r['status']} "
+                        f"(the loop on the sliding plant: largest real part {r['sliding_max_real']:+.3g} 1/s); "
+                        "no torque or overshoot is given for it")
 
     fp = out_dir / "validation" / "validation.json" if full_validation is None else Path(full_validation)
     m["full_dir"] = fp.parent

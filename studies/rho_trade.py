@@ -10,7 +10,12 @@ CARE on the section 4.1 plant, ``H`` of the design's TFL fixed) gives
 * the peak motor torque ``max |u|`` of a 50 deg step, co-simulated with the
   built LQG/LTR compensator FMU (``ControllerLQG.fmu``, its tunable ``G[i]``
   set to that ``rho``'s gain) and the stick-slip plant FMU (its parameters set
-  to the design's plant).
+  to the design's plant). A step that diverges (:func:`cosim.metrics.diverged`)
+  is the row's result, ``"status": "diverged"``, with no torque or overshoot
+  (None): a diverging loop's torque says how long the run was, not what the
+  gain costs. Each row also gives the largest real part of the loop's
+  eigenvalues on the sliding plant (the friction's describing gain 0), the
+  limit a diverging step runs into.
 
 The trade varies rho around the design's own (:func:`trade_rhos`: 10 rho,
 rho, rho/10, rho/100); every row at another rho is marked ``"extrapolated":
@@ -25,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["RHOS", "trade_rhos", "rho_trade", "spec_thresholds"]
+__all__ = ["RHOS", "trade_rhos", "rho_trade", "step_columns", "sliding_max_real", "spec_thresholds"]
 
 #: The rho values of the trade for the paper's rho = 0.01 (:func:`trade_rhos`).
 RHOS = (1e-1, 1e-2, 1e-3, 1e-4)
@@ -34,17 +39,18 @@ RHOS = (1e-1, 1e-2, 1e-3, 1e-4)
 def trade_rhos(rho):
     """The rho values of the trade for a design of control weight ``rho``: 10 rho, rho, rho/10,
     rho/100 (:data:`RHOS` for the paper's 0.01); the design's own rho exactly."""
-    from studies.validation import psi_rhos
+    from studies.psi_table import psi_rhos
 
     return psi_rhos(rho)
 
 
 def rho_trade(d, build_dir, rhos=None, *, step_deg=50.0, stop_time=2.0, step_size=1e-3):
     """Rows ``{"rho", "extrapolated", "G", "crossover_rad_s", "S_1_db", "T_100_db", "spec3_pass",
-    "spec4_pass", "peak_u_Nm", "overshoot_pct"}`` for each ``rho`` (default :func:`trade_rhos`
-    of the design's rho, which is always among them), or ``{"rho", "extrapolated", "error"}``
-    for a rho beyond the design's that failed (see the module docstring)."""
-    from studies.validation import _error_text, among
+    "spec4_pass", "status", "peak_u_Nm", "overshoot_pct", "sliding_max_real"}`` for each ``rho``
+    (default :func:`trade_rhos` of the design's rho, which is always among them), or ``{"rho",
+    "extrapolated", "error"}`` for a rho beyond the design's that failed (see the module docstring).
+    ``status`` is ``"ok"`` or ``"diverged"`` (then ``peak_u_Nm`` and ``overshoot_pct`` are None)."""
+    from studies.psi_table import _error_text, among
 
     rho0 = float(d.options.rho)
     rhos = trade_rhos(rho0) if rhos is None else tuple(float(q) for q in rhos)
@@ -83,14 +89,36 @@ def _trade_row(d, build_dir, rho, step_deg, stop_time, step_size):
                           step_deg=step_deg, stop_time=stop_time, step_size=step_size,
                           parameters={**plant, **{f"Controller.G[{i + 1}]": float(v)
                                                   for i, v in enumerate(G.ravel())}})
-    y, r = res["y"], res["r"]
     return {"G": G.ravel().tolist(),
             "crossover_rad_s": float(specs["crossover"].value),
             "S_1_db": float(specs["sensitivity"].value), "spec3_pass": bool(specs["sensitivity"].passed),
             "T_100_db": float(specs["complementary_sensitivity"].value),
             "spec4_pass": bool(specs["complementary_sensitivity"].passed),
-            "peak_u_Nm": float(np.max(np.abs(res["u"]))),
+            **step_columns(res["r"], res["y"], res["u"]), "sliding_max_real": sliding_max_real(d, G)}
+
+
+def step_columns(r, y, u):
+    """``{"status", "peak_u_Nm", "overshoot_pct"}`` of a co-simulated step: ``"ok"`` with
+    ``max |u|`` and ``100 max(0, max y / r_end - 1)``, or ``"diverged"`` (:func:`cosim.metrics.diverged`)
+    with both None."""
+    from cosim.metrics import DIVERGED, OK, diverged
+
+    r, y, u = (np.asarray(a, dtype=float) for a in (r, y, u))
+    if diverged(r, y) or not np.all(np.isfinite(u)):
+        return {"status": DIVERGED, "peak_u_Nm": None, "overshoot_pct": None}
+    return {"status": OK, "peak_u_Nm": float(np.max(np.abs(u))),
             "overshoot_pct": float(100 * max(0.0, np.max(y / r[-1]) - 1.0))}
+
+
+def sliding_max_real(d, G):
+    """The largest real part [1/s] of the eigenvalues of the LQG/LTR loop with gain ``G`` on the
+    sliding plant (the friction's describing gain 0; the compensator's model keeps ``linear_gain``):
+    positive where the loop is unstable whenever the load slides."""
+    from design import compensated_plant_matrix
+
+    p = d.plant
+    N_t = compensated_plant_matrix(p.N(0.0), p.N(d.lqg_ltr.linear_gain), p.B, p.C, G, d.H)
+    return float(np.max(np.linalg.eigvals(N_t).real))
 
 
 def _bounds(d):
