@@ -335,8 +335,10 @@ class _Coupled:
         N_t = compensated_plant_matrix(N, p.N(gz), p.B, p.C, s["G"], s["H"])
         NX = N_t @ X_t
         r2 = _lyap_backward_error(NX + NX.T + s["Q_t"], N_t, X_t, s["Q_t"], np.r_[d, d])
-        return dict(s, r1=float(r1), r2=float(r2), floor=rounding_floor(N_t, np.r_[d, d]), gx=gx, gz=gz,
-                    N=N, N_t=N_t, Psi=P)
+        # what rounding explains of either residual: the Lyapunov operator of Eq. (35)'s N_t and that of
+        # the CARE's closed loop N - B G (its Newton-Kleinman step is a Lyapunov solve with it)
+        floor = max(rounding_floor(N_t, np.r_[d, d]), rounding_floor(N - p.B @ s["G"], d))
+        return dict(s, r1=float(r1), r2=float(r2), floor=floor, gx=gx, gz=gz, N=N, N_t=N_t, Psi=P)
 
 
 def _advice(R, rho):

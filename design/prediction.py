@@ -157,8 +157,8 @@ class _Loop:
         lam = np.linalg.eigvals(self._matrix(gx, gz))
         if not np.all(lam.real < 0):
             worst = complex(lam[np.argmax(lam.real)])
-            raise _Inadmissible(f"at sigma_x2 = {sig[0]:.3g} the loop's Eq. (35) is unstable (eigenvalue "
-                                f"{worst.real:+.3g}{worst.imag:+.3g}j 1/s)", unstable=True)
+            raise _Inadmissible(f"at sigma_x2 = {sig[0]:.3g} its system matrix has the eigenvalue "
+                                f"{worst.real:+.3g}{worst.imag:+.3g}j 1/s", unstable=True)
         try:
             st = stationary_statistics(self.plant, gx, gz, self.G, self.H, self.R, self.W, self.V)
         except DesignError as exc:
@@ -436,8 +436,9 @@ def sampled_loop_covariance(plant, gains_plant, gains_compensator, G, H, R, h):
     Phi = np.block([[Ax, -Bx @ G], [Bz @ C, Az]])
     Gam = np.vstack([np.zeros((n, plant.p)), -Bz])
     Rm = np.atleast_2d(np.asarray(R, dtype=float)) / h
-    if np.max(np.abs(np.linalg.eigvals(Phi))) >= 1:
-        raise DesignError(f"the sampled loop with h={h!r} is unstable")
+    radius = float(np.max(np.abs(np.linalg.eigvals(Phi))))
+    if radius >= 1:
+        raise DesignError(f"the sampled loop with h={h!r} is unstable (spectral radius {radius:.6g} >= 1)")
     Q = Gam @ Rm @ Gam.T
     # Balanced (diagonal similarity, powers of two) as design.solvers does for Eq. (35):
     # the states differ in scale by orders of magnitude.

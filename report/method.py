@@ -162,10 +162,19 @@ def _mc_table(points):
                  f"{100 * p['zero_fraction']:.1f} % |")
     for p in points:
         if p.get("prediction", "ok") != "ok":
-            L += ["", f"No stationary prediction at R = {p['R']:.0e} ({'QLQG/LTR' if p['controller'] == 'qlqg' else 'LQG/LTR'}): "
-                      f"{p['prediction_reason']}; the row shows what the co-simulation does, and nothing is "
+            why = p["prediction_reason"]
+            L += ["", f"{why[:1].upper()}{why[1:]}; the row shows what the co-simulation does, and nothing is "
                       "judged from it."]
     return L
+
+
+def _by_controller(left_out):
+    """``[(controller, ([R, ...], the first reason))]`` of the points left out of a validation."""
+    out = {}
+    for x in left_out:
+        Rs, _ = out.setdefault(x["controller"], ([], x["reason"]))
+        Rs.append(x["R"])
+    return list(out.items())
 
 
 def _mc_verdict(points):
@@ -298,9 +307,9 @@ def _mc_lines(m, base):
           f"{st['warmup_s']:g} s warm-up, {st['batches_per_run']} batches per run): its CIs are wide; "
           f"`qlqg validate` runs the full study on Dask.", ""]
     L += _mc_table(v["points"]) + [""]
-    for x in v.get("left_out", []):                 # points not run: no stationary prediction to check
-        L += [f"Left out: {'QLQG/LTR' if x['controller'] == 'qlqg' else 'LQG/LTR'} at R = {x['R']:.0e}: "
-              f"{x['reason']}.", ""]
+    for c, xs in _by_controller(v.get("left_out", [])):     # not run: no stationary prediction to check
+        L += [f"Left out: {'QLQG/LTR' if c == 'qlqg' else 'LQG/LTR'} at R = {', '.join(f'{x:.0e}' for x in xs[0])}; "
+              f"the first: {xs[1]}.", ""]
     L += _mc_verdict(v["points"]) + [""]
     for name, p in (m.get("figures") or {}).items():
         rel = p if base is None else Path(p).relative_to(base) if Path(p).is_relative_to(base) else p

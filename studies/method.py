@@ -134,8 +134,12 @@ def method_study(d, build_dir, out_dir, *, skip=(), full_validation=None, design
                 f"R = {', '.join(f'{r:g}' for r in Rs)})"
                 + (" and the Psi table at every operating point" if want_psi else "")
                 + f" ({timings['validation']:.1f} s)")
-        for x in (summary.data.get("left_out", []) if summary is not None else []):
-            say(f"method: Monte Carlo: {x['controller']} at R = {x['R']:g} left out: {x['reason']}")
+        left = summary.data.get("left_out", []) if summary is not None else []
+        for c in dict.fromkeys(x["controller"] for x in left):     # one line per compensator
+            xs = [x for x in left if x["controller"] == c]
+            Rs = ", ".join(f"{x['R']:g}" for x in xs)
+            say(f"method: Monte Carlo: {'QLQG/LTR' if c == 'qlqg' else 'LQG/LTR'} left out at R = {Rs}; "
+                f"the first: {xs[0]['reason']}")
     if want_psi and m["psi_study"] is None:         # no Monte Carlo (skipped, failed early): the table alone
         t0 = time.perf_counter()
         try:

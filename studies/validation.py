@@ -107,9 +107,11 @@ def predictions(d, R, controllers=_CONTROLLERS, step_size=None, left_out=None):
     ------
     ValidationError
         Where a compensator's loop has no stationary prediction for another reason (unstable
-        where a fixed point would be, no fixed point): naming the compensator, the R and what to
-        change (``--controllers``, ``--R``), before any run; unless ``left_out`` is given.
+        where a fixed point would be, no fixed point, or unstable as the co-simulation samples it
+        with ``step_size``): naming the compensator, the R and what to change (``--controllers``,
+        ``--R``, ``--step-size``), before any run; unless ``left_out`` is given.
     """
+    from design import DesignError
     from design.prediction import NoStationaryPrediction, compensator_gain_function, predict_loop
 
     out, failed = {}, {}
@@ -126,7 +128,14 @@ def predictions(d, R, controllers=_CONTROLLERS, step_size=None, left_out=None):
                 out[(c, float(r))] = {**{k: None for k in PREDICTED}, "status": "stuck", "reason": str(exc),
                                       "hist_scale": _fallback_scale(d, G, r)}
                 continue
-            out[(c, float(r))] = {**_predicted(d, p, G, r, step_size), "status": "ok", "hist_scale": p.sigma_x2}
+            try:
+                row = _predicted(d, p, G, r, step_size)
+            except DesignError as exc:      # the loop as the co-simulation samples it (Jacobi, step h)
+                failed.setdefault(c, []).append(NoStationaryPrediction(
+                    f"no stationary prediction of the {LABELS[c]} loop co-simulated with h = {step_size:g} s at "
+                    f"R = {r:g}: {exc}", "sampled", r, LABELS[c]))
+                continue
+            out[(c, float(r))] = {**row, "status": "ok", "hist_scale": p.sigma_x2}
     if failed and left_out is None:
         raise ValidationError(_unpredictable_text(failed, controllers, R))
     for c, excs in failed.items():
@@ -167,7 +176,9 @@ def _unpredictable_text(failed, controllers, R):
     change: the other compensator alone where this one fails at every R, else those R left out."""
     c, excs = next(iter(failed.items()))
     bad = [e.R for e in excs]
-    if len(bad) == len(R):
+    if excs[0].reason == "sampled":
+        advice = "choose a smaller --step-size: the co-simulation's coupling at this step is unstable"
+    elif len(bad) == len(R):
         others = [o for o in controllers if o not in failed] or [o for o in _CONTROLLERS if o not in failed]
         advice = (f"the {LABELS[c]} compensator has no stationary prediction at any R of this validation: "
                   + (f"validate the {LABELS[others[0]]} compensator alone with `--controllers {others[0]}`"
@@ -462,7 +473,8 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
     figures : callable, optional
         ``figures(data, out_dir) -> {name: path}`` draws the figures of ``validation.json``'s data
         (``qlqg validate`` passes :func:`report.validation_figures.make_validation_figures`: the
-        study knows no drawing); none without.
+        study knows no drawing); none without. Its ``points`` are those with a prediction;
+        ``not_drawn`` lists the others ``{"controller", "R", "reason"}``.
     progress : file-like or None or False
         Progress bar stream (default ``sys.stderr``; False: none).
     log : callable, optional
@@ -579,9 +591,13 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
             data["psi_study"] = {"status": "failed", "error": _error_text(exc),
                                  "design_rho": float(d.options.rho)}
     json_path = write_validation(data, out_dir / "validation.json")
-    # the figures compare prediction and simulation: a point without a stationary prediction has no place
+    # the figures compare prediction and simulation: a point without a stationary prediction is not drawn,
+    # and is handed over as such (not_drawn) for a figure to name
     judged = [p for p in points if p["prediction"] == "ok"]
-    figs = figures({**data, "points": judged}, out_dir) if callable(figures) and judged else {}
+    not_drawn = [{"controller": p["controller"], "R": p["R"], "reason": p["prediction_reason"]}
+                 for p in points if p["prediction"] != "ok"] + data["left_out"]
+    figs = (figures({**data, "points": judged, "not_drawn": not_drawn}, out_dir)
+            if callable(figures) and judged else {})
     summary = ValidationSummary(out_dir, json_path, figs, data, len(specs), n_skipped, len(failed),
                                 time.perf_counter() - t_start, engine)
     psi_failed = data["psi_study"]["status"] == "failed"

@@ -114,6 +114,12 @@ def test_an_unstable_loop_is_refused_naming_the_loop_R_and_the_advice(stage_unst
     assert sorted(got) == sorted(("qlqg", r) for r in Rs)
     assert [(x["controller"], x["R"]) for x in left] == [("lqg", r) for r in Rs]
     assert all("LQG/LTR loop" in x["reason"] for x in left)
+    from report.method import _mc_lines                    # section 6.2 names them once, with the first reason
+    settings = {"command": "zero-order-held", "step_size_s": 1e-3, "seeds": 2, "duration_s": 1.0, "warmup_s": 0.5,
+                "batches_per_run": 4}
+    lines = [ln for ln in _mc_lines({"validation": {"settings": settings, "points": [], "left_out": left}}, None)
+             if ln.startswith("Left out")]
+    assert lines == [f"Left out: LQG/LTR at R = 1e-01, 1e-04, 1e-07; the first: {left[0]['reason']}."], lines
 
 
 def test_validate_refuses_the_unstable_loop_before_any_fmu_or_run(stage_unstable_lqg, tmp_path, capsys):
@@ -173,5 +179,21 @@ def test_a_point_without_a_prediction_prints_no_ratio(robot_predictions):
     assert "none: the linearized load sticks" in row_q and "not judged" in row_q and "%" not in row_q.split("|")[5]
     row_l = next(r for r in table.splitlines() if r.startswith("| LQG/LTR | 1e-06"))
     assert "-100.0 %" in row_l                                      # predicted, and the load never moved
-    assert "No stationary prediction at R = 1e-06 (QLQG/LTR): no stationary prediction of the QLQG/LTR loop" in table
+    assert "No stationary prediction of the QLQG/LTR loop at R = 1e-06: the statistically linearized load sticks" \
+        in table
     assert "QLQG/LTR R = 1e-06" not in " ".join(_mc_verdict(points))
+
+
+def test_a_loop_unstable_as_the_cosimulation_samples_it_asks_for_a_smaller_step(robot):
+    """A servo of the box (N_G = 5.1, K_G = 2.8e4) raised 'the sampled loop with h=0.001 is unstable'
+    from the short study, naming neither loop nor R; the robot at h = 0.5 s (spectral radius 1.36)
+    shows the message now."""
+    from studies.validation import ValidationError, predictions
+
+    with pytest.raises(ValidationError) as e:
+        predictions(robot, [1e-4], ("qlqg",), step_size=0.5)
+    text = str(e.value)
+    for part in ("the QLQG/LTR loop co-simulated with h = 0.5 s at R = 0.0001", "spectral radius",
+                 "choose a smaller --step-size"):
+        assert part in text, text
+    assert predictions(robot, [1e-4], ("qlqg",), step_size=0.2)[("qlqg", 1e-4)]["status"] == "ok"
