@@ -283,17 +283,23 @@ def _no_fixed_point(L, points, ends, loop):
             f"{where}: the statistically linearized load sticks: at every sigma_x2 from {hi:.3g} down to "
             f"{lo:.3g}, Eq. (35) gives a smaller one (a factor {min(ratios):.3g} ... {max(ratios):.3g} of it), "
             f"so the friction's describing gain grows without bound ({g:.3g} at sigma_x2 = {lo:.3g}) and no "
-            "fixed point has the load moving", "stuck", L.R, loop)
+            "fixed point has the load moving (a larger R, a stronger command, keeps it moving)", "stuck", L.R, loop)
     sliding = _sliding_text(L)
     if not points or (all(h > 0 for _, h, _ in points) and unstable):
         # sigma wants to rise (or nothing is stable): the upper end says where the loop fails
         why = (ends.get(1) or ends.get(-1))[1]
         kind = "unstable" if why.unstable else "no fixed point"
         return NoStationaryPrediction(f"{where}: Eq. (35) has no stationary solution where a fixed point would "
-                                      f"have to be ({why}){sliding}", kind, L.R, loop)
+                                      f"have to be ({why}){sliding}{_STABILIZE}", kind, L.R, loop)
     lo, hi = math.exp(points[0][0]), math.exp(points[-1][0])
     return NoStationaryPrediction(f"{where}: no fixed point at any sigma_x2 from {lo:.3g} to {hi:.3g} "
-                                  f"(Eq. (35) gives a larger one throughout){sliding}", "no fixed point", L.R, loop)
+                                  f"(Eq. (35) gives a larger one throughout){sliding}{_STABILIZE if sliding else ''}",
+                                  "no fixed point", L.R, loop)
+
+
+#: What to change where the loop has no stationary solution: its compensator's gains.
+_STABILIZE = ("; the compensator must keep this loop stable while the load slides (for the LQG/LTR baseline: "
+              "its linear_gain, the load damping its model assumes)")
 
 
 def _sliding_text(L):
