@@ -172,7 +172,8 @@ def _psi_lines(rows, design_rho=0.01, meta=None):
     meta = meta or {}
     L = ["### 6.1 Exact QLQR: the correction term Psi (Eq. 16-17)", "",
          "Eq. (16) with Psi from Eq. (17) (for the Coulomb RIDF, Psi has one entry, "
-         "Psi_22 = (X S)_22 N_c / (J_L sigma_x2^2)), solved together with Eq. (35) by Newton's method "
+         "Psi_22 = (X S)_22 N_c / (J_L sigma_x2^2)), solved together with Eq. (35) as a fixed point in the "
+         "sigmas and Psi's factor (X S)_22, with a continuation in the size of Psi "
          "(`design.psi`, backward errors <= 1e-10 in the scaled states, or the rounding floor the loop's "
          "conditioning explains; `[design] psi = true` selects it). "
          "||Psi|| / ||C^T C||, the relative change of G and of sigma_x2 against the paper's Psi = 0, "
@@ -186,6 +187,8 @@ def _psi_lines(rows, design_rho=0.01, meta=None):
     for f in meta.get("failed_rhos", []):
         L += ["", f"At rho = {f['rho']:g} (extrapolated beyond the design's rho = {design_rho:g}) the table "
                   f"has no rows: {f['error']}."]
+    for f in meta.get("failed_points", []):         # one point's exact solve failed; its row says why
+        L += ["", f"No row at rho = {f['rho']:g}, R = {f['R']:.0e}: {f['error']}."]
     if not rows:
         return L + [""]
     if all(r["psi_ratio"] == 0.0 for r in rows):
@@ -214,17 +217,41 @@ def _psi_lines(rows, design_rho=0.01, meta=None):
     return L + [""]
 
 
+def _v(x):
+    """A table value as ``.4g``, or ``none`` where it is missing (null in validation.json)."""
+    return "none" if x is None else f"{x:.4g}"
+
+
+def _ci(q):
+    return f"{_v(q['mean'])} [{_v(q['ci95'][0])}, {_v(q['ci95'][1])}]"
+
+
+def _error_cell(p):
+    """The error column: a number only where a prediction and a finite estimate both exist."""
+    if p.get("prediction", "ok") != "ok":
+        return "not judged (no stationary prediction)"
+    e = p["rel_error"]["sigma_x2"]
+    if e is None:
+        return "not judged"
+    return f"{100 * e:+.1f} %" + ("" if p["within_ci"]["sigma_x2"] else " (outside CI)")
+
+
 def _mc_table(points):
     L = ["| compensator | R | sigma_x2 predicted | simulated [95 % CI] | error | N_c predicted | "
          "N_c simulated [95 % CI] | P(x2 = 0) |", "|---|---|---|---|---|---|---|---|"]
     for p in points:
-        s, n = p["simulated"]["sigma_x2"], p["simulated"]["describing_gain"]
-        mark = "" if p["within_ci"]["sigma_x2"] else " (outside CI)"
         beyond = " (not one of the design's operating points)" if p.get("extrapolated") else ""
+        stuck = p.get("prediction", "ok") == "stuck"
+        pred = "none: the linearized load sticks" if stuck else _v(p["predicted"]["sigma_x2"])
         L.append(f"| {'QLQG/LTR' if p['controller'] == 'qlqg' else 'LQG/LTR'} | {p['R']:.0e}{beyond} | "
-                 f"{p['predicted']['sigma_x2']:.4g} | {s['mean']:.4g} [{s['ci95'][0]:.4g}, {s['ci95'][1]:.4g}] | "
-                 f"{100 * p['rel_error']['sigma_x2']:+.1f} %{mark} | {p['predicted']['describing_gain']:.4g} | "
-                 f"{n['mean']:.4g} [{n['ci95'][0]:.4g}, {n['ci95'][1]:.4g}] | {100 * p['zero_fraction']:.1f} % |")
+                 f"{pred} | {_ci(p['simulated']['sigma_x2'])} | {_error_cell(p)} | "
+                 f"{_v(p['predicted']['describing_gain'])} | {_ci(p['simulated']['describing_gain'])} | "
+                 f"{100 * p['zero_fraction']:.1f} % |")
+    for p in points:
+        if p.get("prediction", "ok") != "ok":
+            why = p["prediction_reason"]
+            L += ["", f"{why[:1].upper()}{why[1:]}; the row shows what the co-simulation does, and nothing is "
+                      "judged from it."]
     return L
 
 
@@ -232,10 +259,20 @@ def _num(v) -> bool:
     return v is not None and isinstance(v, (int, float)) and math.isfinite(v)
 
 
+def _by_controller(left_out):
+    """``[(controller, ([R, ...], the first reason))]`` of the points left out of a validation."""
+    out = {}
+    for x in left_out:
+        Rs, _ = out.setdefault(x["controller"], ([], x["reason"]))
+        Rs.append(x["R"])
+    return list(out.items())
+
+
 def _mc_verdict(points):
     """The sentences under the Monte Carlo table: how close the prediction is where the load slides,
     and how it degrades where it sticks, each computed from the points it speaks of (a relative
     error that is None or not finite, a failed or degenerate prediction, is left out and named)."""
+    points = [p for p in points if p.get("prediction", "ok") == "ok"]   # the table says why the others are not
     stick = [p for p in points if p["zero_fraction"] >= 0.01]
     free = [p for p in points if p["zero_fraction"] < 0.01]
     name = lambda p: f"{'QLQG/LTR' if p['controller'] == 'qlqg' else 'LQG/LTR'} R = {p['R']:.0e}"  # noqa: E731
@@ -315,7 +352,7 @@ def _trade_lines(rows, thr, design_rho=0.01, bounds=None):
         G = ", ".join(f"{g:.4g}" for g in r["G"])
         L.append(f"| {label} | [{G}] | {r['crossover_rad_s']:.3g} | {r['S_1_db']:.2f} "
                  f"{'pass' if r['spec3_pass'] else 'FAIL'} | {r['T_100_db']:.2f} {'pass' if r['spec4_pass'] else 'FAIL'} "
-                 f"| {r['peak_u_Nm']:.3g} | {r['overshoot_pct']:.1f} |")
+                 f"| {_step_cells(r)} |")
     L += ["", trade_sentence(rows, thr, design_rho), ""]
     return L
 
@@ -397,6 +434,20 @@ def which_points_text(Rs, design_R) -> str:
     return f" ({len(Rs)} of the design's {len(dR)} operating points)"
 
 
+def _diverged(row):
+    return row is not None and row.get("status") == "diverged"
+
+
+def _step_cells(r):
+    """The peak-torque and overshoot cells of a rho-trade row: ``diverged`` (with the sliding plant's
+    largest real part, the reason) for a step that diverged, never its numbers."""
+    if _diverged(r):
+        s = r.get("sliding_max_real")
+        why = f" (the loop on the sliding plant: largest real part {s:+.3g} 1/s)" if s is not None and s > 0 else ""
+        return f"diverged{why} | diverged"
+    return f"{r['peak_u_Nm']:.3g} | {r['overshoot_pct']:.1f}"
+
+
 def _not_run(m, name, heading):
     """The heading and one line for a study that was skipped or failed, else None."""
     st = m.get("studies", {}).get(name, {"status": "done"})
@@ -429,6 +480,9 @@ def _mc_lines(m, base):
           f"{st['warmup_s']:g} s warm-up, {st['batches_per_run']} batches per run): its CIs are wide; "
           f"`qlqg validate` runs the full study on Dask.", ""]
     L += _mc_table(v["points"]) + [""]
+    for c, xs in _by_controller(v.get("left_out", [])):     # not run: no stationary prediction to check
+        L += [f"Left out: {'QLQG/LTR' if c == 'qlqg' else 'LQG/LTR'} at R = {', '.join(f'{x:.0e}' for x in xs[0])}; "
+              f"the first: {xs[1]}.", ""]
     L += _mc_verdict(v["points"]) + [""]
     for name, p in (m.get("figures") or {}).items():
         rel = p if base is None else Path(p).relative_to(base) if Path(p).is_relative_to(base) else p

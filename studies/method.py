@@ -114,7 +114,7 @@ def method_study(d, build_dir, out_dir, *, skip=(), full_validation=None, design
         try:
             summary = run_validation(out_dir / "design.json", build_dir, out_dir / "validation_short",
                                      serial=True, progress=False, R=Rs, psi=want_psi, psi_R=design_R(d),
-                                     design_label=design_label, figures=figures, **SHORT)
+                                     design_label=design_label, figures=figures, leave_out=True, **SHORT)
             studies["montecarlo"] = {"status": "done", "error": None}
         except PsiTableError as exc:                # the Monte Carlo is whole, only the table failed
             summary = exc.summary
@@ -134,6 +134,12 @@ def method_study(d, build_dir, out_dir, *, skip=(), full_validation=None, design
                 f"R = {', '.join(f'{r:g}' for r in Rs)})"
                 + (" and the Psi table at every operating point" if want_psi else "")
                 + f" ({timings['validation']:.1f} s)")
+        left = summary.data.get("left_out", []) if summary is not None else []
+        for c in dict.fromkeys(x["controller"] for x in left):     # one line per compensator
+            xs = [x for x in left if x["controller"] == c]
+            Rs = ", ".join(f"{x['R']:g}" for x in xs)
+            say(f"method: Monte Carlo: {'QLQG/LTR' if c == 'qlqg' else 'LQG/LTR'} left out at R = {Rs}; "
+                f"the first: {xs[0]['reason']}")
     if want_psi and m["psi_study"] is None:         # no Monte Carlo (skipped, failed early): the table alone
         t0 = time.perf_counter()
         try:
@@ -149,6 +155,8 @@ def method_study(d, build_dir, out_dir, *, skip=(), full_validation=None, design
             for f in m["psi_study"].get("failed_rhos", []):
                 say(f"method: Psi table: rho = {f['rho']:g} (beyond the design's rho = {d.options.rho:g}) "
                     f"left out: {f['error']}")
+            for f in m["psi_study"].get("failed_points", []):
+                say(f"method: Psi table: no row at rho = {f['rho']:g}, R = {f['R']:g}: {f['error']}")
 
     if "rho-trade" not in skip:
         t0 = time.perf_counter()
@@ -171,6 +179,10 @@ def method_study(d, build_dir, out_dir, *, skip=(), full_validation=None, design
             for r in m["rho_trade"]:
                 if "error" in r:
                     say(f"method: rho trade: rho = {r['rho']:g} (beyond the design's rho) left out: {r['error']}")
+                elif r["status"] != "ok":
+                    say(f"method: rho trade: rho = {r['rho']:g}: the co-simulated 50 deg step {r['status']} "
+                        f"(the loop on the sliding plant: largest real part {r['sliding_max_real']:+.3g} 1/s); "
+                        "no torque or overshoot is given for it")
 
     fp = out_dir / "validation" / "validation.json" if full_validation is None else Path(full_validation)
     m["full_dir"] = fp.parent
