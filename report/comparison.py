@@ -12,7 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["COMPARISON_FIGURES", "comparison_figures", "comparison_lines", "limit_cycle_lines", "SSE_BAR_PCT"]
+__all__ = ["COMPARISON_FIGURES", "comparison_figures", "comparison_lines", "limit_cycle_lines", "SSE_BAR_PCT",
+           "steps_figure", "disturbance_figure", "sine_figure", "mismatch_figure"]
 
 #: The figures of section 7, by name: their files in figures/.
 COMPARISON_FIGURES = {name: f"{name}.png" for name in ("compare_steps", "compare_disturbance", "compare_sine",
@@ -30,101 +31,151 @@ def _keys(data):
     return [k for k in _ORDER if k in data["steps"]]
 
 
-def comparison_figures(data, out_dir):
-    """One PNG per experiment: ``{"compare_steps": path, ...}`` (written atomically)."""
-    from report.figures import _plt, _save
+#: Height [in] the legend below a figure's panels takes (:func:`report.axes.figure_legend`).
+LEGEND_IN = 0.35
 
-    plt = _plt()
+
+def _traced(data):
+    """The controllers with traces, in the figures' order."""
+    return [k for k in _ORDER if k in data["traces"]]
+
+
+def comparison_figures(data, out_dir):
+    """One PNG per experiment: ``{"compare_steps": path, ...}`` (written atomically).
+
+    Every panel's limits are set by the runs that did not diverge; a diverged run is drawn
+    clipped, labelled "diverged" in the legend and on the panel (:mod:`report.axes`); the
+    torque panels clip a short spike (a PID's derivative kick) and write its peak.
+    """
+    from report.figures import _save
+
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    labels, traces, keys = data["controllers"], data["traces"], _keys(data)
     paths = {}
+    for name, draw in (("compare_steps", steps_figure), ("compare_disturbance", disturbance_figure),
+                       ("compare_sine", sine_figure), ("compare_mismatch", mismatch_figure)):
+        paths[name] = out_dir / COMPARISON_FIGURES[name]
+        fig = draw(data)
+        _save(fig, paths[name], rect=(0, LEGEND_IN / fig.get_figheight(), 1, 1))   # the legend below
+    return paths
 
-    def plot(ax, key, res, scale_y=1.0, what="y"):
-        color, ls = _STYLE[key]
-        ax.plot(res.t, np.degrees(getattr(res, what)) * scale_y, color=color, ls=ls, lw=1.2, label=labels[key])
 
-    degs = sorted({float(k.split("_")[1]) for k in traces[keys[0]] if k.startswith("step_")})
-    fig, axes = plt.subplots(2, len(degs), figsize=(4.2 * len(degs), 6.2), squeeze=False)
+def _curve(data, key, res, v, keep=None):
+    """The :class:`report.axes.Curve` of controller ``key``'s run ``res`` with values ``v``
+    (the samples of ``keep`` only, if given)."""
+    from report.axes import curve
+
+    color, ls = _STYLE[key]
+    label = data["controllers"][key]
+    return curve(res.t, v, res.r, res.y, label, label, keep=keep, color=color, ls=ls, lw=1.2)
+
+
+def _step_degs(data):
+    traces = data["traces"][_traced(data)[0]]
+    return sorted({float(k.split("_")[1]) for k in traces if k.startswith("step_")})
+
+
+def steps_figure(data):
+    """y/r (top) and the torque u (bottom) of each controller's steps."""
+    from report.axes import draw, figure_legend
+    from report.figures import _plt
+
+    traces, keys, degs = data["traces"], _traced(data), _step_degs(data)
+    fig, axes = _plt().subplots(2, len(degs), figsize=(4.2 * len(degs), 6.2), squeeze=False)
     for j, deg in enumerate(degs):
-        for key in keys:
-            res = traces[key][f"step_{deg:g}"]
-            color, ls = _STYLE[key]
-            axes[0, j].plot(res.t, res.y / math.radians(deg), color=color, ls=ls, lw=1.2, label=labels[key])
-            axes[1, j].plot(res.t, res.u, color=color, ls=ls, lw=1.0)
+        runs = [(key, traces[key][f"step_{deg:g}"]) for key in keys]
+        draw(axes[0, j], [_curve(data, k, res, res.y / math.radians(deg)) for k, res in runs])
+        draw(axes[1, j], [_curve(data, k, res, res.u) for k, res in runs], unit="N.m", clip_spikes=True)
         axes[0, j].axhspan(0.98, 1.02, color="0.9", zorder=0)
         axes[0, j].set_title(f"{deg:g} deg step")
         axes[0, j].set_ylabel("y / r")
         axes[1, j].set_ylabel("u [N.m]")
         axes[1, j].set_xlabel("t [s]")
-        axes[0, j].grid(True, alpha=0.3)
-        axes[1, j].grid(True, alpha=0.3)
-    axes[0, 0].legend(fontsize=8, loc="lower right")
+        for ax in axes[:, j]:
+            ax.grid(True, alpha=0.3)
+    figure_legend(fig, axes)
     fig.suptitle("Steps: the four controllers on the same stick-slip plant (grey: the 2 % band)")
-    _save(fig, out_dir / "compare_steps.png")
-    paths["compare_steps"] = out_dir / "compare_steps.png"
+    return fig
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+
+def disturbance_figure(data):
+    """r - y of each controller, from the load at rest at the command through the torque step."""
+    from report.axes import draw, figure_legend, limits
+    from report.figures import _plt
+
+    traces, keys = data["traces"], _traced(data)
     st = data["settings"]["disturbance"]
-    for ax, (name, sign) in zip(axes, (("plus", "+"), ("minus", "-"))):
+    fig, axes = _plt().subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    panels = []
+    for name in ("plus", "minus"):
+        curves = []
         for key in keys:
             res = traces[key][f"disturbance_{name}"]
-            color, ls = _STYLE[key]
             w = res.t >= st["t_s"] - 0.5              # the load at rest at the command, then the torque
-            ax.plot(res.t[w], np.degrees(res.r[w] - res.y[w]), color=color, ls=ls, lw=1.2, label=labels[key])
+            curves.append(_curve(data, key, res, np.degrees(res.r - res.y), keep=w))
+        panels.append(curves)
+    lim = limits([c for curves in panels for c in curves])       # the panels share their y axis
+    for ax, curves, sign in zip(axes, panels, ("+", "-")):
+        draw(ax, curves, lim, unit="deg")
         ax.axvline(st["t_s"], color="0.5", lw=0.8)
         ax.set_xlabel("t [s]")
         ax.set_title(f"tau_d = {sign}{st['tau_d_Nm']:g} N.m from t = {st['t_s']:g} s")
         ax.grid(True, alpha=0.3)
     axes[0].set_ylabel("r - y [deg]")
-    axes[0].legend(fontsize=8)
+    figure_legend(fig, axes)
     fig.suptitle(f"Load disturbance, load held at {st['deg']:g} deg")
-    _save(fig, out_dir / "compare_disturbance.png")
-    paths["compare_disturbance"] = out_dir / "compare_disturbance.png"
+    return fig
 
-    fig, axes = plt.subplots(2, 1, figsize=(7.5, 6.0), sharex=True)
-    for key in keys:
-        res = traces[key]["sine"]
-        color, ls = _STYLE[key]
-        axes[0].plot(res.t, np.degrees(res.y), color=color, ls=ls, lw=1.2, label=labels[key])
-        axes[1].plot(res.t, np.degrees(res.r - res.y), color=color, ls=ls, lw=1.2)
-    res = traces[keys[0]]["sine"]
-    axes[0].plot(res.t, np.degrees(res.r), color="k", lw=0.8, label="command r")
-    for rev in data["sine"][keys[0]]["reversals"]:
-        for ax in axes:
-            ax.axvline(rev["t_s"], color="0.6", lw=0.6)
+
+def sine_figure(data):
+    """y and r - y of each controller through the slow sine's velocity reversals."""
+    from report.axes import Curve, draw, figure_legend
+    from report.figures import _plt
+
+    traces, keys = data["traces"], _traced(data)
+    s = data["settings"]["sine"]
+    fig, axes = _plt().subplots(2, 1, figsize=(7.5, 6.0), sharex=True)
+    runs = [(key, traces[key]["sine"]) for key in keys]
+    res = runs[0][1]
+    command = Curve(res.t, np.degrees(res.r), "command r", "r", style={"color": "k", "lw": 0.8})
+    draw(axes[0], [*(_curve(data, k, r, np.degrees(r.y)) for k, r in runs), command], unit="deg")
+    draw(axes[1], [_curve(data, k, r, np.degrees(r.r - r.y)) for k, r in runs], unit="deg")
+    figure_legend(fig, axes)
+    period = 1.0 / s["hz"]
+    for t_rev in np.arange(0.25 * period, s["stop_s"] - 0.25 * period + 1e-9, 0.5 * period):
+        for ax in axes:                            # r = A sin(w t): its velocity reverses there
+            ax.axvline(t_rev, color="0.6", lw=0.6)
     axes[0].set_ylabel("y [deg]")
     axes[1].set_ylabel("r - y [deg]")
     axes[1].set_xlabel("t [s] (grey: the command's velocity reversals)")
-    axes[0].legend(fontsize=8, loc="lower left")
     for ax in axes:
         ax.grid(True, alpha=0.3)
-    s = data["settings"]["sine"]
     fig.suptitle(f"Slow sine: {s['deg']:g} deg at {s['hz']:g} Hz")
-    _save(fig, out_dir / "compare_sine.png")
-    paths["compare_sine"] = out_dir / "compare_sine.png"
+    return fig
 
+
+def mismatch_figure(data):
+    """y/r of each controller's steps with the plant's T_c below and above the designed one."""
+    from report.axes import draw, figure_legend
+    from report.figures import _plt
+
+    traces, keys, degs = data["traces"], _traced(data), _step_degs(data)
     scales = data["settings"]["mismatch"]
-    fig, axes = plt.subplots(len(scales), len(degs), figsize=(4.2 * len(degs), 3.1 * len(scales)),
-                             squeeze=False)
+    fig, axes = _plt().subplots(len(scales), len(degs), figsize=(4.2 * len(degs), 3.1 * len(scales)),
+                                squeeze=False)
     for i, sc in enumerate(scales):
         for j, deg in enumerate(degs):
-            for key in keys:
-                res = traces[key][f"mismatch_{sc:g}_{deg:g}"]
-                color, ls = _STYLE[key]
-                axes[i, j].plot(res.t, res.y / math.radians(deg), color=color, ls=ls, lw=1.2, label=labels[key])
+            runs = [(key, traces[key][f"mismatch_{sc:g}_{deg:g}"]) for key in keys]
+            draw(axes[i, j], [_curve(data, k, res, res.y / math.radians(deg)) for k, res in runs])
             axes[i, j].axhspan(0.98, 1.02, color="0.9", zorder=0)
             axes[i, j].set_title(f"plant T_c x {sc:g}, {deg:g} deg")
             axes[i, j].grid(True, alpha=0.3)
             axes[i, j].set_ylabel("y / r")
     for j in range(len(degs)):
         axes[-1, j].set_xlabel("t [s]")
-    axes[0, 0].legend(fontsize=8, loc="lower right")
+    figure_legend(fig, axes)
     fig.suptitle("Friction mismatch: the plant's T_c 30 % below and above the designed one")
-    _save(fig, out_dir / "compare_mismatch.png")
-    paths["compare_mismatch"] = out_dir / "compare_mismatch.png"
-    plt.close("all")
-    return paths
+    return fig
 
 
 def _f(x, spec=".2f", unit=""):

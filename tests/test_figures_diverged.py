@@ -1,0 +1,143 @@
+"""Figures where a run diverged, a curve spikes or a point is an outlier: the bounded curves set the
+axes, the rest is clipped and labelled (issue 27, item 18). Constructed data, no co-simulation."""
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+KEYS = ("lqg", "qlqg", "qlqg_integral", "pid")
+LABELS = {"lqg": "LQG/LTR", "qlqg": "QLQG/LTR", "qlqg_integral": "QLQG/LTR + integral",
+          "pid": "PID + Coulomb feed-forward"}
+#: The PID's derivative kick of the constructed 50 deg step [N.m] (10 samples), and the others' peak.
+KICK_NM, BODY_NM = 40.0, 3.0
+
+
+def _run(t, r, y, u):
+    r = np.broadcast_to(np.asarray(r, float), t.shape).copy()
+    return SimpleNamespace(t=t, r=r, y=y, u=u, x2=np.zeros_like(t))
+
+
+def _diverging(t, r):
+    """A response that settles, plus an oscillation growing as exp(14 t) (the stage's LQG/LTR pole)."""
+    return r * (1.0 - np.exp(-t / 0.1)) + 1e-9 * r * np.exp(14.0 * t) * np.sin(60.0 * t)
+
+
+def _settling(t, r, tau):
+    return r * (1.0 - np.exp(-t / tau))
+
+
+def _step_runs(t, deg, plant_scale=1.0):
+    """The four controllers' steps: LQG/LTR diverges, the PID kicks at the start."""
+    a = math.radians(deg)
+    runs = {}
+    for k, key in enumerate(KEYS):
+        y = _diverging(t, a) if key == "lqg" else _settling(t, a, 0.1 + 0.05 * k * plant_scale)
+        u = BODY_NM * deg / 50.0 * np.exp(-t / 0.2) * np.sin(10 * t)
+        if key == "pid":
+            u[1:11] = KICK_NM * deg / 50.0
+        runs[key] = _run(t, a, y, u)
+    return runs
+
+
+@pytest.fixture(scope="module")
+def data():
+    """Section 7's data as :func:`studies.comparison.comparison_study` gives it (traces and settings)."""
+    t3 = np.arange(3001) * 1e-3
+    traces = {key: {} for key in KEYS}
+    for deg in (0.5, 5.0, 50.0):
+        for key, run in _step_runs(t3, deg).items():
+            traces[key][f"step_{deg:g}"] = run
+        for sc in (0.7, 1.3):
+            for key, run in _step_runs(t3, deg, sc).items():
+                traces[key][f"mismatch_{sc:g}_{deg:g}"] = run
+    t35, a5 = np.arange(3501) * 1e-3, math.radians(5.0)
+    for name, sign in (("plus", 1.0), ("minus", -1.0)):
+        for key in KEYS:
+            y = a5 - sign * 0.01 * a5 * (t35 >= 1.5) * (1 - np.exp(-(t35 - 1.5).clip(0) / 0.1))
+            if key == "lqg":
+                y = a5 + 1e-12 * np.exp(14.0 * t35) * np.sin(60.0 * t35)
+            traces[key][f"disturbance_{name}"] = _run(t35, a5, y, np.zeros_like(t35))
+    t15, a1 = np.arange(15001) * 1e-3, math.radians(1.0)
+    for key in KEYS:
+        r = a1 * np.sin(2 * np.pi * 0.1 * t15)
+        y = r + (1e-12 * np.exp(2.0 * t15) if key == "lqg" else 0.02 * a1 * np.sin(t15))
+        traces[key]["sine"] = SimpleNamespace(t=t15, r=r, y=y, u=np.zeros_like(t15), x2=np.zeros_like(t15))
+    return {"controllers": LABELS, "steps": {key: {} for key in KEYS}, "traces": traces,
+            "settings": {"h_s": 1e-3, "step_time_s": 3.0, "mismatch": [0.7, 1.3],
+                         "disturbance": {"deg": 5.0, "tau_d_Nm": 0.2, "t_s": 1.5, "stop_s": 3.5},
+                         "sine": {"deg": 1.0, "hz": 0.1, "stop_s": 15.0}}}
+
+
+def _texts(ax):
+    return [t.get_text() for t in ax.texts]
+
+
+def _legend_labels(fig):
+    return [t.get_text() for leg in fig.legends for t in leg.get_texts()]
+
+
+def _bounded_range(runs, f):
+    """(min, max) over the runs that did not diverge of f(run)."""
+    vals = np.concatenate([f(run) for key, run in runs.items() if key != "lqg"])
+    return float(vals.min()), float(vals.max())
+
+
+def test_compare_steps_axes_are_set_by_the_bounded_runs(data):
+    # the stage: LQG/LTR's runs grew to 1e19 and every other curve was a flat line at 0
+    from report.comparison import steps_figure
+
+    fig = steps_figure(data)
+    axes = np.array(fig.axes).reshape(2, 3)
+    for j, deg in enumerate((0.5, 5.0, 50.0)):
+        runs = {k: data["traces"][k][f"step_{deg:g}"] for k in KEYS}
+        lo, hi = _bounded_range(runs, lambda r: r.y / math.radians(deg))
+        ylim = axes[0, j].get_ylim()
+        # the bounded curves fit with their margin; the diverged one (1e9 x r) does not set the axis
+        assert ylim[0] <= lo and ylim[1] >= hi and ylim[1] - ylim[0] <= 1.2 * (hi - lo), (deg, ylim, lo, hi)
+        assert any(t.startswith("LQG/LTR diverged") for t in _texts(axes[0, j])), _texts(axes[0, j])
+        assert any(t.startswith("LQG/LTR diverged") for t in _texts(axes[1, j]))
+    assert "LQG/LTR (diverged)" in _legend_labels(fig)
+    assert "LQG/LTR" not in _legend_labels(fig)          # it diverged in every panel
+
+
+def test_compare_steps_torque_axis_clips_the_pid_kick_and_writes_its_peak(data):
+    # the robot with integral action: the PID's 41 N.m kick at t = 0 scaled the panel, the others'
+    # 3 N.m were a line at the bottom
+    from report.comparison import steps_figure
+
+    fig = steps_figure(data)
+    torque = np.array(fig.axes).reshape(2, 3)[1, 2]          # 50 deg
+    runs = {k: data["traces"][k]["step_50"] for k in KEYS}
+    others = max(float(np.max(np.abs(r.u))) for k, r in runs.items() if k not in ("lqg", "pid"))
+    body = float(np.max(runs["pid"].u[20:]))                  # the PID after its kick
+    lo, hi = torque.get_ylim()
+    assert hi >= max(others, body) and hi < KICK_NM / 4, (lo, hi)
+    assert f"PID + Coulomb feed-forward: peak {KICK_NM:.3g} N.m at t = 0.001 s" in _texts(torque)
+
+
+def test_compare_disturbance_and_mismatch_axes_ignore_the_diverged_run(data):
+    from report.comparison import disturbance_figure, mismatch_figure
+
+    fig = disturbance_figure(data)
+    for ax, name in zip(fig.axes, ("plus", "minus")):
+        runs = {k: data["traces"][k][f"disturbance_{name}"] for k in KEYS}
+        lo, hi = _bounded_range(runs, lambda r: np.degrees(r.r - r.y)[r.t >= 1.0])
+        ylim = ax.get_ylim()
+        assert ylim[0] <= lo and ylim[1] >= hi and ylim[1] - ylim[0] < 1.0, ylim     # degrees, not 1e23
+        assert any(t.startswith("LQG/LTR diverged") for t in _texts(ax))
+    assert "LQG/LTR (diverged)" in _legend_labels(fig)
+    fig = mismatch_figure(data)
+    for ax in fig.axes:
+        assert ax.get_ylim()[1] < 2.0 and any(t.startswith("LQG/LTR diverged") for t in _texts(ax))
+
+
+def test_compare_sine_keeps_the_command_in_view(data):
+    from report.comparison import sine_figure
+
+    fig = sine_figure(data)
+    lo, hi = fig.axes[0].get_ylim()
+    assert lo < -0.99 and hi > 0.99 and hi < 2.0                          # the 1 deg command
+    assert any(t.startswith("LQG/LTR diverged") for t in _texts(fig.axes[1]))
