@@ -103,7 +103,8 @@ def lqg_operating_gains(design, R, tol: float = 1e-12, max_iter: int = 200) -> n
     the standard deviation of its input from the compensated plant's Lyapunov
     equation, Eq. (35), with the LQG/LTR gain G. The fixed point
     ``N_x = N(sigma_x(N_x))`` is found by bisection on ``log N_x`` (one
-    element) or by damped iteration in ``log`` (several).
+    element, among the gains at which the loop is stable, :func:`_stable_from`) or by
+    damped iteration in ``log`` (several).
 
     Parameters
     ----------
@@ -114,6 +115,12 @@ def lqg_operating_gains(design, R, tol: float = 1e-12, max_iter: int = 200) -> n
     Returns
     -------
     ndarray, (k,)
+
+    Raises
+    ------
+    design.NoFixedPointError
+        Where the loop has no fixed point, with the reason computed: unstable while the load
+        slides and pushed there by its own statistics, or a load that sticks.
     """
     from design import stationary_statistics
 
@@ -130,27 +137,7 @@ def lqg_operating_gains(design, R, tol: float = 1e-12, max_iter: int = 200) -> n
         return np.log(plant.describing_gains(st.sigma_plant_inputs)) - logg
 
     if k == 1:
-        from scipy.optimize import brentq
-
-        from design import DesignError, NoFixedPointError
-
-        f = lambda s: float(F(np.array([s]))[0])  # noqa: E731
-        # N_c -> 0 makes the loop marginally stable; from 1e6 up a decade at a time to the first
-        # sign change (a nearly stuck load's gain), while the Lyapunov solve still resolves it
-        lo, hi = math.log(1e-6), math.log(1e6)
-        f_lo, f_hi = f(lo), f(hi)
-        while f_lo * f_hi > 0 and hi < math.log(1e12):
-            try:
-                f_next = f(hi + math.log(10.0))
-            except DesignError:
-                break
-            lo, f_lo, hi, f_hi = hi, f_hi, hi + math.log(10.0), f_next
-        if f_lo * f_hi > 0:
-            raise NoFixedPointError(
-                f"the LQG/LTR loop has no describing-gain fixed point at R = {R:g} for N_c in "
-                f"1e-06 ... {math.exp(hi):.0e} (its command is too weak to keep the load moving: "
-                "the load sticks)")
-        return np.exp([brentq(f, lo, hi, xtol=tol)])
+        return np.array([_single_fixed_point(design, R, lambda s: float(F(np.array([s]))[0]), tol)])
     logg = np.zeros(k)
     for _ in range(max_iter):
         step = F(logg)
@@ -160,6 +147,73 @@ def lqg_operating_gains(design, R, tol: float = 1e-12, max_iter: int = 200) -> n
     from design import ConvergenceError
 
     raise ConvergenceError(f"the LQG/LTR describing-gain iteration did not converge at R={R!r}")
+
+
+#: The describing gains [N.m.s/rad] the LQG/LTR fixed point is searched among: from a load
+#: sliding freely to one nearly stuck (where the Lyapunov solve still resolves it).
+GAIN_SPAN = (1e-6, 1e6, 1e12)
+
+
+def _lqg_rate(design, g):
+    """Largest real part [1/s] of the LQG/LTR loop's poles with the plant's describing gain ``g``
+    (the compensated plant of Eq. (35))."""
+    from design.statistics import compensated_plant_matrix
+
+    p, lqg = design.plant, design.lqg_ltr
+    A = compensated_plant_matrix(p.N(np.atleast_1d(g)), p.N(lqg.linear_gain), p.B, p.C, lqg.G, design.H)
+    return float(np.max(np.linalg.eigvals(A).real))
+
+
+def _stable_from(design):
+    """The smallest describing gain of :data:`GAIN_SPAN` at which the LQG/LTR loop is stable
+    (bisection in log; its lower end if stable there), or None if it is stable nowhere up to
+    the span's top."""
+    lo, hi = math.log(GAIN_SPAN[0]), math.log(GAIN_SPAN[1])
+    if _lqg_rate(design, GAIN_SPAN[0]) < 0.0:
+        return GAIN_SPAN[0]
+    if _lqg_rate(design, GAIN_SPAN[1]) >= 0.0:
+        return None
+    for _ in range(60):           # to 1e-8 of a decade
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _lqg_rate(design, math.exp(mid)) >= 0.0 else (lo, mid)
+    return math.exp(hi)
+
+
+def _single_fixed_point(design, R, f, tol):
+    """The fixed point of one element's describing gain, ``f(log N) = log N(sigma(N)) - log N = 0``,
+    among the gains at which the LQG/LTR loop is stable; NoFixedPointError naming why not."""
+    from scipy.optimize import brentq
+
+    from design import DesignError, NoFixedPointError
+
+    where = f"the LQG/LTR loop has no describing-gain fixed point at R = {R:g}"
+    g_s = _stable_from(design)
+    if g_s is None:
+        raise NoFixedPointError(f"{where}: it is unstable at every N_c in {GAIN_SPAN[0]:g} ... {GAIN_SPAN[1]:g} "
+                                f"N.m.s/rad (largest real part {_lqg_rate(design, 0.0):+.3g} 1/s at N_c = 0)")
+    # N_c -> 0 makes the loop marginally stable (or unstable, below g_s); from 1e6 up a decade at a
+    # time to the first sign change (a nearly stuck load's gain), while the Lyapunov solve resolves it
+    lo, hi = math.log(g_s) + (1e-6 if g_s > GAIN_SPAN[0] else 0.0), math.log(GAIN_SPAN[1])
+    f_lo, f_hi = f(lo), f(hi)
+    while f_lo * f_hi > 0 and f_hi > 0 and hi < math.log(GAIN_SPAN[2]):
+        try:
+            f_next = f(hi + math.log(10.0))
+        except DesignError:
+            break
+        lo, f_lo, hi, f_hi = hi, f_hi, hi + math.log(10.0), f_next
+    if f_lo * f_hi <= 0:
+        return float(np.exp(brentq(f, lo, hi, xtol=tol)))
+    if f_hi < 0 and g_s > GAIN_SPAN[0]:
+        raise NoFixedPointError(
+            f"{where}: the loop is unstable while the load slides (for N_c below {g_s:.3g} N.m.s/rad; "
+            f"largest real part {_lqg_rate(design, 0.0):+.3g} 1/s at N_c = 0), and at every stable N_c "
+            f"its own statistics (Eq. (35)) give a smaller one: no stationary operating point")
+    if f_hi < 0:
+        raise NoFixedPointError(f"{where}: at every N_c in {GAIN_SPAN[0]:g} ... {GAIN_SPAN[1]:g} N.m.s/rad its "
+                                f"own statistics give a smaller one (the load slides as if without friction)")
+    raise NoFixedPointError(
+        f"{where} for N_c in {math.exp(lo):.0e} ... {math.exp(hi):.0e} (its command is too weak to keep "
+        "the load moving: the load sticks)")
 
 
 def lqg_span(design):
@@ -176,14 +230,33 @@ def lqg_span(design):
     return out
 
 
-def _no_fixed_point_note(fig, span, bottom=0.01):
-    """A line under a figure naming the R of Fig. 7's set where the LQG/LTR loop has no fixed point."""
-    missing = [R for R, g, _ in span if g is None]
-    if missing:
-        fig.text(0.5, bottom, "LQG/LTR loop: no describing-gain fixed point at R = "
-                 + ", ".join(f"{R:.0e}" for R in missing) + " (the load sticks): not drawn",
-                 ha="center", va="bottom", fontsize=8)
-    return bool(missing)
+def _no_fixed_point_lines(span):
+    """Lines naming the R of Fig. 7's set where the LQG/LTR loop has no fixed point, each with its
+    reason as computed (R that share a reason are named together)."""
+    why = {}
+    for R, g, reason in span:
+        if g is None:
+            # the reason without its "... at R = x" head: the line names the R itself
+            why.setdefault(reason.split(": ", 1)[-1], []).append(R)
+    return [f"LQG/LTR loop at R = {', '.join(f'{R:.0e}' for R in Rs)}: not drawn, no describing-gain "
+            f"fixed point: {reason}" for reason, Rs in why.items()]
+
+
+#: Footnotes of the figures: font size [pt] and line height [pt].
+NOTE_PT, NOTE_LINE_PT = 7.0, 9.0
+
+
+def _footnote(fig, lines):
+    """``lines`` wrapped to the figure's width at its bottom; returns the figure fraction they take
+    (the panels' layout keeps clear of it: ``_save(rect=...)`` or a constrained layout's rect)."""
+    import textwrap
+
+    if not lines:
+        return 0.0
+    width = int(fig.get_figwidth() * 72.0 / (0.56 * NOTE_PT))      # characters of a line
+    text = "\n".join(textwrap.fill(ln, width) for ln in lines)
+    fig.text(0.5, 0.01, text, ha="center", va="bottom", fontsize=NOTE_PT)
+    return (len(text.splitlines()) * NOTE_LINE_PT + 8.0) / (fig.get_figheight() * 72.0)
 
 
 def _sv_axes(ax, title):
@@ -263,6 +336,9 @@ _MARKERS = ("o", "s", "^", "D", "v", "x", "+")
 
 
 def fig07(design, path, omega, R_values=None):
+    """Fig. 7: the LQG/LTR loops at the plant's describing gains of their own fixed points; a
+    footnote names the R without one and why (computed: :func:`lqg_operating_gains`).
+    Returns the (closed) figure."""
     from design import analysis as an
 
     plt = _plt()
@@ -285,45 +361,53 @@ def fig07(design, path, omega, R_values=None):
     same = coinciding(curves)
     _crossover_band(ax, design)
     _sv_axes(ax, "Fig. 7: LQG/LTR compensator, statistically linearized plant")
+    if not curves:          # the frequency axis of the other figures, and why it is empty
+        ax.set_xlim(omega[0], omega[-1])
+        ax.text(0.5, 0.5, "no LQG/LTR operating point to draw (see below)", transform=ax.transAxes,
+                ha="center", va="center")
     ax.legend()
-    if same:
-        note = "; ".join(f"{labels[i]} and {labels[j]} coincide to the eye (max difference {gap:.2g} dB)"
-                         for i, j, gap in same)
-        fig.text(0.5, 0.01, note, ha="center", va="bottom", fontsize=8)
-    missing = _no_fixed_point_note(fig, span, bottom=0.04 if same else 0.01)
-    if same or missing:
-        fig.subplots_adjust(bottom=0.2)
-    _save(fig, path, rect=(0, 0.05, 1, 1) if (same or missing) else None)
+    notes = ["; ".join(f"{labels[i]} and {labels[j]} coincide to the eye (max difference {gap:.2g} dB)"
+                       for i, j, gap in same)] if same else []
+    bottom = _footnote(fig, notes + _no_fixed_point_lines(span))
+    _save(fig, path, rect=(0, bottom, 1, 1) if bottom else None)
     return fig
 
 
 def _steps(experiments, controller, title, path):
-    """y(t)/r and, beside it, the control signal u(t) of each step experiment."""
+    """y(t)/r and, beside it, the control signal u(t) of each step experiment; a diverged one
+    (``Experiment.status``) does not set the axes: it is clipped and labelled (:mod:`report.axes`)."""
+    from cosim.metrics import DIVERGED
+    from report.axes import Curve, draw, onset
+
     plt = _plt()
     fig, (ax, axu) = plt.subplots(1, 2, figsize=(10.4, 4.2))
-    found = False
-    for k, e in enumerate(experiments):
-        if e.controller != controller:
-            continue
-        found = True
-        line, = ax.plot(e.time, e.y / e.r[-1], label=f"r = {e.amplitude_deg:g} deg")
-        axu.plot(e.time, e.u, color=line.get_color(), label=f"r = {e.amplitude_deg:g} deg")
-    if not found:
+    runs = [e for e in experiments if e.controller == controller]
+    if not runs:
         plt.close(fig)
         raise ValueError(f"no experiment of controller {controller!r} to plot")
+    ys, us = [], []
+    for k, e in enumerate(runs):
+        gone = e.status == DIVERGED
+        end = slice(0, onset(e.r, e.y)) if gone else slice(None)
+        label, style = f"r = {e.amplitude_deg:g} deg", {"color": f"C{k}"}
+        ys.append(Curve(e.time, e.y / e.r[-1], label, label, gone, end, style))
+        us.append(Curve(e.time, e.u, label, label, gone, end, style))
+    draw(ax, ys)
+    axu.set_yscale("symlog", linthresh=1e-3)      # 0.5 and 50 deg differ by 100x in u
+    draw(axu, us, unit="N.m")
     ax.axhline(1.0, color="0.6", lw=0.8)
     ax.axhspan(0.98, 1.02, color="0.85", alpha=0.5, label="2 % band")
     ax.set_xlabel("time t [s]")
     ax.set_ylabel("normalized output $y/r$ [-]")
     ax.set_title("output")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="lower right")
-    axu.set_yscale("symlog", linthresh=1e-3)      # 0.5 and 50 deg differ by 100x in u
+    gone = any(c.diverged for c in ys)      # cut where they left the axes: the right side is free
+    ax.legend(loc="center right" if gone else "lower right")
     axu.set_xlabel("time t [s]")
     axu.set_ylabel("control signal u [N.m]")
     axu.set_title("control signal (symmetric log scale)")
     axu.grid(True, which="both", alpha=0.3)
-    axu.legend(loc="upper right")
+    axu.legend(loc="center right" if gone else "upper right")
     fig.suptitle(title)
     _save(fig, path)
     return fig
@@ -500,9 +584,11 @@ def fig_specs(design, path, omega):
                               N_comp=p.N(op.gains_compensator)),
                       dict(color=cmap(norm(R)), lw=1.2), None))
     span = lqg_span(design)
+    n_lqg = 0
     for k, (R, g) in enumerate((R, g) for R, g, _ in span if g is not None):
         loops.append((an.loop(p.N(g), p.B, p.C, design.lqg_ltr.G, design.H, N_comp=A),
                       dict(color="C3", ls=_STYLES[(k + 1) % 4], lw=1.0), f"LQG/LTR, R = {R:.0e}"))
+        n_lqg += 1
     for T, style, label in loops:
         axS.plot(omega, an.singular_values_db(an.sensitivity(T), omega)[0], label=label, **style)
         axT.plot(omega, an.singular_values_db(an.complementary_sensitivity(T), omega)[0], label=label, **style)
@@ -522,9 +608,12 @@ def fig_specs(design, path, omega):
     sm = mpl.cm.ScalarMappable(norm=norm, cmap=cmap)
     cb = fig.colorbar(sm, ax=[axS, axT], pad=0.02)
     cb.set_label("QLQG/LTR operating point R")
-    fig.suptitle("Specs 3 and 4: sensitivity and closed loop with their bounds (QLQG/LTR colored by R, "
-                 "LQG/LTR red)" + ("" if b.is_paper() else "\nthe design's own bounds ([specs]), not the paper's"))
-    _no_fixed_point_note(fig, span)
+    lqg = "LQG/LTR red" if n_lqg else "no LQG/LTR loop: see below"
+    fig.suptitle(f"Specs 3 and 4: sensitivity and closed loop with their bounds (QLQG/LTR colored by R, {lqg})"
+                 + ("" if b.is_paper() else "\nthe design's own bounds ([specs]), not the paper's"))
+    bottom = _footnote(fig, _no_fixed_point_lines(span))
+    if bottom:          # the constrained layout keeps the panels (and their x labels) above it
+        fig.get_layout_engine().set(rect=(0, bottom, 1, 1 - bottom))
     _save(fig, path, layout=False)
     return fig
 

@@ -141,3 +141,103 @@ def test_compare_sine_keeps_the_command_in_view(data):
     lo, hi = fig.axes[0].get_ylim()
     assert lo < -0.99 and hi > 0.99 and hi < 2.0                          # the 1 deg command
     assert any(t.startswith("LQG/LTR diverged") for t in _texts(fig.axes[1]))
+
+
+# ------------------------------------------------------------------------------ Fig. 7, 8, specs
+
+@pytest.fixture(scope="module")
+def stage_unstable_lqg():
+    """The precision stage with the LQG/LTR baseline of ``linear_gain = 1`` N.m.s/rad (main before the
+    design-time gate): its loop is unstable while the load slides."""
+    import dataclasses
+
+    import design
+    from design.qlqg import lqg_ltr_design
+
+    p = design.servo_plant(J_m=2e-6, B_m=5e-6, N_G=8, K_G=1500, J_L=2e-3, T_c=0.02)
+    d = design.design(p, specs=False)
+    tfl, lqg = lqg_ltr_design(p, design.DesignOptions(linear_gain=1.0))
+    return dataclasses.replace(d, tfl=tfl, lqg_ltr=lqg)
+
+
+def _sliding_rate(d):
+    from design.statistics import compensated_plant_matrix
+
+    p = d.plant
+    A = compensated_plant_matrix(p.N(np.zeros(1)), p.N(d.lqg_ltr.linear_gain), p.B, p.C, d.lqg_ltr.G, d.H)
+    return float(np.max(np.linalg.eigvals(A).real))
+
+
+W = np.logspace(-2, 4, 300)
+
+
+def test_fig07_caption_says_why_the_lqg_loop_has_no_operating_point(stage_unstable_lqg, tmp_path):
+    # the stage's Fig. 7 was empty and captioned "(the load sticks)": its loop is unstable while the
+    # load slides, and its own statistics drive the describing gain there
+    from report import figures as F
+
+    d = stage_unstable_lqg
+    rate = _sliding_rate(d)
+    assert rate > 0
+    fig = F.fig07(d, tmp_path / "f7.png", W)
+    caption = " ".join(t.get_text() for t in fig.texts).replace("\n", " ")
+    assert "sticks" not in caption, caption
+    assert "unstable while the load slides" in caption and f"{rate:+.3g} 1/s at N_c = 0" in caption, caption
+    assert "R = 1e-01, 1e-04, 1e-07: not drawn" in caption
+    ax = fig.axes[0]
+    assert not [ln for ln in ax.get_lines() if ln.get_label().startswith("R = ")]
+    assert "no LQG/LTR operating point to draw (see below)" in _texts(ax)
+    _below_the_x_labels(fig, fig.texts[-1], [ax])
+
+
+def _below_the_x_labels(fig, note, axes):
+    """The footnote lies below every x label and tick label of ``axes`` (and inside the figure)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)           # the figure was saved and closed: draw it again
+    canvas.draw()
+    r = canvas.get_renderer()
+    box = note.get_window_extent(r)
+    assert box.y0 >= 0, box
+    for ax in axes:
+        for label in [ax.xaxis.label, *ax.get_xticklabels()]:
+            if label.get_text():
+                assert box.y1 <= label.get_window_extent(r).y0 + 0.5, (note.get_text()[:40], label.get_text())
+
+
+def test_specs_figure_promises_lqg_red_only_when_drawn_and_its_note_clears_the_labels(stage_unstable_lqg,
+                                                                                        tmp_path):
+    from report import figures as F
+
+    fig = F.fig_specs(stage_unstable_lqg, tmp_path / "fs.png", W)
+    axS, axT = fig.axes[:2]
+    red = [ln for ax in (axS, axT) for ln in ax.get_lines() if ln.get_label().startswith("LQG/LTR")]
+    title = fig._suptitle.get_text()
+    assert not red and "LQG/LTR red" not in title and "no LQG/LTR loop: see below" in title, title
+    note = [t for t in fig.texts if "not drawn" in t.get_text()]
+    assert len(note) == 1
+    _below_the_x_labels(fig, note[0], [axS, axT])
+
+
+def test_step_figures_of_the_report_clip_a_diverged_experiment(tmp_path):
+    """Fig. 8 of the stage: three diverged LQG/LTR steps at 1e13 x r; now their start is drawn, the
+    axis holds the response scale and each curve says it diverged."""
+    from cosim.metrics import step_metrics
+    from report import figures as F
+    from studies.experiments import Experiment
+
+    t = np.arange(2001) * 1e-3
+    exps = []
+    for deg in (0.5, 5.0):
+        a = math.radians(deg)
+        for c, y in (("lqg", _diverging(t, a)), ("qlqg", _settling(t, a, 0.1))):
+            r = np.full_like(t, a)
+            exps.append(Experiment(c, deg, t, r, y, 0.01 * (y - r), step_metrics(t, r, y)))
+    assert {e.status for e in exps if e.controller == "lqg"} == {"diverged"}
+    fig = F._steps(exps, "lqg", "Fig. 8", tmp_path / "f8.png")
+    q = F._steps(exps, "qlqg", "Fig. 13", tmp_path / "f13.png")
+    ax = fig.axes[0]
+    assert ax.get_ylim()[1] < 5.0, ax.get_ylim()         # the response scale, where they left it
+    assert {"r = 0.5 deg (diverged)", "r = 5 deg (diverged)"} <= set(ax.get_legend_handles_labels()[1])
+    assert sum(t.startswith("r = ") and "diverged" in t for t in _texts(ax)) == 2
+    assert not _texts(q.axes[0]) and q.axes[0].get_ylim()[1] < 1.2      # nothing diverged: as before
