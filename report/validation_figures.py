@@ -2,7 +2,10 @@
 
 * ``validation_sigma.png``: predicted (lines) against simulated (points with
   95 % CI bars) sigma_x2, sigma_z2 and the plant friction's describing gain
-  over R, log axes, both compensators; below, the ratio simulated/predicted;
+  over R, log axes, both compensators; below, the ratio simulated/predicted, its axis set
+  by the bulk of the ratios (:func:`report.axes.robust_limits`: a prediction that failed by
+  five decades does not flatten the others) and a ratio beyond it marked at the edge
+  with its value;
 * ``validation_hist.png``: the simulated distribution of x2 (in units of the
   predicted sigma_x2) against the Gaussian the statistical linearization
   assumes, per R and compensator, with the stuck share P(x2 = 0).
@@ -23,12 +26,15 @@ _STYLE = {"qlqg": ("QLQG/LTR", "C0", "o"), "lqg": ("LQG/LTR", "C3", "s")}
 def _sigma_figure(points, path):
     plt = _plt()
     from matplotlib.ticker import NullFormatter
+    from report.axes import mark_beyond, robust_limits
+
     fig, axes = plt.subplots(2, 3, figsize=(13, 7.2), sharex=True, gridspec_kw={"height_ratios": [3, 2]})
     for j, (key, label) in enumerate(zip(
             ("sigma_x2", "sigma_z2", "describing_gain"),
             ("sigma_x2 (load speed) [rad/s]", "sigma_z2 (compensator element input) [rad/s]",
              "plant friction describing gain N_c [N.m.s/rad]"))):
         ax, rx = axes[0, j], axes[1, j]
+        ratios = []                 # (R drawn, ratio, color) of the bottom panel
         for c, (name, color, marker) in _STYLE.items():
             pts = sorted((p for p in points if p["controller"] == c), key=lambda p: p["R"])
             if not pts:
@@ -50,6 +56,11 @@ def _sigma_figure(points, path):
             shift = 1.08 if c == "lqg" else 1 / 1.08        # side by side, not on top of each other
             rx.errorbar(R * shift, m / pred, yerr=[e / pred for e in err], fmt=marker, color=color, ms=4,
                         capsize=3, mfc="none")
+            ratios += [(x, q, color) for x, q in zip(R * shift, m / pred)]
+        if ratios:
+            lim = robust_limits([q for _, q, _ in ratios], include=(1.0,), floor=0.0)
+            rx.set_ylim(*lim)
+            mark_beyond(rx, ratios, lim)
         ax.set_yscale("log")
         ax.set_title(label, fontsize=9)
         rx.axhline(1.0, color="k", lw=0.8)

@@ -241,3 +241,30 @@ def test_step_figures_of_the_report_clip_a_diverged_experiment(tmp_path):
     assert {"r = 0.5 deg (diverged)", "r = 5 deg (diverged)"} <= set(ax.get_legend_handles_labels()[1])
     assert sum(t.startswith("r = ") and "diverged" in t for t in _texts(ax)) == 2
     assert not _texts(q.axes[0]) and q.axes[0].get_ylim()[1] < 1.2      # nothing diverged: as before
+
+
+# ------------------------------------------------------------------------------ validation_sigma.png
+
+def _vpoint(controller, R, pred, ratio):
+    q = lambda v: {"mean": v, "ci95": [0.8 * v, 1.2 * v]}  # noqa: E731
+    sim = pred * ratio
+    return {"controller": controller, "R": R,
+            "predicted": {"sigma_x2": pred, "sigma_z2": pred, "describing_gain": 0.1 / pred},
+            "simulated": {"sigma_x2": q(sim), "sigma_z2": q(sim), "describing_gain": q(0.1 / sim)}}
+
+
+def test_validation_ratio_panels_are_set_by_the_bulk_and_mark_the_outliers(tmp_path):
+    # the robot: ratios 9.28e4 and 8.2 at R = 1e-6 (a failed prediction) flattened 0.64 ... 1.6 to 0
+    from report.validation_figures import _sigma_figure
+
+    ratios = {("qlqg", 1e-1): 0.65, ("qlqg", 1e-4): 0.89, ("qlqg", 1e-6): 9.28e4,
+              ("lqg", 1e-1): 0.64, ("lqg", 1e-4): 0.92, ("lqg", 1e-6): 8.23}
+    pts = [_vpoint(c, R, 60 * R ** 0.5, q) for (c, R), q in ratios.items()]
+    fig = _sigma_figure(pts, tmp_path / "v.png")
+    rx = fig.axes[3]                                        # sigma_x2: simulated / predicted
+    lo, hi = rx.get_ylim()
+    bulk = [q for q in ratios.values() if q < 2]
+    assert lo <= min(bulk) and hi >= max(bulk) and lo <= 1.0 <= hi and hi < 8.0, (lo, hi)
+    assert {"9.28e+04", "8.23"} <= set(_texts(rx)), _texts(rx)
+    gain = fig.axes[5]              # the describing gain: ratios 1/q, the outliers near 0 in view
+    assert gain.get_ylim()[0] == 0.0 and 1.6 < gain.get_ylim()[1] < 10 and not _texts(gain)
