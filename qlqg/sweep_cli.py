@@ -146,7 +146,8 @@ def add_parser(subparsers):
                    help="directory of the figures <out stem>_*.png (default: figures/ next to --out)")
     p.add_argument("--no-figures", action="store_true", help="do not write figures")
     p.add_argument("--retry-failed", action="store_true",
-                   help="run again the cases recorded as failed")
+                   help="run again the cases recorded as failed (not the diverged ones: a diverged "
+                        "response is a result, and the same case diverges again)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
     return p
@@ -189,12 +190,12 @@ def _interruptible():
 def run(args):
     """Run ``qlqg sweep`` from parsed arguments; returns the exit code.
 
-    0 when every case ran and none failed; 1 with a one-line message on bad
-    input, an unusable build directory, output file or cluster, or when any
-    case failed (failed cases are rows of the CSV, and the line says how many
-    and why); 130 on Ctrl-C and 143 on SIGTERM, after one line.
+    0 when every case ran and none failed or diverged; 1 with a one-line message on bad
+    input, an unusable build directory, output file or cluster, or when any case failed
+    or diverged (they are rows of the result, and the line says how many and why); 130
+    on Ctrl-C and 143 on SIGTERM, after one line saying how many cases are saved.
     """
-    from studies.sweep.sweep import SweepError, run_sweep
+    from studies.sweep.sweep import SweepError, SweepInterrupted, run_sweep
 
     def log(msg):
         print(msg, flush=True)
@@ -207,46 +208,78 @@ def run(args):
         with _interruptible():
             summary = run_sweep(args.build, args.out, retry_failed=args.retry_failed,
                                 progress=bar, log=log, **kw)
-    except KeyboardInterrupt as exc:
-        from qlqg.errors import Terminated
-        term = isinstance(exc, Terminated)
-        print(f"\nqlqg sweep: {'terminated' if term else 'interrupted'}; "
-              f"finished cases are in {args.out}; run the same command again to resume",
-              file=sys.stderr)
-        return 143 if term else 130
+    except SweepInterrupted as exc:
+        return _interrupted(exc.interrupt, exc.saved_text())
+    except KeyboardInterrupt as exc:           # before the result file was opened
+        return _interrupted(exc, f"no case ran; {args.out} is as it was", resume=False)
     except (SweepError, ValueError, OSError) as exc:
         from qlqg.errors import CommandError
         # through the CLI's error path: API argument names shown as this command's flags
         raise CommandError(str(exc)) from None
-    print(f"sweep: {summary.n_cases} cases in {summary.out}: {summary.n_run} run now, "
-          f"{summary.n_skipped} already done, {summary.n_failed} failed "
-          f"({summary.wall_time_s:.1f} s)")
-    if summary.n_failed:
-        failed = summary.table[summary.table["status"] != "ok"]
-        print(f"sweep: first failure: case {failed['case_id'][0]} "
-              f"({failed['controller'][0]}, {failed['amplitude_deg'][0]:g} deg, "
-              f"sample {failed['sample'][0]}): {failed['error'][0]}")
-    if not args.no_figures:
-        from report.sweep_figures import plot_sweep
-
-        fig_dir = Path(args.figures) if args.figures else Path(args.out).parent / "figures"
-        try:
-            asked = kw["bounds"] if kw["bounds"] is not None else (
-                _cases.DEFAULT_BOUNDS if kw["samples"] > 1 else None)
-            for path in plot_sweep(summary.table, fig_dir, prefix=Path(args.out).stem, bounds=asked):
-                print(f"sweep: figure {path}")
-            if kw["save_traces"] and (summary.table["status"] == "ok").any():
-                from studies.sweep.parquet import read_traces
-                from report.trace_figures import plot_trajectory_bands
-
-                path = plot_trajectory_bands(summary.table, read_traces(args.out, summary.table["case_id"]),
-                                             fig_dir / f"{Path(args.out).stem}_trajectories.png")
-                print(f"sweep: figure {path}")
-        except (ValueError, OSError, SweepError) as exc:
-            print(f"qlqg sweep: error: figures: {exc}", file=sys.stderr)
-            return 1
-    if summary.n_failed:        # failed cases are data in the CSV, and a failure of the command
+    for line in summary_lines(summary):
+        print(line)
+    try:
+        with _interruptible():
+            code = 0 if args.no_figures else _figures(args, kw, summary)
+    except KeyboardInterrupt as exc:
+        return _interrupted(exc, f"while drawing the figures; all {summary.n_cases} cases are saved "
+                                 f"in {summary.out}", resume=False)
+    if summary.n_failed or summary.n_diverged:     # data in the result, and a failure of the command
         print(f"qlqg sweep: error: {failure_summary(summary.table)}", file=sys.stderr)
+        return 1
+    return code
+
+
+def _interrupted(exc, what, resume=True):
+    """The one line of an interrupted sweep; its exit code (130 Ctrl-C, 143 SIGTERM)."""
+    from qlqg.errors import Terminated
+
+    term = isinstance(exc, Terminated)
+    again = "; run the same command again to resume" if resume else ""
+    print(f"\nqlqg sweep: {'terminated' if term else 'interrupted'}; {what}{again}", file=sys.stderr)
+    return 143 if term else 130
+
+
+def summary_lines(summary):
+    """The lines printed after a sweep: the counts, and the first failure if any.
+
+    Parameters
+    ----------
+    summary : studies.sweep.sweep.SweepSummary
+    """
+    from studies.sweep.sweep import FAILED
+
+    lines = [f"sweep: {summary.n_cases} cases in {summary.out}: {summary.n_run} run now, "
+             f"{summary.n_skipped} already done, {summary.n_failed} failed, "
+             f"{summary.n_diverged} diverged ({summary.wall_time_s:.1f} s)"]
+    failed = summary.table[summary.table["status"] == FAILED]
+    if len(failed):
+        lines.append(f"sweep: first failure: case {failed['case_id'][0]} "
+                     f"({failed['controller'][0]}, {failed['amplitude_deg'][0]:g} deg, "
+                     f"sample {failed['sample'][0]}): {failed['error'][0]}")
+    return lines
+
+
+def _figures(args, kw, summary):
+    """The sweep's figures next to its result (or in ``--figures``); returns the exit code."""
+    from report.sweep_figures import plot_sweep
+    from studies.sweep.sweep import OK, SweepError
+
+    fig_dir = Path(args.figures) if args.figures else Path(args.out).parent / "figures"
+    try:
+        asked = kw["bounds"] if kw["bounds"] is not None else (
+            _cases.DEFAULT_BOUNDS if kw["samples"] > 1 else None)
+        for path in plot_sweep(summary.table, fig_dir, prefix=Path(args.out).stem, bounds=asked):
+            print(f"sweep: figure {path}")
+        if kw["save_traces"] and (summary.table["status"] == OK).any():
+            from studies.sweep.parquet import read_traces
+            from report.trace_figures import plot_trajectory_bands
+
+            path = plot_trajectory_bands(summary.table, read_traces(args.out, summary.table["case_id"]),
+                                         fig_dir / f"{Path(args.out).stem}_trajectories.png")
+            print(f"sweep: figure {path}")
+    except (ValueError, OSError, SweepError) as exc:
+        print(f"qlqg sweep: error: figures: {exc}", file=sys.stderr)
         return 1
     return 0
 
@@ -290,7 +323,8 @@ def _warn_operating_range(build, controllers, amplitudes_deg):
 
 
 def failure_summary(table):
-    """One line: how many cases failed and why (the most frequent reason first).
+    """One line: how many cases diverged (by controller) and failed (why, the most frequent
+    reason first).
 
     Parameters
     ----------
@@ -299,10 +333,21 @@ def failure_summary(table):
     """
     from collections import Counter
 
-    failed = table[table["status"] != "ok"]
-    reasons = Counter(str(e) for e in failed["error"])
-    (top, n_top), = reasons.most_common(1)
-    others = len(reasons) - 1
-    more = f"; {others} other reason{'s' if others > 1 else ''} in the CSV" if others else ""
-    return (f"{len(failed)} of {len(table)} cases failed ({n_top} with: "
-            f"{top[:300]}{'...' if len(top) > 300 else ''}){more}")
+    from studies.sweep.sweep import DIVERGED, OK
+
+    parts = []
+    diverged = table[table["status"] == DIVERGED]
+    if len(diverged):
+        by = Counter(str(c) for c in diverged["controller"])
+        who = ", ".join(f"{_cases.CONTROLLERS.get(c, (c,))[0]} {n}" for c, n in sorted(by.items()))
+        parts.append(f"{len(diverged)} of {len(table)} cases diverged ({who}; status diverged, no "
+                     f"metric)")
+    failed = table[(table["status"] != OK) & (table["status"] != DIVERGED)]
+    if len(failed):
+        reasons = Counter(str(e) for e in failed["error"])
+        (top, n_top), = reasons.most_common(1)
+        others = len(reasons) - 1
+        more = f"; {others} other reason{'s' if others > 1 else ''} in the CSV" if others else ""
+        parts.append(f"{len(failed)} of {len(table)} cases failed ({n_top} with: "
+                     f"{top[:300]}{'...' if len(top) > 300 else ''}){more}")
+    return "; ".join(parts)

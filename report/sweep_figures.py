@@ -1,8 +1,9 @@
 """Figures of a sweep: step metrics against amplitude, and the Monte Carlo spread.
 
 Both read the result table of :func:`studies.sweep.sweep.read_results` (a NumPy
-structured array, one record per case); failed cases are left out and
-counted in the title. A figure shows the rows of one design only (the
+structured array, one record per case). A diverged case has no metric: it never sets an
+axis; it is marked at the top edge of each panel at its amplitude ("diverged" in the
+legend) and counted in the title. Failed cases are left out and counted in the title. A figure shows the rows of one design only (the
 ``design`` column; by default the design of the table's last row): rows of
 another design stay in the CSV but are never mixed into a figure, and the
 title says how many were left out. Matplotlib's object API with the Agg canvas (no pyplot
@@ -16,11 +17,13 @@ from pathlib import Path
 import numpy as np
 
 from artefacts.names import COMPENSATORS as CONTROLLERS
+from cosim.metrics import DIVERGED, OK
+from report.axes import mark_top
 
 #: (column, axis label, scale) of the four metric panels.
 PANELS = (
     ("overshoot_pct", "overshoot [%]", 1.0),
-    ("settling_time_s", "2% settling time [s] (not settled: at T)", 1.0),
+    ("settling_time_s", "2% settling time [s] (not settled: x at T)", 1.0),
     ("steady_state_error", "steady-state error 1 - y(T)/r [%]", 100.0),
     ("iae_s", "IAE of y/r, int |1 - y/r| dt [s]", 1.0),
 )
@@ -110,14 +113,45 @@ def _amplitude_axes(ax, label):
     ax.grid(True, which="both", alpha=0.3)
 
 
+def _unsettled(sel):
+    """The cases of ``sel`` (status ok) whose response did not settle within the run: settling
+    time NaN (the convention; ``inf`` in results written before it)."""
+    v = np.asarray(sel["settling_time_s"], dtype=float)
+    return np.isnan(v) | np.isposinf(v)
+
+
 def _values(sel, col, scale):
-    """Metric values to plot; a settling time of inf (not settled within the run
-    of length T) is drawn at T, so such cases stay visible."""
+    """Metric values to plot of cases of status ok; a settling time of a response not settled
+    within the run of length T is drawn at T, so such cases stay visible."""
     v = np.array(sel[col], dtype=float) * scale
     if col == "settling_time_s":
-        unsettled = np.isposinf(v)
+        unsettled = _unsettled(sel)
         v[unsettled] = sel["stop_time"][unsettled]
     return v
+
+
+def _by_status(table):
+    """``(ok, diverged, n_failed)`` rows of ``table``."""
+    ok = table[table["status"] == OK]
+    diverged = table[table["status"] == DIVERGED]
+    return ok, diverged, len(table) - len(ok) - len(diverged)
+
+
+def _mark_diverged(ax, diverged):
+    """Each controller's diverged amplitudes as markers at the top edge (they have no value)."""
+    for c in _controllers(diverged):
+        a = np.unique(np.abs(diverged["amplitude_deg"][diverged["controller"] == c]))
+        mark_top(ax, a, f"{CONTROLLERS[c][0]} {DIVERGED} (no metric)", color=_COLORS.get(c), ms=7)
+
+
+def _status_note(n_diverged, n_failed):
+    """The title's count of the cases without a metric."""
+    parts = []
+    if n_diverged:
+        parts.append(f"{n_diverged} {DIVERGED} case(s) marked v at the top, no metric")
+    if n_failed:
+        parts.append(f"{n_failed} failed case(s) not shown")
+    return "; ".join(parts)
 
 
 def plot_metrics_vs_amplitude(table, path, design=None):
@@ -145,8 +179,7 @@ def draw_metrics_vs_amplitude(table, design=None):
     """
     table, n_other = one_design(_check_table(table), design)
     nominal = table[table["sample"] == 0]
-    ok = nominal[nominal["status"] == "ok"]
-    n_failed = len(nominal) - len(ok)
+    ok, diverged, n_failed = _by_status(nominal)
     fig, axes = _panels()
     for ax, (col, label, scale) in zip(axes, PANELS):
         for c in _controllers(ok):
@@ -157,20 +190,22 @@ def draw_metrics_vs_amplitude(table, design=None):
             m = _finite(v)
             ax.plot(a[m], v[m], "o-", ms=3.5, color=_COLORS.get(c), label=CONTROLLERS[c][0])
             if col == "settling_time_s":
-                u = np.isposinf(sel[col])
+                u = _unsettled(sel)
                 if u.any():
                     ax.plot(a[u], v[u], "x", ms=8, color=_COLORS.get(c),
                             label=f"{CONTROLLERS[c][0]} not settled")
         _amplitude_axes(ax, label)
+        _mark_diverged(ax, diverged)
         if not len(ok):
-            ax.text(0.5, 0.5, "no successful cases", ha="center", va="center",
-                    transform=ax.transAxes)
+            ax.text(0.5, 0.5, "no case with a metric" + (f" ({len(diverged)} {DIVERGED})" if len(diverged) else ""),
+                    ha="center", va="center", transform=ax.transAxes)
     for ax in axes:
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=8)
     title = "Step metrics against amplitude, nominal plant"
-    if n_failed:
-        title += f" ({n_failed} failed case(s) not shown)"
+    status = _status_note(len(diverged), n_failed)
+    if status:
+        title += f" ({status})"
     note = _design_note(table, n_other)
     fig.suptitle(title + (f"\n{note}" if note else ""))
     return fig
@@ -190,7 +225,7 @@ def draw_monte_carlo_spread(table, bounds=None, design=None):
     """Spread of each metric over the plant samples, against amplitude, per controller.
 
     For each controller and amplitude: with at least :data:`MIN_SAMPLES_FOR_BANDS`
-    successful samples the median (line), the 10-90 % range (darker band) and
+    samples of status ok the median (line), the 10-90 % range (darker band) and
     the min-max range (light band); with fewer, the samples as points and their
     min-max range. The nominal plant dashed. The title states the bounds asked
     for and, separately, the largest deviation drawn.
@@ -218,10 +253,10 @@ def draw_monte_carlo_spread(table, bounds=None, design=None):
     if len(samples) < 2:
         raise ValueError(f"the table has {len(samples)} plant sample(s); the Monte Carlo "
                          f"spread needs at least 2 (give samples > 1)")
-    ok = table[table["status"] == "ok"]
-    n_failed = len(table) - len(ok)
+    ok, diverged, n_failed = _by_status(table)
     fig, axes = _panels()
     for ax, (col, label, scale) in zip(axes, PANELS):
+        _mark_diverged(ax, diverged)
         for c in _controllers(ok):
             sel = ok[ok["controller"] == c]
             amps = np.unique(sel["amplitude_deg"])
@@ -268,8 +303,9 @@ def draw_monte_carlo_spread(table, bounds=None, design=None):
     if spread:
         title += "\ndrawn (largest deviation from nominal): " + ", ".join(
             f"{n} ±{100 * v:.3g} %" for n, v in spread.items())
-    if n_failed:
-        title += f"; {n_failed} failed case(s) not shown"
+    status = _status_note(len(diverged), n_failed)
+    if status:
+        title += f"; {status}"
     note = _design_note(table, n_other)
     fig.suptitle(title + (f"\n{note}" if note else ""))
     return fig

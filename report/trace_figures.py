@@ -2,8 +2,8 @@
 
 Drawn from the traces a Parquet sweep keeps with ``--save-traces N``
 (:func:`studies.sweep.parquet.read_traces`), for the rows of one design
-(:func:`report.sweep_figures.one_design`), successful cases only. The
-companion of :func:`report.sweep_figures.draw_monte_carlo_spread`, which draws
+(:func:`report.sweep_figures.one_design`), cases of status ok only (the title counts the
+diverged ones left out: their trajectories would set the axes). The companion of :func:`report.sweep_figures.draw_monte_carlo_spread`, which draws
 the same bands of the step metrics.
 """
 from __future__ import annotations
@@ -13,6 +13,7 @@ from collections import Counter
 import numpy as np
 
 from artefacts.names import COMPENSATORS as CONTROLLERS
+from cosim.metrics import DIVERGED, OK
 from report.sweep_figures import MIN_SAMPLES_FOR_BANDS, _COLORS, _check_table, _design_note, _save, one_design
 
 #: Percentiles of the bands: min-max (light) and 10-90 % (darker), median line.
@@ -53,7 +54,7 @@ def draw_trajectory_bands(table, traces, design=None, amplitudes=None, max_ampli
     from matplotlib.figure import Figure
 
     table, n_other = one_design(_check_table(table), design)
-    ok = table[(table["status"] == "ok") & np.isin(table["case_id"], list(traces))]
+    ok = table[(table["status"] == OK) & np.isin(table["case_id"], list(traces))]
     if not len(ok):
         raise ValueError("no successful case of the design has a trace (run the sweep with "
                          "--save-traces N and a .parquet --out)")
@@ -97,6 +98,9 @@ def draw_trajectory_bands(table, traces, design=None, amplitudes=None, max_ampli
     title = (f"Trajectories over {n_samples} plant sample(s): median, 10-90 % and min-max bands"
              if n_samples >= MIN_SAMPLES_FOR_BANDS else
              f"Trajectories of each of {n_samples} plant sample(s) (bands from {MIN_SAMPLES_FOR_BANDS} samples on)")
+    n_diverged = int(np.count_nonzero(table["status"] == DIVERGED))
+    if n_diverged:
+        title += f"; {n_diverged} {DIVERGED} case(s) not drawn"
     note = _design_note(table, n_other)
     fig.suptitle(title + (f"\n{note}" if note else ""))
     return fig

@@ -268,3 +268,40 @@ def test_validation_ratio_panels_are_set_by_the_bulk_and_mark_the_outliers(tmp_p
     assert {"9.28e+04", "8.23"} <= set(_texts(rx)), _texts(rx)
     gain = fig.axes[5]              # the describing gain: ratios 1/q, the outliers near 0 in view
     assert gain.get_ylim()[0] == 0.0 and 1.6 < gain.get_ylim()[1] < 10 and not _texts(gain)
+# ------------------------------------------------------------------------------ the sweep's figure
+
+def _sweep_table(tmp_path):
+    from studies.sweep.sweep import RESULT_COLUMNS, ResultFile, read_results
+
+    path = tmp_path / "s.csv"
+    with ResultFile(path) as f:
+        for c in ("qlqg", "lqg"):
+            for a in (0.5, 5.0, 50.0):
+                row = {k: 1.0 for k in RESULT_COLUMNS}
+                row.update(case_id=f"{c}{a}", controller=c, amplitude_deg=a, sample=0, status="ok", error="",
+                           fmus="f", design="d0", stop_time=2.0, overshoot_pct=2.0, settling_time_s=0.4,
+                           steady_state_error=0.001, iae_s=0.1)
+                if c == "lqg" and a > 1.0:       # the stage's: LQG/LTR diverged, no metric
+                    row.update(status="diverged", **{m: float("nan") for m in
+                                                     ("overshoot_pct", "settling_time_s", "steady_state_error",
+                                                      "iae_s")})
+                f.write(row)
+    return read_results(path)
+
+
+def test_sweep_metrics_figure_marks_diverged_cases_and_keeps_its_axes(tmp_path):
+    # the stage's sweep: LQG/LTR's cases at 8e14 % overshoot set every panel's axis
+    from report.sweep_figures import draw_metrics_vs_amplitude
+
+    fig = draw_metrics_vs_amplitude(_sweep_table(tmp_path))
+    title = fig._suptitle.get_text()
+    assert "2 diverged case(s) marked v at the top" in title and "failed" not in title, title
+    for ax in fig.axes:
+        labels = ax.get_legend_handles_labels()[1]
+        assert "LQG/LTR diverged (no metric)" in labels, labels
+        marks = [ln for ln in ax.get_lines() if ln.get_label() == "LQG/LTR diverged (no metric)"][0]
+        assert sorted(marks.get_xdata()) == [5.0, 50.0]
+        # at the top of the panel (axes coordinates in y): they have no value to set the axis with
+        assert all(0.9 < y <= 1.0 for y in marks.get_ydata()) and marks.get_transform() == ax.get_xaxis_transform()
+    overshoot = fig.axes[0]
+    assert overshoot.get_ylim()[1] < 10.0          # the one bounded value, 2 %

@@ -196,7 +196,7 @@ def test_sweep_figures_from_a_result_table(tmp_path):
             for c in ("qlqg", "lqg"):
                 for a in (0.5, 5.0, 50.0):
                     f.write(_row(f"{k}{c}{a}", controller=c, amplitude_deg=a, sample=k,
-                                 T_c=0.1 * (1 + 0.1 * k), settling_time_s=math.inf if a == 0.5 else 0.4,
+                                 T_c=0.1 * (1 + 0.1 * k), settling_time_s=math.nan if a == 0.5 else 0.4,
                                  stop_time=2.0))
         f.write(_row("bad", status="failed", error="x", sample=1, overshoot_pct=float("nan")))
     t = read_results(path)
@@ -318,8 +318,8 @@ def test_sweep_on_a_local_cluster_of_two_workers(built, tmp_path):
     m = experiments.step_metrics(res["time"], res["r"], res["y"])
     assert row["overshoot_pct"] == pytest.approx(m["overshoot_pct"], rel=1e-9, abs=1e-12)
     assert row["steady_state_error"] == pytest.approx(m["steady_state_error"], rel=1e-9)
-    settling = math.inf if math.isnan(m["settling_time_s"]) else m["settling_time_s"]
-    assert row["settling_time_s"] == settling
+    assert row["settling_time_s"] == m["settling_time_s"] or (
+        math.isnan(row["settling_time_s"]) and math.isnan(m["settling_time_s"]))     # NaN: not settled
     e = np.abs(res["r"] - res["y"]) / math.radians(50.0)
     assert row["iae_s"] == pytest.approx(np.trapezoid(e, res["time"]), rel=1e-9)
     # and the plant variation reached the plant FMU: the nominal case differs
@@ -464,7 +464,7 @@ def test_qlqg_sweep_cli_exits_1_when_a_case_failed(built, tmp_path, dask_cli_clu
     assert "2 of 2 cases failed" in capsys.readouterr().err
 
 
-def _interrupt_sweep(tmp_path, sig, to_group):
+def _interrupt_sweep(tmp_path, sig, to_group, bar=False):
     import os
     import signal
     import subprocess
@@ -474,7 +474,7 @@ def _interrupt_sweep(tmp_path, sig, to_group):
     out = tmp_path / "i.csv"
     argv = [sys.executable, "-m", "qlqg.cli", "sweep", "--build", str(_BUILT[0]), "--workers", "2",
             "--amplitudes-deg", ",".join(str(a) for a in range(1, 7)), "--out", str(out),
-            "--no-figures", "--no-progress", "--fmus", "python"]     # native: over too soon
+            "--no-figures", "--fmus", "python", *([] if bar else ["--no-progress"])]   # native: over too soon
     env = dict(os.environ, MPLBACKEND="Agg")
     p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          start_new_session=True, env=env)
@@ -492,19 +492,25 @@ def _interrupt_sweep(tmp_path, sig, to_group):
 _BUILT = []
 
 
-@pytest.mark.parametrize("sig_name, to_group, code", [("SIGINT", True, 130), ("SIGTERM", False, 143)])
+@pytest.mark.parametrize("sig_name, to_group, code, bar", [("SIGINT", True, 130, False),
+                                                          ("SIGTERM", False, 143, True)])
 def test_interrupting_qlqg_sweep_prints_one_line_and_leaves_nothing(built, tmp_path, sig_name,
-                                                                    to_group, code):
+                                                                    to_group, code, bar):
+    """One line that says how many cases are saved, the true number (issue 27, item 15: "finished
+    cases are in ..." with none saved, and a CommClosedError traceback in one of three)."""
+    import re
     import signal
     import subprocess
 
     _BUILT[:] = [built]
-    rc, err, out, argv, env = _interrupt_sweep(tmp_path, getattr(signal, sig_name), to_group)
-    lines = [ln for ln in err.splitlines() if ln.strip()]
+    rc, err, out, argv, env = _interrupt_sweep(tmp_path, getattr(signal, sig_name), to_group, bar)
+    lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("[")]    # [###  ] the bar
     assert rc == code, err
-    assert len(lines) == 1 and "finished cases are in" in lines[0], err     # no tracebacks
+    assert len(lines) == 1, err                                                         # no tracebacks
     assert "leaked" not in err and "Traceback" not in err
     n_done = len(read_results(out))
+    said = re.search(r"; (\d+) of 12 cases are saved in (\S+); run the same command again", lines[0])
+    assert said and int(said.group(1)) == n_done and said.group(2) == str(out), (lines[0], n_done)
     assert 1 <= n_done < 12
     if sig_name == "SIGTERM":
         return                  # resuming after an interrupt: once is enough (the suite's time)
@@ -578,17 +584,113 @@ def test_each_row_records_the_design_the_controller_fmu_carries(built):
 
 def test_qlqg_sweep_warns_of_a_step_size_that_makes_the_loop_unstable(built, tmp_path,
                                                                        dask_cli_cluster, capsys):
+    """A user's coarse step (h = 0.5 s, nine times the largest stable one): the warning before the
+    run, then the case is a result called diverged, not ok and not a failure to run: no metric
+    in its row, counted in the summary, exit 1 (issue 27, item 3)."""
     from qlqg.cli import main
 
+    out = tmp_path / "w.csv"
     argv = ["sweep", "--build", str(built), "--scheduler", dask_cli_cluster, "--amplitudes-deg", "5",
             "--controllers", "lqg", "--stop-time", "2", "--step-size", "0.5",
-            "--out", str(tmp_path / "w.csv"), "--no-progress", "--no-figures"]
-    main(argv)
-    err = capsys.readouterr().err.splitlines()
+            "--out", str(out), "--no-progress", "--no-figures"]
+    assert main(argv) == 1
+    printed = capsys.readouterr()
+    err = printed.err.splitlines()
     assert err[0].startswith("qlqg sweep: warning: the coupled loop is unstable at h = 0.5 s (LQG/LTR")
+    assert "0 failed, 1 diverged" in printed.out, printed.out
+    assert err[-1].startswith("qlqg sweep: error: 1 of 1 cases diverged (LQG/LTR 1;"), err[-1]
+    row, = _csv_rows(out)
+    assert row["status"] == "diverged" and row["error"] == ""
+    assert all(row[m] == "" for m in ("overshoot_pct", "settling_time_s", "steady_state_error", "iae_s")), row
     main([*argv[:-6], "--step-size", "1e-3", "--stop-time", "0.1", "--out", str(tmp_path / "v.csv"),
           "--no-progress", "--no-figures"])
     assert "warning" not in capsys.readouterr().err
+
+
+def _case(bundle, controller, stop_time, step_size, deg=5.0):
+    from studies.sweep.sweep import _case_dict, build_cases
+
+    return _case_dict(bundle, build_cases(bundle, amplitudes_deg=[deg], controllers=(controller,),
+                                          stop_time=stop_time, step_size=step_size)[0])
+
+
+def test_not_settled_and_diverged_are_one_convention_in_every_output(built, tmp_path, capsys):
+    """Not settled: NaN in Python, an empty CSV cell, null in Parquet and JSON; a diverged case has
+    every metric so (issue 27, items 3 and 16: the sweep's CSV had inf, and "ok" at 8e14 %)."""
+    import pyarrow.parquet as pq
+
+    from cosim.metrics import step_metrics
+    from qlqg.cli import main
+    from studies.sweep.fmus import _worker_fmu_paths
+    from studies.sweep.parquet import ParquetResults
+    from studies.sweep.sweep import load_fmus, run_case
+
+    bundle = load_fmus(built, ["qlqg", "lqg"])
+    paths = _worker_fmu_paths(bundle)
+    slow = run_case(_case(bundle, "qlqg", 0.1, 1e-3), paths)           # 0.1 s: still moving
+    gone = run_case(_case(bundle, "lqg", 2.0, 0.5), paths)             # h far beyond the stable one
+    assert slow["status"] == "ok" and math.isnan(slow["settling_time_s"]), slow
+    assert math.isfinite(slow["overshoot_pct"]) and math.isfinite(slow["iae_s"])
+    assert gone["status"] == "diverged" and gone["error"] == "", gone
+    metrics = ("overshoot_pct", "settling_time_s", "steady_state_error", "iae_s")
+    assert all(math.isnan(gone[m]) for m in metrics), gone
+    for out in (tmp_path / "r.csv", tmp_path / "r.parquet"):
+        with (ResultFile(out) if out.suffix == ".csv" else ParquetResults(out)) as f:
+            f.write(slow)
+            f.write(gone)
+        t = read_results(out)                                             # the Python API: NaN
+        assert list(t["status"]) == ["ok", "diverged"] and math.isnan(t["settling_time_s"][0])
+        assert all(math.isnan(t[m][1]) for m in metrics)
+    rows = _csv_rows(tmp_path / "r.csv")
+    assert rows[0]["settling_time_s"] == "" and rows[0]["overshoot_pct"] != ""
+    assert all(rows[1][m] == "" for m in metrics) and rows[1]["status"] == "diverged"
+    table = pq.read_table(next((tmp_path / "r.parquet").glob("part-*.parquet"))).to_pylist()
+    assert table[0]["settling_time_s"] is None and table[0]["overshoot_pct"] is not None
+    assert all(table[1][m] is None for m in metrics) and table[1]["status"] == "diverged"
+    # cosim's JSON (meta.json and --metrics-json) of the same not settled step: null
+    csv_out, mjson = tmp_path / "c.csv", tmp_path / "m.json"
+    assert main(["cosim", "--controller", str(built / "Controller.fmu"), "--plant", str(built / "Plant.fmu"),
+                 "--step-deg", "5", "--stop-time", "0.1", "--out", str(csv_out), "--metrics-json", str(mjson)]) == 0
+    capsys.readouterr()
+    for doc in (json.loads(mjson.read_text()), json.loads(csv_out.with_suffix(".meta.json").read_text())):
+        assert doc["metrics"]["settling_time_s"] is None and doc["metrics"]["status"] == "ok"
+    res = np.genfromtxt(csv_out, delimiter=",", names=True)
+    assert math.isnan(step_metrics(res["time"], res["r"], res["y"])["settling_time_s"])
+
+
+def test_the_summary_counts_diverged_cases_apart_from_failed_ones():
+    from qlqg.sweep_cli import failure_summary
+
+    dtype = [("case_id", "U4"), ("controller", "U4"), ("status", "U8"), ("error", "U40")]
+    rows = [("a", "lqg", "diverged", ""), ("b", "lqg", "diverged", ""), ("c", "qlqg", "ok", ""),
+            ("d", "qlqg", "failed", "CosimError: Plant rejected J_L")]
+    line = failure_summary(np.array(rows, dtype=dtype))
+    assert line.startswith("2 of 4 cases diverged (LQG/LTR 2; status diverged, no metric); "), line
+    assert "1 of 4 cases failed (1 with: CosimError: Plant rejected J_L)" in line
+    assert failure_summary(np.array(rows[:3], dtype=dtype)).count("failed") == 0
+
+
+def test_a_task_returns_its_rows_after_batch_seconds_and_the_rest_goes_on(built, tmp_path, dask_cli_cluster):
+    """Finished cases reach the result file while the sweep runs (issue 27, item 15: batches of 50
+    slow cases saved nothing in 20 s): a task returns what it ran after ``batch_seconds`` and the
+    rest of its batch runs as a new task; fast cases keep their batch whole."""
+    from distributed import Client, get_task_stream
+
+    from studies.sweep.sweep import build_cases, load_fmus, run_cases
+
+    bundle = load_fmus(built, ["qlqg"])
+    cases = build_cases(bundle, amplitudes_deg=[1.0, 2.0, 3.0], controllers=("qlqg",), stop_time=0.05)
+    with Client(dask_cli_cluster) as client:
+        tasks = {}
+        for seconds in (0.0, None):
+            with get_task_stream(client) as ts:
+                s = run_cases(bundle, cases, tmp_path / f"b{seconds}.csv", client=client, batch_size=3,
+                              batch_seconds=seconds, progress=False)
+            assert s.n_run == 3 and set(s.table["status"]) == {"ok"}
+            tasks[seconds] = [str(t["key"]) for t in ts.data if str(t["key"]).startswith("qlqg-case-")]
+    assert len(tasks[0.0]) == 3 and sorted(k.split("-")[2] for k in tasks[0.0]) == sorted(
+        c.case_id for c in cases)                     # one case per task: each row as it finished
+    assert len(tasks[None]) == 1                      # 3 cases of 50 ms, well within BATCH_SECONDS
 
 
 def test_trajectory_figure_draws_percentile_bands_only_from_10_samples(tmp_path):

@@ -64,8 +64,8 @@ def test_native_and_pythonfmu_sweeps_give_the_same_metrics(built, tmp_path, clie
         p = tables["python"][k]
         for m in ("overshoot_pct", "steady_state_error", "iae_s"):
             assert n[m] == pytest.approx(p[m], rel=1e-9, abs=1e-12), (k, m)
-        assert (n["settling_time_s"] == p["settling_time_s"]
-                or n["settling_time_s"] == pytest.approx(p["settling_time_s"], rel=1e-9))
+        assert (n["settling_time_s"] == pytest.approx(p["settling_time_s"], rel=1e-9)
+                or (np.isnan(n["settling_time_s"]) and np.isnan(p["settling_time_s"])))     # not settled
 
 
 @pytest.mark.parametrize("kind", ["native", "python"])

@@ -1,27 +1,16 @@
 """One case of a sweep, as a worker runs it: the co-simulation, its metrics and its result row."""
 from __future__ import annotations
 
-import contextlib
-import csv
-import hashlib
-import io
 import math
 import os
-import shutil
 import socket
-import sys
-import tempfile
-import threading
 import time
-import uuid
-import zipfile
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
+from cosim.metrics import OK, diverged
 from studies.sweep.cases import CONTROLLERS, PLANT_FMU, PLANT_PARAMETERS
-from studies.sweep.columns import METRIC_COLUMNS, RESULT_COLUMNS, TRACE_COLUMNS
+from studies.sweep.columns import FAILED, METRIC_COLUMNS, TRACE_COLUMNS
 
 
 def simulate_case(case, fmu_paths, pool=None, save_traces=0):
@@ -45,50 +34,68 @@ def simulate_case(case, fmu_paths, pool=None, save_traces=0):
     Returns
     -------
     dict
-        ``overshoot_pct``, ``settling_time_s``, ``steady_state_error``, ``iae_s``
-        (and ``trace_t``, ``trace_y``, ``trace_u`` as float arrays with ``save_traces``).
+        :func:`case_metrics` (``status``, ``overshoot_pct``, ``settling_time_s``,
+        ``steady_state_error``, ``iae_s``), and ``trace_t``, ``trace_y``, ``trace_u`` as
+        float arrays with ``save_traces``; ``error`` names the failure of a run that stopped
+        after its response had diverged.
 
     Raises
     ------
     cosim.master.CosimError
-        If the co-simulation fails (the caller records it as a failed case).
+        If the co-simulation fails before its response diverged (the caller records it as a
+        failed case).
     """
     from cosim import master
 
     controller_fmu = fmu_paths[CONTROLLERS[case["controller"]][1]]
-    res = master.simulate(controller=controller_fmu, plant=fmu_paths[PLANT_FMU],
-                          step_deg=float(case["amplitude_deg"]),
-                          stop_time=float(case["stop_time"]), step_size=float(case["step_size"]),
-                          parameters={f"Plant.{k}": float(v) for k, v in case["plant"].items()},
-                          pool=pool)
+    try:
+        res = master.simulate(controller=controller_fmu, plant=fmu_paths[PLANT_FMU],
+                              step_deg=float(case["amplitude_deg"]),
+                              stop_time=float(case["stop_time"]), step_size=float(case["step_size"]),
+                              parameters={f"Plant.{k}": float(v) for k, v in case["plant"].items()},
+                              pool=pool)
+        error = ""
+    except master.CosimError as exc:
+        # an FMU that refuses the huge values of a response already diverged: the case diverged
+        res, error = exc.result, _error_text(exc)
+        if res is None or len(res["time"]) < 2 or not diverged(res["r"], res["y"]):
+            raise
     t, r, y = res["time"], res["r"], res["y"]
-    if not np.all(np.isfinite(y)):
-        raise FloatingPointError("the co-simulated output y is not finite")
-    metrics = step_metrics(t, r, y)
-    metrics["iae_s"] = iae_normalized(t, r, y)
+    metrics = case_metrics(t, r, y)
+    if error:
+        metrics["error"] = f"stopped after the response diverged: {error}"
     if save_traces:
         every = slice(None, None, int(save_traces))
         metrics.update(trace_t=t[every].copy(), trace_y=y[every].copy(), trace_u=res["u"][every].copy())
     return metrics
 
 
-def step_metrics(t, r, y):
-    """Overshoot [%], 2% settling time [s], steady-state error of a step response.
+def case_metrics(t, r, y):
+    """The status and the metric columns of one case from its step response.
 
-    The definitions of :func:`cosim.metrics.step_metrics` (the report's),
-    except that a response not settled by the end of the run has settling time
-    ``inf`` (longer than the run) instead of NaN, so that NaN in a result
-    always means "no value" (a failed case).
+    The definitions of :func:`cosim.metrics.step_metrics` (the report's) and one
+    convention everywhere: a response not settled by the end of the run has settling time
+    NaN ("not settled": an empty CSV cell, null in Parquet); a diverged response has status
+    ``"diverged"`` and every metric NaN (never data for a figure or a verdict).
+
+    Parameters
+    ----------
+    t, r, y : array_like
+        Time [s], command and output [rad] of the co-simulation.
+
+    Returns
+    -------
+    dict
+        ``status`` (``"ok"`` or ``"diverged"``), ``overshoot_pct``, ``settling_time_s``,
+        ``steady_state_error``, ``iae_s`` (:func:`iae_normalized`).
     """
     from cosim.metrics import step_metrics
 
     m = step_metrics(t, r, y)
-    settling = m["settling_time_s"]
-    return {
-        "overshoot_pct": float(m["overshoot_pct"]),
-        "settling_time_s": math.inf if math.isnan(settling) else float(settling),
-        "steady_state_error": float(m["steady_state_error"]),
-    }
+    out = {k: float(m[k]) for k in ("overshoot_pct", "settling_time_s", "steady_state_error")}
+    out["iae_s"] = iae_normalized(t, r, y) if m["status"] == OK else math.nan
+    out["status"] = m["status"]
+    return out
 
 
 def iae_normalized(t, r, y):
@@ -128,7 +135,8 @@ def _error_text(exc):
 
 
 def run_case(case, fmu_paths, pool=None, save_traces=0):
-    """One case as a result row; an exception becomes ``status = failed`` with its error.
+    """One case as a result row: ``status`` ``ok`` or ``diverged`` (:func:`case_metrics`), or
+    ``failed`` with its error when the case could not run (an exception becomes that row).
 
     ``pool`` and ``save_traces`` as in :func:`simulate_case`; the traces go into the
     row as ``trace_t``, ``trace_y``, ``trace_u`` (written by a Parquet result only).
@@ -136,17 +144,21 @@ def run_case(case, fmu_paths, pool=None, save_traces=0):
     t0 = time.perf_counter()
     try:
         metrics = simulate_case(case, fmu_paths, pool=pool, save_traces=save_traces)
-        bad = [k for k in METRIC_COLUMNS if not isinstance(metrics[k], float) or math.isnan(metrics[k])]
-        if bad:
-            raise FloatingPointError(f"metric(s) {', '.join(bad)} are NaN")
-        row = _row_of(case, "ok", metrics=metrics, wall=time.perf_counter() - t0,
-                      worker=_worker_id())
+        status = metrics["status"]
+        if status == OK:
+            # an ok response has every metric but the settling time (NaN: not settled)
+            bad = [k for k in METRIC_COLUMNS if k != "settling_time_s" and not math.isfinite(metrics[k])]
+            if bad:
+                raise FloatingPointError(f"metric(s) {', '.join(bad)} of a response that did not "
+                                         f"diverge are not finite")
+        row = _row_of(case, status, error=metrics.get("error", ""), metrics=metrics,
+                      wall=time.perf_counter() - t0, worker=_worker_id())
         for k in TRACE_COLUMNS:
             if k in metrics:
                 row[k] = metrics[k]
         return row
     except Exception as exc:   # noqa: BLE001 - a failed case is data, not a crash
-        return _row_of(case, "failed", error=_error_text(exc), wall=time.perf_counter() - t0,
+        return _row_of(case, FAILED, error=_error_text(exc), wall=time.perf_counter() - t0,
                        worker=_worker_id())
 
 

@@ -1,26 +1,14 @@
 """The sweep's result columns, its error and the lock of a result file."""
 from __future__ import annotations
 
-import contextlib
-import csv
-import hashlib
-import io
-import math
-import os
-import shutil
-import socket
-import sys
-import tempfile
-import threading
-import time
-import uuid
-import zipfile
-from dataclasses import dataclass, field
-from pathlib import Path
-
-import numpy as np
-
+from cosim.metrics import DIVERGED, OK
 from studies.sweep.cases import PLANT_PARAMETERS
+
+#: The status of a case: ``ok`` (a servo response, with its metrics), ``diverged`` (a result with
+#: no metric: never data for a figure or a verdict, :mod:`cosim.metrics`), ``failed`` (it could not
+#: run: the ``error`` column says why; ``--retry-failed`` runs it again).
+FAILED = "failed"
+STATUSES = (OK, DIVERGED, FAILED)
 
 
 #: Columns of the result CSV, in order:
@@ -31,10 +19,11 @@ from studies.sweep.cases import PLANT_PARAMETERS
 #:   ``B_m`` [N.m.s/rad] set on the plant FMU, ``stop_time`` and ``step_size`` [s];
 #: - metrics of the normalized response y/r (definitions of
 #:   :func:`cosim.metrics.step_metrics`): ``overshoot_pct`` [%],
-#:   ``settling_time_s`` (2 % band; ``inf`` = not settled by ``stop_time``),
-#:   ``steady_state_error`` (1 - y(stop_time)/r), ``iae_s`` (:func:`iae_normalized`);
-#:   empty for a failed case;
-#: - ``status`` (``ok`` or ``failed``), ``error`` (the failure, one line),
+#:   ``settling_time_s`` (2 % band; empty = not settled by ``stop_time``),
+#:   ``steady_state_error`` (1 - y(stop_time)/r), ``iae_s``
+#:   (:func:`studies.sweep.case.iae_normalized`); all empty for a diverged or failed case
+#:   (no value: NaN in Python, an empty CSV cell, null in Parquet);
+#: - ``status`` (:data:`STATUSES`: ``ok``, ``diverged`` or ``failed``), ``error`` (the failure, one line),
 #:   ``wall_time_s`` of the case, ``worker`` (``host:pid`` that ran it), ``fmus``
 #:   (content hash of the FMUs it ran), ``design`` (hash of the design the
 #:   controller FMU carries: figures use the rows of one design only).
@@ -45,7 +34,8 @@ RESULT_COLUMNS = (
     "status", "error", "wall_time_s", "worker", "fmus", "design",
 )
 
-#: Metric columns (float; empty in the CSV for a failed case).
+#: Metric columns (float; empty in the CSV for a diverged or failed case, and the settling time of
+#: a response that did not settle).
 METRIC_COLUMNS = ("overshoot_pct", "settling_time_s", "steady_state_error", "iae_s")
 
 #: Columns of a Parquet result only: the SHA-256 of the plant FMU and of the controller FMU a
@@ -63,6 +53,32 @@ MAX_TASKS = 2000
 
 class SweepError(RuntimeError):
     """A sweep cannot start or go on (bad build directory, result file, cluster)."""
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """A sweep stopped by an interrupt (Ctrl-C, SIGTERM), with what its result file holds.
+
+    Parameters
+    ----------
+    interrupt : KeyboardInterrupt
+        The interrupt itself (a subclass says which signal).
+    out : path-like
+        The result file.
+    saved, total : int
+        Cases of the sweep in ``out`` after the interrupt; cases of the sweep.
+    before : int
+        Cases of the sweep that were in ``out`` before it started.
+    """
+
+    def __init__(self, interrupt, out, *, saved, total, before=0):
+        super().__init__(f"sweep interrupted: {saved} of {total} cases saved in {out}")
+        self.interrupt, self.out = interrupt, out
+        self.saved, self.total, self.before = int(saved), int(total), int(before)
+
+    def saved_text(self):
+        """What is saved, in words: ``7 of 40 cases are saved in X (3 from an earlier run)``."""
+        earlier = f" ({self.before} from an earlier run)" if self.before else ""
+        return f"{self.saved} of {self.total} cases are saved in {self.out}{earlier}"
 
 
 def try_lock(f) -> bool:

@@ -1,47 +1,52 @@
-"""The sweep's engine: a Dask LocalCluster or an existing scheduler, and the progress bar."""
+"""The sweep's engine: a Dask LocalCluster or an existing scheduler, and the progress bars."""
 from __future__ import annotations
 
 import contextlib
-import csv
-import hashlib
-import io
 import math
 import os
-import shutil
-import socket
 import sys
-import tempfile
 import threading
 import time
-import uuid
-import zipfile
-from dataclasses import dataclass, field
-from pathlib import Path
-
-import numpy as np
 
 from studies.sweep.columns import SweepError
 
 
 @contextlib.contextmanager
-def _workers_ignore_sigint():
-    """Start worker processes with SIGINT ignored (inherited through fork and exec).
+def _sigint_held():
+    """Hold SIGINT back while the local cluster's worker processes start; yields ``release``.
 
-    Ctrl-C in a terminal signals the whole foreground process group: without this
-    every worker process prints its own KeyboardInterrupt traceback. The workers
-    are stopped by the cluster's shutdown in the main process instead, which
-    handles the interrupt once.
+    Ctrl-C in a terminal signals the whole foreground process group: a worker process that
+    received it would print its own KeyboardInterrupt traceback, and the cluster's shutdown in
+    the main process stops the workers anyway. So while the cluster starts, SIGINT is ignored
+    (a disposition that fork and exec pass on to the worker processes and their case
+    processes) and blocked in the main thread (a mask its new threads and processes inherit).
+    A Ctrl-C that arrives meanwhile is not lost, as it would be if it were only ignored (the
+    sweep ran on): a blocked signal is never discarded, it stays pending and is delivered to
+    the handler of before by ``release()``, which the caller calls where the cluster's
+    shutdown is in place. Elsewhere than in the main thread of a POSIX process, nothing is held.
     """
     import signal
 
-    if threading.current_thread() is not threading.main_thread():
-        yield
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+        yield lambda: None
         return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # multiprocessing's resource tracker unblocks SIGINT in the thread that starts it: started now
+    from multiprocessing import resource_tracker
+
+    resource_tracker.ensure_running()
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    held = [True]
+
+    def release():
+        if held[0]:
+            held[0] = False
+            signal.signal(signal.SIGINT, handler)          # first: a pending SIGINT goes to it
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
     try:
-        yield
+        yield release
     finally:
-        signal.signal(signal.SIGINT, previous)
+        release()
 
 
 @contextlib.contextmanager
@@ -100,13 +105,20 @@ def dask_client(scheduler=None, workers=None, timeout=30.0):
         n = workers or os.cpu_count() or 1
         # the scheduler's HTTP server (health, metrics) on a free local port: the default
         # 8787 taken by another cluster would be a warning on every run
-        with _local_dask_logs() as quiet:
-            with _workers_ignore_sigint():
-                cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                       dashboard_address="127.0.0.1:0", host="127.0.0.1")
-            with cluster, Client(cluster) as client:
-                quiet(client)
-                yield client, f"LocalCluster, {n} worker process(es) x 1 thread"
+        with _local_dask_logs() as quiet, _sigint_held() as release:
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   dashboard_address="127.0.0.1:0", host="127.0.0.1")
+            with cluster:
+                release()           # a Ctrl-C held while the workers started: delivered here
+                with Client(cluster) as client:
+                    quiet(client)
+                    try:
+                        yield client, f"LocalCluster, {n} worker process(es) x 1 thread"
+                    except KeyboardInterrupt:
+                        # its workers share the user's terminal: their shutdown is no news there
+                        with contextlib.suppress(Exception):
+                            client.run(_silence_worker_logs)
+                        raise
         return
     if not isinstance(scheduler, str) or not scheduler.strip():
         raise ValueError(f"scheduler must be an address like tcp://host:8786, got {scheduler!r}")
@@ -191,11 +203,155 @@ def _stop_progress_bar(bar, wait=2.0):
 
 
 def _quiet_worker_logs():
-    """On a local worker being shut down after an interrupt: only errors from distributed."""
+    """On a local worker while the sweep runs: only errors from distributed."""
     import logging
 
     logging.getLogger("distributed").setLevel(logging.ERROR)
 
 
-#: Without --batch-size, a worker thread gets at least this many tasks of a sweep (so the
-#: load stays balanced) and a task at most :data:`MAX_BATCH` cases.
+def _silence_worker_logs():
+    """On a local worker about to be shut down after an interrupt: nothing from distributed, tornado
+    or asyncio (its heartbeat to a scheduler already closing fails with a CommClosedError traceback,
+    logged as an error to the user's terminal)."""
+    import logging
+
+    for name in ("distributed", "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+
+
+class InterruptLatch:
+    """Keeps an interrupt that a signal handler raised, so that the sweep's loop stops even where
+    Python could not propagate it.
+
+    A signal handler runs between any two bytecodes of the main thread, also inside a
+    ``__del__`` (a Dask future dropped in the loop): there the KeyboardInterrupt is "ignored"
+    (printed with a traceback) and the sweep would run on. While :meth:`watch` is active, the
+    handlers of SIGINT and SIGTERM are wrapped to remember what they raised, such an ignored
+    interrupt is not printed, and :meth:`check` raises it again.
+    """
+
+    def __init__(self):
+        self.exc = None
+
+    @contextlib.contextmanager
+    def watch(self):
+        """Wrap the Python handlers of SIGINT and SIGTERM (main thread only) for the context."""
+        import signal
+
+        if threading.current_thread() is not threading.main_thread():
+            yield self
+            return
+        wrappers = {}
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            prev = signal.getsignal(sig)
+            if callable(prev):
+                wrappers[sig] = (self._wrap(prev), prev)
+                signal.signal(sig, wrappers[sig][0])
+        hook = sys.unraisablehook
+
+        def unraisable(u):
+            if u.exc_value is None or u.exc_value is not self.exc:     # not the interrupt kept here
+                hook(u)
+        sys.unraisablehook = unraisable
+        try:
+            yield self
+        finally:
+            sys.unraisablehook = hook
+            for sig, (wrapper, prev) in wrappers.items():
+                if signal.getsignal(sig) is wrapper:     # not replaced (a first signal ignores the next)
+                    signal.signal(sig, prev)
+
+    def _wrap(self, prev):
+        def handler(signum, frame):
+            try:
+                prev(signum, frame)
+            except BaseException as exc:
+                self.exc = exc
+                raise
+        return handler
+
+    def check(self):
+        """Raise the interrupt a handler raised, if any."""
+        if self.exc is not None:
+            raise self.exc
+
+
+#: How often [s] the sweep's loop looks for an interrupt while it waits for a task.
+POLL_SECONDS = 0.05
+
+
+def next_done(pending, latch):
+    """The next finished future of the ``as_completed`` set ``pending`` (None when none is left),
+    waiting at most :data:`POLL_SECONDS` at a time (woken as a future finishes) and raising
+    an interrupt ``latch`` keeps."""
+    wake = getattr(pending, "thread_condition", None)      # what as_completed notifies
+    while not pending.has_ready():
+        if pending.is_empty():
+            return None
+        latch.check()
+        if wake is None:
+            time.sleep(POLL_SECONDS)
+        else:
+            with wake:
+                wake.wait(timeout=POLL_SECONDS)
+    latch.check()
+    return next(pending)
+
+
+
+class CaseProgress:
+    """The sweep's progress bar, counting result rows as the client writes them.
+
+    A count of cases, not of Dask tasks: a task runs a batch of cases and may hand the
+    rest of its batch on to a new task (:func:`studies.sweep.worker._run_batch`). On a
+    terminal it redraws in place; to a file or pipe it writes a line when the count
+    changes, at most every 2 s (and the last one), so logs stay short.
+
+    Parameters
+    ----------
+    stream : file-like
+        Where the bar is drawn.
+    total : int
+        Cases to run.
+    unit : str
+        What is counted (``"cases"``).
+    """
+
+    width = 30
+
+    def __init__(self, stream, total, unit="cases"):
+        self.stream, self.total, self.unit = stream, int(total), unit
+        self.done = 0
+        self.t0 = time.monotonic()
+        self.tty = bool(getattr(stream, "isatty", lambda: False)())
+        self._last = (-1, -math.inf)
+        self._draw(force=True)
+
+    def advance(self, n=1):
+        """Count ``n`` more cases written."""
+        self.done += int(n)
+        self._draw()
+
+    def stop(self):
+        """Draw the end (the count reached, or where it stopped)."""
+        self._draw(force=True)
+        if self.tty:
+            self._write("\n")
+
+    def _draw(self, force=False):
+        now = time.monotonic()
+        if not force and not self.tty and (self.done == self._last[0]
+                                           or (self.done < self.total and now - self._last[1] < 2.0)):
+            return
+        if self.done == self._last[0] and not self.tty:
+            return
+        self._last = (self.done, now)
+        frac = self.done / self.total if self.total else 1.0
+        text = (f"[{'#' * int(self.width * frac):<{self.width}}] {self.done}/{self.total} {self.unit} "
+                f"| {int(100 * frac)}% | {now - self.t0:.1f} s")
+        self._write(("\r" + text) if self.tty else (text + "\n"))
+
+    def _write(self, text):
+        with contextlib.suppress(ValueError, OSError):
+            self.stream.write(text)
+            self.stream.flush()

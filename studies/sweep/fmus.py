@@ -1,24 +1,14 @@
 """The built FMUs of a sweep: loaded once on the client, shipped as bytes, written once per worker process."""
 from __future__ import annotations
 
-import contextlib
-import csv
 import hashlib
 import io
-import math
 import os
-import shutil
-import socket
-import sys
 import tempfile
 import threading
-import time
-import uuid
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import numpy as np
 
 from studies.sweep import cases as _cases
 from studies.sweep.cases import CONTROLLERS, PLANT_FMU, PLANT_PARAMETERS

@@ -3,24 +3,14 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import hashlib
 import io
 import math
 import os
-import shutil
-import socket
-import sys
-import tempfile
-import threading
-import time
-import uuid
-import zipfile
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from studies.sweep.columns import _FLOAT_COLUMNS, RESULT_COLUMNS, TRACE_COLUMNS, SweepError, try_lock
+from studies.sweep.columns import _FLOAT_COLUMNS, RESULT_COLUMNS, SweepError, try_lock
 
 
 class ResultFile:

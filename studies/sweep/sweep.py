@@ -21,28 +21,20 @@ through the plant FMU's parameters. Cases run as Dask tasks:
   :func:`_probe_worker` checks each worker can load them before the sweep starts.
 - Results: one CSV row per case, appended and flushed as cases finish, so an
   interrupted sweep loses nothing; a re-run with the same output file skips
-  the cases already there (matched by their stable ``case_id``). A failed case
-  is a row with ``status = failed`` and its error, and the sweep goes on. An
+  the cases already there (matched by their stable ``case_id``). A case whose
+  response diverged is a row with ``status = diverged`` and no metric; a failed case
+  is a row with ``status = failed`` and its error; the sweep goes on. An
   output ending in ``.parquet`` is a Parquet dataset (:mod:`studies.sweep.parquet`)
   with the same rows, the FMUs' SHA-256 and, optionally, sampled trajectories.
 """
 from __future__ import annotations
 
 import contextlib
-import csv
-import hashlib
-import io
 import math
-import os
-import shutil
-import socket
 import sys
-import tempfile
-import threading
 import time
 import uuid
-import zipfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -50,11 +42,14 @@ import numpy as np
 from studies.sweep import cases as _cases
 from studies.sweep.cases import CONTROLLERS, PLANT_FMU, PLANT_PARAMETERS
 
-from studies.sweep.case import (iae_normalized, run_case, simulate_case, step_metrics, _error_text,  # noqa: F401
+from studies.sweep.case import (case_metrics, iae_normalized, run_case, simulate_case, _error_text,  # noqa: F401
                                 _row_of, _worker_id)
-from studies.sweep.columns import (FMU_SHA_COLUMNS, MAX_TASKS, METRIC_COLUMNS, RESULT_COLUMNS,  # noqa: F401
-                                   TRACE_COLUMNS, SweepError, _FLOAT_COLUMNS, try_lock)
-from studies.sweep.engine import _make_progress_bar, _quiet_worker_logs, _stop_progress_bar, dask_client  # noqa: F401
+from studies.sweep.columns import (DIVERGED, FAILED, FMU_SHA_COLUMNS, MAX_TASKS, METRIC_COLUMNS,  # noqa: F401
+                                   OK, RESULT_COLUMNS, STATUSES, TRACE_COLUMNS, SweepError, SweepInterrupted,
+                                   _FLOAT_COLUMNS, try_lock)
+from studies.sweep.engine import (CaseProgress, InterruptLatch, _make_progress_bar,  # noqa: F401
+                                  _quiet_worker_logs, _silence_worker_logs, _stop_progress_bar, dask_client,
+                                  next_done)
 from studies.sweep.fmus import (FMU_KINDS, FmuBundle, _file_sha256, _worker_fmu_paths, load_fmus,  # noqa: F401
                                 plant_nominal)
 from studies.sweep.results import ResultFile, read_results  # noqa: F401
@@ -73,6 +68,8 @@ class SweepSummary:
         The results of this sweep's cases, in case order (see :func:`read_results`).
     n_cases, n_skipped, n_run, n_failed : int
         Cases of the sweep; already in the file; run now; failed (in ``table``).
+    n_diverged : int
+        Cases of ``table`` whose response diverged (``status = diverged``, no metric).
     wall_time_s : float
         Wall time of the run (engine start-up included).
     engine : str
@@ -87,6 +84,7 @@ class SweepSummary:
     n_failed: int
     wall_time_s: float
     engine: str = ""
+    n_diverged: int = 0
 
 
 def build_cases(bundle, *, amplitudes_deg=None, controllers=("qlqg", "lqg"), samples=1,
@@ -110,7 +108,7 @@ def run_sweep(build_dir="build", out="build/sweep.csv", *, amplitudes_deg=None,
               stop_time=2.0, step_size=1e-3, scheduler=None, workers=None,
               client=None, retry_failed=False, batch_size=None, progress=None,
               log=None, connect_timeout=30.0, fmus="native", case_timeout=None,
-              save_traces=0):
+              save_traces=0, batch_seconds=None):
     """Run a sweep of co-simulations on Dask, resumable through its result file.
 
     Parameters
@@ -141,9 +139,14 @@ def run_sweep(build_dir="build", out="build/sweep.csv", *, amplitudes_deg=None,
     client : distributed.Client, optional
         Use this client instead (neither ``scheduler`` nor ``workers``).
     retry_failed : bool
-        Run again the cases whose recorded status is ``failed``.
+        Run again the cases whose recorded status is ``failed`` (not ``diverged``: a
+        diverged response is a result, and the same case diverges again).
     batch_size : int, optional
-        Cases per Dask task; default :func:`default_batch_size` (1 for a small sweep).
+        Cases per Dask task at most; default :func:`default_batch_size` (1 for a small sweep).
+    batch_seconds : float, optional
+        A task returns the rows of the cases it ran once they took this long, and the rest of
+        its batch runs as a new task (default :data:`BATCH_SECONDS`): how soon finished cases
+        reach the result file, and what an interrupt can lose.
     progress : file-like or None or False
         Where the progress bar is drawn; default ``sys.stderr``; False: none.
     log : callable, optional
@@ -179,7 +182,7 @@ def run_sweep(build_dir="build", out="build/sweep.csv", *, amplitudes_deg=None,
     return run_cases(bundle, cases, out, scheduler=scheduler, workers=workers, client=client,
                      retry_failed=retry_failed, batch_size=batch_size, progress=progress,
                      log=log, connect_timeout=connect_timeout, case_timeout=case_timeout,
-                     save_traces=save_traces)
+                     save_traces=save_traces, batch_seconds=batch_seconds)
 
 
 def _check_out_options(out, case_timeout, save_traces):
@@ -206,7 +209,7 @@ def open_results(out, save_traces=0):
 
 def run_cases(bundle, cases, out, *, scheduler=None, workers=None, client=None,
               retry_failed=False, batch_size=None, progress=None, log=None,
-              connect_timeout=30.0, case_timeout=None, save_traces=0):
+              connect_timeout=30.0, case_timeout=None, save_traces=0, batch_seconds=None):
     """Run given cases on Dask into a resumable result file (the engine of :func:`run_sweep`).
 
     Parameters
@@ -216,7 +219,7 @@ def run_cases(bundle, cases, out, *, scheduler=None, workers=None, client=None,
     cases : sequence of studies.sweep.cases.Case
         The cases (e.g. :func:`build_cases`, or made by hand); ids must be unique.
     out, scheduler, workers, client, retry_failed, batch_size, progress, log, connect_timeout
-    case_timeout, save_traces
+    case_timeout, save_traces, batch_seconds
         As in :func:`run_sweep`.
 
     Returns
@@ -242,36 +245,63 @@ def run_cases(bundle, cases, out, *, scheduler=None, workers=None, client=None,
     if batch_size is not None and (isinstance(batch_size, bool) or not isinstance(batch_size, int)
                                    or batch_size < 1):
         raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
+    if batch_seconds is not None and (isinstance(batch_seconds, bool) or not isinstance(batch_seconds, (int, float))
+                                      or not 0 <= batch_seconds < math.inf):
+        raise ValueError(f"batch_seconds must be a number of seconds >= 0, got {batch_seconds!r}")
     say = log or (lambda msg: None)
-    n_run = 0
-    engine = ""
-    options = {"save_traces": save_traces}
+    options = {"save_traces": save_traces,
+               "batch_seconds": BATCH_SECONDS if batch_seconds is None else float(batch_seconds)}
     if case_timeout is not None:
         options["case_timeout"] = float(case_timeout)
-    with open_results(out, save_traces) as results:
-        def is_done(case):
-            status = results.done.get(case.case_id)
-            return status is not None and not (retry_failed and status == "failed")
-
-        todo = [c for c in cases if not is_done(c)]
-        n_skipped = len(cases) - len(todo)
-        say(f"sweep: {len(cases)} cases, {n_skipped} already in {out}, {len(todo)} to run")
-        if todo:
-            if client is not None:
-                engine = "given Dask client"
-                n_run = _execute(client, bundle, todo, results, batch_size, progress, options)
-            else:
-                with dask_client(scheduler, workers, connect_timeout) as (c, engine):
-                    say(f"sweep: engine {engine}")
-                    n_run = _execute(c, bundle, todo, results, batch_size, progress, options)
+    results, before = open_results(out, save_traces), 0
+    try:
+        with results:
+            before = sum(c in results.done for c in ids)
+            n_skipped, n_run, engine = _run_todo(
+                bundle, cases, results, out, say, retry_failed=retry_failed, client=client,
+                scheduler=scheduler, workers=workers, connect_timeout=connect_timeout,
+                batch_size=batch_size, progress=progress, options=options)
+    except KeyboardInterrupt as exc:
+        # the rows written so far are in the file (a Parquet result flushed them on closing)
+        raise SweepInterrupted(exc, out, saved=sum(c in results.done for c in ids), total=len(cases),
+                               before=before) from None
     table = read_results(out, ids)
-    n_failed = int(np.count_nonzero(table["status"] != "ok"))
+    n_failed = int(np.count_nonzero(table["status"] == FAILED))
+    n_diverged = int(np.count_nonzero(table["status"] == DIVERGED))
     return SweepSummary(Path(out), table, len(cases), n_skipped, n_run, n_failed,
-                        time.perf_counter() - t_start, engine)
+                        time.perf_counter() - t_start, engine, n_diverged)
 
 
+def _run_todo(bundle, cases, results, out, say, *, retry_failed, client, scheduler, workers,
+              connect_timeout, batch_size, progress, options):
+    """The cases not yet in ``results`` (and the failed ones with ``retry_failed``) on Dask;
+    returns ``(n_skipped, n_run, engine)``."""
+    def is_done(case):
+        status = results.done.get(case.case_id)
+        return status is not None and not (retry_failed and status == FAILED)
+
+    todo = [c for c in cases if not is_done(c)]
+    n_skipped = len(cases) - len(todo)
+    say(f"sweep: {len(cases)} cases, {n_skipped} already in {out}, {len(todo)} to run")
+    if not todo:
+        return n_skipped, 0, ""
+    if client is not None:
+        return n_skipped, _execute(client, bundle, todo, results, batch_size, progress, options), \
+            "given Dask client"
+    with dask_client(scheduler, workers, connect_timeout) as (c, engine):
+        say(f"sweep: engine {engine}")
+        return n_skipped, _execute(c, bundle, todo, results, batch_size, progress, options), engine
+
+
+#: Without ``batch_size``, a worker thread gets at least this many tasks of a sweep (so the
+#: load stays balanced) and a task at most :data:`MAX_BATCH` cases.
 TASKS_PER_THREAD = 20
 MAX_BATCH = 50
+#: A task returns the rows of its cases once they took this long [s], and the rest of its batch
+#: runs as a new task: finished cases reach the result file within about this time (plus one
+#: case), whatever a case costs; a batch of fast cases (a native case takes a few ms) still runs
+#: whole, so the task overhead stays what it was.
+BATCH_SECONDS = 1.0
 
 
 def default_batch_size(n_cases, n_threads):
@@ -309,57 +339,82 @@ def _execute(client, bundle, todo, results, batch_size, progress, options=None):
     bundle_future = client.submit(_the_bundle, bundle, key=f"qlqg-fmus-{bundle.key[:16]}-{run}",
                                   pure=False)
     size = batch_size or default_batch_size(len(todo), sum(client.nthreads().values()))
+    options = {"batch_seconds": BATCH_SECONDS, **(options or {})}
+
+    def submit(batch):
+        return client.submit(_run_batch, batch, bundle_future, options, pure=False, retries=0,
+                             key=f"qlqg-case-{batch[0]['case_id']}-{run}")
+
+    def rest_of(batch, rows):
+        # a task that returned after BATCH_SECONDS: the rest of its batch as a new task
+        rest = batch[len(rows):]
+        return (submit(rest), rest) if rest else None
+
     batches = [[_case_dict(bundle, c) for c in todo[i:i + size]] for i in range(0, len(todo), size)]
-    futures = {}
-    for batch in batches:
-        key = f"qlqg-case-{batch[0]['case_id']}-{run}"
-        futures[client.submit(_run_batch, batch, bundle_future, options, key=key, pure=False,
-                              retries=0)] = batch
+    futures = {submit(batch): batch for batch in batches}
     stream = sys.stderr if progress is None else progress
-    unit = "cases" if size == 1 else f"batches of {size} cases"
-    bar = _make_progress_bar(list(futures), client, stream, unit) if stream else None
+    bar = CaseProgress(stream, len(todo)) if stream else None
     # a batch whose task failed: every case of it is recorded as failed
     return collect(client, futures, bundle_future, bar, results.write,
-                   lambda batch, err: [_row_of(case, "failed", error=err) for case in batch])
+                   lambda batch, err: [_row_of(case, FAILED, error=err) for case in batch],
+                   rest_of)
 
 
-def collect(client, futures, bundle_future, bar, write, on_failure):
+def collect(client, futures, bundle_future, bar, write, on_failure, rest_of=None):
     """Pass each finished task's items to ``write``, as the tasks finish; returns how many.
 
     ``futures`` maps each task's future to its work. A task that itself failed (a worker
     died, e.g. an FMU crashed its process, and Dask gave up) gives the items
-    ``on_failure(work, error_text)`` instead, and the rest goes on. On an error or an
-    interrupt the tasks left are cancelled; the progress bar ``bar`` (or None) is
-    stopped and the FMUs' task ``bundle_future`` cancelled in any case. The sweep's
-    and ``qlqg validate``'s loop.
+    ``on_failure(work, error_text)`` instead, and the rest goes on. ``rest_of(work, items)``,
+    if given, returns ``(future, rest)`` of a new task for the work a finished task left
+    undone, or None. On an error or an interrupt the tasks left are cancelled; the progress
+    bar ``bar`` (or None: a :class:`studies.sweep.engine.CaseProgress`, or distributed's) is
+    stopped and the FMUs' task ``bundle_future`` cancelled in any case. The sweep's and
+    ``qlqg validate``'s loop.
     """
     from distributed import as_completed
 
-    written = 0
+    advance = getattr(bar, "advance", None)
+    latch = InterruptLatch()
     try:
-        for fut in as_completed(list(futures)):
-            work = futures.pop(fut)
-            try:
-                items = fut.result()
-            except Exception as exc:   # noqa: BLE001 - the task failed: record its work, go on
-                items = on_failure(work, _error_text(exc))
-            for item in items:
-                write(item)
-                written += 1
-            fut.release()
+        pending = as_completed(list(futures))
+        with latch.watch():
+            written = _collect_into(pending, futures, write, on_failure, rest_of, advance, latch)
     except BaseException as exc:
         # On an interrupt, a local cluster is closed next, which stops its workers;
         # cancelling first only makes each worker log a warning about the cancelled task.
         if isinstance(exc, KeyboardInterrupt) and getattr(client, "cluster", None) is not None:
             # their stderr is the user's terminal: the stop of a running case is no news there
             with contextlib.suppress(Exception):
-                client.run(_quiet_worker_logs)
+                client.run(_silence_worker_logs)
         else:
             client.cancel(list(futures))
         raise
     finally:
         if bar is not None:
-            _stop_progress_bar(bar)
+            bar.stop() if advance is not None else _stop_progress_bar(bar)
         with contextlib.suppress(Exception):
             client.cancel([bundle_future])
+    return written
+
+
+def _collect_into(pending, futures, write, on_failure, rest_of, advance, latch):
+    """The loop of :func:`collect`; returns the items written."""
+    written = 0
+    while (fut := next_done(pending, latch)) is not None:
+        work = futures.pop(fut)
+        try:
+            items = fut.result()
+        except Exception as exc:   # noqa: BLE001 - the task failed: record its work, go on
+            items = on_failure(work, _error_text(exc))
+        for item in items:
+            write(item)
+            written += 1
+        if advance is not None:
+            advance(len(items))
+        fut.release()
+        more = rest_of(work, items) if rest_of is not None else None
+        if more is not None:
+            futures[more[0]] = more[1]
+            pending.add(more[0])
     return written

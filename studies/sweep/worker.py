@@ -1,26 +1,11 @@
 """The Dask worker's side of a sweep: its case process, batches of cases, and the probe before the sweep."""
 from __future__ import annotations
 
-import contextlib
-import csv
-import hashlib
-import io
-import math
 import os
 import shutil
-import socket
 import sys
-import tempfile
-import threading
 import time
-import uuid
-import zipfile
-from dataclasses import dataclass, field
-from pathlib import Path
 
-import numpy as np
-
-from studies.sweep.case import _row_of, _worker_id, run_case
 from studies.sweep.fmus import _WORKER_LOCK, _worker_fmu_paths
 
 
@@ -42,14 +27,26 @@ def _run_batch(batch, bundle, options=None):
     """Dask task: run a batch of cases in this worker's case process; returns their rows.
 
     ``options``: ``case_timeout`` [s] (a case that takes longer is killed and recorded as
-    failed) and ``save_traces`` (see :func:`simulate_case`).
+    failed), ``save_traces`` (see :func:`studies.sweep.case.simulate_case`) and
+    ``batch_seconds``: once the cases run so far took that long, the task returns their
+    rows (the first ``len(rows)`` cases of ``batch``) and leaves the rest of the batch to
+    the client, which runs it as a new task. Finished cases then reach the result file
+    within about that time, however slow a case is, while fast cases keep whole batches
+    (the task overhead stays small). Without it, every case of the batch runs.
     """
     from studies.sweep.case_runner import DEFAULT_TIMEOUT
 
     options = options or {}
     paths = _worker_fmu_paths(bundle)
     runner = _worker_runner(options.get("case_timeout", DEFAULT_TIMEOUT))
-    return [runner.run(case, paths, options.get("save_traces", 0)) for case in batch]
+    budget = options.get("batch_seconds")
+    t0 = time.monotonic()
+    rows = []
+    for case in batch:
+        rows.append(runner.run(case, paths, options.get("save_traces", 0)))
+        if budget is not None and time.monotonic() - t0 >= budget:
+            break
+    return rows
 
 
 def _probe_worker(bundle):
