@@ -138,7 +138,12 @@ def _by_status(table):
 
 
 def _mark_diverged(ax, diverged):
-    """Each controller's diverged amplitudes as markers at the top edge (they have no value)."""
+    """Each controller's diverged amplitudes as markers along the top edge, in a strip added above
+    the values drawn (they have no value); call it after the values are drawn."""
+    if not len(diverged):
+        return
+    lo, hi = ax.get_ylim()
+    ax.set_ylim(lo, hi + 0.1 * (hi - lo))
     for c in _controllers(diverged):
         a = np.unique(np.abs(diverged["amplitude_deg"][diverged["controller"] == c]))
         mark_top(ax, a, f"{CONTROLLERS[c][0]} {DIVERGED} (no metric)", color=_COLORS.get(c), ms=7)
@@ -256,7 +261,6 @@ def draw_monte_carlo_spread(table, bounds=None, design=None):
     ok, diverged, n_failed = _by_status(table)
     fig, axes = _panels()
     for ax, (col, label, scale) in zip(axes, PANELS):
-        _mark_diverged(ax, diverged)
         for c in _controllers(ok):
             sel = ok[ok["controller"] == c]
             amps = np.unique(sel["amplitude_deg"])
@@ -293,6 +297,7 @@ def draw_monte_carlo_spread(table, bounds=None, design=None):
                 ax.plot(np.abs(nom["amplitude_deg"])[m], v[m], "--", color=color, lw=1,
                         label=f"{name} nominal plant")
         _amplitude_axes(ax, label)
+        _mark_diverged(ax, diverged)
     handles, labels = axes[0].get_legend_handles_labels()
     if handles:
         axes[0].legend(handles, labels, fontsize=7)
@@ -305,7 +310,7 @@ def draw_monte_carlo_spread(table, bounds=None, design=None):
             f"{n} ±{100 * v:.3g} %" for n, v in spread.items())
     status = _status_note(len(diverged), n_failed)
     if status:
-        title += f"; {status}"
+        title += f"\n{status}"
     note = _design_note(table, n_other)
     fig.suptitle(title + (f"\n{note}" if note else ""))
     return fig
