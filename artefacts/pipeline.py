@@ -56,6 +56,11 @@ SAMPLED_ARTEFACTS = tuple(f"{SAMPLED_DIR}/{ident}.fmu" for ident, _, _ in SAMPLE
 SSP_COMMAND_DEG = 5.0
 
 
+#: Why a design without an IRIDF table (fewer than two operating points) has no QLQG/LTR compensator.
+NO_IRIDF = ("has no IRIDF table (step 15 needs the relation N_c(sigma_z2) at two operating points or more, and "
+            "it keeps one): no QLQG/LTR compensator can be built; give more command intensities in [design] R")
+
+
 class BuildError(RuntimeError):
     """The build stage failed (names the artefact and the cause); nothing was replaced."""
 
@@ -125,6 +130,8 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
     plant = _servo_parameters(d.plant, d.integral is not None)
     if plant is None:
         raise BuildError(f"design {str(design_path)!r} {_NOT_A_SERVO}")
+    if d.nonlinearity is None:
+        raise BuildError(f"design {str(design_path)!r} {NO_IRIDF}")
     plant = {k: float(v) for k, v in plant.items()}
     if sample_time is None and u_max is not None:
         raise BuildError(f"a torque limit u_max = {u_max!r} is for the sampled FMUs: give the sample time too")

@@ -172,6 +172,23 @@ _PBH_WAY_OUT = {
 }
 
 
+def _cluster_split(Ns, lk, r, m, eps):
+    """How far rounding ``eps`` (a perturbation of that norm) can move the ``m`` eigenvalues of
+    ``Ns`` within ``r`` of ``lk``: ``(eps (a + eps)^(m-1))^(1/m)`` with ``a`` the norm of the strictly
+    upper part of their block of a Schur form (a Jordan block of size m with couplings a moves
+    so, Lidskii). The couplings of a servo's integrator chain are those of its own states, not
+    ``||N||`` (the gear's stiffness): a cluster {0, 0, -1.2e-5} of an integral design's plant with
+    couplings 4 and 8 moves by 3.5e-3, where ``||N|| (8 n u)^(1/3)`` said 3 and dropped every
+    operating point as "not controllable". Also capped by that cruder bound."""
+    import scipy.linalg as sla
+
+    T, _, sdim = sla.schur(Ns.astype(complex), output="complex", sort=lambda z: abs(z - lk) <= r)
+    k = max(int(sdim), 1)
+    a = float(np.linalg.norm(np.triu(T[:k, :k], 1), 2))
+    split = (eps * (a + eps) ** (k - 1)) ** (1.0 / k)
+    return min(max(split, eps), float(np.linalg.norm(Ns, 2)) * (eps / float(np.linalg.norm(Ns, 2))) ** (1.0 / m))
+
+
 def pbh_defects(N, B, C):
     """Modes of ``N`` with Re >= 0 that are not controllable from B or not observable from C (PBH test).
 
@@ -218,13 +235,14 @@ def pbh_defects(N, B, C):
         # grown until it holds (the widest split, (8 n u)^(1/n), took in a real pole of a
         # stiff servo's augmented plant beside the double integrator and made it "not
         # stabilizable": ||N_s|| = 1.5e5 with the gear at 1.4e5 rad/s, the pole at -24).
-        m = 1
+        m, r = 1, norm_N * u8
         while True:
-            k = int(np.sum(np.abs(lam - lk) <= norm_N * u8 ** (1.0 / m)))
+            k = int(np.sum(np.abs(lam - lk) <= r))
             if k <= m:
                 break
-            m = k
-        delta = min(delta, norm_N * u8 ** (1.0 / m))
+            m, r = k, norm_N * u8 ** (1.0 / k)
+        if m > 1:
+            delta = min(delta, _cluster_split(Ns, lk, r, m, u8 * norm_N))
         if lk.real < -delta:
             continue
         M = lk * np.eye(n) - Ns

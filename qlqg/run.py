@@ -175,6 +175,9 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
     t_all = time.perf_counter()
     t0 = time.perf_counter()
     d, source = _start_design(plant, design_file, progress)     # nothing written yet
+    if d.nonlinearity is None:              # refused before anything in out_dir is replaced
+        from artefacts.pipeline import NO_IRIDF
+        raise _design.DesignError(f"the design {NO_IRIDF}")
     created = not out_dir.exists()
     out_dir.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".qlqg-run-", dir=out_dir))
@@ -218,6 +221,9 @@ def _compare(d, staging, progress):
     left_out = {}
     try:            # the method may refuse the counterpart on this servo: it is then left out, said once
         counterpart = _design.design(base, _design.DesignOptions.from_dict(other))
+        if counterpart.nonlinearity is None:
+            from artefacts.pipeline import NO_IRIDF
+            raise _design.DesignError(f"it {NO_IRIDF}")
     except _design.DesignError as exc:
         counterpart = None
         why = f"the {'integral' if d.integral is None else 'plain'} design is refused for this servo: {exc}"

@@ -111,3 +111,20 @@ def test_qlqg_transit_regimes_gate_only_a_fast_growth():
     assert sliding.name == "sliding" and not sliding.gates
     assert sliding.limit == pytest.approx(math.log(2) * d.tfl.crossover_rad_s / 4)
     assert all(r.gates for r in g.regimes[2:])
+
+
+def test_a_design_of_one_operating_point_is_refused_by_build_and_run_in_one_line(tmp_path, capsys):
+    # one R gives no relation N_c(sigma) for the IRIDF: the build failed deep in the FMU model
+    # ("design.json has no 'x'"); now build and run refuse it up front, naming R
+    from qlqg.cli import main
+    plant = tmp_path / "p.toml"
+    plant.write_text("[design]\nR = [1e-4]\n", encoding="utf-8")
+    assert main(["design", "--plant", str(plant), "--out", str(tmp_path / "d.json")]) == 0
+    capsys.readouterr()
+    assert main(["build", "--design", str(tmp_path / "d.json"), "--out", str(tmp_path / "b")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "has no IRIDF table" in err[0] and "[design] R" in err[0], err
+    assert main(["run", "--plant", str(plant), "--out", str(tmp_path / "r")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "has no IRIDF table" in err[0], err
+    assert not (tmp_path / "r").exists()

@@ -148,6 +148,17 @@ def test_a_stiff_servo_augmented_with_an_integrator_is_stabilizable():
     assert d.stability["lqg"]["ok"] and d.stability["qlqg"]["ok"]
 
 
+def test_a_near_stuck_cluster_of_an_integral_plant_is_judged_by_its_own_couplings():
+    """An integral design's plant with a small describing gain has eigenvalues {0, 0, -N/J_L ~ -1e-5}:
+    a cluster whose split under rounding is set by the chain's couplings (4 and 8 in the scaled
+    states), not ||N|| = 1.5e5 (the gear). The cruder bound dropped six of seven operating points
+    as "not admissible ... as good as stuck" at describing gains of 5e-7 (issue 27's corpus)."""
+    p = design.servo_plant(J_m=1.07e-06, B_m=9.88e-07, N_G=16.6, K_G=5.71e6, J_L=0.0411, T_c=0.000811)
+    d = design.design(p, specs=False, integral=True)
+    assert len(d.operating_points) == len(d.options.R) and not d.dropped
+    assert d.nonlinearity is not None
+
+
 def test_a_hidden_uncontrollable_mode_of_a_stiff_servo_is_still_found():
     """The scaled test still fails where it must: a fifth, uncoupled integrator beside a stiff
     servo is neither controllable nor observable."""
@@ -236,35 +247,67 @@ def test_a_crossover_outside_the_grid_is_found(k):
     assert crossover_frequency(target_loop([[0.0]], [[1.0]], [k])) == pytest.approx(k, rel=1e-12)
 
 
-#: The servos of the issue that first failed `qlqg run --plant`: a user's own servo, a large
-#: friction (an R without a fixed point) and a stiff gearbox (once called not stabilizable).
-RUN_SERVOS = {
-    "user": {"J_m": 3e-5, "B_m": 1e-4, "N_G": 50, "K_G": 2e4, "J_L": 0.2, "T_c": 0.5},
-    "T_c=2": {"T_c": 2.0},
-    "K_G=1e6": {"K_G": 1e6},
+#: Issue 27's servos of users (a precision stage, a robot joint, the joint with integral action), whose
+#: runs diverged, failed side studies and drew verdicts from diverged runs.
+ISSUE_SERVOS = {
+    "stage": {"plant": {"J_m": 2e-6, "B_m": 5e-6, "N_G": 8, "K_G": 1500, "J_L": 2e-3, "T_c": 0.02}},
+    "robot": {"plant": {"J_m": 4e-4, "B_m": 2e-3, "N_G": 120, "K_G": 3e5, "J_L": 6, "T_c": 5}},
+    "robot+integral": {"plant": {"J_m": 4e-4, "B_m": 2e-3, "N_G": 120, "K_G": 3e5, "J_L": 6, "T_c": 5},
+                       "design": {"integral": True}},
 }
+#: The seeded corpus through `qlqg run` (issue 27): the first RUN_DRAWS servos drawn log-uniformly
+#: over the box with RUN_SEED (three significant digits, as a user writes them).
+RUN_SEED, RUN_DRAWS = 27, 3
 
 
-@pytest.mark.parametrize("name", list(RUN_SERVOS))
-def test_qlqg_run_completes_for_servos_of_the_box(name, tmp_path, capsys):
+def run_corpus():
+    rng = np.random.default_rng(RUN_SEED)
+    out = dict(ISSUE_SERVOS)
+    for i in range(RUN_DRAWS):
+        p = {}
+        for k, (lo, hi) in SERVO_BOX.items():
+            lo_ = lo if lo > 0 else hi * 1e-5
+            p[k] = float(f"{math.exp(rng.uniform(math.log(lo_), math.log(hi))):.3g}")
+        out[f"draw{i}"] = {"plant": p}
+    return out
+
+
+RUN_CORPUS = run_corpus()
+#: No number of a report may be a percentage this large (issue 27: 8e14 % judged as a claim).
+ABSURD_PCT = 1e4
+
+
+def _percentages(text):
+    """Every number printed with a % sign in ``text``."""
+    import re
+    return [float(m) for m in re.findall(r"([-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?) ?%", text)]
+
+
+@pytest.mark.parametrize("name", list(RUN_CORPUS))
+def test_qlqg_run_is_honest_for_servos_of_the_box(name, tmp_path, capsys):
+    """Issue 27's bar: `qlqg run --plant` exits 0 with every side study (sections 6-8), nothing
+    diverged, no percentage above 1e4 % and no NaN or inf in the report."""
     plant = tmp_path / "plant.json"
-    plant.write_text(json.dumps({"plant": RUN_SERVOS[name]}), encoding="utf-8")
+    plant.write_text(json.dumps(RUN_CORPUS[name]), encoding="utf-8")
     out = tmp_path / "run"
-    # the user's servo with every side study of section 6 (section 7 runs in test_run and test_comparison);
-    # the other two without the slowest two and section 8 (the suite's time)
-    skip = ["--skip", "compare"] + ([] if name == "user" else ["--skip", "psi", "--skip", "montecarlo",
-                                                               "--skip", "rho-trade", "--skip", "sampled"])
-    assert main(["run", "--plant", str(plant), "--out", str(out), "--quiet", *skip]) == 0, capsys.readouterr().err
+    assert main(["run", "--plant", str(plant), "--out", str(out), "--quiet"]) == 0, capsys.readouterr().err
     report = (out / "report.md").read_text(encoding="utf-8")
     d = design.read_design(out / "design.json")
-    assert d.plant.parameters == {**design.plant.SERVO_DEFAULTS, **RUN_SERVOS[name]}
+    assert d.plant.parameters == {**design.plant.SERVO_DEFAULTS, **RUN_CORPUS[name]["plant"]}
     assert len(list((out / "experiments").glob("*.csv"))) == 6
-    assert len(list((out / "figures").glob("*.png"))) >= 8
-    assert "failed" not in report.split("## 1.")[0]          # no study failed (named at the top)
+    for csv in (out / "experiments").glob("*.csv"):          # nothing diverged, by the data itself
+        data = np.genfromtxt(csv, delimiter=",", names=True)
+        from cosim.metrics import diverged
+        assert not diverged(data["r"], data["y"]), csv.name
+    head = report.split("## 0.")[0]
+    assert "failed" not in head and "diverged" not in head.lower(), head
+    big = [v for v in _percentages(report) if abs(v) > ABSURD_PCT]
+    assert not big, big
+    import re
+    assert not re.search(r"\b(nan|inf)\b", report), [ln for ln in report.splitlines()
+                                                      if re.search(r"\b(nan|inf)\b", ln)][:3]
     for x in d.dropped:
         assert f"| {x['R']:g} | " in report
-    if name == "T_c=2":
-        assert [x["R"] for x in d.dropped] == [1e-7]
 
 
 def test_a_zero_variance_rounded_below_zero_is_zero_but_a_negative_one_is_not():
