@@ -12,6 +12,7 @@
 """
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,13 @@ from report.figures import _plt, _save
 __all__ = ["make_validation_figures"]
 
 _STYLE = {"qlqg": ("QLQG/LTR", "C0", "o"), "lqg": ("LQG/LTR", "C3", "s")}
+
+
+def _drawable(p, key):
+    """Whether point ``p`` has a prediction and a finite estimate with its CI of ``key``."""
+    sim = p["simulated"][key]
+    vals = [p["predicted"].get(key), sim.get("mean"), *(sim.get("ci95") or [None, None])]
+    return all(v is not None and np.isfinite(v) for v in vals)
 
 
 def _sigma_figure(points, path):
@@ -36,7 +44,9 @@ def _sigma_figure(points, path):
         ax, rx = axes[0, j], axes[1, j]
         ratios = []                 # (R drawn, ratio, color) of the bottom panel
         for c, (name, color, marker) in _STYLE.items():
-            pts = sorted((p for p in points if p["controller"] == c), key=lambda p: p["R"])
+            # a point drawn needs a number on both sides: a load stuck all run has no measured
+            # describing gain (its estimate is null), which no curve can show
+            pts = sorted((p for p in points if p["controller"] == c and _drawable(p, key)), key=lambda p: p["R"])
             if not pts:
                 continue
             R = np.array([p["R"] for p in pts])
@@ -80,10 +90,10 @@ def _sigma_figure(points, path):
     return fig
 
 
-def _hist_figure(points, path):
+def _hist_figure(points, path, not_drawn=()):
     plt = _plt()
-    Rs = sorted({p["R"] for p in points}, reverse=True)
-    ctrls = [c for c in _STYLE if any(p["controller"] == c for p in points)]
+    Rs = sorted({p["R"] for p in [*points, *not_drawn]}, reverse=True)
+    ctrls = [c for c in _STYLE if any(p["controller"] == c for p in [*points, *not_drawn])]
     # at least 6.5 in wide: the two-line title does not fit above one or two panels
     fig, axes = plt.subplots(len(ctrls), len(Rs), figsize=(max(2.1 * len(Rs) + 1, 6.5), 2.3 * len(ctrls) + 0.6),
                              squeeze=False, sharex=True)
@@ -92,13 +102,21 @@ def _hist_figure(points, path):
             ax = axes[i, j]
             p = next((q for q in points if q["controller"] == c and q["R"] == R), None)
             if p is None:
-                ax.set_visible(False)
+                gone = next((q for q in not_drawn if q["controller"] == c and q["R"] == R), None)
+                if gone is None:
+                    ax.set_visible(False)
+                else:           # a panel that says why it is empty, never a blank one
+                    ax.set_title(f"{_STYLE[c][0]}, R = {R:.0e}", fontsize=8)
+                    ax.text(0.5, 0.5, "not drawn:\n" + textwrap.fill(textwrap.shorten(str(gone["reason"]), 260, placeholder=" ..."), 34),
+                            transform=ax.transAxes, ha="center", va="center", fontsize=6.5)
+                    ax.set_yticks([])
                 continue
             h = p["hist"]
             edges = np.asarray(h["edges_over_sigma_pred"])
             counts = np.asarray(h["counts_nonzero"][1:-1], dtype=float)
             total = sum(h["counts_nonzero"]) / max(1e-300, 1 - h["zero_fraction"])
-            dens = counts / (total * np.diff(edges))        # density of the continuous part
+            # density of the continuous part (none of a load stuck all run: no bars)
+            dens = counts / (total * np.diff(edges)) if total > 0 else np.zeros_like(counts)
             ax.stairs(dens, edges, fill=True, alpha=0.45, color=_STYLE[c][1], label="co-simulated")
             x = np.linspace(edges[0], edges[-1], 400)
             ax.plot(x, np.exp(-x * x / 2) / np.sqrt(2 * np.pi), "k-", lw=1.0, label="Gaussian, predicted sigma")
@@ -123,5 +141,5 @@ def make_validation_figures(data, out_dir):
     points = data["points"]
     figs = {"sigma": out_dir / "validation_sigma.png", "hist": out_dir / "validation_hist.png"}
     _sigma_figure(points, figs["sigma"])
-    _hist_figure(points, figs["hist"])
+    _hist_figure(points, figs["hist"], data.get("not_drawn") or ())
     return figs

@@ -305,3 +305,26 @@ def test_sweep_metrics_figure_marks_diverged_cases_and_keeps_its_axes(tmp_path):
         assert all(0.9 < y <= 1.0 for y in marks.get_ydata()) and marks.get_transform() == ax.get_xaxis_transform()
     overshoot = fig.axes[0]
     assert overshoot.get_ylim()[1] < 10.0          # the one bounded value, 2 %
+
+
+def test_validation_figures_take_a_stuck_load_and_say_what_they_cannot_draw(tmp_path):
+    # a box servo's short Monte Carlo (issue 27 corpus, seed 27 draw 0): the LQG/LTR loop's load
+    # sticks all run at R = 1e-7 (no measured describing gain: null) and the QLQG/LTR loop has
+    # no stationary prediction there; the figures failed the whole study with a TypeError
+    import json
+    from pathlib import Path
+
+    from report.validation_figures import make_validation_figures
+
+    data = json.loads((Path(__file__).parent / "data" / "validation_stuck_points.json").read_text())
+    pts = [p for p in data["points"] if p["prediction"] == "ok"]
+    gone = [{"controller": p["controller"], "R": p["R"], "reason": p["prediction_reason"]}
+            for p in data["points"] if p["prediction"] != "ok"]
+    assert gone and any(p["simulated"]["describing_gain"]["mean"] is None for p in pts)
+    from report.validation_figures import _hist_figure
+
+    figs = make_validation_figures({"points": pts, "not_drawn": gone}, tmp_path)
+    assert all(p.is_file() for p in figs.values())
+    hist = _hist_figure(pts, tmp_path / "h.png", gone)
+    texts = [t.get_text() for ax in hist.axes for t in ax.texts]
+    assert any(t.startswith("not drawn:") and "stationary prediction" in t.replace("\n", " ") for t in texts)
