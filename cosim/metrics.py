@@ -47,8 +47,11 @@ _NUMERIC = ("overshoot_pct", "settling_time_s", "steady_state_error", "rise_time
 
 
 def diverged(r, y, factor=10.0):
-    """Whether a step response diverged: non-finite, ``|y|`` beyond ``factor * max|r|``, or
-    an error ``|y - r|`` above ``max|r|`` that grew more than twofold over the run's last half.
+    """Whether a step response diverged, unmistakably: non-finite, ``|y|`` beyond ``factor * max|r|``,
+    or an error ``|y - r|`` in the run's last half above ``factor`` times both ``max|r|`` and the
+    error of its second quarter. A response still on its way to a far rest at the end of the run
+    (a load pushed past its target by a disturbance, its error doubled in the last half) is no
+    divergence: its numbers are measured and shown as they are.
 
     Parameters
     ----------
@@ -68,7 +71,7 @@ def diverged(r, y, factor=10.0):
     if half < 2:
         return False
     early, late = float(np.max(e[half // 2:half])), float(np.max(e[half:]))
-    return bool(late > scale and late > 2.0 * early)
+    return bool(late > factor * max(early, scale))
 
 
 def diverged_metrics() -> dict:

@@ -137,7 +137,12 @@ def test_diverged():
     t = np.linspace(0, 2, 201)
     r = np.full_like(t, 0.1)
     assert not diverged(r, 0.1 * (1 - np.exp(-5 * t)))
-    assert diverged(r, 0.1 * np.exp(t) * np.cos(20 * t))
+    assert diverged(r, 0.1 * np.exp(3 * t) * np.cos(20 * t))               # |y| past 10 max|r|
+    e = np.where(t < 1, 0.0, 0.11 * np.exp(4 * (t - 1)))                    # growth 11x in the last half
+    assert diverged(r, r + e) and not diverged(r, r + np.minimum(e, 0.15))
+    # a load pushed past its target by a disturbance from t = 1, still moving at the end (issue 27
+    # corpus: its error doubled in the last half): no divergence, its numbers are measured
+    assert not diverged(r, 0.1 + 0.1 * np.clip(t - 1.0, 0.0, None))
     assert diverged(r, np.where(t > 1, np.nan, 0.1))
     assert not diverged(r, 0.1 + 0.05 * np.exp(-t) * np.cos(20 * t))
 
