@@ -67,7 +67,10 @@ def test_params_disturbance_step_metrics_and_meta(b, tmp_path):
     metrics = json.loads(mj.read_text())["metrics"]
     assert set(metrics) == set(expected)
     for k, v in expected.items():
-        assert (metrics[k] is None and math.isnan(v)) or metrics[k] == pytest.approx(v, rel=1e-12)
+        if isinstance(v, str):                      # the run's status: "ok"
+            assert metrics[k] == v == "ok"
+        else:
+            assert (metrics[k] is None and math.isnan(v)) or metrics[k] == pytest.approx(v, rel=1e-12)
         assert meta["metrics"][k] == metrics[k]
 
 
