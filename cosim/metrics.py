@@ -46,17 +46,27 @@ _NUMERIC = ("overshoot_pct", "settling_time_s", "steady_state_error", "rise_time
             "peak", "final")
 
 
-def diverged(r, y, factor=10.0):
-    """Whether a step response diverged, unmistakably: non-finite, ``|y|`` beyond ``factor * max|r|``,
-    or an error ``|y - r|`` in the run's last half above ``factor`` times both ``max|r|`` and the
-    error of its second quarter. A response still on its way to a far rest at the end of the run
-    (a load pushed past its target by a disturbance, its error doubled in the last half) is no
-    divergence: its numbers are measured and shown as they are.
+def diverged(r, y, factor=10.0, unstable=False):
+    """Whether a step response diverged: non-finite, ``|y|`` beyond ``factor * max|r|``, or an error
+    ``|y - r|`` that grew away in the run's last half.
+
+    What "grew away" takes depends on what is known of the loop. Unmistakable growth by default:
+    an error in the last half above ``factor`` times both ``max|r|`` and the error of the run's
+    second quarter (a response still on its way to a far rest at the end, a load pushed past its
+    target by a disturbance whose error doubled in the last half, is no divergence: its numbers
+    are measured and shown as they are). With ``unstable`` (the run's own loop predicted unstable
+    at its step, :func:`cosim.stability.check_step`), growth confirms the prediction: an error
+    above ``max|r|`` that more than doubled over the last half (four steps of a loop of spectral
+    radius 2 at h = 0.5 s).
 
     Parameters
     ----------
     r, y : array_like
         Command and output of a co-simulation.
+    factor : float
+        The bound on ``|y|`` and the default growth, relative to ``max|r|``.
+    unstable : bool
+        The run's linearized loop is unstable at its step.
     """
     r, y = np.asarray(r, float), np.asarray(y, float)
     if len(y) == 0:
@@ -71,6 +81,8 @@ def diverged(r, y, factor=10.0):
     if half < 2:
         return False
     early, late = float(np.max(e[half // 2:half])), float(np.max(e[half:]))
+    if unstable:
+        return bool(late > scale and late > 2.0 * early)
     return bool(late > factor * max(early, scale))
 
 
@@ -79,7 +91,7 @@ def diverged_metrics() -> dict:
     return {**{k: math.nan for k in _NUMERIC}, "status": DIVERGED}
 
 
-def step_metrics(t, r, y, threshold: float = SETTLING_THRESHOLD) -> dict[str, float]:
+def step_metrics(t, r, y, threshold: float = SETTLING_THRESHOLD, unstable: bool = False) -> dict[str, float]:
     """Step-response metrics of the normalized response y/r (definitions in the module doc).
 
     Parameters
@@ -92,6 +104,8 @@ def step_metrics(t, r, y, threshold: float = SETTLING_THRESHOLD) -> dict[str, fl
         The response [rad], same length as ``t``.
     threshold : float
         Settling band, relative (default 0.02).
+    unstable : bool
+        The run's loop is predicted unstable at its step (:func:`diverged`).
 
     Returns
     -------
@@ -124,7 +138,7 @@ def step_metrics(t, r, y, threshold: float = SETTLING_THRESHOLD) -> dict[str, fl
     amplitude = float(r_arr[-1])
     if amplitude == 0.0:
         raise ValueError("the command r is 0 at the end of the run; cannot normalize y/r")
-    if diverged(r_arr, y):
+    if diverged(r_arr, y, unstable=unstable):
         return diverged_metrics()
     yn = y / amplitude
     final = float(yn[-1])

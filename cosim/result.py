@@ -190,7 +190,8 @@ def write_csv(result: CosimResult, path: str | os.PathLike) -> Path | None:
         data = result.meta()
         if "r" in names and "y" in names:   # a servo response that grew without bound is flagged
             from .metrics import DIVERGED, OK, diverged
-            data["diverged"] = diverged(result.data["r"], result.data["y"])
+            status = ((result.info or {}).get("metrics") or {}).get("status")     # the run's own verdict
+            data["diverged"] = status == DIVERGED if status else diverged(result.data["r"], result.data["y"])
             data["status"] = DIVERGED if data["diverged"] else OK
         json.dump(data, fh, indent=2)
         fh.write("\n")

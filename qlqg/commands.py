@@ -138,8 +138,9 @@ def add_cosim(subparsers):
     return p
 
 
-def _command_metrics(res, reference):
-    """Step metrics of a step run, tracking-error metrics of a --reference run (rad)."""
+def _command_metrics(res, reference, unstable=False):
+    """Step metrics of a step run, tracking-error metrics of a --reference run (rad); ``unstable``: the
+    step check predicts the loop unstable at this h (:func:`cosim.metrics.diverged`)."""
     import numpy as np
 
     from cosim.metrics import DIVERGED, OK, diverged, step_metrics
@@ -147,9 +148,10 @@ def _command_metrics(res, reference):
     t, r, y = res["time"], res["r"], res["y"]
     if reference is None:
         if r[-1] == 0:
-            return {"status": DIVERGED if diverged(r, y) else OK}
-        return {k: (v if isinstance(v, str) else float(v)) for k, v in step_metrics(t, r, y).items()}
-    if diverged(r, y):
+            return {"status": DIVERGED if diverged(r, y, unstable=unstable) else OK}
+        return {k: (v if isinstance(v, str) else float(v))
+                for k, v in step_metrics(t, r, y, unstable=unstable).items()}
+    if diverged(r, y, unstable=unstable):
         return {"max_abs_error_rad": math.nan, "rms_error_rad": math.nan, "final_error_rad": math.nan,
                 "status": DIVERGED}
     e = y - r
@@ -273,7 +275,7 @@ def run_cosim(args):
         raise _error(str(exc).replace("\n", " ")) from exc
     except ValueError as exc:
         raise _error(exc) from exc
-    metrics = _command_metrics(res, reference)
+    metrics = _command_metrics(res, reference, unstable=check is not None and not check.stable)
     res.info = _finite_or_null({**info, "metrics": metrics})
     if args.metrics_json is not None:
         _write_json(args.metrics_json, {"command": command, "metrics": metrics})

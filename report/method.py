@@ -358,16 +358,9 @@ def _trade_lines(rows, thr, design_rho=0.01, bounds=None):
 
 
 def _trade_diverged(r) -> bool:
-    """A rho-trade row whose 50 deg step diverged: its status, a torque or overshoot that is not a
-    number, or a peak y/r beyond the factor by which :func:`cosim.metrics.diverged` calls a step
-    diverged (its first criterion, ``|y| > factor max|r|``, read off the overshoot)."""
-    import inspect
-
-    from cosim.metrics import diverged
-
-    factor = inspect.signature(diverged).parameters["factor"].default
-    return (r.get("status") == "diverged" or not _num(r.get("peak_u_Nm")) or not _num(r.get("overshoot_pct"))
-            or r["overshoot_pct"] > 100.0 * (factor - 1.0))
+    """A rho-trade row whose 50 deg step diverged (``studies.rho_trade`` marks it so, with no
+    torque or overshoot), or has no torque or overshoot to price."""
+    return r.get("status") == "diverged" or not _num(r.get("peak_u_Nm")) or not _num(r.get("overshoot_pct"))
 
 
 def spec3_cost_sentence(meet, ref) -> str:

@@ -571,13 +571,15 @@ def test_the_monte_carlo_points_are_called_what_they_are():
     assert which_points_text([1e-1, 1e-2, 1e-3], robot) == " (3 of the design's 6 operating points)"
 
 
-def test_a_rho_trade_step_beyond_the_divergence_factor_prices_nothing():
-    """The stage's rho-trade rows (overshoots of 8.2e14 %, torques of 7.5e12 N.m) carried no status:
-    a peak y/r beyond cosim.metrics' divergence factor is a diverged step all the same."""
+def test_a_diverged_rho_trade_step_prices_nothing():
+    """The stage's rho-trade rows (overshoots of 8.2e14 %, torques of 7.5e12 N.m): studies.rho_trade
+    marks such a step diverged with no numbers (tests/test_rho_trade.py); a row so marked, or one
+    without a torque, prices nothing."""
     from report.method import trade_sentence
 
     thr = {"spec3_rho_max": 5.2e-3, "spec4_rho_min": 1.4e-3, "lo": 1e-5, "hi": 0.1}
     rows = [_trade_row(0.01, False, True, 7.53e12, ext=False, T=-23.3), _trade_row(0.001, True, False, 2.06e8)]
-    rows[0]["overshoot_pct"], rows[1]["overshoot_pct"] = 8.23e14, 2.1e10
+    rows[0]["status"] = "diverged"
+    rows[1]["peak_u_Nm"] = None
     text = trade_sentence(rows, thr, 0.01)
     assert "times" not in text and "N.m" not in text and "diverged" in text, text

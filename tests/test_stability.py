@@ -143,6 +143,9 @@ def test_diverged():
     # a load pushed past its target by a disturbance from t = 1, still moving at the end (issue 27
     # corpus: its error doubled in the last half): no divergence, its numbers are measured
     assert not diverged(r, 0.1 + 0.1 * np.clip(t - 1.0, 0.0, None))
+    # a loop the step check predicts unstable: growth confirms it (four steps at h = 0.5 s, radius 2.05)
+    r5, y5 = np.full(5, 0.0873), np.array([0.0, 0.0, 0.327, 0.727, -0.101])
+    assert diverged(r5, y5, unstable=True) and not diverged(r5, y5)
     assert diverged(r, np.where(t > 1, np.nan, 0.1))
     assert not diverged(r, 0.1 + 0.05 * np.exp(-t) * np.cos(20 * t))
 
