@@ -513,6 +513,7 @@ def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] 
         L += status_lines(method)
     from report import plant as report_plant
     paper_servo = report_plant.is_paper_design(d)
+    L += report_plant.baseline_lines(d)
     L += report_plant.plant_lines(d, source=settings.get("source"), plant_fmu=settings.get("plant_fmu"))
     L += _design_section(d) if paper_servo else report_plant.design_lines(d)
     L += dropped_lines(d)

@@ -59,9 +59,12 @@ def other_options(d) -> list[str]:
     """``["rho = 0.02 (paper: 0.01)", ...]``: the method options in which ``d`` is not the paper's."""
     from design import DesignOptions
 
+    from design.qlqg import PAPER_LINEAR_GAIN
+
     paper = DesignOptions()
     show = lambda v: list(v) if isinstance(v, tuple) else v  # noqa: E731
-    out = [f"{k} = {show(getattr(d.options, k))} (paper: {show(getattr(paper, k))})"
+    papers = lambda k: PAPER_LINEAR_GAIN if k == "linear_gain" else show(getattr(paper, k))  # noqa: E731
+    out = [f"{k} = {show(getattr(d.options, k))} (paper: {papers(k)})"
            for k in METHOD_OPTIONS if getattr(d.options, k) != getattr(paper, k)]
     if getattr(d, "integral", None) is not None:
         out.insert(0, "integral = true: the compensators have integral action (section 7; the paper's have "
@@ -248,6 +251,17 @@ def integral_lines(d) -> list[str]:
     return lines + [""]
 
 
+def baseline_lines(d) -> list[str]:
+    """The stability gate's word on the LQG/LTR baseline (:mod:`design.gate`) when it is not section
+    4.1's: its ``linear_gain`` scaled to the plant, and why; [] for the paper's."""
+    note = getattr(d.lqg_ltr, "note", None)
+    if not note:
+        return []
+    lqg = compensator_label("lqg", getattr(d, "integral", None) is not None)
+    return [f"**The {lqg} baseline is not section 4.1's**: {note}. Its gain G, Fig. 6-8 and every "
+            f"{lqg} result below are of this baseline (`design.gate`, design.json `lqg_ltr.note`).", ""]
+
+
 def design_lines(d) -> list[str]:
     """``## 1. Design`` for another servo: the design's numbers, no paper column."""
     integral = getattr(d, "integral", None) is not None
@@ -258,6 +272,7 @@ def design_lines(d) -> list[str]:
          f"| TFL crossover (Fig. 5) [rad/s] | {d.tfl.crossover_rad_s:.4g} |",
          f"| filter gain H (Eq. 9) | {_vec(d.H)} |",
          f"| LTR rho | {d.lqg_ltr.rho:g} |",
+         f"| {lqg} linear gain (section 4.1) | {d.lqg_ltr.linear_gain:.4g} ({d.lqg_ltr.linear_gain_source}) |",
          f"| {lqg} gain G (Eq. 15) | {_vec(d.lqg_ltr.G)} |",
          f"| {qlqg} final G | {_vec(d.G)} |",
          f"| gain rule | {d.describe_gain()} |", ""]

@@ -128,3 +128,15 @@ def test_a_design_of_one_operating_point_is_refused_by_build_and_run_in_one_line
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "has no IRIDF table" in err[0], err
     assert not (tmp_path / "r").exists()
+
+
+def test_the_report_says_the_baseline_is_scaled(stage):
+    # the console and design.json said linear_gain was scaled; report.md never did (review of issue 27)
+    from report.plant import baseline_lines, design_lines, other_options
+
+    top = "\n".join(baseline_lines(stage))
+    assert "**The LQG/LTR baseline is not section 4.1's**" in top and stage.lqg_ltr.note in top
+    assert f"| LQG/LTR linear gain (section 4.1) | {stage.lqg_ltr.linear_gain:.4g} (scaled) |" in design_lines(stage)
+    assert baseline_lines(design.design(specs=False)) == []
+    given = design.design(design.servo_plant(**ROBOT), specs=False, linear_gain=2.0)
+    assert "linear_gain = 2.0 (paper: 1.0)" in other_options(given)
