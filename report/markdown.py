@@ -455,6 +455,9 @@ def _reference_lines(reference: Mapping | None, experiments=(), integral=False) 
             L.append(gap_row(name, None, None))
         elif e is None:
             L.append(f"| {name} | {100 * gap:.3g} | - | not judged (no co-simulation to read the tolerance off) |")
+        elif never_moves(e):        # the tolerance is read off the motion: a load that never moves has none
+            L.append(f"| {name} | {100 * gap:.3g} | - | not judged (stuck: the load never moves, so the hold's "
+                     "error has no motion to be read off) |")
         else:
             L.append(gap_row(name, gap, gap_tolerance(e.y, e.r)))
     L.append("")

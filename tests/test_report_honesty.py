@@ -583,3 +583,19 @@ def test_a_diverged_rho_trade_step_prices_nothing():
     rows[1]["peak_u_Nm"] = None
     text = trade_sentence(rows, thr, 0.01)
     assert "times" not in text and "N.m" not in text and "diverged" in text, text
+
+
+def test_section_3_does_not_judge_a_stuck_run():
+    # review of issue 27: the tolerance (1 + 2 TV) max|dy| / 2|r| is 0 for a load that never moves, so
+    # a stuck run passed (robot: gap 0) or failed (stage: gap 0.00366 %) by chance
+    import numpy as np
+
+    from report.markdown import _reference_lines
+    from studies.experiments import Experiment
+
+    t = np.linspace(0, 2, 2001)
+    stuck = Experiment("lqg", 0.5, t, np.full_like(t, 0.00873), 1.13e-6 * (1 - np.exp(-t)), 0 * t,
+                       {"status": "ok", "steady_state_error": 1.0})
+    row = [ln for ln in _reference_lines({"LQG/LTR 0.5 deg": 3.66e-5}, [stuck]) if ln.startswith("| LQG/LTR 0.5")]
+    assert row == ["| LQG/LTR 0.5 deg | 0.00366 | - | not judged (stuck: the load never moves, so the hold's "
+                   "error has no motion to be read off) |"]
