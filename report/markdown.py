@@ -464,6 +464,22 @@ def _reference_lines(reference: Mapping | None, experiments=(), integral=False) 
     return L
 
 
+def step_check_lines(experiments, integral=False) -> list[str]:
+    """What the step check (:mod:`cosim.stability`) says of each loop at the experiments' h, where it
+    is not fine (a loop unstable or under-resolved at h): its numbers below are of that sampled loop."""
+    seen, L = set(), []
+    for e in experiments:
+        chk = (getattr(e, "extra", None) or {}).get("step_check")
+        if not chk or chk["ok"] or e.controller in seen:
+            continue
+        seen.add(e.controller)
+        name = compensator_label(e.controller, integral)
+        L.append(f"**Step check, {name}**: {chk['message']}. Its rows below are of the loop as the master "
+                 "samples it at this h" + ("" if chk["stable"] else ", which its linearization calls unstable: "
+                                           "read them as that loop's, not the continuous servo's") + ".")
+    return L + [""] if L else []
+
+
 def diverged_lines(experiments, comparison=None, integral=False) -> list[str]:
     """The top of the report: which runs diverged (none: no line)."""
     from report.comparison import diverged_runs
@@ -539,6 +555,7 @@ def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] 
           f"* stuck: a response that never leaves zero (max_t |y/r| < {SETTLING_THRESHOLD:g}, inside the "
           "settling band around its start): the load never moves, and no verdict on its speed or "
           "overshoot is drawn from it.", ""]
+    L += step_check_lines(experiments, integral)
     L += _metrics_table(experiments, integral)
     L.append("")
     L += _claims_lines(experiments, d) if paper_servo else report_plant.claims_lines(d, experiments)

@@ -27,6 +27,7 @@ __all__ = [
     "step_metrics",
     "run_experiment",
     "run_experiments",
+    "step_check",
     "SETTLING_THRESHOLD",
 ]
 
@@ -71,7 +72,7 @@ class Experiment:
 
 def run_experiment(build_dir: str | os.PathLike, controller: str, amplitude_deg: float, *,
                    stop_time: float = 2.0, step_size: float = 1e-3, algorithm: str = "jacobi",
-                   out_dir: str | os.PathLike | None = None) -> Experiment:
+                   out_dir: str | os.PathLike | None = None, check=None) -> Experiment:
     """Co-simulate one step experiment on the built SSP of ``controller``.
 
     Parameters
@@ -85,6 +86,10 @@ def run_experiment(build_dir: str | os.PathLike, controller: str, amplitude_deg:
         As in :func:`cosim.master.simulate`.
     out_dir : path-like, optional
         Write the co-simulation CSV as ``<out_dir>/<controller>_<A>deg.csv``.
+    check : cosim.stability.StepCheck, optional
+        The loop's verdict on the step size (:func:`step_check`): where it predicts the loop
+        unstable at h, a growth of the error confirms a divergence (:func:`cosim.metrics.diverged`);
+        it is kept in ``extra["step_check"]``.
     """
     import time as _time
     from cosim.master import simulate
@@ -100,10 +105,24 @@ def run_experiment(build_dir: str | os.PathLike, controller: str, amplitude_deg:
     res = simulate(ssp, step_deg=float(amplitude_deg), stop_time=stop_time, step_size=step_size,
                    algorithm=algorithm, out=csv)
     wall = _time.perf_counter() - t0
-    metrics = step_metrics(res["time"], res["r"], res["y"])
+    metrics = step_metrics(res["time"], res["r"], res["y"], unstable=check is not None and not check.stable)
+    extra = {} if check is None else {"step_check": {"ok": bool(check.ok), "stable": bool(check.stable),
+                                                     "message": check.message()}}
     return Experiment(controller=controller, amplitude_deg=float(amplitude_deg), time=res["time"].copy(),
                       r=res["r"].copy(), y=res["y"].copy(), u=res["u"].copy(), metrics=metrics,
-                      csv=csv, wall_time_s=wall)
+                      csv=csv, wall_time_s=wall, extra=extra)
+
+
+def step_check(build_dir, controller, step_size, algorithm="jacobi"):
+    """The linearized loop's verdict on the step size (:func:`cosim.stability.check_step`) for the
+    compensator FMU of ``controller`` in ``build_dir``, or None where it cannot be made."""
+    from cosim.stability import check_step, loop_from_fmu
+
+    try:
+        loop = loop_from_fmu(Path(build_dir) / CONTROLLERS[controller][1])
+        return None if loop is None else check_step(loop, step_size, algorithm)
+    except (OSError, ValueError):
+        return None
 
 
 def _growth_text(y):
@@ -143,9 +162,12 @@ def run_experiments(build_dir: str | os.PathLike, *, amplitudes_deg: Sequence[fl
     out = []
     suffix = " + integral" if integral else ""
     for c in controllers:
+        check = step_check(build_dir, c, step_size, algorithm)
+        if check is not None and not check.ok and progress is not None:    # said before the runs, as cosim does
+            progress(f"warning: {CONTROLLERS[c][0]}{suffix}: {check.message()}")
         for a in amplitudes_deg:
             e = run_experiment(build_dir, c, a, stop_time=stop_time, step_size=step_size,
-                               algorithm=algorithm, out_dir=out_dir)
+                               algorithm=algorithm, out_dir=out_dir, check=check)
             out.append(e)
             if progress is not None and e.diverged:
                 progress(f"{e.label + suffix:8s} {a:5g} deg: DIVERGED ({_growth_text(e.y)} for a {a:g} deg step): "

@@ -599,3 +599,22 @@ def test_section_3_does_not_judge_a_stuck_run():
     row = [ln for ln in _reference_lines({"LQG/LTR 0.5 deg": 3.66e-5}, [stuck]) if ln.startswith("| LQG/LTR 0.5")]
     assert row == ["| LQG/LTR 0.5 deg | 0.00366 | - | not judged (stuck: the load never moves, so the hold's "
                    "error has no motion to be read off) |"]
+
+
+def test_section_2_says_when_the_step_check_finds_the_sampled_loop_unstable():
+    # review of issue 27 (an undamped gear): qlqg run co-simulated at h = 1 ms beyond the loop's own
+    # stability limit, silently; cosim warned for the same SSPs
+    import numpy as np
+
+    from report.markdown import step_check_lines
+    from studies.experiments import Experiment
+
+    t = np.linspace(0, 2, 201)
+    msg = "the coupled loop is unstable at h = 0.001 s (...: spectral radius 1 + 5.6e-06 > 1)"
+    e = [Experiment(c, a, t, 0 * t + 1, 0 * t + 1, 0 * t, {"status": "ok"},
+                    extra={"step_check": {"ok": c == "qlqg", "stable": c == "qlqg", "message": "" if c == "qlqg" else msg}})
+         for c in ("lqg", "qlqg") for a in (0.5, 5.0)]
+    text = "\n".join(step_check_lines(e))
+    assert text.count("**Step check") == 1 and "**Step check, LQG/LTR**: " + msg in text
+    assert "calls unstable" in text
+    assert step_check_lines(e[2:]) == []
