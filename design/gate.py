@@ -26,12 +26,15 @@ the eigensolver, :func:`design.solvers.backward_error_bound`); within it, the
 regime is marginal (a mode at 0 the loop does not move, such as an integral
 design's integrator while the load is stuck) and not unstable.
 
-Which regimes gate: all of them for a linear compensator (it stays in each);
-for QLQG/LTR the operating points (the design's own loops), while ``sliding``
-and ``stuck`` are regimes its nonlinearity only passes through (its slope
-follows the estimated speed), so they fail the gate only where their growth
-over the loop's settling time ``4 / w_c`` exceeds a factor 2
-(``alpha > ln 2 w_c / 4``): a slower growth ends with the regime.
+Which regimes gate: the operating points in full, for every compensator (the
+stationary regimes of Eq. (35), where the loop stays). ``sliding`` and ``stuck``
+are regimes a loop passes through, whatever the compensator: a move ends with the
+load at rest (stuck), and a stuck load breaks away once the torque exceeds its
+friction. They fail the gate where their growth over the loop's settling time
+``4 / w_c`` exceeds a factor 2 (``alpha > ln 2 w_c / 4``): a slower growth ends
+with the regime (an undamped gear, ``B_m = 0``, leaves the LQG/LTR loop sliding at
++0.03 1/s, an e-fold in 32 s against a settling time of 0.36 s; the light load
+of the precision stage at +14.1 1/s grows 150-fold within it).
 """
 from __future__ import annotations
 
@@ -70,7 +73,7 @@ class Regime:
         if not self.unstable:
             state = "stable" if self.re_max < -self.tol else "marginal, within rounding"
         elif self.ok:
-            state = f"unstable, e-folds in {1.0 / self.re_max:.3g} s, slower than its transit"
+            state = f"unstable, e-folds in {1.0 / self.re_max:.3g} s, slower than a regime it passes through"
         else:
             state = "unstable"
         return f"{self.name}: largest real part {self.re_max:+.3g} 1/s ({state})"
@@ -147,8 +150,9 @@ def _zero(plant):
     return np.zeros(plant.n_elements)
 
 
-def gate_linear_compensator(name, plant, comp, points, stuck_comp=None):
-    """The gate of a linear compensator (LQG/LTR, the PID): every regime gates.
+def gate_linear_compensator(name, plant, comp, points, crossover_rad_s, stuck_comp=None):
+    """The gate of a linear compensator (LQG/LTR, the PID): the operating points in full, sliding and
+    stuck as transit regimes (module doc).
 
     Parameters
     ----------
@@ -159,14 +163,22 @@ def gate_linear_compensator(name, plant, comp, points, stuck_comp=None):
         ``(A_k, B_k, C_k, D_k)`` from ``y`` to ``u`` (:func:`model_compensator`).
     points : sequence of OperatingPoint
         The operating points (their ``gains_plant`` and ``R``).
+    crossover_rad_s : float
+        The loop's crossover w_c: the settling time ``4 / w_c`` of the transit regimes.
     stuck_comp : ndarray, optional
         The compensator's matrix while the load is stuck (default ``comp[0]``).
     """
-    regimes = [_regime("sliding", _closed_loop(plant, _zero(plant), comp), True, 0.0),
-               _regime("stuck", comp[0] if stuck_comp is None else stuck_comp, True, 0.0)]
+    transit = _transit(crossover_rad_s)
+    regimes = [_regime("sliding", _closed_loop(plant, _zero(plant), comp), False, transit),
+               _regime("stuck", comp[0] if stuck_comp is None else stuck_comp, False, transit)]
     regimes += [_regime(f"R = {float(np.ravel(op.R)[0]):g}", _closed_loop(plant, op.gains_plant, comp), True, 0.0)
                 for op in points]
     return GateResult(name, tuple(regimes))
+
+
+def _transit(crossover_rad_s):
+    """The largest growth rate a transit regime may have: a factor 2 over the settling time 4 / w_c."""
+    return math.log(2.0) * float(crossover_rad_s) / 4.0
 
 
 def gate_model_compensator(plant, G, H, points, *, kind, linear_gain=None, slope_at_rest=None,
@@ -180,11 +192,11 @@ def gate_model_compensator(plant, G, H, points, *, kind, linear_gain=None, slope
         Control and filter gains.
     points : sequence of OperatingPoint
     kind : {"lqg", "qlqg"}
-        ``"lqg"``: the compensator's model keeps ``linear_gain`` in every regime (all gate);
+        ``"lqg"``: the compensator's model keeps ``linear_gain`` in every regime;
         ``"qlqg"``: its describing gain ``N_c(R)`` at each operating point, slope 0 while the
         load slides fast (the IRIDF function is flat beyond its table) and ``slope_at_rest``
-        (the table's first slope) while it is stuck; the two limits gate only for a growth
-        within the settling time ``4 / crossover_rad_s`` (module doc).
+        (the table's first slope) while it is stuck. For both the two limits gate only for a
+        growth within the settling time ``4 / crossover_rad_s`` (module doc).
 
     Returns
     -------
@@ -192,8 +204,9 @@ def gate_model_compensator(plant, G, H, points, *, kind, linear_gain=None, slope
     """
     if kind == "lqg":
         gains = np.full(plant.n_elements, float(linear_gain))
-        return gate_linear_compensator("LQG/LTR", plant, model_compensator(plant, G, H, gains), points)
-    transit = math.log(2.0) * float(crossover_rad_s) / 4.0
+        return gate_linear_compensator("LQG/LTR", plant, model_compensator(plant, G, H, gains), points,
+                                       crossover_rad_s)
+    transit = _transit(crossover_rad_s)
     zero = _zero(plant)
     rest = np.full(plant.n_elements, float(slope_at_rest if slope_at_rest is not None else 0.0))
     regimes = [_regime("sliding", _closed_loop(plant, zero, model_compensator(plant, G, H, zero)), False, transit),

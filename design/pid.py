@@ -421,7 +421,8 @@ def pid_gate(plant, tuning, points):
 
     K = control.ss(pid_tf(tuning))
     A, B, C, D = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (K.A, K.B, K.C, K.D))
-    return gate_linear_compensator("PID", plant, (A, -B, C, -D), points)   # u = C(s) (r - y)
+    return gate_linear_compensator("PID", plant, (A, -B, C, -D), points,   # u = C(s) (r - y)
+                                   tuning.crossover_rad_s)
 
 
 def pid_for_design(d, **options):

@@ -434,7 +434,8 @@ def gate_baseline(plant, options, tfl, lqg, points, integral=None):
     from .gate import gate_model_compensator
 
     def check(lq):
-        return gate_model_compensator(plant, lq.G, tfl.H, points, kind="lqg", linear_gain=lq.linear_gain)
+        return gate_model_compensator(plant, lq.G, tfl.H, points, kind="lqg", linear_gain=lq.linear_gain,
+                                      crossover_rad_s=tfl.crossover_rad_s)
 
     gate = check(lqg)
     if gate.ok:
@@ -452,24 +453,57 @@ def gate_baseline(plant, options, tfl, lqg, points, integral=None):
                     f"section 4.1's {lqg.linear_gain:g}, with which {gate.message()}")
             return tfl_g, replace(lqg_g, linear_gain_source="scaled", note=note), gate_g
         tried.append(f"{g:.4g}")
-    raise DesignError(f"the LQG/LTR baseline fails the stability gate for every linear_gain tried "
-                      f"({', '.join(tried)}): {gate.message()}; give [design] linear_gain")
+    raise DesignError(f"no linear_gain makes the LQG/LTR baseline of section 4.1 pass the stability gate on "
+                      f"this plant (tried {', '.join(tried)}; with the paper's 1: {gate.message()}): the "
+                      "baseline cannot be made for this servo")
 
 
-def gate_qlqg(plant, tfl, points, G, nonlinearity):
-    """The stability gate of the QLQG/LTR compensator (:mod:`design.gate`); raises if it fails."""
+def _gate_qlqg(plant, tfl, points, G, nonlinearity):
     from .gate import gate_model_compensator
 
     slope = 0.0
     if nonlinearity:
         x, f = (np.asarray(a, dtype=float) for a in nonlinearity[0])
         slope = float(f[1] / x[1]) if x.size > 1 and x[1] > 0 else 0.0
-    gate = gate_model_compensator(plant, G, tfl.H, points, kind="qlqg", slope_at_rest=slope,
+    return gate_model_compensator(plant, G, tfl.H, points, kind="qlqg", slope_at_rest=slope,
                                   crossover_rad_s=tfl.crossover_rad_s)
-    if not gate.ok:
-        raise DesignError(f"{gate.message()}; the shipped compensator would diverge: change rho, mu "
-                          "(or crossover_rad_s) or the operating points R")
-    return gate
+
+
+def gate_qlqg(plant, tfl, points, G, nonlinearity, rule=None):
+    """The stability gate of the QLQG/LTR compensator with its final constant G (:mod:`design.gate`).
+
+    Step 14 keeps one G for every operating point; the paper's rule takes the middle point's.
+    Where that G leaves the loop unstable at another operating point (a soft, heavy servo: the
+    middle G at R = 1e-4 is unstable at R = 0.1 by +0.65 1/s), the rule ``operating_point`` takes
+    the G of the kept point nearest to its R in log R whose loop passes at every point, which is
+    the rule's intent (one G that holds over the whole operating range), and says so.
+
+    Returns
+    -------
+    G, rule, gate, note : ndarray, dict, GateResult, str or None
+        The final G, the rule it was taken by, its gate and why it is not the rule's own (None).
+
+    Raises
+    ------
+    DesignError
+        If the G fails and no operating point's G passes (or the rule is not ``operating_point``).
+    """
+    rule = dict(DEFAULT_GAIN_RULE if rule is None else rule)
+    gate = _gate_qlqg(plant, tfl, points, G, nonlinearity)
+    if gate.ok:
+        return G, rule, gate, None
+    if rule.get("rule") == "operating_point":
+        R0 = math.log(float(rule.get("R", DEFAULT_GAIN_RULE["R"])))
+        for op in sorted(points, key=lambda op: abs(math.log(float(np.ravel(op.R)[0])) - R0)):
+            R = float(np.ravel(op.R)[0])
+            g = _gate_qlqg(plant, tfl, points, op.G, nonlinearity)
+            if g.ok:
+                note = (f"G of the operating point R = {R:g} instead of the rule's R = {math.exp(R0):g}, with whose "
+                        f"G {gate.message()}")
+                return np.array(op.G), {"rule": "operating_point", "R": R}, g, note
+    raise DesignError(f"{gate.message()}; no operating point's G holds the loop at every operating point: "
+                      "the shipped compensator would diverge: change rho, mu (or crossover_rad_s) or the operating "
+                      "points R")
 
 
 def _specs(plant, tfl, lqg, points, G, bounds=None):
@@ -525,14 +559,16 @@ def design(plant=None, options=None, **overrides):
     dropped = []
     points = operating_points(plant, options, tfl, lqg, dropped=dropped, integral=integral)
     tfl, lqg, gate_lqg = gate_baseline(plant, options, tfl, lqg, points, integral)
-    G = select_gain(points, options.gain_rule)
     relation = describing_relation(points)
     nonlinearity = _synthesize(relation, options)
-    stability = {"lqg": gate_lqg.to_dict(),
-                 "qlqg": gate_qlqg(plant, tfl, points, G, nonlinearity).to_dict()}
+    G, gain_rule, gate_q, gain_note = gate_qlqg(plant, tfl, points, select_gain(points, options.gain_rule),
+                                                nonlinearity, options.gain_rule)
+    stability = {"lqg": gate_lqg.to_dict(), "qlqg": gate_q.to_dict()}
+    if gain_note:
+        stability["gain_note"] = gain_note
     specs = _specs(plant, tfl, lqg, points, G, options.spec_bounds) if options.specs else {}
     return Design(plant=plant, options=options, tfl=tfl, lqg_ltr=lqg, operating_points=points,
-                  gain_rule=dict(options.gain_rule), G=G, relation=relation,
+                  gain_rule=dict(gain_rule), G=G, relation=relation,
                   nonlinearity=nonlinearity, specs=specs, dropped=tuple(dropped),
                   integral=None if integral is None else {k: v for k, v in integral.items()
                                                           if k != "crossover_rad_s"},

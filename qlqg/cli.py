@@ -76,6 +76,8 @@ def run_design(args):
     if d.lqg_ltr.note:
         print(f"  LQG/LTR baseline      {d.lqg_ltr.note}")
     print(f"  QLQG/LTR gain G       {fmt(d.G)}  ({d.describe_gain()})")
+    if d.stability.get("gain_note"):
+        print(f"  QLQG/LTR final G      {d.stability['gain_note']}")
     print(f"  operating points      {len(d.operating_points)} ({its} Riccati/Lyapunov evaluations)")
     for x in d.dropped:
         print(f"  dropped R = {x['R']:g}       {x['reason']}")

@@ -303,6 +303,8 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
         _say(progress, f"      dropped R = {x['R']:g}: {x['reason']}")
     if d.lqg_ltr.note:
         _say(progress, f"      LQG/LTR baseline: {d.lqg_ltr.note}")
+    if d.stability.get("gain_note"):
+        _say(progress, f"      QLQG/LTR final G: {d.stability['gain_note']}")
 
     _say(progress, "[2/6] build: Plant.fmu, Controller.fmu, ControllerLQG.fmu, ControllerPID.fmu, ServoLoop*.ssp")
     t0 = time.perf_counter()

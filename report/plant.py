@@ -254,12 +254,18 @@ def integral_lines(d) -> list[str]:
 def baseline_lines(d) -> list[str]:
     """The stability gate's word on the LQG/LTR baseline (:mod:`design.gate`) when it is not section
     4.1's: its ``linear_gain`` scaled to the plant, and why; [] for the paper's."""
+    integral = getattr(d, "integral", None) is not None
+    L = []
     note = getattr(d.lqg_ltr, "note", None)
-    if not note:
-        return []
-    lqg = compensator_label("lqg", getattr(d, "integral", None) is not None)
-    return [f"**The {lqg} baseline is not section 4.1's**: {note}. Its gain G, Fig. 6-8 and every "
-            f"{lqg} result below are of this baseline (`design.gate`, design.json `lqg_ltr.note`).", ""]
+    if note:
+        lqg = compensator_label("lqg", integral)
+        L += [f"**The {lqg} baseline is not section 4.1's**: {note}. Its gain G, Fig. 6-8 and every "
+              f"{lqg} result below are of this baseline (`design.gate`, design.json `lqg_ltr.note`).", ""]
+    gain = (getattr(d, "stability", None) or {}).get("gain_note")
+    if gain:
+        L += [f"**The {compensator_label('qlqg', integral)} final G is not the gain rule's own**: {gain} "
+              "(`design.qlqg.gate_qlqg`, design.json `stability_gate.gain_note`).", ""]
+    return L
 
 
 def design_lines(d) -> list[str]:

@@ -140,3 +140,23 @@ def test_the_report_says_the_baseline_is_scaled(stage):
     assert baseline_lines(design.design(specs=False)) == []
     given = design.design(design.servo_plant(**ROBOT), specs=False, linear_gain=2.0)
     assert "linear_gain = 2.0 (paper: 1.0)" in other_options(given)
+
+
+def test_a_soft_heavy_undamped_corner_passes_with_a_final_g_that_holds_everywhere():
+    # review of issue 27: J_m 1e-3, B_m 0, N_G 300, K_G 500, J_L 10, T_c 10 (a corner of the box) was
+    # refused: the LQG/LTR loop slides at +0.03 1/s for every linear_gain (an e-fold in 32 s, a regime
+    # a move passes through), and the middle operating point's G is unstable at R = 0.1 (+0.65 1/s)
+    from report.plant import baseline_lines
+
+    p = design.servo_plant(J_m=1e-3, B_m=0.0, N_G=300, K_G=500, J_L=10, T_c=10)
+    d = design.design(p, specs=False)
+    sliding = d.stability["lqg"]["regimes"][0]
+    assert sliding["name"] == "sliding" and sliding["unstable"] and sliding["ok"]
+    assert sliding["re_max"] < math.log(2) * d.tfl.crossover_rad_s / 4
+    assert d.gain_rule == {"rule": "operating_point", "R": 1e-3}
+    assert "instead of the rule's R = 0.0001" in d.stability["gain_note"] and "+0.646 1/s" in d.stability["gain_note"]
+    # every operating point's loop with this G, rebuilt here: stable
+    for op in d.operating_points:
+        A = np.block([[p.N(op.gains_plant), -p.B @ d.G], [d.H @ p.C, p.N(op.gains_compensator) - p.B @ d.G - d.H @ p.C]])
+        assert max(np.linalg.eigvals(A).real) < 0, op.R
+    assert "final G is not the gain rule's own" in "\n".join(baseline_lines(d))
