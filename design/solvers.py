@@ -211,6 +211,33 @@ def _newton_kleinman(A, B, Q, r, S, max_steps=8, tol=0.0):
     return best, best_eta
 
 
+def _defect_correction(A, B, Q, r, S, max_steps=6):
+    """Newton's method on the CARE in residual form, from a stabilizing ``S`` (scaled data).
+
+    Each step solves ``(A - B K)^T dS + dS (A - B K) = -Res(S)``, ``K = B^T S / r``, and sets
+    ``S += dS``. The right-hand side is the small residual, so the Lyapunov solve's rounding is
+    relative to it, not to ``||S||`` as in Kleinman's form (which recomputes all of ``S`` each
+    step): on an ill-conditioned FARE (an integral design's, condition 4e10) Kleinman's iterates
+    stall at a backward error of 2e-11, these reach the 64 n^2 u a backward-stable solve does.
+    Returns ``(S, eta)`` of the best iterate.
+    """
+    best, best_eta = S, care_residual(A, B, Q, r, S)
+    for _ in range(max_steps):
+        K = B.T @ S / r
+        A_cl = A - B @ K
+        if not is_hurwitz(A_cl):
+            break
+        SA = S @ A
+        res = Q + SA + SA.T - S @ B @ B.T @ S / r
+        dS = _solve_lyap_scaled(A_cl.T, res)
+        S = S + 0.5 * (dS + dS.T)
+        eta = care_residual(A, B, Q, r, S)
+        if not eta < best_eta:
+            break
+        best, best_eta = S, eta
+    return best, best_eta
+
+
 def _factor(Q):
     """Rows ``F`` with ``Q = F^T F`` for a symmetric PSD ``Q`` (eigen-decomposition)."""
     w, V = np.linalg.eigh(0.5 * (Q + Q.T))
@@ -282,6 +309,10 @@ def care(A, B, Q, r, S0=None, what="CARE"):
             Sn, eta_n = _newton_kleinman(As, Bs, Qs, r, Sch, tol=bound)
             if Sn is not None and eta_n < eta:
                 Ss, eta = Sn, eta_n
+    if not eta <= bound:                    # the last digits by Newton on the residual
+        Sd, eta_d = _defect_correction(As, Bs, Qs, r, Ss)
+        if eta_d < eta:
+            Ss, eta = Sd, eta_d
     A_cl = As - Bs @ (Bs.T @ Ss) / r
     if not is_hurwitz(A_cl):
         raise DesignError(f"{what}: the solution found does not stabilize A - B B^T S / r")

@@ -51,3 +51,24 @@ def test_destabilizing_warm_start_falls_back(plant):
 def test_bad_rho(plant, rho):
     with pytest.raises(DesignError, match="rho"):
         control_gain(plant.N(1.0), plant.B, plant.C, rho)
+
+
+def test_an_ill_conditioned_fare_reaches_the_backward_error_bound_by_defect_correction():
+    """The robot joint's integral design (issue 27): its TFL's FARE at the first trial mu of the
+    crossover search (the data saved in tests/data, condition 4e10). The Schur solution refined by
+    Kleinman's Newton steps stalled at a backward error of 2e-11 under OPENBLAS_CORETYPE=Prescott
+    (the design failed there, not under Haswell); Newton on the residual reaches the bound."""
+    from pathlib import Path
+
+    import numpy as np
+
+    from design.scaling import state_scaling
+    from design.solvers import backward_error_bound, care, care_residual
+
+    f = np.load(Path(__file__).parent / "data" / "fare_integral_robot.npz")
+    A, B, Q, r = f["A"], f["B"], f["Q"], float(f["r"])
+    S = care(A, B, Q, r, what="FARE")                 # raised under Prescott before
+    from design.solvers import _factor
+    d = state_scaling(A, B, _factor(Q))           # the states the solver checks the residual in
+    As, Bs, Qs = A / d[:, None] * d[None, :], B / d[:, None], Q * d[:, None] * d[None, :]
+    assert care_residual(As, Bs, Qs, r, S * d[:, None] * d[None, :]) <= backward_error_bound(A.shape[0])
