@@ -81,7 +81,7 @@ import numpy as np
 from .metrics import diverged  # noqa: F401  (named here too: the step check's other half)
 
 __all__ = ["LinearLoop", "Linearization", "StepCheck", "loop_from_design", "loop_from_fmu", "loop_from_system",
-           "check_step", "largest_stable_step", "format_radius", "diverged", "MARGIN"]
+           "check_step", "largest_stable_step", "format_radius", "rounding_side", "diverged", "MARGIN"]
 
 #: A stable h closer than this factor to the stability limit is "badly under-resolved".
 MARGIN = 2.0
@@ -108,6 +108,18 @@ def format_radius(rho, digits=3):
         return short
     d = rho - 1.0
     return "1" if d == 0.0 else f"1 {'+' if d > 0 else '-'} {abs(d):.2g}"
+
+
+def rounding_side(value, ref, rounding):
+    """The side of ``ref`` that ``value`` lies on, as far as rounding can tell: -1 below, +1 above,
+    0 within ``rounding`` of it, or when the rounding is unknown (None, or not finite).
+
+    A spectral radius against 1, a largest real part against 0: a value within its rounding of the
+    boundary is on neither side (an undamped mode is marginal, not stable).
+    """
+    if rounding is None or not math.isfinite(rounding) or abs(value - ref) <= rounding:
+        return 0
+    return -1 if value < ref else 1
 
 
 @dataclass(frozen=True)

@@ -266,9 +266,10 @@ def _sampled(d, staging, encoder_counts, progress):
 
     from design.io import atomic_path
     from report.sampled import sampled_figure
+    from report.sampled_claims import Section2Claims
     from studies.sampled import sampled_study
 
-    data = sampled_study(d.to_dict(), staging, encoder_counts=encoder_counts,
+    data = sampled_study(d.to_dict(), staging, judge=Section2Claims.of_design(d), encoder_counts=encoder_counts,
                          progress=lambda m: _say(progress, "      " + m))
     path = staging / "experiments" / "sampled_analysis.json"
     path.parent.mkdir(parents=True, exist_ok=True)

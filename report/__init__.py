@@ -9,6 +9,8 @@ renders the plain data a study returns).
 * :mod:`report.claims`: the verdicts on the paper's claims, each a function of its runs (diverged,
   stuck, at rest; the dead band, overshoot, speed);
 * :mod:`report.method`: section 6, the method's side studies;
+* :mod:`report.sampled`: section 8, the sampled-data loop; :mod:`report.sampled_claims`: section 2's
+  verdicts as the judge of that study;
 * :mod:`report.format`: numbers, vectors, marks, the spec bounds in words;
 * :mod:`report.figures`: the paper's figures; :mod:`report.sweep_figures`,
   :mod:`report.trace_figures`, :mod:`report.validation_figures`: the studies' figures.

@@ -12,27 +12,37 @@ spectral radius
     (the plant's friction by a slope ``s_p``: 0 while the load slides, its describing gain at the
     design's operating points; the compensator's by its own: the segment's slope, or its
     describing gain), worst case over :meth:`cosim.stability.LinearLoop.pairs`, with the rounding
-    that can move it (:func:`radius_rounding`). The plant is its zero-order hold at TS, the
-    compensator the segment's exact map ``(Phi_k, Gamma_k)`` of the exported C
-    (``u_k = -g . z_{k+1}``). With delay the loop's state gains the held torque. The margin: the
-    stability limit, the largest TS below which every TS is stable (:func:`stability_limit`); 0
-    when the continuous loop is itself unstable where the loop can stay (the load sliding with the
-    compensator on its outer segment, :meth:`cosim.stability.LinearLoop.divergent`): every case
-    of that compensator is then unstable, whatever TS.
+    that can move it (:func:`radius_rounding`): ``stability`` is "stable", "unstable" or "not
+    judged" (1 within rounding). The plant is its zero-order hold at TS, the compensator the
+    segment's exact map ``(Phi_k, Gamma_k)`` of the exported C (``u_k = -g . z_{k+1}``). With
+    delay the loop's state gains the held torque. The margin: the stability limit, the largest TS
+    below which every TS is stable (:func:`stability_limit`); 0 when the continuous loop is itself
+    unstable where the loop can stay (the load sliding with the compensator on its outer segment,
+    :meth:`cosim.stability.LinearLoop.divergent`): every case of that compensator is then
+    unstable, whatever TS; None (not judged) when a regime it is judged on is marginal, its
+    largest real part within rounding of 0 (:func:`regimes`: an undamped mode).
 step metrics
     :func:`cosim.metrics.step_metrics` of ``y(t_k)`` over 2 s at 0.5, 5 and 50 deg, beside the
     continuous compensator's: the compensator FMU (native) co-simulated at h = 1e-4 s.
 ripple of u at rest
-    The standard deviation of the torque over the last second of a 3 s run at 0.5 deg,
-    relative to the holding torque ``T_c / N_G``.
+    The standard deviation of the torque over the last second of a 3 s run at 0.5 deg, relative to
+    the holding torque ``T_c / N_G``, measured only where the loop is at rest over that second
+    (:func:`rest_state`: the load within the 2 % band of its final position, the torque without a
+    drift beyond that share of the holding torque or beyond its scatter); else NaN, and why.
+stuck runs
+    A run whose load never leaves its start (the report's ``never_moves``: ``max |y/r|`` below the
+    2 % band) has no settling time: ``stuck`` in its metrics, ``settling_time_own_s`` NaN.
 the paper's step claims
-    The verdicts of the report's section 2 (thresholds below), for each compensator only the
-    claims its continuous loop reproduces; the largest TS of the grid below which every TS keeps
-    them (the grid, not a bisection: a bisection between the rates would need a compile per TS).
-    A diverged run (:func:`cosim.metrics.step_metrics`' ``status``; the loop stops once ``y`` is
-    not finite or beyond 1e3 times the step) is "diverged", never data for a verdict: its claims
-    are None (not judged), so is ``keeps``, and it ends the largest TS that keeps the claims; with
-    no claim judged (none reproduced, or the continuous loop diverged) nothing is kept or lost.
+    The verdicts of the report's section 2, computed by its own functions (the ``judge``
+    :func:`sampled_study` is given, :class:`report.sampled_claims.Section2Claims`), for each
+    compensator only the claims its continuous loop reproduces; the largest TS of the grid below
+    which every TS keeps them (the grid, not a bisection: a bisection between the rates would need
+    a compile per TS). A case keeps or loses claims only where its run is a servo response to judge:
+    a diverged run (:func:`cosim.metrics.step_metrics`' ``status``; the loop stops once ``y`` is not
+    finite or beyond 1e3 times the step), or a case whose linearization is unstable or within
+    rounding of 1 (``stability``), keeps nothing and loses nothing (``keeps`` None), and it ends
+    the largest TS that keeps the claims; with no claim judged (none reproduced, or the continuous
+    loop diverged) nothing is kept or lost.
 """
 from __future__ import annotations
 
@@ -45,8 +55,8 @@ import numpy as np
 from cosim.metrics import DIVERGED, diverged_metrics
 
 __all__ = ["RATES_HZ", "DELAYS", "AMPLITUDES_DEG", "CONTINUOUS_STEP", "sampled_study", "spectral_radius",
-           "sampled_radius", "radius_rounding", "stability_limit", "claims", "keeps", "largest_ts",
-           "check_encoder_counts"]
+           "sampled_radius", "radius_rounding", "alpha_rounding", "regimes", "stability_limit", "rest_state",
+           "keeps", "largest_ts", "check_encoder_counts"]
 
 #: The sample rates of the study [Hz].
 RATES_HZ = (20000.0, 10000.0, 5000.0, 2000.0, 1000.0, 500.0)
@@ -58,15 +68,9 @@ AMPLITUDES_DEG = (0.5, 5.0, 50.0)
 CONTINUOUS_STEP = 1e-4
 _STOP = 2.0                   # s, the experiments' run
 _REST = (2.0, 3.0)            # s, the ripple window of the 0.5 deg run
-#: Section 2's claim thresholds (report/markdown.py, _claims_lines).
-_SETTLING, _SETTLING_TOL, _OS_PCT, _SS, _SPREAD, _LQG_SS, _LQG_SS_TOL, _SLOW = 0.4, 0.1, 0.5, 0.005, 0.1, 0.2, 0.1, 1.5
-CLAIMS = {"qlqg": {"settling": "settling time about 0.4 s", "no_overshoot": "no overshoot for any input",
-                   "no_sse": "no steady-state error for any constant input",
-                   "insensitive": "responses insensitive to the input magnitude"},
-          "lqg": {"sse_0.2": "steady-state error of about 0.2 for any constant input",
-                  "large_overshoot": "some overshoot for large input",
-                  "slow_small": "very slow response for small input"}}
 _PARAMS = ("J_m", "B_m", "N_G", "K_G", "J_L", "T_c")
+_STABILITY = {-1: "stable", 0: "not judged", 1: "unstable"}       # a radius against 1
+_REGIME = {-1: "stable", 0: "marginal", 1: "unstable"}            # a largest real part against 0
 
 
 def check_encoder_counts(n):
@@ -96,6 +100,18 @@ def _loop_matrix(loop, sc, TS, delay, s_c, s_p):
     return np.block([[Pp, np.zeros((n, m)), Gp], [zx, zz, np.zeros((m, 1))], [ux, uz, np.zeros((1, 1))]])
 
 
+def _eig_kappa(A, lam, V, k):
+    """The componentwise condition number of the eigenvalue ``lam[k]`` of ``A`` (``V`` its
+    eigenvectors), ``|y|^T |A| |x| / |y^H x|``; infinite where the eigenvectors do not invert."""
+    try:
+        W = np.linalg.inv(V)
+    except np.linalg.LinAlgError:
+        return math.inf
+    x, y = V[:, k], W[k, :]
+    kappa = float(abs(y) @ abs(A) @ abs(x)) / max(abs(complex(y @ x)), np.finfo(float).tiny)
+    return kappa if math.isfinite(kappa) else math.inf
+
+
 def radius_rounding(A, level):
     """How far rounding can move the spectral radius of ``A``: ``level * kappa``, with ``kappa``
     the componentwise condition number of its largest eigenvalue, ``|y|^T |A| |x| / |y^H x|``
@@ -103,14 +119,25 @@ def radius_rounding(A, level):
     the diagonal scalings that make the servo's matrices badly scaled). Infinite for a defective
     or nearly defective one (the eigenvectors do not invert)."""
     lam, V = np.linalg.eig(A)
-    k = int(np.argmax(abs(lam)))
-    try:
-        W = np.linalg.inv(V)
-    except np.linalg.LinAlgError:
-        return math.inf
-    x, y = V[:, k], W[k, :]
-    kappa = float(abs(y) @ abs(A) @ abs(x)) / max(abs(complex(y @ x)), np.finfo(float).tiny)
-    return level * kappa if math.isfinite(kappa) else math.inf
+    return level * _eig_kappa(A, lam, V, int(np.argmax(abs(lam))))
+
+
+def alpha_rounding(A):
+    """The largest real part of the eigenvalues of the continuous loop's ``A``, its imaginary part
+    and how far rounding can move it: ``(alpha, omega, rounding)``.
+
+    The matrix carries its entries' rounding ``u |A|``, and LAPACK's eigenvalues are those of a
+    matrix within about ``n u`` of the balanced one: taken componentwise (the diagonal scalings
+    that make the servo's matrix badly scaled leave that bound unchanged, as in
+    :func:`radius_rounding`), a first-order estimate ``(n + 1) u kappa`` with ``kappa`` the
+    componentwise condition number of that eigenvalue. It is at least ``u |lambda|``: an undamped
+    mode at 1870 rad/s cannot be told from 0 better than ~2e-13 1/s. A largest real part within it
+    of 0 is an undamped mode (a marginal regime), neither stable nor unstable.
+    """
+    lam, V = np.linalg.eig(A)
+    k = int(np.argmax(lam.real))
+    u = np.finfo(float).eps / 2
+    return float(lam[k].real), abs(float(lam[k].imag)), (A.shape[0] + 1) * u * _eig_kappa(A, lam, V, k)
 
 
 def _level(A):
@@ -153,19 +180,51 @@ def spectral_radius(loop, sc, slopes, TS, delay):
     return r["radius"], r["gains"]
 
 
-def stability_limit(loop, comp, delay, ts_max=0.1):
+def regimes(loop):
+    """The loop's linearizations (:meth:`cosim.stability.LinearLoop.linearizations`) as plain data, each
+    with its continuous loop's largest real part ``alpha``, the imaginary part ``omega`` there, the
+    rounding that can move ``alpha`` (:func:`alpha_rounding`) and its ``stability``: "stable",
+    "unstable", or "marginal" (``alpha`` within rounding of 0)."""
+    from cosim.stability import rounding_side
+
+    out = []
+    for lin in loop.linearizations():
+        alpha, omega, rounding = alpha_rounding(loop.continuous(lin.s_c, lin.s_p))
+        out.append({"s_c": lin.s_c, "s_p": lin.s_p, "regime": lin.regime, "outer": lin.outer, "R": lin.R,
+                    "alpha": alpha, "omega": omega, "alpha_rounding": _finite_or_none(rounding),
+                    "stability": _REGIME[rounding_side(alpha, 0.0, rounding)], "where": lin.where()})
+    return out
+
+
+def _divergent(regs):
+    """The outer regime whose continuous loop is unstable beyond rounding (the loop grows without bound
+    from a large enough signal, at every TS), or None."""
+    bad = [r for r in regs if r["outer"] and r["stability"] == "unstable"]
+    return max(bad, key=lambda r: r["alpha"]) if bad else None
+
+
+def _marginal(loop, regs):
+    """A marginal regime among those a TS is judged on (:meth:`cosim.stability.LinearLoop.pairs`), or None."""
+    pairs = loop.pairs()
+    return next((r for r in regs if r["stability"] == "marginal" and (r["s_c"], r["s_p"]) in pairs), None)
+
+
+def stability_limit(loop, comp, delay, ts_max=0.1, regs=None):
     """The largest TS such that the sampled loop is stable at every TS in ``(0, TS]``, worst case over
     the linearizations: ``(TS_limit, (s_c, s_p))`` at the limit, ``(ts_max, None)`` if none is found,
-    ``(0.0, pair)`` when the continuous loop itself is unstable (:meth:`cosim.stability.LinearLoop.divergent`).
+    ``(0.0, pair)`` when the continuous loop itself is unstable where the loop can stay (its outer
+    regime), ``(None, pair)`` (not judged) when a regime it is judged on is marginal (:func:`regimes`:
+    the sampled radius is then 1 within rounding at small TS, and no TS is told stable).
 
     As :func:`cosim.stability.largest_stable_step`: a log grid of 20 points per decade from 1e-5 s
     finds the first unstable TS, bisection locates the boundary to a relative 1e-6.
     """
     from artefacts.c_export import SampledCompensator
 
-    bad = loop.divergent()
-    if bad is not None:
-        return 0.0, (bad.s_c, bad.s_p)
+    regs = regimes(loop) if regs is None else regs
+    for r in (_divergent(regs), _marginal(loop, regs)):
+        if r is not None:
+            return (0.0 if r["stability"] == "unstable" else None), (r["s_c"], r["s_p"])
 
     def radius(TS):
         try:
@@ -185,51 +244,62 @@ def stability_limit(loop, comp, delay, ts_max=0.1):
     return ts_max, None
 
 
-def _moves(m):
-    return m["peak"] >= 0.02 or m["final"] >= 0.02
+def rest_state(y, u, r, TS, hold, start=_REST[0]):
+    """Whether the loop is at rest over ``[start, t_end]`` of a run, and the ripple of u there.
+
+    At rest means both: the load within the 2 % settling band (``cosim.metrics.SETTLING_THRESHOLD``)
+    of its final position, ``max |y - y(t_end)| <= 2 % |r|``, and the torque without a drift: its
+    least-squares line over the window changes by no more than 2 % of the holding torque, or than
+    the scatter of u about that line (a ripple, not a trend). A load held by the friction while an
+    integrator winds u up is not at rest: its "ripple" would be the ramp.
+
+    Parameters
+    ----------
+    y : (n + 1,) ndarray
+        The load angle at ``t_k = k TS`` [rad].
+    u : (n,) ndarray
+        The torque over ``[t_k, t_k + TS]`` [N.m].
+    r : float
+        The step [rad].
+    hold : float
+        The holding torque ``T_c / N_G`` [N.m].
+
+    Returns
+    -------
+    dict
+        ``at_rest``, ``load_span`` (``max |y - y(t_end)| / |r|`` over the window), ``torque_drift``
+        and ``torque_scatter`` (the line's change and the scatter about it, per holding torque),
+        ``ripple`` (``std(u) / hold`` over the window, NaN when not at rest), ``window_s``.
+    """
+    from cosim.metrics import SETTLING_THRESHOLD
+
+    k0 = round(start / TS)
+    yw, uw = np.asarray(y[k0:], dtype=float), np.asarray(u[k0:], dtype=float)
+    t = np.arange(uw.size) * TS
+    span = float(np.max(np.abs(yw - yw[-1]))) / abs(r)
+    slope, icpt = np.polyfit(t, uw, 1)
+    drift = abs(float(slope)) * float(t[-1]) / hold
+    scatter = float(np.std(uw - (slope * t + icpt))) / hold
+    at_rest = bool(span <= SETTLING_THRESHOLD and drift <= max(SETTLING_THRESHOLD, scatter))
+    return {"at_rest": at_rest, "load_span": span, "torque_drift": drift, "torque_scatter": scatter,
+            "ripple": float(np.std(uw)) / hold if at_rest else math.nan,
+            "window_s": [float(start), float(start + (len(y) - 1 - k0) * TS)]}
 
 
-def _diverged(m):
-    return m is None or m.get("status") == DIVERGED
-
-
-def claims(kind, metrics, traces):
-    """Section 2's verdicts on the paper's step claims for ``kind``: ``{claim: bool}``, or
-    ``{claim: None}`` (not judged) when a run diverged: a diverged run is no data for a verdict.
-
-    ``metrics`` maps the amplitude [deg] to :func:`cosim.metrics.step_metrics`, ``traces`` to
-    ``y / r`` on one grid (for the insensitivity to the magnitude)."""
-    amps = sorted(metrics)
-    ms = [metrics[a] for a in amps]
-    if any(_diverged(m) for m in ms):
-        return {c: None for c in CLAIMS[kind]}
-    if kind == "qlqg":
-        moving = [m for m in ms if _moves(m)]
-        spread = max(float(np.max(np.abs(traces[a] - traces[b]))) for i, a in enumerate(amps) for b in amps[i + 1:])
-        return {"settling": all(not math.isnan(m["settling_time_s"])
-                                and abs(m["settling_time_s"] - _SETTLING) <= _SETTLING_TOL for m in ms),
-                "no_overshoot": bool(moving) and max(m["overshoot_pct"] for m in moving) < _OS_PCT,
-                "no_sse": max(abs(m["steady_state_error"]) for m in ms) < _SS,
-                "insensitive": spread < _SPREAD}
-    small, big = ms[0], ms[-1]
-    t_s, t_b = small["settling_time_own_s"], big["settling_time_own_s"]
-    return {"sse_0.2": all(abs(m["steady_state_error"] - _LQG_SS) <= _LQG_SS_TOL for m in ms),
-            "large_overshoot": _moves(big) and big["overshoot_pct"] > _OS_PCT,
-            "slow_small": _moves(small) and _moves(big) and not math.isnan(t_s)
-                          and (math.isnan(t_b) or t_s > _SLOW * t_b)}
-
-
-def keeps(verdicts, judged):
-    """Whether a case keeps the judged claims: True / False, or None (not judged) when no claim is
-    judged or the case diverged (its verdicts are None)."""
-    if not judged or any(verdicts[c] is None for c in judged):
+def keeps(verdicts, judged, stability="stable"):
+    """Whether a case keeps the judged claims: False if it loses one, True if it keeps them all, None
+    (not judged) when no claim is judged, its linearization is not told stable (``stability``:
+    "unstable", "not judged"), or, losing none, a judged claim has no verdict on it (it diverged,
+    or section 2 does not judge it there)."""
+    if not judged or stability != "stable":
         return None
-    return all(verdicts[c] for c in judged)
+    found = [verdicts[c] for c in judged]
+    return False if False in found else None if None in found else True
 
 
 def largest_ts(rows):
     """The largest TS of ``rows`` (one kind, delay and sensor) up to which every case keeps the judged
-    claims, from the shortest TS up: the first case that loses them or diverged ends it.
+    claims, from the shortest TS up: the first case that loses them, diverged or is not judged ends it.
 
     Returns
     -------
@@ -245,53 +315,79 @@ def largest_ts(rows):
     return best, None
 
 
+def _experiment(kind, a, t, r, y, u, metrics):
+    from studies.experiments import Experiment
+
+    return Experiment(controller=kind, amplitude_deg=float(a), time=np.asarray(t, dtype=float),
+                      r=np.full(len(t), float(r)), y=np.asarray(y, dtype=float), u=np.asarray(u, dtype=float),
+                      metrics=metrics)
+
+
 def _continuous(build_dir, kind, amplitudes):
-    """The continuous compensator: its native FMU co-simulated with the native plant at CONTINUOUS_STEP."""
+    """The continuous compensator: its native FMU co-simulated with the native plant at CONTINUOUS_STEP,
+    one :class:`studies.experiments.Experiment` per amplitude."""
     from artefacts.names import COMPENSATORS, PLANT_FMU
     from cosim.master import simulate
     from cosim.metrics import step_metrics
 
     native = Path(build_dir) / "native"
-    out, traces = {}, {}
+    runs = {}
     for a in amplitudes:
         res = simulate(controller=native / COMPENSATORS[kind][1], plant=native / PLANT_FMU, step_deg=a,
                        stop_time=_STOP, step_size=CONTINUOUS_STEP)
-        out[a] = step_metrics(res["time"], res["r"], res["y"])
-        traces[a] = np.asarray(res["y"]) / math.radians(a)
-    return out, traces
+        runs[a] = _experiment(kind, a, res["time"], math.radians(a), res["y"], res["u"],
+                              step_metrics(res["time"], res["r"], res["y"]))
+    return runs
 
 
-def _case_runs(par, fns, TS, delay, q, amplitudes_deg, hold):
-    """One case's loop runs: ``(metrics, traces, ripple, rest_pp)`` per :func:`sampled_study`
-    (ripple and rest NaN when the rest run diverged)."""
-    from cosim.metrics import step_metrics
+def _case_runs(par, fns, TS, delay, q, amplitudes_deg, hold, kind="qlqg"):
+    """One case's loop runs: ``(runs, rest)``, ``runs`` an :class:`studies.experiments.Experiment` of the
+    first 2 s per amplitude (a diverged one: :func:`cosim.metrics.diverged_metrics`), ``rest`` the
+    :func:`rest_state` of the smallest step's 3 s run and the load's peak to peak there [rad]
+    (``rest_peak_to_peak``; NaN, and ``at_rest`` False, when that run diverged)."""
+    from cosim.metrics import DIVERGED, diverged_metrics, step_metrics
     from studies.sampled_loop import loop_run
 
-    metrics, traces, ripple, rest_pp = {}, {}, math.nan, math.nan
+    runs, rest = {}, {"at_rest": False, "ripple": math.nan, "rest_peak_to_peak": math.nan, "diverged": True}
     k2 = round(_STOP / TS)
     t = np.arange(k2 + 1) * TS
     for a in amplitudes_deg:
-        stop = _REST[1] if a == min(amplitudes_deg) else _STOP
-        y, u = loop_run(par, fns, TS, round(stop / TS), math.radians(a), delay=delay, quantum=q)
-        metrics[a] = m = step_metrics(t, math.radians(a), y[:k2 + 1])
+        small = a == min(amplitudes_deg)
+        r = math.radians(a)
+        y, u = loop_run(par, fns, TS, round((_REST[1] if small else _STOP) / TS), r, delay=delay, quantum=q)
+        m = step_metrics(t, r, y[:k2 + 1])
         if m["status"] == DIVERGED or not np.all(np.isfinite(y)):
-            metrics[a] = diverged_metrics()
-            continue
-        traces[a] = y[:k2 + 1] / math.radians(a)
-        if a == min(amplitudes_deg):
-            ripple = float(np.std(u[round(_REST[0] / TS):])) / hold
-            rest = y[round(_REST[0] / TS):]
-            rest_pp = float(np.max(rest) - np.min(rest))      # the load hunting at rest [rad]
-    return metrics, traces, ripple, rest_pp
+            m = diverged_metrics()
+        runs[a] = _experiment(kind, a, t, r, y[:k2 + 1], u[:k2], m)
+        if small and m["status"] != DIVERGED:
+            rest = dict(rest_state(y, u, r, TS, hold), diverged=False,
+                        rest_peak_to_peak=float(np.ptp(y[round(_REST[0] / TS):])))    # the load hunting [rad]
+    return runs, rest
 
 
-def _regimes(loop):
-    """The loop's linearizations as plain data (:meth:`cosim.stability.LinearLoop.linearizations`)."""
-    return [{"s_c": lin.s_c, "s_p": lin.s_p, "regime": lin.regime, "outer": lin.outer, "R": lin.R,
-             "alpha": lin.alpha, "where": lin.where()} for lin in loop.linearizations()]
+def _judge_runs(judge, kind, runs):
+    """Section 2's verdicts on ``runs`` (``{amplitude: Experiment}``) and their metrics as data: a
+    stuck run (``judge.stuck``) is marked ``stuck`` and has no settling time.
+
+    Returns ``(metrics, verdicts, why)``: ``{"0.5": metrics}``, ``{claim: True/False/None}``,
+    ``{claim: section 2's verdict in words}``."""
+    found = judge(kind, [runs[a] for a in sorted(runs)])
+    metrics = {}
+    for a, e in runs.items():
+        m = dict(e.metrics, stuck=bool(judge.stuck(e)))
+        if m["stuck"]:
+            m["settling_time_own_s"] = math.nan
+        metrics[f"{a:g}"] = m
+    return metrics, {c: v[0] for c, v in found.items()}, {c: v[1] for c, v in found.items()}
 
 
-def sampled_study(design, build_dir, *, rates_hz=RATES_HZ, delays=DELAYS, amplitudes_deg=AMPLITUDES_DEG,
+def _status(metrics):
+    from cosim.metrics import DIVERGED
+
+    return DIVERGED if any(m.get("status") == DIVERGED for m in metrics.values()) else "ok"
+
+
+def sampled_study(design, build_dir, *, judge, rates_hz=RATES_HZ, delays=DELAYS, amplitudes_deg=AMPLITUDES_DEG,
                   encoder_counts=None, kinds=("qlqg", "lqg"), progress=None):
     """The sampled-data analysis of a built design (see the module docstring).
 
@@ -301,6 +397,11 @@ def sampled_study(design, build_dir, *, rates_hz=RATES_HZ, delays=DELAYS, amplit
         The parsed ``design.json``.
     build_dir : path-like
         Its build (``native/`` holds the compensator FMUs and the plant FMU of the continuous runs).
+    judge : callable
+        Section 2's verdicts on the paper's step claims: ``judge(kind, runs)`` with ``runs`` the
+        compensator's :class:`studies.experiments.Experiment` per amplitude returns ``{claim: (holds,
+        why)}`` (holds True, False or None: not judged); ``judge.stuck(run)`` tells a run whose load
+        never moves. ``qlqg run`` passes :meth:`report.sampled_claims.Section2Claims.of_design`'s.
     encoder_counts : int, optional
         Counts per load revolution (>= 4): every case also runs with y quantized to ``2 pi / N``.
 
@@ -308,19 +409,22 @@ def sampled_study(design, build_dir, *, rates_hz=RATES_HZ, delays=DELAYS, amplit
     -------
     dict
         Plain data (JSON-ready): ``rates_hz``, ``amplitudes_deg``, ``encoder_counts``, ``holding_torque``,
-        ``claims`` (names per kind), ``continuous`` {kind: metrics, claims, judged, status},
-        ``regimes`` {kind: the linearizations with their continuous ``alpha``}, ``divergent``
-        {kind: the unstable outer regime or None}, ``stability_limit``, ``cases`` (one per kind, rate,
-        delay and sensor: TS, spectral radius, its slopes and rounding, ``continuous_radius`` (the
-        continuous loop's own factor over TS at those slopes, ``e^(alpha TS)``), ``status``, metrics per
-        amplitude (a diverged one: ``status = "diverged"``, numbers NaN), ripple, claims (None: not
-        judged), ``keeps`` (None: not judged)), ``largest_TS`` {kind: {"delay 0" / "delay 1"
-        [+ " encoder"]: TS or None}}, ``largest_TS_end`` (the same keys: the case that ended it, as
-        its TS, status and lost claims, or None) and ``wall_time_s``.
+        ``integral`` (the design has integral action), ``claims`` (names per kind), ``continuous``
+        {kind: metrics (with ``stuck``), claims, why (section 2's verdicts in words), judged, status},
+        ``regimes`` {kind: :func:`regimes`}, ``divergent`` {kind: the unstable outer regime or None},
+        ``marginal`` {kind: the marginal regime a TS is judged on, or None}, ``stability_limit``
+        (TS: 0, a limit, or None), ``cases`` (one per kind, rate, delay and sensor: TS, spectral
+        radius, its slopes, rounding and ``stability``, ``continuous_radius`` (the continuous loop's
+        own factor over TS at those slopes, ``e^(alpha TS)``), ``status``, metrics per amplitude (a
+        diverged one: ``status = "diverged"``, numbers NaN), ``rest`` (:func:`rest_state`), ripple,
+        claims (None: not judged) and their ``why``, ``keeps`` (None: not judged)), ``largest_TS``
+        {kind: {"delay 0" / "delay 1" [+ " encoder"]: TS or None}}, ``largest_TS_end`` (the same keys:
+        the case that ended it, as its TS, status, stability, lost claims and the claims not judged
+        there, or None) and ``wall_time_s``.
     """
     from artefacts.c_export import SampledCompensator
     from controller_fmu.model import compensator_from_design
-    from cosim.stability import loop_from_design
+    from cosim.stability import loop_from_design, rounding_side
     from plant_fmu.model import SERVO_DEFAULTS
     from studies.sampled_loop import compile_compensators
 
@@ -340,24 +444,21 @@ def sampled_study(design, build_dir, *, rates_hz=RATES_HZ, delays=DELAYS, amplit
     lib = compile_compensators(cases)
     data = {"rates_hz": rates, "delays": list(delays), "amplitudes_deg": list(amplitudes_deg),
             "encoder_counts": encoder_counts, "holding_torque": hold, "continuous_step": CONTINUOUS_STEP,
-            "claims": {k: CLAIMS[k] for k in kinds}, "continuous": {}, "regimes": {}, "divergent": {},
-            "stability_limit": {}, "cases": [], "largest_TS": {}}
+            "integral": design.get("integral") is not None, "claims": {}, "continuous": {}, "regimes": {},
+            "divergent": {}, "marginal": {}, "stability_limit": {}, "cases": [], "largest_TS": {}}
     for kind in kinds:
-        m, tr = _continuous(build_dir, kind, amplitudes_deg)
-        verdicts = claims(kind, m, tr)
-        data["continuous"][kind] = {"metrics": {f"{a:g}": m[a] for a in amplitudes_deg}, "claims": verdicts,
-                                    "status": DIVERGED if any(_diverged(v) for v in m.values()) else "ok",
+        m, verdicts, why = _judge_runs(judge, kind, _continuous(build_dir, kind, amplitudes_deg))
+        data["claims"][kind] = list(verdicts)
+        data["continuous"][kind] = {"metrics": m, "claims": verdicts, "why": why, "status": _status(m),
                                     "judged": [c for c, v in verdicts.items() if v]}
         judged = data["continuous"][kind]["judged"]
         comp = compensator_from_design(design, kind)
         loop = loop_from_design(design, kind)
-        data["regimes"][kind] = _regimes(loop)
-        bad = loop.divergent()
-        data["divergent"][kind] = None if bad is None else next(
-            r for r in data["regimes"][kind] if (r["s_c"], r["s_p"], r["regime"]) == (bad.s_c, bad.s_p, bad.regime))
+        regs = data["regimes"][kind] = regimes(loop)
+        data["divergent"][kind], data["marginal"][kind] = _divergent(regs), _marginal(loop, regs)
         data["stability_limit"][kind] = {}
         for delay in delays:
-            lim, at = stability_limit(loop, comp, delay)
+            lim, at = stability_limit(loop, comp, delay, regs=regs)
             data["stability_limit"][kind][f"delay {delay}"] = {
                 "TS": lim, "friction_gains": None if at is None else {"s_c": at[0], "s_p": at[1]}}
         for f in rates:
@@ -366,18 +467,21 @@ def sampled_study(design, build_dir, *, rates_hz=RATES_HZ, delays=DELAYS, amplit
             fns = lib.functions(cases.index((design, kind, TS)))
             for delay in delays:
                 rad = sampled_radius(loop, sc, TS, delay)
+                stability = _STABILITY[rounding_side(rad["radius"], 1.0, rad["rounding"])]
                 limit = data["stability_limit"][kind][f"delay {delay}"]["TS"]
                 for q in sensors:
-                    metrics, traces, ripple, rest_pp = _case_runs(par, fns, TS, delay, q, amplitudes_deg, hold)
-                    verdicts = claims(kind, metrics, traces)
+                    runs, rest = _case_runs(par, fns, TS, delay, q, amplitudes_deg, hold, kind)
+                    metrics, verdicts, why = _judge_runs(judge, kind, runs)
                     data["cases"].append({
                         "controller": kind, "rate_hz": f, "TS": TS, "delay": delay, "encoder": q > 0.0,
-                        "status": DIVERGED if any(_diverged(v) for v in metrics.values()) else "ok",
-                        "spectral_radius": rad["radius"], "radius_rounding": _finite_or_none(rad["rounding"]),
-                        "continuous_radius": math.exp(loop.alpha(*rad["gains"]) * TS), "margin": limit / TS,
+                        "status": _status(metrics), "spectral_radius": rad["radius"],
+                        "radius_rounding": _finite_or_none(rad["rounding"]), "stability": stability,
+                        "continuous_radius": math.exp(loop.alpha(*rad["gains"]) * TS),
+                        "margin": None if limit is None else limit / TS,
                         "friction_gains": {"s_c": rad["gains"][0], "s_p": rad["gains"][1]},
-                        "metrics": {f"{a:g}": v for a, v in metrics.items()}, "ripple": ripple,
-                        "rest_peak_to_peak": rest_pp, "claims": verdicts, "keeps": keeps(verdicts, judged)})
+                        "metrics": metrics, "rest": rest, "ripple": rest["ripple"],
+                        "rest_peak_to_peak": rest["rest_peak_to_peak"], "claims": verdicts, "why": why,
+                        "keeps": None if _status(metrics) != "ok" else keeps(verdicts, judged, stability)})
         say(f"sampled: {kind} at {', '.join(f'{f / 1e3:g}' for f in rates)} kHz done")
     data["largest_TS_end"] = {}
     for kind in kinds:
@@ -394,12 +498,14 @@ def sampled_study(design, build_dir, *, rates_hz=RATES_HZ, delays=DELAYS, amplit
 
 
 def _end(case, judged):
-    """The case that ended the largest TS (:func:`largest_ts`) as data: its TS, status and the
-    judged claims it loses (none when it diverged), or None."""
+    """The case that ended the largest TS (:func:`largest_ts`) as data: its TS, status, stability, the
+    judged claims it loses and those it has no verdict on (with section 2's words why), or None."""
     if case is None:
         return None
-    return {"TS": case["TS"], "status": case["status"],
-            "lost": [c for c in judged if case["claims"][c] is False]}
+    none = [c for c in judged if case["claims"][c] is None]
+    return {"TS": case["TS"], "status": case["status"], "stability": case["stability"],
+            "lost": [c for c in judged if case["claims"][c] is False], "not_judged": none,
+            "why": {c: case["why"][c] for c in none}}
 
 
 def _finite_or_none(x):

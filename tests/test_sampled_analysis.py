@@ -128,40 +128,92 @@ def test_the_stability_limit_with_delay_is_the_coupled_loops(build_dir):
         assert below < 1.0 <= above, (kind, below, above)
 
 
-def test_the_claims_are_section_2s_verdicts(build_dir):
-    """studies.sampled.claims on section 2's own co-simulations gives the report's verdicts."""
-    from report.markdown import _claims_lines
-    from studies.experiments import run_experiments
-    from studies.sampled import CLAIMS, claims
+def _judge(build_dir):
+    import design
+
+    from report.sampled_claims import Section2Claims
+
+    return Section2Claims.of_design(design.read_design(build_dir / "design.json"))
+
+
+def _run(kind, deg, y_over_r, t):
+    from cosim.metrics import step_metrics
+    from studies.experiments import Experiment
+
+    r = math.radians(deg)
+    return Experiment(kind, deg, t, np.full(t.size, r), r * y_over_r, np.zeros(t.size), step_metrics(t, r, r * y_over_r))
+
+
+def test_section_8_judges_by_section_2s_own_rows(build_dir):
+    """The stage's LQG/LTR (0.5 deg stuck, 5 deg at rest at +53 %, 50 deg 17 % over, -12 %): section 2
+    judged "a steady-state error for constant inputs" yes while section 8, by its own criteria, called
+    its "steady-state error of about 0.2" not reproduced. Section 8's claims are section 2's rows,
+    whichever table the design gets (the paper's, or a box servo's)."""
+    import dataclasses
 
     import design
 
-    exps = run_experiments(build_dir)
-    rows = {line.split(" | ")[0][2:]: line.rstrip(" |").rsplit("| ", 1)[1]
-            for line in _claims_lines(exps, design.read_design(build_dir / "design.json")) if line.startswith("| ")}
-    for kind, label in (("qlqg", "QLQG/LTR"), ("lqg", "LQG/LTR")):
-        es = {e.amplitude_deg: e for e in exps if e.controller == kind}
-        ours = claims(kind, {a: e.metrics for a, e in es.items()}, {a: e.y / e.r[-1] for a, e in es.items()})
-        for key, text in CLAIMS[kind].items():
-            assert rows[f"{label}: {text}"].startswith("yes") == ours[key], (kind, key, rows[f"{label}: {text}"])
+    from report.markdown import _claims_lines
+    from report.plant import claims_lines, is_paper_design
+    from report.sampled import judged_sentence
+    from report.sampled_claims import Section2Claims, row_verdict
+
+    paper = design.read_design(build_dir / "design.json")
+    box = dataclasses.replace(paper, options=dataclasses.replace(paper.options, rho=0.02))
+    assert is_paper_design(paper) and not is_paper_design(box)
+    t = np.arange(2001) * 1e-3
+    rise = 1.0 - np.exp(-t / 0.03)
+    runs = [_run("lqg", 0.5, 1.1e-6 * rise, t), _run("lqg", 5.0, 0.466 * rise, t),
+            _run("lqg", 50.0, 1.12 * (1.0 - np.exp(-t / 0.05) * np.cos(40.0 * t)), t)]
+    for d, table in ((box, lambda e: claims_lines(box, e)), (paper, _claims_lines)):
+        ours = Section2Claims.of_design(d)("lqg", runs)
+        rows = [row_verdict(ln) for ln in table(runs) if ln.startswith("| LQG/LTR: ")]
+        assert [(f"LQG/LTR: {c}", v[0], v[1]) for c, v in ours.items()] == rows, (d.options.rho, ours)
+    verdicts = Section2Claims.of_design(box)("lqg", runs)
+    assert verdicts["a steady-state error for constant inputs"][0] is True
+    assert verdicts["very slow response for small input"][0] is None          # stuck: no response, not a slow one
+    assert "steady-state error of about 0.2 for any constant input" in Section2Claims.of_design(paper)("lqg", runs)
+    assert Section2Claims.stuck(runs[0]) and not Section2Claims.stuck(runs[1])
+    cont = {"status": "ok", "metrics": {f"{e.amplitude_deg:g}": e.metrics for e in runs},
+            "claims": {c: v[0] for c, v in verdicts.items()}, "why": {c: v[1] for c, v in verdicts.items()}}
+    judged, not_judged = judged_sentence(cont).split("Not reproduced")
+    assert "\"a steady-state error for constant inputs\"" in judged and "about 0.2" not in judged
+    assert "\"very slow response for small input\": stuck: the small step never moves" in not_judged, not_judged
+
+
+def test_a_stuck_run_has_no_settling_time_in_the_data(build_dir):
+    """The stage's continuous LQG/LTR at 0.5 deg: peak y/r 1.1e-06, yet settling_time_own_s = 0.007."""
+    from studies.sampled import _judge_runs
+
+    t = np.arange(2001) * 1e-3
+    runs = {0.5: _run("lqg", 0.5, 1.1e-6 * (1.0 - np.exp(-t / 0.002)), t),
+            50.0: _run("lqg", 50.0, 1.0 - np.exp(-t / 0.05), t)}
+    assert math.isfinite(runs[0.5].metrics["settling_time_own_s"])      # step_metrics finds a "settling"
+    metrics, verdicts, why = _judge_runs(_judge(build_dir), "lqg", runs)
+    assert metrics["0.5"]["stuck"] is True and math.isnan(metrics["0.5"]["settling_time_own_s"])
+    assert metrics["50"]["stuck"] is False
+    assert metrics["50"]["settling_time_own_s"] == runs[50.0].metrics["settling_time_own_s"]
+    assert set(verdicts) == set(why) and verdicts
 
 
 def test_the_study_its_claims_and_its_report_section(build_dir, tmp_path):
     from report.sampled import SAMPLED_FIGURE, sampled_figure, sampled_lines
-    from studies.sampled import CLAIMS, sampled_study
+    from studies.sampled import sampled_study
 
     d = design_dict(build_dir)
-    data = sampled_study(d, build_dir, rates_hz=(2000.0, 500.0), encoder_counts=1024)
+    data = sampled_study(d, build_dir, judge=_judge(build_dir), rates_hz=(2000.0, 500.0), encoder_counts=1024)
     assert len(data["cases"]) == 2 * 2 * 2 * 2               # kinds x rates x delays x sensors
     for c in data["cases"]:
         assert 0.0 < c["spectral_radius"] < 1.0 and c["margin"] > 1.0    # stable, and up to a longer TS
         judged = [k for k, v in data["continuous"][c["controller"]]["claims"].items() if v]
-        assert c["keeps"] == all(c["claims"][k] for k in judged)
-        assert set(c["claims"]) == set(CLAIMS[c["controller"]])
+        assert c["stability"] == "stable" and c["keeps"] == all(c["claims"][k] for k in judged)
+        assert list(c["claims"]) == data["claims"][c["controller"]]
     at_2k = [c for c in data["cases"] if c["rate_hz"] == 2000.0 and not c["encoder"]]
-    assert all(c["ripple"] <= 1e-3 for c in at_2k)            # issue 20: <= 0.1 % of T_c / N_G at 2 kHz
+    assert all(c["rest"]["at_rest"] and c["ripple"] <= 1e-3 for c in at_2k)   # <= 0.1 % of T_c / N_G at 2 kHz
     # the paper's QLQG/LTR claims its continuous loop reproduces hold at 2 kHz, with and without delay
-    assert data["continuous"]["qlqg"]["claims"]["no_overshoot"]
+    assert data["continuous"]["qlqg"]["claims"]["no overshoot for any input"]
+    assert data["claims"]["lqg"] == ["steady-state error of about 0.2 for any constant input",
+                                     "some overshoot for large input", "very slow response for small input"]
     assert all(c["keeps"] for c in at_2k if c["controller"] == "qlqg")
     for kind, lt in data["largest_TS"].items():               # the grid: the first case lost ends it
         for key, ts in lt.items():
@@ -173,8 +225,11 @@ def test_the_study_its_claims_and_its_report_section(build_dir, tmp_path):
             assert ts is not None or not rows[0]["keeps"]
             end = data["largest_TS_end"][kind][key]                # the first case not kept, or None
             lost = [c for c in rows if not c["keeps"]]
-            assert end == (None if not lost else {"TS": lost[0]["TS"], "status": lost[0]["status"],
-                           "lost": [k for k in data["continuous"][kind]["judged"] if lost[0]["claims"][k] is False]})
+            judged = data["continuous"][kind]["judged"]
+            assert end == (None if not lost else {"TS": lost[0]["TS"], "status": lost[0]["status"], "stability": "stable",
+                           "lost": [k for k in judged if lost[0]["claims"][k] is False],
+                           "not_judged": [k for k in judged if lost[0]["claims"][k] is None],
+                           "why": {k: lost[0]["why"][k] for k in judged if lost[0]["claims"][k] is None}})
     fig = sampled_figure(data, tmp_path)
     assert fig.name == SAMPLED_FIGURE and fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     text = "\n".join(sampled_lines(data, fig, tmp_path))
@@ -183,7 +238,8 @@ def test_the_study_its_claims_and_its_report_section(build_dir, tmp_path):
     assert "largest TS of the grid" in text
     worst = max(c["spectral_radius"] for c in data["cases"])
     assert all(c["radius_rounding"] < 1.0 - worst for c in data["cases"])     # judged: far from 1 in rounding
-    stable = re.search(r"Every case is stable in the linearization \(largest spectral radius "
+    stable = re.search(r"Every case is stable in the linearization of the regimes the loop can stay in \(largest "
+                       r"spectral radius "
                        r"(1 - ([0-9.e+-]+)|[0-9.]+) < 1\)", text)
     assert stable and "1.000000 < 1" not in text, text[-300:]                 # a radius that reads as below 1
     assert eval(stable.group(1)) == pytest.approx(worst, abs=max(1e-6, 0.05 * (1.0 - worst)))
@@ -197,9 +253,10 @@ def test_an_integral_design_runs_the_same_way(tmp_path_factory):
     from studies.sampled import sampled_study
 
     b = built_integral(tmp_path_factory)
-    data = sampled_study(design_dict(b), b, rates_hz=(2000.0,), kinds=("qlqg",))
-    assert data["continuous"]["qlqg"]["claims"]["no_sse"]
-    assert [c["claims"]["no_sse"] and c["keeps"] for c in data["cases"]] == [True, True]   # delay 0, 1
+    data = sampled_study(design_dict(b), b, judge=_judge(b), rates_hz=(2000.0,), kinds=("qlqg",))
+    sse = "no steady-state error for any constant input"
+    assert data["continuous"]["qlqg"]["claims"][sse]
+    assert [c["claims"][sse] and c["keeps"] for c in data["cases"]] == [True, True]   # delay 0, 1
     assert data["largest_TS"]["qlqg"] == {"delay 0": 5e-4, "delay 1": 5e-4}
 
 
@@ -209,7 +266,7 @@ def test_a_diverging_loop_is_a_result_not_a_failure(build_dir):
     every number NaN, and no claim is judged or kept from them (constructed, not the stage's baseline)."""
     from cosim.metrics import DIVERGED
     from plant_fmu.model import SERVO_DEFAULTS
-    from studies.sampled import CLAIMS, _case_runs, claims, keeps
+    from studies.sampled import _case_runs, _judge_runs, keeps
     from studies.sampled_loop import compile_compensators, loop_run
 
     d = design_dict(build_dir)
@@ -223,12 +280,13 @@ def test_a_diverging_loop_is_a_result_not_a_failure(build_dir):
     stop = int(np.argmax(np.isnan(y)))
     assert 0 < stop < 3000 and np.all(np.isnan(y[stop:])) and np.all(np.isnan(u[stop - 1:]))
     assert abs(y[stop - 1]) > 1e3 and np.all(np.abs(y[:stop - 1]) <= 1e3)          # stopped at the bound
-    metrics, traces, ripple, rest = _case_runs(par, fns, TS, 0, 0.0, (0.5, 5.0, 50.0), p["T_c"] / p["N_G"])
-    assert all(m["status"] == DIVERGED for m in metrics.values())
-    assert all(math.isnan(v) for m in metrics.values() for k, v in m.items() if k != "status")
-    assert math.isnan(ripple) and math.isnan(rest) and traces == {}
-    verdicts = claims("lqg", metrics, traces)
-    assert verdicts == {c: None for c in CLAIMS["lqg"]} and keeps(verdicts, ["large_overshoot"]) is None
+    runs, rest = _case_runs(par, fns, TS, 0, 0.0, (0.5, 5.0, 50.0), p["T_c"] / p["N_G"], "lqg")
+    metrics, verdicts, why = _judge_runs(_judge(build_dir), "lqg", runs)
+    assert all(m["status"] == DIVERGED and m["stuck"] is False for m in metrics.values())
+    assert all(math.isnan(v) for m in metrics.values() for k, v in m.items() if k not in ("status", "stuck"))
+    assert math.isnan(rest["ripple"]) and math.isnan(rest["rest_peak_to_peak"]) and not rest["at_rest"]
+    assert verdicts and all(v is None for v in verdicts.values()) and all("diverged" in w for w in why.values())
+    assert keeps(verdicts, ["some overshoot for large input"]) is None
 
 
 @pytest.mark.parametrize("bad", [3, 0, -8, 4.0, True, "64"])
