@@ -28,6 +28,8 @@ stage (paper sections 2-4), each module importing only modules listed above it:
 * :mod:`design.prediction`: the quasi-linear statistics of a fixed (shipped) compensator;
 * :mod:`design.io`: design.json and plant files on disk (atomic writes);
 * :mod:`design.export`: the compensator K(s) as ``control.StateSpace`` (Eq. 23) and its export data;
+* :mod:`design.loop_compensator`: the compensator form the limit-cycle analysis takes (any
+  piecewise-affine compensator, a filtered PID);
 * :mod:`design.limit_cycle`: hunting predicted by harmonic balance (sinusoidal describing functions of
   the friction and of the compensator's nonlinearity), for any compensator of the piecewise-affine form.
 * :mod:`design.pid`: the practitioner's baseline, a PID with Coulomb feed-forward tuned to a crossover.

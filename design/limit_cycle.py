@@ -33,7 +33,13 @@ Method
    cycle is where ``N_c(b)`` agrees (for a linear ``phi``: where ``Im G_f = 0``).
 3. Stability (Loeb's criterion, as eigenvalues): a cycle is stable when the pair
    ``+-j w`` moves into the left half-plane as the amplitude grows (``a`` and ``b``
-   together) and all other eigenvalues of the quasi-linear loop are stable.
+   together) and no other eigenvalue of the quasi-linear loop is unstable.
+
+Every stability judgement of a quasi-linear loop is made beyond the eigenvalues' rounding,
+``64 n^2 u ||A||`` of the balanced matrix (:func:`design.gate.loop_abscissa`, the stability
+gate's): a largest real part within it is *marginal*, neither a divergence nor stable, and
+Loeb's growth rate (a difference of two real parts over ``2 GROWTH_STEP``) is judged beyond
+its own rounding, that bound over :data:`GROWTH_STEP`.
 
 :func:`predict_limit_cycles` returns every cycle found (:class:`LimitCycle`) in a
 :class:`LimitCyclePrediction`, or none with the reason. The simulation check (the
@@ -47,8 +53,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from controller_fmu.piecewise import OddPiecewiseLinear
 from plant_fmu.model import SERVO_DEFAULTS, servo_matrices, validate_servo_parameters
+
+from .gate import loop_abscissa
+from .loop_compensator import (LoopCompensator, _check_odd, _positive, compensator_parts,  # noqa: F401 (re-exported)
+                               pid_compensator)
 
 __all__ = ["LoopCompensator", "LimitCycle", "LimitCyclePrediction", "compensator_parts", "pid_compensator",
            "coulomb_df", "sinusoidal_df", "quasi_linear_matrix", "friction_loop", "predict_limit_cycles"]
@@ -60,153 +69,8 @@ POINTS_PER_DECADE = 200
 #: (``|1 + N_p G_f|`` and the mismatch of ``N_c(b)``): a root found by bracketing across
 #: a pole or a vanishing branch leaves a large residual and is discarded.
 BALANCE_RTOL = 1e-6
-
-
-# --------------------------------------------------------------------------- the compensator
-@dataclass(frozen=True, eq=False)
-class LoopCompensator:
-    """A compensator ``w' = M w - e_c phi(c_c . w) + H_in (y - r)``, ``u = -G_out w``.
-
-    Attributes
-    ----------
-    M : (n, n) ndarray
-    H_in, c_c, e_c, G_out : (n,) ndarray
-    phi : OddPiecewiseLinear
-        Odd (checked): boundaries symmetric about 0, slopes even, intercepts odd.
-    """
-
-    M: np.ndarray
-    H_in: np.ndarray
-    c_c: np.ndarray
-    e_c: np.ndarray
-    G_out: np.ndarray
-    phi: OddPiecewiseLinear
-
-    @property
-    def n(self):
-        """Number of compensator states."""
-        return self.M.shape[0]
-
-
-def _vector(name, value, n):
-    try:
-        a = np.array(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be an array of numbers, got {value!r}") from None
-    if a.size != n:
-        raise ValueError(f"{name} must have {n} entries (the size of M), got {a.size}: {a.tolist()!r}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be finite, got {a.tolist()!r}")
-    return a
-
-
-def _check_odd(phi):
-    if not isinstance(phi, OddPiecewiseLinear):
-        raise ValueError(f"phi must be a controller_fmu.piecewise.OddPiecewiseLinear, got {phi!r}")
-    bnd, s, c = phi.boundaries, phi.slopes, phi.intercepts
-    scale = max(1.0, float(np.max(np.abs(bnd), initial=0.0)))
-    fscale = max(1.0, float(np.max(np.abs(phi(bnd)), initial=0.0)))
-    if (not np.allclose(bnd, -bnd[::-1], rtol=1e-12, atol=1e-15 * scale)
-            or not np.allclose(s, s[::-1], rtol=1e-12, atol=0.0)
-            or not np.allclose(c, -c[::-1], rtol=1e-12, atol=1e-15 * fscale)):
-        raise ValueError(f"phi must be odd (boundaries {bnd.tolist()!r}, slopes {s.tolist()!r}, "
-                         f"intercepts {c.tolist()!r})")
-
-
-def compensator_parts(compensator):
-    """The compensator as checked arrays: a :class:`LoopCompensator`.
-
-    Parameters
-    ----------
-    compensator : Compensator, LoopCompensator or sequence
-        A :class:`controller_fmu.model.Compensator` (its ``M``, ``H``, ``c_f``, ``e_f``,
-        ``G``, ``phi``: ``compensator_from_design(design_dict, kind)`` for the QLQG/LTR and
-        LQG/LTR compensators), a :class:`LoopCompensator`, or the six items
-        ``(M, H_in, c_c, e_c, G_out, phi)``.
-
-    Returns
-    -------
-    LoopCompensator
-
-    Raises
-    ------
-    ValueError
-        Naming the bad item: ``M`` not a finite square matrix, a vector of the wrong
-        size or not finite, ``phi`` not an odd :class:`OddPiecewiseLinear`.
-    """
-    if isinstance(compensator, LoopCompensator):
-        return compensator
-    if all(hasattr(compensator, k) for k in ("M", "h_in", "c_el", "e_el", "g_out", "phi")):
-        # the general form (an integral compensator's seven states, or the servo's four)
-        items = (compensator.M, compensator.h_in, compensator.c_el, compensator.e_el, compensator.g_out,
-                 compensator.phi)
-    elif all(hasattr(compensator, k) for k in ("M", "H", "c_f", "e_f", "G", "phi")):
-        items = (compensator.M, compensator.H, compensator.c_f, compensator.e_f, compensator.G,
-                 compensator.phi)
-    elif isinstance(compensator, (tuple, list)) and len(compensator) == 6:
-        items = tuple(compensator)
-    else:
-        raise ValueError("compensator must be a controller_fmu.model.Compensator or the six items "
-                         f"(M, H_in, c_c, e_c, G_out, phi), got {type(compensator).__name__}")
-    M_raw, H_in, c_c, e_c, G_out, phi = items
-    try:
-        M = np.array(M_raw, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"M must be a square matrix of numbers, got {M_raw!r}") from None
-    if M.ndim != 2 or M.shape[0] != M.shape[1] or M.shape[0] < 1:
-        raise ValueError(f"M must be a square matrix, got shape {M.shape}")
-    if not np.all(np.isfinite(M)):
-        raise ValueError(f"M must be finite, got {M.tolist()!r}")
-    n = M.shape[0]
-    _check_odd(phi)
-    return LoopCompensator(M, _vector("H_in", H_in, n), _vector("c_c", c_c, n), _vector("e_c", e_c, n),
-                           _vector("G_out", G_out, n), phi)
-
-
-def _positive(name, value, allow_zero=False):
-    try:
-        f = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {value!r}") from None
-    if not math.isfinite(f) or f < 0.0 or (f == 0.0 and not allow_zero):
-        raise ValueError(f"{name} must be finite and {'>= 0' if allow_zero else '> 0'}, got {value!r}")
-    return f
-
-
-def pid_compensator(K_p, K_i, K_d, T_f):
-    """A PID on the load angle in the compensator form (``phi = 0``): a test case that hunts.
-
-    ``u = -(K_d s^2 + K_p s + K_i) / (s (T_f s + 1)^2) (y - r)``: the PID with its
-    derivative and proportional parts filtered by ``1 / (T_f s + 1)^2``, so strictly
-    proper as ``u = -G_out w`` requires (3 states, controllable canonical form).
-
-    Parameters
-    ----------
-    K_p : float
-        Proportional gain [N.m/rad of motor torque per rad of load angle], >= 0.
-    K_i : float
-        Integral gain [N.m/(rad.s)], >= 0.
-    K_d : float
-        Derivative gain [N.m.s/rad], >= 0.
-    T_f : float
-        Filter time constant [s], > 0.
-
-    Returns
-    -------
-    LoopCompensator
-
-    Raises
-    ------
-    ValueError
-        Naming a gain that is negative or not finite, or ``T_f <= 0``.
-    """
-    K_p, K_i, K_d = (_positive(n, v, allow_zero=True) for n, v in (("K_p", K_p), ("K_i", K_i), ("K_d", K_d)))
-    T_f = _positive("T_f", T_f)
-    a1, a2 = 1.0 / T_f ** 2, 2.0 / T_f          # s^3 + a2 s^2 + a1 s  (the common factor T_f^2 out)
-    M = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, -a1, -a2]])
-    G_out = np.array([K_i, K_p, K_d]) / T_f ** 2
-    zero = np.zeros(3)
-    return LoopCompensator(M, np.array([0.0, 0.0, 1.0]), zero, zero, G_out, OddPiecewiseLinear.linear(0.0))
+#: Relative step of the amplitude by which Loeb's growth rate is differenced.
+GROWTH_STEP = 1e-4
 
 
 # --------------------------------------------------------------------------- describing functions
@@ -411,7 +275,11 @@ class LimitCycle:
     others_max_real : float
         Largest real part of the loop's other eigenvalues [1/s] (``-inf`` if none).
     stable : bool
-        ``growth_rate < 0`` and ``others_max_real < 0``: a cycle the loop settles into.
+        ``growth_rate`` below minus its rounding and ``others_max_real`` within the
+        eigenvalues' rounding at most: a cycle the loop settles into.
+    rounding : float
+        The eigenvalues' rounding [1/s] of the loop at the cycle
+        (:func:`design.gate.loop_abscissa`); the growth rate's is ``rounding / GROWTH_STEP``.
     """
 
     amplitude_x2: float
@@ -424,6 +292,17 @@ class LimitCycle:
     growth_rate: float
     others_max_real: float
     stable: bool
+    rounding: float = 0.0
+
+    @property
+    def unstable(self) -> bool:
+        """Loeb-unstable or another eigenvalue unstable, beyond the rounding: a threshold, not hunting."""
+        return self.growth_rate > self.rounding / GROWTH_STEP or self.others_max_real > self.rounding
+
+    @property
+    def marginal(self) -> bool:
+        """Neither stable nor unstable beyond the rounding: not judged."""
+        return not (self.stable or self.unstable)
 
 
 @dataclass(frozen=True)
@@ -558,10 +437,12 @@ class _Balance:
         others = np.delete(lam, [j, int(np.argmin(np.abs(lam + 1j * w)))])
         growth = self._growth(a, b, w)
         other_max = float(np.max(others.real)) if others.size else -math.inf
+        tol = loop_abscissa(A)[1]
+        stable = growth < -tol / GROWTH_STEP and other_max <= tol
         return LimitCycle(float(a), float(a / w), float(w), float(2.0 * math.pi / w), float(b), N_p, N_c,
-                          growth, other_max, bool(growth < 0.0 and other_max < 0.0))
+                          growth, other_max, bool(stable), tol)
 
-    def _growth(self, a, b, w, eps=1e-4):
+    def _growth(self, a, b, w, eps=GROWTH_STEP):
         """``d Re(lambda) / d ln a`` of the pair near ``jw``, ``b`` growing with ``a``."""
         sig = []
         for f in (math.exp(-eps), math.exp(eps)):
@@ -572,16 +453,60 @@ class _Balance:
         return (sig[1] - sig[0]) / (2.0 * eps)
 
     def stable_everywhere(self):
-        """Largest real part of the quasi-linear loop's eigenvalues over a grid of gains."""
-        worst = -math.inf
+        """The quasi-linear loop over a grid of gains: ``(state, re_max, tol, N_p, N_c)``.
+
+        ``state`` is ``"unstable"`` if some loop's largest real part exceeds its rounding
+        (:func:`design.gate.loop_abscissa`; the largest such part is given, with its rounding
+        and gains), else ``"marginal"`` if some is within it, else ``"stable"`` (the largest).
+        """
         N_p_grid = np.concatenate([[0.0], np.logspace(-8, 8, 65)])
         # the range of N_c(b): from the outer slope (large b) to the middle slope (small b)
         N_c_grid = [self.N0] if self.linear else np.linspace(*sorted(_df_limits(self.comp.phi)), 9)
-        for N_p in N_p_grid:
-            for N_c in N_c_grid:
-                lam = np.linalg.eigvals(_matrix(*self.mats, self.comp, float(N_p), float(N_c)))
-                worst = max(worst, float(np.max(lam.real)))
-        return worst
+        points = [(*loop_abscissa(_matrix(*self.mats, self.comp, float(N_p), float(N_c))), float(N_p), float(N_c))
+                  for N_p in N_p_grid for N_c in N_c_grid]
+        return _abscissa_state(points)
+
+
+def _abscissa_state(points):
+    """``(state, *point)`` of loops given as ``(re_max, tol, ...)`` (:func:`design.gate.loop_abscissa`
+    first): "unstable" if some ``re_max > tol`` (the point of the largest such), else "marginal" if
+    some ``re_max >= -tol`` (the largest such), else "stable" (the largest ``re_max``)."""
+    unstable = [q for q in points if q[0] > q[1]]
+    if unstable:
+        return ("unstable", *max(unstable))
+    marginal = [q for q in points if q[0] >= -q[1]]
+    if marginal:
+        return ("marginal", *max(marginal))
+    return ("stable", *max(points))
+
+
+def _loop_tail(state, re, tol, N_p, N_c, linear):
+    """The clause on the quasi-linear loop's stability over the gains sampled (no cycle found)."""
+    where = "at every amplitude sampled" if linear else "for every pair (N_p, N_c) sampled"
+    some = "at some amplitude" if linear else "for some pair (N_p, N_c) sampled independently"
+    at = f"N_p = {N_p:.3g} N.m.s/rad" + ("" if linear else f", N_c = {N_c:.3g}")
+    part = f"largest real part {re:.3g} 1/s at {at}, the eigenvalues' rounding there {tol:.3g} 1/s"
+    reach = "" if linear else ", which need not be amplitudes the loop can reach"
+    if state == "stable":
+        return f"; the quasi-linear loop is stable {where}"
+    if state == "marginal":
+        return (f"; the quasi-linear loop is marginal (within rounding) {some} ({part}){reach}: neither a "
+                "divergence nor a limit cycle")
+    if linear:
+        return f"; but the quasi-linear loop is unstable {some} ({part}): a divergence, not a limit cycle"
+    return f"; the quasi-linear loop is unstable {some} ({part}){reach}"
+
+
+def _none_stable(cycles):
+    """The reason of a prediction whose cycles are all unstable or marginal by Loeb's criterion."""
+    listed = ", ".join(f"{c.amplitude_x2:.3g} rad/s at {c.omega:.4g} rad/s" + (" (marginal)" if c.marginal else "")
+                       for c in cycles)
+    if not any(c.marginal for c in cycles):
+        return ("none stable: every predicted cycle is unstable by Loeb's criterion (a threshold "
+                "amplitude between decaying and growing oscillations, not hunting): " + listed)
+    return ("none stable: every predicted cycle is unstable (a threshold amplitude, not hunting) or marginal "
+            "(its growth rate or another eigenvalue within the eigenvalues' rounding: not judged) by Loeb's "
+            "criterion: " + listed)
 
 
 def predict_limit_cycles(compensator, plant=None, *, omega_range=OMEGA_RANGE,
@@ -665,23 +590,12 @@ def predict_limit_cycles(compensator, plant=None, *, omega_range=OMEGA_RANGE,
                   f"{c.amplitude_x1:.3g} rad) at {c.omega:.4g} rad/s (period {c.period:.4g} s)")
         return LimitCyclePrediction(cycles, True, reason, p["T_c"], rng)
     if cycles:
-        reason = ("none stable: every predicted cycle is unstable by Loeb's criterion (a threshold "
-                  "amplitude between decaying and growing oscillations, not hunting): "
-                  + ", ".join(f"{c.amplitude_x2:.3g} rad/s at {c.omega:.4g} rad/s" for c in cycles))
-        return LimitCyclePrediction(cycles, False, reason, p["T_c"], rng)
-    worst = bal.stable_everywhere()
+        return LimitCyclePrediction(cycles, False, _none_stable(cycles), p["T_c"], rng)
     where = f"for w in [{lo:g}, {hi:g}] rad/s"
     if bal.linear:
         what = f"the loop seen by the friction G_f(jw) never reaches -180 deg {where}"
     else:
         what = (f"no frequency {where} where G_f(jw; N_c(b)) reaches -180 deg with N_c(b) consistent "
                 "with the amplitude")
-    if bal.linear:
-        tail = ("; the quasi-linear loop is stable at every amplitude sampled" if worst < 0.0 else
-                f"; but the quasi-linear loop is unstable at some amplitude (largest real part {worst:.3g} "
-                "1/s): a divergence, not a limit cycle")
-    else:
-        tail = ("; the quasi-linear loop is stable for every pair (N_p, N_c) sampled" if worst < 0.0 else
-                f"; the quasi-linear loop is unstable for some pair (N_p, N_c) sampled independently "
-                f"(largest real part {worst:.3g} 1/s), which need not be amplitudes the loop can reach")
+    tail = _loop_tail(*bal.stable_everywhere(), bal.linear)
     return LimitCyclePrediction((), False, "none: " + what + tail, p["T_c"], rng)

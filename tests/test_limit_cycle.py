@@ -25,6 +25,7 @@ condition of validity, along with the agreement.
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -162,7 +163,9 @@ def test_a_loop_predicted_not_to_hunt_settles(design_dict, k_i):
     pred = predict_limit_cycles(comp)
     assert isinstance(pred, LimitCyclePrediction)
     assert pred.cycles == () and not pred.hunting
-    assert "never reaches -180 deg" in pred.reason and "stable at every amplitude" in pred.reason
+    # the load all but held (N_p up to 1e8) leaves a mode at 0 within the eigenvalues' rounding
+    assert "never reaches -180 deg" in pred.reason and "unstable" not in pred.reason
+    assert "stable at every amplitude" in pred.reason or "marginal (within rounding)" in pred.reason
     run = simulate_loop(comp, r=STEP, stop_time=15.0)
     m = measure_limit_cycle(run, window=5.0)
     assert not m.hunting and m.amplitude_x1 < 1e-9
@@ -243,3 +246,59 @@ def test_bad_input_is_refused_naming_it():
         measure_limit_cycle(run, window=0.2, min_periods=0)
     with pytest.raises(ValueError, match="structured array with fields"):
         measure_limit_cycle(np.zeros(10), window=0.2)
+
+
+# --------------------------------------------------------------------------- (3) stability beyond rounding
+#: The precision stage of issue 27's corpus, and the PID baseline its run tuned (ControllerPID.fmu).
+STAGE = {"J_m": 2e-6, "B_m": 5e-6, "N_G": 8.0, "K_G": 1500.0, "J_L": 2e-3, "T_c": 0.02}
+STAGE_PID = (0.01182972427537771, 0.03056692853908055, 0.002673537803443232, 0.009675264117764665)
+
+
+def _numbers_after(text, words):
+    return [float(m) for m in re.findall(re.escape(words) + r" ([-+0-9.e]+)", text)]
+
+
+def test_a_largest_real_part_within_rounding_is_marginal_not_a_divergence():
+    """Stage: "the quasi-linear loop is unstable at some amplitude (largest real part 3.42e-07 1/s):
+    a divergence" of a PID loop whose largest real part lies within its eigenvalues' rounding."""
+    from design.gate import loop_abscissa
+
+    comp = pid_compensator(*STAGE_PID)
+    re_max, tol = loop_abscissa(quasi_linear_matrix(comp, 1e8, 0.0, STAGE))   # the load all but held
+    assert 0.0 < re_max <= tol                                               # the contradicting case
+    reason = predict_limit_cycles(comp, STAGE).reason
+    assert "divergence" not in reason.replace("neither a divergence", "") and "unstable" not in reason
+    assert "marginal (within rounding)" in reason
+    (re_said,), (tol_said,) = _numbers_after(reason, "largest real part"), _numbers_after(reason, "rounding there")
+    assert 0.0 < re_said <= tol_said
+
+
+def test_the_loop_state_is_judged_against_each_loops_rounding():
+    """The stiff servo's LQG/LTR: largest real part 1.03e-06 1/s against its rounding 1.35e-06 1/s."""
+    from design.limit_cycle import _abscissa_state, _loop_tail
+
+    stiff = [(1.03e-6, 1.35e-6, 1e8, 0.0), (-20.5, 1.35e-6, 0.0, 0.0)]
+    assert _abscissa_state(stiff)[0] == "marginal"
+    assert _abscissa_state([(-20.5, 1e-6, 0.0, 0.0), (-1e-7, 1e-6, 1.0, 0.0)])[:2] == ("marginal", -1e-7)
+    assert _abscissa_state([(-20.5, 1e-6, 0.0, 0.0), (-3.0, 1e-6, 1.0, 0.0)])[:2] == ("stable", -3.0)
+    state = _abscissa_state([(14.1, 1e-8, 0.0, 0.0), (2e-6, 1e-6, 1.0, 0.0), (1e-6, 1e-5, 2.0, 0.0)])
+    assert state[:3] == ("unstable", 14.1, 1e-8)
+    assert "a divergence, not a limit cycle" in _loop_tail(*state, True)
+    tail = _loop_tail(*_abscissa_state(stiff), True)
+    assert "marginal (within rounding)" in tail and "divergence, not" not in tail and "1.03e-06" in tail
+
+
+def test_a_cycle_whose_growth_is_within_its_rounding_is_marginal():
+    """Loeb's growth rate is a difference of two real parts over 2 GROWTH_STEP: judged beyond that rounding."""
+    from design.limit_cycle import GROWTH_STEP, LimitCycle, _none_stable
+
+    def cycle(growth, others, rounding=1e-6):
+        return LimitCycle(0.1, 0.01, 10.0, 0.628, 0.0, 1.0, 0.0, growth, others,
+                          growth < -rounding / GROWTH_STEP and others <= rounding, rounding)
+
+    assert cycle(0.5 * 1e-6 / GROWTH_STEP, -1.0).marginal                 # within the growth's rounding
+    assert cycle(-2e-6 / GROWTH_STEP, 0.5e-6).stable                      # another eigenvalue within rounding
+    assert cycle(2e-6 / GROWTH_STEP, -1.0).unstable and cycle(-1.0, 2e-6).unstable
+    text = _none_stable([cycle(2e-6 / GROWTH_STEP, -1.0), cycle(0.0, -1.0)])
+    assert "(marginal)" in text and text.count("(marginal)") == 1 and "not judged" in text
+    assert "marginal" not in _none_stable([cycle(1.0, -1.0)])
