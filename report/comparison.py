@@ -71,6 +71,17 @@ def _curve(data, key, res, v, keep=None):
     return curve(res.t, v, res.r, res.y, label, label, keep=keep, color=color, ls=ls, lw=1.2)
 
 
+def drawn_text(data) -> str:
+    """``"the four controllers"``, or ``"3 controllers (PID + Coulomb feed-forward left out)"``: the
+    controllers a figure of section 7 draws, counted from its traces."""
+    from report.format import and_list
+
+    n, labels = len(_traced(data)), data.get("controllers") or {}
+    out = [labels.get(k, k) for k in _ORDER if k in (data.get("left_out") or {}) and k not in data["traces"]]
+    head = "the four controllers" if n == 4 else f"{n} controller{'s' if n != 1 else ''}"
+    return head + (f" ({and_list(out)} left out)" if out else "")
+
+
 def _step_degs(data):
     traces = data["traces"][_traced(data)[0]]
     return sorted({float(k.split("_")[1]) for k in traces if k.startswith("step_")})
@@ -95,7 +106,7 @@ def steps_figure(data):
         for ax in axes[:, j]:
             ax.grid(True, alpha=0.3)
     figure_legend(fig, axes)
-    fig.suptitle("Steps: the four controllers on the same stick-slip plant (grey: the 2 % band)")
+    fig.suptitle(f"Steps: {drawn_text(data)} on the same stick-slip plant (grey: the 2 % band)")
     return fig
 
 
@@ -124,7 +135,7 @@ def disturbance_figure(data):
         ax.grid(True, alpha=0.3)
     axes[0].set_ylabel("r - y [deg]")
     figure_legend(fig, axes)
-    fig.suptitle(f"Load disturbance, load held at {st['deg']:g} deg")
+    fig.suptitle(f"Load disturbance, load held at {st['deg']:g} deg: {drawn_text(data)}")
     return fig
 
 
@@ -151,7 +162,7 @@ def sine_figure(data):
     axes[1].set_xlabel("t [s] (grey: the command's velocity reversals)")
     for ax in axes:
         ax.grid(True, alpha=0.3)
-    fig.suptitle(f"Slow sine: {s['deg']:g} deg at {s['hz']:g} Hz")
+    fig.suptitle(f"Slow sine: {s['deg']:g} deg at {s['hz']:g} Hz, {drawn_text(data)}")
     return fig
 
 
@@ -175,7 +186,8 @@ def mismatch_figure(data):
     for j in range(len(degs)):
         axes[-1, j].set_xlabel("t [s]")
     figure_legend(fig, axes)
-    fig.suptitle("Friction mismatch: the plant's T_c 30 % below and above the designed one")
+    fig.suptitle("Friction mismatch: the plant's T_c x " + " and x ".join(f"{x:g}" for x in scales)
+                 + f" of the designed one, {drawn_text(data)}")
     return fig
 
 
@@ -259,8 +271,7 @@ def integral_claim_sentence(integral_steps, plain_steps, t_end, bar=SSE_BAR_PCT)
     from report.format import and_list
 
     def errors(steps):
-        return ", ".join("diverged" if _diverged(m) else f"{m['steady_state_error_pct']:+.3f} %"
-                         for m in steps.values())
+        return ", ".join("diverged" if _diverged(m) else _sse_cell(m) for m in steps.values())
 
     degs = and_list([f"{float(deg):g}" for deg in integral_steps])
     text = (f"The paper's claim \"no steady-state error for any constant input\", judged again: QLQG/LTR "
@@ -269,17 +280,36 @@ def integral_claim_sentence(integral_steps, plain_steps, t_end, bar=SSE_BAR_PCT)
     bad = [f"{float(deg):g}" for deg, m in integral_steps.items() if _diverged(m)]
     if bad:
         return text + f"not judged (QLQG/LTR + integral {and_list(bad)} deg diverged)."
-    ok = max(abs(m["steady_state_error_pct"]) for m in integral_steps.values()) <= bar
-    late = [f"{float(deg):g}" for deg, m in integral_steps.items() if math.isnan(m["settling_time_s"])]
-    if ok:
+    miss = [f"{float(deg):g} deg ({_miss_reason(m, t_end)})" for deg, m in integral_steps.items()
+            if m.get("oscillation") or abs(m["steady_state_error_pct"]) > bar]
+    if not miss:
         return text + "**reproduced by the integral design**."
-    return (text + f"**not reproduced within {t_end:g} s, even with integral action**"
-            + (f" ({and_list(late)} deg not settled at {t_end:g} s)." if late else "."))
+    return (text + f"**not reproduced within {t_end:g} s, even with integral action**: {and_list(miss)} "
+            + ("misses" if len(miss) == 1 else "miss") + " the bar.")
+
+
+def _miss_reason(m, t_end) -> str:
+    """Why a step of the integral design misses the bar of :func:`integral_claim_sentence`, from its metrics:
+    a cycle (no steady state), a load stuck off target through the last second, or one still moving."""
+    if m.get("oscillation"):
+        return (f"{m['oscillation']} at {m['oscillation_hz']:.3g} Hz in the last second: no steady state, its "
+                f"error at {t_end:g} s a snapshot")
+    settled = math.isfinite(m["settling_time_s"])
+    err = f"{m['steady_state_error_pct']:+.3f} %"
+    late = f"not settled in the 2 % band at {t_end:g} s"
+    stuck = m.get("stuck_last_s_pct")
+    if stuck is None or not math.isfinite(stuck):
+        return err + ("" if settled else f", {late}")
+    state = ("the load stuck off target through the last second" if stuck >= 100.0 else
+             f"the load still moving in the last second, stuck {stuck:.2g} % of it")
+    if settled:
+        return f"{err}: settled in the 2 % band at {m['settling_time_s']:.3f} s, then {state}"
+    return f"{err}: {state}, {late}"
 
 
 def prefilter_lag_sentence(p, freq, reversals, share=0.5) -> str:
     """Whether the integral design's command prefilter ``p/(s + p)``, not friction, makes most of its
-    tracking error on the slow sine.
+    tracking error on the slow sine, the lag and the error compared at the same instants.
 
     Parameters
     ----------
@@ -289,31 +319,41 @@ def prefilter_lag_sentence(p, freq, reversals, share=0.5) -> str:
         The sine's frequency [Hz].
     reversals : list of dict
         :func:`studies.comparison.reversal_errors` of the integral design: ``peak_error_deg``,
-        ``stuck_s`` and ``prefilter_lag_deg`` per reversal.
+        ``peak_after_s``, ``stuck_s``, ``prefilter_lag_deg``, ``prefilter_lag_at_peak_pct`` and
+        ``prefilter_lag_energy_pct`` per reversal (:func:`studies.comparison.lag_shares`).
     share : float
-        "Most": the lag is more than this share of the peak error at every reversal.
+        "Most": the lag's share above this at every reversal, both at the instant of the peak
+        error and of the error's energy over the quarter period.
     """
     w = 2.0 * math.pi * freq
     head = (f"The integral design's command prefilter p/(s + p) (p = {p:.4g} rad/s) lags the sine (2 pi f = "
             f"{w:.3g} rad/s)")
-    if any(not math.isfinite(r.get("peak_error_deg", math.nan)) for r in reversals) or not reversals:
+    keys = ("peak_error_deg", "peak_after_s", "prefilter_lag_at_peak_pct", "prefilter_lag_energy_pct")
+    if not reversals or any(not math.isfinite(r.get("peak_error_deg", math.nan)) for r in reversals):
         return head + ": not judged (its run diverged)."
-    lag = [r["prefilter_lag_deg"] for r in reversals]
-    peak = [r["peak_error_deg"] for r in reversals]
-    frac = [a / b if b > 0 else math.inf for a, b in zip(lag, peak)]
-    stuck = [r.get("stuck_s", 0.0) for r in reversals]
-    most = all(f > share for f in frac)
-    where = (f"more than {100 * share:.0f} % at every reversal" if most else
-             f"at most {100 * share:.0f} % at every reversal" if all(f <= share for f in frac) else
-             f"more than {100 * share:.0f} % at some reversals only")
-    text = (f"{head} by up to {max(lag):.3g} deg in the quarter period after a reversal: "
-            f"{_span([100 * f for f in frac], '.0f')} % of its peak error there, {where}")
-    if most:
-        text += ", so that lag, not friction, is most of its tracking error here"
-    else:
-        text += (f", so the lag is not most of its tracking error here; its load is stuck {_span(stuck, '.3g')} s "
-                 f"of the {0.25 / freq:g} s after each reversal")
-    return text + "."
+    if any(not math.isfinite(r.get(k, math.nan)) for r in reversals for k in keys):
+        return head + ": not judged (no tracking error to share out: r - y is 0 after a reversal)."
+    at_peak = [r["prefilter_lag_at_peak_pct"] for r in reversals]
+    energy = [r["prefilter_lag_energy_pct"] for r in reversals]
+    bar = 100.0 * share
+    by_peak, by_energy = all(a > bar for a in at_peak), all(e > bar for e in energy)
+    text = (f"{head} by up to {max(r['prefilter_lag_deg'] for r in reversals):.3g} deg in the quarter period "
+            f"after a reversal. Compared at the same instants: at the peak error ("
+            f"{_span([r['peak_error_deg'] for r in reversals], '.3g')} deg, "
+            f"{_span([r['peak_after_s'] for r in reversals], '.3g')} s after each reversal) the lag r - r_f is "
+            f"{_span(at_peak, '.0f')} % of the error r - y, and over the quarter period it explains "
+            f"{_span(energy, '.0f')} % of the error's energy (1 - int (r_f - y)^2 dt / int (r - y)^2 dt); "
+            f"\"most\" needs more than {bar:.0f} % of both at every reversal")
+    stuck = (f"; its load is stuck {_span([r.get('stuck_s', 0.0) for r in reversals], '.3g')} s of the "
+             f"{0.25 / freq:g} s after each reversal")
+    if by_peak and by_energy:
+        return text + ", so that lag, not friction, is most of its tracking error here."
+    if by_energy:
+        return (text + ", so the lag is most of the error over the quarter period but not of its peak, where "
+                "r_f - y (what the loop leaves: friction, its own lag) is the larger part" + stuck + ".")
+    if by_peak:
+        return text + ", so the lag is most of the peak error but not of the error over the quarter period" + stuck + "."
+    return text + ", so the lag is not most of its tracking error here" + stuck + "."
 
 
 def prefilter_overshoot_sentence(integral_steps, bar_pct=0.5) -> str:
@@ -377,23 +417,72 @@ def comparison_lines(data, figures=None, base=None, limit_cycle=None):
     if "compare_mismatch" in fig:
         L += [f"![mismatch]({_rel(fig['compare_mismatch'], base)})", ""]
     if limit_cycle:
-        L += limit_cycle
+        L += limit_cycle + other_runs_lines(data, (data.get("limit_cycle") or {}).get("settings"))
     return L
+
+
+def other_runs_lines(data, lc_settings=None) -> list[str]:
+    """Under 7.5: what the load reversals of 7.1's and 7.4's runs are (a stick-slip cycle or an
+    oscillation of the loop, at the frequency measured), and that 7.5 judges its own experiment;
+    [] where no run of 7.1 or 7.4 reverses :data:`studies.comparison.OSCILLATION_REVERSALS` times.
+    """
+    labels, runs = data["controllers"], []
+    for key in _keys(data):
+        rows = [("7.1", "", deg, m) for deg, m in data["steps"][key].items()]
+        rows += [("7.4", f" at T_c x {float(sc):g}", deg, m) for sc, row in data.get("mismatch", {}).get(key, {}).items()
+                 for deg, m in row.items()]
+        for sec, where, deg, m in rows:
+            if not _diverged(m) and m.get("oscillation"):
+                what = (f"the load stuck {m['stuck_last_s_pct']:.2g} % of it: a stick-slip cycle (hunting)"
+                        if m["oscillation"] == "hunting" else
+                        "the load never stuck: an oscillation of the loop, not a stick-slip cycle")
+                runs.append(f"{labels[key]} {float(deg):g} deg{where} ({sec}): {m['reversals_last_s']} reversals "
+                            f"at {m['oscillation_hz']:.3g} Hz, {what}")
+    if not runs:
+        return []
+    step = (f" (the {lc_settings['step_deg']:g} deg step for {lc_settings['stop_time_s']:g} s)"
+            if lc_settings else "")
+    return [f"7.5's verdicts are on its own experiment{step}, not on the runs of 7.1 and 7.4. Of those, these "
+            f"reverse in their last second: {'; '.join(runs)}.", ""]
+
+
+def _sse_cell(m) -> str:
+    """The steady-state error of a step, or what the load does instead of resting ("hunting",
+    "oscillating": the error at the end of the run is then a snapshot of the cycle, not a rest)."""
+    return m["oscillation"] if m.get("oscillation") else f"{m['steady_state_error_pct']:+.3f} %"
+
+
+def _motion_cell(m):
+    """The load's velocity reversals in the last second and, from :data:`studies.comparison.OSCILLATION_REVERSALS`
+    on, what they are: ``"15: hunting at 7.49 Hz, stuck 0.9 % of it"`` or ``"8: oscillating at 4.34 Hz, never stuck"``."""
+    kind, n = m.get("oscillation"), m.get("reversals_last_s", "n/a")
+    if not kind:
+        return n
+    return (f"{n}: {kind} at {m['oscillation_hz']:.3g} Hz, "
+            + (f"stuck {m['stuck_last_s_pct']:.2g} % of it" if kind == "hunting" else "never stuck"))
+
+
+def _motion_words(st) -> str:
+    """How section 7's tables read the load's reversals (the last second of a step)."""
+    n = st.get("oscillation_reversals", 2)
+    return (f"A load that reverses its velocity {n} times or more in the last second has no steady state: its "
+            f"error at {st['step_time_s']:g} s is a snapshot of the cycle, and the cell says \"hunting\" (the load "
+            "sticks part of that second: a stick-slip cycle) or \"oscillating\" (it never sticks: an oscillation "
+            "of the loop, not a stick-slip cycle) instead, its frequency beside the reversals. A load still "
+            "creeping to rest does not reverse, but leaves max abs(y/r - 1) large.")
 
 
 def _steps_lines(data, labels, keys, st):
     L = [f"### 7.1 Steps ({st['step_time_s']:g} s)", "",
-         f"Steady-state error 1 - y({st['step_time_s']:g} s)/r (the sign of section 2); hunting shows as reversals "
-         "of the load's velocity in the last second (a stick-slip cycle reverses; a load still creeping to rest "
-         "does not, but leaves max abs(y/r - 1) large).", "",
+         f"Steady-state error 1 - y({st['step_time_s']:g} s)/r (the sign of section 2). " + _motion_words(st), "",
          "| controller | step | steady-state error | overshoot | 2 % settling | peak torque | "
-         "max abs(y/r - 1), last 1 s | hunting: load reversals, last 1 s |", "|---|---|---|---|---|---|---|---|"]
+         "max abs(y/r - 1), last 1 s | load reversals, last 1 s |", "|---|---|---|---|---|---|---|---|"]
     for key in keys:
         for deg, m in data["steps"][key].items():
             cells = ([None] * 6 if _diverged(m) else
-                     [f"{m['steady_state_error_pct']:+.3f} %", f"{m['overshoot_pct']:.2f} %",
+                     [_sse_cell(m), f"{m['overshoot_pct']:.2f} %",
                       _f(m['settling_time_s'], '.3f', ' s'), f"{m['peak_torque_Nm']:.4g} N.m",
-                      f"{m['last_second_pct']:.3f} %", m['reversals_last_s']])
+                      f"{m['last_second_pct']:.3f} %", _motion_cell(m)])
             L.append(_row(labels[key], f"{float(deg):g} deg", *_cells(m, cells)))
     return L + [""]
 
@@ -440,23 +529,26 @@ def _sine_lines(data, labels, keys, st):
 
 def _mismatch_lines(data, labels, keys, st):
     L = ["### 7.4 Friction mismatch (plant T_c x " + " and x ".join(f"{x:g}" for x in st["mismatch"]) + ")", "",
-         "| controller | plant T_c | step | steady-state error | overshoot | max abs(y/r - 1), last 1 s |",
-         "|---|---|---|---|---|---|"]
+         "The steps of 7.1 on a plant whose friction is not the designed one, read as in 7.1. "
+         + _motion_words(st), "",
+         "| controller | plant T_c | step | steady-state error | overshoot | max abs(y/r - 1), last 1 s | "
+         "load reversals, last 1 s |", "|---|---|---|---|---|---|---|"]
     for key in keys:
         for sc, row in data["mismatch"][key].items():
             for deg, m in row.items():
-                cells = ([None] * 3 if _diverged(m) else
-                         [f"{m['steady_state_error_pct']:+.3f} %", f"{m['overshoot_pct']:.2f} %",
-                          f"{m['last_second_pct']:.3f} %"])
+                cells = ([None] * 4 if _diverged(m) else
+                         [_sse_cell(m), f"{m['overshoot_pct']:.2f} %", f"{m['last_second_pct']:.3f} %",
+                          _motion_cell(m)])
                 L.append(_row(labels[key], f"x {float(sc):g}", f"{float(deg):g} deg", *_cells(m, cells)))
     return L + [""]
 
 
-def hunting_cells(predicted, simulated) -> tuple[str, str, str]:
+def hunting_cells(predicted, simulated, step_deg=None) -> tuple[str, str, str]:
     """``(predicted, simulated, agreement)`` of one controller of section 7.5.
 
     A diverged simulation is neither hunting nor at rest: it says "diverged" and the agreement
-    with the prediction is not judged.
+    with the prediction is not judged. ``step_deg``: the check's step, named in its cell (the
+    verdict is on that experiment, not on section 7.1's).
     """
     stable = [c for c in predicted["cycles"] if c["stable"]]
     if stable:
@@ -467,11 +559,12 @@ def hunting_cells(predicted, simulated) -> tuple[str, str, str]:
         pred = f"no hunting ({reason[len('none: '):] if reason.startswith('none: ') else reason})"
     if _diverged(simulated):
         return pred, "diverged", "not judged (the simulation diverged)"
+    after = "" if step_deg is None else f" after its {step_deg:g} deg step"
     if simulated["hunting"]:
-        sim = (f"hunting: x1 fundamental {simulated['fundamental_x1_rad']:.3g} rad, period "
+        sim = (f"hunting{after}: x1 fundamental {simulated['fundamental_x1_rad']:.3g} rad, period "
                f"{simulated['period_s']:.3g} s (stuck {100 * simulated['stuck_fraction']:.0f} % of the time)")
     else:
-        sim = f"no hunting (x1 moves by {simulated['amplitude_x1_rad']:.2g} rad in the window)"
+        sim = f"no hunting{after} (x1 moves by {simulated['amplitude_x1_rad']:.2g} rad in the window)"
     return pred, sim, "agrees" if bool(stable) == simulated["hunting"] else "**disagrees**"
 
 
@@ -494,7 +587,7 @@ def limit_cycle_lines(lc, labels=None):
     for key in _ORDER:
         if key not in lc:
             continue
-        pred, sim, agree = hunting_cells(lc[key]["predicted"], lc[key]["simulated"])
+        pred, sim, agree = hunting_cells(lc[key]["predicted"], lc[key]["simulated"], st["step_deg"])
         L.append(f"| {labels[key]} | {pred} | {sim}; {agree} |")
     L.append("")
     return L

@@ -1,4 +1,4 @@
-"""Beyond the paper: four controllers of the same servo in four experiments.
+"""Beyond the paper: up to four controllers of the same servo in four experiments.
 
 Controllers (:func:`controllers`):
 
@@ -14,14 +14,17 @@ Experiments (:func:`comparison_study`), all on the design's stick-slip plant
 * steps of 0.5, 5 and 50 deg for 3 s: steady-state error ``1 - y(3 s)/r``, overshoot, 2 %
   settling, peak torque, ``max |y/r - 1|`` over the last second, and hunting: the load's
   velocity reversals in the last second (a stick-slip limit cycle reverses, a load that
-  creeps to rest does not);
+  creeps to rest does not), their frequency and the share of that second the load is stuck
+  (:func:`last_second_motion`: a load that reverses without ever sticking oscillates, it does
+  not hunt);
 * a step of load disturbance ``tau_d = +-2 T_c`` at 1.5 s with the load held at 5 deg, both
   signs (an integrator wound up against the stuck load meets one sign with the torque it
   already holds, the other with the opposite): the peak deviation and the error left at 3.5 s;
 * a slow sine, 1 deg at 0.1 Hz for 15 s, through three velocity reversals: the peak
   tracking error in the quarter period after each reversal (where friction makes the load
   stick), how long the load sticks there, and for the integral design the lag of its
-  command prefilter in the same window (:func:`reversal_errors`). Slow and small, so that
+  command prefilter compared with the error at the same instants (:func:`reversal_errors`,
+  :func:`lag_shares`). Slow and small, so that
   friction rather than the loop's lag (which grows with amplitude times frequency) can show;
 * friction mismatch: the steps with the plant's ``T_c`` at 0.7 and 1.3 times the designed one.
 
@@ -38,8 +41,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["STEPS_DEG", "MISMATCH", "H_STEP", "CONTROLLER_LABELS", "LoopResult", "controllers",
-           "simulate_loop", "comparison_study", "reversal_errors"]
+__all__ = ["STEPS_DEG", "MISMATCH", "H_STEP", "CONTROLLER_LABELS", "OSCILLATION_REVERSALS", "LoopResult",
+           "controllers", "simulate_loop", "comparison_study", "reversal_errors", "lag_shares", "last_second_motion"]
 
 #: The step amplitudes [deg] and the duration of a step run [s].
 STEPS_DEG = (0.5, 5.0, 50.0)
@@ -160,7 +163,13 @@ def simulate_loop(controller, plant_parameters, r, stop_time, *, tau_d=None, h=H
 
 #: The numbers of a step run (all NaN for a diverged one, :func:`cosim.metrics.diverged_metrics`).
 _STEP_NUMBERS = ("steady_state_error_pct", "overshoot_pct", "settling_time_s", "peak_torque_Nm", "last_second_pct",
-                 "reversals_last_s")
+                 "reversals_last_s", "stuck_last_s_pct", "oscillation_hz")
+#: Reversals of the load's velocity in a step's last second from which the load still oscillates
+#: there (a back and forth): its steady-state error is then a snapshot of the cycle, not a rest.
+OSCILLATION_REVERSALS = 2
+#: The keys of a step's metrics kept in a mismatch row (the steps' table less the peak torque).
+MISMATCH_KEYS = ("steady_state_error_pct", "overshoot_pct", "last_second_pct", "settling_time_s", "reversals_last_s",
+                 "stuck_last_s_pct", "oscillation", "oscillation_hz", "status")
 
 
 def _status(res):
@@ -176,16 +185,41 @@ def _step_metrics(res, amp):
 
     m = step_metrics(res.t, amp, res.y)
     if m["status"] != OK:
-        return {**{k: math.nan for k in _STEP_NUMBERS}, "status": m["status"]}
+        return {**{k: math.nan for k in _STEP_NUMBERS}, "oscillation": None, "status": m["status"]}
     last = res.t >= res.t[-1] - 1.0
-    x2 = res.x2[last]
-    moving = x2[x2 != 0.0]
     return {"steady_state_error_pct": 100.0 * float(m["steady_state_error"]),     # 1 - y(t_end)/r
             "overshoot_pct": float(m["overshoot_pct"]), "settling_time_s": float(m["settling_time_s"]),
             "peak_torque_Nm": float(np.max(np.abs(res.u))),
             "last_second_pct": 100.0 * float(np.max(np.abs(res.y[last] / amp - 1.0))),
-            "reversals_last_s": int(np.count_nonzero(np.diff(np.sign(moving)) != 0)) if moving.size else 0,
-            "status": m["status"]}
+            **last_second_motion(res.t[last], res.x2[last]), "status": m["status"]}
+
+
+def last_second_motion(t, x2):
+    """How the load moves in a step's last second: its velocity reversals and what they are.
+
+    Parameters
+    ----------
+    t, x2 : ndarray
+        The grid and the load speed over the last second (x2 exactly 0 while the load is stuck).
+
+    Returns
+    -------
+    dict
+        ``reversals_last_s`` (sign changes of x2 between the samples where the load moves),
+        ``stuck_last_s_pct`` (the share of samples stuck [%]), ``oscillation``: None for fewer
+        than :data:`OSCILLATION_REVERSALS` reversals, else ``"hunting"`` (the load sticks in that
+        second: a stick-slip cycle) or ``"oscillating"`` (it never sticks: an oscillation of the
+        loop, not a stick-slip cycle), and ``oscillation_hz``, the frequency of the reversals
+        (two per period, from the first to the last; NaN with fewer than 2).
+    """
+    t, x2 = np.asarray(t, dtype=float), np.asarray(x2, dtype=float)
+    moves = x2 != 0.0
+    tm, v = t[moves], x2[moves]
+    at = tm[1:][np.diff(np.sign(v)) != 0] if v.size else tm[:0]     # each reversal at the sample after it
+    n, stuck = int(at.size), 100.0 * float(np.mean(~moves)) if x2.size else 0.0
+    hz = (n - 1) / (2.0 * float(at[-1] - at[0])) if n >= 2 and at[-1] > at[0] else math.nan
+    kind = None if n < OSCILLATION_REVERSALS else "hunting" if stuck > 0.0 else "oscillating"
+    return {"reversals_last_s": n, "stuck_last_s_pct": stuck, "oscillation": kind, "oscillation_hz": hz}
 
 
 def _disturbance_metrics(res, tau):
@@ -205,12 +239,20 @@ def _disturbance_metrics(res, tau):
 
 
 def reversal_errors(res, amp, freq, prefilter=None):
-    """Per reversal of the sine's velocity, in the quarter period after it: the peak ``|r - y|`` [deg],
-    the time the load is stuck [s] and, for an integral design's command prefilter ``p/(s + p)``
-    (``prefilter`` = p [rad/s]), the peak lag ``|r - r_f|`` of the prefiltered command [deg].
+    """Per reversal of the sine's velocity, in the quarter period after it: the peak ``|r - y|`` [deg]
+    and when it comes after the reversal [s], the time the load is stuck [s] and, for an integral
+    design's command prefilter ``p/(s + p)`` (``prefilter`` = p [rad/s]), its lag ``r - r_f``
+    compared with the error ``r - y`` at the same instants (:func:`lag_shares`).
 
     The prefilter's lag is exact for ``r = amp sin(w t)`` from rest: ``r_f = amp p (p sin wt -
     w cos wt + w e^(-p t)) / (p^2 + w^2)``.
+
+    Returns
+    -------
+    list of dict
+        ``t_s``, ``peak_error_deg``, ``peak_after_s``, ``stuck_s``; with a prefilter also
+        ``prefilter_lag_deg`` (the lag's peak in the window) and the two shares of
+        :func:`lag_shares`, ``prefilter_lag_at_peak_pct`` and ``prefilter_lag_energy_pct``.
     """
     period = 1.0 / freq
     w = 2.0 * math.pi * freq
@@ -223,15 +265,48 @@ def reversal_errors(res, amp, freq, prefilter=None):
         if t_rev + period / 4.0 > res.t[-1] + 1e-12:
             break
         win = (res.t >= t_rev) & (res.t <= t_rev + period / 4.0)
-        rev = {"t_s": t_rev, "peak_error_deg": math.degrees(float(np.max(np.abs(res.r[win] - res.y[win])))),
-               "stuck_s": h * float(np.count_nonzero(stuck[win]))}
+        e = res.r[win] - res.y[win]
+        i = int(np.argmax(np.abs(e)))
+        rev = {"t_s": t_rev, "peak_error_deg": math.degrees(float(abs(e[i]))),
+               "peak_after_s": float(res.t[win][i] - t_rev), "stuck_s": h * float(np.count_nonzero(stuck[win]))}
         if prefilter is not None:
             p, t = float(prefilter), res.t[win]
             r_f = amp * p * (p * np.sin(w * t) - w * np.cos(w * t) + w * np.exp(-p * t)) / (p * p + w * w)
-            rev["prefilter_lag_deg"] = math.degrees(float(np.max(np.abs(amp * np.sin(w * t) - r_f))))
+            lag = amp * np.sin(w * t) - r_f
+            at_peak, energy = lag_shares(e, lag)
+            rev.update(prefilter_lag_deg=math.degrees(float(np.max(np.abs(lag)))),
+                       prefilter_lag_at_peak_pct=at_peak, prefilter_lag_energy_pct=energy)
         out.append(rev)
         k += 1
     return out
+
+
+def lag_shares(e, lag):
+    """How much of the tracking error ``e = r - y`` a lag ``r - r_f`` makes, compared at the same instants.
+
+    ``e = (r - r_f) + (r_f - y)``: the prefilter's lag plus what the loop (friction, its own lag)
+    leaves of the filtered command.
+
+    Parameters
+    ----------
+    e, lag : ndarray
+        ``r - y`` and ``r - r_f`` on the same grid (a window).
+
+    Returns
+    -------
+    at_peak : float
+        ``100 lag(t*) / e(t*)`` [%] at the instant ``t*`` of the largest ``|e|``.
+    energy : float
+        ``100 (1 - sum (e - lag)^2 / sum e^2)`` [%]: the share of the error's energy over the
+        window that the lag explains (negative where subtracting it leaves more). Both NaN where
+        ``e`` is 0 throughout.
+    """
+    e, lag = np.asarray(e, dtype=float), np.asarray(lag, dtype=float)
+    i = int(np.argmax(np.abs(e)))
+    total = float(np.sum(e * e))
+    if total == 0.0:
+        return math.nan, math.nan
+    return 100.0 * float(lag[i] / e[i]), 100.0 * (1.0 - float(np.sum((e - lag) ** 2)) / total)
 
 
 def _sine_metrics(res, amp, prefilter=None):
@@ -248,7 +323,7 @@ def _sine_metrics(res, amp, prefilter=None):
 
 
 def comparison_study(d, d_integral, pid_tuning, *, progress=None, left_out=None):
-    """Run the four experiments for the four controllers (see the module docstring).
+    """Run the four experiments for each controller given (see the module docstring).
 
     A controller given as None (``d``, ``d_integral`` or ``pid_tuning``) is left out, with the
     reason ``left_out[key]`` (``"lqg"`` and ``"qlqg"`` for ``d``) in the data's ``"left_out"``.
@@ -271,7 +346,8 @@ def comparison_study(d, d_integral, pid_tuning, *, progress=None, left_out=None)
            "sine": {}, "mismatch": {}, "traces": {}, "left_out": dict(left_out or {}),
            "settings": {"h_s": H_STEP, "step_time_s": STEP_TIME, "disturbance": {
                "deg": DIST_DEG, "tau_d_Nm": DIST_FACTOR * T_c, "t_s": DIST_TIME, "stop_s": DIST_STOP},
-               "sine": {"deg": SINE_DEG, "hz": SINE_HZ, "stop_s": SINE_STOP}, "mismatch": list(MISMATCH)}}
+               "sine": {"deg": SINE_DEG, "hz": SINE_HZ, "stop_s": SINE_STOP}, "mismatch": list(MISMATCH),
+               "oscillation_reversals": OSCILLATION_REVERSALS}}
     if d_integral is not None:
         out["integral"] = {"prefilter_rad_s": p_f, "zero_rad_s": float(d_integral.integral["zero_rad_s"])}
     for key, c in ctrl.items():
@@ -303,8 +379,7 @@ def comparison_study(d, d_integral, pid_tuning, *, progress=None, left_out=None)
                 a = math.radians(deg)
                 res = simulate_loop(c, p, lambda t, a=a: a, STEP_TIME)
                 m = _step_metrics(res, a)
-                row[str(deg)] = {k: m[k] for k in ("steady_state_error_pct", "overshoot_pct", "last_second_pct",
-                                                   "settling_time_s", "status")}
+                row[str(deg)] = {k: m[k] for k in MISMATCH_KEYS}
                 traces[f"mismatch_{scale:g}_{deg:g}"] = res
         say(f"compare: {CONTROLLER_LABELS[key]} done")
     return out

@@ -143,6 +143,23 @@ def test_compare_sine_keeps_the_command_in_view(data):
     assert any(t.startswith("LQG/LTR diverged") for t in _texts(fig.axes[1]))
 
 
+def test_compare_figures_count_the_controllers_they_draw(data):
+    # the undamped gear without a PID baseline: "Steps: the four controllers" over three curves
+    from report.comparison import disturbance_figure, mismatch_figure, sine_figure, steps_figure
+
+    figures = (steps_figure, disturbance_figure, sine_figure, mismatch_figure)
+    for draw in figures:
+        assert "the four controllers" in draw(data)._suptitle.get_text()
+    three = dict(data, traces={k: v for k, v in data["traces"].items() if k != "pid"},
+                 left_out={"pid": "no PID baseline was built"})
+    for draw in figures:
+        fig = draw(three)
+        title = fig._suptitle.get_text()
+        assert "four" not in title and "3 controllers (PID + Coulomb feed-forward left out)" in title, title
+        assert not [t for t in _legend_labels(fig) if t.startswith("PID")]
+    assert "T_c x 0.7 and x 1.3 of the designed one" in mismatch_figure(three)._suptitle.get_text()
+
+
 # ------------------------------------------------------------------------------ Fig. 7, 8, specs
 
 @pytest.fixture(scope="module")

@@ -140,8 +140,8 @@ def test_the_comparisons_runs_carry_their_status():
     from studies.comparison import _disturbance_metrics, _sine_metrics, _step_metrics
 
     m = _step_metrics(_loop("diverged"), math.radians(5.0))
-    assert m["status"] == "diverged"
-    assert all(math.isnan(v) for k, v in m.items() if k != "status")
+    assert m["status"] == "diverged" and m["oscillation"] is None
+    assert all(math.isnan(v) for k, v in m.items() if k not in ("status", "oscillation"))
     assert _step_metrics(_loop("ok"), math.radians(5.0))["status"] == "ok"
     dm = _disturbance_metrics(_loop("diverged", stop=3.5), 0.04)
     assert dm["status"] == "diverged" and math.isnan(dm["peak_deviation_deg"]) and dm["tau_d_Nm"] == 0.04
@@ -243,6 +243,99 @@ def test_hunting_is_not_read_off_a_diverged_simulation():
     m = measure_limit_cycle(data, window=5.0)
     assert m.status == "ok" and not m.hunting
     assert hunting_cells(pred, {"hunting": False, "status": "ok", "amplitude_x1_rad": 0.0})[2] == "agrees"
+
+
+def _oscillating_step(deg, hz, swing, stuck_every=None, h=1e-3):
+    """A 3 s step whose load oscillates about r at ``hz`` with y/r in 1 +- ``swing`` (the stage's
+    QLQG/LTR at T_c x 0.7: 0.7 ... 1.3 at 7.5 Hz), never stuck, or stuck ``stuck_every`` samples at
+    each crest (a stick-slip cycle)."""
+    from studies.comparison import LoopResult
+
+    t = h * np.arange(3001)
+    a = math.radians(deg)
+    phase = 2 * math.pi * hz * t
+    y = a * (1.0 + swing * np.sin(phase) * (1.0 - np.exp(-t / 0.05)))
+    x2 = a * swing * 2 * math.pi * hz * np.cos(phase)
+    if stuck_every:
+        crest = np.flatnonzero(np.diff(np.sign(x2)) != 0)
+        for i in crest:
+            x2[i + 1:i + 1 + stuck_every] = 0.0
+    return LoopResult(t=t, r=np.full_like(t, a), y=y, u=0 * t, x2=x2)
+
+
+def test_the_last_seconds_reversals_are_counted_and_named():
+    from studies.comparison import last_second_motion
+
+    h = 1e-3
+    for hz in (4.34, 7.47):
+        res = _oscillating_step(0.5, hz, 0.3)
+        last = res.t >= 2.0
+        m = last_second_motion(res.t[last], res.x2[last])
+        n = m["reversals_last_s"]
+        assert abs(n - 2 * hz) <= 1 and m["oscillation"] == "oscillating" and m["stuck_last_s_pct"] == 0.0
+        # reversal times on the grid: each within h, so the span between the first and the last within 2 h
+        span = (n - 1) / (2 * hz)
+        assert abs(m["oscillation_hz"] - hz) <= hz * 2 * h / (span - 2 * h), m
+    res = _oscillating_step(0.5, 7.47, 0.3, stuck_every=3)
+    last = res.t >= 2.0
+    m = last_second_motion(res.t[last], res.x2[last])
+    assert m["oscillation"] == "hunting" and 0.0 < m["stuck_last_s_pct"] < 10.0
+    rest = last_second_motion(res.t[last], 0.0 * res.t[last])               # stuck throughout: no cycle
+    assert rest["reversals_last_s"] == 0 and rest["oscillation"] is None and rest["stuck_last_s_pct"] == 100.0
+
+
+def test_a_run_that_hunts_has_no_steady_state_error_in_sections_7_1_and_7_4():
+    """Stage, 7.4: "QLQG/LTR | x 0.7 | 0.5 deg | +22.835 % | 47.20 % | 31.371 %" while the load
+    oscillated between 0.7 and 1.3 r for 3 s: a snapshot of a cycle read as a steady-state error."""
+    from report.comparison import comparison_lines
+    from studies.comparison import MISMATCH_KEYS, _step_metrics
+
+    cycling = _step_metrics(_oscillating_step(0.5, 7.47, 0.3), math.radians(0.5))
+    hunting = _step_metrics(_oscillating_step(5.0, 7.49, 0.03, stuck_every=1), math.radians(5.0))
+    assert cycling["oscillation"] == "oscillating" and hunting["oscillation"] == "hunting"
+    data = _comparison(diverged=())
+    data["mismatch"]["qlqg"]["0.7"]["0.5"] = {k: cycling[k] for k in MISMATCH_KEYS}
+    data["mismatch"]["qlqg"]["0.7"]["5.0"] = {k: hunting[k] for k in MISMATCH_KEYS}
+    data["steps"]["lqg"]["50.0"] = cycling
+    lines = comparison_lines(data)
+    rows = {ln.split("|")[2].strip() + " " + ln.split("|")[3].strip(): [c.strip() for c in ln.split("|")[1:-1]]
+            for ln in lines if ln.startswith("| QLQG/LTR | x 0.7 |")}
+    osc, hunt = rows["x 0.7 0.5 deg"], rows["x 0.7 5 deg"]
+    assert osc[3] == "oscillating" and hunt[3] == "hunting"                    # no steady-state error read
+    assert f"{cycling['steady_state_error_pct']:+.3f}" not in " ".join(osc)
+    assert osc[6].startswith(f"{cycling['reversals_last_s']}: oscillating at 7.4") and "never stuck" in osc[6]
+    assert hunt[6].startswith(f"{hunting['reversals_last_s']}: hunting at 7.") and "stuck" in hunt[6]
+    step = [c.strip() for c in row(lines, "LQG/LTR | 50 deg").split("|")[1:-1]]
+    assert step[2] == "oscillating" and step[-1].startswith(f"{cycling['reversals_last_s']}: oscillating")
+    assert rows["x 0.7 50 deg"][3] == "+0.100 %"                            # a run at rest keeps its number
+
+
+def test_7_5_says_its_verdict_is_on_its_own_experiment_and_what_7_1s_reversals_are():
+    """Undamped gear: 7.5 "no hunting (x1 moves by 2.7e-10 rad in the window); agrees" for LQG/LTR,
+    whose 50 deg step in 7.1 reverses 8 times in its last second (a 4.3 Hz oscillation, never stuck)."""
+    from report.comparison import comparison_lines, limit_cycle_lines
+
+    osc = _step_metrics_of(_oscillating_step(50.0, 4.34, 0.5), 50.0)
+    data = _comparison(diverged=())
+    data["steps"]["lqg"]["50.0"] = osc
+    data["limit_cycle"] = {"settings": {"stop_time_s": 10.0, "window_s": 5.0, "step_deg": 1.0},
+                           "lqg": {"predicted": {"hunting": False, "cycles": [], "reason": "none: stable"},
+                                   "simulated": {"hunting": False, "status": "ok", "amplitude_x1_rad": 2.7e-10}}}
+    text = "\n".join(comparison_lines(data, limit_cycle=limit_cycle_lines(data["limit_cycle"])))
+    assert "no hunting after its 1 deg step (x1 moves by 2.7e-10 rad in the window); agrees" in text
+    assert "7.5's verdicts are on its own experiment (the 1 deg step for 10 s), not on the runs of 7.1 and 7.4" in text
+    assert (f"LQG/LTR 50 deg (7.1): {osc['reversals_last_s']} reversals at {osc['oscillation_hz']:.3g} Hz, the load "
+            "never stuck: an oscillation of the loop, not a stick-slip cycle") in text
+    assert abs(osc["oscillation_hz"] - 4.34) < 0.05
+    quiet = _comparison(diverged=())
+    quiet["limit_cycle"] = data["limit_cycle"]
+    assert "on its own experiment" not in "\n".join(comparison_lines(quiet, limit_cycle=["x"]))
+
+
+def _step_metrics_of(res, deg):
+    from studies.comparison import _step_metrics
+
+    return _step_metrics(res, math.radians(deg))
 
 
 def test_the_top_of_the_report_names_the_comparisons_diverged_runs(robot):
@@ -401,21 +494,56 @@ def test_the_rho_trade_sentence_does_not_price_spec_3_in_torque_it_does_not_cost
     assert "spec 3 fails at every rho of the table" in text and "spec 4 holds at every rho" in text
 
 
-def test_the_prefilter_lag_is_most_of_the_error_only_where_it_is():
-    """7.3: "that lag, not friction, is most of its tracking error" while the stage's integral
-    design sticks 1.8 s at each reversal (lag 0.136 deg of a 0.672 deg error)."""
+def _sine_run(y_of, p=4.528, f=0.1, A=math.radians(1.0), h=1e-3, stuck=None):
+    """A 15 s slow-sine run (studies.comparison's LoopResult): r = A sin(w t), y = y_of(t, r_f), x2 = 0
+    where ``stuck(t)``; r_f the prefilter's exact response (as studies.comparison.reversal_errors)."""
+    from studies.comparison import LoopResult
+
+    w = 2 * math.pi * f
+    t = h * np.arange(15001)
+    r_f = A * p * (p * np.sin(w * t) - w * np.cos(w * t) + w * np.exp(-p * t)) / (p * p + w * w)
+    x2 = np.where(stuck(t), 0.0, 1.0) if stuck is not None else np.ones_like(t)
+    return LoopResult(t=t, r=A * np.sin(w * t), y=y_of(t, r_f), u=0 * t, x2=x2), r_f
+
+
+def test_the_prefilter_lag_is_weighed_against_the_error_at_the_same_instants():
+    """Robot with integral action: "lags the sine by up to 0.136 deg ... 79 ... 84 % of its peak error
+    there ... so that lag, not friction, is most of its tracking error": the lag's peak (a quarter
+    period after the reversal) over the error's (0.9 s after it, once the load has stuck). Constructed
+    so: y = r_f less a friction bump 0.9 s after each reversal, the lag's peak 87 % of the error's."""
     from report.comparison import prefilter_lag_sentence
+    from studies.comparison import reversal_errors
 
-    def revs(peak, stuck):
-        return [{"t_s": t, "peak_error_deg": peak, "stuck_s": stuck, "prefilter_lag_deg": 0.136}
-                for t in (2.5, 7.5, 12.5)]
-
-    stage = prefilter_lag_sentence(4.528, 0.1, revs(0.672, 1.79))
-    assert "not friction, is most" not in stage and "not most of its tracking error" in stage
-    assert "stuck 1.79 s" in stage and "20 %" in stage
-    robot = prefilter_lag_sentence(4.528, 0.1, revs(0.17, 0.2))
-    assert "that lag, not friction, is most of its tracking error" in robot and "80 %" in robot
-    assert "not judged" in prefilter_lag_sentence(4.528, 0.1, revs(float("nan"), float("nan")))
+    A, p = math.radians(1.0), 4.528
+    after = lambda t: np.mod(t - 2.5, 5.0)                                     # noqa: E731
+    bump = lambda t: 0.1 * A * np.exp(-0.5 * ((after(t) - 0.9) / 0.1) ** 2)    # noqa: E731
+    sign = lambda t: np.where(np.mod(t - 2.5, 10.0) < 5.0, -1.0, 1.0)          # noqa: E731  the lag's sign
+    res, r_f = _sine_run(lambda t, r_f: r_f - sign(t) * bump(t), stuck=lambda t: (after(t) > 0.3) & (after(t) < 0.85))
+    revs = reversal_errors(res, A, 0.1, prefilter=p)
+    for rev in revs:                      # the contradicting case: the old ratio of the peaks says "most"
+        assert rev["prefilter_lag_deg"] / rev["peak_error_deg"] > 0.5
+        win = (res.t >= rev["t_s"]) & (res.t <= rev["t_s"] + 2.5)
+        e, lag = (res.r - res.y)[win], (res.r - r_f)[win]
+        i = int(np.argmax(np.abs(e)))
+        assert rev["peak_after_s"] == pytest.approx(res.t[win][i] - rev["t_s"], abs=1e-12)
+        assert rev["prefilter_lag_at_peak_pct"] == pytest.approx(100 * lag[i] / e[i], rel=1e-9)
+        assert rev["prefilter_lag_energy_pct"] == pytest.approx(100 * (1 - np.sum((e - lag) ** 2) / np.sum(e * e)),
+                                                                rel=1e-9)
+    assert all(r["prefilter_lag_at_peak_pct"] < 50 < r["prefilter_lag_energy_pct"] for r in revs)
+    text = prefilter_lag_sentence(p, 0.1, revs)
+    assert "not friction, is most" not in text and "most of the error over the quarter period but not of its peak" in text
+    assert "at the same instants" in text and "its load is stuck 0.55" in text
+    # a pure lag (y = r_f): the lag is the whole error, at its peak and over the window
+    res, _ = _sine_run(lambda t, r_f: r_f)
+    text = prefilter_lag_sentence(p, 0.1, reversal_errors(res, A, 0.1, prefilter=p))
+    assert "that lag, not friction, is most of its tracking error here" in text and " 100 % of the error r - y" in text
+    # the stage: a 0.67 deg error stuck 1.8 s, of which the lag is a fifth at the peak and over the window
+    stage = [{"t_s": t, "peak_error_deg": 0.672, "peak_after_s": 1.99, "stuck_s": 1.79, "prefilter_lag_deg": 0.136,
+              "prefilter_lag_at_peak_pct": 18.3, "prefilter_lag_energy_pct": 42.4} for t in (2.5, 7.5, 12.5)]
+    text = prefilter_lag_sentence(p, 0.1, stage)
+    assert "the lag is not most of its tracking error here" in text and "stuck 1.79 s" in text
+    nan = {k: (math.nan if k != "t_s" else v) for k, v in stage[0].items()}
+    assert "not judged" in prefilter_lag_sentence(p, 0.1, [nan] * 3)
 
 
 def test_the_prefilter_lag_is_that_of_p_over_s_plus_p():
@@ -436,6 +564,7 @@ def test_the_prefilter_lag_is_that_of_p_over_s_plus_p():
         tol = A * p * w * math.exp(-p * rev["t_s"]) / (p * p + w * w) + 8 * np.finfo(float).eps * A
         assert abs(math.radians(rev["prefilter_lag_deg"]) - np.max(np.abs(steady[win]))) <= tol, rev
         assert rev["stuck_s"] == 0.0 and rev["peak_error_deg"] == 0.0
+        assert math.isnan(rev["prefilter_lag_at_peak_pct"]) and math.isnan(rev["prefilter_lag_energy_pct"])
 
 
 def test_the_prefilter_is_said_to_remove_the_overshoot_only_where_it_does():
@@ -447,15 +576,30 @@ def test_the_prefilter_is_said_to_remove_the_overshoot_only_where_it_does():
     assert "so it does (" in prefilter_overshoot_sentence(stage)
 
 
-def test_the_integral_claim_names_steps_not_settled():
-    """7.1 read "not reproduced, even with integral action" of a 0.5 deg step not settled at 3 s."""
+def test_the_integral_claim_names_every_step_that_misses_the_bar_and_why():
+    """Robot with integral action: "(0.5 deg not settled at 3 s)" was the only reason given, while the
+    5 deg step (+0.295 %, settled at 1.062 s, then stuck) misses the 0.2 % bar too."""
     from report.comparison import integral_claim_sentence
 
-    steps = {"0.5": {"steady_state_error_pct": 2.952, "settling_time_s": float("nan"), "status": "ok"},
-             "5.0": {"steady_state_error_pct": 0.295, "settling_time_s": 1.06, "status": "ok"},
-             "50.0": {"steady_state_error_pct": 0.008, "settling_time_s": 1.05, "status": "ok"}}
+    def step(e, settle, stuck, kind=None, hz=math.nan):
+        return {"steady_state_error_pct": e, "settling_time_s": settle, "stuck_last_s_pct": stuck,
+                "oscillation": kind, "oscillation_hz": hz, "reversals_last_s": 0 if kind is None else 8,
+                "status": "ok"}
+
+    steps = {"0.5": step(2.952, math.nan, 100.0), "5.0": step(0.295, 1.062, 100.0), "50.0": step(0.008, 1.046, 92.3)}
     text = integral_claim_sentence(steps, steps, 3.0)
-    assert "**not reproduced within 3 s, even with integral action** (0.5 deg not settled at 3 s)." in text
+    tail = text.split("**not reproduced within 3 s, even with integral action**: ", 1)[1]
+    assert tail.startswith("0.5 deg (+2.952 %: the load stuck off target through the last second, not settled in the "
+                           "2 % band at 3 s) and 5 deg (+0.295 %: settled in the 2 % band at 1.062 s, then the load "
+                           "stuck off target through the last second) miss the bar."), tail
+    assert "50 deg" not in tail
+    # a step that hunts has no steady state: no error is read off it, the cycle is the reason
+    steps["50.0"] = step(0.001, 0.5, 2.0, "hunting", 5.62)
+    text = integral_claim_sentence(steps, steps, 3.0)
+    assert "+0.001 %" not in text and "50 deg (hunting at 5.62 Hz in the last second: no steady state" in text
+    assert "with integral action +2.952 %, +0.295 %, hunting at" in text
+    steps = {"0.5": step(0.1, 1.3, 100.0), "5.0": step(0.0, 0.9, 100.0)}
+    assert integral_claim_sentence(steps, steps, 3.0).endswith("**reproduced by the integral design**.")
 
 
 def test_the_integral_paragraph_computes_its_ratio_and_the_spread_of_G(robot_i):
