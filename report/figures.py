@@ -38,7 +38,7 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["FIGURES", "EXTRA_FIGURES", "make_figures", "lqg_operating_gains", "coinciding"]
+__all__ = ["FIGURES", "EXTRA_FIGURES", "make_figures", "lqg_operating_gains", "coinciding", "step_title"]
 
 #: Figure number -> file name.
 FIGURES = {
@@ -68,6 +68,20 @@ def _plt():
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
     return plt
+
+
+def _name(design, controller):
+    """The compensator's name in a title: "LQG/LTR", or "LQG/LTR + integral" for a design with
+    integral action (:func:`report.format.compensator_label`)."""
+    from report.format import compensator_label
+
+    return compensator_label(controller, getattr(design, "integral", None) is not None)
+
+
+def step_title(design, controller):
+    """The title of Fig. 8 (``"lqg"``) or Fig. 13 (``"qlqg"``), the compensator named as in the report."""
+    number = {"lqg": 8, "qlqg": 13}[controller]
+    return f"Fig. {number}: step responses, {_name(design, controller)} (co-simulation)"
 
 
 def _save(fig, path, rect=None, layout=True):
@@ -315,9 +329,10 @@ def fig06(design, path, omega):
     ax.plot(omega, an.singular_values_db(Gf, omega)[0], "--", label="target $G_f(s)$")
     ax.plot(omega, an.singular_values_db(T, omega)[0],
             label=f"recovered $P(s)K(s)$, $\\rho$ = {design.lqg_ltr.rho:g}")
-    _sv_axes(ax, "Fig. 6: recovered open-loop TF (LQG/LTR)")
+    _sv_axes(ax, f"Fig. 6: recovered open-loop TF ({_name(design, 'lqg')})")
     ax.legend()
     _save(fig, path)
+    return fig
 
 
 def coinciding(curves, tol_db=COINCIDE_DB):
@@ -360,7 +375,7 @@ def fig07(design, path, omega, R_values=None):
                 label=f"{labels[-1]} ($N_c$ = {float(g[0]):.3g} N.m.s/rad)")
     same = coinciding(curves)
     _crossover_band(ax, design)
-    _sv_axes(ax, "Fig. 7: LQG/LTR compensator, statistically linearized plant")
+    _sv_axes(ax, f"Fig. 7: {_name(design, 'lqg')} compensator, statistically linearized plant")
     if not curves:          # the frequency axis of the other figures, and why it is empty
         ax.set_xlim(omega[0], omega[-1])
         ax.text(0.5, 0.5, "no LQG/LTR operating point to draw (see below)", transform=ax.transAxes,
@@ -555,7 +570,7 @@ def fig12(design, path, omega):
     cb = fig.colorbar(mpl.cm.ScalarMappable(norm=norm, cmap=cmap), ax=[ax, axz], pad=0.01)
     cb.set_label("command intensity R (operating point)")
     groups = _groups(coinciding(devs, tol_db=0.05), len(devs))
-    title = f"Fig. 12: QLQG/LTR loop at the operating points R = {min(Rs):.0e} ... {max(Rs):.0e}"
+    title = f"Fig. 12: {_name(design, 'qlqg')} loop at the operating points R = {min(Rs):.0e} ... {max(Rs):.0e}"
     if groups:
         title += "\n" + "; ".join(
             f"R = {', '.join(f'{Rs[i]:.0e}' for i in g)} coincide within 0.05 dB" for g in groups)
@@ -608,8 +623,9 @@ def fig_specs(design, path, omega):
     sm = mpl.cm.ScalarMappable(norm=norm, cmap=cmap)
     cb = fig.colorbar(sm, ax=[axS, axT], pad=0.02)
     cb.set_label("QLQG/LTR operating point R")
-    lqg = "LQG/LTR red" if n_lqg else "no LQG/LTR loop: see below"
-    fig.suptitle(f"Specs 3 and 4: sensitivity and closed loop with their bounds (QLQG/LTR colored by R, {lqg})"
+    lqg = f"{_name(design, 'lqg')} red" if n_lqg else f"no {_name(design, 'lqg')} loop: see below"
+    fig.suptitle(f"Specs 3 and 4: sensitivity and closed loop with their bounds ({_name(design, 'qlqg')} colored by "
+                 f"R, {lqg})"
                  + ("" if b.is_paper() else "\nthe design's own bounds ([specs]), not the paper's"))
     bottom = _footnote(fig, _no_fixed_point_lines(span))
     if bottom:          # the constrained layout keeps the panels (and their x labels) above it
@@ -647,10 +663,10 @@ def make_figures(design, experiments: Sequence, out_dir: str | os.PathLike,
     fig05(d, paths[5], w)
     fig06(d, paths[6], w)
     fig07(d, paths[7], w)
-    _steps(experiments, "lqg", "Fig. 8: step responses, LQG/LTR (co-simulation)", paths[8])
+    _steps(experiments, "lqg", step_title(d, "lqg"), paths[8])
     fig09(d, paths[9])
     fig10(d, paths[10])
     fig12(d, paths[12], w)
-    _steps(experiments, "qlqg", "Fig. 13: step responses, QLQG/LTR (co-simulation)", paths[13])
+    _steps(experiments, "qlqg", step_title(d, "qlqg"), paths[13])
     fig_specs(d, paths["specs"], w)
     return paths

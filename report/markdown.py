@@ -564,7 +564,7 @@ def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] 
         L.append("")
     if method:
         from report.method import method_lines
-        L += method_lines(method, base)
+        L += method_lines(method, base, integral)
     if comparison:
         from report.comparison import comparison_lines, limit_cycle_lines
         L += comparison_lines(comparison, comparison_figures, base,

@@ -287,7 +287,7 @@ def _mc_verdict(points):
         gain = (f"of the friction's describing gain within {100 * max(errN):.1f} % ({insideN} of {len(free)} "
                 f"inside the CI)" if errN else
                 f"the friction's describing gain is 0 as predicted ({insideN} of {len(free)} inside the CI)")
-        L.append(f"Where the load (almost) never rests (P(x2 = 0) < 1 %, {len(free)} points), the prediction "
+        L.append(f"Where the load (almost) never rests (P(x2 = 0) < 1 %, {_points(len(free))}), the prediction "
                  f"{sigma} and {gain}.")
     if stick:
         pts = sorted(stick, key=lambda q: q["zero_fraction"])
@@ -297,19 +297,30 @@ def _mc_verdict(points):
             + f"{'' if p['within_ci']['sigma_x2'] else ' (outside CI)'}, describing gain "
             + (f"{100 * p['rel_error']['describing_gain']:+.0f} %" if _num(p["rel_error"]["describing_gain"])
                else "n/a") for p in pts)
-        L.append(f"Where the load sticks (P(x2 = 0) >= 1 %, {len(stick)} points): {per}. "
+        L.append(f"Where the load sticks (P(x2 = 0) >= 1 %, {_points(len(stick))}): {per}. "
                  + stuck_share_sentence(pts) + " The Gaussian RIDF sqrt(2/pi) T_c/sigma assumes a speed that "
                  f"never rests; the measured x2 has an atom at 0 (P(x2 = 0) = "
-                 f"{100 * pts[0]['zero_fraction']:.0f} ... {100 * pts[-1]['zero_fraction']:.0f} %).")
+                 f"{_pct_span(100 * pts[0]['zero_fraction'], 100 * pts[-1]['zero_fraction'])} %).")
     return L
+
+
+def _points(n) -> str:
+    """``"1 point"``, ``"4 points"``."""
+    return f"{n} point" + ("" if n == 1 else "s")
+
+
+def _pct_span(lo, hi, spec=".0f") -> str:
+    """``"90 ... 91"``, or one number where both print alike."""
+    a, b = format(lo, spec), format(hi, spec)
+    return a if a == b else f"{a} ... {b}"
 
 
 def stuck_share_sentence(points) -> str:
     """Whether the prediction's errors grow with the stuck share, and which degrades more.
 
     ``points`` sorted by ``zero_fraction``; only the points with both errors finite speak.
-    "Grows with the stuck share": each |error| at least the one before it (more than two
-    points; with one there is no trend); "the describing gain first": its |error| the larger
+    "Grows with the stuck share": each |error| at least the one before it (two points or
+    more; with one there is no trend); "the describing gain first": its |error| the larger
     at every point.
     """
     both = [p for p in points if _num(p["rel_error"]["sigma_x2"]) and _num(p["rel_error"]["describing_gain"])]
@@ -323,21 +334,24 @@ def stuck_share_sentence(points) -> str:
         trend = "Both errors grow with the stuck share"
     else:
         trend = "The errors do not grow monotonically with the stuck share"
-    first = ("the describing gain's is the larger at every point" if all(n > s for s, n in zip(eS, eN)) else
-             "sigma_x2's is the larger at every point" if all(s > n for s, n in zip(eS, eN)) else
-             "neither error is the larger at every point")
+    where = "at that point" if len(both) == 1 else "at every point"
+    first = (f"the describing gain's is the larger {where}" if all(n > s for s, n in zip(eS, eN)) else
+             f"sigma_x2's is the larger {where}" if all(s > n for s, n in zip(eS, eN)) else
+             "the two errors are equal there" if len(both) == 1 else "neither error is the larger at every point")
     return f"{trend}; {first}."
 
 
-def _trade_lines(rows, thr, design_rho=0.01, bounds=None):
+def _trade_lines(rows, thr, design_rho=0.01, bounds=None, integral=False):
     from design.specs import SpecBounds
+    from report.format import compensator_label
 
     b = SpecBounds.from_dict(bounds) if bounds is not None else SpecBounds()
     thr = thr or {}
     L = ["### 6.3 The rho trade (spec 3 after recovery)", "",
          "The LTR gain at each rho (CARE on the section 4.1 plant, the design's H), the recovered loop "
          "(Fig. 6) from the design library, and the peak torque of a 50 deg step co-simulated with the "
-         "built LQG/LTR compensator FMU (its tunable G set to that rho's gain) and the stick-slip plant. "
+         f"built {compensator_label('lqg', integral)} compensator FMU (its tunable G set to that rho's gain) and "
+         "the stick-slip plant. "
          f"The design's rho is {design_rho:g}; the other rows are extrapolated beyond the design's rho "
          "(the shipped compensators keep the design's gain):", "",
          f"| rho | G | crossover [rad/s] | max\\|S\\| (w <= {b.sensitivity_up_to_rad_s:g}) [dB] (spec 3 < "
@@ -502,8 +516,9 @@ def _full_lines(m):
     return L + ([""] if L[-1] else [])
 
 
-def method_lines(m, base=None):
-    """Markdown lines of the method section (``m`` from :func:`method_study`)."""
+def method_lines(m, base=None, integral=False):
+    """Markdown lines of the method section (``m`` from :func:`studies.method.method_study`); ``integral``:
+    the design has integral action (its compensators are named "... + integral")."""
     L = ["## 6. The method, validated", ""]
     if "unavailable" in m:
         return L + [f"Not run for this design: {m['unavailable']}.", ""]
@@ -519,7 +534,7 @@ def method_lines(m, base=None):
     h63 = "### 6.3 The rho trade (spec 3 after recovery)"
     if m.get("rho_trade") is not None:
         st = m.get("studies", {}).get("rho-trade", {"status": "done"})
-        L += _trade_lines(m["rho_trade"], m.get("thresholds"), rho0, m.get("spec_bounds"))
+        L += _trade_lines(m["rho_trade"], m.get("thresholds"), rho0, m.get("spec_bounds"), integral)
         if st["status"] == "failed":
             L += [f"**This study failed**: {st['error']}.", ""]
     else:

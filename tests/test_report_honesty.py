@@ -693,16 +693,51 @@ def test_section_3_gives_each_gap_a_tolerance_and_a_verdict(robot):
     assert f"| {100 * tol['QLQG/LTR 50 deg']:.3g} |" in row(lines, "QLQG/LTR 50 deg")
 
 
-def test_an_integral_designs_compensators_are_labelled_so(robot_i):
+def test_an_integral_designs_compensators_are_labelled_so(robot_i, robot, tmp_path):
+    """Robot with integral action: 6.3 co-simulated "the built LQG/LTR compensator FMU", Fig. 6, 8 and 13
+    named "LQG/LTR" and "QLQG/LTR", for the integral design's compensators."""
+    from report import figures as F
     from report.markdown import render_report
 
     exps = six()
-    text = render_report(robot_i, exps, reference={f"QLQG/LTR {a:g} deg": 1e-3 for a in (0.5, 5, 50)})
+    trade = {"studies": {}, "rho_trade": [_trade_row(0.01, True, True, 1.0, ext=False)], "design_rho": 0.01,
+             "thresholds": {"spec3_rho_max": None, "spec4_rho_min": None, "lo": 1e-5, "hi": 0.1}}
+    text = render_report(robot_i, exps, reference={f"QLQG/LTR {a:g} deg": 1e-3 for a in (0.5, 5, 50)}, method=trade)
     lines = text.splitlines()
     for start in ("QLQG/LTR + integral | 0.5 deg", "LQG/LTR + integral | 50 deg", "QLQG/LTR + integral final G",
                   "LQG/LTR + integral gain G", "QLQG/LTR + integral 5 deg |"):
         row(lines, start)
     assert not [ln for ln in lines if re.match(r"\| Q?LQG/LTR \| [\d.]+ deg", ln)]
+    assert "the built LQG/LTR + integral compensator FMU (its tunable G" in text
+    assert "the built LQG/LTR compensator FMU (its tunable G" in render_report(robot, exps, method=trade)
+    w = np.logspace(-2, 4, 50)
+    assert F.fig06(robot_i, tmp_path / "f6.png", w).axes[0].get_title() == \
+        "Fig. 6: recovered open-loop TF (LQG/LTR + integral)"
+    assert F.fig06(robot, tmp_path / "f6p.png", w).axes[0].get_title() == "Fig. 6: recovered open-loop TF (LQG/LTR)"
+    assert F.step_title(robot_i, "lqg") == "Fig. 8: step responses, LQG/LTR + integral (co-simulation)"
+    assert F.step_title(robot_i, "qlqg") == "Fig. 13: step responses, QLQG/LTR + integral (co-simulation)"
+    assert F.step_title(robot, "qlqg") == "Fig. 13: step responses, QLQG/LTR (co-simulation)"
+
+
+def test_the_monte_carlo_sentence_counts_what_it_speaks_of():
+    """Robot, 6.2: "(P(x2 = 0) >= 1 %, 1 points)", "P(x2 = 0) = 91 ... 91 %" and "sigma_x2's is the
+    larger at every point" of a single point."""
+    from report.method import _mc_verdict
+
+    def point(c, R, zf, eS, eN):
+        return {"controller": c, "R": R, "zero_fraction": zf, "rel_error": {"sigma_x2": eS, "describing_gain": eN},
+                "within_ci": {"sigma_x2": False, "describing_gain": False}}
+
+    free = [point("qlqg", 1e-1, 0.0, -0.352, 0.6), point("qlqg", 1e-4, 0.005, -0.11, -0.004),
+            point("lqg", 1e-1, 0.0, -0.356, 0.6), point("lqg", 1e-4, 0.002, -0.08, -0.05)]
+    text = " ".join(_mc_verdict(free + [point("lqg", 1e-6, 0.908, 7.228, -0.97)]))
+    assert "(P(x2 = 0) >= 1 %, 1 point)" in text and "(P(x2 = 0) < 1 %, 4 points)" in text
+    assert "(P(x2 = 0) = 91 %)" in text and "91 ... 91" not in text
+    assert "sigma_x2's is the larger at that point" in text and "at every point" not in text
+    text = " ".join(_mc_verdict(free[:1] + [point("lqg", 1e-6, 0.908, 7.228, -0.97),
+                                             point("qlqg", 1e-6, 0.897, 9.2, -1.0)]))
+    assert "(P(x2 = 0) < 1 %, 1 point)" in text and "2 points)" in text and "P(x2 = 0) = 90 ... 91 %" in text
+    assert "sigma_x2's is the larger at every point" in text
 
 
 def test_the_monte_carlo_points_are_called_what_they_are():
