@@ -602,7 +602,7 @@ def fig_specs(design, path, omega):
     n_lqg = 0
     for k, (R, g) in enumerate((R, g) for R, g, _ in span if g is not None):
         loops.append((an.loop(p.N(g), p.B, p.C, design.lqg_ltr.G, design.H, N_comp=A),
-                      dict(color="C3", ls=_STYLES[(k + 1) % 4], lw=1.0), f"LQG/LTR, R = {R:.0e}"))
+                      dict(color="C3", ls=_STYLES[(k + 1) % 4], lw=1.0), f"{_name(design, 'lqg')}, R = {R:.0e}"))
         n_lqg += 1
     for T, style, label in loops:
         axS.plot(omega, an.singular_values_db(an.sensitivity(T), omega)[0], label=label, **style)
@@ -622,7 +622,7 @@ def fig_specs(design, path, omega):
         a.legend(loc="lower right" if a is axS else "lower left", fontsize=8)
     sm = mpl.cm.ScalarMappable(norm=norm, cmap=cmap)
     cb = fig.colorbar(sm, ax=[axS, axT], pad=0.02)
-    cb.set_label("QLQG/LTR operating point R")
+    cb.set_label(f"{_name(design, 'qlqg')} operating point R")
     lqg = f"{_name(design, 'lqg')} red" if n_lqg else f"no {_name(design, 'lqg')} loop: see below"
     fig.suptitle(f"Specs 3 and 4: sensitivity and closed loop with their bounds ({_name(design, 'qlqg')} colored by "
                  f"R, {lqg})"

@@ -1,4 +1,4 @@
-"""Hunting of the four compared controllers: predicted by harmonic balance, checked by simulation.
+"""Hunting of the compared controllers: predicted by harmonic balance, checked by simulation.
 
 For each controller of :mod:`studies.comparison`, :func:`design.limit_cycle.predict_limit_cycles`
 (the sinusoidal describing functions of the plant's Coulomb friction and of the compensator's
