@@ -151,10 +151,14 @@ class Linearization:
     alpha: float
     R: float | None = None
     bounds: tuple | None = None
+    #: How far rounding can move ``alpha`` (:func:`plant_fmu.conditioning.abscissa_rounding`).
+    rounding: float = 0.0
 
     @property
     def stable(self):
-        return self.alpha < 0.0
+        """Not unstable: ``alpha`` below its rounding (a marginal regime, an undamped gear mode at
+        -7e-14 1/s, is not called unstable)."""
+        return self.alpha <= self.rounding
 
     def where(self):
         """Where the loop is in this regime, in words (for messages and the report)."""
@@ -227,7 +231,14 @@ class LinearLoop:
 
     def alpha(self, s_c, s_p):
         """The largest real part of the continuous loop's eigenvalues at ``(s_c, s_p)`` [1/s]."""
-        return float(max(np.linalg.eigvals(self.continuous(s_c, s_p)).real))
+        return self.alpha_rounding(s_c, s_p)[0]
+
+    def alpha_rounding(self, s_c, s_p):
+        """``(alpha, rounding)`` of the continuous loop at ``(s_c, s_p)`` (:mod:`plant_fmu.conditioning`)."""
+        from plant_fmu.conditioning import abscissa_rounding
+
+        alpha, _, rounding = abscissa_rounding(self.continuous(s_c, s_p))
+        return alpha, rounding
 
     def linearizations(self):
         """Every regime the loop meets (:class:`Linearization`): sliding on each segment of phi
@@ -237,11 +248,12 @@ class LinearLoop:
         for s in sorted({float(seg[0]) for seg in self.segments}):
             segs = [seg for seg in self.segments if float(seg[0]) == s]
             outer = any(math.isinf(lo) or math.isinf(hi) for _, lo, hi in segs)
-            out.append(Linearization(s, 0.0, "sliding", outer, self.alpha(s, 0.0),
-                                     bounds=_speed_range(segs, outer)))
+            a, rnd = self.alpha_rounding(s, 0.0)
+            out.append(Linearization(s, 0.0, "sliding", outer, a, bounds=_speed_range(segs, outer), rounding=rnd))
         for R, n_c, n_p in self.operating_points:
-            out.append(Linearization(float(n_c), float(n_p), "operating point", False,
-                                     self.alpha(n_c, n_p), R=float(R)))
+            a, rnd = self.alpha_rounding(n_c, n_p)
+            out.append(Linearization(float(n_c), float(n_p), "operating point", False, a, R=float(R),
+                                     rounding=rnd))
         return out
 
     def divergent(self):
@@ -300,6 +312,19 @@ class LinearLoop:
 
     def spectral_radius(self, h, s_c, s_p, algorithm="jacobi", plant_first=True):
         return float(max(abs(np.linalg.eigvals(self.discrete(h, s_c, s_p, algorithm, plant_first)))))
+
+    def radius_rounding(self, h, s_c, s_p, algorithm="jacobi", plant_first=True):
+        """``(rho, rounding)``: the sampled loop's spectral radius and how far rounding can move it
+        (:func:`plant_fmu.conditioning.radius_rounding` at the entries' :func:`~plant_fmu.conditioning.entry_level`)."""
+        from plant_fmu.conditioning import entry_level, radius_rounding
+
+        M = self.discrete(h, s_c, s_p, algorithm, plant_first)
+        return float(max(abs(np.linalg.eigvals(M)))), float(radius_rounding(M, entry_level(M)))
+
+    def unstable_at(self, h, s_c, s_p, algorithm="jacobi", plant_first=True):
+        """The sampled loop's radius lies above 1 beyond its rounding (within it: marginal, not unstable)."""
+        rho, rnd = self.radius_rounding(h, s_c, s_p, algorithm, plant_first)
+        return rho > 1.0 + rnd
 
 
 def _speed_range(segs, outer):
@@ -462,6 +487,8 @@ class StepCheck:
     limit_gains: tuple = None
     growth: float | None = None
     where: str = ""
+    #: How far rounding can move ``spectral_radius`` (within it of 1: a marginal mode, not unstable).
+    radius_rounding: float = 0.0
 
     def __post_init__(self):
         if self.limit_gains is None:
@@ -491,7 +518,7 @@ class StepCheck:
         if self.ok:
             return ""
         label = _LABELS.get(self.kind, self.kind)
-        radius = f"spectral radius {format_radius(self.spectral_radius)} {_side(self.spectral_radius)}"
+        radius = f"spectral radius {format_radius(self.spectral_radius)} {_side(self.spectral_radius, self.radius_rounding)}"
         at_h = f"{label}, {self.algorithm}, {_slopes(self.gains)}: {radius}"
         if self.continuous_unstable:
             named = "" if self.limit_gains == self.gains else f"{_slopes(self.limit_gains)}: "
@@ -518,11 +545,14 @@ class StepCheck:
                 "spectral_radius": self.spectral_radius, "stable": self.stable,
                 "largest_stable_h": self.h_stable_max, "beyond_limit": self.beyond_limit,
                 "under_resolved": self.under_resolved, "continuous_growth_1_s": self.growth,
+                "radius_rounding": self.radius_rounding,
                 "friction_gains": {"s_c": self.gains[0], "s_p": self.gains[1]},
                 "limit_friction_gains": {"s_c": self.limit_gains[0], "s_p": self.limit_gains[1]}}
 
 
-def _side(rho):
+def _side(rho, rounding=0.0):
+    if abs(rho - 1.0) <= rounding:
+        return f"= 1 within its rounding ({rounding:.2g}: a marginal, undamped mode)"
     return "< 1" if rho < 1.0 else "> 1" if rho > 1.0 else "= 1"
 
 
@@ -533,10 +563,11 @@ def _slopes(gains, unit=True):
 
 def _limit(loop, s_c, s_p, algorithm, plant_first, h_max):
     lam = np.linalg.eigvals(loop.continuous(s_c, s_p))
-    if max(lam.real) >= 0.0:             # the continuous loop itself: no step is stable
+    alpha, rnd = loop.alpha_rounding(s_c, s_p)
+    if alpha > rnd:                      # the continuous loop itself: no step is stable
         return 0.0
     start = 1e-2 / max(abs(lam))
-    unstable = lambda h: loop.spectral_radius(h, s_c, s_p, algorithm, plant_first) >= 1.0  # noqa: E731
+    unstable = lambda h: loop.unstable_at(h, s_c, s_p, algorithm, plant_first)  # noqa: E731
     prev = start
     for h in np.geomspace(start, h_max, int(20 * math.log10(h_max / start)) + 2):
         if unstable(h):
@@ -585,11 +616,12 @@ def check_step(loop, h, algorithm="jacobi", plant_first=True):
     """
     if isinstance(h, bool) or not isinstance(h, (int, float)) or not (math.isfinite(h) and h > 0):
         raise ValueError(f"h must be a finite number > 0, got {h!r}")
-    rho, worst = max((loop.spectral_radius(h, s_c, s_p, algorithm, plant_first), (s_c, s_p))
-                     for s_c, s_p in loop.pairs())
+    (rho, rnd), worst = max((loop.radius_rounding(h, s_c, s_p, algorithm, plant_first), (s_c, s_p))
+                            for s_c, s_p in loop.pairs())
     h_max, at = largest_stable_step(loop, algorithm, plant_first, h_max=max(10.0, 2 * h))
     bad = loop.divergent()
     if bad is not None:          # the outer sliding regime, unstable: it sets the limit 0 (and its pair)
         at = (bad.s_c, bad.s_p)
-    return StepCheck(float(h), algorithm, loop.kind, rho, rho < 1.0, h_max, worst, at,
-                     None if bad is None else bad.alpha, "" if bad is None else bad.where())
+    # a radius within its rounding of 1 (an undamped mode) is not called unstable
+    return StepCheck(float(h), algorithm, loop.kind, rho, rho <= 1.0 + rnd, h_max, worst, at,
+                     None if bad is None else bad.alpha, "" if bad is None else bad.where(), rnd)

@@ -100,44 +100,9 @@ def _loop_matrix(loop, sc, TS, delay, s_c, s_p):
     return np.block([[Pp, np.zeros((n, m)), Gp], [zx, zz, np.zeros((m, 1))], [ux, uz, np.zeros((1, 1))]])
 
 
-def _eig_kappa(A, lam, V, k):
-    """The componentwise condition number of the eigenvalue ``lam[k]`` of ``A`` (``V`` its
-    eigenvectors), ``|y|^T |A| |x| / |y^H x|``; infinite where the eigenvectors do not invert."""
-    try:
-        W = np.linalg.inv(V)
-    except np.linalg.LinAlgError:
-        return math.inf
-    x, y = V[:, k], W[k, :]
-    kappa = float(abs(y) @ abs(A) @ abs(x)) / max(abs(complex(y @ x)), np.finfo(float).tiny)
-    return kappa if math.isfinite(kappa) else math.inf
-
-
-def radius_rounding(A, level):
-    """How far rounding can move the spectral radius of ``A``: ``level * kappa``, with ``kappa``
-    the componentwise condition number of its largest eigenvalue, ``|y|^T |A| |x| / |y^H x|``
-    (first-order perturbation of a simple eigenvalue by ``|E| <= level |A|``; invariant under
-    the diagonal scalings that make the servo's matrices badly scaled). Infinite for a defective
-    or nearly defective one (the eigenvectors do not invert)."""
-    lam, V = np.linalg.eig(A)
-    return level * _eig_kappa(A, lam, V, int(np.argmax(abs(lam))))
-
-
-def alpha_rounding(A):
-    """The largest real part of the eigenvalues of the continuous loop's ``A``, its imaginary part
-    and how far rounding can move it: ``(alpha, omega, rounding)``.
-
-    The matrix carries its entries' rounding ``u |A|``, and LAPACK's eigenvalues are those of a
-    matrix within about ``n u`` of the balanced one: taken componentwise (the diagonal scalings
-    that make the servo's matrix badly scaled leave that bound unchanged, as in
-    :func:`radius_rounding`), a first-order estimate ``(n + 1) u kappa`` with ``kappa`` the
-    componentwise condition number of that eigenvalue. It is at least ``u |lambda|``: an undamped
-    mode at 1870 rad/s cannot be told from 0 better than ~2e-13 1/s. A largest real part within it
-    of 0 is an undamped mode (a marginal regime), neither stable nor unstable.
-    """
-    lam, V = np.linalg.eig(A)
-    k = int(np.argmax(lam.real))
-    u = np.finfo(float).eps / 2
-    return float(lam[k].real), abs(float(lam[k].imag)), (A.shape[0] + 1) * u * _eig_kappa(A, lam, V, k)
+# the eigenvalues' rounding, one estimate for the gate, the step check and this study
+from plant_fmu.conditioning import abscissa_rounding as alpha_rounding  # noqa: E402
+from plant_fmu.conditioning import radius_rounding  # noqa: E402
 
 
 def _level(A):

@@ -277,3 +277,18 @@ def test_the_linearizations_are_the_regimes_the_loop_meets(build_dir):
     assert (middle, 0.0) not in loop.pairs() and (0.0, 0.0) in loop.pairs()
     assert not any(s_p == middle for _, s_p in loop.pairs())
     assert all(lin.alpha < 0 for lin in lins if (lin.s_c, lin.s_p) in loop.pairs())
+
+
+def test_a_radius_within_its_rounding_of_1_is_marginal_not_unstable():
+    # review of issue 27: an undamped gear (B_m = 0; the TFL cancels its mode, the loop leaves it
+    # undamped) gave "spectral radius 1 + 6.7e-16 > 1": rounding, called unstable
+    from cosim.stability import StepCheck, _side
+
+    assert _side(1.0 + 6.7e-16, 1e-12).startswith("= 1 within its rounding")
+    assert _side(1.0 + 5.6e-6, 1e-12) == "> 1" and _side(0.999, 1e-12) == "< 1"
+    c = StepCheck(1e-3, "jacobi", "qlqg", 1.0 + 6.7e-16, True, 1.0, (0.0, 0.0), radius_rounding=1e-12)
+    assert c.ok and c.message() == ""
+    from plant_fmu.conditioning import abscissa_rounding
+    A = np.array([[0.0, 1870.0], [-1870.0, -7.1e-14]])        # an undamped mode at 1870 rad/s
+    alpha, omega, rnd = abscissa_rounding(A)
+    assert abs(alpha) <= rnd and omega == pytest.approx(1870.0)
