@@ -1,5 +1,5 @@
 /* Controller.fmu and ControllerLQG.fmu (native): bind the compensator's C model
- * (controller_model.c) to the shared FMI 2.0 layer (fmi_common/fmi2_slave.c). Variables as
+ * (controller_model.c) to the shared FMI 2.0 layer (qlqg/fmi/fmi2_slave.c). Variables as
  * in controller_fmu/controller_slave.py; the variable table, GUID and start values (gains
  * and model parameters of the design) and the design's nonlinearity (the IRIDF table, or
  * the linear gain of the LQG/LTR design), its T_c and whether it has integral action

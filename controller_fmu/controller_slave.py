@@ -2,7 +2,7 @@
 
 Plumbing only: the equations and their exact stepping are
 :class:`controller_fmu.model.Compensator` (Eq. (37)-(38), Fig. 11), the FMI machinery
-is :class:`fmi_common.fmi_base.FmiSlaveBase`. Each class declares its variables and binds
+is :class:`qlqg.fmi.fmi_base.FmiSlaveBase`. Each class declares its variables and binds
 them to the model.
 
 The design travels inside the FMU: ``cosim.build.build_controllers`` copies the
@@ -28,7 +28,7 @@ from pythonfmu.enums import Fmi2Status
 
 from controller_fmu.model import (INTEGRAL_STATES, MODEL_PARAMETERS, SteppingError, design_parts,
                                   friction_scale, servo_compensator)
-from fmi_common.fmi_base import DefaultExperiment, FmiSlaveBase, nonnegative, positive
+from qlqg.fmi.fmi_base import DefaultExperiment, FmiSlaveBase, nonnegative, positive
 from plant_fmu.model import SERVO_DEFAULTS, describe_servo
 
 __all__ = ["Controller", "ControllerLQG", "DESIGN_RESOURCE"]

@@ -1,5 +1,5 @@
 /* ControllerPID.fmu (native): bind the PID's C model (pid_model.c) to the shared FMI 2.0
- * layer (fmi_common/fmi2_slave.c). Variables as in controller_fmu/pid_slave.py; the variable
+ * layer (qlqg/fmi/fmi2_slave.c). Variables as in controller_fmu/pid_slave.py; the variable
  * table, GUID and start values (the tuning) come from the generated fmu_data.h. */
 #include <math.h>
 #include <stdio.h>

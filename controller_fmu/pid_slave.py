@@ -1,9 +1,9 @@
 """FMI 2.0 co-simulation slave of the PID baseline with Coulomb feed-forward: ``ControllerPID``.
 
 Plumbing only: the equations and their exact stepping are :class:`controller_fmu.pid.PID`,
-the FMI machinery is :class:`fmi_common.fmi_base.FmiSlaveBase`.
+the FMI machinery is :class:`qlqg.fmi.fmi_base.FmiSlaveBase`.
 
-The tuning travels inside the FMU: ``artefacts.pid_build`` writes the tuning of
+The tuning travels inside the FMU: ``qlqg.artefacts.pid_build`` writes the tuning of
 :func:`design.pid.pid_baseline` for the design's crossover and plant into
 ``resources/pid.json``; it is read when the FMU is instantiated (the builder does the same
 at build time, which gives the parameters' start values in ``modelDescription.xml``). A
@@ -22,7 +22,7 @@ import os
 from pythonfmu.enums import Fmi2Status
 
 from controller_fmu.pid import CHECKS, PARAMETERS, PID
-from fmi_common.fmi_base import DefaultExperiment, FmiSlaveBase, nonnegative, positive
+from qlqg.fmi.fmi_base import DefaultExperiment, FmiSlaveBase, nonnegative, positive
 
 __all__ = ["ControllerPID", "PID_RESOURCE", "PID_SCHEMA"]
 

@@ -43,7 +43,7 @@ its own rounding, that bound over :data:`GROWTH_STEP`.
 
 :func:`predict_limit_cycles` returns every cycle found (:class:`LimitCycle`) in a
 :class:`LimitCyclePrediction`, or none with the reason. The simulation check (the
-exact stick-slip plant with the compensator) is in :mod:`studies.hunting`.
+exact stick-slip plant with the compensator) is in :mod:`qlqg.studies.hunting`.
 """
 from __future__ import annotations
 

@@ -1,8 +1,8 @@
 """How far rounding can move a loop's eigenvalues: componentwise condition numbers, NumPy only.
 
 One estimate for every verdict on a linearized loop's stability: the stability gate at design
-time (:mod:`design.gate`), the step check of the coupled loop (:mod:`cosim.stability`, whose
-co-simulation process keeps SciPy out) and the sampled-data analysis (:mod:`studies.sampled`).
+time (:mod:`design.gate`), the step check of the coupled loop (:mod:`qlqg.cosim.stability`, whose
+co-simulation process keeps SciPy out) and the sampled-data analysis (:mod:`qlqg.studies.sampled`).
 
 A simple eigenvalue ``lambda`` of ``A`` with right and left eigenvectors ``x``, ``y`` moves under
 a perturbation ``|E| <= level |A|`` (entrywise) by at most ``level kappa`` to first order, with

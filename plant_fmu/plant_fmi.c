@@ -1,5 +1,5 @@
 /* Plant.fmu (native): binds the stick-slip servo's C model (plant_model.c) to the shared
- * FMI 2.0 layer (fmi_common/fmi2_slave.c). Variables as in plant_fmu/plant_slave.py; their
+ * FMI 2.0 layer (qlqg/fmi/fmi2_slave.c). Variables as in plant_fmu/plant_slave.py; their
  * table, the GUID and the start values come from the generated fmu_data.h. */
 #include <stdio.h>
 

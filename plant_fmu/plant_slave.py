@@ -1,7 +1,7 @@
 """FMI 2.0 co-simulation slave of the stick-slip servo plant (model identifier "Plant").
 
 Plumbing only: the physics is ``plant_fmu.model.StickSlipServo`` and the FMI
-machinery is ``fmi_common.fmi_base.FmiSlaveBase``. Packaged by
+machinery is ``qlqg.fmi.fmi_base.FmiSlaveBase``. Packaged by
 ``cosim.build.build_plant``; the module name is distinct from the controller's
 (``controller_slave``) because pythonfmu imports slave scripts by name into one
 process.
@@ -18,7 +18,7 @@ import os
 
 from pythonfmu.enums import Fmi2Status
 
-from fmi_common.fmi_base import DefaultExperiment, FmiSlaveBase, nonnegative, pin_slave_module, positive
+from qlqg.fmi.fmi_base import DefaultExperiment, FmiSlaveBase, nonnegative, pin_slave_module, positive
 from plant_fmu.model import SERVO_DEFAULTS, StepError, StickSlipServo, describe_servo
 
 pin_slave_module(globals())     # balances pythonfmu's release of this module's dict per instance

@@ -1,12 +1,23 @@
-"""The command line ``qlqg``, the whole run (``qlqg run``) and the benchmarks: the top floor of the house.
+"""qlqg-servo's own namespace: the command line, the whole run, and every room but the card's three.
 
-See :mod:`cosim` for the whole map. Every other package lies below this one;
-it is the only one that ties the studies to the report.
+The house, from the top floor down (each room imports only from the rooms below it;
+``tests/test_house.py`` checks this with import-linter, as ``pyproject.toml`` declares)::
 
-* :mod:`qlqg.cli`: ``main``, the parser and the registry of subcommands;
-* :mod:`qlqg.errors`: :class:`~qlqg.errors.CommandError` and SIGTERM, shared by the subcommands;
-* :mod:`qlqg.commands` (build, cosim, run), :mod:`qlqg.export`, :mod:`qlqg.ssp_cli`,
-  :mod:`qlqg.sweep_cli`, :mod:`qlqg.validate_cli`: the subcommands; :mod:`qlqg.cosim_options`: their options;
-* :mod:`qlqg.run`: :func:`~qlqg.run.run`, design to report with its outputs replaced together;
-* :mod:`qlqg.bench`: ``qlqg bench``, the project's speed bars.
+    qlqg.cli ...    the command line and its subcommands, the whole run (qlqg.run), the benchmarks (qlqg.bench)
+    qlqg.studies    experiments, Monte Carlo, validation, rho trade, side studies, sweeps
+    qlqg.report     the report and every figure      (studies and report do not know each other)
+    qlqg.artefacts  making the FMUs (pythonfmu and native C), their SSPs, build_all
+    qlqg.cosim      the engine: the FMPy master, its C loop, SSP files, stability, the reference
+    design          the QLQG/LTR method (no FMI)                      } the card's packages, at the
+    controller_fmu, plant_fmu   the models, their slaves and C twins   } top of the repository
+    qlqg.fmi        the FMI plumbing of every FMU (Python and C)
+
+Own modules: :mod:`qlqg.cli` (``main``, the parser, the registry of subcommands),
+:mod:`qlqg.errors` (``CommandError``, SIGTERM), the subcommands :mod:`qlqg.commands`
+(build, cosim, run), :mod:`qlqg.export`, :mod:`qlqg.ssp_cli`, :mod:`qlqg.sweep_cli`,
+:mod:`qlqg.validate_cli` and their options :mod:`qlqg.cosim_options`, :mod:`qlqg.run`
+(design to report, its outputs replaced together) and :mod:`qlqg.bench`.
+
+This file imports nothing: every pythonfmu FMU ships it (with ``qlqg.fmi``) in ``resources/``,
+and importing ``plant_fmu`` or ``qlqg.fmi`` runs it.
 """

@@ -81,7 +81,7 @@ def run_design(args):
     print(f"  operating points      {len(d.operating_points)} ({its} Riccati/Lyapunov evaluations)")
     for x in d.dropped:
         print(f"  dropped R = {x['R']:g}       {x['reason']}")
-    from report.plant import is_linear
+    from qlqg.report.plant import is_linear
     if is_linear(d):
         print("  linear plant          describing gains 0 at every operating point: the QLQG/LTR design "
               "is the LQG/LTR design of N = A0, its nonlinear function the zero function")
@@ -301,8 +301,8 @@ def _in_fmu_code(frame):
     in-process (pythonfmu) FMU, or the master's logger callback. An exception raised there
     would be caught by pythonfmu (fmi2Fatal, a corrupted interpreter) or by ctypes, not reach
     the CLI. The master calls the FMI functions both through FMPy's wrappers and directly
-    (its lean loop, ``cosim.stepping.FMU_CALLERS``); the FMU side of a call is recognised too."""
-    stepping = sys.modules.get("cosim.stepping")
+    (its lean loop, ``qlqg.cosim.stepping.FMU_CALLERS``); the FMU side of a call is recognised too."""
+    stepping = sys.modules.get("qlqg.cosim.stepping")
     callers = getattr(stepping, "FMU_CALLERS", ())
 
     def fmpy(f):        # a frame that calls into an FMU
@@ -383,7 +383,7 @@ def main(argv=None):
     if verbose:     # libraries' INFO (Dask's cluster life cycle, ...), the project's DEBUG
         import logging
         logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
-        for name in ("qlqg", "studies", "report", "artefacts", "cosim", "design", "plant_fmu", "controller_fmu"):
+        for name in ("qlqg", "design", "plant_fmu", "controller_fmu"):
             logging.getLogger(name).setLevel(logging.DEBUG)
     bad_path = _check_paths(parser, args)
     if bad_path:

@@ -60,7 +60,7 @@ def add_build(subparsers):
 
 
 def run_build(args):
-    from artefacts.pipeline import BuildError, build_all
+    from qlqg.artefacts.pipeline import BuildError, build_all
 
     TS = None if args.sample_time is None else _number("--sample-time", args.sample_time, positive=True)
     u_max = None if args.u_max is None else _number("--u-max", args.u_max, positive=True)
@@ -79,7 +79,7 @@ def run_build(args):
 # ------------------------------------------------------------------------ cosim
 def _number(name, text, positive=False):
     """Parse a numeric option here rather than in argparse, so a bad value is exit code 1."""
-    from cosim.options import number
+    from qlqg.cosim.options import number
     try:
         return number(name, text, positive)
     except ValueError as exc:
@@ -140,10 +140,10 @@ def add_cosim(subparsers):
 
 def _command_metrics(res, reference, unstable=False):
     """Step metrics of a step run, tracking-error metrics of a --reference run (rad); ``unstable``: the
-    step check predicts the loop unstable at this h (:func:`cosim.metrics.diverged`)."""
+    step check predicts the loop unstable at this h (:func:`qlqg.cosim.metrics.diverged`)."""
     import numpy as np
 
-    from cosim.metrics import DIVERGED, OK, diverged, step_metrics
+    from qlqg.cosim.metrics import DIVERGED, OK, diverged, step_metrics
 
     t, r, y = res["time"], res["r"], res["y"]
     if reference is None:
@@ -161,10 +161,10 @@ def _command_metrics(res, reference, unstable=False):
 
 def run_cosim(args):
     from qlqg import cosim_options as opt
-    from cosim.master import CosimError, StepInput, simulate, write_csv
-    from cosim.ssp import COMMAND, DISTURBANCE_PORT, LOOP_PORTS, SSPError, read_ssp, servo_system, servo_view
+    from qlqg.cosim.master import CosimError, StepInput, simulate, write_csv
+    from qlqg.cosim.ssp import COMMAND, DISTURBANCE_PORT, LOOP_PORTS, SSPError, read_ssp, servo_system, servo_view
 
-    from cosim.options import check_run_options
+    from qlqg.cosim.options import check_run_options
 
     try:    # the validator qlqg sweep uses too
         stop_time, step_size, _ = check_run_options(args.stop_time, args.step_size, args.algorithm)
@@ -214,7 +214,7 @@ def run_cosim(args):
                           "ports": {role: ports.get(role, role) for role in roles}}
             view = servo_view(system)
             if tau_d is not None:
-                from cosim.ssp import Connection
+                from qlqg.cosim.ssp import Connection
                 view.connections.append(Connection(None, "tau_d", "Plant", ports.get("tau_d", "tau_d")))
                 if args.ssp is not None:
                     opt.check_ports(system.components["Plant"], {}, DISTURBANCE_PORT, mappable=False,
@@ -223,7 +223,7 @@ def run_cosim(args):
         except (SSPError, opt.OptionError) as exc:
             raise _error(exc) from None
         check = _step_check(system, step_size, args.algorithm)
-        from cosim.operating_range import range_from_system
+        from qlqg.cosim.operating_range import range_from_system
         op_range = range_from_system(system)
     if check is not None and not check.ok:
         print(f"qlqg cosim: warning: {check.message()}", file=sys.stderr, flush=True)
@@ -307,9 +307,9 @@ def run_cosim(args):
 
 def _operating_range(op_range, step_deg, reference, args):
     """``meta.json``'s record of whether the command stays in the design's operating range
-    (:mod:`cosim.operating_range`), after a warning on stderr when it does not; ``{}`` when the
+    (:mod:`qlqg.cosim.operating_range`), after a warning on stderr when it does not; ``{}`` when the
     system carries no design to tell."""
-    from cosim.operating_range import check_amplitude
+    from qlqg.cosim.operating_range import check_amplitude
 
     if reference is not None:
         import numpy as np
@@ -343,7 +343,7 @@ def _write_json(path, data):
     import json
     import os
 
-    from cosim.master import _default_mode
+    from qlqg.cosim.master import _default_mode
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -360,10 +360,10 @@ def _write_json(path, data):
 
 
 def _step_check(system, step_size, algorithm):
-    """The linearized loop's verdict on h (:mod:`cosim.stability`), or None if it cannot be made
+    """The linearized loop's verdict on h (:mod:`qlqg.cosim.stability`), or None if it cannot be made
     (the system has no compensator of this project, or it does not load: the run says why)."""
-    from cosim.ssp import SSPError
-    from cosim.stability import check_step, loop_from_system
+    from qlqg.cosim.ssp import SSPError
+    from qlqg.cosim.stability import check_step, loop_from_system
 
     try:
         loop, plant_first = loop_from_system(system)
@@ -373,7 +373,7 @@ def _step_check(system, step_size, algorithm):
 
 
 # ------------------------------------------------------------------------ run
-#: ``qlqg run --skip`` choices (studies.method.STUDIES, here without importing it).
+#: ``qlqg run --skip`` choices (qlqg.studies.method.STUDIES, here without importing it).
 _STUDIES = ("psi", "montecarlo", "rho-trade", "compare", "sampled")
 
 
@@ -430,10 +430,10 @@ def _encoder_counts(text):
 def run_run(args):
     """Run ``qlqg run``; exit 0, or 1 when an experiment diverged or a side study failed (after everything
     was written), said in one line."""
-    from cosim.master import CosimError
-    from artefacts.pipeline import BuildError
+    from qlqg.cosim.master import CosimError
+    from qlqg.artefacts.pipeline import BuildError
     from qlqg.run import run
-    from cosim.ssp import SSPError
+    from qlqg.cosim.ssp import SSPError
 
     if args.encoder_counts is not None and "sampled" in args.skip:
         print(f"qlqg run: error: --encoder-counts {args.encoder_counts} is for the sampled study (section 8), "

@@ -3,7 +3,7 @@ signals, plant port maps, checked before anything runs or is written.
 
 * :func:`parse_assignments`: ``--param Component.name=VALUE`` and ``--map role=PORT``;
 * :class:`TableSignal`: a command r(t) read from a CSV with columns ``time, r``;
-* :class:`StepSignal` via :class:`cosim.master.StepInput`: the disturbance ``tau_d``;
+* :class:`StepSignal` via :class:`qlqg.cosim.master.StepInput`: the disturbance ``tau_d``;
 * :func:`check_parameters` / :func:`check_ports`: every name against the FMUs'
   model descriptions (unknown component, unknown variable, wrong causality,
   non-finite value), the message naming the FMU and listing what it has;
@@ -135,7 +135,7 @@ class TableSignal:
 
 def _model_description(fmu):
     """The FMU's description as FMI 2.0-shaped scalars (an FMI 3.0 FMU's arrays as ``z[1]``, ...)."""
-    from cosim.fmi3_runtime import read_scalar_description
+    from qlqg.cosim.fmi3_runtime import read_scalar_description
 
     try:
         return read_scalar_description(fmu)[0]
@@ -219,8 +219,8 @@ def check_ports(fmu, ports: Mapping[str, str], roles: Mapping[str, tuple], *,
     ports : mapping
         Loop role -> port name (``{"u": "MotorTorque"}``).
     roles : mapping
-        Loop role -> ``(causality, unit, meaning)``: :data:`cosim.ssp.LOOP_PORTS`,
-        plus :data:`cosim.ssp.DISTURBANCE_PORT` when a disturbance is applied.
+        Loop role -> ``(causality, unit, meaning)``: :data:`qlqg.cosim.ssp.LOOP_PORTS`,
+        plus :data:`qlqg.cosim.ssp.DISTURBANCE_PORT` when a disturbance is applied.
     label : str, optional
         How the message names the FMU (default: ``the plant FMU '<fmu>'``), e.g. the
         component of an SSP whose FMU is an extracted temporary file.

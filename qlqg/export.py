@@ -26,7 +26,7 @@ import numpy as np
 __all__ = ["FORMATS", "write_export", "add_export", "run_export"]
 
 FORMATS = ("mat", "json")
-#: ``--format c``: the freestanding C of :mod:`artefacts.c_export` (a directory, two files).
+#: ``--format c``: the freestanding C of :mod:`qlqg.artefacts.c_export` (a directory, two files).
 C_FORMAT = "c"
 
 
@@ -147,7 +147,7 @@ def _run_c(args):
     import math
 
     import design
-    from artefacts.c_export import TS_MAX, TS_MIN, write_c
+    from qlqg.artefacts.c_export import TS_MAX, TS_MIN, write_c
 
     from qlqg.commands import _error
 

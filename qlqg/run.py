@@ -1,9 +1,9 @@
 """``qlqg run``: the whole main job, design to report, with its outputs replaced together.
 
-:func:`run` designs, builds (:func:`artefacts.pipeline.build_all`), co-simulates
-the paper's six step experiments (:mod:`studies.experiments`), checks them
-against the monolithic reference, runs the side studies (:mod:`studies.method`),
-draws the figures and writes the report (:mod:`report`), printing one progress
+:func:`run` designs, builds (:func:`qlqg.artefacts.pipeline.build_all`), co-simulates
+the paper's six step experiments (:mod:`qlqg.studies.experiments`), checks them
+against the monolithic reference, runs the side studies (:mod:`qlqg.studies.method`),
+draws the figures and writes the report (:mod:`qlqg.report`), printing one progress
 line per stage. Everything is made in a staging directory inside ``--out`` and
 moved into place at the end, all outputs or none (:func:`_commit`).
 """
@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from artefacts.pipeline import ARTEFACTS, BuildError, _NOT_A_SERVO, _servo_parameters, build_all
+from qlqg.artefacts.pipeline import ARTEFACTS, BuildError, _NOT_A_SERVO, _servo_parameters, build_all
 
 __all__ = ["RUN_OUTPUTS", "RunSummary", "run"]
 
@@ -144,7 +144,7 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
     skip : sequence of str
         Side studies to leave out of section 6 of the report: ``"psi"``, ``"montecarlo"``,
         ``"rho-trade"``, and ``"compare"`` (section 7), ``"sampled"`` (section 8)
-        (:data:`studies.method.STUDIES`).
+        (:data:`qlqg.studies.method.STUDIES`).
     encoder_counts : int, optional
         Section 8 also runs with an encoder of this many counts per load revolution (>= 4).
 
@@ -155,16 +155,16 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
 
     Raises
     ------
-    design.DesignError, BuildError, cosim.master.CosimError, ...
+    design.DesignError, BuildError, qlqg.cosim.master.CosimError, ...
         If the design, the build, a co-simulation, the figures or the report fail;
         ``out_dir`` is then as before the run (no staging directory left).
     """
     import design as _design
 
-    from studies.method import STUDIES
+    from qlqg.studies.method import STUDIES
 
     if encoder_counts is not None:
-        from studies.sampled import check_encoder_counts
+        from qlqg.studies.sampled import check_encoder_counts
         encoder_counts = check_encoder_counts(encoder_counts)      # refused before anything runs
     bad = [k for k in skip if k not in STUDIES]
     if bad:
@@ -176,7 +176,7 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
     t0 = time.perf_counter()
     d, source = _start_design(plant, design_file, progress)     # nothing written yet
     if d.nonlinearity is None:              # refused before anything in out_dir is replaced
-        from artefacts.pipeline import NO_IRIDF
+        from qlqg.artefacts.pipeline import NO_IRIDF
         raise _design.DesignError(f"the design {NO_IRIDF}")
     created = not out_dir.exists()
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -201,16 +201,16 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
 def _compare(d, staging, progress):
     """Section 7: the design with and without integral action and the PID baseline, compared.
 
-    Returns ``(data, figures)`` (:func:`studies.comparison.comparison_study`,
-    :func:`report.comparison.comparison_figures`); the counterpart design (with integral action
+    Returns ``(data, figures)`` (:func:`qlqg.studies.comparison.comparison_study`,
+    :func:`qlqg.report.comparison.comparison_figures`); the counterpart design (with integral action
     for a design without, and the other way round) is made here with the design's own options.
     """
     import design as _design
 
-    from artefacts.pid_build import PID_FMU, fmu_tuning
-    from report.comparison import comparison_figures
-    from studies.comparison import comparison_study
-    from studies.limit_cycle import limit_cycle_study
+    from qlqg.artefacts.pid_build import PID_FMU, fmu_tuning
+    from qlqg.report.comparison import comparison_figures
+    from qlqg.studies.comparison import comparison_study
+    from qlqg.studies.limit_cycle import limit_cycle_study
 
     if d.integral is None:
         base = d.plant
@@ -222,7 +222,7 @@ def _compare(d, staging, progress):
     try:            # the method may refuse the counterpart on this servo: it is then left out, said once
         counterpart = _design.design(base, _design.DesignOptions.from_dict(other))
         if counterpart.nonlinearity is None:
-            from artefacts.pipeline import NO_IRIDF
+            from qlqg.artefacts.pipeline import NO_IRIDF
             raise _design.DesignError(f"it {NO_IRIDF}")
     except _design.DesignError as exc:
         counterpart = None
@@ -233,7 +233,7 @@ def _compare(d, staging, progress):
     plain, integral = (d, counterpart) if d.integral is None else (counterpart, d)
     tuning = fmu_tuning(staging / PID_FMU) if (staging / PID_FMU).is_file() else None   # the built one's own
     if tuning is None:
-        from artefacts.pipeline import pid_left_out
+        from qlqg.artefacts.pipeline import pid_left_out
         left_out["pid"] = f"no PID baseline was built: {pid_left_out(d)}"
     _say(progress, f"      compare: {'with' if d.integral is None else 'without'} integral action designed"
                    + (f", PID baseline tuned to the QLQG/LTR loop's crossover {tuning.crossover_rad_s:.4g} rad/s "
@@ -258,16 +258,16 @@ def _null_nan(v):
 
 
 def _sampled(d, staging, encoder_counts, progress):
-    """Section 8: the exported sampled C in closed loop (:func:`studies.sampled.sampled_study`).
+    """Section 8: the exported sampled C in closed loop (:func:`qlqg.studies.sampled.sampled_study`).
 
     Returns ``(data, figure)``; the data also goes to ``experiments/sampled_analysis.json``.
     """
     import json
 
     from design.io import atomic_path
-    from report.sampled import sampled_figure
-    from report.sampled_claims import Section2Claims
-    from studies.sampled import sampled_study
+    from qlqg.report.sampled import sampled_figure
+    from qlqg.report.sampled_claims import Section2Claims
+    from qlqg.studies.sampled import sampled_study
 
     data = sampled_study(d.to_dict(), staging, judge=Section2Claims.of_design(d), encoder_counts=encoder_counts,
                          progress=lambda m: _say(progress, "      " + m))
@@ -283,11 +283,11 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
     """Stages 1 (writing) to 6 of :func:`run`, into ``staging``; the summary names the final paths."""
     import design as _design
 
-    from studies.experiments import run_experiments
-    from report.figures import make_figures
-    from report.markdown import write_report
-    from report.validation_figures import make_validation_figures
-    from studies.method import STUDIES, STUDY_TITLES, method_study
+    from qlqg.studies.experiments import run_experiments
+    from qlqg.report.figures import make_figures
+    from qlqg.report.markdown import write_report
+    from qlqg.report.validation_figures import make_validation_figures
+    from qlqg.studies.method import STUDIES, STUDY_TITLES, method_study
 
     timings: dict[str, float] = {}
 
@@ -324,11 +324,11 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
 
     names = {"psi": "Psi", "montecarlo": "Monte Carlo (short)", "rho-trade": "rho trade"}
     todo = [names.get(k, k) for k in STUDIES if k not in skip]
-    _say(progress, "[4/6] check: each co-simulation against the monolithic reference (cosim.reference); "
-                   + (f"the method: {', '.join(todo)} (studies.method)" if todo else
+    _say(progress, "[4/6] check: each co-simulation against the monolithic reference (qlqg.cosim.reference); "
+                   + (f"the method: {', '.join(todo)} (qlqg.studies.method)" if todo else
                       "the method's side studies all skipped"))
     t0 = time.perf_counter()
-    from cosim.reference import gap_to_reference
+    from qlqg.cosim.reference import gap_to_reference
     reference = {}
     for e in experiments:
         gap = gap_to_reference(d, e.controller, e.time, e.y, float(e.r[-1]), step_deg=e.amplitude_deg,
@@ -342,7 +342,7 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
                           full_validation=out_dir / "validation" / "validation.json",
                           design_label=str(out_dir / "design.json"), figures=make_validation_figures)
     timings["method"] = time.perf_counter() - t0
-    from studies.method import failed_studies, skipped_studies
+    from qlqg.studies.method import failed_studies, skipped_studies
 
     t0 = time.perf_counter()
     comparison, comparison_figures = None, {}
@@ -353,7 +353,7 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
             comparison, comparison_figures = _compare(d, staging, progress)
             method["studies"]["compare"] = {"status": "done", "error": None}
         except Exception as exc:   # noqa: BLE001 - a side study never sinks the run
-            from studies.validation import _error_text
+            from qlqg.studies.validation import _error_text
             comparison = {"error": _error_text(exc)}
             method["studies"]["compare"] = {"status": "failed", "error": comparison["error"]}
             _say(progress, f"      compare: FAILED: {comparison['error']}")
@@ -369,7 +369,7 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
             sampled, sampled_figure = _sampled(d, staging, encoder_counts, progress)
             method["studies"]["sampled"] = {"status": "done", "error": None}
         except Exception as exc:   # noqa: BLE001 - a side study never sinks the run
-            from studies.validation import _error_text
+            from qlqg.studies.validation import _error_text
             sampled = {"error": _error_text(exc)}
             method["studies"]["sampled"] = {"status": "failed", "error": sampled["error"]}
             _say(progress, f"      sampled: FAILED: {sampled['error']}")

@@ -1,7 +1,7 @@
 """``qlqg ssp``: write the servo loop around any compensator and plant FMU as an SSP 1.0 file.
 
 For a plant FMU from another tool, ``--map`` names its ports for the loop's roles
-(:data:`cosim.ssp.LOOP_PORTS`); ``--param`` binds parameters (inline SSV, like the
+(:data:`qlqg.cosim.ssp.LOOP_PORTS`); ``--param`` binds parameters (inline SSV, like the
 plant parameters of the built SSPs) and ``--step-deg`` the command ``Controller.r``.
 The result loads in the project's master (``qlqg cosim --ssp``), FMPy's
 ``fmpy.ssp``, libcosim and ecos like ``build/ServoLoop.ssp``. Every name is checked
@@ -47,7 +47,7 @@ def add_parser(subparsers):
 def run(args):
     from qlqg import cosim_options as opt
     from qlqg.commands import _error, _number
-    from cosim.ssp import LOOP_PORTS, SSPError, servo_system, servo_view, write_ssp
+    from qlqg.cosim.ssp import LOOP_PORTS, SSPError, servo_system, servo_view, write_ssp
 
     step_deg = _number("--step-deg", args.step_deg)
     stop_time = _number("--stop-time", args.stop_time, positive=True)
@@ -86,7 +86,7 @@ def _refused_by_the_fmus(args, ports, params, step_deg) -> None:
         Naming the assignment, the FMU that refused it and its logged reason.
     """
     from qlqg.cosim_options import OptionError
-    from cosim.master import CosimError, simulate
+    from qlqg.cosim.master import CosimError, simulate
 
     try:
         simulate(controller=args.controller, plant=args.plant, ports=ports, parameters=params,

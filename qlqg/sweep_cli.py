@@ -1,7 +1,7 @@
 """The ``qlqg sweep`` subcommand: argument parsing and the command itself.
 
 :mod:`qlqg.cli` registers it with :func:`add_parser`; the work is
-:func:`studies.sweep.sweep.run_sweep`.
+:func:`qlqg.studies.sweep.sweep.run_sweep`.
 """
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import sys
 import threading
 from pathlib import Path
 
-from studies.sweep import cases as _cases
-from cosim.options import check_run_options
+from qlqg.studies.sweep import cases as _cases
+from qlqg.cosim.options import check_run_options
 
 
 def _int(name, text, minimum):
@@ -41,7 +41,7 @@ def parse_args_values(args):
     Returns
     -------
     dict
-        Keyword arguments of :func:`studies.sweep.sweep.run_sweep` (without paths).
+        Keyword arguments of :func:`qlqg.studies.sweep.sweep.run_sweep` (without paths).
 
     Raises
     ------
@@ -195,7 +195,7 @@ def run(args):
     or diverged (they are rows of the result, and the line says how many and why); 130
     on Ctrl-C and 143 on SIGTERM, after one line saying how many cases are saved.
     """
-    from studies.sweep.sweep import SweepError, SweepInterrupted, run_sweep
+    from qlqg.studies.sweep.sweep import SweepError, SweepInterrupted, run_sweep
 
     def log(msg):
         print(msg, flush=True)
@@ -245,9 +245,9 @@ def summary_lines(summary):
 
     Parameters
     ----------
-    summary : studies.sweep.sweep.SweepSummary
+    summary : qlqg.studies.sweep.sweep.SweepSummary
     """
-    from studies.sweep.sweep import FAILED
+    from qlqg.studies.sweep.sweep import FAILED
 
     lines = [f"sweep: {summary.n_cases} cases in {summary.out}: {summary.n_run} run now, "
              f"{summary.n_skipped} already done, {summary.n_failed} failed, "
@@ -262,8 +262,8 @@ def summary_lines(summary):
 
 def _figures(args, kw, summary):
     """The sweep's figures next to its result (or in ``--figures``); returns the exit code."""
-    from report.sweep_figures import plot_sweep
-    from studies.sweep.sweep import OK, SweepError
+    from qlqg.report.sweep_figures import plot_sweep
+    from qlqg.studies.sweep.sweep import OK, SweepError
 
     fig_dir = Path(args.figures) if args.figures else Path(args.out).parent / "figures"
     try:
@@ -272,8 +272,8 @@ def _figures(args, kw, summary):
         for path in plot_sweep(summary.table, fig_dir, prefix=Path(args.out).stem, bounds=asked):
             print(f"sweep: figure {path}")
         if kw["save_traces"] and (summary.table["status"] == OK).any():
-            from studies.sweep.parquet import read_traces
-            from report.trace_figures import plot_trajectory_bands
+            from qlqg.studies.sweep.parquet import read_traces
+            from qlqg.report.trace_figures import plot_trajectory_bands
 
             path = plot_trajectory_bands(summary.table, read_traces(args.out, summary.table["case_id"]),
                                          fig_dir / f"{Path(args.out).stem}_trajectories.png")
@@ -285,9 +285,9 @@ def _figures(args, kw, summary):
 
 
 def _warn_step_size(build, controllers, h):
-    """The step-size check of ``qlqg cosim`` (:mod:`cosim.stability`) for each compensator of
+    """The step-size check of ``qlqg cosim`` (:mod:`qlqg.cosim.stability`) for each compensator of
     the sweep (Jacobi coupling, the sweep's), as a warning before any case runs."""
-    from cosim.stability import check_step, loop_from_fmu
+    from qlqg.cosim.stability import check_step, loop_from_fmu
 
     for c in controllers:
         try:
@@ -301,10 +301,10 @@ def _warn_step_size(build, controllers, h):
 
 def _warn_operating_range(build, controllers, amplitudes_deg):
     """A warning before any case runs when given amplitudes leave the design's operating range
-    (:mod:`cosim.operating_range`, from the design the first compensator FMU carries)."""
+    (:mod:`qlqg.cosim.operating_range`, from the design the first compensator FMU carries)."""
     if not amplitudes_deg:
         return
-    from cosim.operating_range import range_from_fmu, range_warning
+    from qlqg.cosim.operating_range import range_from_fmu, range_warning
 
     op_range = next((r for r in (range_from_fmu(Path(build) / _cases.CONTROLLERS[c][1]) for c in controllers)
                      if r is not None), None)
@@ -329,11 +329,11 @@ def failure_summary(table):
     Parameters
     ----------
     table : numpy structured array
-        Result rows (:func:`studies.sweep.sweep.read_results`).
+        Result rows (:func:`qlqg.studies.sweep.sweep.read_results`).
     """
     from collections import Counter
 
-    from studies.sweep.sweep import DIVERGED, OK
+    from qlqg.studies.sweep.sweep import DIVERGED, OK
 
     parts = []
     diverged = table[table["status"] == DIVERGED]

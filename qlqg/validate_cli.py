@@ -1,4 +1,4 @@
-"""The ``qlqg validate`` subcommand (the work is :func:`studies.validation.run_validation`)."""
+"""The ``qlqg validate`` subcommand (the work is :func:`qlqg.studies.validation.run_validation`)."""
 from __future__ import annotations
 
 import sys
@@ -85,8 +85,8 @@ def add_parser(subparsers):
 
 def run(args):
     """Run ``qlqg validate``; exit 0 when every run succeeded, 1 otherwise, 130 if interrupted."""
-    from studies.validation import PsiTableError, ValidationError, run_validation
-    from studies.montecarlo import check_grid
+    from qlqg.studies.validation import PsiTableError, ValidationError, run_validation
+    from qlqg.studies.montecarlo import check_grid
 
     try:
         kw = {
@@ -107,7 +107,7 @@ def run(args):
         if kw["scheduler"] is not None and kw["workers"] is not None:
             raise ValueError("--workers applies to the local cluster; do not give it with --scheduler")
         no_psi = args.no_psi or "psi" in args.skip
-        from report.validation_figures import make_validation_figures
+        from qlqg.report.validation_figures import make_validation_figures
 
         s = run_validation(args.design, args.build, args.out, psi=not no_psi, figures=make_validation_figures,
                            progress=False if args.no_progress or getattr(args, "quiet", False) else None,
@@ -138,7 +138,7 @@ def _traceback(args):
 
 
 def _print_summary(s):
-    """The console summary of a written validation (:class:`studies.validation.ValidationSummary`)."""
+    """The console summary of a written validation (:class:`qlqg.studies.validation.ValidationSummary`)."""
     print(f"validate: {s.n_runs} runs ({s.n_runs - s.n_skipped} now, {s.n_skipped} already done), "
           f"{s.wall_time_s:.1f} s; wrote {s.json_path}")
     for path in s.figures.values():

@@ -1,4 +1,4 @@
-"""The exported C (artefacts.c_export) compiled and loaded by ctypes, and its closed loop with the
+"""The exported C (qlqg.artefacts.c_export) compiled and loaded by ctypes, and its closed loop with the
 native Plant.fmu through FMPy (not a test module; tests/test_c_export.py, tests/test_sampled_fmu.py)."""
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import sys
 
 import numpy as np
 
-from artefacts.c_export import SOURCE, sampled_compensator, write_c
+from qlqg.artefacts.c_export import SOURCE, sampled_compensator, write_c
 
 #: The issue's strict flags, and no FP contraction (the FMUs' flags: the same bits).
 FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-ffp-contract=off")

@@ -37,7 +37,7 @@ def fmu_messages(instance_name):
 
 @pytest.fixture(scope="session")
 def plant_fmu_path(tmp_path_factory):
-    """``Plant.fmu`` built by ``artefacts.build.build_plant`` into a session temp dir."""
-    from artefacts.build import build_plant
+    """``Plant.fmu`` built by ``qlqg.artefacts.build.build_plant`` into a session temp dir."""
+    from qlqg.artefacts.build import build_plant
 
     return build_plant(tmp_path_factory.mktemp("plant_fmu"))

@@ -1,6 +1,6 @@
 """Shared, built-once artefacts for the co-simulation tests (not a test module).
 
-``built(tmp_path_factory)`` runs the paper's design and ``artefacts.pipeline.build_all``
+``built(tmp_path_factory)`` runs the paper's design and ``qlqg.artefacts.pipeline.build_all``
 once per pytest process and returns the directory holding ``design.json``,
 ``Plant.fmu``, ``Controller.fmu``, ``ControllerLQG.fmu``, ``ServoLoop.ssp`` and
 ``ServoLoopLQG.ssp`` (and ``sampled/`` at :data:`SAMPLE_TIME`). Test modules wrap it in a fixture; the module-level cache
@@ -19,7 +19,7 @@ def built(tmp_path_factory) -> Path:
     if "dir" not in _CACHE:
         import design
 
-        from artefacts.pipeline import build_all
+        from qlqg.artefacts.pipeline import build_all
 
         out = tmp_path_factory.mktemp("qlqg-build")
         d = design.design()
@@ -34,7 +34,7 @@ def built_integral(tmp_path_factory) -> Path:
     if "integral" not in _CACHE:
         import design
 
-        from artefacts.pipeline import build_all
+        from qlqg.artefacts.pipeline import build_all
 
         out = tmp_path_factory.mktemp("qlqg-build-integral")
         design.write_design(design.design(integral=True), out / "design.json")

@@ -13,7 +13,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
-from cosim import zig_cc
+from qlqg.cosim import zig_cc
 
 ROOT = Path(__file__).resolve().parent.parent
 MODEL_SOURCES = (ROOT / "plant_fmu" / "flow.c", ROOT / "plant_fmu" / "plant_model.c",

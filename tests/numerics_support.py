@@ -1,7 +1,7 @@
 """Rounding-error bounds for the tests that compare matrix exponentials (not a test module).
 
 The servo's matrices are badly scaled (entries from 1e-2 to 4e6; ||A h||_1 ~ 4e4 at h = 0.01):
-an exponential taken of them as they are (scipy's ``expm``, ``cosim.stability._zoh``) is
+an exponential taken of them as they are (scipy's ``expm``, ``qlqg.cosim.stability._zoh``) is
 accurate in norm only, and its small entries carry relative errors up to ~1e-7 that change
 with the BLAS kernel (OPENBLAS_CORETYPE). The FMUs take the exponential of the balanced
 matrix X_b = D^-1 X D (D a diagonal of powers of two, so the similarity is exact), whose

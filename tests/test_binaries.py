@@ -8,7 +8,7 @@ fat header, with struct against ``<mach-o/fat.h>``. Checked, on the FMUs of one 
   each byte for byte the thin build for its target (``x86_64-macos``, ``aarch64-macos``);
 * every binary of every platform exports exactly the FMI 2.0 functions of the FMU's
   interface (the common and co-simulation sections of ``fmi2Functions.h``), nothing else;
-* ``artefacts.macho.fat_macho`` refuses what is not a thin 64-bit Mach-O of its declared type;
+* ``qlqg.artefacts.macho.fat_macho`` refuses what is not a thin 64-bit Mach-O of its declared type;
 * an ``aarch64-linux-gnu.2.17`` build of the sources needs no glibc newer than 2.17 and,
   run under ``qemu-aarch64`` by the C host ``fmi_host.c`` built for aarch64, computes the
   x86_64 build's numbers.
@@ -40,8 +40,8 @@ MACHO_LINKER_SYMBOLS = {"__mh_dylib_header", "___dso_handle"}
 
 
 def fmi2_functions():
-    """The functions ``fmi_common/fmi2Functions.h`` declares, by section: common, ME, CS."""
-    text = (ROOT / "fmi_common" / "fmi2Functions.h").read_text()
+    """The functions ``qlqg/fmi/fmi2Functions.h`` declares, by section: common, ME, CS."""
+    text = (ROOT / "qlqg" / "fmi" / "fmi2Functions.h").read_text()
     decl = text[text.index("#define fmi2Version"):]        # the declarations (the #defines come before)
     common, rest = decl.split("Functions for FMI2 for Model Exchange", 1)
     me, cs = rest.split("Functions for FMI2 for Co-Simulation", 1)
@@ -119,8 +119,8 @@ def native_fmus(build_dir):
 
 
 def _thin_builds(fmu, tmp_path_factory, targets):
-    """zig builds of ``fmu``'s shipped sources/ for ``targets`` (artefacts.native.compile_targets)."""
-    from artefacts.native import compile_targets
+    """zig builds of ``fmu``'s shipped sources/ for ``targets`` (qlqg.artefacts.native.compile_targets)."""
+    from qlqg.artefacts.native import compile_targets
 
     work = tmp_path_factory.mktemp(f"thin-{fmu.stem}")
     with zipfile.ZipFile(fmu) as zf:
@@ -188,14 +188,14 @@ def test_binary_headers_are_for_their_platforms(native_fmus):
         assert pe[off:off + 4] == b"PE\0\0" and machine == 0x8664 and chars & 0x2000   # IMAGE_FILE_DLL
 
 
-# ------------------------------------------------------------------ artefacts.macho
+# ------------------------------------------------------------------ qlqg.artefacts.macho
 def _thin(cputype, subtype=0, magic=0xFEEDFACF, sizeofcmds=0, size=64):
     head = struct.pack("<IiiIIIII", magic, cputype, subtype, 6, 0, sizeofcmds, 0, 0)
     return head + b"\x11" * (size - len(head))
 
 
 def test_fat_macho_layout_round_trip():
-    from artefacts.macho import fat_macho, fat_slices
+    from qlqg.artefacts.macho import fat_macho, fat_slices
 
     x86, arm = _thin(0x01000007, 3, size=5000), _thin(0x0100000C, 0, size=300)
     fat = fat_macho([("arm64", arm), ("x86_64", x86)])           # sorted by alignment, as lipo does
@@ -219,14 +219,14 @@ def test_fat_macho_layout_round_trip():
     ([("arm64", "not bytes")], "expected bytes, got str"),
 ])
 def test_fat_macho_refuses_what_is_no_thin_slice_of_its_type(slices, match):
-    from artefacts.macho import MachOError, fat_macho
+    from qlqg.artefacts.macho import MachOError, fat_macho
 
     with pytest.raises(MachOError, match=match):
         fat_macho(slices)
 
 
 def test_compile_targets_refuses_a_universal_binary_of_non_macos_targets(tmp_path):
-    from artefacts.native import NativeBuildError, compile_targets
+    from qlqg.artefacts.native import NativeBuildError, compile_targets
 
     with pytest.raises(NativeBuildError, match="'x86_64-linux-gnu' is not x86_64-macos or aarch64-macos"):
         compile_targets(tmp_path, tmp_path / "out", "Plant", [("linux64", ("x86_64-linux-gnu", "aarch64-macos"), ".so")])
@@ -310,8 +310,8 @@ def test_aarch64_linux_binary_runs_under_qemu_like_x86_64(aarch64_builds, native
 
 # ------------------------------------------------------------------ FMI 3.0
 def fmi3_functions():
-    """The functions ``fmi_common/fmi3Functions.h`` declares (FMI 3.0: 75, ME, CS and SE together)."""
-    text = (ROOT / "fmi_common" / "fmi3Functions.h").read_text()
+    """The functions ``qlqg/fmi/fmi3Functions.h`` declares (FMI 3.0: 75, ME, CS and SE together)."""
+    text = (ROOT / "qlqg" / "fmi" / "fmi3Functions.h").read_text()
     return set(re.findall(r"FMI3_Export\s+fmi3\w+TYPE\s+(fmi3\w+)\s*;", text))
 
 

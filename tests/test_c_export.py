@@ -1,4 +1,4 @@
-"""``qlqg export --format c``: the compensator as freestanding C for a drive (artefacts.c_export).
+"""``qlqg export --format c``: the compensator as freestanding C for a drive (qlqg.artefacts.c_export).
 
 The C is compiled (gcc with the issue's flags where gcc is there, and always zig's C compiler,
 a pip dependency), loaded with ctypes and run in closed loop with the native Plant.fmu through
@@ -18,7 +18,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from artefacts.c_export import HEADER, SOURCE, sampled_compensator, write_c
+from qlqg.artefacts.c_export import HEADER, SOURCE, sampled_compensator, write_c
 from c_export_support import FLAGS, ZIG, c_loop as _c_loop, load_c
 from cosim_support import built, design_dict
 
@@ -32,7 +32,7 @@ def build_dir(tmp_path_factory):
 @pytest.mark.parametrize("kind", ["qlqg", "lqg"])
 @pytest.mark.parametrize("TS", [1e-3, 2e-4])
 def test_the_c_in_closed_loop_is_the_compensator_fmu_within_one_percent(build_dir, tmp_path_factory, kind, TS):
-    from cosim.master import simulate
+    from qlqg.cosim.master import simulate
 
     d = design_dict(build_dir)
     lib, State, _ = load_c(d, kind, TS, "double", tmp_path_factory)

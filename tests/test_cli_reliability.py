@@ -35,12 +35,12 @@ def test_validate_verbose_prints_its_logging_and_the_traceback(build, tmp_path):
     quiet = _qlqg(*args)
     loud = _qlqg(*args, "-v")
     assert quiet.returncode == loud.returncode == 1
-    assert "Traceback" not in quiet.stderr and "studies.validation:" not in quiet.stderr
+    assert "Traceback" not in quiet.stderr and "qlqg.studies.validation:" not in quiet.stderr
     assert quiet.stderr.strip().splitlines() == [
         f"qlqg validate: error: '{tmp_path / 'empty' / 'Plant.fmu'}' not found; "
         f"run `qlqg build --out {tmp_path / 'empty'}` first"]
     err = loud.stderr
-    assert "studies.validation: design " in err and "operating points, R = 0.1, 0.01" in err, err
+    assert "qlqg.studies.validation: design " in err and "operating points, R = 0.1, 0.01" in err, err
     assert "Traceback (most recent call last)" in err and "load_fmus" in err, err
     assert err.rstrip().endswith(quiet.stderr.rstrip()), err      # the same one-line error, last
 
@@ -71,7 +71,7 @@ def test_flag_names_keeps_a_components_variable_and_still_rewrites_the_argument(
 
 # ------------------------------------------------------------ the design's operating range
 def test_the_paper_designs_range_holds_its_operating_range_and_not_a_million_degrees(build):
-    from cosim.operating_range import check_amplitude, design_range, range_from_fmu
+    from qlqg.cosim.operating_range import check_amplitude, design_range, range_from_fmu
 
     data = json.loads((build / "design.json").read_text())
     r = design_range(data)
@@ -154,7 +154,7 @@ def test_qlqg_run_names_every_problem_in_one_error_line(monkeypatch, tmp_path, c
 
     import qlqg.run
     from qlqg.cli import main
-    from studies.experiments import Experiment
+    from qlqg.studies.experiments import Experiment
 
     t = np.linspace(0, 2, 201)
     bad = Experiment("lqg", 50.0, t, np.full_like(t, 0.87), 0.87 * np.exp(14 * t), 0 * t,

@@ -1,5 +1,5 @@
-"""Section 7 of qlqg run's report: the comparison study (studies.comparison, studies.limit_cycle,
-report.comparison) on the paper's servo, its data measured against the loops' own physics."""
+"""Section 7 of qlqg run's report: the comparison study (qlqg.studies.comparison, qlqg.studies.limit_cycle,
+qlqg.report.comparison) on the paper's servo, its data measured against the loops' own physics."""
 from __future__ import annotations
 
 import math
@@ -9,9 +9,9 @@ import pytest
 
 import design
 from design.pid import pid_for_design
-from report.comparison import comparison_figures, comparison_lines, limit_cycle_lines
-from studies.comparison import CONTROLLER_LABELS, MISMATCH, STEPS_DEG, comparison_study, reversal_errors
-from studies.limit_cycle import limit_cycle_study
+from qlqg.report.comparison import comparison_figures, comparison_lines, limit_cycle_lines
+from qlqg.studies.comparison import CONTROLLER_LABELS, MISMATCH, STEPS_DEG, comparison_study, reversal_errors
+from qlqg.studies.limit_cycle import limit_cycle_study
 
 
 @pytest.fixture(scope="module")

@@ -21,8 +21,8 @@ from scipy.signal import cont2discrete
 
 import design
 from controller_fmu.model import compensator_from_design
-from artefacts.build import build_controllers, build_plant
-from cosim.master import _LogSink
+from qlqg.artefacts.build import build_controllers, build_plant
+from qlqg.cosim.master import _LogSink
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave

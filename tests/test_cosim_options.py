@@ -12,7 +12,7 @@ import sys
 import numpy as np
 import pytest
 
-from cosim.master import StepInput, simulate
+from qlqg.cosim.master import StepInput, simulate
 
 from cosim_support import built
 
@@ -62,7 +62,7 @@ def test_params_disturbance_step_metrics_and_meta(b, tmp_path):
     assert meta["parameters"] == {"Plant.T_c": 0.15, "Controller.G[1]": 1.5}
     assert meta["disturbance"] == {"tau_d_N_m": 0.05, "t_step": 1.0}
     assert meta["bindings"]["Plant.J_L"] == 0.0426
-    from cosim.metrics import step_metrics
+    from qlqg.cosim.metrics import step_metrics
     expected = step_metrics(d["time"], d["r"], d["y"])
     metrics = json.loads(mj.read_text())["metrics"]
     assert set(metrics) == set(expected)

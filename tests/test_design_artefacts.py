@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.reference import simulate_reference
+from qlqg.cosim.reference import simulate_reference
 
 ROOT = Path(__file__).resolve().parent.parent
 OTHER = {"T_c": 0.2, "J_L": 0.08}
@@ -67,8 +67,8 @@ def test_plant_fmu_and_ssps_carry_the_designs_plant(other):
 def test_the_plant_fmu_runs_the_designs_plant(other, tmp_path):
     """The instance's defaults are the start values (resources/plant.json): the free plant
     under a constant torque accelerates as the designed load does, not as the paper's."""
-    from cosim.master import run_system
-    from cosim.ssp import SystemDescription
+    from qlqg.cosim.master import run_system
+    from qlqg.cosim.ssp import SystemDescription
     from plant_fmu.model import StickSlipServo
 
     system = SystemDescription("Open", {"Plant": other / "alt" / "Plant.fmu"}, [], inputs=[], outputs=[])
@@ -83,7 +83,7 @@ def test_the_plant_fmu_runs_the_designs_plant(other, tmp_path):
 
 @pytest.mark.parametrize("ssp,controller", [("ServoLoop.ssp", "qlqg"), ("ServoLoopLQG.ssp", "lqg")])
 def test_cosim_of_the_other_servo_is_its_reference_loop(other, ssp, controller):
-    """`qlqg cosim --ssp alt/...` equals cosim.reference for that plant within the co-simulation
+    """`qlqg cosim --ssp alt/...` equals qlqg.cosim.reference for that plant within the co-simulation
     bar of test_reference (1 % of the step), and is far from the loop of the paper's plant."""
     out = other / f"alt_{controller}.csv"
     p = _qlqg("cosim", "--ssp", f"alt/{ssp}", "--step-deg", "2", "--out", out, cwd=other)
@@ -106,8 +106,8 @@ def test_cosim_of_the_other_servo_is_its_reference_loop(other, ssp, controller):
 
 
 def test_sweep_nominal_sample_is_the_designs_plant(other):
-    from studies.sweep.cases import PLANT_PARAMETERS
-    from studies.sweep.sweep import build_cases, load_fmus, plant_nominal
+    from qlqg.studies.sweep.cases import PLANT_PARAMETERS
+    from qlqg.studies.sweep.sweep import build_cases, load_fmus, plant_nominal
 
     designed = json.loads((other / "alt" / "design.json").read_text())["plant"]
     plant = {k: designed[k] for k in PLANT_PARAMETERS}      # what a sweep varies
@@ -120,14 +120,14 @@ def test_sweep_nominal_sample_is_the_designs_plant(other):
     drawn = [c.parameters for c in cases if c.sample > 0]
     assert drawn and all(d != plant for d in drawn)
     # drawn around the designed load, within the default bounds (not around the paper's 0.0426)
-    from studies.sweep.cases import DEFAULT_BOUNDS
+    from qlqg.studies.sweep.cases import DEFAULT_BOUNDS
     for d in drawn:
         for name, b in DEFAULT_BOUNDS.items():
             assert abs(d[name] / plant[name] - 1.0) <= b + 1e-12
 
 
 def test_build_plant_refuses_a_bad_servo_and_writes_nothing(tmp_path):
-    from artefacts.build import build_plant
+    from qlqg.artefacts.build import build_plant
     from plant_fmu.model import SERVO_DEFAULTS
 
     with pytest.raises(ValueError, match="J_L"):
@@ -142,9 +142,9 @@ def test_an_unusable_plant_resource_fails_initialization(tmp_path):
     naming the resource, instead of running the paper's servo in its place."""
     from cosim_support import replace_in_member
 
-    from artefacts.build import build_plant
-    from cosim.master import CosimError, run_system
-    from cosim.ssp import SystemDescription
+    from qlqg.artefacts.build import build_plant
+    from qlqg.cosim.master import CosimError, run_system
+    from qlqg.cosim.ssp import SystemDescription
 
     good = build_plant(tmp_path / "good", {"J_m": 1.42e-5, "B_m": 2e-4, "N_G": 100.0, "K_G": 6000.0,
                                            "J_L": 0.08, "T_c": 0.2})

@@ -224,10 +224,10 @@ def test_a_failed_exact_solve_names_R_rho_and_what_to_change():
 
 
 def test_a_point_whose_exact_solve_fails_is_a_row_with_its_reason(monkeypatch):
-    """psi_study keeps the other rows; studies.validation.psi_table moves the failed one to
+    """psi_study keeps the other rows; qlqg.studies.validation.psi_table moves the failed one to
     failed_points, with the solver's message."""
     import design.psi as psi_mod
-    from studies.validation import psi_table
+    from qlqg.studies.validation import psi_table
 
     real = psi_mod.solve_exact
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from studies.experiments import AMPLITUDES_DEG, run_experiments, step_metrics
+from qlqg.studies.experiments import AMPLITUDES_DEG, run_experiments, step_metrics
 
 from cosim_support import built
 
@@ -129,7 +129,7 @@ def test_lqg_small_step_sticks_and_qlqg_does_not(experiments):
 
 
 def test_bad_experiment_arguments(build_dir):
-    from studies.experiments import run_experiment
+    from qlqg.studies.experiments import run_experiment
 
     with pytest.raises(ValueError, match="controller"):
         run_experiment(build_dir, "pid", 5.0)

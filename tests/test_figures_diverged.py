@@ -44,7 +44,7 @@ def _step_runs(t, deg, plant_scale=1.0):
 
 @pytest.fixture(scope="module")
 def data():
-    """Section 7's data as :func:`studies.comparison.comparison_study` gives it (traces and settings)."""
+    """Section 7's data as :func:`qlqg.studies.comparison.comparison_study` gives it (traces and settings)."""
     t3 = np.arange(3001) * 1e-3
     traces = {key: {} for key in KEYS}
     for deg in (0.5, 5.0, 50.0):
@@ -87,7 +87,7 @@ def _bounded_range(runs, f):
 
 def test_compare_steps_axes_are_set_by_the_bounded_runs(data):
     # the stage: LQG/LTR's runs grew to 1e19 and every other curve was a flat line at 0
-    from report.comparison import steps_figure
+    from qlqg.report.comparison import steps_figure
 
     fig = steps_figure(data)
     axes = np.array(fig.axes).reshape(2, 3)
@@ -106,7 +106,7 @@ def test_compare_steps_axes_are_set_by_the_bounded_runs(data):
 def test_compare_steps_torque_axis_clips_the_pid_kick_and_writes_its_peak(data):
     # the robot with integral action: the PID's 41 N.m kick at t = 0 scaled the panel, the others'
     # 3 N.m were a line at the bottom
-    from report.comparison import steps_figure
+    from qlqg.report.comparison import steps_figure
 
     fig = steps_figure(data)
     torque = np.array(fig.axes).reshape(2, 3)[1, 2]          # 50 deg
@@ -119,7 +119,7 @@ def test_compare_steps_torque_axis_clips_the_pid_kick_and_writes_its_peak(data):
 
 
 def test_compare_disturbance_and_mismatch_axes_ignore_the_diverged_run(data):
-    from report.comparison import disturbance_figure, mismatch_figure
+    from qlqg.report.comparison import disturbance_figure, mismatch_figure
 
     fig = disturbance_figure(data)
     for ax, name in zip(fig.axes, ("plus", "minus")):
@@ -135,7 +135,7 @@ def test_compare_disturbance_and_mismatch_axes_ignore_the_diverged_run(data):
 
 
 def test_compare_sine_keeps_the_command_in_view(data):
-    from report.comparison import sine_figure
+    from qlqg.report.comparison import sine_figure
 
     fig = sine_figure(data)
     lo, hi = fig.axes[0].get_ylim()
@@ -145,7 +145,7 @@ def test_compare_sine_keeps_the_command_in_view(data):
 
 def test_compare_figures_count_the_controllers_they_draw(data):
     # the undamped gear without a PID baseline: "Steps: the four controllers" over three curves
-    from report.comparison import disturbance_figure, mismatch_figure, sine_figure, steps_figure
+    from qlqg.report.comparison import disturbance_figure, mismatch_figure, sine_figure, steps_figure
 
     figures = (steps_figure, disturbance_figure, sine_figure, mismatch_figure)
     for draw in figures:
@@ -191,7 +191,7 @@ W = np.logspace(-2, 4, 300)
 def test_fig07_caption_says_why_the_lqg_loop_has_no_operating_point(stage_unstable_lqg, tmp_path):
     # the stage's Fig. 7 was empty and captioned "(the load sticks)": its loop is unstable while the
     # load slides, and its own statistics drive the describing gain there
-    from report import figures as F
+    from qlqg.report import figures as F
 
     d = stage_unstable_lqg
     rate = _sliding_rate(d)
@@ -224,7 +224,7 @@ def _below_the_x_labels(fig, note, axes):
 
 def test_specs_figure_promises_lqg_red_only_when_drawn_and_its_note_clears_the_labels(stage_unstable_lqg,
                                                                                         tmp_path):
-    from report import figures as F
+    from qlqg.report import figures as F
 
     fig = F.fig_specs(stage_unstable_lqg, tmp_path / "fs.png", W)
     axS, axT = fig.axes[:2]
@@ -239,9 +239,9 @@ def test_specs_figure_promises_lqg_red_only_when_drawn_and_its_note_clears_the_l
 def test_step_figures_of_the_report_clip_a_diverged_experiment(tmp_path):
     """Fig. 8 of the stage: three diverged LQG/LTR steps at 1e13 x r; now their start is drawn, the
     axis holds the response scale and each curve says it diverged."""
-    from cosim.metrics import step_metrics
-    from report import figures as F
-    from studies.experiments import Experiment
+    from qlqg.cosim.metrics import step_metrics
+    from qlqg.report import figures as F
+    from qlqg.studies.experiments import Experiment
 
     t = np.arange(2001) * 1e-3
     exps = []
@@ -272,7 +272,7 @@ def _vpoint(controller, R, pred, ratio):
 
 def test_validation_ratio_panels_are_set_by_the_bulk_and_mark_the_outliers(tmp_path):
     # the robot: ratios 9.28e4 and 8.2 at R = 1e-6 (a failed prediction) flattened 0.64 ... 1.6 to 0
-    from report.validation_figures import _sigma_figure
+    from qlqg.report.validation_figures import _sigma_figure
 
     ratios = {("qlqg", 1e-1): 0.65, ("qlqg", 1e-4): 0.89, ("qlqg", 1e-6): 9.28e4,
               ("lqg", 1e-1): 0.64, ("lqg", 1e-4): 0.92, ("lqg", 1e-6): 8.23}
@@ -288,7 +288,7 @@ def test_validation_ratio_panels_are_set_by_the_bulk_and_mark_the_outliers(tmp_p
 # ------------------------------------------------------------------------------ the sweep's figure
 
 def _sweep_table(tmp_path):
-    from studies.sweep.sweep import RESULT_COLUMNS, ResultFile, read_results
+    from qlqg.studies.sweep.sweep import RESULT_COLUMNS, ResultFile, read_results
 
     path = tmp_path / "s.csv"
     with ResultFile(path) as f:
@@ -308,7 +308,7 @@ def _sweep_table(tmp_path):
 
 def test_sweep_metrics_figure_marks_diverged_cases_and_keeps_its_axes(tmp_path):
     # the stage's sweep: LQG/LTR's cases at 8e14 % overshoot set every panel's axis
-    from report.sweep_figures import draw_metrics_vs_amplitude
+    from qlqg.report.sweep_figures import draw_metrics_vs_amplitude
 
     fig = draw_metrics_vs_amplitude(_sweep_table(tmp_path))
     title = fig._suptitle.get_text()
@@ -331,14 +331,14 @@ def test_validation_figures_take_a_stuck_load_and_say_what_they_cannot_draw(tmp_
     import json
     from pathlib import Path
 
-    from report.validation_figures import make_validation_figures
+    from qlqg.report.validation_figures import make_validation_figures
 
     data = json.loads((Path(__file__).parent / "data" / "validation_stuck_points.json").read_text())
     pts = [p for p in data["points"] if p["prediction"] == "ok"]
     gone = [{"controller": p["controller"], "R": p["R"], "reason": p["prediction_reason"]}
             for p in data["points"] if p["prediction"] != "ok"]
     assert gone and any(p["simulated"]["describing_gain"]["mean"] is None for p in pts)
-    from report.validation_figures import _hist_figure
+    from qlqg.report.validation_figures import _hist_figure
 
     figs = make_validation_figures({"points": pts, "not_drawn": gone}, tmp_path)
     assert all(p.is_file() for p in figs.values())

@@ -11,7 +11,7 @@ from cosim_support import built
 @pytest.fixture(scope="module")
 def made(tmp_path_factory):
     import design
-    from studies.experiments import run_experiments
+    from qlqg.studies.experiments import run_experiments
 
     b = built(tmp_path_factory)
     d = design.read_design(b / "design.json")
@@ -23,7 +23,7 @@ W = np.logspace(-2, 4, 600)
 
 
 def test_fig07_styles_and_the_caption_on_coinciding_curves(made):
-    from report import figures as F
+    from qlqg.report import figures as F
 
     d, _, out = made
     fig = F.fig07(d, out / "f7.png", W)
@@ -38,7 +38,7 @@ def test_fig07_styles_and_the_caption_on_coinciding_curves(made):
 def test_fig09_says_when_its_curves_coincide(made):
     """The designed N_c, the Coulomb RIDF and the synthesized f's RIDF lie on one line for the
     paper's design (the report: ratio 1.000000): the figure says so rather than showing one curve."""
-    from report import figures as F
+    from qlqg.report import figures as F
 
     d, _, out = made
     fig = F.fig09(d, out / "f9.png")
@@ -51,7 +51,7 @@ def test_fig09_says_when_its_curves_coincide(made):
 
 
 def test_fig12_colormap_colorbar_target_and_crossover_panel(made):
-    from report import figures as F
+    from qlqg.report import figures as F
 
     d, _, out = made
     fig = F.fig12(d, out / "f12.png", W)
@@ -67,7 +67,7 @@ def test_fig12_colormap_colorbar_target_and_crossover_panel(made):
 
 
 def test_fig10_legend_off_the_step_and_readable_ticks(made):
-    from report import figures as F
+    from qlqg.report import figures as F
 
     d, _, out = made
     fig = F.fig10(d, out / "f10.png")
@@ -92,7 +92,7 @@ def test_fig10_legend_off_the_step_and_readable_ticks(made):
 
 
 def test_specs_figure_draws_the_bounds_of_specs_3_and_4(made):
-    from report import figures as F
+    from qlqg.report import figures as F
 
     d, _, out = made
     fig = F.fig_specs(d, out / "fs.png", W)
@@ -109,7 +109,7 @@ def test_specs_figure_draws_the_bounds_of_specs_3_and_4(made):
 
 
 def test_step_figures_show_u_beside_y(made):
-    from report import figures as F
+    from qlqg.report import figures as F
 
     d, exps, out = made
     fig = F._steps(exps, "qlqg", "Fig. 13", out / "f13.png")
@@ -122,8 +122,8 @@ def test_step_figures_show_u_beside_y(made):
 
 
 def test_make_figures_writes_the_specs_figure_and_the_report_reads_right(made):
-    from report.figures import make_figures
-    from report.markdown import PAPER_FIGURES, render_report
+    from qlqg.report.figures import make_figures
+    from qlqg.report.markdown import PAPER_FIGURES, render_report
 
     d, exps, out = made
     figs = make_figures(d, exps, out / "all")
@@ -163,7 +163,7 @@ def _psi_rows(dG):
 def test_psi_verdict_does_not_claim_that_dG_falls_where_it_does_not():
     # T_c = 0.2: ΔG/G at R = 1e-7 is 0.118, 0.271, 0.237, 0.163 over rho = 0.1 ... 1e-4 (slope -0.04),
     # yet the report read "Psi does vanish as rho -> 0: ... and ΔG/G as rho^-0.04 ... rho^0.51"
-    from report.method import _psi_lines
+    from qlqg.report.method import _psi_lines
 
     falls = {1e-1: lambda q: 0.03 * q ** 0.5}
     text = " ".join(_psi_lines(_psi_rows({**falls, 1e-7: {1e-1: 0.118, 1e-2: 0.271, 1e-3: 0.237,
@@ -186,7 +186,7 @@ def _vpoint(controller, R, pred, sim):
 def test_validation_sigma_figure_is_readable_for_one_R_too(tmp_path, Rs):
     # `qlqg validate --R 1e-3`: the R axis spanned 1e-3 ... 1.08e-3, its minor tick labels ran
     # together, the top and bottom panels put the point at opposite edges, the prediction was invisible
-    from report.validation_figures import _sigma_figure
+    from qlqg.report.validation_figures import _sigma_figure
 
     pts = [_vpoint(c, R, 60 * R ** 0.5, 63 * R ** 0.5) for c in ("qlqg", "lqg") for R in Rs]   # as sigma_x2
     fig = _sigma_figure(pts, tmp_path / "s.png")
@@ -215,7 +215,7 @@ def test_validation_sigma_figure_is_readable_for_one_R_too(tmp_path, Rs):
 
 def test_validation_hist_figure_title_fits_for_one_panel(tmp_path):
     # one R and one compensator: the two-line title was cut at both sides of a 3.1 inch figure
-    from report.validation_figures import _hist_figure
+    from qlqg.report.validation_figures import _hist_figure
 
     p = _vpoint("lqg", 1e-3, 2.0, 2.1)
     edges = np.linspace(-5, 5, 81)

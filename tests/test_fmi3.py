@@ -1,6 +1,6 @@
 """The FMI 3.0 FMUs (fmi3/*.fmu of ``qlqg build``) against their FMI 2.0 native twins, through FMPy's FMU3Slave.
 
-Built once per session by ``artefacts.pipeline.build_all`` (cosim_support.built). Checked:
+Built once per session by ``qlqg.artefacts.pipeline.build_all`` (cosim_support.built). Checked:
 ``fmpy.validation`` finds nothing; the interface is the FMI 2.0 twin's (names, units, start
 values, descriptions; G, H and z as arrays); the binaries export exactly the FMI 3.0
 functions; the numbers equal the FMI 2.0 native FMUs' (random inputs with stick/slip
@@ -261,7 +261,7 @@ def _pe_exports(data):
 
 
 def _fmi3_functions():
-    text = (ROOT / "fmi_common" / "fmi3Functions.h").read_text()
+    text = (ROOT / "qlqg" / "fmi" / "fmi3Functions.h").read_text()
     import re
 
     return set(re.findall(r"FMI3_Export\s+fmi3\w+TYPE\s+(fmi3\w+);", text))
@@ -324,8 +324,8 @@ def test_random_inputs_equal_fmi2(unzipped, name):
 @pytest.mark.parametrize("amplitude_deg", [0.5, 5.0, 50.0])
 def test_six_step_experiments_fmi3_equal_fmi2(build_dir, controller, amplitude_deg):
     """cosim.simulate of the FMI 3.0 loop against the FMI 2.0 native loop: every column."""
-    from cosim.master import simulate
-    from studies.experiments import CONTROLLERS
+    from qlqg.cosim.master import simulate
+    from qlqg.studies.experiments import CONTROLLERS
 
     fmu = CONTROLLERS[controller][1]
     two = simulate(controller=build_dir / "native" / fmu, plant=build_dir / "native" / "Plant.fmu",
@@ -349,7 +349,7 @@ def _assert_same(two, three):
 def test_mixed_fmi3_and_fmi2_system_equals_all_fmi2(build_dir, kinds):
     """A controller of one FMI version with a plant of the other, through cosim.simulate, with a
     tunable parameter of an array element set (Controller.G[1]), equals the all-FMI 2.0 loop."""
-    from cosim.master import simulate
+    from qlqg.cosim.master import simulate
 
     params = {"Controller.G[1]": 9.0, "Plant.T_c": 0.12}
     two = simulate(controller=build_dir / "native" / "Controller.fmu", plant=build_dir / "native" / "Plant.fmu",
@@ -365,9 +365,9 @@ def test_mixed_fmi3_and_fmi2_system_equals_all_fmi2(build_dir, kinds):
 def test_pooled_fmi3_instances_reset_and_recover(build_dir):
     """An InstancePool (a sweep worker's) reuses FMI 3.0 instances through fmi3Reset, and replaces one
     whose run failed: each run equals the FMI 2.0 loop's."""
-    from cosim.instances import InstancePool
-    from cosim.master import simulate
-    from cosim.result import CosimError
+    from qlqg.cosim.instances import InstancePool
+    from qlqg.cosim.master import simulate
+    from qlqg.cosim.result import CosimError
 
     fmus = {k: dict(controller=build_dir / k / "Controller.fmu", plant=build_dir / k / "Plant.fmu")
             for k in ("native", "fmi3")}
@@ -399,7 +399,7 @@ def test_integral_design_fmi3_equals_fmi2(tmp_path_factory):
     G and H of 5 entries and z of 7 as arrays, validation clean, the 5 deg step equal to FMI 2.0's."""
     from fmpy.validation import validate_fmu
 
-    from cosim.master import simulate
+    from qlqg.cosim.master import simulate
 
     b = built_integral(tmp_path_factory)
     for name in ("Controller", "ControllerLQG"):
@@ -509,8 +509,8 @@ def test_wrong_instantiation_token_returns_null_with_a_message(unzipped):
 
 def test_master_names_the_fmi3_function_and_the_message(build_dir):
     """A bad parameter through cosim.simulate: the CosimError names fmi3ExitInitializationMode and quotes the FMU."""
-    from cosim.master import simulate
-    from cosim.result import CosimError
+    from qlqg.cosim.master import simulate
+    from qlqg.cosim.result import CosimError
 
     with pytest.raises(CosimError, match=r"fmi3ExitInitializationMode failed.*fmi3Error.*J_L must be > 0"):
         simulate(controller=build_dir / "fmi3" / "Controller.fmu", plant=build_dir / "fmi3" / "Plant.fmu",
@@ -666,7 +666,7 @@ def test_corrupt_truncated_forged_states_and_null_arguments_in_a_child(unzipped)
 # ------------------------------------------------------------------ build, bench
 def test_failed_fmi3_build_writes_nothing(build_dir, tmp_path, monkeypatch):
     """A compiler failure (an unknown target) leaves the destination as it was."""
-    from artefacts import native, native_fmi3
+    from qlqg.artefacts import native, native_fmi3
 
     dest = tmp_path / "fmi3"
     dest.mkdir()
@@ -692,7 +692,7 @@ def test_bench_case_measures_both_versions(build_dir):
 def test_sources_build_a_working_binary(unzipped, tmp_path, compiler):
     """The files buildDescription.xml lists, compiled from sources/ alone (-Werror, zig and the system
     cc), make a binary that FMPy runs with the numbers of the shipped one."""
-    from artefacts.native import compile_binary
+    from qlqg.artefacts.native import compile_binary
     from native_support import ZIG_CC, system_cc
 
     cc = ZIG_CC if compiler == "zig" else system_cc()

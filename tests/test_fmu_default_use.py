@@ -37,7 +37,7 @@ def test_simulate_fmu_without_logging_shows_the_rejected_parameter(plant_fmu_pat
 
 _MASTER = """
 import sys
-from cosim.master import CosimError, simulate
+from qlqg.cosim.master import CosimError, simulate
 try:
     simulate(sys.argv[1], parameters={"Plant.J_m": -1.0}, stop_time=0.1)
 except CosimError as exc:

@@ -1,4 +1,4 @@
-"""The master's lean set-up (cosim.fmu_runtime, read_ssp(unpack=True)), on the real FMUs of a build.
+"""The master's lean set-up (qlqg.cosim.fmu_runtime, read_ssp(unpack=True)), on the real FMUs of a build.
 
 What makes the set-up of a run cheap must not change what runs: FMPy's function table
 reused from the first FMU is the one FMPy builds for every FMU; an SSP unpacked straight
@@ -18,10 +18,10 @@ import pytest
 from fmpy import extract, platform, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from cosim import fmu_runtime
-from cosim.fmu_runtime import FMU2LeanSlave
-from cosim.master import CosimError, simulate
-from cosim.ssp import SSPError, read_ssp, validate_ssd
+from qlqg.cosim import fmu_runtime
+from qlqg.cosim.fmu_runtime import FMU2LeanSlave
+from qlqg.cosim.master import CosimError, simulate
+from qlqg.cosim.ssp import SSPError, read_ssp, validate_ssd
 from cosim_support import built
 
 

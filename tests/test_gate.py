@@ -132,7 +132,7 @@ def test_a_design_of_one_operating_point_is_refused_by_build_and_run_in_one_line
 
 def test_the_report_says_the_baseline_is_scaled(stage):
     # the console and design.json said linear_gain was scaled; report.md never did (review of issue 27)
-    from report.plant import baseline_lines, design_lines, other_options
+    from qlqg.report.plant import baseline_lines, design_lines, other_options
 
     top = "\n".join(baseline_lines(stage))
     assert "**The LQG/LTR baseline is not section 4.1's**" in top and stage.lqg_ltr.note in top
@@ -146,7 +146,7 @@ def test_a_soft_heavy_undamped_corner_passes_with_a_final_g_that_holds_everywher
     # review of issue 27: J_m 1e-3, B_m 0, N_G 300, K_G 500, J_L 10, T_c 10 (a corner of the box) was
     # refused: the LQG/LTR loop slides at +0.03 1/s for every linear_gain (an e-fold in 32 s, a regime
     # a move passes through), and the middle operating point's G is unstable at R = 0.1 (+0.65 1/s)
-    from report.plant import baseline_lines
+    from qlqg.report.plant import baseline_lines
 
     p = design.servo_plant(J_m=1e-3, B_m=0.0, N_G=300, K_G=500, J_L=10, T_c=10)
     d = design.design(p, specs=False)

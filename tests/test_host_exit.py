@@ -1,7 +1,7 @@
 """A non-Python host survives the pythonfmu Controller.fmu: the FMU Compliance Checker's process ends normally.
 
 pythonfmu 0.7's Linux binary frees its interpreter state at the host's ``exit()``
-and then writes into the freed block (see ``fmi_common.fmi_base.guard_pythonfmu_exit``);
+and then writes into the freed block (see ``qlqg.fmi.fmi_base.guard_pythonfmu_exit``);
 without the guard the checker aborted with ``free(): corrupted unsorted chunks``
 in 14 of 20 runs. The checker (``fmuCheck.linux64``, not pip-installable) runs the
 FMU as the README tells a non-Python host to: the interpreter's ``libpython``
@@ -33,7 +33,7 @@ def _libpython():
 def controller_fmu(tmp_path_factory):
     """``Controller.fmu`` of the paper's design, built as ``qlqg build`` builds it."""
     import design
-    from artefacts.build import build_controllers
+    from qlqg.artefacts.build import build_controllers
 
     out = tmp_path_factory.mktemp("host-exit")
     design.write_design(design.design(), out / "design.json")
@@ -77,7 +77,7 @@ def test_the_compliance_checker_ends_normally_50_times(controller_fmu, tmp_path)
 def test_an_instance_guards_the_exit_of_its_loaded_binary(controller_fmu, tmp_path):
     from fmpy import extract, instantiate_fmu, read_model_description
 
-    from fmi_common import fmi_base
+    from qlqg.fmi import fmi_base
 
     unzipdir = extract(str(controller_fmu), unzipdir=str(tmp_path / "fmu"))
     binary = os.path.realpath(Path(unzipdir) / "binaries" / "linux64" / "Controller.so")
@@ -93,7 +93,7 @@ def test_an_instance_guards_the_exit_of_its_loaded_binary(controller_fmu, tmp_pa
 
 
 def test_the_guard_does_nothing_outside_a_loaded_fmu(tmp_path):
-    from fmi_common.fmi_base import _EXIT_GUARDED, guard_pythonfmu_exit
+    from qlqg.fmi.fmi_base import _EXIT_GUARDED, guard_pythonfmu_exit
 
     before = set(_EXIT_GUARDED)
     assert guard_pythonfmu_exit(None) is False                   # the builder's instance

@@ -17,13 +17,24 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: The project's packages, from the top floor down (as pyproject.toml's layers contract).
-PACKAGES = ("qlqg", "studies", "report", "artefacts", "cosim", "design", "controller_fmu", "plant_fmu",
-            "fmi_common")
+#: The house's rooms, from the top floor down (as pyproject.toml's layers contract): the
+#: namespace ``qlqg`` holds all but the card's three; ``qlqg`` itself is its own modules and the benchmarks.
+PACKAGES = ("qlqg", "qlqg.studies", "qlqg.report", "qlqg.artefacts", "qlqg.cosim", "design", "controller_fmu",
+            "plant_fmu", "qlqg.fmi")
+#: The top-level packages the wheel installs (the card's three and the namespace).
+TOP_LEVEL = ("qlqg", "design", "controller_fmu", "plant_fmu")
+
+
+def _room_dir(package):
+    return ROOT.joinpath(*package.split("."))
 
 
 def _python_files(package):
-    return sorted(p for p in (ROOT / package).rglob("*.py") if "__pycache__" not in p.parts)
+    """The room's modules, without the rooms nested in it (``qlqg`` holds the others)."""
+    here = _room_dir(package)
+    nested = [_room_dir(p) for p in PACKAGES if p != package and _room_dir(p).is_relative_to(here)]
+    return sorted(p for p in here.rglob("*.py") if "__pycache__" not in p.parts
+                  and not any(p.is_relative_to(d) for d in nested))
 
 
 def _lines(path):
@@ -43,7 +54,7 @@ def _graph():
 
     sys.path.insert(0, str(ROOT))
     try:
-        return grimp.build_graph(*PACKAGES, include_external_packages=False, cache_dir=None)
+        return grimp.build_graph(*TOP_LEVEL, include_external_packages=False, cache_dir=None)
     finally:
         sys.path.remove(str(ROOT))
 
@@ -126,10 +137,42 @@ def test_docstrings_speak_of_the_code_not_of_the_tracker():
 
 def test_each_package_face_maps_its_room():
     for pkg in PACKAGES:
-        doc = ast.get_docstring(ast.parse((ROOT / pkg / "__init__.py").read_text(encoding="utf-8")))
+        doc = ast.get_docstring(ast.parse((_room_dir(pkg) / "__init__.py").read_text(encoding="utf-8")))
         assert doc and len(doc.splitlines()) >= 3, f"{pkg}/__init__.py: no map of the room"
 
 
 def test_build_is_an_output_folder_not_a_package():
     assert not (ROOT / "build" / "__init__.py").exists()
     assert not list((ROOT / "build").glob("*.py"))
+
+
+def test_the_namespace_face_imports_nothing():
+    """``qlqg/__init__.py`` runs whenever plant_fmu or qlqg.fmi is imported, and ships in every pythonfmu FMU."""
+    tree = ast.parse((ROOT / "qlqg" / "__init__.py").read_text(encoding="utf-8"))
+    assert [n for n in tree.body if not (isinstance(n, ast.Expr) and isinstance(n.value, ast.Constant))] == []
+
+
+def test_importing_the_models_loads_no_command_line_plot_or_cluster():
+    code = ("import sys, plant_fmu, controller_fmu.model, qlqg.fmi.fmi_base; "
+            "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('matplotlib', 'dask', 'distributed', 'scipy', "
+            "'design') or m in ('qlqg.cli', 'qlqg.commands', 'qlqg.cosim', 'qlqg.run')); print(bad)")
+    p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0 and p.stdout.strip() == "[]", p.stdout + p.stderr
+
+
+def test_the_wheel_installs_exactly_the_namespace_and_the_cards_packages(tmp_path):
+    """Built from the sources as pip builds it; its top-level names read from the archive."""
+    import zipfile
+    p = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path), str(ROOT)],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stdout + p.stderr
+    (wheel,) = tmp_path.glob("qlqg_servo-*.whl")
+    with zipfile.ZipFile(wheel) as zf:
+        tops = {n.split("/")[0] for n in zf.namelist() if not n.split("/")[0].endswith(".dist-info")}
+        names = set(zf.namelist())
+    assert tops == set(TOP_LEVEL)
+    # the namespace holds every room, with its C sources (the native builds read them from the install)
+    for room in ("studies", "report", "artefacts", "cosim", "fmi", "bench"):
+        assert f"qlqg/{room}/__init__.py" in names, room
+    assert {"qlqg/fmi/fmi2_slave.c", "qlqg/fmi/fmi3_slave.c", "qlqg/cosim/lean_loop.c",
+            "qlqg/studies/sampled_loop.c"} <= names

@@ -15,7 +15,7 @@ import pytest
 
 import design
 from controller_fmu.model import compensator_from_design, friction_scale
-from cosim.metrics import step_metrics
+from qlqg.cosim.metrics import step_metrics
 from design.integral import INTEGRAL_CROSSOVER_FACTOR, PREFILTER_RATIO, INTEGRAL_ZERO_RATIO
 from design.plant import Plant, servo_plant
 from plant_fmu.model import SERVO_DEFAULTS, StickSlipServo

@@ -1,7 +1,7 @@
 """Hunting predicted by the describing-function method (design.limit_cycle), checked by exact stick-slip runs.
 
-The simulations are studies.hunting.simulate_loop: StickSlipServo (exact stick-slip) with the
-Compensator at h = 1e-3 s, the coupling as cosim.reference's; 60 s from a 1 deg step, the last
+The simulations are qlqg.studies.hunting.simulate_loop: StickSlipServo (exact stick-slip) with the
+Compensator at h = 1e-3 s, the coupling as qlqg.cosim.reference's; 60 s from a 1 deg step, the last
 30 s measured. Agreement on the paper's servo (T_c = 0.1 N.m), predicted / simulated:
 
 * PID A (K_p 0.18, K_i 5.5, K_d 0.11, T_f 0.05; load stuck 0.8 % of the time): frequency 1.002,
@@ -37,7 +37,7 @@ from controller_fmu.piecewise import OddPiecewiseLinear
 from design.limit_cycle import (LimitCyclePrediction, compensator_parts, coulomb_df, friction_loop,
                                 pid_compensator, predict_limit_cycles, quasi_linear_matrix, sinusoidal_df)
 from plant_fmu.model import SERVO_DEFAULTS, servo_matrices
-from studies.hunting import measure_limit_cycle, simulate_loop
+from qlqg.studies.hunting import measure_limit_cycle, simulate_loop
 
 STEP = math.radians(1.0)
 

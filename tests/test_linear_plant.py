@@ -91,11 +91,11 @@ def test_linear_compensators_build_and_run(linear_design, plant_fmu_path, tmp_pa
     """Both compensator FMUs of the linear design run against Plant.fmu with T_c = 0.
 
     The loop is linear, so y/r is the same for every step amplitude, and it equals the
-    monolithic reference (cosim.reference) of the same linear plant.
+    monolithic reference (qlqg.cosim.reference) of the same linear plant.
     """
-    from artefacts.build import build_controllers
-    from cosim.master import simulate
-    from cosim.reference import simulate_reference
+    from qlqg.artefacts.build import build_controllers
+    from qlqg.cosim.master import simulate
+    from qlqg.cosim.reference import simulate_reference
 
     design.write_design(linear_design, tmp_path / "design.json")
     fmus = build_controllers(tmp_path / "design.json", tmp_path)
@@ -119,7 +119,7 @@ def _experiment(controller, deg, ss, overshoot=0.0, settle=0.4):
     t = np.linspace(0.0, 2.0, 2001)
     r = np.full_like(t, math.radians(deg))
     y = r * (1.0 - ss) * (1.0 - np.exp(-t / 0.1))
-    # the metrics studies.experiments computes, as the report reads them (peak: max y/r)
+    # the metrics qlqg.studies.experiments computes, as the report reads them (peak: max y/r)
     return SimpleNamespace(controller=controller, amplitude_deg=deg, time=t, r=r, y=y,
                            metrics={"overshoot_pct": overshoot, "steady_state_error": ss,
                                     "settling_time_s": settle, "settling_time_own_s": settle,
@@ -137,7 +137,7 @@ def test_claims_for_a_linear_plant_say_what_its_responses_show(linear_design):
     Without a dead band the steady-state error row does not call an error of 1e-6 "beyond
     the dead band 0 deg", and "QLQG/LTR keeps the performance where LQG/LTR loses it" is not
     counted as holding when the LQG/LTR loop loses nothing at small input."""
-    from report.plant import claims_lines
+    from qlqg.report.plant import claims_lines
 
     exps = [_experiment("qlqg", a, 1e-6) for a in (0.5, 5, 50)] + \
         [_experiment("lqg", a, -2e-6, overshoot=5.0) for a in (0.5, 5, 50)]

@@ -1,4 +1,4 @@
-"""cosim.master on the real built FMUs: grid, coupling schemes, results, failures."""
+"""qlqg.cosim.master on the real built FMUs: grid, coupling schemes, results, failures."""
 from __future__ import annotations
 
 import json
@@ -9,8 +9,8 @@ import zipfile
 import numpy as np
 import pytest
 
-from cosim.master import CosimError, StepInput, run_system, simulate
-from cosim.ssp import Connection, SystemDescription, servo_system, servo_view
+from qlqg.cosim.master import CosimError, StepInput, run_system, simulate
+from qlqg.cosim.ssp import Connection, SystemDescription, servo_system, servo_view
 
 from cosim_support import built, declare_no_feedthrough, design_dict
 
@@ -22,7 +22,7 @@ def build_dir(tmp_path_factory):
 
 def _hand_loop(dd, controller, amplitude, h, n, algorithm):
     """The discrete coupling written out with the model modules (no FMI)."""
-    from cosim.reference import compensator_from_design, plant_from_design
+    from qlqg.cosim.reference import compensator_from_design, plant_from_design
 
     comp = compensator_from_design(dd, controller)
     plant = plant_from_design()
@@ -193,7 +193,7 @@ class {cls}(Fmi2Slave):
 
 
 def _failing_fmu(tmp_path, cls, fail):
-    from artefacts.build import build_fmu
+    from qlqg.artefacts.build import build_fmu
 
     script = tmp_path / f"{cls.lower()}_slave.py"
     script.write_text(textwrap.dedent(_FAILING.format(cls=cls, fail=fail)))
@@ -229,7 +229,7 @@ def test_failure_mid_run_keeps_partial_results(build_dir, tmp_path):
 
 _FATAL_RUN = """
 import json, os, sys
-from cosim.master import CosimError, simulate
+from qlqg.cosim.master import CosimError, simulate
 try:
     simulate(controller=sys.argv[1], plant=sys.argv[2], step_deg=5.0, out=sys.argv[3])
     print(json.dumps({"raised": False}))
@@ -263,7 +263,7 @@ def test_fatal_failure_is_reported(build_dir, tmp_path):
 def test_algebraic_loop_is_reported(build_dir, tmp_path):
     """Outputs without a dependencies attribute depend on all inputs (FMI 2.0): a loop of them
     is an algebraic loop, which an explicit fixed-step master must refuse."""
-    from artefacts.build import build_fmu
+    from qlqg.artefacts.build import build_fmu
 
     script = tmp_path / "loopy_slave.py"
     script.write_text(textwrap.dedent(_FAILING.format(cls="Loopy", fail="return False")))

@@ -1,11 +1,11 @@
-"""Monte Carlo engine (studies.montecarlo): white-noise co-simulation of the built FMUs, batch means."""
+"""Monte Carlo engine (qlqg.studies.montecarlo): white-noise co-simulation of the built FMUs, batch means."""
 import math
 
 import numpy as np
 import pytest
 
 import design
-from studies.montecarlo import (RunSpec, batch_ci, command_sequence, ratio_ci, run_once, sigma_ci,
+from qlqg.studies.montecarlo import (RunSpec, batch_ci, command_sequence, ratio_ci, run_once, sigma_ci,
                               summarize)
 from design import Plant
 from design.prediction import sampled_loop_covariance

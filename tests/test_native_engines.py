@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.master import simulate
+from qlqg.cosim.master import simulate
 from cosim_support import built, built_integral
 from third_party_engines import tbb_lib_dir
 

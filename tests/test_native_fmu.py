@@ -1,6 +1,6 @@
 """The native FMUs (native/*.fmu of ``qlqg build``) as artefacts, through FMPy and through C hosts.
 
-Built once per session by ``artefacts.pipeline.build_all`` (cosim_support.built). Checked:
+Built once per session by ``qlqg.artefacts.pipeline.build_all`` (cosim_support.built). Checked:
 the interface equals the pythonfmu twin's; validators find nothing; the numbers equal the
 pythonfmu FMUs' (six step experiments through the FMPy master, random inputs); the FMI
 state machine and statuses (bad parameters, NaN, h <= 0, wrong state, corrupt or foreign
@@ -186,8 +186,8 @@ def test_random_inputs_equal_pythonfmu(unzipped, name):
 @pytest.mark.parametrize("amplitude_deg", [0.5, 5.0, 50.0])
 def test_six_step_experiments_native_ssp_equals_pythonfmu_ssp(build_dir, controller, amplitude_deg):
     """The FMPy master on native/ServoLoop*.ssp against ServoLoop*.ssp: every column."""
-    from studies.experiments import CONTROLLERS
-    from cosim.master import simulate
+    from qlqg.studies.experiments import CONTROLLERS
+    from qlqg.cosim.master import simulate
 
     ssp = CONTROLLERS[controller][2]
     py = simulate(build_dir / ssp, step_deg=amplitude_deg)
@@ -429,7 +429,7 @@ def test_wine_runs_the_win64_binary(build_dir, unzipped, tmp_path):
 def test_fmu_sources_build_a_working_binary(build_dir, unzipped, tmp_path, compiler):
     """sources/ alone (as listed in SourceFiles) compiles with zig and the system cc into a
     binary that FMPy loads and that computes the same numbers."""
-    from artefacts.native import compile_binary
+    from qlqg.artefacts.native import compile_binary
 
     cc = ZIG_CC if compiler == "zig" else system_cc()
     if cc is None:
@@ -505,7 +505,7 @@ def test_failed_native_build_writes_nothing(build_dir, tmp_path, monkeypatch):
     """A compiler failure (here: an unknown target) leaves the destination as it was."""
     import json
 
-    from artefacts import native
+    from qlqg.artefacts import native
 
     dest = tmp_path / "native"
     dest.mkdir()

@@ -191,8 +191,8 @@ def test_replay_after_restore_is_bitwise_identical(unzipped, build_dir, name):
 def test_native_integral_loop_meets_the_step_numbers(build_dir, amplitude_deg):
     """native/ServoLoop.ssp for 3 s (issue 19): |steady-state error| <= 0.2 %, overshoot <= 5 %,
     2 % settling <= 1.0 s, |y/r - 1| <= 0.5 % over the last second; equal to the pythonfmu SSP."""
-    from cosim.master import simulate
-    from cosim.metrics import step_metrics
+    from qlqg.cosim.master import simulate
+    from qlqg.cosim.metrics import step_metrics
 
     nat = simulate(build_dir / "native" / "ServoLoop.ssp", step_deg=amplitude_deg, stop_time=3.0)
     py = simulate(build_dir / "ServoLoop.ssp", step_deg=amplitude_deg, stop_time=3.0)
@@ -214,7 +214,7 @@ def other_build_dir(tmp_path_factory):
     """The second servo of issue 19's numbers: T_c = 0.25, J_L = 0.08."""
     import design
 
-    from artefacts.pipeline import build_all
+    from qlqg.artefacts.pipeline import build_all
 
     out = tmp_path_factory.mktemp("qlqg-build-integral-other")
     design.write_design(design.design(design.servo_plant(T_c=0.25, J_L=0.08), integral=True), out / "design.json")
@@ -228,8 +228,8 @@ def test_native_ssp_numbers_for_both_servos_and_the_friction_mismatch(build_dir,
     """Issue 19's numbers on the native SSP, 3 s at 0.5, 5 and 50 deg, for the paper's servo and
     T_c = 0.25, J_L = 0.08; with the plant's T_c at 0.7 and 1.3 times the designed value
     (Plant.T_c, as `--param` sets it): overshoot <= 10 % and |error| <= 0.5 %."""
-    from cosim.master import simulate
-    from cosim.metrics import step_metrics
+    from qlqg.cosim.master import simulate
+    from qlqg.cosim.metrics import step_metrics
 
     b = build_dir if servo == "paper" else other_build_dir
     T_c = design_dict(b)["plant"]["T_c"]

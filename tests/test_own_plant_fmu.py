@@ -14,7 +14,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from cosim.master import StepInput, simulate
+from qlqg.cosim.master import StepInput, simulate
 
 from cosim_support import built
 
@@ -54,7 +54,7 @@ def b(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def other_fmu(tmp_path_factory):
-    from artefacts.build import PLANT_RUNTIME_FILES, PLANT_SCRIPT, build_fmu, stage_package
+    from qlqg.artefacts.build import PLANT_RUNTIME_FILES, PLANT_SCRIPT, build_fmu, stage_package
 
     d = tmp_path_factory.mktemp("other-tool")
     script = d / "other_tool_servo.py"
@@ -247,6 +247,6 @@ def test_a_port_of_another_unit_is_refused_before_the_run(b, tmp_path, capsys, c
 def test_a_port_without_a_unit_is_taken_as_the_roles(other_fmu):
     # the other tool's FMU declares no units: nothing contradicts the role, so it is accepted
     from qlqg.cosim_options import check_ports
-    from cosim.ssp import LOOP_PORTS
+    from qlqg.cosim.ssp import LOOP_PORTS
 
     check_ports(other_fmu, {"u": "MotorTorque", "theta_L": "LoadAngle"}, LOOP_PORTS)

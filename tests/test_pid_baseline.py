@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 
 import design
-from cosim.metrics import step_metrics
+from qlqg.cosim.metrics import step_metrics
 from design.pid import RULE, PIDTuning, linear_plant_ss, pid_baseline, pid_tf
 from controller_fmu.pid import PARAMETERS, PID, pid_from_tuning
 from plant_fmu.model import SERVO_DEFAULTS, StickSlipServo
@@ -313,7 +313,7 @@ def test_a_damped_motor_gets_a_pi_that_measures_as_the_rule_asks():
 
 def test_a_baseline_no_pid_fits_is_left_out_in_one_named_line(tmp_path):
     # an undamped gear (B_m = 0): every PID of the rule crosses 0 dB again at the resonance
-    from artefacts.pipeline import PID_ALL, build_all, pid_left_out
+    from qlqg.artefacts.pipeline import PID_ALL, build_all, pid_left_out
     from design.pid import pid_for_design
     d = design.design(design.servo_plant(**UNDAMPED_GEAR), specs=False)
     with pytest.raises(design.DesignError, match="no PID of the rule fits this plant.*resonance"):

@@ -1,4 +1,4 @@
-"""Plant.fmu, really built by artefacts.build.build_plant, driven through FMPy's FMU2Slave.
+"""Plant.fmu, really built by qlqg.artefacts.build.build_plant, driven through FMPy's FMU2Slave.
 
 Physics references are independent of the FMU: scipy's expm/brentq for the stuck
 motor side and the slip that follows a break-away, conservation laws, and the FMU
@@ -146,9 +146,9 @@ def test_resources_ship_exactly_the_runtime_package(plant_fmu_path):
                                                             "modal_signal.py")}
         for n in pkg:                                       # byte-identical to the sources
             assert zf.read(n) == (REPO / "plant_fmu" / n.split("/")[-1]).read_bytes()
-        common = {n for n in names if n.startswith("resources/fmi_common/")}
-        assert common == {"resources/fmi_common/__init__.py", "resources/fmi_common/fmi_base.py",
-                          "resources/fmi_common/model_description.py"}
+        common = {n for n in names if n.startswith("resources/qlqg/fmi/")}
+        assert common == {"resources/qlqg/fmi/__init__.py", "resources/qlqg/fmi/fmi_base.py",
+                          "resources/qlqg/fmi/model_description.py"}
         for n in common:                                    # the shared plumbing, no C sources
             assert zf.read(n) == (REPO / "fmi_common" / n.split("/")[-1]).read_bytes()
         assert "resources/plant_slave.py" in names and "documentation/index.html" in names
@@ -181,12 +181,12 @@ def test_a_build_after_a_pythonfmu_fmu_ran_in_the_process_is_complete(plant_fmu_
     pythonfmu in sys.modules, without binaries; an FMU built next must still be whole and run."""
     code = f"""
 import sys, zipfile
-from cosim.master import run_system
-from cosim.ssp import SystemDescription
+from qlqg.cosim.master import run_system
+from qlqg.cosim.ssp import SystemDescription
 assert "pythonfmu" not in sys.modules
 run_system(SystemDescription("Open", {{"Plant": {str(plant_fmu_path)!r}}}, []), stop_time=0.01)
 assert "resources" in sys.modules["pythonfmu"].__file__, sys.modules["pythonfmu"].__file__
-from artefacts.build import build_plant
+from qlqg.artefacts.build import build_plant
 fmu = build_plant({str(tmp_path / "again")!r})
 names = zipfile.ZipFile(fmu).namelist()
 print(sum(n.startswith("binaries/") for n in names), sum(n.startswith("resources/pythonfmu/") for n in names))
@@ -504,7 +504,7 @@ def test_dostep_benchmark_runs(plant_fmu_path, tmp_path):
 
 # ------------------------------------------------------------------ build
 def test_failed_build_leaves_no_half_written_file(tmp_path):
-    from artefacts.build import build_fmu
+    from qlqg.artefacts.build import build_fmu
 
     script = tmp_path / "src" / "broken_slave.py"
     script.parent.mkdir()

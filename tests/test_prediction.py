@@ -1,4 +1,4 @@
-"""The quasi-linear prediction of the shipped compensators (design.prediction, studies.validation)
+"""The quasi-linear prediction of the shipped compensators (design.prediction, qlqg.studies.validation)
 on the issue's two servos (issue 27 items 5-7): a prediction at each R that does not depend on the
 other R, a stuck load said as such, errors that name the loop, the R and what to change, and a
 table that prints no ratio against a missing prediction. Designs in-process, no FMUs."""
@@ -37,7 +37,7 @@ def stage_unstable_lqg():
 @pytest.fixture(scope="module")
 def robot_predictions(robot):
     """The predictions of both compensators at the robot's six operating points, in one list."""
-    from studies.validation import predictions
+    from qlqg.studies.validation import predictions
 
     return predictions(robot, [op.R for op in robot.operating_points])
 
@@ -45,7 +45,7 @@ def robot_predictions(robot):
 def test_the_prediction_at_each_R_does_not_depend_on_the_other_R(robot, robot_predictions):
     """Issue 27 item 5: at R = 1e-6 the robot's prediction was 5.129e-10 with all six R, 7.886e-10
     alone, 2.446e-9 beside 1e-4 (a warm start from the previous R); now the same in every list."""
-    from studies.validation import predictions
+    from qlqg.studies.validation import predictions
 
     every = robot_predictions
     for subset in ([1e-6], [1e-4, 1e-6], [0.1, 1e-6], [0.1, 1e-4, 1e-6]):
@@ -99,7 +99,7 @@ def test_an_unstable_loop_is_refused_naming_the_loop_R_and_the_advice(stage_unst
     """Issue 27 item 7: the stage's LQG/LTR loop (linear_gain = 1) has no stationary covariance at the
     gains a fixed point would need; the error names the loop, the R, the sliding plant's eigenvalue
     and `--controllers qlqg`, where the solver's 'eigenvalue 13.9777+57.2937j' named neither."""
-    from studies.validation import ValidationError, predictions, short_R
+    from qlqg.studies.validation import ValidationError, predictions, short_R
 
     d = stage_unstable_lqg
     Rs = short_R(d)                             # qlqg run's: the largest, middle and smallest R
@@ -114,7 +114,7 @@ def test_an_unstable_loop_is_refused_naming_the_loop_R_and_the_advice(stage_unst
     assert sorted(got) == sorted(("qlqg", r) for r in Rs)
     assert [(x["controller"], x["R"]) for x in left] == [("lqg", r) for r in Rs]
     assert all("LQG/LTR loop" in x["reason"] for x in left)
-    from report.method import _mc_lines                    # section 6.2 names them once, with the first reason
+    from qlqg.report.method import _mc_lines                    # section 6.2 names them once, with the first reason
     settings = {"command": "zero-order-held", "step_size_s": 1e-3, "seeds": 2, "duration_s": 1.0, "warmup_s": 0.5,
                 "batches_per_run": 4}
     lines = [ln for ln in _mc_lines({"validation": {"settings": settings, "points": [], "left_out": left}}, None)
@@ -161,9 +161,9 @@ def test_a_point_without_a_prediction_prints_no_ratio(robot_predictions):
     """The robot's table printed '+252082513.4 %' against a degenerate prediction; now the point
     says why there is none and nothing is judged from it, while a predicted point keeps its number.
     A load that never moved (x2 = 0) has no simulated describing gain: null, not a division by 0."""
-    from report.method import _mc_table, _mc_verdict
-    from studies import montecarlo as mc
-    from studies.validation import _stats_of
+    from qlqg.report.method import _mc_table, _mc_verdict
+    from qlqg.studies import montecarlo as mc
+    from qlqg.studies.validation import _stats_of
 
     preds = {k: v for k, v in robot_predictions.items() if k[1] == 1e-6}
     specs = {k: [mc.RunSpec(controller=k[0], R=k[1], seed=0, duration=1.0, warmup=0.5, step_size=1e-3,
@@ -188,7 +188,7 @@ def test_a_loop_unstable_as_the_cosimulation_samples_it_asks_for_a_smaller_step(
     """A servo of the box (N_G = 5.1, K_G = 2.8e4) raised 'the sampled loop with h=0.001 is unstable'
     from the short study, naming neither loop nor R; the robot at h = 0.5 s (spectral radius 1.36)
     shows the message now."""
-    from studies.validation import ValidationError, predictions
+    from qlqg.studies.validation import ValidationError, predictions
 
     with pytest.raises(ValidationError) as e:
         predictions(robot, [1e-4], ("qlqg",), step_size=0.5)

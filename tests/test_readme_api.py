@@ -1,4 +1,4 @@
-"""The README's Python API example runs as printed: ``import design, cosim`` and the stages behind them."""
+"""The README's Python API example runs as printed: ``import design``, ``from qlqg import cosim`` and the stages behind them."""
 import re
 from pathlib import Path
 
@@ -8,8 +8,8 @@ ROOT = Path(__file__).resolve().parents[1]
 def _api_block():
     text = (ROOT / "README.md").read_text(encoding="utf-8")
     blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
-    api = [b for b in blocks if "import design, cosim" in b]
-    assert len(api) == 1, "the README's Python API example (import design, cosim) is not found once"
+    api = [b for b in blocks if "from qlqg import cosim" in b]
+    assert len(api) == 1, "the README's Python API example (from qlqg import cosim) is not found once"
     return api[0]
 
 

@@ -1,4 +1,4 @@
-"""cosim.reference: the monolithic loop, its own convergence, a linear check against python-control,
+"""qlqg.cosim.reference: the monolithic loop, its own convergence, a linear check against python-control,
 and the co-simulation of the built FMUs against it."""
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from cosim.master import simulate
-from cosim.reference import simulate_reference
+from qlqg.cosim.master import simulate
+from qlqg.cosim.reference import simulate_reference
 
 from cosim_support import built, design_dict
 

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 import design
-from cosim.metrics import step_metrics
-from studies.experiments import Experiment
+from qlqg.cosim.metrics import step_metrics
+from qlqg.studies.experiments import Experiment
 
 ROBOT = {"J_m": 4e-4, "B_m": 2e-3, "N_G": 120.0, "K_G": 3e5, "J_L": 6.0, "T_c": 5.0}
 T = np.linspace(0.0, 2.0, 2001)              # the co-simulation's grid: h = 1 ms, 2 s
@@ -34,7 +34,7 @@ def robot_i():
 
 
 def run(controller, deg, kind="ok", ss=0.0, tau=0.1):
-    """A step experiment of a given shape, its metrics from cosim.metrics as studies.experiments has them.
+    """A step experiment of a given shape, its metrics from qlqg.cosim.metrics as qlqg.studies.experiments has them.
 
     ``ok``: y = r (1 - ss) (1 - e^(-t/tau)); ``stuck``: y = 0; ``diverged``: y = r e^(14 t) (the
     stage's LQG/LTR loop, largest real part +14.1 1/s); ``nan``: a run whose y turns NaN.
@@ -68,14 +68,14 @@ def _no_absurd_percentage(text):
 
 # ----------------------------------------------------------------------- item 1: diverged runs
 def test_the_diverged_run_is_what_the_report_takes_it_for():
-    """The constructed cases are what cosim.metrics calls them (the report reads that status)."""
+    """The constructed cases are what qlqg.cosim.metrics calls them (the report reads that status)."""
     assert run("lqg", 50, "diverged").diverged and run("lqg", 50, "nan").diverged
     assert not run("lqg", 50).diverged and not run("lqg", 0.5, "stuck").diverged
 
 
 @pytest.mark.parametrize("kind", ["diverged", "nan"])
 def test_no_claim_ratio_or_cell_of_section_2_or_3_comes_from_a_diverged_run(robot, kind):
-    from report.markdown import render_report
+    from qlqg.report.markdown import render_report
 
     exps = six(lqg=kind)
     reference = {f"LQG/LTR {a:g} deg": 1.34e13 for a in (0.5, 5, 50)}
@@ -101,7 +101,7 @@ def test_no_claim_ratio_or_cell_of_section_2_or_3_comes_from_a_diverged_run(robo
 
 
 def test_a_diverged_qlqg_step_leaves_every_claim_on_it_unjudged(robot):
-    from report.plant import claims_lines
+    from qlqg.report.plant import claims_lines
 
     exps = six()
     exps[4] = run("qlqg", 5.0, "diverged")
@@ -114,7 +114,7 @@ def test_a_diverged_qlqg_step_leaves_every_claim_on_it_unjudged(robot):
 
 
 def test_the_papers_servo_claims_do_not_judge_a_diverged_run():
-    from report.markdown import _claims_lines
+    from qlqg.report.markdown import _claims_lines
 
     d = design.design()
     lines = _claims_lines(six(lqg="diverged"), d)
@@ -126,7 +126,7 @@ def test_the_papers_servo_claims_do_not_judge_a_diverged_run():
 
 
 def _loop(kind, deg=5.0, stop=3.0, h=1e-3):
-    from studies.comparison import LoopResult
+    from qlqg.studies.comparison import LoopResult
 
     t = h * np.arange(round(stop / h) + 1)
     r = np.full_like(t, math.radians(deg))
@@ -136,8 +136,8 @@ def _loop(kind, deg=5.0, stop=3.0, h=1e-3):
 
 
 def test_the_comparisons_runs_carry_their_status():
-    """studies.comparison's metrics of a run growing as exp(14 t): status diverged, every number NaN."""
-    from studies.comparison import _disturbance_metrics, _sine_metrics, _step_metrics
+    """qlqg.studies.comparison's metrics of a run growing as exp(14 t): status diverged, every number NaN."""
+    from qlqg.studies.comparison import _disturbance_metrics, _sine_metrics, _step_metrics
 
     m = _step_metrics(_loop("diverged"), math.radians(5.0))
     assert m["status"] == "diverged" and m["oscillation"] is None
@@ -152,8 +152,8 @@ def test_the_comparisons_runs_carry_their_status():
 
 
 def _comparison(diverged=("lqg",), integral_steps=None):
-    """A section-7 data set (studies.comparison's layout) with the controllers in ``diverged`` diverged."""
-    from studies.comparison import CONTROLLER_LABELS
+    """A section-7 data set (qlqg.studies.comparison's layout) with the controllers in ``diverged`` diverged."""
+    from qlqg.studies.comparison import CONTROLLER_LABELS
 
     nan = math.nan
 
@@ -195,7 +195,7 @@ def _comparison(diverged=("lqg",), integral_steps=None):
 
 
 def test_section_7_says_diverged_in_every_cell_of_a_diverged_run():
-    from report.comparison import comparison_lines, diverged_runs
+    from qlqg.report.comparison import comparison_lines, diverged_runs
 
     lines = comparison_lines(_comparison())
     text = "\n".join(lines)
@@ -213,7 +213,7 @@ def test_section_7_says_diverged_in_every_cell_of_a_diverged_run():
 
 
 def test_the_integral_claim_of_section_7_is_not_judged_on_a_diverged_step():
-    from report.comparison import integral_claim_sentence
+    from qlqg.report.comparison import integral_claim_sentence
 
     data = _comparison(diverged=("qlqg_integral",))
     text = integral_claim_sentence(data["steps"]["qlqg_integral"], data["steps"]["qlqg"], 3.0)
@@ -223,8 +223,8 @@ def test_the_integral_claim_of_section_7_is_not_judged_on_a_diverged_step():
 
 def test_hunting_is_not_read_off_a_diverged_simulation():
     """7.5 read "no hunting (x1 moves by 2.2e+59 rad); agrees" where the run grew without bound."""
-    from report.comparison import hunting_cells
-    from studies.hunting import measure_limit_cycle
+    from qlqg.report.comparison import hunting_cells
+    from qlqg.studies.hunting import measure_limit_cycle
 
     t = np.arange(10001) * 1e-3
     x1 = math.radians(1.0) * np.exp(14.0 * np.minimum(t, 5.0)) * np.cos(57.0 * t)
@@ -249,7 +249,7 @@ def _oscillating_step(deg, hz, swing, stuck_every=None, h=1e-3):
     """A 3 s step whose load oscillates about r at ``hz`` with y/r in 1 +- ``swing`` (the stage's
     QLQG/LTR at T_c x 0.7: 0.7 ... 1.3 at 7.5 Hz), never stuck, or stuck ``stuck_every`` samples at
     each crest (a stick-slip cycle)."""
-    from studies.comparison import LoopResult
+    from qlqg.studies.comparison import LoopResult
 
     t = h * np.arange(3001)
     a = math.radians(deg)
@@ -264,7 +264,7 @@ def _oscillating_step(deg, hz, swing, stuck_every=None, h=1e-3):
 
 
 def test_the_last_seconds_reversals_are_counted_and_named():
-    from studies.comparison import last_second_motion
+    from qlqg.studies.comparison import last_second_motion
 
     h = 1e-3
     for hz in (4.34, 7.47):
@@ -287,8 +287,8 @@ def test_the_last_seconds_reversals_are_counted_and_named():
 def test_a_run_that_hunts_has_no_steady_state_error_in_sections_7_1_and_7_4():
     """Stage, 7.4: "QLQG/LTR | x 0.7 | 0.5 deg | +22.835 % | 47.20 % | 31.371 %" while the load
     oscillated between 0.7 and 1.3 r for 3 s: a snapshot of a cycle read as a steady-state error."""
-    from report.comparison import comparison_lines
-    from studies.comparison import MISMATCH_KEYS, _step_metrics
+    from qlqg.report.comparison import comparison_lines
+    from qlqg.studies.comparison import MISMATCH_KEYS, _step_metrics
 
     cycling = _step_metrics(_oscillating_step(0.5, 7.47, 0.3), math.radians(0.5))
     hunting = _step_metrics(_oscillating_step(5.0, 7.49, 0.03, stuck_every=1), math.radians(5.0))
@@ -313,7 +313,7 @@ def test_a_run_that_hunts_has_no_steady_state_error_in_sections_7_1_and_7_4():
 def test_7_5_says_its_verdict_is_on_its_own_experiment_and_what_7_1s_reversals_are():
     """Undamped gear: 7.5 "no hunting (x1 moves by 2.7e-10 rad in the window); agrees" for LQG/LTR,
     whose 50 deg step in 7.1 reverses 8 times in its last second (a 4.3 Hz oscillation, never stuck)."""
-    from report.comparison import comparison_lines, limit_cycle_lines
+    from qlqg.report.comparison import comparison_lines, limit_cycle_lines
 
     osc = _step_metrics_of(_oscillating_step(50.0, 4.34, 0.5), 50.0)
     data = _comparison(diverged=())
@@ -333,13 +333,13 @@ def test_7_5_says_its_verdict_is_on_its_own_experiment_and_what_7_1s_reversals_a
 
 
 def _step_metrics_of(res, deg):
-    from studies.comparison import _step_metrics
+    from qlqg.studies.comparison import _step_metrics
 
     return _step_metrics(res, math.radians(deg))
 
 
 def test_the_top_of_the_report_names_the_comparisons_diverged_runs(robot):
-    from report.markdown import diverged_lines
+    from qlqg.report.markdown import diverged_lines
 
     assert diverged_lines(six(), None) == []
     data = _comparison()
@@ -353,8 +353,8 @@ def test_the_top_of_the_report_names_the_comparisons_diverged_runs(robot):
 def test_a_stuck_step_is_at_rest_not_still_moving(robot):
     """Robot: LQG/LTR at 0.5 deg never moves; the next claim said "not judged (LQG/LTR 0.5 deg still
     moving at 2 s)". A stuck load is at rest, with its error."""
-    from report.claims import at_rest, not_at_rest_text
-    from report.plant import claims_lines
+    from qlqg.report.claims import at_rest, not_at_rest_text
+    from qlqg.report.plant import claims_lines
 
     stuck = run("lqg", 0.5, "stuck")
     assert at_rest(stuck) and not_at_rest_text([stuck]) == ""
@@ -373,7 +373,7 @@ def test_a_stuck_step_is_at_rest_not_still_moving(robot):
 def test_a_response_entering_its_band_late_is_not_called_at_rest_at_2_s(robot_i):
     """Robot + integral: "not judged (... still moving at 2 s)" beside "comes to rest after 1.81 s".
     The verdict names what it checked: in its own band only from 1.81 s, after 90 % of the run."""
-    from report.claims import not_at_rest_text
+    from qlqg.report.claims import not_at_rest_text
 
     late = run("lqg", 0.5, ss=0.03, tau=0.75)         # reaches its own 2 % band at about 1.82 s
     t_own = late.metrics["settling_time_own_s"]
@@ -387,7 +387,7 @@ def test_the_slow_small_step_verdict_uses_what_is_known_of_a_step_still_moving()
     """A small step not at rest by the end of the run is slower than its own band's entry: "yes"
     where that alone is 1.5 x the large step's, "not judged" where it is not (it was "**no**",
     a verdict on a response still moving)."""
-    from report.claims import slow_small_row
+    from qlqg.report.claims import slow_small_row
 
     small = run("lqg", 0.5, ss=0.03, tau=0.77)         # in its own 2 % band only from about 1.85 s
     big = run("lqg", 50.0, tau=0.35)                   # at rest from about 1.32 s
@@ -405,7 +405,7 @@ def test_the_slow_small_step_verdict_uses_what_is_known_of_a_step_still_moving()
 # --------------------------------------------------------------------- item 11: section 6, 7.3
 def test_a_fall_to_the_tolerance_floor_is_a_fall():
     """Robot + integral: "ΔG/G does not fall with rho at R = 1e-07 (1.2 % ... 0.0 %)"."""
-    from report.method import DG_FLOOR, fall_with_rho
+    from qlqg.report.method import DG_FLOOR, fall_with_rho
 
     rhos = [1e-5, 1e-6, 1e-7, 1e-8]
     kind, slope = fall_with_rho(rhos, [1.19e-2, 4.33e-3, 1.26e-3, 0.0], DG_FLOOR)
@@ -424,7 +424,7 @@ def _psi_rows(rhos, Rs, dG, G0, G1, psi=lambda q, R: 1e-3 * q):
 def test_the_psi_sentences_follow_their_numbers():
     """Robot + integral: "165 % of that fall comes from neglecting Psi" (G_3 falls by 2.64 with Psi = 0 and
     rises by 1.7 with Psi), "effect on G is not small" where every change is below 1 %."""
-    from report.method import _psi_lines
+    from qlqg.report.method import _psi_lines
 
     rhos, Rs = [1e-5, 1e-6, 1e-7, 1e-8], [1e-1, 1e-7]
     g0 = lambda R: [92.5, 2.06, 50.3 if R > 1e-3 else 47.7, 0.0164, 1000.0]  # noqa: E731
@@ -441,7 +441,7 @@ def test_the_psi_sentences_follow_their_numbers():
 
 
 def test_the_fall_of_G3_in_words():
-    from report.method import fall_sentence
+    from qlqg.report.method import fall_sentence
 
     assert "whole fall of G_3" in fall_sentence(1e-1, 1e-7, 50.31, 47.68, 50.31, 52.0)
     text = fall_sentence(1e-1, 1e-6, 6.33, 0.006, 6.52, 0.01)           # the robot: -3 % before
@@ -452,7 +452,7 @@ def test_the_fall_of_G3_in_words():
 def test_the_monte_carlo_sentence_says_what_its_points_show():
     """Robot: "the prediction degrades with the stuck share, the describing gain first" where the
     point stuck more had the smaller errors and sigma_x2's error was the larger one."""
-    from report.method import _mc_verdict
+    from qlqg.report.method import _mc_verdict
 
     def point(c, zf, eS, eN):
         return {"controller": c, "R": 1e-6, "zero_fraction": zf, "rel_error": {"sigma_x2": eS, "describing_gain": eN},
@@ -477,7 +477,7 @@ def _trade_row(rho, s3, s4, u, ext=True, T=-19.0):
 def test_the_rho_trade_sentence_does_not_price_spec_3_in_torque_it_does_not_cost():
     """Stage: "Meeting spec 3 costs roll-off and torque: ... the peak torque ... is 0.0 times that of
     rho = 0.01 (2.06e+08 against 7.53e+12 N.m)"."""
-    from report.method import trade_sentence
+    from qlqg.report.method import trade_sentence
 
     thr = {"spec3_rho_max": 5.2e-3, "spec4_rho_min": 1.4e-3, "lo": 1e-5, "hi": 0.1}
     rows = [_trade_row(0.1, False, True, 6.5), _trade_row(0.01, False, True, 7.5, ext=False, T=-23.3),
@@ -495,9 +495,9 @@ def test_the_rho_trade_sentence_does_not_price_spec_3_in_torque_it_does_not_cost
 
 
 def _sine_run(y_of, p=4.528, f=0.1, A=math.radians(1.0), h=1e-3, stuck=None):
-    """A 15 s slow-sine run (studies.comparison's LoopResult): r = A sin(w t), y = y_of(t, r_f), x2 = 0
-    where ``stuck(t)``; r_f the prefilter's exact response (as studies.comparison.reversal_errors)."""
-    from studies.comparison import LoopResult
+    """A 15 s slow-sine run (qlqg.studies.comparison's LoopResult): r = A sin(w t), y = y_of(t, r_f), x2 = 0
+    where ``stuck(t)``; r_f the prefilter's exact response (as qlqg.studies.comparison.reversal_errors)."""
+    from qlqg.studies.comparison import LoopResult
 
     w = 2 * math.pi * f
     t = h * np.arange(15001)
@@ -511,8 +511,8 @@ def test_the_prefilter_lag_is_weighed_against_the_error_at_the_same_instants():
     there ... so that lag, not friction, is most of its tracking error": the lag's peak (a quarter
     period after the reversal) over the error's (0.9 s after it, once the load has stuck). Constructed
     so: y = r_f less a friction bump 0.9 s after each reversal, the lag's peak 87 % of the error's."""
-    from report.comparison import prefilter_lag_sentence
-    from studies.comparison import reversal_errors
+    from qlqg.report.comparison import prefilter_lag_sentence
+    from qlqg.studies.comparison import reversal_errors
 
     A, p = math.radians(1.0), 4.528
     after = lambda t: np.mod(t - 2.5, 5.0)                                     # noqa: E731
@@ -550,7 +550,7 @@ def test_the_prefilter_lag_is_that_of_p_over_s_plus_p():
     """reversal_errors' prefilter lag against the steady state of r - r_f = s/(s + p) r for
     r = A sin(w t): A w / sqrt(w^2 + p^2) cos(w t - atan(w/p)), its peak in each window. The
     two differ by the transient, at most A p w e^(-p t_rev)/(p^2 + w^2) in a window from t_rev."""
-    from studies.comparison import LoopResult, reversal_errors
+    from qlqg.studies.comparison import LoopResult, reversal_errors
 
     p, f, A, h = 4.528, 0.1, math.radians(1.0), 1e-3
     w = 2 * math.pi * f
@@ -568,7 +568,7 @@ def test_the_prefilter_lag_is_that_of_p_over_s_plus_p():
 
 
 def test_the_prefilter_is_said_to_remove_the_overshoot_only_where_it_does():
-    from report.comparison import prefilter_overshoot_sentence
+    from qlqg.report.comparison import prefilter_overshoot_sentence
 
     robot = {d: {"overshoot_pct": v, "status": "ok"} for d, v in (("0.5", 8.88), ("5.0", 8.13), ("50.0", 7.93))}
     assert "so it does not" in prefilter_overshoot_sentence(robot) and "7.93 ... 8.88 %" in prefilter_overshoot_sentence(robot)
@@ -579,7 +579,7 @@ def test_the_prefilter_is_said_to_remove_the_overshoot_only_where_it_does():
 def test_the_integral_claim_names_every_step_that_misses_the_bar_and_why():
     """Robot with integral action: "(0.5 deg not settled at 3 s)" was the only reason given, while the
     5 deg step (+0.295 %, settled at 1.062 s, then stuck) misses the 0.2 % bar too."""
-    from report.comparison import integral_claim_sentence
+    from qlqg.report.comparison import integral_claim_sentence
 
     def step(e, settle, stuck, kind=None, hz=math.nan):
         return {"steady_state_error_pct": e, "settling_time_s": settle, "stuck_last_s_pct": stuck,
@@ -604,7 +604,7 @@ def test_the_integral_claim_names_every_step_that_misses_the_bar_and_why():
 
 def test_the_integral_paragraph_computes_its_ratio_and_the_spread_of_G(robot_i):
     """Section 1 printed "1.35 times" whatever the crossovers, and "G barely moves over R"."""
-    from report.plant import integral_lines
+    from qlqg.report.plant import integral_lines
 
     d = SimpleNamespace(integral={"zero_rad_s": 7.5, "prefilter_rad_s": 4.5, "base_crossover_rad_s": 10.0},
                         tfl=SimpleNamespace(crossover_rad_s=20.0), options=SimpleNamespace(mu=0.008),
@@ -618,7 +618,7 @@ def test_the_integral_paragraph_computes_its_ratio_and_the_spread_of_G(robot_i):
 
 # ---------------------------------------------------------------- item 12: recovery, gaps, labels
 def test_the_recovery_verdict_follows_the_crossovers():
-    from report.plant import recovery_sentence
+    from qlqg.report.plant import recovery_sentence
 
     robot = recovery_sentence(4.236, 11.18, (8.0, 12.5), 0.01)
     assert "**not recovered** at rho = 0.01" in robot and "ratio of 0.379" in robot and "factor 1.25" in robot
@@ -629,7 +629,7 @@ def test_the_recovery_verdict_follows_the_crossovers():
 
 def test_section_1_states_the_recovery_of_this_design(robot):
     from design import analysis as an
-    from report.plant import design_lines
+    from qlqg.report.plant import design_lines
 
     p = robot.plant
     wc = an.crossover_frequency(an.loop(p.N(robot.lqg_ltr.linear_gain), p.B, p.C, robot.lqg_ltr.G, robot.H))
@@ -671,7 +671,7 @@ def _cosim_and_continuous(h, stop=3.0, k=2.0, p=20.0):
 def test_the_gap_tolerance_bounds_what_the_hold_makes(h):
     """The tolerance of section 3, read off the co-simulated response, bounds the gap of a Jacobi-coupled
     loop to its continuous coupling, and is of its order (first order in h)."""
-    from report.markdown import gap_tolerance
+    from qlqg.report.markdown import gap_tolerance
 
     y_c, y_s = _cosim_and_continuous(h)
     gap = float(np.max(np.abs(y_s - y_c)))
@@ -680,7 +680,7 @@ def test_the_gap_tolerance_bounds_what_the_hold_makes(h):
 
 
 def test_section_3_gives_each_gap_a_tolerance_and_a_verdict(robot):
-    from report.markdown import gap_tolerance, render_report
+    from qlqg.report.markdown import gap_tolerance, render_report
 
     exps = six()
     tol = {f"{'QLQG/LTR' if e.controller == 'qlqg' else 'LQG/LTR'} {e.amplitude_deg:g} deg": gap_tolerance(e.y, e.r)
@@ -696,8 +696,8 @@ def test_section_3_gives_each_gap_a_tolerance_and_a_verdict(robot):
 def test_an_integral_designs_compensators_are_labelled_so(robot_i, robot, tmp_path):
     """Robot with integral action: 6.3 co-simulated "the built LQG/LTR compensator FMU", Fig. 6, 8 and 13
     named "LQG/LTR" and "QLQG/LTR", for the integral design's compensators."""
-    from report import figures as F
-    from report.markdown import render_report
+    from qlqg.report import figures as F
+    from qlqg.report.markdown import render_report
 
     exps = six()
     trade = {"studies": {}, "rho_trade": [_trade_row(0.01, True, True, 1.0, ext=False)], "design_rho": 0.01,
@@ -722,7 +722,7 @@ def test_an_integral_designs_compensators_are_labelled_so(robot_i, robot, tmp_pa
 def test_the_monte_carlo_sentence_counts_what_it_speaks_of():
     """Robot, 6.2: "(P(x2 = 0) >= 1 %, 1 points)", "P(x2 = 0) = 91 ... 91 %" and "sigma_x2's is the
     larger at every point" of a single point."""
-    from report.method import _mc_verdict
+    from qlqg.report.method import _mc_verdict
 
     def point(c, R, zf, eS, eN):
         return {"controller": c, "R": R, "zero_fraction": zf, "rel_error": {"sigma_x2": eS, "describing_gain": eN},
@@ -742,7 +742,7 @@ def test_the_monte_carlo_sentence_counts_what_it_speaks_of():
 
 def test_the_monte_carlo_points_are_called_what_they_are():
     """6.2 called its R "the design's largest, middle and smallest operating points" whatever they were."""
-    from report.method import which_points_text
+    from qlqg.report.method import which_points_text
 
     robot = [1e-1, 1e-2, 1e-3, 1e-4, 1e-5, 1e-6]
     assert which_points_text([1e-1, 1e-4, 1e-6], robot) == " (the design's largest, middle and smallest operating points)"
@@ -751,10 +751,10 @@ def test_the_monte_carlo_points_are_called_what_they_are():
 
 
 def test_a_diverged_rho_trade_step_prices_nothing():
-    """The stage's rho-trade rows (overshoots of 8.2e14 %, torques of 7.5e12 N.m): studies.rho_trade
+    """The stage's rho-trade rows (overshoots of 8.2e14 %, torques of 7.5e12 N.m): qlqg.studies.rho_trade
     marks such a step diverged with no numbers (tests/test_rho_trade.py); a row so marked, or one
     without a torque, prices nothing."""
-    from report.method import trade_sentence
+    from qlqg.report.method import trade_sentence
 
     thr = {"spec3_rho_max": 5.2e-3, "spec4_rho_min": 1.4e-3, "lo": 1e-5, "hi": 0.1}
     rows = [_trade_row(0.01, False, True, 7.53e12, ext=False, T=-23.3), _trade_row(0.001, True, False, 2.06e8)]
@@ -769,8 +769,8 @@ def test_section_3_does_not_judge_a_stuck_run():
     # a stuck run passed (robot: gap 0) or failed (stage: gap 0.00366 %) by chance
     import numpy as np
 
-    from report.markdown import _reference_lines
-    from studies.experiments import Experiment
+    from qlqg.report.markdown import _reference_lines
+    from qlqg.studies.experiments import Experiment
 
     t = np.linspace(0, 2, 2001)
     stuck = Experiment("lqg", 0.5, t, np.full_like(t, 0.00873), 1.13e-6 * (1 - np.exp(-t)), 0 * t,
@@ -785,8 +785,8 @@ def test_section_2_says_when_the_step_check_finds_the_sampled_loop_unstable():
     # stability limit, silently; cosim warned for the same SSPs
     import numpy as np
 
-    from report.markdown import step_check_lines
-    from studies.experiments import Experiment
+    from qlqg.report.markdown import step_check_lines
+    from qlqg.studies.experiments import Experiment
 
     t = np.linspace(0, 2, 201)
     msg = "the coupled loop is unstable at h = 0.001 s (...: spectral radius 1 + 5.6e-06 > 1)"

@@ -8,7 +8,7 @@ from __future__ import annotations
 import pytest
 
 import design
-from report.markdown import render_report
+from qlqg.report.markdown import render_report
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +34,7 @@ def test_paper_design_is_compared_with_the_paper():
 def test_failed_specs_are_named_in_words_not_by_internal_key(other_options):
     """The claims table of another servo names a missed spec as the paper does ('spec 3'), not by
     design.specs' key ('sensitivity'); rho = 0.02 misses spec 3 after recovery."""
-    from report.plant import claims_lines
+    from qlqg.report.plant import claims_lines
 
     missed = [k for k, s in other_options.specs.items() if isinstance(s, dict) and not s.get("pass", True)]
     assert missed                                         # the case shows the wording at all

@@ -1,4 +1,4 @@
-"""The rho trade's co-simulated step (studies.rho_trade, report section 6.3) on a diverging loop.
+"""The rho trade's co-simulated step (qlqg.studies.rho_trade, report section 6.3) on a diverging loop.
 
 On the issue's precision stage the LQG/LTR loop (linear_gain = 1) is unstable when the load slides
 (largest real part +14.1 1/s): its 50 deg step grew as exp(14 t) for 2 s, and the table printed
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import design
-from studies.rho_trade import sliding_max_real, step_columns
+from qlqg.studies.rho_trade import sliding_max_real, step_columns
 
 STAGE = dict(J_m=2e-6, B_m=5e-6, N_G=8, K_G=1500, J_L=2e-3, T_c=0.02)
 
@@ -55,7 +55,7 @@ def test_the_sliding_plant_says_why_the_stage_diverged():
 
 
 def test_the_report_row_of_a_diverged_step_says_diverged_and_compares_no_torque():
-    from report.method import _trade_lines
+    from qlqg.report.method import _trade_lines
 
     base = {"G": [10.0, 0.0185, 0.0493, 0.000152], "crossover_rad_s": 9.57, "S_1_db": -19.7, "spec3_pass": False,
             "T_100_db": -23.3, "spec4_pass": True}

@@ -132,7 +132,7 @@ def test_failed_build_replaces_nothing(tmp_path_factory, tmp_path):
     """A design that cannot be built leaves the previous artefacts byte for byte and no temporaries."""
     import shutil
 
-    from artefacts.pipeline import ARTEFACTS, BuildError, build_all
+    from qlqg.artefacts.pipeline import ARTEFACTS, BuildError, build_all
 
     b = built(tmp_path_factory)
     out = tmp_path / "out"
@@ -168,7 +168,7 @@ def test_failed_build_replaces_nothing(tmp_path_factory, tmp_path):
 
 
 def test_build_all_writes_every_artefact(tmp_path_factory, tmp_path):
-    from artefacts.pipeline import ARTEFACTS, build_all
+    from qlqg.artefacts.pipeline import ARTEFACTS, build_all
 
     b = built(tmp_path_factory)
     lines = []

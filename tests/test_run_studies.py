@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from qlqg.cli import main
-from report.comparison import COMPARISON_FIGURES
+from qlqg.report.comparison import COMPARISON_FIGURES
 
 
 def _hashes(root: Path) -> dict[str, str]:
@@ -64,8 +64,8 @@ def failed_psi_run(tmp_path_factory):
 
 
 def test_a_failed_study_leaves_a_complete_run_with_the_failure_in_the_report(failed_psi_run):
-    from report.figures import EXTRA_FIGURES, FIGURES
-    from artefacts.pipeline import ARTEFACTS
+    from qlqg.report.figures import EXTRA_FIGURES, FIGURES
+    from qlqg.artefacts.pipeline import ARTEFACTS
 
     out, rc, stdout, stderr = failed_psi_run
     assert rc == 1, stdout + stderr
@@ -208,7 +208,7 @@ def test_commit_moves_all_or_none(tmp_path, monkeypatch):
 def own_design(tmp_path_factory):
     """A design at rho = 0.02 with operating points R = 1e-1 ... 1e-5, and its pythonfmu FMUs."""
     import design
-    from artefacts.build import build_controllers, build_plant
+    from qlqg.artefacts.build import build_controllers, build_plant
 
     out = tmp_path_factory.mktemp("own-design")
     d = design.design(design.servo_plant(), design.DesignOptions(rho=0.02, R=(1e-1, 1e-2, 1e-3, 1e-4, 1e-5)))
@@ -219,8 +219,8 @@ def own_design(tmp_path_factory):
 
 
 def test_studies_run_at_the_designs_rho_and_operating_points(own_design):
-    from report.method import method_lines
-    from studies.method import method_study
+    from qlqg.report.method import method_lines
+    from qlqg.studies.method import method_study
 
     d, out = own_design
     R = [1e-1, 1e-2, 1e-3, 1e-4, 1e-5]
@@ -260,8 +260,8 @@ def test_a_failing_rho_beyond_the_designs_is_left_out_not_a_failed_study(own_des
     """The issue's servo: the Psi table's redesign at 10 rho fails; the design's rho stands."""
     import design.psi
 
-    from report.method import _psi_lines
-    from studies.validation import psi_table
+    from qlqg.report.method import _psi_lines
+    from qlqg.studies.validation import psi_table
 
     d, _ = own_design
     real = design.psi.psi_study
@@ -286,10 +286,10 @@ def test_each_study_fails_on_its_own_and_the_text_names_it(own_design, tmp_path,
     both are recorded with their errors, nothing is raised, the Psi table still runs alone."""
     import design.psi
 
-    from studies import rho_trade
-    from studies import validation
-    from report.method import method_lines
-    from studies.method import failed_studies, method_study
+    from qlqg.studies import rho_trade
+    from qlqg.studies import validation
+    from qlqg.report.method import method_lines
+    from qlqg.studies.method import failed_studies, method_study
 
     d, out = own_design
     real = design.psi.psi_study

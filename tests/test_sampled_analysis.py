@@ -1,5 +1,5 @@
-"""The sampled-data analysis (studies.sampled, studies.sampled_loop, report.sampled): the engine
-against the exported C with the native Plant.fmu through FMPy, the radius against cosim.stability,
+"""The sampled-data analysis (qlqg.studies.sampled, qlqg.studies.sampled_loop, qlqg.report.sampled): the engine
+against the exported C with the native Plant.fmu through FMPy, the radius against qlqg.cosim.stability,
 the study's data and its report section, and ``--encoder-counts``.
 """
 from __future__ import annotations
@@ -57,7 +57,7 @@ def test_the_engine_is_the_exported_c_with_the_native_plant_fmu_bit_for_bit(buil
     """The C loop against the same compiled step called from Python with Plant.fmu stepped by FMPy;
     with delay 1 that is tests/test_c_export.py's loop (Jacobi at h = TS)."""
     from plant_fmu.model import SERVO_DEFAULTS
-    from studies.sampled_loop import compile_compensators, loop_run
+    from qlqg.studies.sampled_loop import compile_compensators, loop_run
 
     d = design_dict(build_dir)
     TS, n = 1e-3, 400
@@ -77,13 +77,13 @@ def test_the_engine_is_the_exported_c_with_the_native_plant_fmu_bit_for_bit(buil
 
 def test_the_radius_with_delay_is_the_coupled_loops_jacobi_radius(build_dir):
     """With one sample of delay the sampled loop is the master's Jacobi loop (u_{k-1} = -g z_k), so
-    its radius is cosim.stability's, up to the rounding of two matrix exponentials of the same
+    its radius is qlqg.cosim.stability's, up to the rounding of two matrix exponentials of the same
     segment: bounded by Bauer-Fike, cond(V) * ||J_ours - J_stability||_2, plus the extra zero
     eigenvalue the held torque's state brings (checked by the radius itself)."""
-    from artefacts.c_export import SampledCompensator
+    from qlqg.artefacts.c_export import SampledCompensator
     from controller_fmu.model import compensator_from_design
-    from cosim.stability import loop_from_design
-    from studies.sampled import spectral_radius
+    from qlqg.cosim.stability import loop_from_design
+    from qlqg.studies.sampled import spectral_radius
 
     d = design_dict(build_dir)
     for kind in ("qlqg", "lqg"):
@@ -109,12 +109,12 @@ def test_the_radius_with_delay_is_the_coupled_loops_jacobi_radius(build_dir):
 
 
 def test_the_stability_limit_with_delay_is_the_coupled_loops(build_dir):
-    """With one sample of delay the limit is cosim.stability.largest_stable_step's of the Jacobi loop:
+    """With one sample of delay the limit is qlqg.cosim.stability.largest_stable_step's of the Jacobi loop:
     both bisect to a relative 1e-6, so they agree to 2e-6; the radius crosses 1 there."""
-    from artefacts.c_export import SampledCompensator
+    from qlqg.artefacts.c_export import SampledCompensator
     from controller_fmu.model import compensator_from_design
-    from cosim.stability import largest_stable_step, loop_from_design
-    from studies.sampled import spectral_radius, stability_limit
+    from qlqg.cosim.stability import largest_stable_step, loop_from_design
+    from qlqg.studies.sampled import spectral_radius, stability_limit
 
     d = design_dict(build_dir)
     for kind in ("qlqg", "lqg"):
@@ -131,14 +131,14 @@ def test_the_stability_limit_with_delay_is_the_coupled_loops(build_dir):
 def _judge(build_dir):
     import design
 
-    from report.sampled_claims import Section2Claims
+    from qlqg.report.sampled_claims import Section2Claims
 
     return Section2Claims.of_design(design.read_design(build_dir / "design.json"))
 
 
 def _run(kind, deg, y_over_r, t):
-    from cosim.metrics import step_metrics
-    from studies.experiments import Experiment
+    from qlqg.cosim.metrics import step_metrics
+    from qlqg.studies.experiments import Experiment
 
     r = math.radians(deg)
     return Experiment(kind, deg, t, np.full(t.size, r), r * y_over_r, np.zeros(t.size), step_metrics(t, r, r * y_over_r))
@@ -153,10 +153,10 @@ def test_section_8_judges_by_section_2s_own_rows(build_dir):
 
     import design
 
-    from report.markdown import _claims_lines
-    from report.plant import claims_lines, is_paper_design
-    from report.sampled import judged_sentence
-    from report.sampled_claims import Section2Claims, row_verdict
+    from qlqg.report.markdown import _claims_lines
+    from qlqg.report.plant import claims_lines, is_paper_design
+    from qlqg.report.sampled import judged_sentence
+    from qlqg.report.sampled_claims import Section2Claims, row_verdict
 
     paper = design.read_design(build_dir / "design.json")
     box = dataclasses.replace(paper, options=dataclasses.replace(paper.options, rho=0.02))
@@ -183,7 +183,7 @@ def test_section_8_judges_by_section_2s_own_rows(build_dir):
 
 def test_a_stuck_run_has_no_settling_time_in_the_data(build_dir):
     """The stage's continuous LQG/LTR at 0.5 deg: peak y/r 1.1e-06, yet settling_time_own_s = 0.007."""
-    from studies.sampled import _judge_runs
+    from qlqg.studies.sampled import _judge_runs
 
     t = np.arange(2001) * 1e-3
     runs = {0.5: _run("lqg", 0.5, 1.1e-6 * (1.0 - np.exp(-t / 0.002)), t),
@@ -197,8 +197,8 @@ def test_a_stuck_run_has_no_settling_time_in_the_data(build_dir):
 
 
 def test_the_study_its_claims_and_its_report_section(build_dir, tmp_path):
-    from report.sampled import SAMPLED_FIGURE, sampled_figure, sampled_lines
-    from studies.sampled import sampled_study
+    from qlqg.report.sampled import SAMPLED_FIGURE, sampled_figure, sampled_lines
+    from qlqg.studies.sampled import sampled_study
 
     d = design_dict(build_dir)
     data = sampled_study(d, build_dir, judge=_judge(build_dir), rates_hz=(2000.0, 500.0), encoder_counts=1024)
@@ -250,7 +250,7 @@ def test_the_study_its_claims_and_its_report_section(build_dir, tmp_path):
 def test_an_integral_design_runs_the_same_way(tmp_path_factory):
     """The integral design's seven-state compensator (its prefilter inside the step) in the same loop:
     its continuous loop reproduces "no steady-state error", and so does the sampled one at 2 kHz."""
-    from studies.sampled import sampled_study
+    from qlqg.studies.sampled import sampled_study
 
     b = built_integral(tmp_path_factory)
     data = sampled_study(design_dict(b), b, judge=_judge(b), rates_hz=(2000.0,), kinds=("qlqg",))
@@ -264,10 +264,10 @@ def test_a_diverging_loop_is_a_result_not_a_failure(build_dir):
     """A user's own LQG/LTR linear gain (300 N.m.s/rad: its continuous loop grows while the load slides)
     diverges: the C loop stops once |y| passes 1e3 rad and leaves NaN, the runs are "diverged" with
     every number NaN, and no claim is judged or kept from them (constructed, not the stage's baseline)."""
-    from cosim.metrics import DIVERGED
+    from qlqg.cosim.metrics import DIVERGED
     from plant_fmu.model import SERVO_DEFAULTS
-    from studies.sampled import _case_runs, _judge_runs, keeps
-    from studies.sampled_loop import compile_compensators, loop_run
+    from qlqg.studies.sampled import _case_runs, _judge_runs, keeps
+    from qlqg.studies.sampled_loop import compile_compensators, loop_run
 
     d = design_dict(build_dir)
     d["lqg_ltr"]["linear_gain"] = 300.0
@@ -291,7 +291,7 @@ def test_a_diverging_loop_is_a_result_not_a_failure(build_dir):
 
 @pytest.mark.parametrize("bad", [3, 0, -8, 4.0, True, "64"])
 def test_bad_encoder_counts_are_refused_naming_the_value(bad):
-    from studies.sampled import check_encoder_counts
+    from qlqg.studies.sampled import check_encoder_counts
 
     with pytest.raises(ValueError, match=r"an integer >= 4, got " + repr(bad).replace(".", r"\.")):
         check_encoder_counts(bad)

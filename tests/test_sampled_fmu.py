@@ -1,4 +1,4 @@
-"""The drive's firmware as an FMU: ``qlqg build --sample-time TS`` (artefacts.sampled).
+"""The drive's firmware as an FMU: ``qlqg build --sample-time TS`` (qlqg.artefacts.sampled).
 
 The shared build (cosim_support.built) has ``sampled/`` at TS = 1 ms. Checked: the validators;
 the FMU's steps against the exported C loaded by ctypes, bit for bit (the same sources, flags
@@ -18,7 +18,7 @@ import sys
 import numpy as np
 import pytest
 
-from artefacts.sampled import SAMPLED, build_sampled_fmu
+from qlqg.artefacts.sampled import SAMPLED, build_sampled_fmu
 from c_export_support import c_loop, load_c
 from cosim_support import SAMPLE_TIME, assert_validators_clean, built, design_dict
 
@@ -108,7 +108,7 @@ def test_the_fmu_runs_the_exported_c_bit_for_bit(build_dir, tmp_path_factory, ki
 def test_cosim_with_the_firmware_fmu_is_the_drives_loop(build_dir, tmp_path_factory, kind):
     """``cosim.simulate`` with the firmware FMU and the native Plant.fmu at h = TS is the C's own loop
     with the plant (tests/c_export_support.c_loop), bit for bit: the same calls in the same order."""
-    from cosim.master import simulate
+    from qlqg.cosim.master import simulate
 
     lib, State, _ = load_c(design_dict(build_dir), kind, SAMPLE_TIME, "double", tmp_path_factory)
     res = simulate(controller=_path(build_dir, kind), plant=build_dir / "native" / "Plant.fmu", step_deg=5.0,
@@ -213,7 +213,7 @@ def test_the_integral_designs_firmware_fmu(tmp_path, tmp_path_factory):
 def test_the_master_refuses_a_step_size_that_is_no_multiple_before_the_run(build_dir, tmp_path):
     """Refused before any step (no partial result), naming the component, TS and a step that works;
     ``qlqg cosim`` then writes nothing."""
-    from cosim.master import simulate
+    from qlqg.cosim.master import simulate
 
     with pytest.raises(ValueError, match=r"component 'Controller' is firmware sampled at TS = 0.001 s: the step "
                                          r"size h = 0.0005 s must be a whole multiple of it \(e.g. h = 0.001 s\)"):
@@ -229,7 +229,7 @@ def test_the_master_refuses_a_step_size_that_is_no_multiple_before_the_run(build
 def test_the_step_check_warns_for_the_firmware_as_for_the_compensator(build_dir):
     """The firmware FMU carries the design (resources/design.json): the master's step check sees the same
     linearized loop as for the continuous compensator FMU (k exact segment maps = the flow over k TS)."""
-    from cosim.stability import check_step, loop_from_fmu
+    from qlqg.cosim.stability import check_step, loop_from_fmu
 
     for kind, twin in (("qlqg", "Controller.fmu"), ("lqg", "ControllerLQG.fmu")):
         firmware, compensator = loop_from_fmu(_path(build_dir, kind)), loop_from_fmu(build_dir / "native" / twin)

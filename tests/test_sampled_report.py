@@ -1,7 +1,7 @@
-"""Section 8's sentences and figure (report/sampled.py) on constructed study data: every sentence
+"""Section 8's sentences and figure (qlqg/report/sampled.py) on constructed study data: every sentence
 is a function of the values it speaks of, for the cases that contradicted it (issue 27: no claim
 judged, every case diverged, some diverged, a radius within rounding of 1). No build, no run:
-the data is :func:`studies.sampled.sampled_study`'s layout, filled by hand."""
+the data is :func:`qlqg.studies.sampled.sampled_study`'s layout, filled by hand."""
 from __future__ import annotations
 
 import copy
@@ -10,7 +10,7 @@ import re
 
 import pytest
 
-from cosim.metrics import diverged_metrics
+from qlqg.cosim.metrics import diverged_metrics
 
 AMPS = (0.5, 5.0, 50.0)
 RATES = (2000.0, 500.0)
@@ -65,7 +65,7 @@ def _data(kind="qlqg", *, judged=True, cont_diverged=False, divergent=None, limi
 
 
 def _text(data):
-    from report.sampled import sampled_lines
+    from qlqg.report.sampled import sampled_lines
 
     return "\n".join(sampled_lines(data))
 
@@ -167,7 +167,7 @@ def test_a_radius_within_rounding_of_1_is_not_judged():
 def test_the_stability_sentence_says_where_the_limit_is_against_the_grid():
     """"far beyond the grid, so ... the linear loop's stability is not the cause" was printed for
     any limit; a limit inside the grid says the rows beyond it are unstable."""
-    from report.sampled import stability_sentence
+    from qlqg.report.sampled import stability_sentence
 
     data = _data("qlqg", limit=0.0218)
     assert stability_sentence(data, "qlqg").endswith("beyond the grid's longest TS (2 ms).")   # nothing lost
@@ -179,7 +179,7 @@ def test_the_stability_sentence_says_where_the_limit_is_against_the_grid():
 
 
 def test_a_radius_prints_on_its_side_of_1():
-    from cosim.stability import format_radius
+    from qlqg.cosim.stability import format_radius
 
     for rho in (0.9999906, 1.0043, 1 - 4e-7, 1 + 3e-9, 0.982, 1.02, 0.999441):
         text = format_radius(rho)
@@ -196,7 +196,7 @@ def test_the_figure_clips_diverged_cases_and_draws_the_encoder():
     are drawn too."""
     import matplotlib.pyplot as plt
 
-    from report.sampled import sampled_axes
+    from qlqg.report.sampled import sampled_axes
 
     data = _data("qlqg")
     big = copy.deepcopy(data["cases"][-1])
@@ -222,7 +222,7 @@ def test_the_figure_clips_diverged_cases_and_draws_the_encoder():
 def test_a_diverged_continuous_loop_draws_no_line():
     import matplotlib.pyplot as plt
 
-    from report.sampled import sampled_axes
+    from qlqg.report.sampled import sampled_axes
 
     fig, axes = sampled_axes(_data("lqg", cont_diverged=True, diverged=AMPS, keeps=None,
                                    claims={c: None for c in NAMES["lqg"]}, divergent=14.1))
@@ -235,7 +235,7 @@ def test_a_diverged_continuous_loop_draws_no_line():
 
 
 def test_keeps_and_the_largest_ts_judge_only_judged_claims_of_runs_that_did_not_diverge():
-    from studies.sampled import keeps, largest_ts
+    from qlqg.studies.sampled import keeps, largest_ts
 
     assert keeps({"a": True, "b": False}, []) is None            # nothing judged: nothing kept or lost
     assert keeps({"a": None, "b": None}, ["a"]) is None           # a diverged case: no verdict
@@ -247,7 +247,7 @@ def test_keeps_and_the_largest_ts_judge_only_judged_claims_of_runs_that_did_not_
 
 
 def test_the_largest_ts_names_what_ended_it():
-    from report.sampled import largest_ts_sentence
+    from qlqg.report.sampled import largest_ts_sentence
 
     data = _data("qlqg")
     data["largest_TS"]["qlqg"] = {"delay 0": 5e-4, "delay 1": None}
@@ -295,7 +295,7 @@ def test_a_row_not_told_stable_keeps_no_claim_whatever_its_data_says():
 
 
 def test_the_study_keeps_nothing_on_a_row_not_told_stable_and_ends_the_largest_ts_there():
-    from studies.sampled import _end, keeps, largest_ts
+    from qlqg.studies.sampled import _end, keeps, largest_ts
 
     judged = ["no overshoot for any input"]
     verdicts = {"no overshoot for any input": True}
@@ -318,7 +318,7 @@ def test_the_study_keeps_nothing_on_a_row_not_told_stable_and_ends_the_largest_t
 
 
 def test_a_marginal_regime_is_called_marginal_never_stable():
-    from report.sampled import stability_sentence
+    from qlqg.report.sampled import stability_sentence
 
     data = _marginal_qlqg()
     data["regimes"]["qlqg"].append({"s_c": 54.56, "s_p": 0.0, "regime": "sliding", "outer": False, "R": None,
@@ -341,8 +341,8 @@ def test_a_marginal_loop_has_no_stability_limit():
     real part is within rounding of 0, so no TS is told stable; with a little damping it is stable."""
     import numpy as np
 
-    from cosim.stability import LinearLoop
-    from studies.sampled import regimes, stability_limit
+    from qlqg.cosim.stability import LinearLoop
+    from qlqg.studies.sampled import regimes, stability_limit
 
     def loop(b):
         A0 = np.array([[0.0, 1.0], [-4.0e6, -b]])               # the gear's mode at 2000 rad/s
@@ -364,7 +364,7 @@ def test_a_stuck_run_is_stuck_in_the_table_and_the_figure_never_a_settling_time(
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from report.sampled import sampled_axes
+    from qlqg.report.sampled import sampled_axes
 
     data = _data("lqg")
     held = dict(_metrics(error=0.9999989), settling_time_s=math.nan, settling_time_own_s=0.007, peak=1.13e-06,
@@ -393,7 +393,7 @@ def test_a_stuck_run_is_stuck_in_the_table_and_the_figure_never_a_settling_time(
 def test_a_run_not_at_rest_has_no_ripple_at_rest():
     """The robot with integral action: the load held at 0.5 deg while the integrator ramps u from -0.027
     to -0.005 N.m; its "ripple at rest" (13.9 %) was the ramp."""
-    from studies.sampled import rest_state
+    from qlqg.studies.sampled import rest_state
 
     data = _data("qlqg")
     data["encoder_counts"] = 1024
@@ -429,7 +429,7 @@ def test_a_run_not_at_rest_has_no_ripple_at_rest():
 def test_an_integral_design_names_its_compensators_so_everywhere():
     import matplotlib.pyplot as plt
 
-    from report.sampled import sampled_axes
+    from qlqg.report.sampled import sampled_axes
 
     data = _data("qlqg")
     data["integral"] = True
@@ -448,7 +448,7 @@ def test_an_integral_design_names_its_compensators_so_everywhere():
 def test_units_go_on_numbers_and_a_segment_passed_through_is_named_beside_every_stable():
     """ "settling not settled s -> not settled s"; "Every case is stable in the linearization" next to
     "the continuous loop itself is unstable (+32 1/s)" for a table segment."""
-    from report.sampled import delay_cost, radius_verdict
+    from qlqg.report.sampled import delay_cost, radius_verdict
 
     data = _data("qlqg")
     for c in data["cases"]:

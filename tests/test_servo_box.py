@@ -218,7 +218,7 @@ def test_an_R_without_a_fixed_point_is_dropped_and_said(tmp_path, capsys):
     d = design.read_design(out)
     assert d.dropped == tuple(dropped) and [op.R for op in d.operating_points] == [10.0 ** -k for k in range(1, 7)]
     # the report says it too
-    from report.markdown import dropped_lines
+    from qlqg.report.markdown import dropped_lines
     text = "\n".join(dropped_lines(d))
     assert "| 1e-07 | no fixed point" in text and "keeps R = 0.1, 0.01, 0.001, 0.0001, 1e-05, 1e-06" in text
     # the iteration itself names the cause
@@ -297,7 +297,7 @@ def test_qlqg_run_is_honest_for_servos_of_the_box(name, tmp_path, capsys):
     assert len(list((out / "experiments").glob("*.csv"))) == 6
     for csv in (out / "experiments").glob("*.csv"):          # nothing diverged, by the data itself
         data = np.genfromtxt(csv, delimiter=",", names=True)
-        from cosim.metrics import diverged
+        from qlqg.cosim.metrics import diverged
         assert not diverged(data["r"], data["y"]), csv.name
     head = report.split("## 0.")[0]
     assert "failed" not in head and "diverged" not in head.lower(), head
@@ -322,7 +322,7 @@ def test_a_zero_variance_rounded_below_zero_is_zero_but_a_negative_one_is_not():
     p = design.servo_plant(J_m=1.3707761813977308e-05, B_m=6.671725567840982e-07, N_G=15.332271943037227,
                            K_G=8909125.664966684, J_L=6.717763852279394, T_c=8.906266194019295)
     d = design.design(p, specs=False)
-    from studies.validation import predictions
+    from qlqg.studies.validation import predictions
 
     preds = predictions(d, d.span_R(), ("qlqg", "lqg"), step_size=1e-3)
     assert len(preds) == 2 * len(d.span_R())

@@ -27,8 +27,8 @@ OLD_CLAIM = "of the QLQG/LTR paper's position servo"
 @pytest.fixture(scope="module")
 def other(tmp_path_factory):
     """Design, pythonfmu FMUs and SSPs of the other servo (no native build: not needed here)."""
-    from artefacts.build import build_controllers, build_plant
-    from cosim.ssp import write_servo_ssp
+    from qlqg.artefacts.build import build_controllers, build_plant
+    from qlqg.cosim.ssp import write_servo_ssp
 
     out = tmp_path_factory.mktemp("other-servo")
     d = design.design(design.servo_plant(**OTHER), R=(1e-2, 1e-4, 1e-6))
@@ -73,7 +73,7 @@ def test_fmu_descriptions_name_the_servo_they_carry(other, fmu):
 
 
 def test_paper_servo_plant_fmu_says_it_is_the_papers(tmp_path):
-    from artefacts.build import build_plant
+    from qlqg.artefacts.build import build_plant
 
     build_plant(tmp_path, SERVO_DEFAULTS)
     assert "(the QLQG/LTR paper's servo, section 3)" in _root(tmp_path / "Plant.fmu").get("description")
@@ -93,7 +93,7 @@ def test_z1_tracks_y_minus_r_in_closed_loop(other):
 
     The two readings (estimate of theta_L = y, or of theta_L - r = y - r) differ by r, so the
     decision boundary is |r|/2 from each."""
-    from cosim.master import simulate
+    from qlqg.cosim.master import simulate
 
     _, out = other
     res = simulate(out / "ServoLoop.ssp", step_deg=50.0, stop_time=2.0, step_size=1e-3)
@@ -106,7 +106,7 @@ def test_z1_tracks_y_minus_r_in_closed_loop(other):
 
 
 def test_native_descriptions_name_the_servo(other):
-    from artefacts.native import native_model_description
+    from qlqg.artefacts.native import native_model_description
 
     d, out = other
     data = design.design_to_dict(d)
@@ -123,15 +123,15 @@ def test_native_descriptions_name_the_servo(other):
 # ---------------------------------------------------------------------------- verdicts
 @pytest.fixture(scope="module")
 def stuck_runs(other):
-    from studies.experiments import run_experiment
+    from qlqg.studies.experiments import run_experiment
 
     d, out = other
     return d, [run_experiment(out, c, a) for c in ("lqg", "qlqg") for a in (0.5, 50.0)]
 
 
 def test_a_response_that_never_moves_is_called_stuck(stuck_runs):
-    from cosim.metrics import SETTLING_THRESHOLD
-    from report.markdown import deadband, never_moves, render_report
+    from qlqg.cosim.metrics import SETTLING_THRESHOLD
+    from qlqg.report.markdown import deadband, never_moves, render_report
 
     d, exps = stuck_runs
     small = next(e for e in exps if e.controller == "lqg" and e.amplitude_deg == 0.5)
@@ -150,7 +150,7 @@ def test_a_response_that_never_moves_is_called_stuck(stuck_runs):
 
 
 def test_stuck_steps_are_left_out_of_the_overshoot_verdict(stuck_runs):
-    from report.markdown import never_moves, overshoot_row
+    from qlqg.report.markdown import never_moves, overshoot_row
 
     _, exps = stuck_runs
     lqg = [e for e in exps if e.controller == "lqg"]

@@ -187,7 +187,7 @@ def own():
 def test_figures_draw_the_designs_own_bounds(own, tmp_path):
     import numpy as np
 
-    from report import figures as F
+    from qlqg.report import figures as F
 
     w = np.logspace(-2, 4, 200)
     fig = F.fig_specs(own, tmp_path / "s.png", w)
@@ -210,7 +210,7 @@ def test_figures_draw_the_designs_own_bounds(own, tmp_path):
 def test_report_states_and_uses_the_own_bounds():
     """The paper's servo and method with own bounds: section 1 compares with the paper, and its
     spec table checks the own bounds."""
-    from report.markdown import render_report
+    from qlqg.report.markdown import render_report
 
     text = render_report(design.design(spec_bounds=OWN), [])
     assert "This is the paper's servo: section 1 compares" in text
@@ -222,7 +222,7 @@ def test_report_states_and_uses_the_own_bounds():
 
 
 def test_report_of_another_servo_names_the_failing_operating_points(tmp_path):
-    from report.markdown import render_report
+    from qlqg.report.markdown import render_report
 
     d = design.design(design.servo_plant(T_c=0.2, J_L=0.08), R=R3)
     text = render_report(d, [])

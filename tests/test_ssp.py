@@ -1,7 +1,7 @@
 """ServoLoop.ssp: SSP 1.0 schema validity, topology and parameter bindings, atomic writing, and
 independent engines loading it unmodified (FMPy's fmpy.ssp.simulate_ssp, libcosim through
 libcosimpy, ecos through ecospy; plus an fmu-manipulation-toolbox container of the loop run by
-fmpy.simulate_fmu) agreeing with cosim.master."""
+fmpy.simulate_fmu) agreeing with qlqg.cosim.master."""
 from __future__ import annotations
 
 import math
@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.master import StepInput, simulate
-from cosim.ssp import Connection, SSPError, read_ssp, servo_system, write_servo_ssp, write_ssp
+from qlqg.cosim.master import StepInput, simulate
+from qlqg.cosim.ssp import Connection, SSPError, read_ssp, servo_system, write_servo_ssp, write_ssp
 
 from cosim_support import built
 
@@ -141,7 +141,7 @@ def _fmpy(ssp):
     labelled with the step's start time and holds the values after the step."""
     from fmpy.ssp.simulation import simulate_ssp
 
-    from cosim.ssp import fmpy_parameter_set
+    from qlqg.cosim.ssp import fmpy_parameter_set
 
     res = simulate_ssp(str(ssp), stop_time=N * H, step_size=H, parameter_set=fmpy_parameter_set(ssp))
     return {"time": res["time"] + H, "Plant.theta_L": res["Plant.theta_L"], "Controller.u": res["Controller.u"]}
@@ -162,7 +162,7 @@ def other_plant_ssps(build_dir, tmp_path_factory):
     """SSPs binding a servo other than the one in Plant.fmu's start values (T_c = 0.2, J_L = 0.08,
     the paper's FMUs otherwise) and commands of 0.5 and 50 deg: an engine that ignored the
     bindings would run another loop."""
-    from cosim.ssp import write_servo_ssp
+    from qlqg.cosim.ssp import write_servo_ssp
 
     d = tmp_path_factory.mktemp("bound")
     plant = {**design_dict_of(build_dir)["plant"], "T_c": 0.2, "J_L": 0.08}
@@ -210,12 +210,12 @@ def test_bindings_change_the_loop(build_dir, other_plant_ssps):
 
 def test_container_fmu_agrees(build_dir, tmp_path):
     """fmu-manipulation-toolbox's fmucontainer builds one FMU from the servo loop with system
-    connectors r, y, u (:func:`cosim.ssp.servo_view` written by the generic writer; fmucontainer
+    connectors r, y, u (:func:`qlqg.cosim.ssp.servo_view` written by the generic writer; fmucontainer
     ignores SSV parameter bindings, so it gets the command as a system input instead); FMPy's
     simulate_fmu runs it with r as an input table."""
     import fmpy
 
-    from cosim.ssp import servo_view
+    from qlqg.cosim.ssp import servo_view
 
     work = tmp_path / "container"
     work.mkdir()

@@ -1,4 +1,4 @@
-"""The step-size check of the coupled loop (cosim/stability.py) against the real co-simulation."""
+"""The step-size check of the coupled loop (qlqg/cosim/stability.py) against the real co-simulation."""
 from __future__ import annotations
 
 import json
@@ -29,14 +29,14 @@ def test_the_discrete_loop_is_the_masters_coupling(build_dir, algorithm, monkeyp
 
     The loop matrix is built by ``LinearLoop.discrete`` from the FMUs' own zero-order holds
     (``AffineFlow.transition``: Pade(13) on the balanced augmented matrix), so that both sides
-    step the same transitions and differ by rounding alone. ``cosim.stability._zoh`` takes the
+    step the same transitions and differ by rounding alone. ``qlqg.cosim.stability._zoh`` takes the
     exponential of the unbalanced matrix (||A_p h||_1 ~ 4e4): its small entries are only good
     to ~1e-7 relative, and which 1e-7 depends on the BLAS kernel (this test failed at rtol=1e-7
     under OPENBLAS_CORETYPE=Haswell/Zen); that is the stability check's business, not the
     coupling's, whose spectral radius it only needs.
     """
-    from cosim import stability
-    from cosim.master import simulate
+    from qlqg.cosim import stability
+    from qlqg.cosim.master import simulate
     from plant_fmu.flow import AffineFlow
 
     def fmu_zoh(A, B, h):
@@ -99,8 +99,8 @@ def _propagated_rounding_bound(A, b, W, level):
 def test_the_predicted_limit_separates_stable_and_diverging_runs(build_dir, fmu, algorithm):
     """Just below the predicted largest stable h the nonlinear co-simulation settles, at 1.5 x
     the limit it diverges (10 s, steps of 5 and 50 deg)."""
-    from cosim.master import simulate
-    from cosim.stability import check_step, diverged, largest_stable_step, loop_from_fmu
+    from qlqg.cosim.master import simulate
+    from qlqg.cosim.stability import check_step, diverged, largest_stable_step, loop_from_fmu
 
     loop = loop_from_fmu(build_dir / fmu)
     limit, _ = largest_stable_step(loop, algorithm)
@@ -119,7 +119,7 @@ def test_the_predicted_limit_separates_stable_and_diverging_runs(build_dir, fmu,
 
 
 def test_default_step_is_fine_and_checks_name_the_largest_stable_step(build_dir):
-    from cosim.stability import check_step, loop_from_fmu
+    from qlqg.cosim.stability import check_step, loop_from_fmu
 
     for fmu in ("Controller.fmu", "ControllerLQG.fmu"):
         loop = loop_from_fmu(build_dir / fmu)
@@ -132,7 +132,7 @@ def test_default_step_is_fine_and_checks_name_the_largest_stable_step(build_dir)
 
 
 def test_diverged():
-    from cosim.stability import diverged
+    from qlqg.cosim.stability import diverged
 
     t = np.linspace(0, 2, 201)
     r = np.full_like(t, 0.1)
@@ -159,7 +159,7 @@ def test_cosim_warns_before_a_large_step_and_flags_the_divergence(build_dir, tmp
     assert p.returncode == 1, p.stderr           # a diverged run is a failure, never exit 0
     warn, *rest = p.stderr.splitlines()
     assert warn.startswith("qlqg cosim: warning: the coupled loop is unstable at h = 0.5 s")
-    from cosim.stability import largest_stable_step, loop_from_fmu
+    from qlqg.cosim.stability import largest_stable_step, loop_from_fmu
 
     limit, _ = largest_stable_step(loop_from_fmu(build_dir / "Controller.fmu"), "jacobi")
     assert f"largest stable step is h = {limit:.3g} s" in warn
@@ -177,7 +177,7 @@ def test_cosim_warns_before_a_large_step_and_flags_the_divergence(build_dir, tmp
 def test_native_compensators_carry_the_design_so_the_step_check_runs(build_dir, tmp_path):
     # native/ServoLoop.ssp at an unstable h was run without a word: the native FMUs held no
     # design resource, so the check had nothing to linearize
-    from cosim.stability import largest_stable_step, loop_from_fmu
+    from qlqg.cosim.stability import largest_stable_step, loop_from_fmu
 
     for fmu in ("Controller.fmu", "ControllerLQG.fmu"):
         native, python = loop_from_fmu(build_dir / "native" / fmu), loop_from_fmu(build_dir / fmu)
@@ -193,7 +193,7 @@ def test_native_compensators_carry_the_design_so_the_step_check_runs(build_dir, 
 
 def test_the_step_warning_says_what_its_friction_gains_are(build_dir):
     # "linearized with friction gains s_c = 0, s_p = 0" named two symbols a user never met
-    from cosim.stability import check_step, loop_from_fmu
+    from qlqg.cosim.stability import check_step, loop_from_fmu
 
     msg = check_step(loop_from_fmu(build_dir / "Controller.fmu"), 0.5, "jacobi").message()
     assert "friction slopes [N.m.s/rad]: the compensator's s_c = " in msg and ", the plant's s_p = " in msg, msg
@@ -202,7 +202,7 @@ def test_the_step_warning_says_what_its_friction_gains_are(build_dir):
 def test_the_step_message_is_computed_from_its_numbers():
     """Issue 27, item 4: at h = 0.05 s, beyond its own "largest stable step is h = 0.0218 s", the
     warning said "spectral radius 1, within a factor 2 of instability"."""
-    from cosim.stability import StepCheck
+    from qlqg.cosim.stability import StepCheck
 
     beyond = StepCheck(0.05, "jacobi", "qlqg", 0.9999906, True, 0.0218, (0.0, 0.0))
     msg = beyond.message()
@@ -235,7 +235,7 @@ def test_a_loop_unstable_while_the_load_slides_is_unstable_at_every_step(build_d
     """Issue 27, item 2: a compensator whose continuous loop is unstable with the plant sliding
     (s_p = 0) was left out of the pairs, so the stage's diverging LQG/LTR read "stable". A user's own
     linear gain (here 300 N.m.s/rad on the paper's servo) makes the same regime, constructed."""
-    from cosim.stability import check_step, largest_stable_step, loop_from_design
+    from qlqg.cosim.stability import check_step, largest_stable_step, loop_from_design
     from cosim_support import design_dict
 
     d = design_dict(build_dir)
@@ -259,7 +259,7 @@ def test_the_linearizations_are_the_regimes_the_loop_meets(build_dir):
     points with their describing gains; not the old cross pairs (s_p a slope of the compensator's
     table). The steep middle segment is locally unstable on the paper's servo and left out of the
     step check; the outer one (beyond the table, slope 0) decides boundedness and is stable."""
-    from cosim.stability import loop_from_design
+    from qlqg.cosim.stability import loop_from_design
     from cosim_support import design_dict
 
     d = design_dict(build_dir)
@@ -282,7 +282,7 @@ def test_the_linearizations_are_the_regimes_the_loop_meets(build_dir):
 def test_a_radius_within_its_rounding_of_1_is_marginal_not_unstable():
     # review of issue 27: an undamped gear (B_m = 0; the TFL cancels its mode, the loop leaves it
     # undamped) gave "spectral radius 1 + 6.7e-16 > 1": rounding, called unstable
-    from cosim.stability import StepCheck, _side
+    from qlqg.cosim.stability import StepCheck, _side
 
     assert _side(1.0 + 6.7e-16, 1e-12).startswith("= 1 within its rounding")
     assert _side(1.0 + 5.6e-6, 1e-12) == "> 1" and _side(0.999, 1e-12) == "< 1"

@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from studies.sweep import cases as C
-from studies.sweep.sweep import RESULT_COLUMNS, ResultFile, SweepError, read_results
+from qlqg.studies.sweep import cases as C
+from qlqg.studies.sweep.sweep import RESULT_COLUMNS, ResultFile, SweepError, read_results
 
 NOMINAL = {"T_c": 0.1, "J_L": 0.0426, "K_G": 6000.0, "B_m": 2e-4}
 
@@ -91,7 +91,7 @@ def test_plant_samples_reject_bad_arguments():
 
 
 def _ids_in_subprocess(seed_env):
-    code = ("from studies.sweep.cases import make_cases, sample_plants;"
+    code = ("from qlqg.studies.sweep.cases import make_cases, sample_plants;"
             f"p = sample_plants({NOMINAL!r}, {{'T_c': 0.2}}, 3, seed=7);"
             "print(','.join(c.case_id for c in make_cases([0.5, 5.0], ['qlqg', 'lqg'], p, fmu_hashes={'qlqg': 'a', 'lqg': 'b'})))")
     env = {**os.environ, "PYTHONHASHSEED": seed_env}
@@ -188,7 +188,7 @@ def test_result_file_refuses_other_files_and_a_second_writer(tmp_path):
 
 
 def test_sweep_figures_from_a_result_table(tmp_path):
-    from report.sweep_figures import plot_monte_carlo_spread, plot_sweep
+    from qlqg.report.sweep_figures import plot_monte_carlo_spread, plot_sweep
 
     path = tmp_path / "r.csv"
     with ResultFile(path) as f:
@@ -220,7 +220,7 @@ VENV_BIN = Path(sys.executable).parent
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
-    """A design and the FMUs built from it by ``artefacts.pipeline.build_all`` (shared per session)."""
+    """A design and the FMUs built from it by ``qlqg.artefacts.pipeline.build_all`` (shared per session)."""
     import cosim_support
 
     return cosim_support.built(tmp_path_factory)
@@ -277,9 +277,9 @@ def _csv_rows(path):
 def test_sweep_on_a_local_cluster_of_two_workers(built, tmp_path):
     import io
 
-    from cosim import master
-    from studies import experiments
-    from studies.sweep.sweep import run_sweep
+    from qlqg.cosim import master
+    from qlqg.studies import experiments
+    from qlqg.studies.sweep.sweep import run_sweep
 
     out = tmp_path / "sweep.csv"
     bar = io.StringIO()
@@ -328,7 +328,7 @@ def test_sweep_on_a_local_cluster_of_two_workers(built, tmp_path):
 
 
 def test_a_failed_case_is_recorded_and_the_sweep_goes_on(built, tmp_path, dask_cli_cluster):
-    from studies.sweep.sweep import load_fmus, run_cases
+    from qlqg.studies.sweep.sweep import load_fmus, run_cases
 
     bundle = load_fmus(built, ["qlqg"])
     nominal = _plant_start_values(built / "Plant.fmu")
@@ -357,7 +357,7 @@ def test_a_failed_case_is_recorded_and_the_sweep_goes_on(built, tmp_path, dask_c
 
 def test_an_interrupted_sweep_resumes_without_redoing_finished_cases(built, tmp_path,
                                                                       dask_cli_cluster):
-    from studies.sweep.sweep import run_sweep
+    from qlqg.studies.sweep.sweep import run_sweep
 
     out = tmp_path / "sweep.csv"
     kw = dict(controllers=("qlqg", "lqg"), stop_time=STOP, scheduler=dask_cli_cluster,
@@ -535,7 +535,7 @@ def _mc_table(tmp_path, n_samples, designs=("d0",)):
 
 
 def test_sweep_figures_state_bounds_spread_and_use_one_design(tmp_path):
-    from report.sweep_figures import draw_metrics_vs_amplitude, draw_monte_carlo_spread, plot_sweep
+    from qlqg.report.sweep_figures import draw_metrics_vs_amplitude, draw_monte_carlo_spread, plot_sweep
 
     t = _mc_table(tmp_path, 3, designs=("old", "d0"))
     fig = draw_monte_carlo_spread(t, bounds={"T_c": 0.2, "J_L": 0.1})
@@ -572,7 +572,7 @@ def test_each_row_records_the_design_the_controller_fmu_carries(built):
     import hashlib
     import zipfile
 
-    from studies.sweep.sweep import build_cases, load_fmus
+    from qlqg.studies.sweep.sweep import build_cases, load_fmus
 
     bundle = load_fmus(built, ["qlqg", "lqg"])
     with zipfile.ZipFile(built / "Controller.fmu") as zf:
@@ -608,7 +608,7 @@ def test_qlqg_sweep_warns_of_a_step_size_that_makes_the_loop_unstable(built, tmp
 
 
 def _case(bundle, controller, stop_time, step_size, deg=5.0):
-    from studies.sweep.sweep import _case_dict, build_cases
+    from qlqg.studies.sweep.sweep import _case_dict, build_cases
 
     return _case_dict(bundle, build_cases(bundle, amplitudes_deg=[deg], controllers=(controller,),
                                           stop_time=stop_time, step_size=step_size)[0])
@@ -619,11 +619,11 @@ def test_not_settled_and_diverged_are_one_convention_in_every_output(built, tmp_
     every metric so (issue 27, items 3 and 16: the sweep's CSV had inf, and "ok" at 8e14 %)."""
     import pyarrow.parquet as pq
 
-    from cosim.metrics import step_metrics
+    from qlqg.cosim.metrics import step_metrics
     from qlqg.cli import main
-    from studies.sweep.fmus import _worker_fmu_paths
-    from studies.sweep.parquet import ParquetResults
-    from studies.sweep.sweep import load_fmus, run_case
+    from qlqg.studies.sweep.fmus import _worker_fmu_paths
+    from qlqg.studies.sweep.parquet import ParquetResults
+    from qlqg.studies.sweep.sweep import load_fmus, run_case
 
     bundle = load_fmus(built, ["qlqg", "lqg"])
     paths = _worker_fmu_paths(bundle)
@@ -676,7 +676,7 @@ def test_a_task_returns_its_rows_after_batch_seconds_and_the_rest_goes_on(built,
     rest of its batch runs as a new task; fast cases keep their batch whole."""
     from distributed import Client, get_task_stream
 
-    from studies.sweep.sweep import build_cases, load_fmus, run_cases
+    from qlqg.studies.sweep.sweep import build_cases, load_fmus, run_cases
 
     bundle = load_fmus(built, ["qlqg"])
     cases = build_cases(bundle, amplitudes_deg=[1.0, 2.0, 3.0], controllers=("qlqg",), stop_time=0.05)
@@ -696,7 +696,7 @@ def test_a_task_returns_its_rows_after_batch_seconds_and_the_rest_goes_on(built,
 def test_trajectory_figure_draws_percentile_bands_only_from_10_samples(tmp_path):
     """As the metric figures: with 3 samples each trajectory is drawn (no median, no 10-90 %
     band of three curves); with 10, the median and the bands."""
-    from report.trace_figures import draw_trajectory_bands
+    from qlqg.report.trace_figures import draw_trajectory_bands
 
     t = np.linspace(0.0, 0.5, 21)
     for n, banded in ((3, False), (10, True)):

@@ -16,8 +16,8 @@ import time
 import numpy as np
 import pytest
 
-from studies.sweep import cases as C
-from studies.sweep.sweep import read_results
+from qlqg.studies.sweep import cases as C
+from qlqg.studies.sweep.sweep import read_results
 
 STOP = 0.5
 
@@ -34,7 +34,7 @@ def built(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def client():
-    from studies.sweep.sweep import dask_client
+    from qlqg.studies.sweep.sweep import dask_client
 
     with dask_client(workers=1) as (c, _):
         yield c
@@ -45,7 +45,7 @@ def _key(row):
 
 
 def test_native_and_pythonfmu_sweeps_give_the_same_metrics(built, tmp_path, client):
-    from studies.sweep.sweep import build_cases, load_fmus, run_cases
+    from qlqg.studies.sweep.sweep import build_cases, load_fmus, run_cases
 
     tables = {}
     for kind in ("native", "python"):
@@ -70,7 +70,7 @@ def test_native_and_pythonfmu_sweeps_give_the_same_metrics(built, tmp_path, clie
 
 @pytest.mark.parametrize("kind", ["native", "python"])
 def test_a_reused_instance_gives_bitwise_the_result_of_a_fresh_one(built, kind):
-    from cosim import master
+    from qlqg.cosim import master
 
     d = built / ("native" if kind == "native" else "")
     ctrl, plant = d / "Controller.fmu", d / "Plant.fmu"
@@ -125,8 +125,8 @@ class HangingPlant(Fmi2Slave):
 
 @pytest.fixture(scope="module")
 def hanging_bundle(built, tmp_path_factory):
-    from artefacts.build import build_fmu
-    from studies.sweep.sweep import FmuBundle
+    from qlqg.artefacts.build import build_fmu
+    from qlqg.studies.sweep.sweep import FmuBundle
     from cosim_support import declare_no_feedthrough
 
     tmp = tmp_path_factory.mktemp("hang")
@@ -148,7 +148,7 @@ def _hang_cases(bundle, n_good):
 
 def test_a_hanging_case_is_timed_out_and_recorded_while_the_others_finish(hanging_bundle,
                                                                           tmp_path, client):
-    from studies.sweep.sweep import run_cases
+    from qlqg.studies.sweep.sweep import run_cases
 
     good, hang = _hang_cases(hanging_bundle, 3)
     cases = [good[0], hang, *good[1:]]
@@ -166,8 +166,8 @@ def test_a_hanging_case_is_timed_out_and_recorded_while_the_others_finish(hangin
 
 
 def test_a_killed_case_process_fails_only_its_case(built):
-    from studies.sweep.case_runner import CaseRunner
-    from studies.sweep.sweep import _case_dict, build_cases, load_fmus
+    from qlqg.studies.sweep.case_runner import CaseRunner
+    from qlqg.studies.sweep.sweep import _case_dict, build_cases, load_fmus
 
     bundle = load_fmus(built, ("qlqg",), "python")     # a 60 s case lasts seconds (native: ~0.1 s)
     cases = build_cases(bundle, amplitudes_deg=[5.0, 50.0], controllers=("qlqg",), stop_time=60.0)
@@ -189,7 +189,7 @@ def test_a_killed_case_process_fails_only_its_case(built):
 
 def test_a_dask_worker_killed_mid_sweep_costs_nothing(built, tmp_path):
     """The killed worker's task is run again by the restarted worker; every case once, ok."""
-    from studies.sweep.sweep import dask_client, run_sweep
+    from qlqg.studies.sweep.sweep import dask_client, run_sweep
 
     out = tmp_path / "k.csv"
     with dask_client(workers=1) as (c, _):
@@ -218,8 +218,8 @@ def test_a_dask_worker_killed_mid_sweep_costs_nothing(built, tmp_path):
 def test_a_parquet_sweep_interrupted_and_resumed_holds_each_case_once(built, tmp_path, client):
     import pyarrow.parquet as pq
 
-    from studies.sweep.sweep import build_cases, load_fmus, run_cases
-    from studies.sweep.parquet import ParquetResults, read_table, read_traces
+    from qlqg.studies.sweep.sweep import build_cases, load_fmus, run_cases
+    from qlqg.studies.sweep.parquet import ParquetResults, read_table, read_traces
 
     bundle = load_fmus(built, ("qlqg", "lqg"), "native")
     cases = build_cases(bundle, amplitudes_deg=[0.5, 5.0, 50.0], controllers=("qlqg", "lqg"),
@@ -264,8 +264,8 @@ def test_a_parquet_sweep_interrupted_and_resumed_holds_each_case_once(built, tmp
 
 
 def test_parquet_options_are_checked(built, tmp_path):
-    from studies.sweep.sweep import SweepError, run_sweep
-    from studies.sweep.parquet import ParquetResults
+    from qlqg.studies.sweep.sweep import SweepError, run_sweep
+    from qlqg.studies.sweep.parquet import ParquetResults
 
     with pytest.raises(ValueError, match="save_traces needs a Parquet result"):
         run_sweep(built, tmp_path / "r.csv", save_traces=5)
@@ -281,7 +281,7 @@ def test_parquet_options_are_checked(built, tmp_path):
 
 @pytest.mark.parametrize("kind", ["native"])   # (pythonfmu FMUs always run the Python loop)
 def test_the_c_loop_gives_bitwise_the_python_loop(built, kind, monkeypatch):
-    from cosim import lean_loop, master
+    from qlqg.cosim import lean_loop, master
 
     if lean_loop.library() is None:
         pytest.skip("the C loop is not available here (not Linux x86_64, or zig could not compile)")
@@ -300,7 +300,7 @@ def test_the_c_loop_gives_bitwise_the_python_loop(built, kind, monkeypatch):
 
 
 def test_default_batch_size():
-    from studies.sweep.sweep import MAX_TASKS, default_batch_size
+    from qlqg.studies.sweep.sweep import MAX_TASKS, default_batch_size
 
     assert default_batch_size(8, 2) == 1 and default_batch_size(40, 1) == 2
     assert default_batch_size(200, 1) == 10 and default_batch_size(10**6, 100) == 500
@@ -309,7 +309,7 @@ def test_default_batch_size():
 
 def test_qlqg_sweep_cli_writes_parquet_with_traces_and_their_figure(built, tmp_path, capsys):
     from qlqg.cli import main
-    from studies.sweep.parquet import read_traces
+    from qlqg.studies.sweep.parquet import read_traces
 
     out = tmp_path / "s.parquet"
     argv = ["sweep", "--build", str(built), "--amplitudes-deg", "0.5,50", "--controllers", "qlqg",
@@ -333,7 +333,7 @@ def test_a_parquet_sweep_terminated_mid_run_resumes_with_each_case_once(built, t
     import subprocess
     import sys
 
-    from studies.sweep.parquet import read_table
+    from qlqg.studies.sweep.parquet import read_table
 
     out = tmp_path / "t.parquet"
     argv = [sys.executable, "-m", "qlqg.cli", "sweep", "--build", str(built), "--workers", "1",

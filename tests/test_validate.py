@@ -1,4 +1,4 @@
-"""``qlqg validate`` (studies.validation) on a real Dask LocalCluster, with short runs."""
+"""``qlqg validate`` (qlqg.studies.validation) on a real Dask LocalCluster, with short runs."""
 import json
 
 import pytest
@@ -125,9 +125,9 @@ def test_validate_unreachable_scheduler_exits_1(built, tmp_path, capsys):
 
 
 def test_a_failing_run_is_recorded_with_its_error_not_raised(built):
-    from studies import montecarlo as mc
-    from studies.sweep.sweep import load_fmus
-    from studies.validation import _task
+    from qlqg.studies import montecarlo as mc
+    from qlqg.studies.sweep.sweep import load_fmus
+    from qlqg.studies.validation import _task
 
     bundle = load_fmus(built, ("lqg",))
     bad = mc.RunSpec(controller="lqg", R=1e-4, seed=0, duration=0.2, warmup=0.0, step_size=1e-3, batches=2,
@@ -140,8 +140,8 @@ def test_a_linear_plant_design_runs_its_own_plant_and_matches(tmp_path):
     """A T_c = 0 design: every run sets the design's plant on Plant.fmu (whatever its start
     values), so the load never sticks, the friction's gain is 0, and sigma is predicted."""
     import design
-    from artefacts.pipeline import build_all
-    from studies.validation import run_validation
+    from qlqg.artefacts.pipeline import build_all
+    from qlqg.studies.validation import run_validation
 
     d = design.design(design.servo_plant(T_c=0.0), R=(1e-2, 1e-5), specs=False)
     design.write_design(d, tmp_path / "design.json")
@@ -157,7 +157,7 @@ def test_a_linear_plant_design_runs_its_own_plant_and_matches(tmp_path):
 
 
 def test_run_store_is_locked_against_a_second_writer(tmp_path):
-    from studies.validation import RunStore, ValidationError
+    from qlqg.studies.validation import RunStore, ValidationError
 
     a = RunStore(tmp_path / "runs.jsonl")
     try:
@@ -199,13 +199,13 @@ def test_a_failing_psi_table_keeps_the_monte_carlo_and_says_why(built, tmp_path,
 
 
 def test_an_R_beyond_the_designs_operating_points_is_marked(built, tmp_path, capsys):
-    from studies.validation import run_validation
+    from qlqg.studies.validation import run_validation
 
     d = tmp_path / "val"
     s = run_validation(built / "design.json", built, d, serial=True, psi=False, figures=False,
                        controllers=("lqg",), R=(1e-2, 3e-3), seeds=1, duration=0.2, warmup=0.0, batches=2,
                        progress=False)
     assert [(p["R"], p["extrapolated"]) for p in s.data["points"]] == [(1e-2, []), (3e-3, ["R"])]
-    from report.method import _mc_table
+    from qlqg.report.method import _mc_table
     assert "| LQG/LTR | 3e-03 (not one of the design's operating points) |" in "\n".join(
         _mc_table(s.data["points"]))

@@ -49,7 +49,7 @@ def _build():
         import design
 
         from qlqg.bench.bench_fmu import build_gain
-        from artefacts.pipeline import build_all
+        from qlqg.artefacts.pipeline import build_all
 
         tmp = tempfile.TemporaryDirectory(prefix="qlqg-bench-")
         atexit.register(tmp.cleanup)
@@ -94,7 +94,7 @@ for _name in ("Plant", "Controller", "ControllerLQG"):
 @register("cosim.loop_2s", bar_s=COSIM_BAR_S,
           description="master.simulate of Controller.fmu + Plant.fmu, 5 deg step, 2 s at h = 1e-3")
 def _loop_2s():
-    from cosim import master
+    from qlqg.cosim import master
 
     build = _build()
     t0 = time.perf_counter()
@@ -134,7 +134,7 @@ atexit.register(_close_cluster)
 def _sweep(n_workers):
     import numpy as np
 
-    from studies.sweep.sweep import build_cases, load_fmus, run_cases
+    from qlqg.studies.sweep.sweep import build_cases, load_fmus, run_cases
 
     build = _build()
     bundle = load_fmus(build, ("qlqg", "lqg"))

@@ -100,7 +100,7 @@ def _step_host():
     import atexit
     import subprocess
 
-    from cosim import zig_cc
+    from qlqg.cosim import zig_cc
 
     if "path" not in _HOST:
         here = Path(__file__).resolve().parent
@@ -108,7 +108,7 @@ def _step_host():
         atexit.register(shutil.rmtree, tmp, True)
         out = Path(tmp) / "step_host"
         cmd = [*zig_cc.CC, "-target", "x86_64-linux-gnu", "-std=c99", "-O2", "-Wall", "-Wextra",
-               f"-I{here.parent.parent / 'fmi_common'}", str(here / "step_host.c"), "-o", str(out), "-ldl"]
+               f"-I{here.parent / 'fmi'}", str(here / "step_host.c"), "-o", str(out), "-ldl"]
         res = subprocess.run(cmd, capture_output=True, text=True)
         if res.returncode:
             raise RuntimeError(f"building the bench's C host failed: {' '.join(cmd)}\n{res.stderr}")

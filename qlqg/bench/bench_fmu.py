@@ -23,7 +23,7 @@ GAIN_SCRIPT = Path(__file__).resolve().parent / "gain_slave.py"
 
 def build_gain(out_dir):
     """Build ``Gain.fmu`` (y = k*u, the benchmark yardstick) into ``out_dir``; return its path."""
-    from artefacts.build import build_fmu
+    from qlqg.artefacts.build import build_fmu
 
     return build_fmu(GAIN_SCRIPT, out_dir, (), model_identifier="Gain", documentation=False)
 
@@ -183,7 +183,7 @@ def plant_ratio(n=500, *, build_dir=None, plant_fmu=None, gain_fmu=None, repeats
     dict
         ``{"ratio": float, "plant_s": float, "gain_s": float}`` (seconds per step).
     """
-    from artefacts.build import build_plant
+    from qlqg.artefacts.build import build_plant
 
     if not (isinstance(n, int) and n > 0 and isinstance(repeats, int) and repeats > 0):
         raise ValueError(f"plant_ratio: n and repeats must be positive ints, got {n!r}, {repeats!r}")
@@ -223,7 +223,7 @@ def controller_ratio(n=500, *, design_path=None, build_dir=None, controller_fmu=
     dict
         ``{"ratio": float, "controller_s": float, "gain_s": float}`` (seconds per step).
     """
-    from artefacts.build import build_controllers
+    from qlqg.artefacts.build import build_controllers
 
     if not (isinstance(n, int) and n > 0 and isinstance(repeats, int) and repeats > 0):
         raise ValueError(f"controller_ratio: n and repeats must be positive ints, got {n!r}, {repeats!r}")

@@ -11,7 +11,7 @@
   stepping alone (``stepping_ratio``). The native run is mostly that set-up (~6 ms here,
   against ~1 ms of stepping), which is why the set-up is made lean: only this platform's
   binaries are unzipped, straight from the SSP, and stored uncompressed in the native
-  FMUs; FMPy's function table is built once (:mod:`cosim.fmu_runtime`); the SSD schema
+  FMUs; FMPy's function table is built once (:mod:`qlqg.cosim.fmu_runtime`); the SSD schema
   is compiled once.
 - ``cosim.master_overhead_per_step``: what the master adds per communication step on
   top of its FMUs: the native loop's stepping time per step (a 20 s run minus a 1-step
@@ -49,7 +49,7 @@ for _name in ("Plant", "Controller", "ControllerLQG"):
 
 
 def _loop(ssp, stop_time=2.0):
-    from cosim import master
+    from qlqg.cosim import master
 
     t0 = time.perf_counter()
     master.simulate(ssp, step_deg=5.0, stop_time=stop_time, step_size=1e-3)
@@ -141,11 +141,11 @@ def _master_overhead():
     ssp = build / "native" / "ServoLoop.ssp"
     loop = (min(_loop(ssp, 20.0) for _ in range(3)) - min(_loop(ssp, 1e-3) for _ in range(3))) / 19999
     bare = min(_bare_loop(build, 2000) for _ in range(3))
-    from cosim.lean_loop import library
+    from qlqg.cosim.lean_loop import library
     if library() is not None:
-        # the master steps these FMUs in C (cosim.lean_loop): its whole step, FMI calls included,
+        # the master steps these FMUs in C (qlqg.cosim.lean_loop): its whole step, FMI calls included,
         # costs less than the same calls made from Python, so "master minus bare" is no overhead
-        return {"loop": "C (cosim/lean_loop.c)", "master_step_us": round(1e6 * loop, 2),
+        return {"loop": "C (qlqg/cosim/lean_loop.c)", "master_step_us": round(1e6 * loop, 2),
                 "bare_python_fmi_calls_us": round(1e6 * bare, 2)}
     return {"loop": "Python", "master_step_us": round(1e6 * loop, 2), "bare_fmi_calls_us": round(1e6 * bare, 2),
             "master_overhead_us": round(1e6 * (loop - bare), 2)}

@@ -12,7 +12,7 @@ Registered into :data:`qlqg.bench.command.MEASUREMENTS` when :mod:`qlqg.bench.co
   core-hours a 1,000,000-case study of such cases needs, and native / pythonfmu.
   Target: native >= 8x.
 - ``sweep.rss_20000_cases_<kind>``: 20,000 cases run through one worker's case
-  process (:func:`studies.sweep.sweep._run_batch`, what a Dask task runs, called here
+  process (:func:`qlqg.studies.sweep.sweep._run_batch`, what a Dask task runs, called here
   directly) with the native and with the pythonfmu FMUs. SHORT cases (20 ms
   simulated, 20 steps) keep this minutes long: memory grows per instantiation and
   per case, not per step. Reported: the case process's resident memory after the
@@ -33,7 +33,7 @@ STUDY_CASES = 1_000_000
 
 
 def _sweep_rate(bundle, cases, client, out):
-    from studies.sweep.sweep import run_cases
+    from qlqg.studies.sweep.sweep import run_cases
 
     t0 = time.perf_counter()
     s = run_cases(bundle, cases, out, client=client, progress=False)
@@ -46,7 +46,7 @@ def _sweep_rate(bundle, cases, client, out):
                       "(200) in one run; cases/s per core, core-hours per 1e6 cases")
 def _native_vs_python():
     from qlqg.bench.bench_cosim import _STATE, _build, _cluster
-    from studies.sweep.sweep import build_cases, load_fmus
+    from qlqg.studies.sweep.sweep import build_cases, load_fmus
 
     build = _build()
     _, client = _cluster(1)
@@ -75,9 +75,9 @@ def _native_vs_python():
 def _rss(kind):
     import numpy as np
 
-    from studies.sweep import case_runner
+    from qlqg.studies.sweep import case_runner
     from qlqg.bench.bench_cosim import _build
-    from studies.sweep.sweep import _WORKER_RUNNER, _case_dict, _run_batch, build_cases, load_fmus
+    from qlqg.studies.sweep.sweep import _WORKER_RUNNER, _case_dict, _run_batch, build_cases, load_fmus
 
     from qlqg.bench.bench_cosim import _STATE
 

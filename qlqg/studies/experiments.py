@@ -1,0 +1,181 @@
+"""The paper's time-domain experiments (section 4, Fig. 8 and Fig. 13) and step metrics.
+
+Six experiments: steps of 0.5, 5 and 50 degrees (the paper's operating range
+0.5 deg < r < 50 deg, section 5) with each compensator, LQG/LTR
+(``ServoLoopLQG.ssp``) and QLQG/LTR (``ServoLoop.ssp``), 2 s each,
+co-simulated by :mod:`qlqg.cosim.master` on the built artefacts.
+
+Step metrics: :mod:`qlqg.cosim.metrics` (:func:`qlqg.cosim.metrics.step_metrics`).
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+from qlqg.artefacts.names import COMPENSATORS
+from qlqg.cosim.metrics import DIVERGED, SETTLING_THRESHOLD, step_metrics
+
+__all__ = [
+    "AMPLITUDES_DEG",
+    "CONTROLLERS",
+    "Experiment",
+    "step_metrics",
+    "run_experiment",
+    "run_experiments",
+    "step_check",
+    "SETTLING_THRESHOLD",
+]
+
+#: Step amplitudes [deg]: small, medium and large input of the paper's range.
+AMPLITUDES_DEG = (0.5, 5.0, 50.0)
+
+#: Controller key -> (label, compensator FMU, SSP system) as written by ``qlqg build``, LQG/LTR first.
+CONTROLLERS = {key: COMPENSATORS[key] for key in ("lqg", "qlqg")}
+
+@dataclass
+class Experiment:
+    """One step experiment: which loop, which amplitude, the result and its metrics."""
+
+    controller: str
+    amplitude_deg: float
+    time: np.ndarray
+    r: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    metrics: dict[str, float]
+    csv: Path | None = None
+    wall_time_s: float = math.nan
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def status(self) -> str:
+        """``"ok"`` or ``"diverged"`` (:func:`qlqg.cosim.metrics.diverged`): a diverged run has NaN metrics."""
+        return self.metrics.get("status", "ok")
+
+    @property
+    def diverged(self) -> bool:
+        return self.status == DIVERGED
+
+    @property
+    def label(self) -> str:
+        return CONTROLLERS[self.controller][0]
+
+    @property
+    def name(self) -> str:
+        return f"{self.controller}_{self.amplitude_deg:g}deg"
+
+
+def run_experiment(build_dir: str | os.PathLike, controller: str, amplitude_deg: float, *,
+                   stop_time: float = 2.0, step_size: float = 1e-3, algorithm: str = "jacobi",
+                   out_dir: str | os.PathLike | None = None, check=None) -> Experiment:
+    """Co-simulate one step experiment on the built SSP of ``controller``.
+
+    Parameters
+    ----------
+    build_dir : path-like
+        Directory written by ``qlqg build`` (holds ``ServoLoop.ssp``, ``ServoLoopLQG.ssp``).
+    controller : {"lqg", "qlqg"}
+    amplitude_deg : float
+        Step amplitude [deg] (> 0).
+    stop_time, step_size, algorithm
+        As in :func:`qlqg.cosim.master.simulate`.
+    out_dir : path-like, optional
+        Write the co-simulation CSV as ``<out_dir>/<controller>_<A>deg.csv``.
+    check : qlqg.cosim.stability.StepCheck, optional
+        The loop's verdict on the step size (:func:`step_check`): where it predicts the loop
+        unstable at h, a growth of the error confirms a divergence (:func:`qlqg.cosim.metrics.diverged`);
+        it is kept in ``extra["step_check"]``.
+    """
+    import time as _time
+    from qlqg.cosim.master import simulate
+
+    if controller not in CONTROLLERS:
+        raise ValueError(f"controller must be one of {sorted(CONTROLLERS)}, got {controller!r}")
+    if isinstance(amplitude_deg, bool) or not isinstance(amplitude_deg, (int, float)) \
+            or not math.isfinite(amplitude_deg) or amplitude_deg <= 0:
+        raise ValueError(f"amplitude_deg must be a positive number, got {amplitude_deg!r}")
+    ssp = Path(build_dir) / CONTROLLERS[controller][2]
+    csv = None if out_dir is None else Path(out_dir) / f"{controller}_{amplitude_deg:g}deg.csv"
+    t0 = _time.perf_counter()
+    res = simulate(ssp, step_deg=float(amplitude_deg), stop_time=stop_time, step_size=step_size,
+                   algorithm=algorithm, out=csv)
+    wall = _time.perf_counter() - t0
+    metrics = step_metrics(res["time"], res["r"], res["y"], unstable=check is not None and not check.stable)
+    extra = {} if check is None else {"step_check": {"ok": bool(check.ok), "stable": bool(check.stable),
+                                                     "message": check.message()}}
+    return Experiment(controller=controller, amplitude_deg=float(amplitude_deg), time=res["time"].copy(),
+                      r=res["r"].copy(), y=res["y"].copy(), u=res["u"].copy(), metrics=metrics,
+                      csv=csv, wall_time_s=wall, extra=extra)
+
+
+def step_check(build_dir, controller, step_size, algorithm="jacobi"):
+    """The linearized loop's verdict on the step size (:func:`qlqg.cosim.stability.check_step`) for the
+    compensator FMU of ``controller`` in ``build_dir``, or None where it cannot be made."""
+    from qlqg.cosim.stability import check_step, loop_from_fmu
+
+    try:
+        loop = loop_from_fmu(Path(build_dir) / CONTROLLERS[controller][1])
+        return None if loop is None else check_step(loop, step_size, algorithm)
+    except (OSError, ValueError):
+        return None
+
+
+def _growth_text(y):
+    """How a diverged response left the command: ``"max |y| = 3.1e+12 rad"`` or ``"y not finite"``."""
+    y = np.asarray(y, dtype=float)
+    if not np.all(np.isfinite(y)):
+        return "y not finite"
+    return f"max |y| = {float(np.max(np.abs(y))):.3g} rad"
+
+
+def run_experiments(build_dir: str | os.PathLike, *, amplitudes_deg: Sequence[float] = AMPLITUDES_DEG,
+                    controllers: Sequence[str] = ("lqg", "qlqg"), stop_time: float = 2.0,
+                    step_size: float = 1e-3, algorithm: str = "jacobi",
+                    out_dir: str | os.PathLike | None = None,
+                    progress: Callable[[str], None] | None = None, integral: bool = False) -> list[Experiment]:
+    """Run the paper's six step experiments (amplitudes x controllers).
+
+    Parameters
+    ----------
+    build_dir : path-like
+        Directory written by ``qlqg build``.
+    amplitudes_deg : sequence of float
+        Default: 0.5, 5, 50 deg.
+    controllers : sequence of {"lqg", "qlqg"}
+    out_dir : path-like, optional
+        Where the per-experiment CSVs go.
+    progress : callable, optional
+        Called with one line of text per finished experiment.
+    integral : bool
+        The build's design has integral action: its compensators are named "... + integral".
+
+    Returns
+    -------
+    list of Experiment
+        In the order controllers x amplitudes.
+    """
+    out = []
+    suffix = " + integral" if integral else ""
+    for c in controllers:
+        check = step_check(build_dir, c, step_size, algorithm)
+        if check is not None and not check.ok and progress is not None:    # said before the runs, as cosim does
+            progress(f"warning: {CONTROLLERS[c][0]}{suffix}: {check.message()}")
+        for a in amplitudes_deg:
+            e = run_experiment(build_dir, c, a, stop_time=stop_time, step_size=step_size,
+                               algorithm=algorithm, out_dir=out_dir, check=check)
+            out.append(e)
+            if progress is not None and e.diverged:
+                progress(f"{e.label + suffix:8s} {a:5g} deg: DIVERGED ({_growth_text(e.y)} for a {a:g} deg step): "
+                         f"no metrics ({e.wall_time_s:.2f} s)")
+            elif progress is not None:
+                m = e.metrics
+                st = "not settled" if math.isnan(m["settling_time_s"]) else f"{m['settling_time_s']:.3f} s"
+                progress(f"{e.label + suffix:8s} {a:5g} deg: overshoot {m['overshoot_pct']:.2f} %, "
+                         f"settling {st}, steady-state error {100 * m['steady_state_error']:+.2f} % "
+                         f"({e.wall_time_s:.2f} s)")
+    return out
