@@ -25,10 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
+import plant_fmu
+
 __all__ = ["Compensators", "compile_compensators", "loop_run", "SampledLoopError"]
 
 _HERE = Path(__file__).resolve().parent
-_PLANT = _HERE.parent / "plant_fmu"
+_PLANT = Path(plant_fmu.__file__).resolve().parent   # the plant's C model, one place
 _SOURCES = (_HERE / "sampled_loop.c", _PLANT / "plant_model.c", _PLANT / "flow.c")
 _HEADERS = (_PLANT / "plant_model.h", _PLANT / "flow.h")
 #: -ffp-contract=off: no fused multiply-add, so the C step gives the bits of its Python twin.
