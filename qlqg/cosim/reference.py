@@ -4,22 +4,15 @@ The same model modules as the FMUs, no FMI and no second copy of the
 equations: the plant is :class:`plant_fmu.model.StickSlipServo` (exact
 stick-slip stepping, events located), the compensator
 :class:`controller_fmu.model.Compensator` (Eq. 37-38, exact piecewise-affine
-stepping). Both are advanced together in one loop on a fine internal step
-``delta`` (default 1e-4 s, ten times finer than the co-simulation's h), and
-the signals that couple them, ``u = -G z`` and ``y = x1``, are coupled at
-second order (Heun / trapezoidal):
-
-1. predictor: plant over ``[t, t + delta]`` with ``u(t)``, compensator with
-   ``y(t)``; this gives ``u~(t + delta)``, ``y~(t + delta)``;
-2. corrector: both again from the state at ``t`` with the averages
-   ``(u(t) + u~(t + delta))/2`` and ``(y(t) + y~(t + delta))/2`` held.
-
-For inputs that are linear over the step, holding their mean is exact to
-``O(delta^3)`` per step for a linear flow, so the coupling error is
-``O(delta^2)`` globally, against ``O(h)`` of a co-simulation's zero-order
-hold. The friction events stay exact inside each model step. The command
-``r`` is evaluated at the middle of each internal step (a step command jumps
-on the grid). ``test_reference`` checks that halving ``delta`` changes the
+stepping). Both are advanced together by :func:`qlqg.cosim.closed_loop.record_loop`
+on a fine internal step ``delta`` (default 1e-4 s, ten times finer than the
+co-simulation's h), and the signals that couple them, ``u = -G z`` and ``y = x1``,
+are coupled at second order (its ``"heun"`` coupling: a predictor step with
+``u(t)``, ``y(t)`` held, then a corrector with their trapezoidal means held), so
+the coupling error is ``O(delta^2)`` globally, against ``O(h)`` of a
+co-simulation's zero-order hold. The friction events stay exact inside each
+model step. The command ``r`` is evaluated at the middle of each internal
+step (a step command jumps on the grid). ``test_reference`` checks that halving ``delta`` changes the
 result far less than the co-simulation gap.
 
 Results are sampled on a recording grid ``t_k = k * record_step`` (default
@@ -29,12 +22,13 @@ co-simulation's column names ``time, r, y, u`` plus the states
 """
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass
 from typing import Callable, Mapping
 
 import numpy as np
+
+from .closed_loop import record_loop
 
 __all__ = ["compensator_from_design", "plant_from_design", "simulate_reference", "ReferenceResult",
            "gap_to_reference"]
@@ -167,40 +161,12 @@ def simulate_reference(design, controller: str = "qlqg", *, step_deg: float = 5.
         raise ValueError(f"r must be a function of time, got {r!r}")
 
     comp = compensator_from_design(design, controller)
-    plant = plant_from_design(design, plant_parameters)
     n_sub = n_rec * m
     dt = stop_time / n_sub                          # = delta up to rounding; exact grid below
-    z = np.zeros(comp.n)
-    plant.reset((0.0, 0.0, 0.0, 0.0), comp.output(z), 0.0)
-
-    names = (["time", "r", "y", "u", "x1", "x2", "x3", "x4"] + [f"z{i + 1}" for i in range(comp.n)]
-             + ["plant_mode"])
-    out = np.zeros(n_rec + 1, dtype=[(n, np.float64) for n in names])
-
-    def record(k, t, rv):
-        x = plant.x
-        out[k] = (t, rv, x[0], comp.output(z), *x, *z.tolist(), float(plant.mode))
-
-    record(0, 0.0, float(r(0.0)))
-    for j in range(n_sub):
-        t0 = j * dt
-        rv = float(r(t0 + 0.5 * dt))
-        u0 = comp.output(z)
-        y0 = plant.x[0]
-        # predictor: zero-order hold of the coupling signals at t0, on a copy of the
-        # plant (a shallow copy is independent: a step replaces the state, it does
-        # not mutate it; the shared members are read-only flows and their caches)
-        probe = copy.copy(plant)
-        probe.step(u0, 0.0, dt)
-        _z_p, u1 = comp.step(z, rv, y0, dt)
-        y1 = probe.x[0]
-        # corrector: their trapezoidal means held over the step
-        plant.step(0.5 * (u0 + u1), 0.0, dt)
-        z, _u = comp.step(z, rv, 0.5 * (y0 + y1), dt)
-        if (j + 1) % m == 0:
-            k = (j + 1) // m
-            t = k * record_step if k < n_rec else float(stop_time)
-            record(k, t, float(r(t)))
+    out = record_loop(plant_from_design(design, plant_parameters), comp, np.zeros(comp.n), r=r, h=dt,
+                      n_steps=n_sub, coupling="heun", record_every=m,
+                      time_of=lambda k: k * record_step if k < n_rec else float(stop_time),
+                      columns=[f"z{i + 1}" for i in range(comp.n)], values=lambda z: z.tolist())
     return ReferenceResult(data=out, delta=float(dt), record_step=float(record_step), controller=controller)
 
 

@@ -29,8 +29,9 @@ Experiments (:func:`comparison_study`), all on the design's stick-slip plant
 * friction mismatch: the steps with the plant's ``T_c`` at 0.7 and 1.3 times the designed one.
 
 The loops are the controllers' and the plant's own models (the code that the pythonfmu
-FMUs run), coupled as the co-simulation master couples the FMUs: Jacobi, both inputs held
-over each communication step ``h = 1e-3 s`` on the exact grid ``t_k = k h``. Every run
+FMUs run), coupled as the co-simulation master couples the FMUs (:mod:`qlqg.cosim.closed_loop`'s
+``"jacobi"``): both inputs held over each communication step ``h = 1e-3 s`` on the exact grid
+``t_k = k h``. Every run
 carries its ``status`` (:func:`qlqg.cosim.metrics.diverged`): a diverged run is a result called
 "diverged", its numbers NaN, never data for a verdict.
 """
@@ -40,6 +41,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from qlqg.cosim.closed_loop import record_loop
 
 __all__ = ["STEPS_DEG", "MISMATCH", "H_STEP", "CONTROLLER_LABELS", "OSCILLATION_REVERSALS", "LoopResult",
            "controllers", "simulate_loop", "comparison_study", "reversal_errors", "lag_shares", "last_second_motion"]
@@ -144,21 +147,12 @@ def simulate_loop(controller, plant_parameters, r, stop_time, *, tau_d=None, h=H
     """
     from plant_fmu.model import StickSlipServo
 
-    plant = StickSlipServo(**plant_parameters)
     n = int(round(stop_time / h))
-    t = h * np.arange(n + 1)
-    out = {k: np.zeros(n + 1) for k in ("r", "y", "u", "x2")}
-    state, u = controller.initial(), 0.0
-    for k in range(n + 1):
-        x = plant.x
-        rk = float(r(t[k]))
-        out["r"][k], out["y"][k], out["u"][k], out["x2"][k] = rk, x[0], u, x[1]
-        if k == n:
-            break
-        dk = 0.0 if tau_d is None else float(tau_d(t[k]))
-        plant.step(u, dk, h)                  # both with the values at t_k (Jacobi)
-        state, u = controller.step(state, rk, x[0], h)
-    return LoopResult(t=t, **out)
+    # the loop starts from zero torque (u = 0 held over the first step), whatever the controller
+    data = record_loop(StickSlipServo(**plant_parameters), controller, controller.initial(), r=r, h=h,
+                       n_steps=n, coupling="jacobi", time_of=lambda k: k * h, u0=0.0, tau_d=tau_d)
+    return LoopResult(**{f: np.ascontiguousarray(data[c]) for f, c in
+                         (("t", "time"), ("r", "r"), ("y", "y"), ("u", "u"), ("x2", "x2"))})
 
 
 #: The numbers of a step run (all NaN for a diverged one, :func:`qlqg.cosim.metrics.diverged_metrics`).

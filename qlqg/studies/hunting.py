@@ -4,10 +4,10 @@ The check of :func:`design.limit_cycle.predict_limit_cycles`. :func:`simulate_lo
 couples :class:`plant_fmu.model.StickSlipServo` (exact stick-slip, friction events
 located) with :class:`controller_fmu.model.Compensator` built from any compensator of
 the form ``w' = M w - e_c phi(c_c . w) + H_in (y - r)``, ``u = -G_out w``
-(:func:`design.limit_cycle.compensator_parts`), as :func:`qlqg.cosim.reference.simulate_reference`
-couples them: one step ``h`` for both, the coupling signals ``u`` and ``y`` held at their
-trapezoidal means (a predictor step, then the corrector), so that the coupling error is
-``O(h^2)`` against a zero-order hold's ``O(h)``.
+(:func:`design.limit_cycle.compensator_parts`) on :mod:`qlqg.cosim.closed_loop`'s ``"heun"``
+coupling, as :func:`qlqg.cosim.reference.simulate_reference` does: one step ``h`` for both,
+the coupling signals ``u`` and ``y`` held at their trapezoidal means, so that the coupling
+error is ``O(h^2)`` against a zero-order hold's ``O(h)``.
 
 :func:`measure_limit_cycle` reads the cycle's amplitude and period from the last seconds
 of a run: upward crossings of the load angle x1 through the middle of its range (with a
@@ -17,7 +17,6 @@ periods), half the peak-to-peak of x1 and x2 over whole periods, and their funda
 """
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass
 
@@ -26,11 +25,9 @@ import numpy as np
 from controller_fmu.model import Compensator
 from design.limit_cycle import compensator_parts
 from plant_fmu.model import SERVO_DEFAULTS, StickSlipServo
+from qlqg.cosim.closed_loop import record_loop
 
 __all__ = ["simulate_loop", "MeasuredCycle", "measure_limit_cycle"]
-
-_NAMES = ("time", "r", "y", "u", "x1", "x2", "x3", "x4", "w_v", "plant_mode")
-
 
 def _number(name, value, positive=True):
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) \
@@ -89,30 +86,10 @@ def simulate_loop(compensator, plant=None, *, r=0.0, x0=(0.0, 0.0, 0.0, 0.0), st
     zero = np.zeros(comp.n)
     # Eq. (37) with A0 = M, B = C = 0: the Compensator's own matrix is M itself
     K = Compensator(comp.M, zero, zero, comp.c_c, comp.e_c, comp.G_out, comp.H_in, comp.phi)
-    servo = StickSlipServo(**p, x0=x0)
-    z = np.zeros(comp.n)
-    servo.reset(x0, K.output(z), 0.0)
-    out = np.zeros(n + 1, dtype=[(f, np.float64) for f in _NAMES])
     c_c = comp.c_c
-
-    def record(k, t, rv):
-        x = servo.x
-        out[k] = (t, rv, x[0], K.output(z), *x, float(c_c @ z), float(servo.mode))
-
-    record(0, 0.0, float(command(0.0)))
-    for j in range(n):
-        t0 = j * h
-        rv = float(command(t0 + 0.5 * h))
-        u0 = K.output(z)
-        y0 = servo.x[0]
-        probe = copy.copy(servo)                 # predictor (as qlqg.cosim.reference): a step replaces
-        probe.step(u0, 0.0, h)                   # the state, so a shallow copy is independent
-        _z, u1 = K.step(z, rv, y0, h)
-        y1 = probe.x[0]
-        servo.step(0.5 * (u0 + u1), 0.0, h)      # corrector: the trapezoidal means held
-        z, _u = K.step(z, rv, 0.5 * (y0 + y1), h)
-        record(j + 1, (j + 1) * h, float(command((j + 1) * h)))
-    return out
+    return record_loop(StickSlipServo(**p, x0=x0), K, np.zeros(comp.n), r=command, h=h, n_steps=n,
+                       coupling="heun", time_of=lambda k: k * h, x0=x0, columns=("w_v",),
+                       values=lambda z: (float(c_c @ z),))
 
 
 @dataclass(frozen=True)
