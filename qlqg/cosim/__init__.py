@@ -15,6 +15,8 @@ This room (:mod:`qlqg.cosim`):
   :mod:`qlqg.cosim.ssp`: SSP 1.0 files of it, written, validated and read;
 * :mod:`qlqg.cosim.stability`: the coupled loop's stability at a communication step;
 * :mod:`qlqg.cosim.reference`: the monolithic reference simulation of the loop;
+* :mod:`qlqg.cosim.closed_loop`: the one closed-loop stepper of the models (Jacobi, Gauss-Seidel, Heun),
+  run by the reference, the comparison and the hunting study;
 * :mod:`qlqg.cosim.metrics`: step-response metrics; :mod:`qlqg.cosim.options`: the master's options;
 * :mod:`qlqg.cosim.zig_cc`: zig's C compiler with a cache of its own (the lean loop's and the native builds').
 
