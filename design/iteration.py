@@ -125,6 +125,218 @@ def _check_damping(damping):
     return float(damping)
 
 
+def _check_arguments(plant, R, damping, tol, max_iter):
+    """The checks of :func:`solve_operating_point`'s scalar arguments; returns ``damping``."""
+    if plant.n_elements == 0:
+        raise DesignError("the plant has no nonlinear elements: there is no describing gain to iterate")
+    if isinstance(R, bool) or np.any(~np.isfinite(np.asarray(R, dtype=float))) \
+            or np.any(np.linalg.eigvalsh(np.atleast_2d(np.asarray(R, dtype=float))) <= 0):
+        raise DesignError(f"R must be a positive (definite) intensity, got R={R!r}")
+    damping = _check_damping(damping)
+    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not math.isfinite(tol) or tol <= 0:
+        raise DesignError(f"tol must be a finite number > 0, got tol={tol!r}")
+    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
+        raise DesignError(f"max_iter must be an integer >= 1, got max_iter={max_iter!r}")
+    return damping
+
+
+class _StepMap:
+    """Steps 7-10 as a map ``F``: the DF gains to the log standard deviations they produce.
+
+    Calling it returns ``(log sigma, G, H, Statistics)``. It keeps the last CARE
+    solution ``S`` as the warm start of the next solve (unless ``keep=False``).
+    """
+
+    def __init__(self, plant, R, H, rho, W, V, Gamma, S0):
+        n = plant.n
+        self.plant, self.R, self.rho, self.W, self.V, self.Gamma = plant, R, rho, W, V, Gamma
+        self.H_of_N = H if callable(H) else None
+        if self.H_of_N is None:
+            H = np.asarray(H, dtype=float).reshape(n, plant.p)
+            if not np.all(np.isfinite(H)):
+                raise DesignError(f"H must be finite, got {H.tolist()}")
+        self.H = H
+        # Q_t depends on H only; build it once for a fixed H (checks R, W, V too).
+        self.Q_t = None if self.H_of_N else driving_intensity(H, R, W, V, Gamma)
+        self.rows = plant.input_rows()
+        self.S = None if S0 is None else np.asarray(S0, dtype=float)
+
+    def __call__(self, gx, gz, S0=None, keep=True):
+        plant, R = self.plant, self.R
+        n, B, C = plant.n, plant.B, plant.C
+        N_x = plant.N(gx)
+        G, S = control_gain(N_x, B, C, self.rho, S0=self.S if S0 is None else S0)
+        if keep:
+            self.S = S
+        H_k = self.H if self.H_of_N is None else np.asarray(self.H_of_N(N_x), dtype=float).reshape(n, plant.p)
+        Q = self.Q_t if self.Q_t is not None else driving_intensity(H_k, R, self.W, self.V, self.Gamma)
+        N_t = compensated_plant_matrix(N_x, plant.N(gz), B, C, G, H_k)
+        X_t = lyap(N_t, Q, what=f"Lyapunov equation (35) at R={R!r}", covariance=True)
+        st = _stats(X_t, n, self.rows)
+        sig = np.concatenate([st.sigma_plant_inputs, st.sigma_compensator_inputs])
+        if not np.all(sig > 0):
+            raise DesignError(f"at R={R!r} an element's input has zero variance "
+                              f"(sigma = {sig.tolist()}): its describing gain is undefined")
+        return np.log(sig), G, H_k, st
+
+    def gains_of(self, s):
+        """The DF gains (plant, compensator) of the log standard deviations ``s``."""
+        sig = np.exp(s)
+        k = self.plant.n_elements
+        return self.plant.describing_gains(sig[:k]), self.plant.describing_gains(sig[k:])
+
+
+def _estimate(F, sigma0, gains0, k):
+    """Step 6: the estimate ``log sigma``, and the evaluations of ``F`` it took."""
+    if sigma0 is not None:
+        s = np.log(np.asarray(sigma0, dtype=float).reshape(-1))
+        if s.size != 2 * k or not np.all(np.isfinite(s)):
+            raise DesignError(f"sigma0 must be {2 * k} positive finite numbers, got {sigma0!r}")
+        return s, 0
+    g0 = np.asarray(1.0 if gains0 is None else gains0, dtype=float).reshape(-1)
+    if g0.size == 1:
+        g0 = np.full(2 * k, float(g0[0]))
+    if g0.size != 2 * k or not np.all(np.isfinite(g0)):
+        raise DesignError(f"gains0 must be 1 or {2 * k} finite numbers, got {gains0!r}")
+    s, *_ = F(g0[:k], g0[k:])
+    return s, 1
+
+
+class _Iteration:
+    """The damped fixed point ``s_{k+1} = s_k + D_k (F(s_k) - s_k)`` (module docstring).
+
+    The iterate is ``s`` (log sigma) with ``Fs = F(s)``, ``g = Fs - s`` and
+    ``res = max |g|``, and what ``F`` gave there (``gx``, ``gz``, ``G``, ``H_k``,
+    ``st``); ``evals`` counts the evaluations of ``F``.
+    """
+
+    def __init__(self, F, R, damping, k):
+        self.F, self.R, self.damping, self.k = F, R, damping, k
+        self.record, self.moves = [], []
+        self.noise, self.probed, self.stall = 0.0, False, 0
+
+    def start(self, sigma0, gains0, jacobian0):
+        """Step 6 and the first evaluation of ``F``; the secant starts at ``jacobian0``."""
+        k, R = self.k, self.R
+        s, self.evals = _estimate(self.F, sigma0, gains0, k)
+        gx, gz = self.F.gains_of(s)
+        try:
+            Fs, self.G, self.H_k, self.st = self.F(gx, gz)
+        except DesignError as exc:
+            raise DesignError(f"describing-gain iteration at R={R!r}: the start point (plant gains "
+                              f"{gx.tolist()}, compensator gains {gz.tolist()}) is not admissible: {exc}") from exc
+        self.evals += 1
+        self.s, self.Fs, self.gx, self.gz = s, Fs, gx, gz
+        self.g = Fs - s
+        self.res = float(np.max(np.abs(self.g)))
+        self.note()
+        self.s_start = s.copy()
+        self.S_start = self.F.S
+        self.J = np.zeros((2 * k, 2 * k)) if jacobian0 is None else np.array(jacobian0, dtype=float)
+        self.eye = np.eye(2 * k)
+        self.best = self.res
+
+    def note(self):
+        k, s = self.k, self.s
+        self.record.append({"iteration": self.evals, "sigma_plant": np.exp(s[:k]).tolist(),
+                            "sigma_compensator": np.exp(s[k:]).tolist(), "gains_plant": self.gx.tolist(),
+                            "gains_compensator": self.gz.tolist(), "residual": self.res})
+
+    def failure(self, text):
+        """NoFixedPointError if the gains ran away monotonically, else ConvergenceError."""
+        R, s, s_start, record = self.R, self.s, self.s_start, self.record
+        gx, gz = self.gx, self.gz
+        drift = float(np.max(np.abs(s - s_start)))
+        last = self.moves[-_RUN_STEPS:]
+        monotone = len(last) == _RUN_STEPS and (all(m > 0 for m in last) or all(m < 0 for m in last))
+        run = [r["residual"] for r in record[-_RUN_STEPS - 1:]]
+        monotone = monotone and min(run) >= 0.5 * run[0]
+        start = f"(started from {record[0]['gains_plant']}, {record[0]['gains_compensator']})"
+        if drift > _RUNAWAY and monotone:
+            way = "fell" if float(np.max(s - s_start)) < -float(np.min(s - s_start)) else "rose"
+            return NoFixedPointError(
+                f"describing-gain iteration at R={R!r}: no fixed point; the standard deviations of the "
+                f"elements' inputs {way} monotonically by a factor {math.exp(drift):.3g}, the describing "
+                f"gains went {start} to plant gains {gx.tolist()}, "
+                f"compensator gains {gz.tolist()} without meeting the statistics they produce ({text}). "
+                "For Coulomb friction: a command this weak does not keep the load moving against T_c in the "
+                "statistically linearized loop (the load sticks); drop this R or raise the smallest R", record,
+                drift)
+        return ConvergenceError(f"describing-gain iteration at R={R!r} {text}; reached plant gains "
+                                f"{gx.tolist()}, compensator gains {gz.tolist()} {start}", record)
+
+    def probe_noise(self):
+        """The residual stopped falling: measure the map's rounding floor here, from a
+        Riccati solve started elsewhere (both meet the solver's backward-error bound)."""
+        self.probed = True
+        if self.S_start is not None:
+            try:
+                Fs2 = self.F(self.gx, self.gz, S0=self.S_start, keep=False)[0]
+                self.evals += 1
+                self.noise = 2.0 * float(np.max(np.abs(Fs2 - self.Fs)))
+            except DesignError:
+                pass
+
+    def _direction(self):
+        """``D_k g``, at most ``_MAX_STEP`` long."""
+        if self.damping == "secant":
+            try:
+                step = np.linalg.solve(self.eye - self.J, self.g)
+            except np.linalg.LinAlgError:
+                step = self.g
+                self.J = np.zeros_like(self.J)
+        else:
+            step = self.damping * self.g
+        big = float(np.max(np.abs(step)))
+        if big > _MAX_STEP:
+            step *= _MAX_STEP / big
+        return step
+
+    def _trial(self, step):
+        """``s + step`` and ``F`` there; the step is halved while the compensated plant is unstable."""
+        for _ in range(6):
+            s_new = self.s + step
+            try:
+                gx_new, gz_new = self.F.gains_of(s_new)
+                return s_new, gx_new, gz_new, self.F(gx_new, gz_new)
+            except DesignError as exc:
+                last_exc = exc
+                self.evals += 1
+                step = 0.5 * step
+                self.J = np.zeros_like(self.J)
+        raise self.failure(f"failed: {last_exc}") from last_exc
+
+    def _update_jacobian(self, ds, dF, res_new):
+        if res_new >= self.res:
+            self.J = np.zeros_like(self.J)          # not decreasing: back to plain substitution
+        else:
+            # Broyden's (good) update of the Jacobian of F along the step.
+            self.J = self.J + np.outer(dF - self.J @ ds, ds) / float(ds @ ds)
+
+    def advance(self):
+        """One damped step, and the bookkeeping of the iterate."""
+        s_new, gx_new, gz_new, (Fs_new, G_new, H_new, st_new) = self._trial(self._direction())
+        self.evals += 1
+        g_new = Fs_new - s_new
+        res_new = float(np.max(np.abs(g_new)))
+        if self.damping == "secant":
+            self._update_jacobian(s_new - self.s, Fs_new - self.Fs, res_new)
+        i_big = int(np.argmax(np.abs(s_new - self.s)))
+        self.moves.append(float((s_new - self.s)[i_big]))
+        self.s, self.Fs, self.g, self.res = s_new, Fs_new, g_new, res_new
+        self.gx, self.gz, self.G, self.H_k, self.st = gx_new, gz_new, G_new, H_new, st_new
+        if res_new < self.best:
+            self.best, self.stall = res_new, 0
+        else:
+            self.stall += 1
+        self.note()
+
+    def result(self):
+        return OperatingPoint(R=self.R, G=self.G, H=self.H_k, gains_plant=self.gx, gains_compensator=self.gz,
+                              statistics=self.st, iterations=self.evals, residual=self.res, record=self.record,
+                              S=self.F.S, jacobian=self.J)
+
+
 def solve_operating_point(plant, R, H, rho, *, W=0.0, V=0.0, Gamma=None,
                           sigma0=None, gains0=None, tol=1e-11, max_iter=100,
                           damping="secant", jacobian0=None, S0=None):
@@ -176,172 +388,19 @@ def solve_operating_point(plant, R, H, rho, *, W=0.0, V=0.0, Gamma=None,
         For bad arguments, or if the compensated plant is unstable at the
         start point.
     """
-    k = plant.n_elements
-    n = plant.n
-    if k == 0:
-        raise DesignError("the plant has no nonlinear elements: there is no describing gain to iterate")
-    if isinstance(R, bool) or np.any(~np.isfinite(np.asarray(R, dtype=float))) \
-            or np.any(np.linalg.eigvalsh(np.atleast_2d(np.asarray(R, dtype=float))) <= 0):
-        raise DesignError(f"R must be a positive (definite) intensity, got R={R!r}")
-    damping = _check_damping(damping)
-    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not math.isfinite(tol) or tol <= 0:
-        raise DesignError(f"tol must be a finite number > 0, got tol={tol!r}")
-    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
-        raise DesignError(f"max_iter must be an integer >= 1, got max_iter={max_iter!r}")
-
-    H_of_N = H if callable(H) else None
-    if H_of_N is None:
-        H = np.asarray(H, dtype=float).reshape(n, plant.p)
-        if not np.all(np.isfinite(H)):
-            raise DesignError(f"H must be finite, got {H.tolist()}")
-    # Q_t depends on H only; build it once for a fixed H (checks R, W, V too).
-    Q_t = None if H_of_N else driving_intensity(H, R, W, V, Gamma)
-    rows = plant.input_rows()
-    B, C = plant.B, plant.C
-    state = {"S": None if S0 is None else np.asarray(S0, dtype=float)}
-
-    def evaluate(gx, gz, S0=None, keep=True):
-        """Steps 7-10 for given DF gains: returns (log sigma, G, H, Statistics)."""
-        N_x = plant.N(gx)
-        G, S = control_gain(N_x, B, C, rho, S0=state["S"] if S0 is None else S0)
-        if keep:
-            state["S"] = S
-        H_k = H if H_of_N is None else np.asarray(H_of_N(N_x), dtype=float).reshape(n, plant.p)
-        Q = Q_t if Q_t is not None else driving_intensity(H_k, R, W, V, Gamma)
-        N_t = compensated_plant_matrix(N_x, plant.N(gz), B, C, G, H_k)
-        X_t = lyap(N_t, Q, what=f"Lyapunov equation (35) at R={R!r}", covariance=True)
-        st = _stats(X_t, n, rows)
-        sig = np.concatenate([st.sigma_plant_inputs, st.sigma_compensator_inputs])
-        if not np.all(sig > 0):
-            raise DesignError(f"at R={R!r} an element's input has zero variance "
-                              f"(sigma = {sig.tolist()}): its describing gain is undefined")
-        return np.log(sig), G, H_k, st
-
-    def gains_of(s):
-        sig = np.exp(s)
-        return plant.describing_gains(sig[:k]), plant.describing_gains(sig[k:])
-
-    # Step 6: the estimate.
-    record = []
-    if sigma0 is not None:
-        s = np.log(np.asarray(sigma0, dtype=float).reshape(-1))
-        if s.size != 2 * k or not np.all(np.isfinite(s)):
-            raise DesignError(f"sigma0 must be {2 * k} positive finite numbers, got {sigma0!r}")
-        evals = 0
-    else:
-        g0 = np.asarray(1.0 if gains0 is None else gains0, dtype=float).reshape(-1)
-        if g0.size == 1:
-            g0 = np.full(2 * k, float(g0[0]))
-        if g0.size != 2 * k or not np.all(np.isfinite(g0)):
-            raise DesignError(f"gains0 must be 1 or {2 * k} finite numbers, got {gains0!r}")
-        s, *_ = evaluate(g0[:k], g0[k:])
-        evals = 1
-    gx, gz = gains_of(s)
-    try:
-        Fs, G, H_k, st = evaluate(gx, gz)
-    except DesignError as exc:
-        raise DesignError(f"describing-gain iteration at R={R!r}: the start point (plant gains "
-                          f"{gx.tolist()}, compensator gains {gz.tolist()}) is not admissible: {exc}") from exc
-    evals += 1
-    g = Fs - s
-    res = float(np.max(np.abs(g)))
-
-    def note(it):
-        record.append({"iteration": it, "sigma_plant": np.exp(s[:k]).tolist(),
-                       "sigma_compensator": np.exp(s[k:]).tolist(), "gains_plant": gx.tolist(),
-                       "gains_compensator": gz.tolist(), "residual": res})
-
-    note(evals)
-    s_start = s.copy()
-    S_start = state["S"]
-    J = np.zeros((2 * k, 2 * k)) if jacobian0 is None else np.array(jacobian0, dtype=float)
-    eye = np.eye(2 * k)
-    noise, probed, best, stall, moves = 0.0, False, res, 0, []
-
-    def failure(text, cause=None):
-        """NoFixedPointError if the gains ran away monotonically, else ConvergenceError."""
-        drift = float(np.max(np.abs(s - s_start)))
-        last = moves[-_RUN_STEPS:]
-        monotone = len(last) == _RUN_STEPS and (all(m > 0 for m in last) or all(m < 0 for m in last))
-        run = [r["residual"] for r in record[-_RUN_STEPS - 1:]]
-        monotone = monotone and min(run) >= 0.5 * run[0]
-        start = f"(started from {record[0]['gains_plant']}, {record[0]['gains_compensator']})"
-        if drift > _RUNAWAY and monotone:
-            way = "fell" if float(np.max(s - s_start)) < -float(np.min(s - s_start)) else "rose"
-            return NoFixedPointError(
-                f"describing-gain iteration at R={R!r}: no fixed point; the standard deviations of the "
-                f"elements' inputs {way} monotonically by a factor {math.exp(drift):.3g}, the describing "
-                f"gains went {start} to plant gains {gx.tolist()}, "
-                f"compensator gains {gz.tolist()} without meeting the statistics they produce ({text}). "
-                "For Coulomb friction: a command this weak does not keep the load moving against T_c in the "
-                "statistically linearized loop (the load sticks); drop this R or raise the smallest R", record,
-                drift)
-        return ConvergenceError(f"describing-gain iteration at R={R!r} {text}; reached plant gains "
-                                f"{gx.tolist()}, compensator gains {gz.tolist()} {start}", record)
-
-    while res > max(tol, noise):
-        if evals >= max_iter:
-            raise failure(f"did not converge in {max_iter} evaluations: residual max|log sigma_new - "
-                          f"log sigma| = {res:.3g} > tol = {tol:g}"
-                          + (f" and the rounding floor of the map, {noise:.3g}" if probed else "")
-                          + " (raise max_iter, or tol)")
-        if stall >= _STALL and not probed:
-            # The residual stopped falling: measure the map's rounding floor here, from a
-            # Riccati solve started elsewhere (both meet the solver's backward-error bound).
-            probed = True
-            if S_start is not None:
-                try:
-                    Fs2 = evaluate(gx, gz, S0=S_start, keep=False)[0]
-                    evals += 1
-                    noise = 2.0 * float(np.max(np.abs(Fs2 - Fs)))
-                except DesignError:
-                    pass
-            if res <= noise:
+    damping = _check_arguments(plant, R, damping, tol, max_iter)
+    F = _StepMap(plant, R, H, rho, W, V, Gamma, S0)
+    it = _Iteration(F, R, damping, plant.n_elements)
+    it.start(sigma0, gains0, jacobian0)
+    while it.res > max(tol, it.noise):
+        if it.evals >= max_iter:
+            raise it.failure(f"did not converge in {max_iter} evaluations: residual max|log sigma_new - "
+                             f"log sigma| = {it.res:.3g} > tol = {tol:g}"
+                             + (f" and the rounding floor of the map, {it.noise:.3g}" if it.probed else "")
+                             + " (raise max_iter, or tol)")
+        if it.stall >= _STALL and not it.probed:
+            it.probe_noise()
+            if it.res <= it.noise:
                 break
-        if damping == "secant":
-            try:
-                step = np.linalg.solve(eye - J, g)
-            except np.linalg.LinAlgError:
-                step = g
-                J = np.zeros_like(J)
-        else:
-            step = damping * g
-        big = float(np.max(np.abs(step)))
-        if big > _MAX_STEP:
-            step *= _MAX_STEP / big
-        # Take the step; halve it if the compensated plant becomes unstable there.
-        for _ in range(6):
-            s_new = s + step
-            try:
-                gx_new, gz_new = gains_of(s_new)
-                Fs_new, G_new, H_new, st_new = evaluate(gx_new, gz_new)
-                break
-            except DesignError as exc:
-                last_exc = exc
-                evals += 1
-                step = 0.5 * step
-                J = np.zeros_like(J)
-        else:
-            raise failure(f"failed: {last_exc}") from last_exc
-        evals += 1
-        g_new = Fs_new - s_new
-        res_new = float(np.max(np.abs(g_new)))
-        if damping == "secant":
-            ds = s_new - s
-            dF = Fs_new - Fs
-            if res_new >= res:
-                J = np.zeros_like(J)          # not decreasing: back to plain substitution
-            else:
-                # Broyden's (good) update of the Jacobian of F along the step.
-                J = J + np.outer(dF - J @ ds, ds) / float(ds @ ds)
-        i_big = int(np.argmax(np.abs(s_new - s)))
-        moves.append(float((s_new - s)[i_big]))
-        s, Fs, g, res = s_new, Fs_new, g_new, res_new
-        gx, gz, G, H_k, st = gx_new, gz_new, G_new, H_new, st_new
-        if res < best:
-            best, stall = res, 0
-        else:
-            stall += 1
-        note(evals)
-    return OperatingPoint(R=R, G=G, H=H_k, gains_plant=gx, gains_compensator=gz, statistics=st,
-                          iterations=evals, residual=res, record=record, S=state["S"], jacobian=J)
+        it.advance()
+    return it.result()
