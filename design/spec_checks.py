@@ -146,6 +146,81 @@ def _finite(name, v):
     return float(v)
 
 
+def _crossover_band(crossover_band, crossover_target, crossover_factor):
+    """Spec 2's band ``(low, high)`` [rad/s] and its description."""
+    if crossover_band is None:
+        crossover_target = _finite_positive("crossover_target", crossover_target)
+        crossover_factor = _finite_positive("crossover_factor", crossover_factor)
+        if crossover_factor <= 1.0:
+            raise DesignError(f"crossover_factor must be > 1, got crossover_factor={crossover_factor!r}")
+        lo, hi = crossover_target / crossover_factor, crossover_target * crossover_factor
+        return lo, hi, f"gain crossover about {crossover_target:g} rad/s (within a factor {crossover_factor:g})"
+    try:
+        lo, hi = crossover_band
+    except (TypeError, ValueError) as exc:
+        raise DesignError(f"crossover_band must be (low, high), got {crossover_band!r}") from exc
+    lo, hi = _finite_positive("crossover_band low", lo), _finite_positive("crossover_band high", hi)
+    if lo >= hi:
+        raise DesignError(f"crossover_band must have low < high, got crossover_band={crossover_band!r}")
+    return lo, hi, f"gain crossover in {lo:g} ... {hi:g} rad/s"
+
+
+def _coarse_to_fine(T, w_all, s_idx, t_idx, coarse_per_decade):
+    """The loop response evaluated only where the results lie (see :func:`check_specs`):
+    python-control evaluates a state-space response one frequency at a time."""
+    n = w_all.size
+    resp = _SpecResponse(T, w_all)
+    if coarse_per_decade is None:
+        coarse_stride = 1
+    else:          # grid points per decade over the coarse density (rounding spared)
+        coarse_stride = max(1, int((n - 1) / math.log10(w_all[-1] / w_all[0]) / coarse_per_decade + 1e-9))
+    # pass 1: every coarse_stride-th grid point, the grid ends and the band edges
+    coarse = np.unique(np.concatenate([np.arange(0, n, coarse_stride), [n - 1, s_idx[-1], t_idx[0]]]))
+    resp.evaluate(coarse)
+    # pass 2: every grid point next to where a result lies on the coarse samples
+    if coarse_stride > 1:
+        lg = np.log(resp.sv[0, coarse])
+        down = np.nonzero((lg[:-1] > 0.0) & (lg[1:] <= 0.0))[0]
+        if down.size == 0:
+            fine = [np.arange(n)]            # no coarse crossover: search the whole grid
+        else:
+            k = int(down[0])
+            # the first coarse bracket, and the gain's coarse extrema below it
+            # (a dip or bump through 0 dB could hide between two samples there)
+            fine = [np.arange(coarse[k], coarse[k + 1] + 1)] + _windows(coarse[:k + 2], lg[:k + 2], "extrema")
+        cs, ct_ = coarse[coarse <= s_idx[-1]], coarse[coarse >= t_idx[0]]
+        fine += _windows(cs, resp.sv[1, cs], "max") + _windows(ct_, resp.sv[2, ct_], "max")
+        resp.evaluate(np.concatenate(fine))
+    return resp
+
+
+def _stability_result(T):
+    T_cl = complementary_sensitivity(T)
+    re_max = float(np.max(np.real(ct.poles(T_cl)))) if T_cl.nstates else -math.inf
+    return SpecResult("closed_loop_stability", re_max, 0.0, re_max < 0.0, -re_max, "1/s",
+                      "max real part of the closed-loop poles (must be < 0)")
+
+
+def _crossover_result(T, w_all, resp, lo, hi, crossover_text):
+    """Spec 2 from the first bracket of 0 dB among the evaluated grid points."""
+    done = np.nonzero(resp.done)[0]
+    lg = np.log(resp.sv[0, done])
+    i = _first_bracket(done, lg)
+    if i is None:      # then the whole grid is evaluated: raises naming the gain range
+        w_c = _crossover(T, w_all, resp.sv[0])
+    else:
+        w_c = _refine_crossover(T, w_all[done[i]], w_all[done[i + 1]], lg[i], lg[i + 1])
+    return SpecResult("crossover", w_c, (lo, hi), lo <= w_c <= hi, min(w_c - lo, hi - w_c), "rad/s",
+                      f"spec 2: {crossover_text}")
+
+
+def _peak_result(name, resp, row, idx, bound_db, description, band):
+    """Spec 3 (``row`` 1, S) or 4 (row 2, T_cl): the largest ``sigma_max`` [dB] at the
+    evaluated grid points ``idx`` of its band, below ``bound_db``."""
+    db = float(20.0 * np.log10(np.max(resp.sv[row, idx[resp.done[idx]]])))
+    return SpecResult(name, db, bound_db, db < bound_db, bound_db - db, "dB", description, {"band_rad_s": band})
+
+
 def check_specs(T, omega=None, *, bounds=None, crossover_target=10.0, crossover_factor=1.25,
                 crossover_band=None, s_bound_db=-20.0, s_band=1.0, t_bound_db=-20.0, t_band=100.0,
                 coarse_per_decade=DEFAULT_COARSE_PER_DECADE):
@@ -221,22 +296,7 @@ def check_specs(T, omega=None, *, bounds=None, crossover_target=10.0, crossover_
         opts = SpecBounds.from_dict(bounds).check_options()
         crossover_band, s_bound_db, s_band = opts["crossover_band"], opts["s_bound_db"], opts["s_band"]
         t_bound_db, t_band = opts["t_bound_db"], opts["t_band"]
-    if crossover_band is None:
-        crossover_target = _finite_positive("crossover_target", crossover_target)
-        crossover_factor = _finite_positive("crossover_factor", crossover_factor)
-        if crossover_factor <= 1.0:
-            raise DesignError(f"crossover_factor must be > 1, got crossover_factor={crossover_factor!r}")
-        lo, hi = crossover_target / crossover_factor, crossover_target * crossover_factor
-        crossover_text = f"gain crossover about {crossover_target:g} rad/s (within a factor {crossover_factor:g})"
-    else:
-        try:
-            lo, hi = crossover_band
-        except (TypeError, ValueError) as exc:
-            raise DesignError(f"crossover_band must be (low, high), got {crossover_band!r}") from exc
-        lo, hi = _finite_positive("crossover_band low", lo), _finite_positive("crossover_band high", hi)
-        if lo >= hi:
-            raise DesignError(f"crossover_band must have low < high, got crossover_band={crossover_band!r}")
-        crossover_text = f"gain crossover in {lo:g} ... {hi:g} rad/s"
+    lo, hi, crossover_text = _crossover_band(crossover_band, crossover_target, crossover_factor)
     s_band = _finite_positive("s_band", s_band)
     t_band = _finite_positive("t_band", t_band)
     s_bound_db = _finite("s_bound_db", s_bound_db)
@@ -249,66 +309,22 @@ def check_specs(T, omega=None, *, bounds=None, crossover_target=10.0, crossover_
     if not isinstance(T, ct.StateSpace):
         T = ct.ss(T)
     _square_loop(T)
-    # The loop response is evaluated only where the results lie (coarse to
-    # fine, see the docstring): python-control evaluates a state-space
-    # response one frequency at a time.
     w_all = np.union1d(w, [s_band, t_band])
-    n = w_all.size
     s_idx = np.nonzero(w_all <= s_band)[0]
     t_idx = np.nonzero(w_all >= t_band)[0]
-    resp = _SpecResponse(T, w_all)
-    if coarse_per_decade is None:
-        coarse_stride = 1
-    else:          # grid points per decade over the coarse density (rounding spared)
-        coarse_stride = max(1, int((n - 1) / math.log10(w_all[-1] / w_all[0]) / coarse_per_decade + 1e-9))
-    # pass 1: every coarse_stride-th grid point, the grid ends and the band edges
-    coarse = np.unique(np.concatenate([np.arange(0, n, coarse_stride), [n - 1, s_idx[-1], t_idx[0]]]))
-    resp.evaluate(coarse)
-    # pass 2: every grid point next to where a result lies on the coarse samples
-    if coarse_stride > 1:
-        lg = np.log(resp.sv[0, coarse])
-        down = np.nonzero((lg[:-1] > 0.0) & (lg[1:] <= 0.0))[0]
-        if down.size == 0:
-            fine = [np.arange(n)]            # no coarse crossover: search the whole grid
-        else:
-            k = int(down[0])
-            # the first coarse bracket, and the gain's coarse extrema below it
-            # (a dip or bump through 0 dB could hide between two samples there)
-            fine = [np.arange(coarse[k], coarse[k + 1] + 1)] + _windows(coarse[:k + 2], lg[:k + 2], "extrema")
-        cs, ct_ = coarse[coarse <= s_idx[-1]], coarse[coarse >= t_idx[0]]
-        fine += _windows(cs, resp.sv[1, cs], "max") + _windows(ct_, resp.sv[2, ct_], "max")
-        resp.evaluate(np.concatenate(fine))
-    done = np.nonzero(resp.done)[0]
-    out = {}
-
-    T_cl = complementary_sensitivity(T)
-    re_max = float(np.max(np.real(ct.poles(T_cl)))) if T_cl.nstates else -math.inf
-    out["closed_loop_stability"] = SpecResult(
-        "closed_loop_stability", re_max, 0.0, re_max < 0.0, -re_max, "1/s",
-        "max real part of the closed-loop poles (must be < 0)")
-
-    lg = np.log(resp.sv[0, done])
-    i = _first_bracket(done, lg)
-    if i is None:      # then the whole grid is evaluated: raises naming the gain range
-        w_c = _crossover(T, w_all, resp.sv[0])
-    else:
-        w_c = _refine_crossover(T, w_all[done[i]], w_all[done[i + 1]], lg[i], lg[i + 1])
-    out["crossover"] = SpecResult(
-        "crossover", w_c, (lo, hi), lo <= w_c <= hi, min(w_c - lo, hi - w_c), "rad/s",
-        f"spec 2: {crossover_text}")
-
-    s_db = float(20.0 * np.log10(np.max(resp.sv[1, s_idx[resp.done[s_idx]]])))
-    out["sensitivity"] = SpecResult(
-        "sensitivity", s_db, s_bound_db, s_db < s_bound_db, s_bound_db - s_db, "dB",
-        f"spec 3: max singular value of S below {s_bound_db:g} dB for w <= {s_band:g} rad/s",
-        {"band_rad_s": [float(w_all[0]), s_band]})
-
-    t_db = float(20.0 * np.log10(np.max(resp.sv[2, t_idx[resp.done[t_idx]]])))
-    out["complementary_sensitivity"] = SpecResult(
-        "complementary_sensitivity", t_db, t_bound_db, t_db < t_bound_db, t_bound_db - t_db, "dB",
-        f"spec 4: max singular value of T/(1+T) below {t_bound_db:g} dB for w >= {t_band:g} rad/s",
-        {"band_rad_s": [t_band, float(w_all[-1])]})
-    return out
+    resp = _coarse_to_fine(T, w_all, s_idx, t_idx, coarse_per_decade)
+    return {
+        "closed_loop_stability": _stability_result(T),
+        "crossover": _crossover_result(T, w_all, resp, lo, hi, crossover_text),
+        "sensitivity": _peak_result(
+            "sensitivity", resp, 1, s_idx, s_bound_db,
+            f"spec 3: max singular value of S below {s_bound_db:g} dB for w <= {s_band:g} rad/s",
+            [float(w_all[0]), s_band]),
+        "complementary_sensitivity": _peak_result(
+            "complementary_sensitivity", resp, 2, t_idx, t_bound_db,
+            f"spec 4: max singular value of T/(1+T) below {t_bound_db:g} dB for w >= {t_band:g} rad/s",
+            [t_band, float(w_all[-1])]),
+    }
 
 
 def specs_to_dict(specs):
