@@ -304,6 +304,56 @@ def _zero_table(sigma, N, x_max):
     return x, f
 
 
+def _check_fit_options(n_points, n_fit, n_check, reg, tol, prune):
+    if isinstance(n_points, bool) or not isinstance(n_points, (int, np.integer)) or not 3 <= n_points <= 400:
+        raise ValueError(f"n_points must be an integer in 3..400, got n_points={n_points!r}")
+    for name, val in (("n_fit", n_fit), ("n_check", n_check)):
+        if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < 2:
+            raise ValueError(f"{name} must be an integer >= 2, got {name}={val!r}")
+    if isinstance(reg, bool) or not (isinstance(reg, (int, float)) and math.isfinite(reg) and reg >= 0.0):
+        raise ValueError(f"reg must be a finite number >= 0, got reg={reg!r}")
+    if isinstance(tol, bool) or not (isinstance(tol, (int, float)) and math.isfinite(tol) and tol > 0.0):
+        raise ValueError(f"tol must be a finite number > 0, got tol={tol!r}")
+    if not isinstance(prune, (bool, np.bool_)):
+        raise ValueError(f"prune must be true or false, got prune={prune!r}")
+
+
+def _abscissae(s_lo, s_hi, x_min, x_max, n_points):
+    """The table's x: 0 and ``n_points - 1`` log-spaced points in ``[x_min, x_max]``
+    (default ``[sigma_min/20, 3 sigma_max]``)."""
+    x_lo = s_lo / 20.0 if x_min is None else x_min
+    x_hi = 3.0 * s_hi if x_max is None else x_max
+    for name, val in (("x_min", x_lo), ("x_max", x_hi)):
+        if not (isinstance(val, (int, float, np.floating)) and math.isfinite(val) and val > 0.0):
+            raise ValueError(f"{name} must be a finite number > 0, got {name}={val!r}")
+    if not x_lo < x_hi:
+        raise ValueError(f"x_min must be < x_max, got x_min={x_lo!r}, x_max={x_hi!r}")
+    return np.concatenate(([0.0], np.geomspace(x_lo, x_hi, n_points - 1)))
+
+
+def _fit_table(A_fit, D2, r, f_ref):
+    """The table's ``f`` from the bounded least squares (BVLS) for the increments
+    ``d >= 0``, with the curvature penalty of weight ``r``."""
+    from scipy.optimize import lsq_linear
+
+    A = np.vstack([A_fit, math.sqrt(r) * D2]) if r > 0 else A_fit
+    b = np.concatenate([np.ones(A_fit.shape[0]), np.zeros(D2.shape[0] if r > 0 else 0)])
+    sol = lsq_linear(A, b, bounds=(0.0, np.inf), method="bvls", lsmr_tol=None)
+    d = np.maximum(sol.x, 0.0)
+    return np.concatenate(([0.0], f_ref * np.cumsum(d)))
+
+
+def _accepted(x, f, prune, tol, s_chk, n_chk_t):
+    """The table that met ``tol``, pruned if asked, validated."""
+    if prune:
+        x, f = _prune(x, f)
+        err_p = float(np.max(np.abs(table_ridf(x, f, s_chk) / n_chk_t - 1.0)))
+        if err_p > tol:  # cannot happen for a collinear pruning; kept as a guard
+            raise ValueError(f"pruned IRIDF table missed the {tol:.3g} bar: {err_p:.4g}")
+    validate_table(x, f)
+    return x, f
+
+
 def synthesize(sigma, N, *, n_points: int = 48, reg: float = 1e-6, tol: float = DEFAULT_TOL,
                x_min: float | None = None, x_max: float | None = None, n_fit: int = 240,
                n_check: int = 801, prune: bool = True):
@@ -376,33 +426,13 @@ def synthesize(sigma, N, *, n_points: int = 48, reg: float = 1e-6, tol: float = 
     >>> bool(abs(f[-1] - 0.1) < 0.002)
     True
     """
-    from scipy.optimize import lsq_linear
-
     zero = _zero_table(sigma, N, x_max)
     if zero is not None:
         return zero
     s_pts, n_pts, target = _target(sigma, N)
-    if isinstance(n_points, bool) or not isinstance(n_points, (int, np.integer)) or not 3 <= n_points <= 400:
-        raise ValueError(f"n_points must be an integer in 3..400, got n_points={n_points!r}")
-    for name, val in (("n_fit", n_fit), ("n_check", n_check)):
-        if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < 2:
-            raise ValueError(f"{name} must be an integer >= 2, got {name}={val!r}")
-    if isinstance(reg, bool) or not (isinstance(reg, (int, float)) and math.isfinite(reg) and reg >= 0.0):
-        raise ValueError(f"reg must be a finite number >= 0, got reg={reg!r}")
-    if isinstance(tol, bool) or not (isinstance(tol, (int, float)) and math.isfinite(tol) and tol > 0.0):
-        raise ValueError(f"tol must be a finite number > 0, got tol={tol!r}")
-    if not isinstance(prune, (bool, np.bool_)):
-        raise ValueError(f"prune must be true or false, got prune={prune!r}")
+    _check_fit_options(n_points, n_fit, n_check, reg, tol, prune)
     s_lo, s_hi = float(s_pts[0]), float(s_pts[-1])
-    x_lo = s_lo / 20.0 if x_min is None else x_min
-    x_hi = 3.0 * s_hi if x_max is None else x_max
-    for name, val in (("x_min", x_lo), ("x_max", x_hi)):
-        if not (isinstance(val, (int, float, np.floating)) and math.isfinite(val) and val > 0.0):
-            raise ValueError(f"{name} must be a finite number > 0, got {name}={val!r}")
-    if not x_lo < x_hi:
-        raise ValueError(f"x_min must be < x_max, got x_min={x_lo!r}, x_max={x_hi!r}")
-
-    x = np.concatenate(([0.0], np.geomspace(x_lo, x_hi, n_points - 1)))
+    x = _abscissae(s_lo, s_hi, x_min, x_max, n_points)
     s_fit = np.union1d(np.geomspace(s_lo, s_hi, n_fit), s_pts)
     s_chk = np.union1d(np.geomspace(s_lo, s_hi, n_check), s_pts)
     n_fit_t, n_chk_t = target(s_fit), target(s_chk)
@@ -417,25 +447,15 @@ def synthesize(sigma, N, *, n_points: int = 48, reg: float = 1e-6, tol: float = 
 
     best = None
     for r in (reg, reg * 1e-2, reg * 1e-4, 0.0) if reg > 0 else (0.0,):
-        A = np.vstack([A_fit, math.sqrt(r) * D2]) if r > 0 else A_fit
-        b = np.concatenate([np.ones(s_fit.size), np.zeros(D2.shape[0] if r > 0 else 0)])
-        sol = lsq_linear(A, b, bounds=(0.0, np.inf), method="bvls", lsmr_tol=None)
-        d = np.maximum(sol.x, 0.0)
-        f = np.concatenate(([0.0], f_ref * np.cumsum(d)))
+        f = _fit_table(A_fit, D2, r, f_ref)
         rel = M_chk @ f / n_chk_t - 1.0
         i = int(np.argmax(np.abs(rel)))
         err = abs(float(rel[i]))
         if best is None or err < best[0]:
-            best = (err, float(s_chk[i]), x, f)
+            best = (err, float(s_chk[i]))
         if err <= tol:
-            if prune:
-                x, f = _prune(x, f)
-                err_p = float(np.max(np.abs(table_ridf(x, f, s_chk) / n_chk_t - 1.0)))
-                if err_p > tol:  # cannot happen for a collinear pruning; kept as a guard
-                    raise ValueError(f"pruned IRIDF table missed the {tol:.3g} bar: {err_p:.4g}")
-            validate_table(x, f)
-            return x, f
-    err, s_at, _, _ = best
+            return _accepted(x, f, prune, tol, s_chk, n_chk_t)
+    err, s_at = best
     raise ValueError(
         f"IRIDF synthesis missed the {tol:.3g} bar: max relative RIDF error {err:.4g} "
         f"at sigma={s_at:.4g} (n_points={n_points}, reg={reg:g})")
