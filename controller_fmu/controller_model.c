@@ -593,9 +593,11 @@ static int overflow(const ctrl_model *c, int matrix, int k, const double *z, dou
     return CTRL_STEP_ERROR;
 }
 
-int ctrl_step(ctrl_model *c, double r, double y, double h, double *u, char *msg, size_t len)
+/* ctrl_step's arguments and state checked: CTRL_OK with the innovation *e = y - r, or the
+ * refusal (CTRL_BAD_VALUE naming the bad value, CTRL_STEP_ERROR if y - r overflows). */
+static int check_step(const ctrl_model *c, double r, double y, double h, double *e, char *msg, size_t len)
 {
-    const int n = c->n, nx = n + 2;
+    const int n = c->n;
     const double *z = c->s.z;
     char ctx[640];
     if (!(0.0 < h && h <= CTRL_MAX_STEP_SIZE)) {
@@ -604,9 +606,10 @@ int ctrl_step(ctrl_model *c, double r, double y, double h, double *u, char *msg,
                       CTRL_MAX_STEP_SIZE, h);
         return CTRL_BAD_VALUE;
     }
-    double e = y - r, zsum = 0.0;
+    double zsum = 0.0;
+    *e = y - r;
     for (int i = 0; i < n; i++) zsum += z[i];
-    if (!(isfinite(e) && isfinite(zsum))) {
+    if (!(isfinite(*e) && isfinite(zsum))) {
         if (!isfinite(r)) { snprintf(msg, len, "input r must be finite, got %.17g", r); return CTRL_BAD_VALUE; }
         if (!isfinite(y)) { snprintf(msg, len, "input y must be finite, got %.17g", y); return CTRL_BAD_VALUE; }
         for (int i = 0; i < n; i++)
@@ -615,16 +618,158 @@ int ctrl_step(ctrl_model *c, double r, double y, double h, double *u, char *msg,
         snprintf(msg, len, "the innovation input y - r overflows (%s)", ctx);
         return CTRL_STEP_ERROR;
     }
-    double zq[CTRL_MAXZ];                 /* the state as stepped: the prefilter's r_f - r */
+    return CTRL_OK;
+}
+
+/* The state as stepped, zq: the prefilter's q = r_f - r in place of r_f (as Compensator.step). */
+static int q_form(const ctrl_model *c, double r, double y, double h, double *zq, char *msg, size_t len)
+{
+    const int n = c->n;
+    const double *z = c->s.z;
     memcpy(zq, z, sizeof(double) * n);
     if (c->prefilter > 0.0) {
         zq[n - 1] -= r;
         if (!isfinite(zq[n - 1])) {
+            char ctx[640];
             context(ctx, sizeof ctx, n, z, r, y, h);
             snprintf(msg, len, "the prefilter state r_f - r overflows (%s)", ctx);
             return CTRL_STEP_ERROR;
         }
     }
+    return CTRL_OK;
+}
+
+/* The step of X = [zq, e, 1] by the segment's stack st: zn and *un at the end of the step, and
+ * [*tmin, *tmax] the range of c_el . z that the stack's samples (value -/+ slope times the wider
+ * neighbouring gap) allow over the step. Returns the sum of all of them: finite unless one overflowed. */
+static double stack_step(ctrl_model *c, const ctrl_stack *st, const double *X, double *zn, double *un,
+                         double *tmin, double *tmax)
+{
+    const int n = c->n, nx = n + 2, m = st->m;
+    const double *Q = stack_q(c, st), *st_s = stack_s(c, st);
+    double lo = INFINITY, hi = -INFINITY, sum = 0.0;
+    for (int j = 0; j < m; j++) {
+        double vj = dotx(nx, Q + nx * j, X), dj = dotx(nx, Q + nx * (m + j), X);
+        double gap = j + 1 < m ? st_s[j + 1] - st_s[j] : 0.0, gprev = j > 0 ? st_s[j] - st_s[j - 1] : 0.0;
+        double ds = gap > gprev ? gap : gprev;
+        double p1 = vj + ds * dj, p2 = vj - ds * dj;
+        sum += p1 + p2;
+        if (p1 > hi) hi = p1;
+        if (p2 > hi) hi = p2;
+        if (p1 < lo) lo = p1;
+        if (p2 < lo) lo = p2;
+    }
+    for (int i = 0; i < n; i++) { zn[i] = dotx(nx, st->PG[i], X); sum += zn[i]; }
+    *un = dotx(nx, st->PG[n], X);
+    sum += *un;
+    *tmin = lo;
+    *tmax = hi;
+    return sum;
+}
+
+/* From zc (in segment *k, entered across boundary side `entry`) to the end of the step h: the
+ * segments' exits located one after the other. CTRL_OK with the end state in zn and its segment
+ * in *k, or the refusal (z, r, y: the step's start, for the message). */
+static int follow_exits(ctrl_model *c, int *k_io, ctrl_segment *sg, double *zc, double e, double h, int entry,
+                        double *zn, const double *z, double r, double y, char *msg, size_t len)
+{
+    const int n = c->n;
+    char ctx[640];
+    int k = *k_io, budget = CTRL_MAX_SEARCH_NODES_PER_STEP;
+    double t = 0.0;
+    for (int it = 0; it < CTRL_MAX_CROSSINGS_PER_STEP; it++) {
+        double s_exit = 0.0;
+        int side = 0;
+        int hit = seg_exit_modal(c, sg, zc, e, h - t, entry, &budget, &s_exit, &side);
+        if (hit == -1) {
+            context(ctx, sizeof ctx, n, z, r, y, h);
+            snprintf(msg, len, "a boundary crossing of this step could not be located (search budget of %d "
+                     "intervals exhausted or the signal overflows) (%s)", CTRL_MAX_SEARCH_NODES_PER_STEP, ctx);
+            return CTRL_STEP_ERROR;
+        }
+        if (hit == -2) hit = seg_exit(c, k, zc, e, h - t, h, entry, &s_exit, &side);
+        if (hit == -3 || c->fault) return overflow(c, 0, k, z, r, y, h, msg, len);
+        if (hit < 0) {
+            context(ctx, sizeof ctx, n, z, r, y, h);
+            snprintf(msg, len, "the grid locator needs more than %d samples for a step of h = %.17g; "
+                     "a shorter step may succeed (%s)", CTRL_MAX_SAMPLES, h, ctx);
+            return CTRL_STEP_ERROR;
+        }
+        if (!hit) {
+            if (t == 0.0) {               /* Phi(h) of this segment's stack (built if needed) */
+                const ctrl_stack *st = seg_stack(c, k, h);
+                if (!st) return overflow(c, 0, k, z, r, y, h, msg, len);
+                for (int i = 0; i < n; i++) {
+                    double a = 0.0;
+                    for (int j = 0; j < n; j++) a += st->PG[i][j] * zc[j];
+                    zn[i] = a + (st->PG[i][n] * e + st->PG[i][n + 1]);
+                }
+            } else if (seg_propagate(sg, zc, h - t, e, zn)) {
+                return overflow(c, 0, k, z, r, y, h, msg, len);
+            }
+            *k_io = k;
+            return CTRL_OK;
+        }
+        if (seg_propagate(sg, zc, s_exit, e, zn)) return overflow(c, 0, k, z, r, y, h, msg, len);
+        memcpy(zc, zn, sizeof(double) * n);
+        t += s_exit;
+        c->last_crossings++;
+        k += side;
+        entry = -side;
+        sg = segment(c, k);
+        if (!sg) return overflow(c, 1, k, z, r, y, h, msg, len);
+        if (t >= h) { *k_io = k; return CTRL_OK; }
+    }
+    context(ctx, sizeof ctx, n, z, r, y, h);
+    snprintf(msg, len, "more than %d crossings of the nonlinearity's segment boundaries in one step "
+             "(MAX_CROSSINGS_PER_STEP); a shorter step may succeed (%s)", CTRL_MAX_CROSSINGS_PER_STEP, ctx);
+    return CTRL_STEP_ERROR;
+}
+
+/* A crossing is possible in this step: locate the exits one by one (Compensator._step_crossing),
+ * starting in the hinted segment sg = segment *k unless zq lies outside it. CTRL_OK with zn, *un
+ * and the end's segment *k, or the refusal. */
+static int step_crossing(ctrl_model *c, ctrl_segment *sg, int *k_io, const double *zq, double e, double r,
+                         double y, double h, double *zn, double *un, char *msg, size_t len)
+{
+    const int n = c->n;
+    const double *z = c->s.z;
+    int k = *k_io;
+    double v0 = 0.0;
+    for (int i = 0; i < n; i++) v0 += c->c_el[i] * zq[i];
+    int entry = 0;
+    if (!(sg->lo < v0 && v0 < sg->hi)) {
+        int kl = locate(c, v0, zq, e, &entry);
+        if (kl < 0) return overflow(c, 1, segment_of(c, v0) + 1, z, r, y, h, msg, len);
+        k = kl;
+    }
+    double zc[CTRL_MAXZ];
+    memcpy(zc, zq, sizeof(double) * n);
+    sg = segment(c, k);
+    if (!sg) return overflow(c, 1, k, z, r, y, h, msg, len);
+    int rc = follow_exits(c, &k, sg, zc, e, h, entry, zn, z, r, y, msg, len);
+    if (rc != CTRL_OK) return rc;
+    *un = ctrl_output(c, zn);
+    double sum = *un;
+    for (int i = 0; i < n; i++) sum += zn[i];
+    if (!isfinite(sum)) {
+        char ctx[640];
+        context(ctx, sizeof ctx, n, z, r, y, h);
+        snprintf(msg, len, "the compensator state overflows in this step (%s)", ctx);
+        return CTRL_STEP_ERROR;
+    }
+    *k_io = k;
+    return CTRL_OK;
+}
+
+int ctrl_step(ctrl_model *c, double r, double y, double h, double *u, char *msg, size_t len)
+{
+    const int n = c->n;
+    const double *z = c->s.z;
+    double e, zq[CTRL_MAXZ];              /* zq: the state as stepped, the prefilter's r_f - r */
+    int rc = check_step(c, r, y, h, &e, msg, len);
+    if (rc == CTRL_OK) rc = q_form(c, r, y, h, zq, msg, len);
+    if (rc != CTRL_OK) return rc;
     c->last_crossings = 0;
     c->fault = 0;
     double X[CTRL_MAXX];
@@ -635,101 +780,17 @@ int ctrl_step(ctrl_model *c, double r, double y, double h, double *u, char *msg,
     ctrl_segment *sg = segment(c, k);
     const ctrl_stack *st = sg ? seg_stack(c, k, h) : NULL;
     if (!st) return overflow(c, sg == NULL, k, z, r, y, h, msg, len);
-    int m = st->m;
-    const double *Q = stack_q(c, st), *st_s = stack_s(c, st);
-    double zn[CTRL_MAXZ], un, tmax = -INFINITY, tmin = INFINITY, sum = 0.0;
-    for (int j = 0; j < m; j++) {
-        double vj = dotx(nx, Q + nx * j, X), dj = dotx(nx, Q + nx * (m + j), X);
-        double gap = j + 1 < m ? st_s[j + 1] - st_s[j] : 0.0, gprev = j > 0 ? st_s[j] - st_s[j - 1] : 0.0;
-        double ds = gap > gprev ? gap : gprev;
-        double p1 = vj + ds * dj, p2 = vj - ds * dj;
-        sum += p1 + p2;
-        if (p1 > tmax) tmax = p1;
-        if (p2 > tmax) tmax = p2;
-        if (p1 < tmin) tmin = p1;
-        if (p2 < tmin) tmin = p2;
-    }
-    for (int i = 0; i < n; i++) { zn[i] = dotx(nx, st->PG[i], X); sum += zn[i]; }
-    un = dotx(nx, st->PG[n], X);
-    sum += un;
-    if (!isfinite(sum)) {
+    double zn[CTRL_MAXZ], un, tmin, tmax;
+    if (!isfinite(stack_step(c, st, X, zn, &un, &tmin, &tmax))) {
+        char ctx[640];
         context(ctx, sizeof ctx, n, z, r, y, h);
         snprintf(msg, len, "the compensator state overflows in this step (%s)", ctx);
         return CTRL_STEP_ERROR;
     }
-    int crossing = !((m && tmax < sg->hi && tmin > sg->lo) || (!m && !st->untested));
+    int crossing = !((st->m && tmax < sg->hi && tmin > sg->lo) || (!st->m && !st->untested));
     if (crossing) {
-        /* a crossing is possible: locate the exits one by one (Compensator._step_crossing) */
-        double v0 = 0.0;
-        for (int i = 0; i < n; i++) v0 += c->c_el[i] * zq[i];
-        int entry = 0;
-        if (!(sg->lo < v0 && v0 < sg->hi)) {
-            int kl = locate(c, v0, zq, e, &entry);
-            if (kl < 0) return overflow(c, 1, segment_of(c, v0) + 1, z, r, y, h, msg, len);
-            k = kl;
-        }
-        double zc[CTRL_MAXZ], t = 0.0;
-        memcpy(zc, zq, sizeof(double) * n);
-        sg = segment(c, k);
-        if (!sg) return overflow(c, 1, k, z, r, y, h, msg, len);
-        int done = 0, budget = CTRL_MAX_SEARCH_NODES_PER_STEP;
-        for (int it = 0; it < CTRL_MAX_CROSSINGS_PER_STEP; it++) {
-            double s_exit = 0.0;
-            int side = 0;
-            int hit = seg_exit_modal(c, sg, zc, e, h - t, entry, &budget, &s_exit, &side);
-            if (hit == -1) {
-                context(ctx, sizeof ctx, n, z, r, y, h);
-                snprintf(msg, len, "a boundary crossing of this step could not be located (search budget of %d "
-                         "intervals exhausted or the signal overflows) (%s)", CTRL_MAX_SEARCH_NODES_PER_STEP, ctx);
-                return CTRL_STEP_ERROR;
-            }
-            if (hit == -2) hit = seg_exit(c, k, zc, e, h - t, h, entry, &s_exit, &side);
-            if (hit == -3 || c->fault) return overflow(c, 0, k, z, r, y, h, msg, len);
-            if (hit < 0) {
-                context(ctx, sizeof ctx, n, z, r, y, h);
-                snprintf(msg, len, "the grid locator needs more than %d samples for a step of h = %.17g; "
-                         "a shorter step may succeed (%s)", CTRL_MAX_SAMPLES, h, ctx);
-                return CTRL_STEP_ERROR;
-            }
-            if (!hit) {
-                if (t == 0.0) {               /* Phi(h) of this segment's stack (built if needed) */
-                    st = seg_stack(c, k, h);
-                    if (!st) return overflow(c, 0, k, z, r, y, h, msg, len);
-                    for (int i = 0; i < n; i++) {
-                        double a = 0.0;
-                        for (int j = 0; j < n; j++) a += st->PG[i][j] * zc[j];
-                        zn[i] = a + (st->PG[i][n] * e + st->PG[i][n + 1]);
-                    }
-                } else if (seg_propagate(sg, zc, h - t, e, zn)) {
-                    return overflow(c, 0, k, z, r, y, h, msg, len);
-                }
-                done = 1;
-                break;
-            }
-            if (seg_propagate(sg, zc, s_exit, e, zn)) return overflow(c, 0, k, z, r, y, h, msg, len);
-            memcpy(zc, zn, sizeof(double) * n);
-            t += s_exit;
-            c->last_crossings++;
-            k += side;
-            entry = -side;
-            sg = segment(c, k);
-            if (!sg) return overflow(c, 1, k, z, r, y, h, msg, len);
-            if (t >= h) { done = 1; break; }
-        }
-        if (!done) {
-            context(ctx, sizeof ctx, n, z, r, y, h);
-            snprintf(msg, len, "more than %d crossings of the nonlinearity's segment boundaries in one step "
-                     "(MAX_CROSSINGS_PER_STEP); a shorter step may succeed (%s)", CTRL_MAX_CROSSINGS_PER_STEP, ctx);
-            return CTRL_STEP_ERROR;
-        }
-        un = ctrl_output(c, zn);
-        sum = un;
-        for (int i = 0; i < n; i++) sum += zn[i];
-        if (!isfinite(sum)) {
-            context(ctx, sizeof ctx, n, z, r, y, h);
-            snprintf(msg, len, "the compensator state overflows in this step (%s)", ctx);
-            return CTRL_STEP_ERROR;
-        }
+        rc = step_crossing(c, sg, &k, zq, e, r, y, h, zn, &un, msg, len);
+        if (rc != CTRL_OK) return rc;
     }
     if (c->prefilter > 0.0) {             /* Compensator._absolute: q back to r_f */
         zn[n - 1] += r;
