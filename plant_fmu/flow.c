@@ -280,139 +280,188 @@ static void hessenberg(int n, double *a)
     }
 }
 
+#define A(i, j) a[((i) - 1) * n + (j) - 1]      /* 1-based, as EISPACK writes it */
+
+/* The norm hqr splits against: the sum of |a_ij| over the Hessenberg part. */
+static double hqr_norm(int n, const double *a)
+{
+    double anorm = 0.0;
+    for (int i = 1; i <= n; i++)
+        for (int j = i > 1 ? i - 1 : 1; j <= n; j++) anorm += fabs(A(i, j));
+    return anorm;
+}
+
+/* The top l of the active block l..nn: the lowest subdiagonal element that is negligible
+ * against its diagonal neighbours is set to 0 and splits the matrix there (l = 1: none is). */
+static int hqr_split(int n, double *a, int nn, double anorm)
+{
+    int l;
+    for (l = nn; l >= 2; l--) {
+        double s = fabs(A(l - 1, l - 1)) + fabs(A(l, l));
+        if (s == 0.0) s = anorm;
+        if (fabs(A(l, l - 1)) <= EPS * s) {
+            A(l, l - 1) = 0.0;
+            break;
+        }
+    }
+    return l;
+}
+
+/* The two roots of the trailing 2x2 block (diagonal y, x; w the product of its off-diagonal
+ * elements), shifted back by t, into wr[nn-1..nn] and wi[nn-1..nn]. */
+static void hqr_pair(double x, double y, double w, double t, int nn, double *wr, double *wi)
+{
+    double p = 0.5 * (y - x);
+    double q = p * p + w;
+    double z = sqrt(fabs(q));
+    x += t;
+    if (q >= 0.0) {
+        z = p + (p >= 0.0 ? fabs(z) : -fabs(z));
+        wr[nn - 1] = wr[nn] = x + z;
+        if (z != 0.0) wr[nn] = x - w / z;
+        wi[nn - 1] = wi[nn] = 0.0;
+    } else {
+        wr[nn - 1] = wr[nn] = x + p;
+        wi[nn] = z;
+        wi[nn - 1] = -z;
+    }
+}
+
+/* EISPACK's exceptional shift (iterations 10, 20, 40 without a split): the diagonal moves by x,
+ * accumulated in *t, and x, y, w become the ad hoc shift's data. */
+static void hqr_exceptional_shift(int n, double *a, int nn, double *t, double *x, double *y, double *w)
+{
+    *t += *x;
+    for (int i = 1; i <= nn; i++) A(i, i) -= *x;
+    double s = fabs(A(nn, nn - 1)) + fabs(A(nn - 1, nn - 2));
+    *y = *x = 0.75 * s;
+    *w = -0.4375 * s * s;
+}
+
+/* Where the double-shift QR step starts: the m in l..nn-2 at two consecutive small subdiagonal
+ * elements (m = l if there are none), and pqr, the first column of the shifted product there (scaled). */
+static int hqr_start(int n, const double *a, int nn, int l, double x, double y, double w, double *pqr)
+{
+    double p = 0.0, q = 0.0, r = 0.0;
+    int m;
+    for (m = nn - 2; m >= l; m--) {
+        double z = A(m, m);
+        r = x - z;
+        double s = y - z;
+        p = (r * s - w) / A(m + 1, m) + A(m, m + 1);
+        q = A(m + 1, m + 1) - z - r - s;
+        r = A(m + 2, m + 1);
+        s = fabs(p) + fabs(q) + fabs(r);
+        p /= s;
+        q /= s;
+        r /= s;
+        if (m == l) break;
+        double u = fabs(A(m, m - 1)) * (fabs(q) + fabs(r));
+        double v = fabs(p) * (fabs(A(m - 1, m - 1)) + fabs(z) + fabs(A(m + 1, m + 1)));
+        if (u <= EPS * v) break;
+    }
+    pqr[0] = p;
+    pqr[1] = q;
+    pqr[2] = r;
+    return m;
+}
+
+/* One Francis double-shift QR step on rows l..nn from column m, started with the first column
+ * p, q, r of hqr_start: a Householder reflection of order 3 (2 at the end) per column. */
+static void hqr_qr_step(int n, double *a, int nn, int l, int m, double p, double q, double r)
+{
+    double s, x = 0.0, y, z;
+    for (int i = m + 2; i <= nn; i++) {
+        A(i, i - 2) = 0.0;
+        if (i != m + 2) A(i, i - 3) = 0.0;
+    }
+    for (int k = m; k <= nn - 1; k++) {
+        if (k != m) {
+            p = A(k, k - 1);
+            q = A(k + 1, k - 1);
+            r = 0.0;
+            if (k != nn - 1) r = A(k + 2, k - 1);
+            if ((x = fabs(p) + fabs(q) + fabs(r)) != 0.0) {
+                p /= x;
+                q /= x;
+                r /= x;
+            }
+        }
+        s = sqrt(p * p + q * q + r * r);
+        if (p < 0.0) s = -s;
+        if (s != 0.0) {
+            if (k == m) {
+                if (l != m) A(k, k - 1) = -A(k, k - 1);
+            } else {
+                A(k, k - 1) = -s * x;
+            }
+            p += s;
+            x = p / s;
+            y = q / s;
+            z = r / s;
+            q /= p;
+            r /= p;
+            for (int j = k; j <= nn; j++) {
+                p = A(k, j) + q * A(k + 1, j);
+                if (k != nn - 1) {
+                    p += r * A(k + 2, j);
+                    A(k + 2, j) -= p * z;
+                }
+                A(k + 1, j) -= p * y;
+                A(k, j) -= p * x;
+            }
+            int mmin = nn < k + 3 ? nn : k + 3;
+            for (int i = l; i <= mmin; i++) {
+                p = x * A(i, k) + y * A(i, k + 1);
+                if (k != nn - 1) {
+                    p += z * A(i, k + 2);
+                    A(i, k + 2) -= p * r;
+                }
+                A(i, k + 1) -= p * q;
+                A(i, k) -= p;
+            }
+        }
+    }
+}
+
 /* Eigenvalues of an upper Hessenberg matrix by the shifted (Francis double-shift) QR
  * algorithm (EISPACK hqr; a is overwritten). Real eigenvalues have an imaginary part of
  * exactly 0, complex ones come in conjugate pairs. 0, or -1 without convergence. */
 static int hqr(int n, double *a, double complex *lam)
 {
-#define A(i, j) a[((i) - 1) * n + (j) - 1]      /* 1-based, as EISPACK writes it */
     double wr[FLOW_MAXS + 1], wi[FLOW_MAXS + 1];
-    double p = 0.0, q = 0.0, r = 0.0, s, t = 0.0, u, v, w, x, y, z;
-    double anorm = 0.0;
-    int nn = n, its, l, m;
-    for (int i = 1; i <= n; i++)
-        for (int j = i > 1 ? i - 1 : 1; j <= n; j++) anorm += fabs(A(i, j));
+    double t = 0.0, anorm = hqr_norm(n, a);
+    int nn = n;
     while (nn >= 1) {
-        its = 0;
+        int its = 0, l;
         do {
-            for (l = nn; l >= 2; l--) {          /* a small subdiagonal element splits */
-                s = fabs(A(l - 1, l - 1)) + fabs(A(l, l));
-                if (s == 0.0) s = anorm;
-                if (fabs(A(l, l - 1)) <= EPS * s) {
-                    A(l, l - 1) = 0.0;
-                    break;
-                }
-            }
-            x = A(nn, nn);
+            l = hqr_split(n, a, nn, anorm);
+            double x = A(nn, nn);
             if (l == nn) {                        /* one root found */
                 wr[nn] = x + t;
                 wi[nn--] = 0.0;
             } else {
-                y = A(nn - 1, nn - 1);
-                w = A(nn, nn - 1) * A(nn - 1, nn);
+                double y = A(nn - 1, nn - 1), w = A(nn, nn - 1) * A(nn - 1, nn);
                 if (l == nn - 1) {                /* two roots found */
-                    p = 0.5 * (y - x);
-                    q = p * p + w;
-                    z = sqrt(fabs(q));
-                    x += t;
-                    if (q >= 0.0) {
-                        z = p + (p >= 0.0 ? fabs(z) : -fabs(z));
-                        wr[nn - 1] = wr[nn] = x + z;
-                        if (z != 0.0) wr[nn] = x - w / z;
-                        wi[nn - 1] = wi[nn] = 0.0;
-                    } else {
-                        wr[nn - 1] = wr[nn] = x + p;
-                        wi[nn] = z;
-                        wi[nn - 1] = -z;
-                    }
+                    hqr_pair(x, y, w, t, nn, wr, wi);
                     nn -= 2;
                 } else {
                     if (its == 60) return -1;
-                    if (its == 10 || its == 20 || its == 40) {   /* exceptional shift */
-                        t += x;
-                        for (int i = 1; i <= nn; i++) A(i, i) -= x;
-                        s = fabs(A(nn, nn - 1)) + fabs(A(nn - 1, nn - 2));
-                        y = x = 0.75 * s;
-                        w = -0.4375 * s * s;
-                    }
+                    if (its == 10 || its == 20 || its == 40) hqr_exceptional_shift(n, a, nn, &t, &x, &y, &w);
                     ++its;
-                    for (m = nn - 2; m >= l; m--) {  /* two consecutive small subdiagonals */
-                        z = A(m, m);
-                        r = x - z;
-                        s = y - z;
-                        p = (r * s - w) / A(m + 1, m) + A(m, m + 1);
-                        q = A(m + 1, m + 1) - z - r - s;
-                        r = A(m + 2, m + 1);
-                        s = fabs(p) + fabs(q) + fabs(r);
-                        p /= s;
-                        q /= s;
-                        r /= s;
-                        if (m == l) break;
-                        u = fabs(A(m, m - 1)) * (fabs(q) + fabs(r));
-                        v = fabs(p) * (fabs(A(m - 1, m - 1)) + fabs(z) + fabs(A(m + 1, m + 1)));
-                        if (u <= EPS * v) break;
-                    }
-                    for (int i = m + 2; i <= nn; i++) {
-                        A(i, i - 2) = 0.0;
-                        if (i != m + 2) A(i, i - 3) = 0.0;
-                    }
-                    for (int k = m; k <= nn - 1; k++) {   /* double QR step on rows l..nn */
-                        if (k != m) {
-                            p = A(k, k - 1);
-                            q = A(k + 1, k - 1);
-                            r = 0.0;
-                            if (k != nn - 1) r = A(k + 2, k - 1);
-                            if ((x = fabs(p) + fabs(q) + fabs(r)) != 0.0) {
-                                p /= x;
-                                q /= x;
-                                r /= x;
-                            }
-                        }
-                        s = sqrt(p * p + q * q + r * r);
-                        if (p < 0.0) s = -s;
-                        if (s != 0.0) {
-                            if (k == m) {
-                                if (l != m) A(k, k - 1) = -A(k, k - 1);
-                            } else {
-                                A(k, k - 1) = -s * x;
-                            }
-                            p += s;
-                            x = p / s;
-                            y = q / s;
-                            z = r / s;
-                            q /= p;
-                            r /= p;
-                            for (int j = k; j <= nn; j++) {
-                                p = A(k, j) + q * A(k + 1, j);
-                                if (k != nn - 1) {
-                                    p += r * A(k + 2, j);
-                                    A(k + 2, j) -= p * z;
-                                }
-                                A(k + 1, j) -= p * y;
-                                A(k, j) -= p * x;
-                            }
-                            int mmin = nn < k + 3 ? nn : k + 3;
-                            for (int i = l; i <= mmin; i++) {
-                                p = x * A(i, k) + y * A(i, k + 1);
-                                if (k != nn - 1) {
-                                    p += z * A(i, k + 2);
-                                    A(i, k + 2) -= p * r;
-                                }
-                                A(i, k + 1) -= p * q;
-                                A(i, k) -= p;
-                            }
-                        }
-                    }
+                    double pqr[3];
+                    int m = hqr_start(n, a, nn, l, x, y, w, pqr);
+                    hqr_qr_step(n, a, nn, l, m, pqr[0], pqr[1], pqr[2]);
                 }
             }
         } while (l < nn - 1);
     }
-#undef A
     for (int i = 0; i < n; i++) lam[i] = wr[i + 1] + I * wi[i + 1];
     for (int i = 0; i < n; i++)
         if (!(isfinite(wr[i + 1]) && isfinite(wi[i + 1]))) return -1;
     return 0;
 }
+#undef A
 
 /* Eigenvalues of a real n x n matrix, n <= FLOW_MAXS: 0, or -1 (no convergence). */
 static int eigvals(int n, const double *M, double complex *lam)
