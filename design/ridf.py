@@ -147,40 +147,27 @@ def saturation(sigma, delta, k=1.0):
     ValueError
         If an argument is not admissible (the message names it).
     """
-    s = _check_sigma(sigma)
-    delta = _check_param("delta", delta, positive=True)
-    k = _check_param("k", k, positive=True)
-    return _out(s, k * erf(delta / (_SQRT2 * s)))
+    return _erf_element(sigma, delta, k, erf, positive=True)
 
 
 def dead_zone(sigma, delta, k=1.0):
     """RIDF of a dead zone: ``f = 0`` for ``|x| <= delta``, ``k (x - delta sgn x)`` beyond.
 
     ``N = k erfc(delta / (sqrt(2) sigma))`` (the dead zone is ``k x`` minus a
-    saturation of slope ``k`` and level ``delta``).
-
-    Parameters
-    ----------
-    sigma : float or array_like
-        Standard deviation of the Gaussian input (> 0).
-    delta : float
-        Half width of the dead zone (>= 0).
-    k : float, optional
-        Slope outside the dead zone (> 0), default 1.
-
-    Returns
-    -------
-    N : float or ndarray
-
-    Raises
-    ------
-    ValueError
-        If an argument is not admissible (the message names it).
+    saturation of slope ``k`` and level ``delta``). Arguments, result and errors
+    as :func:`saturation`, but ``delta`` is the half width of the dead zone
+    (>= 0) and ``k`` the slope outside it.
     """
+    return _erf_element(sigma, delta, k, erfc, nonnegative=True)
+
+
+def _erf_element(sigma, delta, k, erf_, **delta_range):
+    """``N = k erf_(delta / (sqrt(2) sigma))``, saturation (``erf``) and dead zone (``erfc``)
+    alike; ``delta_range`` is :func:`_check_param`'s bound on ``delta``."""
     s = _check_sigma(sigma)
-    delta = _check_param("delta", delta, nonnegative=True)
+    delta = _check_param("delta", delta, **delta_range)
     k = _check_param("k", k, positive=True)
-    return _out(s, k * erfc(delta / (_SQRT2 * s)))
+    return _out(s, k * erf_(delta / (_SQRT2 * s)))
 
 
 def linear(sigma, k=1.0):
