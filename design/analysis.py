@@ -18,26 +18,11 @@ loop transfer ``T = P K``.
 """
 from __future__ import annotations
 
+from . import loops as _loops, spec_checks as _spec_checks
 from .loops import (DEFAULT_OMEGA, compensator, complementary_sensitivity, crossover_frequency, loop, plant,
                     sensitivity, singular_values, singular_values_db, target_loop)
 from .spec_checks import (DEFAULT_COARSE_PER_DECADE, SpecResult, check_specs, design_specs,
                           operating_point_specs, specs_to_dict)
 
-__all__ = [
-    "DEFAULT_OMEGA",
-    "DEFAULT_COARSE_PER_DECADE",
-    "plant",
-    "target_loop",
-    "compensator",
-    "loop",
-    "sensitivity",
-    "complementary_sensitivity",
-    "singular_values",
-    "singular_values_db",
-    "crossover_frequency",
-    "SpecResult",
-    "check_specs",
-    "specs_to_dict",
-    "operating_point_specs",
-    "design_specs",
-]
+# The names of both modules, listed once, where they are defined.
+__all__ = [*_loops.__all__, *_spec_checks.__all__]

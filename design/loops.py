@@ -266,13 +266,7 @@ def sensitivity(T):
 
 
 def complementary_sensitivity(T):
-    """Closed-loop (complementary sensitivity) ``T(s) (I + T(s))^{-1}``.
-
-    Raises
-    ------
-    DesignError
-        If ``T`` is not a square python-control LTI system.
-    """
+    """Closed-loop (complementary sensitivity) ``T(s) (I + T(s))^{-1}``; raises as :func:`sensitivity`."""
     T = _square_loop(_system("T", T))
     return ct.feedback(T, np.eye(T.noutputs))
 
