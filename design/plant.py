@@ -99,16 +99,21 @@ def non_number(value):
     return None
 
 
-def _matrix(name, value):
-    """Return value as a finite 2-D float array; DesignError naming it otherwise."""
+def _numeric(name, value, kind):
+    """Return value as a float array; DesignError naming it (and an entry that is not a number) otherwise."""
     bad = non_number(value)
     if bad is not None:
-        raise DesignError(f"{name} must be a numeric matrix, got the entry {bad[0]!r} (not a number) in "
+        raise DesignError(f"{name} must be a numeric {kind}, got the entry {bad[0]!r} (not a number) in "
                           f"{name} = {value!r}")
     try:
-        a = np.array(value, dtype=float)
+        return np.array(value, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise DesignError(f"{name} must be a numeric matrix, got {value!r}") from exc
+        raise DesignError(f"{name} must be a numeric {kind}, got {value!r}") from exc
+
+
+def _matrix(name, value):
+    """Return value as a finite 2-D float array; DesignError naming it otherwise."""
+    a = _numeric(name, value, "matrix")
     if a.ndim != 2:
         raise DesignError(f"{name} must be a 2-D matrix, got an array of shape {a.shape}")
     if a.size == 0:
@@ -120,14 +125,7 @@ def _matrix(name, value):
 
 def _vector(name, value, n):
     """Return value as a finite float vector of length n; DesignError otherwise."""
-    bad = non_number(value)
-    if bad is not None:
-        raise DesignError(f"{name} must be a numeric vector, got the entry {bad[0]!r} (not a number) in "
-                          f"{name} = {value!r}")
-    try:
-        v = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise DesignError(f"{name} must be a numeric vector, got {value!r}") from exc
+    v = _numeric(name, value, "vector")
     if v.ndim == 2 and 1 in v.shape:
         v = v.reshape(-1)
     if v.ndim != 1 or v.size != n:
