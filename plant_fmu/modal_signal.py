@@ -213,6 +213,13 @@ def _cos_range(p, q):
     return lo, hi
 
 
+def _add_monotone(lo, hi, ya, yb):
+    """(lo, hi) plus the range of a term monotone in t, with the values ya, yb at the ends."""
+    if ya <= yb:
+        return lo + ya, hi + yb
+    return lo + yb, hi + ya
+
+
 class ModalSignal:
     """g(t) = p0 + sum Re(c_k e^{lam_k t}) + sum q_j phi1(lam_j, t), t >= 0.
 
@@ -278,23 +285,9 @@ class ModalSignal:
                 lo += r * clo * (emax if clo < 0.0 else emin)
                 hi += r * chi * (emin if chi < 0.0 else emax)
             else:
-                ya = c * math.exp(lk * a)
-                yb = c * math.exp(lk * b)
-                if ya <= yb:
-                    lo += ya
-                    hi += yb
-                else:
-                    lo += yb
-                    hi += ya
+                lo, hi = _add_monotone(lo, hi, c * math.exp(lk * a), c * math.exp(lk * b))
         for lk, q in self.ph:        # monotone in t
-            ya = q * _phi1(lk, a)
-            yb = q * _phi1(lk, b)
-            if ya <= yb:
-                lo += ya
-                hi += yb
-            else:
-                lo += yb
-                hi += ya
+            lo, hi = _add_monotone(lo, hi, q * _phi1(lk, a), q * _phi1(lk, b))
         return lo, hi
 
     def lower_bound(self, a, b):

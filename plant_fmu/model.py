@@ -207,25 +207,30 @@ def _flat_quick(rows, n):
     return tuple(p_row), real, cplx
 
 
+def _real_mode_bounds(lo, hi, c, E, qP):
+    """(lo, hi) widened by one real mode's term of ``SignalMap.quick_rows``: its exp part
+    between c and cE (E = e^{lam t}), its phi1 part qP between 0 and qP."""
+    cE = c * E
+    if cE < c:
+        lo += cE
+        hi += c
+    else:
+        lo += c
+        hi += cE
+    if qP < 0.0:
+        lo += qP
+    else:
+        hi += qP
+    return lo, hi
+
+
 def _slip_x2_bounds(quick, x2, x3, x4, u, w):
     """Bounds (lo, hi) of x2 over the step while slipping (rows over z = (x2, x3, x4, u, w))."""
     p, real, cplx = quick
     lo = p[3] * u + p[4] * w
     hi = lo
     for E, P, a0, a1, a2, _a3, _a4, _b0, _b1, _b2, b3, b4 in real:
-        c = a0 * x2 + a1 * x3 + a2 * x4
-        cE = c * E
-        if cE < c:
-            lo += cE
-            hi += c
-        else:
-            lo += c
-            hi += cE
-        qP = (b3 * u + b4 * w) * P
-        if qP < 0.0:
-            lo += qP
-        else:
-            hi += qP
+        lo, hi = _real_mode_bounds(lo, hi, a0 * x2 + a1 * x3 + a2 * x4, E, (b3 * u + b4 * w) * P)
     for A, r0, r1, r2, r3, r4, i0, i1, i2, i3, i4 in cplx:
         re = r0 * x2 + r1 * x3 + r2 * x4 + r3 * u + r4 * w
         im = i0 * x2 + i1 * x3 + i2 * x4 + i3 * u + i4 * w
@@ -241,19 +246,7 @@ def _stuck_F_bounds(quick, x3, x4, u, tau_d):
     lo = tau_d + p[2] * u
     hi = lo
     for E, P, a0, a1, _a2, _b0, _b1, b2 in real:
-        c = a0 * x3 + a1 * x4
-        cE = c * E
-        if cE < c:
-            lo += cE
-            hi += c
-        else:
-            lo += c
-            hi += cE
-        qP = b2 * u * P
-        if qP < 0.0:
-            lo += qP
-        else:
-            hi += qP
+        lo, hi = _real_mode_bounds(lo, hi, a0 * x3 + a1 * x4, E, b2 * u * P)
     for A, r0, r1, r2, i0, i1, i2 in cplx:
         re = r0 * x3 + r1 * x4 + r2 * u
         im = i0 * x3 + i1 * x4 + i2 * u
