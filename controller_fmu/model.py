@@ -66,6 +66,7 @@ __all__ = [
     "KINDS",
     "MODEL_PARAMETERS",
     "design_parts",
+    "finite_vector",
     "servo_compensator",
     "compensator_from_design",
     "integral_matrices",
@@ -98,13 +99,15 @@ def _context(zl, r, y, h):
     return f"r = {r!r}, y = {y!r}, h = {h!r}, z = {zl!r}"
 
 
-def _vec(name, value, n):
+def finite_vector(name, value, n, size_of=""):
+    """``value`` as a finite float vector of ``n`` entries; ValueError naming it otherwise
+    (``size_of``, e.g. ``" (the size of M)"``, says in the message where n comes from)."""
     try:
         a = np.array(value, dtype=float).reshape(-1)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} must be numeric, got {value!r}") from exc
     if a.size != n:
-        raise ValueError(f"{name} must have {n} entries, got {a.size}: {a.tolist()!r}")
+        raise ValueError(f"{name} must have {n} entries{size_of}, got {a.size}: {a.tolist()!r}")
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{name} must be finite, got {a.tolist()!r}")
     return a
@@ -155,10 +158,10 @@ class Compensator:
         n = A0.shape[0]
         self.n_model = n
         self.A0 = A0
-        self.B = _vec("B", B, n)
-        self.C = _vec("C", C, n)
-        self.c_f = _vec("c_f", c_f, n)
-        self.e_f = _vec("e_f", e_f, n)
+        self.B = finite_vector("B", B, n)
+        self.C = finite_vector("C", C, n)
+        self.c_f = finite_vector("c_f", c_f, n)
+        self.e_f = finite_vector("e_f", e_f, n)
         if not isinstance(phi, OddPiecewiseLinear):
             raise ValueError(f"phi must be an OddPiecewiseLinear, got {type(phi).__name__}")
         if prefilter is not None:
@@ -195,8 +198,8 @@ class Compensator:
             If a gain has the wrong size or a non-finite entry (nothing changes then).
         """
         n = self.n_model
-        G = self.G if G is None else _vec("G", G, n)
-        H = self.H if H is None else _vec("H", H, n)
+        G = self.G if G is None else finite_vector("G", G, n)
+        H = self.H if H is None else finite_vector("H", H, n)
         self.G, self.H = G, H
         # Eq. (37) with u = -G z inside: the compensator's own closed-loop matrix
         M = self.A0 - np.outer(self.B, G) - np.outer(H, self.C)
@@ -516,16 +519,16 @@ def design_parts(design, kind="qlqg"):
         if not np.allclose(theirs, ours, rtol=1e-9, atol=0.0):
             raise ValueError(f"design.json model.{name} is not the servo of its plant parameters "
                              f"{plant!r}: {theirs.tolist()!r} != {ours.tolist()!r}")
-    H = _vec("filter_gain", _key(design, "filter_gain"), n).tolist()
+    H = finite_vector("filter_gain", _key(design, "filter_gain"), n).tolist()
     if kind == "qlqg":
-        G = _vec("qlqg_ltr.control_gain", _key(design, "qlqg_ltr.control_gain"), n).tolist()
+        G = finite_vector("qlqg_ltr.control_gain", _key(design, "qlqg_ltr.control_gain"), n).tolist()
         table = _key(design, "qlqg_ltr.nonlinearity")
         try:
             phi = OddPiecewiseLinear.from_table(_key(table, "x"), _key(table, "f"))
         except ValueError as exc:
             raise ValueError(f"design.json qlqg_ltr.nonlinearity: {exc}") from None
     else:
-        G = _vec("lqg_ltr.control_gain", _key(design, "lqg_ltr.control_gain"), n).tolist()
+        G = finite_vector("lqg_ltr.control_gain", _key(design, "lqg_ltr.control_gain"), n).tolist()
         try:
             phi = OddPiecewiseLinear.linear(_key(design, "lqg_ltr.linear_gain"))
         except (TypeError, ValueError) as exc:

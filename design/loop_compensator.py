@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controller_fmu.model import finite_vector
 from controller_fmu.piecewise import OddPiecewiseLinear
 
 __all__ = ["LoopCompensator", "compensator_parts", "pid_compensator"]
@@ -44,15 +45,7 @@ class LoopCompensator:
 
 
 def _vector(name, value, n):
-    try:
-        a = np.array(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be an array of numbers, got {value!r}") from None
-    if a.size != n:
-        raise ValueError(f"{name} must have {n} entries (the size of M), got {a.size}: {a.tolist()!r}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be finite, got {a.tolist()!r}")
-    return a
+    return finite_vector(name, value, n, " (the size of M)")
 
 
 def _check_odd(phi):
