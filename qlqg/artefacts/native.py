@@ -9,7 +9,8 @@ nonlinearity (the IRIDF table, or the LQG/LTR linear gain), its friction level `
 (what the tunable ``T_c_model`` is relative to) and whether it has integral action
 (``design.json`` ``integral``: 5 gains, 7 states, the prefilter). The C is
 
-* ``qlqg/fmi/fmi2_slave.c``: the FMI 2.0 co-simulation layer shared by all models;
+* ``qlqg/fmi/fmi2_slave.c``: the FMI 2.0 co-simulation layer shared by all models, over
+  ``qlqg/fmi/fmi_core.c`` (what the FMI 2.0 and 3.0 layers share: states, checks, FMU state);
 * ``plant_fmu/plant_model.c`` or ``controller_fmu/controller_model.c``: the model's
   equations (the C twin of its ``model.py``), with ``plant_fmu/flow.c`` (exact flows);
 * ``plant_fmu/plant_fmi.c`` or ``controller_fmu/controller_fmi.c``: the binding.
@@ -68,7 +69,8 @@ PLATFORMS_FMI3 = {
 #: only the fmi2 functions exported.
 CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fvisibility=hidden", "-Wall", "-Wextra", "-pedantic")
 
-_COMMON = ("qlqg/fmi/fmi2_slave.c", "qlqg/fmi/fmi2_model.h", "qlqg/fmi/fmi2Functions.h",
+_COMMON = ("qlqg/fmi/fmi2_slave.c", "qlqg/fmi/fmi_core.c", "qlqg/fmi/fmi_core.h", "qlqg/fmi/fmi2_model.h",
+           "qlqg/fmi/fmi2Functions.h",
            "qlqg/fmi/fmi2FunctionTypes.h", "qlqg/fmi/fmi2TypesPlatform.h",
            "plant_fmu/flow.c", "plant_fmu/flow.h")
 #: Model identifier -> (sources besides the common ones, description). The description is

@@ -3,8 +3,9 @@
 An FMI 3.0 FMU is made from its FMI 2.0 native twin (``native/<Name>.fmu``,
 :mod:`qlqg.artefacts.native`): the same C model, binding and generated ``fmu_data.h``
 (variables, design numbers), compiled with the FMI 3.0 layer
-``qlqg/fmi/fmi3_slave.c`` in place of ``fmi2_slave.c``, so both FMUs compute
-with the same code. Its ``modelDescription.xml`` is the twin's translated to FMI 3.0
+``qlqg/fmi/fmi3_slave.c`` in place of ``fmi2_slave.c`` (both over the shared
+``qlqg/fmi/fmi_core.c``, which the twin's ``sources/`` already carries), so both FMUs
+compute with the same code. Its ``modelDescription.xml`` is the twin's translated to FMI 3.0
 by the rule the C layer applies to the variable table:
 
 * value reference 0 is the independent variable ``time``;
@@ -42,7 +43,8 @@ __all__ = ["FMI3_LAYER", "array_description", "build_fmi3", "build_fmi3_fmu", "f
            "build_description", "groups"]
 
 _ROOT = Path(__file__).resolve().parents[2]
-#: The FMI 3.0 layer's files, replacing the FMI 2.0 layer's in ``sources/``.
+#: The FMI 3.0 layer's files, replacing the FMI 2.0 layer's in ``sources/`` (``fmi_core.c``/``.h``, shared by
+#: both layers, stay).
 FMI3_LAYER = ("qlqg/fmi/fmi3_slave.c", "qlqg/fmi/fmi3Functions.h", "qlqg/fmi/fmi3FunctionTypes.h",
               "qlqg/fmi/fmi3PlatformTypes.h")
 _FMI2_LAYER = {"fmi2_slave.c", "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"}

@@ -34,8 +34,9 @@ SAMPLED_DIR = "sampled"
 #: Compensator kind -> (model identifier, pythonfmu twin's file name, label).
 SAMPLED = {"qlqg": ("ControllerSampled", "Controller.fmu", "QLQG/LTR"),
            "lqg": ("ControllerLQGSampled", "ControllerLQG.fmu", "LQG/LTR")}
-_COMMON = ("qlqg/fmi/fmi2_slave.c", "qlqg/fmi/fmi2_model.h", "qlqg/fmi/fmi2Functions.h",
-           "qlqg/fmi/fmi2FunctionTypes.h", "qlqg/fmi/fmi2TypesPlatform.h", "controller_fmu/sampled_fmi.c")
+_COMMON = ("qlqg/fmi/fmi2_slave.c", "qlqg/fmi/fmi_core.c", "qlqg/fmi/fmi_core.h", "qlqg/fmi/fmi2_model.h",
+           "qlqg/fmi/fmi2Functions.h", "qlqg/fmi/fmi2FunctionTypes.h", "qlqg/fmi/fmi2TypesPlatform.h",
+           "controller_fmu/sampled_fmi.c")
 _ROOT = Path(__file__).resolve().parents[2]
 #: SI base-unit exponents of the units this FMU may add to its twin's.
 _BASE_UNITS = {"s": {"s": "1"}, "N.m": {"kg": "1", "m": "2", "s": "-2"}}

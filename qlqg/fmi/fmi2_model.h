@@ -1,8 +1,8 @@
-/* What a model provides to the shared FMI 2.0 co-simulation layer (fmi2_slave.c).
+/* What a model provides to the shared FMI co-simulation layers (fmi2_slave.c, fmi3_slave.c).
  *
  * One binding file per FMU (plant_fmu/plant_fmi.c, controller_fmu/controller_fmi.c)
  * implements these functions on top of its C model; all FMI plumbing (state machine,
- * value checks, status codes, logging, FMU state) is fmi2_slave.c, written once.
+ * value checks, status codes, logging, FMU state) is fmi_core.c, written once for both.
  * Variables are Real or Boolean, all values are kept by the layer as doubles indexed by
  * value reference (vr == index in the variable table, checked at instantiation).
  */
