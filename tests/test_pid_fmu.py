@@ -18,7 +18,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
-import qlqg.cosim
+from qlqg import cosim
 import design
 from conftest import CALLBACKS, fmu_messages
 from cosim_support import assert_validators_clean, built
