@@ -133,6 +133,24 @@ def _check_sample_time(comp, h):
                          f"h = {h:g} s must be a whole multiple of it (e.g. h = {max(1, k) * ts:g} s)")
 
 
+def _checked_arguments(system, inputs, algorithm, pool, start_time, stop_time, step_size):
+    """Refuse bad arguments before anything is extracted; returns (n_steps, inputs)."""
+    if pool is not None and not isinstance(pool, InstancePool):
+        raise TypeError(f"pool must be an InstancePool, got {type(pool).__name__}")
+    if not isinstance(system, SystemDescription):
+        raise TypeError(f"system must be a SystemDescription, got {type(system).__name__}")
+    if algorithm not in ALGORITHMS:
+        raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
+    n_steps = _grid(start_time, stop_time, step_size)
+    inputs = dict(inputs or {})
+    for name, f in inputs.items():
+        if name not in system.inputs:
+            raise ValueError(f"inputs: {name!r} is not a system input (system inputs: {system.inputs!r})")
+        if not callable(f):
+            raise ValueError(f"inputs[{name!r}] must be a function of time, got {f!r}")
+    return n_steps, inputs
+
+
 def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float], float]] | None = None,
                *, start_time: float = 0.0, stop_time: float = 2.0, step_size: float = 1e-3,
                algorithm: str = "jacobi", parameters: Mapping[str, float] | None = None,
@@ -173,19 +191,7 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
     CosimError
         For failing FMUs; ``error.result`` holds the rows so far.
     """
-    if pool is not None and not isinstance(pool, InstancePool):
-        raise TypeError(f"pool must be an InstancePool, got {type(pool).__name__}")
-    if not isinstance(system, SystemDescription):
-        raise TypeError(f"system must be a SystemDescription, got {type(system).__name__}")
-    if algorithm not in ALGORITHMS:
-        raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
-    n_steps = _grid(start_time, stop_time, step_size)
-    inputs = dict(inputs or {})
-    for name, f in inputs.items():
-        if name not in system.inputs:
-            raise ValueError(f"inputs: {name!r} is not a system input (system inputs: {system.inputs!r})")
-        if not callable(f):
-            raise ValueError(f"inputs[{name!r}] must be a function of time, got {f!r}")
+    n_steps, inputs = _checked_arguments(system, inputs, algorithm, pool, start_time, stop_time, step_size)
     parameters = {**system.parameters, **dict(parameters or {})}
     try:
         system.check()
@@ -195,21 +201,55 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
     # a directory to extract FMU files into (none for extracted FMUs: an SSP's, see qlqg.cosim.master.simulate)
     workdir = None if pool is not None or all(Path(p).is_dir() for p in system.components.values()) \
         else Path(tempfile.mkdtemp(prefix="qlqg-cosim-"))
-    comps: dict[str, _Component] = {}
-    logs = None
-    rows = None
-    filled = 0
-    columns: list[str] = ["time", *system.inputs, *system.outputs]
-    t_now = None
+    run = _Run(system, inputs, algorithm, step_size, pool)
     try:
-        for cname, path in system.components.items():
-            comps[cname] = (pool.component(cname, path) if pool is not None
-                            else _Component(cname, Path(path), workdir))
-        for c in comps.values():
-            columns += [f"{c.name}.{o}" for o in c.all_out_names]
-            _check_sample_time(c, step_size)
+        run.load_components(workdir)
+        run.wire()
+        param_set = run.parameter_settings(parameters)
+        run.allocate(n_steps)
+        run.initialize(start_time, stop_time, param_set)
+        run.step(start_time, stop_time, n_steps)
+        result = run.result(complete=True, error=None)
+        if out is not None:
+            write_csv(result, out)
+        return result
+    except CosimError as exc:
+        exc.result = run.result(complete=False, error=str(exc))
+        if out is not None:
+            write_csv(exc.result, out)
+        raise
+    finally:
+        run.release(workdir)
 
-        # who drives what: component input -> (source component | None for system input, name)
+
+class _Run:
+    """The state of one :func:`run_system` call: components and their wiring, the exchanged
+    values, the result rows filled so far, and the FMI call wrapper that turns a failing call
+    into a :class:`CosimError` naming the component, the function and the time."""
+
+    def __init__(self, system, inputs, algorithm, step_size, pool):
+        self.system, self.inputs, self.algorithm = system, inputs, algorithm
+        self.step_size, self.pool = step_size, pool
+        self.comps: dict[str, _Component] = {}
+        self.logs = None
+        self.rows = None
+        self.filled = 0
+        self.columns: list[str] = ["time", *system.inputs, *system.outputs]
+        self.t_now = None
+
+    # ---- setting up
+    def load_components(self, workdir):
+        pool = self.pool
+        for cname, path in self.system.components.items():
+            self.comps[cname] = (pool.component(cname, path) if pool is not None
+                                 else _Component(cname, Path(path), workdir))
+        for c in self.comps.values():
+            self.columns += [f"{c.name}.{o}" for o in c.all_out_names]
+            _check_sample_time(c, self.step_size)
+
+    def wire(self):
+        """Who drives what: component input -> (source component | None for a system input, name)."""
+        comps, system = self.comps, self.system
         sources: dict[tuple[str, str], tuple[str | None, str]] = {}
         sys_out_src: dict[str, tuple[str, str]] = {}
         for conn in system.connections:
@@ -224,13 +264,17 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
             if key[0] is None:
                 raise CosimError(f"system {system.name!r}: a system input is connected straight to a "
                                  f"system output; not supported")
-        order, ft_comps = _exchange_order(comps, sources)
-        in_vr = {cn: [] for cn in comps}
-        in_src = {cn: [] for cn in comps}
+        self.sources, self.sys_out_src = sources, sys_out_src
+        self.order, self.ft_comps = _exchange_order(comps, sources)
+        self.in_vr = {cn: [] for cn in comps}
+        self.in_src = {cn: [] for cn in comps}
         for (dc, dv), src in sources.items():
-            in_vr[dc].append(comps[dc].vars[dv].valueReference)
-            in_src[dc].append(src)
-        param_set = []
+            self.in_vr[dc].append(comps[dc].vars[dv].valueReference)
+            self.in_src[dc].append(src)
+
+    def parameter_settings(self, parameters):
+        """``(component, value reference, value)`` of each start value, checked (ValueError)."""
+        comps, param_set = self.comps, []
         for key, value in parameters.items():
             cname, _, vname = key.partition(".")
             if cname not in comps or not vname:
@@ -239,109 +283,121 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
             if v is None or v.causality not in ("parameter", "input") or v.type != "Real":
                 raise ValueError(f"parameters: {key!r} is not a Real parameter or input of "
                                  f"{str(comps[cname].path)!r}")
-            if (cname, vname) in sources:
+            if (cname, vname) in self.sources:
                 raise ValueError(f"parameters: {key!r} is an input driven by a connection")
             if not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"parameters[{key!r}] must be a finite number, got {value!r}")
             param_set.append((cname, v.valueReference, float(value)))
+        return param_set
 
-        dtype = [(c, np.float64) for c in columns]
-        rows = np.zeros(n_steps + 1, dtype=dtype)
-        outvals: dict[str, dict[str, float]] = {cn: {} for cn in comps}
-        sysin: dict[str, float] = {}
-        logs = pool._sink() if pool is not None else _LogSink()
+    def allocate(self, n_steps):
+        self.rows = np.zeros(n_steps + 1, dtype=[(c, np.float64) for c in self.columns])
+        self.outvals: dict[str, dict[str, float]] = {cn: {} for cn in self.comps}
+        self.sysin: dict[str, float] = {}
+        self.logs = self.pool._sink() if self.pool is not None else _LogSink()
 
-        def call(comp: _Component, fname: str, fn, *args):
-            fname = comp.fmi_name(fname)
+    # ---- FMI calls and the exchange of values
+    def call(self, comp: _Component, fname: str, fn, *args):
+        fname = comp.fmi_name(fname)
+        try:
+            return fn(*args)
+        except Exception as exc:
+            st = getattr(exc, "status", None)
+            label = _STATUS[st] if isinstance(st, int) and 0 <= st < len(_STATUS) else None
+            if st == 4:
+                comp.fatal = True
+            comp.failed = True
+            msgs = self.logs.of(comp.name) if self.logs else []
+            where = "before the first step" if self.t_now is None else f"at t = {self.t_now:.9g} s"
+            text = (f"component {comp.name!r}: {fname} failed {where}"
+                    + (f" with status {fname[:4]}{label}" if label else f": {exc}"))
+            if msgs:
+                text += "; FMU log: " + " | ".join(msgs[-5:])
+            raise CosimError(text, component=comp.name, time=self.t_now, function=fname,
+                             status=label, messages=msgs) from exc
+
+    def fail(self, c, fname, st, t):
+        """A raw call's status above fmi2Warning (the lean loop), raised as :meth:`call` does."""
+        self.t_now = t
+        self.call(c, fname, _raise_status, st)
+
+    def eval_inputs(self, t: float):
+        for name in self.system.inputs:
+            f = self.inputs.get(name)
+            v = 0.0 if f is None else f(t)
             try:
-                return fn(*args)
-            except Exception as exc:
-                st = getattr(exc, "status", None)
-                label = _STATUS[st] if isinstance(st, int) and 0 <= st < len(_STATUS) else None
-                if st == 4:
-                    comp.fatal = True
-                comp.failed = True
-                msgs = logs.of(comp.name) if logs else []
-                where = "before the first step" if t_now is None else f"at t = {t_now:.9g} s"
-                text = (f"component {comp.name!r}: {fname} failed {where}"
-                        + (f" with status {fname[:4]}{label}" if label else f": {exc}"))
-                if msgs:
-                    text += "; FMU log: " + " | ".join(msgs[-5:])
-                raise CosimError(text, component=comp.name, time=t_now, function=fname,
-                                 status=label, messages=msgs) from exc
+                v = float(v)
+            except (TypeError, ValueError):
+                raise CosimError(f"system input {name!r} returned {v!r} at t = {t!r}, not a number",
+                                 time=t) from None
+            if not math.isfinite(v):
+                raise CosimError(f"system input {name!r} returned {v!r} at t = {t!r}", time=t)
+            self.sysin[name] = v
 
-        def eval_inputs(t: float):
-            for name in system.inputs:
-                f = inputs.get(name)
-                v = 0.0 if f is None else f(t)
-                try:
-                    v = float(v)
-                except (TypeError, ValueError):
-                    raise CosimError(f"system input {name!r} returned {v!r} at t = {t!r}, not a number",
-                                     time=t) from None
-                if not math.isfinite(v):
-                    raise CosimError(f"system input {name!r} returned {v!r} at t = {t!r}", time=t)
-                sysin[name] = v
+    def value_of(self, src):
+        sc, sv = src
+        return self.sysin[sv] if sc is None else self.outvals[sc][sv]
 
-        def value_of(src):
-            sc, sv = src
-            return sysin[sv] if sc is None else outvals[sc][sv]
+    def read_outputs(self, comp: _Component):
+        vals, call = self.outvals[comp.name], self.call
+        if comp.out_vr:
+            vals.update(zip(comp.out_names, call(comp, "fmi2GetReal", comp.slave.getReal, comp.out_vr)))
+        if comp.int_vr:
+            vals.update(zip(comp.int_names,
+                            call(comp, "fmi2GetInteger", comp.slave.getInteger, comp.int_vr)))
+        if comp.bool_vr:
+            vals.update(zip(comp.bool_names,
+                            (bool(b) for b in call(comp, "fmi2GetBoolean", comp.slave.getBoolean,
+                                                   comp.bool_vr))))
 
-        def read_outputs(comp: _Component):
-            vals = outvals[comp.name]
-            if comp.out_vr:
-                vals.update(zip(comp.out_names, call(comp, "fmi2GetReal", comp.slave.getReal, comp.out_vr)))
-            if comp.int_vr:
-                vals.update(zip(comp.int_names,
-                                call(comp, "fmi2GetInteger", comp.slave.getInteger, comp.int_vr)))
-            if comp.bool_vr:
-                vals.update(zip(comp.bool_names,
-                                (bool(b) for b in call(comp, "fmi2GetBoolean", comp.slave.getBoolean,
-                                                       comp.bool_vr))))
+    def set_inputs(self, comp: _Component):
+        if self.in_vr[comp.name]:
+            vals = [float(self.value_of(s)) for s in self.in_src[comp.name]]
+            self.call(comp, "fmi2SetReal", comp.slave.setReal, self.in_vr[comp.name], vals)
 
-        def set_inputs(comp: _Component):
-            if in_vr[comp.name]:
-                vals = [float(value_of(s)) for s in in_src[comp.name]]
-                call(comp, "fmi2SetReal", comp.slave.setReal, in_vr[comp.name], vals)
+    def exchange(self, t: float, read_all: bool = True):
+        """Values at the instant t: outputs -> inputs, feedthrough in topological order."""
+        self.eval_inputs(t)
+        if read_all:
+            for c in self.comps.values():
+                self.read_outputs(c)
+        for cn in self.order:
+            self.set_inputs(self.comps[cn])
+            if cn in self.ft_comps:
+                self.read_outputs(self.comps[cn])
 
-        def exchange(t: float, read_all: bool = True):
-            """Values at the instant t: outputs -> inputs, feedthrough in topological order."""
-            eval_inputs(t)
-            if read_all:
-                for c in comps.values():
-                    read_outputs(c)
-            for cn in order:
-                set_inputs(comps[cn])
-                if cn in ft_comps:
-                    read_outputs(comps[cn])
+    def record(self, k: int, t: float):
+        row, outvals = self.rows[k], self.outvals
+        row["time"] = t
+        for name in self.system.inputs:
+            row[name] = self.sysin[name]
+        for name, (sc, sv) in self.sys_out_src.items():
+            row[name] = outvals[sc][sv]
+        for c in self.comps.values():
+            for o in c.all_out_names:
+                row[f"{c.name}.{o}"] = outvals[c.name][o]
+        self.filled = k + 1
 
-        def record(k: int, t: float):
-            nonlocal filled
-            row = rows[k]
-            row["time"] = t
-            for name in system.inputs:
-                row[name] = sysin[name]
-            for name, (sc, sv) in sys_out_src.items():
-                row[name] = outvals[sc][sv]
-            for c in comps.values():
-                for o in c.all_out_names:
-                    row[f"{c.name}.{o}"] = outvals[c.name][o]
-            filled = k + 1
-
-        # ---- instantiate and initialize
-        for c in comps.values():
+    # ---- the run
+    def instantiate(self):
+        """Fresh instances, or pooled ones reset (back to Instantiated)."""
+        for c in self.comps.values():
             c.failed = c.fatal = False
-            if c.slave is not None:          # pooled and used before: back to Instantiated
-                call(c, "fmi2Reset", c.slave.reset)
+            if c.slave is not None:
+                self.call(c, "fmi2Reset", c.slave.reset)
                 continue
             try:
-                c.instantiate(logs)
+                c.instantiate(self.logs)
             except Exception as exc:
-                msgs = logs.of(c.name)
+                msgs = self.logs.of(c.name)
                 fname = c.fmi_name("fmi2Instantiate")
                 raise CosimError(f"component {c.name!r}: {fname} failed ({exc})"
                                  + ("; FMU log: " + " | ".join(msgs[-5:]) if msgs else ""),
                                  component=c.name, function=fname, messages=msgs) from exc
+
+    def initialize(self, start_time, stop_time, param_set):
+        self.instantiate()
+        comps, call = self.comps, self.call
         for c in comps.values():
             call(c, "fmi2SetupExperiment", c.slave.setupExperiment, None, float(start_time), float(stop_time))
         for cname, vr, value in param_set:
@@ -349,69 +405,70 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
             call(c, "fmi2SetReal", c.slave.setReal, [vr], [value])
         for c in comps.values():
             call(c, "fmi2EnterInitializationMode", c.slave.enterInitializationMode)
-        exchange(start_time)  # values exchanged at initialization
+        self.exchange(start_time)  # values exchanged at initialization
         for c in comps.values():
             call(c, "fmi2ExitInitializationMode", c.slave.exitInitializationMode)
-        exchange(start_time)  # outputs may be recomputed on leaving initialization
-        t_now = float(start_time)
-        record(0, t_now)
+        self.exchange(start_time)  # outputs may be recomputed on leaving initialization
+        self.t_now = float(start_time)
+        self.record(0, self.t_now)
 
-        # ---- fixed-step loop on the exact grid t_k = t_0 + k*h
-        comp_list = list(comps.values())
-        # the lean loop calls fmi2 functions by address: FMI 3.0 units step in the loop below
-        if algorithm == "jacobi" and not ft_comps and not any(c.fmi3 for c in comp_list):
-            def fail(c, fname, st, t):
-                nonlocal t_now
-                t_now = t
-                call(c, fname, _raise_status, st)
-
-            progress = [filled]
+    def step(self, start_time, stop_time, n_steps):
+        """The fixed-step loop on the exact grid t_k = t_0 + k*h."""
+        comp_list = list(self.comps.values())
+        # the lean loop calls fmi2 functions by address: FMI 3.0 units step in the general loop
+        if self.algorithm == "jacobi" and not self.ft_comps and not any(c.fmi3 for c in comp_list):
+            progress = [self.filled]
             try:
-                _lean_jacobi(comp_list, fail, progress, rows, columns, system, sysin, sys_out_src, in_vr,
-                             in_src, start_time, stop_time, step_size, n_steps, eval_inputs, inputs)
+                _lean_jacobi(comp_list, self.fail, progress, self.rows, self.columns, self.system,
+                             self.sysin, self.sys_out_src, self.in_vr, self.in_src, start_time, stop_time,
+                             self.step_size, n_steps, self.eval_inputs, self.inputs)
             finally:
-                filled = progress[0]
-            n_steps = 0                     # done; the general loop below is skipped
+                self.filled = progress[0]
+            return
+        self.step_general(comp_list, start_time, stop_time, n_steps)
+
+    def step_general(self, comp_list, start_time, stop_time, n_steps):
+        call, step_size, jacobi = self.call, self.step_size, self.algorithm == "jacobi"
         for k in range(n_steps):
-            t_now = start_time + k * step_size
-            if algorithm == "jacobi":
+            self.t_now = start_time + k * step_size
+            if jacobi:
                 for c in comp_list:
-                    call(c, "fmi2DoStep", c.slave.doStep, t_now, step_size)
+                    call(c, "fmi2DoStep", c.slave.doStep, self.t_now, step_size)
             else:  # gauss-seidel: fresh outputs of earlier components feed later ones
                 for i, c in enumerate(comp_list):
                     if i > 0:
-                        set_inputs(c)
-                    call(c, "fmi2DoStep", c.slave.doStep, t_now, step_size)
-                    read_outputs(c)
+                        self.set_inputs(c)
+                    call(c, "fmi2DoStep", c.slave.doStep, self.t_now, step_size)
+                    self.read_outputs(c)
             t_next = start_time + (k + 1) * step_size
             if k + 1 == n_steps:
                 t_next = float(stop_time)
-            t_now = t_next
-            exchange(t_next, read_all=(algorithm == "jacobi"))
-            record(k + 1, t_next)
+            self.t_now = t_next
+            self.exchange(t_next, read_all=jacobi)
+            self.record(k + 1, t_next)
 
-        result = CosimResult(data=rows, complete=True, error=None, algorithm=algorithm,
-                             step_size=float(step_size), system=system.name,
-                             messages={cn: logs.of(cn, 1) for cn in comps})
-        if out is not None:
-            write_csv(result, out)
-        return result
-    except CosimError as exc:
+    # ---- the outcome
+    def result(self, complete, error):
+        """The rows so far (all of them when ``complete``) and the FMUs' logs."""
+        logs, rows = self.logs, self.rows
+        if complete:
+            return CosimResult(data=rows, complete=True, error=None, algorithm=self.algorithm,
+                               step_size=float(self.step_size), system=self.system.name,
+                               messages={cn: logs.of(cn, 1) for cn in self.comps})
         if rows is None:
-            rows = np.zeros(0, dtype=[(c, np.float64) for c in columns])
-        partial = CosimResult(data=rows[:filled].copy(), complete=False, error=str(exc),
-                              algorithm=algorithm, step_size=float(step_size), system=system.name,
-                              messages={cn: logs.of(cn, 1) for cn in comps} if logs else {})
-        exc.result = partial
-        if out is not None:
-            write_csv(partial, out)
-        raise
-    finally:
-        if pool is None:
+            rows = np.zeros(0, dtype=[(c, np.float64) for c in self.columns])
+        return CosimResult(data=rows[:self.filled].copy(), complete=False, error=error,
+                           algorithm=self.algorithm, step_size=float(self.step_size), system=self.system.name,
+                           messages={cn: logs.of(cn, 1) for cn in self.comps} if logs else {})
+
+    def release(self, workdir):
+        """Terminate and free the instances (a pool keeps the healthy ones) and the extracted files."""
+        comps = self.comps
+        if self.pool is None:
             for c in comps.values():
                 c.release()
-            if logs is not None:
-                logs.close()
+            if self.logs is not None:
+                self.logs.close()
             if workdir is not None:
                 shutil.rmtree(workdir, ignore_errors=True)
         else:
@@ -423,7 +480,7 @@ def run_system(system: SystemDescription, inputs: Mapping[str, Callable[[float],
 
 
 class _StatusError(Exception):
-    """A non-OK status of a raw FMI call, raised into ``run_system``'s ``call`` for its message."""
+    """A non-OK status of a raw FMI call, raised into ``_Run.call`` for its message."""
 
     def __init__(self, status):
         super().__init__(f"status {status}")
@@ -438,9 +495,9 @@ def _lean_jacobi(comp_list, fail, progress, rows, columns, system, sysin, sys_ou
                  start_time, stop_time, step_size, n_steps, eval_inputs, inputs=None):
     """The Jacobi stepping loop without feedthrough, lean; ``progress[0]``: rows filled.
 
-    Everything a step needs is prepared once: the FMI functions as raw C function
-    pointers taking plain addresses, the instance handles, the value references. The
-    result table is the exchange buffer: ``fmi2GetReal`` writes a component's Real
+    Everything a step needs is prepared once (:func:`_raw_calls`): the FMI functions as raw
+    C function pointers taking plain addresses, the instance handles, the value references.
+    The result table is the exchange buffer: ``fmi2GetReal`` writes a component's Real
     outputs straight into their columns of the step's row, and each ``fmi2SetReal``
     reads its value straight from the column of its source (a system input or a Real
     output), so a step makes only the FMI calls and no Python-level copies of values.
@@ -449,39 +506,12 @@ def _lean_jacobi(comp_list, fail, progress, rows, columns, system, sysin, sys_ou
 
     Where the C twin of this loop is available (:mod:`qlqg.cosim.lean_loop`) and the system
     inputs are steps (or absent), the C loop runs the steps instead: the same calls with
-    the same doubles, so bitwise the same result.
+    the same doubles, so bitwise the same result. This function's own frame is the one that
+    calls the FMUs (:data:`FMU_CALLERS`), so the loop stays here.
     """
-    import ctypes
-
-    from . import lean_loop
-
-    # Only FMUs that run no Python: a Python slave (pythonfmu) called from C would run all
-    # the Python of the loop, where a signal handler must not raise (cosim.cli), so Ctrl-C
-    # would wait for the end of the run; its own cost dominates a step anyway.
-    native = all(not (Path(c.unzipdir) / "resources" / "pythonfmu").is_dir() for c in comp_list)
-    lib = lean_loop.library() if inputs is not None and n_steps > 0 and native else None
-    if lib is not None:
-        t_next = start_time + np.arange(1, n_steps + 1, dtype=np.float64) * step_size
-        t_next[-1] = float(stop_time)
-        values = lean_loop.input_values(inputs, system.inputs, t_next)
-        if values is not None:
-            table = rows.view(np.float64).reshape(len(rows), len(columns))
-            done = lean_loop.run(lib, comp_list, table, {n: j for j, n in enumerate(columns)}, system,
-                                 sys_out_src, in_vr, in_src, values, start_time, stop_time,
-                                 step_size, n_steps)
-            if done is not None:
-                progress[0], failure = done
-                if failure is not None:
-                    fail(*failure)
-                return
-
-    VP, D, SZ, INT = ctypes.c_void_p, ctypes.c_double, ctypes.c_size_t, ctypes.c_int
-    do_proto = ctypes.CFUNCTYPE(INT, VP, D, D, INT)
-    get_proto = ctypes.CFUNCTYPE(INT, VP, VP, SZ, VP)     # fmi2Get/SetReal, GetBoolean, ...
-
-    def raw(c, name, proto):
-        return proto(ctypes.cast(c.slave._functions[name], VP).value)
-
+    if _lean_c_loop(comp_list, fail, progress, rows, columns, system, sys_out_src, in_vr, in_src,
+                    start_time, stop_time, step_size, n_steps, inputs):
+        return
     table = rows.view(np.float64).reshape(len(rows), len(columns))
     if not table.flags.c_contiguous:
         raise RuntimeError("internal: result table is not contiguous")
@@ -490,39 +520,7 @@ def _lean_jacobi(comp_list, fail, progress, rows, columns, system, sysin, sys_ou
     row_bytes = 8 * ncol
     flat = table.reshape(-1)
     col = {name: j for j, name in enumerate(columns)}
-    keep = []                                      # ctypes objects referenced by address
-    real_col = {}                                  # (component, Real output) -> column
-    steps, gets, bools, sets = [], [], [], []
-    for c in comp_list:
-        inst = c.slave.component
-        steps.append((c, raw(c, "fmi2DoStep", do_proto), inst))
-        first = col[f"{c.name}.{c.all_out_names[0]}"] if c.all_out_names else 0
-        for i, name in enumerate(c.out_names):
-            real_col[c.name, name] = first + i
-        if c.out_vr:
-            vr = (ctypes.c_uint * len(c.out_vr))(*c.out_vr)
-            keep.append(vr)
-            gets.append((c, raw(c, "fmi2GetReal", get_proto), inst, ctypes.addressof(vr),
-                         len(c.out_vr), 8 * first))
-        for kind, vrs, off in (("fmi2GetInteger", c.int_vr, len(c.out_vr)),
-                               ("fmi2GetBoolean", c.bool_vr, len(c.out_vr) + len(c.int_vr))):
-            if vrs:
-                vr = (ctypes.c_uint * len(vrs))(*vrs)
-                buf = (ctypes.c_int * len(vrs))()
-                keep += [vr, buf]
-                bools.append((c, kind, raw(c, kind, get_proto), inst, ctypes.addressof(vr), len(vrs),
-                              ctypes.addressof(buf), buf, first + off, kind == "fmi2GetBoolean"))
-    for c in comp_list:
-        if not in_vr[c.name]:
-            continue
-        set_r = raw(c, "fmi2SetReal", get_proto)
-        for vr_value, (sc, sv) in zip(in_vr[c.name], in_src[c.name]):
-            src = col[sv] if sc is None else real_col.get((sc, sv))
-            if src is None:
-                raise RuntimeError(f"internal: input of {c.name!r} from a non-Real output {sc}.{sv}")
-            vr = (ctypes.c_uint * 1)(vr_value)
-            keep.append(vr)
-            sets.append((c, set_r, c.slave.component, ctypes.addressof(vr), 8 * src))
+    keep, real_col, steps, gets, bools, sets = _raw_calls(comp_list, col, in_vr, in_src)
     sys_in = [(col[name], name) for name in system.inputs]
     sys_out = [(col[name], real_col[sc, sv]) for name, (sc, sv) in sys_out_src.items()]
     h = float(step_size)
@@ -558,6 +556,87 @@ def _lean_jacobi(comp_list, fail, progress, rows, columns, system, sysin, sys_ou
                 fail(c, "fmi2SetReal", st, t_next)
         progress[0] = k + 2
     del keep
+
+
+def _lean_c_loop(comp_list, fail, progress, rows, columns, system, sys_out_src, in_vr, in_src,
+                 start_time, stop_time, step_size, n_steps, inputs):
+    """Run the steps in the C twin (:mod:`qlqg.cosim.lean_loop`) where it can; whether it did."""
+    from . import lean_loop
+
+    # Only FMUs that run no Python: a Python slave (pythonfmu) called from C would run all
+    # the Python of the loop, where a signal handler must not raise (cosim.cli), so Ctrl-C
+    # would wait for the end of the run; its own cost dominates a step anyway.
+    native = all(not (Path(c.unzipdir) / "resources" / "pythonfmu").is_dir() for c in comp_list)
+    lib = lean_loop.library() if inputs is not None and n_steps > 0 and native else None
+    if lib is None:
+        return False
+    t_next = start_time + np.arange(1, n_steps + 1, dtype=np.float64) * step_size
+    t_next[-1] = float(stop_time)
+    values = lean_loop.input_values(inputs, system.inputs, t_next)
+    if values is None:
+        return False
+    table = rows.view(np.float64).reshape(len(rows), len(columns))
+    done = lean_loop.run(lib, comp_list, table, {n: j for j, n in enumerate(columns)}, system,
+                         sys_out_src, in_vr, in_src, values, start_time, stop_time,
+                         step_size, n_steps)
+    if done is None:
+        return False
+    progress[0], failure = done
+    if failure is not None:
+        fail(*failure)
+    return True
+
+
+def _raw_calls(comp_list, col, in_vr, in_src):
+    """The lean loop's FMI calls as raw ctypes pointers with their arguments' addresses.
+
+    Returns ``(keep, real_col, steps, gets, bools, sets)``: ``keep`` holds the ctypes
+    arrays referenced by address (alive while the loop runs), ``real_col`` maps
+    (component, Real output) to its column, the others are the per-step calls.
+    """
+    import ctypes
+
+    VP, D, SZ, INT = ctypes.c_void_p, ctypes.c_double, ctypes.c_size_t, ctypes.c_int
+    do_proto = ctypes.CFUNCTYPE(INT, VP, D, D, INT)
+    get_proto = ctypes.CFUNCTYPE(INT, VP, VP, SZ, VP)     # fmi2Get/SetReal, GetBoolean, ...
+
+    def raw(c, name, proto):
+        return proto(ctypes.cast(c.slave._functions[name], VP).value)
+
+    keep = []                                      # ctypes objects referenced by address
+    real_col = {}                                  # (component, Real output) -> column
+    steps, gets, bools, sets = [], [], [], []
+    for c in comp_list:
+        inst = c.slave.component
+        steps.append((c, raw(c, "fmi2DoStep", do_proto), inst))
+        first = col[f"{c.name}.{c.all_out_names[0]}"] if c.all_out_names else 0
+        for i, name in enumerate(c.out_names):
+            real_col[c.name, name] = first + i
+        if c.out_vr:
+            vr = (ctypes.c_uint * len(c.out_vr))(*c.out_vr)
+            keep.append(vr)
+            gets.append((c, raw(c, "fmi2GetReal", get_proto), inst, ctypes.addressof(vr),
+                         len(c.out_vr), 8 * first))
+        for kind, vrs, off in (("fmi2GetInteger", c.int_vr, len(c.out_vr)),
+                               ("fmi2GetBoolean", c.bool_vr, len(c.out_vr) + len(c.int_vr))):
+            if vrs:
+                vr = (ctypes.c_uint * len(vrs))(*vrs)
+                buf = (ctypes.c_int * len(vrs))()
+                keep += [vr, buf]
+                bools.append((c, kind, raw(c, kind, get_proto), inst, ctypes.addressof(vr), len(vrs),
+                              ctypes.addressof(buf), buf, first + off, kind == "fmi2GetBoolean"))
+    for c in comp_list:
+        if not in_vr[c.name]:
+            continue
+        set_r = raw(c, "fmi2SetReal", get_proto)
+        for vr_value, (sc, sv) in zip(in_vr[c.name], in_src[c.name]):
+            src = col[sv] if sc is None else real_col.get((sc, sv))
+            if src is None:
+                raise RuntimeError(f"internal: input of {c.name!r} from a non-Real output {sc}.{sv}")
+            vr = (ctypes.c_uint * 1)(vr_value)
+            keep.append(vr)
+            sets.append((c, set_r, c.slave.component, ctypes.addressof(vr), 8 * src))
+    return keep, real_col, steps, gets, bools, sets
 
 
 def _fmu_callers():
