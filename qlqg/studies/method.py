@@ -71,9 +71,7 @@ def method_study(d, build_dir, out_dir, *, skip=(), full_validation=None, design
         "design_rho", "design_R", "timings"}``; or ``{"unavailable": reason}`` for a design
         whose plant the plant FMU cannot run. Never raises for a failed study.
     """
-    from qlqg.studies.rho_trade import rho_trade, spec_thresholds
-    from qlqg.studies.validation import (SHORT, PsiTableError, ValidationError, design_R, plant_parameters, psi_table,
-                             run_validation, short_R)
+    from qlqg.studies.validation import ValidationError, design_R, plant_parameters
 
     say = progress or (lambda m: None)
     skip = set(skip)
@@ -91,12 +89,6 @@ def method_study(d, build_dir, out_dir, *, skip=(), full_validation=None, design
          "psi_study": None, "rho_trade": None, "thresholds": None, "full": None,
          "design_rho": float(d.options.rho), "design_R": design_R(d), "timings": {},
          "spec_bounds": d.options.spec_bounds.to_dict()}
-    timings = m["timings"]
-
-    def failed(name, text):
-        studies[name] = {"status": "failed", "error": text}
-        say(f"method: {STUDY_TITLES[name]} FAILED: {text}")
-
     for name in STUDIES:
         if name in skip:
             say(f"method: {STUDY_TITLES[name]} skipped (--skip {name})")
@@ -108,82 +100,118 @@ def method_study(d, build_dir, out_dir, *, skip=(), full_validation=None, design
         say(f"method: {STUDY_TITLES['montecarlo']} skipped: {MONTE_CARLO_NOT_APPLICABLE}")
         skip.add("montecarlo")
     if "montecarlo" not in skip:
-        t0 = time.perf_counter()
-        Rs = short_R(d)
-        summary = None
-        try:
-            summary = run_validation(out_dir / "design.json", build_dir, out_dir / "validation_short",
-                                     serial=True, progress=False, R=Rs, psi=want_psi, psi_R=design_R(d),
-                                     design_label=design_label, figures=figures, leave_out=True, **SHORT)
-            studies["montecarlo"] = {"status": "done", "error": None}
-        except PsiTableError as exc:                # the Monte Carlo is whole, only the table failed
-            summary = exc.summary
-            studies["montecarlo"] = {"status": "done", "error": None}
-        except ValidationError as exc:
-            summary = exc.summary                   # failed runs: the others are there
-            failed("montecarlo", str(exc))
-        except Exception as exc:   # noqa: BLE001 - a side study never sinks the run
-            failed("montecarlo", _error_text(exc))
-        timings["validation"] = time.perf_counter() - t0
-        if summary is not None:
-            m.update(validation=summary.data, validation_dir=summary.out_dir, figures=summary.figures)
-            if want_psi:
-                m["psi"], m["psi_study"] = summary.data["psi"], summary.data["psi_study"]
-        if studies["montecarlo"]["status"] == "done":
-            say(f"method: Monte Carlo (short: {SHORT['seeds']} seeds x {SHORT['duration']:g} s at the design's "
-                f"R = {', '.join(f'{r:g}' for r in Rs)})"
-                + (" and the Psi table at every operating point" if want_psi else "")
-                + f" ({timings['validation']:.1f} s)")
-        left = summary.data.get("left_out", []) if summary is not None else []
-        for c in dict.fromkeys(x["controller"] for x in left):     # one line per compensator
-            xs = [x for x in left if x["controller"] == c]
-            Rs = ", ".join(f"{x['R']:g}" for x in xs)
-            say(f"method: Monte Carlo: {'QLQG/LTR' if c == 'qlqg' else 'LQG/LTR'} left out at R = {Rs}; "
-                f"the first: {xs[0]['reason']}")
-    if want_psi and m["psi_study"] is None:         # no Monte Carlo (skipped, failed early): the table alone
+        _short_monte_carlo(m, d, build_dir, out_dir, want_psi, design_label, figures, say)
+    if want_psi:
+        _psi_study(m, d, say)
+    if "rho-trade" not in skip:
+        _rho_trade_study(m, d, build_dir, say)
+    _full_validation(m, out_dir, full_validation)
+    for name, v in studies.items():
+        v["title"] = STUDY_TITLES[name]
+    dj = out_dir / "design.json"
+    m["design_sha256"] = hashlib.sha256(dj.read_bytes()).hexdigest() if dj.is_file() else None
+    return m
+
+
+def _failed(m, name, text, say):
+    m["studies"][name] = {"status": "failed", "error": text}
+    say(f"method: {STUDY_TITLES[name]} FAILED: {text}")
+
+
+def _short_monte_carlo(m, d, build_dir, out_dir, want_psi, design_label, figures, say):
+    """The short validation (in-process), with the Psi table at every operating point if wanted."""
+    from qlqg.studies.validation import SHORT, PsiTableError, ValidationError, design_R, run_validation, short_R
+
+    studies, timings = m["studies"], m["timings"]
+    t0 = time.perf_counter()
+    Rs = short_R(d)
+    summary = None
+    try:
+        summary = run_validation(out_dir / "design.json", build_dir, out_dir / "validation_short",
+                                 serial=True, progress=False, R=Rs, psi=want_psi, psi_R=design_R(d),
+                                 design_label=design_label, figures=figures, leave_out=True, **SHORT)
+        studies["montecarlo"] = {"status": "done", "error": None}
+    except PsiTableError as exc:                # the Monte Carlo is whole, only the table failed
+        summary = exc.summary
+        studies["montecarlo"] = {"status": "done", "error": None}
+    except ValidationError as exc:
+        summary = exc.summary                   # failed runs: the others are there
+        _failed(m, "montecarlo", str(exc), say)
+    except Exception as exc:   # noqa: BLE001 - a side study never sinks the run
+        _failed(m, "montecarlo", _error_text(exc), say)
+    timings["validation"] = time.perf_counter() - t0
+    if summary is not None:
+        m.update(validation=summary.data, validation_dir=summary.out_dir, figures=summary.figures)
+        if want_psi:
+            m["psi"], m["psi_study"] = summary.data["psi"], summary.data["psi_study"]
+    if studies["montecarlo"]["status"] == "done":
+        say(f"method: Monte Carlo (short: {SHORT['seeds']} seeds x {SHORT['duration']:g} s at the design's "
+            f"R = {', '.join(f'{r:g}' for r in Rs)})"
+            + (" and the Psi table at every operating point" if want_psi else "")
+            + f" ({timings['validation']:.1f} s)")
+    left = summary.data.get("left_out", []) if summary is not None else []
+    for c in dict.fromkeys(x["controller"] for x in left):     # one line per compensator
+        xs = [x for x in left if x["controller"] == c]
+        Rs = ", ".join(f"{x['R']:g}" for x in xs)
+        say(f"method: Monte Carlo: {'QLQG/LTR' if c == 'qlqg' else 'LQG/LTR'} left out at R = {Rs}; "
+            f"the first: {xs[0]['reason']}")
+
+
+def _psi_study(m, d, say):
+    """The Psi table's outcome (computed here when the Monte Carlo did not bring it)."""
+    from qlqg.studies.validation import psi_table
+
+    if m["psi_study"] is None:         # no Monte Carlo (skipped, failed early): the table alone
         t0 = time.perf_counter()
         try:
             m["psi"], m["psi_study"] = psi_table(d)
         except Exception as exc:   # noqa: BLE001
             m["psi_study"] = {"status": "failed", "error": _error_text(exc), "design_rho": float(d.options.rho)}
-        timings["psi"] = time.perf_counter() - t0
-    if want_psi:
-        if m["psi_study"]["status"] == "failed":
-            failed("psi", m["psi_study"]["error"])
-        else:
-            studies["psi"] = {"status": "done", "error": None}
-            for f in m["psi_study"].get("failed_rhos", []):
-                say(f"method: Psi table: rho = {f['rho']:g} (beyond the design's rho = {d.options.rho:g}) "
-                    f"left out: {f['error']}")
-            for f in m["psi_study"].get("failed_points", []):
-                say(f"method: Psi table: no row at rho = {f['rho']:g}, R = {f['R']:g}: {f['error']}")
+        m["timings"]["psi"] = time.perf_counter() - t0
+    if m["psi_study"]["status"] == "failed":
+        _failed(m, "psi", m["psi_study"]["error"], say)
+        return
+    m["studies"]["psi"] = {"status": "done", "error": None}
+    for f in m["psi_study"].get("failed_rhos", []):
+        say(f"method: Psi table: rho = {f['rho']:g} (beyond the design's rho = {d.options.rho:g}) "
+            f"left out: {f['error']}")
+    for f in m["psi_study"].get("failed_points", []):
+        say(f"method: Psi table: no row at rho = {f['rho']:g}, R = {f['R']:g}: {f['error']}")
 
-    if "rho-trade" not in skip:
-        t0 = time.perf_counter()
+
+def _rho_trade_study(m, d, build_dir, say):
+    """The rho trade and the rho thresholds of specs 3 and 4."""
+    from qlqg.studies.rho_trade import rho_trade, spec_thresholds
+
+    t0 = time.perf_counter()
+    try:
+        m["rho_trade"] = rho_trade(d, build_dir)
+        m["studies"]["rho-trade"] = {"status": "done", "error": None}
+    except Exception as exc:   # noqa: BLE001
+        _failed(m, "rho-trade", _error_text(exc), say)
+    if m["rho_trade"] is not None:
         try:
-            m["rho_trade"] = rho_trade(d, build_dir)
-            studies["rho-trade"] = {"status": "done", "error": None}
+            m["thresholds"] = spec_thresholds(d)
         except Exception as exc:   # noqa: BLE001
-            failed("rho-trade", _error_text(exc))
-        if m["rho_trade"] is not None:
-            try:
-                m["thresholds"] = spec_thresholds(d)
-            except Exception as exc:   # noqa: BLE001
-                m["thresholds"] = {"error": _error_text(exc)}
-                failed("rho-trade", f"the rho thresholds of specs 3 and 4: {_error_text(exc)}")
-        timings["rho_trade"] = time.perf_counter() - t0
-        if m["rho_trade"] is not None:
-            rhos = [r["rho"] for r in m["rho_trade"]]
-            say(f"method: rho trade, rho = {', '.join(f'{q:g}' for q in rhos)} (the design's {d.options.rho:g}; "
-                f"the others extrapolated beyond it) ({timings['rho_trade']:.1f} s)")
-            for r in m["rho_trade"]:
-                if "error" in r:
-                    say(f"method: rho trade: rho = {r['rho']:g} (beyond the design's rho) left out: {r['error']}")
-                elif r["status"] != "ok":
-                    say(f"method: rho trade: rho = {r['rho']:g}: the co-simulated 50 deg step {r['status']} "
-                        f"(the loop on the sliding plant: largest real part {r['sliding_max_real']:+.3g} 1/s); "
-                        "no torque or overshoot is given for it")
+            m["thresholds"] = {"error": _error_text(exc)}
+            _failed(m, "rho-trade", f"the rho thresholds of specs 3 and 4: {_error_text(exc)}", say)
+    m["timings"]["rho_trade"] = time.perf_counter() - t0
+    if m["rho_trade"] is None:
+        return
+    rhos = [r["rho"] for r in m["rho_trade"]]
+    say(f"method: rho trade, rho = {', '.join(f'{q:g}' for q in rhos)} (the design's {d.options.rho:g}; "
+        f"the others extrapolated beyond it) ({m['timings']['rho_trade']:.1f} s)")
+    for r in m["rho_trade"]:
+        if "error" in r:
+            say(f"method: rho trade: rho = {r['rho']:g} (beyond the design's rho) left out: {r['error']}")
+        elif r["status"] != "ok":
+            say(f"method: rho trade: rho = {r['rho']:g}: the co-simulated 50 deg step {r['status']} "
+                f"(the loop on the sliding plant: largest real part {r['sliding_max_real']:+.3g} 1/s); "
+                "no torque or overshoot is given for it")
 
+
+def _full_validation(m, out_dir, full_validation):
+    """A full ``qlqg validate`` result to show beside the short one, if it is there."""
     fp = out_dir / "validation" / "validation.json" if full_validation is None else Path(full_validation)
     m["full_dir"] = fp.parent
     if fp.is_file():
@@ -191,11 +219,6 @@ def method_study(d, build_dir, out_dir, *, skip=(), full_validation=None, design
             m["full"] = json.loads(fp.read_text(encoding="utf-8"))
         except ValueError:
             m["full"] = None
-    for name, v in studies.items():
-        v["title"] = STUDY_TITLES[name]
-    dj = out_dir / "design.json"
-    m["design_sha256"] = hashlib.sha256(dj.read_bytes()).hexdigest() if dj.is_file() else None
-    return m
 
 
 def failed_studies(m):

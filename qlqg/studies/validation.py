@@ -492,12 +492,46 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
     PsiTableError
         The Psi table failed (after the Monte Carlo results were written, ``summary``).
     """
-    import design as _design
-
-    from qlqg.studies.sweep import sweep
-
     t_start = time.perf_counter()
     say = log or (lambda m: None)
+    controllers = _checked_options(seeds, batches, controllers, client, scheduler, workers)
+    design_path, out_dir = Path(design_path), Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ValidationError(f"--out {str(out_dir)!r} exists and is not a directory")
+    _LOG.debug("design %s, build %s, out %s; controllers %s", design_path, build_dir, out_dir,
+               ", ".join(controllers))
+    d = _read_design(design_path)
+    # before the FMUs and any run: does the study apply, and is there a prediction to check?
+    R, preds, left_out = _what_to_validate(d, design_path, controllers, R, step_size, leave_out)
+    for x in left_out or []:
+        say(f"validate: {LABELS[x['controller']]} at R = {x['R']:g} left out: {x['reason']}")
+    bundle = _load_fmus(d, build_dir, controllers)
+    specs = make_specs(d, preds, controllers=controllers, R=R, seeds=seeds, duration=duration,
+                       warmup=warmup, step_size=step_size, batches=batches)
+    store = RunStore(out_dir / "runs.jsonl")
+    try:
+        n_skipped, engine = _run_missing(specs, bundle, store, say, serial=serial, client=client,
+                                         scheduler=scheduler, workers=workers,
+                                         connect_timeout=connect_timeout, progress=progress)
+    finally:
+        store.close()
+    complete, failed, specs_by_point = _collected(specs, store, bundle)
+    points = _stats_of(complete, preds, specs_by_point)
+    settings = {"seeds": seeds, "duration_s": duration, "warmup_s": warmup, "step_size_s": step_size,
+                "batches_per_run": batches}
+    data = _validation_data(d, design_path, design_label, bundle, settings, engine, points, failed, left_out)
+    if psi:
+        _add_psi_table(data, d, R if psi_R is None else tuple(psi_R), say)
+    json_path = write_validation(data, out_dir / "validation.json")
+    figs = _draw(figures, data, points, out_dir)
+    summary = ValidationSummary(out_dir, json_path, figs, data, len(specs), n_skipped, len(failed),
+                                time.perf_counter() - t_start, engine)
+    _raise_failures(d, data, failed, len(specs), json_path, summary)
+    return summary
+
+
+def _checked_options(seeds, batches, controllers, client, scheduler, workers):
+    """The controllers as a tuple, after refusing bad counts and engines (ValueError)."""
     for name, v in (("seeds", seeds), ("batches", batches)):
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
@@ -507,52 +541,63 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
         raise ValueError(f"controllers must be among {_CONTROLLERS}, got {list(controllers)}")
     if client is not None and (scheduler is not None or workers is not None):
         raise ValueError("give either client, or scheduler/workers, not both")
-    design_path, out_dir = Path(design_path), Path(out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise ValidationError(f"--out {str(out_dir)!r} exists and is not a directory")
-    _LOG.debug("design %s, build %s, out %s; controllers %s", design_path, build_dir, out_dir,
-               ", ".join(controllers))
+    return controllers
+
+
+def _read_design(design_path):
+    import design as _design
+
     try:
         d = _design.read_design(design_path)
     except _design.DesignError as exc:
         raise ValidationError(str(exc)) from exc
     _LOG.debug("design read: %d operating points, R = %s", len(d.operating_points),
                ", ".join(f"{op.R:g}" for op in d.operating_points))
-    # before the FMUs and any run: does the study apply, and is there a prediction to check?
-    R, preds, left_out = _what_to_validate(d, design_path, controllers, R, step_size, leave_out)
-    for x in left_out or []:
-        say(f"validate: {LABELS[x['controller']]} at R = {x['R']:g} left out: {x['reason']}")
+    return d
+
+
+def _load_fmus(d, build_dir, controllers):
+    """The built FMUs (a sweep bundle), checked to be built from ``d``."""
+    from qlqg.studies.sweep import sweep
+
     try:
         bundle = sweep.load_fmus(build_dir, controllers)
     except sweep.SweepError as exc:
         raise ValidationError(str(exc)) from exc
     _LOG.debug("FMUs of %s: %s", build_dir, ", ".join(f"{k} (sha256 {v[:12]})" for k, v in sorted(bundle.sha256.items())))
     _check_fmus_match(d, bundle)
-    specs = make_specs(d, preds, controllers=controllers, R=R, seeds=seeds, duration=duration,
-                       warmup=warmup, step_size=step_size, batches=batches)
-    store = RunStore(out_dir / "runs.jsonl")
+    return bundle
+
+
+def _run_missing(specs, bundle, store, say, *, serial, client, scheduler, workers, connect_timeout, progress):
+    """Run the specs not yet (or not successfully) in ``store``; returns ``(n_skipped, engine)``."""
+    from qlqg.studies.sweep import sweep
+
     engine = ""
-    try:
-        todo = [s for s in specs if _key(s, bundle) not in store.done or "error" in store.done[_key(s, bundle)]]
-        n_skipped = len(specs) - len(todo)
-        say(f"validate: {len(specs)} runs, {n_skipped} already in {store.path}, {len(todo)} to run")
-        if todo and serial:
-            engine = "in-process (serial)"
-            for s in todo:
-                for rec in _task([s.as_dict()], bundle):
-                    store.write(rec)
-        elif todo and client is not None:
-            engine = "given Dask client"
-            _execute(client, bundle, todo, store, progress)
-        elif todo:
-            try:
-                with sweep.dask_client(scheduler, workers, connect_timeout) as (c, engine):
-                    say(f"validate: engine {engine}")
-                    _execute(c, bundle, todo, store, progress)
-            except sweep.SweepError as exc:     # no scheduler, no worker: the runs so far are kept
-                raise ValidationError(str(exc)) from None
-    finally:
-        store.close()
+    todo = [s for s in specs if _key(s, bundle) not in store.done or "error" in store.done[_key(s, bundle)]]
+    n_skipped = len(specs) - len(todo)
+    say(f"validate: {len(specs)} runs, {n_skipped} already in {store.path}, {len(todo)} to run")
+    if todo and serial:
+        engine = "in-process (serial)"
+        for s in todo:
+            for rec in _task([s.as_dict()], bundle):
+                store.write(rec)
+    elif todo and client is not None:
+        engine = "given Dask client"
+        _execute(client, bundle, todo, store, progress)
+    elif todo:
+        try:
+            with sweep.dask_client(scheduler, workers, connect_timeout) as (c, engine):
+                say(f"validate: engine {engine}")
+                _execute(c, bundle, todo, store, progress)
+        except sweep.SweepError as exc:     # no scheduler, no worker: the runs so far are kept
+            raise ValidationError(str(exc)) from None
+    return n_skipped, engine
+
+
+def _collected(specs, store, bundle):
+    """``(complete, failed, specs_by_point)``: the results of points whose runs all succeeded,
+    the failed runs ``(spec, error)``, and each point's specs."""
     by_point, failed = {}, []
     specs_by_point = {}
     for s in specs:
@@ -563,7 +608,11 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
             continue
         by_point.setdefault((s.controller, s.R), []).append(rec["result"])
     complete = {k: v for k, v in by_point.items() if len(v) == len(specs_by_point[k])}
-    points = _stats_of(complete, preds, specs_by_point)
+    return complete, failed, specs_by_point
+
+
+def _validation_data(d, design_path, design_label, bundle, settings, engine, points, failed, left_out):
+    """``validation.json``'s data before the Psi table (shape: :func:`write_validation`)."""
     import hashlib
     own_R = design_R(d)
     for p in points:
@@ -572,8 +621,7 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
             "design_sha256": hashlib.sha256(design_path.read_bytes()).hexdigest(),
             "fmus": dict(sorted(bundle.sha256.items())),
             "plant": plant_parameters(d),
-            "settings": {"seeds": seeds, "duration_s": duration, "warmup_s": warmup, "step_size_s": step_size,
-                         "batches_per_run": batches, "command": "zero-order-held N(0, R/h) sequence, "
+            "settings": {**settings, "command": "zero-order-held N(0, R/h) sequence, "
                          "numpy default_rng(SeedSequence([seed, bits of R]))", "engine": engine},
             "points": points,
             "failed": [{"controller": s.controller, "R": s.R, "seed": s.seed, "error": e} for s, e in failed]}
@@ -581,37 +629,44 @@ def run_validation(design_path="build/design.json", build_dir="build", out_dir="
     data["left_out"] = left_out or []
     data["psi"] = []                        # --no-psi: the table's list, empty
     data["psi_study"] = {"status": "skipped", "error": None}
-    if psi:
-        say("validate: the Psi table (exact QLQR) at rho = " + ", ".join(
-            f"{q:g}" + (" (the design's)" if among(q, [d.options.rho]) else "") for q in psi_rhos(d.options.rho)))
-        try:
-            data["psi"], data["psi_study"] = psi_table(d, R if psi_R is None else tuple(psi_R))
-        except Exception as exc:   # noqa: BLE001 - a failed side study is data; the Monte Carlo stays
-            _LOG.debug("the Psi table failed", exc_info=True)
-            data["psi_study"] = {"status": "failed", "error": _error_text(exc),
-                                 "design_rho": float(d.options.rho)}
-    json_path = write_validation(data, out_dir / "validation.json")
-    # the figures compare prediction and simulation: a point without a stationary prediction is not drawn,
-    # and is handed over as such (not_drawn) for a figure to name
+    return data
+
+
+def _add_psi_table(data, d, psi_R, say):
+    """The Psi table into ``data``; a failure is recorded there, not raised (the Monte Carlo stays)."""
+    say("validate: the Psi table (exact QLQR) at rho = " + ", ".join(
+        f"{q:g}" + (" (the design's)" if among(q, [d.options.rho]) else "") for q in psi_rhos(d.options.rho)))
+    try:
+        data["psi"], data["psi_study"] = psi_table(d, psi_R)
+    except Exception as exc:   # noqa: BLE001 - a failed side study is data; the Monte Carlo stays
+        _LOG.debug("the Psi table failed", exc_info=True)
+        data["psi_study"] = {"status": "failed", "error": _error_text(exc),
+                             "design_rho": float(d.options.rho)}
+
+
+def _draw(figures, data, points, out_dir):
+    """The figures compare prediction and simulation: a point without a stationary prediction is not
+    drawn, and is handed over as such (not_drawn) for a figure to name."""
     judged = [p for p in points if p["prediction"] == "ok"]
     not_drawn = [{"controller": p["controller"], "R": p["R"], "reason": p["prediction_reason"]}
                  for p in points if p["prediction"] != "ok"] + data["left_out"]
-    figs = (figures({**data, "points": judged, "not_drawn": not_drawn}, out_dir)
+    return (figures({**data, "points": judged, "not_drawn": not_drawn}, out_dir)
             if callable(figures) and judged else {})
-    summary = ValidationSummary(out_dir, json_path, figs, data, len(specs), n_skipped, len(failed),
-                                time.perf_counter() - t_start, engine)
+
+
+def _raise_failures(d, data, failed, n_specs, json_path, summary):
+    """Failed runs (ValidationError) or a failed Psi table (PsiTableError), everything written."""
     psi_failed = data["psi_study"]["status"] == "failed"
     psi_text = (f"the Psi table (exact QLQR, design.psi) failed at the design's rho = {float(d.options.rho):g}: "
                 f"{data['psi_study']['error']}") if psi_failed else ""
     if failed:
         s, e = failed[0]
-        raise ValidationError(f"{len(failed)} of {len(specs)} runs failed (first: {s.controller} R={s.R:g} "
+        raise ValidationError(f"{len(failed)} of {n_specs} runs failed (first: {s.controller} R={s.R:g} "
                               f"seed {s.seed}: {e}); the others are in {json_path}; run again to retry"
                               + (f"; and {psi_text}" if psi_failed else ""), summary)
     if psi_failed:
-        raise PsiTableError(f"{psi_text}; the Monte Carlo results of all {len(specs)} runs are written to "
+        raise PsiTableError(f"{psi_text}; the Monte Carlo results of all {n_specs} runs are written to "
                             f"{json_path} (skip the table with --skip psi)", summary)
-    return summary
 
 
 def _execute(client, bundle, todo, store, progress):
