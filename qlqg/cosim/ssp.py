@@ -38,17 +38,12 @@ from xml.etree import ElementTree as ET
 
 from .system import (COMMAND, DISTURBANCE_PORT, LOOP_PORTS, Connection, SSPError,  # noqa: F401
                      SystemDescription, servo_system, servo_view)
+from .system import __all__ as _SYSTEM_NAMES
 
 __all__ = [
-    "Connection",
-    "SystemDescription",
-    "SSPError",
-    "servo_system",
-    "servo_view",
+    *_SYSTEM_NAMES,              # re-exported (see the module docstring)
     "fmpy_parameter_set",
     "PARAMETER_SET",
-    "LOOP_PORTS",
-    "DISTURBANCE_PORT",
     "write_ssp",
     "write_servo_ssp",
     "read_ssp",
@@ -162,21 +157,8 @@ def build_ssd(system: SystemDescription, sources: Mapping[str, str],
     system.check()
     for prefix, uri in _NS.items():
         ET.register_namespace(prefix, uri)
-
+    iface = {comp: _fmu_interface(Path(path)) for comp, path in system.components.items()}
     used_units: dict[str, object] = {}
-    iface = {}
-    for comp, path in system.components.items():
-        iface[comp] = _fmu_interface(Path(path))
-
-    # connectors each component needs, with their kind
-    needed: dict[str, dict[str, str]] = {c: {} for c in system.components}
-    for c in system.connections:
-        if c.start_element is not None:
-            needed[c.start_element][c.start_connector] = "output"
-        if c.end_element is not None:
-            needed[c.end_element][c.end_connector] = "input"
-
-    sys_units = dict(system.units)
     root = ET.Element(_q("ssd", "SystemStructureDescription"), {
         "version": "1.0",
         "name": system.name,
@@ -186,41 +168,89 @@ def build_ssd(system: SystemDescription, sources: Mapping[str, str],
     sys_el = ET.SubElement(root, _q("ssd", "System"), {"name": system.name})
     if system.description:
         sys_el.set("description", system.description)
+    needed = _needed_connectors(system)
+    bound = _bound_parameters(system)
+    comp_elements = [_component_element(comp, path, sources[comp], iface[comp], needed[comp],
+                                        bound.get(comp, {}), used_units)
+                     for comp, path in system.components.items()]
+    sys_units = _system_units(system, iface, used_units)
+    if system.inputs or system.outputs:
+        sys_conns = ET.SubElement(sys_el, _q("ssd", "Connectors"))
+        for name in system.inputs:
+            _connector(sys_conns, name, "input", sys_units.get(name))
+        for name in system.outputs:
+            _connector(sys_conns, name, "output", sys_units.get(name))
+    elements = ET.SubElement(sys_el, _q("ssd", "Elements"))
+    elements.extend(comp_elements)
+    _connections(sys_el, system.connections)
+    if used_units:
+        _units(root, used_units)
+    exp = {"startTime": repr(float(start_time))}
+    if stop_time is not None:
+        exp["stopTime"] = repr(float(stop_time))
+    ET.SubElement(root, _q("ssd", "DefaultExperiment"), exp)
 
+    ET.indent(root)
+    xml = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+    validate_ssd(xml)
+    return xml
+
+
+def _needed_connectors(system) -> dict[str, dict[str, str]]:
+    """Connectors each component needs (its connected variables), with their kind."""
+    needed: dict[str, dict[str, str]] = {c: {} for c in system.components}
+    for c in system.connections:
+        if c.start_element is not None:
+            needed[c.start_element][c.start_connector] = "output"
+        if c.end_element is not None:
+            needed[c.end_element][c.end_connector] = "input"
+    return needed
+
+
+def _bound_parameters(system) -> dict[str, dict[str, float]]:
+    """``system.parameters`` by component: component -> {variable: value}."""
     bound: dict[str, dict[str, float]] = {}
     for key, value in system.parameters.items():
         comp, _, var = key.partition(".")
         bound.setdefault(comp, {})[var] = float(value)
-    comp_elements = []
-    for comp, path in system.components.items():
-        md, variables, units = iface[comp]
-        if md.coSimulation is None:
-            raise SSPError(f"component {comp!r}: FMU {str(path)!r} does not support co-simulation")
-        el = ET.Element(_q("ssd", "Component"), {"name": comp, "type": _FMU_MIME, "source": sources[comp]})
-        conns = ET.SubElement(el, _q("ssd", "Connectors"))
-        for var_name, kind in needed[comp].items():
-            v = variables.get(var_name)
-            if v is None:
-                raise SSPError(f"component {comp!r}: FMU {str(path)!r} has no variable {var_name!r} "
-                               f"(variables: {sorted(variables)!r})")
-            if v.causality != kind:
-                raise SSPError(f"component {comp!r}: variable {var_name!r} has causality "
-                               f"{v.causality!r}, the connection needs {kind!r}")
-            if v.type != "Real":
-                raise SSPError(f"component {comp!r}: variable {var_name!r} is {v.type}, only Real is supported")
-            unit = _var_unit(v)
-            if unit:
-                if unit not in units:
-                    raise SSPError(f"component {comp!r}: unit {unit!r} of {var_name!r} is not in the "
-                                   f"FMU's UnitDefinitions")
-                used_units.setdefault(unit, units[unit])
-            _connector(conns, var_name, kind, unit)
-        if not len(conns):
-            el.remove(conns)
-        _parameter_binding(el, comp, str(path), variables, bound.get(comp, {}))
-        comp_elements.append(el)
+    return bound
 
-    # system connectors: unit given, or taken from what they are connected to
+
+def _component_element(comp, path, source, iface, needed, bound, used_units) -> ET.Element:
+    """The ``ssd:Component`` of one FMU: its connectors (checked against the FMU) and parameter
+    binding; the units its connectors use are added to ``used_units``."""
+    md, variables, units = iface
+    if md.coSimulation is None:
+        raise SSPError(f"component {comp!r}: FMU {str(path)!r} does not support co-simulation")
+    el = ET.Element(_q("ssd", "Component"), {"name": comp, "type": _FMU_MIME, "source": source})
+    conns = ET.SubElement(el, _q("ssd", "Connectors"))
+    for var_name, kind in needed.items():
+        v = variables.get(var_name)
+        if v is None:
+            raise SSPError(f"component {comp!r}: FMU {str(path)!r} has no variable {var_name!r} "
+                           f"(variables: {sorted(variables)!r})")
+        if v.causality != kind:
+            raise SSPError(f"component {comp!r}: variable {var_name!r} has causality "
+                           f"{v.causality!r}, the connection needs {kind!r}")
+        if v.type != "Real":
+            raise SSPError(f"component {comp!r}: variable {var_name!r} is {v.type}, only Real is supported")
+        unit = _var_unit(v)
+        if unit:
+            if unit not in units:
+                raise SSPError(f"component {comp!r}: unit {unit!r} of {var_name!r} is not in the "
+                               f"FMU's UnitDefinitions")
+            used_units.setdefault(unit, units[unit])
+        _connector(conns, var_name, kind, unit)
+    if not len(conns):
+        el.remove(conns)
+    _parameter_binding(el, comp, str(path), variables, bound)
+    return el
+
+
+def _system_units(system, iface, used_units) -> dict[str, str]:
+    """Units of the system connectors: given, or taken from what they are connected to; each
+    one's definition is added to ``used_units`` from a component FMU that defines it."""
+    sys_units = dict(system.units)
     for c in system.connections:
         if c.start_element is None and c.start_connector not in sys_units:
             v = iface[c.end_element][1][c.end_connector]
@@ -238,17 +268,13 @@ def build_ssd(system: SystemDescription, sources: Mapping[str, str],
                     break
             else:
                 raise SSPError(f"system connector unit {unit!r} is not defined by any component FMU")
+    return sys_units
 
-    if system.inputs or system.outputs:
-        sys_conns = ET.SubElement(sys_el, _q("ssd", "Connectors"))
-        for name in system.inputs:
-            _connector(sys_conns, name, "input", sys_units.get(name))
-        for name in system.outputs:
-            _connector(sys_conns, name, "output", sys_units.get(name))
-    elements = ET.SubElement(sys_el, _q("ssd", "Elements"))
-    elements.extend(comp_elements)
-    connections = ET.SubElement(sys_el, _q("ssd", "Connections")) if system.connections else None
-    for c in system.connections:
+
+def _connections(sys_el: ET.Element, connections) -> None:
+    """``ssd:Connections`` (none without connections); a system connector has no element."""
+    parent = ET.SubElement(sys_el, _q("ssd", "Connections")) if connections else None
+    for c in connections:
         attrs = {}
         if c.start_element is not None:
             attrs["startElement"] = c.start_element
@@ -256,32 +282,25 @@ def build_ssd(system: SystemDescription, sources: Mapping[str, str],
         if c.end_element is not None:
             attrs["endElement"] = c.end_element
         attrs["endConnector"] = c.end_connector
-        ET.SubElement(connections, _q("ssd", "Connection"), attrs)
+        ET.SubElement(parent, _q("ssd", "Connection"), attrs)
 
-    if used_units:
-        units_el = ET.SubElement(root, _q("ssd", "Units"))
-        for name, unit in used_units.items():
-            u_el = ET.SubElement(units_el, _q("ssc", "Unit"), {"name": name})
-            b = unit.baseUnit
-            attrs = {}
-            if b is not None:
-                for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad"):
-                    if getattr(b, k):
-                        attrs[k] = str(int(getattr(b, k)))
-                if b.factor != 1.0:
-                    attrs["factor"] = repr(float(b.factor))
-                if b.offset != 0.0:
-                    attrs["offset"] = repr(float(b.offset))
-            ET.SubElement(u_el, _q("ssc", "BaseUnit"), attrs)
-    exp = {"startTime": repr(float(start_time))}
-    if stop_time is not None:
-        exp["stopTime"] = repr(float(stop_time))
-    ET.SubElement(root, _q("ssd", "DefaultExperiment"), exp)
 
-    ET.indent(root)
-    xml = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
-    validate_ssd(xml)
-    return xml
+def _units(root: ET.Element, used_units) -> None:
+    """``ssd:Units``: the FMUs' definitions of the units used, SI base exponents and factor/offset."""
+    units_el = ET.SubElement(root, _q("ssd", "Units"))
+    for name, unit in used_units.items():
+        u_el = ET.SubElement(units_el, _q("ssc", "Unit"), {"name": name})
+        b = unit.baseUnit
+        attrs = {}
+        if b is not None:
+            for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad"):
+                if getattr(b, k):
+                    attrs[k] = str(int(getattr(b, k)))
+            if b.factor != 1.0:
+                attrs["factor"] = repr(float(b.factor))
+            if b.offset != 0.0:
+                attrs["offset"] = repr(float(b.offset))
+        ET.SubElement(u_el, _q("ssc", "BaseUnit"), attrs)
 
 
 def validate_ssd(xml: bytes | str | os.PathLike) -> None:
