@@ -171,11 +171,23 @@ def c_sources(sc, *, precision="double", label=""):
     """``(header, source)`` texts of the exported C (see the module docstring)."""
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    return _c_header(sc, precision, label), _c_source(sc, precision)
+
+
+def _operation_counts(sc):
+    """Comparisons, multiplications and additions of one ``qlqg_step`` (constant work)."""
+    n, nb = sc.n, sc.bounds.size
+    lim = sc.u_max is not None
+    return {"compare": nb + (4 if lim else 0), "multiply": n + n * (n + 1) + n + (n if lim else 0),
+            "add": 1 + (n - 1) + n * (n + 1) + (n - 1) + (2 if sc.prefilter else 0) + ((n - 1) if lim else 0)}
+
+
+def _c_header(sc, precision, label):
+    """The header: the interface, its usage in a timer interrupt, and the constants' sizes."""
     n, nb = sc.n, sc.bounds.size
     nseg = nb + 1
     lim = sc.u_max is not None
-    ops = {"compare": nb + (4 if lim else 0), "multiply": n + n * (n + 1) + n + (n if lim else 0),
-           "add": 1 + (n - 1) + n * (n + 1) + (n - 1) + (2 if sc.prefilter else 0) + ((n - 1) if lim else 0)}
+    ops = _operation_counts(sc)
     nmaps = sc.Phi.shape[0]
     limit_text = limit_macro = ""
     if lim:
@@ -251,6 +263,12 @@ qlqg_real qlqg_step(qlqg_state *s, qlqg_real r, qlqg_real y);
 
 #endif
 """
+    return header
+
+
+def _c_source(sc, precision):
+    """The source: the design's maps as const data and the step over them."""
+    nb = sc.bounds.size
     t = "qlqg_real"
     pre = sc.prefilter
     source = f"""/* {SOURCE}: see {HEADER}. Generated; the design's numbers for QLQG_SAMPLE_TIME. */
@@ -312,7 +330,7 @@ static bool qlqg_finite(qlqg_real x)   /* not finite(): gcc's GNU modes have a b
     return u;
 }}
 """
-    return header, source
+    return source
 
 
 def write_c(design, kind, TS, out_dir, *, precision="double", u_max=None):
