@@ -160,10 +160,43 @@ def _command_metrics(res, reference, unstable=False):
 
 
 def run_cosim(args):
-    from qlqg import cosim_options as opt
-    from qlqg.cosim.master import CosimError, StepInput, simulate, write_csv
-    from qlqg.cosim.ssp import COMMAND, DISTURBANCE_PORT, LOOP_PORTS, SSPError, read_ssp, servo_system, servo_view
+    from qlqg.cosim.master import simulate, write_csv
 
+    stop_time, step_size, step_deg, tau_d, params, ports, reference = _cosim_options(args)
+    # the system as the master will run it, to check every name before anything runs
+    bound, bindings, source, check, op_range = _checked_system(args, params, ports, tau_d, step_size)
+    if check is not None and not check.ok:
+        print(f"qlqg cosim: warning: {check.message()}", file=sys.stderr, flush=True)
+    command, label, step_deg = _command_record(args, reference, step_deg, bound)
+    out = args.out or _DEFAULT_OUT / f"cosim_{label}.csv"
+    info = {"source": source, "command": command, "stop_time": stop_time,
+            "disturbance": None if tau_d is None else {"tau_d_N_m": tau_d.amplitude, "t_step": tau_d.t_step},
+            "bindings": bindings, "parameters": params}
+    info.update(_operating_range(op_range, step_deg, reference, args))
+    kwargs = dict(step_deg=None if reference is not None else step_deg, r=reference, tau_d=tau_d,
+                  stop_time=stop_time, step_size=step_size, algorithm=args.algorithm,
+                  parameters=params or None, ports=ports)
+    run = (lambda **kw: simulate(args.ssp, **kw)) if args.ssp is not None else \
+        (lambda **kw: simulate(controller=args.controller, plant=args.plant, **kw))
+    if params:
+        _try_parameters(run, kwargs, params, step_size)
+    res = _simulate_or_write_partial(run, kwargs, info, out)
+    metrics = _command_metrics(res, reference, unstable=check is not None and not check.stable)
+    res.info = _finite_or_null({**info, "metrics": metrics})
+    if args.metrics_json is not None:
+        _write_json(args.metrics_json, {"command": command, "metrics": metrics})
+    write_csv(res, out)
+    print(f"wrote {out} ({len(res.data)} rows, h = {step_size:g} s, {args.algorithm})")
+    if args.metrics_json is not None:
+        print(f"wrote {args.metrics_json}")
+    return _say_metrics(res, metrics, reference, check)
+
+
+def _cosim_options(args):
+    """The options of ``qlqg cosim`` checked and parsed (exit 2 with the reason otherwise):
+    ``(stop_time, step_size, step_deg, tau_d, params, ports, reference)``."""
+    from qlqg import cosim_options as opt
+    from qlqg.cosim.master import StepInput
     from qlqg.cosim.options import check_run_options
 
     try:    # the validator qlqg sweep uses too
@@ -191,27 +224,22 @@ def run_cosim(args):
         reference = None if args.reference is None else opt.TableSignal.from_csv(args.reference)
     except opt.OptionError as exc:
         raise _error(exc) from None
+    return stop_time, step_size, step_deg, tau_d, params, ports, reference
 
-    # the system as the master will run it, to check every name before anything runs
+
+def _checked_system(args, params, ports, tau_d, step_size):
+    """Read the system (an SSP, or the two FMUs), check every port and parameter name against it and
+    judge the step size: ``(bound command, bindings, source, step check, operating range)``."""
+    from qlqg import cosim_options as opt
+    from qlqg.cosim.operating_range import range_from_system
+    from qlqg.cosim.ssp import DISTURBANCE_PORT, SSPError, servo_view
+
     with tempfile.TemporaryDirectory(prefix="qlqg-cosim-check-") as tmp:
         try:
             if args.ssp is not None:
-                system = read_ssp(args.ssp, tmp)
-                bound = system.parameters.get(COMMAND)
-                bindings = {k: v for k, v in system.parameters.items() if k != COMMAND}
-                source = {"ssp": str(args.ssp), "sha256": opt.file_sha256(args.ssp)}
+                system, bound, bindings, source = _ssp_system(args.ssp, tmp)
             else:
-                for role_file in (args.controller, args.plant):
-                    if not Path(role_file).is_file():
-                        raise _error(f"FMU file {str(role_file)!r} does not exist")
-                roles = {**LOOP_PORTS, **(DISTURBANCE_PORT if tau_d is not None or "tau_d" in ports else {})}
-                opt.check_ports(args.plant, ports, roles, all_roles=[*LOOP_PORTS, *DISTURBANCE_PORT])
-                system = servo_system(args.controller, args.plant,
-                                      ports={k: v for k, v in ports.items() if k != "tau_d"})
-                bound, bindings = None, {}
-                source = {"controller": {"path": str(args.controller), "sha256": opt.file_sha256(args.controller)},
-                          "plant": {"path": str(args.plant), "sha256": opt.file_sha256(args.plant)},
-                          "ports": {role: ports.get(role, role) for role in roles}}
+                system, bound, bindings, source = _fmu_system(args, ports, tau_d)
             view = servo_view(system)
             if tau_d is not None:
                 from qlqg.cosim.ssp import Connection
@@ -223,46 +251,79 @@ def run_cosim(args):
         except (SSPError, opt.OptionError) as exc:
             raise _error(exc) from None
         check = _step_check(system, step_size, args.algorithm)
-        from qlqg.cosim.operating_range import range_from_system
         op_range = range_from_system(system)
-    if check is not None and not check.ok:
-        print(f"qlqg cosim: warning: {check.message()}", file=sys.stderr, flush=True)
+    return bound, bindings, source, check, op_range
+
+
+def _ssp_system(ssp, tmp):
+    """An SSP's system, its bound command ``Controller.r``, its other bindings and its source record."""
+    from qlqg import cosim_options as opt
+    from qlqg.cosim.ssp import COMMAND, read_ssp
+
+    system = read_ssp(ssp, tmp)
+    bound = system.parameters.get(COMMAND)
+    bindings = {k: v for k, v in system.parameters.items() if k != COMMAND}
+    return system, bound, bindings, {"ssp": str(ssp), "sha256": opt.file_sha256(ssp)}
+
+
+def _fmu_system(args, ports, tau_d):
+    """The servo loop of ``--controller`` and ``--plant`` (ports mapped), no bindings, its source record."""
+    from qlqg import cosim_options as opt
+    from qlqg.cosim.ssp import DISTURBANCE_PORT, LOOP_PORTS, servo_system
+
+    for role_file in (args.controller, args.plant):
+        if not Path(role_file).is_file():
+            raise _error(f"FMU file {str(role_file)!r} does not exist")
+    roles = {**LOOP_PORTS, **(DISTURBANCE_PORT if tau_d is not None or "tau_d" in ports else {})}
+    opt.check_ports(args.plant, ports, roles, all_roles=[*LOOP_PORTS, *DISTURBANCE_PORT])
+    system = servo_system(args.controller, args.plant,
+                          ports={k: v for k, v in ports.items() if k != "tau_d"})
+    source = {"controller": {"path": str(args.controller), "sha256": opt.file_sha256(args.controller)},
+              "plant": {"path": str(args.plant), "sha256": opt.file_sha256(args.plant)},
+              "ports": {role: ports.get(role, role) for role in roles}}
+    return system, None, {}, source
+
+
+def _command_record(args, reference, step_deg, bound):
+    """``(command record, file label, step_deg)``: a reference table, or a step (default: the SSP's
+    bound command, else 5 deg)."""
+    from qlqg import cosim_options as opt
 
     if reference is not None:
         command = {"kind": "reference", "path": str(args.reference), "sha256": opt.file_sha256(args.reference),
                    "samples": int(len(reference.t))}
-        label = "reference"
-    else:
-        if step_deg is None:
-            step_deg = math.degrees(bound) if bound is not None else 5.0
-        command = {"kind": "step", "amplitude_deg": step_deg, "amplitude_rad": math.radians(step_deg),
-                   "t_step": 0.0}
-        label = f"{step_deg:g}deg"
-    out = args.out or _DEFAULT_OUT / f"cosim_{label}.csv"
-    info = {"source": source, "command": command, "stop_time": stop_time,
-            "disturbance": None if tau_d is None else {"tau_d_N_m": tau_d.amplitude, "t_step": tau_d.t_step},
-            "bindings": bindings, "parameters": params}
-    info.update(_operating_range(op_range, step_deg, reference, args))
-    kwargs = dict(step_deg=None if reference is not None else step_deg, r=reference, tau_d=tau_d,
-                  stop_time=stop_time, step_size=step_size, algorithm=args.algorithm,
-                  parameters=params or None, ports=ports)
-    run = (lambda **kw: simulate(args.ssp, **kw)) if args.ssp is not None else \
-        (lambda **kw: simulate(controller=args.controller, plant=args.plant, **kw))
-    if params:
-        # the FMUs' own checks (a negative inertia) answer at initialization or the first
-        # step: try one step first, so a refused value writes nothing
-        try:
-            run(**{**kwargs, "stop_time": step_size})
-        except CosimError as exc:
-            named = [k for k in params if k.partition(".")[2] in str(exc)] or list(params)
-            given = " ".join(f"{k}={params[k]:g}" for k in named)
-            logged = [m.split("] ", 1)[-1] for m in exc.messages]
-            why = logged[0] if logged else str(exc)
-            raise _error(f"--param {given}: refused by {exc.component or 'the system'}: {why}") from None
-        except ValueError as exc:
-            raise _error(exc) from exc
+        return command, "reference", step_deg
+    if step_deg is None:
+        step_deg = math.degrees(bound) if bound is not None else 5.0
+    command = {"kind": "step", "amplitude_deg": step_deg, "amplitude_rad": math.radians(step_deg),
+               "t_step": 0.0}
+    return command, f"{step_deg:g}deg", step_deg
+
+
+def _try_parameters(run, kwargs, params, step_size):
+    """The FMUs' own checks (a negative inertia) answer at initialization or the first step: try one
+    step first, so a refused value writes nothing."""
+    from qlqg.cosim.master import CosimError
+
     try:
-        res = run(**kwargs)
+        run(**{**kwargs, "stop_time": step_size})
+    except CosimError as exc:
+        named = [k for k in params if k.partition(".")[2] in str(exc)] or list(params)
+        given = " ".join(f"{k}={params[k]:g}" for k in named)
+        logged = [m.split("] ", 1)[-1] for m in exc.messages]
+        why = logged[0] if logged else str(exc)
+        raise _error(f"--param {given}: refused by {exc.component or 'the system'}: {why}") from None
+    except ValueError as exc:
+        raise _error(exc) from exc
+
+
+def _simulate_or_write_partial(run, kwargs, info, out):
+    """The run's result; on a failed run its rows so far are written (never over an earlier good
+    result) before exit 2."""
+    from qlqg.cosim.master import CosimError, write_csv
+
+    try:
+        return run(**kwargs)
     except CosimError as exc:
         part = exc.result
         if part is not None:
@@ -275,14 +336,10 @@ def run_cosim(args):
         raise _error(str(exc).replace("\n", " ")) from exc
     except ValueError as exc:
         raise _error(exc) from exc
-    metrics = _command_metrics(res, reference, unstable=check is not None and not check.stable)
-    res.info = _finite_or_null({**info, "metrics": metrics})
-    if args.metrics_json is not None:
-        _write_json(args.metrics_json, {"command": command, "metrics": metrics})
-    write_csv(res, out)
-    print(f"wrote {out} ({len(res.data)} rows, h = {step_size:g} s, {args.algorithm})")
-    if args.metrics_json is not None:
-        print(f"wrote {args.metrics_json}")
+
+
+def _say_metrics(res, metrics, reference, check):
+    """The console's summary of the response; exit 1 for a diverged one."""
     if metrics.get("status") == "diverged":
         import numpy as np
 
