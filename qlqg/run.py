@@ -281,13 +281,7 @@ def _sampled(d, staging, encoder_counts, progress):
 def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, stop_time, algorithm, skip,
                 encoder_counts=None):
     """Stages 1 (writing) to 6 of :func:`run`, into ``staging``; the summary names the final paths."""
-    import design as _design
-
-    from qlqg.studies.experiments import run_experiments
-    from qlqg.report.figures import make_figures
-    from qlqg.report.markdown import write_report
-    from qlqg.report.validation_figures import make_validation_figures
-    from qlqg.studies.method import STUDIES, STUDY_TITLES, method_study
+    from qlqg.studies.method import failed_studies, skipped_studies
 
     timings: dict[str, float] = {}
 
@@ -295,100 +289,28 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
         """The path a staged file will have in ``out_dir``."""
         return out_dir / Path(p).relative_to(staging)
 
-    design_path = _design.write_design(d, staging / "design.json")
-    timings["design"] = time.perf_counter() - t0
-    _say(progress, f"      designed ({timings['design']:.1f} s): {len(d.operating_points)} operating points, "
-                   f"final G: {d.describe_gain()}; {out_dir / 'design.json'} is written with the other "
-                   "outputs at the end")
-    for x in d.dropped:
-        _say(progress, f"      dropped R = {x['R']:g}: {x['reason']}")
-    if d.lqg_ltr.note:
-        _say(progress, f"      LQG/LTR baseline: {d.lqg_ltr.note}")
-    if d.stability.get("gain_note"):
-        _say(progress, f"      QLQG/LTR final G: {d.stability['gain_note']}")
-
-    _say(progress, "[2/6] build: Plant.fmu, Controller.fmu, ControllerLQG.fmu, ControllerPID.fmu, ServoLoop*.ssp")
+    design_path = _write_design(d, staging, out_dir, t0, timings, progress)
+    artefacts = _build_stage(design_path, staging, out_dir, timings, progress)
+    experiments = _cosim_stage(d, staging, timings, progress, step_size=step_size, stop_time=stop_time,
+                               algorithm=algorithm)
+    reference, method = _check_stage(d, experiments, staging, out_dir, skip, timings, progress)
     t0 = time.perf_counter()
-    artefacts = build_all(design_path, staging, progress=progress)
-    timings["build"] = time.perf_counter() - t0
-    _say(progress, f"      built {len(artefacts)} artefacts for {out_dir} ({timings['build']:.1f} s)")
-
-    kinds = "LQG/LTR + integral, QLQG/LTR + integral" if d.integral is not None else "LQG/LTR, QLQG/LTR"
-    _say(progress, f"[3/6] co-simulate: steps of 0.5, 5, 50 deg x ({kinds}), {stop_time:g} s, "
-                   f"h = {step_size:g} s, {algorithm}")
-    t0 = time.perf_counter()
-    experiments = run_experiments(staging, stop_time=stop_time, step_size=step_size, algorithm=algorithm,
-                                  out_dir=staging / "experiments",
-                                  progress=(lambda s: _say(progress, "      " + s)), integral=d.integral is not None)
-    timings["cosim"] = time.perf_counter() - t0
-
-    names = {"psi": "Psi", "montecarlo": "Monte Carlo (short)", "rho-trade": "rho trade"}
-    todo = [names.get(k, k) for k in STUDIES if k not in skip]
-    _say(progress, "[4/6] check: each co-simulation against the monolithic reference (qlqg.cosim.reference); "
-                   + (f"the method: {', '.join(todo)} (qlqg.studies.method)" if todo else
-                      "the method's side studies all skipped"))
-    t0 = time.perf_counter()
-    from qlqg.cosim.reference import gap_to_reference
-    reference = {}
-    for e in experiments:
-        gap = gap_to_reference(d, e.controller, e.time, e.y, float(e.r[-1]), step_deg=e.amplitude_deg,
-                               plant_parameters=d.plant.parameters)
-        reference[f"{e.label} {e.amplitude_deg:g} deg"] = gap
-    timings["reference"] = time.perf_counter() - t0
-    _say(progress, f"      max gap {100 * max(reference.values()):.3g} % of the step "
-                   f"({timings['reference']:.1f} s)")
-    t0 = time.perf_counter()
-    method = method_study(d, staging, staging, skip=skip, progress=(lambda s: _say(progress, "      " + s)),
-                          full_validation=out_dir / "validation" / "validation.json",
-                          design_label=str(out_dir / "design.json"), figures=make_validation_figures)
-    timings["method"] = time.perf_counter() - t0
-    from qlqg.studies.method import failed_studies, skipped_studies
-
-    t0 = time.perf_counter()
-    comparison, comparison_figures = None, {}
-    if "compare" in skip:
-        _say(progress, "      compare: skipped (--skip compare)")
-    elif "unavailable" not in method:
-        try:
-            comparison, comparison_figures = _compare(d, staging, progress)
-            method["studies"]["compare"] = {"status": "done", "error": None}
-        except Exception as exc:   # noqa: BLE001 - a side study never sinks the run
-            from qlqg.studies.validation import _error_text
-            comparison = {"error": _error_text(exc)}
-            method["studies"]["compare"] = {"status": "failed", "error": comparison["error"]}
-            _say(progress, f"      compare: FAILED: {comparison['error']}")
-        method["studies"]["compare"]["title"] = STUDY_TITLES["compare"]
+    comparison, comparison_figures = _side_study("compare", skip, method, progress, (None, {}),
+                                                 lambda: _compare(d, staging, progress))
     timings["comparison"] = time.perf_counter() - t0
-
     t0 = time.perf_counter()
-    sampled, sampled_figure = None, None
-    if "sampled" in skip:
-        _say(progress, "      sampled: skipped (--skip sampled)")
-    elif "unavailable" not in method:
-        try:
-            sampled, sampled_figure = _sampled(d, staging, encoder_counts, progress)
-            method["studies"]["sampled"] = {"status": "done", "error": None}
-        except Exception as exc:   # noqa: BLE001 - a side study never sinks the run
-            from qlqg.studies.validation import _error_text
-            sampled = {"error": _error_text(exc)}
-            method["studies"]["sampled"] = {"status": "failed", "error": sampled["error"]}
-            _say(progress, f"      sampled: FAILED: {sampled['error']}")
-        method["studies"]["sampled"]["title"] = STUDY_TITLES["sampled"]
+    sampled, sampled_figure = _side_study("sampled", skip, method, progress, (None, None),
+                                          lambda: _sampled(d, staging, encoder_counts, progress))
     timings["sampled"] = time.perf_counter() - t0
     if sampled_figure is not None:
         _say(progress, f"      sampled: {len(sampled['cases'])} cases, {at_out(staging / 'experiments')}"
                        f"/sampled_analysis.json ({timings['sampled']:.1f} s)")
-
-    _say(progress, "[5/6] figures: Fig. 5, 6, 7, 8, 9, 10, 12, 13, the specs 3-4 bounds"
-                   + (" (and section 7's four, written with it)" if comparison_figures else ""))
-    t0 = time.perf_counter()
-    figures = make_figures(d, experiments, staging / "figures")
-    timings["figures"] = time.perf_counter() - t0
-    n_png = len(figures) + len(comparison_figures) + (sampled_figure is not None)
-    _say(progress, f"      wrote {n_png} PNG files for {out_dir / 'figures'} "
-                   f"({timings['figures']:.1f} s)")
+    figures = _figures_stage(d, experiments, staging, out_dir, timings, progress,
+                             comparison_figures, sampled_figure)
 
     _say(progress, "[6/6] report")
+    from qlqg.report.markdown import write_report
+
     t0 = time.perf_counter()
     timings["total_before_report"] = time.perf_counter() - t_all
     report = write_report(d, experiments, staging / "report.md", figures=figures, timings=timings,
@@ -408,3 +330,111 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
                       experiments=experiments, figures={k: at_out(v) for k, v in figures.items()},
                       report=at_out(report), reference=reference, timings=timings,
                       failed_studies=failed, skipped_studies=skipped_studies(method))
+
+
+def _write_design(d, staging, out_dir, t0, timings, progress):
+    """Stage 1's end: ``design.json`` into the staging directory, and what the design found."""
+    import design as _design
+
+    design_path = _design.write_design(d, staging / "design.json")
+    timings["design"] = time.perf_counter() - t0
+    _say(progress, f"      designed ({timings['design']:.1f} s): {len(d.operating_points)} operating points, "
+                   f"final G: {d.describe_gain()}; {out_dir / 'design.json'} is written with the other "
+                   "outputs at the end")
+    for x in d.dropped:
+        _say(progress, f"      dropped R = {x['R']:g}: {x['reason']}")
+    if d.lqg_ltr.note:
+        _say(progress, f"      LQG/LTR baseline: {d.lqg_ltr.note}")
+    if d.stability.get("gain_note"):
+        _say(progress, f"      QLQG/LTR final G: {d.stability['gain_note']}")
+    return design_path
+
+
+def _build_stage(design_path, staging, out_dir, timings, progress):
+    _say(progress, "[2/6] build: Plant.fmu, Controller.fmu, ControllerLQG.fmu, ControllerPID.fmu, ServoLoop*.ssp")
+    t0 = time.perf_counter()
+    artefacts = build_all(design_path, staging, progress=progress)
+    timings["build"] = time.perf_counter() - t0
+    _say(progress, f"      built {len(artefacts)} artefacts for {out_dir} ({timings['build']:.1f} s)")
+    return artefacts
+
+
+def _cosim_stage(d, staging, timings, progress, *, step_size, stop_time, algorithm):
+    """The paper's step experiments, co-simulated with the built FMUs."""
+    from qlqg.studies.experiments import run_experiments
+
+    kinds = "LQG/LTR + integral, QLQG/LTR + integral" if d.integral is not None else "LQG/LTR, QLQG/LTR"
+    _say(progress, f"[3/6] co-simulate: steps of 0.5, 5, 50 deg x ({kinds}), {stop_time:g} s, "
+                   f"h = {step_size:g} s, {algorithm}")
+    t0 = time.perf_counter()
+    experiments = run_experiments(staging, stop_time=stop_time, step_size=step_size, algorithm=algorithm,
+                                  out_dir=staging / "experiments",
+                                  progress=(lambda s: _say(progress, "      " + s)), integral=d.integral is not None)
+    timings["cosim"] = time.perf_counter() - t0
+    return experiments
+
+
+def _check_stage(d, experiments, staging, out_dir, skip, timings, progress):
+    """Each co-simulation against the monolithic reference, and the method's side studies:
+    ``(reference gaps, method data)``."""
+    from qlqg.cosim.reference import gap_to_reference
+    from qlqg.report.validation_figures import make_validation_figures
+    from qlqg.studies.method import STUDIES, method_study
+
+    names = {"psi": "Psi", "montecarlo": "Monte Carlo (short)", "rho-trade": "rho trade"}
+    todo = [names.get(k, k) for k in STUDIES if k not in skip]
+    _say(progress, "[4/6] check: each co-simulation against the monolithic reference (qlqg.cosim.reference); "
+                   + (f"the method: {', '.join(todo)} (qlqg.studies.method)" if todo else
+                      "the method's side studies all skipped"))
+    t0 = time.perf_counter()
+    reference = {}
+    for e in experiments:
+        gap = gap_to_reference(d, e.controller, e.time, e.y, float(e.r[-1]), step_deg=e.amplitude_deg,
+                               plant_parameters=d.plant.parameters)
+        reference[f"{e.label} {e.amplitude_deg:g} deg"] = gap
+    timings["reference"] = time.perf_counter() - t0
+    _say(progress, f"      max gap {100 * max(reference.values()):.3g} % of the step "
+                   f"({timings['reference']:.1f} s)")
+    t0 = time.perf_counter()
+    method = method_study(d, staging, staging, skip=skip, progress=(lambda s: _say(progress, "      " + s)),
+                          full_validation=out_dir / "validation" / "validation.json",
+                          design_label=str(out_dir / "design.json"), figures=make_validation_figures)
+    timings["method"] = time.perf_counter() - t0
+    return reference, method
+
+
+def _side_study(name, skip, method, progress, empty, study):
+    """Section 7's or 8's study (``study()`` -> ``(data, figures)``), recorded in ``method["studies"]``
+    beside the method's: ``empty`` when skipped or unavailable, ``{"error"}`` data when it failed
+    (a side study never sinks the run)."""
+    from qlqg.studies.method import STUDY_TITLES
+
+    data, figures = empty
+    if name in skip:
+        _say(progress, f"      {name}: skipped (--skip {name})")
+    elif "unavailable" not in method:
+        try:
+            data, figures = study()
+            method["studies"][name] = {"status": "done", "error": None}
+        except Exception as exc:   # noqa: BLE001 - a side study never sinks the run
+            from qlqg.studies.validation import _error_text
+            data = {"error": _error_text(exc)}
+            method["studies"][name] = {"status": "failed", "error": data["error"]}
+            _say(progress, f"      {name}: FAILED: {data['error']}")
+        method["studies"][name]["title"] = STUDY_TITLES[name]
+    return data, figures
+
+
+def _figures_stage(d, experiments, staging, out_dir, timings, progress, comparison_figures, sampled_figure):
+    """The paper's figures; the count said includes the side studies' (written with them)."""
+    from qlqg.report.figures import make_figures
+
+    _say(progress, "[5/6] figures: Fig. 5, 6, 7, 8, 9, 10, 12, 13, the specs 3-4 bounds"
+                   + (" (and section 7's four, written with it)" if comparison_figures else ""))
+    t0 = time.perf_counter()
+    figures = make_figures(d, experiments, staging / "figures")
+    timings["figures"] = time.perf_counter() - t0
+    n_png = len(figures) + len(comparison_figures) + (sampled_figure is not None)
+    _say(progress, f"      wrote {n_png} PNG files for {out_dir / 'figures'} "
+                   f"({timings['figures']:.1f} s)")
+    return figures
