@@ -116,10 +116,37 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
         If the design cannot be read or an artefact cannot be built; the
         message names the artefact. No target file is changed then.
     """
-    from qlqg.artefacts.build import build_controllers, build_plant
-
     design_path = Path(design_path)
     out_dir = Path(out_dir)
+    d, plant = _checked_design(design_path, sample_time, u_max)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=".qlqg-build-", dir=out_dir))
+    try:
+        _build_python_fmus(design_path, staging, plant, progress)
+        _build_native(design_path, staging, plant, progress)
+        _build_fmi3(staging, progress)
+        left_out = pid_left_out(d)
+        names = ARTEFACTS
+        if left_out is None:
+            try:                                    # the PID baseline (qlqg.artefacts.pid_build)
+                build_pid_artefacts(design_path, staging, plant, SSP_COMMAND_DEG, progress)
+            except Exception as exc:
+                raise BuildError(str(exc)) from exc
+        else:                   # a baseline that does not fit is left out, in one named line
+            _say(progress, f"  PID baseline left out (ControllerPID.fmu, ServoLoopPID.ssp not built): {left_out}")
+            names = tuple(n for n in ARTEFACTS if n not in PID_ALL)
+        if sample_time is not None:
+            _build_sampled(design_path, staging, sample_time, u_max, progress)
+            names = ARTEFACTS + SAMPLED_ARTEFACTS
+        return _move_into_place(staging, out_dir, names, pid_left=left_out is not None,
+                                sampled=sample_time is not None, progress=progress)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def _checked_design(design_path, sample_time, u_max):
+    """``(design, servo parameters)`` of a design the FMUs can be built from, with a good TS and
+    u_max, before anything is built (BuildError otherwise)."""
     if not design_path.is_file():
         raise BuildError(f"design file {str(design_path)!r} does not exist (run `qlqg design` first)")
     try:
@@ -141,69 +168,62 @@ def build_all(design_path: str | os.PathLike = Path("build") / "design.json",
             sampled_compensator(_design_dict(design_path), "lqg", sample_time, u_max)
         except ValueError as exc:
             raise BuildError(f"the sampled FMUs: {exc}") from None
-    out_dir.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=".qlqg-build-", dir=out_dir))
+    return d, plant
+
+
+def _build_python_fmus(design_path, staging, plant, progress):
+    """The pythonfmu FMUs (Plant.fmu with the design's servo as start values, the two compensators)
+    and their SSPs."""
+    from qlqg.artefacts.build import build_controllers, build_plant
+
+    t0 = time.perf_counter()
     try:
-        t0 = time.perf_counter()
-        try:
-            build_plant(staging, plant)             # the design's servo, as start values
-        except Exception as exc:
-            raise BuildError(f"building Plant.fmu failed: {exc}") from exc
-        _say(progress, f"  built Plant.fmu ({time.perf_counter() - t0:.1f} s) for the design's plant: "
-                       + ", ".join(f"{k} = {v:g}" for k, v in plant.items()))
-        t0 = time.perf_counter()
-        try:
-            build_controllers(design_path, staging)
-        except Exception as exc:
-            raise BuildError(f"building Controller.fmu / ControllerLQG.fmu failed: {exc}") from exc
-        _say(progress, f"  built Controller.fmu, ControllerLQG.fmu ({time.perf_counter() - t0:.1f} s)")
-        for name in ARTEFACTS[:3]:
-            if not (staging / name).is_file():
-                raise BuildError(f"the build did not produce {name}")
-        _write_ssps(staging, plant)
-        _say(progress, "  wrote ServoLoop.ssp, ServoLoopLQG.ssp (SSD valid against the SSP 1.0 schema; "
-                       f"the plant and a {SSP_COMMAND_DEG:g} deg command Controller.r bound as parameters)")
-        _build_native(design_path, staging, plant, progress)
-        _build_fmi3(staging, progress)
-        left_out = pid_left_out(d)
-        names = ARTEFACTS
-        if left_out is None:
-            try:                                    # the PID baseline (qlqg.artefacts.pid_build)
-                build_pid_artefacts(design_path, staging, plant, SSP_COMMAND_DEG, progress)
-            except Exception as exc:
-                raise BuildError(str(exc)) from exc
-        else:                   # a baseline that does not fit is left out, in one named line
-            _say(progress, f"  PID baseline left out (ControllerPID.fmu, ServoLoopPID.ssp not built): {left_out}")
-            names = tuple(n for n in ARTEFACTS if n not in PID_ALL)
-        if sample_time is not None:
-            _build_sampled(design_path, staging, sample_time, u_max, progress)
-            names = ARTEFACTS + SAMPLED_ARTEFACTS
-        out = {}
-        (out_dir / "native").mkdir(exist_ok=True)
-        (out_dir / "fmi3").mkdir(exist_ok=True)
-        if sample_time is not None:
-            (out_dir / SAMPLED_DIR).mkdir(exist_ok=True)
-        for name in names:
-            os.replace(staging / name, out_dir / name)
-            out[name] = out_dir / name
-        if left_out is not None:            # an earlier build's PID would be of another design
-            for p in (out_dir / n for n in PID_ALL):
-                if p.is_file():
-                    p.unlink()
-        if sample_time is None:
-            stale = [p for p in (out_dir / n for n in SAMPLED_ARTEFACTS) if p.is_file()]
-            for p in stale:
+        build_plant(staging, plant)             # the design's servo, as start values
+    except Exception as exc:
+        raise BuildError(f"building Plant.fmu failed: {exc}") from exc
+    _say(progress, f"  built Plant.fmu ({time.perf_counter() - t0:.1f} s) for the design's plant: "
+                   + ", ".join(f"{k} = {v:g}" for k, v in plant.items()))
+    t0 = time.perf_counter()
+    try:
+        build_controllers(design_path, staging)
+    except Exception as exc:
+        raise BuildError(f"building Controller.fmu / ControllerLQG.fmu failed: {exc}") from exc
+    _say(progress, f"  built Controller.fmu, ControllerLQG.fmu ({time.perf_counter() - t0:.1f} s)")
+    for name in ARTEFACTS[:3]:
+        if not (staging / name).is_file():
+            raise BuildError(f"the build did not produce {name}")
+    _write_ssps(staging, plant)
+    _say(progress, "  wrote ServoLoop.ssp, ServoLoopLQG.ssp (SSD valid against the SSP 1.0 schema; "
+                   f"the plant and a {SSP_COMMAND_DEG:g} deg command Controller.r bound as parameters)")
+
+
+def _move_into_place(staging, out_dir, names, *, pid_left, sampled, progress):
+    """Move the built ``names`` from ``staging`` into ``out_dir``; remove an earlier build's PID
+    (``pid_left``) and sampled FMUs (not ``sampled``), which would be of another design."""
+    out = {}
+    (out_dir / "native").mkdir(exist_ok=True)
+    (out_dir / "fmi3").mkdir(exist_ok=True)
+    if sampled:
+        (out_dir / SAMPLED_DIR).mkdir(exist_ok=True)
+    for name in names:
+        os.replace(staging / name, out_dir / name)
+        out[name] = out_dir / name
+    if pid_left:            # an earlier build's PID would be of another design
+        for p in (out_dir / n for n in PID_ALL):
+            if p.is_file():
                 p.unlink()
-            if stale:
-                _say(progress, f"  removed {', '.join(str(p) for p in stale)}: of an earlier build, which need not "
-                               "match this one (build with --sample-time TS to have them)")
-            try:
-                (out_dir / SAMPLED_DIR).rmdir()     # only if empty: nothing of the user's goes
-            except OSError:
-                pass
-        return out
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
+    if not sampled:
+        stale = [p for p in (out_dir / n for n in SAMPLED_ARTEFACTS) if p.is_file()]
+        for p in stale:
+            p.unlink()
+        if stale:
+            _say(progress, f"  removed {', '.join(str(p) for p in stale)}: of an earlier build, which need not "
+                           "match this one (build with --sample-time TS to have them)")
+        try:
+            (out_dir / SAMPLED_DIR).rmdir()     # only if empty: nothing of the user's goes
+        except OSError:
+            pass
+    return out
 
 
 def _write_ssps(fmu_dir, plant, label=""):
