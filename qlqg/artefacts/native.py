@@ -537,19 +537,33 @@ def build_native_fmu(twin_fmu, dest_dir, design=None, platforms=None):
     servo = servo if isinstance(servo, dict) else None
     root = native_model_description(xml, ident, names, guid, servo=servo)
     header = fmu_data_header(root, ident, guid, data)
+    sources = {Path(f).name: (_ROOT / f).read_bytes() for f in files}
+    sources["fmu_data.h"] = header.encode("utf-8")
+    return package_fmu(dest_dir, ident, "native", sources, platforms, root, twin_design)
+
+
+def package_fmu(dest_dir, ident, prefix, sources, platforms, root, design=None, *, table=PLATFORMS, late=None):
+    """Compile ``sources`` (file name -> bytes, written in that order) for ``platforms`` (folders
+    of ``table``) and zip them, the binaries and the model description ``root`` into
+    ``dest_dir/<ident>.fmu``; ``late`` (name -> bytes) joins ``sources/`` after the compile.
+
+    The work is done in a temporary directory beside the target (``.<prefix>-<ident>-*``), so a
+    failed compile leaves nothing behind; returns the target's path.
+    """
     dest_dir = Path(dest_dir)
     dest_dir.mkdir(parents=True, exist_ok=True)
     target = dest_dir / f"{ident}.fmu"
-    with tempfile.TemporaryDirectory(prefix=f".native-{ident}-", dir=dest_dir) as tmp:
+    with tempfile.TemporaryDirectory(prefix=f".{prefix}-{ident}-", dir=dest_dir) as tmp:
         tmp = Path(tmp)
         src = tmp / "sources"
         src.mkdir()
-        for f in files:
-            (src / Path(f).name).write_bytes((_ROOT / f).read_bytes())
-        (src / "fmu_data.h").write_text(header, encoding="utf-8")
-        binaries = compile_targets(src, tmp / "binaries", ident, [(p, *PLATFORMS[p]) for p in platforms])
+        for name, data in sources.items():
+            (src / name).write_bytes(data)
+        binaries = compile_targets(src, tmp / "binaries", ident, [(p, *table[p]) for p in platforms])
         outs = [binaries[p] for p in platforms]
-        write_fmu(target, root, src, outs, twin_design)
+        for name, data in (late or {}).items():
+            (src / name).write_bytes(data)
+        write_fmu(target, root, src, outs, design)
     return target
 
 

@@ -261,20 +261,8 @@ def build_fmi3_fmu(native_fmu, dest_dir, platforms=None):
     files.update(layer)
     files["fmu_data.h"] = header.replace(guid_line, f'#define FMU_GUID "{token}"  /* the instantiationToken */'
                                          ).encode("utf-8")
-    dest_dir = Path(dest_dir)
-    dest_dir.mkdir(parents=True, exist_ok=True)
-    target = dest_dir / f"{ident}.fmu"
-    with tempfile.TemporaryDirectory(prefix=f".fmi3-{ident}-", dir=dest_dir) as tmp:
-        tmp = Path(tmp)
-        src = tmp / "sources"
-        src.mkdir()
-        for name, data in files.items():
-            (src / name).write_bytes(data)
-        binaries = native.compile_targets(src, tmp / "binaries", ident, [(p, *table[p]) for p in platforms])
-        outs = [binaries[p] for p in platforms]
-        (src / "buildDescription.xml").write_bytes(build_description(ident, sorted(files)))
-        native.write_fmu(target, root, src, outs, design)
-    return target
+    return native.package_fmu(dest_dir, ident, "fmi3", files, platforms, root, design, table=table,
+                              late={"buildDescription.xml": build_description(ident, sorted(files))})
 
 
 def build_fmi3(native_fmus, dest_dir, platforms=None):

@@ -141,24 +141,12 @@ def build_sampled_fmu(design, kind, TS, twin_fmu, dest_dir, u_max=None, platform
     guid = "{" + str(uuid.UUID(h.hexdigest()[:32])) + "}"
     root = _description(twin_xml, ident, sc, label, guid, names)
     data = native.fmu_data_header(root, ident, guid)
-    dest_dir = Path(dest_dir)
-    dest_dir.mkdir(parents=True, exist_ok=True)
-    target = dest_dir / f"{ident}.fmu"
-    with tempfile.TemporaryDirectory(prefix=f".sampled-{ident}-", dir=dest_dir) as tmp:
-        tmp = Path(tmp)
-        src = tmp / "sources"
-        src.mkdir()
-        for f in _COMMON:
-            (src / Path(f).name).write_bytes((_ROOT / f).read_bytes())
-        (src / HEADER).write_text(header, encoding="utf-8")
-        (src / SOURCE).write_text(source, encoding="utf-8")
-        (src / "fmu_data.h").write_text(data, encoding="utf-8")
-        binaries = native.compile_targets(src, tmp / "binaries", ident,
-                                          [(p, *native.PLATFORMS[p]) for p in platforms])
-        outs = [binaries[p] for p in platforms]
-        # the design: data for tools (the master's step check), not read at run time
-        native.write_fmu(target, root, src, outs, native._twin_design(twin_fmu))
-    return target
+    sources = {Path(f).name: (_ROOT / f).read_bytes() for f in _COMMON}
+    sources.update({HEADER: header.encode("utf-8"), SOURCE: source.encode("utf-8"),
+                    "fmu_data.h": data.encode("utf-8")})
+    # the design: data for tools (the master's step check), not read at run time
+    return native.package_fmu(dest_dir, ident, "sampled", sources, platforms, root,
+                              native._twin_design(twin_fmu))
 
 
 def build_sampled(design, TS, twins, dest_dir, u_max=None):
