@@ -183,6 +183,13 @@ def _diverged_row(claim, exps, tol, integral):
     return _row(claim, text, tol, f"not judged ({text})") if text else None
 
 
+def _steady_state_errors(claim, exps, tol, integral):
+    """``(row, None)`` of a steady-state claim with a diverged step among ``exps``, else
+    ``(None, their steady-state errors)``."""
+    bad = _diverged_row(claim, exps, tol, integral)
+    return (bad, None) if bad else (None, [e.metrics["steady_state_error"] for e in exps])
+
+
 def _pct(values) -> str:
     return ", ".join(f"{100 * v:+.2f} %" for v in values)
 
@@ -283,10 +290,9 @@ def steady_state_row(q, e_max=None, integral=False) -> str:
     """"QLQG/LTR: no steady-state error for any constant input": every step at rest within the bar."""
     claim = "QLQG/LTR: no steady-state error for any constant input"
     tol = f"abs(1 - y(2 s)/r) < {100 * BAR:g} % at every step"
-    bad = _diverged_row(claim, q, tol, integral)
+    bad, ss = _steady_state_errors(claim, q, tol, integral)
     if bad:
         return bad
-    ss = [e.metrics["steady_state_error"] for e in q]
     moving = not_at_rest_text(q, integral)
     return _row(claim, _pct(ss) + _within_band(q, ss, e_max), tol,
                 f"not judged ({moving})" if moving else _mark(max(abs(v) for v in ss) < BAR))
@@ -317,10 +323,9 @@ def lqg_error_row(l, integral=False) -> str:
     """"LQG/LTR: a steady-state error for constant inputs", judged on the steps at rest (stuck ones too)."""
     claim = "LQG/LTR: a steady-state error for constant inputs"
     tol = f"abs(1 - y(2 s)/r) >= {100 * BAR:g} % at some step at rest"
-    bad = _diverged_row(claim, l, tol, integral)
+    bad, ss = _steady_state_errors(claim, l, tol, integral)
     if bad:
         return bad
-    ss = [e.metrics["steady_state_error"] for e in l]
     rest = [(v, e) for v, e in zip(ss, l) if at_rest(e)]
     moving = not_at_rest_text(l, integral)
     if not rest:

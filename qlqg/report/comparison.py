@@ -87,13 +87,29 @@ def _step_degs(data):
     return sorted({float(k.split("_")[1]) for k in traces if k.startswith("step_")})
 
 
-def steps_figure(data):
-    """y/r (top) and the torque u (bottom) of each controller's steps."""
-    from qlqg.report.axes import draw, figure_legend
+def _panels(data, nrows, ncols, **kw):
+    """``(traces, controllers, fig, axes)`` of a figure of section 7 with nrows x ncols panels."""
     from qlqg.report.figures import _plt
 
-    traces, keys, degs = data["traces"], _traced(data), _step_degs(data)
-    fig, axes = _plt().subplots(2, len(degs), figsize=(4.2 * len(degs), 6.2), squeeze=False)
+    fig, axes = _plt().subplots(nrows, ncols, **kw)
+    return data["traces"], _traced(data), fig, axes
+
+
+def _finished(fig, axes, title):
+    """The figure with its legend below the panels and its title."""
+    from qlqg.report.axes import figure_legend
+
+    figure_legend(fig, axes)
+    fig.suptitle(title)
+    return fig
+
+
+def steps_figure(data):
+    """y/r (top) and the torque u (bottom) of each controller's steps."""
+    from qlqg.report.axes import draw
+
+    degs = _step_degs(data)
+    traces, keys, fig, axes = _panels(data, 2, len(degs), figsize=(4.2 * len(degs), 6.2), squeeze=False)
     for j, deg in enumerate(degs):
         runs = [(key, traces[key][f"step_{deg:g}"]) for key in keys]
         draw(axes[0, j], [_curve(data, k, res, res.y / math.radians(deg)) for k, res in runs])
@@ -105,19 +121,15 @@ def steps_figure(data):
         axes[1, j].set_xlabel("t [s]")
         for ax in axes[:, j]:
             ax.grid(True, alpha=0.3)
-    figure_legend(fig, axes)
-    fig.suptitle(f"Steps: {drawn_text(data)} on the same stick-slip plant (grey: the 2 % band)")
-    return fig
+    return _finished(fig, axes, f"Steps: {drawn_text(data)} on the same stick-slip plant (grey: the 2 % band)")
 
 
 def disturbance_figure(data):
     """r - y of each controller, from the load at rest at the command through the torque step."""
-    from qlqg.report.axes import draw, figure_legend, limits
-    from qlqg.report.figures import _plt
+    from qlqg.report.axes import draw, limits
 
-    traces, keys = data["traces"], _traced(data)
     st = data["settings"]["disturbance"]
-    fig, axes = _plt().subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    traces, keys, fig, axes = _panels(data, 1, 2, figsize=(11, 4.2), sharey=True)
     panels = []
     for name in ("plus", "minus"):
         curves = []
@@ -134,19 +146,15 @@ def disturbance_figure(data):
         ax.set_title(f"tau_d = {sign}{st['tau_d_Nm']:g} N.m from t = {st['t_s']:g} s")
         ax.grid(True, alpha=0.3)
     axes[0].set_ylabel("r - y [deg]")
-    figure_legend(fig, axes)
-    fig.suptitle(f"Load disturbance, load held at {st['deg']:g} deg: {drawn_text(data)}")
-    return fig
+    return _finished(fig, axes, f"Load disturbance, load held at {st['deg']:g} deg: {drawn_text(data)}")
 
 
 def sine_figure(data):
     """y and r - y of each controller through the slow sine's velocity reversals."""
     from qlqg.report.axes import Curve, draw, figure_legend
-    from qlqg.report.figures import _plt
 
-    traces, keys = data["traces"], _traced(data)
     s = data["settings"]["sine"]
-    fig, axes = _plt().subplots(2, 1, figsize=(7.5, 6.0), sharex=True)
+    traces, keys, fig, axes = _panels(data, 2, 1, figsize=(7.5, 6.0), sharex=True)
     runs = [(key, traces[key]["sine"]) for key in keys]
     res = runs[0][1]
     command = Curve(res.t, np.degrees(res.r), "command r", "r", style={"color": "k", "lw": 0.8})
@@ -168,13 +176,11 @@ def sine_figure(data):
 
 def mismatch_figure(data):
     """y/r of each controller's steps with the plant's T_c below and above the designed one."""
-    from qlqg.report.axes import draw, figure_legend
-    from qlqg.report.figures import _plt
+    from qlqg.report.axes import draw
 
-    traces, keys, degs = data["traces"], _traced(data), _step_degs(data)
-    scales = data["settings"]["mismatch"]
-    fig, axes = _plt().subplots(len(scales), len(degs), figsize=(4.2 * len(degs), 3.1 * len(scales)),
-                                squeeze=False)
+    degs, scales = _step_degs(data), data["settings"]["mismatch"]
+    traces, keys, fig, axes = _panels(data, len(scales), len(degs),
+                                      figsize=(4.2 * len(degs), 3.1 * len(scales)), squeeze=False)
     for i, sc in enumerate(scales):
         for j, deg in enumerate(degs):
             runs = [(key, traces[key][f"mismatch_{sc:g}_{deg:g}"]) for key in keys]
@@ -185,10 +191,8 @@ def mismatch_figure(data):
             axes[i, j].set_ylabel("y / r")
     for j in range(len(degs)):
         axes[-1, j].set_xlabel("t [s]")
-    figure_legend(fig, axes)
-    fig.suptitle("Friction mismatch: the plant's T_c x " + " and x ".join(f"{x:g}" for x in scales)
-                 + f" of the designed one, {drawn_text(data)}")
-    return fig
+    return _finished(fig, axes, "Friction mismatch: the plant's T_c x " + " and x ".join(f"{x:g}" for x in scales)
+                     + f" of the designed one, {drawn_text(data)}")
 
 
 def _f(x, spec=".2f", unit=""):

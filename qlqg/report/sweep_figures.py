@@ -149,6 +149,13 @@ def _mark_diverged(ax, diverged):
         mark_top(ax, a, f"{CONTROLLERS[c][0]} {DIVERGED} (no metric)", color=_COLORS.get(c), ms=7)
 
 
+def _titled(fig, title, table, n_other):
+    """``fig`` with ``title`` and, below it, the note on the rows of other designs left out."""
+    note = _design_note(table, n_other)
+    fig.suptitle(title + (f"\n{note}" if note else ""))
+    return fig
+
+
 def _status_note(n_diverged, n_failed):
     """The title's count of the cases without a metric."""
     parts = []
@@ -211,9 +218,7 @@ def draw_metrics_vs_amplitude(table, design=None):
     status = _status_note(len(diverged), n_failed)
     if status:
         title += f" ({status})"
-    note = _design_note(table, n_other)
-    fig.suptitle(title + (f"\n{note}" if note else ""))
-    return fig
+    return _titled(fig, title, table, n_other)
 
 
 #: Fewest plant samples at an amplitude for a median and 10-90 % band (fewer: the samples
@@ -247,6 +252,7 @@ def draw_monte_carlo_spread(table, bounds=None, design=None):
     Returns
     -------
     matplotlib.figure.Figure
+        One panel per metric (not saved: :func:`plot_monte_carlo_spread` writes it).
 
     Raises
     ------
@@ -311,9 +317,7 @@ def draw_monte_carlo_spread(table, bounds=None, design=None):
     status = _status_note(len(diverged), n_failed)
     if status:
         title += f"\n{status}"
-    note = _design_note(table, n_other)
-    fig.suptitle(title + (f"\n{note}" if note else ""))
-    return fig
+    return _titled(fig, title, table, n_other)
 
 
 def _observed_spread(table):

@@ -14,7 +14,7 @@ import numpy as np
 
 from qlqg.artefacts.names import COMPENSATORS as CONTROLLERS
 from qlqg.cosim.metrics import DIVERGED, OK
-from qlqg.report.sweep_figures import MIN_SAMPLES_FOR_BANDS, _COLORS, _check_table, _design_note, _save, one_design
+from qlqg.report.sweep_figures import MIN_SAMPLES_FOR_BANDS, _COLORS, _check_table, _save, _titled, one_design
 
 #: Percentiles of the bands: min-max (light) and 10-90 % (darker), median line.
 BANDS = ((0, 100, 0.15), (10, 90, 0.3))
@@ -101,9 +101,7 @@ def draw_trajectory_bands(table, traces, design=None, amplitudes=None, max_ampli
     n_diverged = int(np.count_nonzero(table["status"] == DIVERGED))
     if n_diverged:
         title += f"; {n_diverged} {DIVERGED} case(s) not drawn"
-    note = _design_note(table, n_other)
-    fig.suptitle(title + (f"\n{note}" if note else ""))
-    return fig
+    return _titled(fig, title, table, n_other)
 
 
 def plot_trajectory_bands(table, traces, path, design=None, amplitudes=None):
