@@ -150,7 +150,7 @@ def test_resources_ship_exactly_the_runtime_package(plant_fmu_path):
         assert common == {"resources/qlqg/fmi/__init__.py", "resources/qlqg/fmi/fmi_base.py",
                           "resources/qlqg/fmi/model_description.py"}
         for n in common:                                    # the shared plumbing, no C sources
-            assert zf.read(n) == (REPO / "fmi_common" / n.split("/")[-1]).read_bytes()
+            assert zf.read(n) == (REPO / "qlqg" / "fmi" / n.split("/")[-1]).read_bytes()
         assert "resources/plant_slave.py" in names and "documentation/index.html" in names
         assert zf.read("resources/slavemodule.txt").decode().strip() == "plant_slave"
 
