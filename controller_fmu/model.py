@@ -230,8 +230,9 @@ class Compensator:
         if not (math.isfinite(k) and k >= 0.0):
             raise ValueError(f"the friction-model scale must be finite and >= 0, got {scale!r}")
         base = self.phi_base
-        phi = (OddPiecewiseLinear.linear(0.0) if k == 0.0 else
-               OddPiecewiseLinear(base.boundaries, k * base.slopes, k * base.intercepts))
+        with np.errstate(over="ignore"):    # an overflow is refused just below, by its value
+            phi = (OddPiecewiseLinear.linear(0.0) if k == 0.0 else
+                   OddPiecewiseLinear(base.boundaries, k * base.slopes, k * base.intercepts))
         if not (np.all(np.isfinite(phi.slopes)) and np.all(np.isfinite(phi.intercepts))):
             raise ValueError(f"the friction-model scale {scale!r} overflows the friction model")
         self.friction_scale = k
