@@ -176,3 +176,54 @@ def test_the_wheel_installs_exactly_the_namespace_and_the_cards_packages(tmp_pat
         assert f"qlqg/{room}/__init__.py" in names, room
     assert {"qlqg/fmi/fmi2_slave.c", "qlqg/fmi/fmi3_slave.c", "qlqg/cosim/lean_loop.c",
             "qlqg/studies/sampled_loop.c"} <= names
+
+
+#: The longest function the house takes (def to last line, docstring included; C likewise).
+MAX_FUNCTION_LINES = 120
+
+
+def _c_functions(text):
+    """(name, first line, last line) of each function definition of a C file: a line at column 0
+    that opens a parameter list and is not a declaration, to the brace that closes its body."""
+    lines = text.splitlines()
+    out, i = [], 0
+    head = re.compile(r"^(?:[A-Za-z_][\w\*]*[\s\*]+)*([A-Za-z_]\w*)\s*\(")
+    while i < len(lines):
+        m = head.match(lines[i])
+        if m and not lines[i].rstrip().endswith(";") and not lines[i].startswith(("typedef", "return")):
+            j = i
+            while j < len(lines) and "{" not in lines[j] and not lines[j].rstrip().endswith(";"):
+                j += 1
+            if j < len(lines) and "{" in lines[j]:
+                depth, k = 0, j
+                while k < len(lines):
+                    depth += lines[k].count("{") - lines[k].count("}")
+                    if depth == 0:
+                        break
+                    k += 1
+                out.append((m.group(1), i + 1, k + 1))
+                i = k
+        i += 1
+    return out
+
+
+def test_the_c_function_finder_finds_a_function():
+    text = "static int\nf(int a,\n  int b)\n{\n    if (a) { return b; }\n    return a;\n}\nint g(void);\n"
+    assert _c_functions(text) == [("f", 2, 7)]
+
+
+def test_no_function_outside_tests_holds_more_than_120_lines():
+    long = []
+    for pkg in TOP_LEVEL:
+        for p in sorted(_room_dir(pkg).rglob("*.py")):
+            if "__pycache__" in p.parts:
+                continue
+            for n in ast.walk(ast.parse(p.read_text(encoding="utf-8"))):
+                if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    if n.end_lineno - n.lineno + 1 > MAX_FUNCTION_LINES:
+                        long.append(f"{p.relative_to(ROOT)}::{n.name} {n.end_lineno - n.lineno + 1}")
+        for p in sorted(_room_dir(pkg).rglob("*.c")):
+            for name, a, b in _c_functions(p.read_text(encoding="utf-8")):
+                if b - a + 1 > MAX_FUNCTION_LINES:
+                    long.append(f"{p.relative_to(ROOT)}::{name} {b - a + 1}")
+    assert long == []
