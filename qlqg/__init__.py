@@ -18,6 +18,7 @@ Own modules: :mod:`qlqg.cli` (``main``, the parser, the registry of subcommands)
 :mod:`qlqg.validate_cli` and their options :mod:`qlqg.cosim_options`, :mod:`qlqg.run`
 (design to report, its outputs replaced together) and :mod:`qlqg.bench`.
 
-This file imports nothing: every pythonfmu FMU ships it (with ``qlqg.fmi``) in ``resources/``,
-and importing ``plant_fmu`` or ``qlqg.fmi`` runs it.
+This file imports nothing: importing ``plant_fmu`` or ``qlqg.fmi`` runs it. The pythonfmu FMUs
+ship ``qlqg/fmi/`` in ``resources/`` without it (a namespace portion, which an installed
+``qlqg`` always wins over: see :func:`qlqg.artefacts.build.stage_fmi_runtime`).
 """

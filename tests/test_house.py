@@ -147,7 +147,7 @@ def test_build_is_an_output_folder_not_a_package():
 
 
 def test_the_namespace_face_imports_nothing():
-    """``qlqg/__init__.py`` runs whenever plant_fmu or qlqg.fmi is imported, and ships in every pythonfmu FMU."""
+    """``qlqg/__init__.py`` runs whenever plant_fmu or qlqg.fmi is imported."""
     tree = ast.parse((ROOT / "qlqg" / "__init__.py").read_text(encoding="utf-8"))
     assert [n for n in tree.body if not (isinstance(n, ast.Expr) and isinstance(n.value, ast.Constant))] == []
 

@@ -138,6 +138,19 @@ def test_model_description_is_complete(plant_fmu_path, md):
                                  if u.variable.name == "theta_L").dependencies] == ["theta_L_start"]
 
 
+def test_an_fmu_loaded_first_does_not_shadow_the_installed_namespace(plant_fmu_path, tmp_path):
+    """A Dask worker loads a pythonfmu FMU before it imports qlqg: the FMU's ``resources/qlqg/fmi``
+    must not become the whole ``qlqg`` (then ``qlqg.studies`` is missing)."""
+    with zipfile.ZipFile(plant_fmu_path) as zf:
+        zf.extractall(tmp_path)
+    code = (f"import sys; sys.path.insert(0, {str(tmp_path / 'resources')!r}); import plant_slave; "
+            "import qlqg.studies, qlqg.fmi.fmi_base as b; print(qlqg.__file__); print(b.__file__)")
+    p = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    top, base = p.stdout.split()
+    assert Path(top) == REPO / "qlqg" / "__init__.py" and Path(base) == REPO / "qlqg" / "fmi" / "fmi_base.py"
+
+
 def test_resources_ship_exactly_the_runtime_package(plant_fmu_path):
     with zipfile.ZipFile(plant_fmu_path) as zf:
         names = set(zf.namelist())
@@ -151,6 +164,7 @@ def test_resources_ship_exactly_the_runtime_package(plant_fmu_path):
                           "resources/qlqg/fmi/model_description.py"}
         for n in common:                                    # the shared plumbing, no C sources
             assert zf.read(n) == (REPO / "qlqg" / "fmi" / n.split("/")[-1]).read_bytes()
+        assert "resources/qlqg/__init__.py" not in names    # a namespace portion, never the package
         assert "resources/plant_slave.py" in names and "documentation/index.html" in names
         assert zf.read("resources/slavemodule.txt").decode().strip() == "plant_slave"
 

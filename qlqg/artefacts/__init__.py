@@ -1,6 +1,6 @@
 """Making the artefacts: the FMUs of a design (pythonfmu and native C twins), their SSPs, ``qlqg build``.
 
-One floor of the house (see :mod:`qlqg.cosim` for the whole map): above the engine
+One floor of the house (see :mod:`qlqg` for the whole map): above the engine
 (:mod:`qlqg.cosim`: it writes the SSPs with :mod:`qlqg.cosim.ssp` and compiles with
 :mod:`qlqg.cosim.zig_cc`), below the studies and the report, which run and label
 what it builds.

@@ -102,9 +102,11 @@ def stage_package(package_dir, files, dest_dir):
 def stage_fmi_runtime(dest_dir):
     """Stage ``qlqg.fmi`` (only :data:`FMI_RUNTIME_FILES`) as ``dest_dir/qlqg/fmi/``.
 
-    The plumbing lives in the ``qlqg`` namespace, so the FMU ships ``qlqg/__init__.py``
-    too: a docstring only (``tests/test_house.py`` keeps it import-free), the same bytes
-    as the installed package's, which a Python host that has ``qlqg`` imports instead.
+    The FMU ships ``qlqg/`` without an ``__init__.py``: a namespace portion. A host with
+    qlqg-servo installed then imports its regular ``qlqg`` package whatever the order of
+    ``sys.path`` (a regular package wins over a portion), so an FMU loaded first, as in a
+    Dask worker, cannot shadow ``qlqg.studies`` and the rest; a host without it imports
+    ``qlqg.fmi`` from the FMU's ``resources/``.
 
     Returns
     -------
@@ -113,7 +115,6 @@ def stage_fmi_runtime(dest_dir):
     """
     top = Path(dest_dir) / "qlqg"
     top.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(FMI_COMMON_DIR.parent / "__init__.py", top / "__init__.py")
     stage_package(FMI_COMMON_DIR, FMI_RUNTIME_FILES, top)
     return top
 

@@ -1,6 +1,6 @@
 """The report and every figure: ``report.md`` beside the paper, the paper's Fig. 5-13, the sweep's and the validation's figures.
 
-One floor of the house (see :mod:`qlqg.cosim` for the whole map): above the
+One floor of the house (see :mod:`qlqg` for the whole map): above the
 artefacts and the engine; beside :mod:`qlqg.studies`, which it never imports (it
 renders the plain data a study returns).
 
