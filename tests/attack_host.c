@@ -18,26 +18,14 @@
  * the statuses), 1 if fmi2Instantiate failed, 2 for a bad command line. Uses only the
  * FMI 2.0 standard headers shipped in the FMU's sources/.
  */
-#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "fmi2FunctionTypes.h"
 
-#include <dlfcn.h>
-
-static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
-                   fmi2String message, ...)
-{
-    va_list ap;
-    (void)env;
-    fprintf(stderr, "[%s %d %s] ", name, (int)status, category);
-    va_start(ap, message);
-    vfprintf(stderr, message, ap);
-    va_end(ap);
-    fprintf(stderr, "\n");
-}
+#define HOST_FMI2_LOGGER
+#include "host_loader.h"
 
 /* resident set in bytes (Linux /proc/self/statm) */
 static long rss_bytes(void)
@@ -50,26 +38,23 @@ static long rss_bytes(void)
     return resident < 0 ? -1 : resident * 4096L;
 }
 
-#define GET(T, name)                                                 \
-    T name = (T)dlsym(lib, #name);                                   \
-    if (!name) { fprintf(stderr, "missing symbol " #name "\n"); return 2; }
-
 #define MAX_SET 64
 
 int main(int argc, char **argv)
 {
     if (argc < 3) { fprintf(stderr, "usage: attack_host LIBRARY GUID COMMAND...\n"); return 2; }
-    void *lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
-    if (!lib) { fprintf(stderr, "cannot load %s: %s\n", argv[1], dlerror()); return 2; }
-    GET(fmi2InstantiateTYPE *, fmi2Instantiate)
-    GET(fmi2SetupExperimentTYPE *, fmi2SetupExperiment)
-    GET(fmi2EnterInitializationModeTYPE *, fmi2EnterInitializationMode)
-    GET(fmi2ExitInitializationModeTYPE *, fmi2ExitInitializationMode)
-    GET(fmi2SetRealTYPE *, fmi2SetReal)
-    GET(fmi2GetRealTYPE *, fmi2GetReal)
-    GET(fmi2DoStepTYPE *, fmi2DoStep)
-    GET(fmi2FreeInstanceTYPE *, fmi2FreeInstance)
-    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
+    const char *path = argv[1];
+    void *lib = host_open(path);
+    if (!lib) return 2;
+    HOST_GET(fmi2InstantiateTYPE *, fmi2Instantiate)
+    HOST_GET(fmi2SetupExperimentTYPE *, fmi2SetupExperiment)
+    HOST_GET(fmi2EnterInitializationModeTYPE *, fmi2EnterInitializationMode)
+    HOST_GET(fmi2ExitInitializationModeTYPE *, fmi2ExitInitializationMode)
+    HOST_GET(fmi2SetRealTYPE *, fmi2SetReal)
+    HOST_GET(fmi2GetRealTYPE *, fmi2GetReal)
+    HOST_GET(fmi2DoStepTYPE *, fmi2DoStep)
+    HOST_GET(fmi2FreeInstanceTYPE *, fmi2FreeInstance)
+    fmi2CallbackFunctions cb = {host_fmi2_logger, calloc, free, NULL, NULL};
     const char *guid = argv[2];
     fmi2Component c = fmi2Instantiate("attack", fmi2CoSimulation, guid, "", &cb, fmi2False, fmi2False);
     if (!c) { fprintf(stderr, "fmi2Instantiate failed\n"); return 1; }

@@ -12,15 +12,7 @@
 
 #include "fmi3FunctionTypes.h"
 
-#ifdef _WIN32
-#include <windows.h>
-#define LOAD(path) ((void *)LoadLibraryA(path))
-#define SYM(lib, name) ((void *)GetProcAddress((HMODULE)(lib), name))
-#else
-#include <dlfcn.h>
-#define LOAD(path) dlopen(path, RTLD_NOW | RTLD_LOCAL)
-#define SYM(lib, name) dlsym(lib, name)
-#endif
+#include "host_loader.h"
 
 static void logger(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category, fmi3String message)
 {
@@ -28,23 +20,20 @@ static void logger(fmi3InstanceEnvironment env, fmi3Status status, fmi3String ca
     fprintf(stderr, "[%d %s] %s\n", (int)status, category, message);
 }
 
-#define GET(T, name)                                                 \
-    T name = (T)SYM(lib, #name);                                     \
-    if (!name) { fprintf(stderr, "missing symbol " #name "\n"); return 2; }
-
 int main(int argc, char **argv)
 {
     if (argc != 6) { fprintf(stderr, "usage: fmi3_host LIBRARY TOKEN VR_IN VR_OUT STEPS\n"); return 2; }
-    void *lib = LOAD(argv[1]);
-    if (!lib) { fprintf(stderr, "cannot load %s\n", argv[1]); return 2; }
-    GET(fmi3InstantiateCoSimulationTYPE *, fmi3InstantiateCoSimulation)
-    GET(fmi3EnterInitializationModeTYPE *, fmi3EnterInitializationMode)
-    GET(fmi3ExitInitializationModeTYPE *, fmi3ExitInitializationMode)
-    GET(fmi3SetFloat64TYPE *, fmi3SetFloat64)
-    GET(fmi3GetFloat64TYPE *, fmi3GetFloat64)
-    GET(fmi3DoStepTYPE *, fmi3DoStep)
-    GET(fmi3TerminateTYPE *, fmi3Terminate)
-    GET(fmi3FreeInstanceTYPE *, fmi3FreeInstance)
+    const char *path = argv[1];
+    void *lib = host_open(path);
+    if (!lib) return 2;
+    HOST_GET(fmi3InstantiateCoSimulationTYPE *, fmi3InstantiateCoSimulation)
+    HOST_GET(fmi3EnterInitializationModeTYPE *, fmi3EnterInitializationMode)
+    HOST_GET(fmi3ExitInitializationModeTYPE *, fmi3ExitInitializationMode)
+    HOST_GET(fmi3SetFloat64TYPE *, fmi3SetFloat64)
+    HOST_GET(fmi3GetFloat64TYPE *, fmi3GetFloat64)
+    HOST_GET(fmi3DoStepTYPE *, fmi3DoStep)
+    HOST_GET(fmi3TerminateTYPE *, fmi3Terminate)
+    HOST_GET(fmi3FreeInstanceTYPE *, fmi3FreeInstance)
     if (fmi3InstantiateCoSimulation("host", "{wrong}", "", fmi3False, fmi3False, fmi3False, fmi3False, NULL, 0, NULL,
                                     logger, NULL)) {
         fprintf(stderr, "a wrong instantiationToken was accepted\n");

@@ -7,53 +7,29 @@
  * success. Uses only the FMI 2.0 standard headers shipped in the FMU's sources/.
  */
 #include <math.h>
-#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 
 #include "fmi2FunctionTypes.h"
-
-#ifdef _WIN32
-#include <windows.h>
-#define LOAD(path) ((void *)LoadLibraryA(path))
-#define SYM(lib, name) ((void *)GetProcAddress((HMODULE)(lib), name))
-#else
-#include <dlfcn.h>
-#define LOAD(path) dlopen(path, RTLD_NOW | RTLD_LOCAL)
-#define SYM(lib, name) dlsym(lib, name)
-#endif
-
-static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
-                   fmi2String message, ...)
-{
-    va_list ap;
-    (void)env;
-    fprintf(stderr, "[%s %d %s] ", name, (int)status, category);
-    va_start(ap, message);
-    vfprintf(stderr, message, ap);
-    va_end(ap);
-    fprintf(stderr, "\n");
-}
-
-#define GET(T, name)                                                 \
-    T name = (T)SYM(lib, #name);                                     \
-    if (!name) { fprintf(stderr, "missing symbol " #name "\n"); return 2; }
+#define HOST_FMI2_LOGGER
+#include "host_loader.h"
 
 int main(int argc, char **argv)
 {
     if (argc != 6) { fprintf(stderr, "usage: fmi_host LIBRARY GUID VR_IN VR_OUT STEPS\n"); return 2; }
-    void *lib = LOAD(argv[1]);
-    if (!lib) { fprintf(stderr, "cannot load %s\n", argv[1]); return 2; }
-    GET(fmi2InstantiateTYPE *, fmi2Instantiate)
-    GET(fmi2SetupExperimentTYPE *, fmi2SetupExperiment)
-    GET(fmi2EnterInitializationModeTYPE *, fmi2EnterInitializationMode)
-    GET(fmi2ExitInitializationModeTYPE *, fmi2ExitInitializationMode)
-    GET(fmi2SetRealTYPE *, fmi2SetReal)
-    GET(fmi2GetRealTYPE *, fmi2GetReal)
-    GET(fmi2DoStepTYPE *, fmi2DoStep)
-    GET(fmi2TerminateTYPE *, fmi2Terminate)
-    GET(fmi2FreeInstanceTYPE *, fmi2FreeInstance)
-    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
+    const char *path = argv[1];
+    void *lib = host_open(path);
+    if (!lib) return 2;
+    HOST_GET(fmi2InstantiateTYPE *, fmi2Instantiate)
+    HOST_GET(fmi2SetupExperimentTYPE *, fmi2SetupExperiment)
+    HOST_GET(fmi2EnterInitializationModeTYPE *, fmi2EnterInitializationMode)
+    HOST_GET(fmi2ExitInitializationModeTYPE *, fmi2ExitInitializationMode)
+    HOST_GET(fmi2SetRealTYPE *, fmi2SetReal)
+    HOST_GET(fmi2GetRealTYPE *, fmi2GetReal)
+    HOST_GET(fmi2DoStepTYPE *, fmi2DoStep)
+    HOST_GET(fmi2TerminateTYPE *, fmi2Terminate)
+    HOST_GET(fmi2FreeInstanceTYPE *, fmi2FreeInstance)
+    fmi2CallbackFunctions cb = {host_fmi2_logger, calloc, free, NULL, NULL};
     fmi2Component c = fmi2Instantiate("host", fmi2CoSimulation, argv[2], "", &cb, fmi2False, fmi2False);
     if (!c) { fprintf(stderr, "fmi2Instantiate failed\n"); return 1; }
     fmi2ValueReference vin = (fmi2ValueReference)atoi(argv[3]), vout = (fmi2ValueReference)atoi(argv[4]);

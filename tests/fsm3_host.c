@@ -15,8 +15,8 @@
 #ifdef FSM_LINKED
 #include "fmi3Functions.h"
 #else
-#include <dlfcn.h>
 #include "fmi3FunctionTypes.h"
+#include "host_loader.h"
 #endif
 
 #define API(X)                                                                                   \
@@ -33,11 +33,11 @@ static int load_api(const char *path)
 #define LINK(n) F.n = fmi3##n;
     API(LINK)
 #else
-    void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-    if (!lib) { fprintf(stderr, "cannot load %s: %s\n", path, dlerror()); return 0; }
-#define SYM(n)                                                                     \
-    *(void **)(&F.n) = dlsym(lib, "fmi3" #n);                                       \
-    if (!F.n) { fprintf(stderr, "%s exports no fmi3" #n "\n", path); return 0; }
+    void *lib = host_open(path);
+    if (!lib) return 0;
+#define SYM(n)                                                  \
+    *(void **)(&F.n) = host_symbol(lib, path, "fmi3" #n);        \
+    if (!F.n) return 0;
     API(SYM)
 #endif
     return 1;

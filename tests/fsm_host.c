@@ -37,8 +37,8 @@ size_t __sanitizer_get_current_allocated_bytes(void);   /* <sanitizer/allocator_
 #define ALLOCATED() __sanitizer_get_current_allocated_bytes()
 #endif
 #else
-#include <dlfcn.h>
 #include "fmi2FunctionTypes.h"
+#include "host_loader.h"
 #endif
 #ifndef ALLOCATED
 #define ALLOCATED() ((size_t)0)   /* valgrind's leak check covers the loaded binary */
@@ -63,11 +63,11 @@ static int load_api(const char *path)
 #define LINK(n) F.n = fmi2##n;
     API(LINK)
 #else
-    void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-    if (!lib) { fprintf(stderr, "cannot load %s: %s\n", path, dlerror()); return 0; }
-#define SYM(n)                                                                     \
-    *(void **)(&F.n) = dlsym(lib, "fmi2" #n);                                       \
-    if (!F.n) { fprintf(stderr, "%s exports no fmi2" #n "\n", path); return 0; }
+    void *lib = host_open(path);
+    if (!lib) return 0;
+#define SYM(n)                                                  \
+    *(void **)(&F.n) = host_symbol(lib, path, "fmi2" #n);        \
+    if (!F.n) return 0;
     API(SYM)
 #endif
     return 1;
