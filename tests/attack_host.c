@@ -24,7 +24,7 @@
 
 #include "fmi2FunctionTypes.h"
 
-#define HOST_FMI2_LOGGER
+#define HOST_FMI2
 #include "host_loader.h"
 
 /* resident set in bytes (Linux /proc/self/statm) */
@@ -46,14 +46,7 @@ int main(int argc, char **argv)
     const char *path = argv[1];
     void *lib = host_open(path);
     if (!lib) return 2;
-    HOST_GET(fmi2InstantiateTYPE *, fmi2Instantiate)
-    HOST_GET(fmi2SetupExperimentTYPE *, fmi2SetupExperiment)
-    HOST_GET(fmi2EnterInitializationModeTYPE *, fmi2EnterInitializationMode)
-    HOST_GET(fmi2ExitInitializationModeTYPE *, fmi2ExitInitializationMode)
-    HOST_GET(fmi2SetRealTYPE *, fmi2SetReal)
-    HOST_GET(fmi2GetRealTYPE *, fmi2GetReal)
-    HOST_GET(fmi2DoStepTYPE *, fmi2DoStep)
-    HOST_GET(fmi2FreeInstanceTYPE *, fmi2FreeInstance)
+    HOST_GET_FMI2()
     fmi2CallbackFunctions cb = {host_fmi2_logger, calloc, free, NULL, NULL};
     const char *guid = argv[2];
     fmi2Component c = fmi2Instantiate("attack", fmi2CoSimulation, guid, "", &cb, fmi2False, fmi2False);

@@ -11,7 +11,7 @@
 #include <stdlib.h>
 
 #include "fmi2FunctionTypes.h"
-#define HOST_FMI2_LOGGER
+#define HOST_FMI2
 #include "host_loader.h"
 
 int main(int argc, char **argv)
@@ -20,15 +20,7 @@ int main(int argc, char **argv)
     const char *path = argv[1];
     void *lib = host_open(path);
     if (!lib) return 2;
-    HOST_GET(fmi2InstantiateTYPE *, fmi2Instantiate)
-    HOST_GET(fmi2SetupExperimentTYPE *, fmi2SetupExperiment)
-    HOST_GET(fmi2EnterInitializationModeTYPE *, fmi2EnterInitializationMode)
-    HOST_GET(fmi2ExitInitializationModeTYPE *, fmi2ExitInitializationMode)
-    HOST_GET(fmi2SetRealTYPE *, fmi2SetReal)
-    HOST_GET(fmi2GetRealTYPE *, fmi2GetReal)
-    HOST_GET(fmi2DoStepTYPE *, fmi2DoStep)
-    HOST_GET(fmi2TerminateTYPE *, fmi2Terminate)
-    HOST_GET(fmi2FreeInstanceTYPE *, fmi2FreeInstance)
+    HOST_GET_FMI2()
     fmi2CallbackFunctions cb = {host_fmi2_logger, calloc, free, NULL, NULL};
     fmi2Component c = fmi2Instantiate("host", fmi2CoSimulation, argv[2], "", &cb, fmi2False, fmi2False);
     if (!c) { fprintf(stderr, "fmi2Instantiate failed\n"); return 1; }

@@ -9,8 +9,10 @@
  *   host_symbol(lib, path, n)  the function n, or NULL after "PATH exports no N" on stderr
  *   HOST_GET(T, name)          in main(): `T name = function name of lib`, or exit 2 (needs
  *                              `lib` and `path` in scope)
+ *   HOST_GET_FMI2()            in main(): fmi2Instantiate ... fmi2FreeInstance, the co-simulation
+ *                              calls of a one-instance run, each as HOST_GET
  *   host_fmi2_logger           an fmi2CallbackLogger printing "[NAME STATUS CATEGORY] MESSAGE"
- *                              (define HOST_FMI2_LOGGER and include fmi2FunctionTypes.h first)
+ *   (the last two: define HOST_FMI2 and include fmi2FunctionTypes.h first)
  */
 #ifndef HOST_LOADER_H
 #define HOST_LOADER_H
@@ -51,8 +53,15 @@ static void *host_symbol(void *lib, const char *path, const char *name)
     T name = (T)host_symbol(lib, path, #name);             \
     if (!name) return 2;
 
-#ifdef HOST_FMI2_LOGGER
+#ifdef HOST_FMI2
 #include <stdarg.h>
+
+#define HOST_FMI2_CALLS(X)                                                                  \
+    X(Instantiate) X(SetupExperiment) X(EnterInitializationMode) X(ExitInitializationMode)  \
+    X(SetReal) X(GetReal) X(DoStep) X(Terminate) X(FreeInstance)
+/* a host that makes fewer of the calls is not warned about the others */
+#define HOST_GET_FMI2_CALL(n) HOST_GET(fmi2##n##TYPE *, fmi2##n) (void)fmi2##n;
+#define HOST_GET_FMI2() HOST_FMI2_CALLS(HOST_GET_FMI2_CALL)
 
 /* pythonfmu and our C layer pass printf formats: the arguments are formatted here */
 static void host_fmi2_logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
