@@ -1,4 +1,8 @@
-"""Shared test fixtures: the plant FMU built once per session, and an FMI log sink.
+"""Shared test fixtures: the builds of the designs, the plant FMU, an FMI log sink.
+
+``paper_build`` and ``integral_build`` are ``build_all`` of the paper's design and of its
+integral-action design, built once per machine and source state (tests/fmu_cache.py) and
+read-only; ``cosim_support.unpacked_fmus`` gives their FMUs unpacked.
 
 The log sink is one ctypes logger callback that lives as long as the process
 (an FMU keeps a pointer to its callbacks; a per-test callback could be freed
@@ -41,3 +45,19 @@ def plant_fmu_path(tmp_path_factory):
     from qlqg.artefacts.build import build_plant
 
     return build_plant(tmp_path_factory.mktemp("plant_fmu"))
+
+
+@pytest.fixture(scope="session")
+def paper_build():
+    """``build_all`` of the paper's design (with ``sampled/``): read-only, see tests/fmu_cache.py."""
+    import cosim_support
+
+    return cosim_support.built()
+
+
+@pytest.fixture(scope="session")
+def integral_build():
+    """``build_all`` of the paper's servo designed with integral action: read-only."""
+    import cosim_support
+
+    return cosim_support.built_integral()

@@ -1,45 +1,70 @@
 """Shared, built-once artefacts for the co-simulation tests (not a test module).
 
-``built(tmp_path_factory)`` runs the paper's design and ``qlqg.artefacts.pipeline.build_all``
-once per pytest process and returns the directory holding ``design.json``,
-``Plant.fmu``, ``Controller.fmu``, ``ControllerLQG.fmu``, ``ServoLoop.ssp`` and
-``ServoLoopLQG.ssp`` (and ``sampled/`` at :data:`SAMPLE_TIME`). Test modules wrap it in a fixture; the module-level cache
-makes every module of one session reuse the same real build.
+``built()`` is ``qlqg.artefacts.pipeline.build_all`` of the paper's design, ``built_integral()``
+that of its integral-action design: the directory holding ``design.json``, ``Plant.fmu``,
+``Controller.fmu``, ``ControllerLQG.fmu``, ``ServoLoop.ssp``, ``ServoLoopLQG.ssp``, the PID
+baseline, ``native/``, ``fmi3/`` (and, for the paper's, ``sampled/`` at :data:`SAMPLE_TIME`),
+with every FMU also unpacked (:func:`fmu_cache.unpacked`). Built once per
+machine and source state by :func:`fmu_cache.cached_build` and read-only: copy a file out
+before changing it. The conftest fixtures ``paper_build`` and ``integral_build`` wrap them.
 """
 from __future__ import annotations
 
 from pathlib import Path
+
+import fmu_cache
 
 _CACHE: dict[str, Path] = {}
 #: The sample time of the shared build's firmware FMUs (``sampled/``), s.
 SAMPLE_TIME = 1e-3
 
 
-def built(tmp_path_factory) -> Path:
+def _paper_design():
+    import design
+
+    return design.design()
+
+
+def _integral_design():
+    import design
+
+    return design.design(integral=True)
+
+
+def built(tmp_path_factory=None) -> Path:
+    """The paper's design, built (``tmp_path_factory``: kept for the callers; unused)."""
     if "dir" not in _CACHE:
-        import design
-
-        from qlqg.artefacts.pipeline import build_all
-
-        out = tmp_path_factory.mktemp("qlqg-build")
-        d = design.design()
-        design.write_design(d, out / "design.json")
-        build_all(out / "design.json", out, sample_time=SAMPLE_TIME)
-        _CACHE["dir"] = out
+        _CACHE["dir"] = fmu_cache.cached_build("paper", _paper_design, sample_time=SAMPLE_TIME)
     return _CACHE["dir"]
 
 
-def built_integral(tmp_path_factory) -> Path:
-    """The paper's servo designed with integral action (``design(integral=True)``) and built, once."""
+def _integral_other_design():
+    import design
+
+    return design.design(design.servo_plant(T_c=0.25, J_L=0.08), integral=True)
+
+
+def built_integral_other() -> Path:
+    """The second servo of issue 19 (T_c = 0.25, J_L = 0.08) designed with integral action, built."""
+    if "integral-other" not in _CACHE:
+        _CACHE["integral-other"] = fmu_cache.cached_build("integral-other", _integral_other_design)
+    return _CACHE["integral-other"]
+
+
+def unpacked_fmus(build_dir, fmus: dict) -> dict:
+    """``{key: (model description, unpacked directory)}`` of ``fmus`` (``{key: path relative to
+    build_dir}``) of a cached build: shared extractions, read-only (copy a tree before changing it)."""
+    from fmpy import read_model_description
+
+    build_dir = Path(build_dir)
+    return {key: (read_model_description(str(build_dir / rel)), str(fmu_cache.unpacked(build_dir, rel)))
+            for key, rel in fmus.items()}
+
+
+def built_integral(tmp_path_factory=None) -> Path:
+    """The paper's servo designed with integral action (``design(integral=True)``), built."""
     if "integral" not in _CACHE:
-        import design
-
-        from qlqg.artefacts.pipeline import build_all
-
-        out = tmp_path_factory.mktemp("qlqg-build-integral")
-        design.write_design(design.design(integral=True), out / "design.json")
-        build_all(out / "design.json", out)
-        _CACHE["integral"] = out
+        _CACHE["integral"] = fmu_cache.cached_build("integral", _integral_design)
     return _CACHE["integral"]
 
 

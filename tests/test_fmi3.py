@@ -1,6 +1,6 @@
 """The FMI 3.0 FMUs (fmi3/*.fmu of ``qlqg build``) against their FMI 2.0 native twins, through FMPy's FMU3Slave.
 
-Built once per session by ``qlqg.artefacts.pipeline.build_all`` (cosim_support.built). Checked:
+Built once per machine by ``qlqg.artefacts.pipeline.build_all`` (the ``paper_build`` fixture). Checked:
 ``fmpy.validation`` finds nothing; the interface is the FMI 2.0 twin's (names, units, start
 values, descriptions; G, H and z as arrays); the binaries export exactly the FMI 3.0
 functions; the numbers equal the FMI 2.0 native FMUs' (random inputs with stick/slip
@@ -23,14 +23,14 @@ from xml.etree import ElementTree
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
+from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
 from fmpy.model_description import read_build_description
 
 from conftest import CALLBACKS
-from cosim_support import built, built_integral
+from cosim_support import unpacked_fmus
 
 NAMES = ("Plant", "Controller", "ControllerLQG")
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,19 +40,13 @@ OUTPUTS = {"Plant": ("theta_L", "omega_L", "twist", "omega_m", "tau_f"),
 
 
 @pytest.fixture(scope="module")
-def build_dir(tmp_path_factory):
-    return built(tmp_path_factory)
+def build_dir(paper_build):
+    return paper_build
 
 
 @pytest.fixture(scope="module")
-def unzipped(build_dir, tmp_path_factory):
-    out = {}
-    for kind in ("fmi3", "native"):
-        for name in NAMES:
-            fmu = build_dir / kind / f"{name}.fmu"
-            out[kind, name] = (read_model_description(str(fmu)),
-                               extract(str(fmu), unzipdir=str(tmp_path_factory.mktemp(f"{kind}-{name}"))))
-    return out
+def unzipped(build_dir):
+    return unpacked_fmus(build_dir, {(kind, name): f"{kind}/{name}.fmu" for kind in ("fmi3", "native") for name in NAMES})
 
 
 class Slave3:
@@ -394,14 +388,14 @@ def test_qlqg_cosim_runs_fmi3_fmus(build_dir, tmp_path, capsys):
     assert (tmp_path / "run-fmi3.csv").read_text() == (tmp_path / "run-native.csv").read_text()
 
 
-def test_integral_design_fmi3_equals_fmi2(tmp_path_factory):
+def test_integral_design_fmi3_equals_fmi2(integral_build):
     """An integral design (cosim_support.built_integral, shared with the native integral tests):
     G and H of 5 entries and z of 7 as arrays, validation clean, the 5 deg step equal to FMI 2.0's."""
     from fmpy.validation import validate_fmu
 
     from qlqg.cosim.master import simulate
 
-    b = built_integral(tmp_path_factory)
+    b = integral_build
     for name in ("Controller", "ControllerLQG"):
         fmu = b / "fmi3" / f"{name}.fmu"
         assert validate_fmu(str(fmu)) == []

@@ -12,13 +12,12 @@ import math
 import os
 import shutil
 import subprocess
-import zipfile
 from pathlib import Path
 from xml.etree import ElementTree
 
 import pytest
 
-from cosim_support import built
+from fmu_cache import unpacked
 from native_support import NativeCompensator, NativeError, NativePlant, compile_models
 
 from controller_fmu.model import servo_compensator
@@ -41,9 +40,7 @@ needs_valgrind = pytest.mark.skipif(VALGRIND is None, reason="valgrind is not in
 class Unpacked:
     """One native FMU unpacked: its GUID, value references by name, binary, sources/."""
 
-    def __init__(self, fmu, out):
-        with zipfile.ZipFile(fmu) as z:
-            z.extractall(out)
+    def __init__(self, out):
         root = ElementTree.parse(out / "modelDescription.xml").getroot()
         self.name = root.get("modelName")
         self.identifier = root.find("CoSimulation").get("modelIdentifier")
@@ -54,10 +51,8 @@ class Unpacked:
 
 
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory):
-    build = built(tmp_path_factory)
-    out = tmp_path_factory.mktemp("attack")
-    return {n: Unpacked(build / "native" / f"{n}.fmu", out / n) for n in ("Plant", "Controller", "ControllerLQG")}
+def fmus(paper_build):
+    return {n: Unpacked(unpacked(paper_build, f"native/{n}.fmu")) for n in ("Plant", "Controller", "ControllerLQG")}
 
 
 def _gcc(args):
@@ -282,22 +277,22 @@ def test_memory_per_instance_is_sized_to_the_design(fmus, hosts, lib, name):
 
 
 @pytest.mark.parametrize("name", ["Plant", "ControllerLQG"])
-def test_the_pythonfmu_slaves_refuse_the_absurd_values_as_the_native_ones(tmp_path_factory, name):
+def test_the_pythonfmu_slaves_refuse_the_absurd_values_as_the_native_ones(paper_build, name):
     """The pythonfmu twins (their models hold the ranges) refuse J_m = 1e-300 when they
     initialise, naming the same range as the native FMUs."""
     import uuid
 
-    from fmpy import extract, read_model_description
+    from fmpy import read_model_description
     from fmpy.fmi1 import FMICallException
     from fmpy.fmi2 import FMU2Slave
 
     from conftest import CALLBACKS, fmu_messages
 
-    fmu = built(tmp_path_factory) / f"{name}.fmu"
+    fmu = paper_build / f"{name}.fmu"
     md = read_model_description(str(fmu))
     vr = {v.name: v.valueReference for v in md.modelVariables}
     inst = f"attack-{name}-{uuid.uuid4().hex[:8]}"
-    s = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu), unzipdir=str(tmp_path_factory.mktemp(name))),
+    s = FMU2Slave(guid=md.guid, unzipDirectory=str(unpacked(paper_build, f"{name}.fmu")),
                   modelIdentifier=md.coSimulation.modelIdentifier, instanceName=inst)
     s.instantiate(callbacks=CALLBACKS, loggingOn=True)
     s.setupExperiment(startTime=0.0)

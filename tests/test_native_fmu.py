@@ -1,6 +1,6 @@
 """The native FMUs (native/*.fmu of ``qlqg build``) as artefacts, through FMPy and through C hosts.
 
-Built once per session by ``qlqg.artefacts.pipeline.build_all`` (cosim_support.built). Checked:
+Built once per machine by ``qlqg.artefacts.pipeline.build_all`` (the ``paper_build`` fixture). Checked:
 the interface equals the pythonfmu twin's; validators find nothing; the numbers equal the
 pythonfmu FMUs' (six step experiments through the FMPy master, random inputs); the FMI
 state machine and statuses (bad parameters, NaN, h <= 0, wrong state, corrupt or foreign
@@ -18,12 +18,11 @@ from xml.etree import ElementTree
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
 from conftest import CALLBACKS, fmu_messages
-from cosim_support import assert_validators_clean, built
+from cosim_support import assert_validators_clean, unpacked_fmus
 from native_support import ZIG_CC, system_cc
 
 NAMES = ("Plant", "Controller", "ControllerLQG")
@@ -31,19 +30,14 @@ HERE = Path(__file__).resolve().parent
 
 
 @pytest.fixture(scope="module")
-def build_dir(tmp_path_factory):
-    return built(tmp_path_factory)
+def build_dir(paper_build):
+    return paper_build
 
 
 @pytest.fixture(scope="module")
-def unzipped(build_dir, tmp_path_factory):
-    out = {}
-    for kind in ("native", "python"):
-        for name in NAMES:
-            fmu = build_dir / ("native" if kind == "native" else "") / f"{name}.fmu"
-            out[kind, name] = (read_model_description(str(fmu)),
-                               extract(str(fmu), unzipdir=str(tmp_path_factory.mktemp(f"{kind}-{name}"))))
-    return out
+def unzipped(build_dir):
+    return unpacked_fmus(build_dir, {(kind, name): f"{'native/' if kind == 'native' else ''}{name}.fmu"
+                                     for kind in ("native", "python") for name in NAMES})
 
 
 class Slave:

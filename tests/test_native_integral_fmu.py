@@ -14,9 +14,8 @@ import math
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
 
-from cosim_support import assert_validators_clean, built_integral, design_dict
+from cosim_support import assert_validators_clean, built_integral_other, design_dict, unpacked_fmus
 from test_native_fmu import Slave, _status
 
 NAMES = ("Controller", "ControllerLQG")
@@ -24,19 +23,14 @@ OUT = ("u",) + tuple(f"z[{i}]" for i in range(1, 8))
 
 
 @pytest.fixture(scope="module")
-def build_dir(tmp_path_factory):
-    return built_integral(tmp_path_factory)
+def build_dir(integral_build):
+    return integral_build
 
 
 @pytest.fixture(scope="module")
-def unzipped(build_dir, tmp_path_factory):
-    out = {}
-    for kind in ("native", "python"):
-        for name in NAMES:
-            fmu = build_dir / ("native" if kind == "native" else "") / f"{name}.fmu"
-            out[kind, name] = (read_model_description(str(fmu)),
-                               extract(str(fmu), unzipdir=str(tmp_path_factory.mktemp(f"{kind}-{name}"))))
-    return out
+def unzipped(build_dir):
+    return unpacked_fmus(build_dir, {(kind, name): f"{'native/' if kind == 'native' else ''}{name}.fmu"
+                                     for kind in ("native", "python") for name in NAMES})
 
 
 def _inputs(rng, k):
@@ -210,16 +204,9 @@ def test_native_integral_loop_meets_the_step_numbers(build_dir, amplitude_deg):
 
 
 @pytest.fixture(scope="module")
-def other_build_dir(tmp_path_factory):
-    """The second servo of issue 19's numbers: T_c = 0.25, J_L = 0.08."""
-    import design
-
-    from qlqg.artefacts.pipeline import build_all
-
-    out = tmp_path_factory.mktemp("qlqg-build-integral-other")
-    design.write_design(design.design(design.servo_plant(T_c=0.25, J_L=0.08), integral=True), out / "design.json")
-    build_all(out / "design.json", out)
-    return out
+def other_build_dir():
+    """The second servo of issue 19's numbers: T_c = 0.25, J_L = 0.08 (built once per machine)."""
+    return built_integral_other()
 
 
 @pytest.mark.parametrize("servo", ["paper", "other"])

@@ -1,6 +1,6 @@
 """ControllerPID.fmu (pythonfmu) and native/ControllerPID.fmu as built by ``qlqg build``.
 
-Built once per session (cosim_support.built: the paper's design, ``build_all``). Checked:
+Built once per machine (the ``paper_build`` fixture: the paper's design, ``build_all``). Checked:
 validators clean; the tuning inside is the rule's for the design's plant and crossover; the
 native FMU gives the pythonfmu FMU's bits under random inputs; the SSP loop through the
 project's master equals the Python model co-simulated with the plant model; bad values
@@ -14,14 +14,13 @@ import zipfile
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
-import qlqg.cosim
+from qlqg import cosim
 import design
 from conftest import CALLBACKS, fmu_messages
-from cosim_support import assert_validators_clean, built
+from cosim_support import assert_validators_clean, unpacked_fmus
 from design.pid import PIDTuning, pid_baseline
 from test_pid_baseline import cosimulate
 
@@ -30,17 +29,13 @@ PARAMS = ("Kp", "Ki", "Kd", "T_f", "T_ff", "T_r", "v_ff", "b")
 
 
 @pytest.fixture(scope="module")
-def build_dir(tmp_path_factory):
-    return built(tmp_path_factory)
+def build_dir(paper_build):
+    return paper_build
 
 
 @pytest.fixture(scope="module")
-def unzipped(build_dir, tmp_path_factory):
-    out = {}
-    for kind in ("native", "python"):
-        fmu = build_dir / ("native" if kind == "native" else "") / "ControllerPID.fmu"
-        out[kind] = (read_model_description(str(fmu)), extract(str(fmu), unzipdir=str(tmp_path_factory.mktemp(kind))))
-    return out
+def unzipped(build_dir):
+    return unpacked_fmus(build_dir, {"native": "native/ControllerPID.fmu", "python": "ControllerPID.fmu"})
 
 
 class Slave:
