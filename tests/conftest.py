@@ -1,8 +1,9 @@
-"""Shared test fixtures: the builds of the designs, the plant FMU, an FMI log sink.
+"""Shared test fixtures: the builds of the designs, the plant FMU, zig's warm-up, an FMI log sink.
 
 ``paper_build`` and ``integral_build`` are ``build_all`` of the paper's design and of its
 integral-action design, built once per machine and source state (tests/fmu_cache.py) and
-read-only; ``cosim_support.unpacked_fmus`` gives their FMUs unpacked.
+read-only; ``cosim_support.unpacked_fmus`` gives their FMUs unpacked. zig's C libraries are
+built in the background from the start of the run (tests/zig_warmup.py).
 
 The log sink is one ctypes logger callback that lives as long as the process
 (an FMU keeps a pointer to its callbacks; a per-test callback could be freed
@@ -32,6 +33,26 @@ CALLBACKS = fmi2CallbackFunctions()
 CALLBACKS.logger = _LOGGER
 CALLBACKS.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
 CALLBACKS.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+
+
+_WARMUP = {}
+
+
+def pytest_sessionstart(session):
+    """Start zig's warm-up in the process that starts the run (not in each xdist worker)."""
+    if not hasattr(session.config, "workerinput"):
+        import zig_warmup
+
+        _WARMUP["run"] = zig_warmup.start()
+
+
+def pytest_sessionfinish(session):
+    run = _WARMUP.pop("run", None)
+    if run is not None:
+        line = run.finish()
+        reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+        if reporter is not None:
+            reporter.write_line(line)
 
 
 def fmu_messages(instance_name):
