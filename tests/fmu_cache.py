@@ -10,7 +10,7 @@ the hash of
 * every source that goes into the FMUs or decides how they are built: the ``.py``, ``.c`` and
   ``.h`` files of :data:`SOURCE_TREES` (the C sources, the Python runtime shipped in the
   pythonfmu FMUs, the builder modules), zig's version and the native build's flags, and the
-  versions of Python and pythonfmu;
+  versions of Python, pythonfmu, numpy and scipy;
 
 so a second run on the same machine, or the other xdist worker, reuses it, and a change to any
 of them builds anew. Safe for concurrent workers and runs: one ``fcntl`` lock per entry (the
@@ -69,7 +69,8 @@ def sources_digest() -> str:
         for path in sorted((ROOT / tree).rglob("*")):
             if path.suffix in SOURCE_SUFFIXES and path.is_file() and "__pycache__" not in path.parts:
                 h.update(path.relative_to(ROOT).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
-    tools = [sys.version, version("ziglang"), version("pythonfmu"), *CFLAGS]
+    # numpy and scipy compute build-time data (the sampled FMUs' discretization, tables)
+    tools = [sys.version, *(version(p) for p in ("ziglang", "pythonfmu", "numpy", "scipy")), *CFLAGS]
     h.update("\0".join(tools).encode())
     return h.hexdigest()
 
@@ -166,3 +167,4 @@ def _remove_stale(root: Path):
     for entry in root.iterdir():
         if entry.is_dir() and not entry.name.startswith(".") and now - entry.stat().st_mtime > STALE_AFTER:
             _remove(entry)
+            (root / f".{entry.name}.lock").unlink(missing_ok=True)
