@@ -593,8 +593,31 @@ def largest_stable_step(loop, algorithm="jacobi", plant_first=True, h_max=10.0):
     (float, tuple)
         The limit and the ``(s_c, s_p)`` that sets it.
     """
-    return min((_limit(loop, s_c, s_p, algorithm, plant_first, h_max), (s_c, s_p))
-               for s_c, s_p in loop.pairs())
+    key = (_fingerprint(loop), algorithm, bool(plant_first), float(h_max))
+    if key not in _LIMITS:
+        if len(_LIMITS) >= 64:                       # a long session of many designs: drop the oldest
+            _LIMITS.pop(next(iter(_LIMITS)))
+        _LIMITS[key] = min((_limit(loop, s_c, s_p, algorithm, plant_first, h_max), (s_c, s_p))
+                           for s_c, s_p in loop.pairs())
+    return _LIMITS[key]
+
+
+#: The limits found so far in this process, by the loop's fingerprint: a limit is a bisection of
+#: hundreds of sampled loops (seconds), asked again for every step size of the same loop
+#: (``qlqg run`` checks each loop per experiment; ``check_step`` at several h).
+_LIMITS: dict = {}
+
+
+def _fingerprint(loop):
+    """Every number that defines the loop (its arrays' bytes and its tuples), as a key."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for name in ("A0", "B", "C", "c_f", "e_f", "G", "H", "M_c", "H_c", "G_c", "c_c", "e_c"):
+        a = np.ascontiguousarray(getattr(loop, name), dtype=float)
+        h.update(repr(a.shape).encode() + a.tobytes())
+    h.update(repr((loop.kind, loop.slopes, loop.segments, loop.operating_points)).encode())
+    return h.hexdigest()
 
 
 def check_step(loop, h, algorithm="jacobi", plant_first=True):
