@@ -55,6 +55,21 @@ def pytest_sessionfinish(session):
             reporter.write_line(line)
 
 
+#: The longest test files, longest first (measured: `.ci/run` prints the 25 slowest tests). Under
+#: ``--dist loadfile`` each worker takes the next file in collection order, so the longest go
+#: first and the short ones fill in at the end: no worker is left running one long file alone.
+SLOW_FIRST = ("test_servo_box_runs_drawn.py", "test_servo_box_runs_users.py", "test_run.py", "test_sweep_scale.py",
+              "test_sweep.py", "test_run_studies.py", "test_validate.py", "test_stability.py",
+              "test_fmi_state_table.py", "test_servo_box.py", "test_sampled_fmu.py", "test_host_exit.py")
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """The files of :data:`SLOW_FIRST` first, in its order; the others keep theirs (a stable sort,
+    the same on every worker, so xdist sees one collection)."""
+    rank = {name: i for i, name in enumerate(SLOW_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(SLOW_FIRST)))
+
+
 def fmu_messages(instance_name):
     """(status, category, message) tuples logged so far by an FMU instance."""
     return _MESSAGES[instance_name]

@@ -187,7 +187,7 @@ def test_qlqg_run_for_another_servo_end_to_end(tmp_path):
     plant = tmp_path / "servo.toml"
     plant.write_text("[plant]\nT_c = 0.2\nJ_L = 0.08\n\n[design]\nR = [1e-2, 1e-4, 1e-6]\n")
     out = tmp_path / "alt"
-    # the side studies are the servo box's business (tests/test_servo_box.py runs them for other servos)
+    # the side studies are the servo box's business (tests/test_servo_box_runs_*.py run them for other servos)
     p = qlqg("run", "--plant", plant, "--out", out, "--skip", "psi", "--skip", "montecarlo", "--skip", "compare",
              "--skip", "sampled")
     assert p.returncode == 0, p.stdout + p.stderr

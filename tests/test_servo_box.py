@@ -247,69 +247,6 @@ def test_a_crossover_outside_the_grid_is_found(k):
     assert crossover_frequency(target_loop([[0.0]], [[1.0]], [k])) == pytest.approx(k, rel=1e-12)
 
 
-#: Issue 27's servos of users (a precision stage, a robot joint, the joint with integral action), whose
-#: runs diverged, failed side studies and drew verdicts from diverged runs.
-ISSUE_SERVOS = {
-    "stage": {"plant": {"J_m": 2e-6, "B_m": 5e-6, "N_G": 8, "K_G": 1500, "J_L": 2e-3, "T_c": 0.02}},
-    "robot": {"plant": {"J_m": 4e-4, "B_m": 2e-3, "N_G": 120, "K_G": 3e5, "J_L": 6, "T_c": 5}},
-    "robot+integral": {"plant": {"J_m": 4e-4, "B_m": 2e-3, "N_G": 120, "K_G": 3e5, "J_L": 6, "T_c": 5},
-                       "design": {"integral": True}},
-}
-#: The seeded corpus through `qlqg run` (issue 27): the first RUN_DRAWS servos drawn log-uniformly
-#: over the box with RUN_SEED (three significant digits, as a user writes them).
-RUN_SEED, RUN_DRAWS = 27, 3
-
-
-def run_corpus():
-    rng = np.random.default_rng(RUN_SEED)
-    out = dict(ISSUE_SERVOS)
-    for i in range(RUN_DRAWS):
-        p = {}
-        for k, (lo, hi) in SERVO_BOX.items():
-            lo_ = lo if lo > 0 else hi * 1e-5
-            p[k] = float(f"{math.exp(rng.uniform(math.log(lo_), math.log(hi))):.3g}")
-        out[f"draw{i}"] = {"plant": p}
-    return out
-
-
-RUN_CORPUS = run_corpus()
-#: No number of a report may be a percentage this large (issue 27: 8e14 % judged as a claim).
-ABSURD_PCT = 1e4
-
-
-def _percentages(text):
-    """Every number printed with a % sign in ``text``."""
-    import re
-    return [float(m) for m in re.findall(r"([-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?) ?%", text)]
-
-
-@pytest.mark.parametrize("name", list(RUN_CORPUS))
-def test_qlqg_run_is_honest_for_servos_of_the_box(name, tmp_path, capsys):
-    """Issue 27's bar: `qlqg run --plant` exits 0 with every side study (sections 6-8), nothing
-    diverged, no percentage above 1e4 % and no NaN or inf in the report."""
-    plant = tmp_path / "plant.json"
-    plant.write_text(json.dumps(RUN_CORPUS[name]), encoding="utf-8")
-    out = tmp_path / "run"
-    assert main(["run", "--plant", str(plant), "--out", str(out), "--quiet"]) == 0, capsys.readouterr().err
-    report = (out / "report.md").read_text(encoding="utf-8")
-    d = design.read_design(out / "design.json")
-    assert d.plant.parameters == {**design.plant.SERVO_DEFAULTS, **RUN_CORPUS[name]["plant"]}
-    assert len(list((out / "experiments").glob("*.csv"))) == 6
-    for csv in (out / "experiments").glob("*.csv"):          # nothing diverged, by the data itself
-        data = np.genfromtxt(csv, delimiter=",", names=True)
-        from qlqg.cosim.metrics import diverged
-        assert not diverged(data["r"], data["y"]), csv.name
-    head = report.split("## 0.")[0]
-    assert "failed" not in head and "diverged" not in head.lower(), head
-    big = [v for v in _percentages(report) if abs(v) > ABSURD_PCT]
-    assert not big, big
-    import re
-    assert not re.search(r"\b(nan|inf)\b", report), [ln for ln in report.splitlines()
-                                                      if re.search(r"\b(nan|inf)\b", ln)][:3]
-    for x in d.dropped:
-        assert f"| {x['R']:g} | " in report
-
-
 def test_a_zero_variance_rounded_below_zero_is_zero_but_a_negative_one_is_not():
     """lyap(covariance=True): a variance below zero by no more than the solve's forward-error
     bound is a zero variance (a stuck load's position); a clearly negative one stays an error."""
