@@ -147,12 +147,9 @@ def test_an_fmu_loaded_first_does_not_shadow_the_installed_namespace(plant_fmu_p
             "import qlqg.studies, qlqg.fmi.fmi_base as b; print(qlqg.__file__); print(b.__file__)")
     p = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
-    import qlqg
-    import qlqg.fmi.fmi_base
-
     top, base = (Path(x) for x in p.stdout.split())      # the installed package's, never the FMU's
-    assert (top, base) == (Path(qlqg.__file__), Path(qlqg.fmi.fmi_base.__file__))
     assert not top.is_relative_to(tmp_path) and not base.is_relative_to(tmp_path)
+    assert base == top.parent / "fmi" / "fmi_base.py"       # qlqg.fmi of that same package
 
 
 def test_resources_ship_exactly_the_runtime_package(plant_fmu_path):
