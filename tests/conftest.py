@@ -57,7 +57,9 @@ def pytest_sessionfinish(session):
 
 #: The longest test files, longest first (measured: `.ci/run` prints the 25 slowest tests). Under
 #: ``--dist loadfile`` each worker takes the next file in collection order, so the longest go
-#: first and the short ones fill in at the end: no worker is left running one long file alone.
+#: first and the short ones fill in at the end: no worker is left running one long file alone
+#: (pyproject's ``--no-loadscope-reorder``: xdist would otherwise queue the files by their
+#: number of tests, and the corpus files, three tests each, came last).
 SLOW_FIRST = ("test_servo_box_runs_drawn.py", "test_servo_box_runs_users.py", "test_run.py", "test_sweep_scale.py",
               "test_sweep.py", "test_run_studies.py", "test_validate.py", "test_stability.py",
               "test_fmi_state_table.py", "test_servo_box.py", "test_sampled_fmu.py", "test_host_exit.py")
