@@ -214,14 +214,12 @@ def test_the_c_function_finder_finds_a_function():
 
 def test_no_function_outside_tests_holds_more_than_120_lines():
     long = []
+    for p in (p for pkg in PACKAGES for p in _python_files(pkg)):
+        for n in ast.walk(ast.parse(p.read_text(encoding="utf-8"))):
+            if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                if n.end_lineno - n.lineno + 1 > MAX_FUNCTION_LINES:
+                    long.append(f"{p.relative_to(ROOT)}::{n.name} {n.end_lineno - n.lineno + 1}")
     for pkg in TOP_LEVEL:
-        for p in sorted(_room_dir(pkg).rglob("*.py")):
-            if "__pycache__" in p.parts:
-                continue
-            for n in ast.walk(ast.parse(p.read_text(encoding="utf-8"))):
-                if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef)):
-                    if n.end_lineno - n.lineno + 1 > MAX_FUNCTION_LINES:
-                        long.append(f"{p.relative_to(ROOT)}::{n.name} {n.end_lineno - n.lineno + 1}")
         for p in sorted(_room_dir(pkg).rglob("*.c")):
             for name, a, b in _c_functions(p.read_text(encoding="utf-8")):
                 if b - a + 1 > MAX_FUNCTION_LINES:
