@@ -237,6 +237,48 @@ def test_compile_targets_refuses_a_universal_binary_of_non_macos_targets(tmp_pat
     assert not (tmp_path / "out").exists()              # refused before anything is compiled or written
 
 
+def test_a_new_designs_build_recompiles_only_its_binding_and_the_cache_changes_no_byte(native_fmus, tmp_path):
+    """compile_targets compiles each .c alone into a cached object (qlqg.artefacts.objects): a design's
+    numbers (fmu_data.h) reach only the objects of the files that include it, and a binary linked
+    from cached objects is byte for byte the one compiled from nothing."""
+    import uuid
+
+    from importlib.metadata import version
+
+    from qlqg.artefacts import objects
+    from qlqg.artefacts.native import CFLAGS, ZIG_CC, _cached_binary, compile_targets
+    from qlqg.cosim import zig_cc
+
+    fmu = next(p for p in native_fmus if p.stem == "Controller")
+    src = tmp_path / "sources"
+    with zipfile.ZipFile(fmu) as zf:
+        zf.extractall(tmp_path, [n for n in zf.namelist() if n.startswith("sources/")])
+    names = sorted(p.name for p in src.glob("*.c"))
+    binding = [n for n in names if "fmu_data.h" in objects.included_headers(src, n)]
+    assert binding == ["controller_fmi.c"] and "fmu_data.h" not in objects.included_headers(src, "flow.c")
+    for n in names + ["fmu_data.h"]:                     # sources of their own: nothing of them is cached
+        with (src / n).open("a") as f:
+            f.write(f"/* {uuid.uuid4()} */\n")
+    target = [("x86_64-linux", "x86_64-linux-gnu.2.17", ".so")]
+    compile_targets(src, tmp_path / "a", "Controller", target)
+    flags, compiler = [*CFLAGS, "-Werror"], [*map(str, ZIG_CC), version("ziglang")]
+
+    def cached():
+        return {n: objects.cached_object(zig_cc.cache_dir(), objects.object_key(src, n, target[0][1], flags,
+                                                                                compiler)) for n in names}
+    before = cached()
+    with (src / "fmu_data.h").open("a") as f:           # a new design
+        f.write(f"/* {uuid.uuid4()} */\n")
+    after = cached()
+    assert [n for n in names if after[n] != before[n]] == binding
+    assert all(p.is_file() for n, p in after.items() if n not in binding)
+    warm = compile_targets(src, tmp_path / "b", "Controller", target)["x86_64-linux"].read_bytes()
+    for p in [*after.values(), _cached_binary(src, target[0][1], ".so")]:
+        p.unlink()
+    cold = compile_targets(src, tmp_path / "c", "Controller", target)["x86_64-linux"].read_bytes()
+    assert warm == cold and warm[:4] == b"\x7fELF"
+
+
 # ------------------------------------------------------------------ aarch64 Linux under qemu
 @pytest.fixture(scope="module")
 def aarch64_builds(native_fmus, tmp_path_factory):

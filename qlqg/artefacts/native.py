@@ -20,7 +20,9 @@ Binaries for the FMI 2.0 platforms ``linux64`` (glibc 2.17 and later), ``win64``
 ``darwin64`` one is universal: zig's x86_64-macos and aarch64-macos slices merged into one
 fat Mach-O by :mod:`qlqg.artefacts.macho` (zig does not merge them), so an arm64 host loads it.
 :func:`compile_targets` compiles any list of (folder, zig target(s), suffix), e.g.
-``aarch64-linux-gnu.2.17``, and is what every FMI version's build calls.
+``aarch64-linux-gnu.2.17``, and is what every FMI version's build calls: each ``.c`` file
+into an object cached by what it depends on (:mod:`qlqg.artefacts.objects`), then a link, so a
+new design recompiles only the files that include its ``fmu_data.h``.
 A build is atomic: the FMU is zipped to a temporary name beside the target and moved
 into place only when complete.
 """
@@ -39,6 +41,7 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from qlqg.artefacts import objects
 from qlqg.cosim import zig_cc
 
 __all__ = ["PLATFORMS", "PLATFORMS_FMI3", "ZIG_CC", "NativeBuildError", "build_native_fmu", "build_native",
@@ -280,16 +283,33 @@ def _cached_binary(src_dir, zig_target, suffix, extra=()):
     return zig_cc.cache_dir() / "fmu-binaries" / h.hexdigest() / f"binary{suffix}"
 
 
-def _store_binary(out, cached):
-    """Keep a compiled binary for :func:`_cached_binary` (atomically; a failure only costs the cache)."""
-    try:
-        cached.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=cached.parent, prefix=".binary-")
-        os.close(fd)
-        shutil.copyfile(out, tmp)
-        os.replace(tmp, cached)
-    except OSError:
-        pass
+def _compile_and_link(src_dir, scratch, missing, cc, extra):
+    """Build the binaries ``missing`` (``[(zig target, out, cached binary)]``): each ``.c`` file
+    into an object (:mod:`qlqg.artefacts.objects`: from the cache, or compiled, all in
+    parallel), then each binary's link (in parallel); keep the new objects and binaries."""
+    from importlib.metadata import version
+
+    if not missing:
+        return
+    flags = [*CFLAGS, "-Werror", *extra]
+    compiler = [*map(str, cc), version("ziglang")]
+    names = sorted(p.name for p in Path(src_dir).glob("*.c"))
+    pending, links = {}, []                      # pending: cached object -> (its build, the command)
+    for i, (t, out, cached) in enumerate(missing):
+        objs = []
+        for name in names:
+            obj = objects.cached_object(zig_cc.cache_dir(), objects.object_key(src_dir, name, t, flags, compiler))
+            if obj not in pending and not obj.is_file():
+                built = scratch / f"obj-{i}-{name}.o"
+                pending[obj] = (built, objects.compile_object(cc, src_dir, name, built, t, flags))
+            objs.append(pending[obj][0] if obj in pending else obj)
+        links.append(objects.link_binary(cc, objs, out, t, flags, _link_flags(t, out.name)))
+    _run_all([cmd for _, cmd in pending.values()])
+    for obj, (built, _) in pending.items():
+        objects.store(built, obj)
+    _run_all(links)
+    for t, out, cached in missing:
+        objects.store(out, cached)
 
 
 def _run_all(cmds):
@@ -395,7 +415,7 @@ def compile_targets(src_dir, out_dir, ident, targets, cc=ZIG_CC, extra=()):
     result = {}
     with tempfile.TemporaryDirectory(prefix=".slices-", dir=out_dir) as scratch:
         scratch = Path(scratch)
-        cmds, keep, slices = [], [], {}
+        missing, slices = [], {}
         for folder, ts, suffix in plan:
             for t in ts:
                 if (t, suffix) in slices:
@@ -407,11 +427,8 @@ def compile_targets(src_dir, out_dir, ident, targets, cc=ZIG_CC, extra=()):
                 if cached.is_file():               # the same sources, flags and compiler: the same binary
                     shutil.copyfile(cached, out)
                     continue
-                cmds.append(compile_binary(src_dir, out, t, cc=cc, extra=extra) + ["-Werror"])
-                keep.append((out, cached))
-        _run_all(cmds)
-        for out, cached in keep:
-            _store_binary(out, cached)
+                missing.append((t, out, cached))
+        _compile_and_link(src_dir, scratch, missing, cc, extra)
         for folder, ts, suffix in plan:
             final = out_dir / folder / f"{ident}{suffix}"
             final.parent.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,86 @@
+"""zig builds of a native FMU's sources in two steps: cached object files, then a link.
+
+A design's numbers live only in the generated ``fmu_data.h``, which only the small binding
+files (``plant_fmi.c``, ``controller_fmi.c``, ...) include. So each ``.c`` file is compiled
+on its own into an object kept in the cache under the hash of everything it depends on (its
+bytes, the bytes of the local headers it includes, transitively, the target, the flags and the
+compiler's version): the exact flows, the FMI layers and the models (``flow.c`` alone takes a
+second per target at ``-O2``) compile once per machine and source state, and a new design
+compiles its binding and links (measured here: 58 s of CPU for the 31 binaries of a new design
+in one step each, most of it recompiling the same model code).
+
+The objects are compiled as the one-step build compiles them (:data:`qlqg.artefacts.native.CFLAGS`,
+``-Werror``, ``-fPIC`` off Windows) and linked with the same flags (``-shared -s``, ``-lm``).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import shutil
+import tempfile
+from pathlib import Path
+
+__all__ = ["included_headers", "object_key", "cached_object", "compile_object", "link_binary", "store"]
+
+_INCLUDE = re.compile(rb'^\s*#\s*include\s*"([^"]+)"', re.MULTILINE)
+
+
+def included_headers(src_dir, name):
+    """The local headers (files of ``src_dir``) that ``name`` includes, transitively, sorted."""
+    src_dir = Path(src_dir)
+    seen, todo = set(), [name]
+    while todo:
+        text = (src_dir / todo.pop()).read_bytes()
+        for inc in _INCLUDE.findall(text):
+            h = inc.decode("utf-8", "replace")
+            if h not in seen and (src_dir / h).is_file():
+                seen.add(h)
+                todo.append(h)
+    return sorted(seen)
+
+
+def object_key(src_dir, name, target, flags, compiler):
+    """The hash of what the object of ``src_dir/name`` for ``target`` depends on."""
+    src_dir = Path(src_dir)
+    h = hashlib.sha256(json.dumps([target, list(flags), compiler]).encode())
+    for f in [name, *included_headers(src_dir, name)]:
+        h.update(f.encode() + b"\0" + (src_dir / f).read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def cached_object(cache, key):
+    """Where the object of ``key`` is kept (it may not be there yet)."""
+    return Path(cache) / "fmu-objects" / key / "object.o"
+
+
+def _pic(target):
+    return [] if target and "windows" in target else ["-fPIC"]
+
+
+def compile_object(cc, src_dir, name, out, target, flags):
+    """The command compiling ``src_dir/name`` alone into the object ``out``."""
+    return [*cc, "-target", target, *flags, *_pic(target), f"-I{src_dir}", "-c", str(Path(src_dir) / name),
+            "-o", str(out)]
+
+
+def link_binary(cc, objects, out, target, flags, link_flags):
+    """The command linking ``objects`` into the stripped shared library ``out``. ``flags`` are the
+    compile's: zig builds the runtime it links (compiler-rt) at their optimization, and without
+    ``-O2`` it would link a debug one (3 times the code of the one-step build)."""
+    libm = [] if "windows" in target else ["-lm"]
+    return [*cc, "-target", target, *flags, *_pic(target), "-shared", "-s", *map(str, objects), "-o", str(out),
+            *libm, *link_flags]
+
+
+def store(out, cached):
+    """Keep a built file in the cache (atomically; a failure only costs the cache)."""
+    try:
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=cached.parent, prefix=".part-")
+        os.close(fd)
+        shutil.copyfile(out, tmp)
+        os.replace(tmp, cached)
+    except OSError:
+        pass
