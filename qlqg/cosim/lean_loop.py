@@ -7,9 +7,8 @@ about the FMUs' own work, which is what makes a native sweep case several times 
 than its pythonfmu twin.
 
 The library is compiled at first use by the zig C compiler from PyPI (the ``ziglang``
-runtime dependency) for Linux x86_64 into a per-user cache directory
-(``$XDG_CACHE_HOME/qlqg-servo``, default ``~/.cache/qlqg-servo``), named by the hash of
-the source, atomically; every later process loads it. Where it cannot be compiled or
+runtime dependency) for Linux x86_64 into the per-user cache of :mod:`qlqg.cosim.c_library`,
+named by the hash of the source, atomically; every later process loads it. Where it cannot be compiled or
 loaded (another platform, no writable cache, ``QLQG_LEAN_LOOP=python``), and for FMUs that
 run Python (pythonfmu: a signal must be able to reach the master's own Python between FMU
 calls, see :data:`qlqg.cosim.stepping.FMU_CALLERS`), the master runs its Python loop; nothing
@@ -18,15 +17,14 @@ else changes.
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import os
-import platform
 import subprocess
-import sys
 import threading
 from pathlib import Path
 
 import numpy as np
+
+from . import c_library
 
 _SOURCE = Path(__file__).with_name("lean_loop.c")
 _LOCK = threading.Lock()
@@ -51,11 +49,6 @@ class _Input(ctypes.Structure):
                 ("src_col", ctypes.c_int), ("comp", ctypes.c_int)]
 
 
-def _cache_dir():
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "qlqg-servo"
-
-
 def library():
     """The compiled loop (a ctypes CDLL), or None where it is not available."""
     with _LOCK:
@@ -66,29 +59,12 @@ def library():
 
 
 def _load():
-    if os.environ.get("QLQG_LEAN_LOOP", "") == "python":
+    if os.environ.get("QLQG_LEAN_LOOP", "") == "python" or not c_library.native_host():
         return None
-    if sys.platform != "linux" or platform.machine() not in ("x86_64", "AMD64"):
-        return None
-    src = _SOURCE.read_bytes()
-    digest = hashlib.sha256(src + b"v2").hexdigest()[:16]
-    path = _cache_dir() / f"lean_loop-{digest}.so"
     try:
-        if not path.is_file():
-            from .zig_cc import CC as ZIG_CC
-
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-            cmd = [*ZIG_CC, "-target", "x86_64-linux-gnu.2.17", "-std=c99", "-O2", "-ffp-contract=off",
-                   "-fvisibility=hidden", "-shared", "-fPIC", str(_SOURCE), "-o", str(tmp)]
-            res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
-            if res.returncode:
-                tmp.unlink(missing_ok=True)
-                return None
-            os.replace(tmp, path)
-        lib = ctypes.CDLL(str(path))
+        lib = c_library.shared_library("lean_loop", (_SOURCE,), ("-fvisibility=hidden",))
         fn = lib.lean_jacobi
-    except (OSError, subprocess.SubprocessError):
+    except (c_library.CompileError, OSError, subprocess.SubprocessError):
         return None
     fn.restype = ctypes.c_int
     fn.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, ctypes.c_int,

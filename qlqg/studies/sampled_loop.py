@@ -1,8 +1,8 @@
 """The engine of the sampled-data study: the exported C step with the plant's C model, in C.
 
-Two libraries, both compiled by zig's C compiler (:mod:`qlqg.cosim.zig_cc`) into the per-user cache
-``$XDG_CACHE_HOME/qlqg-servo`` (default ``~/.cache/qlqg-servo``), each named by the hash of its
-sources and flags and written atomically, so a later process only loads them:
+Two libraries, both compiled by zig's C compiler into the per-user cache of
+:mod:`qlqg.cosim.c_library` (:func:`~qlqg.cosim.c_library.shared_library`), each named by the hash
+of its sources and flags and written atomically, so a later process only loads them:
 
 * the loop (``sampled_loop.c``), linked with the plant's C model (``plant_fmu/plant_model.c``
   and ``flow.c``, the C twin of :class:`plant_fmu.model.StickSlipServo`), compiled once;
@@ -16,16 +16,14 @@ step the drive runs. :func:`loop_run` returns ``y(t_k)`` and the torque the plan
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
 import subprocess
 import tempfile
-import threading
 from pathlib import Path
 
 import numpy as np
 
 import plant_fmu
+from qlqg.cosim import c_library
 
 __all__ = ["Compensators", "compile_compensators", "loop_run", "SampledLoopError"]
 
@@ -33,10 +31,6 @@ _HERE = Path(__file__).resolve().parent
 _PLANT = Path(plant_fmu.__file__).resolve().parent   # the plant's C model, one place
 _SOURCES = (_HERE / "sampled_loop.c", _PLANT / "plant_model.c", _PLANT / "flow.c")
 _HEADERS = (_PLANT / "plant_model.h", _PLANT / "flow.h")
-#: -ffp-contract=off: no fused multiply-add, so the C step gives the bits of its Python twin.
-_FLAGS = ("-target", "x86_64-linux-gnu.2.17", "-std=c99", "-O2", "-ffp-contract=off", "-shared", "-fPIC")
-_LOCK = threading.Lock()
-_LIBS: dict = {}
 _STATE_DOUBLES = 64            # room for any qlqg_state (n <= 7 states and u)
 
 
@@ -44,32 +38,13 @@ class SampledLoopError(RuntimeError):
     """The engine cannot be compiled or a loop run fails (the plant's message)."""
 
 
-def _cache_dir():
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "qlqg-servo"
-
-
 def _compile(name, sources, extra, key):
-    """A cached shared library built from ``sources`` (paths) with ``extra`` flags; ``key`` the
-    bytes its name hashes."""
-    from qlqg.cosim.zig_cc import CC
-
-    digest = hashlib.sha256(key + repr((_FLAGS, extra)).encode()).hexdigest()[:16]
-    path = _cache_dir() / f"{name}-{digest}.so"
-    with _LOCK:
-        if path in _LIBS:
-            return _LIBS[path]
-        if not path.is_file():
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-            res = subprocess.run([*CC, *_FLAGS, *extra, *map(str, sources), "-lm", "-o", str(tmp)],
-                                 capture_output=True, text=True, timeout=600)
-            if res.returncode:
-                tmp.unlink(missing_ok=True)
-                raise SampledLoopError(f"zig could not compile {name}: {res.stderr.strip()[-2000:]}")
-            os.replace(tmp, path)
-        _LIBS[path] = lib = ctypes.CDLL(str(path))
-        return lib
+    """The cached library of ``sources`` (:func:`qlqg.cosim.c_library.shared_library`); a failed
+    compile as a :class:`SampledLoopError`."""
+    try:
+        return c_library.shared_library(name, sources, extra, key)
+    except (c_library.CompileError, subprocess.SubprocessError) as exc:
+        raise SampledLoopError(str(exc)) from None
 
 
 def _loop_library():
