@@ -17,8 +17,10 @@ This room (:mod:`qlqg.cosim`):
 * :mod:`qlqg.cosim.reference`: the monolithic reference simulation of the loop;
 * :mod:`qlqg.cosim.closed_loop`: the one closed-loop stepper of the models (Jacobi, Gauss-Seidel, Heun),
   run by the reference, the comparison and the hunting study;
+  :mod:`qlqg.cosim.c_plant` (+ ``c_plant.c``): the plant they step, through its C twin;
 * :mod:`qlqg.cosim.metrics`: step-response metrics; :mod:`qlqg.cosim.options`: the master's options;
-* :mod:`qlqg.cosim.zig_cc`: zig's C compiler with a cache of its own (the lean loop's and the native builds').
+* :mod:`qlqg.cosim.zig_cc`: zig's C compiler with a cache of its own (the lean loop's and the native builds');
+  :mod:`qlqg.cosim.c_library`: the engine's C libraries compiled by it once per source hash and cached.
 
 The public API is loaded lazily (``from qlqg import cosim`` imports neither FMPy nor
 matplotlib; the first use of a name imports its module). Besides the engine's

@@ -2,7 +2,8 @@
 
 The same model modules as the FMUs, no FMI and no second copy of the
 equations: the plant is :class:`plant_fmu.model.StickSlipServo` (exact
-stick-slip stepping, events located), the compensator
+stick-slip stepping, events located; stepped through its C twin where that gives
+its bits, :mod:`qlqg.cosim.c_plant`), the compensator
 :class:`controller_fmu.model.Compensator` (Eq. 37-38, exact piecewise-affine
 stepping). Both are advanced together by :func:`qlqg.cosim.closed_loop.record_loop`
 on a fine internal step ``delta`` (default 1e-4 s, ten times finer than the
@@ -28,6 +29,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 
+from .c_plant import make_plant
 from .closed_loop import record_loop
 
 __all__ = ["compensator_from_design", "plant_from_design", "simulate_reference", "ReferenceResult",
@@ -88,8 +90,21 @@ def plant_from_design(design=None, parameters: Mapping[str, float] | None = None
         (:data:`plant_fmu.model.SERVO_DEFAULTS`).
     parameters : mapping, optional
         Overrides of ``J_m, B_m, N_G, K_G, J_L, T_c`` (as set on the Plant FMU).
+
+    Returns
+    -------
+    plant_fmu.model.StickSlipServo
+        The Python model (:func:`simulate_reference` steps the same plant through its C twin,
+        :func:`qlqg.cosim.c_plant.make_plant`).
     """
-    from plant_fmu.model import SERVO_DEFAULTS, StickSlipServo
+    from plant_fmu.model import StickSlipServo
+
+    return StickSlipServo(**_servo_parameters(design, parameters))
+
+
+def _servo_parameters(design, parameters):
+    """The servo parameters of :func:`plant_from_design`: the design's, the paper's, overridden."""
+    from plant_fmu.model import SERVO_DEFAULTS
 
     p = dict(SERVO_DEFAULTS)
     if design is not None:
@@ -98,7 +113,7 @@ def plant_from_design(design=None, parameters: Mapping[str, float] | None = None
         if k not in p:
             raise ValueError(f"unknown plant parameter {k!r}; known: {sorted(p)}")
         p[k] = v
-    return StickSlipServo(**p)
+    return p
 
 
 @dataclass
@@ -163,7 +178,8 @@ def simulate_reference(design, controller: str = "qlqg", *, step_deg: float = 5.
     comp = compensator_from_design(design, controller)
     n_sub = n_rec * m
     dt = stop_time / n_sub                          # = delta up to rounding; exact grid below
-    out = record_loop(plant_from_design(design, plant_parameters), comp, np.zeros(comp.n), r=r, h=dt,
+    plant = make_plant(_servo_parameters(design, plant_parameters))     # the C twin, bitwise
+    out = record_loop(plant, comp, np.zeros(comp.n), r=r, h=dt,
                       n_steps=n_sub, coupling="heun", record_every=m,
                       time_of=lambda k: k * record_step if k < n_rec else float(stop_time),
                       columns=[f"z{i + 1}" for i in range(comp.n)], values=lambda z: z.tolist())

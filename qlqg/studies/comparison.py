@@ -42,6 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from qlqg.cosim.c_plant import make_plant
 from qlqg.cosim.closed_loop import record_loop
 
 __all__ = ["STEPS_DEG", "MISMATCH", "H_STEP", "CONTROLLER_LABELS", "OSCILLATION_REVERSALS", "LoopResult",
@@ -145,11 +146,10 @@ def simulate_loop(controller, plant_parameters, r, stop_time, *, tau_d=None, h=H
     -------
     LoopResult
     """
-    from plant_fmu.model import StickSlipServo
-
     n = int(round(stop_time / h))
-    # the loop starts from zero torque (u = 0 held over the first step), whatever the controller
-    data = record_loop(StickSlipServo(**plant_parameters), controller, controller.initial(), r=r, h=h,
+    # the loop starts from zero torque (u = 0 held over the first step), whatever the controller;
+    # the plant is the Python model's, stepped by its C twin where that gives the same bits
+    data = record_loop(make_plant(plant_parameters), controller, controller.initial(), r=r, h=h,
                        n_steps=n, coupling="jacobi", time_of=lambda k: k * h, u0=0.0, tau_d=tau_d)
     return LoopResult(**{f: np.ascontiguousarray(data[c]) for f, c in
                          (("t", "time"), ("r", "r"), ("y", "y"), ("u", "u"), ("x2", "x2"))})

@@ -24,7 +24,8 @@ import numpy as np
 
 from controller_fmu.model import Compensator
 from design.limit_cycle import compensator_parts
-from plant_fmu.model import SERVO_DEFAULTS, StickSlipServo
+from plant_fmu.model import SERVO_DEFAULTS
+from qlqg.cosim.c_plant import make_plant
 from qlqg.cosim.closed_loop import record_loop
 
 __all__ = ["simulate_loop", "MeasuredCycle", "measure_limit_cycle"]
@@ -87,7 +88,8 @@ def simulate_loop(compensator, plant=None, *, r=0.0, x0=(0.0, 0.0, 0.0, 0.0), st
     # Eq. (37) with A0 = M, B = C = 0: the Compensator's own matrix is M itself
     K = Compensator(comp.M, zero, zero, comp.c_c, comp.e_c, comp.G_out, comp.H_in, comp.phi)
     c_c = comp.c_c
-    return record_loop(StickSlipServo(**p, x0=x0), K, np.zeros(comp.n), r=command, h=h, n_steps=n,
+    # the Python model's plant, stepped by its C twin where that gives the same bits
+    return record_loop(make_plant(p, x0=x0), K, np.zeros(comp.n), r=command, h=h, n_steps=n,
                        coupling="heun", time_of=lambda k: k * h, x0=x0, columns=("w_v",),
                        values=lambda z: (float(c_c @ z),))
 
