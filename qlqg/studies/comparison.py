@@ -28,8 +28,9 @@ Experiments (:func:`comparison_study`), all on the design's stick-slip plant
   friction rather than the loop's lag (which grows with amplitude times frequency) can show;
 * friction mismatch: the steps with the plant's ``T_c`` at 0.7 and 1.3 times the designed one.
 
-The loops are the controllers' and the plant's own models (the code that the pythonfmu
-FMUs run), coupled as the co-simulation master couples the FMUs (:mod:`qlqg.cosim.closed_loop`'s
+The loops are the controllers' own models (the code that the pythonfmu FMUs run) and the
+plant's C twin (the native Plant.fmu's model, within rounding of the Python one:
+:mod:`qlqg.cosim.c_plant`), coupled as the co-simulation master couples the FMUs (:mod:`qlqg.cosim.closed_loop`'s
 ``"jacobi"``): both inputs held over each communication step ``h = 1e-3 s`` on the exact grid
 ``t_k = k h``. Every run
 carries its ``status`` (:func:`qlqg.cosim.metrics.diverged`): a diverged run is a result called
@@ -42,6 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from qlqg.cosim.c_plant import make_plant
 from qlqg.cosim.closed_loop import record_loop
 
 __all__ = ["STEPS_DEG", "MISMATCH", "H_STEP", "CONTROLLER_LABELS", "OSCILLATION_REVERSALS", "LoopResult",
@@ -145,11 +147,10 @@ def simulate_loop(controller, plant_parameters, r, stop_time, *, tau_d=None, h=H
     -------
     LoopResult
     """
-    from plant_fmu.model import StickSlipServo
-
     n = int(round(stop_time / h))
-    # the loop starts from zero torque (u = 0 held over the first step), whatever the controller
-    data = record_loop(StickSlipServo(**plant_parameters), controller, controller.initial(), r=r, h=h,
+    # the loop starts from zero torque (u = 0 held over the first step), whatever the controller;
+    # the plant is stepped by its C twin (within rounding of the Python model, qlqg.cosim.c_plant)
+    data = record_loop(make_plant(plant_parameters), controller, controller.initial(), r=r, h=h,
                        n_steps=n, coupling="jacobi", time_of=lambda k: k * h, u0=0.0, tau_d=tau_d)
     return LoopResult(**{f: np.ascontiguousarray(data[c]) for f, c in
                          (("t", "time"), ("r", "r"), ("y", "y"), ("u", "u"), ("x2", "x2"))})
