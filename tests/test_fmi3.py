@@ -700,7 +700,7 @@ def test_sources_build_a_working_binary(unzipped, tmp_path, compiler):
     assert listed == sorted(p.name for p in (work / "sources").glob("*.c"))
     lib = work / "binaries" / "x86_64-linux" / "Controller.so"
     lib.unlink()
-    cmd = compile_binary(work / "sources", lib, "x86_64-linux-gnu" if compiler == "zig" else None, cc=cc)
+    cmd = compile_binary(work / "sources", lib, "x86_64-linux-gnu.2.17" if compiler == "zig" else None, cc=cc)
     res = subprocess.run(cmd + ["-Werror"], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     mine = Slave3({("fmi3", "Controller"): (md, str(work))}, "Controller")
@@ -719,7 +719,7 @@ def test_sources_build_a_working_binary(unzipped, tmp_path, compiler):
 def _host(src_dir, out, target):
     from native_support import ZIG_CC
 
-    cmd = [*ZIG_CC, "-target", target, "-std=c99", "-O1", f"-I{src_dir}", str(Path(__file__).parent / "fmi3_host.c"),
+    cmd = [*ZIG_CC, "-target", target, "-std=c99", "-O2", f"-I{src_dir}", str(Path(__file__).parent / "fmi3_host.c"),
            "-o", str(out)] + ([] if "windows" in target else ["-ldl", "-lm"])
     subprocess.run(cmd, check=True, capture_output=True, text=True)
     return out
@@ -749,7 +749,7 @@ def test_c_host_runs_the_binary(unzipped, tmp_path, platform):
         host = _host(Path(path) / "sources", tmp_path / "host.exe", "x86_64-windows-gnu")
         cmd = [wine, str(host), str(Path(path) / "binaries" / platform / "Plant.dll")]
     else:
-        host = _host(Path(path) / "sources", tmp_path / "host", "x86_64-linux-gnu")
+        host = _host(Path(path) / "sources", tmp_path / "host", "x86_64-linux-gnu.2.17")
         cmd = [str(host), str(Path(path) / "binaries" / platform / "Plant.so")]
     res = subprocess.run([*cmd, md.guid, str(vr["u"]), str(vr["theta_L"]), "1000"], capture_output=True, text=True,
                          timeout=300)

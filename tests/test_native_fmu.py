@@ -370,7 +370,7 @@ def test_linux64_binary_needs_no_python(build_dir, tmp_path):
 
 
 def _host(cc, src_dir, out, target=None):
-    cmd = [*cc, *(("-target", target) if target else ()), "-std=c99", "-O1", f"-I{src_dir}",
+    cmd = [*cc, *(("-target", target) if target else ()), "-std=c99", "-O2", f"-I{src_dir}",
            str(HERE / "fmi_host.c"), "-o", str(out)]
     if target is None or "windows" not in target:
         cmd += ["-ldl", "-lm"]
@@ -394,7 +394,7 @@ def test_c_host_runs_the_linux64_binary(build_dir, unzipped, tmp_path, compiler)
     if cc is None:
         pytest.skip("no system C compiler (cc, gcc, clang) on PATH")
     lib, src = _native_binary(build_dir, "Plant", "linux64", tmp_path)
-    host = _host(cc, src, tmp_path / "host", "x86_64-linux-gnu" if compiler == "zig" else None)
+    host = _host(cc, src, tmp_path / "host", "x86_64-linux-gnu.2.17" if compiler == "zig" else None)
     expected, vr = _fmpy_reference(unzipped)
     md = unzipped["native", "Plant"][0]
     res = subprocess.run([str(host), str(lib), md.guid, str(vr["u"]), str(vr["theta_L"]), "1000"],
@@ -433,7 +433,7 @@ def test_fmu_sources_build_a_working_binary(build_dir, unzipped, tmp_path, compi
     shutil.copytree(path, work)
     lib = work / "binaries" / "linux64" / "Controller.so"
     lib.unlink()
-    cmd = compile_binary(work / "sources", lib, "x86_64-linux-gnu" if compiler == "zig" else None, cc=cc)
+    cmd = compile_binary(work / "sources", lib, "x86_64-linux-gnu.2.17" if compiler == "zig" else None, cc=cc)
     res = subprocess.run(cmd + ["-Werror"], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     mine = Slave({("native", "Controller"): (md, str(work))}, "native", "Controller")

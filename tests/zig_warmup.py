@@ -36,7 +36,7 @@ EXPORT int qlqg_warmup(int x) { return x + 1; }
 int main(void) { return qlqg_warmup(-1); }
 """
 #: The zig targets the C test hosts (tests/fmi_host.c, fmi3_host.c) are built for, as executables.
-HOST_TARGETS = ("aarch64-linux-gnu", "x86_64-linux-gnu", "x86_64-windows-gnu")
+HOST_TARGETS = ("aarch64-linux-gnu.2.17", "x86_64-linux-gnu.2.17", "x86_64-windows-gnu")
 
 
 def targets() -> tuple[str, ...]:
@@ -59,7 +59,7 @@ def host_command(target: str, src_dir: Path, out: Path) -> list[str]:
     from qlqg.artefacts.native import ZIG_CC
 
     libs = [] if "windows" in target else ["-ldl", "-lm"]
-    return [*ZIG_CC, "-target", target, "-std=c99", "-O1", str(src_dir / "warmup.c"), "-o", str(out), *libs]
+    return [*ZIG_CC, "-target", target, "-std=c99", "-O2", str(src_dir / "warmup.c"), "-o", str(out), *libs]
 
 
 def links(src_dir: Path) -> dict[str, list[str]]:

@@ -107,7 +107,7 @@ def _step_host():
         tmp = tempfile.mkdtemp(prefix="qlqg-bench-host-")
         atexit.register(shutil.rmtree, tmp, True)
         out = Path(tmp) / "step_host"
-        cmd = [*zig_cc.CC, "-target", "x86_64-linux-gnu", "-std=c99", "-O2", "-Wall", "-Wextra",
+        cmd = [*zig_cc.CC, "-target", "x86_64-linux-gnu.2.17", "-std=c99", "-O2", "-Wall", "-Wextra",
                f"-I{here.parent / 'fmi'}", str(here / "step_host.c"), "-o", str(out), "-ldl"]
         res = subprocess.run(cmd, capture_output=True, text=True)
         if res.returncode:
