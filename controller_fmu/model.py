@@ -75,6 +75,9 @@ __all__ = [
 ]
 
 _EPS = np.finfo(float).eps
+#: Inputs this large may overflow a step's product (an error the step then raises): numpy's
+#: overflow warning is silenced for them only (np.errstate on every step costs 7 us).
+_HUGE = 1e150
 
 #: Work bounds of one :meth:`Compensator.step` (a host must get an answer in bounded
 #: time for any finite input). Boundary crossings inside one step: a continuous phi gives
@@ -316,7 +319,11 @@ class Compensator:
         k = self._hint
         seg = self._segments[k] or self._segment(k)
         s, P, _, untested = seg.stack(h)
-        out = P @ X                                        # test rows, z(h), u(h)
+        if abs(e) < _HUGE and max(map(abs, zl)) < _HUGE:
+            out = P @ X                                    # test rows, z(h), u(h)
+        else:                                              # may overflow: said below, not warned
+            with np.errstate(over="ignore", invalid="ignore"):
+                out = P @ X
         lst = out.tolist()
         if not math.isfinite(sum(lst)):
             raise SteppingError(f"the compensator state overflows in this step ({_context(zl, r, y, h)})")
