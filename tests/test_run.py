@@ -61,6 +61,10 @@ def test_qlqg_run_end_to_end(tmp_path):
     assert "issue 1" not in report                     # the project's tracker means nothing to a reader
     val = json.loads((out / "validation_short" / "validation.json").read_text())
     assert {p["controller"] for p in val["points"]} == {"qlqg", "lqg"} and val["psi"]
+    # the Monte Carlo ran the native twins (qlqg.studies.method.method_fmus), and the report says so
+    import hashlib
+    assert val["fmus"]["Plant.fmu"] == hashlib.sha256((out / "native" / "Plant.fmu").read_bytes()).hexdigest()
+    assert "The built native FMUs (the C twins in `native/`)" in report
     p0 = val["points"][0]
     assert f"{p0['simulated']['sigma_x2']['mean']:.4g} [" in report
     # section 8: the sampled-data study's data beside the experiments

@@ -314,3 +314,15 @@ def test_each_study_fails_on_its_own_and_the_text_names_it(own_design, tmp_path,
     assert "**This study failed**: RuntimeError: the trade broke" in sec.split("### 6.3")[1]
     assert "**Study failed: the short Monte Carlo (section 6.2)** (`montecarlo`)" in text
     assert not (tmp_path / "validation_short").exists()
+
+
+def test_the_method_runs_the_native_twins_where_all_are_built(tmp_path):
+    from qlqg.studies.method import METHOD_FMUS, method_fmus
+
+    assert method_fmus(tmp_path) == (tmp_path, "pythonfmu")
+    (tmp_path / "native").mkdir()
+    for name in METHOD_FMUS[:-1]:
+        (tmp_path / "native" / name).write_bytes(b"")
+    assert method_fmus(tmp_path) == (tmp_path, "pythonfmu")          # one missing: not a native set
+    (tmp_path / "native" / METHOD_FMUS[-1]).write_bytes(b"")
+    assert method_fmus(tmp_path) == (tmp_path / "native", "native")

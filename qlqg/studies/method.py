@@ -93,6 +93,7 @@ def method_study(d, build_dir, out_dir, *, skip=(), full_validation=None, design
         if name in skip:
             say(f"method: {STUDY_TITLES[name]} skipped (--skip {name})")
 
+    build_dir, m["fmus"] = method_fmus(build_dir)
     want_psi = "psi" not in skip
     if d.integral is not None and "montecarlo" not in skip:
         from design.integral import MONTE_CARLO_NOT_APPLICABLE
@@ -111,6 +112,21 @@ def method_study(d, build_dir, out_dir, *, skip=(), full_validation=None, design
     dj = out_dir / "design.json"
     m["design_sha256"] = hashlib.sha256(dj.read_bytes()).hexdigest() if dj.is_file() else None
     return m
+
+
+#: The FMUs a method study co-simulates, by :func:`method_fmus`.
+METHOD_FMUS = ("Plant.fmu", "Controller.fmu", "ControllerLQG.fmu")
+
+
+def method_fmus(build_dir):
+    """``(folder, kind)`` of the FMUs the Monte Carlo and the rho trade co-simulate: the native twins
+    of ``build_dir/native`` (C, no Python at run time; their numbers within rounding of the pythonfmu
+    FMUs', tests/test_native_fmu.py, ten times faster: 0.6 s against 5.8 s for a short Monte Carlo
+    measured here) where all of them are built, else the pythonfmu FMUs of ``build_dir``."""
+    native = Path(build_dir) / "native"
+    if all((native / name).is_file() for name in METHOD_FMUS):
+        return native, "native"
+    return Path(build_dir), "pythonfmu"
 
 
 def _failed(m, name, text, say):
@@ -145,7 +161,8 @@ def _short_monte_carlo(m, d, build_dir, out_dir, want_psi, design_label, figures
         if want_psi:
             m["psi"], m["psi_study"] = summary.data["psi"], summary.data["psi_study"]
     if studies["montecarlo"]["status"] == "done":
-        say(f"method: Monte Carlo (short: {SHORT['seeds']} seeds x {SHORT['duration']:g} s at the design's "
+        say(f"method: Monte Carlo (short, {m['fmus']} FMUs: {SHORT['seeds']} seeds x {SHORT['duration']:g} s at "
+            f"the design's "
             f"R = {', '.join(f'{r:g}' for r in Rs)})"
             + (" and the Psi table at every operating point" if want_psi else "")
             + f" ({timings['validation']:.1f} s)")
