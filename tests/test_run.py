@@ -64,7 +64,7 @@ def test_qlqg_run_end_to_end(tmp_path):
     # the Monte Carlo ran the native twins (qlqg.studies.method.method_fmus), and the report says so
     import hashlib
     assert val["fmus"]["Plant.fmu"] == hashlib.sha256((out / "native" / "Plant.fmu").read_bytes()).hexdigest()
-    assert "The built native FMUs (the C twins in `native/`)" in report
+    assert "The built native FMUs (the C twins in `native/`: stick-slip plant, " in report
     p0 = val["points"][0]
     assert f"{p0['simulated']['sigma_x2']['mean']:.4g} [" in report
     # section 8: the sampled-data study's data beside the experiments

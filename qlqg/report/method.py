@@ -477,9 +477,9 @@ def _mc_lines(m, base):
     Rs = sorted({p["R"] for p in v["points"]}, reverse=True)
     own = all(not p.get("extrapolated") for p in v["points"])
     which = which_points_text(Rs, m.get("design_R")) if own else ""
-    kind = {"native": "native FMUs (the C twins in `native/`)", "pythonfmu": "pythonfmu FMUs"}.get(m.get("fmus"),
-                                                                                              "FMUs")
-    L += [f"The built {kind} (stick-slip plant, QLQG/LTR compensator with its final G and IRIDF function; "
+    kind = {"native": "native FMUs (the C twins in `native/`: ", "pythonfmu": "pythonfmu FMUs ("}.get(m.get("fmus"),
+                                                                                                "FMUs (")
+    L += [f"The built {kind}stick-slip plant, QLQG/LTR compensator with its final G and IRIDF function; "
           f"LQG/LTR compensator) driven by white noise of intensity R: {st['command']}, h = "
           f"{st['step_size_s']:g} s, at R = {', '.join(f'{r:.0e}' for r in Rs)}"
           + which
