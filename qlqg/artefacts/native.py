@@ -254,9 +254,7 @@ def compile_binary(src_dir, out_path, target, cc=ZIG_CC, extra=()):
     sources = sorted(str(p) for p in src_dir.glob("*.c"))
     cmd = [*cc, *(("-target", target) if target else ()), *CFLAGS, "-shared", "-s", f"-I{src_dir}", *sources,
            "-o", str(out_path), *extra]
-    if target is None or "windows" not in target:
-        cmd += ["-fPIC", "-lm"]
-    return cmd + _link_flags(target, Path(out_path).name)
+    return cmd + objects.pic_flags(target) + objects.libm(target) + _link_flags(target, Path(out_path).name)
 
 
 def _link_flags(target, name):
@@ -293,12 +291,13 @@ def _compile_and_link(src_dir, scratch, missing, cc, extra):
         return
     flags = [*CFLAGS, "-Werror", *extra]
     compiler = [*map(str, cc), version("ziglang")]
-    names = sorted(p.name for p in Path(src_dir).glob("*.c"))
+    digests = {p.name: objects.source_digest(src_dir, p.name) for p in sorted(Path(src_dir).glob("*.c"))}
+    cache = zig_cc.cache_dir()
     pending, links = {}, []                      # pending: cached object -> (its build, the command)
     for i, (t, out, cached) in enumerate(missing):
         objs = []
-        for name in names:
-            obj = objects.cached_object(zig_cc.cache_dir(), objects.object_key(src_dir, name, t, flags, compiler))
+        for name, digest in digests.items():
+            obj = objects.cached_object(cache, objects.object_key(src_dir, name, t, flags, compiler, digest))
             if obj not in pending and not obj.is_file():
                 built = scratch / f"obj-{i}-{name}.o"
                 pending[obj] = (built, objects.compile_object(cc, src_dir, name, built, t, flags))

@@ -22,7 +22,8 @@ import shutil
 import tempfile
 from pathlib import Path
 
-__all__ = ["included_headers", "object_key", "cached_object", "compile_object", "link_binary", "store"]
+__all__ = ["included_headers", "source_digest", "object_key", "cached_object", "pic_flags", "libm",
+           "compile_object", "link_binary", "store"]
 
 _INCLUDE = re.compile(rb'^\s*#\s*include\s*"([^"]+)"', re.MULTILINE)
 
@@ -41,13 +42,20 @@ def included_headers(src_dir, name):
     return sorted(seen)
 
 
-def object_key(src_dir, name, target, flags, compiler):
-    """The hash of what the object of ``src_dir/name`` for ``target`` depends on."""
+def source_digest(src_dir, name):
+    """The hash of the bytes ``src_dir/name``'s object depends on: its own and its local headers'."""
     src_dir = Path(src_dir)
-    h = hashlib.sha256(json.dumps([target, list(flags), compiler]).encode())
+    h = hashlib.sha256()
     for f in [name, *included_headers(src_dir, name)]:
         h.update(f.encode() + b"\0" + (src_dir / f).read_bytes() + b"\0")
     return h.hexdigest()
+
+
+def object_key(src_dir, name, target, flags, compiler, digest=None):
+    """The hash of what the object of ``src_dir/name`` for ``target`` depends on (``digest``: its
+    :func:`source_digest`, when the caller has it already)."""
+    digest = digest or source_digest(src_dir, name)
+    return hashlib.sha256(json.dumps([target, list(flags), compiler, digest]).encode()).hexdigest()
 
 
 def cached_object(cache, key):
@@ -55,13 +63,19 @@ def cached_object(cache, key):
     return Path(cache) / "fmu-objects" / key / "object.o"
 
 
-def _pic(target):
+def pic_flags(target):
+    """``-fPIC``, except for Windows (``target`` None: the host's own compiler)."""
     return [] if target and "windows" in target else ["-fPIC"]
+
+
+def libm(target):
+    """``-lm``, except for Windows (whose C runtime has the math functions)."""
+    return [] if target and "windows" in target else ["-lm"]
 
 
 def compile_object(cc, src_dir, name, out, target, flags):
     """The command compiling ``src_dir/name`` alone into the object ``out``."""
-    return [*cc, "-target", target, *flags, *_pic(target), f"-I{src_dir}", "-c", str(Path(src_dir) / name),
+    return [*cc, "-target", target, *flags, *pic_flags(target), f"-I{src_dir}", "-c", str(Path(src_dir) / name),
             "-o", str(out)]
 
 
@@ -69,9 +83,8 @@ def link_binary(cc, objects, out, target, flags, link_flags):
     """The command linking ``objects`` into the stripped shared library ``out``. ``flags`` are the
     compile's: zig builds the runtime it links (compiler-rt) at their optimization, and without
     ``-O2`` it would link a debug one (3 times the code of the one-step build)."""
-    libm = [] if "windows" in target else ["-lm"]
-    return [*cc, "-target", target, *flags, *_pic(target), "-shared", "-s", *map(str, objects), "-o", str(out),
-            *libm, *link_flags]
+    return [*cc, "-target", target, *flags, *pic_flags(target), "-shared", "-s", *map(str, objects), "-o", str(out),
+            *libm(target), *link_flags]
 
 
 def store(out, cached):
