@@ -33,9 +33,10 @@ class CompileError(RuntimeError):
 
 
 def cache_dir() -> Path:
-    """The per-user directory of the compiled libraries."""
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "qlqg-servo"
+    """The per-user directory of the compiled libraries (:func:`qlqg.cosim.zig_cc.user_cache`)."""
+    from .zig_cc import user_cache
+
+    return user_cache()
 
 
 def native_host() -> bool:

@@ -16,17 +16,22 @@ import subprocess
 import sys
 from pathlib import Path
 
-__all__ = ["CC", "cache_dir", "main"]
+__all__ = ["CC", "user_cache", "cache_dir", "main"]
 
 #: The command prefix: ``[*CC, "-target", ..., "x.c", "-o", "x.so"]``.
 CC = (sys.executable, "-m", "qlqg.cosim.zig_cc")
 
 
+def user_cache() -> Path:
+    """The project's per-user cache, ``$XDG_CACHE_HOME/qlqg-servo`` (default ``~/.cache/qlqg-servo``)."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "qlqg-servo"
+
+
 def cache_dir() -> Path:
     """This Python environment's zig cache directory."""
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     tag = hashlib.sha256(os.path.realpath(sys.prefix).encode()).hexdigest()[:12]
-    return Path(base) / "qlqg-servo" / f"zig-{tag}"
+    return user_cache() / f"zig-{tag}"
 
 
 def main(argv=None) -> int:
