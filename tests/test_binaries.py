@@ -128,6 +128,29 @@ def _thin_builds(fmu, tmp_path_factory, targets):
     return compile_targets(work / "sources", work / "binaries", fmu.stem, targets)
 
 
+def _slice_mismatch(fmu, folder, fat_slice, thin, tmp_path_factory):
+    """Why a slice is not its thin build, for the failure message: each compared with a build of
+    the shipped sources from nothing (empty caches: no cached object, binary or zig library)."""
+    import hashlib
+    import os
+
+    from qlqg.artefacts.native import PLATFORMS_FMI3
+
+    old = os.environ.get("XDG_CACHE_HOME")
+    os.environ["XDG_CACHE_HOME"] = str(tmp_path_factory.mktemp("empty-cache"))
+    try:
+        fresh = _thin_builds(fmu, tmp_path_factory, [(folder, *PLATFORMS_FMI3[folder])])[folder].read_bytes()
+    finally:
+        if old is None:
+            os.environ.pop("XDG_CACHE_HOME")
+        else:
+            os.environ["XDG_CACHE_HOME"] = old
+    digest = {n: hashlib.sha256(b).hexdigest()[:12] for n, b in
+              (("fat slice", fat_slice), ("thin build", thin), ("from nothing", fresh))}
+    return (f"{fmu.name} {folder}: the universal slice is not the thin build of the shipped sources "
+            f"(sha256 {digest}; sizes {len(fat_slice)}, {len(thin)}, {len(fresh)})")
+
+
 def test_every_binary_exports_exactly_the_fmi2_functions(native_fmus):
     """ELF dynamic symbols defined, the PE export table, each Mach-O slice's export trie."""
     for fmu in native_fmus:
@@ -169,7 +192,8 @@ def test_darwin64_is_universal_and_its_slices_are_the_thin_builds(native_fmus, t
         for (_ct, _st, offset, size, _al), folder, cpu in zip(arches, ("x86_64-darwin", "aarch64-darwin"),
                                                               ("X86_64", "ARM64")):
             data = thin[folder].read_bytes()
-            assert fat[offset:offset + size] == data, (fmu.name, folder)
+            if fat[offset:offset + size] != data:
+                pytest.fail(_slice_mismatch(fmu, folder, fat[offset:offset + size], data, tmp_path_factory))
             [(got_cpu, _sub, b)] = macho_slices(data)
             assert got_cpu == cpu and macho_exports(b) == want | MACHO_LINKER_SYMBOLS, (fmu.name, folder)
             ids = [c.name for c in b.commands if c.command == lief.MachO.LoadCommand.TYPE.ID_DYLIB]
@@ -246,7 +270,7 @@ def test_a_new_designs_build_recompiles_only_its_binding_and_the_cache_changes_n
     from importlib.metadata import version
 
     from qlqg.artefacts import objects
-    from qlqg.artefacts.native import CFLAGS, ZIG_CC, _cached_binary, compile_targets
+    from qlqg.artefacts.native import CFLAGS, ZIG_CC, _cached_binary, compile_binary, compile_targets
     from qlqg.cosim import zig_cc
 
     fmu = next(p for p in native_fmus if p.stem == "Controller")
@@ -259,24 +283,33 @@ def test_a_new_designs_build_recompiles_only_its_binding_and_the_cache_changes_n
     for n in names + ["fmu_data.h"]:                     # sources of their own: nothing of them is cached
         with (src / n).open("a") as f:
             f.write(f"/* {uuid.uuid4()} */\n")
-    target = [("x86_64-linux", "x86_64-linux-gnu.2.17", ".so")]
-    compile_targets(src, tmp_path / "a", "Controller", target)
+    targets = [("x86_64-linux", "x86_64-linux-gnu.2.17", ".so"), ("aarch64-darwin", "aarch64-macos", ".dylib")]
+    compile_targets(src, tmp_path / "a", "Controller", targets)
     flags, compiler = [*CFLAGS, "-Werror"], [*map(str, ZIG_CC), version("ziglang")]
 
-    def cached():
-        return {n: objects.cached_object(zig_cc.cache_dir(), objects.object_key(src, n, target[0][1], flags,
+    def cached(zig_target):
+        return {n: objects.cached_object(zig_cc.cache_dir(), objects.object_key(src, n, zig_target, flags,
                                                                                 compiler)) for n in names}
-    before = cached()
+    before = {t: cached(t) for _, t, _ in targets}
     with (src / "fmu_data.h").open("a") as f:           # a new design
         f.write(f"/* {uuid.uuid4()} */\n")
-    after = cached()
-    assert [n for n in names if after[n] != before[n]] == binding
-    assert all(p.is_file() for n, p in after.items() if n not in binding)
-    warm = compile_targets(src, tmp_path / "b", "Controller", target)["x86_64-linux"].read_bytes()
-    for p in [*after.values(), _cached_binary(src, target[0][1], ".so")]:
-        p.unlink()
-    cold = compile_targets(src, tmp_path / "c", "Controller", target)["x86_64-linux"].read_bytes()
-    assert warm == cold and warm[:4] == b"\x7fELF"
+    after = {t: cached(t) for _, t, _ in targets}
+    for _, t, _ in targets:
+        assert [n for n in names if after[t][n] != before[t][n]] == binding, t
+        assert all(p.is_file() for n, p in after[t].items() if n not in binding), t
+    warm = compile_targets(src, tmp_path / "b", "Controller", targets)
+    for _, t, suffix in targets:
+        for p in [*after[t].values(), _cached_binary(src, t, suffix)]:
+            p.unlink()
+    cold = compile_targets(src, tmp_path / "c", "Controller", targets)
+    one_step = tmp_path / "one" / "Controller.dylib"                  # zig's own build of all the files at once
+    one_step.parent.mkdir()
+    subprocess.run(compile_binary(src, one_step, "aarch64-macos"), check=True, capture_output=True)
+    for folder, _, _ in targets:
+        # zig's Mach-O linker: the same objects under other file names give another __const
+        assert warm[folder].read_bytes() == cold[folder].read_bytes(), folder
+    assert warm["x86_64-linux"].read_bytes()[:4] == b"\x7fELF"
+    assert warm["aarch64-darwin"].read_bytes() == one_step.read_bytes()
 
 
 # ------------------------------------------------------------------ aarch64 Linux under qemu

@@ -267,13 +267,15 @@ def _cached_binary(src_dir, zig_target, suffix, extra=()):
     """Where the binary of these sources for ``zig_target`` is kept (it may not be there yet).
 
     The key is everything the binary depends on: the bytes of every source (the generated
-    ``fmu_data.h`` with the design's numbers included), the target, the flags and the
-    compiler's version; so a rebuild of the same design costs a copy, not a compile (a
-    ``qlqg run`` after ``qlqg build`` of the same design.json).
+    ``fmu_data.h`` with the design's numbers included), the target, the flags, the compiler's
+    version and the build recipe (:data:`qlqg.artefacts.objects.RECIPE`); so a rebuild of the
+    same design costs a copy, not a compile (a ``qlqg run`` after ``qlqg build`` of the same
+    design.json).
     """
     from importlib.metadata import version
 
-    key = [zig_target, suffix, list(CFLAGS), "-Werror", version("ziglang")] + ([list(extra)] if extra else [])
+    key = [objects.RECIPE, zig_target, suffix, list(CFLAGS), "-Werror", version("ziglang")]
+    key += [list(extra)] if extra else []
     key += _link_flags(zig_target, "NAME")
     h = hashlib.sha256(json.dumps(key).encode())
     for p in sorted(Path(src_dir).iterdir()):
@@ -293,19 +295,22 @@ def _compile_and_link(src_dir, scratch, missing, cc, extra):
     compiler = [*map(str, cc), version("ziglang")]
     digests = {p.name: objects.source_digest(src_dir, p.name) for p in sorted(Path(src_dir).glob("*.c"))}
     cache = zig_cc.cache_dir()
-    pending, links = {}, []                      # pending: cached object -> (its build, the command)
+    pending, inputs = {}, []                     # pending: cached object -> (its build, the command)
     for i, (t, out, cached) in enumerate(missing):
-        objs = []
+        objs = {}
         for name, digest in digests.items():
             obj = objects.cached_object(cache, objects.object_key(src_dir, name, t, flags, compiler, digest))
             if obj not in pending and not obj.is_file():
                 built = scratch / f"obj-{i}-{name}.o"
                 pending[obj] = (built, objects.compile_object(cc, src_dir, name, built, t, flags))
-            objs.append(pending[obj][0] if obj in pending else obj)
-        links.append(objects.link_binary(cc, objs, out, t, flags, _link_flags(t, out.name)))
+            objs[name] = pending[obj][0] if obj in pending else obj
+        inputs.append(objs)
     _run_all([cmd for _, cmd in pending.values()])
     for obj, (built, _) in pending.items():
         objects.store(built, obj)
+    links = [objects.link_binary(cc, objects.link_inputs(objs, scratch / f"link-{i}"), out, t, flags,
+                                 _link_flags(t, out.name))
+             for i, ((t, out, _), objs) in enumerate(zip(missing, inputs))]
     _run_all(links)
     for t, out, cached in missing:
         objects.store(out, cached)

@@ -10,7 +10,8 @@ compiles its binding and links (measured here: 58 s of CPU for the 31 binaries o
 in one step each, most of it recompiling the same model code).
 
 The objects are compiled as the one-step build compiles them (:data:`qlqg.artefacts.native.CFLAGS`,
-``-Werror``, ``-fPIC`` off Windows) and linked with the same flags (``-shared -s``, ``-lm``).
+``-Werror``, ``-fPIC`` off Windows) and linked with the same flags (``-shared -s``, ``-lm``)
+under the same file names (:func:`link_inputs`), so a binary is byte for byte the one-step build's.
 """
 from __future__ import annotations
 
@@ -22,8 +23,13 @@ import shutil
 import tempfile
 from pathlib import Path
 
-__all__ = ["included_headers", "source_digest", "object_key", "cached_object", "pic_flags", "libm",
-           "compile_object", "link_binary", "store"]
+__all__ = ["RECIPE", "included_headers", "source_digest", "object_key", "cached_object", "pic_flags", "libm",
+           "compile_object", "link_inputs", "link_binary", "store"]
+
+#: The build recipe, in every cache key (objects' and binaries'): bumped when the way a binary is
+#: made from its sources changes, so that no binary of an earlier recipe stands in for a new one
+#: (the binary cache outlives upgrades: it lives in the user's cache folder).
+RECIPE = "objects-then-link-2"
 
 _INCLUDE = re.compile(rb'^\s*#\s*include\s*"([^"]+)"', re.MULTILINE)
 
@@ -55,7 +61,7 @@ def object_key(src_dir, name, target, flags, compiler, digest=None):
     """The hash of what the object of ``src_dir/name`` for ``target`` depends on (``digest``: its
     :func:`source_digest`, when the caller has it already)."""
     digest = digest or source_digest(src_dir, name)
-    return hashlib.sha256(json.dumps([target, list(flags), compiler, digest]).encode()).hexdigest()
+    return hashlib.sha256(json.dumps([RECIPE, target, list(flags), compiler, digest]).encode()).hexdigest()
 
 
 def cached_object(cache, key):
@@ -77,6 +83,28 @@ def compile_object(cc, src_dir, name, out, target, flags):
     """The command compiling ``src_dir/name`` alone into the object ``out``."""
     return [*cc, "-target", target, *flags, *pic_flags(target), f"-I{src_dir}", "-c", str(Path(src_dir) / name),
             "-o", str(out)]
+
+
+def link_inputs(objs, folder):
+    """The objects ``objs`` (source name -> object file) under the names a one-step build gives
+    them (``flow.c`` -> ``folder/flow.o``), in source order; the paths to link.
+
+    zig's Mach-O linker merges the literals of its inputs in an order that depends on their file
+    names: the same objects linked as ``.../<key>/object.o`` (the cache) and as ``flow.o`` give
+    binaries that differ in ``__const``. So every link sees the same names, whether its objects
+    were compiled now or come from the cache. Hard links; a copy where the file system has none.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name in sorted(objs):
+        dest = folder / f"{Path(name).stem}.o"
+        try:
+            os.link(objs[name], dest)
+        except OSError:
+            shutil.copyfile(objs[name], dest)
+        paths.append(dest)
+    return paths
 
 
 def link_binary(cc, objects, out, target, flags, link_flags):
