@@ -291,8 +291,8 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
 
     design_path = _write_design(d, staging, out_dir, t0, timings, progress)
     artefacts = _build_stage(design_path, staging, out_dir, timings, progress)
-    experiments = _cosim_stage(d, staging, timings, progress, step_size=step_size, stop_time=stop_time,
-                               algorithm=algorithm)
+    experiments, fmus = _cosim_stage(d, staging, timings, progress, step_size=step_size, stop_time=stop_time,
+                                     algorithm=algorithm)
     reference, method = _check_stage(d, experiments, staging, out_dir, skip, timings, progress)
     t0 = time.perf_counter()
     comparison, comparison_figures = _side_study("compare", skip, method, progress, (None, {}),
@@ -315,7 +315,7 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
     timings["total_before_report"] = time.perf_counter() - t_all
     report = write_report(d, experiments, staging / "report.md", figures=figures, timings=timings,
                           settings={"step_size": step_size, "stop_time": stop_time, "algorithm": algorithm,
-                                    "source": source, "plant_fmu": artefacts.get("Plant.fmu")},
+                                    "source": source, "plant_fmu": artefacts.get("Plant.fmu"), "fmus": fmus},
                           reference=reference, method=method, comparison=comparison,
                           comparison_figures=comparison_figures, sampled=sampled, sampled_figure=sampled_figure)
     timings["report"] = time.perf_counter() - t0
@@ -360,18 +360,19 @@ def _build_stage(design_path, staging, out_dir, timings, progress):
 
 
 def _cosim_stage(d, staging, timings, progress, *, step_size, stop_time, algorithm):
-    """The paper's step experiments, co-simulated with the built FMUs."""
-    from qlqg.studies.experiments import run_experiments
+    """The paper's step experiments, co-simulated with the built FMUs: ``(experiments, kind of FMUs)``."""
+    from qlqg.studies.experiments import experiment_fmus, run_experiments
 
     kinds = "LQG/LTR + integral, QLQG/LTR + integral" if d.integral is not None else "LQG/LTR, QLQG/LTR"
+    folder, fmus = experiment_fmus(staging)
     _say(progress, f"[3/6] co-simulate: steps of 0.5, 5, 50 deg x ({kinds}), {stop_time:g} s, "
-                   f"h = {step_size:g} s, {algorithm}")
+                   f"h = {step_size:g} s, {algorithm}, {fmus} FMUs")
     t0 = time.perf_counter()
-    experiments = run_experiments(staging, stop_time=stop_time, step_size=step_size, algorithm=algorithm,
+    experiments = run_experiments(folder, stop_time=stop_time, step_size=step_size, algorithm=algorithm,
                                   out_dir=staging / "experiments",
                                   progress=(lambda s: _say(progress, "      " + s)), integral=d.integral is not None)
     timings["cosim"] = time.perf_counter() - t0
-    return experiments
+    return experiments, fmus
 
 
 def _check_stage(d, experiments, staging, out_dir, skip, timings, progress):

@@ -135,3 +135,32 @@ def test_bad_experiment_arguments(build_dir):
         run_experiment(build_dir, "pid", 5.0)
     with pytest.raises(ValueError, match="amplitude_deg"):
         run_experiment(build_dir, "qlqg", -5.0)
+
+
+def test_qlqg_runs_experiments_take_the_native_twins_within_rounding_of_the_pythonfmu_ones(
+        experiments, build_dir, tmp_path):
+    """experiment_fmus: the native SSPs where they and their FMUs are built (qlqg run's section 2),
+    else the pythonfmu ones; the native experiments reproduce the pythonfmu ones' data within the
+    C plant's agreement with the Python model (1e-9 of the step, tests/test_c_plant.py) and their
+    metrics (the same friction events: the C and Python plants switch modes at the same steps)."""
+    import shutil
+
+    from qlqg.studies.experiments import experiment_fmus
+
+    assert experiment_fmus(build_dir) == (build_dir / "native", "native")
+    alone = tmp_path / "pythonfmu-only"
+    (alone / "native").mkdir(parents=True)
+    for name in ("ServoLoop.ssp", "ServoLoopLQG.ssp", "Plant.fmu", "Controller.fmu", "ControllerLQG.fmu"):
+        shutil.copy(build_dir / name, alone / name)
+        shutil.copy(build_dir / "native" / name, alone / "native" / name)
+    (alone / "native" / "Plant.fmu").unlink()                  # one native FMU missing: the pythonfmu ones
+    assert experiment_fmus(alone) == (alone, "pythonfmu")
+    pythonfmu, _, _ = experiments
+    native = run_experiments(build_dir / "native")
+    for py, c in zip(pythonfmu, native):
+        peak = float(np.max(np.abs(py.r)))
+        assert float(np.max(np.abs(py.y - c.y))) <= 1e-9 * peak, py.name
+        numbers = {k: v for k, v in py.metrics.items() if not isinstance(v, str)}
+        assert {k: v for k, v in c.metrics.items() if k not in numbers} == \
+            {k: v for k, v in py.metrics.items() if k not in numbers}, py.name       # status
+        assert {k: c.metrics[k] for k in numbers} == pytest.approx(numbers, rel=1e-6, abs=1e-9, nan_ok=True)

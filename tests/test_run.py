@@ -34,6 +34,8 @@ def test_qlqg_run_end_to_end(tmp_path):
     import re
     # steady-state errors with their unit, e.g. "+33.97 %" (not "+0.3397")
     assert len(re.findall(r"steady-state error [+-]\d+\.\d\d % ", p.stdout)) == 6, p.stdout
+    # section 2 co-simulates the native twins (qlqg.studies.experiments.experiment_fmus) and says so
+    assert re.search(r"\[3/6\] co-simulate: .*, native FMUs\n", p.stdout), p.stdout
     for name in ("design.json", "Plant.fmu", "Controller.fmu", "ControllerLQG.fmu", "ServoLoop.ssp",
                  "ServoLoopLQG.ssp", "report.md"):
         assert (out / name).is_file(), name
@@ -65,6 +67,7 @@ def test_qlqg_run_end_to_end(tmp_path):
     import hashlib
     assert val["fmus"]["Plant.fmu"] == hashlib.sha256((out / "native" / "Plant.fmu").read_bytes()).hexdigest()
     assert "The built native FMUs (the C twins in `native/`: stick-slip plant, " in report
+    assert "Co-simulation of the built FMUs (`native/ServoLoopLQG.ssp`, `native/ServoLoop.ssp`: " in report
     p0 = val["points"][0]
     assert f"{p0['simulated']['sigma_x2']['mean']:.4g} [" in report
     # section 8: the sampled-data study's data beside the experiments

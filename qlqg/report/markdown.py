@@ -89,6 +89,14 @@ def agrees(value: float, printed: str) -> bool:
 
 
 # --------------------------------------------------------------------------- design section
+def _experiment_ssps(fmus):
+    """The SSPs section 2's experiments ran (``fmus``: :func:`qlqg.studies.experiments.experiment_fmus`'s kind)."""
+    if fmus == "native":
+        return ("`native/ServoLoopLQG.ssp`, `native/ServoLoop.ssp`: the native FMUs, C twins of the pythonfmu "
+                "FMUs and within rounding of them")
+    return "`ServoLoopLQG.ssp`, `ServoLoop.ssp`"
+
+
 def _design_section(d) -> list[str]:
     from design import analysis as an
 
@@ -537,7 +545,7 @@ def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] 
     L += _design_section(d) if paper_servo else report_plant.design_lines(d)
     L += dropped_lines(d)
     L += ["## 2. Step responses (Fig. 8, Fig. 13)", "",
-          f"Co-simulation of the built FMUs (`ServoLoopLQG.ssp`, `ServoLoop.ssp`) by `qlqg.cosim.master`: "
+          f"Co-simulation of the built FMUs ({_experiment_ssps(settings.get('fmus'))}) by `qlqg.cosim.master`: "
           f"communication step h = {settings.get('step_size', 1e-3):g} s, "
           f"{settings.get('algorithm', 'jacobi')} coupling, {settings.get('stop_time', 2.0):g} s, step command "
           f"at t = 0, plant at rest. The paper does not state the step amplitudes of Fig. 8 and 13; the "

@@ -28,6 +28,7 @@ __all__ = [
     "run_experiment",
     "run_experiments",
     "step_check",
+    "experiment_fmus",
     "SETTLING_THRESHOLD",
 ]
 
@@ -131,6 +132,19 @@ def _growth_text(y):
     if not np.all(np.isfinite(y)):
         return "y not finite"
     return f"max |y| = {float(np.max(np.abs(y))):.3g} rad"
+
+
+def experiment_fmus(build_dir) -> tuple[Path, str]:
+    """``(folder, kind)`` of the SSPs the step experiments of ``qlqg run`` co-simulate: the native
+    twins' (``build_dir/native``: C, no Python at run time, within rounding of the pythonfmu FMUs,
+    tests/test_native_fmu.py; a step of a stiff servo's pythonfmu plant locates its friction
+    events in Python, 30 s of a 68 s run measured here) where both SSPs and their FMUs are built,
+    else the pythonfmu ones of ``build_dir``."""
+    native = Path(build_dir) / "native"
+    names = {n for c in CONTROLLERS.values() for n in c[1:]} | {"Plant.fmu"}
+    if all((native / n).is_file() for n in names):
+        return native, "native"
+    return Path(build_dir), "pythonfmu"
 
 
 def run_experiments(build_dir: str | os.PathLike, *, amplitudes_deg: Sequence[float] = AMPLITUDES_DEG,
