@@ -75,7 +75,10 @@ def _marker() -> Path:
     from qlqg.cosim import zig_cc
 
     cache = Path(os.environ.get("ZIG_GLOBAL_CACHE_DIR") or zig_cc.cache_dir())
-    tag = hashlib.sha256("\0".join([version("ziglang"), *CFLAGS, *targets(), *HOST_TARGETS]).encode()).hexdigest()[:16]
+    # zig's libraries are keyed by the lib/ they are built from (zig_cc.lib_dir: a new tree, a new warm-up)
+    lib = os.environ.get("ZIG_LIB_DIR") or str(zig_cc.lib_dir())
+    tag = hashlib.sha256("\0".join([version("ziglang"), lib, *CFLAGS, *targets(), *HOST_TARGETS]).encode()
+                         ).hexdigest()[:16]
     return cache / f"qlqg-tests-warm-{tag}"
 
 
