@@ -153,13 +153,6 @@ def add_parser(subparsers):
     return p
 
 
-def _silence_dask_logs():
-    import logging
-
-    for name in ("distributed", "tornado", "asyncio"):
-        logging.getLogger(name).setLevel(logging.CRITICAL)
-
-
 @contextlib.contextmanager
 def _interruptible():
     """Ctrl-C and SIGTERM end the sweep with one line and nothing left behind.
@@ -171,7 +164,9 @@ def _interruptible():
     and is no news to the user who stopped it.
     """
     def on_signal(signum, frame):
-        _silence_dask_logs()
+        from qlqg.studies.sweep.engine import silence_dask_logs
+
+        silence_dask_logs()
         for sig in handled:      # a second signal must not cut the shutdown short
             signal.signal(sig, signal.SIG_IGN)
         from qlqg.errors import Terminated

@@ -713,3 +713,25 @@ def test_trajectory_figure_draws_percentile_bands_only_from_10_samples(tmp_path)
             assert not any("median" in s or "10-90" in s or "min-max" in s for s in labels)
             assert "QLQG/LTR, each of 3 samples" in labels and "bands from 10 samples on" in title
             assert len([ln for ln in fig.axes[0].get_lines() if ln.get_color() != "0.5"]) == 2 * 3
+
+
+def test_silencing_dask_reaches_the_loggers_with_levels_of_their_own():
+    """After an interrupt nothing of distributed's shutdown reaches the terminal: distributed's
+    configuration gives ``tornado.application`` a level of its own (ERROR), so silencing
+    ``tornado`` alone let its traceback through (a SIGTERM mid-sweep, one run in several)."""
+    import logging
+
+    import distributed  # noqa: F401 - its configuration sets the levels
+
+    from qlqg.studies.sweep.engine import DASK_LOGGERS, silence_dask_logs
+
+    names = [n for n in logging.root.manager.loggerDict if any(n == p or n.startswith(p + ".") for p in DASK_LOGGERS)]
+    saved = {n: logging.getLogger(n).level for n in [*DASK_LOGGERS, *names]}
+    assert logging.getLogger("tornado.application").level not in (logging.NOTSET, logging.CRITICAL)
+    try:
+        silence_dask_logs()
+        assert all(logging.getLogger(n).getEffectiveLevel() == logging.CRITICAL for n in saved), \
+            {n: logging.getLogger(n).getEffectiveLevel() for n in saved}
+    finally:
+        for n, level in saved.items():
+            logging.getLogger(n).setLevel(level)

@@ -209,14 +209,28 @@ def _quiet_worker_logs():
     logging.getLogger("distributed").setLevel(logging.ERROR)
 
 
-def _silence_worker_logs():
-    """On a local worker about to be shut down after an interrupt: nothing from distributed, tornado
-    or asyncio (its heartbeat to a scheduler already closing fails with a CommClosedError traceback,
-    logged as an error to the user's terminal)."""
+#: The loggers that a cluster's shutdown after an interrupt fills (with their descendants).
+DASK_LOGGERS = ("distributed", "tornado", "asyncio")
+
+
+def silence_dask_logs():
+    """Nothing below CRITICAL from distributed, tornado or asyncio in this process: their loggers
+    and every descendant with a level of its own (distributed's configuration gives
+    ``tornado.application`` ERROR, so a parent's level does not reach it: a SIGTERM mid-sweep
+    printed tornado's traceback of distributed's ``sync.cancel`` NameError, measured here)."""
     import logging
 
-    for name in ("distributed", "tornado", "asyncio"):
+    names = [n for n in list(logging.root.manager.loggerDict)
+             if any(n == p or n.startswith(p + ".") for p in DASK_LOGGERS)]
+    for name in {*DASK_LOGGERS, *names}:
         logging.getLogger(name).setLevel(logging.CRITICAL)
+
+
+def _silence_worker_logs():
+    """On a local worker about to be shut down after an interrupt (its heartbeat to a scheduler
+    already closing fails with a CommClosedError traceback, logged as an error to the user's
+    terminal): :func:`silence_dask_logs`."""
+    silence_dask_logs()
 
 
 class InterruptLatch:
