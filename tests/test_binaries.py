@@ -267,8 +267,6 @@ def test_a_new_designs_build_recompiles_only_its_binding_and_the_cache_changes_n
     from cached objects is byte for byte the one compiled from nothing."""
     import uuid
 
-    from importlib.metadata import version
-
     from qlqg.artefacts import objects
     from qlqg.artefacts.native import CFLAGS, ZIG_CC, _cached_binary, compile_binary, compile_targets
     from qlqg.cosim import zig_cc
@@ -285,7 +283,7 @@ def test_a_new_designs_build_recompiles_only_its_binding_and_the_cache_changes_n
             f.write(f"/* {uuid.uuid4()} */\n")
     targets = [("x86_64-linux", "x86_64-linux-gnu.2.17", ".so"), ("aarch64-darwin", "aarch64-macos", ".dylib")]
     compile_targets(src, tmp_path / "a", "Controller", targets)
-    flags, compiler = [*CFLAGS, "-Werror"], [*map(str, ZIG_CC), version("ziglang")]
+    flags, compiler = [*CFLAGS, "-Werror"], objects.compiler_id(ZIG_CC)
 
     def cached(zig_target):
         return {n: objects.cached_object(zig_cc.cache_dir(), objects.object_key(src, n, zig_target, flags,

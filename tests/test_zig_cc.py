@@ -48,3 +48,20 @@ def test_zig_compiles_with_the_kept_lib_and_a_users_zig_lib_dir_wins(tmp_path):
     installed, _ = zig_cc._installed_lib()
     assert headers(dict(env, ZIG_LIB_DIR=str(installed))) == {str(installed / "include" / "stddef.h")}
     assert sys.executable == zig_cc.CC[0]
+
+
+def test_every_environment_shares_one_zig_cache_per_version_unless_zig_lib_dir_is_the_users(monkeypatch):
+    """zig builds from the same lib/ tree in every Python environment, so they share its cache
+    (``zig-<version>``) and the objects' keys name zig, not the interpreter; a ZIG_LIB_DIR of the
+    user's own keeps a cache of the environment's own."""
+    from qlqg.artefacts import objects
+
+    monkeypatch.delenv("ZIG_LIB_DIR", raising=False)
+    _, ver = zig_cc._installed_lib()
+    assert zig_cc.cache_dir() == zig_cc.user_cache() / f"zig-{ver}"
+    other = ("/another/venv/bin/python", *zig_cc.CC[1:])
+    assert objects.compiler_id(other) == objects.compiler_id(zig_cc.CC) == ["qlqg.cosim.zig_cc", ver]
+    assert objects.compiler_id(("gcc",)) == ["gcc", ver]
+    monkeypatch.setenv("ZIG_LIB_DIR", str(zig_cc._installed_lib()[0]))
+    own = zig_cc.cache_dir()
+    assert own.parent == zig_cc.user_cache() and own.name != f"zig-{ver}" and own.name.startswith("zig-")

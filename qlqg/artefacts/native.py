@@ -287,12 +287,10 @@ def _compile_and_link(src_dir, scratch, missing, cc, extra):
     """Build the binaries ``missing`` (``[(zig target, out, cached binary)]``): each ``.c`` file
     into an object (:mod:`qlqg.artefacts.objects`: from the cache, or compiled, all in
     parallel), then each binary's link (in parallel); keep the new objects and binaries."""
-    from importlib.metadata import version
-
     if not missing:
         return
     flags = [*CFLAGS, "-Werror", *extra]
-    compiler = [*map(str, cc), version("ziglang")]
+    compiler = objects.compiler_id(cc)
     digests = {p.name: objects.source_digest(src_dir, p.name) for p in sorted(Path(src_dir).glob("*.c"))}
     cache = zig_cc.cache_dir()
     pending, inputs = {}, []                     # pending: cached object -> (its build, the command)

@@ -24,7 +24,7 @@ import tempfile
 from pathlib import Path
 
 __all__ = ["RECIPE", "included_headers", "source_digest", "object_key", "cached_object", "pic_flags", "libm",
-           "compile_object", "link_inputs", "link_binary", "store"]
+           "compiler_id", "compile_object", "link_inputs", "link_binary", "store"]
 
 #: The build recipe, in every cache key (objects' and binaries'): bumped when the way a binary is
 #: made from its sources changes, so that no binary of an earlier recipe stands in for a new one
@@ -62,6 +62,19 @@ def object_key(src_dir, name, target, flags, compiler, digest=None):
     :func:`source_digest`, when the caller has it already)."""
     digest = digest or source_digest(src_dir, name)
     return hashlib.sha256(json.dumps([RECIPE, target, list(flags), compiler, digest]).encode()).hexdigest()
+
+
+def compiler_id(cc):
+    """The compiler entry of an object's key: zig's version for the project's zig wrapper (the same
+    compiler in every Python environment, whose own path is no part of it), else the command
+    and zig's version."""
+    from importlib.metadata import version
+
+    from qlqg.cosim import zig_cc
+
+    if tuple(map(str, cc))[1:] == tuple(zig_cc.CC)[1:]:
+        return ["qlqg.cosim.zig_cc", version("ziglang")]
+    return [*map(str, cc), version("ziglang")]
 
 
 def cached_object(cache, key):

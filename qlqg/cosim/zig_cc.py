@@ -14,8 +14,10 @@ environment at the same path, as CI makes for every run) invalidated every libra
 before, and the first win64 executable took 59-72 s again (measured here; 0.5 s with the
 libraries kept). So zig is given ``ZIG_LIB_DIR`` = :func:`lib_dir`, a tree of hard links (copies
 where the file system has none) to ziglang's ``lib/`` that outlives the installation, one per
-ziglang version. A ``ZIG_LIB_DIR`` the user has set wins; where the tree cannot be made (a
-read-only cache), zig uses its own.
+ziglang version; and since every environment then builds from the same files, they share one
+cache per ziglang version (``zig-<version>``): a new environment, or a clone in another folder,
+finds the libraries built. A ``ZIG_LIB_DIR`` the user has set wins (with a cache of the
+environment's own); where the tree cannot be made (a read-only cache), zig uses its own.
 """
 from __future__ import annotations
 
@@ -43,7 +45,13 @@ def user_cache() -> Path:
 
 
 def cache_dir() -> Path:
-    """This Python environment's zig cache directory."""
+    """zig's cache directory: one per ziglang version where zig builds from :func:`lib_dir` (the
+    same files for every environment: measured here, another environment's zig found the win64
+    libraries built by the first), else this Python environment's own."""
+    if not os.environ.get("ZIG_LIB_DIR"):
+        lib = lib_dir()
+        if lib is not None:
+            return user_cache() / f"zig-{lib.name[len('zig-lib-'):]}"
     tag = hashlib.sha256(os.path.realpath(sys.prefix).encode()).hexdigest()[:12]
     return user_cache() / f"zig-{tag}"
 
