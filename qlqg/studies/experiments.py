@@ -29,6 +29,7 @@ __all__ = [
     "run_experiments",
     "step_check",
     "experiment_fmus",
+    "native_twins",
     "SETTLING_THRESHOLD",
 ]
 
@@ -134,17 +135,21 @@ def _growth_text(y):
     return f"max |y| = {float(np.max(np.abs(y))):.3g} rad"
 
 
-def experiment_fmus(build_dir) -> tuple[Path, str]:
-    """``(folder, kind)`` of the SSPs the step experiments of ``qlqg run`` co-simulate: the native
-    twins' (``build_dir/native``: C, no Python at run time, within rounding of the pythonfmu FMUs,
-    tests/test_native_fmu.py; a step of a stiff servo's pythonfmu plant locates its friction
-    events in Python, 30 s of a 68 s run measured here) where both SSPs and their FMUs are built,
-    else the pythonfmu ones of ``build_dir``."""
+def native_twins(build_dir, names) -> tuple[Path, str]:
+    """``(folder, kind)``: ``build_dir/native`` and ``"native"`` where every file of ``names`` is
+    built there (the native twins: C, no Python at run time, within rounding of the pythonfmu FMUs,
+    tests/test_native_fmu.py), else ``build_dir`` and ``"pythonfmu"``."""
     native = Path(build_dir) / "native"
-    names = {n for c in CONTROLLERS.values() for n in c[1:]} | {"Plant.fmu"}
     if all((native / n).is_file() for n in names):
         return native, "native"
     return Path(build_dir), "pythonfmu"
+
+
+def experiment_fmus(build_dir) -> tuple[Path, str]:
+    """``(folder, kind)`` of the SSPs the step experiments of ``qlqg run`` co-simulate
+    (:func:`native_twins` of both SSPs and their FMUs: a step of a stiff servo's pythonfmu plant
+    locates its friction events in Python, 30 s of a 68 s run measured here)."""
+    return native_twins(build_dir, {n for c in CONTROLLERS.values() for n in c[1:]} | {"Plant.fmu"})
 
 
 def run_experiments(build_dir: str | os.PathLike, *, amplitudes_deg: Sequence[float] = AMPLITUDES_DEG,

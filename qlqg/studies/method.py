@@ -119,14 +119,12 @@ METHOD_FMUS = ("Plant.fmu", "Controller.fmu", "ControllerLQG.fmu")
 
 
 def method_fmus(build_dir):
-    """``(folder, kind)`` of the FMUs the Monte Carlo and the rho trade co-simulate: the native twins
-    of ``build_dir/native`` (C, no Python at run time; their numbers within rounding of the pythonfmu
-    FMUs', tests/test_native_fmu.py, ten times faster: 0.6 s against 5.8 s for a short Monte Carlo
-    measured here) where all of them are built, else the pythonfmu FMUs of ``build_dir``."""
-    native = Path(build_dir) / "native"
-    if all((native / name).is_file() for name in METHOD_FMUS):
-        return native, "native"
-    return Path(build_dir), "pythonfmu"
+    """``(folder, kind)`` of the FMUs the Monte Carlo and the rho trade co-simulate
+    (:func:`qlqg.studies.experiments.native_twins` of :data:`METHOD_FMUS`: ten times faster,
+    0.6 s against 5.8 s for a short Monte Carlo measured here)."""
+    from qlqg.studies.experiments import native_twins
+
+    return native_twins(build_dir, METHOD_FMUS)
 
 
 def _failed(m, name, text, say):
@@ -162,8 +160,7 @@ def _short_monte_carlo(m, d, build_dir, out_dir, want_psi, design_label, figures
             m["psi"], m["psi_study"] = summary.data["psi"], summary.data["psi_study"]
     if studies["montecarlo"]["status"] == "done":
         say(f"method: Monte Carlo (short, {m['fmus']} FMUs: {SHORT['seeds']} seeds x {SHORT['duration']:g} s at "
-            f"the design's "
-            f"R = {', '.join(f'{r:g}' for r in Rs)})"
+            f"the design's R = {', '.join(f'{r:g}' for r in Rs)})"
             + (" and the Psi table at every operating point" if want_psi else "")
             + f" ({timings['validation']:.1f} s)")
     left = summary.data.get("left_out", []) if summary is not None else []
