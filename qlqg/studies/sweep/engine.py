@@ -117,7 +117,7 @@ def dask_client(scheduler=None, workers=None, timeout=30.0):
                     except KeyboardInterrupt:
                         # its workers share the user's terminal: their shutdown is no news there
                         with contextlib.suppress(Exception):
-                            client.run(_silence_worker_logs)
+                            client.run(silence_dask_logs)
                         raise
         return
     if not isinstance(scheduler, str) or not scheduler.strip():
@@ -214,23 +214,18 @@ DASK_LOGGERS = ("distributed", "tornado", "asyncio")
 
 
 def silence_dask_logs():
-    """Nothing below CRITICAL from distributed, tornado or asyncio in this process: their loggers
-    and every descendant with a level of its own (distributed's configuration gives
-    ``tornado.application`` ERROR, so a parent's level does not reach it: a SIGTERM mid-sweep
-    printed tornado's traceback of distributed's ``sync.cancel`` NameError, measured here)."""
+    """Nothing below CRITICAL from distributed, tornado or asyncio in this process, after an
+    interrupt (in the CLI, and on a local worker about to be shut down, whose heartbeat to a
+    scheduler already closing fails with a CommClosedError traceback): their loggers and every
+    descendant with a level of its own (distributed's configuration gives ``tornado.application``
+    ERROR, so a parent's level does not reach it: a SIGTERM mid-sweep printed tornado's traceback
+    of distributed's ``sync.cancel`` NameError, measured here)."""
     import logging
 
     names = [n for n in list(logging.root.manager.loggerDict)
              if any(n == p or n.startswith(p + ".") for p in DASK_LOGGERS)]
     for name in {*DASK_LOGGERS, *names}:
         logging.getLogger(name).setLevel(logging.CRITICAL)
-
-
-def _silence_worker_logs():
-    """On a local worker about to be shut down after an interrupt (its heartbeat to a scheduler
-    already closing fails with a CommClosedError traceback, logged as an error to the user's
-    terminal): :func:`silence_dask_logs`."""
-    silence_dask_logs()
 
 
 class InterruptLatch:

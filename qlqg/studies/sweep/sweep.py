@@ -48,7 +48,7 @@ from qlqg.studies.sweep.columns import (DIVERGED, FAILED, FMU_SHA_COLUMNS, MAX_T
                                    OK, RESULT_COLUMNS, STATUSES, TRACE_COLUMNS, SweepError, SweepInterrupted,
                                    _FLOAT_COLUMNS, try_lock)
 from qlqg.studies.sweep.engine import (CaseProgress, InterruptLatch, _make_progress_bar,  # noqa: F401
-                                  _quiet_worker_logs, _silence_worker_logs, _stop_progress_bar, dask_client,
+                                  _quiet_worker_logs, _stop_progress_bar, dask_client, silence_dask_logs,
                                   next_done)
 from qlqg.studies.sweep.fmus import (FMU_KINDS, FmuBundle, _file_sha256, _worker_fmu_paths, load_fmus,  # noqa: F401
                                 plant_nominal)
@@ -386,7 +386,7 @@ def collect(client, futures, bundle_future, bar, write, on_failure, rest_of=None
         if isinstance(exc, KeyboardInterrupt) and getattr(client, "cluster", None) is not None:
             # their stderr is the user's terminal: the stop of a running case is no news there
             with contextlib.suppress(Exception):
-                client.run(_silence_worker_logs)
+                client.run(silence_dask_logs)
         else:
             client.cancel(list(futures))
         raise
