@@ -48,10 +48,13 @@ def cache_dir() -> Path:
     """zig's cache directory: one per ziglang version where zig builds from :func:`lib_dir` (the
     same files for every environment: measured here, another environment's zig found the win64
     libraries built by the first), else this Python environment's own."""
-    if not os.environ.get("ZIG_LIB_DIR"):
-        lib = lib_dir()
-        if lib is not None:
-            return user_cache() / f"zig-{lib.name[len('zig-lib-'):]}"
+    return _cache_for(None if os.environ.get("ZIG_LIB_DIR") else lib_dir())
+
+
+def _cache_for(lib):
+    """The cache of zig building from ``lib`` (a :func:`lib_dir` tree), or from a lib/ of its own (None)."""
+    if lib is not None:
+        return user_cache() / f"zig-{lib.name[len('zig-lib-'):]}"
     tag = hashlib.sha256(os.path.realpath(sys.prefix).encode()).hexdigest()[:12]
     return user_cache() / f"zig-{tag}"
 
@@ -118,11 +121,10 @@ def lib_dir() -> Path | None:
 
 def main(argv=None) -> int:
     env = dict(os.environ)
-    env.setdefault("ZIG_GLOBAL_CACHE_DIR", str(cache_dir()))
-    if "ZIG_LIB_DIR" not in env:
-        lib = lib_dir()
-        if lib is not None:
-            env["ZIG_LIB_DIR"] = str(lib)
+    lib = None if env.get("ZIG_LIB_DIR") else lib_dir()      # cache_dir()'s choice, made once
+    if lib is not None:
+        env["ZIG_LIB_DIR"] = str(lib)
+    env.setdefault("ZIG_GLOBAL_CACHE_DIR", str(_cache_for(lib)))
     args = sys.argv[1:] if argv is None else list(argv)
     return subprocess.run([sys.executable, "-m", "ziglang", "cc", *args], env=env).returncode
 
