@@ -11,11 +11,19 @@ while an instance still logs). It does not use FMPy's C logging proxy, which
 keeps a single process-wide pointer to the last registered Python logger.
 Messages are collected per instance name; give each instance a unique name.
 """
-from collections import defaultdict
+import os
 
-import pytest
-from fmpy import calloc, free
-from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+# One BLAS thread per process, as the qlqg command sets it (qlqg/cli.py): the models' matrices are
+# tiny, and on CI's 2 cores two workers' idle BLAS threads spin where the other worker would run.
+# Before NumPy loads (an import below, or a test module's); a user's own setting wins.
+for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+from collections import defaultdict  # noqa: E402
+
+import pytest  # noqa: E402
+from fmpy import calloc, free  # noqa: E402
+from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,  # noqa: E402
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 
 _MESSAGES = defaultdict(list)

@@ -20,6 +20,8 @@ MODEL_SOURCES = (ROOT / "plant_fmu" / "flow.c", ROOT / "plant_fmu" / "plant_mode
                  ROOT / "controller_fmu" / "controller_model.c")
 INCLUDES = (ROOT / "plant_fmu", ROOT / "controller_fmu")
 ZIG_CC = zig_cc.CC          # zig, with this environment's own cache
+#: The C test hosts' flags (:func:`link_host`; tests/zig_warmup.py links its warm-up hosts with them)
+HOST_FLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-s")
 
 
 def system_cc():
@@ -44,6 +46,25 @@ def compile_models(out_dir, cc=None, extra=()):
     if res.returncode:
         raise RuntimeError(f"compiling the C models failed ({' '.join(cmd)}):\n{res.stderr}")
     return out
+
+
+def link_host(host_c, src_dir, out, target=None, cc=None):
+    """Link the C test host ``host_c`` (``tests/fmi_host.c``, ...) with an FMU's headers in
+    ``src_dir`` into the executable ``out``; return ``out``.
+
+    ``target`` is a zig target (``cc`` defaults to zig then), or None for ``cc``'s own platform.
+    The host is stripped (``-s``) as the FMU binaries are: zig builds a target's C libraries
+    once per strip setting, and an unstripped host would build a second mingw-w64 CRT (about
+    75 s of CPU on a fresh machine) beside the one the DLLs link.
+    """
+    cc = tuple(cc or ZIG_CC)
+    cmd = [*cc, *(("-target", target) if target else ()), *HOST_FLAGS, f"-I{src_dir}", str(host_c), "-o", str(out)]
+    if target is None or "windows" not in target:
+        cmd += ["-ldl", "-lm"]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    if res.returncode:
+        raise RuntimeError(f"linking {Path(host_c).name} failed ({' '.join(cmd)}):\n{res.stderr}")
+    return Path(out)
 
 
 class _PlantState(ctypes.Structure):

@@ -24,7 +24,7 @@ from xml.etree import ElementTree
 import pytest
 
 from cosim_support import built
-from native_support import ZIG_CC
+from native_support import link_host
 
 lief = pytest.importorskip("lief", reason="lief (a test extra) reads the binaries")
 
@@ -336,13 +336,6 @@ def test_aarch64_linux_binary_needs_glibc_2_17_and_exports_the_fmi2_functions(aa
         assert elf_exports(bins["aarch64-linux"].read_bytes()) == want
 
 
-def _host(target, src_dir, out):
-    cmd = [*ZIG_CC, "-target", target, "-std=c99", "-O2", "-ffp-contract=off", f"-I{src_dir}",
-           str(HERE / "fmi_host.c"), "-o", str(out), "-ldl", "-lm"]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
-    assert res.returncode == 0, res.stderr
-    return out
-
 
 #: (model, input, output) run by fmi_host: the plant driven by the torque, the compensator by y.
 RUNS = (("Plant", "u", "theta_L"), ("Controller", "y", "u"))
@@ -365,8 +358,8 @@ def test_aarch64_linux_binary_runs_under_qemu_like_x86_64(aarch64_builds, native
         zf.extractall(tmp_path, [n for n in zf.namelist() if n.startswith("sources/")])
     vr = {v.get("name"): v.get("valueReference") for v in root.find("ModelVariables")}
     args = [root.get("guid"), vr[vin], vr[vout], "2000"]
-    arm_host = _host("aarch64-linux-gnu.2.17", tmp_path / "sources", tmp_path / "host-aarch64")
-    x86_host = _host("x86_64-linux-gnu.2.17", tmp_path / "sources", tmp_path / "host-x86_64")
+    arm_host = link_host(HERE / "fmi_host.c", tmp_path / "sources", tmp_path / "host-aarch64", "aarch64-linux-gnu.2.17")
+    x86_host = link_host(HERE / "fmi_host.c", tmp_path / "sources", tmp_path / "host-x86_64", "x86_64-linux-gnu.2.17")
     bins = aarch64_builds[name]
     arm = subprocess.run([qemu, "-L", str(AARCH64_SYSROOT), str(arm_host), str(bins["aarch64-linux"]), *args],
                          capture_output=True, text=True, timeout=300)
@@ -429,13 +422,6 @@ def test_every_fmi3_binary_is_for_its_platform_and_exports_exactly_the_fmi3_func
                 assert macho_exports(b) - MACHO_LINKER_SYMBOLS == want, (fmu.name, plat)
 
 
-def _fmi3_host(target, src_dir, out):
-    cmd = [*ZIG_CC, "-target", target, "-std=c99", "-O2", "-ffp-contract=off", f"-I{src_dir}",
-           str(HERE / "fmi3_host.c"), "-o", str(out), "-ldl", "-lm"]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
-    assert res.returncode == 0, res.stderr
-    return out
-
 
 @pytest.mark.parametrize("name, vin, vout", RUNS)
 def test_fmi3_aarch64_linux_binary_runs_under_qemu_like_x86_64(fmi3_fmus, tmp_path, name, vin, vout):
@@ -453,8 +439,8 @@ def test_fmi3_aarch64_linux_binary_runs_under_qemu_like_x86_64(fmi3_fmus, tmp_pa
         zf.extractall(tmp_path)
     vr = {v.get("name"): v.get("valueReference") for v in root.find("ModelVariables")}
     args = [root.get("instantiationToken"), vr[vin], vr[vout], "2000"]
-    arm_host = _fmi3_host("aarch64-linux-gnu.2.17", tmp_path / "sources", tmp_path / "host-aarch64")
-    x86_host = _fmi3_host("x86_64-linux-gnu.2.17", tmp_path / "sources", tmp_path / "host-x86_64")
+    arm_host = link_host(HERE / "fmi3_host.c", tmp_path / "sources", tmp_path / "host-aarch64", "aarch64-linux-gnu.2.17")
+    x86_host = link_host(HERE / "fmi3_host.c", tmp_path / "sources", tmp_path / "host-x86_64", "x86_64-linux-gnu.2.17")
     arm = subprocess.run([qemu, "-L", str(AARCH64_SYSROOT), str(arm_host),
                           str(tmp_path / "binaries" / "aarch64-linux" / f"{name}.so"), *args],
                          capture_output=True, text=True, timeout=300)

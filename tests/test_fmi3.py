@@ -717,12 +717,9 @@ def test_sources_build_a_working_binary(unzipped, tmp_path, compiler):
 
 # ------------------------------------------------------------------ C hosts: no Python, and wine
 def _host(src_dir, out, target):
-    from native_support import ZIG_CC
+    from native_support import link_host
 
-    cmd = [*ZIG_CC, "-target", target, "-std=c99", "-O2", f"-I{src_dir}", str(Path(__file__).parent / "fmi3_host.c"),
-           "-o", str(out)] + ([] if "windows" in target else ["-ldl", "-lm"])
-    subprocess.run(cmd, check=True, capture_output=True, text=True)
-    return out
+    return link_host(Path(__file__).parent / "fmi3_host.c", src_dir, out, target)
 
 
 def _fmpy_reference(unzipped, steps=1000):

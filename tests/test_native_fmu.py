@@ -23,7 +23,7 @@ from fmpy.fmi2 import FMU2Slave
 
 from conftest import CALLBACKS, fmu_messages
 from cosim_support import assert_validators_clean, unpacked_fmus
-from native_support import ZIG_CC, system_cc
+from native_support import ZIG_CC, link_host, system_cc
 
 NAMES = ("Plant", "Controller", "ControllerLQG")
 HERE = Path(__file__).resolve().parent
@@ -370,12 +370,7 @@ def test_linux64_binary_needs_no_python(build_dir, tmp_path):
 
 
 def _host(cc, src_dir, out, target=None):
-    cmd = [*cc, *(("-target", target) if target else ()), "-std=c99", "-O2", f"-I{src_dir}",
-           str(HERE / "fmi_host.c"), "-o", str(out)]
-    if target is None or "windows" not in target:
-        cmd += ["-ldl", "-lm"]
-    subprocess.run(cmd, check=True, capture_output=True, text=True)
-    return out
+    return link_host(HERE / "fmi_host.c", src_dir, out, target, cc)
 
 
 def _fmpy_reference(unzipped, steps=1000):

@@ -7,8 +7,8 @@ That used to happen inside whichever test came first. :func:`start` (conftest's
 ``pytest_sessionstart``, in the one process that starts the run: xdist's controller, or pytest
 itself without xdist) links a trivial shared object per target, with the native build's flags,
 and a trivial executable per target of the C test hosts (an executable needs more of the
-target's libc: a win64 host's first link took 90 s after the DLLs' warm-up), all at once and
-without waiting, so tests that need no zig run meanwhile. A test that needs zig
+target's libc; linked stripped, as the DLLs are, it shares their mingw-w64 CRT: unstripped, a
+win64 host's first link built a second one, 75 s), all at once and without waiting, so tests that need no zig run meanwhile. A test that needs zig
 meanwhile waits on zig's own cache lock for the library it needs, no longer. Once every target
 has linked, a marker in zig's cache says so and later runs start nothing.
 ``QLQG_TEST_ZIG_WARMUP=0`` turns it off.
@@ -56,10 +56,10 @@ def command(target: str, src_dir: Path, out: Path) -> list[str]:
 
 def host_command(target: str, src_dir: Path, out: Path) -> list[str]:
     """The link of an executable for ``target`` as the tests link their C hosts."""
-    from qlqg.artefacts.native import ZIG_CC
+    from native_support import HOST_FLAGS, ZIG_CC
 
     libs = [] if "windows" in target else ["-ldl", "-lm"]
-    return [*ZIG_CC, "-target", target, "-std=c99", "-O2", str(src_dir / "warmup.c"), "-o", str(out), *libs]
+    return [*ZIG_CC, "-target", target, *HOST_FLAGS, str(src_dir / "warmup.c"), "-o", str(out), *libs]
 
 
 def links(src_dir: Path) -> dict[str, list[str]]:
@@ -71,13 +71,14 @@ def links(src_dir: Path) -> dict[str, list[str]]:
 
 def _marker() -> Path:
     """The file that says zig's cache holds every target's libraries (zig, flags and targets hashed)."""
+    from native_support import HOST_FLAGS
     from qlqg.artefacts.native import CFLAGS
     from qlqg.cosim import zig_cc
 
     cache = Path(os.environ.get("ZIG_GLOBAL_CACHE_DIR") or zig_cc.cache_dir())
     # zig's libraries are keyed by the lib/ they are built from (zig_cc.lib_dir: a new tree, a new warm-up)
     lib = os.environ.get("ZIG_LIB_DIR") or str(zig_cc.lib_dir())
-    tag = hashlib.sha256("\0".join([version("ziglang"), lib, *CFLAGS, *targets(), *HOST_TARGETS]).encode()
+    tag = hashlib.sha256("\0".join([version("ziglang"), lib, *CFLAGS, *HOST_FLAGS, *targets(), *HOST_TARGETS]).encode()
                          ).hexdigest()[:16]
     return cache / f"qlqg-tests-warm-{tag}"
 

@@ -38,6 +38,7 @@ import subprocess
 import threading
 from pathlib import Path
 
+import controller_fmu
 import plant_fmu
 from plant_fmu.model import MAX_STEP_SIZE, SERVO_DEFAULTS, STUCK, StepError, StickSlipServo
 
@@ -49,8 +50,13 @@ __all__ = ["CPlant", "PLANT_CHOICES", "library", "make_plant"]
 PLANT_CHOICES = ("", "c", "bitwise", "python")
 
 _PLANT = Path(plant_fmu.__file__).resolve().parent      # the C model, one place
-_SOURCES = (Path(__file__).with_name("c_plant.c"), _PLANT / "plant_model.c", _PLANT / "flow.c")
-_HEADERS = (_PLANT / "plant_model.h", _PLANT / "flow.h")
+_CONTROLLER = Path(controller_fmu.__file__).resolve().parent
+# the controllers' C models and the loop that steps them with the plant (qlqg.cosim.c_loop) share
+# the library: the loop steps the CPlant's own plant_model
+_SOURCES = (Path(__file__).with_name("c_plant.c"), _PLANT / "plant_model.c", _PLANT / "flow.c",
+            Path(__file__).with_name("c_loop.c"), _CONTROLLER / "controller_model.c", _CONTROLLER / "pid_model.c")
+_HEADERS = (_PLANT / "plant_model.h", _PLANT / "flow.h", _CONTROLLER / "controller_model.h",
+            _CONTROLLER / "pid_model.h")
 _LOCK = threading.Lock()
 _LIB: dict = {}
 #: plant_step's statuses (plant_model.h) and the exceptions of StickSlipServo.step they mean.
@@ -80,7 +86,7 @@ def _load():
         return None
     key = b"".join(p.read_bytes() for p in (*_SOURCES, *_HEADERS))
     try:
-        lib = c_library.shared_library("c_plant", _SOURCES, ("-I" + str(_PLANT),), key)
+        lib = c_library.shared_library("c_plant", _SOURCES, ("-I" + str(_PLANT), "-I" + str(_CONTROLLER)), key)
     except (c_library.CompileError, OSError, subprocess.SubprocessError):
         return None
     d, p, size = ctypes.c_double, ctypes.c_void_p, ctypes.c_size_t

@@ -27,7 +27,9 @@ communication point), at ``t_j + h/2`` for ``"heun"`` (a step command jumps on t
 
 :func:`closed_loop` yields the loop after each step; :func:`record_loop` runs it and keeps
 a recording grid as a structured array ``time, r, y, u, x1..x4``, the controller's columns,
-``plant_mode``. NumPy and the standard library only (the FMPy master's path stays SciPy-free).
+``plant_mode``; a Jacobi or Heun loop of a C plant and a controller with a C twin (``c_model(state)``)
+it runs in C, the same coupling and records (:mod:`qlqg.cosim.c_loop`). NumPy and the standard
+library only (the FMPy master's path stays SciPy-free).
 """
 from __future__ import annotations
 
@@ -147,7 +149,15 @@ def record_loop(plant, controller, state, *, r: Callable[[float], float], h: flo
     u = controller.output(state) if u0 is None else u0
     plant.reset(x0, u, _held(tau_d, 0.0))
     names = ("time", "r", "y", "u", "x1", "x2", "x3", "x4", *columns, "plant_mode")
-    out = np.zeros(n_steps // record_every + 1, dtype=[(name, np.float64) for name in names])
+    dtype = [(name, np.float64) for name in names]
+    from .c_loop import record_in_c                   # both models' C twins, where they have them
+
+    out = record_in_c(plant, controller, state, u, r=r, tau_d=tau_d, h=h, n_steps=n_steps, coupling=coupling,
+                      time_of=time_of, record_every=record_every, dtype=dtype, columns=columns, values=values)
+    if out is not None:
+        return out
+    plant.reset(x0, u, _held(tau_d, 0.0))             # a C model refused: the loop again, in Python
+    out = np.zeros(n_steps // record_every + 1, dtype=dtype)
 
     def record(k, state, u):
         t, x = time_of(k), plant.x

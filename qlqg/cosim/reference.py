@@ -2,10 +2,11 @@
 
 The same model modules as the FMUs, no FMI and no second copy of the
 equations: the plant is :class:`plant_fmu.model.StickSlipServo` (exact
-stick-slip stepping, events located; stepped through its C twin,
-within rounding of it, :mod:`qlqg.cosim.c_plant`), the compensator
+stick-slip stepping, events located), the compensator
 :class:`controller_fmu.model.Compensator` (Eq. 37-38, exact piecewise-affine
-stepping). Both are advanced together by :func:`qlqg.cosim.closed_loop.record_loop`
+stepping), both stepped through their C twins, the native FMUs' models, within rounding
+of them (:mod:`qlqg.cosim.c_plant`, :mod:`qlqg.cosim.c_loop`; the Python models where no C
+library is available). Both are advanced together by :func:`qlqg.cosim.closed_loop.record_loop`
 on a fine internal step ``delta`` (default 1e-4 s, ten times finer than the
 co-simulation's h), and the signals that couple them, ``u = -G z`` and ``y = x1``,
 are coupled at second order (its ``"heun"`` coupling: a predictor step with
@@ -29,6 +30,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 
+from .c_loop import TwinnedCompensator
 from .c_plant import make_plant
 from .closed_loop import record_loop
 
@@ -175,7 +177,7 @@ def simulate_reference(design, controller: str = "qlqg", *, step_deg: float = 5.
     elif not callable(r):
         raise ValueError(f"r must be a function of time, got {r!r}")
 
-    comp = compensator_from_design(design, controller)
+    comp = TwinnedCompensator(compensator_from_design(design, controller), _design_dict(design), controller)
     n_sub = n_rec * m
     dt = stop_time / n_sub                          # = delta up to rounding; exact grid below
     plant = make_plant(_servo_parameters(design, plant_parameters))     # the C twin, bitwise

@@ -93,12 +93,30 @@ def _save(fig, path, rect=None, layout=True):
     from design.io import atomic_path
 
     try:
+        _lean_log_ticks(fig)
         if layout:
             fig.tight_layout(rect=rect)
         with atomic_path(path, suffix=".png") as tmp:   # savefig picks the format from the suffix
             fig.savefig(tmp, dpi=120)
     finally:
         _plt().close(fig)
+
+
+#: A log axis spanning more decades than this gets minor ticks at 2 and 5 of each decade only.
+LEAN_LOG_DECADES = 3.0
+
+
+def _lean_log_ticks(fig):
+    """Minor ticks (and grid lines) at 1-2-5 on each log axis of ``fig`` spanning more than
+    :data:`LEAN_LOG_DECADES`: matplotlib's 2..9 there are hundreds of tick artists per axis,
+    which took two thirds of the time a Bode figure took to lay out and write."""
+    from matplotlib.ticker import LogLocator
+
+    for ax in fig.axes:
+        for axis, lim in ((ax.xaxis, ax.get_xlim()), (ax.yaxis, ax.get_ylim())):
+            lo, hi = sorted(lim)
+            if axis.get_scale() == "log" and lo > 0 and np.log10(hi / lo) > LEAN_LOG_DECADES:
+                axis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
 
 
 def _as_design(d):

@@ -28,9 +28,9 @@ Experiments (:func:`comparison_study`), all on the design's stick-slip plant
   friction rather than the loop's lag (which grows with amplitude times frequency) can show;
 * friction mismatch: the steps with the plant's ``T_c`` at 0.7 and 1.3 times the designed one.
 
-The loops are the controllers' own models (the code that the pythonfmu FMUs run) and the
-plant's C twin (the native Plant.fmu's model, within rounding of the Python one:
-:mod:`qlqg.cosim.c_plant`), coupled as the co-simulation master couples the FMUs (:mod:`qlqg.cosim.closed_loop`'s
+The loops are the models of the native FMUs, the C twins of the controllers and of the plant
+(within rounding of the Python models the pythonfmu FMUs run: :mod:`qlqg.cosim.c_loop`,
+:mod:`qlqg.cosim.c_plant`; the Python models where no C library is available), coupled as the co-simulation master couples the FMUs (:mod:`qlqg.cosim.closed_loop`'s
 ``"jacobi"``): both inputs held over each communication step ``h = 1e-3 s`` on the exact grid
 ``t_k = k h``. Every run
 carries its ``status`` (:func:`qlqg.cosim.metrics.diverged`): a diverged run is a result called
@@ -77,10 +77,14 @@ class LoopResult:
 
 
 class _Compensator:
-    """A :class:`controller_fmu.model.Compensator` as ``step(state, r, y, h) -> (state, u)``."""
+    """A :class:`controller_fmu.model.Compensator` as ``step(state, r, y, h) -> (state, u)``, with
+    its C twin from zero (``c_model``: the closed-loop stepper then runs the loop in C)."""
 
-    def __init__(self, comp):
+    def __init__(self, comp, design=None, kind=None):
+        from qlqg.cosim.c_loop import TwinnedCompensator
+
         self.comp = comp
+        self._twin = None if design is None else TwinnedCompensator(comp, design, kind)
 
     def initial(self):
         return np.zeros(self.comp.n)
@@ -88,9 +92,13 @@ class _Compensator:
     def step(self, state, r, y, h):
         return self.comp.step(state, r, y, h)
 
+    def c_model(self, state):
+        return None if self._twin is None else self._twin.c_model(state)
+
 
 class _PID:
-    """A :class:`controller_fmu.pid.PID` as ``step(state, r, y, h) -> (state, u)``."""
+    """A :class:`controller_fmu.pid.PID` as ``step(state, r, y, h) -> (state, u)``, with its C twin
+    from zero (``c_model``)."""
 
     def __init__(self, pid):
         self.pid = pid
@@ -101,6 +109,11 @@ class _PID:
     def step(self, state, r, y, h):
         state, out = self.pid.step(state, r, y, h)
         return state, out[0]
+
+    def c_model(self, state):
+        from qlqg.cosim.c_loop import CPID
+
+        return None if any(state) else CPID(self.pid.p)
 
 
 def controllers(d, d_integral, pid_tuning):
@@ -120,10 +133,11 @@ def controllers(d, d_integral, pid_tuning):
     out = {}
     if d is not None:
         data = d.to_dict()
-        out["lqg"] = _Compensator(compensator_from_design(data, "lqg"))
-        out["qlqg"] = _Compensator(compensator_from_design(data, "qlqg"))
+        out["lqg"] = _Compensator(compensator_from_design(data, "lqg"), data, "lqg")
+        out["qlqg"] = _Compensator(compensator_from_design(data, "qlqg"), data, "qlqg")
     if d_integral is not None:
-        out["qlqg_integral"] = _Compensator(compensator_from_design(d_integral.to_dict(), "qlqg"))
+        data = d_integral.to_dict()
+        out["qlqg_integral"] = _Compensator(compensator_from_design(data, "qlqg"), data, "qlqg")
     if pid_tuning is not None:
         out["pid"] = _PID(pid_from_tuning(pid_tuning))
     return out
