@@ -62,7 +62,9 @@ def _ecos_binary(tmp_path):
 def test_ecos_program_runs_the_native_loop_without_python(native_dirs, tmp_path, build, which):
     ssp = native_dirs[build] / which
     exe = _ecos_binary(tmp_path)
-    env = {"LD_LIBRARY_PATH": str(tbb_lib_dir())}          # nothing else: no PYTHONHOME, PYTHONPATH, PATH
+    # nothing else: no PYTHONHOME, PYTHONPATH, PATH; TMPDIR, where ecos leaves each SSP it unpacks,
+    # is the test's own folder
+    env = {"LD_LIBRARY_PATH": str(tbb_lib_dir()), "TMPDIR": str(tmp_path)}
     p = subprocess.run([str(exe), "simulate", "--path", str(ssp), "--stopTime", repr(N * H),
                         "--stepSize", repr(H), "--parameterSet", "default", "--noParallel"],
                        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)

@@ -49,8 +49,11 @@ def run_engine(engine: str, ssp, out, h: float = 1e-3, n: int = 2000, signals=SI
 
     import numpy as np
 
+    # ecos unpacks every SSP into $TMPDIR/ecos_ssp_<uuid> and leaves it there: beside the results,
+    # in the test's own folder, which pytest removes (not 280 folders in /tmp)
+    env = dict(engine_env(), TMPDIR=str(Path(out).resolve().parent))
     p = subprocess.run([sys.executable, str(Path(__file__).resolve()), engine, str(ssp), repr(float(h)),
-                        str(int(n)), str(out), *signals], env=engine_env(), capture_output=True,
+                        str(int(n)), str(out), *signals], env=env, capture_output=True,
                        text=True, timeout=timeout)
     saved = f"[third_party_engines] {SAVED}" in p.stderr and Path(out).is_file()
     if p.returncode != 0:
