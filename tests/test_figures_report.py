@@ -225,3 +225,24 @@ def test_validation_hist_figure_title_fits_for_one_panel(tmp_path):
     fig.canvas.draw()
     box, page = fig._suptitle.get_window_extent(), fig.bbox
     assert box.x0 >= page.x0 and box.x1 <= page.x1, (box, page)
+
+
+def test_log_axes_over_many_decades_get_minor_ticks_at_2_and_5_only(tmp_path):
+    """figures._save: a log axis spanning more than LEAN_LOG_DECADES gets its minor ticks (and
+    grid) at 2 and 5 of each decade; a shorter log axis and a linear one keep matplotlib's."""
+    from qlqg.report.figures import LEAN_LOG_DECADES, _lean_log_ticks, _plt
+
+    plt = _plt()
+    fig, (wide, narrow) = plt.subplots(2, 1, figsize=(8, 8))       # Bode-figure widths
+    wide.loglog([1e-2, 1e4], [1.0, 10.0])
+    narrow.semilogx([1.0, 10 ** (LEAN_LOG_DECADES - 0.5)], [0.0, 1.0])
+    _lean_log_ticks(fig)
+    minor = wide.xaxis.get_minorticklocs()
+    lo, hi = wide.get_xlim()
+    in_view = minor[(minor >= lo) & (minor <= hi)]
+    mantissas = {round(float(v / 10 ** np.floor(np.log10(v))), 6) for v in in_view}
+    assert mantissas == {2.0, 5.0}
+    assert len(in_view) >= 2 * 6                   # two per decade over the six decades shown
+    assert {round(float(v / 10 ** np.floor(np.log10(v))), 6) for v in narrow.xaxis.get_minorticklocs()
+            if narrow.get_xlim()[0] <= v <= narrow.get_xlim()[1]} >= {2.0, 3.0, 5.0, 9.0}
+    plt.close(fig)
