@@ -134,3 +134,21 @@ def test_c_models_refuse_bad_data_with_its_name():
             raise ValueError("bad")
 
     assert c_loop._c_model(Refusing(), np.zeros(4)) is None
+
+
+def test_the_comparison_says_which_models_its_loops_stepped(monkeypatch):
+    """Section 7's sentence is the study's own record (settings["models"]): the C twins where the
+    stepper runs the loops in C, the Python models with QLQG_PLANT=python."""
+    from qlqg.report.comparison import comparison_lines
+
+    d = design.design(specs=False)
+
+    def said():
+        data = comparison.comparison_study(d, None, None, left_out={"qlqg_integral": "not asked", "pid": "not asked"})
+        return data["settings"]["models"], next(ln for ln in comparison_lines(data) if "Each loop couples" in ln)
+
+    models, line = said()
+    assert models == "c" and "the C twins of the controller's and the plant's" in line
+    monkeypatch.setenv("QLQG_PLANT", "python")
+    models, line = said()
+    assert models == "python" and "Python models" in line and "C twins" not in line

@@ -25,7 +25,7 @@ import numpy as np
 
 from . import c_plant
 
-__all__ = ["CCompensator", "CPID", "TwinnedCompensator", "record_in_c"]
+__all__ = ["CCompensator", "CPID", "TwinnedCompensator", "available", "record_in_c"]
 
 _COMPENSATOR, _PID = 0, 1           # c_loop.c's controller kinds
 _COUPLINGS = {"jacobi": 0, "heun": 1}   # ... and couplings (gauss-seidel: the Python loop)
@@ -52,6 +52,14 @@ def _lib():
                                ctypes.c_char_p, size]
     lib._c_loop_ready = True
     return lib
+
+
+def available():
+    """Whether the closed-loop stepper runs loops in C here: the C library loads and ``QLQG_PLANT``
+    asks for every step in C (``bitwise`` and ``python`` keep the Python loop)."""
+    import os
+
+    return os.environ.get("QLQG_PLANT", "") in ("", "c") and _lib() is not None
 
 
 def _doubles(values):

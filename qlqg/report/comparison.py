@@ -28,6 +28,14 @@ _STYLE = {"lqg": ("tab:blue", "--"), "qlqg": ("tab:orange", "-"), "qlqg_integral
           "pid": ("tab:red", ":")}
 
 
+def _models_words(settings):
+    """What the loops stepped (the study's ``settings["models"]``; a study of before it says nothing)."""
+    return {"c": "the native FMUs' models, the C twins of the controller's and the plant's (within rounding "
+                 "of the Python models the pythonfmu FMUs run)",
+            "python": "the controller's and the plant's Python models (the code the pythonfmu FMUs run)"}.get(
+        settings.get("models"), "the controller's and the plant's models")
+
+
 def _keys(data):
     return [k for k in _ORDER if k in data["steps"]]
 
@@ -397,7 +405,7 @@ def comparison_lines(data, figures=None, base=None, limit_cycle=None):
          "the plant augmented with an integrator of its measured output, the TFL's target loop (s + w_I)/s^2, "
          "a command prefilter), and the practitioner's PID with Coulomb friction feed-forward "
          "(`design.pid`, tuned to the QLQG/LTR loop's crossover). "
-         "Each loop couples the controller's and the plant's own models (the code the pythonfmu FMUs run) "
+         f"Each loop couples {_models_words(st)} "
          f"as the master couples the FMUs: Jacobi, inputs held over h = {st['h_s']:g} s. A run that diverged "
          "(`qlqg.cosim.metrics`) says \"diverged\" in every cell and sentence.", "",
          "Where the integrator goes: on the tracking-error side. LQG/LTR practice puts it at the plant "

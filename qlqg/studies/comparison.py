@@ -43,6 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from qlqg.cosim.c_loop import available as c_loop_available
 from qlqg.cosim.c_plant import make_plant
 from qlqg.cosim.closed_loop import record_loop
 
@@ -356,7 +357,9 @@ def comparison_study(d, d_integral, pid_tuning, *, progress=None, left_out=None)
            "settings": {"h_s": H_STEP, "step_time_s": STEP_TIME, "disturbance": {
                "deg": DIST_DEG, "tau_d_Nm": DIST_FACTOR * T_c, "t_s": DIST_TIME, "stop_s": DIST_STOP},
                "sine": {"deg": SINE_DEG, "hz": SINE_HZ, "stop_s": SINE_STOP}, "mismatch": list(MISMATCH),
-               "oscillation_reversals": OSCILLATION_REVERSALS}}
+               "oscillation_reversals": OSCILLATION_REVERSALS,
+               # which models the loops step: the native FMUs' C twins, or the Python models
+               "models": "c" if c_loop_available() else "python"}}
     if d_integral is not None:
         out["integral"] = {"prefilter_rad_s": p_f, "zero_rad_s": float(d_integral.integral["zero_rad_s"])}
     for key, c in ctrl.items():
