@@ -117,7 +117,7 @@ def _start_design(plant, design_file, progress):
 
 def run(out_dir: str | os.PathLike = Path("build"), *,
         progress: Callable[[str], None] | None = print,
-        step_size: float = 1e-3, stop_time: float = 2.0, algorithm: str = "jacobi",
+        step_size: float = 1e-3, stop_time: float | None = None, algorithm: str = "jacobi",
         plant: str | os.PathLike | None = None,
         design_file: str | os.PathLike | None = None,
         skip: tuple[str, ...] | list[str] = (), encoder_counts: int | None = None) -> RunSummary:
@@ -140,7 +140,9 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
     progress : callable or None
         Receives the progress lines (default: ``print``).
     step_size, stop_time, algorithm
-        Co-simulation settings of the experiments (paper: 2 s).
+        Co-simulation settings of the experiments; ``stop_time`` default: sized to the servo
+        (:func:`qlqg.studies.experiments.experiment_horizon`: the paper's 2 s, or 10 / the loop's
+        crossover where that is longer).
     skip : sequence of str
         Side studies to leave out of section 6 of the report: ``"psi"``, ``"montecarlo"``,
         ``"rho-trade"``, and ``"compare"`` (section 7), ``"sampled"`` (section 8)
@@ -291,8 +293,13 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
 
     design_path = _write_design(d, staging, out_dir, t0, timings, progress)
     artefacts = _build_stage(design_path, staging, out_dir, timings, progress)
+    if stop_time is None:                       # the horizon sized to the servo, and why
+        from qlqg.studies.experiments import experiment_horizon
+        stop_time, horizon = experiment_horizon(d)
+    else:
+        horizon = "as asked"
     experiments, fmus = _cosim_stage(d, staging, timings, progress, step_size=step_size, stop_time=stop_time,
-                                     algorithm=algorithm)
+                                     algorithm=algorithm, horizon=horizon)
     reference, method = _check_stage(d, experiments, staging, out_dir, skip, timings, progress)
     t0 = time.perf_counter()
     comparison, comparison_figures = _side_study("compare", skip, method, progress, (None, {}),
@@ -314,7 +321,8 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
     t0 = time.perf_counter()
     timings["total_before_report"] = time.perf_counter() - t_all
     report = write_report(d, experiments, staging / "report.md", figures=figures, timings=timings,
-                          settings={"step_size": step_size, "stop_time": stop_time, "algorithm": algorithm,
+                          settings={"step_size": step_size, "stop_time": stop_time, "horizon": horizon,
+                                    "algorithm": algorithm,
                                     "source": source, "plant_fmu": artefacts.get("Plant.fmu"), "fmus": fmus},
                           reference=reference, method=method, comparison=comparison,
                           comparison_figures=comparison_figures, sampled=sampled, sampled_figure=sampled_figure)
@@ -359,13 +367,13 @@ def _build_stage(design_path, staging, out_dir, timings, progress):
     return artefacts
 
 
-def _cosim_stage(d, staging, timings, progress, *, step_size, stop_time, algorithm):
+def _cosim_stage(d, staging, timings, progress, *, step_size, stop_time, algorithm, horizon):
     """The paper's step experiments, co-simulated with the built FMUs: ``(experiments, kind of FMUs)``."""
     from qlqg.studies.experiments import experiment_fmus, run_experiments
 
     kinds = "LQG/LTR + integral, QLQG/LTR + integral" if d.integral is not None else "LQG/LTR, QLQG/LTR"
     folder, fmus = experiment_fmus(staging)
-    _say(progress, f"[3/6] co-simulate: steps of 0.5, 5, 50 deg x ({kinds}), {stop_time:g} s, "
+    _say(progress, f"[3/6] co-simulate: steps of 0.5, 5, 50 deg x ({kinds}), {stop_time:g} s ({horizon}), "
                    f"h = {step_size:g} s, {algorithm}, {fmus} FMUs")
     t0 = time.perf_counter()
     experiments = run_experiments(folder, stop_time=stop_time, step_size=step_size, algorithm=algorithm,

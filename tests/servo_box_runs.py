@@ -59,10 +59,14 @@ def check_run_is_honest(name, tmp_path, capsys):
     d = design.read_design(out / "design.json")
     assert d.plant.parameters == {**design.plant.SERVO_DEFAULTS, **RUN_CORPUS[name]["plant"]}
     assert len(list((out / "experiments").glob("*.csv"))) == 6
+    from qlqg.studies.experiments import experiment_horizon
+    T, why = experiment_horizon(d)                           # the horizon sized to the servo, said
+    assert f"{T:g} s ({why})" in report and f"1 - y({T:g} s)/r" in report
     for csv in (out / "experiments").glob("*.csv"):          # nothing diverged, by the data itself
         data = np.genfromtxt(csv, delimiter=",", names=True)
         from qlqg.cosim.metrics import diverged
         assert not diverged(data["r"], data["y"]), csv.name
+        assert abs(data["time"][-1] - T) < 1e-9, csv.name
     head = report.split("## 0.")[0]
     assert "failed" not in head and "diverged" not in head.lower(), head
     big = [v for v in _percentages(report) if abs(v) > ABSURD_PCT]

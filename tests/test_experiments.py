@@ -164,3 +164,21 @@ def test_qlqg_runs_experiments_take_the_native_twins_within_rounding_of_the_pyth
         assert {k: v for k, v in c.metrics.items() if k not in numbers} == \
             {k: v for k, v in py.metrics.items() if k not in numbers}, py.name       # status
         assert {k: c.metrics[k] for k in numbers} == pytest.approx(numbers, rel=1e-6, abs=1e-9, nan_ok=True)
+
+
+def test_the_experiments_horizon_is_sized_to_the_servo():
+    """experiment_horizon: the paper's 2 s for its servo (crossover 9.2 rad/s); 10 / w_c, rounded up
+    to 0.1 s, for a slow servo of the box (draw0: w_c = 1.8 rad/s), with the reason named."""
+    import math
+
+    import design
+    from design.pid import loop_crossover
+    from qlqg.studies.experiments import experiment_horizon
+
+    assert experiment_horizon(design.design(specs=False)) == (2.0, "the paper's")
+    slow = design.design(design.servo_plant(J_m=0.000124, B_m=3.71e-06, N_G=8.21, K_G=12300.0, J_L=5.31,
+                                            T_c=0.888))      # specs: the loop's own crossover
+    w_c = loop_crossover(slow)
+    T, why = experiment_horizon(slow)
+    assert w_c < 2.0 and 10.0 / w_c <= T < 10.0 / w_c + 0.1 and math.isclose(10 * T, round(10 * T))
+    assert why == f"10 / the loop's crossover {w_c:.3g} rad/s, above the paper's 2 s"

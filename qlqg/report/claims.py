@@ -289,7 +289,7 @@ def _within_band(exps, ss, e_max) -> str:
 def steady_state_row(q, e_max=None, integral=False) -> str:
     """"QLQG/LTR: no steady-state error for any constant input": every step at rest within the bar."""
     claim = "QLQG/LTR: no steady-state error for any constant input"
-    tol = f"abs(1 - y(2 s)/r) < {100 * BAR:g} % at every step"
+    tol = f"abs(1 - y({_t_end(q[0]) if q else 2.0:g} s)/r) < {100 * BAR:g} % at every step"
     bad, ss = _steady_state_errors(claim, q, tol, integral)
     if bad:
         return bad
@@ -322,7 +322,7 @@ def settling_row(q, integral=False) -> str:
 def lqg_error_row(l, integral=False) -> str:
     """"LQG/LTR: a steady-state error for constant inputs", judged on the steps at rest (stuck ones too)."""
     claim = "LQG/LTR: a steady-state error for constant inputs"
-    tol = f"abs(1 - y(2 s)/r) >= {100 * BAR:g} % at some step at rest"
+    tol = f"abs(1 - y({_t_end(l[0]) if l else 2.0:g} s)/r) >= {100 * BAR:g} % at some step at rest"
     bad, ss = _steady_state_errors(claim, l, tol, integral)
     if bad:
         return bad

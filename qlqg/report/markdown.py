@@ -273,7 +273,7 @@ def _specs_lines(d, wc_tfl) -> list[str]:
 # --------------------------------------------------------------------------- experiments
 def _metrics_table(experiments, integral=False) -> list[str]:
     """Section 2's table of step metrics; a diverged run's cells say "diverged"."""
-    L = ["| compensator | step | overshoot [%] | 2 % settling [s] | steady-state error 1 - y(2 s)/r [%] | "
+    L = [f"| compensator | step | overshoot [%] | 2 % settling [s] | steady-state error 1 - {_y_end(experiments)}/r [%] | "
          "10-90 % rise [s] | settling to own final value [s] |",
          "|---|---|---|---|---|---|---|"]
     for e in experiments:
@@ -306,7 +306,8 @@ def _claims_lines(experiments, d=None) -> list[str]:
                  f"| {claim} | {', '.join('not settled' if math.isnan(s) else f'{s:.3f}' for s in st)} s "
                  f"({', '.join(f'{e.amplitude_deg:g}' for e in q)} deg) | {tol} | {_mark(ok)} |")
         L.append(overshoot_row("QLQG/LTR: no overshoot for any input", q, band.get("qlqg", {}).get("e_max_rad")))
-        claim, tol = "QLQG/LTR: no steady-state error for any constant input", f"abs(1 - y(2 s)/r) < {100 * BAR:g} %"
+        claim = "QLQG/LTR: no steady-state error for any constant input"
+        tol = f"abs(1 - {_y_end(experiments)}/r) < {100 * BAR:g} %"
         bad = _diverged_row(claim, q, tol, False)
         if bad is None:
             ss = [e.metrics["steady_state_error"] for e in q]
@@ -316,7 +317,7 @@ def _claims_lines(experiments, d=None) -> list[str]:
         L.append(spread_row(q))
     if l:
         claim = "LQG/LTR: steady-state error of about 0.2 for any constant input"
-        tol = "abs(1 - y(2 s)/r - 0.2) <= 0.1 at every step"
+        tol = f"abs(1 - {_y_end(experiments)}/r - 0.2) <= 0.1 at every step"
         bad = _diverged_row(claim, l, tol, False)
         if bad is None:
             ss = [e.metrics["steady_state_error"] for e in l]
@@ -347,7 +348,7 @@ def _deadband_lines(band, q, l, verdict) -> list[str]:
          "modeled as a linear viscous torque 1 x z2, whatever the input); for QLQG/LTR the slope of "
          "its IRIDF function f at zero speed.", "",
          "| compensator | friction model slope at 0 [N.m.s/rad] | K(0) [N.m/rad] | dead band e_max [deg] | "
-         "measured abs(r - y(2 s)) [deg] |", "|---|---|---|---|---|"]
+         f"measured abs(r - {_y_end(q or l)}) [deg] |", "|---|---|---|---|---|"]
     for key, exps in (("lqg", l), ("qlqg", q)):
         if key not in band or not exps:
             continue
@@ -517,6 +518,21 @@ def dropped_lines(d) -> list[str]:
     return L + [""]
 
 
+def _horizon_words(settings) -> str:
+    """The experiments' horizon, with why it is that long (``settings["horizon"]``, from
+    :func:`qlqg.studies.experiments.experiment_horizon`, or "as asked")."""
+    T = float(settings.get("stop_time", 2.0))
+    why = settings.get("horizon")
+    return f"{T:g} s" + (f" ({why})" if why else "")
+
+
+def _y_end(experiments) -> str:
+    """``"y(T s)"`` of the experiments' last sample (the paper's ``y(2 s)`` for its 2 s runs)."""
+    from qlqg.report.claims import _t_end
+
+    return f"y({_t_end(experiments[0]) if experiments else 2.0:g} s)"
+
+
 def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] | None = None,
                   timings: Mapping[str, float] | None = None, settings: Mapping | None = None,
                   reference: Mapping[str, float] | None = None, base: Path | None = None,
@@ -544,10 +560,11 @@ def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] 
     L += report_plant.plant_lines(d, source=settings.get("source"), plant_fmu=settings.get("plant_fmu"))
     L += _design_section(d) if paper_servo else report_plant.design_lines(d)
     L += dropped_lines(d)
+    t_end = float(settings.get("stop_time", 2.0))
     L += ["## 2. Step responses (Fig. 8, Fig. 13)", "",
           f"Co-simulation of the built FMUs ({_experiment_ssps(settings.get('fmus'))}) by `qlqg.cosim.master`: "
           f"communication step h = {settings.get('step_size', 1e-3):g} s, "
-          f"{settings.get('algorithm', 'jacobi')} coupling, {settings.get('stop_time', 2.0):g} s, step command "
+          f"{settings.get('algorithm', 'jacobi')} coupling, {_horizon_words(settings)}, step command "
           f"at t = 0, plant at rest. The paper does not state the step amplitudes of Fig. 8 and 13; the "
           f"experiments use 0.5, 5 and 50 deg, the ends and the middle of its operating range "
           f"0.5 deg < r < 50 deg (section 5).", "",
@@ -555,10 +572,10 @@ def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] 
           "`step_info` on the data with the final value fixed to the command, `final_output=1`):", "",
           "* overshoot: 100 max(0, max_t y/r - 1) %;",
           f"* 2 % settling time: the first time after which |y/r - 1| < {SETTLING_THRESHOLD:g} for the rest of "
-          "the run; \"not settled\" if the response is outside the band at 2 s;",
-          "* steady-state error: 1 - y(2 s)/r;",
+          f"the run; \"not settled\" if the response is outside the band at {t_end:g} s;",
+          f"* steady-state error: 1 - y({t_end:g} s)/r;",
           "* 10-90 % rise time (with respect to the command; n/a if 0.9 is never reached);",
-          "* settling to own final value: the 2 % settling time relative to y(2 s)/r instead of 1, which "
+          f"* settling to own final value: the 2 % settling time relative to y({t_end:g} s)/r instead of 1, which "
           "shows how fast a response with a steady-state error comes to rest;",
           f"* stuck: a response that never leaves zero (max_t |y/r| < {SETTLING_THRESHOLD:g}, inside the "
           "settling band around its start): the load never moves, and no verdict on its speed or "

@@ -2,8 +2,10 @@
 
 Six experiments: steps of 0.5, 5 and 50 degrees (the paper's operating range
 0.5 deg < r < 50 deg, section 5) with each compensator, LQG/LTR
-(``ServoLoopLQG.ssp``) and QLQG/LTR (``ServoLoop.ssp``), 2 s each,
-co-simulated by :mod:`qlqg.cosim.master` on the built artefacts.
+(``ServoLoopLQG.ssp``) and QLQG/LTR (``ServoLoop.ssp``), co-simulated by
+:mod:`qlqg.cosim.master` on the built artefacts over a horizon sized to the servo
+(:func:`experiment_horizon`: the paper's 2 s, or 10 time constants of the loop's crossover where
+that is longer).
 
 Step metrics: :mod:`qlqg.cosim.metrics` (:func:`qlqg.cosim.metrics.step_metrics`).
 """
@@ -29,6 +31,7 @@ __all__ = [
     "run_experiments",
     "step_check",
     "experiment_fmus",
+    "experiment_horizon",
     "native_twins",
     "SETTLING_THRESHOLD",
 ]
@@ -38,6 +41,33 @@ AMPLITUDES_DEG = (0.5, 5.0, 50.0)
 
 #: Controller key -> (label, compensator FMU, SSP system) as written by ``qlqg build``, LQG/LTR first.
 CONTROLLERS = {key: COMPENSATORS[key] for key in ("lqg", "qlqg")}
+
+#: The shortest horizon of the step experiments [s] (the paper's, section 4).
+MIN_HORIZON_S = 2.0
+#: Time constants of the loop's gain crossover a step experiment lasts at least (10 / w_c).
+HORIZON_CROSSOVER_TIMES = 10.0
+
+
+def experiment_horizon(d) -> tuple[float, str]:
+    """How long a step experiment of design ``d`` runs, and why: ``(T, reason)``.
+
+    ``T = max(2 s, 10 / w_c)`` with ``w_c`` the gain crossover of the design's QLQG/LTR loop
+    (:func:`design.pid.loop_crossover`), rounded up to 0.1 s: long enough for a slow servo's
+    loop to settle and be judged (its 2 % settling takes a few ``1 / w_c``), the paper's 2 s for
+    the paper's servo (w_c = 9.2 rad/s). A crossover that cannot be found keeps 2 s.
+    """
+    from design.pid import loop_crossover
+
+    try:
+        w_c = float(loop_crossover(d))
+    except (ValueError, ArithmeticError, RuntimeError):
+        w_c = math.nan
+    if not (math.isfinite(w_c) and w_c > 0.0) or HORIZON_CROSSOVER_TIMES / w_c <= MIN_HORIZON_S:
+        why = ("the paper's" if math.isfinite(w_c) and w_c > 0.0 else "the paper's (no crossover found)")
+        return MIN_HORIZON_S, why
+    T = math.ceil(round(10.0 * HORIZON_CROSSOVER_TIMES / w_c, 9)) / 10.0
+    return T, f"10 / the loop's crossover {w_c:.3g} rad/s, above the paper's 2 s"
+
 
 @dataclass
 class Experiment:
