@@ -310,7 +310,7 @@ def _case_runs(par, fns, TS, delay, q, amplitudes_deg, hold, kind="qlqg"):
     first 2 s per amplitude (a diverged one: :func:`qlqg.cosim.metrics.diverged_metrics`), ``rest`` the
     :func:`rest_state` of the smallest step's 3 s run and the load's peak to peak there [rad]
     (``rest_peak_to_peak``; NaN, and ``at_rest`` False, when that run diverged)."""
-    from qlqg.cosim.metrics import DIVERGED, diverged_metrics, step_metrics
+    from qlqg.cosim.metrics import step_metrics
     from qlqg.studies.sampled_loop import loop_run
 
     runs, rest = {}, {"at_rest": False, "ripple": math.nan, "rest_peak_to_peak": math.nan, "diverged": True}
@@ -347,8 +347,6 @@ def _judge_runs(judge, kind, runs):
 
 
 def _status(metrics):
-    from qlqg.cosim.metrics import DIVERGED
-
     return DIVERGED if any(m.get("status") == DIVERGED for m in metrics.values()) else "ok"
 
 
