@@ -464,6 +464,11 @@ def test_qlqg_sweep_cli_exits_1_when_a_case_failed(built, tmp_path, dask_cli_clu
     assert "2 of 2 cases failed" in capsys.readouterr().err
 
 
+#: Amplitudes of the interrupted sweep: 2 controllers x 4 = 8 pythonfmu cases on 2 workers, enough
+#: to be interrupted after the first and to leave some for the resume (the suite's time: 12 took 25 s).
+_AMPLITUDES = 4
+
+
 def _interrupt_sweep(tmp_path, sig, to_group, bar=False):
     import os
     import signal
@@ -473,7 +478,7 @@ def _interrupt_sweep(tmp_path, sig, to_group, bar=False):
 
     out = tmp_path / "i.csv"
     argv = [sys.executable, "-m", "qlqg.cli", "sweep", "--build", str(_BUILT[0]), "--workers", "2",
-            "--amplitudes-deg", ",".join(str(a) for a in range(1, 7)), "--out", str(out),
+            "--amplitudes-deg", ",".join(str(a) for a in range(1, 1 + _AMPLITUDES)), "--out", str(out),
             "--no-figures", "--fmus", "python", *([] if bar else ["--no-progress"])]   # native: over too soon
     env = dict(os.environ, MPLBACKEND="Agg")
     p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -509,15 +514,16 @@ def test_interrupting_qlqg_sweep_prints_one_line_and_leaves_nothing(built, tmp_p
     assert len(lines) == 1, err                                                         # no tracebacks
     assert "leaked" not in err and "Traceback" not in err
     n_done = len(read_results(out))
-    said = re.search(r"; (\d+) of 12 cases are saved in (\S+); run the same command again", lines[0])
+    n_cases = 2 * _AMPLITUDES
+    said = re.search(rf"; (\d+) of {n_cases} cases are saved in (\S+); run the same command again", lines[0])
     assert said and int(said.group(1)) == n_done and said.group(2) == str(out), (lines[0], n_done)
-    assert 1 <= n_done < 12
+    assert 1 <= n_done < n_cases
     if sig_name == "SIGTERM":
         return                  # resuming after an interrupt: once is enough (the suite's time)
     # resuming runs only the rest
     p = subprocess.run(argv, capture_output=True, text=True, env=env, timeout=300)
     assert p.returncode == 0, p.stderr
-    assert f"{n_done} already done" in p.stdout and len(read_results(out)) == 12
+    assert f"{n_done} already done" in p.stdout and len(read_results(out)) == n_cases
 
 
 def _mc_table(tmp_path, n_samples, designs=("d0",)):
