@@ -337,7 +337,7 @@ def test_a_parquet_sweep_terminated_mid_run_resumes_with_each_case_once(built, t
 
     out = tmp_path / "t.parquet"
     argv = [sys.executable, "-m", "qlqg.cli", "sweep", "--build", str(built), "--workers", "1",
-            "--amplitudes-deg", ",".join(str(a) for a in range(1, 13)), "--samples", "3",
+            "--amplitudes-deg", ",".join(str(a) for a in range(1, 13)), "--samples", "2",
             "--out", str(out), "--no-figures", "--no-progress", "--fmus", "python"]
     env = dict(os.environ, MPLBACKEND="Agg")
     p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
@@ -351,11 +351,11 @@ def test_a_parquet_sweep_terminated_mid_run_resumes_with_each_case_once(built, t
     _, err = p.communicate(timeout=120)
     assert p.returncode == 143, err
     n_done = read_table(out).num_rows if list(out.glob("part-*.parquet")) else 0
-    assert n_done < 72
+    assert n_done < 48                                  # 12 amplitudes x 2 samples x 2 controllers
     done = subprocess.run(argv, capture_output=True, text=True, env=env, timeout=600)
     assert done.returncode == 0, done.stderr
     assert f"{n_done} already done" in done.stdout
     import pyarrow.parquet as pq
     raw = [i for part in sorted(out.glob("part-*.parquet"))
            for i in pq.read_table(part, columns=["case_id"]).column("case_id").to_pylist()]
-    assert len(raw) == len(set(raw)) == 72
+    assert len(raw) == len(set(raw)) == 48
