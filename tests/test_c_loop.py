@@ -36,11 +36,10 @@ def controllers():
     return out
 
 
-def _runs(ctrl, params, monkeypatch, in_c):
-    """A 5 deg step with a load disturbance from 1 s, and a 50 deg step, in C or in Python;
-    asserts that the C loop ran (or did not)."""
-    used = []
-    real = c_loop.record_in_c
+def _in_c_or_python(monkeypatch, in_c):
+    """record_loop's C path as it is (``in_c``) or turned off; returns the list of whether each
+    loop since ran in C."""
+    used, real = [], c_loop.record_in_c
 
     def spy(*args, **kwargs):
         out = real(*args, **kwargs) if in_c else None
@@ -48,6 +47,13 @@ def _runs(ctrl, params, monkeypatch, in_c):
         return out
 
     monkeypatch.setattr(c_loop, "record_in_c", spy)
+    return used
+
+
+def _runs(ctrl, params, monkeypatch, in_c):
+    """A 5 deg step with a load disturbance from 1 s, and a 50 deg step, in C or in Python;
+    asserts that the C loop ran (or did not)."""
+    used = _in_c_or_python(monkeypatch, in_c)
     tau = 2.0 * params["T_c"]
     runs = [comparison.simulate_loop(ctrl, params, lambda t: math.radians(5.0), 2.0,
                                      tau_d=lambda t: tau if t >= 1.0 else 0.0),
@@ -83,19 +89,13 @@ def test_the_reference_in_c_is_the_python_reference_within_rounding(controllers,
 
     data = controllers[servo][3 if kind == "integral" else 2]
     controller = "qlqg" if kind == "integral" else kind
-    real, used = c_loop.record_in_c, []
-
     def run(in_c):
-        def spy(*args, **kwargs):
-            out = real(*args, **kwargs) if in_c else None
-            used.append(out is not None)
-            return out
-
-        monkeypatch.setattr(c_loop, "record_in_c", spy)
-        return simulate_reference(data, controller, step_deg=5.0, stop_time=0.4).data
+        used = _in_c_or_python(monkeypatch, in_c)
+        out = simulate_reference(data, controller, step_deg=5.0, stop_time=0.4).data
+        assert used == [in_c]
+        return out
 
     c, py = run(True), run(False)
-    assert used == [True, False]
     assert c.dtype == py.dtype and len(c) == len(py) == 401
     assert np.array_equal(c["plant_mode"], py["plant_mode"]) and np.array_equal(c["time"], py["time"])
     for name in py.dtype.names:

@@ -369,9 +369,6 @@ def test_linux64_binary_needs_no_python(build_dir, tmp_path):
         assert exported and all(f.startswith("fmi2") for f in exported), exported
 
 
-def _host(cc, src_dir, out, target=None):
-    return link_host(HERE / "fmi_host.c", src_dir, out, target, cc)
-
 
 def _fmpy_reference(unzipped, steps=1000):
     s = Slave(unzipped, "native", "Plant")
@@ -389,7 +386,8 @@ def test_c_host_runs_the_linux64_binary(build_dir, unzipped, tmp_path, compiler)
     if cc is None:
         pytest.skip("no system C compiler (cc, gcc, clang) on PATH")
     lib, src = _native_binary(build_dir, "Plant", "linux64", tmp_path)
-    host = _host(cc, src, tmp_path / "host", "x86_64-linux-gnu.2.17" if compiler == "zig" else None)
+    host = link_host(HERE / "fmi_host.c", src, tmp_path / "host", "x86_64-linux-gnu.2.17" if compiler == "zig" else None,
+                     cc)
     expected, vr = _fmpy_reference(unzipped)
     md = unzipped["native", "Plant"][0]
     res = subprocess.run([str(host), str(lib), md.guid, str(vr["u"]), str(vr["theta_L"]), "1000"],
@@ -405,7 +403,7 @@ def test_wine_runs_the_win64_binary(build_dir, unzipped, tmp_path):
     if wine is None:
         pytest.skip("wine is not installed: the win64 binary is built and exported-symbol checked only")
     lib, src = _native_binary(build_dir, "Plant", "win64", tmp_path)
-    host = _host(ZIG_CC, src, tmp_path / "host.exe", "x86_64-windows-gnu")
+    host = link_host(HERE / "fmi_host.c", src, tmp_path / "host.exe", "x86_64-windows-gnu")
     expected, vr = _fmpy_reference(unzipped)
     md = unzipped["native", "Plant"][0]
     res = subprocess.run([wine, str(host), str(lib), md.guid, str(vr["u"]), str(vr["theta_L"]), "1000"],

@@ -42,16 +42,15 @@ static int controller_step(int kind, void *ctrl, double r, double y, double h, d
     return 0;
 }
 
-/* The controller's state as the Python loop carries it: the compensator's z, the PID's x. */
-static int controller_state(int kind, const void *ctrl, double *out)
+/* The controller's state as the Python loop carries it: the compensator's z (n entries), the PID's x (3). */
+static void controller_state(int kind, const void *ctrl, double *out)
 {
     if (kind == C_LOOP_COMPENSATOR) {
         const ctrl_model *c = (const ctrl_model *)ctrl;
         memcpy(out, c->s.z, sizeof(double) * (size_t)c->n);
-        return c->n;
+    } else {
+        memcpy(out, ((const pid_model *)ctrl)->s.x, sizeof(double) * 3);
     }
-    memcpy(out, ((const pid_model *)ctrl)->s.x, sizeof(double) * 3);
-    return 3;
 }
 
 /* closed_loop._heun: the predictor on a copy of the plant and from the controller's state,
@@ -89,19 +88,18 @@ static void record(const plant_model *p, int kind, const void *ctrl, double uk, 
  * Records every `every`-th step, k = 0..n/every (the states at t = k every h): x[4 k + i]
  * (x1..x4), u[k] (the controller's output, u[0] = u0), mode[k] and, with nz > 0, the
  * controller's state z[nz k + i]. Returns 0, or the failing model's status with its reason in
- * msg (*done: the steps taken), C_LOOP_NO_MEMORY, or C_LOOP_BAD_CALL (heun with a PID). */
+ * msg (the records then stop), C_LOOP_NO_MEMORY, or C_LOOP_BAD_CALL (heun with a PID). */
 int c_loop_run(plant_model *p, int kind, void *ctrl, int coupling, double u0, int n, double h, int every,
-               const double *r, const double *tau, double *x, double *u, int *mode, double *z, int nz, int *done,
+               const double *r, const double *tau, double *x, double *u, int *mode, double *z, int nz,
                char *msg, size_t len)
 {
-    *done = 0;
     if (every < 1 || (coupling == C_LOOP_HEUN && kind != C_LOOP_COMPENSATOR)) return C_LOOP_BAD_CALL;
     plant_model *probe = coupling == C_LOOP_HEUN ? malloc(sizeof *probe) : NULL;
     if (coupling == C_LOOP_HEUN && !probe) return C_LOOP_NO_MEMORY;
     double uk = u0;
     int rc = 0;
     record(p, kind, ctrl, uk, 0, x, u, mode, z, nz);
-    for (int j = 0; j < n && !rc; j++) {
+    for (int j = 0; j < n; j++) {
         if (coupling == C_LOOP_HEUN) {
             rc = heun_step(p, probe, (ctrl_model *)ctrl, &uk, r[j], tau[j], h, msg, len);
         } else {
@@ -110,7 +108,6 @@ int c_loop_run(plant_model *p, int kind, void *ctrl, int coupling, double u0, in
             if (!rc) rc = controller_step(kind, ctrl, r[j], y, h, &uk, msg, len);
         }
         if (rc) break;
-        *done = j + 1;
         if ((j + 1) % every == 0) record(p, kind, ctrl, uk, (j + 1) / every, x, u, mode, z, nz);
     }
     free(probe);

@@ -48,7 +48,7 @@ def _lib():
     lib.pid_init.restype, lib.pid_init.argtypes = i, [p, pd, ctypes.c_char_p, size]
     lib.ctrl_n.restype, lib.ctrl_n.argtypes = i, [p]
     lib.c_loop_run.restype = i
-    lib.c_loop_run.argtypes = [p, i, p, i, d, i, d, i, pd, pd, pd, pd, ctypes.POINTER(i), pd, i, ctypes.POINTER(i),
+    lib.c_loop_run.argtypes = [p, i, p, i, d, i, d, i, pd, pd, pd, pd, ctypes.POINTER(i), pd, i,
                                ctypes.c_char_p, size]
     lib._c_loop_ready = True
     return lib
@@ -63,8 +63,12 @@ def available():
 
 
 def _doubles(values):
-    a = np.ascontiguousarray(values, dtype=np.float64)
-    return a, a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+    """``values`` as a contiguous float64 array (the caller keeps it while C reads it)."""
+    return np.ascontiguousarray(values, dtype=np.float64)
+
+
+def _ptr(a, ctype=ctypes.c_double):
+    return a.ctypes.data_as(ctypes.POINTER(ctype))
 
 
 class _Model:
@@ -96,11 +100,12 @@ class CCompensator(_Model):
         x, f = table if table is not None else ((), ())
         integral = prefilter is not None
         super().__init__(lib, lib.ctrl_model_size(len(x), integral))
-        self._keep = [_doubles([plant[k] for k in ("J_m", "B_m", "N_G", "K_G", "J_L")]), _doubles(G), _doubles(H),
-                      _doubles(x), _doubles(f)]
-        (_, par), (_, g), (_, hh), (_, px), (_, pf) = self._keep
-        self._check(lib.ctrl_init(self.ptr, par, int(integral), float(prefilter or 0.0), g, hh, len(x), px, pf,
-                                  float(linear_gain), self.msg, _MSG_LEN), "the compensator's C model")
+        par, g, hh, px, pf = (_doubles(v) for v in ([plant[k] for k in ("J_m", "B_m", "N_G", "K_G", "J_L")],
+                                                      G, H, x, f))
+        # ctrl_init copies what it keeps: the arrays need outlive the call only
+        self._check(lib.ctrl_init(self.ptr, _ptr(par), int(integral), float(prefilter or 0.0), _ptr(g), _ptr(hh),
+                                  len(x), _ptr(px), _ptr(pf), float(linear_gain), self.msg, _MSG_LEN),
+                    "the compensator's C model")
         if friction_scale != 1.0:
             self._check(lib.ctrl_set_friction_scale(self.ptr, float(friction_scale), self.msg, _MSG_LEN),
                         "the compensator's friction scale")
@@ -122,9 +127,10 @@ class CCompensator(_Model):
 class TwinnedCompensator:
     """A :class:`controller_fmu.model.Compensator` with its C twin: ``n``, ``step`` and ``output``
     are the Python model's (the closed-loop stepper's interface); ``c_model(state)`` the
-    :class:`CCompensator` of the same design at z = 0 (None from another state)."""
+    :class:`CCompensator` of the same design at z = 0 (None from another state, or without a
+    ``design``: the Python model alone)."""
 
-    def __init__(self, comp, design, kind):
+    def __init__(self, comp, design=None, kind="qlqg"):
         self.comp, self._design, self._kind = comp, design, kind
         self.n = comp.n
 
@@ -135,7 +141,9 @@ class TwinnedCompensator:
         return self.comp.output(state)
 
     def c_model(self, state):
-        return None if np.any(state) else CCompensator.from_design(self._design, self._kind)
+        if self._design is None or np.any(state):
+            return None
+        return CCompensator.from_design(self._design, self._kind)
 
 
 class CPID(_Model):
@@ -151,8 +159,8 @@ class CPID(_Model):
         if lib is None:
             raise RuntimeError("the C models are not available on this host (see qlqg.cosim.c_plant)")
         super().__init__(lib, lib.c_loop_pid_size())
-        self._par = _doubles([parameters[k] for k in PARAMETERS])
-        self._check(lib.pid_init(self.ptr, self._par[1], self.msg, _MSG_LEN), "the PID's C model")
+        par = _doubles([parameters[k] for k in PARAMETERS])
+        self._check(lib.pid_init(self.ptr, _ptr(par), self.msg, _MSG_LEN), "the PID's C model")
         self.n = 3                                       # x = (r_f, x_i, x_d)
 
 
@@ -177,19 +185,15 @@ def record_in_c(plant, controller, state, u, *, r, tau_d, h, n_steps, coupling, 
     # where closed_loop samples the inputs: at t_j (jacobi), at mid-step (heun)
     mid = 0.5 * h if coupling == "heun" else None
     t_hold = [j * h if mid is None else j * h + mid for j in range(n_steps)]
-    _, pr = rk = _doubles([float(r(t)) for t in t_hold])
-    _, pt = tk = _doubles([0.0 if tau_d is None else float(tau_d(t)) for t in t_hold])
+    rk = _doubles([float(r(t)) for t in t_hold])
+    tk = _doubles([0.0 if tau_d is None else float(tau_d(t)) for t in t_hold])
     n_rec = n_steps // record_every + 1
     nz = model.n if columns else 0
     x, uu, z = np.empty((n_rec, 4)), np.empty(n_rec), np.empty((n_rec, max(nz, 1)))
     mode = np.empty(n_rec, dtype=np.intc)
-    done = ctypes.c_int()
-    dbl = ctypes.POINTER(ctypes.c_double)
     rc = model.lib.c_loop_run(plant._p, model.kind, model.ptr, _COUPLINGS[coupling], float(u), n_steps, float(h),
-                              record_every, pr, pt, x.ctypes.data_as(dbl), uu.ctypes.data_as(dbl),
-                              mode.ctypes.data_as(ctypes.POINTER(ctypes.c_int)), z.ctypes.data_as(dbl), nz,
-                              ctypes.byref(done), model.msg, _MSG_LEN)
-    del rk, tk
+                              record_every, _ptr(rk), _ptr(tk), _ptr(x), _ptr(uu), _ptr(mode, ctypes.c_int), _ptr(z),
+                              nz, model.msg, _MSG_LEN)
     if rc:
         return None
     out = np.zeros(n_rec, dtype=dtype)

@@ -156,7 +156,8 @@ def record_loop(plant, controller, state, *, r: Callable[[float], float], h: flo
                       time_of=time_of, record_every=record_every, dtype=dtype, columns=columns, values=values)
     if out is not None:
         return out
-    plant.reset(x0, u, _held(tau_d, 0.0))             # a C model refused: the loop again, in Python
+    # the Python loop: where the C loop ran and a model refused a step, it has moved the plant
+    plant.reset(x0, u, _held(tau_d, 0.0))
     out = np.zeros(n_steps // record_every + 1, dtype=dtype)
 
     def record(k, state, u):

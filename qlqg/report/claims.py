@@ -25,7 +25,7 @@ from qlqg.report.format import _fmt, _mark, and_list, compensator_label
 __all__ = ["AT_REST_SHARE", "BAR", "is_diverged", "never_moves", "at_rest", "runs_text", "diverged_text",
            "not_at_rest_text", "stuck_text", "deadband", "overshoot_row", "large_overshoot_row",
            "slow_small_row", "steady_state_row", "spread_row", "settling_row", "lqg_error_row", "keeps_row",
-           "specs_row"]
+           "specs_row", "runs_end", "y_end"]
 
 #: A response is at rest if it is inside the 2 % band of its own final value from before this
 #: share of the run on (after it, the band around y(t_end) is met by any slow response).
@@ -65,6 +65,16 @@ def never_moves(e, threshold=None) -> bool:
 def _t_end(e) -> float:
     t = getattr(e, "time", None)
     return float(t[-1]) if t is not None and len(t) else 2.0
+
+
+def runs_end(exps) -> float:
+    """The end time of the runs ``exps`` [s] (their horizon; the paper's 2 s for none)."""
+    return _t_end(exps[0]) if exps else 2.0
+
+
+def y_end(exps) -> str:
+    """``"y(T s)"``, T the runs' end time (:func:`runs_end`: ``y(2 s)`` for the paper's runs)."""
+    return f"y({runs_end(exps):g} s)"
 
 
 def at_rest(e, share=AT_REST_SHARE) -> bool:
@@ -289,7 +299,7 @@ def _within_band(exps, ss, e_max) -> str:
 def steady_state_row(q, e_max=None, integral=False) -> str:
     """"QLQG/LTR: no steady-state error for any constant input": every step at rest within the bar."""
     claim = "QLQG/LTR: no steady-state error for any constant input"
-    tol = f"abs(1 - y({_t_end(q[0]) if q else 2.0:g} s)/r) < {100 * BAR:g} % at every step"
+    tol = f"abs(1 - {y_end(q)}/r) < {100 * BAR:g} % at every step"
     bad, ss = _steady_state_errors(claim, q, tol, integral)
     if bad:
         return bad
@@ -322,7 +332,7 @@ def settling_row(q, integral=False) -> str:
 def lqg_error_row(l, integral=False) -> str:
     """"LQG/LTR: a steady-state error for constant inputs", judged on the steps at rest (stuck ones too)."""
     claim = "LQG/LTR: a steady-state error for constant inputs"
-    tol = f"abs(1 - y({_t_end(l[0]) if l else 2.0:g} s)/r) >= {100 * BAR:g} % at some step at rest"
+    tol = f"abs(1 - {y_end(l)}/r) >= {100 * BAR:g} % at some step at rest"
     bad, ss = _steady_state_errors(claim, l, tol, integral)
     if bad:
         return bad

@@ -20,7 +20,7 @@ import numpy as np
 
 from qlqg.report.claims import (_BAND_RTOL, BAR, _diverged_row, _spread, deadband, diverged_text, is_diverged,  # noqa: F401
                            large_overshoot_row, never_moves, overshoot_row, runs_text, slow_small_row, spread_row,
-                           stuck_text)
+                           stuck_text, y_end)
 from qlqg.report.format import DIVERGED_CELL, _fmt, _mark, _vec, and_list, compensator_label, spec_bounds_text  # noqa: F401
 from qlqg.report.plant import describing_gain_lines, recovery_lines
 
@@ -273,7 +273,7 @@ def _specs_lines(d, wc_tfl) -> list[str]:
 # --------------------------------------------------------------------------- experiments
 def _metrics_table(experiments, integral=False) -> list[str]:
     """Section 2's table of step metrics; a diverged run's cells say "diverged"."""
-    L = [f"| compensator | step | overshoot [%] | 2 % settling [s] | steady-state error 1 - {_y_end(experiments)}/r [%] | "
+    L = [f"| compensator | step | overshoot [%] | 2 % settling [s] | steady-state error 1 - {y_end(experiments)}/r [%] | "
          "10-90 % rise [s] | settling to own final value [s] |",
          "|---|---|---|---|---|---|---|"]
     for e in experiments:
@@ -307,7 +307,7 @@ def _claims_lines(experiments, d=None) -> list[str]:
                  f"({', '.join(f'{e.amplitude_deg:g}' for e in q)} deg) | {tol} | {_mark(ok)} |")
         L.append(overshoot_row("QLQG/LTR: no overshoot for any input", q, band.get("qlqg", {}).get("e_max_rad")))
         claim = "QLQG/LTR: no steady-state error for any constant input"
-        tol = f"abs(1 - {_y_end(experiments)}/r) < {100 * BAR:g} %"
+        tol = f"abs(1 - {y_end(experiments)}/r) < {100 * BAR:g} %"
         bad = _diverged_row(claim, q, tol, False)
         if bad is None:
             ss = [e.metrics["steady_state_error"] for e in q]
@@ -317,7 +317,7 @@ def _claims_lines(experiments, d=None) -> list[str]:
         L.append(spread_row(q))
     if l:
         claim = "LQG/LTR: steady-state error of about 0.2 for any constant input"
-        tol = f"abs(1 - {_y_end(experiments)}/r - 0.2) <= 0.1 at every step"
+        tol = f"abs(1 - {y_end(experiments)}/r - 0.2) <= 0.1 at every step"
         bad = _diverged_row(claim, l, tol, False)
         if bad is None:
             ss = [e.metrics["steady_state_error"] for e in l]
@@ -348,7 +348,7 @@ def _deadband_lines(band, q, l, verdict) -> list[str]:
          "modeled as a linear viscous torque 1 x z2, whatever the input); for QLQG/LTR the slope of "
          "its IRIDF function f at zero speed.", "",
          "| compensator | friction model slope at 0 [N.m.s/rad] | K(0) [N.m/rad] | dead band e_max [deg] | "
-         f"measured abs(r - {_y_end(q or l)}) [deg] |", "|---|---|---|---|---|"]
+         f"measured abs(r - {y_end(q or l)}) [deg] |", "|---|---|---|---|---|"]
     for key, exps in (("lqg", l), ("qlqg", q)):
         if key not in band or not exps:
             continue
@@ -524,13 +524,6 @@ def _horizon_words(settings) -> str:
     T = float(settings.get("stop_time", 2.0))
     why = settings.get("horizon")
     return f"{T:g} s" + (f" ({why})" if why else "")
-
-
-def _y_end(experiments) -> str:
-    """``"y(T s)"`` of the experiments' last sample (the paper's ``y(2 s)`` for its 2 s runs)."""
-    from qlqg.report.claims import _t_end
-
-    return f"y({_t_end(experiments[0]) if experiments else 2.0:g} s)"
 
 
 def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] | None = None,

@@ -355,7 +355,7 @@ def claims_lines(d, experiments) -> list[str]:
     if is_linear(d):
         L += ["For a linear plant the friction claims reduce to linear facts: the QLQG/LTR loop is linear, "
               "so y/r cannot depend on the amplitude, and without stiction there is no dead band "
-              f"(e_max = 0): whatever steady-state error remains at {C._t_end((q or l)[0]) if q or l else 2.0:g} s "
+              f"(e_max = 0): whatever steady-state error remains at {C.runs_end(q or l):g} s "
               "is a response still moving, not "
               "a load held by friction.", ""]
     return L

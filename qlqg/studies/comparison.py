@@ -43,7 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qlqg.cosim.c_loop import available as c_loop_available
+from qlqg.cosim.c_loop import TwinnedCompensator, available as c_loop_available
 from qlqg.cosim.c_plant import make_plant
 from qlqg.cosim.closed_loop import record_loop
 
@@ -77,24 +77,13 @@ class LoopResult:
     x2: np.ndarray
 
 
-class _Compensator:
+class _Compensator(TwinnedCompensator):
     """A :class:`controller_fmu.model.Compensator` as ``step(state, r, y, h) -> (state, u)``, with
-    its C twin from zero (``c_model``: the closed-loop stepper then runs the loop in C)."""
-
-    def __init__(self, comp, design=None, kind=None):
-        from qlqg.cosim.c_loop import TwinnedCompensator
-
-        self.comp = comp
-        self._twin = None if design is None else TwinnedCompensator(comp, design, kind)
+    its C twin from zero where the design is given (``c_model``: the closed-loop stepper then runs
+    the loop in C)."""
 
     def initial(self):
-        return np.zeros(self.comp.n)
-
-    def step(self, state, r, y, h):
-        return self.comp.step(state, r, y, h)
-
-    def c_model(self, state):
-        return None if self._twin is None else self._twin.c_model(state)
+        return np.zeros(self.n)
 
 
 class _PID:

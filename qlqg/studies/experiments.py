@@ -62,11 +62,12 @@ def experiment_horizon(d) -> tuple[float, str]:
         w_c = float(loop_crossover(d))
     except (ValueError, ArithmeticError, RuntimeError):
         w_c = math.nan
-    if not (math.isfinite(w_c) and w_c > 0.0) or HORIZON_CROSSOVER_TIMES / w_c <= MIN_HORIZON_S:
-        why = ("the paper's" if math.isfinite(w_c) and w_c > 0.0 else "the paper's (no crossover found)")
-        return MIN_HORIZON_S, why
+    if not (math.isfinite(w_c) and w_c > 0.0):
+        return MIN_HORIZON_S, "the paper's (no crossover found)"
+    if HORIZON_CROSSOVER_TIMES / w_c <= MIN_HORIZON_S:
+        return MIN_HORIZON_S, "the paper's"
     T = math.ceil(round(10.0 * HORIZON_CROSSOVER_TIMES / w_c, 9)) / 10.0
-    return T, f"10 / the loop's crossover {w_c:.3g} rad/s, above the paper's 2 s"
+    return T, f"{HORIZON_CROSSOVER_TIMES:g} / the loop's crossover {w_c:.3g} rad/s, above the paper's {MIN_HORIZON_S:g} s"
 
 
 @dataclass
