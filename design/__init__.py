@@ -51,6 +51,7 @@ from .plant import Element, Plant, plant_from_dict, servo_plant
 from .qlqg import (DEFAULT_GAIN_RULE, DEFAULT_R, LQGLTR, Design, DesignOptions, describing_relation,
                    design, lqg_ltr_design, operating_points, select_gain)
 from .specs import PAPER_SPEC_BOUNDS, SpecBounds
+from .step_specs import StepSpecs
 from .statistics import Statistics, compensated_plant_matrix, driving_intensity, stationary_statistics
 from .tfl import TFL, design_tfl, filter_gain, loop_shaping_L, mu_for_crossover, zero_polynomial_matrix
 
@@ -65,7 +66,7 @@ __all__ = [
     "Element", "Plant", "plant_from_dict", "servo_plant",
     "DEFAULT_GAIN_RULE", "DEFAULT_R", "LQGLTR", "Design", "DesignOptions", "describing_relation",
     "design", "lqg_ltr_design", "operating_points", "select_gain",
-    "PAPER_SPEC_BOUNDS", "SpecBounds",
+    "PAPER_SPEC_BOUNDS", "SpecBounds", "StepSpecs",
     "Statistics", "compensated_plant_matrix", "driving_intensity", "stationary_statistics",
     "TFL", "design_tfl", "filter_gain", "loop_shaping_L", "mu_for_crossover", "zero_polynomial_matrix",
 ]

@@ -554,6 +554,9 @@ def design(plant=None, options=None, **overrides):
         options = DesignOptions.from_dict(d)
     if not isinstance(options, DesignOptions):
         raise DesignError(f"options must be DesignOptions, got {type(options).__name__}")
+    if options.tune:
+        raise DesignError("tune = true: the knobs are searched by qlqg.studies.tune.tune_design (`qlqg design "
+                          "--tune`); design() designs with the knobs it is given")
     plant, T_c_model, integral = prepare(plant, options)
     tfl, lqg = lqg_ltr_design(plant, options, integral)
     dropped = []

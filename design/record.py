@@ -33,6 +33,7 @@ from .errors import DesignError
 from .iteration import OperatingPoint
 from .plant import Plant, plant_from_dict
 from .specs import PAPER_SPEC_BOUNDS, SpecBounds
+from .step_specs import StepSpecs
 from .statistics import _stats
 from .tfl import TFL
 
@@ -139,6 +140,15 @@ class DesignOptions:
         ``T_c_model = T_c_min``: -0.41 % left after 3 s at 5 deg with the plant at the
         range's top, for T_c = 0.15 ... 0.35 on a servo with J_L = 0.08; -0.01 % with the
         middle). ``None``: the plant's ``T_c``.
+    step_specs : design.step_specs.StepSpecs or None
+        The user's time-domain specs of the steps (a plant file's ``[specs]`` keys
+        ``overshoot_max_pct`` ...; a mapping of them is accepted): judged on co-simulation by
+        ``qlqg design --tune`` and ``qlqg run``'s report, not by :func:`design.qlqg.design`,
+        which they do not change. None (default): none given.
+    tune : bool
+        ``[design] tune = true``: ``qlqg design`` and ``qlqg run`` search the knobs for the
+        design that meets ``step_specs`` (:mod:`qlqg.studies.tune`); :func:`design.qlqg.design`
+        itself refuses it (it designs with the knobs it is given).
 
     ``rho`` defaults to the paper's 0.01, or :data:`design.integral.INTEGRAL_RHO`
     with ``integral = true``.
@@ -164,6 +174,8 @@ class DesignOptions:
     integral: bool = False
     T_c_min: float | None = None
     T_c_max: float | None = None
+    step_specs: StepSpecs | None = None
+    tune: bool = False
 
     def __post_init__(self):
         if self.mu is None and self.crossover_rad_s is None:
@@ -227,12 +239,22 @@ class DesignOptions:
             raise DesignError(f"iridf must be a mapping of synthesize() options, got {self.iridf!r}")
         set_("iridf", dict(self.iridf))
         set_("spec_bounds", SpecBounds.from_dict(self.spec_bounds))
+        set_("step_specs", StepSpecs.from_dict(self.step_specs))
+        if not isinstance(self.tune, bool):
+            raise DesignError(f"tune must be true or false, got tune={self.tune!r}")
 
     def to_dict(self):
-        """JSON-ready dictionary of the options."""
+        """JSON-ready dictionary of the options (``step_specs`` and ``tune`` only where given, so that a
+        design without them writes the design.json it always has)."""
         d = {f.name: getattr(self, f.name) for f in fields(self)}
         d["R"] = list(self.R)
         d["spec_bounds"] = self.spec_bounds.to_dict()
+        if self.step_specs is None:
+            del d["step_specs"]
+        else:
+            d["step_specs"] = self.step_specs.to_dict()
+        if not self.tune:
+            del d["tune"]
         return d
 
     @classmethod
@@ -313,6 +335,10 @@ class Design:
     stability : dict
         The stability gate (:mod:`design.gate`) of each compensator, by key ``"lqg"``,
         ``"qlqg"``: ``GateResult.to_dict()``; empty for a design.json written before it.
+    tuning : dict or None
+        The search of a tuned design (``qlqg design --tune``, :mod:`qlqg.studies.tune`): whether
+        the specs were met (``met``; ``best_effort`` where the nearest design was written
+        anyway), the candidates, the chosen one and the specs missed. None: not tuned.
     """
 
     plant: Plant
@@ -329,6 +355,7 @@ class Design:
     integral: dict | None = None
     T_c_model: float | None = None
     stability: dict = field(default_factory=dict)
+    tuning: dict | None = None
 
     def gain_point_R(self):
         """R of the operating point whose G is the final G (rule ``"operating_point"``: the kept
@@ -476,6 +503,8 @@ def design_to_dict(d):
     }
     if d.T_c_model is not None:
         out["T_c_model"] = float(d.T_c_model)
+    if d.tuning is not None:
+        out["tuning"] = d.tuning
     try:
         json.dumps(out, allow_nan=False)
     except ValueError as exc:
@@ -553,7 +582,8 @@ def design_from_dict(data):
                       integral=None if data.get("integral") is None else {
                           k: float(v) for k, v in dict(data["integral"]).items()},
                       T_c_model=None if data.get("T_c_model") is None else float(data["T_c_model"]),
-                      stability=dict(data.get("stability_gate") or {}))
+                      stability=dict(data.get("stability_gate") or {}),
+                      tuning=None if data.get("tuning") is None else dict(data["tuning"]))
     except (TypeError, ValueError) as exc:
         if isinstance(exc, DesignError):
             raise

@@ -53,19 +53,30 @@ def add_design(subparsers):
                         "[specs] bounds of specs 2-4 (default: the paper's)")
     p.add_argument("--out", metavar="PATH", type=Path, default=DEFAULT_DESIGN_PATH,
                    help=f"output file (default: {DEFAULT_DESIGN_PATH})")
+    p.add_argument("--tune", action="store_true",
+                   help="search the knobs (crossover, rho, integral action) for the design that meets the plant "
+                        "file's time-domain [specs] (overshoot_max_pct, settling_time_max_s, "
+                        "steady_state_error_max_pct, amplitudes_deg, u_max_N_m, hunting) with the most margin, "
+                        "judged on co-simulated steps of the stick-slip servo (as [design] tune = true); specs "
+                        "that cannot be met exit 1 and write nothing")
+    p.add_argument("--best-effort", action="store_true",
+                   help="with --tune: write the nearest design when the specs cannot be met (marked so in "
+                        "design.json and the report)")
     p.set_defaults(func=run_design)
     return p
 
 
 def run_design(args):
-    """Design and write; prints a short summary."""
+    """Design (or tune) and write; prints a short summary."""
     import design
 
     if args.plant is not None:
         plant, options = design.load_plant_file(args.plant)
     else:
         plant, options = design.servo_plant(), None
-    d = design.design(plant, options)
+    from qlqg.studies.tune import design_for
+
+    d = design_for(plant, options, tune=args.tune, best_effort=args.best_effort, progress=print)
     path = design.write_design(d, args.out)
     fmt = lambda a: "[" + ", ".join(f"{float(v):.6g}" for v in a.reshape(-1)) + "]"  # noqa: E731
     its = sum(op.iterations for op in d.operating_points)
@@ -87,7 +98,37 @@ def run_design(args):
               "is the LQG/LTR design of N = A0, its nonlinear function the zero function")
     for line in spec_lines(d):
         print(line)
+    for line in tuning_lines(d):
+        print(line)
     return 0
+
+
+def tuning_lines(d):
+    """The console lines of a tuned design: the knobs chosen, each time-domain spec's worst value
+    over the steps against its bound, and whether the specs were met."""
+    t = d.tuning
+    if not t:
+        return []
+    from qlqg.studies.tune import SPEC_WORDS
+
+    c = t["chosen"]
+    head = "met" if t["met"] else "NOT met (best effort: the nearest design)"
+    lines = [f"  tuned                 specs {head}: crossover {c['crossover_rad_s']:.4g} rad/s, rho {c['rho']:g}, "
+             f"integral {'on' if c['integral'] else 'off'}; margin "
+             f"{'-inf' if c['margin'] is None else format(c['margin'], '+.3g')}, {len(t['candidates'])} designs "
+             f"searched, steps of {t['horizon_s']:g} s"]
+    for key, bound in t["specs"].items():
+        if key == "amplitudes_deg":
+            continue
+        word, unit = SPEC_WORDS[key]
+        v = c["worst"].get(key)
+        shown = ("hunts" if v else "no limit cycle") if key == "hunting" else (
+            "not settled" if v is None else f"{v:.4g} {unit}".rstrip())
+        lines.append(f"  step spec {key:<26} worst over {', '.join(f'{a:g}' for a in t['specs']['amplitudes_deg'])} "
+                     f"deg: {shown}; bound {'no limit cycle' if key == 'hunting' else f'{bound:g} {unit}'.rstrip()}")
+    for line in t.get("misses") or ():
+        lines.append(f"  missed                {line}")
+    return lines
 
 
 def spec_lines(d):

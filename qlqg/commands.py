@@ -440,7 +440,7 @@ def add_run(subparsers):
         "run", help="design, build, the paper's six step experiments, figures and report",
         description="The whole chain: QLQG/LTR design (design.json), build (FMUs and SSPs), "
                     "co-simulation of steps of 0.5, 5 and 50 deg with the LQG/LTR and QLQG/LTR "
-                    "compensators (2 s), the paper's Fig. 5-10, 12, 13 (figures/*.png) and report.md "
+                    "compensators (over a horizon sized to the servo: 2 s, 10 / the loop crossover, or 5 settling specs), the paper's Fig. 5-10, 12, 13 (figures/*.png) and report.md "
                     "comparing this project's numbers with the paper's, with a section on the method "
                     "itself: three side studies at the design's own rho and operating points (psi: the "
                     "Psi table of the exact QLQR; montecarlo: a short Monte Carlo check in "
@@ -466,6 +466,12 @@ def add_run(subparsers):
     p.add_argument("--skip", metavar="STUDY", action="append", default=[], choices=_STUDIES,
                    help="leave out a side study (repeatable): psi, montecarlo or rho-trade (section 6), "
                         "compare (section 7), sampled (section 8); the report says which were skipped")
+    p.add_argument("--tune", action="store_true",
+                   help="tune the design to the plant file's time-domain [specs] first (as `qlqg design --tune`); "
+                        "specs that cannot be met exit 1 before anything is written")
+    p.add_argument("--best-effort", action="store_true",
+                   help="with --tune: go on with the nearest design when the specs cannot be met (the report "
+                        "says so)")
     p.add_argument("--encoder-counts", metavar="N", type=_encoder_counts, default=None,
                    help="section 8 also runs every sample rate with an encoder of N counts per load "
                         "revolution (y rounded to 2 pi / N); an integer >= 4")
@@ -498,7 +504,8 @@ def run_run(args):
         return 2
     try:
         s = run(args.out, progress=lambda s: print(s, flush=True), plant=args.plant, design_file=args.design,
-                skip=tuple(dict.fromkeys(args.skip)), encoder_counts=args.encoder_counts)
+                skip=tuple(dict.fromkeys(args.skip)), encoder_counts=args.encoder_counts, tune=args.tune,
+                best_effort=args.best_effort)
     except (BuildError, CosimError, SSPError) as exc:
         raise _error(exc) from exc
     problems = [f"{e.label} {e.amplitude_deg:g} deg diverged" for e in s.experiments if e.diverged]

@@ -87,7 +87,7 @@ def _commit(staging: Path, out_dir: Path) -> None:
         raise
 
 
-def _start_design(plant, design_file, progress):
+def _start_design(plant, design_file, progress, tune=False, best_effort=False):
     """Stage 1 of :func:`run`: the design of the paper's servo, of a plant file, or an existing one.
 
     Returns the design and the phrase the report uses for its origin; :func:`run`
@@ -96,8 +96,12 @@ def _start_design(plant, design_file, progress):
     """
     import design as _design
 
+    from qlqg.studies.tune import design_for
+
     if plant is not None and design_file is not None:
         raise _design.DesignError("give a plant file or a design file, not both")
+    if design_file is not None and (tune or best_effort):
+        raise _design.DesignError("--tune and --best-effort design anew: give a plant file, not a design file")
     if design_file is not None:
         _say(progress, f"[1/6] design: read {design_file} (no new design)")
         d = _design.read_design(design_file)
@@ -110,17 +114,20 @@ def _start_design(plant, design_file, progress):
         p, options = _design.load_plant_file(plant)
         if _servo_parameters(p) is None:    # refused before anything in out_dir is replaced
             raise _design.DesignError(f"plant file {str(plant)!r} {_NOT_A_SERVO}")
-        return _design.design(p, options), f"the plant file `{plant}`"
+        return (design_for(p, options, tune=tune, best_effort=best_effort, progress=lambda m: _say(progress, "      " + m)),
+                f"the plant file `{plant}`")
     _say(progress, "[1/6] design: QLQG/LTR (TFL, LTR, 7 operating points, IRIDF, specs)")
-    return _design.design(), "the paper's servo parameters (section 3)"
+    return (design_for(_design.servo_plant(), None, tune=tune, best_effort=best_effort,
+                       progress=lambda m: _say(progress, "      " + m)), "the paper's servo parameters (section 3)")
 
 
 def run(out_dir: str | os.PathLike = Path("build"), *,
         progress: Callable[[str], None] | None = print,
-        step_size: float = 1e-3, stop_time: float | None = None, algorithm: str = "jacobi",
+        step_size: float | None = None, stop_time: float | None = None, algorithm: str = "jacobi",
         plant: str | os.PathLike | None = None,
         design_file: str | os.PathLike | None = None,
-        skip: tuple[str, ...] | list[str] = (), encoder_counts: int | None = None) -> RunSummary:
+        skip: tuple[str, ...] | list[str] = (), encoder_counts: int | None = None,
+        tune: bool = False, best_effort: bool = False) -> RunSummary:
     """Design, build, the six experiments, figures and report (``qlqg run``).
 
     Parameters
@@ -142,13 +149,19 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
     step_size, stop_time, algorithm
         Co-simulation settings of the experiments; ``stop_time`` default: sized to the servo
         (:func:`qlqg.studies.experiments.experiment_horizon`: the paper's 2 s, or 10 / the loop's
-        crossover where that is longer).
+        crossover, or 5 settling specs where that is longer); ``step_size`` default: the paper's
+        1 ms, or 50 steps within a shorter settling spec
+        (:func:`qlqg.studies.experiments.experiment_step`).
     skip : sequence of str
         Side studies to leave out of section 6 of the report: ``"psi"``, ``"montecarlo"``,
         ``"rho-trade"``, and ``"compare"`` (section 7), ``"sampled"`` (section 8)
         (:data:`qlqg.studies.method.STUDIES`).
     encoder_counts : int, optional
         Section 8 also runs with an encoder of this many counts per load revolution (>= 4).
+    tune, best_effort : bool
+        Tune the design to the plant file's time-domain specs (as ``[design] tune = true``,
+        :func:`qlqg.studies.tune.design_for`); specs that cannot be met stop the run before
+        anything is written, unless ``best_effort``.
 
     Returns
     -------
@@ -176,7 +189,7 @@ def run(out_dir: str | os.PathLike = Path("build"), *,
         raise BuildError(f"--out {str(out_dir)!r} exists and is not a directory")
     t_all = time.perf_counter()
     t0 = time.perf_counter()
-    d, source = _start_design(plant, design_file, progress)     # nothing written yet
+    d, source = _start_design(plant, design_file, progress, tune, best_effort)     # nothing written yet
     if d.nonlinearity is None:              # refused before anything in out_dir is replaced
         from qlqg.artefacts.pipeline import NO_IRIDF
         raise _design.DesignError(f"the design {NO_IRIDF}")
@@ -298,8 +311,14 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
         stop_time, horizon = experiment_horizon(d)
     else:
         horizon = "as asked"
+    if step_size is None:                       # the communication step: 1 ms, or sized to a settling spec
+        from qlqg.studies.experiments import experiment_step
+        step_size, step_why = experiment_step(d)
+        if step_why != "the paper's":
+            _say(progress, f"      communication step h = {step_size:g} s ({step_why})")
     experiments, fmus = _cosim_stage(d, staging, timings, progress, step_size=step_size, stop_time=stop_time,
                                      algorithm=algorithm, horizon=horizon)
+    specs = _spec_stage(d, staging, timings, progress, step_size=step_size, stop_time=stop_time, algorithm=algorithm)
     reference, method = _check_stage(d, experiments, staging, out_dir, skip, timings, progress)
     t0 = time.perf_counter()
     comparison, comparison_figures = _side_study("compare", skip, method, progress, (None, {}),
@@ -314,6 +333,10 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
                        f"/sampled_analysis.json ({timings['sampled']:.1f} s)")
     figures = _figures_stage(d, experiments, staging, out_dir, timings, progress,
                              comparison_figures, sampled_figure)
+    search = None
+    if d.tuning is not None:
+        from qlqg.report.specs import SEARCH_FIGURE, search_figure
+        search = search_figure(d.tuning, staging / "figures" / SEARCH_FIGURE, d.tuning["specs"])
 
     _say(progress, "[6/6] report")
     from qlqg.report.markdown import write_report
@@ -325,7 +348,8 @@ def _run_staged(d, source, out_dir, staging, t_all, t0, *, progress, step_size, 
                                     "algorithm": algorithm,
                                     "source": source, "plant_fmu": artefacts.get("Plant.fmu"), "fmus": fmus},
                           reference=reference, method=method, comparison=comparison,
-                          comparison_figures=comparison_figures, sampled=sampled, sampled_figure=sampled_figure)
+                          comparison_figures=comparison_figures, sampled=sampled, sampled_figure=sampled_figure,
+                          specs=specs, specs_figure=search)
     timings["report"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     _say(progress, f"      wrote {at_out(report)}")
@@ -381,6 +405,24 @@ def _cosim_stage(d, staging, timings, progress, *, step_size, stop_time, algorit
                                   progress=(lambda s: _say(progress, "      " + s)), integral=d.integral is not None)
     timings["cosim"] = time.perf_counter() - t0
     return experiments, fmus
+
+
+def _spec_stage(d, staging, timings, progress, *, step_size, stop_time, algorithm):
+    """The user's time-domain specs judged on the built loops (section 9), or None without them; the
+    table also as ``experiments/step_specs.csv``."""
+    if d.options.step_specs is None:
+        return None
+    from qlqg.report.specs import summary_line
+    from qlqg.studies.spec_study import SPEC_CSV, spec_study, write_spec_csv
+
+    t0 = time.perf_counter()
+    data = spec_study(staging, d, stop_time=stop_time, step_size=step_size, algorithm=algorithm)
+    write_spec_csv(data, staging / "experiments" / SPEC_CSV)
+    timings["specs"] = time.perf_counter() - t0
+    line = summary_line(data, d.tuning)
+    _say(progress, f"      {line.replace('**', '')} ({len(data['controllers'])} controllers x "
+                   f"{len(d.options.step_specs.amplitudes_deg)} steps, {timings['specs']:.1f} s)")
+    return data
 
 
 def _check_stage(d, experiments, staging, out_dir, skip, timings, progress):

@@ -216,5 +216,6 @@ from . import bench_design as _bench_design  # noqa: E402
 from . import bench_cosim as _bench_cosim  # noqa: E402,F401
 from . import bench_run as _bench_run  # noqa: E402,F401
 from . import bench_native as _bench_native  # noqa: E402,F401
+from . import bench_tune as _bench_tune  # noqa: E402,F401
 from . import bench_fmi3 as _bench_fmi3  # noqa: E402,F401
 from . import bench_sweep as _bench_sweep  # noqa: E402,F401

@@ -531,7 +531,8 @@ def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] 
                   reference: Mapping[str, float] | None = None, base: Path | None = None,
                   method: Mapping | None = None, comparison: Mapping | None = None,
                   comparison_figures: Mapping | None = None, sampled: Mapping | None = None,
-                  sampled_figure: Path | None = None) -> str:
+                  sampled_figure: Path | None = None, specs: Mapping | None = None,
+                  specs_figure: Path | None = None) -> str:
     """The report as Markdown text (see :func:`write_report`)."""
     from qlqg.report.figures import _as_design
     from qlqg.cosim.metrics import SETTLING_THRESHOLD
@@ -544,6 +545,10 @@ def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] 
          f"design using the QLQG/LTR method\", section 4.", ""]
     integral = getattr(d, "integral", None) is not None
     L += diverged_lines(experiments, comparison, integral)
+    from qlqg.report.specs import spec_lines, summary_line
+    top = summary_line(specs, getattr(d, "tuning", None))
+    if top:
+        L += [top, ""]
     if method:      # a side study that failed or was skipped is named before anything else
         from qlqg.report.method import status_lines
         L += status_lines(method)
@@ -611,6 +616,7 @@ def render_report(design, experiments: Sequence, *, figures: Mapping[int, Path] 
     if sampled:
         from qlqg.report.sampled import sampled_lines
         L += sampled_lines(sampled, sampled_figure, base)
+    L += spec_lines(specs, getattr(d, "tuning", None), specs_figure, base)
     return "\n".join(L) + "\n"
 
 
@@ -624,7 +630,8 @@ def write_report(design, experiments: Sequence, path: str | os.PathLike, **kwarg
     path : path-like
     **kwargs
         ``figures``, ``timings``, ``settings``, ``reference``, ``method``, ``comparison``,
-        ``comparison_figures``, ``sampled`` and ``sampled_figure`` (see :func:`render_report`;
+        ``comparison_figures``, ``sampled``, ``sampled_figure``, ``specs`` and ``specs_figure`` (see :func:`render_report`;
+        ``specs`` from :func:`qlqg.studies.spec_study.spec_study`;
         ``method`` from :func:`qlqg.studies.method.method_study`, ``comparison`` from
         :func:`qlqg.studies.comparison.comparison_study`, ``sampled`` from :func:`qlqg.studies.sampled.sampled_study`).
     """

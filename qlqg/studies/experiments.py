@@ -31,7 +31,7 @@ __all__ = [
     "run_experiments",
     "step_check",
     "experiment_fmus",
-    "experiment_horizon",
+    "experiment_horizon", "experiment_step",
     "native_twins",
     "SETTLING_THRESHOLD",
 ]
@@ -46,18 +46,33 @@ CONTROLLERS = {key: COMPENSATORS[key] for key in ("lqg", "qlqg")}
 MIN_HORIZON_S = 2.0
 #: Time constants of the loop's gain crossover a step experiment lasts at least (10 / w_c).
 HORIZON_CROSSOVER_TIMES = 10.0
+#: Settling specs a step experiment lasts at least, where one is given (5 settling_time_max_s).
+HORIZON_SETTLING_TIMES = 5.0
+
+
+def _tenths_up(T):
+    return math.ceil(round(10.0 * T, 9)) / 10.0
 
 
 def experiment_horizon(d) -> tuple[float, str]:
     """How long a step experiment of design ``d`` runs, and why: ``(T, reason)``.
 
-    ``T = max(2 s, 10 / w_c)`` with ``w_c`` the gain crossover of the design's QLQG/LTR loop
-    (:func:`design.pid.loop_crossover`), rounded up to 0.1 s: long enough for a slow servo's
-    loop to settle and be judged (its 2 % settling takes a few ``1 / w_c``), the paper's 2 s for
-    the paper's servo (w_c = 9.2 rad/s). A crossover that cannot be found keeps 2 s.
+    With a settling spec (``[specs] settling_time_max_s``): ``T = max(2 s, 5 settling_time_max_s)``,
+    long enough to see the settled response hold. Otherwise ``T = max(2 s, 10 / w_c)`` with ``w_c``
+    the gain crossover of the design's QLQG/LTR loop (:func:`design.pid.loop_crossover`): long
+    enough for a slow servo's loop to settle and be judged (its 2 % settling takes a few
+    ``1 / w_c``), the paper's 2 s for the paper's servo (w_c = 9.2 rad/s). Both rounded up to
+    0.1 s. A crossover that cannot be found keeps 2 s.
     """
     from design.pid import loop_crossover
 
+    specs = d.options.step_specs
+    if specs is not None and specs.settling_time_max_s is not None:
+        T = HORIZON_SETTLING_TIMES * specs.settling_time_max_s
+        if T <= MIN_HORIZON_S:
+            return MIN_HORIZON_S, f"the paper's, above {HORIZON_SETTLING_TIMES:g} x the settling spec"
+        return _tenths_up(T), (f"{HORIZON_SETTLING_TIMES:g} x the settling spec {specs.settling_time_max_s:g} s, "
+                               f"above the paper's {MIN_HORIZON_S:g} s")
     try:
         w_c = float(loop_crossover(d))
     except (ValueError, ArithmeticError, RuntimeError):
@@ -66,8 +81,29 @@ def experiment_horizon(d) -> tuple[float, str]:
         return MIN_HORIZON_S, "the paper's (no crossover found)"
     if HORIZON_CROSSOVER_TIMES / w_c <= MIN_HORIZON_S:
         return MIN_HORIZON_S, "the paper's"
-    T = math.ceil(round(10.0 * HORIZON_CROSSOVER_TIMES / w_c, 9)) / 10.0
+    T = _tenths_up(HORIZON_CROSSOVER_TIMES / w_c)
     return T, f"{HORIZON_CROSSOVER_TIMES:g} / the loop's crossover {w_c:.3g} rad/s, above the paper's {MIN_HORIZON_S:g} s"
+
+
+#: Communication steps a step experiment takes within the settling spec at least, and the steps tried.
+SETTLING_STEPS = 50
+STEP_LADDER_S = (1e-3, 5e-4, 2e-4, 1e-4, 5e-5, 2e-5, 1e-5)
+
+
+def experiment_step(d) -> tuple[float, str]:
+    """The communication step of design ``d``'s step experiments, and why: ``(h, reason)``.
+
+    The paper's 1 ms, or where a settling spec (``[specs] settling_time_max_s``) is shorter than
+    :data:`SETTLING_STEPS` of it, the largest step of :data:`STEP_LADDER_S` that fits 50 times into
+    the spec: a loop held for ``h`` between samples lags ``w_c h`` rad at its crossover, and a
+    fast servo's settling within a few steps is decided by the hold, not the design.
+    """
+    specs = d.options.step_specs
+    T_s = None if specs is None else specs.settling_time_max_s
+    if T_s is None or T_s / SETTLING_STEPS >= STEP_LADDER_S[0]:
+        return STEP_LADDER_S[0], "the paper's"
+    h = next((h for h in STEP_LADDER_S if h <= T_s / SETTLING_STEPS * (1 + 1e-12)), STEP_LADDER_S[-1])
+    return h, f"{SETTLING_STEPS} steps within the settling spec {T_s:g} s"
 
 
 @dataclass
