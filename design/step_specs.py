@@ -27,10 +27,20 @@ from dataclasses import dataclass, fields
 
 from .errors import DesignError
 
-__all__ = ["StepSpecs", "STEP_SPEC_KEYS", "DEFAULT_AMPLITUDES_DEG"]
+__all__ = ["StepSpecs", "STEP_SPEC_KEYS", "DEFAULT_AMPLITUDES_DEG", "SPEC_WORDS", "ACHIEVED"]
 
 #: The steps of the paper's experiments (Fig. 12-14) [deg], the default ``amplitudes_deg``.
 DEFAULT_AMPLITUDES_DEG = (0.5, 5.0, 50.0)
+#: The spec keys in words, with their units (for the console, the log and the report).
+SPEC_WORDS = {"overshoot_max_pct": ("overshoot", "%"), "settling_time_max_s": ("2 % settling", "s"),
+              "steady_state_error_max_pct": ("steady-state error", "%"), "u_max_N_m": ("peak torque", "N.m"),
+              "hunting": ("hunting", "")}
+#: Spec key -> the achieved value's key in a step's row (:func:`qlqg.studies.tune.spec_row`).
+ACHIEVED = {"overshoot_max_pct": "overshoot_pct", "settling_time_max_s": "settling_time_s",
+            "steady_state_error_max_pct": "steady_state_error_pct", "u_max_N_m": "peak_torque_Nm",
+            "hunting": "hunting"}
+
+
 #: Limits that catch a unit slip (a settling time in ms, a step in rad), not physics.
 _MAX_SETTLING_S, _MAX_AMPLITUDE_DEG, _MAX_STEPS = 60.0, 360.0, 12
 

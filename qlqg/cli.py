@@ -109,7 +109,7 @@ def tuning_lines(d):
     t = d.tuning
     if not t:
         return []
-    from qlqg.studies.tune import SPEC_WORDS
+    from design.step_specs import SPEC_WORDS
 
     c = t["chosen"]
     head = "met" if t["met"] else "NOT met (best effort: the nearest design)"

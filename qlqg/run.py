@@ -251,8 +251,9 @@ def _compare(d, staging, progress):
         from qlqg.artefacts.pipeline import pid_left_out
         left_out["pid"] = f"no PID baseline was built: {pid_left_out(d)}"
     _say(progress, f"      compare: {'with' if d.integral is None else 'without'} integral action designed"
-                   + (f", PID baseline tuned to the QLQG/LTR loop's crossover {tuning.crossover_rad_s:.4g} rad/s "
-                      "(as ControllerPID.fmu)" if tuning is not None else ", the PID baseline left out"))
+                   + (f", PID baseline tuned to {tuning.crossover_rad_s:.4g} rad/s (as ControllerPID.fmu; "
+                      + (tuning.fallback if tuning.fallback else "the QLQG/LTR loop's crossover") + ")"
+                      if tuning is not None else ", the PID baseline left out"))
     data = comparison_study(plain, integral, tuning, progress=lambda m: _say(progress, "      " + m),
                             left_out=left_out)
     data["pid"] = None if tuning is None else tuning.to_dict()

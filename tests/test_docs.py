@@ -30,7 +30,7 @@ def test_readme_lists_every_plant_design_and_model_option():
     plant = ref[ref.index("`[plant]`"):ref.index("`[model]`:")]
     model = ref[ref.index("`[model]`:"):ref.index("`[design]`:")]
     options = ref[ref.index("`[design]`:"):ref.index("`[specs]`:")]
-    specs = ref[ref.index("`[specs]`:"):]
+    specs = ref[ref.index("`[specs]`:"):ref.index("### Your specs")]
     assert _table_keys(plant) == set(SERVO_PARAMETERS)
     # each servo parameter's default is the Plant FMU's, as printed
     for name, value in SERVO_DEFAULTS.items():
@@ -40,8 +40,12 @@ def test_readme_lists_every_plant_design_and_model_option():
     for kind in KINDS:
         assert f'`"{kind}"`' in model, kind
     # spec_bounds is the [specs] table, not a [design] key
-    assert _table_keys(options) == {f.name for f in fields(DesignOptions)} - {"spec_bounds"}
+    assert _table_keys(options) == {f.name for f in fields(DesignOptions)} - {"spec_bounds", "step_specs"}
     assert _table_keys(specs) == set(SpecBounds.keys())
+    # the time-domain keys of [specs] (options.step_specs) in their own section
+    from design.step_specs import StepSpecs
+    yours = ref[ref.index("### Your specs"):]
+    assert _table_keys(yours[:yours.index("\n### ")]) == set(StepSpecs.keys())
     for name, value in SpecBounds().to_dict().items():     # defaults as printed
         row = re.search(rf"^\| `{name}` \|(.*)$", specs, re.M).group(1).split("|")
         assert float(row[2]) == value, (name, row)

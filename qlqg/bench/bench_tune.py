@@ -1,4 +1,4 @@
-"""The tuner's benchmarks (issue: at most 60 s on 2 cores for one servo): `qlqg design --tune`'s search."""
+"""The tuner's benchmarks (the bar: at most 60 s on 2 cores for one servo): `qlqg design --tune`'s search."""
 from __future__ import annotations
 
 from qlqg.bench.registry import register

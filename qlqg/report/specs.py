@@ -9,7 +9,6 @@ and shows no number.
 """
 from __future__ import annotations
 
-import math
 import os
 from pathlib import Path
 
@@ -20,7 +19,7 @@ SEARCH_FIGURE = "tune_search.png"
 
 
 def _words(key):
-    from qlqg.studies.tune import SPEC_WORDS
+    from design.step_specs import SPEC_WORDS
 
     return SPEC_WORDS[key]
 
@@ -31,7 +30,7 @@ def _bound(key, bound):
 
 
 def _achieved(key, row):
-    from qlqg.studies.tune import ACHIEVED
+    from design.step_specs import ACHIEVED
 
     if row["status"] != "ok":
         return row["status"]
@@ -88,7 +87,8 @@ def _search_lines(t, figure, base):
         L += [f"![the tuner's search]({rel})", "",
               f"[{Path(figure).name}]({rel}): each candidate's worst 2 % settling time and overshoot over the "
               "steps against the crossover asked of it; the chosen one ringed, a step that does not settle "
-              "drawn at the panel's top, a candidate the method refused not drawn.", ""]
+              "drawn at the panel's top, a candidate stopped after a step that already lost to the best grey "
+              "(its values those of the steps run), a candidate the method refused not drawn.", ""]
     return L
 
 
@@ -142,7 +142,8 @@ def search_figure(tuning, path, specs):
 
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    shown = [c for c in tuning["candidates"] if c.get("error") is None]
+    shown = [c for c in tuning["candidates"] if c.get("error") is None and not c.get("pruned")]
+    stopped = [c for c in tuning["candidates"] if c.get("pruned")]
     rhos = sorted({c["rho"] for c in shown})
     markers = dict(zip(rhos, "osD^v"))
     for ax, key, label, bound in ((axes[0], "settling_time_s", "worst 2 % settling time [s]", "settling_time_max_s"),
@@ -159,6 +160,10 @@ def search_figure(tuning, path, specs):
                 if never:       # not settled: at the panel's top, in axes coordinates (no made-up value)
                     ax.scatter(never, [0.97] * len(never), transform=ax.get_xaxis_transform(), marker=markers[rho],
                                s=22, facecolors="none", edgecolors=color, label="not settled (drawn at the top)")
+        if stopped:         # their values are those of the steps run: a bound from below, drawn apart
+            ax.scatter([c["crossover_rad_s"] for c in stopped if c[key] is not None],
+                       [c[key] for c in stopped if c[key] is not None], marker=".", s=14, color="0.6",
+                       label="stopped early (the steps run)")
         c = tuning["chosen"]
         if c.get(key) is not None:
             ax.scatter([c["crossover_rad_s"]], [c[key]], s=160, facecolors="none", edgecolors="k", linewidths=1.5,

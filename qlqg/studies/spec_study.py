@@ -75,7 +75,7 @@ def write_spec_csv(data, path):
     """The study as a CSV: one row per controller, step and spec (bound, achieved, margin, verdict);
     an empty cell for a value a run has not (not settled, diverged)."""
     from design.io import atomic_path
-    from qlqg.studies.tune import ACHIEVED
+    from design.step_specs import ACHIEVED
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -16,16 +16,19 @@ steady-state error, peak torque, no hunting, at each step of ``amplitudes_deg``)
    is its least over the specs and steps, and it meets the specs where that is >= 0.
 3. **The grid.** Crossovers ``w_top / 2^k`` for k = 0 ... 8, with ``w_top`` a quarter of the
    first resonance (the loop stays below it), each with the LTR weight ``rho`` at its default
-   and 1e-2 ... 1e-8 times it (a faster loop needs more recovery: on the paper's servo the
+   and 1e-4 and 1e-8 times it (a faster loop needs more recovery: on the paper's servo the
    integral design at 22 rad/s overshoots 3.2 % at 50 deg with rho = 1e-6, 1.2 % with 1e-8;
    a servo whose reflected motor inertia dwarfs its load needs 1e-10 to settle in 0.013 s);
-   then twice a grid of half the spacing around the best (sqrt(2), then 2^(1/4)) at its rho.
+   then the best crossover at 1e-2 and 1e2 times the best rho, and twice a grid of half the
+   spacing around the best (sqrt(2), then 2^(1/4)) at its rho.
    Deterministic: the same servo and specs give the same candidates.
 4. **Integral action** is switched on when no candidate without it meets the specs (a friction
    servo without it leaves ``T_c / (N_G |K(0)|)`` of error, which a settling or steady-state spec
    may not allow); the same grid then runs with ``integral = true``.
 5. **The choice.** Among the candidates that meet every spec, the most margin; at equal margin
-   (within :data:`TIE`), the fastest (least worst settling). None meets them: the nearest (most
+   (within :data:`TIE`), the fastest (least worst settling). A candidate's steps run in turn, and
+   it stops (``pruned``) once its least margin falls below the best's so far less :data:`TIE`:
+   a margin only falls with more steps, so it cannot win, and the choice is the same. None meets them: the nearest (most
    margin) is returned with, for each missed spec, the best value any candidate reached and what
    limits it (:meth:`Tuning.misses`).
 
@@ -45,6 +48,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from design.errors import DesignError
+from design.step_specs import ACHIEVED, SPEC_WORDS, StepSpecs
 
 __all__ = ["design_for", "TIE", "Candidate", "Tuning", "TuneError", "tune_design", "judge", "spec_row", "spec_margins", "first_resonance",
            "followed_bounds", "SPEC_WORDS"]
@@ -57,18 +61,10 @@ TIE = 1e-3
 TOP_FRACTION = 0.25
 #: Halvings below the top on the coarse grid, and refinements of the grid around the best.
 COARSE_HALVINGS, REFINEMENTS = 8, 2
-#: The LTR weights tried at each crossover, as factors of the design's default rho.
-RHO_FACTORS = (1.0, 1e-2, 1e-4, 1e-6, 1e-8)
-#: The spec keys in words, with their units (for the console, the log and the report).
-SPEC_WORDS = {"overshoot_max_pct": ("overshoot", "%"), "settling_time_max_s": ("2 % settling", "s"),
-              "steady_state_error_max_pct": ("steady-state error", "%"), "u_max_N_m": ("peak torque", "N.m"),
-              "hunting": ("hunting", "")}
-#: Spec key -> the achieved value's key in :func:`judge`'s rows.
-ACHIEVED = {"overshoot_max_pct": "overshoot_pct", "settling_time_max_s": "settling_time_s",
-            "steady_state_error_max_pct": "steady_state_error_pct", "u_max_N_m": "peak_torque_Nm",
-            "hunting": "hunting"}
-
-
+#: The LTR weights tried at each crossover of the coarse grid, as factors of the design's default rho,
+#: and then at the best crossover, as factors of the best rho.
+RHO_FACTORS = (1.0, 1e-4, 1e-8)
+RHO_REFINE = (1e-2, 1e2)
 class TuneError(DesignError):
     """The specs cannot be met (or the servo cannot be tuned); ``tuning`` holds the search."""
 
@@ -152,6 +148,7 @@ class Candidate:
     error: str | None = None
     horizon_s: float | None = None     # the steps' duration (the experiments' horizon of its design)
     step_s: float | None = None        # and their communication step (the experiments')
+    pruned: bool = False               # stopped after a step that already lost to the best
 
     @property
     def margin(self):
@@ -161,7 +158,7 @@ class Candidate:
 
     @property
     def meets(self):
-        return self.error is None and self.margin >= 0.0
+        return self.error is None and not self.pruned and self.margin >= 0.0
 
     @property
     def settling(self):
@@ -188,6 +185,10 @@ class Candidate:
         if self.error is not None:
             return f"{knobs}: {self.error}"
         parts = [f"{SPEC_WORDS[k][0]} {_value(self.worst(k), SPEC_WORDS[k][1])}" for k in self.margins]
+        if self.pruned:
+            steps = ", ".join(f"{a:g}" for a in self.rows)
+            return (f"{knobs}: stopped after the {steps} deg step{'s' if len(self.rows) > 1 else ''}, margin "
+                    f"{self.margin:+.3g} already below the best's (there: {', '.join(parts)})")
         return f"{knobs}: margin {self.margin:+.3g} ({'meets' if self.meets else 'misses'}; worst: {', '.join(parts)})"
 
     def to_dict(self):
@@ -195,6 +196,7 @@ class Candidate:
         def num(v):
             return None if v is None or (isinstance(v, float) and not math.isfinite(v)) else v
         return {"crossover_rad_s": self.crossover_rad_s, "rho": self.rho, "integral": self.integral, "error": self.error,
+                "pruned": self.pruned, "steps_deg": list(self.rows),
                 "margin": num(self.margin), "meets": self.meets, "settling_time_s": num(self.settling),
                 "overshoot_pct": num(max((r["overshoot_pct"] for r in self.rows.values()), default=None)),
                 "worst": {k: num(self.worst(k)) for k in self.margins}}
@@ -236,7 +238,7 @@ class Tuning:
         """One line per spec the chosen design misses: the bound, what it reaches, and why (specs that
         other designs meet one by one conflict; one that no design meets is limited by what the
         search met at its ends)."""
-        tried = [c for c in self.candidates if c.error is None]
+        tried = [c for c in self.candidates if c.error is None and not c.pruned]
         lines = []
         for key, bound in specs.bounds().items():
             if _least(self.chosen, key) >= 0.0:
@@ -292,6 +294,8 @@ def _better(a, b):
 def _best(candidates):
     best = None
     for c in candidates:
+        if c.pruned:
+            continue
         if best is None or _better(c, best):
             best = c
     return best
@@ -320,8 +324,10 @@ class _Search:
         except (DesignError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
             c.error = f"the method refuses it: {_first_line(exc)}"
         else:
+            best = _best([x for x in self.done.values() if x.integral == integral])
+            bar = None if best is None or not math.isfinite(best.margin) else best.margin - TIE
             try:
-                judged(c, d, self.specs)
+                judged(c, d, self.specs, bar)
             except (SteppingError, ArithmeticError) as exc:     # a step the models cannot take: no verdict
                 c.rows, c.margins = {}, {}
                 c.error = f"its co-simulation fails: {_first_line(exc)}"
@@ -346,12 +352,16 @@ class _Search:
 
         rho0 = design.DesignOptions(integral=integral).rho if self.options.rho is None or \
             self.options.integral != integral else self.options.rho
-        grid = [(top / 2.0 ** k, rho0 * f) for k in range(COARSE_HALVINGS, -1, -1) for f in RHO_FACTORS]
-        self.say(f"tune: {label}: {len(grid)} designs of the coarse grid (crossover {grid[0][0]:.3g} ... "
-                 f"{top:.4g} rad/s, rho {', '.join(f'{rho0 * f:g}' for f in RHO_FACTORS)}), each stepped at "
+        # fastest first: a good candidate early lets the hopeless slow ones stop after one step
+        grid = [(top / 2.0 ** k, rho0 * f) for k in range(COARSE_HALVINGS + 1) for f in RHO_FACTORS]
+        self.say(f"tune: {label}: {len(grid)} designs of the coarse grid (crossover {top:.4g} ... "
+                 f"{grid[-1][0]:.3g} rad/s, rho {', '.join(f'{rho0 * f:g}' for f in RHO_FACTORS)}), each stepped at "
                  f"{', '.join(f'{a:g}' for a in self.specs.amplitudes_deg)} deg")
         for w, rho in grid:
             self.candidate(w, rho, integral)
+        best = _best([c for c in self.done.values() if c.integral == integral])
+        for f in RHO_REFINE:        # rho between the coarse grid's, at the best crossover
+            self.candidate(best.crossover_rad_s, best.rho * f, integral)
         step = 2.0
         for r in range(REFINEMENTS):
             step = math.sqrt(step)
@@ -365,14 +375,23 @@ class _Search:
 
 
 
-def judged(c, d, specs):
-    """Judge candidate ``c`` (design ``d``) on the steps of ``specs`` over ``d``'s experiment horizon."""
+def judged(c, d, specs, bar=None):
+    """Judge candidate ``c`` (design ``d``) on the steps of ``specs`` with ``d``'s experiment step and
+    horizon, the steps in turn; with ``bar``, stop (``c.pruned``) once its least margin so far is
+    below it: its margin can only fall with more steps, so it cannot win."""
     from qlqg.studies.comparison import controllers
     from qlqg.studies.experiments import experiment_horizon, experiment_step
 
     c.horizon_s, c.step_s = experiment_horizon(d)[0], experiment_step(d)[0]
-    c.rows = judge(controllers(d, None, None)["qlqg"], dict(d.plant.parameters), specs, c.horizon_s, c.step_s)
-    c.margins = spec_margins(specs, c.rows)
+    controller, servo = controllers(d, None, None)["qlqg"], dict(d.plant.parameters)
+    c.rows = {}
+    for deg in specs.amplitudes_deg:
+        c.rows.update(judge(controller, servo, StepSpecs(**{**specs.bounds(), "amplitudes_deg": [deg]}),
+                            c.horizon_s, c.step_s))
+        c.margins = spec_margins(specs, c.rows)
+        if bar is not None and c.margin < bar and len(c.rows) < len(specs.amplitudes_deg):
+            c.pruned = True
+            break
     return c
 
 
