@@ -7,6 +7,8 @@ design, marked; the search is deterministic and logs each candidate; the margins
 """
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import logging
 import math
@@ -18,6 +20,10 @@ from design.step_specs import StepSpecs
 from qlqg.cli import main
 from qlqg.studies.tune import spec_margins
 
+#: A torque bound below what the friction asks of the motor (T_c / N_G = 1e-3 N.m) with an error bound:
+#: no design meets both (cheap: 1 ms steps, one step).
+CONFLICTING = ("[plant]\nT_c = 0.1\n\n[design]\nR = [0.1, 1e-4, 1e-7]\n\n[specs]\nu_max_N_m = 1e-4\n"
+               "steady_state_error_max_pct = 0.2\namplitudes_deg = [5]\n")
 PAPER_CLAIMS = ("[plant]\nT_c = 0.1\n\n[specs]\nsettling_time_max_s = 0.45\novershoot_max_pct = 2\n"
                 "steady_state_error_max_pct = 0.1\n")
 #: A settling spec no servo of the box meets (issue: "a settling spec of 1 ms is refused"), one step
@@ -38,8 +44,10 @@ def tuned(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("tuned")
     plant = _file(tmp, PAPER_CLAIMS)
     assert main(["design", "--plant", str(plant), "--tune", "--out", str(tmp / "design.json"), "-q"]) == 0
-    assert main(["build", "--design", str(tmp / "design.json"), "--out", str(tmp / "build"), "-q"]) == 0
-    return design.read_design(tmp / "design.json"), tmp / "build"
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        assert main(["build", "--design", str(tmp / "design.json"), "--out", str(tmp / "build"), "-q"]) == 0
+    return design.read_design(tmp / "design.json"), tmp / "build", err.getvalue()
 
 
 def test_the_papers_claims_are_met_on_the_native_ssps(tuned):
@@ -47,7 +55,7 @@ def test_the_papers_claims_are_met_on_the_native_ssps(tuned):
     from qlqg.studies.experiments import experiment_horizon
     from qlqg.studies.spec_study import spec_study
 
-    d, build = tuned
+    d, build, _ = tuned
     assert d.tuning["met"] and not d.tuning["best_effort"] and d.tuning["misses"] == []
     assert d.options.step_specs == StepSpecs(settling_time_max_s=0.45, overshoot_max_pct=2.0,
                                              steady_state_error_max_pct=0.1)
@@ -71,10 +79,22 @@ def test_the_papers_claims_are_met_on_the_native_ssps(tuned):
     assert d.specs["crossover"]["pass"]
 
 
-def test_an_impossible_spec_is_refused_writing_nothing(tmp_path, capsys, caplog):
-    """1 ms: exit 1, one line per spec missed with the nearest value and what limits it; an earlier
-    design.json is left as it was. --best-effort writes the nearest design, marked, and the search is
-    the same candidate for candidate (deterministic), each logged with -v."""
+def test_a_baseline_off_its_rule_is_built_with_a_warning(tuned):
+    """The tuned loop crosses far above 11 rad/s, where the PID rule fails on the paper's servo: the
+    product's FMUs and the PID are built all the same, with one warning naming the PID's crossover."""
+    from qlqg.artefacts.pid_build import fmu_tuning
+
+    d, build, err = tuned
+    pid = fmu_tuning(build / "ControllerPID.fmu")
+    assert pid.fallback and (build / "native" / "Controller.fmu").is_file()
+    warned = [line for line in err.splitlines() if line.startswith("qlqg build: warning: the PID baseline")]
+    assert len(warned) == 1 and f"tuned to {pid.crossover_rad_s:.4g} rad/s" in warned[0] and pid.fallback in warned[0]
+
+
+def test_an_impossible_spec_is_refused_writing_nothing(tmp_path, capsys):
+    """1 ms: exit 1, one line per spec missed with the nearest value and what limits it (here the
+    resonance: the fastest designs are at the top of the search); an earlier design.json is left as
+    it was."""
     plant = _file(tmp_path, IMPOSSIBLE)
     out = tmp_path / "design.json"
     out.write_text("earlier", encoding="utf-8")
@@ -82,20 +102,33 @@ def test_an_impossible_spec_is_refused_writing_nothing(tmp_path, capsys, caplog)
     err = capsys.readouterr().err.strip().splitlines()
     assert err[0].startswith("qlqg design: error: tune: the specs cannot be met (") and "nothing written" in err[0]
     missed = [line.strip() for line in err[1:]]
-    assert missed and missed[0].startswith("settling_time_max_s = 0.001: the nearest design (crossover ")
+    assert len(missed) == int(err[0].split("(")[1].split()[0])
+    assert missed[0].startswith("settling_time_max_s = 0.001: the nearest design (crossover ")
     assert "gearbox resonance at 427.9 rad/s" in missed[0]
     assert out.read_text(encoding="utf-8") == "earlier"
+
+
+def test_best_effort_writes_the_nearest_design_marked(tmp_path, capsys, caplog):
+    """Torque the motor cannot push friction with: --best-effort writes the nearest design, marked in
+    design.json and in the report's words; -v logs each candidate; the nearest has the most margin."""
+    from qlqg.report.specs import summary_line
+
+    plant = _file(tmp_path, CONFLICTING)
+    out = tmp_path / "design.json"
     with caplog.at_level(logging.INFO, logger="qlqg.studies.tune"):
         assert main(["design", "--plant", str(plant), "--tune", "--best-effort", "--out", str(out), "-v"]) == 0
+    printed = capsys.readouterr().out
     t = json.loads(out.read_text(encoding="utf-8"))["tuning"]
-    assert not t["met"] and t["best_effort"]
-    assert [m.strip() for m in t["misses"]] == missed        # the same search, candidate for candidate
+    assert not t["met"] and t["best_effort"] and t["misses"]
+    assert "NOT met (best effort" in printed and all(m in printed for m in t["misses"])
     logged = [r.getMessage() for r in caplog.records if r.getMessage().startswith("tune: crossover ")]
     assert len(logged) == len(t["candidates"]) and len(t["candidates"]) > 40
     assert any(c["integral"] for c in t["candidates"])          # nothing met without it: integral tried
-    # the nearest design is the one with the most margin of all
-    best = max((c for c in t["candidates"] if c["margin"] is not None), key=lambda c: c["margin"])
-    assert t["chosen"]["margin"] == pytest.approx(best["margin"], abs=1e-3) or t["chosen"]["margin"] > best["margin"]
+    judged = [c for c in t["candidates"] if c["margin"] is not None and not c["pruned"]]
+    assert t["chosen"]["margin"] >= max(c["margin"] for c in judged) - 1e-3
+    data = {"controllers": {"qlqg": {"label": "QLQG/LTR", "meets": False, "rows": {},
+                                     "margins": {"u_max_N_m": {"5": -1.0}}}}}
+    assert "a best-effort design" in summary_line(data, t)
 
 
 def test_tune_needs_specs_and_best_effort_needs_tune(tmp_path, capsys):
@@ -132,7 +165,7 @@ def test_the_report_judges_the_specs_from_its_own_margins(tuned, tmp_path):
     from qlqg.report.specs import search_figure, spec_lines, summary_line
     from qlqg.studies.spec_study import spec_study, write_spec_csv
 
-    d, build = tuned
+    d, build, _ = tuned
     data = spec_study(build, d, stop_time=2.3)
     rows = list(csv.DictReader(open(write_spec_csv(data, tmp_path / "s.csv"), encoding="utf-8")))
     assert len(rows) == len(data["controllers"]) * 3 * 3

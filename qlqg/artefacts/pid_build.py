@@ -137,6 +137,13 @@ def build_pid_artefacts(design_path, staging, plant, command_deg, progress=None)
                             command=math.radians(command_deg), plant_parameters=plant)
         except SSPError as exc:
             raise BuildError(f"writing {PID_SSP} failed: {exc}") from exc
+    tuning = fmu_tuning(fmu)
+    if tuning is not None and tuning.fallback:      # built all the same: said, not hidden
+        import warnings
+
+        from design.errors import DesignWarning
+        warnings.warn(f"the PID baseline ({PID_FMU}) is tuned to {tuning.crossover_rad_s:.4g} rad/s, off its rule: "
+                      f"{tuning.fallback}", DesignWarning, stacklevel=2)
     if progress is not None:
         progress(f"  built {PID_FMU}, native/{PID_FMU}, {PID_SSP}, native/{PID_SSP} (the PID baseline; "
                  f"{time.perf_counter() - t0:.1f} s)")
