@@ -126,6 +126,12 @@ def tuning_lines(d):
             "not settled" if v is None else f"{v:.4g} {unit}".rstrip())
         lines.append(f"  step spec {key:<26} worst over {', '.join(f'{a:g}' for a in t['specs']['amplitudes_deg'])} "
                      f"deg: {shown}; bound {'no limit cycle' if key == 'hunting' else f'{bound:g} {unit}'.rstrip()}")
+    native = t.get("native")
+    if native is not None:
+        lines.append(f"  on its native FMUs    ({native['platform']}, co-simulated at each step): "
+                     + ("every spec holds" if native["meets"] else "a spec is MISSED"))
+    elif t.get("native_note"):
+        lines.append(f"  on its native FMUs    {t['native_note']}")
     for line in t.get("misses") or ():
         lines.append(f"  missed                {line}")
     return lines

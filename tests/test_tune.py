@@ -138,6 +138,12 @@ def test_tune_needs_specs_and_best_effort_needs_tune(tmp_path, capsys):
     assert main(["design", "--plant", str(plant), "--best-effort", "--out", str(tmp_path / "d.json")]) == 1
     assert "--best-effort applies to a tuned design" in capsys.readouterr().err
     assert not (tmp_path / "d.json").exists()
+    model = _file(tmp_path, '[model]\nA0 = [[0, 1], [0, -1]]\nB = [[0], [1]]\nC = [[1, 0]]\n\n[specs]\n'
+                         'overshoot_max_pct = 5\n', "model.toml")
+    assert main(["design", "--plant", str(model), "--tune", "--out", str(tmp_path / "d.json")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "tune = true needs the servo's parameters" in err and "\n" not in err
+    assert not (tmp_path / "d.json").exists()
     with pytest.raises(design.DesignError, match="tune must be true or false"):
         design.load_plant_file(_file(tmp_path, "[plant]\nT_c = 0.1\n[design]\ntune = 1\n"))
     _, options = design.load_plant_file(_file(tmp_path, "[plant]\nT_c = 0.1\n[design]\ntune = true\n"

@@ -77,7 +77,7 @@ def _search_lines(t, figure, base):
          f"co-simulated steps of the stick-slip servo (the native FMUs' C models). The chosen design: crossover "
          f"{c['crossover_rad_s']:.4g} rad/s, rho {c['rho']:g}, integral action {'on' if c['integral'] else 'off'}"
          + (f" ({t['integral_reason']})" if t.get("integral_reason") else "")
-         + f"; least margin {_margin(c['margin'])}; the specs {verdict}.", ""]
+         + f"; least margin {_margin(c['margin'])}" + _native_words(t) + f"; the specs {verdict}.", ""]
     for line in t.get("misses") or ():
         L.append(f"* missed: {line}")
     if t.get("misses"):
@@ -100,6 +100,14 @@ def _torque_words(c):
         return ""
     peak, deg = max(peaks)
     return f" (peak motor torque {peak:.3g} N.m, at the {deg} deg step)"
+
+
+def _native_words(t):
+    native = t.get("native")
+    if native is None:
+        return f" ({t['native_note']})" if t.get("native_note") else ""
+    return (f"; built as native FMUs ({native['platform']}) and co-simulated at each step, it "
+            + ("meets every spec there too" if native["meets"] else "**misses** a spec there"))
 
 
 def _margin(m):

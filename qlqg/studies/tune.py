@@ -31,6 +31,9 @@ steady-state error, peak torque, no hunting, at each step of ``amplitudes_deg``)
    a margin only falls with more steps, so it cannot win, and the choice is the same. None meets them: the nearest (most
    margin) is returned with, for each missed spec, the best value any candidate reached and what
    limits it (:meth:`Tuning.misses`).
+6. **The native FMUs have the last word.** The chosen design is built as native FMUs for this
+   machine (Plant.fmu and Controller.fmu in C, :func:`native_check`) and its steps co-simulated
+   by the master: the specs are met only if they hold there too.
 
 Specs 2-4 of the chosen design follow its crossover where the user did not give them (a bound at
 the paper's value counts as not given), ``w_c`` the loop's own crossover at the operating point of
@@ -229,10 +232,13 @@ class Tuning:
     resonance_rad_s: float
     horizon_s: float
     integral_reason: str | None = None
+    native_note: str | None = None  # why the native FMUs did not judge it (no build for this platform)
+    native: dict | None = None      # the chosen design's steps on its native FMUs (:func:`native_check`)
 
     @property
     def met(self):
-        return self.chosen.meets
+        """The chosen design meets every spec on the C models and, where built, on its native FMUs."""
+        return self.chosen.meets and (self.native is None or self.native["meets"])
 
     def misses(self, specs):
         """One line per spec the chosen design misses: the bound, what it reaches, and why (specs that
@@ -241,6 +247,12 @@ class Tuning:
         tried = [c for c in self.candidates if c.error is None and not c.pruned]
         lines = []
         for key, bound in specs.bounds().items():
+            if self.chosen.meets and self.native is not None and min(self.native["margins"][key].values()) < 0:
+                worst = Candidate(0.0, False, 0.0, rows=self.native["rows"]).worst(key)
+                lines.append(f"{key} = {'false' if key == 'hunting' else f'{bound:g}'}: the native FMUs' co-simulation "
+                             f"({self.native['platform']}) of the chosen design reaches "
+                             f"{_value(worst, SPEC_WORDS[key][1])}, where its C models met it")
+                continue
             if _least(self.chosen, key) >= 0.0:
                 continue
             unit = SPEC_WORDS[key][1]
@@ -275,7 +287,11 @@ class Tuning:
 
     def to_dict(self, specs, best_effort=False):
         """JSON-ready (design.json's ``tuning``)."""
-        return {"met": self.met, "best_effort": bool(best_effort and not self.met), "chosen": self.chosen.to_dict(), "specs": specs.to_dict(),
+        native = None if self.native is None else {
+            "platform": self.native["platform"], "meets": self.native["meets"],
+            "worst": Candidate(0.0, False, 0.0, rows=self.native["rows"], margins=self.native["margins"]).to_dict()["worst"]}
+        return {"met": self.met, "best_effort": bool(best_effort and not self.met), "native": native,
+                "native_note": self.native_note, "chosen": self.chosen.to_dict(), "specs": specs.to_dict(),
                 "candidates": [c.to_dict() for c in self.candidates], "searched_rad_s":
                 [self.top_rad_s / 2 ** COARSE_HALVINGS, self.top_rad_s], "resonance_rad_s": self.resonance_rad_s,
                 "horizon_s": self.horizon_s, "step_s": self.chosen.step_s, "integral_reason": self.integral_reason,
@@ -395,15 +411,21 @@ def judged(c, d, specs, bar=None):
     return c
 
 
-def tune_design(plant, options, *, progress=None):
+def tune_design(plant, options, *, progress=None, native_dir=None):
     """Search the knobs for the design that meets ``options.step_specs`` (see the module docstring).
+
+    Parameters
+    ----------
+    native_dir : path-like, optional
+        Keep the chosen design's native loop there (``native/ServoLoop.ssp``); default: a
+        temporary folder.
 
     Returns
     -------
     (design.Design, Tuning)
         The chosen design (with specs 2-4 about its crossover, ``tune`` off, the step specs kept;
-        judged again as ``qlqg run`` will see it, over its own horizon) and the search. It may
-        miss the specs: check ``Tuning.met``.
+        judged again as ``qlqg run`` will see it, over its own horizon, and then on its native
+        FMUs, :func:`native_check`) and the search. It may miss the specs: check ``Tuning.met``.
 
     Raises
     ------
@@ -446,7 +468,61 @@ def tune_design(plant, options, *, progress=None):
                    specs)
     tuning.chosen, tuning.horizon_s = final, final.horizon_s
     say(f"tune: chosen {final.describe()}")
+    tuning.native, tuning.native_note = _native_verdict(d, specs, final, native_dir, say)
     return d, tuning
+
+
+def _native_verdict(d, specs, final, native_dir, say):
+    """The chosen design judged again on its native FMUs: ``(native, note)`` (see :func:`native_check`)."""
+    import tempfile
+    from pathlib import Path
+
+    from qlqg.artefacts.native import PLATFORMS
+    from fmpy import platform
+
+    if platform not in PLATFORMS:
+        return None, f"no native FMU is built for this platform ({platform}): judged on the C models only"
+    with tempfile.TemporaryDirectory(prefix="qlqg-tune-") as tmp:
+        folder = Path(native_dir) if native_dir is not None else Path(tmp)
+        rows = native_check(d, specs, folder, platform, final.horizon_s, final.step_s)
+    margins = spec_margins(specs, rows)
+    meets = all(m >= 0.0 for per in margins.values() for m in per.values())
+    say(f"tune: on its native FMUs ({platform}): {'meets every spec' if meets else 'MISSES a spec'} at every step")
+    return {"platform": platform, "rows": rows, "margins": margins, "meets": meets}, None
+
+
+def native_check(d, specs, folder, platform, horizon, h):
+    """Design ``d``'s steps on its native FMUs: Plant.fmu and Controller.fmu (pythonfmu twins, then C
+    for ``platform``) into ``folder/native/ServoLoop.ssp``, co-simulated by the master
+    (:func:`qlqg.cosim.master.simulate`, Jacobi) at each step of ``specs``: ``{amplitude_deg: row}``."""
+    import json
+    from pathlib import Path
+
+    import design
+    from qlqg.artefacts.build import build_controllers, build_plant
+    from qlqg.artefacts.native import build_native_fmu
+    from qlqg.cosim.master import simulate
+    from qlqg.cosim.ssp import write_servo_ssp
+    from qlqg.studies.comparison import LoopResult
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    design.write_design(d, folder / "design.json")
+    params = dict(d.plant.parameters)
+    build_plant(folder, params)
+    build_controllers(folder / "design.json", folder)
+    data = json.loads((folder / "design.json").read_text(encoding="utf-8"))
+    native = folder / "native"
+    for name in ("Plant.fmu", "Controller.fmu"):
+        build_native_fmu(folder / name, native, design=data, platforms=[platform])
+    ssp = write_servo_ssp(native / "ServoLoop.ssp", native / "Controller.fmu", native / "Plant.fmu",
+                          plant_parameters=params)
+    rows = {}
+    for deg in specs.amplitudes_deg:
+        res = simulate(ssp, step_deg=float(deg), stop_time=horizon, step_size=h)
+        rows[deg] = spec_row(LoopResult(t=res["time"], r=res["r"], y=res["y"], u=res["u"], x2=res["Plant.omega_L"]),
+                             math.radians(deg))
+    return rows
 
 
 def design_for(plant, options, *, tune=False, best_effort=False, progress=None):
