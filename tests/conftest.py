@@ -69,8 +69,9 @@ def pytest_sessionfinish(session):
 #: (pyproject's ``--no-loadscope-reorder``: xdist would otherwise queue the files by their
 #: number of tests, and the corpus files, three tests each, came last).
 SLOW_FIRST = ("test_servo_box_runs_drawn.py", "test_servo_box_runs_users.py", "test_run.py", "test_sweep_scale.py",
-              "test_sweep.py", "test_run_studies.py", "test_validate.py", "test_stability.py",
-              "test_fmi_state_table.py", "test_servo_box.py", "test_sampled_fmu.py", "test_host_exit.py")
+              "test_tune_corpus_a.py", "test_tune_corpus_b.py", "test_sweep.py", "test_run_studies.py",
+              "test_validate.py", "test_tune.py", "test_stability.py", "test_fmi_state_table.py", "test_servo_box.py",
+              "test_sampled_fmu.py", "test_host_exit.py")
 
 
 def pytest_collection_modifyitems(session, config, items):
