@@ -16,7 +16,9 @@ from qlqg.cli import main
 #: runs diverged, failed side studies and drew verdicts from diverged runs.
 ISSUE_SERVOS = {
     "stage": {"plant": {"J_m": 2e-6, "B_m": 5e-6, "N_G": 8, "K_G": 1500, "J_L": 2e-3, "T_c": 0.02}},
-    "robot": {"plant": {"J_m": 4e-4, "B_m": 2e-3, "N_G": 120, "K_G": 3e5, "J_L": 6, "T_c": 5}},
+    # with time-domain specs (not tuned: the same design), so that the run judges them (section 9)
+    "robot": {"plant": {"J_m": 4e-4, "B_m": 2e-3, "N_G": 120, "K_G": 3e5, "J_L": 6, "T_c": 5},
+              "specs": {"overshoot_max_pct": 5, "steady_state_error_max_pct": 0.5, "hunting": False}},
     "robot+integral": {"plant": {"J_m": 4e-4, "B_m": 2e-3, "N_G": 120, "K_G": 3e5, "J_L": 6, "T_c": 5},
                        "design": {"integral": True}},
 }
@@ -58,11 +60,13 @@ def check_run_is_honest(name, tmp_path, capsys):
     report = (out / "report.md").read_text(encoding="utf-8")
     d = design.read_design(out / "design.json")
     assert d.plant.parameters == {**design.plant.SERVO_DEFAULTS, **RUN_CORPUS[name]["plant"]}
-    assert len(list((out / "experiments").glob("*.csv"))) == 6
+    steps = [p for p in (out / "experiments").glob("*.csv") if p.name != "step_specs.csv"]
+    assert len(steps) == 6
+    _check_specs_section(RUN_CORPUS[name], out, report)
     from qlqg.studies.experiments import experiment_horizon
     T, why = experiment_horizon(d)                           # the horizon sized to the servo, said
     assert f"{T:g} s ({why})" in report and f"1 - y({T:g} s)/r" in report
-    for csv in (out / "experiments").glob("*.csv"):          # nothing diverged, by the data itself
+    for csv in steps:                                        # nothing diverged, by the data itself
         data = np.genfromtxt(csv, delimiter=",", names=True)
         from qlqg.cosim.metrics import diverged
         assert not diverged(data["r"], data["y"]), csv.name
@@ -76,3 +80,23 @@ def check_run_is_honest(name, tmp_path, capsys):
                                                       if re.search(r"\b(nan|inf)\b", ln)][:3]
     for x in d.dropped:
         assert f"| {x['R']:g} | " in report
+
+
+def _check_specs_section(case, out, report):
+    """With time-domain specs the report's section 9 gives each row of step_specs.csv its verdict, and
+    its top line QLQG/LTR's; without them neither exists."""
+    import csv
+
+    table = out / "experiments" / "step_specs.csv"
+    if not any(k in case.get("specs", {}) for k in design.StepSpecs.keys()):
+        assert not table.exists() and "## 9. Your specs" not in report
+        return
+    rows = list(csv.DictReader(table.open(encoding="utf-8")))
+    assert rows and "## 9. Your specs" in report
+    section = report.split("## 9. Your specs")[1]
+    for r in rows:
+        assert r["verdict"] == ("meets" if r["margin"] != "" and float(r["margin"]) >= 0 else "misses")
+    lines = [ln for ln in section.splitlines() if ln.startswith("| ") and not ln.startswith("| controller")]
+    assert [ln.rstrip(" |").endswith("meets") for ln in lines] == [r["verdict"] == "meets" for r in rows]
+    qlqg_meets = all(r["verdict"] == "meets" for r in rows if r["controller"] == "qlqg")
+    assert ("QLQG/LTR meets every one" in report) == qlqg_meets

@@ -58,20 +58,16 @@ def test_build_readme_names_the_folders_the_commands_write():
         assert path in text
 
 
-def test_build_readme_names_what_qlqg_cosim_writes_by_default(tmp_path_factory, tmp_path):
+def test_build_readme_names_what_qlqg_cosim_writes_by_default(tmp_path_factory, tmp_path, monkeypatch):
     """Each file `qlqg cosim` writes into build/ without --out (a step and a --reference) is named."""
-    import subprocess
-    import sys
-
     from cosim_support import built
+    from qlqg.cli import main
 
     b = built(tmp_path_factory)
     (tmp_path / "r.csv").write_text("time,r\n0,0\n0.05,0.01\n")
+    monkeypatch.chdir(tmp_path)             # the default build/ is the working directory's
     for extra in (["--step-deg", "2"], ["--reference", "r.csv"]):
-        p = subprocess.run([sys.executable, "-m", "qlqg.cli", "cosim", "--ssp", str(b / "ServoLoop.ssp"),
-                            "--stop-time", "0.05", *extra], cwd=tmp_path, capture_output=True, text=True,
-                           timeout=300)
-        assert p.returncode == 0, p.stderr
+        assert main(["cosim", "--ssp", str(b / "ServoLoop.ssp"), "--stop-time", "0.05", "-q", *extra]) == 0
     written = sorted(f.name for f in (tmp_path / "build").iterdir())
     assert written == ["cosim_2deg.csv", "cosim_2deg.meta.json", "cosim_reference.csv",
                        "cosim_reference.meta.json"]
@@ -79,10 +75,8 @@ def test_build_readme_names_what_qlqg_cosim_writes_by_default(tmp_path_factory, 
     assert "`cosim_<step>deg.csv` and `cosim_<step>deg.meta.json`" in text
     assert "`cosim_reference.csv` and `cosim_reference.meta.json`" in text
     # the README's columns, with the disturbance's column between r and y
-    p = subprocess.run([sys.executable, "-m", "qlqg.cli", "cosim", "--ssp", str(b / "ServoLoop.ssp"),
-                        "--stop-time", "0.05", "--tau-d", "0.01", "--out", "d.csv"], cwd=tmp_path,
-                       capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stderr
+    assert main(["cosim", "--ssp", str(b / "ServoLoop.ssp"), "--stop-time", "0.05", "--tau-d", "0.01",
+                 "--out", "d.csv", "-q"]) == 0
     header = (tmp_path / "d.csv").read_text().splitlines()[0].split(",")
     assert header[:5] == ["time", "r", "tau_d", "y", "u"]
     assert "a CSV (`time, r, [tau_d,] y, u, <Component>.<name>...`)" in (ROOT / "README.md").read_text()

@@ -3,9 +3,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -150,14 +147,21 @@ def test_diverged():
     assert not diverged(r, 0.1 + 0.05 * np.exp(-t) * np.cos(20 * t))
 
 
-def test_cosim_warns_before_a_large_step_and_flags_the_divergence(build_dir, tmp_path):
-    env = dict(os.environ, MPLBACKEND="Agg")
+def _cosim(capsys, *args):
+    """``qlqg cosim ARGS`` in this process: ``(exit code, stdout, stderr)``."""
+    from qlqg.cli import main
+
+    capsys.readouterr()
+    code = main(["cosim", *map(str, args)])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_cosim_warns_before_a_large_step_and_flags_the_divergence(build_dir, tmp_path, capsys):
     out = tmp_path / "big.csv"
-    p = subprocess.run([sys.executable, "-m", "qlqg.cli", "cosim", "--ssp", build_dir / "ServoLoop.ssp",
-                        "--step-size", "0.5", "--out", out], cwd=ROOT, capture_output=True,
-                       text=True, env=env, timeout=300)
-    assert p.returncode == 1, p.stderr           # a diverged run is a failure, never exit 0
-    warn, *rest = p.stderr.splitlines()
+    code, stdout, stderr = _cosim(capsys, "--ssp", build_dir / "ServoLoop.ssp", "--step-size", "0.5", "--out", out)
+    assert code == 1, stderr           # a diverged run is a failure, never exit 0
+    warn, *rest = stderr.splitlines()
     assert warn.startswith("qlqg cosim: warning: the coupled loop is unstable at h = 0.5 s")
     from qlqg.cosim.stability import largest_stable_step, loop_from_fmu
 
@@ -166,15 +170,13 @@ def test_cosim_warns_before_a_large_step_and_flags_the_divergence(build_dir, tmp
     assert any("DIVERGED" in ln for ln in rest)
     meta = json.loads((tmp_path / "big.meta.json").read_text())
     assert meta["diverged"] is True and meta["status"] == "diverged"
-    assert not any("overshoot" in ln for ln in p.stdout.splitlines())     # no metric of a diverged run
-    p = subprocess.run([sys.executable, "-m", "qlqg.cli", "cosim", "--ssp", build_dir / "ServoLoop.ssp",
-                        "--stop-time", "0.5", "--out", out], cwd=ROOT, capture_output=True,
-                       text=True, env=env, timeout=300)
-    assert p.returncode == 0 and "warning" not in p.stderr and "% of the step" in p.stdout
+    assert not any("overshoot" in ln for ln in stdout.splitlines())     # no metric of a diverged run
+    code, stdout, stderr = _cosim(capsys, "--ssp", build_dir / "ServoLoop.ssp", "--stop-time", "0.5", "--out", out)
+    assert code == 0 and "warning" not in stderr and "% of the step" in stdout
     assert json.loads((tmp_path / "big.meta.json").read_text())["diverged"] is False
 
 
-def test_native_compensators_carry_the_design_so_the_step_check_runs(build_dir, tmp_path):
+def test_native_compensators_carry_the_design_so_the_step_check_runs(build_dir, tmp_path, capsys):
     # native/ServoLoop.ssp at an unstable h was run without a word: the native FMUs held no
     # design resource, so the check had nothing to linearize
     from qlqg.cosim.stability import largest_stable_step, loop_from_fmu
@@ -183,11 +185,10 @@ def test_native_compensators_carry_the_design_so_the_step_check_runs(build_dir, 
         native, python = loop_from_fmu(build_dir / "native" / fmu), loop_from_fmu(build_dir / fmu)
         assert native is not None and native.kind == python.kind
         assert largest_stable_step(native, "jacobi") == largest_stable_step(python, "jacobi")
-    p = subprocess.run([sys.executable, "-m", "qlqg.cli", "cosim", "--ssp", build_dir / "native" / "ServoLoop.ssp",
-                        "--step-size", "0.5", "--out", tmp_path / "n.csv"], cwd=ROOT, capture_output=True,
-                       text=True, env=dict(os.environ, MPLBACKEND="Agg"), timeout=300)
-    assert p.returncode == 1, p.stderr           # it diverges: a failure
-    assert p.stderr.startswith("qlqg cosim: warning: the coupled loop is unstable at h = 0.5 s"), p.stderr
+    code, _, stderr = _cosim(capsys, "--ssp", build_dir / "native" / "ServoLoop.ssp", "--step-size", "0.5",
+                             "--out", tmp_path / "n.csv")
+    assert code == 1, stderr           # it diverges: a failure
+    assert stderr.startswith("qlqg cosim: warning: the coupled loop is unstable at h = 0.5 s"), stderr
     assert json.loads((tmp_path / "n.meta.json").read_text())["diverged"] is True
 
 
