@@ -12,6 +12,10 @@ TUNE_CASES = {
     "paper_claims": ({}, {"settling_time_max_s": 0.45, "overshoot_max_pct": 2.0, "steady_state_error_max_pct": 0.1}),
     "drive": ({"J_m": 1e-4, "B_m": 1e-3, "N_G": 60.0, "K_G": 8e4, "J_L": 1.5, "T_c": 1.2},
               {"settling_time_max_s": 0.476, "overshoot_max_pct": 5.0, "steady_state_error_max_pct": 0.2}),
+    # the slowest of the tests' corpus (tests/tune_corpus.py, servo 5): heavy friction on a soft gearbox,
+    # integral action needed, 250 / its resonance of 101 rad/s
+    "box_slowest": ({"J_m": 1.39e-05, "B_m": 6.99e-05, "N_G": 100.0, "K_G": 797.0, "J_L": 0.176, "T_c": 6.77},
+                    {"settling_time_max_s": 2.468, "overshoot_max_pct": 5.0, "steady_state_error_max_pct": 0.2}),
 }
 
 
@@ -36,3 +40,9 @@ def _paper_claims():
           description="qlqg design --tune: the issue's drive servo (J_L 1.5, T_c 1.2) to the box's bar")
 def _drive():
     return _tune("drive")
+
+
+@register("tune.box_slowest", bar_s=60.0, max_repeat=1,
+          description="qlqg design --tune: the slowest servo of the tests' corpus (T_c 6.77, K_G 797) to the box's bar")
+def _box_slowest():
+    return _tune("box_slowest")

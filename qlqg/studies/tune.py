@@ -205,6 +205,11 @@ class Candidate:
                 "worst": {k: num(self.worst(k)) for k in self.margins}}
 
 
+def _rounded(rho):
+    """A rho of the ladder as it is written (1e-06, not the product's 1.0000000000000002e-06)."""
+    return float(f"{rho:.12g}")
+
+
 def _first_line(exc):
     return (str(exc).splitlines() or [type(exc).__name__])[0]
 
@@ -369,7 +374,7 @@ class _Search:
         rho0 = design.DesignOptions(integral=integral).rho if self.options.rho is None or \
             self.options.integral != integral else self.options.rho
         # fastest first: a good candidate early lets the hopeless slow ones stop after one step
-        grid = [(top / 2.0 ** k, rho0 * f) for k in range(COARSE_HALVINGS + 1) for f in RHO_FACTORS]
+        grid = [(top / 2.0 ** k, _rounded(rho0 * f)) for k in range(COARSE_HALVINGS + 1) for f in RHO_FACTORS]
         self.say(f"tune: {label}: {len(grid)} designs of the coarse grid (crossover {top:.4g} ... "
                  f"{grid[-1][0]:.3g} rad/s, rho {', '.join(f'{rho0 * f:g}' for f in RHO_FACTORS)}), each stepped at "
                  f"{', '.join(f'{a:g}' for a in self.specs.amplitudes_deg)} deg")
@@ -377,7 +382,7 @@ class _Search:
             self.candidate(w, rho, integral)
         best = _best([c for c in self.done.values() if c.integral == integral])
         for f in RHO_REFINE:        # rho between the coarse grid's, at the best crossover
-            self.candidate(best.crossover_rad_s, best.rho * f, integral)
+            self.candidate(best.crossover_rad_s, _rounded(best.rho * f), integral)
         step = 2.0
         for r in range(REFINEMENTS):
             step = math.sqrt(step)
