@@ -33,7 +33,7 @@ import numpy as np
 
 from .errors import DesignError
 
-__all__ = ["SpecBounds", "PAPER_SPEC_BOUNDS", "OMEGA_RANGE"]
+__all__ = ["SpecBounds", "PAPER_SPEC_BOUNDS", "OMEGA_RANGE", "checked_table"]
 
 #: Frequencies [rad/s] the spec checks can evaluate: the analysis grid of
 #: :data:`design.analysis.DEFAULT_OMEGA` (1e-2 ... 1e4 rad/s).
@@ -47,6 +47,22 @@ def _value(key, value):
     if not math.isfinite(v):
         raise DesignError(f"[specs] {key} must be a finite number, got {key} = {value!r}")
     return v
+
+
+def checked_table(data, names, what):
+    """``dict(data)`` of a ``[specs]`` table of ``what`` with keys among ``names`` only.
+
+    Raises
+    ------
+    DesignError
+        For a non-mapping or an unknown key (named, with the known ones).
+    """
+    if not isinstance(data, Mapping):
+        raise DesignError(f"[specs] must be a table of {what}, got {data!r}")
+    unknown = sorted(set(data) - set(names))
+    if unknown:
+        raise DesignError(f"[specs]: unknown key(s) {unknown} of {what}; known: {list(names)}")
+    return dict(data)
 
 
 @dataclass(frozen=True)
@@ -139,13 +155,7 @@ class SpecBounds:
             return cls()
         if isinstance(data, SpecBounds):
             return data
-        if not isinstance(data, Mapping):
-            raise DesignError(f"[specs] must be a table of spec bounds, got {data!r}")
-        names = cls.keys()
-        unknown = sorted(set(data) - set(names))
-        if unknown:
-            raise DesignError(f"[specs]: unknown key(s) {unknown}; known: {names}")
-        return cls(**dict(data))
+        return cls(**checked_table(data, cls.keys(), "spec bounds"))
 
     def describe(self, name):
         """The spec ``name`` ("crossover", "sensitivity", "complementary_sensitivity") in words."""

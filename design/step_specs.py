@@ -22,10 +22,11 @@ design without them is the paper's (none of these keys reaches design.json).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 
 from .errors import DesignError
+from .specs import checked_table
 
 __all__ = ["StepSpecs", "STEP_SPEC_KEYS", "DEFAULT_AMPLITUDES_DEG", "SPEC_WORDS", "ACHIEVED"]
 
@@ -114,27 +115,18 @@ class StepSpecs:
         return {**self.bounds(), "amplitudes_deg": list(self.amplitudes_deg)}
 
     @classmethod
+    def from_dict(cls, data):
+        """Specs from a mapping of their keys (refused as :func:`design.specs.checked_table` and
+        ``__post_init__`` say); ``None`` or an empty mapping: ``None``, no specs."""
+        if data is None or isinstance(data, StepSpecs):
+            return data
+        table = checked_table(data, cls.keys(), "time-domain specs")
+        return cls(**table) if table else None
+
+    @classmethod
     def keys(cls):
         """The time-domain keys of a ``[specs]`` table, in order."""
         return [f.name for f in fields(cls)]
-
-    @classmethod
-    def from_dict(cls, data):
-        """Specs from a mapping of their keys; ``None`` (or an empty mapping) gives ``None``.
-
-        Raises
-        ------
-        DesignError
-            For a non-mapping, an unknown key or a bad value (the message names the key).
-        """
-        if data is None or isinstance(data, StepSpecs):
-            return data
-        if not isinstance(data, Mapping):
-            raise DesignError(f"[specs] time-domain specs must be a table, got {data!r}")
-        unknown = sorted(set(data) - set(cls.keys()))
-        if unknown:
-            raise DesignError(f"[specs]: unknown time-domain key(s) {unknown}; known: {cls.keys()}")
-        return cls(**dict(data)) if data else None
 
 
 #: The time-domain keys of ``[specs]`` (the others are :class:`design.specs.SpecBounds`').

@@ -111,12 +111,15 @@ def tuning_lines(d):
         return []
     from design.step_specs import SPEC_WORDS
 
-    c = t["chosen"]
+    c, cands = t["chosen"], t["candidates"]
     head = "met" if t["met"] else "NOT met (best effort: the nearest design)"
-    lines = [f"  tuned                 specs {head}: crossover {c['crossover_rad_s']:.4g} rad/s, rho {c['rho']:g}, "
+    loop = t.get("loop_crossover_rad_s")
+    lines = [f"  tuned                 time-domain specs {head}: crossover asked {c['crossover_rad_s']:.4g} rad/s"
+             + (f" (the loop's own {loop:.4g})" if loop else "") + f", rho {c['rho']:g}, "
              f"integral {'on' if c['integral'] else 'off'}; margin "
-             f"{'-inf' if c['margin'] is None else format(c['margin'], '+.3g')}, {len(t['candidates'])} designs "
-             f"searched, steps of {t['horizon_s']:g} s"]
+             f"{'-inf' if c['margin'] is None else format(c['margin'], '+.3g')}; {len(cands)} designs searched "
+             f"({sum(x['error'] is not None for x in cands)} refused or failed, {sum(bool(x.get('pruned')) for x in cands)} "
+             f"stopped early), steps of {t['horizon_s']:g} s at h = {t.get('step_s') or 1e-3:g} s"]
     for key, bound in t["specs"].items():
         if key == "amplitudes_deg":
             continue

@@ -27,14 +27,23 @@ ISSUE_SERVOS = {
 RUN_SEED, RUN_DRAWS = 27, 3
 
 
-def run_corpus():
-    rng = np.random.default_rng(RUN_SEED)
-    out = dict(ISSUE_SERVOS)
-    for i in range(RUN_DRAWS):
+def draw_box(seed, n):
+    """``n`` servos drawn log-uniformly over the box with ``seed`` (a zero lower bound: five decades
+    below the upper one), three significant digits as a user writes them."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
         p = {}
         for k, (lo, hi) in SERVO_BOX.items():
             lo_ = lo if lo > 0 else hi * 1e-5
             p[k] = float(f"{math.exp(rng.uniform(math.log(lo_), math.log(hi))):.3g}")
+        out.append(p)
+    return out
+
+
+def run_corpus():
+    out = dict(ISSUE_SERVOS)
+    for i, p in enumerate(draw_box(RUN_SEED, RUN_DRAWS)):
         out[f"draw{i}"] = {"plant": p}
     return out
 

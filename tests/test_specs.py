@@ -16,15 +16,13 @@ from qlqg.cli import main
 from design import DesignError
 from design.io import design_from_dict, design_to_dict, load_plant_file, read_design, write_design
 from design.specs import PAPER_SPEC_BOUNDS, SpecBounds
+from plant_files import write as write_plant_file
 
 R3 = (1e-1, 1e-4, 1e-7)
 PLANT = "[plant]\nT_c = 0.1\n"
 
 
-def _file(tmp_path, text, name="p.toml"):
-    path = tmp_path / name
-    path.write_text(text, encoding="utf-8")
-    return path
+_file = write_plant_file
 
 
 def test_defaults_are_the_papers_bounds():

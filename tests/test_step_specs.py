@@ -14,16 +14,14 @@ import design
 from design import DesignError
 from design.io import design_from_dict, design_to_dict, load_plant_file
 from design.step_specs import DEFAULT_AMPLITUDES_DEG, StepSpecs
+from plant_files import write as write_plant_file
 
 PLANT = "[plant]\nT_c = 0.1\n"
 SPECS = ("[specs]\novershoot_max_pct = 5\nsettling_time_max_s = 0.3\nsteady_state_error_max_pct = 0.2\n"
          "amplitudes_deg = [50, 0.5, 5]\nu_max_N_m = 0.8\nhunting = false\ncrossover_min_rad_s = 6\n")
 
 
-def _file(tmp_path, text, name="p.toml"):
-    path = tmp_path / name
-    path.write_text(text, encoding="utf-8")
-    return path
+_file = write_plant_file
 
 
 def test_time_domain_specs_read_beside_the_frequency_bounds(tmp_path):

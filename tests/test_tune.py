@@ -19,6 +19,7 @@ import design
 from design.step_specs import StepSpecs
 from qlqg.cli import main
 from qlqg.studies.tune import spec_margins
+from plant_files import write as write_plant_file
 
 #: A torque bound below what the friction asks of the motor (T_c / N_G = 1e-3 N.m) with an error bound:
 #: no design meets both (cheap: 1 ms steps, one step).
@@ -32,10 +33,7 @@ IMPOSSIBLE = ("[plant]\nT_c = 0.1\n\n[design]\nR = [0.1, 1e-4, 1e-7]\n\n[specs]\
               "steady_state_error_max_pct = 0.2\namplitudes_deg = [5]\n")
 
 
-def _file(tmp_path, text, name="p.toml"):
-    path = tmp_path / name
-    path.write_text(text, encoding="utf-8")
-    return path
+_file = write_plant_file
 
 
 @pytest.fixture(scope="module")

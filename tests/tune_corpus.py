@@ -10,30 +10,16 @@ every spec must hold there, on the FMUs, not only in the tuner's verdict on the 
 """
 import math
 
-import numpy as np
-
 import design
-from design.plant import SERVO_BOX
 from design.step_specs import StepSpecs
+from servo_box_runs import draw_box
 
 #: Seed and size of the corpus (the bar: at least 12 servos over the box), three significant digits
 #: as a user writes them.
 SEED, N = 29, 12
 
 
-def corpus():
-    rng = np.random.default_rng(SEED)
-    out = []
-    for _ in range(N):
-        p = {}
-        for k, (lo, hi) in SERVO_BOX.items():
-            lo_ = lo if lo > 0 else hi * 1e-5
-            p[k] = float(f"{math.exp(rng.uniform(math.log(lo_), math.log(hi))):.3g}")
-        out.append(p)
-    return out
-
-
-CORPUS = corpus()
+CORPUS = draw_box(SEED, N)
 
 
 def bar_specs(params):

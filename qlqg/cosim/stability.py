@@ -620,6 +620,13 @@ def _fingerprint(loop):
     return h.hexdigest()
 
 
+def stable_at(loop, h, algorithm="jacobi", plant_first=True):
+    """Whether the sampled loop is stable at step ``h``, by :func:`check_step`'s rule (its worst
+    radius below 1, or within its rounding of 1), without the search for the stability limit."""
+    rho, rnd = max(loop.radius_rounding(h, s_c, s_p, algorithm, plant_first) for s_c, s_p in loop.pairs())
+    return rho <= 1.0 + rnd
+
+
 def check_step(loop, h, algorithm="jacobi", plant_first=True):
     """Stability and resolution of the sampled loop at step ``h``, worst case over the
     linearizations (:meth:`LinearLoop.pairs`).

@@ -55,11 +55,14 @@ def cell(v, spec, unit="", nan="n/a") -> str:
     return format(v, spec) + unit if is_finite(v) else nan
 
 
-def spec_bounds_text(b) -> str:
-    """The bounds of specs 2-4 in words, and whose they are (the paper's or a ``[specs]`` table)."""
+def spec_bounds_text(b, tuned=False) -> str:
+    """The bounds of specs 2-4 in words, and whose they are (the paper's, a ``[specs]`` table's, or
+    for a ``tuned`` design the tuner's about its crossover, :func:`qlqg.studies.tune.followed_bounds`)."""
     lo, hi = b.crossover_band
+    own = ("the tuner's about the tuned loop's crossover, where `[specs]` gave none (`qlqg.studies.tune`)"
+           if tuned else "this design's own (`[specs]` of its plant file)")
     whose = ("the paper's (section 3; spec 2's \"about 10 rad/s\" read as 8 ... 12.5 rad/s)" if b.is_paper()
-             else "this design's own (`[specs]` of its plant file), not the paper's (crossover 8 ... 12.5 "
+             else f"{own}, not the paper's (crossover 8 ... 12.5 "
                   "rad/s, -20 dB for w <= 1 rad/s, -20 dB for w >= 100 rad/s)")
     return (f"Spec 2: gain crossover in {lo:g} ... {hi:g} rad/s; spec 3: sigma_max(S) < "
             f"{b.sensitivity_bound_dB:g} dB for w <= {b.sensitivity_up_to_rad_s:g} rad/s; spec 4: "

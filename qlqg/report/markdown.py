@@ -196,7 +196,7 @@ def _specs_lines(d, wc_tfl) -> list[str]:
     check = lambda T: an.check_specs(T, bounds=b)  # noqa: E731
     ws, wt = b.sensitivity_up_to_rad_s, b.complementary_sensitivity_from_rad_s
     L = ["### Design specifications 2-4 (section 3)", "",
-         spec_bounds_text(b) + " Evaluated with `design.analysis` (python-control) on the loops "
+         spec_bounds_text(b, tuned=getattr(d, "tuning", None) is not None) + " Evaluated with `design.analysis` (python-control) on the loops "
          "the paper plots. The paper states that the QLQG/LTR system satisfies them over the whole "
          "operating range, and that the LQG/LTR system keeps stability robustness but misses the "
          "performance specs for small inputs.", "",

@@ -227,6 +227,13 @@ def gain_spread(ops, G) -> tuple[float, int, float, float]:
     return float(np.max(rel)), i, float(Gs[:, i].min()), float(Gs[:, i].max())
 
 
+def _asked(options):
+    """What the options ask of the TFL: ``mu = ...`` or ``crossover_rad_s = ...``."""
+    if options.mu is not None:
+        return f"mu = {options.mu:g}"
+    return f"crossover_rad_s = {options.crossover_rad_s:g}"
+
+
 def integral_lines(d) -> list[str]:
     """The integral design's paragraph of section 1: its target loop, prefilter and gains over R."""
     w = d.integral
@@ -235,7 +242,7 @@ def integral_lines(d) -> list[str]:
              "measured output, x_e' = y, whose output is x_e. The TFL's target loop is (s + w_I)/s^2 with "
              f"w_I = {w['zero_rad_s']:.4g} rad/s, crossing over at {d.tfl.crossover_rad_s:.4g} rad/s "
              f"({d.tfl.crossover_rad_s / w['base_crossover_rad_s']:.3g} times the {w['base_crossover_rad_s']:.4g} "
-             f"rad/s that the options' mu = {d.options.mu:g} gives the plain TFL; the mu above is the integral "
+             f"rad/s that the options' {_asked(d.options)} gives the plain TFL; the mu above is the integral "
              f"TFL's own); the command prefilter's pole is p = {w['prefilter_rad_s']:.4g} rad/s. The operating "
              "points take the command as white noise on the integrated channel, so the compensator's element "
              "sees a derivative of white noise"]
@@ -294,7 +301,7 @@ def design_lines(d) -> list[str]:
         L += integral_lines(d)
     L += describing_gain_lines(d)
     L += ["### Design specifications 2-4 (section 3), for this servo", "",
-          spec_bounds_text(_bounds(d)) + " Each value is the worst over the operating points "
+          spec_bounds_text(_bounds(d), tuned=getattr(d, "tuning", None) is not None) + " Each value is the worst over the operating points "
           "(the smallest margin), at the R named.", "",
           "| spec | value (worst) | bound | pass | worst operating point | failing operating points |",
           "|---|---|---|---|---|---|"]

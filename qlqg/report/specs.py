@@ -70,12 +70,18 @@ def _search_lines(t, figure, base):
     lo, hi = t["searched_rad_s"]
     verdict = ("met" if t["met"] else "**not met**: the nearest design is written anyway (`--best-effort`)"
                if t.get("best_effort") else "**not met**")
-    L = [f"Tuned (`qlqg design --tune`, `qlqg.studies.tune`): {len(t['candidates'])} designs searched, crossovers "
-         f"{lo:.3g} ... {hi:.4g} rad/s (up to a quarter of the first resonance {t['resonance_rad_s']:.4g} rad/s) "
+    refused = sum(x["error"] is not None for x in t["candidates"])
+    stopped = sum(bool(x.get("pruned")) for x in t["candidates"])
+    L = [f"Tuned (`qlqg design --tune`, `qlqg.studies.tune`): {len(t['candidates'])} designs searched ({refused} "
+         f"refused by the method or failed, {stopped} stopped after a step that already lost to the best), crossovers "
+         f"asked {lo:.3g} ... {hi:.4g} rad/s (up to a quarter of the first resonance {t['resonance_rad_s']:.4g} rad/s) "
          f"at rho {', '.join(sorted({f'{r:g}' for _, r in fams}, key=float))}"
          f"{', with and without integral action' if len({i for i, _ in fams}) > 1 else ''}, each judged on "
          f"co-simulated steps of the stick-slip servo (the native FMUs' C models). The chosen design: crossover "
-         f"{c['crossover_rad_s']:.4g} rad/s, rho {c['rho']:g}, integral action {'on' if c['integral'] else 'off'}"
+         f"asked {c['crossover_rad_s']:.4g} rad/s" + (f" (its loop's own, at G's operating point: "
+                                                       f"{t['loop_crossover_rad_s']:.4g} rad/s)"
+                                                       if t.get("loop_crossover_rad_s") else "")
+         + f", rho {c['rho']:g}, integral action {'on' if c['integral'] else 'off'}"
          + (f" ({t['integral_reason']})" if t.get("integral_reason") else "")
          + f"; least margin {_margin(c['margin'])}" + _native_words(t) + f"; the specs {verdict}.", ""]
     for line in t.get("misses") or ():
@@ -85,8 +91,8 @@ def _search_lines(t, figure, base):
     if figure is not None:
         rel = os.path.relpath(figure, base) if base is not None else str(figure)
         L += [f"![the tuner's search]({rel})", "",
-              f"[{Path(figure).name}]({rel}): each candidate's worst 2 % settling time and overshoot over the "
-              "steps against the crossover asked of it; the chosen one ringed, a step that does not settle "
+              f"[{Path(figure).name}]({rel}): each candidate's worst 2 % settling time, overshoot and peak torque "
+              "over the steps against the crossover asked of it; the chosen one ringed, a step that does not settle "
               "drawn at the panel's top, a candidate stopped after a step that already lost to the best grey "
               "(its values those of the steps run), a candidate the method refused not drawn.", ""]
     return L
@@ -123,7 +129,7 @@ def spec_lines(data, tuning=None, figure=None, base=None):
     L = ["## 9. Your specs (the plant file's `[specs]`)", "",
          f"Each step of {steps} deg co-simulated with the built {data.get('fmus', 'native')} SSP of each "
          f"controller over {data['horizon_s']:g} s (the experiments' horizon); margin = 1 - achieved / bound "
-         "(a step that does not settle, hunts where `hunting = false`, or diverges misses outright).", ""]
+         "(a step that does not settle, hunts where `hunting = false`, diverges or never moves, stuck, misses outright).", ""]
     if tuning:
         L += _search_lines(tuning, figure, base)
     for key, why in data.get("left_out", {}).items():
@@ -149,28 +155,30 @@ def search_figure(tuning, path, specs):
     from qlqg.report.figures import _plt, _save
 
     plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
     shown = [c for c in tuning["candidates"] if c.get("error") is None and not c.get("pruned")]
     stopped = [c for c in tuning["candidates"] if c.get("pruned")]
     rhos = sorted({c["rho"] for c in shown})
     markers = dict(zip(rhos, "osD^v"))
+    xs = [c["crossover_rad_s"] for c in tuning["candidates"]]
     for ax, key, label, bound in ((axes[0], "settling_time_s", "worst 2 % settling time [s]", "settling_time_max_s"),
-                                  (axes[1], "overshoot_pct", "worst overshoot [%]", "overshoot_max_pct")):
+                                  (axes[1], "overshoot_pct", "worst overshoot [%]", "overshoot_max_pct"),
+                                  (axes[2], "peak_torque_Nm", "peak motor torque [N.m]", "u_max_N_m")):
         for integral, color in ((False, "tab:blue"), (True, "tab:green")):
             for rho in rhos:
                 pts = [c for c in shown if c["integral"] == integral and c["rho"] == rho]
                 if not pts:
                     continue
-                done = [c for c in pts if c[key] is not None]
-                ax.scatter([c["crossover_rad_s"] for c in done], [c[key] for c in done], color=color,
+                done = [c for c in pts if c.get(key) is not None]
+                ax.scatter([c["crossover_rad_s"] for c in done], [c.get(key) for c in done], color=color,
                            marker=markers[rho], s=22, label=f"integral {'on' if integral else 'off'}, rho {rho:g}")
-                never = [c["crossover_rad_s"] for c in pts if c[key] is None]
+                never = [c["crossover_rad_s"] for c in pts if c.get(key) is None]
                 if never:       # not settled: at the panel's top, in axes coordinates (no made-up value)
                     ax.scatter(never, [0.97] * len(never), transform=ax.get_xaxis_transform(), marker=markers[rho],
-                               s=22, facecolors="none", edgecolors=color, label="not settled (drawn at the top)")
+                               s=22, facecolors="none", edgecolors=color, label="no value: not settled or diverged (at the top)")
         if stopped:         # their values are those of the steps run: a bound from below, drawn apart
-            ax.scatter([c["crossover_rad_s"] for c in stopped if c[key] is not None],
-                       [c[key] for c in stopped if c[key] is not None], marker=".", s=14, color="0.6",
+            ax.scatter([c["crossover_rad_s"] for c in stopped if c.get(key) is not None],
+                       [c.get(key) for c in stopped if c.get(key) is not None], marker=".", s=14, color="0.6",
                        label="stopped early (the steps run)")
         c = tuning["chosen"]
         if c.get(key) is not None:
@@ -179,10 +187,12 @@ def search_figure(tuning, path, specs):
         if specs.get(bound) is not None:
             ax.axhline(specs[bound], color="k", ls="--", lw=0.8, label="the spec's bound")
         ax.set_xscale("log")
+        ax.set_xlim(min(xs) / 1.5, max(xs) * 1.5)       # every candidate asked, the chosen one included
         ax.set_xlabel("crossover asked of the design [rad/s]")
         ax.set_ylabel(label)
         ax.grid(True, which="both", alpha=0.3)
     axes[0].set_yscale("log")
+    axes[2].set_yscale("log")
     from qlqg.report.axes import figure_legend
 
     figure_legend(fig, axes)

@@ -58,6 +58,8 @@ __all__ = ["design_for", "TIE", "Candidate", "Tuning", "TuneError", "tune_design
 
 log = logging.getLogger(__name__)
 
+#: The status of a step whose load never moved (:func:`spec_row`).
+STUCK = "stuck"
 #: Margins closer than this are equal (then the fastest candidate wins).
 TIE = 1e-3
 #: The top of the searched crossovers as a fraction of the servo's first resonance.
@@ -112,19 +114,25 @@ def spec_row(res, amp):
     achieves: ``overshoot_pct``, ``settling_time_s`` (NaN: not settled), ``steady_state_error_pct``
     (``|1 - y(T)/r|``), ``peak_torque_Nm``, ``hunting`` (the load reverses at least
     :data:`qlqg.studies.comparison.OSCILLATION_REVERSALS` times in the last second: a limit cycle;
-    None for a diverged run) and ``status``."""
+    None for a diverged or stuck run) and ``status``: ``"ok"``, ``"diverged"`` or :data:`STUCK` (the
+    load never leaves the 2 % band about its start: a response that never moves meets no spec)."""
     from qlqg.studies.comparison import OSCILLATION_REVERSALS, _step_metrics
 
+    from qlqg.cosim.metrics import SETTLING_THRESHOLD
+
     m = _step_metrics(res, amp)
+    status = m["status"]
+    if status == "ok" and float(np.max(np.abs(np.asarray(res.y) / amp))) < SETTLING_THRESHOLD:
+        status = STUCK          # the load never left its start: no spec is met by not moving
     return {"overshoot_pct": m["overshoot_pct"], "settling_time_s": m["settling_time_s"],
             "steady_state_error_pct": abs(m["steady_state_error_pct"]), "peak_torque_Nm": m["peak_torque_Nm"],
-            "hunting": bool(m["reversals_last_s"] >= OSCILLATION_REVERSALS) if m["status"] == "ok" else None,
-            "status": m["status"]}
+            "hunting": bool(m["reversals_last_s"] >= OSCILLATION_REVERSALS) if status == "ok" else None,
+            "status": status}
 
 
 def spec_margins(specs, rows):
     """``{spec key: {amplitude_deg: margin}}``: ``1 - achieved / bound``; -inf where the step
-    did not settle, hunts where that is refused, or diverged."""
+    did not settle, hunts where that is refused, diverged or never moved (stuck)."""
     out = {}
     for key, bound in specs.bounds().items():
         per = out[key] = {}
@@ -202,6 +210,7 @@ class Candidate:
                 "pruned": self.pruned, "steps_deg": list(self.rows),
                 "margin": num(self.margin), "meets": self.meets, "settling_time_s": num(self.settling),
                 "overshoot_pct": num(max((r["overshoot_pct"] for r in self.rows.values()), default=None)),
+                "peak_torque_Nm": num(max((r["peak_torque_Nm"] for r in self.rows.values()), default=None)),
                 "worst": {k: num(self.worst(k)) for k in self.margins}}
 
 
@@ -238,6 +247,7 @@ class Tuning:
     horizon_s: float
     integral_reason: str | None = None
     native_note: str | None = None  # why the native FMUs did not judge it (no build for this platform)
+    loop_crossover_rad_s: float | None = None   # the chosen loop's own, at G's operating point (spec 2's)
     native: dict | None = None      # the chosen design's steps on its native FMUs (:func:`native_check`)
 
     @property
@@ -269,14 +279,25 @@ class Tuning:
                 others = [k for k in c.margins if _least(c, k) < 0.0]
                 lines.append(f"{head}; designs found that meet it ({c.knobs()}) miss {', '.join(others)}: "
                              f"the specs conflict on this servo")
+            elif not any(math.isfinite(_least(c, key)) for c in tried):
+                what = {"settling_time_max_s": "settles", "hunting": "is free of a limit cycle"}.get(key, "moves")
+                lo, hi = self.searched()
+                lines.append(f"{head}; no design found {what} at every step (crossovers {lo:.3g} ... {hi:.4g} "
+                             f"rad/s, below the gearbox resonance at {self.resonance_rad_s:.4g} rad/s)")
             else:
                 best = max(tried, key=lambda c: (_least(c, key), -c.crossover_rad_s))
+                why = self._why(best) if key == "settling_time_max_s" else "no design of the search does better"
                 if best.knobs() == self.chosen.knobs():
-                    lines.append(f"{head}, the best of every design found; {self._why(best)}")
+                    lines.append(f"{head}, the best of every design found; {why}")
                 else:
                     lines.append(f"{head}; the best of every design found is {_value(best.worst(key), unit)} "
-                                 f"({best.knobs()}); {self._why(best)}")
+                                 f"({best.knobs()}); {why}")
         return lines
+
+    def searched(self):
+        """The crossovers the search asked for, lowest and highest [rad/s]."""
+        w = [c.crossover_rad_s for c in self.candidates]
+        return min(w), max(w)
 
     def _why(self, best):
         refused = [c for c in self.candidates if c.error is not None and c.integral == best.integral]
@@ -287,8 +308,9 @@ class Tuning:
         if best.crossover_rad_s >= self.top_rad_s * (1.0 - 1e-9):
             return (f"the crossover is limited by the gearbox resonance at {self.resonance_rad_s:.4g} rad/s "
                     f"(searched up to {TOP_FRACTION:g} of it, {self.top_rad_s:.4g} rad/s)")
-        return (f"faster and slower loops of the search do worse (searched {self.top_rad_s / 2 ** COARSE_HALVINGS:.3g}"
-                f" ... {self.top_rad_s:.4g} rad/s, below the gearbox resonance at {self.resonance_rad_s:.4g} rad/s)")
+        lo, hi = self.searched()
+        return (f"faster and slower loops of the search do worse (searched {lo:.3g} ... {hi:.4g} rad/s, below the "
+                f"gearbox resonance at {self.resonance_rad_s:.4g} rad/s)")
 
     def to_dict(self, specs, best_effort=False):
         """JSON-ready (design.json's ``tuning``)."""
@@ -297,17 +319,35 @@ class Tuning:
             "worst": Candidate(0.0, False, 0.0, rows=self.native["rows"], margins=self.native["margins"]).to_dict()["worst"]}
         return {"met": self.met, "best_effort": bool(best_effort and not self.met), "native": native,
                 "native_note": self.native_note, "chosen": self.chosen.to_dict(), "specs": specs.to_dict(),
-                "candidates": [c.to_dict() for c in self.candidates], "searched_rad_s":
-                [self.top_rad_s / 2 ** COARSE_HALVINGS, self.top_rad_s], "resonance_rad_s": self.resonance_rad_s,
+                "candidates": [c.to_dict() for c in self.candidates], "searched_rad_s": list(self.searched()),
+                "loop_crossover_rad_s": self.loop_crossover_rad_s, "resonance_rad_s": self.resonance_rad_s,
                 "horizon_s": self.horizon_s, "step_s": self.chosen.step_s, "integral_reason": self.integral_reason,
                 "misses": self.misses(specs)}
 
 
+def _outright(c):
+    """How many (spec, step) pairs candidate ``c`` misses outright (not settled, stuck, diverged,
+    hunting), and its least finite margin: what ranks candidates whose margins are all -inf."""
+    values = [m for per in c.margins.values() for m in per.values()]
+    finite = [m for m in values if math.isfinite(m)]
+    return sum(not math.isfinite(m) for m in values), min(finite, default=-math.inf)
+
+
 def _better(a, b):
-    """Whether candidate ``a`` beats ``b``: meeting first, then margin, then (within TIE) speed."""
+    """Whether candidate ``a`` beats ``b``: meeting first, then the least margin (within TIE), then
+    speed; of two that miss some step outright, the one with fewer such misses, then its least finite
+    margin. A refused candidate is never better."""
+    if (a.error is None) != (b.error is None):
+        return a.error is None
     if a.meets != b.meets:
         return a.meets
-    if abs(a.margin - b.margin) > TIE and not (math.isinf(a.margin) and math.isinf(b.margin)):
+    if math.isinf(a.margin) and math.isinf(b.margin):
+        (na, fa), (nb, fb) = _outright(a), _outright(b)
+        if na != nb:
+            return na < nb
+        if abs(fa - fb) > TIE and math.isfinite(fa - fb):
+            return fa > fb
+    elif abs(a.margin - b.margin) > TIE:
         return a.margin > b.margin
     return a.settling < b.settling
 
@@ -338,6 +378,7 @@ class _Search:
         if key in self.done:
             return self.done[key]
         from controller_fmu.model import SteppingError
+        from plant_fmu.model import StepError
 
         c = Candidate(crossover_rad_s=float(crossover), rho=float(rho), integral=integral)
         try:
@@ -349,7 +390,7 @@ class _Search:
             bar = None if best is None or not math.isfinite(best.margin) else best.margin - TIE
             try:
                 judged(c, d, self.specs, bar)
-            except (SteppingError, ArithmeticError) as exc:     # a step the models cannot take: no verdict
+            except (SteppingError, StepError, ArithmeticError) as exc:    # a step the models cannot take
                 c.rows, c.margins = {}, {}
                 c.error = f"its co-simulation fails: {_first_line(exc)}"
         self.done[key] = c
@@ -390,8 +431,10 @@ class _Search:
             for w in (best.crossover_rad_s / step, best.crossover_rad_s * step):
                 if w <= top * (1.0 + 1e-9):
                     self.candidate(w, best.rho, integral)
-        best = _best([c for c in self.done.values() if c.integral == integral])
-        self.say(f"tune: {label}: best after {REFINEMENTS} refinements: {best.describe()}")
+        mine = [c for c in self.done.values() if c.integral == integral]
+        best = _best(mine)
+        self.say(f"tune: {label}: {len(mine)} designs ({sum(c.error is not None for c in mine)} refused or failed, "
+                 f"{sum(c.pruned for c in mine)} stopped early); best: {best.describe()}")
         return best
 
 
@@ -401,9 +444,13 @@ def judged(c, d, specs, bar=None):
     horizon, the steps in turn; with ``bar``, stop (``c.pruned``) once its least margin so far is
     below it: its margin can only fall with more steps, so it cannot win."""
     from qlqg.studies.comparison import controllers
-    from qlqg.studies.experiments import experiment_horizon, experiment_step
+    from qlqg.studies.experiments import experiment_horizon, sized_step
 
-    c.horizon_s, c.step_s = experiment_horizon(d)[0], experiment_step(d)[0]
+    c.horizon_s = experiment_horizon(d)[0]
+    c.step_s, _, stable = sized_step(d)
+    if stable is False:         # the tool's own word on the loop: no verdict on its steps
+        c.error = f"its coupled loop is unstable at h = {c.step_s:g} s and at every step of the ladder above 1e-05 s"
+        return c
     controller, servo = controllers(d, None, None)["qlqg"], dict(d.plant.parameters)
     c.rows = {}
     for deg in specs.amplitudes_deg:
@@ -472,6 +519,8 @@ def tune_design(plant, options, *, progress=None, native_dir=None):
     final = judged(Candidate(crossover_rad_s=chosen.crossover_rad_s, rho=chosen.rho, integral=chosen.integral), d,
                    specs)
     tuning.chosen, tuning.horizon_s = final, final.horizon_s
+    from design.pid import loop_crossover
+    tuning.loop_crossover_rad_s = float(loop_crossover(d))
     say(f"tune: chosen {final.describe()}")
     tuning.native, tuning.native_note = _native_verdict(d, specs, final, native_dir, say)
     return d, tuning
