@@ -31,7 +31,7 @@ __all__ = [
     "run_experiments",
     "step_check",
     "experiment_fmus",
-    "experiment_horizon", "experiment_step", "sized_step",
+    "experiment_horizon", "experiment_step", "sized_step", "spec_step",
     "native_twins",
     "SETTLING_THRESHOLD",
 ]
@@ -98,38 +98,41 @@ def experiment_step(d) -> tuple[float, str]:
     the spec: a loop held for ``h`` between samples lags ``w_c h`` rad at its crossover, and a
     fast servo's settling within a few steps is decided by the hold, not the design. A design
     with time-domain specs (one that is judged by them, and may be tuned far from the paper's)
-    takes, where that ``h`` is beyond its coupled loop's stability limit
-    (:func:`qlqg.cosim.stability.check_step`), the largest step of the ladder below the limit.
+    takes, where its coupled loop is unstable at that ``h`` (:func:`qlqg.cosim.stability.stable_at`,
+    the rule of the check ``qlqg cosim`` warns by), the largest step of the ladder it is stable at.
     """
     h, why, _ = sized_step(d)
     return h, why
 
 
+def spec_step(specs) -> tuple[float, str]:
+    """The step the settling spec asks for (:func:`experiment_step` before the stability limit)."""
+    T_s = None if specs is None else specs.settling_time_max_s
+    if T_s is None or T_s / SETTLING_STEPS >= STEP_LADDER_S[0]:
+        return STEP_LADDER_S[0], "the paper's"
+    h = next((h for h in STEP_LADDER_S if h <= T_s / SETTLING_STEPS * (1 + 1e-12)), STEP_LADDER_S[-1])
+    return h, f"{SETTLING_STEPS} steps within the settling spec {T_s:g} s"
+
+
 def sized_step(d) -> tuple[float, str, bool | None]:
     """:func:`experiment_step`'s ``(h, reason)`` and whether the coupled loop is stable at that ``h``
     (None: not checked, a design without time-domain specs, or no linearized loop)."""
-    from qlqg.cosim.stability import largest_stable_step, loop_from_design, stable_at
+    from qlqg.cosim.stability import loop_from_design, stable_at
 
     specs = d.options.step_specs
-    T_s = None if specs is None else specs.settling_time_max_s
-    if T_s is None or T_s / SETTLING_STEPS >= STEP_LADDER_S[0]:
-        h, why = STEP_LADDER_S[0], "the paper's"
-    else:
-        h = next((h for h in STEP_LADDER_S if h <= T_s / SETTLING_STEPS * (1 + 1e-12)), STEP_LADDER_S[-1])
-        why = f"{SETTLING_STEPS} steps within the settling spec {T_s:g} s"
+    h, why = spec_step(specs)
     if specs is None:
         return h, why, None         # a design without specs runs at the paper's step, as it always has
     try:
         loop = loop_from_design(d.to_dict(), "qlqg")
         if stable_at(loop, h):
             return h, why, True
-        limit = largest_stable_step(loop, "jacobi", True, h_max=max(10.0, 2 * h))[0]
+        for x in (x for x in STEP_LADDER_S if x < h):     # down the ladder to a step the loop is stable at
+            if stable_at(loop, x):
+                return x, f"the largest step of the ladder the coupled loop is stable at; not at {h:g} s", True
     except (ValueError, ArithmeticError, np.linalg.LinAlgError):
         return h, why, None
-    below = next((x for x in STEP_LADDER_S if x < limit), None)     # below the limit qlqg cosim warns of
-    if below is None or below >= h:
-        return h, why, False
-    return below, f"below the coupled loop's stability limit h = {limit:.3g} s", stable_at(loop, below)
+    return h, why, False
 
 
 @dataclass

@@ -8,9 +8,11 @@ steady-state error, peak torque, no hunting, at each step of ``amplitudes_deg``)
    its QLQG/LTR loop co-simulated with the stick-slip servo at every step of the specs
    (:func:`judge`), on the native FMUs' C models as the comparison runs them
    (:func:`qlqg.studies.comparison.simulate_loop`: Jacobi), with the experiments' communication
-   step and horizon (:func:`qlqg.studies.experiments.experiment_step`: 1 ms, or 50 steps within
+   step and horizon (:func:`qlqg.studies.experiments.spec_step`: 1 ms, or 50 steps within
    a shorter settling spec; :func:`~qlqg.studies.experiments.experiment_horizon`: at least 5
-   settling specs).
+   settling specs); where the stability check calls the coupled loop unstable at that step, the
+   largest step of the ladder it is stable at (:func:`~qlqg.studies.experiments.sized_step`), and
+   a loop stable at none is refused, not judged.
 2. **Margins.** Each spec's relative margin ``1 - achieved / bound`` (a step that does not settle,
    a limit cycle where ``hunting = false``, a diverged run: minus infinity); a candidate's margin
    is its least over the specs and steps, and it meets the specs where that is >= 0.
@@ -449,7 +451,8 @@ def judged(c, d, specs, bar=None):
     c.horizon_s = experiment_horizon(d)[0]
     c.step_s, _, stable = sized_step(d)
     if stable is False:         # the tool's own word on the loop: no verdict on its steps
-        c.error = f"its coupled loop is unstable at h = {c.step_s:g} s and at every step of the ladder above 1e-05 s"
+        c.error = (f"its coupled loop is unstable at every step of the ladder from h = {c.step_s:g} s down to "
+                   "1e-05 s (qlqg.cosim.stability)")
         return c
     controller, servo = controllers(d, None, None)["qlqg"], dict(d.plant.parameters)
     c.rows = {}
