@@ -8,7 +8,6 @@ search, which builds the chosen design as native FMUs, C for this machine, into 
 test co-simulates that SSP with the master at each step, with the experiments' step and horizon:
 every spec must hold there, on the FMUs, not only in the tuner's verdict on the C models.
 """
-import math
 
 import design
 from design.step_specs import StepSpecs
@@ -31,10 +30,8 @@ def bar_specs(params):
 
 def check_servo(i, tmp_path):
     """Servo ``i`` of the corpus: tuned, it meets every spec at every step on its native loop."""
-    from qlqg.cosim.master import simulate
-    from qlqg.studies.comparison import LoopResult
     from qlqg.studies.experiments import experiment_horizon, experiment_step
-    from qlqg.studies.tune import spec_margins, spec_row, tune_design
+    from qlqg.studies.tune import spec_margins, ssp_rows, tune_design
 
     params = CORPUS[i]
     specs = bar_specs(params)
@@ -42,11 +39,7 @@ def check_servo(i, tmp_path):
     assert tuning.met and tuning.native["meets"], (params, tuning.misses(specs))
     ssp = tmp_path / "native" / "ServoLoop.ssp"           # the tuner's native loop, co-simulated here again
     T, h = experiment_horizon(d)[0], experiment_step(d)[0]
-    rows = {}
-    for deg in specs.amplitudes_deg:
-        res = simulate(ssp, step_deg=deg, stop_time=T, step_size=h)
-        rows[deg] = spec_row(LoopResult(t=res["time"], r=res["r"], y=res["y"], u=res["u"], x2=res["Plant.omega_L"]),
-                             math.radians(deg))
+    rows = ssp_rows(ssp, specs.amplitudes_deg, T, h)
     margins = spec_margins(specs, rows)
     missed = {k: {deg: m for deg, m in per.items() if m < 0} for k, per in margins.items()}
     assert not any(missed.values()), (params, specs.bounds(), rows, missed)

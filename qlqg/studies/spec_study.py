@@ -32,10 +32,8 @@ def spec_study(build_dir, d, *, stop_time, step_size=1e-3, algorithm="jacobi"):
         pythonfmu), ``"controllers"`` (key -> ``label``, ``rows`` and ``margins`` by amplitude
         as a string, ``meets``) and ``"left_out"`` (key -> why: no SSP built).
     """
-    from qlqg.cosim.master import simulate
-    from qlqg.studies.comparison import LoopResult
     from qlqg.studies.experiments import native_twins
-    from qlqg.studies.tune import spec_margins, spec_row
+    from qlqg.studies.tune import spec_margins, ssp_rows
 
     specs = d.options.step_specs
     if specs is None:
@@ -48,12 +46,7 @@ def spec_study(build_dir, d, *, stop_time, step_size=1e-3, algorithm="jacobi"):
             out["left_out"][key] = f"{ssp} is not built"
             continue
         out.setdefault("fmus", kind)
-        rows = {}
-        for deg in specs.amplitudes_deg:
-            res = simulate(folder / ssp, step_deg=float(deg), stop_time=stop_time, step_size=step_size,
-                           algorithm=algorithm)
-            loop = LoopResult(t=res["time"], r=res["r"], y=res["y"], u=res["u"], x2=res["Plant.omega_L"])
-            rows[deg] = spec_row(loop, math.radians(deg))
+        rows = ssp_rows(folder / ssp, specs.amplitudes_deg, stop_time, step_size, algorithm)
         margins = spec_margins(specs, rows)
         out["controllers"][key] = {
             "label": label + (" + integral" if d.integral is not None and key != "pid" else ""),

@@ -55,7 +55,7 @@ import numpy as np
 from design.errors import DesignError
 from design.step_specs import ACHIEVED, SPEC_WORDS, StepSpecs
 
-__all__ = ["design_for", "TIE", "Candidate", "Tuning", "TuneError", "tune_design", "judge", "spec_row", "spec_margins", "first_resonance",
+__all__ = ["design_for", "ssp_rows", "native_check", "TIE", "Candidate", "Tuning", "TuneError", "tune_design", "judge", "spec_row", "spec_margins", "first_resonance",
            "followed_bounds", "SPEC_WORDS"]
 
 log = logging.getLogger(__name__)
@@ -558,9 +558,7 @@ def native_check(d, specs, folder, platform, horizon, h):
     import design
     from qlqg.artefacts.build import build_controllers, build_plant
     from qlqg.artefacts.native import build_native_fmu
-    from qlqg.cosim.master import simulate
     from qlqg.cosim.ssp import write_servo_ssp
-    from qlqg.studies.comparison import LoopResult
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -574,9 +572,18 @@ def native_check(d, specs, folder, platform, horizon, h):
         build_native_fmu(folder / name, native, design=data, platforms=[platform])
     ssp = write_servo_ssp(native / "ServoLoop.ssp", native / "Controller.fmu", native / "Plant.fmu",
                           plant_parameters=params)
+    return ssp_rows(ssp, specs.amplitudes_deg, horizon, h)
+
+
+def ssp_rows(ssp, amplitudes_deg, horizon, h, algorithm="jacobi"):
+    """The steps of a servo loop's SSP co-simulated by the master (:func:`qlqg.cosim.master.simulate`):
+    ``{amplitude_deg: row}`` (:func:`spec_row`)."""
+    from qlqg.cosim.master import simulate
+    from qlqg.studies.comparison import LoopResult
+
     rows = {}
-    for deg in specs.amplitudes_deg:
-        res = simulate(ssp, step_deg=float(deg), stop_time=horizon, step_size=h)
+    for deg in amplitudes_deg:
+        res = simulate(ssp, step_deg=float(deg), stop_time=horizon, step_size=h, algorithm=algorithm)
         rows[deg] = spec_row(LoopResult(t=res["time"], r=res["r"], y=res["y"], u=res["u"], x2=res["Plant.omega_L"]),
                              math.radians(deg))
     return rows
