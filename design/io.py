@@ -24,7 +24,7 @@ from pathlib import Path
 from .errors import DesignError
 from .plant import plant_from_dict
 from .record import SCHEMA, DesignOptions, design_from_dict, design_to_dict
-from .specs import SpecBounds
+from .specs import SpecBounds, checked_table
 from .step_specs import STEP_SPEC_KEYS, StepSpecs
 
 __all__ = [
@@ -148,13 +148,8 @@ def _plant_file_options(data):
                           f"(keys {SpecBounds.keys()})")
     table = dict(table)
     if "specs" in data:
-        specs = data["specs"]
-        if not isinstance(specs, Mapping):
-            raise DesignError(f"[specs] must be a table of spec bounds, got {specs!r}")
-        unknown = sorted(set(specs) - set(SpecBounds.keys()) - set(STEP_SPEC_KEYS))
-        if unknown:
-            raise DesignError(f"[specs]: unknown key(s) {unknown}; known: {SpecBounds.keys()} (specs 2-4) and "
-                              f"{list(STEP_SPEC_KEYS)} (the steps)")
+        specs = checked_table(data["specs"], SpecBounds.keys() + list(STEP_SPEC_KEYS),
+                              "spec bounds (specs 2-4) and time-domain specs")
         table["spec_bounds"] = SpecBounds.from_dict({k: v for k, v in specs.items() if k in SpecBounds.keys()})
         table["step_specs"] = StepSpecs.from_dict({k: v for k, v in specs.items() if k in STEP_SPEC_KEYS})
     return DesignOptions.from_dict(table)

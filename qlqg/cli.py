@@ -123,7 +123,7 @@ def tuning_lines(d):
     for key, bound in t["specs"].items():
         if key == "amplitudes_deg":
             continue
-        word, unit = SPEC_WORDS[key]
+        unit = SPEC_WORDS[key][1]
         v = c["worst"].get(key)
         shown = ("hunts" if v else "no limit cycle") if key == "hunting" else (
             "not settled" if v is None else f"{v:.4g} {unit}".rstrip())

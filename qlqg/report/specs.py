@@ -3,7 +3,7 @@
 Renders :func:`qlqg.studies.spec_study.spec_study` (each spec's bound, achieved value and margin at
 each step for QLQG/LTR, LQG/LTR and the PID baseline) and, for a tuned design, its search
 (design.json's ``tuning``, :mod:`qlqg.studies.tune`) with :func:`search_figure`: the candidates'
-worst settling time and overshoot against their crossover, the chosen one marked. Every verdict is
+worst settling time, overshoot and peak torque against their crossover, the chosen one marked. Every verdict is
 computed from the margins the table shows; a diverged run or a step that does not settle misses
 and shows no number.
 """
@@ -25,7 +25,7 @@ def _words(key):
 
 
 def _bound(key, bound):
-    word, unit = _words(key)
+    unit = _words(key)[1]
     return "no limit cycle" if key == "hunting" else f"{bound:g} {unit}".rstrip()
 
 
@@ -41,13 +41,13 @@ def _achieved(key, row):
 
 
 def _misses(c):
-    """``[(spec, [steps])]`` a controller misses, from its margins."""
+    """The specs a controller misses, with their steps, from its margins (empty: it meets them all)."""
     out = []
     for key, per in c["margins"].items():
         steps = [deg for deg, m in per.items() if m is None or m < 0.0]
         if steps:
-            out.append((key, steps))
-    return out
+            out.append(f"{key} at {', '.join(steps)} deg")
+    return "; ".join(out)
 
 
 def summary_line(data, tuning=None):
@@ -60,8 +60,7 @@ def summary_line(data, tuning=None):
     best = "" if not tuning or tuning.get("met") else " (a best-effort design: the tuner found none that meets them)"
     if c["meets"]:
         return f"**Your specs**: {c['label']} meets every one at every step (section 9){best}."
-    missed = "; ".join(f"{k} at {', '.join(s)} deg" for k, s in _misses(c))
-    return f"**Your specs**: {c['label']} **misses** {missed} (section 9){best}."
+    return f"**Your specs**: {c['label']} **misses** {_misses(c)} (section 9){best}."
 
 
 def _search_lines(t, figure, base):
@@ -144,8 +143,7 @@ def spec_lines(data, tuning=None, figure=None, base=None):
     L.append("")
     for key, c in data["controllers"].items():
         missed = _misses(c)
-        L.append(f"* {c['label']}: " + ("meets every spec at every step" if not missed else
-                                        "misses " + "; ".join(f"{k} at {', '.join(s)} deg" for k, s in missed))
+        L.append(f"* {c['label']}: " + (f"misses {missed}" if missed else "meets every spec at every step")
                  + _torque_words(c) + ".")
     return L + [""]
 

@@ -4,8 +4,8 @@ Six experiments: steps of 0.5, 5 and 50 degrees (the paper's operating range
 0.5 deg < r < 50 deg, section 5) with each compensator, LQG/LTR
 (``ServoLoopLQG.ssp``) and QLQG/LTR (``ServoLoop.ssp``), co-simulated by
 :mod:`qlqg.cosim.master` on the built artefacts over a horizon sized to the servo
-(:func:`experiment_horizon`: the paper's 2 s, or 10 time constants of the loop's crossover where
-that is longer).
+(:func:`experiment_horizon`: the paper's 2 s, or 10 time constants of the loop's crossover, or 5
+settling specs where that is longer) and with a step sized to it (:func:`experiment_step`).
 
 Step metrics: :mod:`qlqg.cosim.metrics` (:func:`qlqg.cosim.metrics.step_metrics`).
 """

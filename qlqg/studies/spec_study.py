@@ -11,7 +11,6 @@ called so: its numbers are missing and it meets nothing.
 from __future__ import annotations
 
 import csv
-import math
 from pathlib import Path
 
 from qlqg.artefacts.names import COMPENSATORS, PLANT_FMU
@@ -33,7 +32,7 @@ def spec_study(build_dir, d, *, stop_time, step_size=1e-3, algorithm="jacobi"):
         as a string, ``meets``) and ``"left_out"`` (key -> why: no SSP built).
     """
     from qlqg.studies.experiments import native_twins
-    from qlqg.studies.tune import spec_margins, ssp_rows
+    from qlqg.studies.tune import all_met, finite_or_none, spec_margins, ssp_rows
 
     specs = d.options.step_specs
     if specs is None:
@@ -50,18 +49,11 @@ def spec_study(build_dir, d, *, stop_time, step_size=1e-3, algorithm="jacobi"):
         margins = spec_margins(specs, rows)
         out["controllers"][key] = {
             "label": label + (" + integral" if d.integral is not None and key != "pid" else ""),
-            "rows": {f"{deg:g}": _json_row(r) for deg, r in rows.items()},
-            "margins": {k: {f"{deg:g}": _finite(m) for deg, m in per.items()} for k, per in margins.items()},
-            "meets": all(m >= 0.0 for per in margins.values() for m in per.values())}
+            "rows": {f"{deg:g}": {k: v if isinstance(v, (bool, str)) else finite_or_none(v) for k, v in r.items()}
+                     for deg, r in rows.items()},
+            "margins": {k: {f"{deg:g}": finite_or_none(m) for deg, m in per.items()} for k, per in margins.items()},
+            "meets": all_met(margins)}
     return out
-
-
-def _finite(v):
-    return None if v is None or not math.isfinite(float(v)) else float(v)
-
-
-def _json_row(row):
-    return {k: (v if isinstance(v, (bool, str)) or v is None else _finite(v)) for k, v in row.items()}
 
 
 def write_spec_csv(data, path):

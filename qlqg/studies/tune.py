@@ -6,7 +6,7 @@ steady-state error, peak torque, no hunting, at each step of ``amplitudes_deg``)
 
 1. **The truth, not a prediction.** Each candidate is designed (:func:`design.qlqg.design`) and
    its QLQG/LTR loop co-simulated with the stick-slip servo at every step of the specs
-   (:func:`judge`), on the native FMUs' C models as the comparison runs them
+   (:func:`judged`), on the native FMUs' C models as the comparison runs them
    (:func:`qlqg.studies.comparison.simulate_loop`: Jacobi), with the experiments' communication
    step and horizon (:func:`qlqg.studies.experiments.spec_step`: 1 ms, or 50 steps within
    a shorter settling spec; :func:`~qlqg.studies.experiments.experiment_horizon`: at least 5
@@ -53,10 +53,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from design.errors import DesignError
-from design.step_specs import ACHIEVED, SPEC_WORDS, StepSpecs
+from design.step_specs import ACHIEVED, SPEC_WORDS
 
-__all__ = ["design_for", "ssp_rows", "native_check", "TIE", "Candidate", "Tuning", "TuneError", "tune_design", "judge", "spec_row", "spec_margins", "first_resonance",
-           "followed_bounds", "SPEC_WORDS"]
+__all__ = ["design_for", "tune_design", "TuneError", "Tuning", "Candidate", "TIE", "spec_row", "spec_margins",
+           "all_met", "finite_or_none", "ssp_rows", "native_check", "first_resonance", "followed_bounds", "SPEC_WORDS"]
 
 log = logging.getLogger(__name__)
 
@@ -72,6 +72,8 @@ COARSE_HALVINGS, REFINEMENTS = 8, 2
 #: and then at the best crossover, as factors of the best rho.
 RHO_FACTORS = (1.0, 1e-4, 1e-8)
 RHO_REFINE = (1e-2, 1e2)
+
+
 class TuneError(DesignError):
     """The specs cannot be met (or the servo cannot be tuned); ``tuning`` holds the search."""
 
@@ -102,15 +104,6 @@ def followed_bounds(given, crossover):
     return SpecBounds.from_dict({**rule, **own})
 
 
-def judge(controller, plant_parameters, specs, horizon, h=1e-3):
-    """The steps of ``specs`` with ``controller`` on the stick-slip servo: ``{amplitude_deg: row}``
-    (:func:`spec_row`), stepped by :func:`qlqg.studies.comparison.simulate_loop` at ``h``."""
-    from qlqg.studies.comparison import simulate_loop
-
-    return {deg: spec_row(simulate_loop(controller, plant_parameters, lambda t, a=math.radians(deg): a, horizon,
-                                        h=h), math.radians(deg)) for deg in specs.amplitudes_deg}
-
-
 def spec_row(res, amp):
     """What the step ``res`` (a :class:`qlqg.studies.comparison.LoopResult`) of amplitude ``amp`` [rad]
     achieves: ``overshoot_pct``, ``settling_time_s`` (NaN: not settled), ``steady_state_error_pct``
@@ -118,9 +111,8 @@ def spec_row(res, amp):
     :data:`qlqg.studies.comparison.OSCILLATION_REVERSALS` times in the last second: a limit cycle;
     None for a diverged or stuck run) and ``status``: ``"ok"``, ``"diverged"`` or :data:`STUCK` (the
     load never leaves the 2 % band about its start: a response that never moves meets no spec)."""
-    from qlqg.studies.comparison import OSCILLATION_REVERSALS, _step_metrics
-
     from qlqg.cosim.metrics import SETTLING_THRESHOLD
+    from qlqg.studies.comparison import OSCILLATION_REVERSALS, _step_metrics
 
     m = _step_metrics(res, amp)
     status = m["status"]
@@ -147,6 +139,30 @@ def spec_margins(specs, rows):
             else:
                 per[deg] = 1.0 - float(value) / float(bound)
     return out
+
+
+def all_met(margins):
+    """Whether every margin of :func:`spec_margins` is >= 0: every spec holds at every step."""
+    return all(m >= 0.0 for per in margins.values() for m in per.values())
+
+
+def finite_or_none(v):
+    """``v`` as a float, or None for None, NaN and infinities (what JSON and the report's cells take)."""
+    return None if v is None or not math.isfinite(float(v)) else float(v)
+
+
+def _json_value(v):
+    """A worst value as design.json keeps it: a bool as it is, a number finite or None."""
+    return v if isinstance(v, bool) else finite_or_none(v)
+
+
+def _worst(rows, key):
+    """The worst achieved value of spec ``key`` over the steps ``rows`` (inf where a step has none,
+    not settled or diverged; for ``hunting``, whether any step hunts or has no verdict)."""
+    values = [r[ACHIEVED[key]] for r in rows.values()]
+    if key == "hunting":
+        return any(v is not False for v in values)
+    return math.inf if any(v is None or math.isnan(v) for v in values) else max(values, default=None)
 
 
 @dataclass
@@ -183,12 +199,9 @@ class Candidate:
 
     def worst(self, key):
         """The worst achieved value of spec ``key`` over the steps (None for a refused design)."""
-        values = [r[ACHIEVED[key]] for r in self.rows.values()]
-        if not values or self.error is not None:
+        if not self.rows or self.error is not None:
             return None
-        if key == "hunting":
-            return any(v is not False for v in values)
-        return math.inf if any(v is None or math.isnan(v) for v in values) else max(values)
+        return _worst(self.rows, key)
 
     def knobs(self):
         return f"crossover {self.crossover_rad_s:.4g} rad/s, rho {self.rho:g}, integral {'on' if self.integral else 'off'}"
@@ -206,8 +219,7 @@ class Candidate:
 
     def to_dict(self):
         """JSON-ready (a non-finite margin or value as None)."""
-        def num(v):
-            return None if v is None or (isinstance(v, float) and not math.isfinite(v)) else v
+        num = _json_value
         return {"crossover_rad_s": self.crossover_rad_s, "rho": self.rho, "integral": self.integral, "error": self.error,
                 "pruned": self.pruned, "steps_deg": list(self.rows),
                 "margin": num(self.margin), "meets": self.meets, "settling_time_s": num(self.settling),
@@ -265,7 +277,7 @@ class Tuning:
         lines = []
         for key, bound in specs.bounds().items():
             if self.chosen.meets and self.native is not None and min(self.native["margins"][key].values()) < 0:
-                worst = Candidate(0.0, False, 0.0, rows=self.native["rows"]).worst(key)
+                worst = _worst(self.native["rows"], key)
                 lines.append(f"{key} = {'false' if key == 'hunting' else f'{bound:g}'}: the native FMUs' co-simulation "
                              f"({self.native['platform']}) of the chosen design reaches "
                              f"{_value(worst, SPEC_WORDS[key][1])}, where its C models met it")
@@ -318,7 +330,7 @@ class Tuning:
         """JSON-ready (design.json's ``tuning``)."""
         native = None if self.native is None else {
             "platform": self.native["platform"], "meets": self.native["meets"],
-            "worst": Candidate(0.0, False, 0.0, rows=self.native["rows"], margins=self.native["margins"]).to_dict()["worst"]}
+            "worst": {k: _json_value(_worst(self.native["rows"], k)) for k in self.native["margins"]}}
         return {"met": self.met, "best_effort": bool(best_effort and not self.met), "native": native,
                 "native_note": self.native_note, "chosen": self.chosen.to_dict(), "specs": specs.to_dict(),
                 "candidates": [c.to_dict() for c in self.candidates], "searched_rad_s": list(self.searched()),
@@ -414,8 +426,8 @@ class _Search:
         """The coarse grid and its refinements for one setting of integral action; its best."""
         import design
 
-        rho0 = design.DesignOptions(integral=integral).rho if self.options.rho is None or \
-            self.options.integral != integral else self.options.rho
+        # the options' rho in their own family (given or its default), the other family's default
+        rho0 = self.options.rho if self.options.integral == integral else design.DesignOptions(integral=integral).rho
         # fastest first: a good candidate early lets the hopeless slow ones stop after one step
         grid = [(top / 2.0 ** k, _rounded(rho0 * f)) for k in range(COARSE_HALVINGS + 1) for f in RHO_FACTORS]
         self.say(f"tune: {label}: {len(grid)} designs of the coarse grid (crossover {top:.4g} ... "
@@ -440,12 +452,11 @@ class _Search:
         return best
 
 
-
 def judged(c, d, specs, bar=None):
     """Judge candidate ``c`` (design ``d``) on the steps of ``specs`` with ``d``'s experiment step and
     horizon, the steps in turn; with ``bar``, stop (``c.pruned``) once its least margin so far is
     below it: its margin can only fall with more steps, so it cannot win."""
-    from qlqg.studies.comparison import controllers
+    from qlqg.studies.comparison import controllers, simulate_loop
     from qlqg.studies.experiments import experiment_horizon, sized_step
 
     c.horizon_s = experiment_horizon(d)[0]
@@ -457,8 +468,8 @@ def judged(c, d, specs, bar=None):
     controller, servo = controllers(d, None, None)["qlqg"], dict(d.plant.parameters)
     c.rows = {}
     for deg in specs.amplitudes_deg:
-        c.rows.update(judge(controller, servo, StepSpecs(**{**specs.bounds(), "amplitudes_deg": [deg]}),
-                            c.horizon_s, c.step_s))
+        amp = math.radians(deg)
+        c.rows[deg] = spec_row(simulate_loop(controller, servo, lambda t: amp, c.horizon_s, h=c.step_s), amp)
         c.margins = spec_margins(specs, c.rows)
         if bar is not None and c.margin < bar and len(c.rows) < len(specs.amplitudes_deg):
             c.pruned = True
@@ -510,11 +521,11 @@ def tune_design(plant, options, *, progress=None, native_dir=None):
     if chosen.error is not None:
         raise TuneError(f"every candidate fails (crossover {top / 2 ** COARSE_HALVINGS:.3g} ... "
                         f"{top:.4g} rad/s), e.g.: {chosen.error}", tuning)
+    from design.pid import loop_crossover
+
     key = search.key(chosen.crossover_rad_s, chosen.rho, chosen.integral)
     d = search.designs[key]
     if options.specs:       # specs 2-4 about the loop's own crossover at G's operating point (spec 2's value there)
-        from design.pid import loop_crossover
-
         first = search.design(chosen.crossover_rad_s, chosen.rho, chosen.integral, specs=True,
                               spec_bounds=followed_bounds(options.spec_bounds, d.tfl.crossover_rad_s))
         d = search.design(chosen.crossover_rad_s, chosen.rho, chosen.integral, specs=True,
@@ -522,7 +533,6 @@ def tune_design(plant, options, *, progress=None, native_dir=None):
     final = judged(Candidate(crossover_rad_s=chosen.crossover_rad_s, rho=chosen.rho, integral=chosen.integral), d,
                    specs)
     tuning.chosen, tuning.horizon_s = final, final.horizon_s
-    from design.pid import loop_crossover
     tuning.loop_crossover_rad_s = float(loop_crossover(d))
     say(f"tune: chosen {final.describe()}")
     tuning.native, tuning.native_note = _native_verdict(d, specs, final, native_dir, say)
@@ -543,7 +553,7 @@ def _native_verdict(d, specs, final, native_dir, say):
         folder = Path(native_dir) if native_dir is not None else Path(tmp)
         rows = native_check(d, specs, folder, platform, final.horizon_s, final.step_s)
     margins = spec_margins(specs, rows)
-    meets = all(m >= 0.0 for per in margins.values() for m in per.values())
+    meets = all_met(margins)
     say(f"tune: on its native FMUs ({platform}): {'meets every spec' if meets else 'MISSES a spec'} at every step")
     return {"platform": platform, "rows": rows, "margins": margins, "meets": meets}, None
 
