@@ -259,6 +259,22 @@ def mu_for_crossover(N, C, L, w_c):
     w_c = _positive("crossover frequency", w_c)
     C = _output("C", C, N.shape[0])
     L = np.asarray(L, dtype=float).reshape(N.shape[0], -1)
+    key = (N.shape, L.shape, N.tobytes(), C.tobytes(), L.tobytes(), w_c)
+    mu = _MU_FOUND.get(key)
+    if mu is None:
+        mu = _MU_FOUND[key] = _solve_mu(N, C, L, w_c)
+        while len(_MU_FOUND) > _MU_KEPT:
+            del _MU_FOUND[next(iter(_MU_FOUND))]    # the oldest
+    return mu
+
+
+#: The mu of the last crossovers asked (:func:`mu_for_crossover`, a pure function of its arrays):
+#: the tuner designs each crossover at several rho, whose TFL is the same.
+_MU_FOUND: dict = {}
+_MU_KEPT = 64
+
+
+def _solve_mu(N, C, L, w_c):
     mu0 = float(sigma_max(N, L, C, [w_c])[0]) ** 2
     if not (math.isfinite(mu0) and mu0 > 0):
         raise DesignError(f"the KFDE estimate of mu at w_c = {w_c:g} rad/s is not usable (mu0 = {mu0!r})")

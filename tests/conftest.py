@@ -46,11 +46,34 @@ CALLBACKS.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
 _WARMUP = {}
 
 
+#: The project's packages, whose bytecode the run writes once (:func:`_compile_project`).
+PACKAGES = ("qlqg", "design", "plant_fmu", "controller_fmu")
+
+
+def _compile_project():
+    """Write the bytecode of :data:`PACKAGES` (``__pycache__``, git-ignored) before any worker starts.
+
+    The suite starts some hundreds of Python processes (the ``qlqg`` command, Dask workers, the
+    sweep's case processes), each importing the project from this checkout. Where
+    ``PYTHONDONTWRITEBYTECODE`` is set (this machine's image sets it) none of them writes its
+    bytecode, so each compiled the modules it imports anew: about 50 s of the run's CPU on 2 cores.
+    The variable only stops writing; the processes read what is written here.
+    """
+    import compileall
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    for pkg in PACKAGES:
+        compileall.compile_dir(root / pkg, quiet=1)
+
+
 def pytest_sessionstart(session):
-    """Start zig's warm-up in the process that starts the run (not in each xdist worker)."""
+    """In the process that starts the run (not in each xdist worker, whose start comes after):
+    the project's bytecode, then zig's warm-up in the background."""
     if not hasattr(session.config, "workerinput"):
         import zig_warmup
 
+        _compile_project()
         _WARMUP["run"] = zig_warmup.start()
 
 

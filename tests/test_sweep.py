@@ -500,12 +500,14 @@ _BUILT = []
 @pytest.mark.parametrize("sig_name, to_group, code, bar", [("SIGINT", True, 130, False),
                                                           ("SIGTERM", False, 143, True)])
 def test_interrupting_qlqg_sweep_prints_one_line_and_leaves_nothing(built, tmp_path, sig_name,
-                                                                    to_group, code, bar):
+                                                                    to_group, code, bar, dask_cli_cluster,
+                                                                    capsys):
     """One line that says how many cases are saved, the true number (issue 27, item 15: "finished
     cases are in ..." with none saved, and a CommClosedError traceback in one of three)."""
     import re
     import signal
-    import subprocess
+
+    from qlqg.cli import main
 
     _BUILT[:] = [built]
     rc, err, out, argv, env = _interrupt_sweep(tmp_path, getattr(signal, sig_name), to_group, bar)
@@ -520,10 +522,11 @@ def test_interrupting_qlqg_sweep_prints_one_line_and_leaves_nothing(built, tmp_p
     assert 1 <= n_done < n_cases
     if sig_name == "SIGTERM":
         return                  # resuming after an interrupt: once is enough (the suite's time)
-    # resuming runs only the rest
-    p = subprocess.run(argv, capture_output=True, text=True, env=env, timeout=300)
-    assert p.returncode == 0, p.stderr
-    assert f"{n_done} already done" in p.stdout and len(read_results(out)) == n_cases
+    # resuming runs only the rest (here on the module's running cluster: a local one is started per
+    # command, and the cases are the same whatever runs them)
+    again = [a for a in argv[3:] if a not in ("--workers", "2")] + ["--scheduler", dask_cli_cluster]
+    assert main(again) == 0, capsys.readouterr().err
+    assert f"{n_done} already done" in capsys.readouterr().out and len(read_results(out)) == n_cases
 
 
 def _mc_table(tmp_path, n_samples, designs=("d0",)):

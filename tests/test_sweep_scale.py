@@ -8,6 +8,7 @@ from __future__ import annotations
 import hashlib
 import math
 import os
+import re
 import signal
 import textwrap
 import threading
@@ -336,26 +337,29 @@ def test_a_parquet_sweep_terminated_mid_run_resumes_with_each_case_once(built, t
     from qlqg.studies.sweep.parquet import read_table
 
     out = tmp_path / "t.parquet"
+    n_cases = 6 * 2 * 2                                 # amplitudes x samples x controllers
     argv = [sys.executable, "-m", "qlqg.cli", "sweep", "--build", str(built), "--workers", "1",
-            "--amplitudes-deg", ",".join(str(a) for a in range(1, 13)), "--samples", "2",
-            "--out", str(out), "--no-figures", "--no-progress", "--fmus", "python"]
+            "--amplitudes-deg", ",".join(str(a) for a in range(1, 7)), "--samples", "2",
+            "--out", str(out), "--no-figures", "--fmus", "python"]
     env = dict(os.environ, MPLBACKEND="Agg")
     p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    deadline = time.monotonic() + 120
-    while not (out / ".lock").exists():
-        assert p.poll() is None and time.monotonic() < deadline, p.communicate()
-        time.sleep(0.05)
-    time.sleep(5.0)                                     # cluster up, cases running
-    assert p.poll() is None, "the sweep ended before it could be interrupted"
+    # the progress bar (a line per count to a pipe): interrupted once the first cases are done
+    seen = []
+    for line in p.stderr:
+        seen.append(line)
+        m = re.search(rf"\] (\d+)/{n_cases} cases", line)
+        if m and 0 < int(m.group(1)) < n_cases:
+            break
+    assert p.poll() is None, "the sweep ended before it could be interrupted: " + "".join(seen)
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=120)
     assert p.returncode == 143, err
     n_done = read_table(out).num_rows if list(out.glob("part-*.parquet")) else 0
-    assert n_done < 48                                  # 12 amplitudes x 2 samples x 2 controllers
+    assert 0 < n_done < n_cases
     done = subprocess.run(argv, capture_output=True, text=True, env=env, timeout=600)
     assert done.returncode == 0, done.stderr
     assert f"{n_done} already done" in done.stdout
     import pyarrow.parquet as pq
     raw = [i for part in sorted(out.glob("part-*.parquet"))
            for i in pq.read_table(part, columns=["case_id"]).column("case_id").to_pylist()]
-    assert len(raw) == len(set(raw)) == 48
+    assert len(raw) == len(set(raw)) == n_cases
