@@ -61,26 +61,60 @@ def radius_rounding(A, level):
     return level * eigenvalue_condition(A, lam, V, int(np.argmax(abs(lam))))
 
 
+def numpy_sum(values) -> float:
+    """The sum of a list of floats in NumPy's order, so ``np.sum`` of them bit for bit.
+
+    NumPy sums a vector pairwise: below 8 entries left to right from 0.0, up to 128 in 8
+    interleaved partial sums, beyond that the two halves (a multiple of 8 first) apart. On a
+    few rows of a small matrix this is many times faster than a NumPy call per sum (the
+    balancings below: thousands of small matrices per stability check).
+    """
+    n = len(values)
+    if n < 8:
+        s = 0.0
+        for x in values:
+            s += x
+        return s
+    if n <= 128:
+        r = values[:8]
+        i, end = 8, n - n % 8
+        while i < end:
+            for j in range(8):
+                r[j] += values[i + j]
+            i += 8
+        s = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+        for x in values[i:]:
+            s += x
+        return s
+    half = n // 2
+    half -= half % 8
+    return numpy_sum(values[:half]) + numpy_sum(values[half:])
+
+
 def _balanced(A, sweeps=8):
     """``D^-1 A D`` with ``D`` powers of two that bring each row's and column's off-diagonal norm
-    together (a few sweeps of LAPACK gebal's idea, exact in floating point)."""
+    together (a few sweeps of LAPACK gebal's idea, exact in floating point). On lists, the sums
+    in NumPy's order (:func:`numpy_sum`)."""
     A = np.array(A, dtype=float)
     n = A.shape[0]
+    rows = A.tolist()
     for _ in range(sweeps):
         done = True
         for i in range(n):
-            c = float(np.sum(np.abs(A[:, i]))) - abs(A[i, i])
-            r = float(np.sum(np.abs(A[i, :]))) - abs(A[i, i])
+            d = abs(rows[i][i])
+            c = numpy_sum([abs(row[i]) for row in rows]) - d
+            r = numpy_sum([abs(x) for x in rows[i]]) - d
             if c == 0.0 or r == 0.0:
                 continue
             f = 2.0 ** round(0.5 * math.log2(r / c))
             if f != 1.0:
-                A[:, i] *= f
-                A[i, :] /= f
+                for row in rows:
+                    row[i] *= f
+                rows[i] = [x / f for x in rows[i]]
                 done = False
         if done:
             break
-    return A
+    return np.array(rows, dtype=float).reshape(A.shape)
 
 
 def entry_level(A):

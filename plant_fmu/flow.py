@@ -43,6 +43,7 @@ import math
 
 import numpy as np
 
+from .conditioning import numpy_sum
 from .modal_signal import MAX_ROOT_NODES, ModalSignal, RootSearchError, SignalMap
 
 __all__ = ["expm", "AffineFlow", "SignalMap", "ModalSignal", "ModalError", "RootSearchError",
@@ -121,20 +122,20 @@ def _balance(A, iterations=20):
     Parlett-Reinsch iteration as in LAPACK's xGEBAL (scaling only, no permutation):
     balancing the badly scaled servo matrices (entries from 1 to 4e6) keeps the
     Pade approximant accurate in relative terms; D^-1 expm(A) D is exact in
-    floating point because D holds powers of two.
+    floating point because D holds powers of two. On lists, the sums in NumPy's order
+    (:func:`plant_fmu.conditioning.numpy_sum`): the stability check builds thousands of flows.
     """
     n = A.shape[0]
-    d = np.ones(n)
-    B = np.abs(A.copy())
+    d = [1.0] * n
+    B = np.abs(np.array(A, dtype=float))
     np.fill_diagonal(B, 0.0)
+    B = B.tolist()
     for _ in range(iterations):
         changed = False
         for i in range(n):
-            c = float(np.sum(B[:, i]))
-            r = float(np.sum(B[i, :]))
-            if c == 0.0 or r == 0.0:
-                continue
-            if not np.isfinite(c + r):
+            c = numpy_sum([row[i] for row in B])
+            r = numpy_sum(B[i])
+            if c == 0.0 or r == 0.0 or not math.isfinite(c + r):
                 continue                 # an overflowing norm: halving inf never ends
             f = 1.0
             # powers of 2 only: exact scaling
@@ -148,12 +149,13 @@ def _balance(A, iterations=20):
                 f /= 2.0
             if f != 1.0:
                 d[i] *= f
-                B[:, i] *= f
-                B[i, :] /= f
+                for row in B:
+                    row[i] *= f
+                B[i] = [x / f for x in B[i]]
                 changed = True
         if not changed:
             break
-    return d
+    return np.array(d)
 
 
 class AffineFlow:

@@ -103,6 +103,37 @@ def test_the_reference_in_c_is_the_python_reference_within_rounding(controllers,
         assert float(np.max(np.abs(c[name] - py[name]))) <= 1e-9 * peak, name
 
 
+@pytest.mark.parametrize("servo", ["paper", "stiff"])
+@pytest.mark.parametrize("kind", ["lqg", "qlqg"])
+def test_the_hunting_loop_in_c_is_the_python_loop_within_rounding(controllers, servo, kind, monkeypatch):
+    """The hunting study's Heun loop of a design's compensator (section 7's limit cycles), given the
+    design: in C, every column within 1e-9 of its peak, the friction modes equal; the cycle read off
+    it the same."""
+    from controller_fmu.model import compensator_from_design
+    from qlqg.studies.hunting import measure_limit_cycle, simulate_loop
+
+    params, data = controllers[servo][1], controllers[servo][2]
+    comp = compensator_from_design(data, kind)
+
+    def run(in_c):
+        used = _in_c_or_python(monkeypatch, True)
+        out = simulate_loop(comp, params, r=math.radians(1.0), stop_time=3.0, **({"design": data, "kind": kind}
+                                                                                    if in_c else {}))
+        assert used == [in_c]
+        return out
+
+    c, py = run(True), run(False)
+    assert c.dtype == py.dtype and len(c) == len(py) == 3001
+    assert np.array_equal(c["plant_mode"], py["plant_mode"]) and np.array_equal(c["time"], py["time"])
+    for name in py.dtype.names:
+        peak = float(np.max(np.abs(py[name])))
+        assert float(np.max(np.abs(c[name] - py[name]))) <= 1e-9 * peak, name
+    mc, mpy = measure_limit_cycle(c, window=1.5), measure_limit_cycle(py, window=1.5)
+    assert (mc.hunting, mc.n_periods, mc.stuck_fraction, mc.status) == (mpy.hunting, mpy.n_periods,
+                                                                         mpy.stuck_fraction, mpy.status)
+    assert abs(mc.amplitude_x1 - mpy.amplitude_x1) <= 1e-9 * float(np.max(np.abs(py["x1"])))
+
+
 def _reversals(x2):
     s = np.sign(x2[np.abs(x2) > 0.0])
     return int(np.count_nonzero(s[1:] != s[:-1]))

@@ -130,6 +130,82 @@ def test_servo_transition_elementwise_accurate(h):
     assert np.all(np.abs(E - R) <= 1e-12 * np.abs(R) + 1e-300)
 
 
+def test_numpy_sum_is_nps_sum_bit_for_bit():
+    """The balancings sum lists in NumPy's order (numpy_sum): np.sum's result, bit for bit, over
+    the sizes of its three regimes (sequential, 8 partial sums, halves) and on strided columns."""
+    from plant_fmu.conditioning import numpy_sum
+
+    rng = np.random.default_rng(7)
+    for n in [*range(1, 140), 255, 256, 300, 1000]:
+        for _ in range(20):
+            A = rng.standard_normal((n, 3)) * np.exp(rng.uniform(-40.0, 40.0, (n, 3)))
+            assert numpy_sum(A[:, 1].tolist()) == float(np.sum(A[:, 1]))          # a strided column
+            assert numpy_sum(A.ravel().tolist()) == float(np.sum(A.ravel()))
+
+
+def _balance_on_arrays(A, iterations=20):
+    """plant_fmu.flow._balance as NumPy arrays wrote it (the reference of its list version)."""
+    n = A.shape[0]
+    d = np.ones(n)
+    B = np.abs(A.copy())
+    np.fill_diagonal(B, 0.0)
+    for _ in range(iterations):
+        changed = False
+        for i in range(n):
+            c, r = float(np.sum(B[:, i])), float(np.sum(B[i, :]))
+            if c == 0.0 or r == 0.0 or not np.isfinite(c + r):
+                continue
+            f = 1.0
+            while c < r / 2.0:
+                c, r, f = c * 2.0, r / 2.0, f * 2.0
+            while c >= r * 2.0:
+                c, r, f = c / 2.0, r * 2.0, f / 2.0
+            if f != 1.0:
+                d[i] *= f
+                B[:, i] *= f
+                B[i, :] /= f
+                changed = True
+        if not changed:
+            break
+    return d
+
+
+def _balanced_on_arrays(A, sweeps=8):
+    """plant_fmu.conditioning._balanced as NumPy arrays wrote it."""
+    A = np.array(A, dtype=float)
+    for _ in range(sweeps):
+        done = True
+        for i in range(A.shape[0]):
+            c = float(np.sum(np.abs(A[:, i]))) - abs(A[i, i])
+            r = float(np.sum(np.abs(A[i, :]))) - abs(A[i, i])
+            if c == 0.0 or r == 0.0:
+                continue
+            f = 2.0 ** round(0.5 * math.log2(r / c))
+            if f != 1.0:
+                A[:, i] *= f
+                A[i, :] /= f
+                done = False
+        if done:
+            break
+    return A
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 5, 7, 8, 9, 12, 17])
+def test_the_balancings_on_lists_are_the_arrays_bit_for_bit(n):
+    """The flows' and the loop-rounding balancings run on Python floats (the stability check builds
+    thousands of them): the same scaling as on NumPy arrays, bit for bit, on matrices scaled over
+    40 decades with the servo's zeros."""
+    from plant_fmu.conditioning import _balanced
+    from plant_fmu.flow import _balance
+
+    rng = np.random.default_rng(n)
+    for _ in range(100):
+        A = rng.standard_normal((n, n)) * np.exp(rng.uniform(-46.0, 46.0, (n, n)))
+        A[rng.random((n, n)) < 0.3] = 0.0
+        assert np.array_equal(_balance(A), _balance_on_arrays(A))
+        assert np.array_equal(_balanced(A), _balanced_on_arrays(A))
+
+
 def test_expm_rejects_bad_input():
     with pytest.raises(ValueError, match="square"):
         expm(np.ones((2, 3)))

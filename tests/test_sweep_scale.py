@@ -166,6 +166,29 @@ def test_a_hanging_case_is_timed_out_and_recorded_while_the_others_finish(hangin
     assert math.isnan(row["overshoot_pct"])
 
 
+def test_a_pool_removes_what_the_pools_of_dead_processes_left(tmp_path, monkeypatch):
+    """A case process killed with its worker (SIGKILL) cannot remove its extracted FMUs: the next
+    pool removes those of processes that are gone, and keeps those of living ones."""
+    import subprocess
+    import sys
+    import tempfile
+
+    from qlqg.cosim import master
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    left = tmp_path / f"qlqg-pool-{dead.pid}-x1"
+    living = tmp_path / f"qlqg-pool-{os.getppid()}-x2"
+    other = tmp_path / "qlqg-pool-notapid-x3"
+    for d in (left, living, other):
+        (d / "0").mkdir(parents=True)
+    with master.InstancePool() as pool:
+        assert pool._workdir.parent == tmp_path and pool._workdir.is_dir()
+        assert not left.exists() and living.is_dir() and other.is_dir()
+    assert not pool._workdir.exists()
+
+
 def test_a_killed_case_process_fails_only_its_case(built):
     from qlqg.studies.sweep.case_runner import CaseRunner
     from qlqg.studies.sweep.sweep import _case_dict, build_cases, load_fmus

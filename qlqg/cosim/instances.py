@@ -235,6 +235,31 @@ class _Component:
         self.instantiated = False
 
 
+_POOL_PREFIX = "qlqg-pool-"
+
+
+def _remove_stale_pools(tmp: Path) -> None:
+    """Remove the extracted FMUs of pools whose process is gone.
+
+    A sweep's case process holds a pool and dies with its Dask worker by SIGKILL (so that it
+    goes even from inside a hanging FMU call), which leaves no time to clean up; a worker shut
+    down with its cluster takes its case process along so. The next pool removes what they left.
+    POSIX only (``os.kill(pid, 0)`` asks whether a process exists; on Windows it would signal it).
+    """
+    if os.name != "posix":
+        return
+    for d in tmp.glob(f"{_POOL_PREFIX}*-*"):
+        pid = d.name[len(_POOL_PREFIX):].split("-", 1)[0]
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            shutil.rmtree(d, ignore_errors=True)
+        except OSError:
+            pass                    # alive, another user's
+
+
 class InstancePool:
     """FMU instances kept across runs of :func:`qlqg.cosim.stepping.run_system` (a sweep worker's cases).
 
@@ -249,8 +274,9 @@ class InstancePool:
     """
 
     def __init__(self):
+        _remove_stale_pools(Path(tempfile.gettempdir()))
         # the pid in the name: whoever kills this process can remove what it extracted
-        self._workdir = Path(tempfile.mkdtemp(prefix=f"qlqg-pool-{os.getpid()}-"))
+        self._workdir = Path(tempfile.mkdtemp(prefix=f"{_POOL_PREFIX}{os.getpid()}-"))
         self._comps: dict[tuple[str, str], _Component] = {}
         self._busy = False
         self.logs = None

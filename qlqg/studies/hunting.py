@@ -37,7 +37,8 @@ def _number(name, value, positive=True):
     return float(value)
 
 
-def simulate_loop(compensator, plant=None, *, r=0.0, x0=(0.0, 0.0, 0.0, 0.0), stop_time=30.0, h=1e-3):
+def simulate_loop(compensator, plant=None, *, r=0.0, x0=(0.0, 0.0, 0.0, 0.0), stop_time=30.0, h=1e-3,
+                  design=None, kind="qlqg"):
     """Simulate the servo loop with exact stick-slip and a piecewise-affine compensator.
 
     Parameters
@@ -55,6 +56,11 @@ def simulate_loop(compensator, plant=None, *, r=0.0, x0=(0.0, 0.0, 0.0, 0.0), st
         End time [s], a multiple of ``h``.
     h : float
         Step [s] of both models and of the recording grid ``t_k = k h``.
+    design : dict, optional
+        The ``design.json`` data whose compensator ``kind`` ("qlqg" or "lqg", without integral
+        action) *is* ``compensator`` (``compensator_from_design(design, kind)``): the loop then
+        runs in C, with the native Controller.fmu's model of it (:mod:`qlqg.cosim.c_loop`, within
+        rounding of the Python loop), where the C library is available.
 
     Returns
     -------
@@ -88,6 +94,10 @@ def simulate_loop(compensator, plant=None, *, r=0.0, x0=(0.0, 0.0, 0.0, 0.0), st
     # Eq. (37) with A0 = M, B = C = 0: the Compensator's own matrix is M itself
     K = Compensator(comp.M, zero, zero, comp.c_c, comp.e_c, comp.G_out, comp.H_in, comp.phi)
     c_c = comp.c_c
+    if design is not None:          # the same compensator with its C twin (at w = 0, where the run starts)
+        from qlqg.cosim.c_loop import TwinnedCompensator
+
+        K = TwinnedCompensator(K, design, kind)
     # the plant's C twin (within rounding of the Python model, qlqg.cosim.c_plant)
     return record_loop(make_plant(p, x0=x0), K, np.zeros(comp.n), r=command, h=h, n_steps=n,
                        coupling="heun", time_of=lambda k: k * h, x0=x0, columns=("w_v",),

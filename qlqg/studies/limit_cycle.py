@@ -49,9 +49,12 @@ def limit_cycle_study(plain, integral, pid_tuning, *, stop_time=STOP_TIME, windo
 
     params = dict((plain if plain is not None else integral).plant.parameters)
     comps = {}                  # a controller left out of the comparison (None) is left out here too
+    twins = {}                  # the design of those the native Controller.fmu's C model steps
     if plain is not None:
         data = plain.to_dict()
         comps["lqg"], comps["qlqg"] = compensator_from_design(data, "lqg"), compensator_from_design(data, "qlqg")
+        if plain.integral is None:      # the C model's prefilter is not the hunting form's
+            twins = {"lqg": data, "qlqg": data}
     if integral is not None:
         comps["qlqg_integral"] = compensator_from_design(integral.to_dict(), "qlqg")
     if pid_tuning is not None:
@@ -59,7 +62,7 @@ def limit_cycle_study(plain, integral, pid_tuning, *, stop_time=STOP_TIME, windo
     out = {"settings": {"stop_time_s": stop_time, "window_s": window, "step_deg": 1.0}}
     for key, comp in comps.items():
         pred = predict_limit_cycles(comp, params)
-        run = simulate_loop(comp, params, r=math.radians(1.0), stop_time=stop_time)
+        run = simulate_loop(comp, params, r=math.radians(1.0), stop_time=stop_time, design=twins.get(key), kind=key)
         m = measure_limit_cycle(run, window=window)
         out[key] = {
             "predicted": {"hunting": bool(pred.hunting), "reason": pred.reason,
