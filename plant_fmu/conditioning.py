@@ -17,6 +17,8 @@ import math
 
 import numpy as np
 
+from .flow import numpy_sum
+
 __all__ = ["eigenvalue_condition", "abscissa_rounding", "radius_rounding", "entry_level", "UNIT_ROUNDOFF"]
 
 #: The unit round-off u of IEEE double.
@@ -61,40 +63,10 @@ def radius_rounding(A, level):
     return level * eigenvalue_condition(A, lam, V, int(np.argmax(abs(lam))))
 
 
-def numpy_sum(values) -> float:
-    """The sum of a list of floats in NumPy's order, so ``np.sum`` of them bit for bit.
-
-    NumPy sums a vector pairwise: below 8 entries left to right from 0.0, up to 128 in 8
-    interleaved partial sums, beyond that the two halves (a multiple of 8 first) apart. On a
-    few rows of a small matrix this is many times faster than a NumPy call per sum (the
-    balancings below: thousands of small matrices per stability check).
-    """
-    n = len(values)
-    if n < 8:
-        s = 0.0
-        for x in values:
-            s += x
-        return s
-    if n <= 128:
-        r = values[:8]
-        i, end = 8, n - n % 8
-        while i < end:
-            for j in range(8):
-                r[j] += values[i + j]
-            i += 8
-        s = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
-        for x in values[i:]:
-            s += x
-        return s
-    half = n // 2
-    half -= half % 8
-    return numpy_sum(values[:half]) + numpy_sum(values[half:])
-
-
 def _balanced(A, sweeps=8):
     """``D^-1 A D`` with ``D`` powers of two that bring each row's and column's off-diagonal norm
     together (a few sweeps of LAPACK gebal's idea, exact in floating point). On lists, the sums
-    in NumPy's order (:func:`numpy_sum`)."""
+    in NumPy's order (:func:`plant_fmu.flow.numpy_sum`)."""
     A = np.array(A, dtype=float)
     n = A.shape[0]
     rows = A.tolist()

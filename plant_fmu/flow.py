@@ -43,7 +43,6 @@ import math
 
 import numpy as np
 
-from .conditioning import numpy_sum
 from .modal_signal import MAX_ROOT_NODES, ModalSignal, RootSearchError, SignalMap
 
 __all__ = ["expm", "AffineFlow", "SignalMap", "ModalSignal", "ModalError", "RootSearchError",
@@ -116,6 +115,36 @@ def _pade13(A, ident):
     return np.linalg.solve(V - U, V + U)
 
 
+def numpy_sum(values) -> float:
+    """The sum of a list of floats in NumPy's order, so ``np.sum`` of them bit for bit.
+
+    NumPy sums a vector pairwise: below 8 entries left to right from 0.0, up to 128 in 8
+    interleaved partial sums, beyond that the two halves (a multiple of 8 first) apart. On a
+    few rows of a small matrix this is many times faster than a NumPy call per sum (:func:`_balance`,
+    :func:`plant_fmu.conditioning.entry_level`: thousands of small matrices per stability check).
+    """
+    n = len(values)
+    if n < 8:
+        s = 0.0
+        for x in values:
+            s += x
+        return s
+    if n <= 128:
+        r = values[:8]
+        i, end = 8, n - n % 8
+        while i < end:
+            for j in range(8):
+                r[j] += values[i + j]
+            i += 8
+        s = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+        for x in values[i:]:
+            s += x
+        return s
+    half = n // 2
+    half -= half % 8
+    return numpy_sum(values[:half]) + numpy_sum(values[half:])
+
+
 def _balance(A, iterations=20):
     """Diagonal scaling d (powers of 2, so exact) making D^-1 A D better balanced.
 
@@ -123,7 +152,7 @@ def _balance(A, iterations=20):
     balancing the badly scaled servo matrices (entries from 1 to 4e6) keeps the
     Pade approximant accurate in relative terms; D^-1 expm(A) D is exact in
     floating point because D holds powers of two. On lists, the sums in NumPy's order
-    (:func:`plant_fmu.conditioning.numpy_sum`): the stability check builds thousands of flows.
+    (:func:`numpy_sum`): the stability check builds thousands of flows.
     """
     n = A.shape[0]
     d = [1.0] * n

@@ -133,7 +133,7 @@ def test_servo_transition_elementwise_accurate(h):
 def test_numpy_sum_is_nps_sum_bit_for_bit():
     """The balancings sum lists in NumPy's order (numpy_sum): np.sum's result, bit for bit, over
     the sizes of its three regimes (sequential, 8 partial sums, halves) and on strided columns."""
-    from plant_fmu.conditioning import numpy_sum
+    from plant_fmu.flow import numpy_sum
 
     rng = np.random.default_rng(7)
     for n in [*range(1, 140), 255, 256, 300, 1000]:
