@@ -110,6 +110,51 @@ def fmu_messages(instance_name):
 
 
 @pytest.fixture(scope="session")
+def dask_cli_cluster(tmp_path_factory):
+    """A scheduler and one worker started as separate processes with the ``dask`` CLI (a user's own
+    cluster), shared by the run's tests that do not test starting a local one (each start of a
+    LocalCluster costs seconds of CPU: its processes import Dask and the project)."""
+    import json
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    venv_bin = Path(sys.executable).parent
+    tmp = tmp_path_factory.mktemp("dask_cli")
+    sched_file = tmp / "scheduler.json"
+    logs = [open(tmp / "scheduler.log", "w"), open(tmp / "worker.log", "w")]
+    procs = []
+    try:
+        procs.append(subprocess.Popen(
+            [str(venv_bin / "dask"), "scheduler", "--host", "127.0.0.1", "--port", "0",
+             "--no-dashboard", "--scheduler-file", str(sched_file)],
+            stdout=logs[0], stderr=subprocess.STDOUT, cwd=tmp))
+        deadline = time.monotonic() + 30
+        while not sched_file.exists() or not sched_file.read_text().strip():
+            assert procs[0].poll() is None, (tmp / "scheduler.log").read_text()
+            assert time.monotonic() < deadline, "dask scheduler did not start"
+            time.sleep(0.05)
+        address = json.loads(sched_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        procs.append(subprocess.Popen(
+            [str(venv_bin / "dask"), "worker", address, "--nworkers", "1", "--nthreads", "1",
+             "--no-dashboard", "--local-directory", str(tmp / "worker")],
+            stdout=logs[1], stderr=subprocess.STDOUT, cwd=tmp))
+        yield address
+    finally:
+        for p in reversed(procs):          # the worker first, then the scheduler
+            p.terminate()
+            try:
+                p.wait(15)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(5)
+        for f in logs:
+            f.close()
+
+
+@pytest.fixture(scope="session")
 def plant_fmu_path(tmp_path_factory):
     """``Plant.fmu`` built by ``qlqg.artefacts.build.build_plant`` into a session temp dir."""
     from qlqg.artefacts.build import build_plant

@@ -12,8 +12,6 @@ import math
 import os
 import subprocess
 import sys
-import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -215,7 +213,6 @@ def test_sweep_figures_from_a_result_table(tmp_path):
 # depend on the length of a case.
 
 STOP = 1.0
-VENV_BIN = Path(sys.executable).parent
 
 
 @pytest.fixture(scope="module")
@@ -224,42 +221,6 @@ def built(tmp_path_factory):
     import cosim_support
 
     return cosim_support.built(tmp_path_factory)
-
-
-@pytest.fixture(scope="module")
-def dask_cli_cluster(tmp_path_factory):
-    """A scheduler and one worker started as separate processes with the ``dask`` CLI."""
-    tmp = tmp_path_factory.mktemp("dask_cli")
-    sched_file = tmp / "scheduler.json"
-    logs = [open(tmp / "scheduler.log", "w"), open(tmp / "worker.log", "w")]
-    procs = []
-    try:
-        procs.append(subprocess.Popen(
-            [str(VENV_BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", "0",
-             "--no-dashboard", "--scheduler-file", str(sched_file)],
-            stdout=logs[0], stderr=subprocess.STDOUT, cwd=tmp))
-        deadline = time.monotonic() + 30
-        while not sched_file.exists() or not sched_file.read_text().strip():
-            assert procs[0].poll() is None, (tmp / "scheduler.log").read_text()
-            assert time.monotonic() < deadline, "dask scheduler did not start"
-            time.sleep(0.05)
-        address = json.loads(sched_file.read_text())["address"]
-        assert address.startswith("tcp://127.0.0.1:")
-        procs.append(subprocess.Popen(
-            [str(VENV_BIN / "dask"), "worker", address, "--nworkers", "1", "--nthreads", "1",
-             "--no-dashboard", "--local-directory", str(tmp / "worker")],
-            stdout=logs[1], stderr=subprocess.STDOUT, cwd=tmp))
-        yield address
-    finally:
-        for p in reversed(procs):          # the worker first, then the scheduler
-            p.terminate()
-            try:
-                p.wait(15)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(5)
-        for f in logs:
-            f.close()
 
 
 def _plant_start_values(path):
@@ -471,7 +432,6 @@ _AMPLITUDES = 4
 
 def _interrupt_sweep(tmp_path, sig, to_group, bar=False):
     import os
-    import signal
     import subprocess
     import sys
     import time

@@ -54,9 +54,15 @@ def test_validate_runs_on_a_local_cluster_writes_json_and_figures_and_resumes(bu
     assert [p["simulated"] for p in again["points"]] == [p["simulated"] for p in data["points"]]
 
 
-def test_validate_cut_line_is_dropped_and_rerun(built, tmp_path, capsys):
+def _on(cluster, args):
+    """``args`` on a running scheduler instead of a local cluster of their own."""
+    i = args.index("--workers")
+    return [*args[:i], *args[i + 2:], "--scheduler", cluster]
+
+
+def test_validate_cut_line_is_dropped_and_rerun(built, tmp_path, capsys, dask_cli_cluster):
     out = tmp_path / "val"
-    args = _args(built, out, "--no-psi", "--controllers", "lqg", "--R", "1e-3")
+    args = _on(dask_cli_cluster, _args(built, out, "--no-psi", "--controllers", "lqg", "--R", "1e-3"))
     assert main(args) == 0
     path = out / "runs.jsonl"
     text = path.read_text()
@@ -78,10 +84,10 @@ def test_validate_bad_input_exits_1_with_the_value(built, tmp_path, capsys):
     assert not (tmp_path / "v" / "validation.json").exists()
 
 
-def test_validate_quiet_prints_no_progress_bar(built, tmp_path, capsys):
+def test_validate_quiet_prints_no_progress_bar(built, tmp_path, capsys, dask_cli_cluster):
     # --quiet: errors and warnings only, as every command; the bar (stderr) was still drawn
-    args = [a for a in _args(built, tmp_path / "q", "-q", "--seeds", "1", "--R", "1e-2", "--controllers", "qlqg",
-                             "--workers", "1", "--no-psi") if a != "--no-progress"]
+    args = [a for a in _on(dask_cli_cluster, _args(built, tmp_path / "q", "-q", "--seeds", "1", "--R", "1e-2",
+                                                   "--controllers", "qlqg", "--no-psi")) if a != "--no-progress"]
     assert main(args) == 0
     cap = capsys.readouterr()
     assert cap.out == "" and "runs |" not in cap.err and cap.err == "", cap.err
@@ -168,7 +174,8 @@ def test_run_store_is_locked_against_a_second_writer(tmp_path):
     RunStore(tmp_path / "runs.jsonl").close()       # free again
 
 
-def test_a_failing_psi_table_keeps_the_monte_carlo_and_says_why(built, tmp_path, capsys, monkeypatch):
+def test_a_failing_psi_table_keeps_the_monte_carlo_and_says_why(built, tmp_path, capsys, monkeypatch,
+                                                               dask_cli_cluster):
     """The Psi table fails after all the runs (as for the issue's servo): the Monte Carlo results are
     written, validation.json records the failure, the message names the table and its error, exit 1;
     --skip psi then gives exit 0 from the same runs."""
@@ -181,7 +188,7 @@ def test_a_failing_psi_table_keeps_the_monte_carlo_and_says_why(built, tmp_path,
     monkeypatch.setattr(design.psi, "psi_study", psi_study)
     out = tmp_path / "val"
     args = ["validate", "--design", str(built / "design.json"), "--build", str(built), "--out", str(out),
-            "--workers", "1", "--seeds", "2", "--duration", "0.2", "--warmup", "0", "--batches", "2",
+            "--scheduler", dask_cli_cluster, "--seeds", "2", "--duration", "0.2", "--warmup", "0", "--batches", "2",
             "--controllers", "lqg", "--R", "1e-2", "--no-progress"]
     assert main(args) == 1
     text = capsys.readouterr()

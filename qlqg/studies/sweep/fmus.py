@@ -4,6 +4,7 @@ from __future__ import annotations
 import hashlib
 import io
 import os
+import sys
 import tempfile
 import threading
 import zipfile
@@ -157,12 +158,13 @@ def _worker_fmu_paths(bundle):
         paths = _WORKER_FMUS.get(key)
         if paths is not None and all(os.path.isfile(p) for p in paths.values()):
             return paths
-        try:
-            from distributed import get_worker
-
-            base = get_worker().local_directory
-        except (ImportError, ValueError):
-            base = tempfile.gettempdir()
+        base = tempfile.gettempdir()
+        distributed = sys.modules.get("distributed")    # not loaded: not a Dask worker (and not loaded
+        if distributed is not None:                     # for this: a serial run's import would cost 0.3 s)
+            try:
+                base = distributed.get_worker().local_directory
+            except ValueError:
+                pass
         root = os.path.join(base, "qlqg-fmus", key[:16])
         os.makedirs(root, exist_ok=True)
         paths = {}

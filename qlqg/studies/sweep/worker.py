@@ -59,11 +59,10 @@ def _probe_worker(bundle):
     import fmpy
     from fmpy.fmi2 import FMU2Slave
 
-    # Import what a case needs once here, not inside the first case's wall time
-    # (python-control, used by the step metrics, takes seconds to import).
-    import control  # noqa: F401
-
-    from qlqg.cosim import master, metrics  # noqa: F401
+    # The master, once here, not inside the first validation run's wall time. The sweep's cases and
+    # their step metrics (python-control, a second to import) run in the case process, which
+    # imports them itself (qlqg.studies.sweep.case_runner): not here.
+    from qlqg.cosim import master  # noqa: F401
     paths = _worker_fmu_paths(bundle)
     for name, path in sorted(paths.items()):
         md = fmpy.read_model_description(path)
