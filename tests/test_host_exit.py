@@ -20,7 +20,9 @@ from pathlib import Path
 import pytest
 
 FMUCHECK = shutil.which("fmuCheck.linux64")
-RUNS = 50
+#: Without the guard 14 of 20 runs aborted: 20 runs that all end normally leave a chance of
+#: 0.3^20 ~ 3e-11 that the corruption is back unseen.
+RUNS = 20
 
 
 def _libpython():
@@ -52,7 +54,7 @@ def _host_env():
 @pytest.mark.skipif(FMUCHECK is None, reason="fmuCheck.linux64 (FMU Compliance Checker) is not installed; "
                     "it is not pip-installable: build it with ../shared/tools/build_fmucheck.sh")
 @pytest.mark.skipif(_libpython() is None, reason="this Python has no shared libpython to preload")
-def test_the_compliance_checker_ends_normally_50_times(controller_fmu, tmp_path):
+def test_the_compliance_checker_ends_normally_20_times(controller_fmu, tmp_path):
     env = _host_env()
 
     def check(i):

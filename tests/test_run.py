@@ -236,7 +236,7 @@ def test_qlqg_run_for_another_servo_end_to_end(tmp_path):
     # start from the existing design: no design stage, the same design.json beside the artefacts
     out2 = tmp_path / "again"
     p = qlqg("run", "--design", out / "design.json", "--out", out2, "--skip", "psi", "--skip", "montecarlo",
-             "--skip", "rho-trade", "--skip", "compare")
+             "--skip", "rho-trade", "--skip", "compare", "--skip", "sampled")
     assert p.returncode == 0, p.stdout + p.stderr
     assert f"[1/6] design: read {out / 'design.json'} (no new design)" in p.stdout
     assert design.read_design(out2 / "design.json") == d

@@ -154,15 +154,17 @@ def test_a_hanging_case_is_timed_out_and_recorded_while_the_others_finish(hangin
     good, hang = _hang_cases(hanging_bundle, 3)
     cases = [good[0], hang, *good[1:]]
     t0 = time.monotonic()
+    # a good case (0.2 s simulated with a pythonfmu plant) takes well under a second, 1 s or so on a
+    # loaded machine: 5 s tells them from the hanging one with room to spare
     s = run_cases(hanging_bundle, cases, tmp_path / "r.csv", client=client, progress=False,
-                  case_timeout=8.0)
+                  case_timeout=5.0)
     wall = time.monotonic() - t0
     by_id = {r["case_id"]: r for r in s.table}
     assert (s.n_run, s.n_failed) == (4, 1)
     assert all(by_id[c.case_id]["status"] == "ok" for c in good)
     row = by_id[hang.case_id]
-    assert row["status"] == "failed" and "TimeoutError" in row["error"] and "8 s" in row["error"]
-    assert 8.0 <= row["wall_time_s"] < 60.0 and wall < 300.0
+    assert row["status"] == "failed" and "TimeoutError" in row["error"] and "5 s" in row["error"]
+    assert 5.0 <= row["wall_time_s"] < 60.0 and wall < 300.0
     assert math.isnan(row["overshoot_pct"])
 
 
