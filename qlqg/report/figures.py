@@ -93,13 +93,21 @@ def _save(fig, path, rect=None, layout=True):
     from design.io import atomic_path
 
     try:
+        # laid out at the resolution it is drawn at: the layout's text metrics (and mathtext's
+        # parses) are then the drawing's, cached, not computed again at another dpi (a fifth of
+        # the figures' time)
+        fig.set_dpi(DPI)
         _lean_log_ticks(fig)
         if layout:
             fig.tight_layout(rect=rect)
         with atomic_path(path, suffix=".png") as tmp:   # savefig picks the format from the suffix
-            fig.savefig(tmp, dpi=120)
+            fig.savefig(tmp, dpi=DPI)
     finally:
         _plt().close(fig)
+
+
+#: The figures' resolution [dots per inch].
+DPI = 120
 
 
 #: A log axis spanning more decades than this gets minor ticks at 2 and 5 of each decade only.
