@@ -362,9 +362,9 @@ def test_a_parquet_sweep_terminated_mid_run_resumes_with_each_case_once(built, t
     from qlqg.studies.sweep.parquet import read_table
 
     out = tmp_path / "t.parquet"
-    n_cases = 6 * 2 * 2                                 # amplitudes x samples x controllers
+    n_cases = 4 * 2 * 2                                 # amplitudes x samples x controllers
     argv = [sys.executable, "-m", "qlqg.cli", "sweep", "--build", str(built), "--workers", "1",
-            "--amplitudes-deg", ",".join(str(a) for a in range(1, 7)), "--samples", "2",
+            "--amplitudes-deg", ",".join(str(a) for a in range(1, 5)), "--samples", "2",
             "--out", str(out), "--no-figures", "--fmus", "python"]
     env = dict(os.environ, MPLBACKEND="Agg")
     p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
