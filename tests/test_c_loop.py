@@ -95,8 +95,13 @@ def test_the_reference_in_c_is_the_python_reference_within_rounding(controllers,
         assert used == [in_c]
         return out
 
-    c, py = run(True), run(False)
-    assert c.dtype == py.dtype and len(c) == len(py) == 401
+    _same_records(run(True), run(False), 401)
+
+
+def _same_records(c, py, n):
+    """The records of a loop in C and in Python: the same columns and ``n`` rows, the same friction
+    modes and times, every column within 1e-9 of its peak."""
+    assert c.dtype == py.dtype and len(c) == len(py) == n
     assert np.array_equal(c["plant_mode"], py["plant_mode"]) and np.array_equal(c["time"], py["time"])
     for name in py.dtype.names:
         peak = float(np.max(np.abs(py[name])))
@@ -123,11 +128,7 @@ def test_the_hunting_loop_in_c_is_the_python_loop_within_rounding(controllers, s
         return out
 
     c, py = run(True), run(False)
-    assert c.dtype == py.dtype and len(c) == len(py) == 3001
-    assert np.array_equal(c["plant_mode"], py["plant_mode"]) and np.array_equal(c["time"], py["time"])
-    for name in py.dtype.names:
-        peak = float(np.max(np.abs(py[name])))
-        assert float(np.max(np.abs(c[name] - py[name]))) <= 1e-9 * peak, name
+    _same_records(c, py, 3001)
     mc, mpy = measure_limit_cycle(c, window=1.5), measure_limit_cycle(py, window=1.5)
     assert (mc.hunting, mc.n_periods, mc.stuck_fraction, mc.status) == (mpy.hunting, mpy.n_periods,
                                                                          mpy.stuck_fraction, mpy.status)
