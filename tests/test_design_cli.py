@@ -70,6 +70,16 @@ def test_bench_writes_named_measurements(tmp_path, capsys):
     assert m["seconds"] > 0 and m["bar_s"] == 0.2 and m["details"]["operating_points"] == 7
 
 
+def test_bench_only_given_twice_runs_both(tmp_path, capsys):
+    """`--only A --only B` runs A and B (it kept B alone: the second list replaced the first)."""
+    path = tmp_path / "bench.json"
+    assert main(["bench", "--only", "design.care_cold", "--only", "design.sweep_7", "--repeat", "1",
+                 "--json", str(path)]) == 0
+    capsys.readouterr()
+    names = [m["name"] for m in json.loads(path.read_text())["measurements"]]
+    assert names == ["design.sweep_7", "design.care_cold"]                # both, in the table's order
+
+
 def test_bench_unknown_name_exits_1(capsys):
     assert main(["bench", "--only", "nope"]) == 1
     err = capsys.readouterr().err

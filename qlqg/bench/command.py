@@ -174,8 +174,9 @@ def add_bench(subparsers):
                     "bars are targets, reported but not enforced.")
     p.add_argument("--json", metavar="PATH", type=Path, help="also write the results as JSON")
     p.add_argument("--repeat", metavar="N", type=int, default=5, help="timed runs each (default 5)")
-    p.add_argument("--only", metavar="NAME", nargs="+",
-                   help="run only these measurements (a name, or a prefix ending in '.'): "
+    p.add_argument("--only", metavar="NAME", nargs="+", action="extend",     # given twice: both lists
+                   help="run only these measurements (a name, or a prefix ending in '.'; "
+                        "--only may be given more than once): "
                         + ", ".join(m.name for m in MEASUREMENTS))
     p.set_defaults(func=run_bench)
     return p
