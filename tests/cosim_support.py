@@ -112,3 +112,10 @@ def declare_no_feedthrough(fmu) -> None:
     index 2 of the test FMU ``fmu`` (rewritten in place), so that it has no feedthrough."""
     replace_in_member(fmu, fmu, "modelDescription.xml", b'<Unknown index="2"/>',
                       b'<Unknown index="2" dependencies=""/>')
+
+
+def on_scheduler(args, address):
+    """A command's ``args`` with ``--workers N`` (a local cluster of its own) replaced by
+    ``--scheduler address`` (a running cluster: tests/conftest.py's ``dask_cli_cluster``)."""
+    i = args.index("--workers")
+    return [*args[:i], *args[i + 2:], "--scheduler", address]

@@ -482,9 +482,11 @@ def test_interrupting_qlqg_sweep_prints_one_line_and_leaves_nothing(built, tmp_p
     assert 1 <= n_done < n_cases
     if sig_name == "SIGTERM":
         return                  # resuming after an interrupt: once is enough (the suite's time)
-    # resuming runs only the rest (here on the module's running cluster: a local one is started per
+    # resuming runs only the rest (here on the session's running cluster: a local one is started per
     # command, and the cases are the same whatever runs them)
-    again = [a for a in argv[3:] if a not in ("--workers", "2")] + ["--scheduler", dask_cli_cluster]
+    from cosim_support import on_scheduler
+
+    again = on_scheduler(argv[3:], dask_cli_cluster)
     assert main(again) == 0, capsys.readouterr().err
     assert f"{n_done} already done" in capsys.readouterr().out and len(read_results(out)) == n_cases
 

@@ -3,6 +3,7 @@ import json
 
 import pytest
 
+from cosim_support import on_scheduler
 from qlqg.cli import main
 
 
@@ -54,15 +55,9 @@ def test_validate_runs_on_a_local_cluster_writes_json_and_figures_and_resumes(bu
     assert [p["simulated"] for p in again["points"]] == [p["simulated"] for p in data["points"]]
 
 
-def _on(cluster, args):
-    """``args`` on a running scheduler instead of a local cluster of their own."""
-    i = args.index("--workers")
-    return [*args[:i], *args[i + 2:], "--scheduler", cluster]
-
-
 def test_validate_cut_line_is_dropped_and_rerun(built, tmp_path, capsys, dask_cli_cluster):
     out = tmp_path / "val"
-    args = _on(dask_cli_cluster, _args(built, out, "--no-psi", "--controllers", "lqg", "--R", "1e-3"))
+    args = on_scheduler(_args(built, out, "--no-psi", "--controllers", "lqg", "--R", "1e-3"), dask_cli_cluster)
     assert main(args) == 0
     path = out / "runs.jsonl"
     text = path.read_text()
@@ -86,8 +81,8 @@ def test_validate_bad_input_exits_1_with_the_value(built, tmp_path, capsys):
 
 def test_validate_quiet_prints_no_progress_bar(built, tmp_path, capsys, dask_cli_cluster):
     # --quiet: errors and warnings only, as every command; the bar (stderr) was still drawn
-    args = [a for a in _on(dask_cli_cluster, _args(built, tmp_path / "q", "-q", "--seeds", "1", "--R", "1e-2",
-                                                   "--controllers", "qlqg", "--no-psi")) if a != "--no-progress"]
+    args = [a for a in on_scheduler(_args(built, tmp_path / "q", "-q", "--seeds", "1", "--R", "1e-2",
+                                          "--controllers", "qlqg", "--no-psi"), dask_cli_cluster) if a != "--no-progress"]
     assert main(args) == 0
     cap = capsys.readouterr()
     assert cap.out == "" and "runs |" not in cap.err and cap.err == "", cap.err

@@ -235,7 +235,14 @@ class _Component:
         self.instantiated = False
 
 
-_POOL_PREFIX = "qlqg-pool-"
+#: The name of a pool's folder of extracted FMUs starts so, then its process's pid and "-".
+POOL_PREFIX = "qlqg-pool-"
+
+
+def remove_pools_of(pid: int) -> None:
+    """Remove the extracted FMUs of process ``pid``'s pools (a killed process cannot remove them)."""
+    for d in Path(tempfile.gettempdir()).glob(f"{POOL_PREFIX}{int(pid)}-*"):
+        shutil.rmtree(d, ignore_errors=True)
 
 
 def _remove_stale_pools(tmp: Path) -> None:
@@ -248,8 +255,8 @@ def _remove_stale_pools(tmp: Path) -> None:
     """
     if os.name != "posix":
         return
-    for d in tmp.glob(f"{_POOL_PREFIX}*-*"):
-        pid = d.name[len(_POOL_PREFIX):].split("-", 1)[0]
+    for d in tmp.glob(f"{POOL_PREFIX}*-*"):
+        pid = d.name[len(POOL_PREFIX):].split("-", 1)[0]
         if not pid.isdigit() or int(pid) == os.getpid():
             continue
         try:
@@ -276,7 +283,7 @@ class InstancePool:
     def __init__(self):
         _remove_stale_pools(Path(tempfile.gettempdir()))
         # the pid in the name: whoever kills this process can remove what it extracted
-        self._workdir = Path(tempfile.mkdtemp(prefix=f"{_POOL_PREFIX}{os.getpid()}-"))
+        self._workdir = Path(tempfile.mkdtemp(prefix=f"{POOL_PREFIX}{os.getpid()}-"))
         self._comps: dict[tuple[str, str], _Component] = {}
         self._busy = False
         self.logs = None

@@ -620,10 +620,16 @@ def _fingerprint(loop):
     return h.hexdigest()
 
 
+def _worst_radius(loop, h, algorithm, plant_first):
+    """``((rho, rounding), (s_c, s_p))`` of the linearization whose sampled loop has the largest radius."""
+    return max((loop.radius_rounding(h, s_c, s_p, algorithm, plant_first), (s_c, s_p))
+               for s_c, s_p in loop.pairs())
+
+
 def stable_at(loop, h, algorithm="jacobi", plant_first=True):
     """Whether the sampled loop is stable at step ``h``, by :func:`check_step`'s rule (its worst
     radius below 1, or within its rounding of 1), without the search for the stability limit."""
-    rho, rnd = max(loop.radius_rounding(h, s_c, s_p, algorithm, plant_first) for s_c, s_p in loop.pairs())
+    (rho, rnd), _ = _worst_radius(loop, h, algorithm, plant_first)
     return rho <= 1.0 + rnd
 
 
@@ -646,8 +652,7 @@ def check_step(loop, h, algorithm="jacobi", plant_first=True):
     """
     if isinstance(h, bool) or not isinstance(h, (int, float)) or not (math.isfinite(h) and h > 0):
         raise ValueError(f"h must be a finite number > 0, got {h!r}")
-    (rho, rnd), worst = max((loop.radius_rounding(h, s_c, s_p, algorithm, plant_first), (s_c, s_p))
-                            for s_c, s_p in loop.pairs())
+    (rho, rnd), worst = _worst_radius(loop, h, algorithm, plant_first)
     h_max, at = largest_stable_step(loop, algorithm, plant_first, h_max=max(10.0, 2 * h))
     bad = loop.divergent()
     if bad is not None:          # the outer sliding regime, unstable: it sets the limit 0 (and its pair)

@@ -35,11 +35,12 @@ def _save(fig, path):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     from design.io import atomic_path
+    from qlqg.report.figures import DPI
 
     path = Path(path)
     FigureCanvasAgg(fig)
     with atomic_path(path, suffix=".png") as tmp:      # savefig picks the format from the suffix
-        fig.savefig(tmp, dpi=120)
+        fig.savefig(tmp, dpi=DPI)
     return path
 
 

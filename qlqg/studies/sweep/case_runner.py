@@ -19,15 +19,12 @@ corrupt the protocol). One request, one answer.
 """
 from __future__ import annotations
 
-import glob
 import os
 import pickle
 import select
-import shutil
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 
 #: Default seconds a case may take before its process is killed (``qlqg sweep --case-timeout``).
@@ -85,9 +82,9 @@ class CaseRunner:
                     f.close()
                 except OSError:
                     pass
-            # the FMUs its InstancePool had extracted (a killed process cannot remove them)
-            for d in glob.glob(os.path.join(tempfile.gettempdir(), f"qlqg-pool-{self.proc.pid}-*")):
-                shutil.rmtree(d, ignore_errors=True)
+            from qlqg.cosim.instances import remove_pools_of
+
+            remove_pools_of(self.proc.pid)      # the FMUs its InstancePool had extracted
             self.proc = None
 
     def _ask(self, msg, timeout):
